@@ -1,0 +1,36 @@
+# Two commands do all set-up on a fresh clone: `make run` and `make test`.
+VENV   ?= .venv
+PYTHON ?= python3
+PY     := $(VENV)/bin/python
+AMB    := $(VENV)/bin/amb
+STAMP  := $(VENV)/.installed
+RECIPE ?= recipes/ambs.yaml
+OUT    ?= artefacts
+
+.PHONY: install run test bench clean plant verify
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+run: $(STAMP)
+	$(AMB) run $(RECIPE) --out $(OUT)
+
+plant: $(STAMP)
+	$(AMB) plant $(RECIPE) --out $(OUT)
+
+verify: $(STAMP)
+	$(AMB) verify $(RECIPE) --out $(OUT)
+
+test: $(STAMP)
+	$(PY) -m pytest -q -n 2
+
+bench: $(STAMP)
+	$(PY) benchmarks/bench_sim.py
+
+clean:
+	rm -rf $(OUT)/*.h5 $(OUT)/*.json $(OUT)/figures

@@ -1,0 +1,156 @@
+"""Experiments on the bench (thesis ch. 2.1): closed-loop PRBS records for identification and a
+closed-loop stepped-sine sweep giving the open-loop frequency response P(e^{jw}) = Y U^-1 (Fig. 2.3).
+
+All records come from the nonlinear truth simulation with sensor noise, levitated by the initial
+PID, exactly as a rig would give them: the total command u (PID output plus excitation) and the
+measured y, at the sample rate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from ..recipe import PRBSSpec, SweepSpec
+from ..sim.engine import Diagram
+from .spindle import Spindle
+
+# Feedback taps (1-based) of maximum-length Fibonacci LFSRs (Xilinx XAPP052, table 3).
+_TAPS = {
+    3: (3, 2), 4: (4, 3), 5: (5, 3), 6: (6, 5), 7: (7, 6), 8: (8, 6, 5, 4), 9: (9, 5), 10: (10, 7),
+    11: (11, 9), 12: (12, 6, 4, 1), 13: (13, 4, 3, 1), 14: (14, 5, 3, 1), 15: (15, 14), 16: (16, 15, 13, 4),
+    17: (17, 14), 18: (18, 11), 19: (19, 6, 2, 1), 20: (20, 17), 21: (21, 19), 22: (22, 21), 23: (23, 18),
+    24: (24, 23, 22, 17), 25: (25, 22), 26: (26, 6, 2, 1), 27: (27, 5, 2, 1), 28: (28, 25), 29: (29, 27),
+    30: (30, 6, 4, 1), 31: (31, 28),
+}
+
+
+def mls(bits: int) -> np.ndarray:
+    """One period (2^bits - 1) of the maximum-length sequence, as +-1."""
+    taps = _TAPS[bits]
+    n = 2**bits - 1
+    reg = np.ones(bits, dtype=np.int8)
+    out = np.empty(n, dtype=np.int8)
+    for k in range(n):
+        out[k] = reg[-1]
+        fb = 0
+        for t in taps:
+            fb ^= reg[t - 1]
+        reg[1:] = reg[:-1]
+        reg[0] = fb
+    return 2.0 * out - 1.0
+
+
+def prbs(n_samples: int, spec: PRBSSpec, seed: int, channels: int = 4) -> np.ndarray:
+    """Multichannel PRBS: the same m-sequence, each channel shifted by a quarter period plus a
+    seed-dependent offset (mutually uncorrelated channels), held for ``clock_divider`` samples."""
+    seq = mls(spec.register_bits)
+    L = len(seq)
+    off = np.random.default_rng(seed).integers(L)
+    n_chips = int(np.ceil(n_samples / spec.clock_divider))
+    out = np.empty((n_samples, channels))
+    for c in range(channels):
+        idx = (off + c * (L // channels) + np.arange(n_chips)) % L
+        out[:, c] = np.repeat(seq[idx], spec.clock_divider)[:n_samples]
+    return spec.amplitude_v * out
+
+
+@dataclass
+class LoopRecord:
+    u: np.ndarray  # total command (V), N x 4
+    y: np.ndarray  # measured output (um), N x 4
+    i: np.ndarray  # coil control currents (A), N x 4
+    gap: np.ndarray  # radial displacement at the touchdown bearings (um), N x 2
+    final: dict
+
+
+def truth_loop(
+    sp: Spindle,
+    K: ct.StateSpace,
+    dt: float,
+    substeps: int,
+    n: int,
+    *,
+    u_extra: np.ndarray | None = None,
+    ref: np.ndarray | None = None,
+    f_ext: np.ndarray | None = None,
+    noise_std_um: float = 0.0,
+    speed_hz: np.ndarray | float = 0.0,
+    seed: int = 0,
+    x0: dict | None = None,
+) -> LoopRecord:
+    """The truth spindle in closed loop with u = K (r - y) + u_extra."""
+    rng = np.random.default_rng(seed)
+    d = Diagram(dt)
+    z4 = np.zeros((n, 4))
+    d.exogenous("u_extra", z4 if u_extra is None else u_extra)
+    d.exogenous("r", z4 if ref is None else ref)
+    d.exogenous("f_ext", z4 if f_ext is None else f_ext)
+    d.exogenous("noise", noise_std_um * rng.standard_normal((n, 4)))
+    spd = np.broadcast_to(np.asarray(speed_hz, float), (n,)).copy()
+    ang = 2 * np.pi * np.concatenate([[0.0], np.cumsum(spd[:-1])]) * dt
+    d.exogenous("speed", spd)
+    d.exogenous("angle", ang)
+    x0 = x0 or {}
+    d.spindle("plant", sp, substeps, dict(u="u", f="f_ext", noise="noise", speed_hz="speed", angle="angle"),
+              dict(y="y", i="i", gap="gap"), x0=x0.get("plant"))
+    d.gain("err", np.hstack([np.eye(4), -np.eye(4)]), ["r", "y"], ["e"])
+    d.lti("K", K, ["e"], ["u_fb"], x0=x0.get("K"))
+    d.gain("sum_u", np.hstack([np.eye(4), np.eye(4)]), ["u_fb", "u_extra"], ["u"])
+    res = d.run(n, log=["u", "y", "i", "gap"])
+    return LoopRecord(res["u"], res["y"], res["i"], res["gap"], res.final_states)
+
+
+def levitated_state(sp: Spindle, K: ct.StateSpace, dt: float, substeps: int, settle_s: float) -> dict:
+    """States of plant and controller after the PID has held the rotor at the centre (gravity
+    on, no noise) for ``settle_s``: the starting point of every experiment."""
+    n = max(1, int(round(settle_s / dt)))
+    rec = truth_loop(sp, K, dt, substeps, n)
+    return rec.final
+
+
+def prbs_record(sp, K, dt, substeps, spec: PRBSSpec, duration_s: float, seed: int, noise_std_um: float, x0: dict):
+    n = int(round(duration_s / dt))
+    exc = prbs(n, spec, seed)
+    rec = truth_loop(sp, K, dt, substeps, n, u_extra=exc, noise_std_um=noise_std_um, seed=seed + 1000, x0=x0)
+    return rec, exc
+
+
+def sweep_frequencies(spec: SweepSpec, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Log-spaced sweep frequencies snapped so that each measurement window holds an integer
+    number of periods; returns (f_hz, window length in samples)."""
+    f = np.geomspace(spec.f_min_hz, spec.f_max_hz, spec.n_freq)
+    n_win = np.maximum(int(round(spec.measure_s / dt)), np.ceil(4.0 / (f * dt))).astype(int)
+    cycles = np.maximum(1, np.round(f * n_win * dt))
+    f = cycles / (n_win * dt)
+    return f, n_win
+
+
+def sine_sweep(sp, K, dt, substeps, spec: SweepSpec, noise_std_um: float, x0: dict):
+    """Stepped-sine sweep on each input channel in turn (closed loop with the PID).
+
+    For each frequency, after ``settle_s`` the one-bin DFT of u and y over the window gives
+    column j of U and Y; then P = Y U^-1 (4x4 at each frequency)."""
+    f, n_win = sweep_frequencies(spec, dt)
+    n_set = int(round(spec.settle_s / dt))
+    U = np.zeros((len(f), 4, 4), complex)
+    Y = np.zeros((len(f), 4, 4), complex)
+    seg = n_set + n_win
+    starts = np.concatenate([[0], np.cumsum(seg)[:-1]])
+    n = int(seg.sum())
+    for j in range(4):
+        exc = np.zeros((n, 4))
+        for k, fk in enumerate(f):
+            t = np.arange(seg[k]) * dt
+            exc[starts[k] : starts[k] + seg[k], j] = spec.amplitude_v * np.sin(2 * np.pi * fk * t)
+        rec = truth_loop(sp, K, dt, substeps, n, u_extra=exc, noise_std_um=noise_std_um, seed=spec.seed + j, x0=x0)
+        for k, fk in enumerate(f):
+            a = starts[k] + n_set
+            b = a + n_win[k]
+            ph = np.exp(-2j * np.pi * fk * np.arange(n_win[k]) * dt)
+            U[k, :, j] = 2.0 / n_win[k] * (ph @ rec.u[a:b])
+            Y[k, :, j] = 2.0 / n_win[k] * (ph @ rec.y[a:b])
+    P = np.einsum("kij,kjl->kil", Y, np.linalg.inv(U))
+    return f, P, U, Y

@@ -1,0 +1,247 @@
+"""The bench spindle of thesis ch. 2: a flexible rotor on two radial AMBs.
+
+Physics (continuous time, modal coordinates eta of the free-free rotor, q = Phi eta):
+
+    eta'' + 2 Z W eta' + W^2 eta + Omega G_m eta' = Phi^T f
+    f   = bearing forces + touchdown contact + unbalance + gravity + external forces
+    f_a = k_m [(i0 + i)^2 / (g0 - q_a)^2 - (i0 - i)^2 / (g0 + q_a)^2]   (reluctance law, per axis a)
+        ~ k_s q_a + k_i i,  k_s = 4 k_m i0^2 / g0^3,  k_i = 4 k_m i0 / g0^2  (k_s > 0: unstable)
+    i'  = w_a (k_a sat(u) - i),  |i| <= i_lim                           (current amplifier)
+    ys' = w_s (1e6 C_s eta - ys),  y = ys + runout + noise  (um)          (eddy-current sensor)
+
+Actuator axes v, w sit at 45 degrees to the sensor axes x, y (v = (x + y)/sqrt2,
+w = (y - x)/sqrt2).  Channels: u = [v_front, w_front, v_rear, w_rear] (V),
+y = [x_front, y_front, x_rear, y_rear] (um).  The controller's command reaches the amplifier one
+sample later (one-sample computation delay) through a zero-order hold.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+
+from ..recipe import BenchPlant
+from .rotor import Disk, RotorFE, Segment, assemble, free_modes
+
+INPUT_NAMES = ["u1", "u2", "u3", "u4"]
+OUTPUT_NAMES = ["y1", "y2", "y3", "y4"]
+INPUT_UNITS = ["V"] * 4
+OUTPUT_UNITS = ["um"] * 4
+FORCE_NAMES = ["f_v_front", "f_w_front", "f_v_rear", "f_w_rear"]
+
+
+def rot45(deg: float = 45.0) -> np.ndarray:
+    """2x2 map from (x, y) components to actuator (v, w) components, v at +deg from x."""
+    c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+    return np.array([[c, s], [-s, c]])
+
+
+@dataclass
+class Spindle:
+    """Everything the linear models and the nonlinear truth simulation need."""
+
+    fe: RotorFE
+    w: np.ndarray  # modal frequencies (rad/s), per plane
+    phi: np.ndarray  # per-plane mass-normalised mode shapes (2n x m)
+    zeta: float
+    ks: np.ndarray  # (4,) negative stiffness per actuator axis (N/m)
+    ki: np.ndarray  # (4,) force-current gain (N/A)
+    km: np.ndarray  # (4,) reluctance constant (N m^2 / A^2)
+    i0: np.ndarray  # (4,) bias current (A)
+    g0: np.ndarray  # (4,) nominal air gap (m)
+    amp_w: float  # amplifier bandwidth (rad/s)
+    amp_k: float  # A/V
+    u_lim: float
+    i_lim: float
+    sens_w: float
+    noise_std_um: float
+    clearance_m: float
+    kc: float
+    dc: float
+    gravity: float
+    unb_me: float  # mass * eccentricity (kg m)
+    unb_phase: float
+    unb_h2: float
+    runout_m: float
+    runout_phase: float
+    runout_h2: float
+    bearing_nodes: tuple[int, int]
+    sensor_nodes: tuple[int, int]
+    td_nodes: tuple[int, int]
+    unb_node: int
+    T: np.ndarray = field(init=False)  # 4x4 xy -> vw for both bearings
+
+    def __post_init__(self):
+        R = rot45()
+        self.T = sla.block_diag(R, R)
+
+    # ---- modal bookkeeping ----------------------------------------------------------------
+    @property
+    def n_modes(self) -> int:  # per plane
+        return self.phi.shape[1]
+
+    @property
+    def nm(self) -> int:  # both planes
+        return 2 * self.n_modes
+
+    def point_rows(self, nodes: tuple[int, ...]) -> np.ndarray:
+        """(2 len(nodes)) x nm map from eta to [x, y] displacements at the nodes (m)."""
+        m = self.n_modes
+        out = np.zeros((2 * len(nodes), 2 * m))
+        for k, i in enumerate(nodes):
+            out[2 * k, :m] = self.phi[2 * i]
+            out[2 * k + 1, m:] = self.phi[2 * i]
+        return out
+
+    @property
+    def Cb(self) -> np.ndarray:
+        return self.point_rows(self.bearing_nodes)
+
+    @property
+    def Cs(self) -> np.ndarray:
+        return self.point_rows(self.sensor_nodes)
+
+    @property
+    def Ctd(self) -> np.ndarray:
+        return self.point_rows(self.td_nodes)
+
+    @property
+    def Cu(self) -> np.ndarray:
+        return self.point_rows((self.unb_node,))
+
+    @property
+    def Gm(self) -> np.ndarray:
+        g = self.phi.T @ self.fe.Gp @ self.phi
+        Z = np.zeros_like(g)
+        return np.block([[Z, g], [-g, Z]])
+
+    @property
+    def f_gravity_modal(self) -> np.ndarray:
+        """Modal force of gravity (acting in -y), from the consistent mass matrix."""
+        t = np.zeros(self.fe.Mp.shape[0])
+        t[0::2] = 1.0
+        fy = -self.gravity * (self.fe.Mp @ t)
+        return np.concatenate([np.zeros(self.n_modes), self.phi.T @ fy])
+
+    @property
+    def mass_kg(self) -> float:
+        t = np.zeros(self.fe.Mp.shape[0])
+        t[0::2] = 1.0
+        return float(t @ self.fe.Mp @ t)
+
+    @property
+    def n_states(self) -> int:
+        return 2 * self.nm + 12
+
+    # ---- linear models --------------------------------------------------------------------
+    def continuous(self, speed_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Linearised continuous model at spin speed: x = [eta, eta', i, ys], inputs
+        [u (V, at the amplifier), f_ext (N, along v/w at the bearings)], output ys (um)."""
+        nm = self.nm
+        Om = 2 * np.pi * speed_hz
+        W2 = np.diag(np.tile(self.w, 2) ** 2)
+        Dm = np.diag(np.tile(2 * self.zeta * self.w, 2))
+        Bxy = self.Cb.T  # modal force from [fx, fy] at the bearings
+        Bvw = Bxy @ self.T.T  # modal force from bearing forces along v/w
+        Qvw = self.T @ self.Cb  # bearing displacement along v/w
+        n = 2 * nm + 8
+        A = np.zeros((n, n))
+        A[:nm, nm : 2 * nm] = np.eye(nm)
+        A[nm : 2 * nm, :nm] = -W2 + Bvw @ np.diag(self.ks) @ Qvw
+        A[nm : 2 * nm, nm : 2 * nm] = -Dm - Om * self.Gm
+        A[nm : 2 * nm, 2 * nm : 2 * nm + 4] = Bvw @ np.diag(self.ki)
+        A[2 * nm : 2 * nm + 4, 2 * nm : 2 * nm + 4] = -self.amp_w * np.eye(4)
+        A[2 * nm + 4 :, :nm] = self.sens_w * 1e6 * self.Cs
+        A[2 * nm + 4 :, 2 * nm + 4 :] = -self.sens_w * np.eye(4)
+        B = np.zeros((n, 8))
+        B[2 * nm : 2 * nm + 4, :4] = self.amp_w * self.amp_k * np.eye(4)
+        B[nm : 2 * nm, 4:] = Bvw
+        C = np.zeros((4, n))
+        C[:, 2 * nm + 4 :] = np.eye(4)
+        return A, B, C
+
+    def discrete(self, speed_hz: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Zero-order hold of :meth:`continuous` plus the one-sample computation delay on u.
+
+        State [x_c, u_prev]; inputs [u_cmd (4), f_ext (4)]; output y (4).  This is the
+        high-order plant (2 nm + 12 states)."""
+        Ac, Bc, Cc = self.continuous(speed_hz)
+        n = Ac.shape[0]
+        Ad, Bd = zoh(Ac, Bc, dt)
+        A = np.zeros((n + 4, n + 4))
+        A[:n, :n] = Ad
+        A[:n, n:] = Bd[:, :4]
+        B = np.zeros((n + 4, 8))
+        B[n:, :4] = np.eye(4)
+        B[:n, 4:] = Bd[:, 4:]
+        C = np.zeros((4, n + 4))
+        C[:, :n] = Cc
+        return A, B, C, np.zeros((4, 8))
+
+
+def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation via the augmented matrix exponential."""
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = sla.expm(M * dt)
+    return E[:n, :n], E[:n, n:]
+
+
+def build_spindle(spec: BenchPlant) -> Spindle:
+    """Assemble the bench spindle from its recipe section."""
+    r = spec.rotor
+    segs = [Segment(s.length_m, s.diameter_m) for s in r.segments]
+    disks = [Disk(d.name, d.position_m, d.mass_kg, d.ip_kgm2, d.id_kgm2) for d in r.disks]
+    specials = [
+        spec.front_bearing.position_m,
+        spec.rear_bearing.position_m,
+        *spec.sensors.positions_m,
+        *spec.touchdown.positions_m,
+    ]
+    fe = assemble(segs, disks, specials, r.youngs_modulus_pa, r.density_kgm3, r.max_element_m)
+    w, phi = free_modes(fe, r.n_modes_per_plane)
+    amp = spec.amplifier
+    bearings = [spec.front_bearing, spec.rear_bearing]
+    i0 = np.repeat([b.bias_current_a for b in bearings], 2).astype(float)
+    g0 = np.repeat([b.air_gap_m for b in bearings], 2).astype(float)
+    fmax = np.repeat([b.capacity_n for b in bearings], 2).astype(float)
+    # capacity = force with one coil at 2 i0 and the other off, at the centre: k_m (2 i0)^2 / g0^2
+    km = fmax * g0**2 / (4 * i0**2)
+    ks = 4 * km * i0**2 / g0**3
+    ki = 4 * km * i0 / g0**2
+    unb_disk = next(d for d in r.disks if d.name == spec.unbalance.disk)
+    return Spindle(
+        fe=fe,
+        w=w,
+        phi=phi,
+        zeta=r.modal_damping,
+        ks=ks,
+        ki=ki,
+        km=km,
+        i0=i0,
+        g0=g0,
+        amp_w=2 * np.pi * amp.bandwidth_hz,
+        amp_k=amp.gain_a_per_v,
+        u_lim=amp.command_limit_v,
+        i_lim=float(amp.current_limit_a or min(b.bias_current_a for b in bearings)),
+        sens_w=2 * np.pi * spec.sensors.lowpass_hz,
+        noise_std_um=spec.sensors.noise_std_um,
+        clearance_m=spec.touchdown.clearance_um * 1e-6,
+        kc=spec.touchdown.contact_stiffness_n_per_m,
+        dc=spec.touchdown.contact_damping_ns_per_m,
+        gravity=spec.gravity_m_per_s2,
+        unb_me=unb_disk.mass_kg * spec.unbalance.eccentricity_um * 1e-6,
+        unb_phase=np.radians(spec.unbalance.phase_deg),
+        unb_h2=spec.unbalance.second_harmonic_ratio,
+        runout_m=spec.unbalance.runout_um * 1e-6,
+        runout_phase=np.radians(spec.unbalance.runout_phase_deg),
+        runout_h2=spec.unbalance.runout_second_harmonic_ratio,
+        bearing_nodes=(fe.node(spec.front_bearing.position_m), fe.node(spec.rear_bearing.position_m)),
+        sensor_nodes=tuple(fe.node(p) for p in spec.sensors.positions_m),
+        td_nodes=tuple(fe.node(p) for p in spec.touchdown.positions_m),
+        unb_node=fe.node(unb_disk.position_m),
+    )

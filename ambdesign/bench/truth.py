@@ -1,0 +1,247 @@
+"""Nonlinear truth simulation of the bench spindle (one sample = ``substeps`` sub-intervals).
+
+Within a sample the command held by the zero-order hold is the one computed a sample earlier
+(computation delay).  Over each sub-interval h the modal rotor is propagated exactly (2x2 ZOH per
+mode) under the forces evaluated at the start of the sub-interval: nonlinear reluctance force
+(module docstring of :mod:`ambdesign.bench.spindle`), touchdown contact, unbalance, gravity,
+external force and the gyroscopic term Omega G_m eta'.  The amplifier lag and the sensor low-pass
+are first-order and propagated exactly with their inputs held.  As h -> 0 the scheme converges to
+the continuous physics whose exact ZOH linearisation is :meth:`Spindle.discrete`.
+
+Written by hand with numba because no library on the design card integrates a modal rotor with
+contact and reluctance forces at 10 kHz closed loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .spindle import Spindle
+
+# layout of the float parameter vector: scalars first, then arrays (offsets in the int header)
+_SCALARS = [
+    "h", "n_sub", "amp_a", "amp_k", "u_lim", "i_lim", "sens_a", "clearance", "kc", "dc",
+    "unb_me", "unb_phase", "unb_h2", "runout", "runout_phase", "runout_h2", "nm",
+]
+
+
+def pack(sp: Spindle, dt: float, substeps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pack the spindle into (float params, int header) for :func:`spindle_output` and
+    :func:`spindle_update`."""
+    h = dt / substeps
+    nm = sp.nm
+    w = np.tile(sp.w, 2)
+    z = sp.zeta * np.ones(nm)
+    z[[0, 1, sp.n_modes, sp.n_modes + 1]] = 0.0  # rigid-body modes are undamped
+    P = np.zeros((nm, 6))  # a11 a12 a21 a22 g1 g2 per mode
+    for j in range(nm):
+        Am = np.array([[0.0, 1.0], [-w[j] ** 2, -2 * z[j] * w[j]]])
+        M = np.zeros((3, 3))
+        M[:2, :2] = Am * h
+        M[1, 2] = h
+        from scipy.linalg import expm
+
+        E = expm(M)
+        P[j] = [E[0, 0], E[0, 1], E[1, 0], E[1, 1], E[0, 2], E[1, 2]]
+    arrays = {
+        "P": P.ravel(),
+        "Qvw": (sp.T @ sp.Cb).ravel(),  # 4 x nm: bearing displacement along v/w
+        "Bvw": (sp.Cb.T @ sp.T.T).ravel(),  # nm x 4: modal force of v/w bearing forces
+        "Ctd": sp.Ctd.ravel(),  # 4 x nm  (x1 y1 x2 y2 at the touchdown bearings)
+        "Btd": sp.Ctd.T.ravel(),  # nm x 4
+        "Cs": (1e6 * sp.Cs).ravel(),  # 4 x nm, um
+        "Bu": sp.Cu.T.ravel(),  # nm x 2
+        "Gm": sp.Gm.ravel(),  # nm x nm
+        "fg": sp.f_gravity_modal,
+        "km": sp.km,
+        "i0": sp.i0,
+        "g0": sp.g0,
+    }
+    scal = dict(
+        h=h, n_sub=substeps, amp_a=np.exp(-sp.amp_w * h), amp_k=sp.amp_k, u_lim=sp.u_lim,
+        i_lim=sp.i_lim, sens_a=np.exp(-sp.sens_w * h), clearance=sp.clearance_m, kc=sp.kc, dc=sp.dc,
+        unb_me=sp.unb_me, unb_phase=sp.unb_phase, unb_h2=sp.unb_h2, runout=sp.runout_m,
+        runout_phase=sp.runout_phase, runout_h2=sp.runout_h2, nm=nm,
+    )
+    f = [np.array([scal[k] for k in _SCALARS], dtype=float)]
+    hdr = [len(_SCALARS)]
+    off = len(_SCALARS)
+    for k in ["P", "Qvw", "Bvw", "Ctd", "Btd", "Cs", "Bu", "Gm", "fg", "km", "i0", "g0"]:
+        hdr.append(off)
+        f.append(np.asarray(arrays[k], dtype=float))
+        off += arrays[k].size
+    return np.concatenate(f), np.array(hdr, dtype=np.int64)
+
+
+def n_state(sp: Spindle) -> int:
+    """State: [eta (nm), eta' (nm), i (4), ys (4), u_prev (4)]."""
+    return 2 * sp.nm + 12
+
+
+def initial_state(sp: Spindle, y_offset_m: float = 0.0) -> np.ndarray:
+    """Rotor translated rigidly by ``y_offset_m`` along y (e.g. -clearance: resting on the
+    touchdown bearings), at rest, amplifiers off."""
+    x = np.zeros(n_state(sp))
+    if y_offset_m:
+        m = sp.n_modes
+        # rigid translation along y in modal coordinates: least squares on all translational DOFs
+        t = np.zeros(sp.fe.Mp.shape[0])
+        t[0::2] = y_offset_m
+        eta_y = sp.phi.T @ sp.fe.Mp @ t  # M-orthonormal modes: eta = Phi^T M q
+        x[m : 2 * m] = eta_y
+    return x
+
+
+@njit(cache=True, fastmath=False)
+def spindle_output(f, hdr, x, noise, angle, y, cur, gap):
+    """y(k) = ys + runout(angle) + noise (um); also coil control currents and the radial
+    displacement at the two touchdown bearings (um)."""
+    nm = int(f[16])
+    Cs = f[hdr[6] : hdr[6] + 4 * nm]
+    Ctd = f[hdr[4] : hdr[4] + 4 * nm]
+    ro = f[13] * 1e6
+    ph = f[14]
+    h2 = f[15]
+    for k in range(4):
+        y[k] = x[2 * nm + 4 + k] + noise[k]
+        cur[k] = x[2 * nm + k]
+    for e in range(2):  # runout at the two sensor planes; the rear a quarter turn later
+        a1 = angle + ph + e * 0.5 * np.pi
+        a2 = 2.0 * (angle + ph) + e * 0.5 * np.pi
+        y[2 * e] += ro * (np.cos(a1) + h2 * np.cos(a2))
+        y[2 * e + 1] += ro * (np.sin(a1) + h2 * np.sin(a2))
+    for e in range(2):
+        px = 0.0
+        py = 0.0
+        for j in range(nm):
+            px += Ctd[(2 * e) * nm + j] * x[j]
+            py += Ctd[(2 * e + 1) * nm + j] * x[j]
+        gap[e] = 1e6 * np.sqrt(px * px + py * py)
+    _ = Cs
+
+
+@njit(cache=True, fastmath=False)
+def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
+    """Advance the state by one sample under the held command x[u_prev]; store u_cmd for the next."""
+    h = f[0]
+    n_sub = int(f[1])
+    amp_a = f[2]
+    amp_k = f[3]
+    u_lim = f[4]
+    i_lim = f[5]
+    sens_a = f[6]
+    clr = f[7]
+    kc = f[8]
+    dc = f[9]
+    me = f[10]
+    uph = f[11]
+    uh2 = f[12]
+    nm = int(f[16])
+    P = f[hdr[1] : hdr[1] + 6 * nm]
+    Qvw = f[hdr[2] : hdr[2] + 4 * nm]
+    Bvw = f[hdr[3] : hdr[3] + 4 * nm]
+    Ctd = f[hdr[4] : hdr[4] + 4 * nm]
+    Btd = f[hdr[5] : hdr[5] + 4 * nm]
+    Cs = f[hdr[6] : hdr[6] + 4 * nm]
+    Bu = f[hdr[7] : hdr[7] + 2 * nm]
+    Gm = f[hdr[8] : hdr[8] + nm * nm]
+    fg = f[hdr[9] : hdr[9] + nm]
+    km = f[hdr[10] : hdr[10] + 4]
+    i0 = f[hdr[11] : hdr[11] + 4]
+    g0 = f[hdr[12] : hdr[12] + 4]
+    om = 2.0 * np.pi * speed_hz
+    io = 2 * nm
+    so = 2 * nm + 4
+    uo = 2 * nm + 8
+    fb = np.empty(4)
+    ftd = np.empty(4)
+    fm = np.empty(nm)
+    qs = np.empty(4)
+    for s in range(n_sub):
+        th = angle + om * h * s
+        # reluctance force along each actuator axis, plus the external force
+        for a in range(4):
+            q = 0.0
+            for j in range(nm):
+                q += Qvw[a * nm + j] * x[j]
+            ia = x[io + a]
+            gp = g0[a] - q
+            gm = g0[a] + q
+            if gp < 1e-6 * g0[a]:
+                gp = 1e-6 * g0[a]
+            if gm < 1e-6 * g0[a]:
+                gm = 1e-6 * g0[a]
+            ip = i0[a] + ia
+            imn = i0[a] - ia
+            fb[a] = km[a] * (ip * ip / (gp * gp) - imn * imn / (gm * gm)) + f_ext[a]
+        # touchdown contact (radial spring-damper beyond the clearance)
+        for e in range(2):
+            px = 0.0
+            py = 0.0
+            vx = 0.0
+            vy = 0.0
+            for j in range(nm):
+                cx = Ctd[(2 * e) * nm + j]
+                cy = Ctd[(2 * e + 1) * nm + j]
+                px += cx * x[j]
+                py += cy * x[j]
+                vx += cx * x[nm + j]
+                vy += cy * x[nm + j]
+            r = np.sqrt(px * px + py * py)
+            ftd[2 * e] = 0.0
+            ftd[2 * e + 1] = 0.0
+            if r > clr:
+                rd = (px * vx + py * vy) / r
+                fr = kc * (r - clr) + (dc * rd if rd > 0.0 else 0.1 * dc * rd)
+                if fr < 0.0:
+                    fr = 0.0
+                ftd[2 * e] = -fr * px / r
+                ftd[2 * e + 1] = -fr * py / r
+        # unbalance (and its second harmonic) at the unbalance disk
+        fu0 = me * om * om
+        c1 = np.cos(th + uph)
+        s1 = np.sin(th + uph)
+        c2 = np.cos(2.0 * (th + uph))
+        s2 = np.sin(2.0 * (th + uph))
+        fux = fu0 * (c1 + uh2 * c2)
+        fuy = fu0 * (s1 + uh2 * s2)
+        # modal forces
+        for j in range(nm):
+            acc = fg[j] + Bu[j * 2] * fux + Bu[j * 2 + 1] * fuy
+            for a in range(4):
+                acc += Bvw[j * 4 + a] * fb[a] + Btd[j * 4 + a] * ftd[a]
+            if om != 0.0:
+                g = 0.0
+                for k in range(nm):
+                    g += Gm[j * nm + k] * x[nm + k]
+                acc -= om * g
+            fm[j] = acc
+        # sensor input at the start of the sub-interval
+        for k in range(4):
+            acc = 0.0
+            for j in range(nm):
+                acc += Cs[k * nm + j] * x[j]
+            qs[k] = acc
+        # exact propagation of each mode
+        for j in range(nm):
+            e0 = x[j]
+            e1 = x[nm + j]
+            x[j] = P[6 * j] * e0 + P[6 * j + 1] * e1 + P[6 * j + 4] * fm[j]
+            x[nm + j] = P[6 * j + 2] * e0 + P[6 * j + 3] * e1 + P[6 * j + 5] * fm[j]
+        # amplifiers (held command, saturations) and sensor low-pass
+        for a in range(4):
+            uc = x[uo + a]
+            if uc > u_lim:
+                uc = u_lim
+            elif uc < -u_lim:
+                uc = -u_lim
+            ia = amp_a * x[io + a] + (1.0 - amp_a) * amp_k * uc
+            if ia > i_lim:
+                ia = i_lim
+            elif ia < -i_lim:
+                ia = -i_lim
+            x[io + a] = ia
+            x[so + a] = sens_a * x[so + a] + (1.0 - sens_a) * qs[a]
+    for a in range(4):
+        x[uo + a] = u_cmd[a]

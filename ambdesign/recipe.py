@@ -1,0 +1,252 @@
+"""Recipes: one YAML file per design, validated by pydantic models (units in the field names).
+
+The defaults reproduce the bench spindle of thesis ch. 2; ``recipes/ambs.yaml`` spells them out.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .errors import RecipeError
+
+Pos = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# ---------------------------------------------------------------- plant ----------------------
+class SegmentSpec(Strict):
+    length_m: Pos
+    diameter_m: Pos
+
+
+class DiskSpec(Strict):
+    name: str
+    position_m: NonNeg
+    mass_kg: Pos
+    ip_kgm2: NonNeg
+    id_kgm2: NonNeg
+
+
+class RotorSpec(Strict):
+    segments: list[SegmentSpec] = Field(
+        default_factory=lambda: [
+            SegmentSpec(length_m=0.052, diameter_m=0.031),
+            SegmentSpec(length_m=0.0875, diameter_m=0.051),
+            SegmentSpec(length_m=0.187, diameter_m=0.0665),
+            SegmentSpec(length_m=0.0875, diameter_m=0.051),
+            SegmentSpec(length_m=0.0416, diameter_m=0.031),
+        ],
+        min_length=1,
+    )
+    disks: list[DiskSpec] = Field(
+        default_factory=lambda: [
+            DiskSpec(name="tool_holder", position_m=0.0, mass_kg=0.88, ip_kgm2=1.76e-3, id_kgm2=1.32e-3),
+            DiskSpec(name="front_bearing_rotor", position_m=0.09575, mass_kg=0.6, ip_kgm2=6e-4, id_kgm2=4e-4),
+            DiskSpec(name="motor_rotor", position_m=0.233, mass_kg=2.38, ip_kgm2=2.38e-3, id_kgm2=2.86e-3),
+            DiskSpec(name="rear_bearing_rotor", position_m=0.37025, mass_kg=0.5, ip_kgm2=5e-4, id_kgm2=3.5e-4),
+        ]
+    )
+    youngs_modulus_pa: Pos = 210e9
+    density_kgm3: Pos = 7850.0
+    max_element_m: Pos = 0.02
+    modal_damping: Annotated[float, Field(ge=0, lt=1)] = 0.005
+    n_modes_per_plane: Annotated[int, Field(ge=2, le=60)] = 22
+
+
+class BearingSpec(Strict):
+    position_m: NonNeg
+    capacity_n: Pos
+    air_gap_m: Pos = 5e-4
+    bias_current_a: Pos = 2.5
+
+
+class AmplifierSpec(Strict):
+    bandwidth_hz: Pos = 1500.0
+    gain_a_per_v: Pos = 0.5
+    command_limit_v: Pos = 10.0
+    current_limit_a: Pos | None = None  # default: the bias current (coil current never negative)
+
+
+class SensorSpec(Strict):
+    positions_m: tuple[NonNeg, NonNeg] = (0.0, 0.4556)
+    noise_std_um: NonNeg = 0.05
+    lowpass_hz: Pos = 5000.0
+
+
+class TouchdownSpec(Strict):
+    clearance_um: Pos = 200.0
+    positions_m: tuple[NonNeg, NonNeg] = (0.09575, 0.37025)
+    contact_stiffness_n_per_m: Pos = 2e7
+    contact_damping_ns_per_m: NonNeg = 2000.0
+
+
+class UnbalanceSpec(Strict):
+    disk: str = "motor_rotor"
+    eccentricity_um: NonNeg = 2.0
+    phase_deg: float = 30.0
+    second_harmonic_ratio: NonNeg = 0.1
+    runout_um: NonNeg = 1.0
+    runout_phase_deg: float = -60.0
+    runout_second_harmonic_ratio: NonNeg = 0.3
+
+
+class BenchPlant(Strict):
+    source: Literal["bench"] = "bench"
+    rotor: RotorSpec = RotorSpec()
+    front_bearing: BearingSpec = BearingSpec(position_m=0.09575, capacity_n=1400.0)
+    rear_bearing: BearingSpec = BearingSpec(position_m=0.37025, capacity_n=600.0)
+    amplifier: AmplifierSpec = AmplifierSpec()
+    sensors: SensorSpec = SensorSpec()
+    touchdown: TouchdownSpec = TouchdownSpec()
+    unbalance: UnbalanceSpec = UnbalanceSpec()
+    gravity_m_per_s2: NonNeg = 9.81
+    speeds_hz: list[NonNeg] = Field(default_factory=lambda: [0.0, 100.0, 250.0, 500.0], min_length=1)
+    substeps: Annotated[int, Field(ge=1, le=32)] = 4
+
+    @model_validator(mode="after")
+    def _disk_names(self):
+        names = [d.name for d in self.rotor.disks]
+        if self.unbalance.disk not in names:
+            raise ValueError(f"unbalance.disk '{self.unbalance.disk}' is not one of the rotor disks {names}")
+        return self
+
+
+class FilePlant(Strict):
+    source: Literal["file"]
+    path: str
+    noise_std_um: NonNeg = 0.05
+
+
+PlantSpec = Annotated[Union[BenchPlant, FilePlant], Field(discriminator="source")]
+
+
+# ---------------------------------------------------------------- experiments ----------------
+class AxisPID(Strict):
+    """PID per sensor axis: u = kp e + ki/s e + kd s/(1 + s/(2 pi f_d)) e, e = r - y (um -> V)."""
+
+    kp_v_per_um: Pos
+    ki_v_per_um_s: NonNeg
+    kd_v_s_per_um: NonNeg
+    derivative_lowpass_hz: Pos = 800.0
+
+
+class PIDSpec(Strict):
+    front: AxisPID = AxisPID(kp_v_per_um=0.015, ki_v_per_um_s=0.3, kd_v_s_per_um=2e-5, derivative_lowpass_hz=500.0)
+    rear: AxisPID = AxisPID(kp_v_per_um=0.015, ki_v_per_um_s=0.3, kd_v_s_per_um=2e-5, derivative_lowpass_hz=500.0)
+    sensor_to_actuator_deg: float = 45.0
+
+
+class PRBSSpec(Strict):
+    amplitude_v: Pos = 0.3
+    register_bits: Annotated[int, Field(ge=3, le=31)] = 11
+    clock_divider: Annotated[int, Field(ge=1, le=100)] = 1
+    duration_s: Pos = 6.0
+    settle_s: NonNeg = 0.3
+    seed: int = 1
+    validation_duration_s: Pos = 3.0
+    validation_seed: int = 2
+
+
+class SweepSpec(Strict):
+    f_min_hz: Pos = 10.0
+    f_max_hz: Pos = 3000.0
+    n_freq: Annotated[int, Field(ge=3, le=400)] = 60
+    amplitude_v: Pos = 0.3
+    settle_s: NonNeg = 0.03
+    measure_s: Pos = 0.05
+    seed: int = 3
+
+    @model_validator(mode="after")
+    def _band(self):
+        if self.f_max_hz <= self.f_min_hz:
+            raise ValueError("f_max_hz must be above f_min_hz")
+        return self
+
+
+class ExperimentSpec(Strict):
+    pid: PIDSpec = PIDSpec()
+    prbs: PRBSSpec = PRBSSpec()
+    sweep: SweepSpec = SweepSpec()
+
+
+# ---------------------------------------------------------------- verify ---------------------
+class LevitateScenario(Strict):
+    kind: Literal["levitate"] = "levitate"
+    name: str = "levitate"
+    controller: Literal["pid"] = "pid"
+    lift_s: Pos = 0.3
+    hold_s: Pos = 2.0
+    seed: int = 11
+
+
+Scenario = Annotated[Union[LevitateScenario], Field(discriminator="kind")]
+
+
+class VerifySpec(Strict):
+    scenarios: list[Scenario] = Field(default_factory=lambda: [LevitateScenario()])
+
+
+# ---------------------------------------------------------------- recipe ---------------------
+class Recipe(Strict):
+    name: str = "bench-spindle"
+    dt_s: Annotated[float, Field(gt=0, le=1e-2)] = 1e-4
+    plant: PlantSpec = BenchPlant()
+    experiment: ExperimentSpec = ExperimentSpec()
+    verify: VerifySpec = VerifySpec()
+
+
+def section_sha256(*parts: BaseModel | float | str) -> str:
+    """Hash of the recipe sections a stage depends on (canonical JSON)."""
+    blob = json.dumps(
+        [p.model_dump(mode="json") if isinstance(p, BaseModel) else p for p in parts],
+        sort_keys=True,
+        separators=(",", ":"),
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def _format_errors(path: Path, err: ValidationError) -> str:
+    lines = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        got = e.get("input")
+        got_s = "" if isinstance(got, (dict, list)) else f" (got {got!r})"
+        lines.append(f"  {loc}: {e['msg']}{got_s}")
+    return f"{path}: invalid recipe:\n" + "\n".join(lines)
+
+
+def load_recipe(path: str | Path) -> Recipe:
+    """Read and validate a recipe; any problem raises RecipeError naming file and key path."""
+    path = Path(path)
+    if not path.is_file():
+        raise RecipeError(f"{path}: recipe file not found")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise RecipeError(f"{path}: not valid YAML: {exc}") from None
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise RecipeError(f"{path}: expected a mapping of recipe sections at the top level")
+    try:
+        recipe = Recipe.model_validate(raw)
+    except ValidationError as exc:
+        raise RecipeError(_format_errors(path, exc)) from None
+    if isinstance(recipe.plant, FilePlant):
+        p = Path(recipe.plant.path)
+        if not p.is_absolute():
+            p = path.parent / p
+        if not p.is_file():
+            raise RecipeError(f"{path}: plant.path: file not found: {p}")
+        recipe = recipe.model_copy(update={"plant": recipe.plant.model_copy(update={"path": str(p.resolve())})})
+    return recipe

@@ -1,0 +1,429 @@
+"""Discrete-time closed-loop simulator: a block diagram compiled to one numba loop.
+
+Blocks: discrete LTI systems (any order, any input/output signals), static gains, saturations,
+element-wise products (gain scheduling, switching by blending, regressors times weights) and the
+nonlinear bench spindle.  Exogenous signals (noise, faults, references, speed, encoder angle) are
+arrays fed in sample by sample; constants are written once.  Each sample: exogenous values in,
+block outputs in dependency order (blocks without feedthrough first, algebraic loops refused),
+then every state advanced, then the logged signals recorded.
+
+LTI blocks with more than a handful of states are realised in block-diagonal Schur form
+(python-control ``bdschur``, SLICOT MB03RD) and their A matrix stored sparse, so a 100-state plant
+costs O(n) per sample instead of O(n^2).  Hand-written because no maintained library runs a
+mixed LTI/nonlinear/scheduled diagram at 10 kHz for minutes of simulated time at this speed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import control as ct
+import numpy as np
+from numba import njit
+
+from ..bench import truth
+
+OP_LTI, OP_SAT, OP_MUL, OP_SPINDLE = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def _kernel(n_steps, sig, exo, exo_idx, ops, blk, idx, fpar, ipar, x, spf, sph, spx, log_idx, logs):
+    nops = ops.shape[0]
+    nexo = exo_idx.shape[0]
+    nlog = log_idx.shape[0]
+    for k in range(n_steps):
+        for e in range(nexo):
+            sig[exo_idx[e]] = exo[k, e]
+        # outputs, in dependency order
+        for o in range(nops):
+            t = ops[o, 0]
+            if t == OP_LTI:
+                b = ops[o, 1]
+                nx = blk[b, 0]
+                nu = blk[b, 1]
+                ny = blk[b, 2]
+                xo = blk[b, 3]
+                io = blk[b, 4]
+                oo = blk[b, 5]
+                co = blk[b, 9]
+                do = blk[b, 10]
+                hasd = blk[b, 11]
+                for r in range(ny):
+                    acc = 0.0
+                    for c in range(nx):
+                        acc += fpar[co + r * nx + c] * x[xo + c]
+                    if hasd:
+                        for c in range(nu):
+                            acc += fpar[do + r * nu + c] * sig[idx[io + c]]
+                    sig[idx[oo + r]] = acc
+            elif t == OP_SAT:
+                n = ops[o, 1]
+                io = ops[o, 2]
+                oo = ops[o, 3]
+                lo = ops[o, 4]
+                for r in range(n):
+                    v = sig[idx[io + r]]
+                    if v < fpar[lo + r]:
+                        v = fpar[lo + r]
+                    elif v > fpar[lo + n + r]:
+                        v = fpar[lo + n + r]
+                    sig[idx[oo + r]] = v
+            elif t == OP_MUL:
+                n = ops[o, 1]
+                ao = ops[o, 2]
+                bo = ops[o, 3]
+                oo = ops[o, 4]
+                for r in range(n):
+                    sig[idx[oo + r]] = sig[idx[ao + r]] * sig[idx[bo + r]]
+            elif t == OP_SPINDLE:
+                io = ops[o, 1]  # u(4) f(4) noise(4) speed angle
+                oo = ops[o, 2]  # y(4) i(4) gap(2)
+                yv = np.empty(4)
+                cv = np.empty(4)
+                gv = np.empty(2)
+                nz = np.empty(4)
+                for r in range(4):
+                    nz[r] = sig[idx[io + 8 + r]]
+                truth.spindle_output(spf, sph, spx, nz, sig[idx[io + 13]], yv, cv, gv)
+                for r in range(4):
+                    sig[idx[oo + r]] = yv[r]
+                    sig[idx[oo + 4 + r]] = cv[r]
+                for r in range(2):
+                    sig[idx[oo + 8 + r]] = gv[r]
+        # state updates
+        for o in range(nops):
+            t = ops[o, 0]
+            if t == OP_LTI:
+                b = ops[o, 1]
+                nx = blk[b, 0]
+                if nx == 0:
+                    continue
+                nu = blk[b, 1]
+                xo = blk[b, 3]
+                io = blk[b, 4]
+                ap = blk[b, 6]
+                ai = blk[b, 7]
+                bo = blk[b, 8]
+                xn = np.empty(nx)
+                for r in range(nx):
+                    acc = 0.0
+                    for p in range(ipar[ap + r], ipar[ap + r + 1]):
+                        acc += fpar[ai + p] * x[xo + ipar[ap + nx + 1 + p]]
+                    for c in range(nu):
+                        acc += fpar[bo + r * nu + c] * sig[idx[io + c]]
+                    xn[r] = acc
+                for r in range(nx):
+                    x[xo + r] = xn[r]
+            elif t == OP_SPINDLE:
+                io = ops[o, 1]
+                uc = np.empty(4)
+                fe = np.empty(4)
+                for r in range(4):
+                    uc[r] = sig[idx[io + r]]
+                    fe[r] = sig[idx[io + 4 + r]]
+                truth.spindle_update(spf, sph, spx, uc, fe, sig[idx[io + 12]], sig[idx[io + 13]])
+        for r in range(nlog):
+            logs[k, r] = sig[log_idx[r]]
+
+
+def _as_ssd(sys) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    if isinstance(sys, ct.StateSpace):
+        return (np.asarray(sys.A, float), np.asarray(sys.B, float), np.asarray(sys.C, float), np.asarray(sys.D, float))
+    A, B, C, D = (np.atleast_2d(np.asarray(m, float)) for m in sys)
+    return A, B, C, D
+
+
+@dataclass
+class _Block:
+    kind: int
+    name: str
+    inputs: list[str]
+    outputs: list[str]
+    feedthrough: bool
+    data: dict = field(default_factory=dict)
+
+
+@dataclass
+class SimResult:
+    t: np.ndarray
+    signals: dict[str, np.ndarray]
+    final_states: dict[str, np.ndarray]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.signals[name]
+
+
+class Diagram:
+    """Build a closed loop by named signals, then :meth:`run` it.
+
+    >>> d = Diagram(dt=1e-4)
+    >>> d.lti("plant", P, inputs=["u"], outputs=["y"])        # doctest: +SKIP
+    >>> d.lti("ctrl", K, inputs=["y"], outputs=["u"])         # doctest: +SKIP
+    >>> d.run(1000, log=["y", "u"])                            # doctest: +SKIP
+    """
+
+    def __init__(self, dt: float):
+        self.dt = float(dt)
+        self.sizes: dict[str, int] = {}
+        self.blocks: list[_Block] = []
+        self.exo: dict[str, np.ndarray] = {}
+        self.const: dict[str, np.ndarray] = {}
+        self._producer: dict[str, str] = {}
+
+    # ---- signals ----------------------------------------------------------------------------
+    def _declare(self, name: str, size: int, producer: str):
+        if name in self._producer:
+            raise ValueError(f"signal '{name}' is produced twice ({self._producer[name]}, {producer})")
+        if name in self.sizes and self.sizes[name] != size:
+            raise ValueError(f"signal '{name}' has size {self.sizes[name]}, block '{producer}' gives {size}")
+        self.sizes[name] = size
+        self._producer[name] = producer
+
+    def _width(self, names: list[str]) -> int:
+        missing = [n for n in names if n not in self.sizes]
+        if missing:
+            raise ValueError(f"unknown signals {missing}; declare them before use")
+        return sum(self.sizes[n] for n in names)
+
+    def exogenous(self, name: str, values: np.ndarray):
+        """A signal read from ``values`` (n_steps x size) sample by sample."""
+        v = np.asarray(values, float)
+        v = v.reshape(len(v), -1)
+        self._declare(name, v.shape[1], "exogenous")
+        self.exo[name] = v
+
+    def constant(self, name: str, value):
+        v = np.atleast_1d(np.asarray(value, float)).ravel()
+        self._declare(name, v.size, "constant")
+        self.const[name] = v
+
+    # ---- blocks -----------------------------------------------------------------------------
+    def lti(self, name: str, sys, inputs: list[str], outputs: list[str], x0=None, realise: str = "auto"):
+        """Discrete LTI block x+ = A x + B u, y = C x + D u, u = concat(inputs)."""
+        A, B, C, D = _as_ssd(sys)
+        if isinstance(sys, ct.StateSpace) and sys.isctime():
+            raise ValueError(f"block '{name}': continuous-time system given, discretise it first")
+        nx = A.shape[0]
+        if nx and B.shape[1] != D.shape[1]:
+            raise ValueError(f"block '{name}': B and D differ in their number of inputs")
+        T = None
+        if realise != "as_is" and nx > 8:
+            bd = _block_diagonal_basis(A)
+            if bd is not None:
+                A, T = bd
+                B, C = np.linalg.solve(T, B), C @ T
+        x0v = np.zeros(nx) if x0 is None else np.asarray(x0, float).ravel()
+        if T is not None:
+            x0v = np.linalg.solve(T, x0v)
+        ny = C.shape[0]
+        blk = _Block(OP_LTI, name, list(inputs), list(outputs), bool(np.any(D != 0)),
+                     dict(A=A, B=B, C=C, D=D, x0=x0v, T=T))
+        self._add_outputs(blk, [ny])
+        self.blocks.append(blk)
+
+    def gain(self, name: str, K, inputs: list[str], outputs: list[str]):
+        """Static map outputs = K @ concat(inputs)."""
+        K = np.atleast_2d(np.asarray(K, float))
+        self.lti(name, (np.zeros((0, 0)), np.zeros((0, K.shape[1])), np.zeros((K.shape[0], 0)), K), inputs, outputs)
+
+    def saturation(self, name: str, inp: str, out: str, lo, hi):
+        n = self._width([inp])
+        lo = np.broadcast_to(np.asarray(lo, float), (n,)).copy()
+        hi = np.broadcast_to(np.asarray(hi, float), (n,)).copy()
+        blk = _Block(OP_SAT, name, [inp], [out], True, dict(lo=lo, hi=hi))
+        self._add_outputs(blk, [n])
+        self.blocks.append(blk)
+
+    def product(self, name: str, a: str, b: str, out: str):
+        """Element-wise out = a * b (equal sizes)."""
+        n = self._width([a])
+        if self._width([b]) != n:
+            raise ValueError(f"block '{name}': '{a}' and '{b}' differ in size")
+        blk = _Block(OP_MUL, name, [a, b], [out], True)
+        self._add_outputs(blk, [n])
+        self.blocks.append(blk)
+
+    def spindle(self, name: str, sp, substeps: int, inputs: dict[str, str], outputs: dict[str, str], x0=None):
+        """The nonlinear bench spindle. inputs: u, f (4 each, V and N), noise (4, um), speed_hz,
+        angle (rad); outputs: y (um), i (A), gap (um at the touchdown bearings)."""
+        f, hdr = truth.pack(sp, self.dt, substeps)
+        ins = [inputs["u"], inputs["f"], inputs["noise"], inputs["speed_hz"], inputs["angle"]]
+        if any(b.kind == OP_SPINDLE for b in self.blocks):
+            raise ValueError("one spindle per diagram")
+        x0v = truth.initial_state(sp) if x0 is None else np.asarray(x0, float).copy()
+        blk = _Block(OP_SPINDLE, name, ins, [outputs["y"], outputs["i"], outputs["gap"]], False,
+                     dict(f=f, hdr=hdr, x0=x0v))
+        self._add_outputs(blk, [4, 4, 2])
+        self.blocks.append(blk)
+
+    def _add_outputs(self, blk: _Block, sizes: list[int]):
+        if len(blk.outputs) == 1 and len(sizes) == 1:
+            self._declare(blk.outputs[0], sizes[0], blk.name)
+            return
+        if len(blk.outputs) != len(sizes):
+            raise ValueError(f"block '{blk.name}': {len(blk.outputs)} output names for {len(sizes)} outputs")
+        for o, s in zip(blk.outputs, sizes):
+            self._declare(o, s, blk.name)
+
+    # ---- compile and run ---------------------------------------------------------------------
+    def _order(self) -> list[_Block]:
+        by_name = {b.name: b for b in self.blocks}
+        state = {}
+        order: list[_Block] = []
+
+        def visit(b: _Block, path: list[str]):
+            s = state.get(b.name)
+            if s == 2:
+                return
+            if s == 1:
+                raise ValueError(f"algebraic loop through blocks {' -> '.join(path + [b.name])}")
+            state[b.name] = 1
+            if b.feedthrough:
+                for i in b.inputs:
+                    p = self._producer.get(i)
+                    if p in by_name:
+                        visit(by_name[p], path + [b.name])
+            state[b.name] = 2
+            order.append(b)
+
+        for b in self.blocks:
+            visit(b, [])
+        return order
+
+    def run(self, n_steps: int, log: list[str], progress=None) -> SimResult:
+        for n, v in self.exo.items():
+            if len(v) < n_steps:
+                raise ValueError(f"exogenous '{n}' has {len(v)} samples, {n_steps} needed")
+        undriven = [n for b in self.blocks for n in b.inputs if n not in self._producer]
+        if undriven:
+            raise ValueError(f"signals {sorted(set(undriven))} are used but never produced")
+        for b in self.blocks:
+            if b.kind == OP_SPINDLE:
+                for nme, want in zip(b.inputs, [4, 4, 4, 1, 1]):
+                    if self._width([nme]) != want:
+                        raise ValueError(f"spindle input '{nme}' must have size {want}")
+            if b.kind == OP_LTI and self._width(b.inputs) != b.data["D"].shape[1]:
+                raise ValueError(
+                    f"block '{b.name}': inputs {b.inputs} have {self._width(b.inputs)} channels, "
+                    f"the system takes {b.data['D'].shape[1]}")
+        names = list(self.sizes)
+        off = {}
+        o = 0
+        for n in names:
+            off[n] = o
+            o += self.sizes[n]
+        sig = np.zeros(o)
+        for n, v in self.const.items():
+            sig[off[n] : off[n] + v.size] = v
+
+        def rng(ns: list[str]) -> list[int]:
+            return [off[n] + j for n in ns for j in range(self.sizes[n])]
+
+        idx: list[int] = []
+        fpar: list[np.ndarray] = []
+        ipar: list[np.ndarray] = []
+        fo = [0]
+        io_ = [0]
+
+        def addf(a):
+            fpar.append(np.asarray(a, float).ravel())
+            s = fo[0]
+            fo[0] += fpar[-1].size
+            return s
+
+        def addi(a):
+            ipar.append(np.asarray(a, np.int64).ravel())
+            s = io_[0]
+            io_[0] += ipar[-1].size
+            return s
+
+        def addidx(lst):
+            s = len(idx)
+            idx.extend(lst)
+            return s
+
+        ops, blk_rows, xs = [], [], []
+        xoff = 0
+        spf = np.zeros(1)
+        sph = np.zeros(1, np.int64)
+        spx = np.zeros(1)
+        spname = None
+        lti_names = []
+        for b in self._order():
+            if b.kind == OP_LTI:
+                A, B, C, D = b.data["A"], b.data["B"], b.data["C"], b.data["D"]
+                nx, ny = A.shape[0], C.shape[0]
+                nu = D.shape[1]
+                indptr, indices, vals = _csr(A)
+                ap = addi(np.concatenate([indptr, indices]))
+                ai = addf(vals)
+                row = [nx, nu, ny, xoff, addidx(rng(b.inputs)), addidx(rng(b.outputs)), ap, ai,
+                       addf(B if nx else np.zeros(0)), addf(C if nx else np.zeros(0)), addf(D), int(b.feedthrough)]
+                ops.append([OP_LTI, len(blk_rows), 0, 0, 0])
+                blk_rows.append(row)
+                xs.append(b.data["x0"])
+                lti_names.append((b.name, xoff, nx, b.data["T"]))
+                xoff += nx
+            elif b.kind == OP_SAT:
+                n = self.sizes[b.inputs[0]]
+                ops.append([OP_SAT, n, addidx(rng(b.inputs)), addidx(rng(b.outputs)), addf(np.concatenate([b.data["lo"], b.data["hi"]]))])
+            elif b.kind == OP_MUL:
+                n = self.sizes[b.inputs[0]]
+                ops.append([OP_MUL, n, addidx(rng([b.inputs[0]])), addidx(rng([b.inputs[1]])), addidx(rng(b.outputs))])
+            elif b.kind == OP_SPINDLE:
+                ops.append([OP_SPINDLE, addidx(rng(b.inputs)), addidx(rng(b.outputs)), 0, 0])
+                spf, sph, spx = b.data["f"], b.data["hdr"], b.data["x0"].copy()
+                spname = b.name
+        exo_names = list(self.exo)
+        exo = np.hstack([self.exo[n][:n_steps] for n in exo_names]) if exo_names else np.zeros((n_steps, 0))
+        exo_idx = np.array(rng(exo_names), np.int64)
+        log_idx = np.array(rng(log), np.int64)
+        logs = np.zeros((n_steps, len(log_idx)))
+        x = np.concatenate(xs) if xs else np.zeros(0)
+        _kernel(
+            int(n_steps), sig, np.ascontiguousarray(exo), exo_idx,
+            np.array(ops, np.int64).reshape(-1, 5), np.array(blk_rows, np.int64).reshape(-1, 12),
+            np.array(idx, np.int64), np.concatenate(fpar) if fpar else np.zeros(1),
+            np.concatenate(ipar) if ipar else np.zeros(1, np.int64), x, spf, sph, spx, log_idx, logs,
+        )
+        out, c = {}, 0
+        for n in log:
+            out[n] = logs[:, c : c + self.sizes[n]]
+            c += self.sizes[n]
+        finals = {}
+        for name, xo, nx, T in lti_names:
+            xf = x[xo : xo + nx]
+            finals[name] = T @ xf if T is not None else xf.copy()
+        if spname:
+            finals[spname] = spx
+        return SimResult(t=np.arange(n_steps) * self.dt, signals=out, final_states=finals)
+
+
+def _csr(A: np.ndarray):
+    nx = A.shape[0]
+    indptr = np.zeros(nx + 1, np.int64)
+    indices, vals = [], []
+    for r in range(nx):
+        nz = np.nonzero(A[r])[0]
+        indices.extend(nz)
+        vals.extend(A[r, nz])
+        indptr[r + 1] = len(indices)
+    return indptr, np.array(indices, np.int64), np.array(vals, float)
+
+
+def _block_diagonal_basis(A: np.ndarray, condmax: float = 1e4):
+    """(T^-1 A T, T) with T^-1 A T block diagonal in small blocks (exact zeros outside them),
+    or None when that does not pay (few blocks) or T is ill-conditioned."""
+    try:
+        Ab, T, blk = ct.bdschur(A, condmax=condmax)
+    except Exception:  # slycot missing or MB03RD failure: keep the dense realisation
+        return None
+    if len(blk) < 3 or np.linalg.cond(T) > condmax * 10:
+        return None
+    Ab = np.asarray(Ab, float)
+    mask = np.zeros_like(Ab, bool)
+    o = 0
+    for n in np.asarray(blk, int):
+        mask[o : o + n, o : o + n] = True
+        o += n
+    return np.where(mask, Ab, 0.0), np.asarray(T, float)
