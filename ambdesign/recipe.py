@@ -86,8 +86,8 @@ class SensorSpec(Strict):
 class TouchdownSpec(Strict):
     clearance_um: Pos = 200.0
     positions_m: tuple[NonNeg, NonNeg] = (0.09575, 0.37025)
-    contact_stiffness_n_per_m: Pos = 2e7
-    contact_damping_ns_per_m: NonNeg = 2000.0
+    contact_stiffness_n_per_m: Pos = 1e8
+    contact_damping_ns_per_m: NonNeg = 2e4  # elastomer-mounted ball bearing, contact damping ratio ~0.4
 
 
 class UnbalanceSpec(Strict):
@@ -186,6 +186,8 @@ class LevitateScenario(Strict):
     controller: Literal["pid"] = "pid"
     lift_s: Pos = 0.3
     hold_s: Pos = 2.0
+    centre_tolerance_um: Pos = 5.0
+    lift_margin_um: Pos = 20.0  # lifted = both touchdown gaps this far inside the clearance
     seed: int = 11
 
 

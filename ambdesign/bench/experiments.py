@@ -67,7 +67,7 @@ class LoopRecord:
 
 
 def truth_loop(
-    sp: Spindle,
+    sp,
     K: ct.StateSpace,
     dt: float,
     substeps: int,
@@ -81,7 +81,11 @@ def truth_loop(
     seed: int = 0,
     x0: dict | None = None,
 ) -> LoopRecord:
-    """The truth spindle in closed loop with u = K (r - y) + u_extra."""
+    """The plant in closed loop with u = K (r - y) + u_extra.
+
+    ``sp`` is the bench :class:`Spindle` (nonlinear truth) or a linear plant (A, B, C, D) whose
+    inputs are u (4) or [u, f_ext] (8); for a linear plant, noise is added to y and the
+    currents and touchdown gaps are not modelled (logged as zeros)."""
     rng = np.random.default_rng(seed)
     d = Diagram(dt)
     z4 = np.zeros((n, 4))
@@ -89,13 +93,21 @@ def truth_loop(
     d.exogenous("r", z4 if ref is None else ref)
     d.exogenous("f_ext", z4 if f_ext is None else f_ext)
     d.exogenous("noise", noise_std_um * rng.standard_normal((n, 4)))
-    spd = np.broadcast_to(np.asarray(speed_hz, float), (n,)).copy()
-    ang = 2 * np.pi * np.concatenate([[0.0], np.cumsum(spd[:-1])]) * dt
-    d.exogenous("speed", spd)
-    d.exogenous("angle", ang)
     x0 = x0 or {}
-    d.spindle("plant", sp, substeps, dict(u="u", f="f_ext", noise="noise", speed_hz="speed", angle="angle"),
-              dict(y="y", i="i", gap="gap"), x0=x0.get("plant"))
+    if isinstance(sp, Spindle):
+        spd = np.broadcast_to(np.asarray(speed_hz, float), (n,)).copy()
+        ang = 2 * np.pi * np.concatenate([[0.0], np.cumsum(spd[:-1])]) * dt
+        d.exogenous("speed", spd)
+        d.exogenous("angle", ang)
+        d.spindle("plant", sp, substeps, dict(u="u", f="f_ext", noise="noise", speed_hz="speed", angle="angle"),
+                  dict(y="y", i="i", gap="gap"), x0=x0.get("plant"))
+    else:
+        A, B, C, D = sp
+        ins = ["u", "f_ext"] if B.shape[1] == 8 else ["u"]
+        d.lti("plant", (A, B, C, D), ins, ["y_clean"], x0=x0.get("plant"))
+        d.gain("meas", np.hstack([np.eye(4), np.eye(4)]), ["y_clean", "noise"], ["y"])
+        d.constant("i", np.zeros(4))
+        d.constant("gap", np.zeros(2))
     d.gain("err", np.hstack([np.eye(4), -np.eye(4)]), ["r", "y"], ["e"])
     d.lti("K", K, ["e"], ["u_fb"], x0=x0.get("K"))
     d.gain("sum_u", np.hstack([np.eye(4), np.eye(4)]), ["u_fb", "u_extra"], ["u"])

@@ -90,6 +90,8 @@ def initial_state(sp: Spindle, y_offset_m: float = 0.0) -> np.ndarray:
         t[0::2] = y_offset_m
         eta_y = sp.phi.T @ sp.fe.Mp @ t  # M-orthonormal modes: eta = Phi^T M q
         x[m : 2 * m] = eta_y
+    nm = sp.nm
+    x[2 * nm + 4 : 2 * nm + 8] = 1e6 * sp.Cs @ x[:nm]  # sensor low-pass at rest reads the position
     return x
 
 

@@ -1,0 +1,156 @@
+"""The ``amb`` command (typer).  Thin: load the recipe, resolve inputs, call the stage, report.
+
+User errors (bad recipe, bad data, missing/stale/corrupt artefact, failed design gate) end with a
+one-paragraph message on stderr and exit code 2; a failed verify gate exits 1.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from . import pipeline
+from .artefact import read_artefact
+from .errors import AmbError, ArtefactError
+from .recipe import load_recipe
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="ambdesign: identify, stabilise, detect, invert, AFC and verify for AMB spindles.")
+
+OutOpt = typer.Option(Path("artefacts"), "--out", help="Folder for artefacts and figures.")
+ForceOpt = typer.Option(False, "--force", help="Re-run even when up to date; accept stale inputs.")
+
+
+def _fail(exc: Exception, code: int = 2):
+    typer.echo(f"amb: error: {exc}", err=True)
+    raise typer.Exit(code)
+
+
+def _stage(name: str, recipe: Path, out: Path, force: bool):
+    try:
+        r = load_recipe(recipe)
+        t0 = time.perf_counter()
+        path, _ = pipeline.run_stage(pipeline.BY_NAME[name], r, recipe, out, force=force)
+        typer.echo(f"{name}: wrote {path} ({time.perf_counter() - t0:.1f} s)")
+        return path
+    except AmbError as exc:
+        _fail(exc)
+
+
+@app.command()
+def check(recipe: Path):
+    """Validate a recipe only."""
+    try:
+        r = load_recipe(recipe)
+    except AmbError as exc:
+        _fail(exc)
+    typer.echo(f"{recipe}: valid recipe '{r.name}' (plant: {r.plant.source}, {len(r.verify.scenarios)} verify scenarios)")
+
+
+@app.command()
+def plant(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
+    """Build the plant (bench spindle or file) and run the experiments: plant.h5."""
+    _stage("plant", recipe, out, force)
+
+
+@app.command()
+def verify(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
+    """Run the recipe's verify scenarios against the truth plant: verify.h5, verify.json."""
+    from .stages import verify as st_verify
+
+    path = _stage("verify", recipe, out, force)
+    _report_verify(st_verify, path)
+
+
+def _report_verify(st_verify, path: Path):
+    try:
+        ok = st_verify.passed(path)
+    except AmbError as exc:
+        _fail(exc)
+    if not ok:
+        typer.echo(f"verify: a gate failed; see {path.with_suffix('.json')}", err=True)
+        raise typer.Exit(1)
+    typer.echo("verify: all gates passed")
+
+
+@app.command()
+def run(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
+    """Run every stage in order, skipping those whose artefact is up to date."""
+    from .stages import verify as st_verify
+
+    try:
+        r = load_recipe(recipe)
+        for st in pipeline.STAGES:
+            t0 = time.perf_counter()
+            typer.echo(f"{st.name}: running ...", err=True)
+            path, ran = pipeline.run_stage(st, r, recipe, out, force=force, skip_if_current=True)
+            if ran:
+                typer.echo(f"{st.name}: wrote {path} ({time.perf_counter() - t0:.1f} s)")
+            else:
+                typer.echo(f"{st.name}: up to date, skipped ({path})")
+    except AmbError as exc:
+        _fail(exc)
+    _report_verify(st_verify, out / pipeline.BY_NAME["verify"].filename)
+
+
+def _summary(path: Path) -> dict:
+    art = read_artefact(path)
+    a = art.attrs
+    return {
+        "path": str(path),
+        "schema": art.schema,
+        "schema_version": int(a["schema_version"]),
+        "created_utc": a["created_utc"],
+        "ambdesign_version": a.get("ambdesign_version"),
+        "recipe_sha256": a["recipe_sha256"],
+        "inputs": art.inputs,
+        "libraries": json.loads(a.get("libraries", "{}")),
+        "metrics": art.metrics,
+        "systems": {k: {"states": s.A.shape[0], "inputs": s.input_names, "outputs": s.output_names, "dt": s.dt}
+                    for k, s in art.systems.items()},
+        "datasets": {k: list(v.shape) for k, v in art.data.items()},
+    }
+
+
+@app.command()
+def show(file: Path, as_json: bool = typer.Option(False, "--json", help="One JSON object on stdout.")):
+    """Show an artefact's header, metrics, systems and datasets."""
+    try:
+        s = _summary(file)
+    except AmbError as exc:
+        _fail(exc)
+    if as_json:
+        typer.echo(json.dumps(s, indent=2))
+        return
+    typer.echo(f"{s['path']}: {s['schema']} v{s['schema_version']}, created {s['created_utc']}")
+    typer.echo(f"  recipe sha256 {s['recipe_sha256'][:16]}..., inputs {list(s['inputs'])}")
+    typer.echo("  metrics:")
+    for k, v in s["metrics"].items():
+        typer.echo(f"    {k}: {v}")
+    typer.echo("  systems: " + ", ".join(f"{k} ({v['states']} states)" for k, v in s["systems"].items()))
+
+
+@app.command()
+def export(file: Path, format: str = typer.Option(..., "--format", help="mat, npz or json"),
+           output: Optional[Path] = typer.Option(None, "--output", "-o")):
+    """Export an artefact's systems, metrics and datasets to MATLAB, NumPy or JSON."""
+    from .export import export_artefact
+
+    try:
+        path = export_artefact(file, format, output)
+    except AmbError as exc:
+        _fail(exc)
+    typer.echo(f"export: wrote {path}")
+
+
+def main():  # pragma: no cover
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(app())

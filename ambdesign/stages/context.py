@@ -1,0 +1,32 @@
+"""What a stage gets: the validated recipe, where to write, its input files, and a logger."""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..recipe import Recipe
+
+
+@dataclass
+class StageContext:
+    recipe: Recipe
+    recipe_path: Path
+    out_dir: Path
+    recipe_hash: str
+    input_files: dict[str, Path] = field(default_factory=dict)
+    force: bool = False
+    quiet: bool = False
+    stage: str = ""
+    _t0: float = field(default_factory=time.perf_counter)
+
+    @property
+    def figures(self) -> Path:
+        return self.out_dir / "figures"
+
+    def log(self, msg: str):
+        """Progress line on stderr (stdout stays clean for --json output)."""
+        if not self.quiet:
+            print(f"  [{self.stage} {time.perf_counter() - self._t0:6.1f} s] {msg}", file=sys.stderr, flush=True)

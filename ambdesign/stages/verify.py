@@ -1,0 +1,85 @@
+"""Stage ``verify``: every scenario of the recipe in closed loop against the truth plant
+(nonlinear bench spindle with noise).  Writes ``verify.h5`` and ``verify.json`` (each gate with
+pass/fail and its measured value) even when a gate fails; the CLI then exits 1."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..artefact import read_artefact, write_artefact
+from ..bench.spindle import build_spindle
+from ..errors import RecipeError
+from ..figures import time_series
+from ..recipe import BenchPlant, Recipe, section_sha256
+from ..verify import scenarios as scn
+from .context import StageContext
+
+SCHEMA = "ambdesign.verify"
+
+
+def recipe_hash(r: Recipe) -> str:
+    return section_sha256(r.verify, r.plant, r.dt_s)
+
+
+def run(ctx: StageContext) -> Path:
+    r = ctx.recipe
+    if not isinstance(r.plant, BenchPlant) and r.verify.scenarios:
+        raise RecipeError(
+            f"{ctx.recipe_path}: verify.scenarios: the scenarios run on the nonlinear bench truth plant; "
+            "with plant.source = file there is none to verify against (set verify.scenarios: [])")
+    plant = read_artefact(ctx.input_files["plant"], "ambdesign.plant", required_systems=["pid"])
+    sp = build_spindle(r.plant) if r.verify.scenarios else None
+    results = []
+    for sc in r.verify.scenarios:
+        ctx.log(f"scenario {sc.name} ({sc.kind})")
+        if sc.kind == "levitate":
+            K = plant.systems["pid"].to_control()
+            res = scn.levitate(sc, sp, K, r.dt_s, r.plant.substeps, r.plant.sensors.noise_std_um,
+                               r.plant.amplifier.command_limit_v)
+            time_series(ctx.figures / f"verify_{sc.name}.png", res.series["t"], [
+                dict(y=res.series["y"], labels=["y1", "y2", "y3", "y4"], ylabel="position (um)"),
+                dict(y=res.series["gap"], labels=["front", "rear"], ylabel="radial at touchdown (um)",
+                     hlines=[sp.clearance_m * 1e6]),
+                dict(y=res.series["u"], labels=["u1", "u2", "u3", "u4"], ylabel="command (V)"),
+            ], f"{sc.name}: lift from the touchdown bearings and hold (truth plant, noise)")
+        results.append(res)
+        for gname, g in res.gates.items():
+            ctx.log(f"  {'PASS' if g.passed else 'FAIL'} {gname}: {g.value:.4g} {g.op} {g.limit:.4g} {g.unit}")
+    passed = all(x.passed for x in results)
+    report = {
+        "recipe": str(ctx.recipe_path),
+        "passed": passed,
+        "scenarios": {x.name: {"passed": x.passed, "gates": {k: g.as_dict() for k, g in x.gates.items()},
+                               "metrics": x.metrics} for x in results},
+    }
+    metrics = {"passed": float(passed), "gates_total": float(sum(len(x.gates) for x in results)),
+               "gates_failed": float(sum(not g.passed for x in results for g in x.gates.values()))}
+    data = {}
+    for x in results:
+        for k, v in x.metrics.items():
+            metrics[f"{x.name}.{k}"] = v
+        for k, g in x.gates.items():
+            metrics[f"{x.name}.gate.{k}"] = g.value if np.isfinite(g.value) else 1e300
+        for k, v in x.series.items():
+            data[f"scenarios/{x.name}/{k}"] = v
+    out = write_artefact(ctx.out_dir / "verify.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
+                         metrics=metrics, data=data, attrs={"passed": passed})
+    _write_json(ctx.out_dir / "verify.json", report)
+    return out
+
+
+def _write_json(path: Path, obj):
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=2)
+    os.replace(tmp, path)
+
+
+def passed(path: Path) -> bool:
+    art = read_artefact(path, SCHEMA)
+    return bool(art.metrics.get("passed", 0.0))
