@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Annotated, Literal, Union
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, model_validator
 
 from .errors import RecipeError
 
@@ -127,7 +127,14 @@ class FilePlant(Strict):
     noise_std_um: NonNeg = 0.05
 
 
-PlantSpec = Annotated[Union[BenchPlant, FilePlant], Field(discriminator="source")]
+def _plant_tag(v) -> str:
+    """``source`` selects the plant model; without it the bench spindle is meant."""
+    return (v.get("source", "bench") if isinstance(v, dict) else getattr(v, "source", "bench"))
+
+
+PlantSpec = Annotated[
+    Union[Annotated[BenchPlant, Tag("bench")], Annotated[FilePlant, Tag("file")]], Discriminator(_plant_tag)
+]
 
 
 # ---------------------------------------------------------------- experiments ----------------

@@ -1,12 +1,15 @@
 """Nonlinear truth simulation of the bench spindle (one sample = ``substeps`` sub-intervals).
 
 Within a sample the command held by the zero-order hold is the one computed a sample earlier
-(computation delay).  Over each sub-interval h the modal rotor is propagated exactly (2x2 ZOH per
-mode) under the forces evaluated at the start of the sub-interval: nonlinear reluctance force
+(computation delay).  Over each sub-interval h every mode of the rotor is propagated exactly (2x2
+exponential per mode) under a modal force that varies linearly in time, extrapolated from its
+values at the start of this and the previous sub-interval (second-order exponential
+Adams-Bashforth, ETD-AB2; Cox & Matthews 2002).  The force holds the nonlinear reluctance force
 (module docstring of :mod:`ambdesign.bench.spindle`), touchdown contact, unbalance, gravity,
-external force and the gyroscopic term Omega G_m eta'.  The amplifier lag and the sensor low-pass
-are first-order and propagated exactly with their inputs held.  As h -> 0 the scheme converges to
-the continuous physics whose exact ZOH linearisation is :meth:`Spindle.discrete`.
+external force and the gyroscopic term Omega G_m eta'.  The amplifier lag is propagated exactly
+under its held command; the sensor low-pass exactly under its input interpolated linearly across
+the sub-interval (first-order hold).  The error falls as h^2 towards the continuous physics, whose
+exact ZOH linearisation is :meth:`Spindle.discrete`.
 
 Written by hand with numba because no library on the design card integrates a modal rotor with
 contact and reluctance forces at 10 kHz closed loop.
@@ -15,6 +18,7 @@ contact and reluctance forces at 10 kHz closed loop.
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg as sla
 from numba import njit
 
 from .spindle import Spindle
@@ -22,8 +26,22 @@ from .spindle import Spindle
 # layout of the float parameter vector: scalars first, then arrays (offsets in the int header)
 _SCALARS = [
     "h", "n_sub", "amp_a", "amp_k", "u_lim", "i_lim", "sens_a", "clearance", "kc", "dc",
-    "unb_me", "unb_phase", "unb_h2", "runout", "runout_phase", "runout_h2", "nm",
+    "unb_me", "unb_phase", "unb_h2", "runout", "runout_phase", "runout_h2", "nm", "sens_g", "sens_r",
 ]
+
+
+def _mode_coeffs(Am: np.ndarray, h: float, b: np.ndarray | None = None) -> np.ndarray:
+    """For x' = Am x + b (F0 + F1 t) over [0, h]: x(h) = Phi x0 + g F0 + r F1, via the matrix
+    exponential of the system augmented with the force and its slope.  Returns
+    [Phi (row-major), g, r] flattened."""
+    n = Am.shape[0]
+    b = np.eye(n)[:, -1] if b is None else b
+    M = np.zeros((n + 2, n + 2))
+    M[:n, :n] = Am
+    M[:n, n] = b
+    M[n, n + 1] = 1.0
+    E = sla.expm(M * h)
+    return np.concatenate([E[:n, :n].ravel(), E[:n, n], E[:n, n + 1]])
 
 
 def pack(sp: Spindle, dt: float, substeps: int) -> tuple[np.ndarray, np.ndarray]:
@@ -34,16 +52,11 @@ def pack(sp: Spindle, dt: float, substeps: int) -> tuple[np.ndarray, np.ndarray]
     w = np.tile(sp.w, 2)
     z = sp.zeta * np.ones(nm)
     z[[0, 1, sp.n_modes, sp.n_modes + 1]] = 0.0  # rigid-body modes are undamped
-    P = np.zeros((nm, 6))  # a11 a12 a21 a22 g1 g2 per mode
+    P = np.zeros((nm, 8))  # a11 a12 a21 a22, constant-force g1 g2, force-slope r1 r2 per mode
     for j in range(nm):
         Am = np.array([[0.0, 1.0], [-w[j] ** 2, -2 * z[j] * w[j]]])
-        M = np.zeros((3, 3))
-        M[:2, :2] = Am * h
-        M[1, 2] = h
-        from scipy.linalg import expm
-
-        E = expm(M)
-        P[j] = [E[0, 0], E[0, 1], E[1, 0], E[1, 1], E[0, 2], E[1, 2]]
+        P[j] = _mode_coeffs(Am, h)
+    sens = _mode_coeffs(np.array([[-sp.sens_w]]), h, b=np.array([sp.sens_w]))
     arrays = {
         "P": P.ravel(),
         "Qvw": (sp.T @ sp.Cb).ravel(),  # 4 x nm: bearing displacement along v/w
@@ -60,7 +73,7 @@ def pack(sp: Spindle, dt: float, substeps: int) -> tuple[np.ndarray, np.ndarray]
     }
     scal = dict(
         h=h, n_sub=substeps, amp_a=np.exp(-sp.amp_w * h), amp_k=sp.amp_k, u_lim=sp.u_lim,
-        i_lim=sp.i_lim, sens_a=np.exp(-sp.sens_w * h), clearance=sp.clearance_m, kc=sp.kc, dc=sp.dc,
+        i_lim=sp.i_lim, sens_a=sens[0], sens_g=sens[1], sens_r=sens[2], clearance=sp.clearance_m, kc=sp.kc, dc=sp.dc,
         unb_me=sp.unb_me, unb_phase=sp.unb_phase, unb_h2=sp.unb_h2, runout=sp.runout_m,
         runout_phase=sp.runout_phase, runout_h2=sp.runout_h2, nm=nm,
     )
@@ -75,8 +88,10 @@ def pack(sp: Spindle, dt: float, substeps: int) -> tuple[np.ndarray, np.ndarray]
 
 
 def n_state(sp: Spindle) -> int:
-    """State: [eta (nm), eta' (nm), i (4), ys (4), u_prev (4)]."""
-    return 2 * sp.nm + 12
+    """State: [eta (nm), eta' (nm), i (4), ys (4), u_prev (4)] (the physical state, ordered as
+    the linear plant's), then the integrator's memory [modal force of the last sub-interval
+    (nm), valid flag]."""
+    return 3 * sp.nm + 13
 
 
 def initial_state(sp: Spindle, y_offset_m: float = 0.0) -> np.ndarray:
@@ -140,7 +155,11 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
     uph = f[11]
     uh2 = f[12]
     nm = int(f[16])
-    P = f[hdr[1] : hdr[1] + 6 * nm]
+    P = f[hdr[1] : hdr[1] + 8 * nm]
+    sens_g = f[17]
+    sens_r = f[18]
+    fo = 2 * nm + 12  # memory: previous modal force, then its valid flag
+    have_prev = x[fo + nm] > 0.5
     Qvw = f[hdr[2] : hdr[2] + 4 * nm]
     Bvw = f[hdr[3] : hdr[3] + 4 * nm]
     Ctd = f[hdr[4] : hdr[4] + 4 * nm]
@@ -225,12 +244,17 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
             for j in range(nm):
                 acc += Cs[k * nm + j] * x[j]
             qs[k] = acc
-        # exact propagation of each mode
+        # exact propagation of each mode under the linearly extrapolated force (ETD-AB2)
         for j in range(nm):
+            slope = (fm[j] - x[fo + j]) / h if have_prev else 0.0
             e0 = x[j]
             e1 = x[nm + j]
-            x[j] = P[6 * j] * e0 + P[6 * j + 1] * e1 + P[6 * j + 4] * fm[j]
-            x[nm + j] = P[6 * j + 2] * e0 + P[6 * j + 3] * e1 + P[6 * j + 5] * fm[j]
+            p = 8 * j
+            x[j] = P[p] * e0 + P[p + 1] * e1 + P[p + 4] * fm[j] + P[p + 6] * slope
+            x[nm + j] = P[p + 2] * e0 + P[p + 3] * e1 + P[p + 5] * fm[j] + P[p + 7] * slope
+            x[fo + j] = fm[j]
+        have_prev = True
+        x[fo + nm] = 1.0
         # amplifiers (held command, saturations) and sensor low-pass
         for a in range(4):
             uc = x[uo + a]
@@ -244,6 +268,9 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
             elif ia < -i_lim:
                 ia = -i_lim
             x[io + a] = ia
-            x[so + a] = sens_a * x[so + a] + (1.0 - sens_a) * qs[a]
+            q1 = 0.0
+            for j in range(nm):
+                q1 += Cs[a * nm + j] * x[j]
+            x[so + a] = sens_a * x[so + a] + sens_g * qs[a] + sens_r * (q1 - qs[a]) / h
     for a in range(4):
         x[uo + a] = u_cmd[a]

@@ -26,7 +26,9 @@ from ..bench import truth
 OP_LTI, OP_SAT, OP_MUL, OP_SPINDLE = 0, 1, 2, 3
 
 
-@njit(cache=True)
+# Not cached on purpose: numba keys a cache on this file only, so a cached kernel would keep
+# stale inlined copies of the spindle functions after bench/truth.py changes (1.3 s compile).
+@njit(cache=False)
 def _kernel(n_steps, sig, exo, exo_idx, ops, blk, idx, fpar, ipar, x, spf, sph, spx, log_idx, logs):
     nops = ops.shape[0]
     nexo = exo_idx.shape[0]
