@@ -415,17 +415,27 @@ def _csr(A: np.ndarray):
 
 def _block_diagonal_basis(A: np.ndarray, condmax: float = 1e4):
     """(T^-1 A T, T) with T^-1 A T block diagonal in small blocks (exact zeros outside them),
-    or None when that does not pay (few blocks) or T is ill-conditioned."""
+    or None when that does not pay (few blocks) or T is ill-conditioned.
+
+    The states of a physical plant differ in scale by orders of magnitude (modal coordinates,
+    currents, micrometres), which makes its eigenvector basis look ill-conditioned (1e7 on the
+    bench plant).  Diagonal balancing first (LAPACK gebal) brings that to about 20, and the
+    block-diagonal Schur form (SLICOT MB03RD) of the balanced matrix then splits into 1x1 and
+    2x2 blocks."""
+    import scipy.linalg as sla
+
     try:
-        Ab, T, blk = ct.bdschur(A, condmax=condmax)
+        Ab, (sc, _) = sla.matrix_balance(A, permute=False, separate=True)
+        Abd, Tb, blk = ct.bdschur(Ab, condmax=condmax)
     except Exception:  # slycot missing or MB03RD failure: keep the dense realisation
         return None
-    if len(blk) < 3 or np.linalg.cond(T) > condmax * 10:
+    Tb = np.asarray(Tb, float)
+    if len(blk) < 3 or np.linalg.cond(Tb) > condmax:
         return None
-    Ab = np.asarray(Ab, float)
-    mask = np.zeros_like(Ab, bool)
+    Abd = np.asarray(Abd, float)
+    mask = np.zeros_like(Abd, bool)
     o = 0
     for n in np.asarray(blk, int):
         mask[o : o + n, o : o + n] = True
         o += n
-    return np.where(mask, Ab, 0.0), np.asarray(T, float)
+    return np.where(mask, Abd, 0.0), sc[:, None] * Tb

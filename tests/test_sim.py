@@ -1,0 +1,97 @@
+"""The closed-loop simulator against python-control and against plain numpy loops."""
+
+import control as ct
+import numpy as np
+import pytest
+
+from ambdesign.bench.pid import pid_controller
+from ambdesign.recipe import PIDSpec
+from ambdesign.sim.engine import Diagram
+
+DT = 1e-4
+
+
+def test_lti_loop_matches_forced_response(spindle):
+    """High-order plant (block-diagonal realisation inside the engine) with the PID, driven by
+    a reference and an input disturbance: equal to control.forced_response to 1e-9 relative."""
+    A, B, C, D = spindle.discrete(0.0, DT)
+    P = ct.ss(A, B[:, :4], C, D[:, :4], DT)
+    K = pid_controller(PIDSpec(), DT)
+    n = 3000
+    rng = np.random.default_rng(4)
+    r = rng.standard_normal((n, 4))
+    w = 0.1 * rng.standard_normal((n, 4))
+    d = Diagram(DT)
+    d.exogenous("r", r)
+    d.exogenous("w", w)
+    d.lti("P", P, ["u"], ["y"])
+    d.gain("e", np.hstack([np.eye(4), -np.eye(4)]), ["r", "y"], ["e"])
+    d.lti("K", K, ["e"], ["v"])
+    d.gain("u", np.hstack([np.eye(4), np.eye(4)]), ["v", "w"], ["u"])
+    assert d.blocks[0].data["T"] is not None  # the plant was block-diagonalised
+    res = d.run(n, log=["y", "u"])
+    # the same loop assembled by python-control: inputs [r, w], outputs [y, u]
+    I4 = np.eye(4)
+    sysP = ct.ss(A, B[:, :4], C, D[:, :4], DT, inputs=[f"u[{i}]" for i in range(4)], outputs=[f"y[{i}]" for i in range(4)])
+    sysK = ct.ss(K.A, K.B, K.C, K.D, DT, inputs=[f"e[{i}]" for i in range(4)], outputs=[f"v[{i}]" for i in range(4)])
+    e = ct.summing_junction(inputs=["r", "-y"], output="e", dimension=4, dt=DT)
+    u = ct.summing_junction(inputs=["v", "w"], output="u", dimension=4, dt=DT)
+    L = ct.interconnect([sysP, sysK, e, u], inplist=["r", "w"], outlist=["y", "u"], dt=DT)
+    ref = ct.forced_response(L, np.arange(n) * DT, np.hstack([r, w]).T)
+    yref = ref.outputs.T
+    got = np.hstack([res["y"], res["u"]])
+    scale = np.abs(yref).max(axis=0)
+    assert np.max(np.abs(got - yref) / scale) < 1e-9
+    assert np.max(np.abs(yref)) > 1  # a response worth comparing
+    _ = I4
+
+
+def test_saturation_product_constant_against_numpy():
+    n = 500
+    rng = np.random.default_rng(0)
+    a = rng.standard_normal((n, 2))
+    b = rng.standard_normal((n, 2))
+    G = (np.array([[0.9, 0.1], [0.0, 0.8]]), np.eye(2), np.eye(2), np.zeros((2, 2)))
+    d = Diagram(1.0)
+    d.exogenous("a", a)
+    d.exogenous("b", b)
+    d.constant("c", [0.5, -0.5])
+    d.product("m", "a", "b", "ab")
+    d.saturation("s", "ab", "abs_", lo=[-0.3, -1.0], hi=[0.3, 0.2])
+    d.gain("g", np.hstack([np.eye(2), np.eye(2)]), ["abs_", "c"], ["in"])
+    d.lti("G", G, ["in"], ["y"])
+    res = d.run(n, log=["y", "abs_"])
+    x = np.zeros(2)
+    ys, ss = [], []
+    for k in range(n):
+        s = np.clip(a[k] * b[k], [-0.3, -1.0], [0.3, 0.2])
+        ys.append(x.copy())
+        ss.append(s)
+        x = G[0] @ x + (s + [0.5, -0.5])
+    np.testing.assert_allclose(res["y"], ys, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(res["abs_"], ss, rtol=0, atol=0)
+
+
+def test_algebraic_loop_is_refused():
+    d = Diagram(1.0)
+    d.gain("g1", [[0.5]], ["b"], ["a"])
+    d.gain("g2", [[0.5]], ["a"], ["b"])
+    with pytest.raises(ValueError, match="algebraic loop"):
+        d.run(3, log=["a"])
+
+
+def test_bad_wiring_is_refused():
+    d = Diagram(1.0)
+    d.exogenous("r", np.zeros((5, 1)))
+    d.gain("g", [[1.0, 1.0]], ["r", "nothing"], ["y"])
+    with pytest.raises(ValueError, match="never produced"):
+        d.run(5, log=["y"])
+    d = Diagram(1.0)
+    d.exogenous("r", np.zeros((5, 2)))
+    d.gain("g", [[1.0]], ["r"], ["y"])
+    with pytest.raises(ValueError, match="takes 1"):
+        d.run(5, log=["y"])
+    with pytest.raises(ValueError, match="samples"):
+        d.run(6, log=["y"])
+    with pytest.raises(ValueError, match="produced twice"):
+        d.gain("g2", [[1.0, 0.0]], ["r"], ["y"])
