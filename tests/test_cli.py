@@ -1,0 +1,116 @@
+"""The amb command: exit codes, messages, up-to-date skipping, show and export."""
+
+import json
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+import scipy.io
+from typer.testing import CliRunner
+
+from ambdesign.cli import app
+from conftest import ROOT, SMALL, write_recipe
+
+runner = CliRunner()
+
+
+def amb(*args):
+    return subprocess.run([sys.executable, "-m", "ambdesign.cli", *map(str, args)], capture_output=True, text=True)
+
+
+def test_check_default_recipe():
+    r = runner.invoke(app, ["check", str(ROOT / "recipes" / "ambs.yaml")])
+    assert r.exit_code == 0 and "valid recipe" in r.output
+
+
+def test_bad_recipe_exit_2_no_traceback(tmp_path):
+    rp = write_recipe(tmp_path / "bad.yaml", {"plant": {"rotor": {"n_modes_per_plane": 1000}}})
+    p = amb("check", rp)
+    assert p.returncode == 2
+    assert "plant.bench.rotor.n_modes_per_plane" in p.stderr and str(rp) in p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_corrupt_artefact_exit_2(tmp_path):
+    f = tmp_path / "plant.h5"
+    f.write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 100)
+    p = amb("show", f, "--json")
+    assert p.returncode == 2 and "not a readable HDF5" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_run_show_export_and_skip(tmp_path):
+    rp = write_recipe(tmp_path / "small.yaml", SMALL)
+    out = tmp_path / "art"
+    r = runner.invoke(app, ["run", str(rp), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "verify: all gates passed" in r.output
+    assert (out / "verify.json").is_file() and (out / "figures" / "plant_bode.png").is_file()
+    rep = json.loads((out / "verify.json").read_text())
+    assert rep["passed"] and rep["scenarios"]["levitate"]["gates"]["touchdowns_after_lift"]["passed"]
+    # second run: both stages up to date
+    r2 = runner.invoke(app, ["run", str(rp), "--out", str(out)])
+    assert r2.exit_code == 0 and r2.output.count("up to date") == 2
+    # show --json
+    r3 = runner.invoke(app, ["show", str(out / "plant.h5"), "--json"])
+    s = json.loads(r3.stdout)
+    for k in ["schema", "schema_version", "created_utc", "recipe_sha256", "inputs", "metrics"]:
+        assert k in s
+    for k in ["n_states", "unstable_pole_count", "unstable_poles_hz", "flexible_modes_hz"]:
+        assert k in s["metrics"]
+    v = json.loads(runner.invoke(app, ["show", str(out / "verify.h5"), "--json"]).stdout)
+    assert set(v["inputs"]) == {"plant"}
+    # export
+    for fmt in ["mat", "npz", "json"]:
+        r4 = runner.invoke(app, ["export", str(out / "plant.h5"), "--format", fmt])
+        assert r4.exit_code == 0, r4.output
+    m = scipy.io.loadmat(out / "plant.mat")
+    with h5py.File(out / "plant.h5") as f:
+        np.testing.assert_array_equal(m["pid_A"], f["systems/pid/A"][()])
+    assert "truth_0hz_A" in np.load(out / "plant.npz").files
+    assert json.loads((out / "plant.json").read_text())["schema"] == "ambdesign.plant"
+    assert runner.invoke(app, ["export", str(out / "plant.h5"), "--format", "xls"]).exit_code == 2
+    # a changed plant makes verify stale: refused without --force
+    with h5py.File(out / "plant.h5", "a") as f:
+        f.attrs["note"] = "touched"
+    p = amb("verify", rp, "--out", out)
+    assert p.returncode == 0  # verify re-runs on the new plant (its own output is replaced)
+    with h5py.File(out / "plant.h5", "a") as f:
+        f.attrs["note"] = "touched again"
+    from ambdesign.artefact import read_artefact
+    from ambdesign.errors import ArtefactError
+
+    with pytest.raises(ArtefactError, match="stale"):
+        read_artefact(out / "verify.h5", expected_inputs={"plant": out / "plant.h5"})
+
+
+def test_failed_gate_exits_1(tmp_path):
+    strict = dict(SMALL, verify={"scenarios": [{"kind": "levitate", "lift_s": 0.2, "hold_s": 0.4,
+                                                "centre_tolerance_um": 1e-9}]})
+    rp = write_recipe(tmp_path / "s.yaml", strict)
+    r = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a")])
+    assert r.exit_code == 1
+    rep = json.loads((tmp_path / "a" / "verify.json").read_text())
+    assert rep["passed"] is False
+    assert rep["scenarios"]["levitate"]["gates"]["final_position_error_um"]["passed"] is False
+
+
+def test_file_plant(tmp_path, spindle):
+    A, B, C, D = spindle.discrete(0.0, 1e-4)
+    np.savez(tmp_path / "p.npz", A=A, B=B[:, :4], C=C, D=D[:, :4], dt=1e-4)
+    rec = dict(SMALL, plant={"source": "file", "path": "p.npz"}, verify={"scenarios": []})
+    rp = write_recipe(tmp_path / "f.yaml", rec)
+    r = runner.invoke(app, ["plant", str(rp), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    np.savez(tmp_path / "p.npz", A=A, B=B, C=C, D=D, dt=1e-4)  # 8 inputs: wrong shape
+    p = amb("plant", rp, "--out", tmp_path / "o2")
+    assert p.returncode == 2 and "B must be 100x4" in p.stderr
+    np.savez(tmp_path / "p.npz", A=A, B=B[:, :4], C=C, D=D[:, :4], dt=2e-4)
+    p = amb("plant", rp, "--out", tmp_path / "o2")
+    assert p.returncode == 2 and "dt" in p.stderr
+    A2 = A.copy()
+    A2[0, 0] = np.nan
+    np.savez(tmp_path / "p.npz", A=A2, B=B[:, :4], C=C, D=D[:, :4], dt=1e-4)
+    p = amb("plant", rp, "--out", tmp_path / "o2")
+    assert p.returncode == 2 and "NaN" in p.stderr
