@@ -1,0 +1,63 @@
+"""Model quality figures of ch. 2.1: closed-loop simulation fit on a validation record, FRD error
+against the sine sweep, and pole bookkeeping."""
+
+from __future__ import annotations
+
+import control as ct
+import numpy as np
+
+from ..lti import freqresp
+from ..sim.engine import Diagram
+
+
+def closed_loop_fit(model, K: ct.StateSpace, excitation: np.ndarray, y_meas: np.ndarray, dt: float) -> np.ndarray:
+    """Fit (percent, per output) of the model simulated in closed loop with the initial
+    controller K (u = K(-y) + excitation) against the measured y:
+    100 (1 - ||y - y_hat|| / ||y - mean(y)||), means removed (the measured record carries the
+    gravity/runout offsets the linear model does not)."""
+    n = len(excitation)
+    d = Diagram(dt)
+    d.exogenous("exc", excitation)
+    d.constant("zero", np.zeros(4))
+    d.lti("P", model, ["u"], ["y"])
+    d.gain("e", np.hstack([np.eye(4), -np.eye(4)]), ["zero", "y"], ["e"])
+    d.lti("K", K, ["e"], ["v"])
+    d.gain("sum", np.hstack([np.eye(4), np.eye(4)]), ["v", "exc"], ["u"])
+    yh = d.run(n, log=["y"])["y"]
+    ym = y_meas - y_meas.mean(axis=0)
+    yh = yh - yh.mean(axis=0)
+    return 100.0 * (1.0 - np.linalg.norm(ym - yh, axis=0) / np.linalg.norm(ym, axis=0))
+
+
+def frd_error_db(model, f_hz: np.ndarray, P_meas: np.ndarray, dt: float, band=(10.0, 2500.0)) -> tuple[float, float, np.ndarray]:
+    """Per-element |20 log10 |P_model / P_meas|| inside the band: (median, max, all)."""
+    sel = (f_hz >= band[0]) & (f_hz <= band[1])
+    Pm = freqresp(model, f_hz[sel], dt)
+    e = np.abs(20 * np.log10(np.abs(Pm) / np.abs(P_meas[sel])))
+    return float(np.median(e)), float(np.max(e)), e
+
+
+def unstable_poles_hz(A: np.ndarray, dt: float) -> np.ndarray:
+    """Unstable poles as continuous-time |s| / 2 pi (Hz), sorted."""
+    z = np.linalg.eigvals(A)
+    z = z[np.abs(z) > 1.0]
+    return np.sort(np.abs(np.log(z.astype(complex)) / dt) / (2 * np.pi))
+
+
+def flexible_modes_hz(A: np.ndarray, dt: float, f_min: float = 300.0, zeta_max: float = 0.05) -> np.ndarray:
+    z = np.linalg.eigvals(A)
+    z = z[np.abs(z) > 1e-9]
+    s = np.log(z.astype(complex)) / dt
+    f = np.abs(s) / (2 * np.pi)
+    zeta = -s.real / np.abs(s)
+    return np.sort(f[(s.imag > 0) & (zeta < zeta_max) & (f > f_min)])
+
+
+def pole_error_percent(est: np.ndarray, true: np.ndarray) -> float:
+    """Worst relative error (percent) after pairing each true pole with its nearest estimate;
+    100 when the counts differ."""
+    if len(est) != len(true):
+        return 100.0
+    est = np.sort(est)
+    true = np.sort(true)
+    return float(100.0 * np.max(np.abs(est - true) / true))

@@ -1,0 +1,86 @@
+"""LQG with integral action (LQGi), thesis ch. 2.1 and Fig. 6.1, closed-loop maps eqs. 6.3/6.4.
+
+Plant model P_n = (A, B, C, 0) (discrete; the computation delay is inside the model).
+Controller states: the observer estimate x_hat (Luenberger/Kalman predictor O_0, gain L_0) and the
+output integrators x_i:
+
+    x_hat(t+1) = A x_hat + B u + L_0 (y - C x_hat)
+    x_i(t+1)   = x_i + (r - y)
+    u          = -K_0 x_hat - K_i x_i
+
+K = [K_0 K_i] from a discrete LQR on the model augmented with the integrators,
+L_0 = A P C^T (C P C^T + V)^-1 from the filter Riccati equation (scipy solve_discrete_are).
+As a block the controller maps the error e = r - y to u (the same convention as the PID).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+import scipy.linalg as sla
+
+
+@dataclass
+class LQGi:
+    K0: np.ndarray
+    Ki: np.ndarray
+    L0: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    dt: float
+
+    @property
+    def controller(self) -> ct.StateSpace:
+        """e = r - y -> u, states [x_hat, x_i] (n + p)."""
+        A, B, C, K0, Ki, L = self.A, self.B, self.C, self.K0, self.Ki, self.L0
+        n, p = A.shape[0], C.shape[0]
+        Ac = np.block([[A - B @ K0 - L @ C, -B @ Ki], [np.zeros((p, n)), np.eye(p)]])
+        Bc = np.vstack([-L, np.eye(p)])  # y = -e (with r = 0 at the observer)
+        Cc = np.hstack([-K0, -Ki])
+        return ct.ss(Ac, Bc, Cc, np.zeros((B.shape[1], p)), self.dt)
+
+    def maps_r1(self) -> ct.StateSpace:
+        """[G_ur1; G_yr1] of eq. 6.3: r1 enters the integrators (output summing junction of
+        Fig. 6.1); the observer sees consistent u, y so its error stays zero.  States [x, x_i]."""
+        A, B, C, K0, Ki = self.A, self.B, self.C, self.K0, self.Ki
+        n, p, m = A.shape[0], C.shape[0], B.shape[1]
+        Acl = np.block([[A - B @ K0, -B @ Ki], [-C, np.eye(p)]])
+        Bcl = np.vstack([np.zeros((n, p)), np.eye(p)])
+        Ccl = np.vstack([np.hstack([-K0, -Ki]), np.hstack([C, np.zeros((p, p))])])
+        return ct.ss(Acl, Bcl, Ccl, np.zeros((m + p, p)), self.dt)
+
+    def maps_r2(self) -> ct.StateSpace:
+        """[G_ur2; G_yr2] of eq. 6.4: r2 adds to the plant input, unseen by the observer;
+        states [x, x_i, e = x - x_hat]; the u output is the total input u + r2."""
+        A, B, C, K0, Ki, L = self.A, self.B, self.C, self.K0, self.Ki, self.L0
+        n, p, m = A.shape[0], C.shape[0], B.shape[1]
+        Z = np.zeros
+        Acl = np.block([[A - B @ K0, -B @ Ki, B @ K0], [-C, np.eye(p), Z((p, n))], [Z((n, n)), Z((n, p)), A - L @ C]])
+        Bcl = np.vstack([B, Z((p, m)), B])
+        Ccl = np.vstack([np.hstack([-K0, -Ki, K0]), np.hstack([C, Z((p, p)), Z((p, n))])])
+        Dcl = np.vstack([np.eye(m), Z((p, m))])
+        return ct.ss(Acl, Bcl, Ccl, Dcl, self.dt)
+
+
+def design_lqgi(A, B, C, dt: float, *, q_y: float, q_i: float, r_u: float, w_u: float, v_y: float,
+                w_state: float = 1e-6) -> LQGi:
+    """LQR weights: x^T C^T (q_y I) C x + q_i |x_i|^2 + r_u |u|^2 (y in um, u in V, x_i in um
+    samples); Kalman weights: process noise w_u on the inputs (B w_u B^T + w_state I) and
+    measurement noise v_y I (um^2)."""
+    A, B, C = (np.asarray(m, float) for m in (A, B, C))
+    n, m = B.shape
+    p = C.shape[0]
+    Aa = np.block([[A, np.zeros((n, p))], [-C, np.eye(p)]])
+    Ba = np.vstack([B, np.zeros((p, m))])
+    Qa = sla.block_diag(q_y * C.T @ C + 1e-9 * q_y * np.eye(n), q_i * np.eye(p))
+    Ra = r_u * np.eye(m)
+    X = sla.solve_discrete_are(Aa, Ba, Qa, Ra)
+    K = np.linalg.solve(Ra + Ba.T @ X @ Ba, Ba.T @ X @ Aa)
+    W = w_u * B @ B.T + w_state * np.eye(n)
+    V = v_y * np.eye(p)
+    Pf = sla.solve_discrete_are(A.T, C.T, W, V)
+    L = A @ Pf @ C.T @ np.linalg.inv(C @ Pf @ C.T + V)
+    return LQGi(K0=K[:, :n], Ki=K[:, n:], L0=L, A=A, B=B, C=C, dt=dt)

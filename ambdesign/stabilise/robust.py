@@ -1,0 +1,79 @@
+"""What a rig (and physics) tells a design besides the model: the measured FRD and the known
+drift of the flexible modes with spin speed.
+
+- Sensitivity figures on the measured sine-sweep FRD (at its frequencies) and on the model (on a
+  dense grid, since a sweep's sparse points miss sharp peaks at lightly damped modes).
+- A Nyquist-type consistency check of the loop on the FRD against the model: the phase of
+  det(I + P K) on the FRD must follow the model's within a bound at every sweep frequency, so
+  the encirclement count (and with it closed-loop stability) the model predicts carries over.
+- Mode-shifted models: gyroscopic coupling splits each bending mode into forward and backward
+  whirls that move apart with speed; the identified model's lightly damped poles shifted by +-
+  a fraction of their frequency stand in for the spinning rotor.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..lti import freqresp
+
+
+def sensitivity_figures(Pf: np.ndarray, Kf: np.ndarray, f_hz: np.ndarray) -> dict:
+    """Output sensitivity S_o = (I + P K)^-1 and input sensitivity S_i = (I + K P)^-1 (K maps
+    e = -y to u) at each frequency: per-axis (diagonal, ISO 14839-3 style) and singular-value
+    peaks in dB, the sensitivity bandwidth (first frequency where the worst axis reaches -3 dB)
+    and the per-loop disk margins from the diagonal of S_i (loop-at-a-time, skew 0)."""
+    I = np.eye(Pf.shape[1])
+    So = np.linalg.inv(I + Pf @ Kf)
+    Si = np.linalg.inv(np.eye(Kf.shape[1]) + Kf @ Pf)
+    d = np.abs(np.diagonal(So, axis1=1, axis2=2))
+    worst = d.max(axis=1)
+    sv = np.linalg.svd(So, compute_uv=False)[:, 0]
+    above = np.nonzero(worst > 1 / np.sqrt(2))[0]
+    bw = float(f_hz[above[0]]) if len(above) else float(f_hz[-1])
+    si = np.diagonal(Si, axis1=1, axis2=2)
+    alpha = 1.0 / np.max(np.abs(si - 0.5), axis=0)  # disk margin per input loop (Seiler et al. 2020)
+    a = np.minimum(alpha, 1.999)
+    gm_db = 20 * np.log10((1 + a / 2) / (1 - a / 2))
+    pm_deg = np.degrees(2 * np.arctan(a / 2))
+    return {
+        "peak_axis_db": float(20 * np.log10(worst.max())),
+        "peak_axis_hz": float(f_hz[np.argmax(worst)]),
+        "peak_axis_db_each": (20 * np.log10(d.max(axis=0))).tolist(),
+        "peak_sv_db": float(20 * np.log10(sv.max())),
+        "bandwidth_hz": bw,
+        "disk_alpha": alpha.tolist(),
+        "disk_gain_margin_db": gm_db.tolist(),
+        "disk_phase_margin_deg": pm_deg.tolist(),
+        "So": So,
+    }
+
+
+def nyquist_consistency_deg(Pf_meas: np.ndarray, Pf_model: np.ndarray, Kf: np.ndarray) -> float:
+    """Largest phase difference (degrees) between det(I + P K) on the measured FRD and on the
+    model at the same frequencies.  Below 90 degrees everywhere, the two curves cannot wind
+    differently about the origin between neighbouring points of a dense enough sweep."""
+    I = np.eye(Pf_meas.shape[1])
+    dm = np.linalg.det(I + Pf_meas @ Kf)
+    dn = np.linalg.det(I + Pf_model @ Kf)
+    return float(np.degrees(np.max(np.abs(np.angle(dm / dn)))))
+
+
+def shift_modes(A, B, C, D, dt: float, fraction: float, f_min_hz: float = 300.0, zeta_max: float = 0.05):
+    """The model with every lightly damped pole above ``f_min_hz`` moved to (1 + fraction) times
+    its frequency at the same damping (residues kept), returned as a real state space."""
+    z, V = np.linalg.eig(np.asarray(A, float))
+    s = np.log(z.astype(complex)) / dt
+    f = np.abs(s) / (2 * np.pi)
+    zeta = -s.real / np.maximum(np.abs(s), 1e-300)
+    sel = (f > f_min_hz) & (zeta < zeta_max) & (np.abs(s.imag) > 0)
+    s2 = s.copy()
+    s2[sel] = s[sel] * (1.0 + fraction)
+    z2 = np.where(sel, np.exp(s2 * dt), z)
+    Vi = np.linalg.inv(V)
+    A2 = (V * z2) @ Vi
+    return A2.real, np.asarray(B, float), np.asarray(C, float), np.asarray(D, float)
+
+
+def figures_on(P, K, f_hz, dt) -> dict:
+    return sensitivity_figures(freqresp(P, f_hz, dt), freqresp(K, f_hz, dt), f_hz)
