@@ -30,6 +30,8 @@ from .errors import ArtefactError
 # Current schema version of each artefact kind; bump when the layout changes.
 SCHEMAS = {
     "ambdesign.plant": 1,
+    "ambdesign.identify": 1,
+    "ambdesign.stabilise": 1,
     "ambdesign.verify": 1,
 }
 

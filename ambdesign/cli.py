@@ -59,6 +59,25 @@ def plant(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
 
 
 @app.command()
+def identify(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
+    """ARX identification from the closed-loop PRBS record: identify.h5."""
+    _stage("identify", recipe, out, force)
+
+
+@app.command()
+def stabilise(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
+    """LQGi and lift-off controllers, gated on the model and the high-order plant: stabilise.h5."""
+    _stage("stabilise", recipe, out, force)
+
+
+@app.command()
+def design(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
+    """Every design stage in order (stabilise, then detect, invert and afc as they arrive)."""
+    for name in pipeline.DESIGN_STAGES:
+        _stage(name, recipe, out, force)
+
+
+@app.command()
 def verify(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
     """Run the recipe's verify scenarios against the truth plant: verify.h5, verify.json."""
     from .stages import verify as st_verify

@@ -59,6 +59,27 @@ def time_series(path: Path, t: np.ndarray, panels: list[dict], title: str) -> Pa
     return _save(fig, path)
 
 
+def sv_plot(path: Path, f_hz: np.ndarray, curves: list[tuple[str, np.ndarray, np.ndarray]], title: str) -> Path:
+    """Max singular value of S and T over frequency for each (label, S, T)."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharex=True)
+    for label, S, T in curves:
+        for ax, M in zip(axes, (S, T)):
+            sv = np.linalg.svd(M, compute_uv=False)
+            ax.semilogx(f_hz, 20 * np.log10(sv[:, 0]), lw=0.9, label=f"{label} (max)")
+            ax.semilogx(f_hz, 20 * np.log10(sv[:, -1]), lw=0.5, ls=":", label=f"{label} (min)")
+    for ax, name in zip(axes, ("output sensitivity S", "complementary sensitivity T")):
+        ax.set_title(name)
+        ax.set_xlabel("Hz")
+        ax.set_ylabel("singular value (dB)")
+        ax.grid(True, which="both", lw=0.3)
+        ax.legend(fontsize=7)
+    axes[0].axhline(9.5, color="r", lw=0.6, ls="--")
+    axes[0].axhline(8.0, color="orange", lw=0.6, ls="--")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def pole_map(path: Path, poles: dict[str, np.ndarray], title: str) -> Path:
     fig, ax = plt.subplots(figsize=(6, 6))
     th = np.linspace(0, 2 * np.pi, 400)

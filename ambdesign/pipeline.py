@@ -13,7 +13,9 @@ from typing import Callable
 from .artefact import read_artefact
 from .errors import ArtefactError
 from .recipe import Recipe
+from .stages import identify as st_identify
 from .stages import plant as st_plant
+from .stages import stabilise as st_stabilise
 from .stages import verify as st_verify
 from .stages.context import StageContext
 
@@ -30,9 +32,13 @@ class StageDef:
 
 STAGES: list[StageDef] = [
     StageDef("plant", "plant.h5", st_plant.SCHEMA, (), st_plant.recipe_hash, st_plant.run),
-    StageDef("verify", "verify.h5", st_verify.SCHEMA, ("plant",), st_verify.recipe_hash, st_verify.run),
+    StageDef("identify", "identify.h5", st_identify.SCHEMA, ("plant",), st_identify.recipe_hash, st_identify.run),
+    StageDef("stabilise", "stabilise.h5", st_stabilise.SCHEMA, ("identify", "plant"), st_stabilise.recipe_hash,
+             st_stabilise.run),
+    StageDef("verify", "verify.h5", st_verify.SCHEMA, ("plant", "stabilise"), st_verify.recipe_hash, st_verify.run),
 ]
 BY_NAME = {s.name: s for s in STAGES}
+DESIGN_STAGES = ["stabilise"]  # `amb design` runs these in order (detect, invert, afc join later)
 
 
 def context(stage: StageDef, recipe: Recipe, recipe_path: Path, out_dir: Path, force: bool, quiet: bool = False) -> StageContext:

@@ -167,7 +167,7 @@ class PRBSSpec(Strict):
 class SweepSpec(Strict):
     f_min_hz: Pos = 10.0
     f_max_hz: Pos = 3000.0
-    n_freq: Annotated[int, Field(ge=3, le=400)] = 60
+    n_freq: Annotated[int, Field(ge=3, le=400)] = 100
     amplitude_v: Pos = 0.3
     settle_s: NonNeg = 0.03
     measure_s: Pos = 0.05
@@ -184,6 +184,52 @@ class ExperimentSpec(Strict):
     pid: PIDSpec = PIDSpec()
     prbs: PRBSSpec = PRBSSpec()
     sweep: SweepSpec = SweepSpec()
+
+
+# ---------------------------------------------------------------- identify -------------------
+class IdentifySpec(Strict):
+    """MIMO ARX on the closed-loop PRBS record, realised in observer form, optionally reduced to
+    ``order`` states (balanced truncation of the stable part, unstable part exact)."""
+
+    na: Annotated[int, Field(ge=1, le=60)] = 20
+    nb: Annotated[int, Field(ge=1, le=60)] = 20
+    nk: Annotated[int, Field(ge=1, le=10)] = 2
+    order: Annotated[int, Field(ge=4, le=400)] | None = 20
+    frd_band_hz: tuple[Pos, Pos] = (10.0, 2500.0)
+
+
+# ---------------------------------------------------------------- stabilise ------------------
+class LQGiSearch(Strict):
+    """Candidate LQGi tunings: log10 bounds of the weights, searched at random and polished by
+    Nelder-Mead; candidates are ranked by FRD- and model-based sensitivity, never by the truth."""
+
+    log10_q_i: tuple[float, float] = (-6.0, -1.0)
+    log10_r_u: tuple[float, float] = (2.0, 6.0)
+    log10_w_u: tuple[float, float] = (-3.0, 2.0)
+    log10_v_y: tuple[float, float] = (-2.0, 2.0)
+    log10_w_state: tuple[float, float] = (-9.0, -3.0)
+    log10_rear_q_y: tuple[float, float] = (-1.5, 1.5)
+    log10_rear_r_u: tuple[float, float] = (-1.5, 1.5)
+    log10_q_dy: tuple[float, float] = (-2.0, 3.0)
+    n_random: Annotated[int, Field(ge=1, le=5000)] = 200
+    n_polish: Annotated[int, Field(ge=0, le=10)] = 2
+    polish_evals: Annotated[int, Field(ge=0, le=5000)] = 250
+    seed: int = 0
+
+
+class ControllerGoal(Strict):
+    bandwidth_min_hz: Pos
+    search: LQGiSearch = LQGiSearch()
+
+
+class StabiliseSpec(Strict):
+    lqgi: ControllerGoal = ControllerGoal(bandwidth_min_hz=16.0)
+    liftoff: ControllerGoal = ControllerGoal(bandwidth_min_hz=5.0, search=LQGiSearch(seed=1))
+    mode_shift_fraction: Annotated[float, Field(ge=0, lt=0.5)] = 0.1
+    nyquist_phase_max_deg: Annotated[float, Field(gt=0, le=90)] = 45.0
+    sensitivity_target_db: Pos = 8.0
+    sensitivity_gate_db: Pos = 9.5
+    handover_s: Pos = 0.2
 
 
 # ---------------------------------------------------------------- verify ---------------------
@@ -211,6 +257,8 @@ class Recipe(Strict):
     dt_s: Annotated[float, Field(gt=0, le=1e-2)] = 1e-4
     plant: PlantSpec = BenchPlant()
     experiment: ExperimentSpec = ExperimentSpec()
+    identify: IdentifySpec = IdentifySpec()
+    stabilise: StabiliseSpec = StabiliseSpec()
     verify: VerifySpec = VerifySpec()
 
 

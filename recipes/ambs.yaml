@@ -26,7 +26,7 @@ experiment:
     sensor_to_actuator_deg: 45.0
   prbs: {amplitude_v: 0.3, register_bits: 11, clock_divider: 1, duration_s: 6.0, settle_s: 0.3, seed: 1,
          validation_duration_s: 3.0, validation_seed: 2}
-  sweep: {f_min_hz: 10.0, f_max_hz: 3000.0, n_freq: 60, amplitude_v: 0.3, settle_s: 0.03, measure_s: 0.05}
+  sweep: {f_min_hz: 10.0, f_max_hz: 3000.0, n_freq: 100, amplitude_v: 0.3, settle_s: 0.03, measure_s: 0.05}
 
 verify:
   scenarios:

@@ -65,22 +65,26 @@ class LQGi:
         return ct.ss(Acl, Bcl, Ccl, Dcl, self.dt)
 
 
-def design_lqgi(A, B, C, dt: float, *, q_y: float, q_i: float, r_u: float, w_u: float, v_y: float,
-                w_state: float = 1e-6) -> LQGi:
-    """LQR weights: x^T C^T (q_y I) C x + q_i |x_i|^2 + r_u |u|^2 (y in um, u in V, x_i in um
-    samples); Kalman weights: process noise w_u on the inputs (B w_u B^T + w_state I) and
-    measurement noise v_y I (um^2)."""
+def design_lqgi(A, B, C, dt: float, *, q_y, q_i, r_u, w_u, v_y, w_state: float = 1e-6, q_dy: float = 0.0) -> LQGi:
+    """LQR weights: x^T C^T Q_y C x + q_dy |C (A - I) x|^2 + x_i^T Q_i x_i + u^T R u with
+    diagonal Q_y = diag(q_y), Q_i = diag(q_i), R = diag(r_u) (scalars broadcast; y in um, u in V,
+    x_i in um samples); the q_dy term weighs the free-response output increment per sample, a
+    velocity (damping) weight.
+    Kalman weights: process noise B diag(w_u) B^T + w_state I, measurement noise diag(v_y) um^2."""
     A, B, C = (np.asarray(m, float) for m in (A, B, C))
     n, m = B.shape
     p = C.shape[0]
+    dg = lambda v, k: np.diag(np.broadcast_to(np.asarray(v, float), (k,)))  # noqa: E731
+    Qy = dg(q_y, p)
     Aa = np.block([[A, np.zeros((n, p))], [-C, np.eye(p)]])
     Ba = np.vstack([B, np.zeros((p, m))])
-    Qa = sla.block_diag(q_y * C.T @ C + 1e-9 * q_y * np.eye(n), q_i * np.eye(p))
-    Ra = r_u * np.eye(m)
+    Cv = C @ (A - np.eye(n))
+    Qa = sla.block_diag(C.T @ Qy @ C + q_dy * Cv.T @ Cv + 1e-9 * np.max(Qy) * np.eye(n), dg(q_i, p))
+    Ra = dg(r_u, m)
     X = sla.solve_discrete_are(Aa, Ba, Qa, Ra)
     K = np.linalg.solve(Ra + Ba.T @ X @ Ba, Ba.T @ X @ Aa)
-    W = w_u * B @ B.T + w_state * np.eye(n)
-    V = v_y * np.eye(p)
+    W = B @ dg(w_u, m) @ B.T + w_state * np.eye(n)
+    V = dg(v_y, p)
     Pf = sla.solve_discrete_are(A.T, C.T, W, V)
     L = A @ Pf @ C.T @ np.linalg.inv(C @ Pf @ C.T + V)
     return LQGi(K0=K[:, :n], Ki=K[:, n:], L0=L, A=A, B=B, C=C, dt=dt)

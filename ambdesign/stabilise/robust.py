@@ -75,5 +75,18 @@ def shift_modes(A, B, C, D, dt: float, fraction: float, f_min_hz: float = 300.0,
     return A2.real, np.asarray(B, float), np.asarray(C, float), np.asarray(D, float)
 
 
+def resonance_grid(f_hz: np.ndarray, poles_z: np.ndarray, dt: float, zeta_max: float = 0.05) -> np.ndarray:
+    """The grid plus, for every lightly damped pole, frequencies across its half-power width
+    (f (1 + k zeta), k = -2..2), so that a sharp peak is sampled at its top."""
+    z = poles_z[np.abs(poles_z) > 1e-9]
+    s = np.log(z.astype(complex)) / dt
+    f = np.abs(s) / (2 * np.pi)
+    zeta = -s.real / np.maximum(np.abs(s), 1e-300)
+    sel = (s.imag > 0) & (zeta < zeta_max) & (f < 0.5 / dt)
+    extra = (f[sel][:, None] * (1 + np.outer(zeta[sel], [-2, -1, -0.5, 0, 0.5, 1, 2]))).ravel()
+    out = np.unique(np.concatenate([f_hz, extra]))
+    return out[(out > 0) & (out < 0.5 / dt)]
+
+
 def figures_on(P, K, f_hz, dt) -> dict:
     return sensitivity_figures(freqresp(P, f_hz, dt), freqresp(K, f_hz, dt), f_hz)
