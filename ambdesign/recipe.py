@@ -244,11 +244,40 @@ class LevitateScenario(Strict):
     seed: int = 11
 
 
-Scenario = Annotated[Union[LevitateScenario], Field(discriminator="kind")]
+class LiftoffLQGiScenario(Strict):
+    """Lift from the touchdown bearings with the lift-off LQGi, hand over to the LQGi, hold."""
+
+    kind: Literal["liftoff_lqgi"] = "liftoff_lqgi"
+    name: str = "liftoff_lqgi"
+    lift_s: Pos = 0.3
+    settle_s: Pos = 0.3  # after the lift, before the hand-over starts
+    hold_s: Pos = 1.5
+    steady_error_um: Pos = 1.0  # |mean position| over the last 0.5 s
+    lift_margin_um: Pos = 20.0
+    seed: int = 12
+
+
+class StepForceScenario(Strict):
+    """A step force at one bearing while levitated with the LQGi; the integrators return the
+    rotor to the centre."""
+
+    kind: Literal["step_force"] = "step_force"
+    name: str = "step_force"
+    axis: Annotated[int, Field(ge=1, le=4)] = 1  # 1..4 = front v, front w, rear v, rear w
+    force_n: float = 50.0
+    step_at_s: Pos = 0.2
+    duration_s: Pos = 1.5
+    settle_band_um: Pos = 1.0
+    steady_error_um: Pos = 0.5
+    settling_time_max_s: Pos = 0.5
+    seed: int = 13
+
+
+Scenario = Annotated[Union[LevitateScenario, LiftoffLQGiScenario, StepForceScenario], Field(discriminator="kind")]
 
 
 class VerifySpec(Strict):
-    scenarios: list[Scenario] = Field(default_factory=lambda: [LevitateScenario()])
+    scenarios: list[Scenario] = Field(default_factory=lambda: [LevitateScenario(), LiftoffLQGiScenario(), StepForceScenario()])
 
 
 # ---------------------------------------------------------------- recipe ---------------------

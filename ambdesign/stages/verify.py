@@ -33,20 +33,28 @@ def run(ctx: StageContext) -> Path:
             f"{ctx.recipe_path}: verify.scenarios: the scenarios run on the nonlinear bench truth plant; "
             "with plant.source = file there is none to verify against (set verify.scenarios: [])")
     plant = read_artefact(ctx.input_files["plant"], "ambdesign.plant", required_systems=["pid"])
+    stab = read_artefact(ctx.input_files["stabilise"], "ambdesign.stabilise", required_systems=["lqgi", "liftoff"])
     sp = build_spindle(r.plant) if r.verify.scenarios else None
     results = []
     for sc in r.verify.scenarios:
         ctx.log(f"scenario {sc.name} ({sc.kind})")
+        common = (r.dt_s, r.plant.substeps, r.plant.sensors.noise_std_um, r.plant.amplifier.command_limit_v)
         if sc.kind == "levitate":
-            K = plant.systems["pid"].to_control()
-            res = scn.levitate(sc, sp, K, r.dt_s, r.plant.substeps, r.plant.sensors.noise_std_um,
-                               r.plant.amplifier.command_limit_v)
-            time_series(ctx.figures / f"verify_{sc.name}.png", res.series["t"], [
-                dict(y=res.series["y"], labels=["y1", "y2", "y3", "y4"], ylabel="position (um)"),
-                dict(y=res.series["gap"], labels=["front", "rear"], ylabel="radial at touchdown (um)",
-                     hlines=[sp.clearance_m * 1e6]),
-                dict(y=res.series["u"], labels=["u1", "u2", "u3", "u4"], ylabel="command (V)"),
-            ], f"{sc.name}: lift from the touchdown bearings and hold (truth plant, noise)")
+            res = scn.levitate(sc, sp, plant.systems["pid"].to_control(), *common)
+            title = "lift from the touchdown bearings with the initial PID and hold"
+        elif sc.kind == "liftoff_lqgi":
+            res = scn.liftoff_lqgi(sc, sp, stab.systems["liftoff"].to_control(), stab.systems["lqgi"].to_control(),
+                                   float(stab.metrics["handover_s"]), *common)
+            title = "lift with the lift-off LQGi, hand over to the LQGi, hold"
+        elif sc.kind == "step_force":
+            res = scn.step_force(sc, sp, stab.systems["lqgi"].to_control(), *common)
+            title = f"step force {sc.force_n:g} N on actuator axis {sc.axis} with the LQGi"
+        panels = [dict(y=res.series["y"], labels=["y1", "y2", "y3", "y4"], ylabel="position (um)"),
+                  dict(y=res.series["gap"], labels=["front", "rear"], ylabel="radial at touchdown (um)",
+                       hlines=[sp.clearance_m * 1e6]),
+                  dict(y=res.series["u"], labels=["u1", "u2", "u3", "u4"], ylabel="command (V)")]
+        time_series(ctx.figures / f"verify_{sc.name}.png", res.series["t"], panels,
+                    f"{sc.name}: {title} (truth plant, noise)")
         results.append(res)
         for gname, g in res.gates.items():
             ctx.log(f"  {'PASS' if g.passed else 'FAIL'} {gname}: {g.value:.4g} {g.op} {g.limit:.4g} {g.unit}")

@@ -15,7 +15,7 @@ import numpy as np
 from ..bench import experiments as ex
 from ..bench import truth
 from ..bench.spindle import Spindle
-from ..recipe import LevitateScenario
+from ..recipe import LevitateScenario, LiftoffLQGiScenario, StepForceScenario
 
 
 @dataclass
@@ -91,4 +91,99 @@ def levitate(sc: LevitateScenario, sp: Spindle, K: ct.StateSpace, dt: float, sub
     }
     sl = slice(None, None, decimate)
     series = dict(t=np.arange(n)[sl] * dt, y=rec.y[sl], u=rec.u[sl], gap=rec.gap[sl], i=rec.i[sl], ref=ref[sl])
+    return ScenarioResult(sc.name, gates, metrics, series)
+
+
+def _lift_gates(rec_gap, rec_u, rec_i, sp, u_lim, lift_margin_um, n, dt):
+    clearance_um = sp.clearance_m * 1e6
+    contact = (rec_gap >= clearance_um).any(axis=1)
+    free = np.nonzero((rec_gap < clearance_um - lift_margin_um).all(axis=1))[0]
+    lift_idx = int(free[0]) if len(free) else n
+    return lift_idx, {
+        "lifted": Gate(float(lift_idx < n), 1.0, ">="),
+        "touchdowns_after_lift": Gate(float(contact[lift_idx:].sum()), 0.0, "<=", "samples"),
+        "max_gap_after_lift_um": Gate(float(rec_gap[lift_idx:].max()) if lift_idx < n else np.inf, clearance_um, "<", "um"),
+        "max_command_v": Gate(float(np.abs(rec_u).max()), u_lim, "<", "V"),
+        "max_current_fraction": Gate(float(np.abs(rec_i).max() / sp.i_lim), 1.0, "<"),
+    }
+
+
+def liftoff_lqgi(sc: LiftoffLQGiScenario, sp: Spindle, K_lift: ct.StateSpace, K_lqgi: ct.StateSpace, handover_s: float,
+                 dt: float, substeps: int, noise_std_um: float, u_lim: float, decimate: int = 10) -> ScenarioResult:
+    """Lift from touchdown with the lift-off controller (reference ramp from the resting
+    position), then blend its command into the LQGi's over ``handover_s`` (both run on the same
+    error from the start, so the hand-over needs no state transfer), then hold with noise."""
+    from ..sim.engine import Diagram
+
+    n_lift = int(round(sc.lift_s / dt))
+    n_ho0 = n_lift + int(round(sc.settle_s / dt))
+    n_ho = max(1, int(round(handover_s / dt)))
+    n = n_ho0 + n_ho + int(round(sc.hold_s / dt))
+    x0 = truth.initial_state(sp, -sp.clearance_m)
+    f, hdr = truth.pack(sp, dt, substeps)
+    y0 = np.zeros(4)
+    truth.spindle_output(f, hdr, x0, np.zeros(4), 0.0, y0, np.zeros(4), np.zeros(2))
+    ref = np.outer(1.0 - smooth_ramp(n, n_lift), y0)
+    s = np.zeros(n)
+    s[n_ho0:] = smooth_ramp(n - n_ho0, n_ho)
+    rng = np.random.default_rng(sc.seed)
+    d = Diagram(dt)
+    d.exogenous("r", ref)
+    d.exogenous("noise", noise_std_um * rng.standard_normal((n, 4)))
+    d.exogenous("s", np.repeat(s[:, None], 4, axis=1))
+    d.exogenous("one_minus_s", np.repeat(1.0 - s[:, None], 4, axis=1))
+    d.constant("f_ext", np.zeros(4))
+    d.constant("speed", [0.0])
+    d.constant("angle", [0.0])
+    d.spindle("plant", sp, substeps, dict(u="u", f="f_ext", noise="noise", speed_hz="speed", angle="angle"),
+              dict(y="y", i="i", gap="gap"), x0=x0)
+    d.gain("err", np.hstack([np.eye(4), -np.eye(4)]), ["r", "y"], ["e"])
+    d.lti("K_lift", K_lift, ["e"], ["u_lift"])
+    d.lti("K_lqgi", K_lqgi, ["e"], ["u_lqgi"])
+    d.product("w_lift", "u_lift", "one_minus_s", "u_lift_w")
+    d.product("w_lqgi", "u_lqgi", "s", "u_lqgi_w")
+    d.gain("blend", np.hstack([np.eye(4), np.eye(4)]), ["u_lift_w", "u_lqgi_w"], ["u"])
+    rec = d.run(n, log=["y", "u", "i", "gap"])
+    lift_idx, gates = _lift_gates(rec["gap"], rec["u"], rec["i"], sp, u_lim, sc.lift_margin_um, n, dt)
+    tail = slice(n - int(round(0.5 / dt)), n)
+    hold = slice(n_ho0 + n_ho, n)
+    gates["steady_error_um"] = Gate(float(np.abs(rec["y"][tail].mean(axis=0)).max()), sc.steady_error_um, "<", "um")
+    ho = slice(n_ho0, n_ho0 + n_ho + int(round(0.1 / dt)))
+    metrics = {
+        "lift_time_s": lift_idx * dt,
+        "handover_start_s": n_ho0 * dt,
+        "handover_transient_um": float(np.abs(rec["y"][ho] - rec["y"][n_ho0]).max()),
+        "hold_position_rms_um": float(np.sqrt(np.mean(rec["y"][hold] ** 2))),
+        "max_command_v": float(np.abs(rec["u"]).max()),
+    }
+    sl = slice(None, None, decimate)
+    series = dict(t=np.arange(n)[sl] * dt, y=rec["y"][sl], u=rec["u"][sl], gap=rec["gap"][sl], s=s[sl])
+    return ScenarioResult(sc.name, gates, metrics, series)
+
+
+def step_force(sc: StepForceScenario, sp: Spindle, K: ct.StateSpace, dt: float, substeps: int, noise_std_um: float,
+               u_lim: float, decimate: int = 10) -> ScenarioResult:
+    """Levitated with the LQGi (gravity, noise), a step force of ``force_n`` along one actuator
+    axis; settling time = last exit from the band |y| < settle_band_um after the step."""
+    x0 = ex.levitated_state(sp, K, dt, substeps, 0.5)
+    n = int(round(sc.duration_s / dt))
+    k0 = int(round(sc.step_at_s / dt))
+    fe = np.zeros((n, 4))
+    fe[k0:, sc.axis - 1] = sc.force_n
+    rec = ex.truth_loop(sp, K, dt, substeps, n, f_ext=fe, noise_std_um=noise_std_um, seed=sc.seed, x0=x0)
+    dev = np.abs(rec.y - rec.y[:k0].mean(axis=0)).max(axis=1)
+    outside = np.nonzero(dev[k0:] > sc.settle_band_um)[0]
+    t_settle = (outside[-1] + 1) * dt if len(outside) else 0.0
+    tail = slice(n - int(round(0.3 / dt)), n)
+    clearance_um = sp.clearance_m * 1e6
+    gates = {
+        "no_touchdown": Gate(float(rec.gap.max()), clearance_um, "<", "um"),
+        "max_command_v": Gate(float(np.abs(rec.u).max()), u_lim, "<", "V"),
+        "steady_error_um": Gate(float(np.abs(rec.y[tail].mean(axis=0)).max()), sc.steady_error_um, "<", "um"),
+        "settling_time_s": Gate(t_settle, sc.settling_time_max_s, "<", "s"),
+    }
+    metrics = {"settling_time_s": t_settle, "peak_deviation_um": float(dev[k0:].max()),
+               "steady_error_um": gates["steady_error_um"].value}
+    sl = slice(None, None, decimate)
+    series = dict(t=np.arange(n)[sl] * dt, y=rec.y[sl], u=rec.u[sl], gap=rec.gap[sl])
     return ScenarioResult(sc.name, gates, metrics, series)
