@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 RECIPE ?= recipes/ambs.yaml
 OUT    ?= artefacts
 
-.PHONY: install run test bench clean plant verify
+.PHONY: install run test bench clean plant verify variant rotor-b
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -27,7 +27,14 @@ verify: $(STAMP)
 	$(AMB) verify $(RECIPE) --out $(OUT)
 
 test: $(STAMP)
-	$(PY) -m pytest -q -n 2
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -q -n 2
+
+variant: $(STAMP)
+	$(AMB) run recipes/ambs_variant.yaml --out $(OUT)/variant
+
+rotor-b: $(STAMP)
+	$(AMB) plant recipes/rotor_b_fe.yaml --out $(OUT)/rotor_b_fe
+	$(AMB) run recipes/rotor_b_file.yaml --out $(OUT)/rotor_b
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_sim.py

@@ -94,7 +94,8 @@ def _report_verify(st_verify, path: Path):
     if not ok:
         typer.echo(f"verify: a gate failed; see {path.with_suffix('.json')}", err=True)
         raise typer.Exit(1)
-    typer.echo("verify: all gates passed")
+    n = int(read_artefact(path).metrics.get("gates_total", 0))
+    typer.echo(f"verify: all {n} gates passed" if n else "verify: the recipe lists no scenarios; nothing verified")
 
 
 @app.command()

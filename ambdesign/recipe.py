@@ -122,8 +122,12 @@ class BenchPlant(Strict):
 
 
 class FilePlant(Strict):
+    """A discrete 4x4 state space from a file (.npz, .mat: A, B, C, D, dt; .h5: the same
+    datasets at the root or in the group ``system``, e.g. ``truth_0hz`` of a plant.h5)."""
+
     source: Literal["file"]
     path: str
+    system: str | None = None
     noise_std_um: NonNeg = 0.05
 
 

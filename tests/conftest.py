@@ -8,13 +8,18 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 ROOT = Path(__file__).resolve().parents[1]
 
+FAST_SEARCH = {"n_random": 40, "n_polish": 1, "polish_evals": 60}
 SMALL = {
     "name": "test-spindle",
     "experiment": {
-        "prbs": {"duration_s": 0.6, "validation_duration_s": 0.3, "settle_s": 0.1},
-        "sweep": {"n_freq": 6, "f_min_hz": 20.0, "f_max_hz": 800.0, "settle_s": 0.02, "measure_s": 0.03},
+        "prbs": {"duration_s": 2.0, "validation_duration_s": 0.5, "settle_s": 0.1},
+        "sweep": {"n_freq": 40, "f_min_hz": 10.0, "f_max_hz": 3000.0, "settle_s": 0.02, "measure_s": 0.03},
     },
-    "verify": {"scenarios": [{"kind": "levitate", "lift_s": 0.2, "hold_s": 0.4}]},
+    "stabilise": {"lqgi": {"bandwidth_min_hz": 16.0, "search": FAST_SEARCH},
+                  "liftoff": {"bandwidth_min_hz": 5.0, "search": dict(FAST_SEARCH, seed=1)}},
+    "verify": {"scenarios": [{"kind": "levitate", "lift_s": 0.2, "hold_s": 0.4},
+                             {"kind": "liftoff_lqgi", "lift_s": 0.2, "settle_s": 0.2, "hold_s": 0.6},
+                             {"kind": "step_force", "duration_s": 0.6}]},
 }
 
 
@@ -37,12 +42,38 @@ def spindle():
 
 
 @pytest.fixture(scope="session")
-def plant_artefact(tmp_path_factory) -> Path:
-    """plant.h5 from the small recipe, built once per session."""
+def plant_artefact(small_chain) -> Path:
+    """plant.h5 of the small recipe."""
+    return small_chain[1] / "plant.h5"
+
+
+def _built_once(tmp_path_factory, name: str, build) -> Path:
+    """Build into a folder shared by all xdist workers, under a file lock, once per test run."""
+    import fcntl
+
+    root = tmp_path_factory.getbasetemp().parent  # shared by the workers of one run
+    d = root / name
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (d / "done").exists():
+            d.mkdir(exist_ok=True)
+            build(d)
+            (d / "done").write_text("ok")
+    return d
+
+
+@pytest.fixture(scope="session")
+def small_chain(tmp_path_factory):
+    """All artefacts of the small recipe (plant, identify, stabilise, verify), built once per
+    test run.  Returns (recipe path, artefact folder); copy the folder before changing it."""
     from ambdesign import pipeline
     from ambdesign.recipe import load_recipe
 
-    d = tmp_path_factory.mktemp("plant")
-    rp = write_recipe(d / "small.yaml", SMALL)
-    path, _ = pipeline.run_stage(pipeline.BY_NAME["plant"], load_recipe(rp), rp, d / "out", quiet=True)
-    return path
+    def build(d):
+        rp = write_recipe(d / "small.yaml", SMALL)
+        r = load_recipe(rp)
+        for st in pipeline.STAGES:
+            pipeline.run_stage(st, r, rp, d / "out", quiet=True)
+
+    d = _built_once(tmp_path_factory, "small_chain", build)
+    return d / "small.yaml", d / "out"

@@ -1,6 +1,7 @@
 """The amb command: exit codes, messages, up-to-date skipping, show and export."""
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -40,18 +41,20 @@ def test_corrupt_artefact_exit_2(tmp_path):
     assert p.returncode == 2 and "not a readable HDF5" in p.stderr and "Traceback" not in p.stderr
 
 
-def test_run_show_export_and_skip(tmp_path):
-    rp = write_recipe(tmp_path / "small.yaml", SMALL)
+def test_run_show_export_and_skip(tmp_path, small_chain):
+    src_recipe, src = small_chain
+    rp = write_recipe(tmp_path / "same_content.yaml", SMALL)
     out = tmp_path / "art"
-    r = runner.invoke(app, ["run", str(rp), "--out", str(out)])
-    assert r.exit_code == 0, r.output
-    assert "verify: all gates passed" in r.output
-    assert (out / "verify.json").is_file() and (out / "figures" / "plant_bode.png").is_file()
+    shutil.copytree(src, out)
+    for fig in ["plant_bode", "identify_bode", "stabilise_sensitivity", "stabilise_poles", "verify_levitate",
+                "verify_liftoff_lqgi", "verify_step_force"]:
+        assert (out / "figures" / f"{fig}.png").is_file(), fig
     rep = json.loads((out / "verify.json").read_text())
     assert rep["passed"] and rep["scenarios"]["levitate"]["gates"]["touchdowns_after_lift"]["passed"]
-    # second run: both stages up to date
+    # the same recipe content in another file: every stage up to date, verify still reported
     r2 = runner.invoke(app, ["run", str(rp), "--out", str(out)])
-    assert r2.exit_code == 0 and r2.output.count("up to date") == 2
+    assert r2.exit_code == 0 and r2.output.count("up to date") == 4, r2.output
+    assert "verify: all 16 gates passed" in r2.output
     # show --json
     r3 = runner.invoke(app, ["show", str(out / "plant.h5"), "--json"])
     s = json.loads(r3.stdout)
@@ -60,7 +63,7 @@ def test_run_show_export_and_skip(tmp_path):
     for k in ["n_states", "unstable_pole_count", "unstable_poles_hz", "flexible_modes_hz"]:
         assert k in s["metrics"]
     v = json.loads(runner.invoke(app, ["show", str(out / "verify.h5"), "--json"]).stdout)
-    assert set(v["inputs"]) == {"plant"}
+    assert set(v["inputs"]) == {"plant", "stabilise"}
     # export
     for fmt in ["mat", "npz", "json"]:
         r4 = runner.invoke(app, ["export", str(out / "plant.h5"), "--format", fmt])
@@ -85,12 +88,14 @@ def test_run_show_export_and_skip(tmp_path):
         read_artefact(out / "verify.h5", expected_inputs={"plant": out / "plant.h5"})
 
 
-def test_failed_gate_exits_1(tmp_path):
+def test_failed_gate_exits_1(tmp_path, small_chain):
     strict = dict(SMALL, verify={"scenarios": [{"kind": "levitate", "lift_s": 0.2, "hold_s": 0.4,
                                                 "centre_tolerance_um": 1e-9}]})
     rp = write_recipe(tmp_path / "s.yaml", strict)
+    shutil.copytree(small_chain[1], tmp_path / "a")
     r = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a")])
     assert r.exit_code == 1
+    assert r.output.count("up to date") == 3  # only verify re-ran
     rep = json.loads((tmp_path / "a" / "verify.json").read_text())
     assert rep["passed"] is False
     assert rep["scenarios"]["levitate"]["gates"]["final_position_error_um"]["passed"] is False

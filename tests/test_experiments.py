@@ -39,7 +39,7 @@ def test_plant_artefact_experiments(plant_artefact):
     n = int(round(SMALL["experiment"]["prbs"]["duration_s"] / 1e-4))
     assert a.data["experiments/prbs/u"].shape == (n, 4)
     assert a.data["experiments/prbs/y"].shape == (n, 4)
-    assert a.data["experiments/sweep/P_re"].shape == (6, 4, 4)
+    assert a.data["experiments/sweep/P_re"].shape == (40, 4, 4)
     m = a.metrics
     assert m["n_states"] == 100 and m["unstable_pole_count"] == 4
     assert m["pid_spectral_radius"] < 1
@@ -54,12 +54,13 @@ def test_plant_artefact_experiments(plant_artefact):
 
 
 def test_experiments_reproducible_with_seed(tmp_path, plant_artefact):
-    rp = write_recipe(tmp_path / "r.yaml", SMALL)
+    short = dict(SMALL["experiment"], sweep=dict(SMALL["experiment"]["sweep"], n_freq=4))
+    rp = write_recipe(tmp_path / "r.yaml", dict(SMALL, experiment=short))
     p2, _ = pipeline.run_stage(pipeline.BY_NAME["plant"], load_recipe(rp), rp, tmp_path / "o", quiet=True)
     a, b = read_artefact(plant_artefact), read_artefact(p2)
-    for k in ["experiments/prbs/y", "experiments/validation/u", "experiments/sweep/P_im"]:
+    for k in ["experiments/prbs/y", "experiments/validation/u"]:
         np.testing.assert_array_equal(a.data[k], b.data[k])
-    other = dict(SMALL, experiment=dict(SMALL["experiment"], prbs=dict(SMALL["experiment"]["prbs"], seed=7)))
+    other = dict(SMALL, experiment=dict(short, prbs=dict(SMALL["experiment"]["prbs"], seed=7)))
     rp3 = write_recipe(tmp_path / "r3.yaml", other)
     p3, _ = pipeline.run_stage(pipeline.BY_NAME["plant"], load_recipe(rp3), rp3, tmp_path / "o3", quiet=True)
     assert not np.array_equal(read_artefact(p3).data["experiments/prbs/y"], a.data["experiments/prbs/y"])

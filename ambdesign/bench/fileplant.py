@@ -11,7 +11,8 @@ import scipy.io
 from ..errors import DataError
 
 
-def load_state_space(path: str | Path, n_in: int = 4, n_out: int = 4, what: str = "plant") -> tuple[np.ndarray, ...]:
+def load_state_space(path: str | Path, n_in: int = 4, n_out: int = 4, what: str = "plant",
+                     system: str | None = None) -> tuple[np.ndarray, ...]:
     """Read (A, B, C, D, dt) and check shapes, finiteness and that dt > 0 (discrete time)."""
     path = Path(path)
     suffix = path.suffix.lower()
@@ -24,11 +25,12 @@ def load_state_space(path: str | Path, n_in: int = 4, n_out: int = 4, what: str 
         elif suffix in (".h5", ".hdf5"):
             with h5py.File(path, "r") as f:
                 g = f
-                if "A" not in f:  # an ambdesign artefact: take the first system group
-                    grp = f.get("systems")
-                    if grp is None or not len(grp):
-                        raise DataError(f"{path}: no datasets A, B, C, D and no 'systems' group")
-                    g = grp[sorted(grp)[0]]
+                if system is not None:
+                    g = f.get(system) or f.get(f"systems/{system}")
+                    if g is None:
+                        raise DataError(f"{path}: no group '{system}' (nor 'systems/{system}')")
+                elif "A" not in f:
+                    raise DataError(f"{path}: no datasets A, B, C, D at the root; name the group with plant.system")
                 raw = {k: np.asarray(g[k][()]) for k in ("A", "B", "C", "D") if k in g}
                 dt = g.attrs.get("dt", g["dt"][()] if "dt" in g else None)
                 if dt is not None:

@@ -105,7 +105,7 @@ def run(ctx: StageContext) -> Path:
         clearance = spec.touchdown.clearance_um
         u_lim = spec.amplifier.command_limit_v
     else:
-        A, B, C, D, fdt = load_state_space(spec.path)
+        A, B, C, D, fdt = load_state_space(spec.path, system=spec.system)
         if abs(fdt - dt) > 1e-12 * dt:
             from ..errors import DataError
 

@@ -1,0 +1,38 @@
+# A variant of the bench spindle the designs were not tuned on: bearings 25 % weaker (capacity,
+# hence negative stiffness and force-current gain, x0.75) and a softer shaft (Young's modulus
+# x0.81, so every bending mode about 10 % lower). Same recipe otherwise.
+name: bench-spindle-variant
+dt_s: 1.0e-4
+
+plant:
+  source: bench
+  front_bearing: {position_m: 0.09575, capacity_n: 1050.0, air_gap_m: 5.0e-4, bias_current_a: 2.5}
+  rear_bearing:  {position_m: 0.37025, capacity_n: 450.0,  air_gap_m: 5.0e-4, bias_current_a: 2.5}
+  amplifier: {bandwidth_hz: 1500.0, gain_a_per_v: 0.5, command_limit_v: 10.0}
+  sensors: {positions_m: [0.0, 0.4556], noise_std_um: 0.05, lowpass_hz: 5000.0}
+  touchdown: {clearance_um: 200.0, positions_m: [0.09575, 0.37025], contact_stiffness_n_per_m: 1.0e+8,
+              contact_damping_ns_per_m: 2.0e+4}
+  unbalance: {disk: motor_rotor, eccentricity_um: 2.0, phase_deg: 30.0, second_harmonic_ratio: 0.1,
+              runout_um: 1.0, runout_phase_deg: -60.0, runout_second_harmonic_ratio: 0.3}
+  speeds_hz: [0.0, 100.0, 250.0, 500.0]
+  substeps: 4
+  rotor:
+    n_modes_per_plane: 22      # 4 * 22 + 12 = 100 states in the high-order plant
+    modal_damping: 0.005
+    youngs_modulus_pa: 1.701e+11
+
+experiment:
+  pid:
+    front: {kp_v_per_um: 0.015, ki_v_per_um_s: 0.3, kd_v_s_per_um: 2.0e-5, derivative_lowpass_hz: 500.0}
+    rear:  {kp_v_per_um: 0.015, ki_v_per_um_s: 0.3, kd_v_s_per_um: 2.0e-5, derivative_lowpass_hz: 500.0}
+    sensor_to_actuator_deg: 45.0
+  prbs: {amplitude_v: 0.3, register_bits: 11, clock_divider: 1, duration_s: 6.0, settle_s: 0.3, seed: 1,
+         validation_duration_s: 3.0, validation_seed: 2}
+  sweep: {f_min_hz: 10.0, f_max_hz: 3000.0, n_freq: 100, amplitude_v: 0.3, settle_s: 0.03, measure_s: 0.05}
+
+verify:
+  scenarios:
+    - {kind: levitate, name: levitate, lift_s: 0.3, hold_s: 2.0, centre_tolerance_um: 5.0}
+    - {kind: liftoff_lqgi, name: liftoff_lqgi, lift_s: 0.3, settle_s: 0.3, hold_s: 1.5, steady_error_um: 1.0}
+    - {kind: step_force, name: step_force, axis: 1, force_n: 50.0, step_at_s: 0.2, duration_s: 1.5,
+       settle_band_um: 1.0, steady_error_um: 0.5, settling_time_max_s: 0.5}

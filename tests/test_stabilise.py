@@ -1,0 +1,124 @@
+"""LQGi (ch. 2.1, Fig. 6.1, eqs. 6.3/6.4) against python-control, closed-loop maps against the
+interconnection, robustness figures against closed forms, and the safety gate."""
+
+import control as ct
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from ambdesign import pipeline
+from ambdesign.artefact import read_artefact
+from ambdesign.errors import GateError
+from ambdesign.lti import freqresp
+from ambdesign.recipe import load_recipe
+from ambdesign.stabilise.lqgi import design_lqgi
+from ambdesign.stabilise.robust import nyquist_consistency_deg, sensitivity_figures, shift_modes
+from conftest import SMALL, write_recipe
+
+DT = 1e-4
+
+
+@pytest.fixture(scope="module")
+def model(small_chain):
+    _, out = small_chain
+    m = read_artefact(out / "identify.h5").systems["model"]
+    return m.A, m.B, m.C, m.D
+
+
+W = dict(q_y=[1, 1, 2, 2], q_i=1e-3, r_u=[1e4, 1e4, 3e3, 3e3], w_u=0.5, v_y=2.0, w_state=1e-6, q_dy=10.0)
+
+
+def test_gains_against_python_control(model):
+    A, B, C, D = model
+    L = design_lqgi(A, B, C, DT, **W)
+    n, p = A.shape[0], C.shape[0]
+    Aa = np.block([[A, np.zeros((n, p))], [-C, np.eye(p)]])
+    Ba = np.vstack([B, np.zeros((p, 4))])
+    Cv = C @ (A - np.eye(n))
+    Q = sla.block_diag(C.T @ np.diag(W["q_y"]) @ C + W["q_dy"] * Cv.T @ Cv + 2e-9 * np.eye(n), W["q_i"] * np.eye(p))
+    K, _, _ = ct.dlqr(Aa, Ba, (Q + Q.T) / 2, np.diag(W["r_u"]))
+    np.testing.assert_allclose(np.hstack([L.K0, L.Ki]), K, rtol=1e-6, atol=1e-9 * np.abs(K).max())
+    Wn = W["w_u"] * B @ B.T + W["w_state"] * np.eye(n)
+    Lk, _, _ = ct.dlqe(A, np.eye(n), C, (Wn + Wn.T) / 2, W["v_y"] * np.eye(p))
+    np.testing.assert_allclose(L.L0, Lk, rtol=1e-6, atol=1e-9 * np.abs(Lk).max())
+
+
+def test_closed_loop_maps_against_interconnection(model):
+    A, B, C, D = model
+    L = design_lqgi(A, B, C, DT, **W)
+    n, p = A.shape[0], C.shape[0]
+    f = np.array([3.0, 30.0, 300.0, 1500.0])
+    # eq. 6.4: r2 at the plant input, controller on e = -y
+    P = ct.ss(A, B, C, D, DT)
+    K = L.controller
+    Gyr2 = ct.feedback(P, K)  # y = P (r2 + K(-y))
+    Gur2 = ct.feedback(ct.ss([], [], [], np.eye(4), DT), K * P)  # u_total = r2 + K(-y)
+    G2 = L.maps_r2()
+    np.testing.assert_allclose(freqresp(G2, f, DT)[:, 4:], freqresp(Gyr2, f, DT), rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(freqresp(G2, f, DT)[:, :4], freqresp(Gur2, f, DT), rtol=1e-7, atol=1e-12)
+    # eq. 6.3: r1 enters the integrators only; the full observer-based loop gives the same maps
+    Ac, Bc, Cc = K.A, K.B, K.C
+    Br1 = np.vstack([np.zeros((n, p)), np.eye(p)])
+    Acl = np.block([[A, B @ Cc], [-Bc @ C, Ac]])  # controller input e = -y
+    Bcl = np.vstack([np.zeros((n, p)), Br1])
+    Ccl = np.vstack([np.hstack([np.zeros((4, n)), Cc]), np.hstack([C, np.zeros((p, n + p))])])
+    full = ct.ss(Acl, Bcl, Ccl, np.zeros((8, p)), DT)
+    np.testing.assert_allclose(freqresp(L.maps_r1(), f, DT), freqresp(full, f, DT), rtol=1e-7, atol=1e-12)
+
+
+def test_sensitivity_figures_siso_closed_forms():
+    # SISO loop L = k z^-1 / (1 - 0.5 z^-1): S = 1/(1+L), disk margin vs python-control
+    P = ct.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], DT)
+    K = ct.ss([], [], [], [[0.4]], DT)
+    f = np.linspace(1, 4999, 4000)
+    fig = sensitivity_figures(freqresp(P, f, DT), freqresp(K, f, DT), f)
+    z = np.exp(2j * np.pi * f * DT)
+    S = 1 / (1 + 0.4 / (z - 0.5))
+    assert fig["peak_axis_db"] == pytest.approx(20 * np.log10(np.abs(S).max()), abs=1e-9)
+    dm = ct.disk_margins(P * K, 2 * np.pi * f * DT / DT, skew=0.0)
+    assert fig["disk_alpha"][0] == pytest.approx(float(np.min(dm[0])), rel=1e-6)
+
+
+def test_shift_modes_moves_frequencies(model):
+    A, B, C, D = model
+    As = shift_modes(A, B, C, D, DT, 0.1)[0]
+    def modes(M):
+        s = np.log(np.linalg.eigvals(M).astype(complex)) / DT
+        f = np.abs(s) / (2 * np.pi)
+        return np.sort(f[(s.imag > 0) & (-s.real / np.abs(s) < 0.05) & (f > 300)])
+    np.testing.assert_allclose(modes(As), 1.1 * modes(A), rtol=1e-6)
+    z0, z1 = np.linalg.eigvals(A), np.linalg.eigvals(As)
+    np.testing.assert_allclose(np.sort(np.abs(z0[np.abs(z0) > 1])), np.sort(np.abs(z1[np.abs(z1) > 1])), rtol=1e-9)
+
+
+def test_nyquist_consistency(model):
+    A, B, C, D = model
+    K = design_lqgi(A, B, C, DT, **W).controller
+    f = np.geomspace(10, 3000, 50)
+    Pf, Kf = freqresp(model, f, DT), freqresp(K, f, DT)
+    assert nyquist_consistency_deg(Pf, Pf, Kf) == pytest.approx(0.0, abs=1e-9)
+    assert nyquist_consistency_deg(-Pf, Pf, Kf) > 90  # a sign error in the loop shows
+
+
+def test_stabilise_artefact_and_gate(small_chain, tmp_path):
+    rp, out = small_chain
+    s = read_artefact(out / "stabilise.h5", "ambdesign.stabilise",
+                      required_systems=["lqgi", "liftoff", "G_r1", "G_r2"], required=["lqgi/K0", "lqgi/Ki", "lqgi/L0"])
+    m = s.metrics
+    for k in ["spectral_radius_model", "spectral_radius_truth", "sensitivity_peak_db", "sensitivity_peak_sv_db",
+              "disk_margin_db_min", "sensitivity_bandwidth_hz"]:
+        assert k in m
+    assert m["spectral_radius_truth"] < 1 and m["sensitivity_peak_db"] <= 9.5
+    assert m["sensitivity_bandwidth_hz"] >= 15
+    assert s.systems["lqgi"].A.shape == (24, 24)
+    # the same design with an impossible gate is refused and writes nothing
+    strict = dict(SMALL, stabilise=dict(SMALL["stabilise"], sensitivity_gate_db=3.0))
+    rp2 = write_recipe(tmp_path / "strict.yaml", strict)
+    import shutil
+
+    o2 = tmp_path / "o"
+    shutil.copytree(out, o2)
+    (o2 / "stabilise.h5").unlink()
+    with pytest.raises(GateError, match="exceeds the gate 3 dB"):
+        pipeline.run_stage(pipeline.BY_NAME["stabilise"], load_recipe(rp2), rp2, o2, quiet=True)
+    assert not (o2 / "stabilise.h5").exists()
