@@ -74,18 +74,12 @@ def test_run_show_export_and_skip(tmp_path, small_chain):
     assert "truth_0hz_A" in np.load(out / "plant.npz").files
     assert json.loads((out / "plant.json").read_text())["schema"] == "ambdesign.plant"
     assert runner.invoke(app, ["export", str(out / "plant.h5"), "--format", "xls"]).exit_code == 2
-    # a changed plant makes verify stale: refused without --force
+    # a changed plant.h5 makes stabilise.h5 (an input of verify) stale: refused, unless --force
     with h5py.File(out / "plant.h5", "a") as f:
         f.attrs["note"] = "touched"
     p = amb("verify", rp, "--out", out)
-    assert p.returncode == 0  # verify re-runs on the new plant (its own output is replaced)
-    with h5py.File(out / "plant.h5", "a") as f:
-        f.attrs["note"] = "touched again"
-    from ambdesign.artefact import read_artefact
-    from ambdesign.errors import ArtefactError
-
-    with pytest.raises(ArtefactError, match="stale"):
-        read_artefact(out / "verify.h5", expected_inputs={"plant": out / "plant.h5"})
+    assert p.returncode == 2 and "stale" in p.stderr and "stabilise.h5" in p.stderr
+    assert amb("verify", rp, "--out", out, "--force").returncode == 0
 
 
 def test_failed_gate_exits_1(tmp_path, small_chain):
