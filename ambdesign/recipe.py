@@ -160,7 +160,7 @@ class PIDSpec(Strict):
 class PRBSSpec(Strict):
     amplitude_v: Pos = 0.3
     register_bits: Annotated[int, Field(ge=3, le=31)] = 11
-    clock_divider: Annotated[int, Field(ge=1, le=100)] = 1
+    clock_divider: Annotated[int, Field(ge=1, le=100)] = 3
     duration_s: Pos = 6.0
     settle_s: NonNeg = 0.3
     seed: int = 1
@@ -198,7 +198,7 @@ class IdentifySpec(Strict):
     na: Annotated[int, Field(ge=1, le=60)] = 20
     nb: Annotated[int, Field(ge=1, le=60)] = 20
     nk: Annotated[int, Field(ge=1, le=10)] = 2
-    order: Annotated[int, Field(ge=4, le=400)] | None = 20
+    order: Annotated[int, Field(ge=4, le=400)] | None = 18
     frd_band_hz: tuple[Pos, Pos] = (10.0, 2500.0)
 
 

@@ -24,9 +24,28 @@ experiment:
     front: {kp_v_per_um: 0.015, ki_v_per_um_s: 0.3, kd_v_s_per_um: 2.0e-5, derivative_lowpass_hz: 500.0}
     rear:  {kp_v_per_um: 0.015, ki_v_per_um_s: 0.3, kd_v_s_per_um: 2.0e-5, derivative_lowpass_hz: 500.0}
     sensor_to_actuator_deg: 45.0
-  prbs: {amplitude_v: 0.3, register_bits: 11, clock_divider: 1, duration_s: 6.0, settle_s: 0.3, seed: 1,
+  prbs: {amplitude_v: 0.3, register_bits: 11, clock_divider: 3, duration_s: 6.0, settle_s: 0.3, seed: 1,
          validation_duration_s: 3.0, validation_seed: 2}
   sweep: {f_min_hz: 10.0, f_max_hz: 3000.0, n_freq: 100, amplitude_v: 0.3, settle_s: 0.03, measure_s: 0.05}
+
+identify:
+  # ARX(20, 20, 2) realised (84 states) and reduced to 18: the fewest states that place the
+  # unstable poles within 10 % and keep both bending modes in both planes
+  # (benchmarks/compare_identify.py)
+  na: 20
+  nb: 20
+  nk: 2
+  order: 18
+  frd_band_hz: [10.0, 2500.0]
+
+stabilise:
+  lqgi: {bandwidth_min_hz: 16.0}
+  liftoff: {bandwidth_min_hz: 5.0}
+  mode_shift_fraction: 0.1      # bending modes drift +-10 % with gyroscopics up to 500 Hz spin
+  nyquist_phase_max_deg: 45.0
+  sensitivity_target_db: 8.0
+  sensitivity_gate_db: 9.5      # ISO 14839-3 zone A/B
+  handover_s: 0.2
 
 verify:
   scenarios:

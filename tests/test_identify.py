@@ -97,13 +97,13 @@ def test_bad_data_is_refused(mutate, msg):
 
 
 def test_identified_bench_model_meets_the_bar(small_chain):
-    """ARX(20, 20, 2) -> 20 states on the small recipe's 2 s record: unstable poles within
-    10 % of the truth (measured 1.2 %), both flexible modes present, FRD close to the sweep."""
+    """ARX(20, 20, 2) -> 18 states on the small recipe's 2 s record: unstable poles within
+    10 % of the truth (measured 0.4 %), both flexible modes in both planes, FRD close to the sweep."""
     out = small_chain[1]
     m = read_artefact(out / "identify.h5", "ambdesign.identify", required_systems=["model"]).metrics
-    assert m["n_states"] == 20
+    assert m["n_states"] == 18
     assert m["truth_unstable_pole_error_percent"] < 10
-    assert any(abs(f - 1100) < 55 for f in m["flexible_modes_hz"])
-    assert any(abs(f - 2000) < 100 for f in m["flexible_modes_hz"])
+    fl = np.array(m["flexible_modes_hz"])
+    assert np.sum(np.abs(fl - 1100) < 55) == 2 and np.sum(np.abs(fl - 2000) < 100) == 2
     assert m["frd_error_db_median"] < 1.0
     assert min(m["validation_fit_percent"]) > 80

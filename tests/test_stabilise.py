@@ -110,7 +110,7 @@ def test_stabilise_artefact_and_gate(small_chain, tmp_path):
         assert k in m
     assert m["spectral_radius_truth"] < 1 and m["sensitivity_peak_db"] <= 9.5
     assert m["sensitivity_bandwidth_hz"] >= 15
-    assert s.systems["lqgi"].A.shape == (24, 24)
+    assert s.systems["lqgi"].A.shape == (22, 22)  # 18 observer states + 4 integrators
     # the same design with an impossible gate is refused and writes nothing
     strict = dict(SMALL, stabilise=dict(SMALL["stabilise"], sensitivity_gate_db=3.0))
     rp2 = write_recipe(tmp_path / "strict.yaml", strict)
