@@ -131,13 +131,24 @@ class FilePlant(Strict):
     noise_std_um: NonNeg = 0.05
 
 
+class MeasuredPlant(Strict):
+    """Experiment records from a real rig (formats in the README and
+    :mod:`ambdesign.bench.measured`), taken with the controller in ``experiment.pid``."""
+
+    source: Literal["measured"]
+    prbs_path: str
+    validation_path: str
+    sweep_path: str
+
+
 def _plant_tag(v) -> str:
     """``source`` selects the plant model; without it the bench spindle is meant."""
     return (v.get("source", "bench") if isinstance(v, dict) else getattr(v, "source", "bench"))
 
 
 PlantSpec = Annotated[
-    Union[Annotated[BenchPlant, Tag("bench")], Annotated[FilePlant, Tag("file")]], Discriminator(_plant_tag)
+    Union[Annotated[BenchPlant, Tag("bench")], Annotated[FilePlant, Tag("file")],
+          Annotated[MeasuredPlant, Tag("measured")]], Discriminator(_plant_tag)
 ]
 
 
@@ -332,11 +343,15 @@ def load_recipe(path: str | Path) -> Recipe:
         recipe = Recipe.model_validate(raw)
     except ValidationError as exc:
         raise RecipeError(_format_errors(path, exc)) from None
-    if isinstance(recipe.plant, FilePlant):
-        p = Path(recipe.plant.path)
+    keys = {FilePlant: ["path"], MeasuredPlant: ["prbs_path", "validation_path", "sweep_path"]}.get(type(recipe.plant), [])
+    upd = {}
+    for k in keys:
+        p = Path(getattr(recipe.plant, k))
         if not p.is_absolute():
             p = path.parent / p
         if not p.is_file():
-            raise RecipeError(f"{path}: plant.path: file not found: {p}")
-        recipe = recipe.model_copy(update={"plant": recipe.plant.model_copy(update={"path": str(p.resolve())})})
+            raise RecipeError(f"{path}: plant.{k}: file not found: {p}")
+        upd[k] = str(p.resolve())
+    if upd:
+        recipe = recipe.model_copy(update={"plant": recipe.plant.model_copy(update=upd)})
     return recipe

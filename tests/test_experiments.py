@@ -39,7 +39,9 @@ def test_plant_artefact_experiments(plant_artefact):
     n = int(round(SMALL["experiment"]["prbs"]["duration_s"] / 1e-4))
     assert a.data["experiments/prbs/u"].shape == (n, 4)
     assert a.data["experiments/prbs/y"].shape == (n, 4)
-    assert a.data["experiments/sweep/P_re"].shape == (40, 4, 4)
+    nf = len(a.data["experiments/sweep/freq_hz"])
+    assert 30 <= nf <= 40 and np.all(np.diff(a.data["experiments/sweep/freq_hz"]) > 0)
+    assert a.data["experiments/sweep/P_re"].shape == (nf, 4, 4)
     m = a.metrics
     assert m["n_states"] == 100 and m["unstable_pole_count"] == 4
     assert m["pid_spectral_radius"] < 1

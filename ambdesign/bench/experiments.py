@@ -137,7 +137,8 @@ def sweep_frequencies(spec: SweepSpec, dt: float) -> tuple[np.ndarray, np.ndarra
     n_win = np.maximum(int(round(spec.measure_s / dt)), np.ceil(4.0 / (f * dt))).astype(int)
     cycles = np.maximum(1, np.round(f * n_win * dt))
     f = cycles / (n_win * dt)
-    return f, n_win
+    f, keep = np.unique(f, return_index=True)  # snapping can merge neighbours at the low end
+    return f, n_win[keep]
 
 
 def sine_sweep(sp, K, dt, substeps, spec: SweepSpec, noise_std_um: float, x0: dict):

@@ -15,11 +15,12 @@ import numpy as np
 from ..artefact import System, write_artefact
 from ..bench import experiments as ex
 from ..bench.fileplant import load_state_space
+from ..bench.measured import read_record, read_sweep
 from ..bench.pid import pid_controller
 from ..bench.spindle import FORCE_NAMES, INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS, build_spindle
 from ..errors import GateError
 from ..figures import bode_grid
-from ..recipe import BenchPlant, Recipe, section_sha256
+from ..recipe import BenchPlant, MeasuredPlant, Recipe, section_sha256
 from .context import StageContext
 
 SCHEMA = "ambdesign.plant"
@@ -70,6 +71,8 @@ def run(ctx: StageContext) -> Path:
     systems: dict[str, System] = {}
     data: dict[str, np.ndarray] = {}
     metrics: dict = {}
+    if isinstance(spec, MeasuredPlant):
+        return _run_measured(ctx, K)
     if isinstance(spec, BenchPlant):
         ctx.log("building the bench spindle (beam FE, AMBs, amplifiers, sensors)")
         sp = build_spindle(spec)
@@ -133,8 +136,7 @@ def run(ctx: StageContext) -> Path:
             f"experiment.pid does not stabilise the plant: closed-loop spectral radius {radii[worst]:.5f} "
             f"at {worst:g} Hz spin (must be < 1); retune experiment.pid before any experiment")
     metrics["pid_spectral_radius"] = radii[worst]
-    systems["pid"] = System.from_matrices(K.A, K.B, K.C, K.D, dt, [f"e{i}" for i in range(1, 5)], INPUT_NAMES,
-                                          OUTPUT_UNITS, INPUT_UNITS)
+    systems["pid"] = _pid_system(K)
 
     ctx.log("levitating with the initial PID")
     pe = r.experiment.prbs
@@ -183,3 +185,38 @@ def run(ctx: StageContext) -> Path:
               f"{r.name}: open-loop plant, high-order model vs sine-sweep FRD (Fig. 2.3)")
     return write_artefact(out, SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files, metrics=metrics,
                           systems=systems, data=data)
+
+
+def _pid_system(K) -> System:
+    return System.from_matrices(K.A, K.B, K.C, K.D, K.dt, [f"e{i}" for i in range(1, 5)], INPUT_NAMES,
+                                OUTPUT_UNITS, INPUT_UNITS)
+
+
+def _run_measured(ctx: StageContext, K) -> Path:
+    """A real rig's records: checked, then stored in the same layout as the bench's; no truth."""
+    spec = ctx.recipe.plant
+    dt = ctx.recipe.dt_s
+    data = {"experiments/dt_s": np.array(dt)}
+    metrics: dict = {"source": "measured"}
+    for name, p in (("prbs", spec.prbs_path), ("validation", spec.validation_path)):
+        rec = read_record(p, dt)
+        if name == "validation" and rec.excitation is None:
+            from ..errors import DataError
+
+            raise DataError(f"{p}: the validation record needs the excitation columns x1..x4 "
+                            "(the closed-loop validation simulation is driven by them)")
+        data[f"experiments/{name}/u"] = rec.u
+        data[f"experiments/{name}/y"] = rec.y
+        data[f"experiments/{name}/excitation"] = rec.excitation if rec.excitation is not None else np.zeros_like(rec.u)
+        metrics[f"{name}_samples"] = int(len(rec.u))
+    f, P = read_sweep(spec.sweep_path)
+    data["experiments/sweep/freq_hz"] = f
+    data["experiments/sweep/P_re"] = P.real
+    data["experiments/sweep/P_im"] = P.imag
+    metrics["sweep_n_freq"] = int(len(f))
+    ctx.log(f"measured records read: {metrics['prbs_samples']} + {metrics['validation_samples']} samples, "
+            f"{len(f)} sweep frequencies")
+    inputs = dict(ctx.input_files, prbs_record=Path(spec.prbs_path), validation_record=Path(spec.validation_path),
+                  sweep_record=Path(spec.sweep_path))
+    return write_artefact(ctx.out_dir / "plant.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=inputs,
+                          metrics=metrics, systems={"pid": _pid_system(K)}, data=data)

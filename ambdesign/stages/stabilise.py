@@ -69,7 +69,7 @@ def run(ctx: StageContext) -> Path:
         rho_model = _rho(ct.ss(*model, dt), K)
         if rho_model >= 1:
             raise GateError(f"stabilise.{name}: closed loop with the identified model is unstable (rho {rho_model:.5f})")
-        worst = {"rho": 0.0, "peak": -np.inf, "sv": -np.inf}
+        worst = {"rho": 0.0, "peak": -np.inf, "sv": -np.inf, "disk": [], "bw": []}
         for key, T in truths.items():
             Pt = (T.A, T.B, T.C, T.D)
             rho = _rho(ct.ss(*Pt, dt), K)
@@ -86,11 +86,19 @@ def run(ctx: StageContext) -> Path:
             if fig["peak_axis_db"] > worst["peak"]:
                 worst.update(peak=fig["peak_axis_db"], peak_hz=fig["peak_axis_hz"], case=key, fig=fig)
             worst["sv"] = max(worst["sv"], fig["peak_sv_db"])
-            worst.setdefault("disk", []).append(min(fig["disk_gain_margin_db"]))
-            worst.setdefault("bw", []).append(fig["bandwidth_hz"])
+            worst["disk"].append(min(fig["disk_gain_margin_db"]))
+            worst["bw"].append(fig["bandwidth_hz"])
+        if not truths:  # measured data only: the design-side figures are all there is
+            fig = c.model[0]
+            worst.update(rho=rho_model, peak=max(fig["peak_axis_db"], c.frd["peak_axis_db"]), peak_hz=fig["peak_axis_hz"],
+                         sv=fig["peak_sv_db"], disk=[min(fig["disk_gain_margin_db"])], bw=[fig["bandwidth_hz"]],
+                         case="identified model and FRD (no truth plant)")
+            if worst["peak"] > spec.sensitivity_gate_db:
+                raise GateError(f"stabilise.{name}: per-axis sensitivity peak {worst['peak']:.2f} dB on the model/FRD "
+                                f"exceeds the gate {spec.sensitivity_gate_db:g} dB; nothing written")
         gate[name] = dict(rho_model=rho_model, **worst)
-        ctx.log(f"{name}: truth check passed: rho {worst['rho']:.5f}, per-axis peak {worst['peak']:.2f} dB "
-                f"({worst['case']}, {worst['peak_hz']:.0f} Hz)")
+        ctx.log(f"{name}: {'truth' if truths else 'model/FRD'} check passed: rho {worst['rho']:.5f}, per-axis peak "
+                f"{worst['peak']:.2f} dB ({worst['case']}, {worst['peak_hz']:.0f} Hz)")
 
     L = chosen["lqgi"]
     g = gate["lqgi"]
@@ -117,6 +125,7 @@ def run(ctx: StageContext) -> Path:
         "liftoff_bandwidth_hz": float(min(gate["liftoff"]["bw"])),
         "liftoff_disk_margin_db_min": float(min(gate["liftoff"]["disk"])),
         "handover_s": spec.handover_s,
+        "truth_checked": int(bool(truths)),
     }
     systems, data = {}, {}
     for name, c in chosen.items():

@@ -1,0 +1,176 @@
+"""Experiment records from a real rig, in the documented CSV and HDF5 formats (README,
+"Experiment data format"), checked on import: sample rate, channels, NaN runs and clipped
+(saturated) stretches, each reported with its row or time.
+
+Time records (PRBS, validation):
+  CSV  header ``t,u1,u2,u3,u4,y1,y2,y3,y4[,x1,x2,x3,x4]`` (s, V, um, V; x = the injected
+       excitation), one row per sample;
+  HDF5 datasets ``u``, ``y`` (N x 4) and optionally ``excitation`` (N x 4), attribute ``dt`` (s).
+Sine sweep:
+  CSV  header ``f_hz`` then ``P_re_ij``, ``P_im_ij`` for i, j = 1..4 (um/V);
+  HDF5 datasets ``freq_hz`` (F) and ``P_re``, ``P_im`` (F x 4 x 4).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from ..errors import DataError
+
+U_COLS = [f"u{i}" for i in range(1, 5)]
+Y_COLS = [f"y{i}" for i in range(1, 5)]
+X_COLS = [f"x{i}" for i in range(1, 5)]
+SWEEP_COLS = ["f_hz"] + [f"P_{part}_{i}{j}" for i in range(1, 5) for j in range(1, 5) for part in ("re", "im")]
+
+
+@dataclass
+class Record:
+    u: np.ndarray
+    y: np.ndarray
+    excitation: np.ndarray | None
+    dt: float
+
+
+def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
+    try:
+        with open(path) as f:
+            header = [h.strip() for h in f.readline().strip().split(",")]
+        data = np.genfromtxt(path, delimiter=",", skip_header=1, dtype=float)
+    except (OSError, ValueError) as exc:
+        raise DataError(f"{path}: cannot read CSV: {exc}") from None
+    data = np.atleast_2d(data)
+    if data.shape[1] != len(header):
+        raise DataError(f"{path}: {len(header)} header columns but {data.shape[1]} data columns")
+    return header, data
+
+
+def _columns(path: Path, header: list[str], data: np.ndarray, names: list[str], required: bool = True):
+    missing = [n for n in names if n not in header]
+    if missing:
+        if required:
+            raise DataError(f"{path}: missing channel column(s) {missing} (header: {','.join(header)})")
+        return None
+    return data[:, [header.index(n) for n in names]]
+
+
+def _finite(path: Path, dt: float, name: str, v: np.ndarray) -> None:
+    bad = ~np.isfinite(v)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise DataError(f"{path}: {name}{c + 1} is NaN/Inf at row {r + 1} (t = {r * dt:.4f} s)")
+
+
+def check_signals(path: Path, dt: float, **sig: np.ndarray | None) -> None:
+    """NaN/Inf (first row), clipped stretches (>= 5 samples pinned at the record's extreme)."""
+    for name, v in sig.items():
+        if v is None:
+            continue
+        _finite(path, dt, name, v)
+        for c in range(v.shape[1]):
+            x = v[:, c]
+            for ext in (x.max(), x.min()):
+                pinned = np.concatenate([[0], (x == ext).astype(int), [0]])
+                starts = np.nonzero(np.diff(pinned) == 1)[0]
+                ends = np.nonzero(np.diff(pinned) == -1)[0]
+                long = np.nonzero(ends - starts >= 5)[0]
+                if len(long) and np.ptp(x) > 0:
+                    s = starts[long[0]]
+                    raise DataError(f"{path}: {name}{c + 1} is clipped at {ext:g} for {ends[long[0]] - s} samples "
+                                    f"from row {s + 1} (t = {s * dt:.4f} s); a saturated record cannot be identified")
+
+
+def read_record(path: str | Path, dt_expected: float) -> Record:
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: measured record not found")
+    if path.suffix.lower() == ".csv":
+        header, data = _read_csv(path)
+        t = _columns(path, header, data, ["t"])[:, 0]
+        u = _columns(path, header, data, U_COLS)
+        y = _columns(path, header, data, Y_COLS)
+        x = _columns(path, header, data, X_COLS, required=False)
+        if len(t) < 2:
+            raise DataError(f"{path}: fewer than two samples")
+        steps = np.diff(t)
+        dt = float(np.median(steps))
+        off = np.nonzero(np.abs(steps - dt) > 1e-6 * dt + 1e-12)[0]
+        if len(off):
+            raise DataError(f"{path}: irregular sampling at row {off[0] + 2} (t = {t[off[0] + 1]:.6f} s, step "
+                            f"{steps[off[0]]:.3g} s instead of {dt:.3g} s)")
+    elif path.suffix.lower() in (".h5", ".hdf5"):
+        try:
+            with h5py.File(path, "r") as f:
+                for k in ("u", "y"):
+                    if k not in f:
+                        raise DataError(f"{path}: missing dataset '{k}' (N x 4)")
+                u, y = np.asarray(f["u"][()], float), np.asarray(f["y"][()], float)
+                x = np.asarray(f["excitation"][()], float) if "excitation" in f else None
+                if "dt" not in f.attrs:
+                    raise DataError(f"{path}: missing attribute 'dt' (sample period, s)")
+                dt = float(f.attrs["dt"])
+        except OSError as exc:
+            raise DataError(f"{path}: not a readable HDF5 file: {exc}") from None
+        for k, v in (("u", u), ("y", y), ("excitation", x)):
+            if v is not None and (v.ndim != 2 or v.shape[1] != 4):
+                raise DataError(f"{path}: dataset '{k}' must be N x 4, got {v.shape}")
+        if len(u) != len(y) or (x is not None and len(x) != len(u)):
+            raise DataError(f"{path}: u, y (and excitation) differ in length")
+    else:
+        raise DataError(f"{path}: unsupported record type (use .csv or .h5)")
+    if abs(dt - dt_expected) > 1e-6 * dt_expected:
+        raise DataError(f"{path}: sampled at {1 / dt:.6g} Hz (dt {dt:.6g} s) but the recipe's dt_s is {dt_expected:g} s")
+    check_signals(path, dt, u=u, y=y)  # the excitation is piecewise constant by design: NaN check only
+    if x is not None:
+        _finite(path, dt, "x", x)
+    return Record(u=u, y=y, excitation=x, dt=dt)
+
+
+def read_sweep(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: measured sweep not found")
+    if path.suffix.lower() == ".csv":
+        header, data = _read_csv(path)
+        cols = _columns(path, header, data, SWEEP_COLS)
+        f = cols[:, 0]
+        P = (cols[:, 1::2] + 1j * cols[:, 2::2]).reshape(len(f), 4, 4)
+    elif path.suffix.lower() in (".h5", ".hdf5"):
+        try:
+            with h5py.File(path, "r") as h:
+                missing = [k for k in ("freq_hz", "P_re", "P_im") if k not in h]
+                if missing:
+                    raise DataError(f"{path}: missing datasets {missing}")
+                f = np.asarray(h["freq_hz"][()], float)
+                P = np.asarray(h["P_re"][()], float) + 1j * np.asarray(h["P_im"][()], float)
+        except OSError as exc:
+            raise DataError(f"{path}: not a readable HDF5 file: {exc}") from None
+        if P.shape != (len(f), 4, 4):
+            raise DataError(f"{path}: P must be F x 4 x 4 for {len(f)} frequencies, got {P.shape}")
+    else:
+        raise DataError(f"{path}: unsupported sweep type (use .csv or .h5)")
+    if not (np.all(np.isfinite(f)) and np.all(np.isfinite(P))):
+        r = int(np.nonzero(~(np.isfinite(f) & np.isfinite(P).all(axis=(1, 2))))[0][0])
+        raise DataError(f"{path}: NaN/Inf at frequency row {r + 1}")
+    if np.any(np.diff(f) <= 0) or f[0] <= 0:
+        raise DataError(f"{path}: frequencies must be positive and increasing")
+    return f, P
+
+
+def write_record_csv(path: Path, u, y, excitation, dt: float) -> None:
+    """The documented CSV layout (what a rig's logger exports)."""
+    t = np.arange(len(u)) * dt
+    cols = [t[:, None], u, y] + ([excitation] if excitation is not None else [])
+    header = ["t"] + U_COLS + Y_COLS + (X_COLS if excitation is not None else [])
+    np.savetxt(path, np.hstack(cols), delimiter=",", header=",".join(header), comments="", fmt="%.17g")
+
+
+def write_sweep_csv(path: Path, f, P) -> None:
+    cols = [f[:, None]]
+    for i in range(4):
+        for j in range(4):
+            cols += [P[:, i, j].real[:, None], P[:, i, j].imag[:, None]]
+    np.savetxt(path, np.hstack(cols), delimiter=",", header=",".join(SWEEP_COLS), comments="", fmt="%.17g")
