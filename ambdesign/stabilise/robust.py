@@ -32,6 +32,7 @@ def sensitivity_figures(Pf: np.ndarray, Kf: np.ndarray, f_hz: np.ndarray) -> dic
     above = np.nonzero(worst > 1 / np.sqrt(2))[0]
     bw = float(f_hz[above[0]]) if len(above) else float(f_hz[-1])
     si = np.diagonal(Si, axis1=1, axis2=2)
+    si_sv = np.linalg.svd(Si, compute_uv=False)[:, 0]
     alpha = 1.0 / np.max(np.abs(si - 0.5), axis=0)  # disk margin per input loop (Seiler et al. 2020)
     a = np.minimum(alpha, 1.999)
     gm_db = 20 * np.log10((1 + a / 2) / (1 - a / 2))
@@ -41,6 +42,8 @@ def sensitivity_figures(Pf: np.ndarray, Kf: np.ndarray, f_hz: np.ndarray) -> dic
         "peak_axis_hz": float(f_hz[np.argmax(worst)]),
         "peak_axis_db_each": (20 * np.log10(d.max(axis=0))).tolist(),
         "peak_sv_db": float(20 * np.log10(sv.max())),
+        "input_peak_axis_db": float(20 * np.log10(np.abs(si).max())),
+        "input_peak_sv_db": float(20 * np.log10(si_sv.max())),
         "bandwidth_hz": bw,
         "disk_alpha": alpha.tolist(),
         "disk_gain_margin_db": gm_db.tolist(),

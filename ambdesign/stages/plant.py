@@ -47,11 +47,13 @@ def pole_summary(A: np.ndarray, dt: float, continuous: bool = False) -> dict:
     uns = s[s.real > 1e-9]
     f = np.abs(s) / (2 * np.pi)
     zeta = -s.real / np.maximum(np.abs(s), 1e-12)
-    flex = np.unique(np.round(f[(s.imag > 0) & (zeta < 0.1) & (f > 200) & (f < 0.5 / dt)], 1))
+    sel = (s.imag > 0) & (zeta < 0.1) & (f > 200) & (f < 0.5 / dt)
+    order = np.argsort(f[sel])
     return {
         "unstable_pole_count": int(len(uns)),
         "unstable_poles_hz": sorted(np.round(np.abs(uns) / (2 * np.pi), 2).tolist()),
-        "flexible_modes_hz": flex.tolist(),
+        "flexible_modes_hz": np.round(f[sel][order], 1).tolist(),
+        "flexible_damping": np.round(zeta[sel][order], 5).tolist(),
     }
 
 
@@ -99,6 +101,8 @@ def run(ctx: StageContext) -> Path:
             unstable_pole_count=summ["unstable_pole_count"],
             unstable_poles_hz=summ["unstable_poles_hz"],
             flexible_modes_hz=_dedupe(summ["flexible_modes_hz"]),
+            flexible_modes_damping=[summ["flexible_damping"][summ["flexible_modes_hz"].index(m)]
+                                    for m in _dedupe(summ["flexible_modes_hz"])],
             flexible_modes_hz_max_speed=_dedupe(summ_max["flexible_modes_hz"]),
             rotor_mass_kg=sp.mass_kg,
             negative_stiffness_n_per_um=(sp.ks * 1e-6).tolist(),

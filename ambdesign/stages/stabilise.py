@@ -69,7 +69,7 @@ def run(ctx: StageContext) -> Path:
         rho_model = _rho(ct.ss(*model, dt), K)
         if rho_model >= 1:
             raise GateError(f"stabilise.{name}: closed loop with the identified model is unstable (rho {rho_model:.5f})")
-        worst = {"rho": 0.0, "peak": -np.inf, "sv": -np.inf, "disk": [], "bw": []}
+        worst = {"rho": 0.0, "peak": -np.inf, "sv": -np.inf, "disk": [], "bw": [], "in_axis": [], "in_sv": [], "pm": []}
         for key, T in truths.items():
             Pt = (T.A, T.B, T.C, T.D)
             rho = _rho(ct.ss(*Pt, dt), K)
@@ -87,11 +87,16 @@ def run(ctx: StageContext) -> Path:
                 worst.update(peak=fig["peak_axis_db"], peak_hz=fig["peak_axis_hz"], case=key, fig=fig)
             worst["sv"] = max(worst["sv"], fig["peak_sv_db"])
             worst["disk"].append(min(fig["disk_gain_margin_db"]))
+            worst["pm"].append(min(fig["disk_phase_margin_deg"]))
             worst["bw"].append(fig["bandwidth_hz"])
+            worst["in_axis"].append(fig["input_peak_axis_db"])
+            worst["in_sv"].append(fig["input_peak_sv_db"])
         if not truths:  # measured data only: the design-side figures are all there is
             fig = c.model[0]
             worst.update(rho=rho_model, peak=max(fig["peak_axis_db"], c.frd["peak_axis_db"]), peak_hz=fig["peak_axis_hz"],
                          sv=fig["peak_sv_db"], disk=[min(fig["disk_gain_margin_db"])], bw=[fig["bandwidth_hz"]],
+                         pm=[min(fig["disk_phase_margin_deg"])], in_axis=[fig["input_peak_axis_db"]],
+                         in_sv=[fig["input_peak_sv_db"]],
                          case="identified model and FRD (no truth plant)")
             if worst["peak"] > spec.sensitivity_gate_db:
                 raise GateError(f"stabilise.{name}: per-axis sensitivity peak {worst['peak']:.2f} dB on the model/FRD "
@@ -111,6 +116,9 @@ def run(ctx: StageContext) -> Path:
         "sensitivity_peak_sv_db": g["sv"],
         "sensitivity_bandwidth_hz": float(min(g["bw"])),
         "disk_margin_db_min": float(min(g["disk"])),
+        "disk_phase_margin_deg_min": float(min(g["pm"])),
+        "input_sensitivity_peak_db": float(max(g["in_axis"])),
+        "input_sensitivity_peak_sv_db": float(max(g["in_sv"])),
         "sensitivity_target_db": spec.sensitivity_target_db,
         "sensitivity_target_met": int(g["peak"] <= spec.sensitivity_target_db),
         "design_sensitivity_peak_frd_db": L.frd["peak_axis_db"],
