@@ -168,6 +168,69 @@ class PIDSpec(Strict):
     sensor_to_actuator_deg: float = 45.0
 
 
+class PIDStage(AxisPID):
+    type: Literal["pid"]
+
+
+class LeadLagStage(Strict):
+    """gain (1 + s/w_z) / (1 + s/w_p)."""
+
+    type: Literal["lead_lag"]
+    f_zero_hz: Pos
+    f_pole_hz: Pos
+    gain: float = 1.0
+
+
+class LowpassStage(Strict):
+    """Second-order low-pass w^2 / (s^2 + 2 zeta w s + w^2)."""
+
+    type: Literal["lowpass2"]
+    f_hz: Pos
+    zeta: Pos = 0.7
+
+
+class NotchStage(Strict):
+    """(s^2 + 2 zeta_zero w s + w^2) / (s^2 + 2 zeta_pole w s + w^2): depth set by the ratio."""
+
+    type: Literal["notch"]
+    f_hz: Pos
+    zeta_zero: NonNeg = 0.02
+    zeta_pole: Pos = 0.3
+
+
+class GainStage(Strict):
+    type: Literal["gain"]
+    k: float
+
+
+FilterStage = Annotated[Union[PIDStage, LeadLagStage, LowpassStage, NotchStage, GainStage], Field(discriminator="type")]
+
+
+class ChainController(Strict):
+    """Per-axis series chain (front stages for x1, y1; rear for x2, y2), then the rotation from
+    sensor (x, y) to actuator (v, w) axes.  Each stage is discretised by Tustin, pre-warped at its
+    own corner or notch frequency."""
+
+    kind: Literal["chain"]
+    front: list[FilterStage] = Field(min_length=1)
+    rear: list[FilterStage] = Field(min_length=1)
+    sensor_to_actuator_deg: float = 45.0
+
+
+class FileController(Strict):
+    """Any discrete 4x4 state space (A, B, C, D, dt) from .npz/.mat/.h5.  ``input`` states its
+    sign convention: ``error`` (e = r - y -> u) or ``measurement`` (y -> u, i.e. u = K y);
+    an .h5 file may state it in an attribute ``input`` instead."""
+
+    kind: Literal["file"]
+    path: str
+    system: str | None = None
+    input: Literal["error", "measurement"] | None = None
+
+
+InitialController = Annotated[Union[ChainController, FileController], Field(discriminator="kind")]
+
+
 class PRBSSpec(Strict):
     amplitude_v: Pos = 0.3
     register_bits: Annotated[int, Field(ge=3, le=31)] = 11
@@ -196,7 +259,11 @@ class SweepSpec(Strict):
 
 
 class ExperimentSpec(Strict):
+    """The controller that levitates the rotor during the experiments: ``controller`` (a filter
+    chain or a file) when given, else the decentralised ``pid``."""
+
     pid: PIDSpec = PIDSpec()
+    controller: InitialController | None = None
     prbs: PRBSSpec = PRBSSpec()
     sweep: SweepSpec = SweepSpec()
 
@@ -251,7 +318,7 @@ class StabiliseSpec(Strict):
 class LevitateScenario(Strict):
     kind: Literal["levitate"] = "levitate"
     name: str = "levitate"
-    controller: Literal["pid"] = "pid"
+    controller: Literal["initial"] = "initial"  # the experiment controller (PID, chain or file)
     lift_s: Pos = 0.3
     hold_s: Pos = 2.0
     centre_tolerance_um: Pos = 5.0
@@ -354,4 +421,13 @@ def load_recipe(path: str | Path) -> Recipe:
         upd[k] = str(p.resolve())
     if upd:
         recipe = recipe.model_copy(update={"plant": recipe.plant.model_copy(update=upd)})
+    c = recipe.experiment.controller
+    if isinstance(c, FileController):
+        p = Path(c.path)
+        if not p.is_absolute():
+            p = path.parent / p
+        if not p.is_file():
+            raise RecipeError(f"{path}: experiment.controller.path: file not found: {p}")
+        exp = recipe.experiment.model_copy(update={"controller": c.model_copy(update={"path": str(p.resolve())})})
+        recipe = recipe.model_copy(update={"experiment": exp})
     return recipe

@@ -70,7 +70,7 @@ def test_run_show_export_and_skip(tmp_path, small_chain):
         assert r4.exit_code == 0, r4.output
     m = scipy.io.loadmat(out / "plant.mat")
     with h5py.File(out / "plant.h5") as f:
-        np.testing.assert_array_equal(m["pid_A"], f["systems/pid/A"][()])
+        np.testing.assert_array_equal(m["initial_A"], f["systems/initial/A"][()])
     assert "truth_0hz_A" in np.load(out / "plant.npz").files
     assert json.loads((out / "plant.json").read_text())["schema"] == "ambdesign.plant"
     assert runner.invoke(app, ["export", str(out / "plant.h5"), "--format", "xls"]).exit_code == 2

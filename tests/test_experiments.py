@@ -35,7 +35,7 @@ def test_plant_artefact_experiments(plant_artefact):
     a = read_artefact(plant_artefact, "ambdesign.plant",
                       required=["experiments/prbs/u", "experiments/prbs/y", "experiments/validation/u",
                                 "experiments/sweep/freq_hz", "experiments/sweep/P_re"],
-                      required_systems=["pid", "truth_0hz", "truth_500hz"])
+                      required_systems=["initial", "truth_0hz", "truth_500hz"])
     n = int(round(SMALL["experiment"]["prbs"]["duration_s"] / 1e-4))
     assert a.data["experiments/prbs/u"].shape == (n, 4)
     assert a.data["experiments/prbs/y"].shape == (n, 4)
@@ -44,7 +44,7 @@ def test_plant_artefact_experiments(plant_artefact):
     assert a.data["experiments/sweep/P_re"].shape == (nf, 4, 4)
     m = a.metrics
     assert m["n_states"] == 100 and m["unstable_pole_count"] == 4
-    assert m["pid_spectral_radius"] < 1
+    assert m["initial_controller_spectral_radius"] < 1
     assert len(m["unstable_poles_hz"]) == 4
     assert any(abs(f - 1100) < 55 for f in m["flexible_modes_hz"])
     assert any(abs(f - 2000) < 100 for f in m["flexible_modes_hz"])

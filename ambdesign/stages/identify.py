@@ -2,7 +2,7 @@
 order), checked against the validation record and the sine-sweep FRD.
 
 Reads from ``plant.h5`` only what a rig gives (``experiments/*`` and the initial controller
-``systems/pid``).  The truth models are read afterwards for the metrics prefixed ``truth_``.
+``systems/initial``).  The truth models are read afterwards for the metrics prefixed ``truth_``.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ def identify_model(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, orde
 def run(ctx: StageContext) -> Path:
     spec = ctx.recipe.identify
     src = ctx.input_files["plant"]
-    plant = read_artefact(src, "ambdesign.plant", required=EXPERIMENTS, required_systems=["pid"])
+    plant = read_artefact(src, "ambdesign.plant", required=EXPERIMENTS, required_systems=["initial"])
     d = plant.data
     dt = float(d["experiments/dt_s"])
     if abs(dt - ctx.recipe.dt_s) > 1e-12 * dt:
@@ -56,7 +56,7 @@ def run(ctx: StageContext) -> Path:
     arx, full, model, hsv = identify_model(u, y, spec.na, spec.nb, spec.nk, spec.order)
     A, B, C, D = model
     ctx.log(f"realised {full[0].shape[0]} states" + (f", reduced to {A.shape[0]}" if A.shape[0] < full[0].shape[0] else ""))
-    K = plant.systems["pid"].to_control()
+    K = plant.systems["initial"].to_control()
     fit = val.closed_loop_fit(model, K, d["experiments/validation/excitation"], d["experiments/validation/y"], dt)
     f = d["experiments/sweep/freq_hz"]
     P = d["experiments/sweep/P_re"] + 1j * d["experiments/sweep/P_im"]
@@ -66,7 +66,7 @@ def run(ctx: StageContext) -> Path:
         "n_states": int(A.shape[0]),
         "arx_states": int(full[0].shape[0]),
         "validation_fit_percent": fit.tolist(),
-        "validation_method": "closed-loop simulation of the model with the initial PID, driven by the recorded excitation",
+        "validation_method": "closed-loop simulation of the model with the initial controller, driven by the recorded excitation",
         "frd_error_db": [med, mx],
         "frd_error_db_median": med,
         "frd_error_db_max": mx,

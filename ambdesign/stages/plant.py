@@ -1,7 +1,7 @@
 """Stage ``plant``: the bench spindle (or a user's plant file) and the experiments on it.
 
 Writes ``plant.h5``.  What identification may read is under ``experiments/`` (PRBS records,
-validation record, sine-sweep FRD) and the initial controller ``systems/pid``; the high-order
+validation record, sine-sweep FRD) and the initial controller ``systems/initial``; the high-order
 truth models (``systems/truth_*``) are for the labelled truth checks and the verify stage only.
 """
 
@@ -16,7 +16,7 @@ from ..artefact import System, write_artefact
 from ..bench import experiments as ex
 from ..bench.fileplant import load_state_space
 from ..bench.measured import read_record, read_sweep
-from ..bench.pid import pid_controller
+from ..bench.initial import initial_controller
 from ..bench.spindle import FORCE_NAMES, INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS, build_spindle
 from ..errors import GateError
 from ..figures import bode_grid
@@ -69,7 +69,7 @@ def run(ctx: StageContext) -> Path:
     r = ctx.recipe
     dt = r.dt_s
     spec = r.plant
-    K = pid_controller(r.experiment.pid, dt)
+    K = initial_controller(r.experiment, dt)
     systems: dict[str, System] = {}
     data: dict[str, np.ndarray] = {}
     metrics: dict = {}
@@ -137,12 +137,14 @@ def run(ctx: StageContext) -> Path:
     worst = max(radii, key=radii.get)
     if radii[worst] >= 1.0:
         raise GateError(
-            f"experiment.pid does not stabilise the plant: closed-loop spectral radius {radii[worst]:.5f} "
-            f"at {worst:g} Hz spin (must be < 1); retune experiment.pid before any experiment")
-    metrics["pid_spectral_radius"] = radii[worst]
-    systems["pid"] = _pid_system(K)
+            f"the initial controller ({'experiment.controller' if r.experiment.controller else 'experiment.pid'}) "
+            f"does not stabilise the plant: closed-loop spectral radius {radii[worst]:.5f} at {worst:g} Hz spin "
+            "(must be < 1); retune it before any experiment")
+    metrics["initial_controller_spectral_radius"] = radii[worst]
+    metrics["initial_controller_states"] = int(K.nstates)
+    systems["initial"] = _controller_system(K)
 
-    ctx.log("levitating with the initial PID")
+    ctx.log("levitating with the initial controller")
     pe = r.experiment.prbs
     x0 = ex.levitated_state(plant_for_sim, K, dt, substeps, max(pe.settle_s, 0.05))
     ctx.log(f"closed-loop PRBS experiment ({pe.duration_s:g} s) and validation record ({pe.validation_duration_s:g} s)")
@@ -191,7 +193,7 @@ def run(ctx: StageContext) -> Path:
                           systems=systems, data=data)
 
 
-def _pid_system(K) -> System:
+def _controller_system(K) -> System:
     return System.from_matrices(K.A, K.B, K.C, K.D, K.dt, [f"e{i}" for i in range(1, 5)], INPUT_NAMES,
                                 OUTPUT_UNITS, INPUT_UNITS)
 
@@ -223,4 +225,4 @@ def _run_measured(ctx: StageContext, K) -> Path:
     inputs = dict(ctx.input_files, prbs_record=Path(spec.prbs_path), validation_record=Path(spec.validation_path),
                   sweep_record=Path(spec.sweep_path))
     return write_artefact(ctx.out_dir / "plant.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=inputs,
-                          metrics=metrics, systems={"pid": _pid_system(K)}, data=data)
+                          metrics=metrics, systems={"initial": _controller_system(K)}, data=data)

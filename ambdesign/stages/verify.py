@@ -32,7 +32,7 @@ def run(ctx: StageContext) -> Path:
         raise RecipeError(
             f"{ctx.recipe_path}: verify.scenarios: the scenarios run on the nonlinear bench truth plant; "
             "with plant.source = file there is none to verify against (set verify.scenarios: [])")
-    plant = read_artefact(ctx.input_files["plant"], "ambdesign.plant", required_systems=["pid"])
+    plant = read_artefact(ctx.input_files["plant"], "ambdesign.plant", required_systems=["initial"])
     stab = read_artefact(ctx.input_files["stabilise"], "ambdesign.stabilise", required_systems=["lqgi", "liftoff"])
     sp = build_spindle(r.plant) if r.verify.scenarios else None
     results = []
@@ -40,8 +40,8 @@ def run(ctx: StageContext) -> Path:
         ctx.log(f"scenario {sc.name} ({sc.kind})")
         common = (r.dt_s, r.plant.substeps, r.plant.sensors.noise_std_um, r.plant.amplifier.command_limit_v)
         if sc.kind == "levitate":
-            res = scn.levitate(sc, sp, plant.systems["pid"].to_control(), *common)
-            title = "lift from the touchdown bearings with the initial PID and hold"
+            res = scn.levitate(sc, sp, plant.systems["initial"].to_control(), *common)
+            title = "lift from the touchdown bearings with the initial controller and hold"
         elif sc.kind == "liftoff_lqgi":
             res = scn.liftoff_lqgi(sc, sp, stab.systems["liftoff"].to_control(), stab.systems["lqgi"].to_control(),
                                    float(stab.metrics["handover_s"]), *common)
