@@ -100,9 +100,9 @@ class UnbalanceSpec(Strict):
     runout_second_harmonic_ratio: NonNeg = 0.3
 
 
-class BenchPlant(Strict):
-    source: Literal["bench"] = "bench"
-    rotor: RotorSpec = RotorSpec()
+class SpindlePhysics(Strict):
+    """Everything around the rotor: bearings, amplifiers, sensors, touchdown, disturbances."""
+
     front_bearing: BearingSpec = BearingSpec(position_m=0.09575, capacity_n=1400.0)
     rear_bearing: BearingSpec = BearingSpec(position_m=0.37025, capacity_n=600.0)
     amplifier: AmplifierSpec = AmplifierSpec()
@@ -113,12 +113,38 @@ class BenchPlant(Strict):
     speeds_hz: list[NonNeg] = Field(default_factory=lambda: [0.0, 100.0, 250.0, 500.0], min_length=1)
     substeps: Annotated[int, Field(ge=1, le=32)] = 4
 
+
+class BenchPlant(SpindlePhysics):
+    source: Literal["bench"] = "bench"
+    rotor: RotorSpec = RotorSpec()
+
     @model_validator(mode="after")
     def _disk_names(self):
         names = [d.name for d in self.rotor.disks]
         if self.unbalance.disk not in names:
             raise ValueError(f"unbalance.disk '{self.unbalance.disk}' is not one of the rotor disks {names}")
         return self
+
+
+class FEModelSpec(Strict):
+    """A user's finite-element rotor: a .npz or .mat file with the free-free (no bearing)
+    matrices M, K, G (gyroscopic, multiplied by the spin speed in rad/s), optionally C, and the
+    node positions z (m).  DOF layouts: ``xy_theta`` = per node [x, y, theta_x, theta_y] (also
+    ROSS's four-DOF elements), ``ross6`` = per node [x, y, z, alpha, beta, gamma] of which the
+    lateral four are kept.  Bearings, sensors and touchdown bearings are placed by position (m)
+    on FE nodes; the unbalance sits at ``unbalance_position_m`` with ``unbalance_mass_kg``."""
+
+    path: str
+    dof_layout: Literal["xy_theta", "ross6"] = "xy_theta"
+    n_modes_per_plane: Annotated[int, Field(ge=2, le=60)] = 16
+    modal_damping: Annotated[float, Field(ge=0, lt=1)] = 0.005  # when the file has no C
+    unbalance_position_m: NonNeg = 0.0
+    unbalance_mass_kg: Pos = 1.0
+
+
+class FEPlant(SpindlePhysics):
+    source: Literal["fe"]
+    fe: FEModelSpec
 
 
 class FilePlant(Strict):
@@ -147,7 +173,7 @@ def _plant_tag(v) -> str:
 
 
 PlantSpec = Annotated[
-    Union[Annotated[BenchPlant, Tag("bench")], Annotated[FilePlant, Tag("file")],
+    Union[Annotated[BenchPlant, Tag("bench")], Annotated[FEPlant, Tag("fe")], Annotated[FilePlant, Tag("file")],
           Annotated[MeasuredPlant, Tag("measured")]], Discriminator(_plant_tag)
 ]
 
@@ -393,6 +419,15 @@ def _format_errors(path: Path, err: ValidationError) -> str:
     return f"{path}: invalid recipe:\n" + "\n".join(lines)
 
 
+def _existing(recipe_path: Path, key: str, value: str) -> str:
+    p = Path(value)
+    if not p.is_absolute():
+        p = recipe_path.parent / p
+    if not p.is_file():
+        raise RecipeError(f"{recipe_path}: {key}: file not found: {p}")
+    return str(p.resolve())
+
+
 def load_recipe(path: str | Path) -> Recipe:
     """Read and validate a recipe; any problem raises RecipeError naming file and key path."""
     path = Path(path)
@@ -413,21 +448,14 @@ def load_recipe(path: str | Path) -> Recipe:
     keys = {FilePlant: ["path"], MeasuredPlant: ["prbs_path", "validation_path", "sweep_path"]}.get(type(recipe.plant), [])
     upd = {}
     for k in keys:
-        p = Path(getattr(recipe.plant, k))
-        if not p.is_absolute():
-            p = path.parent / p
-        if not p.is_file():
-            raise RecipeError(f"{path}: plant.{k}: file not found: {p}")
-        upd[k] = str(p.resolve())
+        upd[k] = _existing(path, f"plant.{k}", getattr(recipe.plant, k))
+    if isinstance(recipe.plant, FEPlant):
+        upd["fe"] = recipe.plant.fe.model_copy(update={"path": _existing(path, "plant.fe.path", recipe.plant.fe.path)})
     if upd:
         recipe = recipe.model_copy(update={"plant": recipe.plant.model_copy(update=upd)})
     c = recipe.experiment.controller
     if isinstance(c, FileController):
-        p = Path(c.path)
-        if not p.is_absolute():
-            p = path.parent / p
-        if not p.is_file():
-            raise RecipeError(f"{path}: experiment.controller.path: file not found: {p}")
-        exp = recipe.experiment.model_copy(update={"controller": c.model_copy(update={"path": str(p.resolve())})})
+        p = _existing(path, "experiment.controller.path", c.path)
+        exp = recipe.experiment.model_copy(update={"controller": c.model_copy(update={"path": p})})
         recipe = recipe.model_copy(update={"experiment": exp})
     return recipe

@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
-from ..recipe import BenchPlant
 from .rotor import Disk, RotorFE, Segment, assemble, free_modes
 
 INPUT_NAMES = ["u1", "u2", "u3", "u4"]
@@ -45,7 +44,7 @@ class Spindle:
     fe: RotorFE
     w: np.ndarray  # modal frequencies (rad/s), per plane
     phi: np.ndarray  # per-plane mass-normalised mode shapes (2n x m)
-    zeta: float
+    zeta: np.ndarray  # modal damping ratio per mode of one plane (0 for the rigid-body modes)
     ks: np.ndarray  # (4,) negative stiffness per actuator axis (N/m)
     ki: np.ndarray  # (4,) force-current gain (N/A)
     km: np.ndarray  # (4,) reluctance constant (N m^2 / A^2)
@@ -191,8 +190,20 @@ def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     return E[:n, :n], E[:n, n:]
 
 
-def build_spindle(spec: BenchPlant) -> Spindle:
-    """Assemble the bench spindle from its recipe section."""
+def modal_damping(w: np.ndarray, zeta: float) -> np.ndarray:
+    z = np.full(len(w), float(zeta))
+    z[:2] = 0.0  # rigid-body modes
+    return z
+
+
+def build_spindle(spec) -> Spindle:
+    """Assemble the spindle from its recipe section: the bench's own beam model, or a user's
+    finite-element matrices (``source: fe``, :mod:`ambdesign.bench.fe_import`)."""
+    if spec.source == "fe":
+        from .fe_import import load_fe
+
+        fe, w, phi, zeta, unb_pos, unb_mass = load_fe(spec)
+        return _spindle(spec, fe, w, phi, zeta, unb_pos, unb_mass)
     r = spec.rotor
     segs = [Segment(s.length_m, s.diameter_m) for s in r.segments]
     disks = [Disk(d.name, d.position_m, d.mass_kg, d.ip_kgm2, d.id_kgm2) for d in r.disks]
@@ -204,6 +215,12 @@ def build_spindle(spec: BenchPlant) -> Spindle:
     ]
     fe = assemble(segs, disks, specials, r.youngs_modulus_pa, r.density_kgm3, r.max_element_m)
     w, phi = free_modes(fe, r.n_modes_per_plane)
+    unb_disk = next(d for d in r.disks if d.name == spec.unbalance.disk)
+    return _spindle(spec, fe, w, phi, modal_damping(w, r.modal_damping), unb_disk.position_m, unb_disk.mass_kg)
+
+
+def _spindle(spec, fe: RotorFE, w, phi, zeta, unb_pos: float, unb_mass: float) -> Spindle:
+    """AMBs, amplifiers, sensors, touchdown and disturbances around a modal rotor."""
     amp = spec.amplifier
     bearings = [spec.front_bearing, spec.rear_bearing]
     i0 = np.repeat([b.bias_current_a for b in bearings], 2).astype(float)
@@ -213,12 +230,11 @@ def build_spindle(spec: BenchPlant) -> Spindle:
     km = fmax * g0**2 / (4 * i0**2)
     ks = 4 * km * i0**2 / g0**3
     ki = 4 * km * i0 / g0**2
-    unb_disk = next(d for d in r.disks if d.name == spec.unbalance.disk)
     return Spindle(
         fe=fe,
         w=w,
         phi=phi,
-        zeta=r.modal_damping,
+        zeta=np.asarray(zeta, float),
         ks=ks,
         ki=ki,
         km=km,
@@ -234,7 +250,7 @@ def build_spindle(spec: BenchPlant) -> Spindle:
         kc=spec.touchdown.contact_stiffness_n_per_m,
         dc=spec.touchdown.contact_damping_ns_per_m,
         gravity=spec.gravity_m_per_s2,
-        unb_me=unb_disk.mass_kg * spec.unbalance.eccentricity_um * 1e-6,
+        unb_me=unb_mass * spec.unbalance.eccentricity_um * 1e-6,
         unb_phase=np.radians(spec.unbalance.phase_deg),
         unb_h2=spec.unbalance.second_harmonic_ratio,
         runout_m=spec.unbalance.runout_um * 1e-6,
@@ -243,5 +259,5 @@ def build_spindle(spec: BenchPlant) -> Spindle:
         bearing_nodes=(fe.node(spec.front_bearing.position_m), fe.node(spec.rear_bearing.position_m)),
         sensor_nodes=tuple(fe.node(p) for p in spec.sensors.positions_m),
         td_nodes=tuple(fe.node(p) for p in spec.touchdown.positions_m),
-        unb_node=fe.node(unb_disk.position_m),
+        unb_node=fe.node(unb_pos),
     )

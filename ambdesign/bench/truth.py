@@ -50,8 +50,7 @@ def pack(sp: Spindle, dt: float, substeps: int) -> tuple[np.ndarray, np.ndarray]
     h = dt / substeps
     nm = sp.nm
     w = np.tile(sp.w, 2)
-    z = sp.zeta * np.ones(nm)
-    z[[0, 1, sp.n_modes, sp.n_modes + 1]] = 0.0  # rigid-body modes are undamped
+    z = np.tile(sp.zeta, 2)  # per mode, both planes (rigid-body modes carry zero)
     P = np.zeros((nm, 8))  # a11 a12 a21 a22, constant-force g1 g2, force-slope r1 r2 per mode
     for j in range(nm):
         Am = np.array([[0.0, 1.0], [-w[j] ** 2, -2 * z[j] * w[j]]])

@@ -20,7 +20,7 @@ from ..bench.initial import initial_controller
 from ..bench.spindle import FORCE_NAMES, INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS, build_spindle
 from ..errors import GateError
 from ..figures import bode_grid
-from ..recipe import BenchPlant, MeasuredPlant, Recipe, section_sha256
+from ..recipe import BenchPlant, FEPlant, MeasuredPlant, Recipe, section_sha256
 from .context import StageContext
 
 SCHEMA = "ambdesign.plant"
@@ -75,7 +75,7 @@ def run(ctx: StageContext) -> Path:
     metrics: dict = {}
     if isinstance(spec, MeasuredPlant):
         return _run_measured(ctx, K)
-    if isinstance(spec, BenchPlant):
+    if isinstance(spec, (BenchPlant, FEPlant)):
         ctx.log("building the bench spindle (beam FE, AMBs, amplifiers, sensors)")
         sp = build_spindle(spec)
         plant_for_sim = sp

@@ -15,7 +15,7 @@ from ..artefact import read_artefact, write_artefact
 from ..bench.spindle import build_spindle
 from ..errors import RecipeError
 from ..figures import time_series
-from ..recipe import BenchPlant, Recipe, section_sha256
+from ..recipe import BenchPlant, FEPlant, Recipe, section_sha256
 from ..verify import scenarios as scn
 from .context import StageContext
 
@@ -28,7 +28,7 @@ def recipe_hash(r: Recipe) -> str:
 
 def run(ctx: StageContext) -> Path:
     r = ctx.recipe
-    if not isinstance(r.plant, BenchPlant) and r.verify.scenarios:
+    if not isinstance(r.plant, (BenchPlant, FEPlant)) and r.verify.scenarios:
         raise RecipeError(
             f"{ctx.recipe_path}: verify.scenarios: the scenarios run on the nonlinear bench truth plant; "
             "with plant.source = file there is none to verify against (set verify.scenarios: [])")
