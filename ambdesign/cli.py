@@ -168,6 +168,22 @@ def export(file: Path, format: str = typer.Option(..., "--format", help="mat, np
     typer.echo(f"export: wrote {path}")
 
 
+@app.command("export-records")
+def export_records_cmd(file: Path, out: Path = typer.Option(..., "--out", help="Folder for prbs, validation, sweep files."),
+                       format: str = typer.Option("csv", "--format", help="csv or h5")):
+    """Write a plant.h5's experiment records in the measured-data format (README), e.g. to
+    re-import them with plant: {source: measured}."""
+    from .bench.measured import export_records
+
+    if format not in ("csv", "h5"):
+        _fail(AmbError(f"--format: expected csv or h5, got '{format}'"))
+    try:
+        paths = export_records(file, out, format)
+    except AmbError as exc:
+        _fail(exc)
+    typer.echo("export-records: wrote " + ", ".join(str(p) for p in paths))
+
+
 def main():  # pragma: no cover
     app()
 

@@ -51,7 +51,9 @@ def _built_once(tmp_path_factory, name: str, build) -> Path:
     """Build into a folder shared by all xdist workers, under a file lock, once per test run."""
     import fcntl
 
-    root = tmp_path_factory.getbasetemp().parent  # shared by the workers of one run
+    base = tmp_path_factory.getbasetemp()
+    # under xdist each worker has its own basetemp below the run's folder; share that folder
+    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
     d = root / name
     with open(root / f"{name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)

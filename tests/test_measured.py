@@ -7,7 +7,10 @@ import pytest
 
 from ambdesign import pipeline
 from ambdesign.artefact import read_artefact
-from ambdesign.bench.measured import read_record, write_record_csv, write_sweep_csv
+from typer.testing import CliRunner
+
+from ambdesign.bench.measured import read_record, write_record_csv, write_record_h5
+from ambdesign.cli import app
 from ambdesign.errors import DataError
 from ambdesign.recipe import load_recipe
 from conftest import SMALL, write_recipe
@@ -16,27 +19,9 @@ DT = 1e-4
 
 
 def _export(plant_h5, d, fmt):
-    a = read_artefact(plant_h5)
-    paths = {}
-    for name in ("prbs", "validation"):
-        u, y, x = (a.data[f"experiments/{name}/{k}"] for k in ("u", "y", "excitation"))
-        if fmt == "csv":
-            paths[name] = d / f"{name}.csv"
-            write_record_csv(paths[name], u, y, x, DT)
-        else:
-            paths[name] = d / f"{name}.h5"
-            with h5py.File(paths[name], "w") as f:
-                f["u"], f["y"], f["excitation"] = u, y, x
-                f.attrs["dt"] = DT
-    f_, P = a.data["experiments/sweep/freq_hz"], a.data["experiments/sweep/P_re"] + 1j * a.data["experiments/sweep/P_im"]
-    if fmt == "csv":
-        paths["sweep"] = d / "sweep.csv"
-        write_sweep_csv(paths["sweep"], f_, P)
-    else:
-        paths["sweep"] = d / "sweep.h5"
-        with h5py.File(paths["sweep"], "w") as h:
-            h["freq_hz"], h["P_re"], h["P_im"] = f_, P.real, P.imag
-    return paths
+    r = CliRunner().invoke(app, ["export-records", str(plant_h5), "--out", str(d), "--format", fmt])
+    assert r.exit_code == 0, r.output
+    return {k: d / f"{k}.{fmt}" for k in ("prbs", "validation", "sweep")}
 
 
 @pytest.mark.parametrize("fmt", ["csv", "h5"])
@@ -68,10 +53,20 @@ def test_bad_records_are_refused_with_row_or_time(tmp_path):
     write_record_csv(p, u, y, x, DT)
     text = p.read_text().splitlines()
     p2 = tmp_path / "missing.csv"
-    p2.write_text("\n".join([",".join(c for c in text[0].split(",") if c != "y3")] +
+    p2.write_text("\n".join([",".join(c for c in text[0].split(",") if c != "y3_um")] +
                             [",".join(v for k, v in enumerate(l.split(",")) if k != 7) for l in text[1:]]))
-    with pytest.raises(DataError, match=r"missing channel column\(s\) \['y3'\]"):
+    with pytest.raises(DataError, match=r"missing channel column\(s\) \['y3_um'\]"):
         read_record(p2, DT)
+    p3 = tmp_path / "mm.csv"
+    p3.write_text("\n".join([text[0].replace("y2_um", "y2_mm")] + text[1:]))
+    with pytest.raises(DataError, match=r"'y2_mm' has the wrong unit: expected 'y2_um'"):
+        read_record(p3, DT)
+    h = tmp_path / "r.h5"
+    write_record_h5(h, u, y, x, DT)
+    with h5py.File(h, "a") as f:
+        f.attrs["y_units"] = "mm"
+    with pytest.raises(DataError, match="'y_units' is 'mm', expected 'um'"):
+        read_record(h, DT)
     y_nan = y.copy()
     y_nan[120:130, 1] = np.nan
     write_record_csv(p, u, y_nan, x, DT)

@@ -2,12 +2,14 @@
 "Experiment data format"), checked on import: sample rate, channels, NaN runs and clipped
 (saturated) stretches, each reported with its row or time.
 
-Time records (PRBS, validation):
-  CSV  header ``t,u1,u2,u3,u4,y1,y2,y3,y4[,x1,x2,x3,x4]`` (s, V, um, V; x = the injected
-       excitation), one row per sample;
-  HDF5 datasets ``u``, ``y`` (N x 4) and optionally ``excitation`` (N x 4), attribute ``dt`` (s).
-Sine sweep:
-  CSV  header ``f_hz`` then ``P_re_ij``, ``P_im_ij`` for i, j = 1..4 (um/V);
+Time records (PRBS, validation), channels in the thesis's order (u1..u4 = front v, front w,
+rear v, rear w; y1..y4 = front x, front y, rear x, rear y), units in the names:
+  CSV  header ``t_s,u1_V,u2_V,u3_V,u4_V,y1_um,y2_um,y3_um,y4_um[,x1_V,x2_V,x3_V,x4_V]``
+       (x = the injected excitation), one row per sample;
+  HDF5 datasets ``u``, ``y`` (N x 4) and optionally ``excitation`` (N x 4); attributes ``dt``
+       (s), ``u_units`` = "V", ``y_units`` = "um".
+Sine sweep (open-loop FRD, um/V):
+  CSV  header ``f_hz`` then ``P_re_ij``, ``P_im_ij`` for i, j = 1..4;
   HDF5 datasets ``freq_hz`` (F) and ``P_re``, ``P_im`` (F x 4 x 4).
 """
 
@@ -21,9 +23,10 @@ import numpy as np
 
 from ..errors import DataError
 
-U_COLS = [f"u{i}" for i in range(1, 5)]
-Y_COLS = [f"y{i}" for i in range(1, 5)]
-X_COLS = [f"x{i}" for i in range(1, 5)]
+U_COLS = [f"u{i}_V" for i in range(1, 5)]
+Y_COLS = [f"y{i}_um" for i in range(1, 5)]
+X_COLS = [f"x{i}_V" for i in range(1, 5)]
+UNITS = {"t": "s", "u": "V", "y": "um", "x": "V"}
 SWEEP_COLS = ["f_hz"] + [f"P_{part}_{i}{j}" for i in range(1, 5) for j in range(1, 5) for part in ("re", "im")]
 
 
@@ -50,6 +53,11 @@ def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
 
 def _columns(path: Path, header: list[str], data: np.ndarray, names: list[str], required: bool = True):
     missing = [n for n in names if n not in header]
+    for n in missing:  # the channel is there but in other units?
+        stem = n.split("_")[0]
+        other = [h for h in header if h.split("_")[0] == stem]
+        if other:
+            raise DataError(f"{path}: column '{other[0]}' has the wrong unit: expected '{n}' ({UNITS[stem[0]]})")
     if missing:
         if required:
             raise DataError(f"{path}: missing channel column(s) {missing} (header: {','.join(header)})")
@@ -89,7 +97,7 @@ def read_record(path: str | Path, dt_expected: float) -> Record:
         raise DataError(f"{path}: measured record not found")
     if path.suffix.lower() == ".csv":
         header, data = _read_csv(path)
-        t = _columns(path, header, data, ["t"])[:, 0]
+        t = _columns(path, header, data, ["t_s"])[:, 0]
         u = _columns(path, header, data, U_COLS)
         y = _columns(path, header, data, Y_COLS)
         x = _columns(path, header, data, X_COLS, required=False)
@@ -112,6 +120,11 @@ def read_record(path: str | Path, dt_expected: float) -> Record:
                 if "dt" not in f.attrs:
                     raise DataError(f"{path}: missing attribute 'dt' (sample period, s)")
                 dt = float(f.attrs["dt"])
+                for k, want in (("u_units", "V"), ("y_units", "um")):
+                    got = f.attrs.get(k)
+                    got = got.decode() if isinstance(got, bytes) else got
+                    if got != want:
+                        raise DataError(f"{path}: attribute '{k}' is {got!r}, expected '{want}'")
         except OSError as exc:
             raise DataError(f"{path}: not a readable HDF5 file: {exc}") from None
         for k, v in (("u", u), ("y", y), ("excitation", x)):
@@ -164,7 +177,7 @@ def write_record_csv(path: Path, u, y, excitation, dt: float) -> None:
     """The documented CSV layout (what a rig's logger exports)."""
     t = np.arange(len(u)) * dt
     cols = [t[:, None], u, y] + ([excitation] if excitation is not None else [])
-    header = ["t"] + U_COLS + Y_COLS + (X_COLS if excitation is not None else [])
+    header = ["t_s"] + U_COLS + Y_COLS + (X_COLS if excitation is not None else [])
     np.savetxt(path, np.hstack(cols), delimiter=",", header=",".join(header), comments="", fmt="%.17g")
 
 
@@ -174,3 +187,38 @@ def write_sweep_csv(path: Path, f, P) -> None:
         for j in range(4):
             cols += [P[:, i, j].real[:, None], P[:, i, j].imag[:, None]]
     np.savetxt(path, np.hstack(cols), delimiter=",", header=",".join(SWEEP_COLS), comments="", fmt="%.17g")
+
+
+def write_record_h5(path: Path, u, y, excitation, dt: float) -> None:
+    with h5py.File(path, "w") as f:
+        f["u"], f["y"] = u, y
+        if excitation is not None:
+            f["excitation"] = excitation
+        f.attrs.update(dt=dt, u_units="V", y_units="um")
+
+
+def write_sweep_h5(path: Path, freq, P) -> None:
+    with h5py.File(path, "w") as h:
+        h["freq_hz"], h["P_re"], h["P_im"] = freq, P.real, P.imag
+
+
+def export_records(plant_h5, out_dir: Path, fmt: str) -> list[Path]:
+    """The experiment records of a plant.h5 in the documented measured-data format
+    (``fmt`` = 'csv' or 'h5'): prbs, validation and sweep files in ``out_dir``."""
+    from ..artefact import read_artefact
+
+    a = read_artefact(plant_h5, "ambdesign.plant")
+    dt = float(a.data["experiments/dt_s"])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name in ("prbs", "validation"):
+        u, y, x = (a.data[f"experiments/{name}/{k}"] for k in ("u", "y", "excitation"))
+        p = out_dir / f"{name}.{fmt}"
+        (write_record_csv if fmt == "csv" else write_record_h5)(p, u, y, x, dt)
+        paths.append(p)
+    f = a.data["experiments/sweep/freq_hz"]
+    P = a.data["experiments/sweep/P_re"] + 1j * a.data["experiments/sweep/P_im"]
+    p = out_dir / f"sweep.{fmt}"
+    (write_sweep_csv if fmt == "csv" else write_sweep_h5)(p, f, P)
+    paths.append(p)
+    return paths
