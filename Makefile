@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 RECIPE ?= recipes/ambs.yaml
 OUT    ?= artefacts
 
-.PHONY: install run test bench clean plant verify variant rotor-b
+.PHONY: install run test bench clean plant verify variant rotor-b own-fe examples
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -33,8 +33,13 @@ variant: $(STAMP)
 	$(AMB) run recipes/ambs_variant.yaml --out $(OUT)/variant
 
 rotor-b: $(STAMP)
-	$(AMB) plant recipes/rotor_b_fe.yaml --out $(OUT)/rotor_b_fe
-	$(AMB) run recipes/rotor_b_file.yaml --out $(OUT)/rotor_b
+	$(AMB) run recipes/own_spindle_file.yaml --out $(OUT)/rotor_b
+
+own-fe: $(STAMP)
+	$(AMB) run recipes/own_spindle_fe.yaml --out $(OUT)/own_fe
+
+examples: $(STAMP)
+	$(PY) recipes/examples/make_examples.py
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_sim.py

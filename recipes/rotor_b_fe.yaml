@@ -1,7 +1,7 @@
 # "Rotor B": a different spindle (16.2 kg, thicker and longer shaft, heavier tool holder, rear
-# bearing 800 N) standing in for a user's finite-element model. `amb plant` on this recipe
-# writes its high-order model; recipes/rotor_b_file.yaml then treats that model as a plain
-# state-space file, as a user's own plant would arrive (see `make rotor-b`).
+# bearing 800 N). recipes/examples/make_examples.py writes its high-order model as the plain
+# state-space file examples/own_plant.npz that recipes/own_spindle_file.yaml starts from, as a
+# user's own plant would arrive (`make rotor-b`).
 name: rotor-b-fe
 plant:
   source: bench

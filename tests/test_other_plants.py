@@ -8,7 +8,7 @@ from typer.testing import CliRunner
 
 from ambdesign.artefact import read_artefact
 from ambdesign.cli import app
-from conftest import FAST_SEARCH, ROOT, SMALL, write_recipe
+from conftest import ROOT, SMALL, write_recipe
 
 runner = CliRunner()
 SHORT = {k: SMALL[k] for k in ("experiment", "stabilise", "verify")}
@@ -34,12 +34,11 @@ def test_bench_variant_passes_every_gate(tmp_path):
 
 
 def test_rotor_b_as_a_state_space_file(tmp_path):
-    fe = _shortened("rotor_b_fe.yaml", tmp_path, verify={"scenarios": []})
-    assert runner.invoke(app, ["plant", str(fe), "--out", str(tmp_path / "fe")]).exit_code == 0
-    r = yaml.safe_load((ROOT / "recipes" / "rotor_b_file.yaml").read_text())
-    r["plant"]["path"] = str(tmp_path / "fe" / "plant.h5")
-    r["experiment"] = dict(SMALL["experiment"], pid=r["experiment"]["pid"])
-    r["stabilise"] = SMALL["stabilise"]
+    """Rotor B's high-order model as a plain .npz (recipes/examples/own_plant.npz) with the PID
+    of recipes/rotor_b_fe.yaml in the recipe."""
+    pid = yaml.safe_load((ROOT / "recipes" / "rotor_b_fe.yaml").read_text())["experiment"]["pid"]
+    r = dict(SMALL, plant={"source": "file", "path": str(ROOT / "recipes" / "examples" / "own_plant.npz")},
+             experiment=dict(SMALL["experiment"], pid=pid), verify={"scenarios": []})
     rp = write_recipe(tmp_path / "file.yaml", r)
     res = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "b")])
     assert res.exit_code == 0, res.output
@@ -47,4 +46,20 @@ def test_rotor_b_as_a_state_space_file(tmp_path):
     m = read_artefact(tmp_path / "b" / "stabilise.h5").metrics
     assert m["spectral_radius_truth"] < 1 and m["sensitivity_peak_db"] <= 9.5
     assert read_artefact(tmp_path / "b" / "identify.h5").metrics["truth_unstable_pole_error_percent"] < 10
-    _ = FAST_SEARCH
+
+
+def test_every_shipped_recipe_is_valid():
+    for rp in sorted((ROOT / "recipes").glob("*.yaml")):
+        res = runner.invoke(app, ["check", str(rp)])
+        assert res.exit_code == 0, (rp, res.output)
+
+
+def test_example_controller_file_levitates_rotor_b(tmp_path):
+    r = yaml.safe_load((ROOT / "recipes" / "own_spindle_file.yaml").read_text())
+    r["plant"]["path"] = str(ROOT / "recipes" / "examples" / "own_plant.npz")
+    r["experiment"]["controller"]["path"] = str(ROOT / "recipes" / "examples" / "own_controller.npz")
+    r["experiment"].update({k: SMALL["experiment"][k] for k in ("prbs", "sweep")})
+    rp = write_recipe(tmp_path / "own.yaml", r)
+    res = runner.invoke(app, ["plant", str(rp), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 0, res.output
+    assert read_artefact(tmp_path / "o" / "plant.h5").metrics["initial_controller_spectral_radius"] < 1
