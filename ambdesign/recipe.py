@@ -140,6 +140,13 @@ class FEModelSpec(Strict):
     modal_damping: Annotated[float, Field(ge=0, lt=1)] = 0.005  # when the file has no C
     unbalance_position_m: NonNeg = 0.0
     unbalance_mass_kg: Pos = 1.0
+    # FE node indices (0-based) instead of positions, as FE codes number them; when given they
+    # override front/rear_bearing.position_m, sensors.positions_m, touchdown.positions_m and
+    # unbalance_position_m
+    bearing_nodes: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] | None = None
+    sensor_nodes: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] | None = None
+    touchdown_nodes: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] | None = None
+    unbalance_node: Annotated[int, Field(ge=0)] | None = None
 
 
 class FEPlant(SpindlePhysics):

@@ -132,3 +132,24 @@ def test_hard_noncollocated_fe_rotor(tmp_path):
     p = read_artefact(tmp_path / "b" / "plant.h5").metrics
     assert p["initial_controller_states"] == 4 * 4  # PID (2) + notch (2) per axis
     _ = ct
+
+
+def test_fe_node_indices_and_reduction_error(tmp_path, spindle):
+    """Bearings and sensors given as FE node indices land where the positions put them; the
+    modal-reduction error is reported and shrinks with more modes."""
+    np.savez(tmp_path / "fe.npz", **full_matrices(spindle.fe))
+    fe = dict(path=str(tmp_path / "fe.npz"), n_modes_per_plane=22, bearing_nodes=list(spindle.bearing_nodes),
+              sensor_nodes=list(spindle.sensor_nodes), touchdown_nodes=list(spindle.td_nodes), unbalance_node=spindle.unb_node,
+              unbalance_mass_kg=2.38)
+    sp = build_spindle(load_recipe(write_recipe(tmp_path / "r.yaml", {"plant": {"source": "fe", "fe": fe}})).plant)
+    assert (sp.bearing_nodes, sp.sensor_nodes, sp.td_nodes, sp.unb_node) == (
+        spindle.bearing_nodes, spindle.sensor_nodes, spindle.td_nodes, spindle.unb_node)
+    from ambdesign.bench.fe_import import reduction_error_percent
+
+    f = np.geomspace(10, 5000, 200)
+    e6 = reduction_error_percent(sp.fe, 6, sp.sensor_nodes, sp.bearing_nodes, f)
+    e22 = reduction_error_percent(sp.fe, 22, sp.sensor_nodes, sp.bearing_nodes, f)
+    assert 0 < e22 < e6
+    fe["bearing_nodes"] = [1, 999]
+    with pytest.raises(DataError, match="bearing_nodes \\[999\\] out of range"):
+        build_spindle(load_recipe(write_recipe(tmp_path / "r2.yaml", {"plant": {"source": "fe", "fe": fe}})).plant)

@@ -95,7 +95,21 @@ def load_fe(spec):
         Cp = C[np.ix_(xp, xp)]
         cm = phi.T @ Cp @ phi
         zeta[2:] = np.diag(cm)[2:] / (2 * w[2:])
-    return fe, w, phi, zeta, fs.unbalance_position_m, fs.unbalance_mass_kg
+    def at(nodes, what):
+        bad = [i for i in nodes if i >= len(z)]
+        if bad:
+            raise DataError(f"{path}: plant.fe.{what} {bad} out of range (the model has {len(z)} nodes, 0-based)")
+        return [float(z[i]) for i in nodes]
+
+    positions = {}
+    if fs.bearing_nodes is not None:
+        positions["bearings"] = at(fs.bearing_nodes, "bearing_nodes")
+    if fs.sensor_nodes is not None:
+        positions["sensors"] = at(fs.sensor_nodes, "sensor_nodes")
+    if fs.touchdown_nodes is not None:
+        positions["touchdown"] = at(fs.touchdown_nodes, "touchdown_nodes")
+    unb = at([fs.unbalance_node], "unbalance_node")[0] if fs.unbalance_node is not None else fs.unbalance_position_m
+    return fe, w, phi, zeta, unb, fs.unbalance_mass_kg, positions
 
 
 def reduction_error_percent(fe: RotorFE, n_modes: int, out_nodes, in_nodes, f_hz, zeta: float = 0.005) -> float:

@@ -202,8 +202,8 @@ def build_spindle(spec) -> Spindle:
     if spec.source == "fe":
         from .fe_import import load_fe
 
-        fe, w, phi, zeta, unb_pos, unb_mass = load_fe(spec)
-        return _spindle(spec, fe, w, phi, zeta, unb_pos, unb_mass)
+        fe, w, phi, zeta, unb_pos, unb_mass, positions = load_fe(spec)
+        return _spindle(spec, fe, w, phi, zeta, unb_pos, unb_mass, positions)
     r = spec.rotor
     segs = [Segment(s.length_m, s.diameter_m) for s in r.segments]
     disks = [Disk(d.name, d.position_m, d.mass_kg, d.ip_kgm2, d.id_kgm2) for d in r.disks]
@@ -219,8 +219,13 @@ def build_spindle(spec) -> Spindle:
     return _spindle(spec, fe, w, phi, modal_damping(w, r.modal_damping), unb_disk.position_m, unb_disk.mass_kg)
 
 
-def _spindle(spec, fe: RotorFE, w, phi, zeta, unb_pos: float, unb_mass: float) -> Spindle:
-    """AMBs, amplifiers, sensors, touchdown and disturbances around a modal rotor."""
+def _spindle(spec, fe: RotorFE, w, phi, zeta, unb_pos: float, unb_mass: float, positions: dict | None = None) -> Spindle:
+    """AMBs, amplifiers, sensors, touchdown and disturbances around a modal rotor; ``positions``
+    may override the recipe's bearing, sensor and touchdown positions (FE node indices)."""
+    positions = positions or {}
+    bpos = positions.get("bearings", [spec.front_bearing.position_m, spec.rear_bearing.position_m])
+    spos = positions.get("sensors", list(spec.sensors.positions_m))
+    tpos = positions.get("touchdown", list(spec.touchdown.positions_m))
     amp = spec.amplifier
     bearings = [spec.front_bearing, spec.rear_bearing]
     i0 = np.repeat([b.bias_current_a for b in bearings], 2).astype(float)
@@ -256,8 +261,17 @@ def _spindle(spec, fe: RotorFE, w, phi, zeta, unb_pos: float, unb_mass: float) -
         runout_m=spec.unbalance.runout_um * 1e-6,
         runout_phase=np.radians(spec.unbalance.runout_phase_deg),
         runout_h2=spec.unbalance.runout_second_harmonic_ratio,
-        bearing_nodes=(fe.node(spec.front_bearing.position_m), fe.node(spec.rear_bearing.position_m)),
-        sensor_nodes=tuple(fe.node(p) for p in spec.sensors.positions_m),
-        td_nodes=tuple(fe.node(p) for p in spec.touchdown.positions_m),
-        unb_node=fe.node(unb_pos),
+        bearing_nodes=tuple(_node(fe, p, "bearing") for p in bpos),
+        sensor_nodes=tuple(_node(fe, p, "sensor") for p in spos),
+        td_nodes=tuple(_node(fe, p, "touchdown bearing") for p in tpos),
+        unb_node=_node(fe, unb_pos, "unbalance"),
     )
+
+
+def _node(fe: RotorFE, position_m: float, what: str) -> int:
+    from ..errors import DataError
+
+    try:
+        return fe.node(position_m)
+    except ValueError as exc:
+        raise DataError(f"{what} at z = {position_m} m: {exc}") from None

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..artefact import System, write_artefact
 from ..bench import experiments as ex
+from ..bench.fe_import import reduction_error_percent
 from ..bench.fileplant import load_state_space
 from ..bench.measured import read_record, read_sweep
 from ..bench.initial import initial_controller
@@ -105,6 +106,8 @@ def run(ctx: StageContext) -> Path:
                                     for m in _dedupe(summ["flexible_modes_hz"])],
             flexible_modes_hz_max_speed=_dedupe(summ_max["flexible_modes_hz"]),
             rotor_mass_kg=sp.mass_kg,
+            modal_reduction_error_percent=reduction_error_percent(
+                sp.fe, sp.n_modes, sp.sensor_nodes, sp.bearing_nodes, np.geomspace(10, 0.5 / dt, 300)),
             negative_stiffness_n_per_um=(sp.ks * 1e-6).tolist(),
             force_current_gain_n_per_a=sp.ki.tolist(),
             speeds_hz=speeds,
