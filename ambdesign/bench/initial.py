@@ -7,13 +7,11 @@ from __future__ import annotations
 
 import control as ct
 import numpy as np
-import scipy.linalg as sla
 
 from ..errors import DataError
 from ..recipe import ChainController, ExperimentSpec, FileController
 from .fileplant import load_state_space
-from .pid import pid_controller
-from .spindle import rot45
+from .pid import decentralised, pid_controller
 
 
 def _stage_tf(st):
@@ -46,13 +44,7 @@ def axis_chain(stages, dt: float) -> ct.StateSpace:
 
 
 def chain_controller(spec: ChainController, dt: float) -> ct.StateSpace:
-    axes = [axis_chain(spec.front, dt)] * 2 + [axis_chain(spec.rear, dt)] * 2
-    A = sla.block_diag(*[a.A for a in axes])
-    B = sla.block_diag(*[a.B for a in axes])
-    C = sla.block_diag(*[a.C for a in axes])
-    D = sla.block_diag(*[a.D for a in axes])
-    T = sla.block_diag(rot45(spec.sensor_to_actuator_deg), rot45(spec.sensor_to_actuator_deg))
-    return ct.ss(A, B, T @ C, T @ D, dt)
+    return decentralised(axis_chain(spec.front, dt), axis_chain(spec.rear, dt), spec.sensor_to_actuator_deg, dt)
 
 
 def file_controller(spec: FileController, dt: float) -> ct.StateSpace:

@@ -22,16 +22,22 @@ def axis_pid(g: AxisPID, dt: float) -> ct.StateSpace:
     return ct.c2d(ct.ss(C), dt, method="tustin")
 
 
-def pid_controller(spec: PIDSpec, dt: float) -> ct.StateSpace:
-    """Error e = r - y (um, sensor axes) -> command u (V, actuator axes v/w), 4x4."""
-    axes = [axis_pid(spec.front, dt)] * 2 + [axis_pid(spec.rear, dt)] * 2
+def decentralised(front: ct.StateSpace, rear: ct.StateSpace, sensor_to_actuator_deg: float, dt: float) -> ct.StateSpace:
+    """One SISO controller per sensor axis (front for x1, y1; rear for x2, y2), then the fixed
+    rotation from sensor (x, y) to actuator (v, w) coordinates at each bearing: e -> u, 4x4."""
+    axes = [front, front, rear, rear]
     A = sla.block_diag(*[a.A for a in axes])
     B = sla.block_diag(*[a.B for a in axes])
     C = sla.block_diag(*[a.C for a in axes])
     D = sla.block_diag(*[a.D for a in axes])
-    R = rot45(spec.sensor_to_actuator_deg)
+    R = rot45(sensor_to_actuator_deg)
     T = sla.block_diag(R, R)
     return ct.ss(A, B, T @ C, T @ D, dt, inputs=[f"e{i}" for i in range(1, 5)], outputs=[f"u{i}" for i in range(1, 5)])
+
+
+def pid_controller(spec: PIDSpec, dt: float) -> ct.StateSpace:
+    """Error e = r - y (um, sensor axes) -> command u (V, actuator axes v/w), 4x4."""
+    return decentralised(axis_pid(spec.front, dt), axis_pid(spec.rear, dt), spec.sensor_to_actuator_deg, dt)
 
 
 def closed_loop_spectral_radius(A, B, C, D, K: ct.StateSpace) -> float:

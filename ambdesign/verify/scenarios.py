@@ -66,22 +66,10 @@ def levitate(sc: LevitateScenario, sp: Spindle, K: ct.StateSpace, dt: float, sub
     truth.spindle_output(*truth.pack(sp, dt, substeps), x0, np.zeros(4), 0.0, y0, np.zeros(4), np.zeros(2))
     ref = np.outer(1.0 - smooth_ramp(n, n_lift), y0)
     rec = ex.truth_loop(sp, K, dt, substeps, n, ref=ref, noise_std_um=noise_std_um, seed=sc.seed, x0={"plant": x0})
-    clearance_um = sp.clearance_m * 1e6
-    contact = (rec.gap >= clearance_um).any(axis=1)
-    # lifted: both touchdown gaps clear of the clearance by the lift margin
-    free = np.nonzero((rec.gap < clearance_um - sc.lift_margin_um).all(axis=1))[0]
-    lift_idx = int(free[0]) if len(free) else n
-    after = contact[lift_idx:]
+    lift_idx, gates = _lift_gates(rec.gap, rec.u, rec.i, sp, u_lim, sc.lift_margin_um, n, dt)
     hold = slice(n_lift, n)
     tail = slice(max(n_lift, n - int(round(0.5 / dt))), n)
-    gates = {
-        "lifted": Gate(float(lift_idx < n), 1.0, ">="),
-        "touchdowns_after_lift": Gate(float(after.sum()), 0.0, "<=", "samples"),
-        "max_gap_after_lift_um": Gate(float(rec.gap[lift_idx:].max()) if lift_idx < n else np.inf, clearance_um, "<", "um"),
-        "max_command_v": Gate(float(np.abs(rec.u).max()), u_lim, "<", "V"),
-        "max_current_fraction": Gate(float(np.abs(rec.i).max() / sp.i_lim), 1.0, "<"),
-        "final_position_error_um": Gate(float(np.abs(rec.y[tail].mean(axis=0)).max()), sc.centre_tolerance_um, "<", "um"),
-    }
+    gates["final_position_error_um"] = Gate(float(np.abs(rec.y[tail].mean(axis=0)).max()), sc.centre_tolerance_um, "<", "um")
     metrics = {
         "lift_time_s": lift_idx * dt,
         "hold_position_rms_um": float(np.sqrt(np.mean(rec.y[hold] ** 2))),
@@ -95,6 +83,8 @@ def levitate(sc: LevitateScenario, sp: Spindle, K: ct.StateSpace, dt: float, sub
 
 
 def _lift_gates(rec_gap, rec_u, rec_i, sp, u_lim, lift_margin_um, n, dt):
+    """Lifted = both touchdown gaps inside the clearance by the lift margin; after that, no
+    contact; commands and currents inside their limits."""
     clearance_um = sp.clearance_m * 1e6
     contact = (rec_gap >= clearance_um).any(axis=1)
     free = np.nonzero((rec_gap < clearance_um - lift_margin_um).all(axis=1))[0]
