@@ -1,0 +1,221 @@
+"""Game-theoretic detection filters (thesis ch. 3.2-3.3, 4.3).
+
+- Detection space W_i* of the nuisance inputs (eqs. 3.18-3.23, Algorithm 1) and the residual
+  projector H_i = I - C W* [(C W*)^T C W*]^-1 (C W*)^T (3.19).
+- Observer gain from the steady state of the game Riccati equation (3.25 / 4.19),
+  L_i = 2 gamma M^-1 C^T V^-1 (3.26 / 4.20).  The thesis writes the recursion with A^-1; here it
+  is propagated in P = M^-1 without any inverse of A (the bench model's A can be singular):
+  with Sigma = A P A^T + (2 gamma)^-1 E_bar N^-1 E_bar^T, the matrix-inversion lemma turns
+  (3.25) into P+ = (Sigma^-1 + C^T R C)^-1 = Sigma - Sigma C^T R (I + C Sigma C^T R)^-1 C Sigma,
+  R = 2 (gamma V^-1 - H Q H).  :func:`riccati_thesis_form` keeps (3.25) as written, for the
+  tests where A is invertible.
+- The target-fault estimator: a UIO on the virtual plant (A - L_i C, E_i, H_i C) (3.27-3.31),
+  its transfer function G_i(z) (3.32/3.33) and the DC normalisation lambda_i (3.34).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+import scipy.linalg as sla
+
+from .uio import UIO, UIOExistence, design_uio
+
+
+def _orth(M: np.ndarray, thr: float) -> np.ndarray:
+    if M.size == 0:
+        return M.reshape(M.shape[0], 0)
+    U, s, _ = np.linalg.svd(M, full_matrices=False)
+    return U[:, s > thr * max(s[0] if len(s) else 0.0, 1e-300)]
+
+
+def _null(M: np.ndarray, thr: float) -> np.ndarray:
+    """Right null space from the SVD, singular values below thr (relative) counted as zero."""
+    _, s, Vt = np.linalg.svd(M)
+    smax = s[0] if len(s) else 1.0
+    rank = int(np.sum(s > thr * smax))
+    return Vt[rank:].T
+
+
+@dataclass
+class DetectionSpace:
+    W: np.ndarray  # orthonormal basis of Im W*
+    sigma_min_before: float  # smallest singular value of [W N_c] before the iteration
+    sigma_min_after: float
+    iterations: int
+
+
+def detection_space(A: np.ndarray, C: np.ndarray, E_bar: np.ndarray, thr: float = 1e-6, max_iter: int = 20) -> DetectionSpace:
+    """Algorithm 1: grow Im E_bar by A on its part inside Ker C until [W* N_c] has full column
+    rank (its smallest singular value above ``thr``, relative to the largest)."""
+    W = _orth(E_bar, thr)
+    Nc = _null(C, thr)
+
+    def smin(W_):
+        K = np.hstack([W_, Nc])
+        s = np.linalg.svd(K, compute_uv=False)
+        return float(s[-1] / s[0]) if K.shape[1] <= K.shape[0] else 0.0
+
+    s0 = smin(W)
+    s = s0
+    it = 0
+    while s < thr and it < max_iter:
+        K = np.hstack([W, Nc])
+        Nk = _null(K, thr)
+        nw = W.shape[1]
+        coeff = Nk[:nw]  # W coeff = -N_c (.) : the part of Im W inside Ker C
+        E_hat = W @ coeff
+        comp = _null(coeff.T, thr)  # complement of Im coeff in R^nw
+        E_tilde = W @ comp
+        W = _orth(np.hstack([E_tilde, A @ E_hat]), thr)
+        s = smin(W)
+        it += 1
+    return DetectionSpace(W=W, sigma_min_before=s0, sigma_min_after=s, iterations=it)
+
+
+def projector(C: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """H = I - CW [(CW)^T CW]^-1 (CW)^T (3.19), via an orthonormal basis of Im CW."""
+    U = _orth(C @ W, 1e-10)
+    return np.eye(C.shape[0]) - U @ U.T
+
+
+def convergence_margin(C, H, Q, V, gamma) -> float:
+    """Smallest eigenvalue of gamma V^-1 - H Q H: with C of full row rank, C^T (.) C >= 0, the
+    sufficient condition of (3.25), holds exactly when this is >= 0."""
+    Mx = gamma * np.linalg.inv(V) - H @ Q @ H
+    return float(np.min(np.linalg.eigvalsh((Mx + Mx.T) / 2)))
+
+
+def steady_state(A, C, E_bar, H, Q, V, N, gamma, eps: float = 0.0) -> np.ndarray:
+    """Steady state P = M^-1 of (3.25).  The inverse-free recursion is the Kalman filter
+    Riccati recursion with process noise Sigma_w = (2 gamma)^-1 E_bar N^-1 E_bar^T and
+    measurement noise R^-1, so its fixed point comes from the filter algebraic Riccati equation
+    (scipy ``solve_discrete_are`` on (A^T, C^T)) as the a-posteriori P.  Needs R > 0, i.e. the
+    convergence condition of (3.25) strictly; ``eps`` adds eps I to Sigma_w where (A, E_bar)
+    leaves unstable modes unexcited."""
+    n = A.shape[0]
+    R = 2.0 * (gamma * np.linalg.inv(V) - H @ Q @ H)
+    R = (R + R.T) / 2
+    Wn = E_bar @ np.linalg.solve(N, E_bar.T) / (2.0 * gamma) + eps * np.eye(n)
+    Rinv = np.linalg.inv(R)
+    S = sla.solve_discrete_are(A.T, C.T, (Wn + Wn.T) / 2, (Rinv + Rinv.T) / 2)
+    P = S - S @ C.T @ np.linalg.solve(C @ S @ C.T + Rinv, C @ S)
+    return (P + P.T) / 2
+
+
+def riccati(A, C, E_bar, H, Q, V, N, gamma, tol: float = 1e-12, max_iter: int = 20000, P0=None):
+    """Iterate (3.25) in the inverse-free form of the module docstring (reference for tests)."""
+    n = A.shape[0]
+    R = 2.0 * (gamma * np.linalg.inv(V) - H @ Q @ H)
+    R = (R + R.T) / 2
+    Wn = E_bar @ np.linalg.solve(N, E_bar.T) / (2.0 * gamma)
+    P = np.eye(n) if P0 is None else P0
+    for it in range(max_iter):
+        S = A @ P @ A.T + Wn
+        CS = C @ S
+        Pn = S - CS.T @ R @ np.linalg.solve(np.eye(C.shape[0]) + CS @ C.T @ R, CS)
+        Pn = (Pn + Pn.T) / 2
+        if np.linalg.norm(Pn - P) <= tol * max(np.linalg.norm(Pn), 1e-300):
+            return Pn, it + 1
+        P = Pn
+    raise ValueError(f"game Riccati recursion did not converge in {max_iter} steps")
+
+
+def riccati_thesis_form(A, C, E_bar, H, Q, V, N, gamma, steps: int, M0=None):
+    """(3.25) as printed, with A_hat = A^-1 (A must be invertible); returns M after ``steps``."""
+    Ah = np.linalg.inv(A)
+    n = A.shape[0]
+    M = np.eye(n) if M0 is None else M0
+    Th = 2.0 * C.T @ (gamma * np.linalg.inv(V) - H @ Q @ H) @ C
+    for _ in range(steps):
+        S = Ah.T @ M @ Ah
+        M = S + Th - S @ E_bar @ np.linalg.solve(2 * gamma * N + E_bar.T @ S @ E_bar, E_bar.T @ S)
+        M = (M + M.T) / 2
+    return M
+
+
+@dataclass
+class GTDF:
+    index: int  # target channel (0-based)
+    H: np.ndarray
+    L: np.ndarray
+    space: DetectionSpace
+    convergence_margin: float
+    uio: UIO | None
+    existence: UIOExistence
+    lam: float  # DC normalisation lambda_i of (3.34)
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+
+    def residual_filter(self, dt: float) -> ct.StateSpace:
+        """Inputs [u, y] -> projected residual r_i = H (y - C x_hat_i) (3.15-3.17)."""
+        A, B, C, L, H = self.A, self.B, self.C, self.L, self.H
+        return ct.ss(A - L @ C, np.hstack([B, L]), -H @ C, np.hstack([np.zeros((C.shape[0], B.shape[1])), H]), dt)
+
+    def estimator(self, dt: float) -> ct.StateSpace:
+        """Inputs [u, y] -> lambda_i f_hat_i (eq. 3.34): the residual filter followed by the UIO
+        on the virtual plant."""
+        if self.uio is None:
+            raise ValueError(f"no UIO on virtual plant {self.index + 1}: {self.existence.reason()}")
+        est = self.uio.estimator(dt)  # inputs [u_virtual (1, zero), r]
+        est = ct.ss(est.A, est.B[:, 1:], self.lam * est.C, self.lam * est.D[:, 1:], dt)
+        return est * self.residual_filter(dt)
+
+    def G_i(self, dt: float = 1.0) -> ct.StateSpace:
+        """f_i -> f_hat_i (before lambda): the virtual plant (3.27) in series with its UIO, the
+        transfer function (3.32)/(3.33)."""
+        Ab = self.A - self.L @ self.C
+        Cb = self.H @ self.C
+        Ei = self.B[:, [self.index]]
+        vp = ct.ss(Ab, Ei, Cb, np.zeros((Cb.shape[0], 1)), dt)
+        est = self.uio.estimator(dt)
+        est = ct.ss(est.A, est.B[:, 1:], est.C, est.D[:, 1:], dt)
+        return est * vp
+
+
+def G_i_closed_form(g: "GTDF", z: np.ndarray) -> np.ndarray:
+    """Eq. (3.33) evaluated at the points z, with E_i replaced by A_bar^s E_i and a further
+    z^-s when the UIO took s relative-degree shifts (see :mod:`ambdesign.detect.uio`)."""
+    u = g.uio
+    Ab = g.A - g.L @ g.C
+    Cb = g.H @ g.C
+    Es = u.E
+    CEp = np.linalg.pinv(Cb @ Es)
+    n = Ab.shape[0]
+    out = []
+    for zk in np.atleast_1d(z):
+        X = np.linalg.solve(zk * np.eye(n) - Ab, Es)
+        term1 = CEp @ Cb @ X
+        inner = Cb @ Ab @ np.linalg.solve(zk * np.eye(n) - u.F, u.K) + Cb @ Ab @ u.G
+        out.append(zk ** (-u.shift) * (term1 - CEp @ inner @ (Cb @ X) / zk)[0, 0])
+    return np.array(out)
+
+
+def design_gtdf(A, B, C, i: int, *, gamma: float, Q: float, V: float, N: float, thr: float = 1e-6,
+                uio_q: float = 1.0, uio_r: float = 1e-3, eps: float = 0.0) -> GTDF:
+    """The i-th filter of the bank: target B[:, i], nuisance the other columns of B."""
+    A, B, C = (np.asarray(m, float) for m in (A, B, C))
+    p, m = C.shape[0], B.shape[1]
+    E_bar = np.delete(B, i, axis=1)
+    space = detection_space(A, C, E_bar, thr)
+    H = projector(C, space.W)
+    Qm, Vm, Nm = Q * np.eye(p), V * np.eye(p), N * np.eye(m - 1)
+    margin = convergence_margin(C, H, Qm, Vm, gamma)
+    P = steady_state(A, C, E_bar, H, Qm, Vm, Nm, gamma, eps=eps)
+    L = 2.0 * gamma * P @ C.T @ np.linalg.inv(Vm)  # (3.26)
+    Ab, Cb, Ei = A - L @ C, H @ C, B[:, [i]]
+    uio, ex = design_uio(Ab, np.zeros((A.shape[0], 1)), Cb, Ei, q=uio_q, r=uio_r, tol=thr)
+    g = GTDF(index=i, H=H, L=L, space=space, convergence_margin=margin, uio=uio, existence=ex, lam=1.0, A=A, B=B, C=C)
+    if uio is not None:
+        dc = _dc(g.G_i())
+        g.lam = float(1.0 / dc) if abs(dc) > 1e-12 else 1.0
+    return g
+
+
+def _dc(sys: ct.StateSpace) -> float:
+    """Gain at z = 1 by a linear solve (stable or not, no pole at 1)."""
+    A, B, C, D = (np.asarray(x, float) for x in (sys.A, sys.B, sys.C, sys.D))
+    return float((C @ np.linalg.solve(np.eye(A.shape[0]) - A, B) + D)[0, 0])
