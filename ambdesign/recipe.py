@@ -405,6 +405,14 @@ class Recipe(Strict):
     stabilise: StabiliseSpec = StabiliseSpec()
     verify: VerifySpec = VerifySpec()
 
+    @model_validator(mode="after")
+    def _scenarios_need_a_truth_plant(self):
+        if self.verify.scenarios and self.plant.source in ("file", "measured"):
+            raise ValueError(
+                f"verify.scenarios: the scenarios run on a nonlinear truth plant (plant.source bench or fe); "
+                f"with plant.source = {self.plant.source} set verify.scenarios: []")
+        return self
+
 
 def section_sha256(*parts: BaseModel | float | str) -> str:
     """Hash of the recipe sections a stage depends on (canonical JSON)."""

@@ -36,7 +36,7 @@ def test_errors_name_file_and_key(tmp_path, data, key, expect):
 
 
 def test_missing_plant_file(tmp_path):
-    p = write_recipe(tmp_path / "r.yaml", {"plant": {"source": "file", "path": "nowhere.npz"}})
+    p = write_recipe(tmp_path / "r.yaml", {"plant": {"source": "file", "path": "nowhere.npz"}, "verify": {"scenarios": []}})
     with pytest.raises(RecipeError, match=r"plant.path: file not found"):
         load_recipe(p)
 
@@ -50,4 +50,12 @@ def test_not_yaml_and_missing(tmp_path):
         load_recipe(tmp_path / "none.yaml")
     p.write_text("- 1\n- 2\n")
     with pytest.raises(RecipeError, match="mapping"):
+        load_recipe(p)
+
+
+def test_scenarios_need_a_truth_plant(tmp_path):
+    np_path = tmp_path / "p.npz"
+    np_path.write_bytes(b"")
+    p = write_recipe(tmp_path / "r.yaml", {"plant": {"source": "file", "path": "p.npz"}})
+    with pytest.raises(RecipeError, match="verify.scenarios: the scenarios run on a nonlinear truth plant"):
         load_recipe(p)
