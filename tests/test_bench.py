@@ -72,9 +72,9 @@ def test_45_degree_coupling(spindle):
     A, B, C, D = spindle.discrete(0.0, DT)
     G = freqresp((A, B[:, :4], C, D[:, :4]), [20.0], DT)[0]  # well below the modes
     # actuator v (u1) sits at +45 deg between x and y: equal push on both front sensor axes
-    assert abs(G[0, 0]) == pytest.approx(abs(G[1, 0]), rel=1e-6)
+    assert abs(G[0, 0]) == pytest.approx(abs(G[1, 0]), rel=1e-10)  # exact symmetry, accurate freqresp
     # w (u2) at 135 deg: x and y of opposite sign, same magnitude
-    assert G[0, 1] == pytest.approx(-G[1, 1], rel=1e-6)
+    assert G[0, 1] == pytest.approx(-G[1, 1], rel=1e-10)
     # truly MIMO: front actuators move the rear sensors strongly too
     assert abs(G[2, 0]) > 0.2 * abs(G[0, 0])
 
