@@ -184,6 +184,34 @@ def export_records_cmd(file: Path, out: Path = typer.Option(..., "--out", help="
     typer.echo("export-records: wrote " + ", ".join(str(p) for p in paths))
 
 
+@app.command("afc-table")
+def afc_table(delays: str = typer.Option("1,3,10,20", "--delays", help="Comma-separated delays d."),
+              tones: int = typer.Option(1, "--tones", min=1, help="Number of tones m (small-frequency approximation)."),
+              as_json: bool = typer.Option(False, "--json")):
+    """Table 5.1: the IAFC gain bounds from Theorem 4 (closed forms) next to the numerical
+    root-locus values of eq. 5.50 (and the thesis's printed values)."""
+    from .afc.theory import table
+
+    try:
+        ds = [int(x) for x in delays.split(",") if x.strip()]
+        if not ds or min(ds) < 1:
+            raise ValueError
+    except ValueError:
+        _fail(AmbError(f"--delays: expected positive integers separated by commas, got '{delays}'"))
+    rows = table(ds, tones)
+    if as_json:
+        typer.echo(json.dumps(rows, indent=2))
+        return
+    typer.echo(f"Table 5.1 (m = {tones} tone{'s' if tones > 1 else ''}): closed form | numerical roots of (5.50)"
+               + (" | thesis" if tones == 1 else ""))
+    typer.echo(f"{'d':>3}  {'mu_max':>17}  {'mu_opt':>17}  {'|p_opt|':>17}")
+    for r in rows:
+        th = r.get("thesis")
+        typer.echo(f"{r['d']:>3}  {r['mu_max']:.4f} | {r['mu_max_numeric']:.4f}  {r['mu_opt']:.4f} | "
+                   f"{r['mu_opt_numeric']:.4f}  {r['p_opt']:.4f} | {r['p_opt_numeric']:.4f}"
+                   + (f"   thesis {th['mu_max']:.3f} {th['mu_opt']:.3f} {th['p_opt']:.3f}" if th else ""))
+
+
 def main():  # pragma: no cover
     app()
 
