@@ -1,0 +1,194 @@
+"""H-infinity model matching for plant inversion with a delay (thesis eqs. 5.36-5.38):
+
+    F_R = argmin_{F stable} || z^-d I - G F ||_inf,     E = z^-d I - G F   (Definition 2)
+
+solved as a discrete H-infinity synthesis (SLICOT SB10DD through slycot) of the generalised
+plant  z = [w(t - d) - G u; eps u],  y = w,  u = F y,  with bisection on gamma.  The small
+eps makes D12 full column rank, as SB10DD requires; it only bounds the filter's gain.
+
+Certificate.  Any stable F leaves E analytic in |z| > 1 with the tangential interpolation
+constraints  v_i^* E(z_i) = z_i^-d v_i^*  at every zero z_i of G outside the unit circle
+(v_i^* G(z_i) = 0), and E(inf) = 0 when G is strictly proper.  The smallest norm any such E can
+have is the Nevanlinna-Pick bound sqrt(lambda_max(Q^-1 R)) (in w = 1/z), a lower bound for the
+optimum that owes nothing to the synthesis.  The single-zero floor max |z_i|^-d is reported too.
+The achieved norm is re-checked exactly (SLICOT AB13DD, through python-control's ``norm``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+import scipy.linalg as sla
+import slycot
+
+
+@dataclass
+class InverseResult:
+    F: ct.StateSpace
+    d: int
+    achieved_norm: float  # ||E||_inf of the synthesised (unreduced) filter, exact
+    gamma_feasible: float
+    gamma_infeasible: float  # largest gamma the synthesis proved infeasible (regularised problem)
+    pick_bound: float  # certified lower bound on the optimum
+    floor: float  # max |z_i|^-d over the zeros outside the unit circle
+    seconds: float
+    F_reduced: ct.StateSpace | None = None
+    reduced_norm: float = np.nan
+
+    @property
+    def gap_percent(self) -> float:
+        return 100.0 * (self.achieved_norm / self.pick_bound - 1.0)
+
+
+def _generalised_plant(A, B, C, D, d: int, eps: float):
+    nG, m = B.shape
+    p = C.shape[0]
+    if p != m:
+        raise ValueError("the right inverse needs a square plant")
+    S = np.eye(p * d, k=-p)
+    Ew = np.zeros((p * d, p))
+    Ew[:p] = np.eye(p)
+    Sout = np.zeros((p, p * d))
+    Sout[:, -p:] = np.eye(p)
+    Ag = sla.block_diag(A, S)
+    n = Ag.shape[0]
+    Bg = np.zeros((n, 2 * p))
+    Bg[nG:, :p] = Ew
+    Bg[:nG, p:] = B
+    Cg = np.zeros((3 * p, n))
+    Cg[:p, :nG] = -C
+    Cg[:p, nG:] = Sout
+    Dg = np.zeros((3 * p, 2 * p))
+    Dg[:p, p:] = -D
+    Dg[p : 2 * p, p:] = eps * np.eye(p)
+    Dg[2 * p :, :p] = np.eye(p)
+    return Ag, Bg, Cg, Dg
+
+
+def _synthesise(P, p: int, gamma: float):
+    Ag, Bg, Cg, Dg = P
+    try:
+        out = slycot.sb10dd(Ag.shape[0], 2 * p, 3 * p, p, p, gamma, Ag, Bg, Cg, Dg)
+    except slycot.exceptions.SlycotError:
+        return None
+    Ak = out[1]
+    # the open-loop interconnection is internally stable only with a stable filter; near the
+    # optimum the Riccati solutions lose conditioning and SB10DD can return an unstable one
+    if Ak.size and np.max(np.abs(np.linalg.eigvals(Ak))) >= 1.0 - 1e-9:
+        return None
+    return out[1:5]
+
+
+def zeros_outside(A, B, C, D, tol: float = 1e-9):
+    """Invariant zeros of a square (A, B, C, D) with |z| > 1, with their left directions."""
+    n = A.shape[0]
+    z = np.asarray(ct.ss(A, B, C, D, 1.0).zeros())  # finite invariant zeros (SLICOT AB08ND)
+    z = z[np.isfinite(z) & (np.abs(z) > 1.0 + 1e-9)]
+    pts, dirs = [], []
+    for z0 in z:
+        if any(abs(z0 - q) < 1e-6 * abs(z0) for q in pts):
+            continue
+        G0 = C @ np.linalg.solve(z0 * np.eye(n) - A, B) + D
+        U, s, _ = np.linalg.svd(G0)
+        k = max(1, int(np.sum(s < max(tol, 1e-7) * s[0])))
+        pts.append(z0)
+        dirs.append(U[:, -k:])
+    return pts, dirs
+
+
+def pick_bound(A, B, C, D, d: int) -> tuple[float, float]:
+    """(Nevanlinna-Pick lower bound, single-zero floor) for min ||z^-d I - G F||_inf."""
+    pts, dirs = zeros_outside(A, B, C, D)
+    if not pts:
+        return 0.0, 0.0
+    w, V, eta = [], [], []
+    for z0, U in zip(pts, dirs):
+        for j in range(U.shape[1]):
+            w.append(1.0 / z0)
+            V.append(U[:, j])
+            eta.append((1.0 / z0) ** d)
+    if np.allclose(D, 0):  # E(inf) = 0: at w = 0 the whole of E vanishes
+        for j in range(C.shape[0]):
+            w.append(0.0)
+            V.append(np.eye(C.shape[0])[:, j])
+            eta.append(0.0)
+    w, V, eta = np.array(w), np.array(V).T, np.array(eta)
+    G = V.conj().T @ V
+    den = 1.0 - np.conj(w)[:, None] * w[None, :]
+    Q = G / den
+    R = (np.conj(eta)[:, None] * eta[None, :]) * G / den
+    lam = np.max(np.real(sla.eigvals(R, Q)))
+    floor = float(np.max(np.abs(np.array(pts)) ** (-float(d))))
+    return float(np.sqrt(max(lam, 0.0))), floor
+
+
+def error_system(G: ct.StateSpace, F: ct.StateSpace, d: int) -> ct.StateSpace:
+    p = G.noutputs
+    delay = ct.ss(np.eye(p * d, k=-p), np.vstack([np.eye(p), np.zeros((p * (d - 1), p))]),
+                  np.hstack([np.zeros((p, p * (d - 1))), np.eye(p)]), np.zeros((p, p)), G.dt)
+    return delay - G * F
+
+
+def hinf_norm(sys: ct.StateSpace) -> float:
+    return float(ct.norm(sys, p="inf"))
+
+
+def right_inverse(A, B, C, D, dt: float, d: int, *, eps: float = 1e-6, rtol: float = 1e-4,
+                  reduce_tol: float | None = 0.01) -> InverseResult:
+    """Solve (5.37) with M = 1 by H-infinity synthesis and gamma bisection (relative width
+    ``rtol``); then, with ``reduce_tol``, balanced-truncate F to the lowest order whose error
+    norm stays within (1 + reduce_tol) of the achieved one."""
+    if d < 1:
+        raise ValueError("the delay d must be at least one sample")
+    t0 = time.perf_counter()
+    A, B, C, D = (np.asarray(x, float) for x in (A, B, C, D))
+    p = C.shape[0]
+    P = _generalised_plant(A, B, C, D, d, eps)
+    lo, hi = 0.0, 1.0
+    while _synthesise(P, p, hi) is None:
+        lo, hi = hi, 2 * hi
+        if hi > 1e6:
+            raise ValueError("H-infinity synthesis found no admissible gamma below 1e6")
+    K = _synthesise(P, p, hi)
+    while hi - lo > rtol * hi:
+        mid = 0.5 * (lo + hi)
+        Km = _synthesise(P, p, mid)
+        if Km is None:
+            lo = mid
+        else:
+            hi, K = mid, Km
+    Ak, Bk, Ck, Dk = K
+    F = ct.ss(Ak, Bk, Ck, Dk, dt)
+    G = ct.ss(A, B, C, D, dt)
+    achieved = hinf_norm(error_system(G, F, d))
+    bound, floor = pick_bound(A, B, C, D, d)
+    res = InverseResult(F=F, d=d, achieved_norm=achieved, gamma_feasible=hi, gamma_infeasible=lo,
+                        pick_bound=bound, floor=floor, seconds=time.perf_counter() - t0)
+    if reduce_tol is not None:
+        res.F_reduced, res.reduced_norm = _reduce(G, F, d, achieved * (1 + reduce_tol))
+        res.seconds = time.perf_counter() - t0
+    return res
+
+
+def _reduce(G, F, d, limit):
+    """Lowest-order balanced truncation of the stable F (SLICOT AB09AD) within the error limit."""
+    n = F.nstates
+    best = (F, hinf_norm(error_system(G, F, d)))
+    lo, hi = 1, n
+    while lo < hi:
+        mid = (lo + hi) // 2
+        try:
+            nr, Ar, Br, Cr, _ = slycot.ab09ad("D", "B", "S", n, F.ninputs, F.noutputs, F.A.copy(), F.B.copy(), F.C.copy(),
+                                           nr=mid, tol=0.0)
+            Fr = ct.ss(Ar[:nr, :nr], Br[:nr], Cr[:, :nr], F.D, F.dt)
+            e = hinf_norm(error_system(G, Fr, d))
+        except Exception:
+            e = np.inf
+        if e <= limit:
+            best, hi = (Fr, e), mid
+        else:
+            lo = mid + 1
+    return best
