@@ -16,7 +16,7 @@ import typer
 
 from . import pipeline
 from .artefact import read_artefact
-from .errors import AmbError, ArtefactError
+from .errors import AmbError
 from .recipe import load_recipe
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,

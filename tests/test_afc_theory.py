@@ -2,7 +2,6 @@
 
 import json
 
-import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -51,4 +50,3 @@ def test_afc_table_command():
     rows = json.loads(r.stdout)
     assert [x["d"] for x in rows] == [1, 10] and rows[0]["mu_max"] == pytest.approx(1.0)
     assert CliRunner().invoke(app, ["afc-table", "--delays", "a,b"]).exit_code == 2
-    _ = np

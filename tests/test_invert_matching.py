@@ -41,12 +41,10 @@ def test_certificate_bounds_any_stable_filter(plant):
     d = 4
     bound, _ = pick_bound(A, B, C, D, d)
     G = ct.ss(A, B, C, D, 1.0)
-    rng = np.random.default_rng(0)
     for _ in range(20):
         F = ct.drss(5, 2, 2)
         F = ct.ss(F.A * 0.95, F.B, F.C, F.D, 1.0)
         assert hinf_norm(error_system(G, F, d)) >= bound * (1 - 1e-9)
-    _ = rng
 
 
 def test_exact_norm_against_dense_grid(plant):

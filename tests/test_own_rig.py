@@ -2,7 +2,6 @@
 controller as a filter chain or a file, and the hard non-collocated case where only a filtered
 controller levitates."""
 
-import control as ct
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -131,7 +130,6 @@ def test_hard_noncollocated_fe_rotor(tmp_path):
     assert m["spectral_radius_truth"] < 1 and m["sensitivity_peak_db"] <= 9.5
     p = read_artefact(tmp_path / "b" / "plant.h5").metrics
     assert p["initial_controller_states"] == 4 * 4  # PID (2) + notch (2) per axis
-    _ = ct
 
 
 def test_fe_node_indices_and_reduction_error(tmp_path, spindle):

@@ -31,7 +31,6 @@ def test_lti_loop_matches_forced_response(spindle):
     assert d.blocks[0].data["T"] is not None  # the plant was block-diagonalised
     res = d.run(n, log=["y", "u"])
     # the same loop assembled by python-control: inputs [r, w], outputs [y, u]
-    I4 = np.eye(4)
     sysP = ct.ss(A, B[:, :4], C, D[:, :4], DT, inputs=[f"u[{i}]" for i in range(4)], outputs=[f"y[{i}]" for i in range(4)])
     sysK = ct.ss(K.A, K.B, K.C, K.D, DT, inputs=[f"e[{i}]" for i in range(4)], outputs=[f"v[{i}]" for i in range(4)])
     e = ct.summing_junction(inputs=["r", "-y"], output="e", dimension=4, dt=DT)
@@ -43,7 +42,6 @@ def test_lti_loop_matches_forced_response(spindle):
     scale = np.abs(yref).max(axis=0)
     assert np.max(np.abs(got - yref) / scale) < 1e-9
     assert np.max(np.abs(yref)) > 1  # a response worth comparing
-    _ = I4
 
 
 def test_saturation_product_constant_against_numpy():

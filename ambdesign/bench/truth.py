@@ -114,7 +114,6 @@ def spindle_output(f, hdr, x, noise, angle, y, cur, gap):
     """y(k) = ys + runout(angle) + noise (um); also coil control currents and the radial
     displacement at the two touchdown bearings (um)."""
     nm = int(f[16])
-    Cs = f[hdr[6] : hdr[6] + 4 * nm]
     Ctd = f[hdr[4] : hdr[4] + 4 * nm]
     ro = f[13] * 1e6
     ph = f[14]
@@ -134,7 +133,6 @@ def spindle_output(f, hdr, x, noise, angle, y, cur, gap):
             px += Ctd[(2 * e) * nm + j] * x[j]
             py += Ctd[(2 * e + 1) * nm + j] * x[j]
         gap[e] = 1e6 * np.sqrt(px * px + py * py)
-    _ = Cs
 
 
 @njit(cache=True, fastmath=False)
