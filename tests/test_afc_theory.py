@@ -12,10 +12,12 @@ from ambdesign.cli import app
 @pytest.mark.parametrize("d", [1, 2, 3, 5, 10, 20])
 @pytest.mark.parametrize("m", [1, 2])
 def test_closed_forms_match_root_locus(d, m):
-    assert th.mu_max_numeric(d, m) == pytest.approx(th.mu_max_closed(d, m), abs=5e-4)
+    # the stability bound is a root of a smooth function (brentq): agreement to 1e-12; the optimum
+    # minimises a function with a kink at it (bounded search): measured agreement 4e-9
+    assert th.mu_max_numeric(d, m) == pytest.approx(th.mu_max_closed(d, m), abs=1e-12)
     mo, po = th.mu_opt_numeric(d, m)
-    assert mo == pytest.approx(th.mu_opt_closed(d, m), abs=5e-4)
-    assert po == pytest.approx(th.p_opt_closed(d), abs=5e-4)
+    assert mo == pytest.approx(th.mu_opt_closed(d, m), abs=1e-7)
+    assert po == pytest.approx(th.p_opt_closed(d), abs=1e-7)
 
 
 def test_optimum_is_a_double_real_root():
@@ -34,6 +36,7 @@ def test_table_5_1_against_the_thesis():
     """Every printed entry agrees to three decimals except mu_opt at d = 3, printed 0.101 where
     the closed form (5.45) and the roots of (5.50) both give 0.1055."""
     rows = {r["d"]: r for r in th.table([1, 3, 10, 20])}
+    # the thesis prints three decimals: a correct entry is within rounding (5e-4) of the value
     for d, (mmax, mopt, popt) in th.THESIS_TABLE_5_1.items():
         r = rows[d]
         assert r["mu_max"] == pytest.approx(mmax, abs=6e-4)

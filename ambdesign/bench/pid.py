@@ -38,10 +38,3 @@ def decentralised(front: ct.StateSpace, rear: ct.StateSpace, sensor_to_actuator_
 def pid_controller(spec: PIDSpec, dt: float) -> ct.StateSpace:
     """Error e = r - y (um, sensor axes) -> command u (V, actuator axes v/w), 4x4."""
     return decentralised(axis_pid(spec.front, dt), axis_pid(spec.rear, dt), spec.sensor_to_actuator_deg, dt)
-
-
-def closed_loop_spectral_radius(A, B, C, D, K: ct.StateSpace) -> float:
-    """Spectral radius of the loop u = K (-y) around the plant (A, B[:, :4], C)."""
-    P = ct.ss(A, B[:, :4], C, D[:, :4], K.dt)
-    L = ct.feedback(P, K, sign=-1)
-    return float(np.max(np.abs(L.poles())))

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..lti import freqresp
 
 
 def sensitivity_figures(Pf: np.ndarray, Kf: np.ndarray, f_hz: np.ndarray) -> dict:
@@ -89,7 +88,3 @@ def resonance_grid(f_hz: np.ndarray, poles_z: np.ndarray, dt: float, zeta_max: f
     extra = (f[sel][:, None] * (1 + np.outer(zeta[sel], [-2, -1, -0.5, 0, 0.5, 1, 2]))).ravel()
     out = np.unique(np.concatenate([f_hz, extra]))
     return out[(out > 0) & (out < 0.5 / dt)]
-
-
-def figures_on(P, K, f_hz, dt) -> dict:
-    return sensitivity_figures(freqresp(P, f_hz, dt), freqresp(K, f_hz, dt), f_hz)
