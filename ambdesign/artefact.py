@@ -32,6 +32,7 @@ SCHEMAS = {
     "ambdesign.plant": 1,
     "ambdesign.identify": 1,
     "ambdesign.stabilise": 1,
+    "ambdesign.detect": 1,
     "ambdesign.verify": 1,
 }
 

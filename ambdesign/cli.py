@@ -71,6 +71,12 @@ def stabilise(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
 
 
 @app.command()
+def detect(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
+    """Detection-filter bank (GTDF, estimators, direct UIO, thresholds) -> detect.h5."""
+    _stage("detect", recipe, out, force)
+
+
+@app.command()
 def design(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
     """Every design stage in order (stabilise, then detect, invert and afc as they arrive)."""
     for name in pipeline.DESIGN_STAGES:

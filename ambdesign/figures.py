@@ -41,7 +41,7 @@ def bode_grid(path: Path, curves: list[dict], title: str, f_max_hz: float | None
 
 def time_series(path: Path, t: np.ndarray, panels: list[dict], title: str) -> Path:
     """Stacked time series; each panel: dict(y=(N, k) array, labels=[...], ylabel=str,
-    hlines=[values])."""
+    hlines=[values], ylim=(lo, hi) or None)."""
     fig, axes = plt.subplots(len(panels), 1, figsize=(11, 2.4 * len(panels)), sharex=True, squeeze=False)
     for ax, p in zip(axes[:, 0], panels):
         y = np.atleast_2d(p["y"].T).T
@@ -50,6 +50,8 @@ def time_series(path: Path, t: np.ndarray, panels: list[dict], title: str) -> Pa
         for h in p.get("hlines", []):
             ax.axhline(h, color="k", ls="--", lw=0.6)
         ax.set_ylabel(p.get("ylabel", ""))
+        if p.get("ylim") is not None:
+            ax.set_ylim(*p["ylim"])
         ax.grid(True, lw=0.3)
         if p.get("labels"):
             ax.legend(fontsize=7, ncol=len(p["labels"]), loc="upper right")
@@ -101,3 +103,20 @@ def _save(fig, path: Path) -> Path:
     plt.close(fig)
     tmp.replace(path)
     return path
+
+
+def magnitude_panels(path: Path, f_hz: np.ndarray, panels: list[dict], title: str) -> Path:
+    """Side-by-side magnitude plots (dB over log frequency); each panel: dict(title=str,
+    curves=[(label, |G| array, style dict or None)], ylabel=str)."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.2), squeeze=False, sharex=True)
+    for ax, p in zip(axes[0], panels):
+        for lab, mag, style in p["curves"]:
+            ax.semilogx(f_hz, 20 * np.log10(np.maximum(np.abs(mag), 1e-300)), lw=0.9, label=lab, **(style or {}))
+        ax.set_title(p.get("title", ""), fontsize=9)
+        ax.set_xlabel("frequency (Hz)")
+        ax.set_ylabel(p.get("ylabel", "magnitude (dB)"))
+        ax.grid(True, which="both", lw=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -13,6 +13,7 @@ from typing import Callable
 from .artefact import read_artefact
 from .errors import ArtefactError
 from .recipe import Recipe
+from .stages import detect as st_detect
 from .stages import identify as st_identify
 from .stages import plant as st_plant
 from .stages import stabilise as st_stabilise
@@ -35,10 +36,11 @@ STAGES: list[StageDef] = [
     StageDef("identify", "identify.h5", st_identify.SCHEMA, ("plant",), st_identify.recipe_hash, st_identify.run),
     StageDef("stabilise", "stabilise.h5", st_stabilise.SCHEMA, ("identify", "plant"), st_stabilise.recipe_hash,
              st_stabilise.run),
-    StageDef("verify", "verify.h5", st_verify.SCHEMA, ("plant", "stabilise"), st_verify.recipe_hash, st_verify.run),
+    StageDef("detect", "detect.h5", st_detect.SCHEMA, ("identify", "stabilise", "plant"), st_detect.recipe_hash, st_detect.run),
+    StageDef("verify", "verify.h5", st_verify.SCHEMA, ("plant", "identify", "stabilise", "detect"), st_verify.recipe_hash, st_verify.run),
 ]
 BY_NAME = {s.name: s for s in STAGES}
-DESIGN_STAGES = ["stabilise"]  # `amb design` runs these in order (detect, invert, afc join later)
+DESIGN_STAGES = ["stabilise", "detect"]  # `amb design` runs these in order (invert, afc join later)
 
 
 def context(stage: StageDef, recipe: Recipe, recipe_path: Path, out_dir: Path, force: bool, quiet: bool = False) -> StageContext:

@@ -347,6 +347,83 @@ class StabiliseSpec(Strict):
     handover_s: Pos = 0.2
 
 
+# ---------------------------------------------------------------- detect (ch. 3, 4.3) --------
+class GTDFSpec(Strict):
+    """Weights of the game (3.24); only Q / gamma, V and N matter (scaling gamma and Q together
+    leaves L unchanged).  Thesis defaults are gamma = Q = 1e-5, V = 0.7, N = 1."""
+
+    gamma: Pos = 1.0e-5
+    q: Pos = 1.0e-6
+    v: Pos = 0.7
+    n: Pos = 1.0e-6
+    gain_form: Literal["predictor", "printed"] = "predictor"
+    algorithm1_threshold: Pos = 1.0e-6
+
+
+class UIOSpec(Strict):
+    """Direct UIO (3.2-3.14): K_1 by a discrete LQR on (A_1^T, C^T) with these weights."""
+
+    lqr_q: Pos = 1.0
+    lqr_r: Pos = 1.0e-3
+    case1_channels: list[Annotated[int, Field(ge=1, le=4)]] = [1, 2]
+    existence_tolerance: Pos = 1.0e-6
+
+
+class EstimatorSpec(Strict):
+    """H2 model-matching estimator on each residual (eq. 4.13 form, fixed-lag smoother)."""
+
+    delay_samples: Annotated[int, Field(ge=0, le=400)] = 20
+    bandwidth_hz: Pos = 100.0  # fault weight W_f: first-order low-pass
+    fault_rms_v: Pos = 0.1  # fault level the weights are scaled to
+    nuisance_ratio: Pos = 1.0  # nuisance level relative to the target fault
+    noise_weight_um: Pos = 0.5  # noise level the H2 weights assume (sensor noise 0.05 um plus model mismatch)
+    reduce_tolerance: Pos = 1.0e-3
+
+
+class DecisionSpec(Strict):
+    """eq. 4.21: beta_i = [||r_i|| >= eps_i], alpha_i = moving average (window k) of beta_i."""
+
+    healthy_duration_s: Pos = 2.0
+    safety_factor: Annotated[float, Field(ge=1.0)] = 2.0
+    window_samples: Annotated[int, Field(ge=1, le=10000)] = 100
+    alarm_level: Annotated[float, Field(gt=0, le=1)] = 0.5  # a detector fires when alpha_i >= this
+    arm_s: NonNeg = 0.2  # start-up time ignored by the decision (filter transients)
+    seed: int = 21
+    model_noise_std_um: Pos = 0.05  # sensor noise of the model-based healthy run (file / measured plants only)
+
+
+class DetectSpec(Strict):
+    gtdf: GTDFSpec = GTDFSpec()
+    uio: UIOSpec = UIOSpec()
+    estimator: EstimatorSpec = EstimatorSpec()
+    decision: DecisionSpec = DecisionSpec()
+    band_hz: tuple[Pos, Pos] = (1.0, 100.0)  # where the decoupling metrics are taken
+
+
+class FaultSignal(Strict):
+    """Multi-tone actuator fault on one input channel: sum of amplitude_v[k] sin(2 pi f_k t + phase_k)."""
+
+    channel: Annotated[int, Field(ge=1, le=4)]
+    tones_hz: list[Pos]
+    amplitude_v: list[Pos]
+    phase_deg: list[float] | None = None
+
+    @model_validator(mode="after")
+    def _same_length(self):
+        if len(self.tones_hz) != len(self.amplitude_v) or (self.phase_deg is not None and len(self.phase_deg) != len(self.tones_hz)):
+            raise ValueError("tones_hz, amplitude_v (and phase_deg) must have the same length")
+        return self
+
+
+def _case1_faults():
+    return [FaultSignal(channel=1, tones_hz=[4.0, 13.0], amplitude_v=[0.2, 0.1]),
+            FaultSignal(channel=2, tones_hz=[7.0, 23.0], amplitude_v=[0.15, 0.1])]
+
+
+def _case2_faults():
+    return _case1_faults() + [FaultSignal(channel=3, tones_hz=[5.0, 17.0], amplitude_v=[0.1, 0.05]),
+                              FaultSignal(channel=4, tones_hz=[9.0, 29.0], amplitude_v=[0.1, 0.05])]
+
 # ---------------------------------------------------------------- verify ---------------------
 class LevitateScenario(Strict):
     kind: Literal["levitate"] = "levitate"
@@ -388,7 +465,39 @@ class StepForceScenario(Strict):
     seed: int = 13
 
 
-Scenario = Annotated[Union[LevitateScenario, LiftoffLQGiScenario, StepForceScenario], Field(discriminator="kind")]
+class FaultScenario(Strict):
+    """Thesis ch. 3.4: faults injected into the actuator channels with the LQGi in the loop.
+
+    ``plant: model`` runs the identified design model (linear, no noise: Fig. 3.1), ``truth`` the
+    nonlinear high-order bench plant with sensor noise (Figs. 3.2-3.4)."""
+
+    kind: Literal["fault"] = "fault"
+    name: str = "fault_case1_robust"
+    plant: Literal["model", "truth"] = "truth"
+    faults: list[FaultSignal] = Field(default_factory=_case1_faults)
+    onset_s: Pos = 0.5
+    duration_s: Pos = 2.0
+    score_after_s: NonNeg = 0.3  # NRMSE over [onset + this, end]
+    direct_uio_nrmse_max: Pos | None = None  # gate on the direct UIO (fault_case1_ideal)
+    gtdf_nrmse_max: Pos | None = None  # gate on the GTDF estimators
+    gtdf_better_than_direct: bool = False
+    isolation: bool = True  # each detector fires for its own channel only
+    detection_delay_max_s: Pos = 0.05  # onset -> beta_i = 1, for every faulty channel
+    direct_uio_expected: Literal["exists", "absent", "any"] = "any"
+    seed: int = 31
+
+
+class HealthyScenario(Strict):
+    """Noise only, LQGi at standstill on the truth plant: no detector may fire."""
+
+    kind: Literal["healthy"] = "healthy"
+    name: str = "healthy"
+    duration_s: Pos = 10.0
+    seed: int = 32
+
+
+Scenario = Annotated[Union[LevitateScenario, LiftoffLQGiScenario, StepForceScenario, FaultScenario, HealthyScenario],
+                     Field(discriminator="kind")]
 
 
 class VerifySpec(Strict):
@@ -403,6 +512,7 @@ class Recipe(Strict):
     experiment: ExperimentSpec = ExperimentSpec()
     identify: IdentifySpec = IdentifySpec()
     stabilise: StabiliseSpec = StabiliseSpec()
+    detect: DetectSpec = DetectSpec()
     verify: VerifySpec = VerifySpec()
 
     @model_validator(mode="after")

@@ -53,3 +53,21 @@ verify:
     - {kind: liftoff_lqgi, name: liftoff_lqgi, lift_s: 0.3, settle_s: 0.3, hold_s: 1.5, steady_error_um: 1.0}
     - {kind: step_force, name: step_force, axis: 1, force_n: 50.0, step_at_s: 0.2, duration_s: 1.5,
        settle_band_um: 1.0, steady_error_um: 0.5, settling_time_max_s: 0.5}
+    # thesis ch. 3.4: faults on the actuator channels with the LQGi holding the rotor
+    - {kind: fault, name: fault_case1_ideal, plant: model, onset_s: 0.5, duration_s: 2.0,
+       direct_uio_nrmse_max: 0.01, direct_uio_expected: exists}
+    - {kind: fault, name: fault_case1_robust, plant: truth, onset_s: 0.5, duration_s: 2.0,
+       gtdf_nrmse_max: 0.2, gtdf_better_than_direct: true}
+    - kind: fault
+      name: fault_case2
+      plant: truth
+      onset_s: 0.5
+      duration_s: 2.0
+      gtdf_nrmse_max: 0.3
+      direct_uio_expected: absent
+      faults:
+        - {channel: 1, tones_hz: [4.0, 13.0], amplitude_v: [0.2, 0.1]}
+        - {channel: 2, tones_hz: [7.0, 23.0], amplitude_v: [0.15, 0.1]}
+        - {channel: 3, tones_hz: [5.0, 17.0], amplitude_v: [0.1, 0.05]}
+        - {channel: 4, tones_hz: [9.0, 29.0], amplitude_v: [0.1, 0.05]}
+    - {kind: healthy, name: healthy, duration_s: 10.0}

@@ -75,7 +75,7 @@ def test_G_i_closed_form_and_lambda(filt):
     series = freqresp(g.G_i(), np.angle(z) / (2 * np.pi), 1.0)[:, 0, 0]
     # two evaluations through (C_bar E_i)^+ of a nearly blocked filter agree to ~5e-9
     np.testing.assert_allclose(G_i_closed_form(g, z), series, rtol=1e-7)
-    assert abs(g.lam * G_i_closed_form(g, np.array([1.0 + 0j]))[0]) == pytest.approx(1.0, rel=1e-9)
+    assert abs(g.lam * G_i_closed_form(g, np.array([1.0 + 0j]))[0]) == pytest.approx(1.0, rel=1e-7)  # as above
     # with a small gamma the nuisance is nearly blocked and G_i is close to a pure delay at DC
     assert abs(g.lam - 1.0) < 1e-3
 

@@ -149,6 +149,9 @@ class GTDF:
     A: np.ndarray
     B: np.ndarray
     C: np.ndarray
+    L_printed: np.ndarray | None = None  # 2 gamma M^-1 C^T V^-1 of (3.26) as printed
+    rho_printed: float = np.nan  # spectral radius of A - L_printed C
+    gain_form: str = "predictor"
 
     def residual_filter(self, dt: float) -> ct.StateSpace:
         """Inputs [u, y] -> projected residual r_i = H (y - C x_hat_i) (3.15-3.17)."""
@@ -195,20 +198,39 @@ def G_i_closed_form(g: "GTDF", z: np.ndarray) -> np.ndarray:
 
 
 def design_gtdf(A, B, C, i: int, *, gamma: float, Q: float, V: float, N: float, thr: float = 1e-6,
-                uio_q: float = 1.0, uio_r: float = 1e-3, eps: float = 0.0) -> GTDF:
-    """The i-th filter of the bank: target B[:, i], nuisance the other columns of B."""
+                uio_q: float = 1.0, uio_r: float = 1e-3, eps: float = 0.0, gain_form: str = "predictor",
+                max_iter: int = 20) -> GTDF:
+    """The i-th filter of the bank: target B[:, i], nuisance the other columns of B.
+
+    Gain.  M^-1 from (3.25) is the covariance *after* the measurement update (M(t+1) already
+    holds the term 2 C^T (.) C), so L = 2 gamma M^-1 C^T V^-1 of (3.26) is a measurement-update
+    gain: the filter it belongs to is x(t|t) = x(t|t-1) + L (y - C x(t|t-1)), whose one-step
+    predictor x(t+1|t) = A x(t|t-1) + B u + A L (y - C x(t|t-1)) has the error matrix
+    A (I - L C), stable by the Riccati theory whenever the convergence condition holds strictly.
+    ``gain_form="predictor"`` (default) builds the residual generator with A L; ``"printed"``
+    uses L in x(t+1) = A x + B u + L (y - C x) exactly as the thesis writes it, whose A - L C
+    need not be stable (on the bench models it is unstable unless Q = gamma; see the detect
+    stage's ``gtdf_printed_rho`` metric)."""
     A, B, C = (np.asarray(m, float) for m in (A, B, C))
     p, m = C.shape[0], B.shape[1]
     E_bar = np.delete(B, i, axis=1)
-    space = detection_space(A, C, E_bar, thr)
+    space = detection_space(A, C, E_bar, thr, max_iter=max_iter)
     H = projector(C, space.W)
     Qm, Vm, Nm = Q * np.eye(p), V * np.eye(p), N * np.eye(m - 1)
     margin = convergence_margin(C, H, Qm, Vm, gamma)
     P = steady_state(A, C, E_bar, H, Qm, Vm, Nm, gamma, eps=eps)
-    L = 2.0 * gamma * P @ C.T @ np.linalg.inv(Vm)  # (3.26)
+    L_printed = 2.0 * gamma * P @ C.T @ np.linalg.inv(Vm)  # (3.26)
+    rho_printed = float(np.max(np.abs(np.linalg.eigvals(A - L_printed @ C))))
+    if gain_form == "predictor":
+        L = A @ L_printed
+    elif gain_form == "printed":
+        L = L_printed
+    else:
+        raise ValueError(f"gain_form must be 'predictor' or 'printed', not {gain_form!r}")
     Ab, Cb, Ei = A - L @ C, H @ C, B[:, [i]]
     uio, ex = design_uio(Ab, np.zeros((A.shape[0], 1)), Cb, Ei, q=uio_q, r=uio_r, tol=thr)
-    g = GTDF(index=i, H=H, L=L, space=space, convergence_margin=margin, uio=uio, existence=ex, lam=1.0, A=A, B=B, C=C)
+    g = GTDF(index=i, H=H, L=L, space=space, convergence_margin=margin, uio=uio, existence=ex, lam=1.0, A=A, B=B, C=C,
+             L_printed=L_printed, rho_printed=rho_printed, gain_form=gain_form)
     if uio is not None:
         dc = _dc(g.G_i())
         g.lam = float(1.0 / dc) if abs(dc) > 1e-12 else 1.0

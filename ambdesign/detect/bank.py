@@ -1,0 +1,177 @@
+"""The detection-filter bank of thesis ch. 3 on one design model: a GTDF per actuator channel
+(Algorithm 1, eqs. 3.19, 3.25, 3.26), the target-fault estimator on each residual
+(:mod:`ambdesign.detect.estimator`), the thesis's virtual-plant UIO existence test (3.30), and
+the direct UIOs of fault cases 1 and 2 (3.2-3.14, existence 3.9).
+
+Frequency maps for the metrics and figures: open loop on the design model (where the residual
+does not depend on u), and in closed loop with a controller K (error convention e = r - y) on
+any other plant, for the labelled truth checks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from ..lti import freqresp  # noqa: F401 (re-exported for the stage figures)
+from .estimator import FaultEstimator, design_estimator
+from .gtdf import GTDF, design_gtdf
+from .uio import UIO, UIOExistence, design_uio
+
+
+@dataclass
+class DirectUIO:
+    channels: list[int]  # 0-based input channels of the fault matrix E = B[:, channels]
+    uio: UIO | None
+    existence: UIOExistence
+
+    def estimator(self, dt: float) -> ct.StateSpace:
+        """[u, y] -> f_hat(t - 1 - shift) (eq. 3.14)."""
+        return self.uio.estimator(dt)
+
+
+@dataclass
+class Bank:
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    dt: float
+    filters: list[GTDF]
+    estimators: list[FaultEstimator]
+    direct: dict[str, DirectUIO]
+
+    def residual_generator(self, i: int) -> ct.StateSpace:
+        """[u, y] -> U_i^T r_i (the residual in the coordinates of Im H_i)."""
+        R = self.filters[i].residual_filter(self.dt)
+        U = self.estimators[i].U
+        return ct.ss(R.A, R.B, U.T @ R.C, U.T @ R.D, self.dt)
+
+    def residuals(self) -> ct.StateSpace:
+        return parallel([self.residual_generator(i) for i in range(len(self.filters))])
+
+    def estimates(self) -> ct.StateSpace:
+        """[u, y] -> [f_hat_1(t - d), ..., f_hat_m(t - d)]."""
+        return parallel([e.sys for e in self.estimators])
+
+
+def parallel(systems: list[ct.StateSpace]) -> ct.StateSpace:
+    """Systems that read the same input, outputs stacked (block-diagonal A)."""
+    import scipy.linalg as sla
+
+    A = sla.block_diag(*[np.asarray(s.A) for s in systems])
+    B = np.vstack([np.asarray(s.B) for s in systems])
+    C = sla.block_diag(*[np.asarray(s.C) for s in systems])
+    D = np.vstack([np.asarray(s.D) for s in systems])
+    return ct.ss(A, B, C, D, systems[0].dt)
+
+
+def design_bank(A, B, C, dt: float, spec) -> Bank:
+    """``spec`` is a :class:`ambdesign.recipe.DetectSpec`."""
+    g, e, u = spec.gtdf, spec.estimator, spec.uio
+    m = B.shape[1]
+    filters, ests = [], []
+    rho_n = e.nuisance_ratio
+    rho_w = e.noise_weight_um / e.fault_rms_v
+    for i in range(m):
+        f = design_gtdf(A, B, C, i, gamma=g.gamma, Q=g.q, V=g.v, N=g.n, thr=g.algorithm1_threshold,
+                        uio_q=u.lqr_q, uio_r=u.lqr_r, gain_form=g.gain_form)
+        filters.append(f)
+        ests.append(design_estimator(f, dt, delay=e.delay_samples, bandwidth_hz=e.bandwidth_hz, rho_n=rho_n,
+                                     rho_w=rho_w, reduce_tol=e.reduce_tolerance))
+    direct = {}
+    for name, ch in (("case1", [c - 1 for c in u.case1_channels]), ("case2", list(range(m)))):
+        uio, ex = design_uio(A, B, C, B[:, ch], q=u.lqr_q, r=u.lqr_r, tol=u.existence_tolerance)
+        direct[name] = DirectUIO(ch, uio, ex)
+    return Bank(np.asarray(A), np.asarray(B), np.asarray(C), dt, filters, ests, direct)
+
+
+# ------------------------------------------------------------------ frequency maps --------------
+@dataclass
+class Maps:
+    """Per frequency: fault -> residual of each filter (list of (k_i x m)), fault -> estimates
+    (m x m, row = estimator), sensor noise -> estimates (m x p)."""
+
+    f_hz: np.ndarray
+    residual: list[np.ndarray]
+    estimate: np.ndarray
+    noise: np.ndarray
+
+
+def open_loop_maps(bank: Bank, f_hz: np.ndarray) -> Maps:
+    """On the design model itself (the residual is independent of u there): y = P f + w, u = 0."""
+    p = bank.C.shape[0]
+    P = freqresp((bank.A, bank.B, bank.C, np.zeros((p, bank.B.shape[1]))), f_hz, bank.dt)
+    return _maps(bank, f_hz, P, None)
+
+
+def closed_loop_maps(bank: Bank, plant, K, f_hz: np.ndarray) -> Maps:
+    """Filters running on ``plant`` (A, B, C, D) in closed loop with K (u = -K y_meas): fault at
+    the plant input, noise at the sensor."""
+    P = freqresp(plant, f_hz, bank.dt)
+    Kd = freqresp(K, f_hz, bank.dt)
+    return _maps(bank, f_hz, P, Kd)
+
+
+def _maps(bank: Bank, f_hz, P, Kd) -> Maps:
+    m, p = bank.B.shape[1], bank.C.shape[0]
+    nf = len(f_hz)
+    if Kd is None:
+        Uf = np.zeros((nf, m, m))
+        Yf = P
+        Uw = np.zeros((nf, m, p))
+        Yw = np.broadcast_to(np.eye(p), (nf, p, p))
+    else:
+        S = np.linalg.inv(np.eye(p)[None] + P @ Kd)
+        Yf = S @ P
+        Uf = -Kd @ Yf
+        Yw = S
+        Uw = -Kd @ S
+    res = []
+    for i in range(m):
+        R = freqresp(bank.residual_generator(i), f_hz, bank.dt)
+        res.append(R[:, :, :m] @ Uf + R[:, :, m:] @ Yf)
+    E = freqresp(bank.estimates(), f_hz, bank.dt)
+    est = E[:, :, :m] @ Uf + E[:, :, m:] @ Yf
+    noise = E[:, :, :m] @ Uw + E[:, :, m:] @ Yw
+    return Maps(np.asarray(f_hz), res, est, noise)
+
+
+def residual_separation_db(maps: Maps) -> np.ndarray:
+    """(nf x m): target-to-worst-nuisance gain ratio of each residual, dB."""
+    out = []
+    for i, R in enumerate(maps.residual):
+        t = np.linalg.norm(R[:, :, i], axis=1)
+        nu = np.linalg.norm(np.delete(R, i, axis=2), ord=2, axis=(1, 2))
+        out.append(20 * np.log10(t / np.maximum(nu, 1e-300)))
+    return np.array(out).T
+
+
+def estimate_separation_db(maps: Maps) -> np.ndarray:
+    """(nf x m): |f_i -> f_hat_i| over the largest |f_j -> f_hat_i|, j != i, dB."""
+    E = maps.estimate
+    m = E.shape[1]
+    out = []
+    for i in range(m):
+        t = np.abs(E[:, i, i])
+        nu = np.abs(np.delete(E[:, i, :], i, axis=1)).max(axis=1)
+        out.append(20 * np.log10(t / np.maximum(nu, 1e-300)))
+    return np.array(out).T
+
+
+def noise_blocking_db(maps: Maps) -> np.ndarray:
+    """(nf x m): target gain (V/V) over the noise gain (row 2-norm, V/um), dB re 1 um/V."""
+    t = np.abs(np.einsum("fii->fi", maps.estimate))
+    w = np.linalg.norm(maps.noise, axis=2)
+    return 20 * np.log10(t / np.maximum(w, 1e-300))
+
+
+def bandwidth_hz(maps: Maps) -> np.ndarray:
+    """-3 dB frequency of each |f_i -> f_hat_i| (relative to its low-frequency gain)."""
+    t = np.abs(np.einsum("fii->fi", maps.estimate))
+    out = []
+    for i in range(t.shape[1]):
+        below = np.nonzero(t[:, i] < t[0, i] / np.sqrt(2))[0]
+        out.append(float(maps.f_hz[below[0]]) if len(below) else float(maps.f_hz[-1]))
+    return np.array(out)

@@ -1,0 +1,137 @@
+"""Target-fault estimators on the GTDF residuals by H2 model matching (thesis eq. 4.13 form).
+
+The thesis's estimator is a UIO on each virtual plant (eqs. 3.27-3.31).  On this plant that
+UIO does not exist: the scalar path f_i -> r_i has invariant zeros outside the unit circle
+(sampling zeros and non-collocation zeros), so condition (3.30) fails (see ``benchmarks/
+detect_existence.py``).  An exact inverse would be unstable; what remains is the best stable
+approximate inverse with a lag, i.e. the model-matching problem of eq. 4.13,
+
+    F_i = argmin_{F stable} || [ (z^-d - F G_t) W_f,  F G_n rho_n,  F G_w rho_w ] ||_2,
+
+with G_t = f_i -> r_i (target), G_n = nuisance -> r_i, G_w = sensor noise -> r_i and W_f a
+first-order low-pass fault weight of bandwidth f_b.  In H2 this is exactly a Kalman fixed-lag
+smoother (the H2-optimal causal estimate of f_i(t - d) given r_i up to t, the fault modelled as
+W_f-filtered white noise), so it is solved by one discrete algebraic Riccati equation (scipy's
+``solve_discrete_are`` with the noise cross-covariance, because the sensor noise drives both the
+GTDF error and the residual).  No library offers the fixed-lag smoother as a state space, hence
+the construction below.
+
+Error dynamics of filter i (model exact; (3.15)-(3.17)):
+
+    e(t+1) = (A - L C) e + B_i f_i + E_bar d - L w,   r_i = H C e + H w.
+
+The residual is first reduced to the range of H (an orthonormal U with H = U U^T), so that the
+measurement covariance is non-singular.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+import scipy.linalg as sla
+
+
+@dataclass
+class FaultEstimator:
+    """[u, y] -> f_hat_i(t - d): the GTDF residual generator in series with F_i."""
+
+    sys: ct.StateSpace
+    F: ct.StateSpace  # r_i (range coordinates U^T r) -> f_hat
+    U: np.ndarray  # orthonormal basis of Im H
+    delay: int
+    bandwidth_hz: float
+    h2_error: float  # the smoother's steady error variance / fault variance (normalised H2 error^2)
+
+
+def _range_basis(H: np.ndarray, tol: float = 1e-8) -> np.ndarray:
+    U, s, _ = np.linalg.svd(H)
+    return U[:, s > tol * max(s[0], 1e-300)]
+
+
+def fixed_lag_estimator(Ab: np.ndarray, Bt: np.ndarray, Bn: np.ndarray, L: np.ndarray, H: np.ndarray, C: np.ndarray,
+                        dt: float, *, delay: int, bandwidth_hz: float, rho_n: float, rho_w: float) -> tuple[ct.StateSpace, np.ndarray, float]:
+    """F_i of the module docstring: inputs U^T r_i, output f_hat(t - delay).
+
+    Ab = A - L C (must be stable), Bt = B_i (n x 1), Bn = E_bar, L the GTDF gain, H the projector.
+    ``rho_n`` and ``rho_w`` are the nuisance and noise levels relative to the fault (H2 weights).
+    Returns (F, U, normalised steady error variance)."""
+    n = Ab.shape[0]
+    U = _range_basis(H)
+    k = U.shape[1]
+    a = float(np.exp(-2 * np.pi * bandwidth_hz * dt))
+    d = int(delay)
+    nn = Bn.shape[1]
+    p = C.shape[0]
+    # augmented state xi = [e (n), x_f (1), q_1..q_d (d)]; noise v = [nu, d (nn), w (p)]
+    N = n + 1 + d
+    Aa = np.zeros((N, N))
+    Aa[:n, :n] = Ab
+    Aa[:n, n] = Bt[:, 0]
+    Aa[n, n] = a
+    if d:
+        Aa[n + 1, n] = 1.0
+        for j in range(1, d):
+            Aa[n + 1 + j, n + j] = 1.0
+    G = np.zeros((N, 1 + nn + p))
+    G[:n, 1:1 + nn] = Bn
+    G[:n, 1 + nn:] = -L
+    # unit fault variance: x_f = (1 - a) / (1 - a z^-1) nu has variance (1-a)^2/(1-a^2) sigma_nu^2
+    s_nu = np.sqrt((1 - a * a) / (1 - a) ** 2)
+    G[n, 0] = (1 - a) * s_nu
+    Ca = np.zeros((k, N))
+    Ca[:, :n] = U.T @ C
+    Dv = np.zeros((k, 1 + nn + p))
+    Dv[:, 1 + nn:] = U.T
+    Sig = sla.block_diag(np.eye(1), rho_n ** 2 * np.eye(nn), rho_w ** 2 * np.eye(p))
+    Qn = G @ Sig @ G.T
+    Rn = Dv @ Sig @ Dv.T
+    Sn = G @ Sig @ Dv.T
+    P = sla.solve_discrete_are(Aa.T, Ca.T, (Qn + Qn.T) / 2, (Rn + Rn.T) / 2, s=Sn)  # a-priori covariance
+    Sinn = Ca @ P @ Ca.T + Rn
+    Kp = np.linalg.solve(Sinn, (Aa @ P @ Ca.T + Sn).T).T  # predictor gain
+    M = np.linalg.solve(Sinn, Ca @ P).T  # filtered-estimate gain
+    cs = np.zeros((1, N))
+    cs[0, n + d] = 1.0  # target f(t - d) (x_f itself when d = 0)
+    Pf = P - M @ Sinn @ M.T
+    err = float((cs @ Pf @ cs.T)[0, 0])
+    F = ct.ss(Aa - Kp @ Ca, Kp, cs @ (np.eye(N) - M @ Ca), cs @ M, dt)
+    return F, U, err
+
+
+def design_estimator(g, dt: float, *, delay: int, bandwidth_hz: float, rho_n: float, rho_w: float,
+                     reduce_tol: float = 1e-3) -> FaultEstimator:
+    """The estimator of filter ``g`` (a :class:`~ambdesign.detect.gtdf.GTDF`): residual generator
+    [u, y] -> r_i, the range reduction U^T and F_i, balanced-truncated to the fewest states whose
+    H-infinity error stays below ``reduce_tol`` times the estimator's peak gain."""
+    A, B, C, L, H = g.A, g.B, g.C, g.L, g.H
+    Ab = A - L @ C
+    if np.max(np.abs(np.linalg.eigvals(Ab))) >= 1:
+        raise ValueError(f"GTDF {g.index + 1}: A - L C is not stable")
+    F, U, err = fixed_lag_estimator(Ab, B[:, [g.index]], np.delete(B, g.index, axis=1), L, H, C, dt, delay=delay,
+                                    bandwidth_hz=bandwidth_hz, rho_n=rho_n, rho_w=rho_w)
+    res = g.residual_filter(dt)
+    Ur = ct.ss(res.A, res.B, U.T @ res.C, U.T @ res.D, dt)
+    est = F * Ur
+    est = reduce_stable(est, reduce_tol)
+    return FaultEstimator(sys=est, F=F, U=U, delay=delay, bandwidth_hz=bandwidth_hz, h2_error=err)
+
+
+def reduce_stable(sys: ct.StateSpace, tol: float) -> ct.StateSpace:
+    """Balanced truncation (SLICOT AB09AD via python-control's ``balred``, discrete systems are
+    passed to slycot with their own DICO here) to the fewest states with Hankel tail
+    2 sum sigma_k below tol times the largest Hankel singular value."""
+    import slycot
+
+    A, B, C, D = (np.asarray(x, float) for x in (sys.A, sys.B, sys.C, sys.D))
+    n = A.shape[0]
+    if n == 0:
+        return sys
+    out = slycot.ab09ad("D", "B", "N", n, B.shape[1], C.shape[0], A, B, C, nr=n, tol=0.0)
+    Nr, Ar, Br, Cr, hsv = out
+    tail = 2 * np.cumsum(hsv[::-1])[::-1]  # tail[k] = 2 sum_{j>=k} sigma_j
+    keep = next((k for k in range(1, n + 1) if k == n or tail[k] <= tol * hsv[0]), n)
+    out = slycot.ab09ad("D", "B", "N", n, B.shape[1], C.shape[0], A, B, C, nr=keep, tol=0.0)
+    Nr, Ar, Br, Cr = out[0], out[1], out[2], out[3]
+    return ct.ss(Ar[:Nr, :Nr], Br[:Nr], Cr[:, :Nr], D, sys.dt)

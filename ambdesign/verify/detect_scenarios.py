@@ -1,0 +1,148 @@
+"""Fault-detection scenarios (thesis ch. 3.4, Figs. 3.1-3.4): the LQGi holds the rotor, faults
+enter the actuator channels, the bank of ``detect.h5`` estimates and flags them.
+
+Scores.  NRMSE_i = rms(f_hat_i - f_i(t - lag)) / rms(f_i) over [onset + score_after_s, end],
+with lag the estimator's design delay (GTDF bank: ``delay_samples``; direct UIO: 1 + shift, eq.
+3.14).  A detector *fires* when alpha_i >= alarm_level after the arming time; its detection
+delay is the time from the onset to the first beta_i = 1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..bench import experiments as ex
+from ..detect.bank import parallel
+from ..detect.closedloop import apply, bank_inputs, decisions, fault_signals, run_loop
+from .scenarios import Gate, ScenarioResult
+
+
+class DetectBank:
+    """What verify needs from ``detect.h5``."""
+
+    def __init__(self, art, decision_spec):
+        m = 4
+        self.res = parallel([art.systems[f"residual_{i}"].to_control() for i in range(1, m + 1)])
+        self.est = parallel([art.systems[f"estimator_{i}"].to_control() for i in range(1, m + 1)])
+        self.direct = {k: art.systems[f"direct_{k}"].to_control() for k in ("case1", "case2") if f"direct_{k}" in art.systems}
+        self.direct_channels = {k: [int(c) - 1 for c in np.atleast_1d(art.data[f"direct_{k}/channels"])] for k in ("case1", "case2")}
+        self.direct_shift = {k: int(art.data[f"direct_{k}/shift"]) for k in ("case1", "case2")}
+        self.eps = np.asarray(art.data["threshold"], float)
+        self.u0 = np.asarray(art.data["u0"], float)
+        self.window = int(art.data["window_samples"])
+        self.sizes = [int(s) for s in np.atleast_1d(art.data["residual_sizes"])]
+        self.delay = int(art.attrs["estimate_delay_samples"])
+        self.dec = decision_spec
+
+
+def _lagged(f: np.ndarray, lag: int) -> np.ndarray:
+    out = np.zeros_like(f)
+    out[lag:] = f[: len(f) - lag]
+    return out
+
+
+def _nrmse(est, ref, sl):
+    den = np.sqrt(np.mean(ref[sl] ** 2, axis=0))
+    return np.sqrt(np.mean((est[sl] - ref[sl]) ** 2, axis=0)) / np.where(den > 0, den, np.nan)
+
+
+def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um: float, clearance_um: float | None,
+          decimate: int = 10) -> ScenarioResult:
+    """``plant`` is the bench Spindle (sc.plant = truth) or the identified (A, B, C, D) (model)."""
+    n = int(round(sc.duration_s / dt))
+    k0 = int(round(sc.onset_s / dt))
+    f = fault_signals(sc.faults, n, dt, sc.onset_s)
+    if sc.plant == "truth":
+        x0 = ex.levitated_state(plant, K, dt, substeps, 0.5)
+        log = run_loop(plant, K, n, dt, substeps, noise_std_um, sc.seed, fault=f, x0=x0)
+        u0 = bank.u0
+    else:
+        log = run_loop(plant, K, n, dt, 1, 0.0, sc.seed, fault=f)
+        u0 = np.zeros(4)
+    inp = bank_inputs(log, u0)
+    fh = apply(bank.est, inp)
+    ch = sorted({fs.channel - 1 for fs in sc.faults})
+    sl = slice(k0 + int(round(sc.score_after_s / dt)), n)
+    nr_gtdf = _nrmse(fh, _lagged(f, bank.delay), sl)
+    case = "case1" if set(ch) <= set(bank.direct_channels["case1"]) else "case2"
+    direct_ok = case in bank.direct
+    if direct_ok:
+        dch = bank.direct_channels[case]
+        fd = np.zeros((n, 4))
+        fd[:, dch] = apply(bank.direct[case], inp)
+        nr_direct = _nrmse(fd, _lagged(f, 1 + bank.direct_shift[case]), sl)
+    else:
+        dch = []
+        fd = np.zeros((n, 4))
+        nr_direct = np.full(4, np.nan)
+    res = apply(bank.res, inp)
+    norms, beta, alpha = decisions(res, bank.sizes, bank.eps, bank.window, dt)
+    arm = int(round(bank.dec.arm_s / dt))
+    fired_after = (alpha[max(k0, arm):] >= bank.dec.alarm_level).any(axis=0)
+    false_before = int((alpha[arm:k0] >= bank.dec.alarm_level).any(axis=1).sum())
+    delays = []
+    for i in range(4):
+        hit = np.nonzero(beta[k0:, i] > 0)[0]
+        delays.append(hit[0] * dt if len(hit) else np.inf)
+    isolation_ok = all(bool(fired_after[i]) == (i in ch) for i in range(4))
+
+    gates = {}
+    worst_g = float(np.nanmax(nr_gtdf[ch]))
+    worst_d = float(np.nanmax(nr_direct[ch])) if direct_ok else np.inf
+    if sc.direct_uio_nrmse_max is not None:
+        gates["direct_uio_nrmse"] = Gate(worst_d, sc.direct_uio_nrmse_max, "<")
+    if sc.gtdf_nrmse_max is not None:
+        gates["gtdf_nrmse"] = Gate(worst_g, sc.gtdf_nrmse_max, "<")
+    if sc.gtdf_better_than_direct:
+        gates["gtdf_over_direct_nrmse"] = Gate(worst_g / worst_d if np.isfinite(worst_d) else 0.0, 1.0, "<")
+    if sc.direct_uio_expected != "any":
+        gates[f"direct_uio_{sc.direct_uio_expected}"] = Gate(float(direct_ok == (sc.direct_uio_expected == "exists")), 1.0, ">=")
+    if sc.isolation:
+        gates["isolation"] = Gate(float(isolation_ok), 1.0, ">=")
+        gates["false_alarms_before_onset"] = Gate(float(false_before), 0.0, "<=", "samples")
+        gates["detection_delay_s"] = Gate(float(max(delays[i] for i in ch)), sc.detection_delay_max_s, "<", "s")
+    if clearance_um is not None:
+        gates["no_touchdown"] = Gate(float(log.gap.max()), clearance_um, "<", "um")
+    metrics = {"direct_uio_exists": int(direct_ok), "false_alarm_samples_before_onset": false_before}
+    for i in ch:  # scores of the faulty channels only (the others have no fault to normalise by)
+        metrics[f"gtdf_nrmse_ch{i + 1}"] = float(nr_gtdf[i])
+        metrics[f"direct_uio_nrmse_ch{i + 1}"] = float(nr_direct[i]) if np.isfinite(nr_direct[i]) else -1.0
+        metrics[f"detection_delay_s_ch{i + 1}"] = float(delays[i]) if np.isfinite(delays[i]) else -1.0
+    metrics["fired"] = [int(x) for x in fired_after]  # isolation row: which detectors fired
+    metrics["residual_peak_over_threshold"] = [float(x) for x in (norms[max(k0, arm):] / bank.eps).max(axis=0)]
+    s = slice(None, None, decimate)
+    series = dict(t=np.arange(n)[s] * dt, fault=f[s], fault_lagged=_lagged(f, bank.delay)[s], f_hat=fh[s], f_direct=fd[s], direct_mask=np.isin(np.arange(4), dch).astype(float),
+                  alpha=alpha[s], y=log.y[s], u=log.u_cmd[s], gap=log.gap[s], residual_norm=(norms / bank.eps)[s])
+    return ScenarioResult(sc.name, gates, _flat(metrics), series)
+
+
+def healthy(sc, bank: DetectBank, sp, K, dt: float, substeps: int, noise_std_um: float, decimate: int = 10) -> ScenarioResult:
+    n = int(round(sc.duration_s / dt))
+    x0 = ex.levitated_state(sp, K, dt, substeps, 0.5)
+    log = run_loop(sp, K, n, dt, substeps, noise_std_um, sc.seed, x0=x0)
+    res = apply(bank.res, bank_inputs(log, bank.u0))
+    norms, beta, alpha = decisions(res, bank.sizes, bank.eps, bank.window, dt)
+    arm = int(round(bank.dec.arm_s / dt))
+    fa = int((alpha[arm:] >= bank.dec.alarm_level).any(axis=1).sum())
+    gates = {"false_alarm_samples": Gate(float(fa), 0.0, "<=", "samples"),
+             "no_touchdown": Gate(float(log.gap.max()), sp.clearance_m * 1e6, "<", "um")}
+    metrics = {"false_alarm_samples": fa, "beta_samples": int(beta[arm:].sum()),
+               "residual_peak_over_threshold": [float(x) for x in (norms[arm:] / bank.eps).max(axis=0)]}
+    s = slice(None, None, decimate)
+    series = dict(t=np.arange(n)[s] * dt, y=log.y[s], u=log.u_cmd[s], gap=log.gap[s], alpha=alpha[s],
+                  residual_norm=(norms / bank.eps)[s])
+    return ScenarioResult(sc.name, gates, _flat(metrics), series)
+
+
+def _flat(metrics: dict) -> dict:
+    """Lists become name_1..name_k entries (verify.h5 stores scalar metrics)."""
+    out = {}
+    for k, v in metrics.items():
+        if isinstance(v, list):
+            for j, x in enumerate(v):
+                out[f"{k}_{j + 1}"] = float(x)
+        elif isinstance(v, str):
+            continue
+        else:
+            out[k] = float(v)
+    return out
