@@ -30,7 +30,7 @@ def setup():
 
 def error_system(g, Ab, F, U, kw):
     """v = [nu, d, w] -> f(t - d) - f_hat(t), from transfer functions."""
-    B, C, L, H = g.B, g.C, g.L, g.H
+    B, C, L = g.B, g.C, g.L
     a = np.exp(-2 * np.pi * kw["bandwidth_hz"])
     s_nu = np.sqrt((1 - a * a) / (1 - a) ** 2)
     Wf = ct.ss([[a]], [[(1 - a) * s_nu]], [[1.0]], [[0.0]], 1.0)  # nu -> f, unit variance
