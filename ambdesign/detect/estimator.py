@@ -108,7 +108,8 @@ def design_estimator(g, dt: float, *, delay: int, bandwidth_hz: float, rho_n: fl
     A, B, C, L, H = g.A, g.B, g.C, g.L, g.H
     Ab = A - L @ C
     if np.max(np.abs(np.linalg.eigvals(Ab))) >= 1:
-        raise ValueError(f"GTDF {g.index + 1}: A - L C is not stable")
+        rho = float(np.max(np.abs(np.linalg.eigvals(Ab))))
+        raise ValueError(f"GTDF {g.index + 1}: A - L C is not stable (spectral radius {rho:.6f}, {g.gain_form} gain)")
     F, U, err = fixed_lag_estimator(Ab, B[:, [g.index]], np.delete(B, g.index, axis=1), L, H, C, dt, delay=delay,
                                     bandwidth_hz=bandwidth_hz, rho_n=rho_n, rho_w=rho_w)
     res = g.residual_filter(dt)

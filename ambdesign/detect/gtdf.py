@@ -206,10 +206,12 @@ def design_gtdf(A, B, C, i: int, *, gamma: float, Q: float, V: float, N: float, 
     holds the term 2 C^T (.) C), so L = 2 gamma M^-1 C^T V^-1 of (3.26) is a measurement-update
     gain: the filter it belongs to is x(t|t) = x(t|t-1) + L (y - C x(t|t-1)), whose one-step
     predictor x(t+1|t) = A x(t|t-1) + B u + A L (y - C x(t|t-1)) has the error matrix
-    A (I - L C), stable by the Riccati theory whenever the convergence condition holds strictly.
+    A (I - L C).  (Were L the Kalman gain M^-1 C^T R, R = 2 (gamma V^-1 - H Q H), the Riccati
+    theory would make A (I - L C) stable; the game gain drops the -2 M^-1 C^T H Q H term, so
+    stability holds only approximately, for Q well below gamma / V, and must be checked.)
     ``gain_form="predictor"`` (default) builds the residual generator with A L; ``"printed"``
-    uses L in x(t+1) = A x + B u + L (y - C x) exactly as the thesis writes it, whose A - L C
-    need not be stable (on the bench models it is unstable unless Q = gamma; see the detect
+    uses L in x(t+1) = A x + B u + L (y - C x) exactly as the thesis writes it (on the bench
+    models stable only at Q = gamma, N = 1; see ``benchmarks/detect_tuning.py`` and the detect
     stage's ``gtdf_printed_rho`` metric)."""
     A, B, C = (np.asarray(m, float) for m in (A, B, C))
     p, m = C.shape[0], B.shape[1]

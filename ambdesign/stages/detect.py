@@ -59,7 +59,10 @@ def run(ctx: StageContext) -> Path:
     if g.q >= g.gamma / g.v:  # lambda_min(gamma V^-1 - H Q H) = gamma / v - q for a projector H != 0
         raise RecipeError(f"{ctx.recipe_path}: detect.gtdf.q: {g.q:g} violates the convergence condition of (3.25), "
                           f"C^T (gamma V^-1 - H Q H) C > 0; expected q < gamma / v = {g.gamma / g.v:g}")
-    bank = bk.design_bank(A, B, C, dt, spec)
+    try:
+        bank = bk.design_bank(A, B, C, dt, spec)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise GateError(f"detect: the bank cannot be designed with these weights: {exc}; nothing written") from exc
     for f in bank.filters:
         i = f.index + 1
         if f.convergence_margin <= 0:
