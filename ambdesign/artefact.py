@@ -33,6 +33,7 @@ SCHEMAS = {
     "ambdesign.identify": 1,
     "ambdesign.stabilise": 1,
     "ambdesign.detect": 1,
+    "ambdesign.invert": 1,
     "ambdesign.verify": 1,
 }
 

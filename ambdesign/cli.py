@@ -77,6 +77,12 @@ def detect(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
 
 
 @app.command()
+def invert(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
+    """Plant-inversion filters F_R (eq. 5.37), H-infinity and H2, both configurations -> invert.h5."""
+    _stage("invert", recipe, out, force)
+
+
+@app.command()
 def design(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
     """Every design stage in order (stabilise, then detect, invert and afc as they arrive)."""
     for name in pipeline.DESIGN_STAGES:

@@ -39,3 +39,28 @@ def freqresp(sys, f_hz, dt: float, chunk: int = 64) -> np.ndarray:
         X = np.linalg.solve(M, np.broadcast_to(Bb, (len(zz),) + Bb.shape).astype(complex))
         out[a : a + chunk] = Cb[None] @ X + D[None]
     return out
+
+
+def freqresp_schur(sys, f_hz, dt: float) -> np.ndarray:
+    """The same frequency response through one complex Schur form A = Z T Z^H and a triangular
+    solve per frequency: O(n^2) per point instead of O(n^3), for long grids on high-order systems
+    (dense rechecks, reduction screening).  Backward stable, but on very ill-conditioned (zI - A)
+    it can lose digits that :func:`freqresp` keeps; use it for norms, not for the bench plant's
+    FRD."""
+    A, B, C, D = matrices(sys)
+    f = np.atleast_1d(np.asarray(f_hz, float))
+    z = np.exp(2j * np.pi * f * dt) if dt else 2j * np.pi * f
+    n = A.shape[0]
+    out = np.empty((len(f), C.shape[0], B.shape[1]), complex)
+    if n == 0:
+        out[:] = D
+        return out
+    Ab, (sc, _) = sla.matrix_balance(A, permute=False, separate=True)
+    T, Z = sla.schur(Ab.astype(complex), output="complex")
+    Bt = Z.conj().T @ (B / sc[:, None])
+    Ct = (C * sc[None, :]) @ Z
+    for k, zk in enumerate(z):
+        M = -T.copy()
+        M[np.diag_indices(n)] += zk
+        out[k] = Ct @ sla.solve_triangular(M, Bt, check_finite=False) + D
+    return out

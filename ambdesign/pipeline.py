@@ -15,6 +15,7 @@ from .errors import ArtefactError
 from .recipe import Recipe
 from .stages import detect as st_detect
 from .stages import identify as st_identify
+from .stages import invert as st_invert
 from .stages import plant as st_plant
 from .stages import stabilise as st_stabilise
 from .stages import verify as st_verify
@@ -37,10 +38,11 @@ STAGES: list[StageDef] = [
     StageDef("stabilise", "stabilise.h5", st_stabilise.SCHEMA, ("identify", "plant"), st_stabilise.recipe_hash,
              st_stabilise.run),
     StageDef("detect", "detect.h5", st_detect.SCHEMA, ("identify", "stabilise", "plant"), st_detect.recipe_hash, st_detect.run),
+    StageDef("invert", "invert.h5", st_invert.SCHEMA, ("stabilise",), st_invert.recipe_hash, st_invert.run),
     StageDef("verify", "verify.h5", st_verify.SCHEMA, ("plant", "identify", "stabilise", "detect"), st_verify.recipe_hash, st_verify.run),
 ]
 BY_NAME = {s.name: s for s in STAGES}
-DESIGN_STAGES = ["stabilise", "detect"]  # `amb design` runs these in order (invert, afc join later)
+DESIGN_STAGES = ["stabilise", "detect", "invert"]  # `amb design` runs these in order (afc joins later)
 
 
 def context(stage: StageDef, recipe: Recipe, recipe_path: Path, out_dir: Path, force: bool, quiet: bool = False) -> StageContext:

@@ -424,6 +424,21 @@ def _case2_faults():
     return _case1_faults() + [FaultSignal(channel=3, tones_hz=[5.0, 17.0], amplitude_v=[0.1, 0.05]),
                               FaultSignal(channel=4, tones_hz=[9.0, 29.0], amplitude_v=[0.1, 0.05])]
 
+# ---------------------------------------------------------------- invert (ch. 5.5, 6.3) -------
+class InvertSpec(Strict):
+    """Plant inversion with a delay, eq. 5.37 with M = 1: F_R for each delay, H-infinity (SLICOT
+    SB10DD with gamma bisection, certified by a Nevanlinna-Pick bound) and H2 (Riccati, exact)."""
+
+    delays: list[Annotated[int, Field(ge=1, le=60)]] = [1, 3, 5, 10, 20]
+    configuration: Literal[1, 2] = 1  # 1: G_ur1 (r at the integrators), 2: G_ur2 (r at the plant input)
+    method: Literal["hinf", "h2"] = "hinf"
+    hinf_eps: Pos = 1.0e-6  # regularisation of the H-infinity problem (D12 full rank)
+    h2_eps: Pos = 1.0e-5  # regularisation of the H2 problem
+    bisection_rtol: Pos = 1.0e-4
+    reduce_tolerance: Pos = 0.01  # reduced F_R keeps ||E||_inf within (1 + this) of the unreduced
+    recheck_points: Annotated[int, Field(ge=100, le=200000)] = 4000  # uniform grid for the recheck of the exact norm
+
+
 # ---------------------------------------------------------------- verify ---------------------
 class LevitateScenario(Strict):
     kind: Literal["levitate"] = "levitate"
@@ -513,6 +528,7 @@ class Recipe(Strict):
     identify: IdentifySpec = IdentifySpec()
     stabilise: StabiliseSpec = StabiliseSpec()
     detect: DetectSpec = DetectSpec()
+    invert: InvertSpec = InvertSpec()
     verify: VerifySpec = VerifySpec()
 
     @model_validator(mode="after")

@@ -9,7 +9,7 @@ approximate inverse with a lag, i.e. the model-matching problem of eq. 4.13,
     F_i = argmin_{F stable} || [ (z^-d - F G_t) W_f,  F G_n rho_n,  F G_w rho_w ] ||_2,
 
 with G_t = f_i -> r_i (target), G_n = nuisance -> r_i, G_w = sensor noise -> r_i and W_f a
-first-order low-pass fault weight of bandwidth f_b.  In H2 this is exactly a Kalman fixed-lag
+Butterworth low-pass fault weight of bandwidth f_b (first order by default).  In H2 this is exactly a Kalman fixed-lag
 smoother (the H2-optimal causal estimate of f_i(t - d) given r_i up to t, the fault modelled as
 W_f-filtered white noise), so it is solved by one discrete algebraic Riccati equation (scipy's
 ``solve_discrete_are`` with the noise cross-covariance, because the sensor noise drives both the
@@ -50,36 +50,52 @@ def _range_basis(H: np.ndarray, tol: float = 1e-8) -> np.ndarray:
     return U[:, s > tol * max(s[0], 1e-300)]
 
 
+def fault_weight(bandwidth_hz: float, order: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """W_f: the analog Butterworth low-pass of ``order`` at ``bandwidth_hz`` under a zero-order
+    hold (strictly proper), scaled to unit output variance for white unit input.  Order 1 is the
+    first-order lag (1 - a) / (z - a), a = exp(-2 pi f_b dt).  Returns (Aw, Bw, Cw)."""
+    import scipy.signal as sig
+
+    wc = 2 * np.pi * bandwidth_hz
+    Ac, Bc, Cc, Dc = sig.zpk2ss(*sig.butter(int(order), wc, analog=True, output="zpk"))
+    Aw, Bw, Cw, _, _ = sig.cont2discrete((Ac, Bc, Cc, np.zeros_like(Dc)), dt, method="zoh")
+    X = sla.solve_discrete_lyapunov(Aw, Bw @ Bw.T)
+    Cw = Cw / np.sqrt(float((Cw @ X @ Cw.T)[0, 0]))
+    return Aw, Bw, Cw
+
+
 def fixed_lag_estimator(Ab: np.ndarray, Bt: np.ndarray, Bn: np.ndarray, L: np.ndarray, H: np.ndarray, C: np.ndarray,
-                        dt: float, *, delay: int, bandwidth_hz: float, rho_n: float, rho_w: float) -> tuple[ct.StateSpace, np.ndarray, float]:
+                        dt: float, *, delay: int, bandwidth_hz: float, rho_n: float, rho_w: float,
+                        weight_order: int = 1) -> tuple[ct.StateSpace, np.ndarray, float]:
     """F_i of the module docstring: inputs U^T r_i, output f_hat(t - delay).
 
     Ab = A - L C (must be stable), Bt = B_i (n x 1), Bn = E_bar, L the GTDF gain, H the projector.
-    ``rho_n`` and ``rho_w`` are the nuisance and noise levels relative to the fault (H2 weights).
+    ``rho_n`` and ``rho_w`` are the nuisance and noise levels relative to the fault (H2 weights);
+    the fault is W_f-filtered white noise (:func:`fault_weight`).  ``delay = 0`` asks for the
+    current f(t), a prediction (the target path has a relative degree of two or more).
     Returns (F, U, normalised steady error variance)."""
     n = Ab.shape[0]
     U = _range_basis(H)
     k = U.shape[1]
-    a = float(np.exp(-2 * np.pi * bandwidth_hz * dt))
+    Aw, Bw, Cw = fault_weight(bandwidth_hz, weight_order, dt)
+    nw = Aw.shape[0]
     d = int(delay)
     nn = Bn.shape[1]
     p = C.shape[0]
-    # augmented state xi = [e (n), x_f (1), q_1..q_d (d)]; noise v = [nu, d (nn), w (p)]
-    N = n + 1 + d
+    # augmented state xi = [e (n), x_w (nw), q_1..q_d (d)] with q_1(t+1) = f(t); noise v = [nu, d (nn), w (p)]
+    N = n + nw + d
     Aa = np.zeros((N, N))
     Aa[:n, :n] = Ab
-    Aa[:n, n] = Bt[:, 0]
-    Aa[n, n] = a
+    Aa[:n, n:n + nw] = Bt @ Cw
+    Aa[n:n + nw, n:n + nw] = Aw
     if d:
-        Aa[n + 1, n] = 1.0
+        Aa[n + nw, n:n + nw] = Cw[0]
         for j in range(1, d):
-            Aa[n + 1 + j, n + j] = 1.0
+            Aa[n + nw + j, n + nw + j - 1] = 1.0
     G = np.zeros((N, 1 + nn + p))
     G[:n, 1:1 + nn] = Bn
     G[:n, 1 + nn:] = -L
-    # unit fault variance: x_f = (1 - a) / (1 - a z^-1) nu has variance (1-a)^2/(1-a^2) sigma_nu^2
-    s_nu = np.sqrt((1 - a * a) / (1 - a) ** 2)
-    G[n, 0] = (1 - a) * s_nu
+    G[n:n + nw, 0] = Bw[:, 0]
     Ca = np.zeros((k, N))
     Ca[:, :n] = U.T @ C
     Dv = np.zeros((k, 1 + nn + p))
@@ -93,7 +109,10 @@ def fixed_lag_estimator(Ab: np.ndarray, Bt: np.ndarray, Bn: np.ndarray, L: np.nd
     Kp = np.linalg.solve(Sinn, (Aa @ P @ Ca.T + Sn).T).T  # predictor gain
     M = np.linalg.solve(Sinn, Ca @ P).T  # filtered-estimate gain
     cs = np.zeros((1, N))
-    cs[0, n + d] = 1.0  # target f(t - d) (x_f itself when d = 0)
+    if d:
+        cs[0, n + nw + d - 1] = 1.0  # f(t - d)
+    else:
+        cs[0, n:n + nw] = Cw[0]  # f(t)
     Pf = P - M @ Sinn @ M.T
     err = float((cs @ Pf @ cs.T)[0, 0])
     F = ct.ss(Aa - Kp @ Ca, Kp, cs @ (np.eye(N) - M @ Ca), cs @ M, dt)
@@ -101,7 +120,7 @@ def fixed_lag_estimator(Ab: np.ndarray, Bt: np.ndarray, Bn: np.ndarray, L: np.nd
 
 
 def design_estimator(g, dt: float, *, delay: int, bandwidth_hz: float, rho_n: float, rho_w: float,
-                     reduce_tol: float = 1e-3) -> FaultEstimator:
+                     reduce_tol: float = 1e-3, weight_order: int = 1) -> FaultEstimator:
     """The estimator of filter ``g`` (a :class:`~ambdesign.detect.gtdf.GTDF`): residual generator
     [u, y] -> r_i, the range reduction U^T and F_i, balanced-truncated to the fewest states whose
     H-infinity error stays below ``reduce_tol`` times the estimator's peak gain."""
@@ -111,7 +130,7 @@ def design_estimator(g, dt: float, *, delay: int, bandwidth_hz: float, rho_n: fl
         rho = float(np.max(np.abs(np.linalg.eigvals(Ab))))
         raise ValueError(f"GTDF {g.index + 1}: A - L C is not stable (spectral radius {rho:.6f}, {g.gain_form} gain)")
     F, U, err = fixed_lag_estimator(Ab, B[:, [g.index]], np.delete(B, g.index, axis=1), L, H, C, dt, delay=delay,
-                                    bandwidth_hz=bandwidth_hz, rho_n=rho_n, rho_w=rho_w)
+                                    bandwidth_hz=bandwidth_hz, rho_n=rho_n, rho_w=rho_w, weight_order=weight_order)
     res = g.residual_filter(dt)
     Ur = ct.ss(res.A, res.B, U.T @ res.C, U.T @ res.D, dt)
     est = F * Ur

@@ -173,22 +173,42 @@ def right_inverse(A, B, C, D, dt: float, d: int, *, eps: float = 1e-6, rtol: flo
     return res
 
 
+def _grid_norm(E: ct.StateSpace, f: np.ndarray) -> float:
+    from ..lti import freqresp_schur
+
+    return float(np.linalg.svd(freqresp_schur(E, f, E.dt), compute_uv=False)[:, 0].max())
+
+
 def _reduce(G, F, d, limit):
-    """Lowest-order balanced truncation of the stable F (SLICOT AB09AD) within the error limit."""
+    """Lowest-order balanced truncation of the stable F (SLICOT AB09AD) within the error limit.
+
+    The bisection over the order screens each candidate on a 600-point grid (cheap); the order
+    it settles on is then checked with the exact norm (AB13DD) and raised until that passes."""
     n = F.nstates
-    best = (F, hinf_norm(error_system(G, F, d)))
+    f = np.concatenate([np.geomspace(0.1, 0.5 / G.dt, 400), np.linspace(0, 0.5 / G.dt, 200)])
+
+    def trunc(k):
+        nr, Ar, Br, Cr, _ = slycot.ab09ad("D", "B", "S", n, F.ninputs, F.noutputs, F.A.copy(), F.B.copy(), F.C.copy(),
+                                       nr=k, tol=0.0)
+        return ct.ss(Ar[:nr, :nr], Br[:nr], Cr[:, :nr], F.D, F.dt)
+
     lo, hi = 1, n
     while lo < hi:
         mid = (lo + hi) // 2
         try:
-            nr, Ar, Br, Cr, _ = slycot.ab09ad("D", "B", "S", n, F.ninputs, F.noutputs, F.A.copy(), F.B.copy(), F.C.copy(),
-                                           nr=mid, tol=0.0)
-            Fr = ct.ss(Ar[:nr, :nr], Br[:nr], Cr[:, :nr], F.D, F.dt)
-            e = hinf_norm(error_system(G, Fr, d))
+            ok = _grid_norm(error_system(G, trunc(mid), d), f) <= limit
         except Exception:
-            e = np.inf
-        if e <= limit:
-            best, hi = (Fr, e), mid
+            ok = False
+        if ok:
+            hi = mid
         else:
             lo = mid + 1
-    return best
+    for k in range(lo, n + 1):
+        try:
+            Fr = trunc(k) if k < n else F
+            e = hinf_norm(error_system(G, Fr, d))
+        except Exception:
+            continue
+        if e <= limit or k == n:
+            return Fr, e
+    return F, hinf_norm(error_system(G, F, d))

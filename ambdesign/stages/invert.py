@@ -1,0 +1,186 @@
+"""Stage ``invert`` (thesis ch. 5.5, 6.3, eqs. 5.36-5.38, Figs. 6.8/6.9): plant-inversion
+filters F_R with a delay for the closed loops of ``stabilise.h5``, configuration 1 (G_ur1, the
+AFC signal at the LQGi integrators) and configuration 2 (G_ur2, at the plant input), in H-infinity
+and in H2, for every delay of the recipe.
+
+Every H-infinity solution carries its certificate: the largest gamma the synthesis proved
+infeasible, the Nevanlinna-Pick lower bound (independent of the synthesis), the exact norm
+(AB13DD) and a dense-grid recheck.  The H2 solution is the exact optimum of its (regularised)
+problem.  Zeros of G on the unit circle (configuration 2: the integral action makes
+G_ur2(1) = 0) make E(1) = I for every stable F, so ||E||_inf >= 1 and no optimal H-infinity
+filter exists; the stage reports this floor instead of a filter.
+
+Design sees the identified model only (G_ur1/G_ur2 are built from it).  Written: the F_R of the
+recipe's configuration and method for every delay (the AFC stage chooses among them).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import control as ct
+import numpy as np
+
+from ..artefact import System, read_artefact, write_artefact
+from ..errors import GateError
+from ..figures import magnitude_panels
+from ..invert.h2 import h2_norm, h2_right_inverse
+from ..invert.matching import error_system, hinf_norm, pick_bound, right_inverse
+from ..lti import freqresp, freqresp_schur
+from ..recipe import Recipe, section_sha256
+from .context import StageContext
+
+SCHEMA = "ambdesign.invert"
+
+
+def recipe_hash(r: Recipe) -> str:
+    return section_sha256(r.invert)
+
+
+def unit_circle_zero_floor(G: ct.StateSpace, tol: float = 1e-6) -> float:
+    """1 when G has a transmission zero on |z| = 1 (then E(z0) = z0^-d v^* there), else 0."""
+    z = np.asarray(G.zeros())
+    z = z[np.isfinite(z)]
+    return 1.0 if np.any(np.abs(np.abs(z) - 1.0) < tol) else 0.0
+
+
+def _dense_max(E: ct.StateSpace, n: int) -> float:
+    f = np.linspace(0.0, 0.5 / E.dt, n)
+    H = freqresp_schur(E, f, E.dt)
+    return float(np.linalg.svd(H, compute_uv=False)[:, 0].max())
+
+
+def run(ctx: StageContext) -> Path:
+    t_all = time.perf_counter()
+    spec = ctx.recipe.invert
+    stab = read_artefact(ctx.input_files["stabilise"], "ambdesign.stabilise", required_systems=["G_r1", "G_r2"])
+    rows, filters = {}, {}
+    for cfg, key in ((1, "G_r1"), (2, "G_r2")):
+        S = stab.systems[key]
+        dt = S.dt
+        G = (S.A, S.B, S.C[:4], S.D[:4])  # r -> u
+        Gs = ct.ss(*G, dt)
+        circle = unit_circle_zero_floor(Gs)
+        for d in spec.delays:
+            row = dict(config=cfg, d=d, unit_circle_floor=circle)
+            bound, floor = pick_bound(*G, d)
+            row.update(pick_bound=max(bound, circle), single_zero_floor=max(floor, circle))
+            t0 = time.perf_counter()
+            try:
+                if circle:
+                    raise ValueError("G has zeros on the unit circle: E(z0) = I there for every stable F")
+                r = right_inverse(*G, dt, d, eps=spec.hinf_eps, rtol=spec.bisection_rtol,
+                                  reduce_tol=spec.reduce_tolerance)
+                Fr = r.F_reduced
+                row.update(hinf_norm=r.achieved_norm, hinf_gamma_infeasible=r.gamma_infeasible,
+                           hinf_gap_percent=100 * (r.achieved_norm / row["pick_bound"] - 1),
+                           hinf_order=r.F.nstates, hinf_order_reduced=Fr.nstates, hinf_norm_reduced=r.reduced_norm,
+                           hinf_dense_max=_dense_max(error_system(Gs, r.F, d), spec.recheck_points),
+                           hinf_h2=h2_norm(error_system(Gs, r.F, d)), hinf_seconds=time.perf_counter() - t0)
+                filters[(cfg, "hinf", d)] = Fr
+            except ValueError as exc:
+                row.update(hinf_norm=np.inf, hinf_note=str(exc), hinf_seconds=time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            try:
+                F2, J = h2_right_inverse(*G, dt, d, eps=spec.h2_eps)
+                E2 = error_system(Gs, F2, d)
+                stable = np.max(np.abs(np.linalg.eigvals(F2.A))) < 1 - 1e-7
+                row.update(h2_objective=J, h2_norm=h2_norm(E2), h2_order=F2.nstates,
+                           h2_hinf=hinf_norm(E2) if stable else np.inf, h2_seconds=time.perf_counter() - t0,
+                           h2_filter_stable=int(stable))
+                if stable:
+                    filters[(cfg, "h2", d)] = F2
+            except (ValueError, np.linalg.LinAlgError) as exc:
+                row.update(h2_norm=np.inf, h2_note=str(exc), h2_seconds=time.perf_counter() - t0)
+            rows[(cfg, d)] = row
+            ctx.log(f"config {cfg}, d = {d:2d}: H-inf ||E|| {row['hinf_norm']:.5f} (bound {row['pick_bound']:.5f}, "
+                    f"floor {row['single_zero_floor']:.4f}), H2 ||E||_2 {row.get('h2_norm', np.inf):.4f} "
+                    f"(its ||E||_inf {row.get('h2_hinf', np.inf):.4f})")
+    cfg, meth = spec.configuration, spec.method
+    chosen = {d: filters.get((cfg, meth, d)) for d in spec.delays}
+    missing = [d for d, F in chosen.items() if F is None]
+    if len(missing) == len(chosen):
+        raise GateError(f"invert: no stable F_R for configuration {cfg} with {meth} at any delay {spec.delays} "
+                        f"({rows[(cfg, spec.delays[0])].get('hinf_note', '')}); nothing written")
+    systems, data = {}, {}
+    for d, F in chosen.items():
+        if F is None:
+            continue
+        if np.max(np.abs(np.linalg.eigvals(F.A))) >= 1:
+            raise GateError(f"invert: F_R for d = {d} is unstable; nothing written")
+        systems[f"F_R_d{d}"] = System.from_matrices(F.A, F.B, F.C, F.D, F.dt, [f"afc{i}" for i in range(1, 5)],
+                                                    [f"r{cfg}_{i}" for i in range(1, 5)])
+    cols = ["config", "d", "pick_bound", "single_zero_floor", "unit_circle_floor", "hinf_norm", "hinf_gamma_infeasible",
+            "hinf_gap_percent", "hinf_order", "hinf_order_reduced", "hinf_norm_reduced", "hinf_dense_max", "hinf_h2",
+            "hinf_seconds", "h2_norm", "h2_hinf", "h2_order", "h2_seconds"]
+    table = np.array([[float(r.get(c, np.nan)) for c in cols] for r in rows.values()])
+    data["table"] = np.where(np.isfinite(table), table, -1.0)  # -1: no solution (see the notes)
+    data["table_columns"] = np.array(cols, dtype="S")
+    data["notes"] = np.array([f"config {r['config']} d {r['d']}: {r.get('hinf_note', '')} {r.get('h2_note', '')}".strip()
+                              for r in rows.values()], dtype="S")
+    data["delays"] = np.array([d for d in spec.delays if chosen[d] is not None])
+    r1 = {d: rows[(1, d)] for d in spec.delays}
+    metrics = {
+        "configuration": cfg,
+        "method_hinf": int(meth == "hinf"),
+        "design_seconds": time.perf_counter() - t_all,
+    }
+    for d in spec.delays:
+        rr = rows[(cfg, d)]
+        nm = rr["hinf_norm"] if meth == "hinf" else rr.get("h2_hinf", np.inf)
+        metrics[f"fr_hinf_error_d{d}"] = float(nm) if np.isfinite(nm) else -1.0
+        metrics[f"fr_hinf_error_db_d{d}"] = float(20 * np.log10(nm)) if np.isfinite(nm) else -1.0
+        metrics[f"fr_bound_d{d}"] = float(rr["pick_bound"])
+        metrics[f"fr_floor_d{d}"] = float(rr["single_zero_floor"])
+    if 10 in spec.delays:
+        metrics["fr_hinf_error_db"] = metrics["fr_hinf_error_db_d10"]
+        metrics["fr_gap_percent_d10"] = float(r1[10].get("hinf_gap_percent", -1.0))
+    metrics["config2_unit_circle_zero"] = int(rows[(2, spec.delays[0])]["unit_circle_floor"])
+    _figures(ctx, rows, filters, stab, spec)
+    return write_artefact(ctx.out_dir / "invert.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
+                          metrics=metrics, systems=systems, data=data,
+                          attrs={"problem": "F_R = argmin ||z^-d I - G F||, M = 1 (eq. 5.37)",
+                                 "configuration": cfg, "method": meth})
+
+
+def _figures(ctx, rows, filters, stab, spec):
+    ds = np.array(spec.delays, float)
+    curves = []
+    for cfg in (1, 2):
+        for meth, key, style in (("hinf", "hinf_norm", None), ("h2", "h2_hinf", dict(ls="--"))):
+            v = np.array([rows[(cfg, d)].get(key, np.inf) for d in spec.delays])
+            v = np.where(np.isfinite(v), v, np.nan)
+            curves.append((f"config {cfg}, {meth}: ||E||_inf", v, style))
+        curves.append((f"config {cfg}: certified lower bound", np.array([rows[(cfg, d)]["pick_bound"] for d in spec.delays]),
+                       dict(ls=":", marker="o")))
+    import matplotlib.pyplot as plt
+
+    from ..figures import _save
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for lab, v, st in curves:
+        ax.plot(ds, 20 * np.log10(v), marker=(st or {}).get("marker", "s"), ls=(st or {}).get("ls", "-"), label=lab)
+    ax.set_xlabel("delay d (samples)")
+    ax.set_ylabel("||E||_inf (dB)")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"{ctx.recipe.name}: model-matching error of F_R versus delay (Figs. 6.8, 6.9)", fontsize=9)
+    fig.tight_layout()
+    _save(fig, ctx.figures / "invert_error_vs_delay.png")
+    # singular values of E over frequency for each delay, configuration 1, H-inf vs H2
+    S = stab.systems["G_r1"]
+    Gs = ct.ss(S.A, S.B, S.C[:4], S.D[:4], S.dt)
+    f = np.geomspace(1.0, 0.5 / S.dt * 0.999, 400)
+    panels = []
+    for meth in ("hinf", "h2"):
+        cs = []
+        for d in spec.delays:
+            F = filters.get((1, meth, d))
+            if F is None:
+                continue
+            H = freqresp(error_system(Gs, F, d), f, S.dt)
+            cs.append((f"d = {d}", np.linalg.svd(H, compute_uv=False)[:, 0], None))
+        panels.append(dict(title=f"configuration 1, {meth}: max singular value of E", curves=cs, ylabel="dB"))
+    magnitude_panels(ctx.figures / "invert_error_frequency.png", f, panels,
+                     f"{ctx.recipe.name}: E = z^-d I - G_ur1 F_R (Fig. 6.9)")
