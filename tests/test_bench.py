@@ -135,3 +135,25 @@ def test_initial_state_rests_on_touchdown():
     np.testing.assert_allclose(g, 200.0, rtol=1e-9)
     np.testing.assert_allclose(y[[1, 3]], -200.0, rtol=1e-9)  # rigid drop along y reads at both sensors
     np.testing.assert_allclose(y[[0, 2]], 0.0, atol=1e-9)
+
+
+def test_spinning_truth_matches_linearisation():
+    """At 500 Hz spin (gyroscopic coupling propagated exactly, truth.gyro_table): the nonlinear
+    truth against the linear high-order plant at that speed, closed loop, small PRBS, no gravity,
+    no unbalance.  (The former extrapolated gyroscopic force diverged here.)"""
+    from ambdesign.bench.spindle import build_spindle
+    from ambdesign.recipe import BenchPlant, UnbalanceSpec
+
+    K = pid_controller(PIDSpec(), DT)
+    sp = build_spindle(BenchPlant(gravity_m_per_s2=0.0, unbalance=UnbalanceSpec(eccentricity_um=0.0, runout_um=0.0)))
+    spec = ex.PRBSSpec(amplitude_v=0.02)
+    n = 4000
+    exc = ex.prbs(n, spec, 1)
+    lin = ex.truth_loop(sp.discrete(500.0, DT), K, DT, 1, n, u_extra=exc)
+    errs = []
+    for sub in (4, 8):
+        nl = ex.truth_loop(sp, K, DT, sub, n, u_extra=exc, speed_hz=500.0)
+        assert np.all(np.isfinite(nl.y))
+        errs.append(np.sqrt(np.mean((nl.y - lin.y) ** 2)) / np.sqrt(np.mean(lin.y**2)))
+    assert errs[0] < 5e-3
+    assert 3.0 < errs[0] / errs[1] < 5.0

@@ -44,9 +44,47 @@ def _mode_coeffs(Am: np.ndarray, h: float, b: np.ndarray | None = None) -> np.nd
     return np.concatenate([E[:n, :n].ravel(), E[:n, n], E[:n, n + 1]])
 
 
-def pack(sp: Spindle, dt: float, substeps: int) -> tuple[np.ndarray, np.ndarray]:
+def gyro_table(sp: Spindle, h: float, max_speed_hz: float, step_hz: float = 2.0) -> np.ndarray:
+    """Exact sub-interval propagators of the whole modal rotor *with* the gyroscopic term, on a
+    speed grid 0, step, ..., >= max_speed: for each speed the 2nm x 4nm block [Phi | g | r] of
+    x' = A_m(Omega) x + [0; I] (F0 + F1 t) over h, A_m = [[0, I], [-W^2, -D - Omega G_m]].
+
+    The per-mode 2x2 propagation with the gyroscopic force extrapolated (ETD-AB2) is unstable
+    once a mode's period is shorter than the sub-interval and the rotor spins (the truth loop
+    diverged at 200 Hz spin with four substeps and at 500 Hz with sixteen): the velocity-coupled
+    gyroscopic force cannot be extrapolated across a fast mode.  Propagating it exactly removes
+    that.  The kernel takes the nearest grid speed (+-1 Hz: 0.2 % of the gyroscopic term at
+    500 Hz).  Cached on the spindle; a table for a higher speed serves every lower one."""
+    ng = int(np.ceil(max_speed_hz / step_hz)) + 1
+    cache = sp.__dict__.setdefault("_gyro_tables", {})
+    for (hh, st, n), tab in cache.items():
+        if hh == round(h, 15) and st == float(step_hz) and n >= ng:
+            return tab
+    key = (round(h, 15), float(step_hz), ng)
+    nm = sp.nm
+    w = np.tile(sp.w, 2)
+    z = np.tile(sp.zeta, 2)
+    n2 = 2 * nm
+    out = np.empty((key[2], n2, 2 * n2))
+    M = np.zeros((2 * n2, 2 * n2))
+    M[:nm, nm:n2] = np.eye(nm)
+    M[nm:n2, :nm] = -np.diag(w ** 2)
+    M[nm:n2, n2:n2 + nm] = np.eye(nm)
+    M[n2:n2 + nm, n2 + nm:] = np.eye(nm)
+    for k in range(key[2]):
+        om = 2 * np.pi * step_hz * k
+        M[nm:n2, nm:n2] = -np.diag(2 * z * w) - om * sp.Gm
+        E = sla.expm(M * h)
+        out[k] = E[:n2, :]
+    table = np.concatenate([[step_hz, key[2]], out.ravel()])
+    cache[key] = table
+    return table
+
+
+def pack(sp: Spindle, dt: float, substeps: int, max_speed_hz: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Pack the spindle into (float params, int header) for :func:`spindle_output` and
-    :func:`spindle_update`."""
+    :func:`spindle_update`.  With ``max_speed_hz`` > 0 the gyroscopic propagator table of
+    :func:`gyro_table` is packed too and used whenever the rotor spins."""
     h = dt / substeps
     nm = sp.nm
     w = np.tile(sp.w, 2)
@@ -69,6 +107,7 @@ def pack(sp: Spindle, dt: float, substeps: int) -> tuple[np.ndarray, np.ndarray]
         "km": sp.km,
         "i0": sp.i0,
         "g0": sp.g0,
+        "GT": gyro_table(sp, h, max_speed_hz) if max_speed_hz > 0 else np.zeros(2),
     }
     scal = dict(
         h=h, n_sub=substeps, amp_a=np.exp(-sp.amp_w * h), amp_k=sp.amp_k, u_lim=sp.u_lim,
@@ -79,7 +118,7 @@ def pack(sp: Spindle, dt: float, substeps: int) -> tuple[np.ndarray, np.ndarray]
     f = [np.array([scal[k] for k in _SCALARS], dtype=float)]
     hdr = [len(_SCALARS)]
     off = len(_SCALARS)
-    for k in ["P", "Qvw", "Bvw", "Ctd", "Btd", "Cs", "Bu", "Gm", "fg", "km", "i0", "g0"]:
+    for k in ["P", "Qvw", "Bvw", "Ctd", "Btd", "Cs", "Bu", "Gm", "fg", "km", "i0", "g0", "GT"]:
         hdr.append(off)
         f.append(np.asarray(arrays[k], dtype=float))
         off += arrays[k].size
@@ -168,7 +207,19 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
     km = f[hdr[10] : hdr[10] + 4]
     i0 = f[hdr[11] : hdr[11] + 4]
     g0 = f[hdr[12] : hdr[12] + 4]
+    gt0 = hdr[13]
+    gstep = f[gt0]
+    ngrid = int(f[gt0 + 1])
     om = 2.0 * np.pi * speed_hz
+    use_tab = ngrid > 0 and om != 0.0
+    tbase = 0
+    if use_tab:
+        gi = int(abs(speed_hz) / gstep + 0.5)
+        if gi > ngrid - 1:
+            gi = ngrid - 1
+        tbase = gt0 + 2 + gi * (2 * nm) * (4 * nm)
+    xn = np.empty(2 * nm)
+    slopes = np.empty(nm)
     io = 2 * nm
     so = 2 * nm + 4
     uo = 2 * nm + 8
@@ -229,7 +280,7 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
             acc = fg[j] + Bu[j * 2] * fux + Bu[j * 2 + 1] * fuy
             for a in range(4):
                 acc += Bvw[j * 4 + a] * fb[a] + Btd[j * 4 + a] * ftd[a]
-            if om != 0.0:
+            if om != 0.0 and not use_tab:
                 g = 0.0
                 for k in range(nm):
                     g += Gm[j * nm + k] * x[nm + k]
@@ -242,14 +293,31 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
                 acc += Cs[k * nm + j] * x[j]
             qs[k] = acc
         # exact propagation of each mode under the linearly extrapolated force (ETD-AB2)
-        for j in range(nm):
-            slope = (fm[j] - x[fo + j]) / h if have_prev else 0.0
-            e0 = x[j]
-            e1 = x[nm + j]
-            p = 8 * j
-            x[j] = P[p] * e0 + P[p + 1] * e1 + P[p + 4] * fm[j] + P[p + 6] * slope
-            x[nm + j] = P[p + 2] * e0 + P[p + 3] * e1 + P[p + 5] * fm[j] + P[p + 7] * slope
-            x[fo + j] = fm[j]
+        if use_tab:  # the whole rotor with its gyroscopic coupling at once (gyro_table)
+            for j in range(nm):
+                slopes[j] = (fm[j] - x[fo + j]) / h if have_prev else 0.0
+            n2 = 2 * nm
+            for r in range(n2):
+                row = tbase + r * 2 * n2
+                acc = 0.0
+                for c in range(n2):
+                    acc += f[row + c] * x[c]
+                for c in range(nm):
+                    acc += f[row + n2 + c] * fm[c] + f[row + n2 + nm + c] * slopes[c]
+                xn[r] = acc
+            for r in range(n2):
+                x[r] = xn[r]
+            for j in range(nm):
+                x[fo + j] = fm[j]
+        else:
+            for j in range(nm):
+                slope = (fm[j] - x[fo + j]) / h if have_prev else 0.0
+                e0 = x[j]
+                e1 = x[nm + j]
+                p = 8 * j
+                x[j] = P[p] * e0 + P[p + 1] * e1 + P[p + 4] * fm[j] + P[p + 6] * slope
+                x[nm + j] = P[p + 2] * e0 + P[p + 3] * e1 + P[p + 5] * fm[j] + P[p + 7] * slope
+                x[fo + j] = fm[j]
         have_prev = True
         x[fo + nm] = 1.0
         # amplifiers (held command, saturations) and sensor low-pass

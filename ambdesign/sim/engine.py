@@ -248,13 +248,12 @@ class Diagram:
     def spindle(self, name: str, sp, substeps: int, inputs: dict[str, str], outputs: dict[str, str], x0=None):
         """The nonlinear bench spindle. inputs: u, f (4 each, V and N), noise (4, um), speed_hz,
         angle (rad); outputs: y (um), i (A), gap (um at the touchdown bearings)."""
-        f, hdr = truth.pack(sp, self.dt, substeps)
         ins = [inputs["u"], inputs["f"], inputs["noise"], inputs["speed_hz"], inputs["angle"]]
         if any(b.kind == OP_SPINDLE for b in self.blocks):
             raise ValueError("one spindle per diagram")
         x0v = truth.initial_state(sp) if x0 is None else np.asarray(x0, float).copy()
         blk = _Block(OP_SPINDLE, name, ins, [outputs["y"], outputs["i"], outputs["gap"]], False,
-                     dict(f=f, hdr=hdr, x0=x0v))
+                     dict(sp=sp, substeps=substeps, x0=x0v))
         self._add_outputs(blk, [4, 4, 2])
         self.blocks.append(blk)
 
@@ -374,7 +373,10 @@ class Diagram:
                 ops.append([OP_MUL, n, addidx(rng([b.inputs[0]])), addidx(rng([b.inputs[1]])), addidx(rng(b.outputs))])
             elif b.kind == OP_SPINDLE:
                 ops.append([OP_SPINDLE, addidx(rng(b.inputs)), addidx(rng(b.outputs)), 0, 0])
-                spf, sph, spx = b.data["f"], b.data["hdr"], b.data["x0"].copy()
+                spd = b.inputs[3]  # packed now that the speed profile is known (gyroscopic table)
+                vmax = float(np.abs(self.exo[spd][:n_steps]).max()) if spd in self.exo else float(abs(self.const[spd][0]))
+                spf, sph = truth.pack(b.data["sp"], self.dt, b.data["substeps"], max_speed_hz=vmax)
+                spx = b.data["x0"].copy()
                 spname = b.name
         exo_names = list(self.exo)
         exo = np.hstack([self.exo[n][:n_steps] for n in exo_names]) if exo_names else np.zeros((n_steps, 0))

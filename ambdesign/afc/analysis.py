@@ -1,0 +1,149 @@
+"""AFC analysis (thesis ch. 5.3-5.6, 6.2): exact LTI equivalents of the real-sine AFC laws, the
+closed-loop dominant pole with the actual inversion error, and the choice of d and mu.
+
+Real-sine laws with regressors sin/cos of the tone phase (frequency w in rad/sample), the error
+e (the signal the AFC minimises) and the AFC output r (per channel):
+
+- pseudo-gradient (6.9-6.11), LTI form (6.12):
+      K_fwd = -mu sum_k ((cos w_k) z - 1) / (z^2 - 2 cos w_k z + 1) I
+- GAFC with G_k = G(e^{j w_k}) (6.13-6.15):
+      K_fwd = -mu sum_k ((Re G_k cos w_k + Im G_k sin w_k) z - Re G_k) / (z^2 - 2 cos w_k z + 1)
+  (the thesis prints G_k; the gradient of |e|^2 needs its transpose G_k^T, which this code uses:
+  for the symmetric G_ur1 of this plant the two nearly agree)
+- IAFC (6.17-6.19), d = d1 + d2:
+      K_fwd = -mu sum_k (cos(w_k (d+1)) z - cos(w_k d)) / (z^2 - 2 cos w_k z + 1) I
+
+Closed loop (5.24): e = e_dist + G F_R r, r = K e, so the poles are the roots of
+det(I - G F_R K) = 0; the dominant AFC pole is the largest-magnitude closed-loop pole whose
+participation in the AFC states exceeds one half (participation factors |v_i w_i|).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+
+def _siso(num, den, dt):
+    return ct.ss(ct.tf(num, den, dt))
+
+
+def iafc_lti(mu: float, omegas, d: int, n: int, dt: float) -> ct.StateSpace:
+    """(6.19) forward form, n channels, tones ``omegas`` (rad/sample)."""
+    blocks = []
+    for w in np.atleast_1d(omegas):
+        blocks.append(_siso([-mu * np.cos(w * (d + 1)), mu * np.cos(w * d)], [1.0, -2 * np.cos(w), 1.0], dt))
+    k = blocks[0]
+    for b in blocks[1:]:
+        k = ct.parallel(k, b)
+    return ct.append(*([k] * n))
+
+
+def pseudo_gradient_lti(mu: float, omegas, n: int, dt: float) -> ct.StateSpace:
+    """(6.12) forward form."""
+    return iafc_lti(mu, omegas, 0, n, dt)
+
+
+def gafc_lti(mu: float, omegas, Gk: list[np.ndarray], dt: float) -> ct.StateSpace:
+    """(6.15) forward form with the transposed G_k (see the module docstring)."""
+    n = Gk[0].shape[0]
+    Ks = None
+    for w, G in zip(np.atleast_1d(omegas), Gk):
+        Gt = G.T
+        R, I = Gt.real, Gt.imag
+        # each entry: -mu ((R cos w + I sin w) z - R) / (z^2 - 2 cos w z + 1)
+        A = np.kron(np.eye(n), np.array([[2 * np.cos(w), -1.0], [1.0, 0.0]]))
+        B = np.kron(np.eye(n), np.array([[1.0], [0.0]]))
+        # state pair per input channel j: [s_j(t), s_j(t-1)] with s = 1/(z^2 - 2cz + 1) e_j z
+        # output i: sum_j -mu (N1_ij s_j(t) - N0_ij s_j(t-1)), N1 = R cos w + I sin w, N0 = R
+        N1 = R * np.cos(w) + I * np.sin(w)
+        C = np.zeros((n, 2 * n))
+        for j in range(n):
+            C[:, 2 * j] = -mu * N1[:, j]
+            C[:, 2 * j + 1] = mu * R[:, j]
+        # s_j(t+1) = 2c s_j(t) - s_j(t-1) + e_j(t): transfer e -> s(t) is z^-1/(1 - 2c z^-1 + z^-2)
+        # = z / (z^2 - 2cz + 1); output uses s(t) (numerator z) and s(t-1) (numerator 1)
+        K = ct.ss(A, B, C, np.zeros((n, n)), dt)
+        Ks = K if Ks is None else ct.parallel(Ks, K)
+    return Ks
+
+
+def theorem3_stable(Gk: np.ndarray, Gamma: np.ndarray, Phi: np.ndarray) -> bool:
+    """Theorem 3 (small-gain AFC stability): Re lambda(G_k Gamma Phi) > 0 (sufficiently small mu)."""
+    return bool(np.all(np.real(np.linalg.eigvals(Gk @ Gamma @ Phi)) > 0))
+
+
+def dominant_afc_pole(GF: ct.StateSpace, K: ct.StateSpace) -> float:
+    """Largest |p| among the closed-loop poles of e = G F r + e_d, r = K e that participate
+    mostly in the AFC states of K."""
+    Ag, Bg, Cg, Dg = (np.asarray(x) for x in (GF.A, GF.B, GF.C, GF.D))
+    Ak, Bk, Ck, Dk = (np.asarray(x) for x in (K.A, K.B, K.C, K.D))
+    if np.any(Dk) :
+        raise ValueError("use the forward (strictly proper) AFC form")
+    ng, nk = Ag.shape[0], Ak.shape[0]
+    # x_g+ = Ag xg + Bg r, e = Cg xg + Dg r; x_k+ = Ak xk + Bk e, r = Ck xk
+    Acl = np.block([[Ag, Bg @ Ck], [Bk @ Cg, Ak + Bk @ Dg @ Ck]])
+    lam, V = np.linalg.eig(Acl)
+    W = np.linalg.inv(V).T  # left eigenvectors (rows of V^-1)
+    part = np.abs(V * W)
+    share = part[ng:].sum(axis=0) / np.maximum(part.sum(axis=0), 1e-300)
+    sel = share > 0.5
+    if not np.any(sel):
+        return float(np.max(np.abs(lam)))
+    return float(np.max(np.abs(lam[sel])))
+
+
+@dataclass
+class AFCChoice:
+    d: int
+    mu: float
+    p_worst: float
+    speeds_hz: np.ndarray
+    p_by_speed: np.ndarray
+    table: list  # (d, mu, p_worst) for every delay tried
+
+
+def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonics, dt: float, *, gain_margin: float,
+                          mu_grid_rel=None, log=None) -> AFCChoice:
+    """For each delay d: mu_bar(d), the smallest gain at which a dominant AFC pole reaches the unit
+    circle somewhere on the speed range (tones = harmonics x speed, real sines, the actual
+    G F_R); then the gain mu <= mu_bar / gain_margin that minimises the worst dominant pole over
+    the range.  The delay with the smallest worst pole wins.  Gains are searched on a grid
+    scaled by mu_o of (5.59) for 2 m complex tones (a real sine is +-w)."""
+    from .theory import mu_opt_closed
+
+    speeds = np.asarray(speeds_hz, float)
+    m = len(harmonics)
+    rel = np.geomspace(0.1, 12.0, 24) if mu_grid_rel is None else np.asarray(mu_grid_rel)
+    best, table = None, []
+    for d, GF in sorted(GF_by_d.items()):
+        n = GF.noutputs
+        mu0 = mu_opt_closed(d, 2 * m)
+        rows = []
+        for r in rel:
+            mu = r * mu0
+            p = np.array([dominant_afc_pole(GF, iafc_lti(mu, [2 * np.pi * h * s * dt for h in harmonics], d, n, dt))
+                          for s in speeds])
+            rows.append((mu, float(p.max()), p))
+            if p.max() >= 1:
+                break
+        unstable = [x[0] for x in rows if x[1] >= 1]
+        mu_bar = unstable[0] if unstable else rows[-1][0]
+        ok = [x for x in rows if x[0] <= mu_bar / gain_margin and x[1] < 1]
+        if not ok:
+            table.append((d, np.nan, np.inf, mu_bar))
+            continue
+        mu, pw, p = min(ok, key=lambda x: x[1])
+        table.append((d, mu, pw, mu_bar))
+        if log:
+            log(f"afc: d = {d:2d}: mu_bar {mu_bar:.4g}{'' if unstable else ' (grid end, lower bound)'}, chosen mu {mu:.4g} "
+                f"(mu_o theory {mu0:.4g}), worst dominant pole {pw:.5f} over {speeds.min():g}-{speeds.max():g} Hz")
+        if best is None or pw < best.p_worst:
+            best = AFCChoice(d, mu, pw, speeds, p, table)
+    if best is None:
+        raise ValueError("no delay admits a stable AFC gain with the required gain margin: "
+                         + ", ".join(f"d={d}: mu_bar {mb:.3g}" for d, _, _, mb in table))
+    best.table = table
+    return best

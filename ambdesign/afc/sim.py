@@ -1,0 +1,184 @@
+"""AFC in closed loop with the truth plant (thesis ch. 6.2-6.4, configuration 1).
+
+The LQGi takes the AFC signal r1 at its integrators (eq. 6.3, Fig. 6.1); the AFC minimises the
+control command u.  Laws, per tone k with phase phi_k = h_k theta (theta the encoder angle):
+
+- IAFC (6.17, 6.18, 6.20): a_k(t+1) = a_k(t) - mu sin(phi_k(t - d2)) u(t), likewise b_k with cos;
+  r = sum_k a_k sin(phi_k(t) + h_k 2 pi f(t) d1 dt) + b_k cos(...), then r1 = F_R r.  The delayed
+  phase comes from the stored angle history (exact under speed ramps); the advance d1 from the
+  angle and the measured speed.
+- GAFC (Gamma = I, Phi = G^H), r1 = r:
+  matrix multiplication (6.14): a_k(t+1) = a_k(t) - mu X_a(t)^T u(t) with
+  X_a = Re G_k sin phi_k + Im G_k cos phi_k (X_b = Re G_k cos phi_k - Im G_k sin phi_k), G_k the
+  identified model's G_ur1 at the current tone frequency (a table interpolated in speed);
+  filtered-X (6.16): X_a = G[sin phi_k], X_b = G[cos phi_k], the model G_ur1 applied to the
+  regressors sample by sample.
+The gradient needs X^T (the thesis prints X); see :mod:`ambdesign.afc.analysis`.
+
+Everything runs in one compiled diagram (:mod:`ambdesign.sim.engine`); regressors are exogenous
+signals computed from the angle profile, as the real-time target computes them from the encoder.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from ..bench import experiments as ex
+from ..detect.closedloop import apply
+from ..lti import freqresp
+from ..sim.engine import Diagram
+
+
+def lqgi_with_r1(K0, Ki, L0, A, B, C, dt) -> ct.StateSpace:
+    """Inputs [e = r - y, r1] -> u: the LQGi of eq. 6.3 with r1 entering the integrators."""
+    n, p = A.shape[0], C.shape[0]
+    Ac = np.block([[A - B @ K0 - L0 @ C, -B @ Ki], [np.zeros((p, n)), np.eye(p)]])
+    Bc = np.block([[-L0, np.zeros((n, p))], [np.eye(p), np.eye(p)]])
+    Cc = np.hstack([-K0, -Ki])
+    return ct.ss(Ac, Bc, Cc, np.zeros((B.shape[1], 2 * p)), dt)
+
+
+def profile(segments: list[tuple[float, float, float]], dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Speed (Hz) and encoder angle (rad) from segments (duration_s, f_start_hz, f_end_hz), linear in each."""
+    sp = []
+    for dur, f0, f1 in segments:
+        k = int(round(dur / dt))
+        sp.append(np.linspace(f0, f1, k, endpoint=False))
+    speed = np.concatenate(sp)
+    angle = 2 * np.pi * np.concatenate([[0.0], np.cumsum(speed[:-1])]) * dt
+    return speed, angle
+
+
+@dataclass
+class AFCParams:
+    kind: str  # "none", "iafc", "gafc_mm", "gafc_fx"
+    mu: float = 0.0
+    harmonics: tuple = (1,)
+    d1: int = 0
+    d2: int = 0
+    F_R: ct.StateSpace | None = None
+    G_model: ct.StateSpace | None = None  # G_ur1 of the identified model (GAFC)
+    on_from: int = 0  # sample at which adaptation starts
+
+
+def _lagged(x: np.ndarray, k: int) -> np.ndarray:
+    if k <= 0:
+        return x
+    out = np.empty_like(x)
+    out[:k] = x[0]
+    out[k:] = x[:-k]
+    return out
+
+
+def run(sp, Kr1: ct.StateSpace, speed, angle, dt, substeps, noise_std_um, seed, x0, prm: AFCParams,
+        log=("u", "y", "gap", "i")) -> dict:
+    n = len(speed)
+    rng = np.random.default_rng(seed)
+    d = Diagram(dt)
+    d.exogenous("speed", speed)
+    d.exogenous("angle", angle)
+    d.exogenous("noise", noise_std_um * rng.standard_normal((n, 4)))
+    d.constant("f_ext", np.zeros(4))
+    d.spindle("plant", sp, substeps, dict(u="u", f="f_ext", noise="noise", speed_hz="speed", angle="angle"),
+              dict(y="y", i="i", gap="gap"), x0=x0.get("plant"))
+    d.gain("err", -np.eye(4), ["y"], ["e"])
+    d.lti("K", Kr1, ["e", "r1"], ["u"], x0=x0.get("K"))
+    on = (np.arange(n) >= prm.on_from).astype(float)
+    if prm.kind == "none":
+        d.constant("r1", np.zeros(4))
+    else:
+        outs = []
+        for k, h in enumerate(prm.harmonics):
+            ph = h * angle
+            if prm.kind == "iafc":
+                ph_lag = h * _lagged(angle, prm.d2)
+                sa, ca = np.sin(ph_lag) * on, np.cos(ph_lag) * on
+                d.exogenous(f"sa{k}", np.repeat(sa[:, None], 4, axis=1))
+                d.exogenous(f"ca{k}", np.repeat(ca[:, None], 4, axis=1))
+                d.product(f"pa{k}", "u", f"sa{k}", f"pa{k}_o")
+                d.product(f"pb{k}", "u", f"ca{k}", f"pb{k}_o")
+                for nm in ("a", "b"):
+                    d.lti(f"acc_{nm}{k}", (np.eye(4), -prm.mu * np.eye(4), np.eye(4), np.zeros((4, 4))),
+                          [f"p{nm}{k}_o"], [f"{nm}{k}"], realise="as_is")
+                ph_adv = ph + h * 2 * np.pi * speed * prm.d1 * dt
+            else:
+                Xa, Xb = _gafc_regressor_matrices(prm, ph, h * speed, dt)
+                Xa *= on[:, None, None]
+                Xb *= on[:, None, None]
+                # xa[4i + j] = Xa[j, i]: (X^T u)_i = sum_j X[j, i] u_j
+                d.exogenous(f"xa{k}", Xa.transpose(0, 2, 1).reshape(n, 16))
+                d.exogenous(f"xb{k}", Xb.transpose(0, 2, 1).reshape(n, 16))
+                rep = np.kron(np.ones((4, 1)), np.eye(4))  # u_rep[4i + j] = u_j
+                d.gain(f"urep{k}", rep, ["u"], [f"urep{k}_o"])
+                summ = np.kron(np.eye(4), np.ones((1, 4)))
+                for nm in ("a", "b"):
+                    d.product(f"p{nm}{k}", f"urep{k}_o", f"x{nm}{k}", f"p{nm}{k}_o")
+                    d.lti(f"acc_{nm}{k}", (np.eye(4), -prm.mu * summ, np.eye(4), np.zeros((4, 16))),
+                          [f"p{nm}{k}_o"], [f"{nm}{k}"], realise="as_is")
+                ph_adv = ph
+            d.exogenous(f"ra{k}", np.repeat(np.sin(ph_adv)[:, None], 4, axis=1))
+            d.exogenous(f"rb{k}", np.repeat(np.cos(ph_adv)[:, None], 4, axis=1))
+            d.product(f"qa{k}", f"a{k}", f"ra{k}", f"qa{k}_o")
+            d.product(f"qb{k}", f"b{k}", f"rb{k}", f"qb{k}_o")
+            outs += [f"qa{k}_o", f"qb{k}_o"]
+        d.gain("rsum", np.hstack([np.eye(4)] * len(outs)), outs, ["r_afc"])
+        if prm.kind == "iafc":
+            d.lti("F_R", prm.F_R, ["r_afc"], ["r1"])
+        else:
+            d.gain("r1_id", np.eye(4), ["r_afc"], ["r1"])
+    res = d.run(n, log=list(log))
+    return {k: res[k] for k in log}
+
+
+def _gafc_regressor_matrices(prm: AFCParams, ph: np.ndarray, f_tone_hz: np.ndarray, dt: float):
+    G = prm.G_model
+    n = len(ph)
+    if prm.kind == "gafc_mm":
+        grid = np.linspace(0.0, max(float(f_tone_hz.max()), 1.0) * 1.001 + 1.0, 801)
+        Gg = freqresp(G, grid, dt)  # (801, 4, 4)
+        Re = np.empty((n, 4, 4))
+        Im = np.empty((n, 4, 4))
+        for i in range(4):
+            for j in range(4):
+                Re[:, i, j] = np.interp(f_tone_hz, grid, Gg[:, i, j].real)
+                Im[:, i, j] = np.interp(f_tone_hz, grid, Gg[:, i, j].imag)
+        s, c = np.sin(ph)[:, None, None], np.cos(ph)[:, None, None]
+        return Re * s + Im * c, Re * c - Im * s
+    if prm.kind == "gafc_fx":
+        Xa = np.empty((n, 4, 4))
+        Xb = np.empty((n, 4, 4))
+        for j in range(4):
+            inp = np.zeros((n, 4))
+            inp[:, j] = np.sin(ph)
+            Xa[:, :, j] = apply(G, inp)
+            inp[:, j] = np.cos(ph)
+            Xb[:, :, j] = apply(G, inp)
+        return Xa, Xb
+    raise ValueError(f"unknown AFC kind {prm.kind!r}")
+
+
+def spinning_state(sp, K: ct.StateSpace, dt, substeps, speed_hz: float, settle_s: float) -> dict:
+    """Levitated with the LQGi at standstill, then held at ``speed_hz`` for ``settle_s``."""
+    x0 = ex.levitated_state(sp, K, dt, substeps, 0.5)
+    if speed_hz == 0:
+        return x0
+    n = int(round(settle_s / dt))
+    return ex.truth_loop(sp, K, dt, substeps, n, speed_hz=speed_hz, x0=x0).final
+
+
+def synchronous(x: np.ndarray, angle: np.ndarray, h: int, sl: slice) -> np.ndarray:
+    """Amplitude of the h-th harmonic of the encoder angle in each column over ``sl``
+    (single-bin DFT along the measured phase, exact for a steady tone)."""
+    ph = np.exp(-1j * h * angle[sl])
+    return 2 * np.abs((x[sl] * ph[:, None]).mean(axis=0))
+
+
+def synchronous_track(x: np.ndarray, angle: np.ndarray, h: int, win: int) -> np.ndarray:
+    """Sliding (window ``win``) amplitude of the h-th harmonic: the spectrogram ridge along the
+    measured speed, one value per window (non-overlapping), per column."""
+    n = (len(x) // win) * win
+    z = x[:n] * np.exp(-1j * h * angle[:n])[:, None]
+    return 2 * np.abs(z.reshape(-1, win, x.shape[1]).mean(axis=1))
