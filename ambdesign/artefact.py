@@ -34,6 +34,7 @@ SCHEMAS = {
     "ambdesign.stabilise": 1,
     "ambdesign.detect": 1,
     "ambdesign.invert": 1,
+    "ambdesign.afc": 1,
     "ambdesign.verify": 1,
 }
 

@@ -83,6 +83,12 @@ def invert(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
 
 
 @app.command()
+def afc(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
+    """Inversion-based AFC of the unbalance: delay and gain from the dominant pole -> afc.h5."""
+    _stage("afc", recipe, out, force)
+
+
+@app.command()
 def design(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
     """Every design stage in order (stabilise, then detect, invert and afc as they arrive)."""
     for name in pipeline.DESIGN_STAGES:

@@ -13,6 +13,7 @@ from typing import Callable
 from .artefact import read_artefact
 from .errors import ArtefactError
 from .recipe import Recipe
+from .stages import afc as st_afc
 from .stages import detect as st_detect
 from .stages import identify as st_identify
 from .stages import invert as st_invert
@@ -39,10 +40,11 @@ STAGES: list[StageDef] = [
              st_stabilise.run),
     StageDef("detect", "detect.h5", st_detect.SCHEMA, ("identify", "stabilise", "plant"), st_detect.recipe_hash, st_detect.run),
     StageDef("invert", "invert.h5", st_invert.SCHEMA, ("stabilise",), st_invert.recipe_hash, st_invert.run),
-    StageDef("verify", "verify.h5", st_verify.SCHEMA, ("plant", "identify", "stabilise", "detect"), st_verify.recipe_hash, st_verify.run),
+    StageDef("afc", "afc.h5", st_afc.SCHEMA, ("identify", "stabilise", "invert"), st_afc.recipe_hash, st_afc.run),
+    StageDef("verify", "verify.h5", st_verify.SCHEMA, ("plant", "identify", "stabilise", "detect", "afc"), st_verify.recipe_hash, st_verify.run),
 ]
 BY_NAME = {s.name: s for s in STAGES}
-DESIGN_STAGES = ["stabilise", "detect", "invert"]  # `amb design` runs these in order (afc joins later)
+DESIGN_STAGES = ["stabilise", "detect", "invert", "afc"]  # `amb design` runs these in order
 
 
 def context(stage: StageDef, recipe: Recipe, recipe_path: Path, out_dir: Path, force: bool, quiet: bool = False) -> StageContext:

@@ -439,6 +439,20 @@ class InvertSpec(Strict):
     recheck_points: Annotated[int, Field(ge=100, le=200000)] = 4000  # uniform grid for the recheck of the exact norm
 
 
+# ---------------------------------------------------------------- afc (ch. 5, 6) --------------
+class AFCSpec(Strict):
+    """IAFC design (configuration 1: the AFC signal at the LQGi integrators, minimising the control
+    command): the delay d among the F_R of ``invert.h5`` and the gain mu, from the closed-loop
+    dominant pole over the speed range with the actual inversion error."""
+
+    configuration: Literal[1] = 1
+    speed_min_hz: Pos = 20.0
+    speed_max_hz: Pos | None = None  # None: the largest speed of the plant recipe
+    n_speeds: Annotated[int, Field(ge=2, le=200)] = 16
+    gain_margin: Annotated[float, Field(gt=1.0)] = 2.0  # mu <= mu_bar / gain_margin
+    advance_samples: Annotated[int, Field(ge=0)] = 0  # d1; the adaptation delay is d2 = d - d1
+
+
 # ---------------------------------------------------------------- verify ---------------------
 class LevitateScenario(Strict):
     kind: Literal["levitate"] = "levitate"
@@ -511,7 +525,35 @@ class HealthyScenario(Strict):
     seed: int = 32
 
 
-Scenario = Annotated[Union[LevitateScenario, LiftoffLQGiScenario, StepForceScenario, FaultScenario, HealthyScenario],
+class SpinScenario(Strict):
+    """Thesis ch. 6.4: unbalance and runout through a speed profile, LQGi alone against the AFCs.
+
+    ``profile: ramp`` spins up linearly to ``speed_hz`` in ``ramp_s``, holds ``hold_s`` and spins
+    down (Figs. 6.16-6.19); ``constant`` holds ``speed_hz`` from the start (the rotor spun up
+    beforehand) and switches the AFC on at ``afc_on_s`` (decay, Fig. 6.15)."""
+
+    kind: Literal["spin"] = "spin"
+    name: str = "spin_500hz"
+    profile: Literal["ramp", "constant"] = "ramp"
+    speed_hz: Pos = 500.0
+    ramp_s: Pos = 5.0
+    hold_s: Pos = 6.0
+    afc_on_s: NonNeg = 0.0
+    noise_std_um: NonNeg = 0.5  # ch. 6.4
+    runs: list[Literal["iafc", "iafc_double", "gafc_mm", "gafc_fx", "gafc_mm_normalised", "gafc_fx_normalised"]] = [
+        "gafc_mm", "gafc_fx", "iafc"]
+    hold_reduction_min_db: Pos | None = 40.0  # IAFC, synchronous control effort at constant speed
+    ramp_reduction_min_db: Pos | None = 10.0  # IAFC during the ramps, and better than every GAFC
+    harmonic2_reduction_min_db: Pos | None = None  # double-tone IAFC on the 2x harmonic
+    all_runs_reduction_min_db: Pos | None = None  # every run (gafc_realisations)
+    decay_check: bool = True  # a constant-speed IAFC switch-on, decay against the predicted pole (reported)
+    decay_gate: bool = False  # gate the decay rate on decay_tolerance (not met on the bench: see the afc note)
+    decay_tolerance: Pos = 0.1
+    seed: int = 41
+
+
+Scenario = Annotated[Union[LevitateScenario, LiftoffLQGiScenario, StepForceScenario, FaultScenario, HealthyScenario,
+                           SpinScenario],
                      Field(discriminator="kind")]
 
 
@@ -529,6 +571,7 @@ class Recipe(Strict):
     stabilise: StabiliseSpec = StabiliseSpec()
     detect: DetectSpec = DetectSpec()
     invert: InvertSpec = InvertSpec()
+    afc: AFCSpec = AFCSpec()
     verify: VerifySpec = VerifySpec()
 
     @model_validator(mode="after")

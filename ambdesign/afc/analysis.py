@@ -111,7 +111,8 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
     circle somewhere on the speed range (tones = harmonics x speed, real sines, the actual
     G F_R); then the gain mu <= mu_bar / gain_margin that minimises the worst dominant pole over
     the range.  The delay with the smallest worst pole wins.  Gains are searched on a grid
-    scaled by mu_o of (5.59) for 2 m complex tones (a real sine is +-w)."""
+    scaled by mu_o of (5.59) for m tones: a real sine with gain mu is two complex tones +-w with
+    mu / 2 each, which at low frequency is one complex tone with mu (Remark 8)."""
     from .theory import mu_opt_closed
 
     speeds = np.asarray(speeds_hz, float)
@@ -120,7 +121,7 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
     best, table = None, []
     for d, GF in sorted(GF_by_d.items()):
         n = GF.noutputs
-        mu0 = mu_opt_closed(d, 2 * m)
+        mu0 = mu_opt_closed(d, m)
         rows = []
         for r in rel:
             mu = r * mu0

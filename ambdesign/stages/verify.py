@@ -16,6 +16,7 @@ from ..bench.spindle import build_spindle
 from ..errors import RecipeError
 from ..figures import time_series
 from ..recipe import BenchPlant, FEPlant, Recipe, section_sha256
+from ..verify import afc_scenarios as ascn
 from ..verify import detect_scenarios as dscn
 from ..verify import scenarios as scn
 from .context import StageContext
@@ -42,6 +43,10 @@ def run(ctx: StageContext) -> Path:
                             required=["threshold", "u0", "window_samples", "residual_sizes"])
         bank = dscn.DetectBank(det, r.detect.decision)
     ident_model = None
+    afc_design = None
+    if any(sc.kind == "spin" for sc in r.verify.scenarios):
+        afc_design = ascn.AFCDesign(read_artefact(ctx.input_files["afc"], "ambdesign.afc",
+                                                  required_systems=["lqgi_r1", "F_R", "G_ur1"]))
     results = []
     for sc in r.verify.scenarios:
         ctx.log(f"scenario {sc.name} ({sc.kind})")
@@ -56,6 +61,14 @@ def run(ctx: StageContext) -> Path:
         elif sc.kind == "step_force":
             res = scn.step_force(sc, sp, stab.systems["lqgi"].to_control(), *common)
             title = f"step force {sc.force_n:g} N on actuator axis {sc.axis} with the LQGi"
+        elif sc.kind == "spin":
+            K = stab.systems["lqgi"].to_control()
+            res = ascn.spin(sc, afc_design, sp, K, r.dt_s, r.plant.substeps, sp.clearance_m * 1e6, np.asarray(sp.ki))
+            _spin_figures(ctx, sc, res)
+            results.append(res)
+            for gname, g in res.gates.items():
+                ctx.log(f"  {'PASS' if g.passed else 'FAIL'} {gname}: {g.value:.4g} {g.op} {g.limit:.4g} {g.unit}")
+            continue
         elif sc.kind in ("fault", "healthy"):
             K = stab.systems["lqgi"].to_control()
             if sc.kind == "fault":
@@ -106,6 +119,68 @@ def run(ctx: StageContext) -> Path:
                          metrics=metrics, data=data, attrs={"passed": passed})
     _write_json(ctx.out_dir / "verify.json", report)
     return out
+
+
+def _spin_figures(ctx, sc, res):
+    """Figs. 6.16-6.19: speed and synchronous control effort over time, PSD at constant speed,
+    spectrograms of u1 (LQGi alone and IAFC), and the decay against the prediction."""
+    import matplotlib.pyplot as plt
+
+    from ..figures import _save
+
+    s = res.series
+    runs = [k[:-5] for k in s if k.endswith("_sync")]
+    fig, axes = plt.subplots(2, 2, figsize=(13, 8))
+    ax = axes[0, 0]
+    for k in runs:
+        ax.plot(s["t_win"], 20 * np.log10(np.maximum(s[f"{k}_sync"], 1e-12)), lw=0.8, label=k)
+    ax2 = ax.twinx()
+    ax2.plot(s["t"], s["speed"], "k:", lw=0.8)
+    ax2.set_ylabel("speed (Hz)")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("synchronous |u| (dB V)")
+    ax.legend(fontsize=7)
+    ax.grid(True, lw=0.3)
+    ax.set_title("synchronous control effort (spectrogram ridge, Figs. 6.16, 6.19)", fontsize=9)
+    ax = axes[0, 1]
+    for k in runs:
+        ax.semilogy(s["psd_f"], s[f"{k}_psd"], lw=0.7, label=k)
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("PSD of u1 (V^2/Hz)")
+    ax.set_title(f"PSD of u1 at constant speed {sc.speed_hz:g} Hz (Fig. 6.18)", fontsize=9)
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=7)
+    for ax, k in ((axes[1, 0], "lqgi"), (axes[1, 1], "iafc")):
+        if f"{k}_spec" in s:
+            ax.pcolormesh(s["spec_t"], s["spec_f"], 10 * np.log10(np.maximum(s[f"{k}_spec"], 1e-16)), shading="auto",
+                          vmin=-120, vmax=-20)
+            ax.set_xlabel("time (s)")
+            ax.set_ylabel("frequency (Hz)")
+            ax.set_title(f"spectrogram of u1, {k} (Fig. 6.19)", fontsize=9)
+        elif k == "iafc" and "decay_env" in s:
+            ax.semilogy(s["decay_t"], s["decay_env"], label="measured envelope")
+            ax.semilogy(s["decay_t"], s["decay_pred"], "k--", label="predicted dominant pole")
+            ax.set_xlabel("time after switch-on (s)")
+            ax.set_ylabel("synchronous |u| (V)")
+            ax.set_title("IAFC decay at constant speed", fontsize=9)
+            ax.legend(fontsize=7)
+            ax.grid(True, which="both", lw=0.3)
+        else:
+            ax.axis("off")
+    fig.suptitle(f"{sc.name}: unbalance through {sc.profile} to {sc.speed_hz:g} Hz (truth plant, noise {sc.noise_std_um:g} um)")
+    fig.tight_layout()
+    _save(fig, ctx.figures / f"verify_{sc.name}.png")
+    if "decay_env" in s and sc.profile == "ramp":
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.semilogy(s["decay_t"], s["decay_env"], label="measured envelope")
+        ax.semilogy(s["decay_t"], s["decay_pred"], "k--", label="predicted dominant pole")
+        ax.set_xlabel("time after switch-on (s)")
+        ax.set_ylabel("synchronous |u| (V)")
+        ax.grid(True, which="both", lw=0.3)
+        ax.legend(fontsize=7)
+        ax.set_title(f"{sc.name}: IAFC decay at {sc.speed_hz:g} Hz", fontsize=9)
+        fig.tight_layout()
+        _save(fig, ctx.figures / f"verify_{sc.name}_decay.png")
 
 
 def _identified_model(ctx: StageContext):

@@ -1,0 +1,148 @@
+"""Stage ``afc`` (thesis ch. 5.5-5.6, 6.2-6.3): the inversion-based AFC of the unbalance.
+
+Design sees the identified model only: G_ur1 (``stabilise.h5``) and the F_R of every delay
+(``invert.h5``).  For the single tone (spin frequency) and the double tone (spin and twice spin)
+it picks d and mu from the closed-loop dominant pole of det(I - G F_R K_IAFC) = 0 over the speed
+range (Corollary 4 with the actual E; Theorem 4 / Remark 8 give the E = 0 references), subject to a
+gain margin on the numerically found stability limit mu_bar.  Nothing is written unless the chosen
+design is stable over the whole range.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import control as ct
+import numpy as np
+
+from ..afc.analysis import choose_delay_and_gain, dominant_afc_pole, iafc_lti
+from ..afc.sim import lqgi_with_r1
+from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
+from ..artefact import System, read_artefact, write_artefact
+from ..errors import GateError
+from ..figures import _save, magnitude_panels
+from ..lti import freqresp
+from ..recipe import BenchPlant, FEPlant, Recipe, section_sha256
+from .context import StageContext
+
+SCHEMA = "ambdesign.afc"
+THESIS = {"d": 10, "mu_single": 0.04, "mu_double": 0.02}
+
+
+def recipe_hash(r: Recipe) -> str:
+    return section_sha256(r.afc, r.plant.speeds_hz if isinstance(r.plant, (BenchPlant, FEPlant)) else 0.0)
+
+
+def run(ctx: StageContext) -> Path:
+    import time
+
+    t0 = time.perf_counter()
+    r = ctx.recipe
+    spec = r.afc
+    stab = read_artefact(ctx.input_files["stabilise"], "ambdesign.stabilise", required_systems=["G_r1"],
+                         required=["lqgi/K0", "lqgi/Ki", "lqgi/L0"])
+    inv = read_artefact(ctx.input_files["invert"], "ambdesign.invert", required=["delays"])
+    ident = read_artefact(ctx.input_files["identify"], "ambdesign.identify", required_systems=["model"])
+    S = stab.systems["G_r1"]
+    dt = S.dt
+    G = ct.ss(S.A, S.B, S.C[:4], S.D[:4], dt)
+    delays = [int(d) for d in np.atleast_1d(inv.data["delays"])]
+    GF = {d: G * inv.systems[f"F_R_d{d}"].to_control() for d in delays}
+    vmax = spec.speed_max_hz
+    if vmax is None:
+        vmax = float(max(r.plant.speeds_hz)) if isinstance(r.plant, (BenchPlant, FEPlant)) else 500.0
+    speeds = np.linspace(spec.speed_min_hz, vmax, spec.n_speeds)
+    try:
+        single = choose_delay_and_gain(GF, speeds, [1], dt, gain_margin=spec.gain_margin, log=ctx.log)
+        d = single.d
+        double = choose_delay_and_gain({d: GF[d]}, speeds, [1, 2], dt, gain_margin=spec.gain_margin, log=ctx.log)
+    except ValueError as exc:
+        raise GateError(f"afc: {exc}; nothing written") from exc
+    d1 = min(spec.advance_samples, d)
+    p_max_speed = dominant_afc_pole(GF[d], iafc_lti(single.mu, [2 * np.pi * vmax * dt], d, 4, dt))
+    mu_bar = {row[0]: row[3] for row in single.table}
+    metrics = {
+        "delay": d, "d1": d1, "d2": d - d1,
+        "mu": single.mu, "mu_double": double.mu,
+        "mu_max_numeric": float(mu_bar[d]),
+        # real sines: m real tones with mu behave like m complex tones with mu (see afc.analysis)
+        "mu_max_theory": mu_max_closed(d, 1), "mu_opt_theory": mu_opt_closed(d, 1), "p_opt_theory": p_opt_closed(d),
+        "mu_max_theory_double": mu_max_closed(d, 2), "mu_opt_theory_double": mu_opt_closed(d, 2),
+        "p_worst_predicted": single.p_worst, "p_worst_predicted_double": double.p_worst,
+        "p_at_max_speed": p_max_speed, "speed_max_hz": vmax, "speed_min_hz": spec.speed_min_hz,
+        "fr_hinf_error_chosen": float(inv.metrics.get(f"fr_hinf_error_d{d}", -1.0)),
+        "thesis_delay": THESIS["d"], "thesis_mu_single": THESIS["mu_single"], "thesis_mu_double": THESIS["mu_double"],
+        "design_seconds": time.perf_counter() - t0,
+    }
+    ctx.log(f"afc: chosen d = {d} (d1 {d1}, d2 {d - d1}), mu {single.mu:.4g} single / {double.mu:.4g} double tone; "
+            f"worst dominant pole {single.p_worst:.5f} / {double.p_worst:.5f}, at {vmax:g} Hz {p_max_speed:.5f} "
+            f"(thesis: d = 10, mu = 0.04 / 0.02)")
+    m = ident.systems["model"]
+    Kr1 = lqgi_with_r1(stab.data["lqgi/K0"], stab.data["lqgi/Ki"], stab.data["lqgi/L0"], m.A, m.B, m.C, dt)
+    FR = inv.systems[f"F_R_d{d}"]
+    systems = {
+        "F_R": FR,
+        "lqgi_r1": System.from_matrices(Kr1.A, Kr1.B, Kr1.C, Kr1.D, dt, [f"e{i}" for i in range(1, 5)] +
+                                        [f"r1_{i}" for i in range(1, 5)], [f"u{i}" for i in range(1, 5)]),
+        "G_ur1": System.from_matrices(G.A, G.B, G.C, G.D, dt, [f"r1_{i}" for i in range(1, 5)], [f"u{i}" for i in range(1, 5)]),
+    }
+    data = {
+        "speeds_hz": speeds, "p_by_speed": single.p_by_speed, "p_by_speed_double": double.p_by_speed,
+        "table": np.array([[row[0], row[1], row[2], row[3]] for row in single.table], float),
+        "table_columns": np.array(["d", "mu", "p_worst", "mu_bar"], dtype="S"),
+    }
+    data["table"] = np.where(np.isfinite(data["table"]), data["table"], -1.0)
+    _figures(ctx, GF, single, double, speeds, dt, d)
+    return write_artefact(ctx.out_dir / "afc.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
+                          metrics=metrics, systems=systems, data=data,
+                          attrs={"configuration": 1, "law": "IAFC (6.17, 6.18), regressors from the encoder angle"})
+
+
+def _figures(ctx, GF, single, double, speeds, dt, d):
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    ax = axes[0]
+    for dd, G in sorted(GF.items()):
+        row = next(x for x in single.table if x[0] == dd)
+        if not np.isfinite(row[1]):
+            continue
+        p = [dominant_afc_pole(G, iafc_lti(row[1], [2 * np.pi * s * dt], dd, 4, dt)) for s in speeds]
+        ax.plot(speeds, p, marker="o", ms=3, label=f"d = {dd}, mu = {row[1]:.3g}" + (" (chosen)" if dd == d else ""))
+    ax.plot(speeds, double.p_by_speed, "k--", label=f"double tone, d = {d}, mu = {double.mu:.3g}")
+    ax.set_xlabel("spin speed (Hz)")
+    ax.set_ylabel("dominant AFC pole |p|")
+    ax.set_title("dominant closed-loop pole over the speed range (Figs. 6.5, 6.10)", fontsize=9)
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    mus = np.geomspace(single.mu / 10, single.mu * 8, 30)
+    for s in (speeds[0], speeds[len(speeds) // 2], speeds[-1]):
+        p = [dominant_afc_pole(GF[d], iafc_lti(mu, [2 * np.pi * s * dt], d, 4, dt)) for mu in mus]
+        ax.semilogx(mus, p, label=f"{s:.0f} Hz")
+    p0 = [dominant_pole_ideal(mu, d) for mu in mus]
+    ax.semilogx(mus, p0, "k:", label="E = 0 (Theorem 4)")
+    ax.axhline(1.0, color="r", lw=0.6)
+    ax.axvline(single.mu, color="k", lw=0.6, ls="--")
+    ax.set_xlabel("mu")
+    ax.set_ylabel("dominant AFC pole |p|")
+    ax.set_title(f"root locus magnitude against the gain, d = {d} (Figs. 5.5, 6.4)", fontsize=9)
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=7)
+    fig.suptitle(f"{ctx.recipe.name}: IAFC convergence with the actual inversion error")
+    fig.tight_layout()
+    _save(fig, ctx.figures / "afc_dominant_pole.png")
+    f = np.geomspace(1.0, 0.5 / dt * 0.99, 400)
+    panels = []
+    for dd in sorted(GF):
+        H = freqresp(GF[dd], f, dt) * np.exp(2j * np.pi * f * dd * dt)[:, None, None]
+        panels.append(dict(title=f"d = {dd}: diagonal of G F_R z^d", curves=[(f"ch{i + 1}", H[:, i, i], None) for i in range(4)],
+                           ylabel="dB"))
+    magnitude_panels(ctx.figures / "afc_inverse_diagonal.png", f, panels[-3:],
+                     f"{ctx.recipe.name}: G_ur1 F_R z^d, ideally 1 (Figs. 6.13, 6.14)")
+
+
+def dominant_pole_ideal(mu: float, d: int) -> float:
+    from ..afc.theory import dominant_pole
+
+    return dominant_pole(mu, d, 1)

@@ -1,0 +1,177 @@
+"""Unbalance scenarios (thesis ch. 6.4, Figs. 6.15-6.22): the truth plant spun through a speed
+profile with unbalance and runout (second harmonics included), output noise 0.5 um, LQGi alone
+against the AFCs of ``afc.h5``.
+
+Measures.  The synchronous control effort is the amplitude of the h-th encoder harmonic of u,
+taken along the measured phase (the PSD line at constant speed, exact for a steady tone) and its
+vector norm over the four channels; during ramps the same in 50 ms windows (the spectrogram
+ridge).  Reductions are in dB against LQGi alone with the same noise.  The transmitted force
+proxy is the synchronous coil force k_i i.  The decay run switches the IAFC on at constant speed
+(noise-free, see ``_decay``) and fits the envelope's exponential rate between 50 % and 3 % of its
+start, per sample, against the dominant pole the afc stage predicted at that speed.
+"""
+
+from __future__ import annotations
+
+import control as ct
+import numpy as np
+
+from ..afc.analysis import dominant_afc_pole, iafc_lti
+from ..afc.sim import AFCParams, profile, run, spinning_state, synchronous, synchronous_track
+from ..lti import freqresp
+from .scenarios import Gate, ScenarioResult
+
+
+class AFCDesign:
+    def __init__(self, art):
+        self.Kr1 = art.systems["lqgi_r1"].to_control()
+        self.F_R = art.systems["F_R"].to_control()
+        self.G = art.systems["G_ur1"].to_control()
+        m = art.metrics
+        self.d, self.d1, self.d2 = int(m["delay"]), int(m["d1"]), int(m["d2"])
+        self.mu, self.mu_double = float(m["mu"]), float(m["mu_double"])
+
+
+def _params(kind: str, des: AFCDesign, f_hz: float, on_from: int) -> AFCParams:
+    if kind == "iafc":
+        return AFCParams("iafc", des.mu, (1,), des.d1, des.d2, des.F_R, None, on_from)
+    if kind == "iafc_double":
+        return AFCParams("iafc", des.mu_double, (1, 2), des.d1, des.d2, des.F_R, None, on_from)
+    base = kind.replace("_normalised", "")
+    mu = des.mu
+    if kind.endswith("_normalised"):  # normalised gradient: mu / sigma_max(G_k)^2 at the scenario speed
+        Gk = freqresp(des.G, [f_hz], des.G.dt)[0]
+        mu = des.mu / float(np.linalg.svd(Gk, compute_uv=False)[0] ** 2)
+    return AFCParams(base, mu, (1,), 0, 0, None, des.G, on_from)
+
+
+def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, clearance_um: float,
+         ki: np.ndarray, decimate: int = 20) -> ScenarioResult:
+    f = sc.speed_hz
+    if sc.profile == "ramp":
+        speed, angle = profile([(sc.ramp_s, 0.0, f), (sc.hold_s, f, f), (sc.ramp_s, f, 0.0)], dt)
+        x0 = spinning_state(sp, K, dt, substeps, 0.0, 0.0)
+        hold = slice(int(round((sc.ramp_s + 1.0) / dt)), int(round((sc.ramp_s + sc.hold_s) / dt)))
+    else:
+        speed, angle = profile([(sc.hold_s, f, f)], dt)
+        x0 = spinning_state(sp, K, dt, substeps, f, 0.5)
+        hold = slice(int(round(max(sc.afc_on_s + 0.5 * (sc.hold_s - sc.afc_on_s), 0.0) / dt)), len(speed))
+    on_from = int(round(sc.afc_on_s / dt))
+    n = len(speed)
+    win = int(round(0.05 / dt))
+    runs = {"lqgi": run(sp, des.Kr1, speed, angle, dt, substeps, sc.noise_std_um, sc.seed, x0, AFCParams("none"))}
+    for kind in sc.runs:
+        runs[kind] = run(sp, des.Kr1, speed, angle, dt, substeps, sc.noise_std_um, sc.seed, x0, _params(kind, des, f, on_from))
+    sync = {k: synchronous(o["u"], angle, 1, hold) for k, o in runs.items()}
+    sync2 = {k: synchronous(o["u"], angle, 2, hold) for k, o in runs.items()}
+    force = {k: synchronous(o["i"] * ki[None, :], angle, 1, hold) for k, o in runs.items()}
+    tracks = {k: np.linalg.norm(synchronous_track(o["u"], angle, 1, win), axis=1) for k, o in runs.items()}
+    sp_win = speed[: (n // win) * win].reshape(-1, win).mean(axis=1)
+    if sc.profile == "ramp":
+        nr = int(round(sc.ramp_s / (win * dt)))
+        ramp_w = np.r_[0:nr, len(sp_win) - nr:len(sp_win)]
+        ramp_w = ramp_w[sp_win[ramp_w] > 0.1 * f]  # the unbalance force grows as speed^2: skip the lowest tenth
+    else:
+        ramp_w = np.array([], int)
+
+    def db(a, b):
+        return float(20 * np.log10(np.linalg.norm(a) / np.linalg.norm(b)))
+
+    metrics, gates = {}, {}
+    for k in runs:
+        if k == "lqgi":
+            continue
+        metrics[f"{k}.hold_reduction_db"] = -db(sync[k], sync["lqgi"])
+        metrics[f"{k}.hold_reduction_2x_db"] = -db(sync2[k], sync2["lqgi"])
+        metrics[f"{k}.force_reduction_db"] = -db(force[k], force["lqgi"])
+        if len(ramp_w):
+            metrics[f"{k}.ramp_reduction_db"] = float(np.median(-20 * np.log10(tracks[k][ramp_w] / tracks["lqgi"][ramp_w])))
+        metrics[f"{k}.max_gap_um"] = float(runs[k]["gap"].max())
+    metrics["lqgi.sync_u_v"] = float(np.linalg.norm(sync["lqgi"]))
+    metrics["lqgi.sync_force_n"] = float(np.linalg.norm(force["lqgi"]))
+    metrics["lqgi.max_gap_um"] = float(runs["lqgi"]["gap"].max())
+    gates["no_touchdown"] = Gate(max(float(o["gap"].max()) for o in runs.values()), clearance_um, "<", "um")
+    main = "iafc" if "iafc" in runs else None
+    if main and sc.hold_reduction_min_db is not None:
+        gates["iafc_hold_reduction_db"] = Gate(metrics["iafc.hold_reduction_db"], sc.hold_reduction_min_db, ">=", "dB")
+    if main and sc.ramp_reduction_min_db is not None and len(ramp_w):
+        gates["iafc_ramp_reduction_db"] = Gate(metrics["iafc.ramp_reduction_db"], sc.ramp_reduction_min_db, ">=", "dB")
+        g = [metrics[f"{k}.ramp_reduction_db"] for k in runs if k.startswith("gafc")]
+        if g:
+            gates["iafc_ramp_over_best_gafc_db"] = Gate(metrics["iafc.ramp_reduction_db"] - max(g), 0.0, ">", "dB")
+    if sc.harmonic2_reduction_min_db is not None and "iafc_double" in runs:
+        gates["double_tone_2x_reduction_db"] = Gate(metrics["iafc_double.hold_reduction_2x_db"], sc.harmonic2_reduction_min_db,
+                                                    ">=", "dB")
+    if sc.all_runs_reduction_min_db is not None:
+        for k in runs:
+            if k != "lqgi":
+                gates[f"{k}_hold_reduction_db"] = Gate(metrics[f"{k}.hold_reduction_db"], sc.all_runs_reduction_min_db, ">=", "dB")
+    series = dict(t=np.arange(n)[::decimate] * dt, speed=speed[::decimate], t_win=(np.arange(len(sp_win)) + 0.5) * win * dt,
+                  speed_win=sp_win)
+    import scipy.signal as sig
+
+    for k, o in runs.items():
+        series[f"{k}_u"] = o["u"][::decimate]
+        series[f"{k}_sync"] = tracks[k]
+        fw, pw = sig.welch(o["u"][hold, 0], fs=1 / dt, nperseg=min(16384, hold.stop - hold.start))
+        keep = fw <= 2.5 * f
+        series["psd_f"], series[f"{k}_psd"] = fw[keep], pw[keep]
+        if sc.profile == "ramp" and k in ("lqgi", "iafc"):
+            fs_, ts_, Sx = sig.spectrogram(o["u"][:, 0], fs=1 / dt, nperseg=2048, noverlap=1024)
+            keep = fs_ <= 2.5 * f
+            series["spec_f"], series["spec_t"], series[f"{k}_spec"] = fs_[keep], ts_, Sx[keep]
+    if sc.decay_check and "iafc" in sc.runs:
+        dm, dg, dser = _decay(des, sp, K, dt, substeps, sc, f)
+        metrics.update(dm)
+        gates.update(dg)
+        series.update(dser)
+    return ScenarioResult(sc.name, gates, metrics, series)
+
+
+def _decay(des, sp, K, dt, substeps, sc, f):
+    """IAFC switched on at constant speed ``f``: envelope decay against the predicted pole.
+
+    Also the prediction from the truth plant's G_ur1 at that speed (a labelled truth check), which
+    separates model mismatch from the dominant-pole summary itself."""
+    dur = 1.0
+    speed, angle = profile([(dur, f, f)], dt)
+    x0 = spinning_state(sp, K, dt, substeps, f, 0.5)
+    on = int(round(0.1 / dt))
+    # noise-free: the decay rate is a property of the loop, and at 0.5 um the noise floor of a
+    # one-period window hides all but the first two time constants
+    o = run(sp, des.Kr1, speed, angle, dt, substeps, 0.0, sc.seed + 1, x0,
+            AFCParams("iafc", des.mu, (1,), des.d1, des.d2, des.F_R, None, on))
+    win = max(int(round(1.0 / (f * dt))), 1)  # one period
+    env = np.linalg.norm(synchronous_track(o["u"][on:], angle[on:], 1, win), axis=1)
+    a0 = env[0]
+    k1 = int(np.argmax(env < 0.5 * a0))
+    k2 = int(np.argmax(env < 0.03 * a0))
+    GF = des.G * des.F_R
+    p_pred = dominant_afc_pole(GF, iafc_lti(des.mu, [2 * np.pi * f * dt], des.d, 4, dt))
+    if k1 == 0 or k2 <= k1 + 2:
+        rate_meas = np.nan
+    else:
+        tt = (np.arange(k1, k2) + 0.5) * win
+        slope = np.polyfit(tt, np.log(env[k1:k2]), 1)[0]
+        rate_meas = -slope
+    rate_pred = -np.log(p_pred)
+    rel = abs(rate_meas / rate_pred - 1.0) if np.isfinite(rate_meas) else np.inf
+    t_conv = (k2 * win) * dt if k2 > 0 else np.inf
+    p_truth = np.nan
+    try:
+        A, B, C, D = sp.discrete(f, dt)
+        P = ct.ss(A, B[:, :4], C, D[:, :4], dt)
+        Kr = des.Kr1
+        Acl = np.block([[Kr.A, -Kr.B[:, :4] @ P.C], [P.B @ Kr.C, P.A]])
+        Gt = ct.ss(Acl, np.vstack([Kr.B[:, 4:], np.zeros((P.nstates, 4))]), np.hstack([Kr.C, np.zeros((4, P.nstates))]),
+                   np.zeros((4, 4)), dt)
+        p_truth = dominant_afc_pole(Gt * des.F_R, iafc_lti(des.mu, [2 * np.pi * f * dt], des.d, 4, dt))
+    except Exception:  # noqa: BLE001 - the labelled check is optional
+        pass
+    m = {"decay.p_predicted": p_pred, "decay.p_predicted_truth": float(p_truth) if np.isfinite(p_truth) else -1.0, "decay.p_measured": float(np.exp(-rate_meas)) if np.isfinite(rate_meas) else -1.0,
+         "decay.rate_error": float(rel) if np.isfinite(rel) else -1.0, "decay.convergence_time_s": float(t_conv)
+         if np.isfinite(t_conv) else -1.0}
+    g = {"decay_rate_vs_predicted": Gate(float(rel), sc.decay_tolerance, "<=")} if sc.decay_gate else {}
+    s = {"decay_env": env, "decay_t": (np.arange(len(env)) + 0.5) * win * dt,
+         "decay_pred": env[0] * p_pred ** ((np.arange(len(env)) + 0.5) * win)}
+    return m, g, s

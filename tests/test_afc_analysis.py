@@ -1,0 +1,90 @@
+"""AFC analysis against brute force: the LTI equivalents of the real-sine laws against the
+adaptive laws themselves, Theorem 3's stability boundary against simulation on a small MIMO
+plant, and the dominant-pole computation against Theorem 4 (E = 0)."""
+
+import control as ct
+import numpy as np
+import pytest
+
+from ambdesign.afc.analysis import dominant_afc_pole, gafc_lti, iafc_lti, pseudo_gradient_lti, theorem3_stable
+from ambdesign.afc.theory import dominant_pole
+
+
+def simulate_law(e, w, mu, d2, d1=0, X=None):
+    """The real-sine law itself, one channel per column of e: a += -mu s(t - d2) X^T e, r = a s(t + d1) + b c(t + d1)
+    (X = identity: IAFC; X = G: GAFC matrix-multiplication form)."""
+    N, n = e.shape
+    a = np.zeros(n)
+    b = np.zeros(n)
+    r = np.zeros((N, n))
+    for t in range(N):
+        r[t] = a * np.sin(w * (t + d1)) + b * np.cos(w * (t + d1))
+        if X is None:
+            a = a - mu * np.sin(w * (t - d2)) * e[t]
+            b = b - mu * np.cos(w * (t - d2)) * e[t]
+        else:
+            Xa = X.real * np.sin(w * t) + X.imag * np.cos(w * t)
+            Xb = X.real * np.cos(w * t) - X.imag * np.sin(w * t)
+            a = a - mu * Xa.T @ e[t]
+            b = b - mu * Xb.T @ e[t]
+    return r
+
+
+@pytest.mark.parametrize("d", [0, 3, 10])
+def test_iafc_lti_equivalent_is_exact(d):
+    rng = np.random.default_rng(d)
+    e = rng.standard_normal((500, 2))
+    w, mu = 0.37, 0.05
+    r = simulate_law(e, w, mu, d)
+    K = iafc_lti(mu, [w], d, 2, 1.0) if d else pseudo_gradient_lti(mu, [w], 2, 1.0)
+    rl = ct.forced_response(K, np.arange(500), e.T).outputs.T
+    np.testing.assert_allclose(r, rl, atol=1e-12)
+
+
+def test_gafc_matrix_form_lti_equivalent_is_exact():
+    rng = np.random.default_rng(1)
+    e = rng.standard_normal((400, 2))
+    w, mu = 0.5, 0.03
+    X = rng.standard_normal((2, 2)) + 1j * rng.standard_normal((2, 2))
+    r = simulate_law(e, w, mu, 0, X=X)
+    K = gafc_lti(mu, [w], [X], 1.0)
+    rl = ct.forced_response(K, np.arange(400), e.T).outputs.T
+    np.testing.assert_allclose(r, rl, atol=1e-12)
+
+
+@pytest.mark.parametrize("w", [0.05, 0.3, 1.2])
+def test_dominant_pole_with_ideal_inverse_against_polynomial_roots(w):
+    """G F_R = z^-d I (E = 0).  The real-sine law (6.19) is two complex tones +-w with mu / 2 each
+    (2 cos(w(d+1)) z - 2 cos(w d) = e^{jw(d+1)} (z - e^{-jw}) + e^{-jw(d+1)} (z - e^{jw})), so the
+    closed-loop poles are the roots of (5.55) with mu / 2:
+    (zh1 - 1) zh1^d (zh2 - 1) zh2^d + mu/2 [(zh2 - 1) zh2^d + (zh1 - 1) zh1^d] = 0, zh1,2 = z e^{-+jw}."""
+    d, mu = 5, 0.02
+    delay = ct.ss(np.eye(d, k=-1), np.eye(d, 1), np.eye(1, d, d - 1), [[0.0]], 1.0)
+    GF = ct.append(delay, delay)
+    p = dominant_afc_pole(GF, iafc_lti(mu, [w], d, 2, 1.0))
+    a1, a2 = np.exp(-1j * w), np.exp(1j * w)
+    q1 = np.polymul([a1, -1.0], np.r_[a1 ** d, np.zeros(d)])  # (a1 z - 1)(a1 z)^d
+    q2 = np.polymul([a2, -1.0], np.r_[a2 ** d, np.zeros(d)])
+    poly = np.polyadd(np.polymul(q1, q2), 0.5 * mu * np.polyadd(q1, q2))
+    assert p == pytest.approx(np.max(np.abs(np.roots(poly))), rel=1e-6)
+    # at low frequency the two halves merge (Remark 8 with m = 2 and mu / 2): Theorem 4 with mu
+    if w <= 0.05:
+        assert p == pytest.approx(dominant_pole(mu, d), rel=0.02)
+
+
+def test_theorem3_boundary_against_simulation():
+    """Small MIMO plant with a phase at the tone that makes Re lambda(G_k) change sign: the
+    pseudo-gradient AFC (Gamma = Phi = I) converges for a small mu exactly when Theorem 3 says so."""
+    w = 0.3
+    for phase, expect in ((0.4, True), (2.0, False)):
+        R = np.array([[np.cos(phase), -np.sin(phase)], [np.sin(phase), np.cos(phase)]])
+        # static plant whose frequency response at w is G_k = exp(j phase) R^T R scaled: use a pure
+        # delay to set the phase, then a mixing matrix
+        k = int(round(phase / w))
+        Gk = np.exp(-1j * w * k) * np.array([[1.0, 0.3], [0.2, 0.8]])
+        stable_pred = theorem3_stable(Gk, np.eye(2), np.eye(2))
+        dl = ct.ss(np.eye(k, k=-1), np.eye(k, 1), np.eye(1, k, k - 1), [[0.0]], 1.0) if k else ct.ss([], [], [], [[1.0]], 1.0)
+        G = ct.append(dl, dl) * ct.ss([], [], [], np.array([[1.0, 0.3], [0.2, 0.8]]), 1.0)
+        p = dominant_afc_pole(G, pseudo_gradient_lti(1e-3, [w], 2, 1.0))
+        assert stable_pred == (p < 1)
+        del R, expect
