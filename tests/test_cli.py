@@ -52,7 +52,7 @@ def test_run_show_export_and_skip(tmp_path, small_chain):
     assert rep["passed"] and rep["scenarios"]["levitate"]["gates"]["touchdowns_after_lift"]["passed"]
     # the same recipe content in another file: every stage up to date, verify still reported
     r2 = runner.invoke(app, ["run", str(rp), "--out", str(out)])
-    assert r2.exit_code == 0 and r2.output.count("up to date") == 5, r2.output
+    assert r2.exit_code == 0 and r2.output.count("up to date") == 7, r2.output
     assert "verify: all 16 gates passed" in r2.output
     # show --json
     r3 = runner.invoke(app, ["show", str(out / "plant.h5"), "--json"])
@@ -62,7 +62,7 @@ def test_run_show_export_and_skip(tmp_path, small_chain):
     for k in ["n_states", "unstable_pole_count", "unstable_poles_hz", "flexible_modes_hz"]:
         assert k in s["metrics"]
     v = json.loads(runner.invoke(app, ["show", str(out / "verify.h5"), "--json"]).stdout)
-    assert set(v["inputs"]) == {"plant", "identify", "stabilise", "detect"}
+    assert set(v["inputs"]) == {"plant", "identify", "stabilise", "detect", "afc"}
     # export
     for fmt in ["mat", "npz", "json"]:
         r4 = runner.invoke(app, ["export", str(out / "plant.h5"), "--format", fmt])
@@ -88,7 +88,7 @@ def test_failed_gate_exits_1(tmp_path, small_chain):
     shutil.copytree(small_chain[1], tmp_path / "a")
     r = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a")])
     assert r.exit_code == 1
-    assert r.output.count("up to date") == 4  # only verify re-ran
+    assert r.output.count("up to date") == 6  # only verify re-ran
     rep = json.loads((tmp_path / "a" / "verify.json").read_text())
     assert rep["passed"] is False
     assert rep["scenarios"]["levitate"]["gates"]["final_position_error_um"]["passed"] is False

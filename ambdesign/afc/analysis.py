@@ -80,9 +80,9 @@ def dominant_afc_pole(GF: ct.StateSpace, K: ct.StateSpace) -> float:
     mostly in the AFC states of K."""
     Ag, Bg, Cg, Dg = (np.asarray(x) for x in (GF.A, GF.B, GF.C, GF.D))
     Ak, Bk, Ck, Dk = (np.asarray(x) for x in (K.A, K.B, K.C, K.D))
-    if np.any(Dk) :
+    if np.any(Dk):
         raise ValueError("use the forward (strictly proper) AFC form")
-    ng, nk = Ag.shape[0], Ak.shape[0]
+    ng = Ag.shape[0]
     # x_g+ = Ag xg + Bg r, e = Cg xg + Dg r; x_k+ = Ak xk + Bk e, r = Ck xk
     Acl = np.block([[Ag, Bg @ Ck], [Bk @ Cg, Ak + Bk @ Dg @ Ck]])
     lam, V = np.linalg.eig(Acl)

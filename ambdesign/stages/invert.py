@@ -46,9 +46,13 @@ def unit_circle_zero_floor(G: ct.StateSpace, tol: float = 1e-6) -> float:
 
 
 def _dense_max(E: ct.StateSpace, n: int) -> float:
+    """Largest singular value of E on a uniform grid of n points: screened with the O(n^2) Schur
+    evaluation, the 16 largest re-evaluated with the backward-stable LU solve (the Schur form loses
+    digits next to the poles at z = 1 - 2e-5 of the integral action)."""
     f = np.linspace(0.0, 0.5 / E.dt, n)
-    H = freqresp_schur(E, f, E.dt)
-    return float(np.linalg.svd(H, compute_uv=False)[:, 0].max())
+    s = np.linalg.svd(freqresp_schur(E, f, E.dt), compute_uv=False)[:, 0]
+    top = np.argsort(s)[-16:]
+    return float(np.linalg.svd(freqresp(E, f[top], E.dt), compute_uv=False)[:, 0].max())
 
 
 def run(ctx: StageContext) -> Path:
