@@ -88,3 +88,19 @@ def test_theorem3_boundary_against_simulation():
         p = dominant_afc_pole(G, pseudo_gradient_lti(1e-3, [w], 2, 1.0))
         assert stable_pred == (p < 1)
         del R, expect
+
+
+def test_corollary4_against_the_dominant_pole():
+    """G F_R = z^-d diag(0.5, s): E = z^-d diag(0.5, 1 - s); with s = -0.5 the second channel's
+    |lambda| cos(w d + angle lambda) = 1.5 > 1 (5.40 violated) and a small mu is unstable."""
+    from ambdesign.afc.analysis import corollary4_margin
+
+    d, w = 3, 0.2
+    delay = ct.ss(np.eye(d, k=-1), np.eye(d, 1), np.eye(1, d, d - 1), [[0.0]], 1.0)
+    for s, holds in ((0.8, True), (-0.5, False)):
+        GF = ct.append(delay, delay) * ct.ss([], [], [], np.diag([0.5, s]), 1.0)
+        ident = ct.ss([], [], [], np.eye(2), 1.0)
+        m = corollary4_margin(GF, ident, d, [w / (2 * np.pi)], 1.0)[0]
+        assert (m > 0) == holds
+        p = dominant_afc_pole(GF, iafc_lti(1e-3, [w], d, 2, 1.0))
+        assert (p < 1) == holds

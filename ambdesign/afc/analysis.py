@@ -148,3 +148,22 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
                          + ", ".join(f"d={d}: mu_bar {mb:.3g}" for d, _, _, mb in table))
     best.table = table
     return best
+
+
+def corollary4_margin(G: ct.StateSpace, F_R: ct.StateSpace, d: int, freqs_hz, dt: float) -> np.ndarray:
+    """Corollary 4 (5.40): the MIMO IAFC is stable for a small enough mu iff
+    |lambda_l| cos(w d + angle lambda_l) < 1 for every eigenvalue lambda_l of E(e^{jw}),
+    E = z^-d I - G F_R (5.38).  Returns 1 - max_l |lambda_l| cos(w d + angle lambda_l) per frequency
+    (positive: the condition holds); a real sine needs it at +-w, which are conjugate."""
+    from ..lti import freqresp
+
+    f = np.asarray(freqs_hz, float)
+    H = freqresp(G * F_R, f, dt)
+    z = np.exp(2j * np.pi * f * dt)
+    out = []
+    for k in range(len(f)):
+        E = z[k] ** (-d) * np.eye(H.shape[1]) - H[k]
+        lam = np.linalg.eigvals(E)
+        w = 2 * np.pi * f[k] * dt
+        out.append(1.0 - float(np.max(np.abs(lam) * np.cos(w * d + np.angle(lam)))))
+    return np.array(out)

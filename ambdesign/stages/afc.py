@@ -15,7 +15,7 @@ from pathlib import Path
 import control as ct
 import numpy as np
 
-from ..afc.analysis import choose_delay_and_gain, dominant_afc_pole, iafc_lti
+from ..afc.analysis import choose_delay_and_gain, corollary4_margin, dominant_afc_pole, iafc_lti
 from ..afc.sim import lqgi_with_r1
 from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
 from ..artefact import System, read_artefact, write_artefact
@@ -61,6 +61,10 @@ def run(ctx: StageContext) -> Path:
     d1 = min(spec.advance_samples, d)
     p_max_speed = dominant_afc_pole(GF[d], iafc_lti(single.mu, [2 * np.pi * vmax * dt], d, 4, dt))
     mu_bar = {row[0]: row[3] for row in single.table}
+    c4 = corollary4_margin(G, inv.systems[f"F_R_d{d}"].to_control(), d, np.linspace(spec.speed_min_hz, 2 * vmax, 200), dt)
+    ctx.log(f"afc: Corollary 4 (5.40) margin over {spec.speed_min_hz:g}-{2 * vmax:g} Hz: min {c4.min():.4f} "
+            f"({'holds' if c4.min() > 0 else 'violated'}); Remark 6 ||E||_inf < 1: "
+            f"{inv.metrics.get(f'fr_hinf_error_d{d}', -1.0):.4f}")
     metrics = {
         "delay": d, "d1": d1, "d2": d - d1,
         "mu": single.mu, "mu_double": double.mu,
@@ -69,7 +73,8 @@ def run(ctx: StageContext) -> Path:
         "mu_max_theory": mu_max_closed(d, 1), "mu_opt_theory": mu_opt_closed(d, 1), "p_opt_theory": p_opt_closed(d),
         "mu_max_theory_double": mu_max_closed(d, 2), "mu_opt_theory_double": mu_opt_closed(d, 2),
         "p_worst_predicted": single.p_worst, "p_worst_predicted_double": double.p_worst,
-        "p_at_max_speed": p_max_speed, "speed_max_hz": vmax, "speed_min_hz": spec.speed_min_hz,
+        "p_at_max_speed": p_max_speed,
+        "corollary4_margin_min": float(c4.min()), "corollary4_holds": int(c4.min() > 0), "speed_max_hz": vmax, "speed_min_hz": spec.speed_min_hz,
         "fr_hinf_error_chosen": float(inv.metrics.get(f"fr_hinf_error_d{d}", -1.0)),
         "thesis_delay": THESIS["d"], "thesis_mu_single": THESIS["mu_single"], "thesis_mu_double": THESIS["mu_double"],
         "design_seconds": time.perf_counter() - t0,

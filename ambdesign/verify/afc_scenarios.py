@@ -7,8 +7,8 @@ taken along the measured phase (the PSD line at constant speed, exact for a stea
 vector norm over the four channels; during ramps the same in 50 ms windows (the spectrogram
 ridge).  Reductions are in dB against LQGi alone with the same noise.  The transmitted force
 proxy is the synchronous coil force k_i i.  The decay run switches the IAFC on at constant speed
-(noise-free, see ``_decay``) and fits the envelope's exponential rate between 50 % and 3 % of its
-start, per sample, against the dominant pole the afc stage predicted at that speed.
+(noise-free, see ``_decay``) and fits the envelope's exponential rate between 10 % and 0.1 % of
+its start, per sample, against the dominant pole the afc stage predicted at that speed.
 """
 
 from __future__ import annotations
@@ -144,8 +144,10 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     win = max(int(round(1.0 / (f * dt))), 1)  # one period
     env = np.linalg.norm(synchronous_track(o["u"][on:], angle[on:], 1, win), axis=1)
     a0 = env[0]
-    k1 = int(np.argmax(env < 0.5 * a0))
-    k2 = int(np.argmax(env < 0.03 * a0))
+    # the tail, where the dominant pole has taken over from the faster AFC modes (on the design
+    # model's own loop a 50 %-3 % fit is 24 % off the dominant rate, a 10 %-0.1 % fit 6 %)
+    k1 = int(np.argmax(env < 0.1 * a0))
+    k2 = int(np.argmax(env < 1e-3 * a0))
     GF = des.G * des.F_R
     p_pred = dominant_afc_pole(GF, iafc_lti(des.mu, [2 * np.pi * f * dt], des.d, 4, dt))
     if k1 == 0 or k2 <= k1 + 2:
