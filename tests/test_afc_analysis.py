@@ -104,3 +104,12 @@ def test_corollary4_against_the_dominant_pole():
         assert (m > 0) == holds
         p = dominant_afc_pole(GF, iafc_lti(1e-3, [w], d, 2, 1.0))
         assert (p < 1) == holds
+
+
+def test_corollary5_phase_of_a_pure_delay_is_zero():
+    from ambdesign.afc.analysis import corollary5_phase_deg
+
+    d = 4
+    delay = ct.ss(np.eye(d, k=-1), np.eye(d, 1), np.eye(1, d, d - 1), [[0.0]], 1.0)
+    ph = corollary5_phase_deg(ct.append(delay, delay), ct.ss([], [], [], -np.eye(2), 1.0) * -1, d, [0.01, 0.1, 0.3], 1.0)
+    np.testing.assert_allclose(ph, 0.0, atol=1e-9)

@@ -167,3 +167,14 @@ def corollary4_margin(G: ct.StateSpace, F_R: ct.StateSpace, d: int, freqs_hz, dt
         w = 2 * np.pi * f[k] * dt
         out.append(1.0 - float(np.max(np.abs(lam) * np.cos(w * d + np.angle(lam)))))
     return np.array(out)
+
+
+def corollary5_phase_deg(G: ct.StateSpace, F_R: ct.StateSpace, d: int, freqs_hz, dt: float) -> np.ndarray:
+    """Corollary 5 (5.60), channel by channel (the SISO reading of Figs. 6.13/6.14): the phase of
+    the diagonal of G F_R(e^{jw}) e^{jwd}, degrees (frequencies x channels); stability needs it
+    inside (-90, 90)."""
+    from ..lti import freqresp
+
+    f = np.asarray(freqs_hz, float)
+    H = freqresp(G * F_R, f, dt) * np.exp(2j * np.pi * f * d * dt)[:, None, None]
+    return np.rad2deg(np.angle(np.einsum("fii->fi", H)))

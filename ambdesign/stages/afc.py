@@ -15,7 +15,8 @@ from pathlib import Path
 import control as ct
 import numpy as np
 
-from ..afc.analysis import choose_delay_and_gain, corollary4_margin, dominant_afc_pole, iafc_lti
+from ..afc.analysis import (choose_delay_and_gain, corollary4_margin, corollary5_phase_deg, dominant_afc_pole,
+                             iafc_lti)
 from ..afc.sim import lqgi_with_r1
 from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
 from ..artefact import System, read_artefact, write_artefact
@@ -61,10 +62,13 @@ def run(ctx: StageContext) -> Path:
     d1 = min(spec.advance_samples, d)
     p_max_speed = dominant_afc_pole(GF[d], iafc_lti(single.mu, [2 * np.pi * vmax * dt], d, 4, dt))
     mu_bar = {row[0]: row[3] for row in single.table}
-    c4 = corollary4_margin(G, inv.systems[f"F_R_d{d}"].to_control(), d, np.linspace(spec.speed_min_hz, 2 * vmax, 200), dt)
+    fc = np.linspace(spec.speed_min_hz, 2 * vmax, 200)
+    c4 = corollary4_margin(G, inv.systems[f"F_R_d{d}"].to_control(), d, fc, dt)
+    c5 = np.abs(corollary5_phase_deg(G, inv.systems[f"F_R_d{d}"].to_control(), d, fc, dt)).max()
     ctx.log(f"afc: Corollary 4 (5.40) margin over {spec.speed_min_hz:g}-{2 * vmax:g} Hz: min {c4.min():.4f} "
             f"({'holds' if c4.min() > 0 else 'violated'}); Remark 6 ||E||_inf < 1: "
-            f"{inv.metrics.get(f'fr_hinf_error_d{d}', -1.0):.4f}")
+            f"{inv.metrics.get(f'fr_hinf_error_d{d}', -1.0):.4f}; Corollary 5 (5.60): largest |phase| of the "
+            f"diagonal of G F_R z^d {c5:.1f} deg")
     metrics = {
         "delay": d, "d1": d1, "d2": d - d1,
         "mu": single.mu, "mu_double": double.mu,
@@ -74,7 +78,8 @@ def run(ctx: StageContext) -> Path:
         "mu_max_theory_double": mu_max_closed(d, 2), "mu_opt_theory_double": mu_opt_closed(d, 2),
         "p_worst_predicted": single.p_worst, "p_worst_predicted_double": double.p_worst,
         "p_at_max_speed": p_max_speed,
-        "corollary4_margin_min": float(c4.min()), "corollary4_holds": int(c4.min() > 0), "speed_max_hz": vmax, "speed_min_hz": spec.speed_min_hz,
+        "corollary4_margin_min": float(c4.min()), "corollary4_holds": int(c4.min() > 0),
+        "corollary5_max_phase_deg": float(c5), "corollary5_holds": int(c5 < 90.0), "speed_max_hz": vmax, "speed_min_hz": spec.speed_min_hz,
         "fr_hinf_error_chosen": float(inv.metrics.get(f"fr_hinf_error_d{d}", -1.0)),
         "thesis_delay": THESIS["d"], "thesis_mu_single": THESIS["mu_single"], "thesis_mu_double": THESIS["mu_double"],
         "design_seconds": time.perf_counter() - t0,
