@@ -446,6 +446,9 @@ class AFCSpec(Strict):
     dominant pole over the speed range with the actual inversion error."""
 
     configuration: Literal[1] = 1
+    # "u": minimise the control command (automation balancing, G = G_ur1); "y": minimise the
+    # measured position (imbalance compensation, G = G_yr1, its own F_R from invert)
+    objective: Literal["u", "y"] = "u"
     speed_min_hz: Pos = 20.0
     speed_max_hz: Pos | None = None  # None: the largest speed of the plant recipe
     n_speeds: Annotated[int, Field(ge=2, le=200)] = 16

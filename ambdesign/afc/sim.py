@@ -62,6 +62,7 @@ class AFCParams:
     F_R: ct.StateSpace | None = None
     G_model: ct.StateSpace | None = None  # G_ur1 of the identified model (GAFC)
     on_from: int = 0  # sample at which adaptation starts
+    error: str = "u"  # the signal the AFC minimises: "u" (automation balancing) or "y" (imbalance compensation)
 
 
 def _lagged(x: np.ndarray, k: int) -> np.ndarray:
@@ -98,8 +99,8 @@ def run(sp, Kr1: ct.StateSpace, speed, angle, dt, substeps, noise_std_um, seed, 
                 sa, ca = np.sin(ph_lag) * on, np.cos(ph_lag) * on
                 d.exogenous(f"sa{k}", np.repeat(sa[:, None], 4, axis=1))
                 d.exogenous(f"ca{k}", np.repeat(ca[:, None], 4, axis=1))
-                d.product(f"pa{k}", "u", f"sa{k}", f"pa{k}_o")
-                d.product(f"pb{k}", "u", f"ca{k}", f"pb{k}_o")
+                d.product(f"pa{k}", prm.error, f"sa{k}", f"pa{k}_o")
+                d.product(f"pb{k}", prm.error, f"ca{k}", f"pb{k}_o")
                 for nm in ("a", "b"):
                     d.lti(f"acc_{nm}{k}", (np.eye(4), -prm.mu * np.eye(4), np.eye(4), np.zeros((4, 4))),
                           [f"p{nm}{k}_o"], [f"{nm}{k}"], realise="as_is")
@@ -112,7 +113,7 @@ def run(sp, Kr1: ct.StateSpace, speed, angle, dt, substeps, noise_std_um, seed, 
                 d.exogenous(f"xa{k}", Xa.transpose(0, 2, 1).reshape(n, 16))
                 d.exogenous(f"xb{k}", Xb.transpose(0, 2, 1).reshape(n, 16))
                 rep = np.kron(np.ones((4, 1)), np.eye(4))  # u_rep[4i + j] = u_j
-                d.gain(f"urep{k}", rep, ["u"], [f"urep{k}_o"])
+                d.gain(f"urep{k}", rep, [prm.error], [f"urep{k}_o"])
                 summ = np.kron(np.eye(4), np.ones((1, 4)))
                 for nm in ("a", "b"):
                     d.product(f"p{nm}{k}", f"urep{k}_o", f"x{nm}{k}", f"p{nm}{k}_o")

@@ -46,9 +46,15 @@ def run(ctx: StageContext) -> Path:
     ident = read_artefact(ctx.input_files["identify"], "ambdesign.identify", required_systems=["model"])
     S = stab.systems["G_r1"]
     dt = S.dt
-    G = ct.ss(S.A, S.B, S.C[:4], S.D[:4], dt)
-    delays = [int(d) for d in np.atleast_1d(inv.data["delays"])]
-    GF = {d: G * inv.systems[f"F_R_d{d}"].to_control() for d in delays}
+    obj = spec.objective
+    rows = slice(0, 4) if obj == "u" else slice(4, 8)
+    G = ct.ss(S.A, S.B, S.C[rows], S.D[rows], dt)
+    key = "delays" if obj == "u" else "delays_y"
+    delays = [int(d) for d in np.atleast_1d(inv.data.get(key, [-1])) if d > 0]
+    if not delays:
+        raise GateError(f"afc: {ctx.input_files['invert']} holds no F_R for objective {obj!r}; re-run `amb invert`")
+    fr_name = "F_R_d{}" if obj == "u" else "F_R_y_d{}"
+    GF = {d: G * inv.systems[fr_name.format(d)].to_control() for d in delays}
     vmax = spec.speed_max_hz
     if vmax is None:
         vmax = float(max(r.plant.speeds_hz)) if isinstance(r.plant, (BenchPlant, FEPlant)) else 500.0
@@ -63,11 +69,12 @@ def run(ctx: StageContext) -> Path:
     p_max_speed = dominant_afc_pole(GF[d], iafc_lti(single.mu, [2 * np.pi * vmax * dt], d, 4, dt))
     mu_bar = {row[0]: row[3] for row in single.table}
     fc = np.linspace(spec.speed_min_hz, 2 * vmax, 200)
-    c4 = corollary4_margin(G, inv.systems[f"F_R_d{d}"].to_control(), d, fc, dt)
-    c5 = np.abs(corollary5_phase_deg(G, inv.systems[f"F_R_d{d}"].to_control(), d, fc, dt)).max()
+    FRc = inv.systems[fr_name.format(d)].to_control()
+    c4 = corollary4_margin(G, FRc, d, fc, dt)
+    c5 = np.abs(corollary5_phase_deg(G, FRc, d, fc, dt)).max()
     ctx.log(f"afc: Corollary 4 (5.40) margin over {spec.speed_min_hz:g}-{2 * vmax:g} Hz: min {c4.min():.4f} "
             f"({'holds' if c4.min() > 0 else 'violated'}); Remark 6 ||E||_inf < 1: "
-            f"{inv.metrics.get(f'fr_hinf_error_d{d}', -1.0):.4f}; Corollary 5 (5.60): largest |phase| of the "
+            f"{inv.metrics.get(('fr_hinf_error_d{}' if obj == 'u' else 'fr_y_hinf_error_d{}').format(d), -1.0):.4f}; Corollary 5 (5.60): largest |phase| of the "
             f"diagonal of G F_R z^d {c5:.1f} deg")
     metrics = {
         "delay": d, "d1": d1, "d2": d - d1,
@@ -80,7 +87,9 @@ def run(ctx: StageContext) -> Path:
         "p_at_max_speed": p_max_speed,
         "corollary4_margin_min": float(c4.min()), "corollary4_holds": int(c4.min() > 0),
         "corollary5_max_phase_deg": float(c5), "corollary5_holds": int(c5 < 90.0), "speed_max_hz": vmax, "speed_min_hz": spec.speed_min_hz,
-        "fr_hinf_error_chosen": float(inv.metrics.get(f"fr_hinf_error_d{d}", -1.0)),
+        "fr_hinf_error_chosen": float(inv.metrics.get(("fr_hinf_error_d{}" if obj == "u" else "fr_y_hinf_error_d{}").format(d),
+                                                      -1.0)),
+        "objective_y": int(obj == "y"),
         "thesis_delay": THESIS["d"], "thesis_mu_single": THESIS["mu_single"], "thesis_mu_double": THESIS["mu_double"],
         "design_seconds": time.perf_counter() - t0,
     }
@@ -89,12 +98,13 @@ def run(ctx: StageContext) -> Path:
             f"(thesis: d = 10, mu = 0.04 / 0.02)")
     m = ident.systems["model"]
     Kr1 = lqgi_with_r1(stab.data["lqgi/K0"], stab.data["lqgi/Ki"], stab.data["lqgi/L0"], m.A, m.B, m.C, dt)
-    FR = inv.systems[f"F_R_d{d}"]
+    FR = inv.systems[fr_name.format(d)]
     systems = {
         "F_R": FR,
         "lqgi_r1": System.from_matrices(Kr1.A, Kr1.B, Kr1.C, Kr1.D, dt, [f"e{i}" for i in range(1, 5)] +
                                         [f"r1_{i}" for i in range(1, 5)], [f"u{i}" for i in range(1, 5)]),
-        "G_ur1": System.from_matrices(G.A, G.B, G.C, G.D, dt, [f"r1_{i}" for i in range(1, 5)], [f"u{i}" for i in range(1, 5)]),
+        "G_ur1": System.from_matrices(G.A, G.B, G.C, G.D, dt, [f"r1_{i}" for i in range(1, 5)],
+                                      [f"{obj}{i}" for i in range(1, 5)]),  # G_ur1, or G_yr1 for objective y
     }
     data = {
         "speeds_hz": speeds, "p_by_speed": single.p_by_speed, "p_by_speed_double": double.p_by_speed,
@@ -105,7 +115,8 @@ def run(ctx: StageContext) -> Path:
     _figures(ctx, GF, single, double, speeds, dt, d)
     return write_artefact(ctx.out_dir / "afc.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
                           metrics=metrics, systems=systems, data=data,
-                          attrs={"configuration": 1, "law": "IAFC (6.17, 6.18), regressors from the encoder angle"})
+                          attrs={"configuration": 1, "objective": obj,
+                                 "law": "IAFC (6.17, 6.18), regressors from the encoder angle"})
 
 
 def _figures(ctx, GF, single, double, speeds, dt, d):

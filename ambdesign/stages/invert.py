@@ -35,7 +35,7 @@ SCHEMA = "ambdesign.invert"
 
 
 def recipe_hash(r: Recipe) -> str:
-    return section_sha256(r.invert)
+    return section_sha256(r.invert, r.afc.objective)
 
 
 def unit_circle_zero_floor(G: ct.StateSpace, tol: float = 1e-6) -> float:
@@ -60,10 +60,13 @@ def run(ctx: StageContext) -> Path:
     spec = ctx.recipe.invert
     stab = read_artefact(ctx.input_files["stabilise"], "ambdesign.stabilise", required_systems=["G_r1", "G_r2"])
     rows, filters = {}, {}
-    for cfg, key in ((1, "G_r1"), (2, "G_r2")):
+    cases = [(1, "G_r1", slice(0, 4)), (2, "G_r2", slice(0, 4))]
+    if ctx.recipe.afc.objective == "y":  # imbalance compensation: configuration 1, r1 -> y (called 3 here)
+        cases.append((3, "G_r1", slice(4, 8)))
+    for cfg, key, out in cases:
         S = stab.systems[key]
         dt = S.dt
-        G = (S.A, S.B, S.C[:4], S.D[:4])  # r -> u
+        G = (S.A, S.B, S.C[out], S.D[out])  # r -> u (or y)
         Gs = ct.ss(*G, dt)
         circle = unit_circle_zero_floor(Gs)
         for d in spec.delays:
@@ -98,7 +101,7 @@ def run(ctx: StageContext) -> Path:
             except (ValueError, np.linalg.LinAlgError) as exc:
                 row.update(h2_norm=np.inf, h2_note=str(exc), h2_seconds=time.perf_counter() - t0)
             rows[(cfg, d)] = row
-            ctx.log(f"config {cfg}, d = {d:2d}: H-inf ||E|| {row['hinf_norm']:.5f} (bound {row['pick_bound']:.5f}, "
+            ctx.log(f"config {'1 (y)' if cfg == 3 else cfg}, d = {d:2d}: H-inf ||E|| {row['hinf_norm']:.5f} (bound {row['pick_bound']:.5f}, "
                     f"floor {row['single_zero_floor']:.4f}), H2 ||E||_2 {row.get('h2_norm', np.inf):.4f} "
                     f"(its ||E||_inf {row.get('h2_hinf', np.inf):.4f})")
     cfg, meth = spec.configuration, spec.method
@@ -108,6 +111,11 @@ def run(ctx: StageContext) -> Path:
         raise GateError(f"invert: no stable F_R for configuration {cfg} with {meth} at any delay {spec.delays} "
                         f"({rows[(cfg, spec.delays[0])].get('hinf_note', '')}); nothing written")
     systems, data = {}, {}
+    for d in spec.delays:
+        Fy = filters.get((3, meth, d))
+        if Fy is not None:
+            systems[f"F_R_y_d{d}"] = System.from_matrices(Fy.A, Fy.B, Fy.C, Fy.D, Fy.dt, [f"afc{i}" for i in range(1, 5)],
+                                                          [f"r1_{i}" for i in range(1, 5)])
     for d, F in chosen.items():
         if F is None:
             continue
@@ -124,6 +132,7 @@ def run(ctx: StageContext) -> Path:
     data["notes"] = np.array([f"config {r['config']} d {r['d']}: {r.get('hinf_note', '')} {r.get('h2_note', '')}".strip()
                               for r in rows.values()], dtype="S")
     data["delays"] = np.array([d for d in spec.delays if chosen[d] is not None])
+    data["delays_y"] = np.array([d for d in spec.delays if (3, meth, d) in filters] or [-1])
     r1 = {d: rows[(1, d)] for d in spec.delays}
     metrics = {
         "configuration": cfg,
@@ -141,6 +150,10 @@ def run(ctx: StageContext) -> Path:
         metrics["fr_hinf_error_db"] = metrics["fr_hinf_error_db_d10"]
         metrics["fr_gap_percent_d10"] = float(r1[10].get("hinf_gap_percent", -1.0))
     metrics["config2_unit_circle_zero"] = int(rows[(2, spec.delays[0])]["unit_circle_floor"])
+    for d in spec.delays:  # imbalance compensation (r1 -> y), when the afc objective asks for it
+        if (3, d) in rows:
+            metrics[f"fr_y_hinf_error_d{d}"] = float(rows[(3, d)]["hinf_norm"]) if np.isfinite(rows[(3, d)]["hinf_norm"]) else -1.0
+            metrics[f"fr_y_bound_d{d}"] = float(rows[(3, d)]["pick_bound"])
     _figures(ctx, rows, filters, stab, spec)
     return write_artefact(ctx.out_dir / "invert.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
                           metrics=metrics, systems=systems, data=data,

@@ -30,19 +30,20 @@ class AFCDesign:
         m = art.metrics
         self.d, self.d1, self.d2 = int(m["delay"]), int(m["d1"]), int(m["d2"])
         self.mu, self.mu_double = float(m["mu"]), float(m["mu_double"])
+        self.objective = str(art.attrs.get("objective", "u"))  # the signal the AFC minimises
 
 
 def _params(kind: str, des: AFCDesign, f_hz: float, on_from: int) -> AFCParams:
     if kind == "iafc":
-        return AFCParams("iafc", des.mu, (1,), des.d1, des.d2, des.F_R, None, on_from)
+        return AFCParams("iafc", des.mu, (1,), des.d1, des.d2, des.F_R, None, on_from, des.objective)
     if kind == "iafc_double":
-        return AFCParams("iafc", des.mu_double, (1, 2), des.d1, des.d2, des.F_R, None, on_from)
+        return AFCParams("iafc", des.mu_double, (1, 2), des.d1, des.d2, des.F_R, None, on_from, des.objective)
     base = kind.replace("_normalised", "")
     mu = des.mu
     if kind.endswith("_normalised"):  # normalised gradient: mu / sigma_max(G_k)^2 at the scenario speed
         Gk = freqresp(des.G, [f_hz], des.G.dt)[0]
         mu = des.mu / float(np.linalg.svd(Gk, compute_uv=False)[0] ** 2)
-    return AFCParams(base, mu, (1,), 0, 0, None, des.G, on_from)
+    return AFCParams(base, mu, (1,), 0, 0, None, des.G, on_from, des.objective)
 
 
 def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, clearance_um: float,
@@ -62,10 +63,13 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
     runs = {"lqgi": run(sp, des.Kr1, speed, angle, dt, substeps, sc.noise_std_um, sc.seed, x0, AFCParams("none"))}
     for kind in sc.runs:
         runs[kind] = run(sp, des.Kr1, speed, angle, dt, substeps, sc.noise_std_um, sc.seed, x0, _params(kind, des, f, on_from))
-    sync = {k: synchronous(o["u"], angle, 1, hold) for k, o in runs.items()}
-    sync2 = {k: synchronous(o["u"], angle, 2, hold) for k, o in runs.items()}
+    sig_name = des.objective  # the minimised signal: u (automation balancing) or y (imbalance compensation)
+    sync = {k: synchronous(o[sig_name], angle, 1, hold) for k, o in runs.items()}
+    sync2 = {k: synchronous(o[sig_name], angle, 2, hold) for k, o in runs.items()}
+    other = "y" if sig_name == "u" else "u"
+    sync_other = {k: synchronous(o[other], angle, 1, hold) for k, o in runs.items()}
     force = {k: synchronous(o["i"] * ki[None, :], angle, 1, hold) for k, o in runs.items()}
-    tracks = {k: np.linalg.norm(synchronous_track(o["u"], angle, 1, win), axis=1) for k, o in runs.items()}
+    tracks = {k: np.linalg.norm(synchronous_track(o[sig_name], angle, 1, win), axis=1) for k, o in runs.items()}
     sp_win = speed[: (n // win) * win].reshape(-1, win).mean(axis=1)
     if sc.profile == "ramp":
         nr = int(round(sc.ramp_s / (win * dt)))
@@ -84,10 +88,12 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
         metrics[f"{k}.hold_reduction_db"] = -db(sync[k], sync["lqgi"])
         metrics[f"{k}.hold_reduction_2x_db"] = -db(sync2[k], sync2["lqgi"])
         metrics[f"{k}.force_reduction_db"] = -db(force[k], force["lqgi"])
+        metrics[f"{k}.hold_reduction_{other}_db"] = -db(sync_other[k], sync_other["lqgi"])
         if len(ramp_w):
             metrics[f"{k}.ramp_reduction_db"] = float(np.median(-20 * np.log10(tracks[k][ramp_w] / tracks["lqgi"][ramp_w])))
         metrics[f"{k}.max_gap_um"] = float(runs[k]["gap"].max())
-    metrics["lqgi.sync_u_v"] = float(np.linalg.norm(sync["lqgi"]))
+    metrics[f"lqgi.sync_{sig_name}"] = float(np.linalg.norm(sync["lqgi"]))
+    metrics["objective_y"] = float(sig_name == "y")
     metrics["lqgi.sync_force_n"] = float(np.linalg.norm(force["lqgi"]))
     metrics["lqgi.max_gap_um"] = float(runs["lqgi"]["gap"].max())
     gates["no_touchdown"] = Gate(max(float(o["gap"].max()) for o in runs.values()), clearance_um, "<", "um")
@@ -140,9 +146,9 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     # noise-free: the decay rate is a property of the loop, and at 0.5 um the noise floor of a
     # one-period window hides all but the first two time constants
     o = run(sp, des.Kr1, speed, angle, dt, substeps, 0.0, sc.seed + 1, x0,
-            AFCParams("iafc", des.mu, (1,), des.d1, des.d2, des.F_R, None, on))
+            AFCParams("iafc", des.mu, (1,), des.d1, des.d2, des.F_R, None, on, des.objective))
     win = max(int(round(1.0 / (f * dt))), 1)  # one period
-    env = np.linalg.norm(synchronous_track(o["u"][on:], angle[on:], 1, win), axis=1)
+    env = np.linalg.norm(synchronous_track(o[des.objective][on:], angle[on:], 1, win), axis=1)
     a0 = env[0]
     # the tail, where the dominant pole has taken over from the faster AFC modes (on the design
     # model's own loop a 50 %-3 % fit is 24 % off the dominant rate, a 10 %-0.1 % fit 6 %)
@@ -165,8 +171,9 @@ def _decay(des, sp, K, dt, substeps, sc, f):
         P = ct.ss(A, B[:, :4], C, D[:, :4], dt)
         Kr = des.Kr1
         Acl = np.block([[Kr.A, -Kr.B[:, :4] @ P.C], [P.B @ Kr.C, P.A]])
-        Gt = ct.ss(Acl, np.vstack([Kr.B[:, 4:], np.zeros((P.nstates, 4))]), np.hstack([Kr.C, np.zeros((4, P.nstates))]),
-                   np.zeros((4, 4)), dt)
+        Cout = (np.hstack([Kr.C, np.zeros((4, P.nstates))]) if des.objective == "u"
+                else np.hstack([np.zeros((4, Kr.nstates)), P.C]))
+        Gt = ct.ss(Acl, np.vstack([Kr.B[:, 4:], np.zeros((P.nstates, 4))]), Cout, np.zeros((4, 4)), dt)
         p_truth = dominant_afc_pole(Gt * des.F_R, iafc_lti(des.mu, [2 * np.pi * f * dt], des.d, 4, dt))
     except Exception:  # noqa: BLE001 - the labelled check is optional
         pass
