@@ -437,6 +437,12 @@ class InvertSpec(Strict):
     bisection_rtol: Pos = 1.0e-4
     reduce_tolerance: Pos = 0.01  # reduced F_R keeps ||E||_inf within (1 + this) of the unreduced
     recheck_points: Annotated[int, Field(ge=100, le=200000)] = 4000  # uniform grid for the recheck of the exact norm
+    # the reference model M of eq. 5.37: "one" (M = 1, the thesis's choice for configuration 1) or
+    # "lowpass", the zero-phase N(z) N(z^-1) of Remark 5 (FIR N of lowpass_taps taps, d >= taps - 1),
+    # which lowers F_R's high-frequency gain (H-infinity method, configuration 1)
+    reference: Literal["one", "lowpass"] = "one"
+    lowpass_cutoff_hz: Pos = 1500.0
+    lowpass_taps: Annotated[int, Field(ge=3, le=61)] = 9
 
 
 # ---------------------------------------------------------------- afc (ch. 5, 6) --------------

@@ -63,3 +63,22 @@ def test_minimum_phase_plant_inverts_exactly():
     C = np.eye(2)
     r = right_inverse(A, B, C, np.zeros((2, 2)), 1.0, 2, reduce_tol=None)
     assert r.pick_bound == 0.0 and r.achieved_norm < 1e-2
+
+
+def test_zero_phase_reference_reaches_its_bound(plant):
+    """Remark 5: M z^-d with the zero-phase FIR low-pass M = N(z) N(z^-1): M is real and
+    non-negative on the unit circle (zero phase), M(1) = 1, and the synthesis reaches the Pick
+    bound built from R(z0) = M(z0) z0^-d."""
+    from ambdesign.invert.matching import zero_phase_lowpass_ref
+
+    A, B, C, D = plant
+    d, taps = 6, 5
+    ref = zero_phase_lowpass_ref(d, 0.3, taps, 1.0)
+    w = np.linspace(0.0, np.pi, 50)
+    Mw = np.array([complex(np.squeeze(ref(np.exp(1j * x)))) for x in w]) * np.exp(1j * w * d)
+    assert np.allclose(Mw.imag, 0.0, atol=1e-12) and abs(Mw[0] - 1.0) < 1e-12
+    r = right_inverse(A, B, C, D, 1.0, d, reduce_tol=None, ref=ref)
+    assert r.pick_bound <= r.achieved_norm * (1 + 1e-6) and r.gap_percent < 1.0
+    assert hinf_norm(error_system(ct.ss(A, B, C, D, 1.0), r.F, d, ref)) == pytest.approx(r.achieved_norm, rel=1e-9)
+    with pytest.raises(ValueError):
+        zero_phase_lowpass_ref(3, 0.3, taps, 1.0)  # d < taps - 1: not causal

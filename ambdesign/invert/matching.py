@@ -43,16 +43,47 @@ class InverseResult:
         return 100.0 * (self.achieved_norm / self.pick_bound - 1.0)
 
 
-def _generalised_plant(A, B, C, D, d: int, eps: float):
+def delay_ref(d: int, dt: float) -> ct.StateSpace:
+    """z^-d as a SISO state space (the reference of eq. 5.37 with M = 1)."""
+    return ct.ss(np.eye(d, k=-1), np.eye(d, 1), np.eye(1, d, d - 1), [[0.0]], dt)
+
+
+def zero_phase_lowpass_ref(d: int, cutoff_hz: float, taps: int, dt: float, highpass: bool = False) -> ct.StateSpace:
+    """M(z) z^-d with the zero-phase low-pass M = N(z) N(z^-1) of Remark 5 (N a linear-phase FIR
+    of ``taps`` taps, scipy ``firwin``, N(1) = 1), causal when d >= taps - 1; ``highpass`` gives
+    1 - M instead (M(1) = 0, for plants with zeros at z = 1)."""
+    import scipy.signal as sig
+
+    if d < taps - 1:
+        raise ValueError(f"the zero-phase M needs d >= taps - 1 = {taps - 1} (got d = {d})")
+    n = sig.firwin(taps, cutoff_hz, fs=1.0 / dt)
+    n = n / n.sum()
+    h = np.convolve(n, n)  # M z^-(taps-1): causal, symmetric, 2 taps - 1 long
+    if highpass:
+        h = -h
+        h[taps - 1] += 1.0
+    full = np.concatenate([np.zeros(d - (taps - 1)), h])  # impulse response of M z^-d
+    L = len(full)
+    # FIR as a shift register: x(t+1) = S x + e1 w, y = c x + full[0] w
+    A = np.eye(L - 1, k=-1)
+    B = np.eye(L - 1, 1)
+    C = full[1:][None, :]
+    return ct.ss(A, B, C, [[full[0]]], dt)
+
+
+def _generalised_plant(A, B, C, D, d: int, eps: float, ref: ct.StateSpace | None = None):
     nG, m = B.shape
     p = C.shape[0]
     if p != m:
         raise ValueError("the right inverse needs a square plant")
-    S = np.eye(p * d, k=-p)
-    Ew = np.zeros((p * d, p))
-    Ew[:p] = np.eye(p)
-    Sout = np.zeros((p, p * d))
-    Sout[:, -p:] = np.eye(p)
+    if ref is None:
+        ref = delay_ref(d, 1.0)
+    Ar, Br, Cr, Dr = (np.asarray(x, float) for x in (ref.A, ref.B, ref.C, ref.D))
+    if np.any(Dr):
+        raise ValueError("the reference M z^-d must be strictly proper")
+    S = np.kron(np.eye(p), Ar)
+    Ew = np.kron(np.eye(p), Br)
+    Sout = np.kron(np.eye(p), Cr)
     Ag = sla.block_diag(A, S)
     n = Ag.shape[0]
     Bg = np.zeros((n, 2 * p))
@@ -99,9 +130,16 @@ def zeros_outside(A, B, C, D, tol: float = 1e-9):
     return pts, dirs
 
 
-def pick_bound(A, B, C, D, d: int) -> tuple[float, float]:
-    """(Nevanlinna-Pick lower bound, single-zero floor) for min ||z^-d I - G F||_inf."""
+def pick_bound(A, B, C, D, d: int, ref: ct.StateSpace | None = None) -> tuple[float, float]:
+    """(Nevanlinna-Pick lower bound, single-zero floor) for min ||R I - G F||_inf, R = z^-d or
+    the given strictly proper SISO reference M z^-d."""
     pts, dirs = zeros_outside(A, B, C, D)
+
+    def r_at(z0):
+        if ref is None:
+            return (1.0 / z0) ** d
+        Ar, Br, Cr, Dr = (np.asarray(x, float) for x in (ref.A, ref.B, ref.C, ref.D))
+        return complex((Cr @ np.linalg.solve(z0 * np.eye(Ar.shape[0]) - Ar, Br) + Dr)[0, 0])
     if not pts:
         return 0.0, 0.0
     w, V, eta = [], [], []
@@ -109,7 +147,7 @@ def pick_bound(A, B, C, D, d: int) -> tuple[float, float]:
         for j in range(U.shape[1]):
             w.append(1.0 / z0)
             V.append(U[:, j])
-            eta.append((1.0 / z0) ** d)
+            eta.append(r_at(z0))
     if np.allclose(D, 0):  # E(inf) = 0: at w = 0 the whole of E vanishes
         for j in range(C.shape[0]):
             w.append(0.0)
@@ -121,14 +159,19 @@ def pick_bound(A, B, C, D, d: int) -> tuple[float, float]:
     Q = G / den
     R = (np.conj(eta)[:, None] * eta[None, :]) * G / den
     lam = np.max(np.real(sla.eigvals(R, Q)))
-    floor = float(np.max(np.abs(np.array(pts)) ** (-float(d))))
+    floor = float(np.max([abs(r_at(z0)) for z0 in pts]))
     return float(np.sqrt(max(lam, 0.0))), floor
 
 
-def error_system(G: ct.StateSpace, F: ct.StateSpace, d: int) -> ct.StateSpace:
+def error_system(G: ct.StateSpace, F: ct.StateSpace, d: int, ref: ct.StateSpace | None = None) -> ct.StateSpace:
+    """E = R I - G F (5.38), R = z^-d or the given SISO reference M z^-d."""
     p = G.noutputs
-    delay = ct.ss(np.eye(p * d, k=-p), np.vstack([np.eye(p), np.zeros((p * (d - 1), p))]),
-                  np.hstack([np.zeros((p, p * (d - 1))), np.eye(p)]), np.zeros((p, p)), G.dt)
+    if ref is None:
+        delay = ct.ss(np.eye(p * d, k=-p), np.vstack([np.eye(p), np.zeros((p * (d - 1), p))]),
+                      np.hstack([np.zeros((p, p * (d - 1))), np.eye(p)]), np.zeros((p, p)), G.dt)
+    else:
+        r = ct.ss(ref.A, ref.B, ref.C, ref.D, G.dt)
+        delay = ct.append(*([r] * p))
     return delay - G * F
 
 
@@ -137,7 +180,7 @@ def hinf_norm(sys: ct.StateSpace) -> float:
 
 
 def right_inverse(A, B, C, D, dt: float, d: int, *, eps: float = 1e-6, rtol: float = 1e-4,
-                  reduce_tol: float | None = 0.01) -> InverseResult:
+                  reduce_tol: float | None = 0.01, ref: ct.StateSpace | None = None) -> InverseResult:
     """Solve (5.37) with M = 1 by H-infinity synthesis and gamma bisection (relative width
     ``rtol``); then, with ``reduce_tol``, balanced-truncate F to the lowest order whose error
     norm stays within (1 + reduce_tol) of the achieved one."""
@@ -146,7 +189,7 @@ def right_inverse(A, B, C, D, dt: float, d: int, *, eps: float = 1e-6, rtol: flo
     t0 = time.perf_counter()
     A, B, C, D = (np.asarray(x, float) for x in (A, B, C, D))
     p = C.shape[0]
-    P = _generalised_plant(A, B, C, D, d, eps)
+    P = _generalised_plant(A, B, C, D, d, eps, ref)
     lo, hi = 0.0, 1.0
     while _synthesise(P, p, hi) is None:
         lo, hi = hi, 2 * hi
@@ -163,12 +206,12 @@ def right_inverse(A, B, C, D, dt: float, d: int, *, eps: float = 1e-6, rtol: flo
     Ak, Bk, Ck, Dk = K
     F = ct.ss(Ak, Bk, Ck, Dk, dt)
     G = ct.ss(A, B, C, D, dt)
-    achieved = hinf_norm(error_system(G, F, d))
-    bound, floor = pick_bound(A, B, C, D, d)
+    achieved = hinf_norm(error_system(G, F, d, ref))
+    bound, floor = pick_bound(A, B, C, D, d, ref)
     res = InverseResult(F=F, d=d, achieved_norm=achieved, gamma_feasible=hi, gamma_infeasible=lo,
                         pick_bound=bound, floor=floor, seconds=time.perf_counter() - t0)
     if reduce_tol is not None:
-        res.F_reduced, res.reduced_norm = _reduce(G, F, d, achieved * (1 + reduce_tol))
+        res.F_reduced, res.reduced_norm = _reduce(G, F, d, achieved * (1 + reduce_tol), ref)
         res.seconds = time.perf_counter() - t0
     return res
 
@@ -179,7 +222,7 @@ def _grid_norm(E: ct.StateSpace, f: np.ndarray) -> float:
     return float(np.linalg.svd(freqresp_schur(E, f, E.dt), compute_uv=False)[:, 0].max())
 
 
-def _reduce(G, F, d, limit):
+def _reduce(G, F, d, limit, ref=None):
     """Lowest-order balanced truncation of the stable F (SLICOT AB09AD) within the error limit.
 
     The bisection over the order screens each candidate on a 600-point grid (cheap); the order
@@ -196,7 +239,7 @@ def _reduce(G, F, d, limit):
     while lo < hi:
         mid = (lo + hi) // 2
         try:
-            ok = _grid_norm(error_system(G, trunc(mid), d), f) <= limit
+            ok = _grid_norm(error_system(G, trunc(mid), d, ref), f) <= limit
         except Exception:
             ok = False
         if ok:
@@ -206,9 +249,9 @@ def _reduce(G, F, d, limit):
     for k in range(lo, n + 1):
         try:
             Fr = trunc(k) if k < n else F
-            e = hinf_norm(error_system(G, Fr, d))
+            e = hinf_norm(error_system(G, Fr, d, ref))
         except Exception:
             continue
         if e <= limit or k == n:
             return Fr, e
-    return F, hinf_norm(error_system(G, F, d))
+    return F, hinf_norm(error_system(G, F, d, ref))

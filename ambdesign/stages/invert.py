@@ -26,7 +26,7 @@ from ..artefact import System, read_artefact, write_artefact
 from ..errors import GateError
 from ..figures import magnitude_panels
 from ..invert.h2 import h2_norm, h2_right_inverse
-from ..invert.matching import error_system, hinf_norm, pick_bound, right_inverse
+from ..invert.matching import error_system, hinf_norm, pick_bound, right_inverse, zero_phase_lowpass_ref
 from ..lti import freqresp, freqresp_schur
 from ..recipe import Recipe, section_sha256
 from .context import StageContext
@@ -71,20 +71,29 @@ def run(ctx: StageContext) -> Path:
         circle = unit_circle_zero_floor(Gs)
         for d in spec.delays:
             row = dict(config=cfg, d=d, unit_circle_floor=circle)
-            bound, floor = pick_bound(*G, d)
+            ref = None
+            if spec.reference == "lowpass" and cfg == 1:
+                if d < spec.lowpass_taps - 1:
+                    rows[(cfg, d)] = dict(config=cfg, d=d, unit_circle_floor=circle, pick_bound=np.nan, single_zero_floor=np.nan,
+                                          hinf_norm=np.inf, h2_norm=np.inf,
+                                          hinf_note=f"d < lowpass_taps - 1 = {spec.lowpass_taps - 1}: M z^-d not causal")
+                    continue
+                ref = zero_phase_lowpass_ref(d, spec.lowpass_cutoff_hz, spec.lowpass_taps, dt)
+            bound, floor = pick_bound(*G, d, ref)
             row.update(pick_bound=max(bound, circle), single_zero_floor=max(floor, circle))
             t0 = time.perf_counter()
             try:
                 if circle:
                     raise ValueError("G has zeros on the unit circle: E(z0) = I there for every stable F")
                 r = right_inverse(*G, dt, d, eps=spec.hinf_eps, rtol=spec.bisection_rtol,
-                                  reduce_tol=spec.reduce_tolerance)
+                                  reduce_tol=spec.reduce_tolerance, ref=ref)
                 Fr = r.F_reduced
                 row.update(hinf_norm=r.achieved_norm, hinf_gamma_infeasible=r.gamma_infeasible,
                            hinf_gap_percent=100 * (r.achieved_norm / row["pick_bound"] - 1),
                            hinf_order=r.F.nstates, hinf_order_reduced=Fr.nstates, hinf_norm_reduced=r.reduced_norm,
-                           hinf_dense_max=_dense_max(error_system(Gs, r.F, d), spec.recheck_points),
-                           hinf_h2=h2_norm(error_system(Gs, r.F, d)), hinf_seconds=time.perf_counter() - t0)
+                           hinf_dense_max=_dense_max(error_system(Gs, r.F, d, ref), spec.recheck_points),
+                           hinf_h2=h2_norm(error_system(Gs, r.F, d, ref)), hinf_filter_gain=hinf_norm(Fr),
+                           hinf_seconds=time.perf_counter() - t0)
                 filters[(cfg, "hinf", d)] = Fr
             except ValueError as exc:
                 row.update(hinf_norm=np.inf, hinf_note=str(exc), hinf_seconds=time.perf_counter() - t0)
@@ -125,7 +134,7 @@ def run(ctx: StageContext) -> Path:
                                                     [f"r{cfg}_{i}" for i in range(1, 5)])
     cols = ["config", "d", "pick_bound", "single_zero_floor", "unit_circle_floor", "hinf_norm", "hinf_gamma_infeasible",
             "hinf_gap_percent", "hinf_order", "hinf_order_reduced", "hinf_norm_reduced", "hinf_dense_max", "hinf_h2",
-            "hinf_seconds", "h2_norm", "h2_hinf", "h2_order", "h2_seconds"]
+            "hinf_seconds", "hinf_filter_gain", "h2_norm", "h2_hinf", "h2_order", "h2_seconds"]
     table = np.array([[float(r.get(c, np.nan)) for c in cols] for r in rows.values()])
     data["table"] = np.where(np.isfinite(table), table, -1.0)  # -1: no solution (see the notes)
     data["table_columns"] = np.array(cols, dtype="S")
@@ -144,8 +153,10 @@ def run(ctx: StageContext) -> Path:
         nm = rr["hinf_norm"] if meth == "hinf" else rr.get("h2_hinf", np.inf)
         metrics[f"fr_hinf_error_d{d}"] = float(nm) if np.isfinite(nm) else -1.0
         metrics[f"fr_hinf_error_db_d{d}"] = float(20 * np.log10(nm)) if np.isfinite(nm) else -1.0
-        metrics[f"fr_bound_d{d}"] = float(rr["pick_bound"])
-        metrics[f"fr_floor_d{d}"] = float(rr["single_zero_floor"])
+        metrics[f"fr_bound_d{d}"] = float(rr["pick_bound"]) if np.isfinite(rr["pick_bound"]) else -1.0
+        metrics[f"fr_floor_d{d}"] = float(rr["single_zero_floor"]) if np.isfinite(rr["single_zero_floor"]) else -1.0
+        if "hinf_filter_gain" in rr:
+            metrics[f"fr_filter_hinf_gain_d{d}"] = float(rr["hinf_filter_gain"])
     if 10 in spec.delays:
         metrics["fr_hinf_error_db"] = metrics["fr_hinf_error_db_d10"]
         metrics["fr_gap_percent_d10"] = float(r1[10].get("hinf_gap_percent", -1.0))
@@ -157,7 +168,7 @@ def run(ctx: StageContext) -> Path:
     _figures(ctx, rows, filters, stab, spec)
     return write_artefact(ctx.out_dir / "invert.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
                           metrics=metrics, systems=systems, data=data,
-                          attrs={"problem": "F_R = argmin ||z^-d I - G F||, M = 1 (eq. 5.37)",
+                          attrs={"problem": f"F_R = argmin ||M z^-d I - G F|| (eq. 5.37), M = {spec.reference}",
                                  "configuration": cfg, "method": meth})
 
 
