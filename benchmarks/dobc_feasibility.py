@@ -1,0 +1,110 @@
+"""Feasibility study for the decoupled DOBC of thesis ch. 4.2 (issue 5, not yet a stage).
+
+For each GTDF of the detect bank, a SISO H-infinity inversion filter F_i of the target path
+E_i: d_i -> U_i^T r_i (eq. 4.13 with m = 1), by SLICOT SB10DD with gamma bisection on
+
+    z1 = W (d - F y),   z2 = W_u F y,   y = E_i d + rho n,
+
+W a sum of resonant peaks at the disturbance frequencies (recipe-style weights), W_u a
+second-order high-pass penalising F above f_u (robustness to the unmodelled bending modes).
+Prints, per design: gamma, |1 - G_ii| at the disturbance frequencies on the design model and, as
+a labelled truth check, with the filters running on the 100-state plant in closed loop with the
+LQGi, and the spectral radius of the integrated loop (LQGi + DOBC, alpha = 1) on the truth plant at
+standstill and 500 Hz spin, with the frequency of any unstable pole.
+
+    python benchmarks/dobc_feasibility.py [artefacts]      (after `make run`)
+
+Measured (this session): peaks 30, W_u = 0.3 (1 + s/w_u)^2 / (1 + s/(31.6 w_u))^2 at 150 Hz:
+|1 - G_ii| on the truth -20.1 / -19.7 / -18.2 dB at 20 / 40 / 80 Hz, loop stable (rho 0.99998
+at standstill and 500 Hz); peaks 60: -21.1 / -20.6 / -18.9 dB, rho 1.0002 at 500 Hz (unstable);
+the first-order W_u of the thesis-style design destabilises the 3.5 kHz bending mode, which the
+18-state identified model does not contain.
+"""
+
+import sys
+import warnings
+
+import control as ct
+import numpy as np
+import slycot
+
+from ambdesign.artefact import read_artefact
+from ambdesign.detect import bank as bk
+from ambdesign.recipe import DetectSpec
+
+warnings.simplefilter("ignore")
+
+
+def synth(E, W, Wu, rho, dt):
+    one = ct.ss([], [], [], [[1.0]], dt)
+    blocks = ct.append(W, W, Wu, E, one)
+    Min = np.array([[1, 0, 0], [0, 0, 1], [0, 0, 1], [1, 0, 0], [0, 1, 0]], float)
+    Mout = np.array([[1, -1, 0, 0, 0], [0, 0, 1, 0, 0], [0, 0, 0, 1, rho]], float)
+    A, B, C, D = blocks.A, blocks.B @ Min, Mout @ blocks.C, Mout @ blocks.D @ Min
+    n = A.shape[0]
+
+    def attempt(g):
+        try:
+            out = slycot.sb10dd(n, 3, 3, 1, 1, g, A, B, C, D)
+        except Exception:  # noqa: BLE001 - infeasible gamma
+            return None
+        if out[1].size and np.max(np.abs(np.linalg.eigvals(out[1]))) >= 1:
+            return None
+        return out[1:5]
+
+    lo, hi = 0.0, 1.0
+    while attempt(hi) is None:
+        lo, hi = hi, 2 * hi
+    Kb = attempt(hi)
+    while hi - lo > 1e-3 * hi:
+        mid = 0.5 * (lo + hi)
+        r = attempt(mid)
+        if r is None:
+            lo = mid
+        else:
+            hi, Kb = mid, r
+    return ct.ss(*Kb, dt), hi
+
+
+def main(folder="artefacts", peak=30.0, wu=0.3, fu=150.0, ratio=1000.0, zeta=0.05, rho=0.1, tones=(20.0, 40.0, 80.0)):
+    ident = read_artefact(f"{folder}/identify.h5", "ambdesign.identify").systems["model"]
+    K = read_artefact(f"{folder}/stabilise.h5", "ambdesign.stabilise").systems["lqgi"].to_control()
+    plant = read_artefact(f"{folder}/plant.h5", "ambdesign.plant")
+    dt = ident.dt
+    b = bk.design_bank(ident.A, ident.B, ident.C, dt, DetectSpec())
+    s = ct.tf("s")
+    Wc = sum(peak * 2 * zeta * (2 * np.pi * f) * s / (s ** 2 + 2 * zeta * (2 * np.pi * f) * s + (2 * np.pi * f) ** 2) for f in tones)
+    W = ct.c2d(ct.ss(Wc), dt, "tustin")
+    Wu = ct.c2d(ct.ss(wu * ((s / (2 * np.pi * fu) + 1) / (s / (2 * np.pi * fu * ratio ** 0.5) + 1)) ** 2), dt, "tustin")
+    Fs, gammas = [], []
+    for i in range(4):
+        R = b.residual_generator(i)
+        Pm = ct.ss(ident.A, ident.B[:, [i]], ident.C, np.zeros((4, 1)), dt)
+        Ei = ct.minreal(ct.ss(R.A, R.B[:, 4:], R.C, R.D[:, 4:], dt) * Pm, verbose=False)
+        F, g = synth(Ei, W, Wu, rho, dt)
+        Fs.append(F)
+        gammas.append(g)
+        b.estimators[i].sys = F * R
+    f = np.array(list(tones))
+    print(f"gamma per channel {np.round(gammas, 3).tolist()}, filter orders {[F.nstates for F in Fs]}")
+    T0 = plant.systems["truth_0hz"]
+    for lab, M in (("model", bk.open_loop_maps(b, f)), ("truth 0 Hz", bk.closed_loop_maps(b, (T0.A, T0.B, T0.C, T0.D), K, f))):
+        S = np.array([[abs(1 - M.estimate[k, i, i]) for i in range(4)] for k in range(len(f))])
+        print(f"{lab}: |1 - G_ii| (dB) at {tones} Hz: {np.round(20 * np.log10(S), 1).tolist()}")
+    Q = bk.parallel([F * b.residual_generator(i) for i, F in enumerate(Fs)])
+    Qu = ct.ss(Q.A, Q.B[:, :4], Q.C, Q.D[:, :4], dt)
+    Qy = ct.ss(Q.A, Q.B[:, 4:], Q.C, Q.D[:, 4:], dt)
+    inner = ct.feedback(ct.ss([], [], [], np.eye(4), dt), Qu)  # u = -(I + Q_u)^-1 (K + Q_y) y
+    for key in ("truth_0hz", "truth_500hz"):
+        if key not in plant.systems:
+            continue
+        T = plant.systems[key]
+        p = ct.feedback(ct.ss(T.A, T.B, T.C, T.D, dt), inner * (K + Qy)).poles()
+        bad = p[np.abs(p) >= 1]
+        hz = sorted({round(abs(np.angle(z)) / (2 * np.pi * dt), 1) for z in bad})
+        print(f"{key} (truth check): LQGi + DOBC (alpha = 1) spectral radius {np.max(np.abs(p)):.6f}"
+              + (f", unstable at {hz} Hz" if len(bad) else ""))
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:2])
