@@ -102,7 +102,7 @@ class AFCChoice:
     p_worst: float
     speeds_hz: np.ndarray
     p_by_speed: np.ndarray
-    table: list  # (d, mu, p_worst) for every delay tried
+    table: list  # (d, mu, p_worst, mu_bar) for every delay tried
 
 
 def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonics, dt: float, *, gain_margin: float,

@@ -106,9 +106,7 @@ def run(sp, Kr1: ct.StateSpace, speed, angle, dt, substeps, noise_std_um, seed, 
                           [f"p{nm}{k}_o"], [f"{nm}{k}"], realise="as_is")
                 ph_adv = ph + h * 2 * np.pi * speed * prm.d1 * dt
             else:
-                Xa, Xb = _gafc_regressor_matrices(prm, ph, h * speed, dt)
-                Xa *= on[:, None, None]
-                Xb *= on[:, None, None]
+                Xa, Xb = _gafc_regressor_matrices(prm, ph, h * speed, dt, on)
                 # xa[4i + j] = Xa[j, i]: (X^T u)_i = sum_j X[j, i] u_j
                 d.exogenous(f"xa{k}", Xa.transpose(0, 2, 1).reshape(n, 16))
                 d.exogenous(f"xb{k}", Xb.transpose(0, 2, 1).reshape(n, 16))
@@ -134,7 +132,9 @@ def run(sp, Kr1: ct.StateSpace, speed, angle, dt, substeps, noise_std_um, seed, 
     return {k: res[k] for k in log}
 
 
-def _gafc_regressor_matrices(prm: AFCParams, ph: np.ndarray, f_tone_hz: np.ndarray, dt: float):
+def _gafc_regressor_matrices(prm: AFCParams, ph: np.ndarray, f_tone_hz: np.ndarray, dt: float, on: np.ndarray):
+    """X_a, X_b of the module docstring, zero before activation; the filtered-X form filters the
+    regressors from the activation on (its start-up transient is part of Fig. 6.15)."""
     G = prm.G_model
     n = len(ph)
     if prm.kind == "gafc_mm":
@@ -147,15 +147,16 @@ def _gafc_regressor_matrices(prm: AFCParams, ph: np.ndarray, f_tone_hz: np.ndarr
                 Re[:, i, j] = np.interp(f_tone_hz, grid, Gg[:, i, j].real)
                 Im[:, i, j] = np.interp(f_tone_hz, grid, Gg[:, i, j].imag)
         s, c = np.sin(ph)[:, None, None], np.cos(ph)[:, None, None]
-        return Re * s + Im * c, Re * c - Im * s
+        g = on[:, None, None]
+        return (Re * s + Im * c) * g, (Re * c - Im * s) * g
     if prm.kind == "gafc_fx":
         Xa = np.empty((n, 4, 4))
         Xb = np.empty((n, 4, 4))
         for j in range(4):
             inp = np.zeros((n, 4))
-            inp[:, j] = np.sin(ph)
+            inp[:, j] = np.sin(ph) * on
             Xa[:, :, j] = apply(G, inp)
-            inp[:, j] = np.cos(ph)
+            inp[:, j] = np.cos(ph) * on
             Xb[:, :, j] = apply(G, inp)
         return Xa, Xb
     raise ValueError(f"unknown AFC kind {prm.kind!r}")

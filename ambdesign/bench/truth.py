@@ -214,9 +214,9 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
     use_tab = ngrid > 0 and om != 0.0
     tbase = 0
     if use_tab:
-        gi = int(abs(speed_hz) / gstep + 0.5)
-        if gi > ngrid - 1:
-            gi = ngrid - 1
+        gi = int(speed_hz / gstep + 0.5)
+        if gi > ngrid - 1 or speed_hz < 0.0:  # outside the table: the per-mode path (the engine sizes it)
+            use_tab = False
         tbase = gt0 + 2 + gi * (2 * nm) * (4 * nm)
     xn = np.empty(2 * nm)
     slopes = np.empty(nm)

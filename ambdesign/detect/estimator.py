@@ -59,6 +59,9 @@ def fault_weight(bandwidth_hz: float, order: int, dt: float) -> tuple[np.ndarray
     wc = 2 * np.pi * bandwidth_hz
     Ac, Bc, Cc, Dc = sig.zpk2ss(*sig.butter(int(order), wc, analog=True, output="zpk"))
     Aw, Bw, Cw, _, _ = sig.cont2discrete((Ac, Bc, Cc, np.zeros_like(Dc)), dt, method="zoh")
+    # the zpk realisation is badly scaled (C ~ 1e7 at order 2): balance it first
+    Aw, (sc, _) = sla.matrix_balance(Aw, permute=False, separate=True)
+    Bw, Cw = Bw / sc[:, None], Cw * sc[None, :]
     X = sla.solve_discrete_lyapunov(Aw, Bw @ Bw.T)
     Cw = Cw / np.sqrt(float((Cw @ X @ Cw.T)[0, 0]))
     return Aw, Bw, Cw
@@ -123,7 +126,8 @@ def design_estimator(g, dt: float, *, delay: int, bandwidth_hz: float, rho_n: fl
                      reduce_tol: float = 1e-3, weight_order: int = 1) -> FaultEstimator:
     """The estimator of filter ``g`` (a :class:`~ambdesign.detect.gtdf.GTDF`): residual generator
     [u, y] -> r_i, the range reduction U^T and F_i, balanced-truncated to the fewest states whose
-    H-infinity error stays below ``reduce_tol`` times the estimator's peak gain."""
+    Hankel tail bound 2 sum sigma_k stays below ``reduce_tol`` times the largest Hankel singular
+    value."""
     A, B, C, L, H = g.A, g.B, g.C, g.L, g.H
     Ab = A - L @ C
     if np.max(np.abs(np.linalg.eigvals(Ab))) >= 1:

@@ -374,7 +374,11 @@ class Diagram:
             elif b.kind == OP_SPINDLE:
                 ops.append([OP_SPINDLE, addidx(rng(b.inputs)), addidx(rng(b.outputs)), 0, 0])
                 spd = b.inputs[3]  # packed now that the speed profile is known (gyroscopic table)
-                vmax = float(np.abs(self.exo[spd][:n_steps]).max()) if spd in self.exo else float(abs(self.const[spd][0]))
+                sv = self.exo[spd][:n_steps] if spd in self.exo else self.const[spd][:1]
+                if np.min(sv) < 0:
+                    raise ValueError(f"block '{b.name}': negative spin speeds are not supported (the gyroscopic "
+                                     "propagator table is built for speeds >= 0)")
+                vmax = float(np.max(sv))
                 spf, sph = truth.pack(b.data["sp"], self.dt, b.data["substeps"], max_speed_hz=vmax)
                 spx = b.data["x0"].copy()
                 spname = b.name
