@@ -113,3 +113,25 @@ def test_corollary5_phase_of_a_pure_delay_is_zero():
     delay = ct.ss(np.eye(d, k=-1), np.eye(d, 1), np.eye(1, d, d - 1), [[0.0]], 1.0)
     ph = corollary5_phase_deg(ct.append(delay, delay), ct.ss([], [], [], -np.eye(2), 1.0) * -1, d, [0.01, 0.1, 0.3], 1.0)
     np.testing.assert_allclose(ph, 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("d,eta", [(3, 2e-4), (10, 5e-5)])
+def test_chirp_residual_against_the_adaptive_law(d, eta):
+    """Complex IAFC with the exact delayed phase on a linear chirp, G F_R = z^-d: the simulated
+    steady residual equals |S(e^{j eta d})| of the demodulated LTI loop (Theorem 4's polynomial)."""
+    from ambdesign.afc.analysis import chirp_residual
+
+    mu, N, A = 0.05, 6000, 1.3
+    t = np.arange(N)
+    phi = 0.2 * t + 0.5 * eta * t ** 2
+    dist = A * np.exp(1j * phi)
+    q = 0.0 + 0.0j
+    r = np.zeros(N, complex)
+    e = np.zeros(N, complex)
+    for k in range(N):
+        r[k] = q * np.exp(1j * phi[k])
+        e[k] = dist[k] + (r[k - d] if k >= d else 0.0)
+        if k >= d:  # the adaptation starts once the phase history reaches d samples back
+            q = q - mu * np.exp(-1j * phi[k - d]) * e[k]
+    tail = np.abs(e[-500:]) / A
+    assert np.allclose(tail, chirp_residual(mu, d, eta), rtol=1e-6)
