@@ -36,16 +36,22 @@ warnings.simplefilter("ignore")
 
 
 def synth(E, W, Wu, rho, dt):
-    one = ct.ss([], [], [], [[1.0]], dt)
-    blocks = ct.append(W, W, Wu, E, one)
-    Min = np.array([[1, 0, 0], [0, 0, 1], [0, 0, 1], [1, 0, 0], [0, 1, 0]], float)
-    Mout = np.array([[1, -1, 0, 0, 0], [0, 0, 1, 0, 0], [0, 0, 0, 1, rho]], float)
+    """min ||[W (d - F y); W_u F y]||_inf over stable F, y = E d + rho n (E: q inputs, p outputs;
+    the SISO weights repeated on every channel)."""
+    q, p = E.ninputs, E.noutputs
+    blocks = ct.append(*([W] * q + [W] * q + [Wu] * q), E, ct.ss([], [], [], np.eye(p), dt))
+    Iq, Ip = np.eye(q), np.eye(p)
+    Zqp, Zpq, Zqq = np.zeros((q, p)), np.zeros((p, q)), np.zeros((q, q))
+    # block inputs [d, u, u, d, n] from [d, n, u]
+    Min = np.block([[Iq, Zqp, Zqq], [Zqq, Zqp, Iq], [Zqq, Zqp, Iq], [Iq, Zqp, Zqq], [Zpq, Ip, Zpq]])
+    # [z1 = o1 - o2, z2 = o3, y = o4 + rho o5]
+    Mout = np.block([[Iq, -Iq, Zqq, Zqp, Zqp], [Zqq, Zqq, Iq, Zqp, Zqp], [Zpq, Zpq, Zpq, Ip, rho * Ip]])
     A, B, C, D = blocks.A, blocks.B @ Min, Mout @ blocks.C, Mout @ blocks.D @ Min
     n = A.shape[0]
 
     def attempt(g):
         try:
-            out = slycot.sb10dd(n, 3, 3, 1, 1, g, A, B, C, D)
+            out = slycot.sb10dd(n, 2 * q + p, 2 * q + p, q, p, g, A, B, C, D)
         except Exception:  # noqa: BLE001 - infeasible gamma
             return None
         if out[1].size and np.max(np.abs(np.linalg.eigvals(out[1]))) >= 1:
@@ -91,6 +97,22 @@ def main(folder="artefacts", peak=30.0, wu=0.3, fu=150.0, ratio=1000.0, zeta=0.0
     for lab, M in (("model", bk.open_loop_maps(b, f)), ("truth 0 Hz", bk.closed_loop_maps(b, (T0.A, T0.B, T0.C, T0.D), K, f))):
         S = np.array([[abs(1 - M.estimate[k, i, i]) for i in range(4)] for k in range(len(f))])
         print(f"{lab}: |1 - G_ii| (dB) at {tones} Hz: {np.round(20 * np.log10(S), 1).tolist()}")
+    # the full MIMO Q_0 of eq. 4.9 on the LQGi observer's residual r_0 (E_0: d -> r_0), same weights
+    stab = read_artefact(f"{folder}/stabilise.h5", "ambdesign.stabilise")
+    L0 = stab.data["lqgi/L0"]
+    E0 = ct.ss(ident.A - L0 @ ident.C, ident.B, ident.C, np.zeros((4, 4)), dt)
+    Q0, g0 = synth(E0, W, Wu, rho, dt)
+    from ambdesign.detect.estimator import reduce_stable
+
+    Q0r = reduce_stable(Q0, 1e-3)
+    Fr = [reduce_stable(F, 1e-3) for F in Fs]
+    bank_states = sum(F.nstates for F in Fr) + sum(b.residual_generator(i).nstates for i in range(4))
+    S0 = [np.linalg.svd(np.eye(4) - Q0(np.exp(2j * np.pi * fk * dt)) @ E0(np.exp(2j * np.pi * fk * dt)),
+                        compute_uv=False)[0] for fk in tones]
+    print(f"Q_0 on the model: max singular value of I - Q_0 E_0 at {tones} Hz: {np.round(20 * np.log10(S0), 1).tolist()} dB")
+    print(f"Q_0 (4x4, eq. 4.9): gamma {g0:.3f}, order {Q0.nstates}, {Q0r.nstates} after balanced truncation "
+          f"(Hankel tail 1e-3); decoupled bank: filters {[F.nstates for F in Fr]} (same reduction) + four {ident.A.shape[0]}-state "
+          f"GTDF observers = {bank_states} states")
     Q = bk.parallel([F * b.residual_generator(i) for i, F in enumerate(Fs)])
     Qu = ct.ss(Q.A, Q.B[:, :4], Q.C, Q.D[:, :4], dt)
     Qy = ct.ss(Q.A, Q.B[:, 4:], Q.C, Q.D[:, 4:], dt)
