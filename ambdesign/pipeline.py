@@ -39,9 +39,10 @@ STAGES: list[StageDef] = [
     StageDef("stabilise", "stabilise.h5", st_stabilise.SCHEMA, ("identify", "plant"), st_stabilise.recipe_hash,
              st_stabilise.run),
     StageDef("detect", "detect.h5", st_detect.SCHEMA, ("identify", "stabilise", "plant"), st_detect.recipe_hash, st_detect.run),
-    StageDef("invert", "invert.h5", st_invert.SCHEMA, ("stabilise",), st_invert.recipe_hash, st_invert.run),
+    StageDef("invert", "invert.h5", st_invert.SCHEMA, ("stabilise", "identify", "detect", "plant"), st_invert.recipe_hash,
+             st_invert.run),
     StageDef("afc", "afc.h5", st_afc.SCHEMA, ("identify", "stabilise", "invert"), st_afc.recipe_hash, st_afc.run),
-    StageDef("verify", "verify.h5", st_verify.SCHEMA, ("plant", "identify", "stabilise", "detect", "afc"), st_verify.recipe_hash, st_verify.run),
+    StageDef("verify", "verify.h5", st_verify.SCHEMA, ("plant", "identify", "stabilise", "detect", "invert", "afc"), st_verify.recipe_hash, st_verify.run),
 ]
 BY_NAME = {s.name: s for s in STAGES}
 DESIGN_STAGES = ["stabilise", "detect", "invert", "afc"]  # `amb design` runs these in order

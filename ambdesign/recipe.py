@@ -425,6 +425,23 @@ def _case2_faults():
                               FaultSignal(channel=4, tones_hz=[9.0, 29.0], amplitude_v=[0.1, 0.05])]
 
 # ---------------------------------------------------------------- invert (ch. 5.5, 6.3) -------
+class DOBCSpec(Strict):
+    """The DOBC of ch. 4 (Youla parameterisation of the LQGi): H-infinity inversion estimators with
+    resonant weights at the disturbance frequencies and a second-order high-frequency penalty."""
+
+    estimator: Literal["q0", "bank"] = "q0"  # MIMO Q_0 of eq. 4.9, or the decoupled F_i of eq. 4.13
+    tones_hz: list[Pos] = [20.0, 40.0, 80.0]
+    peak: Pos = 40.0  # weight W at the tones
+    zeta: Pos = 0.05
+    wu: Pos = 0.5  # W_u = wu (1 + s/w_u)^2 / (1 + s/(sqrt(ratio) w_u))^2
+    fu_hz: Pos = 150.0
+    wu_ratio: Annotated[float, Field(gt=1.0)] = 1000.0
+    rho: Pos = 0.1  # residual noise weight
+    reduce_tolerance: Pos = 1.0e-3
+    alpha_grid: list[Annotated[float, Field(ge=0, le=1)]] = [0.25, 0.5, 0.75]
+    band_hz: tuple[Pos, Pos] = (10.0, 100.0)
+
+
 class InvertSpec(Strict):
     """Plant inversion with a delay, eq. 5.37 with M = 1: F_R for each delay, H-infinity (SLICOT
     SB10DD with gamma bisection, certified by a Nevanlinna-Pick bound) and H2 (Riccati, exact)."""
@@ -443,6 +460,7 @@ class InvertSpec(Strict):
     reference: Literal["one", "lowpass"] = "one"
     lowpass_cutoff_hz: Pos = 1500.0
     lowpass_taps: Annotated[int, Field(ge=3, le=61)] = 9
+    dobc: DOBCSpec = DOBCSpec()
 
 
 # ---------------------------------------------------------------- afc (ch. 5, 6) --------------
@@ -561,8 +579,31 @@ class SpinScenario(Strict):
     seed: int = 41
 
 
+class Disturbance(Strict):
+    channel: Annotated[int, Field(ge=1, le=4)]
+    freq_hz: Pos
+    amplitude_v: Pos
+
+
+class DOBCScenario(Strict):
+    """Thesis ch. 4.5 (Figs. 4.10, 4.11): sinusoidal input disturbances at standstill, LQGi alone
+    against LQGi + the integrated DOBC and fault detection."""
+
+    kind: Literal["dobc"] = "dobc"
+    name: str = "dobc_20hz"
+    disturbances: list[Disturbance] = Field(default_factory=lambda: [Disturbance(channel=1, freq_hz=20.0, amplitude_v=0.2),
+                                                                     Disturbance(channel=2, freq_hz=20.0, amplitude_v=0.2)])
+    onset_s: Pos = 0.5
+    duration_s: Pos = 3.0
+    score_window_s: Pos = 1.0  # output tones over the last second
+    transient_s: Pos = 0.3  # activation transient: detectors settle and the bound applies here
+    reduction_min_db: Pos = 20.0
+    transient_max_um: Pos = 30.0
+    seed: int = 51
+
+
 Scenario = Annotated[Union[LevitateScenario, LiftoffLQGiScenario, StepForceScenario, FaultScenario, HealthyScenario,
-                           SpinScenario],
+                           SpinScenario, DOBCScenario],
                      Field(discriminator="kind")]
 
 

@@ -30,12 +30,13 @@ from ..invert.matching import error_system, hinf_norm, pick_bound, right_inverse
 from ..lti import freqresp, freqresp_schur
 from ..recipe import Recipe, section_sha256
 from .context import StageContext
+from .plant import speed_key
 
 SCHEMA = "ambdesign.invert"
 
 
 def recipe_hash(r: Recipe) -> str:
-    return section_sha256(r.invert, r.afc.objective)
+    return section_sha256(r.invert, r.afc.objective)  # the DOBC settings are inside r.invert
 
 
 def unit_circle_zero_floor(G: ct.StateSpace, tol: float = 1e-6) -> float:
@@ -166,10 +167,123 @@ def run(ctx: StageContext) -> Path:
             metrics[f"fr_y_hinf_error_d{d}"] = float(rows[(3, d)]["hinf_norm"]) if np.isfinite(rows[(3, d)]["hinf_norm"]) else -1.0
             metrics[f"fr_y_bound_d{d}"] = float(rows[(3, d)]["pick_bound"])
     _figures(ctx, rows, filters, stab, spec)
+    dm, dsys, ddata = _dobc(ctx, stab)
+    metrics.update(dm)
+    systems.update(dsys)
+    data.update(ddata)
+    metrics["design_seconds"] = time.perf_counter() - t_all
     return write_artefact(ctx.out_dir / "invert.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
                           metrics=metrics, systems=systems, data=data,
                           attrs={"problem": f"F_R = argmin ||M z^-d I - G F|| (eq. 5.37), M = {spec.reference}",
                                  "configuration": cfg, "method": meth})
+
+
+def _dobc(ctx, stab):
+    """The DOBC of ch. 4 (see :mod:`ambdesign.invert.dobc`): both estimators designed, the recipe's
+    one written.  Safety gate: the LQGi + DOBC loop stable for every frozen alpha in {0, 1}^4 and on
+    the alpha grid, with the identified model and (labelled truth check) the high-order plant at
+    standstill and at the largest speed; otherwise nothing is written."""
+    import itertools
+
+    from ..invert import dobc as db
+
+    spec = ctx.recipe.invert.dobc
+    ident = read_artefact(ctx.input_files["identify"], "ambdesign.identify", required_systems=["model"])
+    det = read_artefact(ctx.input_files["detect"], "ambdesign.detect")
+    plant = read_artefact(ctx.input_files["plant"], "ambdesign.plant")
+    m = ident.systems["model"]
+    A, B, C, dt = m.A, m.B, m.C, m.dt
+    K = stab.systems["lqgi"].to_control()
+    L0 = stab.data["lqgi/L0"]
+    W, Wu = db.weights(spec.tones_hz, spec.peak, spec.zeta, spec.wu, spec.fu_hz, spec.wu_ratio, dt)
+    t0 = time.perf_counter()
+    designs = {"q0": db.design_q0(A, B, C, L0, dt, W, Wu, spec.rho, spec.reduce_tolerance)}
+    gens = [det.systems[f"residual_{i}"].to_control() for i in range(1, 5)]
+    designs["bank"] = db.design_bank(A, B, C, dt, gens, W, Wu, spec.rho, spec.reduce_tolerance)
+    f = np.geomspace(1.0, 0.5 / dt * 0.99, 300)
+    band = (f >= spec.band_hz[0]) & (f <= spec.band_hz[1])
+    tones = np.asarray(spec.tones_hz, float)
+    plants = {"model": (A, B, C, np.zeros((4, 4)))}
+    speeds = plant.data.get("truth/speeds_hz", None)
+    if "truth_0hz" in plant.systems:
+        for sk in sorted({"truth_0hz", speed_key(float(np.max(speeds)) if speeds is not None else 0.0)}):
+            T = plant.systems[sk]
+            plants[sk] = (T.A, T.B, T.C, T.D)
+    metrics, maps = {}, {}
+    for name, dd in designs.items():
+        H = db.estimation_maps(dd, A, B, C, f, dt)
+        Ht = db.estimation_maps(dd, A, B, C, tones, dt)
+        tgt = np.abs(1 - np.einsum("fii->fi", H))
+        nui = np.array([[np.abs(np.delete(H[k, i], i)).max() for i in range(4)] for k in range(len(f))])
+        maps[name] = (tgt, nui)
+        rho_a1 = {k: float(np.max(np.abs(db.closed_loop_poles(P, K, dd, np.ones(4))))) for k, P in plants.items()}
+        metrics.update({
+            f"dobc_{name}_gamma": dd.gamma, f"dobc_{name}_gamma_infeasible": dd.gamma_infeasible,
+            f"dobc_{name}_estimation_error_db_target": float(20 * np.log10(tgt[band].max())),
+            f"dobc_{name}_estimation_error_db_target_at_tones": float(20 * np.log10(np.abs(1 - np.einsum("fii->fi", Ht)).max())),
+            f"dobc_{name}_estimation_error_db_nuisance": float(20 * np.log10(nui[band].max())),
+        })
+        for k, v in rho_a1.items():
+            metrics[f"dobc_{name}_rho_alpha1_{k}"] = v
+        ctx.log(f"dobc {name}: gamma {dd.gamma:.3f}, |1 - G_ii| at {spec.tones_hz} Hz "
+                f"{metrics[f'dobc_{name}_estimation_error_db_target_at_tones']:.1f} dB (worst), nuisance "
+                f"{metrics[f'dobc_{name}_estimation_error_db_nuisance']:.1f} dB in band; alpha = 1 loop rho "
+                + ", ".join(f"{k} {v:.6f}" for k, v in rho_a1.items()))
+    chosen = designs[spec.estimator]
+    alphas = [np.array(a, float) for a in itertools.product((0.0, 1.0), repeat=4)] + [np.full(4, a) for a in spec.alpha_grid]
+    worst = {}
+    for k, P in plants.items():
+        r = max(float(np.max(np.abs(db.closed_loop_poles(P, K, chosen, a)))) for a in alphas)
+        worst[k] = r
+        if r >= 1:
+            raise GateError(f"invert.dobc: the LQGi + DOBC ({spec.estimator}) loop is unstable with {k} for a frozen "
+                            f"alpha (spectral radius {r:.6f}); nothing written")
+    ctx.log(f"dobc {spec.estimator}: stable for all {len(alphas)} frozen alphas on " + ", ".join(
+        f"{k} (rho {v:.6f})" for k, v in worst.items()))
+    metrics.update({
+        "dobc_estimator_q0": int(spec.estimator == "q0"),
+        "q0_order": designs["q0"].orders[0], "q0_order_reduced": designs["q0"].orders[1],
+        "dobc_filter_orders": designs["bank"].orders,
+        "dobc_total_states": int(chosen.Q.nstates + chosen.Ru.nstates),
+        "estimation_error_db_target": metrics[f"dobc_{spec.estimator}_estimation_error_db_target"],
+        "estimation_error_db_nuisance": metrics[f"dobc_{spec.estimator}_estimation_error_db_nuisance"],
+        "dobc_design_seconds": time.perf_counter() - t0,
+        "dobc_frozen_alpha_cases": len(alphas),
+    })
+    for k, v in worst.items():
+        metrics[f"dobc_rho_worst_{k}"] = v
+    names_u = [f"u{i}" for i in range(1, 5)]
+    names_y = [f"y{i}" for i in range(1, 5)]
+    nr = chosen.Ru.noutputs
+    systems = {
+        "dobc_Q": System.from_matrices(chosen.Q.A, chosen.Q.B, chosen.Q.C, chosen.Q.D, dt, [f"r{i}" for i in range(nr)],
+                                       [f"d_hat{i}" for i in range(1, 5)]),
+        "dobc_Ru": System.from_matrices(chosen.Ru.A, chosen.Ru.B, chosen.Ru.C, chosen.Ru.D, dt, names_u,
+                                        [f"r{i}" for i in range(nr)]),
+        "dobc_Ry": System.from_matrices(chosen.Ry.A, chosen.Ry.B, chosen.Ry.C, chosen.Ry.D, dt, names_y,
+                                        [f"r{i}" for i in range(nr)]),
+    }
+    import matplotlib.pyplot as plt
+
+    from ..figures import _save
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for name, (tgt, nui) in maps.items():
+        for i in range(4):
+            ax.semilogx(f, 20 * np.log10(tgt[:, i]), lw=0.8, label=f"{name}: target, ch{i + 1}" if i == 0 else None,
+                        color="C0" if name == "q0" else "C1")
+            ax.semilogx(f, 20 * np.log10(np.maximum(nui[:, i], 1e-12)), lw=0.6, ls="--",
+                        label=f"{name}: nuisance" if i == 0 else None, color="C0" if name == "q0" else "C1")
+    for ft in tones:
+        ax.axvline(ft, color="k", lw=0.4, ls=":")
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("estimation error (dB)")
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"{ctx.recipe.name}: |1 - G_dd_ii| and nuisance |G_dd_ij| on the design model (Fig. 4.9)", fontsize=9)
+    fig.tight_layout()
+    _save(fig, ctx.figures / "invert_dobc_estimation_error.png")
+    return metrics, systems, {"dobc_tones_hz": tones}
 
 
 def _figures(ctx, rows, filters, stab, spec):

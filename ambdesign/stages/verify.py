@@ -18,6 +18,7 @@ from ..figures import time_series
 from ..recipe import BenchPlant, FEPlant, Recipe, section_sha256
 from ..verify import afc_scenarios as ascn
 from ..verify import detect_scenarios as dscn
+from ..verify import dobc_scenarios as bscn
 from ..verify import scenarios as scn
 from .context import StageContext
 
@@ -38,7 +39,7 @@ def run(ctx: StageContext) -> Path:
     stab = read_artefact(ctx.input_files["stabilise"], "ambdesign.stabilise", required_systems=["lqgi", "liftoff"])
     sp = build_spindle(r.plant) if r.verify.scenarios else None
     bank = None
-    if any(sc.kind in ("fault", "healthy") for sc in r.verify.scenarios):
+    if any(sc.kind in ("fault", "healthy", "dobc") for sc in r.verify.scenarios):
         det = read_artefact(ctx.input_files["detect"], "ambdesign.detect",
                             required=["threshold", "u0", "window_samples", "residual_sizes"])
         bank = dscn.DetectBank(det, r.detect.decision)
@@ -61,6 +62,16 @@ def run(ctx: StageContext) -> Path:
         elif sc.kind == "step_force":
             res = scn.step_force(sc, sp, stab.systems["lqgi"].to_control(), *common)
             title = f"step force {sc.force_n:g} N on actuator axis {sc.axis} with the LQGi"
+        elif sc.kind == "dobc":
+            inv = read_artefact(ctx.input_files["invert"], "ambdesign.invert", required_systems=["dobc_Q", "dobc_Ru", "dobc_Ry"])
+            K = stab.systems["lqgi"].to_control()
+            res = bscn.dobc(sc, inv, bank, sp, K, r.dt_s, r.plant.substeps, r.plant.sensors.noise_std_um,
+                            sp.clearance_m * 1e6, r.detect.decision.alarm_level)
+            _dobc_figure(ctx.figures / f"verify_{sc.name}.png", res, sc)
+            results.append(res)
+            for gname, g in res.gates.items():
+                ctx.log(f"  {'PASS' if g.passed else 'FAIL'} {gname}: {g.value:.4g} {g.op} {g.limit:.4g} {g.unit}")
+            continue
         elif sc.kind == "spin":
             K = stab.systems["lqgi"].to_control()
             res = ascn.spin(sc, afc_design, sp, K, r.dt_s, r.plant.substeps, sp.clearance_m * 1e6, np.asarray(sp.ki))
@@ -119,6 +130,18 @@ def run(ctx: StageContext) -> Path:
                          metrics=metrics, data=data, attrs={"passed": passed})
     _write_json(ctx.out_dir / "verify.json", report)
     return out
+
+
+def _dobc_figure(path, res, sc):
+    """Figs. 4.10/4.11: outputs with LQGi alone and with the DOBC, activations, disturbance and
+    its gain-scheduled estimate s = alpha d_hat."""
+    s = res.series
+    tones = ", ".join(f"{d.freq_hz:g} Hz on ch{d.channel}" for d in sc.disturbances)
+    panels = [dict(y=s["y_lqgi"], labels=["y1", "y2", "y3", "y4"], ylabel="y, LQGi alone (um)"),
+              dict(y=s["y_dobc"], labels=["y1", "y2", "y3", "y4"], ylabel="y, LQGi + DOBC (um)"),
+              dict(y=s["alpha"], labels=["alpha1", "alpha2", "alpha3", "alpha4"], ylabel="activation"),
+              dict(y=np.column_stack([s["dist"][:, 0], s["s"][:, 0]]), labels=["d1", "s1 = alpha1 d_hat1"], ylabel="channel 1 (V)")]
+    time_series(path, s["t"], panels, f"{sc.name}: {tones} (truth plant, noise)")
 
 
 def _spin_figures(ctx, sc, res):

@@ -34,6 +34,13 @@ class DetectBank:
         self.delay = int(art.attrs["estimate_delay_samples"])
         self.dec = decision_spec
 
+    @property
+    def split(self):
+        """The stacked residual generator as its u part (strictly proper) and its y part."""
+        from .dobc_scenarios import _split
+
+        return _split(self.res, 4)
+
 
 def _lagged(f: np.ndarray, lag: int) -> np.ndarray:
     out = np.zeros_like(f)

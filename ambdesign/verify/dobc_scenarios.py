@@ -1,0 +1,143 @@
+"""Integrated DOBC and fault detection (thesis ch. 4.3-4.5, Figs. 4.3, 4.4, 4.10, 4.11) on the
+truth plant: sinusoidal disturbances enter the input channels; the GTDF bank of ``detect.h5``
+decides (beta_i = [||r_i|| >= eps_i], alpha_i = T(z) beta_i, eq. 4.21) which channels to
+compensate, and the DOBC of ``invert.h5`` adds u = u_LQGi - diag(alpha) d_hat.  Each scenario
+runs twice, LQGi alone and LQGi + DOBC, with the same noise.
+
+Everything is in the loop (one compiled diagram): the decision is the comparison r_i^2 >= eps_i^2
+realised as a saturated high gain (exact except within 1e-12 of the threshold), the moving
+average as a shift register.  The bank reads the total command u (minus the operating point u0)
+and y, as the real-time target would.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..bench import experiments as ex
+from ..sim.engine import Diagram
+from .scenarios import Gate, ScenarioResult
+
+
+def _split(sys_, m):
+    """[u, y] -> r as a strictly proper u part and a y part (no algebraic loop through u)."""
+    import control as ct
+
+    A, B, C, D = (np.asarray(x, float) for x in (sys_.A, sys_.B, sys_.C, sys_.D))
+    if np.any(D[:, :m]):
+        raise ValueError("the residual generator has a direct feedthrough from u")
+    return ct.ss(A, B[:, :m], C, np.zeros((C.shape[0], m)), sys_.dt), ct.ss(A, B[:, m:], C, D[:, m:], sys_.dt)
+
+
+def _moving_average_bank(k: int, n: int, dt: float):
+    import control as ct
+    import scipy.linalg as sla
+
+    if k == 1:
+        return ct.ss(np.zeros((0, 0)), np.zeros((0, n)), np.zeros((n, 0)), np.eye(n), dt)
+    A1 = np.eye(k - 1, k=-1)
+    B1 = np.zeros((k - 1, 1))
+    B1[0, 0] = 1.0
+    C1 = np.full((1, k - 1), 1.0 / k)
+    return ct.ss(sla.block_diag(*([A1] * n)), sla.block_diag(*([B1] * n)), sla.block_diag(*([C1] * n)),
+                 np.eye(n) / k, dt)
+
+
+def run_dobc(sp, K, dobc_sys, bank, dist, dt, substeps, noise_std_um, seed, x0, with_dobc: bool):
+    n = len(dist)
+    rng = np.random.default_rng(seed)
+    d = Diagram(dt)
+    d.exogenous("dist", dist)
+    d.exogenous("noise", noise_std_um * rng.standard_normal((n, 4)))
+    d.constant("f_ext", np.zeros(4))
+    d.constant("speed", [0.0])
+    d.constant("angle", [0.0])
+    d.gain("plant_in", np.hstack([np.eye(4), np.eye(4)]), ["u", "dist"], ["u_plant"])
+    d.spindle("plant", sp, substeps, dict(u="u_plant", f="f_ext", noise="noise", speed_hz="speed", angle="angle"),
+              dict(y="y", i="i", gap="gap"), x0=x0.get("plant"))
+    d.gain("err", -np.eye(4), ["y"], ["e"])
+    d.lti("K", K, ["e"], ["u_lqgi"], x0=x0.get("K"))
+    log = ["y", "u", "gap"]
+    if with_dobc:
+        Q, Ru, Ry = dobc_sys
+        nr = Ru.noutputs
+        # both observers run on the deviation from the levitation operating point u0 (gravity):
+        # the integral action holds the static load, the DOBC targets what varies
+        d.constant("u0", bank.u0)
+        d.gain("u_dev", np.hstack([np.eye(4), -np.eye(4)]), ["u", "u0"], ["u_dev_o"])
+        d.lti("dobc_Ru", Ru, ["u_dev_o"], ["dobc_ru"])
+        d.lti("dobc_Ry", Ry, ["y"], ["dobc_ry"])
+        d.gain("dobc_r", np.hstack([np.eye(nr), np.eye(nr)]), ["dobc_ru", "dobc_ry"], ["dobc_r0"])
+        d.lti("dobc_Q", Q, ["dobc_r0"], ["d_hat"])
+        # decision on the GTDF residuals (eq. 4.21)
+        Rb_u, Rb_y = bank.split
+        d.lti("bank_Ru", Rb_u, ["u_dev_o"], ["bank_ru"])
+        d.lti("bank_Ry", Rb_y, ["y"], ["bank_ry"])
+        nb = Rb_u.noutputs
+        d.gain("bank_r", np.hstack([np.eye(nb), np.eye(nb)]), ["bank_ru", "bank_ry"], ["bank_r_o"])
+        d.product("bank_r2", "bank_r_o", "bank_r_o", "bank_r2_o")
+        # ||r_i||^2 per filter (sizes from detect.h5), minus eps_i^2, times a huge gain, into [0, 1]
+        S = np.zeros((4, nb))
+        off = 0
+        for i, sz in enumerate(bank.sizes):
+            S[i, off:off + sz] = 1.0
+            off += sz
+        d.constant("eps2", bank.eps ** 2)
+        d.gain("beta_pre", np.hstack([1e12 * S, -1e12 * np.eye(4)]), ["bank_r2_o", "eps2"], ["beta_pre_o"])
+        d.saturation("beta", "beta_pre_o", "beta_o", 0.0, 1.0)
+        d.lti("alpha", _moving_average_bank(bank.window, 4, dt), ["beta_o"], ["alpha_o"], realise="as_is")
+        d.product("s", "alpha_o", "d_hat", "s_o")
+        d.gain("u_sum", np.hstack([np.eye(4), -np.eye(4)]), ["u_lqgi", "s_o"], ["u"])
+        log += ["alpha_o", "s_o", "d_hat"]
+    else:
+        d.gain("u_sum", np.eye(4), ["u_lqgi"], ["u"])
+    return d.run(n, log=log)
+
+
+def _tone_amplitudes(y, f_hz, dt, sl):
+    t = np.arange(y.shape[0])[sl] * dt
+    return np.array([2 * np.abs((y[sl] * np.exp(-2j * np.pi * f * t)[:, None]).mean(axis=0)) for f in f_hz])
+
+
+def dobc(sc, inv, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm, decimate=10) -> ScenarioResult:
+    n = int(round(sc.duration_s / dt))
+    k0 = int(round(sc.onset_s / dt))
+    t = np.arange(n) * dt
+    dist = np.zeros((n, 4))
+    freqs = sorted({ds.freq_hz for ds in sc.disturbances})
+    for ds in sc.disturbances:
+        dist[k0:, ds.channel - 1] += ds.amplitude_v * np.sin(2 * np.pi * ds.freq_hz * (t[k0:] - sc.onset_s))
+    x0 = ex.levitated_state(sp, K, dt, substeps, 0.5)
+    dsys = (inv.systems["dobc_Q"].to_control(), inv.systems["dobc_Ru"].to_control(), inv.systems["dobc_Ry"].to_control())
+    base = run_dobc(sp, K, dsys, bank, dist, dt, substeps, noise_std_um, sc.seed, x0, False)
+    comp = run_dobc(sp, K, dsys, bank, dist, dt, substeps, noise_std_um, sc.seed, x0, True)
+    # final window: a whole number of periods of every tone (1 s holds integer periods of 20/40/80 Hz)
+    w = int(round(sc.score_window_s / dt))
+    sl = slice(n - w, n)
+    A0 = _tone_amplitudes(base["y"], freqs, dt, sl)
+    A1 = _tone_amplitudes(comp["y"], freqs, dt, sl)
+    red = [float(-20 * np.log10(np.linalg.norm(a1) / np.linalg.norm(a0))) for a0, a1 in zip(A0, A1)]
+    alpha = comp["alpha_o"]
+    ch = sorted({ds.channel - 1 for ds in sc.disturbances})
+    after = slice(k0 + int(round(sc.transient_s / dt)), n)
+    active = [bool(alpha[after, i].min() >= alarm) if i in ch else False for i in range(4)]
+    off = [bool(alpha[after, i].max() < alarm) for i in range(4) if i not in ch]
+    tr = slice(k0, k0 + int(round(sc.transient_s / dt)))
+    transient = float(np.abs(comp["y"][tr]).max())
+    gates = {
+        "disturbed_detectors_active": Gate(float(all(active[i] for i in ch)), 1.0, ">="),
+        "undisturbed_detectors_off": Gate(float(all(off)) if off else 1.0, 1.0, ">="),
+        "reduction_db_worst_tone": Gate(min(red), sc.reduction_min_db, ">=", "dB"),
+        "no_touchdown": Gate(max(float(base["gap"].max()), float(comp["gap"].max())), clearance_um, "<", "um"),
+        "activation_transient_um": Gate(transient, sc.transient_max_um, "<=", "um"),
+    }
+    metrics = {f"reduction_db_{f:g}hz": r for f, r in zip(freqs, red)}
+    metrics.update({f"alpha_final_{i + 1}": float(alpha[-1, i]) for i in range(4)})
+    metrics.update({"activation_transient_um": transient, "lqgi_peak_um": float(np.abs(base["y"][k0:]).max()),
+                    "dobc_peak_um_after_transient": float(np.abs(comp["y"][after]).max())})
+    first = [float(np.argmax(alpha[k0:, i] >= alarm) * dt) if alpha[k0:, i].max() >= alarm else -1.0 for i in range(4)]
+    metrics.update({f"activation_delay_s_{i + 1}": first[i] for i in range(4)})
+    s = slice(None, None, decimate)
+    series = dict(t=t[s], y_lqgi=base["y"][s], y_dobc=comp["y"][s], alpha=alpha[s], dist=dist[s], s=comp["s_o"][s],
+                  d_hat=comp["d_hat"][s])
+    return ScenarioResult(sc.name, gates, metrics, series)
