@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 RECIPE ?= recipes/ambs.yaml
 OUT    ?= artefacts
 
-.PHONY: install run test bench clean plant verify variant rotor-b own-fe examples dobc
+.PHONY: install run test bench clean plant verify variant rotor-b own-fe examples
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -34,9 +34,6 @@ variant: $(STAMP)
 
 rotor-b: $(STAMP)
 	$(AMB) run recipes/own_spindle_file.yaml --out $(OUT)/rotor_b
-
-dobc: $(STAMP)
-	$(AMB) run recipes/ambs_dobc.yaml --out $(OUT)/dobc
 
 own-fe: $(STAMP)
 	$(AMB) run recipes/own_spindle_fe.yaml --out $(OUT)/own_fe

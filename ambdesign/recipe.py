@@ -384,8 +384,10 @@ class DecisionSpec(Strict):
     """eq. 4.21: beta_i = [||r_i|| >= eps_i], alpha_i = moving average (window k) of beta_i."""
 
     healthy_duration_s: Pos = 2.0
-    safety_factor: Annotated[float, Field(ge=1.0)] = 2.0
+    safety_factor: Annotated[float, Field(ge=1.0)] = 3.5
     window_samples: Annotated[int, Field(ge=1, le=10000)] = 100
+    # norm over the last N samples (1: the instantaneous norm of eq. 4.21); 250 = half a period at 20 Hz
+    norm_window_samples: Annotated[int, Field(ge=1, le=10000)] = 250
     alarm_level: Annotated[float, Field(gt=0, le=1)] = 0.5  # a detector fires when alpha_i >= this
     arm_s: NonNeg = 0.2  # start-up time ignored by the decision (filter transients)
     seed: int = 21
@@ -598,7 +600,9 @@ class DOBCScenario(Strict):
     score_window_s: Pos = 1.0  # output tones over the last second
     transient_s: Pos = 0.3  # activation transient: detectors settle and the bound applies here
     reduction_min_db: Pos = 20.0
-    transient_max_um: Pos = 30.0
+    # peak |y| while the DOBC switches on, relative to LQGi alone in the same window (<= 1: the
+    # activation never makes the response worse than not compensating)
+    transient_max_ratio: Pos = 1.0
     seed: int = 51
 
 

@@ -80,3 +80,16 @@ verify:
     - {kind: spin, name: gafc_realisations, profile: constant, speed_hz: 500.0, hold_s: 2.0, afc_on_s: 0.1,
        runs: [gafc_mm_normalised, gafc_fx_normalised], hold_reduction_min_db: null, ramp_reduction_min_db: null,
        all_runs_reduction_min_db: 20.0, decay_check: false}
+    # thesis ch. 4.5: integrated DOBC and fault detection against LQGi alone (Figs. 4.10, 4.11)
+    - kind: dobc
+      name: dobc_20hz
+      disturbances:
+        - {channel: 1, freq_hz: 20.0, amplitude_v: 0.2}
+        - {channel: 2, freq_hz: 20.0, amplitude_v: 0.2}
+    - kind: dobc
+      name: dobc_80_40hz
+      disturbances:
+        - {channel: 1, freq_hz: 80.0, amplitude_v: 0.2}
+        - {channel: 2, freq_hz: 80.0, amplitude_v: 0.2}
+        - {channel: 3, freq_hz: 40.0, amplitude_v: 0.1}
+        - {channel: 4, freq_hz: 40.0, amplitude_v: 0.1}

@@ -1,8 +1,8 @@
 """The integrated DOBC and fault detection (ch. 4.3-4.5) on the small recipe's chain: the invert
 stage's safety gate held (every frozen alpha stable on model and truth), and in closed loop with
 the truth plant the detectors of the disturbed channels switch the DOBC on, the others stay off,
-and the 20 Hz disturbance in the output falls by more than 15 dB (the issue's gate is 20 dB; the
-default design reaches 20.1 dB on the bench chain, see recipes/ambs_dobc.yaml)."""
+and the 20 Hz disturbance in the output falls by more than 15 dB (the bench chain's verify gates
+20 dB; the default design reaches 21.9 dB there)."""
 
 import json
 import shutil

@@ -59,10 +59,20 @@ def bank_inputs(log: LoopLog, u0: np.ndarray) -> np.ndarray:
     return np.hstack([log.u_cmd - u0[None, :], log.y])
 
 
-def decisions(residuals: np.ndarray, sizes: list[int], eps: np.ndarray, window: int, dt: float):
-    """beta_i (threshold on ||r_i||, eq. 4.21) and alpha_i = T(z) beta_i for each filter."""
+def decisions(residuals: np.ndarray, sizes: list[int], eps: np.ndarray, window: int, dt: float, norm_window: int = 1):
+    """beta_i (threshold on ||r_i||, eq. 4.21) and alpha_i = T(z) beta_i for each filter.
+
+    ``norm_window`` > 1 takes the norm over the last ``norm_window`` samples,
+    ||r_i||(t) = sqrt(mean_{s in window} |r_i(s)|^2), instead of the instantaneous one: with a
+    rank-one projector the residual is a scalar and a sinusoidal fault drives it through zero twice
+    a period, so the instantaneous beta chatters (alpha averaged 0.94-0.98 at 40 and 80 Hz); a
+    window of half the slowest period makes the norm of a steady sinusoid constant."""
     offs = np.concatenate([[0], np.cumsum(sizes)])
     norms = np.column_stack([weighted_norm(residuals[:, offs[i]:offs[i + 1]]) for i in range(len(sizes))])
+    if norm_window > 1:
+        w = int(norm_window)
+        norms = np.sqrt(np.column_stack([np.convolve(norms[:, i] ** 2, np.full(w, 1.0 / w))[: len(norms)]
+                                         for i in range(norms.shape[1])]))
     beta = (norms >= eps[None, :]).astype(float)
     # T(z) of (4.21) from zero state, as a convolution (same numbers as ``moving_average``)
     k = int(window)

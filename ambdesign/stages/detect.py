@@ -157,7 +157,7 @@ def run(ctx: StageContext) -> Path:
     res = apply(bank.residuals(), bank_inputs(log, u0))
     sizes = [e.U.shape[1] for e in bank.estimators]
     skip = int(round(dec.arm_s / dt))
-    norms, _, _ = decisions(res, sizes, np.full(len(sizes), np.inf), dec.window_samples, dt)
+    norms, _, _ = decisions(res, sizes, np.full(len(sizes), np.inf), dec.window_samples, dt, dec.norm_window_samples)
     eps = dec.safety_factor * norms[skip:].max(axis=0)
     metrics.update({
         "detection_threshold": [float(x) for x in eps],
@@ -197,6 +197,7 @@ def run(ctx: StageContext) -> Path:
     data["threshold"] = eps
     data["u0"] = u0
     data["window_samples"] = np.array(dec.window_samples)
+    data["norm_window_samples"] = np.array(dec.norm_window_samples)
     data["residual_sizes"] = np.array(sizes)
     data["freq_hz"] = fg
     data["separation_model_db"] = sep_model

@@ -283,6 +283,17 @@ def _dobc(ctx, stab):
     ax.set_title(f"{ctx.recipe.name}: |1 - G_dd_ii| and nuisance |G_dd_ij| on the design model (Fig. 4.9)", fontsize=9)
     fig.tight_layout()
     _save(fig, ctx.figures / "invert_dobc_estimation_error.png")
+    # Q_0 against the decoupled bank: states of the real-time DOBC (observers + filters)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    q0, bank = designs["q0"], designs["bank"]
+    n_obs = A.shape[0]
+    ax.bar(["Q_0 (eq. 4.9)\nunreduced", "Q_0\nreduced", "bank F_i\n(4.13, reduced)"],
+           [q0.orders[0] + n_obs, q0.orders[1] + n_obs, sum(bank.orders) + 4 * n_obs], color=["C0", "C0", "C1"])
+    ax.set_ylabel("DOBC states (filters + observers)")
+    ax.set_title(f"Q_0: {q0.orders[0]} -> {q0.orders[1]} states + one {n_obs}-state observer; bank: {bank.orders} "
+                 f"+ four observers", fontsize=8)
+    fig.tight_layout()
+    _save(fig, ctx.figures / "invert_dobc_orders.png")
     return metrics, systems, {"dobc_tones_hz": tones}
 
 

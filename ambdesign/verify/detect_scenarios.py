@@ -30,6 +30,7 @@ class DetectBank:
         self.eps = np.asarray(art.data["threshold"], float)
         self.u0 = np.asarray(art.data["u0"], float)
         self.window = int(art.data["window_samples"])
+        self.norm_window = int(art.data["norm_window_samples"]) if "norm_window_samples" in art.data else 1
         self.sizes = [int(s) for s in np.atleast_1d(art.data["residual_sizes"])]
         self.delay = int(art.attrs["estimate_delay_samples"])
         self.dec = decision_spec
@@ -83,7 +84,7 @@ def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um
         fd = np.zeros((n, 4))
         nr_direct = np.full(4, np.nan)
     res = apply(bank.res, inp)
-    norms, beta, alpha = decisions(res, bank.sizes, bank.eps, bank.window, dt)
+    norms, beta, alpha = decisions(res, bank.sizes, bank.eps, bank.window, dt, bank.norm_window)
     arm = int(round(bank.dec.arm_s / dt))
     fired_after = (alpha[max(k0, arm):] >= bank.dec.alarm_level).any(axis=0)
     false_before = int((alpha[arm:k0] >= bank.dec.alarm_level).any(axis=1).sum())
@@ -128,7 +129,7 @@ def healthy(sc, bank: DetectBank, sp, K, dt: float, substeps: int, noise_std_um:
     x0 = ex.levitated_state(sp, K, dt, substeps, 0.5)
     log = run_loop(sp, K, n, dt, substeps, noise_std_um, sc.seed, x0=x0)
     res = apply(bank.res, bank_inputs(log, bank.u0))
-    norms, beta, alpha = decisions(res, bank.sizes, bank.eps, bank.window, dt)
+    norms, beta, alpha = decisions(res, bank.sizes, bank.eps, bank.window, dt, bank.norm_window)
     arm = int(round(bank.dec.arm_s / dt))
     fa = int((alpha[arm:] >= bank.dec.alarm_level).any(axis=1).sum())
     gates = {"false_alarm_samples": Gate(float(fa), 0.0, "<=", "samples"),

@@ -82,8 +82,14 @@ def run_dobc(sp, K, dobc_sys, bank, dist, dt, substeps, noise_std_um, seed, x0, 
         for i, sz in enumerate(bank.sizes):
             S[i, off:off + sz] = 1.0
             off += sz
+        d.gain("bank_n2", S, ["bank_r2_o"], ["bank_n2_o"])  # ||r_i||^2
+        if bank.norm_window > 1:  # the norm over the last norm_window samples (detect.closedloop.decisions)
+            d.lti("bank_nw", _moving_average_bank(bank.norm_window, 4, dt), ["bank_n2_o"], ["bank_n2w_o"], realise="as_is")
+            n2 = "bank_n2w_o"
+        else:
+            n2 = "bank_n2_o"
         d.constant("eps2", bank.eps ** 2)
-        d.gain("beta_pre", np.hstack([1e12 * S, -1e12 * np.eye(4)]), ["bank_r2_o", "eps2"], ["beta_pre_o"])
+        d.gain("beta_pre", np.hstack([1e12 * np.eye(4), -1e12 * np.eye(4)]), [n2, "eps2"], ["beta_pre_o"])
         d.saturation("beta", "beta_pre_o", "beta_o", 0.0, 1.0)
         d.lti("alpha", _moving_average_bank(bank.window, 4, dt), ["beta_o"], ["alpha_o"], realise="as_is")
         d.product("s", "alpha_o", "d_hat", "s_o")
@@ -124,16 +130,18 @@ def dobc(sc, inv, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm, 
     off = [bool(alpha[after, i].max() < alarm) for i in range(4) if i not in ch]
     tr = slice(k0, k0 + int(round(sc.transient_s / dt)))
     transient = float(np.abs(comp["y"][tr]).max())
+    transient_base = float(np.abs(base["y"][tr]).max())
     gates = {
         "disturbed_detectors_active": Gate(float(all(active[i] for i in ch)), 1.0, ">="),
         "undisturbed_detectors_off": Gate(float(all(off)) if off else 1.0, 1.0, ">="),
         "reduction_db_worst_tone": Gate(min(red), sc.reduction_min_db, ">=", "dB"),
         "no_touchdown": Gate(max(float(base["gap"].max()), float(comp["gap"].max())), clearance_um, "<", "um"),
-        "activation_transient_um": Gate(transient, sc.transient_max_um, "<=", "um"),
+        "activation_transient_ratio": Gate(transient / transient_base, sc.transient_max_ratio, "<="),
     }
     metrics = {f"reduction_db_{f:g}hz": r for f, r in zip(freqs, red)}
     metrics.update({f"alpha_final_{i + 1}": float(alpha[-1, i]) for i in range(4)})
-    metrics.update({"activation_transient_um": transient, "lqgi_peak_um": float(np.abs(base["y"][k0:]).max()),
+    metrics.update({"activation_transient_um": transient, "lqgi_transient_window_peak_um": transient_base,
+                    "lqgi_peak_um": float(np.abs(base["y"][k0:]).max()),
                     "dobc_peak_um_after_transient": float(np.abs(comp["y"][after]).max())})
     first = [float(np.argmax(alpha[k0:, i] >= alarm) * dt) if alpha[k0:, i].max() >= alarm else -1.0 for i in range(4)]
     metrics.update({f"activation_delay_s_{i + 1}": first[i] for i in range(4)})
