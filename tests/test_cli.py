@@ -62,7 +62,7 @@ def test_run_show_export_and_skip(tmp_path, small_chain):
     for k in ["n_states", "unstable_pole_count", "unstable_poles_hz", "flexible_modes_hz"]:
         assert k in s["metrics"]
     v = json.loads(runner.invoke(app, ["show", str(out / "verify.h5"), "--json"]).stdout)
-    assert set(v["inputs"]) == {"plant", "identify", "stabilise", "detect", "afc"}
+    assert set(v["inputs"]) == {"plant", "identify", "stabilise", "detect", "invert", "afc"}
     # export
     for fmt in ["mat", "npz", "json"]:
         r4 = runner.invoke(app, ["export", str(out / "plant.h5"), "--format", fmt])

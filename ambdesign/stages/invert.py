@@ -182,7 +182,8 @@ def _dobc(ctx, stab):
     """The DOBC of ch. 4 (see :mod:`ambdesign.invert.dobc`): both estimators designed, the recipe's
     one written.  Safety gate: the LQGi + DOBC loop stable for every frozen alpha in {0, 1}^4 and on
     the alpha grid, with the identified model and (labelled truth check) the high-order plant at
-    standstill and at the largest speed; otherwise nothing is written."""
+    standstill and at the largest speed; otherwise the DOBC is not written (the inversion filters,
+    independent of it, still are) and ``dobc_available`` = 0 says why."""
     import itertools
 
     from ..invert import dobc as db
@@ -235,12 +236,20 @@ def _dobc(ctx, stab):
     for k, P in plants.items():
         r = max(float(np.max(np.abs(db.closed_loop_poles(P, K, chosen, a)))) for a in alphas)
         worst[k] = r
-        if r >= 1:
-            raise GateError(f"invert.dobc: the LQGi + DOBC ({spec.estimator}) loop is unstable with {k} for a frozen "
-                            f"alpha (spectral radius {r:.6f}); nothing written")
+    failed = {k: v for k, v in worst.items() if v >= 1}
+    if failed:
+        # the DOBC is an add-on: an unsafe one is not written, the inversion filters still are
+        why = ", ".join(f"{k} (spectral radius {v:.6f})" for k, v in failed.items())
+        ctx.log(f"WARNING invert.dobc: the LQGi + DOBC ({spec.estimator}) loop is unstable for a frozen alpha with {why}; "
+                "the DOBC is not written (verify's dobc scenarios will refuse to run)")
+        metrics.update({"dobc_available": 0, "q0_order": designs["q0"].orders[0], "dobc_frozen_alpha_cases": len(alphas)})
+        for k, v in worst.items():
+            metrics[f"dobc_rho_worst_{k}"] = v
+        return metrics, {}, {"dobc_tones_hz": tones, "dobc_unavailable_reason": np.array(why, dtype="S")}
     ctx.log(f"dobc {spec.estimator}: stable for all {len(alphas)} frozen alphas on " + ", ".join(
         f"{k} (rho {v:.6f})" for k, v in worst.items()))
     metrics.update({
+        "dobc_available": 1,
         "dobc_estimator_q0": int(spec.estimator == "q0"),
         "q0_order": designs["q0"].orders[0], "q0_order_reduced": designs["q0"].orders[1],
         "dobc_filter_orders": designs["bank"].orders,

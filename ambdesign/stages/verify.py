@@ -13,7 +13,7 @@ import numpy as np
 
 from ..artefact import read_artefact, write_artefact
 from ..bench.spindle import build_spindle
-from ..errors import RecipeError
+from ..errors import GateError, RecipeError
 from ..figures import time_series
 from ..recipe import BenchPlant, FEPlant, Recipe, section_sha256
 from ..verify import afc_scenarios as ascn
@@ -63,7 +63,11 @@ def run(ctx: StageContext) -> Path:
             res = scn.step_force(sc, sp, stab.systems["lqgi"].to_control(), *common)
             title = f"step force {sc.force_n:g} N on actuator axis {sc.axis} with the LQGi"
         elif sc.kind == "dobc":
-            inv = read_artefact(ctx.input_files["invert"], "ambdesign.invert", required_systems=["dobc_Q", "dobc_Ru", "dobc_Ry"])
+            inv = read_artefact(ctx.input_files["invert"], "ambdesign.invert")
+            if "dobc_Q" not in inv.systems:
+                why = inv.data.get("dobc_unavailable_reason", b"not designed")
+                raise GateError(f"{ctx.input_files['invert']}: no DOBC to verify in scenario {sc.name}: the invert stage's "
+                                f"safety gate refused it ({np.asarray(why).astype(str)})")
             K = stab.systems["lqgi"].to_control()
             res = bscn.dobc(sc, inv, bank, sp, K, r.dt_s, r.plant.substeps, r.plant.sensors.noise_std_um,
                             sp.clearance_m * 1e6, r.detect.decision.alarm_level)
