@@ -14,11 +14,9 @@ standstill and 500 Hz spin, with the frequency of any unstable pole.
 
     python benchmarks/dobc_feasibility.py [artefacts]      (after `make run`)
 
-Measured (this session): peaks 30, W_u = 0.3 (1 + s/w_u)^2 / (1 + s/(31.6 w_u))^2 at 150 Hz:
-|1 - G_ii| on the truth -20.1 / -19.7 / -18.2 dB at 20 / 40 / 80 Hz, loop stable (rho 0.99998
-at standstill and 500 Hz); peaks 60: -21.1 / -20.6 / -18.9 dB, rho 1.0002 at 500 Hz (unstable);
-the first-order W_u of the thesis-style design destabilises the 3.5 kHz bending mode, which the
-18-state identified model does not contain.
+Defaults are the invert stage's (ambdesign.invert.dobc): peak 40, W_u = 0.5 (1 + s/w_u)^2 /
+(1 + s/(31.6 w_u))^2 at 150 Hz.  A first-order W_u destabilises the 3.5 kHz bending mode, which
+the 18-state identified model does not contain.
 """
 
 import sys
@@ -26,62 +24,26 @@ import warnings
 
 import control as ct
 import numpy as np
-import slycot
-
 from ambdesign.artefact import read_artefact
 from ambdesign.detect import bank as bk
+from ambdesign.invert.dobc import hinf_estimator, weights
 from ambdesign.recipe import DetectSpec
 
 warnings.simplefilter("ignore")
 
 
 def synth(E, W, Wu, rho, dt):
-    """min ||[W (d - F y); W_u F y]||_inf over stable F, y = E d + rho n (E: q inputs, p outputs;
-    the SISO weights repeated on every channel)."""
-    q, p = E.ninputs, E.noutputs
-    blocks = ct.append(*([W] * q + [W] * q + [Wu] * q), E, ct.ss([], [], [], np.eye(p), dt))
-    Iq, Ip = np.eye(q), np.eye(p)
-    Zqp, Zpq, Zqq = np.zeros((q, p)), np.zeros((p, q)), np.zeros((q, q))
-    # block inputs [d, u, u, d, n] from [d, n, u]
-    Min = np.block([[Iq, Zqp, Zqq], [Zqq, Zqp, Iq], [Zqq, Zqp, Iq], [Iq, Zqp, Zqq], [Zpq, Ip, Zpq]])
-    # [z1 = o1 - o2, z2 = o3, y = o4 + rho o5]
-    Mout = np.block([[Iq, -Iq, Zqq, Zqp, Zqp], [Zqq, Zqq, Iq, Zqp, Zqp], [Zpq, Zpq, Zpq, Ip, rho * Ip]])
-    A, B, C, D = blocks.A, blocks.B @ Min, Mout @ blocks.C, Mout @ blocks.D @ Min
-    n = A.shape[0]
-
-    def attempt(g):
-        try:
-            out = slycot.sb10dd(n, 2 * q + p, 2 * q + p, q, p, g, A, B, C, D)
-        except Exception:  # noqa: BLE001 - infeasible gamma
-            return None
-        if out[1].size and np.max(np.abs(np.linalg.eigvals(out[1]))) >= 1:
-            return None
-        return out[1:5]
-
-    lo, hi = 0.0, 1.0
-    while attempt(hi) is None:
-        lo, hi = hi, 2 * hi
-    Kb = attempt(hi)
-    while hi - lo > 1e-3 * hi:
-        mid = 0.5 * (lo + hi)
-        r = attempt(mid)
-        if r is None:
-            lo = mid
-        else:
-            hi, Kb = mid, r
-    return ct.ss(*Kb, dt), hi
+    F, g, _ = hinf_estimator(E, W, Wu, rho, dt)
+    return F, g
 
 
-def main(folder="artefacts", peak=30.0, wu=0.3, fu=150.0, ratio=1000.0, zeta=0.05, rho=0.1, tones=(20.0, 40.0, 80.0)):
+def main(folder="artefacts", peak=40.0, wu=0.5, fu=150.0, ratio=1000.0, zeta=0.05, rho=0.1, tones=(20.0, 40.0, 80.0)):
     ident = read_artefact(f"{folder}/identify.h5", "ambdesign.identify").systems["model"]
     K = read_artefact(f"{folder}/stabilise.h5", "ambdesign.stabilise").systems["lqgi"].to_control()
     plant = read_artefact(f"{folder}/plant.h5", "ambdesign.plant")
     dt = ident.dt
     b = bk.design_bank(ident.A, ident.B, ident.C, dt, DetectSpec())
-    s = ct.tf("s")
-    Wc = sum(peak * 2 * zeta * (2 * np.pi * f) * s / (s ** 2 + 2 * zeta * (2 * np.pi * f) * s + (2 * np.pi * f) ** 2) for f in tones)
-    W = ct.c2d(ct.ss(Wc), dt, "tustin")
-    Wu = ct.c2d(ct.ss(wu * ((s / (2 * np.pi * fu) + 1) / (s / (2 * np.pi * fu * ratio ** 0.5) + 1)) ** 2), dt, "tustin")
+    W, Wu = weights(tones, peak, zeta, wu, fu, ratio, dt)
     Fs, gammas = [], []
     for i in range(4):
         R = b.residual_generator(i)

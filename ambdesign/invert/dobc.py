@@ -26,6 +26,7 @@ import control as ct
 import numpy as np
 import slycot
 
+from ..detect.bank import parallel
 from ..detect.estimator import reduce_stable
 
 
@@ -133,16 +134,9 @@ def design_bank(A, B, C, dt, residual_generators, W, Wu, rho, reduce_tol) -> DOB
     Q = ct.ss(sla.block_diag(*[F.A for F in Fs]), sla.block_diag(*[F.B for F in Fs]), sla.block_diag(*[F.C for F in Fs]),
               sla.block_diag(*[F.D for F in Fs]), dt)
     m = B.shape[1]
-    Ru = _parallel([ct.ss(R.A, R.B[:, :m], R.C, R.D[:, :m], dt) for R in residual_generators])
-    Ry = _parallel([ct.ss(R.A, R.B[:, m:], R.C, R.D[:, m:], dt) for R in residual_generators])
+    Ru = parallel([ct.ss(R.A, R.B[:, :m], R.C, R.D[:, :m], dt) for R in residual_generators])
+    Ry = parallel([ct.ss(R.A, R.B[:, m:], R.C, R.D[:, m:], dt) for R in residual_generators])
     return DOBC("bank", Q, Ru, Ry, float(max(gs)), float(max(los)), orders)
-
-
-def _parallel(systems):
-    import scipy.linalg as sla
-
-    return ct.ss(sla.block_diag(*[s.A for s in systems]), np.vstack([s.B for s in systems]),
-                 sla.block_diag(*[s.C for s in systems]), np.vstack([s.D for s in systems]), systems[0].dt)
 
 
 def closed_loop_poles(plant, K: ct.StateSpace, dobc: DOBC, alpha) -> np.ndarray:

@@ -30,17 +30,12 @@ def _split(sys_, m):
 
 
 def _moving_average_bank(k: int, n: int, dt: float):
+    """T(z) of eq. 4.21 on each of n channels (:func:`ambdesign.detect.decision.moving_average`)."""
     import control as ct
-    import scipy.linalg as sla
 
-    if k == 1:
-        return ct.ss(np.zeros((0, 0)), np.zeros((0, n)), np.zeros((n, 0)), np.eye(n), dt)
-    A1 = np.eye(k - 1, k=-1)
-    B1 = np.zeros((k - 1, 1))
-    B1[0, 0] = 1.0
-    C1 = np.full((1, k - 1), 1.0 / k)
-    return ct.ss(sla.block_diag(*([A1] * n)), sla.block_diag(*([B1] * n)), sla.block_diag(*([C1] * n)),
-                 np.eye(n) / k, dt)
+    from ..detect.decision import moving_average
+
+    return ct.append(*([moving_average(k, dt)] * n))
 
 
 def run_dobc(sp, K, dobc_sys, bank, dist, dt, substeps, noise_std_um, seed, x0, with_dobc: bool):
