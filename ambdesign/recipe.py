@@ -299,6 +299,10 @@ class ExperimentSpec(Strict):
     controller: InitialController | None = None
     prbs: PRBSSpec = PRBSSpec()
     sweep: SweepSpec = SweepSpec()
+    # a second PRBS record with the rotor spinning at the largest plant speed (bench and FE plants),
+    # for a model at speed (the AFC's convergence prediction there; the standstill model has no
+    # gyroscopics)
+    prbs_at_speed: bool = True
 
 
 # ---------------------------------------------------------------- identify -------------------
@@ -576,7 +580,7 @@ class SpinScenario(Strict):
     harmonic2_reduction_min_db: Pos | None = None  # double-tone IAFC on the 2x harmonic
     all_runs_reduction_min_db: Pos | None = None  # every run (gafc_realisations)
     decay_check: bool = True  # a constant-speed IAFC switch-on, decay against the predicted pole (reported)
-    decay_gate: bool = False  # gate the decay rate on decay_tolerance (not met on the bench: see the afc note)
+    decay_gate: bool = True  # gate the decay rate on decay_tolerance
     decay_tolerance: Pos = 0.1
     seed: int = 41
 

@@ -98,6 +98,17 @@ def run(ctx: StageContext) -> Path:
             f"(thesis: d = 10, mu = 0.04 / 0.02)")
     m = ident.systems["model"]
     Kr1 = lqgi_with_r1(stab.data["lqgi/K0"], stab.data["lqgi/Ki"], stab.data["lqgi/L0"], m.A, m.B, m.C, dt)
+    if "model_at_speed" in ident.systems:
+        # the convergence prediction at the speed of the spinning record, with the model identified
+        # there (the standstill design model has no gyroscopics)
+        ms = ident.systems["model_at_speed"]
+        v = float(ident.metrics["speed_model_hz"])
+        Gv = closed_loop_r1(Kr1, (ms.A, ms.B, ms.C, ms.D), rows)
+        pv = dominant_afc_pole(Gv * inv.systems[fr_name.format(d)].to_control(),
+                               iafc_lti(single.mu, [2 * np.pi * v * dt], d, 4, dt))
+        metrics.update(speed_model_hz=v, p_predicted_at_speed_model=pv)
+        ctx.log(f"afc: predicted dominant pole at {v:g} Hz with the model identified there: {pv:.5f} "
+                f"(standstill model: {dominant_afc_pole(GF[d], iafc_lti(single.mu, [2 * np.pi * v * dt], d, 4, dt)):.5f})")
     FR = inv.systems[fr_name.format(d)]
     systems = {
         "F_R": FR,
@@ -161,6 +172,17 @@ def _figures(ctx, GF, single, double, speeds, dt, d):
                            ylabel="dB"))
     magnitude_panels(ctx.figures / "afc_inverse_diagonal.png", f, panels[-3:],
                      f"{ctx.recipe.name}: G_ur1 F_R z^d, ideally 1 (Figs. 6.13, 6.14)")
+
+
+def closed_loop_r1(Kr1: ct.StateSpace, plant, rows: slice) -> ct.StateSpace:
+    """r1 -> u (rows 0:4) or y (rows 4:8) of the plant (A, B, C, D) in closed loop with the LQGi
+    that takes r1 at its integrators (eq. 6.3 with another plant than the observer's)."""
+    A, B, C, D = (np.asarray(x, float) for x in plant)
+    n = A.shape[0]
+    Acl = np.block([[Kr1.A, -Kr1.B[:, :4] @ C], [B @ Kr1.C, A]])
+    Bcl = np.vstack([Kr1.B[:, 4:], np.zeros((n, 4))])
+    Ccl = np.vstack([np.hstack([Kr1.C, np.zeros((4, n))]), np.hstack([np.zeros((4, Kr1.nstates)), C])])[rows]
+    return ct.ss(Acl, Bcl, Ccl, np.zeros((4, 4)), Kr1.dt)
 
 
 def dominant_pole_ideal(mu: float, d: int) -> float:

@@ -98,6 +98,23 @@ def run(ctx: StageContext) -> Path:
         "model": System.from_matrices(A, B, C, D, dt, INPUT_NAMES, OUTPUT_NAMES, INPUT_UNITS, OUTPUT_UNITS),
         "arx_realisation": System.from_matrices(*full, dt, INPUT_NAMES, OUTPUT_NAMES, INPUT_UNITS, OUTPUT_UNITS),
     }
+    if "experiments/prbs_at_speed/u" in d:
+        # a model at speed from the spinning record: the synchronous unbalance and runout (and their
+        # second harmonics) are regressed out along the encoder angle first; they are no response
+        # to the excitation, and left in they bias the ARX fit
+        ua, ya = d["experiments/prbs_at_speed/u"], d["experiments/prbs_at_speed/y"]
+        ang = d["experiments/prbs_at_speed/angle_rad"]
+        X = np.column_stack([np.sin(ang), np.cos(ang), np.sin(2 * ang), np.cos(2 * ang), np.ones_like(ang)])
+        ua = ua - X @ np.linalg.lstsq(X, ua, rcond=None)[0]
+        ya = ya - X @ np.linalg.lstsq(X, ya, rcond=None)[0]
+        check_record(ua, ya, spec.na, spec.nb, spec.nk, name=f"{src}: experiments/prbs_at_speed")
+        _, _, ms, _ = identify_model(ua, ya, spec.na, spec.nb, spec.nk, spec.order)
+        v = float(d["experiments/prbs_at_speed/speed_hz"])
+        systems["model_at_speed"] = System.from_matrices(*ms, dt, INPUT_NAMES, OUTPUT_NAMES, INPUT_UNITS, OUTPUT_UNITS)
+        metrics["speed_model_hz"] = v
+        metrics["speed_model_unstable_poles_hz"] = val.unstable_poles_hz(ms[0], dt).tolist()
+        ctx.log(f"model at {v:g} Hz spin from the spinning PRBS record ({ms[0].shape[0]} states, harmonics 1 and 2 of "
+                "the encoder angle removed)")
     data = {"arx/A": np.array(arx.A), "arx/B": np.array(arx.B), "arx/nk": np.array(arx.nk),
             "reduction/hankel_singular_values": hsv, "frd/freq_hz": f, "frd/P_re": P.real, "frd/P_im": P.imag}
     return write_artefact(ctx.out_dir / "identify.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,

@@ -18,7 +18,7 @@ from ..bench.fe_import import reduction_error_percent
 from ..bench.fileplant import load_state_space
 from ..bench.measured import read_record, read_sweep
 from ..bench.initial import initial_controller
-from ..bench.spindle import FORCE_NAMES, INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS, build_spindle
+from ..bench.spindle import FORCE_NAMES, INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS, Spindle, build_spindle
 from ..errors import GateError
 from ..figures import bode_grid
 from ..recipe import BenchPlant, FEPlant, MeasuredPlant, Recipe, section_sha256
@@ -158,6 +158,21 @@ def run(ctx: StageContext) -> Path:
         data[f"experiments/{name}/u"] = rec.u
         data[f"experiments/{name}/y"] = rec.y
         data[f"experiments/{name}/excitation"] = exc
+    if r.experiment.prbs_at_speed and isinstance(plant_for_sim, Spindle) and max(speeds) > 0:
+        v = float(max(speeds))
+        ctx.log(f"closed-loop PRBS experiment at {v:g} Hz spin ({pe.duration_s:g} s)")
+        n = int(round(pe.duration_s / dt))
+        x1 = ex.truth_loop(plant_for_sim, K, dt, substeps, int(round(0.5 / dt)), speed_hz=v, x0=x0).final
+        exc = ex.prbs(n, pe, pe.seed + 7)
+        rec = ex.truth_loop(plant_for_sim, K, dt, substeps, n, u_extra=exc, noise_std_um=noise, seed=pe.seed + 1007,
+                            x0=x1, speed_hz=v)
+        recs["prbs_at_speed"] = rec
+        data["experiments/prbs_at_speed/u"] = rec.u
+        data["experiments/prbs_at_speed/y"] = rec.y
+        data["experiments/prbs_at_speed/excitation"] = exc
+        data["experiments/prbs_at_speed/speed_hz"] = np.array(v)
+        # the encoder angle of the record (constant speed from angle 0 at its first sample)
+        data["experiments/prbs_at_speed/angle_rad"] = 2 * np.pi * v * dt * np.arange(n)
     ctx.log(f"stepped-sine sweep ({r.experiment.sweep.n_freq} frequencies x 4 channels)")
     f, P, U, Y = ex.sine_sweep(plant_for_sim, K, dt, substeps, r.experiment.sweep, noise, x0)
     data["experiments/sweep/freq_hz"] = f

@@ -31,6 +31,8 @@ class AFCDesign:
         self.d, self.d1, self.d2 = int(m["delay"]), int(m["d1"]), int(m["d2"])
         self.mu, self.mu_double = float(m["mu"]), float(m["mu_double"])
         self.objective = str(art.attrs.get("objective", "u"))  # the signal the AFC minimises
+        self.speed_model_hz = float(m.get("speed_model_hz", -1.0))
+        self.p_at_speed_model = float(m.get("p_predicted_at_speed_model", -1.0))
 
 
 def _params(kind: str, des: AFCDesign, f_hz: float, on_from: int) -> AFCParams:
@@ -155,7 +157,9 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     k1 = int(np.argmax(env < 0.1 * a0))
     k2 = int(np.argmax(env < 1e-3 * a0))
     GF = des.G * des.F_R
-    p_pred = dominant_afc_pole(GF, iafc_lti(des.mu, [2 * np.pi * f * dt], des.d, 4, dt))
+    p_standstill = dominant_afc_pole(GF, iafc_lti(des.mu, [2 * np.pi * f * dt], des.d, 4, dt))
+    # the design's prediction: from the model identified at this speed when there is one
+    p_pred = des.p_at_speed_model if abs(des.speed_model_hz - f) < 1e-9 else p_standstill
     if k1 == 0 or k2 <= k1 + 2:
         rate_meas = np.nan
     else:
@@ -165,19 +169,13 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     rate_pred = -np.log(p_pred)
     rel = abs(rate_meas / rate_pred - 1.0) if np.isfinite(rate_meas) else np.inf
     t_conv = (k2 * win) * dt if k2 > 0 else np.inf
-    p_truth = np.nan
-    try:
-        A, B, C, D = sp.discrete(f, dt)
-        P = ct.ss(A, B[:, :4], C, D[:, :4], dt)
-        Kr = des.Kr1
-        Acl = np.block([[Kr.A, -Kr.B[:, :4] @ P.C], [P.B @ Kr.C, P.A]])
-        Cout = (np.hstack([Kr.C, np.zeros((4, P.nstates))]) if des.objective == "u"
-                else np.hstack([np.zeros((4, Kr.nstates)), P.C]))
-        Gt = ct.ss(Acl, np.vstack([Kr.B[:, 4:], np.zeros((P.nstates, 4))]), Cout, np.zeros((4, 4)), dt)
-        p_truth = dominant_afc_pole(Gt * des.F_R, iafc_lti(des.mu, [2 * np.pi * f * dt], des.d, 4, dt))
-    except Exception:  # noqa: BLE001 - the labelled check is optional
-        pass
-    m = {"decay.p_predicted": p_pred, "decay.p_predicted_truth": float(p_truth) if np.isfinite(p_truth) else -1.0, "decay.p_measured": float(np.exp(-rate_meas)) if np.isfinite(rate_meas) else -1.0,
+    from ..stages.afc import closed_loop_r1
+
+    A, B, C, D = sp.discrete(f, dt)  # labelled truth check: the high-order plant at this speed
+    Gt = closed_loop_r1(des.Kr1, (A, B[:, :4], C, D[:, :4]), slice(0, 4) if des.objective == "u" else slice(4, 8))
+    p_truth = dominant_afc_pole(Gt * des.F_R, iafc_lti(des.mu, [2 * np.pi * f * dt], des.d, 4, dt))
+    m = {"decay.p_predicted": p_pred, "decay.p_predicted_standstill_model": p_standstill,
+         "decay.p_predicted_truth": float(p_truth), "decay.p_measured": float(np.exp(-rate_meas)) if np.isfinite(rate_meas) else -1.0,
          "decay.rate_error": float(rel) if np.isfinite(rel) else -1.0, "decay.convergence_time_s": float(t_conv)
          if np.isfinite(t_conv) else -1.0}
     g = {"decay_rate_vs_predicted": Gate(float(rel), sc.decay_tolerance, "<=")} if sc.decay_gate else {}
