@@ -41,6 +41,17 @@ def lqgi_with_r1(K0, Ki, L0, A, B, C, dt) -> ct.StateSpace:
     return ct.ss(Ac, Bc, Cc, np.zeros((B.shape[1], 2 * p)), dt)
 
 
+def closed_loop_r1(Kr1: ct.StateSpace, plant, rows: slice) -> ct.StateSpace:
+    """r1 -> u (rows 0:4) or y (rows 4:8) of the plant (A, B, C, D) in closed loop with the LQGi
+    that takes r1 at its integrators (eq. 6.3 with another plant than the observer's)."""
+    A, B, C, D = (np.asarray(x, float) for x in plant)
+    n = A.shape[0]
+    Acl = np.block([[Kr1.A, -Kr1.B[:, :4] @ C], [B @ Kr1.C, A]])
+    Bcl = np.vstack([Kr1.B[:, 4:], np.zeros((n, 4))])
+    Ccl = np.vstack([np.hstack([Kr1.C, np.zeros((4, n))]), np.hstack([np.zeros((4, Kr1.nstates)), C])])[rows]
+    return ct.ss(Acl, Bcl, Ccl, np.zeros((4, 4)), Kr1.dt)
+
+
 def profile(segments: list[tuple[float, float, float]], dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Speed (Hz) and encoder angle (rad) from segments (duration_s, f_start_hz, f_end_hz), linear in each."""
     sp = []

@@ -96,17 +96,10 @@ class DOBC:
     orders: list
 
     def estimator(self) -> ct.StateSpace:
-        """[u, y] -> d_hat as one system (for analysis)."""
-        R = ct.ss(self.Ru.A, np.hstack([self.Ru.B, self.Ry.B]), self.Ru.C, np.hstack([self.Ru.D, self.Ry.D]), self.Ru.dt) \
-            if np.allclose(self.Ru.A, self.Ry.A) else _stack(self.Ru, self.Ry)
-        return self.Q * R
-
-
-def _stack(Ru, Ry):
-    import scipy.linalg as sla
-
-    return ct.ss(sla.block_diag(Ru.A, Ry.A), sla.block_diag(Ru.B, Ry.B), np.hstack([Ru.C, Ry.C]),
-                 np.hstack([Ru.D, Ry.D]), Ru.dt)
+        """[u, y] -> d_hat as one system (for analysis); R_u and R_y share their state (both
+        designs build them from one observer per residual)."""
+        return self.Q * ct.ss(self.Ru.A, np.hstack([self.Ru.B, self.Ry.B]), self.Ru.C,
+                              np.hstack([self.Ru.D, self.Ry.D]), self.Ru.dt)
 
 
 def design_q0(A, B, C, L0, dt, W, Wu, rho, reduce_tol) -> DOBC:

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..afc.analysis import (choose_delay_and_gain, corollary4_margin, corollary5_phase_deg, dominant_afc_pole,
                              iafc_lti)
-from ..afc.sim import lqgi_with_r1
+from ..afc.sim import closed_loop_r1, lqgi_with_r1
 from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
 from ..artefact import System, read_artefact, write_artefact
 from ..errors import GateError
@@ -172,17 +172,6 @@ def _figures(ctx, GF, single, double, speeds, dt, d):
                            ylabel="dB"))
     magnitude_panels(ctx.figures / "afc_inverse_diagonal.png", f, panels[-3:],
                      f"{ctx.recipe.name}: G_ur1 F_R z^d, ideally 1 (Figs. 6.13, 6.14)")
-
-
-def closed_loop_r1(Kr1: ct.StateSpace, plant, rows: slice) -> ct.StateSpace:
-    """r1 -> u (rows 0:4) or y (rows 4:8) of the plant (A, B, C, D) in closed loop with the LQGi
-    that takes r1 at its integrators (eq. 6.3 with another plant than the observer's)."""
-    A, B, C, D = (np.asarray(x, float) for x in plant)
-    n = A.shape[0]
-    Acl = np.block([[Kr1.A, -Kr1.B[:, :4] @ C], [B @ Kr1.C, A]])
-    Bcl = np.vstack([Kr1.B[:, 4:], np.zeros((n, 4))])
-    Ccl = np.vstack([np.hstack([Kr1.C, np.zeros((4, n))]), np.hstack([np.zeros((4, Kr1.nstates)), C])])[rows]
-    return ct.ss(Acl, Bcl, Ccl, np.zeros((4, 4)), Kr1.dt)
 
 
 def dominant_pole_ideal(mu: float, d: int) -> float:

@@ -17,7 +17,7 @@ import control as ct
 import numpy as np
 
 from ..afc.analysis import dominant_afc_pole, iafc_lti
-from ..afc.sim import AFCParams, profile, run, spinning_state, synchronous, synchronous_track
+from ..afc.sim import AFCParams, closed_loop_r1, profile, run, spinning_state, synchronous, synchronous_track
 from ..lti import freqresp
 from .scenarios import Gate, ScenarioResult
 
@@ -169,8 +169,6 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     rate_pred = -np.log(p_pred)
     rel = abs(rate_meas / rate_pred - 1.0) if np.isfinite(rate_meas) else np.inf
     t_conv = (k2 * win) * dt if k2 > 0 else np.inf
-    from ..stages.afc import closed_loop_r1
-
     A, B, C, D = sp.discrete(f, dt)  # labelled truth check: the high-order plant at this speed
     Gt = closed_loop_r1(des.Kr1, (A, B[:, :4], C, D[:, :4]), slice(0, 4) if des.objective == "u" else slice(4, 8))
     p_truth = dominant_afc_pole(Gt * des.F_R, iafc_lti(des.mu, [2 * np.pi * f * dt], des.d, 4, dt))
