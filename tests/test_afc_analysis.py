@@ -119,7 +119,7 @@ def test_corollary5_phase_of_a_pure_delay_is_zero():
 def test_chirp_residual_against_the_adaptive_law(d, eta):
     """Complex IAFC with the exact delayed phase on a linear chirp, G F_R = z^-d: the simulated
     steady residual equals |S(e^{j eta d})| of the demodulated LTI loop (Theorem 4's polynomial)."""
-    from ambdesign.afc.analysis import chirp_residual
+    from ambdesign.afc.chirp import chirp_residual
 
     mu, N, A = 0.05, 6000, 1.3
     t = np.arange(N)

@@ -178,19 +178,3 @@ def corollary5_phase_deg(G: ct.StateSpace, F_R: ct.StateSpace, d: int, freqs_hz,
     f = np.asarray(freqs_hz, float)
     H = freqresp(G * F_R, f, dt) * np.exp(2j * np.pi * f * d * dt)[:, None, None]
     return np.rad2deg(np.angle(np.einsum("fii->fi", H)))
-
-
-def chirp_residual(mu: float, d: int, eta: float) -> float:
-    """Steady residual |e| / |disturbance| of the single-tone complex IAFC on a linear chirp,
-    omega(t) = omega_0 + eta t (rad/sample, eta in rad/sample^2), with G F_R = z^-d (E = 0).
-
-    With the adaptation regressor taken from the stored phase history, e^{-j phi(t-d)} (as
-    :mod:`ambdesign.afc.sim` does from the encoder angle), the demodulated error
-    eps = e^{-j phi(t-d)} e obeys the LTI loop eps = S D, S(z) = (z - 1) z^d / (z^{d+1} - z^d + mu):
-    the characteristic polynomial of Theorem 4 (5.50), at any speed profile.  The demodulated
-    disturbance D = A e^{j(phi(t) - phi(t-d))} rotates at eta d per sample on a linear chirp, so
-    the residual is |S(e^{j eta d})|; at constant speed S(1) = 0.  (Theorem 5's regressors
-    e^{-j eta t (t-d)} approximate that phase and make the loop periodically time-varying, hence
-    its LTI approximation (5.65); with the exact phase none is needed.)"""
-    z = np.exp(1j * eta * d)
-    return float(abs((z - 1) * z ** d / (z ** (d + 1) - z ** d + mu)))
