@@ -484,6 +484,8 @@ class AFCSpec(Strict):
     n_speeds: Annotated[int, Field(ge=2, le=200)] = 16
     gain_margin: Annotated[float, Field(gt=1.0)] = 2.0  # mu <= mu_bar / gain_margin
     advance_samples: Annotated[int, Field(ge=0)] = 0  # d1; the adaptation delay is d2 = d - d1
+    # the chirp analysis of ch. 5.7 (Theorem 5): a linear ramp 0 -> speed_max in this time
+    chirp_ramp_s: Pos = 5.0
 
 
 # ---------------------------------------------------------------- verify ---------------------

@@ -109,6 +109,8 @@ def run(ctx: StageContext) -> Path:
         metrics.update(speed_model_hz=v, p_predicted_at_speed_model=pv)
         ctx.log(f"afc: predicted dominant pole at {v:g} Hz with the model identified there: {pv:.5f} "
                 f"(standstill model: {dominant_afc_pole(GF[d], iafc_lti(single.mu, [2 * np.pi * v * dt], d, 4, dt)):.5f})")
+    chirp_metrics, chirp_data = _chirp(GF[d], single.mu, d, speeds, vmax, spec.chirp_ramp_s, dt, ctx)
+    metrics.update(chirp_metrics)
     FR = inv.systems[fr_name.format(d)]
     systems = {
         "F_R": FR,
@@ -123,7 +125,9 @@ def run(ctx: StageContext) -> Path:
         "table_columns": np.array(["d", "mu", "p_worst", "mu_bar"], dtype="S"),
     }
     data["table"] = np.where(np.isfinite(data["table"]), data["table"], -1.0)
+    data.update({k: v for k, v in chirp_data.items() if not k.startswith("_")})
     _figures(ctx, GF, single, double, speeds, dt, d)
+    _chirp_figure(ctx, chirp_data, chirp_metrics, single.mu, d, single.p_by_speed)
     return write_artefact(ctx.out_dir / "afc.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
                           metrics=metrics, systems=systems, data=data,
                           attrs={"configuration": 1, "objective": obj,
@@ -172,6 +176,80 @@ def _figures(ctx, GF, single, double, speeds, dt, d):
                            ylabel="dB"))
     magnitude_panels(ctx.figures / "afc_inverse_diagonal.png", f, panels[-3:],
                      f"{ctx.recipe.name}: G_ur1 F_R z^d, ideally 1 (Figs. 6.13, 6.14)")
+
+
+def _chirp(GF, mu: float, d: int, speeds, vmax: float, ramp_s: float, dt: float, ctx):
+    """Ch. 5.7 for the chosen d and mu on the ramp 0 -> vmax in ramp_s: Theorem 5's LTI
+    approximation (5.65) predicts loop poles within (1 -/+ mu)^(1/T) of the circle, T = pi / eta;
+    the printed regressor (5.61) leads the phase by w d / 2 only, so its frozen-time pole (with the
+    actual E: the IAFC of (6.19) with advance d / 2) is compared with the law this stage designs
+    (advance d from the encoder angle), and the printed law is simulated on the ramp (E = 0)."""
+    from ..afc import chirp
+
+    n = int(round(ramp_s / dt))
+    w_max = 2 * np.pi * vmax * dt
+    eta = w_max / (2 * n)  # w(t) = 2 eta t reaches w_max at the end of the ramp
+    lo, hi = chirp.theorem5_rate_bounds(mu, eta, d)
+    w = 2 * np.pi * speeds * dt
+    p_model = np.array([dominant_afc_pole(GF, iafc_lti(mu, [wi], d / 2, 4, dt)) for wi in w])
+    p_ideal = np.array([chirp.frozen_pole(mu, d, th) for th in chirp.printed_phase_error(w, d)])
+    limit = chirp.frozen_speed_limit(mu, d, dt, vmax)
+    bad = np.nonzero(p_model >= 1.0)[0]
+    limit_model = float(vmax if bad.size == 0 else speeds[max(bad[0] - 1, 0)])
+    e_printed, _ = chirp.simulate(mu, d, eta, n, law="printed")
+    e_exact, _ = chirp.simulate(mu, d, eta, n, law="exact")
+    k = np.arange(n)
+    rates = {f: chirp.homogeneous_rate(mu, d, eta, int(f / vmax * n), 600) for f in (0.1 * vmax, 0.4 * vmax, 0.7 * vmax)}
+    ctx.log(f"afc: chirp 0-{vmax:g} Hz in {ramp_s:g} s (eta {eta:.3g} rad/sample^2, T = pi/eta = {np.pi / eta:.3g} samples): "
+            f"Theorem 5 (5.65) predicts loop poles in [{lo:.9f}, {hi:.9f}]; the printed law (5.61) measured "
+            + ", ".join(f"{r:.4f} at {f:g} Hz" for f, r in rates.items())
+            + f"; frozen-stable up to {limit:.0f} Hz (E = 0), {limit_model:.0f} Hz (actual E); the encoder-phase law "
+            f"this stage designs has no such limit")
+    metrics = {"chirp_eta": eta, "chirp_period_samples": np.pi / eta * (1 if d % 2 == 0 else 2),  # Theorem 5 (a)
+               "chirp_theorem5_p_min": lo, "chirp_theorem5_p_max": hi,
+               "chirp_printed_speed_limit_hz": limit, "chirp_printed_speed_limit_model_hz": limit_model,
+               "chirp_printed_p_max_model": float(p_model.max()),
+               "chirp_printed_residual_end": float(np.abs(e_printed[-200:]).max()),
+               "chirp_exact_residual_end": float(np.abs(e_exact[-200:]).max())}
+    data = {"chirp_p_printed_frozen_model": p_model, "chirp_p_printed_frozen_ideal": p_ideal,
+            "_speed": k / n * vmax, "_e_printed": e_printed, "_e_exact": e_exact, "_rates": rates, "_speeds": speeds}
+    return metrics, data
+
+
+def _chirp_figure(ctx, data, m, mu, d, p_design):
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    ax = axes[0]
+    sp = data["_speeds"]
+    ax.plot(sp, data["chirp_p_printed_frozen_model"], "o-", ms=3, label="printed law (5.61), frozen, actual E")
+    ax.plot(sp, data["chirp_p_printed_frozen_ideal"], "--", label="printed law, frozen, E = 0")
+    ax.plot(sp, p_design, "g.-", ms=3, label="encoder-phase law (this design), actual E")
+    f, r = zip(*sorted(data["_rates"].items()))
+    ax.plot(f, r, "kx", ms=8, label="printed law, simulated free response (E = 0)")
+    ax.axhspan(m["chirp_theorem5_p_min"], m["chirp_theorem5_p_max"], color="r", alpha=0.4,
+               label="Theorem 5 LTI approximation (5.65): all poles")
+    ax.axhline(1.0, color="r", lw=0.6)
+    ax.annotate(f"Theorem 5: |p| - 1 within +-{m['chirp_theorem5_p_max'] - 1:.1e}", (sp[0], 1.0), xytext=(0, 4),
+                textcoords="offset points", fontsize=7, color="r")
+    ax.set_xlabel("instantaneous spin frequency (Hz)")
+    ax.set_ylabel("per-sample convergence |p|")
+    ax.set_title(f"chirp IAFC, d = {d}, mu = {mu:.3g} (ch. 5.7)", fontsize=9)
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    step = max(1, data["_speed"].size // 4000)
+    for key, lab in (("_e_printed", "printed regressor e^{-j eta t(t-d)} (5.61)"), ("_e_exact", "exact delayed phase (encoder)")):
+        ax.semilogy(data["_speed"][::step], np.maximum(np.abs(data[key][::step]), 1e-12), lw=0.7, label=lab)
+    ax.set_ylim(1e-6, 1e3)
+    ax.set_xlabel("instantaneous spin frequency (Hz)")
+    ax.set_ylabel("|e| / |disturbance|")
+    ax.set_title("the adaptive law simulated on the ramp, G F_R = z^-d", fontsize=9)
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=7)
+    fig.suptitle(f"{ctx.recipe.name}: Theorem 5 against the simulated chirp IAFC")
+    fig.tight_layout()
+    _save(fig, ctx.figures / "afc_chirp.png")
 
 
 def dominant_pole_ideal(mu: float, d: int) -> float:
