@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 RECIPE ?= recipes/ambs.yaml
 OUT    ?= artefacts
 
-.PHONY: install run test bench clean plant verify variant rotor-b own-fe examples
+.PHONY: install run test bench clean plant verify variant config2 rotor-b own-fe examples
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,9 @@ test: $(STAMP)
 
 variant: $(STAMP)
 	$(AMB) run recipes/ambs_variant.yaml --out $(OUT)/variant
+
+config2: $(STAMP)
+	$(AMB) run recipes/ambs_config2.yaml --out $(OUT)/config2
 
 rotor-b: $(STAMP)
 	$(AMB) run recipes/own_spindle_file.yaml --out $(OUT)/rotor_b

@@ -460,12 +460,17 @@ class InvertSpec(Strict):
     bisection_rtol: Pos = 1.0e-4
     reduce_tolerance: Pos = 0.01  # reduced F_R keeps ||E||_inf within (1 + this) of the unreduced
     recheck_points: Annotated[int, Field(ge=100, le=200000)] = 4000  # uniform grid for the recheck of the exact norm
-    # the reference model M of eq. 5.37: "one" (M = 1, the thesis's choice for configuration 1) or
+    # the reference model M of eq. 5.37: "one" (M = 1, the thesis's choice for configuration 1);
     # "lowpass", the zero-phase N(z) N(z^-1) of Remark 5 (FIR N of lowpass_taps taps, d >= taps - 1),
-    # which lowers F_R's high-frequency gain (H-infinity method, configuration 1)
-    reference: Literal["one", "lowpass"] = "one"
+    # which lowers F_R's high-frequency gain (H-infinity method, configuration 1); or "highpass",
+    # the DC blocker M = (1 + a)/2 (z - 1)/(z - a) with its corner at highpass_corner_hz
+    # (H-infinity, configuration 2: G_ur2(1) = 0 leaves no H-infinity optimum with M = 1)
+    reference: Literal["one", "lowpass", "highpass"] = "one"
     lowpass_cutoff_hz: Pos = 1500.0
     lowpass_taps: Annotated[int, Field(ge=3, le=61)] = 9
+    highpass_corner_hz: Pos = 2.0
+    # configuration 2 leaves F(1) free (G_ur2(1) = 0 = M(1)); this eps bounds ||F||_inf <= gamma / eps
+    hinf_eps_config2: Pos = 1.0e-2
     dobc: DOBCSpec = DOBCSpec()
 
 
@@ -475,7 +480,9 @@ class AFCSpec(Strict):
     command): the delay d among the F_R of ``invert.h5`` and the gain mu, from the closed-loop
     dominant pole over the speed range with the actual inversion error."""
 
-    configuration: Literal[1] = 1
+    # 1: the AFC signal at the LQGi integrators (G_ur1); 2: at the plant input (G_ur2); the same
+    # as invert.configuration, whose F_R it uses
+    configuration: Literal[1, 2] = 1
     # "u": minimise the control command (automation balancing, G = G_ur1); "y": minimise the
     # measured position (imbalance compensation, G = G_yr1, its own F_R from invert)
     objective: Literal["u", "y"] = "u"
@@ -633,6 +640,21 @@ class Recipe(Strict):
     invert: InvertSpec = InvertSpec()
     afc: AFCSpec = AFCSpec()
     verify: VerifySpec = VerifySpec()
+
+    @model_validator(mode="after")
+    def _configurations_agree(self):
+        inv, afc = self.invert, self.afc
+        if afc.configuration != inv.configuration:
+            raise ValueError(f"afc.configuration = {afc.configuration} but invert.configuration = {inv.configuration}: "
+                             f"the AFC uses the F_R that invert designs, so the two must be equal")
+        if inv.reference == "highpass" and (inv.configuration != 2 or inv.method != "hinf"):
+            raise ValueError("invert.reference: highpass is built for invert.configuration: 2 with invert.method: hinf "
+                             f"(got configuration {inv.configuration}, method {inv.method})")
+        if inv.reference == "lowpass" and inv.configuration != 1:
+            raise ValueError("invert.reference: lowpass is built for invert.configuration: 1")
+        if afc.configuration == 2 and afc.objective != "u":
+            raise ValueError("afc.objective: y (imbalance compensation) is built for configuration 1 only")
+        return self
 
     @model_validator(mode="after")
     def _scenarios_need_a_truth_plant(self):

@@ -1,7 +1,9 @@
-"""AFC in closed loop with the truth plant (thesis ch. 6.2-6.4, configuration 1).
+"""AFC in closed loop with the truth plant (thesis ch. 6.2-6.4).
 
-The LQGi takes the AFC signal r1 at its integrators (eq. 6.3, Fig. 6.1); the AFC minimises the
-control command u.  Laws, per tone k with phase phi_k = h_k theta (theta the encoder angle):
+Configuration 1: the LQGi takes the AFC signal r1 at its integrators (eq. 6.3, Fig. 6.1).
+Configuration 2: the AFC signal r2 adds to the plant input, unseen by the LQGi's observer
+(eq. 6.4).  The AFC minimises the control command u (the total plant input) or, in
+configuration 1, the measured position y.  Laws, per tone k with phase phi_k = h_k theta (theta the encoder angle):
 
 - IAFC (6.17, 6.18, 6.20): a_k(t+1) = a_k(t) - mu sin(phi_k(t - d2)) u(t), likewise b_k with cos;
   r = sum_k a_k sin(phi_k(t) + h_k 2 pi f(t) d1 dt) + b_k cos(...), then r1 = F_R r.  The delayed
@@ -10,7 +12,7 @@ control command u.  Laws, per tone k with phase phi_k = h_k theta (theta the enc
 - GAFC (Gamma = I, Phi = G^H), r1 = r:
   matrix multiplication (6.14): a_k(t+1) = a_k(t) - mu X_a(t)^T u(t) with
   X_a = Re G_k sin phi_k + Im G_k cos phi_k (X_b = Re G_k cos phi_k - Im G_k sin phi_k), G_k the
-  identified model's G_ur1 at the current tone frequency (a table interpolated in speed);
+  identified model's G_ur1 (G_ur2 in configuration 2) at the current tone frequency (a table interpolated in speed);
   filtered-X (6.16): X_a = G[sin phi_k], X_b = G[cos phi_k], the model G_ur1 applied to the
   regressors sample by sample.
 The gradient needs X^T (the thesis prints X); see :mod:`ambdesign.afc.analysis`.
@@ -52,6 +54,23 @@ def closed_loop_r1(Kr1: ct.StateSpace, plant, rows: slice) -> ct.StateSpace:
     return ct.ss(Acl, Bcl, Ccl, np.zeros((4, 4)), Kr1.dt)
 
 
+def closed_loop_r2(Kr1: ct.StateSpace, plant, rows: slice) -> ct.StateSpace:
+    """r2 -> u (the total plant input u_K + r2, rows 0:4) or y (rows 4:8) of the plant (A, B, C, D)
+    in closed loop with the LQGi (its r1 input unused): eq. 6.4 with another plant than the observer's."""
+    A, B, C, D = (np.asarray(x, float) for x in plant)
+    n, m = A.shape[0], B.shape[1]
+    Acl = np.block([[Kr1.A, -Kr1.B[:, :4] @ C], [B @ Kr1.C, A]])
+    Bcl = np.vstack([np.zeros((Kr1.nstates, m)), B])
+    Ccl = np.vstack([np.hstack([Kr1.C, np.zeros((4, n))]), np.hstack([np.zeros((4, Kr1.nstates)), C])])[rows]
+    Dcl = np.vstack([np.eye(m), np.zeros((C.shape[0], m))])[rows]
+    return ct.ss(Acl, Bcl, Ccl, Dcl, Kr1.dt)
+
+
+def closed_loop(configuration: int, Kr1: ct.StateSpace, plant, rows: slice) -> ct.StateSpace:
+    """G_ur1/G_yr1 (configuration 1) or G_ur2/G_yr2 (configuration 2) of ``plant`` with the LQGi."""
+    return (closed_loop_r1 if configuration == 1 else closed_loop_r2)(Kr1, plant, rows)
+
+
 def profile(segments: list[tuple[float, float, float]], dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Speed (Hz) and encoder angle (rad) from segments (duration_s, f_start_hz, f_end_hz), linear in each."""
     sp = []
@@ -74,6 +93,8 @@ class AFCParams:
     G_model: ct.StateSpace | None = None  # G_ur1 of the identified model (GAFC)
     on_from: int = 0  # sample at which adaptation starts
     error: str = "u"  # the signal the AFC minimises: "u" (automation balancing) or "y" (imbalance compensation)
+    configuration: int = 1  # 1: r1 at the LQGi integrators; 2: r2 at the plant input
+    engage_hz: float = 0.0  # the AFC adapts and acts only while the measured speed is at least this
 
 
 def _lagged(x: np.ndarray, k: int) -> np.ndarray:
@@ -97,8 +118,17 @@ def run(sp, Kr1: ct.StateSpace, speed, angle, dt, substeps, noise_std_um, seed, 
     d.spindle("plant", sp, substeps, dict(u="u", f="f_ext", noise="noise", speed_hz="speed", angle="angle"),
               dict(y="y", i="i", gap="gap"), x0=x0.get("plant"))
     d.gain("err", -np.eye(4), ["y"], ["e"])
-    d.lti("K", Kr1, ["e", "r1"], ["u"], x0=x0.get("K"))
+    at_input = prm.kind != "none" and prm.configuration == 2
+    if at_input:  # configuration 2: u = u_K + r2, the observer sees u_K only
+        d.constant("r1", np.zeros(4))
+        d.lti("K", Kr1, ["e", "r1"], ["u_K"], x0=x0.get("K"))
+        d.gain("u_sum", np.hstack([np.eye(4), np.eye(4)]), ["u_K", "r2"], ["u"])
+    else:
+        d.lti("K", Kr1, ["e", "r1"], ["u"], x0=x0.get("K"))
+    r_out = "r2" if at_input else "r1"
     on = (np.arange(n) >= prm.on_from).astype(float)
+    engaged = (np.asarray(speed) >= prm.engage_hz).astype(float)
+    on = on * engaged
     if prm.kind == "none":
         d.constant("r1", np.zeros(4))
     else:
@@ -129,18 +159,23 @@ def run(sp, Kr1: ct.StateSpace, speed, angle, dt, substeps, noise_std_um, seed, 
                     d.lti(f"acc_{nm}{k}", (np.eye(4), -prm.mu * summ, np.eye(4), np.zeros((4, 16))),
                           [f"p{nm}{k}_o"], [f"{nm}{k}"], realise="as_is")
                 ph_adv = ph
-            d.exogenous(f"ra{k}", np.repeat(np.sin(ph_adv)[:, None], 4, axis=1))
-            d.exogenous(f"rb{k}", np.repeat(np.cos(ph_adv)[:, None], 4, axis=1))
+            d.exogenous(f"ra{k}", np.repeat((np.sin(ph_adv) * engaged)[:, None], 4, axis=1))
+            d.exogenous(f"rb{k}", np.repeat((np.cos(ph_adv) * engaged)[:, None], 4, axis=1))
             d.product(f"qa{k}", f"a{k}", f"ra{k}", f"qa{k}_o")
             d.product(f"qb{k}", f"b{k}", f"rb{k}", f"qb{k}_o")
             outs += [f"qa{k}_o", f"qb{k}_o"]
         d.gain("rsum", np.hstack([np.eye(4)] * len(outs)), outs, ["r_afc"])
         if prm.kind == "iafc":
-            d.lti("F_R", prm.F_R, ["r_afc"], ["r1"])
+            d.lti("F_R", prm.F_R, ["r_afc"], [r_out])
         else:
-            d.gain("r1_id", np.eye(4), ["r_afc"], ["r1"])
+            d.gain("r_id", np.eye(4), ["r_afc"], [r_out])
     res = d.run(n, log=list(log))
-    return {k: res[k] for k in log}
+    out = {k: res[k] for k in log}
+    # a diverged run (an unstable AFC) is recorded, not crashed on: flagged, and clipped finite
+    out["diverged"] = not all(np.all(np.isfinite(v)) and np.abs(v).max(initial=0.0) < 1e30 for v in out.values())
+    for k in log:
+        out[k] = np.clip(np.nan_to_num(out[k], nan=1e30, posinf=1e30, neginf=-1e30), -1e30, 1e30)
+    return out
 
 
 def _gafc_regressor_matrices(prm: AFCParams, ph: np.ndarray, f_tone_hz: np.ndarray, dt: float, on: np.ndarray):

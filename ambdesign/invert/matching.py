@@ -71,6 +71,15 @@ def zero_phase_lowpass_ref(d: int, cutoff_hz: float, taps: int, dt: float, highp
     return ct.ss(A, B, C, [[full[0]]], dt)
 
 
+def dc_blocker_ref(d: int, corner_hz: float, dt: float) -> ct.StateSpace:
+    """M(z) z^-d with the first-order DC blocker M = (1 + a)/2 (z - 1)/(z - a), a = e^{-2 pi f_c dt}:
+    M(1) = 0, |M(-1)| = 1, |M| > 0.99 above 7 f_c, phase f_c / f rad well above f_c.  The reference
+    of eq. 5.37 for plants with zeros at z = 1 (configuration 2), where M = 1 has no H-infinity optimum."""
+    a = float(np.exp(-2 * np.pi * corner_hz * dt))
+    M = ct.ss(ct.tf([(1 + a) / 2, -(1 + a) / 2], [1.0, -a], dt))
+    return ct.ss(M * delay_ref(d, dt))
+
+
 def _generalised_plant(A, B, C, D, d: int, eps: float, ref: ct.StateSpace | None = None):
     nG, m = B.shape
     p = C.shape[0]
@@ -176,7 +185,12 @@ def error_system(G: ct.StateSpace, F: ct.StateSpace, d: int, ref: ct.StateSpace 
 
 
 def hinf_norm(sys: ct.StateSpace) -> float:
-    return float(ct.norm(sys, p="inf"))
+    """||sys||_inf by SLICOT AB13DD (python-control's ``linfnorm``); inf when unstable.  Not
+    ``ct.norm``: it returns inf for any pole within 1e-5 of the circle, and configuration 2's
+    filters keep stable poles at 1 - 5e-6 that G_ur2's zeros at z = 1 hide."""
+    if sys.nstates and np.max(np.abs(np.linalg.eigvals(sys.A))) >= 1.0:
+        return float("inf")
+    return float(ct.linfnorm(sys)[0])
 
 
 def right_inverse(A, B, C, D, dt: float, d: int, *, eps: float = 1e-6, rtol: float = 1e-4,

@@ -1,7 +1,7 @@
-"""Stage ``afc`` (thesis ch. 5.5-5.6, 6.2-6.3): the inversion-based AFC of the unbalance.
+"""Stage ``afc`` (thesis ch. 5.5-5.7, 6.2-6.3): the inversion-based AFC of the unbalance.
 
-Design sees the identified model only: G_ur1 (``stabilise.h5``) and the F_R of every delay
-(``invert.h5``).  For the single tone (spin frequency) and the double tone (spin and twice spin)
+Design sees the identified model only: G_ur1, or G_ur2 in configuration 2 (``stabilise.h5``),
+and the F_R of every delay (``invert.h5``).  For the single tone (spin frequency) and the double tone (spin and twice spin)
 it picks d and mu from the closed-loop dominant pole of det(I - G F_R K_IAFC) = 0 over the speed
 range (Corollary 4 with the actual E; Theorem 4 / Remark 8 give the E = 0 references), subject to a
 gain margin on the numerically found stability limit mu_bar.  Nothing is written unless the chosen
@@ -16,8 +16,8 @@ import control as ct
 import numpy as np
 
 from ..afc.analysis import (choose_delay_and_gain, corollary4_margin, corollary5_phase_deg, dominant_afc_pole,
-                             iafc_lti)
-from ..afc.sim import closed_loop_r1, lqgi_with_r1
+                             gafc_lti, iafc_lti)
+from ..afc.sim import closed_loop, lqgi_with_r1
 from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
 from ..artefact import System, read_artefact, write_artefact
 from ..errors import GateError
@@ -40,11 +40,15 @@ def run(ctx: StageContext) -> Path:
     t0 = time.perf_counter()
     r = ctx.recipe
     spec = r.afc
-    stab = read_artefact(ctx.input_files["stabilise"], "ambdesign.stabilise", required_systems=["G_r1"],
+    cfg = spec.configuration
+    stab = read_artefact(ctx.input_files["stabilise"], "ambdesign.stabilise", required_systems=[f"G_r{cfg}"],
                          required=["lqgi/K0", "lqgi/Ki", "lqgi/L0"])
     inv = read_artefact(ctx.input_files["invert"], "ambdesign.invert", required=["delays"])
+    if int(inv.attrs.get("configuration", 1)) != cfg:
+        raise GateError(f"afc: {ctx.input_files['invert']} holds the F_R of configuration {inv.attrs.get('configuration')}, "
+                        f"the recipe asks for afc.configuration {cfg}; re-run `amb invert`")
     ident = read_artefact(ctx.input_files["identify"], "ambdesign.identify", required_systems=["model"])
-    S = stab.systems["G_r1"]
+    S = stab.systems[f"G_r{cfg}"]
     dt = S.dt
     obj = spec.objective
     rows = slice(0, 4) if obj == "u" else slice(4, 8)
@@ -66,6 +70,23 @@ def run(ctx: StageContext) -> Path:
     except ValueError as exc:
         raise GateError(f"afc: {exc}; nothing written") from exc
     d1 = min(spec.advance_samples, d)
+    # below the design range: where the AFC may engage.  Configuration 2 cannot work near DC
+    # (G_ur2(1) = 0, so G F_R z^d -> M -> 0 with M's phase -> 90 deg); the AFC then adapts and acts
+    # only above the highest unstable low speed, and never below the range it was checked on
+    low = np.geomspace(0.5, spec.speed_min_hz, 12)[:-1]
+    p_low = np.array([dominant_afc_pole(GF[d], iafc_lti(single.mu, [2 * np.pi * s * dt], d, 4, dt)) for s in low])
+    bad = np.nonzero(p_low >= 1.0)[0]
+    engage = 0.0 if bad.size == 0 else float(spec.speed_min_hz)
+    # GAFC (6.13-6.15) at the IAFC's gain, as the thesis compares them (Figs. 6.15-6.19): its loop
+    # with the model over the range (the closed loop's largest pole, GAFC having no F_R)
+    p_gafc = np.array([float(np.max(np.abs(np.linalg.eigvals(ct.feedback(G, gafc_lti(single.mu, [2 * np.pi * s * dt],
+                                                                                         [freqresp(G, [s], dt)[0]], dt),
+                                                                        sign=1).A)))) for s in speeds])
+    ctx.log(f"afc: GAFC at the same mu {single.mu:.4g}: largest closed-loop pole {p_gafc.max():.7f} over the range"
+            + ("" if p_gafc.max() < 1 else f" (unstable at {', '.join(f'{s:.0f}' for s in speeds[p_gafc >= 1])} Hz)"))
+    ctx.log(f"afc: below the range, {low[0]:g}-{low[-1]:.3g} Hz: largest dominant pole {p_low.max():.5f}"
+            + ("" if bad.size == 0 else f", unstable up to {low[bad[-1]]:.3g} Hz: the AFC engages only above "
+               f"{engage:g} Hz (measured speed)"))
     p_max_speed = dominant_afc_pole(GF[d], iafc_lti(single.mu, [2 * np.pi * vmax * dt], d, 4, dt))
     mu_bar = {row[0]: row[3] for row in single.table}
     fc = np.linspace(spec.speed_min_hz, 2 * vmax, 200)
@@ -84,12 +105,13 @@ def run(ctx: StageContext) -> Path:
         "mu_max_theory": mu_max_closed(d, 1), "mu_opt_theory": mu_opt_closed(d, 1), "p_opt_theory": p_opt_closed(d),
         "mu_max_theory_double": mu_max_closed(d, 2), "mu_opt_theory_double": mu_opt_closed(d, 2),
         "p_worst_predicted": single.p_worst, "p_worst_predicted_double": double.p_worst,
-        "p_at_max_speed": p_max_speed,
+        "p_at_max_speed": p_max_speed, "engage_speed_hz": engage, "p_below_range_max": float(p_low.max()),
+        "gafc_same_mu_p_max": float(p_gafc.max()), "gafc_same_mu_stable": int(p_gafc.max() < 1.0),
         "corollary4_margin_min": float(c4.min()), "corollary4_holds": int(c4.min() > 0),
         "corollary5_max_phase_deg": float(c5), "corollary5_holds": int(c5 < 90.0), "speed_max_hz": vmax, "speed_min_hz": spec.speed_min_hz,
         "fr_hinf_error_chosen": float(inv.metrics.get(("fr_hinf_error_d{}" if obj == "u" else "fr_y_hinf_error_d{}").format(d),
                                                       -1.0)),
-        "objective_y": int(obj == "y"),
+        "objective_y": int(obj == "y"), "configuration": cfg,
         "thesis_delay": THESIS["d"], "thesis_mu_single": THESIS["mu_single"], "thesis_mu_double": THESIS["mu_double"],
         "design_seconds": time.perf_counter() - t0,
     }
@@ -103,7 +125,7 @@ def run(ctx: StageContext) -> Path:
         # there (the standstill design model has no gyroscopics)
         ms = ident.systems["model_at_speed"]
         v = float(ident.metrics["speed_model_hz"])
-        Gv = closed_loop_r1(Kr1, (ms.A, ms.B, ms.C, ms.D), rows)
+        Gv = closed_loop(cfg, Kr1, (ms.A, ms.B, ms.C, ms.D), rows)
         pv = dominant_afc_pole(Gv * inv.systems[fr_name.format(d)].to_control(),
                                iafc_lti(single.mu, [2 * np.pi * v * dt], d, 4, dt))
         metrics.update(speed_model_hz=v, p_predicted_at_speed_model=pv)
@@ -116,11 +138,13 @@ def run(ctx: StageContext) -> Path:
         "F_R": FR,
         "lqgi_r1": System.from_matrices(Kr1.A, Kr1.B, Kr1.C, Kr1.D, dt, [f"e{i}" for i in range(1, 5)] +
                                         [f"r1_{i}" for i in range(1, 5)], [f"u{i}" for i in range(1, 5)]),
-        "G_ur1": System.from_matrices(G.A, G.B, G.C, G.D, dt, [f"r1_{i}" for i in range(1, 5)],
-                                      [f"{obj}{i}" for i in range(1, 5)]),  # G_ur1, or G_yr1 for objective y
+        # G_ur1 (G_yr1 for objective y), or G_ur2 in configuration 2
+        f"G_ur{cfg}": System.from_matrices(G.A, G.B, G.C, G.D, dt, [f"r{cfg}_{i}" for i in range(1, 5)],
+                                           [f"{obj}{i}" for i in range(1, 5)]),
     }
     data = {
         "speeds_hz": speeds, "p_by_speed": single.p_by_speed, "p_by_speed_double": double.p_by_speed,
+        "speeds_below_range_hz": low, "p_below_range": p_low, "p_gafc_same_mu": p_gafc,
         "table": np.array([[row[0], row[1], row[2], row[3]] for row in single.table], float),
         "table_columns": np.array(["d", "mu", "p_worst", "mu_bar"], dtype="S"),
     }
@@ -130,7 +154,7 @@ def run(ctx: StageContext) -> Path:
     _chirp_figure(ctx, chirp_data, chirp_metrics, single.mu, d, single.p_by_speed)
     return write_artefact(ctx.out_dir / "afc.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
                           metrics=metrics, systems=systems, data=data,
-                          attrs={"configuration": 1, "objective": obj,
+                          attrs={"configuration": cfg, "objective": obj,
                                  "law": "IAFC (6.17, 6.18), regressors from the encoder angle"})
 
 

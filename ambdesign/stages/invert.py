@@ -7,8 +7,10 @@ Every H-infinity solution carries its certificate: the largest gamma the synthes
 infeasible, the Nevanlinna-Pick lower bound (independent of the synthesis), the exact norm
 (AB13DD) and a dense-grid recheck.  The H2 solution is the exact optimum of its (regularised)
 problem.  Zeros of G on the unit circle (configuration 2: the integral action makes
-G_ur2(1) = 0) make E(1) = I for every stable F, so ||E||_inf >= 1 and no optimal H-infinity
-filter exists; the stage reports this floor instead of a filter.
+G_ur2(1) = 0) make E(1) = M(1) for every stable F, so with M = 1 ||E||_inf >= 1 and no optimal
+H-infinity filter exists; the stage reports this floor instead of a filter.  With
+``invert.reference: highpass`` configuration 2 matches a DC blocker M (M(1) = 0) instead, and
+its filters are designed and written.
 
 Design sees the identified model only (G_ur1/G_ur2 are built from it).  Written: the F_R of the
 recipe's configuration and method for every delay (the AFC stage chooses among them).
@@ -26,7 +28,7 @@ from ..artefact import System, read_artefact, write_artefact
 from ..errors import GateError
 from ..figures import magnitude_panels
 from ..invert.h2 import h2_norm, h2_right_inverse
-from ..invert.matching import error_system, hinf_norm, pick_bound, right_inverse, zero_phase_lowpass_ref
+from ..invert.matching import dc_blocker_ref, error_system, hinf_norm, pick_bound, right_inverse, zero_phase_lowpass_ref
 from ..lti import freqresp, freqresp_schur
 from ..recipe import Recipe, section_sha256
 from .context import StageContext
@@ -39,11 +41,28 @@ def recipe_hash(r: Recipe) -> str:
     return section_sha256(r.invert, r.afc.objective)  # the DOBC settings are inside r.invert
 
 
-def unit_circle_zero_floor(G: ct.StateSpace, tol: float = 1e-6) -> float:
-    """1 when G has a transmission zero on |z| = 1 (then E(z0) = z0^-d v^* there), else 0."""
+def unit_circle_zeros(G: ct.StateSpace, tol: float = 1e-6) -> np.ndarray:
+    """The transmission zeros of G on |z| = 1."""
     z = np.asarray(G.zeros())
     z = z[np.isfinite(z)]
-    return 1.0 if np.any(np.abs(np.abs(z) - 1.0) < tol) else 0.0
+    return z[np.abs(np.abs(z) - 1.0) < tol]
+
+
+def unit_circle_zero_floor(G: ct.StateSpace, ref: ct.StateSpace | None, d: int, tol: float = 1e-6) -> float:
+    """Lower bound on ||E||_inf from G's zeros z0 on the unit circle: with N an orthonormal basis of
+    the left null space of G(z0), N E(z0) = N M(z0) z0^-d for every stable F, so
+    ||E||_inf >= ||N M(z0) z0^-d||; 1 for M = 1, 0 when M(z0) = 0 (the DC blocker at z0 = 1)."""
+    best = 0.0
+    for z0 in unit_circle_zeros(G, tol):
+        z0 = z0 / abs(z0)
+        f = np.angle(z0) / (2 * np.pi * G.dt)
+        U, s, _ = np.linalg.svd(freqresp(G, np.array([abs(f)]), G.dt)[0])
+        N = U[:, s < 1e-6 * max(1.0, s[0])].conj().T if s.size else U.conj().T
+        if N.shape[0] == 0:
+            continue
+        R = np.eye(G.noutputs) * z0 ** (-d) if ref is None else freqresp(ref, np.array([abs(f)]), G.dt)[0] * np.eye(G.noutputs)
+        best = max(best, float(np.linalg.norm(N @ R, 2)))
+    return best
 
 
 def _dense_max(E: ct.StateSpace, n: int) -> float:
@@ -60,7 +79,7 @@ def run(ctx: StageContext) -> Path:
     t_all = time.perf_counter()
     spec = ctx.recipe.invert
     stab = read_artefact(ctx.input_files["stabilise"], "ambdesign.stabilise", required_systems=["G_r1", "G_r2"])
-    rows, filters = {}, {}
+    rows, filters, circle_zero = {}, {}, {}
     cases = [(1, "G_r1", slice(0, 4)), (2, "G_r2", slice(0, 4))]
     if ctx.recipe.afc.objective == "y":  # imbalance compensation: configuration 1, r1 -> y (called 3 here)
         cases.append((3, "G_r1", slice(4, 8)))
@@ -69,10 +88,13 @@ def run(ctx: StageContext) -> Path:
         dt = S.dt
         G = (S.A, S.B, S.C[out], S.D[out])  # r -> u (or y)
         Gs = ct.ss(*G, dt)
-        circle = unit_circle_zero_floor(Gs)
+        on_circle = circle_zero[cfg] = unit_circle_zeros(Gs).size > 0
         for d in spec.delays:
+            ref, eps = None, spec.hinf_eps
+            if spec.reference == "highpass" and cfg == 2:
+                ref, eps = dc_blocker_ref(d, spec.highpass_corner_hz, dt), spec.hinf_eps_config2
+            circle = unit_circle_zero_floor(Gs, ref, d) if on_circle else 0.0
             row = dict(config=cfg, d=d, unit_circle_floor=circle)
-            ref = None
             if spec.reference == "lowpass" and cfg == 1:
                 if d < spec.lowpass_taps - 1:
                     rows[(cfg, d)] = dict(config=cfg, d=d, unit_circle_floor=circle, pick_bound=np.nan, single_zero_floor=np.nan,
@@ -84,9 +106,10 @@ def run(ctx: StageContext) -> Path:
             row.update(pick_bound=max(bound, circle), single_zero_floor=max(floor, circle))
             t0 = time.perf_counter()
             try:
-                if circle:
-                    raise ValueError("G has zeros on the unit circle: E(z0) = I there for every stable F")
-                r = right_inverse(*G, dt, d, eps=spec.hinf_eps, rtol=spec.bisection_rtol,
+                if circle >= 1.0 - 1e-9:
+                    raise ValueError("G has zeros on the unit circle: E(z0) = M(z0) z0^-d there for every stable F, "
+                                     "||E|| >= 1 (configuration 2: set invert.reference: highpass)")
+                r = right_inverse(*G, dt, d, eps=eps, rtol=spec.bisection_rtol,
                                   reduce_tol=spec.reduce_tolerance, ref=ref)
                 Fr = r.F_reduced
                 row.update(hinf_norm=r.achieved_norm, hinf_gamma_infeasible=r.gamma_infeasible,
@@ -161,7 +184,9 @@ def run(ctx: StageContext) -> Path:
     if 10 in spec.delays:
         metrics["fr_hinf_error_db"] = metrics["fr_hinf_error_db_d10"]
         metrics["fr_gap_percent_d10"] = float(r1[10].get("hinf_gap_percent", -1.0))
-    metrics["config2_unit_circle_zero"] = int(rows[(2, spec.delays[0])]["unit_circle_floor"])
+    metrics["config2_unit_circle_zero"] = int(circle_zero[2])
+    if cfg == 2 and spec.reference == "highpass":
+        metrics["fr_highpass_corner_hz"] = spec.highpass_corner_hz
     for d in spec.delays:  # imbalance compensation (r1 -> y), when the afc objective asks for it
         if (3, d) in rows:
             metrics[f"fr_y_hinf_error_d{d}"] = float(rows[(3, d)]["hinf_norm"]) if np.isfinite(rows[(3, d)]["hinf_norm"]) else -1.0

@@ -47,7 +47,7 @@ def run(ctx: StageContext) -> Path:
     afc_design = None
     if any(sc.kind == "spin" for sc in r.verify.scenarios):
         afc_design = ascn.AFCDesign(read_artefact(ctx.input_files["afc"], "ambdesign.afc",
-                                                  required_systems=["lqgi_r1", "F_R", "G_ur1"]))
+                                                  required_systems=["lqgi_r1", "F_R", f"G_ur{r.afc.configuration}"]))
     results = []
     for sc in r.verify.scenarios:
         ctx.log(f"scenario {sc.name} ({sc.kind})")

@@ -17,7 +17,7 @@ import control as ct
 import numpy as np
 
 from ..afc.analysis import dominant_afc_pole, iafc_lti
-from ..afc.sim import AFCParams, closed_loop_r1, profile, run, spinning_state, synchronous, synchronous_track
+from ..afc.sim import AFCParams, closed_loop, profile, run, spinning_state, synchronous, synchronous_track
 from ..lti import freqresp
 from .scenarios import Gate, ScenarioResult
 
@@ -26,26 +26,30 @@ class AFCDesign:
     def __init__(self, art):
         self.Kr1 = art.systems["lqgi_r1"].to_control()
         self.F_R = art.systems["F_R"].to_control()
-        self.G = art.systems["G_ur1"].to_control()
+        self.configuration = int(art.attrs.get("configuration", 1))
+        self.G = art.systems[f"G_ur{self.configuration}"].to_control()
         m = art.metrics
         self.d, self.d1, self.d2 = int(m["delay"]), int(m["d1"]), int(m["d2"])
         self.mu, self.mu_double = float(m["mu"]), float(m["mu_double"])
         self.objective = str(art.attrs.get("objective", "u"))  # the signal the AFC minimises
         self.speed_model_hz = float(m.get("speed_model_hz", -1.0))
         self.p_at_speed_model = float(m.get("p_predicted_at_speed_model", -1.0))
+        self.engage_hz = float(m.get("engage_speed_hz", 0.0))
 
 
 def _params(kind: str, des: AFCDesign, f_hz: float, on_from: int) -> AFCParams:
     if kind == "iafc":
-        return AFCParams("iafc", des.mu, (1,), des.d1, des.d2, des.F_R, None, on_from, des.objective)
+        return AFCParams("iafc", des.mu, (1,), des.d1, des.d2, des.F_R, None, on_from, des.objective, des.configuration,
+                         des.engage_hz)
     if kind == "iafc_double":
-        return AFCParams("iafc", des.mu_double, (1, 2), des.d1, des.d2, des.F_R, None, on_from, des.objective)
+        return AFCParams("iafc", des.mu_double, (1, 2), des.d1, des.d2, des.F_R, None, on_from, des.objective,
+                         des.configuration, des.engage_hz)
     base = kind.replace("_normalised", "")
     mu = des.mu
     if kind.endswith("_normalised"):  # normalised gradient: mu / sigma_max(G_k)^2 at the scenario speed
         Gk = freqresp(des.G, [f_hz], des.G.dt)[0]
         mu = des.mu / float(np.linalg.svd(Gk, compute_uv=False)[0] ** 2)
-    return AFCParams(base, mu, (1,), 0, 0, None, des.G, on_from, des.objective)
+    return AFCParams(base, mu, (1,), 0, 0, None, des.G, on_from, des.objective, des.configuration, des.engage_hz)
 
 
 def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, clearance_um: float,
@@ -94,6 +98,7 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
         if len(ramp_w):
             metrics[f"{k}.ramp_reduction_db"] = float(np.median(-20 * np.log10(tracks[k][ramp_w] / tracks["lqgi"][ramp_w])))
         metrics[f"{k}.max_gap_um"] = float(runs[k]["gap"].max())
+        metrics[f"{k}.diverged"] = float(runs[k]["diverged"])
     metrics[f"lqgi.sync_{sig_name}"] = float(np.linalg.norm(sync["lqgi"]))
     metrics["objective_y"] = float(sig_name == "y")
     metrics["lqgi.sync_force_n"] = float(np.linalg.norm(force["lqgi"]))
@@ -148,7 +153,7 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     # noise-free: the decay rate is a property of the loop, and at 0.5 um the noise floor of a
     # one-period window hides all but the first two time constants
     o = run(sp, des.Kr1, speed, angle, dt, substeps, 0.0, sc.seed + 1, x0,
-            AFCParams("iafc", des.mu, (1,), des.d1, des.d2, des.F_R, None, on, des.objective))
+            _params("iafc", des, f, on))
     win = max(int(round(1.0 / (f * dt))), 1)  # one period
     env = np.linalg.norm(synchronous_track(o[des.objective][on:], angle[on:], 1, win), axis=1)
     a0 = env[0]
@@ -170,7 +175,7 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     rel = abs(rate_meas / rate_pred - 1.0) if np.isfinite(rate_meas) else np.inf
     t_conv = (k2 * win) * dt if k2 > 0 else np.inf
     A, B, C, D = sp.discrete(f, dt)  # labelled truth check: the high-order plant at this speed
-    Gt = closed_loop_r1(des.Kr1, (A, B[:, :4], C, D[:, :4]), slice(0, 4) if des.objective == "u" else slice(4, 8))
+    Gt = closed_loop(des.configuration, des.Kr1, (A, B[:, :4], C, D[:, :4]), slice(0, 4) if des.objective == "u" else slice(4, 8))
     p_truth = dominant_afc_pole(Gt * des.F_R, iafc_lti(des.mu, [2 * np.pi * f * dt], des.d, 4, dt))
     m = {"decay.p_predicted": p_pred, "decay.p_predicted_standstill_model": p_standstill,
          "decay.p_predicted_truth": float(p_truth), "decay.p_measured": float(np.exp(-rate_meas)) if np.isfinite(rate_meas) else -1.0,
