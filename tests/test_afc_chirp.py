@@ -96,3 +96,13 @@ def test_printed_law_diverges_above_its_frozen_limit():
     assert np.abs(e[at(300)]).max() < 1e-2 and np.abs(e[at(480)]).max() > 10.0
     tail = np.abs(ex[at(500)])
     np.testing.assert_allclose(tail, C.chirp_residual(MU, D, 2 * ETA_RAMP), rtol=1e-3)
+
+
+def test_floquet_rate_of_a_slow_chirp_is_the_frozen_average():
+    """At the AMB ramp (T = 1e6 samples) the loop is quasi-static: the Floquet rate over the full
+    period approaches exp(mean over theta of log frozen_pole(theta)), 1.00245 here, above 1 (the
+    product of 1e6 step matrices needs the renormalisation in floquet_rate)."""
+    th = np.linspace(0.0, 2 * np.pi, 721)[:-1]
+    quasi = np.exp(np.mean([np.log(C.frozen_pole(MU, D, t)) for t in th]))
+    rate = C.floquet_rate(MU, D, ETA_RAMP)
+    assert quasi > 1.002 and abs(rate - quasi) < 2e-4

@@ -22,7 +22,10 @@ What is here, each checked in ``tests/test_afc_chirp.py`` against an independent
   sigma = (-1)^T, this is z^{T + d/2} - sigma z^{d/2} + mu sigma e^{j eta d^2/4} = 0, whose roots
   satisfy |z|^T in [1 - mu, 1 + mu]: a convergence (or growth) of at most mu per period T.
 - ``floquet_rate``: the exact LPTV answer, the monodromy matrix of the homogeneous loop
-  q(t+1) = q(t) - mu e^{-j eta d (t - d)} q(t - d) over its period.
+  q(t+1) = q(t) - mu e^{-j eta d (t - d)} q(t - d) over its period.  Measured
+  (``benchmarks/chirp_theorem5.py``): exactly 1 for fast chirps (T <= 2e4 samples), rising to the
+  quasi-static average of the frozen pole (1.00245 at d = 10, mu = 0.0426) for slow ones; over a
+  full wrap of the chirp the printed law never converges.
 - ``frozen_pole``: the quasi-static answer, Theorem 4's polynomial with the local phase error of the
   printed regressor: z^{d+1} - z^d + mu e^{j theta} = 0, theta(t) = -eta d (t - d) ~ -w(t) d / 2.
   The regressor of (5.61) leads the phase by eta t d = w d / 2, half of the delay z^-d's lag.
@@ -123,10 +126,15 @@ def floquet_rate(mu: float, d: int, eta: float) -> float:
     A = np.zeros((n, n), complex)
     A[0, 0] = 1.0
     A[1:, :-1] = np.eye(d)
+    log_scale = 0.0  # the product is renormalised as it goes: over long periods it under/overflows
     for t in range(P):
         A[0, d] = -mu * np.exp(-1j * eta * d * (t - d))
         Phi = A @ Phi
-    return float(np.max(np.abs(np.linalg.eigvals(Phi))) ** (1.0 / P))
+        if t % 32 == 31:
+            s = np.linalg.norm(Phi)
+            Phi /= s
+            log_scale += np.log(s)
+    return float(np.exp((log_scale + np.log(np.max(np.abs(np.linalg.eigvals(Phi))))) / P))
 
 
 def printed_phase_error(omega, d: int):
