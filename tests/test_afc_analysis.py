@@ -135,3 +135,38 @@ def test_chirp_residual_against_the_adaptive_law(d, eta):
             q = q - mu * np.exp(-1j * phi[k - d]) * e[k]
     tail = np.abs(e[-500:]) / A
     assert np.allclose(tail, chirp_residual(mu, d, eta), rtol=1e-6)
+
+
+@pytest.mark.parametrize("d,f_hz", [(10, 500.0), (10, 2500.0), (3, 500.0)])
+def test_gain_limits_by_speed_against_the_polynomial(d, f_hz):
+    """mu_bar(w), mu_o(w) of the real-sine IAFC on G F_R = z^-d against the roots of its
+    characteristic polynomial z^d (z^2 - 2 cos w z + 1) + mu (cos(w(d+1)) z - cos(w d)) = 0
+    (brentq and bounded minimisation on max |root|); well inside the band a real sine with mu is
+    two complex tones with mu / 2, so mu_bar -> 2 x (5.44) and mu_o -> 2 x (5.45)."""
+    import control as ct
+    from scipy.optimize import brentq, minimize_scalar
+
+    from ambdesign.afc.analysis import gain_limits_by_speed
+    from ambdesign.afc.theory import mu_max_closed, mu_opt_closed
+
+    dt = 1e-4
+    w = 2 * np.pi * f_hz * dt
+    G = ct.ss(np.eye(d, k=-1), np.eye(d, 1), np.eye(1, d, d - 1), [[0.0]], dt)
+
+    def rho(mu):
+        c = np.zeros(d + 3)
+        c[:3] = [1.0, -2 * np.cos(w), 1.0]
+        c[-2:] += mu * np.array([np.cos(w * (d + 1)), -np.cos(w * d)])
+        return float(np.abs(np.roots(c)).max())
+
+    mb, mo, po = gain_limits_by_speed(G, [f_hz], [1], d, dt, mu_opt_closed(d))
+    grid = np.geomspace(1e-3, 2.0, 400)
+    k = int(np.argmax([rho(x) >= 1 for x in grid]))
+    ref_mb = brentq(lambda x: rho(x) - 1.0, grid[k - 1], grid[k], xtol=1e-10)
+    assert mb[0] == pytest.approx(ref_mb, rel=2e-3)
+    j = int(np.argmin([rho(x) for x in grid[:k]]))
+    ref = minimize_scalar(rho, bounds=(grid[max(j - 1, 0)], grid[j + 1]), method="bounded", options=dict(xatol=1e-9))
+    assert po[0] == pytest.approx(ref.fun, rel=1e-3)
+    if d == 10 and f_hz == 2500.0:
+        assert mb[0] == pytest.approx(2 * mu_max_closed(d), rel=0.06)
+        assert mo[0] == pytest.approx(2 * mu_opt_closed(d), rel=0.06)

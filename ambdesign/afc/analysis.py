@@ -105,12 +105,53 @@ class AFCChoice:
     table: list  # (d, mu, p_worst, mu_bar) for every delay tried
 
 
+def worst(GF: ct.StateSpace, mu: float, speeds, harmonics, d: int, n: int, dt: float) -> np.ndarray:
+    """The dominant AFC pole at each speed (tones = harmonics x speed) for the gain mu."""
+    return np.array([dominant_afc_pole(GF, iafc_lti(mu, [2 * np.pi * h * s * dt for h in harmonics], d, n, dt))
+                     for s in np.atleast_1d(speeds)])
+
+
+def gain_limits_by_speed(GF: ct.StateSpace, speeds_hz, harmonics, d: int, dt: float, mu_ref: float,
+                         rtol: float = 1e-3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """mu_bar(w), mu_o(w) and p(mu_o(w)) at each speed with the actual G F_R: the numerical
+    counterparts of (5.57) and (5.59) over the speed range (Figs. 6.6, 6.7).  mu_bar by bracketing
+    on a geometric grid around ``mu_ref`` and bisection to ``rtol``; mu_o by bounded minimisation
+    (scipy) of the dominant pole between the grid neighbours of the grid minimum."""
+    from scipy.optimize import minimize_scalar
+
+    n = GF.noutputs
+    grid = mu_ref * np.geomspace(0.05, 40.0, 40)
+    mb, mo, po = [], [], []
+    for s in np.atleast_1d(speeds_hz):
+        f = lambda mu: float(worst(GF, mu, [s], harmonics, d, n, dt)[0])  # noqa: E731
+        p = []
+        for mu in grid:
+            p.append(f(mu))
+            if p[-1] >= 1:
+                break
+        p = np.array(p)
+        if p[-1] >= 1 and len(p) > 1:
+            lo, hi = grid[len(p) - 2], grid[len(p) - 1]
+            while hi - lo > rtol * hi:
+                mid = 0.5 * (lo + hi)
+                lo, hi = (lo, mid) if f(mid) >= 1 else (mid, hi)
+            mb.append(hi)
+        else:
+            mb.append(np.nan)
+        k = int(np.argmin(p))
+        a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(p) - 1)]
+        res = minimize_scalar(f, bounds=(a, b), method="bounded", options=dict(xatol=rtol * grid[k]))
+        mo.append(float(res.x))
+        po.append(float(res.fun))
+    return np.array(mb), np.array(mo), np.array(po)
+
+
 def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonics, dt: float, *, gain_margin: float,
                           mu_grid_rel=None, log=None) -> AFCChoice:
     """For each delay d: mu_bar(d), the smallest gain at which a dominant AFC pole reaches the unit
     circle somewhere on the speed range (tones = harmonics x speed, real sines, the actual
-    G F_R); then the gain mu <= mu_bar / gain_margin that minimises the worst dominant pole over
-    the range.  The delay with the smallest worst pole wins.  Gains are searched on a grid
+    G F_R; bracketed on the grid, then bisected to 0.1 %); then the gain mu <= mu_bar / gain_margin
+    (grid points and the margin itself) that minimises the worst dominant pole over the range.  The delay with the smallest worst pole wins.  Gains are searched on a grid
     scaled by mu_o of (5.59) for m tones: a real sine with gain mu is two complex tones +-w with
     mu / 2 each, which at low frequency is one complex tone with mu (Remark 8)."""
     from .theory import mu_opt_closed
@@ -125,14 +166,27 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
         rows = []
         for r in rel:
             mu = r * mu0
-            p = np.array([dominant_afc_pole(GF, iafc_lti(mu, [2 * np.pi * h * s * dt for h in harmonics], d, n, dt))
-                          for s in speeds])
+            p = worst(GF, mu, speeds, harmonics, d, n, dt)
             rows.append((mu, float(p.max()), p))
             if p.max() >= 1:
                 break
         unstable = [x[0] for x in rows if x[1] >= 1]
         mu_bar = unstable[0] if unstable else rows[-1][0]
+        if unstable and len(rows) > 1:  # refine the grid's bracket by bisection (to 0.2 %)
+            lo, hi = rows[-2][0], rows[-1][0]
+            order = np.argsort(-rows[-1][2])  # the speeds that went unstable first are tried first
+            while hi - lo > 2e-3 * hi:
+                mid = 0.5 * (lo + hi)
+                if any(worst(GF, mid, [speeds[i]], harmonics, d, n, dt)[0] >= 1 for i in order):
+                    hi = mid
+                else:
+                    lo = mid
+            mu_bar = hi
         ok = [x for x in rows if x[0] <= mu_bar / gain_margin and x[1] < 1]
+        if unstable:  # the margin itself is a candidate: the grid need not land on it
+            pm = worst(GF, mu_bar / gain_margin, speeds, harmonics, d, n, dt)
+            if pm.max() < 1:
+                ok.append((mu_bar / gain_margin, float(pm.max()), pm))
         if not ok:
             table.append((d, np.nan, np.inf, mu_bar))
             continue

@@ -16,7 +16,7 @@ import control as ct
 import numpy as np
 
 from ..afc.analysis import (choose_delay_and_gain, corollary4_margin, corollary5_phase_deg, dominant_afc_pole,
-                             gafc_lti, iafc_lti)
+                             gafc_lti, gain_limits_by_speed, iafc_lti)
 from ..afc.sim import closed_loop, lqgi_with_r1
 from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
 from ..artefact import System, read_artefact, write_artefact
@@ -70,6 +70,11 @@ def run(ctx: StageContext) -> Path:
     except ValueError as exc:
         raise GateError(f"afc: {exc}; nothing written") from exc
     d1 = min(spec.advance_samples, d)
+    # mu_bar(w), mu_o(w), p_o(w) over the range with the actual E (Figs. 6.6, 6.7)
+    mb_w, mo_w, po_w = gain_limits_by_speed(GF[d], speeds, [1], d, dt, single.mu)
+    ctx.log(f"afc: over the range, d = {d}: mu_bar(w) {np.nanmin(mb_w):.4g}-{np.nanmax(mb_w):.4g} (theory {mu_max_closed(d, 1):.4g}), "
+            f"mu_o(w) {mo_w.min():.4g}-{mo_w.max():.4g} (theory {mu_opt_closed(d, 1):.4g}), "
+            f"p_o(w) {po_w.min():.5f}-{po_w.max():.5f} (theory {p_opt_closed(d):.5f})")
     # below the design range: where the AFC may engage.  Configuration 2 cannot work near DC
     # (G_ur2(1) = 0, so G F_R z^d -> M -> 0 with M's phase -> 90 deg); the AFC then adapts and acts
     # only above the highest unstable low speed, and never below the range it was checked on
@@ -144,13 +149,14 @@ def run(ctx: StageContext) -> Path:
     }
     data = {
         "speeds_hz": speeds, "p_by_speed": single.p_by_speed, "p_by_speed_double": double.p_by_speed,
+        "mu_bar_by_speed": np.where(np.isfinite(mb_w), mb_w, -1.0), "mu_opt_by_speed": mo_w, "p_opt_by_speed": po_w,
         "speeds_below_range_hz": low, "p_below_range": p_low, "p_gafc_same_mu": p_gafc,
         "table": np.array([[row[0], row[1], row[2], row[3]] for row in single.table], float),
         "table_columns": np.array(["d", "mu", "p_worst", "mu_bar"], dtype="S"),
     }
     data["table"] = np.where(np.isfinite(data["table"]), data["table"], -1.0)
     data.update({k: v for k, v in chirp_data.items() if not k.startswith("_")})
-    _figures(ctx, GF, single, double, speeds, dt, d)
+    _figures(ctx, GF, single, double, speeds, dt, d, (mb_w, mo_w, po_w))
     _chirp_figure(ctx, chirp_data, chirp_metrics, single.mu, d, single.p_by_speed)
     return write_artefact(ctx.out_dir / "afc.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
                           metrics=metrics, systems=systems, data=data,
@@ -158,10 +164,10 @@ def run(ctx: StageContext) -> Path:
                                  "law": "IAFC (6.17, 6.18), regressors from the encoder angle"})
 
 
-def _figures(ctx, GF, single, double, speeds, dt, d):
+def _figures(ctx, GF, single, double, speeds, dt, d, limits):
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    fig, axes = plt.subplots(1, 3, figsize=(17, 4.2))
     ax = axes[0]
     for dd, G in sorted(GF.items()):
         row = next(x for x in single.table if x[0] == dd)
@@ -187,6 +193,21 @@ def _figures(ctx, GF, single, double, speeds, dt, d):
     ax.set_xlabel("mu")
     ax.set_ylabel("dominant AFC pole |p|")
     ax.set_title(f"root locus magnitude against the gain, d = {d} (Figs. 5.5, 6.4)", fontsize=9)
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=7)
+    ax = axes[2]
+    mb_w, mo_w, po_w = limits
+    ax.semilogy(speeds, mb_w, "r.-", label="mu_bar(w), actual E")
+    ax.semilogy(speeds, mo_w, "b.-", label="mu_o(w), actual E")
+    ax.axhline(mu_max_closed(d, 1), color="r", ls=":", label="(5.44) complex tone, E = 0")
+    ax.axhline(mu_opt_closed(d, 1), color="b", ls=":", label="(5.45) complex tone, E = 0")
+    ax.axhline(single.mu, color="k", ls="--", lw=0.8, label=f"chosen mu = {single.mu:.3g}")
+    ax2 = ax.twinx()
+    ax2.plot(speeds, po_w, "g-", lw=0.8)
+    ax2.set_ylabel("p_o(w) (green)")
+    ax.set_xlabel("spin speed (Hz)")
+    ax.set_ylabel("gain")
+    ax.set_title(f"gain limits over the range, d = {d} (Figs. 6.6, 6.7)", fontsize=9)
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=7)
     fig.suptitle(f"{ctx.recipe.name}: IAFC convergence with the actual inversion error")
