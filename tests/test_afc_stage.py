@@ -33,3 +33,5 @@ def test_afc_chirp_analysis(small_chain):
     assert p_printed[0] == pytest.approx(p_design[0], abs=2e-3)
     assert p_printed[-1] > p_design[-1]
     assert m["chirp_printed_speed_limit_model_hz"] <= m["speed_max_hz"]
+    # the simulated printed law leaves the frozen-stable range before it diverges (E = 0)
+    assert m["chirp_printed_divergence_hz"] == -1.0 or m["chirp_printed_divergence_hz"] >= m["chirp_printed_speed_limit_hz"]

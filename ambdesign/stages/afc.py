@@ -254,7 +254,9 @@ def _chirp(GF, mu: float, d: int, speeds, vmax: float, ramp_s: float, dt: float,
                "chirp_theorem5_p_min": lo, "chirp_theorem5_p_max": hi,
                "chirp_printed_speed_limit_hz": limit, "chirp_printed_speed_limit_model_hz": limit_model,
                "chirp_printed_p_max_model": float(p_model.max()),
-               "chirp_printed_residual_end": float(np.abs(e_printed[-200:]).max()),
+               # where the simulated printed law's |e| first exceeds the disturbance (-1: never)
+               "chirp_printed_divergence_hz": float(k[d + 1:][np.abs(e_printed[d + 1:]) > 1.0][0] / n * vmax)
+               if np.any(np.abs(e_printed[d + 1:]) > 1.0) else -1.0,
                "chirp_exact_residual_end": float(np.abs(e_exact[-200:]).max())}
     data = {"chirp_p_printed_frozen_model": p_model, "chirp_p_printed_frozen_ideal": p_ideal,
             "_speed": k / n * vmax, "_e_printed": e_printed, "_e_exact": e_exact, "_rates": rates, "_speeds": speeds}
