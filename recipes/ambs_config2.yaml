@@ -63,9 +63,10 @@ verify:
     # configuration (afc.h5: gafc_same_mu_p_max), and it lands the rotor.  The decay is measured
     # and reported but not gated: the first two decades follow the predicted pole (0.9868 per
     # sample against 0.9852), then, from about 1e-3 of the initial error, a slower tail that the
-    # gate's 10 %-0.1 % fit reaches (measured 0.9900).  The linear truth loop shows a slower tail
-    # too (from 3e-4, against 5e-5 in configuration 1), the nonlinear one holds near 1.5e-4 for
-    # 0.3 s; neither is a pole of the AFC loop (see the issue-6 note).
+    # gate's 10 %-0.1 % fit reaches (measured 0.9900).  In the linear truth loop that tail is the
+    # 1.1 kHz bending pair (0.9977 per sample here, 0.9961 in configuration 1), rung when the AFC
+    # switches on and leaking into the one-period demodulation; the nonlinear truth holds near
+    # 1.5e-4 for 0.3 s more, unexplained (see the issue-6 note).
     - {kind: spin, name: spin_500hz, profile: ramp, speed_hz: 500.0, ramp_s: 5.0, hold_s: 6.0,
        runs: [iafc], hold_reduction_min_db: 40.0, ramp_reduction_min_db: 10.0, decay_gate: false}
     - {kind: spin, name: spin_250hz_tones, profile: ramp, speed_hz: 250.0, ramp_s: 2.5, hold_s: 3.0,
