@@ -64,7 +64,7 @@ verify:
     # and reported but not gated: the first two decades follow the predicted pole (0.9868 per
     # sample against 0.9852), then, from about 1e-3 of the initial error, a slower tail that the
     # gate's 10 %-0.1 % fit reaches (measured 0.9900).  In the linear truth loop that tail is the
-    # 1.1 kHz bending pair (0.9977 per sample here, 0.9961 in configuration 1), rung when the AFC
+    # lightly damped 1.1 kHz plant modes (0.9977 per sample here, 0.9961 in configuration 1), rung when the AFC
     # switches on and leaking into the one-period demodulation; the nonlinear truth holds near
     # 1.5e-4 for 0.3 s more, unexplained (see the issue-6 note).
     - {kind: spin, name: spin_500hz, profile: ramp, speed_hz: 500.0, ramp_s: 5.0, hold_s: 6.0,
