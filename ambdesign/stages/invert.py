@@ -206,8 +206,9 @@ def run(ctx: StageContext) -> Path:
 def _dobc(ctx, stab):
     """The DOBC of ch. 4 (see :mod:`ambdesign.invert.dobc`): both estimators designed, the recipe's
     one written.  Safety gate: the LQGi + DOBC loop stable for every frozen alpha in {0, 1}^4 and on
-    the alpha grid, with the identified model and (labelled truth check) the high-order plant at
-    standstill and at the largest speed; otherwise the DOBC is not written (the inversion filters,
+    the alpha grid, with the identified model, the model identified at speed (when the plant stage
+    recorded one) and (labelled truth check) the high-order plant at standstill and at the largest
+    speed; otherwise the DOBC is not written (the inversion filters,
     independent of it, still are) and ``dobc_available`` = 0 says why."""
     import itertools
 
@@ -230,6 +231,9 @@ def _dobc(ctx, stab):
     band = (f >= spec.band_hz[0]) & (f <= spec.band_hz[1])
     tones = np.asarray(spec.tones_hz, float)
     plants = {"model": (A, B, C, np.zeros((4, 4)))}
+    if "model_at_speed" in ident.systems:  # what the rig gives at speed: the model identified spinning
+        ms = ident.systems["model_at_speed"]
+        plants["model_at_speed"] = (ms.A, ms.B, ms.C, ms.D)
     speeds = plant.data.get("truth/speeds_hz", None)
     if "truth_0hz" in plant.systems:
         for sk in sorted({"truth_0hz", speed_key(float(np.max(speeds)) if speeds is not None else 0.0)}):
