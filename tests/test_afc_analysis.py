@@ -167,6 +167,6 @@ def test_gain_limits_by_speed_against_the_polynomial(d, f_hz):
     j = int(np.argmin([rho(x) for x in grid[:k]]))
     ref = minimize_scalar(rho, bounds=(grid[max(j - 1, 0)], grid[j + 1]), method="bounded", options=dict(xatol=1e-9))
     assert po[0] == pytest.approx(ref.fun, rel=1e-3)
-    if d == 10 and f_hz == 2500.0:
+    if d == 10 and f_hz == 2500.0:  # the two-tone picture is approximate: measured 4.8 % and 4.4 % off
         assert mb[0] == pytest.approx(2 * mu_max_closed(d), rel=0.06)
         assert mo[0] == pytest.approx(2 * mu_opt_closed(d), rel=0.06)

@@ -105,10 +105,12 @@ class AFCChoice:
     table: list  # (d, mu, p_worst, mu_bar) for every delay tried
 
 
-def worst(GF: ct.StateSpace, mu: float, speeds, harmonics, d: int, n: int, dt: float) -> np.ndarray:
-    """The dominant AFC pole at each speed (tones = harmonics x speed) for the gain mu."""
-    return np.array([dominant_afc_pole(GF, iafc_lti(mu, [2 * np.pi * h * s * dt for h in harmonics], d, n, dt))
-                     for s in np.atleast_1d(speeds)])
+def dominant_poles_by_speed(GF: ct.StateSpace, mu: float, speeds_hz, d: float, dt: float,
+                            harmonics=(1,)) -> np.ndarray:
+    """The dominant AFC pole of the IAFC (6.19) with gain mu and phase advance d in the loop with
+    G F_R, at each speed (tones = harmonics x speed)."""
+    return np.array([dominant_afc_pole(GF, iafc_lti(mu, [2 * np.pi * h * s * dt for h in harmonics], d, GF.noutputs, dt))
+                     for s in np.atleast_1d(speeds_hz)])
 
 
 def gain_limits_by_speed(GF: ct.StateSpace, speeds_hz, harmonics, d: int, dt: float, mu_ref: float,
@@ -119,11 +121,10 @@ def gain_limits_by_speed(GF: ct.StateSpace, speeds_hz, harmonics, d: int, dt: fl
     (scipy) of the dominant pole between the grid neighbours of the grid minimum."""
     from scipy.optimize import minimize_scalar
 
-    n = GF.noutputs
     grid = mu_ref * np.geomspace(0.05, 40.0, 40)
     mb, mo, po = [], [], []
     for s in np.atleast_1d(speeds_hz):
-        f = lambda mu: float(worst(GF, mu, [s], harmonics, d, n, dt)[0])  # noqa: E731
+        f = lambda mu: float(dominant_poles_by_speed(GF, mu, [s], d, dt, harmonics)[0])  # noqa: E731
         p = []
         for mu in grid:
             p.append(f(mu))
@@ -150,10 +151,11 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
                           mu_grid_rel=None, log=None) -> AFCChoice:
     """For each delay d: mu_bar(d), the smallest gain at which a dominant AFC pole reaches the unit
     circle somewhere on the speed range (tones = harmonics x speed, real sines, the actual
-    G F_R; bracketed on the grid, then bisected to 0.1 %); then the gain mu <= mu_bar / gain_margin
-    (grid points and the margin itself) that minimises the worst dominant pole over the range.  The delay with the smallest worst pole wins.  Gains are searched on a grid
-    scaled by mu_o of (5.59) for m tones: a real sine with gain mu is two complex tones +-w with
-    mu / 2 each, which at low frequency is one complex tone with mu (Remark 8)."""
+    G F_R; bracketed on the grid, then bisected to 0.2 %); then the gain mu <= mu_bar / gain_margin
+    (grid points and the margin itself) that minimises the worst dominant pole over the range.
+    The delay with the smallest worst pole wins.  Gains are searched on a grid scaled by mu_o of
+    (5.59) for m tones: a real sine with gain mu is two complex tones +-w with mu / 2 each, which
+    at low frequency is one complex tone with mu (Remark 8)."""
     from .theory import mu_opt_closed
 
     speeds = np.asarray(speeds_hz, float)
@@ -161,12 +163,11 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
     rel = np.geomspace(0.1, 12.0, 24) if mu_grid_rel is None else np.asarray(mu_grid_rel)
     best, table = None, []
     for d, GF in sorted(GF_by_d.items()):
-        n = GF.noutputs
         mu0 = mu_opt_closed(d, m)
         rows = []
         for r in rel:
             mu = r * mu0
-            p = worst(GF, mu, speeds, harmonics, d, n, dt)
+            p = dominant_poles_by_speed(GF, mu, speeds, d, dt, harmonics)
             rows.append((mu, float(p.max()), p))
             if p.max() >= 1:
                 break
@@ -177,14 +178,14 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
             order = np.argsort(-rows[-1][2])  # the speeds that went unstable first are tried first
             while hi - lo > 2e-3 * hi:
                 mid = 0.5 * (lo + hi)
-                if any(worst(GF, mid, [speeds[i]], harmonics, d, n, dt)[0] >= 1 for i in order):
+                if any(dominant_poles_by_speed(GF, mid, [speeds[i]], d, dt, harmonics)[0] >= 1 for i in order):
                     hi = mid
                 else:
                     lo = mid
             mu_bar = hi
         ok = [x for x in rows if x[0] <= mu_bar / gain_margin and x[1] < 1]
         if unstable:  # the margin itself is a candidate: the grid need not land on it
-            pm = worst(GF, mu_bar / gain_margin, speeds, harmonics, d, n, dt)
+            pm = dominant_poles_by_speed(GF, mu_bar / gain_margin, speeds, d, dt, harmonics)
             if pm.max() < 1:
                 ok.append((mu_bar / gain_margin, float(pm.max()), pm))
         if not ok:

@@ -66,8 +66,7 @@ def hs_optimal_impulse(mu: float, d: int, eta: float, n_lags: int) -> np.ndarray
     T = period(eta, d)
     s = np.arange(T, dtype=float)
     tau = np.arange(1, n_lags + 1, dtype=float)
-    # the row average is a geometric sum in s: -mu e^{j eta tau^2} mean_s e^{j eta s (2 tau + d)}
-    return np.array([np.mean(kernel(mu, d, eta, s + k, s)) for k in tau])
+    return np.array([np.mean(kernel(mu, d, eta, s + k, s)) for k in tau])  # brute force, from (5.67)
 
 
 def theorem5_filter(mu: float, d: int, eta: float, L: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -173,8 +172,8 @@ def simulate(mu: float, d: int, eta: float, n: int, amplitude: complex = 1.0, la
     """The adaptive law itself (5.61, 5.62) in the loop e(t) = D e^{j eta t^2} + r(t - d), from
     t = t0 with q = 0; returns (e, q) over n samples.  Hand-written loop: a scalar recursion."""
     t = t0 + np.arange(n)
-    dist = amplitude * np.exp(1j * eta * t.astype(float) ** 2)
-    rot = np.exp(1j * eta * t.astype(float) ** 2)
+    rot = np.exp(1j * eta * t.astype(float) ** 2)  # e^{j eta t^2}: the disturbance's phase and (5.62)'s
+    dist = amplitude * rot
     demod = np.exp(-1j * regressor_phase(eta, t, d, law))
     q = np.zeros(n + 1, complex)
     r = np.zeros(n, complex)

@@ -1,8 +1,8 @@
 """Stage ``afc`` (thesis ch. 5.5-5.7, 6.2-6.3): the inversion-based AFC of the unbalance.
 
 Design sees the identified model only: G_ur1, or G_ur2 in configuration 2 (``stabilise.h5``),
-and the F_R of every delay (``invert.h5``).  For the single tone (spin frequency) and the double tone (spin and twice spin)
-it picks d and mu from the closed-loop dominant pole of det(I - G F_R K_IAFC) = 0 over the speed
+and the F_R of every delay (``invert.h5``).  For the single tone (spin frequency) and the double
+tone (spin and twice spin) it picks d and mu from the closed-loop dominant pole of det(I - G F_R K_IAFC) = 0 over the speed
 range (Corollary 4 with the actual E; Theorem 4 / Remark 8 give the E = 0 references), subject to a
 gain margin on the numerically found stability limit mu_bar.  Nothing is written unless the chosen
 design is stable over the whole range.
@@ -16,7 +16,7 @@ import control as ct
 import numpy as np
 
 from ..afc.analysis import (choose_delay_and_gain, corollary4_margin, corollary5_phase_deg, dominant_afc_pole,
-                             gafc_lti, gain_limits_by_speed, iafc_lti)
+                             dominant_poles_by_speed, gafc_lti, gain_limits_by_speed, iafc_lti)
 from ..afc.sim import closed_loop, lqgi_with_r1
 from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
 from ..artefact import System, read_artefact, write_artefact
@@ -79,9 +79,12 @@ def run(ctx: StageContext) -> Path:
     # (G_ur2(1) = 0, so G F_R z^d -> M -> 0 with M's phase -> 90 deg); the AFC then adapts and acts
     # only above the highest unstable low speed, and never below the range it was checked on
     low = np.geomspace(0.5, spec.speed_min_hz, 12)[:-1]
-    p_low = np.array([dominant_afc_pole(GF[d], iafc_lti(single.mu, [2 * np.pi * s * dt], d, 4, dt)) for s in low])
+    p_low = dominant_poles_by_speed(GF[d], single.mu, low, d, dt)
     bad = np.nonzero(p_low >= 1.0)[0]
     engage = 0.0 if bad.size == 0 else float(spec.speed_min_hz)
+    ctx.log(f"afc: below the range, {low[0]:g}-{low[-1]:.3g} Hz: largest dominant pole {p_low.max():.5f}"
+            + ("" if bad.size == 0 else f", unstable up to {low[bad[-1]]:.3g} Hz: the AFC engages only above "
+               f"{engage:g} Hz (measured speed)"))
     # GAFC (6.13-6.15) at the IAFC's gain, as the thesis compares them (Figs. 6.15-6.19): its loop
     # with the model over the range (the closed loop's largest pole, GAFC having no F_R)
     p_gafc = np.array([float(np.max(np.abs(np.linalg.eigvals(ct.feedback(G, gafc_lti(single.mu, [2 * np.pi * s * dt],
@@ -89,10 +92,7 @@ def run(ctx: StageContext) -> Path:
                                                                         sign=1).A)))) for s in speeds])
     ctx.log(f"afc: GAFC at the same mu {single.mu:.4g}: largest closed-loop pole {p_gafc.max():.7f} over the range"
             + ("" if p_gafc.max() < 1 else f" (unstable at {', '.join(f'{s:.0f}' for s in speeds[p_gafc >= 1])} Hz)"))
-    ctx.log(f"afc: below the range, {low[0]:g}-{low[-1]:.3g} Hz: largest dominant pole {p_low.max():.5f}"
-            + ("" if bad.size == 0 else f", unstable up to {low[bad[-1]]:.3g} Hz: the AFC engages only above "
-               f"{engage:g} Hz (measured speed)"))
-    p_max_speed = dominant_afc_pole(GF[d], iafc_lti(single.mu, [2 * np.pi * vmax * dt], d, 4, dt))
+    p_max_speed = float(dominant_poles_by_speed(GF[d], single.mu, [vmax], d, dt)[0])
     mu_bar = {row[0]: row[3] for row in single.table}
     fc = np.linspace(spec.speed_min_hz, 2 * vmax, 200)
     FRc = inv.systems[fr_name.format(d)].to_control()
@@ -131,11 +131,10 @@ def run(ctx: StageContext) -> Path:
         ms = ident.systems["model_at_speed"]
         v = float(ident.metrics["speed_model_hz"])
         Gv = closed_loop(cfg, Kr1, (ms.A, ms.B, ms.C, ms.D), rows)
-        pv = dominant_afc_pole(Gv * inv.systems[fr_name.format(d)].to_control(),
-                               iafc_lti(single.mu, [2 * np.pi * v * dt], d, 4, dt))
+        pv = float(dominant_poles_by_speed(Gv * inv.systems[fr_name.format(d)].to_control(), single.mu, [v], d, dt)[0])
         metrics.update(speed_model_hz=v, p_predicted_at_speed_model=pv)
         ctx.log(f"afc: predicted dominant pole at {v:g} Hz with the model identified there: {pv:.5f} "
-                f"(standstill model: {dominant_afc_pole(GF[d], iafc_lti(single.mu, [2 * np.pi * v * dt], d, 4, dt)):.5f})")
+                f"(standstill model: {dominant_poles_by_speed(GF[d], single.mu, [v], d, dt)[0]:.5f})")
     chirp_metrics, chirp_data = _chirp(GF[d], single.mu, d, speeds, vmax, spec.chirp_ramp_s, dt, ctx)
     metrics.update(chirp_metrics)
     FR = inv.systems[fr_name.format(d)]
@@ -173,7 +172,7 @@ def _figures(ctx, GF, single, double, speeds, dt, d, limits):
         row = next(x for x in single.table if x[0] == dd)
         if not np.isfinite(row[1]):
             continue
-        p = [dominant_afc_pole(G, iafc_lti(row[1], [2 * np.pi * s * dt], dd, 4, dt)) for s in speeds]
+        p = dominant_poles_by_speed(G, row[1], speeds, dd, dt)
         ax.plot(speeds, p, marker="o", ms=3, label=f"d = {dd}, mu = {row[1]:.3g}" + (" (chosen)" if dd == d else ""))
     ax.plot(speeds, double.p_by_speed, "k--", label=f"double tone, d = {d}, mu = {double.mu:.3g}")
     ax.set_xlabel("spin speed (Hz)")
@@ -236,7 +235,7 @@ def _chirp(GF, mu: float, d: int, speeds, vmax: float, ramp_s: float, dt: float,
     eta = w_max / (2 * n)  # w(t) = 2 eta t reaches w_max at the end of the ramp
     lo, hi = chirp.theorem5_rate_bounds(mu, eta, d)
     w = 2 * np.pi * speeds * dt
-    p_model = np.array([dominant_afc_pole(GF, iafc_lti(mu, [wi], d / 2, 4, dt)) for wi in w])
+    p_model = dominant_poles_by_speed(GF, mu, speeds, d / 2, dt)
     p_ideal = np.array([chirp.frozen_pole(mu, d, th) for th in chirp.printed_phase_error(w, d)])
     limit = chirp.frozen_speed_limit(mu, d, dt, vmax)
     bad = np.nonzero(p_model >= 1.0)[0]

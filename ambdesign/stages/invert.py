@@ -57,7 +57,7 @@ def unit_circle_zero_floor(G: ct.StateSpace, ref: ct.StateSpace | None, d: int, 
         z0 = z0 / abs(z0)
         f = np.angle(z0) / (2 * np.pi * G.dt)
         U, s, _ = np.linalg.svd(freqresp(G, np.array([abs(f)]), G.dt)[0])
-        N = U[:, s < 1e-6 * max(1.0, s[0])].conj().T if s.size else U.conj().T
+        N = U[:, s < 1e-6 * max(1.0, s[0])].conj().T
         if N.shape[0] == 0:
             continue
         R = np.eye(G.noutputs) * z0 ** (-d) if ref is None else freqresp(ref, np.array([abs(f)]), G.dt)[0] * np.eye(G.noutputs)

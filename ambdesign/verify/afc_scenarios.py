@@ -16,7 +16,7 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
-from ..afc.analysis import dominant_afc_pole, iafc_lti
+from ..afc.analysis import dominant_poles_by_speed
 from ..afc.sim import AFCParams, closed_loop, profile, run, spinning_state, synchronous, synchronous_track
 from ..lti import freqresp
 from .scenarios import Gate, ScenarioResult
@@ -162,7 +162,7 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     k1 = int(np.argmax(env < 0.1 * a0))
     k2 = int(np.argmax(env < 1e-3 * a0))
     GF = des.G * des.F_R
-    p_standstill = dominant_afc_pole(GF, iafc_lti(des.mu, [2 * np.pi * f * dt], des.d, 4, dt))
+    p_standstill = float(dominant_poles_by_speed(GF, des.mu, [f], des.d, dt)[0])
     # the design's prediction: from the model identified at this speed when there is one
     p_pred = des.p_at_speed_model if abs(des.speed_model_hz - f) < 1e-9 else p_standstill
     if k1 == 0 or k2 <= k1 + 2:
@@ -176,7 +176,7 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     t_conv = (k2 * win) * dt if k2 > 0 else np.inf
     A, B, C, D = sp.discrete(f, dt)  # labelled truth check: the high-order plant at this speed
     Gt = closed_loop(des.configuration, des.Kr1, (A, B[:, :4], C, D[:, :4]), slice(0, 4) if des.objective == "u" else slice(4, 8))
-    p_truth = dominant_afc_pole(Gt * des.F_R, iafc_lti(des.mu, [2 * np.pi * f * dt], des.d, 4, dt))
+    p_truth = dominant_poles_by_speed(Gt * des.F_R, des.mu, [f], des.d, dt)[0]
     m = {"decay.p_predicted": p_pred, "decay.p_predicted_standstill_model": p_standstill,
          "decay.p_predicted_truth": float(p_truth), "decay.p_measured": float(np.exp(-rate_meas)) if np.isfinite(rate_meas) else -1.0,
          "decay.rate_error": float(rel) if np.isfinite(rel) else -1.0, "decay.convergence_time_s": float(t_conv)
