@@ -25,6 +25,8 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
+from ..numerics import bisect_limit
+
 
 def _siso(num, den, dt):
     return ct.ss(ct.tf(num, den, dt))
@@ -132,11 +134,7 @@ def gain_limits_by_speed(GF: ct.StateSpace, speeds_hz, harmonics, d: int, dt: fl
                 break
         p = np.array(p)
         if p[-1] >= 1 and len(p) > 1:
-            lo, hi = grid[len(p) - 2], grid[len(p) - 1]
-            while hi - lo > rtol * hi:
-                mid = 0.5 * (lo + hi)
-                lo, hi = (lo, mid) if f(mid) >= 1 else (mid, hi)
-            mb.append(hi)
+            mb.append(bisect_limit(lambda mu: f(mu) >= 1, grid[len(p) - 2], grid[len(p) - 1], rtol))
         else:
             mb.append(np.nan)
         k = int(np.argmin(p))
@@ -174,15 +172,9 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
         unstable = [x[0] for x in rows if x[1] >= 1]
         mu_bar = unstable[0] if unstable else rows[-1][0]
         if unstable and len(rows) > 1:  # refine the grid's bracket by bisection (to 0.2 %)
-            lo, hi = rows[-2][0], rows[-1][0]
             order = np.argsort(-rows[-1][2])  # the speeds that went unstable first are tried first
-            while hi - lo > 2e-3 * hi:
-                mid = 0.5 * (lo + hi)
-                if any(dominant_poles_by_speed(GF, mid, [speeds[i]], d, dt, harmonics)[0] >= 1 for i in order):
-                    hi = mid
-                else:
-                    lo = mid
-            mu_bar = hi
+            mu_bar = bisect_limit(lambda mu: any(dominant_poles_by_speed(GF, mu, [speeds[i]], d, dt, harmonics)[0] >= 1
+                                                 for i in order), rows[-2][0], rows[-1][0], 2e-3)
         ok = [x for x in rows if x[0] <= mu_bar / gain_margin and x[1] < 1]
         if unstable:  # the margin itself is a candidate: the grid need not land on it
             pm = dominant_poles_by_speed(GF, mu_bar / gain_margin, speeds, d, dt, harmonics)

@@ -32,6 +32,8 @@ import control as ct
 import numpy as np
 import scipy.linalg as sla
 
+from ..numerics import is_schur, spectral_radius
+
 
 @dataclass
 class FaultEstimator:
@@ -130,8 +132,8 @@ def design_estimator(g, dt: float, *, delay: int, bandwidth_hz: float, rho_n: fl
     value."""
     A, B, C, L, H = g.A, g.B, g.C, g.L, g.H
     Ab = A - L @ C
-    if np.max(np.abs(np.linalg.eigvals(Ab))) >= 1:
-        rho = float(np.max(np.abs(np.linalg.eigvals(Ab))))
+    if not is_schur(Ab):
+        rho = spectral_radius(Ab)
         raise ValueError(f"GTDF {g.index + 1}: A - L C is not stable (spectral radius {rho:.6f}, {g.gain_form} gain)")
     F, U, err = fixed_lag_estimator(Ab, B[:, [g.index]], np.delete(B, g.index, axis=1), L, H, C, dt, delay=delay,
                                     bandwidth_hz=bandwidth_hz, rho_n=rho_n, rho_w=rho_w, weight_order=weight_order)

@@ -21,6 +21,7 @@ import control as ct
 import numpy as np
 import scipy.linalg as sla
 
+from ..numerics import spectral_radius
 from .uio import UIO, UIOExistence, design_uio
 
 
@@ -222,7 +223,7 @@ def design_gtdf(A, B, C, i: int, *, gamma: float, Q: float, V: float, N: float, 
     margin = convergence_margin(C, H, Qm, Vm, gamma)
     P = steady_state(A, C, E_bar, H, Qm, Vm, Nm, gamma, eps=eps)
     L_printed = 2.0 * gamma * P @ C.T @ np.linalg.inv(Vm)  # (3.26)
-    rho_printed = float(np.max(np.abs(np.linalg.eigvals(A - L_printed @ C))))
+    rho_printed = spectral_radius(A - L_printed @ C)
     if gain_form == "predictor":
         L = A @ L_printed
     elif gain_form == "printed":

@@ -28,6 +28,7 @@ import slycot
 
 from ..detect.bank import parallel
 from ..detect.estimator import reduce_stable
+from ..numerics import gamma_iteration, is_schur
 
 
 def weights(tones_hz, peak: float, zeta: float, wu: float, fu_hz: float, ratio: float, dt: float):
@@ -56,23 +57,11 @@ def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float =
             out = slycot.sb10dd(n, 2 * q + p, 2 * q + p, q, p, g, A, B, C, D)
         except slycot.exceptions.SlycotError:
             return None
-        if out[1].size and np.max(np.abs(np.linalg.eigvals(out[1]))) >= 1:
+        if not is_schur(out[1]):
             return None  # an unstable F is no Youla parameter
         return out[1:5]
 
-    lo, hi = 0.0, 1.0
-    while attempt(hi) is None:
-        lo, hi = hi, 2 * hi
-        if hi > 1e6:
-            raise ValueError("DOBC synthesis: no admissible gamma below 1e6")
-    Kb = attempt(hi)
-    while hi - lo > rtol * hi:
-        mid = 0.5 * (lo + hi)
-        r = attempt(mid)
-        if r is None:
-            lo = mid
-        else:
-            hi, Kb = mid, r
+    Kb, hi, lo = gamma_iteration(attempt, rtol, what="DOBC synthesis")
     return ct.ss(*Kb, dt), hi, lo
 
 

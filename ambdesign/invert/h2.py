@@ -17,11 +17,13 @@ import control as ct
 import numpy as np
 import scipy.linalg as sla
 
+from ..numerics import is_schur
+
 
 def h2_right_inverse(A, B, C, D, dt: float, d: int, eps: float = 1e-3) -> tuple[ct.StateSpace, float]:
     """Returns (F_R, optimal value J = ||z^-d I - G F||_2^2 + eps^2 ||F||_2^2)."""
     A, B, C, D = (np.asarray(x, float) for x in (A, B, C, D))
-    if np.max(np.abs(np.linalg.eigvals(A))) >= 1:
+    if not is_schur(A):
         raise ValueError("the H2 right inverse needs a stable G")
     n, m = B.shape
     p = C.shape[0]

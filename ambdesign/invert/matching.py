@@ -24,6 +24,8 @@ import numpy as np
 import scipy.linalg as sla
 import slycot
 
+from ..numerics import SYNTHESIS_MARGIN, gamma_iteration, is_schur
+
 
 @dataclass
 class InverseResult:
@@ -117,7 +119,7 @@ def _synthesise(P, p: int, gamma: float):
     Ak = out[1]
     # the open-loop interconnection is internally stable only with a stable filter; near the
     # optimum the Riccati solutions lose conditioning and SB10DD can return an unstable one
-    if Ak.size and np.max(np.abs(np.linalg.eigvals(Ak))) >= 1.0 - 1e-9:
+    if not is_schur(Ak, SYNTHESIS_MARGIN):
         return None
     return out[1:5]
 
@@ -188,7 +190,7 @@ def hinf_norm(sys: ct.StateSpace) -> float:
     """||sys||_inf by SLICOT AB13DD (python-control's ``linfnorm``); inf when unstable.  Not
     ``ct.norm``: it returns inf for any pole within 1e-5 of the circle, and configuration 2's
     filters keep stable poles at 1 - 5e-6 that G_ur2's zeros at z = 1 hide."""
-    if sys.nstates and np.max(np.abs(np.linalg.eigvals(sys.A))) >= 1.0:
+    if not is_schur(sys.A):
         return float("inf")
     return float(ct.linfnorm(sys)[0])
 
@@ -204,19 +206,7 @@ def right_inverse(A, B, C, D, dt: float, d: int, *, eps: float = 1e-6, rtol: flo
     A, B, C, D = (np.asarray(x, float) for x in (A, B, C, D))
     p = C.shape[0]
     P = _generalised_plant(A, B, C, D, d, eps, ref)
-    lo, hi = 0.0, 1.0
-    while _synthesise(P, p, hi) is None:
-        lo, hi = hi, 2 * hi
-        if hi > 1e6:
-            raise ValueError("H-infinity synthesis found no admissible gamma below 1e6")
-    K = _synthesise(P, p, hi)
-    while hi - lo > rtol * hi:
-        mid = 0.5 * (lo + hi)
-        Km = _synthesise(P, p, mid)
-        if Km is None:
-            lo = mid
-        else:
-            hi, K = mid, Km
+    K, hi, lo = gamma_iteration(lambda g: _synthesise(P, p, g), rtol, what="H-infinity right inverse")
     Ak, Bk, Ck, Dk = K
     F = ct.ss(Ak, Bk, Ck, Dk, dt)
     G = ct.ss(A, B, C, D, dt)

@@ -16,6 +16,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ..lti import freqresp
+from ..numerics import closed_loop_radius
 from ..recipe import LQGiSearch
 from .lqgi import LQGi, design_lqgi
 from .robust import nyquist_consistency_deg, resonance_grid, sensitivity_figures, shift_modes
@@ -74,7 +75,7 @@ def evaluate(lg, ds: DesignSet, bw_min: float) -> Candidate:
         return Candidate(np.asarray(lg), INFEASIBLE + 20, False, f"Riccati: {exc}")
     K = L.controller
     for i, P in enumerate(ds.ss):
-        rho = float(np.max(np.abs(ct.feedback(P, K).poles())))
+        rho = closed_loop_radius(P, K)
         if rho >= 1.0:
             return Candidate(np.asarray(lg), INFEASIBLE + 10 * rho, False, f"unstable on design model {i} (rho {rho:.4f})", L)
     Kf = freqresp(K, ds.f_frd, ds.dt)
