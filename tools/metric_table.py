@@ -1,0 +1,92 @@
+"""The metric table of a run: every metric of every artefact in a folder, stored as JSON and
+compared against a stored table (the refactoring guard of issue 12: results must not change).
+
+    python tools/metric_table.py write DIR TABLE.json
+    python tools/metric_table.py check DIR TABLE.json [--rtol 1e-6]
+
+``check`` exits 1 and lists every metric that differs beyond ``rtol`` (relative, with an
+absolute floor of 1e-12 for values near zero), is missing or is new; 0 when all agree.  Each
+entry of the table's ``explained`` map (``"stage.metric": "why"``) is reported, not failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+STAGES = ["plant", "identify", "stabilise", "detect", "invert", "afc", "verify"]
+
+
+def collect(folder: Path) -> dict:
+    from ambdesign.artefact import read_artefact
+
+    out = {}
+    for st in STAGES:
+        p = folder / f"{st}.h5"
+        if p.is_file():
+            for k, v in read_artefact(p).metrics.items():
+                out[f"{st}.{k}"] = v
+    return out
+
+
+def _flat(v):
+    if isinstance(v, (list, tuple)):
+        return [x for e in v for x in _flat(e)]
+    return [v]
+
+
+def differs(a, b, rtol: float) -> bool:
+    fa, fb = _flat(a), _flat(b)
+    if len(fa) != len(fb):
+        return True
+    for x, y in zip(fa, fb):
+        if isinstance(x, str) or isinstance(y, str):
+            if x != y:
+                return True
+            continue
+        if math.isnan(x) and math.isnan(y):
+            continue
+        if abs(x - y) > max(rtol * max(abs(x), abs(y)), 1e-12):
+            return True
+    return False
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("mode", choices=["write", "check"])
+    ap.add_argument("folder", type=Path)
+    ap.add_argument("table", type=Path)
+    ap.add_argument("--rtol", type=float, default=1e-6)
+    a = ap.parse_args(argv)
+    now = collect(a.folder)
+    if not now:
+        print(f"{a.folder}: no artefacts", file=sys.stderr)
+        return 2
+    if a.mode == "write":
+        old = json.loads(a.table.read_text()) if a.table.is_file() else {}
+        a.table.write_text(json.dumps({"metrics": now, "explained": old.get("explained", {})}, indent=1, sort_keys=True))
+        print(f"{a.table}: {len(now)} metrics")
+        return 0
+    ref = json.loads(a.table.read_text())
+    want, explained = ref["metrics"], ref.get("explained", {})
+    bad = []
+    for k in sorted(set(want) | set(now)):
+        if k not in now:
+            bad.append(f"missing  {k} (was {want[k]})")
+        elif k not in want:
+            bad.append(f"new      {k} = {now[k]}")
+        elif differs(want[k], now[k], a.rtol):
+            bad.append(f"changed  {k}: {want[k]} -> {now[k]}")
+    failed = [b for b in bad if b.split()[1].rstrip(":") not in explained]
+    for b in bad:
+        key = b.split()[1].rstrip(":")
+        print(("explained " if key in explained else "") + b + (f"  [{explained[key]}]" if key in explained else ""))
+    print(f"{a.folder} against {a.table}: {len(now)} metrics, {len(failed)} unexplained differences")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
