@@ -27,18 +27,6 @@ import numpy as np
 from . import __version__
 from .errors import ArtefactError
 
-# Current schema version of each artefact kind; bump when the layout changes.
-SCHEMAS = {
-    "ambdesign.plant": 1,
-    "ambdesign.identify": 1,
-    "ambdesign.stabilise": 1,
-    "ambdesign.detect": 1,
-    "ambdesign.invert": 1,
-    "ambdesign.afc": 1,
-    "ambdesign.verify": 1,
-}
-
-
 @dataclass
 class System:
     """A discrete (or continuous, dt = 0) state-space system with channel names and units."""
@@ -107,6 +95,7 @@ def write_artefact(
     path: str | Path,
     schema: str,
     *,
+    schema_version: int | None = None,
     recipe_sha256: str,
     inputs: dict[str, str | Path] | None = None,
     metrics: dict | None = None,
@@ -117,8 +106,12 @@ def write_artefact(
     """Write an artefact atomically: a temporary file in the same folder, then ``os.replace``.
     ``inputs`` maps a name to the input file whose sha256 is recorded."""
     path = Path(path)
-    if schema not in SCHEMAS:
-        raise ValueError(f"unknown schema {schema}")
+    if schema_version is None:
+        from .artefacts import SCHEMAS
+
+        if schema not in SCHEMAS:
+            raise ValueError(f"unknown schema {schema}")
+        schema_version = SCHEMAS[schema]
     path.parent.mkdir(parents=True, exist_ok=True)
     in_hashes = {k: sha256_file(v) for k, v in (inputs or {}).items()}
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -126,7 +119,7 @@ def write_artefact(
     try:
         with h5py.File(tmp, "w") as f:
             f.attrs["schema"] = schema
-            f.attrs["schema_version"] = SCHEMAS[schema]
+            f.attrs["schema_version"] = int(schema_version)
             f.attrs["created_utc"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
             f.attrs["ambdesign_version"] = __version__
             f.attrs["recipe_sha256"] = recipe_sha256
@@ -175,6 +168,7 @@ def read_artefact(
     path: str | Path,
     schema: str | None = None,
     *,
+    version: int | None = None,
     required: list[str] = (),
     required_systems: list[str] = (),
     expected_inputs: dict[str, str | Path] | None = None,
@@ -196,14 +190,18 @@ def read_artefact(
             got = attrs.get("schema")
             if got is None:
                 raise ArtefactError(f"{path}: no 'schema' attribute; not an ambdesign artefact")
-            if got not in SCHEMAS:
-                raise ArtefactError(f"{path}: unknown schema '{got}'")
             if schema is not None and got != schema:
                 raise ArtefactError(f"{path}: schema is '{got}', expected '{schema}'")
+            if version is None:
+                from .artefacts import SCHEMAS  # the typed classes own the schema names and versions
+
+                if got not in SCHEMAS:
+                    raise ArtefactError(f"{path}: unknown schema '{got}'")
+                version = SCHEMAS[got]
             ver = int(attrs.get("schema_version", -1))
-            if ver > SCHEMAS[got]:
+            if ver > version:
                 raise ArtefactError(
-                    f"{path}: schema_version {ver} is newer than this ambdesign reads ({SCHEMAS[got]}); upgrade ambdesign")
+                    f"{path}: schema_version {ver} is newer than this ambdesign reads ({version}); upgrade ambdesign")
             if ver < 1:
                 raise ArtefactError(f"{path}: invalid schema_version {ver}")
             for key in ["created_utc", "recipe_sha256", "inputs"]:

@@ -1,0 +1,408 @@
+"""One typed class per stage artefact: the only code that spells an artefact's schema, version,
+file name and HDF5 names.
+
+Each class is a dataclass whose fields are the artefact's contents; the field's metadata says
+where it lives in the file (``artefact.py`` holds the generic HDF5 layer):
+
+- ``system("lqgi")``: a state-space group under ``/systems``;
+- ``systems("F_R_d{}", int)``: a family of systems keyed by the ``{}`` part (``dict[int, System]``);
+- ``dataset("frd/freq_hz")``: one dataset; ``text=True`` decodes a string dataset;
+- ``group("experiments/prbs")``: every dataset directly below a path (``dict[str, ndarray]``);
+- ``groups("gtdf_{}", int)``: a family of such groups;
+- ``attr("configuration")``: a root attribute.
+
+``metrics`` (name -> number, list or string) and ``header`` (what the file records of its
+making: recipe hash, input hashes, creation time, versions) are on every artefact.  A writer
+builds the object and calls :meth:`TypedArtefact.write`; a reader calls ``Cls.read(path)``, which
+validates the schema, the version, every required item and finiteness, and (unless forced) that
+the recorded inputs still match the files on disk.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, ClassVar, TypeVar
+
+import numpy as np
+
+from .artefact import Artefact, System, read_artefact, write_artefact
+from .errors import ArtefactError
+
+A = TypeVar("A", bound="TypedArtefact")
+
+# ---------------------------------------------------------------------------------------------
+# field declarations
+
+
+@dataclass(frozen=True)
+class _Loc:
+    where: str  # system | systems | dataset | group | groups | attr
+    path: str
+    key: Callable[[str], Any] | None = None  # parses the {} part of a family
+    fmt: Callable[[Any], str] | None = None  # formats it back
+    optional: bool = False
+    text: bool = False
+
+
+def _decl(loc: _Loc, doc: str, default=None, factory=None):
+    md = {"h5": loc, "doc": doc}
+    if factory is not None:
+        return field(default_factory=factory, metadata=md)
+    return field(default=default, metadata=md)
+
+
+def system(path: str, doc: str = "", optional: bool = False):
+    return _decl(_Loc("system", path, optional=optional), doc)
+
+
+def systems(pattern: str, key=str, doc: str = "", fmt=None):
+    return _decl(_Loc("systems", pattern, key=key, fmt=fmt or str, optional=True), doc, factory=dict)
+
+
+def dataset(path: str, doc: str = "", optional: bool = False, text: bool = False):
+    return _decl(_Loc("dataset", path, optional=optional, text=text), doc)
+
+
+def group(path: str, doc: str = "", optional: bool = False):
+    return _decl(_Loc("group", path, optional=optional), doc, factory=dict)
+
+
+def groups(pattern: str, key=str, doc: str = ""):
+    return _decl(_Loc("groups", pattern, key=key, fmt=str, optional=True), doc, factory=dict)
+
+
+def attr(name: str, doc: str = "", optional: bool = False):
+    return _decl(_Loc("attr", name, optional=optional), doc)
+
+
+def speed_key(speed_hz: float) -> str:
+    """The name part of a speed: 0 -> '0', 2.5 -> '2p5' (HDF5 and MATLAB names have no dots)."""
+    return f"{speed_hz:g}".replace(".", "p")
+
+
+def parse_speed(text: str) -> float:
+    return float(text.replace("p", "."))
+
+
+def _family_regex(pattern: str) -> re.Pattern:
+    head, tail = pattern.split("{}")
+    return re.compile(re.escape(head) + r"([A-Za-z0-9_.+\-]+?)" + re.escape(tail) + r"$")
+
+
+# ---------------------------------------------------------------------------------------------
+# the base class
+
+
+@dataclass
+class Header:
+    """What an artefact records of its making (root attributes)."""
+
+    recipe_sha256: str = ""
+    inputs: dict = field(default_factory=dict)  # input name -> sha256 of the file read
+    created_utc: str = ""
+    ambdesign_version: str = ""
+    schema_version: int = 0
+
+
+@dataclass
+class TypedArtefact:
+    """Base of the stage artefact classes (see the module docstring)."""
+
+    STAGE: ClassVar[str] = ""
+    SCHEMA: ClassVar[str] = ""
+    VERSION: ClassVar[int] = 1
+    FILENAME: ClassVar[str] = ""
+
+    metrics: dict = field(default_factory=dict, metadata={"doc": "every number a user asks 'how good is it?' about"})
+    header: Header = field(default_factory=Header, metadata={"doc": "recipe and input hashes, time, versions"})
+    path: Path | None = field(default=None, metadata={"doc": "the file it was read from"})
+
+    # -- declarations ---------------------------------------------------------------------------
+    @classmethod
+    def items(cls) -> list[tuple[str, _Loc, str]]:
+        return [(f.name, f.metadata["h5"], f.metadata.get("doc", "")) for f in dataclasses.fields(cls) if "h5" in f.metadata]
+
+    # -- writing --------------------------------------------------------------------------------
+    def write(self, folder: str | Path, *, recipe_sha256: str, inputs: dict[str, Path] | None = None) -> Path:
+        """Write ``folder/FILENAME`` atomically (see :func:`ambdesign.artefact.write_artefact`)."""
+        systems_, data, attrs = {}, {}, {}
+        for name, loc, _ in self.items():
+            v = getattr(self, name)
+            if v is None or (loc.where in ("systems", "group", "groups") and not v):
+                if not loc.optional and loc.where not in ("systems", "groups", "group"):
+                    raise ValueError(f"{type(self).__name__}.{name}: required item is missing")
+                continue
+            if loc.where == "system":
+                systems_[loc.path] = v
+            elif loc.where == "systems":
+                for k, s in v.items():
+                    systems_[loc.path.format(loc.fmt(k))] = s
+            elif loc.where == "dataset":
+                data[loc.path] = np.array(v, dtype="S") if loc.text else np.asarray(v)
+            elif loc.where == "group":
+                for k, arr in v.items():
+                    data[f"{loc.path}/{k}" if loc.path else k] = np.asarray(arr)
+            elif loc.where == "groups":
+                for k, grp in v.items():
+                    for j, arr in grp.items():
+                        data[f"{loc.path.format(loc.fmt(k))}/{j}"] = np.asarray(arr)
+            elif loc.where == "attr":
+                attrs[loc.path] = v
+        return write_artefact(Path(folder) / self.FILENAME, self.SCHEMA, schema_version=self.VERSION,
+                              recipe_sha256=recipe_sha256, inputs=inputs, metrics=self.metrics,
+                              systems=systems_, data=data, attrs=attrs)
+
+    # -- reading --------------------------------------------------------------------------------
+    @classmethod
+    def read(cls: type[A], path: str | Path, *, expected_inputs: dict[str, Path] | None = None,
+             force: bool = False) -> A:
+        """Read and validate; raises :class:`ArtefactError` naming the file and the item."""
+        raw = read_artefact(path, cls.SCHEMA, version=cls.VERSION, expected_inputs=expected_inputs, force=force)
+        return cls.from_raw(raw)
+
+    @classmethod
+    def from_raw(cls: type[A], raw: Artefact) -> A:
+        values: dict[str, Any] = {}
+        declared = {loc.path for _, loc, _ in cls.items() if loc.where == "dataset"}
+        for name, loc, _ in cls.items():
+            values[name] = _take(raw, loc, f"{raw.path}: {cls.STAGE} artefact item '{name}'", declared)
+        a = raw.attrs
+        header = Header(recipe_sha256=str(a.get("recipe_sha256", "")), inputs=raw.inputs,
+                        created_utc=str(a.get("created_utc", "")), ambdesign_version=str(a.get("ambdesign_version", "")),
+                        schema_version=int(a.get("schema_version", 0)))
+        return cls(metrics=dict(raw.metrics), header=header, path=raw.path, **values)
+
+
+def _take(raw: Artefact, loc: _Loc, where: str, declared: set[str]):
+    if loc.where == "system":
+        if loc.path in raw.systems:
+            return raw.systems[loc.path]
+        if loc.optional:
+            return None
+        raise ArtefactError(f"{where}: missing system '{loc.path}'")
+    if loc.where == "systems":
+        rx = _family_regex(loc.path)
+        out = {}
+        for k, s in raw.systems.items():
+            m = rx.match(k)
+            if m:
+                try:
+                    out[loc.key(m.group(1))] = s
+                except ValueError:
+                    continue
+        return dict(sorted(out.items()))
+    if loc.where == "dataset":
+        if loc.path not in raw.data:
+            if loc.optional:
+                return None
+            raise ArtefactError(f"{where}: missing dataset '{loc.path}'")
+        v = raw.data[loc.path]
+        if loc.text:
+            v = np.asarray(v)
+            return v.astype(str).tolist() if v.ndim else (v.item().decode() if isinstance(v.item(), bytes) else str(v.item()))
+        return v
+    if loc.where == "group":
+        pre = loc.path + "/" if loc.path else ""
+        out = {k[len(pre):]: v for k, v in raw.data.items()
+               if k.startswith(pre) and "/" not in k[len(pre):] and k not in declared}
+        if not out and not loc.optional:
+            raise ArtefactError(f"{where}: missing group '{loc.path}'")
+        return out
+    if loc.where == "groups":
+        rx = _family_regex(loc.path)
+        out: dict = {}
+        for k, v in raw.data.items():
+            head, _, leaf = k.rpartition("/")
+            m = rx.match(head) if head and k not in declared else None
+            if m:
+                try:
+                    out.setdefault(loc.key(m.group(1)), {})[leaf] = v
+                except ValueError:
+                    continue
+        return dict(sorted(out.items()))
+    if loc.where == "attr":
+        if loc.path in raw.attrs:
+            v = raw.attrs[loc.path]
+            return v.item() if isinstance(v, np.generic) else v
+        if loc.optional:
+            return None
+        raise ArtefactError(f"{where}: missing root attribute '{loc.path}'")
+    raise AssertionError(loc.where)
+
+
+def sweep_frd(group_: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(freq_hz (F,), P (F, 4, 4) complex) from a sweep/FRD group {freq_hz, P_re, P_im}."""
+    return np.asarray(group_["freq_hz"], float), np.asarray(group_["P_re"]) + 1j * np.asarray(group_["P_im"])
+
+
+def frd_group(f_hz, P) -> dict[str, np.ndarray]:
+    """The inverse of :func:`sweep_frd`."""
+    P = np.asarray(P)
+    return {"freq_hz": np.asarray(f_hz, float), "P_re": P.real, "P_im": P.imag}
+
+
+# ---------------------------------------------------------------------------------------------
+# the stage artefacts
+
+
+@dataclass
+class PlantArtefact(TypedArtefact):
+    """``plant.h5``: what a rig gives (experiment records, the sweep FRD, the initial controller)
+    and, for bench and FE plants, the high-order truth (for labelled truth checks and verify)."""
+
+    STAGE: ClassVar[str] = "plant"
+    SCHEMA: ClassVar[str] = "ambdesign.plant"
+    FILENAME: ClassVar[str] = "plant.h5"
+
+    initial: System | None = system("initial", "the controller that levitated the rotor in the experiments (e -> u)")
+    dt_s: np.ndarray | None = dataset("experiments/dt_s", "sample period of the records (s)", optional=True)
+    prbs: dict = group("experiments/prbs", "closed-loop PRBS record: u (V), y (um), excitation (N x 4)")
+    validation: dict = group("experiments/validation", "validation record, same layout")
+    prbs_at_speed: dict = group("experiments/prbs_at_speed", "PRBS with the rotor spinning (+ speed_hz, angle_rad)",
+                                optional=True)
+    sweep: dict = group("experiments/sweep", "sine-sweep FRD: freq_hz (F), P_re, P_im (F x 4 x 4), P = Y U^-1")
+    truth: dict = systems("truth_{}hz", parse_speed, "TRUTH: the high-order plant u -> y at each speed", fmt=speed_key)
+    truth_force: dict = systems("truth_force_{}hz", parse_speed, "TRUTH: force inputs (N) -> y at each speed",
+                                fmt=speed_key)
+    truth_speeds_hz: np.ndarray | None = dataset("truth/speeds_hz", "TRUTH: the recipe speeds (Hz)", optional=True)
+    truth_bench: dict = group("truth/bench", "TRUTH: bench constants (ks, ki, km, i0, g0, free_modes_hz)", optional=True)
+
+    @property
+    def max_speed_hz(self) -> float:
+        return float(np.max(self.truth_speeds_hz)) if self.truth_speeds_hz is not None else 0.0
+
+
+@dataclass
+class IdentifyArtefact(TypedArtefact):
+    """``identify.h5``: the identified model, the ARX it came from, the FRD, the model at speed."""
+
+    STAGE: ClassVar[str] = "identify"
+    SCHEMA: ClassVar[str] = "ambdesign.identify"
+    FILENAME: ClassVar[str] = "identify.h5"
+
+    model: System | None = system("model", "the reduced design model u (V) -> y (um)")
+    arx_realisation: System | None = system("arx_realisation", "the ARX model's observer-form realisation",
+                                            optional=True)
+    model_at_speed: System | None = system("model_at_speed", "the model identified with the rotor spinning",
+                                           optional=True)
+    arx: dict = group("arx", "ARX coefficients A (na x 4 x 4), B (nb x 4 x 4), nk", optional=True)
+    frd: dict = group("frd", "the measured FRD the designs use: freq_hz, P_re, P_im")
+    reduction: dict = group("reduction", "hankel_singular_values of the stable part", optional=True)
+
+
+@dataclass
+class StabiliseArtefact(TypedArtefact):
+    """``stabilise.h5``: the LQGi and the lift-off LQGi (e = r - y (um) -> u (V)), their gains and
+    weights, and the maps of the AFC injection points."""
+
+    STAGE: ClassVar[str] = "stabilise"
+    SCHEMA: ClassVar[str] = "ambdesign.stabilise"
+    FILENAME: ClassVar[str] = "stabilise.h5"
+
+    lqgi: System | None = system("lqgi", "the LQGi (eqs. 6.3/6.4), e -> u")
+    liftoff: System | None = system("liftoff", "the gentler lift-off LQGi, e -> u")
+    G_r1: System | None = system("G_r1", "r1 (at the integrators) -> [u, y] of the LQGi loop on the model")
+    G_r2: System | None = system("G_r2", "r2 (at the plant input) -> [u, y]")
+    lqgi_gains: dict = group("lqgi", "the LQGi's K0, Ki, L0, log10_weights, candidates")
+    liftoff_gains: dict = group("liftoff", "the lift-off LQGi's K0, Ki, L0, log10_weights, candidates")
+    candidate_columns: list | None = dataset("candidate_columns", "columns of the candidates tables", text=True)
+    weights_json: str | None = dataset("lqgi/weights_json", "the LQGi weights as JSON", text=True, optional=True)
+    controller_convention: str | None = attr("controller_convention", "sign convention of the controllers")
+
+
+@dataclass
+class DetectArtefact(TypedArtefact):
+    """``detect.h5``: the detection bank (GTDF residual generators, target-fault estimators,
+    direct UIO), the thresholds and the decision parameters."""
+
+    STAGE: ClassVar[str] = "detect"
+    SCHEMA: ClassVar[str] = "ambdesign.detect"
+    FILENAME: ClassVar[str] = "detect.h5"
+
+    residual: dict = systems("residual_{}", int, "GTDF residual generator i: [u - u0, y] -> projected residual")
+    estimator: dict = systems("estimator_{}", int, "target-fault estimator i: [u - u0, y] -> f_hat_i(t - d)")
+    direct: dict = systems("direct_{}", str, "direct UIO per fault case ('case1', 'case2') where it exists")
+    gtdf: dict = groups("gtdf_{}", int, "GTDF i: H, L, L_printed, W_star, U")
+    direct_info: dict = groups("direct_{}", str, "per fault case: channels (1-based), shift")
+    threshold: np.ndarray | None = dataset("threshold", "eps_i of the decision (4)")
+    u0: np.ndarray | None = dataset("u0", "levitation operating point of the healthy record (V)")
+    window_samples: np.ndarray | None = dataset("window_samples", "moving-average length of alpha")
+    norm_window_samples: np.ndarray | None = dataset("norm_window_samples", "residual-norm window", optional=True)
+    residual_sizes: np.ndarray | None = dataset("residual_sizes", "outputs of each residual generator")
+    freq_hz: np.ndarray | None = dataset("freq_hz", "grid of the frequency maps", optional=True)
+    separation_model_db: np.ndarray | None = dataset("separation_model_db", "target/nuisance separation on the model",
+                                                     optional=True)
+    estimate_model_re: np.ndarray | None = dataset("estimate_model_re", "estimator maps on the model (real)", optional=True)
+    estimate_model_im: np.ndarray | None = dataset("estimate_model_im", "estimator maps on the model (imag)", optional=True)
+    bank_inputs: str | None = attr("bank_inputs", "what the bank reads")
+    estimate_delay_samples: int | None = attr("estimate_delay_samples", "fixed lag d of the estimates")
+
+
+@dataclass
+class InvertArtefact(TypedArtefact):
+    """``invert.h5``: the inversion filters F_R per delay (eq. 5.37), the DOBC estimator."""
+
+    STAGE: ClassVar[str] = "invert"
+    SCHEMA: ClassVar[str] = "ambdesign.invert"
+    FILENAME: ClassVar[str] = "invert.h5"
+
+    F_R: dict = systems("F_R_d{}", int, "F_R for delay d (the AFC's objective u)")
+    F_R_y: dict = systems("F_R_y_d{}", int, "F_R of G_yr1 for delay d (objective y)")
+    dobc_Q: System | None = system("dobc_Q", "DOBC estimator Q: r -> d_hat", optional=True)
+    dobc_Ru: System | None = system("dobc_Ru", "DOBC residual, u part", optional=True)
+    dobc_Ry: System | None = system("dobc_Ry", "DOBC residual, y part", optional=True)
+    delays: np.ndarray | None = dataset("delays", "delays with a filter F_R")
+    delays_y: np.ndarray | None = dataset("delays_y", "delays with a filter F_R_y (or [-1])", optional=True)
+    table: np.ndarray | None = dataset("table", "per configuration and delay: the synthesis figures", optional=True)
+    table_columns: list | None = dataset("table_columns", "columns of table", text=True, optional=True)
+    notes: list | None = dataset("notes", "per row of table: what the synthesis said", text=True, optional=True)
+    dobc_tones_hz: np.ndarray | None = dataset("dobc_tones_hz", "DOBC design tones (Hz)", optional=True)
+    dobc_unavailable_reason: str | None = dataset("dobc_unavailable_reason", "why the DOBC was not written",
+                                                  text=True, optional=True)
+    configuration: int | None = attr("configuration", "1: AFC at the integrators, 2: at the plant input")
+    method: str | None = attr("method", "hinf or h2")
+    problem: str | None = attr("problem", "the matching problem solved")
+
+    @property
+    def dobc_available(self) -> bool:
+        return self.dobc_Q is not None
+
+
+@dataclass
+class AFCArtefact(TypedArtefact):
+    """``afc.h5``: the IAFC design (delay d, gain mu) and the loop it runs in."""
+
+    STAGE: ClassVar[str] = "afc"
+    SCHEMA: ClassVar[str] = "ambdesign.afc"
+    FILENAME: ClassVar[str] = "afc.h5"
+
+    F_R: System | None = system("F_R", "the chosen inversion filter")
+    lqgi_r1: System | None = system("lqgi_r1", "the LQGi with the AFC input r1: [e, r1] -> u")
+    G_ur: dict = systems("G_ur{}", int, "r -> u (or y for objective y) of the loop, by configuration")
+    curves: dict = group("", "analysis curves over the speed range (speeds_hz, p_by_speed, ...)", optional=True)
+    configuration: int | None = attr("configuration", "1 or 2")
+    objective: str | None = attr("objective", "u (automation balancing) or y (imbalance compensation)")
+    law: str | None = attr("law", "the adaptation law")
+
+
+@dataclass
+class VerifyArtefact(TypedArtefact):
+    """``verify.h5``: every scenario's gates, metrics and time series (``verify.json`` mirrors
+    the gates)."""
+
+    STAGE: ClassVar[str] = "verify"
+    SCHEMA: ClassVar[str] = "ambdesign.verify"
+    FILENAME: ClassVar[str] = "verify.h5"
+
+    series: dict = groups("scenarios/{}", str, "per scenario: its time series")
+    passed: bool | None = attr("passed", "every gate passed")
+
+
+ARTEFACTS: dict[str, type[TypedArtefact]] = {
+    c.STAGE: c for c in (PlantArtefact, IdentifyArtefact, StabiliseArtefact, DetectArtefact, InvertArtefact,
+                         AFCArtefact, VerifyArtefact)
+}
+SCHEMAS = {c.SCHEMA: c.VERSION for c in ARTEFACTS.values()}
