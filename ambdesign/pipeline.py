@@ -1,54 +1,23 @@
-"""Stage order and up-to-date checks.
+"""Stage order and up-to-date checks, from the contracts in :mod:`ambdesign.contracts`.
 
 A stage is skipped when its artefact exists, reads cleanly, records the same recipe-section
-hash and the same input hashes as the files on disk now.  ``force`` re-runs it.
+hash and the same input hashes as the files on disk now.  Before a stage runs, each input
+artefact must be current: its own inputs unchanged on disk and made from the current recipe
+(its recorded recipe hash equals its contract's hash of this recipe); ``force`` accepts stale
+inputs and re-runs a current stage.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
-from .artefact import read_artefact
+from .contracts import BY_NAME, DESIGN_STAGES, STAGES, Stage  # noqa: F401  (re-exported)
 from .errors import ArtefactError
 from .recipe import Recipe
-from .stages import afc as st_afc
-from .stages import detect as st_detect
-from .stages import identify as st_identify
-from .stages import invert as st_invert
-from .stages import plant as st_plant
-from .stages import stabilise as st_stabilise
-from .stages import verify as st_verify
 from .stages.context import StageContext
 
 
-@dataclass(frozen=True)
-class StageDef:
-    name: str
-    filename: str
-    schema: str
-    inputs: tuple[str, ...]  # names of earlier stages whose artefacts it reads
-    recipe_hash: Callable[[Recipe], str]
-    run: Callable[[StageContext], Path]
-
-
-STAGES: list[StageDef] = [
-    StageDef("plant", "plant.h5", st_plant.SCHEMA, (), st_plant.recipe_hash, st_plant.run),
-    StageDef("identify", "identify.h5", st_identify.SCHEMA, ("plant",), st_identify.recipe_hash, st_identify.run),
-    StageDef("stabilise", "stabilise.h5", st_stabilise.SCHEMA, ("identify", "plant"), st_stabilise.recipe_hash,
-             st_stabilise.run),
-    StageDef("detect", "detect.h5", st_detect.SCHEMA, ("identify", "stabilise", "plant"), st_detect.recipe_hash, st_detect.run),
-    StageDef("invert", "invert.h5", st_invert.SCHEMA, ("stabilise", "identify", "detect", "plant"), st_invert.recipe_hash,
-             st_invert.run),
-    StageDef("afc", "afc.h5", st_afc.SCHEMA, ("identify", "stabilise", "invert"), st_afc.recipe_hash, st_afc.run),
-    StageDef("verify", "verify.h5", st_verify.SCHEMA, ("plant", "identify", "stabilise", "detect", "invert", "afc"), st_verify.recipe_hash, st_verify.run),
-]
-BY_NAME = {s.name: s for s in STAGES}
-DESIGN_STAGES = ["stabilise", "detect", "invert", "afc"]  # `amb design` runs these in order
-
-
-def context(stage: StageDef, recipe: Recipe, recipe_path: Path, out_dir: Path, force: bool, quiet: bool = False) -> StageContext:
+def context(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, force: bool, quiet: bool = False) -> StageContext:
     inputs = {}
     for name in stage.inputs:
         p = out_dir / BY_NAME[name].filename
@@ -59,22 +28,37 @@ def context(stage: StageDef, recipe: Recipe, recipe_path: Path, out_dir: Path, f
                         input_files=inputs, force=force, quiet=quiet, stage=stage.name)
 
 
-def up_to_date(stage: StageDef, ctx: StageContext) -> tuple[bool, str]:
+def up_to_date(stage: Stage, ctx: StageContext) -> tuple[bool, str]:
     out = ctx.out_dir / stage.filename
     if not out.is_file():
         return False, "no artefact yet"
     try:
-        art = read_artefact(out, stage.schema, expected_inputs=ctx.input_files)
+        art = stage.artefact.read(out, expected_inputs=ctx.input_files)
     except ArtefactError as exc:
         return False, str(exc)
-    if art.attrs.get("recipe_sha256") != ctx.recipe_hash:
+    if art.header.recipe_sha256 != ctx.recipe_hash:
         return False, "recipe section changed"
-    if set(art.inputs) != set(ctx.input_files):
+    if set(art.header.inputs) != set(ctx.input_files):
         return False, "inputs changed"
     return True, "up to date"
 
 
-def run_stage(stage: StageDef, recipe: Recipe, recipe_path: Path, out_dir: Path, *, force: bool = False,
+def check_inputs(stage: Stage, recipe: Recipe, out_dir: Path, force: bool = False):
+    """Refuse (ArtefactError) an input artefact that is stale: one of its own inputs changed on
+    disk since it was written, or it was made from other values of its recipe fields than the
+    current recipe's (name the stage to re-run); ``force`` accepts both."""
+    for name in stage.inputs:
+        up = BY_NAME[name]
+        p = out_dir / up.filename
+        upstream = {m: out_dir / BY_NAME[m].filename for m in up.inputs}
+        art = up.artefact.read(p, expected_inputs=upstream, force=force)
+        if not force and art.header.recipe_sha256 != up.recipe_hash(recipe):
+            raise ArtefactError(
+                f"{p}: stale: made from other values of the recipe fields {', '.join(up.recipe_fields)} than "
+                f"{recipe.name}'s; re-run `amb {name}` (or `amb run`), or pass --force to use it anyway")
+
+
+def run_stage(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, *, force: bool = False,
               skip_if_current: bool = False, quiet: bool = False) -> tuple[Path, bool]:
     """Run one stage (or skip it when current and allowed); returns (artefact, ran)."""
     ctx = context(stage, recipe, recipe_path, out_dir, force, quiet)
@@ -82,9 +66,6 @@ def run_stage(stage: StageDef, recipe: Recipe, recipe_path: Path, out_dir: Path,
         ok, why = up_to_date(stage, ctx)
         if ok:
             return out_dir / stage.filename, False
-    # inputs must be current unless forced
-    for name, p in ctx.input_files.items():
-        upstream = {m: out_dir / BY_NAME[m].filename for m in BY_NAME[name].inputs}
-        read_artefact(p, BY_NAME[name].schema, expected_inputs=upstream, force=force)
+    check_inputs(stage, recipe, out_dir, force)
     out_dir.mkdir(parents=True, exist_ok=True)
     return stage.run(ctx), True

@@ -41,10 +41,61 @@ def spindle():
     return build_spindle(BenchPlant())
 
 
+def _build_stage(tmp_path_factory, name: str) -> Path:
+    """The small recipe's chain up to and including stage ``name``, built once per test run:
+    the folder of the stage before it, copied, plus this stage (run on a recipe view that records
+    every field the stage reads, kept in ``reads_<stage>.json`` for tests/test_contracts.py).
+    A test that needs only the identified model so never waits for (or fails with) verify."""
+    import json
+    import shutil
+
+    from ambdesign import contracts, pipeline
+    from ambdesign.recipe import load_recipe
+
+    names = [s.name for s in contracts.STAGES]
+    k = names.index(name)
+    prev = _build_stage(tmp_path_factory, names[k - 1]) if k else None
+
+    def build(d):
+        if prev is not None:
+            shutil.copytree(prev, d, dirs_exist_ok=True)
+        rp = write_recipe(d / "small.yaml", SMALL)
+        r = load_recipe(rp)
+        st = contracts.BY_NAME[name]
+        ctx = pipeline.context(st, r, rp, d / "out", False, quiet=True)
+        pipeline.check_inputs(st, r, d / "out")
+        (d / "out").mkdir(exist_ok=True)
+        view = contracts.RecordingRecipe(r)
+        ctx.recipe = view
+        st.run(ctx)
+        (d / f"reads_{name}.json").write_text(json.dumps(sorted(view.reads)))
+
+    return _built_once(tmp_path_factory, f"small_{name}", build)
+
+
 @pytest.fixture(scope="session")
-def plant_artefact(small_chain) -> Path:
+def stage_chain(tmp_path_factory):
+    """``stage_chain("stabilise")`` -> (recipe path, artefact folder) of the small recipe up to
+    that stage.  Copy the folder before changing it."""
+
+    def get(name: str):
+        d = _build_stage(tmp_path_factory, name)
+        return d / "small.yaml", d / "out"
+
+    return get
+
+
+@pytest.fixture(scope="session")
+def small_chain(stage_chain):
+    """All artefacts of the small recipe (plant ... verify).  Returns (recipe path, artefact
+    folder); copy the folder before changing it."""
+    return stage_chain("verify")
+
+
+@pytest.fixture(scope="session")
+def plant_artefact(stage_chain) -> Path:
     """plant.h5 of the small recipe."""
-    return small_chain[1] / "plant.h5"
+    return stage_chain("plant")[1] / "plant.h5"
 
 
 def _built_once(tmp_path_factory, name: str, build) -> Path:
@@ -62,20 +113,3 @@ def _built_once(tmp_path_factory, name: str, build) -> Path:
             build(d)
             (d / "done").write_text("ok")
     return d
-
-
-@pytest.fixture(scope="session")
-def small_chain(tmp_path_factory):
-    """All artefacts of the small recipe (plant, identify, stabilise, verify), built once per
-    test run.  Returns (recipe path, artefact folder); copy the folder before changing it."""
-    from ambdesign import pipeline
-    from ambdesign.recipe import load_recipe
-
-    def build(d):
-        rp = write_recipe(d / "small.yaml", SMALL)
-        r = load_recipe(rp)
-        for st in pipeline.STAGES:
-            pipeline.run_stage(st, r, rp, d / "out", quiet=True)
-
-    d = _built_once(tmp_path_factory, "small_chain", build)
-    return d / "small.yaml", d / "out"
