@@ -18,6 +18,7 @@ from . import pipeline
 from .artefact import read_artefact
 from .errors import AmbError
 from .recipe import load_recipe
+from .runtime import pin_blas_threads, safety_net
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="ambdesign: identify, stabilise, detect, invert, AFC and verify for AMB spindles.")
@@ -52,40 +53,20 @@ def check(recipe: Path):
     typer.echo(f"{recipe}: valid recipe '{r.name}' (plant: {r.plant.source}, {len(r.verify.scenarios)} verify scenarios)")
 
 
-@app.command()
-def plant(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
-    """Build the plant (bench spindle or file) and run the experiments: plant.h5."""
-    _stage("plant", recipe, out, force)
+def _stage_command(name: str):
+    """``amb NAME RECIPE``: one stage, its help from its contract."""
+
+    def command(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
+        _stage(name, recipe, out, force)
+
+    command.__doc__ = pipeline.BY_NAME[name].help[0].upper() + pipeline.BY_NAME[name].help[1:] + \
+        f": {pipeline.BY_NAME[name].filename}."
+    return command
 
 
-@app.command()
-def identify(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
-    """ARX identification from the closed-loop PRBS record: identify.h5."""
-    _stage("identify", recipe, out, force)
-
-
-@app.command()
-def stabilise(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
-    """LQGi and lift-off controllers, gated on the model and the high-order plant: stabilise.h5."""
-    _stage("stabilise", recipe, out, force)
-
-
-@app.command()
-def detect(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
-    """Detection-filter bank (GTDF, estimators, direct UIO, thresholds) -> detect.h5."""
-    _stage("detect", recipe, out, force)
-
-
-@app.command()
-def invert(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
-    """Plant-inversion filters F_R (eq. 5.37), H-infinity and H2, both configurations -> invert.h5."""
-    _stage("invert", recipe, out, force)
-
-
-@app.command()
-def afc(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
-    """Inversion-based AFC of the unbalance: delay and gain from the dominant pole -> afc.h5."""
-    _stage("afc", recipe, out, force)
+for _st in pipeline.STAGES:
+    if _st.name != "verify":  # verify reports its gates and exits 1 on a failed one (below)
+        app.command(_st.name)(_stage_command(_st.name))
 
 
 @app.command()
@@ -231,8 +212,12 @@ def afc_table(delays: str = typer.Option("1,3,10,20", "--delays", help="Comma-se
 
 
 def main():  # pragma: no cover
-    app()
+    """The console entry point: BLAS pinned to one thread, and any exception that is not the
+    tool's own reported as an internal error (exit 3, traceback in a log file)."""
+    pin_blas_threads()
+    with safety_net():
+        app()
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(app())
+    sys.exit(main())
