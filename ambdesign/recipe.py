@@ -1,22 +1,48 @@
 """Recipes: one YAML file per design, validated by pydantic models (units in the field names).
 
 The defaults reproduce the bench spindle of thesis ch. 2; ``recipes/ambs.yaml`` spells them out.
+Every field carries a ``description``; :func:`explain` prints it for a dotted key (``amb check
+--explain KEY``).  Rules that relate several keys of the recipe live here as model validators,
+so a bad combination is rejected when the recipe is loaded, before any stage runs.
 """
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
+import types
+import typing
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
+import annotated_types as at
 import yaml
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, model_validator
+from pydantic.fields import FieldInfo
 
 from .errors import RecipeError
 
-Pos = Annotated[float, Field(gt=0)]
-NonNeg = Annotated[float, Field(ge=0)]
+Pos = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Real = Annotated[float, Field(allow_inf_nan=False)]
+# a random seed (numpy's generators reject negative seeds)
+Seed = Annotated[int, Field(ge=0)]
+# simulated time spans: 600 s is 6 million samples at 10 kHz; longer records only allocate and wait
+MAX_SPAN_S = 600.0
+Span = Annotated[float, Field(gt=0, le=MAX_SPAN_S, allow_inf_nan=False)]
+NonNegSpan = Annotated[float, Field(ge=0, le=MAX_SPAN_S, allow_inf_nan=False)]
+
+
+def _D(text: str, default=..., **kw) -> FieldInfo:
+    """``Field`` with a description (keeps the call sites short)."""
+    return Field(default, description=text, **kw)
+
+
+def _band(key: str, lo: float, hi: float, strict: bool = True):
+    if (hi <= lo) if strict else (hi < lo):
+        rel = "above" if strict else "at least"
+        raise ValueError(f"{key}: upper end {hi:g} must be {rel} the lower end {lo:g} (expected (low, high))")
 
 
 class Strict(BaseModel):
@@ -25,19 +51,25 @@ class Strict(BaseModel):
 
 # ---------------------------------------------------------------- plant ----------------------
 class SegmentSpec(Strict):
-    length_m: Pos
-    diameter_m: Pos
+    """One cylindrical shaft segment of the bench rotor (thesis ch. 2), from the tool end."""
+
+    length_m: Pos = _D("Axial length of the segment (m); the segments laid end to end give the shaft length.")
+    diameter_m: Pos = _D("Outer diameter of the segment (m); sets its mass, inertia and bending stiffness.")
 
 
 class DiskSpec(Strict):
-    name: str
-    position_m: NonNeg
-    mass_kg: Pos
-    ip_kgm2: NonNeg
-    id_kgm2: NonNeg
+    """A rigid disk (tool holder, bearing or motor laminations) lumped onto the shaft."""
+
+    name: str = _D("Name of the disk; plant.unbalance.disk refers to it.")
+    position_m: NonNeg = _D("Axial position of the disk centre from the tool end (m); must lie on the shaft.")
+    mass_kg: Pos = _D("Mass of the disk (kg); lowers the bending frequencies near it.")
+    ip_kgm2: NonNeg = _D("Polar moment of inertia (kg m^2); scales the gyroscopic coupling with spin speed.")
+    id_kgm2: NonNeg = _D("Diametral (transverse) moment of inertia (kg m^2); sets the tilt-mode frequencies.")
 
 
 class RotorSpec(Strict):
+    """Timoshenko beam model of the bench rotor (thesis ch. 2), reduced to its lowest modes."""
+
     segments: list[SegmentSpec] = Field(
         default_factory=lambda: [
             SegmentSpec(length_m=0.052, diameter_m=0.031),
@@ -47,6 +79,8 @@ class RotorSpec(Strict):
             SegmentSpec(length_m=0.0416, diameter_m=0.031),
         ],
         min_length=1,
+        description="Shaft segments from the tool end to the rear end; their lengths add up to the shaft length "
+                    "that every axial position must lie within.",
     )
     disks: list[DiskSpec] = Field(
         default_factory=lambda: [
@@ -54,75 +88,114 @@ class RotorSpec(Strict):
             DiskSpec(name="front_bearing_rotor", position_m=0.09575, mass_kg=0.6, ip_kgm2=6e-4, id_kgm2=4e-4),
             DiskSpec(name="motor_rotor", position_m=0.233, mass_kg=2.38, ip_kgm2=2.38e-3, id_kgm2=2.86e-3),
             DiskSpec(name="rear_bearing_rotor", position_m=0.37025, mass_kg=0.5, ip_kgm2=5e-4, id_kgm2=3.5e-4),
-        ]
+        ],
+        description="Rigid disks mounted on the shaft (tool holder, bearing rotors, motor rotor).",
     )
-    youngs_modulus_pa: Pos = 210e9
-    density_kgm3: Pos = 7850.0
-    max_element_m: Pos = 0.02
-    modal_damping: Annotated[float, Field(ge=0, lt=1)] = 0.005
-    n_modes_per_plane: Annotated[int, Field(ge=2, le=60)] = 22
+    youngs_modulus_pa: Pos = _D("Young's modulus of the shaft material (Pa); stiffer raises the bending modes.", 210e9)
+    density_kgm3: Pos = _D("Density of the shaft material (kg/m^3).", 7850.0)
+    max_element_m: Pos = _D("Longest beam element of the FE mesh (m); smaller is more accurate and slower.", 0.02)
+    modal_damping: Annotated[float, Field(ge=0, lt=1)] = _D(
+        "Modal damping ratio of every flexible mode (dimensionless); lower gives sharper resonances.", 0.005)
+    n_modes_per_plane: Annotated[int, Field(ge=2, le=60)] = _D(
+        "Modes kept per bending plane in the truth plant (2 rigid-body plus flexible); more is a higher-order plant.", 22)
 
 
 class BearingSpec(Strict):
-    position_m: NonNeg
-    capacity_n: Pos
-    air_gap_m: Pos = 5e-4
-    bias_current_a: Pos = 2.5
+    """One radial magnetic bearing (thesis ch. 2: front 1400 N, rear 600 N), linearised at the bias."""
+
+    position_m: NonNeg = _D("Axial position of the bearing centre from the tool end (m); must lie on the shaft.")
+    capacity_n: Pos = _D("Load capacity of the bearing (N) at full current; sets the force constant.")
+    air_gap_m: Pos = _D("Nominal air gap (m); a smaller gap gives a larger negative stiffness (more unstable plant).", 5e-4)
+    bias_current_a: Pos = _D("Bias current of the coils (A); the operating point of the linearisation.", 2.5)
 
 
 class AmplifierSpec(Strict):
-    bandwidth_hz: Pos = 1500.0
-    gain_a_per_v: Pos = 0.5
-    command_limit_v: Pos = 10.0
-    current_limit_a: Pos | None = None  # default: the bias current (coil current never negative)
+    """The current-mode PWM power amplifiers (thesis ch. 2)."""
+
+    bandwidth_hz: Pos = _D("Closed-loop bandwidth of the current amplifier (Hz); lower adds phase lag.", 1500.0)
+    gain_a_per_v: Pos = _D("Transconductance from command voltage to coil current (A/V).", 0.5)
+    command_limit_v: Pos = _D("Saturation of the command voltage (V); the experiments fail if it is reached.", 10.0)
+    current_limit_a: Pos | None = _D(
+        "Largest control current deviation (A); None: the bias current (coil current never negative).", None)
 
 
 class SensorSpec(Strict):
-    positions_m: tuple[NonNeg, NonNeg] = (0.0, 0.4556)
-    noise_std_um: NonNeg = 0.05
-    lowpass_hz: Pos = 5000.0
+    """The four eddy-current position sensors at the two rotor ends (thesis ch. 2)."""
+
+    positions_m: tuple[NonNeg, NonNeg] = _D(
+        "Axial positions of the front and rear sensor planes (m); sensor/actuator non-collocation sets the modes' signs.",
+        (0.0, 0.4556))
+    noise_std_um: NonNeg = _D("Standard deviation of the white sensor noise (um), per sample.", 0.05)
+    lowpass_hz: Pos = _D("Corner of the sensor's anti-alias low-pass (Hz).", 5000.0)
 
 
 class TouchdownSpec(Strict):
-    clearance_um: Pos = 200.0
-    positions_m: tuple[NonNeg, NonNeg] = (0.09575, 0.37025)
-    contact_stiffness_n_per_m: Pos = 1e8
-    contact_damping_ns_per_m: NonNeg = 2e4  # elastomer-mounted ball bearing, contact damping ratio ~0.4
+    """The touchdown (backup) bearings that catch the rotor when it is not levitated."""
+
+    clearance_um: Pos = _D("Radial clearance of the touchdown bearings (um); any gap beyond it is a touchdown.", 200.0)
+    positions_m: tuple[NonNeg, NonNeg] = _D("Axial positions of the front and rear touchdown bearings (m).",
+                                            (0.09575, 0.37025))
+    contact_stiffness_n_per_m: Pos = _D("Contact stiffness when the rotor touches down (N/m).", 1e8)
+    contact_damping_ns_per_m: NonNeg = _D(
+        "Contact damping (N s/m); elastomer-mounted ball bearing, contact damping ratio about 0.4.", 2e4)
 
 
 class UnbalanceSpec(Strict):
-    disk: str = "motor_rotor"
-    eccentricity_um: NonNeg = 2.0
-    phase_deg: float = 30.0
-    second_harmonic_ratio: NonNeg = 0.1
-    runout_um: NonNeg = 1.0
-    runout_phase_deg: float = -60.0
-    runout_second_harmonic_ratio: NonNeg = 0.3
+    """Mass unbalance and sensor runout, the synchronous disturbances of thesis ch. 6."""
+
+    disk: str = _D("Name of the rotor disk that carries the unbalance (one of plant.rotor.disks).", "motor_rotor")
+    eccentricity_um: NonNeg = _D("Mass eccentricity of that disk (um); the unbalance force grows with speed squared.", 2.0)
+    phase_deg: Real = _D("Angular position of the unbalance (deg).", 30.0)
+    second_harmonic_ratio: NonNeg = _D("Amplitude of the twice-per-revolution unbalance relative to the first.", 0.1)
+    runout_um: NonNeg = _D("Sensor runout amplitude (um): a synchronous error in the measured position.", 1.0)
+    runout_phase_deg: Real = _D("Angular position of the runout (deg).", -60.0)
+    runout_second_harmonic_ratio: NonNeg = _D("Twice-per-revolution runout relative to the first harmonic.", 0.3)
 
 
 class SpindlePhysics(Strict):
     """Everything around the rotor: bearings, amplifiers, sensors, touchdown, disturbances."""
 
-    front_bearing: BearingSpec = BearingSpec(position_m=0.09575, capacity_n=1400.0)
-    rear_bearing: BearingSpec = BearingSpec(position_m=0.37025, capacity_n=600.0)
-    amplifier: AmplifierSpec = AmplifierSpec()
-    sensors: SensorSpec = SensorSpec()
-    touchdown: TouchdownSpec = TouchdownSpec()
-    unbalance: UnbalanceSpec = UnbalanceSpec()
-    gravity_m_per_s2: NonNeg = 9.81
-    speeds_hz: list[NonNeg] = Field(default_factory=lambda: [0.0, 100.0, 250.0, 500.0], min_length=1)
-    substeps: Annotated[int, Field(ge=1, le=32)] = 4
+    front_bearing: BearingSpec = _D("The front radial bearing (tool end).",
+                                    BearingSpec(position_m=0.09575, capacity_n=1400.0))
+    rear_bearing: BearingSpec = _D("The rear radial bearing.", BearingSpec(position_m=0.37025, capacity_n=600.0))
+    amplifier: AmplifierSpec = _D("The power amplifiers (same for all four axes).", AmplifierSpec())
+    sensors: SensorSpec = _D("The position sensors.", SensorSpec())
+    touchdown: TouchdownSpec = _D("The touchdown bearings.", TouchdownSpec())
+    unbalance: UnbalanceSpec = _D("Unbalance and runout.", UnbalanceSpec())
+    gravity_m_per_s2: NonNeg = _D("Gravity along the sensor y axis (m/s^2); 0 for a vertical spindle.", 9.81)
+    speeds_hz: list[NonNeg] = Field(
+        default_factory=lambda: [0.0, 100.0, 250.0, 500.0], min_length=1,
+        description="Spin speeds (Hz) at which the truth plant is linearised (gyroscopics); the largest one is the "
+                    "at-speed PRBS speed and the default afc.speed_max_hz.")
+    substeps: Annotated[int, Field(ge=1, le=32)] = _D(
+        "Integration substeps of the nonlinear truth simulation per control sample; more is accurate and slower.", 4)
 
 
 class BenchPlant(SpindlePhysics):
-    source: Literal["bench"] = "bench"
-    rotor: RotorSpec = RotorSpec()
+    """``source: bench``: the built-in bench spindle model (thesis ch. 2), rotor from ``rotor``."""
+
+    source: Literal["bench"] = _D("Plant model: bench (the built-in spindle; the default when omitted).", "bench")
+    rotor: RotorSpec = _D("The rotor geometry and material.", RotorSpec())
 
     @model_validator(mode="after")
     def _disk_names(self):
         names = [d.name for d in self.rotor.disks]
         if self.unbalance.disk not in names:
             raise ValueError(f"unbalance.disk '{self.unbalance.disk}' is not one of the rotor disks {names}")
+        return self
+
+    @model_validator(mode="after")
+    def _positions_on_shaft(self):
+        length = sum(s.length_m for s in self.rotor.segments)
+        places = [(f"plant.rotor.disks[{d.name}].position_m", d.position_m) for d in self.rotor.disks]
+        places += [("plant.front_bearing.position_m", self.front_bearing.position_m),
+                   ("plant.rear_bearing.position_m", self.rear_bearing.position_m)]
+        places += [(f"plant.sensors.positions_m[{i}]", p) for i, p in enumerate(self.sensors.positions_m)]
+        places += [(f"plant.touchdown.positions_m[{i}]", p) for i, p in enumerate(self.touchdown.positions_m)]
+        bad = [f"{k} = {p:g}" for k, p in places if p > length + 1e-9]
+        if bad:
+            raise ValueError(f"{', '.join(bad)} lies beyond the end of the shaft: expected positions within "
+                             f"[0, {length:g}] m (the sum of plant.rotor.segments lengths)")
         return self
 
 
@@ -134,44 +207,53 @@ class FEModelSpec(Strict):
     lateral four are kept.  Bearings, sensors and touchdown bearings are placed by position (m)
     on FE nodes; the unbalance sits at ``unbalance_position_m`` with ``unbalance_mass_kg``."""
 
-    path: str
-    dof_layout: Literal["xy_theta", "ross6"] = "xy_theta"
-    n_modes_per_plane: Annotated[int, Field(ge=2, le=60)] = 16
-    modal_damping: Annotated[float, Field(ge=0, lt=1)] = 0.005  # when the file has no C
-    unbalance_position_m: NonNeg = 0.0
-    unbalance_mass_kg: Pos = 1.0
+    path: str = _D("The FE model file (.npz or .mat with M, K, G, z, optionally C), relative to the recipe.")
+    dof_layout: Literal["xy_theta", "ross6"] = _D(
+        "DOF order per node: xy_theta = [x, y, theta_x, theta_y]; ross6 = [x, y, z, alpha, beta, gamma].", "xy_theta")
+    n_modes_per_plane: Annotated[int, Field(ge=2, le=60)] = _D(
+        "Modes kept per bending plane after modal reduction; more is a higher-order truth plant.", 16)
+    modal_damping: Annotated[float, Field(ge=0, lt=1)] = _D(
+        "Modal damping ratio used when the file has no C matrix (dimensionless).", 0.005)
+    unbalance_position_m: NonNeg = _D("Axial position of the unbalance (m), snapped to an FE node.", 0.0)
+    unbalance_mass_kg: Pos = _D("Mass that carries the unbalance eccentricity (kg); force = mass e Omega^2.", 1.0)
     # FE node indices (0-based) instead of positions, as FE codes number them; when given they
     # override front/rear_bearing.position_m, sensors.positions_m, touchdown.positions_m and
     # unbalance_position_m
-    bearing_nodes: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] | None = None
-    sensor_nodes: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] | None = None
-    touchdown_nodes: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] | None = None
-    unbalance_node: Annotated[int, Field(ge=0)] | None = None
+    bearing_nodes: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] | None = _D(
+        "0-based FE node indices of the front and rear bearings; override front/rear_bearing.position_m.", None)
+    sensor_nodes: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] | None = _D(
+        "0-based FE node indices of the front and rear sensors; override sensors.positions_m.", None)
+    touchdown_nodes: tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]] | None = _D(
+        "0-based FE node indices of the touchdown bearings; override touchdown.positions_m.", None)
+    unbalance_node: Annotated[int, Field(ge=0)] | None = _D(
+        "0-based FE node index of the unbalance; overrides unbalance_position_m.", None)
 
 
 class FEPlant(SpindlePhysics):
-    source: Literal["fe"]
-    fe: FEModelSpec
+    """``source: fe``: the user's FE rotor with the bench bearings, sensors and amplifiers."""
+
+    source: Literal["fe"] = _D("Plant model: fe (a finite-element rotor from a file).")
+    fe: FEModelSpec = _D("The FE rotor file and how to place bearings, sensors and unbalance on it.")
 
 
 class FilePlant(Strict):
     """A discrete 4x4 state space from a file (.npz, .mat: A, B, C, D, dt; .h5: the same
     datasets at the root or in the group ``system``, e.g. ``truth_0hz`` of a plant.h5)."""
 
-    source: Literal["file"]
-    path: str
-    system: str | None = None
-    noise_std_um: NonNeg = 0.05
+    source: Literal["file"] = _D("Plant model: file (a linear discrete state space; no nonlinear truth plant).")
+    path: str = _D("The state-space file (.npz, .mat or .h5), relative to the recipe.")
+    system: str | None = _D("Group of an .h5 file that holds A, B, C, D, dt (e.g. truth_0hz); None: the root.", None)
+    noise_std_um: NonNeg = _D("Sensor noise added in the simulated experiments (um, standard deviation).", 0.05)
 
 
 class MeasuredPlant(Strict):
     """Experiment records from a real rig (formats in the README and
     :mod:`ambdesign.bench.measured`), taken with the controller in ``experiment.pid``."""
 
-    source: Literal["measured"]
-    prbs_path: str
-    validation_path: str
-    sweep_path: str
+    source: Literal["measured"] = _D("Plant model: measured (experiment records from a real rig).")
+    prbs_path: str = _D("CSV record of the closed-loop PRBS experiment (identification data), relative to the recipe.")
+    validation_path: str = _D("CSV record of the second PRBS experiment (validation data), relative to the recipe.")
+    sweep_path: str = _D("CSV record of the sine sweep (FRD for validation and the sensitivity gate).")
 
 
 def _plant_tag(v) -> str:
@@ -189,51 +271,59 @@ PlantSpec = Annotated[
 class AxisPID(Strict):
     """PID per sensor axis: u = kp e + ki/s e + kd s/(1 + s/(2 pi f_d)) e, e = r - y (um -> V)."""
 
-    kp_v_per_um: Pos
-    ki_v_per_um_s: NonNeg
-    kd_v_s_per_um: NonNeg
-    derivative_lowpass_hz: Pos = 800.0
+    kp_v_per_um: Pos = _D("Proportional gain (V/um); the main stiffness of the levitation.")
+    ki_v_per_um_s: NonNeg = _D("Integral gain (V/(um s)); removes the static offset under gravity.")
+    kd_v_s_per_um: NonNeg = _D("Derivative gain (V s/um); the damping of the rigid-body modes.")
+    derivative_lowpass_hz: Pos = _D("Corner f_d of the derivative's low-pass (Hz); lower is quieter, more lag.", 800.0)
 
 
 class PIDSpec(Strict):
-    front: AxisPID = AxisPID(kp_v_per_um=0.015, ki_v_per_um_s=0.3, kd_v_s_per_um=2e-5, derivative_lowpass_hz=500.0)
-    rear: AxisPID = AxisPID(kp_v_per_um=0.015, ki_v_per_um_s=0.3, kd_v_s_per_um=2e-5, derivative_lowpass_hz=500.0)
-    sensor_to_actuator_deg: float = 45.0
+    """The decentralised PID that levitates the rotor during the experiments (thesis ch. 2.1)."""
+
+    front: AxisPID = _D("PID of the front sensor axes (x1, y1).",
+                        AxisPID(kp_v_per_um=0.015, ki_v_per_um_s=0.3, kd_v_s_per_um=2e-5, derivative_lowpass_hz=500.0))
+    rear: AxisPID = _D("PID of the rear sensor axes (x2, y2).",
+                       AxisPID(kp_v_per_um=0.015, ki_v_per_um_s=0.3, kd_v_s_per_um=2e-5, derivative_lowpass_hz=500.0))
+    sensor_to_actuator_deg: Real = _D("Rotation from the sensor (x, y) to the actuator (v, w) axes (deg).", 45.0)
 
 
 class PIDStage(AxisPID):
-    type: Literal["pid"]
+    """``type: pid``: a PID stage of a filter chain (gains as in experiment.pid)."""
+
+    type: Literal["pid"] = _D("Filter stage kind: pid.")
 
 
 class LeadLagStage(Strict):
     """gain (1 + s/w_z) / (1 + s/w_p)."""
 
-    type: Literal["lead_lag"]
-    f_zero_hz: Pos
-    f_pole_hz: Pos
-    gain: float = 1.0
+    type: Literal["lead_lag"] = _D("Filter stage kind: lead_lag.")
+    f_zero_hz: Pos = _D("Zero frequency (Hz); below the pole gives phase lead, above gives lag.")
+    f_pole_hz: Pos = _D("Pole frequency (Hz).")
+    gain: Real = _D("DC gain of the stage (dimensionless).", 1.0)
 
 
 class LowpassStage(Strict):
     """Second-order low-pass w^2 / (s^2 + 2 zeta w s + w^2)."""
 
-    type: Literal["lowpass2"]
-    f_hz: Pos
-    zeta: Pos = 0.7
+    type: Literal["lowpass2"] = _D("Filter stage kind: lowpass2.")
+    f_hz: Pos = _D("Natural frequency of the low-pass (Hz).")
+    zeta: Pos = _D("Damping ratio of the low-pass; below 0.7 it peaks at f_hz.", 0.7)
 
 
 class NotchStage(Strict):
     """(s^2 + 2 zeta_zero w s + w^2) / (s^2 + 2 zeta_pole w s + w^2): depth set by the ratio."""
 
-    type: Literal["notch"]
-    f_hz: Pos
-    zeta_zero: NonNeg = 0.02
-    zeta_pole: Pos = 0.3
+    type: Literal["notch"] = _D("Filter stage kind: notch.")
+    f_hz: Pos = _D("Notch frequency (Hz), e.g. a flexible mode to suppress.")
+    zeta_zero: NonNeg = _D("Damping of the zeros; 0 is an infinitely deep notch (depth = zeta_zero / zeta_pole).", 0.02)
+    zeta_pole: Pos = _D("Damping of the poles; larger is a wider notch.", 0.3)
 
 
 class GainStage(Strict):
-    type: Literal["gain"]
-    k: float
+    """``type: gain``: a static gain."""
+
+    type: Literal["gain"] = _D("Filter stage kind: gain.")
+    k: Real = _D("The gain (V/um for the first stage of a chain, else dimensionless); negative flips the sign.")
 
 
 FilterStage = Annotated[Union[PIDStage, LeadLagStage, LowpassStage, NotchStage, GainStage], Field(discriminator="type")]
@@ -244,10 +334,10 @@ class ChainController(Strict):
     sensor (x, y) to actuator (v, w) axes.  Each stage is discretised by Tustin, pre-warped at its
     own corner or notch frequency."""
 
-    kind: Literal["chain"]
-    front: list[FilterStage] = Field(min_length=1)
-    rear: list[FilterStage] = Field(min_length=1)
-    sensor_to_actuator_deg: float = 45.0
+    kind: Literal["chain"] = _D("Initial controller kind: chain (a series chain of filter stages per axis).")
+    front: list[FilterStage] = Field(min_length=1, description="Filter stages of the front axes (x1, y1), in series.")
+    rear: list[FilterStage] = Field(min_length=1, description="Filter stages of the rear axes (x2, y2), in series.")
+    sensor_to_actuator_deg: Real = _D("Rotation from the sensor (x, y) to the actuator (v, w) axes (deg).", 45.0)
 
 
 class FileController(Strict):
@@ -255,34 +345,46 @@ class FileController(Strict):
     sign convention: ``error`` (e = r - y -> u) or ``measurement`` (y -> u, i.e. u = K y);
     an .h5 file may state it in an attribute ``input`` instead."""
 
-    kind: Literal["file"]
-    path: str
-    system: str | None = None
-    input: Literal["error", "measurement"] | None = None
+    kind: Literal["file"] = _D("Initial controller kind: file (a discrete state space from a file).")
+    path: str = _D("The controller file (.npz, .mat or .h5), relative to the recipe; its dt must equal dt_s.")
+    system: str | None = _D("Group of an .h5 file that holds the controller; None: the root.", None)
+    input: Literal["error", "measurement"] | None = _D(
+        "Sign convention: error (e = r - y -> u) or measurement (y -> u); None: the file's own 'input' attribute.", None)
 
 
 InitialController = Annotated[Union[ChainController, FileController], Field(discriminator="kind")]
 
 
 class PRBSSpec(Strict):
-    amplitude_v: Pos = 0.3
-    register_bits: Annotated[int, Field(ge=3, le=31)] = 11
-    clock_divider: Annotated[int, Field(ge=1, le=100)] = 3
-    duration_s: Pos = 6.0
-    settle_s: NonNeg = 0.3
-    seed: int = 1
-    validation_duration_s: Pos = 3.0
-    validation_seed: int = 2
+    """The closed-loop PRBS identification experiment (thesis ch. 2.1): a maximum-length sequence
+    added to the four actuator commands."""
+
+    amplitude_v: Pos = _D("PRBS amplitude on each command (V); larger raises the signal-to-noise ratio.", 0.3)
+    register_bits: Annotated[int, Field(ge=3, le=20)] = _D(
+        "Shift-register length of the m-sequence; period 2^bits - 1 chips (at most 20: the sequence is built "
+        "chip by chip).", 11)
+    clock_divider: Annotated[int, Field(ge=1, le=100)] = _D(
+        "Samples per PRBS chip; larger moves the excitation to lower frequencies.", 3)
+    duration_s: Span = _D("Length of the identification record (s); longer lowers the ARX variance.", 6.0)
+    settle_s: NonNegSpan = _D("Levitated time before the record starts (s), discarded.", 0.3)
+    seed: Seed = _D("Seed of the PRBS offsets and the sensor noise of the identification record.", 1)
+    validation_duration_s: Span = _D("Length of the validation record (s), a second PRBS with another seed.", 3.0)
+    validation_seed: Seed = _D("Seed of the validation record.", 2)
 
 
 class SweepSpec(Strict):
-    f_min_hz: Pos = 10.0
-    f_max_hz: Pos = 3000.0
-    n_freq: Annotated[int, Field(ge=3, le=400)] = 100
-    amplitude_v: Pos = 0.3
-    settle_s: NonNeg = 0.03
-    measure_s: Pos = 0.05
-    seed: int = 3
+    """Stepped-sine sweep for the frequency response data (FRD) used by identify and stabilise."""
+
+    f_min_hz: Pos = _D("Lowest sweep frequency (Hz).", 10.0)
+    f_max_hz: Pos = _D("Highest sweep frequency (Hz); above f_min_hz and below the Nyquist frequency 1/(2 dt_s).",
+                       3000.0)
+    n_freq: Annotated[int, Field(ge=3, le=400)] = _D("Number of log-spaced sweep frequencies.", 100)
+    amplitude_v: Pos = _D("Sine amplitude on each command (V).", 0.3)
+    settle_s: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)] = _D(
+        "Settling time per frequency before measuring (s).", 0.03)
+    measure_s: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = _D(
+        "Measuring time per frequency (s); longer averages out the noise.", 0.05)
+    seed: Seed = _D("Seed of the sensor noise during the sweep.", 3)
 
     @model_validator(mode="after")
     def _band(self):
@@ -295,14 +397,17 @@ class ExperimentSpec(Strict):
     """The controller that levitates the rotor during the experiments: ``controller`` (a filter
     chain or a file) when given, else the decentralised ``pid``."""
 
-    pid: PIDSpec = PIDSpec()
-    controller: InitialController | None = None
-    prbs: PRBSSpec = PRBSSpec()
-    sweep: SweepSpec = SweepSpec()
+    pid: PIDSpec = _D("The decentralised PID used when no controller is given.", PIDSpec())
+    controller: InitialController | None = _D(
+        "An initial controller instead of the PID: kind chain (filter stages) or file; None: use pid.", None)
+    prbs: PRBSSpec = _D("The PRBS identification and validation experiments.", PRBSSpec())
+    sweep: SweepSpec = _D("The sine sweep for the FRD.", SweepSpec())
     # a second PRBS record with the rotor spinning at the largest plant speed (bench and FE plants),
     # for a model at speed (the AFC's convergence prediction there; the standstill model has no
     # gyroscopics)
-    prbs_at_speed: bool = True
+    prbs_at_speed: bool = _D(
+        "Also record a PRBS at the largest plant.speeds_hz (bench and fe plants) for a model at speed, used by "
+        "the AFC convergence prediction.", True)
 
 
 # ---------------------------------------------------------------- identify -------------------
@@ -310,45 +415,77 @@ class IdentifySpec(Strict):
     """MIMO ARX on the closed-loop PRBS record, realised in observer form, optionally reduced to
     ``order`` states (balanced truncation of the stable part, unstable part exact)."""
 
-    na: Annotated[int, Field(ge=1, le=60)] = 20
-    nb: Annotated[int, Field(ge=1, le=60)] = 20
-    nk: Annotated[int, Field(ge=1, le=10)] = 2
-    order: Annotated[int, Field(ge=4, le=400)] | None = 18
-    frd_band_hz: tuple[Pos, Pos] = (10.0, 2500.0)
+    na: Annotated[int, Field(ge=1, le=60)] = _D("ARX output lag order (samples of past y); thesis ch. 2.1.", 20)
+    nb: Annotated[int, Field(ge=1, le=60)] = _D("ARX input lag order (samples of past u).", 20)
+    nk: Annotated[int, Field(ge=1, le=10)] = _D(
+        "Input delay of the ARX model (samples); at least 1 (the computation delay makes D = 0).", 2)
+    order: Annotated[int, Field(ge=4, le=400)] | None = _D(
+        "States of the reduced design model (balanced truncation); None: keep the full ARX realisation. "
+        "Must not be below the number of unstable poles.", 18)
+    frd_band_hz: tuple[Pos, Pos] = _D(
+        "Band (low, high) in Hz where the model is compared with the sweep FRD; high below Nyquist.", (10.0, 2500.0))
+
+    @model_validator(mode="after")
+    def _frd_band(self):
+        _band("identify.frd_band_hz", *self.frd_band_hz)
+        return self
 
 
 # ---------------------------------------------------------------- stabilise ------------------
+_LOG10 = "log10 search range (low, high) of the "
+
+
 class LQGiSearch(Strict):
     """Candidate LQGi tunings: log10 bounds of the weights, searched at random and polished by
     Nelder-Mead; candidates are ranked by FRD- and model-based sensitivity, never by the truth."""
 
-    log10_q_i: tuple[float, float] = (-6.0, -1.0)
-    log10_r_u: tuple[float, float] = (2.0, 6.0)
-    log10_w_u: tuple[float, float] = (-3.0, 2.0)
-    log10_v_y: tuple[float, float] = (-2.0, 2.0)
-    log10_w_state: tuple[float, float] = (-9.0, -3.0)
-    log10_rear_q_y: tuple[float, float] = (-1.5, 1.5)
-    log10_rear_r_u: tuple[float, float] = (-1.5, 1.5)
-    log10_q_dy: tuple[float, float] = (-2.0, 3.0)
-    n_random: Annotated[int, Field(ge=1, le=5000)] = 200
-    n_polish: Annotated[int, Field(ge=0, le=10)] = 2
-    polish_evals: Annotated[int, Field(ge=0, le=5000)] = 250
-    seed: int = 0
+    log10_q_i: tuple[Real, Real] = _D(_LOG10 + "integrator state weight; larger is faster offset rejection.",
+                                      (-6.0, -1.0))
+    log10_r_u: tuple[Real, Real] = _D(_LOG10 + "control effort weight; larger is a softer, lower-bandwidth loop.",
+                                      (2.0, 6.0))
+    log10_w_u: tuple[Real, Real] = _D(_LOG10 + "Kalman filter process (input) noise intensity.", (-3.0, 2.0))
+    log10_v_y: tuple[Real, Real] = _D(_LOG10 + "Kalman filter measurement noise intensity.", (-2.0, 2.0))
+    log10_w_state: tuple[Real, Real] = _D(_LOG10 + "Kalman filter noise on all model states.", (-9.0, -3.0))
+    log10_rear_q_y: tuple[Real, Real] = _D(_LOG10 + "rear-axis output weight relative to the front.", (-1.5, 1.5))
+    log10_rear_r_u: tuple[Real, Real] = _D(_LOG10 + "rear-axis effort weight relative to the front.", (-1.5, 1.5))
+    log10_q_dy: tuple[Real, Real] = _D(_LOG10 + "output-derivative (damping) weight.", (-2.0, 3.0))
+    n_random: Annotated[int, Field(ge=1, le=5000)] = _D("Random candidates drawn in the box; more is slower, better.",
+                                                        200)
+    n_polish: Annotated[int, Field(ge=0, le=10)] = _D("Best candidates polished by Nelder-Mead.", 2)
+    polish_evals: Annotated[int, Field(ge=0, le=5000)] = _D("Function evaluations per Nelder-Mead polish.", 250)
+    seed: Seed = _D("Seed of the random candidates.", 0)
+
+    @model_validator(mode="after")
+    def _ranges(self):
+        for k in type(self).model_fields:
+            if k.startswith("log10_"):
+                _band(k, *getattr(self, k), strict=False)
+        return self
 
 
 class ControllerGoal(Strict):
-    bandwidth_min_hz: Pos
-    search: LQGiSearch = LQGiSearch()
+    """One LQGi design (thesis ch. 2.1 / 6.3): the bandwidth it must reach and its weight search."""
+
+    bandwidth_min_hz: Pos = _D("Smallest acceptable closed-loop bandwidth (Hz); candidates below are rejected.")
+    search: LQGiSearch = _D("The weight search.", LQGiSearch())
 
 
 class StabiliseSpec(Strict):
-    lqgi: ControllerGoal = ControllerGoal(bandwidth_min_hz=16.0)
-    liftoff: ControllerGoal = ControllerGoal(bandwidth_min_hz=5.0, search=LQGiSearch(seed=1))
-    mode_shift_fraction: Annotated[float, Field(ge=0, lt=0.5)] = 0.1
-    nyquist_phase_max_deg: Annotated[float, Field(gt=0, le=90)] = 45.0
-    sensitivity_target_db: Pos = 8.0
-    sensitivity_gate_db: Pos = 9.5
-    handover_s: Pos = 0.2
+    """The LQGi controllers (the levitation controller and the softer lift-off one) and their gates."""
+
+    lqgi: ControllerGoal = _D("The main LQGi (levitated operation, the loop of detect, invert and afc).",
+                              ControllerGoal(bandwidth_min_hz=16.0))
+    liftoff: ControllerGoal = _D("The lift-off LQGi (lifts the rotor from the touchdown bearings, then hands over).",
+                                 ControllerGoal(bandwidth_min_hz=5.0, search=LQGiSearch(seed=1)))
+    mode_shift_fraction: Annotated[float, Field(ge=0, lt=0.5)] = _D(
+        "Relative shift of the flexible-mode frequencies the LQGi must tolerate (robustness check).", 0.1)
+    nyquist_phase_max_deg: Annotated[float, Field(gt=0, le=90)] = _D(
+        "Largest phase lag (deg) the loop may add at the flexible modes (phase-stabilisation margin).", 45.0)
+    sensitivity_target_db: Pos = _D("Sensitivity peak (dB) the search aims for; candidates are ranked by it.", 8.0)
+    sensitivity_gate_db: Pos = _D(
+        "Largest accepted sensitivity peak (dB, per axis, on the model and the FRD); the stage fails above it. "
+        "ISO 14839-3 zone A/B boundary is 9.5 dB.", 9.5)
+    handover_s: Span = _D("Time over which the lift-off LQGi is blended into the LQGi (s).", 0.2)
 
 
 # ---------------------------------------------------------------- detect (ch. 3, 4.3) --------
@@ -356,63 +493,93 @@ class GTDFSpec(Strict):
     """Weights of the game (3.24); only Q / gamma, V and N matter (scaling gamma and Q together
     leaves L unchanged).  Thesis defaults are gamma = Q = 1e-5, V = 0.7, N = 1."""
 
-    gamma: Pos = 1.0e-5
-    q: Pos = 1.0e-6
-    v: Pos = 0.7
-    n: Pos = 1.0e-6
-    gain_form: Literal["predictor", "printed"] = "predictor"
-    algorithm1_threshold: Pos = 1.0e-6
+    gamma: Pos = _D("Disturbance-attenuation level gamma of the GTDF game (3.24); only q / gamma matters.", 1.0e-5)
+    q: Pos = _D("Weight Q on the projected nuisance (3.24); larger rejects nuisance harder. Must satisfy the "
+                "convergence condition of (3.25): q < gamma / v.", 1.0e-6)
+    v: Pos = _D("Weight V on the measurement noise (3.24).", 0.7)
+    n: Pos = _D("Weight N on the initial-state uncertainty / process noise of the game Riccati recursion (3.24).",
+                1.0e-6)
+    gain_form: Literal["predictor", "printed"] = _D(
+        "Observer gain form: predictor (A - L C stable by construction) or printed (the thesis's printed form).",
+        "predictor")
+    algorithm1_threshold: Pos = _D("Singular-value threshold of Algorithm 1 (residual projector rank decisions).",
+                                   1.0e-6)
+
+    @model_validator(mode="after")
+    def _convergence(self):
+        # lambda_min(gamma V^-1 - H Q H) = gamma / v - q for a projector H != 0
+        if self.q >= self.gamma / self.v:
+            raise ValueError(f"detect.gtdf.q = {self.q:g} violates the convergence condition of (3.25), "
+                             f"C^T (gamma V^-1 - H Q H) C > 0: expected q < gamma / v = {self.gamma / self.v:g}")
+        return self
 
 
 class UIOSpec(Strict):
     """Direct UIO (3.2-3.14): K_1 by a discrete LQR on (A_1^T, C^T) with these weights."""
 
-    lqr_q: Pos = 1.0
-    lqr_r: Pos = 1.0e-3
-    case1_channels: list[Annotated[int, Field(ge=1, le=4)]] = [1, 2]
-    existence_tolerance: Pos = 1.0e-6
+    lqr_q: Pos = _D("State weight of the LQR that places the UIO poles (3.2-3.14); larger is a faster observer.", 1.0)
+    lqr_r: Pos = _D("Input weight of that LQR; smaller is a faster, noisier observer.", 1.0e-3)
+    case1_channels: list[Annotated[int, Field(ge=1, le=4)]] = _D(
+        "Actuator channels (1..4) of the direct UIO of case 1 (faults in two actuators, ch. 3.4.1).", [1, 2])
+    existence_tolerance: Pos = _D("Rank tolerance of the UIO existence conditions.", 1.0e-6)
 
 
 class EstimatorSpec(Strict):
     """H2 model-matching estimator on each residual (eq. 4.13 form, fixed-lag smoother)."""
 
-    delay_samples: Annotated[int, Field(ge=0, le=400)] = 20
-    bandwidth_hz: Pos = 100.0  # fault weight W_f: first-order low-pass
-    fault_rms_v: Pos = 0.1  # fault level the weights are scaled to
-    nuisance_ratio: Pos = 1.0  # nuisance level relative to the target fault
-    noise_weight_um: Pos = 0.5  # noise level the H2 weights assume (sensor noise 0.05 um plus model mismatch)
-    reduce_tolerance: Pos = 1.0e-3
+    delay_samples: Annotated[int, Field(ge=0, le=400)] = _D(
+        "Smoothing lag of the fault estimate (samples); more lag gives a more accurate estimate (ch. 3.3).", 20)
+    bandwidth_hz: Pos = _D("Corner of the fault weight W_f, a first-order low-pass (Hz): the fault band.", 100.0)
+    fault_rms_v: Pos = _D("Fault level the H2 weights are scaled to (V rms).", 0.1)
+    nuisance_ratio: Pos = _D("Nuisance (other faults) level relative to the target fault.", 1.0)
+    noise_weight_um: Pos = _D(
+        "Noise level the H2 weights assume (um): sensor noise 0.05 um plus model mismatch; larger is smoother.", 0.5)
+    reduce_tolerance: Pos = _D("Relative H-infinity error allowed when reducing each estimator.", 1.0e-3)
 
 
 class DecisionSpec(Strict):
     """eq. 4.21: beta_i = [||r_i|| >= eps_i], alpha_i = moving average (window k) of beta_i."""
 
-    healthy_duration_s: Pos = 2.0
-    safety_factor: Annotated[float, Field(ge=1.0)] = 3.5
-    window_samples: Annotated[int, Field(ge=1, le=10000)] = 100
+    healthy_duration_s: Span = _D("Length of the healthy run whose residual norms set the thresholds eps_i (s).", 2.0)
+    safety_factor: Annotated[float, Field(ge=1.0, allow_inf_nan=False)] = _D(
+        "Threshold eps_i = this times the largest healthy residual norm (eq. 4.21); larger means fewer false alarms.",
+        3.5)
+    window_samples: Annotated[int, Field(ge=1, le=10000)] = _D(
+        "Moving-average window k of beta_i (samples), eq. 4.21; longer is slower and steadier.", 100)
     # norm over the last N samples (1: the instantaneous norm of eq. 4.21); 250 = half a period at 20 Hz
-    norm_window_samples: Annotated[int, Field(ge=1, le=10000)] = 250
-    alarm_level: Annotated[float, Field(gt=0, le=1)] = 0.5  # a detector fires when alpha_i >= this
-    arm_s: NonNeg = 0.2  # start-up time ignored by the decision (filter transients)
-    seed: int = 21
-    model_noise_std_um: Pos = 0.05  # sensor noise of the model-based healthy run (file / measured plants only)
+    norm_window_samples: Annotated[int, Field(ge=1, le=10000)] = _D(
+        "Residual norm over the last N samples (1: the instantaneous norm of eq. 4.21); 250 is half a period "
+        "at 20 Hz.", 250)
+    alarm_level: Annotated[float, Field(gt=0, le=1)] = _D("A detector fires when alpha_i >= this (0..1).", 0.5)
+    arm_s: NonNegSpan = _D("Start-up time ignored by the decision (s): filter transients.", 0.2)
+    seed: Seed = _D("Seed of the sensor noise of the healthy run.", 21)
+    model_noise_std_um: Pos = _D(
+        "Sensor noise of the model-based healthy run (um), used for file and measured plants only.", 0.05)
 
 
 class DetectSpec(Strict):
-    gtdf: GTDFSpec = GTDFSpec()
-    uio: UIOSpec = UIOSpec()
-    estimator: EstimatorSpec = EstimatorSpec()
-    decision: DecisionSpec = DecisionSpec()
-    band_hz: tuple[Pos, Pos] = (1.0, 100.0)  # where the decoupling metrics are taken
+    """Fault detection, isolation and estimation (thesis ch. 3, 4.3): GTDF bank, direct UIO,
+    H2 estimators and the decision logic."""
+
+    gtdf: GTDFSpec = _D("The game-theoretic detection filters (ch. 3.2).", GTDFSpec())
+    uio: UIOSpec = _D("The direct unknown input observer (ch. 3.1).", UIOSpec())
+    estimator: EstimatorSpec = _D("The target fault estimators (ch. 3.3).", EstimatorSpec())
+    decision: DecisionSpec = _D("Thresholds and moving averages (eq. 4.21).", DecisionSpec())
+    band_hz: tuple[Pos, Pos] = _D("Band (low, high) in Hz where the decoupling metrics are taken.", (1.0, 100.0))
+
+    @model_validator(mode="after")
+    def _band_order(self):
+        _band("detect.band_hz", *self.band_hz)
+        return self
 
 
 class FaultSignal(Strict):
     """Multi-tone actuator fault on one input channel: sum of amplitude_v[k] sin(2 pi f_k t + phase_k)."""
 
-    channel: Annotated[int, Field(ge=1, le=4)]
-    tones_hz: list[Pos]
-    amplitude_v: list[Pos]
-    phase_deg: list[float] | None = None
+    channel: Annotated[int, Field(ge=1, le=4)] = _D("Actuator channel (1..4) the fault enters.")
+    tones_hz: list[Pos] = _D("Fault tone frequencies f_k (Hz); below Nyquist.")
+    amplitude_v: list[Pos] = _D("Amplitude of each tone (V); same length as tones_hz.")
+    phase_deg: list[Real] | None = _D("Phase of each tone (deg); None: all zero.", None)
 
     @model_validator(mode="after")
     def _same_length(self):
@@ -435,43 +602,69 @@ class DOBCSpec(Strict):
     """The DOBC of ch. 4 (Youla parameterisation of the LQGi): H-infinity inversion estimators with
     resonant weights at the disturbance frequencies and a second-order high-frequency penalty."""
 
-    estimator: Literal["q0", "bank"] = "q0"  # MIMO Q_0 of eq. 4.9, or the decoupled F_i of eq. 4.13
-    tones_hz: list[Pos] = [20.0, 40.0, 80.0]
-    peak: Pos = 40.0  # weight W at the tones
-    zeta: Pos = 0.05
-    wu: Pos = 0.5  # W_u = wu (1 + s/w_u)^2 / (1 + s/(sqrt(ratio) w_u))^2
-    fu_hz: Pos = 150.0
-    wu_ratio: Annotated[float, Field(gt=1.0)] = 1000.0
-    rho: Pos = 0.1  # residual noise weight
-    reduce_tolerance: Pos = 1.0e-3
-    alpha_grid: list[Annotated[float, Field(ge=0, le=1)]] = [0.25, 0.5, 0.75]
-    band_hz: tuple[Pos, Pos] = (10.0, 100.0)
+    estimator: Literal["q0", "bank"] = _D(
+        "q0: the MIMO Q_0 of eq. 4.9; bank: the decoupled per-channel F_i of eq. 4.13.", "q0")
+    tones_hz: list[Pos] = _D("Disturbance frequencies (Hz) that get a resonant weight; below Nyquist.",
+                             [20.0, 40.0, 80.0])
+    peak: Pos = _D("Peak of the resonant weight W at the tones; larger rejects them harder.", 40.0)
+    zeta: Pos = _D("Damping of the resonant weights; larger widens each resonance.", 0.05)
+    wu: Pos = _D("Low-frequency level of the effort weight W_u = wu (1 + s/w_u)^2 / (1 + s/(sqrt(ratio) w_u))^2.", 0.5)
+    fu_hz: Pos = _D("Corner w_u of W_u (Hz); the effort penalty rises above it.", 150.0)
+    wu_ratio: Annotated[float, Field(gt=1.0, allow_inf_nan=False)] = _D(
+        "High- to low-frequency gain ratio of W_u (> 1).", 1000.0)
+    rho: Pos = _D("Residual (measurement) noise weight.", 0.1)
+    reduce_tolerance: Pos = _D("Relative error allowed when reducing the DOBC filters.", 1.0e-3)
+    alpha_grid: list[Annotated[float, Field(ge=0, le=1)]] = _D(
+        "Blending factors alpha (0..1) tried between the robust and the nominal design.", [0.25, 0.5, 0.75])
+    band_hz: tuple[Pos, Pos] = _D("Band (low, high) in Hz where the DOBC metrics are taken; high below Nyquist.",
+                                  (10.0, 100.0))
+
+    @model_validator(mode="after")
+    def _band_order(self):
+        _band("invert.dobc.band_hz", *self.band_hz)
+        return self
 
 
 class InvertSpec(Strict):
     """Plant inversion with a delay, eq. 5.37 with M = 1: F_R for each delay, H-infinity (SLICOT
     SB10DD with gamma bisection, certified by a Nevanlinna-Pick bound) and H2 (Riccati, exact)."""
 
-    delays: list[Annotated[int, Field(ge=1, le=60)]] = [1, 3, 5, 10, 20]
-    configuration: Literal[1, 2] = 1  # 1: G_ur1 (r at the integrators), 2: G_ur2 (r at the plant input)
-    method: Literal["hinf", "h2"] = "hinf"
-    hinf_eps: Pos = 1.0e-6  # regularisation of the H-infinity problem (D12 full rank)
-    h2_eps: Pos = 1.0e-5  # regularisation of the H2 problem
-    bisection_rtol: Pos = 1.0e-4
-    reduce_tolerance: Pos = 0.01  # reduced F_R keeps ||E||_inf within (1 + this) of the unreduced
-    recheck_points: Annotated[int, Field(ge=100, le=200000)] = 4000  # uniform grid for the recheck of the exact norm
+    delays: list[Annotated[int, Field(ge=1, le=60)]] = _D(
+        "Delays d (samples) of the inversion G F_R ~ M z^-d (eq. 5.37), one F_R each; longer delays invert "
+        "better, the AFC picks among them.", [1, 3, 5, 10, 20])
+    configuration: Literal[1, 2] = _D(
+        "1: G_ur1 (AFC signal at the LQGi integrators); 2: G_ur2 (at the plant input). Must equal "
+        "afc.configuration.", 1)
+    method: Literal["hinf", "h2"] = _D("Inversion method: hinf (min ||E||_inf) or h2 (min ||E||_2).", "hinf")
+    hinf_eps: Pos = _D("Regularisation of the H-infinity problem (D12 full rank); smaller is closer to exact.", 1.0e-6)
+    h2_eps: Pos = _D("Regularisation of the H2 problem.", 1.0e-5)
+    bisection_rtol: Pos = _D("Relative tolerance of the gamma bisection.", 1.0e-4)
+    reduce_tolerance: Pos = _D("Reduced F_R keeps ||E||_inf within (1 + this) of the unreduced.", 0.01)
+    recheck_points: Annotated[int, Field(ge=100, le=200000)] = _D(
+        "Uniform frequency grid for the recheck of the exact norm.", 4000)
     # the reference model M of eq. 5.37: "one" (M = 1, the thesis's choice for configuration 1);
     # "lowpass", the zero-phase N(z) N(z^-1) of Remark 5 (FIR N of lowpass_taps taps, d >= taps - 1),
     # which lowers F_R's high-frequency gain (H-infinity method, configuration 1); or "highpass",
     # the DC blocker M = (1 + a)/2 (z - 1)/(z - a) with its corner at highpass_corner_hz
     # (H-infinity, configuration 2: G_ur2(1) = 0 leaves no H-infinity optimum with M = 1)
-    reference: Literal["one", "lowpass", "highpass"] = "one"
-    lowpass_cutoff_hz: Pos = 1500.0
-    lowpass_taps: Annotated[int, Field(ge=3, le=61)] = 9
-    highpass_corner_hz: Pos = 2.0
+    reference: Literal["one", "lowpass", "highpass"] = _D(
+        "Reference model M of eq. 5.37: one (M = 1); lowpass (zero-phase FIR of Remark 5, configuration 1, needs a "
+        "delay >= lowpass_taps - 1); highpass (DC blocker, configuration 2 with hinf).", "one")
+    lowpass_cutoff_hz: Pos = _D("Cutoff of the lowpass reference's FIR (Hz); below Nyquist.", 1500.0)
+    lowpass_taps: Annotated[int, Field(ge=3, le=61)] = _D(
+        "Taps of the lowpass reference's FIR N; delays below taps - 1 are skipped (M z^-d not causal).", 9)
+    highpass_corner_hz: Pos = _D("Corner of the highpass (DC blocker) reference (Hz); below Nyquist.", 2.0)
     # configuration 2 leaves F(1) free (G_ur2(1) = 0 = M(1)); this eps bounds ||F||_inf <= gamma / eps
-    hinf_eps_config2: Pos = 1.0e-2
-    dobc: DOBCSpec = DOBCSpec()
+    hinf_eps_config2: Pos = _D(
+        "Configuration 2 regularisation: bounds ||F||_inf <= gamma / eps (G_ur2(1) = 0 leaves F(1) free).", 1.0e-2)
+    dobc: DOBCSpec = _D("The disturbance-observer-based control of ch. 4.", DOBCSpec())
+
+    @model_validator(mode="after")
+    def _lowpass_delays(self):
+        if self.reference == "lowpass" and max(self.delays) < self.lowpass_taps - 1:
+            raise ValueError(f"invert.reference: lowpass needs a delay d >= lowpass_taps - 1 = {self.lowpass_taps - 1} "
+                             f"(M z^-d causal), but invert.delays = {self.delays}: raise a delay or lower lowpass_taps")
+        return self
 
 
 # ---------------------------------------------------------------- afc (ch. 5, 6) --------------
@@ -482,58 +675,87 @@ class AFCSpec(Strict):
 
     # 1: the AFC signal at the LQGi integrators (G_ur1); 2: at the plant input (G_ur2); the same
     # as invert.configuration, whose F_R it uses
-    configuration: Literal[1, 2] = 1
+    configuration: Literal[1, 2] = _D(
+        "1: AFC signal at the LQGi integrators (G_ur1); 2: at the plant input (G_ur2). Must equal "
+        "invert.configuration, whose F_R it uses.", 1)
     # "u": minimise the control command (automation balancing, G = G_ur1); "y": minimise the
     # measured position (imbalance compensation, G = G_yr1, its own F_R from invert)
-    objective: Literal["u", "y"] = "u"
-    speed_min_hz: Pos = 20.0
-    speed_max_hz: Pos | None = None  # None: the largest speed of the plant recipe
-    n_speeds: Annotated[int, Field(ge=2, le=200)] = 16
-    gain_margin: Annotated[float, Field(gt=1.0)] = 2.0  # mu <= mu_bar / gain_margin
-    advance_samples: Annotated[int, Field(ge=0)] = 0  # d1; the adaptation delay is d2 = d - d1
+    objective: Literal["u", "y"] = _D(
+        "u: minimise the control command (automation balancing, ch. 6); y: minimise the measured position "
+        "(imbalance compensation, configuration 1 only).", "u")
+    speed_min_hz: Pos = _D("Lowest speed of the design range (Hz); the AFC engages from here.", 20.0)
+    speed_max_hz: Pos | None = _D(
+        "Highest speed of the design range (Hz), above speed_min_hz; None: the largest plant.speeds_hz.", None)
+    n_speeds: Annotated[int, Field(ge=2, le=200)] = _D("Speeds in the design grid; the pole is checked at each.", 16)
+    gain_margin: Annotated[float, Field(gt=1.0, allow_inf_nan=False)] = _D(
+        "Gain margin of the adaptation gain: mu <= mu_bar / gain_margin (> 1).", 2.0)
+    advance_samples: Annotated[int, Field(ge=0)] = _D(
+        "Phase advance d1 (samples); the adaptation delay is d2 = d - d1.", 0)
     # the chirp analysis of ch. 5.7 (Theorem 5): a linear ramp 0 -> speed_max in this time
-    chirp_ramp_s: Pos = 5.0
+    chirp_ramp_s: Span = _D("Ramp time of the chirp analysis of ch. 5.7 (Theorem 5): 0 -> speed_max (s).", 5.0)
+
+    @model_validator(mode="after")
+    def _speed_range(self):
+        if self.speed_max_hz is not None and self.speed_max_hz <= self.speed_min_hz:
+            raise ValueError(f"afc.speed_max_hz = {self.speed_max_hz:g} must be above afc.speed_min_hz = "
+                             f"{self.speed_min_hz:g} (the design speed range)")
+        return self
 
 
 # ---------------------------------------------------------------- verify ---------------------
+_SEED = "Seed of the sensor noise of this scenario."
+_NAME = "Name of the scenario (its figure verify_NAME.png and its metrics); unique within verify.scenarios."
+
+
 class LevitateScenario(Strict):
-    kind: Literal["levitate"] = "levitate"
-    name: str = "levitate"
-    controller: Literal["initial"] = "initial"  # the experiment controller (PID, chain or file)
-    lift_s: Pos = 0.3
-    hold_s: Pos = 2.0
-    centre_tolerance_um: Pos = 5.0
-    lift_margin_um: Pos = 20.0  # lifted = both touchdown gaps this far inside the clearance
-    seed: int = 11
+    """Lift the rotor from the touchdown bearings with the experiment controller and hold it."""
+
+    kind: Literal["levitate"] = _D("Scenario kind: levitate.", "levitate")
+    name: str = _D(_NAME, "levitate")
+    controller: Literal["initial"] = _D("Controller of the scenario: initial (experiment.pid, chain or file).",
+                                        "initial")
+    lift_s: Span = _D("Time of the lift from the touchdown bearings (s).", 0.3)
+    hold_s: Span = _D("Levitated hold after the lift (s).", 2.0)
+    centre_tolerance_um: Pos = _D("Gate: largest |mean position| during the hold (um).", 5.0)
+    lift_margin_um: Pos = _D("Lifted = both touchdown gaps this far inside the clearance (um).", 20.0)
+    seed: Seed = _D(_SEED, 11)
 
 
 class LiftoffLQGiScenario(Strict):
     """Lift from the touchdown bearings with the lift-off LQGi, hand over to the LQGi, hold."""
 
-    kind: Literal["liftoff_lqgi"] = "liftoff_lqgi"
-    name: str = "liftoff_lqgi"
-    lift_s: Pos = 0.3
-    settle_s: Pos = 0.3  # after the lift, before the hand-over starts
-    hold_s: Pos = 1.5
-    steady_error_um: Pos = 1.0  # |mean position| over the last 0.5 s
-    lift_margin_um: Pos = 20.0
-    seed: int = 12
+    kind: Literal["liftoff_lqgi"] = _D("Scenario kind: liftoff_lqgi.", "liftoff_lqgi")
+    name: str = _D(_NAME, "liftoff_lqgi")
+    lift_s: Span = _D("Time of the lift with the lift-off LQGi (s).", 0.3)
+    settle_s: Span = _D("Time after the lift, before the hand-over starts (s).", 0.3)
+    hold_s: Span = _D("Hold with the LQGi after the hand-over (s); the steady error is taken over its last 0.5 s.", 1.5)
+    steady_error_um: Pos = _D("Gate: largest |mean position| over the last 0.5 s (um).", 1.0)
+    lift_margin_um: Pos = _D("Lifted = both touchdown gaps this far inside the clearance (um).", 20.0)
+    seed: Seed = _D(_SEED, 12)
 
 
 class StepForceScenario(Strict):
     """A step force at one bearing while levitated with the LQGi; the integrators return the
     rotor to the centre."""
 
-    kind: Literal["step_force"] = "step_force"
-    name: str = "step_force"
-    axis: Annotated[int, Field(ge=1, le=4)] = 1  # 1..4 = front v, front w, rear v, rear w
-    force_n: float = 50.0
-    step_at_s: Pos = 0.2
-    duration_s: Pos = 1.5
-    settle_band_um: Pos = 1.0
-    steady_error_um: Pos = 0.5
-    settling_time_max_s: Pos = 0.5
-    seed: int = 13
+    kind: Literal["step_force"] = _D("Scenario kind: step_force.", "step_force")
+    name: str = _D(_NAME, "step_force")
+    axis: Annotated[int, Field(ge=1, le=4)] = _D("Actuator axis of the force: 1..4 = front v, front w, rear v, rear w.",
+                                                 1)
+    force_n: Real = _D("Step force (N); its sign sets the direction.", 50.0)
+    step_at_s: Span = _D("Time of the step (s), before duration_s.", 0.2)
+    duration_s: Span = _D("Length of the run (s).", 1.5)
+    settle_band_um: Pos = _D("Settled = the deviation stays within this band after the step (um).", 1.0)
+    steady_error_um: Pos = _D("Gate: largest steady error over the last 0.3 s (um); the integrators remove it.", 0.5)
+    settling_time_max_s: Pos = _D("Gate: longest settling time into settle_band_um (s).", 0.5)
+    seed: Seed = _D(_SEED, 13)
+
+    @model_validator(mode="after")
+    def _step_in_run(self):
+        if self.step_at_s >= self.duration_s:
+            raise ValueError(f"verify.scenarios[{self.name}].step_at_s = {self.step_at_s:g} must be below duration_s = {self.duration_s:g} "
+                             "(the step happens within the run)")
+        return self
 
 
 class FaultScenario(Strict):
@@ -542,29 +764,43 @@ class FaultScenario(Strict):
     ``plant: model`` runs the identified design model (linear, no noise: Fig. 3.1), ``truth`` the
     nonlinear high-order bench plant with sensor noise (Figs. 3.2-3.4)."""
 
-    kind: Literal["fault"] = "fault"
-    name: str = "fault_case1_robust"
-    plant: Literal["model", "truth"] = "truth"
-    faults: list[FaultSignal] = Field(default_factory=_case1_faults)
-    onset_s: Pos = 0.5
-    duration_s: Pos = 2.0
-    score_after_s: NonNeg = 0.3  # NRMSE over [onset + this, end]
-    direct_uio_nrmse_max: Pos | None = None  # gate on the direct UIO (fault_case1_ideal)
-    gtdf_nrmse_max: Pos | None = None  # gate on the GTDF estimators
-    gtdf_better_than_direct: bool = False
-    isolation: bool = True  # each detector fires for its own channel only
-    detection_delay_max_s: Pos = 0.05  # onset -> beta_i = 1, for every faulty channel
-    direct_uio_expected: Literal["exists", "absent", "any"] = "any"
-    seed: int = 31
+    kind: Literal["fault"] = _D("Scenario kind: fault.", "fault")
+    name: str = _D(_NAME, "fault_case1_robust")
+    plant: Literal["model", "truth"] = _D(
+        "model: the identified design model, linear and noise-free (Fig. 3.1); truth: the nonlinear bench plant "
+        "with noise (Figs. 3.2-3.4).", "truth")
+    faults: list[FaultSignal] = Field(default_factory=_case1_faults,
+                                      description="The injected actuator faults (default: case 1, channels 1 and 2).")
+    onset_s: Span = _D("Fault onset time (s), before duration_s.", 0.5)
+    duration_s: Span = _D("Length of the run (s), from the start (not from the onset).", 2.0)
+    score_after_s: NonNegSpan = _D("NRMSE scored over [onset_s + this, duration_s] (s).", 0.3)
+    direct_uio_nrmse_max: Pos | None = _D("Gate on the direct UIO's NRMSE (fault_case1_ideal); None: no gate.", None)
+    gtdf_nrmse_max: Pos | None = _D("Gate on the GTDF estimators' NRMSE; None: no gate.", None)
+    gtdf_better_than_direct: bool = _D("Gate: the GTDF estimates beat the direct UIO's.", False)
+    isolation: bool = _D("Gate: each detector fires for its own channel only.", True)
+    detection_delay_max_s: Pos = _D("Gate: longest onset -> beta_i = 1 delay, for every faulty channel (s).", 0.05)
+    direct_uio_expected: Literal["exists", "absent", "any"] = _D(
+        "Gate on the existence of the direct UIO for these channels (ch. 3.1): exists, absent or any.", "any")
+    seed: Seed = _D(_SEED, 31)
+
+    @model_validator(mode="after")
+    def _scored_window(self):
+        if self.onset_s + self.score_after_s >= self.duration_s:
+            raise ValueError(f"verify.scenarios[{self.name}].onset_s + score_after_s = {self.onset_s + self.score_after_s:g} must be below "
+                             f"duration_s = {self.duration_s:g} (the NRMSE window [onset + score_after, end] is empty)")
+        return self
 
 
 class HealthyScenario(Strict):
     """Noise only, LQGi at standstill on the truth plant: no detector may fire."""
 
-    kind: Literal["healthy"] = "healthy"
-    name: str = "healthy"
-    duration_s: Pos = 10.0
-    seed: int = 32
+    kind: Literal["healthy"] = _D("Scenario kind: healthy.", "healthy")
+    name: str = _D(_NAME, "healthy")
+    duration_s: Span = _D("Length of the run (s); longer is a stricter false-alarm test.", 10.0)
+    seed: Seed = _D(_SEED, 32)
+
+
+_REDUCTION = "; None: no gate."
 
 
 class SpinScenario(Strict):
@@ -574,49 +810,83 @@ class SpinScenario(Strict):
     down (Figs. 6.16-6.19); ``constant`` holds ``speed_hz`` from the start (the rotor spun up
     beforehand) and switches the AFC on at ``afc_on_s`` (decay, Fig. 6.15)."""
 
-    kind: Literal["spin"] = "spin"
-    name: str = "spin_500hz"
-    profile: Literal["ramp", "constant"] = "ramp"
-    speed_hz: Pos = 500.0
-    ramp_s: Pos = 5.0
-    hold_s: Pos = 6.0
-    afc_on_s: NonNeg = 0.0
-    noise_std_um: NonNeg = 0.5  # ch. 6.4
-    runs: list[Literal["iafc", "iafc_double", "gafc_mm", "gafc_fx", "gafc_mm_normalised", "gafc_fx_normalised"]] = [
-        "gafc_mm", "gafc_fx", "iafc"]
-    hold_reduction_min_db: Pos | None = 40.0  # IAFC, synchronous control effort at constant speed
-    ramp_reduction_min_db: Pos | None = 10.0  # IAFC during the ramps, and better than every GAFC
-    harmonic2_reduction_min_db: Pos | None = None  # double-tone IAFC on the 2x harmonic
-    all_runs_reduction_min_db: Pos | None = None  # every run (gafc_realisations)
-    decay_check: bool = True  # a constant-speed IAFC switch-on, decay against the predicted pole (reported)
-    decay_gate: bool = True  # gate the decay rate on decay_tolerance
-    decay_tolerance: Pos = 0.1
-    seed: int = 41
+    kind: Literal["spin"] = _D("Scenario kind: spin.", "spin")
+    name: str = _D(_NAME, "spin_500hz")
+    profile: Literal["ramp", "constant"] = _D(
+        "ramp: up in ramp_s, hold hold_s, down (Figs. 6.16-6.19); constant: hold speed_hz, AFC on at afc_on_s "
+        "(Fig. 6.15).", "ramp")
+    speed_hz: Pos = _D("Spin speed of the hold (Hz).", 500.0)
+    ramp_s: Span = _D("Duration of each ramp (s), profile ramp.", 5.0)
+    hold_s: Span = _D("Duration of the constant-speed hold (s); ramp: the hold is scored from 1 s after the "
+                      "ramp, so above 1 s.", 6.0)
+    afc_on_s: NonNegSpan = _D("AFC switch-on time (s), profile constant; below hold_s.", 0.0)
+    noise_std_um: NonNeg = _D("Sensor noise of this scenario (um, standard deviation), ch. 6.4.", 0.5)
+    runs: list[Literal["iafc", "iafc_double", "gafc_mm", "gafc_fx", "gafc_mm_normalised", "gafc_fx_normalised"]] = _D(
+        "AFC variants run against the LQGi alone: iafc (ch. 5), iafc_double (1x and 2x), GAFC realisations.",
+        ["gafc_mm", "gafc_fx", "iafc"])
+    hold_reduction_min_db: Pos | None = _D(
+        "Gate: IAFC reduction of the synchronous control effort at constant speed (dB)" + _REDUCTION, 40.0)
+    ramp_reduction_min_db: Pos | None = _D(
+        "Gate: IAFC reduction during the ramps (dB), and better than every GAFC" + _REDUCTION, 10.0)
+    harmonic2_reduction_min_db: Pos | None = _D(
+        "Gate: double-tone IAFC reduction of the 2x harmonic (dB)" + _REDUCTION, None)
+    all_runs_reduction_min_db: Pos | None = _D("Gate: reduction of every run (dB, gafc_realisations)" + _REDUCTION, None)
+    decay_check: bool = _D("Also run a constant-speed IAFC switch-on and compare its decay with the predicted pole.",
+                           True)
+    decay_gate: bool = _D("Gate the decay rate on decay_tolerance (else only reported).", True)
+    decay_tolerance: Pos = _D("Relative tolerance of the measured against the predicted decay rate.", 0.1)
+    seed: Seed = _D(_SEED, 41)
+
+    @model_validator(mode="after")
+    def _profile_times(self):
+        if self.profile == "constant" and self.afc_on_s >= self.hold_s:
+            raise ValueError(f"verify.scenarios[{self.name}].afc_on_s = {self.afc_on_s:g} must be below hold_s = {self.hold_s:g} "
+                             "(profile constant: the AFC switches on during the hold)")
+        if self.profile == "ramp" and self.hold_s <= 1.0:
+            raise ValueError(f"verify.scenarios[{self.name}].hold_s = {self.hold_s:g} must be above 1 s with profile ramp "
+                             "(the hold is scored from 1 s after the ramp)")
+        return self
 
 
 class Disturbance(Strict):
-    channel: Annotated[int, Field(ge=1, le=4)]
-    freq_hz: Pos
-    amplitude_v: Pos
+    """A sinusoidal input disturbance on one actuator channel."""
+
+    channel: Annotated[int, Field(ge=1, le=4)] = _D("Actuator channel (1..4) of the disturbance.")
+    freq_hz: Pos = _D("Disturbance frequency (Hz); below Nyquist, ideally one of invert.dobc.tones_hz.")
+    amplitude_v: Pos = _D("Disturbance amplitude (V).")
 
 
 class DOBCScenario(Strict):
     """Thesis ch. 4.5 (Figs. 4.10, 4.11): sinusoidal input disturbances at standstill, LQGi alone
     against LQGi + the integrated DOBC and fault detection."""
 
-    kind: Literal["dobc"] = "dobc"
-    name: str = "dobc_20hz"
-    disturbances: list[Disturbance] = Field(default_factory=lambda: [Disturbance(channel=1, freq_hz=20.0, amplitude_v=0.2),
-                                                                     Disturbance(channel=2, freq_hz=20.0, amplitude_v=0.2)])
-    onset_s: Pos = 0.5
-    duration_s: Pos = 3.0
-    score_window_s: Pos = 1.0  # output tones over the last second
-    transient_s: Pos = 0.3  # activation transient: detectors settle and the bound applies here
-    reduction_min_db: Pos = 20.0
+    kind: Literal["dobc"] = _D("Scenario kind: dobc.", "dobc")
+    name: str = _D(_NAME, "dobc_20hz")
+    disturbances: list[Disturbance] = Field(
+        default_factory=lambda: [Disturbance(channel=1, freq_hz=20.0, amplitude_v=0.2),
+                                 Disturbance(channel=2, freq_hz=20.0, amplitude_v=0.2)],
+        description="The input disturbances (default: 20 Hz, 0.2 V on channels 1 and 2).")
+    onset_s: Span = _D("Disturbance onset (s).", 0.5)
+    duration_s: Span = _D("Length of the run (s), from the start.", 3.0)
+    score_window_s: Span = _D("Output tones are scored over this final window (s); a whole number of periods.", 1.0)
+    transient_s: Span = _D("Activation transient after the onset (s): detectors settle, then the bound applies.", 0.3)
+    reduction_min_db: Pos = _D("Gate: reduction of the output tones by the DOBC (dB).", 20.0)
     # peak |y| while the DOBC switches on, relative to LQGi alone in the same window (<= 1: the
     # activation never makes the response worse than not compensating)
-    transient_max_ratio: Pos = 1.0
-    seed: int = 51
+    transient_max_ratio: Pos = _D(
+        "Gate: peak |y| while the DOBC switches on relative to the LQGi alone (<= 1: never worse).", 1.0)
+    seed: Seed = _D(_SEED, 51)
+
+    @model_validator(mode="after")
+    def _windows(self):
+        after = self.duration_s - self.onset_s
+        if self.onset_s + self.transient_s >= self.duration_s:
+            raise ValueError(f"verify.scenarios[{self.name}].onset_s + transient_s = {self.onset_s + self.transient_s:g} must be below "
+                             f"duration_s = {self.duration_s:g}")
+        if self.score_window_s > after + 1e-12:
+            raise ValueError(f"verify.scenarios[{self.name}].score_window_s = {self.score_window_s:g} must fit after the onset: expected at most "
+                             f"duration_s - onset_s = {after:g}")
+        return self
 
 
 Scenario = Annotated[Union[LevitateScenario, LiftoffLQGiScenario, StepForceScenario, FaultScenario, HealthyScenario,
@@ -625,21 +895,30 @@ Scenario = Annotated[Union[LevitateScenario, LiftoffLQGiScenario, StepForceScena
 
 
 class VerifySpec(Strict):
-    scenarios: list[Scenario] = Field(default_factory=lambda: [LevitateScenario(), LiftoffLQGiScenario(), StepForceScenario()])
+    """Closed-loop scenarios on the nonlinear truth plant, each with its own gates."""
+
+    scenarios: list[Scenario] = Field(
+        default_factory=lambda: [LevitateScenario(), LiftoffLQGiScenario(), StepForceScenario()],
+        description="The scenarios, each selected by its kind: levitate, liftoff_lqgi, step_force, fault, healthy, "
+                    "spin, dobc. Empty for file and measured plants (no truth plant).")
 
 
 # ---------------------------------------------------------------- recipe ---------------------
 class Recipe(Strict):
-    name: str = "bench-spindle"
-    dt_s: Annotated[float, Field(gt=0, le=1e-2)] = 1e-4
-    plant: PlantSpec = BenchPlant()
-    experiment: ExperimentSpec = ExperimentSpec()
-    identify: IdentifySpec = IdentifySpec()
-    stabilise: StabiliseSpec = StabiliseSpec()
-    detect: DetectSpec = DetectSpec()
-    invert: InvertSpec = InvertSpec()
-    afc: AFCSpec = AFCSpec()
-    verify: VerifySpec = VerifySpec()
+    """One design: the plant and every stage's settings."""
+
+    name: str = _D("Name of the design, written into every artefact.", "bench-spindle")
+    dt_s: Annotated[float, Field(gt=0, le=1e-2)] = _D(
+        "Control sample period (s); thesis ch. 2: 10 kHz. Every frequency key must stay below 1/(2 dt_s).", 1e-4)
+    plant: PlantSpec = _D("The plant: source bench (default), fe, file or measured.", BenchPlant())
+    experiment: ExperimentSpec = _D("Identification experiments and the controller that runs them (ch. 2.1).",
+                                    ExperimentSpec())
+    identify: IdentifySpec = _D("ARX identification of the design model (ch. 2.1).", IdentifySpec())
+    stabilise: StabiliseSpec = _D("The LQGi controllers and their gates (ch. 2.1, 6.3).", StabiliseSpec())
+    detect: DetectSpec = _D("Fault detection, isolation and estimation (ch. 3, 4.3).", DetectSpec())
+    invert: InvertSpec = _D("Plant inversion F_R (ch. 5.5, 6.3) and the DOBC (ch. 4).", InvertSpec())
+    afc: AFCSpec = _D("Adaptive feedforward cancellation design (ch. 5, 6).", AFCSpec())
+    verify: VerifySpec = _D("Closed-loop verification scenarios.", VerifySpec())
 
     @model_validator(mode="after")
     def _configurations_agree(self):
@@ -662,6 +941,37 @@ class Recipe(Strict):
             raise ValueError(
                 f"verify.scenarios: the scenarios run on a nonlinear truth plant (plant.source bench or fe); "
                 f"with plant.source = {self.plant.source} set verify.scenarios: []")
+        return self
+
+    @model_validator(mode="after")
+    def _below_nyquist(self):
+        nyq = 0.5 / self.dt_s
+        freqs = [("experiment.sweep.f_max_hz", self.experiment.sweep.f_max_hz),
+                 ("identify.frd_band_hz[1]", self.identify.frd_band_hz[1]),
+                 ("detect.band_hz[1]", self.detect.band_hz[1]),
+                 ("invert.dobc.band_hz[1]", self.invert.dobc.band_hz[1])]
+        freqs += [(f"invert.dobc.tones_hz[{i}]", f) for i, f in enumerate(self.invert.dobc.tones_hz)]
+        if self.invert.reference == "lowpass":
+            freqs.append(("invert.lowpass_cutoff_hz", self.invert.lowpass_cutoff_hz))
+        if self.invert.reference == "highpass":
+            freqs.append(("invert.highpass_corner_hz", self.invert.highpass_corner_hz))
+        c = self.experiment.controller
+        if isinstance(c, ChainController):
+            for side in ("front", "rear"):
+                for i, st in enumerate(getattr(c, side)):
+                    for k in ("f_zero_hz", "f_pole_hz", "f_hz"):
+                        if hasattr(st, k):
+                            freqs.append((f"experiment.controller.{side}[{i}].{k}", getattr(st, k)))
+        for sc in self.verify.scenarios:
+            if isinstance(sc, FaultScenario):
+                freqs += [(f"verify.scenarios[{sc.name}].faults[{j}].tones_hz", max(fs.tones_hz, default=0.0))
+                          for j, fs in enumerate(sc.faults)]
+            if isinstance(sc, DOBCScenario):
+                freqs += [(f"verify.scenarios[{sc.name}].disturbances[{j}].freq_hz", d.freq_hz)
+                          for j, d in enumerate(sc.disturbances)]
+        bad = [f"{k} = {f:g}" for k, f in freqs if f >= nyq]
+        if bad:
+            raise ValueError(f"{', '.join(bad)}: expected below the Nyquist frequency 1/(2 dt_s) = {nyq:g} Hz")
         return self
 
 
