@@ -11,6 +11,7 @@ from __future__ import annotations
 import difflib
 import hashlib
 import json
+import re
 import types
 import typing
 from pathlib import Path
@@ -1035,3 +1036,229 @@ def load_recipe(path: str | Path) -> Recipe:
         exp = recipe.experiment.model_copy(update={"controller": c.model_copy(update={"path": p})})
         recipe = recipe.model_copy(update={"experiment": exp})
     return recipe
+
+
+# ---------------------------------------------------------------- explain --------------------
+_UNITS = [  # name suffix -> unit, longest first
+    ("_v_per_um_s", "V/(um s)"), ("_v_s_per_um", "V s/um"), ("_v_per_um", "V/um"), ("_ns_per_m", "N s/m"),
+    ("_n_per_m", "N/m"), ("_m_per_s2", "m/s^2"), ("_a_per_v", "A/V"), ("_kgm2", "kg m^2"), ("_kgm3", "kg/m^3"),
+    ("_samples", "samples"), ("_bits", "bits"), ("_hz", "Hz"), ("_db", "dB"), ("_deg", "deg"), ("_um", "um"),
+    ("_pa", "Pa"), ("_kg", "kg"), ("_s", "s"), ("_v", "V"), ("_a", "A"), ("_n", "N"), ("_m", "m"),
+]
+_TAG_FIELDS = ("source", "kind", "type")
+_BOUNDS = [(at.Gt, "gt", ">"), (at.Ge, "ge", ">="), (at.Lt, "lt", "<"), (at.Le, "le", "<="),
+           (at.MinLen, "min_length", "min length"), (at.MaxLen, "max_length", "max length")]
+
+
+def _unit(name: str) -> str | None:
+    return next((u for suf, u in _UNITS if name.endswith(suf)), None)
+
+
+def _constraints(metadata) -> list[str]:
+    out = []
+    for m in metadata:
+        for cls, attr, sym in _BOUNDS:
+            if isinstance(m, cls):
+                out.append(f"{sym} {getattr(m, attr):g}")
+        if getattr(m, "allow_inf_nan", None) is False:
+            out.append("finite")
+        if isinstance(m, FieldInfo):
+            out += _constraints(m.metadata)
+    return out
+
+
+def _models_in(ann) -> list[type[BaseModel]]:
+    """The recipe models an annotation refers to (through Annotated, unions, Optional, lists, tuples)."""
+    if isinstance(ann, type) and issubclass(ann, BaseModel):
+        return [ann]
+    out = []
+    for a in typing.get_args(ann):
+        for m in _models_in(a):
+            if m not in out:
+                out.append(m)
+    return out
+
+
+def _tag(model: type[BaseModel]) -> str | None:
+    for k in _TAG_FIELDS:
+        f = model.model_fields.get(k)
+        if f is not None and typing.get_origin(f.annotation) is Literal:
+            return str(typing.get_args(f.annotation)[0])
+    return None
+
+
+def _type_str(ann) -> str:
+    origin, args = typing.get_origin(ann), typing.get_args(ann)
+    if origin is Annotated:
+        inner, c = _type_str(args[0]), _constraints(args[1:])
+        models = _models_in(args[0])
+        if len(models) > 1:
+            return f"one of {' | '.join(f'[{_tag(m)}]' for m in models)}"
+        return f"{inner} ({', '.join(c)})" if c else inner
+    if origin is Literal:
+        return " | ".join(repr(a) for a in args)
+    if origin in (Union, types.UnionType):
+        models = _models_in(ann)
+        if len(models) > 1:
+            s = f"one of {' | '.join(f'[{_tag(m)}]' for m in models)}"
+            return s + (" or None" if type(None) in args else "")
+        return " or ".join("None" if a is type(None) else _type_str(a) for a in args)
+    if origin in (list, tuple):
+        return f"{origin.__name__}[{', '.join(_type_str(a) for a in args)}]"
+    if isinstance(ann, type):
+        return ann.__name__ if not issubclass(ann, BaseModel) else f"section {ann.__name__}"
+    return str(ann)
+
+
+def _default_str(fi: FieldInfo) -> str:
+    if fi.is_required():
+        return "required"
+    d = fi.get_default(call_default_factory=True)
+    dump = (lambda x: x.model_dump(mode="json") if isinstance(x, BaseModel) else x)
+    d = [dump(x) for x in d] if isinstance(d, list) else (list(d) if isinstance(d, tuple) else dump(d))
+    s = json.dumps(d, separators=(", ", ": "))
+    return s if len(s) <= 160 else s[:157] + "..."
+
+
+def _model_doc(model: type[BaseModel]) -> str:
+    doc = (model.__doc__ or "").strip()
+    return " ".join(doc.split()) if doc and model.__doc__ is not Strict.__doc__ else ""
+
+
+def _variant_map(fi: FieldInfo) -> dict[str, type[BaseModel]]:
+    models = _models_in(fi.annotation)
+    return {_tag(m): m for m in models} if len(models) > 1 else {}
+
+
+def _explain_field(key: str, name: str, fi: FieldInfo, variant: str | None = None) -> str:
+    lines = [key + (f"    (variant {variant})" if variant else "")]
+    lines.append(f"  type:    {_type_str(fi.annotation)}")
+    c = _constraints(fi.metadata)
+    if c:
+        lines.append(f"  bounds:  {', '.join(c)}")
+    lines.append(f"  default: {_default_str(fi)}")
+    u = _unit(name)
+    if u:
+        lines.append(f"  unit:    {u}")
+    lines.append(f"  {fi.description or ''}")
+    variants = _variant_map(fi)
+    if variants:
+        lines.append(f"  variants ({key}[TAG].FIELD):")
+        lines += [f"    [{t}] {', '.join(m.model_fields)}" for t, m in variants.items()]
+    else:
+        models = _models_in(fi.annotation)
+        if models:
+            lines.append(f"  fields: {', '.join(models[0].model_fields)}")
+    return "\n".join(lines)
+
+
+def _explain_model(key: str, model: type[BaseModel], variant: str | None = None) -> str:
+    head = key + (f"    (variant {variant})" if variant else "")
+    lines = [head]
+    doc = _model_doc(model)
+    if doc:
+        lines.append(f"  {doc}")
+    for name, fi in model.model_fields.items():
+        u = _unit(name)
+        desc = re.split(r"(?<=[a-z0-9)])\.\s+(?=[A-Z])", fi.description or "")[0].rstrip(".")
+        c = _constraints(fi.metadata)
+        lines.append(f"  {name}: {_type_str(fi.annotation)}" + (f" ({', '.join(c)})" if c else "")
+                     + (f" [{u}]" if u else "")
+                     + ("" if _models_in(fi.annotation) else f" = {_default_str(fi)}") + f"\n      {desc}")
+    return "\n".join(lines)
+
+
+def _all_keys(model: type[BaseModel] = None, prefix: str = "") -> list[str]:
+    model = model or Recipe
+    out = []
+    for name, fi in model.model_fields.items():
+        k = f"{prefix}{name}"
+        out.append(k)
+        variants = _variant_map(fi)
+        if variants:
+            for t, m in variants.items():
+                out.append(f"{k}[{t}]")
+                out += _all_keys(m, f"{k}[{t}].")
+        else:
+            for m in _models_in(fi.annotation):
+                out += _all_keys(m, f"{k}.")
+    return out
+
+
+def _split(key: str) -> list[tuple[str, str | None]]:
+    parts = []
+    for p in key.strip().split("."):
+        name, _, rest = p.partition("[")
+        parts.append((name, rest.rstrip("]") if rest else None))
+    return parts
+
+
+def _resolve(model: type[BaseModel], parts, done: str, variant: str | None) -> list[tuple[str, str]]:
+    """Texts for the remaining ``parts`` below ``model``: a list of (variant label, text)."""
+    (name, tag), rest = parts[0], parts[1:]
+    fi = model.model_fields.get(name)
+    if fi is None:
+        return []
+    key = f"{done}{name}"
+    variants = _variant_map(fi)
+    if variants:
+        if tag is not None:
+            if tag not in variants:
+                return []
+            chosen = {tag: variants[tag]}
+        elif not rest:
+            return [(variant, _explain_field(key, name, fi, variant))]
+        else:
+            chosen = variants
+        out = []
+        for t, m in chosen.items():
+            label = f"{key}[{t}]"
+            if not rest:
+                out.append((label, _explain_model(f"{key}[{t}]", m)))
+            else:
+                out += _resolve(m, rest, f"{key}[{t}].", label)
+        return out
+    if tag is not None:
+        return []
+    if not rest:
+        return [(variant, _explain_field(key, name, fi, variant))]
+    models = _models_in(fi.annotation)
+    return _resolve(models[0], rest, f"{key}.", variant) if models else []
+
+
+def explain(key: str) -> str:
+    """What a recipe key means: its type, default, bounds, unit (from the name suffix) and description.
+
+    ``key`` is a dotted path from the top of the recipe, e.g. ``stabilise.sensitivity_gate_db`` or
+    ``plant.sensors.noise_std_um``; a section (``detect``, ``detect.gtdf``) lists its fields.
+    Lists of sections are entered directly (``verify.scenarios.onset_s``, no index).  A field
+    that is a discriminated union (``plant`` by ``source``, ``experiment.controller`` by ``kind``,
+    ``verify.scenarios`` by ``kind``, chain filter stages by ``type``) selects its variant with the
+    tag in brackets: ``plant[fe].fe.path``, ``verify.scenarios[fault].onset_s``,
+    ``experiment.controller[chain].front[notch].f_hz``.  Without the brackets every variant that
+    has the key is explained (identical texts merged), so ``plant.sensors.noise_std_um`` covers the
+    bench and fe plants.  An unknown key raises :class:`RecipeError` naming the closest valid keys.
+    """
+    parts = _split(key)
+    found = [] if not key.strip() else (
+        [(None, _explain_model("recipe (top level)", Recipe))] if key.strip() == "recipe" else
+        _resolve(Recipe, parts, "", None))
+    if len(parts) == 1 and parts[0][1] is None and found:
+        fi = Recipe.model_fields[parts[0][0]]
+        models = _models_in(fi.annotation)
+        if len(models) == 1:  # a plain section: list its fields
+            found = [(None, _explain_model(parts[0][0], models[0]))]
+    if not found:
+        near = difflib.get_close_matches(key.strip(), _all_keys(), n=5, cutoff=0.5)
+        hint = f"; did you mean {', '.join(near)}?" if near else "; top-level keys: " + ", ".join(Recipe.model_fields)
+        raise RecipeError(f"unknown recipe key {key!r}{hint}")
+    merged: dict[str, list[str]] = {}
+    for label, text in found:
+        body = text.split("\n", 1)
+        merged.setdefault(body[1] if len(body) > 1 else "", []).append(label or "")
+    out = []
+    for body, labels in merged.items():
+        labels = [x for x in labels if x and x not in key]
+        head = key.strip() + (f"    (in {'; '.join(labels)})" if labels else "")
+        out.append(head + ("\n" + body if body else ""))
+    return "\n\n".join(out)
