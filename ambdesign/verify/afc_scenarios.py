@@ -19,7 +19,7 @@ import numpy as np
 from ..afc.analysis import dominant_poles_by_speed
 from ..afc.sim import AFCParams, closed_loop, profile, run, spinning_state, synchronous, synchronous_track
 from ..lti import freqresp
-from .scenarios import Gate, ScenarioResult
+from .result import Gate, ScenarioResult
 
 
 class AFCDesign:
@@ -185,3 +185,24 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     s = {"decay_env": env, "decay_t": (np.arange(len(env)) + 0.5) * win * dt,
          "decay_pred": env[0] * p_pred ** ((np.arange(len(env)) + 0.5) * win)}
     return m, g, s
+
+
+# ------------------------------------------------------------- registration ------------------
+def _run_spin(sc, c):
+    sp = c.spindle
+    return spin(sc, c.design("afc design"), sp, c.design("lqgi"), c.dt, c.substeps, c.clearance_um, np.asarray(sp.ki))
+
+
+def _spin_figure(fig_dir, sc, res, c):
+    from ..figures.verify import spin as figure
+
+    figure(fig_dir, res.series, sc)
+
+
+def _register():
+    from .registry import register
+
+    register("spin", _run_spin, _spin_figure, needs=("afc design", "lqgi"))
+
+
+_register()

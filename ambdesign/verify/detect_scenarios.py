@@ -14,7 +14,7 @@ import numpy as np
 from ..bench import experiments as ex
 from ..detect.bank import parallel
 from ..detect.closedloop import apply, bank_inputs, decisions, fault_signals, run_loop
-from .scenarios import Gate, ScenarioResult
+from .result import Gate, ScenarioResult
 
 
 class DetectBank:
@@ -154,3 +154,39 @@ def _flat(metrics: dict) -> dict:
         else:
             out[k] = float(v)
     return out
+
+
+# ------------------------------------------------------------- registration ------------------
+def _run_fault(sc, c):
+    bank, K = c.design("detect bank"), c.design("lqgi")
+    if sc.plant == "model":
+        return fault(sc, bank, c.design("identified model"), K, c.dt, 1, 0.0, None)
+    return fault(sc, bank, c.spindle, K, c.dt, c.substeps, c.noise_std_um, c.clearance_um)
+
+
+def _fault_figure(fig_dir, sc, res, c):
+    from ..figures.verify import detect
+
+    title = (f"faults on channels {sorted({f.channel for f in sc.faults})}, "
+             f"{'identified model, no noise' if sc.plant == 'model' else 'truth plant, noise'}")
+    detect(fig_dir / f"verify_{sc.name}.png", res.series, f"{sc.name}: {title}")
+
+
+def _run_healthy(sc, c):
+    return healthy(sc, c.design("detect bank"), c.spindle, c.design("lqgi"), c.dt, c.substeps, c.noise_std_um)
+
+
+def _healthy_figure(fig_dir, sc, res, c):
+    from ..figures.verify import detect
+
+    detect(fig_dir / f"verify_{sc.name}.png", res.series, f"{sc.name}: healthy: noise only, LQGi at standstill (truth plant)")
+
+
+def _register():
+    from .registry import register
+
+    register("fault", _run_fault, _fault_figure, needs=("detect bank", "lqgi"))
+    register("healthy", _run_healthy, _healthy_figure, needs=("detect bank", "lqgi"))
+
+
+_register()

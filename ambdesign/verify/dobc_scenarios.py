@@ -16,7 +16,7 @@ import numpy as np
 
 from ..bench import experiments as ex
 from ..sim.engine import Diagram
-from .scenarios import Gate, ScenarioResult
+from .result import Gate, ScenarioResult
 
 
 def _split(sys_, m):
@@ -100,7 +100,8 @@ def _tone_amplitudes(y, f_hz, dt, sl):
     return np.array([2 * np.abs((y[sl] * np.exp(-2j * np.pi * f * t)[:, None]).mean(axis=0)) for f in f_hz])
 
 
-def dobc(sc, inv, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm, decimate=10) -> ScenarioResult:
+def dobc(sc, dsys, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm, decimate=10) -> ScenarioResult:
+    """``dsys`` = (Q, Ru, Ry) of ``invert.h5`` (python-control systems)."""
     n = int(round(sc.duration_s / dt))
     k0 = int(round(sc.onset_s / dt))
     t = np.arange(n) * dt
@@ -109,7 +110,6 @@ def dobc(sc, inv, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm, 
     for ds in sc.disturbances:
         dist[k0:, ds.channel - 1] += ds.amplitude_v * np.sin(2 * np.pi * ds.freq_hz * (t[k0:] - sc.onset_s))
     x0 = ex.levitated_state(sp, K, dt, substeps, 0.5)
-    dsys = (inv.systems["dobc_Q"].to_control(), inv.systems["dobc_Ru"].to_control(), inv.systems["dobc_Ry"].to_control())
     base = run_dobc(sp, K, dsys, bank, dist, dt, substeps, noise_std_um, sc.seed, x0, False)
     comp = run_dobc(sp, K, dsys, bank, dist, dt, substeps, noise_std_um, sc.seed, x0, True)
     # final window: a whole number of periods of every tone (1 s holds integer periods of 20/40/80 Hz)
@@ -144,3 +144,24 @@ def dobc(sc, inv, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm, 
     series = dict(t=t[s], y_lqgi=base["y"][s], y_dobc=comp["y"][s], alpha=alpha[s], dist=dist[s], s=comp["s_o"][s],
                   d_hat=comp["d_hat"][s])
     return ScenarioResult(sc.name, gates, metrics, series)
+
+
+# ------------------------------------------------------------- registration ------------------
+def _run_dobc(sc, c):
+    return dobc(sc, c.design("dobc"), c.design("detect bank"), c.spindle, c.design("lqgi"), c.dt, c.substeps,
+                c.noise_std_um, c.clearance_um, c.alarm_level)
+
+
+def _dobc_figure(fig_dir, sc, res, c):
+    from ..figures.verify import dobc as figure
+
+    figure(fig_dir / f"verify_{sc.name}.png", res.series, sc)
+
+
+def _register():
+    from .registry import register
+
+    register("dobc", _run_dobc, _dobc_figure, needs=("dobc", "detect bank", "lqgi"))
+
+
+_register()

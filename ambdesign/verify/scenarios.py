@@ -7,8 +7,6 @@ number with one limit; nothing here tunes anything.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import control as ct
 import numpy as np
 
@@ -16,34 +14,7 @@ from ..bench import experiments as ex
 from ..bench import truth
 from ..bench.spindle import Spindle
 from ..recipe import LevitateScenario, LiftoffLQGiScenario, StepForceScenario
-
-
-@dataclass
-class Gate:
-    value: float
-    limit: float
-    op: str  # "<" or "<=" or ">" or ">="
-    unit: str = ""
-
-    @property
-    def passed(self) -> bool:
-        v, lim = self.value, self.limit
-        return bool({"<": v < lim, "<=": v <= lim, ">": v > lim, ">=": v >= lim}[self.op])
-
-    def as_dict(self) -> dict:
-        return dict(passed=self.passed, value=float(self.value), limit=float(self.limit), op=self.op, unit=self.unit)
-
-
-@dataclass
-class ScenarioResult:
-    name: str
-    gates: dict[str, Gate]
-    metrics: dict[str, float]
-    series: dict[str, np.ndarray] = field(default_factory=dict)
-
-    @property
-    def passed(self) -> bool:
-        return all(g.passed for g in self.gates.values())
+from .result import Gate, ScenarioResult
 
 
 def smooth_ramp(n: int, n_ramp: int) -> np.ndarray:
@@ -177,3 +148,43 @@ def step_force(sc: StepForceScenario, sp: Spindle, K: ct.StateSpace, dt: float, 
     sl = slice(None, None, decimate)
     series = dict(t=np.arange(n)[sl] * dt, y=rec.y[sl], u=rec.u[sl], gap=rec.gap[sl])
     return ScenarioResult(sc.name, gates, metrics, series)
+
+
+# ------------------------------------------------------------- registration ------------------
+def _levitation_figure(title: str):
+    def figure(fig_dir, sc, res, c):
+        from ..figures.verify import levitation
+
+        levitation(fig_dir / f"verify_{sc.name}.png", res.series, c.clearance_um,
+                   f"{sc.name}: {title(sc)} (truth plant, noise)")
+    return figure
+
+
+def _run_levitate(sc, c):
+    return levitate(sc, c.spindle, c.design("initial controller"), c.dt, c.substeps, c.noise_std_um, c.command_limit_v)
+
+
+def _run_liftoff_lqgi(sc, c):
+    return liftoff_lqgi(sc, c.spindle, c.design("liftoff"), c.design("lqgi"), c.design("handover_s"), c.dt, c.substeps,
+                        c.noise_std_um, c.command_limit_v)
+
+
+def _run_step_force(sc, c):
+    return step_force(sc, c.spindle, c.design("lqgi"), c.dt, c.substeps, c.noise_std_um, c.command_limit_v)
+
+
+def _register():
+    from .registry import register
+
+    register("levitate", _run_levitate,
+             _levitation_figure(lambda sc: "lift from the touchdown bearings with the initial controller and hold"),
+             needs=("initial controller",))
+    register("liftoff_lqgi", _run_liftoff_lqgi,
+             _levitation_figure(lambda sc: "lift with the lift-off LQGi, hand over to the LQGi, hold"),
+             needs=("liftoff", "lqgi", "handover_s"))
+    register("step_force", _run_step_force,
+             _levitation_figure(lambda sc: f"step force {sc.force_n:g} N on actuator axis {sc.axis} with the LQGi"),
+             needs=("lqgi",))
+
+
+_register()

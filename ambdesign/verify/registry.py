@@ -1,0 +1,130 @@
+"""The verify scenario registry: each scenario kind of the recipe (``levitate``, ``spin``, ...)
+registers, in its own module of this package, its runner, the designs it needs and its figure.
+
+Adding a scenario kind = one module here that calls :func:`register` (the module is found by
+:func:`lookup`, which imports every module of ``ambdesign.verify``), its recipe model in
+``ambdesign/recipe.py``, and a test.  The stage looks the kind up, runs it on a
+:class:`ScenarioContext` and draws its figure; nothing in the stage names a kind.
+
+A runner whose design is unavailable (the invert stage refused the DOBC, the detect bank lacks
+an estimator, ...) or that raises :class:`~ambdesign.errors.GateError` or ``ValueError`` is
+recorded by :func:`run_scenario` as a failed scenario with the reason (gate ``available``,
+value 0, limit 1), and the remaining scenarios still run.
+"""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from ..errors import ArtefactError, GateError
+from .result import Gate, ScenarioResult
+
+
+class DesignUnavailable(Exception):
+    """A design a scenario needs is not in the artefacts (refused by its stage, or missing)."""
+
+
+@dataclass
+class ScenarioContext:
+    """What every runner needs: the loop timing and noise, the limits, the truth spindle, and
+    the designs of the earlier stages, each loaded on first use.
+
+    ``loaders`` maps a design name (``"initial controller"``, ``"lqgi"``, ``"liftoff"``,
+    ``"handover_s"``, ``"detect bank"``, ``"afc design"``, ``"dobc"``, ``"identified model"``)
+    to a function of no arguments that returns it or raises :class:`DesignUnavailable`."""
+
+    dt: float  # controller sample time (s)
+    substeps: int  # plant integration substeps per sample
+    noise_std_um: float  # sensor noise (um rms)
+    command_limit_v: float  # amplifier command limit (V)
+    clearance_um: float  # touchdown clearance (um)
+    spindle: Any  # the nonlinear truth plant (bench.spindle.Spindle)
+    alarm_level: float  # activation alpha_i at which a detector fires
+    loaders: dict[str, Callable[[], Any]] = field(default_factory=dict)
+    _cache: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    def design(self, name: str):
+        """The design ``name``, loaded once; :class:`DesignUnavailable` with the reason when the
+        artefacts do not hold it (a missing system or dataset included)."""
+        if name not in self._cache:
+            if name not in self.loaders:
+                raise DesignUnavailable(f"no design '{name}' is provided to verify")
+            try:
+                self._cache[name] = self.loaders[name]()
+            except (ArtefactError, KeyError) as exc:
+                raise DesignUnavailable(f"{name}: {exc}") from None
+        return self._cache[name]
+
+
+@dataclass(frozen=True)
+class ScenarioKind:
+    """One registered scenario kind.
+
+    ``run(sc, c) -> ScenarioResult`` runs the scenario ``sc`` (its recipe model) on the
+    :class:`ScenarioContext` ``c``; ``figure(fig_dir, sc, res, c)`` draws its figures from the
+    result; ``needs`` names the designs it always uses (checked before the run, so a missing
+    one costs no simulation)."""
+
+    kind: str
+    run: Callable[[Any, ScenarioContext], ScenarioResult]
+    figure: Callable[[Path, Any, ScenarioResult, ScenarioContext], None]
+    needs: tuple[str, ...] = ()
+
+
+_KINDS: dict[str, ScenarioKind] = {}
+
+
+def register(kind: str, run, figure, needs: tuple[str, ...] = ()) -> ScenarioKind:
+    """Register a scenario kind (called at import of its module)."""
+    if kind in _KINDS and _KINDS[kind].run is not run:
+        raise ValueError(f"verify scenario kind '{kind}' registered twice")
+    _KINDS[kind] = ScenarioKind(kind, run, figure, tuple(needs))
+    return _KINDS[kind]
+
+
+def _discover():
+    from .. import verify as pkg
+
+    for mod in pkgutil.iter_modules(pkg.__path__):
+        if mod.name != "registry":
+            importlib.import_module(f"{pkg.__name__}.{mod.name}")
+
+
+def lookup(kind: str) -> ScenarioKind:
+    """The registered kind ``kind`` (every module of ``ambdesign.verify`` imported first)."""
+    if kind not in _KINDS:
+        _discover()
+    if kind not in _KINDS:
+        raise KeyError(f"no verify scenario kind '{kind}' is registered (known: {sorted(_KINDS)})")
+    return _KINDS[kind]
+
+
+def kinds() -> list[str]:
+    """Every registered kind."""
+    _discover()
+    return sorted(_KINDS)
+
+
+def failed(name: str, reason: str) -> ScenarioResult:
+    """The result of a scenario that could not run: one gate ``available`` = 0 (limit 1) with
+    the reason, no metrics, no series."""
+    return ScenarioResult(name, {"available": Gate(0.0, 1.0, ">=", reason=reason)}, {}, {})
+
+
+def run_scenario(sc, c: ScenarioContext, fig_dir: Path) -> ScenarioResult:
+    """Look up the kind of ``sc``, check its designs, run it and draw its figure.  A missing
+    design, a ``GateError`` or a ``ValueError`` inside the run gives :func:`failed` with the
+    reason instead (no figure)."""
+    k = lookup(sc.kind)
+    try:
+        for need in k.needs:
+            c.design(need)
+        res = k.run(sc, c)
+    except (DesignUnavailable, GateError, ValueError) as exc:
+        return failed(sc.name, f"scenario {sc.name} ({sc.kind}) not run: {exc}")
+    k.figure(fig_dir, sc, res, c)
+    return res
