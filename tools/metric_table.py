@@ -14,10 +14,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 from pathlib import Path
 
 STAGES = ["plant", "identify", "stabilise", "detect", "invert", "afc", "verify"]
+#: wall-clock timings of the design computations: measurements of the machine, not results
+TIMINGS = re.compile(r"(^|_)seconds$")
 
 
 def collect(folder: Path) -> dict:
@@ -28,7 +31,8 @@ def collect(folder: Path) -> dict:
         p = folder / f"{st}.h5"
         if p.is_file():
             for k, v in read_artefact(p).metrics.items():
-                out[f"{st}.{k}"] = v
+                if not TIMINGS.search(k):
+                    out[f"{st}.{k}"] = v
     return out
 
 

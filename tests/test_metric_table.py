@@ -1,0 +1,39 @@
+"""tools/metric_table.py, the guard that a refactoring changes no result: it must see a changed,
+a missing and a new metric, and accept an explained one."""
+
+import importlib.util
+import json
+import shutil
+from pathlib import Path
+
+import h5py
+
+ROOT = Path(__file__).resolve().parents[1]
+spec = importlib.util.spec_from_file_location("metric_table", ROOT / "tools" / "metric_table.py")
+mt = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(mt)
+
+
+def test_metric_table_sees_every_change(stage_chain, tmp_path, capsys):
+    _, out = stage_chain("stabilise")
+    d = tmp_path / "run"
+    shutil.copytree(out, d)
+    table = tmp_path / "table.json"
+    assert mt.main(["write", str(d), str(table)]) == 0
+    assert mt.main(["check", str(d), str(table)]) == 0
+    with h5py.File(d / "stabilise.h5", "r+") as f:
+        v = f["metrics/sensitivity_peak_db"][()]
+        del f["metrics/sensitivity_peak_db"]
+        f["metrics/sensitivity_peak_db"] = v * (1 + 1e-5)  # beyond rtol 1e-6
+        f["metrics/brand_new"] = 1.0
+    capsys.readouterr()
+    assert mt.main(["check", str(d), str(table)]) == 1
+    text = capsys.readouterr().out
+    assert "changed  stabilise.sensitivity_peak_db" in text and "new      stabilise.brand_new" in text
+    ref = json.loads(table.read_text())
+    ref["explained"] = {"stabilise.sensitivity_peak_db": "test", "stabilise.brand_new": "test"}
+    table.write_text(json.dumps(ref))
+    assert mt.main(["check", str(d), str(table)]) == 0
+    (d / "identify.h5").unlink()
+    assert mt.main(["check", str(d), str(table)]) == 1
+    assert "missing  identify." in capsys.readouterr().out
