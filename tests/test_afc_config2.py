@@ -42,7 +42,7 @@ def test_dc_blocker_removes_the_unit_circle_floor(small_chain):
     """With M = 1 the zeros of G_ur2 at z = 1 force ||E|| >= 1; with the DC blocker the floor is 0
     and the H-infinity synthesis reaches the Nevanlinna-Pick bound."""
     from ambdesign.invert.matching import dc_blocker_ref, error_system, right_inverse
-    from ambdesign.stages.invert import unit_circle_zero_floor, unit_circle_zeros
+    from ambdesign.invert.design import unit_circle_zero_floor, unit_circle_zeros
 
     st, _ = _model_and_lqgi(small_chain)
     S = st.systems["G_r2"]

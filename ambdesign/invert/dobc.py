@@ -144,3 +144,62 @@ def estimation_maps(dobc: DOBC, A, B, C, f_hz, dt) -> np.ndarray:
     H = freqresp(est, f_hz, dt)
     m = B.shape[1]
     return H[:, :, m:] @ P  # u = 0 on the model (the residual does not see u): d_hat = Q R_y P d
+
+
+def frozen_alphas(alpha_grid) -> list[np.ndarray]:
+    """The frozen activations of the safety gate: every alpha in {0, 1}^4, then alpha = a (1, 1, 1, 1)
+    for each a of ``alpha_grid`` (between 0 and 1)."""
+    import itertools
+
+    return [np.array(a, float) for a in itertools.product((0.0, 1.0), repeat=4)] + [np.full(4, a) for a in alpha_grid]
+
+
+def loop_radius(plant, K: ct.StateSpace, dobc: DOBC, alpha) -> float:
+    """Spectral radius of the LQGi + DOBC loop with the activation frozen at ``alpha`` (see
+    :func:`closed_loop_poles`); below 1 when the loop is stable."""
+    return float(np.max(np.abs(closed_loop_poles(plant, K, dobc, alpha))))
+
+
+def worst_frozen_radius(plants: dict, K: ct.StateSpace, dobc: DOBC, alphas) -> dict:
+    """The safety gate's number: for each plant (name -> (A, B, C, D)) the largest loop spectral
+    radius over the frozen activations ``alphas`` (ch. 4.4: the switched DOBC is stable for every
+    frozen alpha)."""
+    return {k: max(loop_radius(P, K, dobc, a) for a in alphas) for k, P in plants.items()}
+
+
+@dataclass
+class DOBCAssessment:
+    """The estimation quality and nominal loop of one DOBC design on the design model (Fig. 4.9).
+
+    Attributes
+    ----------
+    target, nuisance : (F, 4) arrays
+        |1 - G_dd_ii| and max_j!=i |G_dd_ij| over the frequency grid (d -> d_hat).
+    error_db_target, error_db_target_at_tones, error_db_nuisance : float
+        Worst target error in the band, at the tones, worst nuisance in the band (dB).
+    rho_alpha1 : dict
+        plant name -> loop spectral radius with every channel on (alpha = 1).
+    """
+
+    target: np.ndarray
+    nuisance: np.ndarray
+    error_db_target: float
+    error_db_target_at_tones: float
+    error_db_nuisance: float
+    rho_alpha1: dict
+
+
+def assess(dobc: DOBC, A, B, C, dt: float, f_hz, tones_hz, band_hz, plants: dict, K: ct.StateSpace) -> DOBCAssessment:
+    """Estimation maps of ``dobc`` on the model (A, B, C) over ``f_hz`` (Hz) and at ``tones_hz``,
+    their worst values inside ``band_hz`` = (lo, hi), and the alpha = 1 loop radius with each of
+    ``plants`` (name -> (A, B, C, D)) under the LQGi ``K``."""
+    f = np.asarray(f_hz, float)
+    band = (f >= band_hz[0]) & (f <= band_hz[1])
+    H = estimation_maps(dobc, A, B, C, f, dt)
+    Ht = estimation_maps(dobc, A, B, C, np.asarray(tones_hz, float), dt)
+    tgt = np.abs(1 - np.einsum("fii->fi", H))
+    nui = np.array([[np.abs(np.delete(H[k, i], i)).max() for i in range(4)] for k in range(len(f))])
+    return DOBCAssessment(tgt, nui, float(20 * np.log10(tgt[band].max())),
+                          float(20 * np.log10(np.abs(1 - np.einsum("fii->fi", Ht)).max())),
+                          float(20 * np.log10(nui[band].max())),
+                          {k: loop_radius(P, K, dobc, np.ones(4)) for k, P in plants.items()})

@@ -1,0 +1,75 @@
+"""Figures of the ``invert`` stage: the model-matching error against the delay and over frequency
+(Figs. 6.8, 6.9) and the DOBC's estimation error and state count (Fig. 4.9)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from . import _save, magnitude_panels, plt
+
+
+def error_vs_delay(path: Path, rows: dict, delays, name: str) -> Path:
+    """||E||_inf of the H-infinity and H2 filters and the certified bound against d, configurations
+    1 and 2; ``rows``: (config, d) -> table row (``hinf_norm``, ``h2_hinf``, ``pick_bound``)."""
+    ds = np.array(delays, float)
+    curves = []
+    for cfg in (1, 2):
+        for meth, key, style in (("hinf", "hinf_norm", None), ("h2", "h2_hinf", dict(ls="--"))):
+            v = np.array([rows[(cfg, d)].get(key, np.inf) for d in delays])
+            v = np.where(np.isfinite(v), v, np.nan)
+            curves.append((f"config {cfg}, {meth}: ||E||_inf", v, style))
+        curves.append((f"config {cfg}: certified lower bound", np.array([rows[(cfg, d)]["pick_bound"] for d in delays]),
+                       dict(ls=":", marker="o")))
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for lab, v, st in curves:
+        ax.plot(ds, 20 * np.log10(v), marker=(st or {}).get("marker", "s"), ls=(st or {}).get("ls", "-"), label=lab)
+    ax.set_xlabel("delay d (samples)")
+    ax.set_ylabel("||E||_inf (dB)")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"{name}: model-matching error of F_R versus delay (Figs. 6.8, 6.9)", fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def error_frequency(path: Path, f_hz: np.ndarray, sv_by_method: dict, name: str) -> Path:
+    """sigma_max of E over frequency for each delay, configuration 1; ``sv_by_method``:
+    method -> [(d, (F,) array)]."""
+    panels = [dict(title=f"configuration 1, {meth}: max singular value of E",
+                   curves=[(f"d = {d}", sv, None) for d, sv in cs], ylabel="dB") for meth, cs in sv_by_method.items()]
+    return magnitude_panels(path, f_hz, panels, f"{name}: E = z^-d I - G_ur1 F_R (Fig. 6.9)")
+
+
+def dobc_estimation_error(path: Path, f_hz: np.ndarray, maps: dict, tones_hz, name: str) -> Path:
+    """|1 - G_dd_ii| and the nuisance |G_dd_ij| of each design; ``maps``: design name ->
+    (target (F, 4), nuisance (F, 4))."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for dname, (tgt, nui) in maps.items():
+        for i in range(4):
+            ax.semilogx(f_hz, 20 * np.log10(tgt[:, i]), lw=0.8, label=f"{dname}: target, ch{i + 1}" if i == 0 else None,
+                        color="C0" if dname == "q0" else "C1")
+            ax.semilogx(f_hz, 20 * np.log10(np.maximum(nui[:, i], 1e-12)), lw=0.6, ls="--",
+                        label=f"{dname}: nuisance" if i == 0 else None, color="C0" if dname == "q0" else "C1")
+    for ft in tones_hz:
+        ax.axvline(ft, color="k", lw=0.4, ls=":")
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("estimation error (dB)")
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"{name}: |1 - G_dd_ii| and nuisance |G_dd_ij| on the design model (Fig. 4.9)", fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def dobc_orders(path: Path, q0_orders, bank_orders, n_obs: int) -> Path:
+    """Q_0 against the decoupled bank: states of the real-time DOBC (observers + filters)."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.bar(["Q_0 (eq. 4.9)\nunreduced", "Q_0\nreduced", "bank F_i\n(4.13, reduced)"],
+           [q0_orders[0] + n_obs, q0_orders[1] + n_obs, sum(bank_orders) + 4 * n_obs], color=["C0", "C0", "C1"])
+    ax.set_ylabel("DOBC states (filters + observers)")
+    ax.set_title(f"Q_0: {q0_orders[0]} -> {q0_orders[1]} states + one {n_obs}-state observer; bank: {bank_orders} "
+                 f"+ four observers", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
