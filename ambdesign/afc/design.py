@@ -1,0 +1,278 @@
+"""The IAFC design of the ``afc`` stage (thesis ch. 5.5-5.7, 6.2-6.3): the delay d and gain mu from
+the closed-loop dominant pole over the speed range, the checks of the chosen design over and below
+the range, the GAFC at the same gain, and the chirp analysis of ch. 5.7.
+
+Every function takes the loops as python-control state spaces with the sample time dt (s):
+G (r -> u or y, 4 x 4, the closed loop of the identified model) and G F_R per delay (the product
+with the inversion filter of ``invert.h5``), speeds in Hz; tones are harmonics of the speed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from ..lti import freqresp
+from ..numerics import spectral_radius
+from . import chirp
+from .analysis import (AFCChoice, choose_delay_and_gain, corollary4_margin, corollary5_phase_deg, dominant_afc_pole,
+                       dominant_poles_by_speed, gafc_lti, gain_limits_by_speed, iafc_lti)
+from .theory import dominant_pole, mu_max_closed, mu_opt_closed, p_opt_closed
+
+#: Points of the geometric grid below the design range (the last, speed_min itself, dropped).
+N_BELOW_RANGE = 12
+#: Lowest speed checked below the range (Hz).
+BELOW_RANGE_FROM_HZ = 0.5
+#: Points of the Corollary 4/5 frequency grid, speed_min .. 2 speed_max.
+N_COROLLARY = 200
+
+
+@dataclass
+class IAFCDesign:
+    """The chosen IAFC (single and double tone) and its gain limits over the range.
+
+    Attributes
+    ----------
+    speeds_hz : (S,) array
+        The design range.
+    single, double : AFCChoice
+        Single tone (every delay tried) and double tone (spin and twice spin, at the chosen d).
+    d, d1 : int
+        Chosen delay and the phase advance d1 = min(advance_samples, d) (d2 = d - d1).
+    mu_bar_w, mu_opt_w, p_opt_w : (S,) arrays
+        mu_bar(w), mu_o(w) and p(mu_o(w)) with the actual E (Figs. 6.6, 6.7; mu_bar nan where
+        the grid found no limit).
+    """
+
+    speeds_hz: np.ndarray
+    single: AFCChoice
+    double: AFCChoice
+    d: int
+    d1: int
+    mu_bar_w: np.ndarray
+    mu_opt_w: np.ndarray
+    p_opt_w: np.ndarray
+
+    @property
+    def mu_bar(self) -> float:
+        """The numerical stability limit mu_bar of the chosen delay over the range."""
+        return float({row[0]: row[3] for row in self.single.table}[self.d])
+
+    def log_line(self) -> str:
+        d, mb, mo, po = self.d, self.mu_bar_w, self.mu_opt_w, self.p_opt_w
+        return (f"afc: over the range, d = {d}: mu_bar(w) {np.nanmin(mb):.4g}-{np.nanmax(mb):.4g} (theory {mu_max_closed(d, 1):.4g}), "
+                f"mu_o(w) {mo.min():.4g}-{mo.max():.4g} (theory {mu_opt_closed(d, 1):.4g}), "
+                f"p_o(w) {po.min():.5f}-{po.max():.5f} (theory {p_opt_closed(d):.5f})")
+
+
+def design_iafc(GF_by_d: dict, speed_min_hz: float, speed_max_hz: float, n_speeds: int, dt: float, *,
+                gain_margin: float, advance_samples: int, log=None) -> IAFCDesign:
+    """d and mu of the IAFC (6.17-6.19) from the dominant pole of det(I - G F_R K_IAFC) = 0 over
+    ``n_speeds`` speeds from ``speed_min_hz`` to ``speed_max_hz`` (Corollary 4 with the actual E),
+    mu <= mu_bar / ``gain_margin``; see :func:`ambdesign.afc.analysis.choose_delay_and_gain`.
+
+    Parameters
+    ----------
+    GF_by_d : dict
+        d -> G F_R (4 x 4 StateSpace, sample time dt).
+    advance_samples : int
+        The phase advance d1 requested (samples).
+
+    Returns
+    -------
+    IAFCDesign
+
+    Raises
+    ------
+    ValueError
+        When no delay admits a stable gain with the margin (the stage's safety gate).
+    """
+    speeds = np.linspace(speed_min_hz, speed_max_hz, n_speeds)
+    single = choose_delay_and_gain(GF_by_d, speeds, [1], dt, gain_margin=gain_margin, log=log)
+    d = single.d
+    double = choose_delay_and_gain({d: GF_by_d[d]}, speeds, [1, 2], dt, gain_margin=gain_margin, log=log)
+    mb, mo, po = gain_limits_by_speed(GF_by_d[d], speeds, [1], d, dt, single.mu)
+    return IAFCDesign(speeds, single, double, d, min(advance_samples, d), mb, mo, po)
+
+
+def gafc_pole_sweep(G: ct.StateSpace, mu: float, speeds_hz, dt: float) -> np.ndarray:
+    """Largest closed-loop pole |p| of the GAFC (6.13-6.15) with gain mu in the loop with G (no
+    F_R), G_k = G(e^{j w}) at each speed (single tone): (S,) array."""
+    return np.array([spectral_radius(ct.feedback(G, gafc_lti(mu, [2 * np.pi * s * dt], [freqresp(G, [s], dt)[0]], dt),
+                                                 sign=1).A) for s in np.atleast_1d(speeds_hz)])
+
+
+@dataclass
+class RangeChecks:
+    """The chosen design beyond its own criterion.
+
+    Attributes
+    ----------
+    low_hz, p_low : (L,) arrays
+        Speeds below the range and the dominant pole there.
+    engage_hz : float
+        0 when the AFC is stable below the range, else speed_min (the AFC engages only above it).
+    p_gafc : (S,) array
+        The GAFC's largest loop pole at the IAFC's gain over the range.
+    p_max_speed : float
+        The dominant pole at the top speed.
+    corollary4 : (N_COROLLARY,) array
+        Corollary 4 (5.40) margin over speed_min .. 2 speed_max (positive: holds).
+    corollary5_deg : float
+        Largest |phase| of the diagonal of G F_R z^d there (Corollary 5, 5.60).
+    """
+
+    low_hz: np.ndarray
+    p_low: np.ndarray
+    engage_hz: float
+    p_gafc: np.ndarray
+    p_max_speed: float
+    corollary4: np.ndarray
+    corollary5_deg: float
+
+    def log_lines(self, mu: float, speeds_hz) -> list[str]:
+        bad = np.nonzero(self.p_low >= 1.0)[0]
+        speeds = np.asarray(speeds_hz)
+        return [f"afc: below the range, {self.low_hz[0]:g}-{self.low_hz[-1]:.3g} Hz: largest dominant pole {self.p_low.max():.5f}"
+                + ("" if bad.size == 0 else f", unstable up to {self.low_hz[bad[-1]]:.3g} Hz: the AFC engages only above "
+                   f"{self.engage_hz:g} Hz (measured speed)"),
+                f"afc: GAFC at the same mu {mu:.4g}: largest closed-loop pole {self.p_gafc.max():.7f} over the range"
+                + ("" if self.p_gafc.max() < 1 else
+                   f" (unstable at {', '.join(f'{s:.0f}' for s in speeds[self.p_gafc >= 1])} Hz)")]
+
+
+def range_checks(G: ct.StateSpace, F_R: ct.StateSpace, GF: ct.StateSpace, des: IAFCDesign, dt: float) -> RangeChecks:
+    """Below the range (where the AFC may engage: configuration 2 cannot work near DC, G_ur2(1) = 0,
+    so G F_R z^d -> M -> 0 with M's phase -> 90 deg), the GAFC at the same gain (as the thesis
+    compares them, Figs. 6.15-6.19), the top speed, and Corollaries 4 and 5 up to twice the top
+    speed, for the chosen d (``GF`` = G F_R of that d)."""
+    mu, d, speeds = des.single.mu, des.d, des.speeds_hz
+    vmin, vmax = float(speeds[0]), float(speeds[-1])
+    low = np.geomspace(BELOW_RANGE_FROM_HZ, vmin, N_BELOW_RANGE)[:-1]
+    p_low = dominant_poles_by_speed(GF, mu, low, d, dt)
+    engage = 0.0 if not np.any(p_low >= 1.0) else vmin
+    fc = np.linspace(vmin, 2 * vmax, N_COROLLARY)
+    return RangeChecks(low, p_low, engage, gafc_pole_sweep(G, mu, speeds, dt),
+                       float(dominant_poles_by_speed(GF, mu, [vmax], d, dt)[0]), corollary4_margin(G, F_R, d, fc, dt),
+                       float(np.abs(corollary5_phase_deg(G, F_R, d, fc, dt)).max()))
+
+
+def pole_at_speed(Gv: ct.StateSpace, F_R: ct.StateSpace, mu: float, d: int, speed_hz: float, dt: float) -> float:
+    """The dominant IAFC pole at one speed with the loop ``Gv`` (e.g. the model identified at
+    that speed) and F_R: the convergence prediction a spinning record gives."""
+    return float(dominant_poles_by_speed(Gv * F_R, mu, [speed_hz], d, dt)[0])
+
+
+@dataclass
+class ChirpAnalysis:
+    """Ch. 5.7 for the chosen d and mu on the ramp 0 -> speed_max (see :func:`chirp_analysis`).
+
+    ``speed_hz``, ``e_printed``, ``e_exact`` are the simulated ramps (n samples); ``rates`` maps
+    a speed (Hz) to the printed law's measured free-response rate; ``p_model`` / ``p_ideal`` the
+    printed law's frozen-time dominant pole over the design speeds with the actual E / with E = 0.
+    """
+
+    eta: float
+    period_samples: float
+    p_min: float
+    p_max: float
+    speed_limit_hz: float
+    speed_limit_model_hz: float
+    p_model: np.ndarray
+    p_ideal: np.ndarray
+    speed_hz: np.ndarray
+    e_printed: np.ndarray
+    e_exact: np.ndarray
+    rates: dict
+    divergence_hz: float
+    exact_residual_end: float
+
+    def log_line(self, vmax: float, ramp_s: float) -> str:
+        return (f"afc: chirp 0-{vmax:g} Hz in {ramp_s:g} s (eta {self.eta:.3g} rad/sample^2, T = pi/eta = {np.pi / self.eta:.3g} "
+                f"samples): Theorem 5 (5.65) predicts loop poles in [{self.p_min:.9f}, {self.p_max:.9f}]; the printed law "
+                "(5.61) measured " + ", ".join(f"{r:.4f} at {f:g} Hz" for f, r in self.rates.items())
+                + f"; frozen-stable up to {self.speed_limit_hz:.0f} Hz (E = 0), {self.speed_limit_model_hz:.0f} Hz (actual E); "
+                "the encoder-phase law this stage designs has no such limit")
+
+
+def chirp_analysis(GF: ct.StateSpace, mu: float, d: int, speeds_hz, vmax: float, ramp_s: float, dt: float) -> ChirpAnalysis:
+    """Theorem 5's LTI approximation (5.65) on the ramp 0 -> vmax in ramp_s predicts loop poles
+    within (1 -/+ mu)^(1/T) of the circle, T = pi / eta; the printed regressor (5.61) leads the
+    phase by w d / 2 only, so its frozen-time pole (with the actual E: the IAFC of (6.19) with
+    advance d / 2) is compared with the law the stage designs (advance d from the encoder angle),
+    and the printed law is simulated on the ramp (E = 0, :func:`ambdesign.afc.chirp.simulate`).
+
+    Parameters
+    ----------
+    GF : StateSpace
+        G F_R of the chosen d.
+    mu : float
+        The chosen gain.
+    d : int
+        The chosen delay (samples).
+    speeds_hz : (S,) array
+        The design range (Hz).
+    vmax, ramp_s : float
+        Top speed of the ramp (Hz) and its duration (s).
+    """
+    speeds = np.asarray(speeds_hz, float)
+    n = int(round(ramp_s / dt))
+    eta = 2 * np.pi * vmax * dt / (2 * n)  # w(t) = 2 eta t reaches w_max at the end of the ramp
+    lo, hi = chirp.theorem5_rate_bounds(mu, eta, d)
+    p_model = dominant_poles_by_speed(GF, mu, speeds, d / 2, dt)
+    p_ideal = np.array([chirp.frozen_pole(mu, d, th) for th in chirp.printed_phase_error(2 * np.pi * speeds * dt, d)])
+    bad = np.nonzero(p_model >= 1.0)[0]
+    e_printed, _ = chirp.simulate(mu, d, eta, n, law="printed")
+    e_exact, _ = chirp.simulate(mu, d, eta, n, law="exact")
+    k = np.arange(n)
+    rates = {f: chirp.homogeneous_rate(mu, d, eta, int(f / vmax * n), 600) for f in (0.1 * vmax, 0.4 * vmax, 0.7 * vmax)}
+    over = np.abs(e_printed[d + 1:]) > 1.0  # where the printed law's |e| first exceeds the disturbance
+    return ChirpAnalysis(eta=eta, period_samples=np.pi / eta * (1 if d % 2 == 0 else 2),  # Theorem 5 (a)
+                         p_min=lo, p_max=hi, speed_limit_hz=chirp.frozen_speed_limit(mu, d, dt, vmax),
+                         speed_limit_model_hz=float(vmax if bad.size == 0 else speeds[max(bad[0] - 1, 0)]),
+                         p_model=p_model, p_ideal=p_ideal, speed_hz=k / n * vmax, e_printed=e_printed, e_exact=e_exact,
+                         rates=rates, divergence_hz=float(k[d + 1:][over][0] / n * vmax) if np.any(over) else -1.0,
+                         exact_residual_end=float(np.abs(e_exact[-200:]).max()))
+
+
+@dataclass
+class ConvergenceCurves:
+    """The data of the stage's convergence figures (Figs. 5.5, 6.4, 6.5, 6.10, 6.13, 6.14).
+
+    Attributes
+    ----------
+    by_delay : list of (d, mu, (S,) array)
+        The dominant pole over the range for each delay with a stable gain, at that gain.
+    mus : (30,) array
+        Gains around the chosen one; ``locus`` maps a speed (Hz) to the dominant pole over them
+        at the chosen d, ``locus_ideal`` is Theorem 4's (E = 0).
+    f_hz : (400,) array; diagonal : dict
+        d -> (400, 4) complex diagonal of G F_R z^d (ideally 1).
+    """
+
+    by_delay: list
+    mus: np.ndarray
+    locus: dict
+    locus_ideal: np.ndarray
+    f_hz: np.ndarray
+    diagonal: dict
+
+
+def convergence_curves(GF_by_d: dict, des: IAFCDesign, dt: float) -> ConvergenceCurves:
+    """Dominant-pole curves per delay, the gain locus at three speeds and the diagonal of
+    G F_R z^d over frequency, for the figures."""
+    speeds, mu, d = des.speeds_hz, des.single.mu, des.d
+    by_delay = []
+    for dd, GF in sorted(GF_by_d.items()):
+        row = next(x for x in des.single.table if x[0] == dd)
+        if np.isfinite(row[1]):
+            by_delay.append((dd, row[1], dominant_poles_by_speed(GF, row[1], speeds, dd, dt)))
+    mus = np.geomspace(mu / 10, mu * 8, 30)
+    locus = {s: [dominant_afc_pole(GF_by_d[d], iafc_lti(m, [2 * np.pi * s * dt], d, 4, dt)) for m in mus]
+             for s in (speeds[0], speeds[len(speeds) // 2], speeds[-1])}
+    f = np.geomspace(1.0, 0.5 / dt * 0.99, 400)
+    diagonal = {dd: np.einsum("fii->fi", freqresp(GF, f, dt) * np.exp(2j * np.pi * f * dd * dt)[:, None, None])
+                for dd, GF in sorted(GF_by_d.items())}
+    return ConvergenceCurves(by_delay, mus, locus, np.array([dominant_pole(m, d, 1) for m in mus]), f, diagonal)

@@ -1,0 +1,99 @@
+"""Figures of the ``afc`` stage: IAFC convergence with the actual inversion error (Figs. 5.5, 6.4-6.7,
+6.10), the diagonal of G F_R z^d (Figs. 6.13, 6.14) and the chirp analysis of ch. 5.7."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..afc.theory import mu_max_closed, mu_opt_closed
+from . import _save, magnitude_panels, plt
+
+
+def dominant_pole(path: Path, curves, des, name: str) -> Path:
+    """Three panels: the dominant pole over the range per delay (and the double tone), its locus
+    against the gain at three speeds, and mu_bar(w), mu_o(w), p_o(w); ``curves`` an
+    :class:`ambdesign.afc.design.ConvergenceCurves`, ``des`` the :class:`IAFCDesign`."""
+    speeds, d, mu = des.speeds_hz, des.d, des.single.mu
+    fig, axes = plt.subplots(1, 3, figsize=(17, 4.2))
+    ax = axes[0]
+    for dd, mu_d, p in curves.by_delay:
+        ax.plot(speeds, p, marker="o", ms=3, label=f"d = {dd}, mu = {mu_d:.3g}" + (" (chosen)" if dd == d else ""))
+    ax.plot(speeds, des.double.p_by_speed, "k--", label=f"double tone, d = {d}, mu = {des.double.mu:.3g}")
+    ax.set_xlabel("spin speed (Hz)")
+    ax.set_ylabel("dominant AFC pole |p|")
+    ax.set_title("dominant closed-loop pole over the speed range (Figs. 6.5, 6.10)", fontsize=9)
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    for s, p in curves.locus.items():
+        ax.semilogx(curves.mus, p, label=f"{s:.0f} Hz")
+    ax.semilogx(curves.mus, curves.locus_ideal, "k:", label="E = 0 (Theorem 4)")
+    ax.axhline(1.0, color="r", lw=0.6)
+    ax.axvline(mu, color="k", lw=0.6, ls="--")
+    ax.set_xlabel("mu")
+    ax.set_ylabel("dominant AFC pole |p|")
+    ax.set_title(f"root locus magnitude against the gain, d = {d} (Figs. 5.5, 6.4)", fontsize=9)
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=7)
+    ax = axes[2]
+    ax.semilogy(speeds, des.mu_bar_w, "r.-", label="mu_bar(w), actual E")
+    ax.semilogy(speeds, des.mu_opt_w, "b.-", label="mu_o(w), actual E")
+    ax.axhline(mu_max_closed(d, 1), color="r", ls=":", label="(5.44) complex tone, E = 0")
+    ax.axhline(mu_opt_closed(d, 1), color="b", ls=":", label="(5.45) complex tone, E = 0")
+    ax.axhline(mu, color="k", ls="--", lw=0.8, label=f"chosen mu = {mu:.3g}")
+    ax2 = ax.twinx()
+    ax2.plot(speeds, des.p_opt_w, "g-", lw=0.8)
+    ax2.set_ylabel("p_o(w) (green)")
+    ax.set_xlabel("spin speed (Hz)")
+    ax.set_ylabel("gain")
+    ax.set_title(f"gain limits over the range, d = {d} (Figs. 6.6, 6.7)", fontsize=9)
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=7)
+    fig.suptitle(f"{name}: IAFC convergence with the actual inversion error")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def inverse_diagonal(path: Path, f_hz: np.ndarray, diagonal: dict, name: str) -> Path:
+    """|diagonal of G F_R z^d| over frequency for the three largest delays; ``diagonal``:
+    d -> (F, 4) complex."""
+    panels = [dict(title=f"d = {dd}: diagonal of G F_R z^d", curves=[(f"ch{i + 1}", H[:, i], None) for i in range(4)],
+                   ylabel="dB") for dd, H in sorted(diagonal.items())]
+    return magnitude_panels(path, f_hz, panels[-3:], f"{name}: G_ur1 F_R z^d, ideally 1 (Figs. 6.13, 6.14)")
+
+
+def chirp(path: Path, ch, speeds_hz, p_design, mu: float, d: int, name: str) -> Path:
+    """Theorem 5 against the simulated chirp IAFC; ``ch`` an :class:`ambdesign.afc.design.ChirpAnalysis`,
+    ``p_design`` the encoder-phase design's dominant pole over ``speeds_hz``."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    ax = axes[0]
+    sp = speeds_hz
+    ax.plot(sp, ch.p_model, "o-", ms=3, label="printed law (5.61), frozen, actual E")
+    ax.plot(sp, ch.p_ideal, "--", label="printed law, frozen, E = 0")
+    ax.plot(sp, p_design, "g.-", ms=3, label="encoder-phase law (this design), actual E")
+    f, r = zip(*sorted(ch.rates.items()))
+    ax.plot(f, r, "kx", ms=8, label="printed law, simulated free response (E = 0)")
+    ax.axhspan(ch.p_min, ch.p_max, color="r", alpha=0.4, label="Theorem 5 LTI approximation (5.65): all poles")
+    ax.axhline(1.0, color="r", lw=0.6)
+    ax.annotate(f"Theorem 5: |p| - 1 within +-{ch.p_max - 1:.1e}", (sp[0], 1.0), xytext=(0, 4),
+                textcoords="offset points", fontsize=7, color="r")
+    ax.set_xlabel("instantaneous spin frequency (Hz)")
+    ax.set_ylabel("per-sample convergence |p|")
+    ax.set_title(f"chirp IAFC, d = {d}, mu = {mu:.3g} (ch. 5.7)", fontsize=9)
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    step = max(1, ch.speed_hz.size // 4000)
+    for e, lab in ((ch.e_printed, "printed regressor e^{-j eta t(t-d)} (5.61)"), (ch.e_exact, "exact delayed phase (encoder)")):
+        ax.semilogy(ch.speed_hz[::step], np.maximum(np.abs(e[::step]), 1e-12), lw=0.7, label=lab)
+    ax.set_ylim(1e-6, 1e3)
+    ax.set_xlabel("instantaneous spin frequency (Hz)")
+    ax.set_ylabel("|e| / |disturbance|")
+    ax.set_title("the adaptive law simulated on the ramp, G F_R = z^-d", fontsize=9)
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=7)
+    fig.suptitle(f"{name}: Theorem 5 against the simulated chirp IAFC")
+    fig.tight_layout()
+    return _save(fig, path)
