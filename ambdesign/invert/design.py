@@ -207,7 +207,8 @@ def _hinf(G, Gs, d, ref, eps, opt: InversionOptions, row: dict):
         return None
     Fr, E = r.F_reduced, error_system(Gs, r.F, d, ref)
     row.update(hinf_norm=r.achieved_norm, hinf_gamma_infeasible=r.gamma_infeasible,
-               hinf_gap_percent=100 * (r.achieved_norm / row["pick_bound"] - 1),
+               # nan (stored -1) for a minimum-phase G, whose bound is 0 (was a ZeroDivisionError)
+               hinf_gap_percent=100 * (r.achieved_norm / row["pick_bound"] - 1) if row["pick_bound"] > 0 else np.nan,
                hinf_order=r.F.nstates, hinf_order_reduced=Fr.nstates, hinf_norm_reduced=r.reduced_norm,
                hinf_dense_max=dense_max(E, opt.recheck_points), hinf_h2=h2_norm(E), hinf_filter_gain=hinf_norm(Fr),
                hinf_seconds=time.perf_counter() - t0)

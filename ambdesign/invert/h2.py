@@ -63,4 +63,5 @@ def h2_norm(sys: ct.StateSpace) -> float:
     """||sys||_2 of a stable discrete system from its controllability Gramian."""
     A, B, C, D = (np.asarray(x, float) for x in (sys.A, sys.B, sys.C, sys.D))
     X = sla.solve_discrete_lyapunov(A, B @ B.T)
-    return float(np.sqrt(np.trace(C @ X @ C.T + D @ D.T)))
+    # the trace of an exactly zero system can round below 0 (was nan)
+    return float(np.sqrt(max(np.trace(C @ X @ C.T + D @ D.T), 0.0)))
