@@ -127,6 +127,19 @@ def error_peak_sv(G: ct.StateSpace, F: ct.StateSpace, d: int, f_hz: np.ndarray) 
     return np.linalg.svd(freqresp(error_system(G, F, d), f_hz, G.dt), compute_uv=False)[:, 0]
 
 
+def error_curves(G: ct.StateSpace, filters: dict, delays, cfg: int = 1, n_freq: int = 400) -> tuple[np.ndarray, dict]:
+    """sigma_max of E over ``n_freq`` log-spaced frequencies (1 Hz to 0.999 Nyquist) for every
+    delay with a filter of configuration ``cfg`` (G its plant), per method (Fig. 6.9).
+
+    Returns
+    -------
+    (f_hz, {"hinf" | "h2": [(d, (n_freq,) array)]})
+    """
+    f = np.geomspace(1.0, 0.5 / G.dt * 0.999, n_freq)
+    return f, {meth: [(d, error_peak_sv(G, filters[(cfg, meth, d)], d, f)) for d in delays if (cfg, meth, d) in filters]
+               for meth in ("hinf", "h2")}
+
+
 @dataclass(frozen=True)
 class InversionOptions:
     """The settings of the inversion (the recipe's ``invert`` section, see ``InvertSpec``)."""

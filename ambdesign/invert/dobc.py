@@ -173,6 +173,8 @@ class DOBCAssessment:
 
     Attributes
     ----------
+    f_hz : (F,) array
+        The frequency grid (Hz).
     target, nuisance : (F, 4) arrays
         |1 - G_dd_ii| and max_j!=i |G_dd_ij| over the frequency grid (d -> d_hat).
     error_db_target, error_db_target_at_tones, error_db_nuisance : float
@@ -181,6 +183,7 @@ class DOBCAssessment:
         plant name -> loop spectral radius with every channel on (alpha = 1).
     """
 
+    f_hz: np.ndarray
     target: np.ndarray
     nuisance: np.ndarray
     error_db_target: float
@@ -189,17 +192,19 @@ class DOBCAssessment:
     rho_alpha1: dict
 
 
-def assess(dobc: DOBC, A, B, C, dt: float, f_hz, tones_hz, band_hz, plants: dict, K: ct.StateSpace) -> DOBCAssessment:
-    """Estimation maps of ``dobc`` on the model (A, B, C) over ``f_hz`` (Hz) and at ``tones_hz``,
-    their worst values inside ``band_hz`` = (lo, hi), and the alpha = 1 loop radius with each of
-    ``plants`` (name -> (A, B, C, D)) under the LQGi ``K``."""
-    f = np.asarray(f_hz, float)
+def assess(dobc: DOBC, A, B, C, dt: float, tones_hz, band_hz, plants: dict, K: ct.StateSpace,
+           n_freq: int = 300) -> DOBCAssessment:
+    """Estimation maps of ``dobc`` on the model (A, B, C; sample time dt, s) over ``n_freq``
+    log-spaced frequencies from 1 Hz to 0.99 Nyquist and at ``tones_hz``, their worst values inside
+    ``band_hz`` = (lo, hi) (Hz), and the alpha = 1 loop radius with each of ``plants``
+    (name -> (A, B, C, D)) under the LQGi ``K``."""
+    f = np.geomspace(1.0, 0.5 / dt * 0.99, n_freq)
     band = (f >= band_hz[0]) & (f <= band_hz[1])
     H = estimation_maps(dobc, A, B, C, f, dt)
     Ht = estimation_maps(dobc, A, B, C, np.asarray(tones_hz, float), dt)
     tgt = np.abs(1 - np.einsum("fii->fi", H))
     nui = np.array([[np.abs(np.delete(H[k, i], i)).max() for i in range(4)] for k in range(len(f))])
-    return DOBCAssessment(tgt, nui, float(20 * np.log10(tgt[band].max())),
+    return DOBCAssessment(f, tgt, nui, float(20 * np.log10(tgt[band].max())),
                           float(20 * np.log10(np.abs(1 - np.einsum("fii->fi", Ht)).max())),
                           float(20 * np.log10(nui[band].max())),
                           {k: loop_radius(P, K, dobc, np.ones(4)) for k, P in plants.items()})

@@ -29,7 +29,7 @@ from ..artefact import Artefact, System, read_artefact, write_artefact
 from ..errors import GateError
 from ..figures import invert as fig
 from ..invert import dobc as db
-from ..invert.design import TABLE_COLUMNS, InversionOptions, design_inversions, error_peak_sv
+from ..invert.design import TABLE_COLUMNS, InversionOptions, design_inversions, error_curves
 from ..numerics import is_schur
 from ..recipe import Recipe, section_sha256
 from .context import StageContext
@@ -124,8 +124,7 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
         for sk in sorted({"truth_0hz", speed_key(float(np.max(speeds)) if speeds is not None else 0.0)}):
             T = inp.plant.systems[sk]
             plants[sk] = (T.A, T.B, T.C, T.D)
-    f = np.geomspace(1.0, 0.5 / dt * 0.99, 300)
-    assessed = {k: db.assess(dd, A, B, C, dt, f, spec.tones_hz, spec.band_hz, plants, K) for k, dd in designs.items()}
+    assessed = {k: db.assess(dd, A, B, C, dt, spec.tones_hz, spec.band_hz, plants, K) for k, dd in designs.items()}
     for k, a in assessed.items():
         ctx.log(f"dobc {k}: gamma {designs[k].gamma:.3f}, |1 - G_ii| at {spec.tones_hz} Hz {a.error_db_target_at_tones:.1f} dB "
                 f"(worst), nuisance {a.error_db_nuisance:.1f} dB in band; alpha = 1 loop rho "
@@ -140,7 +139,7 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
         return res
     ctx.log(f"dobc {spec.estimator}: stable for all {len(alphas)} frozen alphas on " + ", ".join(
         f"{k} (rho {v:.6f})" for k, v in res.worst.items()))
-    fig.dobc_estimation_error(ctx.figures / "invert_dobc_estimation_error.png", f,
+    fig.dobc_estimation_error(ctx.figures / "invert_dobc_estimation_error.png", assessed["q0"].f_hz,
                               {k: (a.target, a.nuisance) for k, a in assessed.items()}, spec.tones_hz, ctx.recipe.name)
     fig.dobc_orders(ctx.figures / "invert_dobc_orders.png", designs["q0"].orders, designs["bank"].orders, res.n_obs)
     return res
@@ -152,12 +151,8 @@ def _why(res: DOBCResult) -> str:
 
 def _figures(ctx: StageContext, design, stab: Artefact, delays):
     fig.error_vs_delay(ctx.figures / "invert_error_vs_delay.png", design.rows, delays, ctx.recipe.name)
-    # singular values of E over frequency for each delay, configuration 1, H-inf vs H2
-    S = stab.systems["G_r1"]
-    G = ct.ss(S.A, S.B, S.C[:4], S.D[:4], S.dt)  # G_ur1: the first four outputs
-    f = np.geomspace(1.0, 0.5 / S.dt * 0.999, 400)
-    sv = {meth: [(d, error_peak_sv(G, design.filters[(1, meth, d)], d, f)) for d in delays if (1, meth, d) in design.filters]
-          for meth in ("hinf", "h2")}
+    S = stab.systems["G_r1"]  # singular values of E over frequency for each delay, configuration 1, H-inf vs H2
+    f, sv = error_curves(ct.ss(S.A, S.B, S.C[:4], S.D[:4], S.dt), design.filters, delays)
     fig.error_frequency(ctx.figures / "invert_error_frequency.png", f, sv, ctx.recipe.name)
 
 
