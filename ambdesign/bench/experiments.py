@@ -167,3 +167,53 @@ def sine_sweep(sp, K, dt, substeps, spec: SweepSpec, noise_std_um: float, x0: di
             Y[k, :, j] = 2.0 / n_win[k] * (ph @ rec.y[a:b])
     P = np.einsum("kij,kjl->kil", Y, np.linalg.inv(U))
     return f, P, U, Y
+
+
+@dataclass
+class ExperimentSet:
+    """Every record of the plant stage: ``records`` name -> LoopRecord and ``excitation`` name ->
+    (N, 4) V for ``prbs``, ``validation`` and, when run, ``prbs_at_speed`` (at ``speed_hz``, with
+    the encoder angle ``angle_rad`` of each sample); the sweep FRD ``P`` (F, 4, 4) um/V at
+    ``f_hz``."""
+
+    records: dict
+    excitation: dict
+    f_hz: np.ndarray
+    P: np.ndarray
+    speed_hz: float | None = None
+    angle_rad: np.ndarray | None = None
+
+
+def prbs_at_speed_record(sp: Spindle, K, dt, substeps, spec: PRBSSpec, noise_std_um: float, x0: dict, speed_hz: float):
+    """Closed-loop PRBS record at constant spin ``speed_hz`` (Hz): spun up for 0.5 s from ``x0``,
+    then excited for ``spec.duration_s``; returns (record, excitation, encoder angle (rad), which
+    starts at 0 at the first sample)."""
+    n = int(round(spec.duration_s / dt))
+    x1 = truth_loop(sp, K, dt, substeps, int(round(0.5 / dt)), speed_hz=speed_hz, x0=x0).final
+    exc = prbs(n, spec, spec.seed + 7)
+    rec = truth_loop(sp, K, dt, substeps, n, u_extra=exc, noise_std_um=noise_std_um, seed=spec.seed + 1007,
+                     x0=x1, speed_hz=speed_hz)
+    return rec, exc, 2 * np.pi * speed_hz * dt * np.arange(n)
+
+
+def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: float, at_speed_hz: float | None = None,
+                    log=lambda s: None) -> ExperimentSet:
+    """The experiments of the plant stage on ``plant`` (a :class:`Spindle` or (A, B, C, D))
+    levitated by the initial controller ``K``: the PRBS and validation records, a PRBS record at
+    ``at_speed_hz`` when given (Spindle only), and the stepped-sine sweep; ``spec`` is the
+    recipe's ExperimentSpec, ``noise_std_um`` the sensor noise (um)."""
+    pe = spec.prbs
+    log("levitating with the initial controller")
+    x0 = levitated_state(plant, K, dt, substeps, max(pe.settle_s, 0.05))
+    log(f"closed-loop PRBS experiment ({pe.duration_s:g} s) and validation record ({pe.validation_duration_s:g} s)")
+    recs, excs = {}, {}
+    for name, dur, seed in [("prbs", pe.duration_s, pe.seed), ("validation", pe.validation_duration_s, pe.validation_seed)]:
+        recs[name], excs[name] = prbs_record(plant, K, dt, substeps, pe, dur, seed, noise_std_um, x0)
+    angle = None
+    if at_speed_hz is not None:
+        log(f"closed-loop PRBS experiment at {at_speed_hz:g} Hz spin ({pe.duration_s:g} s)")
+        recs["prbs_at_speed"], excs["prbs_at_speed"], angle = prbs_at_speed_record(
+            plant, K, dt, substeps, pe, noise_std_um, x0, at_speed_hz)
+    log(f"stepped-sine sweep ({spec.sweep.n_freq} frequencies x 4 channels)")
+    f, P, _, _ = sine_sweep(plant, K, dt, substeps, spec.sweep, noise_std_um, x0)
+    return ExperimentSet(recs, excs, f, P, at_speed_hz, angle)

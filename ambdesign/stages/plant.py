@@ -7,20 +7,21 @@ truth models (``systems/truth_*``) are for the labelled truth checks and the ver
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
-import control as ct
 import numpy as np
 
 from ..artefact import System, write_artefact
 from ..bench import experiments as ex
-from ..bench.fe_import import reduction_error_percent
+from ..bench import summary
 from ..bench.fileplant import load_state_space
-from ..bench.measured import read_record, read_sweep
 from ..bench.initial import initial_controller
+from ..bench.measured import read_record, read_sweep
 from ..bench.spindle import FORCE_NAMES, INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS, Spindle, build_spindle
-from ..errors import GateError
-from ..figures import bode_grid
+from ..bench.summary import dedupe as _dedupe, pole_summary, speed_key  # noqa: F401 - imported by other stages
+from ..errors import DataError, GateError
+from ..figures import plant as figs
 from ..recipe import BenchPlant, FEPlant, MeasuredPlant, Recipe, section_sha256
 from .context import StageContext
 
@@ -31,184 +32,139 @@ def recipe_hash(r: Recipe) -> str:
     return section_sha256(r.plant, r.experiment, r.dt_s)
 
 
-def speed_key(speed_hz: float) -> str:
-    return f"truth_{speed_hz:g}hz".replace(".", "p")
+@dataclass
+class _Inputs:
+    """What the stage reads from files: a plant file's (A, B, C, D), or a rig's records."""
+
+    file_plant: tuple | None = None
+    records: dict | None = None  # name -> measured Record
+    sweep: tuple | None = None  # (f_hz, P)
 
 
-def pole_summary(A: np.ndarray, dt: float, continuous: bool = False) -> dict:
-    """Unstable poles and lightly damped modes (Hz) below the Nyquist frequency, from a
-    discrete plant (poles mapped by s = ln z / dt; modes above Nyquist alias) or, with
-    ``continuous``, from the continuous-time A of the physics."""
-    if continuous:
-        s = np.linalg.eigvals(A)
-    else:
-        z = np.linalg.eigvals(A)
-        z = z[np.abs(z) > 1e-9]
-        s = np.log(z.astype(complex)) / dt
-    uns = s[s.real > 1e-9]
-    f = np.abs(s) / (2 * np.pi)
-    zeta = -s.real / np.maximum(np.abs(s), 1e-12)
-    sel = (s.imag > 0) & (zeta < 0.1) & (f > 200) & (f < 0.5 / dt)
-    order = np.argsort(f[sel])
-    return {
-        "unstable_pole_count": int(len(uns)),
-        "unstable_poles_hz": sorted(np.round(np.abs(uns) / (2 * np.pi), 2).tolist()),
-        "flexible_modes_hz": np.round(f[sel][order], 1).tolist(),
-        "flexible_damping": np.round(zeta[sel][order], 5).tolist(),
-    }
+@dataclass
+class _Plant:
+    """The plant the experiments run on (``sim``: a Spindle or (A, B, C, D)) and its truth models."""
 
-
-def _dedupe(freqs: list[float], tol_hz: float = 1.0) -> list[float]:
-    out: list[float] = []
-    for f in sorted(freqs):
-        if not out or f - out[-1] > tol_hz:
-            out.append(f)
-    return out
+    sim: object
+    truths: dict  # speed (Hz) -> (A, B, C, D), inputs [u, f] on the bench
+    substeps: int
+    noise_um: float
+    clearance_um: float | None = None
+    u_lim_v: float | None = None
+    metrics: dict = field(default_factory=dict)
+    systems: dict = field(default_factory=dict)
+    data: dict = field(default_factory=dict)
 
 
 def run(ctx: StageContext) -> Path:
-    r = ctx.recipe
-    dt = r.dt_s
-    spec = r.plant
+    r, dt = ctx.recipe, ctx.recipe.dt_s
     K = initial_controller(r.experiment, dt)
-    systems: dict[str, System] = {}
-    data: dict[str, np.ndarray] = {}
-    metrics: dict = {}
-    if isinstance(spec, MeasuredPlant):
-        return _run_measured(ctx, K)
-    if isinstance(spec, (BenchPlant, FEPlant)):
-        ctx.log("building the bench spindle (beam FE, AMBs, amplifiers, sensors)")
-        sp = build_spindle(spec)
-        plant_for_sim = sp
-        substeps = spec.substeps
-        noise = spec.sensors.noise_std_um
-        speeds = sorted(set(spec.speeds_hz))
-        truths = {}
-        for v in speeds:
-            A, B, C, D = sp.discrete(v, dt)
-            truths[v] = (A, B, C, D)
-            systems[speed_key(v)] = System.from_matrices(A, B[:, :4], C, D[:, :4], dt, INPUT_NAMES, OUTPUT_NAMES, INPUT_UNITS, OUTPUT_UNITS)
-            systems[speed_key(v).replace("truth_", "truth_force_")] = System.from_matrices(
-                A, B[:, 4:], C, D[:, 4:], dt, FORCE_NAMES, OUTPUT_NAMES, ["N"] * 4, OUTPUT_UNITS)
-        data["truth/speeds_hz"] = np.array(speeds, float)
-        for k in ["ks", "ki", "km", "i0", "g0"]:
-            data[f"truth/bench/{k}"] = np.asarray(getattr(sp, k), float)
-        data["truth/bench/free_modes_hz"] = sp.w / (2 * np.pi)
-        A0 = truths[speeds[0]][0]
-        summ = pole_summary(sp.continuous(speeds[0])[0], dt, continuous=True)
-        summ_max = pole_summary(sp.continuous(speeds[-1])[0], dt, continuous=True)
-        metrics.update(
-            n_states=int(A0.shape[0]),
-            unstable_pole_count=summ["unstable_pole_count"],
-            unstable_poles_hz=summ["unstable_poles_hz"],
-            flexible_modes_hz=_dedupe(summ["flexible_modes_hz"]),
-            flexible_modes_damping=[summ["flexible_damping"][summ["flexible_modes_hz"].index(m)]
-                                    for m in _dedupe(summ["flexible_modes_hz"])],
-            flexible_modes_hz_max_speed=_dedupe(summ_max["flexible_modes_hz"]),
-            rotor_mass_kg=sp.mass_kg,
-            modal_reduction_error_percent=reduction_error_percent(
-                sp.fe, sp.n_modes, sp.sensor_nodes, sp.bearing_nodes, np.geomspace(10, 0.5 / dt, 300)),
-            negative_stiffness_n_per_um=(sp.ks * 1e-6).tolist(),
-            force_current_gain_n_per_a=sp.ki.tolist(),
-            speeds_hz=speeds,
-        )
-        clearance = spec.touchdown.clearance_um
-        u_lim = spec.amplifier.command_limit_v
-    else:
-        A, B, C, D, fdt = load_state_space(spec.path, system=spec.system)
-        if abs(fdt - dt) > 1e-12 * dt:
-            from ..errors import DataError
-
-            raise DataError(f"{spec.path}: dt = {fdt} s but the recipe's dt_s = {dt} s")
-        truths = {0.0: (A, B, C, D)}
-        speeds = [0.0]
-        systems["truth_0hz"] = System.from_matrices(A, B, C, D, dt, INPUT_NAMES, OUTPUT_NAMES, INPUT_UNITS, OUTPUT_UNITS)
-        plant_for_sim = (A, B, C, D)
-        substeps = 1
-        noise = spec.noise_std_um
-        summ = pole_summary(A, dt)
-        metrics.update(n_states=int(A.shape[0]), unstable_pole_count=summ["unstable_pole_count"],
-                       unstable_poles_hz=summ["unstable_poles_hz"], flexible_modes_hz=_dedupe(summ["flexible_modes_hz"]))
-        clearance = None
-        u_lim = None
-
-    # the initial controller must stabilise the plant before any experiment
-    radii = {}
-    for v, (A, B, C, D) in truths.items():
-        P = ct.ss(A, B[:, :4], C, D[:, :4], dt)
-        radii[v] = float(np.max(np.abs(ct.feedback(P, K).poles())))
-    worst = max(radii, key=radii.get)
-    if radii[worst] >= 1.0:
+    inp = _read_inputs(ctx)
+    if inp.records is not None:
+        return _run_measured(ctx, K, inp)
+    pl = _bench_plant(ctx) if inp.file_plant is None else _file_plant(inp.file_plant, r.plant, dt)
+    speeds = sorted(pl.truths)
+    # safety gate: the initial controller must stabilise the plant before any experiment
+    worst, rho = summary.initial_loop_radius(pl.truths, K, dt)
+    if rho >= 1.0:
         raise GateError(
             f"the initial controller ({'experiment.controller' if r.experiment.controller else 'experiment.pid'}) "
-            f"does not stabilise the plant: closed-loop spectral radius {radii[worst]:.5f} at {worst:g} Hz spin "
+            f"does not stabilise the plant: closed-loop spectral radius {rho:.5f} at {worst:g} Hz spin "
             "(must be < 1); retune it before any experiment")
-    metrics["initial_controller_spectral_radius"] = radii[worst]
-    metrics["initial_controller_states"] = int(K.nstates)
-    systems["initial"] = _controller_system(K)
+    pl.metrics.update(initial_controller_spectral_radius=rho, initial_controller_states=int(K.nstates))
+    pl.systems["initial"] = _controller_system(K)
 
-    ctx.log("levitating with the initial controller")
-    pe = r.experiment.prbs
-    x0 = ex.levitated_state(plant_for_sim, K, dt, substeps, max(pe.settle_s, 0.05))
-    ctx.log(f"closed-loop PRBS experiment ({pe.duration_s:g} s) and validation record ({pe.validation_duration_s:g} s)")
-    recs = {}
-    for name, dur, seed in [("prbs", pe.duration_s, pe.seed), ("validation", pe.validation_duration_s, pe.validation_seed)]:
-        rec, exc = ex.prbs_record(plant_for_sim, K, dt, substeps, pe, dur, seed, noise, x0)
-        recs[name] = rec
+    spins = r.experiment.prbs_at_speed and isinstance(pl.sim, Spindle) and max(speeds) > 0
+    at_speed = float(max(speeds)) if spins else None
+    es = ex.run_experiments(pl.sim, K, dt, pl.substeps, r.experiment, pl.noise_um, at_speed, log=ctx.log)
+    data = {**pl.data, **_experiment_data(es, dt)}
+    _gate_records(es.records, pl)
+    pl.metrics.update(prbs_samples=int(len(es.records["prbs"].u)), validation_samples=int(len(es.records["validation"].u)),
+                      prbs_y_rms_um=summary.rms(es.records["prbs"].y), sweep_n_freq=int(len(es.f_hz)))
+    # labelled truth check: how far the measured FRD is from the linear high-order model
+    truth0 = pl.truths[speeds[0]]
+    med, mx = summary.sweep_truth_error_db(es.f_hz, es.P, truth0, dt)
+    pl.metrics.update(truth_sweep_error_db_median=med, truth_sweep_error_db_max=mx)
+
+    fg = np.geomspace(5, 0.5 / dt, 600)
+    figs.plant_bode(ctx.figures / "plant_bode.png", r.name, fg, summary.truth_frd(truth0, fg, dt), es.f_hz, es.P)
+    return _write(ctx, pl.metrics, pl.systems, data)
+
+
+def _read_inputs(ctx: StageContext) -> _Inputs:
+    spec, dt = ctx.recipe.plant, ctx.recipe.dt_s
+    if isinstance(spec, (BenchPlant, FEPlant)):
+        return _Inputs()
+    if isinstance(spec, MeasuredPlant):
+        recs = {}
+        for name, p in (("prbs", spec.prbs_path), ("validation", spec.validation_path)):
+            recs[name] = read_record(p, dt)
+            if name == "validation" and recs[name].excitation is None:
+                raise DataError(f"{p}: the validation record needs the excitation columns x1..x4 "
+                                "(the closed-loop validation simulation is driven by them)")
+        return _Inputs(records=recs, sweep=read_sweep(spec.sweep_path))
+    A, B, C, D, fdt = load_state_space(spec.path, system=spec.system)
+    if abs(fdt - dt) > 1e-12 * dt:
+        raise DataError(f"{spec.path}: dt = {fdt} s but the recipe's dt_s = {dt} s")
+    return _Inputs(file_plant=(A, B, C, D))
+
+
+def _bench_plant(ctx: StageContext) -> _Plant:
+    """The bench spindle, its truth models at every recipe speed and its figures."""
+    spec, dt = ctx.recipe.plant, ctx.recipe.dt_s
+    ctx.log("building the bench spindle (beam FE, AMBs, amplifiers, sensors)")
+    sp = build_spindle(spec)
+    speeds = sorted(set(spec.speeds_hz))
+    pl = _Plant(sp, {v: sp.discrete(v, dt) for v in speeds}, spec.substeps, spec.sensors.noise_std_um,
+                spec.touchdown.clearance_um, spec.amplifier.command_limit_v)
+    for v, (A, B, C, D) in pl.truths.items():
+        pl.systems[speed_key(v)] = System.from_matrices(A, B[:, :4], C, D[:, :4], dt, INPUT_NAMES, OUTPUT_NAMES,
+                                                        INPUT_UNITS, OUTPUT_UNITS)
+        pl.systems[speed_key(v).replace("truth_", "truth_force_")] = System.from_matrices(
+            A, B[:, 4:], C, D[:, 4:], dt, FORCE_NAMES, OUTPUT_NAMES, ["N"] * 4, OUTPUT_UNITS)
+    pl.data["truth/speeds_hz"] = np.array(speeds, float)
+    for k in ["ks", "ki", "km", "i0", "g0"]:
+        pl.data[f"truth/bench/{k}"] = np.asarray(getattr(sp, k), float)
+    pl.data["truth/bench/free_modes_hz"] = sp.w / (2 * np.pi)
+    pl.metrics.update(summary.bench_metrics(sp, speeds, pl.truths[speeds[0]][0].shape[0], dt))
+    return pl
+
+
+def _file_plant(P: tuple, spec, dt: float) -> _Plant:
+    """A user's plant file: its one model is the truth at 0 Hz; no touchdown or command limit."""
+    pl = _Plant(P, {0.0: P}, 1, spec.noise_std_um)
+    pl.systems["truth_0hz"] = System.from_matrices(*P, dt, INPUT_NAMES, OUTPUT_NAMES, INPUT_UNITS, OUTPUT_UNITS)
+    pl.metrics.update(summary.file_metrics(P[0], dt))
+    return pl
+
+
+def _experiment_data(es: ex.ExperimentSet, dt: float) -> dict:
+    data = {}
+    for name, rec in es.records.items():
         data[f"experiments/{name}/u"] = rec.u
         data[f"experiments/{name}/y"] = rec.y
-        data[f"experiments/{name}/excitation"] = exc
-    if r.experiment.prbs_at_speed and isinstance(plant_for_sim, Spindle) and max(speeds) > 0:
-        v = float(max(speeds))
-        ctx.log(f"closed-loop PRBS experiment at {v:g} Hz spin ({pe.duration_s:g} s)")
-        n = int(round(pe.duration_s / dt))
-        x1 = ex.truth_loop(plant_for_sim, K, dt, substeps, int(round(0.5 / dt)), speed_hz=v, x0=x0).final
-        exc = ex.prbs(n, pe, pe.seed + 7)
-        rec = ex.truth_loop(plant_for_sim, K, dt, substeps, n, u_extra=exc, noise_std_um=noise, seed=pe.seed + 1007,
-                            x0=x1, speed_hz=v)
-        recs["prbs_at_speed"] = rec
-        data["experiments/prbs_at_speed/u"] = rec.u
-        data["experiments/prbs_at_speed/y"] = rec.y
-        data["experiments/prbs_at_speed/excitation"] = exc
-        data["experiments/prbs_at_speed/speed_hz"] = np.array(v)
-        # the encoder angle of the record (constant speed from angle 0 at its first sample)
-        data["experiments/prbs_at_speed/angle_rad"] = 2 * np.pi * v * dt * np.arange(n)
-    ctx.log(f"stepped-sine sweep ({r.experiment.sweep.n_freq} frequencies x 4 channels)")
-    f, P, U, Y = ex.sine_sweep(plant_for_sim, K, dt, substeps, r.experiment.sweep, noise, x0)
-    data["experiments/sweep/freq_hz"] = f
-    data["experiments/sweep/P_re"] = P.real
-    data["experiments/sweep/P_im"] = P.imag
+        data[f"experiments/{name}/excitation"] = es.excitation[name]
+        if name == "prbs_at_speed":
+            data["experiments/prbs_at_speed/speed_hz"] = np.array(es.speed_hz)
+            # the encoder angle of the record (constant speed from angle 0 at its first sample)
+            data["experiments/prbs_at_speed/angle_rad"] = es.angle_rad
+    data["experiments/sweep/freq_hz"] = es.f_hz
+    data["experiments/sweep/P_re"] = es.P.real
+    data["experiments/sweep/P_im"] = es.P.imag
     data["experiments/dt_s"] = np.array(dt)
+    return data
 
+
+def _gate_records(recs: dict, pl: _Plant):
+    """Safety gate: no experiment touches down or saturates the amplifier command."""
     for name, rec in recs.items():
-        if clearance is not None and rec.gap.max() >= clearance:
-            raise GateError(f"the {name} experiment touched down (radial {rec.gap.max():.1f} um >= {clearance:g} um): "
+        gap, u_max = summary.record_peaks(rec)
+        if pl.clearance_um is not None and gap >= pl.clearance_um:
+            raise GateError(f"the {name} experiment touched down (radial {gap:.1f} um >= {pl.clearance_um:g} um): "
                             "lower experiment.prbs.amplitude_v")
-        if u_lim is not None and np.abs(rec.u).max() > u_lim:
-            raise GateError(f"the {name} experiment saturates the amplifier command (|u| = {np.abs(rec.u).max():.2f} V > "
-                            f"{u_lim:g} V): lower experiment.prbs.amplitude_v")
-    metrics.update(
-        prbs_samples=int(len(recs["prbs"].u)),
-        validation_samples=int(len(recs["validation"].u)),
-        prbs_y_rms_um=np.sqrt(np.mean(recs["prbs"].y ** 2, axis=0)).tolist(),
-        sweep_n_freq=int(len(f)),
-    )
-    # labelled truth check: how far the measured FRD is from the linear high-order model
-    Ptrue = ct.ss(*[m for m in truths[speeds[0]]], dt)(np.exp(2j * np.pi * f * dt))[:4, :4].transpose(2, 0, 1)
-    err = np.abs(20 * np.log10(np.abs(P) / np.abs(Ptrue)))
-    band = f <= 1000
-    metrics["truth_sweep_error_db_median"] = float(np.median(err[band]))
-    metrics["truth_sweep_error_db_max"] = float(np.max(err[band]))
-
-    out = ctx.out_dir / "plant.h5"
-    fg = np.geomspace(5, 0.5 / dt, 600)
-    Pt = ct.ss(*truths[speeds[0]], dt)(np.exp(2j * np.pi * fg * dt))[:4, :4].transpose(2, 0, 1)
-    bode_grid(ctx.figures / "plant_bode.png",
-              [dict(f=fg, H=Pt, label="high-order plant (truth, 0 Hz)", style=dict(lw=0.8)),
-               dict(f=f, H=P, label="sine-sweep FRD", style=dict(ls="none", marker=".", ms=3))],
-              f"{r.name}: open-loop plant, high-order model vs sine-sweep FRD (Fig. 2.3)")
-    return write_artefact(out, SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files, metrics=metrics,
-                          systems=systems, data=data)
+        if pl.u_lim_v is not None and u_max > pl.u_lim_v:
+            raise GateError(f"the {name} experiment saturates the amplifier command (|u| = {u_max:.2f} V > "
+                            f"{pl.u_lim_v:g} V): lower experiment.prbs.amplitude_v")
 
 
 def _controller_system(K) -> System:
@@ -216,24 +172,17 @@ def _controller_system(K) -> System:
                                 OUTPUT_UNITS, INPUT_UNITS)
 
 
-def _run_measured(ctx: StageContext, K) -> Path:
+def _run_measured(ctx: StageContext, K, inp: _Inputs) -> Path:
     """A real rig's records: checked, then stored in the same layout as the bench's; no truth."""
     spec = ctx.recipe.plant
-    dt = ctx.recipe.dt_s
-    data = {"experiments/dt_s": np.array(dt)}
+    data = {"experiments/dt_s": np.array(ctx.recipe.dt_s)}
     metrics: dict = {"source": "measured"}
-    for name, p in (("prbs", spec.prbs_path), ("validation", spec.validation_path)):
-        rec = read_record(p, dt)
-        if name == "validation" and rec.excitation is None:
-            from ..errors import DataError
-
-            raise DataError(f"{p}: the validation record needs the excitation columns x1..x4 "
-                            "(the closed-loop validation simulation is driven by them)")
+    for name, rec in inp.records.items():
         data[f"experiments/{name}/u"] = rec.u
         data[f"experiments/{name}/y"] = rec.y
         data[f"experiments/{name}/excitation"] = rec.excitation if rec.excitation is not None else np.zeros_like(rec.u)
         metrics[f"{name}_samples"] = int(len(rec.u))
-    f, P = read_sweep(spec.sweep_path)
+    f, P = inp.sweep
     data["experiments/sweep/freq_hz"] = f
     data["experiments/sweep/P_re"] = P.real
     data["experiments/sweep/P_im"] = P.imag
@@ -242,5 +191,10 @@ def _run_measured(ctx: StageContext, K) -> Path:
             f"{len(f)} sweep frequencies")
     inputs = dict(ctx.input_files, prbs_record=Path(spec.prbs_path), validation_record=Path(spec.validation_path),
                   sweep_record=Path(spec.sweep_path))
-    return write_artefact(ctx.out_dir / "plant.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=inputs,
-                          metrics=metrics, systems={"initial": _controller_system(K)}, data=data)
+    return _write(ctx, metrics, {"initial": _controller_system(K)}, data, inputs)
+
+
+def _write(ctx: StageContext, metrics: dict, systems: dict, data: dict, inputs: dict | None = None) -> Path:
+    return write_artefact(ctx.out_dir / "plant.h5", SCHEMA, recipe_sha256=ctx.recipe_hash,
+                          inputs=ctx.input_files if inputs is None else inputs, metrics=metrics, systems=systems,
+                          data=data)
