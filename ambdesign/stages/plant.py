@@ -79,8 +79,9 @@ def run(ctx: StageContext) -> Path:
     es = ex.run_experiments(pl.sim, K, dt, pl.substeps, r.experiment, pl.noise_um, at_speed, log=ctx.log)
     data = {**pl.data, **_experiment_data(es, dt)}
     _gate_records(es.records, pl)
-    pl.metrics.update(prbs_samples=int(len(es.records["prbs"].u)), validation_samples=int(len(es.records["validation"].u)),
-                      prbs_y_rms_um=summary.rms(es.records["prbs"].y), sweep_n_freq=int(len(es.f_hz)))
+    recs = es.records
+    pl.metrics.update(prbs_samples=int(len(recs["prbs"].u)), validation_samples=int(len(recs["validation"].u)),
+                      prbs_y_rms_um=summary.rms(recs["prbs"].y), sweep_n_freq=int(len(es.f_hz)))
     # labelled truth check: how far the measured FRD is from the linear high-order model
     truth0 = pl.truths[speeds[0]]
     med, mx = summary.sweep_truth_error_db(es.f_hz, es.P, truth0, dt)
