@@ -7,18 +7,18 @@ labelled truth check, with the high-order plant at every recipe speed (from ``pl
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
-import control as ct
 import numpy as np
 
 from ..artefact import System, read_artefact, write_artefact
 from ..bench.spindle import INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS
 from ..errors import GateError
-from ..figures import pole_map, sv_plot
-from ..lti import freqresp
+from ..figures import stabilise as figs
+from ..numerics import closed_loop_radius
 from ..recipe import Recipe, section_sha256
-from ..stabilise.robust import resonance_grid, sensitivity_figures
+from ..stabilise import gate as gt
 from ..stabilise.search import PARAMS, DesignSet, search, weights
 from .context import StageContext
 from .plant import speed_key
@@ -31,96 +31,88 @@ def recipe_hash(r: Recipe) -> str:
     return section_sha256(r.stabilise)
 
 
-def _rho(P, K) -> float:
-    return float(np.max(np.abs(ct.feedback(P, K).poles())))
+@dataclass
+class _Inputs:
+    model: tuple  # identified (A, B, C, D)
+    dt: float
+    f_frd: np.ndarray
+    P_frd: np.ndarray  # (F, 4, 4)
+    truths: dict  # labelled truth: name -> (A, B, C, D) at every recipe speed (empty for measured data)
+    max_speed_hz: float
 
 
 def run(ctx: StageContext) -> Path:
     spec = ctx.recipe.stabilise
-    ident = read_artefact(ctx.input_files["identify"], "ambdesign.identify", required_systems=["model"],
-                          required=["frd/freq_hz", "frd/P_re", "frd/P_im"])
-    m = ident.systems["model"]
-    dt = m.dt
-    model = (m.A, m.B, m.C, m.D)
-    f_frd = ident.data["frd/freq_hz"]
-    P_frd = ident.data["frd/P_re"] + 1j * ident.data["frd/P_im"]
-    ds = DesignSet(model, dt, f_frd, P_frd, spec.mode_shift_fraction, spec.nyquist_phase_max_deg)
-    chosen = {}
-    tables = {}
+    inp = _read_inputs(ctx)
+    ds = DesignSet(inp.model, inp.dt, inp.f_frd, inp.P_frd, spec.mode_shift_fraction, spec.nyquist_phase_max_deg)
+    chosen, tables = {}, {}
     for name, goal in (("lqgi", spec.lqgi), ("liftoff", spec.liftoff)):
         ctx.log(f"{name}: searching LQGi weights (bandwidth >= {goal.bandwidth_min_hz:g} Hz)")
         best, cands = search(ds, goal.search, goal.bandwidth_min_hz, log=ctx.log)
         if not best.feasible:
             raise GateError(f"stabilise.{name}: no feasible LQGi among the candidates (best: {best.why}); "
                             "widen stabilise.{name}.search bounds or check the identified model")
-        chosen[name] = best
-        tables[name] = np.array([np.concatenate([c.lg, [c.score, float(c.feasible)]]) for c in cands])
+        chosen[name], tables[name] = best, gt.candidate_table(cands)
         ctx.log(f"{name}: score {best.score:.2f} dB, FRD per-axis peak {best.frd['peak_axis_db']:.2f} dB, "
                 f"bandwidth {best.model[0]['bandwidth_hz']:.1f} Hz")
-
     # ---- safety gate: identified model and the high-order plant at every speed (truth check) --
-    plant = read_artefact(ctx.input_files["plant"], "ambdesign.plant")
-    truths = {k: s for k, s in plant.systems.items() if k.startswith("truth_") and not k.startswith("truth_force_")}
-    shown = {"truth_0hz", speed_key(float(np.max(plant.data.get("truth/speeds_hz", [0.0]))))}
-    f_dense = ds.f_dense
-    gate = {}
-    for name, c in chosen.items():
-        K = c.lqgi.controller
-        rho_model = _rho(ct.ss(*model, dt), K)
-        if rho_model >= 1:
-            raise GateError(f"stabilise.{name}: closed loop with the identified model is unstable (rho {rho_model:.5f})")
-        worst = {"rho": 0.0, "peak": -np.inf, "sv": -np.inf, "disk": [], "bw": [], "in_axis": [], "in_sv": [], "pm": []}
-        for key, T in truths.items():
-            Pt = (T.A, T.B, T.C, T.D)
-            rho = _rho(ct.ss(*Pt, dt), K)
-            if rho >= 1:
-                raise GateError(f"stabilise.{name}: unstable with the high-order plant {key} "
-                                f"(spectral radius {rho:.5f}); nothing written")
-            fg = resonance_grid(f_dense, ct.feedback(ct.ss(*Pt, dt), K).poles(), dt)
-            fig = sensitivity_figures(freqresp(Pt, fg, dt), freqresp(K, fg, dt), fg)
-            if fig["peak_axis_db"] > spec.sensitivity_gate_db:
-                raise GateError(f"stabilise.{name}: per-axis sensitivity peak {fig['peak_axis_db']:.2f} dB at "
-                                f"{fig['peak_axis_hz']:.0f} Hz with the high-order plant {key} exceeds the gate "
-                                f"{spec.sensitivity_gate_db:g} dB (ISO 14839-3 zone A/B); nothing written")
-            worst["rho"] = max(worst["rho"], rho)
-            if fig["peak_axis_db"] > worst["peak"]:
-                worst.update(peak=fig["peak_axis_db"], peak_hz=fig["peak_axis_hz"], case=key, fig=fig)
-            worst["sv"] = max(worst["sv"], fig["peak_sv_db"])
-            worst["disk"].append(min(fig["disk_gain_margin_db"]))
-            worst["pm"].append(min(fig["disk_phase_margin_deg"]))
-            worst["bw"].append(fig["bandwidth_hz"])
-            worst["in_axis"].append(fig["input_peak_axis_db"])
-            worst["in_sv"].append(fig["input_peak_sv_db"])
-        if not truths:  # measured data only: the design-side figures are all there is
-            fig = c.model[0]
-            worst.update(rho=rho_model, peak=max(fig["peak_axis_db"], c.frd["peak_axis_db"]), peak_hz=fig["peak_axis_hz"],
-                         sv=fig["peak_sv_db"], disk=[min(fig["disk_gain_margin_db"])], bw=[fig["bandwidth_hz"]],
-                         pm=[min(fig["disk_phase_margin_deg"])], in_axis=[fig["input_peak_axis_db"]],
-                         in_sv=[fig["input_peak_sv_db"]],
-                         case="identified model and FRD (no truth plant)")
-            if worst["peak"] > spec.sensitivity_gate_db:
-                raise GateError(f"stabilise.{name}: per-axis sensitivity peak {worst['peak']:.2f} dB on the model/FRD "
-                                f"exceeds the gate {spec.sensitivity_gate_db:g} dB; nothing written")
-        gate[name] = dict(rho_model=rho_model, **worst)
-        ctx.log(f"{name}: {'truth' if truths else 'model/FRD'} check passed: rho {worst['rho']:.5f}, per-axis peak "
-                f"{worst['peak']:.2f} dB ({worst['case']}, {worst['peak_hz']:.0f} Hz)")
+    gate = {name: _gate(ctx, name, c, inp, ds.f_dense) for name, c in chosen.items()}
 
-    L = chosen["lqgi"]
-    g = gate["lqgi"]
-    model_fig = L.model[0]
-    metrics = {
-        "spectral_radius_model": g["rho_model"],
-        "spectral_radius_truth": g["rho"],
-        "sensitivity_peak_db": g["peak"],
-        "sensitivity_peak_hz": g["peak_hz"],
-        "sensitivity_peak_sv_db": g["sv"],
-        "sensitivity_bandwidth_hz": float(min(g["bw"])),
-        "disk_margin_db_min": float(min(g["disk"])),
-        "disk_phase_margin_deg_min": float(min(g["pm"])),
-        "input_sensitivity_peak_db": float(max(g["in_axis"])),
-        "input_sensitivity_peak_sv_db": float(max(g["in_sv"])),
+    # ---- figures: singular values of S and T (model and truth), closed-loop poles -----------
+    K = chosen["lqgi"].lqgi.controller
+    shown = {"truth_0hz", speed_key(inp.max_speed_hz)}
+    plants = {"model": inp.model, **{k: T for k, T in inp.truths.items() if k in shown}}
+    figs.sensitivity(ctx.figures / "stabilise_sensitivity.png", ctx.recipe.name, ds.f_dense,
+                     gt.sensitivity_curves(plants, K, ds.f_dense, inp.dt))
+    figs.poles(ctx.figures / "stabilise_poles.png",
+               gt.closed_loop_poles({f"{k} + LQGi": P for k, P in plants.items()}, K, inp.dt))
+    return _write(ctx, chosen, tables, _metrics(spec, chosen["lqgi"], gate, bool(inp.truths)), inp.dt)
+
+
+def _gate(ctx: StageContext, name: str, c, inp: _Inputs, f_dense: np.ndarray) -> gt.WorstCase:
+    """Safety gate of one design: stable with the identified model, then with every truth plant
+    and its per-axis sensitivity peak within the gate (on the model/FRD when there is no truth)."""
+    limit = ctx.recipe.stabilise.sensitivity_gate_db
+    K = c.lqgi.controller
+    rho_model = closed_loop_radius(inp.model, K)
+    if rho_model >= 1:
+        raise GateError(f"stabilise.{name}: closed loop with the identified model is unstable (rho {rho_model:.5f})")
+    checks = gt.check_loops(K, inp.truths, inp.dt, f_dense)
+    for ck in checks:
+        if ck.rho >= 1:
+            raise GateError(f"stabilise.{name}: unstable with the high-order plant {ck.case} "
+                            f"(spectral radius {ck.rho:.5f}); nothing written")
+        if ck.fig["peak_axis_db"] > limit:
+            raise GateError(f"stabilise.{name}: per-axis sensitivity peak {ck.fig['peak_axis_db']:.2f} dB at "
+                            f"{ck.fig['peak_axis_hz']:.0f} Hz with the high-order plant {ck.case} exceeds the gate "
+                            f"{limit:g} dB (ISO 14839-3 zone A/B); nothing written")
+    if checks:
+        w = gt.worst_case(rho_model, checks)
+    else:  # measured data only: the design-side figures are all there is
+        w = gt.design_worst_case(rho_model, c.model[0], c.frd)
+        if w.peak_db > limit:
+            raise GateError(f"stabilise.{name}: per-axis sensitivity peak {w.peak_db:.2f} dB on the model/FRD "
+                            f"exceeds the gate {limit:g} dB; nothing written")
+    ctx.log(f"{name}: {'truth' if checks else 'model/FRD'} check passed: rho {w.rho:.5f}, per-axis peak "
+            f"{w.peak_db:.2f} dB ({w.case}, {w.peak_hz:.0f} Hz)")
+    return w
+
+
+def _metrics(spec, L, gate: dict, truth_checked: bool) -> dict:
+    g, lift, model_fig = gate["lqgi"], gate["liftoff"], L.model[0]
+    return {
+        "spectral_radius_model": g.rho_model,
+        "spectral_radius_truth": g.rho,
+        "sensitivity_peak_db": g.peak_db,
+        "sensitivity_peak_hz": g.peak_hz,
+        "sensitivity_peak_sv_db": g.peak_sv_db,
+        "sensitivity_bandwidth_hz": g.bandwidth_hz_min,
+        "disk_margin_db_min": g.disk_margin_db_min,
+        "disk_phase_margin_deg_min": g.disk_phase_margin_deg_min,
+        "input_sensitivity_peak_db": g.input_peak_db_max,
+        "input_sensitivity_peak_sv_db": g.input_peak_sv_db_max,
         "sensitivity_target_db": spec.sensitivity_target_db,
-        "sensitivity_target_met": int(g["peak"] <= spec.sensitivity_target_db),
+        "sensitivity_target_met": int(g.peak_db <= spec.sensitivity_target_db),
         "design_sensitivity_peak_frd_db": L.frd["peak_axis_db"],
         "design_sensitivity_peak_model_db": model_fig["peak_axis_db"],
         "design_sensitivity_peak_sv_model_db": model_fig["peak_sv_db"],
@@ -128,13 +120,28 @@ def run(ctx: StageContext) -> Path:
         "design_disk_margin_db": model_fig["disk_gain_margin_db"],
         "design_disk_phase_margin_deg": model_fig["disk_phase_margin_deg"],
         "design_nyquist_consistency_deg": L.nyquist_deg,
-        "liftoff_sensitivity_peak_db": gate["liftoff"]["peak"],
-        "liftoff_spectral_radius_truth": gate["liftoff"]["rho"],
-        "liftoff_bandwidth_hz": float(min(gate["liftoff"]["bw"])),
-        "liftoff_disk_margin_db_min": float(min(gate["liftoff"]["disk"])),
+        "liftoff_sensitivity_peak_db": lift.peak_db,
+        "liftoff_spectral_radius_truth": lift.rho,
+        "liftoff_bandwidth_hz": lift.bandwidth_hz_min,
+        "liftoff_disk_margin_db_min": lift.disk_margin_db_min,
         "handover_s": spec.handover_s,
-        "truth_checked": int(bool(truths)),
+        "truth_checked": int(truth_checked),
     }
+
+
+def _read_inputs(ctx: StageContext) -> _Inputs:
+    ident = read_artefact(ctx.input_files["identify"], "ambdesign.identify", required_systems=["model"],
+                          required=["frd/freq_hz", "frd/P_re", "frd/P_im"])
+    m = ident.systems["model"]
+    plant = read_artefact(ctx.input_files["plant"], "ambdesign.plant")
+    truths = {k: (s.A, s.B, s.C, s.D) for k, s in plant.systems.items()
+              if k.startswith("truth_") and not k.startswith("truth_force_")}
+    return _Inputs((m.A, m.B, m.C, m.D), m.dt, ident.data["frd/freq_hz"],
+                   ident.data["frd/P_re"] + 1j * ident.data["frd/P_im"], truths,
+                   float(np.max(plant.data.get("truth/speeds_hz", [0.0]))))
+
+
+def _write(ctx: StageContext, chosen: dict, tables: dict, metrics: dict, dt: float) -> Path:
     systems, data = {}, {}
     for name, c in chosen.items():
         K = c.lqgi.controller
@@ -143,27 +150,13 @@ def run(ctx: StageContext) -> Path:
             data[f"{name}/{k}"] = getattr(c.lqgi, k)
         data[f"{name}/log10_weights"] = c.lg
         data[f"{name}/candidates"] = tables[name]
+    L = chosen["lqgi"]
     for key, sys_ in (("G_r1", L.lqgi.maps_r1()), ("G_r2", L.lqgi.maps_r2())):
         names = ["r1_" + str(i) for i in range(1, 5)] if key == "G_r1" else ["r2_" + str(i) for i in range(1, 5)]
         systems[key] = System.from_matrices(sys_.A, sys_.B, sys_.C, sys_.D, dt, names, INPUT_NAMES + OUTPUT_NAMES,
                                             ["um"] * 4 if key == "G_r1" else ["V"] * 4, INPUT_UNITS + OUTPUT_UNITS)
     data["candidate_columns"] = np.array(PARAMS + ["score", "feasible"], dtype="S")
     data["lqgi/weights_json"] = np.array(str(weights(L.lg)), dtype="S")
-
-    # ---- figures: singular values of S and T (model and truth), closed-loop poles -----------
-    Kd = freqresp(L.lqgi.controller, f_dense, dt)
-    curves = []
-    for lab, Pm in [("model", freqresp(model, f_dense, dt))] + [
-            (k, freqresp((T.A, T.B, T.C, T.D), f_dense, dt)) for k, T in truths.items() if k in shown]:
-        S = np.linalg.inv(np.eye(4) + Pm @ Kd)
-        curves.append((lab, S, np.eye(4) - S))
-    sv_plot(ctx.figures / "stabilise_sensitivity.png", f_dense, curves,
-            f"{ctx.recipe.name}: LQGi output sensitivity S and complementary sensitivity T (max singular value)")
-    poles = {"model + LQGi": ct.feedback(ct.ss(*model, dt), L.lqgi.controller).poles()}
-    for k, T in truths.items():
-        if k in shown:
-            poles[f"{k} + LQGi"] = ct.feedback(ct.ss(T.A, T.B, T.C, T.D, dt), L.lqgi.controller).poles()
-    pole_map(ctx.figures / "stabilise_poles.png", poles, "closed-loop poles (z-plane)")
     return write_artefact(ctx.out_dir / "stabilise.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
                           metrics=metrics, systems=systems, data=data,
                           attrs={"controller_convention": "input e = r - y (um), output u (V)"})
