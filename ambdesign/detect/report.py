@@ -1,0 +1,215 @@
+"""What the detect stage checks and reports about a detection-filter bank (thesis ch. 3, 4.3):
+the stability of each GTDF and estimator, the frequency metrics of the bank on the design model
+and (labelled) on the truth plants in closed loop, the thresholds from a healthy noise-only
+record, and the data of Figs. 4.6-4.8."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from ..bench import experiments as ex
+from ..bench.spindle import Spindle
+from ..numerics import is_schur, spectral_radius
+from . import bank as bk
+from .closedloop import apply, bank_inputs, decisions, run_loop
+from .gtdf import design_gtdf
+
+#: Fraction of the Nyquist frequency at which the frequency grid of the metrics ends.
+GRID_NYQUIST_FRACTION = 0.98
+#: Seconds the bench spindle is levitated (no noise) before the healthy record starts.
+HEALTHY_SETTLE_S = 0.5
+
+
+def convergence_q_limit(gamma: float, v: float) -> float:
+    """Upper bound on the GTDF weight Q for the convergence condition of (3.25),
+    C^T (gamma V^-1 - H Q H) C > 0: lambda_min(gamma V^-1 - H Q H) = gamma / v - q for a
+    projector H != 0, so q < gamma / v."""
+    return gamma / v
+
+
+def filter_radii(bank: bk.Bank) -> list[float]:
+    """Spectral radius of A - L_i C of each GTDF of the bank (the error dynamics of (3.25))."""
+    return [spectral_radius(f.A - f.L @ f.C) for f in bank.filters]
+
+
+def estimators_stable(bank: bk.Bank) -> bool:
+    """Whether every (reduced) target-fault estimator of the bank is Schur stable."""
+    return all(not e.sys.nstates or is_schur(e.sys.A) for e in bank.estimators)
+
+
+def frequency_grid(dt: float) -> np.ndarray:
+    """(500,) log grid (Hz) from 0.5 Hz to 0.98 of the Nyquist frequency of sample time ``dt`` (s)."""
+    return np.geomspace(0.5, 0.5 / dt * GRID_NYQUIST_FRACTION, 500)
+
+
+def in_band(f_hz: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Boolean mask of ``lo`` <= f <= ``hi`` (Hz)."""
+    return (f_hz >= lo) & (f_hz <= hi)
+
+
+@dataclass
+class FrequencyReport:
+    """The bank's frequency maps: on the design model in open loop (``model``) and in closed
+    loop with the LQGi (``model_cl``), and on each truth plant in closed loop (``truths``, name
+    -> Maps); ``band`` masks ``f_hz`` to the metric band; ``separation_model_db`` (F, m)."""
+
+    f_hz: np.ndarray
+    band: np.ndarray
+    model: bk.Maps
+    model_cl: bk.Maps
+    truths: dict
+    separation_model_db: np.ndarray
+
+
+def frequency_report(bank: bk.Bank, model, K: ct.StateSpace, truths: dict, band_hz) -> FrequencyReport:
+    """Maps of :class:`FrequencyReport` for the bank on the design ``model`` (A, B, C, D) and on
+    ``truths`` (name -> (A, B, C, D)), closed with ``K``, over :func:`frequency_grid`."""
+    fg = frequency_grid(bank.dt)
+    mm = bk.open_loop_maps(bank, fg)
+    tm = {k: bk.closed_loop_maps(bank, T, K, fg) for k, T in truths.items()}
+    mc = bk.closed_loop_maps(bank, model, K, fg)  # the model in closed loop (same as open loop)
+    return FrequencyReport(fg, in_band(fg, *band_hz), mm, mc, tm, bk.residual_separation_db(mm))
+
+
+def design_metrics(bank: bk.Bank, rep: FrequencyReport, spec) -> dict:
+    """Metrics of the bank on the design model (keys are the detect stage's metric names):
+    decoupling of residuals and estimates (dB, min over the band), estimator bandwidth (Hz),
+    noise blocking (dB re 1 um/V), the direct and virtual-plant UIO existence, the GTDF
+    convergence margins and spectral radii, Algorithm 1's figures and the closed-loop consistency
+    of the estimates on the model (dB)."""
+    band, mm, mc = rep.band, rep.model, rep.model_cl
+    sep = rep.separation_model_db
+    bw = bk.bandwidth_hz(mm)
+    return {
+        "decoupling_db_min": float(sep[band].min()),
+        "decoupling_db_per_filter": [float(x) for x in sep[band].min(axis=0)],
+        "estimate_decoupling_db_min": float(bk.estimate_separation_db(mm)[band].min()),
+        "estimator_bandwidth_hz_min": float(bw.min()),
+        "estimator_bandwidth_hz": [float(x) for x in bw],
+        "noise_blocking_db_min": float(bk.noise_blocking_db(mm)[band].min()),
+        "estimator_delay_samples": spec.estimator.delay_samples,
+        "estimator_orders": [int(e.sys.nstates) for e in bank.estimators],
+        "estimator_h2_error": [e.h2_error for e in bank.estimators],
+        "direct_uio_exists_case1": int(bank.direct["case1"].existence.exists),
+        "direct_uio_exists_case2": int(bank.direct["case2"].existence.exists),
+        "direct_uio_shift_case1": bank.direct["case1"].existence.shift,
+        "direct_uio_undetectable_case2": len(bank.direct["case2"].existence.undetectable),
+        "virtual_uio_exists": [int(f.existence.exists) for f in bank.filters],
+        "virtual_uio_undetectable_modes": [len(f.existence.undetectable) for f in bank.filters],
+        "gtdf_convergence_margin": [f.convergence_margin for f in bank.filters],
+        "gtdf_spectral_radius": filter_radii(bank),
+        "gtdf_printed_rho": [f.rho_printed for f in bank.filters],
+        "algorithm1_sigma_min_before": [f.space.sigma_min_before for f in bank.filters],
+        "algorithm1_sigma_min_after": [f.space.sigma_min_after for f in bank.filters],
+        "algorithm1_iterations": [f.space.iterations for f in bank.filters],
+        "residual_rank": [int(e.U.shape[1]) for e in bank.estimators],
+        # the same estimates through the closed loop with the model: equal but for the reduction of the estimators
+        "model_closed_loop_consistency_db": float(np.abs(20 * np.log10(
+            np.abs(np.einsum("fii->fi", mc.estimate[band])) / np.abs(np.einsum("fii->fi", mm.estimate[band])))).max()),
+    }
+
+
+def truth_metrics(rep: FrequencyReport) -> dict:
+    """Labelled truth metrics: decoupling and noise blocking (dB, min over the band) on each truth
+    plant in closed loop (suffix: the speed of ``truth_<speed>``), and the worst over them."""
+    out = {}
+    for key, tm in rep.truths.items():
+        sfx = key.replace("truth_", "")
+        out[f"decoupling_db_min_truth_{sfx}"] = float(bk.residual_separation_db(tm)[rep.band].min())
+        out[f"estimate_decoupling_db_min_truth_{sfx}"] = float(bk.estimate_separation_db(tm)[rep.band].min())
+        out[f"noise_blocking_db_min_truth_{sfx}"] = float(bk.noise_blocking_db(tm)[rep.band].min())
+    if rep.truths:
+        out["decoupling_db_min_truth"] = min(v for k, v in out.items() if k.startswith("decoupling_db_min_truth_"))
+        out["estimate_decoupling_db_min_truth"] = min(
+            v for k, v in out.items() if k.startswith("estimate_decoupling_db_min_truth_"))
+    return out
+
+
+# ------------------------------------------------------------------ thresholds ---------------------
+@dataclass
+class Thresholds:
+    """Detection thresholds eps_i (safety factor x the largest healthy residual norm after the
+    arming time), the healthy RMS of each norm, the operating point u0 (V) and the residual sizes."""
+
+    eps: np.ndarray
+    healthy_rms: np.ndarray
+    u0: np.ndarray
+    sizes: list
+
+
+def healthy_thresholds(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, noise_std_um: float, dec) -> Thresholds:
+    """Thresholds from a healthy, noise-only closed-loop record of ``dec.healthy_duration_s``.
+
+    ``plant`` is the bench :class:`Spindle` (nonlinear truth at standstill, levitated first; u0 the
+    mean command of the record) or a linear (A, B, C, D) (from zero state; u0 = 0).  ``dec`` is the
+    recipe's decision section: seed, arming time (s), windows (samples), safety factor.
+    """
+    dt = bank.dt
+    n = int(round(dec.healthy_duration_s / dt))
+    if isinstance(plant, Spindle):
+        x0 = ex.levitated_state(plant, K, dt, substeps, HEALTHY_SETTLE_S)
+        log = run_loop(plant, K, n, dt, substeps, noise_std_um, dec.seed, x0=x0)
+        u0 = log.u_cmd.mean(axis=0)
+    else:
+        log = run_loop(plant, K, n, dt, 1, noise_std_um, dec.seed)
+        u0 = np.zeros(plant[1].shape[1])
+    res = apply(bank.residuals(), bank_inputs(log, u0))
+    sizes = [e.U.shape[1] for e in bank.estimators]
+    skip = int(round(dec.arm_s / dt))
+    norms, _, _ = decisions(res, sizes, np.full(len(sizes), np.inf), dec.window_samples, dt, dec.norm_window_samples)
+    eps = dec.safety_factor * norms[skip:].max(axis=0)
+    return Thresholds(eps, np.sqrt(np.mean(norms[skip:] ** 2, axis=0)), u0, sizes)
+
+
+# ------------------------------------------------------------------ figure data --------------------
+def residual_curves(bank: bk.Bank, filt, f_hz: np.ndarray, label: str, style: dict | None = None) -> list[tuple]:
+    """Fault -> residual of ``filt`` on the design model (u = 0): (label, |.|, style) of the target
+    f1 column (2-norm) and of the nuisance f2-f4 block (max singular value)."""
+    A, B, C, dt = bank.A, bank.B, bank.C, bank.dt
+    R = filt.residual_filter(dt)
+    P = bk.freqresp((A, B, C, np.zeros((C.shape[0], B.shape[1]))), f_hz, dt)
+    T = bk.freqresp(R, f_hz, dt)[:, :, B.shape[1]:] @ P  # f -> r (u = 0)
+    t = np.linalg.norm(T[:, :, 0], axis=1)
+    nu = np.linalg.norm(T[:, :, 1:], ord=2, axis=(1, 2))
+    return [(f"{label}: target f1", t, style), (f"{label}: nuisance f2-f4", nu, dict(ls="--", **(style or {})))]
+
+
+def _gtdf_kw(g) -> dict:
+    return dict(gamma=g.gamma, Q=g.q, V=g.v, N=g.n, thr=g.algorithm1_threshold, gain_form=g.gain_form)
+
+
+def algorithm1_curves(bank: bk.Bank, g, f_hz: np.ndarray) -> tuple[list, list]:
+    """Fig. 4.6: residual curves of GTDF 1 with W* = Im E_bar (no Algorithm 1 iteration) and of
+    the bank's GTDF 1 (after Algorithm 1); ``g`` is the recipe's gtdf section."""
+    before = design_gtdf(bank.A, bank.B, bank.C, 0, max_iter=0, **_gtdf_kw(g))
+    return residual_curves(bank, before, f_hz, "before"), residual_curves(bank, bank.filters[0], f_hz, "after")
+
+
+def gamma_curves(bank: bk.Bank, g, f_hz: np.ndarray, multipliers=(1.0, 3.0, 10.0)) -> list[tuple]:
+    """Fig. 4.7: residual curves of GTDF 1 designed with gamma x each multiplier (Q fixed); a
+    gamma the Riccati equation cannot take is left out."""
+    out = []
+    for mult in multipliers:
+        try:
+            gi = design_gtdf(bank.A, bank.B, bank.C, 0, **{**_gtdf_kw(g), "gamma": g.gamma * mult})
+        except Exception:  # noqa: BLE001 - a gamma the Riccati cannot take is simply not drawn
+            continue
+        out += residual_curves(bank, gi, f_hz, f"gamma {g.gamma * mult:.1g}")
+    return out
+
+
+def estimate_curves(maps: bk.Maps) -> list[tuple]:
+    """Fig. 4.8: |f_i -> f_hat_i| and the largest nuisance |f_j -> f_hat_i| of each estimator."""
+    m = maps.estimate.shape[1]
+    cur = [(f"f{i + 1} -> f_hat{i + 1}", np.abs(maps.estimate[:, i, i]), None) for i in range(m)]
+    cur += [(f"nuisance -> f_hat{i + 1}", np.abs(np.delete(maps.estimate[:, i, :], i, axis=1)).max(axis=1), dict(ls="--"))
+            for i in range(m)]
+    return cur
+
+
+def noise_curves(maps: bk.Maps) -> list[tuple]:
+    """Fig. 4.8: sensor noise -> each estimate (row 2-norm)."""
+    return [(f"w -> f_hat{i + 1}", np.linalg.norm(maps.noise[:, i, :], axis=1), None) for i in range(maps.noise.shape[1])]
