@@ -1,0 +1,95 @@
+"""The stabilise stage's safety gate (ambdesign.stabilise.gate and the stage's _gate) on loops
+whose closed-loop poles and sensitivity peak are known in closed form: four decoupled channels
+y = b / (z - a) u with a static controller u = k (r - y), closed-loop pole a - b k and
+S(z) = (z - a) / (z - a + b k), largest at z = -1."""
+
+from types import SimpleNamespace
+
+import control as ct
+import numpy as np
+import pytest
+
+from ambdesign.errors import GateError
+from ambdesign.stabilise import gate as gt
+from ambdesign.stages import stabilise as st
+
+DT = 1e-4
+F = np.geomspace(1.0, 0.499 / DT, 400)
+
+
+def _plant(a, b=0.1):
+    return (np.diag(np.broadcast_to(a, 4).astype(float)), b * np.eye(4), np.eye(4), np.zeros((4, 4)))
+
+
+def _static(k):
+    return ct.ss(np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((4, 0)), k * np.eye(4), DT)
+
+
+def _peak_db(a, b, k):
+    return 20 * np.log10(abs((-1 - a) / (-1 - a + b * k)))
+
+
+def test_check_loops_radius_and_peak_are_the_closed_forms():
+    K = _static(1.0)
+    checks = gt.check_loops(K, {"stable": _plant(0.9), "unstable": _plant(1.2)}, DT, F)
+    assert [c.case for c in checks] == ["stable", "unstable"]
+    assert checks[0].rho == pytest.approx(0.8, rel=1e-12) and checks[1].rho == pytest.approx(1.1, rel=1e-12)
+    assert checks[1].fig is None  # no sensitivity figures for an unstable loop
+    assert checks[0].fig["peak_axis_db"] == pytest.approx(_peak_db(0.9, 0.1, 1.0), abs=1e-3)
+    w = gt.worst_case(0.5, checks[:1])
+    assert w.rho == checks[0].rho and w.case == "stable" and w.rho_model == 0.5
+
+
+def test_worst_case_takes_the_first_loop_of_the_largest_peak():
+    K = _static(1.0)
+    checks = gt.check_loops(K, {"a": _plant(0.9), "b": _plant(0.5), "c": _plant(0.5)}, DT, F)
+    w = gt.worst_case(0.8, checks)
+    # |S(-1)| = (1 + a) / (1 + a - b k): a = 0.5 gives the larger peak; "b" is its first loop
+    assert w.case == "b" and w.peak_db == pytest.approx(_peak_db(0.5, 0.1, 1.0), abs=1e-3)
+    assert w.rho == pytest.approx(0.8)
+
+
+def test_sensitivity_curves_are_S_and_I_minus_S():
+    (lab, S, T), = gt.sensitivity_curves({"m": _plant(0.9)}, _static(1.0), F[:5], DT)
+    z = np.exp(2j * np.pi * F[:5] * DT)
+    np.testing.assert_allclose(S[:, 1, 1], (z - 0.9) / (z - 0.8), rtol=1e-10)
+    np.testing.assert_allclose(S + T, np.broadcast_to(np.eye(4), S.shape), atol=1e-12)
+
+
+def _stage_gate(model, truths, limit_db=9.5):
+    ctx = SimpleNamespace(recipe=SimpleNamespace(stabilise=SimpleNamespace(sensitivity_gate_db=limit_db)),
+                          log=lambda s: None)
+    K = _static(1.0)
+    fig = gt.check_loops(K, {"m": model}, DT, F)[0].fig or {}  # the design-side figures of the model
+    c = SimpleNamespace(lqgi=SimpleNamespace(controller=K), model=[fig], frd=fig)
+    inp = st._Inputs(model, DT, F, None, truths, 0.0)
+    return st._gate(ctx, "lqgi", c, inp, F)
+
+
+def test_stage_gate_refuses_an_unstable_model_loop():
+    with pytest.raises(GateError, match=r"identified model is unstable \(rho 1.40000\)"):
+        _stage_gate(_plant(1.5), {"truth_0hz": _plant(0.9)})
+
+
+def test_stage_gate_refuses_an_unstable_truth_loop():
+    with pytest.raises(GateError, match=r"unstable with the high-order plant truth_500hz \(spectral radius 1.10000\)"):
+        _stage_gate(_plant(0.9), {"truth_0hz": _plant(0.9), "truth_500hz": _plant(1.2)})
+
+
+def test_stage_gate_refuses_a_sensitivity_peak_over_the_limit():
+    peak = _peak_db(0.9, 0.1, 1.0)  # 0.47 dB
+    w = _stage_gate(_plant(0.9), {"truth_0hz": _plant(0.9)}, limit_db=peak + 0.01)
+    assert w.peak_db == pytest.approx(peak, abs=1e-3)
+    with pytest.raises(GateError, match="with the high-order plant truth_0hz exceeds the gate"):
+        _stage_gate(_plant(0.9), {"truth_0hz": _plant(0.9)}, limit_db=peak - 0.01)
+    # without a truth plant the model/FRD figures are gated
+    with pytest.raises(GateError, match="on the model/FRD exceeds the gate"):
+        _stage_gate(_plant(0.9), {}, limit_db=peak - 0.01)
+    assert _stage_gate(_plant(0.9), {}, limit_db=peak + 0.01).case.startswith("identified model and FRD")
+
+
+def test_candidate_table_columns():
+    c = [SimpleNamespace(lg=np.arange(8.0), score=3.5, feasible=True), SimpleNamespace(lg=-np.ones(8), score=100.0,
+                                                                                       feasible=False)]
+    t = gt.candidate_table(c)
+    assert t.shape == (2, 10) and t[0, 8] == 3.5 and t[0, 9] == 1.0 and t[1, 9] == 0.0
