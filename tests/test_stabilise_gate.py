@@ -93,3 +93,23 @@ def test_candidate_table_columns():
                                                                                        feasible=False)]
     t = gt.candidate_table(c)
     assert t.shape == (2, 10) and t[0, 8] == 3.5 and t[0, 9] == 1.0 and t[1, 9] == 0.0
+
+
+def test_no_feasible_candidate_is_refused_and_nothing_written(small_chain, tmp_path):
+    """A Nyquist-consistency bound no loop on the measured FRD can meet: every candidate is
+    infeasible, the stage raises and writes nothing."""
+    import shutil
+
+    from ambdesign import pipeline
+    from ambdesign.recipe import load_recipe
+    from conftest import SMALL, write_recipe
+
+    tiny = {"n_random": 3, "n_polish": 0, "polish_evals": 0}
+    rp = write_recipe(tmp_path / "r.yaml", dict(SMALL, stabilise=dict(
+        SMALL["stabilise"], nyquist_phase_max_deg=1e-9, lqgi=dict(SMALL["stabilise"]["lqgi"], search=tiny))))
+    out = tmp_path / "o"
+    shutil.copytree(small_chain[1], out)
+    (out / "stabilise.h5").unlink()
+    with pytest.raises(GateError, match=r"stabilise.lqgi: no feasible LQGi .*FRD loop departs from the model"):
+        pipeline.run_stage(pipeline.BY_NAME["stabilise"], load_recipe(rp), rp, out, quiet=True)
+    assert not (out / "stabilise.h5").exists()
