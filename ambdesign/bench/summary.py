@@ -140,6 +140,13 @@ def truth_frd(truth, f_hz: np.ndarray, dt: float) -> np.ndarray:
     return ct.ss(*truth, dt)(np.exp(2j * np.pi * f_hz * dt))[:4, :4].transpose(2, 0, 1)
 
 
+def truth_bode(truth, dt: float, n: int = 600) -> tuple[np.ndarray, np.ndarray]:
+    """(f_hz (n,), H (n, 4, 4)): the truth model's response on a log grid from 5 Hz to the
+    Nyquist frequency (the high-order curve of Fig. 2.3)."""
+    f = np.geomspace(5, 0.5 / dt, n)
+    return f, truth_frd(truth, f, dt)
+
+
 def sweep_truth_error_db(f_hz: np.ndarray, P: np.ndarray, truth, dt: float,
                          f_max_hz: float = SWEEP_TRUTH_BAND_HZ) -> tuple[float, float]:
     """Labelled truth check: |20 log10 |P_sweep| / |P_truth|| (dB) over the entries of the

@@ -30,6 +30,15 @@ def convergence_q_limit(gamma: float, v: float) -> float:
     return gamma / v
 
 
+#: Singular values below this count as zero in the rank of a GTDF projector H.
+PROJECTOR_RANK_TOL = 1e-8
+
+
+def projector_rank(H: np.ndarray) -> int:
+    """Rank of a GTDF output projector H (p x p), singular values above PROJECTOR_RANK_TOL."""
+    return int(np.linalg.matrix_rank(H, PROJECTOR_RANK_TOL))
+
+
 def filter_radii(bank: bk.Bank) -> list[float]:
     """Spectral radius of A - L_i C of each GTDF of the bank (the error dynamics of (3.25))."""
     return [spectral_radius(f.A - f.L @ f.C) for f in bank.filters]

@@ -75,6 +75,13 @@ def check_model(model, K: ct.StateSpace, excitation: np.ndarray, y_val: np.ndarr
     return ModelCheck(fit, med, mx, val.unstable_poles_hz(A, dt), np.round(val.flexible_modes_hz(A, dt), 1).tolist())
 
 
+def model_response(model, band_hz, dt: float, n: int = 400) -> tuple[np.ndarray, np.ndarray]:
+    """(f_hz (n,), H (n, 4, 4)): the model's frequency response on a log grid over ``band_hz``
+    (the grid of the truth check and of the identify figure)."""
+    f = np.geomspace(band_hz[0], band_hz[1], n)
+    return f, freqresp(model, f, dt)
+
+
 @dataclass
 class TruthCheck:
     """Labelled truth check: the truth's unstable poles (Hz), the worst relative error of the

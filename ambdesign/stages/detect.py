@@ -114,7 +114,7 @@ def _log_bank(ctx: StageContext, bank: bk.Bank):
                 f"{'exists' if dv.existence.exists else 'does not exist: ' + dv.existence.reason()}")
     for f in bank.filters:
         ctx.log(f"filter {f.index + 1}: Algorithm 1 {f.space.iterations} iterations, sigma_min [W* N_c] "
-                f"{f.space.sigma_min_before:.2e} -> {f.space.sigma_min_after:.2e}; rank H {np.linalg.matrix_rank(f.H, 1e-8)}; "
+                f"{f.space.sigma_min_before:.2e} -> {f.space.sigma_min_after:.2e}; rank H {rp.projector_rank(f.H)}; "
                 f"virtual-plant UIO (3.30): {f.existence.reason()}")
 
 

@@ -18,8 +18,7 @@ from ..errors import DataError
 from ..figures import identify as figs
 from ..identify import validate as val
 from ..identify.arx import check_record
-from ..identify.model import check_model, check_truth, identify_model, remove_synchronous
-from ..lti import freqresp
+from ..identify.model import check_model, check_truth, identify_model, model_response, remove_synchronous
 from ..recipe import Recipe, section_sha256
 from .context import StageContext
 
@@ -70,8 +69,7 @@ def run(ctx: StageContext) -> Path:
         "arx_residual_std_um": arx.residual_std.tolist(),
     }
     # labelled truth check (the bench's or the user's plant file): metrics only, no design use
-    fd = np.geomspace(spec.frd_band_hz[0], spec.frd_band_hz[1], 400)
-    H = freqresp(model, fd, dt)
+    fd, H = model_response(model, spec.frd_band_hz, dt)
     tc = None
     if inp.truth is not None:
         tc = check_truth(H, mc.unstable_poles_hz, inp.truth, fd, dt)

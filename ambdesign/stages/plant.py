@@ -19,7 +19,7 @@ from ..bench.fileplant import load_state_space
 from ..bench.initial import initial_controller
 from ..bench.measured import read_record, read_sweep
 from ..bench.spindle import FORCE_NAMES, INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS, Spindle, build_spindle
-from ..bench.summary import dedupe as _dedupe, pole_summary, speed_key  # noqa: F401 - imported by other stages
+from ..bench.summary import pole_summary, speed_key  # noqa: F401 - speed_key is imported by other stages
 from ..errors import DataError, GateError
 from ..figures import plant as figs
 from ..recipe import BenchPlant, FEPlant, MeasuredPlant, Recipe, section_sha256
@@ -87,8 +87,7 @@ def run(ctx: StageContext) -> Path:
     med, mx = summary.sweep_truth_error_db(es.f_hz, es.P, truth0, dt)
     pl.metrics.update(truth_sweep_error_db_median=med, truth_sweep_error_db_max=mx)
 
-    fg = np.geomspace(5, 0.5 / dt, 600)
-    figs.plant_bode(ctx.figures / "plant_bode.png", r.name, fg, summary.truth_frd(truth0, fg, dt), es.f_hz, es.P)
+    figs.plant_bode(ctx.figures / "plant_bode.png", r.name, *summary.truth_bode(truth0, dt), es.f_hz, es.P)
     return _write(ctx, pl.metrics, pl.systems, data)
 
 
