@@ -45,6 +45,7 @@ class _Loc:
     fmt: Callable[[Any], str] | None = None  # formats it back
     optional: bool = False
     text: bool = False
+    members: tuple[str, ...] = ()  # datasets a group must hold
 
 
 def _decl(loc: _Loc, doc: str, default=None, factory=None):
@@ -66,8 +67,8 @@ def dataset(path: str, doc: str = "", optional: bool = False, text: bool = False
     return _decl(_Loc("dataset", path, optional=optional, text=text), doc)
 
 
-def group(path: str, doc: str = "", optional: bool = False):
-    return _decl(_Loc("group", path, optional=optional), doc, factory=dict)
+def group(path: str, doc: str = "", optional: bool = False, members: tuple[str, ...] = ()):
+    return _decl(_Loc("group", path, optional=optional, members=tuple(members)), doc, factory=dict)
 
 
 def groups(pattern: str, key=str, doc: str = ""):
@@ -124,6 +125,12 @@ class TypedArtefact:
     @classmethod
     def items(cls) -> list[tuple[str, _Loc, str]]:
         return [(f.name, f.metadata["h5"], f.metadata.get("doc", "")) for f in dataclasses.fields(cls) if "h5" in f.metadata]
+
+    @classmethod
+    def name_of(cls, field_name: str, key=None) -> str:
+        """The stored name of a declared item (of one member of a family, with ``key``)."""
+        loc = next(loc for name, loc, _ in cls.items() if name == field_name)
+        return loc.path.format(loc.fmt(key)) if key is not None else loc.path
 
     # -- writing --------------------------------------------------------------------------------
     def write(self, folder: str | Path, *, recipe_sha256: str, inputs: dict[str, Path] | None = None) -> Path:
@@ -210,6 +217,9 @@ def _take(raw: Artefact, loc: _Loc, where: str, declared: set[str]):
                if k.startswith(pre) and "/" not in k[len(pre):] and k not in declared}
         if not out and not loc.optional:
             raise ArtefactError(f"{where}: missing group '{loc.path}'")
+        lacking = [m for m in loc.members if m not in out]
+        if out and lacking:
+            raise ArtefactError(f"{where}: group '{loc.path}' lacks datasets {lacking}")
         return out
     if loc.where == "groups":
         rx = _family_regex(loc.path)
@@ -248,6 +258,10 @@ def frd_group(f_hz, P) -> dict[str, np.ndarray]:
 # the stage artefacts
 
 
+_RECORD = ("u", "y", "excitation")
+_FRD = ("freq_hz", "P_re", "P_im")
+
+
 @dataclass
 class PlantArtefact(TypedArtefact):
     """``plant.h5``: what a rig gives (experiment records, the sweep FRD, the initial controller)
@@ -258,12 +272,14 @@ class PlantArtefact(TypedArtefact):
     FILENAME: ClassVar[str] = "plant.h5"
 
     initial: System | None = system("initial", "the controller that levitated the rotor in the experiments (e -> u)")
-    dt_s: np.ndarray | None = dataset("experiments/dt_s", "sample period of the records (s)", optional=True)
-    prbs: dict = group("experiments/prbs", "closed-loop PRBS record: u (V), y (um), excitation (N x 4)")
-    validation: dict = group("experiments/validation", "validation record, same layout")
+    dt_s: np.ndarray | None = dataset("experiments/dt_s", "sample period of the records (s)")
+    prbs: dict = group("experiments/prbs", "closed-loop PRBS record: u (V), y (um), excitation (N x 4)",
+                       members=_RECORD)
+    validation: dict = group("experiments/validation", "validation record, same layout", members=_RECORD)
     prbs_at_speed: dict = group("experiments/prbs_at_speed", "PRBS with the rotor spinning (+ speed_hz, angle_rad)",
-                                optional=True)
-    sweep: dict = group("experiments/sweep", "sine-sweep FRD: freq_hz (F), P_re, P_im (F x 4 x 4), P = Y U^-1")
+                                optional=True, members=_RECORD + ("speed_hz", "angle_rad"))
+    sweep: dict = group("experiments/sweep", "sine-sweep FRD: freq_hz (F), P_re, P_im (F x 4 x 4), P = Y U^-1",
+                        members=_FRD)
     truth: dict = systems("truth_{}hz", parse_speed, "TRUTH: the high-order plant u -> y at each speed", fmt=speed_key)
     truth_force: dict = systems("truth_force_{}hz", parse_speed, "TRUTH: force inputs (N) -> y at each speed",
                                 fmt=speed_key)
@@ -273,6 +289,17 @@ class PlantArtefact(TypedArtefact):
     @property
     def max_speed_hz(self) -> float:
         return float(np.max(self.truth_speeds_hz)) if self.truth_speeds_hz is not None else 0.0
+
+    def truth_models(self) -> dict[str, tuple]:
+        """TRUTH: {label: (A, B, C, D)} of the high-order plant u -> y at every speed, labelled
+        by :func:`truth_label` (empty for measured data)."""
+        return {truth_label(v): (s.A, s.B, s.C, s.D) for v, s in self.truth.items()}
+
+
+def truth_label(speed_hz: float) -> str:
+    """The name of the truth model at ``speed_hz`` (``truth_0hz``, ``truth_12p5hz``): its system
+    name in plant.h5 and its label in every truth check."""
+    return PlantArtefact.name_of("truth", float(speed_hz))
 
 
 @dataclass
@@ -289,7 +316,7 @@ class IdentifyArtefact(TypedArtefact):
     model_at_speed: System | None = system("model_at_speed", "the model identified with the rotor spinning",
                                            optional=True)
     arx: dict = group("arx", "ARX coefficients A (na x 4 x 4), B (nb x 4 x 4), nk", optional=True)
-    frd: dict = group("frd", "the measured FRD the designs use: freq_hz, P_re, P_im")
+    frd: dict = group("frd", "the measured FRD the designs use: freq_hz, P_re, P_im", members=_FRD)
     reduction: dict = group("reduction", "hankel_singular_values of the stable part", optional=True)
 
 
@@ -369,6 +396,22 @@ class InvertArtefact(TypedArtefact):
     @property
     def dobc_available(self) -> bool:
         return self.dobc_Q is not None
+
+    @staticmethod
+    def error_metric(d: int, objective: str = "u") -> str:
+        """Name of the metric holding ||E||_inf of the F_R for delay ``d`` (objective u or y)."""
+        return f"fr_hinf_error_d{d}" if objective == "u" else f"fr_y_hinf_error_d{d}"
+
+    def filters(self, objective: str = "u") -> dict:
+        """{d: F_R} for the AFC's objective: F_R of G_ur (u) or of G_yr1 (y)."""
+        return self.F_R if objective == "u" else self.F_R_y
+
+    def dobc_systems(self) -> tuple:
+        """(Q, R_u, R_y) as control.StateSpace; ArtefactError with the stage's reason when absent."""
+        if not self.dobc_available:
+            raise ArtefactError(f"{self.path}: no DOBC: the invert stage's safety gate refused it "
+                                f"({self.dobc_unavailable_reason or 'not designed'})")
+        return tuple(s.to_control() for s in (self.dobc_Q, self.dobc_Ru, self.dobc_Ry))
 
 
 @dataclass

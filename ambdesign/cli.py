@@ -16,6 +16,7 @@ import typer
 
 from . import pipeline
 from .artefact import read_artefact
+from .artefacts import VerifyArtefact
 from .errors import AmbError
 from .recipe import load_recipe
 from .runtime import pin_blas_threads, safety_net
@@ -44,9 +45,19 @@ def _stage(name: str, recipe: Path, out: Path, force: bool):
 
 
 @app.command()
-def check(recipe: Path):
-    """Validate a recipe only."""
+def check(recipe: Optional[Path] = typer.Argument(None, help="Recipe to validate."),
+          explain: Optional[str] = typer.Option(None, "--explain", metavar="KEY",
+                                                help="Document a recipe key (e.g. stabilise.sensitivity_gate_db, "
+                                                     "plant[fe].fe.path, detect) instead of validating.")):
+    """Validate a recipe, or (--explain KEY) say what a recipe key means: type, default, bounds, unit."""
+    from .recipe import explain as explain_key
+
     try:
+        if explain is not None:
+            typer.echo(explain_key(explain))
+            return
+        if recipe is None:
+            raise AmbError("amb check: give a RECIPE to validate, or --explain KEY")
         r = load_recipe(recipe)
     except AmbError as exc:
         _fail(exc)
@@ -93,7 +104,7 @@ def _report_verify(st_verify, path: Path):
     if not ok:
         typer.echo(f"verify: a gate failed; see {path.with_suffix('.json')}", err=True)
         raise typer.Exit(1)
-    n = int(read_artefact(path).metrics.get("gates_total", 0))
+    n = int(VerifyArtefact.read(path).metrics.get("gates_total", 0))
     typer.echo(f"verify: all {n} gates passed" if n else "verify: the recipe lists no scenarios; nothing verified")
 
 

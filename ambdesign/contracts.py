@@ -148,3 +148,18 @@ def undeclared_reads(stage: Stage, reads: set[str]) -> list[str]:
     """The recorded field paths a stage read that its contract does not cover."""
     cover = tuple(stage.recipe_fields) + COSMETIC_FIELDS
     return sorted(p for p in reads if not any(p == f or p.startswith(f + ".") for f in cover))
+
+
+def stage_table() -> str:
+    """The README's stage table (markdown), from the declarations: ``python -m ambdesign.contracts``
+    prints it; tests/test_contracts.py checks the README holds it verbatim."""
+    rows = ["| stage | reads | recipe fields (its up-to-date key) | writes | what it does |", "|---|---|---|---|---|"]
+    for s in STAGES:
+        rows.append(f"| `amb {s.name}` | {', '.join(BY_NAME[i].filename for i in s.inputs) or 'the recipe'} | "
+                    f"{', '.join(f'`{f}`' for f in s.recipe_fields)} | `{s.filename}` (`{s.artefact.__name__}`) | "
+                    f"{s.help} |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    print(stage_table())

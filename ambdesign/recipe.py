@@ -484,7 +484,7 @@ class StabiliseSpec(Strict):
         "Largest phase lag (deg) the loop may add at the flexible modes (phase-stabilisation margin).", 45.0)
     sensitivity_target_db: Pos = _D("Sensitivity peak (dB) the search aims for; candidates are ranked by it.", 8.0)
     sensitivity_gate_db: Pos = _D(
-        "Largest accepted sensitivity peak (dB, per axis, on the model and the FRD); the stage fails above it. "
+        "Largest accepted per-axis output-sensitivity peak (dB) of the LQGi and the lift-off LQGi with the high-order plant at every recipe speed (with the identified model and the FRD when there is no truth plant); above it the stage writes nothing. "
         "ISO 14839-3 zone A/B boundary is 9.5 dB.", 9.5)
     handover_s: Span = _D("Time over which the lift-off LQGi is blended into the LQGi (s).", 0.2)
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import control as ct
 
-from ambdesign.artefact import read_artefact
+from ambdesign.artefacts import StabiliseArtefact
 from ambdesign.invert.matching import right_inverse
 
 
@@ -21,7 +21,7 @@ def main():
     ap.add_argument("--delay", type=int, default=10)
     ap.add_argument("--artefacts", type=Path, default=Path("artefacts"))
     a = ap.parse_args()
-    s = read_artefact(a.artefacts / "stabilise.h5", "ambdesign.stabilise", required_systems=["G_r1"]).systems["G_r1"]
+    s = StabiliseArtefact.read(a.artefacts / "stabilise.h5").G_r1
     G = (s.A, s.B, s.C[:4], s.D[:4])  # r1 -> u
     t0 = time.perf_counter()
     r = right_inverse(*G, s.dt, a.delay, reduce_tol=None)

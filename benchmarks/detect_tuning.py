@@ -13,7 +13,7 @@ import warnings
 
 import numpy as np
 
-from ambdesign.artefact import read_artefact
+from ambdesign.artefacts import IdentifyArtefact, PlantArtefact, StabiliseArtefact, truth_label
 from ambdesign.detect import bank as bk
 from ambdesign.recipe import DetectSpec
 
@@ -21,12 +21,10 @@ warnings.simplefilter("ignore")
 
 
 def main(folder="artefacts"):
-    ident = read_artefact(f"{folder}/identify.h5", "ambdesign.identify")
-    stab = read_artefact(f"{folder}/stabilise.h5", "ambdesign.stabilise")
-    plant = read_artefact(f"{folder}/plant.h5", "ambdesign.plant")
-    m = ident.systems["model"]
-    K = stab.systems["lqgi"].to_control()
-    truths = {k: plant.systems[k] for k in ("truth_0hz", "truth_500hz") if k in plant.systems}
+    m = IdentifyArtefact.read(f"{folder}/identify.h5").model
+    K = StabiliseArtefact.read(f"{folder}/stabilise.h5").lqgi.to_control()
+    plant = PlantArtefact.read(f"{folder}/plant.h5")
+    truths = {truth_label(v): plant.truth[v] for v in (0.0, 500.0) if v in plant.truth}
     f = np.geomspace(1.0, 100.0, 120)
     print("| gain | Q/gamma | N | V | rho(A-LC) | decoupling model (dB) | truth 0 Hz | truth 500 Hz | estimate decoupling truth 0 / 500 Hz (dB) | s |")
     print("|---|---|---|---|---|---|---|---|---|---|")

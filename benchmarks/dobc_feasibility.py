@@ -24,7 +24,7 @@ import warnings
 
 import control as ct
 import numpy as np
-from ambdesign.artefact import read_artefact
+from ambdesign.artefacts import IdentifyArtefact, PlantArtefact, StabiliseArtefact, truth_label
 from ambdesign.detect import bank as bk
 from ambdesign.invert.dobc import hinf_estimator, weights
 from ambdesign.recipe import DetectSpec
@@ -38,9 +38,10 @@ def synth(E, W, Wu, rho, dt):
 
 
 def main(folder="artefacts", peak=40.0, wu=0.5, fu=150.0, ratio=1000.0, zeta=0.05, rho=0.1, tones=(20.0, 40.0, 80.0)):
-    ident = read_artefact(f"{folder}/identify.h5", "ambdesign.identify").systems["model"]
-    K = read_artefact(f"{folder}/stabilise.h5", "ambdesign.stabilise").systems["lqgi"].to_control()
-    plant = read_artefact(f"{folder}/plant.h5", "ambdesign.plant")
+    ident = IdentifyArtefact.read(f"{folder}/identify.h5").model
+    stab = StabiliseArtefact.read(f"{folder}/stabilise.h5")
+    K = stab.lqgi.to_control()
+    plant = PlantArtefact.read(f"{folder}/plant.h5")
     dt = ident.dt
     b = bk.design_bank(ident.A, ident.B, ident.C, dt, DetectSpec())
     W, Wu = weights(tones, peak, zeta, wu, fu, ratio, dt)
@@ -55,13 +56,12 @@ def main(folder="artefacts", peak=40.0, wu=0.5, fu=150.0, ratio=1000.0, zeta=0.0
         b.estimators[i].sys = F * R
     f = np.array(list(tones))
     print(f"gamma per channel {np.round(gammas, 3).tolist()}, filter orders {[F.nstates for F in Fs]}")
-    T0 = plant.systems["truth_0hz"]
+    T0 = plant.truth[0.0]
     for lab, M in (("model", bk.open_loop_maps(b, f)), ("truth 0 Hz", bk.closed_loop_maps(b, (T0.A, T0.B, T0.C, T0.D), K, f))):
         S = np.array([[abs(1 - M.estimate[k, i, i]) for i in range(4)] for k in range(len(f))])
         print(f"{lab}: |1 - G_ii| (dB) at {tones} Hz: {np.round(20 * np.log10(S), 1).tolist()}")
     # the full MIMO Q_0 of eq. 4.9 on the LQGi observer's residual r_0 (E_0: d -> r_0), same weights
-    stab = read_artefact(f"{folder}/stabilise.h5", "ambdesign.stabilise")
-    L0 = stab.data["lqgi/L0"]
+    L0 = stab.lqgi_gains["L0"]
     E0 = ct.ss(ident.A - L0 @ ident.C, ident.B, ident.C, np.zeros((4, 4)), dt)
     Q0, g0 = synth(E0, W, Wu, rho, dt)
     from ambdesign.detect.estimator import reduce_stable
@@ -79,10 +79,10 @@ def main(folder="artefacts", peak=40.0, wu=0.5, fu=150.0, ratio=1000.0, zeta=0.0
     Qu = ct.ss(Q.A, Q.B[:, :4], Q.C, Q.D[:, :4], dt)
     Qy = ct.ss(Q.A, Q.B[:, 4:], Q.C, Q.D[:, 4:], dt)
     inner = ct.feedback(ct.ss([], [], [], np.eye(4), dt), Qu)  # u = -(I + Q_u)^-1 (K + Q_y) y
-    for key in ("truth_0hz", "truth_500hz"):
-        if key not in plant.systems:
+    for v in (0.0, 500.0):
+        if v not in plant.truth:
             continue
-        T = plant.systems[key]
+        key, T = truth_label(v), plant.truth[v]
         p = ct.feedback(ct.ss(T.A, T.B, T.C, T.D, dt), inner * (K + Qy)).poles()
         bad = p[np.abs(p) >= 1]
         hz = sorted({round(abs(np.angle(z)) / (2 * np.pi * dt), 1) for z in bad})

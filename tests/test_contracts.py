@@ -43,3 +43,10 @@ def test_recording_view_behaves_like_the_recipe():
     assert "stabilise.sensitivity_gate_db" in v.reads and not any(p.startswith("plant.") for p in v.reads)
     with pytest.raises(AttributeError):
         v.dt_s = 1.0
+
+
+def test_readme_stage_table_is_the_declared_one():
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert contracts.stage_table() in readme, "README's stage table is stale: paste `python -m ambdesign.contracts`"

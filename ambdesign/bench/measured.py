@@ -205,19 +205,17 @@ def write_sweep_h5(path: Path, freq, P) -> None:
 def export_records(plant_h5, out_dir: Path, fmt: str) -> list[Path]:
     """The experiment records of a plant.h5 in the documented measured-data format
     (``fmt`` = 'csv' or 'h5'): prbs, validation and sweep files in ``out_dir``."""
-    from ..artefact import read_artefact
+    from ..artefacts import PlantArtefact, sweep_frd
 
-    a = read_artefact(plant_h5, "ambdesign.plant")
-    dt = float(a.data["experiments/dt_s"])
+    a = PlantArtefact.read(plant_h5)
+    dt = float(a.dt_s)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    for name in ("prbs", "validation"):
-        u, y, x = (a.data[f"experiments/{name}/{k}"] for k in ("u", "y", "excitation"))
+    for name, rec in (("prbs", a.prbs), ("validation", a.validation)):
         p = out_dir / f"{name}.{fmt}"
-        (write_record_csv if fmt == "csv" else write_record_h5)(p, u, y, x, dt)
+        (write_record_csv if fmt == "csv" else write_record_h5)(p, rec["u"], rec["y"], rec["excitation"], dt)
         paths.append(p)
-    f = a.data["experiments/sweep/freq_hz"]
-    P = a.data["experiments/sweep/P_re"] + 1j * a.data["experiments/sweep/P_im"]
+    f, P = sweep_frd(a.sweep)
     p = out_dir / f"sweep.{fmt}"
     (write_sweep_csv if fmt == "csv" else write_sweep_h5)(p, f, P)
     paths.append(p)

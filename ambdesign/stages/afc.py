@@ -20,25 +20,21 @@ import numpy as np
 from ..afc.design import chirp_analysis, convergence_curves, design_iafc, pole_at_speed, range_checks
 from ..afc.sim import closed_loop, lqgi_with_r1
 from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
-from ..artefact import Artefact, System, read_artefact, write_artefact
+from ..artefact import System
+from ..artefacts import AFCArtefact, IdentifyArtefact, InvertArtefact, StabiliseArtefact
 from ..errors import GateError
 from ..figures import afc as fig
-from ..recipe import BenchPlant, FEPlant, Recipe, section_sha256
+from ..recipe import BenchPlant, FEPlant, Recipe
 from .context import StageContext
 
-SCHEMA = "ambdesign.afc"
 THESIS = {"d": 10, "mu_single": 0.04, "mu_double": 0.02}
-
-
-def recipe_hash(r: Recipe) -> str:
-    return section_sha256(r.afc, r.plant.speeds_hz if isinstance(r.plant, (BenchPlant, FEPlant)) else 0.0)
 
 
 @dataclass
 class Inputs:
-    stab: Artefact
-    inv: Artefact
-    ident: Artefact
+    stab: StabiliseArtefact
+    inv: InvertArtefact
+    ident: IdentifyArtefact
     G: ct.StateSpace  # G_ur1 (G_yr1 for objective y), or G_ur2 in configuration 2
     rows: slice  # the outputs of G_r{cfg} that G keeps
     F_R: dict  # d -> System, the inversion filter of each delay
@@ -48,22 +44,19 @@ class Inputs:
 def _read_inputs(ctx: StageContext) -> Inputs:
     spec = ctx.recipe.afc
     cfg, obj = spec.configuration, spec.objective
-    stab = read_artefact(ctx.input_files["stabilise"], "ambdesign.stabilise", required_systems=[f"G_r{cfg}"],
-                         required=["lqgi/K0", "lqgi/Ki", "lqgi/L0"])
-    inv = read_artefact(ctx.input_files["invert"], "ambdesign.invert", required=["delays"])
-    if int(inv.attrs.get("configuration", 1)) != cfg:
-        raise GateError(f"afc: {ctx.input_files['invert']} holds the F_R of configuration {inv.attrs.get('configuration')}, "
+    stab = StabiliseArtefact.read(ctx.input_files["stabilise"])
+    inv = InvertArtefact.read(ctx.input_files["invert"])
+    if inv.configuration != cfg:
+        raise GateError(f"afc: {ctx.input_files['invert']} holds the F_R of configuration {inv.configuration}, "
                         f"the recipe asks for afc.configuration {cfg}; re-run `amb invert`")
-    ident = read_artefact(ctx.input_files["identify"], "ambdesign.identify", required_systems=["model"])
-    S = stab.systems[f"G_r{cfg}"]
+    ident = IdentifyArtefact.read(ctx.input_files["identify"])
+    S = stab.G_r1 if cfg == 1 else stab.G_r2
     rows = slice(0, 4) if obj == "u" else slice(4, 8)
-    delays = [int(d) for d in np.atleast_1d(inv.data.get("delays" if obj == "u" else "delays_y", [-1])) if d > 0]
-    if not delays:
+    filters = inv.filters(obj)
+    if not filters:
         raise GateError(f"afc: {ctx.input_files['invert']} holds no F_R for objective {obj!r}; re-run `amb invert`")
-    fr, err = ("F_R_d{}", "fr_hinf_error_d{}") if obj == "u" else ("F_R_y_d{}", "fr_y_hinf_error_d{}")
-    return Inputs(stab, inv, ident, ct.ss(S.A, S.B, S.C[rows], S.D[rows], S.dt), rows,
-                  {d: inv.systems[fr.format(d)] for d in delays},
-                  {d: float(inv.metrics.get(err.format(d), -1.0)) for d in delays})
+    return Inputs(stab, inv, ident, ct.ss(S.A, S.B, S.C[rows], S.D[rows], S.dt), rows, filters,
+                  {d: float(inv.metrics.get(InvertArtefact.error_metric(d, obj), -1.0)) for d in filters})
 
 
 def _speed_max(r: Recipe) -> float:
@@ -96,8 +89,8 @@ def run(ctx: StageContext) -> Path:
             f"worst dominant pole {des.single.p_worst:.5f} / {des.double.p_worst:.5f}, at {vmax:g} Hz {chk.p_max_speed:.5f} "
             f"(thesis: d = 10, mu = 0.04 / 0.02)")
     seconds = time.perf_counter() - t0
-    m = inp.ident.systems["model"]
-    Kr1 = lqgi_with_r1(inp.stab.data["lqgi/K0"], inp.stab.data["lqgi/Ki"], inp.stab.data["lqgi/L0"], m.A, m.B, m.C, dt)
+    m, g = inp.ident.model, inp.stab.lqgi_gains
+    Kr1 = lqgi_with_r1(g["K0"], g["Ki"], g["L0"], m.A, m.B, m.C, dt)
     rig = _rig_check(ctx, inp, Kr1, des, FR, GF[d])
     ch = chirp_analysis(GF[d], mu, d, des.speeds_hz, vmax, spec.chirp_ramp_s, dt)
     ctx.log(ch.log_line(vmax, spec.chirp_ramp_s))
@@ -111,9 +104,9 @@ def run(ctx: StageContext) -> Path:
 def _rig_check(ctx: StageContext, inp: Inputs, Kr1, des, FR, GF) -> dict:
     """Rig check: the convergence prediction at the speed of the spinning record, with the model
     identified there (the standstill design model has no gyroscopics); {} without that record."""
-    if "model_at_speed" not in inp.ident.systems:
+    if inp.ident.model_at_speed is None:
         return {}
-    ms, v = inp.ident.systems["model_at_speed"], float(inp.ident.metrics["speed_model_hz"])
+    ms, v = inp.ident.model_at_speed, float(inp.ident.metrics["speed_model_hz"])
     Gv = closed_loop(ctx.recipe.afc.configuration, Kr1, (ms.A, ms.B, ms.C, ms.D), inp.rows)
     pv = pole_at_speed(Gv, FR, des.single.mu, des.d, v, inp.G.dt)
     ctx.log(f"afc: predicted dominant pole at {v:g} Hz with the model identified there: {pv:.5f} "
@@ -153,15 +146,8 @@ def _write(ctx: StageContext, inp: Inputs, des, chk, rig: dict, ch, Kr1, vmax: f
     spec = ctx.recipe.afc
     cfg, obj, G, dt = spec.configuration, spec.objective, inp.G, inp.G.dt
     metrics = dict(_metrics(spec, inp, des, chk, ch, vmax), design_seconds=seconds, **rig)
-    systems = {
-        "F_R": inp.F_R[des.d],
-        "lqgi_r1": System.from_matrices(Kr1.A, Kr1.B, Kr1.C, Kr1.D, dt, [f"e{i}" for i in range(1, 5)] +
-                                        [f"r1_{i}" for i in range(1, 5)], [f"u{i}" for i in range(1, 5)]),
-        f"G_ur{cfg}": System.from_matrices(G.A, G.B, G.C, G.D, dt, [f"r{cfg}_{i}" for i in range(1, 5)],
-                                           [f"{obj}{i}" for i in range(1, 5)]),
-    }
     table = np.array([[row[0], row[1], row[2], row[3]] for row in des.single.table], float)
-    data = {
+    curves = {
         "speeds_hz": des.speeds_hz, "p_by_speed": des.single.p_by_speed, "p_by_speed_double": des.double.p_by_speed,
         "mu_bar_by_speed": np.where(np.isfinite(des.mu_bar_w), des.mu_bar_w, -1.0), "mu_opt_by_speed": des.mu_opt_w,
         "p_opt_by_speed": des.p_opt_w, "speeds_below_range_hz": chk.low_hz, "p_below_range": chk.p_low,
@@ -169,7 +155,11 @@ def _write(ctx: StageContext, inp: Inputs, des, chk, rig: dict, ch, Kr1, vmax: f
         "table_columns": np.array(["d", "mu", "p_worst", "mu_bar"], dtype="S"),
         "chirp_p_printed_frozen_model": ch.p_model, "chirp_p_printed_frozen_ideal": ch.p_ideal,
     }
-    return write_artefact(ctx.out_dir / "afc.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
-                          metrics=metrics, systems=systems, data=data,
-                          attrs={"configuration": cfg, "objective": obj,
-                                 "law": "IAFC (6.17, 6.18), regressors from the encoder angle"})
+    art = AFCArtefact(
+        metrics=metrics, curves=curves, configuration=cfg, objective=obj,
+        law="IAFC (6.17, 6.18), regressors from the encoder angle", F_R=inp.F_R[des.d],
+        lqgi_r1=System.from_matrices(Kr1.A, Kr1.B, Kr1.C, Kr1.D, dt, [f"e{i}" for i in range(1, 5)] +
+                                     [f"r1_{i}" for i in range(1, 5)], [f"u{i}" for i in range(1, 5)]),
+        G_ur={cfg: System.from_matrices(G.A, G.B, G.C, G.D, dt, [f"r{cfg}_{i}" for i in range(1, 5)],
+                                        [f"{obj}{i}" for i in range(1, 5)])})  # G_yr1 for objective y, in G_ur[1]
+    return art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)

@@ -19,22 +19,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artefact import System, read_artefact, write_artefact
+from ..artefact import System
+from ..artefacts import DetectArtefact, IdentifyArtefact, PlantArtefact, StabiliseArtefact, truth_label
 from ..bench.spindle import INPUT_NAMES, OUTPUT_NAMES, build_spindle
 from ..detect import bank as bk
 from ..detect import report as rp
-from ..errors import GateError, RecipeError
+from ..errors import GateError
 from ..figures import detect as figs
-from ..recipe import BenchPlant, FEPlant, Recipe, section_sha256
+from ..recipe import BenchPlant, FEPlant
 from .context import StageContext
-from .plant import speed_key
 
-SCHEMA = "ambdesign.detect"
 F_NAMES = [f"f_hat{i}" for i in range(1, 5)]
-
-
-def recipe_hash(r: Recipe) -> str:
-    return section_sha256(r.detect, r.plant, r.dt_s)
 
 
 @dataclass
@@ -53,9 +48,6 @@ def run(ctx: StageContext) -> Path:
     g = spec.gtdf
     ctx.log(f"GTDF bank on the {A.shape[0]}-state identified model (gamma {g.gamma:g}, Q {g.q:g}, V {g.v:g}, "
             f"N {g.n:g}, {g.gain_form} gain)")
-    if g.q >= rp.convergence_q_limit(g.gamma, g.v):
-        raise RecipeError(f"{ctx.recipe_path}: detect.gtdf.q: {g.q:g} violates the convergence condition of (3.25), "
-                          f"C^T (gamma V^-1 - H Q H) C > 0; expected q < gamma / v = {g.gamma / g.v:g}")
     try:
         bank = bk.design_bank(A, B, C, inp.dt, spec)
     except (ValueError, np.linalg.LinAlgError) as exc:
@@ -128,51 +120,33 @@ def _figures(ctx: StageContext, bank: bk.Bank, rep: rp.FrequencyReport):
 
 
 def _read_inputs(ctx: StageContext) -> _Inputs:
-    ident = read_artefact(ctx.input_files["identify"], "ambdesign.identify", required_systems=["model"])
-    stab = read_artefact(ctx.input_files["stabilise"], "ambdesign.stabilise", required_systems=["lqgi"])
-    plant = read_artefact(ctx.input_files["plant"], "ambdesign.plant")
-    m = ident.systems["model"]
+    m = IdentifyArtefact.read(ctx.input_files["identify"]).model
+    stab = StabiliseArtefact.read(ctx.input_files["stabilise"])
+    plant = PlantArtefact.read(ctx.input_files["plant"])
+    every = plant.truth_models()
     truths = {}
-    if "truth_0hz" in plant.systems:
-        speeds = plant.data.get("truth/speeds_hz", np.array([0.0]))
-        for s in sorted({0.0, float(np.max(speeds))}):
-            T = plant.systems[speed_key(s)]
-            truths[speed_key(s)] = (T.A, T.B, T.C, T.D)
-    return _Inputs((m.A, m.B, m.C, m.D), m.dt, stab.systems["lqgi"].to_control(), truths)
+    if truth_label(0.0) in every:  # labelled truth at standstill and at the top speed
+        truths = {truth_label(s): every[truth_label(s)] for s in sorted({0.0, plant.max_speed_hz})}
+    return _Inputs((m.A, m.B, m.C, m.D), m.dt, stab.lqgi.to_control(), truths)
 
 
 def _write(ctx: StageContext, metrics: dict, bank: bk.Bank, rep: rp.FrequencyReport, th: rp.Thresholds) -> Path:
     dt, spec, dec = bank.dt, ctx.recipe.detect, ctx.recipe.detect.decision
-    systems, data = {}, {}
-    for i, e in enumerate(bank.estimators):
-        R = bank.residual_generator(i)
-        systems[f"residual_{i + 1}"] = System.from_matrices(R.A, R.B, R.C, R.D, dt, INPUT_NAMES + OUTPUT_NAMES,
-                                                            [f"r{i + 1}_{k}" for k in range(R.noutputs)])
-        Es = e.sys
-        systems[f"estimator_{i + 1}"] = System.from_matrices(Es.A, Es.B, Es.C, Es.D, dt, INPUT_NAMES + OUTPUT_NAMES,
-                                                             [F_NAMES[i]])
-        f = bank.filters[i]
-        data[f"gtdf_{i + 1}/H"] = f.H
-        data[f"gtdf_{i + 1}/L"] = f.L
-        data[f"gtdf_{i + 1}/L_printed"] = f.L_printed
-        data[f"gtdf_{i + 1}/W_star"] = f.space.W
-        data[f"gtdf_{i + 1}/U"] = e.U
+    io = INPUT_NAMES + OUTPUT_NAMES
+    art = DetectArtefact(
+        metrics=metrics, threshold=th.eps, u0=th.u0, window_samples=np.array(dec.window_samples),
+        norm_window_samples=np.array(dec.norm_window_samples), residual_sizes=np.array(th.sizes), freq_hz=rep.f_hz,
+        separation_model_db=rep.separation_model_db, estimate_model_re=rep.model.estimate.real,
+        estimate_model_im=rep.model.estimate.imag, bank_inputs="[u - u0 (V), y (um)]",
+        estimate_delay_samples=spec.estimator.delay_samples)
+    for i, e in enumerate(bank.estimators, start=1):
+        R, Es, f = bank.residual_generator(i - 1), e.sys, bank.filters[i - 1]
+        art.residual[i] = System.from_matrices(R.A, R.B, R.C, R.D, dt, io, [f"r{i}_{k}" for k in range(R.noutputs)])
+        art.estimator[i] = System.from_matrices(Es.A, Es.B, Es.C, Es.D, dt, io, [F_NAMES[i - 1]])
+        art.gtdf[i] = {"H": f.H, "L": f.L, "L_printed": f.L_printed, "W_star": f.space.W, "U": e.U}
     for k, dv in bank.direct.items():
         if dv.uio is not None:
             Du = dv.estimator(dt)
-            systems[f"direct_{k}"] = System.from_matrices(Du.A, Du.B, Du.C, Du.D, dt, INPUT_NAMES + OUTPUT_NAMES,
-                                                          [F_NAMES[c] for c in dv.channels])
-        data[f"direct_{k}/channels"] = np.array(dv.channels) + 1
-        data[f"direct_{k}/shift"] = np.array(dv.existence.shift)
-    data["threshold"] = th.eps
-    data["u0"] = th.u0
-    data["window_samples"] = np.array(dec.window_samples)
-    data["norm_window_samples"] = np.array(dec.norm_window_samples)
-    data["residual_sizes"] = np.array(th.sizes)
-    data["freq_hz"] = rep.f_hz
-    data["separation_model_db"] = rep.separation_model_db
-    data["estimate_model_re"] = rep.model.estimate.real
-    data["estimate_model_im"] = rep.model.estimate.imag
-    return write_artefact(ctx.out_dir / "detect.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
-                          metrics=metrics, systems=systems, data=data,
-                          attrs={"bank_inputs": "[u - u0 (V), y (um)]", "estimate_delay_samples": spec.estimator.delay_samples})
+            art.direct[k] = System.from_matrices(Du.A, Du.B, Du.C, Du.D, dt, io, [F_NAMES[c] for c in dv.channels])
+        art.direct_info[k] = {"channels": np.array(dv.channels) + 1, "shift": np.array(dv.existence.shift)}
+    return art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)

@@ -12,34 +12,26 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artefact import System, read_artefact, write_artefact
+from ..artefact import System
+from ..artefacts import IdentifyArtefact, PlantArtefact, frd_group, sweep_frd, truth_label
 from ..bench.spindle import INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS
 from ..errors import DataError
 from ..figures import identify as figs
 from ..identify import validate as val
 from ..identify.arx import check_record
 from ..identify.model import check_model, check_truth, identify_model, model_response, remove_synchronous
-from ..recipe import Recipe, section_sha256
 from .context import StageContext
 
-__all__ = ["SCHEMA", "EXPERIMENTS", "recipe_hash", "identify_model", "run"]  # identify_model: benchmarks use it
-
-SCHEMA = "ambdesign.identify"
-EXPERIMENTS = ["experiments/prbs/u", "experiments/prbs/y", "experiments/validation/y",
-               "experiments/validation/excitation", "experiments/sweep/freq_hz", "experiments/sweep/P_re",
-               "experiments/sweep/P_im", "experiments/dt_s"]
-
-
-def recipe_hash(r: Recipe) -> str:
-    return section_sha256(r.identify)
+__all__ = ["identify_model", "run"]  # identify_model: benchmarks use it
 
 
 @dataclass
 class _Inputs:
     src: Path
     dt: float
-    d: dict  # the experiment datasets of plant.h5
+    plant: PlantArtefact  # what a rig gives: the records, the sweep, the initial controller
     K: object  # the initial controller (control.StateSpace)
+    f: np.ndarray  # sweep frequencies (Hz)
     P: np.ndarray  # sweep FRD (F, 4, 4)
     truth: tuple | None  # labelled truth (A, B, C, D) at 0 Hz, for the truth_ metrics only
 
@@ -47,15 +39,14 @@ class _Inputs:
 def run(ctx: StageContext) -> Path:
     spec = ctx.recipe.identify
     inp = _read_inputs(ctx)
-    d, dt, f = inp.d, inp.dt, inp.d["experiments/sweep/freq_hz"]
-    u, y = d["experiments/prbs/u"], d["experiments/prbs/y"]
+    pl, dt, f = inp.plant, inp.dt, inp.f
+    u, y = pl.prbs["u"], pl.prbs["y"]
     check_record(u, y, spec.na, spec.nb, spec.nk, name=f"{inp.src}: experiments/prbs")
     ctx.log(f"ARX(na={spec.na}, nb={spec.nb}, nk={spec.nk}) on {len(u)} samples")
     arx, full, model, hsv = identify_model(u, y, spec.na, spec.nb, spec.nk, spec.order)
     n = model[0].shape[0]
     ctx.log(f"realised {full[0].shape[0]} states" + (f", reduced to {n}" if n < full[0].shape[0] else ""))
-    mc = check_model(model, inp.K, d["experiments/validation/excitation"], d["experiments/validation/y"], f, inp.P, dt,
-                     spec.frd_band_hz)
+    mc = check_model(model, inp.K, pl.validation["excitation"], pl.validation["y"], f, inp.P, dt, spec.frd_band_hz)
     metrics = {
         "n_states": int(n),
         "arx_states": int(full[0].shape[0]),
@@ -79,25 +70,25 @@ def run(ctx: StageContext) -> Path:
                 f"{np.round(tc.unstable_poles_hz, 1)} Hz ({tc.pole_error_percent:.1f} %)")
     figs.identify_bode(ctx.figures / "identify_bode.png", ctx.recipe.name, fd, H, n, f, inp.P,
                        None if tc is None else tc.P_truth)
-    systems = {"model": _system(model, dt), "arx_realisation": _system(full, dt)}
-    if "experiments/prbs_at_speed/u" in d:
-        _model_at_speed(ctx, inp, systems, metrics)
-    data = {"arx/A": np.array(arx.A), "arx/B": np.array(arx.B), "arx/nk": np.array(arx.nk),
-            "reduction/hankel_singular_values": hsv, "frd/freq_hz": f, "frd/P_re": inp.P.real, "frd/P_im": inp.P.imag}
-    return _write(ctx, metrics, systems, data)
+    art = IdentifyArtefact(metrics=metrics, model=_system(model, dt), arx_realisation=_system(full, dt),
+                           arx={"A": np.array(arx.A), "B": np.array(arx.B), "nk": np.array(arx.nk)},
+                           reduction={"hankel_singular_values": hsv}, frd=frd_group(f, inp.P))
+    if pl.prbs_at_speed:
+        _model_at_speed(ctx, inp, art)
+    return art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)
 
 
-def _model_at_speed(ctx: StageContext, inp: _Inputs, systems: dict, metrics: dict):
+def _model_at_speed(ctx: StageContext, inp: _Inputs, art: IdentifyArtefact):
     """A model at speed from the spinning record: the synchronous unbalance and runout (and their
     second harmonics) are regressed out along the encoder angle first; they are no response to
     the excitation, and left in they bias the ARX fit."""
-    spec, d = ctx.recipe.identify, inp.d
-    ua, ya = remove_synchronous(d["experiments/prbs_at_speed/angle_rad"], d["experiments/prbs_at_speed/u"],
-                                d["experiments/prbs_at_speed/y"])
-    check_record(ua, ya, spec.na, spec.nb, spec.nk, name=f"{inp.src}: experiments/prbs_at_speed")
+    spec, rec = ctx.recipe.identify, inp.plant.prbs_at_speed
+    ua, ya = remove_synchronous(rec["angle_rad"], rec["u"], rec["y"])
+    check_record(ua, ya, spec.na, spec.nb, spec.nk, name=f"{inp.src}: the PRBS record at speed")
     _, _, ms, _ = identify_model(ua, ya, spec.na, spec.nb, spec.nk, spec.order)
-    v = float(d["experiments/prbs_at_speed/speed_hz"])
-    systems["model_at_speed"] = _system(ms, inp.dt)
+    v = float(rec["speed_hz"])
+    art.model_at_speed = _system(ms, inp.dt)
+    metrics = art.metrics
     metrics["speed_model_hz"] = v
     metrics["speed_model_unstable_poles_hz"] = val.unstable_poles_hz(ms[0], inp.dt).tolist()
     ctx.log(f"model at {v:g} Hz spin from the spinning PRBS record ({ms[0].shape[0]} states, harmonics 1 and 2 of "
@@ -110,17 +101,12 @@ def _system(m, dt: float) -> System:
 
 def _read_inputs(ctx: StageContext) -> _Inputs:
     src = ctx.input_files["plant"]
-    plant = read_artefact(src, "ambdesign.plant", required=EXPERIMENTS, required_systems=["initial"])
-    d = plant.data
-    dt = float(d["experiments/dt_s"])
+    plant = PlantArtefact.read(src)
+    if plant.dt_s is None:
+        raise DataError(f"{src}: holds no experiments (no sample period recorded); re-run `amb plant`")
+    dt = float(plant.dt_s)
     if abs(dt - ctx.recipe.dt_s) > 1e-12 * dt:
         raise DataError(f"{src}: experiments were recorded at dt = {dt} s, the recipe's dt_s is {ctx.recipe.dt_s} s")
-    truth = plant.systems.get("truth_0hz")
-    P = d["experiments/sweep/P_re"] + 1j * d["experiments/sweep/P_im"]
-    return _Inputs(src, dt, d, plant.systems["initial"].to_control(), P,
-                   None if truth is None else (truth.A, truth.B, truth.C, truth.D))
-
-
-def _write(ctx: StageContext, metrics: dict, systems: dict, data: dict) -> Path:
-    return write_artefact(ctx.out_dir / "identify.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
-                          metrics=metrics, systems=systems, data=data)
+    truth = plant.truth_models().get(truth_label(0.0))
+    f, P = sweep_frd(plant.sweep)
+    return _Inputs(src, dt, plant, plant.initial.to_control(), f, P, truth)

@@ -25,29 +25,23 @@ from pathlib import Path
 import control as ct
 import numpy as np
 
-from ..artefact import Artefact, System, read_artefact, write_artefact
+from ..artefact import System
+from ..artefacts import (DetectArtefact, IdentifyArtefact, InvertArtefact, PlantArtefact, StabiliseArtefact,
+                         truth_label)
 from ..errors import GateError
 from ..figures import invert as fig
 from ..invert import dobc as db
 from ..invert.design import TABLE_COLUMNS, InversionOptions, design_inversions, error_curves
 from ..numerics import is_schur
-from ..recipe import Recipe, section_sha256
 from .context import StageContext
-from .plant import speed_key
-
-SCHEMA = "ambdesign.invert"
-
-
-def recipe_hash(r: Recipe) -> str:
-    return section_sha256(r.invert, r.afc.objective)  # the DOBC settings are inside r.invert
 
 
 @dataclass
 class Inputs:
-    stab: Artefact
-    ident: Artefact
-    det: Artefact
-    plant: Artefact
+    stab: StabiliseArtefact
+    ident: IdentifyArtefact
+    det: DetectArtefact
+    plant: PlantArtefact
 
 
 @dataclass
@@ -65,17 +59,16 @@ class DOBCResult:
 
 
 def _read_inputs(ctx: StageContext) -> Inputs:
-    return Inputs(stab=read_artefact(ctx.input_files["stabilise"], "ambdesign.stabilise", required_systems=["G_r1", "G_r2"]),
-                  ident=read_artefact(ctx.input_files["identify"], "ambdesign.identify", required_systems=["model"]),
-                  det=read_artefact(ctx.input_files["detect"], "ambdesign.detect"),
-                  plant=read_artefact(ctx.input_files["plant"], "ambdesign.plant"))
+    f = ctx.input_files
+    return Inputs(stab=StabiliseArtefact.read(f["stabilise"]), ident=IdentifyArtefact.read(f["identify"]),
+                  det=DetectArtefact.read(f["detect"]), plant=PlantArtefact.read(f["plant"]))
 
 
-def _inversion_plants(stab: Artefact, objective: str) -> dict:
+def _inversion_plants(stab: StabiliseArtefact, objective: str) -> dict:
     """config -> (A, B, C, D, dt) of G_ur1, G_ur2 and, for objective y, G_yr1 (called 3 here)."""
-    cases = [(1, "G_r1", slice(0, 4)), (2, "G_r2", slice(0, 4))] + ([(3, "G_r1", slice(4, 8))] if objective == "y" else [])
-    return {cfg: (stab.systems[k].A, stab.systems[k].B, stab.systems[k].C[o], stab.systems[k].D[o], stab.systems[k].dt)
-            for cfg, k, o in cases}
+    cases = [(1, stab.G_r1, slice(0, 4)), (2, stab.G_r2, slice(0, 4))] + \
+        ([(3, stab.G_r1, slice(4, 8))] if objective == "y" else [])
+    return {cfg: (S.A, S.B, S.C[o], S.D[o], S.dt) for cfg, S, o in cases}
 
 
 def run(ctx: StageContext) -> Path:
@@ -107,23 +100,22 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
     speed; otherwise the DOBC is not written (the inversion filters,
     independent of it, still are) and ``dobc_available`` = 0 says why."""
     spec = ctx.recipe.invert.dobc
-    m = inp.ident.systems["model"]
+    m = inp.ident.model
     A, B, C, dt = m.A, m.B, m.C, m.dt
-    K = inp.stab.systems["lqgi"].to_control()
+    K = inp.stab.lqgi.to_control()
     W, Wu = db.weights(spec.tones_hz, spec.peak, spec.zeta, spec.wu, spec.fu_hz, spec.wu_ratio, dt)
     t0 = time.perf_counter()
-    designs = {"q0": db.design_q0(A, B, C, inp.stab.data["lqgi/L0"], dt, W, Wu, spec.rho, spec.reduce_tolerance),
-               "bank": db.design_bank(A, B, C, dt, [inp.det.systems[f"residual_{i}"].to_control() for i in range(1, 5)],
+    designs = {"q0": db.design_q0(A, B, C, inp.stab.lqgi_gains["L0"], dt, W, Wu, spec.rho, spec.reduce_tolerance),
+               "bank": db.design_bank(A, B, C, dt, [R.to_control() for R in inp.det.residual.values()],
                                       W, Wu, spec.rho, spec.reduce_tolerance)}
     plants = {"model": (A, B, C, np.zeros((4, 4)))}
-    if "model_at_speed" in inp.ident.systems:  # rig check: what the rig gives at speed, the model identified spinning
-        ms = inp.ident.systems["model_at_speed"]
+    if inp.ident.model_at_speed is not None:  # rig check: what the rig gives at speed, the model identified spinning
+        ms = inp.ident.model_at_speed
         plants["model_at_speed"] = (ms.A, ms.B, ms.C, ms.D)
-    speeds = inp.plant.data.get("truth/speeds_hz", None)
-    if "truth_0hz" in inp.plant.systems:  # truth check: the high-order plant at standstill and top speed
-        for sk in sorted({"truth_0hz", speed_key(float(np.max(speeds)) if speeds is not None else 0.0)}):
-            T = inp.plant.systems[sk]
-            plants[sk] = (T.A, T.B, T.C, T.D)
+    every = inp.plant.truth_models()
+    if truth_label(0.0) in every:  # truth check: the high-order plant at standstill and top speed
+        for sk in sorted({truth_label(0.0), truth_label(inp.plant.max_speed_hz)}):
+            plants[sk] = every[sk]
     assessed = {k: db.assess(dd, A, B, C, dt, spec.tones_hz, spec.band_hz, plants, K) for k, dd in designs.items()}
     for k, a in assessed.items():
         ctx.log(f"dobc {k}: gamma {designs[k].gamma:.3f}, |1 - G_ii| at {spec.tones_hz} Hz {a.error_db_target_at_tones:.1f} dB "
@@ -149,9 +141,9 @@ def _why(res: DOBCResult) -> str:
     return ", ".join(f"{k} (spectral radius {v:.6f})" for k, v in res.failed.items())
 
 
-def _figures(ctx: StageContext, design, stab: Artefact, delays):
+def _figures(ctx: StageContext, design, stab: StabiliseArtefact, delays):
     fig.error_vs_delay(ctx.figures / "invert_error_vs_delay.png", design.rows, delays, ctx.recipe.name)
-    S = stab.systems["G_r1"]  # singular values of E over frequency for each delay, configuration 1, H-inf vs H2
+    S = stab.G_r1  # singular values of E over frequency for each delay, configuration 1, H-inf vs H2
     f, sv = error_curves(ct.ss(S.A, S.B, S.C[:4], S.D[:4], S.dt), design.filters, delays)
     fig.error_frequency(ctx.figures / "invert_error_frequency.png", f, sv, ctx.recipe.name)
 
@@ -164,7 +156,7 @@ def _metrics(spec, design) -> dict:
     for d in spec.delays:
         rr = rows[(cfg, d)]
         nm = rr["hinf_norm"] if meth == "hinf" else rr.get("h2_hinf", np.inf)
-        metrics[f"fr_hinf_error_d{d}"] = fin(nm)
+        metrics[InvertArtefact.error_metric(d, "u")] = fin(nm)
         metrics[f"fr_hinf_error_db_d{d}"] = float(20 * np.log10(nm)) if np.isfinite(nm) else -1.0
         metrics[f"fr_bound_d{d}"] = fin(rr["pick_bound"])
         metrics[f"fr_floor_d{d}"] = fin(rr["single_zero_floor"])
@@ -178,7 +170,7 @@ def _metrics(spec, design) -> dict:
         metrics["fr_highpass_corner_hz"] = spec.highpass_corner_hz
     for d in spec.delays:  # imbalance compensation (r1 -> y), when the afc objective asks for it
         if (3, d) in rows:
-            metrics[f"fr_y_hinf_error_d{d}"] = fin(rows[(3, d)]["hinf_norm"])
+            metrics[InvertArtefact.error_metric(d, "y")] = fin(rows[(3, d)]["hinf_norm"])
             metrics[f"fr_y_bound_d{d}"] = float(rows[(3, d)]["pick_bound"])
     return metrics
 
@@ -197,7 +189,7 @@ def _dobc_payload(spec, res: DOBCResult) -> tuple[dict, dict, dict]:
     worst = {f"dobc_rho_worst_{k}": v for k, v in res.worst.items()}
     if res.failed:
         metrics.update({"dobc_available": 0, "q0_order": q0.orders[0], "dobc_frozen_alpha_cases": res.n_alphas}, **worst)
-        return metrics, {}, {"dobc_tones_hz": tones, "dobc_unavailable_reason": np.array(_why(res), dtype="S")}
+        return metrics, {}, {"dobc_tones_hz": tones, "dobc_unavailable_reason": _why(res)}
     metrics.update({
         "dobc_available": 1, "dobc_estimator_q0": int(spec.estimator == "q0"),
         "q0_order": q0.orders[0], "q0_order_reduced": q0.orders[1], "dobc_filter_orders": res.designs["bank"].orders,
@@ -212,7 +204,7 @@ def _dobc_payload(spec, res: DOBCResult) -> tuple[dict, dict, dict]:
                                                [f"u{i}" for i in range(1, 5)], r),
                "dobc_Ry": System.from_matrices(chosen.Ry.A, chosen.Ry.B, chosen.Ry.C, chosen.Ry.D, dt,
                                                [f"y{i}" for i in range(1, 5)], r)}
-    return metrics, systems, {"dobc_tones_hz": tones}
+    return metrics, systems, {"dobc_tones_hz": tones}  # field names of InvertArtefact
 
 
 def _write(ctx: StageContext, design, chosen: dict, dobc: DOBCResult, seconds: float) -> Path:
@@ -220,21 +212,18 @@ def _write(ctx: StageContext, design, chosen: dict, dobc: DOBCResult, seconds: f
     spec = ctx.recipe.invert
     cfg, meth = spec.configuration, spec.method
     afc_in = [f"afc{i}" for i in range(1, 5)]
-    systems = {f"F_R_y_d{d}": System.from_matrices(F.A, F.B, F.C, F.D, F.dt, afc_in, [f"r1_{i}" for i in range(1, 5)])
-               for d in spec.delays if (F := design.filters.get((3, meth, d))) is not None}
-    systems.update({f"F_R_d{d}": System.from_matrices(F.A, F.B, F.C, F.D, F.dt, afc_in, [f"r{cfg}_{i}" for i in range(1, 5)])
-                    for d, F in chosen.items() if F is not None})
-    data = {"table": design.table(), "table_columns": np.array(TABLE_COLUMNS, dtype="S"),
-            "notes": np.array(design.notes(), dtype="S"),
-            "delays": np.array([d for d in spec.delays if chosen[d] is not None]),
-            "delays_y": np.array([d for d in spec.delays if (3, meth, d) in design.filters] or [-1])}
     metrics = _metrics(spec, design)
-    dm, dsys, ddata = _dobc_payload(spec.dobc, dobc)
-    metrics.update(dm)
-    systems.update(dsys)
-    data.update(ddata)
-    metrics["design_seconds"] = seconds
-    return write_artefact(ctx.out_dir / "invert.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
-                          metrics=metrics, systems=systems, data=data,
-                          attrs={"problem": f"F_R = argmin ||M z^-d I - G F|| (eq. 5.37), M = {spec.reference}",
-                                 "configuration": cfg, "method": meth})
+    dm, dsys, dfields = _dobc_payload(spec.dobc, dobc)
+    metrics.update(dm, design_seconds=seconds)
+    art = InvertArtefact(
+        metrics=metrics, configuration=cfg, method=meth,
+        problem=f"F_R = argmin ||M z^-d I - G F|| (eq. 5.37), M = {spec.reference}",
+        F_R_y={d: System.from_matrices(F.A, F.B, F.C, F.D, F.dt, afc_in, [f"r1_{i}" for i in range(1, 5)])
+               for d in spec.delays if (F := design.filters.get((3, meth, d))) is not None},
+        F_R={d: System.from_matrices(F.A, F.B, F.C, F.D, F.dt, afc_in, [f"r{cfg}_{i}" for i in range(1, 5)])
+             for d, F in chosen.items() if F is not None},
+        table=design.table(), table_columns=list(TABLE_COLUMNS), notes=design.notes(),
+        delays=np.array([d for d in spec.delays if chosen[d] is not None]),
+        delays_y=np.array([d for d in spec.delays if (3, meth, d) in design.filters] or [-1]),
+        **dsys, **dfields)
+    return art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)

@@ -12,24 +12,18 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artefact import System, write_artefact
+from ..artefact import System
+from ..artefacts import PlantArtefact, frd_group
 from ..bench import experiments as ex
 from ..bench import summary
 from ..bench.fileplant import load_state_space
 from ..bench.initial import initial_controller
 from ..bench.measured import read_record, read_sweep
 from ..bench.spindle import FORCE_NAMES, INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS, Spindle, build_spindle
-from ..bench.summary import pole_summary, speed_key  # noqa: F401 - speed_key is imported by other stages
 from ..errors import DataError, GateError
 from ..figures import plant as figs
-from ..recipe import BenchPlant, FEPlant, MeasuredPlant, Recipe, section_sha256
+from ..recipe import BenchPlant, FEPlant, MeasuredPlant
 from .context import StageContext
-
-SCHEMA = "ambdesign.plant"
-
-
-def recipe_hash(r: Recipe) -> str:
-    return section_sha256(r.plant, r.experiment, r.dt_s)
 
 
 @dataclass
@@ -51,9 +45,7 @@ class _Plant:
     noise_um: float
     clearance_um: float | None = None
     u_lim_v: float | None = None
-    metrics: dict = field(default_factory=dict)
-    systems: dict = field(default_factory=dict)
-    data: dict = field(default_factory=dict)
+    art: PlantArtefact = field(default_factory=PlantArtefact)  # the truth part of the artefact
 
 
 def run(ctx: StageContext) -> Path:
@@ -71,24 +63,25 @@ def run(ctx: StageContext) -> Path:
             f"the initial controller ({'experiment.controller' if r.experiment.controller else 'experiment.pid'}) "
             f"does not stabilise the plant: closed-loop spectral radius {rho:.5f} at {worst:g} Hz spin "
             "(must be < 1); retune it before any experiment")
-    pl.metrics.update(initial_controller_spectral_radius=rho, initial_controller_states=int(K.nstates))
-    pl.systems["initial"] = _controller_system(K)
+    art = pl.art
+    art.metrics.update(initial_controller_spectral_radius=rho, initial_controller_states=int(K.nstates))
+    art.initial = _controller_system(K)
 
     spins = r.experiment.prbs_at_speed and isinstance(pl.sim, Spindle) and max(speeds) > 0
     at_speed = float(max(speeds)) if spins else None
     es = ex.run_experiments(pl.sim, K, dt, pl.substeps, r.experiment, pl.noise_um, at_speed, log=ctx.log)
-    data = {**pl.data, **_experiment_data(es, dt)}
     _gate_records(es.records, pl)
+    _experiment_data(art, es, dt)
     recs = es.records
-    pl.metrics.update(prbs_samples=int(len(recs["prbs"].u)), validation_samples=int(len(recs["validation"].u)),
+    art.metrics.update(prbs_samples=int(len(recs["prbs"].u)), validation_samples=int(len(recs["validation"].u)),
                       prbs_y_rms_um=summary.rms(recs["prbs"].y), sweep_n_freq=int(len(es.f_hz)))
     # labelled truth check: how far the measured FRD is from the linear high-order model
     truth0 = pl.truths[speeds[0]]
     med, mx = summary.sweep_truth_error_db(es.f_hz, es.P, truth0, dt)
-    pl.metrics.update(truth_sweep_error_db_median=med, truth_sweep_error_db_max=mx)
+    art.metrics.update(truth_sweep_error_db_median=med, truth_sweep_error_db_max=mx)
 
     figs.plant_bode(ctx.figures / "plant_bode.png", r.name, *summary.truth_bode(truth0, dt), es.f_hz, es.P)
-    return _write(ctx, pl.metrics, pl.systems, data)
+    return _write(ctx, art)
 
 
 def _read_inputs(ctx: StageContext) -> _Inputs:
@@ -117,42 +110,36 @@ def _bench_plant(ctx: StageContext) -> _Plant:
     speeds = sorted(set(spec.speeds_hz))
     pl = _Plant(sp, {v: sp.discrete(v, dt) for v in speeds}, spec.substeps, spec.sensors.noise_std_um,
                 spec.touchdown.clearance_um, spec.amplifier.command_limit_v)
+    art = pl.art
     for v, (A, B, C, D) in pl.truths.items():
-        pl.systems[speed_key(v)] = System.from_matrices(A, B[:, :4], C, D[:, :4], dt, INPUT_NAMES, OUTPUT_NAMES,
-                                                        INPUT_UNITS, OUTPUT_UNITS)
-        pl.systems[speed_key(v).replace("truth_", "truth_force_")] = System.from_matrices(
-            A, B[:, 4:], C, D[:, 4:], dt, FORCE_NAMES, OUTPUT_NAMES, ["N"] * 4, OUTPUT_UNITS)
-    pl.data["truth/speeds_hz"] = np.array(speeds, float)
-    for k in ["ks", "ki", "km", "i0", "g0"]:
-        pl.data[f"truth/bench/{k}"] = np.asarray(getattr(sp, k), float)
-    pl.data["truth/bench/free_modes_hz"] = sp.w / (2 * np.pi)
-    pl.metrics.update(summary.bench_metrics(sp, speeds, pl.truths[speeds[0]][0].shape[0], dt))
+        art.truth[v] = System.from_matrices(A, B[:, :4], C, D[:, :4], dt, INPUT_NAMES, OUTPUT_NAMES,
+                                            INPUT_UNITS, OUTPUT_UNITS)
+        art.truth_force[v] = System.from_matrices(A, B[:, 4:], C, D[:, 4:], dt, FORCE_NAMES, OUTPUT_NAMES,
+                                                  ["N"] * 4, OUTPUT_UNITS)
+    art.truth_speeds_hz = np.array(speeds, float)
+    art.truth_bench = {k: np.asarray(getattr(sp, k), float) for k in ["ks", "ki", "km", "i0", "g0"]}
+    art.truth_bench["free_modes_hz"] = sp.w / (2 * np.pi)
+    art.metrics.update(summary.bench_metrics(sp, speeds, pl.truths[speeds[0]][0].shape[0], dt))
     return pl
 
 
 def _file_plant(P: tuple, spec, dt: float) -> _Plant:
     """A user's plant file: its one model is the truth at 0 Hz; no touchdown or command limit."""
     pl = _Plant(P, {0.0: P}, 1, spec.noise_std_um)
-    pl.systems["truth_0hz"] = System.from_matrices(*P, dt, INPUT_NAMES, OUTPUT_NAMES, INPUT_UNITS, OUTPUT_UNITS)
-    pl.metrics.update(summary.file_metrics(P[0], dt))
+    pl.art.truth[0.0] = System.from_matrices(*P, dt, INPUT_NAMES, OUTPUT_NAMES, INPUT_UNITS, OUTPUT_UNITS)
+    pl.art.metrics.update(summary.file_metrics(P[0], dt))
     return pl
 
 
-def _experiment_data(es: ex.ExperimentSet, dt: float) -> dict:
-    data = {}
+def _experiment_data(art: PlantArtefact, es: ex.ExperimentSet, dt: float):
+    """The records and the sweep into the artefact (what a rig gives)."""
     for name, rec in es.records.items():
-        data[f"experiments/{name}/u"] = rec.u
-        data[f"experiments/{name}/y"] = rec.y
-        data[f"experiments/{name}/excitation"] = es.excitation[name]
-        if name == "prbs_at_speed":
-            data["experiments/prbs_at_speed/speed_hz"] = np.array(es.speed_hz)
-            # the encoder angle of the record (constant speed from angle 0 at its first sample)
-            data["experiments/prbs_at_speed/angle_rad"] = es.angle_rad
-    data["experiments/sweep/freq_hz"] = es.f_hz
-    data["experiments/sweep/P_re"] = es.P.real
-    data["experiments/sweep/P_im"] = es.P.imag
-    data["experiments/dt_s"] = np.array(dt)
-    return data
+        setattr(art, name, {"u": rec.u, "y": rec.y, "excitation": es.excitation[name]})
+    if "prbs_at_speed" in es.records:
+        # the encoder angle of the record (constant speed from angle 0 at its first sample)
+        art.prbs_at_speed.update(speed_hz=np.array(es.speed_hz), angle_rad=es.angle_rad)
+    art.sweep = frd_group(es.f_hz, es.P)
+    art.dt_s = np.array(dt)
 
 
 def _gate_records(recs: dict, pl: _Plant):
@@ -175,26 +162,22 @@ def _controller_system(K) -> System:
 def _run_measured(ctx: StageContext, K, inp: _Inputs) -> Path:
     """A real rig's records: checked, then stored in the same layout as the bench's; no truth."""
     spec = ctx.recipe.plant
-    data = {"experiments/dt_s": np.array(ctx.recipe.dt_s)}
-    metrics: dict = {"source": "measured"}
+    art = PlantArtefact(initial=_controller_system(K), dt_s=np.array(ctx.recipe.dt_s))
+    metrics = art.metrics
+    metrics["source"] = "measured"
     for name, rec in inp.records.items():
-        data[f"experiments/{name}/u"] = rec.u
-        data[f"experiments/{name}/y"] = rec.y
-        data[f"experiments/{name}/excitation"] = rec.excitation if rec.excitation is not None else np.zeros_like(rec.u)
+        setattr(art, name, {"u": rec.u, "y": rec.y,
+                            "excitation": rec.excitation if rec.excitation is not None else np.zeros_like(rec.u)})
         metrics[f"{name}_samples"] = int(len(rec.u))
     f, P = inp.sweep
-    data["experiments/sweep/freq_hz"] = f
-    data["experiments/sweep/P_re"] = P.real
-    data["experiments/sweep/P_im"] = P.imag
+    art.sweep = frd_group(f, P)
     metrics["sweep_n_freq"] = int(len(f))
     ctx.log(f"measured records read: {metrics['prbs_samples']} + {metrics['validation_samples']} samples, "
             f"{len(f)} sweep frequencies")
     inputs = dict(ctx.input_files, prbs_record=Path(spec.prbs_path), validation_record=Path(spec.validation_path),
                   sweep_record=Path(spec.sweep_path))
-    return _write(ctx, metrics, {"initial": _controller_system(K)}, data, inputs)
+    return _write(ctx, art, inputs)
 
 
-def _write(ctx: StageContext, metrics: dict, systems: dict, data: dict, inputs: dict | None = None) -> Path:
-    return write_artefact(ctx.out_dir / "plant.h5", SCHEMA, recipe_sha256=ctx.recipe_hash,
-                          inputs=ctx.input_files if inputs is None else inputs, metrics=metrics, systems=systems,
-                          data=data)
+def _write(ctx: StageContext, art: PlantArtefact, inputs: dict | None = None) -> Path:
+    return art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files if inputs is None else inputs)

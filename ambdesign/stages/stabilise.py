@@ -12,23 +12,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artefact import System, read_artefact, write_artefact
+from ..artefact import System
+from ..artefacts import IdentifyArtefact, PlantArtefact, StabiliseArtefact, sweep_frd, truth_label
 from ..bench.spindle import INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS
 from ..errors import GateError
 from ..figures import stabilise as figs
 from ..numerics import closed_loop_radius
-from ..recipe import Recipe, section_sha256
 from ..stabilise import gate as gt
 from ..stabilise.search import PARAMS, DesignSet, search, weights
 from .context import StageContext
-from .plant import speed_key
 
-SCHEMA = "ambdesign.stabilise"
 E_NAMES = [f"e{i}" for i in range(1, 5)]
-
-
-def recipe_hash(r: Recipe) -> str:
-    return section_sha256(r.stabilise)
 
 
 @dataclass
@@ -60,7 +54,7 @@ def run(ctx: StageContext) -> Path:
 
     # ---- figures: singular values of S and T (model and truth), closed-loop poles -----------
     K = chosen["lqgi"].lqgi.controller
-    shown = {"truth_0hz", speed_key(inp.max_speed_hz)}
+    shown = {truth_label(0.0), truth_label(inp.max_speed_hz)}
     plants = {"model": inp.model, **{k: T for k, T in inp.truths.items() if k in shown}}
     figs.sensitivity(ctx.figures / "stabilise_sensitivity.png", ctx.recipe.name, ds.f_dense,
                      gt.sensitivity_curves(plants, K, ds.f_dense, inp.dt))
@@ -130,33 +124,23 @@ def _metrics(spec, L, gate: dict, truth_checked: bool) -> dict:
 
 
 def _read_inputs(ctx: StageContext) -> _Inputs:
-    ident = read_artefact(ctx.input_files["identify"], "ambdesign.identify", required_systems=["model"],
-                          required=["frd/freq_hz", "frd/P_re", "frd/P_im"])
-    m = ident.systems["model"]
-    plant = read_artefact(ctx.input_files["plant"], "ambdesign.plant")
-    truths = {k: (s.A, s.B, s.C, s.D) for k, s in plant.systems.items()
-              if k.startswith("truth_") and not k.startswith("truth_force_")}
-    return _Inputs((m.A, m.B, m.C, m.D), m.dt, ident.data["frd/freq_hz"],
-                   ident.data["frd/P_re"] + 1j * ident.data["frd/P_im"], truths,
-                   float(np.max(plant.data.get("truth/speeds_hz", [0.0]))))
+    ident = IdentifyArtefact.read(ctx.input_files["identify"])
+    m = ident.model
+    plant = PlantArtefact.read(ctx.input_files["plant"])
+    return _Inputs((m.A, m.B, m.C, m.D), m.dt, *sweep_frd(ident.frd), plant.truth_models(), plant.max_speed_hz)
 
 
 def _write(ctx: StageContext, chosen: dict, tables: dict, metrics: dict, dt: float) -> Path:
-    systems, data = {}, {}
+    art = StabiliseArtefact(metrics=metrics, controller_convention="input e = r - y (um), output u (V)",
+                            candidate_columns=PARAMS + ["score", "feasible"])
     for name, c in chosen.items():
         K = c.lqgi.controller
-        systems[name] = System.from_matrices(K.A, K.B, K.C, K.D, dt, E_NAMES, INPUT_NAMES, OUTPUT_UNITS, INPUT_UNITS)
-        for k in ("K0", "Ki", "L0"):
-            data[f"{name}/{k}"] = getattr(c.lqgi, k)
-        data[f"{name}/log10_weights"] = c.lg
-        data[f"{name}/candidates"] = tables[name]
+        setattr(art, name, System.from_matrices(K.A, K.B, K.C, K.D, dt, E_NAMES, INPUT_NAMES, OUTPUT_UNITS, INPUT_UNITS))
+        setattr(art, f"{name}_gains", {"K0": c.lqgi.K0, "Ki": c.lqgi.Ki, "L0": c.lqgi.L0, "log10_weights": c.lg,
+                                        "candidates": tables[name]})
     L = chosen["lqgi"]
-    for key, sys_ in (("G_r1", L.lqgi.maps_r1()), ("G_r2", L.lqgi.maps_r2())):
-        names = ["r1_" + str(i) for i in range(1, 5)] if key == "G_r1" else ["r2_" + str(i) for i in range(1, 5)]
-        systems[key] = System.from_matrices(sys_.A, sys_.B, sys_.C, sys_.D, dt, names, INPUT_NAMES + OUTPUT_NAMES,
-                                            ["um"] * 4 if key == "G_r1" else ["V"] * 4, INPUT_UNITS + OUTPUT_UNITS)
-    data["candidate_columns"] = np.array(PARAMS + ["score", "feasible"], dtype="S")
-    data["lqgi/weights_json"] = np.array(str(weights(L.lg)), dtype="S")
-    return write_artefact(ctx.out_dir / "stabilise.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
-                          metrics=metrics, systems=systems, data=data,
-                          attrs={"controller_convention": "input e = r - y (um), output u (V)"})
+    art.weights_json = str(weights(L.lg))
+    for cfg, sys_, unit in ((1, L.lqgi.maps_r1(), "um"), (2, L.lqgi.maps_r2(), "V")):
+        setattr(art, f"G_r{cfg}", System.from_matrices(sys_.A, sys_.B, sys_.C, sys_.D, dt, [f"r{cfg}_{i}" for i in range(1, 5)],
+                                                   INPUT_NAMES + OUTPUT_NAMES, [unit] * 4, INPUT_UNITS + OUTPUT_UNITS))
+    return art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)

@@ -12,20 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artefact import read_artefact, write_artefact
+from ..artefacts import (AFCArtefact, DetectArtefact, IdentifyArtefact, InvertArtefact, PlantArtefact,
+                         StabiliseArtefact, VerifyArtefact)
 from ..bench.spindle import build_spindle
-from ..errors import RecipeError
-from ..recipe import BenchPlant, FEPlant, Recipe, section_sha256
+from ..errors import ArtefactError, RecipeError
+from ..recipe import BenchPlant, FEPlant
 from ..verify import registry
 from ..verify.registry import DesignUnavailable, ScenarioContext
 from .context import StageContext
-
-SCHEMA = "ambdesign.verify"
-
-
-def recipe_hash(r: Recipe) -> str:
-    return section_sha256(r.verify, r.plant, r.dt_s, r.detect)
-
 
 def run(ctx: StageContext) -> Path:
     """Each scenario of the recipe: look up its kind, run it on the truth plant, draw its figure,
@@ -54,29 +48,25 @@ def _read_inputs(ctx: StageContext) -> ScenarioContext | None:
     from ..verify.detect_scenarios import DetectBank
 
     f = ctx.input_files
-    stab = functools.cache(lambda: read_artefact(f["stabilise"], "ambdesign.stabilise", required_systems=["lqgi", "liftoff"]))
+    stab = functools.cache(lambda: StabiliseArtefact.read(f["stabilise"]))
 
     def dobc():
-        inv = read_artefact(f["invert"], "ambdesign.invert")
-        if "dobc_Q" not in inv.systems:
-            why = np.asarray(inv.data.get("dobc_unavailable_reason", b"not designed")).astype(str)
-            raise DesignUnavailable(f"{f['invert']}: no DOBC to verify: the invert stage's safety gate refused it ({why})")
-        return tuple(inv.systems[k].to_control() for k in ("dobc_Q", "dobc_Ru", "dobc_Ry"))
+        try:
+            return InvertArtefact.read(f["invert"]).dobc_systems()
+        except ArtefactError as exc:
+            raise DesignUnavailable(str(exc)) from None
 
     def identified():
-        m = read_artefact(f["identify"], "ambdesign.identify", required_systems=["model"]).systems["model"]
+        m = IdentifyArtefact.read(f["identify"]).model
         return (m.A, m.B, m.C, m.D)
 
     loaders = {
-        "initial controller": lambda: read_artefact(f["plant"], "ambdesign.plant", required_systems=["initial"])
-        .systems["initial"].to_control(),
-        "lqgi": lambda: stab().systems["lqgi"].to_control(),
-        "liftoff": lambda: stab().systems["liftoff"].to_control(),
+        "initial controller": lambda: PlantArtefact.read(f["plant"]).initial.to_control(),
+        "lqgi": lambda: stab().lqgi.to_control(),
+        "liftoff": lambda: stab().liftoff.to_control(),
         "handover_s": lambda: float(stab().metrics["handover_s"]),
-        "detect bank": lambda: DetectBank(read_artefact(f["detect"], "ambdesign.detect", required=[
-            "threshold", "u0", "window_samples", "residual_sizes"]), r.detect.decision),
-        "afc design": lambda: AFCDesign(read_artefact(f["afc"], "ambdesign.afc", required_systems=[
-            "lqgi_r1", "F_R", f"G_ur{r.afc.configuration}"])),
+        "detect bank": lambda: DetectBank(DetectArtefact.read(f["detect"]), r.detect.decision),
+        "afc design": lambda: AFCDesign(AFCArtefact.read(f["afc"])),
         "dobc": dobc,
         "identified model": identified,
     }
@@ -101,20 +91,15 @@ def _write(ctx: StageContext, results) -> Path:
         "scenarios": {x.name: {"passed": x.passed, "gates": {k: g.as_dict() for k, g in x.gates.items()},
                                "metrics": x.metrics} for x in results},
     }
-    metrics = {"passed": float(passed), "gates_total": float(sum(len(x.gates) for x in results)),
-               "gates_failed": float(sum(not g.passed for x in results for g in x.gates.values()))}
-    data = {}
+    art = VerifyArtefact(passed=passed, metrics={
+        "passed": float(passed), "gates_total": float(sum(len(x.gates) for x in results)),
+        "gates_failed": float(sum(not g.passed for x in results for g in x.gates.values()))})
     for x in results:
-        for k, v in x.metrics.items():
-            metrics[f"{x.name}.{k}"] = v
-        for k, g in x.gates.items():
-            metrics[f"{x.name}.gate.{k}"] = g.value if np.isfinite(g.value) else 1e300
-            if g.reason:
-                data[f"scenarios/{x.name}/{k}_reason"] = np.array(g.reason, dtype="S")
-        for k, v in x.series.items():
-            data[f"scenarios/{x.name}/{k}"] = v
-    out = write_artefact(ctx.out_dir / "verify.h5", SCHEMA, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files,
-                         metrics=metrics, data=data, attrs={"passed": passed})
+        art.metrics.update({f"{x.name}.{k}": v for k, v in x.metrics.items()})
+        art.metrics.update({f"{x.name}.gate.{k}": g.value if np.isfinite(g.value) else 1e300 for k, g in x.gates.items()})
+        art.series[x.name] = dict(x.series)
+        art.series[x.name].update({f"{k}_reason": np.array(g.reason, dtype="S") for k, g in x.gates.items() if g.reason})
+    out = art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)
     _write_json(ctx.out_dir / "verify.json", report)
     return out
 
@@ -127,5 +112,4 @@ def _write_json(path: Path, obj):
 
 
 def passed(path: Path) -> bool:
-    art = read_artefact(path, SCHEMA)
-    return bool(art.metrics.get("passed", 0.0))
+    return bool(VerifyArtefact.read(path).metrics.get("passed", 0.0))

@@ -24,14 +24,17 @@ from .result import Gate, ScenarioResult
 
 class AFCDesign:
     def __init__(self, art):
-        self.Kr1 = art.systems["lqgi_r1"].to_control()
-        self.F_R = art.systems["F_R"].to_control()
-        self.configuration = int(art.attrs.get("configuration", 1))
-        self.G = art.systems[f"G_ur{self.configuration}"].to_control()
+        """``art``: the :class:`ambdesign.artefacts.AFCArtefact`."""
+        self.Kr1 = art.lqgi_r1.to_control()
+        self.F_R = art.F_R.to_control()
+        self.configuration = int(art.configuration)
+        if self.configuration not in art.G_ur:
+            raise KeyError(f"{art.path}: no G_ur{self.configuration} for configuration {self.configuration}")
+        self.G = art.G_ur[self.configuration].to_control()
         m = art.metrics
         self.d, self.d1, self.d2 = int(m["delay"]), int(m["d1"]), int(m["d2"])
         self.mu, self.mu_double = float(m["mu"]), float(m["mu_double"])
-        self.objective = str(art.attrs.get("objective", "u"))  # the signal the AFC minimises
+        self.objective = str(art.objective)  # the signal the AFC minimises
         self.speed_model_hz = float(m.get("speed_model_hz", -1.0))
         self.p_at_speed_model = float(m.get("p_predicted_at_speed_model", -1.0))
         self.engage_hz = float(m.get("engage_speed_hz", 0.0))

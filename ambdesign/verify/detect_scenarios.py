@@ -21,18 +21,19 @@ class DetectBank:
     """What verify needs from ``detect.h5``."""
 
     def __init__(self, art, decision_spec):
-        m = 4
-        self.res = parallel([art.systems[f"residual_{i}"].to_control() for i in range(1, m + 1)])
-        self.est = parallel([art.systems[f"estimator_{i}"].to_control() for i in range(1, m + 1)])
-        self.direct = {k: art.systems[f"direct_{k}"].to_control() for k in ("case1", "case2") if f"direct_{k}" in art.systems}
-        self.direct_channels = {k: [int(c) - 1 for c in np.atleast_1d(art.data[f"direct_{k}/channels"])] for k in ("case1", "case2")}
-        self.direct_shift = {k: int(art.data[f"direct_{k}/shift"]) for k in ("case1", "case2")}
-        self.eps = np.asarray(art.data["threshold"], float)
-        self.u0 = np.asarray(art.data["u0"], float)
-        self.window = int(art.data["window_samples"])
-        self.norm_window = int(art.data["norm_window_samples"]) if "norm_window_samples" in art.data else 1
-        self.sizes = [int(s) for s in np.atleast_1d(art.data["residual_sizes"])]
-        self.delay = int(art.attrs["estimate_delay_samples"])
+        """``art``: the :class:`ambdesign.artefacts.DetectArtefact`; ``decision_spec``: the recipe's
+        ``detect.decision``."""
+        self.res = parallel([s.to_control() for s in art.residual.values()])
+        self.est = parallel([s.to_control() for s in art.estimator.values()])
+        self.direct = {k: s.to_control() for k, s in art.direct.items()}
+        self.direct_channels = {k: [int(c) - 1 for c in np.atleast_1d(v["channels"])] for k, v in art.direct_info.items()}
+        self.direct_shift = {k: int(v["shift"]) for k, v in art.direct_info.items()}
+        self.eps = np.asarray(art.threshold, float)
+        self.u0 = np.asarray(art.u0, float)
+        self.window = int(art.window_samples)
+        self.norm_window = int(art.norm_window_samples) if art.norm_window_samples is not None else 1
+        self.sizes = [int(s) for s in np.atleast_1d(art.residual_sizes)]
+        self.delay = int(art.estimate_delay_samples)
         self.dec = decision_spec
 
     @property
