@@ -12,7 +12,6 @@ from ambdesign.bench import summary
 from ambdesign.errors import GateError
 from ambdesign.recipe import load_recipe
 from ambdesign.stages import plant as plant_stage
-from ambdesign.stages.plant import speed_key
 from conftest import SMALL, write_recipe
 
 DT = 1e-4
@@ -65,8 +64,25 @@ def test_sweep_truth_error_is_zero_on_the_truth_and_6db_on_twice_it():
     assert med == pytest.approx(20 * np.log10(2)) and mx == pytest.approx(20 * np.log10(2))
 
 
-def test_speed_key_is_importable_from_the_stage():
-    assert speed_key(0.0) == "truth_0hz" and speed_key(12.5) == "truth_12p5hz"
+def test_truth_models_are_named_and_keyed_by_speed(tmp_path):
+    """A truth model stored at 12.5 Hz is called truth_12p5hz in the file (no dots in HDF5 and
+    MATLAB names) and comes back keyed by the float speed, apart from the force inputs' model."""
+    import h5py
+
+    from ambdesign.artefact import System
+    from ambdesign.artefacts import PlantArtefact, truth_label
+
+    S = System.from_matrices([[0.5]], [[1.0]], [[1.0]], [[0.0]], DT, ["u1"], ["y1"])
+    rec = {"u": np.zeros((3, 4)), "y": np.zeros((3, 4)), "excitation": np.zeros((3, 4))}
+    art = PlantArtefact(initial=S, dt_s=np.array(DT), prbs=rec, validation=rec,
+                        sweep={"freq_hz": np.ones(2), "P_re": np.zeros((2, 4, 4)), "P_im": np.zeros((2, 4, 4))},
+                        truth={0.0: S, 12.5: S}, truth_force={12.5: S})
+    p = art.write(tmp_path, recipe_sha256="x")
+    with h5py.File(p) as f:
+        assert sorted(f["systems"]) == ["initial", "truth_0hz", "truth_12p5hz", "truth_force_12p5hz"]
+    back = PlantArtefact.read(p)
+    assert sorted(back.truth) == [0.0, 12.5] and sorted(back.truth_force) == [12.5]
+    assert truth_label(12.5) == "truth_12p5hz" and set(back.truth_models()) == {"truth_0hz", "truth_12p5hz"}
 
 
 def _tiny(**plant):

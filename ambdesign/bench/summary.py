@@ -16,14 +16,6 @@ MODE_DEDUPE_HZ = 1.0
 SWEEP_TRUTH_BAND_HZ = 1000.0
 
 
-def speed_key(speed_hz: float) -> str:
-    """System name of the truth model at ``speed_hz`` (Hz), e.g. ``truth_0hz``, ``truth_12p5hz``
-    (declared once, by :class:`ambdesign.artefacts.PlantArtefact`)."""
-    from ..artefacts import truth_label
-
-    return truth_label(speed_hz)
-
-
 def pole_summary(A: np.ndarray, dt: float, continuous: bool = False) -> dict:
     """Unstable poles and lightly damped modes (Hz) below the Nyquist frequency.
 
