@@ -66,5 +66,5 @@ def test_impossible_case_reports_best_radius(tmp_path):
         raw["plant"][b]["capacity_n"] *= 900.0
     p = tmp_path / "impossible.yaml"
     p.write_text(yaml.safe_dump(raw))
-    with pytest.raises(GateError, match=r"spectral radius 1\.\d+"):
+    with pytest.raises(GateError, match=r"best reaches a closed-loop spectral radius [1-9]\.\d+"):
         commission(load_recipe(p), polish_evals=40)
