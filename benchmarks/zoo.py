@@ -111,8 +111,10 @@ def run_spindle(recipe_path: str, out_dir: str, scenarios: list[str] | None = No
         for st in STAGES:
             stage = st.name
             t = time.time()
-            art, _ = run_stage(st, recipe, target, out, force=True, quiet=True)
-            rec["times_s"][st.name] = time.time() - t
+            try:
+                art, _ = run_stage(st, recipe, target, out, force=True, quiet=True)
+            finally:  # a stage that refuses still took its time
+                rec["times_s"][st.name] = time.time() - t
             try:
                 metrics = read_artefact(art, st.schema).metrics
             except Exception:
