@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 RECIPE ?= recipes/ambs.yaml
 OUT    ?= artefacts
 
-.PHONY: install run test bench clean plant verify variant config2 rotor-b own-fe examples
+.PHONY: install run test bench clean plant verify variant config2 rotor-b own-fe examples zoo
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -43,6 +43,9 @@ own-fe: $(STAMP)
 
 examples: $(STAMP)
 	$(PY) recipes/examples/make_examples.py
+
+zoo: $(STAMP)
+	$(PY) benchmarks/zoo.py --n $(or $(N),24) --seed $(or $(SEED),0) --json $(OUT)/zoo/zoo_s$(or $(SEED),0).json --out $(OUT)/zoo
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_sim.py

@@ -148,6 +148,34 @@ def _summary(path: Path) -> dict:
 
 
 @app.command()
+def zoo(n: int = typer.Option(..., "--n", min=1, max=1000, help="Number of spindles."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of the zoo (spindle i depends on seed and i only)."),
+        out: Path = typer.Option(..., "--out", help="Folder for the recipes, FE rotors and parameter files.")):
+    """Generate N spindles nobody tuned the chain to (FE rotors + recipes), each commissioned."""
+    from .zoo import zoo_command
+
+    try:
+        paths = zoo_command(n, seed, out)
+    except AmbError as exc:
+        _fail(exc)
+    typer.echo(f"zoo: wrote {len(paths)} recipes into {out}")
+
+
+@app.command()
+def commission(recipe: Path, out: Optional[Path] = typer.Option(
+        None, "--out", help="Write the commissioned recipe here (default: in place).")):
+    """Design the first, decentralised controller that levitates the rotor, from its FE plant, and
+    write it as the recipe's experiment.controller."""
+    from .zoo import commission_command
+
+    try:
+        path = commission_command(recipe, out)
+    except AmbError as exc:
+        _fail(exc)
+    typer.echo(f"commission: wrote {path}")
+
+
+@app.command()
 def show(file: Path, as_json: bool = typer.Option(False, "--json", help="One JSON object on stdout.")):
     """Show an artefact's header, metrics, systems and datasets."""
     try:
