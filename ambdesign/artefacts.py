@@ -21,6 +21,7 @@ the recorded inputs still match the files on disk.
 from __future__ import annotations
 
 import dataclasses
+import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +31,7 @@ import numpy as np
 
 from .artefact import Artefact, System, read_artefact, write_artefact
 from .errors import ArtefactError
+from .gates import Gate, GateBook
 
 A = TypeVar("A", bound="TypedArtefact")
 
@@ -118,6 +120,8 @@ class TypedArtefact:
     FILENAME: ClassVar[str] = ""
 
     metrics: dict = field(default_factory=dict, metadata={"doc": "every number a user asks 'how good is it?' about"})
+    gates: GateBook = field(default_factory=GateBook, metadata={"doc": "name -> Gate: every gate the stage applied, with "
+                                                               "value, limit, comparison, unit, meaning"})
     header: Header = field(default_factory=Header, metadata={"doc": "recipe and input hashes, time, versions"})
     path: Path | None = field(default=None, metadata={"doc": "the file it was read from"})
 
@@ -158,6 +162,8 @@ class TypedArtefact:
                         data[f"{loc.path.format(loc.fmt(k))}/{j}"] = np.asarray(arr)
             elif loc.where == "attr":
                 attrs[loc.path] = v
+        if self.gates:
+            attrs["gates"] = json.dumps({k: g.as_dict() for k, g in self.gates.items()})
         return write_artefact(Path(folder) / self.FILENAME, self.SCHEMA, schema_version=self.VERSION,
                               recipe_sha256=recipe_sha256, inputs=inputs, metrics=self.metrics,
                               systems=systems_, data=data, attrs=attrs)
@@ -180,7 +186,8 @@ class TypedArtefact:
         header = Header(recipe_sha256=str(a.get("recipe_sha256", "")), inputs=raw.inputs,
                         created_utc=str(a.get("created_utc", "")), ambdesign_version=str(a.get("ambdesign_version", "")),
                         schema_version=int(a.get("schema_version", 0)))
-        return cls(metrics=dict(raw.metrics), header=header, path=raw.path, **values)
+        gates = GateBook({k: Gate.from_dict(d) for k, d in json.loads(a.get("gates", "{}")).items()})
+        return cls(metrics=dict(raw.metrics), gates=gates, header=header, path=raw.path, **values)
 
 
 def _take(raw: Artefact, loc: _Loc, where: str, declared: set[str]):

@@ -140,6 +140,7 @@ def _summary(path: Path) -> dict:
         "recipe_sha256": a["recipe_sha256"],
         "inputs": art.inputs,
         "libraries": json.loads(a.get("libraries", "{}")),
+        "gates": json.loads(a.get("gates", "{}")),
         "metrics": art.metrics,
         "systems": {k: {"states": s.A.shape[0], "inputs": s.input_names, "outputs": s.output_names, "dt": s.dt}
                     for k, s in art.systems.items()},
@@ -175,6 +176,15 @@ def commission(recipe: Path, out: Optional[Path] = typer.Option(
     typer.echo(f"commission: wrote {path}")
 
 
+def _fmt(v) -> str:
+    """Numbers with 6 significant digits (not 17), lists element-wise."""
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, list):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    return str(v)
+
+
 @app.command()
 def show(file: Path, as_json: bool = typer.Option(False, "--json", help="One JSON object on stdout.")):
     """Show an artefact's header, metrics, systems and datasets."""
@@ -187,9 +197,14 @@ def show(file: Path, as_json: bool = typer.Option(False, "--json", help="One JSO
         return
     typer.echo(f"{s['path']}: {s['schema']} v{s['schema_version']}, created {s['created_utc']}")
     typer.echo(f"  recipe sha256 {s['recipe_sha256'][:16]}..., inputs {list(s['inputs'])}")
+    if s["gates"]:
+        typer.echo("  gates:")
+        for k, g in s["gates"].items():
+            typer.echo(f"    {'PASS' if g['passed'] else 'FAIL'} {k}: {g['value']:.6g} {g['op']} {g['limit']:.6g} {g['unit']}"
+                       + (f"  ({g['meaning']})" if g.get("meaning") else ""))
     typer.echo("  metrics:")
     for k, v in s["metrics"].items():
-        typer.echo(f"    {k}: {v}")
+        typer.echo(f"    {k}: {_fmt(v)}")
     typer.echo("  systems: " + ", ".join(f"{k} ({v['states']} states)" for k, v in s["systems"].items()))
 
 

@@ -12,7 +12,7 @@ import pytest
 
 from ambdesign.bench.spindle import build_spindle
 from ambdesign.recipe import load_recipe
-from ambdesign.stages.plant import pole_summary
+from ambdesign.bench.summary import pole_summary
 from ambdesign.zoo.generator import generate, generate_one
 
 ROOT = Path(__file__).resolve().parents[1]

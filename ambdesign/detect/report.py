@@ -12,7 +12,7 @@ import numpy as np
 
 from ..bench import experiments as ex
 from ..bench.spindle import Spindle
-from ..numerics import is_schur, spectral_radius
+from ..numerics import spectral_radius
 from . import bank as bk
 from .closedloop import apply, bank_inputs, decisions, run_loop
 from .gtdf import design_gtdf
@@ -44,9 +44,10 @@ def filter_radii(bank: bk.Bank) -> list[float]:
     return [spectral_radius(f.A - f.L @ f.C) for f in bank.filters]
 
 
-def estimators_stable(bank: bk.Bank) -> bool:
-    """Whether every (reduced) target-fault estimator of the bank is Schur stable."""
-    return all(not e.sys.nstates or is_schur(e.sys.A) for e in bank.estimators)
+def estimator_radius(bank: bk.Bank) -> float:
+    """Largest spectral radius over the (reduced) target-fault estimators of the bank (0 for
+    static ones); below 1 when every estimator is Schur stable."""
+    return max((spectral_radius(e.sys.A) for e in bank.estimators), default=0.0)
 
 
 def frequency_grid(dt: float) -> np.ndarray:

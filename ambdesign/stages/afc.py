@@ -23,6 +23,7 @@ from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
 from ..artefact import System
 from ..artefacts import AFCArtefact, IdentifyArtefact, InvertArtefact, StabiliseArtefact
 from ..errors import GateError
+from ..gates import GateBook
 from ..figures import afc as fig
 from ..recipe import BenchPlant, FEPlant, Recipe
 from .context import StageContext
@@ -89,6 +90,7 @@ def run(ctx: StageContext) -> Path:
             f"worst dominant pole {des.single.p_worst:.5f} / {des.double.p_worst:.5f}, at {vmax:g} Hz {chk.p_max_speed:.5f} "
             f"(thesis: d = 10, mu = 0.04 / 0.02)")
     seconds = time.perf_counter() - t0
+    gates = _gates(spec, des, chk, inp.fr_error[d], vmax)
     m, g = inp.ident.model, inp.stab.lqgi_gains
     Kr1 = lqgi_with_r1(g["K0"], g["Ki"], g["L0"], m.A, m.B, m.C, dt)
     rig = _rig_check(ctx, inp, Kr1, des, FR, GF[d])
@@ -98,7 +100,26 @@ def run(ctx: StageContext) -> Path:
     fig.dominant_pole(ctx.figures / "afc_dominant_pole.png", curves, des, ctx.recipe.name)
     fig.inverse_diagonal(ctx.figures / "afc_inverse_diagonal.png", curves.f_hz, curves.diagonal, ctx.recipe.name)
     fig.chirp(ctx.figures / "afc_chirp.png", ch, des.speeds_hz, des.single.p_by_speed, mu, d, ctx.recipe.name)
-    return _write(ctx, inp, des, chk, rig, ch, Kr1, vmax, seconds)
+    return _write(ctx, inp, des, chk, rig, ch, Kr1, vmax, seconds, gates)
+
+
+def _gates(spec, des, chk, e_norm: float, vmax: float) -> GateBook:
+    """The design's gates as data: the safety gates design_iafc enforced (stable over the range,
+    the gain margin on mu_bar) and the theory's conditions reported beside them."""
+    gates = GateBook()
+    rng = f"{des.speeds_hz.min():g}-{vmax:g} Hz"
+    gates.report("iafc_stable_over_range", des.single.p_worst, "<", 1.0, "1/sample",
+                 f"worst dominant pole of det(I - G F_R K_IAFC) over {rng}, single tone, d = {des.d}")
+    gates.report("iafc_double_tone_stable", des.double.p_worst, "<", 1.0, "1/sample",
+                 f"the same with the double tone (1x and 2x spin) over {rng}")
+    mu_bar = next(row[3] for row in des.single.table if row[0] == des.d)
+    gates.report("iafc_gain_margin", des.single.mu, "<=", mu_bar / spec.gain_margin * (1 + 1e-12), "",
+                 f"chosen mu against mu_bar / {spec.gain_margin:g} (mu_bar: the stability limit over {rng})")
+    gates.report("corollary4_margin", float(chk.corollary4.min()), ">", 0.0, "",
+                 "Corollary 4 (5.40): the convergence condition with the actual E over the range (theory, reported)")
+    gates.report("remark6_error_norm", e_norm, "<", 1.0, "",
+                 "Remark 6: ||E||_inf of the chosen F_R below 1 (theory, reported)")
+    return gates
 
 
 def _rig_check(ctx: StageContext, inp: Inputs, Kr1, des, FR, GF) -> dict:
@@ -141,7 +162,8 @@ def _metrics(spec, inp: Inputs, des, chk, ch, vmax: float) -> dict:
     }
 
 
-def _write(ctx: StageContext, inp: Inputs, des, chk, rig: dict, ch, Kr1, vmax: float, seconds: float) -> Path:
+def _write(ctx: StageContext, inp: Inputs, des, chk, rig: dict, ch, Kr1, vmax: float, seconds: float,
+           gates: GateBook) -> Path:
     """afc.h5: the chosen F_R, the LQGi with its r1 input, G_ur{cfg}, the design over the range."""
     spec = ctx.recipe.afc
     cfg, obj, G, dt = spec.configuration, spec.objective, inp.G, inp.G.dt
@@ -156,7 +178,7 @@ def _write(ctx: StageContext, inp: Inputs, des, chk, rig: dict, ch, Kr1, vmax: f
         "chirp_p_printed_frozen_model": ch.p_model, "chirp_p_printed_frozen_ideal": ch.p_ideal,
     }
     art = AFCArtefact(
-        metrics=metrics, curves=curves, configuration=cfg, objective=obj,
+        metrics=metrics, gates=gates, curves=curves, configuration=cfg, objective=obj,
         law="IAFC (6.17, 6.18), regressors from the encoder angle", F_R=inp.F_R[des.d],
         lqgi_r1=System.from_matrices(Kr1.A, Kr1.B, Kr1.C, Kr1.D, dt, [f"e{i}" for i in range(1, 5)] +
                                      [f"r1_{i}" for i in range(1, 5)], [f"u{i}" for i in range(1, 5)]),

@@ -25,6 +25,7 @@ from ..bench.spindle import INPUT_NAMES, OUTPUT_NAMES, build_spindle
 from ..detect import bank as bk
 from ..detect import report as rp
 from ..errors import GateError
+from ..gates import GateBook
 from ..figures import detect as figs
 from ..recipe import BenchPlant, FEPlant
 from .context import StageContext
@@ -52,7 +53,7 @@ def run(ctx: StageContext) -> Path:
         bank = bk.design_bank(A, B, C, inp.dt, spec)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise GateError(f"detect: the bank cannot be designed with these weights: {exc}; nothing written") from exc
-    _gate(bank)
+    gates = _gate(bank)
     _log_bank(ctx, bank)
 
     # ---- frequency metrics: design model, then the labelled truth checks ----------------------
@@ -82,22 +83,26 @@ def run(ctx: StageContext) -> Path:
 
     # ---- figures: Fig. 4.6 (Algorithm 1), 4.7 (gamma), 4.8 (noise), estimator maps ------------
     _figures(ctx, bank, rep)
-    return _write(ctx, metrics, bank, rep, th)
+    return _write(ctx, metrics, bank, rep, th, gates)
 
 
-def _gate(bank: bk.Bank):
+def _gate(bank: bk.Bank, gates: GateBook | None = None) -> GateBook:
     """Safety gate: the convergence condition of (3.25) and A - L_i C stable for every filter, and
-    every estimator stable."""
+    every estimator stable; each check recorded."""
+    gates = GateBook() if gates is None else gates
     for f, rho in zip(bank.filters, rp.filter_radii(bank)):
         i = f.index + 1
-        if f.convergence_margin <= 0:
-            raise GateError(f"detect.gtdf: filter {i}: convergence condition of (3.25) fails: lambda_min(gamma V^-1 - H Q H) "
-                            f"= {f.convergence_margin:.3g} <= 0 (lower detect.gtdf.q below gamma / v); nothing written")
-        if rho >= 1:
-            raise GateError(f"detect.gtdf: filter {i}: A - L C is unstable (spectral radius {rho:.6f}, {f.gain_form} gain); "
-                            "nothing written")
-    if not rp.estimators_stable(bank):
-        raise GateError("detect.estimator: an estimator is unstable after reduction; nothing written")
+        gates.require(f"gtdf_{i}_convergence", f.convergence_margin, ">", 0.0, "",
+                      f"filter {i}: lambda_min(gamma V^-1 - H Q H) of the convergence condition (3.25)",
+                      f"detect.gtdf: filter {i}: convergence condition of (3.25) fails: lambda_min(gamma V^-1 - H Q H) "
+                      f"= {f.convergence_margin:.3g} <= 0 (lower detect.gtdf.q below gamma / v); nothing written")
+        gates.require(f"gtdf_{i}_stable", rho, "<", 1.0, "1/sample", f"filter {i}: spectral radius of A - L C",
+                      f"detect.gtdf: filter {i}: A - L C is unstable (spectral radius {rho:.6f}, {f.gain_form} gain); "
+                      "nothing written")
+    gates.require("estimators_stable", rp.estimator_radius(bank), "<", 1.0, "1/sample",
+                  "largest spectral radius of the reduced target-fault estimators",
+                  "detect.estimator: an estimator is unstable after reduction; nothing written")
+    return gates
 
 
 def _log_bank(ctx: StageContext, bank: bk.Bank):
@@ -130,11 +135,12 @@ def _read_inputs(ctx: StageContext) -> _Inputs:
     return _Inputs((m.A, m.B, m.C, m.D), m.dt, stab.lqgi.to_control(), truths)
 
 
-def _write(ctx: StageContext, metrics: dict, bank: bk.Bank, rep: rp.FrequencyReport, th: rp.Thresholds) -> Path:
+def _write(ctx: StageContext, metrics: dict, bank: bk.Bank, rep: rp.FrequencyReport, th: rp.Thresholds,
+           gates: GateBook) -> Path:
     dt, spec, dec = bank.dt, ctx.recipe.detect, ctx.recipe.detect.decision
     io = INPUT_NAMES + OUTPUT_NAMES
     art = DetectArtefact(
-        metrics=metrics, threshold=th.eps, u0=th.u0, window_samples=np.array(dec.window_samples),
+        metrics=metrics, gates=gates, threshold=th.eps, u0=th.u0, window_samples=np.array(dec.window_samples),
         norm_window_samples=np.array(dec.norm_window_samples), residual_sizes=np.array(th.sizes), freq_hz=rep.f_hz,
         separation_model_db=rep.separation_model_db, estimate_model_re=rep.model.estimate.real,
         estimate_model_im=rep.model.estimate.imag, bank_inputs="[u - u0 (V), y (um)]",

@@ -28,11 +28,11 @@ import numpy as np
 from ..artefact import System
 from ..artefacts import (DetectArtefact, IdentifyArtefact, InvertArtefact, PlantArtefact, StabiliseArtefact,
                          truth_label)
-from ..errors import GateError
 from ..figures import invert as fig
 from ..invert import dobc as db
 from ..invert.design import TABLE_COLUMNS, InversionOptions, design_inversions, error_curves
-from ..numerics import is_schur
+from ..gates import GateBook
+from ..numerics import spectral_radius
 from .context import StageContext
 
 
@@ -81,15 +81,23 @@ def run(ctx: StageContext) -> Path:
     cfg, meth = spec.configuration, spec.method
     chosen = {d: design.filters.get((cfg, meth, d)) for d in spec.delays}
     # safety gates: a stable F_R at some delay, and every F_R written stable
-    if all(F is None for F in chosen.values()):
-        raise GateError(f"invert: no stable F_R for configuration {cfg} with {meth} at any delay {spec.delays} "
-                        f"({design.rows[(cfg, spec.delays[0])].get('hinf_note', '')}); nothing written")
+    gates = GateBook()
+    gates.require("F_R_found", sum(F is not None for F in chosen.values()), ">=", 1, "delays",
+                  f"delays with a stable F_R for configuration {cfg} ({meth})",
+                  f"invert: no stable F_R for configuration {cfg} with {meth} at any delay {spec.delays} "
+                  f"({design.rows[(cfg, spec.delays[0])].get('hinf_note', '')}); nothing written")
     for d, F in chosen.items():
-        if F is not None and not is_schur(F.A):
-            raise GateError(f"invert: F_R for d = {d} is unstable; nothing written")
+        if F is not None:
+            gates.require(f"F_R_d{d}_stable", spectral_radius(F.A), "<", 1.0, "1/sample",
+                          f"spectral radius of the inversion filter F_R for d = {d}",
+                          f"invert: F_R for d = {d} is unstable; nothing written")
     _figures(ctx, design, inp.stab, spec.delays)
     dobc = _dobc(ctx, inp)
-    return _write(ctx, design, chosen, dobc, time.perf_counter() - t_all)
+    for plant, rho in dobc.worst.items():  # the DOBC's own gate: a failure withholds it, F_R is still written
+        gates.report(f"dobc_frozen_alpha_{plant}", rho, "<", 1.0, "1/sample",
+                     f"DOBC safety gate: worst spectral radius of LQGi + DOBC with {plant} over {dobc.n_alphas} frozen "
+                     "alpha (a failure withholds the DOBC)")
+    return _write(ctx, design, chosen, dobc, time.perf_counter() - t_all, gates)
 
 
 def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
@@ -207,7 +215,7 @@ def _dobc_payload(spec, res: DOBCResult) -> tuple[dict, dict, dict]:
     return metrics, systems, {"dobc_tones_hz": tones}  # field names of InvertArtefact
 
 
-def _write(ctx: StageContext, design, chosen: dict, dobc: DOBCResult, seconds: float) -> Path:
+def _write(ctx: StageContext, design, chosen: dict, dobc: DOBCResult, seconds: float, gates: GateBook) -> Path:
     """invert.h5: the chosen F_R per delay (and F_R_y for objective y), the table, the DOBC."""
     spec = ctx.recipe.invert
     cfg, meth = spec.configuration, spec.method
@@ -216,7 +224,7 @@ def _write(ctx: StageContext, design, chosen: dict, dobc: DOBCResult, seconds: f
     dm, dsys, dfields = _dobc_payload(spec.dobc, dobc)
     metrics.update(dm, design_seconds=seconds)
     art = InvertArtefact(
-        metrics=metrics, configuration=cfg, method=meth,
+        metrics=metrics, gates=gates, configuration=cfg, method=meth,
         problem=f"F_R = argmin ||M z^-d I - G F|| (eq. 5.37), M = {spec.reference}",
         F_R_y={d: System.from_matrices(F.A, F.B, F.C, F.D, F.dt, afc_in, [f"r1_{i}" for i in range(1, 5)])
                for d in spec.delays if (F := design.filters.get((3, meth, d))) is not None},

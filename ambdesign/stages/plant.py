@@ -20,7 +20,7 @@ from ..bench.fileplant import load_state_space
 from ..bench.initial import initial_controller
 from ..bench.measured import read_record, read_sweep
 from ..bench.spindle import FORCE_NAMES, INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS, Spindle, build_spindle
-from ..errors import DataError, GateError
+from ..errors import DataError
 from ..figures import plant as figs
 from ..recipe import BenchPlant, FEPlant, MeasuredPlant
 from .context import StageContext
@@ -58,12 +58,13 @@ def run(ctx: StageContext) -> Path:
     speeds = sorted(pl.truths)
     # safety gate: the initial controller must stabilise the plant before any experiment
     worst, rho = summary.initial_loop_radius(pl.truths, K, dt)
-    if rho >= 1.0:
-        raise GateError(
-            f"the initial controller ({'experiment.controller' if r.experiment.controller else 'experiment.pid'}) "
-            f"does not stabilise the plant: closed-loop spectral radius {rho:.5f} at {worst:g} Hz spin "
-            "(must be < 1); retune it before any experiment")
     art = pl.art
+    art.gates.require(
+        "initial_controller_stable", rho, "<", 1.0, "1/sample",
+        f"closed-loop spectral radius of the initial controller with the plant, worst over the speeds ({worst:g} Hz)",
+        f"the initial controller ({'experiment.controller' if r.experiment.controller else 'experiment.pid'}) "
+        f"does not stabilise the plant: closed-loop spectral radius {rho:.5f} at {worst:g} Hz spin "
+        "(must be < 1); retune it before any experiment")
     art.metrics.update(initial_controller_spectral_radius=rho, initial_controller_states=int(K.nstates))
     art.initial = _controller_system(K)
 
@@ -144,14 +145,19 @@ def _experiment_data(art: PlantArtefact, es: ex.ExperimentSet, dt: float):
 
 def _gate_records(recs: dict, pl: _Plant):
     """Safety gate: no experiment touches down or saturates the amplifier command."""
+    gates = pl.art.gates
     for name, rec in recs.items():
         gap, u_max = summary.record_peaks(rec)
-        if pl.clearance_um is not None and gap >= pl.clearance_um:
-            raise GateError(f"the {name} experiment touched down (radial {gap:.1f} um >= {pl.clearance_um:g} um): "
-                            "lower experiment.prbs.amplitude_v")
-        if pl.u_lim_v is not None and u_max > pl.u_lim_v:
-            raise GateError(f"the {name} experiment saturates the amplifier command (|u| = {u_max:.2f} V > "
-                            f"{pl.u_lim_v:g} V): lower experiment.prbs.amplitude_v")
+        if pl.clearance_um is not None:
+            gates.require(f"{name}_no_touchdown", gap, "<", pl.clearance_um, "um",
+                          f"largest radial excursion at the touchdown bearings during the {name} experiment",
+                          f"the {name} experiment touched down (radial {gap:.1f} um >= {pl.clearance_um:g} um): "
+                          "lower experiment.prbs.amplitude_v")
+        if pl.u_lim_v is not None:
+            gates.require(f"{name}_no_saturation", u_max, "<=", pl.u_lim_v, "V",
+                          f"largest amplifier command during the {name} experiment",
+                          f"the {name} experiment saturates the amplifier command (|u| = {u_max:.2f} V > "
+                          f"{pl.u_lim_v:g} V): lower experiment.prbs.amplitude_v")
 
 
 def _controller_system(K) -> System:

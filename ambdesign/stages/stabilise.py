@@ -16,6 +16,7 @@ from ..artefact import System
 from ..artefacts import IdentifyArtefact, PlantArtefact, StabiliseArtefact, sweep_frd, truth_label
 from ..bench.spindle import INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS
 from ..errors import GateError
+from ..gates import GateBook, iso_zone
 from ..figures import stabilise as figs
 from ..numerics import closed_loop_radius
 from ..stabilise import gate as gt
@@ -50,7 +51,10 @@ def run(ctx: StageContext) -> Path:
         ctx.log(f"{name}: score {best.score:.2f} dB, FRD per-axis peak {best.frd['peak_axis_db']:.2f} dB, "
                 f"bandwidth {best.model[0]['bandwidth_hz']:.1f} Hz")
     # ---- safety gate: identified model and the high-order plant at every speed (truth check) --
-    gate = {name: _gate(ctx, name, c, inp, ds.f_dense) for name, c in chosen.items()}
+    gates = GateBook()
+    gate = {name: _gate(ctx, name, c, inp, ds.f_dense, gates) for name, c in chosen.items()}
+    gates.report("lqgi_sensitivity_target", gate["lqgi"].peak_db, "<=", spec.sensitivity_target_db, "dB",
+                 f"LQGi per-axis sensitivity peak ({gate['lqgi'].case}) within the design target (quality, not safety)")
 
     # ---- figures: singular values of S and T (model and truth), closed-loop poles -----------
     K = chosen["lqgi"].lqgi.controller
@@ -60,33 +64,42 @@ def run(ctx: StageContext) -> Path:
                      gt.sensitivity_curves(plants, K, ds.f_dense, inp.dt))
     figs.poles(ctx.figures / "stabilise_poles.png",
                gt.closed_loop_poles({f"{k} + LQGi": P for k, P in plants.items()}, K, inp.dt))
-    return _write(ctx, chosen, tables, _metrics(spec, chosen["lqgi"], gate, bool(inp.truths)), inp.dt)
+    return _write(ctx, chosen, tables, _metrics(spec, chosen["lqgi"], gate, bool(inp.truths)), inp.dt, gates)
 
 
-def _gate(ctx: StageContext, name: str, c, inp: _Inputs, f_dense: np.ndarray) -> gt.WorstCase:
+def _gate(ctx: StageContext, name: str, c, inp: _Inputs, f_dense: np.ndarray, gates: GateBook | None = None
+          ) -> gt.WorstCase:
     """Safety gate of one design: stable with the identified model, then with every truth plant
-    and its per-axis sensitivity peak within the gate (on the model/FRD when there is no truth)."""
+    and its per-axis sensitivity peak within the gate (on the model/FRD when there is no truth);
+    each check recorded in ``gates``."""
+    gates = GateBook() if gates is None else gates
     limit = ctx.recipe.stabilise.sensitivity_gate_db
     K = c.lqgi.controller
     rho_model = closed_loop_radius(inp.model, K)
-    if rho_model >= 1:
-        raise GateError(f"stabilise.{name}: closed loop with the identified model is unstable (rho {rho_model:.5f})")
+    gates.require(f"{name}_stable_model", rho_model, "<", 1.0, "1/sample",
+                  f"closed-loop spectral radius of the {name} with the identified model",
+                  f"stabilise.{name}: closed loop with the identified model is unstable (rho {rho_model:.5f})")
     checks = gt.check_loops(K, inp.truths, inp.dt, f_dense)
     for ck in checks:
-        if ck.rho >= 1:
-            raise GateError(f"stabilise.{name}: unstable with the high-order plant {ck.case} "
-                            f"(spectral radius {ck.rho:.5f}); nothing written")
-        if ck.fig["peak_axis_db"] > limit:
-            raise GateError(f"stabilise.{name}: per-axis sensitivity peak {ck.fig['peak_axis_db']:.2f} dB at "
-                            f"{ck.fig['peak_axis_hz']:.0f} Hz with the high-order plant {ck.case} exceeds the gate "
-                            f"{limit:g} dB (ISO 14839-3 zone A/B); nothing written")
+        gates.require(f"{name}_stable_{ck.case}", ck.rho, "<", 1.0, "1/sample",
+                      f"TRUTH check: closed-loop spectral radius of the {name} with the high-order plant {ck.case}",
+                      f"stabilise.{name}: unstable with the high-order plant {ck.case} "
+                      f"(spectral radius {ck.rho:.5f}); nothing written")
+        gates.require(f"{name}_sensitivity_{ck.case}", ck.fig["peak_axis_db"], "<=", limit, "dB",
+                      f"TRUTH check: per-axis output-sensitivity peak of the {name} with {ck.case} at "
+                      f"{ck.fig['peak_axis_hz']:.0f} Hz (ISO 14839-3 zone {iso_zone(ck.fig['peak_axis_db'])})",
+                      f"stabilise.{name}: per-axis sensitivity peak {ck.fig['peak_axis_db']:.2f} dB at "
+                      f"{ck.fig['peak_axis_hz']:.0f} Hz with the high-order plant {ck.case} exceeds the gate "
+                      f"{limit:g} dB (ISO 14839-3 zone A/B); nothing written")
     if checks:
         w = gt.worst_case(rho_model, checks)
     else:  # measured data only: the design-side figures are all there is
         w = gt.design_worst_case(rho_model, c.model[0], c.frd)
-        if w.peak_db > limit:
-            raise GateError(f"stabilise.{name}: per-axis sensitivity peak {w.peak_db:.2f} dB on the model/FRD "
-                            f"exceeds the gate {limit:g} dB; nothing written")
+        gates.require(f"{name}_sensitivity_model_frd", w.peak_db, "<=", limit, "dB",
+                      f"per-axis output-sensitivity peak of the {name} on the identified model and the FRD "
+                      f"(ISO 14839-3 zone {iso_zone(w.peak_db)})",
+                      f"stabilise.{name}: per-axis sensitivity peak {w.peak_db:.2f} dB on the model/FRD "
+                      f"exceeds the gate {limit:g} dB; nothing written")
     ctx.log(f"{name}: {'truth' if checks else 'model/FRD'} check passed: rho {w.rho:.5f}, per-axis peak "
             f"{w.peak_db:.2f} dB ({w.case}, {w.peak_hz:.0f} Hz)")
     return w
@@ -130,8 +143,8 @@ def _read_inputs(ctx: StageContext) -> _Inputs:
     return _Inputs((m.A, m.B, m.C, m.D), m.dt, *sweep_frd(ident.frd), plant.truth_models(), plant.max_speed_hz)
 
 
-def _write(ctx: StageContext, chosen: dict, tables: dict, metrics: dict, dt: float) -> Path:
-    art = StabiliseArtefact(metrics=metrics, controller_convention="input e = r - y (um), output u (V)",
+def _write(ctx: StageContext, chosen: dict, tables: dict, metrics: dict, dt: float, gates: GateBook) -> Path:
+    art = StabiliseArtefact(metrics=metrics, gates=gates, controller_convention="input e = r - y (um), output u (V)",
                             candidate_columns=PARAMS + ["score", "feasible"])
     for name, c in chosen.items():
         K = c.lqgi.controller

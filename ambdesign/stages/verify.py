@@ -97,6 +97,7 @@ def _write(ctx: StageContext, results) -> Path:
     for x in results:
         art.metrics.update({f"{x.name}.{k}": v for k, v in x.metrics.items()})
         art.metrics.update({f"{x.name}.gate.{k}": g.value if np.isfinite(g.value) else 1e300 for k, g in x.gates.items()})
+        art.gates.update({f"{x.name}.{k}": g for k, g in x.gates.items()})
         art.series[x.name] = dict(x.series)
         art.series[x.name].update({f"{k}_reason": np.array(g.reason, dtype="S") for k, g in x.gates.items() if g.reason})
     out = art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)

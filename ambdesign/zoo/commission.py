@@ -178,7 +178,7 @@ class PlantSet:
 def plant_set(recipe, n_grid: int = 360) -> PlantSet:
     """The linear plant at every recipe speed, as the plant stage builds it, and its FRD."""
     from ..bench.spindle import build_spindle
-    from ..stages.plant import pole_summary
+    from ..bench.summary import pole_summary
 
     spec = recipe.plant
     if spec.source not in ("fe", "bench"):

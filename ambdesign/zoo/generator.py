@@ -287,7 +287,7 @@ def _spindle(recipe_dict: dict, folder: Path):
 
 
 def plant_checks(sp, speed_hz: float = 0.0) -> dict:
-    from ..stages.plant import pole_summary
+    from ..bench.summary import pole_summary
 
     s = pole_summary(sp.continuous(speed_hz)[0], DT, continuous=True)
     return s
@@ -296,7 +296,7 @@ def plant_checks(sp, speed_hz: float = 0.0) -> dict:
 def first_whirls_hz(sp, speed_hz: float, f1_hz: float) -> tuple[float, float]:
     """(backward, forward) whirl of the first bending mode at ``speed_hz``: the two lightly
     damped modes of the rotor on its bearings nearest f1 (from the plant's continuous A)."""
-    from ..stages.plant import pole_summary
+    from ..bench.summary import pole_summary
 
     modes = np.asarray(pole_summary(sp.continuous(speed_hz)[0], DT, continuous=True)["flexible_modes_hz"])
     near = modes[np.argsort(np.abs(modes - f1_hz))[:2]]
