@@ -1,0 +1,208 @@
+"""What the generated controller holds: every block of the runtime controller, read from the
+artefacts through their typed classes and put in the realisation the simulator uses.
+
+The realisation of each LTI block is the simulator's own (:meth:`ambdesign.sim.engine.Diagram.lti`
+with ``realise="auto"``): above 8 states the block-diagonal Schur form of the diagonally balanced
+A (1x1 and 2x2 blocks, exact zeros elsewhere), B and C transformed with it, and the arithmetic in
+the generated C keeps the simulator's order of summation (row by row: C x, then D u; A x over the
+nonzeros of the row in column order, then B u).  That is what makes the compiled controller
+reproduce the Python one to rounding.  The same realisation is used in single precision: its
+A is block diagonal in 1x1/2x2 blocks of the modal form, so each state's rounding stays local
+to its mode (a companion or dense observer form would not keep the poles of lightly damped modes
+in float).
+
+Blocks (names used in the C code and by :mod:`ambdesign.deploy.binding`):
+
+=========  ==============================================  =====================================
+lqgi       LQGi with the AFC/anti-windup port, [e, r1] -> u  afc.h5 ``lqgi_r1`` (A, C = stabilise.h5 ``lqgi``)
+liftoff    lift-off LQGi, e -> u                            stabilise.h5 ``liftoff``
+bank       GTDF residual generators, [u - u0, y] -> r       detect.h5 ``residual_i`` stacked
+est        target-fault estimators, [u - u0, y] -> f_hat    detect.h5 ``estimator_i`` stacked
+dobc_r     DOBC observer residual, [u - u0, y] -> r0        invert.h5 ``dobc_Ru``, ``dobc_Ry`` (shared A)
+dobc_q     DOBC estimator, r0 -> d_hat                      invert.h5 ``dobc_Q``
+f_r        IAFC inversion filter F_R, r -> r1 (or r2)       afc.h5 ``F_R``
+=========  ==============================================  =====================================
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..artefacts import AFCArtefact, DetectArtefact, InvertArtefact, StabiliseArtefact
+from ..errors import ArtefactError
+
+
+@dataclass
+class Block:
+    """One LTI block in its runtime realisation x+ = A x + B u, y = C x + D u; ``T`` maps the
+    runtime state to the artefact's (x_artefact = T x), None when realised as stored."""
+
+    name: str
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    T: np.ndarray | None
+    source: str
+
+    @property
+    def nx(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def nu(self) -> int:
+        return self.B.shape[1]
+
+    @property
+    def ny(self) -> int:
+        return self.C.shape[0]
+
+    def flops(self) -> int:
+        """Multiply-adds per sample (two flops each), nonzeros only."""
+        return 2 * int(sum(np.count_nonzero(M) for M in (self.A, self.B, self.C, self.D)))
+
+
+@dataclass
+class ControllerSpec:
+    dt: float
+    blocks: dict[str, Block]
+    u0: np.ndarray  # levitation operating point the bank and the DOBC subtract (V)
+    eps: np.ndarray  # decision thresholds eps_i
+    residual_sizes: list[int]
+    window: int  # alpha = T(z) beta moving average length
+    norm_window: int  # residual-norm window (1: instantaneous)
+    handover_samples: int
+    configuration: int  # 1: AFC at the integrators (r1), 2: at the plant input (r2)
+    objective: str  # "u" or "y"
+    mu: float
+    harmonics: tuple[int, ...]
+    d1: int
+    d2: int
+    engage_hz: float
+    Ki: np.ndarray  # the LQGi's integrator gain (anti-windup)
+    aw_gain: float = 0.5
+    u_lim_v: float = 10.0
+    have_dobc: bool = True
+    files: dict[str, Path] = field(default_factory=dict)
+    headers: dict[str, dict] = field(default_factory=dict)
+
+    @property
+    def total_states(self) -> int:
+        n = sum(b.nx for b in self.blocks.values())
+        n += 4 * (self.norm_window - 1) + 4 * (self.window - 1)  # moving-average shift registers
+        n += 8 * len(self.harmonics) + (self.d2 + 1)  # IAFC weights a, b and the angle history
+        return n
+
+
+def realise(name: str, A, B, C, D, source: str, auto: bool = True) -> Block:
+    """The simulator's realisation of an LTI block (see the module docstring)."""
+    from ..sim.engine import _block_diagonal_basis
+
+    A, B, C, D = (np.atleast_2d(np.asarray(m, float)) for m in (A, B, C, D))
+    T = None
+    if auto and A.shape[0] > 8:
+        bd = _block_diagonal_basis(A)
+        if bd is not None:
+            A, T = bd
+            B, C = np.linalg.solve(T, B), C @ T
+    return Block(name, A, B, C, D, T, source)
+
+
+def _stack(systems: list) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Systems on the same input with stacked outputs (:func:`ambdesign.detect.bank.parallel`)."""
+    import scipy.linalg as sla
+
+    return (sla.block_diag(*[s.A for s in systems]), np.vstack([s.B for s in systems]),
+            sla.block_diag(*[s.C for s in systems]), np.vstack([s.D for s in systems]))
+
+
+def read_artefacts(folder: Path) -> dict:
+    """stabilise, detect, invert, afc from ``folder``, each checked against the inputs it records
+    (an artefact made from another stabilise.h5 than the one beside it is stale or from another
+    recipe); :class:`ArtefactError` naming the file otherwise."""
+    folder = Path(folder)
+    order = [("stabilise", StabiliseArtefact), ("detect", DetectArtefact), ("invert", InvertArtefact),
+             ("afc", AFCArtefact)]
+    out = {}
+    for name, cls in order:
+        p = folder / cls.FILENAME
+        if not p.exists():
+            raise ArtefactError(f"{p}: artefact not found: amb deploy needs stabilise.h5, detect.h5, invert.h5 and "
+                                f"afc.h5 in {folder} (run `amb design` first)")
+        art = cls.read(p)
+        for dep, sha in art.header.inputs.items():
+            dp = folder / f"{dep}.h5"
+            if dep in ("stabilise", "detect", "invert", "afc") and not dp.exists():
+                raise ArtefactError(f"{dp}: artefact not found ({p} was made from it)")
+            if dp.exists():
+                from ..artefact import sha256_file
+
+                if sha256_file(dp) != sha:
+                    raise ArtefactError(
+                        f"{p}: stale or from another recipe: it was made from a different {dp.name} than the one in "
+                        f"{folder} (re-run `amb run` on one recipe so that every artefact comes from the same chain)")
+        out[name] = art
+    return out
+
+
+def build_spec(folder: Path, harmonics: tuple[int, ...] | None = None, aw_gain: float = 0.5,
+               u_lim_v: float = 10.0) -> ControllerSpec:
+    arts = read_artefacts(folder)
+    st, de, iv, af = arts["stabilise"], arts["detect"], arts["invert"], arts["afc"]
+    K, Kr1 = st.lqgi, af.lqgi_r1
+    where = f"{af.path}"
+    if Kr1.B.shape[1] != 8 or not np.array_equal(Kr1.A, K.A) or not np.array_equal(Kr1.C, K.C) \
+            or not np.array_equal(Kr1.B[:, :4], K.B):
+        raise ArtefactError(f"{where}: lqgi_r1 is not the LQGi of {st.path} with an r1 port (stale afc.h5?)")
+    dt = float(K.dt)
+    for nm, s in [("liftoff", st.liftoff), ("F_R", af.F_R)]:
+        if abs(float(s.dt) - dt) > 1e-15:
+            raise ArtefactError(f"{where}: {nm} has sample time {s.dt}, the LQGi {dt}")
+    blocks: dict[str, Block] = {}
+    blocks["lqgi"] = realise("lqgi", Kr1.A, Kr1.B, Kr1.C, Kr1.D, f"{af.path}: lqgi_r1")
+    L = st.liftoff
+    blocks["liftoff"] = realise("liftoff", L.A, L.B, L.C, L.D, f"{st.path}: liftoff")
+    m = 4
+    res = [de.residual[i] for i in sorted(de.residual)]
+    est = [de.estimator[i] for i in sorted(de.estimator)]
+    if len(res) != m or len(est) != m:
+        raise ArtefactError(f"{de.path}: expected 4 residual generators and 4 estimators, found {len(res)}, {len(est)}")
+    A, B, C, D = _stack(res)
+    if np.any(D[:, :m]):
+        raise ArtefactError(f"{de.path}: a residual generator has a direct feedthrough from u (algebraic loop)")
+    blocks["bank"] = realise("bank", A, B, C, D, f"{de.path}: residual_1..4")
+    blocks["est"] = realise("est", *_stack(est), f"{de.path}: estimator_1..4")
+    have_dobc = iv.dobc_available
+    if have_dobc:
+        Ru, Ry, Q = iv.dobc_Ru, iv.dobc_Ry, iv.dobc_Q
+        if not (np.array_equal(Ru.A, Ry.A) and np.array_equal(Ru.C, Ry.C)) or np.any(Ru.D):
+            raise ArtefactError(f"{iv.path}: dobc_Ru and dobc_Ry do not share their observer (A, C)")
+        blocks["dobc_r"] = realise("dobc_r", Ru.A, np.hstack([Ru.B, Ry.B]), Ru.C, np.hstack([Ru.D, Ry.D]),
+                                   f"{iv.path}: dobc_Ru, dobc_Ry")
+        blocks["dobc_q"] = realise("dobc_q", Q.A, Q.B, Q.C, Q.D, f"{iv.path}: dobc_Q")
+    F = af.F_R
+    blocks["f_r"] = realise("f_r", F.A, F.B, F.C, F.D, f"{af.path}: F_R")
+    mt = af.metrics
+    harm = tuple(harmonics) if harmonics else (1,)
+    mu = float(mt["mu"]) if len(harm) == 1 else float(mt["mu_double"])
+    Ki = np.asarray(st.lqgi_gains["Ki"], float)
+    sizes = [int(s) for s in np.atleast_1d(de.residual_sizes)]
+    nw = int(np.asarray(de.norm_window_samples).item()) if de.norm_window_samples is not None else 1
+    spec = ControllerSpec(
+        dt=dt, blocks=blocks, u0=np.asarray(de.u0, float).ravel(), eps=np.asarray(de.threshold, float).ravel(),
+        residual_sizes=sizes, window=int(np.asarray(de.window_samples).item()), norm_window=nw,
+        handover_samples=max(1, int(round(float(st.metrics["handover_s"]) / dt))),
+        configuration=int(af.configuration or 1), objective=str(af.objective or "u"), mu=mu, harmonics=harm,
+        d1=int(mt["d1"]), d2=int(mt["d2"]), engage_hz=float(mt.get("engage_speed_hz", 0.0)), Ki=Ki,
+        aw_gain=aw_gain, u_lim_v=u_lim_v, have_dobc=have_dobc,
+        files={k: Path(a.path) for k, a in arts.items()},
+        headers={k: {"recipe_sha256": a.header.recipe_sha256, "created_utc": a.header.created_utc}
+                 for k, a in arts.items()})
+    if spec.window < 1 or spec.norm_window < 1:
+        raise ArtefactError(f"{de.path}: window_samples and norm_window_samples must be at least 1")
+    if sum(sizes) != blocks["bank"].ny:
+        raise ArtefactError(f"{de.path}: residual_sizes {sizes} do not add up to the {blocks['bank'].ny} residuals")
+    return spec
