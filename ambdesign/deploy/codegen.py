@@ -189,6 +189,9 @@ void amb_set_reference(amb_state *s, const double r_um[4]);
 amb_real *amb_block_state(amb_state *s, int32_t block, int32_t *n);
 /* the generated realisation's metadata as JSON (static string) */
 const char *amb_info(void);
+/* sizeof(amb_state), for bindings that allocate it themselves */
+uint32_t amb_sizeof_state(void);
+void amb_set_mode(amb_state *s, uint32_t mode);
 
 #endif
 """
@@ -310,6 +313,16 @@ amb_real *amb_block_state(amb_state *s, int32_t block, int32_t *n)
     case AMB_BLOCK_F_R: *n = {b['f_r'].nx}; return s->x_f_r;
     default: *n = 0; return 0;
     }}
+}}
+
+uint32_t amb_sizeof_state(void)
+{{
+    return (uint32_t)sizeof(amb_state);
+}}
+
+void amb_set_mode(amb_state *s, uint32_t mode)
+{{
+    s->mode = mode;
 }}
 
 const char *amb_info(void)
