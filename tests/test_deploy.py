@@ -1,0 +1,176 @@
+"""amb deploy (issue 17): the generated C compiles strictly, and the compiled controller in closed
+loop with the truth plant reproduces verify's Python controller to 1e-12 (LQGi, lift-off and
+hand-over, bank + decision, DOBC, IAFC); single precision; bad artefacts."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from ambdesign.deploy import compare as cmp
+from ambdesign.deploy.binding import Controller, compile_library, mode
+from ambdesign.deploy.cli import deploy_command
+from ambdesign.deploy.codegen import generate
+from ambdesign.deploy.spec import build_spec
+from ambdesign.errors import ArtefactError, GateError
+from ambdesign.recipe import (DOBCScenario, FaultScenario, LiftoffLQGiScenario, SpinScenario, StepForceScenario,
+                              load_recipe)
+
+TOL = 1e-12
+
+
+@pytest.fixture(scope="module")
+def chain(stage_chain):
+    rp, d = stage_chain("afc")
+    return rp, d
+
+
+@pytest.fixture(scope="module")
+def built(chain, tmp_path_factory):
+    rp, d = chain
+    spec = build_spec(d)
+    root = tmp_path_factory.mktemp("deploy")
+    out = {}
+    for prec in ("double", "single"):
+        src = deploy_command(d, root / prec, prec)
+        out[prec] = compile_library(src, root / f"build_{prec}")
+    env = cmp.Env(load_recipe(rp))
+    return spec, out, env, cmp.designs(d, env.recipe), root
+
+
+def test_output_compiles_with_strict_flags_and_runs(built):
+    root = built[4]
+    for prec in ("double", "single"):
+        src = root / prec
+        for f in ("amb_controller.h", "amb_controller.c", "README.md", "Makefile"):
+            assert (src / f).exists()
+        text = (src / "amb_controller.c").read_text()
+        includes = {ln.split()[1] for ln in text.splitlines() if ln.startswith("#include")}
+        assert includes == {"<math.h>", "<stdint.h>", "<string.h>", '"amb_controller.h"'}
+        assert "malloc" not in text
+        p = subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-c", "amb_controller.c",
+                            "-o", "/dev/null"], cwd=src, capture_output=True, text=True)
+        assert p.returncode == 0, p.stderr
+        p = subprocess.run(["make", "-s", "test"], cwd=src, capture_output=True, text=True)
+        assert p.returncode == 0 and "OK:" in p.stdout, p.stdout + p.stderr
+
+
+def test_generation_is_reproducible_to_the_bit(chain, built, tmp_path):
+    spec, root = built[0], built[4]
+    generate(spec, tmp_path / "again", "double")
+    for f in ("amb_controller.c", "amb_controller.h"):
+        assert (tmp_path / "again" / f).read_text() == (root / "double" / f).read_text()
+    # every coefficient read back from its %.17g literal is the realisation's double
+    text = (root / "double" / "amb_controller.c").read_text()
+    body = text.split("lqgi_av[", 1)[1].split("{", 1)[1].split("}", 1)[0]
+    vals = np.array([float(v) for v in body.replace("\n", " ").split(",") if v.strip()])
+    A = spec.blocks["lqgi"].A
+    assert np.array_equal(vals, A[A != 0])
+
+
+def test_lqgi_step_force_matches(built):
+    spec, so, env, D, _ = built
+    sc = StepForceScenario(duration_s=0.4, step_at_s=0.1)
+    r = cmp.step_force(env, spec, so["double"], sc, D["lqgi"])
+    assert r["u"] <= TOL and r["y"] <= TOL, r
+
+
+def test_liftoff_and_handover_match(built):
+    spec, so, env, D, _ = built
+    sc = LiftoffLQGiScenario(lift_s=0.15, settle_s=0.1, hold_s=0.15)
+    r = cmp.liftoff(env, spec, so["double"], sc, D["liftoff"], D["lqgi"], D["handover_s"])
+    assert r["u"] <= TOL and r["y"] <= TOL, r
+    ho = r["_log"].status["handover"]
+    assert ho[0] == 0.0 and ho[-1] == 1.0
+
+
+def test_fault_bank_and_decision_match(built):
+    spec, so, env, D, _ = built
+    sc = FaultScenario(plant="truth", onset_s=0.2, duration_s=0.6, score_after_s=0.1)
+    r = cmp.fault(env, spec, so["double"], sc, D["bank"], D["lqgi"])
+    assert r["u"] <= TOL and r["y"] <= TOL, r
+    assert r["f_hat"] <= 1e-9 and r["alpha_samples_differing"] == 0, r
+
+
+def test_dobc_matches(built):
+    spec, so, env, D, _ = built
+    if D["dobc"] is None:
+        pytest.skip("the small chain's invert stage refused the DOBC")
+    sc = DOBCScenario(duration_s=0.8, onset_s=0.2, score_window_s=0.3, transient_s=0.2)
+    r = cmp.dobc(env, spec, so["double"], sc, D["dobc"], D["bank"], D["lqgi"])
+    assert r["u"] <= TOL and r["y"] <= TOL and r["alpha"] <= TOL, r
+    assert r["_log"].status["alpha"].max() > 0  # the decision switched the DOBC on
+
+
+def test_iafc_spin_matches(built):
+    spec, so, env, D, _ = built
+    sc = SpinScenario(profile="constant", speed_hz=300.0, hold_s=0.5, afc_on_s=0.1, runs=["iafc"],
+                      hold_reduction_min_db=None, ramp_reduction_min_db=None)
+    r = cmp.spin(env, spec, so["double"], sc, D["afc"], D["lqgi"])
+    assert r["u"] <= TOL and r["y"] <= TOL, r
+
+
+def test_single_precision_stays_close(built):
+    spec, so, env, D, _ = built
+    sc = StepForceScenario(duration_s=0.4, step_at_s=0.1)
+    r = cmp.step_force(env, spec, so["single"], sc, D["lqgi"])
+    assert r["u"] < 1e-3 and r["y"] < 1e-3, r
+
+
+def test_antiwindup_limits_integrator_windup(built):
+    """Open loop, a constant error: the integrators drive the command into saturation.  Without
+    anti-windup the unsaturated command keeps growing; with back-calculation it stays near the
+    limit; with the AW bit off the command is the same as without SAT until the limit is hit."""
+    spec, so, _, _, _ = built
+
+    def unsat(*bits):
+        c = Controller(so["double"], spec, mode("LQGI", *bits))
+        out = []
+        for _ in range(6000):
+            u = c.step([-40.0] * 4, 0.0, 0.0)
+            out.append((u.copy(), np.array(c.st.u_unsat[:]), c.st.saturated))
+        return out
+
+    free, sat, aw = unsat(), unsat("SAT"), unsat("SAT", "AW")
+    lim = spec.u_lim_v
+    assert any(s for _, _, s in sat), "the test error does not saturate the command"
+    first = next(k for k, (_, _, s) in enumerate(sat) if s)
+    assert all(np.array_equal(free[k][0], sat[k][0]) for k in range(first))  # identical before the limit
+    assert all(np.abs(u).max() <= lim for u, _, _ in sat)
+    w_no = max(np.abs(x).max() for _, x, _ in sat)
+    w_aw = max(np.abs(x).max() for _, x, _ in aw[first + 50:])
+    assert w_aw < 0.5 * w_no and w_aw < 3 * lim, (w_aw, w_no, lim)
+
+
+def test_missing_and_stale_artefacts_are_named(chain, tmp_path):
+    _, d = chain
+    for name in ("stabilise.h5", "afc.h5"):
+        dd = tmp_path / f"missing_{name}"
+        shutil.copytree(d, dd)
+        (dd / name).unlink()
+        with pytest.raises(ArtefactError, match=name):
+            deploy_command(dd, tmp_path / "o", "double")
+    # stale / other recipe: stabilise.h5 is not the one the later stages were made from
+    import h5py
+
+    dd = tmp_path / "stale"
+    shutil.copytree(d, dd)
+    with h5py.File(dd / "stabilise.h5", "a") as f:
+        f.attrs["created_utc"] = "2000-01-01T00:00:00+00:00"
+    with pytest.raises(ArtefactError, match="stale or from another recipe"):
+        deploy_command(dd, tmp_path / "o", "double")
+
+
+def test_single_precision_overflow_is_refused(built, tmp_path):
+    spec = built[0]
+    spec.blocks["f_r"].B = spec.blocks["f_r"].B.copy()
+    old = spec.blocks["f_r"].B[0, 0]
+    spec.blocks["f_r"].B[0, 0] = 1e35
+    try:
+        with pytest.raises(GateError, match="single precision refused"):
+            generate(spec, tmp_path / "s", "single")
+    finally:
+        spec.blocks["f_r"].B[0, 0] = old
