@@ -174,3 +174,15 @@ def test_single_precision_overflow_is_refused(built, tmp_path):
             generate(spec, tmp_path / "s", "single")
     finally:
         spec.blocks["f_r"].B[0, 0] = old
+
+
+def test_iafc_two_harmonics_matches(chain, built, tmp_path):
+    """iafc_double (1x and 2x tones, mu_double): a library generated with harmonics (1, 2)."""
+    _, d = chain
+    _, _, env, D, _ = built
+    spec2 = build_spec(d, harmonics=(1, 2))
+    so = compile_library(generate(spec2, tmp_path / "src", "double"), tmp_path / "b")
+    sc = SpinScenario(profile="constant", speed_hz=250.0, hold_s=0.4, afc_on_s=0.1, runs=["iafc_double"],
+                      hold_reduction_min_db=None, ramp_reduction_min_db=None)
+    r = cmp.spin(env, spec2, so, sc, D["afc"], D["lqgi"], kind="iafc_double")
+    assert r["u"] <= TOL and r["y"] <= TOL, r

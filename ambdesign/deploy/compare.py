@@ -105,6 +105,22 @@ def fault(env: Env, spec, so, sc, bank, K) -> dict:
             "_log": log, "_ref": s}
 
 
+def healthy(env: Env, spec, so, sc, bank, K) -> dict:
+    """LQGi + bank, noise only (verify ``healthy``)."""
+    from ..verify.detect_scenarios import healthy as ref_run
+
+    ref = ref_run(sc, bank, env.sp, K, env.dt, env.substeps, env.noise, decimate=1)
+    n = int(round(sc.duration_s / env.dt))
+    x0 = ex.levitated_state(env.sp, K, env.dt, env.substeps, 0.5)
+    c = Controller(so, spec, mode("LQGI", "BANK", "SAT"))
+    c.set_block_state("lqgi", x0["K"])
+    log = run(c, env.sp, env.dt, env.substeps, n, noise=_noise(env.noise, sc.seed, n), x0_plant=x0["plant"])
+    s = ref.series
+    return {"u": rel(log.u, s["u"]), "y": rel(log.y, s["y"]), "alpha": rel(log.status["alpha"], s["alpha"]), "n": n,
+            "alpha_samples_differing": int(np.sum(np.abs(log.status["alpha"] - s["alpha"]) > 1e-9)),
+            "_log": log, "_ref": s}
+
+
 def dobc(env: Env, spec, so, sc, dsys, bank, K) -> dict:
     """LQGi + bank + DOBC (verify ``dobc``, the compensated run)."""
     from ..verify.dobc_scenarios import run_dobc
@@ -197,3 +213,233 @@ def designs(folder, recipe) -> dict:
     dsys = tuple(s.to_control() for s in (iv.dobc_Q, iv.dobc_Ru, iv.dobc_Ry)) if iv.dobc_available else None
     return {"lqgi": st.lqgi.to_control(), "liftoff": st.liftoff.to_control(), "handover_s": float(st.metrics["handover_s"]),
             "bank": b, "afc": a, "dobc": dsys}
+
+
+# ------------------------------------------------------------------ the verify gates, recomputed
+def _gate(value, limit, op):
+    from ..verify.result import Gate
+
+    g = Gate(float(value), float(limit), op)
+    return {"value": g.value, "limit": g.limit, "op": op, "passed": g.passed}
+
+
+def gates_step_force(env, sc, log):
+    dt = env.dt
+    n = len(log.y)
+    k0 = int(round(sc.step_at_s / dt))
+    dev = np.abs(log.y - log.y[:k0].mean(axis=0)).max(axis=1)
+    outside = np.nonzero(dev[k0:] > sc.settle_band_um)[0]
+    t_settle = (outside[-1] + 1) * dt if len(outside) else 0.0
+    tail = slice(n - int(round(0.3 / dt)), n)
+    return {"no_touchdown": _gate(log.gap.max(), env.sp.clearance_m * 1e6, "<"),
+            "max_command_v": _gate(np.abs(log.u).max(), env.u_lim, "<"),
+            "steady_error_um": _gate(np.abs(log.y[tail].mean(axis=0)).max(), sc.steady_error_um, "<"),
+            "settling_time_s": _gate(t_settle, sc.settling_time_max_s, "<")}
+
+
+def gates_liftoff(env, sc, log):
+    from ..verify.scenarios import _lift_gates
+
+    n = len(log.y)
+    _, g = _lift_gates(log.gap, log.u, log.i, env.sp, env.u_lim, sc.lift_margin_um, n, env.dt)
+    out = {k: _gate(v.value, v.limit, v.op) for k, v in g.items()}
+    tail = slice(n - int(round(0.5 / env.dt)), n)
+    out["steady_error_um"] = _gate(np.abs(log.y[tail].mean(axis=0)).max(), sc.steady_error_um, "<")
+    return out
+
+
+def gates_fault(env, sc, log, bank, f):
+    """verify's fault gates from the compiled run; beta/alpha are the compiled bank's own
+    (in-loop) decision, not the offline one."""
+    from ..verify.detect_scenarios import _lagged, _nrmse
+
+    dt = env.dt
+    n = len(log.y)
+    k0 = int(round(sc.onset_s / dt))
+    ch = sorted({fs.channel - 1 for fs in sc.faults})
+    sl = slice(k0 + int(round(sc.score_after_s / dt)), n)
+    nr = _nrmse(log.status["f_hat"], _lagged(f, bank.delay), sl)
+    alpha, beta = log.status["alpha"], log.status["beta"]
+    arm = int(round(bank.dec.arm_s / dt))
+    fired = (alpha[max(k0, arm):] >= bank.dec.alarm_level).any(axis=0)
+    false_before = int((alpha[arm:k0] >= bank.dec.alarm_level).any(axis=1).sum())
+    delays = [(np.nonzero(beta[k0:, i] > 0)[0][0] * dt if (beta[k0:, i] > 0).any() else np.inf) for i in range(4)]
+    out = {"no_touchdown": _gate(log.gap.max(), env.sp.clearance_m * 1e6, "<")}
+    if sc.gtdf_nrmse_max is not None:
+        out["gtdf_nrmse"] = _gate(np.nanmax(nr[ch]), sc.gtdf_nrmse_max, "<")
+    if sc.isolation:
+        out["isolation"] = _gate(float(all(bool(fired[i]) == (i in ch) for i in range(4))), 1.0, ">=")
+        out["false_alarms_before_onset"] = _gate(false_before, 0.0, "<=")
+        out["detection_delay_s"] = _gate(max(delays[i] for i in ch), sc.detection_delay_max_s, "<")
+    return out
+
+
+def gates_dobc(env, sc, log, base_y, base_gap, alarm):
+    from ..verify.dobc_scenarios import _tone_amplitudes
+
+    dt = env.dt
+    n = len(log.y)
+    k0 = int(round(sc.onset_s / dt))
+    freqs = sorted({ds.freq_hz for ds in sc.disturbances})
+    sl = slice(n - int(round(sc.score_window_s / dt)), n)
+    A0, A1 = _tone_amplitudes(base_y, freqs, dt, sl), _tone_amplitudes(log.y, freqs, dt, sl)
+    red = [float(-20 * np.log10(np.linalg.norm(a1) / np.linalg.norm(a0))) for a0, a1 in zip(A0, A1)]
+    alpha = log.status["alpha"]
+    ch = sorted({ds.channel - 1 for ds in sc.disturbances})
+    after = slice(k0 + int(round(sc.transient_s / dt)), n)
+    off = [bool(alpha[after, i].max() < alarm) for i in range(4) if i not in ch]
+    tr = slice(k0, k0 + int(round(sc.transient_s / dt)))
+    return {"disturbed_detectors_active": _gate(float(all(alpha[after, i].min() >= alarm for i in ch)), 1.0, ">="),
+            "undisturbed_detectors_off": _gate(float(all(off)) if off else 1.0, 1.0, ">="),
+            "reduction_db_worst_tone": _gate(min(red), sc.reduction_min_db, ">="),
+            "no_touchdown": _gate(max(log.gap.max(), base_gap.max()), env.sp.clearance_m * 1e6, "<"),
+            "activation_transient_ratio": _gate(np.abs(log.y[tr]).max() / np.abs(base_y[tr]).max(),
+                                                sc.transient_max_ratio, "<=")}
+
+
+def gates_spin(env, sc, log, base, speed, angle, objective, kind):
+    from ..afc.sim import synchronous, synchronous_track
+
+    dt = env.dt
+    n = len(speed)
+    f = sc.speed_hz
+    if sc.profile == "ramp":
+        hold = slice(int(round((sc.ramp_s + 1.0) / dt)), int(round((sc.ramp_s + sc.hold_s) / dt)))
+    else:
+        hold = slice(int(round(max(sc.afc_on_s + 0.5 * (sc.hold_s - sc.afc_on_s), 0.0) / dt)), n)
+    sig = log.u if objective == "u" else log.y
+    bsig = base["u"] if objective == "u" else base["y"]
+    h = 2 if kind == "iafc_double" else 1
+    red = -20 * np.log10(np.linalg.norm(synchronous(sig, angle, h, hold)) / np.linalg.norm(synchronous(bsig, angle, h, hold)))
+    out = {"no_touchdown": _gate(max(log.gap.max(), base["gap"].max()), env.sp.clearance_m * 1e6, "<")}
+    if kind == "iafc_double":
+        if sc.harmonic2_reduction_min_db is not None:
+            out["double_tone_2x_reduction_db"] = _gate(red, sc.harmonic2_reduction_min_db, ">=")
+        return out
+    if sc.hold_reduction_min_db is not None:
+        out["iafc_hold_reduction_db"] = _gate(red, sc.hold_reduction_min_db, ">=")
+    if sc.profile == "ramp" and sc.ramp_reduction_min_db is not None:
+        win = int(round(0.05 / dt))
+        tr = np.linalg.norm(synchronous_track(sig, angle, 1, win), axis=1)
+        tb = np.linalg.norm(synchronous_track(bsig, angle, 1, win), axis=1)
+        sp_win = speed[: (n // win) * win].reshape(-1, win).mean(axis=1)
+        nr = int(round(sc.ramp_s / (win * dt)))
+        rw = np.r_[0:nr, len(sp_win) - nr:len(sp_win)]
+        rw = rw[sp_win[rw] > 0.1 * f]
+        out["iafc_ramp_reduction_db"] = _gate(float(np.median(-20 * np.log10(tr[rw] / tb[rw]))), sc.ramp_reduction_min_db, ">=")
+    return out
+
+
+def report(folder, recipe_path, build_dir, log=print) -> dict:
+    """Every scenario of the recipe that runs the deployed controller (not ``levitate``: the
+    initial controller; not the GAFCs, not ``plant: model``), compiled in double and single:
+    the double run's error against verify's Python run, the single run's deviation from the
+    double one, and verify's gates recomputed on the single run."""
+    from pathlib import Path
+
+    from ..recipe import load_recipe
+    from .codegen import generate
+    from .binding import compile_library
+    from .spec import build_spec
+
+    folder, build_dir = Path(folder), Path(build_dir)
+    env = Env(load_recipe(recipe_path))
+    D = designs(folder, env.recipe)
+    libs = {}
+    for harm in ((1,), (1, 2)):
+        spec = build_spec(folder, harmonics=harm)
+        for prec in ("double", "single"):
+            tag = f"{prec}_h{''.join(map(str, harm))}"
+            libs[(harm, prec)] = (spec, compile_library(generate(spec, build_dir / f"src_{tag}", prec), build_dir / tag))
+    out = {}
+
+    def both(fn, harm=(1,)):
+        rd = fn(*libs[(harm, "double")])
+        rs = fn(*libs[(harm, "single")])
+        return rd, rs
+
+    for sc in env.recipe.verify.scenarios:
+        K = D["lqgi"]
+        if sc.kind == "step_force":
+            rd, rs = both(lambda s, so: step_force(env, s, so, sc, K))
+            g = gates_step_force(env, sc, rs["_log"])
+        elif sc.kind == "liftoff_lqgi":
+            rd, rs = both(lambda s, so: liftoff(env, s, so, sc, D["liftoff"], K, D["handover_s"]))
+            g = gates_liftoff(env, sc, rs["_log"])
+        elif sc.kind == "fault" and sc.plant == "truth":
+            from ..detect.closedloop import fault_signals
+
+            rd, rs = both(lambda s, so: fault(env, s, so, sc, D["bank"], K))
+            g = gates_fault(env, sc, rs["_log"], D["bank"], fault_signals(sc.faults, len(rs["_log"].y), env.dt, sc.onset_s))
+        elif sc.kind == "healthy":
+            rd, rs = both(lambda s, so: healthy(env, s, so, sc, D["bank"], K))
+            arm = int(round(env.recipe.detect.decision.arm_s / env.dt))
+            fa = int((rs["_log"].status["alpha"][arm:] >= env.recipe.detect.decision.alarm_level).any(axis=1).sum())
+            g = {"false_alarm_samples": _gate(fa, 0.0, "<="),
+                 "no_touchdown": _gate(rs["_log"].gap.max(), env.sp.clearance_m * 1e6, "<")}
+        elif sc.kind == "dobc" and D["dobc"] is not None:
+            from ..verify.dobc_scenarios import run_dobc
+
+            rd, rs = both(lambda s, so: dobc(env, s, so, sc, D["dobc"], D["bank"], K))
+            base = _dobc_base(env, sc, D, K, run_dobc)
+            g = gates_dobc(env, sc, rs["_log"], base["y"], base["gap"], env.recipe.detect.decision.alarm_level)
+        elif sc.kind == "spin" and any(k in ("iafc", "iafc_double") for k in sc.runs):
+            from ..afc.sim import AFCParams, profile, run as afc_run, spinning_state
+
+            kinds = [k for k in sc.runs if k in ("iafc", "iafc_double")]
+            for kind in kinds:
+                harm = (1, 2) if kind == "iafc_double" else (1,)
+                rd, rs = both(lambda s, so: spin(env, s, so, sc, D["afc"], K, kind), harm)
+                dt = env.dt
+                f = sc.speed_hz
+                if sc.profile == "ramp":
+                    speed, angle = profile([(sc.ramp_s, 0.0, f), (sc.hold_s, f, f), (sc.ramp_s, f, 0.0)], dt)
+                    x0 = spinning_state(env.sp, K, dt, env.substeps, 0.0, 0.0)
+                else:
+                    speed, angle = profile([(sc.hold_s, f, f)], dt)
+                    x0 = spinning_state(env.sp, K, dt, env.substeps, f, 0.5)
+                base = afc_run(env.sp, D["afc"].Kr1, speed, angle, dt, env.substeps, sc.noise_std_um, sc.seed, x0,
+                               AFCParams("none"))
+                g = gates_spin(env, sc, rs["_log"], base, speed, angle, D["afc"].objective, kind)
+                out[f"{sc.name}.{kind}"] = _entry(rd, rs, g)
+                log(f"{sc.name}.{kind}: {json_line(out[f'{sc.name}.{kind}'])}")
+            continue
+        else:
+            continue
+        out[sc.name] = _entry(rd, rs, g)
+        log(f"{sc.name}: {json_line(out[sc.name])}")
+    return out
+
+
+def _dobc_base(env, sc, D, K, run_dobc):
+    dt = env.dt
+    n = int(round(sc.duration_s / dt))
+    k0 = int(round(sc.onset_s / dt))
+    t = np.arange(n) * dt
+    dist = np.zeros((n, 4))
+    for ds in sc.disturbances:
+        dist[k0:, ds.channel - 1] += ds.amplitude_v * np.sin(2 * np.pi * ds.freq_hz * (t[k0:] - sc.onset_s))
+    x0 = ex.levitated_state(env.sp, K, dt, env.substeps, 0.5)
+    return run_dobc(env.sp, K, D["dobc"], D["bank"], dist, dt, env.substeps, env.noise, sc.seed, x0, False)
+
+
+def _entry(rd, rs, g):
+    e = {"samples": rd["n"], "double_vs_python": {k: v for k, v in rd.items() if not k.startswith("_") and k != "n"},
+         "single_vs_double": {"u": rel(rs["_log"].u, rd["_log"].u), "y": rel(rs["_log"].y, rd["_log"].y)},
+         "single_gates": g, "single_gates_passed": all(x["passed"] for x in g.values())}
+    return e
+
+
+def json_line(e):
+    import json
+
+    return json.dumps({"double": e["double_vs_python"], "single": e["single_vs_double"],
+                       "single_gates_passed": e["single_gates_passed"]})
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+
+    res = report(sys.argv[1], sys.argv[2], sys.argv[3])
+    print(json.dumps(res, indent=1))
