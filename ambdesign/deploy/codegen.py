@@ -29,7 +29,7 @@ FLT_SAFE = 1e30  # largest coefficient accepted in single precision (FLT_MAX 3.4
 
 BLOCK_IDS = ["lqgi", "liftoff", "bank", "est", "dobc_r", "dobc_q", "f_r"]
 MODE_BITS = {
-    "LQGI": (0, "the LQGi (always needed: it is the feedback)"),
+    "LQGI": (0, "the LQGi: it always runs (it is the feedback); the bit documents the mode"),
     "LIFTOFF": (1, "the lift-off LQGi, blended into the LQGi by amb_start_handover()"),
     "BANK": (2, "the GTDF bank and the decision logic (beta, alpha)"),
     "DOBC": (3, "the DOBC: u -= diag(alpha) d_hat"),
@@ -554,7 +554,7 @@ precision).  Do not edit; regenerate.  C99, no heap, no recursion, fixed-size ar
 
 ```c
 #include "amb_controller.h"
-static amb_state S;            /* about {(spec.total_states + 4 * b['est'].nx) * (4 if single else 8) // 1024 + 1} kB, keep it static */
+static amb_state S;            /* amb_sizeof_state() bytes, keep it static */
 amb_init(&S, AMB_MODE_LQGI | AMB_MODE_LIFTOFF | AMB_MODE_BANK | AMB_MODE_SAT);
 /* every {spec.dt * 1e6:g} us, at the ADC interrupt: */
 amb_step(&S, y_um, encoder_angle_rad, speed_hz, u_v, &status);
@@ -600,6 +600,24 @@ hold).  Latch `u_v` on the next sample clock, not as soon as `amb_step` returns.
   conditional integration because it needs no access to the integrator states (the realisation
   is modal) and acts proportionally instead of switching.
 
+## What matches verify
+
+The compiled double-precision controller run in closed loop with the truth plant reproduces
+verify's Python controller to <= 5e-15 relative in u and y over every verify scenario that uses
+it (bit for bit for the LQGi, the lift-off hand-over and the IAFC; the bank and the DOBC
+residual are one block with input [u - u0, y] here, two in verify's DOBC diagram).  The
+modes of those runs:
+
+| verify scenario | mode word | events |
+|---|---|---|
+| `step_force`, `healthy`, `fault` | LQGI, BANK (EST for f_hat), SAT | none |
+| `liftoff_lqgi` | LQGI, LIFTOFF, SAT | reference ramp; `amb_start_handover()` after settle_s |
+| `dobc` | LQGI, BANK, DOBC, SAT | none |
+| `spin` (iafc) | LQGI, SAT, then IAFC from the AFC switch-on sample | speed, encoder angle |
+
+The bank and the DOBC read the command actually sent (after SAT; verify never reaches the
+limit).  Build with an ISO C mode (`-std=c99`: no FMA contraction) and without `-ffast-math`.
+
 ## Realisation
 
 Every LTI block with more than 8 states is in the block-diagonal Schur form of its diagonally
@@ -611,8 +629,12 @@ precision: each mode's rounding stays in its 2x2 block.
 |---|---|---|---|---|---|
 {rows}
 
-Total states {spec.total_states} (including the moving-average registers and the IAFC).  Flops per
-step: {flops(spec)['total']}.
+Total states {spec.total_states} (including the moving-average registers: 4 x {spec.norm_window - 1} for the residual
+norms, 4 x {spec.window - 1} for alpha, and the IAFC's weights and angle history).  Flops per step with every
+block on: {flops(spec)['total']}.  The windowed norm is summed over its register every step (the simulator's
+order of summation, needed for the match); a running sum would take about 1 us off the bank.
+Phases (encoder angle, regressors, hand-over ramp) are computed in double in both builds: an
+unwrapped angle of 10^5 rad has 1e-2 rad resolution in float.
 
 ## Build
 
