@@ -186,3 +186,34 @@ def test_iafc_two_harmonics_matches(chain, built, tmp_path):
                       hold_reduction_min_db=None, ramp_reduction_min_db=None)
     r = cmp.spin(env, spec2, so, sc, D["afc"], D["lqgi"], kind="iafc_double")
     assert r["u"] <= TOL and r["y"] <= TOL, r
+
+
+def _strict_compile(src):
+    p = subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-c", "amb_controller.c", "-o", "/dev/null"],
+                       cwd=src, capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+
+
+def test_variants_compile_strictly(built, tmp_path):
+    """No DOBC (the invert stage refused it), instantaneous norm and no moving average, two tones."""
+    import copy
+
+    spec = copy.deepcopy(built[0])
+    spec.have_dobc = False
+    spec.blocks.pop("dobc_r")
+    spec.blocks.pop("dobc_q")
+    spec.norm_window, spec.window, spec.harmonics = 1, 1, (1, 2)
+    for prec in ("double", "single"):
+        _strict_compile(generate(spec, tmp_path / prec, prec))
+
+
+def test_blocks_outside_the_loop_do_not_change_the_command(built):
+    """The bank and the estimators only observe: the command is bit for bit the LQGi's."""
+    spec, so, _, _, _ = built
+    a = Controller(so["double"], spec, mode("LQGI"))
+    b = Controller(so["double"], spec, mode("LQGI", "BANK", "EST"))
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        y = rng.standard_normal(4)
+        assert np.array_equal(a.step(y, 0.0, 0.0), b.step(y, 0.0, 0.0))
+    assert np.any(np.array(b.st.f_hat[:]) != 0) and a.st.mode != b.st.mode
