@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 RECIPE ?= recipes/ambs.yaml
 OUT    ?= artefacts
 
-.PHONY: install run test bench clean plant verify variant config2 rotor-b own-fe examples zoo
+.PHONY: install run test bench clean plant verify variant config2 rotor-b own-fe examples zoo deploy
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -43,6 +43,10 @@ own-fe: $(STAMP)
 
 examples: $(STAMP)
 	$(PY) recipes/examples/make_examples.py
+
+deploy: $(STAMP)
+	$(AMB) deploy $(OUT) --out $(OUT)/deploy
+	$(MAKE) -C $(OUT)/deploy test
 
 zoo: $(STAMP)
 	$(PY) benchmarks/zoo.py --n $(or $(N),24) --seed $(or $(SEED),0) --json $(OUT)/zoo/zoo_s$(or $(SEED),0).json --out $(OUT)/zoo

@@ -149,6 +149,20 @@ def _summary(path: Path) -> dict:
 
 
 @app.command()
+def deploy(folder: Path = typer.Argument(..., help="Folder of the design artefacts (stabilise, detect, invert, afc)."),
+           out: Path = typer.Option(..., "--out", help="Folder for the generated C library."),
+           precision: str = typer.Option("double", "--precision", help="double or single.")):
+    """Generate the whole runtime controller as a C99 library (amb_controller.h/.c, README, Makefile)."""
+    from .deploy.cli import deploy_command
+
+    try:
+        path = deploy_command(folder, out, precision)
+    except AmbError as exc:
+        _fail(exc)
+    typer.echo(f"deploy: wrote {path}")
+
+
+@app.command()
 def zoo(n: int = typer.Option(..., "--n", min=1, max=1000, help="Number of spindles."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of the zoo (spindle i depends on seed and i only)."),
         out: Path = typer.Option(..., "--out", help="Folder for the recipes, FE rotors and parameter files.")):
