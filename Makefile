@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 RECIPE ?= recipes/ambs.yaml
 OUT    ?= artefacts
 
-.PHONY: install run test bench clean plant verify variant config2 rotor-b own-fe examples zoo deploy
+.PHONY: install run test test-slow bench clean plant verify variant config2 rotor-b own-fe examples zoo deploy
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -27,7 +27,10 @@ verify: $(STAMP)
 	$(AMB) verify $(RECIPE) --out $(OUT)
 
 test: $(STAMP)
-	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -q -n 2
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -q -n 2 -m "not slow"
+
+test-slow: $(STAMP)
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -q -n 2 -m slow
 
 variant: $(STAMP)
 	$(AMB) run recipes/ambs_variant.yaml --out $(OUT)/variant

@@ -19,6 +19,8 @@ from ambdesign.recipe import load_recipe
 from ambdesign.zoo.commission import commission, commission_command
 from ambdesign.zoo.generator import generate_one
 
+pytestmark = pytest.mark.slow  # each search takes 10-40 s alone: `make test-slow` and CI run them
+
 HARD = dict(mass_target_kg=6.0, length_m=0.36, bending_fixed_hz=1000.0, sensor_front="collocated",
             sensor_rear="collocated", rear_bearing=0.9, front_bearing=0.2, pole_target_hz=170.0,
             pole_target_is="highest", whirl_band_fraction=0.1)
