@@ -123,15 +123,11 @@ def healthy(env: Env, spec, so, sc, bank, K) -> dict:
 
 def dobc(env: Env, spec, so, sc, dsys, bank, K) -> dict:
     """LQGi + bank + DOBC (verify ``dobc``, the compensated run)."""
-    from ..verify.dobc_scenarios import run_dobc
+    from ..verify.dobc_scenarios import disturbance, run_dobc
 
     dt = env.dt
-    n = int(round(sc.duration_s / dt))
-    k0 = int(round(sc.onset_s / dt))
-    t = np.arange(n) * dt
-    dist = np.zeros((n, 4))
-    for ds in sc.disturbances:
-        dist[k0:, ds.channel - 1] += ds.amplitude_v * np.sin(2 * np.pi * ds.freq_hz * (t[k0:] - sc.onset_s))
+    dist = disturbance(sc, dt)
+    n = len(dist)
     x0 = ex.levitated_state(env.sp, K, dt, env.substeps, 0.5)
     ref = run_dobc(env.sp, K, dsys, bank, dist, dt, env.substeps, env.noise, sc.seed, x0, True)
     c = Controller(so, spec, mode("LQGI", "BANK", "DOBC", "SAT"))
@@ -412,13 +408,10 @@ def report(folder, recipe_path, build_dir, log=print) -> dict:
 
 
 def _dobc_base(env, sc, D, K, run_dobc):
+    from ..verify.dobc_scenarios import disturbance
+
     dt = env.dt
-    n = int(round(sc.duration_s / dt))
-    k0 = int(round(sc.onset_s / dt))
-    t = np.arange(n) * dt
-    dist = np.zeros((n, 4))
-    for ds in sc.disturbances:
-        dist[k0:, ds.channel - 1] += ds.amplitude_v * np.sin(2 * np.pi * ds.freq_hz * (t[k0:] - sc.onset_s))
+    dist = disturbance(sc, dt)
     x0 = ex.levitated_state(env.sp, K, dt, env.substeps, 0.5)
     return run_dobc(env.sp, K, D["dobc"], D["bank"], dist, dt, env.substeps, env.noise, sc.seed, x0, False)
 

@@ -100,15 +100,22 @@ def _tone_amplitudes(y, f_hz, dt, sl):
     return np.array([2 * np.abs((y[sl] * np.exp(-2j * np.pi * f * t)[:, None]).mean(axis=0)) for f in f_hz])
 
 
-def dobc(sc, dsys, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm, decimate=10) -> ScenarioResult:
-    """``dsys`` = (Q, Ru, Ry) of ``invert.h5`` (python-control systems)."""
+def disturbance(sc, dt: float) -> np.ndarray:
+    """(N, 4) input disturbance (V) of a dobc scenario: each tone switched on at ``onset_s``."""
     n = int(round(sc.duration_s / dt))
     k0 = int(round(sc.onset_s / dt))
     t = np.arange(n) * dt
     dist = np.zeros((n, 4))
-    freqs = sorted({ds.freq_hz for ds in sc.disturbances})
     for ds in sc.disturbances:
         dist[k0:, ds.channel - 1] += ds.amplitude_v * np.sin(2 * np.pi * ds.freq_hz * (t[k0:] - sc.onset_s))
+    return dist
+
+
+def dobc(sc, dsys, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm, decimate=10) -> ScenarioResult:
+    """``dsys`` = (Q, Ru, Ry) of ``invert.h5`` (python-control systems)."""
+    dist = disturbance(sc, dt)
+    n, k0 = len(dist), int(round(sc.onset_s / dt))
+    freqs = sorted({ds.freq_hz for ds in sc.disturbances})
     x0 = ex.levitated_state(sp, K, dt, substeps, 0.5)
     base = run_dobc(sp, K, dsys, bank, dist, dt, substeps, noise_std_um, sc.seed, x0, False)
     comp = run_dobc(sp, K, dsys, bank, dist, dt, substeps, noise_std_um, sc.seed, x0, True)
@@ -141,7 +148,7 @@ def dobc(sc, dsys, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm,
     first = [float(np.argmax(alpha[k0:, i] >= alarm) * dt) if alpha[k0:, i].max() >= alarm else -1.0 for i in range(4)]
     metrics.update({f"activation_delay_s_{i + 1}": first[i] for i in range(4)})
     s = slice(None, None, decimate)
-    series = dict(t=t[s], y_lqgi=base["y"][s], y_dobc=comp["y"][s], alpha=alpha[s], dist=dist[s], s=comp["s_o"][s],
+    series = dict(t=(np.arange(n) * dt)[s], y_lqgi=base["y"][s], y_dobc=comp["y"][s], alpha=alpha[s], dist=dist[s], s=comp["s_o"][s],
                   d_hat=comp["d_hat"][s])
     return ScenarioResult(sc.name, gates, metrics, series)
 
