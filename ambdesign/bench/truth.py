@@ -27,7 +27,14 @@ from .spindle import Spindle
 _SCALARS = [
     "h", "n_sub", "amp_a", "amp_k", "u_lim", "i_lim", "sens_a", "clearance", "kc", "dc",
     "unb_me", "unb_phase", "unb_h2", "runout", "runout_phase", "runout_h2", "nm", "sens_g", "sens_r",
+    "gyro_path",
 ]
+
+# which propagator serves the spinning rotor: "modal" (block-diagonal coordinates, modal_table; the
+# default) or "dense" (the whole-rotor propagator of gyro_table, the path before issue 19, kept for
+# the side-by-side benchmark and the agreement tests).  pack() reads it when not told.
+GYRO_PATH = "modal"
+_GYRO_CODES = {"dense": 1.0, "modal": 2.0}
 
 
 def _mode_coeffs(Am: np.ndarray, h: float, b: np.ndarray | None = None) -> np.ndarray:
@@ -81,10 +88,163 @@ def gyro_table(sp: Spindle, h: float, max_speed_hz: float, step_hz: float = 2.0)
     return table
 
 
-def pack(sp: Spindle, dt: float, substeps: int, max_speed_hz: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+# per-grid-speed record of modal_table (offsets inside one record; n2 = 2 nm rotor states, bm the
+# largest block): block start and size per row, the block-diagonal E, G, R (row r holds the
+# entries of its block, padded to bm), rows of the physical outputs the forces need, the force
+# map in (column-major), the basis both ways (for a change of grid speed or a return to
+# standstill), and the number of 2x2 blocks, which come first.
+def _modal_layout(n2: int, bm: int) -> dict[str, tuple[int, int]]:
+    sizes = [("bs", n2), ("bn", n2), ("E", n2 * bm), ("G", n2 * bm), ("R", n2 * bm),
+             ("Y", 12 * n2), ("V", 4 * n2), ("W", n2 * 10), ("c", n2), ("T", n2 * n2), ("Ti", n2 * n2), ("np", 1)]
+    out, off = {}, 0
+    for k, n in sizes:
+        out[k] = (off, n)
+        off += n
+    out["_size"] = (off, 0)
+    return out
+
+
+def modal_basis(sp: Spindle, speed_hz: float, pmax: float = 3.0):
+    """Real block-diagonal form of the spinning modal rotor: A_m(Omega) = T blkdiag(A_k) T^-1.
+
+    The rotor is first scaled to [w_j eta_j, eta_j'] per flexible mode (rigid-body modes by a
+    100 Hz reference), which makes A_m nearly normal (skew 2x2 blocks plus small damping and
+    gyroscopic terms); its real Schur form is then split into blocks by SLICOT MB03RD (the
+    routine under python-control's ``bdschur``) with the elements of every elementary
+    transformation bounded by ``pmax``: eigenvalues that cannot be separated within that bound
+    (close whirl frequencies at a crossing speed; the rigid-body cluster at zero, whose
+    translations are Jordan blocks at every speed and whose tilt whirls approach it at low
+    speed) stay in one block instead of an ill-conditioned split.  On the bench spindle: 40
+    blocks of 2 and one of 8 at every speed to 500 Hz, cond(T) <= 1.01 in the scaled
+    coordinates.  (bdschur's own search for the largest pmax under a condition bound gives the
+    same blocks at 50 times the cost, because the defective cluster never lets it stop early.)
+    Returns (T, T^-1, blocks (start, size) list, block-diagonal matrix, cond of the scaled T)."""
+    from slycot import mb03rd
+
+    nm = sp.nm
+    w = np.tile(sp.w, 2)
+    z = np.tile(sp.zeta, 2)
+    A = np.zeros((2 * nm, 2 * nm))
+    A[:nm, nm:] = np.eye(nm)
+    A[nm:, :nm] = -np.diag(w**2)
+    A[nm:, nm:] = -np.diag(2 * z * w) - 2 * np.pi * speed_hz * sp.Gm
+    s = np.where(w > 0, 1.0 / np.where(w > 0, w, 1.0), 1.0 / (2 * np.pi * 100.0))
+    S = np.concatenate([s, np.ones(nm)])
+    As = A * (S[None, :] / S[:, None])  # S^-1 A S
+    aS, tS = sla.schur(As, output="real")
+    Ab, T, bsz, _ = mb03rd(As.shape[0], aS, tS, pmax=pmax)
+    starts = np.concatenate([[0], np.cumsum(bsz)[:-1]]).astype(int)
+    # the 2x2 blocks first (the kernel propagates them unrolled), then the larger ones
+    order = sorted(zip(starts, bsz), key=lambda sb: (sb[1] != 2, sb[0]))
+    perm = np.concatenate([np.arange(st, st + b) for st, b in order])
+    T, Ab = T[:, perm], Ab[np.ix_(perm, perm)]
+    blocks, st = [], 0
+    for _, b in order:
+        blocks.append((st, int(b)))
+        st += int(b)
+    Tf = S[:, None] * T
+    Ti = np.linalg.solve(T, np.diag(1.0 / S))
+    return Tf, Ti, blocks, Ab, float(np.linalg.cond(T))
+
+
+def modal_table(sp: Spindle, h: float, max_speed_hz: float, step_hz: float = 2.0, pmax: float = 3.0) -> np.ndarray:
+    """The spinning rotor in block-diagonal coordinates w = T^-1 [eta; eta'] of A_m(Omega) at each
+    speed of the grid of :func:`gyro_table` (:func:`modal_basis`), with the exact ETD
+    coefficients per block for a force that varies linearly across the sub-interval:
+    w(h) = E w + G u + R u', u = T^-1 [0; I] (modal force).  Exact in exact arithmetic like the
+    dense table; per sub-step it costs the block-diagonal products plus the rows of the physical
+    displacements the forces need (bearing, touchdown, sensor) and the force map in (bearing,
+    touchdown and unbalance forces): O(n) instead of O(n^2).  Cached on the spindle; a table for
+    a higher speed serves every lower one, and a new table covers at least the speeds of every
+    earlier one (a state left in the coordinates of such a speed stays readable)."""
+    cache = sp.__dict__.setdefault("_modal_tables", {})
+    ng = int(np.ceil(max_speed_hz / step_hz)) + 1
+    ng = max([ng] + [n for (_, st, n, _) in cache if st == float(step_hz)])
+    for (hh, st, n, cm), tab in cache.items():
+        if hh == round(h, 15) and st == float(step_hz) and cm == pmax and n >= ng:
+            return tab
+    bcache = sp.__dict__.setdefault("_modal_bases", {})
+    nm = sp.nm
+    n2 = 2 * nm
+    bases = []
+    for k in range(ng):
+        key = (float(step_hz), k, pmax)
+        if key not in bcache:
+            bcache[key] = modal_basis(sp, step_hz * k, pmax)
+        bases.append(bcache[key])
+    bm = max(b for B in bases for _, b in B[2])
+    sp.__dict__["_modal_cond_max"] = max(B[4] for B in bases)  # reported by the benchmark
+    L = _modal_layout(n2, bm)
+    per = L["_size"][0]
+    out = np.zeros((ng, per))
+    Qvw = sp.T @ sp.Cb
+    Cs = 1e6 * sp.Cs
+    Ctd = sp.Ctd
+    Bin = np.hstack([sp.Cb.T @ sp.T.T, Ctd.T, sp.Cu.T])  # nm x 10: bearing v/w, touchdown x/y, unbalance x/y
+    for k, (Tf, Ti, blocks, Ab, _) in enumerate(bases):
+        rec = {key: np.zeros(n) for key, (_, n) in L.items() if key != "_size"}
+        rec["np"][0] = sum(1 for _, b in blocks if b == 2)
+        E = rec["E"].reshape(n2, bm)
+        G = rec["G"].reshape(n2, bm)
+        R = rec["R"].reshape(n2, bm)
+        for b in sorted({b for _, b in blocks}):  # one batched expm per block size
+            sts = [st for st, bb in blocks if bb == b]
+            M = np.zeros((len(sts), 3 * b, 3 * b))
+            for q, st in enumerate(sts):
+                M[q, :b, :b] = Ab[st : st + b, st : st + b]
+            M[:, :b, b : 2 * b] = np.eye(b)
+            M[:, b : 2 * b, 2 * b :] = np.eye(b)
+            X = sla.expm(M * h)
+            for q, st in enumerate(sts):
+                rec["bs"][st : st + b] = st
+                rec["bn"][st : st + b] = b
+                E[st : st + b, :b] = X[q, :b, :b]
+                G[st : st + b, :b] = X[q, :b, b : 2 * b]
+                R[st : st + b, :b] = X[q, :b, 2 * b :]
+        rec["Y"][:] = np.vstack([Qvw @ Tf[:nm], Ctd @ Tf[:nm], Cs @ Tf[:nm]]).ravel()
+        rec["V"][:] = (Ctd @ Tf[nm:]).ravel()
+        rec["W"][:] = (Ti[:, nm:] @ Bin).T.ravel()
+        rec["c"][:] = Ti[:, nm:] @ sp.f_gravity_modal
+        rec["T"][:] = Tf.ravel()
+        rec["Ti"][:] = Ti.ravel()
+        for key, (o, n) in L.items():
+            if key != "_size":
+                out[k, o : o + n] = rec[key]
+    table = np.concatenate([[step_hz, ng, bm, per], out.ravel()])
+    cache[(round(h, 15), float(step_hz), ng, pmax)] = table
+    return table
+
+
+def physical_state(sp: Spindle, x: np.ndarray, step_hz: float = 2.0, pmax: float = 3.0) -> np.ndarray:
+    """The state with the rotor in modal coordinates [eta, eta'] and the force memory as modal
+    force, whatever coordinates the modal path left it in (a run that ends spinning leaves the
+    rotor in the block coordinates of its last grid speed; :func:`n_state`)."""
+    x = np.asarray(x, float).copy()
+    nm = sp.nm
+    tg = 5 * nm + 13
+    tag = int(round(x[tg]))
+    if tag == 0:
+        return x
+    key = (float(step_hz), tag - 1, pmax)
+    bases = sp.__dict__.get("_modal_bases", {})
+    Tf = (bases[key] if key in bases else modal_basis(sp, step_hz * (tag - 1), pmax))[0]
+    ez = 3 * nm + 13
+    x[: 2 * nm] = Tf @ x[: 2 * nm]
+    x[2 * nm + 12 : 3 * nm + 12] = (Tf @ x[ez : ez + 2 * nm])[nm:]
+    x[ez : ez + 2 * nm] = 0.0
+    x[tg] = 0.0
+    return x
+
+
+def pack(sp: Spindle, dt: float, substeps: int, max_speed_hz: float = 0.0,
+         gyro: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Pack the spindle into (float params, int header) for :func:`spindle_output` and
-    :func:`spindle_update`.  With ``max_speed_hz`` > 0 the gyroscopic propagator table of
-    :func:`gyro_table` is packed too and used whenever the rotor spins."""
+    :func:`spindle_update`.  With ``max_speed_hz`` > 0 the spinning rotor's propagators are
+    packed too and used whenever it spins: ``gyro`` "modal" (:func:`modal_table`) or "dense"
+    (:func:`gyro_table`, the former path); default :data:`GYRO_PATH`."""
+    gyro = GYRO_PATH if gyro is None else gyro
+    if gyro not in _GYRO_CODES:
+        raise ValueError(f"gyro must be one of {sorted(_GYRO_CODES)}, not {gyro!r}")
     h = dt / substeps
     nm = sp.nm
     w = np.tile(sp.w, 2)
@@ -107,18 +267,19 @@ def pack(sp: Spindle, dt: float, substeps: int, max_speed_hz: float = 0.0) -> tu
         "km": sp.km,
         "i0": sp.i0,
         "g0": sp.g0,
-        "GT": gyro_table(sp, h, max_speed_hz) if max_speed_hz > 0 else np.zeros(2),
+        "GT": gyro_table(sp, h, max_speed_hz) if max_speed_hz > 0 and gyro == "dense" else np.zeros(2),
+        "MT": modal_table(sp, h, max_speed_hz) if max_speed_hz > 0 and gyro == "modal" else np.zeros(4),
     }
     scal = dict(
         h=h, n_sub=substeps, amp_a=np.exp(-sp.amp_w * h), amp_k=sp.amp_k, u_lim=sp.u_lim,
         i_lim=sp.i_lim, sens_a=sens[0], sens_g=sens[1], sens_r=sens[2], clearance=sp.clearance_m, kc=sp.kc, dc=sp.dc,
         unb_me=sp.unb_me, unb_phase=sp.unb_phase, unb_h2=sp.unb_h2, runout=sp.runout_m,
-        runout_phase=sp.runout_phase, runout_h2=sp.runout_h2, nm=nm,
+        runout_phase=sp.runout_phase, runout_h2=sp.runout_h2, nm=nm, gyro_path=_GYRO_CODES[gyro],
     )
     f = [np.array([scal[k] for k in _SCALARS], dtype=float)]
     hdr = [len(_SCALARS)]
     off = len(_SCALARS)
-    for k in ["P", "Qvw", "Bvw", "Ctd", "Btd", "Cs", "Bu", "Gm", "fg", "km", "i0", "g0", "GT"]:
+    for k in ["P", "Qvw", "Bvw", "Ctd", "Btd", "Cs", "Bu", "Gm", "fg", "km", "i0", "g0", "GT", "MT"]:
         hdr.append(off)
         f.append(np.asarray(arrays[k], dtype=float))
         off += arrays[k].size
@@ -128,8 +289,12 @@ def pack(sp: Spindle, dt: float, substeps: int, max_speed_hz: float = 0.0) -> tu
 def n_state(sp: Spindle) -> int:
     """State: [eta (nm), eta' (nm), i (4), ys (4), u_prev (4)] (the physical state, ordered as
     the linear plant's), then the integrator's memory [modal force of the last sub-interval
-    (nm), valid flag]."""
-    return 3 * sp.nm + 13
+    (nm), valid flag], then the modal path's [force memory in block coordinates (2 nm), tag].
+    Tag 0: the rotor entries are eta, eta'.  Tag k + 1: they (and the force memory) are in the
+    block coordinates of grid speed k of :func:`modal_table` (a run that ends spinning leaves
+    them so; the next run converts them when its speed differs, :func:`physical_state` on
+    request)."""
+    return 5 * sp.nm + 14
 
 
 def initial_state(sp: Spindle, y_offset_m: float = 0.0) -> np.ndarray:
@@ -146,6 +311,85 @@ def initial_state(sp: Spindle, y_offset_m: float = 0.0) -> np.ndarray:
     nm = sp.nm
     x[2 * nm + 4 : 2 * nm + 8] = 1e6 * sp.Cs @ x[:nm]  # sensor low-pass at rest reads the position
     return x
+
+
+@njit(cache=True)
+def _mt(f, hdr):
+    """Modal table header: (grid step, grid count, largest block, record size, first record)."""
+    mt0 = hdr[14]
+    return f[mt0], int(f[mt0 + 1]), int(f[mt0 + 2]), int(f[mt0 + 3]), mt0 + 4
+
+
+@njit(cache=True)
+def _mt_offsets(n2, bm):
+    """Offsets inside one modal_table record (:func:`_modal_layout`)."""
+    oE = 2 * n2
+    oG = oE + n2 * bm
+    oR = oG + n2 * bm
+    oY = oR + n2 * bm
+    oV = oY + 12 * n2
+    oW = oV + 4 * n2
+    oc = oW + 10 * n2
+    oT = oc + n2
+    oTi = oT + n2 * n2
+    onp = oTi + n2 * n2
+    return oE, oG, oR, oY, oV, oW, oc, oT, oTi, onp
+
+
+@njit(cache=True, fastmath=False)
+def _convert(f, hdr, x, gi_new):
+    """Bring the rotor entries and the force memory of ``x`` into the block coordinates of grid
+    speed ``gi_new`` of the modal table (-1: physical eta, eta' and modal force).  Dense, but
+    only when the grid speed changes or the rotor stops.  A state in the coordinates of a speed
+    this table does not hold cannot be read: its rotor entries become NaN."""
+    nm = int(f[16])
+    n2 = 2 * nm
+    fo = 2 * nm + 12
+    ez = 3 * nm + 13
+    tg = 5 * nm + 13
+    tag = int(x[tg] + 0.5)
+    if tag == gi_new + 1:
+        return
+    _, ng, bm, per, r0 = _mt(f, hdr)
+    oE, oG, oR, oY, oV, oW, oc, oT, oTi, onp = _mt_offsets(n2, bm)
+    tmp = np.empty(n2)
+    fz = np.empty(n2)
+    if tag > 0:
+        if tag - 1 >= ng:
+            for r in range(n2):
+                x[r] = np.nan
+            x[tg] = 0.0
+            return
+        b = r0 + (tag - 1) * per + oT
+        for r in range(n2):
+            a1 = 0.0
+            a2 = 0.0
+            for c in range(n2):
+                a1 += f[b + r * n2 + c] * x[c]
+                a2 += f[b + r * n2 + c] * x[ez + c]
+            tmp[r] = a1
+            fz[r] = a2
+        for r in range(n2):
+            x[r] = tmp[r]
+            x[ez + r] = 0.0
+        for j in range(nm):
+            x[fo + j] = fz[nm + j]
+        x[tg] = 0.0
+    if gi_new >= 0:
+        b = r0 + gi_new * per + oTi
+        for r in range(n2):
+            a1 = 0.0
+            a2 = 0.0
+            for c in range(n2):
+                a1 += f[b + r * n2 + c] * x[c]
+            for c in range(nm):
+                a2 += f[b + r * n2 + nm + c] * x[fo + c]
+            tmp[r] = a1
+            fz[r] = a2
+        for r in range(n2):
+            x[r] = tmp[r]
+            x[ez + r] = fz[r]
+        x[tg] = gi_new + 1.0
 
 
 @njit(cache=True, fastmath=False)
@@ -165,6 +409,24 @@ def spindle_output(f, hdr, x, noise, angle, y, cur, gap):
         a2 = 2.0 * (angle + ph) + e * 0.5 * np.pi
         y[2 * e] += ro * (np.cos(a1) + h2 * np.cos(a2))
         y[2 * e + 1] += ro * (np.sin(a1) + h2 * np.sin(a2))
+    tag = int(x[5 * nm + 13] + 0.5)
+    if tag > 0:  # rotor in block coordinates (modal path): the touchdown rows of its record
+        n2 = 2 * nm
+        _, ng, bm, per, r0 = _mt(f, hdr)
+        if tag - 1 >= ng:
+            gap[0] = np.nan
+            gap[1] = np.nan
+            return
+        oY = _mt_offsets(n2, bm)[3]
+        b = r0 + (tag - 1) * per + oY + 4 * n2
+        for e in range(2):
+            px = 0.0
+            py = 0.0
+            for j in range(n2):
+                px += f[b + (2 * e) * n2 + j] * x[j]
+                py += f[b + (2 * e + 1) * n2 + j] * x[j]
+            gap[e] = 1e6 * np.sqrt(px * px + py * py)
+        return
     for e in range(2):
         px = 0.0
         py = 0.0
@@ -172,6 +434,163 @@ def spindle_output(f, hdr, x, noise, angle, y, cur, gap):
             px += Ctd[(2 * e) * nm + j] * x[j]
             py += Ctd[(2 * e + 1) * nm + j] * x[j]
         gap[e] = 1e6 * np.sqrt(px * px + py * py)
+
+
+@njit(cache=True, fastmath=False)
+def _update_modal(f, hdr, x, f_ext, om, angle, gi):
+    """One sample of the spinning rotor in the block coordinates of grid speed ``gi`` (x already
+    converted): the same forces and ETD-AB2 as the dense path, with the rotor propagated block
+    by block and only the rows and columns the forces need formed."""
+    h = f[0]
+    n_sub = int(f[1])
+    amp_a = f[2]
+    amp_k = f[3]
+    u_lim = f[4]
+    i_lim = f[5]
+    sens_a = f[6]
+    clr = f[7]
+    kc = f[8]
+    dc = f[9]
+    me = f[10]
+    uph = f[11]
+    uh2 = f[12]
+    nm = int(f[16])
+    sens_g = f[17]
+    sens_r = f[18]
+    n2 = 2 * nm
+    km = f[hdr[10] : hdr[10] + 4]
+    i0 = f[hdr[11] : hdr[11] + 4]
+    g0 = f[hdr[12] : hdr[12] + 4]
+    _, ng, bm, per, r0 = _mt(f, hdr)
+    oE, oG, oR, oY, oV, oW, oc, oT, oTi, onp = _mt_offsets(n2, bm)
+    base = r0 + gi * per
+    bs = f[base : base + n2]
+    bn = f[base + n2 : base + 2 * n2]
+    E = f[base + oE : base + oE + n2 * bm]
+    G = f[base + oG : base + oG + n2 * bm]
+    R = f[base + oR : base + oR + n2 * bm]
+    Y = f[base + oY : base + oY + 12 * n2]
+    V = f[base + oV : base + oV + 4 * n2]
+    W = f[base + oW : base + oW + 10 * n2]
+    cz = f[base + oc : base + oc + n2]
+    npair = int(f[base + onp])
+    fo = 2 * nm + 12
+    ez = 3 * nm + 13
+    io = 2 * nm
+    so = 2 * nm + 4
+    uo = 2 * nm + 8
+    have_prev = x[fo + nm] > 0.5
+    fb = np.empty(4)
+    ftd = np.zeros(4)
+    uz = np.empty(n2)
+    sl = np.empty(n2)
+    wn = np.empty(n2)
+    qs = np.empty(4)
+    q1 = np.empty(4)
+    for k in range(4):
+        acc = 0.0
+        for j in range(n2):
+            acc += Y[(8 + k) * n2 + j] * x[j]
+        qs[k] = acc
+    for s in range(n_sub):
+        th = angle + om * h * s
+        for a in range(4):
+            q = 0.0
+            for j in range(n2):
+                q += Y[a * n2 + j] * x[j]
+            ia = x[io + a]
+            gp = g0[a] - q
+            gm = g0[a] + q
+            if gp < 1e-6 * g0[a]:
+                gp = 1e-6 * g0[a]
+            if gm < 1e-6 * g0[a]:
+                gm = 1e-6 * g0[a]
+            ip = i0[a] + ia
+            imn = i0[a] - ia
+            fb[a] = km[a] * (ip * ip / (gp * gp) - imn * imn / (gm * gm)) + f_ext[a]
+        contact = False
+        for e in range(2):
+            px = 0.0
+            py = 0.0
+            for j in range(n2):
+                px += Y[(4 + 2 * e) * n2 + j] * x[j]
+                py += Y[(5 + 2 * e) * n2 + j] * x[j]
+            r = np.sqrt(px * px + py * py)
+            ftd[2 * e] = 0.0
+            ftd[2 * e + 1] = 0.0
+            if r > clr:
+                vx = 0.0
+                vy = 0.0
+                for j in range(n2):  # velocities only in contact
+                    vx += V[(2 * e) * n2 + j] * x[j]
+                    vy += V[(2 * e + 1) * n2 + j] * x[j]
+                rd = (px * vx + py * vy) / r
+                fr = kc * (r - clr) + (dc * rd if rd > 0.0 else 0.1 * dc * rd)
+                if fr < 0.0:
+                    fr = 0.0
+                ftd[2 * e] = -fr * px / r
+                ftd[2 * e + 1] = -fr * py / r
+                contact = True
+        fu0 = me * om * om
+        c1 = np.cos(th + uph)
+        s1 = np.sin(th + uph)
+        c2 = np.cos(2.0 * (th + uph))
+        s2 = np.sin(2.0 * (th + uph))
+        fux = fu0 * (c1 + uh2 * c2)
+        fuy = fu0 * (s1 + uh2 * s2)
+        # the modal force in block coordinates, and its slope (ETD-AB2 as the other paths)
+        for r in range(n2):
+            uz[r] = (cz[r] + W[r] * fb[0] + W[n2 + r] * fb[1] + W[2 * n2 + r] * fb[2] + W[3 * n2 + r] * fb[3]
+                     + W[8 * n2 + r] * fux + W[9 * n2 + r] * fuy)
+        if contact:
+            for r in range(n2):
+                uz[r] += (W[4 * n2 + r] * ftd[0] + W[5 * n2 + r] * ftd[1] + W[6 * n2 + r] * ftd[2]
+                          + W[7 * n2 + r] * ftd[3])
+        if have_prev:
+            for r in range(n2):
+                sl[r] = (uz[r] - x[ez + r]) / h
+        else:
+            for r in range(n2):
+                sl[r] = 0.0
+        for k in range(npair):  # 2x2 blocks, unrolled
+            r = 2 * k
+            p = r * bm
+            q = p + bm
+            w0 = x[r]
+            w1 = x[r + 1]
+            wn[r] = E[p] * w0 + E[p + 1] * w1 + G[p] * uz[r] + G[p + 1] * uz[r + 1] + R[p] * sl[r] + R[p + 1] * sl[r + 1]
+            wn[r + 1] = E[q] * w0 + E[q + 1] * w1 + G[q] * uz[r] + G[q + 1] * uz[r + 1] + R[q] * sl[r] + R[q + 1] * sl[r + 1]
+        for r in range(2 * npair, n2):  # the larger blocks
+            st = int(bs[r])
+            p = r * bm
+            acc = 0.0
+            for c in range(int(bn[r])):
+                acc += E[p + c] * x[st + c] + G[p + c] * uz[st + c] + R[p + c] * sl[st + c]
+            wn[r] = acc
+        for r in range(n2):
+            x[r] = wn[r]
+            x[ez + r] = uz[r]
+        have_prev = True
+        x[fo + nm] = 1.0
+        for a in range(4):
+            acc = 0.0
+            for j in range(n2):
+                acc += Y[(8 + a) * n2 + j] * x[j]
+            q1[a] = acc
+        for a in range(4):
+            uc = x[uo + a]
+            if uc > u_lim:
+                uc = u_lim
+            elif uc < -u_lim:
+                uc = -u_lim
+            ia = amp_a * x[io + a] + (1.0 - amp_a) * amp_k * uc
+            if ia > i_lim:
+                ia = i_lim
+            elif ia < -i_lim:
+                ia = -i_lim
+            x[io + a] = ia
+            x[so + a] = sens_a * x[so + a] + sens_g * qs[a] + sens_r * (q1[a] - qs[a]) / h
+            qs[a] = q1[a]
 
 
 @njit(cache=True, fastmath=False)
@@ -218,6 +637,16 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
         if gi > ngrid - 1 or speed_hz < 0.0:  # outside the table: the per-mode path (the engine sizes it)
             use_tab = False
         tbase = gt0 + 2 + gi * (2 * nm) * (4 * nm)
+    _, mng, _, _, _ = _mt(f, hdr)
+    if mng > 0 and om != 0.0 and speed_hz >= 0.0 and int(speed_hz / f[hdr[14]] + 0.5) <= mng - 1:
+        mgi = int(speed_hz / f[hdr[14]] + 0.5)
+        _convert(f, hdr, x, mgi)
+        _update_modal(f, hdr, x, f_ext, om, angle, mgi)
+        for a in range(4):
+            x[2 * nm + 8 + a] = u_cmd[a]
+        return
+    if x[5 * nm + 13] > 0.5:  # left in block coordinates by the modal path: back to eta, eta'
+        _convert(f, hdr, x, -1)
     xn = np.empty(2 * nm)
     slopes = np.empty(nm)
     io = 2 * nm
