@@ -92,10 +92,10 @@ def gyro_table(sp: Spindle, h: float, max_speed_hz: float, step_hz: float = 2.0)
 # largest block): block start and size per row, the block-diagonal E, G, R (row r holds the
 # entries of its block, padded to bm), rows of the physical outputs the forces need, the force
 # map in (column-major), the basis both ways (for a change of grid speed or a return to
-# standstill), and the number of 2x2 blocks, which come first.
+# standstill), the number of 2x2 blocks, which come first, and their E, G, R packed 12 per block.
 def _modal_layout(n2: int, bm: int) -> dict[str, tuple[int, int]]:
     sizes = [("bs", n2), ("bn", n2), ("E", n2 * bm), ("G", n2 * bm), ("R", n2 * bm),
-             ("Y", 12 * n2), ("V", 4 * n2), ("W", n2 * 10), ("c", n2), ("T", n2 * n2), ("Ti", n2 * n2), ("np", 1)]
+             ("Y", 12 * n2), ("V", 4 * n2), ("W", n2 * 10), ("c", n2), ("T", n2 * n2), ("Ti", n2 * n2), ("np", 1), ("P2", 6 * n2)]
     out, off = {}, 0
     for k, n in sizes:
         out[k] = (off, n)
@@ -196,6 +196,8 @@ def modal_table(sp: Spindle, h: float, max_speed_hz: float, step_hz: float = 2.0
             M[:, b : 2 * b, 2 * b :] = np.eye(b)
             X = sla.expm(M * h)
             for q, st in enumerate(sts):
+                if b == 2:  # row-major [E, G, R] of the block, both rows
+                    rec["P2"][6 * st : 6 * st + 12] = np.hstack([X[q, :2, :2], X[q, :2, 2:4], X[q, :2, 4:6]]).ravel()
                 rec["bs"][st : st + b] = st
                 rec["bn"][st : st + b] = b
                 E[st : st + b, :b] = X[q, :b, :b]
@@ -333,7 +335,7 @@ def _mt_offsets(n2, bm):
     oT = oc + n2
     oTi = oT + n2 * n2
     onp = oTi + n2 * n2
-    return oE, oG, oR, oY, oV, oW, oc, oT, oTi, onp
+    return oE, oG, oR, oY, oV, oW, oc, oT, oTi, onp, onp + 1
 
 
 @njit(cache=True, fastmath=False)
@@ -351,7 +353,7 @@ def _convert(f, hdr, x, gi_new):
     if tag == gi_new + 1:
         return
     _, ng, bm, per, r0 = _mt(f, hdr)
-    oE, oG, oR, oY, oV, oW, oc, oT, oTi, onp = _mt_offsets(n2, bm)
+    oE, oG, oR, oY, oV, oW, oc, oT, oTi, onp, oP2 = _mt_offsets(n2, bm)
     tmp = np.empty(n2)
     fz = np.empty(n2)
     if tag > 0:
@@ -418,13 +420,13 @@ def spindle_output(f, hdr, x, noise, angle, y, cur, gap):
             gap[1] = np.nan
             return
         oY = _mt_offsets(n2, bm)[3]
-        b = r0 + (tag - 1) * per + oY + 4 * n2
+        b = r0 + (tag - 1) * per + oY
         for e in range(2):
             px = 0.0
             py = 0.0
             for j in range(n2):
-                px += f[b + (2 * e) * n2 + j] * x[j]
-                py += f[b + (2 * e + 1) * n2 + j] * x[j]
+                px += f[b + (4 + 2 * e) * n2 + j] * x[j]
+                py += f[b + (5 + 2 * e) * n2 + j] * x[j]
             gap[e] = 1e6 * np.sqrt(px * px + py * py)
         return
     for e in range(2):
@@ -462,7 +464,7 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
     i0 = f[hdr[11] : hdr[11] + 4]
     g0 = f[hdr[12] : hdr[12] + 4]
     _, ng, bm, per, r0 = _mt(f, hdr)
-    oE, oG, oR, oY, oV, oW, oc, oT, oTi, onp = _mt_offsets(n2, bm)
+    oE, oG, oR, oY, oV, oW, oc, oT, oTi, onp, oP2 = _mt_offsets(n2, bm)
     base = r0 + gi * per
     bs = f[base : base + n2]
     bn = f[base + n2 : base + 2 * n2]
@@ -470,34 +472,40 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
     G = f[base + oG : base + oG + n2 * bm]
     R = f[base + oR : base + oR + n2 * bm]
     Y = f[base + oY : base + oY + 12 * n2]
+    Y2 = Y.reshape((12, n2))
     V = f[base + oV : base + oV + 4 * n2]
     W = f[base + oW : base + oW + 10 * n2]
     cz = f[base + oc : base + oc + n2]
     npair = int(f[base + onp])
+    P2 = f[base + oP2 : base + oP2 + 12 * npair]
     fo = 2 * nm + 12
     ez = 3 * nm + 13
     io = 2 * nm
     so = 2 * nm + 4
     uo = 2 * nm + 8
     have_prev = x[fo + nm] > 0.5
-    fb = np.empty(4)
-    ftd = np.zeros(4)
-    uz = np.empty(n2)
-    sl = np.empty(n2)
-    wn = np.empty(n2)
-    qs = np.empty(4)
-    q1 = np.empty(4)
-    for k in range(4):
-        acc = 0.0
-        for j in range(n2):
-            acc += Y[(8 + k) * n2 + j] * x[j]
-        qs[k] = acc
-    for s in range(n_sub):
+    buf = np.empty(3 * n2 + 24)  # one allocation per sample for every scratch vector
+    uz = buf[:n2]
+    sl = buf[n2 : 2 * n2]
+    wn = buf[2 * n2 : 3 * n2]
+    fb = buf[3 * n2 : 3 * n2 + 4]
+    ftd = buf[3 * n2 + 4 : 3 * n2 + 8]
+    qs = buf[3 * n2 + 8 : 3 * n2 + 12]
+    yr = buf[3 * n2 + 12 : 3 * n2 + 24]  # bearing v/w (4), touchdown x/y (4), sensor (4) displacements
+    for s in range(n_sub + 1):
+        # every row the forces and the sensor need: one small BLAS dgemv (vectorised; numba leaves
+        # the plain dot-product loops scalar without fastmath)
+        np.dot(Y2, x[:n2], yr)
+        if s > 0:  # the sensor low-pass of the sub-interval just done (input: first-order hold)
+            for a in range(4):
+                x[so + a] = sens_a * x[so + a] + sens_g * qs[a] + sens_r * (yr[8 + a] - qs[a]) / h
+        if s == n_sub:
+            break
+        for a in range(4):
+            qs[a] = yr[8 + a]
         th = angle + om * h * s
         for a in range(4):
-            q = 0.0
-            for j in range(n2):
-                q += Y[a * n2 + j] * x[j]
+            q = yr[a]
             ia = x[io + a]
             gp = g0[a] - q
             gm = g0[a] + q
@@ -510,11 +518,8 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
             fb[a] = km[a] * (ip * ip / (gp * gp) - imn * imn / (gm * gm)) + f_ext[a]
         contact = False
         for e in range(2):
-            px = 0.0
-            py = 0.0
-            for j in range(n2):
-                px += Y[(4 + 2 * e) * n2 + j] * x[j]
-                py += Y[(5 + 2 * e) * n2 + j] * x[j]
+            px = yr[4 + 2 * e]
+            py = yr[5 + 2 * e]
             r = np.sqrt(px * px + py * py)
             ftd[2 * e] = 0.0
             ftd[2 * e + 1] = 0.0
@@ -534,8 +539,8 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
         fu0 = me * om * om
         c1 = np.cos(th + uph)
         s1 = np.sin(th + uph)
-        c2 = np.cos(2.0 * (th + uph))
-        s2 = np.sin(2.0 * (th + uph))
+        c2 = c1 * c1 - s1 * s1  # double angle: two fewer transcendental calls per sub-step
+        s2 = 2.0 * s1 * c1
         fux = fu0 * (c1 + uh2 * c2)
         fuy = fu0 * (s1 + uh2 * s2)
         # the modal force in block coordinates, and its slope (ETD-AB2 as the other paths)
@@ -552,31 +557,36 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
         else:
             for r in range(n2):
                 sl[r] = 0.0
-        for k in range(npair):  # 2x2 blocks, unrolled
+        for k in range(npair):  # 2x2 blocks, unrolled; coefficients 12 per block, contiguous
             r = 2 * k
-            p = r * bm
-            q = p + bm
+            p = 12 * k
             w0 = x[r]
             w1 = x[r + 1]
-            wn[r] = E[p] * w0 + E[p + 1] * w1 + G[p] * uz[r] + G[p + 1] * uz[r + 1] + R[p] * sl[r] + R[p + 1] * sl[r + 1]
-            wn[r + 1] = E[q] * w0 + E[q + 1] * w1 + G[q] * uz[r] + G[q + 1] * uz[r + 1] + R[q] * sl[r] + R[q + 1] * sl[r + 1]
-        for r in range(2 * npair, n2):  # the larger blocks
-            st = int(bs[r])
-            p = r * bm
-            acc = 0.0
-            for c in range(int(bn[r])):
-                acc += E[p + c] * x[st + c] + G[p + c] * uz[st + c] + R[p + c] * sl[st + c]
-            wn[r] = acc
+            u0 = uz[r]
+            u1 = uz[r + 1]
+            s0 = sl[r]
+            s1 = sl[r + 1]
+            wn[r] = P2[p] * w0 + P2[p + 1] * w1 + P2[p + 2] * u0 + P2[p + 3] * u1 + P2[p + 4] * s0 + P2[p + 5] * s1
+            wn[r + 1] = (P2[p + 6] * w0 + P2[p + 7] * w1 + P2[p + 8] * u0 + P2[p + 9] * u1 + P2[p + 10] * s0
+                         + P2[p + 11] * s1)
+        r = 2 * npair
+        while r < n2:  # the larger blocks, column by column (independent sums over the block's rows)
+            b = int(bn[r])
+            for i in range(r, r + b):
+                wn[i] = 0.0
+            for c in range(b):
+                xc = x[r + c]
+                uc = uz[r + c]
+                sc = sl[r + c]
+                for i in range(r, r + b):
+                    p = i * bm + c
+                    wn[i] += E[p] * xc + G[p] * uc + R[p] * sc
+            r += b
         for r in range(n2):
             x[r] = wn[r]
             x[ez + r] = uz[r]
         have_prev = True
         x[fo + nm] = 1.0
-        for a in range(4):
-            acc = 0.0
-            for j in range(n2):
-                acc += Y[(8 + a) * n2 + j] * x[j]
-            q1[a] = acc
         for a in range(4):
             uc = x[uo + a]
             if uc > u_lim:
@@ -589,8 +599,6 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
             elif ia < -i_lim:
                 ia = -i_lim
             x[io + a] = ia
-            x[so + a] = sens_a * x[so + a] + sens_g * qs[a] + sens_r * (q1[a] - qs[a]) / h
-            qs[a] = q1[a]
 
 
 @njit(cache=True, fastmath=False)
