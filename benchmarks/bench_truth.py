@@ -1,0 +1,88 @@
+"""Nonlinear truth speed: samples/s of the closed loop verify's levitate scenario runs (the bench
+spindle with the initial PID, sensor noise, unbalance, runout and gravity, 4 sub-steps at
+10 kHz), at standstill and spinning, the spinning rotor propagated by the dense whole-rotor
+propagators (``gyro="dense"``, the path before issue 19) and by the block-diagonal modal path
+(``gyro="modal"``, the default), measured side by side in the same run; each timing is the best
+of ``--repeat`` runs (the machine may be shared).  Also the agreement of the two paths (largest
+difference of y, u, i and gap over the run, relative to the largest value) and the cost of the
+propagator tables.  Prints one JSON line.
+
+    python benchmarks/bench_truth.py [--seconds 2] [--repeat 3] [--speeds 0,250,500]
+
+:func:`rates` returns the same dictionary for ``benchmarks/bench_chain.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+from ambdesign.bench import experiments as ex
+from ambdesign.bench import truth
+from ambdesign.bench.pid import pid_controller
+from ambdesign.bench.spindle import build_spindle
+from ambdesign.recipe import BenchPlant, PIDSpec
+
+DT = 1e-4
+SUBSTEPS = 4
+
+
+def _run(sp, K, x0, n, speed, gyro, seed=0):
+    old = truth.GYRO_PATH
+    truth.GYRO_PATH = gyro
+    try:
+        t0 = time.perf_counter()
+        rec = ex.truth_loop(sp, K, DT, SUBSTEPS, n, speed_hz=speed, noise_std_um=sp.noise_std_um, seed=seed, x0=x0)
+        return time.perf_counter() - t0, rec
+    finally:
+        truth.GYRO_PATH = old
+
+
+def rates(seconds: float = 2.0, repeat: int = 3, speeds=(0.0, 250.0, 500.0)) -> dict:
+    sp = build_spindle(BenchPlant())
+    K = pid_controller(PIDSpec(), DT)
+    x0 = ex.levitated_state(sp, K, DT, SUBSTEPS, 0.2)
+    n = int(round(seconds / DT))
+    tables = {}
+    for gyro, fn in [("dense", truth.gyro_table), ("modal", truth.modal_table)]:
+        t0 = time.perf_counter()
+        fn(sp, DT / SUBSTEPS, max(speeds))
+        tables[gyro] = round(time.perf_counter() - t0, 3)
+    for gyro in ("dense", "modal"):  # compile outside the timing
+        _run(sp, K, x0, 50, max(speeds), gyro)
+    out = {"samples": n, "substeps": SUBSTEPS, "dt": DT, "repeat": repeat, "table_seconds": tables,
+           "modal_cond_max": round(float(sp.__dict__.get("_modal_cond_max", np.nan)), 4),
+           "load_average_1min": round(os.getloadavg()[0], 2), "rates": {}}
+    for speed in speeds:
+        row, recs = {}, {}
+        for gyro in (("modal",) if speed == 0 else ("dense", "modal")):
+            best = np.inf
+            for _ in range(repeat):
+                t, recs[gyro] = _run(sp, K, x0, n, speed, gyro)
+                best = min(best, t)
+            row[f"{gyro}_samples_per_s"] = round(n / best)
+        if speed != 0:
+            row["speedup"] = round(row["modal_samples_per_s"] / row["dense_samples_per_s"], 2)
+            a, b = recs["dense"], recs["modal"]
+            row["max_rel_diff"] = float(max(np.abs(getattr(a, k) - getattr(b, k)).max() / np.abs(getattr(a, k)).max()
+                                            for k in ("y", "u", "i", "gap")))
+        out["rates"][f"{speed:g}hz"] = row
+    out["load_average_1min_end"] = round(os.getloadavg()[0], 2)
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=2.0)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--speeds", default="0,250,500")
+    a = ap.parse_args()
+    print(json.dumps(rates(a.seconds, a.repeat, tuple(float(s) for s in a.speeds.split(",")))))
+
+
+if __name__ == "__main__":
+    main()
