@@ -495,7 +495,10 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
     for s in range(n_sub + 1):
         # every row the forces and the sensor need: one small BLAS dgemv (vectorised; numba leaves
         # the plain dot-product loops scalar without fastmath)
-        np.dot(Y2, x[:n2], yr)
+        if s < n_sub:
+            np.dot(Y2, x[:n2], yr)
+        else:  # after the last sub-interval only the sensor rows
+            np.dot(Y2[8:], x[:n2], yr[8:])
         if s > 0:  # the sensor low-pass of the sub-interval just done (input: first-order hold)
             for a in range(4):
                 x[so + a] = sens_a * x[so + a] + sens_g * qs[a] + sens_r * (yr[8 + a] - qs[a]) / h
