@@ -11,6 +11,15 @@ under its held command; the sensor low-pass exactly under its input interpolated
 the sub-interval (first-order hold).  The error falls as h^2 towards the continuous physics, whose
 exact ZOH linearisation is :meth:`Spindle.discrete`.
 
+While the rotor spins, the gyroscopic term couples the modes and is propagated exactly with them
+(the velocity-coupled force cannot be extrapolated across a fast mode): by default in the real
+block-diagonal coordinates of A_m(Omega) at the nearest speed of a 2 Hz grid
+(:func:`modal_table`: 2x2 blocks per whirl mode, one small block for the rigid-body cluster, a
+nearly orthogonal basis), which costs O(n) per sub-interval like the standstill path, with the
+physical rows the forces need formed from the block coordinates; the former whole-rotor dense
+propagators (:func:`gyro_table`, O(n^2)) stay selectable (``pack(gyro="dense")`` or
+:data:`GYRO_PATH`) and agree with it to rounding (about 1e-13 relative over closed-loop runs).
+
 Written by hand with numba because no library on the design card integrates a modal rotor with
 contact and reluctance forces at 10 kHz closed loop.
 """
