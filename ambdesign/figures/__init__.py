@@ -1,7 +1,11 @@
-"""Figures the thesis shows for each stage (matplotlib, Agg backend, PNG)."""
+"""Figures the thesis shows for each stage (matplotlib, Agg backend, PNG).
+
+Every figure's title says what is shown; the thesis figure it reproduces is its subtitle
+(:func:`suptitle` moves a trailing "(Fig. x.y)" there)."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import matplotlib
@@ -10,88 +14,187 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+#: line styles of overlaid traces, so that one drawn on top of another never hides it
+STYLES = ("-", "--", "-.", ":")
+
+_THESIS = re.compile(r"\s*\(((?:thesis )?(?:Figs?\.|Table|ch\.|eqs?\.)[^()]*)\)\s*$")
+
+
+def suptitle(fig, title: str, thesis: str | None = None) -> float:
+    """The figure's title, and the thesis figure it reproduces as a smaller grey subtitle (given,
+    or taken from a trailing "(Fig. ...)" of ``title``).  Returns the top of the free area (a
+    figure fraction) for ``tight_layout(rect=(0, 0, 1, top))``."""
+    m = _THESIS.search(title)
+    if thesis is None and m:
+        title, thesis = title[: m.start()], m.group(1)
+    h = fig.get_figheight()
+    fig.suptitle(title, fontsize=12, y=1 - 0.08 / h, va="top")
+    if not thesis:
+        return 1 - 0.42 / h
+    fig.text(0.5, 1 - 0.36 / h, thesis if thesis.startswith("thesis") else f"thesis {thesis}", ha="center",
+             va="top", fontsize=9, color="0.35")
+    return 1 - 0.62 / h
+
+
+def overlay_style(k: int, n: int) -> dict:
+    """Style of trace ``k`` of ``n`` overlaid ones: distinct dashes, the first drawn widest and
+    lowest so that later, thinner ones stay visible on top of it."""
+    return dict(ls=STYLES[k % len(STYLES)], lw=max(1.8 - 0.35 * k, 0.7), zorder=2 + k)
+
+
+def _wrap_deg(H: np.ndarray) -> np.ndarray:
+    return np.degrees(np.angle(H))
+
+
+def _break_jumps(ph: np.ndarray) -> np.ndarray:
+    """Phase in (-180, 180] with NaN at the wraps, so a line does not draw a vertical jump."""
+    out = ph.astype(float).copy()
+    jump = np.abs(np.diff(out, axis=0)) > 180
+    out[1:][jump] = np.nan
+    return out
+
 
 def bode_grid(path: Path, curves: list[dict], title: str, f_max_hz: float | None = None) -> Path:
-    """4x4 Bode magnitude grid (Fig. 2.3).  Each curve: dict(f=Hz array, H=(F, 4, 4) complex,
-    label=str, style=dict for plot)."""
-    fig, axes = plt.subplots(4, 4, figsize=(13, 10), sharex=True)
+    """Bode grid (Fig. 2.3): 4x4 magnitudes, then the phase of the four diagonal channels
+    (y_i / u_i).  Each curve: dict(f=Hz array, H=(F, 4, 4) complex, label=str, style=dict)."""
+    fig, axes = plt.subplots(5, 4, figsize=(13, 12.5), sharex=True,
+                             gridspec_kw=dict(height_ratios=[1, 1, 1, 1, 0.9]))
     for c in curves:
         mag = 20 * np.log10(np.maximum(np.abs(c["H"]), 1e-12))
+        dots = c.get("style", {}).get("ls") == "none"
         for i in range(4):
             for j in range(4):
                 axes[i, j].semilogx(c["f"], mag[:, i, j], label=c["label"], **c.get("style", {}))
-    for i in range(4):
+            ph = _wrap_deg(c["H"][:, i, i])
+            axes[4, i].semilogx(c["f"], ph if dots else _break_jumps(ph), label=c["label"], **c.get("style", {}))
+    for i in range(5):
         for j in range(4):
             ax = axes[i, j]
             ax.grid(True, which="both", lw=0.3)
             if i == 0:
                 ax.set_title(f"from u{j + 1}", fontsize=9)
-            if j == 0:
-                ax.set_ylabel(f"to y{i + 1} (dB um/V)", fontsize=8)
-            if i == 3:
-                ax.set_xlabel("Hz", fontsize=8)
+            if j == 0 and i < 4:
+                ax.set_ylabel(f"to y{i + 1}: |G| (dB um/V)", fontsize=8)
+            if i == 4:
+                ax.set_xlabel("frequency (Hz)", fontsize=8)
+                ax.set_ylabel(f"phase y{j + 1}/u{j + 1} (deg)", fontsize=8)
+                ax.set_ylim(-185, 185)
+                ax.set_yticks([-180, -90, 0, 90, 180])
             ax.tick_params(labelsize=7)
             if f_max_hz:
                 ax.set_xlim(right=f_max_hz)
     axes[0, 0].legend(fontsize=7, loc="lower left")
-    fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title)))
     return _save(fig, path)
 
 
 def time_series(path: Path, t: np.ndarray, panels: list[dict], title: str) -> Path:
     """Stacked time series; each panel: dict(y=(N, k) array, labels=[...], ylabel=str,
-    hlines=[values], ylim=(lo, hi) or None)."""
-    fig, axes = plt.subplots(len(panels), 1, figsize=(11, 2.4 * len(panels)), sharex=True, squeeze=False)
+    hlines=[values] (or [(value, label)]), ylim=(lo, hi) or None)."""
+    fig, axes = plt.subplots(len(panels), 1, figsize=(11, 2.4 * len(panels) + 0.4), sharex=True, squeeze=False)
     for ax, p in zip(axes[:, 0], panels):
         y = np.atleast_2d(p["y"].T).T
         for k in range(y.shape[1]):
             ax.plot(t, y[:, k], lw=0.7, label=p.get("labels", [None] * y.shape[1])[k])
         for h in p.get("hlines", []):
-            ax.axhline(h, color="k", ls="--", lw=0.6)
+            v, lab = h if isinstance(h, tuple) else (h, None)
+            ax.axhline(v, color="k", ls="--", lw=0.6, label=lab)
         ax.set_ylabel(p.get("ylabel", ""))
         if p.get("ylim") is not None:
             ax.set_ylim(*p["ylim"])
         ax.grid(True, lw=0.3)
         if p.get("labels"):
-            ax.legend(fontsize=7, ncol=len(p["labels"]), loc="upper right")
+            ax.legend(fontsize=7, ncol=len(p["labels"]) + 1, loc="upper right")
     axes[-1, 0].set_xlabel("time (s)")
-    fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title)))
     return _save(fig, path)
 
 
-def sv_plot(path: Path, f_hz: np.ndarray, curves: list[tuple[str, np.ndarray, np.ndarray]], title: str) -> Path:
-    """Max singular value of S and T over frequency for each (label, S, T)."""
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharex=True)
-    for label, S, T in curves:
-        for ax, M in zip(axes, (S, T)):
-            sv = np.linalg.svd(M, compute_uv=False)
-            ax.semilogx(f_hz, 20 * np.log10(sv[:, 0]), lw=0.9, label=f"{label} (max)")
-            ax.semilogx(f_hz, 20 * np.log10(sv[:, -1]), lw=0.5, ls=":", label=f"{label} (min)")
+def sv_plot(path: Path, f_hz: np.ndarray, curves: list[tuple[str, np.ndarray, np.ndarray]], title: str,
+            gate_db: float | None = None, target_db: float | None = None) -> Path:
+    """Output sensitivity S and complementary sensitivity T for each (label, S, T), (F, 4, 4).
+
+    Left: the per-axis magnitude max_i |S_ii| (what the ISO 14839-3 gate bounds, solid, its
+    peak marked) and the largest singular value of S (dotted, not gated: it includes the
+    cross-coupling), with the recipe's gate and target labelled when given.  Right: the largest
+    singular value of T."""
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5), sharex=True)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, (label, S, T) in enumerate(curves):
+        c = colours[k % len(colours)]
+        axis = 20 * np.log10(np.abs(np.diagonal(S, axis1=1, axis2=2)).max(axis=1))
+        svS = 20 * np.log10(np.linalg.svd(S, compute_uv=False)[:, 0])
+        svT = 20 * np.log10(np.linalg.svd(T, compute_uv=False)[:, 0])
+        i = int(np.argmax(axis))
+        axes[0].semilogx(f_hz, axis, color=c, lw=1.2, zorder=3,
+                         label=f"{label}: per-axis max_i |S_ii| (peak {axis[i]:.2f} dB at {f_hz[i]:.0f} Hz)")
+        axes[0].plot(f_hz[i], axis[i], "o", color=c, ms=5, mfc="none", zorder=4)
+        axes[0].semilogx(f_hz, svS, color=c, lw=0.8, ls=":", zorder=2,
+                         label=f"{label}: max singular value of S, not gated (peak {svS.max():.2f} dB)")
+        axes[1].semilogx(f_hz, svT, color=c, lw=1.0, label=f"{label}: max singular value of T")
+    if gate_db is not None:
+        axes[0].axhline(gate_db, color="r", lw=0.9, ls="--", label=f"gate {gate_db:g} dB (stabilise.sensitivity_gate_db)")
+    if target_db is not None:
+        axes[0].axhline(target_db, color="orange", lw=0.9, ls="-.",
+                        label=f"target {target_db:g} dB (stabilise.sensitivity_target_db)")
     for ax, name in zip(axes, ("output sensitivity S", "complementary sensitivity T")):
-        ax.set_title(name)
-        ax.set_xlabel("Hz")
-        ax.set_ylabel("singular value (dB)")
+        ax.set_title(name, fontsize=10)
+        ax.set_xlabel("frequency (Hz)")
+        ax.set_ylabel("magnitude (dB)")
         ax.grid(True, which="both", lw=0.3)
-        ax.legend(fontsize=7)
-    axes[0].axhline(9.5, color="r", lw=0.6, ls="--")
-    axes[0].axhline(8.0, color="orange", lw=0.6, ls="--")
-    fig.suptitle(title)
-    fig.tight_layout()
+        ax.legend(fontsize=7, loc="lower right" if ax is axes[0] else "lower left")
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title)))
     return _save(fig, path)
 
 
-def pole_map(path: Path, poles: dict[str, np.ndarray], title: str) -> Path:
-    fig, ax = plt.subplots(figsize=(6, 6))
-    th = np.linspace(0, 2 * np.pi, 400)
-    ax.plot(np.cos(th), np.sin(th), "k-", lw=0.6)
-    for (name, p), m in zip(poles.items(), "x+o.^"):
-        ax.plot(np.real(p), np.imag(p), m, label=name, ms=5, mfc="none")
-    ax.set_aspect("equal")
-    ax.grid(True, lw=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title)
+def _damping_grid(ax, dt: float | None, zetas=(0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9), n_wn: int = 10):
+    """Lines of constant damping ratio and of constant natural frequency in the z-plane
+    (z = exp(s dt)); natural frequencies labelled in Hz when ``dt`` is given."""
+    th = np.linspace(0, np.pi, 300)
+    for z in zetas:
+        r = np.exp(-z / np.sqrt(1 - z * z) * th)
+        for sgn in (1, -1):
+            ax.plot(r * np.cos(th), sgn * r * np.sin(th), color="0.6", lw=0.4, zorder=1)
+        k = 60
+        ax.text(r[k] * np.cos(th[k]), r[k] * np.sin(th[k]), f"ζ={z:g}", fontsize=6, color="0.45")
+    zz = np.linspace(0, 1, 100)
+    for m in range(1, n_wn + 1):
+        wn = m * np.pi / n_wn
+        s = wn * (-zz + 1j * np.sqrt(1 - zz ** 2))
+        zc = np.exp(s)
+        for sgn in (1, -1):
+            ax.plot(zc.real, sgn * zc.imag, color="0.75", lw=0.4, ls=":", zorder=1)
+        if dt and m < n_wn:
+            ax.text(zc[0].real, zc[0].imag * 1.04, f"{wn / (2 * np.pi * dt):.0f} Hz", fontsize=5.5, color="0.5",
+                    ha="center")
+
+
+def pole_map(path: Path, poles: dict[str, np.ndarray], title: str, dt: float | None = None) -> Path:
+    """z-plane poles of each (label -> poles) with the unit circle, a damping-ratio and
+    natural-frequency grid, and a zoom on z = 1 (where the slow and integrator poles sit)."""
+    fig, axes = plt.subplots(1, 2, figsize=(13, 6.2))
+    th = np.linspace(0, 2 * np.pi, 600)
+    allp = np.concatenate([np.atleast_1d(p) for p in poles.values()]) if poles else np.array([1.0])
+    near = allp[np.abs(allp - 1) < 0.25]
+    span = max(float(np.max(np.abs(near - 1))) * 1.15 if near.size else 0.05, 0.01)
+    for ax in axes:
+        ax.plot(np.cos(th), np.sin(th), "k-", lw=0.8, zorder=2, label="unit circle |z| = 1")
+        _damping_grid(ax, dt)
+        for k, ((name, p), m) in enumerate(zip(poles.items(), "x+o.^sdv")):
+            p = np.atleast_1d(p)
+            ax.plot(np.real(p), np.imag(p), m, label=f"{name} (max |z| {np.max(np.abs(p)):.5f})", ms=6 - k,
+                    mfc="none", zorder=3 + k)
+        ax.set_aspect("equal")
+        ax.set_xlabel("Re z")
+        ax.set_ylabel("Im z")
+    axes[0].set_xlim(-1.1, 1.1)
+    axes[0].set_ylim(-1.1, 1.1)
+    axes[0].set_title("whole unit disc (damping ratio ζ and natural frequency grid)", fontsize=9)
+    axes[1].set_xlim(1 - span, 1 + 0.3 * span)
+    axes[1].set_ylim(-0.65 * span, 0.65 * span)
+    axes[1].set_title(f"zoom on z = 1 (±{span:.3g})", fontsize=9)
+    axes[0].legend(fontsize=7, loc="lower left")
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title)))
     return _save(fig, path)
 
 
@@ -108,15 +211,17 @@ def _save(fig, path: Path) -> Path:
 def magnitude_panels(path: Path, f_hz: np.ndarray, panels: list[dict], title: str) -> Path:
     """Side-by-side magnitude plots (dB over log frequency); each panel: dict(title=str,
     curves=[(label, |G| array, style dict or None)], ylabel=str)."""
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.2), squeeze=False, sharex=True)
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.6), squeeze=False, sharex=True)
     for ax, p in zip(axes[0], panels):
-        for lab, mag, style in p["curves"]:
-            ax.semilogx(f_hz, 20 * np.log10(np.maximum(np.abs(mag), 1e-300)), lw=0.9, label=lab, **(style or {}))
+        n = len(p["curves"])
+        for k, (lab, mag, style) in enumerate(p["curves"]):
+            st = dict(overlay_style(k, n), lw=max(1.4 - 0.2 * k, 0.7))
+            st.update(style or {})
+            ax.semilogx(f_hz, 20 * np.log10(np.maximum(np.abs(mag), 1e-300)), label=lab, **st)
         ax.set_title(p.get("title", ""), fontsize=9)
         ax.set_xlabel("frequency (Hz)")
         ax.set_ylabel(p.get("ylabel", "magnitude (dB)"))
         ax.grid(True, which="both", lw=0.3)
         ax.legend(fontsize=7)
-    fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title)))
     return _save(fig, path)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..afc.theory import mu_max_closed, mu_opt_closed
-from . import _save, magnitude_panels, plt
+from . import _save, magnitude_panels, plt, suptitle
 
 
 def dominant_pole(path: Path, curves, des, name: str) -> Path:
@@ -51,8 +51,8 @@ def dominant_pole(path: Path, curves, des, name: str) -> Path:
     ax.set_title(f"gain limits over the range, d = {d} (Figs. 6.6, 6.7)", fontsize=9)
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=7)
-    fig.suptitle(f"{name}: IAFC convergence with the actual inversion error")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: IAFC convergence with the actual inversion error",
+                                             "thesis Figs. 5.5, 6.4-6.7, 6.10")))
     return _save(fig, path)
 
 
@@ -94,6 +94,6 @@ def chirp(path: Path, ch, speeds_hz, p_design, mu: float, d: int, name: str) -> 
     ax.set_title("the adaptive law simulated on the ramp, G F_R = z^-d", fontsize=9)
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=7)
-    fig.suptitle(f"{name}: Theorem 5 against the simulated chirp IAFC")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: Theorem 5 against the simulated chirp IAFC",
+                                             "thesis ch. 5.7, Theorem 5")))
     return _save(fig, path)

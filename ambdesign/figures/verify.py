@@ -7,7 +7,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from . import _save, time_series
+from . import _save, overlay_style, suptitle, time_series
 
 
 def levitation(path: Path, s: dict, clearance_um: float, title: str) -> Path:
@@ -50,9 +50,33 @@ def detect(path: Path, s: dict, title: str) -> Path:
     return time_series(path, s["t"], panels, title)
 
 
+def _fit_window(env: np.ndarray) -> tuple[int, int] | None:
+    """The samples the decay rate is fitted on: from 10 % to 0.1 % of the first envelope value
+    (the rule of ``verify.afc_scenarios._decay``); None when the envelope never gets there."""
+    k1 = int(np.argmax(env < 0.1 * env[0]))
+    k2 = int(np.argmax(env < 1e-3 * env[0]))
+    return None if k1 == 0 or k2 <= k1 + 2 else (k1, k2)
+
+
 def _decay_axes(ax, s: dict):
-    ax.semilogy(s["decay_t"], s["decay_env"], label="measured envelope")
-    ax.semilogy(s["decay_t"], s["decay_pred"], "k--", label="predicted dominant pole")
+    """Measured envelope, the fitted window shaded, and the predicted dominant pole's slope
+    drawn over that window only (from the envelope at its start), never extrapolated."""
+    t, env, pred = s["decay_t"], s["decay_env"], s["decay_pred"]
+    ax.semilogy(t, env, lw=1.4, label="measured synchronous envelope", zorder=2)
+    w = _fit_window(env)
+    ratio = pred[1] / pred[0] if len(pred) > 1 and pred[0] > 0 else np.nan  # p^(samples per window)
+    if w is not None and np.isfinite(ratio):
+        k1, k2 = w
+        k = np.arange(k1, k2 + 1)
+        ax.axvspan(t[k1], t[min(k2, len(t) - 1)], color="0.85", zorder=0, label="fitted window (10 % to 0.1 %)")
+        ax.semilogy(t[k], env[k1] * ratio ** (k - k1), "k--", lw=1.0, zorder=3,
+                    label="predicted dominant pole (slope over the fitted window)")
+    else:
+        keep = pred >= env.min()
+        ax.semilogy(t[keep], pred[keep], "k--", lw=1.0, zorder=3, label="predicted dominant pole (no fit window)")
+    pos = env[env > 0]
+    if pos.size:
+        ax.set_ylim(pos.min() / 3, pos.max() * 3)
     ax.set_xlabel("time after switch-on (s)")
     ax.set_ylabel("synchronous |u| (V)")
 
@@ -64,8 +88,8 @@ def spin(fig_dir: Path, s: dict, sc) -> None:
     runs = [k[:-5] for k in s if k.endswith("_sync")]
     fig, axes = plt.subplots(2, 2, figsize=(13, 8))
     ax = axes[0, 0]
-    for k in runs:
-        ax.plot(s["t_win"], 20 * np.log10(np.maximum(s[f"{k}_sync"], 1e-12)), lw=0.8, label=k)
+    for j, k in enumerate(runs):
+        ax.plot(s["t_win"], 20 * np.log10(np.maximum(s[f"{k}_sync"], 1e-12)), label=k, **overlay_style(j, len(runs)))
     ax2 = ax.twinx()
     ax2.plot(s["t"], s["speed"], "k:", lw=0.8)
     ax2.set_ylabel("speed (Hz)")
@@ -75,8 +99,8 @@ def spin(fig_dir: Path, s: dict, sc) -> None:
     ax.grid(True, lw=0.3)
     ax.set_title("synchronous control effort (spectrogram ridge, Figs. 6.16, 6.19)", fontsize=9)
     ax = axes[0, 1]
-    for k in runs:
-        ax.semilogy(s["psd_f"], s[f"{k}_psd"], lw=0.7, label=k)
+    for j, k in enumerate(runs):
+        ax.semilogy(s["psd_f"], s[f"{k}_psd"], label=k, **dict(overlay_style(j, len(runs)), lw=max(1.2 - 0.25 * j, 0.5)))
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("PSD of u1 (V^2/Hz)")
     ax.set_title(f"PSD of u1 at constant speed {sc.speed_hz:g} Hz (Fig. 6.18)", fontsize=9)
@@ -84,8 +108,9 @@ def spin(fig_dir: Path, s: dict, sc) -> None:
     ax.legend(fontsize=7)
     for ax, k in ((axes[1, 0], "lqgi"), (axes[1, 1], "iafc")):
         if f"{k}_spec" in s:
-            ax.pcolormesh(s["spec_t"], s["spec_f"], 10 * np.log10(np.maximum(s[f"{k}_spec"], 1e-16)), shading="auto",
-                          vmin=-120, vmax=-20)
+            pcm = ax.pcolormesh(s["spec_t"], s["spec_f"], 10 * np.log10(np.maximum(s[f"{k}_spec"], 1e-16)),
+                                shading="auto", vmin=-120, vmax=-20)
+            fig.colorbar(pcm, ax=ax, label="PSD of u1 (dB re 1 V^2/Hz)")
             ax.set_xlabel("time (s)")
             ax.set_ylabel("frequency (Hz)")
             ax.set_title(f"spectrogram of u1, {k} (Fig. 6.19)", fontsize=9)
@@ -96,14 +121,15 @@ def spin(fig_dir: Path, s: dict, sc) -> None:
             ax.grid(True, which="both", lw=0.3)
         else:
             ax.axis("off")
-    fig.suptitle(f"{sc.name}: unbalance through {sc.profile} to {sc.speed_hz:g} Hz (truth plant, noise {sc.noise_std_um:g} um)")
-    fig.tight_layout()
+    top = suptitle(fig, f"{sc.name}: unbalance through {sc.profile} to {sc.speed_hz:g} Hz, truth plant, "
+                   f"noise {sc.noise_std_um:g} um", "thesis Figs. 6.16-6.19")
+    fig.tight_layout(rect=(0, 0, 1, top))
     _save(fig, fig_dir / f"verify_{sc.name}.png")
     if "decay_env" in s and sc.profile == "ramp":
         fig, ax = plt.subplots(figsize=(6, 4))
         _decay_axes(ax, s)
         ax.grid(True, which="both", lw=0.3)
         ax.legend(fontsize=7)
-        ax.set_title(f"{sc.name}: IAFC decay at {sc.speed_hz:g} Hz", fontsize=9)
+        ax.set_title(f"{sc.name}: IAFC decay at {sc.speed_hz:g} Hz, measured against the predicted pole", fontsize=9)
         fig.tight_layout()
         _save(fig, fig_dir / f"verify_{sc.name}_decay.png")

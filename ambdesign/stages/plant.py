@@ -82,6 +82,11 @@ def run(ctx: StageContext) -> Path:
     art.metrics.update(truth_sweep_error_db_median=med, truth_sweep_error_db_max=mx)
 
     figs.plant_bode(ctx.figures / "plant_bode.png", r.name, *summary.truth_bode(truth0, dt), es.f_hz, es.P)
+    if isinstance(pl.sim, Spindle) and max(speeds) > 0:
+        grid = np.linspace(0.0, 1.2 * max(speeds), 49)
+        figs.campbell(ctx.figures / "plant_campbell.png", r.name,
+                      figs.campbell_modes(pl.sim.continuous, grid, 0.5 / dt), speeds,
+                      "TRUTH: the bench rotor in its bearings, no control (open loop)")
     return _write(ctx, art)
 
 

@@ -61,9 +61,11 @@ def run(ctx: StageContext) -> Path:
     shown = {truth_label(0.0), truth_label(inp.max_speed_hz)}
     plants = {"model": inp.model, **{k: T for k, T in inp.truths.items() if k in shown}}
     figs.sensitivity(ctx.figures / "stabilise_sensitivity.png", ctx.recipe.name, ds.f_dense,
-                     gt.sensitivity_curves(plants, K, ds.f_dense, inp.dt))
+                     gt.sensitivity_curves(plants, K, ds.f_dense, inp.dt), spec.sensitivity_gate_db,
+                     spec.sensitivity_target_db)
     figs.poles(ctx.figures / "stabilise_poles.png",
-               gt.closed_loop_poles({f"{k} + LQGi": P for k, P in plants.items()}, K, inp.dt))
+               gt.closed_loop_poles({f"{k} + LQGi": P for k, P in plants.items()}, K, inp.dt), inp.dt,
+               ctx.recipe.name)
     return _write(ctx, chosen, tables, _metrics(spec, chosen["lqgi"], gate, bool(inp.truths)), inp.dt, gates)
 
 
