@@ -1,4 +1,19 @@
-"""``amb export``: an artefact's systems, metrics and datasets as .mat, .npz or .json."""
+"""``amb export``: an artefact's systems, metrics, datasets and root attributes as .mat, .npz or .json.
+
+Every format keeps what a reader needs to use a system without this package: the channel names
+and units, ``dt`` as a scalar (0 for a continuous system), and the artefact's text attributes
+(the controllers' sign convention ``controller_convention``, configuration, method, ...).
+
+- ``.mat``: each system as a struct ``<name>`` with the fields of MATLAB's ``ss``: ``A B C D Ts
+  InputName OutputName InputUnit OutputUnit`` (cell arrays of char), so
+  ``ss(s.A, s.B, s.C, s.D, s.Ts, 'InputName', s.InputName, 'OutputName', s.OutputName)`` rebuilds
+  it; the flat ``<name>_A`` ... ``<name>_dt`` too; datasets with ``/`` as ``_``; ``metric_*``;
+  ``attr_*`` for text attributes.  Names are cut to MATLAB's 63 characters.
+- ``.npz``: the flat arrays, ``<name>_input_names`` ... as unicode arrays (no pickle needed),
+  ``attr_*`` as 0-d unicode arrays, ``<name>_dt`` a 0-d float.
+- ``.json``: header, parsed ``gates`` and ``libraries``, metrics, systems with names and units,
+  and every dataset (``datasets``: name -> nested lists; text decoded, JSON text parsed).
+"""
 
 from __future__ import annotations
 
@@ -13,19 +28,103 @@ import scipy.io
 from .artefact import read_artefact
 from .errors import AmbError
 
+#: root attributes that are bookkeeping, kept as JSON in the header (not ``attr_*``)
+_HEADER = ("schema", "schema_version", "created_utc", "ambdesign_version", "recipe_sha256", "inputs", "input_paths",
+           "libraries", "gates")
+
+
+def _text_attrs(art) -> dict[str, str]:
+    """The artefact's own root attributes (convention, configuration, ...) as text."""
+    out = {}
+    for k, v in art.attrs.items():
+        if k in _HEADER:
+            continue
+        v = v.item() if hasattr(v, "item") and np.ndim(v) == 0 else v
+        out[k] = v.decode() if isinstance(v, bytes) else str(v)
+    return out
+
+
+def _decode(v: np.ndarray):
+    """A stored dataset as a plain value: text decoded (JSON text parsed), numbers as lists."""
+    v = np.asarray(v)
+    if v.dtype.kind in "SO":
+        items = [x.decode() if isinstance(x, bytes) else str(x) for x in v.ravel()]
+        if v.ndim == 0:
+            s = items[0]
+            try:
+                return json.loads(s) if s[:1] in "{[" else s
+            except ValueError:
+                return s
+        return np.array(items, dtype=object).reshape(v.shape).tolist()
+    if v.dtype.kind == "c":
+        return {"re": v.real.tolist(), "im": v.imag.tolist()}
+    return v.tolist()
+
 
 def _flat(art) -> dict[str, np.ndarray]:
     out = {}
     for k, s in art.systems.items():
         for m in "ABCD":
             out[f"{k}_{m}"] = getattr(s, m)
-        out[f"{k}_dt"] = np.array(s.dt)
+        out[f"{k}_dt"] = np.float64(s.dt)
+        out[f"{k}_input_names"] = np.array(s.input_names, dtype=str)
+        out[f"{k}_output_names"] = np.array(s.output_names, dtype=str)
+        out[f"{k}_input_units"] = np.array(s.input_units, dtype=str)
+        out[f"{k}_output_units"] = np.array(s.output_units, dtype=str)
     for k, v in art.data.items():
+        v = np.asarray(v)
+        if v.dtype.kind in "SO":  # text: unicode, so that neither MATLAB nor np.load needs pickle
+            v = np.array([x.decode() if isinstance(x, bytes) else str(x) for x in v.ravel()]).reshape(v.shape)
         out[k.replace("/", "_")] = v
     for k, v in art.metrics.items():
-        if not isinstance(v, str):
-            out["metric_" + k.replace(".", "_")] = np.asarray(v, float)
+        key = "metric_" + k.replace(".", "_")
+        out[key] = np.str_(v) if isinstance(v, str) else np.asarray(v, float)
+    for k, v in _text_attrs(art).items():
+        out[f"attr_{k}"] = np.str_(v)
     return out
+
+
+def _cell(names: list[str]) -> np.ndarray:
+    c = np.empty((1, len(names)), dtype=object)
+    for i, n in enumerate(names):
+        c[0, i] = n
+    return c
+
+
+def _mat(art) -> dict:
+    out = {}
+    for k, v in _flat(art).items():
+        out[k[:63]] = v
+    for k, s in art.systems.items():
+        out[k[:63]] = {"A": s.A, "B": s.B, "C": s.C, "D": s.D, "Ts": float(s.dt), "InputName": _cell(s.input_names),
+                       "OutputName": _cell(s.output_names), "InputUnit": _cell(s.input_units),
+                       "OutputUnit": _cell(s.output_units)}
+    return out
+
+
+def _json(art) -> dict:
+    a = art.attrs
+
+    def parsed(key):
+        try:
+            return json.loads(a.get(key, "{}"))
+        except ValueError:
+            return {}
+
+    return {
+        "schema": art.schema,
+        "header": {k: (a[k].item() if hasattr(a[k], "item") else a[k]) for k in _HEADER[:5] if k in a}
+        | {"inputs": parsed("inputs"), "input_paths": parsed("input_paths")},
+        "libraries": parsed("libraries"),
+        "attrs": _text_attrs(art),
+        "gates": parsed("gates"),
+        "metrics": art.metrics,
+        "systems": {k: {"A": s.A.tolist(), "B": s.B.tolist(), "C": s.C.tolist(), "D": s.D.tolist(), "dt": s.dt,
+                        "input_names": s.input_names, "output_names": s.output_names,
+                        "input_units": s.input_units, "output_units": s.output_units}
+                    for k, s in art.systems.items()},
+        "datasets": {k: _decode(v) for k, v in art.data.items()},
+    }
 
 
 def export_artefact(file: Path, fmt: str, output: Path | None = None) -> Path:
@@ -38,21 +137,13 @@ def export_artefact(file: Path, fmt: str, output: Path | None = None) -> Path:
     os.close(fd)
     try:
         if fmt == "mat":
-            scipy.io.savemat(tmp, {k[:63]: v for k, v in _flat(art).items()}, do_compression=True)
+            scipy.io.savemat(tmp, _mat(art), do_compression=True, long_field_names=True)
         elif fmt == "npz":
             with open(tmp, "wb") as f:
                 np.savez_compressed(f, **_flat(art))
         else:
-            obj = {
-                "schema": art.schema,
-                "attrs": {k: (v.item() if hasattr(v, "item") else v) for k, v in art.attrs.items()},
-                "metrics": art.metrics,
-                "systems": {k: {"A": s.A.tolist(), "B": s.B.tolist(), "C": s.C.tolist(), "D": s.D.tolist(), "dt": s.dt,
-                                "input_names": s.input_names, "output_names": s.output_names,
-                                "input_units": s.input_units, "output_units": s.output_units}
-                            for k, s in art.systems.items()},
-            }
-            Path(tmp).write_text(json.dumps(obj, indent=1, default=str))
+            Path(tmp).write_text(json.dumps(_json(art), indent=1, default=str, allow_nan=False))
+        os.chmod(tmp, 0o644)
         os.replace(tmp, output)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

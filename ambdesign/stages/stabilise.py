@@ -7,6 +7,7 @@ labelled truth check, with the high-order plant at every recipe speed (from ``pl
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -154,7 +155,7 @@ def _write(ctx: StageContext, chosen: dict, tables: dict, metrics: dict, dt: flo
         setattr(art, f"{name}_gains", {"K0": c.lqgi.K0, "Ki": c.lqgi.Ki, "L0": c.lqgi.L0, "log10_weights": c.lg,
                                         "candidates": tables[name]})
     L = chosen["lqgi"]
-    art.weights_json = str(weights(L.lg))
+    art.weights_json = json.dumps(weights(L.lg))  # real JSON (np.float64 is a float)
     for cfg, sys_, unit in ((1, L.lqgi.maps_r1(), "um"), (2, L.lqgi.maps_r2(), "V")):
         setattr(art, f"G_r{cfg}", System.from_matrices(sys_.A, sys_.B, sys_.C, sys_.D, dt, [f"r{cfg}_{i}" for i in range(1, 5)],
                                                    INPUT_NAMES + OUTPUT_NAMES, [unit] * 4, INPUT_UNITS + OUTPUT_UNITS))

@@ -1,0 +1,59 @@
+"""``amb export`` keeps channel names, units, dt as a scalar and the controller's sign
+convention (issue 16, item 5); weights_json is real JSON; the JSON export has the datasets."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import scipy.io
+
+from ambdesign.artefacts import StabiliseArtefact
+from ambdesign.export import export_artefact
+
+
+@pytest.fixture(scope="module")
+def stab(stage_chain, tmp_path_factory):
+    d = tmp_path_factory.mktemp("export")
+    shutil.copy(stage_chain("stabilise")[1] / "stabilise.h5", d / "stabilise.h5")
+    return d / "stabilise.h5", StabiliseArtefact.read(d / "stabilise.h5", force=True)
+
+
+def test_weights_json_is_json(stab):
+    w = json.loads(stab[1].weights_json)
+    assert set(w) >= {"q_y", "q_i", "r_u"} and len(w["r_u"]) == 4
+
+
+def test_mat_keeps_names_units_dt_and_convention(stab):
+    path, art = stab
+    m = scipy.io.loadmat(export_artefact(path, "mat"), squeeze_me=True, simplify_cells=True)
+    K = m["lqgi"]
+    np.testing.assert_array_equal(K["A"], art.lqgi.A)
+    assert np.ndim(K["Ts"]) == 0 and K["Ts"] == art.lqgi.dt
+    assert list(K["InputName"]) == art.lqgi.input_names and list(K["OutputUnit"]) == art.lqgi.output_units
+    assert np.ndim(m["lqgi_dt"]) == 0
+    assert m["attr_controller_convention"] == art.controller_convention
+    assert list(m["lqgi_input_units"]) == art.lqgi.input_units
+    np.testing.assert_array_equal(m["lqgi_A"], art.lqgi.A)  # the flat names of before still there
+
+
+def test_npz_keeps_names_units_dt_and_convention_without_pickle(stab):
+    path, art = stab
+    z = np.load(export_artefact(path, "npz"), allow_pickle=False)
+    assert z["lqgi_dt"].shape == () and float(z["lqgi_dt"]) == art.lqgi.dt
+    assert z["lqgi_input_names"].tolist() == art.lqgi.input_names
+    assert z["lqgi_output_units"].tolist() == art.lqgi.output_units
+    assert str(z["attr_controller_convention"]) == art.controller_convention
+    assert json.loads(str(z["lqgi_weights_json"])) == json.loads(art.weights_json)
+
+
+def test_json_has_datasets_gates_and_parsed_text(stab):
+    path, art = stab
+    j = json.loads(export_artefact(path, "json").read_text())
+    assert j["schema"] == "ambdesign.stabilise"
+    assert j["attrs"]["controller_convention"] == art.controller_convention
+    assert set(j["gates"]) == set(art.gates) and "libraries" in j and j["header"]["recipe_sha256"]
+    np.testing.assert_allclose(j["datasets"]["lqgi/K0"], art.lqgi_gains["K0"])
+    assert j["datasets"]["lqgi/weights_json"] == json.loads(art.weights_json)
+    assert j["datasets"]["candidate_columns"] == art.candidate_columns
+    assert j["systems"]["lqgi"]["input_units"] == art.lqgi.input_units
