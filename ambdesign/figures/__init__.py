@@ -175,7 +175,7 @@ def pole_map(path: Path, poles: dict[str, np.ndarray], title: str, dt: float | N
     fig, axes = plt.subplots(1, 2, figsize=(13, 6.2))
     th = np.linspace(0, 2 * np.pi, 600)
     allp = np.concatenate([np.atleast_1d(p) for p in poles.values()]) if poles else np.array([1.0])
-    near = allp[np.abs(allp - 1) < 0.25]
+    near = allp[np.abs(allp - 1) < 0.05]  # the slow and integrator poles
     span = max(float(np.max(np.abs(near - 1))) * 1.15 if near.size else 0.05, 0.01)
     for ax in axes:
         ax.plot(np.cos(th), np.sin(th), "k-", lw=0.8, zorder=2, label="unit circle |z| = 1")

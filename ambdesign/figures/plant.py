@@ -66,6 +66,6 @@ def campbell(path: Path, name: str, modes: dict, recipe_speeds_hz, label: str) -
     ax.set_xlabel("spin speed (Hz)")
     ax.set_ylabel("mode frequency (Hz)")
     ax.grid(True, lw=0.3)
-    ax.legend(fontsize=8, loc="upper left")
+    ax.legend(fontsize=8, loc="center right", framealpha=0.95)
     fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: Campbell diagram, {label}")))
     return _save(fig, path)
