@@ -7,6 +7,7 @@ labelled truth check, with the high-order plant at every recipe speed (from ``pl
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,9 +62,11 @@ def run(ctx: StageContext) -> Path:
     shown = {truth_label(0.0), truth_label(inp.max_speed_hz)}
     plants = {"model": inp.model, **{k: T for k, T in inp.truths.items() if k in shown}}
     figs.sensitivity(ctx.figures / "stabilise_sensitivity.png", ctx.recipe.name, ds.f_dense,
-                     gt.sensitivity_curves(plants, K, ds.f_dense, inp.dt))
+                     gt.sensitivity_curves(plants, K, ds.f_dense, inp.dt), spec.sensitivity_gate_db,
+                     spec.sensitivity_target_db)
     figs.poles(ctx.figures / "stabilise_poles.png",
-               gt.closed_loop_poles({f"{k} + LQGi": P for k, P in plants.items()}, K, inp.dt))
+               gt.closed_loop_poles({f"{k} + LQGi": P for k, P in plants.items()}, K, inp.dt), inp.dt,
+               ctx.recipe.name)
     return _write(ctx, chosen, tables, _metrics(spec, chosen["lqgi"], gate, bool(inp.truths)), inp.dt, gates)
 
 
@@ -152,7 +155,7 @@ def _write(ctx: StageContext, chosen: dict, tables: dict, metrics: dict, dt: flo
         setattr(art, f"{name}_gains", {"K0": c.lqgi.K0, "Ki": c.lqgi.Ki, "L0": c.lqgi.L0, "log10_weights": c.lg,
                                         "candidates": tables[name]})
     L = chosen["lqgi"]
-    art.weights_json = str(weights(L.lg))
+    art.weights_json = json.dumps(weights(L.lg))  # real JSON (np.float64 is a float)
     for cfg, sys_, unit in ((1, L.lqgi.maps_r1(), "um"), (2, L.lqgi.maps_r2(), "V")):
         setattr(art, f"G_r{cfg}", System.from_matrices(sys_.A, sys_.B, sys_.C, sys_.D, dt, [f"r{cfg}_{i}" for i in range(1, 5)],
                                                    INPUT_NAMES + OUTPUT_NAMES, [unit] * 4, INPUT_UNITS + OUTPUT_UNITS))
