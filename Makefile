@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 run: $(STAMP)
-	$(AMB) run $(RECIPE) --out $(OUT)
+	$(AMB) run $(RECIPE) --out $(OUT); rc=$$?; $(AMB) report $(OUT) && exit $$rc
 
 plant: $(STAMP)
 	$(AMB) plant $(RECIPE) --out $(OUT)

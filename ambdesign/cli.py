@@ -24,6 +24,20 @@ from .runtime import pin_blas_threads, safety_net
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="ambdesign: identify, stabilise, detect, invert, AFC and verify for AMB spindles.")
 
+
+def _version(value: bool):
+    if value:
+        from . import __version__
+
+        typer.echo(f"ambdesign {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")):
+    """ambdesign: identify, stabilise, detect, invert, AFC and verify for AMB spindles."""
+
 OutOpt = typer.Option(Path("artefacts"), "--out", help="Folder for artefacts and figures.")
 ForceOpt = typer.Option(False, "--force", help="Re-run even when up to date; accept stale inputs.")
 
@@ -146,6 +160,34 @@ def _summary(path: Path) -> dict:
                     for k, s in art.systems.items()},
         "datasets": {k: list(v.shape) for k, v in art.data.items()},
     }
+
+
+@app.command()
+def report(folder: Path = typer.Argument(..., help="Folder of a run's artefacts (amb run --out)."),
+           out: Optional[Path] = typer.Option(None, "--out", help="Default: FOLDER/report.html.")):
+    """One self-contained HTML page of the run for a design review: verdict, gates, figures, provenance."""
+    from .report.cli import report_command
+
+    try:
+        path = report_command(folder, out)
+    except AmbError as exc:
+        _fail(exc)
+    typer.echo(f"report: wrote {path}")
+
+
+@app.command()
+def diff(a: Path, b: Path, as_json: bool = typer.Option(False, "--json", help="One JSON object on stdout."),
+         as_html: bool = typer.Option(False, "--html", help="An HTML page in the report's style."),
+         out: Optional[Path] = typer.Option(None, "--out", help="With --html: the page (default diff.html)."),
+         rtol: float = typer.Option(1e-3, "--rtol", min=0.0, help="Relative change flagged.")):
+    """Gates and metrics of two runs side by side; changes beyond rtol flagged."""
+    from .report.cli import diff_command
+
+    try:
+        r = diff_command(a, b, "html" if as_html else "json" if as_json else "text", out, rtol)
+    except AmbError as exc:
+        _fail(exc)
+    typer.echo(f"diff: wrote {r}" if isinstance(r, Path) else r, nl=not isinstance(r, str))
 
 
 @app.command()
