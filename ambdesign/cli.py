@@ -14,7 +14,7 @@ from typing import Optional
 
 import typer
 
-from . import pipeline
+from . import console, pipeline
 from .artefact import read_artefact
 from .artefacts import VerifyArtefact
 from .errors import AmbError
@@ -35,8 +35,13 @@ def _version(value: bool):
 
 @app.callback()
 def _options(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
-                                          help="Print the version and exit.")):
+                                          help="Print the version and exit."),
+             quiet_: bool = typer.Option(False, "--quiet", "-q", help="No progress lines, no library warnings."),
+             verbose: bool = typer.Option(False, "--verbose", "-v", help="Library warnings in full.")):
     """ambdesign: identify, stabilise, detect, invert, AFC and verify for AMB spindles."""
+    from . import console
+
+    console.configure(0 if quiet_ else 2 if verbose else 1)
 
 OutOpt = typer.Option(Path("artefacts"), "--out", help="Folder for artefacts and figures.")
 ForceOpt = typer.Option(False, "--force", help="Re-run even when up to date; accept stale inputs.")
@@ -51,7 +56,7 @@ def _stage(name: str, recipe: Path, out: Path, force: bool):
     try:
         r = load_recipe(recipe)
         t0 = time.perf_counter()
-        path, _ = pipeline.run_stage(pipeline.BY_NAME[name], r, recipe, out, force=force)
+        path, _ = pipeline.run_stage(pipeline.BY_NAME[name], r, recipe, out, force=force, quiet=console.quiet())
         typer.echo(f"{name}: wrote {path} ({time.perf_counter() - t0:.1f} s)")
         return path
     except AmbError as exc:
@@ -131,8 +136,9 @@ def run(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
         r = load_recipe(recipe)
         for st in pipeline.STAGES:
             t0 = time.perf_counter()
-            typer.echo(f"{st.name}: running ...", err=True)
-            path, ran = pipeline.run_stage(st, r, recipe, out, force=force, skip_if_current=True)
+            if not console.quiet():
+                typer.echo(f"{st.name}: running ...", err=True)
+            path, ran = pipeline.run_stage(st, r, recipe, out, force=force, skip_if_current=True, quiet=console.quiet())
             if ran:
                 typer.echo(f"{st.name}: wrote {path} ({time.perf_counter() - t0:.1f} s)")
             else:

@@ -15,8 +15,7 @@ import numpy as np
 from ..artefacts import (AFCArtefact, DetectArtefact, IdentifyArtefact, InvertArtefact, PlantArtefact,
                          StabiliseArtefact, VerifyArtefact)
 from ..bench.spindle import build_spindle
-from ..errors import ArtefactError, RecipeError
-from ..recipe import BenchPlant, FEPlant
+from ..errors import ArtefactError
 from ..verify import registry
 from ..verify.registry import DesignUnavailable, ScenarioContext
 from .context import StageContext
@@ -40,10 +39,7 @@ def _read_inputs(ctx: StageContext) -> ScenarioContext | None:
     r = ctx.recipe
     if not r.verify.scenarios:
         return None
-    if not isinstance(r.plant, (BenchPlant, FEPlant)):
-        raise RecipeError(
-            f"{ctx.recipe_path}: verify.scenarios: the scenarios run on the nonlinear bench truth plant; "
-            "with plant.source = file there is none to verify against (set verify.scenarios: [])")
+    # the recipe refuses scenarios without a truth plant (Recipe._scenarios_need_a_truth_plant)
     from ..verify.afc_scenarios import AFCDesign
     from ..verify.detect_scenarios import DetectBank
 
