@@ -8,14 +8,32 @@ Layout (any HDF5 or MATLAB user can read it):
     /systems/<name>   group with datasets A B C D and attrs dt, input_names, output_names,
                       input_units, output_units
     /<path>           any other dataset (``data`` mapping, '/'-separated paths)
+
+Integrity and content keys (root attrs ``content_sha256``, ``files_read``; dataset attr
+``sha256``): every dataset carries the sha256 of its value (dtype, shape, bytes) and a read
+refuses a dataset whose value no longer matches it (a flipped byte).  The *content digest* of an
+artefact (:func:`content_digest`) hashes the dataset digests, the group and root attributes
+except the volatile ones (``created_utc``, versions, ``input_paths``) and leaves out wall-clock
+timings (metrics named ``*_seconds``): a byte-identical re-run has the same content digest, so
+the stages after it stay up to date.  A stage records for each input the digest of what it
+*read* (the content digest of an artefact, the sha256 of a user's file's bytes), not of what
+is on disk when it writes.
+
+Writes are atomic and survive kills: a temporary ``.NAME.PID.RANDOM.tmp`` in the same folder,
+fsync'ed with its folder before ``os.replace``, mode from the user's umask; SIGTERM removes
+the temporaries of the process (:mod:`ambdesign.runtime`) and the temporaries of dead
+processes are removed when a later write to that folder starts.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
-import tempfile
+import re
+import secrets
+import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -60,6 +78,7 @@ class Artefact:
     systems: dict[str, System] = field(default_factory=dict)
     data: dict[str, np.ndarray] = field(default_factory=dict)
     path: Path | None = None
+    digest: str = ""  # the content digest of what was read
 
     @property
     def inputs(self) -> dict[str, str]:
@@ -72,6 +91,287 @@ def sha256_file(path: str | Path) -> str:
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+# ---------------------------------------------------------------- what a stage read ----------
+# The digest of every file read in this process (resolved path -> sha256 of the bytes, or the
+# content digest of an artefact), noted by the readers when they read it; write_artefact records
+# these for its inputs.  ``expected`` holds the digests a stage's key was computed from: a file
+# read with another digest changed while the stage ran, and the write is refused.
+_READS: dict[str, str] = {}
+_EXPECTED: dict[str, str] = {}
+
+
+def _key(path) -> str:
+    return str(Path(path).resolve())
+
+
+def note_read(path: str | Path, digest: str) -> None:
+    """Record that ``path`` was read with ``digest`` (the readers call this)."""
+    _READS[_key(path)] = digest
+    want = _EXPECTED.get(_key(path))
+    if want is not None and want != digest:
+        raise ArtefactError(
+            f"{path}: changed while the stage ran (its content differs from the one the stage's key was made of); "
+            "nothing was written, run the stage again")
+
+
+def read_bytes(path: str | Path) -> bytes:
+    """The bytes of a user's input file, its sha256 noted as read (hash what is read, once)."""
+    data = Path(path).read_bytes()
+    note_read(path, hashlib.sha256(data).hexdigest())
+    return data
+
+
+@contextlib.contextmanager
+def read_session(expected: dict[str, str] | None = None):
+    """One stage's reads: the log starts empty; ``expected`` maps a file to the digest its key used."""
+    old_r, old_e = dict(_READS), dict(_EXPECTED)
+    _READS.clear()
+    _EXPECTED.clear()
+    _EXPECTED.update({_key(k): v for k, v in (expected or {}).items()})
+    try:
+        yield _READS
+    finally:
+        _READS.clear()
+        _READS.update(old_r)
+        _EXPECTED.clear()
+        _EXPECTED.update(old_e)
+
+
+def files_read() -> dict[str, str]:
+    return dict(_READS)
+
+
+# ---------------------------------------------------------------- digests --------------------
+DIGEST_ATTR = "sha256"
+#: root attributes that are not content: a re-run with the same results has the same content digest
+VOLATILE_ATTRS = frozenset({"created_utc", "ambdesign_version", "libraries", "input_paths", "content_sha256",
+                            "files_read"})
+
+
+def _is_timing(name: str) -> bool:
+    """Wall-clock timings (metrics ``*_seconds``) differ between identical runs: not content."""
+    return name.startswith("metrics/") and name.endswith("_seconds")
+
+
+def value_digest(v) -> str:
+    """sha256 of a dataset value: kind, shape and bytes (strings element by element, UTF-8)."""
+    a = np.asarray(v)
+    h = hashlib.sha256()
+    if a.dtype.kind in "OUS":
+        h.update(f"str{a.shape}".encode())
+        for x in a.ravel().tolist():
+            b = x.encode() if isinstance(x, str) else bytes(x)
+            h.update(len(b).to_bytes(8, "little") + b)
+    else:
+        h.update(f"{a.dtype.kind}{a.dtype.itemsize}{a.shape}".encode())
+        h.update(np.ascontiguousarray(a).astype(a.dtype.newbyteorder("<"), copy=False).tobytes())
+    return h.hexdigest()
+
+
+def _canon(v):
+    if isinstance(v, bytes):
+        return v.decode(errors="replace")
+    if isinstance(v, np.ndarray):
+        return [_canon(x) for x in v.tolist()]
+    if isinstance(v, (list, tuple)):
+        return [_canon(x) for x in v]
+    if isinstance(v, np.generic):
+        return _canon(v.item())
+    if isinstance(v, float) and not np.isfinite(v):
+        return repr(v)
+    return v
+
+
+def _attrs_blob(attrs, skip=()) -> str:
+    return json.dumps({k: _canon(attrs[k]) for k in sorted(attrs) if k not in skip and k != DIGEST_ATTR},
+                      sort_keys=True, default=str)
+
+
+def _tree_digest(f, known: dict[str, str] | None = None) -> str:
+    """The content digest of an open artefact: root attributes (not the volatile ones), each
+    group's attributes, each dataset's digest (``known``, else its stored ``sha256``, else its
+    value) and attributes; timings left out."""
+    h = hashlib.sha256()
+    h.update(_attrs_blob(f.attrs, VOLATILE_ATTRS).encode())
+    items = []
+    f.visititems(lambda name, obj: items.append((name, obj)))
+    for name, obj in sorted(items, key=lambda t: t[0]):
+        if _is_timing(name):
+            continue
+        if isinstance(obj, h5py.Dataset):
+            d = (known or {}).get(name)
+            if d is None:
+                d = obj.attrs.get(DIGEST_ATTR)
+                d = d.decode() if isinstance(d, bytes) else d
+            if d is None:
+                d = value_digest(obj[()])
+            h.update(f"D {name} {d} {_attrs_blob(obj.attrs)}\n".encode())
+        else:
+            h.update(f"G {name} {_attrs_blob(obj.attrs)}\n".encode())
+    return h.hexdigest()
+
+
+def content_digest(path: str | Path) -> str:
+    """An artefact's content digest (see the module docstring) without reading its datasets;
+    a file that is not an ambdesign artefact gets the sha256 of its bytes."""
+    try:
+        with h5py.File(path, "r") as f:
+            if "schema" in f.attrs:
+                return _tree_digest(f)
+    except (OSError, ValueError):
+        pass
+    return sha256_file(path)
+
+
+def input_digest(path: str | Path) -> str:
+    """The digest recorded for an input: the one noted when this process read it, else its
+    content digest now."""
+    return _READS.get(_key(path)) or content_digest(path)
+
+
+# ---------------------------------------------------------------- atomic writes --------------
+_TMP_RX = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.[0-9a-f]{8}\.tmp$")
+_LEGACY_TMP_RX = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.(tmp|mat|npz|json)$")
+_LIVE: set[str] = set()  # this process's temporaries (removed on SIGTERM, see runtime.py)
+STALE_LEGACY_S = 3600.0
+
+
+def temporary_name(path: Path) -> Path:
+    """``.NAME.PID.RANDOM.tmp`` beside ``path``: the PID tells a later run whether it is stale."""
+    return path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def clean_stale_temporaries(folder: str | Path) -> list[Path]:
+    """Remove the temporaries of this tool in ``folder`` left by processes that are gone
+    (SIGKILL, power loss); those of live processes (a concurrent run) are kept."""
+    folder = Path(folder)
+    removed = []
+    if not folder.is_dir():
+        return removed
+    for p in folder.iterdir():
+        if not p.name.startswith("."):
+            continue
+        m = _TMP_RX.match(p.name)
+        if m:
+            stale = not _pid_alive(int(m["pid"]))
+        elif _LEGACY_TMP_RX.match(p.name) and p.is_file():  # mkstemp names of older versions
+            stale = time.time() - p.stat().st_mtime > STALE_LEGACY_S
+        else:
+            continue
+        if stale:
+            try:
+                if p.is_dir():
+                    import shutil
+
+                    shutil.rmtree(p)
+                else:
+                    p.unlink()
+                removed.append(p)
+            except OSError:
+                pass
+    return removed
+
+
+def remove_live_temporaries() -> None:
+    """Remove every temporary this process has open (the SIGTERM handler calls it)."""
+    import shutil
+
+    for t in list(_LIVE):
+        try:
+            if os.path.isdir(t):
+                shutil.rmtree(t, ignore_errors=True)
+            else:
+                os.unlink(t)
+        except OSError:
+            pass
+        _LIVE.discard(t)
+
+
+def _umask() -> int:
+    m = os.umask(0o022)
+    os.umask(m)
+    return m
+
+
+def file_mode() -> int:
+    """What ``open()`` would give a new file: 0o666 less the user's umask."""
+    return 0o666 & ~_umask()
+
+
+def fsync_dir(folder: str | Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def check_writable_folder(folder: str | Path, what: str = "--out") -> Path:
+    """Refuse (AmbError) a folder that cannot take the outputs, before any work: a file, a path
+    below a file, or a folder without write permission.  Creates a missing folder."""
+    from .errors import AmbError
+
+    folder = Path(folder)
+    for parent in [folder, *folder.parents]:
+        if parent.exists():
+            if not parent.is_dir():
+                raise AmbError(f"{what} {folder}: {parent} is a file, not a folder")
+            break
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise AmbError(f"{what} {folder}: cannot create the folder: {exc.strerror or exc}") from None
+    probe = folder / f".write-probe.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise AmbError(f"{what} {folder}: cannot write there ({exc.strerror or exc}); choose a writable folder") from None
+    return folder
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | Path):
+    """Yield a temporary path beside ``path``; on success fsync it, give it the umask's mode,
+    ``os.replace`` it onto ``path`` and fsync the folder; on any failure (or SIGTERM) remove it."""
+    path = Path(path)
+    clean_stale_temporaries(path.parent)
+    tmp = temporary_name(path)
+    _LIVE.add(str(tmp))
+    try:
+        yield tmp
+        fd = os.open(tmp, os.O_RDWR)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.chmod(tmp, file_mode())
+        os.replace(tmp, path)
+        _LIVE.discard(str(tmp))
+        fsync_dir(path.parent)
+    except BaseException:
+        _LIVE.discard(str(tmp))
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def _library_versions() -> dict[str, str]:
@@ -91,6 +391,12 @@ def _check_finite(where: str, arr: np.ndarray):
         raise ArtefactError(f"{where}: contains NaN or Inf")
 
 
+def _dataset(g, name: str, arr, **kw):
+    ds = g.create_dataset(name, data=arr, **kw)
+    ds.attrs[DIGEST_ATTR] = value_digest(arr)
+    return ds
+
+
 def write_artefact(
     path: str | Path,
     schema: str,
@@ -103,8 +409,10 @@ def write_artefact(
     data: dict[str, np.ndarray] | None = None,
     attrs: dict | None = None,
 ) -> Path:
-    """Write an artefact atomically: a temporary file in the same folder, then ``os.replace``.
-    ``inputs`` maps a name to the input file whose sha256 is recorded."""
+    """Write an artefact atomically (:func:`atomic_output`).  ``inputs`` maps a name to the
+    input file whose digest is recorded: the digest noted when it was read in this process
+    (:func:`note_read`), else its content digest now.  Each dataset gets its ``sha256``, the
+    root its ``content_sha256`` and ``files_read`` (every file read for it, with its digest)."""
     path = Path(path)
     if schema_version is None:
         from .artefacts import SCHEMAS
@@ -113,10 +421,8 @@ def write_artefact(
             raise ValueError(f"unknown schema {schema}")
         schema_version = SCHEMAS[schema]
     path.parent.mkdir(parents=True, exist_ok=True)
-    in_hashes = {k: sha256_file(v) for k, v in (inputs or {}).items()}
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    in_hashes = {k: input_digest(v) for k, v in (inputs or {}).items()}
+    with atomic_output(path) as tmp:
         with h5py.File(tmp, "w") as f:
             f.attrs["schema"] = schema
             f.attrs["schema_version"] = int(schema_version)
@@ -126,24 +432,25 @@ def write_artefact(
             f.attrs["inputs"] = json.dumps(in_hashes, sort_keys=True)
             f.attrs["input_paths"] = json.dumps({k: str(Path(v).name) for k, v in (inputs or {}).items()}, sort_keys=True)
             f.attrs["libraries"] = json.dumps(_library_versions(), sort_keys=True)
+            f.attrs["files_read"] = json.dumps(files_read(), sort_keys=True)
             for k, v in (attrs or {}).items():
                 f.attrs[k] = v
             g = f.create_group("metrics")
             for k, v in (metrics or {}).items():
                 if isinstance(v, str):
-                    g.create_dataset(k, data=v)
+                    _dataset(g, k, v)
                 else:
                     arr = np.asarray(v)
                     arr = arr.astype(np.int64) if arr.dtype.kind in "iub" else arr.astype(float)
                     _check_finite(f"metric {k}", arr)
-                    g.create_dataset(k, data=arr)
+                    _dataset(g, k, arr)
             sg = f.create_group("systems")
             for k, s in (systems or {}).items():
                 h = sg.create_group(k)
                 for m in "ABCD":
                     arr = np.asarray(getattr(s, m), float)
                     _check_finite(f"system {k}.{m}", arr)
-                    h.create_dataset(m, data=arr)
+                    _dataset(h, m, arr)
                 h.attrs["dt"] = float(s.dt)
                 h.attrs["input_names"] = list(s.input_names)
                 h.attrs["output_names"] = list(s.output_names)
@@ -152,11 +459,10 @@ def write_artefact(
             for k, v in (data or {}).items():
                 arr = np.asarray(v)
                 _check_finite(f"dataset {k}", arr)
-                f.create_dataset(k, data=arr, compression="gzip" if arr.size > 4096 else None)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+                _dataset(f, k, arr, compression="gzip" if arr.size > 4096 else None)
+            digest = _tree_digest(f)
+            f.attrs["content_sha256"] = digest
+    _READS[_key(path)] = digest  # a later stage of this process that reads it records this
     return path
 
 
@@ -208,9 +514,28 @@ def read_artefact(
                 if key not in attrs:
                     raise ArtefactError(f"{path}: missing root attribute '{key}'")
             art = Artefact(schema=got, attrs=attrs, path=path)
+            known: dict[str, str] = {}
+
+            def value(name, ds, label):
+                """A dataset's value: finite, its stored checksum verified."""
+                v = ds[()]
+                if not isinstance(v, bytes):
+                    _check_finite(f"{path}: {label}", np.asarray(v))
+                d = value_digest(v)
+                want = ds.attrs.get(DIGEST_ATTR)
+                want = want.decode() if isinstance(want, bytes) else want
+                if want is not None and want != d:
+                    raise ArtefactError(
+                        f"{path}: dataset '{name}' fails its checksum (the file was damaged or edited after it was "
+                        f"written); re-run the stage that writes {path.name}")
+                known[name] = d
+                return v
+
             if "metrics" in f:
                 for k, ds in f["metrics"].items():
-                    v = ds[()]
+                    if not isinstance(ds, h5py.Dataset):
+                        raise ArtefactError(f"{path}: metrics/{k} is a group, expected a dataset")
+                    v = value(f"metrics/{k}", ds, f"metric {k}")
                     if isinstance(v, bytes):
                         art.metrics[k] = v.decode()
                     else:
@@ -219,28 +544,35 @@ def read_artefact(
                         art.metrics[k] = arr.item() if arr.ndim == 0 else arr.tolist()
             if "systems" in f:
                 for k, g in f["systems"].items():
+                    if not isinstance(g, h5py.Group):
+                        raise ArtefactError(f"{path}: systems/{k} is a dataset, expected a group with A, B, C, D")
                     try:
-                        mats = [np.asarray(g[m][()], float) for m in "ABCD"]
+                        mats = [np.asarray(value(f"systems/{k}/{m}", g[m], f"system {k}.{m}"), float) for m in "ABCD"]
                     except KeyError as exc:
                         raise ArtefactError(f"{path}: system '{k}' lacks dataset {exc}") from None
                     for m, arr in zip("ABCD", mats):
                         _check_finite(f"{path}: system {k}.{m}", arr)
-                    art.systems[k] = System(*mats, float(g.attrs.get("dt", 0.0)),
+                    try:
+                        dt = float(g.attrs.get("dt", 0.0))
+                    except (TypeError, ValueError):
+                        raise ArtefactError(f"{path}: system '{k}' has a dt that is not a number") from None
+                    art.systems[k] = System(*mats, dt,
                                             _strs(g.attrs.get("input_names", [])), _strs(g.attrs.get("output_names", [])),
                                             _strs(g.attrs.get("input_units", [])), _strs(g.attrs.get("output_units", [])))
 
             def visit(name, obj):
                 if isinstance(obj, h5py.Dataset) and not name.startswith(("metrics/", "systems/")):
-                    arr = obj[()]
-                    arr = np.asarray(arr)
+                    arr = np.asarray(value(name, obj, f"dataset {name}"))
                     _check_finite(f"{path}: dataset {name}", arr)
                     art.data[name] = arr
 
             f.visititems(visit)
+            art.digest = _tree_digest(f, known)
     except ArtefactError:
         raise
-    except (OSError, KeyError, ValueError) as exc:
+    except (OSError, KeyError, ValueError, TypeError) as exc:
         raise ArtefactError(f"{path}: unreadable artefact content: {exc}") from None
+    note_read(path, art.digest)
     missing = [r for r in required if r not in art.data]
     if missing:
         raise ArtefactError(f"{path}: missing datasets {missing}")
@@ -254,7 +586,7 @@ def read_artefact(
                 raise ArtefactError(f"{path}: records no input '{name}'")
             if not Path(p).is_file():
                 raise ArtefactError(f"{path}: its input '{name}' ({p}) is missing")
-            if sha256_file(p) != rec[name]:
+            if rec[name] != content_digest(p) and rec[name] != sha256_file(p):  # (older files: their bytes)
                 raise ArtefactError(
                     f"{path}: stale: input '{name}' ({p}) changed since it was written; re-run the stage or pass --force")
     return art

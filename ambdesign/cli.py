@@ -19,7 +19,7 @@ from .artefact import read_artefact
 from .artefacts import VerifyArtefact
 from .errors import AmbError
 from .recipe import load_recipe
-from .runtime import pin_blas_threads, safety_net
+from .runtime import handle_termination, pin_blas_threads, safety_net
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="ambdesign: identify, stabilise, detect, invert, AFC and verify for AMB spindles.")
@@ -225,6 +225,7 @@ def afc_table(delays: str = typer.Option("1,3,10,20", "--delays", help="Comma-se
 def main():  # pragma: no cover
     """The console entry point: BLAS pinned to one thread, and any exception that is not the
     tool's own reported as an internal error (exit 3, traceback in a log file)."""
+    handle_termination()
     pin_blas_threads()
     with safety_net():
         app()

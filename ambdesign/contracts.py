@@ -16,7 +16,7 @@ from typing import Callable
 
 from .artefacts import (AFCArtefact, DetectArtefact, IdentifyArtefact, InvertArtefact, PlantArtefact,
                         StabiliseArtefact, TypedArtefact, VerifyArtefact)
-from .recipe import Recipe, section_sha256
+from .recipe import Recipe, canonical, input_files, section_sha256
 
 #: Recipe fields no stage hashes: they change labels only (figure titles), never a result.
 COSMETIC_FIELDS = ("name",)
@@ -61,9 +61,27 @@ class Stage:
     def recipe_values(self, recipe: Recipe) -> list:
         return [resolve(recipe, f) for f in self.recipe_fields]
 
-    def recipe_hash(self, recipe: Recipe) -> str:
-        """sha256 of the canonical JSON of the declared recipe fields."""
-        return section_sha256(*[v if v is not None else "<absent>" for v in self.recipe_values(recipe)])
+    def recipe_hash(self, recipe: Recipe, files: dict[str, str] | None = None) -> str:
+        """sha256 of the canonical JSON of the declared recipe fields, each input file (plant,
+        FE model, controller, measured records) entering by the sha256 of its *contents*
+        (``files``: path -> digest, from :meth:`input_files`, else hashed now)."""
+        files = self.input_files(recipe) if files is None else files
+        return section_sha256(*[canonical(v, files.__getitem__) if v is not None else "<absent>"
+                                for v in self.recipe_values(recipe)])
+
+    def input_files(self, recipe: Recipe) -> dict[str, str]:
+        """path -> sha256 of the contents of every file the declared recipe fields point to."""
+        from .artefact import sha256_file
+        from .errors import RecipeError
+
+        out = {}
+        for field_ in self.recipe_fields:
+            for key, path in input_files(resolve(recipe, field_), field_ + "."):
+                try:
+                    out[path] = sha256_file(path)
+                except OSError as exc:
+                    raise RecipeError(f"{key}: cannot read {path}: {exc.strerror or exc}") from None
+        return out
 
     @property
     def run(self) -> Callable:

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import scipy.io
 
-from .artefact import read_artefact
+from .artefact import atomic_output, read_artefact
 from .errors import AmbError
 
 
@@ -28,17 +27,42 @@ def _flat(art) -> dict[str, np.ndarray]:
     return out
 
 
-def export_artefact(file: Path, fmt: str, output: Path | None = None) -> Path:
+def output_path(file: Path, fmt: str, output: Path | None) -> Path:
+    """Where the export goes, checked before anything is read: ``-o`` a folder puts
+    ``NAME.FMT`` in it; a missing folder, a path below a file or a suffix that is not the
+    format's are refused."""
     fmt = fmt.lower()
     if fmt not in ("mat", "npz", "json"):
         raise AmbError(f"--format: expected one of mat, npz, json; got '{fmt}'")
+    if output is None:
+        return Path(file).with_suffix("." + fmt)
+    output = Path(output)
+    if output.is_dir():
+        return output / (Path(file).stem + "." + fmt)
+    if output.suffix.lower() != "." + fmt:
+        raise AmbError(f"-o {output}: the name ends in '{output.suffix or '(no suffix)'}' but --format is {fmt}; "
+                       f"name it {output.with_suffix('.' + fmt).name} or change --format")
+    parent = output.parent
+    for anc in [parent, *parent.parents]:
+        if anc.exists():
+            if not anc.is_dir():
+                raise AmbError(f"-o {output}: {anc} is a file, not a folder")
+            break
+    if not parent.is_dir():
+        raise AmbError(f"-o {output}: the folder {parent} does not exist; create it first")
+    if not os.access(parent, os.W_OK):
+        raise AmbError(f"-o {output}: the folder {parent} is not writable")
+    return output
+
+
+def export_artefact(file: Path, fmt: str, output: Path | None = None) -> Path:
+    fmt = fmt.lower()
+    output = output_path(file, fmt, output)
     art = read_artefact(file)
-    output = Path(output) if output else Path(file).with_suffix("." + fmt)
-    fd, tmp = tempfile.mkstemp(prefix=f".{output.name}.", suffix="." + fmt, dir=output.parent)
-    os.close(fd)
-    try:
+    with atomic_output(output) as tmp:
         if fmt == "mat":
-            scipy.io.savemat(tmp, {k[:63]: v for k, v in _flat(art).items()}, do_compression=True)
+            with open(tmp, "wb") as f:
+                scipy.io.savemat(f, {k[:63]: v for k, v in _flat(art).items()}, do_compression=True)
         elif fmt == "npz":
             with open(tmp, "wb") as f:
                 np.savez_compressed(f, **_flat(art))
@@ -53,8 +77,4 @@ def export_artefact(file: Path, fmt: str, output: Path | None = None) -> Path:
                             for k, s in art.systems.items()},
             }
             Path(tmp).write_text(json.dumps(obj, indent=1, default=str))
-        os.replace(tmp, output)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return output

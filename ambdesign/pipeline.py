@@ -9,22 +9,27 @@ inputs and re-runs a current stage.
 
 from __future__ import annotations
 
+import os
+import secrets
+import shutil
 from pathlib import Path
 
+from . import artefact as h5layer
 from .contracts import BY_NAME, DESIGN_STAGES, STAGES, Stage  # noqa: F401  (re-exported)
 from .errors import ArtefactError
 from .recipe import Recipe
 from .stages.context import StageContext
 
 
-def context(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, force: bool, quiet: bool = False) -> StageContext:
+def context(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, force: bool, quiet: bool = False,
+            files: dict[str, str] | None = None) -> StageContext:
     inputs = {}
     for name in stage.inputs:
         p = out_dir / BY_NAME[name].filename
         if not p.is_file():
             raise ArtefactError(f"{p}: missing input artefact of stage '{stage.name}'; run `amb {name}` (or `amb run`) first")
         inputs[name] = p
-    return StageContext(recipe=recipe, recipe_path=recipe_path, out_dir=out_dir, recipe_hash=stage.recipe_hash(recipe),
+    return StageContext(recipe=recipe, recipe_path=recipe_path, out_dir=out_dir, recipe_hash=stage.recipe_hash(recipe, files),
                         input_files=inputs, force=force, quiet=quiet, stage=stage.name)
 
 
@@ -53,19 +58,56 @@ def check_inputs(stage: Stage, recipe: Recipe, out_dir: Path, force: bool = Fals
         upstream = {m: out_dir / BY_NAME[m].filename for m in up.inputs}
         art = up.artefact.read(p, expected_inputs=upstream, force=force)
         if not force and art.header.recipe_sha256 != up.recipe_hash(recipe):
+            files = f" (or the files they point to: {', '.join(up.input_files(recipe))})" if up.input_files(recipe) else ""
             raise ArtefactError(
-                f"{p}: stale: made from other values of the recipe fields {', '.join(up.recipe_fields)} than "
+                f"{p}: stale: made from other values of the recipe fields {', '.join(up.recipe_fields)}{files} than "
                 f"{recipe.name}'s; re-run `amb {name}` (or `amb run`), or pass --force to use it anyway")
 
 
 def run_stage(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, *, force: bool = False,
               skip_if_current: bool = False, quiet: bool = False) -> tuple[Path, bool]:
-    """Run one stage (or skip it when current and allowed); returns (artefact, ran)."""
-    ctx = context(stage, recipe, recipe_path, out_dir, force, quiet)
+    """Run one stage (or skip it when current and allowed); returns (artefact, ran).
+
+    The contents of the recipe's input files are hashed once, into the stage's key; the stage's
+    readers hash what they read and a file that changed in between refuses the write.  Figures
+    go to a staging folder and are moved into ``out_dir/figures`` once the artefact is written;
+    a failed stage leaves the old figures (and the old artefact) as they were."""
+    h5layer.check_writable_folder(out_dir)
+    h5layer.clean_stale_temporaries(out_dir)
+    h5layer.clean_stale_temporaries(out_dir / "figures")
+    files = stage.input_files(recipe)
+    ctx = context(stage, recipe, recipe_path, out_dir, force, quiet, files)
     if skip_if_current and not force:
         ok, why = up_to_date(stage, ctx)
         if ok:
             return out_dir / stage.filename, False
     check_inputs(stage, recipe, out_dir, force)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    return stage.run(ctx), True
+    staging = out_dir / f".figures.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+    h5layer._LIVE.add(str(staging))
+    ctx.figures_dir = staging
+    try:
+        with h5layer.read_session(expected=files):
+            path = stage.run(ctx)
+        publish_figures(staging, out_dir / "figures")
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+        h5layer._LIVE.discard(str(staging))
+    return path, True
+
+
+def publish_figures(staging: Path, figures: Path) -> list[Path]:
+    """Move a stage's staged figures into ``figures`` (each an atomic rename, mode from the umask)."""
+    if not staging.is_dir():
+        return []
+    moved = []
+    items = sorted(p for p in staging.rglob("*") if p.is_file())
+    mode = h5layer.file_mode()
+    for p in items:
+        dest = figures / p.relative_to(staging)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        os.chmod(p, mode)
+        os.replace(p, dest)
+        moved.append(dest)
+    if moved:
+        h5layer.fsync_dir(figures)
+    return moved

@@ -40,6 +40,49 @@ def _D(text: str, default=..., **kw) -> FieldInfo:
     return Field(default, description=text, **kw)
 
 
+def _F(text: str) -> FieldInfo:
+    """A field naming a user's input file: its *contents* enter the key of the stage that reads
+    it (:func:`canonical`), so editing the file re-runs that stage."""
+    return Field(..., description=text, json_schema_extra={"input_file": True})
+
+
+def _is_file_field(fi: FieldInfo) -> bool:
+    return isinstance(fi.json_schema_extra, dict) and bool(fi.json_schema_extra.get("input_file"))
+
+
+def input_files(value, prefix: str = "") -> list[tuple[str, str]]:
+    """(dotted key, path) of every input-file field below a recipe value."""
+    out = []
+    if isinstance(value, BaseModel):
+        for name, fi in type(value).model_fields.items():
+            v = getattr(value, name)
+            if _is_file_field(fi) and isinstance(v, str):
+                out.append((f"{prefix}{name}", v))
+            else:
+                out += input_files(v, f"{prefix}{name}.")
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            out += input_files(v, f"{prefix}[{i}].")
+    return out
+
+
+def canonical(value, digest):
+    """The JSON form of a recipe value with each input-file path replaced by ``{"sha256":
+    digest(path)}``: the key follows the file's contents, not its name or place."""
+    if isinstance(value, BaseModel):
+        out = value.model_dump(mode="json")
+        for name, fi in type(value).model_fields.items():
+            v = getattr(value, name)
+            if _is_file_field(fi) and isinstance(v, str):
+                out[name] = {"sha256": digest(v)}
+            elif isinstance(v, BaseModel) or (isinstance(v, (list, tuple)) and any(isinstance(x, BaseModel) for x in v)):
+                out[name] = canonical(v, digest)
+        return out
+    if isinstance(value, (list, tuple)):
+        return [canonical(v, digest) for v in value]
+    return value
+
+
 def _band(key: str, lo: float, hi: float, strict: bool = True):
     if (hi <= lo) if strict else (hi < lo):
         rel = "above" if strict else "at least"
@@ -208,7 +251,7 @@ class FEModelSpec(Strict):
     lateral four are kept.  Bearings, sensors and touchdown bearings are placed by position (m)
     on FE nodes; the unbalance sits at ``unbalance_position_m`` with ``unbalance_mass_kg``."""
 
-    path: str = _D("The FE model file (.npz or .mat with M, K, G, z, optionally C), relative to the recipe.")
+    path: str = _F("The FE model file (.npz or .mat with M, K, G, z, optionally C), relative to the recipe.")
     dof_layout: Literal["xy_theta", "ross6"] = _D(
         "DOF order per node: xy_theta = [x, y, theta_x, theta_y]; ross6 = [x, y, z, alpha, beta, gamma].", "xy_theta")
     n_modes_per_plane: Annotated[int, Field(ge=2, le=60)] = _D(
@@ -242,7 +285,7 @@ class FilePlant(Strict):
     datasets at the root or in the group ``system``, e.g. ``truth_0hz`` of a plant.h5)."""
 
     source: Literal["file"] = _D("Plant model: file (a linear discrete state space; no nonlinear truth plant).")
-    path: str = _D("The state-space file (.npz, .mat or .h5), relative to the recipe.")
+    path: str = _F("The state-space file (.npz, .mat or .h5), relative to the recipe.")
     system: str | None = _D("Group of an .h5 file that holds A, B, C, D, dt (e.g. truth_0hz); None: the root.", None)
     noise_std_um: NonNeg = _D("Sensor noise added in the simulated experiments (um, standard deviation).", 0.05)
 
@@ -252,9 +295,9 @@ class MeasuredPlant(Strict):
     :mod:`ambdesign.bench.measured`), taken with the controller in ``experiment.pid``."""
 
     source: Literal["measured"] = _D("Plant model: measured (experiment records from a real rig).")
-    prbs_path: str = _D("CSV record of the closed-loop PRBS experiment (identification data), relative to the recipe.")
-    validation_path: str = _D("CSV record of the second PRBS experiment (validation data), relative to the recipe.")
-    sweep_path: str = _D("CSV record of the sine sweep (FRD for validation and the sensitivity gate).")
+    prbs_path: str = _F("CSV record of the closed-loop PRBS experiment (identification data), relative to the recipe.")
+    validation_path: str = _F("CSV record of the second PRBS experiment (validation data), relative to the recipe.")
+    sweep_path: str = _F("CSV record of the sine sweep (FRD for validation and the sensitivity gate).")
 
 
 def _plant_tag(v) -> str:
@@ -347,7 +390,7 @@ class FileController(Strict):
     an .h5 file may state it in an attribute ``input`` instead."""
 
     kind: Literal["file"] = _D("Initial controller kind: file (a discrete state space from a file).")
-    path: str = _D("The controller file (.npz, .mat or .h5), relative to the recipe; its dt must equal dt_s.")
+    path: str = _F("The controller file (.npz, .mat or .h5), relative to the recipe; its dt must equal dt_s.")
     system: str | None = _D("Group of an .h5 file that holds the controller; None: the root.", None)
     input: Literal["error", "measurement"] | None = _D(
         "Sign convention: error (e = r - y -> u) or measurement (y -> u); None: the file's own 'input' attribute.", None)

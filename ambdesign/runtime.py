@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import datetime
 import os
+import signal
 import sys
 import tempfile
 import traceback
@@ -51,3 +52,24 @@ def safety_net():
         print(f"amb: internal error: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''} "
               f"(this is a bug in ambdesign, not in your input; the traceback is in {path})", file=sys.stderr)
         raise SystemExit(3) from None
+
+
+def handle_termination(signals=(signal.SIGTERM, signal.SIGHUP)):
+    """SIGTERM (what ``timeout`` and job schedulers send) and SIGHUP end the command like an
+    interrupt: this process's temporaries (half-written artefacts, staged figures) are removed,
+    the artefacts already in place stay as they were, and the exit code is 128 + the signal."""
+
+    def handler(signum, frame):
+        from .artefact import remove_live_temporaries
+
+        remove_live_temporaries()
+        signal.signal(signum, signal.SIG_DFL)  # a second signal ends the process at once
+        print(f"amb: terminated by {signal.Signals(signum).name}; no partial file left, earlier artefacts unchanged",
+              file=sys.stderr, flush=True)
+        raise SystemExit(128 + signum)
+
+    for s in signals:
+        try:
+            signal.signal(s, handler)
+        except (ValueError, OSError):  # not the main thread
+            pass

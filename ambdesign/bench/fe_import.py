@@ -8,24 +8,28 @@ sensor, delay and discretisation models (:func:`ambdesign.bench.spindle.build_sp
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
 import scipy.io
 
+from ..artefact import read_bytes
 from ..errors import DataError
+from .fileplant import numeric
 from .rotor import RotorFE, free_modes
 
 
 def _load(path: Path) -> dict:
     try:
         if path.suffix.lower() == ".npz":
-            with np.load(path) as z:
+            with np.load(io.BytesIO(read_bytes(path)), allow_pickle=False) as z:
                 return {k: np.asarray(z[k]) for k in z.files}
         if path.suffix.lower() == ".mat":
-            return {k: np.asarray(v) for k, v in scipy.io.loadmat(path).items() if not k.startswith("__")}
+            return {k: np.asarray(v) for k, v in scipy.io.loadmat(io.BytesIO(read_bytes(path))).items()
+                    if not k.startswith("__")}
     except Exception as exc:
-        raise DataError(f"{path}: cannot read FE model: {exc}") from None
+        raise DataError(f"{path}: cannot read FE model: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
     raise DataError(f"{path}: unsupported FE model file '{path.suffix}' (use .npz or .mat)")
 
 
@@ -73,8 +77,8 @@ def load_fe(spec):
     missing = [k for k in ("M", "K", "G", "z") if k not in raw]
     if missing:
         raise DataError(f"{path}: FE model lacks {missing} (expected M, K, G, z and optionally C)")
-    M, K, G = (np.atleast_2d(np.asarray(raw[k], float)) for k in ("M", "K", "G"))
-    z = np.asarray(raw["z"], float).ravel()
+    M, K, G = (np.atleast_2d(numeric(path, k, raw[k])) for k in ("M", "K", "G"))
+    z = numeric(path, "z", raw["z"]).ravel()
     for k, X in (("M", M), ("K", K), ("G", G)):
         if X.shape != M.shape or X.shape[0] != X.shape[1]:
             raise DataError(f"{path}: {k} must be square and the size of M, got {X.shape}")
@@ -83,8 +87,17 @@ def load_fe(spec):
     Mp, Kp, Gp, xp = plane_matrices(M, K, G, fs.dof_layout, path)
     if len(z) != Mp.shape[0] // 2:
         raise DataError(f"{path}: z has {len(z)} node positions, the matrices have {Mp.shape[0] // 2} nodes")
+    if not np.all(np.isfinite(z)):
+        raise DataError(f"{path}: z contains NaN or Inf")
+    if fs.n_modes_per_plane > Mp.shape[0]:
+        raise DataError(f"{path}: plant.fe.n_modes_per_plane = {fs.n_modes_per_plane} but the model has only "
+                        f"{Mp.shape[0]} DOFs per bending plane ({Mp.shape[0] // 2} nodes): lower it to at most {Mp.shape[0]}")
     fe = RotorFE(z=z, Mp=Mp, Kp=Kp, Gp=Gp)
-    ev = np.sort(np.linalg.eigvalsh(np.linalg.solve(np.linalg.cholesky(Mp), np.linalg.solve(np.linalg.cholesky(Mp), Kp).T)))
+    try:
+        Lm = np.linalg.cholesky(Mp)
+    except np.linalg.LinAlgError:
+        raise DataError(f"{path}: M is not positive definite (in the bending plane); expected a mass matrix") from None
+    ev = np.sort(np.linalg.eigvalsh(np.linalg.solve(Lm, np.linalg.solve(Lm, Kp).T)))
     if np.sum(np.abs(ev) < 1e-6 * ev.max()) < 2:
         raise DataError(f"{path}: K has no rigid-body modes; give the free-free rotor (bearings are added by this tool)")
     w, phi = free_modes(fe, fs.n_modes_per_plane)

@@ -15,13 +15,17 @@ Sine sweep (open-loop FRD, um/V):
 
 from __future__ import annotations
 
+import io
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from ..artefact import read_bytes
 from ..errors import DataError
+from .fileplant import numeric, scalar
 
 U_COLS = [f"u{i}_V" for i in range(1, 5)]
 Y_COLS = [f"y{i}_um" for i in range(1, 5)]
@@ -39,13 +43,42 @@ class Record:
 
 
 def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
+    """Header and numbers of a CSV (UTF-8, with or without the byte-order mark spreadsheet
+    programs write); hashed as read."""
     try:
-        with open(path) as f:
-            header = [h.strip() for h in f.readline().strip().split(",")]
-        data = np.genfromtxt(path, delimiter=",", skip_header=1, dtype=float)
-    except (OSError, ValueError) as exc:
-        raise DataError(f"{path}: cannot read CSV: {exc}") from None
+        raw = read_bytes(path)
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read CSV: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{path}: not a UTF-8 text file (byte {exc.start}: {raw[exc.start:exc.start + 1]!r}); "
+                        "export the record as CSV text") from None
+    if "\0" in text:
+        raise DataError(f"{path}: not a text file (it contains NUL bytes); export the record as CSV text")
+    lines = text.splitlines()
+    if not lines or not lines[0].strip():
+        raise DataError(f"{path}: empty CSV file (expected a header line and one row per sample)")
+    header = [h.strip().strip('"') for h in lines[0].strip().split(",")]
+    body = [ln for ln in lines[1:] if ln.strip()]
+    if not body:
+        raise DataError(f"{path}: no data rows below the header")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            data = np.genfromtxt(io.StringIO("\n".join(body)), delimiter=",", dtype=float)
+    except ValueError as exc:
+        raise DataError(f"{path}: cannot read CSV: {str(exc).splitlines()[0]}") from None
     data = np.atleast_2d(data)
+    if data.ndim != 2 or data.size == 0:
+        raise DataError(f"{path}: no data rows below the header")
+    bad = np.argwhere(np.isnan(data))
+    if len(bad):
+        r, c = bad[0]
+        cell = body[r].split(",")[c].strip() if c < len(body[r].split(",")) else ""
+        if cell.lower() not in ("nan", "inf", "-inf", "+inf"):
+            raise DataError(f"{path}: row {r + 2}, column '{header[c] if c < len(header) else c + 1}': "
+                            f"{cell!r} is not a number")
     if data.shape[1] != len(header):
         raise DataError(f"{path}: {len(header)} header columns but {data.shape[1]} data columns")
     return header, data
@@ -111,22 +144,22 @@ def read_record(path: str | Path, dt_expected: float) -> Record:
                             f"{steps[off[0]]:.3g} s instead of {dt:.3g} s)")
     elif path.suffix.lower() in (".h5", ".hdf5"):
         try:
-            with h5py.File(path, "r") as f:
+            with h5py.File(io.BytesIO(read_bytes(path)), "r") as f:
                 for k in ("u", "y"):
                     if k not in f:
                         raise DataError(f"{path}: missing dataset '{k}' (N x 4)")
-                u, y = np.asarray(f["u"][()], float), np.asarray(f["y"][()], float)
-                x = np.asarray(f["excitation"][()], float) if "excitation" in f else None
+                u, y = numeric(path, "dataset u", f["u"]), numeric(path, "dataset y", f["y"])
+                x = numeric(path, "dataset excitation", f["excitation"]) if "excitation" in f else None
                 if "dt" not in f.attrs:
                     raise DataError(f"{path}: missing attribute 'dt' (sample period, s)")
-                dt = float(f.attrs["dt"])
+                dt = scalar(path, "attribute dt", f.attrs["dt"])
                 for k, want in (("u_units", "V"), ("y_units", "um")):
                     got = f.attrs.get(k)
                     got = got.decode() if isinstance(got, bytes) else got
                     if got != want:
                         raise DataError(f"{path}: attribute '{k}' is {got!r}, expected '{want}'")
         except OSError as exc:
-            raise DataError(f"{path}: not a readable HDF5 file: {exc}") from None
+            raise DataError(f"{path}: not a readable HDF5 file: {str(exc).splitlines()[0]}") from None
         for k, v in (("u", u), ("y", y), ("excitation", x)):
             if v is not None and (v.ndim != 2 or v.shape[1] != 4):
                 raise DataError(f"{path}: dataset '{k}' must be N x 4, got {v.shape}")
@@ -134,6 +167,10 @@ def read_record(path: str | Path, dt_expected: float) -> Record:
             raise DataError(f"{path}: u, y (and excitation) differ in length")
     else:
         raise DataError(f"{path}: unsupported record type (use .csv or .h5)")
+    if len(u) < 2:
+        raise DataError(f"{path}: {len(u)} sample(s); a record needs at least two")
+    if not (np.isfinite(dt) and dt > 0):
+        raise DataError(f"{path}: the sample period dt must be a positive number, got {dt:g} s")
     if abs(dt - dt_expected) > 1e-6 * dt_expected:
         raise DataError(f"{path}: sampled at {1 / dt:.6g} Hz (dt {dt:.6g} s) but the recipe's dt_s is {dt_expected:g} s")
     check_signals(path, dt, u=u, y=y)  # the excitation is piecewise constant by design: NaN check only
@@ -153,18 +190,23 @@ def read_sweep(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         P = (cols[:, 1::2] + 1j * cols[:, 2::2]).reshape(len(f), 4, 4)
     elif path.suffix.lower() in (".h5", ".hdf5"):
         try:
-            with h5py.File(path, "r") as h:
+            with h5py.File(io.BytesIO(read_bytes(path)), "r") as h:
                 missing = [k for k in ("freq_hz", "P_re", "P_im") if k not in h]
                 if missing:
                     raise DataError(f"{path}: missing datasets {missing}")
-                f = np.asarray(h["freq_hz"][()], float)
-                P = np.asarray(h["P_re"][()], float) + 1j * np.asarray(h["P_im"][()], float)
+                f = numeric(path, "dataset freq_hz", h["freq_hz"]).ravel()
+                re_, im_ = numeric(path, "dataset P_re", h["P_re"]), numeric(path, "dataset P_im", h["P_im"])
+                if re_.shape != im_.shape:
+                    raise DataError(f"{path}: P_re {re_.shape} and P_im {im_.shape} differ in shape")
+                P = re_ + 1j * im_
         except OSError as exc:
-            raise DataError(f"{path}: not a readable HDF5 file: {exc}") from None
+            raise DataError(f"{path}: not a readable HDF5 file: {str(exc).splitlines()[0]}") from None
         if P.shape != (len(f), 4, 4):
             raise DataError(f"{path}: P must be F x 4 x 4 for {len(f)} frequencies, got {P.shape}")
     else:
         raise DataError(f"{path}: unsupported sweep type (use .csv or .h5)")
+    if len(f) < 2:
+        raise DataError(f"{path}: {len(f)} sweep frequencies; the sweep needs at least two")
     if not (np.all(np.isfinite(f)) and np.all(np.isfinite(P))):
         r = int(np.nonzero(~(np.isfinite(f) & np.isfinite(P).all(axis=(1, 2))))[0][0])
         raise DataError(f"{path}: NaN/Inf at frequency row {r + 1}")

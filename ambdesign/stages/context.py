@@ -20,11 +20,14 @@ class StageContext:
     force: bool = False
     quiet: bool = False
     stage: str = ""
+    #: where the stage's figures go while it runs: the pipeline points it at a staging folder and
+    #: moves the figures into ``out_dir/figures`` after the artefact is written (none on failure)
+    figures_dir: Path | None = None
     _t0: float = field(default_factory=time.perf_counter)
 
     @property
     def figures(self) -> Path:
-        return self.out_dir / "figures"
+        return self.figures_dir if self.figures_dir is not None else self.out_dir / "figures"
 
     def log(self, msg: str):
         """Progress line on stderr (stdout stays clean for --json output)."""
