@@ -43,7 +43,7 @@ import h5py
 import numpy as np
 
 from . import __version__
-from .errors import ArtefactError
+from .errors import ArtefactError, NonFiniteError
 
 @dataclass
 class System:
@@ -386,9 +386,9 @@ def _library_versions() -> dict[str, str]:
     return out
 
 
-def _check_finite(where: str, arr: np.ndarray):
+def _check_finite(where: str, arr: np.ndarray, exc=ArtefactError):
     if np.issubdtype(arr.dtype, np.number) and not np.all(np.isfinite(arr)):
-        raise ArtefactError(f"{where}: contains NaN or Inf")
+        raise exc(f"{where}: contains NaN or Inf")
 
 
 def _dataset(g, name: str, arr, **kw):
@@ -442,14 +442,14 @@ def write_artefact(
                 else:
                     arr = np.asarray(v)
                     arr = arr.astype(np.int64) if arr.dtype.kind in "iub" else arr.astype(float)
-                    _check_finite(f"metric {k}", arr)
+                    _check_finite(f"{path}: not written: metric {k}", arr, NonFiniteError)
                     _dataset(g, k, arr)
             sg = f.create_group("systems")
             for k, s in (systems or {}).items():
                 h = sg.create_group(k)
                 for m in "ABCD":
                     arr = np.asarray(getattr(s, m), float)
-                    _check_finite(f"system {k}.{m}", arr)
+                    _check_finite(f"{path}: not written: system {k}.{m}", arr, NonFiniteError)
                     _dataset(h, m, arr)
                 h.attrs["dt"] = float(s.dt)
                 h.attrs["input_names"] = list(s.input_names)
@@ -458,7 +458,7 @@ def write_artefact(
                 h.attrs["output_units"] = list(s.output_units)
             for k, v in (data or {}).items():
                 arr = np.asarray(v)
-                _check_finite(f"dataset {k}", arr)
+                _check_finite(f"{path}: not written: dataset {k}", arr, NonFiniteError)
                 _dataset(f, k, arr, compression="gzip" if arr.size > 4096 else None)
             digest = _tree_digest(f)
             f.attrs["content_sha256"] = digest

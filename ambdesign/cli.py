@@ -58,7 +58,7 @@ def check(recipe: Optional[Path] = typer.Argument(None, help="Recipe to validate
             return
         if recipe is None:
             raise AmbError("amb check: give a RECIPE to validate, or --explain KEY")
-        r = load_recipe(recipe)
+        r = load_recipe(recipe, deep=True)
     except AmbError as exc:
         _fail(exc)
     typer.echo(f"{recipe}: valid recipe '{r.name}' (plant: {r.plant.source}, {len(r.verify.scenarios)} verify scenarios)")
@@ -208,6 +208,11 @@ def afc_table(delays: str = typer.Option("1,3,10,20", "--delays", help="Comma-se
             raise ValueError
     except ValueError:
         _fail(AmbError(f"--delays: expected positive integers separated by commas, got '{delays}'"))
+    # the numerical roots take about 9 s at d = 60 and grow fast beyond (d = 100: minutes)
+    if max(ds) > 60 or len(ds) > 20 or tones > 4:
+        _fail(AmbError(f"--delays/--tones: at most 20 delays of at most 60 samples and at most 4 tones "
+                       f"(the numerical root locus of (5.50) grows steeply with d * m); got d up to {max(ds)}, "
+                       f"{len(ds)} delays, {tones} tones"))
     rows = table(ds, tones)
     if as_json:
         typer.echo(json.dumps(rows, indent=2))

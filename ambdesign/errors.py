@@ -19,3 +19,7 @@ class DataError(AmbError):
 
 class GateError(AmbError):
     """A design failed its safety gate; nothing was written."""
+
+
+class NonFiniteError(ArtefactError):
+    """A value about to be written is NaN or Inf; nothing was written."""

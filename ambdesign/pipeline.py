@@ -16,7 +16,7 @@ from pathlib import Path
 
 from . import artefact as h5layer
 from .contracts import BY_NAME, DESIGN_STAGES, STAGES, Stage  # noqa: F401  (re-exported)
-from .errors import ArtefactError
+from .errors import ArtefactError, NonFiniteError
 from .recipe import Recipe
 from .stages.context import StageContext
 
@@ -87,7 +87,13 @@ def run_stage(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, *,
     ctx.figures_dir = staging
     try:
         with h5layer.read_session(expected=files):
-            path = stage.run(ctx)
+            try:
+                path = stage.run(ctx)
+            except NonFiniteError as exc:
+                raise NonFiniteError(
+                    f"{exc}; `amb {stage.name}` computed it from the recipe fields {', '.join(stage.recipe_fields)} of "
+                    f"{recipe_path}" + (f" and {', '.join(BY_NAME[i].filename for i in stage.inputs)}" if stage.inputs else "")
+                    + " (check them for values out of range); the previous artefact is unchanged") from None
         publish_figures(staging, out_dir / "figures")
     finally:
         shutil.rmtree(staging, ignore_errors=True)

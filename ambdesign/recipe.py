@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Annotated, Literal, Union
 
 import annotated_types as at
+import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, model_validator
 from pydantic.fields import FieldInfo
@@ -28,11 +29,16 @@ Pos = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Real = Annotated[float, Field(allow_inf_nan=False)]
 # a random seed (numpy's generators reject negative seeds)
-Seed = Annotated[int, Field(ge=0)]
+Seed = Annotated[int, Field(ge=0, le=2**32 - 1)]
 # simulated time spans: 600 s is 6 million samples at 10 kHz; longer records only allocate and wait
 MAX_SPAN_S = 600.0
 Span = Annotated[float, Field(gt=0, le=MAX_SPAN_S, allow_inf_nan=False)]
 NonNegSpan = Annotated[float, Field(ge=0, le=MAX_SPAN_S, allow_inf_nan=False)]
+# what one recipe may ask to simulate and allocate (estimated before anything runs: Recipe._resources)
+MAX_RECORD_SAMPLES = 1e7
+MAX_TOTAL_SAMPLES = 5e7
+MAX_ARX_BYTES = 2e9
+MAX_MESH_NODES = 1500
 
 
 def _D(text: str, default=..., **kw) -> FieldInfo:
@@ -240,6 +246,23 @@ class BenchPlant(SpindlePhysics):
         if bad:
             raise ValueError(f"{', '.join(bad)} lies beyond the end of the shaft: expected positions within "
                              f"[0, {length:g}] m (the sum of plant.rotor.segments lengths)")
+        return self
+
+    @model_validator(mode="after")
+    def _mesh_size(self):
+        r = self.rotor
+        length = sum(sg.length_m for sg in r.segments)
+        pts = sorted({0.0, length, *np.cumsum([sg.length_m for sg in r.segments]).round(9),
+                      *[round(d.position_m, 9) for d in r.disks], self.front_bearing.position_m,
+                      self.rear_bearing.position_m, *self.sensors.positions_m, *self.touchdown.positions_m})
+        nodes = 1 + sum(max(1, int(np.ceil((b - a) / r.max_element_m - 1e-9))) for a, b in zip(pts[:-1], pts[1:]) if b > a)
+        if nodes > MAX_MESH_NODES:
+            raise ValueError(f"plant.rotor.max_element_m = {r.max_element_m:g} m meshes the {length:g} m shaft with "
+                             f"{nodes} nodes (dense matrices of {2 * nodes} DOFs per plane, about "
+                             f"{(2 * nodes) ** 2 * 8 * 6 / 1e9:.2g} GB): above {MAX_MESH_NODES} nodes; use a larger element")
+        if r.n_modes_per_plane > 2 * nodes:
+            raise ValueError(f"plant.rotor.n_modes_per_plane = {r.n_modes_per_plane} but the mesh has only {nodes} nodes "
+                             f"({2 * nodes} modes per plane); lower it or plant.rotor.max_element_m")
         return self
 
 
@@ -980,6 +1003,49 @@ class Recipe(Strict):
         return self
 
     @model_validator(mode="after")
+    def _resources(self):
+        """Estimate the samples the experiments, the healthy run and the scenarios simulate and the
+        ARX regressor's memory, and refuse what would run for hours or allocate beyond the limits."""
+        dt, ex = self.dt_s, self.experiment
+        recs = []
+        if not isinstance(self.plant, MeasuredPlant):
+            p = ex.prbs
+            recs += [("experiment.prbs.duration_s", p.settle_s + p.duration_s),
+                     ("experiment.prbs.validation_duration_s", p.settle_s + p.validation_duration_s)]
+            if ex.prbs_at_speed and isinstance(self.plant, (BenchPlant, FEPlant)):
+                recs.append(("experiment.prbs.duration_s (at speed)", p.settle_s + p.duration_s))
+            sw = ex.sweep
+            recs.append(("experiment.sweep (n_freq x (settle_s + measure_s))", sw.n_freq * (sw.settle_s + sw.measure_s)))
+        recs.append(("detect.decision.healthy_duration_s", self.detect.decision.healthy_duration_s))
+        for sc in self.verify.scenarios:
+            if hasattr(sc, "duration_s"):
+                span = sc.duration_s
+            elif isinstance(sc, SpinScenario):
+                span = (2 * sc.ramp_s + sc.hold_s) * (len(sc.runs) + 1) + (sc.hold_s if sc.decay_check else 0.0)
+            else:
+                span = sum(getattr(sc, k, 0.0) for k in ("lift_s", "settle_s", "hold_s"))
+            recs.append((f"verify.scenarios[{sc.name}]", span))
+        samples = [(k, t / dt) for k, t in recs]
+        big = [(k, n) for k, n in samples if n > MAX_RECORD_SAMPLES]
+        if big:
+            k, n = big[0]
+            raise ValueError(f"{k} with dt_s = {dt:g} s simulates {n:.3g} samples (about {n * 4 * 8 * 3 / 1e9:.3g} GB of "
+                             f"records): above the limit of {MAX_RECORD_SAMPLES:.0e} samples per run; shorten it or "
+                             "raise dt_s")
+        total = sum(n for _, n in samples)
+        if total > MAX_TOTAL_SAMPLES:
+            raise ValueError(f"the experiments and scenarios simulate {total:.3g} samples in all (dt_s = {dt:g} s; "
+                             f"at roughly 1e5 samples/s about {total / 1e5 / 3600:.2g} h): above the limit of "
+                             f"{MAX_TOTAL_SAMPLES:.0e}; shorten experiment.sweep, the records or verify.scenarios")
+        if not isinstance(self.plant, MeasuredPlant):
+            n = (ex.prbs.duration_s / dt) * 4 * (self.identify.na + self.identify.nb) * 8
+            if n > MAX_ARX_BYTES:
+                raise ValueError(f"identify.na = {self.identify.na}, nb = {self.identify.nb} on a {ex.prbs.duration_s:g} s "
+                                 f"PRBS record at dt_s = {dt:g} s need a {n / 1e9:.3g} GB ARX regressor: above "
+                                 f"{MAX_ARX_BYTES / 1e9:g} GB; shorten experiment.prbs.duration_s or lower na, nb")
+        return self
+
+    @model_validator(mode="after")
     def _scenarios_need_a_truth_plant(self):
         if self.verify.scenarios and self.plant.source in ("file", "measured"):
             raise ValueError(
@@ -1048,23 +1114,101 @@ def _existing(recipe_path: Path, key: str, value: str) -> str:
     return str(p.resolve())
 
 
-def load_recipe(path: str | Path) -> Recipe:
-    """Read and validate a recipe; any problem raises RecipeError naming file and key path."""
-    path = Path(path)
+MAX_RECIPE_BYTES = 1 << 20  # a recipe is a few kB of text
+MAX_RECIPE_NODES = 100_000  # values after expanding YAML aliases (an alias bomb expands to billions)
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the last one)."""
+
+
+def _construct_mapping(loader, node, deep=False):
+    seen: dict = {}
+    for k_node, _ in node.value:
+        if k_node.tag == "tag:yaml.org,2002:merge":
+            continue
+        k = loader.construct_object(k_node, deep=True)
+        try:
+            hash(k)
+        except TypeError:
+            raise yaml.constructor.ConstructorError(None, None, f"a key must be a name, got {k!r}",
+                                                    k_node.start_mark) from None
+        if k in seen:
+            raise yaml.constructor.ConstructorError(
+                f"while reading the mapping at line {node.start_mark.line + 1}", None,
+                f"duplicate key {k!r} (first given at line {seen[k]}); YAML would silently keep only the last value",
+                k_node.start_mark)
+        seen[k] = k_node.start_mark.line + 1
+    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def _expanded_size(obj, memo: dict | None = None) -> int:
+    """Number of values after expanding shared (aliased) parts, computed without expanding them."""
+    memo = {} if memo is None else memo
+    if id(obj) in memo:
+        return memo[id(obj)]
+    n = 1
+    if isinstance(obj, dict):
+        memo[id(obj)] = 1  # a cycle (recursive alias) counts once here and is refused by pydantic
+        n += sum(_expanded_size(k, memo) + _expanded_size(v, memo) for k, v in obj.items())
+    elif isinstance(obj, list):
+        memo[id(obj)] = 1
+        n += sum(_expanded_size(v, memo) for v in obj)
+    memo[id(obj)] = n
+    return n
+
+
+def read_recipe_text(path: Path) -> str:
+    """The recipe's text: a file (not a folder), at most 1 MB, UTF-8 (a byte-order mark is fine),
+    not binary; else RecipeError."""
+    if path.is_dir():
+        raise RecipeError(f"{path}: is a folder; give the recipe's YAML file")
     if not path.is_file():
         raise RecipeError(f"{path}: recipe file not found")
     try:
-        raw = yaml.safe_load(path.read_text())
+        data = path.read_bytes()
+    except OSError as exc:
+        raise RecipeError(f"{path}: cannot read the recipe: {exc.strerror or exc}") from None
+    if len(data) > MAX_RECIPE_BYTES:
+        raise RecipeError(f"{path}: {len(data) / 1e6:.1f} MB is not a recipe (a recipe is a YAML text of a few kB; "
+                          f"at most {MAX_RECIPE_BYTES >> 20} MB)")
+    if b"\0" in data:
+        raise RecipeError(f"{path}: a binary file (it contains NUL bytes), not a YAML recipe")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise RecipeError(f"{path}: not UTF-8 text (byte {exc.start} is {data[exc.start:exc.start + 1]!r}); "
+                          "save the recipe as UTF-8") from None
+
+
+def load_recipe(path: str | Path, deep: bool = False) -> Recipe:
+    """Read and validate a recipe; any problem raises RecipeError naming file and key path.
+    ``deep`` (``amb check``) also reads the files the recipe points to and builds the plant
+    model, so that a recipe that passes does not fail in a stage on them (:func:`check_meaning`)."""
+    path = Path(path)
+    text = read_recipe_text(path)
+    try:
+        raw = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as exc:
         raise RecipeError(f"{path}: not valid YAML: {exc}") from None
+    except RecursionError:
+        raise RecipeError(f"{path}: not valid YAML: nested too deeply") from None
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):
         raise RecipeError(f"{path}: expected a mapping of recipe sections at the top level")
+    if _expanded_size(raw) > MAX_RECIPE_NODES:
+        raise RecipeError(f"{path}: expands to more than {MAX_RECIPE_NODES} values (YAML aliases repeated within "
+                          "each other); write the recipe out without nested aliases")
     try:
         recipe = Recipe.model_validate(raw)
     except ValidationError as exc:
         raise RecipeError(_format_errors(path, exc)) from None
+    except RecursionError:
+        raise RecipeError(f"{path}: invalid recipe: nested too deeply (a recursive YAML alias?)") from None
     keys = {FilePlant: ["path"], MeasuredPlant: ["prbs_path", "validation_path", "sweep_path"]}.get(type(recipe.plant), [])
     upd = {}
     for k in keys:
@@ -1078,7 +1222,50 @@ def load_recipe(path: str | Path) -> Recipe:
         p = _existing(path, "experiment.controller.path", c.path)
         exp = recipe.experiment.model_copy(update={"controller": c.model_copy(update={"path": p})})
         recipe = recipe.model_copy(update={"experiment": exp})
+    if deep:
+        check_meaning(recipe, path)
     return recipe
+
+
+def check_meaning(recipe: Recipe, path: Path) -> None:
+    """What only reading the files and building the models finds (``amb check``): the plant file's
+    or controller's shapes and dt, the measured records (format, rate, NaN, clipping), the FE
+    model (its matrices, node positions, modes), the bench rotor's modes and the initial
+    controller.  Raises RecipeError naming the recipe and the key."""
+    from .errors import AmbError
+
+    def run(key: str, fn):
+        try:
+            return fn()
+        except AmbError as exc:
+            raise RecipeError(f"{path}: {key}: {exc}") from None
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            raise RecipeError(f"{path}: {key}: {exc}") from None
+
+    spec, dt = recipe.plant, recipe.dt_s
+    if isinstance(spec, FilePlant):
+        from .bench.fileplant import load_state_space
+
+        *_, fdt = run("plant.path", lambda: load_state_space(spec.path, system=spec.system))
+        if abs(fdt - dt) > 1e-12 * dt:
+            raise RecipeError(f"{path}: plant.path: {spec.path}: dt = {fdt} s but the recipe's dt_s = {dt} s")
+    elif isinstance(spec, MeasuredPlant):
+        from .bench.measured import read_record, read_sweep
+
+        run("plant.prbs_path", lambda: read_record(spec.prbs_path, dt))
+        val = run("plant.validation_path", lambda: read_record(spec.validation_path, dt))
+        if val.excitation is None:
+            raise RecipeError(f"{path}: plant.validation_path: {spec.validation_path}: the validation record needs "
+                              "the excitation columns x1..x4 (the closed-loop validation simulation is driven by them)")
+        run("plant.sweep_path", lambda: read_sweep(spec.sweep_path))
+    else:
+        from .bench.spindle import build_spindle
+
+        run("plant.fe" if isinstance(spec, FEPlant) else "plant.rotor", lambda: build_spindle(spec))
+    from .bench.initial import initial_controller
+
+    run("experiment.controller" if recipe.experiment.controller is not None else "experiment.pid",
+        lambda: initial_controller(recipe.experiment, dt))
 
 
 # ---------------------------------------------------------------- explain --------------------

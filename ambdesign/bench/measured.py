@@ -249,16 +249,20 @@ def export_records(plant_h5, out_dir: Path, fmt: str) -> list[Path]:
     (``fmt`` = 'csv' or 'h5'): prbs, validation and sweep files in ``out_dir``."""
     from ..artefacts import PlantArtefact, sweep_frd
 
+    from ..artefact import atomic_output, check_writable_folder
+
+    check_writable_folder(out_dir, "--out")
     a = PlantArtefact.read(plant_h5)
     dt = float(a.dt_s)
-    out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for name, rec in (("prbs", a.prbs), ("validation", a.validation)):
         p = out_dir / f"{name}.{fmt}"
-        (write_record_csv if fmt == "csv" else write_record_h5)(p, rec["u"], rec["y"], rec["excitation"], dt)
+        with atomic_output(p) as tmp:
+            (write_record_csv if fmt == "csv" else write_record_h5)(tmp, rec["u"], rec["y"], rec["excitation"], dt)
         paths.append(p)
     f, P = sweep_frd(a.sweep)
     p = out_dir / f"sweep.{fmt}"
-    (write_sweep_csv if fmt == "csv" else write_sweep_h5)(p, f, P)
+    with atomic_output(p) as tmp:
+        (write_sweep_csv if fmt == "csv" else write_sweep_h5)(tmp, f, P)
     paths.append(p)
     return paths
