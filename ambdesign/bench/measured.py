@@ -89,7 +89,7 @@ def _columns(path: Path, header: list[str], data: np.ndarray, names: list[str], 
     for n in missing:  # the channel is there but in other units?
         stem = n.split("_")[0]
         other = [h for h in header if h.split("_")[0] == stem]
-        if other:
+        if other and stem[0] in UNITS and n.count("_") == 1:
             raise DataError(f"{path}: column '{other[0]}' has the wrong unit: expected '{n}' ({UNITS[stem[0]]})")
     if missing:
         if required:
