@@ -100,6 +100,7 @@ def sha256_file(path: str | Path) -> str:
 # read with another digest changed while the stage ran, and the write is refused.
 _READS: dict[str, str] = {}
 _EXPECTED: dict[str, str] = {}
+_SESSIONS = [0]  # open read sessions; outside one, an input's digest is taken when it is written
 
 
 def _key(path) -> str:
@@ -130,9 +131,11 @@ def read_session(expected: dict[str, str] | None = None):
     _READS.clear()
     _EXPECTED.clear()
     _EXPECTED.update({_key(k): v for k, v in (expected or {}).items()})
+    _SESSIONS[0] += 1
     try:
         yield _READS
     finally:
+        _SESSIONS[0] -= 1
         _READS.clear()
         _READS.update(old_r)
         _EXPECTED.clear()
@@ -140,7 +143,7 @@ def read_session(expected: dict[str, str] | None = None):
 
 
 def files_read() -> dict[str, str]:
-    return dict(_READS)
+    return dict(_READS) if _SESSIONS[0] else {}
 
 
 # ---------------------------------------------------------------- digests --------------------
@@ -228,7 +231,7 @@ def content_digest(path: str | Path) -> str:
 def input_digest(path: str | Path) -> str:
     """The digest recorded for an input: the one noted when this process read it, else its
     content digest now."""
-    return _READS.get(_key(path)) or content_digest(path)
+    return (_READS.get(_key(path)) if _SESSIONS[0] else None) or content_digest(path)
 
 
 # ---------------------------------------------------------------- atomic writes --------------
@@ -462,7 +465,6 @@ def write_artefact(
                 _dataset(f, k, arr, compression="gzip" if arr.size > 4096 else None)
             digest = _tree_digest(f)
             f.attrs["content_sha256"] = digest
-    _READS[_key(path)] = digest  # a later stage of this process that reads it records this
     return path
 
 
