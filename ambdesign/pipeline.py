@@ -5,6 +5,12 @@ hash and the same input hashes as the files on disk now.  Before a stage runs, e
 artefact must be current: its own inputs unchanged on disk and made from the current recipe
 (its recorded recipe hash equals its contract's hash of this recipe); ``force`` accepts stale
 inputs and re-runs a current stage.
+
+A stage's key (:meth:`Stage.recipe_hash`) covers the *contents* of the files its recipe fields
+point to; input artefacts are compared by their content digest (a byte-identical re-run of an
+earlier stage keeps the later ones current).  While a stage runs, its reads are logged
+(:func:`ambdesign.artefact.read_session`): a user file that changed since the key was computed
+refuses the write, and each input is recorded with the digest of what was read.
 """
 
 from __future__ import annotations
@@ -43,7 +49,8 @@ def up_to_date(stage: Stage, ctx: StageContext) -> tuple[bool, str]:
         return False, str(exc)
     if art.header.recipe_sha256 != ctx.recipe_hash:
         return False, "recipe section changed"
-    if set(art.header.inputs) != set(ctx.input_files):
+    # the artefacts it read (a measured plant also records its user files, which are in the key)
+    if {k for k in art.header.inputs if k in BY_NAME} != set(ctx.input_files):
         return False, "inputs changed"
     return True, "up to date"
 

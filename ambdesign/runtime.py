@@ -55,18 +55,23 @@ def safety_net():
 
 
 def handle_termination(signals=(signal.SIGTERM, signal.SIGHUP)):
-    """SIGTERM (what ``timeout`` and job schedulers send) and SIGHUP end the command like an
-    interrupt: this process's temporaries (half-written artefacts, staged figures) are removed,
-    the artefacts already in place stay as they were, and the exit code is 128 + the signal."""
+    """SIGTERM (what ``timeout`` and job schedulers send) and SIGHUP end the command at once:
+    this process's temporaries (half-written artefacts, staged figures) are removed, the
+    artefacts already in place stay as they were (a rename is the only way one changes), and the
+    exit code is 128 + the signal."""
 
     def handler(signum, frame):
         from .artefact import remove_live_temporaries
 
         remove_live_temporaries()
-        signal.signal(signum, signal.SIG_DFL)  # a second signal ends the process at once
-        print(f"amb: terminated by {signal.Signals(signum).name}; no partial file left, earlier artefacts unchanged",
-              file=sys.stderr, flush=True)
-        raise SystemExit(128 + signum)
+        try:
+            print(f"amb: terminated by {signal.Signals(signum).name}; no partial file left, earlier artefacts "
+                  "unchanged", file=sys.stderr, flush=True)
+            sys.stdout.flush()
+        finally:
+            # not an exception: one raised inside a finaliser or weakref callback would be ignored
+            # and the write would go on without its temporary
+            os._exit(128 + signum)
 
     for s in signals:
         try:

@@ -27,8 +27,9 @@ WRITER = textwrap.dedent("""
     from ambdesign.runtime import handle_termination
     from ambdesign.artefact import write_artefact
     handle_termination()
-    big = np.random.default_rng(0).random(int(sys.argv[2]))
-    write_artefact(sys.argv[1], "ambdesign.plant", recipe_sha256="new", data={"big": big})
+    rng = np.random.default_rng(0)  # many datasets: the handler runs between two (not inside gzip)
+    data = {f"records/r{i}": rng.random(int(sys.argv[2])) for i in range(60)}
+    write_artefact(sys.argv[1], "ambdesign.plant", recipe_sha256="new", data=data)
 """)
 
 
@@ -45,7 +46,7 @@ def _kill_mid_write(tmp_path, sig):
     target = _old(tmp_path / "plant.h5")
     before = h5layer.content_digest(target)
     env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
-    p = subprocess.Popen([sys.executable, "-c", WRITER, str(target), str(40_000_000)], env=env,
+    p = subprocess.Popen([sys.executable, "-c", WRITER, str(target), str(500_000)], env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t0 = time.time()
     while not any(n.endswith(".tmp") for n in _temporaries(tmp_path)):  # the write has begun
