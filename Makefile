@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 RECIPE ?= recipes/ambs.yaml
 OUT    ?= artefacts
 
-.PHONY: install run test bench clean plant verify variant config2 rotor-b own-fe examples
+.PHONY: install run test test-slow bench clean plant verify variant config2 rotor-b own-fe examples zoo deploy
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 run: $(STAMP)
-	$(AMB) run $(RECIPE) --out $(OUT)
+	$(AMB) run $(RECIPE) --out $(OUT); rc=$$?; $(AMB) report $(OUT) && exit $$rc
 
 plant: $(STAMP)
 	$(AMB) plant $(RECIPE) --out $(OUT)
@@ -27,7 +27,10 @@ verify: $(STAMP)
 	$(AMB) verify $(RECIPE) --out $(OUT)
 
 test: $(STAMP)
-	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -q -n 2
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -q -n 2 -m "not slow"
+
+test-slow: $(STAMP)
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -q -n 2 -m slow
 
 variant: $(STAMP)
 	$(AMB) run recipes/ambs_variant.yaml --out $(OUT)/variant
@@ -43,6 +46,13 @@ own-fe: $(STAMP)
 
 examples: $(STAMP)
 	$(PY) recipes/examples/make_examples.py
+
+deploy: $(STAMP)
+	$(AMB) deploy $(OUT) --out $(OUT)/deploy
+	$(MAKE) -C $(OUT)/deploy test
+
+zoo: $(STAMP)
+	$(PY) benchmarks/zoo.py --n $(or $(N),24) --seed $(or $(SEED),0) --json $(OUT)/zoo/zoo_s$(or $(SEED),0).json --out $(OUT)/zoo
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_sim.py

@@ -24,6 +24,20 @@ from .runtime import handle_termination, pin_blas_threads, safety_net
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="ambdesign: identify, stabilise, detect, invert, AFC and verify for AMB spindles.")
 
+
+def _version(value: bool):
+    if value:
+        from . import __version__
+
+        typer.echo(f"ambdesign {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")):
+    """ambdesign: identify, stabilise, detect, invert, AFC and verify for AMB spindles."""
+
 OutOpt = typer.Option(Path("artefacts"), "--out", help="Folder for artefacts and figures.")
 ForceOpt = typer.Option(False, "--force", help="Re-run even when up to date; accept stale inputs.")
 
@@ -140,11 +154,91 @@ def _summary(path: Path) -> dict:
         "recipe_sha256": a["recipe_sha256"],
         "inputs": art.inputs,
         "libraries": json.loads(a.get("libraries", "{}")),
+        "gates": json.loads(a.get("gates", "{}")),
         "metrics": art.metrics,
         "systems": {k: {"states": s.A.shape[0], "inputs": s.input_names, "outputs": s.output_names, "dt": s.dt}
                     for k, s in art.systems.items()},
         "datasets": {k: list(v.shape) for k, v in art.data.items()},
     }
+
+
+@app.command()
+def report(folder: Path = typer.Argument(..., help="Folder of a run's artefacts (amb run --out)."),
+           out: Optional[Path] = typer.Option(None, "--out", help="Default: FOLDER/report.html.")):
+    """One self-contained HTML page of the run for a design review: verdict, gates, figures, provenance."""
+    from .report.cli import report_command
+
+    try:
+        path = report_command(folder, out)
+    except AmbError as exc:
+        _fail(exc)
+    typer.echo(f"report: wrote {path}")
+
+
+@app.command()
+def diff(a: Path, b: Path, as_json: bool = typer.Option(False, "--json", help="One JSON object on stdout."),
+         as_html: bool = typer.Option(False, "--html", help="An HTML page in the report's style."),
+         out: Optional[Path] = typer.Option(None, "--out", help="With --html: the page (default diff.html)."),
+         rtol: float = typer.Option(1e-3, "--rtol", min=0.0, help="Relative change flagged.")):
+    """Gates and metrics of two runs side by side; changes beyond rtol flagged."""
+    from .report.cli import diff_command
+
+    try:
+        r = diff_command(a, b, "html" if as_html else "json" if as_json else "text", out, rtol)
+    except AmbError as exc:
+        _fail(exc)
+    typer.echo(f"diff: wrote {r}" if isinstance(r, Path) else r, nl=not isinstance(r, str))
+
+
+@app.command()
+def deploy(folder: Path = typer.Argument(..., help="Folder of the design artefacts (stabilise, detect, invert, afc)."),
+           out: Path = typer.Option(..., "--out", help="Folder for the generated C library."),
+           precision: str = typer.Option("double", "--precision", help="double or single.")):
+    """Generate the whole runtime controller as a C99 library (amb_controller.h/.c, README, Makefile)."""
+    from .deploy.cli import deploy_command
+
+    try:
+        path = deploy_command(folder, out, precision)
+    except AmbError as exc:
+        _fail(exc)
+    typer.echo(f"deploy: wrote {path}")
+
+
+@app.command()
+def zoo(n: int = typer.Option(..., "--n", min=1, max=1000, help="Number of spindles."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of the zoo (spindle i depends on seed and i only)."),
+        out: Path = typer.Option(..., "--out", help="Folder for the recipes, FE rotors and parameter files.")):
+    """Generate N spindles nobody tuned the chain to (FE rotors + recipes), each commissioned."""
+    from .zoo import zoo_command
+
+    try:
+        paths = zoo_command(n, seed, out)
+    except AmbError as exc:
+        _fail(exc)
+    typer.echo(f"zoo: wrote {len(paths)} recipes into {out}")
+
+
+@app.command()
+def commission(recipe: Path, out: Optional[Path] = typer.Option(
+        None, "--out", help="Write the commissioned recipe here (default: in place).")):
+    """Design the first, decentralised controller that levitates the rotor, from its FE plant, and
+    write it as the recipe's experiment.controller."""
+    from .zoo import commission_command
+
+    try:
+        path = commission_command(recipe, out)
+    except AmbError as exc:
+        _fail(exc)
+    typer.echo(f"commission: wrote {path}")
+
+
+def _fmt(v) -> str:
+    """Numbers with 6 significant digits (not 17), lists element-wise."""
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, list):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    return str(v)
 
 
 @app.command()
@@ -159,9 +253,14 @@ def show(file: Path, as_json: bool = typer.Option(False, "--json", help="One JSO
         return
     typer.echo(f"{s['path']}: {s['schema']} v{s['schema_version']}, created {s['created_utc']}")
     typer.echo(f"  recipe sha256 {s['recipe_sha256'][:16]}..., inputs {list(s['inputs'])}")
+    if s["gates"]:
+        typer.echo("  gates:")
+        for k, g in s["gates"].items():
+            typer.echo(f"    {'PASS' if g['passed'] else 'FAIL'} {k}: {g['value']:.6g} {g['op']} {g['limit']:.6g} {g['unit']}"
+                       + (f"  ({g['meaning']})" if g.get("meaning") else ""))
     typer.echo("  metrics:")
     for k, v in s["metrics"].items():
-        typer.echo(f"    {k}: {v}")
+        typer.echo(f"    {k}: {_fmt(v)}")
     typer.echo("  systems: " + ", ".join(f"{k} ({v['states']} states)" for k, v in s["systems"].items()))
 
 
