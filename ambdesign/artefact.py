@@ -236,7 +236,8 @@ def input_digest(path: str | Path) -> str:
 
 # ---------------------------------------------------------------- atomic writes --------------
 _TMP_RX = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.[0-9a-f]{8}\.tmp$")
-_LEGACY_TMP_RX = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.(tmp|mat|npz|json)$")
+# mkstemp names of earlier versions: .plant.h5.k2j4_x9q.tmp, .plant.mat.k2j4_x9q.mat, .verify.json.k2j4_x9q
+_LEGACY_TMP_RX = re.compile(r"^\.[\w-]+\.(h5|mat|npz|json|html|csv)\.[a-z0-9_]{8}(\.tmp|\.mat|\.npz|\.json)?$")
 _LIVE: set[str] = set()  # this process's temporaries (removed on SIGTERM, see runtime.py)
 STALE_LEGACY_S = 3600.0
 

@@ -85,11 +85,13 @@ def test_stale_temporaries_of_live_processes_are_kept(tmp_path):
         dead = subprocess.Popen([sys.executable, "-c", "pass"])
         dead.wait()
         names = {f".plant.h5.{dead.pid}.0123abcd.tmp": False, f".plant.h5.{sleeper.pid}.0123abcd.tmp": True,
-                 ".plant.h5.k2j4_x9q.tmp": False, ".identify.h5.abcdefgh.tmp": True, ".hidden": True}
+                 ".plant.h5.k2j4_x9q.tmp": False, ".identify.h5.abcdefgh.tmp": True, ".hidden": True,
+                 ".my.settings.json": True}
         for n in names:
             (tmp_path / n).write_bytes(b"partial")
         old = time.time() - 2 * h5layer.STALE_LEGACY_S
         os.utime(tmp_path / ".plant.h5.k2j4_x9q.tmp", (old, old))  # an old mkstemp name: stale
+        os.utime(tmp_path / ".my.settings.json", (old, old))  # a user's old hidden file: not ours
         (tmp_path / f".figures.{dead.pid}.00ff00ff.tmp").mkdir()
         h5layer.clean_stale_temporaries(tmp_path)
         assert _temporaries(tmp_path) == sorted(n for n, keep in names.items() if keep)
