@@ -19,7 +19,7 @@ from .artefact import read_artefact
 from .artefacts import VerifyArtefact
 from .errors import AmbError
 from .recipe import load_recipe
-from .runtime import pin_blas_threads, safety_net
+from .runtime import handle_termination, pin_blas_threads, safety_net
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="ambdesign: identify, stabilise, detect, invert, AFC and verify for AMB spindles.")
@@ -77,7 +77,7 @@ def check(recipe: Optional[Path] = typer.Argument(None, help="Recipe to validate
             return
         if recipe is None:
             raise AmbError("amb check: give a RECIPE to validate, or --explain KEY")
-        r = load_recipe(recipe)
+        r = load_recipe(recipe, deep=True)
     except AmbError as exc:
         _fail(exc)
     typer.echo(f"{recipe}: valid recipe '{r.name}' (plant: {r.plant.source}, {len(r.verify.scenarios)} verify scenarios)")
@@ -313,6 +313,11 @@ def afc_table(delays: str = typer.Option("1,3,10,20", "--delays", help="Comma-se
             raise ValueError
     except ValueError:
         _fail(AmbError(f"--delays: expected positive integers separated by commas, got '{delays}'"))
+    # the numerical roots take about 9 s at d = 60 and grow fast beyond (d = 100: minutes)
+    if max(ds) > 60 or len(ds) > 20 or tones > 4:
+        _fail(AmbError(f"--delays/--tones: at most 20 delays of at most 60 samples and at most 4 tones "
+                       f"(the numerical root locus of (5.50) grows steeply with d * m); got d up to {max(ds)}, "
+                       f"{len(ds)} delays, {tones} tones"))
     rows = table(ds, tones)
     if as_json:
         typer.echo(json.dumps(rows, indent=2))
@@ -330,6 +335,7 @@ def afc_table(delays: str = typer.Option("1,3,10,20", "--delays", help="Comma-se
 def main():  # pragma: no cover
     """The console entry point: BLAS pinned to one thread, and any exception that is not the
     tool's own reported as an internal error (exit 3, traceback in a log file)."""
+    handle_termination()
     pin_blas_threads()
     with safety_net():
         app()

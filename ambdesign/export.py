@@ -19,18 +19,17 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import scipy.io
 
-from .artefact import read_artefact
+from .artefact import atomic_output, read_artefact
 from .errors import AmbError
 
 #: root attributes that are bookkeeping, kept as JSON in the header (not ``attr_*``)
 _HEADER = ("schema", "schema_version", "created_utc", "ambdesign_version", "recipe_sha256", "inputs", "input_paths",
-           "libraries", "gates")
+           "libraries", "gates", "content_sha256", "files_read")
 
 
 def _text_attrs(art) -> dict[str, str]:
@@ -127,25 +126,47 @@ def _json(art) -> dict:
     }
 
 
-def export_artefact(file: Path, fmt: str, output: Path | None = None) -> Path:
+def output_path(file: Path, fmt: str, output: Path | None) -> Path:
+    """Where the export goes, checked before anything is read: ``-o`` a folder puts
+    ``NAME.FMT`` in it; a missing folder, a path below a file or a suffix that is not the
+    format's are refused."""
     fmt = fmt.lower()
     if fmt not in ("mat", "npz", "json"):
         raise AmbError(f"--format: expected one of mat, npz, json; got '{fmt}'")
+    if output is None:
+        return Path(file).with_suffix("." + fmt)
+    output = Path(output)
+    if output.is_dir():
+        return output / (Path(file).stem + "." + fmt)
+    if output.suffix.lower() != "." + fmt:
+        raise AmbError(f"-o {output}: the name ends in '{output.suffix or '(no suffix)'}' but --format is {fmt}; "
+                       f"name it {output.with_suffix('.' + fmt).name} or change --format")
+    parent = output.parent
+    for anc in [parent, *parent.parents]:
+        if anc.exists():
+            if not anc.is_dir():
+                raise AmbError(f"-o {output}: {anc} is a file, not a folder")
+            break
+    if not parent.is_dir():
+        raise AmbError(f"-o {output}: the folder {parent} does not exist; create it first")
+    if not os.access(parent, os.W_OK):
+        raise AmbError(f"-o {output}: the folder {parent} is not writable")
+    return output
+
+
+def export_artefact(file: Path, fmt: str, output: Path | None = None) -> Path:
+    """Write the export atomically (a temporary beside it, fsync'ed, mode from the umask);
+    the output path is checked (:func:`output_path`) before the artefact is read."""
+    fmt = fmt.lower()
+    output = output_path(file, fmt, output)
     art = read_artefact(file)
-    output = Path(output) if output else Path(file).with_suffix("." + fmt)
-    fd, tmp = tempfile.mkstemp(prefix=f".{output.name}.", suffix="." + fmt, dir=output.parent)
-    os.close(fd)
-    try:
+    with atomic_output(output) as tmp:
         if fmt == "mat":
-            scipy.io.savemat(tmp, _mat(art), do_compression=True, long_field_names=True)
+            with open(tmp, "wb") as f:
+                scipy.io.savemat(f, _mat(art), do_compression=True, long_field_names=True)
         elif fmt == "npz":
             with open(tmp, "wb") as f:
                 np.savez_compressed(f, **_flat(art))
         else:
             Path(tmp).write_text(json.dumps(_json(art), indent=1, default=str, allow_nan=False))
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, output)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return output
