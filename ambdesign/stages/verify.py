@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import functools
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from ..artefact import atomic_output
 from ..artefacts import (AFCArtefact, DetectArtefact, IdentifyArtefact, InvertArtefact, PlantArtefact,
                          StabiliseArtefact, VerifyArtefact)
 from ..bench.spindle import build_spindle
@@ -102,10 +101,9 @@ def _write(ctx: StageContext, results) -> Path:
 
 
 def _write_json(path: Path, obj):
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=2)
-    os.replace(tmp, path)
+    """verify.json, atomically and with the umask's mode, like the artefacts."""
+    with atomic_output(path) as tmp:
+        Path(tmp).write_text(json.dumps(obj, indent=2))
 
 
 def passed(path: Path) -> bool:
