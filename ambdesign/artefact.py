@@ -228,6 +228,12 @@ def content_digest(path: str | Path) -> str:
     return sha256_file(path)
 
 
+def matches_recorded(path: str | Path, recorded: str) -> bool:
+    """Whether the file at ``path`` is the input an artefact recorded as ``recorded``: its content
+    digest, or (files written before content digests) the sha256 of its bytes."""
+    return recorded == content_digest(path) or recorded == sha256_file(path)
+
+
 def input_digest(path: str | Path) -> str:
     """The digest recorded for an input: the one noted when this process read it, else its
     content digest now."""
@@ -589,7 +595,7 @@ def read_artefact(
                 raise ArtefactError(f"{path}: records no input '{name}'")
             if not Path(p).is_file():
                 raise ArtefactError(f"{path}: its input '{name}' ({p}) is missing")
-            if rec[name] != content_digest(p) and rec[name] != sha256_file(p):  # (older files: their bytes)
+            if not matches_recorded(p, rec[name]):
                 raise ArtefactError(
                     f"{path}: stale: input '{name}' ({p}) changed since it was written; re-run the stage or pass --force")
     return art

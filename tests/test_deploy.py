@@ -158,8 +158,8 @@ def test_missing_and_stale_artefacts_are_named(chain, tmp_path):
 
     dd = tmp_path / "stale"
     shutil.copytree(d, dd)
-    with h5py.File(dd / "stabilise.h5", "a") as f:
-        f.attrs["created_utc"] = "2000-01-01T00:00:00+00:00"
+    with h5py.File(dd / "stabilise.h5", "a") as f:  # other content (the creation time alone is no change)
+        f.attrs["controller_convention"] = "edited"
     with pytest.raises(ArtefactError, match="stale or from another recipe"):
         deploy_command(dd, tmp_path / "o", "double")
 

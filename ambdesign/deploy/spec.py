@@ -138,9 +138,9 @@ def read_artefacts(folder: Path) -> dict:
             if dep in ("stabilise", "detect", "invert", "afc") and not dp.exists():
                 raise ArtefactError(f"{dp}: artefact not found ({p} was made from it)")
             if dp.exists():
-                from ..artefact import sha256_file
+                from ..artefact import matches_recorded
 
-                if sha256_file(dp) != sha:
+                if not matches_recorded(dp, sha):
                     raise ArtefactError(
                         f"{p}: stale or from another recipe: it was made from a different {dp.name} than the one in "
                         f"{folder} (re-run `amb run` on one recipe so that every artefact comes from the same chain)")

@@ -238,9 +238,9 @@ def load_run(folder: str | Path) -> Run:
         for inp, h in art.header.inputs.items():
             q = folder / ARTEFACTS[inp].FILENAME if inp in ARTEFACTS else None
             if q is not None and q.is_file():
-                from ..artefact import sha256_file
+                from ..artefact import matches_recorded
 
-                if sha256_file(q) != h:
+                if not matches_recorded(q, h):
                     problems.append(f"{p.name}: stale: its input {q.name} changed since it was written")
     if not stages:
         raise AmbError(f"{folder}: no ambdesign artefacts in it (run `amb run RECIPE --out {folder}` first)")
