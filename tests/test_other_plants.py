@@ -1,6 +1,7 @@
 """The chain on plants it was not tuned to: the bench variant (bearings 25 % weaker, modes
 10 % lower) end to end with verify, and rotor B as a plain state-space file with its own PID."""
 
+import pytest
 import json
 
 import yaml
@@ -21,6 +22,7 @@ def _shortened(name: str, tmp_path, **extra):
     return write_recipe(tmp_path / name, r)
 
 
+@pytest.mark.slow  # a whole chain (40-65 s): `make test-slow` and CI
 def test_bench_variant_passes_every_gate(tmp_path):
     rp = _shortened("ambs_variant.yaml", tmp_path)
     res = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a")])
@@ -33,6 +35,7 @@ def test_bench_variant_passes_every_gate(tmp_path):
     assert i["truth_unstable_pole_error_percent"] < 10
 
 
+@pytest.mark.slow  # a whole chain (40-65 s): `make test-slow` and CI
 def test_rotor_b_as_a_state_space_file(tmp_path):
     """Rotor B's high-order model as a plain .npz (recipes/examples/own_plant.npz) with the PID
     of recipes/rotor_b_fe.yaml in the recipe."""

@@ -115,6 +115,7 @@ def _hard_recipe(tmp_path, controller):
     return write_recipe(tmp_path / "hard.yaml", dict(rec, plant=plant, experiment=exp, verify={"scenarios": []}))
 
 
+@pytest.mark.slow  # a whole chain (40-65 s): `make test-slow` and CI
 def test_hard_noncollocated_fe_rotor(tmp_path):
     """First bending mode (887 Hz) with its node almost on the bearings, sensors at the ends:
     the plain PID destabilises it (refused before any experiment); PID + notch levitates, and
