@@ -97,8 +97,7 @@ def test_fault_bank_and_decision_match(built):
 
 def test_dobc_matches(built):
     spec, so, env, D, _ = built
-    if D["dobc"] is None:
-        pytest.skip("the small chain's invert stage refused the DOBC")
+    assert D["dobc"] is not None, "the small chain's invert stage refused the DOBC: nothing to compare"
     sc = DOBCScenario(duration_s=0.8, onset_s=0.2, score_window_s=0.3, transient_s=0.2)
     r = cmp.dobc(env, spec, so["double"], sc, D["dobc"], D["bank"], D["lqgi"])
     assert r["u"] <= TOL and r["y"] <= TOL and r["alpha"] <= TOL, r

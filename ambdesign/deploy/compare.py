@@ -140,17 +140,12 @@ def dobc(env: Env, spec, so, sc, dsys, bank, K) -> dict:
 def spin(env: Env, spec, so, sc, des, K, kind: str = "iafc", duration_s: float | None = None) -> dict:
     """LQGi + IAFC through the speed profile of a verify ``spin`` scenario (optionally cut to
     ``duration_s``), against :func:`ambdesign.afc.sim.run`."""
-    from ..afc.sim import profile, run as afc_run, spinning_state
-    from ..verify.afc_scenarios import _params
+    from ..afc.sim import run as afc_run
+    from ..verify.afc_scenarios import _params, spin_profile
 
     dt = env.dt
     f = sc.speed_hz
-    if sc.profile == "ramp":
-        speed, angle = profile([(sc.ramp_s, 0.0, f), (sc.hold_s, f, f), (sc.ramp_s, f, 0.0)], dt)
-        x0 = spinning_state(env.sp, K, dt, env.substeps, 0.0, 0.0)
-    else:
-        speed, angle = profile([(sc.hold_s, f, f)], dt)
-        x0 = spinning_state(env.sp, K, dt, env.substeps, f, 0.5)
+    speed, angle, x0 = spin_profile(sc, env.sp, K, dt, env.substeps)
     if duration_s is not None:
         m = int(round(duration_s / dt))
         speed, angle = speed[:m], angle[:m]
@@ -380,20 +375,15 @@ def report(folder, recipe_path, build_dir, log=print) -> dict:
             base = _dobc_base(env, sc, D, K, run_dobc)
             g = gates_dobc(env, sc, rs["_log"], base["y"], base["gap"], env.recipe.detect.decision.alarm_level)
         elif sc.kind == "spin" and any(k in ("iafc", "iafc_double") for k in sc.runs):
-            from ..afc.sim import AFCParams, profile, run as afc_run, spinning_state
+            from ..afc.sim import AFCParams, run as afc_run
+            from ..verify.afc_scenarios import spin_profile
 
             kinds = [k for k in sc.runs if k in ("iafc", "iafc_double")]
             for kind in kinds:
                 harm = (1, 2) if kind == "iafc_double" else (1,)
                 rd, rs = both(lambda s, so: spin(env, s, so, sc, D["afc"], K, kind), harm)
                 dt = env.dt
-                f = sc.speed_hz
-                if sc.profile == "ramp":
-                    speed, angle = profile([(sc.ramp_s, 0.0, f), (sc.hold_s, f, f), (sc.ramp_s, f, 0.0)], dt)
-                    x0 = spinning_state(env.sp, K, dt, env.substeps, 0.0, 0.0)
-                else:
-                    speed, angle = profile([(sc.hold_s, f, f)], dt)
-                    x0 = spinning_state(env.sp, K, dt, env.substeps, f, 0.5)
+                speed, angle, x0 = spin_profile(sc, env.sp, K, dt, env.substeps)
                 base = afc_run(env.sp, D["afc"].Kr1, speed, angle, dt, env.substeps, sc.noise_std_um, sc.seed, x0,
                                AFCParams("none"))
                 g = gates_spin(env, sc, rs["_log"], base, speed, angle, D["afc"].objective, kind)

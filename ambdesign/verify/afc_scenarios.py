@@ -55,16 +55,24 @@ def _params(kind: str, des: AFCDesign, f_hz: float, on_from: int) -> AFCParams:
     return AFCParams(base, mu, (1,), 0, 0, None, des.G, on_from, des.objective, des.configuration, des.engage_hz)
 
 
-def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, clearance_um: float,
-         ki: np.ndarray, decimate: int = 20) -> ScenarioResult:
+def spin_profile(sc, sp, K: ct.StateSpace, dt: float, substeps: int):
+    """(speed (Hz), encoder angle (rad), initial state) of a spin scenario: ramp 0 -> speed_hz,
+    hold, ramp back (from rest), or a constant speed (levitated and spinning from the start)."""
     f = sc.speed_hz
     if sc.profile == "ramp":
         speed, angle = profile([(sc.ramp_s, 0.0, f), (sc.hold_s, f, f), (sc.ramp_s, f, 0.0)], dt)
-        x0 = spinning_state(sp, K, dt, substeps, 0.0, 0.0)
+        return speed, angle, spinning_state(sp, K, dt, substeps, 0.0, 0.0)
+    speed, angle = profile([(sc.hold_s, f, f)], dt)
+    return speed, angle, spinning_state(sp, K, dt, substeps, f, 0.5)
+
+
+def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, clearance_um: float,
+         ki: np.ndarray, decimate: int = 20) -> ScenarioResult:
+    f = sc.speed_hz
+    speed, angle, x0 = spin_profile(sc, sp, K, dt, substeps)
+    if sc.profile == "ramp":
         hold = slice(int(round((sc.ramp_s + 1.0) / dt)), int(round((sc.ramp_s + sc.hold_s) / dt)))
     else:
-        speed, angle = profile([(sc.hold_s, f, f)], dt)
-        x0 = spinning_state(sp, K, dt, substeps, f, 0.5)
         hold = slice(int(round(max(sc.afc_on_s + 0.5 * (sc.hold_s - sc.afc_on_s), 0.0) / dt)), len(speed))
     on_from = int(round(sc.afc_on_s / dt))
     n = len(speed)
