@@ -72,7 +72,9 @@ class GateBook(dict):
 
         g = self.report(name, value, op, limit, unit, meaning)
         if not g.passed:
-            raise GateError(error(g) if callable(error) else error)
+            exc = GateError(error(g) if callable(error) else error)
+            exc.gates = GateBook(self)  # what was applied up to and including the failing gate
+            raise exc
         return g
 
     def report(self, name: str, value: float, op: str, limit: float, unit: str, meaning: str) -> Gate:

@@ -45,27 +45,10 @@ def _gate(value, limit, op, unit="", passed=None, reason=""):
     return g
 
 
-def stage_gates(name: str, metrics: dict, recipe) -> dict:
-    """Gates a stage applied, from its artefact's metrics and the recipe's limits."""
-    g = {}
-    m = metrics
-    if name == "plant" and "initial_controller_spectral_radius" in m:
-        g["initial_controller_spectral_radius"] = _gate(m["initial_controller_spectral_radius"], 1.0, "<")
-    if name == "stabilise":
-        lim = recipe.stabilise.sensitivity_gate_db
-        if "sensitivity_peak_db" in m:
-            g["lqgi_sensitivity_peak_db"] = _gate(m["sensitivity_peak_db"], lim, "<=", "dB")
-        if "liftoff_sensitivity_peak_db" in m:
-            g["liftoff_sensitivity_peak_db"] = _gate(m["liftoff_sensitivity_peak_db"], lim, "<=", "dB")
-        if "spectral_radius_truth" in m:
-            g["lqgi_spectral_radius_truth"] = _gate(m["spectral_radius_truth"], 1.0, "<")
-    # any metric a (refactored) stage stores as a gate: <name>.gate.value / .limit / .op
-    for k, v in m.items():
-        if k.endswith(".gate.limit"):
-            base = k[: -len(".gate.limit")]
-            if f"{base}.gate.value" in m:
-                g[base] = _gate(m[f"{base}.gate.value"], v, str(m.get(f"{base}.gate.op", "<=")))
-    return g
+def stage_gates(gates) -> dict:
+    """The gates a stage recorded (its artefact's GateBook, or the one carried by the GateError
+    that refused the write), as JSON-able dicts."""
+    return {k: _gate(g.value, g.limit, g.op, g.unit, g.passed) for k, g in gates.items()}
 
 
 def run_spindle(recipe_path: str, out_dir: str, scenarios: list[str] | None = None) -> dict:
@@ -73,7 +56,6 @@ def run_spindle(recipe_path: str, out_dir: str, scenarios: list[str] | None = No
     import numpy as np
     import yaml
 
-    from ambdesign.artefact import read_artefact
     from ambdesign.contracts import STAGES
     from ambdesign.errors import AmbError
     from ambdesign.pipeline import run_stage
@@ -113,13 +95,13 @@ def run_spindle(recipe_path: str, out_dir: str, scenarios: list[str] | None = No
             t = time.time()
             try:
                 art, _ = run_stage(st, recipe, target, out, force=True, quiet=True)
+            except AmbError as exc:  # a refused design: keep the gates it applied, failing one included
+                for k, g in stage_gates(getattr(exc, "gates", {})).items():
+                    rec["gates"][f"{st.name}.{k}"] = g
+                raise
             finally:  # a stage that refuses still took its time
                 rec["times_s"][st.name] = time.time() - t
-            try:
-                metrics = read_artefact(art, st.schema).metrics
-            except Exception:
-                metrics = {}
-            for k, g in stage_gates(st.name, metrics, recipe).items():
+            for k, g in stage_gates(st.artefact.read(art).gates).items():
                 rec["gates"][f"{st.name}.{k}"] = g
         vj = json.loads((out / "verify.json").read_text())
         for sc, r in vj.get("scenarios", {}).items():
