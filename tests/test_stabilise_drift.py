@@ -1,0 +1,70 @@
+"""The measured drift of the flexible modes (issue 14: stabilise's mode shift from the model at
+speed), against models built with known mode frequencies."""
+
+import numpy as np
+import pytest
+from scipy.linalg import block_diag, expm
+
+from ambdesign.stabilise.drift import flexible_modes_hz, measured_drift, pair_modes
+
+DT = 1e-4
+
+
+def modal(freqs_hz, zeta=0.01, extra=()):
+    """A discrete model (ZOH, DT) with a lightly damped mode at each frequency, plus real poles."""
+    blocks = []
+    for f in freqs_hz:
+        w = 2 * np.pi * f
+        blocks.append(np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]]))
+    for p in extra:
+        blocks.append(np.array([[p]]))
+    Ac = block_diag(*blocks)
+    n = Ac.shape[0]
+    return expm(Ac * DT), np.ones((n, 1)), np.ones((1, n)), np.zeros((1, 1))
+
+
+def test_flexible_modes_are_the_lightly_damped_poles_above_the_floor():
+    A = modal([150.0, 1000.0, 2000.0], extra=(2 * np.pi * 60.0, -300.0))[0]
+    # 150 Hz is below the 300 Hz floor, the real poles are not modes; damped natural frequency
+    # |s| equals the undamped one for a second-order pole
+    np.testing.assert_allclose(flexible_modes_hz(A, DT), [1000.0, 2000.0], rtol=1e-9)
+    heavy = modal([1000.0], zeta=0.2)[0]
+    assert flexible_modes_hz(heavy, DT).size == 0
+
+
+def test_degenerate_pairs_merge():
+    np.testing.assert_allclose(pair_modes([1000.0, 1001.0, 2000.0, 2003.0]), [1000.5, 2001.5])
+    np.testing.assert_allclose(pair_modes([1000.0, 1100.0]), [1000.0, 1100.0])
+
+
+def test_drift_is_the_largest_whirl_split_over_the_cells():
+    m0 = modal([1000.0, 1000.5, 2000.0, 2001.0])
+    ms = modal([920.0, 1090.0, 1850.0, 2170.0])
+    d = measured_drift(m0, ms, DT, 500.0, 500.0, 0.1)
+    f0 = np.array([1000.25, 2000.5])
+    expect = max(abs(920 - f0[0]) / f0[0], abs(1090 - f0[0]) / f0[0], abs(1850 - f0[1]) / f0[1],
+                 abs(2170 - f0[1]) / f0[1])
+    assert d.rule == "model_at_speed"
+    assert d.fraction == pytest.approx(expect, rel=1e-9)
+    np.testing.assert_allclose(d.low_hz, [920.0, 1850.0], rtol=1e-9)
+    np.testing.assert_allclose(d.high_hz, [1090.0, 2170.0], rtol=1e-9)
+    assert d.metrics()["mode_shift_fraction"] == pytest.approx(expect, rel=1e-9)
+
+
+def test_a_mode_beyond_the_last_cell_is_not_a_whirl_of_it():
+    """An at-speed model of the same order may show a higher mode the standstill one misses:
+    2 x 2000 Hz lies outside the last cell (1000..2000 Hz: half-width a factor sqrt(2))."""
+    m0 = modal([1000.0, 2000.0])
+    ms = modal([960.0, 1040.0, 1950.0, 2060.0, 4000.0])
+    d = measured_drift(m0, ms, DT, 500.0, 500.0, 0.1)
+    assert d.fraction == pytest.approx(0.04, rel=1e-9)
+
+
+def test_drift_scales_to_the_top_speed_and_falls_back_to_the_recipe():
+    m0, ms = modal([1000.0]), modal([950.0, 1050.0])
+    assert measured_drift(m0, ms, DT, 250.0, 500.0, 0.1).fraction == pytest.approx(0.10, rel=1e-9)
+    assert measured_drift(m0, ms, DT, 500.0, 400.0, 0.1).fraction == pytest.approx(0.05, rel=1e-9)
+    none = measured_drift(m0, None, DT, float("nan"), 500.0, 0.123)
+    assert (none.rule, none.fraction) == ("recipe", 0.123)
+    no_modes = measured_drift(modal([100.0]), ms, DT, 500.0, 500.0, 0.07)
+    assert (no_modes.rule, no_modes.fraction) == ("recipe", 0.07)
