@@ -307,7 +307,7 @@ class FilePlant(Strict):
     """A discrete 4x4 state space from a file (.npz, .mat: A, B, C, D, dt; .h5: the same
     datasets at the root or in the group ``system``, e.g. ``truth_0hz`` of a plant.h5)."""
 
-    source: Literal["file"] = _D("Plant model: file (a linear discrete state space; no nonlinear truth plant).")
+    source: Literal["file"] = _D("Plant model: file (a linear discrete state space; verify runs its linear scenarios on it).")
     path: str = _F("The state-space file (.npz, .mat or .h5), relative to the recipe.")
     system: str | None = _D("Group of an .h5 file that holds A, B, C, D, dt (e.g. truth_0hz); None: the root.", None)
     noise_std_um: NonNeg = _D("Sensor noise added in the simulated experiments (um, standard deviation).", 0.05)
@@ -962,12 +962,13 @@ Scenario = Annotated[Union[LevitateScenario, LiftoffLQGiScenario, StepForceScena
 
 
 class VerifySpec(Strict):
-    """Closed-loop scenarios on the nonlinear truth plant, each with its own gates."""
+    """Closed-loop scenarios on the nonlinear truth plant (a plant file: on its linear model), each with its own gates."""
 
     scenarios: list[Scenario] = Field(
         default_factory=lambda: [LevitateScenario(), LiftoffLQGiScenario(), StepForceScenario()],
         description="The scenarios, each selected by its kind: levitate, liftoff_lqgi, step_force, fault, healthy, "
-                    "spin, dobc. Empty for file and measured plants (no truth plant).")
+                    "spin, dobc. On a plant file the linear ones (fault, healthy, dobc) run on the file's model and "
+                    "the others are reported not applicable; empty for measured plants (no plant model).")
 
 
 # ---------------------------------------------------------------- recipe ---------------------
@@ -1046,11 +1047,11 @@ class Recipe(Strict):
         return self
 
     @model_validator(mode="after")
-    def _scenarios_need_a_truth_plant(self):
-        if self.verify.scenarios and self.plant.source in ("file", "measured"):
+    def _scenarios_need_a_plant_model(self):
+        if self.verify.scenarios and self.plant.source == "measured":
             raise ValueError(
-                f"verify.scenarios: the scenarios run on a nonlinear truth plant (plant.source bench or fe); "
-                f"with plant.source = {self.plant.source} set verify.scenarios: []")
+                "verify.scenarios: the scenarios run on a plant model (the nonlinear truth of plant.source bench or "
+                "fe, or the linear model of plant.source file); measured records have none: set verify.scenarios: []")
         return self
 
     @model_validator(mode="after")

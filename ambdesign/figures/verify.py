@@ -19,7 +19,7 @@ def levitation(path: Path, s: dict, clearance_um: float, title: str) -> Path:
     return time_series(path, s["t"], panels, title)
 
 
-def dobc(path: Path, s: dict, sc) -> Path:
+def dobc(path: Path, s: dict, sc, plant_label: str = "truth plant") -> Path:
     """Figs. 4.10/4.11: outputs with LQGi alone and with the DOBC, activations, disturbance and
     its gain-scheduled estimate s = alpha d_hat."""
     tones = ", ".join(f"{d.freq_hz:g} Hz on ch{d.channel}" for d in sc.disturbances)
@@ -27,7 +27,7 @@ def dobc(path: Path, s: dict, sc) -> Path:
               dict(y=s["y_dobc"], labels=["y1", "y2", "y3", "y4"], ylabel="y, LQGi + DOBC (um)"),
               dict(y=s["alpha"], labels=["alpha1", "alpha2", "alpha3", "alpha4"], ylabel="activation"),
               dict(y=np.column_stack([s["dist"][:, 0], s["s"][:, 0]]), labels=["d1", "s1 = alpha1 d_hat1"], ylabel="channel 1 (V)")]
-    return time_series(path, s["t"], panels, f"{sc.name}: {tones} (truth plant, noise)")
+    return time_series(path, s["t"], panels, f"{sc.name}: {tones} ({plant_label}, noise)")
 
 
 def detect(path: Path, s: dict, title: str) -> Path:

@@ -15,7 +15,8 @@ from ..artefacts import (AFCArtefact, DetectArtefact, IdentifyArtefact, InvertAr
                          StabiliseArtefact, VerifyArtefact)
 from ..bench.spindle import build_spindle
 from ..errors import ArtefactError
-from ..verify import registry
+from ..recipe import FilePlant
+from ..verify import linear, registry
 from ..verify.registry import DesignUnavailable, ScenarioContext
 from .context import StageContext
 
@@ -38,7 +39,7 @@ def _read_inputs(ctx: StageContext) -> ScenarioContext | None:
     r = ctx.recipe
     if not r.verify.scenarios:
         return None
-    # the recipe refuses scenarios without a truth plant (Recipe._scenarios_need_a_truth_plant)
+    # the recipe refuses scenarios on measured records (Recipe._scenarios_need_a_plant_model)
     from ..verify.afc_scenarios import AFCDesign
     from ..verify.detect_scenarios import DetectBank
 
@@ -65,6 +66,11 @@ def _read_inputs(ctx: StageContext) -> ScenarioContext | None:
         "dobc": dobc,
         "identified model": identified,
     }
+    if isinstance(r.plant, FilePlant):  # the file's model as plant.h5 holds it (ambdesign.verify.linear)
+        P = PlantArtefact.read(f["plant"]).truth[0.0]
+        return ScenarioContext(dt=r.dt_s, substeps=1, noise_std_um=r.plant.noise_std_um, command_limit_v=None,
+                               clearance_um=None, spindle=None, alarm_level=r.detect.decision.alarm_level,
+                               loaders=loaders, linear_plant=(P.A, P.B, P.C, P.D), plant_label=linear.label(r.plant.path))
     sp = build_spindle(r.plant)
     return ScenarioContext(dt=r.dt_s, substeps=r.plant.substeps, noise_std_um=r.plant.sensors.noise_std_um,
                            command_limit_v=r.plant.amplifier.command_limit_v, clearance_um=sp.clearance_m * 1e6,
@@ -72,6 +78,8 @@ def _read_inputs(ctx: StageContext) -> ScenarioContext | None:
 
 
 def _log_gates(ctx: StageContext, res):
+    if res.not_applicable:
+        ctx.log(f"  NOT APPLICABLE: {res.not_applicable}")
     for gname, g in res.gates.items():
         ctx.log(f"  {'PASS' if g.passed else 'FAIL'} {gname}: {g.value:.4g} {g.op} {g.limit:.4g} {g.unit}"
                 + (f" ({g.reason})" if g.reason else ""))
@@ -83,8 +91,10 @@ def _write(ctx: StageContext, results) -> Path:
     report = {
         "recipe": str(ctx.recipe_path),
         "passed": passed,
-        "scenarios": {x.name: {"passed": x.passed, "gates": {k: g.as_dict() for k, g in x.gates.items()},
-                               "metrics": x.metrics} for x in results},
+        "plant": linear.label(ctx.recipe.plant.path) if isinstance(ctx.recipe.plant, FilePlant) else linear.TRUTH_LABEL,
+        "scenarios": {x.name: {"passed": None if x.not_applicable else x.passed, "gates": {k: g.as_dict() for k, g in x.gates.items()},
+                               "metrics": x.metrics, **linear.applicability(x)} for x in results},
+        "not_applicable": {x.name: x.not_applicable for x in results if x.not_applicable},
     }
     art = VerifyArtefact(passed=passed, metrics={
         "passed": float(passed), "gates_total": float(sum(len(x.gates) for x in results)),
@@ -94,6 +104,9 @@ def _write(ctx: StageContext, results) -> Path:
         art.metrics.update({f"{x.name}.gate.{k}": g.value if np.isfinite(g.value) else 1e300 for k, g in x.gates.items()})
         art.gates.update({f"{x.name}.{k}": g for k, g in x.gates.items()})
         art.series[x.name] = dict(x.series)
+        if x.not_applicable:
+            art.metrics[f"{x.name}.not_applicable"] = 1.0
+            art.series[x.name]["not_applicable_reason"] = np.array(x.not_applicable, dtype="S")
         art.series[x.name].update({f"{k}_reason": np.array(g.reason, dtype="S") for k, g in x.gates.items() if g.reason})
     out = art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)
     _write_json(ctx.out_dir / "verify.json", report)

@@ -213,7 +213,10 @@ def _spin_figure(fig_dir, sc, res, c):
 def _register():
     from .registry import register
 
-    register("spin", _run_spin, _spin_figure, needs=("afc design", "lqgi"))
+    register("spin", _run_spin, _spin_figure, needs=("afc design", "lqgi"),
+             linear_plant="the plant file gives one standstill model: no speed dependence (gyroscopics), no unbalance "
+                          "force input and no runout model, so there is neither the plant at speed nor the disturbance "
+                          "the AFC compensates")
 
 
 _register()

@@ -125,7 +125,11 @@ def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um
     return ScenarioResult(sc.name, gates, _flat(metrics), series)
 
 
-def healthy(sc, bank: DetectBank, sp, K, dt: float, substeps: int, noise_std_um: float, decimate: int = 10) -> ScenarioResult:
+def healthy(sc, bank: DetectBank, sp, K, dt: float, substeps: int, noise_std_um: float, clearance_um: float | None,
+            decimate: int = 10) -> ScenarioResult:
+    """Noise only, the LQGi holding the rotor: no detector may fire.  ``sp`` is the bench
+    Spindle or a linear plant file's (A, B, C, D) (then ``clearance_um`` is None and the
+    touchdown gate is left out: the file models no touchdown bearing)."""
     n = int(round(sc.duration_s / dt))
     x0 = ex.levitated_state(sp, K, dt, substeps, 0.5)
     log = run_loop(sp, K, n, dt, substeps, noise_std_um, sc.seed, x0=x0)
@@ -133,8 +137,9 @@ def healthy(sc, bank: DetectBank, sp, K, dt: float, substeps: int, noise_std_um:
     norms, beta, alpha = decisions(res, bank.sizes, bank.eps, bank.window, dt, bank.norm_window)
     arm = int(round(bank.dec.arm_s / dt))
     fa = int((alpha[arm:] >= bank.dec.alarm_level).any(axis=1).sum())
-    gates = {"false_alarm_samples": Gate(float(fa), 0.0, "<=", "samples"),
-             "no_touchdown": Gate(float(log.gap.max()), sp.clearance_m * 1e6, "<", "um")}
+    gates = {"false_alarm_samples": Gate(float(fa), 0.0, "<=", "samples")}
+    if clearance_um is not None:
+        gates["no_touchdown"] = Gate(float(log.gap.max()), clearance_um, "<", "um")
     metrics = {"false_alarm_samples": fa, "beta_samples": int(beta[arm:].sum()),
                "residual_peak_over_threshold": [float(x) for x in (norms[arm:] / bank.eps).max(axis=0)]}
     s = slice(None, None, decimate)
@@ -162,32 +167,33 @@ def _run_fault(sc, c):
     bank, K = c.design("detect bank"), c.design("lqgi")
     if sc.plant == "model":
         return fault(sc, bank, c.design("identified model"), K, c.dt, 1, 0.0, None)
-    return fault(sc, bank, c.spindle, K, c.dt, c.substeps, c.noise_std_um, c.clearance_um)
+    return fault(sc, bank, c.plant, K, c.dt, c.substeps, c.noise_std_um, c.clearance_um)
 
 
 def _fault_figure(fig_dir, sc, res, c):
     from ..figures.verify import detect
 
     title = (f"faults on channels {sorted({f.channel for f in sc.faults})}, "
-             f"{'identified model, no noise' if sc.plant == 'model' else 'truth plant, noise'}")
+             f"{'identified model, no noise' if sc.plant == 'model' else c.plant_label + ', noise'}")
     detect(fig_dir / f"verify_{sc.name}.png", res.series, f"{sc.name}: {title}")
 
 
 def _run_healthy(sc, c):
-    return healthy(sc, c.design("detect bank"), c.spindle, c.design("lqgi"), c.dt, c.substeps, c.noise_std_um)
+    return healthy(sc, c.design("detect bank"), c.plant, c.design("lqgi"), c.dt, c.substeps, c.noise_std_um,
+                   c.clearance_um)
 
 
 def _healthy_figure(fig_dir, sc, res, c):
     from ..figures.verify import detect
 
-    detect(fig_dir / f"verify_{sc.name}.png", res.series, f"{sc.name}: healthy: noise only, LQGi at standstill (truth plant)")
+    detect(fig_dir / f"verify_{sc.name}.png", res.series, f"{sc.name}: healthy: noise only, LQGi at standstill ({c.plant_label})")
 
 
 def _register():
     from .registry import register
 
-    register("fault", _run_fault, _fault_figure, needs=("detect bank", "lqgi"))
-    register("healthy", _run_healthy, _healthy_figure, needs=("detect bank", "lqgi"))
+    register("fault", _run_fault, _fault_figure, needs=("detect bank", "lqgi"), linear_plant=True)
+    register("healthy", _run_healthy, _healthy_figure, needs=("detect bank", "lqgi"), linear_plant=True)
 
 
 _register()

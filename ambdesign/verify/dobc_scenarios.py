@@ -16,6 +16,7 @@ import numpy as np
 
 from ..bench import experiments as ex
 from ..sim.engine import Diagram
+from .linear import add_plant
 from .result import Gate, ScenarioResult
 
 
@@ -48,8 +49,7 @@ def run_dobc(sp, K, dobc_sys, bank, dist, dt, substeps, noise_std_um, seed, x0, 
     d.constant("speed", [0.0])
     d.constant("angle", [0.0])
     d.gain("plant_in", np.hstack([np.eye(4), np.eye(4)]), ["u", "dist"], ["u_plant"])
-    d.spindle("plant", sp, substeps, dict(u="u_plant", f="f_ext", noise="noise", speed_hz="speed", angle="angle"),
-              dict(y="y", i="i", gap="gap"), x0=x0.get("plant"))
+    add_plant(d, sp, substeps, "u_plant", "f_ext", "noise", "speed", "angle", "y", "i", "gap", x0=x0.get("plant"))
     d.gain("err", -np.eye(4), ["y"], ["e"])
     d.lti("K", K, ["e"], ["u_lqgi"], x0=x0.get("K"))
     log = ["y", "u", "gap"]
@@ -137,9 +137,10 @@ def dobc(sc, dsys, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm,
         "disturbed_detectors_active": Gate(float(all(active[i] for i in ch)), 1.0, ">="),
         "undisturbed_detectors_off": Gate(float(all(off)) if off else 1.0, 1.0, ">="),
         "reduction_db_worst_tone": Gate(min(red), sc.reduction_min_db, ">=", "dB"),
-        "no_touchdown": Gate(max(float(base["gap"].max()), float(comp["gap"].max())), clearance_um, "<", "um"),
         "activation_transient_ratio": Gate(transient / transient_base, sc.transient_max_ratio, "<="),
     }
+    if clearance_um is not None:  # None: a linear plant file, which models no touchdown bearing
+        gates["no_touchdown"] = Gate(max(float(base["gap"].max()), float(comp["gap"].max())), clearance_um, "<", "um")
     metrics = {f"reduction_db_{f:g}hz": r for f, r in zip(freqs, red)}
     metrics.update({f"alpha_final_{i + 1}": float(alpha[-1, i]) for i in range(4)})
     metrics.update({"activation_transient_um": transient, "lqgi_transient_window_peak_um": transient_base,
@@ -155,20 +156,20 @@ def dobc(sc, dsys, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm,
 
 # ------------------------------------------------------------- registration ------------------
 def _run_dobc(sc, c):
-    return dobc(sc, c.design("dobc"), c.design("detect bank"), c.spindle, c.design("lqgi"), c.dt, c.substeps,
+    return dobc(sc, c.design("dobc"), c.design("detect bank"), c.plant, c.design("lqgi"), c.dt, c.substeps,
                 c.noise_std_um, c.clearance_um, c.alarm_level)
 
 
 def _dobc_figure(fig_dir, sc, res, c):
     from ..figures.verify import dobc as figure
 
-    figure(fig_dir / f"verify_{sc.name}.png", res.series, sc)
+    figure(fig_dir / f"verify_{sc.name}.png", res.series, sc, c.plant_label)
 
 
 def _register():
     from .registry import register
 
-    register("dobc", _run_dobc, _dobc_figure, needs=("dobc", "detect bank", "lqgi"))
+    register("dobc", _run_dobc, _dobc_figure, needs=("dobc", "detect bank", "lqgi"), linear_plant=True)
 
 
 _register()

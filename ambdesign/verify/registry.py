@@ -10,6 +10,10 @@ A runner whose design is unavailable (the invert stage refused the DOBC, the det
 an estimator, ...) or that raises :class:`~ambdesign.errors.GateError` or ``ValueError`` is
 recorded by :func:`run_scenario` as a failed scenario with the reason (gate ``available``,
 value 0, limit 1), and the remaining scenarios still run.
+
+On a linear plant file (``ScenarioContext.linear_plant`` set) a kind runs only when it
+registered ``linear_plant=True``; any other is recorded by :func:`not_applicable` with the
+reason it gave (no gates, neither passed nor failed; see :mod:`ambdesign.verify.linear`).
 """
 
 from __future__ import annotations
@@ -45,7 +49,16 @@ class ScenarioContext:
     spindle: Any  # the nonlinear truth plant (bench.spindle.Spindle)
     alarm_level: float  # activation alpha_i at which a detector fires
     loaders: dict[str, Callable[[], Any]] = field(default_factory=dict)
+    #: a plant file's (A, B, C, D) when the plant is a linear file (then ``spindle`` is None and
+    #: ``clearance_um``, ``command_limit_v`` are None: the file models neither)
+    linear_plant: tuple | None = None
+    plant_label: str = "truth plant"  # what the results were computed on (figures, verify.json)
     _cache: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @property
+    def plant(self):
+        """The plant the scenarios run on: the nonlinear truth spindle, or the file's (A, B, C, D)."""
+        return self.spindle if self.linear_plant is None else self.linear_plant
 
     def design(self, name: str):
         """The design ``name``, loaded once; :class:`DesignUnavailable` with the reason when the
@@ -67,22 +80,25 @@ class ScenarioKind:
     ``run(sc, c) -> ScenarioResult`` runs the scenario ``sc`` (its recipe model) on the
     :class:`ScenarioContext` ``c``; ``figure(fig_dir, sc, res, c)`` draws its figures from the
     result; ``needs`` names the designs it always uses (checked before the run, so a missing
-    one costs no simulation)."""
+    one costs no simulation); ``linear_plant`` is True when the runner also runs on a linear plant
+    file, else the reason it cannot (recorded as not applicable there)."""
 
     kind: str
     run: Callable[[Any, ScenarioContext], ScenarioResult]
     figure: Callable[[Path, Any, ScenarioResult, ScenarioContext], None]
     needs: tuple[str, ...] = ()
+    linear_plant: bool | str = False
 
 
 _KINDS: dict[str, ScenarioKind] = {}
 
 
-def register(kind: str, run, figure, needs: tuple[str, ...] = ()) -> ScenarioKind:
-    """Register a scenario kind (called at import of its module)."""
+def register(kind: str, run, figure, needs: tuple[str, ...] = (), linear_plant: bool | str = False) -> ScenarioKind:
+    """Register a scenario kind (called at import of its module); ``linear_plant``: True if
+    ``run`` also runs on a linear plant file, else the reason it is not applicable there."""
     if kind in _KINDS and _KINDS[kind].run is not run:
         raise ValueError(f"verify scenario kind '{kind}' registered twice")
-    _KINDS[kind] = ScenarioKind(kind, run, figure, tuple(needs))
+    _KINDS[kind] = ScenarioKind(kind, run, figure, tuple(needs), linear_plant)
     return _KINDS[kind]
 
 
@@ -115,11 +131,21 @@ def failed(name: str, reason: str) -> ScenarioResult:
     return ScenarioResult(name, {"available": Gate(0.0, 1.0, ">=", reason=reason)}, {}, {})
 
 
+def not_applicable(name: str, reason: str) -> ScenarioResult:
+    """The result of a scenario that does not apply to the plant (a touchdown scenario on a
+    linear plant file): no gates, no metrics, the reason."""
+    return ScenarioResult(name, {}, {}, {}, not_applicable=reason)
+
+
 def run_scenario(sc, c: ScenarioContext, fig_dir: Path) -> ScenarioResult:
     """Look up the kind of ``sc``, check its designs, run it and draw its figure.  A missing
     design, a ``GateError`` or a ``ValueError`` inside the run gives :func:`failed` with the
-    reason instead (no figure)."""
+    reason instead (no figure); on a linear plant file a kind that does not run there gives
+    :func:`not_applicable` with its reason (no design is loaded, nothing is simulated)."""
     k = lookup(sc.kind)
+    if c.linear_plant is not None and k.linear_plant is not True:
+        why = k.linear_plant or f"the scenario kind '{sc.kind}' does not declare a run on a linear plant"
+        return not_applicable(sc.name, f"not applicable on a linear file plant: {why}")
     try:
         for need in k.needs:
             c.design(need)

@@ -15,6 +15,9 @@ class ScenarioResult:
     gates: dict[str, Gate]
     metrics: dict[str, float]
     series: dict[str, np.ndarray] = field(default_factory=dict)
+    #: the reason, when the scenario does not apply to this plant (then it has no gates and
+    #: counts neither as passed nor as failed)
+    not_applicable: str | None = None
 
     @property
     def passed(self) -> bool:

@@ -173,18 +173,24 @@ def _run_step_force(sc, c):
     return step_force(sc, c.spindle, c.design("lqgi"), c.dt, c.substeps, c.noise_std_um, c.command_limit_v)
 
 
+#: why the lift scenarios do not run on a linear plant file (ambdesign.verify.linear)
+_FROM_REST = ("it lifts the rotor from rest on the touchdown bearings, which needs the touchdown contact and the "
+              "nonlinear AMB force law; a linear plant file has neither")
+
+
 def _register():
     from .registry import register
 
     register("levitate", _run_levitate,
              _levitation_figure(lambda sc: "lift from the touchdown bearings with the initial controller and hold"),
-             needs=("initial controller",))
+             needs=("initial controller",), linear_plant=_FROM_REST)
     register("liftoff_lqgi", _run_liftoff_lqgi,
              _levitation_figure(lambda sc: "lift with the lift-off LQGi, hand over to the LQGi, hold"),
-             needs=("liftoff", "lqgi", "handover_s"))
+             needs=("liftoff", "lqgi", "handover_s"), linear_plant=_FROM_REST)
     register("step_force", _run_step_force,
              _levitation_figure(lambda sc: f"step force {sc.force_n:g} N on actuator axis {sc.axis} with the LQGi"),
-             needs=("lqgi",))
+             needs=("lqgi",),
+             linear_plant="a step force (N) needs a force input, and the plant file maps the commands u (V) to y (um) only")
 
 
 _register()
