@@ -835,7 +835,7 @@ class FaultScenario(Strict):
     name: str = _D(_NAME, "fault_case1_robust")
     plant: Literal["model", "truth"] = _D(
         "model: the identified design model, linear and noise-free (Fig. 3.1); truth: the nonlinear bench plant "
-        "with noise (Figs. 3.2-3.4).", "truth")
+        "with noise (Figs. 3.2-3.4), or on a plant file the file's linear model with its noise.", "truth")
     faults: list[FaultSignal] = Field(default_factory=_case1_faults,
                                       description="The injected actuator faults (default: case 1, channels 1 and 2).")
     onset_s: Span = _D("Fault onset time (s), before duration_s.", 0.5)

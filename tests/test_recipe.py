@@ -53,9 +53,15 @@ def test_not_yaml_and_missing(tmp_path):
         load_recipe(p)
 
 
-def test_scenarios_need_a_truth_plant(tmp_path):
-    np_path = tmp_path / "p.npz"
-    np_path.write_bytes(b"")
-    p = write_recipe(tmp_path / "r.yaml", {"plant": {"source": "file", "path": "p.npz"}})
-    with pytest.raises(RecipeError, match="verify.scenarios: the scenarios run on a nonlinear truth plant"):
+def test_scenarios_need_a_plant_model(tmp_path):
+    """Measured records have no plant model to run a scenario on; a plant file has its linear
+    model (the linear scenarios run on it, the others are reported not applicable)."""
+    for k in ("prbs", "val", "sweep"):
+        (tmp_path / f"{k}.csv").write_text("")
+    p = write_recipe(tmp_path / "r.yaml", {"plant": {"source": "measured", "prbs_path": "prbs.csv",
+                                                     "validation_path": "val.csv", "sweep_path": "sweep.csv"}})
+    with pytest.raises(RecipeError, match="verify.scenarios: the scenarios run on a plant model"):
         load_recipe(p)
+    (tmp_path / "p.npz").write_bytes(b"")
+    p = write_recipe(tmp_path / "f.yaml", {"plant": {"source": "file", "path": "p.npz"}})
+    assert [s.kind for s in load_recipe(p).verify.scenarios] == ["levitate", "liftoff_lqgi", "step_force"]
