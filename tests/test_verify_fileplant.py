@@ -136,3 +136,15 @@ def test_every_kind_says_whether_it_runs_on_a_file_plant():
         lp = registry.lookup(k).linear_plant
         assert lp is True or (isinstance(lp, str) and lp), k
     assert {k for k in registry.kinds() if registry.lookup(k).linear_plant is True} == {"fault", "healthy", "dobc"}
+
+
+def test_report_lists_not_applicable_scenarios(file_verify, tmp_path):
+    """The design review names the plant verify ran on and shows each not-applicable scenario as
+    N/A with its reason, not as PASS or FAIL."""
+    out, _ = file_verify
+    res = runner.invoke(app, ["report", str(out), "--out", str(tmp_path / "r.html")])
+    assert res.exit_code == 0, res.output
+    html = (tmp_path / "r.html").read_text()
+    assert "computed on the plant file model own_plant.npz" in html
+    assert 'data-scenario="lev" data-passed="na"' in html and 'data-scenario="spin" data-passed="na"' in html
+    assert 'data-scenario="fault_file" data-passed="true"' in html or 'data-scenario="fault_file" data-passed="false"' in html
