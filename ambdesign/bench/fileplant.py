@@ -1,4 +1,10 @@
-"""A user's own plant as a discrete 4x4 state-space file (.npz, .mat or .h5 with A, B, C, D, dt)."""
+"""A user's own plant as a discrete 4x4 state-space file (.npz, .mat or .h5 with A, B, C, D, dt).
+
+The file gives one linear model, u1..u4 (V) to y1..y4 (um), at one speed: the plant stage stores
+it as the truth at standstill, and nothing here reads a speed dependence, a force input or an
+unbalance/runout model.  So verify runs the linear scenarios (fault, healthy, dobc) on this
+model, and reports the lift, step-force and spin scenarios as not applicable
+(:mod:`ambdesign.verify.linear`)."""
 
 from __future__ import annotations
 

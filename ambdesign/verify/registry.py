@@ -44,8 +44,8 @@ class ScenarioContext:
     dt: float  # controller sample time (s)
     substeps: int  # plant integration substeps per sample
     noise_std_um: float  # sensor noise (um rms)
-    command_limit_v: float  # amplifier command limit (V)
-    clearance_um: float  # touchdown clearance (um)
+    command_limit_v: float | None  # amplifier command limit (V); None: a plant file (no amplifier model)
+    clearance_um: float | None  # touchdown clearance (um); None: a plant file (no touchdown bearing)
     spindle: Any  # the nonlinear truth plant (bench.spindle.Spindle)
     alarm_level: float  # activation alpha_i at which a detector fires
     loaders: dict[str, Callable[[], Any]] = field(default_factory=dict)
