@@ -479,16 +479,37 @@ class ExperimentSpec(Strict):
 
 # ---------------------------------------------------------------- identify -------------------
 class IdentifySpec(Strict):
-    """MIMO ARX on the closed-loop PRBS record, realised in observer form, optionally reduced to
-    ``order`` states (balanced truncation of the stable part, unstable part exact)."""
+    """MIMO ARX on the closed-loop PRBS record, realised in observer form, reduced by balanced
+    truncation of the stable part (unstable part exact). The ARX order and the reduced order are
+    chosen by a rule on rig-visible data (``auto``, ambdesign/identify/order.py: validation fit,
+    FRD error against the sweep, Hankel singular value gaps) or given explicitly."""
 
-    na: Annotated[int, Field(ge=1, le=60)] = _D("ARX output lag order (samples of past y); thesis ch. 2.1.", 20)
-    nb: Annotated[int, Field(ge=1, le=60)] = _D("ARX input lag order (samples of past u).", 20)
+    na: Annotated[int, Field(ge=1, le=60)] | Literal["auto"] = _D(
+        "ARX output lag order (samples of past y); thesis ch. 2.1. 'auto': the smallest of na_candidates whose "
+        "worst-channel validation fit is within fit_tolerance_percent of the best and whose median FRD error is "
+        "within frd_tolerance_db of the best (ambdesign/identify/order.py). Default 20, not 'auto': on the bench "
+        "'auto' chooses na 20 and order 19, with which the lift-off LQGi touches down in verify; on "
+        "own_spindle_fe it chooses 25 and 27, with which the GTDF bank is unstable (issue 14).", 20)
+    nb: Annotated[int, Field(ge=1, le=60)] | Literal["auto"] = _D(
+        "ARX input lag order (samples of past u); 'auto': equal to na.", 20)
     nk: Annotated[int, Field(ge=1, le=10)] = _D(
         "Input delay of the ARX model (samples); at least 1 (the computation delay makes D = 0).", 2)
-    order: Annotated[int, Field(ge=4, le=400)] | None = _D(
-        "States of the reduced design model (balanced truncation); None: keep the full ARX realisation. "
-        "Must not be below the number of unstable poles.", 18)
+    order: Annotated[int, Field(ge=4, le=400)] | Literal["auto"] | None = _D(
+        "States of the reduced design model (balanced truncation); None: keep the full ARX realisation; 'auto': "
+        "the smallest cut at a Hankel singular value gap (ratio >= hsv_gap_ratio) whose model still meets the "
+        "fit and FRD bounds of the na rule. Must not be below the number of unstable poles.", 18)
+    na_candidates: Annotated[list[Annotated[int, Field(ge=1, le=60)]], Field(min_length=1, max_length=12)] = _D(
+        "ARX orders na the 'auto' rule scores (each costs one least-squares fit of the PRBS record).",
+        [5, 10, 15, 20, 25, 30])
+    fit_tolerance_percent: Annotated[float, Field(ge=0.0, le=100.0, allow_inf_nan=False)] = _D(
+        "Percentage points of worst-channel validation fit a smaller order may lose against the best candidate "
+        "(5: a 5 % larger normalised simulation error, below what the closed-loop designs are sensitive to).", 5.0)
+    frd_tolerance_db: Annotated[float, Field(ge=0.0, le=20.0, allow_inf_nan=False)] = _D(
+        "dB of median FRD error (against the sweep, in frd_band_hz) a smaller order may add to the best "
+        "(0.5 dB: 6 % in magnitude, about the repeatability of a sine sweep).", 0.5)
+    hsv_gap_ratio: Annotated[float, Field(ge=1.0, le=100.0, allow_inf_nan=False)] = _D(
+        "The 'auto' reduced order cuts only where sigma_k / sigma_(k+1) >= this (1.1: never inside a near-equal "
+        "pair, which is one lightly damped mode).", 1.1)
     frd_band_hz: tuple[Pos, Pos] = _D(
         "Band (low, high) in Hz where the model is compared with the sweep FRD; high below Nyquist.", (10.0, 2500.0))
 
@@ -496,6 +517,17 @@ class IdentifySpec(Strict):
     def _frd_band(self):
         _band("identify.frd_band_hz", *self.frd_band_hz)
         return self
+
+    @property
+    def na_tried(self) -> list[int]:
+        """The na values the stage fits: the candidates under 'auto', else na."""
+        return sorted(set(self.na_candidates)) if self.na == "auto" else [self.na]
+
+    @property
+    def largest_na_nb(self) -> tuple[int, int]:
+        """(na, nb) of the largest ARX the stage fits (the regressor's size)."""
+        na = max(self.na_tried)
+        return na, (na if self.nb == "auto" else self.nb)
 
 
 # ---------------------------------------------------------------- stabilise ------------------
@@ -1038,9 +1070,10 @@ class Recipe(Strict):
                              f"at roughly 1e5 samples/s about {total / 1e5 / 3600:.2g} h): above the limit of "
                              f"{MAX_TOTAL_SAMPLES:.0e}; shorten experiment.sweep, the records or verify.scenarios")
         if not isinstance(self.plant, MeasuredPlant):
-            n = (ex.prbs.duration_s / dt) * 4 * (self.identify.na + self.identify.nb) * 8
+            na, nb = self.identify.largest_na_nb
+            n = (ex.prbs.duration_s / dt) * 4 * (na + nb) * 8
             if n > MAX_ARX_BYTES:
-                raise ValueError(f"identify.na = {self.identify.na}, nb = {self.identify.nb} on a {ex.prbs.duration_s:g} s "
+                raise ValueError(f"identify.na = {na}, nb = {nb} on a {ex.prbs.duration_s:g} s "
                                  f"PRBS record at dt_s = {dt:g} s need a {n / 1e9:.3g} GB ARX regressor: above "
                                  f"{MAX_ARX_BYTES / 1e9:g} GB; shorten experiment.prbs.duration_s or lower na, nb")
         return self

@@ -10,6 +10,7 @@ import control as ct
 import numpy as np
 
 from ..lti import freqresp
+from . import order as order_rule
 from . import validate as val
 from .arx import fit_arx, realise
 from .reduce import balanced_truncation_unstable
@@ -40,6 +41,27 @@ def identify_model(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, orde
         return arx, full, full, np.zeros(0)
     Ar, Br, Cr, Dr, hsv = balanced_truncation_unstable(*full, order)
     return arx, full, (Ar, Br, Cr, Dr), hsv
+
+
+def reduced(full, order: int | None):
+    """(model, hsv): ``full`` (A, B, C, D) reduced to ``order`` states as :func:`identify_model`
+    does (None or >= its order: ``full`` itself and no Hankel singular values)."""
+    if order is None or order >= full[0].shape[0]:
+        return full, np.zeros(0)
+    Ar, Br, Cr, Dr, hsv = balanced_truncation_unstable(*full, order)
+    return (Ar, Br, Cr, Dr), hsv
+
+
+def select_and_identify(u, y, spec, d):
+    """The identify stage's ARX orders and reduced order by :func:`ambdesign.identify.order.select_orders`
+    under the recipe's ``identify`` section ``spec`` (``auto`` or explicit values), on the
+    identification record (u, y) and the rig-visible data ``d`` (:class:`order.Data`).
+
+    Returns (selection, model, hsv)."""
+    sel = order_rule.select_orders(u, y, spec.nk, spec.na_tried, spec.nb, spec.order, d,
+                                   spec.fit_tolerance_percent, spec.frd_tolerance_db, spec.hsv_gap_ratio)
+    model, hsv = reduced(sel.full, sel.order)
+    return sel, model, hsv
 
 
 def remove_synchronous(angle_rad: np.ndarray, *signals: np.ndarray) -> list[np.ndarray]:

@@ -19,7 +19,10 @@ from ..errors import DataError
 from ..figures import identify as figs
 from ..identify import validate as val
 from ..identify.arx import check_record
-from ..identify.model import check_model, check_truth, identify_model, model_response, remove_synchronous
+from ..identify.model import (check_model, check_truth, identify_model, model_response, remove_synchronous,
+                              select_and_identify)
+from ..identify.order import SCORE_COLUMNS
+from ..identify.order import Data as OrderData
 from .context import StageContext
 
 __all__ = ["identify_model", "run"]  # identify_model: benchmarks use it
@@ -41,11 +44,15 @@ def run(ctx: StageContext) -> Path:
     inp = _read_inputs(ctx)
     pl, dt, f = inp.plant, inp.dt, inp.f
     u, y = pl.prbs["u"], pl.prbs["y"]
-    check_record(u, y, spec.na, spec.nb, spec.nk, name=f"{inp.src}: experiments/prbs")
-    ctx.log(f"ARX(na={spec.na}, nb={spec.nb}, nk={spec.nk}) on {len(u)} samples")
-    arx, full, model, hsv = identify_model(u, y, spec.na, spec.nb, spec.nk, spec.order)
+    for na in spec.na_tried:
+        check_record(u, y, na, na if spec.nb == "auto" else spec.nb, spec.nk, name=f"{inp.src}: experiments/prbs")
+    d = OrderData(inp.K, pl.validation["excitation"], pl.validation["y"], f, inp.P, tuple(spec.frd_band_hz), dt)
+    ctx.log(f"ARX na in {spec.na_tried} (nb {spec.nb}, nk={spec.nk}), order {spec.order}, on {len(u)} samples")
+    sel, model, hsv = select_and_identify(u, y, spec, d)
+    arx, full = sel.arx, sel.full
     n = model[0].shape[0]
-    ctx.log(f"realised {full[0].shape[0]} states" + (f", reduced to {n}" if n < full[0].shape[0] else ""))
+    ctx.log(f"{sel.rule}: ARX(na={sel.na}, nb={sel.nb}, nk={spec.nk}) realised {full[0].shape[0]} states"
+            + (f", reduced to {n}" if n < full[0].shape[0] else ""))
     mc = check_model(model, inp.K, pl.validation["excitation"], pl.validation["y"], f, inp.P, dt, spec.frd_band_hz)
     metrics = {
         "n_states": int(n),
@@ -58,6 +65,7 @@ def run(ctx: StageContext) -> Path:
         "unstable_poles_hz": mc.unstable_poles_hz.tolist(),
         "flexible_modes_hz": mc.flexible_modes_hz,
         "arx_residual_std_um": arx.residual_std.tolist(),
+        **_order_metrics(spec, sel),
     }
     # labelled truth check (the bench's or the user's plant file): metrics only, no design use
     fd, H = model_response(model, spec.frd_band_hz, dt)
@@ -72,20 +80,41 @@ def run(ctx: StageContext) -> Path:
                        None if tc is None else tc.P_truth)
     art = IdentifyArtefact(metrics=metrics, model=_system(model, dt), arx_realisation=_system(full, dt),
                            arx={"A": np.array(arx.A), "B": np.array(arx.B), "nk": np.array(arx.nk)},
-                           reduction={"hankel_singular_values": hsv}, frd=frd_group(f, inp.P))
+                           reduction={"hankel_singular_values": hsv, "na_scores": sel.na_table(),
+                                      "order_scores": sel.order_table()}, frd=frd_group(f, inp.P))
     if pl.prbs_at_speed:
-        _model_at_speed(ctx, inp, art)
+        _model_at_speed(ctx, inp, art, sel)
     return art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)
 
 
-def _model_at_speed(ctx: StageContext, inp: _Inputs, art: IdentifyArtefact):
-    """A model at speed from the spinning record: the synchronous unbalance and runout (and their
-    second harmonics) are regressed out along the encoder angle first; they are no response to
-    the excitation, and left in they bias the ARX fit."""
+def _order_metrics(spec, sel) -> dict:
+    """Which rule chose na, nb and the order, the values it chose and its bounds (the candidates'
+    scores are the datasets reduction/na_scores and reduction/order_scores, columns
+    ``order_score_columns``)."""
+    m = {"order_rule": sel.rule, "na_chosen": sel.na, "nb_chosen": sel.nb,
+         "order_chosen": sel.full[0].shape[0] if sel.order is None else sel.order}
+    if sel.rule != "recipe":
+        m.update(na_source="auto" if spec.na == "auto" else "recipe",
+                 order_source="auto" if spec.order == "auto" else "recipe", order_score_columns=", ".join(SCORE_COLUMNS))
+    if sel.bounds is not None:
+        m.update(order_fit_min_percent=sel.bounds.fit_min, order_frd_max_db=sel.bounds.frd_max)
+    if sel.na_choice is not None:
+        m.update(na_candidates=[int(s.na) for s in sel.na_choice.scores],
+                 order_pole_filter_applied=int(sel.na_choice.pole_filter_applied))
+    if sel.order_choice is not None:
+        m.update(order_hsv_cuts=[sel.order_choice.n_unstable + k for k in sel.order_choice.cuts],
+                 order_hsv_gap_ratio=spec.hsv_gap_ratio)
+    return m
+
+
+def _model_at_speed(ctx: StageContext, inp: _Inputs, art: IdentifyArtefact, sel):
+    """A model at speed from the spinning record, with the orders chosen at standstill: the
+    synchronous unbalance and runout (and their second harmonics) are regressed out along the
+    encoder angle first; they are no response to the excitation, and left in they bias the ARX fit."""
     spec, rec = ctx.recipe.identify, inp.plant.prbs_at_speed
     ua, ya = remove_synchronous(rec["angle_rad"], rec["u"], rec["y"])
-    check_record(ua, ya, spec.na, spec.nb, spec.nk, name=f"{inp.src}: the PRBS record at speed")
-    _, _, ms, _ = identify_model(ua, ya, spec.na, spec.nb, spec.nk, spec.order)
+    check_record(ua, ya, sel.na, sel.nb, spec.nk, name=f"{inp.src}: the PRBS record at speed")
+    _, _, ms, _ = identify_model(ua, ya, sel.na, sel.nb, spec.nk, sel.order)
     v = float(rec["speed_hz"])
     art.model_at_speed = _system(ms, inp.dt)
     metrics = art.metrics

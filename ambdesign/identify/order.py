@@ -1,0 +1,217 @@
+"""The ARX order and the reduced order chosen by a rule on rig-visible data (thesis ch. 2.1;
+issue 14: no identification setting may stand because it suited the truth plant).
+
+Two scores are taken for every candidate model, both on data a rig gives and neither on the data
+the candidate was fitted to:
+
+- ``fit``: the closed-loop simulation fit on the *validation* record (the second PRBS), the worst
+  of the four outputs (percent, :func:`ambdesign.identify.validate.closed_loop_fit`); the record
+  was taken in closed loop with the initial controller, so the model is simulated in that loop;
+- ``frd``: the median of the per-element magnitude error against the sine-sweep FRD in the band
+  (dB, :func:`ambdesign.identify.validate.frd_error_db`).
+
+Rule ``validation_fit_frd_hsv``:
+
+1. ARX order na (nb = na unless given): among the candidates whose unstable poles all lie at or
+   above the lowest frequency the model was checked at (``frd_band_hz[0]``; an unstable pole
+   below it is a least-squares fit of drift no record confirms, the classic closed-loop ARX
+   artefact; all candidates are kept if none qualifies), take the best worst-channel fit F*.
+   Admissible are the candidates with fit >= F* - ``fit_tolerance_percent``; among them, with the
+   best median FRD error E*, those with frd <= E* + ``frd_tolerance_db``; the smallest na wins.
+2. Reduced order: the stable part of the chosen realisation is balanced (SLICOT AB09MD) and cut
+   only at a gap of its Hankel singular values, sigma_k / sigma_(k+1) >= ``hsv_gap_ratio`` (a
+   lightly damped mode gives a near-equal pair; cutting inside it keeps half a mode); the
+   smallest cut whose truncated model still meets both admissibility bounds of step 1 (fit >=
+   F* - tolerance, frd <= E* + tolerance) wins; none: the full realisation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import control as ct
+import numpy as np
+
+from . import validate as val
+from .arx import ARXModel, fit_arx, realise
+from .reduce import balanced_truncation_unstable
+
+RULE = "validation_fit_frd_hsv"
+#: columns of the score tables (IdentifyArtefact reduction/na_scores and reduction/order_scores)
+SCORE_COLUMNS = ("na", "nb", "n_states", "fit_worst_percent", "frd_error_db_median", "lowest_unstable_pole_hz",
+                 "admissible")
+
+
+@dataclass
+class Score:
+    """One candidate's rig-visible scores."""
+
+    na: int
+    nb: int
+    n_states: int
+    fit_percent: np.ndarray  # validation fit per output (percent)
+    frd_median_db: float
+    lowest_unstable_hz: float  # inf when the model has no unstable pole
+
+    @property
+    def fit_worst(self) -> float:
+        w = float(np.min(self.fit_percent))
+        return w if np.isfinite(w) else -np.inf  # a diverging simulation is the worst fit
+
+    def row(self, admissible: bool) -> list[float]:
+        """The table row (finite: a fit below -999 %, a diverging simulation, is written as -999;
+        no unstable pole as -1)."""
+        return [self.na, self.nb, self.n_states, max(self.fit_worst, -999.0), self.frd_median_db,
+                self.lowest_unstable_hz if np.isfinite(self.lowest_unstable_hz) else -1.0, float(admissible)]
+
+
+@dataclass
+class Data:
+    """The rig-visible data the scores are taken on: the initial controller ``K``, the validation
+    record (``excitation`` (N, 4) V, ``y`` (N, 4) um), the sweep FRD ``P`` (F, 4, 4) at ``f_hz``,
+    the band of the FRD comparison and the sample period (s)."""
+
+    K: ct.StateSpace
+    excitation: np.ndarray
+    y: np.ndarray
+    f_hz: np.ndarray
+    P: np.ndarray
+    band_hz: tuple
+    dt: float
+
+
+def score(model, na: int, nb: int, d: Data) -> Score:
+    """The scores of ``model`` (A, B, C, D) on the validation record and the sweep."""
+    with np.errstate(all="ignore"):
+        fit = val.closed_loop_fit(model, d.K, d.excitation, d.y, d.dt)
+    med, _, _ = val.frd_error_db(model, d.f_hz, d.P, d.dt, d.band_hz)
+    uns = val.unstable_poles_hz(model[0], d.dt)
+    return Score(na, nb, int(model[0].shape[0]), np.nan_to_num(fit, nan=-np.inf), med,
+                 float(uns.min()) if len(uns) else np.inf)
+
+
+@dataclass
+class Bounds:
+    """The admissibility bounds of step 1: worst-channel fit >= ``fit_min`` (percent) and median
+    FRD error <= ``frd_max`` (dB)."""
+
+    fit_min: float
+    frd_max: float
+
+    def admits(self, s: Score) -> bool:
+        return s.fit_worst >= self.fit_min and s.frd_median_db <= self.frd_max
+
+
+@dataclass
+class NaChoice:
+    index: int  # into scores
+    scores: list
+    bounds: Bounds
+    admissible: list
+    pole_filter_applied: bool
+
+
+def choose_na(scores: list[Score], f_low_hz: float, fit_tol: float, frd_tol: float) -> NaChoice:
+    """Step 1 of the rule (module docstring) on the candidates' ``scores``."""
+    ok_poles = [s.lowest_unstable_hz >= f_low_hz for s in scores]
+    pool = [i for i, ok in enumerate(ok_poles) if ok] or list(range(len(scores)))
+    f_best = max(scores[i].fit_worst for i in pool)
+    by_fit = [i for i in pool if scores[i].fit_worst >= f_best - fit_tol]
+    e_best = min(scores[i].frd_median_db for i in by_fit)
+    bounds = Bounds(f_best - fit_tol, e_best + frd_tol)
+    adm = [i in pool and bounds.admits(s) for i, s in enumerate(scores)]
+    best = min((i for i in range(len(scores)) if adm[i]), key=lambda i: (scores[i].na, scores[i].nb))
+    return NaChoice(best, scores, bounds, adm, len(pool) < len(scores))
+
+
+def hsv_cuts(hsv: np.ndarray, gap_ratio: float) -> list[int]:
+    """Numbers k of kept stable states at which sigma_k / sigma_(k+1) >= ``gap_ratio`` (k < len)."""
+    hsv = np.asarray(hsv, float)
+    with np.errstate(divide="ignore"):
+        r = hsv[:-1] / hsv[1:]
+    return [k + 1 for k in range(len(r)) if r[k] >= gap_ratio]
+
+
+@dataclass
+class OrderChoice:
+    order: int  # states of the design model (the full realisation's when no cut qualifies)
+    hsv: np.ndarray  # Hankel singular values of the stable part of the full realisation
+    n_unstable: int
+    cuts: list  # the stable states kept at each HSV gap
+    scores: list = field(default_factory=list)  # one Score per cut tried, in order
+    admissible: list = field(default_factory=list)
+
+
+def choose_order(full, na: int, nb: int, d: Data, bounds: Bounds, gap_ratio: float) -> OrderChoice:
+    """Step 2 of the rule: the smallest HSV-gap cut of ``full`` (A, B, C, D) whose truncated
+    model meets ``bounds``; the cuts are tried in increasing order and scoring stops at the first
+    that passes."""
+    A = full[0]
+    n = A.shape[0]
+    n_uns = int(np.sum(np.abs(np.linalg.eigvals(A)) >= 1.0))
+    hsv = balanced_truncation_unstable(*full, n - 1)[4] if n - 1 >= n_uns else np.zeros(0)
+    cuts = [k for k in hsv_cuts(hsv, gap_ratio) if hsv[k - 1] > 1e-12 * hsv[0]]  # not beyond a minimal order
+    oc = OrderChoice(n, hsv, n_uns, cuts)
+    for k in cuts:
+        m = balanced_truncation_unstable(*full, n_uns + k)[:4]
+        s = score(m, na, nb, d)  # n_states: SLICOT stops at a minimal realisation's order
+        oc.scores.append(s)
+        oc.admissible.append(bounds.admits(s))
+        if oc.admissible[-1]:
+            oc.order = s.n_states
+            break
+    return oc
+
+
+@dataclass
+class Selection:
+    """What the rule chose, and every candidate's scores (the tables of the identify artefact)."""
+
+    rule: str
+    na: int
+    nb: int
+    order: int | None  # None: the full realisation
+    arx: ARXModel
+    full: tuple
+    na_choice: NaChoice | None
+    order_choice: OrderChoice | None
+    bounds: Bounds | None = None  # the admissibility bounds the rule applied (None: explicit values)
+
+    def na_table(self) -> np.ndarray:
+        c = self.na_choice
+        return np.array([s.row(a) for s, a in zip(c.scores, c.admissible)]) if c else np.zeros((0, len(SCORE_COLUMNS)))
+
+    def order_table(self) -> np.ndarray:
+        c = self.order_choice
+        return np.array([s.row(a) for s, a in zip(c.scores, c.admissible)]) if c else np.zeros((0, len(SCORE_COLUMNS)))
+
+
+def select_orders(u: np.ndarray, y: np.ndarray, nk: int, na_candidates, nb, order, d: Data,
+                  fit_tol: float, frd_tol: float, gap_ratio: float) -> Selection:
+    """Choose na (from ``na_candidates``; one candidate: that na) and the reduced order
+    (``order`` "auto", an int, or None for the full realisation) by the rule of the module
+    docstring, on the identification record ``u`` (N, 4) V, ``y`` (N, 4) um and the data ``d``.
+
+    ``nb`` is an int or "auto" (nb = na). The chosen ARX is refitted by nothing: the model
+    returned is the candidate's own fit, so an explicit na gives exactly :func:`fit_arx`'s.
+    """
+    cands = sorted(set(int(a) for a in na_candidates))
+    fits, scores = [], []
+    for na in cands:
+        nb_ = na if nb == "auto" else int(nb)
+        arx = fit_arx(u, y, na, nb_, nk)
+        full = realise(arx)
+        fits.append((arx, full))
+        scores.append(score(full, na, nb_, d) if len(cands) > 1 or order == "auto" else None)
+    if len(cands) > 1:
+        nc = choose_na(scores, d.band_hz[0], fit_tol, frd_tol)
+        i = nc.index
+    else:
+        nc, i = None, 0
+    arx, full = fits[i]
+    na_, nb_ = arx.na, arx.nb
+    if order != "auto":
+        return Selection(RULE if nc else "recipe", na_, nb_, order, arx, full, nc, None, nc.bounds if nc else None)
+    bounds = nc.bounds if nc else Bounds(scores[0].fit_worst - fit_tol, scores[0].frd_median_db + frd_tol)
+    oc = choose_order(full, na_, nb_, d, bounds, gap_ratio)
+    return Selection(RULE, na_, nb_, oc.order if oc.order < full[0].shape[0] else None, arx, full, nc, oc, bounds)

@@ -1,0 +1,200 @@
+"""The identification order rule (ambdesign/identify/order.py): na from the validation fit and the
+FRD error, the reduced order at a Hankel-singular-value gap; checked against a known ARX order,
+a brute-force scan of every order, and the rule's own tables."""
+
+import control as ct
+import numpy as np
+import pytest
+
+from ambdesign.artefacts import IdentifyArtefact
+from ambdesign.identify import order as rule
+from ambdesign.identify.arx import fit_arx, realise
+from ambdesign.identify.model import reduced
+from ambdesign.identify.reduce import balanced_truncation_unstable
+from ambdesign.lti import freqresp
+from ambdesign.recipe import IdentifySpec
+
+DT = 1e-4
+
+
+def _arx_response(A, B, nk, f_hz):
+    """A(z)^-1 B(z) z^-nk evaluated directly from the polynomial matrices (no realisation)."""
+    out = []
+    for f in f_hz:
+        q = np.exp(-2j * np.pi * f * DT)  # z^-1
+        Az = np.eye(4) + sum(Ai * q ** (i + 1) for i, Ai in enumerate(A))
+        Bz = sum(Bj * q ** (nk + j) for j, Bj in enumerate(B))
+        out.append(np.linalg.solve(Az, Bz))
+    return np.array(out)
+
+
+def _simulate(A, B, nk, u, e):
+    y = np.zeros_like(u)
+    for t in range(len(u)):
+        acc = e[t].copy()
+        for i, Ai in enumerate(A, 1):
+            if t >= i:
+                acc -= Ai @ y[t - i]
+        for j, Bj in enumerate(B):
+            if t >= nk + j:
+                acc += Bj @ u[t - nk - j]
+        y[t] = acc
+    return y
+
+
+@pytest.fixture(scope="module")
+def arx3_data():
+    """A stable 4x4 ARX(3, 3, 2) with resonant poles, driven open loop (a zero controller), a
+    small equation noise; identification and validation records and the exact FRD."""
+    rng = np.random.default_rng(7)
+    # diagonal third-order dynamics per channel (poles 0.97 e^{+-j 0.3}, 0.5), weak coupling
+    a = np.poly([0.97 * np.exp(0.3j), 0.97 * np.exp(-0.3j), 0.5]).real  # [1, a1, a2, a3]
+    A = [a[i + 1] * np.eye(4) + 0.01 * rng.standard_normal((4, 4)) * (i == 0) for i in range(3)]
+    B = [rng.standard_normal((4, 4)) * 0.1 for _ in range(3)]
+    u = rng.standard_normal((6000, 4))
+    uv = rng.standard_normal((3000, 4))
+    y = _simulate(A, B, 2, u, 1e-3 * rng.standard_normal((6000, 4)))
+    yv = _simulate(A, B, 2, uv, 1e-3 * rng.standard_normal((3000, 4)))
+    f = np.geomspace(10, 4000, 60)
+    K = ct.ss(np.zeros((1, 1)), np.zeros((1, 4)), np.zeros((4, 1)), np.zeros((4, 4)), DT)
+    d = rule.Data(K, uv, yv, f, _arx_response(A, B, 2, f), (10.0, 4000.0), DT)
+    return u, y, d
+
+
+def test_na_rule_finds_the_true_order(arx3_data):
+    u, y, d = arx3_data
+    sel = rule.select_orders(u, y, 2, [1, 2, 3, 4, 6], "auto", None, d, 5.0, 0.5, 1.1)
+    assert (sel.na, sel.nb) == (3, 3)
+    tab = sel.na_table()
+    assert tab[:, 0].tolist() == [1, 2, 3, 4, 6]
+    # below the true order the fit is far off; at and above it within a fraction of a percent
+    assert tab[1, 3] < 90 and tab[2, 3] > 99 and abs(tab[4, 3] - tab[2, 3]) < 1
+    assert tab[:, 6].tolist() == [0, 0, 1, 1, 1]  # the smallest admissible row is the chosen one
+    # the chosen model is exactly fit_arx's (no refit, no change)
+    ref = fit_arx(u, y, 3, 3, 2)
+    np.testing.assert_array_equal(np.array(sel.arx.A), np.array(ref.A))
+    assert sel.order is None and sel.rule == rule.RULE
+
+
+def test_explicit_values_bypass_the_rule(arx3_data):
+    u, y, d = arx3_data
+    sel = rule.select_orders(u, y, 2, [4], 4, 10, d, 5.0, 0.5, 1.1)
+    assert (sel.na, sel.nb, sel.order, sel.rule) == (4, 4, 10, "recipe")
+    assert sel.na_choice is None and sel.order_choice is None and sel.na_table().shape == (0, len(rule.SCORE_COLUMNS))
+
+
+def test_choose_na_against_hand_computed_cases():
+    def s(na, fit, frd, low=np.inf):
+        return rule.Score(na, na, 4 * na, np.full(4, fit), frd, low)
+
+    # best fit 99 (na 30); 20 within 5 points; 10 not; FRD of 20 within 0.5 dB of the best among by-fit
+    c = rule.choose_na([s(10, 90, 0.2), s(20, 95, 0.3), s(30, 99, 0.1)], 10.0, 5.0, 0.5)
+    assert c.index == 1 and c.bounds.fit_min == 94 and c.bounds.frd_max == pytest.approx(0.6)
+    # the FRD bound bites: na 20 fits but is 1 dB worse than na 30
+    assert rule.choose_na([s(20, 95, 1.2), s(30, 99, 0.1)], 10.0, 5.0, 0.5).index == 1
+    # an unstable pole below the band (drift) disqualifies; best fit then comes from the rest
+    c = rule.choose_na([s(20, 93, 0.1, 80.0), s(30, 99, 0.1, 0.04)], 10.0, 5.0, 0.5)
+    assert c.index == 0 and c.bounds.fit_min == 88 and c.pole_filter_applied
+    assert not c.admissible[1]
+    # every candidate drifts: all kept (a plant may have a slow unstable pole)
+    c = rule.choose_na([s(20, 93, 0.1, 1.0), s(30, 99, 0.1, 0.04)], 10.0, 5.0, 0.5)
+    assert c.index == 1 and not c.pole_filter_applied
+    # a diverging candidate (fit -inf) is never the best
+    assert rule.choose_na([s(5, -np.inf, 9.0), s(10, 97, 0.2)], 10.0, 5.0, 0.5).index == 1
+
+
+def test_hsv_cuts_brute_force():
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        h = np.sort(rng.uniform(0.01, 10, 15))[::-1]
+        cuts = rule.hsv_cuts(h, 1.2)
+        brute = [k for k in range(1, 15) if h[k - 1] >= 1.2 * h[k]]
+        assert cuts == brute
+    assert rule.hsv_cuts(np.array([5.0, 5.0, 1.0, 0.999]), 1.1) == [2]  # never inside a pair
+
+
+def test_order_rule_is_the_smallest_passing_cut_by_brute_force():
+    """Two strong and four weak stable modes, driven open loop (a zero controller): the rule's
+    order equals the smallest HSV-gap order that a brute-force scan of every order finds within
+    the bounds, and it truncates the weak modes."""
+    rng = np.random.default_rng(11)
+    blocks, gains = [], []
+    for r, w, g in [(0.99, 0.02, 1.0), (0.98, 0.05, 1.0), (0.9, 0.3, 0.02), (0.85, 0.5, 0.02), (0.8, 0.8, 0.01),
+                    (0.7, 1.1, 0.01)]:
+        blocks.append(r * np.array([[np.cos(w), -np.sin(w)], [np.sin(w), np.cos(w)]]))
+        gains += [g, g]
+    n = 2 * len(blocks)
+    A = np.zeros((n, n))
+    for i, b in enumerate(blocks):
+        A[2 * i:2 * i + 2, 2 * i:2 * i + 2] = b
+    gains = np.array(gains)
+    B = rng.standard_normal((n, 4)) * gains[:, None]
+    C = rng.standard_normal((4, n)) * gains[None, :]
+    full = (A, B, C, np.zeros((4, 4)))
+    f = np.geomspace(10, 4000, 80)
+    K = ct.ss(np.zeros((1, 1)), np.zeros((1, 4)), np.zeros((4, 1)), np.zeros((4, 4)), DT)
+    uv = rng.standard_normal((3000, 4))
+    yv = ct.forced_response(ct.ss(*full, DT), np.arange(3000) * DT, uv.T).outputs.T
+    d = rule.Data(K, uv, yv, f, freqresp(full, f, DT), (10.0, 4000.0), DT)
+    assert rule.score(full, 0, 0, d).fit_worst > 99.99  # the full model reproduces its own record
+    bounds = rule.Bounds(fit_min=97.0, frd_max=0.5)
+    oc = rule.choose_order(full, 0, 0, d, bounds, 1.1)
+    assert oc.n_unstable == 0 and len(oc.hsv) == n
+    passing = [r for r in range(1, n) if bounds.admits(rule.score(balanced_truncation_unstable(*full, r)[:4], 0, 0, d))]
+    expect = min([r for r in passing if r in oc.cuts], default=n)
+    assert oc.order == expect and oc.order < n
+    assert oc.scores[-1].n_states == oc.order and oc.admissible[-1] and not any(oc.admissible[:-1])
+    assert reduced(full, oc.order)[0][0].shape == (oc.order, oc.order)
+
+
+def test_recipe_keys_auto_and_explicit():
+    s = IdentifySpec()
+    assert (s.na, s.nb, s.order) == (20, 20, 18) and s.na_tried == [20]  # 'auto' is not the default (docstring)
+    s = IdentifySpec(na="auto", nb="auto", order="auto")
+    assert s.na_tried == [5, 10, 15, 20, 25, 30] and s.largest_na_nb == (30, 30)
+    s = IdentifySpec(na=12, nb=8, order=18)
+    assert s.na_tried == [12] and s.largest_na_nb == (12, 8)
+    with pytest.raises(Exception, match="na"):
+        IdentifySpec(na="often")
+    with pytest.raises(Exception, match="na_candidates"):
+        IdentifySpec(na_candidates=[])
+
+
+def _identify(stage_chain, tmp_path, identify: dict):
+    import shutil
+
+    from conftest import SMALL, write_recipe
+    from typer.testing import CliRunner
+
+    from ambdesign.cli import app
+
+    shutil.copy(stage_chain("plant")[1] / "plant.h5", tmp_path / "plant.h5")
+    rp = write_recipe(tmp_path / "r.yaml", dict(SMALL, identify=identify))
+    r = CliRunner().invoke(app, ["--quiet", "identify", str(rp), "--out", str(tmp_path), "--force"])
+    assert r.exit_code == 0, r.output
+    return IdentifyArtefact.read(tmp_path / "identify.h5")
+
+
+def test_identify_artefact_states_the_rule(stage_chain, tmp_path):
+    """'auto' on the small recipe's records: the artefact names the rule, the values it chose,
+    the bounds, and tables in which the chosen row is the smallest admissible one."""
+    art = _identify(stage_chain, tmp_path, {"na": "auto", "nb": "auto", "order": "auto"})
+    m = art.metrics
+    assert m["order_rule"] == rule.RULE and m["na_source"] == "auto" and m["order_source"] == "auto"
+    tab = np.asarray(art.reduction["na_scores"])
+    adm = tab[tab[:, 6] == 1]
+    assert adm[:, 0].min() == m["na_chosen"] and m["nb_chosen"] == m["na_chosen"]
+    assert adm[:, 3].min() >= m["order_fit_min_percent"]
+    assert m["n_states"] == m["order_chosen"]
+    otab = np.asarray(art.reduction["order_scores"])
+    if m["order_chosen"] < m["arx_states"]:
+        assert otab[-1, 2] == m["order_chosen"] and otab[-1, 6] == 1 and (otab[:-1, 6] == 0).all()
+        assert m["order_chosen"] in m["order_hsv_cuts"]
+    assert art.model.to_control().nstates == m["order_chosen"]
+
+
+def test_explicit_recipe_values_keep_todays_model(small_chain):
+    """The default (explicit 20, 20, 18) is labelled 'recipe' and gives ARX(20, 20, 2) -> 18."""
+    m = IdentifyArtefact.read(small_chain[1] / "identify.h5").metrics
+    assert (m["order_rule"], m["na_source"], m["order_source"]) == ("recipe", "recipe", "recipe")
+    assert (m["na_chosen"], m["nb_chosen"], m["order_chosen"], m["n_states"]) == (20, 20, 18, 18)
