@@ -640,9 +640,18 @@ class DecisionSpec(Strict):
     """eq. 4.21: beta_i = [||r_i|| >= eps_i], alpha_i = moving average (window k) of beta_i."""
 
     healthy_duration_s: Span = _D("Length of the healthy run whose residual norms set the thresholds eps_i (s).", 2.0)
+    threshold_rule: Literal["safety_factor", "false_alarm_rate"] = _D(
+        "How eps_i comes from the healthy run (ambdesign/detect/decision.py): 'safety_factor' (safety_factor times the "
+        "largest healthy norm) or 'false_alarm_rate' (the Gumbel fit of the healthy block maxima, at "
+        "false_alarms_per_hour). The artefact records the rate each rule's thresholds imply either way.",
+        "safety_factor")
     safety_factor: Annotated[float, Field(ge=1.0, allow_inf_nan=False)] = _D(
-        "Threshold eps_i = this times the largest healthy residual norm (eq. 4.21); larger means fewer false alarms.",
-        3.5)
+        "Threshold eps_i = this times the largest healthy residual norm (eq. 4.21), threshold_rule 'safety_factor'; "
+        "larger means fewer false alarms.", 3.5)
+    false_alarms_per_hour: Annotated[float, Field(gt=0.0, le=100.0, allow_inf_nan=False)] = _D(
+        "Target false alarms per hour of the whole bank (split equally over the residuals), threshold_rule "
+        "'false_alarm_rate'. 1e-2: one per 100 operating hours, about one per two weeks of two-shift machining, "
+        "where a false alarm costs a stop and a restart, not a part or a bearing.", 1e-2)
     window_samples: Annotated[int, Field(ge=1, le=10000)] = _D(
         "Moving-average window k of beta_i (samples), eq. 4.21; longer is slower and steadier.", 100)
     # norm over the last N samples (1: the instantaneous norm of eq. 4.21); 250 = half a period at 20 Hz

@@ -2,6 +2,7 @@
 
 import control as ct
 import numpy as np
+import pytest
 
 from ambdesign.detect.decision import decide, moving_average, threshold, weighted_norm
 
@@ -33,3 +34,47 @@ def test_threshold_no_false_alarm_and_detection_delay():
     # the activation ramps rather than jumps: at most 1/k per sample
     assert np.max(np.abs(np.diff(alpha))) <= 1 / 50 + 1e-12
     np.testing.assert_allclose(weighted_norm(np.array([[3.0, 4.0]])), [5.0])
+
+
+# ---------------------------------------------------------------- false-alarm-rate thresholds ----
+def _healthy_norms(rng, n, W=50, k=20):
+    """The windowed norm (closedloop.decisions, window W) of a 2-channel residual of
+    low-pass-filtered Gaussian noise: i.i.d. Gaussian records through a known filter."""
+    from scipy import signal
+
+    from ambdesign.detect.closedloop import decisions
+
+    e = rng.standard_normal((n + 2000, 2))
+    r = signal.lfilter([0.1], [1.0, -0.9], e, axis=0)[2000:]
+    return decisions(r, [2], np.array([np.inf]), k, 1e-4, W)[0][:, 0]
+
+
+def test_false_alarm_rate_threshold_against_brute_force():
+    """Fit on 2000 blocks for 1e-3 exceedances per block, then count the blocks of 40000 fresh
+    records whose maximum reaches eps: about 40, not 4 or 400; and the rate per hour is the
+    per-block probability times the blocks per hour."""
+    from ambdesign.detect.decision import block_maxima, gumbel_threshold
+
+    rng = np.random.default_rng(5)
+    B, dt, p = 70, 1e-4, 1e-3
+    per_hour = 3600 / (B * dt)
+    g = gumbel_threshold(_healthy_norms(rng, 2000 * B), B, dt, p * per_hour)
+    assert g.blocks_per_hour == pytest.approx(per_hour) and g.p_block == pytest.approx(p) and g.n_blocks == 2000
+    assert g.rate_per_hour(g.eps) == pytest.approx(p * per_hour, rel=1e-9)
+    m = block_maxima(_healthy_norms(rng, 40000 * B), B)
+    hits = int(np.sum(m >= g.eps))
+    assert 20 <= hits <= 80, hits
+    # a bench-sized record (50 blocks) at 1e-2 per block: the count stays within a factor 3
+    g50 = gumbel_threshold(_healthy_norms(rng, 50 * B), B, dt, 1e-2 * per_hour)
+    assert 0.3e-2 <= np.mean(m >= g50.eps) <= 3e-2
+    # fewer alarms asked for: a higher threshold; too few blocks: refused
+    assert gumbel_threshold(_healthy_norms(rng, 2000 * B), B, dt, 1e-6 * per_hour).eps > g.eps
+    with pytest.raises(ValueError, match="at least 10"):
+        gumbel_threshold(np.ones(9 * B), B, dt, 1.0)
+
+
+def test_block_maxima_brute_force():
+    from ambdesign.detect.decision import block_maxima
+
+    x = np.random.default_rng(0).standard_normal(1003)
+    np.testing.assert_array_equal(block_maxima(x, 10), [max(x[i:i + 10]) for i in range(0, 1000, 10)])

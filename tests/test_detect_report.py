@@ -58,7 +58,7 @@ def test_thresholds_scale_the_largest_healthy_norm():
     # a bank of one static "residual" r = y on a stable plant: the norm after arming is |y| over
     # the window, and the threshold is the safety factor times its maximum
     dec = SimpleNamespace(healthy_duration_s=0.05, seed=3, arm_s=0.01, window_samples=1, norm_window_samples=1,
-                          safety_factor=2.0)
+                          safety_factor=2.0, threshold_rule="safety_factor", false_alarms_per_hour=1e-2)
     I4 = np.eye(4)
     res = ct.ss(np.zeros((0, 0)), np.zeros((0, 8)), np.zeros((4, 0)), np.hstack([0 * I4, I4]), DT)
     est = [SimpleNamespace(U=np.eye(4)[:, [i]]) for i in range(4)]
@@ -70,3 +70,13 @@ def test_thresholds_scale_the_largest_healthy_norm():
     assert np.all(th.eps > 0) and np.all(th.eps >= 2.0 * th.healthy_rms)
     # with window 1 the norm is |r| itself: the threshold is 2 max |y| after arming, y = noise + plant response
     assert np.all(th.eps < 2.0 * 0.2 * 10) and np.all(th.healthy_rms > 0.2 * 0.5)
+    assert th.rule == "safety_factor" and th.metrics()["threshold_factor_over_max"] == pytest.approx([2.0] * 4)
+    # the false-alarm rule on the same record: eps from the Gumbel fit of the block maxima (blocks of
+    # norm window + moving-average window = 2 samples), 1e-2 per hour split over the 4 residuals
+    far = rp.healthy_thresholds(bank, plant, K, 1, 0.2, SimpleNamespace(**{**vars(dec), "threshold_rule": "false_alarm_rate"}))
+    assert far.rule == "false_alarm_rate" and far.metrics()["threshold_blocks"] == [200, 2]
+    np.testing.assert_allclose(far.rate_per_hour, 1e-2 / 4, rtol=1e-9)
+    np.testing.assert_allclose(far.healthy_max, th.healthy_max)  # the same healthy record
+    assert np.all(far.eps > far.healthy_max)  # 1e-2 per hour is rarer than once in 200 blocks
+    # the safety-factor thresholds are rarer still by the same fit (their implied rate is recorded)
+    assert np.all(th.rate_per_hour < far.rate_per_hour)

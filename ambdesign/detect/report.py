@@ -5,7 +5,7 @@ record, and the data of Figs. 4.6-4.8."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import control as ct
 import numpy as np
@@ -14,6 +14,7 @@ from ..bench import experiments as ex
 from ..bench.spindle import Spindle
 from ..numerics import spectral_radius
 from . import bank as bk
+from . import decision as dn
 from .closedloop import apply, bank_inputs, decisions, run_loop
 from .gtdf import design_gtdf
 
@@ -141,13 +142,29 @@ def truth_metrics(rep: FrequencyReport) -> dict:
 # ------------------------------------------------------------------ thresholds ---------------------
 @dataclass
 class Thresholds:
-    """Detection thresholds eps_i (safety factor x the largest healthy residual norm after the
-    arming time), the healthy RMS of each norm, the operating point u0 (V) and the residual sizes."""
+    """Detection thresholds eps_i after the recipe's rule (``rule``: ``safety_factor`` or
+    ``false_alarm_rate``, :mod:`ambdesign.detect.decision`), the healthy RMS and maximum of each
+    norm after the arming time, the operating point u0 (V), the residual sizes, and per residual
+    the Gumbel fit of the healthy block maxima (``fits``) with the false-alarm rate per hour it
+    predicts for the chosen eps_i (``rate_per_hour``, under either rule)."""
 
     eps: np.ndarray
     healthy_rms: np.ndarray
     u0: np.ndarray
     sizes: list
+    rule: str = "safety_factor"
+    healthy_max: np.ndarray | None = None
+    fits: list = field(default_factory=list)
+    rate_per_hour: np.ndarray | None = None
+
+    def metrics(self) -> dict:
+        """The rule, its fitted parameters and what it chose, per residual."""
+        return {"threshold_rule": self.rule,
+                "threshold_factor_over_max": (self.eps / self.healthy_max).tolist(),
+                "threshold_false_alarms_per_hour": self.rate_per_hour.tolist(),
+                "threshold_gumbel_loc_sq": [g.loc for g in self.fits],
+                "threshold_gumbel_scale_sq": [g.scale for g in self.fits],
+                "threshold_blocks": [self.fits[0].n_blocks, self.fits[0].block_samples]}
 
 
 def healthy_thresholds(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, noise_std_um: float, dec) -> Thresholds:
@@ -155,7 +172,8 @@ def healthy_thresholds(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, no
 
     ``plant`` is the bench :class:`Spindle` (nonlinear truth at standstill, levitated first; u0 the
     mean command of the record) or a linear (A, B, C, D) (from zero state; u0 = 0).  ``dec`` is the
-    recipe's decision section: seed, arming time (s), windows (samples), safety factor.
+    recipe's decision section: seed, arming time (s), windows (samples), the threshold rule with
+    its safety factor or false-alarm rate per hour.
     """
     dt = bank.dt
     n = int(round(dec.healthy_duration_s / dt))
@@ -170,8 +188,16 @@ def healthy_thresholds(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, no
     sizes = [e.U.shape[1] for e in bank.estimators]
     skip = int(round(dec.arm_s / dt))
     norms, _, _ = decisions(res, sizes, np.full(len(sizes), np.inf), dec.window_samples, dt, dec.norm_window_samples)
-    eps = dec.safety_factor * norms[skip:].max(axis=0)
-    return Thresholds(eps, np.sqrt(np.mean(norms[skip:] ** 2, axis=0)), u0, sizes)
+    h = norms[skip:]
+    block = dec.norm_window_samples + dec.window_samples  # the decision's memory: independent blocks
+    lam = dec.false_alarms_per_hour / len(sizes)  # Bonferroni: the bank's rate at most the recipe's
+    fits = [dn.gumbel_threshold(h[:, i], block, dt, lam) for i in range(len(sizes))]
+    if dec.threshold_rule == "false_alarm_rate":
+        eps = np.array([g.eps for g in fits])
+    else:
+        eps = dec.safety_factor * h.max(axis=0)
+    rate = np.array([g.rate_per_hour(e) for g, e in zip(fits, eps)])
+    return Thresholds(eps, np.sqrt(np.mean(h**2, axis=0)), u0, sizes, dec.threshold_rule, h.max(axis=0), fits, rate)
 
 
 # ------------------------------------------------------------------ figure data --------------------

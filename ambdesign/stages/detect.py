@@ -77,9 +77,14 @@ def run(ctx: StageContext) -> Path:
         "operating_point_u_v": [float(x) for x in th.u0],
         "thresholds_from_model": int(not bench),
         "design_seconds": time.perf_counter() - t0,
+        **th.metrics(),
     })
-    ctx.log(f"thresholds {np.round(th.eps, 4).tolist()} (safety {dec.safety_factor:g} x max over {dec.healthy_duration_s:g} s, "
-            f"{'truth plant' if bench else 'identified model'}); operating point u0 {np.round(th.u0, 3).tolist()} V")
+    how = (f"safety {dec.safety_factor:g} x max" if th.rule == "safety_factor" else
+           f"Gumbel fit of block maxima at {dec.false_alarms_per_hour:g} false alarms/h")
+    ctx.log(f"thresholds {np.round(th.eps, 4).tolist()} ({how} over {dec.healthy_duration_s:g} s, "
+            f"{'truth plant' if bench else 'identified model'}; x{np.round(metrics['threshold_factor_over_max'], 2).tolist()} the "
+            f"healthy max, predicted {np.array2string(th.rate_per_hour, precision=2)} false alarms/h); "
+            f"operating point u0 {np.round(th.u0, 3).tolist()} V")
 
     # ---- figures: Fig. 4.6 (Algorithm 1), 4.7 (gamma), 4.8 (noise), estimator maps ------------
     _figures(ctx, bank, rep)
