@@ -198,3 +198,16 @@ def test_explicit_recipe_values_keep_todays_model(small_chain):
     m = IdentifyArtefact.read(small_chain[1] / "identify.h5").metrics
     assert (m["order_rule"], m["na_source"], m["order_source"]) == ("recipe", "recipe", "recipe")
     assert (m["na_chosen"], m["nb_chosen"], m["order_chosen"], m["n_states"]) == (20, 20, 18, 18)
+
+
+def test_nested_fits_equal_fit_arx_on_the_same_rows(arx3_data):
+    """Each candidate of the one-QR fit equals fit_arx on the same equations (fit_arx on the
+    record with the first a_max - a samples' equations dropped, i.e. the same t0)."""
+    u, y, _ = arx3_data
+    nested = rule.nested_fits(u, y, 2, [1, 3, 5])
+    t0 = max(5, 2 + 5 - 1)
+    for a in (1, 3, 5):
+        drop = t0 - max(a, 2 + a - 1)  # fit_arx's own t0 for ARX(a, a, 2) is max(a, a + 1)
+        ref = fit_arx(u[drop:], y[drop:], a, a, 2)
+        for x, r in zip(nested[a].A + nested[a].B, ref.A + ref.B):
+            np.testing.assert_allclose(x, r, rtol=1e-8, atol=1e-10)

@@ -163,6 +163,42 @@ def choose_order(full, na: int, nb: int, d: Data, bounds: Bounds, gap_ratio: flo
     return oc
 
 
+def nested_fits(u: np.ndarray, y: np.ndarray, nk: int, cands) -> dict[int, ARXModel]:
+    """ARX(a, a, nk) least-squares fits for every a in ``cands`` from one QR factorisation.
+
+    The regressor of the largest candidate is built with its columns interleaved by lag,
+    [-y(t-1), u(t-nk), -y(t-2), u(t-nk-1), ...], so the regressor of ARX(a, a, nk) is its leading
+    (p + m) a columns and its least-squares solution is the triangular solve of the leading block
+    of R from the QR of [Phi | Y] (order-recursive least squares).  All candidates use the rows of
+    the largest (t0 = max(a_max, nk + a_max - 1)): a_max - a fewer equations than
+    :func:`ambdesign.identify.arx.fit_arx` uses for ARX(a, a, nk), which the selection refits.
+    ``residual_std`` is the RMS of each output's residual."""
+    from scipy.linalg import solve_triangular
+
+    N, p = y.shape
+    m = u.shape[1]
+    L = max(cands)
+    t0 = max(L, nk + L - 1)
+    Phi = np.empty((N - t0, (p + m) * L))
+    for j in range(L):
+        c = (p + m) * j
+        Phi[:, c:c + p] = -y[t0 - 1 - j: N - 1 - j]
+        Phi[:, c + p:c + p + m] = u[t0 - nk - j: N - nk - j]
+    sc = np.maximum(np.sqrt(np.mean(Phi**2, axis=0)), 1e-300)
+    nc = Phi.shape[1]
+    Phi /= sc
+    R = np.linalg.qr(np.hstack([Phi, y[t0:]]), mode="r")
+    out = {}
+    for a in cands:
+        k = (p + m) * a
+        th = solve_triangular(R[:k, :k], R[:k, nc:]) / sc[:k, None]
+        A = [th[(p + m) * j:(p + m) * j + p].T for j in range(a)]
+        B = [th[(p + m) * j + p:(p + m) * (j + 1)].T for j in range(a)]
+        res = np.sqrt(np.sum(R[k:, nc:] ** 2, axis=0) / (N - t0))
+        out[a] = ARXModel(A=A, B=B, nk=nk, residual_std=res)
+    return out
+
+
 @dataclass
 class Selection:
     """What the rule chose, and every candidate's scores (the tables of the identify artefact)."""
@@ -192,14 +228,16 @@ def select_orders(u: np.ndarray, y: np.ndarray, nk: int, na_candidates, nb, orde
     (``order`` "auto", an int, or None for the full realisation) by the rule of the module
     docstring, on the identification record ``u`` (N, 4) V, ``y`` (N, 4) um and the data ``d``.
 
-    ``nb`` is an int or "auto" (nb = na). The chosen ARX is refitted by nothing: the model
-    returned is the candidate's own fit, so an explicit na gives exactly :func:`fit_arx`'s.
+    ``nb`` is an int or "auto" (nb = na; the candidates are then scored on :func:`nested_fits`).
+    The model returned is :func:`fit_arx`'s for the chosen orders, exactly what an explicit na
+    gives.
     """
     cands = sorted(set(int(a) for a in na_candidates))
     fits, scores = [], []
+    nested = nested_fits(u, y, nk, cands) if nb == "auto" and len(cands) > 1 else None
     for na in cands:
         nb_ = na if nb == "auto" else int(nb)
-        arx = fit_arx(u, y, na, nb_, nk)
+        arx = nested[na] if nested else fit_arx(u, y, na, nb_, nk)
         full = realise(arx)
         fits.append((arx, full))
         scores.append(score(full, na, nb_, d) if len(cands) > 1 or order == "auto" else None)
@@ -210,6 +248,9 @@ def select_orders(u: np.ndarray, y: np.ndarray, nk: int, na_candidates, nb, orde
         nc, i = None, 0
     arx, full = fits[i]
     na_, nb_ = arx.na, arx.nb
+    if nested:  # the chosen na refitted on its own rows: exactly the model an explicit na gives
+        arx = fit_arx(u, y, na_, nb_, nk)
+        full = realise(arx)
     if order != "auto":
         return Selection(RULE if nc else "recipe", na_, nb_, order, arx, full, nc, None, nc.bounds if nc else None)
     bounds = nc.bounds if nc else Bounds(scores[0].fit_worst - fit_tol, scores[0].frd_median_db + frd_tol)

@@ -83,7 +83,7 @@ def run(ctx: StageContext) -> Path:
            f"Gumbel fit of block maxima at {dec.false_alarms_per_hour:g} false alarms/h")
     ctx.log(f"thresholds {np.round(th.eps, 4).tolist()} ({how} over {dec.healthy_duration_s:g} s, "
             f"{'truth plant' if bench else 'identified model'}; x{np.round(metrics['threshold_factor_over_max'], 2).tolist()} the "
-            f"healthy max, predicted {np.array2string(th.rate_per_hour, precision=2)} false alarms/h); "
+            f"healthy max, predicted {[float(f'{x:.2g}') for x in th.rate_per_hour]} false alarms/h); "
             f"operating point u0 {np.round(th.u0, 3).tolist()} V")
 
     # ---- figures: Fig. 4.6 (Algorithm 1), 4.7 (gamma), 4.8 (noise), estimator maps ------------
