@@ -193,10 +193,10 @@ def test_identify_artefact_states_the_rule(stage_chain, tmp_path):
     assert art.model.to_control().nstates == m["order_chosen"]
 
 
-def test_explicit_recipe_values_keep_todays_model(small_chain):
+def test_explicit_recipe_values_keep_todays_model(stage_chain):
     """The default (explicit 20, 20, 18) is labelled 'recipe' and gives ARX(20, 20, 2) -> 18."""
-    m = IdentifyArtefact.read(small_chain[1] / "identify.h5").metrics
-    assert (m["order_rule"], m["na_source"], m["order_source"]) == ("recipe", "recipe", "recipe")
+    m = IdentifyArtefact.read(stage_chain("identify")[1] / "identify.h5").metrics
+    assert m["order_rule"] == "recipe" and "na_source" not in m and "order_fit_min_percent" not in m
     assert (m["na_chosen"], m["nb_chosen"], m["order_chosen"], m["n_states"]) == (20, 20, 18, 18)
 
 
