@@ -68,3 +68,64 @@ def freqresp_schur(sys, f_hz, dt: float) -> np.ndarray:
         M[np.diag_indices(n)] += zk
         out[k] = Ct @ sla.solve_triangular(M, Bt, check_finite=False) + D
     return out
+
+
+#: largest 2-norm condition number of the eigenvector matrix for which :func:`freqresp_modal`
+#: uses the modal form; above it (a near-defective A) it falls back to :func:`freqresp`.  The
+#: modal form's error grows like eps * cond(V) beyond the LU solve's, so 1e4 keeps it within
+#: four digits of the solve (about 1e-12 relative on the stabilise search's controllers, whose
+#: cond(V) is 6 to 200).
+MODAL_COND_MAX = 1e4
+
+
+def freqresp_modal(sys, f_hz, dt: float, cond_max: float = MODAL_COND_MAX) -> np.ndarray:
+    """The frequency response C (zI - A)^-1 B + D (as :func:`freqresp`, (F, ny, nu)) on all
+    frequencies at once from one eigen-decomposition A = V diag(lambda) V^-1:
+
+        G(z) = (C V) diag(1 / (z - lambda)) (V^-1 B) + D,
+
+    O(n^3 + F ny n nu) instead of F LU solves of order n.  When the eigenvector matrix is
+    ill-conditioned (2-norm condition number above ``cond_max``, a near-defective A) or not
+    finite, the result is that of :func:`freqresp` (one LU solve per frequency), so the answer is
+    never worse than about ``eps * cond_max`` relative to the solve.
+
+    Parameters
+    ----------
+    sys : StateSpace or (A, B, C, D)
+        The system (discrete when ``dt`` > 0).
+    f_hz : (F,) array_like
+        Frequencies (Hz).
+    dt : float
+        Sample time (s); 0 for continuous time (G(j 2 pi f)).
+    cond_max : float
+        Largest accepted cond(V); see :data:`MODAL_COND_MAX`.
+
+    Returns
+    -------
+    (F, ny, nu) complex array
+    """
+    A, B, C, D = matrices(sys)
+    f = np.atleast_1d(np.asarray(f_hz, float))
+    if A.shape[0] == 0:
+        return np.broadcast_to(D.astype(complex), (len(f),) + D.shape).copy()
+    lam, V = np.linalg.eig(A)
+    if not modal_ok(V, cond_max):
+        return freqresp(sys, f_hz, dt)
+    CV, VB = C @ V, np.linalg.solve(V, B.astype(complex))
+    ny, nu = D.shape
+    W = (CV.T[:, :, None] * VB[:, None, :]).reshape(len(lam), ny * nu)  # residue of mode k: CV[:, k] VB[k, :]
+    return (modal_kernel(lam, f, dt) @ W).reshape(len(f), ny, nu) + D[None]
+
+
+def modal_ok(V: np.ndarray, cond_max: float = MODAL_COND_MAX) -> bool:
+    """True when the eigenvector matrix ``V`` is finite and its 2-norm condition number is at
+    most ``cond_max``: the test by which the modal evaluations fall back to the LU solve."""
+    return bool(np.all(np.isfinite(V)) and np.linalg.cond(V) <= cond_max)
+
+
+def modal_kernel(lam: np.ndarray, f_hz: np.ndarray, dt: float) -> np.ndarray:
+    """1 / (z - lambda_k) at z = e^{j 2 pi f dt} (j 2 pi f for dt = 0): the (F, n) matrix that
+    maps the residues of the modes ``lam`` to the frequency response."""
+    f = np.asarray(f_hz, float)
+    z = np.exp(2j * np.pi * f * dt) if dt else 2j * np.pi * f
+    return 1.0 / (z[:, None] - lam[None, :])
