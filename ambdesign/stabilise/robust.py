@@ -13,8 +13,110 @@ drift of the flexible modes with spin speed.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from ..lti import matrices, modal_kernel, modal_ok
+
+#: largest cond(V) of a closed loop's eigenvectors for which :func:`loop_modes` gives the
+#: sensitivity residues.  The loops of the search have cond(V) from 1e2 to 1e5 (the integrators
+#: and the lightly damped modes near the unit circle); on 300 of them the modal per-axis peak
+#: agrees with the LU-solved one to 2e-11 dB whatever cond(V) was, and the error bound
+#: eps * cond(V) stays at 2e-10 relative at 1e6.
+LOOP_COND_MAX = 1e6
+
+
+def _bandwidth(worst: np.ndarray, f_hz: np.ndarray) -> float:
+    """The sensitivity bandwidth: the first frequency where the worst axis reaches -3 dB (the
+    last frequency when it never does)."""
+    above = np.nonzero(worst > 1 / np.sqrt(2))[0]
+    return float(f_hz[above[0]]) if len(above) else float(f_hz[-1])
+
+
+def _output_axes(Pf: np.ndarray, Kf: np.ndarray, f_hz: np.ndarray):
+    """S_o = (I + P K)^-1 at each frequency, |diag S_o| (F, p), the worst axis per frequency and
+    the sensitivity bandwidth."""
+    So = np.linalg.inv(np.eye(Pf.shape[1]) + Pf @ Kf)
+    d = np.abs(np.diagonal(So, axis1=1, axis2=2))
+    worst = d.max(axis=1)
+    return So, d, worst, _bandwidth(worst, f_hz)
+
+
+@dataclass
+class LoopModes:
+    """The closed loop of a plant P and a controller K (u = K e, e = -y) as a realisation of
+    S_o = (I + P K)^-1 in its eigen-coordinates (see :func:`loop_modes`): the closed-loop poles
+    ``lam`` (N,) and, when the modal form is accurate, the residues ``W`` (N, p) of diag S_o,
+    S_o,ii(z) = 1 + sum_k W[k, i] / (z - lam_k); None otherwise."""
+
+    lam: np.ndarray
+    W: np.ndarray | None
+
+    @property
+    def radius(self) -> float:
+        """Closed-loop spectral radius (1/sample)."""
+        return float(np.max(np.abs(self.lam)))
+
+
+def loop_modes(P, K, cond_max: float = LOOP_COND_MAX) -> LoopModes:
+    """Closed-loop poles and per-axis sensitivity residues of plant ``P`` with controller ``K``.
+
+    With x = [x_P, x_K], u = C_K x_K and e = -(C_P x_P + d), the output sensitivity (y = S_o d)
+    is realised by A_cl = [[A_P, B_P C_K], [-B_K C_P, A_K]], B_cl = [0; -B_K], C_cl = [C_P, 0],
+    D_cl = I (strictly proper P and K).  One eigen-decomposition A_cl = V diag(lam) V^-1 gives
+    the poles (the stability test) and the residues of the diagonal of S_o,
+    W[k, i] = (C_cl V)[i, k] (V^-1 B_cl)[k, i], so S_o's diagonal on any grid costs O(F N p).
+
+    Parameters
+    ----------
+    P, K : (A, B, C, D) tuples or StateSpace
+        Plant (p outputs, m inputs) and controller (p inputs, m outputs), same sample time.
+    cond_max : float
+        Largest cond(V) for the residues (:func:`ambdesign.lti.modal_ok`); above it, or with a
+        feedthrough in P or K, ``W`` is None and the caller evaluates S_o on the grid.
+
+    Returns
+    -------
+    LoopModes
+    """
+    Ap, Bp, Cp, Dp = matrices(P)
+    Ak, Bk, Ck, Dk = matrices(K)
+    Acl = np.block([[Ap, Bp @ Ck], [-Bk @ Cp, Ak]])
+    lam, V = np.linalg.eig(Acl)
+    if np.any(Dp) or np.any(Dk) or not modal_ok(V, cond_max):
+        return LoopModes(lam, None)
+    n = Ap.shape[0]
+    CV = Cp @ V[:n]
+    VB = np.linalg.solve(V, np.vstack([np.zeros((n, Bk.shape[1])), -Bk]).astype(complex))
+    return LoopModes(lam, CV.T * VB)
+
+
+def axis_peak_modal(modes: LoopModes, f_hz: np.ndarray, dt: float) -> dict:
+    """:func:`axis_peak` from the closed loop's modes (``modes.W`` not None) instead of the
+    plant's and controller's frequency responses: the same figures to rounding (about 1e-12
+    relative on the bench model), at O(F N p) per grid."""
+    d = np.abs(1.0 + modal_kernel(modes.lam, f_hz, dt) @ modes.W)
+    worst = d.max(axis=1)
+    return {"peak_axis_db": float(20 * np.log10(worst.max())), "bandwidth_hz": _bandwidth(worst, f_hz)}
+
+
+def axis_peak(Pf: np.ndarray, Kf: np.ndarray, f_hz: np.ndarray) -> dict:
+    """The two figures of :func:`sensitivity_figures` a weight search ranks by, and nothing else
+    (no singular values, no input sensitivity): the per-axis output-sensitivity peak
+    ``peak_axis_db`` (dB; the diagonal of S_o = (I + P K)^-1, ISO 14839-3 style) and the
+    sensitivity bandwidth ``bandwidth_hz`` (Hz).  The same arithmetic as
+    :func:`sensitivity_figures`, so both give the same bits.
+
+    Parameters
+    ----------
+    Pf, Kf : (F, p, m), (F, m, p) complex arrays
+        Plant and controller frequency responses (K maps e = -y to u).
+    f_hz : (F,) array
+        Their frequencies (Hz).
+    """
+    _, _, worst, bw = _output_axes(Pf, Kf, f_hz)
+    return {"peak_axis_db": float(20 * np.log10(worst.max())), "bandwidth_hz": bw}
 
 
 def sensitivity_figures(Pf: np.ndarray, Kf: np.ndarray, f_hz: np.ndarray) -> dict:
@@ -22,14 +124,9 @@ def sensitivity_figures(Pf: np.ndarray, Kf: np.ndarray, f_hz: np.ndarray) -> dic
     e = -y to u) at each frequency: per-axis (diagonal, ISO 14839-3 style) and singular-value
     peaks in dB, the sensitivity bandwidth (first frequency where the worst axis reaches -3 dB)
     and the per-loop disk margins from the diagonal of S_i (loop-at-a-time, skew 0)."""
-    I = np.eye(Pf.shape[1])
-    So = np.linalg.inv(I + Pf @ Kf)
+    So, d, worst, bw = _output_axes(Pf, Kf, f_hz)
     Si = np.linalg.inv(np.eye(Kf.shape[1]) + Kf @ Pf)
-    d = np.abs(np.diagonal(So, axis1=1, axis2=2))
-    worst = d.max(axis=1)
     sv = np.linalg.svd(So, compute_uv=False)[:, 0]
-    above = np.nonzero(worst > 1 / np.sqrt(2))[0]
-    bw = float(f_hz[above[0]]) if len(above) else float(f_hz[-1])
     si = np.diagonal(Si, axis1=1, axis2=2)
     si_sv = np.linalg.svd(Si, compute_uv=False)[:, 0]
     alpha = 1.0 / np.max(np.abs(si - 0.5), axis=0)  # disk margin per input loop (Seiler et al. 2020)
