@@ -5,21 +5,34 @@ A candidate is feasible when its closed loop is stable with the model and with t
 models, and the loop on the measured FRD follows the model's (Nyquist consistency).  Its score is
 the worst per-axis output-sensitivity peak over the FRD (at the sweep frequencies) and over the
 three models (dense grid), plus a penalty per Hz of sensitivity bandwidth below the goal.  Random
-search over the log-weights, then Nelder-Mead from the best few (scipy.optimize)."""
+search over the log-weights, then Nelder-Mead from the best few (scipy.optimize).
+
+Cost (issue 19): a candidate is decided as early as its data allow (Riccati failure, an unstable
+loop with a design model, then the Nyquist consistency on the FRD's few points, before the dense
+grid); the controller's frequency response comes from one eigen-decomposition on both grids
+(:func:`ambdesign.lti.freqresp_modal`); the plants' responses are computed once per design set;
+only the two figures the score needs are computed per candidate, the full sensitivity figures
+once for the chosen one.  The searches of several goals are independent and run as Dask tasks
+(:func:`search_goals`), each search whole in one task, so the result does not depend on the
+number of workers."""
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+import sys
+import threading
 from dataclasses import dataclass, field
 
 import control as ct
 import numpy as np
 from scipy.optimize import minimize
 
-from ..lti import freqresp
+from ..lti import freqresp, freqresp_modal
 from ..numerics import closed_loop_radius
 from ..recipe import LQGiSearch
 from .lqgi import LQGi, design_lqgi
-from .robust import nyquist_consistency_deg, resonance_grid, sensitivity_figures, shift_modes
+from .robust import axis_peak, axis_peak_modal, loop_modes, nyquist_consistency_deg, resonance_grid, sensitivity_figures, shift_modes
 
 INFEASIBLE = 100.0
 PARAMS = ["q_i", "r_u", "w_u", "v_y", "w_state", "rear_q_y", "rear_r_u", "q_dy"]
@@ -54,10 +67,16 @@ class DesignSet:
         self.P_dense = [freqresp(m, self.f_dense, self.dt) for m in self.models]
         self.P_model_at_frd = freqresp(self.model, self.f_frd, self.dt)
         self.ss = [ct.ss(*m, self.dt) for m in self.models]
+        self.f_all = np.concatenate([self.f_frd, self.f_dense])  # one controller response for both grids
 
 
 @dataclass
 class Candidate:
+    """One weight set: log10 weights ``lg``, score (dB, lower is better), feasibility and why not,
+    the design, and its figures on the FRD (``frd``) and on the design models (``model``, one dict
+    per model): the full :func:`sensitivity_figures` for the chosen candidate of a search, only
+    the ranked figures of :func:`axis_peak` for the others (None when decided before the sweep)."""
+
     lg: np.ndarray
     score: float
     feasible: bool
@@ -68,37 +87,94 @@ class Candidate:
     nyquist_deg: float = np.nan
 
 
-def evaluate(lg, ds: DesignSet, bw_min: float) -> Candidate:
+def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool = False) -> Candidate:
+    """Design the LQGi of log10 weights ``lg`` and score it on ``ds`` (see the module docstring).
+
+    Parameters
+    ----------
+    lg : (8,) array_like
+        log10 weights in the order of :data:`PARAMS`.
+    ds : DesignSet
+        Model, mode-shifted models, FRD and grids.
+    bw_min : float
+        Bandwidth goal (Hz); each Hz below it costs 2 dB of score.
+    full : bool
+        Compute every sensitivity figure (for the chosen candidate), not only the ranked two.
+    legacy : bool
+        The evaluation before issue 19 (one LU solve per frequency, every figure, the FRD and the
+        dense grid before the Nyquist test), kept for ``benchmarks/bench_stabilise.py``; the same
+        scores to rounding.
+
+    Returns
+    -------
+    Candidate
+    """
+    lg = np.asarray(lg)
     try:
-        L = design_lqgi(*ds.model[:3], ds.dt, **weights(lg))
+        L = design_lqgi(*ds.model[:3], ds.dt, **weights(lg), solver="scipy" if legacy else "slycot")
     except (np.linalg.LinAlgError, ValueError) as exc:
-        return Candidate(np.asarray(lg), INFEASIBLE + 20, False, f"Riccati: {exc}")
+        return Candidate(lg, INFEASIBLE + 20, False, f"Riccati: {exc}")
     K = L.controller
+    if legacy:
+        return _evaluate_legacy(lg, L, K, ds, bw_min)
+    loops = []
+    for i, P in enumerate(ds.models):  # decided at the first design model the loop is unstable with
+        loops.append(loop_modes(P, K))
+        if loops[-1].radius >= 1.0:
+            rho = loops[-1].radius
+            return Candidate(lg, INFEASIBLE + 10 * rho, False, f"unstable on design model {i} (rho {rho:.4f})", L)
+    on_grid = full or any(lp.W is None for lp in loops)
+    Kall = freqresp_modal(K, ds.f_all if on_grid else ds.f_frd, ds.dt)
+    Kf, Kd = Kall[: len(ds.f_frd)], Kall[len(ds.f_frd):]
+    ny = nyquist_consistency_deg(ds.P_frd, ds.P_model_at_frd, Kf)
+    if ny > ds.nyquist_max_deg:  # decided: the dense figures cannot make it feasible
+        return _ranked(lg, L, None, None, ny, ds.nyquist_max_deg, bw_min)
+    if full:
+        frd = sensitivity_figures(ds.P_frd, Kf, ds.f_frd)
+        mods = [sensitivity_figures(P, Kd, ds.f_dense) for P in ds.P_dense]
+    else:
+        frd = axis_peak(ds.P_frd, Kf, ds.f_frd)
+        mods = [axis_peak(P, Kd, ds.f_dense) if lp.W is None else axis_peak_modal(lp, ds.f_dense, ds.dt)
+                for P, lp in zip(ds.P_dense, loops)]
+    return _ranked(lg, L, frd, mods, ny, ds.nyquist_max_deg, bw_min)
+
+
+def _evaluate_legacy(lg, L: LQGi, K, ds: DesignSet, bw_min: float) -> Candidate:
+    """The evaluation before issue 19: python-control's closed loops, one LU solve per frequency
+    on both grids and every figure of every candidate."""
     for i, P in enumerate(ds.ss):
         rho = closed_loop_radius(P, K)
         if rho >= 1.0:
-            return Candidate(np.asarray(lg), INFEASIBLE + 10 * rho, False, f"unstable on design model {i} (rho {rho:.4f})", L)
+            return Candidate(lg, INFEASIBLE + 10 * rho, False, f"unstable on design model {i} (rho {rho:.4f})", L)
     Kf = freqresp(K, ds.f_frd, ds.dt)
     frd = sensitivity_figures(ds.P_frd, Kf, ds.f_frd)
     ny = nyquist_consistency_deg(ds.P_frd, ds.P_model_at_frd, Kf)
     Kd = freqresp(K, ds.f_dense, ds.dt)
     mods = [sensitivity_figures(P, Kd, ds.f_dense) for P in ds.P_dense]
+    return _ranked(lg, L, frd, mods, ny, ds.nyquist_max_deg, bw_min)
+
+
+def _ranked(lg, L: LQGi, frd, mods, ny: float, ny_max: float, bw_min: float) -> Candidate:
+    """The candidate's score: INFEASIBLE + ny / 90 when the FRD loop departs from the model by
+    more than ``ny_max`` degrees, else the worst per-axis peak plus 2 dB per Hz of bandwidth
+    below ``bw_min``."""
+    if ny > ny_max:
+        return Candidate(lg, INFEASIBLE + ny / 90, False, f"FRD loop departs from the model by {ny:.0f} deg",
+                         L, frd, mods, ny)
     peak = max([frd["peak_axis_db"]] + [m["peak_axis_db"] for m in mods])
     bw = min(frd["bandwidth_hz"], mods[0]["bandwidth_hz"])
-    score = peak + 2.0 * max(0.0, bw_min - bw)
-    if ny > ds.nyquist_max_deg:
-        return Candidate(np.asarray(lg), INFEASIBLE + ny / 90, False, f"FRD loop departs from the model by {ny:.0f} deg",
-                         L, frd, mods, ny)
-    return Candidate(np.asarray(lg), score, True, "", L, frd, mods, ny)
+    return Candidate(lg, peak + 2.0 * max(0.0, bw_min - bw), True, "", L, frd, mods, ny)
 
 
-def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None) -> tuple[Candidate, list[Candidate]]:
+def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, legacy: bool = False
+           ) -> tuple[Candidate, list[Candidate]]:
     """Random search, then Nelder-Mead polish of the best ``n_polish`` feasible candidates.
-    Returns the best candidate and the ranked list of the random stage."""
+    Returns the best candidate (with its full figures) and the ranked list of the random stage.
+    ``legacy`` selects the evaluation before issue 19 (see :func:`evaluate`)."""
     bounds = np.array([spec.log10_q_i, spec.log10_r_u, spec.log10_w_u, spec.log10_v_y, spec.log10_w_state,
                        spec.log10_rear_q_y, spec.log10_rear_r_u, spec.log10_q_dy], float)
     rng = np.random.default_rng(spec.seed)
-    cands = [evaluate(rng.uniform(bounds[:, 0], bounds[:, 1]), ds, bw_min) for _ in range(spec.n_random)]
+    cands = [evaluate(rng.uniform(bounds[:, 0], bounds[:, 1]), ds, bw_min, legacy=legacy) for _ in range(spec.n_random)]
     cands.sort(key=lambda c: c.score)
     feas = [c for c in cands if c.feasible]
     log(f"{len(feas)} of {len(cands)} random candidates feasible; best score {cands[0].score:.2f}")
@@ -106,10 +182,89 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None) -
     for c in feas[: spec.n_polish]:
         if spec.polish_evals == 0:
             break
-        res = minimize(lambda x: evaluate(np.clip(x, bounds[:, 0], bounds[:, 1]), ds, bw_min).score, c.lg,
-                       method="Nelder-Mead", options=dict(maxfev=spec.polish_evals, xatol=0.01, fatol=0.005))
-        p = evaluate(np.clip(res.x, bounds[:, 0], bounds[:, 1]), ds, bw_min)
+        res = minimize(lambda x: evaluate(np.clip(x, bounds[:, 0], bounds[:, 1]), ds, bw_min, legacy=legacy).score,
+                       c.lg, method="Nelder-Mead", options=dict(maxfev=spec.polish_evals, xatol=0.01, fatol=0.005))
+        p = evaluate(np.clip(res.x, bounds[:, 0], bounds[:, 1]), ds, bw_min, legacy=legacy)
         log(f"polished {c.score:.2f} -> {p.score:.2f}")
         if p.score < best.score:
             best = p
+    if best.feasible and not legacy:
+        best = evaluate(best.lg, ds, bw_min, full=True)  # the same score, every figure
     return best, cands
+
+
+def default_workers() -> int:
+    """Worker processes for independent searches: ``AMB_WORKERS`` (default 2, the cores of the
+    bench PC); 1 runs everything in this process."""
+    return max(1, int(os.environ.get("AMB_WORKERS", 2)))
+
+
+def _can_fork() -> bool:
+    """Forked Dask workers start in 0.1 s (spawned ones import numpy, scipy and control again,
+    1.5 s each); forking is safe only from a single-threaded process, and a process that is
+    itself a worker (a daemon, or a dask.distributed worker of the zoo) already shares the cores."""
+    if not sys.platform.startswith("linux") or threading.active_count() > 1:
+        return False
+    if multiprocessing.current_process().daemon:
+        return False
+    if "distributed" in sys.modules:
+        try:
+            sys.modules["distributed"].get_worker()
+            return False
+        except ValueError:
+            pass
+    return True
+
+
+def _search_task(ds: DesignSet, spec: LQGiSearch, bw_min: float, legacy: bool) -> tuple:
+    """One goal's whole search in a worker process, BLAS pinned to one thread (threadpoolctl);
+    its log lines are returned, not printed, so the stage's log stays in order."""
+    from threadpoolctl import threadpool_limits
+
+    lines: list[str] = []
+    with threadpool_limits(limits=1):
+        best, cands = search(ds, spec, bw_min, log=lines.append, legacy=legacy)
+    return best, cands, lines
+
+
+def search_goals(ds: DesignSet, goals: dict, workers: int | None = None, log=lambda s: None,
+                 legacy: bool = False) -> dict:
+    """:func:`search` for every goal, as independent Dask tasks on ``workers`` processes
+    (:func:`default_workers` when None; the processes scheduler, forked workers, one BLAS thread
+    each).  With one worker, or where forking is unsafe (see :func:`_can_fork`), the searches
+    run one after the other in this process.  Each search is one task, so the designs are the
+    same for any number of workers.
+
+    Parameters
+    ----------
+    ds : DesignSet
+    goals : dict
+        name -> (LQGiSearch, bandwidth goal in Hz).
+    workers : int, optional
+    log : callable
+        Receives each search's progress lines prefixed by its name (as they happen in this
+        process, after the search from a worker).
+    legacy : bool
+        The evaluation before issue 19 (see :func:`evaluate`).
+
+    Returns
+    -------
+    dict
+        name -> (best Candidate, ranked random candidates), in the order of ``goals``.
+    """
+    n = min(default_workers() if workers is None else workers, len(goals))
+    if n <= 1 or not _can_fork():
+        return {name: search(ds, spec, bw, log=lambda s, name=name: log(f"{name}: {s}"), legacy=legacy)
+                for name, (spec, bw) in goals.items()}
+    import dask
+
+    log(f"searching {', '.join(goals)} on {n} worker processes")
+    tasks = [dask.delayed(_search_task, pure=False)(ds, spec, bw, legacy) for spec, bw in goals.values()]
+    with dask.config.set({"multiprocessing.context": "fork"}):
+        out = dask.compute(*tasks, scheduler="processes", num_workers=n)
+    res = {}
+    for name, (best, cands, lines) in zip(goals, out):
+        for line in lines:
+            log(f"{name}: {line}")
+        res[name] = (best, cands)
+    return res

@@ -21,7 +21,7 @@ from ..gates import GateBook, iso_zone
 from ..figures import stabilise as figs
 from ..numerics import closed_loop_radius
 from ..stabilise import gate as gt
-from ..stabilise.search import PARAMS, DesignSet, search, weights
+from ..stabilise.search import PARAMS, DesignSet, search_goals, weights
 from .context import StageContext
 
 E_NAMES = [f"e{i}" for i in range(1, 5)]
@@ -41,13 +41,13 @@ def run(ctx: StageContext) -> Path:
     spec = ctx.recipe.stabilise
     inp = _read_inputs(ctx)
     ds = DesignSet(inp.model, inp.dt, inp.f_frd, inp.P_frd, spec.mode_shift_fraction, spec.nyquist_phase_max_deg)
+    goals = {name: (g.search, g.bandwidth_min_hz) for name, g in (("lqgi", spec.lqgi), ("liftoff", spec.liftoff))}
+    ctx.log("searching LQGi weights: " + ", ".join(f"{k} (bandwidth >= {bw:g} Hz)" for k, (_, bw) in goals.items()))
     chosen, tables = {}, {}
-    for name, goal in (("lqgi", spec.lqgi), ("liftoff", spec.liftoff)):
-        ctx.log(f"{name}: searching LQGi weights (bandwidth >= {goal.bandwidth_min_hz:g} Hz)")
-        best, cands = search(ds, goal.search, goal.bandwidth_min_hz, log=ctx.log)
+    for name, (best, cands) in search_goals(ds, goals, log=ctx.log).items():
         if not best.feasible:
             raise GateError(f"stabilise.{name}: no feasible LQGi among the candidates (best: {best.why}); "
-                            "widen stabilise.{name}.search bounds or check the identified model")
+                            f"widen stabilise.{name}.search bounds or check the identified model")
         chosen[name], tables[name] = best, gt.candidate_table(cands)
         ctx.log(f"{name}: score {best.score:.2f} dB, FRD per-axis peak {best.frd['peak_axis_db']:.2f} dB, "
                 f"bandwidth {best.model[0]['bandwidth_hz']:.1f} Hz")
