@@ -3,6 +3,8 @@ the modal per-axis sensitivity against python-control's feedback and the inverse
 SLICOT Riccati solution against scipy's, each candidate's score against the evaluation before
 issue 19 (kept as ``legacy``), and the search's result independent of the number of workers."""
 
+import os
+
 import control as ct
 import numpy as np
 import pytest
@@ -114,9 +116,18 @@ def test_search_is_the_same_on_any_number_of_workers(ds, monkeypatch):
     goals = {"a": (SPEC, 16.0), "b": (SPEC.model_copy(update={"seed": 1}), 5.0)}
     one = S.search_goals(ds, goals, workers=1)
     monkeypatch.setattr(S, "_can_fork", lambda: True)
+    search = S.search
+
+    def in_process(*a, log, **k):  # forked workers inherit the patch: each search names its process
+        log(f"pid {os.getpid()}")
+        return search(*a, log=log, **k)
+
+    monkeypatch.setattr(S, "search", in_process)
     lines = []
     two = S.search_goals(ds, goals, workers=2, log=lines.append)
     assert any("on 2 worker processes" in s for s in lines)
+    pids = {s.split(": ")[0]: s.split("pid ")[1] for s in lines if "pid " in s}
+    assert len(set(pids.values())) == 2 and str(os.getpid()) not in pids.values()  # two workers, not this one
     for k in goals:
         (b1, c1), (b2, c2) = one[k], two[k]
         np.testing.assert_array_equal(b1.lg, b2.lg)
@@ -124,7 +135,7 @@ def test_search_is_the_same_on_any_number_of_workers(ds, monkeypatch):
         np.testing.assert_array_equal(b1.lqgi.controller.A, b2.lqgi.controller.A)
         assert [c.score for c in c1] == [c.score for c in c2]
     # and the same design as the evaluation before issue 19
-    old, _ = S.search(ds, goals["a"][0], 16.0, legacy=True)
+    old, _ = search(ds, goals["a"][0], 16.0, legacy=True)
     np.testing.assert_allclose(one["a"][0].lg, old.lg, rtol=1e-9)
     np.testing.assert_allclose(one["a"][0].lqgi.controller.A, old.lqgi.controller.A, rtol=1e-6, atol=1e-9)
 

@@ -216,6 +216,18 @@ def _can_fork() -> bool:
     return True
 
 
+def _worker_init():
+    """A forked worker neither runs the command's SIGTERM/SIGHUP handler (which removes the
+    parent's temporaries) nor more than one BLAS thread."""
+    import signal
+
+    from threadpoolctl import threadpool_limits
+
+    for s in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(s, signal.SIG_DFL)
+    threadpool_limits(limits=1)
+
+
 def _search_task(ds: DesignSet, spec: LQGiSearch, bw_min: float, legacy: bool) -> tuple:
     """One goal's whole search in a worker process, BLAS pinned to one thread (threadpoolctl);
     its log lines are returned, not printed, so the stage's log stays in order."""
@@ -260,8 +272,8 @@ def search_goals(ds: DesignSet, goals: dict, workers: int | None = None, log=lam
 
     log(f"searching {', '.join(goals)} on {n} worker processes")
     tasks = [dask.delayed(_search_task, pure=False)(ds, spec, bw, legacy) for spec, bw in goals.values()]
-    with dask.config.set({"multiprocessing.context": "fork"}):
-        out = dask.compute(*tasks, scheduler="processes", num_workers=n)
+    with dask.config.set({"multiprocessing.context": "fork"}):  # chunksize 1: one search per worker, not a batch
+        out = dask.compute(*tasks, scheduler="processes", num_workers=n, chunksize=1, initializer=_worker_init)
     res = {}
     for name, (best, cands, lines) in zip(goals, out):
         for line in lines:
