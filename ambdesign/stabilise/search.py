@@ -264,6 +264,9 @@ def search_goals(ds: DesignSet, goals: dict, workers: int | None = None, log=lam
     dict
         name -> (best Candidate, ranked random candidates), in the order of ``goals``.
     """
+    # plain copies: a recipe view (contracts.RecordingRecipe) records the section as read here
+    # and does not pickle
+    goals = {name: (spec.model_copy(), float(bw)) for name, (spec, bw) in goals.items()}
     n = min(default_workers() if workers is None else workers, len(goals))
     if n <= 1 or not _can_fork():
         return {name: search(ds, spec, bw, log=lambda s, name=name: log(f"{name}: {s}"), legacy=legacy)
