@@ -9,12 +9,14 @@ search over the log-weights, then Nelder-Mead from the best few (scipy.optimize)
 
 Cost (issue 19): a candidate is decided as early as its data allow (Riccati failure, an unstable
 loop with a design model, then the Nyquist consistency on the FRD's few points, before the dense
-grid); the controller's frequency response comes from one eigen-decomposition on both grids
-(:func:`ambdesign.lti.freqresp_modal`); the plants' responses are computed once per design set;
-only the two figures the score needs are computed per candidate, the full sensitivity figures
-once for the chosen one.  The searches of several goals are independent and run as Dask tasks
-(:func:`search_goals`), each search whole in one task, so the result does not depend on the
-number of workers."""
+grid); the two Riccati equations are solved by SLICOT (:func:`ambdesign.stabilise.lqgi.solve_dare`);
+one eigen-decomposition of each closed loop gives its stability and its per-axis sensitivity on
+the dense grid (:func:`ambdesign.stabilise.robust.loop_modes`), one of the controller its
+response on the FRD's frequencies (:func:`ambdesign.lti.freqresp_modal`); the plants' responses
+are computed once per design set; only the two figures the score needs are computed per
+candidate, the full sensitivity figures once for the chosen one.  The searches of several goals
+are independent and run as Dask tasks (:func:`search_goals`), each search whole in one task, so
+the result does not depend on the number of workers."""
 
 from __future__ import annotations
 
@@ -32,7 +34,8 @@ from ..lti import freqresp, freqresp_modal
 from ..numerics import closed_loop_radius
 from ..recipe import LQGiSearch
 from .lqgi import LQGi, design_lqgi
-from .robust import axis_peak, axis_peak_modal, loop_modes, nyquist_consistency_deg, resonance_grid, sensitivity_figures, shift_modes
+from .robust import (axis_peak, axis_peak_modal, loop_modes, nyquist_consistency_deg, resonance_grid,
+                     sensitivity_figures, shift_modes)
 
 INFEASIBLE = 100.0
 PARAMS = ["q_i", "r_u", "w_u", "v_y", "w_state", "rear_q_y", "rear_r_u", "q_dy"]
@@ -229,13 +232,10 @@ def _worker_init():
 
 
 def _search_task(ds: DesignSet, spec: LQGiSearch, bw_min: float, legacy: bool) -> tuple:
-    """One goal's whole search in a worker process, BLAS pinned to one thread (threadpoolctl);
-    its log lines are returned, not printed, so the stage's log stays in order."""
-    from threadpoolctl import threadpool_limits
-
+    """One goal's whole search in a worker process (set up by :func:`_worker_init`); its log
+    lines are returned, not printed, so the stage's log stays in order."""
     lines: list[str] = []
-    with threadpool_limits(limits=1):
-        best, cands = search(ds, spec, bw_min, log=lines.append, legacy=legacy)
+    best, cands = search(ds, spec, bw_min, log=lines.append, legacy=legacy)
     return best, cands, lines
 
 
