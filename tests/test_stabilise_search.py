@@ -1,19 +1,18 @@
 """The fast weight search of issue 19 against independent references: the closed-loop modes and
-the modal per-axis sensitivity against python-control's feedback and the inverse of I + P K, the
-SLICOT Riccati solution against scipy's, each candidate's score against the evaluation before
-issue 19 (kept as ``legacy``), and the search's result independent of the number of workers."""
+the modal per-axis sensitivity against python-control's feedback and the inverse of I + P K,
+each candidate's score against the evaluation before issue 19 (kept as ``legacy``), and the
+search's result independent of the number of workers."""
 
 import os
 
 import control as ct
 import numpy as np
 import pytest
-import scipy.linalg as sla
 
 from ambdesign.lti import freqresp
 from ambdesign.recipe import LQGiSearch
 from ambdesign.stabilise import search as S
-from ambdesign.stabilise.lqgi import design_lqgi, solve_dare
+from ambdesign.stabilise.lqgi import design_lqgi
 from ambdesign.stabilise.robust import axis_peak, axis_peak_modal, loop_modes, sensitivity_figures
 
 DT = 1e-4
@@ -79,25 +78,6 @@ def test_axis_peak_is_the_same_bits_as_sensitivity_figures(ds):
     Kd = freqresp(K, ds.f_dense, DT)
     a, full = axis_peak(ds.P_dense[0], Kd, ds.f_dense), sensitivity_figures(ds.P_dense[0], Kd, ds.f_dense)
     assert a["peak_axis_db"] == full["peak_axis_db"] and a["bandwidth_hz"] == full["bandwidth_hz"]
-
-
-def test_slycot_riccati_against_scipy_and_the_residual(ds):
-    A, B, C = ds.model[:3]
-    n = A.shape[0]
-    W = B @ B.T + 1e-6 * np.eye(n)
-    X = solve_dare(A.T, C.T, W, 2.0 * np.eye(4))
-    Xs = sla.solve_discrete_are(A.T, C.T, W, 2.0 * np.eye(4))
-    np.testing.assert_allclose(X, Xs, rtol=0, atol=1e-8 * np.abs(Xs).max())
-    G = C @ X @ A.T
-    res = A @ X @ A.T - X - G.T @ np.linalg.solve(2.0 * np.eye(4) + C @ X @ C.T, G) + W
-    assert np.abs(res).max() < 1e-9 * np.abs(X).max()
-    assert np.max(np.abs(np.linalg.eigvals(A - A @ X @ C.T @ np.linalg.solve(2 * np.eye(4) + C @ X @ C.T, C)))) < 1
-
-
-def test_riccati_without_a_stabilising_solution_is_refused():
-    A, B = np.diag([1.5, 0.5]), np.array([[0.0], [1.0]])  # the unstable mode is not controllable
-    with pytest.raises(np.linalg.LinAlgError):
-        solve_dare(A, B, np.eye(2), np.eye(1))
 
 
 def test_each_candidate_scores_as_before_issue_19(ds):

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 import scipy.linalg as sla
-import slycot
 
 
 @dataclass
@@ -66,40 +65,7 @@ class LQGi:
         return ct.ss(Acl, Bcl, Ccl, Dcl, self.dt)
 
 
-def solve_dare(A, B, Q, R, solver: str = "slycot") -> np.ndarray:
-    """Stabilising solution X of the discrete algebraic Riccati equation
-    X = A^T X A - A^T X B (R + B^T X B)^-1 B^T X A + Q: the LQR of the LQGi (thesis ch. 2.1 and
-    Fig. 6.1; the thesis numbers no equation for it, the design is that of [RCS16]) and, on
-    (A^T, C^T), the filter Riccati equation of its Kalman predictor L_0.
-
-    Parameters
-    ----------
-    A, B, Q, R : arrays
-        (n, n), (n, m), symmetric (n, n) >= 0 and (m, m) > 0.
-    solver : {"slycot", "scipy"}
-        ``slycot``: SLICOT SB02OD (deflating subspaces of the extended symplectic pencil, one
-        Fortran call, half the time of scipy's on the 22-state LQGi), falling back to scipy when
-        SB02OD fails or its reciprocal condition estimate is below machine epsilon;
-        ``scipy``: ``scipy.linalg.solve_discrete_are`` only (the solver before issue 19).  The
-        two agree to about 1e-10 relative in X (5e-12 in the gain) on the bench model.
-
-    Raises
-    ------
-    numpy.linalg.LinAlgError
-        When no stabilising solution is found.
-    """
-    if solver == "slycot":
-        try:
-            X, rcond = slycot.sb02od(A.shape[0], B.shape[1], A, B, Q, R, "D")[:2]
-            if rcond > np.finfo(float).eps and np.all(np.isfinite(X)):  # else let scipy decide
-                return (X + X.T) / 2
-        except (slycot.exceptions.SlycotError, ValueError):
-            pass
-    return sla.solve_discrete_are(A, B, Q, R)
-
-
-def design_lqgi(A, B, C, dt: float, *, q_y, q_i, r_u, w_u, v_y, w_state: float = 1e-6, q_dy: float = 0.0,
-                solver: str = "slycot") -> LQGi:
+def design_lqgi(A, B, C, dt: float, *, q_y, q_i, r_u, w_u, v_y, w_state: float = 1e-6, q_dy: float = 0.0) -> LQGi:
     """LQR weights: x^T C^T Q_y C x + q_dy |C (A - I) x|^2 + x_i^T Q_i x_i + u^T R u with
     diagonal Q_y = diag(q_y), Q_i = diag(q_i), R = diag(r_u) (scalars broadcast; y in um, u in V,
     x_i in um samples); the q_dy term weighs the free-response output increment per sample, a
@@ -116,11 +82,11 @@ def design_lqgi(A, B, C, dt: float, *, q_y, q_i, r_u, w_u, v_y, w_state: float =
     Qa = sla.block_diag(C.T @ Qy @ C + q_dy * Cv.T @ Cv + 1e-9 * np.max(Qy) * np.eye(n), dg(q_i, p))
     Qa = (Qa + Qa.T) / 2
     Ra = dg(r_u, m)
-    X = solve_dare(Aa, Ba, Qa, Ra, solver)
+    X = sla.solve_discrete_are(Aa, Ba, Qa, Ra)
     K = np.linalg.solve(Ra + Ba.T @ X @ Ba, Ba.T @ X @ Aa)
     W = B @ dg(w_u, m) @ B.T + w_state * np.eye(n)
     W = (W + W.T) / 2
     V = dg(v_y, p)
-    Pf = solve_dare(A.T, C.T, W, V, solver)
+    Pf = sla.solve_discrete_are(A.T, C.T, W, V)
     L = A @ Pf @ C.T @ np.linalg.inv(C @ Pf @ C.T + V)
     return LQGi(K0=K[:, :n], Ki=K[:, n:], L0=L, A=A, B=B, C=C, dt=dt)

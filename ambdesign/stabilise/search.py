@@ -9,9 +9,8 @@ search over the log-weights, then Nelder-Mead from the best few (scipy.optimize)
 
 Cost (issue 19): a candidate is decided as early as its data allow (Riccati failure, an unstable
 loop with a design model, then the Nyquist consistency on the FRD's few points, before the dense
-grid); the two Riccati equations are solved by SLICOT (:func:`ambdesign.stabilise.lqgi.solve_dare`);
-one eigen-decomposition of each closed loop gives its stability and its per-axis sensitivity on
-the dense grid (:func:`ambdesign.stabilise.robust.loop_modes`), one of the controller its
+grid); one eigen-decomposition of each closed loop gives its stability and its per-axis
+sensitivity on the dense grid (:func:`ambdesign.stabilise.robust.loop_modes`), one of the controller its
 response on the FRD's frequencies (:func:`ambdesign.lti.freqresp_modal`); the plants' responses
 are computed once per design set; only the two figures the score needs are computed per
 candidate, the full sensitivity figures once for the chosen one.  The searches of several goals
@@ -104,9 +103,10 @@ def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool 
     full : bool
         Compute every sensitivity figure (for the chosen candidate), not only the ranked two.
     legacy : bool
-        The evaluation before issue 19 (one LU solve per frequency, every figure, the FRD and the
-        dense grid before the Nyquist test), kept for ``benchmarks/bench_stabilise.py``; the same
-        scores to rounding.
+        The evaluation before issue 19 (python-control's closed loops, one LU solve per
+        frequency, every figure, the FRD and the dense grid before the Nyquist test), kept for
+        ``benchmarks/bench_stabilise.py``; the same scores to rounding (1e-11 relative), so the
+        same ranking and the same design.
 
     Returns
     -------
@@ -114,7 +114,7 @@ def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool 
     """
     lg = np.asarray(lg)
     try:
-        L = design_lqgi(*ds.model[:3], ds.dt, **weights(lg), solver="scipy" if legacy else "slycot")
+        L = design_lqgi(*ds.model[:3], ds.dt, **weights(lg))
     except (np.linalg.LinAlgError, ValueError) as exc:
         return Candidate(lg, INFEASIBLE + 20, False, f"Riccati: {exc}")
     K = L.controller
@@ -127,7 +127,8 @@ def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool 
             rho = loops[-1].radius
             return Candidate(lg, INFEASIBLE + 10 * rho, False, f"unstable on design model {i} (rho {rho:.4f})", L)
     on_grid = full or any(lp.W is None for lp in loops)
-    Kall = freqresp_modal(K, ds.f_all if on_grid else ds.f_frd, ds.dt)
+    # the chosen candidate's figures (the stage's metrics) by the LU solve, as before issue 19
+    Kall = (freqresp if full else freqresp_modal)(K, ds.f_all if on_grid else ds.f_frd, ds.dt)
     Kf, Kd = Kall[: len(ds.f_frd)], Kall[len(ds.f_frd):]
     ny = nyquist_consistency_deg(ds.P_frd, ds.P_model_at_frd, Kf)
     if ny > ds.nyquist_max_deg:  # decided: the dense figures cannot make it feasible
