@@ -70,7 +70,7 @@ def freqresp_schur(sys, f_hz, dt: float) -> np.ndarray:
     return out
 
 
-#: largest 2-norm condition number of the eigenvector matrix for which :func:`freqresp_modal`
+#: largest 1-norm condition number of the eigenvector matrix for which :func:`freqresp_modal`
 #: uses the modal form; above it (a near-defective A) it falls back to :func:`freqresp`.  The
 #: modal form's error grows like eps * cond(V) beyond the LU solve's, so 1e4 keeps it within
 #: four digits of the solve (about 1e-12 relative on the stabilise search's controllers, whose
@@ -85,9 +85,9 @@ def freqresp_modal(sys, f_hz, dt: float, cond_max: float = MODAL_COND_MAX) -> np
         G(z) = (C V) diag(1 / (z - lambda)) (V^-1 B) + D,
 
     O(n^3 + F ny n nu) instead of F LU solves of order n.  When the eigenvector matrix is
-    ill-conditioned (2-norm condition number above ``cond_max``, a near-defective A) or not
+    ill-conditioned (1-norm condition number above ``cond_max``, a near-defective A) or not
     finite, the result is that of :func:`freqresp` (one LU solve per frequency), so the answer is
-    never worse than about ``eps * cond_max`` relative to the solve.
+    never worse than about ``eps * cond_max`` relative to the solve (see :func:`modal_inverse`).
 
     Parameters
     ----------
@@ -109,18 +109,28 @@ def freqresp_modal(sys, f_hz, dt: float, cond_max: float = MODAL_COND_MAX) -> np
     if A.shape[0] == 0:
         return np.broadcast_to(D.astype(complex), (len(f),) + D.shape).copy()
     lam, V = np.linalg.eig(A)
-    if not modal_ok(V, cond_max):
+    Vi = modal_inverse(V, cond_max)
+    if Vi is None:
         return freqresp(sys, f_hz, dt)
-    CV, VB = C @ V, np.linalg.solve(V, B.astype(complex))
+    CV, VB = C @ V, Vi @ B
     ny, nu = D.shape
     W = (CV.T[:, :, None] * VB[:, None, :]).reshape(len(lam), ny * nu)  # residue of mode k: CV[:, k] VB[k, :]
     return (modal_kernel(lam, f, dt) @ W).reshape(len(f), ny, nu) + D[None]
 
 
-def modal_ok(V: np.ndarray, cond_max: float = MODAL_COND_MAX) -> bool:
-    """True when the eigenvector matrix ``V`` is finite and its 2-norm condition number is at
-    most ``cond_max``: the test by which the modal evaluations fall back to the LU solve."""
-    return bool(np.all(np.isfinite(V)) and np.linalg.cond(V) <= cond_max)
+def modal_inverse(V: np.ndarray, cond_max: float = MODAL_COND_MAX) -> np.ndarray | None:
+    """V^-1 of an eigenvector matrix ``V`` when V is finite, invertible and its 1-norm condition
+    number ||V||_1 ||V^-1||_1 is at most ``cond_max``; None otherwise: the test by which the modal
+    evaluations fall back to the LU solve (the inverse is needed anyway, so the test costs one
+    norm, not the SVD of a 2-norm condition number)."""
+    if not np.all(np.isfinite(V)):
+        return None
+    try:
+        Vi = np.linalg.inv(V)
+    except np.linalg.LinAlgError:
+        return None
+    ok = np.all(np.isfinite(Vi)) and np.linalg.norm(V, 1) * np.linalg.norm(Vi, 1) <= cond_max
+    return Vi if ok else None
 
 
 def modal_kernel(lam: np.ndarray, f_hz: np.ndarray, dt: float) -> np.ndarray:

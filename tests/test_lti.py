@@ -6,7 +6,7 @@ import control as ct
 import numpy as np
 import pytest
 
-from ambdesign.lti import MODAL_COND_MAX, freqresp, freqresp_modal, modal_ok
+from ambdesign.lti import MODAL_COND_MAX, freqresp, freqresp_modal, modal_inverse
 
 DT = 1e-4
 F = np.concatenate([[0.0], np.geomspace(1.0, 0.499 / DT, 300)])  # ascending: python-control sorts
@@ -60,7 +60,7 @@ def test_continuous_time_against_python_control():
 def test_lqgi_controller_of_the_search(model_and_controller):
     _, K = model_and_controller
     G = freqresp_modal(K, F[1:], DT)
-    assert modal_ok(np.linalg.eig(K.A)[1])  # the modal path, not the fallback, is what is tested
+    assert modal_inverse(np.linalg.eig(K.A)[1]) is not None  # the modal path, not the fallback, is tested
     assert _rel(G, _control(K, F[1:], DT)) < 1e-10
     assert _rel(G, freqresp(K, F[1:], DT)) < 1e-10
 
@@ -72,7 +72,7 @@ def test_near_defective_A_falls_back_to_the_solve(delta):
     1e-10 (delta = 1e-14) to order one (delta = 0)."""
     A = np.array([[0.9, 1.0, 0.0], [delta, 0.9, 0.0], [0.0, 0.0, 0.5]])
     sys = (A, np.array([[0.0], [1.0], [1.0]]), np.array([[1.0, 0.0, 1.0]]), np.zeros((1, 1)))
-    assert not modal_ok(np.linalg.eig(A)[1])
+    assert modal_inverse(np.linalg.eig(A)[1]) is None
     G = freqresp_modal(sys, F, DT)
     np.testing.assert_array_equal(G, freqresp(sys, F, DT))
     assert _rel(G, _control(sys, F, DT)) < 1e-10
@@ -84,7 +84,8 @@ def test_moderately_conditioned_modes_stay_modal_and_accurate():
     """cond(V) = 1e3 < MODAL_COND_MAX: the modal form is used and still agrees to 1e-10."""
     A = np.array([[0.9, 1.0, 0.0], [1e-6, 0.9, 0.0], [0.0, 0.0, 0.5]])
     sys = (A, np.array([[0.0], [1.0], [1.0]]), np.array([[1.0, 0.0, 1.0]]), np.zeros((1, 1)))
-    assert modal_ok(np.linalg.eig(A)[1]) and np.linalg.cond(np.linalg.eig(A)[1]) < MODAL_COND_MAX
+    V = np.linalg.eig(A)[1]
+    assert modal_inverse(V) is not None and np.linalg.cond(V, 1) < MODAL_COND_MAX
     assert _rel(freqresp_modal(sys, F, DT), _control(sys, F, DT)) < 1e-10
 
 

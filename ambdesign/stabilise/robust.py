@@ -17,13 +17,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..lti import matrices, modal_kernel, modal_ok
+from ..lti import matrices, modal_inverse, modal_kernel
 
 #: largest cond(V) of a closed loop's eigenvectors for which :func:`loop_modes` gives the
 #: sensitivity residues.  The loops of the search have cond(V) from 1e2 to 1e5 (the integrators
 #: and the lightly damped modes near the unit circle); on 300 of them the modal per-axis peak
-#: agrees with the LU-solved one to 2e-11 dB whatever cond(V) was, and the error bound
-#: eps * cond(V) stays at 2e-10 relative at 1e6.
+#: agrees with the LU-solved one to 1e-10 dB (2e-11 relative) whatever cond(V) was, and the
+#: error bound eps * cond(V) stays at 2e-10 relative at 1e6 (1-norm condition number, as
+#: :func:`ambdesign.lti.modal_inverse`).
 LOOP_COND_MAX = 1e6
 
 
@@ -73,7 +74,7 @@ def loop_modes(P, K, cond_max: float = LOOP_COND_MAX) -> LoopModes:
     P, K : (A, B, C, D) tuples or StateSpace
         Plant (p outputs, m inputs) and controller (p inputs, m outputs), same sample time.
     cond_max : float
-        Largest cond(V) for the residues (:func:`ambdesign.lti.modal_ok`); above it, or with a
+        Largest cond(V) for the residues (:func:`ambdesign.lti.modal_inverse`); above it, or with a
         feedthrough in P or K, ``W`` is None and the caller evaluates S_o on the grid.
 
     Returns
@@ -82,13 +83,15 @@ def loop_modes(P, K, cond_max: float = LOOP_COND_MAX) -> LoopModes:
     """
     Ap, Bp, Cp, Dp = matrices(P)
     Ak, Bk, Ck, Dk = matrices(K)
-    Acl = np.block([[Ap, Bp @ Ck], [-Bk @ Cp, Ak]])
+    n, nk = Ap.shape[0], Ak.shape[0]
+    Acl = np.empty((n + nk, n + nk))
+    Acl[:n, :n], Acl[:n, n:], Acl[n:, :n], Acl[n:, n:] = Ap, Bp @ Ck, -Bk @ Cp, Ak
     lam, V = np.linalg.eig(Acl)
-    if np.any(Dp) or np.any(Dk) or not modal_ok(V, cond_max):
+    Vi = None if np.any(Dp) or np.any(Dk) else modal_inverse(V, cond_max)
+    if Vi is None:
         return LoopModes(lam, None)
-    n = Ap.shape[0]
     CV = Cp @ V[:n]
-    VB = np.linalg.solve(V, np.vstack([np.zeros((n, Bk.shape[1])), -Bk]).astype(complex))
+    VB = -(Vi[:, n:] @ Bk)  # V^-1 [0; -B_K]
     return LoopModes(lam, CV.T * VB)
 
 
