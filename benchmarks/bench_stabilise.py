@@ -16,7 +16,11 @@ on a copy of ``--inputs`` (a folder holding that recipe's plant.h5 and identify.
 
 CPU seconds are user + sys of the process and every process it waited for (its Dask workers),
 from ``getrusage(RUSAGE_CHILDREN)``; on a shared machine they, not the wall seconds, are the
-comparable figure.  ``search_*`` is the weight search alone, timed inside the process.
+comparable figure.  ``search_*`` is the weight search alone, timed inside the process, and
+``search_cpu_per_goal_s`` each goal's search (``time.process_time`` where it ran: the stage's
+process or a Dask worker).  ``idle_2core_wall_estimate_s`` of ``after`` is the CPU time outside
+the searches plus the longer search: the wall time the stage takes on two idle cores (when the
+machine is loaded, the measured wall is not that).
 """
 
 from __future__ import annotations
@@ -53,18 +57,31 @@ def _child(variant: str, recipe: Path, out: Path) -> None:
 
     pin_blas_threads()
     base = partial(S.search_goals, workers=1, legacy=True) if variant == "before" else S.search_goals
-    timing = {}
+    timing, goal_cpu = {}, {}
+    search = S.search
 
-    def timed(*a, **k):
+    def timed_search(*a, log=lambda s: None, **k):  # forked workers inherit this: each goal's CPU
+        c = time.process_time()
+        res = search(*a, log=log, **k)
+        log(f"cpu {time.process_time() - c:.3f}")
+        return res
+
+    def timed(*a, log=lambda s: None, **k):
+        def record(line):
+            name, _, rest = line.partition(": ")
+            if rest.startswith("cpu "):
+                goal_cpu[name] = float(rest[4:])
+            log(line)
+
         t, c = time.perf_counter(), _cpu(resource.RUSAGE_SELF) + _cpu(resource.RUSAGE_CHILDREN)
-        res = base(*a, **k)
+        res = base(*a, log=record, **k)
         timing.update(search_wall_s=time.perf_counter() - t,
                       search_cpu_s=_cpu(resource.RUSAGE_SELF) + _cpu(resource.RUSAGE_CHILDREN) - c)
         return res
 
-    stage.search_goals = timed
+    S.search, stage.search_goals = timed_search, timed
     pipeline.run_stage(pipeline.BY_NAME["stabilise"], load_recipe(recipe), recipe, out, force=True, quiet=True)
-    print(json.dumps(timing))
+    print(json.dumps({**timing, "search_cpu_per_goal_s": goal_cpu}))
 
 
 def _run(variant: str, recipe: Path, inputs: Path, work: Path) -> dict:
@@ -85,8 +102,13 @@ def _run(variant: str, recipe: Path, inputs: Path, work: Path) -> dict:
     if p.returncode:
         raise SystemExit(f"{variant}: exit {p.returncode}\n{p.stderr}")
     inner = json.loads(p.stdout.strip().splitlines()[-1])
-    return {"wall_s": round(wall, 2), "cpu_s": round(cpu, 2), **{k: round(v, 2) for k, v in inner.items()},
-            "artefact": str(out / "stabilise.h5")}
+    goals = inner.pop("search_cpu_per_goal_s")
+    res = {"wall_s": round(wall, 2), "cpu_s": round(cpu, 2), **{k: round(v, 2) for k, v in inner.items()},
+           "search_cpu_per_goal_s": {k: round(v, 2) for k, v in goals.items()}}
+    if variant == "after" and goals:
+        # the wall time on two idle cores: everything but the searches, then the longer search
+        res["idle_2core_wall_estimate_s"] = round(cpu - sum(goals.values()) + max(goals.values()), 2)
+    return {**res, "artefact": str(out / "stabilise.h5")}
 
 
 def _same_design(a: Path, b: Path) -> dict:
