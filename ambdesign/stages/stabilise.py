@@ -3,6 +3,9 @@
 Design sees the identified model and the measured FRD (both from ``identify.h5``).  The safety
 gate then checks, before anything is written, the closed loop with the identified model and, as a
 labelled truth check, with the high-order plant at every recipe speed (from ``plant.h5``).
+The two weight searches are independent and run as two Dask tasks on forked worker processes
+(``AMB_WORKERS``, default 2; 1, or a process that is itself a worker, searches in-process): the
+same designs either way (:func:`ambdesign.stabilise.search.search_goals`).
 """
 
 from __future__ import annotations
