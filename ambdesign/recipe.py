@@ -576,8 +576,10 @@ class StabiliseSpec(Strict):
                               ControllerGoal(bandwidth_min_hz=16.0))
     liftoff: ControllerGoal = _D("The lift-off LQGi (lifts the rotor from the touchdown bearings, then hands over).",
                                  ControllerGoal(bandwidth_min_hz=5.0, search=LQGiSearch(seed=1)))
-    mode_shift_fraction: Annotated[float, Field(ge=0, lt=0.5)] = _D(
-        "Relative shift of the flexible-mode frequencies the LQGi must tolerate (robustness check).", 0.1)
+    mode_shift_fraction: Union[Literal["auto"], Annotated[float, Field(ge=0, lt=0.5)]] = _D(
+        "Relative shift of the flexible-mode frequencies the LQGi must tolerate: 'auto' reads it off the models "
+        "identified at standstill and at speed (the largest whirl drift, scaled to the top speed; the model at speed "
+        "is then a design model too); a number sets it.", "auto")
     nyquist_phase_max_deg: Annotated[float, Field(gt=0, le=90)] = _D(
         "Largest phase lag (deg) the loop may add at the flexible modes (phase-stabilisation margin).", 45.0)
     sensitivity_target_db: Pos = _D("Sensitivity peak (dB) the search aims for; candidates are ranked by it.", 8.0)

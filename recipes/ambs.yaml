@@ -41,7 +41,9 @@ identify:
 stabilise:
   lqgi: {bandwidth_min_hz: 16.0}
   liftoff: {bandwidth_min_hz: 5.0}
-  mode_shift_fraction: 0.1      # bending modes drift +-10 % with gyroscopics up to 500 Hz spin
+  # 'auto' (the default) reads the drift off the models identified at 0 and 500 Hz: 8.7 % here, and that LQGi
+  # moves spin_500hz's IAFC decay 14.6 % off its prediction (gate 10 %); held at 0.1 until that check is fixed
+  mode_shift_fraction: 0.1
   nyquist_phase_max_deg: 45.0
   sensitivity_target_db: 8.0
   sensitivity_gate_db: 9.5      # ISO 14839-3 zone A/B

@@ -67,4 +67,16 @@ def test_drift_scales_to_the_top_speed_and_falls_back_to_the_recipe():
     none = measured_drift(m0, None, DT, float("nan"), 500.0, 0.123)
     assert (none.rule, none.fraction) == ("recipe", 0.123)
     no_modes = measured_drift(modal([100.0]), ms, DT, 500.0, 500.0, 0.07)
-    assert (no_modes.rule, no_modes.fraction) == ("recipe", 0.07)
+    assert (no_modes.rule, no_modes.fraction) == ("no_flexible_mode", 0.0)
+
+
+def test_choose_by_the_recipe_setting():
+    from ambdesign.errors import DataError
+    from ambdesign.stabilise.drift import choose
+
+    m0, ms = modal([1000.0]), modal([950.0, 1050.0])
+    assert (choose(0.2, m0, ms, DT, 500.0, 500.0).rule, choose(0.2, m0, ms, DT, 500.0, 500.0).fraction) == ("recipe", 0.2)
+    assert choose("auto", m0, ms, DT, 500.0, 500.0).fraction == pytest.approx(0.05, rel=1e-9)
+    assert (choose("auto", m0, None, DT, float("nan"), 0.0).rule) == "no_spin"
+    with pytest.raises(DataError, match="mode_shift_fraction"):
+        choose("auto", m0, None, DT, float("nan"), 500.0)

@@ -10,8 +10,11 @@ relative distance |f - f0_k| / f0_k over all cells, scaled linearly to the recip
 the record at speed was taken below it (the whirls split about linearly with speed for a
 symmetric rotor).
 
-Rule name recorded in the artefact: ``"model_at_speed"``; without a model at speed the recipe's
-``stabilise.mode_shift_fraction`` stands (rule ``"recipe"``).
+Rules recorded in the artefact (``mode_shift_rule``): ``"model_at_speed"`` (measured, the default
+``stabilise.mode_shift_fraction: auto``), ``"no_flexible_mode"`` (neither model has a lightly damped
+mode in the band: nothing to shift), ``"no_spin"`` (the recipe never spins: 0), ``"recipe"`` (a
+number in the recipe).  ``auto`` with speeds but no record at speed cannot be decided: the stage
+says so (exit 2).
 """
 
 from __future__ import annotations
@@ -115,8 +118,8 @@ def measured_drift(model: tuple, model_at_speed: tuple | None, dt: float, speed_
     top_speed_hz : float
         The recipe's top speed (Hz); the drift is scaled by ``top_speed_hz / speed_hz`` when larger.
     recipe_fraction : float
-        The recipe's ``stabilise.mode_shift_fraction``, used only without a model at speed (or
-        when neither model has a flexible mode in the band).
+        Returned (rule ``"recipe"``) when there is no model at speed; 0 (rule
+        ``"no_flexible_mode"``) when either model has no flexible mode in the band.
 
     Returns
     -------
@@ -130,7 +133,7 @@ def measured_drift(model: tuple, model_at_speed: tuple | None, dt: float, speed_
     f0 = pair_modes(flexible_modes_hz(model[0], dt))
     fs = flexible_modes_hz(model_at_speed[0], dt)
     if not len(f0) or not len(fs):
-        return Drift(float(recipe_fraction), "recipe")
+        return Drift(0.0, "no_flexible_mode", float(speed_hz))
     lf = np.log(f0)
     half = np.diff(lf) / 2 if len(f0) > 1 else np.array([np.log(1.5)])
     lo = np.concatenate([[lf[0] - half[0]], lf[1:] - half])
@@ -145,3 +148,33 @@ def measured_drift(model: tuple, model_at_speed: tuple | None, dt: float, speed_
             worst = max(worst, float(np.max(np.abs(cell - f0[k]) / f0[k])))
     scale = max(1.0, float(top_speed_hz) / float(speed_hz))
     return Drift(worst * scale, "model_at_speed", float(speed_hz), scale, f0, low, high)
+
+
+def choose(setting, model: tuple, model_at_speed: tuple | None, dt: float, speed_hz: float,
+           top_speed_hz: float) -> Drift:
+    """The drift the LQGi design tolerates, by the recipe's ``stabilise.mode_shift_fraction``.
+
+    Parameters
+    ----------
+    setting : "auto" or float
+        ``"auto"``: :func:`measured_drift` from the two identified models; a number: that fraction.
+    model, model_at_speed, dt, speed_hz, top_speed_hz
+        As :func:`measured_drift`.
+
+    Raises
+    ------
+    DataError
+        ``auto`` on a recipe that spins (``top_speed_hz > 0``) without a model at speed.
+    """
+    from ..errors import DataError
+
+    if setting != "auto":
+        return Drift(float(setting), "recipe")
+    if model_at_speed is None:
+        if top_speed_hz > 0:
+            raise DataError(
+                f"stabilise.mode_shift_fraction: 'auto' reads the bending-mode drift off the model identified at "
+                f"speed, but identify.h5 has none while the recipe spins to {top_speed_hz:g} Hz; record a PRBS at "
+                "speed (plant.prbs_at_speed) or set stabilise.mode_shift_fraction to a number (e.g. 0.1)")
+        return Drift(0.0, "no_spin")
+    return measured_drift(model, model_at_speed, dt, speed_hz, top_speed_hz, float("nan"))

@@ -56,10 +56,12 @@ class DesignSet:
     shift: float
     nyquist_max_deg: float
     f_dense: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    extra: tuple = ()  # further design models as they are (the model identified at speed)
 
     def __post_init__(self):
         A, B, C, D = self.model
         self.models = [self.model] + ([shift_modes(A, B, C, D, self.dt, s) for s in (-self.shift, self.shift)] if self.shift else [])
+        self.models += [tuple(m) for m in self.extra]
         if not len(self.f_dense):
             # dense log grid, refined across every lightly damped mode of the design models
             f = np.geomspace(1.0, 0.499 / self.dt, 700)

@@ -24,6 +24,7 @@ from ..gates import GateBook, iso_zone
 from ..figures import stabilise as figs
 from ..numerics import closed_loop_radius
 from ..stabilise import gate as gt
+from ..stabilise.drift import choose as choose_drift
 from ..stabilise.search import PARAMS, DesignSet, search_goals, weights
 from .context import StageContext
 
@@ -38,12 +39,19 @@ class _Inputs:
     P_frd: np.ndarray  # (F, 4, 4)
     truths: dict  # labelled truth: name -> (A, B, C, D) at every recipe speed (empty for measured data)
     max_speed_hz: float
+    model_at_speed: tuple | None  # identified from the PRBS record at speed (a rig record), or None
+    speed_model_hz: float
 
 
 def run(ctx: StageContext) -> Path:
     spec = ctx.recipe.stabilise
     inp = _read_inputs(ctx)
-    ds = DesignSet(inp.model, inp.dt, inp.f_frd, inp.P_frd, spec.mode_shift_fraction, spec.nyquist_phase_max_deg)
+    drift = choose_drift(spec.mode_shift_fraction, inp.model, inp.model_at_speed, inp.dt, inp.speed_model_hz,
+                         inp.max_speed_hz)
+    extra = (inp.model_at_speed,) if drift.rule == "model_at_speed" else ()
+    ctx.log(f"mode shift {100 * drift.fraction:.1f} % (rule {drift.rule})"
+            + (f"; the model identified at {inp.speed_model_hz:g} Hz is a design model" if extra else ""))
+    ds = DesignSet(inp.model, inp.dt, inp.f_frd, inp.P_frd, drift.fraction, spec.nyquist_phase_max_deg, extra=extra)
     goals = {name: (g.search, g.bandwidth_min_hz) for name, g in (("lqgi", spec.lqgi), ("liftoff", spec.liftoff))}
     ctx.log("searching LQGi weights: " + ", ".join(f"{k} (bandwidth >= {bw:g} Hz)" for k, (_, bw) in goals.items()))
     chosen, tables = {}, {}
@@ -70,7 +78,9 @@ def run(ctx: StageContext) -> Path:
     figs.poles(ctx.figures / "stabilise_poles.png",
                gt.closed_loop_poles({f"{k} + LQGi": P for k, P in plants.items()}, K, inp.dt), inp.dt,
                ctx.recipe.name)
-    return _write(ctx, chosen, tables, _metrics(spec, chosen["lqgi"], gate, bool(inp.truths)), inp.dt, gates)
+    metrics = {**_metrics(spec, chosen["lqgi"], gate, bool(inp.truths)), **drift.metrics(),
+               "design_models": len(ds.models)}
+    return _write(ctx, chosen, tables, metrics, inp.dt, gates)
 
 
 def _gate(ctx: StageContext, name: str, c, inp: _Inputs, f_dense: np.ndarray, gates: GateBook | None = None
@@ -146,7 +156,10 @@ def _read_inputs(ctx: StageContext) -> _Inputs:
     ident = IdentifyArtefact.read(ctx.input_files["identify"])
     m = ident.model
     plant = PlantArtefact.read(ctx.input_files["plant"])
-    return _Inputs((m.A, m.B, m.C, m.D), m.dt, *sweep_frd(ident.frd), plant.truth_models(), plant.max_speed_hz)
+    ms = ident.model_at_speed
+    return _Inputs((m.A, m.B, m.C, m.D), m.dt, *sweep_frd(ident.frd), plant.truth_models(), plant.max_speed_hz,
+                   None if ms is None else (ms.A, ms.B, ms.C, ms.D),
+                   float(ident.metrics.get("speed_model_hz", float("nan"))) if ms is not None else float("nan"))
 
 
 def _write(ctx: StageContext, chosen: dict, tables: dict, metrics: dict, dt: float, gates: GateBook) -> Path:

@@ -33,7 +33,7 @@ recorded in the sidecar JSON under ``rejected``:
    ``bending``: first lightly damped flexible mode at standstill outside [600, 2500] Hz.
 6. Top speed: the first forward whirl (the upper branch of the first bending mode) rises with
    spin; the top speed is where it leaves the band f1(0) (1 +- b), b ~ U(0.05, 0.3) (recorded as
-   ``whirl_band_fraction``; the chain's ``stabilise.mode_shift_fraction`` is 0.1), capped at 60 %
+   ``whirl_band_fraction``; the chain reads the drift off the model identified at speed), capped at 60 %
    of the first forward whirl (subcritical) and at 1500 Hz; recipe speeds [0, top/2, top].  Rule
    ``speed``: a top speed below 100 Hz.
 
