@@ -148,6 +148,9 @@ def files_read() -> dict[str, str]:
 
 # ---------------------------------------------------------------- digests --------------------
 DIGEST_ATTR = "sha256"
+#: dataset attribute of the datasets whose NaN entries mean "not applicable" (declared so by
+#: their artefact class, ``nan_allowed``); NaN anywhere else, and Inf anywhere, is refused
+NAN_ATTR = "nan_means"
 #: root attributes that are not content: a re-run with the same results has the same content digest
 VOLATILE_ATTRS = frozenset({"created_utc", "ambdesign_version", "libraries", "input_paths", "content_sha256",
                             "files_read"})
@@ -396,9 +399,13 @@ def _library_versions() -> dict[str, str]:
     return out
 
 
-def _check_finite(where: str, arr: np.ndarray, exc=ArtefactError):
+def _check_finite(where: str, arr: np.ndarray, exc=ArtefactError, allow_nan: bool = False):
+    """Refuse NaN or Inf in ``arr``; with ``allow_nan`` (a dataset declared to hold "not
+    applicable" entries) NaN is accepted and Inf still refused."""
     if np.issubdtype(arr.dtype, np.number) and not np.all(np.isfinite(arr)):
-        raise exc(f"{where}: contains NaN or Inf")
+        if allow_nan and not np.any(np.isinf(arr)):
+            return
+        raise exc(f"{where}: contains {'Inf' if allow_nan else 'NaN or Inf'}")
 
 
 def _dataset(g, name: str, arr, **kw):
@@ -418,8 +425,11 @@ def write_artefact(
     systems: dict[str, System] | None = None,
     data: dict[str, np.ndarray] | None = None,
     attrs: dict | None = None,
+    nan_allowed: frozenset[str] | set[str] = frozenset(),
 ) -> Path:
-    """Write an artefact atomically (:func:`atomic_output`).  ``inputs`` maps a name to the
+    """Write an artefact atomically (:func:`atomic_output`).  The datasets of ``data`` named in
+    ``nan_allowed`` may hold NaN ("not applicable" entries; marked with the ``nan_means``
+    attribute, which the reader requires for NaN); every other number must be finite.  ``inputs`` maps a name to the
     input file whose digest is recorded: the digest noted when it was read in this process
     (:func:`note_read`), else its content digest now.  Each dataset gets its ``sha256``, the
     root its ``content_sha256`` and ``files_read`` (every file read for it, with its digest)."""
@@ -468,8 +478,10 @@ def write_artefact(
                 h.attrs["output_units"] = list(s.output_units)
             for k, v in (data or {}).items():
                 arr = np.asarray(v)
-                _check_finite(f"{path}: not written: dataset {k}", arr, NonFiniteError)
-                _dataset(f, k, arr, compression="gzip" if arr.size > 4096 else None)
+                _check_finite(f"{path}: not written: dataset {k}", arr, NonFiniteError, allow_nan=k in nan_allowed)
+                ds = _dataset(f, k, arr, compression="gzip" if arr.size > 4096 else None)
+                if k in nan_allowed:
+                    ds.attrs[NAN_ATTR] = "not applicable"
             digest = _tree_digest(f)
             f.attrs["content_sha256"] = digest
     return path
@@ -526,10 +538,11 @@ def read_artefact(
             known: dict[str, str] = {}
 
             def value(name, ds, label):
-                """A dataset's value: finite, its stored checksum verified."""
+                """A dataset's value: finite (NaN only where marked "not applicable"), its stored
+                checksum verified."""
                 v = ds[()]
                 if not isinstance(v, bytes):
-                    _check_finite(f"{path}: {label}", np.asarray(v))
+                    _check_finite(f"{path}: {label}", np.asarray(v), allow_nan=NAN_ATTR in ds.attrs)
                 d = value_digest(v)
                 want = ds.attrs.get(DIGEST_ATTR)
                 want = want.decode() if isinstance(want, bytes) else want
@@ -571,9 +584,7 @@ def read_artefact(
 
             def visit(name, obj):
                 if isinstance(obj, h5py.Dataset) and not name.startswith(("metrics/", "systems/")):
-                    arr = np.asarray(value(name, obj, f"dataset {name}"))
-                    _check_finite(f"{path}: dataset {name}", arr)
-                    art.data[name] = arr
+                    art.data[name] = np.asarray(value(name, obj, f"dataset {name}"))
 
             f.visititems(visit)
             art.digest = _tree_digest(f, known)

@@ -7,12 +7,16 @@ where it lives in the file (``artefact.py`` holds the generic HDF5 layer):
 - ``system("lqgi")``: a state-space group under ``/systems``;
 - ``systems("F_R_d{}", int)``: a family of systems keyed by the ``{}`` part (``dict[int, System]``);
 - ``dataset("frd/freq_hz")``: one dataset; ``text=True`` decodes a string dataset;
+  ``nan_allowed=True``: its NaN entries mean "not applicable" (any other NaN is refused);
 - ``group("experiments/prbs")``: every dataset directly below a path (``dict[str, ndarray]``);
+  ``nan_members``: the members that may hold "not applicable" NaN entries;
 - ``groups("gtdf_{}", int)``: a family of such groups;
 - ``attr("configuration")``: a root attribute.
 
-``metrics`` (name -> number, list or string) and ``header`` (what the file records of its
-making: recipe hash, input hashes, creation time, versions) are on every artefact.  A writer
+``metrics`` (name -> number, list or string), ``not_applicable`` (the metrics that do not apply to
+this run: absent from ``metrics``, a writer sets them to ``None``; readers print "n/a", never -1)
+and ``header`` (what the file records of its making: recipe hash, input hashes, creation time,
+versions) are on every artefact.  A writer
 builds the object and calls :meth:`TypedArtefact.write`; a reader calls ``Cls.read(path)``, which
 validates the schema, the version, every required item and finiteness, and (unless forced) that
 the recorded inputs still match the files on disk.
@@ -48,6 +52,7 @@ class _Loc:
     optional: bool = False
     text: bool = False
     members: tuple[str, ...] = ()  # datasets a group must hold
+    nan: tuple[str, ...] = ()  # members (a dataset: "") whose NaN entries mean "not applicable"
 
 
 def _decl(loc: _Loc, doc: str, default=None, factory=None):
@@ -65,12 +70,14 @@ def systems(pattern: str, key=str, doc: str = "", fmt=None):
     return _decl(_Loc("systems", pattern, key=key, fmt=fmt or str, optional=True), doc, factory=dict)
 
 
-def dataset(path: str, doc: str = "", optional: bool = False, text: bool = False):
-    return _decl(_Loc("dataset", path, optional=optional, text=text), doc)
+def dataset(path: str, doc: str = "", optional: bool = False, text: bool = False, nan_allowed: bool = False):
+    return _decl(_Loc("dataset", path, optional=optional, text=text, nan=("",) if nan_allowed else ()), doc)
 
 
-def group(path: str, doc: str = "", optional: bool = False, members: tuple[str, ...] = ()):
-    return _decl(_Loc("group", path, optional=optional, members=tuple(members)), doc, factory=dict)
+def group(path: str, doc: str = "", optional: bool = False, members: tuple[str, ...] = (),
+          nan_members: tuple[str, ...] = ()):
+    return _decl(_Loc("group", path, optional=optional, members=tuple(members), nan=tuple(nan_members)), doc,
+                 factory=dict)
 
 
 def groups(pattern: str, key=str, doc: str = ""):
@@ -123,6 +130,8 @@ class TypedArtefact:
     gates: GateBook = field(default_factory=GateBook, metadata={"doc": "name -> Gate: every gate the stage applied, with "
                                                                "value, limit, comparison, unit, meaning"})
     header: Header = field(default_factory=Header, metadata={"doc": "recipe and input hashes, time, versions"})
+    not_applicable: list = field(default_factory=list, metadata={"doc": "metrics that do not apply to this run "
+                                                                 "(absent from metrics; shown as n/a)"})
     path: Path | None = field(default=None, metadata={"doc": "the file it was read from"})
 
     # -- declarations ---------------------------------------------------------------------------
@@ -139,7 +148,7 @@ class TypedArtefact:
     # -- writing --------------------------------------------------------------------------------
     def write(self, folder: str | Path, *, recipe_sha256: str, inputs: dict[str, Path] | None = None) -> Path:
         """Write ``folder/FILENAME`` atomically (see :func:`ambdesign.artefact.write_artefact`)."""
-        systems_, data, attrs = {}, {}, {}
+        systems_, data, attrs, nan_ok = {}, {}, {}, set()
         for name, loc, _ in self.items():
             v = getattr(self, name)
             if v is None or (loc.where in ("systems", "group", "groups") and not v):
@@ -153,9 +162,11 @@ class TypedArtefact:
                     systems_[loc.path.format(loc.fmt(k))] = s
             elif loc.where == "dataset":
                 data[loc.path] = np.array(v, dtype="S") if loc.text else np.asarray(v)
+                nan_ok.update([loc.path] if loc.nan else [])
             elif loc.where == "group":
                 for k, arr in v.items():
                     data[f"{loc.path}/{k}" if loc.path else k] = np.asarray(arr)
+                    nan_ok.update([f"{loc.path}/{k}" if loc.path else k] if k in loc.nan else [])
             elif loc.where == "groups":
                 for k, grp in v.items():
                     for j, arr in grp.items():
@@ -164,9 +175,13 @@ class TypedArtefact:
                 attrs[loc.path] = v
         if self.gates:
             attrs["gates"] = json.dumps({k: g.as_dict() for k, g in self.gates.items()})
+        metrics = {k: v for k, v in self.metrics.items() if v is not None}
+        na = sorted(set(self.not_applicable) | {k for k, v in self.metrics.items() if v is None})
+        if na:
+            attrs["not_applicable"] = json.dumps(na)
         return write_artefact(Path(folder) / self.FILENAME, self.SCHEMA, schema_version=self.VERSION,
-                              recipe_sha256=recipe_sha256, inputs=inputs, metrics=self.metrics,
-                              systems=systems_, data=data, attrs=attrs)
+                              recipe_sha256=recipe_sha256, inputs=inputs, metrics=metrics,
+                              systems=systems_, data=data, attrs=attrs, nan_allowed=nan_ok)
 
     # -- reading --------------------------------------------------------------------------------
     @classmethod
@@ -187,7 +202,23 @@ class TypedArtefact:
                         created_utc=str(a.get("created_utc", "")), ambdesign_version=str(a.get("ambdesign_version", "")),
                         schema_version=int(a.get("schema_version", 0)))
         gates = GateBook({k: Gate.from_dict(d) for k, d in json.loads(a.get("gates", "{}")).items()})
-        return cls(metrics=dict(raw.metrics), gates=gates, header=header, path=raw.path, **values)
+        return cls(metrics=dict(raw.metrics), gates=gates, header=header, path=raw.path,
+                   not_applicable=not_applicable(raw.attrs), **values)
+
+
+def metric_or_na(v) -> float | None:
+    """A metric's value, or None where it does not apply (``v`` None, NaN or infinite: no
+    solution, never happened); :meth:`TypedArtefact.write` leaves a None metric out of the
+    metrics and lists it in ``not_applicable`` (issue 16: never -1 or 1e300)."""
+    return float(v) if v is not None and np.isfinite(v) else None
+
+
+def not_applicable(attrs: dict) -> list[str]:
+    """The metrics an artefact records as not applicable (root attribute ``not_applicable``)."""
+    try:
+        return list(json.loads(attrs.get("not_applicable", "[]")))
+    except (TypeError, ValueError):
+        return []
 
 
 def _take(raw: Artefact, loc: _Loc, where: str, declared: set[str]):
@@ -382,6 +413,7 @@ class InvertArtefact(TypedArtefact):
     STAGE: ClassVar[str] = "invert"
     SCHEMA: ClassVar[str] = "ambdesign.invert"
     FILENAME: ClassVar[str] = "invert.h5"
+    VERSION: ClassVar[int] = 2  # 2: "not applicable" is NaN in table (was -1), delays_y absent (was [-1])
 
     F_R: dict = systems("F_R_d{}", int, "F_R for delay d (the AFC's objective u)")
     F_R_y: dict = systems("F_R_y_d{}", int, "F_R of G_yr1 for delay d (objective y)")
@@ -389,8 +421,10 @@ class InvertArtefact(TypedArtefact):
     dobc_Ru: System | None = system("dobc_Ru", "DOBC residual, u part", optional=True)
     dobc_Ry: System | None = system("dobc_Ry", "DOBC residual, y part", optional=True)
     delays: np.ndarray | None = dataset("delays", "delays with a filter F_R")
-    delays_y: np.ndarray | None = dataset("delays_y", "delays with a filter F_R_y (or [-1])", optional=True)
-    table: np.ndarray | None = dataset("table", "per configuration and delay: the synthesis figures", optional=True)
+    delays_y: np.ndarray | None = dataset("delays_y", "delays with a filter F_R_y (absent: none, objective u)",
+                                          optional=True)
+    table: np.ndarray | None = dataset("table", "per configuration and delay: the synthesis figures (NaN: no "
+                                       "solution, not applicable)", optional=True, nan_allowed=True)
     table_columns: list | None = dataset("table_columns", "columns of table", text=True, optional=True)
     notes: list | None = dataset("notes", "per row of table: what the synthesis said", text=True, optional=True)
     dobc_tones_hz: np.ndarray | None = dataset("dobc_tones_hz", "DOBC design tones (Hz)", optional=True)
@@ -428,11 +462,14 @@ class AFCArtefact(TypedArtefact):
     STAGE: ClassVar[str] = "afc"
     SCHEMA: ClassVar[str] = "ambdesign.afc"
     FILENAME: ClassVar[str] = "afc.h5"
+    VERSION: ClassVar[int] = 2  # 2: "not applicable" is NaN in mu_bar_by_speed and table (was -1)
 
     F_R: System | None = system("F_R", "the chosen inversion filter")
     lqgi_r1: System | None = system("lqgi_r1", "the LQGi with the AFC input r1: [e, r1] -> u")
     G_ur: dict = systems("G_ur{}", int, "r -> u (or y for objective y) of the loop, by configuration")
-    curves: dict = group("", "analysis curves over the speed range (speeds_hz, p_by_speed, ...)", optional=True)
+    curves: dict = group("", "analysis curves over the speed range (speeds_hz, p_by_speed, ...; NaN in "
+                         "mu_bar_by_speed and table: no stability limit, not applicable)", optional=True,
+                         nan_members=("mu_bar_by_speed", "table"))
     configuration: int | None = attr("configuration", "1 or 2")
     objective: str | None = attr("objective", "u (automation balancing) or y (imbalance compensation)")
     law: str | None = attr("law", "the adaptation law")
