@@ -63,7 +63,11 @@ def test_design_inversions_table_and_filters():
             F = des.filters[(2, meth, d)]
             assert np.max(np.abs(np.linalg.eigvals(F.A))) < 1
     t = des.table()
-    assert t.shape == (4, len(TABLE_COLUMNS)) and np.all(np.isfinite(t))
+    # issue 16: an entry that does not apply (no solution, a gap over a zero bound) is NaN, never -1 or inf
+    assert t.shape == (4, len(TABLE_COLUMNS)) and not np.any(np.isinf(t)) and not np.any(t == -1.0)
+    gap = t[:, TABLE_COLUMNS.index("hinf_gap_percent")]
+    bound = np.array([des.rows[k]["pick_bound"] for k in des.rows])
+    assert np.array_equal(np.isnan(gap), bound <= 0)  # the gap to a zero bound is not applicable
 
 
 def test_lowpass_reference_needs_a_long_enough_delay():
@@ -72,4 +76,4 @@ def test_lowpass_reference_needs_a_long_enough_delay():
     des = design_inversions({1: mp}, [3], opt)
     row = des.rows[(1, 3)]
     assert "not causal" in row["hinf_note"] and np.isinf(row["hinf_norm"]) and not des.filters
-    assert des.table()[0, TABLE_COLUMNS.index("pick_bound")] == -1.0
+    assert np.isnan(des.table()[0, TABLE_COLUMNS.index("pick_bound")])  # no solution: not applicable (issue 16)

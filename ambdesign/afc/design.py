@@ -233,7 +233,7 @@ def chirp_analysis(GF: ct.StateSpace, mu: float, d: int, speeds_hz, vmax: float,
                          p_min=lo, p_max=hi, speed_limit_hz=chirp.frozen_speed_limit(mu, d, dt, vmax),
                          speed_limit_model_hz=float(vmax if bad.size == 0 else speeds[max(bad[0] - 1, 0)]),
                          p_model=p_model, p_ideal=p_ideal, speed_hz=k / n * vmax, e_printed=e_printed, e_exact=e_exact,
-                         rates=rates, divergence_hz=float(k[d + 1:][over][0] / n * vmax) if np.any(over) else -1.0,
+                         rates=rates, divergence_hz=float(k[d + 1:][over][0] / n * vmax) if np.any(over) else np.nan,
                          exact_residual_end=float(np.abs(e_exact[-200:]).max()))
 
 

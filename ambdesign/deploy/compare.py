@@ -198,8 +198,8 @@ def designs(folder, recipe) -> dict:
     a.d, a.d1, a.d2 = int(m["delay"]), int(m["d1"]), int(m["d2"])
     a.mu, a.mu_double = float(m["mu"]), float(m["mu_double"])
     a.objective = str(af.objective or "u")
-    a.speed_model_hz = float(m.get("speed_model_hz", -1.0))
-    a.p_at_speed_model = float(m.get("p_predicted_at_speed_model", -1.0))
+    a.speed_model_hz = float(m.get("speed_model_hz", np.nan))  # NaN: no model identified at speed (not applicable)
+    a.p_at_speed_model = float(m.get("p_predicted_at_speed_model", np.nan))
     a.engage_hz = float(m.get("engage_speed_hz", 0.0))
     dsys = tuple(s.to_control() for s in (iv.dobc_Q, iv.dobc_Ru, iv.dobc_Ry)) if iv.dobc_available else None
     return {"lqgi": st.lqgi.to_control(), "liftoff": st.liftoff.to_control(), "handover_s": float(st.metrics["handover_s"]),

@@ -181,9 +181,9 @@ class InversionDesign:
     circle_zero: dict = field(default_factory=dict)
 
     def table(self) -> np.ndarray:
-        """(rows, len(TABLE_COLUMNS)) array; -1 where a value is missing or infinite."""
+        """(rows, len(TABLE_COLUMNS)) array; NaN (not applicable) where a value is missing or infinite."""
         t = np.array([[float(r.get(c, np.nan)) for c in TABLE_COLUMNS] for r in self.rows.values()])
-        return np.where(np.isfinite(t), t, -1.0)
+        return np.where(np.isfinite(t), t, np.nan)
 
     def notes(self) -> list[str]:
         return [f"config {r['config']} d {r['d']}: {r.get('hinf_note', '')} {r.get('h2_note', '')}".strip()

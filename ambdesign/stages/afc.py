@@ -21,7 +21,7 @@ from ..afc.design import chirp_analysis, convergence_curves, design_iafc, pole_a
 from ..afc.sim import closed_loop, lqgi_with_r1
 from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
 from ..artefact import System
-from ..artefacts import AFCArtefact, IdentifyArtefact, InvertArtefact, StabiliseArtefact
+from ..artefacts import AFCArtefact, IdentifyArtefact, InvertArtefact, StabiliseArtefact, metric_or_na
 from ..errors import GateError
 from ..gates import GateBook
 from ..figures import afc as fig
@@ -39,7 +39,7 @@ class Inputs:
     G: ct.StateSpace  # G_ur1 (G_yr1 for objective y), or G_ur2 in configuration 2
     rows: slice  # the outputs of G_r{cfg} that G keeps
     F_R: dict  # d -> System, the inversion filter of each delay
-    fr_error: dict  # d -> ||E||_inf of that F_R (invert.h5's metric, -1 if absent)
+    fr_error: dict  # d -> ||E||_inf of that F_R (invert.h5's metric; NaN where it does not apply)
 
 
 def _read_inputs(ctx: StageContext) -> Inputs:
@@ -57,7 +57,7 @@ def _read_inputs(ctx: StageContext) -> Inputs:
     if not filters:
         raise GateError(f"afc: {ctx.input_files['invert']} holds no F_R for objective {obj!r}; re-run `amb invert`")
     return Inputs(stab, inv, ident, ct.ss(S.A, S.B, S.C[rows], S.D[rows], S.dt), rows, filters,
-                  {d: float(inv.metrics.get(InvertArtefact.error_metric(d, obj), -1.0)) for d in filters})
+                  {d: float(inv.metrics.get(InvertArtefact.error_metric(d, obj), np.nan)) for d in filters})
 
 
 def _speed_max(r: Recipe) -> float:
@@ -84,7 +84,7 @@ def run(ctx: StageContext) -> Path:
     for line in chk.log_lines(mu, des.speeds_hz):
         ctx.log(line)
     ctx.log(f"afc: Corollary 4 (5.40) margin over {spec.speed_min_hz:g}-{2 * vmax:g} Hz: min {chk.corollary4.min():.4f} "
-            f"({'holds' if chk.corollary4.min() > 0 else 'violated'}); Remark 6 ||E||_inf < 1: {inp.fr_error[d]:.4f}; "
+            f"({'holds' if chk.corollary4.min() > 0 else 'violated'}); Remark 6 ||E||_inf < 1: {_na(inp.fr_error[d], '.4f')}; "
             f"Corollary 5 (5.60): largest |phase| of the diagonal of G F_R z^d {chk.corollary5_deg:.1f} deg")
     ctx.log(f"afc: chosen d = {d} (d1 {des.d1}, d2 {d - des.d1}), mu {mu:.4g} single / {des.double.mu:.4g} double tone; "
             f"worst dominant pole {des.single.p_worst:.5f} / {des.double.p_worst:.5f}, at {vmax:g} Hz {chk.p_max_speed:.5f} "
@@ -117,9 +117,15 @@ def _gates(spec, des, chk, e_norm: float, vmax: float) -> GateBook:
                  f"chosen mu against mu_bar / {spec.gain_margin:g} (mu_bar: the stability limit over {rng})")
     gates.report("corollary4_margin", float(chk.corollary4.min()), ">", 0.0, "",
                  "Corollary 4 (5.40): the convergence condition with the actual E over the range (theory, reported)")
-    gates.report("remark6_error_norm", e_norm, "<", 1.0, "",
-                 "Remark 6: ||E||_inf of the chosen F_R below 1 (theory, reported)")
+    if np.isfinite(e_norm):  # not applicable without the norm of the chosen F_R in invert.h5
+        gates.report("remark6_error_norm", e_norm, "<", 1.0, "",
+                     "Remark 6: ||E||_inf of the chosen F_R below 1 (theory, reported)")
     return gates
+
+
+def _na(v: float, spec: str) -> str:
+    """``v`` formatted, or "n/a" when it does not apply (NaN)."""
+    return format(v, spec) if np.isfinite(v) else "n/a"
 
 
 def _rig_check(ctx: StageContext, inp: Inputs, Kr1, des, FR, GF) -> dict:
@@ -149,7 +155,7 @@ def _metrics(spec, inp: Inputs, des, chk, ch, vmax: float) -> dict:
         "gafc_same_mu_p_max": float(chk.p_gafc.max()), "gafc_same_mu_stable": int(chk.p_gafc.max() < 1.0),
         "corollary4_margin_min": float(c4.min()), "corollary4_holds": int(c4.min() > 0),
         "corollary5_max_phase_deg": chk.corollary5_deg, "corollary5_holds": int(chk.corollary5_deg < 90.0),
-        "speed_max_hz": vmax, "speed_min_hz": spec.speed_min_hz, "fr_hinf_error_chosen": inp.fr_error[d],
+        "speed_max_hz": vmax, "speed_min_hz": spec.speed_min_hz, "fr_hinf_error_chosen": metric_or_na(inp.fr_error[d]),
         "objective_y": int(spec.objective == "y"), "configuration": spec.configuration,
         "thesis_delay": THESIS["d"], "thesis_mu_single": THESIS["mu_single"], "thesis_mu_double": THESIS["mu_double"],
         # ch. 5.7, Theorem 5
@@ -157,7 +163,8 @@ def _metrics(spec, inp: Inputs, des, chk, ch, vmax: float) -> dict:
         "chirp_theorem5_p_min": ch.p_min, "chirp_theorem5_p_max": ch.p_max,
         "chirp_printed_speed_limit_hz": ch.speed_limit_hz, "chirp_printed_speed_limit_model_hz": ch.speed_limit_model_hz,
         "chirp_printed_p_max_model": float(ch.p_model.max()),
-        "chirp_printed_divergence_hz": ch.divergence_hz,  # where the simulated printed law's |e| first exceeds the disturbance (-1: never)
+        # where the simulated printed law's |e| first exceeds the disturbance (not applicable: never)
+        "chirp_printed_divergence_hz": metric_or_na(ch.divergence_hz),
         "chirp_exact_residual_end": ch.exact_residual_end,
     }
 
@@ -171,9 +178,9 @@ def _write(ctx: StageContext, inp: Inputs, des, chk, rig: dict, ch, Kr1, vmax: f
     table = np.array([[row[0], row[1], row[2], row[3]] for row in des.single.table], float)
     curves = {
         "speeds_hz": des.speeds_hz, "p_by_speed": des.single.p_by_speed, "p_by_speed_double": des.double.p_by_speed,
-        "mu_bar_by_speed": np.where(np.isfinite(des.mu_bar_w), des.mu_bar_w, -1.0), "mu_opt_by_speed": des.mu_opt_w,
+        "mu_bar_by_speed": np.where(np.isfinite(des.mu_bar_w), des.mu_bar_w, np.nan), "mu_opt_by_speed": des.mu_opt_w,
         "p_opt_by_speed": des.p_opt_w, "speeds_below_range_hz": chk.low_hz, "p_below_range": chk.p_low,
-        "p_gafc_same_mu": chk.p_gafc, "table": np.where(np.isfinite(table), table, -1.0),
+        "p_gafc_same_mu": chk.p_gafc, "table": np.where(np.isfinite(table), table, np.nan),
         "table_columns": np.array(["d", "mu", "p_worst", "mu_bar"], dtype="S"),
         "chirp_p_printed_frozen_model": ch.p_model, "chirp_p_printed_frozen_ideal": ch.p_ideal,
     }

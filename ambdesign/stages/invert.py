@@ -27,7 +27,7 @@ import numpy as np
 
 from ..artefact import System
 from ..artefacts import (DetectArtefact, IdentifyArtefact, InvertArtefact, PlantArtefact, StabiliseArtefact,
-                         truth_label)
+                         metric_or_na, truth_label)
 from ..figures import invert as fig
 from ..invert import dobc as db
 from ..invert.design import TABLE_COLUMNS, InversionOptions, design_inversions, error_curves
@@ -141,7 +141,8 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
         f"{k} (rho {v:.6f})" for k, v in res.worst.items()))
     fig.dobc_estimation_error(ctx.figures / "invert_dobc_estimation_error.png", assessed["q0"].f_hz,
                               {k: (a.target, a.nuisance) for k, a in assessed.items()}, spec.tones_hz, ctx.recipe.name)
-    fig.dobc_orders(ctx.figures / "invert_dobc_orders.png", designs["q0"].orders, designs["bank"].orders, res.n_obs)
+    fig.dobc_orders(ctx.figures / "invert_dobc_orders.png", designs["q0"].orders, designs["bank"].orders, res.n_obs,
+                    ctx.recipe.name)
     return res
 
 
@@ -157,29 +158,30 @@ def _figures(ctx: StageContext, design, stab: StabiliseArtefact, delays):
 
 
 def _metrics(spec, design) -> dict:
-    """The inversion's metrics (on-disk names unchanged)."""
-    fin = lambda v: float(v) if np.isfinite(v) else -1.0  # noqa: E731  (-1: no solution)
+    """The inversion's metrics (on-disk names unchanged); None (not applicable: absent from
+    invert.h5, listed in its ``not_applicable``) where the synthesis has no solution."""
+    fin = metric_or_na
     cfg, meth, rows = spec.configuration, spec.method, design.rows
     metrics = {"configuration": cfg, "method_hinf": int(meth == "hinf")}
     for d in spec.delays:
         rr = rows[(cfg, d)]
         nm = rr["hinf_norm"] if meth == "hinf" else rr.get("h2_hinf", np.inf)
         metrics[InvertArtefact.error_metric(d, "u")] = fin(nm)
-        metrics[f"fr_hinf_error_db_d{d}"] = float(20 * np.log10(nm)) if np.isfinite(nm) else -1.0
+        metrics[f"fr_hinf_error_db_d{d}"] = fin(20 * np.log10(nm)) if np.isfinite(nm) else None
         metrics[f"fr_bound_d{d}"] = fin(rr["pick_bound"])
         metrics[f"fr_floor_d{d}"] = fin(rr["single_zero_floor"])
         if "hinf_filter_gain" in rr:
             metrics[f"fr_filter_hinf_gain_d{d}"] = float(rr["hinf_filter_gain"])
     if 10 in spec.delays:
         metrics["fr_hinf_error_db"] = metrics["fr_hinf_error_db_d10"]
-        metrics["fr_gap_percent_d10"] = float(rows[(1, 10)].get("hinf_gap_percent", -1.0))
+        metrics["fr_gap_percent_d10"] = fin(rows[(1, 10)].get("hinf_gap_percent"))
     metrics["config2_unit_circle_zero"] = int(design.circle_zero[2])
     if cfg == 2 and spec.reference == "highpass":
         metrics["fr_highpass_corner_hz"] = spec.highpass_corner_hz
     for d in spec.delays:  # imbalance compensation (r1 -> y), when the afc objective asks for it
         if (3, d) in rows:
             metrics[InvertArtefact.error_metric(d, "y")] = fin(rows[(3, d)]["hinf_norm"])
-            metrics[f"fr_y_bound_d{d}"] = float(rows[(3, d)]["pick_bound"])
+            metrics[f"fr_y_bound_d{d}"] = fin(rows[(3, d)]["pick_bound"])
     return metrics
 
 
@@ -232,6 +234,6 @@ def _write(ctx: StageContext, design, chosen: dict, dobc: DOBCResult, seconds: f
              for d, F in chosen.items() if F is not None},
         table=design.table(), table_columns=list(TABLE_COLUMNS), notes=design.notes(),
         delays=np.array([d for d in spec.delays if chosen[d] is not None]),
-        delays_y=np.array([d for d in spec.delays if (3, meth, d) in design.filters] or [-1]),
+        delays_y=np.array(dy) if (dy := [d for d in spec.delays if (3, meth, d) in design.filters]) else None,
         **dsys, **dfields)
     return art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)

@@ -91,7 +91,8 @@ def _write(ctx: StageContext, results) -> Path:
         "gates_failed": float(sum(not g.passed for x in results for g in x.gates.values()))})
     for x in results:
         art.metrics.update({f"{x.name}.{k}": v for k, v in x.metrics.items()})
-        art.metrics.update({f"{x.name}.gate.{k}": g.value if np.isfinite(g.value) else 1e300 for k, g in x.gates.items()})
+        # a gate's value as a metric where it is a number (an infinite one stays in the gate record only)
+        art.metrics.update({f"{x.name}.gate.{k}": g.value for k, g in x.gates.items() if np.isfinite(g.value)})
         art.gates.update({f"{x.name}.{k}": g for k, g in x.gates.items()})
         art.series[x.name] = dict(x.series)
         art.series[x.name].update({f"{k}_reason": np.array(g.reason, dtype="S") for k, g in x.gates.items() if g.reason})

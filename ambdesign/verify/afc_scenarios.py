@@ -19,6 +19,7 @@ import numpy as np
 from ..afc.analysis import dominant_poles_by_speed
 from ..afc.sim import AFCParams, closed_loop, profile, run, spinning_state, synchronous, synchronous_track
 from ..lti import freqresp
+from ..artefacts import metric_or_na
 from .result import Gate, ScenarioResult
 
 
@@ -35,8 +36,8 @@ class AFCDesign:
         self.d, self.d1, self.d2 = int(m["delay"]), int(m["d1"]), int(m["d2"])
         self.mu, self.mu_double = float(m["mu"]), float(m["mu_double"])
         self.objective = str(art.objective)  # the signal the AFC minimises
-        self.speed_model_hz = float(m.get("speed_model_hz", -1.0))
-        self.p_at_speed_model = float(m.get("p_predicted_at_speed_model", -1.0))
+        self.speed_model_hz = float(m.get("speed_model_hz", np.nan))  # NaN: no model identified at speed
+        self.p_at_speed_model = float(m.get("p_predicted_at_speed_model", np.nan))
         self.engage_hz = float(m.get("engage_speed_hz", 0.0))
 
 
@@ -189,9 +190,8 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     Gt = closed_loop(des.configuration, des.Kr1, (A, B[:, :4], C, D[:, :4]), slice(0, 4) if des.objective == "u" else slice(4, 8))
     p_truth = dominant_poles_by_speed(Gt * des.F_R, des.mu, [f], des.d, dt)[0]
     m = {"decay.p_predicted": p_pred, "decay.p_predicted_standstill_model": p_standstill,
-         "decay.p_predicted_truth": float(p_truth), "decay.p_measured": float(np.exp(-rate_meas)) if np.isfinite(rate_meas) else -1.0,
-         "decay.rate_error": float(rel) if np.isfinite(rel) else -1.0, "decay.convergence_time_s": float(t_conv)
-         if np.isfinite(t_conv) else -1.0}
+         "decay.p_predicted_truth": float(p_truth), "decay.p_measured": metric_or_na(np.exp(-rate_meas)),
+         "decay.rate_error": metric_or_na(rel), "decay.convergence_time_s": metric_or_na(t_conv)}  # None: no fit
     g = {"decay_rate_vs_predicted": Gate(float(rel), sc.decay_tolerance, "<=")} if sc.decay_gate else {}
     s = {"decay_env": env, "decay_t": (np.arange(len(env)) + 0.5) * win * dt,
          "decay_pred": env[0] * p_pred ** ((np.arange(len(env)) + 0.5) * win)}

@@ -14,6 +14,7 @@ import numpy as np
 from ..bench import experiments as ex
 from ..detect.bank import parallel
 from ..detect.closedloop import apply, bank_inputs, decisions, fault_signals, run_loop
+from ..artefacts import metric_or_na
 from .result import Gate, ScenarioResult
 
 
@@ -115,8 +116,8 @@ def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um
     metrics = {"direct_uio_exists": int(direct_ok), "false_alarm_samples_before_onset": false_before}
     for i in ch:  # scores of the faulty channels only (the others have no fault to normalise by)
         metrics[f"gtdf_nrmse_ch{i + 1}"] = float(nr_gtdf[i])
-        metrics[f"direct_uio_nrmse_ch{i + 1}"] = float(nr_direct[i]) if np.isfinite(nr_direct[i]) else -1.0
-        metrics[f"detection_delay_s_ch{i + 1}"] = float(delays[i]) if np.isfinite(delays[i]) else -1.0
+        metrics[f"direct_uio_nrmse_ch{i + 1}"] = metric_or_na(nr_direct[i])  # None: no direct UIO, not applicable
+        metrics[f"detection_delay_s_ch{i + 1}"] = metric_or_na(delays[i])  # None: never detected
     metrics["fired"] = [int(x) for x in fired_after]  # isolation row: which detectors fired
     metrics["residual_peak_over_threshold"] = [float(x) for x in (norms[max(k0, arm):] / bank.eps).max(axis=0)]
     s = slice(None, None, decimate)
@@ -153,7 +154,7 @@ def _flat(metrics: dict) -> dict:
         elif isinstance(v, str):
             continue
         else:
-            out[k] = float(v)
+            out[k] = None if v is None else float(v)
     return out
 
 

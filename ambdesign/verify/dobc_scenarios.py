@@ -145,7 +145,7 @@ def dobc(sc, dsys, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm,
     metrics.update({"activation_transient_um": transient, "lqgi_transient_window_peak_um": transient_base,
                     "lqgi_peak_um": float(np.abs(base["y"][k0:]).max()),
                     "dobc_peak_um_after_transient": float(np.abs(comp["y"][after]).max())})
-    first = [float(np.argmax(alpha[k0:, i] >= alarm) * dt) if alpha[k0:, i].max() >= alarm else -1.0 for i in range(4)]
+    first = [float(np.argmax(alpha[k0:, i] >= alarm) * dt) if alpha[k0:, i].max() >= alarm else None for i in range(4)]
     metrics.update({f"activation_delay_s_{i + 1}": first[i] for i in range(4)})
     s = slice(None, None, decimate)
     series = dict(t=(np.arange(n) * dt)[s], y_lqgi=base["y"][s], y_dobc=comp["y"][s], alpha=alpha[s], dist=dist[s], s=comp["s_o"][s],
