@@ -28,7 +28,9 @@ def suptitle(fig, title: str, thesis: str | None = None) -> float:
     if thesis is None and m:
         title, thesis = title[: m.start()], m.group(1)
     h = fig.get_figheight()
-    fig.suptitle(title, fontsize=12, y=1 - 0.08 / h, va="top")
+    # out of tight_layout's reckoning: the rect returned already leaves its room (counted twice, it
+    # opened a gap of a title's height above the axes)
+    fig.suptitle(title, fontsize=12, y=1 - 0.08 / h, va="top").set_in_layout(False)
     if not thesis:
         return 1 - 0.42 / h
     fig.text(0.5, 1 - 0.36 / h, thesis if thesis.startswith("thesis") else f"thesis {thesis}", ha="center",
@@ -208,9 +210,10 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def magnitude_panels(path: Path, f_hz: np.ndarray, panels: list[dict], title: str) -> Path:
+def magnitude_panels(path: Path, f_hz: np.ndarray, panels: list[dict], title: str, thesis: str | None = None) -> Path:
     """Side-by-side magnitude plots (dB over log frequency); each panel: dict(title=str,
-    curves=[(label, |G| array, style dict or None)], ylabel=str)."""
+    curves=[(label, |G| array, style dict or None)], ylabel=str); ``thesis``: the subtitle
+    (:func:`suptitle`)."""
     fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.6), squeeze=False, sharex=True)
     for ax, p in zip(axes[0], panels):
         n = len(p["curves"])
@@ -223,5 +226,5 @@ def magnitude_panels(path: Path, f_hz: np.ndarray, panels: list[dict], title: st
         ax.set_ylabel(p.get("ylabel", "magnitude (dB)"))
         ax.grid(True, which="both", lw=0.3)
         ax.legend(fontsize=7)
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title)))
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title, thesis)))
     return _save(fig, path)

@@ -1,5 +1,6 @@
 """Figures of the ``invert`` stage: the model-matching error against the delay and over frequency
-(Figs. 6.8, 6.9) and the DOBC's estimation error and state count (Fig. 4.9)."""
+(Figs. 6.8, 6.9) and the DOBC's estimation error and state count (Fig. 4.9).  Each title says what
+is shown, the thesis figure is its subtitle (:func:`ambdesign.figures.suptitle`)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _save, magnitude_panels, plt
+from . import _save, magnitude_panels, plt, suptitle
 
 
 def error_vs_delay(path: Path, rows: dict, delays, name: str) -> Path:
@@ -18,7 +19,7 @@ def error_vs_delay(path: Path, rows: dict, delays, name: str) -> Path:
     for cfg in (1, 2):
         for meth, key, style in (("hinf", "hinf_norm", None), ("h2", "h2_hinf", dict(ls="--"))):
             v = np.array([rows[(cfg, d)].get(key, np.inf) for d in delays])
-            v = np.where(np.isfinite(v), v, np.nan)
+            v = np.where(np.isfinite(v), v, np.nan)  # no solution: not applicable, no marker
             curves.append((f"config {cfg}, {meth}: ||E||_inf", v, style))
         curves.append((f"config {cfg}: certified lower bound", np.array([rows[(cfg, d)]["pick_bound"] for d in delays]),
                        dict(ls=":", marker="o")))
@@ -29,8 +30,8 @@ def error_vs_delay(path: Path, rows: dict, delays, name: str) -> Path:
     ax.set_ylabel("||E||_inf (dB)")
     ax.grid(True, lw=0.3)
     ax.legend(fontsize=7)
-    ax.set_title(f"{name}: model-matching error of F_R versus delay (Figs. 6.8, 6.9)", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: model-matching error ||z^-d I - G F_R||_inf versus "
+                                             "the delay d", "thesis Figs. 6.8, 6.9")))
     return _save(fig, path)
 
 
@@ -39,7 +40,8 @@ def error_frequency(path: Path, f_hz: np.ndarray, sv_by_method: dict, name: str)
     method -> [(d, (F,) array)]."""
     panels = [dict(title=f"configuration 1, {meth}: max singular value of E",
                    curves=[(f"d = {d}", sv, None) for d, sv in cs], ylabel="dB") for meth, cs in sv_by_method.items()]
-    return magnitude_panels(path, f_hz, panels, f"{name}: E = z^-d I - G_ur1 F_R (Fig. 6.9)")
+    return magnitude_panels(path, f_hz, panels, f"{name}: model-matching error E = z^-d I - G_ur1 F_R over frequency",
+                            "thesis Fig. 6.9")
 
 
 def dobc_estimation_error(path: Path, f_hz: np.ndarray, maps: dict, tones_hz, name: str) -> Path:
@@ -58,12 +60,12 @@ def dobc_estimation_error(path: Path, f_hz: np.ndarray, maps: dict, tones_hz, na
     ax.set_ylabel("estimation error (dB)")
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=7)
-    ax.set_title(f"{name}: |1 - G_dd_ii| and nuisance |G_dd_ij| on the design model (Fig. 4.9)", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: DOBC estimation error |1 - G_dd_ii| and nuisance "
+                                             "|G_dd_ij|, design model", "thesis Fig. 4.9")))
     return _save(fig, path)
 
 
-def dobc_orders(path: Path, q0_orders, bank_orders, n_obs: int) -> Path:
+def dobc_orders(path: Path, q0_orders, bank_orders, n_obs: int, name: str = "") -> Path:
     """Q_0 against the decoupled bank: states of the real-time DOBC (observers + filters)."""
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.bar(["Q_0 (eq. 4.9)\nunreduced", "Q_0\nreduced", "bank F_i\n(4.13, reduced)"],
@@ -71,5 +73,6 @@ def dobc_orders(path: Path, q0_orders, bank_orders, n_obs: int) -> Path:
     ax.set_ylabel("DOBC states (filters + observers)")
     ax.set_title(f"Q_0: {q0_orders[0]} -> {q0_orders[1]} states + one {n_obs}-state observer; bank: {bank_orders} "
                  f"+ four observers", fontsize=8)
-    fig.tight_layout()
+    title = "states of the real-time DOBC: one estimator Q_0 against the decoupled bank"
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: {title}" if name else title, "thesis eqs. 4.9, 4.13")))
     return _save(fig, path)
