@@ -16,7 +16,7 @@ import typer
 
 from . import console, pipeline
 from .artefact import read_artefact
-from .artefacts import VerifyArtefact
+from .artefacts import VerifyArtefact, not_applicable
 from .errors import AmbError
 from .recipe import load_recipe
 from .runtime import handle_termination, pin_blas_threads, safety_net
@@ -162,6 +162,7 @@ def _summary(path: Path) -> dict:
         "libraries": json.loads(a.get("libraries", "{}")),
         "gates": json.loads(a.get("gates", "{}")),
         "metrics": art.metrics,
+        "not_applicable": not_applicable(a),
         "systems": {k: {"states": s.A.shape[0], "inputs": s.input_names, "outputs": s.output_names, "dt": s.dt}
                     for k, s in art.systems.items()},
         "datasets": {k: list(v.shape) for k, v in art.data.items()},
@@ -239,9 +240,9 @@ def commission(recipe: Path, out: Optional[Path] = typer.Option(
 
 
 def _fmt(v) -> str:
-    """Numbers with 6 significant digits (not 17), lists element-wise."""
+    """Numbers with 6 significant digits (not 17), lists element-wise; NaN (not applicable) as n/a."""
     if isinstance(v, float):
-        return f"{v:.6g}"
+        return "n/a" if v != v else f"{v:.6g}"
     if isinstance(v, list):
         return "[" + ", ".join(_fmt(x) for x in v) + "]"
     return str(v)
@@ -262,11 +263,13 @@ def show(file: Path, as_json: bool = typer.Option(False, "--json", help="One JSO
     if s["gates"]:
         typer.echo("  gates:")
         for k, g in s["gates"].items():
-            typer.echo(f"    {'PASS' if g['passed'] else 'FAIL'} {k}: {g['value']:.6g} {g['op']} {g['limit']:.6g} {g['unit']}"
+            typer.echo(f"    {'PASS' if g['passed'] else 'FAIL'} {k}: {_fmt(g['value'])} {g['op']} {_fmt(g['limit'])} {g['unit']}"
                        + (f"  ({g['meaning']})" if g.get("meaning") else ""))
     typer.echo("  metrics:")
     for k, v in s["metrics"].items():
         typer.echo(f"    {k}: {_fmt(v)}")
+    for k in s["not_applicable"]:
+        typer.echo(f"    {k}: n/a")
     typer.echo("  systems: " + ", ".join(f"{k} ({v['states']} states)" for k, v in s["systems"].items()))
 
 

@@ -12,7 +12,11 @@ and units, ``dt`` as a scalar (0 for a continuous system), and the artefact's te
 - ``.npz``: the flat arrays, ``<name>_input_names`` ... as unicode arrays (no pickle needed),
   ``attr_*`` as 0-d unicode arrays, ``<name>_dt`` a 0-d float.
 - ``.json``: header, parsed ``gates`` and ``libraries``, metrics, systems with names and units,
-  and every dataset (``datasets``: name -> nested lists; text decoded, JSON text parsed).
+  and every dataset (``datasets``: name -> nested lists; text decoded, JSON text parsed; a "not
+  applicable" NaN entry as ``null``).
+
+Metrics that do not apply are absent in every format; ``not_applicable`` (JSON; ``attr_not_applicable``
+in .mat and .npz) names them.
 """
 
 from __future__ import annotations
@@ -25,11 +29,12 @@ import numpy as np
 import scipy.io
 
 from .artefact import atomic_output, read_artefact
+from .artefacts import not_applicable
 from .errors import AmbError
 
 #: root attributes that are bookkeeping, kept as JSON in the header (not ``attr_*``)
 _HEADER = ("schema", "schema_version", "created_utc", "ambdesign_version", "recipe_sha256", "inputs", "input_paths",
-           "libraries", "gates", "content_sha256", "files_read")
+           "libraries", "gates", "content_sha256", "files_read", "not_applicable")
 
 
 def _text_attrs(art) -> dict[str, str]:
@@ -57,6 +62,8 @@ def _decode(v: np.ndarray):
         return np.array(items, dtype=object).reshape(v.shape).tolist()
     if v.dtype.kind == "c":
         return {"re": v.real.tolist(), "im": v.imag.tolist()}
+    if v.dtype.kind == "f" and np.isnan(v).any():  # "not applicable" entries: JSON has no NaN
+        return np.where(np.isnan(v), None, v.astype(object)).tolist()
     return v.tolist()
 
 
@@ -80,6 +87,8 @@ def _flat(art) -> dict[str, np.ndarray]:
         out[key] = np.str_(v) if isinstance(v, str) else np.asarray(v, float)
     for k, v in _text_attrs(art).items():
         out[f"attr_{k}"] = np.str_(v)
+    if "not_applicable" in art.attrs:
+        out["attr_not_applicable"] = np.array(not_applicable(art.attrs), dtype=str)
     return out
 
 
@@ -118,6 +127,7 @@ def _json(art) -> dict:
         "attrs": _text_attrs(art),
         "gates": parsed("gates"),
         "metrics": art.metrics,
+        "not_applicable": not_applicable(a),
         "systems": {k: {"A": s.A.tolist(), "B": s.B.tolist(), "C": s.C.tolist(), "D": s.D.tolist(), "dt": s.dt,
                         "input_names": s.input_names, "output_names": s.output_names,
                         "input_units": s.input_units, "output_units": s.output_units}

@@ -162,7 +162,7 @@ def summarise(results: list[dict], retried: list[str] | None = None) -> dict:
 def table(summary: dict) -> str:
     lines = [f"{'gate':58s} {'pass':>9s} {'worst value':>12s} {'limit':>10s} {'margin':>8s}  worst spindle"]
     for k, g in summary["gates"].items():
-        wv = "" if g["worst_value"] is None else f"{g['worst_value']:.4g}"
+        wv = "n/a" if g["worst_value"] is None or g["worst_value"] != g["worst_value"] else f"{g['worst_value']:.4g}"
         lim = "" if g["limit"] is None else f"{g['op']} {g['limit']:.4g}"
         mg = "" if g["worst_margin"] is None else f"{100 * g['worst_margin']:+.0f}%"
         lines.append(f"{k:58s} {g['passed']:>4d}/{g['n']:<4d} {wv:>12s} {lim:>10s} {mg:>8s}  {g['worst_spindle'] or ''}")

@@ -34,4 +34,7 @@ def test_afc_chirp_analysis(small_chain):
     assert p_printed[-1] > p_design[-1]
     assert m["chirp_printed_speed_limit_model_hz"] <= m["speed_max_hz"]
     # the simulated printed law leaves the frozen-stable range before it diverges (E = 0)
-    assert m["chirp_printed_divergence_hz"] == -1.0 or m["chirp_printed_divergence_hz"] >= m["chirp_printed_speed_limit_hz"]
+    # (never diverging: the speed does not apply and is absent, issue 16)
+    div = m.get("chirp_printed_divergence_hz")
+    assert (div is None) == ("chirp_printed_divergence_hz" in art.attrs.get("not_applicable", "[]"))
+    assert div is None or div >= m["chirp_printed_speed_limit_hz"]

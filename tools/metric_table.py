@@ -7,6 +7,9 @@ compared against a stored table (the refactoring guard of issue 12: results must
 ``check`` exits 1 and lists every metric that differs beyond ``rtol`` (relative, with an
 absolute floor of 1e-12 for values near zero), is missing or is new; 0 when all agree.  Each
 entry of the table's ``explained`` map (``"stage.metric": "why"``) is reported, not failed.
+
+A metric an artefact records as not applicable (issue 16) is collected as NaN and stored as JSON
+``null``; NaN (or null) equals NaN, and differs from any number.
 """
 
 from __future__ import annotations
@@ -25,15 +28,35 @@ TIMINGS = re.compile(r"(^|_)seconds$")
 
 def collect(folder: Path) -> dict:
     from ambdesign.artefact import read_artefact
+    from ambdesign.artefacts import not_applicable
 
     out = {}
     for st in STAGES:
         p = folder / f"{st}.h5"
         if p.is_file():
-            for k, v in read_artefact(p).metrics.items():
+            art = read_artefact(p)
+            for k, v in list(art.metrics.items()) + [(k, math.nan) for k in not_applicable(art.attrs)]:
                 if not TIMINGS.search(k):
                     out[f"{st}.{k}"] = v
     return out
+
+
+def _nan(x) -> bool:
+    """Not applicable: NaN, or None (how a table stores NaN)."""
+    return x is None or (isinstance(x, float) and math.isnan(x))
+
+
+def _show(v) -> str:
+    if isinstance(v, list):
+        return "[" + ", ".join(_show(x) for x in v) + "]"
+    return "n/a" if _nan(v) else str(v)
+
+
+def _json(v):
+    """NaN as null (strict JSON)."""
+    if isinstance(v, list):
+        return [_json(x) for x in v]
+    return None if _nan(v) else v
 
 
 def _flat(v):
@@ -51,7 +74,9 @@ def differs(a, b, rtol: float) -> bool:
             if x != y:
                 return True
             continue
-        if math.isnan(x) and math.isnan(y):
+        if _nan(x) or _nan(y):
+            if not (_nan(x) and _nan(y)):
+                return True
             continue
         if abs(x - y) > max(rtol * max(abs(x), abs(y)), 1e-12):
             return True
@@ -71,7 +96,8 @@ def main(argv=None) -> int:
         return 2
     if a.mode == "write":
         old = json.loads(a.table.read_text()) if a.table.is_file() else {}
-        a.table.write_text(json.dumps({"metrics": now, "explained": old.get("explained", {})}, indent=1, sort_keys=True))
+        a.table.write_text(json.dumps({"metrics": {k: _json(v) for k, v in now.items()},
+                                       "explained": old.get("explained", {})}, indent=1, sort_keys=True, allow_nan=False))
         print(f"{a.table}: {len(now)} metrics")
         return 0
     ref = json.loads(a.table.read_text())
@@ -79,11 +105,11 @@ def main(argv=None) -> int:
     bad = []
     for k in sorted(set(want) | set(now)):
         if k not in now:
-            bad.append(f"missing  {k} (was {want[k]})")
+            bad.append(f"missing  {k} (was {_show(want[k])})")
         elif k not in want:
-            bad.append(f"new      {k} = {now[k]}")
+            bad.append(f"new      {k} = {_show(now[k])}")
         elif differs(want[k], now[k], a.rtol):
-            bad.append(f"changed  {k}: {want[k]} -> {now[k]}")
+            bad.append(f"changed  {k}: {_show(want[k])} -> {_show(now[k])}")
     failed = [b for b in bad if b.split()[1].rstrip(":") not in explained]
     for b in bad:
         key = b.split()[1].rstrip(":")

@@ -128,9 +128,9 @@ class Diff:
 
 def _json_row(r: Row) -> dict:
     d = {k: v for k, v in asdict(r).items() if v not in (None, "")}
-    for k in ("a", "b", "rel", "limit_a", "limit_b"):  # JSON has no NaN or inf
+    for k in ("a", "b", "rel", "limit_a", "limit_b"):  # JSON has no NaN or inf: "n/a" (not applicable), "inf"
         if isinstance(d.get(k), float) and not math.isfinite(d[k]):
-            d[k] = str(d[k])
+            d[k] = num(d[k])
     return d
 
 

@@ -25,7 +25,7 @@ def num(v, digits: int = 6, signed: bool = False) -> str:
         return str(v)
     if math.isnan(x):
         return "n/a"
-    if math.isinf(x) or abs(x) >= 1e299:
+    if math.isinf(x):
         return ("+" if signed and x > 0 else "") + ("inf" if x > 0 else "-inf")
     s = f"{x:+.{digits}g}" if signed else f"{x:.{digits}g}"
     return s

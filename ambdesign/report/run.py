@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 import platform
 import re
 import subprocess
@@ -67,7 +68,8 @@ class StageView:
 
     @property
     def metrics(self) -> dict:
-        return self.art.metrics
+        """The artefact's metrics, then those it records as not applicable, as NaN (printed n/a)."""
+        return {**self.art.metrics, **{k: math.nan for k in self.art.not_applicable if k not in self.art.metrics}}
 
     @property
     def numeric_metrics(self) -> dict[str, float]:
@@ -79,8 +81,8 @@ class StageView:
 
     @property
     def key_metrics(self) -> list[str]:
-        want = [m for m in KEY_METRICS.get(self.name, []) if m in self.art.metrics]
-        return want or list(self.art.metrics)[:8]
+        want = [m for m in KEY_METRICS.get(self.name, []) if m in self.metrics]
+        return want or list(self.metrics)[:8]
 
     @property
     def created(self) -> datetime | None:
