@@ -147,3 +147,34 @@ def test_campbell_modes_split_with_speed_and_figure_is_labelled_truth(tmp_path, 
     fplant.campbell(tmp_path / "c.png", "x", m, [0, 300, 600], "TRUTH: test rotor")
     txt = " | ".join(_texts(kept()[0]))
     assert "TRUTH" in txt and "1x (synchronous: unbalance)" in txt and "spin speed (Hz)" in txt
+
+
+def test_invert_and_detect_titles_say_what_with_thesis_subtitle(tmp_path, kept):
+    """Issue 16: the invert and detect figures name what they show in the title and carry the
+    thesis figure as the subtitle (not "(Fig. x)" in a title), with no gap above the axes."""
+    from ambdesign.figures import detect as fdet
+    from ambdesign.figures import invert as finv
+
+    f = np.logspace(0, 3, 60)
+    rows = {(c, d): {"hinf_norm": 0.5 / d if c == 1 else np.inf, "h2_hinf": 0.8 / d, "pick_bound": 0.4 / d}
+            for c in (1, 2) for d in (1, 3)}
+    cur = [("a", 1 / f, None)]
+    finv.error_vs_delay(tmp_path / "1.png", rows, [1, 3], "x")
+    finv.error_frequency(tmp_path / "2.png", f, {"hinf": [(1, 1 / f)]}, "x")
+    finv.dobc_estimation_error(tmp_path / "3.png", f, {"q0": (np.ones((60, 4)) / f[:, None], np.ones((60, 4)) * 1e-3)},
+                               [20.0], "x")
+    finv.dobc_orders(tmp_path / "4.png", (74, 44), [18, 18, 19, 19], 18, "x")
+    fdet.algorithm1(tmp_path / "5.png", "x", f, cur, cur, 0)
+    fdet.gamma(tmp_path / "6.png", "x", f, cur)
+    fdet.estimators(tmp_path / "7.png", "x", f, cur, cur, {})
+    want = ["Figs. 6.8, 6.9", "Fig. 6.9", "Fig. 4.9", "eqs. 4.9, 4.13", "Fig. 4.6", "Fig. 4.7", "Fig. 4.8"]
+    figs = kept()
+    assert len(figs) == len(want)
+    for fig, w in zip(figs, want):
+        title = fig._suptitle.get_text()
+        assert title.startswith("x: ") and "Fig" not in title and f"thesis {w}" in _texts(fig), title
+        assert all("Fig" not in ax.get_title() for ax in fig.axes)
+        fig.canvas.draw()  # the axes start right below the subtitle, not a title's height lower
+        sub = next(t for t in fig.texts if t.get_text().startswith("thesis"))
+        gap = sub.get_window_extent().y0 - max(ax.get_tightbbox().y1 for ax in fig.axes)
+        assert 0 <= gap < 0.3 * fig.dpi, (title, gap)
