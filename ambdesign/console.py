@@ -15,11 +15,18 @@ def quiet() -> bool:
     return VERBOSITY == 0
 
 
+#: longest summary line of a warning (characters)
+MAX_WARNING = 200
+
+
 def _one_line(message, category, filename, lineno, file=None, line=None):
-    """warnings.showwarning: the first non-empty line of the message, once per distinct line
-    (slycot's multi-line notes on reduction orders become one line each)."""
-    text = str(message).replace(f"{category.__module__}.{category.__name__}:", "").strip()
-    first = next((t.strip() for t in text.splitlines() if t.strip()), category.__name__)
+    """warnings.showwarning: the message as one line (its wrapped lines joined, cut to
+    :data:`MAX_WARNING` characters), once per distinct message: slycot's notes on reduction
+    orders, wrapped over five lines mid-sentence, become one readable line each."""
+    text = str(message).replace(f"{category.__module__}.{category.__name__}:", "")
+    first = " ".join(text.split()) or category.__name__
+    if len(first) > MAX_WARNING:
+        first = first[: MAX_WARNING - 3].rstrip() + "..."
     key = (category.__name__, first)
     if key in _SEEN:
         return

@@ -13,13 +13,16 @@ def test_warnings_summarised_once_per_line(capsys):
             warnings.warn_explicit("\nThe selected order 96 is greater\nthan the order of a minimal realization",
                                    UserWarning, "slycot.py", 1)
         warnings.warn_explicit("another note\nsecond line", UserWarning, "x.py", 2)
+        warnings.warn_explicit("long " * 100, UserWarning, "x.py", 3)
     finally:
         warnings.showwarning = old
         console.configure(1)
         console.VERBOSITY = 1
     err = capsys.readouterr().err.splitlines()
-    assert err == ["  warning (UserWarning): The selected order 96 is greater",
-                   "  warning (UserWarning): another note"]
+    # the wrapped lines joined into one sentence (the first line alone stopped at "is greater")
+    assert err[:2] == ["  warning (UserWarning): The selected order 96 is greater than the order of a minimal realization",
+                       "  warning (UserWarning): another note second line"]
+    assert len(err) == 3 and err[2].endswith("...") and len(err[2]) == len("  warning (UserWarning): ") + console.MAX_WARNING
 
 
 def test_quiet_cli_prints_no_progress(small_chain, tmp_path):
