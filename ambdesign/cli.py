@@ -256,7 +256,9 @@ def show(file: Path, as_json: bool = typer.Option(False, "--json", help="One JSO
     except AmbError as exc:
         _fail(exc)
     if as_json:
-        typer.echo(json.dumps(s, indent=2))
+        from .export import jsonable
+
+        typer.echo(json.dumps(jsonable(s), indent=2, allow_nan=False))
         return
     typer.echo(f"{s['path']}: {s['schema']} v{s['schema_version']}, created {s['created_utc']}")
     typer.echo(f"  recipe sha256 {s['recipe_sha256'][:16]}..., inputs {list(s['inputs'])}")

@@ -12,8 +12,8 @@ and units, ``dt`` as a scalar (0 for a continuous system), and the artefact's te
 - ``.npz``: the flat arrays, ``<name>_input_names`` ... as unicode arrays (no pickle needed),
   ``attr_*`` as 0-d unicode arrays, ``<name>_dt`` a 0-d float.
 - ``.json``: header, parsed ``gates`` and ``libraries``, metrics, systems with names and units,
-  and every dataset (``datasets``: name -> nested lists; text decoded, JSON text parsed; a "not
-  applicable" NaN entry as ``null``).
+  and every dataset (``datasets``: name -> nested lists; text decoded, JSON text parsed); strict
+  JSON: a "not applicable" NaN as ``null``, an infinite gate value as ``"inf"``.
 
 Metrics that do not apply are absent in every format; ``not_applicable`` (JSON; ``attr_not_applicable``
 in .mat and .npz) names them.
@@ -48,6 +48,18 @@ def _text_attrs(art) -> dict[str, str]:
     return out
 
 
+def jsonable(v):
+    """``v`` with every float JSON can hold: NaN ("not applicable") as None, +-Inf (a gate's
+    value, e.g. an unstable loop's peak) as the strings "inf" / "-inf"."""
+    if isinstance(v, dict):
+        return {k: jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [jsonable(x) for x in v]
+    if isinstance(v, float) and not np.isfinite(v):
+        return None if np.isnan(v) else ("inf" if v > 0 else "-inf")
+    return v
+
+
 def _decode(v: np.ndarray):
     """A stored dataset as a plain value: text decoded (JSON text parsed), numbers as lists."""
     v = np.asarray(v)
@@ -62,9 +74,7 @@ def _decode(v: np.ndarray):
         return np.array(items, dtype=object).reshape(v.shape).tolist()
     if v.dtype.kind == "c":
         return {"re": v.real.tolist(), "im": v.imag.tolist()}
-    if v.dtype.kind == "f" and np.isnan(v).any():  # "not applicable" entries: JSON has no NaN
-        return np.where(np.isnan(v), None, v.astype(object)).tolist()
-    return v.tolist()
+    return v.tolist()  # "not applicable" NaN entries become null in jsonable
 
 
 def _flat(art) -> dict[str, np.ndarray]:
@@ -136,18 +146,29 @@ def _json(art) -> dict:
     }
 
 
+#: files of a run folder an export's default name must not replace (the verify stage's report)
+RUN_FILES = ("verify.json",)
+
+
+def _default_name(file: Path, fmt: str) -> str:
+    """``NAME.FMT``, or ``NAME_export.FMT`` where that is a file the pipeline writes
+    (``amb export verify.h5 --format json`` would replace the run's verify.json)."""
+    name = Path(file).stem + "." + fmt
+    return Path(file).stem + "_export." + fmt if name in RUN_FILES else name
+
+
 def output_path(file: Path, fmt: str, output: Path | None) -> Path:
     """Where the export goes, checked before anything is read: ``-o`` a folder puts
-    ``NAME.FMT`` in it; a missing folder, a path below a file or a suffix that is not the
-    format's are refused."""
+    ``NAME.FMT`` in it (``verify_export.json`` for verify.h5, beside the run's verify.json); a
+    missing folder, a path below a file or a suffix that is not the format's are refused."""
     fmt = fmt.lower()
     if fmt not in ("mat", "npz", "json"):
         raise AmbError(f"--format: expected one of mat, npz, json; got '{fmt}'")
     if output is None:
-        return Path(file).with_suffix("." + fmt)
+        return Path(file).parent / _default_name(file, fmt)
     output = Path(output)
     if output.is_dir():
-        return output / (Path(file).stem + "." + fmt)
+        return output / _default_name(file, fmt)
     if output.suffix.lower() != "." + fmt:
         raise AmbError(f"-o {output}: the name ends in '{output.suffix or '(no suffix)'}' but --format is {fmt}; "
                        f"name it {output.with_suffix('.' + fmt).name} or change --format")
@@ -178,5 +199,5 @@ def export_artefact(file: Path, fmt: str, output: Path | None = None) -> Path:
             with open(tmp, "wb") as f:
                 np.savez_compressed(f, **_flat(art))
         else:
-            Path(tmp).write_text(json.dumps(_json(art), indent=1, default=str, allow_nan=False))
+            Path(tmp).write_text(json.dumps(jsonable(_json(art)), indent=1, default=str, allow_nan=False))
     return output

@@ -57,3 +57,34 @@ def test_json_has_datasets_gates_and_parsed_text(stab):
     assert j["datasets"]["lqgi/weights_json"] == json.loads(art.weights_json)
     assert j["datasets"]["candidate_columns"] == art.candidate_columns
     assert j["systems"]["lqgi"]["input_units"] == art.lqgi.input_units
+
+
+def _strict(text: str):
+    """json.loads that refuses NaN / Infinity (what a browser's or jq's parser does)."""
+    return json.loads(text, parse_constant=lambda c: pytest.fail(f"not strict JSON: {c}"))
+
+
+def test_json_of_infinite_gate_is_strict_and_keeps_the_run_report(tmp_path):
+    """A verify.h5 with an infinite gate value (a rotor that never lifted) and a not-applicable
+    metric: the JSON export (was exit 3) and ``amb show --json`` are strict JSON, and the export's
+    default name does not replace the run's verify.json."""
+    from typer.testing import CliRunner
+
+    from ambdesign.artefacts import VerifyArtefact
+    from ambdesign.cli import app
+    from ambdesign.gates import Gate, GateBook
+
+    VerifyArtefact(metrics={"a": 1.0, "b": None}, passed=False,
+                   gates=GateBook({"x": Gate(np.inf, 1.0, "<"), "y": Gate(np.nan, 1.0, "<")})).write(
+        tmp_path, recipe_sha256="r")
+    (tmp_path / "verify.json").write_text('{"passed": false}')
+    r = CliRunner().invoke(app, ["export", str(tmp_path / "verify.h5"), "--format", "json"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "verify.json").read_text() == '{"passed": false}'
+    ex = _strict((tmp_path / "verify_export.json").read_text())
+    assert ex["gates"]["x"]["value"] == "inf" and ex["gates"]["y"]["value"] is None
+    assert ex["not_applicable"] == ["b"] and "b" not in ex["metrics"]
+    sh = _strict(CliRunner().invoke(app, ["show", str(tmp_path / "verify.h5"), "--json"]).stdout)
+    assert sh["gates"]["x"]["value"] == "inf" and sh["not_applicable"] == ["b"]
+    (tmp_path / "other").mkdir()  # -o a folder: the same name
+    assert export_artefact(tmp_path / "verify.h5", "json", tmp_path / "other").name == "verify_export.json"
