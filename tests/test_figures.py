@@ -160,7 +160,7 @@ def test_invert_and_detect_titles_say_what_with_thesis_subtitle(tmp_path, kept):
             for c in (1, 2) for d in (1, 3)}
     cur = [("a", 1 / f, None)]
     finv.error_vs_delay(tmp_path / "1.png", rows, [1, 3], "x")
-    finv.error_frequency(tmp_path / "2.png", f, {"hinf": [(1, 1 / f)]}, "x")
+    finv.error_frequency(tmp_path / "2.png", f, {"hinf": [(1, 1 / f)], "h2": [(1, 2 / f)]}, "x")
     finv.dobc_estimation_error(tmp_path / "3.png", f, {"q0": (np.ones((60, 4)) / f[:, None], np.ones((60, 4)) * 1e-3)},
                                [20.0], "x")
     finv.dobc_orders(tmp_path / "4.png", (74, 44), [18, 18, 19, 19], 18, "x")
@@ -178,3 +178,5 @@ def test_invert_and_detect_titles_say_what_with_thesis_subtitle(tmp_path, kept):
         sub = next(t for t in fig.texts if t.get_text().startswith("thesis"))
         gap = sub.get_window_extent().y0 - max(ax.get_tightbbox().y1 for ax in fig.axes)
         assert 0 <= gap < 0.3 * fig.dpi, (title, gap)
+        box = fig._suptitle.get_window_extent()  # the title fits, with a name as long as "bench-spindle"
+        assert box.x0 - 6 * 12 >= 0 and box.x1 + 6 * 12 <= fig.bbox.width, title

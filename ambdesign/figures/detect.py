@@ -24,7 +24,7 @@ def algorithm1(path: Path, name: str, f_hz: np.ndarray, before: list, after: lis
 def gamma(path: Path, name: str, f_hz: np.ndarray, curves: list) -> Path:
     """Fig. 4.7: GTDF 1's residual for several gamma, Q fixed."""
     return magnitude_panels(path, f_hz, [dict(title="GTDF 1, Q fixed", curves=curves, ylabel=_SV)],
-                            f"{name}: fault -> residual r_1 of GTDF 1 for several gamma", "thesis Fig. 4.7")
+                            f"{name}: GTDF 1 residual for several gamma", "thesis Fig. 4.7")
 
 
 def estimators(path: Path, name: str, f_hz: np.ndarray, model_estimates: list, model_noise: list,

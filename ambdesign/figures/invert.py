@@ -67,12 +67,12 @@ def dobc_estimation_error(path: Path, f_hz: np.ndarray, maps: dict, tones_hz, na
 
 def dobc_orders(path: Path, q0_orders, bank_orders, n_obs: int, name: str = "") -> Path:
     """Q_0 against the decoupled bank: states of the real-time DOBC (observers + filters)."""
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(7, 4.4))
     ax.bar(["Q_0 (eq. 4.9)\nunreduced", "Q_0\nreduced", "bank F_i\n(4.13, reduced)"],
            [q0_orders[0] + n_obs, q0_orders[1] + n_obs, sum(bank_orders) + 4 * n_obs], color=["C0", "C0", "C1"])
     ax.set_ylabel("DOBC states (filters + observers)")
     ax.set_title(f"Q_0: {q0_orders[0]} -> {q0_orders[1]} states + one {n_obs}-state observer; bank: {bank_orders} "
                  f"+ four observers", fontsize=8)
-    title = "states of the real-time DOBC: one estimator Q_0 against the decoupled bank"
+    title = "states of the real-time DOBC, Q_0 against the bank"
     fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: {title}" if name else title, "thesis eqs. 4.9, 4.13")))
     return _save(fig, path)
