@@ -73,7 +73,8 @@ def _read_inputs(ctx: StageContext) -> ScenarioContext | None:
 
 def _log_gates(ctx: StageContext, res):
     for gname, g in res.gates.items():
-        ctx.log(f"  {'PASS' if g.passed else 'FAIL'} {gname}: {g.value:.4g} {g.op} {g.limit:.4g} {g.unit}"
+        value = "n/a" if np.isnan(g.value) else f"{g.value:.4g}"  # a value that could not be measured
+        ctx.log(f"  {'PASS' if g.passed else 'FAIL'} {gname}: {value} {g.op} {g.limit:.4g} {g.unit}"
                 + (f" ({g.reason})" if g.reason else ""))
 
 
