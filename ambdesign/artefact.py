@@ -79,6 +79,7 @@ class Artefact:
     data: dict[str, np.ndarray] = field(default_factory=dict)
     path: Path | None = None
     digest: str = ""  # the content digest of what was read
+    nan_allowed: set[str] = field(default_factory=set)  # datasets marked "not applicable" NaN (write them back so)
 
     @property
     def inputs(self) -> dict[str, str]:
@@ -543,6 +544,8 @@ def read_artefact(
                 v = ds[()]
                 if not isinstance(v, bytes):
                     _check_finite(f"{path}: {label}", np.asarray(v), allow_nan=NAN_ATTR in ds.attrs)
+                    if NAN_ATTR in ds.attrs:
+                        art.nan_allowed.add(name)
                 d = value_digest(v)
                 want = ds.attrs.get(DIGEST_ATTR)
                 want = want.decode() if isinstance(want, bytes) else want

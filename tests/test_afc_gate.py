@@ -44,7 +44,8 @@ def test_no_stable_gain_writes_nothing(tmp_path, small_chain):
     systems = {k: (System.from_matrices(s.A, s.B, -s.C, -s.D, s.dt, s.input_names, s.output_names) if k.startswith("F_R_d") else s)
                for k, s in inv.systems.items()}
     write_artefact(p, inv.schema, recipe_sha256=inv.attrs["recipe_sha256"], inputs={}, metrics=inv.metrics, systems=systems,
-                   data=inv.data, attrs={k: v for k, v in inv.attrs.items() if k in ("problem", "configuration", "method")})
+                   data=inv.data, attrs={k: v for k, v in inv.attrs.items() if k in ("problem", "configuration", "method")},
+                   nan_allowed=inv.nan_allowed)  # the table's "not applicable" entries (issue 16)
     with pytest.raises(GateError, match="no delay admits a stable AFC gain"):
         AFC.run(ctx)
     assert not (out / "afc.h5").exists()

@@ -44,7 +44,8 @@ def test_nan_only_in_declared_datasets(tmp_path):
                    nan_allowed={"table"})
     with h5py.File(p, "r") as f:
         assert f["table"].attrs[NAN_ATTR] == "not applicable" and NAN_ATTR not in f["delays"].attrs
-    assert np.array_equal(read_artefact(p).data["table"], v, equal_nan=True)
+    raw = read_artefact(p)
+    assert np.array_equal(raw.data["table"], v, equal_nan=True) and raw.nan_allowed == {"table"}
     with pytest.raises(NonFiniteError, match="Inf"):  # declared NaN still refuses Inf
         write_artefact(tmp_path / "b.h5", "ambdesign.invert", recipe_sha256="x", data={"table": np.array([np.inf])},
                        nan_allowed={"table"})
