@@ -152,7 +152,8 @@ def _verify_run(small_chain, tmp_path) -> Path:
     old = VerifyArtefact.read(d / "verify.h5", force=True)
     res = [ScenarioResult("never", {"lifted": Gate(np.inf, 1.0, "<", "um"), "ok": Gate(0.5, 1.0, "<")},
                           {"activation_delay_s_1": None, "peak_um": 2.0}, {"t": np.arange(3.0)})]
-    ctx = SimpleNamespace(recipe_path=small_chain[0], out_dir=d, recipe_hash=old.header.recipe_sha256,
+    ctx = SimpleNamespace(recipe=load_recipe(small_chain[0]), recipe_path=small_chain[0], out_dir=d,
+                          recipe_hash=old.header.recipe_sha256,
                           input_files={s: d / f"{s}.h5" for s in contracts.BY_NAME["verify"].inputs})
     st._write(ctx, res)
     return d
