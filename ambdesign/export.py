@@ -12,7 +12,11 @@ and units, ``dt`` as a scalar (0 for a continuous system), and the artefact's te
 - ``.npz``: the flat arrays, ``<name>_input_names`` ... as unicode arrays (no pickle needed),
   ``attr_*`` as 0-d unicode arrays, ``<name>_dt`` a 0-d float.
 - ``.json``: header, parsed ``gates`` and ``libraries``, metrics, systems with names and units,
-  and every dataset (``datasets``: name -> nested lists; text decoded, JSON text parsed).
+  and every dataset (``datasets``: name -> nested lists; text decoded, JSON text parsed); strict
+  JSON: a "not applicable" NaN as ``null``, an infinite gate value as ``"inf"``.
+
+Metrics that do not apply are absent in every format; ``not_applicable`` (JSON; ``attr_not_applicable``
+in .mat and .npz) names them.
 """
 
 from __future__ import annotations
@@ -25,11 +29,12 @@ import numpy as np
 import scipy.io
 
 from .artefact import atomic_output, read_artefact
+from .artefacts import not_applicable
 from .errors import AmbError
 
 #: root attributes that are bookkeeping, kept as JSON in the header (not ``attr_*``)
 _HEADER = ("schema", "schema_version", "created_utc", "ambdesign_version", "recipe_sha256", "inputs", "input_paths",
-           "libraries", "gates", "content_sha256", "files_read")
+           "libraries", "gates", "content_sha256", "files_read", "not_applicable")
 
 
 def _text_attrs(art) -> dict[str, str]:
@@ -41,6 +46,18 @@ def _text_attrs(art) -> dict[str, str]:
         v = v.item() if hasattr(v, "item") and np.ndim(v) == 0 else v
         out[k] = v.decode() if isinstance(v, bytes) else str(v)
     return out
+
+
+def jsonable(v):
+    """``v`` with every float JSON can hold: NaN ("not applicable") as None, +-Inf (a gate's
+    value, e.g. an unstable loop's peak) as the strings "inf" / "-inf"."""
+    if isinstance(v, dict):
+        return {k: jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [jsonable(x) for x in v]
+    if isinstance(v, float) and not np.isfinite(v):
+        return None if np.isnan(v) else ("inf" if v > 0 else "-inf")
+    return v
 
 
 def _decode(v: np.ndarray):
@@ -57,7 +74,7 @@ def _decode(v: np.ndarray):
         return np.array(items, dtype=object).reshape(v.shape).tolist()
     if v.dtype.kind == "c":
         return {"re": v.real.tolist(), "im": v.imag.tolist()}
-    return v.tolist()
+    return v.tolist()  # "not applicable" NaN entries become null in jsonable
 
 
 def _flat(art) -> dict[str, np.ndarray]:
@@ -80,6 +97,8 @@ def _flat(art) -> dict[str, np.ndarray]:
         out[key] = np.str_(v) if isinstance(v, str) else np.asarray(v, float)
     for k, v in _text_attrs(art).items():
         out[f"attr_{k}"] = np.str_(v)
+    if "not_applicable" in art.attrs:
+        out["attr_not_applicable"] = np.array(not_applicable(art.attrs), dtype=str)
     return out
 
 
@@ -118,6 +137,7 @@ def _json(art) -> dict:
         "attrs": _text_attrs(art),
         "gates": parsed("gates"),
         "metrics": art.metrics,
+        "not_applicable": not_applicable(a),
         "systems": {k: {"A": s.A.tolist(), "B": s.B.tolist(), "C": s.C.tolist(), "D": s.D.tolist(), "dt": s.dt,
                         "input_names": s.input_names, "output_names": s.output_names,
                         "input_units": s.input_units, "output_units": s.output_units}
@@ -126,18 +146,29 @@ def _json(art) -> dict:
     }
 
 
+#: files of a run folder an export's default name must not replace (the verify stage's report)
+RUN_FILES = ("verify.json",)
+
+
+def _default_name(file: Path, fmt: str) -> str:
+    """``NAME.FMT``, or ``NAME_export.FMT`` where that is a file the pipeline writes
+    (``amb export verify.h5 --format json`` would replace the run's verify.json)."""
+    name = Path(file).stem + "." + fmt
+    return Path(file).stem + "_export." + fmt if name in RUN_FILES else name
+
+
 def output_path(file: Path, fmt: str, output: Path | None) -> Path:
     """Where the export goes, checked before anything is read: ``-o`` a folder puts
-    ``NAME.FMT`` in it; a missing folder, a path below a file or a suffix that is not the
-    format's are refused."""
+    ``NAME.FMT`` in it (``verify_export.json`` for verify.h5, beside the run's verify.json); a
+    missing folder, a path below a file or a suffix that is not the format's are refused."""
     fmt = fmt.lower()
     if fmt not in ("mat", "npz", "json"):
         raise AmbError(f"--format: expected one of mat, npz, json; got '{fmt}'")
     if output is None:
-        return Path(file).with_suffix("." + fmt)
+        return Path(file).parent / _default_name(file, fmt)
     output = Path(output)
     if output.is_dir():
-        return output / (Path(file).stem + "." + fmt)
+        return output / _default_name(file, fmt)
     if output.suffix.lower() != "." + fmt:
         raise AmbError(f"-o {output}: the name ends in '{output.suffix or '(no suffix)'}' but --format is {fmt}; "
                        f"name it {output.with_suffix('.' + fmt).name} or change --format")
@@ -168,5 +199,5 @@ def export_artefact(file: Path, fmt: str, output: Path | None = None) -> Path:
             with open(tmp, "wb") as f:
                 np.savez_compressed(f, **_flat(art))
         else:
-            Path(tmp).write_text(json.dumps(_json(art), indent=1, default=str, allow_nan=False))
+            Path(tmp).write_text(json.dumps(jsonable(_json(art)), indent=1, default=str, allow_nan=False))
     return output

@@ -81,7 +81,8 @@ def _log_gates(ctx: StageContext, res):
     if res.not_applicable:
         ctx.log(f"  NOT APPLICABLE: {res.not_applicable}")
     for gname, g in res.gates.items():
-        ctx.log(f"  {'PASS' if g.passed else 'FAIL'} {gname}: {g.value:.4g} {g.op} {g.limit:.4g} {g.unit}"
+        value = "n/a" if np.isnan(g.value) else f"{g.value:.4g}"  # a value that could not be measured
+        ctx.log(f"  {'PASS' if g.passed else 'FAIL'} {gname}: {value} {g.op} {g.limit:.4g} {g.unit}"
                 + (f" ({g.reason})" if g.reason else ""))
 
 
@@ -101,7 +102,8 @@ def _write(ctx: StageContext, results) -> Path:
         "gates_failed": float(sum(not g.passed for x in results for g in x.gates.values()))})
     for x in results:
         art.metrics.update({f"{x.name}.{k}": v for k, v in x.metrics.items()})
-        art.metrics.update({f"{x.name}.gate.{k}": g.value if np.isfinite(g.value) else 1e300 for k, g in x.gates.items()})
+        # a gate's value as a metric where it is a number (an infinite one stays in the gate record only)
+        art.metrics.update({f"{x.name}.gate.{k}": g.value for k, g in x.gates.items() if np.isfinite(g.value)})
         art.gates.update({f"{x.name}.{k}": g for k, g in x.gates.items()})
         art.series[x.name] = dict(x.series)
         if x.not_applicable:
