@@ -1,7 +1,7 @@
 """The metric table of a run: every metric of every artefact in a folder, stored as JSON and
 compared against a stored table (the refactoring guard of issue 12: results must not change).
 
-    python tools/metric_table.py write DIR TABLE.json
+    python tools/metric_table.py write DIR TABLE.json [--why "a deliberate design change, and why"]
     python tools/metric_table.py check DIR TABLE.json [--rtol 1e-6]
 
 ``check`` exits 1 and lists every metric that differs beyond ``rtol`` (relative, with an
@@ -89,6 +89,8 @@ def main(argv=None) -> int:
     ap.add_argument("folder", type=Path)
     ap.add_argument("table", type=Path)
     ap.add_argument("--rtol", type=float, default=1e-6)
+    ap.add_argument("--why", default=None, help="write: why the stored results change (kept in the table's 'rebased' "
+                                                "history; required when the table exists)")
     a = ap.parse_args(argv)
     now = collect(a.folder)
     if not now:
@@ -96,8 +98,15 @@ def main(argv=None) -> int:
         return 2
     if a.mode == "write":
         old = json.loads(a.table.read_text()) if a.table.is_file() else {}
+        if old and not a.why:
+            print(f"{a.table} exists: say with --why which deliberate change replaces its results", file=sys.stderr)
+            return 2
+        was = old.get("metrics", {})
+        changed = sum(1 for k in set(was) | set(now) if k not in now or k not in was or differs(was[k], now[k], a.rtol))
+        history = old.get("rebased", []) + ([{"why": a.why, "metrics_changed": changed}] if old else [])
         a.table.write_text(json.dumps({"metrics": {k: _json(v) for k, v in now.items()},
-                                       "explained": old.get("explained", {})}, indent=1, sort_keys=True, allow_nan=False))
+                                       "explained": old.get("explained", {}), "rebased": history},
+                                      indent=1, sort_keys=True, allow_nan=False))
         print(f"{a.table}: {len(now)} metrics")
         return 0
     ref = json.loads(a.table.read_text())
