@@ -170,3 +170,25 @@ def test_gain_limits_by_speed_against_the_polynomial(d, f_hz):
     if d == 10 and f_hz == 2500.0:  # the two-tone picture is approximate: measured 4.8 % and 4.4 % off
         assert mb[0] == pytest.approx(2 * mu_max_closed(d), rel=0.06)
         assert mo[0] == pytest.approx(2 * mu_opt_closed(d), rel=0.06)
+
+
+@pytest.mark.parametrize("omegas,d", [([0.37], 10), ([0.05, 0.1], 3), ([1.2, 2.4], 0)])
+def test_direct_iafc_realisation_against_the_transfer_function_conversion(omegas, d):
+    """The IAFC built directly (iafc_matrices) and through python-control's tf -> ss conversion
+    (SLICOT TD04AD, the code before issue 19) are the same system: equal Markov parameters, and
+    the same dominant pole in the loop with a plant."""
+    from ambdesign.afc.analysis import iafc_lti_tf, iafc_matrices
+
+    mu, n = 0.04, 3
+    A, B, C = iafc_matrices(mu, omegas, d, n)
+    K = iafc_lti_tf(mu, omegas, d, n, 1.0)
+    assert A.shape == K.A.shape
+    Ak, Bk, Ck = (np.asarray(x) for x in (K.A, K.B, K.C))
+    for k in range(12):  # impulse response C A^k B of both realisations
+        np.testing.assert_allclose(C @ np.linalg.matrix_power(A, k) @ B,
+                                   Ck @ np.linalg.matrix_power(Ak, k) @ Bk, atol=1e-12)
+    rng = np.random.default_rng(3)
+    Ag = rng.standard_normal((6, 6))
+    Ag *= 0.9 / np.max(np.abs(np.linalg.eigvals(Ag)))  # a stable plant, spectral radius 0.9
+    G = ct.ss(Ag, rng.standard_normal((6, n)), 0.1 * rng.standard_normal((n, 6)), np.zeros((n, n)), 1.0)
+    assert dominant_afc_pole(G, (A, B, C)) == pytest.approx(dominant_afc_pole(G, K), rel=1e-10)

@@ -32,8 +32,43 @@ def _siso(num, den, dt):
     return ct.ss(ct.tf(num, den, dt))
 
 
+def iafc_matrices(mu: float, omegas, d: float, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C) of the IAFC (6.19) forward form, n channels, tones ``omegas`` (rad/sample), built
+    directly (no transfer-function conversion): per channel and tone the state pair
+    [s(t), s(t-1)] with s = z / (z^2 - 2 cos w z + 1) e, so that the output
+    -mu (cos(w (d+1)) s(t) - cos(w d) s(t-1)) is -mu (cos(w (d+1)) z - cos(w d)) / (z^2 - 2 cos w z + 1) e.
+    States are channel-major (the tones of channel 1, then channel 2, ...), as ``ct.append`` of
+    the per-channel parallel sum orders them; D = 0.
+
+    Returns
+    -------
+    A : (2 m n, 2 m n) array, B : (2 m n, n) array, C : (n, 2 m n) array
+        m = len(omegas).
+    """
+    w = np.atleast_1d(np.asarray(omegas, float))
+    m = len(w)
+    a = np.zeros((2 * m, 2 * m))
+    c = np.zeros(2 * m)
+    for k, wk in enumerate(w):
+        a[2 * k, 2 * k], a[2 * k, 2 * k + 1], a[2 * k + 1, 2 * k] = 2 * np.cos(wk), -1.0, 1.0
+        c[2 * k], c[2 * k + 1] = -mu * np.cos(wk * (d + 1)), mu * np.cos(wk * d)
+    b = np.zeros(2 * m)
+    b[0::2] = 1.0
+    eye = np.eye(n)
+    return np.kron(eye, a), np.kron(eye, b[:, None]), np.kron(eye, c[None, :])
+
+
 def iafc_lti(mu: float, omegas, d: int, n: int, dt: float) -> ct.StateSpace:
-    """(6.19) forward form, n channels, tones ``omegas`` (rad/sample)."""
+    """(6.19) forward form, n channels, tones ``omegas`` (rad/sample): the realisation of
+    :func:`iafc_matrices` as a StateSpace with sample time dt (s)."""
+    A, B, C = iafc_matrices(mu, omegas, d, n)
+    return ct.ss(A, B, C, np.zeros((n, n)), dt)
+
+
+def iafc_lti_tf(mu: float, omegas, d: int, n: int, dt: float) -> ct.StateSpace:
+    """The same IAFC through python-control's transfer-function conversion (SLICOT TD04AD),
+    as the code before issue 19 built it; kept for the before/after benchmark and as an
+    independent reference in the tests."""
     blocks = []
     for w in np.atleast_1d(omegas):
         blocks.append(_siso([-mu * np.cos(w * (d + 1)), mu * np.cos(w * d)], [1.0, -2 * np.cos(w), 1.0], dt))
@@ -77,12 +112,20 @@ def theorem3_stable(Gk: np.ndarray, Gamma: np.ndarray, Phi: np.ndarray) -> bool:
     return bool(np.all(np.real(np.linalg.eigvals(Gk @ Gamma @ Phi)) > 0))
 
 
-def dominant_afc_pole(GF: ct.StateSpace, K: ct.StateSpace) -> float:
+def dominant_afc_pole(GF, K) -> float:
     """Largest |p| among the closed-loop poles of e = G F r + e_d, r = K e that participate
-    mostly in the AFC states of K."""
-    Ag, Bg, Cg, Dg = (np.asarray(x) for x in (GF.A, GF.B, GF.C, GF.D))
-    Ak, Bk, Ck, Dk = (np.asarray(x) for x in (K.A, K.B, K.C, K.D))
-    if np.any(Dk):
+    mostly in the AFC states of K.
+
+    Parameters
+    ----------
+    GF : StateSpace or (A, B, C, D) tuple
+        The loop G F_R (ng states).
+    K : StateSpace or (A, B, C) / (A, B, C, D) tuple
+        The AFC in its forward (strictly proper) form, e.g. :func:`iafc_matrices`.
+    """
+    Ag, Bg, Cg, Dg = _abcd(GF)
+    Ak, Bk, Ck, Dk = _abcd(K)
+    if Dk is not None and np.any(Dk):
         raise ValueError("use the forward (strictly proper) AFC form")
     ng = Ag.shape[0]
     # x_g+ = Ag xg + Bg r, e = Cg xg + Dg r; x_k+ = Ak xk + Bk e, r = Ck xk
@@ -95,6 +138,14 @@ def dominant_afc_pole(GF: ct.StateSpace, K: ct.StateSpace) -> float:
     if not np.any(sel):
         return float(np.max(np.abs(lam)))
     return float(np.max(np.abs(lam[sel])))
+
+
+def _abcd(sys):
+    """(A, B, C, D) arrays of a StateSpace or a tuple (D None when the tuple has three)."""
+    if isinstance(sys, ct.StateSpace):
+        return tuple(np.asarray(x) for x in (sys.A, sys.B, sys.C, sys.D))
+    m = tuple(np.asarray(x) for x in sys)
+    return m if len(m) == 4 else m + (None,)
 
 
 @dataclass
@@ -111,7 +162,9 @@ def dominant_poles_by_speed(GF: ct.StateSpace, mu: float, speeds_hz, d: float, d
                             harmonics=(1,)) -> np.ndarray:
     """The dominant AFC pole of the IAFC (6.19) with gain mu and phase advance d in the loop with
     G F_R, at each speed (tones = harmonics x speed)."""
-    return np.array([dominant_afc_pole(GF, iafc_lti(mu, [2 * np.pi * h * s * dt for h in harmonics], d, GF.noutputs, dt))
+    P = _abcd(GF)
+    n = P[2].shape[0]
+    return np.array([dominant_afc_pole(P, iafc_matrices(mu, [2 * np.pi * h * s * dt for h in harmonics], d, n))
                      for s in np.atleast_1d(speeds_hz)])
 
 

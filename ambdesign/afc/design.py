@@ -18,7 +18,7 @@ from ..lti import freqresp
 from ..numerics import spectral_radius
 from . import chirp
 from .analysis import (AFCChoice, choose_delay_and_gain, corollary4_margin, corollary5_phase_deg, dominant_afc_pole,
-                       dominant_poles_by_speed, gafc_lti, gain_limits_by_speed, iafc_lti)
+                       dominant_poles_by_speed, gafc_lti, gain_limits_by_speed, iafc_matrices)
 from .theory import dominant_pole, mu_max_closed, mu_opt_closed, p_opt_closed
 
 #: Points of the geometric grid below the design range (the last, speed_min itself, dropped).
@@ -270,7 +270,7 @@ def convergence_curves(GF_by_d: dict, des: IAFCDesign, dt: float) -> Convergence
         if np.isfinite(row[1]):
             by_delay.append((dd, row[1], dominant_poles_by_speed(GF, row[1], speeds, dd, dt)))
     mus = np.geomspace(mu / 10, mu * 8, 30)
-    locus = {s: [dominant_afc_pole(GF_by_d[d], iafc_lti(m, [2 * np.pi * s * dt], d, 4, dt)) for m in mus]
+    locus = {s: [dominant_afc_pole(GF_by_d[d], iafc_matrices(m, [2 * np.pi * s * dt], d, 4)) for m in mus]
              for s in (speeds[0], speeds[len(speeds) // 2], speeds[-1])}
     f = np.geomspace(1.0, 0.5 / dt * 0.99, 400)
     diagonal = {dd: np.einsum("fii->fi", freqresp(GF, f, dt) * np.exp(2j * np.pi * f * dd * dt)[:, None, None])
