@@ -23,10 +23,11 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
-from ..lti import freqresp, freqresp_schur
+from ..lti import freqresp
 from ..numerics import REDUCTION_MARGIN, is_schur
 from .h2 import h2_norm, h2_right_inverse
-from .matching import dc_blocker_ref, error_system, hinf_norm, pick_bound, right_inverse, zero_phase_lowpass_ref
+from .matching import (dc_blocker_ref, error_system, hinf_norm, pick_bound, right_inverse, schur_response,
+                       zero_phase_lowpass_ref)
 
 #: A zero counts as on the unit circle when ||z| - 1| is below this.
 UNIT_CIRCLE_TOL = 1e-6
@@ -117,14 +118,21 @@ def dense_max(E: ct.StateSpace, n: int) -> float:
         max over the grid of sigma_max(E(e^{j 2 pi f dt})).
     """
     f = np.linspace(0.0, 0.5 / E.dt, n)
-    s = np.linalg.svd(freqresp_schur(E, f, E.dt), compute_uv=False)[:, 0]
+    s = np.linalg.svd(schur_response(E, f, E.dt), compute_uv=False)[:, 0]
     top = np.argsort(s)[-16:]
     return float(np.linalg.svd(freqresp(E, f[top], E.dt), compute_uv=False)[:, 0].max())
 
 
-def error_peak_sv(G: ct.StateSpace, F: ct.StateSpace, d: int, f_hz: np.ndarray) -> np.ndarray:
-    """sigma_max of E = z^-d I - G F (5.38) at the frequencies ``f_hz`` (Hz): (F,) array (Fig. 6.9)."""
-    return np.linalg.svd(freqresp(error_system(G, F, d), f_hz, G.dt), compute_uv=False)[:, 0]
+def error_peak_sv(G: ct.StateSpace, F: ct.StateSpace, d: int, f_hz: np.ndarray, G_f: np.ndarray | None = None) -> np.ndarray:
+    """sigma_max of E = z^-d I - G F (5.38) at the frequencies ``f_hz`` (Hz): (F,) array (Fig. 6.9).
+
+    Evaluated as z^-d I - G(z) F(z), each factor by the LU evaluation of :func:`ambdesign.lti.freqresp`
+    (the series realisation of E has the states of G, of F and of the delay: up to nine times
+    the work per point); ``G_f``, G on ``f_hz``, is computed when not given (share it over filters)."""
+    f = np.asarray(f_hz, float)
+    Gz = freqresp(G, f, G.dt) if G_f is None else G_f
+    Ez = np.exp(-2j * np.pi * f * d * G.dt)[:, None, None] * np.eye(G.noutputs)[None] - Gz @ freqresp(F, f, G.dt)
+    return np.linalg.svd(Ez, compute_uv=False)[:, 0]
 
 
 def error_curves(G: ct.StateSpace, filters: dict, delays, cfg: int = 1, n_freq: int = 400) -> tuple[np.ndarray, dict]:
@@ -136,7 +144,8 @@ def error_curves(G: ct.StateSpace, filters: dict, delays, cfg: int = 1, n_freq: 
     (f_hz, {"hinf" | "h2": [(d, (n_freq,) array)]})
     """
     f = np.geomspace(1.0, 0.5 / G.dt * 0.999, n_freq)
-    return f, {meth: [(d, error_peak_sv(G, filters[(cfg, meth, d)], d, f)) for d in delays if (cfg, meth, d) in filters]
+    Gz = freqresp(G, f, G.dt)
+    return f, {meth: [(d, error_peak_sv(G, filters[(cfg, meth, d)], d, f, Gz)) for d in delays if (cfg, meth, d) in filters]
                for meth in ("hinf", "h2")}
 
 
