@@ -192,3 +192,24 @@ def test_direct_iafc_realisation_against_the_transfer_function_conversion(omegas
     Ag *= 0.9 / np.max(np.abs(np.linalg.eigvals(Ag)))  # a stable plant, spectral radius 0.9
     G = ct.ss(Ag, rng.standard_normal((6, n)), 0.1 * rng.standard_normal((n, 6)), np.zeros((n, n)), 1.0)
     assert dominant_afc_pole(G, (A, B, C)) == pytest.approx(dominant_afc_pole(G, K), rel=1e-10)
+
+
+def test_delay_search_is_the_same_on_one_thread_and_on_two(monkeypatch):
+    """The delays are searched as independent tasks on Dask's threaded scheduler: the choice, the
+    table and the poles are bit for bit those of the serial search, and the log keeps delay order."""
+    from ambdesign.afc.analysis import choose_delay_and_gain
+
+    def delay(d):
+        return ct.ss(np.eye(d, k=-1), np.eye(d, 1), np.eye(1, d, d - 1), [[0.0]], 1e-4)
+
+    GF = {d: ct.append(delay(d), delay(d)) * ct.ss([], [], [], np.array([[0.9, 0.05], [0.0, 0.8]]), 1e-4)
+          for d in (2, 5, 8)}
+    out = {}
+    for n in ("1", "2"):
+        monkeypatch.setenv("AMB_THREADS", n)
+        lines = []
+        out[n] = (choose_delay_and_gain(GF, np.linspace(20, 500, 4), [1], 1e-4, gain_margin=2.0, log=lines.append), lines)
+    (a, la), (b, lb) = out["1"], out["2"]
+    assert (a.d, a.mu, a.p_worst) == (b.d, b.mu, b.p_worst)
+    np.testing.assert_array_equal(a.p_by_speed, b.p_by_speed)
+    assert a.table == b.table and la == lb and [int(line.split("d = ")[1][:2]) for line in la] == [2, 5, 8]

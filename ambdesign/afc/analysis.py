@@ -198,6 +198,59 @@ def gain_limits_by_speed(GF: ct.StateSpace, speeds_hz, harmonics, d: int, dt: fl
     return np.array(mb), np.array(mo), np.array(po)
 
 
+def threads() -> int:
+    """Threads for the independent evaluations of the AFC design (``AMB_THREADS``, default 2,
+    at most the CPUs this process may use).  The work is LAPACK's eigenvalue solver, which
+    releases the GIL; BLAS itself stays on one thread per call (``runtime.pin_blas_threads``)."""
+    import os
+
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(int(os.environ.get("AMB_THREADS", 2)), cpus))
+
+
+def run_parallel(tasks: list) -> list:
+    """The results of the zero-argument callables ``tasks``, in order, computed on Dask's
+    threaded scheduler with :func:`threads` workers (serially with one).  Every task computes
+    exactly what it computes alone, so the results do not depend on the thread count."""
+    n = threads()
+    if n <= 1 or len(tasks) < 2:
+        return [t() for t in tasks]
+    import dask
+
+    return list(dask.compute(*[dask.delayed(t, pure=False)() for t in tasks], scheduler="threads", num_workers=n))
+
+
+def _search_delay(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmonics, dt: float, gain_margin: float,
+                  rel: np.ndarray) -> tuple:
+    """One delay of :func:`choose_delay_and_gain`: (mu_bar, bracketed (bool), the chosen (mu, worst pole,
+    poles by speed) or None, mu_o of the theory)."""
+    from .theory import mu_opt_closed
+
+    mu0 = mu_opt_closed(d, len(harmonics))
+    rows = []
+    for r in rel:
+        mu = r * mu0
+        p = dominant_poles_by_speed(GF, mu, speeds, d, dt, harmonics)
+        rows.append((mu, float(p.max()), p))
+        if p.max() >= 1:
+            break
+    unstable = [x[0] for x in rows if x[1] >= 1]
+    mu_bar = unstable[0] if unstable else rows[-1][0]
+    if unstable and len(rows) > 1:  # refine the grid's bracket by bisection (to 0.2 %)
+        order = np.argsort(-rows[-1][2])  # the speeds that went unstable first are tried first
+        mu_bar = bisect_limit(lambda mu: any(dominant_poles_by_speed(GF, mu, [speeds[i]], d, dt, harmonics)[0] >= 1
+                                             for i in order), rows[-2][0], rows[-1][0], 2e-3)
+    ok = [x for x in rows if x[0] <= mu_bar / gain_margin and x[1] < 1]
+    if unstable:  # the margin itself is a candidate: the grid need not land on it
+        pm = dominant_poles_by_speed(GF, mu_bar / gain_margin, speeds, d, dt, harmonics)
+        if pm.max() < 1:
+            ok.append((mu_bar / gain_margin, float(pm.max()), pm))
+    return mu_bar, bool(unstable), (min(ok, key=lambda x: x[1]) if ok else None), mu0
+
+
 def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonics, dt: float, *, gain_margin: float,
                           mu_grid_rel=None, log=None) -> AFCChoice:
     """For each delay d: mu_bar(d), the smallest gain at which a dominant AFC pole reaches the unit
@@ -206,40 +259,24 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
     (grid points and the margin itself) that minimises the worst dominant pole over the range.
     The delay with the smallest worst pole wins.  Gains are searched on a grid scaled by mu_o of
     (5.59) for m tones: a real sine with gain mu is two complex tones +-w with mu / 2 each, which
-    at low frequency is one complex tone with mu (Remark 8)."""
-    from .theory import mu_opt_closed
-
+    at low frequency is one complex tone with mu (Remark 8).  The delays are independent: they
+    are searched in parallel (:func:`run_parallel`), the largest first."""
     speeds = np.asarray(speeds_hz, float)
-    m = len(harmonics)
     rel = np.geomspace(0.1, 12.0, 24) if mu_grid_rel is None else np.asarray(mu_grid_rel)
+    delays = sorted(GF_by_d)
+    work = sorted(delays, key=lambda d: -GF_by_d[d].nstates)  # the longest tasks first
+    found = dict(zip(work, run_parallel([
+        (lambda d=d: _search_delay(GF_by_d[d], d, speeds, harmonics, dt, gain_margin, rel)) for d in work])))
     best, table = None, []
-    for d, GF in sorted(GF_by_d.items()):
-        mu0 = mu_opt_closed(d, m)
-        rows = []
-        for r in rel:
-            mu = r * mu0
-            p = dominant_poles_by_speed(GF, mu, speeds, d, dt, harmonics)
-            rows.append((mu, float(p.max()), p))
-            if p.max() >= 1:
-                break
-        unstable = [x[0] for x in rows if x[1] >= 1]
-        mu_bar = unstable[0] if unstable else rows[-1][0]
-        if unstable and len(rows) > 1:  # refine the grid's bracket by bisection (to 0.2 %)
-            order = np.argsort(-rows[-1][2])  # the speeds that went unstable first are tried first
-            mu_bar = bisect_limit(lambda mu: any(dominant_poles_by_speed(GF, mu, [speeds[i]], d, dt, harmonics)[0] >= 1
-                                                 for i in order), rows[-2][0], rows[-1][0], 2e-3)
-        ok = [x for x in rows if x[0] <= mu_bar / gain_margin and x[1] < 1]
-        if unstable:  # the margin itself is a candidate: the grid need not land on it
-            pm = dominant_poles_by_speed(GF, mu_bar / gain_margin, speeds, d, dt, harmonics)
-            if pm.max() < 1:
-                ok.append((mu_bar / gain_margin, float(pm.max()), pm))
-        if not ok:
+    for d in delays:
+        mu_bar, bracketed, choice, mu0 = found[d]
+        if choice is None:
             table.append((d, np.nan, np.inf, mu_bar))
             continue
-        mu, pw, p = min(ok, key=lambda x: x[1])
+        mu, pw, p = choice
         table.append((d, mu, pw, mu_bar))
         if log:
-            log(f"afc: d = {d:2d}: mu_bar {mu_bar:.4g}{'' if unstable else ' (grid end, lower bound)'}, chosen mu {mu:.4g} "
+            log(f"afc: d = {d:2d}: mu_bar {mu_bar:.4g}{'' if bracketed else ' (grid end, lower bound)'}, chosen mu {mu:.4g} "
                 f"(mu_o theory {mu0:.4g}), worst dominant pole {pw:.5f} over {speeds.min():g}-{speeds.max():g} Hz")
         if best is None or pw < best.p_worst:
             best = AFCChoice(d, mu, pw, speeds, p, table)

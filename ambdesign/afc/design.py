@@ -18,7 +18,7 @@ from ..lti import freqresp
 from ..numerics import spectral_radius
 from . import chirp
 from .analysis import (AFCChoice, choose_delay_and_gain, corollary4_margin, corollary5_phase_deg, dominant_afc_pole,
-                       dominant_poles_by_speed, gafc_lti, gain_limits_by_speed, iafc_matrices)
+                       dominant_poles_by_speed, gafc_lti, gain_limits_by_speed, iafc_matrices, run_parallel)
 from .theory import dominant_pole, mu_max_closed, mu_opt_closed, p_opt_closed
 
 #: Points of the geometric grid below the design range (the last, speed_min itself, dropped).
@@ -92,8 +92,12 @@ def design_iafc(GF_by_d: dict, speed_min_hz: float, speed_max_hz: float, n_speed
     speeds = np.linspace(speed_min_hz, speed_max_hz, n_speeds)
     single = choose_delay_and_gain(GF_by_d, speeds, [1], dt, gain_margin=gain_margin, log=log)
     d = single.d
-    double = choose_delay_and_gain({d: GF_by_d[d]}, speeds, [1, 2], dt, gain_margin=gain_margin, log=log)
-    mb, mo, po = gain_limits_by_speed(GF_by_d[d], speeds, [1], d, dt, single.mu)
+    lines = []  # the double tone's log line, written after both parts are done
+    double, (mb, mo, po) = run_parallel([
+        lambda: choose_delay_and_gain({d: GF_by_d[d]}, speeds, [1, 2], dt, gain_margin=gain_margin, log=lines.append),
+        lambda: gain_limits_by_speed(GF_by_d[d], speeds, [1], d, dt, single.mu)])
+    for line in lines if log else ():
+        log(line)
     return IAFCDesign(speeds, single, double, d, min(advance_samples, d), mb, mo, po)
 
 
