@@ -82,3 +82,22 @@ def test_zero_phase_reference_reaches_its_bound(plant):
     assert hinf_norm(error_system(ct.ss(A, B, C, D, 1.0), r.F, d, ref)) == pytest.approx(r.achieved_norm, rel=1e-9)
     with pytest.raises(ValueError):
         zero_phase_lowpass_ref(3, 0.3, taps, 1.0)  # d < taps - 1: not causal
+
+
+def test_schur_response_is_freqresp_schur_bit_for_bit_and_close_to_the_lu_solve():
+    """The invert stage's Schur-form evaluation (LAPACK ZTRTRS called directly) returns exactly
+    the array of lti.freqresp_schur (scipy's solve_triangular), and agrees with the LU solve of
+    lti.freqresp; a static system returns D."""
+    from ambdesign.invert.matching import schur_response
+    from ambdesign.lti import freqresp_schur
+
+    rng = np.random.default_rng(7)
+    A = rng.standard_normal((30, 30))
+    A *= 0.95 / np.max(np.abs(np.linalg.eigvals(A)))
+    sys = (A, rng.standard_normal((30, 3)), rng.standard_normal((2, 30)), rng.standard_normal((2, 3)))
+    f = np.linspace(0.0, 0.5, 257)
+    got = schur_response(sys, f, 1.0)
+    np.testing.assert_array_equal(got, freqresp_schur(sys, f, 1.0))
+    np.testing.assert_allclose(got, freqresp(sys, f, 1.0), rtol=1e-9, atol=1e-12)
+    D = np.eye(2)
+    np.testing.assert_array_equal(schur_response(ct.ss([], [], [], D, 1.0), f[:3], 1.0), np.broadcast_to(D, (3, 2, 2)))
