@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 RECIPE ?= recipes/ambs.yaml
 OUT    ?= artefacts
 
-.PHONY: install run test test-slow bench clean plant verify variant config2 rotor-b own-fe examples zoo deploy
+.PHONY: install run test test-slow bench bench-chain clean plant verify variant config2 rotor-b own-fe examples zoo deploy
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -56,6 +56,11 @@ zoo: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_sim.py
+
+# wall and CPU time per stage (default recipe and a zoo spindle), simulator rates, old vs new
+# kernels; BASE=<commit> also times the chains on that commit in the same run
+bench-chain: $(STAMP)
+	$(PY) benchmarks/bench_chain.py $(if $(BASE),--baseline-rev $(BASE)) --json $(OUT)/bench_chain.json
 
 clean:
 	rm -rf $(OUT)/*.h5 $(OUT)/*.json $(OUT)/figures

@@ -1,0 +1,259 @@
+"""The chain's cost (issue 19): wall and CPU time per stage of the default recipe and of one zoo
+spindle, the truth simulator's rates, the kernels issue 19 replaced against the old code kept
+callable, and the speed-up against the code before issue 19.  Prints one JSON object.
+
+    python benchmarks/bench_chain.py [--out DIR] [--baseline-rev REV] [--no-zoo] [--json FILE]
+    make bench-chain
+
+How each number is measured:
+
+- **chains**: each chain (default recipe; zoo spindle ``amb zoo --n 1 --seed 0`` then
+  ``amb commission``) runs in a fresh process with BLAS on one thread, every stage forced, timed
+  with ``time.perf_counter`` (wall) and ``time.process_time`` (CPU of every thread of the process,
+  so a stage running two threads shows more CPU than wall).  One untimed plant run first fills
+  numba's on-disk cache, so no chain pays a compile the other does not (the simulator's own
+  kernel, ``cache=False`` on purpose, compiles in every process and is in both).
+- **before**: with ``--baseline-rev REV`` (e.g. ``fee8683``, main before this branch) the same
+  chains run on the code of REV, checked out with ``git archive`` into a temporary folder, in the
+  same run, beside the current code; ``speedup`` is before / after per stage.  Without it the
+  figures of issue 19's table (:data:`ISSUE_TABLE`, one BLAS thread, idle machine, commit
+  :data:`ISSUE_COMMIT`) are the reference.
+- **simulator**: ``benchmarks/bench_truth.py``'s :func:`rates` (best of ``--repeat`` wall times,
+  standstill and spinning, dense gyroscopic propagators against the block-diagonal modal path).
+- **kernels**: the replaced inner loops side by side on this run's data (CPU seconds): the IAFC
+  realisation through the transfer-function conversion (``iafc_lti_tf``) against the direct one,
+  and the Schur-form frequency response through scipy's ``solve_triangular``
+  (``lti.freqresp_schur``) against the direct LAPACK call (``invert.matching.schur_response``).
+
+The machine may be shared: ``load_average_1min`` is recorded at the start and end; compare CPU
+times when it is above the core count.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PINNED = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+
+#: Issue 19's table (default recipe, one BLAS thread, fresh clone, idle machine), seconds.
+ISSUE_TABLE = {"plant": 8.4, "identify": 3.2, "stabilise": 39.1, "detect": 2.6, "invert": 11.3, "afc": 13.0,
+               "verify": 42.3, "total_wall": 121.9, "total_cpu": 120.0}
+#: The commit those figures describe: main before the first commit of issue 19 (d2ff5af).
+ISSUE_COMMIT = "ad86cba"
+
+
+# ------------------------------------------------------------------ child: one chain ---------
+def _child(recipe: str, out: str, commission: bool, code: str) -> dict:
+    """Run every stage of ``recipe`` (or of a zoo spindle, commissioned first) into ``out`` with the
+    ambdesign found first on sys.path; per stage wall and CPU seconds."""
+    t_wall, t_cpu = time.perf_counter(), time.process_time()
+    from ambdesign.runtime import pin_blas_threads
+
+    pin_blas_threads()
+    from ambdesign.contracts import STAGES
+    from ambdesign.pipeline import run_stage
+    from ambdesign.recipe import load_recipe
+
+    import ambdesign
+
+    out_dir = Path(out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rec = {"code": str(Path(ambdesign.__file__).resolve().parents[1]), "stages": {}}
+    assert rec["code"] == str(Path(code).resolve()), (rec["code"], code)
+    rec["import"] = {"wall_s": time.perf_counter() - t_wall, "cpu_s": time.process_time() - t_cpu}
+    if commission:
+        from ambdesign.zoo import commission_command
+
+        w, c = time.perf_counter(), time.process_time()
+        target = out_dir / "spindle.yaml"
+        commission_command(Path(recipe), target)
+        rec["stages"]["commission"] = {"wall_s": time.perf_counter() - w, "cpu_s": time.process_time() - c}
+        recipe = str(target)
+    from ambdesign.errors import AmbError
+
+    r = load_recipe(Path(recipe))
+    rec["refused"] = None
+    for st in STAGES:
+        w, c = time.perf_counter(), time.process_time()
+        try:
+            run_stage(st, r, Path(recipe), out_dir, force=True, quiet=True)
+        except AmbError as exc:  # a zoo spindle's design may refuse a gate: its time still counts, the chain ends
+            rec["refused"] = {"stage": st.name, "reason": str(exc).splitlines()[0][:300]}
+            break
+        finally:
+            rec["stages"][st.name] = {"wall_s": time.perf_counter() - w, "cpu_s": time.process_time() - c}
+    rec["total_wall_s"] = time.perf_counter() - t_wall
+    rec["total_cpu_s"] = time.process_time() - t_cpu
+    return rec
+
+
+def _spawn(code: Path, args: list[str]) -> dict:
+    env = dict(os.environ, **PINNED, PYTHONPATH=str(code))
+    p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", "--code", str(code), *args],
+                       env=env, cwd=str(code), capture_output=True, text=True)
+    if p.returncode != 0:  # reported, never fatal to the rest of the benchmark
+        return {"error": f"exit {p.returncode}", "stderr_tail": p.stderr[-2000:]}
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def chain(code: Path, recipe: Path, out: Path, zoo_seed: int | None = None) -> dict:
+    """One chain in a fresh process on the code in ``code``, after an untimed plant run (the numba
+    cache); the zoo chain's first stage is the commissioning."""
+    warm = out.parent / (out.name + "_warm")
+    warm_recipe = recipe
+    if zoo_seed is not None:  # commission into the warm-up folder so the plant stage can run
+        env = dict(os.environ, **PINNED, PYTHONPATH=str(code))
+        subprocess.run([sys.executable, "-m", "ambdesign.cli", "commission", str(recipe), "--out",
+                        str(warm / "spindle.yaml")], env=env, cwd=str(code), check=True, capture_output=True)
+        warm_recipe = warm / "spindle.yaml"
+    env = dict(os.environ, **PINNED, PYTHONPATH=str(code))
+    subprocess.run([sys.executable, "-m", "ambdesign.cli", "plant", str(warm_recipe), "--out", str(warm), "--force"],
+                   env=env, cwd=str(code), check=True, capture_output=True)
+    args = ["--recipe", str(recipe), "--out", str(out)] + ([] if zoo_seed is None else ["--child-commission"])
+    return _spawn(code, args)
+
+
+# ------------------------------------------------------------------ kernels (old vs new) -----
+def kernels(run_dir: Path) -> dict:
+    """The replaced inner loops against the old code kept callable, on the default recipe's
+    artefacts in ``run_dir`` (CPU seconds, best of three)."""
+    import control as ct
+    import numpy as np
+
+    from ambdesign.afc.analysis import dominant_afc_pole, iafc_lti_tf, iafc_matrices
+    from ambdesign.artefacts import InvertArtefact, StabiliseArtefact
+    from ambdesign.invert.matching import error_system, schur_response
+    from ambdesign.lti import freqresp_schur
+
+    def best(fn, k=3):
+        t = []
+        for _ in range(k):
+            c = time.process_time()
+            r = fn()
+            t.append(time.process_time() - c)
+        return min(t), r
+
+    stab, inv = StabiliseArtefact.read(run_dir / "stabilise.h5"), InvertArtefact.read(run_dir / "invert.h5")
+    S = stab.G_r1
+    G = ct.ss(S.A, S.B, S.C[:4], S.D[:4], S.dt)
+    d = max(inv.F_R)
+    F = inv.F_R[d].to_control()
+    GF = G * F
+    speeds = np.linspace(20.0, 500.0, 16)
+    w = [2 * np.pi * s * S.dt for s in speeds]
+    mu = 0.02
+    t_old, p_old = best(lambda: [dominant_afc_pole(GF, iafc_lti_tf(mu, [x], d, 4, S.dt)) for x in w])
+    t_new, p_new = best(lambda: [dominant_afc_pole(GF, iafc_matrices(mu, [x], d, 4)) for x in w])
+    E = error_system(G, F, d)
+    f = np.linspace(0.0, 0.5 / S.dt, 4000)
+    s_old, r_old = best(lambda: freqresp_schur(E, f, S.dt))
+    s_new, r_new = best(lambda: schur_response(E, f, S.dt))
+    return {
+        "afc_dominant_pole_16_speeds": {"d": d, "states": GF.nstates + 8, "old_tf_conversion_cpu_s": t_old,
+                                        "direct_cpu_s": t_new, "speedup": t_old / t_new,
+                                        "max_rel_diff": float(np.max(np.abs(np.subtract(p_old, p_new)) / np.abs(p_old)))},
+        "invert_schur_grid_4000": {"d": d, "states": E.nstates, "old_solve_triangular_cpu_s": s_old,
+                                   "direct_ztrtrs_cpu_s": s_new, "speedup": s_old / s_new,
+                                   "identical": bool(np.array_equal(r_old, r_new))},
+    }
+
+
+# ------------------------------------------------------------------ driver -------------------
+def _git_archive(rev: str, dest: Path) -> Path:
+    dest.mkdir(parents=True, exist_ok=True)
+    arch = subprocess.run(["git", "-C", str(ROOT), "archive", rev], check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=arch, check=True)
+    return dest
+
+
+def _speedup(before: dict, after: dict) -> dict:
+    """before / after wall and CPU time per stage and in all (two chains of :func:`chain`)."""
+    out = {k: {"wall": before["stages"][k]["wall_s"] / v["wall_s"], "cpu": before["stages"][k]["cpu_s"] / v["cpu_s"]}
+           for k, v in after["stages"].items() if k in before["stages"]}
+    out["total"] = {"wall": before["total_wall_s"] / after["total_wall_s"], "cpu": before["total_cpu_s"] / after["total_cpu_s"]}
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=None, help="scratch folder (default: a temporary one)")
+    ap.add_argument("--recipe", type=Path, default=ROOT / "recipes" / "ambs.yaml")
+    ap.add_argument("--zoo-seed", type=int, default=0)
+    ap.add_argument("--no-zoo", action="store_true", help="skip the zoo spindle")
+    ap.add_argument("--baseline-rev", default=None, help="also time the chains on this commit, in the same run")
+    ap.add_argument("--sim-seconds", type=float, default=2.0)
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--json", type=Path, default=None, help="also write the JSON here")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--child-commission", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--code", default=str(ROOT), help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.child:
+        sys.path.insert(0, a.code)
+        print(json.dumps(_child(str(a.recipe), str(a.out), a.child_commission, a.code)))
+        return 0
+    for k, v in PINNED.items():
+        os.environ.setdefault(k, v)
+    scratch = Path(a.out or tempfile.mkdtemp(prefix="bench_chain_"))
+    scratch.mkdir(parents=True, exist_ok=True)
+    res = {"load_average_1min": round(os.getloadavg()[0], 2), "cpus": len(os.sched_getaffinity(0)),
+           "amb_threads": os.environ.get("AMB_THREADS", "2"), "recipe": str(a.recipe),
+           "git_head": subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
+                                      text=True).stdout.strip(),
+           "issue_table": {"commit": ISSUE_COMMIT, "seconds": ISSUE_TABLE}}
+    codes = {"after": ROOT}
+    if a.baseline_rev:
+        codes["before"] = _git_archive(a.baseline_rev, scratch / f"code_{a.baseline_rev}")
+        res["baseline_rev"] = a.baseline_rev
+    zoo_recipe = None
+    if not a.no_zoo:
+        sys.path.insert(0, str(ROOT))
+        from ambdesign.zoo import zoo_command
+
+        zoo_recipe = Path(zoo_command(1, a.zoo_seed, scratch / "zoo")[0])
+        res["zoo_spindle"] = str(zoo_recipe)
+    res["chains"] = {}
+    for label, code in codes.items():
+        res["chains"][label] = {"default": chain(code, a.recipe.resolve(), scratch / f"{label}_default")}
+        if zoo_recipe is not None:
+            res["chains"][label]["zoo"] = chain(code, zoo_recipe, scratch / f"{label}_zoo", a.zoo_seed)
+    after = res["chains"]["after"]["default"]
+    if "stages" not in after:
+        print(json.dumps(res, indent=1, default=float))
+        return 1
+    res["speedup_vs_issue_table"] = {k: ISSUE_TABLE[k] / after["stages"][k]["wall_s"] for k in after["stages"]}
+    res["speedup_vs_issue_table"]["total_wall"] = ISSUE_TABLE["total_wall"] / after["total_wall_s"]
+    if "before" in res["chains"]:
+        res["speedup_vs_baseline"] = {name: _speedup(res["chains"]["before"][name], res["chains"]["after"][name])
+                                      for name in res["chains"]["after"]
+                                      if "stages" in res["chains"]["before"][name] and "stages" in res["chains"]["after"][name]}
+    sys.path.insert(0, str(ROOT))
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from ambdesign.runtime import pin_blas_threads
+
+    pin_blas_threads()
+    from bench_truth import rates
+
+    res["simulator"] = rates(a.sim_seconds, a.repeat, (0.0, 500.0))
+    res["kernels"] = kernels(scratch / "after_default")
+    res["targets"] = {"chain_wall_le_60s": after["total_wall_s"] <= 60.0,
+                      "spinning_truth_ge_2e5_samples_per_s": res["simulator"]["rates"]["500hz"]["modal_samples_per_s"] >= 2e5}
+    res["load_average_1min_end"] = round(os.getloadavg()[0], 2)
+    text = json.dumps(res, indent=1, default=float)
+    if a.json:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
