@@ -170,3 +170,46 @@ def test_gain_limits_by_speed_against_the_polynomial(d, f_hz):
     if d == 10 and f_hz == 2500.0:  # the two-tone picture is approximate: measured 4.8 % and 4.4 % off
         assert mb[0] == pytest.approx(2 * mu_max_closed(d), rel=0.06)
         assert mo[0] == pytest.approx(2 * mu_opt_closed(d), rel=0.06)
+
+
+@pytest.mark.parametrize("omegas,d", [([0.37], 10), ([0.05, 0.1], 3), ([1.2, 2.4], 0)])
+def test_direct_iafc_realisation_against_the_transfer_function_conversion(omegas, d):
+    """The IAFC built directly (iafc_matrices) and through python-control's tf -> ss conversion
+    (SLICOT TD04AD, the code before issue 19) are the same system: equal Markov parameters, and
+    the same dominant pole in the loop with a plant."""
+    from ambdesign.afc.analysis import iafc_lti_tf, iafc_matrices
+
+    mu, n = 0.04, 3
+    A, B, C = iafc_matrices(mu, omegas, d, n)
+    K = iafc_lti_tf(mu, omegas, d, n, 1.0)
+    assert A.shape == K.A.shape
+    Ak, Bk, Ck = (np.asarray(x) for x in (K.A, K.B, K.C))
+    for k in range(12):  # impulse response C A^k B of both realisations
+        np.testing.assert_allclose(C @ np.linalg.matrix_power(A, k) @ B,
+                                   Ck @ np.linalg.matrix_power(Ak, k) @ Bk, atol=1e-12)
+    rng = np.random.default_rng(3)
+    Ag = rng.standard_normal((6, 6))
+    Ag *= 0.9 / np.max(np.abs(np.linalg.eigvals(Ag)))  # a stable plant, spectral radius 0.9
+    G = ct.ss(Ag, rng.standard_normal((6, n)), 0.1 * rng.standard_normal((n, 6)), np.zeros((n, n)), 1.0)
+    assert dominant_afc_pole(G, (A, B, C)) == pytest.approx(dominant_afc_pole(G, K), rel=1e-10)
+
+
+def test_delay_search_is_the_same_on_one_thread_and_on_two(monkeypatch):
+    """The delays are searched as independent tasks on Dask's threaded scheduler: the choice, the
+    table and the poles are bit for bit those of the serial search, and the log keeps delay order."""
+    from ambdesign.afc.analysis import choose_delay_and_gain
+
+    def delay(d):
+        return ct.ss(np.eye(d, k=-1), np.eye(d, 1), np.eye(1, d, d - 1), [[0.0]], 1e-4)
+
+    GF = {d: ct.append(delay(d), delay(d)) * ct.ss([], [], [], np.array([[0.9, 0.05], [0.0, 0.8]]), 1e-4)
+          for d in (2, 5, 8)}
+    out = {}
+    for n in ("1", "2"):
+        monkeypatch.setenv("AMB_THREADS", n)
+        lines = []
+        out[n] = (choose_delay_and_gain(GF, np.linspace(20, 500, 4), [1], 1e-4, gain_margin=2.0, log=lines.append), lines)
+    (a, la), (b, lb) = out["1"], out["2"]
+    assert (a.d, a.mu, a.p_worst) == (b.d, b.mu, b.p_worst)
+    np.testing.assert_array_equal(a.p_by_speed, b.p_by_speed)
+    assert a.table == b.table and la == lb and [int(line.split("d = ")[1][:2]) for line in la] == [2, 5, 8]

@@ -32,8 +32,43 @@ def _siso(num, den, dt):
     return ct.ss(ct.tf(num, den, dt))
 
 
+def iafc_matrices(mu: float, omegas, d: float, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C) of the IAFC (6.19) forward form, n channels, tones ``omegas`` (rad/sample), built
+    directly (no transfer-function conversion): per channel and tone the state pair
+    [s(t), s(t-1)] with s = z / (z^2 - 2 cos w z + 1) e, so that the output
+    -mu (cos(w (d+1)) s(t) - cos(w d) s(t-1)) is -mu (cos(w (d+1)) z - cos(w d)) / (z^2 - 2 cos w z + 1) e.
+    States are channel-major (the tones of channel 1, then channel 2, ...), as ``ct.append`` of
+    the per-channel parallel sum orders them; D = 0.
+
+    Returns
+    -------
+    A : (2 m n, 2 m n) array, B : (2 m n, n) array, C : (n, 2 m n) array
+        m = len(omegas).
+    """
+    w = np.atleast_1d(np.asarray(omegas, float))
+    m = len(w)
+    a = np.zeros((2 * m, 2 * m))
+    c = np.zeros(2 * m)
+    for k, wk in enumerate(w):
+        a[2 * k, 2 * k], a[2 * k, 2 * k + 1], a[2 * k + 1, 2 * k] = 2 * np.cos(wk), -1.0, 1.0
+        c[2 * k], c[2 * k + 1] = -mu * np.cos(wk * (d + 1)), mu * np.cos(wk * d)
+    b = np.zeros(2 * m)
+    b[0::2] = 1.0
+    eye = np.eye(n)
+    return np.kron(eye, a), np.kron(eye, b[:, None]), np.kron(eye, c[None, :])
+
+
 def iafc_lti(mu: float, omegas, d: int, n: int, dt: float) -> ct.StateSpace:
-    """(6.19) forward form, n channels, tones ``omegas`` (rad/sample)."""
+    """(6.19) forward form, n channels, tones ``omegas`` (rad/sample): the realisation of
+    :func:`iafc_matrices` as a StateSpace with sample time dt (s)."""
+    A, B, C = iafc_matrices(mu, omegas, d, n)
+    return ct.ss(A, B, C, np.zeros((n, n)), dt)
+
+
+def iafc_lti_tf(mu: float, omegas, d: int, n: int, dt: float) -> ct.StateSpace:
+    """The same IAFC through python-control's transfer-function conversion (SLICOT TD04AD),
+    as the code before issue 19 built it; kept for the before/after benchmark and as an
+    independent reference in the tests."""
     blocks = []
     for w in np.atleast_1d(omegas):
         blocks.append(_siso([-mu * np.cos(w * (d + 1)), mu * np.cos(w * d)], [1.0, -2 * np.cos(w), 1.0], dt))
@@ -77,12 +112,20 @@ def theorem3_stable(Gk: np.ndarray, Gamma: np.ndarray, Phi: np.ndarray) -> bool:
     return bool(np.all(np.real(np.linalg.eigvals(Gk @ Gamma @ Phi)) > 0))
 
 
-def dominant_afc_pole(GF: ct.StateSpace, K: ct.StateSpace) -> float:
+def dominant_afc_pole(GF, K) -> float:
     """Largest |p| among the closed-loop poles of e = G F r + e_d, r = K e that participate
-    mostly in the AFC states of K."""
-    Ag, Bg, Cg, Dg = (np.asarray(x) for x in (GF.A, GF.B, GF.C, GF.D))
-    Ak, Bk, Ck, Dk = (np.asarray(x) for x in (K.A, K.B, K.C, K.D))
-    if np.any(Dk):
+    mostly in the AFC states of K.
+
+    Parameters
+    ----------
+    GF : StateSpace or (A, B, C, D) tuple
+        The loop G F_R (ng states).
+    K : StateSpace or (A, B, C) / (A, B, C, D) tuple
+        The AFC in its forward (strictly proper) form, e.g. :func:`iafc_matrices`.
+    """
+    Ag, Bg, Cg, Dg = _abcd(GF)
+    Ak, Bk, Ck, Dk = _abcd(K)
+    if Dk is not None and np.any(Dk):
         raise ValueError("use the forward (strictly proper) AFC form")
     ng = Ag.shape[0]
     # x_g+ = Ag xg + Bg r, e = Cg xg + Dg r; x_k+ = Ak xk + Bk e, r = Ck xk
@@ -95,6 +138,14 @@ def dominant_afc_pole(GF: ct.StateSpace, K: ct.StateSpace) -> float:
     if not np.any(sel):
         return float(np.max(np.abs(lam)))
     return float(np.max(np.abs(lam[sel])))
+
+
+def _abcd(sys):
+    """(A, B, C, D) arrays of a StateSpace or a tuple (D None when the tuple has three)."""
+    if isinstance(sys, ct.StateSpace):
+        return tuple(np.asarray(x) for x in (sys.A, sys.B, sys.C, sys.D))
+    m = tuple(np.asarray(x) for x in sys)
+    return m if len(m) == 4 else m + (None,)
 
 
 @dataclass
@@ -111,7 +162,9 @@ def dominant_poles_by_speed(GF: ct.StateSpace, mu: float, speeds_hz, d: float, d
                             harmonics=(1,)) -> np.ndarray:
     """The dominant AFC pole of the IAFC (6.19) with gain mu and phase advance d in the loop with
     G F_R, at each speed (tones = harmonics x speed)."""
-    return np.array([dominant_afc_pole(GF, iafc_lti(mu, [2 * np.pi * h * s * dt for h in harmonics], d, GF.noutputs, dt))
+    P = _abcd(GF)
+    n = P[2].shape[0]
+    return np.array([dominant_afc_pole(P, iafc_matrices(mu, [2 * np.pi * h * s * dt for h in harmonics], d, n))
                      for s in np.atleast_1d(speeds_hz)])
 
 
@@ -145,6 +198,59 @@ def gain_limits_by_speed(GF: ct.StateSpace, speeds_hz, harmonics, d: int, dt: fl
     return np.array(mb), np.array(mo), np.array(po)
 
 
+def threads() -> int:
+    """Threads for the independent evaluations of the AFC design (``AMB_THREADS``, default 2,
+    at most the CPUs this process may use).  The work is LAPACK's eigenvalue solver, which
+    releases the GIL; BLAS itself stays on one thread per call (``runtime.pin_blas_threads``)."""
+    import os
+
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(int(os.environ.get("AMB_THREADS", 2)), cpus))
+
+
+def run_parallel(tasks: list) -> list:
+    """The results of the zero-argument callables ``tasks``, in order, computed on Dask's
+    threaded scheduler with :func:`threads` workers (serially with one).  Every task computes
+    exactly what it computes alone, so the results do not depend on the thread count."""
+    n = threads()
+    if n <= 1 or len(tasks) < 2:
+        return [t() for t in tasks]
+    import dask
+
+    return list(dask.compute(*[dask.delayed(t, pure=False)() for t in tasks], scheduler="threads", num_workers=n))
+
+
+def _search_delay(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmonics, dt: float, gain_margin: float,
+                  rel: np.ndarray) -> tuple:
+    """One delay of :func:`choose_delay_and_gain`: (mu_bar, bracketed (bool), the chosen (mu, worst pole,
+    poles by speed) or None, mu_o of the theory)."""
+    from .theory import mu_opt_closed
+
+    mu0 = mu_opt_closed(d, len(harmonics))
+    rows = []
+    for r in rel:
+        mu = r * mu0
+        p = dominant_poles_by_speed(GF, mu, speeds, d, dt, harmonics)
+        rows.append((mu, float(p.max()), p))
+        if p.max() >= 1:
+            break
+    unstable = [x[0] for x in rows if x[1] >= 1]
+    mu_bar = unstable[0] if unstable else rows[-1][0]
+    if unstable and len(rows) > 1:  # refine the grid's bracket by bisection (to 0.2 %)
+        order = np.argsort(-rows[-1][2])  # the speeds that went unstable first are tried first
+        mu_bar = bisect_limit(lambda mu: any(dominant_poles_by_speed(GF, mu, [speeds[i]], d, dt, harmonics)[0] >= 1
+                                             for i in order), rows[-2][0], rows[-1][0], 2e-3)
+    ok = [x for x in rows if x[0] <= mu_bar / gain_margin and x[1] < 1]
+    if unstable:  # the margin itself is a candidate: the grid need not land on it
+        pm = dominant_poles_by_speed(GF, mu_bar / gain_margin, speeds, d, dt, harmonics)
+        if pm.max() < 1:
+            ok.append((mu_bar / gain_margin, float(pm.max()), pm))
+    return mu_bar, bool(unstable), (min(ok, key=lambda x: x[1]) if ok else None), mu0
+
+
 def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonics, dt: float, *, gain_margin: float,
                           mu_grid_rel=None, log=None) -> AFCChoice:
     """For each delay d: mu_bar(d), the smallest gain at which a dominant AFC pole reaches the unit
@@ -153,40 +259,24 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
     (grid points and the margin itself) that minimises the worst dominant pole over the range.
     The delay with the smallest worst pole wins.  Gains are searched on a grid scaled by mu_o of
     (5.59) for m tones: a real sine with gain mu is two complex tones +-w with mu / 2 each, which
-    at low frequency is one complex tone with mu (Remark 8)."""
-    from .theory import mu_opt_closed
-
+    at low frequency is one complex tone with mu (Remark 8).  The delays are independent: they
+    are searched in parallel (:func:`run_parallel`), the largest first."""
     speeds = np.asarray(speeds_hz, float)
-    m = len(harmonics)
     rel = np.geomspace(0.1, 12.0, 24) if mu_grid_rel is None else np.asarray(mu_grid_rel)
+    delays = sorted(GF_by_d)
+    work = sorted(delays, key=lambda d: -GF_by_d[d].nstates)  # the longest tasks first
+    found = dict(zip(work, run_parallel([
+        (lambda d=d: _search_delay(GF_by_d[d], d, speeds, harmonics, dt, gain_margin, rel)) for d in work])))
     best, table = None, []
-    for d, GF in sorted(GF_by_d.items()):
-        mu0 = mu_opt_closed(d, m)
-        rows = []
-        for r in rel:
-            mu = r * mu0
-            p = dominant_poles_by_speed(GF, mu, speeds, d, dt, harmonics)
-            rows.append((mu, float(p.max()), p))
-            if p.max() >= 1:
-                break
-        unstable = [x[0] for x in rows if x[1] >= 1]
-        mu_bar = unstable[0] if unstable else rows[-1][0]
-        if unstable and len(rows) > 1:  # refine the grid's bracket by bisection (to 0.2 %)
-            order = np.argsort(-rows[-1][2])  # the speeds that went unstable first are tried first
-            mu_bar = bisect_limit(lambda mu: any(dominant_poles_by_speed(GF, mu, [speeds[i]], d, dt, harmonics)[0] >= 1
-                                                 for i in order), rows[-2][0], rows[-1][0], 2e-3)
-        ok = [x for x in rows if x[0] <= mu_bar / gain_margin and x[1] < 1]
-        if unstable:  # the margin itself is a candidate: the grid need not land on it
-            pm = dominant_poles_by_speed(GF, mu_bar / gain_margin, speeds, d, dt, harmonics)
-            if pm.max() < 1:
-                ok.append((mu_bar / gain_margin, float(pm.max()), pm))
-        if not ok:
+    for d in delays:
+        mu_bar, bracketed, choice, mu0 = found[d]
+        if choice is None:
             table.append((d, np.nan, np.inf, mu_bar))
             continue
-        mu, pw, p = min(ok, key=lambda x: x[1])
+        mu, pw, p = choice
         table.append((d, mu, pw, mu_bar))
         if log:
-            log(f"afc: d = {d:2d}: mu_bar {mu_bar:.4g}{'' if unstable else ' (grid end, lower bound)'}, chosen mu {mu:.4g} "
+            log(f"afc: d = {d:2d}: mu_bar {mu_bar:.4g}{'' if bracketed else ' (grid end, lower bound)'}, chosen mu {mu:.4g} "
                 f"(mu_o theory {mu0:.4g}), worst dominant pole {pw:.5f} over {speeds.min():g}-{speeds.max():g} Hz")
         if best is None or pw < best.p_worst:
             best = AFCChoice(d, mu, pw, speeds, p, table)
