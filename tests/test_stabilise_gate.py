@@ -62,7 +62,7 @@ def _stage_gate(model, truths, limit_db=9.5):
     K = _static(1.0)
     fig = gt.check_loops(K, {"m": model}, DT, F)[0].fig or {}  # the design-side figures of the model
     c = SimpleNamespace(lqgi=SimpleNamespace(controller=K), model=[fig], frd=fig)
-    inp = st._Inputs(model, DT, F, None, truths, 0.0)
+    inp = st._Inputs(model, DT, F, None, truths, 0.0, None, float("nan"))
     return st._gate(ctx, "lqgi", c, inp, F)
 
 
