@@ -192,7 +192,8 @@ def main(argv=None) -> int:
     work = Path(a.out) if a.out else json_out.with_suffix("") .parent / f"{json_out.stem}_work"
     zoo_dir = work / "recipes"
     recipes = generate(a.n, a.seed, zoo_dir)
-    env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+    env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg",
+           "AMB_THREADS": "1", "AMB_WORKERS": "1"}  # one spindle per single-threaded worker
     os.environ.update(env)
     if a.scheduler:
         client, cluster = Client(a.scheduler), None
