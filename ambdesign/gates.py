@@ -58,7 +58,8 @@ class Gate:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Gate":
-        return cls(float(d["value"]), float(d["limit"]), d["op"], d.get("unit", ""), d.get("meaning", ""),
+        num = lambda v: float("nan") if v is None else float(v)  # noqa: E731  (strict JSON: null, "inf")
+        return cls(num(d["value"]), num(d["limit"]), d["op"], d.get("unit", ""), d.get("meaning", ""),
                    d.get("reason", ""))
 
 

@@ -215,3 +215,25 @@ def test_metric_table_nan_equals_nan(small_chain, tmp_path, capsys):
 def test_stage_gate_of_nan_value_never_passes():
     """A gate whose value does not apply cannot pass: the stages leave such a gate out."""
     assert not StageGate(float("nan"), 1.0, "<").passed
+
+
+def test_verify_json_is_strict_json_and_reads_back(tmp_path):
+    """A diverged run's gate value is infinite and a missing one NaN: verify.json stays strict
+    JSON (parsed with NaN/Infinity refused) and the gates read back as the same numbers."""
+    import json
+    import math
+
+    from ambdesign.gates import Gate
+    from ambdesign.stages.verify import _write_json
+
+    gates = {"decay": Gate(float("inf"), 0.1, "<="), "gap": Gate(float("nan"), 200.0, "<")}
+    p = tmp_path / "verify.json"
+    _write_json(p, {"scenarios": {"spin": {"gates": {k: g.as_dict() for k, g in gates.items()}}}})
+
+    def refuse(c):
+        raise ValueError(c)
+
+    d = json.loads(p.read_text(), parse_constant=refuse)
+    back = {k: Gate.from_dict(g) for k, g in d["scenarios"]["spin"]["gates"].items()}
+    assert back["decay"].value == math.inf and not back["decay"].passed
+    assert math.isnan(back["gap"].value) and not back["gap"].passed

@@ -116,9 +116,12 @@ def _write(ctx: StageContext, results) -> Path:
 
 
 def _write_json(path: Path, obj):
-    """verify.json, atomically and with the umask's mode, like the artefacts."""
+    """verify.json, atomically and with the umask's mode, like the artefacts; strict JSON (a NaN
+    as null, an infinite gate value such as a diverged run's as "inf")."""
+    from ..export import jsonable
+
     with atomic_output(path) as tmp:
-        Path(tmp).write_text(json.dumps(obj, indent=2))
+        Path(tmp).write_text(json.dumps(jsonable(obj), indent=2, allow_nan=False))
 
 
 def passed(path: Path) -> bool:
