@@ -93,3 +93,38 @@ def test_bad_wiring_is_refused():
         d.run(6, log=["y"])
     with pytest.raises(ValueError, match="produced twice"):
         d.gain("g2", [[1.0, 0.0]], ["r"], ["y"])
+
+
+def test_cached_kernel_is_keyed_on_the_spindle_source_it_inlines(tmp_path, monkeypatch):
+    """numba keys its cache on the defining file only; the engine's kernel is compiled from a
+    generated module named by the hash of its own source and of bench/truth.py, so an edit of
+    the spindle functions can never run a stale inlined copy, and the cached module runs the
+    same loop as the in-memory compile."""
+    from pathlib import Path
+
+    from numba import njit
+
+    from ambdesign.bench import truth
+    from ambdesign.sim import engine
+
+    src = Path(truth.__file__).read_bytes()
+    code, key = engine.kernel_source(src)
+    assert engine.kernel_source(src) == (code, key)
+    assert engine.kernel_source(src + b"\n# an edit\n")[1] != key
+    monkeypatch.setenv("AMB_CACHE_DIR", str(tmp_path))
+    cached = engine._cached_kernel()
+    assert (tmp_path / "kernels" / f"engine_kernel_{key}.py").read_text() == code
+    # one LTI block x+ = 0.5 x + u, y = x, driven by exo u = 1: both compiles give the same log
+    ops = np.array([[engine.OP_LTI, 0, 0, 0, 0]], np.int64)
+    blk = np.array([[1, 1, 1, 0, 0, 1, 0, 2, 3, 4, 5, 0]], np.int64)
+    idx = np.array([0, 1], np.int64)  # u -> sig[0], y -> sig[1]
+    fpar = np.array([0.0, 0.0, 0.5, 1.0, 1.0, 0.0])  # (unused), A values at ai=2, B at 3, C at 4, D at 5
+    ipar = np.array([0, 1, 0], np.int64)  # CSR row pointers [0, 1], column 0
+    outs = []
+    for k in (cached, njit(cache=False)(engine._kernel_py)):
+        sig, x, logs = np.zeros(2), np.zeros(1), np.zeros((5, 1))
+        k(5, sig, np.ones((5, 1)), np.array([0], np.int64), ops, blk, idx, fpar, ipar, x, np.zeros(1),
+          np.zeros(1, np.int64), np.zeros(1), np.array([1], np.int64), logs)
+        outs.append(logs[:, 0].copy())
+    np.testing.assert_array_equal(outs[0], outs[1])
+    np.testing.assert_allclose(outs[0], [0.0, 1.0, 1.5, 1.75, 1.875])
