@@ -552,6 +552,10 @@ class LQGiSearch(Strict):
                                                         200)
     n_polish: Annotated[int, Field(ge=0, le=10)] = _D("Best candidates polished by Nelder-Mead.", 2)
     polish_evals: Annotated[int, Field(ge=0, le=5000)] = _D("Function evaluations per Nelder-Mead polish.", 250)
+    max_rounds: Annotated[int, Field(ge=1, le=20)] = _D(
+        "Rounds of the search (each n_random candidates and n_polish polishes): a further round runs while the best "
+        "design score (worst per-axis peak on the FRD and the design models) is above stabilise.sensitivity_target_db; "
+        "1 is the one-round search.", 5)
     seed: Seed = _D("Seed of the random candidates.", 0)
 
     @model_validator(mode="after")

@@ -120,6 +120,27 @@ def closed_loop_poles(plants: dict, K: ct.StateSpace, dt: float) -> dict:
     return {lab: ct.feedback(ct.ss(*P, dt), K).poles() for lab, P in plants.items()}
 
 
+def frd_axis_peak(K, f_hz: np.ndarray, P_frd: np.ndarray, dt: float) -> dict:
+    """Per-axis output-sensitivity figures of controller ``K`` on the measured FRD (rig-visible):
+    :func:`ambdesign.stabilise.robust.sensitivity_figures` of S_o = (I + P K)^-1 at the sweep
+    frequencies, the figure the search ranks designs by (ISO 14839-3 per-axis peak).
+
+    Parameters
+    ----------
+    K : StateSpace or (A, B, C, D)
+        Controller, e = r - y (um) to u (V), sample time ``dt`` (s).
+    f_hz : (F,) array
+        Sweep frequencies (Hz).
+    P_frd : (F, 4, 4) complex array
+        The measured FRD.
+
+    Returns
+    -------
+    dict with ``peak_axis_db`` (dB) and ``peak_axis_hz`` (Hz) among the figures.
+    """
+    return sensitivity_figures(P_frd, freqresp(K, f_hz, dt), f_hz)
+
+
 def candidate_table(cands: list) -> np.ndarray:
     """(n, 10) table of the search's candidates: the 8 log10 weights, score (dB), feasible (0/1)."""
     return np.array([np.concatenate([c.lg, [c.score, float(c.feasible)]]) for c in cands])

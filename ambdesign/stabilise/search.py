@@ -89,6 +89,7 @@ class Candidate:
     frd: dict | None = None
     model: list | None = None
     nyquist_deg: float = np.nan
+    rounds: int = 0  # search rounds run before this candidate was chosen (see :func:`search`)
 
 
 def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool = False) -> Candidate:
@@ -172,30 +173,48 @@ def _ranked(lg, L: LQGi, frd, mods, ny: float, ny_max: float, bw_min: float) -> 
     return Candidate(lg, peak + 2.0 * max(0.0, bw_min - bw), True, "", L, frd, mods, ny)
 
 
-def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, legacy: bool = False
-           ) -> tuple[Candidate, list[Candidate]]:
-    """Random search, then Nelder-Mead polish of the best ``n_polish`` feasible candidates.
-    Returns the best candidate (with its full figures) and the ranked list of the random stage.
-    ``legacy`` selects the evaluation before issue 19 (see :func:`evaluate`)."""
+def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, legacy: bool = False,
+           target_db: float | None = None) -> tuple[Candidate, list[Candidate]]:
+    """Random search, then Nelder-Mead polish of the best ``n_polish`` feasible candidates, in
+    rounds: the first round is the recipe's (``n_random`` candidates); while the best design score
+    (the worst per-axis peak over the FRD and the design models, rig-visible) is above
+    ``target_db`` and fewer than ``spec.max_rounds`` rounds ran, a further ``n_random`` candidates
+    are drawn from the same random stream and the best ``n_polish`` feasible ones of that round
+    polished.  A design that meets the target in the first round is the one-round search's, bit
+    for bit; ``target_db`` None (or ``max_rounds`` 1) is the one-round search.
+
+    Returns the best candidate (with its full figures), the ranked list of every random
+    candidate, and records the rounds run in ``best.rounds``.  ``legacy`` selects the evaluation
+    before issue 19 (see :func:`evaluate`)."""
     bounds = np.array([spec.log10_q_i, spec.log10_r_u, spec.log10_w_u, spec.log10_v_y, spec.log10_w_state,
                        spec.log10_rear_q_y, spec.log10_rear_r_u, spec.log10_q_dy], float)
     rng = np.random.default_rng(spec.seed)
-    cands = [evaluate(rng.uniform(bounds[:, 0], bounds[:, 1]), ds, bw_min, legacy=legacy) for _ in range(spec.n_random)]
-    cands.sort(key=lambda c: c.score)
-    feas = [c for c in cands if c.feasible]
-    log(f"{len(feas)} of {len(cands)} random candidates feasible; best score {cands[0].score:.2f}")
-    best = cands[0]
-    for c in feas[: spec.n_polish]:
-        if spec.polish_evals == 0:
-            break
-        res = minimize(lambda x: evaluate(np.clip(x, bounds[:, 0], bounds[:, 1]), ds, bw_min, legacy=legacy).score,
-                       c.lg, method="Nelder-Mead", options=dict(maxfev=spec.polish_evals, xatol=0.01, fatol=0.005))
-        p = evaluate(np.clip(res.x, bounds[:, 0], bounds[:, 1]), ds, bw_min, legacy=legacy)
-        log(f"polished {c.score:.2f} -> {p.score:.2f}")
-        if p.score < best.score:
-            best = p
+    cands: list[Candidate] = []
+    best, rounds = None, 0
+    max_rounds = 1 if target_db is None else spec.max_rounds
+    while rounds < max_rounds and (best is None or best.score > target_db):
+        rounds += 1
+        batch = [evaluate(rng.uniform(bounds[:, 0], bounds[:, 1]), ds, bw_min, legacy=legacy)
+                 for _ in range(spec.n_random)]
+        batch.sort(key=lambda c: c.score)
+        feas = [c for c in batch if c.feasible]
+        log(f"round {rounds}: {len(feas)} of {len(batch)} random candidates feasible; best score {batch[0].score:.2f}"
+            if rounds > 1 else f"{len(feas)} of {len(batch)} random candidates feasible; best score {batch[0].score:.2f}")
+        if best is None or batch[0].score < best.score:
+            best = batch[0]
+        cands = sorted(cands + batch, key=lambda c: c.score)
+        for c in feas[: spec.n_polish]:
+            if spec.polish_evals == 0:
+                break
+            res = minimize(lambda x: evaluate(np.clip(x, bounds[:, 0], bounds[:, 1]), ds, bw_min, legacy=legacy).score,
+                           c.lg, method="Nelder-Mead", options=dict(maxfev=spec.polish_evals, xatol=0.01, fatol=0.005))
+            p = evaluate(np.clip(res.x, bounds[:, 0], bounds[:, 1]), ds, bw_min, legacy=legacy)
+            log(f"polished {c.score:.2f} -> {p.score:.2f}")
+            if p.score < best.score:
+                best = p
     if best.feasible and not legacy:
         best = evaluate(best.lg, ds, bw_min, full=True)  # the same score, every figure
+    best.rounds = rounds
     return best, cands
 
 
@@ -234,11 +253,12 @@ def _worker_init():
     threadpool_limits(limits=1)
 
 
-def _search_task(ds: DesignSet, spec: LQGiSearch, bw_min: float, legacy: bool) -> tuple:
+def _search_task(ds: DesignSet, spec: LQGiSearch, bw_min: float, legacy: bool, target_db: float | None = None
+                 ) -> tuple:
     """One goal's whole search in a worker process (set up by :func:`_worker_init`); its log
     lines are returned, not printed, so the stage's log stays in order."""
     lines: list[str] = []
-    best, cands = search(ds, spec, bw_min, log=lines.append, legacy=legacy)
+    best, cands = search(ds, spec, bw_min, log=lines.append, legacy=legacy, target_db=target_db)
     return best, cands, lines
 
 
@@ -254,7 +274,8 @@ def search_goals(ds: DesignSet, goals: dict, workers: int | None = None, log=lam
     ----------
     ds : DesignSet
     goals : dict
-        name -> (LQGiSearch, bandwidth goal in Hz).
+        name -> (LQGiSearch, bandwidth goal in Hz) or (LQGiSearch, bandwidth goal, design-score
+        target in dB): with a target, :func:`search` runs further rounds while above it.
     workers : int, optional
     log : callable
         Receives each search's progress lines prefixed by its name (as they happen in this
@@ -269,15 +290,16 @@ def search_goals(ds: DesignSet, goals: dict, workers: int | None = None, log=lam
     """
     # plain copies: a recipe view (contracts.RecordingRecipe) records the section as read here
     # and does not pickle
-    goals = {name: (spec.model_copy(), float(bw)) for name, (spec, bw) in goals.items()}
+    goals = {name: (g[0].model_copy(), float(g[1]), None if len(g) < 3 or g[2] is None else float(g[2]))
+             for name, g in goals.items()}
     n = min(default_workers() if workers is None else workers, len(goals))
     if n <= 1 or not _can_fork():
-        return {name: search(ds, spec, bw, log=lambda s, name=name: log(f"{name}: {s}"), legacy=legacy)
-                for name, (spec, bw) in goals.items()}
+        return {name: search(ds, spec, bw, log=lambda s, name=name: log(f"{name}: {s}"), legacy=legacy, target_db=t)
+                for name, (spec, bw, t) in goals.items()}
     import dask
 
     log(f"searching {', '.join(goals)} on {n} worker processes")
-    tasks = [dask.delayed(_search_task, pure=False)(ds, spec, bw, legacy) for spec, bw in goals.values()]
+    tasks = [dask.delayed(_search_task, pure=False)(ds, spec, bw, legacy, t) for spec, bw, t in goals.values()]
     with dask.config.set({"multiprocessing.context": "fork"}):  # chunksize 1: one search per worker, not a batch
         out = dask.compute(*tasks, scheduler="processes", num_workers=n, chunksize=1, initializer=_worker_init)
     res = {}

@@ -41,6 +41,7 @@ class _Inputs:
     max_speed_hz: float
     model_at_speed: tuple | None  # identified from the PRBS record at speed (a rig record), or None
     speed_model_hz: float
+    initial: object | None  # the recipe's levitating controller (control.StateSpace, e -> u), or None
 
 
 def run(ctx: StageContext) -> Path:
@@ -52,19 +53,27 @@ def run(ctx: StageContext) -> Path:
     ctx.log(f"mode shift {100 * drift.fraction:.1f} % (rule {drift.rule})"
             + (f"; the model identified at {inp.speed_model_hz:g} Hz is a design model" if extra else ""))
     ds = DesignSet(inp.model, inp.dt, inp.f_frd, inp.P_frd, drift.fraction, spec.nyquist_phase_max_deg, extra=extra)
-    goals = {name: (g.search, g.bandwidth_min_hz) for name, g in (("lqgi", spec.lqgi), ("liftoff", spec.liftoff))}
-    ctx.log("searching LQGi weights: " + ", ".join(f"{k} (bandwidth >= {bw:g} Hz)" for k, (_, bw) in goals.items()))
+    goals = {name: (g.search, g.bandwidth_min_hz, spec.sensitivity_target_db)
+             for name, g in (("lqgi", spec.lqgi), ("liftoff", spec.liftoff))}
+    ctx.log("searching LQGi weights: " + ", ".join(f"{k} (bandwidth >= {bw:g} Hz)" for k, (_, bw, _) in goals.items()))
+    init = _initial(inp)
     chosen, tables = {}, {}
     for name, (best, cands) in search_goals(ds, goals, log=ctx.log).items():
         if not best.feasible:
-            raise GateError(f"stabilise.{name}: no feasible LQGi among the candidates (best: {best.why}); "
-                            f"widen stabilise.{name}.search bounds or check the identified model")
+            raise GateError(f"stabilise.{name}: no feasible LQGi among the candidates of {best.rounds} search "
+                            f"round(s) (best: {best.why}){init.get('refusal', '')}; widen stabilise.{name}.search "
+                            f"bounds or check the identified model")
         chosen[name], tables[name] = best, gt.candidate_table(cands)
-        ctx.log(f"{name}: score {best.score:.2f} dB, FRD per-axis peak {best.frd['peak_axis_db']:.2f} dB, "
-                f"bandwidth {best.model[0]['bandwidth_hz']:.1f} Hz")
+        ctx.log(f"{name}: score {best.score:.2f} dB after {best.rounds} search round(s), FRD per-axis peak "
+                f"{best.frd['peak_axis_db']:.2f} dB, bandwidth {best.model[0]['bandwidth_hz']:.1f} Hz")
     # ---- safety gate: identified model and the high-order plant at every speed (truth check) --
     gates = GateBook()
-    gate = {name: _gate(ctx, name, c, inp, ds.f_dense, gates) for name, c in chosen.items()}
+    design = {name: max([c.frd["peak_axis_db"]] + [m["peak_axis_db"] for m in c.model]) for name, c in chosen.items()}
+    gate = {name: _gate(ctx, name, c, inp, ds.f_dense, gates, design[name]) for name, c in chosen.items()}
+    if "frd_db" in init:
+        gates.report("lqgi_frd_not_worse_than_initial", chosen["lqgi"].frd["peak_axis_db"], "<=", init["frd_db"], "dB",
+                     "LQGi per-axis sensitivity peak on the measured FRD against the initial (levitating) controller's "
+                     "on the same FRD (quality, not safety: the safety gates above bound the LQGi itself)")
     gates.report("lqgi_sensitivity_target", gate["lqgi"].peak_db, "<=", spec.sensitivity_target_db, "dB",
                  f"LQGi per-axis sensitivity peak ({gate['lqgi'].case}) within the design target (quality, not safety)")
 
@@ -79,15 +88,40 @@ def run(ctx: StageContext) -> Path:
                gt.closed_loop_poles({f"{k} + LQGi": P for k, P in plants.items()}, K, inp.dt), inp.dt,
                ctx.recipe.name)
     metrics = {**_metrics(spec, chosen["lqgi"], gate, bool(inp.truths)), **drift.metrics(),
-               "design_models": len(ds.models)}
+               "design_models": len(ds.models), **_search_metrics(chosen, design, init)}
     return _write(ctx, chosen, tables, metrics, inp.dt, gates)
 
 
-def _gate(ctx: StageContext, name: str, c, inp: _Inputs, f_dense: np.ndarray, gates: GateBook | None = None
-          ) -> gt.WorstCase:
+def _initial(inp: _Inputs) -> dict:
+    """The initial controller's per-axis peak on the measured FRD (rig-visible), when the plant
+    artefact has one and it is stable on the identified model; the refusal text names it."""
+    if inp.initial is None:
+        return {}
+    if closed_loop_radius(inp.model, inp.initial) >= 1.0:
+        return {"refusal": "; the initial controller is unstable with the identified model"}
+    fig = gt.frd_axis_peak(inp.initial, inp.f_frd, inp.P_frd, inp.dt)
+    return {"frd_db": fig["peak_axis_db"], "refusal": f"; the initial controller reaches {fig['peak_axis_db']:.2f} dB "
+            f"on the FRD (zone {iso_zone(fig['peak_axis_db'])})"}
+
+
+def _search_metrics(chosen: dict, design: dict, init: dict) -> dict:
+    """The search rule's values: rounds run and design score (worst per-axis peak over the FRD and
+    the design models) of each goal, and the initial controller's FRD peak beside the LQGi's."""
+    out = {f"{name}_search_rounds": c.rounds for name, c in chosen.items()}
+    out.update({f"{name}_design_score_db": v for name, v in design.items()})
+    out["lqgi_design_zone"] = "ABCD".index(iso_zone(design["lqgi"]))  # 0 A, 1 B, 2 C, 3 D
+    out["initial_controller_frd_peak_db"] = init.get("frd_db")
+    out["lqgi_frd_not_worse_than_initial"] = (None if "frd_db" not in init
+                                              else int(chosen["lqgi"].frd["peak_axis_db"] <= init["frd_db"]))
+    return out
+
+
+def _gate(ctx: StageContext, name: str, c, inp: _Inputs, f_dense: np.ndarray, gates: GateBook | None = None,
+          design_db: float = float("nan")) -> gt.WorstCase:
     """Safety gate of one design: stable with the identified model, then with every truth plant
     and its per-axis sensitivity peak within the gate (on the model/FRD when there is no truth);
-    each check recorded in ``gates``."""
+    each check recorded in ``gates``; a refusal names the ISO 14839-3 zone reached and the
+    design score ``design_db`` (dB, worst per-axis peak on the FRD and the design models)."""
     gates = GateBook() if gates is None else gates
     limit = ctx.recipe.stabilise.sensitivity_gate_db
     K = c.lqgi.controller
@@ -106,7 +140,9 @@ def _gate(ctx: StageContext, name: str, c, inp: _Inputs, f_dense: np.ndarray, ga
                       f"{ck.fig['peak_axis_hz']:.0f} Hz (ISO 14839-3 zone {iso_zone(ck.fig['peak_axis_db'])})",
                       f"stabilise.{name}: per-axis sensitivity peak {ck.fig['peak_axis_db']:.2f} dB at "
                       f"{ck.fig['peak_axis_hz']:.0f} Hz with the high-order plant {ck.case} exceeds the gate "
-                      f"{limit:g} dB (ISO 14839-3 zone A/B); nothing written")
+                      f"{limit:g} dB: ISO 14839-3 zone {iso_zone(ck.fig['peak_axis_db'])} reached (design score "
+                      f"{design_db:.2f} dB on the FRD and the design models, {c.rounds} search round(s)); "
+                      f"nothing written")
     if checks:
         w = gt.worst_case(rho_model, checks)
     else:  # measured data only: the design-side figures are all there is
@@ -115,7 +151,7 @@ def _gate(ctx: StageContext, name: str, c, inp: _Inputs, f_dense: np.ndarray, ga
                       f"per-axis output-sensitivity peak of the {name} on the identified model and the FRD "
                       f"(ISO 14839-3 zone {iso_zone(w.peak_db)})",
                       f"stabilise.{name}: per-axis sensitivity peak {w.peak_db:.2f} dB on the model/FRD "
-                      f"exceeds the gate {limit:g} dB; nothing written")
+                      f"exceeds the gate {limit:g} dB: ISO 14839-3 zone {iso_zone(w.peak_db)} reached; nothing written")
     ctx.log(f"{name}: {'truth' if checks else 'model/FRD'} check passed: rho {w.rho:.5f}, per-axis peak "
             f"{w.peak_db:.2f} dB ({w.case}, {w.peak_hz:.0f} Hz)")
     return w
@@ -159,7 +195,8 @@ def _read_inputs(ctx: StageContext) -> _Inputs:
     ms = ident.model_at_speed
     return _Inputs((m.A, m.B, m.C, m.D), m.dt, *sweep_frd(ident.frd), plant.truth_models(), plant.max_speed_hz,
                    None if ms is None else (ms.A, ms.B, ms.C, ms.D),
-                   float(ident.metrics.get("speed_model_hz", float("nan"))) if ms is not None else float("nan"))
+                   float(ident.metrics.get("speed_model_hz", float("nan"))) if ms is not None else float("nan"),
+                   None if plant.initial is None else plant.initial.to_control())
 
 
 def _write(ctx: StageContext, chosen: dict, tables: dict, metrics: dict, dt: float, gates: GateBook) -> Path:
