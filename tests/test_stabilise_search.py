@@ -132,3 +132,32 @@ def test_workers_from_the_environment(monkeypatch):
     assert S.default_workers() == 1
     monkeypatch.delenv("AMB_WORKERS")
     assert S.default_workers() == 2
+
+
+def test_search_rounds_continue_only_above_the_target(ds):
+    """Issue 14: further rounds are drawn from the same random stream while the design score is
+    above the target.  Reference: the one-round search (no target), and a brute-force rerun of
+    every round's candidates from the stream by hand."""
+    spec = SPEC.model_copy(update={"n_random": 12, "n_polish": 1, "polish_evals": 10, "max_rounds": 3})
+    one, c_one = S.search(ds, spec, 16.0)
+    assert one.rounds == 1 and len(c_one) == 12
+    met, c_met = S.search(ds, spec, 16.0, target_db=1e3)  # met in round 1: the one-round search, bit for bit
+    assert met.rounds == 1
+    np.testing.assert_array_equal(met.lg, one.lg)
+    assert met.score == one.score and [c.score for c in c_met] == [c.score for c in c_one]
+    hard, c_hard = S.search(ds, spec, 16.0, target_db=-1e3)  # never met: every round runs
+    assert hard.rounds == 3 and len(c_hard) == 36
+    assert hard.score <= one.score
+    rng = np.random.default_rng(spec.seed)
+    b = np.array([spec.log10_q_i, spec.log10_r_u, spec.log10_w_u, spec.log10_v_y, spec.log10_w_state,
+                  spec.log10_rear_q_y, spec.log10_rear_r_u, spec.log10_q_dy], float)
+    ref = sorted(S.evaluate(rng.uniform(b[:, 0], b[:, 1]), ds, 16.0).score for _ in range(36))
+    np.testing.assert_allclose([c.score for c in c_hard], ref, rtol=0, atol=0)
+    assert hard.score <= ref[0]  # the best random candidate of any round, or a better polish
+
+
+def test_max_rounds_is_bounded():
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError, match="max_rounds"):
+        LQGiSearch(max_rounds=0)
