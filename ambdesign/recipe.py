@@ -555,7 +555,8 @@ class LQGiSearch(Strict):
     max_rounds: Annotated[int, Field(ge=1, le=20)] = _D(
         "Rounds of the search (each n_random candidates and n_polish polishes): a further round runs while the best "
         "design score (worst per-axis peak on the FRD and the design models) is above stabilise.sensitivity_target_db; "
-        "1 is the one-round search.", 5)
+        "1 (the default) is the one-round search; more rounds can trade robustness at the bending modes at speed for "
+        "a better design score (not yet guarded, so not the default).", 1)
     seed: Seed = _D("Seed of the random candidates.", 0)
 
     @model_validator(mode="after")

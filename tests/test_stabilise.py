@@ -119,6 +119,35 @@ def test_stabilise_artefact_and_gate(small_chain, tmp_path):
     o2 = tmp_path / "o"
     shutil.copytree(out, o2)
     (o2 / "stabilise.h5").unlink()
-    with pytest.raises(GateError, match="exceeds the gate 3 dB"):
+    # the refusal names the ISO 14839-3 zone reached and the design score (issue 14)
+    with pytest.raises(GateError, match=r"exceeds the gate 3 dB: ISO 14839-3 zone A reached \(design score"):
         pipeline.run_stage(pipeline.BY_NAME["stabilise"], load_recipe(rp2), rp2, o2, quiet=True)
     assert not (o2 / "stabilise.h5").exists()
+
+
+def test_initial_controller_beside_the_lqgi_on_the_frd(small_chain):
+    """Issue 14: stabilise records the initial (levitating) controller's per-axis peak on the
+    measured FRD beside the LQGi's.  Reference: python-control's frequency response of the
+    initial controller and S_o = (I + P K)^-1 on the FRD, computed here."""
+    import control as ct
+
+    from ambdesign.artefacts import IdentifyArtefact, PlantArtefact, StabiliseArtefact, sweep_frd
+
+    _, out = small_chain
+    stab = StabiliseArtefact.read(out / "stabilise.h5", force=True)
+    f, P = sweep_frd(IdentifyArtefact.read(out / "identify.h5", force=True).frd)
+    K0 = PlantArtefact.read(out / "plant.h5", force=True).initial.to_control()
+    Kf = np.moveaxis(ct.frequency_response(K0, 2 * np.pi * f).complex, -1, 0)  # (F, 4, 4)
+    S = np.linalg.inv(np.eye(4) + P @ Kf)
+    ref = 20 * np.log10(np.abs(np.diagonal(S, axis1=1, axis2=2)).max())
+    m = stab.metrics
+    assert m["initial_controller_frd_peak_db"] == pytest.approx(ref, rel=1e-9)
+    assert m["lqgi_frd_not_worse_than_initial"] == int(m["design_sensitivity_peak_frd_db"] <= ref)
+    g = stab.gates["lqgi_frd_not_worse_than_initial"]
+    assert g.value == pytest.approx(m["design_sensitivity_peak_frd_db"]) and g.limit == pytest.approx(ref)
+    # the default search is one round; the design score is the worst of FRD and design models
+    assert m["lqgi_search_rounds"] == 1 and m["liftoff_search_rounds"] == 1
+    assert m["lqgi_design_score_db"] >= m["design_sensitivity_peak_frd_db"]
+    assert m["lqgi_design_score_db"] >= m["design_sensitivity_peak_model_db"]
+    assert m["lqgi_design_zone"] == "ABCD".index(next(z for z, lim in (("A", 9.5), ("B", 12), ("C", 14), ("D", 1e9))
+                                                    if m["lqgi_design_score_db"] <= lim))
