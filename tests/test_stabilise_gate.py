@@ -61,7 +61,7 @@ def _stage_gate(model, truths, limit_db=9.5):
                           log=lambda s: None)
     K = _static(1.0)
     fig = gt.check_loops(K, {"m": model}, DT, F)[0].fig or {}  # the design-side figures of the model
-    c = SimpleNamespace(lqgi=SimpleNamespace(controller=K), model=[fig], frd=fig)
+    c = SimpleNamespace(lqgi=SimpleNamespace(controller=K), model=[fig], frd=fig, rounds=1)
     inp = st._Inputs(model, DT, F, None, truths, 0.0, None, float("nan"))
     return st._gate(ctx, "lqgi", c, inp, F)
 

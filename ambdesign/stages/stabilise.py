@@ -41,7 +41,7 @@ class _Inputs:
     max_speed_hz: float
     model_at_speed: tuple | None  # identified from the PRBS record at speed (a rig record), or None
     speed_model_hz: float
-    initial: object | None  # the recipe's levitating controller (control.StateSpace, e -> u), or None
+    initial: object | None = None  # the recipe's levitating controller (control.StateSpace, e -> u), or None
 
 
 def run(ctx: StageContext) -> Path:
