@@ -72,7 +72,7 @@ def run(ctx: StageContext) -> Path:
     gate = {name: _gate(ctx, name, c, inp, ds.f_dense, gates, design[name]) for name, c in chosen.items()}
     if "frd_db" in init:
         gates.report("lqgi_frd_not_worse_than_initial", chosen["lqgi"].frd["peak_axis_db"], "<=", init["frd_db"], "dB",
-                     "LQGi per-axis sensitivity peak on the measured FRD against the initial (levitating) controller's "
+                     "LQGi per-axis sensitivity peak on the measured FRD against that of the initial (levitating) controller "
                      "on the same FRD (quality, not safety: the safety gates above bound the LQGi itself)")
     gates.report("lqgi_sensitivity_target", gate["lqgi"].peak_db, "<=", spec.sensitivity_target_db, "dB",
                  f"LQGi per-axis sensitivity peak ({gate['lqgi'].case}) within the design target (quality, not safety)")
