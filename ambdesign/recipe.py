@@ -886,7 +886,11 @@ class FaultScenario(Strict):
     score_after_s: NonNegSpan = _D("NRMSE scored over [onset_s + this, duration_s] (s).", 0.3)
     direct_uio_nrmse_max: Pos | None = _D("Gate on the direct UIO's NRMSE (fault_case1_ideal); None: no gate.", None)
     gtdf_nrmse_max: Pos | None = _D("Gate on the GTDF estimators' NRMSE; None: no gate.", None)
-    gtdf_better_than_direct: bool = _D("Gate: the GTDF estimates beat the direct UIO's.", False)
+    gtdf_better_than_direct: bool = _D(
+        "Gate: the GTDF estimates beat the direct UIO's; applied only where the direct UIO exists and did not diverge "
+        "(direct_uio_diverged_nrmse), else its divergence is reported as the metric direct_uio_diverged.", False)
+    direct_uio_diverged_nrmse: Pos = _D(
+        "The direct UIO has diverged when its worst NRMSE exceeds this (1: worse than estimating zero).", 1.0)
     isolation: bool = _D("Gate: each detector fires for its own channel only.", True)
     detection_delay_max_s: Pos = _D("Gate: longest onset -> beta_i = 1 delay, for every faulty channel (s).", 0.05)
     direct_uio_expected: Literal["exists", "absent", "any"] = _D(

@@ -1,6 +1,12 @@
 """Fault-detection scenarios (thesis ch. 3.4, Figs. 3.1-3.4): the LQGi holds the rotor, faults
 enter the actuator channels, the bank of ``detect.h5`` estimates and flags them.
 
+The direct UIO has *diverged* when its worst NRMSE over the faulty channels exceeds
+``direct_uio_diverged_nrmse`` (1: worse than estimating zero).  That is reported as the metric
+``direct_uio_diverged``; the comparison gate ``gtdf_over_direct_nrmse`` is applied only against
+a direct UIO that exists and did not diverge (a diverged or absent one is no yardstick: a ratio
+against NRMSE 212 passes for any GTDF).
+
 Scores.  NRMSE_i = rms(f_hat_i - f_i(t - lag)) / rms(f_i) over [onset + score_after_s, end],
 with lag the estimator's design delay (GTDF bank: ``delay_samples``; direct UIO: 1 + shift, eq.
 3.14).  A detector *fires* when alpha_i >= alarm_level after the arming time; its detection
@@ -56,6 +62,38 @@ def _nrmse(est, ref, sl):
     return np.sqrt(np.mean((est[sl] - ref[sl]) ** 2, axis=0)) / np.where(den > 0, den, np.nan)
 
 
+def direct_comparison(sc, worst_gtdf: float, worst_direct: float, direct_ok: bool):
+    """The GTDF-against-direct-UIO comparison of a fault scenario (thesis ch. 3.4, Figs. 3.2-3.4).
+
+    Parameters
+    ----------
+    sc : FaultScenario
+        ``gtdf_better_than_direct`` (apply the gate) and ``direct_uio_diverged_nrmse`` (the
+        divergence limit, 1: worse than estimating zero).
+    worst_gtdf, worst_direct : float
+        Largest NRMSE over the faulty channels of the GTDF estimators and of the direct UIO.
+    direct_ok : bool
+        Whether the direct UIO exists for these channels (condition 3.13).
+
+    Returns
+    -------
+    gates : dict
+        ``gtdf_over_direct_nrmse`` (< 1) when asked for and the direct UIO exists and did not
+        diverge; empty otherwise (an absent or diverged direct UIO is no yardstick).
+    metrics : dict
+        ``direct_uio_diverged`` (0/1; None without a direct UIO) and ``gtdf_over_direct_nrmse``
+        (None when not comparable).
+    """
+    diverged = bool(direct_ok and not worst_direct <= sc.direct_uio_diverged_nrmse)  # NaN counts as diverged
+    comparable = direct_ok and not diverged
+    gates = {}
+    if sc.gtdf_better_than_direct and comparable:
+        gates["gtdf_over_direct_nrmse"] = Gate(worst_gtdf / worst_direct, 1.0, "<")
+    metrics = {"direct_uio_diverged": float(diverged) if direct_ok else None,
+               "gtdf_over_direct_nrmse": worst_gtdf / worst_direct if comparable else None}
+    return gates, metrics
+
+
 def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um: float, clearance_um: float | None,
           decimate: int = 10) -> ScenarioResult:
     """``plant`` is the bench Spindle (sc.plant = truth) or the identified (A, B, C, D) (model)."""
@@ -103,8 +141,8 @@ def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um
         gates["direct_uio_nrmse"] = Gate(worst_d, sc.direct_uio_nrmse_max, "<")
     if sc.gtdf_nrmse_max is not None:
         gates["gtdf_nrmse"] = Gate(worst_g, sc.gtdf_nrmse_max, "<")
-    if sc.gtdf_better_than_direct:
-        gates["gtdf_over_direct_nrmse"] = Gate(worst_g / worst_d if np.isfinite(worst_d) else 0.0, 1.0, "<")
+    cmp_gates, cmp_metrics = direct_comparison(sc, worst_g, worst_d, direct_ok)
+    gates.update(cmp_gates)
     if sc.direct_uio_expected != "any":
         gates[f"direct_uio_{sc.direct_uio_expected}"] = Gate(float(direct_ok == (sc.direct_uio_expected == "exists")), 1.0, ">=")
     if sc.isolation:
@@ -113,7 +151,7 @@ def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um
         gates["detection_delay_s"] = Gate(float(max(delays[i] for i in ch)), sc.detection_delay_max_s, "<", "s")
     if clearance_um is not None:
         gates["no_touchdown"] = Gate(float(log.gap.max()), clearance_um, "<", "um")
-    metrics = {"direct_uio_exists": int(direct_ok), "false_alarm_samples_before_onset": false_before}
+    metrics = {"direct_uio_exists": int(direct_ok), "false_alarm_samples_before_onset": false_before, **cmp_metrics}
     for i in ch:  # scores of the faulty channels only (the others have no fault to normalise by)
         metrics[f"gtdf_nrmse_ch{i + 1}"] = float(nr_gtdf[i])
         metrics[f"direct_uio_nrmse_ch{i + 1}"] = metric_or_na(nr_direct[i])  # None: no direct UIO, not applicable
