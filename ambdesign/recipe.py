@@ -941,7 +941,11 @@ class SpinScenario(Strict):
     hold_reduction_min_db: Pos | None = _D(
         "Gate: IAFC reduction of the synchronous control effort at constant speed (dB)" + _REDUCTION, 40.0)
     ramp_reduction_min_db: Pos | None = _D(
-        "Gate: IAFC reduction during the ramps (dB), and better than every GAFC" + _REDUCTION, 10.0)
+        "Gate: IAFC reduction during the ramps (dB)" + _REDUCTION, 10.0)
+    gafc_comparison: bool = _D(
+        "Gate: the IAFC reduces more than the best normalised GAFC run (gafc_*_normalised), at the hold and, "
+        "where one runs on a ramp, during the ramps; a GAFC at the IAFC's gain barely adapts and is never compared.",
+        True)
     harmonic2_reduction_min_db: Pos | None = _D(
         "Gate: double-tone IAFC reduction of the 2x harmonic (dB)" + _REDUCTION, None)
     all_runs_reduction_min_db: Pos | None = _D("Gate: reduction of every run (dB, gafc_realisations)" + _REDUCTION, None)

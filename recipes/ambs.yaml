@@ -75,12 +75,12 @@ verify:
     - {kind: healthy, name: healthy, duration_s: 10.0}
     # thesis ch. 6.4: unbalance and runout, output noise 0.5 um, LQGi alone against the AFCs
     - {kind: spin, name: spin_500hz, profile: ramp, speed_hz: 500.0, ramp_s: 5.0, hold_s: 6.0,
-       runs: [gafc_mm, gafc_fx, iafc], hold_reduction_min_db: 40.0, ramp_reduction_min_db: 10.0}
+       runs: [iafc], hold_reduction_min_db: 40.0, ramp_reduction_min_db: 10.0}
     - {kind: spin, name: spin_250hz_tones, profile: ramp, speed_hz: 250.0, ramp_s: 2.5, hold_s: 3.0,
        runs: [iafc, iafc_double], hold_reduction_min_db: null, ramp_reduction_min_db: null,
        harmonic2_reduction_min_db: 20.0, decay_check: false}
     - {kind: spin, name: gafc_realisations, profile: constant, speed_hz: 500.0, hold_s: 2.0, afc_on_s: 0.1,
-       runs: [gafc_mm_normalised, gafc_fx_normalised], hold_reduction_min_db: null, ramp_reduction_min_db: null,
+       runs: [gafc_mm_normalised, gafc_fx_normalised, iafc], hold_reduction_min_db: null, ramp_reduction_min_db: null,
        all_runs_reduction_min_db: 20.0, decay_check: false}
     # thesis ch. 4.5: integrated DOBC and fault detection against LQGi alone (Figs. 4.10, 4.11)
     - kind: dobc

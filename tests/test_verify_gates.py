@@ -33,3 +33,28 @@ def test_divergence_limit_is_the_recipe_key_and_absence_is_not_divergence():
     assert direct_comparison(_fault(direct_uio_diverged_nrmse=0.5), 0.02, 0.9, True)[1]["direct_uio_diverged"] == 1.0
     gates, m = direct_comparison(_fault(), 0.02, np.inf, False)
     assert gates == {} and m["direct_uio_diverged"] is None
+
+
+def _spin(**kw):
+    return rc.SpinScenario(name="s", **kw)
+
+
+def test_the_iafc_is_compared_with_the_normalised_gafc_only():
+    from ambdesign.verify.afc_scenarios import comparison_gafcs, gafc_comparison
+
+    runs = ["lqgi", "gafc_mm", "gafc_fx_normalised", "gafc_mm_normalised", "iafc"]
+    assert comparison_gafcs(runs) == ["gafc_fx_normalised", "gafc_mm_normalised"]
+    # the old gate passed this: the IAFC 20 dB, a GAFC at the IAFC's gain 0.03 dB; the normalised
+    # GAFC reaches 25 dB on the ramp and 58 dB at the hold, so the IAFC loses on both
+    m = {"iafc.hold_reduction_db": 50.0, "iafc.ramp_reduction_db": 20.0,
+         "gafc_mm.hold_reduction_db": 0.02, "gafc_mm.ramp_reduction_db": 0.03,
+         "gafc_mm_normalised.hold_reduction_db": 58.0, "gafc_mm_normalised.ramp_reduction_db": 25.0,
+         "gafc_fx_normalised.hold_reduction_db": 31.0, "gafc_fx_normalised.ramp_reduction_db": 5.0}
+    g = gafc_comparison(_spin(), m, runs)
+    assert not g["iafc_hold_over_best_gafc_db"].passed and np.isclose(g["iafc_hold_over_best_gafc_db"].value, -8.0)
+    assert not g["iafc_ramp_over_best_gafc_db"].passed and np.isclose(m["iafc_ramp_over_best_gafc_db"], -5.0)
+    m["iafc.hold_reduction_db"] = 61.0
+    assert gafc_comparison(_spin(), m, runs)["iafc_hold_over_best_gafc_db"].passed
+    # only GAFCs at the IAFC's gain: nothing to compare with, no gate; gafc_comparison false: reported only
+    assert gafc_comparison(_spin(), m, ["gafc_mm", "iafc"]) == {}
+    assert gafc_comparison(_spin(gafc_comparison=False), m, runs) == {} and "iafc_hold_over_best_gafc_db" in m

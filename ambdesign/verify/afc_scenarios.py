@@ -56,6 +56,55 @@ def _params(kind: str, des: AFCDesign, f_hz: float, on_from: int) -> AFCParams:
     return AFCParams(base, mu, (1,), 0, 0, None, des.G, on_from, des.objective, des.configuration, des.engage_hz)
 
 
+def comparison_gafcs(runs) -> list[str]:
+    """The GAFC runs the IAFC is compared with (gate ``iafc_ramp_over_best_gafc_db``): the
+    normalised ones only.
+
+    A GAFC at the IAFC's gain mu barely adapts (0.03 dB of ramp reduction on the bench: mu is
+    chosen for the IAFC's loop through F_R G, while the gradient law's loop gain is mu G^H G), so
+    beating it says nothing; the normalised gradient law (mu / sigma_max(G_k)^2, :func:`_params`) is
+    the GAFC at its own best gain, the one worth beating (thesis Figs. 6.16, 6.19).  Runs at the
+    IAFC's gain are still simulated and reported when listed, never compared.
+
+    The normalisation is taken at the scenario speed, so it holds at constant speed (profile
+    constant).  On a ramp from rest it does not: sigma_max(G_k) falls tenfold from 1 to 500 Hz on
+    the bench, the gain normalised at 500 Hz is a hundred times too large at low speed and the
+    run diverges (a per-sample normalisation would be a change of the AFC simulator), so the
+    ramp comparison applies only where a recipe lists a normalised GAFC on a ramp anyway."""
+    return [k for k in runs if k.startswith("gafc") and k.endswith("_normalised")]
+
+
+def gafc_comparison(sc, metrics: dict, runs: list[str]) -> dict:
+    """IAFC against the best normalised GAFC (:func:`comparison_gafcs`), at the hold and on the
+    ramps where both were measured.
+
+    Parameters
+    ----------
+    sc : SpinScenario
+        ``gafc_comparison``: gate the comparisons (else they are only reported).
+    metrics : dict
+        The scenario's metrics, ``{run}.hold_reduction_db`` and, on a ramp,
+        ``{run}.ramp_reduction_db`` (dB against the LQGi alone); the margins
+        ``iafc_{hold,ramp}_over_best_gafc_db`` are added to it.
+    runs : list of str
+        The run names, ``"iafc"`` among them.
+
+    Returns
+    -------
+    dict
+        The gates ``iafc_hold_over_best_gafc_db`` and ``iafc_ramp_over_best_gafc_db`` (> 0 dB).
+    """
+    gates = {}
+    for what in ("hold", "ramp"):
+        g = [metrics[f"{k}.{what}_reduction_db"] for k in comparison_gafcs(runs) if f"{k}.{what}_reduction_db" in metrics]
+        if g and f"iafc.{what}_reduction_db" in metrics:
+            margin = metrics[f"iafc.{what}_reduction_db"] - max(g)
+            metrics[f"iafc_{what}_over_best_gafc_db"] = margin
+            if sc.gafc_comparison:
+                gates[f"iafc_{what}_over_best_gafc_db"] = Gate(margin, 0.0, ">", "dB")
+    return gates
+
+
 def spin_profile(sc, sp, K: ct.StateSpace, dt: float, substeps: int):
     """(speed (Hz), encoder angle (rad), initial state) of a spin scenario: ramp 0 -> speed_hz,
     hold, ramp back (from rest), or a constant speed (levitated and spinning from the start)."""
@@ -121,9 +170,8 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
         gates["iafc_hold_reduction_db"] = Gate(metrics["iafc.hold_reduction_db"], sc.hold_reduction_min_db, ">=", "dB")
     if main and sc.ramp_reduction_min_db is not None and len(ramp_w):
         gates["iafc_ramp_reduction_db"] = Gate(metrics["iafc.ramp_reduction_db"], sc.ramp_reduction_min_db, ">=", "dB")
-        g = [metrics[f"{k}.ramp_reduction_db"] for k in runs if k.startswith("gafc")]
-        if g:
-            gates["iafc_ramp_over_best_gafc_db"] = Gate(metrics["iafc.ramp_reduction_db"] - max(g), 0.0, ">", "dB")
+    if main:
+        gates.update(gafc_comparison(sc, metrics, list(runs)))
     if sc.harmonic2_reduction_min_db is not None and "iafc_double" in runs:
         gates["double_tone_2x_reduction_db"] = Gate(metrics["iafc_double.hold_reduction_2x_db"], sc.harmonic2_reduction_min_db,
                                                     ">=", "dB")
