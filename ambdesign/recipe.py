@@ -828,6 +828,9 @@ class LevitateScenario(Strict):
     hold_s: Span = _D("Levitated hold after the lift (s).", 2.0)
     centre_tolerance_um: Pos = _D("Gate: largest |mean position| during the hold (um).", 5.0)
     lift_margin_um: Pos = _D("Lifted = both touchdown gaps this far inside the clearance (um).", 20.0)
+    overshoot_fraction: Pos = _D(
+        "Gate: overshoot past the centre after the lift, as a fraction of the travel (the resting reading); 0.1 is a "
+        "well-damped servo's (zeta ~ 0.6).", 0.1)
     seed: Seed = _D(_SEED, 11)
 
 
@@ -841,6 +844,13 @@ class LiftoffLQGiScenario(Strict):
     hold_s: Span = _D("Hold with the LQGi after the hand-over (s); the steady error is taken over its last 0.5 s.", 1.5)
     steady_error_um: Pos = _D("Gate: largest |mean position| over the last 0.5 s (um).", 1.0)
     lift_margin_um: Pos = _D("Lifted = both touchdown gaps this far inside the clearance (um).", 20.0)
+    overshoot_fraction: Pos = _D(
+        "Gate: overshoot past the centre after the lift, as a fraction of the travel (the resting reading); 0.1 is a "
+        "well-damped servo's (zeta ~ 0.6).", 0.1)
+    handover_transient_max_um: Pos = _D(
+        "Gate: largest position change from the hand-over start until 0.1 s after it (um); 5 um is 2.5 % of the bench's "
+        "200 um clearance and a quarter of the lift margin: a planned controller switch must not move the rotor "
+        "more than a small disturbance would.", 5.0)
     seed: Seed = _D(_SEED, 12)
 
 
@@ -858,6 +868,10 @@ class StepForceScenario(Strict):
     settle_band_um: Pos = _D("Settled = the deviation stays within this band after the step (um).", 1.0)
     steady_error_um: Pos = _D("Gate: largest steady error over the last 0.3 s (um); the integrators remove it.", 0.5)
     settling_time_max_s: Pos = _D("Gate: longest settling time into settle_band_um (s).", 0.5)
+    peak_factor_max: Annotated[float, Field(gt=1.0, allow_inf_nan=False)] = _D(
+        "Gate: the peak deviation within this factor (either way) of the design's prediction, the identified model in "
+        "closed loop with the LQGi under the force's input-equivalent command (F / (k_i k_a)); 1.25 leaves room for the "
+        "amplifier lag and the force-law nonlinearity the prediction neglects, not for a wrong model.", 1.25)
     seed: Seed = _D(_SEED, 13)
 
     @model_validator(mode="after")

@@ -77,7 +77,7 @@ verify:
     - {kind: spin, name: spin_500hz, profile: ramp, speed_hz: 500.0, ramp_s: 5.0, hold_s: 6.0,
        runs: [iafc], hold_reduction_min_db: 40.0, ramp_reduction_min_db: 10.0}
     - {kind: spin, name: spin_250hz_tones, profile: ramp, speed_hz: 250.0, ramp_s: 2.5, hold_s: 3.0,
-       runs: [iafc, iafc_double], hold_reduction_min_db: null, ramp_reduction_min_db: null,
+       runs: [iafc, iafc_double], hold_reduction_min_db: null, ramp_reduction_min_db: 10.0,
        harmonic2_reduction_min_db: 20.0, decay_check: false}
     - {kind: spin, name: gafc_realisations, profile: constant, speed_hz: 500.0, hold_s: 2.0, afc_on_s: 0.1,
        runs: [gafc_mm_normalised, gafc_fx_normalised, iafc], hold_reduction_min_db: null, ramp_reduction_min_db: null,

@@ -58,3 +58,71 @@ def test_the_iafc_is_compared_with_the_normalised_gafc_only():
     # only GAFCs at the IAFC's gain: nothing to compare with, no gate; gafc_comparison false: reported only
     assert gafc_comparison(_spin(), m, ["gafc_mm", "iafc"]) == {}
     assert gafc_comparison(_spin(gafc_comparison=False), m, runs) == {} and "iafc_hold_over_best_gafc_db" in m
+
+
+def test_overshoot_is_the_excursion_past_the_centre_in_the_lift_direction():
+    from ambdesign.verify.scenarios import _overshoot_gate, overshoot
+
+    y0 = np.array([-150.0, -140.0, 100.0, -10.0])  # resting readings: the lift drives each to 0
+    t = np.linspace(0, 1, 200)[:, None]
+    y = y0[None, :] * (1 - t)  # monotone approach: no overshoot
+    assert overshoot(y, y0, 0) == 0.0
+    y[150, 0] = 30.0   # channel 1 (rest at -150) crosses the centre by 30 um
+    y[160, 2] = -12.0  # channel 3 (rest at +100) crosses by 12 um
+    y[170, 1] = -160.0  # back towards the rest side: no overshoot
+    assert overshoot(y, y0, 0) == 30.0
+    g = _overshoot_gate(y, y0, 0, 0.1)  # limit: 10 % of the 150 um travel
+    assert g.limit == 15.0 and not g.passed
+    assert _overshoot_gate(y, y0, 0, 0.25).passed
+    assert overshoot(y, y0, len(y)) == np.inf  # never lifted
+
+
+def test_step_peak_prediction_against_a_brute_force_loop_and_the_factor_gate():
+    import control as ct
+
+    from ambdesign.verify.scenarios import peak_factor_gate, predicted_step_peak
+
+    dt = 1e-4
+    # a lightly damped second-order plant per channel (discrete), a PD-like static controller
+    Ad = np.array([[1.0, dt], [-2000.0 * dt, 1.0 - 5.0 * dt]])
+    Bd = np.array([[0.0], [dt * 100.0]])
+    A = np.kron(np.eye(4), Ad)
+    B = np.kron(np.eye(4), Bd)
+    C = np.kron(np.eye(4), np.array([[1.0, 0.0]]))
+    D = np.zeros((4, 4))
+    K = ct.ss([], [], [], 2.0 * np.eye(4), dt)
+    n = 4000
+    x = np.zeros(8)
+    ypk = 0.0
+    for _ in range(n):  # brute force: u = K(-y) + d, d = F / k on channel 2
+        y = C @ x
+        ypk = max(ypk, np.abs(y).max())
+        u = -2.0 * y
+        u[1] += 30.0 / 1.5
+        x = A @ x + B @ u
+    pred = predicted_step_peak((A, B, C, D), K, 2, 30.0, 1.5, n)
+    assert np.isclose(pred, ypk, rtol=1e-9)
+    # within 1.25 either way passes, twice (or half) the predicted peak fails
+    assert peak_factor_gate(1.1 * pred, pred, 1.25).passed and peak_factor_gate(0.85 * pred, pred, 1.25).passed
+    assert not peak_factor_gate(2.0 * pred, pred, 1.25).passed
+    assert not peak_factor_gate(0.5 * pred, pred, 1.25).passed
+
+
+def test_handover_and_ramp_gates_are_set_on_the_bench_recipe():
+    r = rc.load_recipe("recipes/ambs.yaml")
+    sc = {s.name: s for s in r.verify.scenarios}
+    assert sc["liftoff_lqgi"].handover_transient_max_um == 5.0
+    assert sc["spin_250hz_tones"].ramp_reduction_min_db == 10.0
+    assert sc["step_force"].peak_factor_max == 1.25
+
+
+def test_handover_transient_measures_the_bump_from_the_handover_start():
+    from ambdesign.verify.scenarios import handover_transient
+
+    y = np.full((1000, 4), 0.3)
+    y[:100] = 50.0  # before the hand-over: not counted
+    y[400, 3] = 0.3 + 7.0  # a 7 um bump in the window fails a 5 um gate
+    y[900, 0] = 100.0  # after the window: not counted
+    assert np.isclose(handover_transient(y, 200, 500), 7.0)
+    y[400, 3] = 0.3 - 2.0
+    assert np.isclose(handover_transient(y, 200, 500), 2.0)

@@ -38,6 +38,7 @@ def levitate(sc: LevitateScenario, sp: Spindle, K: ct.StateSpace, dt: float, sub
     ref = np.outer(1.0 - smooth_ramp(n, n_lift), y0)
     rec = ex.truth_loop(sp, K, dt, substeps, n, ref=ref, noise_std_um=noise_std_um, seed=sc.seed, x0={"plant": x0})
     lift_idx, gates = _lift_gates(rec.gap, rec.u, rec.i, sp, u_lim, sc.lift_margin_um, n, dt)
+    gates["overshoot_um"] = _overshoot_gate(rec.y, y0, lift_idx, sc.overshoot_fraction)
     hold = slice(n_lift, n)
     tail = slice(max(n_lift, n - int(round(0.5 / dt))), n)
     gates["final_position_error_um"] = Gate(float(np.abs(rec.y[tail].mean(axis=0)).max()), sc.centre_tolerance_um, "<", "um")
@@ -45,6 +46,8 @@ def levitate(sc: LevitateScenario, sp: Spindle, K: ct.StateSpace, dt: float, sub
         "lift_time_s": lift_idx * dt,
         "hold_position_rms_um": float(np.sqrt(np.mean(rec.y[hold] ** 2))),
         "final_position_error_um": float(np.abs(rec.y[tail].mean(axis=0)).max()),
+        "overshoot_um": gates["overshoot_um"].value,
+        "max_gap_after_lift_um": float(rec.gap[lift_idx:].max()) if lift_idx < n else None,
         "max_command_v": float(np.abs(rec.u).max()),
         "max_current_a": float(np.abs(rec.i).max()),
     }
@@ -55,7 +58,9 @@ def levitate(sc: LevitateScenario, sp: Spindle, K: ct.StateSpace, dt: float, sub
 
 def _lift_gates(rec_gap, rec_u, rec_i, sp, u_lim, lift_margin_um, n, dt):
     """Lifted = both touchdown gaps inside the clearance by the lift margin; after that, no
-    contact; commands and currents inside their limits."""
+    contact; commands and currents inside their limits.  (No gate on the largest gap after the
+    lift: it is below the clearance exactly when there is no contact, which
+    ``touchdowns_after_lift`` already gates.)"""
     clearance_um = sp.clearance_m * 1e6
     contact = (rec_gap >= clearance_um).any(axis=1)
     free = np.nonzero((rec_gap < clearance_um - lift_margin_um).all(axis=1))[0]
@@ -63,10 +68,24 @@ def _lift_gates(rec_gap, rec_u, rec_i, sp, u_lim, lift_margin_um, n, dt):
     return lift_idx, {
         "lifted": Gate(float(lift_idx < n), 1.0, ">="),
         "touchdowns_after_lift": Gate(float(contact[lift_idx:].sum()), 0.0, "<=", "samples"),
-        "max_gap_after_lift_um": Gate(float(rec_gap[lift_idx:].max()) if lift_idx < n else np.inf, clearance_um, "<", "um"),
         "max_command_v": Gate(float(np.abs(rec_u).max()), u_lim, "<", "V"),
         "max_current_fraction": Gate(float(np.abs(rec_i).max() / sp.i_lim), 1.0, "<"),
     }
+
+
+def overshoot(y: np.ndarray, y0: np.ndarray, lift_idx: int) -> float:
+    """Largest excursion past the centre in the direction of the lift (um): the lift moves each
+    sensor channel from its resting reading ``y0_j`` to 0, so the overshoot of channel j is
+    ``-sign(y0_j) y_j(t)`` after the lift (0 when it never crosses the centre)."""
+    if lift_idx >= len(y):
+        return np.inf
+    return float(max((-np.sign(y0)[None, :] * y[lift_idx:]).max(), 0.0))
+
+
+def _overshoot_gate(y, y0, lift_idx, fraction) -> Gate:
+    """Overshoot past the centre within ``fraction`` of the travel max|y0| (the lift is a
+    smoothed step of the reference; 10 % is the overshoot of a well-damped servo, zeta ~ 0.6)."""
+    return Gate(overshoot(y, y0, lift_idx), fraction * float(np.abs(y0).max()), "<=", "um")
 
 
 def liftoff_lqgi(sc: LiftoffLQGiScenario, sp: Spindle, K_lift: ct.StateSpace, K_lqgi: ct.StateSpace, handover_s: float,
@@ -106,14 +125,18 @@ def liftoff_lqgi(sc: LiftoffLQGiScenario, sp: Spindle, K_lift: ct.StateSpace, K_
     d.gain("blend", np.hstack([np.eye(4), np.eye(4)]), ["u_lift_w", "u_lqgi_w"], ["u"])
     rec = d.run(n, log=["y", "u", "i", "gap"])
     lift_idx, gates = _lift_gates(rec["gap"], rec["u"], rec["i"], sp, u_lim, sc.lift_margin_um, n, dt)
+    gates["overshoot_um"] = _overshoot_gate(rec["y"], y0, lift_idx, sc.overshoot_fraction)
     tail = slice(n - int(round(0.5 / dt)), n)
     hold = slice(n_ho0 + n_ho, n)
     gates["steady_error_um"] = Gate(float(np.abs(rec["y"][tail].mean(axis=0)).max()), sc.steady_error_um, "<", "um")
-    ho = slice(n_ho0, n_ho0 + n_ho + int(round(0.1 / dt)))
+    transient = handover_transient(rec["y"], n_ho0, n_ho + int(round(0.1 / dt)))
+    gates["handover_transient_um"] = Gate(transient, sc.handover_transient_max_um, "<=", "um")
     metrics = {
         "lift_time_s": lift_idx * dt,
         "handover_start_s": n_ho0 * dt,
-        "handover_transient_um": float(np.abs(rec["y"][ho] - rec["y"][n_ho0]).max()),
+        "handover_transient_um": transient,
+        "overshoot_um": gates["overshoot_um"].value,
+        "max_gap_after_lift_um": float(rec["gap"][lift_idx:].max()) if lift_idx < n else None,
         "hold_position_rms_um": float(np.sqrt(np.mean(rec["y"][hold] ** 2))),
         "max_command_v": float(np.abs(rec["u"]).max()),
     }
@@ -122,10 +145,43 @@ def liftoff_lqgi(sc: LiftoffLQGiScenario, sp: Spindle, K_lift: ct.StateSpace, K_
     return ScenarioResult(sc.name, gates, metrics, series)
 
 
+def predicted_step_peak(model, K: ct.StateSpace, axis: int, force_n: float, force_per_volt: float, n: int) -> float:
+    """Peak |y| (um) of the design's own prediction of a step force: the identified model
+    (A, B, C, D) (u in V -> y in um) in closed loop with the LQGi, y = (I + P K)^-1 P d, with the
+    force as its input-equivalent command d = force_n / force_per_volt on actuator ``axis``
+    (1..4) for ``n`` samples.
+
+    ``force_per_volt`` is the rig's data-sheet gain k_i k_a (N/V) of that axis: the force of a
+    command at DC through the current amplifier.  The prediction neglects the amplifier's lag on
+    an external force (a command step reaches the rotor through the amplifier, the force step
+    does not) and the force law's nonlinearity."""
+    A, B, C, D = (np.asarray(x, float) for x in model)
+    P = ct.ss(A, B, C, D, K.dt)
+    T = ct.feedback(P, K)  # d (input disturbance, V) -> y (um); K reads e = -y
+    d = np.zeros((4, n))
+    d[axis - 1] = force_n / force_per_volt
+    return float(np.abs(ct.forced_response(T, T=np.arange(n) * K.dt, U=d).outputs).max())
+
+
+def peak_factor_gate(measured: float, predicted: float, factor: float) -> Gate:
+    """Measured peak within ``factor`` of the predicted one either way: max(r, 1/r) <= factor,
+    r = measured / predicted."""
+    r = measured / predicted if predicted > 0 else np.inf
+    return Gate(float(max(r, 1.0 / r)) if r > 0 else np.inf, factor, "<=")
+
+
+def handover_transient(y: np.ndarray, start: int, length: int) -> float:
+    """Largest change of any channel of ``y`` (um) from its value at the hand-over ``start``
+    over the next ``length`` samples (the blend and 0.1 s after it)."""
+    return float(np.abs(y[start:start + length] - y[start]).max())
+
+
 def step_force(sc: StepForceScenario, sp: Spindle, K: ct.StateSpace, dt: float, substeps: int, noise_std_um: float,
-               u_lim: float, decimate: int = 10) -> ScenarioResult:
+               u_lim: float, model=None, decimate: int = 10) -> ScenarioResult:
     """Levitated with the LQGi (gravity, noise), a step force of ``force_n`` along one actuator
-    axis; settling time = last exit from the band |y| < settle_band_um after the step."""
+    axis; settling time = last exit from the band |y| < settle_band_um after the step.  With the
+    identified ``model`` (A, B, C, D), the peak deviation is gated within ``peak_factor_max`` of
+    :func:`predicted_step_peak`."""
     x0 = ex.levitated_state(sp, K, dt, substeps, 0.5)
     n = int(round(sc.duration_s / dt))
     k0 = int(round(sc.step_at_s / dt))
@@ -145,6 +201,10 @@ def step_force(sc: StepForceScenario, sp: Spindle, K: ct.StateSpace, dt: float, 
     }
     metrics = {"settling_time_s": t_settle, "peak_deviation_um": float(dev[k0:].max()),
                "steady_error_um": gates["steady_error_um"].value}
+    if model is not None:
+        pred = predicted_step_peak(model, K, sc.axis, sc.force_n, float(sp.ki[sc.axis - 1] * sp.amp_k), n - k0)
+        metrics["peak_deviation_predicted_um"] = pred
+        gates["peak_over_predicted"] = peak_factor_gate(metrics["peak_deviation_um"], pred, sc.peak_factor_max)
     sl = slice(None, None, decimate)
     series = dict(t=np.arange(n)[sl] * dt, y=rec.y[sl], u=rec.u[sl], gap=rec.gap[sl])
     return ScenarioResult(sc.name, gates, metrics, series)
@@ -170,7 +230,8 @@ def _run_liftoff_lqgi(sc, c):
 
 
 def _run_step_force(sc, c):
-    return step_force(sc, c.spindle, c.design("lqgi"), c.dt, c.substeps, c.noise_std_um, c.command_limit_v)
+    return step_force(sc, c.spindle, c.design("lqgi"), c.dt, c.substeps, c.noise_std_um, c.command_limit_v,
+                      c.design("identified model"))
 
 
 #: why the lift scenarios do not run on a linear plant file (ambdesign.verify.linear)
@@ -189,7 +250,7 @@ def _register():
              needs=("liftoff", "lqgi", "handover_s"), linear_plant=_FROM_REST)
     register("step_force", _run_step_force,
              _levitation_figure(lambda sc: f"step force {sc.force_n:g} N on actuator axis {sc.axis} with the LQGi"),
-             needs=("lqgi",),
+             needs=("lqgi", "identified model"),
              linear_plant="a step force (N) needs a force input, and the plant file maps the commands u (V) to y (um) only")
 
 
