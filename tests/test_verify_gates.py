@@ -126,3 +126,15 @@ def test_handover_transient_measures_the_bump_from_the_handover_start():
     assert np.isclose(handover_transient(y, 200, 500), 7.0)
     y[400, 3] = 0.3 - 2.0
     assert np.isclose(handover_transient(y, 200, 500), 2.0)
+
+
+def test_dobc_detectors_before_onset_and_the_undisturbed_gate_only_where_a_channel_is_undisturbed():
+    from ambdesign.verify.dobc_scenarios import alarms_before_onset
+
+    alpha = np.zeros((1000, 4))
+    alpha[:50, 2] = 1.0  # start-up transient before arming: ignored
+    assert alarms_before_onset(alpha, 100, 500, 0.5) == 0
+    alpha[300:320, 3] = 0.6  # a detector switching the DOBC on before any disturbance
+    assert alarms_before_onset(alpha, 100, 500, 0.5) == 20
+    alpha[600:, :] = 1.0  # after the onset: not this gate's business
+    assert alarms_before_onset(alpha, 100, 500, 0.5) == 20

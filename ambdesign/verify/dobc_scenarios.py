@@ -100,6 +100,14 @@ def _tone_amplitudes(y, f_hz, dt, sl):
     return np.array([2 * np.abs((y[sl] * np.exp(-2j * np.pi * f * t)[:, None]).mean(axis=0)) for f in f_hz])
 
 
+def alarms_before_onset(alpha: np.ndarray, arm: int, onset: int, alarm: float) -> int:
+    """Samples in [arm, onset) at which any detector's activation alpha_i reaches ``alarm``
+    (0: the DOBC compensates nothing before a disturbance exists).  The test that stays
+    meaningful when every channel is disturbed, where "the undisturbed detectors stay off" has
+    no channel to test."""
+    return int((alpha[arm:onset] >= alarm).any(axis=1).sum())
+
+
 def disturbance(sc, dt: float) -> np.ndarray:
     """(N, 4) input disturbance (V) of a dobc scenario: each tone switched on at ``onset_s``."""
     n = int(round(sc.duration_s / dt))
@@ -130,18 +138,25 @@ def dobc(sc, dsys, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm,
     after = slice(k0 + int(round(sc.transient_s / dt)), n)
     active = [bool(alpha[after, i].min() >= alarm) if i in ch else False for i in range(4)]
     off = [bool(alpha[after, i].max() < alarm) for i in range(4) if i not in ch]
+    arm = int(round(bank.dec.arm_s / dt))
+    quiet = alarms_before_onset(alpha, arm, k0, alarm)
     tr = slice(k0, k0 + int(round(sc.transient_s / dt)))
     transient = float(np.abs(comp["y"][tr]).max())
     transient_base = float(np.abs(base["y"][tr]).max())
     gates = {
         "disturbed_detectors_active": Gate(float(all(active[i] for i in ch)), 1.0, ">="),
-        "undisturbed_detectors_off": Gate(float(all(off)) if off else 1.0, 1.0, ">="),
+        # every channel's detector stays below the alarm level between arming and the onset
+        # (the compensation must not switch on while nothing is disturbed)
+        "detectors_off_before_onset": Gate(quiet, 0.0, "<=", "samples"),
         "reduction_db_worst_tone": Gate(min(red), sc.reduction_min_db, ">=", "dB"),
         "activation_transient_ratio": Gate(transient / transient_base, sc.transient_max_ratio, "<="),
     }
+    if off:  # a channel left undisturbed must stay off; with all four disturbed there is none to test
+        gates["undisturbed_detectors_off"] = Gate(float(all(off)), 1.0, ">=")
     if clearance_um is not None:  # None: a linear plant file, which models no touchdown bearing
         gates["no_touchdown"] = Gate(max(float(base["gap"].max()), float(comp["gap"].max())), clearance_um, "<", "um")
     metrics = {f"reduction_db_{f:g}hz": r for f, r in zip(freqs, red)}
+    metrics.update({"undisturbed_channels": float(4 - len(ch)), "alarm_samples_before_onset": float(quiet)})
     metrics.update({f"alpha_final_{i + 1}": float(alpha[-1, i]) for i in range(4)})
     metrics.update({"activation_transient_um": transient, "lqgi_transient_window_peak_um": transient_base,
                     "lqgi_peak_um": float(np.abs(base["y"][k0:]).max()),
