@@ -920,12 +920,14 @@ class FaultScenario(Strict):
 
 
 class HealthyScenario(Strict):
-    """Noise only, LQGi at standstill on the truth plant: no detector may fire."""
+    """Noise only, LQGi at standstill on the truth plant: no detector may fire, on a record
+    independent of the thresholds' calibration run (another seed than detect.decision.seed)."""
 
     kind: Literal["healthy"] = _D("Scenario kind: healthy.", "healthy")
     name: str = _D(_NAME, "healthy")
-    duration_s: Span = _D("Length of the run (s); longer is a stricter false-alarm test.", 10.0)
-    seed: Seed = _D(_SEED, 32)
+    duration_s: Span = _D("Length of the run (s); longer is a stricter false-alarm test (one alarm in T s is "
+                          "3600/T per hour).", 10.0)
+    seed: Seed = _D(_SEED + " Must differ from detect.decision.seed (the thresholds' calibration record).", 32)
 
 
 _REDUCTION = "; None: no gate."

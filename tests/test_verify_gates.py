@@ -138,3 +138,23 @@ def test_dobc_detectors_before_onset_and_the_undisturbed_gate_only_where_a_chann
     assert alarms_before_onset(alpha, 100, 500, 0.5) == 20
     alpha[600:, :] = 1.0  # after the onset: not this gate's business
     assert alarms_before_onset(alpha, 100, 500, 0.5) == 20
+
+
+def test_healthy_counts_alarm_events_and_refuses_the_calibration_seed():
+    import pytest
+
+    from ambdesign.verify.detect_scenarios import alarm_events, healthy
+
+    f = np.zeros(100, bool)
+    assert alarm_events(f) == 0
+    f[10:20] = True
+    f[50] = True
+    assert alarm_events(f) == 2
+    f[0] = True
+    assert alarm_events(f) == 3
+
+    class Bank:  # only the decision spec is read before the refusal
+        dec = rc.DecisionSpec(seed=21)
+
+    with pytest.raises(ValueError, match="calibrated on"):
+        healthy(rc.HealthyScenario(seed=21), Bank(), None, None, 1e-4, 1, 0.0, None)

@@ -168,23 +168,52 @@ def healthy(sc, bank: DetectBank, sp, K, dt: float, substeps: int, noise_std_um:
             decimate: int = 10) -> ScenarioResult:
     """Noise only, the LQGi holding the rotor: no detector may fire.  ``sp`` is the bench
     Spindle or a linear plant file's (A, B, C, D) (then ``clearance_um`` is None and the
-    touchdown gate is left out: the file models no touchdown bearing)."""
+    touchdown gate is left out: the file models no touchdown bearing).
+
+    The record must be independent of the one the thresholds were calibrated on (the detect
+    stage's healthy run, ``detect.decision.seed``): the same seed would replay it, whose residual
+    peak sits at 1/safety_factor of the threshold by construction, so a scenario with that seed
+    is refused (``ValueError``, recorded as failed).  Gates: the false-alarm rate (alarm events,
+    rising edges of "some alpha_i >= alarm_level", per hour) within the design's target
+    ``detect.decision.false_alarms_per_hour`` (on a record of T s one event is 3600/T per hour,
+    so the gate means: no alarm), and no threshold crossing at all (largest ||r_i|| / eps_i < 1).
+
+    At speed the bank is not healthy: with the LQGi alone the unbalance is a synchronous force at
+    the bearings, an input-channel disturbance the GTDF bank is built to flag (on the bench at
+    50 and 500 Hz the residual norms reach 2.2-4.8 times the thresholds), so this scenario runs
+    at standstill."""
+    if sc.seed == bank.dec.seed:
+        raise ValueError(f"the healthy scenario's seed {sc.seed} is detect.decision.seed, the seed of the record the "
+                         "thresholds were calibrated on: it would replay that record; choose another seed")
     n = int(round(sc.duration_s / dt))
     x0 = ex.levitated_state(sp, K, dt, substeps, 0.5)
     log = run_loop(sp, K, n, dt, substeps, noise_std_um, sc.seed, x0=x0)
     res = apply(bank.res, bank_inputs(log, bank.u0))
     norms, beta, alpha = decisions(res, bank.sizes, bank.eps, bank.window, dt, bank.norm_window)
     arm = int(round(bank.dec.arm_s / dt))
-    fa = int((alpha[arm:] >= bank.dec.alarm_level).any(axis=1).sum())
-    gates = {"false_alarm_samples": Gate(float(fa), 0.0, "<=", "samples")}
+    fired = (alpha[arm:] >= bank.dec.alarm_level).any(axis=1)
+    fa = int(fired.sum())
+    events = alarm_events(fired)
+    hours = (n - arm) * dt / 3600.0
+    peak = (norms[arm:] / bank.eps).max(axis=0)
+    gates = {"false_alarms_per_hour": Gate(events / hours, bank.dec.false_alarms_per_hour, "<=", "1/h"),
+             "residual_peak_over_threshold": Gate(float(peak.max()), 1.0, "<")}
     if clearance_um is not None:
         gates["no_touchdown"] = Gate(float(log.gap.max()), clearance_um, "<", "um")
-    metrics = {"false_alarm_samples": fa, "beta_samples": int(beta[arm:].sum()),
-               "residual_peak_over_threshold": [float(x) for x in (norms[arm:] / bank.eps).max(axis=0)]}
+    metrics = {"false_alarm_samples": fa, "false_alarm_events": events, "false_alarms_per_hour": events / hours,
+               "false_alarm_rate_resolution_per_hour": 1.0 / hours, "beta_samples": int(beta[arm:].sum()),
+               "residual_peak_over_threshold": [float(x) for x in peak]}
     s = slice(None, None, decimate)
     series = dict(t=np.arange(n)[s] * dt, y=log.y[s], u=log.u_cmd[s], gap=log.gap[s], alpha=alpha[s],
                   residual_norm=(norms / bank.eps)[s])
     return ScenarioResult(sc.name, gates, _flat(metrics), series)
+
+
+def alarm_events(fired: np.ndarray) -> int:
+    """Number of alarm events in a boolean record: rising edges (a record that starts in alarm
+    counts one)."""
+    f = np.asarray(fired, bool)
+    return int(f[:1].sum() + (f[1:] & ~f[:-1]).sum())
 
 
 def _flat(metrics: dict) -> dict:
