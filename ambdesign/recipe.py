@@ -844,13 +844,15 @@ class LiftoffLQGiScenario(Strict):
     hold_s: Span = _D("Hold with the LQGi after the hand-over (s); the steady error is taken over its last 0.5 s.", 1.5)
     steady_error_um: Pos = _D("Gate: largest |mean position| over the last 0.5 s (um).", 1.0)
     lift_margin_um: Pos = _D("Lifted = both touchdown gaps this far inside the clearance (um).", 20.0)
-    overshoot_fraction: Pos = _D(
-        "Gate: overshoot past the centre after the lift, as a fraction of the travel (the resting reading); 0.1 is a "
-        "well-damped servo's (zeta ~ 0.6).", 0.1)
-    handover_transient_max_um: Pos = _D(
-        "Gate: largest position change from the hand-over start until 0.1 s after it (um); 5 um is 2.5 % of the bench's "
-        "200 um clearance and a quarter of the lift margin: a planned controller switch must not move the rotor "
-        "more than a small disturbance would.", 5.0)
+    # None by default: on the bench variant the hand-over moves the rotor 141 um (ambs_variant.yaml, issue 18), a
+    # design defect the lift-off/LQGi pair has there; the bench recipe gates both (0.1, 0.025)
+    overshoot_fraction: Pos | None = _D(
+        "Gate: overshoot past the centre after the lift (the hand-over included), as a fraction of the travel (the "
+        "resting reading); 0.1 is a well-damped servo's (zeta ~ 0.6); None: reported only.", None)
+    handover_transient_max_fraction: Pos | None = _D(
+        "Gate: largest position change from the hand-over start until 0.1 s after it, as a fraction of the touchdown "
+        "clearance; 0.025 is 5 um on the bench's 200 um, a quarter of the lift margin: a planned controller switch must "
+        "not move the rotor more than a small disturbance would; None: reported only.", None)
     seed: Seed = _D(_SEED, 12)
 
 

@@ -52,7 +52,8 @@ stabilise:
 verify:
   scenarios:
     - {kind: levitate, name: levitate, lift_s: 0.3, hold_s: 2.0, centre_tolerance_um: 5.0}
-    - {kind: liftoff_lqgi, name: liftoff_lqgi, lift_s: 0.3, settle_s: 0.3, hold_s: 1.5, steady_error_um: 1.0}
+    - {kind: liftoff_lqgi, name: liftoff_lqgi, lift_s: 0.3, settle_s: 0.3, hold_s: 1.5, steady_error_um: 1.0,
+       overshoot_fraction: 0.1, handover_transient_max_fraction: 0.025}
     - {kind: step_force, name: step_force, axis: 1, force_n: 50.0, step_at_s: 0.2, duration_s: 1.5,
        settle_band_um: 1.0, steady_error_um: 0.5, settling_time_max_s: 0.5}
     # thesis ch. 3.4: faults on the actuator channels with the LQGi holding the rotor

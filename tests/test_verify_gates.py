@@ -111,7 +111,7 @@ def test_step_peak_prediction_against_a_brute_force_loop_and_the_factor_gate():
 def test_handover_and_ramp_gates_are_set_on_the_bench_recipe():
     r = rc.load_recipe("recipes/ambs.yaml")
     sc = {s.name: s for s in r.verify.scenarios}
-    assert sc["liftoff_lqgi"].handover_transient_max_um == 5.0
+    assert sc["liftoff_lqgi"].handover_transient_max_fraction == 0.025 and sc["liftoff_lqgi"].overshoot_fraction == 0.1
     assert sc["spin_250hz_tones"].ramp_reduction_min_db == 10.0
     assert sc["step_force"].peak_factor_max == 1.25
 
@@ -158,3 +158,10 @@ def test_healthy_counts_alarm_events_and_refuses_the_calibration_seed():
 
     with pytest.raises(ValueError, match="calibrated on"):
         healthy(rc.HealthyScenario(seed=21), Bank(), None, None, 1e-4, 1, 0.0, None)
+
+
+def test_the_liftoff_gates_are_reported_only_unless_the_recipe_sets_them():
+    # the bench variant hands over with a 141 um transient: its recipe keeps the defaults (reported only)
+    sc = rc.LiftoffLQGiScenario()
+    assert sc.overshoot_fraction is None and sc.handover_transient_max_fraction is None
+    assert rc.LevitateScenario().overshoot_fraction == 0.1

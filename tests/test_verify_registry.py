@@ -88,7 +88,7 @@ def test_refused_dobc_recorded_others_run(tmp_path, small_chain):
             del f["dobc_unavailable_reason"]
         f.create_dataset("dobc_unavailable_reason", data=why.encode())
     sc = [{"kind": "dobc", "name": "d20", "duration_s": 1.0, "score_window_s": 0.4},
-          {"kind": "levitate", "lift_s": 0.2, "hold_s": 0.4}]
+          {"kind": "levitate", "lift_s": 0.2, "hold_s": 0.4, "overshoot_fraction": 0.2}]  # the small chain's (conftest)
     rp = write_recipe(tmp_path / "d.yaml", dict(SMALL, verify={"scenarios": sc}))
     # --force: afc.h5 records the invert.h5 it was designed from, which this test rewrote
     r = runner.invoke(app, ["verify", str(rp), "--out", str(out), "--force"])

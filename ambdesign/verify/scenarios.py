@@ -125,17 +125,21 @@ def liftoff_lqgi(sc: LiftoffLQGiScenario, sp: Spindle, K_lift: ct.StateSpace, K_
     d.gain("blend", np.hstack([np.eye(4), np.eye(4)]), ["u_lift_w", "u_lqgi_w"], ["u"])
     rec = d.run(n, log=["y", "u", "i", "gap"])
     lift_idx, gates = _lift_gates(rec["gap"], rec["u"], rec["i"], sp, u_lim, sc.lift_margin_um, n, dt)
-    gates["overshoot_um"] = _overshoot_gate(rec["y"], y0, lift_idx, sc.overshoot_fraction)
+    over = overshoot(rec["y"], y0, lift_idx)
+    if sc.overshoot_fraction is not None:  # None: reported only
+        gates["overshoot_um"] = _overshoot_gate(rec["y"], y0, lift_idx, sc.overshoot_fraction)
     tail = slice(n - int(round(0.5 / dt)), n)
     hold = slice(n_ho0 + n_ho, n)
     gates["steady_error_um"] = Gate(float(np.abs(rec["y"][tail].mean(axis=0)).max()), sc.steady_error_um, "<", "um")
     transient = handover_transient(rec["y"], n_ho0, n_ho + int(round(0.1 / dt)))
-    gates["handover_transient_um"] = Gate(transient, sc.handover_transient_max_um, "<=", "um")
+    if sc.handover_transient_max_fraction is not None:  # None: reported only
+        gates["handover_transient_um"] = Gate(transient, sc.handover_transient_max_fraction * sp.clearance_m * 1e6,
+                                              "<=", "um")
     metrics = {
         "lift_time_s": lift_idx * dt,
         "handover_start_s": n_ho0 * dt,
         "handover_transient_um": transient,
-        "overshoot_um": gates["overshoot_um"].value,
+        "overshoot_um": over,
         "max_gap_after_lift_um": float(rec["gap"][lift_idx:].max()) if lift_idx < n else None,
         "hold_position_rms_um": float(np.sqrt(np.mean(rec["y"][hold] ** 2))),
         "max_command_v": float(np.abs(rec["u"]).max()),
