@@ -833,6 +833,9 @@ class LevitateScenario(Strict):
     hold_s: Span = _D("Levitated hold after the lift (s).", 2.0)
     centre_tolerance_um: Pos = _D("Gate: largest |mean position| during the hold (um).", 5.0)
     lift_margin_um: Pos = _D("Lifted = both touchdown gaps this far inside the clearance (um).", 20.0)
+    overshoot_fraction: Pos = _D(
+        "Gate: overshoot past the centre after the lift, as a fraction of the travel (the resting reading); 0.1 is a "
+        "well-damped servo's (zeta ~ 0.6).", 0.1)
     seed: Seed = _D(_SEED, 11)
 
 
@@ -846,6 +849,15 @@ class LiftoffLQGiScenario(Strict):
     hold_s: Span = _D("Hold with the LQGi after the hand-over (s); the steady error is taken over its last 0.5 s.", 1.5)
     steady_error_um: Pos = _D("Gate: largest |mean position| over the last 0.5 s (um).", 1.0)
     lift_margin_um: Pos = _D("Lifted = both touchdown gaps this far inside the clearance (um).", 20.0)
+    # None by default: on the bench variant the hand-over moves the rotor 141 um (ambs_variant.yaml, issue 18), a
+    # design defect the lift-off/LQGi pair has there; the bench recipe gates both (0.1, 0.025)
+    overshoot_fraction: Pos | None = _D(
+        "Gate: overshoot past the centre after the lift (the hand-over included), as a fraction of the travel (the "
+        "resting reading); 0.1 is a well-damped servo's (zeta ~ 0.6); None: reported only.", None)
+    handover_transient_max_fraction: Pos | None = _D(
+        "Gate: largest position change from the hand-over start until 0.1 s after it, as a fraction of the touchdown "
+        "clearance; 0.025 is 5 um on the bench's 200 um, a quarter of the lift margin: a planned controller switch must "
+        "not move the rotor more than a small disturbance would; None: reported only.", None)
     seed: Seed = _D(_SEED, 12)
 
 
@@ -863,6 +875,10 @@ class StepForceScenario(Strict):
     settle_band_um: Pos = _D("Settled = the deviation stays within this band after the step (um).", 1.0)
     steady_error_um: Pos = _D("Gate: largest steady error over the last 0.3 s (um); the integrators remove it.", 0.5)
     settling_time_max_s: Pos = _D("Gate: longest settling time into settle_band_um (s).", 0.5)
+    peak_factor_max: Annotated[float, Field(gt=1.0, allow_inf_nan=False)] = _D(
+        "Gate: the peak deviation within this factor (either way) of the design's prediction, the identified model in "
+        "closed loop with the LQGi under the force's input-equivalent command (F / (k_i k_a)); 1.25 leaves room for the "
+        "amplifier lag and the force-law nonlinearity the prediction neglects, not for a wrong model.", 1.25)
     seed: Seed = _D(_SEED, 13)
 
     @model_validator(mode="after")
@@ -891,7 +907,11 @@ class FaultScenario(Strict):
     score_after_s: NonNegSpan = _D("NRMSE scored over [onset_s + this, duration_s] (s).", 0.3)
     direct_uio_nrmse_max: Pos | None = _D("Gate on the direct UIO's NRMSE (fault_case1_ideal); None: no gate.", None)
     gtdf_nrmse_max: Pos | None = _D("Gate on the GTDF estimators' NRMSE; None: no gate.", None)
-    gtdf_better_than_direct: bool = _D("Gate: the GTDF estimates beat the direct UIO's.", False)
+    gtdf_better_than_direct: bool = _D(
+        "Gate: the GTDF estimates beat the direct UIO's; applied only where the direct UIO exists and did not diverge "
+        "(direct_uio_diverged_nrmse), else its divergence is reported as the metric direct_uio_diverged.", False)
+    direct_uio_diverged_nrmse: Pos = _D(
+        "The direct UIO has diverged when its worst NRMSE exceeds this (1: worse than estimating zero).", 1.0)
     isolation: bool = _D("Gate: each detector fires for its own channel only.", True)
     detection_delay_max_s: Pos = _D("Gate: longest onset -> beta_i = 1 delay, for every faulty channel (s).", 0.05)
     direct_uio_expected: Literal["exists", "absent", "any"] = _D(
@@ -907,12 +927,14 @@ class FaultScenario(Strict):
 
 
 class HealthyScenario(Strict):
-    """Noise only, LQGi at standstill on the truth plant: no detector may fire."""
+    """Noise only, LQGi at standstill on the truth plant: no detector may fire, on a record
+    independent of the thresholds' calibration run (another seed than detect.decision.seed)."""
 
     kind: Literal["healthy"] = _D("Scenario kind: healthy.", "healthy")
     name: str = _D(_NAME, "healthy")
-    duration_s: Span = _D("Length of the run (s); longer is a stricter false-alarm test.", 10.0)
-    seed: Seed = _D(_SEED, 32)
+    duration_s: Span = _D("Length of the run (s); longer is a stricter false-alarm test (one alarm in T s is "
+                          "3600/T per hour).", 10.0)
+    seed: Seed = _D(_SEED + " Must differ from detect.decision.seed (the thresholds' calibration record).", 32)
 
 
 _REDUCTION = "; None: no gate."
@@ -942,7 +964,11 @@ class SpinScenario(Strict):
     hold_reduction_min_db: Pos | None = _D(
         "Gate: IAFC reduction of the synchronous control effort at constant speed (dB)" + _REDUCTION, 40.0)
     ramp_reduction_min_db: Pos | None = _D(
-        "Gate: IAFC reduction during the ramps (dB), and better than every GAFC" + _REDUCTION, 10.0)
+        "Gate: IAFC reduction during the ramps (dB)" + _REDUCTION, 10.0)
+    gafc_comparison: bool = _D(
+        "Gate: the IAFC reduces more than the best normalised GAFC run (gafc_*_normalised), at the hold and, "
+        "where one runs on a ramp, during the ramps; a GAFC at the IAFC's gain barely adapts and is never compared.",
+        True)
     harmonic2_reduction_min_db: Pos | None = _D(
         "Gate: double-tone IAFC reduction of the 2x harmonic (dB)" + _REDUCTION, None)
     all_runs_reduction_min_db: Pos | None = _D("Gate: reduction of every run (dB, gafc_realisations)" + _REDUCTION, None)

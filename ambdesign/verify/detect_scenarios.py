@@ -1,6 +1,12 @@
 """Fault-detection scenarios (thesis ch. 3.4, Figs. 3.1-3.4): the LQGi holds the rotor, faults
 enter the actuator channels, the bank of ``detect.h5`` estimates and flags them.
 
+The direct UIO has *diverged* when its worst NRMSE over the faulty channels exceeds
+``direct_uio_diverged_nrmse`` (1: worse than estimating zero).  That is reported as the metric
+``direct_uio_diverged``; the comparison gate ``gtdf_over_direct_nrmse`` is applied only against
+a direct UIO that exists and did not diverge (a diverged or absent one is no yardstick: a ratio
+against NRMSE 212 passes for any GTDF).
+
 Scores.  NRMSE_i = rms(f_hat_i - f_i(t - lag)) / rms(f_i) over [onset + score_after_s, end],
 with lag the estimator's design delay (GTDF bank: ``delay_samples``; direct UIO: 1 + shift, eq.
 3.14).  A detector *fires* when alpha_i >= alarm_level after the arming time; its detection
@@ -56,6 +62,38 @@ def _nrmse(est, ref, sl):
     return np.sqrt(np.mean((est[sl] - ref[sl]) ** 2, axis=0)) / np.where(den > 0, den, np.nan)
 
 
+def direct_comparison(sc, worst_gtdf: float, worst_direct: float, direct_ok: bool):
+    """The GTDF-against-direct-UIO comparison of a fault scenario (thesis ch. 3.4, Figs. 3.2-3.4).
+
+    Parameters
+    ----------
+    sc : FaultScenario
+        ``gtdf_better_than_direct`` (apply the gate) and ``direct_uio_diverged_nrmse`` (the
+        divergence limit, 1: worse than estimating zero).
+    worst_gtdf, worst_direct : float
+        Largest NRMSE over the faulty channels of the GTDF estimators and of the direct UIO.
+    direct_ok : bool
+        Whether the direct UIO exists for these channels (condition 3.13).
+
+    Returns
+    -------
+    gates : dict
+        ``gtdf_over_direct_nrmse`` (< 1) when asked for and the direct UIO exists and did not
+        diverge; empty otherwise (an absent or diverged direct UIO is no yardstick).
+    metrics : dict
+        ``direct_uio_diverged`` (0/1; None without a direct UIO) and ``gtdf_over_direct_nrmse``
+        (None when not comparable).
+    """
+    diverged = bool(direct_ok and not worst_direct <= sc.direct_uio_diverged_nrmse)  # NaN counts as diverged
+    comparable = direct_ok and not diverged
+    gates = {}
+    if sc.gtdf_better_than_direct and comparable:
+        gates["gtdf_over_direct_nrmse"] = Gate(worst_gtdf / worst_direct, 1.0, "<")
+    metrics = {"direct_uio_diverged": float(diverged) if direct_ok else None,
+               "gtdf_over_direct_nrmse": worst_gtdf / worst_direct if comparable else None}
+    return gates, metrics
+
+
 def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um: float, clearance_um: float | None,
           decimate: int = 10) -> ScenarioResult:
     """``plant`` is the bench Spindle (sc.plant = truth) or the identified (A, B, C, D) (model)."""
@@ -103,8 +141,8 @@ def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um
         gates["direct_uio_nrmse"] = Gate(worst_d, sc.direct_uio_nrmse_max, "<")
     if sc.gtdf_nrmse_max is not None:
         gates["gtdf_nrmse"] = Gate(worst_g, sc.gtdf_nrmse_max, "<")
-    if sc.gtdf_better_than_direct:
-        gates["gtdf_over_direct_nrmse"] = Gate(worst_g / worst_d if np.isfinite(worst_d) else 0.0, 1.0, "<")
+    cmp_gates, cmp_metrics = direct_comparison(sc, worst_g, worst_d, direct_ok)
+    gates.update(cmp_gates)
     if sc.direct_uio_expected != "any":
         gates[f"direct_uio_{sc.direct_uio_expected}"] = Gate(float(direct_ok == (sc.direct_uio_expected == "exists")), 1.0, ">=")
     if sc.isolation:
@@ -113,7 +151,7 @@ def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um
         gates["detection_delay_s"] = Gate(float(max(delays[i] for i in ch)), sc.detection_delay_max_s, "<", "s")
     if clearance_um is not None:
         gates["no_touchdown"] = Gate(float(log.gap.max()), clearance_um, "<", "um")
-    metrics = {"direct_uio_exists": int(direct_ok), "false_alarm_samples_before_onset": false_before}
+    metrics = {"direct_uio_exists": int(direct_ok), "false_alarm_samples_before_onset": false_before, **cmp_metrics}
     for i in ch:  # scores of the faulty channels only (the others have no fault to normalise by)
         metrics[f"gtdf_nrmse_ch{i + 1}"] = float(nr_gtdf[i])
         metrics[f"direct_uio_nrmse_ch{i + 1}"] = metric_or_na(nr_direct[i])  # None: no direct UIO, not applicable
@@ -130,23 +168,52 @@ def healthy(sc, bank: DetectBank, sp, K, dt: float, substeps: int, noise_std_um:
             decimate: int = 10) -> ScenarioResult:
     """Noise only, the LQGi holding the rotor: no detector may fire.  ``sp`` is the bench
     Spindle or a linear plant file's (A, B, C, D) (then ``clearance_um`` is None and the
-    touchdown gate is left out: the file models no touchdown bearing)."""
+    touchdown gate is left out: the file models no touchdown bearing).
+
+    The record must be independent of the one the thresholds were calibrated on (the detect
+    stage's healthy run, ``detect.decision.seed``): the same seed would replay it, whose residual
+    peak sits at 1/safety_factor of the threshold by construction, so a scenario with that seed
+    is refused (``ValueError``, recorded as failed).  Gates: the false-alarm rate (alarm events,
+    rising edges of "some alpha_i >= alarm_level", per hour) within the design's target
+    ``detect.decision.false_alarms_per_hour`` (on a record of T s one event is 3600/T per hour,
+    so the gate means: no alarm), and no threshold crossing at all (largest ||r_i|| / eps_i < 1).
+
+    At speed the bank is not healthy: with the LQGi alone the unbalance is a synchronous force at
+    the bearings, an input-channel disturbance the GTDF bank is built to flag (on the bench at
+    50 and 500 Hz the residual norms reach 2.2-4.8 times the thresholds), so this scenario runs
+    at standstill."""
+    if sc.seed == bank.dec.seed:
+        raise ValueError(f"the healthy scenario's seed {sc.seed} is detect.decision.seed, the seed of the record the "
+                         "thresholds were calibrated on: it would replay that record; choose another seed")
     n = int(round(sc.duration_s / dt))
     x0 = ex.levitated_state(sp, K, dt, substeps, 0.5)
     log = run_loop(sp, K, n, dt, substeps, noise_std_um, sc.seed, x0=x0)
     res = apply(bank.res, bank_inputs(log, bank.u0))
     norms, beta, alpha = decisions(res, bank.sizes, bank.eps, bank.window, dt, bank.norm_window)
     arm = int(round(bank.dec.arm_s / dt))
-    fa = int((alpha[arm:] >= bank.dec.alarm_level).any(axis=1).sum())
-    gates = {"false_alarm_samples": Gate(float(fa), 0.0, "<=", "samples")}
+    fired = (alpha[arm:] >= bank.dec.alarm_level).any(axis=1)
+    fa = int(fired.sum())
+    events = alarm_events(fired)
+    hours = (n - arm) * dt / 3600.0
+    peak = (norms[arm:] / bank.eps).max(axis=0)
+    gates = {"false_alarms_per_hour": Gate(events / hours, bank.dec.false_alarms_per_hour, "<=", "1/h"),
+             "residual_peak_over_threshold": Gate(float(peak.max()), 1.0, "<")}
     if clearance_um is not None:
         gates["no_touchdown"] = Gate(float(log.gap.max()), clearance_um, "<", "um")
-    metrics = {"false_alarm_samples": fa, "beta_samples": int(beta[arm:].sum()),
-               "residual_peak_over_threshold": [float(x) for x in (norms[arm:] / bank.eps).max(axis=0)]}
+    metrics = {"false_alarm_samples": fa, "false_alarm_events": events, "false_alarms_per_hour": events / hours,
+               "false_alarm_rate_resolution_per_hour": 1.0 / hours, "beta_samples": int(beta[arm:].sum()),
+               "residual_peak_over_threshold": [float(x) for x in peak]}
     s = slice(None, None, decimate)
     series = dict(t=np.arange(n)[s] * dt, y=log.y[s], u=log.u_cmd[s], gap=log.gap[s], alpha=alpha[s],
                   residual_norm=(norms / bank.eps)[s])
     return ScenarioResult(sc.name, gates, _flat(metrics), series)
+
+
+def alarm_events(fired: np.ndarray) -> int:
+    """Number of alarm events in a boolean record: rising edges (a record that starts in alarm
+    counts one)."""
+    f = np.asarray(fired, bool)
+    return int(f[:1].sum() + (f[1:] & ~f[:-1]).sum())
 
 
 def _flat(metrics: dict) -> dict:
