@@ -11,8 +11,9 @@ How each number is measured:
   ``amb commission``) runs in a fresh process with BLAS on one thread, every stage forced, timed
   with ``time.perf_counter`` (wall) and ``time.process_time`` (CPU of every thread of the process,
   so a stage running two threads shows more CPU than wall).  One untimed plant run first fills
-  numba's on-disk cache, so no chain pays a compile the other does not (the simulator's own
-  kernel, ``cache=False`` on purpose, compiles in every process and is in both).
+  numba's on-disk cache, so no chain pays a compile the other does not (the simulator's diagram
+  kernel is cached too, under the hash of its source and of ``bench/truth.py``: see
+  :func:`ambdesign.sim.engine.kernel`).
 - **before**: with ``--baseline-rev REV`` (e.g. ``fee8683``, main before this branch) the same
   chains run on the code of REV, checked out with ``git archive`` into a temporary folder, in the
   same run, beside the current code; ``speedup`` is before / after per stage.  Without it the
