@@ -49,12 +49,32 @@ def freqresp(sys, f_hz, dt: float, chunk: int = 64) -> np.ndarray:
     return out
 
 
-def freqresp_schur(sys, f_hz, dt: float) -> np.ndarray:
+def freqresp_schur(sys, f_hz, dt: float, *, solver: str = "lapack") -> np.ndarray:
     """The same frequency response through one complex Schur form A = Z T Z^H and a triangular
     solve per frequency: O(n^2) per point instead of O(n^3), for long grids on high-order systems
     (dense rechecks, reduction screening).  Backward stable, but on very ill-conditioned (zI - A)
     it can lose digits that :func:`freqresp` keeps; use it for norms, not for the bench plant's
-    FRD."""
+    FRD.
+
+    ``solver="lapack"`` hands the triangular solve to LAPACK (ZTRTRS) directly: scipy's
+    ``solve_triangular`` spends more in its argument checks than in the solve on these 20-200
+    state systems (the invert stage makes some 37 000 of them).  The call is the one
+    ``solve_triangular`` makes for a C-ordered matrix (the transposed, lower-triangular system),
+    so the result is bit for bit that of ``solver="scipy"`` (the path before issue 19, kept for
+    ``benchmarks/bench_chain.py``).
+
+    Parameters
+    ----------
+    sys : StateSpace or (A, B, C, D)
+        The system, sample time ``dt`` (s).
+    f_hz : (F,) array_like
+        Frequencies (Hz).
+    solver : {"lapack", "scipy"}
+
+    Returns
+    -------
+    (F, ny, nu) complex array
+    """
     z, out, bal = _balanced(sys, f_hz, dt)
     if bal is None:
         return out
@@ -63,10 +83,22 @@ def freqresp_schur(sys, f_hz, dt: float) -> np.ndarray:
     T, Z = sla.schur(Ab.astype(complex), output="complex")
     Bt = Z.conj().T @ Bb
     Ct = Cb @ Z
+    idx = np.diag_indices(n)
+    if solver == "scipy":
+        for k, zk in enumerate(z):
+            M = -T.copy()
+            M[idx] += zk
+            out[k] = Ct @ sla.solve_triangular(M, Bt, check_finite=False) + D
+        return out
+    Mt = (-T).T  # (zI - T)^T, Fortran-ordered, its diagonal set per frequency
+    diag = np.diagonal(Mt).copy()
+    trtrs = sla.lapack.get_lapack_funcs("trtrs", (Mt, Bt))
     for k, zk in enumerate(z):
-        M = -T.copy()
-        M[np.diag_indices(n)] += zk
-        out[k] = Ct @ sla.solve_triangular(M, Bt, check_finite=False) + D
+        Mt[idx] = diag + zk
+        x, info = trtrs(Mt, Bt, lower=1, trans=1)
+        if info > 0:
+            raise np.linalg.LinAlgError(f"singular matrix: resolution failed at diagonal {info - 1}")
+        out[k] = Ct @ x + D
     return out
 
 

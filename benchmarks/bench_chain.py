@@ -24,7 +24,7 @@ How each number is measured:
 - **kernels**: the replaced inner loops side by side on this run's data (CPU seconds): the IAFC
   realisation through the transfer-function conversion (``iafc_lti_tf``) against the direct one,
   and the Schur-form frequency response through scipy's ``solve_triangular``
-  (``lti.freqresp_schur``) against the direct LAPACK call (``invert.matching.schur_response``).
+  (``lti.freqresp_schur(..., solver="scipy")``) against the direct LAPACK call (the default).
 
 The machine may be shared: ``load_average_1min`` is recorded at the start and end; compare CPU
 times when it is above the core count.
@@ -131,7 +131,7 @@ def kernels(run_dir: Path) -> dict:
 
     from ambdesign.afc.analysis import dominant_afc_pole, iafc_lti_tf, iafc_matrices
     from ambdesign.artefacts import InvertArtefact, StabiliseArtefact
-    from ambdesign.invert.matching import error_system, schur_response
+    from ambdesign.invert.matching import error_system
     from ambdesign.lti import freqresp_schur
 
     def best(fn, k=3):
@@ -155,8 +155,8 @@ def kernels(run_dir: Path) -> dict:
     t_new, p_new = best(lambda: [dominant_afc_pole(GF, iafc_matrices(mu, [x], d, 4)) for x in w])
     E = error_system(G, F, d)
     f = np.linspace(0.0, 0.5 / S.dt, 4000)
-    s_old, r_old = best(lambda: freqresp_schur(E, f, S.dt))
-    s_new, r_new = best(lambda: schur_response(E, f, S.dt))
+    s_old, r_old = best(lambda: freqresp_schur(E, f, S.dt, solver="scipy"))
+    s_new, r_new = best(lambda: freqresp_schur(E, f, S.dt))
     return {
         "afc_dominant_pole_16_speeds": {"d": d, "states": GF.nstates + 8, "old_tf_conversion_cpu_s": t_old,
                                         "direct_cpu_s": t_new, "speedup": t_old / t_new,

@@ -84,12 +84,11 @@ def test_zero_phase_reference_reaches_its_bound(plant):
         zero_phase_lowpass_ref(3, 0.3, taps, 1.0)  # d < taps - 1: not causal
 
 
-def test_schur_response_is_freqresp_schur_bit_for_bit_and_close_to_the_lu_solve():
-    """The invert stage's Schur-form evaluation (LAPACK ZTRTRS called directly) returns exactly
-    the array of lti.freqresp_schur (scipy's solve_triangular), and agrees with the LU solve of
-    lti.freqresp; a static system returns D."""
-    from ambdesign.invert.matching import schur_response
-    from ambdesign.lti import freqresp_schur
+def test_freqresp_schur_lapack_is_scipy_bit_for_bit_and_close_to_the_lu_solve():
+    """The Schur-form evaluation with LAPACK ZTRTRS called directly returns exactly the array of
+    scipy's solve_triangular path, and agrees with the LU solve of lti.freqresp; a static
+    system returns D."""
+    from ambdesign.lti import freqresp_schur as schur_response
 
     rng = np.random.default_rng(7)
     A = rng.standard_normal((30, 30))
@@ -97,7 +96,7 @@ def test_schur_response_is_freqresp_schur_bit_for_bit_and_close_to_the_lu_solve(
     sys = (A, rng.standard_normal((30, 3)), rng.standard_normal((2, 30)), rng.standard_normal((2, 3)))
     f = np.linspace(0.0, 0.5, 257)
     got = schur_response(sys, f, 1.0)
-    np.testing.assert_array_equal(got, freqresp_schur(sys, f, 1.0))
+    np.testing.assert_array_equal(got, schur_response(sys, f, 1.0, solver="scipy"))
     np.testing.assert_allclose(got, freqresp(sys, f, 1.0), rtol=1e-9, atol=1e-12)
     D = np.eye(2)
     np.testing.assert_array_equal(schur_response(ct.ss([], [], [], D, 1.0), f[:3], 1.0), np.broadcast_to(D, (3, 2, 2)))

@@ -23,10 +23,10 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
-from ..lti import freqresp
+from ..lti import freqresp, freqresp_schur
 from ..numerics import REDUCTION_MARGIN, is_schur
 from .h2 import h2_norm, h2_right_inverse
-from .matching import (dc_blocker_ref, error_system, hinf_norm, pick_bound, right_inverse, schur_response,
+from .matching import (dc_blocker_ref, error_system, hinf_norm, pick_bound, right_inverse,
                        zero_phase_lowpass_ref)
 
 #: A zero counts as on the unit circle when ||z| - 1| is below this.
@@ -118,7 +118,7 @@ def dense_max(E: ct.StateSpace, n: int) -> float:
         max over the grid of sigma_max(E(e^{j 2 pi f dt})).
     """
     f = np.linspace(0.0, 0.5 / E.dt, n)
-    s = np.linalg.svd(schur_response(E, f, E.dt), compute_uv=False)[:, 0]
+    s = np.linalg.svd(freqresp_schur(E, f, E.dt), compute_uv=False)[:, 0]
     top = np.argsort(s)[-16:]
     return float(np.linalg.svd(freqresp(E, f[top], E.dt), compute_uv=False)[:, 0].max())
 

@@ -24,6 +24,7 @@ import numpy as np
 import scipy.linalg as sla
 import slycot
 
+from ..lti import freqresp_schur
 from ..numerics import SYNTHESIS_MARGIN, gamma_iteration, is_schur
 
 
@@ -220,50 +221,8 @@ def right_inverse(A, B, C, D, dt: float, d: int, *, eps: float = 1e-6, rtol: flo
     return res
 
 
-def schur_response(sys, f_hz, dt: float) -> np.ndarray:
-    """The frequency response of :func:`ambdesign.lti.freqresp_schur` (one complex Schur form
-    A = Z T Z^H, a triangular solve per frequency, O(n^2) per point), bit for bit, with the
-    triangular solve handed to LAPACK (ZTRTRS) directly: scipy's ``solve_triangular`` spends
-    more in its argument checks than in the solve on these 20-200-state systems (the invert
-    stage makes some 37 000 of them).  The call is the one ``solve_triangular`` makes for a
-    C-ordered matrix (the transposed, lower-triangular system), so the result is identical.
-
-    Parameters
-    ----------
-    sys : StateSpace or (A, B, C, D)
-        The system, sample time ``dt`` (s).
-    f_hz : (F,) array_like
-        Frequencies (Hz).
-
-    Returns
-    -------
-    (F, ny, nu) complex array
-    """
-    from ..lti import _balanced
-
-    z, out, bal = _balanced(sys, f_hz, dt)
-    if bal is None:
-        return out
-    Ab, Bb, Cb, D = bal
-    n = Ab.shape[0]
-    T, Z = sla.schur(Ab.astype(complex), output="complex")
-    Bt = Z.conj().T @ Bb
-    Ct = Cb @ Z
-    Mt = (-T).T  # (zI - T)^T, Fortran-ordered, its diagonal set per frequency
-    diag = np.diagonal(Mt).copy()
-    idx = np.diag_indices(n)
-    trtrs = sla.lapack.get_lapack_funcs("trtrs", (Mt, Bt))
-    for k, zk in enumerate(z):
-        Mt[idx] = diag + zk
-        x, info = trtrs(Mt, Bt, lower=1, trans=1)
-        if info > 0:
-            raise np.linalg.LinAlgError(f"singular matrix: resolution failed at diagonal {info - 1}")
-        out[k] = Ct @ x + D
-    return out
-
-
 def _grid_norm(E: ct.StateSpace, f: np.ndarray) -> float:
-    return float(np.linalg.svd(schur_response(E, f, E.dt), compute_uv=False)[:, 0].max())
+    return float(np.linalg.svd(freqresp_schur(E, f, E.dt), compute_uv=False)[:, 0].max())
 
 
 def _reduce(G, F, d, limit, ref=None):
