@@ -40,7 +40,7 @@ def test_degenerate_pairs_merge():
 def test_drift_is_the_largest_whirl_split_over_the_cells():
     m0 = modal([1000.0, 1000.5, 2000.0, 2001.0])
     ms = modal([920.0, 1090.0, 1850.0, 2170.0])
-    d = measured_drift(m0, ms, DT, 500.0, 500.0, 0.1)
+    d = measured_drift(m0, ms, DT, 500.0, 500.0)
     f0 = np.array([1000.25, 2000.5])
     expect = max(abs(920 - f0[0]) / f0[0], abs(1090 - f0[0]) / f0[0], abs(1850 - f0[1]) / f0[1],
                  abs(2170 - f0[1]) / f0[1])
@@ -56,17 +56,15 @@ def test_a_mode_beyond_the_last_cell_is_not_a_whirl_of_it():
     2 x 2000 Hz lies outside the last cell (1000..2000 Hz: half-width a factor sqrt(2))."""
     m0 = modal([1000.0, 2000.0])
     ms = modal([960.0, 1040.0, 1950.0, 2060.0, 4000.0])
-    d = measured_drift(m0, ms, DT, 500.0, 500.0, 0.1)
+    d = measured_drift(m0, ms, DT, 500.0, 500.0)
     assert d.fraction == pytest.approx(0.04, rel=1e-9)
 
 
-def test_drift_scales_to_the_top_speed_and_falls_back_to_the_recipe():
+def test_drift_scales_to_the_top_speed_and_is_zero_without_modes():
     m0, ms = modal([1000.0]), modal([950.0, 1050.0])
-    assert measured_drift(m0, ms, DT, 250.0, 500.0, 0.1).fraction == pytest.approx(0.10, rel=1e-9)
-    assert measured_drift(m0, ms, DT, 500.0, 400.0, 0.1).fraction == pytest.approx(0.05, rel=1e-9)
-    none = measured_drift(m0, None, DT, float("nan"), 500.0, 0.123)
-    assert (none.rule, none.fraction) == ("recipe", 0.123)
-    no_modes = measured_drift(modal([100.0]), ms, DT, 500.0, 500.0, 0.07)
+    assert measured_drift(m0, ms, DT, 250.0, 500.0).fraction == pytest.approx(0.10, rel=1e-9)
+    assert measured_drift(m0, ms, DT, 500.0, 400.0).fraction == pytest.approx(0.05, rel=1e-9)
+    no_modes = measured_drift(modal([100.0]), ms, DT, 500.0, 500.0)
     assert (no_modes.rule, no_modes.fraction) == ("no_flexible_mode", 0.0)
 
 

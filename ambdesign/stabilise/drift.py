@@ -105,31 +105,25 @@ def pair_modes(f_hz: np.ndarray, tol: float = PAIR_TOL) -> np.ndarray:
     return np.array([np.mean(c) for c in out])
 
 
-def measured_drift(model: tuple, model_at_speed: tuple | None, dt: float, speed_hz: float, top_speed_hz: float,
-                   recipe_fraction: float) -> Drift:
+def measured_drift(model: tuple, model_at_speed: tuple, dt: float, speed_hz: float, top_speed_hz: float) -> Drift:
     """The drift fraction of the flexible modes between standstill and the top speed.
 
     Parameters
     ----------
-    model, model_at_speed : tuple (A, B, C, D) or None
-        The identified discrete models at standstill and at ``speed_hz`` (sample time ``dt``, s).
+    model, model_at_speed : tuple (A, B, C, D)
+        The identified discrete models at standstill and at ``speed_hz`` > 0 (sample time ``dt``, s).
     speed_hz : float
         Speed of the record the model at speed came from (Hz).
     top_speed_hz : float
         The recipe's top speed (Hz); the drift is scaled by ``top_speed_hz / speed_hz`` when larger.
-    recipe_fraction : float
-        Returned (rule ``"recipe"``) when there is no model at speed; 0 (rule
-        ``"no_flexible_mode"``) when either model has no flexible mode in the band.
-
     Returns
     -------
     Drift
         ``fraction = scale * max_k max_{f in cell k} |f - f0_k| / f0_k``, with the cell of f0_k
         the log-frequency interval between the geometric midpoints to its neighbours (the outer
-        cells as wide, on their open side, as their inner half-width).
+        cells as wide, on their open side, as their inner half-width); 0 (rule
+        ``"no_flexible_mode"``) when either model has no flexible mode in the band.
     """
-    if model_at_speed is None or not speed_hz > 0:
-        return Drift(float(recipe_fraction), "recipe")
     f0 = pair_modes(flexible_modes_hz(model[0], dt))
     fs = flexible_modes_hz(model_at_speed[0], dt)
     if not len(f0) or not len(fs):
@@ -177,4 +171,4 @@ def choose(setting, model: tuple, model_at_speed: tuple | None, dt: float, speed
                 f"speed, but identify.h5 has none while the recipe spins to {top_speed_hz:g} Hz; record a PRBS at "
                 "speed (plant.prbs_at_speed) or set stabilise.mode_shift_fraction to a number (e.g. 0.1)")
         return Drift(0.0, "no_spin")
-    return measured_drift(model, model_at_speed, dt, speed_hz, top_speed_hz, float("nan"))
+    return measured_drift(model, model_at_speed, dt, speed_hz, top_speed_hz)
