@@ -324,6 +324,23 @@ def initial_state(sp: Spindle, y_offset_m: float = 0.0) -> np.ndarray:
     return x
 
 
+@njit(cache=True, inline="always")
+def _amplifier(i_prev, u_cmd, amp_a, amp_k, u_lim, i_lim):
+    """One sample of a coil's current amplifier: the held command saturated at +-u_lim (V), the
+    first-order current loop i+ = a i + (1 - a) k u, saturated at +-i_lim (A)."""
+    uc = u_cmd
+    if uc > u_lim:
+        uc = u_lim
+    elif uc < -u_lim:
+        uc = -u_lim
+    ia = amp_a * i_prev + (1.0 - amp_a) * amp_k * uc
+    if ia > i_lim:
+        ia = i_lim
+    elif ia < -i_lim:
+        ia = -i_lim
+    return ia
+
+
 @njit(cache=True)
 def _mt(f, hdr):
     """Modal table header: (grid step, grid count, largest block, record size, first record)."""
@@ -600,17 +617,7 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
         have_prev = True
         x[fo + nm] = 1.0
         for a in range(4):
-            uc = x[uo + a]
-            if uc > u_lim:
-                uc = u_lim
-            elif uc < -u_lim:
-                uc = -u_lim
-            ia = amp_a * x[io + a] + (1.0 - amp_a) * amp_k * uc
-            if ia > i_lim:
-                ia = i_lim
-            elif ia < -i_lim:
-                ia = -i_lim
-            x[io + a] = ia
+            x[io + a] = _amplifier(x[io + a], x[uo + a], amp_a, amp_k, u_lim, i_lim)
 
 
 @njit(cache=True, fastmath=False)
@@ -771,17 +778,7 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
         x[fo + nm] = 1.0
         # amplifiers (held command, saturations) and sensor low-pass
         for a in range(4):
-            uc = x[uo + a]
-            if uc > u_lim:
-                uc = u_lim
-            elif uc < -u_lim:
-                uc = -u_lim
-            ia = amp_a * x[io + a] + (1.0 - amp_a) * amp_k * uc
-            if ia > i_lim:
-                ia = i_lim
-            elif ia < -i_lim:
-                ia = -i_lim
-            x[io + a] = ia
+            x[io + a] = _amplifier(x[io + a], x[uo + a], amp_a, amp_k, u_lim, i_lim)
             q1 = 0.0
             for j in range(nm):
                 q1 += Cs[a * nm + j] * x[j]
