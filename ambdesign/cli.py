@@ -1,7 +1,8 @@
 """The ``amb`` command (typer).  Thin: load the recipe, resolve inputs, call the stage, report.
 
-User errors (bad recipe, bad data, missing/stale/corrupt artefact, failed design gate) end with a
-one-paragraph message on stderr and exit code 2; a failed verify gate exits 1.
+User errors (bad recipe, bad data, missing/stale/corrupt artefact) end with a one-paragraph
+message on stderr and exit code 2; a failed gate exits 1: a design stage refusing its safety gate
+(:class:`~ambdesign.errors.GateError`, nothing written) or a failed verify gate.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import typer
 from . import console, pipeline
 from .artefact import read_artefact
 from .artefacts import VerifyArtefact, not_applicable
-from .errors import AmbError
+from .errors import AmbError, GateError
 from .recipe import load_recipe
 from .runtime import handle_termination, pin_blas_threads, safety_net
 
@@ -47,7 +48,10 @@ OutOpt = typer.Option(Path("artefacts"), "--out", help="Folder for artefacts and
 ForceOpt = typer.Option(False, "--force", help="Re-run even when up to date; accept stale inputs.")
 
 
-def _fail(exc: Exception, code: int = 2):
+def _fail(exc: Exception, code: int | None = None):
+    """One paragraph on stderr; exit 1 for a refused safety gate, 2 for any other user error."""
+    if code is None:
+        code = 1 if isinstance(exc, GateError) else 2
     typer.echo(f"amb: error: {exc}", err=True)
     raise typer.Exit(code)
 

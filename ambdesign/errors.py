@@ -1,8 +1,9 @@
-"""User-facing errors: the CLI turns each into a one-paragraph message and exit code 2."""
+"""User-facing errors: the CLI turns each into a one-paragraph message and exit code 2, except
+:class:`GateError` (a refused safety gate), which exits 1."""
 
 
 class AmbError(Exception):
-    """A user error (bad recipe, bad data, bad artefact, failed design gate)."""
+    """A user error (bad recipe, bad data, bad artefact) or a failed design gate."""
 
 
 class RecipeError(AmbError):
@@ -18,7 +19,7 @@ class DataError(AmbError):
 
 
 class GateError(AmbError):
-    """A design failed its safety gate; nothing was written."""
+    """A design failed its safety gate; nothing was written (exit 1)."""
 
 
 class NonFiniteError(ArtefactError):

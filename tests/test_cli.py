@@ -94,6 +94,19 @@ def test_failed_gate_exits_1(tmp_path, small_chain):
     assert rep["scenarios"]["levitate"]["gates"]["final_position_error_um"]["passed"] is False
 
 
+def test_refused_design_gate_exits_1_and_writes_nothing(tmp_path, small_chain):
+    """A design stage that cannot meet its safety gate is a failed gate (exit 1), not a user error
+    (exit 2): one paragraph, the stage's refusal, and the previous artefact left as it was."""
+    rec = dict(SMALL, stabilise=dict(SMALL.get("stabilise", {}), sensitivity_gate_db=0.5))
+    rp = write_recipe(tmp_path / "g.yaml", rec)
+    shutil.copytree(small_chain[1], tmp_path / "a")
+    before = (tmp_path / "a" / "stabilise.h5").read_bytes()
+    r = runner.invoke(app, ["stabilise", str(rp), "--out", str(tmp_path / "a"), "--force"])
+    assert r.exit_code == 1, r.output
+    assert "stabilise" in r.output and "Traceback" not in r.output and "\n\n" not in r.output.strip()
+    assert (tmp_path / "a" / "stabilise.h5").read_bytes() == before
+
+
 def test_file_plant(tmp_path, spindle):
     A, B, C, D = spindle.discrete(0.0, 1e-4)
     np.savez(tmp_path / "p.npz", A=A, B=B[:, :4], C=C, D=D[:, :4], dt=1e-4)
