@@ -95,8 +95,57 @@ def _band(key: str, lo: float, hi: float, strict: bool = True):
         raise ValueError(f"{key}: upper end {hi:g} must be {rel} the lower end {lo:g} (expected (low, high))")
 
 
+def _bool_ok(tp) -> bool:
+    """Whether a field annotated ``tp`` may hold a YAML ``true``/``false``."""
+    o, a = typing.get_origin(tp), typing.get_args(tp)
+    if tp is bool or tp is typing.Any:
+        return True
+    if o is Annotated:
+        return _bool_ok(a[0])
+    if o is Literal:
+        return any(isinstance(x, bool) for x in a)
+    if o in (Union, types.UnionType):
+        return any(_bool_ok(x) for x in a)
+    return False
+
+
+def _bool_for_number(tp, v) -> bool:
+    """Whether ``v`` (or an item of it) is a bool where ``tp`` expects a number.  Pydantic's lax
+    mode takes ``true`` as 1 for int and float fields; a recipe that writes ``substeps: true`` means
+    something else, so it is refused (strict mode would also refuse the YAML lists of tuple
+    fields, hence this check instead)."""
+    o, a = typing.get_origin(tp), typing.get_args(tp)
+    if o is Annotated:
+        return _bool_for_number(a[0], v)
+    if isinstance(v, bool):
+        return not _bool_ok(tp)
+    if not isinstance(v, (list, tuple)):
+        return False
+    if o in (Union, types.UnionType):
+        seqs = [x for x in a if typing.get_origin(x) in (list, tuple)
+                or typing.get_origin(typing.get_args(x)[0] if typing.get_origin(x) is Annotated else x) in (list, tuple)]
+        return bool(seqs) and all(_bool_for_number(x, v) for x in seqs)
+    if o is list:
+        return any(_bool_for_number(a[0], x) for x in v)
+    if o is tuple:
+        items = [a[0]] * len(v) if len(a) == 2 and a[1] is Ellipsis else list(a)
+        return any(_bool_for_number(t, x) for t, x in zip(items, v))
+    return False
+
+
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_bool_numbers(cls, data):
+        if isinstance(data, dict):
+            for k, v in data.items():
+                fi = cls.model_fields.get(k) if isinstance(k, str) else None
+                if fi is not None and _bool_for_number(fi.annotation, v):
+                    raise ValueError(f"{k}: expected a number, got {v!r} (YAML true/false is not a number here; "
+                                     "write the value, e.g. 1 or 0.5)")
+        return data
 
 
 # ---------------------------------------------------------------- plant ----------------------

@@ -168,6 +168,12 @@ VALUES = {
     "unknown_controller_kind": ("experiment.controller", {"kind": "fuzzy"}, "fuzzy"),
     "unknown_scenario_kind": ("verify.scenarios", [{"kind": "earthquake"}], "earthquake"),
     "float_for_int": ("identify.na", 2.5, "na"),
+    # YAML true/false where a number is expected (pydantic's lax mode would read them as 1/0)
+    "bool_for_int": ("identify.na", True, "na"),
+    "bool_for_float": ("stabilise.sensitivity_gate_db", True, "sensitivity_gate_db"),
+    "bool_in_tuple": ("identify.frd_band_hz", [True, 100.0], "frd_band_hz"),
+    "bool_in_list": ("invert.delays", [1, False], "delays"),
+    "bool_for_seed": ("experiment.prbs.seed", True, "expected a number"),
     "string_for_list": ("invert.delays", "1,3,5", "delays"),
     "null_section": ("identify", None, "identify"),
     "dt_zero": ("dt_s", 0.0, "dt_s"),
