@@ -11,7 +11,8 @@ Layout (any HDF5 or MATLAB user can read it):
 
 Integrity and content keys (root attrs ``content_sha256``, ``files_read``; dataset attr
 ``sha256``): every dataset carries the sha256 of its value (dtype, shape, bytes) and a read
-refuses a dataset whose value no longer matches it (a flipped byte).  The *content digest* of an
+refuses a dataset whose value no longer matches it (a flipped byte), and an artefact whose content
+digest no longer matches its recorded ``content_sha256`` (an edited attribute).  The *content digest* of an
 artefact (:func:`content_digest`) hashes the dataset digests, the group and root attributes
 except the volatile ones (``created_utc``, versions, ``input_paths``) and leaves out wall-clock
 timings (metrics named ``*_seconds``): a byte-identical re-run has the same content digest, so
@@ -591,6 +592,12 @@ def read_artefact(
 
             f.visititems(visit)
             art.digest = _tree_digest(f, known)
+            stored = attrs.get("content_sha256")
+            if stored is not None and stored != art.digest:  # each dataset passed: an attribute or the set changed
+                raise ArtefactError(
+                    f"{path}: its content (an attribute, or which datasets it holds) changed after it was written "
+                    f"(content digest {art.digest[:12]}, recorded {str(stored)[:12]}); re-run the stage that writes "
+                    f"{path.name}")
     except ArtefactError:
         raise
     except (OSError, KeyError, ValueError, TypeError) as exc:

@@ -152,10 +152,32 @@ def test_verify_inputs_stale_after_gate_tightened(stage_chain, tmp_path):
 
 def test_input_changed_on_disk(chain):
     rp, out = chain
-    with h5py.File(out / "plant.h5", "a") as f:
-        f.attrs["note"] = "touched"
+    a = PlantArtefact.read(out / "plant.h5")  # plant.h5 rewritten with other content, as a re-run would
+    with h5py.File(out / "plant.h5") as f:
+        rh = f.attrs["recipe_sha256"]
+    a.metrics = dict(a.metrics, note_touched=1.0)
+    a.write(out, recipe_sha256=rh, inputs={})
     amb("stabilise", rp, "--out", out, code=2, says=("identify.h5", "stale", "plant"))
     pipeline.check_inputs(contracts.BY_NAME["stabilise"], load_recipe(rp), out, force=True)  # --force accepts it
+
+
+@pytest.mark.parametrize("where", ["root", "system", "dataset"])
+def test_edited_attribute_refused(chain, tmp_path, where):
+    """An attribute edited after the write (a root attribute, a system's dt, a dataset's unit) changes
+    what the artefact says without touching a dataset: refused on read, naming the file."""
+    rp, out = chain
+    p = tmp_path / "plant.h5"
+    shutil.copy(out / "plant.h5", p)
+    with h5py.File(p, "a") as f:
+        if where == "root":
+            f.attrs["note"] = "touched"
+        elif where == "system":
+            g = f["systems"][next(iter(f["systems"]))]
+            g.attrs["dt"] = 2 * float(g.attrs["dt"])
+        else:
+            f["metrics"][next(iter(f["metrics"]))].attrs["unit"] = "furlong"
+    with pytest.raises(ArtefactError, match=r"plant.h5: its content .* changed after it was written"):
+        PlantArtefact.read(p)
 
 
 def test_identical_rerun_keeps_downstream_current(chain):

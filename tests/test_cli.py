@@ -10,6 +10,7 @@ import numpy as np
 import scipy.io
 from typer.testing import CliRunner
 
+from ambdesign.artefact import _tree_digest
 from ambdesign.cli import app
 from conftest import ROOT, SMALL, write_recipe
 
@@ -74,8 +75,9 @@ def test_run_show_export_and_skip(tmp_path, small_chain):
     assert json.loads((out / "plant.json").read_text())["schema"] == "ambdesign.plant"
     assert runner.invoke(app, ["export", str(out / "plant.h5"), "--format", "xls"]).exit_code == 2
     # a changed plant.h5 makes the inputs of verify stale: refused, unless --force
-    with h5py.File(out / "plant.h5", "a") as f:
+    with h5py.File(out / "plant.h5", "a") as f:  # other content, re-signed as a re-run of the plant stage would
         f.attrs["note"] = "touched"
+        f.attrs["content_sha256"] = _tree_digest(f)
     p = amb("verify", rp, "--out", out)
     assert p.returncode == 2 and "stale" in p.stderr and "plant.h5" in p.stderr
     assert amb("verify", rp, "--out", out, "--force").returncode == 0

@@ -155,10 +155,13 @@ def test_missing_and_stale_artefacts_are_named(chain, tmp_path):
     # stale / other recipe: stabilise.h5 is not the one the later stages were made from
     import h5py
 
+    from ambdesign.artefact import _tree_digest
+
     dd = tmp_path / "stale"
     shutil.copytree(d, dd)
     with h5py.File(dd / "stabilise.h5", "a") as f:  # other content (the creation time alone is no change)
         f.attrs["controller_convention"] = "edited"
+        f.attrs["content_sha256"] = _tree_digest(f)  # re-signed: a rewrite, not a damaged file
     with pytest.raises(ArtefactError, match="stale or from another recipe"):
         deploy_command(dd, tmp_path / "o", "double")
 

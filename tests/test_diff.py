@@ -7,6 +7,7 @@ import shutil
 import h5py
 import pytest
 
+from ambdesign.artefact import _tree_digest
 from ambdesign.errors import AmbError
 from ambdesign.report.cli import diff_command
 
@@ -22,11 +23,13 @@ def runs(small_chain, tmp_path_factory):
         name = next(k for k in gates if "sensitivity" in k)
         gates[name]["value"] *= 1.05
         f.attrs["gates"] = json.dumps(gates)
+        f.attrs["content_sha256"] = _tree_digest(f)  # re-signed as a stage writing these gates would
     with h5py.File(b / "plant.h5", "a") as f:
         g = json.loads(f.attrs["gates"])
         first = next(iter(g))
         g[first]["value"] = g[first]["limit"] * 2.0 if g[first]["op"] in ("<", "<=") else -abs(g[first]["limit"])
         f.attrs["gates"] = json.dumps(g)
+        f.attrs["content_sha256"] = _tree_digest(f)
     return a, b, f"stabilise.{name}", f"plant.{first}"
 
 

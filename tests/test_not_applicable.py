@@ -127,8 +127,10 @@ def test_afc_reads_an_absent_invert_error_as_not_applicable(small_chain, tmp_pat
     shutil.copytree(small_chain[1], d)
     inv = InvertArtefact.read(d / "invert.h5", force=True)
     dd = int(inv.delays[-1])
-    with h5py.File(d / "invert.h5", "r+") as f:
-        del f[f"metrics/{InvertArtefact.error_metric(dd)}"]
+    with h5py.File(d / "invert.h5") as f:
+        rh = f.attrs["recipe_sha256"]
+    inv.metrics = {k: v for k, v in inv.metrics.items() if k != InvertArtefact.error_metric(dd)}
+    inv.write(d, recipe_sha256=rh, inputs={s: d / f"{s}.h5" for s in ("stabilise", "identify")})
     recipe = load_recipe(small_chain[0])
     ctx = SimpleNamespace(recipe=recipe, input_files={s: d / f"{s}.h5" for s in ("stabilise", "invert", "identify")})
     inp = st._read_inputs(ctx)
