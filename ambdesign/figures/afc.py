@@ -97,3 +97,45 @@ def chirp(path: Path, ch, speeds_hz, p_design, mu: float, d: int, name: str) -> 
     fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: Theorem 5 against the simulated chirp IAFC",
                                              "thesis ch. 5.7, Theorem 5")))
     return _save(fig, path)
+
+
+def ideal_inverse(path: Path, loci, name: str) -> Path:
+    """Thesis Fig. 6.3: the dominant closed-loop pole of the real-sine IAFC (6.19) against the gain
+    with ideal inversion, G F_R = 1 (E = 0, d = 0), one panel per tone set (single tone, then the
+    multi-tone sets), one curve per fundamental; Corollary 3 (5.35)'s first-order line
+    |z| = 1 - mu / 2 beside them.  Top row |z| (the thesis's axes), bottom row 1 - |z| on log
+    axes, where the rate -1/2 is the line mu / 2; ``loci`` an :class:`ambdesign.afc.ideal.IdealLoci`."""
+    names = list(loci.poles)
+    fig, axes = plt.subplots(2, len(names), figsize=(5.2 * len(names), 8), squeeze=False)
+    mus = loci.mus
+    for j, pname in enumerate(names):
+        hs = loci.harmonics[pname]
+        tones = " + ".join("f" if h == 1 else f"{h}f" for h in hs)
+        top, bot = axes[0, j], axes[1, j]
+        for k, s in enumerate(loci.speeds_hz):
+            p = loci.poles[pname][k]
+            lab = f"f = {s:.3g} Hz (w = {2 * np.pi * s * loci.dt:.3g} rad/sample)"
+            top.plot(mus, p, lw=1.2, label=lab)
+            bot.loglog(mus, np.where(p < 1, 1 - p, np.nan), lw=1.2, label=lab)  # unstable (|z| >= 1): not drawn
+        top.plot(mus, loci.corollary3, "k--", lw=1.0, label="Corollary 3 (5.35): 1 - mu/2")
+        bot.loglog(mus, mus / 2, "k--", lw=1.0, label="Corollary 3 (5.35): mu/2")
+        if len(hs) == 1:
+            top.plot(mus, np.sqrt(1 - mus), ":", color="0.4", lw=1.0, label="sqrt(1 - mu): complex pair, exact")
+        top.axhline(1.0, color="r", lw=0.6)
+        top.set_xlim(0, mus[-1])
+        top.set_ylim(0, 1.1)
+        top.set_title(f"({'abc'[j]}) {pname}: tones {tones}", fontsize=9)
+        top.set_xlabel("adaptation gain mu")
+        top.set_ylabel("dominant closed-loop pole |z|")
+        bot.set_ylim(1e-5, 2)
+        bot.minorticks_off()  # decade ticks only: the minor ticks of six log axes cost a second to lay out
+        bot.set_xlabel("adaptation gain mu")
+        bot.set_ylabel("1 - |z| (convergence per sample)")
+        bot.set_title(f"({'abc'[j]}) {pname}, log axes: the rate -1/2 at small mu", fontsize=9)
+        for ax in (top, bot):
+            ax.grid(True, lw=0.3)
+        top.legend(fontsize=6.5, loc="lower left")
+        bot.text(0.03, 0.04, "colours as above; dashed: Corollary 3, mu/2", transform=bot.transAxes, fontsize=7, color="0.3")
+    title = f"{name}: dominant IAFC pole against the gain with ideal inversion G F_R = 1 (E = 0, d = {loci.d}), real sines"
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title, "thesis Fig. 6.3, Corollary 3 (eq. 5.35)")))
+    return _save(fig, path)

@@ -4,6 +4,7 @@ is shown, the thesis figure is its subtitle (:func:`ambdesign.figures.suptitle`)
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +43,71 @@ def error_frequency(path: Path, f_hz: np.ndarray, sv_by_method: dict, name: str)
                    curves=[(f"d = {d}", sv, None) for d, sv in cs], ylabel="dB") for meth, cs in sv_by_method.items()]
     return magnitude_panels(path, f_hz, panels, f"{name}: model-matching error E = z^-d I - G_ur1 F_R over frequency",
                             "thesis Fig. 6.9")
+
+
+#: what each method's filter minimises (eqs. 5.36, 5.37)
+_METHOD = {"hinf": "H-infinity", "h2": "H2"}
+
+
+def _missing(rows: dict, cfg: int, meth: str, delays) -> list[str]:
+    """The delays of configuration ``cfg`` with no stable ``meth`` filter, grouped by the reason."""
+    why = {}
+    for d in delays:
+        r = rows.get((cfg, d), {})
+        w = r.get(f"{meth}_note") or ("the H2 optimum F_R is unstable"
+                                      if meth == "h2" and r.get("h2_filter_stable") == 0 else "no filter")
+        why.setdefault(w, []).append(str(d))
+    return [textwrap.fill(f"d = {', '.join(ds)}: {w}", 62) for w, ds in why.items()]
+
+
+def error_frequency_config2(path: Path, errs, rows: dict, delays, name: str) -> Path:
+    """Thesis Fig. 6.8: sigma_max of the model-matching error E = R I - G_ur2 F_R (eq. 5.38) over
+    frequency in configuration 2 (the AFC at the plant input), one panel per method, one curve per
+    delay with a stable filter; the delays without one are listed with the reason (G_ur2(1) = 0:
+    with M = 1 no H-infinity optimum exists).  ``errs`` a :class:`ambdesign.invert.frequency.ConfigErrors`
+    of configuration 2, ``rows`` the design's table rows, (config, d) -> dict."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8), sharex=True, sharey=True)
+    f = errs.f_hz
+    for ax, meth in zip(axes, ("hinf", "h2")):
+        cs = errs.splits[meth]
+        for k, (d, s) in enumerate(cs):
+            ax.semilogx(f, 20 * np.log10(s.full), label=f"d = {d}", lw=max(1.4 - 0.2 * k, 0.7))
+        ax.axhline(0.0, color="r", lw=0.8, ls="--", label="0 dB: ||E|| = 1 (Remark 6)")
+        have = {d for d, _ in cs}
+        miss = _missing(rows, 2, meth, [d for d in delays if d not in have])
+        if miss:
+            ax.text(0.03, 0.03, "no stable filter for\n" + "\n".join(miss), transform=ax.transAxes, fontsize=7,
+                    va="bottom", color="0.2", bbox=dict(fc="white", ec="0.7", lw=0.5))
+        ax.set_xlim(f[0], f[-1])
+        ax.set_xscale("log")
+        if not any(errs.splits.values()):
+            ax.set_ylim(-30, 10)  # nothing to draw: the 0 dB line and the reasons only
+        ref, note = errs.references[meth]
+        ax.set_title(f"configuration 2, {_METHOD[meth]}: E = {ref} I - G_ur2 F_R" + (f" ({note})" if note else ""), fontsize=9)
+        ax.set_xlabel("frequency (Hz)")
+        ax.set_ylabel("max singular value of E (dB)")
+        ax.grid(True, which="both", lw=0.3)
+        ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: model-matching error over frequency, configuration 2 "
+                                             "(AFC at the plant input), identified model", "thesis Fig. 6.8")))
+    return _save(fig, path)
+
+
+def error_split(path: Path, errs, method: str, cfg: int, name: str) -> Path:
+    """Thesis Fig. 6.12 (Corollary 5): sigma_max of E = R I - G F_R (eq. 5.38) over frequency, and
+    split into its diagonal (max_i |E_ii|, what the channel-by-channel analysis of Corollary 5 sees)
+    and its off-diagonal part (sigma_max(E - diag E), the coupling), one curve per delay, for the
+    recipe's configuration and method; ``errs`` a :class:`ambdesign.invert.frequency.ConfigErrors`."""
+    rows = errs.splits[method]
+    panels = [dict(title=f"{what}", curves=[(f"d = {d}", getattr(s, part), None) for d, s in rows], ylabel=ylab)
+              for what, part, ylab in (("whole E: sigma_max(E)", "full", "max singular value of E (dB)"),
+                                       ("diagonal: max_i |E_ii|", "diagonal", "max singular value of diag E (dB)"),
+                                       ("off-diagonal: sigma_max(E - diag E)", "off_diagonal",
+                                        "max singular value of E - diag E (dB)"))]
+    return magnitude_panels(path, errs.f_hz, panels,
+                            f"{name}: model-matching error E = {errs.references[method][0]} I - G_ur{cfg} F_R split into "
+                            f"diagonal and off-diagonal, configuration {cfg}, {_METHOD[method]}, identified model",
+                            "thesis Fig. 6.12, Corollary 5")
 
 
 def dobc_estimation_error(path: Path, f_hz: np.ndarray, maps: dict, tones_hz, name: str) -> Path:

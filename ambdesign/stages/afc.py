@@ -18,6 +18,7 @@ import control as ct
 import numpy as np
 
 from ..afc.design import chirp_analysis, convergence_curves, design_iafc, pole_at_speed, range_checks
+from ..afc.ideal import ideal_loci
 from ..afc.sim import closed_loop, lqgi_with_r1
 from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
 from ..artefact import System
@@ -29,6 +30,8 @@ from ..recipe import BenchPlant, FEPlant, Recipe
 from .context import StageContext
 
 THESIS = {"d": 10, "mu_single": 0.04, "mu_double": 0.02}
+#: the tone sets of Fig. 6.3 (harmonics of the spin speed): single tone, and two multi-tone sets
+IDEAL_TONES = {"single tone": (1,), "double tone": (1, 2), "triple tone": (1, 2, 3)}
 
 
 @dataclass
@@ -100,6 +103,8 @@ def run(ctx: StageContext) -> Path:
     fig.dominant_pole(ctx.figures / "afc_dominant_pole.png", curves, des, ctx.recipe.name)
     fig.inverse_diagonal(ctx.figures / "afc_inverse_diagonal.png", curves.f_hz, curves.diagonal, ctx.recipe.name)
     fig.chirp(ctx.figures / "afc_chirp.png", ch, des.speeds_hz, des.single.p_by_speed, mu, d, ctx.recipe.name)
+    fig.ideal_inverse(ctx.figures / "afc_ideal_inverse.png", ideal_loci(spec.speed_min_hz, vmax, dt, IDEAL_TONES),
+                      ctx.recipe.name)  # Fig. 6.3: the E = 0 reference, Corollary 3
     return _write(ctx, inp, des, chk, rig, ch, Kr1, vmax, seconds, gates)
 
 

@@ -30,7 +30,8 @@ from ..artefacts import (DetectArtefact, IdentifyArtefact, InvertArtefact, Plant
                          metric_or_na, truth_label)
 from ..figures import invert as fig
 from ..invert import dobc as db
-from ..invert.design import TABLE_COLUMNS, InversionOptions, design_inversions, error_curves
+from ..invert.design import TABLE_COLUMNS, InversionOptions, design_inversions
+from ..invert.frequency import config_errors
 from ..gates import GateBook
 from ..numerics import spectral_radius
 from .context import StageContext
@@ -151,10 +152,14 @@ def _why(res: DOBCResult) -> str:
 
 
 def _figures(ctx: StageContext, design, stab: StabiliseArtefact, delays):
-    fig.error_vs_delay(ctx.figures / "invert_error_vs_delay.png", design.rows, delays, ctx.recipe.name)
-    S = stab.G_r1  # singular values of E over frequency for each delay, configuration 1, H-inf vs H2
-    f, sv = error_curves(ct.ss(S.A, S.B, S.C[:4], S.D[:4], S.dt), design.filters, delays)
-    fig.error_frequency(ctx.figures / "invert_error_frequency.png", f, sv, ctx.recipe.name)
+    name, spec, opt = ctx.recipe.name, ctx.recipe.invert, InversionOptions.of(ctx.recipe.invert)
+    fig.error_vs_delay(ctx.figures / "invert_error_vs_delay.png", design.rows, delays, name)
+    # E over frequency for each delay from the identified G_ur1 / G_ur2 and the filters, H-inf vs H2
+    err = {c: config_errors(ct.ss(S.A, S.B, S.C[:4], S.D[:4], S.dt), design.filters, delays, c, opt)
+           for c, S in ((1, stab.G_r1), (2, stab.G_r2))}
+    fig.error_frequency(ctx.figures / "invert_error_frequency.png", err[1].f_hz, err[1].sv(), name)
+    fig.error_frequency_config2(ctx.figures / "invert_error_frequency_config2.png", err[2], design.rows, delays, name)
+    fig.error_split(ctx.figures / "invert_error_split.png", err[spec.configuration], spec.method, spec.configuration, name)
 
 
 def _metrics(spec, design) -> dict:
