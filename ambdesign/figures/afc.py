@@ -1,5 +1,6 @@
 """Figures of the ``afc`` stage: IAFC convergence with the actual inversion error (Figs. 5.5, 6.4-6.7,
-6.10), the diagonal of G F_R z^d (Figs. 6.13, 6.14) and the chirp analysis of ch. 5.7."""
+6.10), the diagonal of G F_R z^d (Figs. 6.13, 6.14), the chirp analysis of ch. 5.7 and the ideal
+inverse's dominant pole (Fig. 6.3)."""
 
 from __future__ import annotations
 

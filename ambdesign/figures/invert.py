@@ -1,5 +1,5 @@
 """Figures of the ``invert`` stage: the model-matching error against the delay and over frequency
-(Figs. 6.8, 6.9) and the DOBC's estimation error and state count (Fig. 4.9).  Each title says what
+(Figs. 6.8, 6.9), split into diagonal and off-diagonal (Fig. 6.12) and the DOBC's estimation error and state count (Fig. 4.9).  Each title says what
 is shown, the thesis figure is its subtitle (:func:`ambdesign.figures.suptitle`)."""
 
 from __future__ import annotations

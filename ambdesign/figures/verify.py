@@ -81,6 +81,73 @@ def _decay_axes(ax, s: dict):
     ax.set_ylabel("synchronous |u| (V)")
 
 
+#: how the runs of a spin scenario are named in the figures
+RUN_LABELS = {"lqgi": "LQGi alone", "iafc": "LQGi + single-tone IAFC", "iafc_double": "LQGi + double-tone IAFC"}
+
+
+def run_label(k: str) -> str:
+    return RUN_LABELS.get(k, f"LQGi + {k}")
+
+
+def spin_traces(path: Path, s: dict, sc) -> Path:
+    """Thesis Figs. 6.16/6.17: the rotor position y of each sensor (um) and the control command u
+    of each channel (V) over the spin-up, hold and spin-down, LQGi alone (grey, drawn first) and
+    LQGi + single-tone IAFC (blue, on top: grey shows where LQGi alone moves more), with the speed
+    profile on top.  Each trace is the
+    band between its smallest and largest sample per window (``t_env``, ``{run}_{y,u}_{lo,hi}`` of
+    :func:`ambdesign.verify.afc_scenarios.trace_envelopes`): what a plot of every sample shows."""
+    runs = [k[: -len("_y_lo")] for k in s if k.endswith("_y_lo")]
+    fig = plt.figure(figsize=(13, 11))
+    gs = fig.add_gridspec(5, 2, height_ratios=[0.55, 1, 1, 1, 1])
+    ax_sp = fig.add_subplot(gs[0, :])
+    ax_sp.plot(s["t"], s["speed"], "k-", lw=1.0)
+    ax_sp.set_ylabel("speed (Hz)")
+    ax_sp.set_title(f"speed profile: ramp to {sc.speed_hz:g} Hz, hold, ramp down", fontsize=9)
+    ax_sp.grid(True, lw=0.3)
+    colours = ["0.55"] + [f"C{j}" for j in (0, 3, 2, 1, 4)]
+    t = s["t_env"]
+    for col, (sig, unit, what) in enumerate((("y", "um", "rotor position"), ("u", "V", "control command"))):
+        for i in range(4):
+            ax = fig.add_subplot(gs[i + 1, col], sharex=ax_sp)
+            for j, k in enumerate(runs):
+                ax.fill_between(t, s[f"{k}_{sig}_lo"][:, i], s[f"{k}_{sig}_hi"][:, i], color=colours[j % len(colours)],
+                                alpha=0.8 if j == 0 else 0.7, lw=0, label=run_label(k), zorder=2 + j)
+            ax.set_ylabel(f"{sig}{i + 1} ({unit})")
+            ax.grid(True, lw=0.3)
+            if i == 0:
+                ax.set_title(f"{what} {sig} per {'sensor' if sig == 'y' else 'channel'} ({unit})", fontsize=9)
+                ax.legend(fontsize=7, loc="upper right")
+            if i == 3:
+                ax.set_xlabel("time (s)")
+            else:
+                ax.tick_params(labelbottom=False)
+    title = (f"{sc.name}: position y and command u, {' against '.join(run_label(k) for k in runs)}, "
+             f"truth plant, noise {sc.noise_std_um:g} um")
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title, "thesis Figs. 6.16, 6.17")))
+    return _save(fig, path)
+
+
+def spin_spectrogram_u3(path: Path, s: dict, sc, runs) -> Path:
+    """Thesis Fig. 6.22 (Fig. 6.19's layout): the short-time FFT of channel 3's control command u3
+    over the spin-up, hold and spin-down, one panel per run of ``runs`` (top single-tone, bottom
+    double-tone IAFC), on one colour scale; the 1x and 2x spin frequencies at the hold are marked
+    at the right edge.  ``s``: ``spec_t``, ``spec_f`` and ``{run}_spec_u3`` (PSD, V^2/Hz)."""
+    fig, axes = plt.subplots(len(runs), 1, figsize=(11, 3.3 * len(runs) + 0.8), sharex=True, squeeze=False)
+    for ax, k in zip(axes[:, 0], runs):
+        pcm = ax.pcolormesh(s["spec_t"], s["spec_f"], 10 * np.log10(np.maximum(s[f"{k}_spec_u3"], 1e-16)),
+                            shading="auto", vmin=-120, vmax=-20)
+        fig.colorbar(pcm, ax=ax, label="PSD of u3 (dB re 1 V^2/Hz)")
+        for h in (1, 2):
+            ax.annotate(f"{h}x spin ({h * sc.speed_hz:g} Hz)", (1.0, h * sc.speed_hz), xycoords=("axes fraction", "data"),
+                        xytext=(-4, 3), textcoords="offset points", ha="right", fontsize=7, color="w")
+        ax.set_ylabel("frequency (Hz)")
+        ax.set_title(f"channel 3 control command u3, {run_label(k)}", fontsize=9)
+    axes[-1, 0].set_xlabel("time (s)")
+    title = f"{sc.name}: short-time FFT of u3 through the ramp to {sc.speed_hz:g} Hz, truth plant, noise {sc.noise_std_um:g} um"
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title, "thesis Fig. 6.22")))
+    return _save(fig, path)
+
+
 def spin(fig_dir: Path, s: dict, sc) -> None:
     """Figs. 6.16-6.19: speed and synchronous control effort over time, PSD at constant speed,
     spectrograms of u1 (LQGi alone and IAFC), and the decay against the prediction

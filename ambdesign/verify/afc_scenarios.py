@@ -193,12 +193,44 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
             fs_, ts_, Sx = sig.spectrogram(o["u"][:, 0], fs=1 / dt, nperseg=2048, noverlap=1024)
             keep = fs_ <= 2.5 * f
             series["spec_f"], series["spec_t"], series[f"{k}_spec"] = fs_[keep], ts_, Sx[keep]
+        if sc.profile == "ramp":  # Figs. 6.16/6.17: the traces as envelopes; Fig. 6.22: u3, single against double tone
+            if k in TRACE_RUNS and all(r in runs for r in TRACE_RUNS):
+                series.update(trace_envelopes(k, o, int(round(TRACE_WINDOW_S / dt)), dt))
+            if k in SPECTROGRAM_U3_RUNS and all(r in runs for r in SPECTROGRAM_U3_RUNS):
+                fs_, _, Sx = sig.spectrogram(o["u"][:, 2], fs=1 / dt, nperseg=2048, noverlap=1024)
+                series[f"{k}_spec_u3"] = Sx[fs_ <= 2.5 * f]  # on spec_f x spec_t, the grid of the u1 spectrograms
     if sc.decay_check and "iafc" in sc.runs:
         dm, dg, dser = _decay(des, sp, K, dt, substeps, sc, f)
         metrics.update(dm)
         gates.update(dg)
         series.update(dser)
     return ScenarioResult(sc.name, gates, metrics, series)
+
+
+#: Window of the trace envelopes (s): 20 ms, a few pixels of a 16 s time axis, 10 periods at 500 Hz.
+TRACE_WINDOW_S = 0.02
+#: The runs whose traces are kept as envelopes (Figs. 6.16, 6.17: LQGi alone against LQGi + single-tone IAFC).
+TRACE_RUNS = ("lqgi", "iafc")
+#: The runs whose channel-3 command is kept as a spectrogram (Fig. 6.22), when a scenario has both.
+SPECTROGRAM_U3_RUNS = ("iafc", "iafc_double")
+
+
+def trace_envelopes(k: str, o: dict, win: int, dt: float) -> dict:
+    """The smallest and largest sample of y (um) and u (V) of run ``k`` in each window of ``win``
+    samples, per channel: a time trace as a plot of every sample shows it (Figs. 6.16, 6.17), at a
+    size verify.h5 can hold (decimating a 500 Hz tone would alias it).
+
+    Returns
+    -------
+    dict
+        ``t_env`` ((W,) window centres, s) and ``{k}_{y,u}_{lo,hi}`` ((W, 4) arrays).
+    """
+    n = (len(o["y"]) // win) * win
+    out = {"t_env": (np.arange(n // win) + 0.5) * win * dt}
+    for name in ("y", "u"):
+        x = np.asarray(o[name])[:n].reshape(n // win, win, -1)
+        out[f"{k}_{name}_lo"], out[f"{k}_{name}_hi"] = x.min(axis=1), x.max(axis=1)
+    return out
 
 
 def _decay(des, sp, K, dt, substeps, sc, f):
@@ -254,8 +286,13 @@ def _run_spin(sc, c):
 
 def _spin_figure(fig_dir, sc, res, c):
     from ..figures.verify import spin as figure
+    from ..figures.verify import spin_spectrogram_u3, spin_traces
 
     figure(fig_dir, res.series, sc)
+    if "t_env" in res.series:
+        spin_traces(fig_dir / f"verify_{sc.name}_traces.png", res.series, sc)
+    if all(f"{k}_spec_u3" in res.series for k in SPECTROGRAM_U3_RUNS):
+        spin_spectrogram_u3(fig_dir / f"verify_{sc.name}_spectrogram_u3.png", res.series, sc, SPECTROGRAM_U3_RUNS)
 
 
 def _register():
