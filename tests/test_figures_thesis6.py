@@ -109,8 +109,10 @@ def test_ideal_loci_keep_tone_sets_below_nyquist_and_refuse_a_bad_range():
     assert L.corollary3 == pytest.approx([1 - 5e-4, 1 - 5e-3])
     with pytest.raises(ValueError):
         ideal_loci(0.0, 500.0, DT, {"single": (1,)})
+    L = ideal_loci(20.0, 6000.0, DT, {"single": (1,), "double": (1, 2)}, n_speeds=2, mus=[1e-3])
+    assert L.speeds_hz[-1] == pytest.approx(4500.0) and list(L.poles) == ["single"]  # capped at 0.9 Nyquist
     with pytest.raises(ValueError):
-        ideal_loci(20.0, 6000.0, DT, {"single": (1,)})
+        ideal_loci(4600.0, 6000.0, DT, {"single": (1,)})
 
 
 def test_ideal_inverse_figure(tmp_path, kept):

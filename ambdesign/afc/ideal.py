@@ -20,6 +20,9 @@ import numpy as np
 
 from .analysis import dominant_afc_pole, iafc_matrices
 
+#: The highest fundamental of :func:`ideal_loci`, as a fraction of Nyquist.
+NYQUIST_FRACTION = 0.9
+
 
 def delay_loop(d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, C, D) of z^-d, one channel: the ideal loop G F_R (d = 0: the static gain 1)."""
@@ -92,8 +95,9 @@ def ideal_loci(speed_min_hz: float, speed_max_hz: float, dt: float, harmonics: d
     Parameters
     ----------
     speed_min_hz, speed_max_hz : float
-        The range of the fundamental (Hz), 0 < speed_min_hz < speed_max_hz < Nyquist; a tone set
-        with a harmonic of speed_max_hz at or above Nyquist is left out.
+        The range of the fundamental (Hz), 0 < speed_min_hz; the top is capped at
+        :data:`NYQUIST_FRACTION` of Nyquist, and a tone set with a harmonic of the top at or above
+        Nyquist is left out.
     dt : float
         Sample time (s).
     harmonics : dict
@@ -110,10 +114,12 @@ def ideal_loci(speed_min_hz: float, speed_max_hz: float, dt: float, harmonics: d
     IdealLoci
     """
     mus = np.geomspace(1e-4, 1.0, 100) if mus is None else np.asarray(mus, float)
-    if not 0 < speed_min_hz < speed_max_hz < 0.5 / dt:
-        raise ValueError(f"the speed range {speed_min_hz:g}-{speed_max_hz:g} Hz must lie strictly between 0 and Nyquist")
-    sp = np.geomspace(speed_min_hz, speed_max_hz, n_speeds)
-    kept = {name: hs for name, hs in harmonics.items() if max(hs) * speed_max_hz * dt < 0.5}  # tones below Nyquist
+    top = min(speed_max_hz, NYQUIST_FRACTION * 0.5 / dt)
+    if not 0 < speed_min_hz < top:
+        raise ValueError(f"the speed range {speed_min_hz:g}-{speed_max_hz:g} Hz must start above 0 and below "
+                         f"{top:g} Hz ({NYQUIST_FRACTION:g} Nyquist)")
+    sp = np.geomspace(speed_min_hz, top, n_speeds)
+    kept = {name: hs for name, hs in harmonics.items() if max(hs) * top * dt < 0.5}  # tones below Nyquist
     poles = {name: np.array([[ideal_dominant_pole(m, [2 * np.pi * h * s * dt for h in hs], d) for m in mus] for s in sp])
              for name, hs in kept.items()}
     return IdealLoci(mus, sp, kept, poles, d, dt)
