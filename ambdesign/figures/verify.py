@@ -86,6 +86,7 @@ RUN_LABELS = {"lqgi": "LQGi alone", "iafc": "LQGi + single-tone IAFC", "iafc_dou
 
 
 def run_label(k: str) -> str:
+    """The figure label of run ``k`` of a spin scenario."""
     return RUN_LABELS.get(k, f"LQGi + {k}")
 
 
@@ -93,9 +94,9 @@ def spin_traces(path: Path, s: dict, sc) -> Path:
     """Thesis Figs. 6.16/6.17: the rotor position y of each sensor (um) and the control command u
     of each channel (V) over the spin-up, hold and spin-down, LQGi alone (grey, drawn first) and
     LQGi + single-tone IAFC (blue, on top: grey shows where LQGi alone moves more), with the speed
-    profile on top.  Each trace is the
-    band between its smallest and largest sample per window (``t_env``, ``{run}_{y,u}_{lo,hi}`` of
-    :func:`ambdesign.verify.afc_scenarios.trace_envelopes`): what a plot of every sample shows."""
+    profile on top.  Each trace is the band between its smallest and largest sample per window
+    (``t_env``, ``{run}_{y,u}_{lo,hi}`` of :func:`ambdesign.verify.afc_scenarios.trace_envelopes`):
+    what a plot of every sample shows."""
     runs = [k[: -len("_y_lo")] for k in s if k.endswith("_y_lo")]
     fig = plt.figure(figsize=(13, 11))
     gs = fig.add_gridspec(5, 2, height_ratios=[0.55, 1, 1, 1, 1])
