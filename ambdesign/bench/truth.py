@@ -447,13 +447,22 @@ def spindle_output(f, hdr, x, noise, angle, y, cur, gap):
             return
         oY = _mt_offsets(n2, bm)[3]
         b = r0 + (tag - 1) * per + oY
-        for e in range(2):
-            px = 0.0
-            py = 0.0
-            for j in range(n2):
-                px += f[b + (4 + 2 * e) * n2 + j] * x[j]
-                py += f[b + (5 + 2 * e) * n2 + j] * x[j]
-            gap[e] = 1e6 * np.sqrt(px * px + py * py)
+        Yx1 = f[b + 4 * n2 : b + 5 * n2]
+        Yy1 = f[b + 5 * n2 : b + 6 * n2]
+        Yx2 = f[b + 6 * n2 : b + 7 * n2]
+        Yy2 = f[b + 7 * n2 : b + 8 * n2]
+        px1 = 0.0
+        py1 = 0.0
+        px2 = 0.0
+        py2 = 0.0
+        for j in range(n2):  # both bearings in one pass: four independent sums, each in row order
+            xj = x[j]
+            px1 += Yx1[j] * xj
+            py1 += Yy1[j] * xj
+            px2 += Yx2[j] * xj
+            py2 += Yy2[j] * xj
+        gap[0] = 1e6 * np.sqrt(px1 * px1 + py1 * py1)
+        gap[1] = 1e6 * np.sqrt(px2 * px2 + py2 * py2)
         return
     for e in range(2):
         px = 0.0
@@ -468,7 +477,13 @@ def spindle_output(f, hdr, x, noise, angle, y, cur, gap):
 def _update_modal(f, hdr, x, f_ext, om, angle, gi):
     """One sample of the spinning rotor in the block coordinates of grid speed ``gi`` (x already
     converted): the same forces and ETD-AB2 as the dense path, with the rotor propagated block
-    by block and only the rows and columns the forces need formed."""
+    by block and only the rows and columns the forces need formed.
+
+    Every vector a loop streams through is its own contiguous slice taken once per sample (the
+    force map column by column, the rotor and force-memory parts of ``x``): LLVM then vectorises
+    the per-row loops (the modal force, its slope, the copies) across rows, each row still summed
+    in the written order, so the result is bit for bit that of the indexed form, in about 70 % of
+    its time (issue 19; ``benchmarks/bench_spin_cpu.py``)."""
     h = f[0]
     n_sub = int(f[1])
     amp_a = f[2]
@@ -501,6 +516,17 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
     Y2 = Y.reshape((12, n2))
     V = f[base + oV : base + oV + 4 * n2]
     W = f[base + oW : base + oW + 10 * n2]
+    # the force map in, one contiguous column per force (bearing v/w, touchdown x/y, unbalance x/y)
+    W0 = W[0:n2]
+    W1 = W[n2 : 2 * n2]
+    W2 = W[2 * n2 : 3 * n2]
+    W3 = W[3 * n2 : 4 * n2]
+    W4 = W[4 * n2 : 5 * n2]
+    W5 = W[5 * n2 : 6 * n2]
+    W6 = W[6 * n2 : 7 * n2]
+    W7 = W[7 * n2 : 8 * n2]
+    W8 = W[8 * n2 : 9 * n2]
+    W9 = W[9 * n2 : 10 * n2]
     cz = f[base + oc : base + oc + n2]
     npair = int(f[base + onp])
     P2 = f[base + oP2 : base + oP2 + 12 * npair]
@@ -518,13 +544,15 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
     ftd = buf[3 * n2 + 4 : 3 * n2 + 8]
     qs = buf[3 * n2 + 8 : 3 * n2 + 12]
     yr = buf[3 * n2 + 12 : 3 * n2 + 24]  # bearing v/w (4), touchdown x/y (4), sensor (4) displacements
+    xr = x[:n2]  # the rotor in block coordinates
+    xz = x[ez : ez + n2]  # the modal force of the last sub-interval, in block coordinates
     for s in range(n_sub + 1):
         # every row the forces and the sensor need: one small BLAS dgemv (vectorised; numba leaves
         # the plain dot-product loops scalar without fastmath)
         if s < n_sub:
-            np.dot(Y2, x[:n2], yr)
+            np.dot(Y2, xr, yr)
         else:  # after the last sub-interval only the sensor rows
-            np.dot(Y2[8:], x[:n2], yr[8:])
+            np.dot(Y2[8:], xr, yr[8:])
         if s > 0:  # the sensor low-pass of the sub-interval just done (input: first-order hold)
             for a in range(4):
                 x[so + a] = sens_a * x[so + a] + sens_g * qs[a] + sens_r * (yr[8 + a] - qs[a]) / h
@@ -573,24 +601,30 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
         fux = fu0 * (c1 + uh2 * c2)
         fuy = fu0 * (s1 + uh2 * s2)
         # the modal force in block coordinates, and its slope (ETD-AB2 as the other paths)
+        fb0 = fb[0]
+        fb1 = fb[1]
+        fb2 = fb[2]
+        fb3 = fb[3]
         for r in range(n2):
-            uz[r] = (cz[r] + W[r] * fb[0] + W[n2 + r] * fb[1] + W[2 * n2 + r] * fb[2] + W[3 * n2 + r] * fb[3]
-                     + W[8 * n2 + r] * fux + W[9 * n2 + r] * fuy)
+            uz[r] = cz[r] + W0[r] * fb0 + W1[r] * fb1 + W2[r] * fb2 + W3[r] * fb3 + W8[r] * fux + W9[r] * fuy
         if contact:
+            t0 = ftd[0]
+            t1 = ftd[1]
+            t2 = ftd[2]
+            t3 = ftd[3]
             for r in range(n2):
-                uz[r] += (W[4 * n2 + r] * ftd[0] + W[5 * n2 + r] * ftd[1] + W[6 * n2 + r] * ftd[2]
-                          + W[7 * n2 + r] * ftd[3])
+                uz[r] += W4[r] * t0 + W5[r] * t1 + W6[r] * t2 + W7[r] * t3
         if have_prev:
             for r in range(n2):
-                sl[r] = (uz[r] - x[ez + r]) / h
+                sl[r] = (uz[r] - xz[r]) / h
         else:
             for r in range(n2):
                 sl[r] = 0.0
         for k in range(npair):  # 2x2 blocks, unrolled; coefficients 12 per block, contiguous
             r = 2 * k
             p = 12 * k
-            w0 = x[r]
-            w1 = x[r + 1]
+            w0 = xr[r]
+            w1 = xr[r + 1]
             u0 = uz[r]
             u1 = uz[r + 1]
             s0 = sl[r]
@@ -604,7 +638,7 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
             for i in range(r, r + b):
                 wn[i] = 0.0
             for c in range(b):
-                xc = x[r + c]
+                xc = xr[r + c]
                 uc = uz[r + c]
                 sc = sl[r + c]
                 for i in range(r, r + b):
@@ -612,8 +646,8 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
                     wn[i] += E[p] * xc + G[p] * uc + R[p] * sc
             r += b
         for r in range(n2):
-            x[r] = wn[r]
-            x[ez + r] = uz[r]
+            xr[r] = wn[r]
+            xz[r] = uz[r]
         have_prev = True
         x[fo + nm] = 1.0
         for a in range(4):

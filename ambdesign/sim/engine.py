@@ -31,6 +31,18 @@ def _kernel_py(n_steps, sig, exo, exo_idx, ops, blk, idx, fpar, ipar, x, spf, sp
     nops = ops.shape[0]
     nexo = exo_idx.shape[0]
     nlog = log_idx.shape[0]
+    # scratch vectors, allocated once per run rather than once per sample and block
+    nxmax = 1
+    for b in range(blk.shape[0]):
+        if blk[b, 0] > nxmax:
+            nxmax = blk[b, 0]
+    xn = np.empty(nxmax)
+    yv = np.empty(4)
+    cv = np.empty(4)
+    gv = np.empty(2)
+    nz = np.empty(4)
+    uc = np.empty(4)
+    fe = np.empty(4)
     for k in range(n_steps):
         for e in range(nexo):
             sig[exo_idx[e]] = exo[k, e]
@@ -78,10 +90,6 @@ def _kernel_py(n_steps, sig, exo, exo_idx, ops, blk, idx, fpar, ipar, x, spf, sp
             elif t == OP_SPINDLE:
                 io = ops[o, 1]  # u(4) f(4) noise(4) speed angle
                 oo = ops[o, 2]  # y(4) i(4) gap(2)
-                yv = np.empty(4)
-                cv = np.empty(4)
-                gv = np.empty(2)
-                nz = np.empty(4)
                 for r in range(4):
                     nz[r] = sig[idx[io + 8 + r]]
                 truth.spindle_output(spf, sph, spx, nz, sig[idx[io + 13]], yv, cv, gv)
@@ -104,7 +112,6 @@ def _kernel_py(n_steps, sig, exo, exo_idx, ops, blk, idx, fpar, ipar, x, spf, sp
                 ap = blk[b, 6]
                 ai = blk[b, 7]
                 bo = blk[b, 8]
-                xn = np.empty(nx)
                 for r in range(nx):
                     acc = 0.0
                     for p in range(ipar[ap + r], ipar[ap + r + 1]):
@@ -116,8 +123,6 @@ def _kernel_py(n_steps, sig, exo, exo_idx, ops, blk, idx, fpar, ipar, x, spf, sp
                     x[xo + r] = xn[r]
             elif t == OP_SPINDLE:
                 io = ops[o, 1]
-                uc = np.empty(4)
-                fe = np.empty(4)
                 for r in range(4):
                     uc[r] = sig[idx[io + r]]
                     fe[r] = sig[idx[io + 4 + r]]
