@@ -202,6 +202,33 @@ class UnbalanceSpec(Strict):
     runout_second_harmonic_ratio: NonNeg = _D("Twice-per-revolution runout relative to the first harmonic.", 0.3)
 
 
+class HousingSpec(Strict):
+    """The spindle housing on elastic mounts, and the accelerometer on it (thesis Fig. 6.18:
+    "the housing vibration was attenuated 35 dB at the spin frequency").
+
+    A rigid body per bending plane (translation and tilt) on two mounts, driven one way by the
+    reaction of the bearing and touchdown forces: the rotor's dynamics are those without a
+    housing (valid while the housing is much heavier than the rotor and its mounts much softer
+    than the bearings), so every other result is unchanged.  The accelerometer reads the mean
+    housing acceleration over each sample (an averaging ADC) in x and y (m/s^2)."""
+
+    mass_kg: Pos | None = _D(
+        "Housing mass (kg); null (the default): 10 times the rotor's mass (stator, bearings and cooling jacket of a "
+        "machine-tool spindle; the one-way coupling is then within about 10 %).", None)
+    length_m: Pos | None = _D(
+        "Housing length (m), centred on the shaft; its tilt inertia is mass * length^2 / 12 (a uniform tube); "
+        "null: the shaft's length.", None)
+    mount_positions_m: tuple[NonNeg, NonNeg] | None = _D(
+        "Axial positions of the two elastic mounts (m); null: the two ends of the housing.", None)
+    mount_frequency_hz: Pos = _D(
+        "Natural frequency of the housing's translation on its mounts (Hz); 20 Hz is the static sag of 0.6 mm "
+        "of elastomer machine mounts (f = sqrt(g / sag) / 2 pi), far below the bearings' rigid-body modes.", 20.0)
+    mount_damping_ratio: Annotated[float, Field(ge=0, lt=1)] = _D(
+        "Damping ratio of that translation (dimensionless); 0.05 is an elastomer's loss factor of 0.1 halved.", 0.05)
+    accelerometer_position_m: NonNeg | None = _D(
+        "Axial position of the accelerometer on the housing (m); null: at the front bearing (the tool end).", None)
+
+
 class SpindlePhysics(Strict):
     """Everything around the rotor: bearings, amplifiers, sensors, touchdown, disturbances."""
 
@@ -219,6 +246,9 @@ class SpindlePhysics(Strict):
                     "at-speed PRBS speed and the default afc.speed_max_hz.")
     substeps: Annotated[int, Field(ge=1, le=32)] = _D(
         "Integration substeps of the nonlinear truth simulation per control sample; more is accurate and slower.", 4)
+    housing: HousingSpec | None = _D(
+        "The housing on elastic mounts and its accelerometer (housing vibration, thesis Fig. 6.18); null: none "
+        "(the default of an FE rotor, whose housing the file does not describe).", None)
 
 
 class BenchPlant(SpindlePhysics):
@@ -226,6 +256,8 @@ class BenchPlant(SpindlePhysics):
 
     source: Literal["bench"] = _D("Plant model: bench (the built-in spindle; the default when omitted).", "bench")
     rotor: RotorSpec = _D("The rotor geometry and material.", RotorSpec())
+    housing: HousingSpec | None = _D(
+        "The bench's housing on elastic mounts and its accelerometer (thesis Fig. 6.18); null: none.", HousingSpec())
 
     @model_validator(mode="after")
     def _disk_names(self):

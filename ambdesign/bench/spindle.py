@@ -38,6 +38,79 @@ def rot45(deg: float = 45.0) -> np.ndarray:
 
 
 @dataclass
+class Housing:
+    """The spindle housing: a rigid body per bending plane on two elastic mounts, coordinates
+    q = [translation at ``centre_m``, tilt] (m, rad; the same in the x and y planes), driven one
+    way by the reaction of the bearing and touchdown forces (recipe ``plant.housing``):
+
+        M q'' + C q' + K q = sum_i [1; z_i - z_c] (-f_i),   M = diag(m, J),
+        K = sum_mounts k [[1, d], [d, d^2]],  C likewise with c,  d = z_mount - z_c.
+
+    The accelerometer at ``accelerometer_m`` reads a = [1, z_a - z_c] q''.  For a force
+    F e^{jwt} at z_f the steady state is a = -w^2 [1, z_a - z_c] (K - w^2 M + j w C)^-1 [1, z_f - z_c] F
+    (:meth:`accel_frf`; one degree of freedom: |a| = w^2 |F| / |k - m w^2 + j c w|)."""
+
+    mass_kg: float
+    inertia_kgm2: float
+    centre_m: float
+    mount_positions_m: tuple[float, float]
+    mount_stiffness_n_per_m: float  # per mount
+    mount_damping_ns_per_m: float  # per mount
+    accelerometer_m: float
+
+    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(M, C, K), 2 x 2, of one plane."""
+        M = np.diag([self.mass_kg, self.inertia_kgm2])
+        K = np.zeros((2, 2))
+        C = np.zeros((2, 2))
+        for z in self.mount_positions_m:
+            r = self.lever(z)
+            K += self.mount_stiffness_n_per_m * np.outer(r, r)
+            C += self.mount_damping_ns_per_m * np.outer(r, r)
+        return M, C, K
+
+    def lever(self, z_m: float) -> np.ndarray:
+        """[1, z - z_c]: a point's displacement from q, and a point force's generalised force."""
+        return np.array([1.0, z_m - self.centre_m])
+
+    def state_space(self) -> tuple[np.ndarray, np.ndarray]:
+        """(A, B) of one plane, state [q, q'], input the generalised force [F, moment]."""
+        M, C, K = self.matrices()
+        Mi = np.linalg.inv(M)
+        A = np.block([[np.zeros((2, 2)), np.eye(2)], [-Mi @ K, -Mi @ C]])
+        return A, np.vstack([np.zeros((2, 2)), Mi])
+
+    def accel_frf(self, f_hz, z_force_m: float) -> np.ndarray:
+        """Complex accelerometer reading per unit force (m/s^2 / N) applied to the housing at
+        ``z_force_m``, at the frequencies ``f_hz`` (steady state, closed form above)."""
+        M, C, K = self.matrices()
+        la, lf = self.lever(self.accelerometer_m), self.lever(z_force_m)
+        out = []
+        for f in np.atleast_1d(np.asarray(f_hz, float)):
+            w = 2 * np.pi * f
+            out.append(-(w**2) * la @ np.linalg.solve(K - w**2 * M + 1j * w * C, lf))
+        return np.array(out)
+
+
+def build_housing(spec, fe: RotorFE, rotor_mass_kg: float, front_bearing_m: float) -> Housing | None:
+    """The housing of recipe ``plant.housing`` (None when absent), defaults as documented there:
+    10 times the rotor's mass, the shaft's length, mounts at its ends, accelerometer at the front
+    bearing; per mount half the stiffness and damping of the translation's frequency and ratio."""
+    if spec is None:
+        return None
+    z0, z1 = float(fe.z.min()), float(fe.z.max())
+    length = float(spec.length_m or (z1 - z0))
+    centre = 0.5 * (z0 + z1)
+    m = float(spec.mass_kg or 10.0 * rotor_mass_kg)
+    mounts = tuple(spec.mount_positions_m or (centre - 0.5 * length, centre + 0.5 * length))
+    k_tot = m * (2 * np.pi * spec.mount_frequency_hz) ** 2
+    c_tot = 2 * spec.mount_damping_ratio * np.sqrt(k_tot * m)
+    za = front_bearing_m if spec.accelerometer_position_m is None else float(spec.accelerometer_position_m)
+    return Housing(mass_kg=m, inertia_kgm2=m * length**2 / 12.0, centre_m=centre, mount_positions_m=mounts,
+                   mount_stiffness_n_per_m=0.5 * k_tot, mount_damping_ns_per_m=0.5 * c_tot, accelerometer_m=za)
+
+
+@dataclass
 class Spindle:
     """Everything the linear models and the nonlinear truth simulation need."""
 
@@ -70,6 +143,7 @@ class Spindle:
     sensor_nodes: tuple[int, int]
     td_nodes: tuple[int, int]
     unb_node: int
+    housing: Housing | None = None  # one-way coupled: driven by the bearing and touchdown reactions
     T: np.ndarray = field(init=False)  # 4x4 xy -> vw for both bearings
 
     def __post_init__(self):
@@ -235,7 +309,7 @@ def _spindle(spec, fe: RotorFE, w, phi, zeta, unb_pos: float, unb_mass: float, p
     km = fmax * g0**2 / (4 * i0**2)
     ks = 4 * km * i0**2 / g0**3
     ki = 4 * km * i0 / g0**2
-    return Spindle(
+    sp = Spindle(
         fe=fe,
         w=w,
         phi=phi,
@@ -266,6 +340,8 @@ def _spindle(spec, fe: RotorFE, w, phi, zeta, unb_pos: float, unb_mass: float, p
         td_nodes=tuple(_node(fe, p, "touchdown bearing") for p in tpos),
         unb_node=_node(fe, unb_pos, "unbalance"),
     )
+    sp.housing = build_housing(getattr(spec, "housing", None), fe, sp.mass_kg, float(fe.z[sp.bearing_nodes[0]]))
+    return sp
 
 
 def _node(fe: RotorFE, position_m: float, what: str) -> int:

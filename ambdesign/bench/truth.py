@@ -280,6 +280,7 @@ def pack(sp: Spindle, dt: float, substeps: int, max_speed_hz: float = 0.0,
         "g0": sp.g0,
         "GT": gyro_table(sp, h, max_speed_hz) if max_speed_hz > 0 and gyro == "dense" else np.zeros(2),
         "MT": modal_table(sp, h, max_speed_hz) if max_speed_hz > 0 and gyro == "modal" else np.zeros(4),
+        "H": housing_coeffs(sp, h),
     }
     scal = dict(
         h=h, n_sub=substeps, amp_a=np.exp(-sp.amp_w * h), amp_k=sp.amp_k, u_lim=sp.u_lim,
@@ -290,7 +291,7 @@ def pack(sp: Spindle, dt: float, substeps: int, max_speed_hz: float = 0.0,
     f = [np.array([scal[k] for k in _SCALARS], dtype=float)]
     hdr = [len(_SCALARS)]
     off = len(_SCALARS)
-    for k in ["P", "Qvw", "Bvw", "Ctd", "Btd", "Cs", "Bu", "Gm", "fg", "km", "i0", "g0", "GT", "MT"]:
+    for k in ["P", "Qvw", "Bvw", "Ctd", "Btd", "Cs", "Bu", "Gm", "fg", "km", "i0", "g0", "GT", "MT", "H"]:
         hdr.append(off)
         f.append(np.asarray(arrays[k], dtype=float))
         off += arrays[k].size
@@ -304,8 +305,49 @@ def n_state(sp: Spindle) -> int:
     Tag 0: the rotor entries are eta, eta'.  Tag k + 1: they (and the force memory) are in the
     block coordinates of grid speed k of :func:`modal_table` (a run that ends spinning leaves
     them so; the next run converts them when its speed differs, :func:`physical_state` on
-    request)."""
+    request).  Last the housing (:func:`housing_offset`; zeros when the spindle has none):
+    [q, q'] of the x plane and of the y plane (4 each), its generalised force of the last
+    sub-interval (x: force, moment; y: force, moment), the accelerometer (x, y; m/s^2)."""
+    return 5 * sp.nm + 28
+
+
+def housing_offset(sp: Spindle) -> int:
+    """Index of the housing's first entry in the state (:func:`n_state`)."""
     return 5 * sp.nm + 14
+
+
+def housing_coeffs(sp: Spindle, h: float) -> np.ndarray:
+    """The housing's record for the kernel: [present, z_a - z_c, Phi (4x4), Gamma0 (4x2),
+    Gamma1 (4x2), force map (4x8)], or [0] without a housing.
+
+    Per plane, over a sub-interval h under a generalised force varying linearly in time
+    (g0 + g1 t, the rotor's ETD-AB2 extrapolation): [q, q'](h) = Phi [q, q'] + Gamma0 g0 +
+    Gamma1 g1, exact (:func:`_mode_coeffs`' augmented exponential of
+    :meth:`Housing.state_space`).  The force map takes [bearing forces on the rotor along v/w
+    (4), touchdown forces on the rotor x1 y1 x2 y2 (4)] to the housing's generalised forces
+    [F_x, M_x, F_y, M_y]: the reactions (opposite sign) at the bearings and touchdown bearings."""
+    hs = sp.housing
+    if hs is None:
+        return np.zeros(1)
+    A, B = hs.state_space()
+    M = np.zeros((8, 8))
+    M[:4, :4] = A
+    M[:4, 4:6] = B
+    M[4:6, 6:8] = np.eye(2)
+    E = sla.expm(M * h)
+    R = sp.T[:2, :2]  # v/w components from x/y: f_xy = R^T f_vw
+    Hin = np.zeros((4, 8))
+    for b, node in enumerate(sp.bearing_nodes):
+        lev = hs.lever(float(sp.fe.z[node]))
+        for p in range(2):  # plane x (p = 0) and y (p = 1)
+            Hin[2 * p : 2 * p + 2, 2 * b] = -lev * R[0, p]  # f_p from f_v
+            Hin[2 * p : 2 * p + 2, 2 * b + 1] = -lev * R[1, p]  # f_p from f_w
+    for e, node in enumerate(sp.td_nodes):
+        lev = hs.lever(float(sp.fe.z[node]))
+        for p in range(2):
+            Hin[2 * p : 2 * p + 2, 4 + 2 * e + p] = -lev
+    return np.concatenate([[1.0, hs.accelerometer_m - hs.centre_m], E[:4, :4].ravel(), E[:4, 4:6].ravel(),
+                           E[:4, 6:8].ravel(), Hin.ravel()])
 
 
 def initial_state(sp: Spindle, y_offset_m: float = 0.0) -> np.ndarray:
@@ -418,6 +460,61 @@ def _convert(f, hdr, x, gi_new):
             x[r] = tmp[r]
             x[ez + r] = fz[r]
         x[tg] = gi_new + 1.0
+
+
+@njit(cache=True, inline="always")
+def _housing_substep(f, hb, x, ho, fb, f_ext, ftd, h, have_prev):
+    """One sub-interval of the housing (record at ``hb`` of :func:`housing_coeffs`, state at
+    ``ho``) under the reactions of the bearing forces ``fb`` (less the external force
+    ``f_ext``, which does not come from the housing) and the touchdown forces ``ftd`` at its
+    start, extrapolated linearly from the last sub-interval's (ETD-AB2, as the rotor).  Reads
+    the rotor's forces only: the rotor is not touched (one-way coupling)."""
+    for p in range(2):
+        r0 = hb + 34 + 16 * p  # rows F, M of this plane in the force map (8 columns each)
+        gF = 0.0
+        gM = 0.0
+        for c in range(4):
+            fm = fb[c] - f_ext[c]
+            gF += f[r0 + c] * fm
+            gM += f[r0 + 8 + c] * fm
+        for c in range(4):
+            gF += f[r0 + 4 + c] * ftd[c]
+            gM += f[r0 + 12 + c] * ftd[c]
+        o = ho + 4 * p
+        m = ho + 8 + 2 * p
+        sF = (gF - x[m]) / h if have_prev else 0.0
+        sM = (gM - x[m + 1]) / h if have_prev else 0.0
+        q0 = x[o]
+        q1 = x[o + 1]
+        v0 = x[o + 2]
+        v1 = x[o + 3]
+        for i in range(4):
+            pr = hb + 2 + 4 * i
+            gr = hb + 18 + 2 * i
+            rr = hb + 26 + 2 * i
+            x[o + i] = (f[pr] * q0 + f[pr + 1] * q1 + f[pr + 2] * v0 + f[pr + 3] * v1 + f[gr] * gF + f[gr + 1] * gM
+                        + f[rr] * sF + f[rr + 1] * sM)
+        x[m] = gF
+        x[m + 1] = gM
+
+
+@njit(cache=True, inline="always")
+def _housing_velocity(f, hb, x, ho, p):
+    """Housing velocity at the accelerometer in plane ``p`` (0: x, 1: y), m/s."""
+    return x[ho + 4 * p + 2] + f[hb + 1] * x[ho + 4 * p + 3]
+
+
+@njit(cache=True)
+def housing_output(f, hdr, x, acc):
+    """The accelerometer on the housing (x, y; m/s^2): the mean acceleration over the last
+    sample (an averaging ADC), zero without a housing."""
+    nm = int(f[16])
+    if f[hdr[15]] > 0.5:
+        acc[0] = x[5 * nm + 26]
+        acc[1] = x[5 * nm + 27]
+    else:
+        acc[0] = 0.0
+        acc[1] = 0.0
 
 
 @njit(cache=True, fastmath=False)
@@ -593,6 +690,8 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
                 ftd[2 * e] = -fr * px / r
                 ftd[2 * e + 1] = -fr * py / r
                 contact = True
+        if f[hdr[15]] > 0.5:  # the housing, driven by the reactions (one way)
+            _housing_substep(f, hdr[15], x, 5 * nm + 14, fb, f_ext, ftd, h, have_prev)
         fu0 = me * om * om
         c1 = np.cos(th + uph)
         s1 = np.sin(th + uph)
@@ -698,6 +797,14 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
         if gi > ngrid - 1 or speed_hz < 0.0:  # outside the table: the per-mode path (the engine sizes it)
             use_tab = False
         tbase = gt0 + 2 + gi * (2 * nm) * (4 * nm)
+    hb = hdr[15]
+    has_h = f[hb] > 0.5
+    ho = 5 * nm + 14
+    vax = 0.0
+    vay = 0.0
+    if has_h:
+        vax = _housing_velocity(f, hb, x, ho, 0)
+        vay = _housing_velocity(f, hb, x, ho, 1)
     _, mng, _, _, _ = _mt(f, hdr)
     if mng > 0 and om != 0.0 and speed_hz >= 0.0 and int(speed_hz / f[hdr[14]] + 0.5) <= mng - 1:
         mgi = int(speed_hz / f[hdr[14]] + 0.5)
@@ -705,6 +812,9 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
         _update_modal(f, hdr, x, f_ext, om, angle, mgi)
         for a in range(4):
             x[2 * nm + 8 + a] = u_cmd[a]
+        if has_h:  # the accelerometer: mean acceleration over the sample
+            x[ho + 12] = (_housing_velocity(f, hb, x, ho, 0) - vax) / (n_sub * h)
+            x[ho + 13] = (_housing_velocity(f, hb, x, ho, 1) - vay) / (n_sub * h)
         return
     if x[5 * nm + 13] > 0.5:  # left in block coordinates by the modal path: back to eta, eta'
         _convert(f, hdr, x, -1)
@@ -776,6 +886,8 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
                     g += Gm[j * nm + k] * x[nm + k]
                 acc -= om * g
             fm[j] = acc
+        if has_h:  # the housing, driven by the reactions (one way)
+            _housing_substep(f, hb, x, ho, fb, f_ext, ftd, h, have_prev)
         # sensor input at the start of the sub-interval
         for k in range(4):
             acc = 0.0
@@ -819,3 +931,6 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
             x[so + a] = sens_a * x[so + a] + sens_g * qs[a] + sens_r * (q1 - qs[a]) / h
     for a in range(4):
         x[uo + a] = u_cmd[a]
+    if has_h:  # the accelerometer: mean acceleration over the sample
+        x[ho + 12] = (_housing_velocity(f, hb, x, ho, 0) - vax) / (n_sub * h)
+        x[ho + 13] = (_housing_velocity(f, hb, x, ho, 1) - vay) / (n_sub * h)

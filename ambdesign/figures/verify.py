@@ -133,3 +133,27 @@ def spin(fig_dir: Path, s: dict, sc) -> None:
         ax.set_title(f"{sc.name}: IAFC decay at {sc.speed_hz:g} Hz, measured against the predicted pole", fontsize=9)
         fig.tight_layout()
         _save(fig, fig_dir / f"verify_{sc.name}_decay.png")
+
+
+def housing_psd(fig_dir: Path, s: dict, sc) -> None:
+    """Fig. 6.18 bottom: PSD of the accelerometer on the housing (x) at constant speed, LQGi alone
+    against LQGi with each AFC, the 1x line marked with its reduction (``verify_<name>_housing.png``)."""
+    runs = [k[: -len("_acc_psd")] for k in s if k.endswith("_acc_psd")]
+    runs = sorted(runs, key=lambda k: k != "lqgi")
+    fig, ax = plt.subplots(figsize=(7, 4))
+    f = s["housing_psd_f"]
+    j1 = int(np.argmin(np.abs(f - sc.speed_hz)))
+    for j, k in enumerate(runs):
+        label = "LQGi alone" if k == "lqgi" else f"LQGi + {k.upper() if k == 'iafc' else k}"
+        if k != "lqgi":
+            label += f" ({10 * np.log10(s['lqgi_acc_psd'][j1] / s[f'{k}_acc_psd'][j1]):.1f} dB at 1x)"
+        ax.semilogy(f, s[f"{k}_acc_psd"], label=label, **dict(overlay_style(j, len(runs)), lw=max(1.2 - 0.25 * j, 0.5)))
+    ax.axvline(sc.speed_hz, color="k", ls=":", lw=0.8)
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("PSD of the housing accelerometer, x ((m/s^2)^2/Hz)")
+    ax.set_title(f"{sc.name}: housing vibration at constant speed {sc.speed_hz:g} Hz, truth plant (thesis Fig. 6.18, "
+                 "bottom)", fontsize=9)
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    _save(fig, fig_dir / f"verify_{sc.name}_housing.png")

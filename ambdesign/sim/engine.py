@@ -43,6 +43,7 @@ def _kernel_py(n_steps, sig, exo, exo_idx, ops, blk, idx, fpar, ipar, x, spf, sp
     nz = np.empty(4)
     uc = np.empty(4)
     fe = np.empty(4)
+    av = np.empty(2)
     for k in range(n_steps):
         for e in range(nexo):
             sig[exo_idx[e]] = exo[k, e]
@@ -89,15 +90,17 @@ def _kernel_py(n_steps, sig, exo, exo_idx, ops, blk, idx, fpar, ipar, x, spf, sp
                     sig[idx[oo + r]] = sig[idx[ao + r]] * sig[idx[bo + r]]
             elif t == OP_SPINDLE:
                 io = ops[o, 1]  # u(4) f(4) noise(4) speed angle
-                oo = ops[o, 2]  # y(4) i(4) gap(2)
+                oo = ops[o, 2]  # y(4) i(4) gap(2) acc(2)
                 for r in range(4):
                     nz[r] = sig[idx[io + 8 + r]]
                 truth.spindle_output(spf, sph, spx, nz, sig[idx[io + 13]], yv, cv, gv)
+                truth.housing_output(spf, sph, spx, av)
                 for r in range(4):
                     sig[idx[oo + r]] = yv[r]
                     sig[idx[oo + 4 + r]] = cv[r]
                 for r in range(2):
                     sig[idx[oo + 8 + r]] = gv[r]
+                    sig[idx[oo + 10 + r]] = av[r]
         # state updates
         for o in range(nops):
             t = ops[o, 0]
@@ -309,14 +312,16 @@ class Diagram:
 
     def spindle(self, name: str, sp, substeps: int, inputs: dict[str, str], outputs: dict[str, str], x0=None):
         """The nonlinear bench spindle. inputs: u, f (4 each, V and N), noise (4, um), speed_hz,
-        angle (rad); outputs: y (um), i (A), gap (um at the touchdown bearings)."""
+        angle (rad); outputs: y (um), i (A), gap (um at the touchdown bearings) and acc, the
+        accelerometer on the housing (x, y in m/s^2; zero when the spindle has no housing), named
+        ``outputs["acc"]`` or, when not given, ``"<name>.acc"``."""
         ins = [inputs["u"], inputs["f"], inputs["noise"], inputs["speed_hz"], inputs["angle"]]
         if any(b.kind == OP_SPINDLE for b in self.blocks):
             raise ValueError("one spindle per diagram")
         x0v = truth.initial_state(sp) if x0 is None else np.asarray(x0, float).copy()
-        blk = _Block(OP_SPINDLE, name, ins, [outputs["y"], outputs["i"], outputs["gap"]], False,
-                     dict(sp=sp, substeps=substeps, x0=x0v))
-        self._add_outputs(blk, [4, 4, 2])
+        outs = [outputs["y"], outputs["i"], outputs["gap"], outputs.get("acc", f"{name}.acc")]
+        blk = _Block(OP_SPINDLE, name, ins, outs, False, dict(sp=sp, substeps=substeps, x0=x0v))
+        self._add_outputs(blk, [4, 4, 2, 2])
         self.blocks.append(blk)
 
     def _add_outputs(self, blk: _Block, sizes: list[int]):

@@ -127,9 +127,12 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
     on_from = int(round(sc.afc_on_s / dt))
     n = len(speed)
     win = int(round(0.05 / dt))
-    runs = {"lqgi": run(sp, des.Kr1, speed, angle, dt, substeps, sc.noise_std_um, sc.seed, x0, AFCParams("none"))}
+    has_housing = getattr(sp, "housing", None) is not None  # the accelerometer (Fig. 6.18) is logged too
+    log = ("u", "y", "gap", "i") + (("plant.acc",) if has_housing else ())
+    runs = {"lqgi": run(sp, des.Kr1, speed, angle, dt, substeps, sc.noise_std_um, sc.seed, x0, AFCParams("none"), log=log)}
     for kind in sc.runs:
-        runs[kind] = run(sp, des.Kr1, speed, angle, dt, substeps, sc.noise_std_um, sc.seed, x0, _params(kind, des, f, on_from))
+        runs[kind] = run(sp, des.Kr1, speed, angle, dt, substeps, sc.noise_std_um, sc.seed, x0, _params(kind, des, f, on_from),
+                         log=log)
     sig_name = des.objective  # the minimised signal: u (automation balancing) or y (imbalance compensation)
     sync = {k: synchronous(o[sig_name], angle, 1, hold) for k, o in runs.items()}
     sync2 = {k: synchronous(o[sig_name], angle, 2, hold) for k, o in runs.items()}
@@ -160,6 +163,16 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
             metrics[f"{k}.ramp_reduction_db"] = float(np.median(-20 * np.log10(tracks[k][ramp_w] / tracks["lqgi"][ramp_w])))
         metrics[f"{k}.max_gap_um"] = float(runs[k]["gap"].max())
         metrics[f"{k}.diverged"] = float(runs[k]["diverged"])
+    from ..sim import housing
+
+    # housing vibration at 1x (Fig. 6.18 bottom), reported without a gate: the design's model predicts u and y, not
+    # the bearing force k_i i + k_s q the housing feels, so there is no prediction to hold it to
+    if has_housing:
+        hm, hs = housing.housing_vibration({k: o["plant.acc"] for k, o in runs.items()}, angle, hold, dt, f)
+        series_h = hs | {f"{k}_acc": o["plant.acc"][::decimate] for k, o in runs.items()}
+    else:
+        hm, series_h = housing.not_applicable(runs), {}
+    metrics.update(hm)
     metrics[f"lqgi.sync_{sig_name}"] = float(np.linalg.norm(sync["lqgi"]))
     metrics["objective_y"] = float(sig_name == "y")
     metrics["lqgi.sync_force_n"] = float(np.linalg.norm(force["lqgi"]))
@@ -193,6 +206,7 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
             fs_, ts_, Sx = sig.spectrogram(o["u"][:, 0], fs=1 / dt, nperseg=2048, noverlap=1024)
             keep = fs_ <= 2.5 * f
             series["spec_f"], series["spec_t"], series[f"{k}_spec"] = fs_[keep], ts_, Sx[keep]
+    series.update(series_h)
     if sc.decay_check and "iafc" in sc.runs:
         dm, dg, dser = _decay(des, sp, K, dt, substeps, sc, f)
         metrics.update(dm)
@@ -256,6 +270,10 @@ def _spin_figure(fig_dir, sc, res, c):
     from ..figures.verify import spin as figure
 
     figure(fig_dir, res.series, sc)
+    if "lqgi_acc_psd" in res.series:
+        from ..figures.verify import housing_psd
+
+        housing_psd(fig_dir, res.series, sc)
 
 
 def _register():
