@@ -165,3 +165,38 @@ def test_accelerometer_output_of_the_diagram(bench):
     assert acc.shape == (n, 2) and np.all(np.isfinite(acc))
     fw, pw = sig.welch(acc[2000:, 0], fs=1 / DT, nperseg=2000)
     assert abs(fw[np.argmax(pw[fw > 50]) + np.sum(fw <= 50)] - 300.0) <= 5.0  # the 1x line dominates
+
+
+def test_line_metrics_against_a_known_tone():
+    """housing_vibration on synthetic accelerometer signals: two tones at 1x of known amplitudes
+    (40 dB apart) in the same white noise give the amplitudes and a 40 dB reduction."""
+    from ambdesign.sim.housing import housing_vibration
+
+    f0, n = 500.0, 40000
+    t = np.arange(n) * DT
+    angle = 2 * np.pi * f0 * t
+    rng = np.random.default_rng(0)
+    noise = 1e-4 * rng.standard_normal((n, 2))
+    acc = {"lqgi": np.column_stack([np.cos(angle + 0.3), 0.5 * np.sin(angle)]) + noise,
+           "iafc": 0.01 * np.column_stack([np.cos(angle + 0.3), 0.5 * np.sin(angle)]) + noise}
+    m, s = housing_vibration(acc, angle, slice(n // 2, n), DT, f0)
+    assert m["lqgi.housing_sync_1x_ms2"] == pytest.approx(np.hypot(1.0, 0.5), rel=1e-3)
+    assert m["iafc.housing_sync_reduction_db"] == pytest.approx(40.0, abs=0.05)
+    assert m["iafc.housing_reduction_db"] == pytest.approx(40.0, abs=0.3)
+    assert s["housing_psd_f"].max() <= 2.5 * f0 and "iafc_acc_psd" in s
+
+
+def test_fe_rotor_has_no_housing_and_reports_not_applicable():
+    """An FE rotor's file does not describe a housing: none by default, and the spin metrics of
+    the housing are all not applicable (None: listed as n/a, never a number)."""
+    from pathlib import Path
+
+    from ambdesign.recipe import load_recipe
+    from ambdesign.sim.housing import not_applicable
+
+    r = load_recipe(Path(__file__).resolve().parents[1] / "recipes" / "own_spindle_fe.yaml")
+    assert r.plant.source == "fe" and r.plant.housing is None
+    na = not_applicable(["lqgi", "iafc"])
+    assert set(na) == {"lqgi.housing_psd_1x", "lqgi.housing_sync_1x_ms2", "iafc.housing_psd_1x",
+                       "iafc.housing_sync_1x_ms2", "iafc.housing_reduction_db", "iafc.housing_sync_reduction_db"}
+    assert all(v is None for v in na.values())
