@@ -21,6 +21,8 @@ How each number is measured:
   :data:`ISSUE_COMMIT`) are the reference.
 - **simulator**: ``benchmarks/bench_truth.py``'s :func:`rates` (best of ``--repeat`` wall times,
   standstill and spinning, dense gyroscopic propagators against the block-diagonal modal path).
+  On a shared machine ``benchmarks/bench_spin_cpu.py --baseline-rev REV`` measures the same loop
+  in samples per CPU-second beside the code of REV, alternating fresh processes.
 - **kernels**: the replaced inner loops side by side on this run's data (CPU seconds): the IAFC
   realisation through the transfer-function conversion (``iafc_lti_tf``) against the direct one,
   and the Schur-form frequency response through scipy's ``solve_triangular``
