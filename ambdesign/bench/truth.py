@@ -280,6 +280,7 @@ def pack(sp: Spindle, dt: float, substeps: int, max_speed_hz: float = 0.0,
         "g0": sp.g0,
         "GT": gyro_table(sp, h, max_speed_hz) if max_speed_hz > 0 and gyro == "dense" else np.zeros(2),
         "MT": modal_table(sp, h, max_speed_hz) if max_speed_hz > 0 and gyro == "modal" else np.zeros(4),
+        "H": housing_coeffs(sp, h),
     }
     scal = dict(
         h=h, n_sub=substeps, amp_a=np.exp(-sp.amp_w * h), amp_k=sp.amp_k, u_lim=sp.u_lim,
@@ -290,7 +291,7 @@ def pack(sp: Spindle, dt: float, substeps: int, max_speed_hz: float = 0.0,
     f = [np.array([scal[k] for k in _SCALARS], dtype=float)]
     hdr = [len(_SCALARS)]
     off = len(_SCALARS)
-    for k in ["P", "Qvw", "Bvw", "Ctd", "Btd", "Cs", "Bu", "Gm", "fg", "km", "i0", "g0", "GT", "MT"]:
+    for k in ["P", "Qvw", "Bvw", "Ctd", "Btd", "Cs", "Bu", "Gm", "fg", "km", "i0", "g0", "GT", "MT", "H"]:
         hdr.append(off)
         f.append(np.asarray(arrays[k], dtype=float))
         off += arrays[k].size
@@ -304,8 +305,49 @@ def n_state(sp: Spindle) -> int:
     Tag 0: the rotor entries are eta, eta'.  Tag k + 1: they (and the force memory) are in the
     block coordinates of grid speed k of :func:`modal_table` (a run that ends spinning leaves
     them so; the next run converts them when its speed differs, :func:`physical_state` on
-    request)."""
+    request).  Last the housing (:func:`housing_offset`; zeros when the spindle has none):
+    [q, q'] of the x plane and of the y plane (4 each), its generalised force of the last
+    sub-interval (x: force, moment; y: force, moment), the accelerometer (x, y; m/s^2)."""
+    return 5 * sp.nm + 28
+
+
+def housing_offset(sp: Spindle) -> int:
+    """Index of the housing's first entry in the state (:func:`n_state`)."""
     return 5 * sp.nm + 14
+
+
+def housing_coeffs(sp: Spindle, h: float) -> np.ndarray:
+    """The housing's record for the kernel: [present, z_a - z_c, Phi (4x4), Gamma0 (4x2),
+    Gamma1 (4x2), force map (4x8)], or [0] without a housing.
+
+    Per plane, over a sub-interval h under a generalised force varying linearly in time
+    (g0 + g1 t, the rotor's ETD-AB2 extrapolation): [q, q'](h) = Phi [q, q'] + Gamma0 g0 +
+    Gamma1 g1, exact (:func:`_mode_coeffs`' augmented exponential of
+    :meth:`Housing.state_space`).  The force map takes [bearing forces on the rotor along v/w
+    (4), touchdown forces on the rotor x1 y1 x2 y2 (4)] to the housing's generalised forces
+    [F_x, M_x, F_y, M_y]: the reactions (opposite sign) at the bearings and touchdown bearings."""
+    hs = sp.housing
+    if hs is None:
+        return np.zeros(1)
+    A, B = hs.state_space()
+    M = np.zeros((8, 8))
+    M[:4, :4] = A
+    M[:4, 4:6] = B
+    M[4:6, 6:8] = np.eye(2)
+    E = sla.expm(M * h)
+    R = sp.T[:2, :2]  # v/w components from x/y: f_xy = R^T f_vw
+    Hin = np.zeros((4, 8))
+    for b, node in enumerate(sp.bearing_nodes):
+        lev = hs.lever(float(sp.fe.z[node]))
+        for p in range(2):  # plane x (p = 0) and y (p = 1)
+            Hin[2 * p : 2 * p + 2, 2 * b] = -lev * R[0, p]  # f_p from f_v
+            Hin[2 * p : 2 * p + 2, 2 * b + 1] = -lev * R[1, p]  # f_p from f_w
+    for e, node in enumerate(sp.td_nodes):
+        lev = hs.lever(float(sp.fe.z[node]))
+        for p in range(2):
+            Hin[2 * p : 2 * p + 2, 4 + 2 * e + p] = -lev
+    return np.concatenate([[1.0, hs.accelerometer_m - hs.centre_m], E[:4, :4].ravel(), E[:4, 4:6].ravel(),
+                           E[:4, 6:8].ravel(), Hin.ravel()])
 
 
 def initial_state(sp: Spindle, y_offset_m: float = 0.0) -> np.ndarray:
@@ -420,6 +462,61 @@ def _convert(f, hdr, x, gi_new):
         x[tg] = gi_new + 1.0
 
 
+@njit(cache=True, inline="always")
+def _housing_substep(f, hb, x, ho, fb, f_ext, ftd, h, have_prev):
+    """One sub-interval of the housing (record at ``hb`` of :func:`housing_coeffs`, state at
+    ``ho``) under the reactions of the bearing forces ``fb`` (less the external force
+    ``f_ext``, which does not come from the housing) and the touchdown forces ``ftd`` at its
+    start, extrapolated linearly from the last sub-interval's (ETD-AB2, as the rotor).  Reads
+    the rotor's forces only: the rotor is not touched (one-way coupling)."""
+    for p in range(2):
+        r0 = hb + 34 + 16 * p  # rows F, M of this plane in the force map (8 columns each)
+        gF = 0.0
+        gM = 0.0
+        for c in range(4):
+            fm = fb[c] - f_ext[c]
+            gF += f[r0 + c] * fm
+            gM += f[r0 + 8 + c] * fm
+        for c in range(4):
+            gF += f[r0 + 4 + c] * ftd[c]
+            gM += f[r0 + 12 + c] * ftd[c]
+        o = ho + 4 * p
+        m = ho + 8 + 2 * p
+        sF = (gF - x[m]) / h if have_prev else 0.0
+        sM = (gM - x[m + 1]) / h if have_prev else 0.0
+        q0 = x[o]
+        q1 = x[o + 1]
+        v0 = x[o + 2]
+        v1 = x[o + 3]
+        for i in range(4):
+            pr = hb + 2 + 4 * i
+            gr = hb + 18 + 2 * i
+            rr = hb + 26 + 2 * i
+            x[o + i] = (f[pr] * q0 + f[pr + 1] * q1 + f[pr + 2] * v0 + f[pr + 3] * v1 + f[gr] * gF + f[gr + 1] * gM
+                        + f[rr] * sF + f[rr + 1] * sM)
+        x[m] = gF
+        x[m + 1] = gM
+
+
+@njit(cache=True, inline="always")
+def _housing_velocity(f, hb, x, ho, p):
+    """Housing velocity at the accelerometer in plane ``p`` (0: x, 1: y), m/s."""
+    return x[ho + 4 * p + 2] + f[hb + 1] * x[ho + 4 * p + 3]
+
+
+@njit(cache=True)
+def housing_output(f, hdr, x, acc):
+    """The accelerometer on the housing (x, y; m/s^2): the mean acceleration over the last
+    sample (an averaging ADC), zero without a housing."""
+    nm = int(f[16])
+    if f[hdr[15]] > 0.5:
+        acc[0] = x[5 * nm + 26]
+        acc[1] = x[5 * nm + 27]
+    else:
+        acc[0] = 0.0
+        acc[1] = 0.0
+
+
 @njit(cache=True, fastmath=False)
 def spindle_output(f, hdr, x, noise, angle, y, cur, gap):
     """y(k) = ys + runout(angle) + noise (um); also coil control currents and the radial
@@ -447,13 +544,22 @@ def spindle_output(f, hdr, x, noise, angle, y, cur, gap):
             return
         oY = _mt_offsets(n2, bm)[3]
         b = r0 + (tag - 1) * per + oY
-        for e in range(2):
-            px = 0.0
-            py = 0.0
-            for j in range(n2):
-                px += f[b + (4 + 2 * e) * n2 + j] * x[j]
-                py += f[b + (5 + 2 * e) * n2 + j] * x[j]
-            gap[e] = 1e6 * np.sqrt(px * px + py * py)
+        Yx1 = f[b + 4 * n2 : b + 5 * n2]
+        Yy1 = f[b + 5 * n2 : b + 6 * n2]
+        Yx2 = f[b + 6 * n2 : b + 7 * n2]
+        Yy2 = f[b + 7 * n2 : b + 8 * n2]
+        px1 = 0.0
+        py1 = 0.0
+        px2 = 0.0
+        py2 = 0.0
+        for j in range(n2):  # both bearings in one pass: four independent sums, each in row order
+            xj = x[j]
+            px1 += Yx1[j] * xj
+            py1 += Yy1[j] * xj
+            px2 += Yx2[j] * xj
+            py2 += Yy2[j] * xj
+        gap[0] = 1e6 * np.sqrt(px1 * px1 + py1 * py1)
+        gap[1] = 1e6 * np.sqrt(px2 * px2 + py2 * py2)
         return
     for e in range(2):
         px = 0.0
@@ -468,7 +574,13 @@ def spindle_output(f, hdr, x, noise, angle, y, cur, gap):
 def _update_modal(f, hdr, x, f_ext, om, angle, gi):
     """One sample of the spinning rotor in the block coordinates of grid speed ``gi`` (x already
     converted): the same forces and ETD-AB2 as the dense path, with the rotor propagated block
-    by block and only the rows and columns the forces need formed."""
+    by block and only the rows and columns the forces need formed.
+
+    Every vector a loop streams through is its own contiguous slice taken once per sample (the
+    force map column by column, the rotor and force-memory parts of ``x``): LLVM then vectorises
+    the per-row loops (the modal force, its slope, the copies) across rows, each row still summed
+    in the written order, so the result is bit for bit that of the indexed form, in about 70 % of
+    its time (issue 19; ``benchmarks/bench_spin_cpu.py``)."""
     h = f[0]
     n_sub = int(f[1])
     amp_a = f[2]
@@ -501,6 +613,17 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
     Y2 = Y.reshape((12, n2))
     V = f[base + oV : base + oV + 4 * n2]
     W = f[base + oW : base + oW + 10 * n2]
+    # the force map in, one contiguous column per force (bearing v/w, touchdown x/y, unbalance x/y)
+    W0 = W[0:n2]
+    W1 = W[n2 : 2 * n2]
+    W2 = W[2 * n2 : 3 * n2]
+    W3 = W[3 * n2 : 4 * n2]
+    W4 = W[4 * n2 : 5 * n2]
+    W5 = W[5 * n2 : 6 * n2]
+    W6 = W[6 * n2 : 7 * n2]
+    W7 = W[7 * n2 : 8 * n2]
+    W8 = W[8 * n2 : 9 * n2]
+    W9 = W[9 * n2 : 10 * n2]
     cz = f[base + oc : base + oc + n2]
     npair = int(f[base + onp])
     P2 = f[base + oP2 : base + oP2 + 12 * npair]
@@ -518,13 +641,15 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
     ftd = buf[3 * n2 + 4 : 3 * n2 + 8]
     qs = buf[3 * n2 + 8 : 3 * n2 + 12]
     yr = buf[3 * n2 + 12 : 3 * n2 + 24]  # bearing v/w (4), touchdown x/y (4), sensor (4) displacements
+    xr = x[:n2]  # the rotor in block coordinates
+    xz = x[ez : ez + n2]  # the modal force of the last sub-interval, in block coordinates
     for s in range(n_sub + 1):
         # every row the forces and the sensor need: one small BLAS dgemv (vectorised; numba leaves
         # the plain dot-product loops scalar without fastmath)
         if s < n_sub:
-            np.dot(Y2, x[:n2], yr)
+            np.dot(Y2, xr, yr)
         else:  # after the last sub-interval only the sensor rows
-            np.dot(Y2[8:], x[:n2], yr[8:])
+            np.dot(Y2[8:], xr, yr[8:])
         if s > 0:  # the sensor low-pass of the sub-interval just done (input: first-order hold)
             for a in range(4):
                 x[so + a] = sens_a * x[so + a] + sens_g * qs[a] + sens_r * (yr[8 + a] - qs[a]) / h
@@ -565,6 +690,8 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
                 ftd[2 * e] = -fr * px / r
                 ftd[2 * e + 1] = -fr * py / r
                 contact = True
+        if f[hdr[15]] > 0.5:  # the housing, driven by the reactions (one way)
+            _housing_substep(f, hdr[15], x, 5 * nm + 14, fb, f_ext, ftd, h, have_prev)
         fu0 = me * om * om
         c1 = np.cos(th + uph)
         s1 = np.sin(th + uph)
@@ -573,24 +700,30 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
         fux = fu0 * (c1 + uh2 * c2)
         fuy = fu0 * (s1 + uh2 * s2)
         # the modal force in block coordinates, and its slope (ETD-AB2 as the other paths)
+        fb0 = fb[0]
+        fb1 = fb[1]
+        fb2 = fb[2]
+        fb3 = fb[3]
         for r in range(n2):
-            uz[r] = (cz[r] + W[r] * fb[0] + W[n2 + r] * fb[1] + W[2 * n2 + r] * fb[2] + W[3 * n2 + r] * fb[3]
-                     + W[8 * n2 + r] * fux + W[9 * n2 + r] * fuy)
+            uz[r] = cz[r] + W0[r] * fb0 + W1[r] * fb1 + W2[r] * fb2 + W3[r] * fb3 + W8[r] * fux + W9[r] * fuy
         if contact:
+            t0 = ftd[0]
+            t1 = ftd[1]
+            t2 = ftd[2]
+            t3 = ftd[3]
             for r in range(n2):
-                uz[r] += (W[4 * n2 + r] * ftd[0] + W[5 * n2 + r] * ftd[1] + W[6 * n2 + r] * ftd[2]
-                          + W[7 * n2 + r] * ftd[3])
+                uz[r] += W4[r] * t0 + W5[r] * t1 + W6[r] * t2 + W7[r] * t3
         if have_prev:
             for r in range(n2):
-                sl[r] = (uz[r] - x[ez + r]) / h
+                sl[r] = (uz[r] - xz[r]) / h
         else:
             for r in range(n2):
                 sl[r] = 0.0
         for k in range(npair):  # 2x2 blocks, unrolled; coefficients 12 per block, contiguous
             r = 2 * k
             p = 12 * k
-            w0 = x[r]
-            w1 = x[r + 1]
+            w0 = xr[r]
+            w1 = xr[r + 1]
             u0 = uz[r]
             u1 = uz[r + 1]
             s0 = sl[r]
@@ -604,7 +737,7 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
             for i in range(r, r + b):
                 wn[i] = 0.0
             for c in range(b):
-                xc = x[r + c]
+                xc = xr[r + c]
                 uc = uz[r + c]
                 sc = sl[r + c]
                 for i in range(r, r + b):
@@ -612,8 +745,8 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
                     wn[i] += E[p] * xc + G[p] * uc + R[p] * sc
             r += b
         for r in range(n2):
-            x[r] = wn[r]
-            x[ez + r] = uz[r]
+            xr[r] = wn[r]
+            xz[r] = uz[r]
         have_prev = True
         x[fo + nm] = 1.0
         for a in range(4):
@@ -664,6 +797,14 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
         if gi > ngrid - 1 or speed_hz < 0.0:  # outside the table: the per-mode path (the engine sizes it)
             use_tab = False
         tbase = gt0 + 2 + gi * (2 * nm) * (4 * nm)
+    hb = hdr[15]
+    has_h = f[hb] > 0.5
+    ho = 5 * nm + 14
+    vax = 0.0
+    vay = 0.0
+    if has_h:
+        vax = _housing_velocity(f, hb, x, ho, 0)
+        vay = _housing_velocity(f, hb, x, ho, 1)
     _, mng, _, _, _ = _mt(f, hdr)
     if mng > 0 and om != 0.0 and speed_hz >= 0.0 and int(speed_hz / f[hdr[14]] + 0.5) <= mng - 1:
         mgi = int(speed_hz / f[hdr[14]] + 0.5)
@@ -671,6 +812,9 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
         _update_modal(f, hdr, x, f_ext, om, angle, mgi)
         for a in range(4):
             x[2 * nm + 8 + a] = u_cmd[a]
+        if has_h:  # the accelerometer: mean acceleration over the sample
+            x[ho + 12] = (_housing_velocity(f, hb, x, ho, 0) - vax) / (n_sub * h)
+            x[ho + 13] = (_housing_velocity(f, hb, x, ho, 1) - vay) / (n_sub * h)
         return
     if x[5 * nm + 13] > 0.5:  # left in block coordinates by the modal path: back to eta, eta'
         _convert(f, hdr, x, -1)
@@ -742,6 +886,8 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
                     g += Gm[j * nm + k] * x[nm + k]
                 acc -= om * g
             fm[j] = acc
+        if has_h:  # the housing, driven by the reactions (one way)
+            _housing_substep(f, hb, x, ho, fb, f_ext, ftd, h, have_prev)
         # sensor input at the start of the sub-interval
         for k in range(4):
             acc = 0.0
@@ -785,3 +931,6 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
             x[so + a] = sens_a * x[so + a] + sens_g * qs[a] + sens_r * (q1 - qs[a]) / h
     for a in range(4):
         x[uo + a] = u_cmd[a]
+    if has_h:  # the accelerometer: mean acceleration over the sample
+        x[ho + 12] = (_housing_velocity(f, hb, x, ho, 0) - vax) / (n_sub * h)
+        x[ho + 13] = (_housing_velocity(f, hb, x, ho, 1) - vay) / (n_sub * h)
