@@ -783,6 +783,20 @@ class InvertSpec(Strict):
 
 
 # ---------------------------------------------------------------- afc (ch. 5, 6) --------------
+class ErrorWeightSpec(Strict):
+    """Remark 4's frequency weighting F_L of the error the comparison laws (GAFC, pseudo-gradient)
+    minimise: F_L(z) = diag(gains) N(z), N a first-order low pass of unit DC gain (none: N = 1).
+    The default is I_n, as the thesis uses (ch. 6.3); the IAFC minimises the unweighted error."""
+
+    gains: Annotated[list[Pos], Field(min_length=4, max_length=4)] = _D(
+        "Per-channel weights of F_L (the diagonal; 1: unweighted).", [1.0, 1.0, 1.0, 1.0])
+    lowpass_hz: Pos | None = _D("Corner of the first-order low pass N(z) in F_L (Hz); None: F_L is static.", None)
+
+    @property
+    def identity(self) -> bool:
+        return self.lowpass_hz is None and all(g == 1.0 for g in self.gains)
+
+
 class AFCSpec(Strict):
     """IAFC design (configuration 1: the AFC signal at the LQGi integrators, minimising the control
     command): the delay d among the F_R of ``invert.h5`` and the gain mu, from the closed-loop
@@ -808,6 +822,9 @@ class AFCSpec(Strict):
         "Phase advance d1 (samples); the adaptation delay is d2 = d - d1.", 0)
     # the chirp analysis of ch. 5.7 (Theorem 5): a linear ramp 0 -> speed_max in this time
     chirp_ramp_s: Span = _D("Ramp time of the chirp analysis of ch. 5.7 (Theorem 5): 0 -> speed_max (s).", 5.0)
+    error_weight: ErrorWeightSpec = _D(
+        "Remark 4's weighting F_L of the comparison laws' error (GAFC, pseudo-gradient): gains and an optional "
+        "low pass; default I_n (the thesis's choice).", ErrorWeightSpec())
 
     @model_validator(mode="after")
     def _speed_range(self):
@@ -958,8 +975,13 @@ class SpinScenario(Strict):
                       "ramp, so above 1 s.", 6.0)
     afc_on_s: NonNegSpan = _D("AFC switch-on time (s), profile constant; below hold_s.", 0.0)
     noise_std_um: NonNeg = _D("Sensor noise of this scenario (um, standard deviation), ch. 6.4.", 0.5)
-    runs: list[Literal["iafc", "iafc_double", "gafc_mm", "gafc_fx", "gafc_mm_normalised", "gafc_fx_normalised"]] = _D(
-        "AFC variants run against the LQGi alone: iafc (ch. 5), iafc_double (1x and 2x), GAFC realisations.",
+    runs: list[Literal["iafc", "iafc_double", "gafc_mm", "gafc_fx", "gafc_regressor", "pseudo_gradient",
+                       "gafc_mm_normalised", "gafc_fx_normalised", "gafc_regressor_normalised",
+                       "pseudo_gradient_normalised"]] = _D(
+        "AFC variants run against the LQGi alone: iafc (ch. 5), iafc_double (1x and 2x), the GAFC realisations "
+        "(gafc_mm: Gamma = I, Phi = G^H, matrix multiplication (6.14); gafc_fx: filtered-X (6.16); gafc_regressor: "
+        "Gamma = G^H, Phi = I (6.13)) and the pseudo-gradient (6.10, 6.11); *_normalised: the gain mu / "
+        "sigma_max(G_k)^2 at speed_hz.",
         ["gafc_mm", "gafc_fx", "iafc"])
     hold_reduction_min_db: Pos | None = _D(
         "Gate: IAFC reduction of the synchronous control effort at constant speed (dB)" + _REDUCTION, 40.0)
@@ -976,6 +998,12 @@ class SpinScenario(Strict):
                            True)
     decay_gate: bool = _D("Gate the decay rate on decay_tolerance (else only reported).", True)
     decay_tolerance: Pos = _D("Relative tolerance of the measured against the predicted decay rate.", 0.1)
+    prediction_factor: Annotated[float, Field(gt=1.0, allow_inf_nan=False)] = _D(
+        "Gate of the comparison-law runs (GAFC, pseudo-gradient) against Theorem 3's loop: a run predicted stable "
+        "decays (profile constant: its envelope's rate from 50 % to 10 %) at a rate within [slowest AFC mode / "
+        "factor, fastest AFC mode x factor] of the prediction; a run predicted unstable is reported as expected "
+        "to diverge, and measured and predicted must agree (the filtered-X run's decay is reported only: Lemma 1 "
+        "needs its regressor filters in steady state, Fig. 6.15 starts them at the switch-on).", 2.0)
     seed: Seed = _D(_SEED, 41)
 
     @model_validator(mode="after")

@@ -73,21 +73,33 @@ def test_dominant_pole_with_ideal_inverse_against_polynomial_roots(w):
 
 
 def test_theorem3_boundary_against_simulation():
-    """Small MIMO plant with a phase at the tone that makes Re lambda(G_k) change sign: the
-    pseudo-gradient AFC (Gamma = Phi = I) converges for a small mu exactly when Theorem 3 says so."""
-    w = 0.3
-    for phase, expect in ((0.4, True), (2.0, False)):
-        R = np.array([[np.cos(phase), -np.sin(phase)], [np.sin(phase), np.cos(phase)]])
-        # static plant whose frequency response at w is G_k = exp(j phase) R^T R scaled: use a pure
-        # delay to set the phase, then a mixing matrix
+    """G = z^-k M, M with real positive eigenvalues (1.13, 0.67): lambda(G_k) = e^{-j w k} lambda(M),
+    so Theorem 3 for the pseudo-gradient (Gamma = Phi = I) holds exactly when cos(w k) > 0, i.e.
+    k w < pi / 2 (the closed form; here k = 1 holds, k = 7 fails).  Theorem 3's test, the exact
+    dominant pole of the LTI form, and the adaptive law itself simulated in closed loop with the
+    plant (its synchronous error decays or grows) all agree with it."""
+    w, mu = 0.3, 1e-3
+    M = np.array([[1.0, 0.3], [0.2, 0.8]])
+    for phase in (0.4, 2.0):
         k = int(round(phase / w))
-        Gk = np.exp(-1j * w * k) * np.array([[1.0, 0.3], [0.2, 0.8]])
-        stable_pred = theorem3_stable(Gk, np.eye(2), np.eye(2))
-        dl = ct.ss(np.eye(k, k=-1), np.eye(k, 1), np.eye(1, k, k - 1), [[0.0]], 1.0) if k else ct.ss([], [], [], [[1.0]], 1.0)
-        G = ct.append(dl, dl) * ct.ss([], [], [], np.array([[1.0, 0.3], [0.2, 0.8]]), 1.0)
-        p = dominant_afc_pole(G, pseudo_gradient_lti(1e-3, [w], 2, 1.0))
-        assert stable_pred == (p < 1)
-        del R, expect
+        expect = k * w < np.pi / 2  # closed form: Re(e^{-jwk} lambda) > 0 for lambda > 0
+        Gk = np.exp(-1j * w * k) * M
+        assert theorem3_stable(Gk, np.eye(2), np.eye(2)) == expect
+        dl = ct.ss(np.eye(k, k=-1), np.eye(k, 1), np.eye(1, k, k - 1), [[0.0]], 1.0)
+        G = ct.append(dl, dl) * ct.ss([], [], [], M, 1.0)
+        p = dominant_afc_pole(G, pseudo_gradient_lti(mu, [w], 2, 1.0))
+        assert (p < 1) == expect
+        # brute force: e = d + M r(t - k) with the pseudo-gradient (6.10, 6.11)
+        N = 20000
+        a, b = np.zeros(2), np.zeros(2)
+        r, e = np.zeros((N, 2)), np.zeros((N, 2))
+        for t in range(N):
+            r[t] = a * np.sin(w * t) + b * np.cos(w * t)
+            e[t] = np.array([np.cos(w * t), np.sin(w * t + 1.0)]) + (M @ r[t - k] if t >= k else 0.0)
+            a = a - mu * np.sin(w * t) * e[t]
+            b = b - mu * np.cos(w * t) * e[t]
+        early, late = np.abs(e[1000:3000]).max(), np.abs(e[-2000:]).max()
+        assert (late < early) == expect
 
 
 def test_corollary4_against_the_dominant_pole():

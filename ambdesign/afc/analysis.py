@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
+from ..lti import freqresp
 from ..numerics import bisect_limit
 
 
@@ -109,7 +110,143 @@ def gafc_lti(mu: float, omegas, Gk: list[np.ndarray], dt: float) -> ct.StateSpac
 
 def theorem3_stable(Gk: np.ndarray, Gamma: np.ndarray, Phi: np.ndarray) -> bool:
     """Theorem 3 (small-gain AFC stability): Re lambda(G_k Gamma Phi) > 0 (sufficiently small mu)."""
-    return bool(np.all(np.real(np.linalg.eigvals(Gk @ Gamma @ Phi)) > 0))
+    return bool(theorem3_margin(Gk, Gamma @ Phi) > 0)
+
+
+def theorem3_margin(Gk: np.ndarray, GP: np.ndarray) -> float:
+    """min_l Re lambda_l(G_k Gamma_k Phi_k), eq. (5.25): positive iff Theorem 3 holds at this tone.
+
+    Parameters
+    ----------
+    Gk : (n, n) complex array
+        The plant the AFC sees at the tone, G(e^{j w_k}) (with Remark 4's weighting: F_L G).
+    GP : (n, n) complex array
+        The law's Gamma_k Phi_k (:func:`law_product`).
+    """
+    return float(np.min(np.real(np.linalg.eigvals(np.asarray(Gk) @ np.asarray(GP)))))
+
+
+def theorem3_poles(Gk: np.ndarray, GP: np.ndarray, w: float, mu: float) -> np.ndarray:
+    """The small-mu closed-loop poles of Theorem 3's proof for the real-sine law (6.7, 6.8).
+
+    A real sine is two complex tones +-w, each with mu / 2 (the residue of (6.9) at e^{jw} is
+    -mu Gamma Phi e^{jw} / 2), so eq. (5.28) reads z = e^{jw} (1 - (mu / 2) lambda_l(G_k Gamma_k Phi_k)).
+
+    Returns
+    -------
+    (n,) complex array
+        The poles near e^{jw} (their conjugates are the poles near e^{-jw}).
+    """
+    lam = np.linalg.eigvals(np.asarray(Gk) @ np.asarray(GP))
+    return np.exp(1j * w) * (1.0 - 0.5 * mu * lam)
+
+
+#: The comparison laws of ch. 6.2 by their Gamma_k Phi_k: the pseudo-gradient (6.10-6.12, Gamma = Phi = I),
+#: the GAFC (6.13-6.16, Gamma Phi = G_hat^H in both realisations) and the IAFC (6.17-6.19, e^{j w d} I).
+LAWS = ("pseudo_gradient", "gafc", "iafc")
+
+
+def law_product(law: str, G_hat_k: np.ndarray | None, w: float, d: float = 0.0,
+                FL_k: np.ndarray | None = None, n: int | None = None) -> np.ndarray:
+    """Gamma_k Phi_k of a real-sine law at the tone w (rad/sample), with Remark 4's weighting.
+
+    Remark 4 (5.32): minimising |F_L e|, the update becomes -mu G_hat_k^H F_L(e^{jw})^H e^{-jwt} e_f,
+    e_f = F_L e, so every law's Gamma_k Phi_k gains the factor F_L(e^{jw})^H on the right and the
+    loop the AFC sees is F_L G.
+
+    Parameters
+    ----------
+    law : {"pseudo_gradient", "gafc", "iafc"}
+        Gamma = Phi = I (6.10, 6.11); Gamma Phi = G_hat_k^H (6.13 with Gamma = G_hat^H, Phi = I, or
+        6.14/6.16 with Gamma = I, Phi = G_hat^H); Gamma Phi = e^{j w d} I (6.17, 6.18).
+    G_hat_k : (n, n) complex array or None
+        The model's frequency response at the tone (GAFC only).
+    FL_k : (n, n) complex array or None
+        F_L(e^{jw}); None: I_n, as the thesis uses (ch. 6.3).
+
+    Returns
+    -------
+    (n, n) complex array
+    """
+    if n is None:
+        n = (G_hat_k if G_hat_k is not None else FL_k).shape[0]
+    FLh = np.eye(n) if FL_k is None else np.asarray(FL_k).conj().T
+    if law == "pseudo_gradient":
+        return FLh.astype(complex)
+    if law == "gafc":
+        return np.asarray(G_hat_k).conj().T @ FLh
+    if law == "iafc":
+        return np.exp(1j * w * d) * FLh
+    raise ValueError(f"unknown AFC law {law!r}; one of {LAWS}")
+
+
+def afc_matrices(mu: float, omegas, GP: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C) of the real-sine AFC (6.5-6.8) for arbitrary Gamma_k Phi_k: the forward form (6.9)
+
+        K_fwd = -mu sum_k ((Re(Gamma_k Phi_k) cos w_k - Im(Gamma_k Phi_k) sin w_k) z - Re(Gamma_k Phi_k))
+                / (z^2 - 2 cos w_k z + 1),
+
+    one state pair [s_j(t), s_j(t-1)] per tone and input channel j, s = z / (z^2 - 2 cos w z + 1) e_j;
+    D = 0.  Gamma Phi = I is the pseudo-gradient (6.12), G_hat^H the GAFC (6.15), e^{jwd} I the IAFC (6.19).
+
+    Parameters
+    ----------
+    mu : float
+        Adaptation gain.
+    omegas : (m,) array
+        Tones (rad/sample).
+    GP : list of m (n, n) complex arrays
+        Gamma_k Phi_k per tone (:func:`law_product`).
+
+    Returns
+    -------
+    A : (2 m n, 2 m n) array, B : (2 m n, n) array, C : (n, 2 m n) array
+    """
+    w = np.atleast_1d(np.asarray(omegas, float))
+    n = np.asarray(GP[0]).shape[0]
+    As, Bs, Cs = [], [], []
+    for wk, P in zip(w, GP):
+        P = np.asarray(P, complex)
+        N1 = P.real * np.cos(wk) - P.imag * np.sin(wk)
+        As.append(np.kron(np.eye(n), np.array([[2 * np.cos(wk), -1.0], [1.0, 0.0]])))
+        Bs.append(np.kron(np.eye(n), np.array([[1.0], [0.0]])))
+        C = np.zeros((n, 2 * n))
+        C[:, 0::2], C[:, 1::2] = -mu * N1, mu * P.real
+        Cs.append(C)
+    from scipy.linalg import block_diag
+
+    return block_diag(*As), np.vstack(Bs), np.hstack(Cs)
+
+
+def afc_poles(GF, K) -> np.ndarray:
+    """The closed-loop poles of e = G F r + e_d, r = K e that participate mostly in the AFC states
+    (participation above one half; all poles when none does): the AFC modes whose slowest one is
+    :func:`dominant_afc_pole`.  Arguments as there."""
+    Ag, Bg, Cg, Dg = _abcd(GF)
+    Ak, Bk, Ck, Dk = _abcd(K)
+    if Dk is not None and np.any(Dk):
+        raise ValueError("use the forward (strictly proper) AFC form")
+    ng = Ag.shape[0]
+    Acl = np.block([[Ag, Bg @ Ck], [Bk @ Cg, Ak + Bk @ Dg @ Ck]])
+    lam, V = np.linalg.eig(Acl)
+    W = np.linalg.inv(V).T
+    part = np.abs(V * W)
+    sel = part[ng:].sum(axis=0) / np.maximum(part.sum(axis=0), 1e-300) > 0.5
+    return lam[sel] if np.any(sel) else lam
+
+
+def error_weight(gains, lowpass_hz: float | None, dt: float) -> ct.StateSpace | None:
+    """Remark 4's weighting F_L(z) = diag(gains) N(z), N = (1 - a) z / (z - a), a = exp(-2 pi f_c dt)
+    (a first-order low pass with unit DC gain; N = 1 without ``lowpass_hz``).  None for F_L = I_n,
+    the thesis's choice (ch. 6.3)."""
+    g = np.asarray(gains, float)
+    if lowpass_hz is None and np.all(g == 1.0):
+        return None
+    if lowpass_hz is None:
+        return ct.ss(np.zeros((0, 0)), np.zeros((0, g.size)), np.zeros((g.size, 0)), np.diag(g), dt)
+    a = float(np.exp(-2 * np.pi * lowpass_hz * dt))
+    n = g.size
+    return ct.ss(a * np.eye(n), np.eye(n), (1 - a) * a * np.diag(g), (1 - a) * np.diag(g), dt)
 
 
 def dominant_afc_pole(GF, K) -> float:
@@ -166,6 +303,107 @@ def dominant_poles_by_speed(GF: ct.StateSpace, mu: float, speeds_hz, d: float, d
     n = P[2].shape[0]
     return np.array([dominant_afc_pole(P, iafc_matrices(mu, [2 * np.pi * h * s * dt for h in harmonics], d, n))
                      for s in np.atleast_1d(speeds_hz)])
+
+
+def law_poles_by_speed(G: ct.StateSpace, law: str, mu: float, speeds_hz, dt: float, harmonics=(1,), *,
+                       G_hat: ct.StateSpace | None = None, F_L: ct.StateSpace | None = None, d: float = 0.0,
+                       fastest: bool = False) -> np.ndarray:
+    """The dominant closed-loop AFC pole of a real-sine law with arbitrary Gamma_k Phi_k (Theorem 3's
+    loop det(I - F_L G K) = 0 solved exactly, K of (6.9)) at each speed, tones = harmonics x speed.
+
+    Parameters
+    ----------
+    G : StateSpace
+        The loop the AFC drives (r -> e, n x n, sample time dt): the truth, or the model.
+    law : {"pseudo_gradient", "gafc", "iafc"}
+        See :func:`law_product`.
+    mu : float
+        The gain.
+    G_hat : StateSpace, optional
+        The model in the GAFC's Gamma Phi = G_hat^H (default: G itself, G = G_hat).
+    F_L : StateSpace, optional
+        Remark 4's weighting (None: I_n); the loop becomes F_L G, Gamma Phi gains F_L^H.
+    d : float
+        The IAFC's phase advance (law "iafc").
+    fastest : bool
+        Return also the fastest AFC mode (the smallest |p| among the AFC poles).
+
+    Returns
+    -------
+    (S,) array, or (S, 2) array [dominant, fastest] with ``fastest``
+    """
+    G_hat = G if G_hat is None else G_hat
+    loop = G if F_L is None else F_L * G
+    P = _abcd(loop)
+    n = P[2].shape[0]
+    out = []
+    for s in np.atleast_1d(speeds_hz):
+        f = [h * s for h in harmonics]
+        Gh = freqresp(G_hat, f, dt) if law == "gafc" else [None] * len(f)
+        FL = freqresp(F_L, f, dt) if F_L is not None else [None] * len(f)
+        w = [2 * np.pi * x * dt for x in f]
+        GP = [law_product(law, Gh[k], w[k], d, FL[k], n) for k in range(len(f))]
+        lam = np.abs(afc_poles(P, afc_matrices(mu, w, GP)))
+        out.append((lam.max(), lam.min()) if fastest else lam.max())
+    return np.array(out, float)
+
+
+def theorem3_margin_by_speed(G: ct.StateSpace, law: str, speeds_hz, dt: float, harmonics=(1,), *,
+                             G_hat: ct.StateSpace | None = None, F_L: ct.StateSpace | None = None,
+                             d: float = 0.0) -> np.ndarray:
+    """Theorem 3 (5.25) at each speed: min over the tones and l of Re lambda_l(G_k Gamma_k Phi_k)
+    with the loop F_L G (positive: a small enough mu is stable there).  Arguments as
+    :func:`law_poles_by_speed`."""
+    G_hat = G if G_hat is None else G_hat
+    out = []
+    for s in np.atleast_1d(speeds_hz):
+        f = [h * s for h in harmonics]
+        Gk = freqresp(G if F_L is None else F_L * G, f, dt)
+        Gh = freqresp(G_hat, f, dt)
+        FL = freqresp(F_L, f, dt) if F_L is not None else [None] * len(f)
+        out.append(min(theorem3_margin(Gk[k], law_product(law, Gh[k], 2 * np.pi * f[k] * dt, d, FL[k], Gk.shape[1]))
+                       for k in range(len(f))))
+    return np.array(out)
+
+
+def choose_gain(G: ct.StateSpace, law: str, speeds_hz, harmonics, dt: float, *, gain_margin: float, mu_ref: float,
+                F_L: ct.StateSpace | None = None, mu_grid_rel=None) -> AFCChoice:
+    """The fixed gain of a comparison law (GAFC, pseudo-gradient) chosen as the IAFC's is
+    (:func:`choose_delay_and_gain`): mu_bar the smallest gain whose dominant pole reaches the
+    unit circle somewhere on the range (bisected to 0.2 %), then mu <= mu_bar / gain_margin minimising
+    the worst dominant pole.  The grid is ``mu_ref`` x 1e-3 .. 12, 40 points (e.g. the IAFC's mu over
+    the largest sigma_max(G_k)^2 of the range, Corollary 3: a fixed GAFC gain must suit the whole
+    range, so the limit may lie far below the normalised gain).  ``d`` of the result is 0.
+
+    Raises
+    ------
+    ValueError
+        When no gain of the grid is stable with the margin (e.g. Theorem 3 fails somewhere).
+    """
+    speeds = np.asarray(speeds_hz, float)
+    rel = np.geomspace(1e-3, 12.0, 40) if mu_grid_rel is None else np.asarray(mu_grid_rel)
+    poles = lambda mu, sp=speeds: law_poles_by_speed(G, law, mu, sp, dt, harmonics, F_L=F_L)  # noqa: E731
+    rows = []
+    for r in rel:
+        p = poles(r * mu_ref)
+        rows.append((r * mu_ref, float(p.max()), p))
+        if p.max() >= 1:
+            break
+    unstable = [x[0] for x in rows if x[1] >= 1]
+    mu_bar = unstable[0] if unstable else rows[-1][0]
+    if unstable and len(rows) > 1:
+        order = np.argsort(-rows[-1][2])
+        mu_bar = bisect_limit(lambda mu: any(poles(mu, [speeds[i]])[0] >= 1 for i in order), rows[-2][0], rows[-1][0],
+                              2e-3)
+    ok = [x for x in rows if x[0] <= mu_bar / gain_margin and x[1] < 1]
+    if unstable:
+        pm = poles(mu_bar / gain_margin)
+        if pm.max() < 1:
+            ok.append((mu_bar / gain_margin, float(pm.max()), pm))
+    if not ok:
+        raise ValueError(f"{law}: no stable gain with the margin {gain_margin:g} (mu_bar {mu_bar:.3g})")
+    mu, pw, p = min(ok, key=lambda x: x[1])
+    return AFCChoice(0, mu, pw, speeds, p, [(0, mu, pw, mu_bar)])
 
 
 def gain_limits_by_speed(GF: ct.StateSpace, speeds_hz, harmonics, d: int, dt: float, mu_ref: float,

@@ -17,8 +17,9 @@ import numpy as np
 from ..lti import freqresp
 from ..numerics import spectral_radius
 from . import chirp
-from .analysis import (AFCChoice, choose_delay_and_gain, corollary4_margin, corollary5_phase_deg, dominant_afc_pole,
-                       dominant_poles_by_speed, gafc_lti, gain_limits_by_speed, iafc_matrices, run_parallel)
+from .analysis import (AFCChoice, choose_delay_and_gain, choose_gain, corollary4_margin, corollary5_phase_deg,
+                       dominant_afc_pole, dominant_poles_by_speed, gafc_lti, gain_limits_by_speed, iafc_matrices,
+                       law_poles_by_speed, run_parallel, theorem3_margin_by_speed)
 from .theory import dominant_pole, mu_max_closed, mu_opt_closed, p_opt_closed
 
 #: Points of the geometric grid below the design range (the last, speed_min itself, dropped).
@@ -106,6 +107,70 @@ def gafc_pole_sweep(G: ct.StateSpace, mu: float, speeds_hz, dt: float) -> np.nda
     F_R), G_k = G(e^{j w}) at each speed (single tone): (S,) array."""
     return np.array([spectral_radius(ct.feedback(G, gafc_lti(mu, [2 * np.pi * s * dt], [freqresp(G, [s], dt)[0]], dt),
                                                  sign=1).A) for s in np.atleast_1d(speeds_hz)])
+
+
+@dataclass
+class ComparisonLaws:
+    """The comparison laws of ch. 6.2 over the design range, predicted with Theorem 3's loop
+    (det(I - F_L G K) = 0 with K of (6.9), exact; the Figs. 6.10/6.11 "Bottom: GAFC" curves).
+
+    Attributes
+    ----------
+    gafc, gafc_double : AFCChoice or None
+        The GAFC (Gamma Phi = G_hat^H F_L^H: the matrix-multiplication (6.14), filtered-X (6.16) and
+        regressor (6.13) forms alike) at its own fixed gain, chosen as the IAFC's is (the worst
+        dominant pole over the range, mu <= mu_bar / gain_margin), single and double tone; None
+        where no gain is stable with the margin.
+    mu_ref : float
+        The grid scale of that search: the IAFC's mu over the largest sigma_max(F_L G_k)^2 of the range.
+    theorem3_gafc, theorem3_pseudo_gradient : (S,) arrays
+        min Re lambda(F_L G_k Gamma_k Phi_k) (5.25) at each speed (positive: a small gain is stable).
+    p_pseudo_gradient : (S,) array
+        The pseudo-gradient's (6.12) dominant pole at the IAFC's mu.
+    """
+
+    gafc: AFCChoice | None
+    gafc_double: AFCChoice | None
+    mu_ref: float
+    theorem3_gafc: np.ndarray
+    theorem3_pseudo_gradient: np.ndarray
+    p_pseudo_gradient: np.ndarray
+
+    def log_lines(self) -> list[str]:
+        def one(c, what):
+            return (f"afc: GAFC ({what}) at its own gain: none stable with the margin" if c is None else
+                    f"afc: GAFC ({what}) at its own gain mu {c.mu:.4g} (mu_bar {c.table[0][3]:.4g}): worst dominant pole "
+                    f"{c.p_worst:.6f}, best {c.p_by_speed.min():.6f} over the range")
+        return [one(self.gafc, "single tone"), one(self.gafc_double, "double tone"),
+                f"afc: Theorem 3 (5.25) min Re lambda(G_k Gamma_k Phi_k) over the range: GAFC {self.theorem3_gafc.min():.3g}, "
+                f"pseudo-gradient {self.theorem3_pseudo_gradient.min():.3g} "
+                f"({'holds' if self.theorem3_pseudo_gradient.min() > 0 else 'violated'}: pseudo-gradient dominant pole "
+                f"{self.p_pseudo_gradient.max():.7f} at the IAFC's mu)"]
+
+
+def comparison_laws(G: ct.StateSpace, des: IAFCDesign, dt: float, *, gain_margin: float,
+                    F_L: ct.StateSpace | None = None) -> ComparisonLaws:
+    """The GAFC and the pseudo-gradient over the IAFC's design range with the design model G
+    (r -> u or y; Remark 4's weighting ``F_L``, None: I_n): see :class:`ComparisonLaws`."""
+    from ..lti import freqresp
+
+    speeds = des.speeds_hz
+    Gw = G if F_L is None else F_L * G
+    smax = max(float(np.linalg.svd(H, compute_uv=False)[0]) for H in freqresp(Gw, speeds, dt))
+    mu_ref = des.single.mu / smax ** 2
+
+    def gain(harm):
+        try:
+            return choose_gain(G, "gafc", speeds, harm, dt, gain_margin=gain_margin, mu_ref=mu_ref, F_L=F_L)
+        except ValueError:
+            return None
+
+    g1, g2, t_g, t_p, p_p = run_parallel([
+        lambda: gain([1]), lambda: gain([1, 2]),
+        lambda: theorem3_margin_by_speed(G, "gafc", speeds, dt, F_L=F_L),
+        lambda: theorem3_margin_by_speed(G, "pseudo_gradient", speeds, dt, F_L=F_L),
+        lambda: law_poles_by_speed(G, "pseudo_gradient", des.single.mu, speeds, dt, F_L=F_L)])
+    return ComparisonLaws(g1, g2, mu_ref, t_g, t_p, p_p)
 
 
 @dataclass

@@ -15,6 +15,13 @@ configuration 1, the measured position y.  Laws, per tone k with phase phi_k = h
   identified model's G_ur1 (G_ur2 in configuration 2) at the current tone frequency (a table interpolated in speed);
   filtered-X (6.16): X_a = G[sin phi_k], X_b = G[cos phi_k], the model G_ur1 applied to the
   regressors sample by sample.
+- GAFC (Gamma = G^H, Phi = I), the regressor form (6.13): a_k(t+1) = a_k(t) - mu sin(phi_k) u(t)
+  (likewise b_k with cos), r = a_bar sin phi_k + b_bar cos phi_k with a_bar = Re(G_k^T) a + Im(G_k^T) b,
+  b_bar = Re(G_k^T) b - Im(G_k^T) a (G_k from the same table as the matrix multiplication).
+- pseudo-gradient (6.10, 6.11): a_k(t+1) = a_k(t) - mu sin(phi_k) u(t), r = a_k sin phi_k + b_k cos phi_k
+  (Gamma = Phi = I: the IAFC with d = 0 and no F_R).
+Remark 4's weighting F_L (``AFCParams.F_L``): the comparison laws minimise e_f = F_L e, with the
+model F_L G in their gains (Gamma Phi = G^H F_L^H).
 The gradient needs X^T (the thesis prints X); see :mod:`ambdesign.afc.analysis`.
 
 Everything runs in one compiled diagram (:mod:`ambdesign.sim.engine`); regressors are exogenous
@@ -84,7 +91,7 @@ def profile(segments: list[tuple[float, float, float]], dt: float) -> tuple[np.n
 
 @dataclass
 class AFCParams:
-    kind: str  # "none", "iafc", "gafc_mm", "gafc_fx"
+    kind: str  # "none", "iafc", "pseudo_gradient", "gafc_mm", "gafc_fx", "gafc_regressor"
     mu: float = 0.0
     harmonics: tuple = (1,)
     d1: int = 0
@@ -95,6 +102,7 @@ class AFCParams:
     error: str = "u"  # the signal the AFC minimises: "u" (automation balancing) or "y" (imbalance compensation)
     configuration: int = 1  # 1: r1 at the LQGi integrators; 2: r2 at the plant input
     engage_hz: float = 0.0  # the AFC adapts and acts only while the measured speed is at least this
+    F_L: ct.StateSpace | None = None  # Remark 4's error weighting of the comparison laws (None: I_n)
 
 
 def _lagged(x: np.ndarray, k: int) -> np.ndarray:
@@ -132,43 +140,7 @@ def run(sp, Kr1: ct.StateSpace, speed, angle, dt, substeps, noise_std_um, seed, 
     if prm.kind == "none":
         d.constant("r1", np.zeros(4))
     else:
-        outs = []
-        for k, h in enumerate(prm.harmonics):
-            ph = h * angle
-            if prm.kind == "iafc":
-                ph_lag = h * _lagged(angle, prm.d2)
-                sa, ca = np.sin(ph_lag) * on, np.cos(ph_lag) * on
-                d.exogenous(f"sa{k}", np.repeat(sa[:, None], 4, axis=1))
-                d.exogenous(f"ca{k}", np.repeat(ca[:, None], 4, axis=1))
-                d.product(f"pa{k}", prm.error, f"sa{k}", f"pa{k}_o")
-                d.product(f"pb{k}", prm.error, f"ca{k}", f"pb{k}_o")
-                for nm in ("a", "b"):
-                    d.lti(f"acc_{nm}{k}", (np.eye(4), -prm.mu * np.eye(4), np.eye(4), np.zeros((4, 4))),
-                          [f"p{nm}{k}_o"], [f"{nm}{k}"], realise="as_is")
-                ph_adv = ph + h * 2 * np.pi * speed * prm.d1 * dt
-            else:
-                Xa, Xb = _gafc_regressor_matrices(prm, ph, h * speed, dt, on)
-                # xa[4i + j] = Xa[j, i]: (X^T u)_i = sum_j X[j, i] u_j
-                d.exogenous(f"xa{k}", Xa.transpose(0, 2, 1).reshape(n, 16))
-                d.exogenous(f"xb{k}", Xb.transpose(0, 2, 1).reshape(n, 16))
-                rep = np.kron(np.ones((4, 1)), np.eye(4))  # u_rep[4i + j] = u_j
-                d.gain(f"urep{k}", rep, [prm.error], [f"urep{k}_o"])
-                summ = np.kron(np.eye(4), np.ones((1, 4)))
-                for nm in ("a", "b"):
-                    d.product(f"p{nm}{k}", f"urep{k}_o", f"x{nm}{k}", f"p{nm}{k}_o")
-                    d.lti(f"acc_{nm}{k}", (np.eye(4), -prm.mu * summ, np.eye(4), np.zeros((4, 16))),
-                          [f"p{nm}{k}_o"], [f"{nm}{k}"], realise="as_is")
-                ph_adv = ph
-            d.exogenous(f"ra{k}", np.repeat((np.sin(ph_adv) * engaged)[:, None], 4, axis=1))
-            d.exogenous(f"rb{k}", np.repeat((np.cos(ph_adv) * engaged)[:, None], 4, axis=1))
-            d.product(f"qa{k}", f"a{k}", f"ra{k}", f"qa{k}_o")
-            d.product(f"qb{k}", f"b{k}", f"rb{k}", f"qb{k}_o")
-            outs += [f"qa{k}_o", f"qb{k}_o"]
-        d.gain("rsum", np.hstack([np.eye(4)] * len(outs)), outs, ["r_afc"])
-        if prm.kind == "iafc":
-            d.lti("F_R", prm.F_R, ["r_afc"], [r_out])
-        else:
-            d.gain("r_id", np.eye(4), ["r_afc"], [r_out])
+        add_afc(d, prm, speed, angle, dt, on, engaged, r_out)
     res = d.run(n, log=list(log))
     out = {k: res[k] for k in log}
     # a diverged run (an unstable AFC) is recorded, not crashed on: flagged, and clipped finite
@@ -178,24 +150,102 @@ def run(sp, Kr1: ct.StateSpace, speed, angle, dt, substeps, noise_std_um, seed, 
     return out
 
 
-def _gafc_regressor_matrices(prm: AFCParams, ph: np.ndarray, f_tone_hz: np.ndarray, dt: float, on: np.ndarray):
+def add_afc(d: Diagram, prm: AFCParams, speed: np.ndarray, angle: np.ndarray, dt: float, on: np.ndarray,
+            engaged: np.ndarray, r_out: str) -> None:
+    """The AFC of ``prm`` as blocks of the diagram ``d``: it reads the signal ``prm.error`` (4) and
+    writes ``r_out`` (4); ``on`` (n,) gates the adaptation, ``engaged`` (n,) the output.  The laws
+    as the thesis prints them (module docstring); with Remark 4's weighting ``prm.F_L`` the
+    comparison laws read e_f = F_L e and use the model F_L G_hat (the pseudo-gradient then is the
+    matrix-multiplication form with G_hat = I, Phi = F_L^H)."""
+    n = len(speed)
+    kind, G_model, err = prm.kind, prm.G_model, prm.error
+    if prm.F_L is not None and kind != "iafc":
+        d.lti("F_L", prm.F_L, [prm.error], ["e_f"])
+        err = "e_f"
+        if kind == "pseudo_gradient":
+            kind, G_model = "gafc_mm", prm.F_L
+        else:
+            G_model = prm.F_L * G_model
+    outs = []
+    for k, h in enumerate(prm.harmonics):
+        ph = h * angle
+        if kind in ("iafc", "pseudo_gradient", "gafc_regressor"):
+            # (6.17) with d2; the pseudo-gradient (6.10) and the GAFC of (6.13) adapt with d2 = 0
+            ph_lag = h * _lagged(angle, prm.d2 if kind == "iafc" else 0)
+            sa, ca = np.sin(ph_lag) * on, np.cos(ph_lag) * on
+            d.exogenous(f"sa{k}", np.repeat(sa[:, None], 4, axis=1))
+            d.exogenous(f"ca{k}", np.repeat(ca[:, None], 4, axis=1))
+            d.product(f"pa{k}", err, f"sa{k}", f"pa{k}_o")
+            d.product(f"pb{k}", err, f"ca{k}", f"pb{k}_o")
+            for nm in ("a", "b"):
+                d.lti(f"acc_{nm}{k}", (np.eye(4), -prm.mu * np.eye(4), np.eye(4), np.zeros((4, 4))),
+                      [f"p{nm}{k}_o"], [f"{nm}{k}"], realise="as_is")
+            ph_adv = ph + h * 2 * np.pi * speed * prm.d1 * dt if kind == "iafc" else ph
+        else:
+            Xa, Xb = _gafc_regressor_matrices(kind, G_model, ph, h * speed, dt, on)
+            # xa[4i + j] = Xa[j, i]: (X^T u)_i = sum_j X[j, i] u_j
+            d.exogenous(f"xa{k}", Xa.transpose(0, 2, 1).reshape(n, 16))
+            d.exogenous(f"xb{k}", Xb.transpose(0, 2, 1).reshape(n, 16))
+            rep = np.kron(np.ones((4, 1)), np.eye(4))  # u_rep[4i + j] = u_j
+            d.gain(f"urep{k}", rep, [err], [f"urep{k}_o"])
+            summ = np.kron(np.eye(4), np.ones((1, 4)))
+            for nm in ("a", "b"):
+                d.product(f"p{nm}{k}", f"urep{k}_o", f"x{nm}{k}", f"p{nm}{k}_o")
+                d.lti(f"acc_{nm}{k}", (np.eye(4), -prm.mu * summ, np.eye(4), np.zeros((4, 16))),
+                      [f"p{nm}{k}_o"], [f"{nm}{k}"], realise="as_is")
+            ph_adv = ph
+        if kind == "gafc_regressor":
+            # (6.13): r = a_bar sin + b_bar cos, a_bar = Re(G^T) a + Im(G^T) b, b_bar = Re(G^T) b - Im(G^T) a,
+            # i.e. r = (Re G^T sin - Im G^T cos) a + (Im G^T sin + Re G^T cos) b
+            Re, Im = _tone_response(G_model, h * speed, dt)
+            ReT, ImT = Re.transpose(0, 2, 1), Im.transpose(0, 2, 1)
+            s_, c_ = (np.sin(ph) * engaged)[:, None, None], (np.cos(ph) * engaged)[:, None, None]
+            rep = np.kron(np.ones((4, 1)), np.eye(4))  # a_rep[4i + j] = a_j
+            summ = np.kron(np.eye(4), np.ones((1, 4)))
+            for nm, Y in (("a", ReT * s_ - ImT * c_), ("b", ImT * s_ + ReT * c_)):
+                d.exogenous(f"y{nm}{k}", Y.reshape(n, 16))  # y[4i + j] = Y[i, j]
+                d.gain(f"{nm}rep{k}", rep, [f"{nm}{k}"], [f"{nm}rep{k}_o"])
+                d.product(f"q{nm}{k}", f"{nm}rep{k}_o", f"y{nm}{k}", f"q{nm}{k}_p")
+                d.gain(f"q{nm}s{k}", summ, [f"q{nm}{k}_p"], [f"q{nm}{k}_o"])
+        else:
+            d.exogenous(f"ra{k}", np.repeat((np.sin(ph_adv) * engaged)[:, None], 4, axis=1))
+            d.exogenous(f"rb{k}", np.repeat((np.cos(ph_adv) * engaged)[:, None], 4, axis=1))
+            d.product(f"qa{k}", f"a{k}", f"ra{k}", f"qa{k}_o")
+            d.product(f"qb{k}", f"b{k}", f"rb{k}", f"qb{k}_o")
+        outs += [f"qa{k}_o", f"qb{k}_o"]
+    d.gain("rsum", np.hstack([np.eye(4)] * len(outs)), outs, ["r_afc"])
+    if kind == "iafc":
+        d.lti("F_R", prm.F_R, ["r_afc"], [r_out])
+    else:
+        d.gain("r_id", np.eye(4), ["r_afc"], [r_out])
+
+
+def _tone_response(G: ct.StateSpace, f_tone_hz: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Re and Im of G(e^{j 2 pi f dt}) at each sample's tone frequency: the look-up table (801
+    frequencies up to just above the largest) interpolated linearly, as a real-time target would."""
+    n = len(f_tone_hz)
+    grid = np.linspace(0.0, max(float(f_tone_hz.max()), 1.0) * 1.001 + 1.0, 801)
+    Gg = freqresp(G, grid, dt)  # (801, 4, 4)
+    Re = np.empty((n, 4, 4))
+    Im = np.empty((n, 4, 4))
+    for i in range(4):
+        for j in range(4):
+            Re[:, i, j] = np.interp(f_tone_hz, grid, Gg[:, i, j].real)
+            Im[:, i, j] = np.interp(f_tone_hz, grid, Gg[:, i, j].imag)
+    return Re, Im
+
+
+def _gafc_regressor_matrices(kind: str, G: ct.StateSpace, ph: np.ndarray, f_tone_hz: np.ndarray, dt: float,
+                             on: np.ndarray):
     """X_a, X_b of the module docstring, zero before activation; the filtered-X form filters the
     regressors from the activation on (its start-up transient is part of Fig. 6.15)."""
-    G = prm.G_model
     n = len(ph)
-    if prm.kind == "gafc_mm":
-        grid = np.linspace(0.0, max(float(f_tone_hz.max()), 1.0) * 1.001 + 1.0, 801)
-        Gg = freqresp(G, grid, dt)  # (801, 4, 4)
-        Re = np.empty((n, 4, 4))
-        Im = np.empty((n, 4, 4))
-        for i in range(4):
-            for j in range(4):
-                Re[:, i, j] = np.interp(f_tone_hz, grid, Gg[:, i, j].real)
-                Im[:, i, j] = np.interp(f_tone_hz, grid, Gg[:, i, j].imag)
+    if kind == "gafc_mm":
+        Re, Im = _tone_response(G, f_tone_hz, dt)
         s, c = np.sin(ph)[:, None, None], np.cos(ph)[:, None, None]
         g = on[:, None, None]
         return (Re * s + Im * c) * g, (Re * c - Im * s) * g
-    if prm.kind == "gafc_fx":
+    if kind == "gafc_fx":
         Xa = np.empty((n, 4, 4))
         Xb = np.empty((n, 4, 4))
         for j in range(4):
@@ -205,7 +255,7 @@ def _gafc_regressor_matrices(prm: AFCParams, ph: np.ndarray, f_tone_hz: np.ndarr
             inp[:, j] = np.cos(ph) * on
             Xb[:, :, j] = apply(G, inp)
         return Xa, Xb
-    raise ValueError(f"unknown AFC kind {prm.kind!r}")
+    raise ValueError(f"unknown AFC kind {kind!r}")
 
 
 def spinning_state(sp, K: ct.StateSpace, dt, substeps, speed_hz: float, settle_s: float) -> dict:

@@ -64,6 +64,37 @@ def inverse_diagonal(path: Path, f_hz: np.ndarray, diagonal: dict, name: str) ->
     return magnitude_panels(path, f_hz, panels[-3:], f"{name}: G_ur1 F_R z^d, ideally 1 (Figs. 6.13, 6.14)")
 
 
+def iafc_against_gafc(path: Path, des, laws, name: str) -> Path:
+    """Figs. 6.10 (single tone) and 6.11 (double tone): the dominant closed-loop pole magnitude
+    over the speed range, top the IAFC with the actual inversion error, bottom the GAFC at its own
+    gain; ``des`` an :class:`ambdesign.afc.design.IAFCDesign`, ``laws`` a
+    :class:`ambdesign.afc.design.ComparisonLaws`."""
+    speeds = des.speeds_hz
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex=True)
+    for j, (what, iafc, gafc) in enumerate((("single tone (Fig. 6.10)", des.single, laws.gafc),
+                                            ("double tone (Fig. 6.11)", des.double, laws.gafc_double))):
+        ax = axes[0, j]
+        ax.plot(speeds, iafc.p_by_speed, "o-", ms=3, label=f"IAFC, d = {des.d}, mu = {iafc.mu:.3g}")
+        ax.set_title(f"{what}, top: IAFC with the actual inversion error", fontsize=9)
+        ax = axes[1, j]
+        if gafc is not None:
+            ax.plot(speeds, gafc.p_by_speed, "s-", ms=3, color="C1", label=f"GAFC, mu = {gafc.mu:.3g}")
+        else:
+            ax.text(0.5, 0.5, "no GAFC gain stable with the margin", transform=ax.transAxes, ha="center")
+        ax.set_title(f"{what}, bottom: GAFC (Gamma Phi = G^H, its own gain)", fontsize=9)
+        ax.set_xlabel("spin speed (Hz)")
+        for ax in axes[:, j]:
+            ax.axhline(1.0, color="r", lw=0.6)
+            ax.set_ylabel("dominant closed-loop pole |p|")
+            ax.grid(True, lw=0.3)
+            ax.ticklabel_format(axis="y", useOffset=False)
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=7)
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: IAFC against GAFC, dominant closed-loop pole (Theorem 3's loop)",
+                                             "thesis Figs. 6.10, 6.11")))
+    return _save(fig, path)
+
+
 def chirp(path: Path, ch, speeds_hz, p_design, mu: float, d: int, name: str) -> Path:
     """Theorem 5 against the simulated chirp IAFC; ``ch`` an :class:`ambdesign.afc.design.ChirpAnalysis`,
     ``p_design`` the encoder-phase design's dominant pole over ``speeds_hz``."""

@@ -17,7 +17,8 @@ from pathlib import Path
 import control as ct
 import numpy as np
 
-from ..afc.design import chirp_analysis, convergence_curves, design_iafc, pole_at_speed, range_checks
+from ..afc.analysis import error_weight, theorem3_margin_by_speed
+from ..afc.design import chirp_analysis, comparison_laws, convergence_curves, design_iafc, pole_at_speed, range_checks
 from ..afc.sim import closed_loop, lqgi_with_r1
 from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
 from ..artefact import System
@@ -89,21 +90,26 @@ def run(ctx: StageContext) -> Path:
     ctx.log(f"afc: chosen d = {d} (d1 {des.d1}, d2 {d - des.d1}), mu {mu:.4g} single / {des.double.mu:.4g} double tone; "
             f"worst dominant pole {des.single.p_worst:.5f} / {des.double.p_worst:.5f}, at {vmax:g} Hz {chk.p_max_speed:.5f} "
             f"(thesis: d = 10, mu = 0.04 / 0.02)")
+    F_L = error_weight(spec.error_weight.gains, spec.error_weight.lowpass_hz, dt)  # Remark 4 (None: I_n)
+    laws = comparison_laws(inp.G, des, dt, gain_margin=spec.gain_margin, F_L=F_L)  # Theorem 3: GAFC, pseudo-gradient
+    for line in laws.log_lines():
+        ctx.log(line)
     seconds = time.perf_counter() - t0
-    gates = _gates(spec, des, chk, inp.fr_error[d], vmax)
+    gates = _gates(spec, des, chk, inp.fr_error[d], vmax, laws)
     m, g = inp.ident.model, inp.stab.lqgi_gains
     Kr1 = lqgi_with_r1(g["K0"], g["Ki"], g["L0"], m.A, m.B, m.C, dt)
-    rig = _rig_check(ctx, inp, Kr1, des, FR, GF[d])
+    rig = _rig_check(ctx, inp, Kr1, des, FR, GF[d], F_L)
     ch = chirp_analysis(GF[d], mu, d, des.speeds_hz, vmax, spec.chirp_ramp_s, dt)
     ctx.log(ch.log_line(vmax, spec.chirp_ramp_s))
     curves = convergence_curves(GF, des, dt)
     fig.dominant_pole(ctx.figures / "afc_dominant_pole.png", curves, des, ctx.recipe.name)
     fig.inverse_diagonal(ctx.figures / "afc_inverse_diagonal.png", curves.f_hz, curves.diagonal, ctx.recipe.name)
     fig.chirp(ctx.figures / "afc_chirp.png", ch, des.speeds_hz, des.single.p_by_speed, mu, d, ctx.recipe.name)
-    return _write(ctx, inp, des, chk, rig, ch, Kr1, vmax, seconds, gates)
+    fig.iafc_against_gafc(ctx.figures / "afc_iafc_gafc.png", des, laws, ctx.recipe.name)
+    return _write(ctx, inp, des, chk, rig, ch, Kr1, vmax, seconds, gates, laws)
 
 
-def _gates(spec, des, chk, e_norm: float, vmax: float) -> GateBook:
+def _gates(spec, des, chk, e_norm: float, vmax: float, laws) -> GateBook:
     """The design's gates as data: the safety gates design_iafc enforced (stable over the range,
     the gain margin on mu_bar) and the theory's conditions reported beside them."""
     gates = GateBook()
@@ -120,6 +126,11 @@ def _gates(spec, des, chk, e_norm: float, vmax: float) -> GateBook:
     if np.isfinite(e_norm):  # not applicable without the norm of the chosen F_R in invert.h5
         gates.report("remark6_error_norm", e_norm, "<", 1.0, "",
                      "Remark 6: ||E||_inf of the chosen F_R below 1 (theory, reported)")
+    gates.report("theorem3_pseudo_gradient", float(laws.theorem3_pseudo_gradient.min()), ">", 0.0, "",
+                 f"Theorem 3 (5.25) for the pseudo-gradient (Gamma = Phi = I): min Re lambda(G_k) over {rng} (reported)")
+    if laws.gafc is not None:
+        gates.report("gafc_stable_over_range", laws.gafc.p_worst, "<", 1.0, "1/sample",
+                     f"the GAFC at its own gain mu {laws.gafc.mu:.3g}: worst dominant pole over {rng} (reported)")
     return gates
 
 
@@ -128,7 +139,7 @@ def _na(v: float, spec: str) -> str:
     return format(v, spec) if np.isfinite(v) else "n/a"
 
 
-def _rig_check(ctx: StageContext, inp: Inputs, Kr1, des, FR, GF) -> dict:
+def _rig_check(ctx: StageContext, inp: Inputs, Kr1, des, FR, GF, F_L=None) -> dict:
     """Rig check: the convergence prediction at the speed of the spinning record, with the model
     identified there (the standstill design model has no gyroscopics); {} without that record."""
     if inp.ident.model_at_speed is None:
@@ -138,10 +149,13 @@ def _rig_check(ctx: StageContext, inp: Inputs, Kr1, des, FR, GF) -> dict:
     pv = pole_at_speed(Gv, FR, des.single.mu, des.d, v, inp.G.dt)
     ctx.log(f"afc: predicted dominant pole at {v:g} Hz with the model identified there: {pv:.5f} "
             f"(standstill model: {pole_at_speed(inp.G, FR, des.single.mu, des.d, v, inp.G.dt):.5f})")
-    return {"speed_model_hz": v, "p_predicted_at_speed_model": pv}
+    # Theorem 3 for the GAFC whose Gamma Phi = G_hat^H comes from the standstill model, on the loop at speed
+    t3 = float(theorem3_margin_by_speed(Gv, "gafc", [v], inp.G.dt, G_hat=inp.G, F_L=F_L)[0])
+    ctx.log(f"afc: Theorem 3 for the GAFC at {v:g} Hz with the model identified there: min Re lambda {t3:.3g}")
+    return {"speed_model_hz": v, "p_predicted_at_speed_model": pv, "gafc_theorem3_margin_at_speed_model": t3}
 
 
-def _metrics(spec, inp: Inputs, des, chk, ch, vmax: float) -> dict:
+def _metrics(spec, inp: Inputs, des, chk, ch, vmax: float, laws) -> dict:
     """The design's metrics (on-disk names unchanged)."""
     d, c4 = des.d, chk.corollary4
     return {
@@ -166,15 +180,34 @@ def _metrics(spec, inp: Inputs, des, chk, ch, vmax: float) -> dict:
         # where the simulated printed law's |e| first exceeds the disturbance (not applicable: never)
         "chirp_printed_divergence_hz": metric_or_na(ch.divergence_hz),
         "chirp_exact_residual_end": ch.exact_residual_end,
+        **_comparison_metrics(spec, laws),
     }
 
 
+def _comparison_metrics(spec, laws) -> dict:
+    """The comparison laws' metrics (issue 18) and Remark 4's F_L as verify rebuilds it."""
+    w, out = spec.error_weight, {}
+    for key, c in (("gafc", laws.gafc), ("gafc_double", laws.gafc_double)):
+        out[f"{key}_mu"] = metric_or_na(c.mu if c else np.nan)
+        out[f"{key}_mu_bar"] = metric_or_na(c.table[0][3] if c else np.nan)
+        out[f"{key}_p_worst"] = metric_or_na(c.p_worst if c else np.nan)
+        out[f"{key}_p_best"] = metric_or_na(float(c.p_by_speed.min()) if c else np.nan)
+    out.update({"gafc_theorem3_margin_min": float(laws.theorem3_gafc.min()),
+                "pseudo_gradient_theorem3_margin_min": float(laws.theorem3_pseudo_gradient.min()),
+                "pseudo_gradient_theorem3_holds": int(laws.theorem3_pseudo_gradient.min() > 0),
+                "pseudo_gradient_same_mu_p_max": float(laws.p_pseudo_gradient.max()),
+                "error_weight_identity": int(w.identity),
+                "error_weight_lowpass_hz": metric_or_na(np.nan if w.lowpass_hz is None else w.lowpass_hz)})
+    out.update({f"error_weight_gain_{i + 1}": float(x) for i, x in enumerate(w.gains)})
+    return out
+
+
 def _write(ctx: StageContext, inp: Inputs, des, chk, rig: dict, ch, Kr1, vmax: float, seconds: float,
-           gates: GateBook) -> Path:
+           gates: GateBook, laws) -> Path:
     """afc.h5: the chosen F_R, the LQGi with its r1 input, G_ur{cfg}, the design over the range."""
     spec = ctx.recipe.afc
     cfg, obj, G, dt = spec.configuration, spec.objective, inp.G, inp.G.dt
-    metrics = dict(_metrics(spec, inp, des, chk, ch, vmax), design_seconds=seconds, **rig)
+    metrics = dict(_metrics(spec, inp, des, chk, ch, vmax, laws), design_seconds=seconds, **rig)
     table = np.array([[row[0], row[1], row[2], row[3]] for row in des.single.table], float)
     curves = {
         "speeds_hz": des.speeds_hz, "p_by_speed": des.single.p_by_speed, "p_by_speed_double": des.double.p_by_speed,
@@ -183,7 +216,13 @@ def _write(ctx: StageContext, inp: Inputs, des, chk, rig: dict, ch, Kr1, vmax: f
         "p_gafc_same_mu": chk.p_gafc, "table": np.where(np.isfinite(table), table, np.nan),
         "table_columns": np.array(["d", "mu", "p_worst", "mu_bar"], dtype="S"),
         "chirp_p_printed_frozen_model": ch.p_model, "chirp_p_printed_frozen_ideal": ch.p_ideal,
+        # issue 18: the comparison laws over the range (Figs. 6.10/6.11 bottom), Theorem 3's margins
+        "theorem3_gafc_by_speed": laws.theorem3_gafc, "theorem3_pseudo_gradient_by_speed": laws.theorem3_pseudo_gradient,
+        "p_pseudo_gradient_same_mu": laws.p_pseudo_gradient,
     }
+    for key, c in (("p_gafc_by_speed", laws.gafc), ("p_gafc_by_speed_double", laws.gafc_double)):
+        if c is not None:
+            curves[key] = c.p_by_speed
     art = AFCArtefact(
         metrics=metrics, gates=gates, curves=curves, configuration=cfg, objective=obj,
         law="IAFC (6.17, 6.18), regressors from the encoder angle", F_R=inp.F_R[des.d],

@@ -16,7 +16,7 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
-from ..afc.analysis import dominant_poles_by_speed
+from ..afc.analysis import dominant_poles_by_speed, error_weight, law_poles_by_speed, theorem3_margin_by_speed
 from ..afc.sim import AFCParams, closed_loop, profile, run, spinning_state, synchronous, synchronous_track
 from ..lti import freqresp
 from ..artefacts import metric_or_na
@@ -39,6 +39,17 @@ class AFCDesign:
         self.speed_model_hz = float(m.get("speed_model_hz", np.nan))  # NaN: no model identified at speed
         self.p_at_speed_model = float(m.get("p_predicted_at_speed_model", np.nan))
         self.engage_hz = float(m.get("engage_speed_hz", 0.0))
+        self.F_L = error_weight_from_metrics(m, self.G.dt)
+
+
+def error_weight_from_metrics(m: dict, dt: float):
+    """Remark 4's F_L as the afc stage recorded it (``error_weight_gain_1..4``, ``error_weight_lowpass_hz``);
+    None (I_n) when absent or the identity."""
+    if "error_weight_gain_1" not in m:
+        return None
+    lp = m.get("error_weight_lowpass_hz")
+    lp = None if lp is None or not np.isfinite(float(lp)) else float(lp)
+    return error_weight([float(m[f"error_weight_gain_{i}"]) for i in range(1, 5)], lp, dt)
 
 
 def _params(kind: str, des: AFCDesign, f_hz: float, on_from: int) -> AFCParams:
@@ -50,10 +61,79 @@ def _params(kind: str, des: AFCDesign, f_hz: float, on_from: int) -> AFCParams:
                          des.configuration, des.engage_hz)
     base = kind.replace("_normalised", "")
     mu = des.mu
+    F_L = getattr(des, "F_L", None)
     if kind.endswith("_normalised"):  # normalised gradient: mu / sigma_max(G_k)^2 at the scenario speed
-        Gk = freqresp(des.G, [f_hz], des.G.dt)[0]
+        Gk = freqresp(des.G if F_L is None else F_L * des.G, [f_hz], des.G.dt)[0]
         mu = des.mu / float(np.linalg.svd(Gk, compute_uv=False)[0] ** 2)
-    return AFCParams(base, mu, (1,), 0, 0, None, des.G, on_from, des.objective, des.configuration, des.engage_hz)
+    return AFCParams(base, mu, (1,), 0, 0, None, des.G, on_from, des.objective, des.configuration, des.engage_hz, F_L)
+
+
+def comparison_law(kind: str) -> str | None:
+    """The law of Theorem 3 a run kind realises: "gafc" (every GAFC form: Gamma Phi = G^H),
+    "pseudo_gradient", or None for the IAFC (its own decay check)."""
+    if kind.startswith("gafc"):
+        return "gafc"
+    if kind.startswith("pseudo_gradient"):
+        return "pseudo_gradient"
+    return None
+
+
+def predicted(kind: str, des: AFCDesign, sc, f_hz: float, on_from: int) -> dict:
+    """Theorem 3's prediction for a comparison-law run, with the loop the design model gives
+    (G_ur of afc.h5, F_L G with Remark 4's weighting): the exact dominant and fastest AFC poles
+    of (6.9) at the scenario speed (profile constant) or the worst over the engaged ramp speeds
+    (frozen time, ``engage_hz`` or 1 Hz up to speed_hz), and the Theorem 3 margin (5.25) there."""
+    prm = _params(kind, des, f_hz, on_from)
+    law = comparison_law(kind)
+    speeds = [f_hz] if sc.profile == "constant" else np.geomspace(max(des.engage_hz, 1.0), f_hz, 16)
+    F_L = getattr(des, "F_L", None)
+    p = law_poles_by_speed(des.G, law, prm.mu, speeds, des.G.dt, F_L=F_L, fastest=True)
+    margin = theorem3_margin_by_speed(des.G, law, speeds, des.G.dt, F_L=F_L)
+    return {"p_dominant": float(p[:, 0].max()), "p_fastest": float(p[:, 1].min()), "theorem3_margin": float(margin.min()),
+            "stable": bool(p[:, 0].max() < 1.0)}
+
+
+def measured_rate(env: np.ndarray, win: int) -> float:
+    """Decay rate (1/sample) of an envelope (one value per window of ``win`` samples) from its
+    first fall below 50 % to its first fall below 10 % of the start, by a least-squares fit of
+    its logarithm (two points at least); NaN when it never gets there."""
+    a0 = env[0]
+    k1 = int(np.argmax(env < 0.5 * a0))
+    k2 = int(np.argmax(env < 0.1 * a0))
+    if k1 == 0 or k2 <= k1:
+        return np.nan
+    tt = (np.arange(k1 - 1, k2 + 1) + 0.5) * win
+    return float(-np.polyfit(tt, np.log(env[k1 - 1:k2 + 1]), 1)[0])
+
+
+def prediction_checks(sc, kind: str, pred: dict, o: dict, env: np.ndarray | None, win: int, metrics: dict,
+                      clearance_um: float) -> dict:
+    """A comparison-law run against its prediction (:func:`predicted`): gate
+    ``{kind}_stability_as_predicted`` (a run diverges, touches down or ends above the LQGi alone
+    exactly when the prediction says unstable) and, predicted stable at constant speed, gate
+    ``{kind}_decay_vs_theorem3``: max(r_slow / r, r / r_fast) <= prediction_factor, r the measured
+    rate, r_slow and r_fast those of the slowest (dominant) and fastest AFC modes.  The factor
+    covers what the AFC modes alone do not: the switch-on also rings the loop's own lightly damped
+    modes near the tone (on the bench's truth at 500 Hz a pair at |p| = 0.9963 with no AFC
+    participation), which the one-period envelope sees; measured 1.62 on the bench (gafc_mm)."""
+    m = {f"{kind}.p_predicted": pred["p_dominant"], f"{kind}.p_predicted_fastest": pred["p_fastest"],
+         f"{kind}.theorem3_margin": pred["theorem3_margin"], f"{kind}.predicted_stable": float(pred["stable"])}
+    red = metrics.get(f"{kind}.hold_reduction_db", metrics.get(f"{kind}.ramp_reduction_db", 0.0))
+    unstable = bool(o["diverged"]) or float(o["gap"].max()) >= clearance_um or not red > 0.0
+    m[f"{kind}.measured_stable"] = float(not unstable)
+    gates = {f"{kind}_stability_as_predicted": Gate(float(pred["stable"] != unstable), 1.0, ">=")}
+    if pred["stable"] and env is not None:
+        r = measured_rate(env, win)
+        m[f"{kind}.p_measured"] = metric_or_na(np.exp(-r))
+        r_slow, r_fast = -np.log(pred["p_dominant"]), -np.log(max(pred["p_fastest"], 1e-300))
+        excess = max(r_slow / r, r / r_fast) if np.isfinite(r) and r > 0 else np.inf
+        m[f"{kind}.decay_excess_factor"] = metric_or_na(excess)
+        # the filtered-X form filters its regressors from the activation on (Fig. 6.15): Lemma 1's LTI
+        # form holds for it only once the filters are in steady state, so its decay is reported, not gated
+        if not kind.startswith("gafc_fx"):
+            gates[f"{kind}_decay_vs_theorem3"] = Gate(float(excess), sc.prediction_factor, "<=")
+    metrics.update(m)
+    return gates
 
 
 def comparison_gafcs(runs) -> list[str]:
@@ -164,20 +244,35 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
     metrics["objective_y"] = float(sig_name == "y")
     metrics["lqgi.sync_force_n"] = float(np.linalg.norm(force["lqgi"]))
     metrics["lqgi.max_gap_um"] = float(runs["lqgi"]["gap"].max())
-    gates["no_touchdown"] = Gate(max(float(o["gap"].max()) for o in runs.values()), clearance_um, "<", "um")
+    # the comparison laws against Theorem 3's prediction: a run predicted to diverge is expected to (reported, not
+    # failed: its gap leaves no_touchdown, its reduction the reduction gates and the comparison)
+    expected_unstable, pgates = set(), {}
+    pwin = max(int(round(1.0 / (f * dt))), 1)  # one period
+    for k in sc.runs:
+        if comparison_law(k) is None:
+            continue
+        pred = predicted(k, des, sc, f, on_from)
+        env = (np.linalg.norm(synchronous_track(runs[k][sig_name][on_from:], angle[on_from:], 1, pwin), axis=1)
+               if sc.profile == "constant" else None)
+        pgates.update(prediction_checks(sc, k, pred, runs[k], env, pwin, metrics, clearance_um))
+        if not pred["stable"]:
+            expected_unstable.add(k)
+    gates["no_touchdown"] = Gate(max(float(o["gap"].max()) for k, o in runs.items() if k not in expected_unstable),
+                                 clearance_um, "<", "um")
+    gates.update(pgates)
     main = "iafc" if "iafc" in runs else None
     if main and sc.hold_reduction_min_db is not None:
         gates["iafc_hold_reduction_db"] = Gate(metrics["iafc.hold_reduction_db"], sc.hold_reduction_min_db, ">=", "dB")
     if main and sc.ramp_reduction_min_db is not None and len(ramp_w):
         gates["iafc_ramp_reduction_db"] = Gate(metrics["iafc.ramp_reduction_db"], sc.ramp_reduction_min_db, ">=", "dB")
     if main:
-        gates.update(gafc_comparison(sc, metrics, list(runs)))
+        gates.update(gafc_comparison(sc, metrics, [k for k in runs if k not in expected_unstable]))
     if sc.harmonic2_reduction_min_db is not None and "iafc_double" in runs:
         gates["double_tone_2x_reduction_db"] = Gate(metrics["iafc_double.hold_reduction_2x_db"], sc.harmonic2_reduction_min_db,
                                                     ">=", "dB")
     if sc.all_runs_reduction_min_db is not None:
         for k in runs:
-            if k != "lqgi":
+            if k != "lqgi" and k not in expected_unstable:
                 gates[f"{k}_hold_reduction_db"] = Gate(metrics[f"{k}.hold_reduction_db"], sc.all_runs_reduction_min_db, ">=", "dB")
     series = dict(t=np.arange(n)[::decimate] * dt, speed=speed[::decimate], t_win=(np.arange(len(sp_win)) + 0.5) * win * dt,
                   speed_win=sp_win)
