@@ -1000,10 +1000,11 @@ class SpinScenario(Strict):
     decay_tolerance: Pos = _D("Relative tolerance of the measured against the predicted decay rate.", 0.1)
     prediction_factor: Annotated[float, Field(gt=1.0, allow_inf_nan=False)] = _D(
         "Gate of the comparison-law runs (GAFC, pseudo-gradient) against Theorem 3's loop: a run predicted stable "
-        "decays (profile constant: its envelope's rate from 50 % to 10 %) at a rate within [slowest AFC mode / "
-        "factor, fastest AFC mode x factor] of the prediction; a run predicted unstable is reported as expected "
-        "to diverge, and measured and predicted must agree (the filtered-X run's decay is reported only: Lemma 1 "
-        "needs its regressor filters in steady state, Fig. 6.15 starts them at the switch-on).", 2.0)
+        "decays (profile constant: a noise-free switch-on, its envelope's rate from 10 % to 0.1 %) at a rate within "
+        "[slowest AFC mode / factor, fastest AFC mode x factor] of the prediction; a run predicted unstable is "
+        "reported as expected to diverge, and measured and predicted must agree (the filtered-X run's decay is "
+        "reported only: Lemma 1 needs its regressor filters in steady state, Fig. 6.15 starts them at the "
+        "switch-on).", 1.25)
     seed: Seed = _D(_SEED, 41)
 
     @model_validator(mode="after")

@@ -83,7 +83,7 @@ verify:
        runs: [iafc, iafc_double], hold_reduction_min_db: null, ramp_reduction_min_db: 10.0,
        harmonic2_reduction_min_db: 20.0, decay_check: false}
     # the GAFC forms of ch. 6.2 (6.14, 6.16, 6.13) and the pseudo-gradient (6.10), each against Theorem 3's loop:
-    # the GAFC decays within a factor 2 of its predicted AFC modes; the pseudo-gradient violates Theorem 3 at 500 Hz
+    # the GAFC decays within a factor 1.25 of its predicted AFC modes; the pseudo-gradient violates Theorem 3 at 500 Hz
     # (min Re lambda(G_k) < 0) and is expected to diverge (reported, not failed, when it does)
     - {kind: spin, name: gafc_realisations, profile: constant, speed_hz: 500.0, hold_s: 2.0, afc_on_s: 0.1,
        runs: [gafc_mm_normalised, gafc_fx_normalised, gafc_regressor_normalised, pseudo_gradient_normalised, iafc],

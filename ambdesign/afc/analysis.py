@@ -462,35 +462,58 @@ def run_parallel(tasks: list) -> list:
 
 
 def _search_delay(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmonics, dt: float, gain_margin: float,
-                  rel: np.ndarray) -> tuple:
+                  rel: np.ndarray, guard=None) -> tuple:
     """One delay of :func:`choose_delay_and_gain`: (mu_bar, bracketed (bool), the chosen (mu, worst pole,
-    poles by speed) or None, mu_o of the theory)."""
+    poles by speed) or None, mu_o of the theory).  ``guard(mu)``: True where a further loop (the
+    model identified at speed, :func:`loop_unstable_at_speed`) is unstable; such a gain counts as
+    unstable too."""
     from .theory import mu_opt_closed
 
     mu0 = mu_opt_closed(d, len(harmonics))
+    bad = (lambda mu: False) if guard is None else guard  # noqa: E731
     rows = []
     for r in rel:
         mu = r * mu0
         p = dominant_poles_by_speed(GF, mu, speeds, d, dt, harmonics)
-        rows.append((mu, float(p.max()), p))
-        if p.max() >= 1:
+        rows.append((mu, float(p.max()), p, bool(p.max() >= 1 or bad(mu))))
+        if rows[-1][3]:
             break
-    unstable = [x[0] for x in rows if x[1] >= 1]
+    unstable = [x[0] for x in rows if x[3]]
     mu_bar = unstable[0] if unstable else rows[-1][0]
     if unstable and len(rows) > 1:  # refine the grid's bracket by bisection (to 0.2 %)
         order = np.argsort(-rows[-1][2])  # the speeds that went unstable first are tried first
-        mu_bar = bisect_limit(lambda mu: any(dominant_poles_by_speed(GF, mu, [speeds[i]], d, dt, harmonics)[0] >= 1
-                                             for i in order), rows[-2][0], rows[-1][0], 2e-3)
-    ok = [x for x in rows if x[0] <= mu_bar / gain_margin and x[1] < 1]
+        mu_bar = bisect_limit(lambda mu: bad(mu) or any(dominant_poles_by_speed(GF, mu, [speeds[i]], d, dt, harmonics)[0]
+                                                        >= 1 for i in order), rows[-2][0], rows[-1][0], 2e-3)
+    ok = [x[:3] for x in rows if x[0] <= mu_bar / gain_margin and not x[3]]
     if unstable:  # the margin itself is a candidate: the grid need not land on it
         pm = dominant_poles_by_speed(GF, mu_bar / gain_margin, speeds, d, dt, harmonics)
-        if pm.max() < 1:
+        if pm.max() < 1 and not bad(mu_bar / gain_margin):
             ok.append((mu_bar / gain_margin, float(pm.max()), pm))
     return mu_bar, bool(unstable), (min(ok, key=lambda x: x[1]) if ok else None), mu0
 
 
+def loop_radius_at_speed(GF, mu: float, d: float, speed_hz: float, dt: float, harmonics=(1,)) -> float:
+    """Spectral radius of the whole loop e = G F_R r + e_d, r = K_IAFC e at one speed: every closed-loop
+    pole, not only those in the AFC states (:func:`dominant_afc_pole`).  Theorem 3's proof has two
+    groups of poles, those from K's poles on the unit circle and those from G's; a gain may leave
+    the first inside while it drives a lightly damped mode of the second out (the bench variant's
+    model identified at 500 Hz: a pair at 992 Hz, 3 % AFC participation, |p| = 1.0010 at mu = 0.093)."""
+    Ag, Bg, Cg, Dg = _abcd(GF)
+    Ak, Bk, Ck = iafc_matrices(mu, [2 * np.pi * h * speed_hz * dt for h in harmonics], d, Cg.shape[0])
+    Acl = np.block([[Ag, Bg @ Ck], [Bk @ Cg, Ak + Bk @ Dg @ Ck]])
+    return float(np.max(np.abs(np.linalg.eigvals(Acl))))
+
+
+def loop_unstable_at_speed(GF_by_d: dict, speed_hz: float, dt: float, harmonics=(1,)) -> dict:
+    """Per delay d, the guard of :func:`choose_delay_and_gain`: mu -> True when the whole loop with
+    ``GF_by_d[d]`` (e.g. the model identified at ``speed_hz`` times F_R) is unstable there
+    (:func:`loop_radius_at_speed` >= 1)."""
+    return {d: (lambda mu, GF=GF, d=d: loop_radius_at_speed(GF, mu, d, speed_hz, dt, harmonics) >= 1.0)
+            for d, GF in GF_by_d.items()}
+
+
 def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonics, dt: float, *, gain_margin: float,
-                          mu_grid_rel=None, log=None) -> AFCChoice:
+                          mu_grid_rel=None, log=None, guard: dict | None = None) -> AFCChoice:
     """For each delay d: mu_bar(d), the smallest gain at which a dominant AFC pole reaches the unit
     circle somewhere on the speed range (tones = harmonics x speed, real sines, the actual
     G F_R; bracketed on the grid, then bisected to 0.2 %); then the gain mu <= mu_bar / gain_margin
@@ -498,13 +521,16 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
     The delay with the smallest worst pole wins.  Gains are searched on a grid scaled by mu_o of
     (5.59) for m tones: a real sine with gain mu is two complex tones +-w with mu / 2 each, which
     at low frequency is one complex tone with mu (Remark 8).  The delays are independent: they
-    are searched in parallel (:func:`run_parallel`), the largest first."""
+    are searched in parallel (:func:`run_parallel`), the largest first.  ``guard`` (d -> mu -> bool,
+    :func:`loop_unstable_at_speed`) marks further gains unstable: mu_bar is the smallest gain
+    unstable on the range or by the guard."""
     speeds = np.asarray(speeds_hz, float)
     rel = np.geomspace(0.1, 12.0, 24) if mu_grid_rel is None else np.asarray(mu_grid_rel)
     delays = sorted(GF_by_d)
     work = sorted(delays, key=lambda d: -GF_by_d[d].nstates)  # the longest tasks first
     found = dict(zip(work, run_parallel([
-        (lambda d=d: _search_delay(GF_by_d[d], d, speeds, harmonics, dt, gain_margin, rel)) for d in work])))
+        (lambda d=d: _search_delay(GF_by_d[d], d, speeds, harmonics, dt, gain_margin, rel,
+                                   None if guard is None else guard.get(d))) for d in work])))
     best, table = None, []
     for d in delays:
         mu_bar, bracketed, choice, mu0 = found[d]

@@ -19,7 +19,8 @@ from ..numerics import spectral_radius
 from . import chirp
 from .analysis import (AFCChoice, choose_delay_and_gain, choose_gain, corollary4_margin, corollary5_phase_deg,
                        dominant_afc_pole, dominant_poles_by_speed, gafc_lti, gain_limits_by_speed, iafc_matrices,
-                       law_poles_by_speed, run_parallel, theorem3_margin_by_speed)
+                       law_poles_by_speed, loop_radius_at_speed, loop_unstable_at_speed, run_parallel,
+                       theorem3_margin_by_speed)
 from .theory import dominant_pole, mu_max_closed, mu_opt_closed, p_opt_closed
 
 #: Points of the geometric grid below the design range (the last, speed_min itself, dropped).
@@ -69,7 +70,7 @@ class IAFCDesign:
 
 
 def design_iafc(GF_by_d: dict, speed_min_hz: float, speed_max_hz: float, n_speeds: int, dt: float, *,
-                gain_margin: float, advance_samples: int, log=None) -> IAFCDesign:
+                gain_margin: float, advance_samples: int, log=None, at_speed: tuple | None = None) -> IAFCDesign:
     """d and mu of the IAFC (6.17-6.19) from the dominant pole of det(I - G F_R K_IAFC) = 0 over
     ``n_speeds`` speeds from ``speed_min_hz`` to ``speed_max_hz`` (Corollary 4 with the actual E),
     mu <= mu_bar / ``gain_margin``; see :func:`ambdesign.afc.analysis.choose_delay_and_gain`.
@@ -80,6 +81,12 @@ def design_iafc(GF_by_d: dict, speed_min_hz: float, speed_max_hz: float, n_speed
         d -> G F_R (4 x 4 StateSpace, sample time dt).
     advance_samples : int
         The phase advance d1 requested (samples).
+    at_speed : (dict, float), optional
+        (d -> G_v F_R, v): the loop with the model identified at the speed v (Hz).  A gain that
+        leaves any of its closed-loop poles at v outside the unit circle counts as unstable
+        (:func:`ambdesign.afc.analysis.loop_unstable_at_speed`): the standstill model has no
+        gyroscopics, and a mode the spin moves can be driven out by the AFC while every AFC pole
+        stays inside.
 
     Returns
     -------
@@ -91,11 +98,14 @@ def design_iafc(GF_by_d: dict, speed_min_hz: float, speed_max_hz: float, n_speed
         When no delay admits a stable gain with the margin (the stage's safety gate).
     """
     speeds = np.linspace(speed_min_hz, speed_max_hz, n_speeds)
-    single = choose_delay_and_gain(GF_by_d, speeds, [1], dt, gain_margin=gain_margin, log=log)
+    g1, g2 = ((None, None) if at_speed is None else
+              (loop_unstable_at_speed(at_speed[0], at_speed[1], dt, [1]), loop_unstable_at_speed(at_speed[0], at_speed[1], dt, [1, 2])))
+    single = choose_delay_and_gain(GF_by_d, speeds, [1], dt, gain_margin=gain_margin, log=log, guard=g1)
     d = single.d
     lines = []  # the double tone's log line, written after both parts are done
     double, (mb, mo, po) = run_parallel([
-        lambda: choose_delay_and_gain({d: GF_by_d[d]}, speeds, [1, 2], dt, gain_margin=gain_margin, log=lines.append),
+        lambda: choose_delay_and_gain({d: GF_by_d[d]}, speeds, [1, 2], dt, gain_margin=gain_margin, log=lines.append,
+                                      guard=g2),
         lambda: gain_limits_by_speed(GF_by_d[d], speeds, [1], d, dt, single.mu)])
     for line in lines if log else ():
         log(line)

@@ -17,7 +17,7 @@ from pathlib import Path
 import control as ct
 import numpy as np
 
-from ..afc.analysis import error_weight, theorem3_margin_by_speed
+from ..afc.analysis import error_weight, loop_radius_at_speed, theorem3_margin_by_speed
 from ..afc.design import chirp_analysis, comparison_laws, convergence_curves, design_iafc, pole_at_speed, range_checks
 from ..afc.sim import closed_loop, lqgi_with_r1
 from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
@@ -73,10 +73,13 @@ def run(ctx: StageContext) -> Path:
     inp = _read_inputs(ctx)
     dt, vmax = inp.G.dt, _speed_max(ctx.recipe)
     GF = {d: inp.G * F.to_control() for d, F in inp.F_R.items()}
-    # design: d and mu from the dominant pole over the range; safety gate: stable over the whole range
+    m, g = inp.ident.model, inp.stab.lqgi_gains
+    Kr1 = lqgi_with_r1(g["K0"], g["Ki"], g["L0"], m.A, m.B, m.C, dt)
+    # design: d and mu from the dominant pole over the range, every pole of the loop with the model identified
+    # at speed inside the unit circle there; safety gate: stable over the whole range
     try:
         des = design_iafc(GF, spec.speed_min_hz, vmax, spec.n_speeds, dt, gain_margin=spec.gain_margin,
-                          advance_samples=spec.advance_samples, log=ctx.log)
+                          advance_samples=spec.advance_samples, log=ctx.log, at_speed=_at_speed(ctx, inp, Kr1))
     except ValueError as exc:
         raise GateError(f"afc: {exc}; nothing written") from exc
     ctx.log(des.log_line())
@@ -95,10 +98,8 @@ def run(ctx: StageContext) -> Path:
     for line in laws.log_lines():
         ctx.log(line)
     seconds = time.perf_counter() - t0
-    gates = _gates(spec, des, chk, inp.fr_error[d], vmax, laws)
-    m, g = inp.ident.model, inp.stab.lqgi_gains
-    Kr1 = lqgi_with_r1(g["K0"], g["Ki"], g["L0"], m.A, m.B, m.C, dt)
     rig = _rig_check(ctx, inp, Kr1, des, FR, GF[d], F_L)
+    gates = _gates(spec, des, chk, inp.fr_error[d], vmax, laws, rig)
     ch = chirp_analysis(GF[d], mu, d, des.speeds_hz, vmax, spec.chirp_ramp_s, dt)
     ctx.log(ch.log_line(vmax, spec.chirp_ramp_s))
     curves = convergence_curves(GF, des, dt)
@@ -109,7 +110,17 @@ def run(ctx: StageContext) -> Path:
     return _write(ctx, inp, des, chk, rig, ch, Kr1, vmax, seconds, gates, laws)
 
 
-def _gates(spec, des, chk, e_norm: float, vmax: float, laws) -> GateBook:
+def _at_speed(ctx: StageContext, inp: Inputs, Kr1) -> tuple | None:
+    """(d -> G_v F_R, v): the loop with the model identified at the speed v of the spinning record,
+    for the design's guard (:func:`ambdesign.afc.design.design_iafc`); None without that record."""
+    ms = inp.ident.model_at_speed
+    if ms is None:
+        return None
+    Gv = closed_loop(ctx.recipe.afc.configuration, Kr1, (ms.A, ms.B, ms.C, ms.D), inp.rows)
+    return {d: Gv * F.to_control() for d, F in inp.F_R.items()}, float(inp.ident.metrics["speed_model_hz"])
+
+
+def _gates(spec, des, chk, e_norm: float, vmax: float, laws, rig: dict) -> GateBook:
     """The design's gates as data: the safety gates design_iafc enforced (stable over the range,
     the gain margin on mu_bar) and the theory's conditions reported beside them."""
     gates = GateBook()
@@ -126,6 +137,10 @@ def _gates(spec, des, chk, e_norm: float, vmax: float, laws) -> GateBook:
     if np.isfinite(e_norm):  # not applicable without the norm of the chosen F_R in invert.h5
         gates.report("remark6_error_norm", e_norm, "<", 1.0, "",
                      "Remark 6: ||E||_inf of the chosen F_R below 1 (theory, reported)")
+    if "loop_radius_at_speed_model" in rig:
+        gates.report("iafc_loop_stable_at_speed_model", rig["loop_radius_at_speed_model"], "<", 1.0, "1/sample",
+                     f"every pole of the loop with the model identified at {rig['speed_model_hz']:g} Hz, chosen mu "
+                     "(a design constraint, reported)")
     gates.report("theorem3_pseudo_gradient", float(laws.theorem3_pseudo_gradient.min()), ">", 0.0, "",
                  f"Theorem 3 (5.25) for the pseudo-gradient (Gamma = Phi = I): min Re lambda(G_k) over {rng} (reported)")
     if laws.gafc is not None:
@@ -151,8 +166,11 @@ def _rig_check(ctx: StageContext, inp: Inputs, Kr1, des, FR, GF, F_L=None) -> di
             f"(standstill model: {pole_at_speed(inp.G, FR, des.single.mu, des.d, v, inp.G.dt):.5f})")
     # Theorem 3 for the GAFC whose Gamma Phi = G_hat^H comes from the standstill model, on the loop at speed
     t3 = float(theorem3_margin_by_speed(Gv, "gafc", [v], inp.G.dt, G_hat=inp.G, F_L=F_L)[0])
-    ctx.log(f"afc: Theorem 3 for the GAFC at {v:g} Hz with the model identified there: min Re lambda {t3:.3g}")
-    return {"speed_model_hz": v, "p_predicted_at_speed_model": pv, "gafc_theorem3_margin_at_speed_model": t3}
+    rho = loop_radius_at_speed(Gv * FR, des.single.mu, des.d, v, inp.G.dt)
+    ctx.log(f"afc: Theorem 3 for the GAFC at {v:g} Hz with the model identified there: min Re lambda {t3:.3g}; "
+            f"every pole of the IAFC loop there: largest {rho:.6f}")
+    return {"speed_model_hz": v, "p_predicted_at_speed_model": pv, "gafc_theorem3_margin_at_speed_model": t3,
+            "loop_radius_at_speed_model": rho}
 
 
 def _metrics(spec, inp: Inputs, des, chk, ch, vmax: float, laws) -> dict:

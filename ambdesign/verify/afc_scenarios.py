@@ -93,29 +93,47 @@ def predicted(kind: str, des: AFCDesign, sc, f_hz: float, on_from: int) -> dict:
             "stable": bool(p[:, 0].max() < 1.0)}
 
 
-def measured_rate(env: np.ndarray, win: int) -> float:
+def measured_rate(env: np.ndarray, win: int, hi: float = 0.1, lo: float = 1e-3) -> float:
     """Decay rate (1/sample) of an envelope (one value per window of ``win`` samples) from its
-    first fall below 50 % to its first fall below 10 % of the start, by a least-squares fit of
-    its logarithm (two points at least); NaN when it never gets there."""
+    first fall below ``hi`` to its first fall below ``lo`` of the start (or three times its floor,
+    the median of its last quarter, where that is higher), by a least-squares fit of its
+    logarithm; NaN when the floor is above hi / 2 or it never gets there."""
     a0 = env[0]
-    k1 = int(np.argmax(env < 0.5 * a0))
-    k2 = int(np.argmax(env < 0.1 * a0))
-    if k1 == 0 or k2 <= k1:
+    low = max(lo * a0, 3.0 * float(np.median(env[3 * len(env) // 4:])))
+    if low >= 0.5 * hi * a0:
+        return np.nan
+    k1 = int(np.argmax(env < hi * a0))
+    k2 = int(np.argmax(env < low))
+    if k1 == 0 or k2 < k1:
         return np.nan
     tt = (np.arange(k1 - 1, k2 + 1) + 0.5) * win
     return float(-np.polyfit(tt, np.log(env[k1 - 1:k2 + 1]), 1)[0])
 
 
-def prediction_checks(sc, kind: str, pred: dict, o: dict, env: np.ndarray | None, win: int, metrics: dict,
+def law_decay(kind: str, des: AFCDesign, sp, dt: float, substeps: int, sc, f: float, x0: dict, pred: dict) -> np.ndarray:
+    """A comparison-law run switched on at constant speed ``f`` without noise (as the IAFC's decay
+    run, ``_decay``: at 0.5 um a one-period envelope's noise floor is a quarter of the bench's
+    synchronous effort): its one-period envelope of the minimised signal from the switch-on.
+    It lasts three times the predicted time to 0.1 % (slowest AFC mode), at most 1 s."""
+    on = int(round(0.02 / dt))
+    n_dec = np.log(1e-3) / np.log(min(pred["p_dominant"], 1 - 1e-12))
+    speed, angle = profile([(min(1.0, on * dt + 3 * n_dec * dt), f, f)], dt)
+    o = run(sp, des.Kr1, speed, angle, dt, substeps, 0.0, sc.seed + 2, x0, _params(kind, des, f, on))
+    win = max(int(round(1.0 / (f * dt))), 1)
+    return np.linalg.norm(synchronous_track(o[des.objective][on:], angle[on:], 1, win), axis=1)
+
+
+def prediction_checks(sc, kind: str, pred: dict, o: dict, env, win: int, metrics: dict,
                       clearance_um: float) -> dict:
     """A comparison-law run against its prediction (:func:`predicted`): gate
     ``{kind}_stability_as_predicted`` (a run diverges, touches down or ends above the LQGi alone
     exactly when the prediction says unstable) and, predicted stable at constant speed, gate
-    ``{kind}_decay_vs_theorem3``: max(r_slow / r, r / r_fast) <= prediction_factor, r the measured
-    rate, r_slow and r_fast those of the slowest (dominant) and fastest AFC modes.  The factor
-    covers what the AFC modes alone do not: the switch-on also rings the loop's own lightly damped
-    modes near the tone (on the bench's truth at 500 Hz a pair at |p| = 0.9963 with no AFC
-    participation), which the one-period envelope sees; measured 1.62 on the bench (gafc_mm)."""
+    ``{kind}_decay_vs_theorem3``: max(r_slow / r, r / r_fast) <= prediction_factor, r the rate
+    measured on a noise-free switch-on (``env()``: :func:`law_decay`, 10 % to 0.1 %), r_slow and
+    r_fast those of the slowest (dominant) and fastest AFC modes, predicted with the design model
+    on the truth plant (bench, 500 Hz, normalised GAFC: measured 0.99082 per sample against the
+    predicted 0.99104 .. 0.97670, inside the band).  A run whose fastest predicted mode does not
+    halve in 1 s (a GAFC at the IAFC's gain: |p| = 1 - 3e-8) has no measurable decay and no such gate."""
     m = {f"{kind}.p_predicted": pred["p_dominant"], f"{kind}.p_predicted_fastest": pred["p_fastest"],
          f"{kind}.theorem3_margin": pred["theorem3_margin"], f"{kind}.predicted_stable": float(pred["stable"])}
     red = metrics.get(f"{kind}.hold_reduction_db", metrics.get(f"{kind}.ramp_reduction_db", 0.0))
@@ -123,7 +141,7 @@ def prediction_checks(sc, kind: str, pred: dict, o: dict, env: np.ndarray | None
     m[f"{kind}.measured_stable"] = float(not unstable)
     gates = {f"{kind}_stability_as_predicted": Gate(float(pred["stable"] != unstable), 1.0, ">=")}
     if pred["stable"] and env is not None:
-        r = measured_rate(env, win)
+        r = measured_rate(env(), win)
         m[f"{kind}.p_measured"] = metric_or_na(np.exp(-r))
         r_slow, r_fast = -np.log(pred["p_dominant"]), -np.log(max(pred["p_fastest"], 1e-300))
         excess = max(r_slow / r, r / r_fast) if np.isfinite(r) and r > 0 else np.inf
@@ -252,8 +270,10 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
         if comparison_law(k) is None:
             continue
         pred = predicted(k, des, sc, f, on_from)
-        env = (np.linalg.norm(synchronous_track(runs[k][sig_name][on_from:], angle[on_from:], 1, pwin), axis=1)
-               if sc.profile == "constant" else None)
+        # measurable: constant speed, and the fastest predicted AFC mode at least halves in the decay run's
+        # longest 1 s (a GAFC at the IAFC's gain predicts |p| = 1 - 3e-8 on the bench: nothing to fit)
+        measurable = sc.profile == "constant" and pred["p_fastest"] ** (1.0 / dt) < 0.5
+        env = (lambda k=k, pred=pred: law_decay(k, des, sp, dt, substeps, sc, f, x0, pred)) if measurable else None
         pgates.update(prediction_checks(sc, k, pred, runs[k], env, pwin, metrics, clearance_um))
         if not pred["stable"]:
             expected_unstable.add(k)
