@@ -308,6 +308,10 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
             fs_, ts_, Sx = sig.spectrogram(o["u"][:, 0], fs=1 / dt, nperseg=2048, noverlap=1024)
             keep = fs_ <= 2.5 * f
             series["spec_f"], series["spec_t"], series[f"{k}_spec"] = fs_[keep], ts_, Sx[keep]
+    for k in expected_unstable:  # drawn clipped at 40 dB above the LQGi alone: the figure keeps its scale
+        for key, ref in ((f"{k}_sync", "lqgi_sync"), (f"{k}_psd", "lqgi_psd"), (f"{k}_u", "lqgi_u")):
+            top = 100.0 * float(np.abs(series[ref]).max()) * (100.0 if key.endswith("_psd") else 1.0)
+            series[key] = np.clip(series[key], -top, top)
     if sc.decay_check and "iafc" in sc.runs:
         dm, dg, dser = _decay(des, sp, K, dt, substeps, sc, f)
         metrics.update(dm)
