@@ -230,3 +230,32 @@ def _envelope(x, w, win):
     m = (len(x) // win) * win
     z = x[:m] * np.exp(-1j * w * t[:m])[:, None]
     return 2 * np.abs(z.reshape(-1, win, x.shape[1]).mean(axis=1))
+
+
+def test_measured_rate_and_prediction_checks_on_synthetic_runs():
+    """measured_rate recovers the rate of a two-mode envelope's tail (the slow mode) above a floor,
+    and is NaN when the floor hides the decay; prediction_checks gates a decisive prediction only
+    (a growth under 6 dB over the run is not), and a run that diverges as predicted passes."""
+    from types import SimpleNamespace
+
+    from ambdesign.verify.afc_scenarios import measured_rate, prediction_checks
+
+    win, k = 20, np.arange(400)
+    env = 0.7 * 0.95 ** (k * win) + 0.3 * 0.99 ** (k * win) + 1e-9
+    assert measured_rate(env, win) == pytest.approx(-np.log(0.99), rel=0.02)
+    assert np.isnan(measured_rate(env + 0.2, win))  # a floor at 20 % of the start
+    sc = SimpleNamespace(prediction_factor=1.25)
+    ok = {"diverged": False, "gap": np.array([1.0])}
+    bad = {"diverged": True, "gap": np.array([1e30])}
+    stable = {"p_dominant": 0.99, "p_fastest": 0.95, "theorem3_margin": 1e-3, "stable": True}
+    m = {"x.hold_reduction_db": 40.0}
+    g = prediction_checks(sc, "x", stable, ok, lambda: env, win, m, 200.0, 10000)
+    assert g["x_stability_as_predicted"].passed and g["x_decay_vs_theorem3"].passed
+    growing = {"p_dominant": 1.001, "p_fastest": 1.0, "theorem3_margin": -1e-3, "stable": False}
+    m = {"x.hold_reduction_db": -300.0}
+    g = prediction_checks(sc, "x", growing, bad, lambda: env, win, m, 200.0, 10000)
+    assert g["x_stability_as_predicted"].passed and "x_decay_vs_theorem3" not in g
+    g = prediction_checks(sc, "x", growing, ok, None, win, {"x.hold_reduction_db": 40.0}, 200.0, 10000)
+    assert not g["x_stability_as_predicted"].passed  # predicted to diverge, measured converged: fails
+    slow = dict(growing, p_dominant=1.00001)  # e^{0.1} over the run: too little to tell
+    assert prediction_checks(sc, "x", slow, ok, None, win, {"x.hold_reduction_db": 0.1}, 200.0, 10000) == {}

@@ -124,10 +124,12 @@ def law_decay(kind: str, des: AFCDesign, sp, dt: float, substeps: int, sc, f: fl
 
 
 def prediction_checks(sc, kind: str, pred: dict, o: dict, env, win: int, metrics: dict,
-                      clearance_um: float) -> dict:
+                      clearance_um: float, n_on: int) -> dict:
     """A comparison-law run against its prediction (:func:`predicted`): gate
-    ``{kind}_stability_as_predicted`` (a run diverges, touches down or ends above the LQGi alone
-    exactly when the prediction says unstable) and, predicted stable at constant speed, gate
+    ``{kind}_stability_as_predicted`` (a run diverges, touches down or ends 3 dB above the LQGi
+    alone exactly when the prediction says unstable; not gated where a predicted growth over the
+    ``n_on`` samples the AFC is on stays below 6 dB, too little to tell) and, predicted stable at
+    constant speed, gate
     ``{kind}_decay_vs_theorem3``: max(r_slow / r, r / r_fast) <= prediction_factor, r the rate
     measured on a noise-free switch-on (``env()``: :func:`law_decay`, 10 % to 0.1 %), r_slow and
     r_fast those of the slowest (dominant) and fastest AFC modes, predicted with the design model
@@ -137,9 +139,10 @@ def prediction_checks(sc, kind: str, pred: dict, o: dict, env, win: int, metrics
     m = {f"{kind}.p_predicted": pred["p_dominant"], f"{kind}.p_predicted_fastest": pred["p_fastest"],
          f"{kind}.theorem3_margin": pred["theorem3_margin"], f"{kind}.predicted_stable": float(pred["stable"])}
     red = metrics.get(f"{kind}.hold_reduction_db", metrics.get(f"{kind}.ramp_reduction_db", 0.0))
-    unstable = bool(o["diverged"]) or float(o["gap"].max()) >= clearance_um or not red > 0.0
+    unstable = bool(o["diverged"]) or float(o["gap"].max()) >= clearance_um or not red > -3.0
     m[f"{kind}.measured_stable"] = float(not unstable)
-    gates = {f"{kind}_stability_as_predicted": Gate(float(pred["stable"] != unstable), 1.0, ">=")}
+    decisive = pred["stable"] or n_on * np.log(pred["p_dominant"]) > np.log(2.0)
+    gates = {f"{kind}_stability_as_predicted": Gate(float(pred["stable"] != unstable), 1.0, ">=")} if decisive else {}
     if pred["stable"] and env is not None:
         r = measured_rate(env(), win)
         m[f"{kind}.p_measured"] = metric_or_na(np.exp(-r))
@@ -274,7 +277,7 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
         # longest 1 s (a GAFC at the IAFC's gain predicts |p| = 1 - 3e-8 on the bench: nothing to fit)
         measurable = sc.profile == "constant" and pred["p_fastest"] ** (1.0 / dt) < 0.5
         env = (lambda k=k, pred=pred: law_decay(k, des, sp, dt, substeps, sc, f, x0, pred)) if measurable else None
-        pgates.update(prediction_checks(sc, k, pred, runs[k], env, pwin, metrics, clearance_um))
+        pgates.update(prediction_checks(sc, k, pred, runs[k], env, pwin, metrics, clearance_um, len(speed) - on_from))
         if not pred["stable"]:
             expected_unstable.add(k)
     gates["no_touchdown"] = Gate(max(float(o["gap"].max()) for k, o in runs.items() if k not in expected_unstable),
