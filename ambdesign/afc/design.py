@@ -19,7 +19,7 @@ from ..numerics import spectral_radius
 from . import chirp
 from .analysis import (AFCChoice, choose_delay_and_gain, choose_gain, corollary4_margin, corollary5_phase_deg,
                        dominant_afc_pole, dominant_poles_by_speed, gafc_lti, gain_limits_by_speed, iafc_matrices,
-                       law_poles_by_speed, loop_radius_at_speed, loop_unstable_at_speed, run_parallel,
+                       law_poles_by_speed, loop_unstable_at_speed, run_parallel,
                        theorem3_margin_by_speed)
 from .theory import dominant_pole, mu_max_closed, mu_opt_closed, p_opt_closed
 

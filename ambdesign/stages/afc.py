@@ -99,7 +99,7 @@ def run(ctx: StageContext) -> Path:
         ctx.log(line)
     seconds = time.perf_counter() - t0
     rig = _rig_check(ctx, inp, Kr1, des, FR, GF[d], F_L)
-    gates = _gates(spec, des, chk, inp.fr_error[d], vmax, laws, rig)
+    gates = _gates(spec, des, chk, inp.fr_error[d], vmax, rig)
     ch = chirp_analysis(GF[d], mu, d, des.speeds_hz, vmax, spec.chirp_ramp_s, dt)
     ctx.log(ch.log_line(vmax, spec.chirp_ramp_s))
     curves = convergence_curves(GF, des, dt)
@@ -120,9 +120,11 @@ def _at_speed(ctx: StageContext, inp: Inputs, Kr1) -> tuple | None:
     return {d: Gv * F.to_control() for d, F in inp.F_R.items()}, float(inp.ident.metrics["speed_model_hz"])
 
 
-def _gates(spec, des, chk, e_norm: float, vmax: float, laws, rig: dict) -> GateBook:
+def _gates(spec, des, chk, e_norm: float, vmax: float, rig: dict) -> GateBook:
     """The design's gates as data: the safety gates design_iafc enforced (stable over the range,
-    the gain margin on mu_bar) and the theory's conditions reported beside them."""
+    the gain margin on mu_bar, every pole of the loop at speed) and the theory's conditions reported
+    beside them.  The comparison laws' Theorem 3 margins are metrics, not gates: the pseudo-gradient
+    failing it is the thesis's point (ch. 6.2.1), not a fault of the design."""
     gates = GateBook()
     rng = f"{des.speeds_hz.min():g}-{vmax:g} Hz"
     gates.report("iafc_stable_over_range", des.single.p_worst, "<", 1.0, "1/sample",
@@ -141,11 +143,6 @@ def _gates(spec, des, chk, e_norm: float, vmax: float, laws, rig: dict) -> GateB
         gates.report("iafc_loop_stable_at_speed_model", rig["loop_radius_at_speed_model"], "<", 1.0, "1/sample",
                      f"every pole of the loop with the model identified at {rig['speed_model_hz']:g} Hz, chosen mu "
                      "(a design constraint, reported)")
-    gates.report("theorem3_pseudo_gradient", float(laws.theorem3_pseudo_gradient.min()), ">", 0.0, "",
-                 f"Theorem 3 (5.25) for the pseudo-gradient (Gamma = Phi = I): min Re lambda(G_k) over {rng} (reported)")
-    if laws.gafc is not None:
-        gates.report("gafc_stable_over_range", laws.gafc.p_worst, "<", 1.0, "1/sample",
-                     f"the GAFC at its own gain mu {laws.gafc.mu:.3g}: worst dominant pole over {rng} (reported)")
     return gates
 
 
