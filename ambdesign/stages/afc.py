@@ -120,7 +120,7 @@ def _at_speed(ctx: StageContext, inp: Inputs, Kr1) -> tuple | None:
     return {d: Gv * F.to_control() for d, F in inp.F_R.items()}, float(inp.ident.metrics["speed_model_hz"])
 
 
-def _gates(spec, des, chk, e_norm: float, vmax: float, rig: dict) -> GateBook:
+def _gates(spec, des, chk, e_norm: float, vmax: float, rig: dict | None = None) -> GateBook:
     """The design's gates as data: the safety gates design_iafc enforced (stable over the range,
     the gain margin on mu_bar, every pole of the loop at speed) and the theory's conditions reported
     beside them.  The comparison laws' Theorem 3 margins are metrics, not gates: the pseudo-gradient
@@ -139,7 +139,7 @@ def _gates(spec, des, chk, e_norm: float, vmax: float, rig: dict) -> GateBook:
     if np.isfinite(e_norm):  # not applicable without the norm of the chosen F_R in invert.h5
         gates.report("remark6_error_norm", e_norm, "<", 1.0, "",
                      "Remark 6: ||E||_inf of the chosen F_R below 1 (theory, reported)")
-    if "loop_radius_at_speed_model" in rig:
+    if rig and "loop_radius_at_speed_model" in rig:
         gates.report("iafc_loop_stable_at_speed_model", rig["loop_radius_at_speed_model"], "<", 1.0, "1/sample",
                      f"every pole of the loop with the model identified at {rig['speed_model_hz']:g} Hz, chosen mu "
                      "(a design constraint, reported)")
