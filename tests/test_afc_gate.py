@@ -6,7 +6,7 @@ import pytest
 
 from ambdesign import pipeline
 from ambdesign.artefact import System, read_artefact, write_artefact
-from ambdesign.errors import GateError
+from ambdesign.errors import ArtefactError, GateError
 from ambdesign.recipe import load_recipe
 from conftest import SMALL, write_recipe
 
@@ -23,14 +23,14 @@ def _ctx(tmp_path, small_chain, extra: dict):
 
 def test_configuration_mismatch(tmp_path, small_chain):
     ctx, out = _ctx(tmp_path, small_chain, {"invert": {"configuration": 2, "reference": "highpass"}, "afc": {"configuration": 2}})
-    with pytest.raises(GateError, match="holds the F_R of configuration 1"):
+    with pytest.raises(ArtefactError, match="holds the F_R of configuration 1"):
         AFC.run(ctx)
     assert not (out / "afc.h5").exists()
 
 
 def test_no_filter_for_the_objective(tmp_path, small_chain):
     ctx, out = _ctx(tmp_path, small_chain, {"afc": {"objective": "y"}})
-    with pytest.raises(GateError, match="holds no F_R for objective 'y'"):
+    with pytest.raises(ArtefactError, match="holds no F_R for objective 'y'"):
         AFC.run(ctx)
     assert not (out / "afc.h5").exists()
 

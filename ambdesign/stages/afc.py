@@ -17,13 +17,14 @@ from pathlib import Path
 import control as ct
 import numpy as np
 
-from ..afc.design import chirp_analysis, convergence_curves, design_iafc, pole_at_speed, range_checks
+from ..afc.analysis import error_weight, loop_radius_at_speed, theorem3_margin_by_speed
+from ..afc.design import chirp_analysis, comparison_laws, convergence_curves, design_iafc, pole_at_speed, range_checks
 from ..afc.ideal import ideal_loci
 from ..afc.sim import closed_loop, lqgi_with_r1
 from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
 from ..artefact import System
 from ..artefacts import AFCArtefact, IdentifyArtefact, InvertArtefact, StabiliseArtefact, metric_or_na
-from ..errors import GateError
+from ..errors import ArtefactError, GateError
 from ..gates import GateBook
 from ..figures import afc as fig
 from ..recipe import BenchPlant, FEPlant, Recipe
@@ -51,14 +52,14 @@ def _read_inputs(ctx: StageContext) -> Inputs:
     stab = StabiliseArtefact.read(ctx.input_files["stabilise"])
     inv = InvertArtefact.read(ctx.input_files["invert"])
     if inv.configuration != cfg:
-        raise GateError(f"afc: {ctx.input_files['invert']} holds the F_R of configuration {inv.configuration}, "
-                        f"the recipe asks for afc.configuration {cfg}; re-run `amb invert`")
+        raise ArtefactError(f"afc: {ctx.input_files['invert']} holds the F_R of configuration {inv.configuration}, "
+                            f"the recipe asks for afc.configuration {cfg}; re-run `amb invert`")
     ident = IdentifyArtefact.read(ctx.input_files["identify"])
     S = stab.G_r1 if cfg == 1 else stab.G_r2
     rows = slice(0, 4) if obj == "u" else slice(4, 8)
     filters = inv.filters(obj)
     if not filters:
-        raise GateError(f"afc: {ctx.input_files['invert']} holds no F_R for objective {obj!r}; re-run `amb invert`")
+        raise ArtefactError(f"afc: {ctx.input_files['invert']} holds no F_R for objective {obj!r}; re-run `amb invert`")
     return Inputs(stab, inv, ident, ct.ss(S.A, S.B, S.C[rows], S.D[rows], S.dt), rows, filters,
                   {d: float(inv.metrics.get(InvertArtefact.error_metric(d, obj), np.nan)) for d in filters})
 
@@ -75,10 +76,13 @@ def run(ctx: StageContext) -> Path:
     inp = _read_inputs(ctx)
     dt, vmax = inp.G.dt, _speed_max(ctx.recipe)
     GF = {d: inp.G * F.to_control() for d, F in inp.F_R.items()}
-    # design: d and mu from the dominant pole over the range; safety gate: stable over the whole range
+    m, g = inp.ident.model, inp.stab.lqgi_gains
+    Kr1 = lqgi_with_r1(g["K0"], g["Ki"], g["L0"], m.A, m.B, m.C, dt)
+    # design: d and mu from the dominant pole over the range, every pole of the loop with the model identified
+    # at speed inside the unit circle there; safety gate: stable over the whole range
     try:
         des = design_iafc(GF, spec.speed_min_hz, vmax, spec.n_speeds, dt, gain_margin=spec.gain_margin,
-                          advance_samples=spec.advance_samples, log=ctx.log)
+                          advance_samples=spec.advance_samples, log=ctx.log, at_speed=_at_speed(ctx, inp, Kr1))
     except ValueError as exc:
         raise GateError(f"afc: {exc}; nothing written") from exc
     ctx.log(des.log_line())
@@ -92,11 +96,13 @@ def run(ctx: StageContext) -> Path:
     ctx.log(f"afc: chosen d = {d} (d1 {des.d1}, d2 {d - des.d1}), mu {mu:.4g} single / {des.double.mu:.4g} double tone; "
             f"worst dominant pole {des.single.p_worst:.5f} / {des.double.p_worst:.5f}, at {vmax:g} Hz {chk.p_max_speed:.5f} "
             f"(thesis: d = 10, mu = 0.04 / 0.02)")
+    F_L = error_weight(spec.error_weight.gains, spec.error_weight.lowpass_hz, dt)  # Remark 4 (None: I_n)
+    laws = comparison_laws(inp.G, des, dt, gain_margin=spec.gain_margin, F_L=F_L)  # Theorem 3: GAFC, pseudo-gradient
+    for line in laws.log_lines():
+        ctx.log(line)
     seconds = time.perf_counter() - t0
-    gates = _gates(spec, des, chk, inp.fr_error[d], vmax)
-    m, g = inp.ident.model, inp.stab.lqgi_gains
-    Kr1 = lqgi_with_r1(g["K0"], g["Ki"], g["L0"], m.A, m.B, m.C, dt)
-    rig = _rig_check(ctx, inp, Kr1, des, FR, GF[d])
+    rig = _rig_check(ctx, inp, Kr1, des, FR, GF[d], F_L)
+    gates = _gates(spec, des, chk, inp.fr_error[d], vmax, rig)
     ch = chirp_analysis(GF[d], mu, d, des.speeds_hz, vmax, spec.chirp_ramp_s, dt)
     ctx.log(ch.log_line(vmax, spec.chirp_ramp_s))
     curves = convergence_curves(GF, des, dt)
@@ -105,12 +111,25 @@ def run(ctx: StageContext) -> Path:
     fig.chirp(ctx.figures / "afc_chirp.png", ch, des.speeds_hz, des.single.p_by_speed, mu, d, ctx.recipe.name)
     fig.ideal_inverse(ctx.figures / "afc_ideal_inverse.png", ideal_loci(spec.speed_min_hz, vmax, dt, IDEAL_TONES),
                       ctx.recipe.name)  # Fig. 6.3: the E = 0 reference, Corollary 3
-    return _write(ctx, inp, des, chk, rig, ch, Kr1, vmax, seconds, gates)
+    fig.iafc_against_gafc(ctx.figures / "afc_iafc_gafc.png", des, laws, ctx.recipe.name)
+    return _write(ctx, inp, des, chk, rig, ch, Kr1, vmax, seconds, gates, laws)
 
 
-def _gates(spec, des, chk, e_norm: float, vmax: float) -> GateBook:
+def _at_speed(ctx: StageContext, inp: Inputs, Kr1) -> tuple | None:
+    """(d -> G_v F_R, v): the loop with the model identified at the speed v of the spinning record,
+    for the design's guard (:func:`ambdesign.afc.design.design_iafc`); None without that record."""
+    ms = inp.ident.model_at_speed
+    if ms is None:
+        return None
+    Gv = closed_loop(ctx.recipe.afc.configuration, Kr1, (ms.A, ms.B, ms.C, ms.D), inp.rows)
+    return {d: Gv * F.to_control() for d, F in inp.F_R.items()}, float(inp.ident.metrics["speed_model_hz"])
+
+
+def _gates(spec, des, chk, e_norm: float, vmax: float, rig: dict | None = None) -> GateBook:
     """The design's gates as data: the safety gates design_iafc enforced (stable over the range,
-    the gain margin on mu_bar) and the theory's conditions reported beside them."""
+    the gain margin on mu_bar, every pole of the loop at speed) and the theory's conditions reported
+    beside them.  The comparison laws' Theorem 3 margins are metrics, not gates: the pseudo-gradient
+    failing it is the thesis's point (ch. 6.2.1), not a fault of the design."""
     gates = GateBook()
     rng = f"{des.speeds_hz.min():g}-{vmax:g} Hz"
     gates.report("iafc_stable_over_range", des.single.p_worst, "<", 1.0, "1/sample",
@@ -125,6 +144,10 @@ def _gates(spec, des, chk, e_norm: float, vmax: float) -> GateBook:
     if np.isfinite(e_norm):  # not applicable without the norm of the chosen F_R in invert.h5
         gates.report("remark6_error_norm", e_norm, "<", 1.0, "",
                      "Remark 6: ||E||_inf of the chosen F_R below 1 (theory, reported)")
+    if rig and "loop_radius_at_speed_model" in rig:
+        gates.report("iafc_loop_stable_at_speed_model", rig["loop_radius_at_speed_model"], "<", 1.0, "1/sample",
+                     f"every pole of the loop with the model identified at {rig['speed_model_hz']:g} Hz, chosen mu "
+                     "(a design constraint, reported)")
     return gates
 
 
@@ -133,7 +156,7 @@ def _na(v: float, spec: str) -> str:
     return format(v, spec) if np.isfinite(v) else "n/a"
 
 
-def _rig_check(ctx: StageContext, inp: Inputs, Kr1, des, FR, GF) -> dict:
+def _rig_check(ctx: StageContext, inp: Inputs, Kr1, des, FR, GF, F_L=None) -> dict:
     """Rig check: the convergence prediction at the speed of the spinning record, with the model
     identified there (the standstill design model has no gyroscopics); {} without that record."""
     if inp.ident.model_at_speed is None:
@@ -143,10 +166,16 @@ def _rig_check(ctx: StageContext, inp: Inputs, Kr1, des, FR, GF) -> dict:
     pv = pole_at_speed(Gv, FR, des.single.mu, des.d, v, inp.G.dt)
     ctx.log(f"afc: predicted dominant pole at {v:g} Hz with the model identified there: {pv:.5f} "
             f"(standstill model: {pole_at_speed(inp.G, FR, des.single.mu, des.d, v, inp.G.dt):.5f})")
-    return {"speed_model_hz": v, "p_predicted_at_speed_model": pv}
+    # Theorem 3 for the GAFC whose Gamma Phi = G_hat^H comes from the standstill model, on the loop at speed
+    t3 = float(theorem3_margin_by_speed(Gv, "gafc", [v], inp.G.dt, G_hat=inp.G, F_L=F_L)[0])
+    rho = loop_radius_at_speed(Gv * FR, des.single.mu, des.d, v, inp.G.dt)
+    ctx.log(f"afc: Theorem 3 for the GAFC at {v:g} Hz with the model identified there: min Re lambda {t3:.3g}; "
+            f"every pole of the IAFC loop there: largest {rho:.6f}")
+    return {"speed_model_hz": v, "p_predicted_at_speed_model": pv, "gafc_theorem3_margin_at_speed_model": t3,
+            "loop_radius_at_speed_model": rho}
 
 
-def _metrics(spec, inp: Inputs, des, chk, ch, vmax: float) -> dict:
+def _metrics(spec, inp: Inputs, des, chk, ch, vmax: float, laws) -> dict:
     """The design's metrics (on-disk names unchanged)."""
     d, c4 = des.d, chk.corollary4
     return {
@@ -171,15 +200,34 @@ def _metrics(spec, inp: Inputs, des, chk, ch, vmax: float) -> dict:
         # where the simulated printed law's |e| first exceeds the disturbance (not applicable: never)
         "chirp_printed_divergence_hz": metric_or_na(ch.divergence_hz),
         "chirp_exact_residual_end": ch.exact_residual_end,
+        **_comparison_metrics(spec, laws),
     }
 
 
+def _comparison_metrics(spec, laws) -> dict:
+    """The comparison laws' metrics (issue 18) and Remark 4's F_L as verify rebuilds it."""
+    w, out = spec.error_weight, {}
+    for key, c in (("gafc", laws.gafc), ("gafc_double", laws.gafc_double)):
+        out[f"{key}_mu"] = metric_or_na(c.mu if c else np.nan)
+        out[f"{key}_mu_bar"] = metric_or_na(c.table[0][3] if c else np.nan)
+        out[f"{key}_p_worst"] = metric_or_na(c.p_worst if c else np.nan)
+        out[f"{key}_p_best"] = metric_or_na(float(c.p_by_speed.min()) if c else np.nan)
+    out.update({"gafc_theorem3_margin_min": float(laws.theorem3_gafc.min()),
+                "pseudo_gradient_theorem3_margin_min": float(laws.theorem3_pseudo_gradient.min()),
+                "pseudo_gradient_theorem3_holds": int(laws.theorem3_pseudo_gradient.min() > 0),
+                "pseudo_gradient_same_mu_p_max": float(laws.p_pseudo_gradient.max()),
+                "error_weight_identity": int(w.identity),
+                "error_weight_lowpass_hz": metric_or_na(np.nan if w.lowpass_hz is None else w.lowpass_hz)})
+    out.update({f"error_weight_gain_{i + 1}": float(x) for i, x in enumerate(w.gains)})
+    return out
+
+
 def _write(ctx: StageContext, inp: Inputs, des, chk, rig: dict, ch, Kr1, vmax: float, seconds: float,
-           gates: GateBook) -> Path:
+           gates: GateBook, laws) -> Path:
     """afc.h5: the chosen F_R, the LQGi with its r1 input, G_ur{cfg}, the design over the range."""
     spec = ctx.recipe.afc
     cfg, obj, G, dt = spec.configuration, spec.objective, inp.G, inp.G.dt
-    metrics = dict(_metrics(spec, inp, des, chk, ch, vmax), design_seconds=seconds, **rig)
+    metrics = dict(_metrics(spec, inp, des, chk, ch, vmax, laws), design_seconds=seconds, **rig)
     table = np.array([[row[0], row[1], row[2], row[3]] for row in des.single.table], float)
     curves = {
         "speeds_hz": des.speeds_hz, "p_by_speed": des.single.p_by_speed, "p_by_speed_double": des.double.p_by_speed,
@@ -188,7 +236,13 @@ def _write(ctx: StageContext, inp: Inputs, des, chk, rig: dict, ch, Kr1, vmax: f
         "p_gafc_same_mu": chk.p_gafc, "table": np.where(np.isfinite(table), table, np.nan),
         "table_columns": np.array(["d", "mu", "p_worst", "mu_bar"], dtype="S"),
         "chirp_p_printed_frozen_model": ch.p_model, "chirp_p_printed_frozen_ideal": ch.p_ideal,
+        # issue 18: the comparison laws over the range (Figs. 6.10/6.11 bottom), Theorem 3's margins
+        "theorem3_gafc_by_speed": laws.theorem3_gafc, "theorem3_pseudo_gradient_by_speed": laws.theorem3_pseudo_gradient,
+        "p_pseudo_gradient_same_mu": laws.p_pseudo_gradient,
     }
+    for key, c in (("p_gafc_by_speed", laws.gafc), ("p_gafc_by_speed_double", laws.gafc_double)):
+        if c is not None:
+            curves[key] = c.p_by_speed
     art = AFCArtefact(
         metrics=metrics, gates=gates, curves=curves, configuration=cfg, objective=obj,
         law="IAFC (6.17, 6.18), regressors from the encoder angle", F_R=inp.F_R[des.d],
