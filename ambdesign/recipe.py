@@ -512,6 +512,13 @@ class IdentifySpec(Strict):
         "pair, which is one lightly damped mode).", 1.1)
     frd_band_hz: tuple[Pos, Pos] = _D(
         "Band (low, high) in Hz where the model is compared with the sweep FRD; high below Nyquist.", (10.0, 2500.0))
+    detrend: Literal["linear", "constant", "none"] = _D(
+        "What is removed from each channel of the PRBS records (u and y, at standstill and at speed) before the ARX "
+        "fit: 'linear' its least-squares line (the operating point, i.e. the command holding the rotor against "
+        "gravity, and a slow drift), 'constant' its mean, 'none' nothing at standstill (the fit before issue 14, whose "
+        "operating point bent the model below the first unstable pole: 30-99 % FRD error below 70 Hz on soft "
+        "spindles; the record at speed keeps its offset removed with the synchronous content).",
+        "linear")
 
     @model_validator(mode="after")
     def _frd_band(self):

@@ -64,12 +64,59 @@ def select_and_identify(u, y, spec, d):
     return sel, model, hsv
 
 
-def remove_synchronous(angle_rad: np.ndarray, *signals: np.ndarray) -> list[np.ndarray]:
+#: the record rules of :func:`detrend_record`: what is removed from each channel before the fit
+DETREND_RULES = ("linear", "constant", "none")
+
+
+def _trend_columns(n: int, kind: str) -> np.ndarray:
+    """(n, 0..2) regressors of the record rule ``kind``: [1, t] (t centred, scaled to [-1, 1]),
+    [1] or none."""
+    if kind not in DETREND_RULES:
+        raise ValueError(f"detrend rule {kind!r} is not one of {DETREND_RULES}")
+    cols = {"linear": 2, "constant": 1, "none": 0}[kind]
+    t = np.linspace(-1.0, 1.0, n)
+    return np.column_stack([np.ones(n), t][:cols]) if cols else np.zeros((n, 0))
+
+
+def detrend_record(kind: str, *signals: np.ndarray) -> list[np.ndarray]:
+    """Each (N, k) record with its operating point removed before the ARX fit (thesis ch. 2.1:
+    the ARX model of eq. (2.1) relates *deviations* from the operating point).
+
+    The closed loop holds the rotor against gravity (and the sensor offsets) with a constant
+    command that is no response to the excitation: on a 20 kg rotor it is 0.9 V on each coil
+    against a 0.35 V PRBS spread.  Left in, the least squares reads it as a static pair
+    (u = 0.9 V, y = 0) the plant must reproduce, which its rigid-body (unstable) poles cannot,
+    and bends the fit below the first unstable pole (issue 14: 30-99 % FRD error below 70 Hz on
+    the soft zoo spindles, fake unstable poles at every na).
+
+    Parameters
+    ----------
+    kind : {"linear", "constant", "none"}
+        ``linear``: each channel's least-squares line (the operating point and a slow drift);
+        ``constant``: each channel's mean; ``none``: the record as recorded.
+    *signals : (N, k) arrays
+        The record's channels (u in V, y in um), all of one length N.
+
+    Returns
+    -------
+    list of (N, k) arrays
+        The signals less their least-squares fit on the rule's regressors.
+    """
+    out = []
+    for s in signals:
+        X = _trend_columns(len(s), kind)
+        out.append(s - X @ np.linalg.lstsq(X, s, rcond=None)[0] if X.shape[1] else np.array(s, float))
+    return out
+
+
+def remove_synchronous(angle_rad: np.ndarray, *signals: np.ndarray, detrend: str = "constant") -> list[np.ndarray]:
     """Each (N, k) signal with its least-squares fit on sin/cos of the encoder angle and of twice
-    it, and a constant, removed: the unbalance and runout (and their second harmonics) of a
-    spinning record are no response to the excitation and would bias the ARX fit."""
+    it, and the regressors of the record rule ``detrend`` (:func:`detrend_record`; "constant":
+    the offset only), removed in one least-squares fit: the unbalance and runout (and their second
+    harmonics) of a spinning record are no response to the excitation and would bias the ARX
+    fit, as would its operating point."""
     X = np.column_stack([np.sin(angle_rad), np.cos(angle_rad), np.sin(2 * angle_rad), np.cos(2 * angle_rad),
-                         np.ones_like(angle_rad)])
+                         _trend_columns(len(angle_rad), detrend)])
     return [s - X @ np.linalg.lstsq(X, s, rcond=None)[0] for s in signals]
 
 

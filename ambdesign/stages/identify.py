@@ -19,8 +19,8 @@ from ..errors import DataError
 from ..figures import identify as figs
 from ..identify import validate as val
 from ..identify.arx import check_record
-from ..identify.model import (check_model, check_truth, identify_model, model_response, remove_synchronous,
-                              select_and_identify)
+from ..identify.model import (check_model, check_truth, detrend_record, identify_model, model_response,
+                              remove_synchronous, select_and_identify)
 from ..identify.order import SCORE_COLUMNS
 from ..identify.order import Data as OrderData
 from .context import StageContext
@@ -46,6 +46,8 @@ def run(ctx: StageContext) -> Path:
     u, y = pl.prbs["u"], pl.prbs["y"]
     for na in spec.na_tried:
         check_record(u, y, na, na if spec.nb == "auto" else spec.nb, spec.nk, name=f"{inp.src}: experiments/prbs")
+    u0, y0 = u, y
+    u, y = detrend_record(spec.detrend, u, y)  # the fit is of deviations from the operating point
     d = OrderData(inp.K, pl.validation["excitation"], pl.validation["y"], f, inp.P, tuple(spec.frd_band_hz), dt)
     ctx.log(f"ARX na in {spec.na_tried} (nb {spec.nb}, nk={spec.nk}), order {spec.order}, on {len(u)} samples")
     sel, model, hsv = select_and_identify(u, y, spec, d)
@@ -65,6 +67,7 @@ def run(ctx: StageContext) -> Path:
         "unstable_poles_hz": mc.unstable_poles_hz.tolist(),
         "flexible_modes_hz": mc.flexible_modes_hz,
         "arx_residual_std_um": arx.residual_std.tolist(),
+        **_record_metrics(spec, u0 - u, y0 - y),
         **_order_metrics(spec, sel),
     }
     # labelled truth check (the bench's or the user's plant file): metrics only, no design use
@@ -85,6 +88,17 @@ def run(ctx: StageContext) -> Path:
     if pl.prbs_at_speed:
         _model_at_speed(ctx, inp, art, sel)
     return art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)
+
+
+def _record_metrics(spec, du: np.ndarray, dy: np.ndarray) -> dict:
+    """The record rule and what it removed: the mean of the removed part of u (V) and y (um) per
+    channel (the operating point) and, under 'linear', its change over the record."""
+    m = {"record_detrend": spec.detrend}
+    if spec.detrend != "none":
+        m.update(record_offset_u_v=du.mean(axis=0).tolist(), record_offset_y_um=dy.mean(axis=0).tolist())
+    if spec.detrend == "linear":
+        m.update(record_drift_u_v=(du[-1] - du[0]).tolist(), record_drift_y_um=(dy[-1] - dy[0]).tolist())
+    return m
 
 
 def _order_metrics(spec, sel) -> dict:
@@ -112,7 +126,8 @@ def _model_at_speed(ctx: StageContext, inp: _Inputs, art: IdentifyArtefact, sel)
     synchronous unbalance and runout (and their second harmonics) are regressed out along the
     encoder angle first; they are no response to the excitation, and left in they bias the ARX fit."""
     spec, rec = ctx.recipe.identify, inp.plant.prbs_at_speed
-    ua, ya = remove_synchronous(rec["angle_rad"], rec["u"], rec["y"])
+    ua, ya = remove_synchronous(rec["angle_rad"], rec["u"], rec["y"], detrend="constant" if spec.detrend == "none"
+                                else spec.detrend)
     check_record(ua, ya, sel.na, sel.nb, spec.nk, name=f"{inp.src}: the PRBS record at speed")
     _, _, ms, _ = identify_model(ua, ya, sel.na, sel.nb, spec.nk, sel.order)
     v = float(rec["speed_hz"])
