@@ -504,9 +504,18 @@ class IdentifySpec(Strict):
     fit_tolerance_percent: Annotated[float, Field(ge=0.0, le=100.0, allow_inf_nan=False)] = _D(
         "Percentage points of worst-channel validation fit a smaller order may lose against the best candidate "
         "(5: a 5 % larger normalised simulation error, below what the closed-loop designs are sensitive to).", 5.0)
+    fit_error_ratio: Annotated[float, Field(ge=1.0, le=100.0, allow_inf_nan=False)] | None = _D(
+        "The 'auto' rules admit a smaller na or reduced order only if its validation error (100 - worst-channel fit) "
+        "is at most this multiple of the best candidate's (2: at most twice as much of the validation output left "
+        "unexplained; extra states stay where the record supports them). None: only fit_tolerance_percent bounds "
+        "the fit (the rule before issue 14, which on the bench took na 10 at 94.7 % against 99.4 %).", 2.0)
     frd_tolerance_db: Annotated[float, Field(ge=0.0, le=20.0, allow_inf_nan=False)] = _D(
         "dB of median FRD error (against the sweep, in frd_band_hz) a smaller order may add to the best "
         "(0.5 dB: 6 % in magnitude, about the repeatability of a sine sweep).", 0.5)
+    frd_error_ratio: Annotated[float, Field(ge=1.0, le=100.0, allow_inf_nan=False)] | None = _D(
+        "The 'auto' rules admit a smaller na or reduced order only if its median FRD error is also at most this "
+        "multiple of the best candidate's (2: on a clean sweep the best is a few hundredths of a dB, and 0.5 dB "
+        "more would admit a model 20 times worse). None: only frd_tolerance_db bounds it.", 2.0)
     hsv_gap_ratio: Annotated[float, Field(ge=1.0, le=100.0, allow_inf_nan=False)] = _D(
         "The 'auto' reduced order cuts only where sigma_k / sigma_(k+1) >= this (1.1: never inside a near-equal "
         "pair, which is one lightly damped mode).", 1.1)

@@ -103,6 +103,28 @@ def test_choose_na_against_hand_computed_cases():
     assert rule.choose_na([s(5, -np.inf, 9.0), s(10, 97, 0.2)], 10.0, 5.0, 0.5).index == 1
 
 
+def test_error_ratios_against_hand_computed_cases():
+    """fit_error_ratio bounds the validation error 100 - fit by a multiple of the best's, and
+    frd_error_ratio the median FRD error by a multiple of the best's (issue 14: on the bench the
+    point tolerance alone admitted na 10 at 94.7 % against 99.4 %, nine times the error)."""
+    def s(na, fit, frd):
+        return rule.Score(na, na, 4 * na, np.full(4, fit), frd, np.inf)
+
+    bench = [s(10, 94.7, 0.127), s(15, 99.37, 0.0245), s(20, 99.40, 0.0255)]
+    assert rule.choose_na(bench, 10.0, 5.0, 0.5).index == 0  # the point tolerance alone: na 10
+    c = rule.choose_na(bench, 10.0, 5.0, 0.5, fit_ratio=2.0)
+    assert c.index == 1 and c.bounds.fit_min == pytest.approx(100 - 2 * 0.6)  # 98.8 %: na 15
+    # the point tolerance still bounds when it is the tighter one (a poor best: 80 % -> 60 % allowed)
+    assert rule.fit_bound(80.0, 5.0, 2.0) == 75.0 and rule.fit_bound(99.0, 5.0, 2.0) == pytest.approx(98.0)
+    assert rule.fit_bound(99.0, 5.0, None) == 94.0
+    # the FRD ratio: 0.42 dB is within 0.5 dB of the best 0.14 dB but three times it
+    zoo = [s(10, 96.35, 0.42), s(15, 96.76, 0.186), s(20, 96.80, 0.144)]
+    assert rule.choose_na(zoo, 10.0, 5.0, 0.5, fit_ratio=2.0).index == 0
+    c = rule.choose_na(zoo, 10.0, 5.0, 0.5, fit_ratio=2.0, frd_ratio=2.0)
+    assert c.index == 1 and c.bounds.frd_max == pytest.approx(0.288)
+    assert rule.frd_bound(1.0, 0.5, 2.0) == 1.5 and rule.frd_bound(0.1, 0.5, None) == pytest.approx(0.6)
+
+
 def test_hsv_cuts_brute_force():
     rng = np.random.default_rng(2)
     for _ in range(20):

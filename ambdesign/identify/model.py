@@ -59,7 +59,8 @@ def select_and_identify(u, y, spec, d):
 
     Returns (selection, model, hsv)."""
     sel = order_rule.select_orders(u, y, spec.nk, spec.na_tried, spec.nb, spec.order, d,
-                                   spec.fit_tolerance_percent, spec.frd_tolerance_db, spec.hsv_gap_ratio)
+                                   spec.fit_tolerance_percent, spec.frd_tolerance_db, spec.hsv_gap_ratio,
+                                   spec.fit_error_ratio, spec.frd_error_ratio)
     model, hsv = reduced(sel.full, sel.order)
     return sel, model, hsv
 

@@ -16,13 +16,18 @@ Rule ``validation_fit_frd_hsv``:
    above the lowest frequency the model was checked at (``frd_band_hz[0]``; an unstable pole
    below it is a least-squares fit of drift no record confirms, the classic closed-loop ARX
    artefact; all candidates are kept if none qualifies), take the best worst-channel fit F*.
-   Admissible are the candidates with fit >= F* - ``fit_tolerance_percent``; among them, with the
-   best median FRD error E*, those with frd <= E* + ``frd_tolerance_db``; the smallest na wins.
+   Admissible are the candidates with fit >= F* - ``fit_tolerance_percent`` whose validation
+   error 100 - fit is at most ``fit_error_ratio`` times the best's, 100 - F* (extra states are
+   kept only where the validation record supports them: the best's error is the record's noise
+   floor plus its own misfit, and a model that leaves several times more of the output
+   unexplained is not "as good" however few points it loses); among them, with the best median
+   FRD error E*, those with frd <= E* + ``frd_tolerance_db`` and frd <= ``frd_error_ratio`` E*
+   (the same argument on the sweep); the smallest na wins.
 2. Reduced order: the stable part of the chosen realisation is balanced (SLICOT AB09MD) and cut
    only at a gap of its Hankel singular values, sigma_k / sigma_(k+1) >= ``hsv_gap_ratio`` (a
    lightly damped mode gives a near-equal pair; cutting inside it keeps half a mode); the
-   smallest cut whose truncated model still meets both admissibility bounds of step 1 (fit >=
-   F* - tolerance, frd <= E* + tolerance) wins; none: the full realisation.
+   smallest cut whose truncated model still meets both admissibility bounds of step 1 (the fit
+   bound, frd <= E* + tolerance) wins; none: the full realisation.
 """
 
 from __future__ import annotations
@@ -111,14 +116,30 @@ class NaChoice:
     pole_filter_applied: bool
 
 
-def choose_na(scores: list[Score], f_low_hz: float, fit_tol: float, frd_tol: float) -> NaChoice:
+def fit_bound(f_best: float, fit_tol: float, fit_ratio: float | None) -> float:
+    """The smallest admissible worst-channel fit (percent) given the best ``f_best``: at most
+    ``fit_tol`` points below it and (``fit_ratio`` not None) a validation error 100 - fit at most
+    ``fit_ratio`` times the best's."""
+    lo = f_best - fit_tol
+    return lo if fit_ratio is None else max(lo, 100.0 - fit_ratio * (100.0 - f_best))
+
+
+def frd_bound(e_best: float, frd_tol: float, frd_ratio: float | None) -> float:
+    """The largest admissible median FRD error (dB) given the best ``e_best``: at most ``frd_tol``
+    dB above it and (``frd_ratio`` not None) at most ``frd_ratio`` times it."""
+    return e_best + frd_tol if frd_ratio is None else min(e_best + frd_tol, frd_ratio * e_best)
+
+
+def choose_na(scores: list[Score], f_low_hz: float, fit_tol: float, frd_tol: float,
+              fit_ratio: float | None = None, frd_ratio: float | None = None) -> NaChoice:
     """Step 1 of the rule (module docstring) on the candidates' ``scores``."""
     ok_poles = [s.lowest_unstable_hz >= f_low_hz for s in scores]
     pool = [i for i, ok in enumerate(ok_poles) if ok] or list(range(len(scores)))
     f_best = max(scores[i].fit_worst for i in pool)
-    by_fit = [i for i in pool if scores[i].fit_worst >= f_best - fit_tol]
+    f_min = fit_bound(f_best, fit_tol, fit_ratio)
+    by_fit = [i for i in pool if scores[i].fit_worst >= f_min]
     e_best = min(scores[i].frd_median_db for i in by_fit)
-    bounds = Bounds(f_best - fit_tol, e_best + frd_tol)
+    bounds = Bounds(f_min, frd_bound(e_best, frd_tol, frd_ratio))
     adm = [i in pool and bounds.admits(s) for i, s in enumerate(scores)]
     best = min((i for i in range(len(scores)) if adm[i]), key=lambda i: (scores[i].na, scores[i].nb))
     return NaChoice(best, scores, bounds, adm, len(pool) < len(scores))
@@ -223,14 +244,15 @@ class Selection:
 
 
 def select_orders(u: np.ndarray, y: np.ndarray, nk: int, na_candidates, nb, order, d: Data,
-                  fit_tol: float, frd_tol: float, gap_ratio: float) -> Selection:
+                  fit_tol: float, frd_tol: float, gap_ratio: float, fit_ratio: float | None = None,
+                  frd_ratio: float | None = None) -> Selection:
     """Choose na (from ``na_candidates``; one candidate: that na) and the reduced order
     (``order`` "auto", an int, or None for the full realisation) by the rule of the module
     docstring, on the identification record ``u`` (N, 4) V, ``y`` (N, 4) um and the data ``d``.
 
     ``nb`` is an int or "auto" (nb = na; the candidates are then scored on :func:`nested_fits`).
     The model returned is :func:`fit_arx`'s for the chosen orders, exactly what an explicit na
-    gives.
+    gives.  ``fit_ratio`` and ``frd_ratio`` (None: no such bound) are the error ratios of step 1.
     """
     cands = sorted(set(int(a) for a in na_candidates))
     fits, scores = [], []
@@ -242,7 +264,7 @@ def select_orders(u: np.ndarray, y: np.ndarray, nk: int, na_candidates, nb, orde
         fits.append((arx, full))
         scores.append(score(full, na, nb_, d) if len(cands) > 1 or order == "auto" else None)
     if len(cands) > 1:
-        nc = choose_na(scores, d.band_hz[0], fit_tol, frd_tol)
+        nc = choose_na(scores, d.band_hz[0], fit_tol, frd_tol, fit_ratio, frd_ratio)
         i = nc.index
     else:
         nc, i = None, 0
@@ -253,6 +275,7 @@ def select_orders(u: np.ndarray, y: np.ndarray, nk: int, na_candidates, nb, orde
         full = realise(arx)
     if order != "auto":
         return Selection(RULE if nc else "recipe", na_, nb_, order, arx, full, nc, None, nc.bounds if nc else None)
-    bounds = nc.bounds if nc else Bounds(scores[0].fit_worst - fit_tol, scores[0].frd_median_db + frd_tol)
+    bounds = nc.bounds if nc else Bounds(fit_bound(scores[0].fit_worst, fit_tol, fit_ratio),
+                                         frd_bound(scores[0].frd_median_db, frd_tol, frd_ratio))
     oc = choose_order(full, na_, nb_, d, bounds, gap_ratio)
     return Selection(RULE, na_, nb_, oc.order if oc.order < full[0].shape[0] else None, arx, full, nc, oc, bounds)
