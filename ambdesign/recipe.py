@@ -488,8 +488,9 @@ class IdentifySpec(Strict):
         "ARX output lag order (samples of past y); thesis ch. 2.1. 'auto': the smallest of na_candidates whose "
         "worst-channel validation fit is within fit_tolerance_percent of the best and whose median FRD error is "
         "within frd_tolerance_db of the best (ambdesign/identify/order.py). Default 20, not 'auto': on the bench "
-        "'auto' chooses na 20 and order 19, with which the lift-off LQGi touches down in verify; on "
-        "own_spindle_fe it chooses 25 and 27, with which the GTDF bank is unstable (issue 14).", 20)
+        "'auto' chooses na 15 and order 20 (detrend linear; na 20, order 21 on the raw records), on own_spindle_fe "
+        "na 15 and order 24, and with both the GTDF bank is unstable (GTDF 1 spectral radius 1.48 and 1.06; "
+        "issue 14).", 20)
     nb: Annotated[int, Field(ge=1, le=60)] | Literal["auto"] = _D(
         "ARX input lag order (samples of past u); 'auto': equal to na.", 20)
     nk: Annotated[int, Field(ge=1, le=10)] = _D(

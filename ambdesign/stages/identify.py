@@ -1,5 +1,7 @@
 """Stage ``identify`` (thesis ch. 2.1): closed-loop PRBS -> MIMO ARX -> state space (-> reduced
-order), checked against the validation record and the sine-sweep FRD.
+order), checked against the validation record and the sine-sweep FRD.  The records' operating
+point (the command holding the rotor against gravity, and its drift) is removed before the fit
+(``identify.detrend``, :func:`ambdesign.identify.model.detrend_record`).
 
 Reads from ``plant.h5`` only what a rig gives (``experiments/*`` and the initial controller
 ``systems/initial``).  The truth models are read afterwards for the metrics prefixed ``truth_``.
