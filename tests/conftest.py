@@ -15,6 +15,9 @@ SMALL = {
         "prbs": {"duration_s": 2.0, "validation_duration_s": 0.5, "settle_s": 0.1},
         "sweep": {"n_freq": 40, "f_min_hz": 10.0, "f_max_hz": 3000.0, "settle_s": 0.02, "measure_s": 0.03},
     },
+    # the bench's record rule (recipes/ambs.yaml holds identify.detrend: none; with 'linear' the bench chain and this
+    # small copy of it fail AFC-decay and DOBC checks downstream, issue 14)
+    "identify": {"detrend": "none"},
     "stabilise": {"lqgi": {"bandwidth_min_hz": 16.0, "search": FAST_SEARCH},
                   "liftoff": {"bandwidth_min_hz": 5.0, "search": dict(FAST_SEARCH, seed=1)}},
     # the small chain tests the plumbing: its lift (0.2 s, the bench's 0.3 s) overshoots 12 %, outside the bench's

@@ -233,3 +233,23 @@ def test_nested_fits_equal_fit_arx_on_the_same_rows(arx3_data):
         ref = fit_arx(u[drop:], y[drop:], a, a, 2)
         for x, r in zip(nested[a].A + nested[a].B, ref.A + ref.B):
             np.testing.assert_allclose(x, r, rtol=1e-8, atol=1e-10)
+
+
+def test_stage_records_the_record_rule(stage_chain, tmp_path):
+    """identify.detrend on the small chain's records: 'linear' records the operating point it
+    removed (the mean of the PRBS command and output, what the LS line's mean is) and fits a
+    different model from 'none', which records no offset."""
+    from ambdesign.artefacts import PlantArtefact
+
+    pl = PlantArtefact.read(stage_chain("plant")[1] / "plant.h5")
+    for sub in ("lin", "none"):
+        (tmp_path / sub).mkdir()
+    lin = _identify(stage_chain, tmp_path / "lin", {"detrend": "linear"})
+    m = lin.metrics
+    assert m["record_detrend"] == "linear"
+    np.testing.assert_allclose(m["record_offset_u_v"], pl.prbs["u"].mean(axis=0), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(m["record_offset_y_um"], pl.prbs["y"].mean(axis=0), rtol=1e-9, atol=1e-12)
+    assert abs(np.mean(m["record_offset_u_v"])) > 0.1  # the command holding the rotor against gravity
+    none = _identify(stage_chain, tmp_path / "none", {"detrend": "none"})
+    assert none.metrics["record_detrend"] == "none" and "record_offset_u_v" not in none.metrics
+    assert not np.allclose(lin.model.A, none.model.A)
