@@ -569,8 +569,9 @@ class IdentifySpec(Strict):
         "ARX output lag order (samples of past y); thesis ch. 2.1. 'auto': the smallest of na_candidates whose "
         "worst-channel validation fit is within fit_tolerance_percent of the best and whose median FRD error is "
         "within frd_tolerance_db of the best (ambdesign/identify/order.py). Default 20, not 'auto': on the bench "
-        "'auto' chooses na 20 and order 19, with which the lift-off LQGi touches down in verify; on "
-        "own_spindle_fe it chooses 25 and 27, with which the GTDF bank is unstable (issue 14).", 20)
+        "'auto' chooses na 15 and order 20 (detrend linear; na 20, order 21 on the raw records), on own_spindle_fe "
+        "na 15 and order 24, and with both the GTDF bank is unstable (GTDF 1 spectral radius 1.48 and 1.06; "
+        "issue 14).", 20)
     nb: Annotated[int, Field(ge=1, le=60)] | Literal["auto"] = _D(
         "ARX input lag order (samples of past u); 'auto': equal to na.", 20)
     nk: Annotated[int, Field(ge=1, le=10)] = _D(
@@ -585,14 +586,30 @@ class IdentifySpec(Strict):
     fit_tolerance_percent: Annotated[float, Field(ge=0.0, le=100.0, allow_inf_nan=False)] = _D(
         "Percentage points of worst-channel validation fit a smaller order may lose against the best candidate "
         "(5: a 5 % larger normalised simulation error, below what the closed-loop designs are sensitive to).", 5.0)
+    fit_error_ratio: Annotated[float, Field(ge=1.0, le=100.0, allow_inf_nan=False)] | None = _D(
+        "The 'auto' rules admit a smaller na or reduced order only if its validation error (100 - worst-channel fit) "
+        "is at most this multiple of the best candidate's (2: at most twice as much of the validation output left "
+        "unexplained; extra states stay where the record supports them). None: only fit_tolerance_percent bounds "
+        "the fit (the rule before issue 14, which on the bench took na 10 at 94.7 % against 99.4 %).", 2.0)
     frd_tolerance_db: Annotated[float, Field(ge=0.0, le=20.0, allow_inf_nan=False)] = _D(
         "dB of median FRD error (against the sweep, in frd_band_hz) a smaller order may add to the best "
         "(0.5 dB: 6 % in magnitude, about the repeatability of a sine sweep).", 0.5)
+    frd_error_ratio: Annotated[float, Field(ge=1.0, le=100.0, allow_inf_nan=False)] | None = _D(
+        "The 'auto' rules admit a smaller na or reduced order only if its median FRD error is also at most this "
+        "multiple of the best candidate's (2: on a clean sweep the best is a few hundredths of a dB, and 0.5 dB "
+        "more would admit a model 20 times worse). None: only frd_tolerance_db bounds it.", 2.0)
     hsv_gap_ratio: Annotated[float, Field(ge=1.0, le=100.0, allow_inf_nan=False)] = _D(
         "The 'auto' reduced order cuts only where sigma_k / sigma_(k+1) >= this (1.1: never inside a near-equal "
         "pair, which is one lightly damped mode).", 1.1)
     frd_band_hz: tuple[Pos, Pos] = _D(
         "Band (low, high) in Hz where the model is compared with the sweep FRD; high below Nyquist.", (10.0, 2500.0))
+    detrend: Literal["linear", "constant", "none"] = _D(
+        "What is removed from each channel of the PRBS records (u and y, at standstill and at speed) before the ARX "
+        "fit: 'linear' its least-squares line (the operating point, i.e. the command holding the rotor against "
+        "gravity, and a slow drift), 'constant' its mean, 'none' nothing at standstill (the fit before issue 14, whose "
+        "operating point bent the model below the first unstable pole: 30-99 % FRD error below 70 Hz on soft "
+        "spindles; the record at speed keeps its offset removed with the synchronous content).",
+        "linear")
 
     @model_validator(mode="after")
     def _frd_band(self):
