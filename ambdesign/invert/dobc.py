@@ -9,13 +9,26 @@ u = u_LQGi - diag(alpha) d_hat (Figs. 4.3/4.4), alpha from the detection logic. 
 - ``bank``: the decoupled filters F_i of eq. 4.13 on the GTDF residuals of ``detect.h5``
   (E_i: d_i -> U_i^T r_i; scalar, since rank H_i = 1 here).
 
-Both by H-infinity model matching with m = 1, solved by SLICOT SB10DD with gamma bisection on
+Both by model matching with M = 1 on the generalised plant
 
     z1 = W (d - F y),   z2 = W_u F y,   y = E d + rho n,
 
-W a sum of resonant peaks at the disturbance frequencies and W_u a second-order high-pass
-penalising F above f_u (robustness to the bending modes the identified model lacks: the 3.5 kHz
-mode destabilised designs with a first-order W_u).
+in H-infinity (:func:`hinf_estimator`, SLICOT SB10DD with gamma bisection) or in H2
+(:func:`h2_estimator`, two discrete Riccati equations), the "(infinity, 2)" of eqs. 4.9/4.13.
+Two weightings (``invert.dobc.weighting``):
+
+- ``tones``: W a sum of resonant peaks at the known disturbance frequencies and W_u a second-order
+  high-pass shelf penalising F above f_u (robustness to the bending modes the identified model
+  lacks: the 3.5 kHz mode destabilised designs with a first-order W_u);
+- ``broadband`` (ch. 4.4.1, disturbances of unknown frequency): the thesis's low-pass m(z) and
+  high-pass w(z).  The low-pass m(z) weights the estimation error over the whole disturbance band
+  (a Butterworth low-pass, its corner placed so that it droops by at most ``lowpass_droop_db`` at
+  the band's upper edge), the high-pass w(z) weights the estimate (a shelf of order
+  ``highpass_order`` rising from ``highpass_start_factor`` times the band's upper edge to the
+  identified model's first flexible mode, where the model is least trusted and the modes split
+  with speed).  The reference model stays M = 1 so that d_hat follows d inside the band without
+  the phase lag a low-pass M would add (that lag is an estimation error of the same size);
+  the low-pass sits on the error, the high-pass on the estimate, as the tones design has them.
 """
 
 from __future__ import annotations
@@ -24,6 +37,8 @@ from dataclasses import dataclass
 
 import control as ct
 import numpy as np
+import scipy.linalg as sla
+import scipy.signal as ss
 import slycot
 
 from ..detect.bank import parallel
@@ -32,6 +47,9 @@ from ..numerics import gamma_iteration, is_schur
 
 
 def weights(tones_hz, peak: float, zeta: float, wu: float, fu_hz: float, ratio: float, dt: float):
+    """The ``tones`` weights: W = sum of resonant peaks of height ``peak`` and damping ``zeta`` at
+    ``tones_hz`` (Hz), W_u = wu ((s/w_u + 1) / (s/(sqrt(ratio) w_u) + 1))^2 at w_u = 2 pi fu_hz;
+    both by Tustin at the sample time dt (s)."""
     s = ct.tf("s")
     Wc = sum(peak * 2 * zeta * (2 * np.pi * f) * s / (s ** 2 + 2 * zeta * (2 * np.pi * f) * s + (2 * np.pi * f) ** 2)
              for f in tones_hz)
@@ -40,16 +58,88 @@ def weights(tones_hz, peak: float, zeta: float, wu: float, fu_hz: float, ratio: 
     return W, Wu
 
 
-def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float = 1e-3) -> tuple[ct.StateSpace, float, float]:
-    """min ||[W (d - F y); W_u F y]||_inf over stable F, y = E d + rho n (E: q inputs, p
-    outputs; the SISO weights on every channel).  Returns (F, gamma, largest infeasible gamma)."""
+@dataclass(frozen=True)
+class BroadbandRule:
+    """Corners and orders of the broadband weights m(z), w(z), and where they came from.
+
+    Attributes
+    ----------
+    lowpass_corner_hz : float
+        Corner of the Butterworth low-pass m(z): band_hz[1] / (10^(droop/10) - 1)^(1/(2 n)), so
+        that |m| falls by ``droop_db`` at the band's upper edge.
+    lowpass_order : int
+        Its order n.
+    highpass_start_hz, highpass_top_hz : float
+        Where the shelf w(z) starts rising (``start_factor`` times band_hz[1]) and where it
+        reaches its high level (the model's first flexible mode).
+    highpass_order : int
+        Order of the shelf; its high/low ratio is (top / start)^order.
+    """
+
+    lowpass_corner_hz: float
+    lowpass_order: int
+    highpass_start_hz: float
+    highpass_top_hz: float
+    highpass_order: int
+
+    @property
+    def highpass_ratio(self) -> float:
+        return float((self.highpass_top_hz / self.highpass_start_hz) ** self.highpass_order)
+
+
+def broadband_rule(band_hz, droop_db: float, lowpass_order: int, start_factor: float, highpass_order: int,
+                   first_flexible_hz: float) -> BroadbandRule:
+    """The corners of the broadband weights from rig-visible data only: the band the disturbance
+    is expected in (``band_hz``, Hz) and the identified model's first flexible mode (Hz).
+
+    Raises
+    ------
+    ValueError
+        When the shelf would not rise (its start at or above the flexible mode).
+    """
+    hi = float(band_hz[1])
+    fc = hi / (10 ** (droop_db / 10) - 1) ** (1 / (2 * lowpass_order))
+    start = start_factor * hi
+    if start >= first_flexible_hz:
+        raise ValueError(f"invert.dobc: the broadband effort weight would start at {start:g} Hz "
+                         f"(highpass_start_factor x band_hz[1]), above the model's first flexible mode "
+                         f"{first_flexible_hz:g} Hz: lower invert.dobc.band_hz[1] or highpass_start_factor")
+    return BroadbandRule(float(fc), int(lowpass_order), float(start), float(first_flexible_hz), int(highpass_order))
+
+
+def broadband_weights(rule: BroadbandRule, peak: float, wu: float, dt: float):
+    """The ``broadband`` weights (thesis ch. 4.4.1): the low-pass m(z) = peak B_n(s / w_c) (B_n the
+    Butterworth polynomial of order n, w_c = 2 pi lowpass_corner_hz) on the estimation error and
+    the high-pass shelf w(z) = wu ((s/w_s + 1) / (s/w_t + 1))^k (w_s, w_t the start and top corners,
+    k the order) on the estimate; both by Tustin at the sample time dt (s).  Returns (m, w) as
+    the (W, W_u) of the generalised plant."""
+    b, a = ss.butter(rule.lowpass_order, 2 * np.pi * rule.lowpass_corner_hz, analog=True)
+    W = ct.c2d(ct.ss(ct.tf(peak * b, a)), dt, "tustin")
+    s = ct.tf("s")
+    ws, wt = 2 * np.pi * rule.highpass_start_hz, 2 * np.pi * rule.highpass_top_hz
+    Wu = ct.c2d(ct.ss(wu * ((s / ws + 1) / (s / wt + 1)) ** rule.highpass_order), dt, "tustin")
+    return W, Wu
+
+
+def matching_plant(E: ct.StateSpace, W, Wu, rho: float):
+    """The generalised plant of the estimator problem, inputs [d (q), n (p), u = d_hat (q)],
+    outputs [z1 = W (d - u) (q), z2 = W_u u (q), y = E d + rho n (p)] (the SISO weights on every
+    channel): (A, B, C, D)."""
     q, p = E.ninputs, E.noutputs
-    blocks = ct.append(*([W] * q + [W] * q + [Wu] * q), E, ct.ss([], [], [], np.eye(p), dt))
+    blocks = ct.append(*([W] * q + [W] * q + [Wu] * q), E, ct.ss([], [], [], np.eye(p), E.dt))
     Iq, Ip = np.eye(q), np.eye(p)
     Zqp, Zpq, Zqq = np.zeros((q, p)), np.zeros((p, q)), np.zeros((q, q))
     Min = np.block([[Iq, Zqp, Zqq], [Zqq, Zqp, Iq], [Zqq, Zqp, Iq], [Iq, Zqp, Zqq], [Zpq, Ip, Zpq]])  # [d,u,u,d,n]
     Mout = np.block([[Iq, -Iq, Zqq, Zqp, Zqp], [Zqq, Zqq, Iq, Zqp, Zqp], [Zpq, Zpq, Zpq, Ip, rho * Ip]])
-    A, B, C, D = blocks.A, blocks.B @ Min, Mout @ blocks.C, Mout @ blocks.D @ Min
+    return blocks.A, blocks.B @ Min, Mout @ blocks.C, Mout @ blocks.D @ Min
+
+
+def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float = 1e-3) -> tuple[ct.StateSpace, float, float]:
+    """min ||[W (d - F y); W_u F y]||_inf over stable F, y = E d + rho n (E: q inputs, p
+    outputs; the SISO weights on every channel), eqs. 4.9/4.13 in H-infinity.  Returns (F, gamma,
+    largest infeasible gamma)."""
+    q, p = E.ninputs, E.noutputs
+    A, B, C, D = matching_plant(E, W, Wu, rho)
     n = A.shape[0]
 
     def attempt(g):
@@ -63,6 +153,64 @@ def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float =
 
     Kb, hi, lo = gamma_iteration(attempt, rtol, what="DOBC synthesis")
     return ct.ss(*Kb, dt), hi, lo
+
+
+def h2_synthesis(A, B1, B2, C1, C2, D11, D12, D21, dt: float) -> ct.StateSpace:
+    """The discrete H2-optimal output feedback u = K y of the generalised plant
+
+        x(t+1) = A x + B1 w + B2 u,   z = C1 x + D11 w + D12 u,   y = C2 x + D21 w   (D22 = 0),
+
+    min ||T_zw||_2 with w white: the control Riccati equation (``solve_discrete_are`` with the
+    cross term C1^T D12) gives the full-information law u = F x + F0 w, the filter Riccati
+    equation (cross term B1 D21^T) the one-step predictor x_hat(t|t-1) with innovation
+    e = y - C2 x_hat; with current information the optimum is u = F x_hat(t|t) + F0 w_hat(t|t),
+    x_hat(t|t) = x_hat(t|t-1) + Y C2^T S^-1 e, w_hat(t|t) = D21^T S^-1 e, S = C2 Y C2^T + D21 D21^T.
+    Needs D12 of full column rank and D21 of full row rank.  Returns K (y -> u) at sample time dt."""
+    R = D12.T @ D12
+    X = sla.solve_discrete_are(A, B2, C1.T @ C1, R, s=C1.T @ D12)
+    H = R + B2.T @ X @ B2
+    F = -np.linalg.solve(H, B2.T @ X @ A + D12.T @ C1)
+    F0 = -np.linalg.solve(H, B2.T @ X @ B1 + D12.T @ D11)
+    V = D21 @ D21.T
+    Y = sla.solve_discrete_are(A.T, C2.T, B1 @ B1.T, V, s=B1 @ D21.T)
+    S = C2 @ Y @ C2.T + V
+    Lp = np.linalg.solve(S, (A @ Y @ C2.T + B1 @ D21.T).T).T  # predictor gain
+    M = np.linalg.solve(S, (F @ Y @ C2.T + F0 @ D21.T).T).T  # y -> u directly (current information)
+    BK = Lp + B2 @ M
+    return ct.ss(A + B2 @ F - BK @ C2, BK, F - M @ C2, M, dt)
+
+
+def h2_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float) -> tuple[ct.StateSpace, float, float]:
+    """min ||[W (d - F y); W_u F y]||_2 over stable F, y = E d + rho n: eqs. 4.9/4.13 in H2 on the
+    generalised plant of :func:`matching_plant`, by :func:`h2_synthesis` (exact, no iteration).
+    Returns (F, its H2 cost, 0.0) (the last in place of the H-infinity design's infeasible gamma:
+    the H2 optimum has no bracket).  ValueError when F is not stable (no Youla parameter)."""
+    from .h2 import h2_norm
+
+    q, p = E.ninputs, E.noutputs
+    A, B, C, D = matching_plant(E, W, Wu, rho)
+    nw = q + p
+    F = h2_synthesis(A, B[:, :nw], B[:, nw:], C[:2 * q], C[2 * q:], D[:2 * q, :nw], D[:2 * q, nw:], D[2 * q:, :nw], dt)
+    if not is_schur(F.A):
+        raise ValueError("invert.dobc: the H2 estimator is unstable (no Youla parameter)")
+    return F, h2_norm(lft_cost(A, B, C, D, F, nw, 2 * q)), 0.0
+
+
+def lft_cost(A, B, C, D, K: ct.StateSpace, nw: int, nz: int) -> ct.StateSpace:
+    """w -> z of the generalised plant (A, B, C, D) (inputs [w (nw), u], outputs [z (nz), y]) closed
+    with u = K y (D22 = 0)."""
+    B1, B2, C1, C2 = B[:, :nw], B[:, nw:], C[:nz], C[nz:]
+    D11, D12, D21 = D[:nz, :nw], D[:nz, nw:], D[nz:, :nw]
+    Ak, Bk, Ck, Dk = (np.asarray(x, float) for x in (K.A, K.B, K.C, K.D))
+    Acl = np.block([[A + B2 @ Dk @ C2, B2 @ Ck], [Bk @ C2, Ak]])
+    Bcl = np.vstack([B1 + B2 @ Dk @ D21, Bk @ D21])
+    Ccl = np.hstack([C1 + D12 @ Dk @ C2, D12 @ Ck])
+    return ct.ss(Acl, Bcl, Ccl, D11 + D12 @ Dk @ D21, K.dt)
+
+
+def estimator(norm: str, E, W, Wu, rho, dt):
+    """The estimator of eq. 4.9/4.13 in the recipe's norm: ``hinf`` or ``h2``."""
+    return hinf_estimator(E, W, Wu, rho, dt) if norm == "hinf" else h2_estimator(E, W, Wu, rho, dt)
 
 
 def observer_residual(A, B, C, L0, dt) -> tuple[ct.StateSpace, ct.StateSpace]:
@@ -91,23 +239,23 @@ class DOBC:
                               np.hstack([self.Ru.D, self.Ry.D]), self.Ru.dt)
 
 
-def design_q0(A, B, C, L0, dt, W, Wu, rho, reduce_tol) -> DOBC:
+def design_q0(A, B, C, L0, dt, W, Wu, rho, reduce_tol, norm: str = "hinf") -> DOBC:
+    """Q_0 of eq. 4.9 on E_0: d -> r_0 (4.6/4.7) in ``norm`` (hinf | h2), reduced to ``reduce_tol``."""
     E0 = ct.ss(A - L0 @ C, B, C, np.zeros((C.shape[0], B.shape[1])), dt)
-    Q0, g, lo = hinf_estimator(E0, W, Wu, rho, dt)
+    Q0, g, lo = estimator(norm, E0, W, Wu, rho, dt)
     Q0r = reduce_stable(Q0, reduce_tol)
     Ru, Ry = observer_residual(A, B, C, L0, dt)
     return DOBC("q0", Q0r, Ru, Ry, g, lo, [Q0.nstates, Q0r.nstates])
 
 
-def design_bank(A, B, C, dt, residual_generators, W, Wu, rho, reduce_tol) -> DOBC:
-    """F_i on each GTDF residual (4.13); residual_generators: [u, y] -> U_i^T r_i (1 output each)."""
-    import scipy.linalg as sla
-
+def design_bank(A, B, C, dt, residual_generators, W, Wu, rho, reduce_tol, norm: str = "hinf") -> DOBC:
+    """F_i on each GTDF residual (4.13) in ``norm`` (hinf | h2); residual_generators: [u, y] ->
+    U_i^T r_i (1 output each)."""
     Fs, gs, los, orders = [], [], [], []
     for i, R in enumerate(residual_generators):
         Pm = ct.ss(A, B[:, [i]], C, np.zeros((C.shape[0], 1)), dt)
         Ei = ct.minreal(ct.ss(R.A, R.B[:, B.shape[1]:], R.C, R.D[:, B.shape[1]:], dt) * Pm, verbose=False)
-        F, g, lo = hinf_estimator(Ei, W, Wu, rho, dt)
+        F, g, lo = estimator(norm, Ei, W, Wu, rho, dt)
         Fr = reduce_stable(F, reduce_tol)
         Fs.append(Fr)
         gs.append(g)
