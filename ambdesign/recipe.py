@@ -714,11 +714,34 @@ def _case2_faults():
 
 # ---------------------------------------------------------------- invert (ch. 5.5, 6.3) -------
 class DOBCSpec(Strict):
-    """The DOBC of ch. 4 (Youla parameterisation of the LQGi): H-infinity inversion estimators with
-    resonant weights at the disturbance frequencies and a second-order high-frequency penalty."""
+    """The DOBC of ch. 4 (Youla parameterisation of the LQGi): inversion estimators (H-infinity or
+    H2) with resonant weights at known disturbance frequencies and a second-order high-frequency
+    penalty, or (``weighting: broadband``) the low-pass m(z) / high-pass w(z) pair of ch. 4.4.1
+    for disturbances of unknown frequency inside ``band_hz``."""
 
     estimator: Literal["q0", "bank"] = _D(
         "q0: the MIMO Q_0 of eq. 4.9; bank: the decoupled per-channel F_i of eq. 4.13.", "q0")
+    weighting: Literal["tones", "broadband"] = _D(
+        "tones: resonant weights at tones_hz (zeta, fu_hz, wu_ratio); broadband: the thesis's low-pass m(z) over "
+        "band_hz and high-pass w(z) up to the identified model's first flexible mode (lowpass_*, highpass_*), for "
+        "disturbances of unknown frequency.", "tones")
+    norm: Literal["hinf", "h2"] = _D(
+        "Norm of the matching problems 4.9/4.13: hinf (SB10DD, gamma bisection) or h2 (two discrete Riccati "
+        "equations).", "hinf")
+    lowpass_order: Annotated[int, Field(ge=1, le=6)] = _D(
+        "Broadband: order of the Butterworth low-pass m(z) on the estimation error.", 4)
+    lowpass_droop_db: Annotated[float, Field(gt=0, le=3.0, allow_inf_nan=False)] = _D(
+        "Broadband: m(z) may fall by this much (dB) at band_hz[1]; its corner is band_hz[1] / "
+        "(10^(droop/10) - 1)^(1/(2 order)).", 1.0)
+    highpass_order: Annotated[int, Field(ge=1, le=6)] = _D(
+        "Broadband: order of the high-pass shelf w(z) on the estimate; its high/low ratio is "
+        "(top / start)^order.", 4)
+    highpass_start_factor: Annotated[float, Field(gt=1.0, le=20.0, allow_inf_nan=False)] = _D(
+        "Broadband: w(z) starts rising at this factor times band_hz[1] (keeps the effort penalty out of the band).",
+        2.0)
+    highpass_top_hz: Pos | None = _D(
+        "Broadband: where w(z) reaches its high level (Hz); null: the identified model's first flexible mode "
+        "(lightly damped poles above 300 Hz; 0.4 / dt_s when the model has none).", None)
     tones_hz: list[Pos] = _D("Disturbance frequencies (Hz) that get a resonant weight; below Nyquist.",
                              [20.0, 40.0, 80.0])
     peak: Pos = _D("Peak of the resonant weight W at the tones; larger rejects them harder.", 40.0)
@@ -990,11 +1013,31 @@ class SpinScenario(Strict):
 
 
 class Disturbance(Strict):
-    """A sinusoidal input disturbance on one actuator channel."""
+    """An input disturbance on one actuator channel: a sinusoid (``kind: tone``) or band-limited
+    Gaussian noise (``kind: band_noise``, flat inside ``band_hz``, the scenario's seed)."""
 
     channel: Annotated[int, Field(ge=1, le=4)] = _D("Actuator channel (1..4) of the disturbance.")
-    freq_hz: Pos = _D("Disturbance frequency (Hz); below Nyquist, ideally one of invert.dobc.tones_hz.")
-    amplitude_v: Pos = _D("Disturbance amplitude (V).")
+    kind: Literal["tone", "band_noise"] = _D("tone: a sinusoid at freq_hz; band_noise: noise flat over band_hz.",
+                                             "tone")
+    freq_hz: Pos | None = _D("Tone frequency (Hz); below Nyquist (kind tone).", None)
+    band_hz: tuple[Pos, Pos] | None = _D("Band (low, high) of the noise (Hz), high below Nyquist (kind band_noise).",
+                                         None)
+    amplitude_v: Pos = _D("Tone amplitude, or rms of the noise (V).")
+
+    @model_validator(mode="after")
+    def _kind_fields(self):
+        if self.kind == "tone" and (self.freq_hz is None or self.band_hz is not None):
+            raise ValueError("a tone disturbance needs freq_hz (and no band_hz)")
+        if self.kind == "band_noise":
+            if self.band_hz is None or self.freq_hz is not None:
+                raise ValueError("a band_noise disturbance needs band_hz (and no freq_hz)")
+            _band("band_hz", *self.band_hz)
+        return self
+
+    @property
+    def top_hz(self) -> float:
+        """Its highest frequency (Hz): the tone, or the band's upper edge."""
+        return float(self.freq_hz if self.kind == "tone" else self.band_hz[1])
 
 
 class DOBCScenario(Strict):
@@ -1016,7 +1059,20 @@ class DOBCScenario(Strict):
     # activation never makes the response worse than not compensating)
     transient_max_ratio: Pos = _D(
         "Gate: peak |y| while the DOBC switches on relative to the LQGi alone (<= 1: never worse).", 1.0)
+    # the design's own prediction (eq. 4.17 on the identified model) against what verify measures
+    model_error: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)] | None = _D(
+        "Gate: the measured reduction within 20 log10(1 + e / a) dB of the prediction of eq. 4.17 on the identified "
+        "model (a = 10^(-predicted/20), the predicted residual ratio), e the relative plant-model error a rig engineer "
+        "accepts in the disturbance band (0.05: the bench's FRD sits within 1-5 % of its model over 10-100 Hz, "
+        "invert.h5 dobc_model_error_band); null: prediction reported, not gated.", 0.05)
     seed: Seed = _D(_SEED, 51)
+
+    @model_validator(mode="after")
+    def _one_kind(self):
+        if len({ds.kind for ds in self.disturbances}) > 1:
+            raise ValueError(f"verify.scenarios[{self.name}].disturbances: tones and band_noise in one scenario; the "
+                             "tones are scored per frequency and the noise over its band: use two scenarios")
+        return self
 
     @model_validator(mode="after")
     def _windows(self):
@@ -1137,6 +1193,8 @@ class Recipe(Strict):
                  ("detect.band_hz[1]", self.detect.band_hz[1]),
                  ("invert.dobc.band_hz[1]", self.invert.dobc.band_hz[1])]
         freqs += [(f"invert.dobc.tones_hz[{i}]", f) for i, f in enumerate(self.invert.dobc.tones_hz)]
+        if self.invert.dobc.highpass_top_hz is not None:
+            freqs.append(("invert.dobc.highpass_top_hz", self.invert.dobc.highpass_top_hz))
         if self.invert.reference == "lowpass":
             freqs.append(("invert.lowpass_cutoff_hz", self.invert.lowpass_cutoff_hz))
         if self.invert.reference == "highpass":
@@ -1153,8 +1211,8 @@ class Recipe(Strict):
                 freqs += [(f"verify.scenarios[{sc.name}].faults[{j}].tones_hz", max(fs.tones_hz, default=0.0))
                           for j, fs in enumerate(sc.faults)]
             if isinstance(sc, DOBCScenario):
-                freqs += [(f"verify.scenarios[{sc.name}].disturbances[{j}].freq_hz", d.freq_hz)
-                          for j, d in enumerate(sc.disturbances)]
+                freqs += [(f"verify.scenarios[{sc.name}].disturbances[{j}]." + ("freq_hz" if d.kind == "tone" else "band_hz[1]"),
+                           d.top_hz) for j, d in enumerate(sc.disturbances)]
         bad = [f"{k} = {f:g}" for k, f in freqs if f >= nyq]
         if bad:
             raise ValueError(f"{', '.join(bad)}: expected below the Nyquist frequency 1/(2 dt_s) = {nyq:g} Hz")

@@ -76,3 +76,27 @@ def dobc_orders(path: Path, q0_orders, bank_orders, n_obs: int, name: str = "") 
     title = "states of the real-time DOBC, Q_0 against the bank"
     fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: {title}" if name else title, "thesis eqs. 4.9, 4.13")))
     return _save(fig, path)
+
+
+def dobc_disturbance_map(path: Path, f_hz: np.ndarray, sv0: np.ndarray, sv: np.ndarray, reduction_db: np.ndarray,
+                         tones_hz, band_hz, design: str, name: str) -> Path:
+    """The predicted disturbance map of eq. 4.17 on the identified model: sigma_max of G_0yd (LQGi
+    alone) and of G_yd (LQGi + DOBC, alpha = 1) over frequency, and the worst-channel predicted
+    reduction; the design tones and the DOBC band marked."""
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    ax.semilogx(f_hz, 20 * np.log10(sv0), label="LQGi alone: sigma_max G_0yd")
+    ax.semilogx(f_hz, 20 * np.log10(sv), label="LQGi + DOBC (alpha = 1): sigma_max G_yd")
+    ax.set_ylabel("|y| / |d| (dB, um/V)")
+    ax2.semilogx(f_hz, reduction_db, color="C2", label="predicted reduction, worst single-channel disturbance")
+    ax2.axhline(0.0, color="k", lw=0.5)
+    ax2.set_ylabel("reduction (dB)")
+    ax2.set_xlabel("frequency (Hz)")
+    for a in (ax, ax2):
+        a.axvspan(band_hz[0], band_hz[1], color="0.9", zorder=0, label="DOBC band" if a is ax else None)
+        for ft in tones_hz:
+            a.axvline(ft, color="k", lw=0.4, ls=":", label="design tones" if (a is ax and ft == tones_hz[0]) else None)
+        a.grid(True, which="both", lw=0.3)
+        a.legend(fontsize=7)
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: predicted disturbance map, model-based prediction "
+                                             f"({design})", "thesis eqs. 4.15-4.17")))
+    return _save(fig, path)

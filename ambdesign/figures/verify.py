@@ -22,7 +22,8 @@ def levitation(path: Path, s: dict, clearance_um: float, title: str) -> Path:
 def dobc(path: Path, s: dict, sc, plant_label: str = "truth plant") -> Path:
     """Figs. 4.10/4.11: outputs with LQGi alone and with the DOBC, activations, disturbance and
     its gain-scheduled estimate s = alpha d_hat."""
-    tones = ", ".join(f"{d.freq_hz:g} Hz on ch{d.channel}" for d in sc.disturbances)
+    tones = ", ".join((f"{d.freq_hz:g} Hz" if d.kind == "tone" else f"{d.band_hz[0]:g}-{d.band_hz[1]:g} Hz noise")
+                      + f" on ch{d.channel}" for d in sc.disturbances)
     panels = [dict(y=s["y_lqgi"], labels=["y1", "y2", "y3", "y4"], ylabel="y, LQGi alone (um)"),
               dict(y=s["y_dobc"], labels=["y1", "y2", "y3", "y4"], ylabel="y, LQGi + DOBC (um)"),
               dict(y=s["alpha"], labels=["alpha1", "alpha2", "alpha3", "alpha4"], ylabel="activation"),

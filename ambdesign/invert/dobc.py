@@ -356,3 +356,154 @@ def assess(dobc: DOBC, A, B, C, dt: float, tones_hz, band_hz, plants: dict, K: c
                           float(20 * np.log10(np.abs(1 - np.einsum("fii->fi", Ht)).max())),
                           float(20 * np.log10(nui[band].max())),
                           {k: loop_radius(P, K, dobc, np.ones(4)) for k, P in plants.items()})
+
+
+# ------------------------------------------------ the predicted disturbance map (4.15-4.17) ---
+def disturbance_maps(dobc: DOBC, model, K: ct.StateSpace, f_hz, alpha) -> tuple[np.ndarray, np.ndarray]:
+    """The model-based prediction of the input-disturbance-to-output map, eq. 4.17:
+
+        G_yd = G_0yd (I - diag(alpha) G_dhat_d),   G_0yd = (I + P K)^-1 P,
+
+    P the identified model (A, B, C, D) (u in V -> y in um), K the LQGi (e = -y -> u), G_dhat_d
+    the estimation map of :func:`estimation_maps` (the residual does not see u on the model, so
+    the estimate of d does not depend on the loop, 4.14), alpha the frozen activation (4,).
+
+    Returns
+    -------
+    (G0, G) : (F, 4, 4) complex arrays
+        LQGi alone and LQGi + DOBC at the frequencies ``f_hz`` (Hz).
+    """
+    from ..lti import freqresp
+
+    A, B, C, D = (np.asarray(x, float) for x in model)
+    f = np.atleast_1d(np.asarray(f_hz, float))
+    P = freqresp((A, B, C, D), f, K.dt)
+    G0 = np.linalg.solve(np.eye(4) + P @ freqresp(K, f, K.dt), P)
+    Gdd = estimation_maps(dobc, A, B, C, f, K.dt)
+    return G0, G0 @ (np.eye(4) - np.diag(np.asarray(alpha, float)) @ Gdd)
+
+
+def loop_map(P_f: np.ndarray, K_f: np.ndarray, QRu_f: np.ndarray, QRy_f: np.ndarray, alpha) -> np.ndarray:
+    """d -> y of the loop y = P (u + d), u = -K y - diag(alpha) Q (R_u u + R_y y) from the
+    frequency responses (F, 4, 4) of its blocks, solved point by point: (F, 4, 4).
+
+    On the design model this is eq. 4.17 (R_u + R_y P = 0 there); on another plant (an FRD, the
+    truth) it also carries the residual's leakage of u, which 4.17 neglects."""
+    I = np.eye(P_f.shape[1])
+    Al = np.diag(np.asarray(alpha, float))
+    Ceff = np.linalg.solve(I + Al @ QRu_f, K_f + Al @ QRy_f)  # u = -Ceff y
+    return np.linalg.solve(I + P_f @ Ceff, P_f)
+
+
+def tone_reduction_db(G0: np.ndarray, G: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Reduction (dB) of the output tone of the disturbance phasor ``d`` ((F, 4) or (4,), V) by the
+    DOBC: 20 log10(||G0 d|| / ||G d||) per frequency."""
+    d = np.broadcast_to(d, G0.shape[:2])
+    return 20 * np.log10(np.linalg.norm(np.einsum("fij,fj->fi", G0, d), axis=1)
+                         / np.linalg.norm(np.einsum("fij,fj->fi", G, d), axis=1))
+
+
+def worst_channel_reduction_db(G0: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """(F,) the smallest :func:`tone_reduction_db` over a disturbance on one channel at a time
+    (the per-channel |G_yd| columns of 4.17)."""
+    return np.min([tone_reduction_db(G0, G, np.eye(4)[i]) for i in range(4)], axis=0)
+
+
+def band_reduction_db(G0: np.ndarray, G: np.ndarray, D: np.ndarray) -> float:
+    """Reduction (dB) of the output power of a disturbance with spectrum ``D`` ((F, 4) complex
+    amplitudes on the frequency grid of G0, G): 10 log10(sum ||G0 D||^2 / sum ||G D||^2)."""
+    y0 = np.einsum("fij,fj->fi", G0, D)
+    y1 = np.einsum("fij,fj->fi", G, D)
+    return float(10 * np.log10(np.sum(np.abs(y0) ** 2) / np.sum(np.abs(y1) ** 2)))
+
+
+def prediction_tolerance_db(predicted_db, model_error: float):
+    """How far a measured reduction may sit from the model's prediction when the plant differs
+    from the model by the relative error ``model_error`` (sigma_max of (P_true - P) / P): the
+    residual ratio a = 10^(-predicted/20) of 4.17 (the estimation error |1 - G_dhat_d|) moves by
+    up to that error, so the measured reduction lies in [-20 log10(a + e), -20 log10(a - e)];
+    returned is the nearer side, 20 log10(1 + e / a) dB, applied both ways."""
+    a = 10 ** (-np.asarray(predicted_db, float) / 20)
+    return 20 * np.log10(1 + model_error / a)
+
+
+@dataclass
+class DisturbanceMap:
+    """The predicted map of 4.17 on the design model with alpha = 1 (Fig. of the invert stage).
+
+    Attributes
+    ----------
+    f_hz : (F,) array
+        Frequency grid (Hz).
+    sv0, sv : (F,) arrays
+        sigma_max of G_0yd (LQGi alone) and of G_yd (LQGi + DOBC) (um/V).
+    reduction_db : (F,) array
+        :func:`worst_channel_reduction_db` over the grid.
+    at_tones_db : dict
+        tone (Hz) -> worst-channel predicted reduction there (dB).
+    band_min_db, band_mean_db : float
+        Smallest worst-channel reduction over ``band_hz``, and the power reduction of independent
+        disturbances flat over the band on every channel, 10 log10(sum ||G_0yd||_F^2 / sum
+        ||G_yd||_F^2) (dB).
+    model_error_band : float
+        Largest relative FRD-vs-model error sigma_max(P_frd - P) / sigma_max(P) over the band
+        (rig-visible, what the prediction's tolerance in verify stands on); NaN without an FRD
+        point in the band.
+    """
+
+    f_hz: np.ndarray
+    sv0: np.ndarray
+    sv: np.ndarray
+    reduction_db: np.ndarray
+    at_tones_db: dict
+    band_min_db: float
+    band_mean_db: float
+    model_error_band: float
+
+
+def predicted_map(dobc: DOBC, model, K: ct.StateSpace, tones_hz, band_hz, frd=None, n_freq: int = 300) -> DisturbanceMap:
+    """:class:`DisturbanceMap` of ``dobc`` with the LQGi ``K`` on ``model`` (A, B, C, D), over
+    ``n_freq`` log-spaced frequencies from 1 Hz to 0.99 Nyquist; ``frd`` = (freq_hz, P (F, 4, 4))
+    the measured FRD (for ``model_error_band``)."""
+    from ..lti import freqresp
+
+    f = np.geomspace(1.0, 0.5 / K.dt * 0.99, n_freq)
+    G0, G = disturbance_maps(dobc, model, K, f, np.ones(4))
+    band = (f >= band_hz[0]) & (f <= band_hz[1])
+    red = worst_channel_reduction_db(G0, G)
+    Gt0, Gt = disturbance_maps(dobc, model, K, np.asarray(tones_hz, float), np.ones(4))
+    tones = dict(zip((float(t) for t in tones_hz), worst_channel_reduction_db(Gt0, Gt).tolist()))
+    fb = np.linspace(band_hz[0], band_hz[1], 200)
+    Gb0, Gb = disturbance_maps(dobc, model, K, fb, np.ones(4))
+    err = np.nan
+    if frd is not None:
+        ff, Pf = np.asarray(frd[0], float), np.asarray(frd[1])
+        inb = (ff >= band_hz[0]) & (ff <= band_hz[1])
+        if inb.any():
+            Pm = freqresp(tuple(np.asarray(x, float) for x in model), ff[inb], K.dt)
+            err = float((np.linalg.norm(Pf[inb] - Pm, ord=2, axis=(1, 2)) / np.linalg.norm(Pm, ord=2, axis=(1, 2))).max())
+    return DisturbanceMap(f, np.linalg.svd(G0, compute_uv=False)[:, 0], np.linalg.svd(G, compute_uv=False)[:, 0], red,
+                          tones, float(red[band].min()),
+                          float(10 * np.log10(np.sum(np.abs(Gb0) ** 2) / np.sum(np.abs(Gb) ** 2))), err)
+
+
+def first_flexible_hz(A, dt: float) -> float:
+    """The identified model's first flexible mode (Hz): its lowest lightly damped pole above
+    300 Hz (:func:`ambdesign.identify.validate.flexible_modes_hz`); 0.4 / dt when it has none."""
+    from ..identify.validate import flexible_modes_hz
+
+    f = flexible_modes_hz(np.asarray(A, float), dt)
+    return float(f.min()) if f.size else 0.4 / dt
+
+
+def dobc_weights(spec, A, dt: float):
+    """(W, W_u, rule) of the recipe's ``invert.dobc`` section ``spec`` (any object with its
+    attributes): the ``tones`` weights of :func:`weights` (rule None) or the ``broadband`` ones of
+    :func:`broadband_weights` with their :class:`BroadbandRule` from ``band_hz`` and the first
+    flexible mode of the model's A (or ``highpass_top_hz``)."""
+    if spec.weighting == "tones":
+        return (*weights(spec.tones_hz, spec.peak, spec.zeta, spec.wu, spec.fu_hz, spec.wu_ratio, dt), None)
+    top = spec.highpass_top_hz if spec.highpass_top_hz is not None else first_flexible_hz(A, dt)
+    rule = broadband_rule(spec.band_hz, spec.lowpass_droop_db, spec.lowpass_order, spec.highpass_start_factor,
+                          spec.highpass_order, top)
+    return (*broadband_weights(rule, spec.peak, spec.wu, dt), rule)

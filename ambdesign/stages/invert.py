@@ -52,6 +52,8 @@ class DOBCResult:
     n_alphas: int
     n_obs: int
     seconds: float
+    rule: db.BroadbandRule | None = None  # the broadband weights' corners (None: tones)
+    prediction: db.DisturbanceMap | None = None  # eq. 4.17 on the model, for a written DOBC
 
     @property
     def failed(self) -> dict:
@@ -106,32 +108,29 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
     the alpha grid, with the identified model, the model identified at speed (when the plant stage
     recorded one) and (labelled truth check) the high-order plant at standstill and at the largest
     speed; otherwise the DOBC is not written (the inversion filters,
-    independent of it, still are) and ``dobc_available`` = 0 says why."""
+    independent of it, still are) and ``dobc_available`` = 0 says why.  A written DOBC comes with
+    its predicted disturbance map (eq. 4.17 on the identified model)."""
     spec = ctx.recipe.invert.dobc
     m = inp.ident.model
     A, B, C, dt = m.A, m.B, m.C, m.dt
     K = inp.stab.lqgi.to_control()
-    W, Wu = db.weights(spec.tones_hz, spec.peak, spec.zeta, spec.wu, spec.fu_hz, spec.wu_ratio, dt)
+    W, Wu, rule = db.dobc_weights(spec, A, dt)
+    if rule is not None:
+        ctx.log(f"dobc broadband weights: m(z) order {rule.lowpass_order} corner {rule.lowpass_corner_hz:.1f} Hz, w(z) order "
+                f"{rule.highpass_order} from {rule.highpass_start_hz:.1f} to {rule.highpass_top_hz:.1f} Hz")
     t0 = time.perf_counter()
-    designs = {"q0": db.design_q0(A, B, C, inp.stab.lqgi_gains["L0"], dt, W, Wu, spec.rho, spec.reduce_tolerance),
+    designs = {"q0": db.design_q0(A, B, C, inp.stab.lqgi_gains["L0"], dt, W, Wu, spec.rho, spec.reduce_tolerance, spec.norm),
                "bank": db.design_bank(A, B, C, dt, [R.to_control() for R in inp.det.residual.values()],
-                                      W, Wu, spec.rho, spec.reduce_tolerance)}
-    plants = {"model": (A, B, C, np.zeros((4, 4)))}
-    if inp.ident.model_at_speed is not None:  # rig check: what the rig gives at speed, the model identified spinning
-        ms = inp.ident.model_at_speed
-        plants["model_at_speed"] = (ms.A, ms.B, ms.C, ms.D)
-    every = inp.plant.truth_models()
-    if truth_label(0.0) in every:  # truth check: the high-order plant at standstill and top speed
-        for sk in sorted({truth_label(0.0), truth_label(inp.plant.max_speed_hz)}):
-            plants[sk] = every[sk]
+                                      W, Wu, spec.rho, spec.reduce_tolerance, spec.norm)}
+    plants = _dobc_plants(inp)
     assessed = {k: db.assess(dd, A, B, C, dt, spec.tones_hz, spec.band_hz, plants, K) for k, dd in designs.items()}
     for k, a in assessed.items():
-        ctx.log(f"dobc {k}: gamma {designs[k].gamma:.3f}, |1 - G_ii| at {spec.tones_hz} Hz {a.error_db_target_at_tones:.1f} dB "
-                f"(worst), nuisance {a.error_db_nuisance:.1f} dB in band; alpha = 1 loop rho "
+        ctx.log(f"dobc {k}: {spec.norm} cost {designs[k].gamma:.3f}, |1 - G_ii| at {spec.tones_hz} Hz "
+                f"{a.error_db_target_at_tones:.1f} dB (worst), nuisance {a.error_db_nuisance:.1f} dB in band; alpha = 1 loop rho "
                 + ", ".join(f"{p} {v:.6f}" for p, v in a.rho_alpha1.items()))
     alphas = db.frozen_alphas(spec.alpha_grid)
     res = DOBCResult(designs, assessed, db.worst_frozen_radius(plants, K, designs[spec.estimator], alphas), len(alphas),
-                     A.shape[0], 0.0)
+                     A.shape[0], 0.0, rule)
     res.seconds = time.perf_counter() - t0
     if res.failed:  # the DOBC is an add-on: an unsafe one is not written, the inversion filters still are
         ctx.log(f"WARNING invert.dobc: the LQGi + DOBC ({spec.estimator}) loop is unstable for a frozen alpha with "
@@ -139,11 +138,34 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
         return res
     ctx.log(f"dobc {spec.estimator}: stable for all {len(alphas)} frozen alphas on " + ", ".join(
         f"{k} (rho {v:.6f})" for k, v in res.worst.items()))
-    fig.dobc_estimation_error(ctx.figures / "invert_dobc_estimation_error.png", assessed["q0"].f_hz,
-                              {k: (a.target, a.nuisance) for k, a in assessed.items()}, spec.tones_hz, ctx.recipe.name)
-    fig.dobc_orders(ctx.figures / "invert_dobc_orders.png", designs["q0"].orders, designs["bank"].orders, res.n_obs,
-                    ctx.recipe.name)
+    res.prediction = db.predicted_map(designs[spec.estimator], plants["model"], K, spec.tones_hz, spec.band_hz,
+                                      frd=(inp.ident.frd["freq_hz"], inp.ident.frd["P_re"] + 1j * inp.ident.frd["P_im"]))
+    _dobc_figures(ctx, res, spec)
     return res
+
+
+def _dobc_plants(inp: Inputs) -> dict:
+    """The plants of the DOBC's safety gate: name -> (A, B, C, D)."""
+    m = inp.ident.model
+    plants = {"model": (m.A, m.B, m.C, np.zeros((4, 4)))}
+    if inp.ident.model_at_speed is not None:  # rig check: what the rig gives at speed, the model identified spinning
+        ms = inp.ident.model_at_speed
+        plants["model_at_speed"] = (ms.A, ms.B, ms.C, ms.D)
+    every = inp.plant.truth_models()
+    if truth_label(0.0) in every:  # truth check: the high-order plant at standstill and top speed
+        for sk in sorted({truth_label(0.0), truth_label(inp.plant.max_speed_hz)}):
+            plants[sk] = every[sk]
+    return plants
+
+
+def _dobc_figures(ctx: StageContext, res: DOBCResult, spec):
+    fig.dobc_estimation_error(ctx.figures / "invert_dobc_estimation_error.png", res.assessed["q0"].f_hz,
+                              {k: (a.target, a.nuisance) for k, a in res.assessed.items()}, spec.tones_hz, ctx.recipe.name)
+    fig.dobc_orders(ctx.figures / "invert_dobc_orders.png", res.designs["q0"].orders, res.designs["bank"].orders, res.n_obs,
+                    ctx.recipe.name)
+    p = res.prediction
+    fig.dobc_disturbance_map(ctx.figures / "invert_dobc_disturbance_map.png", p.f_hz, p.sv0, p.sv, p.reduction_db,
+                             spec.tones_hz, spec.band_hz, f"{spec.estimator}, {spec.weighting}, {spec.norm}", ctx.recipe.name)
 
 
 def _why(res: DOBCResult) -> str:
@@ -190,8 +212,10 @@ def _dobc_payload(spec, res: DOBCResult) -> tuple[dict, dict, dict]:
     metrics = {}
     for name, a in res.assessed.items():
         dd = res.designs[name]
-        metrics.update({f"dobc_{name}_gamma": dd.gamma, f"dobc_{name}_gamma_infeasible": dd.gamma_infeasible,
-                        f"dobc_{name}_estimation_error_db_target": a.error_db_target,
+        # H2: the optimum's cost, no bisection bracket
+        metrics.update({f"dobc_{name}_gamma": dd.gamma, f"dobc_{name}_gamma_infeasible": dd.gamma_infeasible}
+                       if spec.norm == "hinf" else {f"dobc_{name}_h2_cost": dd.gamma})
+        metrics.update({f"dobc_{name}_estimation_error_db_target": a.error_db_target,
                         f"dobc_{name}_estimation_error_db_target_at_tones": a.error_db_target_at_tones,
                         f"dobc_{name}_estimation_error_db_nuisance": a.error_db_nuisance})
         metrics.update({f"dobc_{name}_rho_alpha1_{k}": v for k, v in a.rho_alpha1.items()})
@@ -207,6 +231,7 @@ def _dobc_payload(spec, res: DOBCResult) -> tuple[dict, dict, dict]:
         "estimation_error_db_target": metrics[f"dobc_{spec.estimator}_estimation_error_db_target"],
         "estimation_error_db_nuisance": metrics[f"dobc_{spec.estimator}_estimation_error_db_nuisance"],
         "dobc_design_seconds": res.seconds, "dobc_frozen_alpha_cases": res.n_alphas}, **worst)
+    metrics.update(_prediction_metrics(spec, res))
     dt, r = chosen.Q.dt, [f"r{i}" for i in range(chosen.Ru.noutputs)]
     systems = {"dobc_Q": System.from_matrices(chosen.Q.A, chosen.Q.B, chosen.Q.C, chosen.Q.D, dt, r,
                                               [f"d_hat{i}" for i in range(1, 5)]),
@@ -215,6 +240,19 @@ def _dobc_payload(spec, res: DOBCResult) -> tuple[dict, dict, dict]:
                "dobc_Ry": System.from_matrices(chosen.Ry.A, chosen.Ry.B, chosen.Ry.C, chosen.Ry.D, dt,
                                                [f"y{i}" for i in range(1, 5)], r)}
     return metrics, systems, {"dobc_tones_hz": tones}  # field names of InvertArtefact
+
+
+def _prediction_metrics(spec, res: DOBCResult) -> dict:
+    """The weighting, the norm, the broadband corners and the predicted map of 4.17 (issue 18)."""
+    p = res.prediction
+    out = {"dobc_weighting_broadband": int(spec.weighting == "broadband"), "dobc_norm_h2": int(spec.norm == "h2"),
+           "dobc_predicted_reduction_db_band_min": p.band_min_db, "dobc_predicted_reduction_db_band_mean": p.band_mean_db,
+           "dobc_model_error_band": metric_or_na(p.model_error_band)}
+    out.update({f"dobc_predicted_reduction_db_{f:g}hz": v for f, v in p.at_tones_db.items()})
+    if res.rule is not None:
+        out.update(dobc_lowpass_corner_hz=res.rule.lowpass_corner_hz, dobc_highpass_start_hz=res.rule.highpass_start_hz,
+                   dobc_highpass_top_hz=res.rule.highpass_top_hz)
+    return out
 
 
 def _write(ctx: StageContext, design, chosen: dict, dobc: DOBCResult, seconds: float, gates: GateBook) -> Path:

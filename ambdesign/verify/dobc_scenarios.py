@@ -1,5 +1,5 @@
 """Integrated DOBC and fault detection (thesis ch. 4.3-4.5, Figs. 4.3, 4.4, 4.10, 4.11) on the
-truth plant: sinusoidal disturbances enter the input channels; the GTDF bank of ``detect.h5``
+truth plant: sinusoidal or band-limited noise disturbances enter the input channels; the GTDF bank of ``detect.h5``
 decides (beta_i = [||r_i|| >= eps_i], alpha_i = T(z) beta_i, eq. 4.21) which channels to
 compensate, and the DOBC of ``invert.h5`` adds u = u_LQGi - diag(alpha) d_hat.  Each scenario
 runs twice, LQGi alone and LQGi + DOBC, with the same noise.
@@ -8,6 +8,10 @@ Everything is in the loop (one compiled diagram): the decision is the comparison
 realised as a saturated high gain (exact except within 1e-12 of the threshold), the moving
 average as a shift register.  The bank reads the total command u (minus the operating point u0)
 and y, as the real-time target would.
+
+The measured reduction is checked against the design's own prediction, eq. 4.17 on the identified
+model (:func:`predicted_reductions`): within 20 log10(1 + e / a) dB, a the predicted residual
+ratio and e the plant-model error the scenario accepts (``model_error``).
 """
 
 from __future__ import annotations
@@ -108,31 +112,103 @@ def alarms_before_onset(alpha: np.ndarray, arm: int, onset: int, alarm: float) -
     return int((alpha[arm:onset] >= alarm).any(axis=1).sum())
 
 
+def band_noise(n: int, band_hz, rms: float, dt: float, rng) -> np.ndarray:
+    """(n,) Gaussian noise flat over ``band_hz`` (Hz) and zero outside it (white noise with its
+    DFT bins outside the band removed), scaled to the rms ``rms``."""
+    X = np.fft.rfft(rng.standard_normal(n))
+    f = np.fft.rfftfreq(n, dt)
+    X[(f < band_hz[0]) | (f > band_hz[1])] = 0.0
+    x = np.fft.irfft(X, n)
+    return rms * x / np.sqrt(np.mean(x ** 2))
+
+
 def disturbance(sc, dt: float) -> np.ndarray:
-    """(N, 4) input disturbance (V) of a dobc scenario: each tone switched on at ``onset_s``."""
+    """(N, 4) input disturbance (V) of a dobc scenario, switched on at ``onset_s``: each tone, and
+    each band-limited noise (:func:`band_noise`, its own stream of the scenario's seed)."""
     n = int(round(sc.duration_s / dt))
     k0 = int(round(sc.onset_s / dt))
     t = np.arange(n) * dt
     dist = np.zeros((n, 4))
-    for ds in sc.disturbances:
-        dist[k0:, ds.channel - 1] += ds.amplitude_v * np.sin(2 * np.pi * ds.freq_hz * (t[k0:] - sc.onset_s))
+    for j, ds in enumerate(sc.disturbances):
+        if ds.kind == "tone":
+            dist[k0:, ds.channel - 1] += ds.amplitude_v * np.sin(2 * np.pi * ds.freq_hz * (t[k0:] - sc.onset_s))
+        else:
+            dist[k0:, ds.channel - 1] += band_noise(n - k0, ds.band_hz, ds.amplitude_v, dt,
+                                                    np.random.default_rng([sc.seed, 1000 + j]))
     return dist
 
 
-def dobc(sc, dsys, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm, decimate=10) -> ScenarioResult:
-    """``dsys`` = (Q, Ru, Ry) of ``invert.h5`` (python-control systems)."""
+def predicted_reductions(sc, dist, sl, dobc_sys, model, K, dt) -> dict:
+    """The design's prediction (eq. 4.17 on the identified ``model``, the DOBC on the disturbed
+    channels, alpha_i = 1 there and 0 elsewhere) of what :func:`dobc` measures: per tone frequency
+    (Hz) the reduction of the output tone, or under ``"band"`` the reduction of the output power
+    for the disturbance's own spectrum over the score window ``sl``.  ``dobc_sys`` = (Q, Ru, Ry)."""
+    from ..invert import dobc as db
+
+    Q, Ru, Ry = dobc_sys
+    est = db.DOBC("verify", Q, Ru, Ry, np.nan, np.nan, [])
+    alpha = np.zeros(4)
+    alpha[sorted({ds.channel - 1 for ds in sc.disturbances})] = 1.0
+    if sc.disturbances[0].kind == "tone":
+        out = {}
+        for f in sorted({ds.freq_hz for ds in sc.disturbances}):
+            d = np.zeros(4)
+            for ds in sc.disturbances:
+                d[ds.channel - 1] += ds.amplitude_v if ds.freq_hz == f else 0.0
+            G0, G = db.disturbance_maps(est, model, K, [f], alpha)
+            out[f] = float(db.tone_reduction_db(G0, G, d)[0])
+        return out
+    x = dist[sl] - dist[sl].mean(axis=0)
+    D = np.fft.rfft(x, axis=0)
+    f = np.fft.rfftfreq(len(x), dt)
+    lo = min(ds.band_hz[0] for ds in sc.disturbances)
+    hi = max(ds.band_hz[1] for ds in sc.disturbances)
+    keep = (f >= 0.5 * lo) & (f <= min(2 * hi, 0.5 / dt * 0.99)) & (f > 0)
+    G0, G = db.disturbance_maps(est, model, K, f[keep], alpha)
+    return {"band": db.band_reduction_db(G0, G, D[keep])}
+
+
+def _measured(sc, base_y, comp_y, dt, sl) -> dict:
+    """What the scenario measures: per tone frequency the reduction of the output tone amplitude
+    (all four outputs), or under ``"band"`` the reduction of the output rms over the window."""
+    if sc.disturbances[0].kind == "tone":
+        freqs = sorted({ds.freq_hz for ds in sc.disturbances})
+        A0, A1 = _tone_amplitudes(base_y, freqs, dt, sl), _tone_amplitudes(comp_y, freqs, dt, sl)
+        return {f: float(-20 * np.log10(np.linalg.norm(a1) / np.linalg.norm(a0))) for f, a0, a1 in zip(freqs, A0, A1)}
+    y0, y1 = base_y[sl] - base_y[sl].mean(axis=0), comp_y[sl] - comp_y[sl].mean(axis=0)
+    return {"band": float(20 * np.log10(np.sqrt(np.mean(y0 ** 2)) / np.sqrt(np.mean(y1 ** 2))))}
+
+
+def _prediction_gates(sc, measured: dict, predicted: dict) -> tuple[dict, dict]:
+    """(gates, metrics) of the measured reduction against the prediction: within
+    :func:`ambdesign.invert.dobc.prediction_tolerance_db` of it for the scenario's ``model_error``."""
+    from ..invert.dobc import prediction_tolerance_db
+
+    gates, metrics = {}, {}
+    for k, pred in predicted.items():
+        tag = "band" if k == "band" else f"{k:g}hz"
+        metrics[f"predicted_reduction_db_{tag}"] = pred
+        metrics[f"reduction_minus_predicted_db_{tag}"] = measured[k] - pred
+        if sc.model_error is not None:
+            tol = float(prediction_tolerance_db(pred, sc.model_error))
+            metrics[f"prediction_tolerance_db_{tag}"] = tol
+            gates[f"reduction_vs_prediction_{tag}"] = Gate(abs(measured[k] - pred), tol, "<=", "dB")
+    return gates, metrics
+
+
+def dobc(sc, dsys, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm, model=None, decimate=10) -> ScenarioResult:
+    """``dsys`` = (Q, Ru, Ry) of ``invert.h5`` (python-control systems); ``model`` the identified
+    (A, B, C, D), for the prediction gates (:func:`predicted_reductions`; none without it)."""
     dist = disturbance(sc, dt)
     n, k0 = len(dist), int(round(sc.onset_s / dt))
-    freqs = sorted({ds.freq_hz for ds in sc.disturbances})
     x0 = ex.levitated_state(sp, K, dt, substeps, 0.5)
     base = run_dobc(sp, K, dsys, bank, dist, dt, substeps, noise_std_um, sc.seed, x0, False)
     comp = run_dobc(sp, K, dsys, bank, dist, dt, substeps, noise_std_um, sc.seed, x0, True)
     # final window: a whole number of periods of every tone (1 s holds integer periods of 20/40/80 Hz)
     w = int(round(sc.score_window_s / dt))
     sl = slice(n - w, n)
-    A0 = _tone_amplitudes(base["y"], freqs, dt, sl)
-    A1 = _tone_amplitudes(comp["y"], freqs, dt, sl)
-    red = [float(-20 * np.log10(np.linalg.norm(a1) / np.linalg.norm(a0))) for a0, a1 in zip(A0, A1)]
+    measured = _measured(sc, base["y"], comp["y"], dt, sl)
+    red = list(measured.values())
     alpha = comp["alpha_o"]
     ch = sorted({ds.channel - 1 for ds in sc.disturbances})
     after = slice(k0 + int(round(sc.transient_s / dt)), n)
@@ -148,14 +224,19 @@ def dobc(sc, dsys, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm,
         # every channel's detector stays below the alarm level between arming and the onset
         # (the compensation must not switch on while nothing is disturbed)
         "detectors_off_before_onset": Gate(quiet, 0.0, "<=", "samples"),
-        "reduction_db_worst_tone": Gate(min(red), sc.reduction_min_db, ">=", "dB"),
+        ("reduction_db_worst_tone" if "band" not in measured else "reduction_db_band"):
+            Gate(min(red), sc.reduction_min_db, ">=", "dB"),
         "activation_transient_ratio": Gate(transient / transient_base, sc.transient_max_ratio, "<="),
     }
+    pg, pm = _prediction_gates(sc, measured, predicted_reductions(sc, dist, sl, dsys, model, K, dt)) if model is not None \
+        else ({}, {})
+    gates.update(pg)
     if off:  # a channel left undisturbed must stay off; with all four disturbed there is none to test
         gates["undisturbed_detectors_off"] = Gate(float(all(off)), 1.0, ">=")
     if clearance_um is not None:  # None: a linear plant file, which models no touchdown bearing
         gates["no_touchdown"] = Gate(max(float(base["gap"].max()), float(comp["gap"].max())), clearance_um, "<", "um")
-    metrics = {f"reduction_db_{f:g}hz": r for f, r in zip(freqs, red)}
+    metrics = {(f"reduction_db_{f:g}hz" if f != "band" else "reduction_db_band"): r for f, r in measured.items()}
+    metrics.update(pm)
     metrics.update({"undisturbed_channels": float(4 - len(ch)), "alarm_samples_before_onset": float(quiet)})
     metrics.update({f"alpha_final_{i + 1}": float(alpha[-1, i]) for i in range(4)})
     metrics.update({"activation_transient_um": transient, "lqgi_transient_window_peak_um": transient_base,
@@ -172,7 +253,7 @@ def dobc(sc, dsys, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm,
 # ------------------------------------------------------------- registration ------------------
 def _run_dobc(sc, c):
     return dobc(sc, c.design("dobc"), c.design("detect bank"), c.plant, c.design("lqgi"), c.dt, c.substeps,
-                c.noise_std_um, c.clearance_um, c.alarm_level)
+                c.noise_std_um, c.clearance_um, c.alarm_level, c.design("identified model"))
 
 
 def _dobc_figure(fig_dir, sc, res, c):
@@ -184,7 +265,7 @@ def _dobc_figure(fig_dir, sc, res, c):
 def _register():
     from .registry import register
 
-    register("dobc", _run_dobc, _dobc_figure, needs=("dobc", "detect bank", "lqgi"), linear_plant=True)
+    register("dobc", _run_dobc, _dobc_figure, needs=("dobc", "detect bank", "lqgi", "identified model"), linear_plant=True)
 
 
 _register()
