@@ -219,6 +219,7 @@ def _dobc_payload(spec, res: DOBCResult) -> tuple[dict, dict, dict]:
                         f"dobc_{name}_estimation_error_db_target_at_tones": a.error_db_target_at_tones,
                         f"dobc_{name}_estimation_error_db_nuisance": a.error_db_nuisance})
         metrics.update({f"dobc_{name}_rho_alpha1_{k}": v for k, v in a.rho_alpha1.items()})
+    metrics.update(dobc_weighting_broadband=int(spec.weighting == "broadband"), dobc_norm_h2=int(spec.norm == "h2"))
     q0, chosen, tones = res.designs["q0"], res.designs[spec.estimator], np.asarray(spec.tones_hz, float)
     worst = {f"dobc_rho_worst_{k}": v for k, v in res.worst.items()}
     if res.failed:
@@ -245,8 +246,7 @@ def _dobc_payload(spec, res: DOBCResult) -> tuple[dict, dict, dict]:
 def _prediction_metrics(spec, res: DOBCResult) -> dict:
     """The weighting, the norm, the broadband corners and the predicted map of 4.17 (issue 18)."""
     p = res.prediction
-    out = {"dobc_weighting_broadband": int(spec.weighting == "broadband"), "dobc_norm_h2": int(spec.norm == "h2"),
-           "dobc_predicted_reduction_db_band_min": p.band_min_db, "dobc_predicted_reduction_db_band_mean": p.band_mean_db,
+    out = {"dobc_predicted_reduction_db_band_min": p.band_min_db, "dobc_predicted_reduction_db_band_mean": p.band_mean_db,
            "dobc_model_error_band": metric_or_na(p.model_error_band)}
     out.update({f"dobc_predicted_reduction_db_{f:g}hz": v for f, v in p.at_tones_db.items()})
     if res.rule is not None:
