@@ -76,3 +76,19 @@ def test_h2_cost_is_the_closed_loop_impulse_energy():
     # and the H-infinity design is no better in H2 (the H2 design is the H2 optimum)
     Fh, _, _ = db.hinf_estimator(E, W, Wu, 0.1, DT)
     assert h2_norm(db.lft_cost(A, B, C, D, Fh, 2, 2)) >= cost * (1 - 1e-9)
+
+
+def test_bank_target_path_is_the_residual_u_part(small_chain):
+    """The H2 bank realises E_i = R_y P e_i as -R_u e_i: the same map on the model (the residual
+    vanishes there), checked against the product at a few frequencies."""
+    from ambdesign.artefact import read_artefact
+    from ambdesign.lti import freqresp
+
+    m = read_artefact(small_chain[1] / "identify.h5", "ambdesign.identify").systems["model"]
+    det = read_artefact(small_chain[1] / "detect.h5", "ambdesign.detect")
+    f = np.array([5.0, 20.0, 100.0, 700.0])
+    P = freqresp((m.A, m.B, m.C, np.zeros((4, 4))), f, m.dt)
+    for name, R in det.systems.items():
+        if name.startswith("residual_"):
+            H = freqresp(R.to_control(), f, m.dt)
+            assert np.allclose(-H[:, :, :4], H[:, :, 4:] @ P, atol=1e-9 * np.abs(H[:, :, :4]).max())

@@ -254,7 +254,13 @@ def design_bank(A, B, C, dt, residual_generators, W, Wu, rho, reduce_tol, norm: 
     Fs, gs, los, orders = [], [], [], []
     for i, R in enumerate(residual_generators):
         Pm = ct.ss(A, B[:, [i]], C, np.zeros((C.shape[0], 1)), dt)
-        Ei = ct.minreal(ct.ss(R.A, R.B[:, B.shape[1]:], R.C, R.D[:, B.shape[1]:], dt) * Pm, verbose=False)
+        if norm == "h2":
+            # the same map E_i = R_y P e_i = -R_u e_i (the residual vanishes on the model, R_u + R_y P = 0),
+            # realised on the residual's own stable states: the product R_y P keeps the plant's unstable
+            # poles (minreal leaves them uncancelled), which the H2 Riccati equations cannot stabilise
+            Ei = ct.ss(R.A, -R.B[:, [i]], R.C, -R.D[:, [i]], dt)
+        else:
+            Ei = ct.minreal(ct.ss(R.A, R.B[:, B.shape[1]:], R.C, R.D[:, B.shape[1]:], dt) * Pm, verbose=False)
         F, g, lo = estimator(norm, Ei, W, Wu, rho, dt)
         Fr = reduce_stable(F, reduce_tol)
         Fs.append(Fr)
