@@ -97,6 +97,6 @@ def dobc_disturbance_map(path: Path, f_hz: np.ndarray, sv0: np.ndarray, sv: np.n
             a.axvline(ft, color="k", lw=0.4, ls=":", label="design tones" if (a is ax and ft == tones_hz[0]) else None)
         a.grid(True, which="both", lw=0.3)
         a.legend(fontsize=7)
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: predicted disturbance map, model-based prediction "
-                                             f"({design})", "thesis eqs. 4.15-4.17")))
+    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: predicted G_yd, model-based ({design})",
+                                             "thesis eqs. 4.15-4.17: identified model, not measured")))
     return _save(fig, path)

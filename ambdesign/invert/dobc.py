@@ -451,6 +451,9 @@ class DisturbanceMap:
         Smallest worst-channel reduction over ``band_hz``, and the power reduction of independent
         disturbances flat over the band on every channel, 10 log10(sum ||G_0yd||_F^2 / sum
         ||G_yd||_F^2) (dB).
+    amplification_db : float
+        Largest predicted amplification (minus the smallest worst-channel reduction) over the
+        whole grid: the waterbed outside the band (dB).
     model_error_band : float
         Largest relative FRD-vs-model error sigma_max(P_frd - P) / sigma_max(P) over the band
         (rig-visible, what the prediction's tolerance in verify stands on); NaN without an FRD
@@ -464,6 +467,7 @@ class DisturbanceMap:
     at_tones_db: dict
     band_min_db: float
     band_mean_db: float
+    amplification_db: float
     model_error_band: float
 
 
@@ -490,7 +494,7 @@ def predicted_map(dobc: DOBC, model, K: ct.StateSpace, tones_hz, band_hz, frd=No
             err = float((np.linalg.norm(Pf[inb] - Pm, ord=2, axis=(1, 2)) / np.linalg.norm(Pm, ord=2, axis=(1, 2))).max())
     return DisturbanceMap(f, np.linalg.svd(G0, compute_uv=False)[:, 0], np.linalg.svd(G, compute_uv=False)[:, 0], red,
                           tones, float(red[band].min()),
-                          float(10 * np.log10(np.sum(np.abs(Gb0) ** 2) / np.sum(np.abs(Gb) ** 2))), err)
+                          float(10 * np.log10(np.sum(np.abs(Gb0) ** 2) / np.sum(np.abs(Gb) ** 2))), float(-red.min()), err)
 
 
 def first_flexible_hz(A, dt: float) -> float:

@@ -247,7 +247,7 @@ def _prediction_metrics(spec, res: DOBCResult) -> dict:
     """The weighting, the norm, the broadband corners and the predicted map of 4.17 (issue 18)."""
     p = res.prediction
     out = {"dobc_predicted_reduction_db_band_min": p.band_min_db, "dobc_predicted_reduction_db_band_mean": p.band_mean_db,
-           "dobc_model_error_band": metric_or_na(p.model_error_band)}
+           "dobc_predicted_amplification_db_max": p.amplification_db, "dobc_model_error_band": metric_or_na(p.model_error_band)}
     out.update({f"dobc_predicted_reduction_db_{f:g}hz": v for f, v in p.at_tones_db.items()})
     if res.rule is not None:
         out.update(dobc_lowpass_corner_hz=res.rule.lowpass_corner_hz, dobc_highpass_start_hz=res.rule.highpass_start_hz,
