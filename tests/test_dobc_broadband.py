@@ -164,3 +164,23 @@ def test_h2_norm_on_the_stage(tmp_path, small_chain):
     m = read_artefact(out / "invert.h5", "ambdesign.invert").metrics
     assert m["dobc_norm_h2"] == 1
     assert m["dobc_q0_h2_cost"] > 0 and "dobc_q0_gamma" not in m
+
+
+@pytest.mark.slow  # a whole chain (60-120 s each): `make test-slow` and CI
+@pytest.mark.parametrize("name", ["ambs_broadband.yaml", "ambs_variant_broadband.yaml"])
+def test_shipped_broadband_recipes_pass(tmp_path, name):
+    """The shipped broadband recipes end to end (the small chain's shorter experiments and search,
+    their own invert.dobc and dobc scenarios): every gate passes, the 55 Hz tone and the noise
+    within the tolerance of the prediction."""
+    import yaml
+
+    from conftest import ROOT
+
+    r = yaml.safe_load((ROOT / "recipes" / name).read_text())
+    r.update({k: SMALL[k] for k in ("experiment", "stabilise")})
+    rp = write_recipe(tmp_path / name, r)
+    res = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a")])
+    rep = json.loads((tmp_path / "a" / "verify.json").read_text())
+    assert res.exit_code == 0 and rep["passed"], json.dumps(rep, indent=1)[:3000]
+    assert rep["scenarios"]["dobc_55hz"]["gates"]["reduction_vs_prediction_55hz"]["passed"]
+    assert rep["scenarios"]["dobc_band_noise"]["metrics"]["reduction_db_band"] > 10
