@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 from ambdesign import pipeline
 from ambdesign.artefact import read_artefact
 from ambdesign.cli import app
+from ambdesign.errors import RecipeError
 from ambdesign.invert import dobc as db
 from ambdesign.lti import freqresp
 from ambdesign.recipe import load_recipe
@@ -40,7 +41,7 @@ def test_broadband_rule_places_the_corners():
     analog = 0.5 * abs((s / (2 * np.pi * 200) + 1) / (s / (2 * np.pi * 1100) + 1)) ** 4
     assert hi == pytest.approx(analog, rel=0.35)  # Tustin warps near Nyquist; the level is the point
     assert hi > 100 * lo
-    with pytest.raises(ValueError, match="first flexible mode"):
+    with pytest.raises(RecipeError, match="first flexible mode"):
         db.broadband_rule((10.0, 100.0), 1.0, 4, 2.0, 4, 150.0)
 
 

@@ -94,14 +94,17 @@ def broadband_rule(band_hz, droop_db: float, lowpass_order: int, start_factor: f
 
     Raises
     ------
-    ValueError
-        When the shelf would not rise (its start at or above the flexible mode).
+    RecipeError
+        When the shelf would not rise (its start at or above the flexible mode): a user error
+        (exit 2) naming the keys to change.
     """
+    from ..errors import RecipeError
+
     hi = float(band_hz[1])
     fc = hi / (10 ** (droop_db / 10) - 1) ** (1 / (2 * lowpass_order))
     start = start_factor * hi
     if start >= first_flexible_hz:
-        raise ValueError(f"invert.dobc: the broadband effort weight would start at {start:g} Hz "
+        raise RecipeError(f"invert.dobc: the broadband effort weight would start at {start:g} Hz "
                          f"(highpass_start_factor x band_hz[1]), above the model's first flexible mode "
                          f"{first_flexible_hz:g} Hz: lower invert.dobc.band_hz[1] or highpass_start_factor")
     return BroadbandRule(float(fc), int(lowpass_order), float(start), float(first_flexible_hz), int(highpass_order))
