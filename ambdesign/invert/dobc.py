@@ -193,7 +193,10 @@ def h2_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float) -> tuple[ct.Sta
     q, p = E.ninputs, E.noutputs
     A, B, C, D = matching_plant(E, W, Wu, rho)
     nw = q + p
-    F = h2_synthesis(A, B[:, :nw], B[:, nw:], C[:2 * q], C[2 * q:], D[:2 * q, :nw], D[:2 * q, nw:], D[2 * q:, :nw], dt)
+    try:
+        F = h2_synthesis(A, B[:, :nw], B[:, nw:], C[:2 * q], C[2 * q:], D[:2 * q, :nw], D[:2 * q, nw:], D[2 * q:, :nw], dt)
+    except np.linalg.LinAlgError as exc:  # no stabilising Riccati solution (an unstable mode u cannot reach)
+        raise ValueError(f"invert.dobc: no H2 estimator ({exc}); the virtual plant E must be stable") from None
     if not is_schur(F.A):
         raise ValueError("invert.dobc: the H2 estimator is unstable (no Youla parameter)")
     return F, h2_norm(lft_cost(A, B, C, D, F, nw, 2 * q)), 0.0
