@@ -167,18 +167,21 @@ def test_h2_norm_on_the_stage(tmp_path, small_chain):
     assert m["dobc_q0_h2_cost"] > 0 and "dobc_q0_gamma" not in m
 
 
-@pytest.mark.slow  # a whole chain (60-120 s each): `make test-slow` and CI
-@pytest.mark.parametrize("name", ["ambs_broadband.yaml", "ambs_variant_broadband.yaml"])
-def test_shipped_broadband_recipes_pass(tmp_path, name):
-    """The shipped broadband recipes end to end (the small chain's shorter experiments and search,
-    their own invert.dobc and dobc scenarios): every gate passes, the 55 Hz tone and the noise
-    within the tolerance of the prediction."""
+@pytest.mark.slow  # a whole chain (60-150 s each): `make test-slow` and CI
+@pytest.mark.parametrize("name, short", [("ambs_broadband.yaml", True), ("ambs_variant_broadband.yaml", False)])
+def test_shipped_broadband_recipes_pass(tmp_path, name, short):
+    """The shipped broadband recipes end to end (the bench one with the small chain's shorter
+    experiments and search; the variant as shipped: with the shorter search its LQGi leaves the
+    broadband DOBC unstable on the truth plant at 500 Hz for a frozen alpha, and the invert stage's
+    gate rightly withholds it): every gate passes, the 55 Hz tone and the noise within the
+    tolerance of the prediction."""
     import yaml
 
     from conftest import ROOT
 
     r = yaml.safe_load((ROOT / "recipes" / name).read_text())
-    r.update({k: SMALL[k] for k in ("experiment", "stabilise")})
+    if short:
+        r.update({k: SMALL[k] for k in ("experiment", "stabilise")})
     rp = write_recipe(tmp_path / name, r)
     res = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a")])
     rep = json.loads((tmp_path / "a" / "verify.json").read_text())
