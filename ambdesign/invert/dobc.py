@@ -9,13 +9,26 @@ u = u_LQGi - diag(alpha) d_hat (Figs. 4.3/4.4), alpha from the detection logic. 
 - ``bank``: the decoupled filters F_i of eq. 4.13 on the GTDF residuals of ``detect.h5``
   (E_i: d_i -> U_i^T r_i; scalar, since rank H_i = 1 here).
 
-Both by H-infinity model matching with m = 1, solved by SLICOT SB10DD with gamma bisection on
+Both by model matching with M = 1 on the generalised plant
 
     z1 = W (d - F y),   z2 = W_u F y,   y = E d + rho n,
 
-W a sum of resonant peaks at the disturbance frequencies and W_u a second-order high-pass
-penalising F above f_u (robustness to the bending modes the identified model lacks: the 3.5 kHz
-mode destabilised designs with a first-order W_u).
+in H-infinity (:func:`hinf_estimator`, SLICOT SB10DD with gamma bisection) or in H2
+(:func:`h2_estimator`, two discrete Riccati equations), the "(infinity, 2)" of eqs. 4.9/4.13.
+Two weightings (``invert.dobc.weighting``):
+
+- ``tones``: W a sum of resonant peaks at the known disturbance frequencies and W_u a second-order
+  high-pass shelf penalising F above f_u (robustness to the bending modes the identified model
+  lacks: the 3.5 kHz mode destabilised designs with a first-order W_u);
+- ``broadband`` (ch. 4.4.1, disturbances of unknown frequency): the thesis's low-pass m(z) and
+  high-pass w(z).  The low-pass m(z) weights the estimation error over the whole disturbance band
+  (a Butterworth low-pass, its corner placed so that it droops by at most ``lowpass_droop_db`` at
+  the band's upper edge), the high-pass w(z) weights the estimate (a shelf of order
+  ``highpass_order`` rising from ``highpass_start_factor`` times the band's upper edge to the
+  identified model's first flexible mode, where the model is least trusted and the modes split
+  with speed).  The reference model stays M = 1 so that d_hat follows d inside the band without
+  the phase lag a low-pass M would add (that lag is an estimation error of the same size);
+  the low-pass sits on the error, the high-pass on the estimate, as the tones design has them.
 """
 
 from __future__ import annotations
@@ -24,6 +37,8 @@ from dataclasses import dataclass
 
 import control as ct
 import numpy as np
+import scipy.linalg as sla
+import scipy.signal as ss
 import slycot
 
 from ..detect.bank import parallel
@@ -32,6 +47,9 @@ from ..numerics import gamma_iteration, is_schur
 
 
 def weights(tones_hz, peak: float, zeta: float, wu: float, fu_hz: float, ratio: float, dt: float):
+    """The ``tones`` weights: W = sum of resonant peaks of height ``peak`` and damping ``zeta`` at
+    ``tones_hz`` (Hz), W_u = wu ((s/w_u + 1) / (s/(sqrt(ratio) w_u) + 1))^2 at w_u = 2 pi fu_hz;
+    both by Tustin at the sample time dt (s)."""
     s = ct.tf("s")
     Wc = sum(peak * 2 * zeta * (2 * np.pi * f) * s / (s ** 2 + 2 * zeta * (2 * np.pi * f) * s + (2 * np.pi * f) ** 2)
              for f in tones_hz)
@@ -40,16 +58,91 @@ def weights(tones_hz, peak: float, zeta: float, wu: float, fu_hz: float, ratio: 
     return W, Wu
 
 
-def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float = 1e-3) -> tuple[ct.StateSpace, float, float]:
-    """min ||[W (d - F y); W_u F y]||_inf over stable F, y = E d + rho n (E: q inputs, p
-    outputs; the SISO weights on every channel).  Returns (F, gamma, largest infeasible gamma)."""
+@dataclass(frozen=True)
+class BroadbandRule:
+    """Corners and orders of the broadband weights m(z), w(z), and where they came from.
+
+    Attributes
+    ----------
+    lowpass_corner_hz : float
+        Corner of the Butterworth low-pass m(z): band_hz[1] / (10^(droop/10) - 1)^(1/(2 n)), so
+        that |m| falls by ``droop_db`` at the band's upper edge.
+    lowpass_order : int
+        Its order n.
+    highpass_start_hz, highpass_top_hz : float
+        Where the shelf w(z) starts rising (``start_factor`` times band_hz[1]) and where it
+        reaches its high level (the model's first flexible mode).
+    highpass_order : int
+        Order of the shelf; its high/low ratio is (top / start)^order.
+    """
+
+    lowpass_corner_hz: float
+    lowpass_order: int
+    highpass_start_hz: float
+    highpass_top_hz: float
+    highpass_order: int
+
+    @property
+    def highpass_ratio(self) -> float:
+        return float((self.highpass_top_hz / self.highpass_start_hz) ** self.highpass_order)
+
+
+def broadband_rule(band_hz, droop_db: float, lowpass_order: int, start_factor: float, highpass_order: int,
+                   first_flexible_hz: float) -> BroadbandRule:
+    """The corners of the broadband weights from rig-visible data only: the band the disturbance
+    is expected in (``band_hz``, Hz) and the identified model's first flexible mode (Hz).
+
+    Raises
+    ------
+    RecipeError
+        When the shelf would not rise (its start at or above the flexible mode): a user error
+        (exit 2) naming the keys to change.
+    """
+    from ..errors import RecipeError
+
+    hi = float(band_hz[1])
+    fc = hi / (10 ** (droop_db / 10) - 1) ** (1 / (2 * lowpass_order))
+    start = start_factor * hi
+    if start >= first_flexible_hz:
+        raise RecipeError(f"invert.dobc: the broadband effort weight would start at {start:g} Hz "
+                         f"(highpass_start_factor x band_hz[1]), above the model's first flexible mode "
+                         f"{first_flexible_hz:g} Hz: lower invert.dobc.band_hz[1] or highpass_start_factor")
+    return BroadbandRule(float(fc), int(lowpass_order), float(start), float(first_flexible_hz), int(highpass_order))
+
+
+def broadband_weights(rule: BroadbandRule, peak: float, wu: float, dt: float):
+    """The ``broadband`` weights (thesis ch. 4.4.1): the low-pass m(z) = peak B_n(s / w_c) (B_n the
+    Butterworth polynomial of order n, w_c = 2 pi lowpass_corner_hz) on the estimation error and
+    the high-pass shelf w(z) = wu ((s/w_s + 1) / (s/w_t + 1))^k (w_s, w_t the start and top corners,
+    k the order) on the estimate; both by Tustin at the sample time dt (s).  Returns (m, w) as
+    the (W, W_u) of the generalised plant."""
+    b, a = ss.butter(rule.lowpass_order, 2 * np.pi * rule.lowpass_corner_hz, analog=True)
+    W = ct.c2d(ct.ss(ct.tf(peak * b, a)), dt, "tustin")
+    s = ct.tf("s")
+    ws, wt = 2 * np.pi * rule.highpass_start_hz, 2 * np.pi * rule.highpass_top_hz
+    Wu = ct.c2d(ct.ss(wu * ((s / ws + 1) / (s / wt + 1)) ** rule.highpass_order), dt, "tustin")
+    return W, Wu
+
+
+def matching_plant(E: ct.StateSpace, W, Wu, rho: float):
+    """The generalised plant of the estimator problem, inputs [d (q), n (p), u = d_hat (q)],
+    outputs [z1 = W (d - u) (q), z2 = W_u u (q), y = E d + rho n (p)] (the SISO weights on every
+    channel): (A, B, C, D)."""
     q, p = E.ninputs, E.noutputs
-    blocks = ct.append(*([W] * q + [W] * q + [Wu] * q), E, ct.ss([], [], [], np.eye(p), dt))
+    blocks = ct.append(*([W] * q + [W] * q + [Wu] * q), E, ct.ss([], [], [], np.eye(p), E.dt))
     Iq, Ip = np.eye(q), np.eye(p)
     Zqp, Zpq, Zqq = np.zeros((q, p)), np.zeros((p, q)), np.zeros((q, q))
     Min = np.block([[Iq, Zqp, Zqq], [Zqq, Zqp, Iq], [Zqq, Zqp, Iq], [Iq, Zqp, Zqq], [Zpq, Ip, Zpq]])  # [d,u,u,d,n]
     Mout = np.block([[Iq, -Iq, Zqq, Zqp, Zqp], [Zqq, Zqq, Iq, Zqp, Zqp], [Zpq, Zpq, Zpq, Ip, rho * Ip]])
-    A, B, C, D = blocks.A, blocks.B @ Min, Mout @ blocks.C, Mout @ blocks.D @ Min
+    return blocks.A, blocks.B @ Min, Mout @ blocks.C, Mout @ blocks.D @ Min
+
+
+def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float = 1e-3) -> tuple[ct.StateSpace, float, float]:
+    """min ||[W (d - F y); W_u F y]||_inf over stable F, y = E d + rho n (E: q inputs, p
+    outputs; the SISO weights on every channel), eqs. 4.9/4.13 in H-infinity.  Returns (F, gamma,
+    largest infeasible gamma)."""
+    q, p = E.ninputs, E.noutputs
+    A, B, C, D = matching_plant(E, W, Wu, rho)
     n = A.shape[0]
 
     def attempt(g):
@@ -63,6 +156,67 @@ def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float =
 
     Kb, hi, lo = gamma_iteration(attempt, rtol, what="DOBC synthesis")
     return ct.ss(*Kb, dt), hi, lo
+
+
+def h2_synthesis(A, B1, B2, C1, C2, D11, D12, D21, dt: float) -> ct.StateSpace:
+    """The discrete H2-optimal output feedback u = K y of the generalised plant
+
+        x(t+1) = A x + B1 w + B2 u,   z = C1 x + D11 w + D12 u,   y = C2 x + D21 w   (D22 = 0),
+
+    min ||T_zw||_2 with w white: the control Riccati equation (``solve_discrete_are`` with the
+    cross term C1^T D12) gives the full-information law u = F x + F0 w, the filter Riccati
+    equation (cross term B1 D21^T) the one-step predictor x_hat(t|t-1) with innovation
+    e = y - C2 x_hat; with current information the optimum is u = F x_hat(t|t) + F0 w_hat(t|t),
+    x_hat(t|t) = x_hat(t|t-1) + Y C2^T S^-1 e, w_hat(t|t) = D21^T S^-1 e, S = C2 Y C2^T + D21 D21^T.
+    Needs D12 of full column rank and D21 of full row rank.  Returns K (y -> u) at sample time dt."""
+    R = D12.T @ D12
+    X = sla.solve_discrete_are(A, B2, C1.T @ C1, R, s=C1.T @ D12)
+    H = R + B2.T @ X @ B2
+    F = -np.linalg.solve(H, B2.T @ X @ A + D12.T @ C1)
+    F0 = -np.linalg.solve(H, B2.T @ X @ B1 + D12.T @ D11)
+    V = D21 @ D21.T
+    Y = sla.solve_discrete_are(A.T, C2.T, B1 @ B1.T, V, s=B1 @ D21.T)
+    S = C2 @ Y @ C2.T + V
+    Lp = np.linalg.solve(S, (A @ Y @ C2.T + B1 @ D21.T).T).T  # predictor gain
+    M = np.linalg.solve(S, (F @ Y @ C2.T + F0 @ D21.T).T).T  # y -> u directly (current information)
+    BK = Lp + B2 @ M
+    return ct.ss(A + B2 @ F - BK @ C2, BK, F - M @ C2, M, dt)
+
+
+def h2_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float) -> tuple[ct.StateSpace, float, float]:
+    """min ||[W (d - F y); W_u F y]||_2 over stable F, y = E d + rho n: eqs. 4.9/4.13 in H2 on the
+    generalised plant of :func:`matching_plant`, by :func:`h2_synthesis` (exact, no iteration).
+    Returns (F, its H2 cost, 0.0) (the last in place of the H-infinity design's infeasible gamma:
+    the H2 optimum has no bracket).  ValueError when F is not stable (no Youla parameter)."""
+    from .h2 import h2_norm
+
+    q, p = E.ninputs, E.noutputs
+    A, B, C, D = matching_plant(E, W, Wu, rho)
+    nw = q + p
+    try:
+        F = h2_synthesis(A, B[:, :nw], B[:, nw:], C[:2 * q], C[2 * q:], D[:2 * q, :nw], D[:2 * q, nw:], D[2 * q:, :nw], dt)
+    except np.linalg.LinAlgError as exc:  # no stabilising Riccati solution (an unstable mode u cannot reach)
+        raise ValueError(f"invert.dobc: no H2 estimator ({exc}); the virtual plant E must be stable") from None
+    if not is_schur(F.A):
+        raise ValueError("invert.dobc: the H2 estimator is unstable (no Youla parameter)")
+    return F, h2_norm(lft_cost(A, B, C, D, F, nw, 2 * q)), 0.0
+
+
+def lft_cost(A, B, C, D, K: ct.StateSpace, nw: int, nz: int) -> ct.StateSpace:
+    """w -> z of the generalised plant (A, B, C, D) (inputs [w (nw), u], outputs [z (nz), y]) closed
+    with u = K y (D22 = 0)."""
+    B1, B2, C1, C2 = B[:, :nw], B[:, nw:], C[:nz], C[nz:]
+    D11, D12, D21 = D[:nz, :nw], D[:nz, nw:], D[nz:, :nw]
+    Ak, Bk, Ck, Dk = (np.asarray(x, float) for x in (K.A, K.B, K.C, K.D))
+    Acl = np.block([[A + B2 @ Dk @ C2, B2 @ Ck], [Bk @ C2, Ak]])
+    Bcl = np.vstack([B1 + B2 @ Dk @ D21, Bk @ D21])
+    Ccl = np.hstack([C1 + D12 @ Dk @ C2, D12 @ Ck])
+    return ct.ss(Acl, Bcl, Ccl, D11 + D12 @ Dk @ D21, K.dt)
+
+
+def estimator(norm: str, E, W, Wu, rho, dt):
+    """The estimator of eq. 4.9/4.13 in the recipe's norm: ``hinf`` or ``h2``."""
+    return hinf_estimator(E, W, Wu, rho, dt) if norm == "hinf" else h2_estimator(E, W, Wu, rho, dt)
 
 
 def observer_residual(A, B, C, L0, dt) -> tuple[ct.StateSpace, ct.StateSpace]:
@@ -91,23 +245,29 @@ class DOBC:
                               np.hstack([self.Ru.D, self.Ry.D]), self.Ru.dt)
 
 
-def design_q0(A, B, C, L0, dt, W, Wu, rho, reduce_tol) -> DOBC:
+def design_q0(A, B, C, L0, dt, W, Wu, rho, reduce_tol, norm: str = "hinf") -> DOBC:
+    """Q_0 of eq. 4.9 on E_0: d -> r_0 (4.6/4.7) in ``norm`` (hinf | h2), reduced to ``reduce_tol``."""
     E0 = ct.ss(A - L0 @ C, B, C, np.zeros((C.shape[0], B.shape[1])), dt)
-    Q0, g, lo = hinf_estimator(E0, W, Wu, rho, dt)
+    Q0, g, lo = estimator(norm, E0, W, Wu, rho, dt)
     Q0r = reduce_stable(Q0, reduce_tol)
     Ru, Ry = observer_residual(A, B, C, L0, dt)
     return DOBC("q0", Q0r, Ru, Ry, g, lo, [Q0.nstates, Q0r.nstates])
 
 
-def design_bank(A, B, C, dt, residual_generators, W, Wu, rho, reduce_tol) -> DOBC:
-    """F_i on each GTDF residual (4.13); residual_generators: [u, y] -> U_i^T r_i (1 output each)."""
-    import scipy.linalg as sla
-
+def design_bank(A, B, C, dt, residual_generators, W, Wu, rho, reduce_tol, norm: str = "hinf") -> DOBC:
+    """F_i on each GTDF residual (4.13) in ``norm`` (hinf | h2); residual_generators: [u, y] ->
+    U_i^T r_i (1 output each)."""
     Fs, gs, los, orders = [], [], [], []
     for i, R in enumerate(residual_generators):
         Pm = ct.ss(A, B[:, [i]], C, np.zeros((C.shape[0], 1)), dt)
-        Ei = ct.minreal(ct.ss(R.A, R.B[:, B.shape[1]:], R.C, R.D[:, B.shape[1]:], dt) * Pm, verbose=False)
-        F, g, lo = hinf_estimator(Ei, W, Wu, rho, dt)
+        if norm == "h2":
+            # the same map E_i = R_y P e_i = -R_u e_i (the residual vanishes on the model, R_u + R_y P = 0),
+            # realised on the residual's own stable states: the product R_y P keeps the plant's unstable
+            # poles (minreal leaves them uncancelled), which the H2 Riccati equations cannot stabilise
+            Ei = ct.ss(R.A, -R.B[:, [i]], R.C, -R.D[:, [i]], dt)
+        else:
+            Ei = ct.minreal(ct.ss(R.A, R.B[:, B.shape[1]:], R.C, R.D[:, B.shape[1]:], dt) * Pm, verbose=False)
+        F, g, lo = estimator(norm, Ei, W, Wu, rho, dt)
         Fr = reduce_stable(F, reduce_tol)
         Fs.append(Fr)
         gs.append(g)
@@ -208,3 +368,158 @@ def assess(dobc: DOBC, A, B, C, dt: float, tones_hz, band_hz, plants: dict, K: c
                           float(20 * np.log10(np.abs(1 - np.einsum("fii->fi", Ht)).max())),
                           float(20 * np.log10(nui[band].max())),
                           {k: loop_radius(P, K, dobc, np.ones(4)) for k, P in plants.items()})
+
+
+# ------------------------------------------------ the predicted disturbance map (4.15-4.17) ---
+def disturbance_maps(dobc: DOBC, model, K: ct.StateSpace, f_hz, alpha) -> tuple[np.ndarray, np.ndarray]:
+    """The model-based prediction of the input-disturbance-to-output map, eq. 4.17:
+
+        G_yd = G_0yd (I - diag(alpha) G_dhat_d),   G_0yd = (I + P K)^-1 P,
+
+    P the identified model (A, B, C, D) (u in V -> y in um), K the LQGi (e = -y -> u), G_dhat_d
+    the estimation map of :func:`estimation_maps` (the residual does not see u on the model, so
+    the estimate of d does not depend on the loop, 4.14), alpha the frozen activation (4,).
+
+    Returns
+    -------
+    (G0, G) : (F, 4, 4) complex arrays
+        LQGi alone and LQGi + DOBC at the frequencies ``f_hz`` (Hz).
+    """
+    from ..lti import freqresp
+
+    A, B, C, D = (np.asarray(x, float) for x in model)
+    f = np.atleast_1d(np.asarray(f_hz, float))
+    P = freqresp((A, B, C, D), f, K.dt)
+    G0 = np.linalg.solve(np.eye(4) + P @ freqresp(K, f, K.dt), P)
+    Gdd = estimation_maps(dobc, A, B, C, f, K.dt)
+    return G0, G0 @ (np.eye(4) - np.diag(np.asarray(alpha, float)) @ Gdd)
+
+
+def loop_map(P_f: np.ndarray, K_f: np.ndarray, QRu_f: np.ndarray, QRy_f: np.ndarray, alpha) -> np.ndarray:
+    """d -> y of the loop y = P (u + d), u = -K y - diag(alpha) Q (R_u u + R_y y) from the
+    frequency responses (F, 4, 4) of its blocks, solved point by point: (F, 4, 4).
+
+    On the design model this is eq. 4.17 (R_u + R_y P = 0 there); on another plant (an FRD, the
+    truth) it also carries the residual's leakage of u, which 4.17 neglects."""
+    I = np.eye(P_f.shape[1])
+    Al = np.diag(np.asarray(alpha, float))
+    Ceff = np.linalg.solve(I + Al @ QRu_f, K_f + Al @ QRy_f)  # u = -Ceff y
+    return np.linalg.solve(I + P_f @ Ceff, P_f)
+
+
+def tone_reduction_db(G0: np.ndarray, G: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Reduction (dB) of the output tone of the disturbance phasor ``d`` ((F, 4) or (4,), V) by the
+    DOBC: 20 log10(||G0 d|| / ||G d||) per frequency."""
+    d = np.broadcast_to(d, G0.shape[:2])
+    return 20 * np.log10(np.linalg.norm(np.einsum("fij,fj->fi", G0, d), axis=1)
+                         / np.linalg.norm(np.einsum("fij,fj->fi", G, d), axis=1))
+
+
+def worst_channel_reduction_db(G0: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """(F,) the smallest :func:`tone_reduction_db` over a disturbance on one channel at a time
+    (the per-channel |G_yd| columns of 4.17)."""
+    return np.min([tone_reduction_db(G0, G, np.eye(4)[i]) for i in range(4)], axis=0)
+
+
+def band_reduction_db(G0: np.ndarray, G: np.ndarray, D: np.ndarray) -> float:
+    """Reduction (dB) of the output power of a disturbance with spectrum ``D`` ((F, 4) complex
+    amplitudes on the frequency grid of G0, G): 10 log10(sum ||G0 D||^2 / sum ||G D||^2)."""
+    y0 = np.einsum("fij,fj->fi", G0, D)
+    y1 = np.einsum("fij,fj->fi", G, D)
+    return float(10 * np.log10(np.sum(np.abs(y0) ** 2) / np.sum(np.abs(y1) ** 2)))
+
+
+def prediction_tolerance_db(predicted_db, model_error: float):
+    """How far a measured reduction may sit from the model's prediction when the plant differs
+    from the model by the relative error ``model_error`` (sigma_max of (P_true - P) / P): the
+    residual ratio a = 10^(-predicted/20) of 4.17 (the estimation error |1 - G_dhat_d|) moves by
+    up to that error, so the measured reduction lies in [-20 log10(a + e), -20 log10(a - e)];
+    returned is the nearer side, 20 log10(1 + e / a) dB, applied both ways."""
+    a = 10 ** (-np.asarray(predicted_db, float) / 20)
+    return 20 * np.log10(1 + model_error / a)
+
+
+@dataclass
+class DisturbanceMap:
+    """The predicted map of 4.17 on the design model with alpha = 1 (Fig. of the invert stage).
+
+    Attributes
+    ----------
+    f_hz : (F,) array
+        Frequency grid (Hz).
+    sv0, sv : (F,) arrays
+        sigma_max of G_0yd (LQGi alone) and of G_yd (LQGi + DOBC) (um/V).
+    reduction_db : (F,) array
+        :func:`worst_channel_reduction_db` over the grid.
+    at_tones_db : dict
+        tone (Hz) -> worst-channel predicted reduction there (dB).
+    band_min_db, band_mean_db : float
+        Smallest worst-channel reduction over ``band_hz``, and the power reduction of independent
+        disturbances flat over the band on every channel, 10 log10(sum ||G_0yd||_F^2 / sum
+        ||G_yd||_F^2) (dB).
+    amplification_db : float
+        Largest predicted amplification (minus the smallest worst-channel reduction) over the
+        whole grid: the waterbed outside the band (dB).
+    model_error_band : float
+        Largest relative FRD-vs-model error sigma_max(P_frd - P) / sigma_max(P) over the band
+        (rig-visible, what the prediction's tolerance in verify stands on); NaN without an FRD
+        point in the band.
+    """
+
+    f_hz: np.ndarray
+    sv0: np.ndarray
+    sv: np.ndarray
+    reduction_db: np.ndarray
+    at_tones_db: dict
+    band_min_db: float
+    band_mean_db: float
+    amplification_db: float
+    model_error_band: float
+
+
+def predicted_map(dobc: DOBC, model, K: ct.StateSpace, tones_hz, band_hz, frd=None, n_freq: int = 300) -> DisturbanceMap:
+    """:class:`DisturbanceMap` of ``dobc`` with the LQGi ``K`` on ``model`` (A, B, C, D), over
+    ``n_freq`` log-spaced frequencies from 1 Hz to 0.99 Nyquist; ``frd`` = (freq_hz, P (F, 4, 4))
+    the measured FRD (for ``model_error_band``)."""
+    from ..lti import freqresp
+
+    f = np.geomspace(1.0, 0.5 / K.dt * 0.99, n_freq)
+    G0, G = disturbance_maps(dobc, model, K, f, np.ones(4))
+    band = (f >= band_hz[0]) & (f <= band_hz[1])
+    red = worst_channel_reduction_db(G0, G)
+    Gt0, Gt = disturbance_maps(dobc, model, K, np.asarray(tones_hz, float), np.ones(4))
+    tones = dict(zip((float(t) for t in tones_hz), worst_channel_reduction_db(Gt0, Gt).tolist()))
+    fb = np.linspace(band_hz[0], band_hz[1], 200)
+    Gb0, Gb = disturbance_maps(dobc, model, K, fb, np.ones(4))
+    err = np.nan
+    if frd is not None:
+        ff, Pf = np.asarray(frd[0], float), np.asarray(frd[1])
+        inb = (ff >= band_hz[0]) & (ff <= band_hz[1])
+        if inb.any():
+            Pm = freqresp(tuple(np.asarray(x, float) for x in model), ff[inb], K.dt)
+            err = float((np.linalg.norm(Pf[inb] - Pm, ord=2, axis=(1, 2)) / np.linalg.norm(Pm, ord=2, axis=(1, 2))).max())
+    return DisturbanceMap(f, np.linalg.svd(G0, compute_uv=False)[:, 0], np.linalg.svd(G, compute_uv=False)[:, 0], red,
+                          tones, float(red[band].min()),
+                          float(10 * np.log10(np.sum(np.abs(Gb0) ** 2) / np.sum(np.abs(Gb) ** 2))), float(-red.min()), err)
+
+
+def first_flexible_hz(A, dt: float) -> float:
+    """The identified model's first flexible mode (Hz): its lowest lightly damped pole above
+    300 Hz (:func:`ambdesign.identify.validate.flexible_modes_hz`); 0.4 / dt when it has none."""
+    from ..identify.validate import flexible_modes_hz
+
+    f = flexible_modes_hz(np.asarray(A, float), dt)
+    return float(f.min()) if f.size else 0.4 / dt
+
+
+def dobc_weights(spec, A, dt: float):
+    """(W, W_u, rule) of the recipe's ``invert.dobc`` section ``spec`` (any object with its
+    attributes): the ``tones`` weights of :func:`weights` (rule None) or the ``broadband`` ones of
+    :func:`broadband_weights` with their :class:`BroadbandRule` from ``band_hz`` and the first
+    flexible mode of the model's A (or ``highpass_top_hz``)."""
+    if spec.weighting == "tones":
+        return (*weights(spec.tones_hz, spec.peak, spec.zeta, spec.wu, spec.fu_hz, spec.wu_ratio, dt), None)
+    top = spec.highpass_top_hz if spec.highpass_top_hz is not None else first_flexible_hz(A, dt)
+    rule = broadband_rule(spec.band_hz, spec.lowpass_droop_db, spec.lowpass_order, spec.highpass_start_factor,
+                          spec.highpass_order, top)
+    return (*broadband_weights(rule, spec.peak, spec.wu, dt), rule)
