@@ -631,8 +631,18 @@ class UIOSpec(Strict):
 
 
 class EstimatorSpec(Strict):
-    """H2 model-matching estimator on each residual (eq. 4.13 form, fixed-lag smoother)."""
+    """The target-fault estimator on each residual: the virtual-plant UIO (3.27-3.34) or the H2
+    model-matching estimator (eq. 4.13 form, fixed-lag smoother)."""
 
+    kind: Literal["auto", "virtual_uio", "h2_fixed_lag"] = _D(
+        "Which target-fault estimator each GTDF gets (ambdesign/detect/estimator.py). 'virtual_uio': the thesis's "
+        "UIO on the virtual plant (A - L_i C, E_i, H_i C) with the DC normalisation lambda_i (eqs. 3.27-3.34), an "
+        "exact inverse of the target path delayed to delay_samples; it needs condition (3.30) (no undetectable "
+        "mode of the virtual plant: a minimum-phase target path) on every filter, else the stage refuses (exit 2). "
+        "'h2_fixed_lag': the H2 fixed-lag smoother on the residual (eq. 4.13 form), which exists whenever the "
+        "GTDF is stable. 'auto': per filter, the virtual-plant UIO where (3.30) holds, else the H2 estimator; "
+        "detect.h5 records per filter the choice and its reason (metrics estimator_kind, estimator_reason_i).",
+        "auto")
     delay_samples: Annotated[int, Field(ge=0, le=400)] = _D(
         "Smoothing lag of the fault estimate (samples); more lag gives a more accurate estimate (ch. 3.3).", 20)
     bandwidth_hz: Pos = _D("Corner of the fault weight W_f, a first-order low-pass (Hz): the fault band.", 100.0)
@@ -641,6 +651,11 @@ class EstimatorSpec(Strict):
     noise_weight_um: Pos = _D(
         "Noise level the H2 weights assume (um): sensor noise 0.05 um plus model mismatch; larger is smoother.", 0.5)
     reduce_tolerance: Pos = _D("Relative H-infinity error allowed when reducing each estimator.", 1.0e-3)
+
+
+#: a residual weighting R_i (eq. 4.21): diagonal entries or a full matrix (sizes checked by DecisionSpec)
+_Weight = Union[list[Annotated[float, Field(allow_inf_nan=False)]],
+                list[list[Annotated[float, Field(allow_inf_nan=False)]]]]
 
 
 class DecisionSpec(Strict):
@@ -670,6 +685,29 @@ class DecisionSpec(Strict):
     seed: Seed = _D("Seed of the sensor noise of the healthy run.", 21)
     model_noise_std_um: Pos = _D(
         "Sensor noise of the model-based healthy run (um), used for file and measured plants only.", 0.05)
+    residual_weight: _Weight | None = _D(
+        "The weighting R_i of the residual norm ||r_i||_{R_i} = sqrt(r_i^T R_i r_i) of eq. 4.21, on the projected "
+        "residual r_i in output coordinates (y1..y4): 4 diagonal entries or a 4 x 4 symmetric positive definite "
+        "matrix, for every filter. null (default) is R_i = I, the unweighted norm (the thesis names R_i without a "
+        "value). With a rank-one projector H_i (as on the bench) R_i only scales the norm and, through the healthy "
+        "record, the threshold alike, so the decision does not change; with rank(H_i) > 1 it weighs the "
+        "directions of the residual.", None)
+    residual_weight_by_filter: dict[Annotated[int, Field(ge=1, le=4)], _Weight] = _D(
+        "R_i for single filters (1..4), overriding residual_weight for those filters (same forms).", {})
+
+    @model_validator(mode="after")
+    def _weights_spd(self):
+        for key, w in [("residual_weight", self.residual_weight),
+                       *[(f"residual_weight_by_filter.{i}", v) for i, v in self.residual_weight_by_filter.items()]]:
+            if w is None:
+                continue
+            R = np.diag(np.asarray(w, float)) if np.ndim(w) == 1 else np.asarray(w, float)
+            if R.shape != (4, 4):
+                raise ValueError(f"detect.decision.{key}: expected 4 diagonal entries or a 4 x 4 matrix, got shape "
+                                 f"{np.shape(w)}")
+            if not np.allclose(R, R.T, rtol=1e-12, atol=0.0) or np.linalg.eigvalsh((R + R.T) / 2).min() <= 0:
+                raise ValueError(f"detect.decision.{key}: R_i must be symmetric positive definite (eq. 4.21's norm)")
+        return self
 
 
 class DetectSpec(Strict):

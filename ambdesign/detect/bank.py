@@ -16,7 +16,8 @@ import control as ct
 import numpy as np
 
 from ..lti import freqresp  # noqa: F401 (re-exported for the stage figures)
-from .estimator import FaultEstimator, design_estimator
+from .decision import weight_factor, weight_matrix
+from .estimator import FaultEstimator, choose_kind, design_estimator, virtual_uio_estimator
 from .gtdf import GTDF, design_gtdf
 from .uio import UIO, UIOExistence, design_uio
 
@@ -41,12 +42,19 @@ class Bank:
     filters: list[GTDF]
     estimators: list[FaultEstimator]
     direct: dict[str, DirectUIO]
+    #: per filter: the decision weighting R_i of eq. 4.21 (p x p) and its factor S_i on Im H_i
+    #: (:func:`~ambdesign.detect.decision.weight_factor`); None for R_i = I
+    weights: list = None
+    factors: list = None
 
     def residual_generator(self, i: int) -> ct.StateSpace:
-        """[u, y] -> U_i^T r_i (the residual in the coordinates of Im H_i)."""
+        """[u, y] -> S_i U_i^T r_i: the residual in the coordinates of Im H_i, weighted so that its
+        Euclidean norm is ||r_i||_{R_i} of eq. 4.21 (S_i = I, nothing applied, for R_i = I)."""
         R = self.filters[i].residual_filter(self.dt)
         U = self.estimators[i].U
-        return ct.ss(R.A, R.B, U.T @ R.C, U.T @ R.D, self.dt)
+        S = self.factors[i] if self.factors else None
+        W = U.T if S is None else S @ U.T
+        return ct.ss(R.A, R.B, W @ R.C, W @ R.D, self.dt)
 
     def residuals(self) -> ct.StateSpace:
         return parallel([self.residual_generator(i) for i in range(len(self.filters))])
@@ -68,23 +76,34 @@ def parallel(systems: list[ct.StateSpace]) -> ct.StateSpace:
 
 
 def design_bank(A, B, C, dt: float, spec) -> Bank:
-    """``spec`` is a :class:`ambdesign.recipe.DetectSpec`."""
+    """``spec`` is a :class:`ambdesign.recipe.DetectSpec`.  Each filter's estimator is the one
+    ``spec.estimator.kind`` chooses (:func:`~ambdesign.detect.estimator.choose_kind`: the
+    virtual-plant UIO of (3.27-3.34) or the H2 fixed-lag estimator), recorded with its reason;
+    each residual is weighted by the R_i of ``spec.decision`` (eq. 4.21)."""
     g, e, u = spec.gtdf, spec.estimator, spec.uio
-    m = B.shape[1]
+    m, p = B.shape[1], C.shape[0]
     filters, ests = [], []
     rho_n = e.nuisance_ratio
     rho_w = e.noise_weight_um / e.fault_rms_v
+    kw = dict(delay=e.delay_samples, bandwidth_hz=e.bandwidth_hz, rho_n=rho_n, rho_w=rho_w, reduce_tol=e.reduce_tolerance)
     for i in range(m):
         f = design_gtdf(A, B, C, i, gamma=g.gamma, Q=g.q, V=g.v, N=g.n, thr=g.algorithm1_threshold,
                         uio_q=u.lqr_q, uio_r=u.lqr_r, gain_form=g.gain_form)
         filters.append(f)
-        ests.append(design_estimator(f, dt, delay=e.delay_samples, bandwidth_hz=e.bandwidth_hz, rho_n=rho_n,
-                                     rho_w=rho_w, reduce_tol=e.reduce_tolerance))
+        kind, why = choose_kind(f, e.kind, e.delay_samples)
+        if kind == "virtual_uio":
+            ests.append(virtual_uio_estimator(f, dt, reason=why, **kw))
+        else:
+            ests.append(design_estimator(f, dt, **kw))
+            ests[-1].reason = why
+    dec = spec.decision
+    weights = [weight_matrix(dec.residual_weight_by_filter.get(i + 1, dec.residual_weight), p) for i in range(m)]
+    factors = [weight_factor(est.U, R) for est, R in zip(ests, weights)]
     direct = {}
     for name, ch in (("case1", [c - 1 for c in u.case1_channels]), ("case2", list(range(m)))):
         uio, ex = design_uio(A, B, C, B[:, ch], q=u.lqr_q, r=u.lqr_r, tol=u.existence_tolerance)
         direct[name] = DirectUIO(ch, uio, ex)
-    return Bank(np.asarray(A), np.asarray(B), np.asarray(C), dt, filters, ests, direct)
+    return Bank(np.asarray(A), np.asarray(B), np.asarray(C), dt, filters, ests, direct, weights, factors)
 
 
 # ------------------------------------------------------------------ frequency maps --------------

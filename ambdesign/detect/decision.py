@@ -35,6 +35,29 @@ def weighted_norm(r: np.ndarray, R: np.ndarray | None = None) -> np.ndarray:
     return np.sqrt(np.maximum(np.einsum("ti,ij,tj->t", r, R, r), 0.0))
 
 
+def weight_matrix(value, p: int) -> np.ndarray | None:
+    """R_i of eq. 4.21 from a recipe value: ``None`` (the identity, the unweighted norm), p
+    diagonal entries, or a p x p symmetric positive definite matrix."""
+    if value is None:
+        return None
+    R = np.asarray(value, float)
+    R = np.diag(R) if R.ndim == 1 else R
+    if R.shape != (p, p):
+        raise ValueError(f"the residual weighting R_i must be {p} diagonal entries or {p} x {p}, not {R.shape}")
+    return R
+
+
+def weight_factor(U: np.ndarray, R: np.ndarray | None) -> np.ndarray | None:
+    """S (k x k) with ||S U^T r|| = ||r||_{R} = sqrt(r^T R r) for every r in Im U (U: p x k,
+    orthonormal, the range of the projector H_i): S = chol(U^T R U)^T.  The bank folds S into
+    the output of residual generator i, so the Euclidean norm every reader of ``detect.h5``
+    takes (verify, the deployed C code) is the weighted norm of eq. 4.21.  ``None`` for R = I."""
+    if R is None:
+        return None
+    Rt = U.T @ R @ U
+    return np.linalg.cholesky((Rt + Rt.T) / 2).T
+
+
 def decide(r: np.ndarray, eps: float, R: np.ndarray | None = None) -> np.ndarray:
     """beta(t) of eq. 4.21 (the Decision block), as 0/1 floats."""
     return (weighted_norm(r, R) - eps >= 0).astype(float)

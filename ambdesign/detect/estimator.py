@@ -1,6 +1,9 @@
-"""Target-fault estimators on the GTDF residuals by H2 model matching (thesis eq. 4.13 form).
+"""Target-fault estimators on the GTDF residuals: the thesis's UIO on each virtual plant
+(eqs. 3.27-3.34, :func:`virtual_uio_estimator`) where it exists, and otherwise H2 model matching
+(thesis eq. 4.13 form, :func:`design_estimator`); :func:`choose_kind` applies the recipe's
+``detect.estimator.kind`` per filter.
 
-The thesis's estimator is a UIO on each virtual plant (eqs. 3.27-3.31).  On this plant that
+The thesis's estimator is a UIO on each virtual plant (eqs. 3.27-3.31).  On the bench that
 UIO does not exist: the scalar path f_i -> r_i has invariant zeros outside the unit circle
 (sampling zeros and non-collocation zeros), so condition (3.30) fails (see ``benchmarks/
 detect_existence.py``).  An exact inverse would be unstable; what remains is the best stable
@@ -35,6 +38,14 @@ import scipy.linalg as sla
 from ..numerics import is_schur, spectral_radius
 
 
+class EstimatorUnavailable(ValueError):
+    """The recipe asks for an estimator that does not exist on this model (a user error)."""
+
+
+#: the estimator kinds a recipe may ask for (``detect.estimator.kind``); ``auto`` chooses per filter
+KINDS = ("auto", "virtual_uio", "h2_fixed_lag")
+
+
 @dataclass
 class FaultEstimator:
     """[u, y] -> f_hat_i(t - d): the GTDF residual generator in series with F_i."""
@@ -44,7 +55,9 @@ class FaultEstimator:
     U: np.ndarray  # orthonormal basis of Im H
     delay: int
     bandwidth_hz: float
-    h2_error: float  # the smoother's steady error variance / fault variance (normalised H2 error^2)
+    h2_error: float  # steady error variance / fault variance under the H2 model (normalised H2 error^2)
+    kind: str = "h2_fixed_lag"  # or "virtual_uio"
+    reason: str = ""  # why this kind was chosen (the rule and the existence test (3.30))
 
 
 def _range_basis(H: np.ndarray, tol: float = 1e-8) -> np.ndarray:
@@ -148,16 +161,120 @@ def reduce_stable(sys: ct.StateSpace, tol: float) -> ct.StateSpace:
     """Balanced truncation (SLICOT AB09AD via python-control's ``balred``, discrete systems are
     passed to slycot with their own DICO here) to the fewest states with Hankel tail
     2 sum sigma_k below tol times the largest Hankel singular value."""
+    import warnings
+
     import slycot
 
     A, B, C, D = (np.asarray(x, float) for x in (sys.A, sys.B, sys.C, sys.D))
     n = A.shape[0]
     if n == 0:
         return sys
-    out = slycot.ab09ad("D", "B", "N", n, B.shape[1], C.shape[0], A, B, C, nr=n, tol=0.0)
+    with warnings.catch_warnings():  # asking for order n to get the Hankel values: SLICOT says when fewer are minimal
+        warnings.simplefilter("ignore", slycot.exceptions.SlycotResultWarning)
+        out = slycot.ab09ad("D", "B", "N", n, B.shape[1], C.shape[0], A, B, C, nr=n, tol=0.0)
     Nr, Ar, Br, Cr, hsv = out
     tail = 2 * np.cumsum(hsv[::-1])[::-1]  # tail[k] = 2 sum_{j>=k} sigma_j
     keep = next((k for k in range(1, n + 1) if k == n or tail[k] <= tol * hsv[0]), n)
     out = slycot.ab09ad("D", "B", "N", n, B.shape[1], C.shape[0], A, B, C, nr=keep, tol=0.0)
     Nr, Ar, Br, Cr = out[0], out[1], out[2], out[3]
     return ct.ss(Ar[:Nr, :Nr], Br[:Nr], Cr[:, :Nr], D, sys.dt)
+
+
+def error_variance(F: ct.StateSpace, Ab: np.ndarray, Bt: np.ndarray, Bn: np.ndarray, L: np.ndarray, U: np.ndarray,
+                   C: np.ndarray, dt: float, *, delay: int, bandwidth_hz: float, rho_n: float, rho_w: float,
+                   weight_order: int = 1) -> float:
+    """Steady variance of f(t - delay) - f_hat(t) over the fault variance, for any stable
+    estimator ``F`` (input U^T r_i, output f_hat) under the H2 model of
+    :func:`fixed_lag_estimator` (fault W_f-filtered white noise, nuisance and sensor noise at
+    ``rho_n`` and ``rho_w``): the squared H2 norm of the error system of eq. 4.13, by one
+    discrete Lyapunov equation.  For the fixed-lag smoother it is that filter's own error
+    variance; for the virtual-plant UIO it says what the exact inverse costs in noise."""
+    n, nn, p, k = Ab.shape[0], Bn.shape[1], C.shape[0], U.shape[1]
+    Aw, Bw, Cw = fault_weight(bandwidth_hz, weight_order, dt)
+    nw, d = Aw.shape[0], int(delay)
+    AF, BF, CF, DF = (np.asarray(x, float) for x in (F.A, F.B, F.C, F.D))
+    nf = AF.shape[0]
+    N = n + nw + d + nf
+    nv = 1 + nn + p
+    Acl, Bcl = np.zeros((N, N)), np.zeros((N, nv))
+    Acl[:n, :n] = Ab
+    Acl[:n, n:n + nw] = Bt @ Cw
+    Bcl[:n, 1:1 + nn] = Bn
+    Bcl[:n, 1 + nn:] = -L
+    Acl[n:n + nw, n:n + nw] = Aw
+    Bcl[n:n + nw, 0] = Bw[:, 0]
+    if d:
+        Acl[n + nw, n:n + nw] = Cw[0]
+        for j in range(1, d):
+            Acl[n + nw + j, n + nw + j - 1] = 1.0
+    o = n + nw + d
+    Cr, Dr = U.T @ C, U.T  # r~ = U^T (C e + w)
+    Acl[o:, :n] = BF @ Cr
+    Acl[o:, o:] = AF
+    Bcl[o:, 1 + nn:] = BF @ Dr
+    Ce, De = np.zeros((1, N)), np.zeros((1, nv))
+    if d:
+        Ce[0, o - 1] = 1.0
+    else:
+        Ce[0, n:n + nw] = Cw[0]
+    Ce[:, :n] -= DF @ Cr
+    Ce[:, o:] -= CF
+    De[:, 1 + nn:] -= DF @ Dr
+    Sig = sla.block_diag(np.eye(1), rho_n ** 2 * np.eye(nn), rho_w ** 2 * np.eye(p))
+    X = sla.solve_discrete_lyapunov(Acl, Bcl @ Sig @ Bcl.T)
+    return float((Ce @ X @ Ce.T + De @ Sig @ De.T)[0, 0])
+
+
+def pure_delay(k: int, dt: float) -> ct.StateSpace:
+    """z^-k as a k-state shift register (a static 1 for k = 0)."""
+    if k == 0:
+        return ct.ss(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), [[1.0]], dt)
+    return ct.ss(np.eye(k, k=-1), np.eye(k, 1), np.eye(1, k, k - 1), [[0.0]], dt)
+
+
+def virtual_uio_estimator(g, dt: float, *, delay: int, bandwidth_hz: float, rho_n: float, rho_w: float,
+                          reduce_tol: float = 1e-3, weight_order: int = 1, reason: str = "") -> FaultEstimator:
+    """The thesis's estimator of filter ``g``: the UIO on the virtual plant (3.27-3.31) with the
+    lambda normalisation (3.34), lambda_i f_hat_i(t - 1 - s), delayed by z^-(delay - 1 - s) so
+    that every estimate of the bank is f_hat_i(t - delay) (s: the relative-degree shifts of the
+    UIO, :mod:`ambdesign.detect.uio`).  Needs condition (3.30) and 1 + s <= delay.  The other
+    arguments are the H2 model under which :func:`error_variance` rates it (``h2_error``)."""
+    if g.uio is None:
+        raise ValueError(f"GTDF {g.index + 1}: the virtual-plant UIO does not exist: {g.existence.reason()}")
+    lag = 1 + g.existence.shift
+    if lag > delay:
+        raise ValueError(f"GTDF {g.index + 1}: the virtual-plant UIO estimates f(t - {lag}), later than "
+                         f"detect.estimator.delay_samples = {delay}")
+    U = _range_basis(g.H)
+    F = pure_delay(delay - lag, dt) * g.uio_on_residual(dt) * ct.ss([], [], [], U, dt)  # U^T r -> f_hat(t - d)
+    Ab = g.A - g.L @ g.C
+    err = error_variance(F, Ab, g.B[:, [g.index]], np.delete(g.B, g.index, axis=1), g.L, U, g.C, dt, delay=delay,
+                         bandwidth_hz=bandwidth_hz, rho_n=rho_n, rho_w=rho_w, weight_order=weight_order)
+    res = g.residual_filter(dt)
+    Ur = ct.ss(res.A, res.B, U.T @ res.C, U.T @ res.D, dt)
+    est = reduce_stable(F * Ur, reduce_tol)
+    return FaultEstimator(sys=est, F=F, U=U, delay=delay, bandwidth_hz=bandwidth_hz, h2_error=err, kind="virtual_uio",
+                          reason=reason)
+
+
+def choose_kind(g, kind: str, delay: int) -> tuple[str, str]:
+    """Which estimator filter ``g`` gets under the recipe's ``kind`` (:data:`KINDS`), and why.
+
+    ``auto``: the virtual-plant UIO where condition (3.30) holds and its lag 1 + s fits the bank's
+    lag ``delay``, else the H2 fixed-lag estimator; ``virtual_uio`` where that UIO does not exist
+    (or does not fit) raises ``ValueError`` with the reason; ``h2_fixed_lag`` always."""
+    if kind not in KINDS:
+        raise ValueError(f"estimator kind must be one of {KINDS}, not {kind!r}")
+    ok, why = g.existence.exists, g.existence.summary()
+    lag = 1 + g.existence.shift
+    if ok and lag > delay:
+        ok, why = False, f"the UIO exists but estimates f(t - {lag}), later than the lag delay_samples = {delay}"
+    if kind == "h2_fixed_lag":
+        return "h2_fixed_lag", f"recipe: h2_fixed_lag (virtual-plant UIO (3.30): {why})"
+    if kind == "virtual_uio":
+        if not ok:
+            raise EstimatorUnavailable(f"GTDF {g.index + 1}: {why}")
+        return "virtual_uio", "recipe: virtual_uio ((3.30) holds)"
+    if ok:
+        return "virtual_uio", "auto: (3.30) holds, the virtual-plant UIO (3.27-3.34)"
+    return "h2_fixed_lag", f"auto: virtual-plant UIO not available ({why}), the H2 fixed-lag estimator"

@@ -15,7 +15,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import control as ct
 import numpy as np
@@ -46,6 +46,8 @@ class DetectionSpace:
     sigma_min_before: float  # smallest singular value of [W N_c] before the iteration
     sigma_min_after: float
     iterations: int
+    #: sigma_min of [W* N_c] (relative to the largest) at the start and after each iteration (Fig. 4.5)
+    history: list[float] = field(default_factory=list)
 
 
 def detection_space(A: np.ndarray, C: np.ndarray, E_bar: np.ndarray, thr: float = 1e-6, max_iter: int = 20) -> DetectionSpace:
@@ -62,6 +64,7 @@ def detection_space(A: np.ndarray, C: np.ndarray, E_bar: np.ndarray, thr: float 
     s0 = smin(W)
     s = s0
     it = 0
+    history = [s0]
     while s < thr and it < max_iter:
         K = np.hstack([W, Nc])
         Nk = _null(K, thr)
@@ -72,8 +75,31 @@ def detection_space(A: np.ndarray, C: np.ndarray, E_bar: np.ndarray, thr: float 
         E_tilde = W @ comp
         W = _orth(np.hstack([E_tilde, A @ E_hat]), thr)
         s = smin(W)
+        history.append(s)
         it += 1
-    return DetectionSpace(W=W, sigma_min_before=s0, sigma_min_after=s, iterations=it)
+    return DetectionSpace(W=W, sigma_min_before=s0, sigma_min_after=s, iterations=it, history=history)
+
+
+def stacked_singular_values(W: np.ndarray, C: np.ndarray, thr: float = 1e-6) -> np.ndarray:
+    """Singular values of [W N_c] relative to the largest, descending, with one zero for each
+    column beyond the row count (those directions are dependent by dimension); N_c a basis of
+    Ker C (the quantity of (3.20) and Fig. 4.5)."""
+    K = np.hstack([W, _null(C, thr)])
+    s = np.linalg.svd(K, compute_uv=False)
+    s = s / max(s[0], 1e-300)
+    return np.concatenate([s, np.zeros(max(K.shape[1] - K.shape[0], 0))])
+
+
+def direct_space(A_bar: np.ndarray, E_bar: np.ndarray, thr: float = 1e-6) -> np.ndarray:
+    """The direct computation of (3.18): an orthonormal basis of
+    Im [E_bar, A_bar E_bar, ..., A_bar^(n-1) E_bar] (A_bar = A - L C), each block normalised
+    before the rank decision (relative threshold ``thr``).  Fig. 4.5 sets it against Algorithm 1."""
+    blocks, M = [], _orth(E_bar, thr)
+    for _ in range(A_bar.shape[0]):
+        blocks.append(M)
+        M = A_bar @ M
+        M = M / np.maximum(np.linalg.norm(M, axis=0), 1e-300)
+    return _orth(np.hstack(blocks), thr)
 
 
 def projector(C: np.ndarray, W: np.ndarray) -> np.ndarray:
@@ -159,14 +185,18 @@ class GTDF:
         A, B, C, L, H = self.A, self.B, self.C, self.L, self.H
         return ct.ss(A - L @ C, np.hstack([B, L]), -H @ C, np.hstack([np.zeros((C.shape[0], B.shape[1])), H]), dt)
 
-    def estimator(self, dt: float) -> ct.StateSpace:
-        """Inputs [u, y] -> lambda_i f_hat_i (eq. 3.34): the residual filter followed by the UIO
-        on the virtual plant."""
+    def uio_on_residual(self, dt: float) -> ct.StateSpace:
+        """Input the projected residual r_i (p), output lambda_i f_hat_i(t - 1 - shift): the UIO
+        (3.28) on the virtual plant (3.27) with the estimate (3.31) scaled by lambda_i (3.34)."""
         if self.uio is None:
             raise ValueError(f"no UIO on virtual plant {self.index + 1}: {self.existence.reason()}")
         est = self.uio.estimator(dt)  # inputs [u_virtual (1, zero), r]
-        est = ct.ss(est.A, est.B[:, 1:], self.lam * est.C, self.lam * est.D[:, 1:], dt)
-        return est * self.residual_filter(dt)
+        return ct.ss(est.A, est.B[:, 1:], self.lam * est.C, self.lam * est.D[:, 1:], dt)
+
+    def estimator(self, dt: float) -> ct.StateSpace:
+        """Inputs [u, y] -> lambda_i f_hat_i (eq. 3.34): the residual filter followed by the UIO
+        on the virtual plant."""
+        return self.uio_on_residual(dt) * self.residual_filter(dt)
 
     def G_i(self, dt: float = 1.0) -> ct.StateSpace:
         """f_i -> f_hat_i (before lambda): the virtual plant (3.27) in series with its UIO, the

@@ -1,7 +1,7 @@
 """What the detect stage checks and reports about a detection-filter bank (thesis ch. 3, 4.3):
 the stability of each GTDF and estimator, the frequency metrics of the bank on the design model
 and (labelled) on the truth plants in closed loop, the thresholds from a healthy noise-only
-record, and the data of Figs. 4.6-4.8."""
+record, and the data of Figs. 4.5-4.8."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from ..numerics import spectral_radius
 from . import bank as bk
 from . import decision as dn
 from .closedloop import apply, bank_inputs, decisions, run_loop
-from .gtdf import design_gtdf
+from .gtdf import design_gtdf, direct_space, stacked_singular_values
 
 #: Fraction of the Nyquist frequency at which the frequency grid of the metrics ends.
 GRID_NYQUIST_FRACTION = 0.98
@@ -117,10 +117,39 @@ def design_metrics(bank: bk.Bank, rep: FrequencyReport, spec) -> dict:
         "algorithm1_sigma_min_after": [f.space.sigma_min_after for f in bank.filters],
         "algorithm1_iterations": [f.space.iterations for f in bank.filters],
         "residual_rank": [int(e.U.shape[1]) for e in bank.estimators],
+        **estimator_choice_metrics(bank, spec),
         # the same estimates through the closed loop with the model: equal but for the reduction of the estimators
         "model_closed_loop_consistency_db": float(np.abs(20 * np.log10(
             np.abs(np.einsum("fii->fi", mc.estimate[band])) / np.abs(np.einsum("fii->fi", mm.estimate[band])))).max()),
     }
+
+
+def estimator_choice_metrics(bank: bk.Bank, spec) -> dict:
+    """Which estimator each filter got and why (``detect.estimator.kind``, issue 18): the kinds
+    in filter order, the reason per filter (the rule and the existence test (3.30)), lambda_i of
+    (3.34) where every virtual-plant UIO exists (else not applicable), and whether R_i of eq.
+    4.21 is weighted (1) or the identity (0) per filter."""
+    lam = [f.lam for f in bank.filters] if all(f.uio is not None for f in bank.filters) else None
+    return {"estimator_rule": spec.estimator.kind,
+            "estimator_kind": ", ".join(e.kind for e in bank.estimators),
+            "estimator_virtual_uio": [int(e.kind == "virtual_uio") for e in bank.estimators],
+            **{f"estimator_reason_{i}": e.reason for i, e in enumerate(bank.estimators, start=1)},
+            "virtual_uio_lambda": lam,
+            "residual_weighted": [int(w is not None) for w in (bank.weights or [None] * len(bank.filters))]}
+
+
+def detection_space_curves(bank: bk.Bank, thr: float) -> dict:
+    """Fig. 4.5 per filter i: sigma_min of [W_i* N_c] over the iterations of Algorithm 1
+    (``history``, iteration 0 = W* = Im E_bar), and the singular values of [W N_c] with W from
+    the direct computation (3.18) (``direct``) and from Algorithm 1 (``algorithm1``), relative
+    to the largest."""
+    out = {}
+    for f in bank.filters:
+        Eb = np.delete(f.B, f.index, axis=1)
+        Wd = direct_space(f.A - f.L @ f.C, Eb, thr)
+        out[f.index + 1] = {"history": np.asarray(f.space.history), "direct": stacked_singular_values(Wd, f.C, thr),
+                            "algorithm1": stacked_singular_values(f.space.W, f.C, thr)}
+    return out
 
 
 def truth_metrics(rep: FrequencyReport) -> dict:

@@ -71,6 +71,15 @@ class UIOExistence:
             return f"(C, A_1) not detectable (condition 3.9 ii): {len(self.undetectable)} undetectable modes ({hz})"
         return "exists"
 
+    def summary(self) -> str:
+        """:meth:`reason` with the modes summarised (count, largest |z| to 3 digits): a stable
+        text for a metric."""
+        if self.rank_ok and self.undetectable:
+            big = max(abs(z) for z in self.undetectable)
+            return (f"(C, A_1) not detectable (condition 3.9 ii): {len(self.undetectable)} undetectable modes, "
+                    f"largest |z| = {big:.3g}")
+        return self.reason()
+
 
 @dataclass
 class UIO:

@@ -24,6 +24,7 @@ from ..artefacts import DetectArtefact, IdentifyArtefact, PlantArtefact, Stabili
 from ..bench.spindle import INPUT_NAMES, OUTPUT_NAMES, build_spindle
 from ..detect import bank as bk
 from ..detect import report as rp
+from ..detect.estimator import EstimatorUnavailable
 from ..errors import GateError
 from ..gates import GateBook
 from ..figures import detect as figs
@@ -51,6 +52,8 @@ def run(ctx: StageContext) -> Path:
             f"N {g.n:g}, {g.gain_form} gain)")
     try:
         bank = bk.design_bank(A, B, C, inp.dt, spec)
+    except EstimatorUnavailable as exc:
+        raise GateError(_no_virtual_uio(ctx, exc)) from exc
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise GateError(f"detect: the bank cannot be designed with these weights: {exc}; nothing written") from exc
     gates = _gate(bank)
@@ -86,7 +89,7 @@ def run(ctx: StageContext) -> Path:
             f"healthy max, predicted {[float(f'{x:.2g}') for x in th.rate_per_hour]} false alarms/h); "
             f"operating point u0 {np.round(th.u0, 3).tolist()} V")
 
-    # ---- figures: Fig. 4.6 (Algorithm 1), 4.7 (gamma), 4.8 (noise), estimator maps ------------
+    # ---- figures: Fig. 4.5 (detection spaces), 4.6 (Algorithm 1), 4.7 (gamma), 4.8 (noise) ----
     _figures(ctx, bank, rep)
     return _write(ctx, metrics, bank, rep, th, gates)
 
@@ -110,6 +113,15 @@ def _gate(bank: bk.Bank, gates: GateBook | None = None) -> GateBook:
     return gates
 
 
+def _no_virtual_uio(ctx: StageContext, exc: Exception) -> str:
+    return (f"{ctx.recipe_path}: detect.estimator.kind = virtual_uio, but the virtual-plant UIO (eqs. 3.27-3.34) "
+            f"does not exist on this model: {exc}. It needs condition (3.30) on every GTDF: the virtual plant "
+            "(A - L_i C, E_i, H_i C) without undetectable modes, i.e. a minimum-phase target path f_i -> r_i (no "
+            "invariant zero on or outside the unit circle), and its lag 1 + shift within detect.estimator."
+            "delay_samples. Set detect.estimator.kind to auto (the virtual-plant UIO where it exists, the H2 "
+            "fixed-lag estimator elsewhere) or h2_fixed_lag; nothing written")
+
+
 def _log_bank(ctx: StageContext, bank: bk.Bank):
     for k, dv in bank.direct.items():
         ctx.log(f"direct UIO {k} (channels {[c + 1 for c in dv.channels]}): "
@@ -118,6 +130,8 @@ def _log_bank(ctx: StageContext, bank: bk.Bank):
         ctx.log(f"filter {f.index + 1}: Algorithm 1 {f.space.iterations} iterations, sigma_min [W* N_c] "
                 f"{f.space.sigma_min_before:.2e} -> {f.space.sigma_min_after:.2e}; rank H {rp.projector_rank(f.H)}; "
                 f"virtual-plant UIO (3.30): {f.existence.reason()}")
+    for i, e in enumerate(bank.estimators, start=1):
+        ctx.log(f"estimator {i}: {e.kind} ({e.reason})")
 
 
 def _figures(ctx: StageContext, bank: bk.Bank, rep: rp.FrequencyReport):
@@ -127,6 +141,8 @@ def _figures(ctx: StageContext, bank: bk.Bank, rep: rp.FrequencyReport):
     figs.gamma(ctx.figures / "detect_gamma.png", name, fg, rp.gamma_curves(bank, g, fg))
     figs.estimators(ctx.figures / "detect_estimators.png", name, fg, rp.estimate_curves(rep.model),
                     rp.noise_curves(rep.model), {k: rp.estimate_curves(tm) for k, tm in rep.truths.items()})
+    figs.detection_space(ctx.figures / "detect_detection_space.png", name,
+                         rp.detection_space_curves(bank, g.algorithm1_threshold), g.algorithm1_threshold)
 
 
 def _read_inputs(ctx: StageContext) -> _Inputs:
@@ -154,7 +170,10 @@ def _write(ctx: StageContext, metrics: dict, bank: bk.Bank, rep: rp.FrequencyRep
         R, Es, f = bank.residual_generator(i - 1), e.sys, bank.filters[i - 1]
         art.residual[i] = System.from_matrices(R.A, R.B, R.C, R.D, dt, io, [f"r{i}_{k}" for k in range(R.noutputs)])
         art.estimator[i] = System.from_matrices(Es.A, Es.B, Es.C, Es.D, dt, io, [F_NAMES[i - 1]])
-        art.gtdf[i] = {"H": f.H, "L": f.L, "L_printed": f.L_printed, "W_star": f.space.W, "U": e.U}
+        art.gtdf[i] = {"H": f.H, "L": f.L, "L_printed": f.L_printed, "W_star": f.space.W, "U": e.U,
+                       "sigma_min_history": np.asarray(f.space.history),
+                       **({"lambda": np.array(f.lam)} if f.uio is not None else {}),
+                       **({"R": bank.weights[i - 1]} if bank.weights[i - 1] is not None else {})}
     for k, dv in bank.direct.items():
         if dv.uio is not None:
             Du = dv.estimator(dt)
