@@ -9,7 +9,7 @@ import pytest
 
 from ambdesign.detect.bank import parallel
 from ambdesign.detect.closedloop import apply
-from ambdesign.detect.estimator import design_estimator, fixed_lag_estimator
+from ambdesign.detect.estimator import design_estimator, error_variance, fixed_lag_estimator
 from ambdesign.detect.gtdf import design_gtdf
 
 
@@ -62,6 +62,17 @@ def test_error_variance_is_the_h2_norm_of_the_error_system(setup):
     assert h2sq(es) == pytest.approx(err, rel=1e-8)
     # and python-control's H2 norm (SLICOT AB13BD) agrees
     assert ct.norm(ct.minreal(es, verbose=False), 2) ** 2 == pytest.approx(err, rel=1e-5)
+
+
+def test_error_variance_of_any_estimator_is_the_h2_norm_of_its_error_system(setup):
+    """ambdesign's error_variance (one Lyapunov equation on its own state space) against the
+    transfer-function error system above, for the smoother and for a perturbed estimator."""
+    g, Ab, F, U, err, kw = setup
+    args = (Ab, g.B[:, [0]], g.B[:, 1:], g.L, U, g.C, 1.0)
+    assert error_variance(F, *args, **kw) == pytest.approx(err, rel=1e-8)
+    Fp = ct.ss(F.A, F.B, 1.05 * F.C, F.D, 1.0)
+    assert error_variance(Fp, *args, **kw) == pytest.approx(h2sq(error_system(g, Ab, Fp, U, kw)), rel=1e-8)
+    assert error_variance(Fp, *args, **kw) > err
 
 
 def test_filter_is_h2_optimal_against_perturbations(setup):

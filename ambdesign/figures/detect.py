@@ -64,7 +64,9 @@ def detection_space(path: Path, name: str, curves: dict, thr: float) -> Path:
         ax.legend(fontsize=7)
     a1.set(xlabel="iteration of Algorithm 1 (0: W* = Im E_bar)", ylabel="sigma_min [W* N_c] / sigma_max",
            title="smallest singular value over the iterations")
-    a1.xaxis.get_major_locator().set_params(integer=True)
+    last = max(len(c["history"]) for c in curves.values()) - 1
+    a1.set_xlim(-0.5, max(last, 1) + 0.5)
+    a1.set_xticks(range(max(last, 1) + 1))
     a2.set(xlabel="index", ylabel="sigma_k [W N_c] / sigma_max",
            title=f"singular values of [W N_c] (zeros drawn at {_SV_FLOOR:g})")
     a1.title.set_fontsize(9)
