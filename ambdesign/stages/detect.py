@@ -7,6 +7,11 @@ measured plant there is no rig to run, so it is run on the identified model with
 sensor noise and the metric ``thresholds_from_model`` says so.  The truth systems of
 ``plant.h5`` enter only the labelled ``*_truth`` metrics and figures.
 
+Each filter's target-fault estimator is the one ``detect.estimator.kind`` chooses (the
+virtual-plant UIO of eqs. 3.27-3.34 where condition (3.30) holds, or the H2 fixed-lag estimator;
+asking for the UIO where it does not exist is a user error), and each residual is weighted by
+the R_i of eq. 4.21 (``detect.decision.residual_weight``).
+
 Safety gate (nothing written otherwise): every A - L_i C stable, the convergence condition of
 (3.25) strictly met, the bank's estimators stable.
 """
