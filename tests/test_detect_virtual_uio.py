@@ -145,3 +145,38 @@ def test_virtual_uio_lag_must_fit_the_bank_lag(mp):
     assert all(e.kind == "h2_fixed_lag" and "later than" in e.reason for e in b.estimators)
     with pytest.raises(EstimatorUnavailable, match="later than"):
         bk.design_bank(*mp, DT, spec(kind="virtual_uio", delay_samples=0))
+
+
+def test_plant_files_are_current(tmp_path):
+    """recipes/examples/minphase_*.npz are what tests/minphase_plant.py writes."""
+    from pathlib import Path
+
+    from minphase_plant import write_files
+
+    write_files(tmp_path)
+    shipped = Path(__file__).resolve().parents[1] / "recipes" / "examples"
+    for name in ("minphase_plant.npz", "minphase_controller.npz"):
+        a, b = np.load(tmp_path / name), np.load(shipped / name)
+        assert sorted(a.files) == sorted(b.files)
+        for k in a.files:
+            np.testing.assert_array_equal(a[k], b[k])
+
+
+@pytest.mark.slow  # the whole chain of recipes/minphase_file.yaml (~40 s CPU): `make test-slow` and CI
+def test_the_recipe_reaches_the_virtual_uio(tmp_path):
+    import json
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    from ambdesign.artefacts import DetectArtefact
+    from ambdesign.cli import app
+
+    recipe = Path(__file__).resolve().parents[1] / "recipes" / "minphase_file.yaml"
+    r = CliRunner().invoke(app, ["--quiet", "run", str(recipe), "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    m = DetectArtefact.read(tmp_path / "detect.h5").metrics
+    assert m["estimator_kind"] == ", ".join(["virtual_uio"] * 4)
+    assert m["virtual_uio_lambda"] == pytest.approx([1.0] * 4, abs=1e-6)
+    rep = json.loads((tmp_path / "verify.json").read_text())["scenarios"]
+    assert rep["fault_case1_model"]["metrics"]["gtdf_nrmse_ch1"] < 0.05
