@@ -245,9 +245,12 @@ def virtual_uio_estimator(g, dt: float, *, delay: int, bandwidth_hz: float, rho_
     if lag > delay:
         raise ValueError(f"GTDF {g.index + 1}: the virtual-plant UIO estimates f(t - {lag}), later than "
                          f"detect.estimator.delay_samples = {delay}")
+    Ab = g.A - g.L @ g.C
+    if not is_schur(Ab):
+        raise ValueError(f"GTDF {g.index + 1}: A - L C is not stable (spectral radius {spectral_radius(Ab):.6f}, "
+                         f"{g.gain_form} gain)")
     U = _range_basis(g.H)
     F = pure_delay(delay - lag, dt) * g.uio_on_residual(dt) * ct.ss([], [], [], U, dt)  # U^T r -> f_hat(t - d)
-    Ab = g.A - g.L @ g.C
     err = error_variance(F, Ab, g.B[:, [g.index]], np.delete(g.B, g.index, axis=1), g.L, U, g.C, dt, delay=delay,
                          bandwidth_hz=bandwidth_hz, rho_n=rho_n, rho_w=rho_w, weight_order=weight_order)
     res = g.residual_filter(dt)
