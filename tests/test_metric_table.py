@@ -8,6 +8,8 @@ from pathlib import Path
 
 import h5py
 
+from ambdesign.artefact import _tree_digest
+
 ROOT = Path(__file__).resolve().parents[1]
 spec = importlib.util.spec_from_file_location("metric_table", ROOT / "tools" / "metric_table.py")
 mt = importlib.util.module_from_spec(spec)
@@ -26,6 +28,7 @@ def test_metric_table_sees_every_change(stage_chain, tmp_path, capsys):
         del f["metrics/sensitivity_peak_db"]
         f["metrics/sensitivity_peak_db"] = v * (1 + 1e-5)  # beyond rtol 1e-6
         f["metrics/brand_new"] = 1.0
+        f.attrs["content_sha256"] = _tree_digest(f)  # re-signed, as a stage writing these values would
     capsys.readouterr()
     assert mt.main(["check", str(d), str(table)]) == 1
     text = capsys.readouterr().out

@@ -12,7 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from ambdesign import recipe as rc
-from ambdesign.artefact import read_artefact
+from ambdesign.artefact import _tree_digest, read_artefact
 from ambdesign.cli import app
 from ambdesign.errors import GateError
 from ambdesign.verify import registry
@@ -87,6 +87,7 @@ def test_refused_dobc_recorded_others_run(tmp_path, small_chain):
         if "dobc_unavailable_reason" in f:
             del f["dobc_unavailable_reason"]
         f.create_dataset("dobc_unavailable_reason", data=why.encode())
+        f.attrs["content_sha256"] = _tree_digest(f)  # re-signed, as the invert stage writing it would
     sc = [{"kind": "dobc", "name": "d20", "duration_s": 1.0, "score_window_s": 0.4},
           {"kind": "levitate", "lift_s": 0.2, "hold_s": 0.4, "overshoot_fraction": 0.2}]  # the small chain's (conftest)
     rp = write_recipe(tmp_path / "d.yaml", dict(SMALL, verify={"scenarios": sc}))
