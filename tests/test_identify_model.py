@@ -48,3 +48,15 @@ def test_identify_model_recovers_a_first_order_arx():
     arx, full, model, hsv = identify_model(u, y, 1, 1, 1, None)
     assert model is full and hsv.size == 0
     np.testing.assert_allclose(np.sort(np.linalg.eigvals(model[0]).real), 0.8, atol=1e-8)
+
+
+def test_pole_error_percent_counts_and_stable_plants():
+    """The unstable-pole check of the truth comparison: equal sets 0 %, a 10 % shift 10 %, a count
+    mismatch 100 %, and a stable plant with a stable model (no unstable pole in either) 0 %, not a
+    crash on an empty maximum."""
+    from ambdesign.identify.validate import pole_error_percent
+
+    assert pole_error_percent(np.array([20.0, 40.0]), np.array([40.0, 20.0])) == 0.0
+    assert pole_error_percent(np.array([22.0, 40.0]), np.array([20.0, 40.0])) == pytest.approx(10.0)
+    assert pole_error_percent(np.array([20.0]), np.array([20.0, 40.0])) == 100.0
+    assert pole_error_percent(np.array([]), np.array([])) == 0.0

@@ -55,9 +55,11 @@ def flexible_modes_hz(A: np.ndarray, dt: float, f_min: float = 300.0, zeta_max: 
 
 def pole_error_percent(est: np.ndarray, true: np.ndarray) -> float:
     """Worst relative error (percent) after pairing each true pole with its nearest estimate;
-    100 when the counts differ."""
+    100 when the counts differ, 0 when neither has one (a stable plant and a stable model agree)."""
     if len(est) != len(true):
         return 100.0
+    if len(true) == 0:
+        return 0.0
     est = np.sort(est)
     true = np.sort(true)
     return float(100.0 * np.max(np.abs(est - true) / true))
