@@ -390,7 +390,8 @@ class DetectArtefact(TypedArtefact):
     residual: dict = systems("residual_{}", int, "GTDF residual generator i: [u - u0, y] -> projected residual")
     estimator: dict = systems("estimator_{}", int, "target-fault estimator i: [u - u0, y] -> f_hat_i(t - d)")
     direct: dict = systems("direct_{}", str, "direct UIO per fault case ('case1', 'case2') where it exists")
-    gtdf: dict = groups("gtdf_{}", int, "GTDF i: H, L, L_printed, W_star, U")
+    gtdf: dict = groups("gtdf_{}", int, "GTDF i: H, L, L_printed, W_star, U, sigma_min_history (Fig. 4.5), "
+                                 "lambda (eq. 3.32, virtual-plant UIO only), R (eq. 4.21, when weighted)")
     direct_info: dict = groups("direct_{}", str, "per fault case: channels (1-based), shift")
     threshold: np.ndarray | None = dataset("threshold", "eps_i of the decision (4)")
     u0: np.ndarray | None = dataset("u0", "levitation operating point of the healthy record (V)")

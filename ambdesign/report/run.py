@@ -39,7 +39,7 @@ KEY_METRICS = {
 
 #: stage -> thesis figures its figures reproduce (subtitle of the stage section).
 THESIS = {"plant": "ch. 2, Fig. 2.3", "identify": "ch. 2.1, Fig. 2.3", "stabilise": "ch. 2.1, Fig. 6.1, eqs. 6.3/6.4",
-          "detect": "ch. 3, 4.3, Figs. 4.6-4.8", "invert": "ch. 4.2, 5.5, 6.3", "afc": "ch. 5.6-5.7, 6.2-6.4",
+          "detect": "ch. 3, 4.3, Figs. 4.5-4.8", "invert": "ch. 4.2, 5.5, 6.3", "afc": "ch. 5.6-5.7, 6.2-6.4",
           "verify": "ch. 3.4, 4.5, 6.4"}
 
 
