@@ -219,3 +219,37 @@ def test_blocks_outside_the_loop_do_not_change_the_command(built):
         y = rng.standard_normal(4)
         assert np.array_equal(a.step(y, 0.0, 0.0), b.step(y, 0.0, 0.0))
     assert np.any(np.array(b.st.f_hat[:]) != 0) and a.st.mode != b.st.mode
+
+
+def test_single_precision_gates_follow_verify():
+    """The gates recomputed on the compiled single-precision run follow verify's definitions:
+    "undisturbed detectors off" only where a channel is undisturbed (it was 1 by construction
+    with all four disturbed), an alarm before the onset fails, and healthy runs are gated on
+    alarm events per hour, not on alarm samples."""
+    from types import SimpleNamespace
+
+    from ambdesign.recipe import Disturbance, load_recipe
+    from conftest import ROOT
+
+    dt, n = 1e-4, 4000
+    rec = load_recipe(ROOT / "recipes" / "ambs.yaml")
+    env = SimpleNamespace(dt=dt, sp=SimpleNamespace(clearance_m=2e-4), recipe=rec)
+    t = np.arange(n) * dt
+    base_y = np.sin(2 * np.pi * 20 * t)[:, None] * np.ones(4)
+    alpha = np.zeros((n, 4))
+    alpha[int(0.2 / dt) + 10:, :] = 1.0  # all four detectors on after the onset
+    log = SimpleNamespace(y=0.1 * base_y, gap=np.full(n, 5.0), status={"alpha": alpha})
+    sc = DOBCScenario(duration_s=0.4, onset_s=0.2, score_window_s=0.1, transient_s=0.05,
+                      disturbances=[Disturbance(channel=c, freq_hz=20.0, amplitude_v=0.1) for c in (1, 2, 3, 4)])
+    g = cmp.gates_dobc(env, sc, log, base_y, np.full(n, 5.0), 0.5, 0.05)
+    assert "undisturbed_detectors_off" not in g and g["reduction_db_worst_tone"]["value"] == pytest.approx(20.0)
+    assert g["detectors_off_before_onset"]["passed"]
+    alpha[int(0.1 / dt), 0] = 1.0  # an alarm between arming and the onset
+    assert not cmp.gates_dobc(env, sc, log, base_y, np.full(n, 5.0), 0.5, 0.05)["detectors_off_before_onset"]["passed"]
+    quiet = np.zeros((int(40 / dt), 4))
+    h = cmp.gates_healthy(env, None, SimpleNamespace(gap=np.zeros(10), status={"alpha": quiet}))
+    assert h["false_alarms_per_hour"]["passed"] and h["false_alarms_per_hour"]["value"] == 0
+    quiet[int(20 / dt):int(20 / dt) + 50, 2] = 1.0  # one event of 50 samples: 90 per hour on 40 s
+    h = cmp.gates_healthy(env, None, SimpleNamespace(gap=np.zeros(10), status={"alpha": quiet}))
+    assert not h["false_alarms_per_hour"]["passed"] and h["false_alarms_per_hour"]["value"] == pytest.approx(
+        3600 / (40 - rec.detect.decision.arm_s), rel=1e-9)

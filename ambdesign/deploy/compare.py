@@ -265,27 +265,47 @@ def gates_fault(env, sc, log, bank, f):
     return out
 
 
-def gates_dobc(env, sc, log, base_y, base_gap, alarm):
-    from ..verify.dobc_scenarios import _tone_amplitudes
+def gates_dobc(env, sc, log, base_y, base_gap, alarm, arm_s: float = 0.0):
+    """verify's dobc gates on the compiled run, with verify's own measures (``_measured``: every
+    tone, or the band for band-limited noise; ``alarms_before_onset``); "undisturbed detectors
+    off" only where a channel is left undisturbed, as in verify.  The prediction gates need the
+    identified model's prediction, which does not depend on the controller's arithmetic: they
+    are verify's, not recomputed here."""
+    from ..verify.dobc_scenarios import _measured, alarms_before_onset
 
     dt = env.dt
     n = len(log.y)
     k0 = int(round(sc.onset_s / dt))
-    freqs = sorted({ds.freq_hz for ds in sc.disturbances})
     sl = slice(n - int(round(sc.score_window_s / dt)), n)
-    A0, A1 = _tone_amplitudes(base_y, freqs, dt, sl), _tone_amplitudes(log.y, freqs, dt, sl)
-    red = [float(-20 * np.log10(np.linalg.norm(a1) / np.linalg.norm(a0))) for a0, a1 in zip(A0, A1)]
+    measured = _measured(sc, base_y, log.y, dt, sl)
     alpha = log.status["alpha"]
     ch = sorted({ds.channel - 1 for ds in sc.disturbances})
     after = slice(k0 + int(round(sc.transient_s / dt)), n)
     off = [bool(alpha[after, i].max() < alarm) for i in range(4) if i not in ch]
     tr = slice(k0, k0 + int(round(sc.transient_s / dt)))
-    return {"disturbed_detectors_active": _gate(float(all(alpha[after, i].min() >= alarm for i in ch)), 1.0, ">="),
-            "undisturbed_detectors_off": _gate(float(all(off)) if off else 1.0, 1.0, ">="),
-            "reduction_db_worst_tone": _gate(min(red), sc.reduction_min_db, ">="),
-            "no_touchdown": _gate(max(log.gap.max(), base_gap.max()), env.sp.clearance_m * 1e6, "<"),
-            "activation_transient_ratio": _gate(np.abs(log.y[tr]).max() / np.abs(base_y[tr]).max(),
-                                                sc.transient_max_ratio, "<=")}
+    out = {"disturbed_detectors_active": _gate(float(all(alpha[after, i].min() >= alarm for i in ch)), 1.0, ">="),
+           "detectors_off_before_onset": _gate(alarms_before_onset(alpha, int(round(arm_s / dt)), k0, alarm), 0.0, "<="),
+           ("reduction_db_worst_tone" if "band" not in measured else "reduction_db_band"):
+               _gate(min(measured.values()), sc.reduction_min_db, ">="),
+           "no_touchdown": _gate(max(log.gap.max(), base_gap.max()), env.sp.clearance_m * 1e6, "<"),
+           "activation_transient_ratio": _gate(np.abs(log.y[tr]).max() / np.abs(base_y[tr]).max(),
+                                               sc.transient_max_ratio, "<=")}
+    if off:
+        out["undisturbed_detectors_off"] = _gate(float(all(off)), 1.0, ">=")
+    return out
+
+
+def gates_healthy(env, sc, log):
+    """verify's healthy gates on the compiled run: alarm events per hour (verify's
+    ``alarm_events``) within ``detect.decision.false_alarms_per_hour``, and no touchdown."""
+    from ..verify.detect_scenarios import alarm_events
+
+    dec = env.recipe.detect.decision
+    arm = int(round(dec.arm_s / env.dt))
+    fired = (log.status["alpha"][arm:] >= dec.alarm_level).any(axis=1)
+    hours = len(fired) * env.dt / 3600.0
+    return {"false_alarms_per_hour": _gate(alarm_events(fired) / hours, dec.false_alarms_per_hour, "<="),
+            "no_touchdown": _gate(log.gap.max(), env.sp.clearance_m * 1e6, "<")}
 
 
 def gates_spin(env, sc, log, base, speed, angle, objective, kind):
@@ -364,16 +384,14 @@ def report(folder, recipe_path, build_dir, log=print) -> dict:
             g = gates_fault(env, sc, rs["_log"], D["bank"], fault_signals(sc.faults, len(rs["_log"].y), env.dt, sc.onset_s))
         elif sc.kind == "healthy":
             rd, rs = both(lambda s, so: healthy(env, s, so, sc, D["bank"], K))
-            arm = int(round(env.recipe.detect.decision.arm_s / env.dt))
-            fa = int((rs["_log"].status["alpha"][arm:] >= env.recipe.detect.decision.alarm_level).any(axis=1).sum())
-            g = {"false_alarm_samples": _gate(fa, 0.0, "<="),
-                 "no_touchdown": _gate(rs["_log"].gap.max(), env.sp.clearance_m * 1e6, "<")}
+            g = gates_healthy(env, sc, rs["_log"])
         elif sc.kind == "dobc" and D["dobc"] is not None:
             from ..verify.dobc_scenarios import run_dobc
 
             rd, rs = both(lambda s, so: dobc(env, s, so, sc, D["dobc"], D["bank"], K))
             base = _dobc_base(env, sc, D, K, run_dobc)
-            g = gates_dobc(env, sc, rs["_log"], base["y"], base["gap"], env.recipe.detect.decision.alarm_level)
+            g = gates_dobc(env, sc, rs["_log"], base["y"], base["gap"], env.recipe.detect.decision.alarm_level,
+                           env.recipe.detect.decision.arm_s)
         elif sc.kind == "spin" and any(k in ("iafc", "iafc_double") for k in sc.runs):
             from ..afc.sim import AFCParams, run as afc_run
             from ..verify.afc_scenarios import spin_profile
