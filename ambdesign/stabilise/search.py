@@ -5,7 +5,9 @@ A candidate is feasible when its closed loop is stable with the model and with t
 models, and the loop on the measured FRD follows the model's (Nyquist consistency).  Its score is
 the worst per-axis output-sensitivity peak over the FRD (at the sweep frequencies) and over the
 three models (dense grid), plus a penalty per Hz of sensitivity bandwidth below the goal.  Random
-search over the log-weights, then Nelder-Mead from the best few (scipy.optimize).
+search over the log-weights, then Nelder-Mead from the best few (scipy.optimize); when the best
+design score is still above the target, a fixed-structure tuning of its gains on the same score
+(:mod:`ambdesign.stabilise.tune`, :func:`tune`).
 
 Cost (issue 19): a candidate is decided as early as its data allow (Riccati failure, an unstable
 loop with a design model, then the Nyquist consistency on the FRD's few points, before the dense
@@ -33,6 +35,7 @@ from ..lti import freqresp, freqresp_modal
 from ..numerics import closed_loop_radius
 from ..recipe import LQGiSearch
 from .lqgi import LQGi, design_lqgi
+from .tune import TuneResult, tune_gains
 from .robust import (axis_peak, axis_peak_modal, loop_modes, nyquist_consistency_deg, resonance_grid,
                      sensitivity_figures, shift_modes)
 
@@ -90,6 +93,8 @@ class Candidate:
     model: list | None = None
     nyquist_deg: float = np.nan
     rounds: int = 0  # search rounds run before this candidate was chosen (see :func:`search`)
+    rule: str = "weights"  # what made the gains: "weights" (the weight search) or "gain_tuning"
+    tuning: TuneResult | None = None  # the record of the gain tuning, when it ran (see :func:`tune`)
 
 
 def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool = False) -> Candidate:
@@ -120,9 +125,15 @@ def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool 
         L = design_lqgi(*ds.model[:3], ds.dt, **weights(lg))
     except (np.linalg.LinAlgError, ValueError) as exc:
         return Candidate(lg, INFEASIBLE + 20, False, f"Riccati: {exc}")
-    K = L.controller
     if legacy:
-        return _evaluate_legacy(lg, L, K, ds, bw_min)
+        return _evaluate_legacy(lg, L, L.controller, ds, bw_min)
+    return score_lqgi(L, lg, ds, bw_min, full)
+
+
+def score_lqgi(L: LQGi, lg, ds: DesignSet, bw_min: float, full: bool = False) -> Candidate:
+    """Score the LQGi ``L`` (whatever made its gains; ``lg`` the log10 weights it is labelled
+    with) on ``ds``: the figures of :func:`evaluate` after the Riccati design."""
+    K = L.controller
     loops = []
     for i, P in enumerate(ds.models):  # decided at the first design model the loop is unstable with
         loops.append(loop_modes(P, K))
@@ -212,10 +223,39 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
             log(f"polished {c.score:.2f} -> {p.score:.2f}")
             if p.score < best.score:
                 best = p
-    if best.feasible and not legacy:
-        best = evaluate(best.lg, ds, bw_min, full=True)  # the same score, every figure
-    best.rounds = rounds
+    tuning = None
+    if (best.feasible and not legacy and target_db is not None and best.score > target_db
+            and spec.gain_tuning_steps > 0):
+        best = tune(best, ds, bw_min, spec.gain_tuning_steps, log)
+        tuning = best.tuning
+    if best.feasible and not legacy:  # the same score, every figure
+        best = (evaluate(best.lg, ds, bw_min, full=True) if best.rule == "weights"
+                else score_lqgi(best.lqgi, best.lg, ds, bw_min, full=True))
+    best.rounds, best.tuning = rounds, tuning
+    if tuning is not None and tuning.accepted:
+        best.rule = "gain_tuning"
     return best, cands
+
+
+def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: None) -> Candidate:
+    """The fixed-structure tuning of the gains (K_0, K_i, L_0) of the feasible candidate ``c``
+    (:func:`ambdesign.stabilise.tune.tune_gains`) on the score of :func:`score_lqgi`: the returned
+    candidate is ``c`` itself when no step improved its score, else the tuned design, with the
+    record in ``tuning`` (and ``rule`` "gain_tuning")."""
+
+    def score(L):
+        r = score_lqgi(L, c.lg, ds, bw_min)
+        return r.feasible, r.score
+
+    tr = tune_gains(c.lqgi, ds, bw_min, score, steps, log)
+    log(f"gain tuning: {tr.score_start:.2f} -> {tr.score:.2f} dB in {tr.steps} step(s) ({tr.accepted} accepted), "
+        f"{tr.evals} score evaluations, {tr.sqp_evals} SLSQP evaluations")
+    if not tr.accepted:
+        c.tuning = tr
+        return c
+    out = score_lqgi(tr.lqgi, c.lg, ds, bw_min)
+    out.rule, out.tuning = "gain_tuning", tr
+    return out
 
 
 def default_workers() -> int:

@@ -1,0 +1,338 @@
+"""Fixed-structure tuning of the LQGi gains on the rig-visible design score (issue 14 §1).
+
+The weight search (:mod:`ambdesign.stabilise.search`) reaches only the controllers an LQR and a
+Kalman filter give for its eight weights.  This module keeps the LQGi structure of thesis
+ch. 2.1 (Fig. 6.1; :class:`ambdesign.stabilise.lqgi.LQGi`),
+
+    x_hat(t+1) = A x_hat + B u + L_0 (y - C x_hat),  x_i(t+1) = x_i + (r - y),  u = -K_0 x_hat - K_i x_i,
+
+and tunes the gains ``K_0`` (m x n), ``K_i`` (m x p) and ``L_0`` (n x p) themselves, as a
+structured H-infinity tuner does, on the same score the weight search ranks by: the worst
+per-axis output-sensitivity peak (diag of S_o = (I + P K)^-1, ISO 14839-3) over the measured FRD
+and every design model (the model, the mode-shifted models, the model identified at speed), with
+the sensitivity bandwidth goal, closed-loop stability on every design model (spectral radius) and
+the Nyquist consistency on the FRD as constraints.
+
+Why this optimiser: the score is a max over thousands of frequency points, nonsmooth where two
+peaks trade places, in 8 n + 16 gains (160 on an 18-state model), too many for a derivative-free
+method.  The epigraph form -- minimise t subject to 20 log10 |S_ii(z_k)| <= t at the local maxima
+of every curve -- is smooth in (gains, t), and its gradients are exact and cheap (below), so a
+sequential quadratic programme (scipy's SLSQP) solves it.  Each SLSQP solve is one step of a
+trust region: the frequency points are chosen at the current gains, the gains may move within a
+box of half-width ``delta`` (relative to each gain block's RMS size), and the step is accepted
+only when the design score evaluated exactly as the weight search does (every grid point, every
+model, :func:`ambdesign.stabilise.search.score_lqgi`) improves and the design is feasible; then
+the box grows, else it shrinks.  So the result is never worse than the start.
+
+Gradients.  With K(z) = C_c (zI - A_c)^-1 B_c and R = (zI - A_c)^-1, any figure whose
+differential is Re tr(Y dK) has gradients Re((R B_c Y)^T) in C_c, Re((R B_c Y C_c R)^T) in A_c and
+Re((Y C_c R)^T) in B_c: for 20 log10 |S_ii|, Y = -(20 / ln 10) S e_i e_i^T S P / S_ii (from
+dS = -S P dK S); for the Nyquist phase of det(I + P K) on the FRD against the model,
+Y = -j (180 / pi) (S P |_FRD - S P |_model).  A closed-loop eigenvalue lambda with right and left
+eigenvectors v, w has d|lambda| = Re(conj(lambda) w^H dA_cl v / (|lambda| w^H v)).  The chain rule
+through A_c = [[A - B K_0 - L_0 C, -B K_i], [0, I]], B_c = [-L_0; I], C_c = [-K_0, -K_i] gives the
+gains' gradients (checked against finite differences in ``tests/test_stabilise_tune.py``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+from scipy.optimize import minimize
+
+from ..lti import freqresp
+from .lqgi import LQGi
+
+DB = 20.0 / np.log(10.0)
+#: -3 dB: the sensitivity bandwidth is the first frequency where the worst axis reaches it
+BW_DB = 20 * np.log10(1 / np.sqrt(2))
+#: peaks within this many dB of the current worst one are constrained (local maxima and their
+#: grid neighbours); farther ones cannot become the worst within one trust-region step
+WINDOW_DB = 6.0
+#: local maxima per axis and design model constrained at most (the highest)
+PEAKS_PER_AXIS = 12
+#: closed-loop eigenvalues per design model constrained (the largest moduli)
+N_EIG = 8
+#: trust region: initial, largest and smallest half-width of the box, relative to the RMS size
+#: of each gain block; SLSQP iterations per step; the improvement (dB) a step must bring
+DELTA0, DELTA_MAX, DELTA_MIN = 0.2, 1.0, 1e-3
+SQP_ITER = 25
+TOL_DB = 1e-3
+
+
+@dataclass
+class TuneResult:
+    """The tuned gains (``lqgi``, the start when no step improved) and the record of the tuning:
+    design scores (dB) at the start and at the end, trust-region steps run and accepted, exact
+    score evaluations and SLSQP evaluations of the local problems."""
+
+    lqgi: LQGi
+    score_start: float
+    score: float
+    steps: int
+    accepted: int
+    evals: int
+    sqp_evals: int
+
+
+def _with_gains(L: LQGi, K0, Ki, L0) -> LQGi:
+    return LQGi(K0=K0, Ki=Ki, L0=L0, A=L.A, B=L.B, C=L.C, dt=L.dt)
+
+
+def controller_matrices(L: LQGi):
+    """(A_c, B_c, C_c) of the LQGi (the realisation of :attr:`LQGi.controller`, e -> u)."""
+    K = L.controller
+    return np.asarray(K.A), np.asarray(K.B), np.asarray(K.C)
+
+
+def chain_rule(L: LQGi, GA: np.ndarray, GB: np.ndarray, GC: np.ndarray):
+    """Gradients in (K_0, K_i, L_0) from gradients in the controller's (A_c, B_c, C_c), each
+    stacked over a leading axis (N, ...): see the module docstring."""
+    n = L.A.shape[0]
+    Bt, Ct = L.B.T, L.C.T
+    gK0 = -Bt @ GA[:, :n, :n] - GC[:, :, :n]
+    gKi = -Bt @ GA[:, :n, n:] - GC[:, :, n:]
+    gL = -GA[:, :n, :n] @ Ct - GB[:, :n, :]
+    return gK0, gKi, gL
+
+
+def trace_gradients(Ac, Bc, Cc, z: np.ndarray, Y: np.ndarray):
+    """Gradients of Re tr(Y_k dK(z_k)) in (A_c, B_c, C_c) for each point k.
+
+    Parameters
+    ----------
+    Ac, Bc, Cc : arrays (nc, nc), (nc, p), (m, nc)
+        Controller realisation (no feedthrough).
+    z : (N,) complex
+        Points e^{j 2 pi f dt}.
+    Y : (N, p, m) complex
+        The figures' differential coefficients.
+
+    Returns
+    -------
+    GA (N, nc, nc), GB (N, nc, p), GC (N, m, nc): real arrays.
+    """
+    nc = Ac.shape[0]
+    M = z[:, None, None] * np.eye(nc)[None] - Ac[None]
+    Rb = np.linalg.solve(M, np.broadcast_to(Bc, (len(z),) + Bc.shape).astype(complex))
+    cR = np.swapaxes(np.linalg.solve(np.swapaxes(M, 1, 2), np.broadcast_to(Cc.T, (len(z),) + Cc.T.shape)
+                                     .astype(complex)), 1, 2)
+    RbY = Rb @ Y
+    GC = np.swapaxes(RbY, 1, 2).real
+    GA = np.swapaxes(RbY @ cR, 1, 2).real
+    GB = np.swapaxes(Y @ cR, 1, 2).real
+    return GA, GB, GC
+
+
+def _K(Ac, Bc, Cc, z):
+    nc = Ac.shape[0]
+    M = z[:, None, None] * np.eye(nc)[None] - Ac[None]
+    return Cc[None] @ np.linalg.solve(M, np.broadcast_to(Bc, (len(z),) + Bc.shape).astype(complex))
+
+
+def axis_db_points(Ac, Bc, Cc, P: np.ndarray, z: np.ndarray, axis: np.ndarray, grad: bool = True):
+    """20 log10 |S_ii(z_k)| of the loop with plant responses ``P`` (N, p, m) at points ``z`` (N,)
+    on axes ``axis`` (N,), and (when ``grad``) its gradients in (A_c, B_c, C_c)."""
+    Kz = _K(Ac, Bc, Cc, z)
+    p = P.shape[1]
+    S = np.linalg.inv(np.eye(p)[None] + P @ Kz)
+    k = np.arange(len(z))
+    Sii = S[k, axis, axis]
+    val = DB * np.log(np.abs(Sii))
+    if not grad:
+        return val, None
+    SP = S @ P
+    Y = -DB * S[k, :, axis][:, :, None] * SP[k, axis, :][:, None, :] / Sii[:, None, None]
+    return val, trace_gradients(Ac, Bc, Cc, z, Y)
+
+
+def nyquist_points(Ac, Bc, Cc, P_meas, P_model, z, grad: bool = True):
+    """Phase (deg) of det(I + P K) on the FRD against the model's at the FRD points, and its
+    gradients in (A_c, B_c, C_c) (see :func:`ambdesign.stabilise.robust.nyquist_consistency_deg`)."""
+    Kz = _K(Ac, Bc, Cc, z)
+    p = P_meas.shape[1]
+    I = np.eye(p)[None]
+    Dm, Dn = I + P_meas @ Kz, I + P_model @ Kz
+    phi = np.degrees(np.angle(np.linalg.det(Dm) / np.linalg.det(Dn)))
+    if not grad:
+        return phi, None
+    Y = -1j * np.degrees(1.0) * (np.linalg.solve(Dm, P_meas) - np.linalg.solve(Dn, P_model))
+    return phi, trace_gradients(Ac, Bc, Cc, z, Y)
+
+
+def eig_moduli(Ac, Bc, Cc, P: tuple, k: int, grad: bool = True):
+    """The ``k`` largest closed-loop eigenvalue moduli of design model ``P`` = (A, B, C, D) with the
+    controller (u = C_c x_c, e = -y), and their gradients in (A_c, B_c, C_c)."""
+    Ap, Bp, Cp = (np.asarray(M, float) for M in P[:3])
+    n = Ap.shape[0]
+    Acl = np.block([[Ap, Bp @ Cc], [-Bc @ Cp, Ac]])
+    if not grad:
+        return np.sort(np.abs(np.linalg.eigvals(Acl)))[::-1][:k], None
+    lam, vl, vr = sla.eig(Acl, left=True, right=True)
+    idx = np.argsort(-np.abs(lam))[:k]
+    lam, vl, vr = lam[idx], vl[:, idx], vr[:, idx]
+    c = np.conj(lam) / (np.abs(lam) * np.einsum("ik,ik->k", vl.conj(), vr))
+    G = (c[:, None, None] * vl.conj().T[:, :, None] * vr.T[:, None, :]).real
+    GC = Bp.T[None] @ G[:, :n, n:]
+    GB = -G[:, n:, :n] @ Cp.T[None]
+    return np.abs(lam), (G[:, n:, n:], GB, GC)
+
+
+def _local_maxima(d: np.ndarray, floor: float, top: int) -> np.ndarray:
+    """Indices of the local maxima of ``d`` (F,) above ``floor``, the ``top`` highest, with
+    their grid neighbours."""
+    F = len(d)
+    left = np.r_[-np.inf, d[:-1]]
+    right = np.r_[d[1:], -np.inf]
+    mx = np.nonzero((d >= left) & (d >= right) & (d > floor))[0]
+    mx = mx[np.argsort(-d[mx])][:top]
+    return np.unique(np.clip(np.concatenate([mx - 1, mx, mx + 1]), 0, F - 1))
+
+
+class _Local:
+    """The epigraph problem at the current gains: variables [x, t] with x the gains' offset from
+    the current ones relative to each block's RMS size."""
+
+    def __init__(self, L: LQGi, ds, bw_min: float, rho_cap: float):
+        self.L, self.ds, self.bw_min, self.rho_cap = L, ds, bw_min, rho_cap
+        self.shapes = [L.K0.shape, L.Ki.shape, L.L0.shape]
+        self.scale = [max(float(np.sqrt(np.mean(M ** 2))), 1e-12) for M in (L.K0, L.Ki, L.L0)]
+        self.sizes = [int(np.prod(s)) for s in self.shapes]
+        self.d = sum(self.sizes)
+        self.z_frd = np.exp(2j * np.pi * ds.f_frd * ds.dt)
+        self.z_dense = np.exp(2j * np.pi * ds.f_dense * ds.dt)
+        self.groups: list = []
+        self.ny = bool(np.isfinite(ds.nyquist_max_deg))
+        self._cache = (None, None)
+
+    def gains(self, x):
+        out, a = [], 0
+        for M, s, n, sc in zip((self.L.K0, self.L.Ki, self.L.L0), self.shapes, self.sizes, self.scale):
+            out.append(M + sc * x[a:a + n].reshape(s))
+            a += n
+        return _with_gains(self.L, *out)
+
+    def select(self, L: LQGi, t_now: float) -> None:
+        """The constrained points at gains ``L``: local maxima within :data:`WINDOW_DB` of the
+        worst peak ``t_now`` on every design model and axis, the FRD points within it, the
+        bandwidth points (below ``bw_min`` on the FRD and the model, within 6 dB of -3 dB)."""
+        ds = self.ds
+        Ac, Bc, Cc = controller_matrices(L)
+        floor = t_now - WINDOW_DB
+        groups = []
+        Kd = freqresp((Ac, Bc, Cc, np.zeros((Cc.shape[0], Bc.shape[1]))), ds.f_dense, ds.dt)
+        Kf = _K(Ac, Bc, Cc, self.z_frd)
+        curves = [("frd", ds.P_frd, self.z_frd, ds.f_frd, Kf)] + [
+            (f"model{j}", P, self.z_dense, ds.f_dense, Kd) for j, P in enumerate(ds.P_dense)]
+        for name, P, z, f, Kz in curves:
+            p = P.shape[1]
+            S = np.linalg.inv(np.eye(p)[None] + P @ Kz)
+            d = DB * np.log(np.abs(np.diagonal(S, axis1=1, axis2=2)))  # (F, p)
+            for i in range(p):
+                idx = (np.nonzero(d[:, i] > floor)[0] if name == "frd"
+                       else _local_maxima(d[:, i], floor, PEAKS_PER_AXIS))
+                if len(idx):
+                    groups.append(("peak", P[idx], z[idx], np.full(len(idx), i), None))
+                if name in ("frd", "model0"):
+                    low = np.nonzero((f < self.bw_min) & (d[:, i] > BW_DB - 6.0))[0]
+                    if len(low):
+                        groups.append(("bw", P[low], z[low], np.full(len(low), i), None))
+        self.groups = groups
+        self._cache = (None, None)
+
+    def _eval(self, x):
+        if self._cache[0] is not None and np.array_equal(self._cache[0], x):
+            return self._cache[1]
+        L = self.gains(x[:-1])
+        Ac, Bc, Cc = controller_matrices(L)
+        vals, grads = [], []
+        for kind, P, z, ax, _ in self.groups:
+            v, g = axis_db_points(Ac, Bc, Cc, P, z, ax)
+            vals.append((x[-1] - v) if kind == "peak" else (BW_DB - v))
+            grads.append((g, -1.0, kind == "peak"))
+        if self.ny:
+            phi, g = nyquist_points(Ac, Bc, Cc, self.ds.P_frd, self.ds.P_model_at_frd, self.z_frd)
+            vals += [self.ds.nyquist_max_deg - phi, self.ds.nyquist_max_deg + phi]
+            grads += [(g, -1.0, False), (g, 1.0, False)]
+        for P in self.ds.models:
+            r, g = eig_moduli(Ac, Bc, Cc, P, N_EIG)
+            vals.append(self.rho_cap - r)
+            grads.append((g, -1.0, False))
+        c = np.concatenate(vals)
+        J = np.zeros((len(c), self.d + 1))
+        a = 0
+        for (GA, GB, GC), sign, with_t in grads:
+            N = GA.shape[0]
+            blocks = chain_rule(L, GA, GB, GC)
+            J[a:a + N, :self.d] = sign * np.hstack([(sc * g).reshape(N, -1) for g, sc in zip(blocks, self.scale)])
+            if with_t:
+                J[a:a + N, -1] = 1.0
+            a += N
+        self._cache = (x.copy(), (c, J))
+        return c, J
+
+    def solve(self, x0: np.ndarray, t0: float, delta: float, maxiter: int):
+        """One SLSQP solve of the local epigraph problem from (x0, t0) within the box x0 +- delta."""
+        self.nfev = 0
+
+        def cons(x):
+            self.nfev += 1
+            return self._eval(x)[0]
+
+        bounds = [(a - delta, a + delta) for a in x0] + [(None, None)]
+        res = minimize(lambda v: v[-1], np.r_[x0, t0], jac=lambda v: np.r_[np.zeros(self.d), 1.0],
+                       method="SLSQP", bounds=bounds,
+                       constraints=[{"type": "ineq", "fun": cons, "jac": lambda x: self._eval(x)[1]}],
+                       options=dict(maxiter=maxiter, ftol=1e-4))
+        return res.x[:-1], self.nfev
+
+
+def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None) -> TuneResult:
+    """Tune the gains of ``L`` on the design set ``ds`` (a :class:`ambdesign.stabilise.search.DesignSet`)
+    by the trust-region SQP of the module docstring.
+
+    Parameters
+    ----------
+    L : LQGi
+        The start (the weight search's best design; feasible).
+    ds : DesignSet
+        FRD, design models and grids.
+    bw_min : float
+        Bandwidth goal (Hz) of the score.
+    score : callable
+        LQGi -> (feasible, score in dB): the exact design score (the weight search's).
+    steps : int
+        Trust-region steps at most (each one SLSQP solve of at most :data:`SQP_ITER` iterations).
+
+    Returns
+    -------
+    TuneResult
+        Never worse than the start: a step is kept only when the exact score improves.
+    """
+    feasible, s0 = score(L)
+    if not feasible:
+        raise ValueError("the gain tuning needs a feasible start")
+    # the stability constraint: no eigenvalue of any design loop beyond the start's largest
+    # (the integrators sit near 1), nor beyond 1 - 1e-6
+    Ac, Bc, Cc = controller_matrices(L)
+    rho0 = max(eig_moduli(Ac, Bc, Cc, P, 1, grad=False)[0][0] for P in ds.models)
+    prob = _Local(L, ds, bw_min, rho_cap=min(max(rho0, 1 - 1e-3), 1 - 1e-6))
+    x, cur, delta = np.zeros(prob.d), s0, DELTA0
+    n_eval, n_sqp, accepted, k = 1, 0, 0, 0
+    for k in range(1, steps + 1):
+        Lc = prob.gains(x)
+        prob.select(Lc, cur)
+        x_new, nfev = prob.solve(x, cur, delta, SQP_ITER)
+        n_sqp += nfev
+        feas, s = score(prob.gains(x_new))
+        n_eval += 1
+        if feas and s < cur - TOL_DB:
+            log(f"gain tuning step {k}: {cur:.2f} -> {s:.2f} dB (box {delta:.3g})")
+            x, cur, accepted, delta = x_new, s, accepted + 1, min(2 * delta, DELTA_MAX)
+        else:
+            delta /= 4
+            if delta < DELTA_MIN:
+                break
+    return TuneResult(prob.gains(x), s0, cur, k, accepted, n_eval, n_sqp)
