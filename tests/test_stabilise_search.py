@@ -138,7 +138,8 @@ def test_search_rounds_continue_only_above_the_target(ds):
     """Issue 14: further rounds are drawn from the same random stream while the design score is
     above the target.  Reference: the one-round search (no target), and a brute-force rerun of
     every round's candidates from the stream by hand."""
-    spec = SPEC.model_copy(update={"n_random": 12, "n_polish": 1, "polish_evals": 10, "max_rounds": 3})
+    spec = SPEC.model_copy(update={"n_random": 12, "n_polish": 1, "polish_evals": 10, "max_rounds": 3,
+                                  "gain_tuning_steps": 0})  # the rounds alone (the tuning: test_stabilise_tune.py)
     one, c_one = S.search(ds, spec, 16.0)
     assert one.rounds == 1 and len(c_one) == 12
     met, c_met = S.search(ds, spec, 16.0, target_db=1e3)  # met in round 1: the one-round search, bit for bit

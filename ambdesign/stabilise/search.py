@@ -130,9 +130,13 @@ def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool 
     return score_lqgi(L, lg, ds, bw_min, full)
 
 
-def score_lqgi(L: LQGi, lg, ds: DesignSet, bw_min: float, full: bool = False) -> Candidate:
+def score_lqgi(L: LQGi, lg, ds: DesignSet, bw_min: float, full: bool = False, refine: bool = False) -> Candidate:
     """Score the LQGi ``L`` (whatever made its gains; ``lg`` the log10 weights it is labelled
-    with) on ``ds``: the figures of :func:`evaluate` after the Riccati design."""
+    with) on ``ds``: the figures of :func:`evaluate` after the Riccati design.  ``refine``
+    evaluates each design model's loop on the dense grid refined across that loop's own lightly
+    damped poles (:func:`ambdesign.stabilise.robust.resonance_grid`, as the stage's gate does),
+    so that a sharp closed-loop peak between grid points counts: the score of the gain tuning,
+    whose many gains could otherwise place peaks between the points of a fixed grid."""
     K = L.controller
     loops = []
     for i, P in enumerate(ds.models):  # decided at the first design model the loop is unstable with
@@ -154,6 +158,11 @@ def score_lqgi(L: LQGi, lg, ds: DesignSet, bw_min: float, full: bool = False) ->
         frd = axis_peak(ds.P_frd, Kf, ds.f_frd)
         mods = [axis_peak(P, Kd, ds.f_dense) if lp.W is None else axis_peak_modal(lp, ds.f_dense, ds.dt)
                 for P, lp in zip(ds.P_dense, loops)]
+    if refine:
+        for j, (m, lp) in enumerate(zip(ds.models, loops)):
+            fg = resonance_grid(ds.f_dense, lp.lam, ds.dt)
+            mods[j] = (axis_peak(freqresp(m, fg, ds.dt), freqresp(K, fg, ds.dt), fg) if lp.W is None
+                       else axis_peak_modal(lp, fg, ds.dt))
     return _ranked(lg, L, frd, mods, ny, ds.nyquist_max_deg, bw_min)
 
 
@@ -243,11 +252,14 @@ def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: N
     candidate is ``c`` itself when no step improved its score, else the tuned design, with the
     record in ``tuning`` (and ``rule`` "gain_tuning")."""
 
-    def score(L):
-        r = score_lqgi(L, c.lg, ds, bw_min)
-        return r.feasible, r.score
+    s_start = c.score
+
+    def score(L):  # on the grids refined at each loop's resonances, and never above the start's score
+        r = score_lqgi(L, c.lg, ds, bw_min, refine=True)
+        return r.feasible and score_lqgi(L, c.lg, ds, bw_min).score <= s_start, r.score
 
     tr = tune_gains(c.lqgi, ds, bw_min, score, steps, log)
+    tr.weight_search_score = s_start
     log(f"gain tuning: {tr.score_start:.2f} -> {tr.score:.2f} dB in {tr.steps} step(s) ({tr.accepted} accepted), "
         f"{tr.evals} score evaluations, {tr.sqp_evals} SLSQP evaluations")
     if not tr.accepted:

@@ -44,6 +44,7 @@ from scipy.optimize import minimize
 
 from ..lti import freqresp
 from .lqgi import LQGi
+from .robust import resonance_grid
 
 DB = 20.0 / np.log(10.0)
 #: -3 dB: the sensitivity bandwidth is the first frequency where the worst axis reaches it
@@ -60,6 +61,10 @@ N_EIG = 8
 DELTA0, DELTA_MAX, DELTA_MIN = 0.2, 1.0, 1e-3
 SQP_ITER = 25
 TOL_DB = 1e-3
+#: margins of the local problem's hard constraints against SLSQP's small violations, which the
+#: exact score punishes in steps (a bandwidth one grid point short, an infeasible design): the
+#: sensitivity below the bandwidth goal (dB) and the Nyquist phase (deg)
+BW_MARGIN_DB, NY_MARGIN_DEG = 0.01, 0.5
 
 
 @dataclass
@@ -75,6 +80,7 @@ class TuneResult:
     accepted: int
     evals: int
     sqp_evals: int
+    weight_search_score: float = float("nan")  # the start's score as the weight search ranked it (dB)
 
 
 def _with_gains(L: LQGi, K0, Ki, L0) -> LQGi:
@@ -226,13 +232,19 @@ class _Local:
         Kf = _K(Ac, Bc, Cc, self.z_frd)
         curves = [("frd", ds.P_frd, self.z_frd, ds.f_frd, Kf)] + [
             (f"model{j}", P, self.z_dense, ds.f_dense, Kd) for j, P in enumerate(ds.P_dense)]
+        for j, m in enumerate(ds.models):  # each loop's own resonances (see score_lqgi(refine=True))
+            lam = np.linalg.eigvals(np.block([[m[0], m[1] @ Cc], [-Bc @ m[2], Ac]]))
+            fr = resonance_grid(np.zeros(0), lam, ds.dt)
+            if len(fr):
+                zr = np.exp(2j * np.pi * fr * ds.dt)
+                curves.append((f"loop{j}", freqresp(m, fr, ds.dt), zr, fr, _K(Ac, Bc, Cc, zr)))
         for name, P, z, f, Kz in curves:
             p = P.shape[1]
             S = np.linalg.inv(np.eye(p)[None] + P @ Kz)
             d = DB * np.log(np.abs(np.diagonal(S, axis1=1, axis2=2)))  # (F, p)
             for i in range(p):
-                idx = (np.nonzero(d[:, i] > floor)[0] if name == "frd"
-                       else _local_maxima(d[:, i], floor, PEAKS_PER_AXIS))
+                idx = (_local_maxima(d[:, i], floor, PEAKS_PER_AXIS) if name.startswith("model")
+                       else np.nonzero(d[:, i] > floor)[0])
                 if len(idx):
                     groups.append(("peak", P[idx], z[idx], np.full(len(idx), i), None))
                 if name in ("frd", "model0"):
@@ -250,11 +262,12 @@ class _Local:
         vals, grads = [], []
         for kind, P, z, ax, _ in self.groups:
             v, g = axis_db_points(Ac, Bc, Cc, P, z, ax)
-            vals.append((x[-1] - v) if kind == "peak" else (BW_DB - v))
+            vals.append((x[-1] - v) if kind == "peak" else (BW_DB - BW_MARGIN_DB - v))
             grads.append((g, -1.0, kind == "peak"))
         if self.ny:
             phi, g = nyquist_points(Ac, Bc, Cc, self.ds.P_frd, self.ds.P_model_at_frd, self.z_frd)
-            vals += [self.ds.nyquist_max_deg - phi, self.ds.nyquist_max_deg + phi]
+            ny = self.ds.nyquist_max_deg - NY_MARGIN_DEG
+            vals += [ny - phi, ny + phi]
             grads += [(g, -1.0, False), (g, 1.0, False)]
         for P in self.ds.models:
             r, g = eig_moduli(Ac, Bc, Cc, P, N_EIG)
@@ -302,7 +315,8 @@ def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None
     bw_min : float
         Bandwidth goal (Hz) of the score.
     score : callable
-        LQGi -> (feasible, score in dB): the exact design score (the weight search's).
+        LQGi -> (feasible, score in dB): the exact design score (the weight search's, on grids
+        refined at each loop's resonances: :func:`ambdesign.stabilise.search.score_lqgi`).
     steps : int
         Trust-region steps at most (each one SLSQP solve of at most :data:`SQP_ITER` iterations).
 

@@ -64,12 +64,14 @@ def run(ctx: StageContext) -> Path:
                             f"round(s) (best: {best.why}){init.get('refusal', '')}; widen stabilise.{name}.search "
                             f"bounds or check the identified model")
         chosen[name], tables[name] = best, gt.candidate_table(cands)
-        ctx.log(f"{name}: score {best.score:.2f} dB after {best.rounds} search round(s), FRD per-axis peak "
+        ctx.log(f"{name}: score {best.score:.2f} dB after {best.rounds} search round(s)"
+                + (" and the gain tuning" if best.rule == "gain_tuning" else "") + f", FRD per-axis peak "
                 f"{best.frd['peak_axis_db']:.2f} dB, bandwidth {best.model[0]['bandwidth_hz']:.1f} Hz")
     # ---- safety gate: identified model and the high-order plant at every speed (truth check) --
     gates = GateBook()
     design = {name: max([c.frd["peak_axis_db"]] + [m["peak_axis_db"] for m in c.model]) for name, c in chosen.items()}
-    gate = {name: _gate(ctx, name, c, inp, ds.f_dense, gates, design[name]) for name, c in chosen.items()}
+    gate = {name: _gate(ctx, name, c, inp, ds.f_dense, gates, _history(c, design[name], init, name))
+            for name, c in chosen.items()}
     if "frd_db" in init:
         gates.report("lqgi_frd_not_worse_than_initial", chosen["lqgi"].frd["peak_axis_db"], "<=", init["frd_db"], "dB",
                      "LQGi per-axis sensitivity peak on the measured FRD against that of the initial (levitating) controller "
@@ -110,18 +112,42 @@ def _search_metrics(chosen: dict, design: dict, init: dict) -> dict:
     out = {f"{name}_search_rounds": c.rounds for name, c in chosen.items()}
     out.update({f"{name}_design_score_db": v for name, v in design.items()})
     out["lqgi_design_zone"] = "ABCD".index(iso_zone(design["lqgi"]))  # 0 A, 1 B, 2 C, 3 D
+    for name, c in chosen.items():  # which rule made the gains, and the tuning's record when it ran
+        t = c.tuning
+        out[f"{name}_gains_rule"] = int(c.rule == "gain_tuning")  # 0 the weight search alone, 1 the gain tuning
+        out[f"{name}_weight_search_score_db"] = c.score if t is None else t.weight_search_score
+        out[f"{name}_gain_tuning_score_db"] = None if t is None else t.score
+        out[f"{name}_gain_tuning_steps"] = None if t is None else t.steps
+        out[f"{name}_gain_tuning_accepted_steps"] = None if t is None else t.accepted
+        out[f"{name}_gain_tuning_score_evals"] = None if t is None else t.evals
+        out[f"{name}_gain_tuning_sqp_evals"] = None if t is None else t.sqp_evals
     out["initial_controller_frd_peak_db"] = init.get("frd_db")
     out["lqgi_frd_not_worse_than_initial"] = (None if "frd_db" not in init
                                               else int(chosen["lqgi"].frd["peak_axis_db"] <= init["frd_db"]))
     return out
 
 
+def _history(c, design_db: float, init: dict, name: str) -> str:
+    """How the design was found, for a refusal: its design score (dB, worst per-axis peak on the
+    FRD and the design models), the search rounds, the gain tuning's scores when it ran, and its
+    FRD peak against the initial controller's when that one is not beaten."""
+    out = f"design score {design_db:.2f} dB on the FRD and the design models, {c.rounds} search round(s)"
+    if c.tuning is not None:
+        out += (f", gain tuning {c.tuning.score_start:.2f} -> {c.tuning.score:.2f} dB in {c.tuning.steps} step(s) "
+                f"(scores on grids refined at the loop's resonances)" if c.tuning.accepted
+                else f", the gain tuning did not improve on {c.tuning.score_start:.2f} dB")
+    if name == "lqgi" and "frd_db" in init and c.frd["peak_axis_db"] > init["frd_db"]:
+        out += (f"; the {name} cannot beat the initial controller on the FRD ({c.frd['peak_axis_db']:.2f} dB "
+                f"against {init['frd_db']:.2f} dB)")
+    return out
+
+
 def _gate(ctx: StageContext, name: str, c, inp: _Inputs, f_dense: np.ndarray, gates: GateBook | None = None,
-          design_db: float = float("nan")) -> gt.WorstCase:
+          history: str = "") -> gt.WorstCase:
     """Safety gate of one design: stable with the identified model, then with every truth plant
     and its per-axis sensitivity peak within the gate (on the model/FRD when there is no truth);
-    each check recorded in ``gates``; a refusal names the ISO 14839-3 zone reached and the
-    design score ``design_db`` (dB, worst per-axis peak on the FRD and the design models)."""
+    each check recorded in ``gates``; a refusal names the ISO 14839-3 zone reached and how the
+    design was found (``history``, :func:`_history`)."""
     gates = GateBook() if gates is None else gates
     limit = ctx.recipe.stabilise.sensitivity_gate_db
     K = c.lqgi.controller
@@ -134,14 +160,13 @@ def _gate(ctx: StageContext, name: str, c, inp: _Inputs, f_dense: np.ndarray, ga
         gates.require(f"{name}_stable_{ck.case}", ck.rho, "<", 1.0, "1/sample",
                       f"TRUTH check: closed-loop spectral radius of the {name} with the high-order plant {ck.case}",
                       f"stabilise.{name}: unstable with the high-order plant {ck.case} "
-                      f"(spectral radius {ck.rho:.5f}); nothing written")
+                      f"(spectral radius {ck.rho:.5f}; {history}); nothing written")
         gates.require(f"{name}_sensitivity_{ck.case}", ck.fig["peak_axis_db"], "<=", limit, "dB",
                       f"TRUTH check: per-axis output-sensitivity peak of the {name} with {ck.case} at "
                       f"{ck.fig['peak_axis_hz']:.0f} Hz (ISO 14839-3 zone {iso_zone(ck.fig['peak_axis_db'])})",
                       f"stabilise.{name}: per-axis sensitivity peak {ck.fig['peak_axis_db']:.2f} dB at "
                       f"{ck.fig['peak_axis_hz']:.0f} Hz with the high-order plant {ck.case} exceeds the gate "
-                      f"{limit:g} dB: ISO 14839-3 zone {iso_zone(ck.fig['peak_axis_db'])} reached (design score "
-                      f"{design_db:.2f} dB on the FRD and the design models, {c.rounds} search round(s)); "
+                      f"{limit:g} dB: ISO 14839-3 zone {iso_zone(ck.fig['peak_axis_db'])} reached ({history}); "
                       f"nothing written")
     if checks:
         w = gt.worst_case(rho_model, checks)
@@ -151,7 +176,7 @@ def _gate(ctx: StageContext, name: str, c, inp: _Inputs, f_dense: np.ndarray, ga
                       f"per-axis output-sensitivity peak of the {name} on the identified model and the FRD "
                       f"(ISO 14839-3 zone {iso_zone(w.peak_db)})",
                       f"stabilise.{name}: per-axis sensitivity peak {w.peak_db:.2f} dB on the model/FRD "
-                      f"exceeds the gate {limit:g} dB: ISO 14839-3 zone {iso_zone(w.peak_db)} reached; nothing written")
+                      f"exceeds the gate {limit:g} dB: ISO 14839-3 zone {iso_zone(w.peak_db)} reached ({history}); nothing written")
     ctx.log(f"{name}: {'truth' if checks else 'model/FRD'} check passed: rho {w.rho:.5f}, per-axis peak "
             f"{w.peak_db:.2f} dB ({w.case}, {w.peak_hz:.0f} Hz)")
     return w
