@@ -35,8 +35,9 @@ def _unflat(x, L):
 
 
 def test_gradients_against_finite_differences():
-    """Per-axis sensitivity (dB), Nyquist phase (deg) and closed-loop eigenvalue moduli: the
-    analytic gradients in (K_0, K_i, L_0) against central differences."""
+    """Per-axis sensitivity (dB), Nyquist phase (deg), closed-loop eigenvalue moduli and the
+    controller's largest singular value (dB): the analytic gradients in (K_0, K_i, L_0) against
+    central differences."""
     rng, A, B, C = _small_mimo()
     L = design_lqgi(A, B, C, DT, q_y=1, q_i=1e-3, r_u=10, w_u=1, v_y=1)
     Pm = (A + 1e-3 * rng.standard_normal(A.shape), B, C, np.zeros((2, 2)))
@@ -48,7 +49,7 @@ def test_gradients_against_finite_differences():
     def figs(Lx, grad):
         M = T.controller_matrices(Lx)
         return [T.axis_db_points(*M, P1, z, axis, grad), T.nyquist_points(*M, P1, P2, z, grad),
-                T.eig_moduli(*M, Pm, 3, grad)]
+                T.eig_moduli(*M, Pm, 3, grad), T.gain_db_points(*M, z, grad)]
 
     G = np.vstack([np.hstack([b.reshape(b.shape[0], -1) for b in T.chain_rule(L, *g)]) for _, g in figs(L, True)])
     x0, h = _flat(L), 1e-6
@@ -64,7 +65,7 @@ def siso():
     FRD is the model (Nyquist consistency 0); one design model; bandwidth goal 20 Hz."""
     a = np.exp(2 * np.pi * 30 * DT)
     A, B, C, D = np.array([[a]]), np.array([[0.05]]), np.array([[1.0]]), np.zeros((1, 1))
-    f_frd = np.geomspace(5, 4000, 60)
+    f_frd = np.geomspace(5, 0.499 / DT, 60)  # to the top of the dense grid: no unconfirmed band
     ds = S.DesignSet((A, B, C, D), DT, f_frd, freqresp((A, B, C, D), f_frd, DT), 0.0, 45.0)
     L = design_lqgi(A, B, C, DT, q_y=1.0, q_i=1e-3, r_u=1e2, w_u=1.0, v_y=1.0, w_state=1e-6)
     return ds, L, 20.0
@@ -121,6 +122,22 @@ def test_siso_optimum_against_a_brute_force_grid(siso):
     # closed-loop stability of the returned gains, by python-control's interconnection
     poles = ct.feedback(ct.ss(*ds.model, DT), tr.lqgi.controller).poles()
     assert np.abs(poles).max() < 1
+
+
+def test_unconfirmed_band_is_where_the_frd_contradicts_the_model_or_ends(siso):
+    """The FRD is the model: no band.  The FRD a third of the model above 1 kHz (relative error 2): the
+    dense points whose nearest sweep point (in log frequency) is above 1 kHz.  The sweep cut at
+    2 kHz: the dense points above it too."""
+    ds, L, bw = siso
+    assert len(T.unconfirmed_band(ds)) == 0
+    P = ds.P_frd.copy()
+    P[ds.f_frd > 1000] /= 3  # the model 3 x the FRD: relative error 2
+    ds2 = S.DesignSet(ds.model, DT, ds.f_frd, P, 0.0, 45.0, f_dense=ds.f_dense)
+    near = ds.f_frd[np.abs(np.log(ds.f_dense)[:, None] - np.log(ds.f_frd)[None]).argmin(axis=1)]
+    np.testing.assert_array_equal(T.unconfirmed_band(ds2), np.nonzero(near > 1000)[0])
+    keep = ds.f_frd <= 2000
+    ds3 = S.DesignSet(ds.model, DT, ds.f_frd[keep], ds.P_frd[keep], 0.0, 45.0, f_dense=ds.f_dense)
+    np.testing.assert_array_equal(T.unconfirmed_band(ds3), np.nonzero(ds.f_dense > ds.f_frd[keep].max())[0])
 
 
 def test_never_worse_than_the_start(siso):

@@ -11,7 +11,11 @@ structured H-infinity tuner does, on the same score the weight search ranks by: 
 per-axis output-sensitivity peak (diag of S_o = (I + P K)^-1, ISO 14839-3) over the measured FRD
 and every design model (the model, the mode-shifted models, the model identified at speed), with
 the sensitivity bandwidth goal, closed-loop stability on every design model (spectral radius) and
-the Nyquist consistency on the FRD as constraints.
+the Nyquist consistency on the FRD as constraints.  One more constraint keeps the tuning to what
+the rig confirms: on the band where the sweep FRD contradicts the model (relative error above 1)
+or does not reach (above its top frequency), the controller's gain (largest singular value of
+K) may not rise above the start's (:func:`unconfirmed_band`): there the model's peaks are not the
+plant's, and gain added to shape them is gain on dynamics nobody measured.
 
 Why this optimiser: the score is a max over thousands of frequency points, nonsmooth where two
 peaks trade places, in 8 n + 16 gains (160 on an 18-state model), too many for a derivative-free
@@ -26,7 +30,7 @@ the box grows, else it shrinks.  So the result is never worse than the start.
 
 Gradients.  With K(z) = C_c (zI - A_c)^-1 B_c and R = (zI - A_c)^-1, any figure whose
 differential is Re tr(Y dK) has gradients Re((R B_c Y)^T) in C_c, Re((R B_c Y C_c R)^T) in A_c and
-Re((Y C_c R)^T) in B_c: for 20 log10 |S_ii|, Y = -(20 / ln 10) S e_i e_i^T S P / S_ii (from
+Re((Y C_c R)^T) in B_c: for 20 log10 sigma_1(K), Y = (20 / ln 10) v_1 u_1^H / sigma_1; for 20 log10 |S_ii|, Y = -(20 / ln 10) S e_i e_i^T S P / S_ii (from
 dS = -S P dK S); for the Nyquist phase of det(I + P K) on the FRD against the model,
 Y = -j (180 / pi) (S P |_FRD - S P |_model).  A closed-loop eigenvalue lambda with right and left
 eigenvectors v, w has d|lambda| = Re(conj(lambda) w^H dA_cl v / (|lambda| w^H v)).  The chain rule
@@ -65,6 +69,9 @@ TOL_DB = 1e-3
 #: exact score punishes in steps (a bandwidth one grid point short, an infeasible design): the
 #: sensitivity below the bandwidth goal (dB) and the Nyquist phase (deg)
 BW_MARGIN_DB, NY_MARGIN_DEG = 0.01, 0.5
+#: how far (dB) the tuned controller's gain may exceed the start's on the unconfirmed band
+#: (:func:`unconfirmed_band`): rounding of SLSQP's constraint satisfaction, nothing more
+GAIN_TOL_DB = 0.05
 
 
 @dataclass
@@ -186,6 +193,29 @@ def eig_moduli(Ac, Bc, Cc, P: tuple, k: int, grad: bool = True):
     return np.abs(lam), (G[:, n:, n:], GB, GC)
 
 
+def unconfirmed_band(ds, rel_err_max: float = 1.0) -> np.ndarray:
+    """Indices of the dense grid where no rig data confirm the model: above the sweep's top
+    frequency, and where the nearest sweep point has a relative model error
+    ||P_FRD - P_model|| / ||P_FRD|| (largest singular values) above ``rel_err_max`` (1: the model's
+    error there is as large as the measured response itself, so it says nothing of the loop)."""
+    err = (np.linalg.norm(ds.P_frd - ds.P_model_at_frd, ord=2, axis=(1, 2))
+           / np.maximum(np.linalg.norm(ds.P_frd, ord=2, axis=(1, 2)), 1e-300))
+    near = np.abs(np.log(ds.f_dense)[:, None] - np.log(ds.f_frd)[None]).argmin(axis=1)
+    return np.nonzero((ds.f_dense > ds.f_frd.max()) | (err[near] > rel_err_max))[0]
+
+
+def gain_db_points(Ac, Bc, Cc, z: np.ndarray, grad: bool = True):
+    """20 log10 of the largest singular value of K(z_k), and its gradients in (A_c, B_c, C_c)
+    (d sigma_1 = Re(u_1^H dK v_1))."""
+    Kz = _K(Ac, Bc, Cc, z)
+    U, sv, Vh = np.linalg.svd(Kz)
+    val = DB * np.log(sv[:, 0])
+    if not grad:
+        return val, None
+    Y = DB * Vh[:, 0, :].conj()[:, :, None] * U[:, :, 0].conj()[:, None, :] / sv[:, 0, None, None]
+    return val, trace_gradients(Ac, Bc, Cc, z, Y)
+
+
 def _local_maxima(d: np.ndarray, floor: float, top: int) -> np.ndarray:
     """Indices of the local maxima of ``d`` (F,) above ``floor``, the ``top`` highest, with
     their grid neighbours."""
@@ -212,6 +242,12 @@ class _Local:
         self.groups: list = []
         self.ny = bool(np.isfinite(ds.nyquist_max_deg))
         self._cache = (None, None)
+        self.band = unconfirmed_band(ds)  # where the controller's gain may not rise above the start's
+        self.gain0 = gain_db_points(*controller_matrices(L), self.z_dense[self.band], grad=False)[0]
+
+    def gain_excess(self, L: LQGi) -> np.ndarray:
+        """20 log10 sigma_1(K) - 20 log10 sigma_1(K_start) (dB) on the unconfirmed band."""
+        return gain_db_points(*controller_matrices(L), self.z_dense[self.band], grad=False)[0] - self.gain0
 
     def gains(self, x):
         out, a = [], 0
@@ -251,6 +287,10 @@ class _Local:
                     low = np.nonzero((f < self.bw_min) & (d[:, i] > BW_DB - 6.0))[0]
                     if len(low):
                         groups.append(("bw", P[low], z[low], np.full(len(low), i), None))
+        if len(self.band):  # the controller-gain guard: local maxima of the excess within 3 dB of 0
+            ex = self.gain_excess(L)
+            idx = _local_maxima(ex, -3.0, 4 * PEAKS_PER_AXIS)
+            groups.append(("gain", self.gain0[idx], self.z_dense[self.band][idx], None, None))
         self.groups = groups
         self._cache = (None, None)
 
@@ -261,8 +301,12 @@ class _Local:
         Ac, Bc, Cc = controller_matrices(L)
         vals, grads = [], []
         for kind, P, z, ax, _ in self.groups:
-            v, g = axis_db_points(Ac, Bc, Cc, P, z, ax)
-            vals.append((x[-1] - v) if kind == "peak" else (BW_DB - BW_MARGIN_DB - v))
+            if kind == "gain":  # P holds the start's gain (dB) at these points
+                v, g = gain_db_points(Ac, Bc, Cc, z)
+                vals.append(P - v)
+            else:
+                v, g = axis_db_points(Ac, Bc, Cc, P, z, ax)
+                vals.append((x[-1] - v) if kind == "peak" else (BW_DB - BW_MARGIN_DB - v))
             grads.append((g, -1.0, kind == "peak"))
         if self.ny:
             phi, g = nyquist_points(Ac, Bc, Cc, self.ds.P_frd, self.ds.P_model_at_frd, self.z_frd)
@@ -340,7 +384,9 @@ def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None
         prob.select(Lc, cur)
         x_new, nfev = prob.solve(x, cur, delta, SQP_ITER)
         n_sqp += nfev
-        feas, s = score(prob.gains(x_new))
+        Ln = prob.gains(x_new)
+        feas, s = score(Ln)
+        feas = feas and (not len(prob.band) or prob.gain_excess(Ln).max() <= GAIN_TOL_DB)
         n_eval += 1
         if feas and s < cur - TOL_DB:
             log(f"gain tuning step {k}: {cur:.2f} -> {s:.2f} dB (box {delta:.3g})")
