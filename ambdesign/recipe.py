@@ -561,7 +561,7 @@ class LQGiSearch(Strict):
         "Trust-region steps of the fixed-structure tuning of the LQGi gains (K_0, K_i, L_0; the structure kept) on "
         "the design score, run after the weight search only when its best design score (worst per-axis peak on the "
         "FRD and the design models) is above stabilise.sensitivity_target_db; a step is kept only when the score "
-        "improves, so the result is never worse than the weight search's; 0 switches the tuning off.", 30)
+        "improves, so the result is never worse than the weight search's; 0 switches the tuning off.", 20)
     seed: Seed = _D("Seed of the random candidates.", 0)
 
     @model_validator(mode="after")

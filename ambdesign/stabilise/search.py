@@ -256,7 +256,7 @@ def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: N
 
     def score(L):  # on the grids refined at each loop's resonances, and never above the start's score
         r = score_lqgi(L, c.lg, ds, bw_min, refine=True)
-        return r.feasible and score_lqgi(L, c.lg, ds, bw_min).score <= s_start, r.score
+        return r.feasible and score_lqgi(L, c.lg, ds, bw_min).score <= s_start + 1e-9, r.score  # (modal vs LU: 1e-11)
 
     tr = tune_gains(c.lqgi, ds, bw_min, score, steps, log)
     tr.weight_search_score = s_start

@@ -57,13 +57,13 @@ BW_DB = 20 * np.log10(1 / np.sqrt(2))
 #: grid neighbours); farther ones cannot become the worst within one trust-region step
 WINDOW_DB = 6.0
 #: local maxima per axis and design model constrained at most (the highest)
-PEAKS_PER_AXIS = 12
+PEAKS_PER_AXIS = 8
 #: closed-loop eigenvalues per design model constrained (the largest moduli)
 N_EIG = 8
 #: trust region: initial, largest and smallest half-width of the box, relative to the RMS size
 #: of each gain block; SLSQP iterations per step; the improvement (dB) a step must bring
 DELTA0, DELTA_MAX, DELTA_MIN = 0.2, 1.0, 1e-3
-SQP_ITER = 25
+SQP_ITER = 12
 TOL_DB = 1e-3
 #: margins of the local problem's hard constraints against SLSQP's small violations, which the
 #: exact score punishes in steps (a bandwidth one grid point short, an infeasible design): the
@@ -111,7 +111,7 @@ def chain_rule(L: LQGi, GA: np.ndarray, GB: np.ndarray, GC: np.ndarray):
     return gK0, gKi, gL
 
 
-def trace_gradients(Ac, Bc, Cc, z: np.ndarray, Y: np.ndarray):
+def trace_gradients(Ac, Bc, Cc, z: np.ndarray, Y: np.ndarray, Rb: np.ndarray | None = None):
     """Gradients of Re tr(Y_k dK(z_k)) in (A_c, B_c, C_c) for each point k.
 
     Parameters
@@ -123,13 +123,17 @@ def trace_gradients(Ac, Bc, Cc, z: np.ndarray, Y: np.ndarray):
     Y : (N, p, m) complex
         The figures' differential coefficients.
 
+    Rb : (N, nc, p) complex, optional
+        (z_k I - A_c)^-1 B_c when the caller has it (see :func:`_K`).
+
     Returns
     -------
     GA (N, nc, nc), GB (N, nc, p), GC (N, m, nc): real arrays.
     """
     nc = Ac.shape[0]
     M = z[:, None, None] * np.eye(nc)[None] - Ac[None]
-    Rb = np.linalg.solve(M, np.broadcast_to(Bc, (len(z),) + Bc.shape).astype(complex))
+    if Rb is None:
+        Rb = np.linalg.solve(M, np.broadcast_to(Bc, (len(z),) + Bc.shape).astype(complex))
     cR = np.swapaxes(np.linalg.solve(np.swapaxes(M, 1, 2), np.broadcast_to(Cc.T, (len(z),) + Cc.T.shape)
                                      .astype(complex)), 1, 2)
     RbY = Rb @ Y
@@ -139,16 +143,18 @@ def trace_gradients(Ac, Bc, Cc, z: np.ndarray, Y: np.ndarray):
     return GA, GB, GC
 
 
-def _K(Ac, Bc, Cc, z):
+def _K(Ac, Bc, Cc, z, with_rb: bool = False):
+    """K(z_k) = C_c (z_k I - A_c)^-1 B_c (N, m, p), and (``with_rb``) the resolvent times B_c."""
     nc = Ac.shape[0]
     M = z[:, None, None] * np.eye(nc)[None] - Ac[None]
-    return Cc[None] @ np.linalg.solve(M, np.broadcast_to(Bc, (len(z),) + Bc.shape).astype(complex))
+    Rb = np.linalg.solve(M, np.broadcast_to(Bc, (len(z),) + Bc.shape).astype(complex))
+    return (Cc[None] @ Rb, Rb) if with_rb else Cc[None] @ Rb
 
 
 def axis_db_points(Ac, Bc, Cc, P: np.ndarray, z: np.ndarray, axis: np.ndarray, grad: bool = True):
     """20 log10 |S_ii(z_k)| of the loop with plant responses ``P`` (N, p, m) at points ``z`` (N,)
     on axes ``axis`` (N,), and (when ``grad``) its gradients in (A_c, B_c, C_c)."""
-    Kz = _K(Ac, Bc, Cc, z)
+    Kz, Rb = _K(Ac, Bc, Cc, z, with_rb=True)
     p = P.shape[1]
     S = np.linalg.inv(np.eye(p)[None] + P @ Kz)
     k = np.arange(len(z))
@@ -158,13 +164,13 @@ def axis_db_points(Ac, Bc, Cc, P: np.ndarray, z: np.ndarray, axis: np.ndarray, g
         return val, None
     SP = S @ P
     Y = -DB * S[k, :, axis][:, :, None] * SP[k, axis, :][:, None, :] / Sii[:, None, None]
-    return val, trace_gradients(Ac, Bc, Cc, z, Y)
+    return val, trace_gradients(Ac, Bc, Cc, z, Y, Rb)
 
 
 def nyquist_points(Ac, Bc, Cc, P_meas, P_model, z, grad: bool = True):
     """Phase (deg) of det(I + P K) on the FRD against the model's at the FRD points, and its
     gradients in (A_c, B_c, C_c) (see :func:`ambdesign.stabilise.robust.nyquist_consistency_deg`)."""
-    Kz = _K(Ac, Bc, Cc, z)
+    Kz, Rb = _K(Ac, Bc, Cc, z, with_rb=True)
     p = P_meas.shape[1]
     I = np.eye(p)[None]
     Dm, Dn = I + P_meas @ Kz, I + P_model @ Kz
@@ -172,7 +178,7 @@ def nyquist_points(Ac, Bc, Cc, P_meas, P_model, z, grad: bool = True):
     if not grad:
         return phi, None
     Y = -1j * np.degrees(1.0) * (np.linalg.solve(Dm, P_meas) - np.linalg.solve(Dn, P_model))
-    return phi, trace_gradients(Ac, Bc, Cc, z, Y)
+    return phi, trace_gradients(Ac, Bc, Cc, z, Y, Rb)
 
 
 def eig_moduli(Ac, Bc, Cc, P: tuple, k: int, grad: bool = True):
@@ -207,13 +213,13 @@ def unconfirmed_band(ds, rel_err_max: float = 1.0) -> np.ndarray:
 def gain_db_points(Ac, Bc, Cc, z: np.ndarray, grad: bool = True):
     """20 log10 of the largest singular value of K(z_k), and its gradients in (A_c, B_c, C_c)
     (d sigma_1 = Re(u_1^H dK v_1))."""
-    Kz = _K(Ac, Bc, Cc, z)
+    Kz, Rb = _K(Ac, Bc, Cc, z, with_rb=True)
     U, sv, Vh = np.linalg.svd(Kz)
     val = DB * np.log(sv[:, 0])
     if not grad:
         return val, None
     Y = DB * Vh[:, 0, :].conj()[:, :, None] * U[:, :, 0].conj()[:, None, :] / sv[:, 0, None, None]
-    return val, trace_gradients(Ac, Bc, Cc, z, Y)
+    return val, trace_gradients(Ac, Bc, Cc, z, Y, Rb)
 
 
 def _local_maxima(d: np.ndarray, floor: float, top: int) -> np.ndarray:
@@ -242,6 +248,7 @@ class _Local:
         self.groups: list = []
         self.ny = bool(np.isfinite(ds.nyquist_max_deg))
         self._cache = (None, None)
+        self.ny_idx = np.zeros(0, int)
         self.band = unconfirmed_band(ds)  # where the controller's gain may not rise above the start's
         self.gain0 = gain_db_points(*controller_matrices(L), self.z_dense[self.band], grad=False)[0]
 
@@ -259,7 +266,8 @@ class _Local:
     def select(self, L: LQGi, t_now: float) -> None:
         """The constrained points at gains ``L``: local maxima within :data:`WINDOW_DB` of the
         worst peak ``t_now`` on every design model and axis, the FRD points within it, the
-        bandwidth points (below ``bw_min`` on the FRD and the model, within 6 dB of -3 dB)."""
+        bandwidth points (below ``bw_min`` on the FRD and the model, within 2 dB of -3 dB), the FRD
+        points whose Nyquist phase is beyond half its bound."""
         ds = self.ds
         Ac, Bc, Cc = controller_matrices(L)
         floor = t_now - WINDOW_DB
@@ -284,9 +292,12 @@ class _Local:
                 if len(idx):
                     groups.append(("peak", P[idx], z[idx], np.full(len(idx), i), None))
                 if name in ("frd", "model0"):
-                    low = np.nonzero((f < self.bw_min) & (d[:, i] > BW_DB - 6.0))[0]
+                    low = np.nonzero((f < self.bw_min) & (d[:, i] > BW_DB - 2.0))[0]
                     if len(low):
                         groups.append(("bw", P[low], z[low], np.full(len(low), i), None))
+        if self.ny:  # the Nyquist phase where it is beyond half its bound
+            phi = nyquist_points(Ac, Bc, Cc, ds.P_frd, ds.P_model_at_frd, self.z_frd, grad=False)[0]
+            self.ny_idx = np.nonzero(np.abs(phi) > ds.nyquist_max_deg / 2)[0]
         if len(self.band):  # the controller-gain guard: local maxima of the excess within 3 dB of 0
             ex = self.gain_excess(L)
             idx = _local_maxima(ex, -3.0, 4 * PEAKS_PER_AXIS)
@@ -308,8 +319,9 @@ class _Local:
                 v, g = axis_db_points(Ac, Bc, Cc, P, z, ax)
                 vals.append((x[-1] - v) if kind == "peak" else (BW_DB - BW_MARGIN_DB - v))
             grads.append((g, -1.0, kind == "peak"))
-        if self.ny:
-            phi, g = nyquist_points(Ac, Bc, Cc, self.ds.P_frd, self.ds.P_model_at_frd, self.z_frd)
+        if self.ny and len(self.ny_idx):
+            j = self.ny_idx
+            phi, g = nyquist_points(Ac, Bc, Cc, self.ds.P_frd[j], self.ds.P_model_at_frd[j], self.z_frd[j])
             ny = self.ds.nyquist_max_deg - NY_MARGIN_DEG
             vals += [ny - phi, ny + phi]
             grads += [(g, -1.0, False), (g, 1.0, False)]
