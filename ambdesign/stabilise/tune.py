@@ -298,10 +298,9 @@ class _Local:
         if self.ny:  # the Nyquist phase where it is beyond half its bound
             phi = nyquist_points(Ac, Bc, Cc, ds.P_frd, ds.P_model_at_frd, self.z_frd, grad=False)[0]
             self.ny_idx = np.nonzero(np.abs(phi) > ds.nyquist_max_deg / 2)[0]
-        if len(self.band):  # the controller-gain guard: local maxima of the excess within 3 dB of 0
-            ex = self.gain_excess(L)
-            idx = _local_maxima(ex, -3.0, 4 * PEAKS_PER_AXIS)
-            groups.append(("gain", self.gain0[idx], self.z_dense[self.band][idx], None, None))
+        if len(self.band):  # the controller-gain guard at every point of the band (at the start the
+            # excess is 0 everywhere, so no subset of local maxima would do)
+            groups.append(("gain", self.gain0, self.z_dense[self.band], None, None))
         self.groups = groups
         self._cache = (None, None)
 
