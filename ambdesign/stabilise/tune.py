@@ -267,7 +267,8 @@ class _Local:
         """The constrained points at gains ``L``: local maxima within :data:`WINDOW_DB` of the
         worst peak ``t_now`` on every design model and axis, the FRD points within it, the
         bandwidth points (below ``bw_min`` on the FRD and the model, within 2 dB of -3 dB), the FRD
-        points whose Nyquist phase is beyond half its bound."""
+        points whose Nyquist phase is beyond half its bound, every point of the unconfirmed band
+        (the controller-gain guard) and the points across each loop's own resonances."""
         ds = self.ds
         Ac, Bc, Cc = controller_matrices(L)
         floor = t_now - WINDOW_DB
