@@ -160,13 +160,13 @@ def _gate(ctx: StageContext, name: str, c, inp: _Inputs, f_dense: np.ndarray, ga
         gates.require(f"{name}_stable_{ck.case}", ck.rho, "<", 1.0, "1/sample",
                       f"TRUTH check: closed-loop spectral radius of the {name} with the high-order plant {ck.case}",
                       f"stabilise.{name}: unstable with the high-order plant {ck.case} "
-                      f"(spectral radius {ck.rho:.5f}; {history}); nothing written")
+                      f"(spectral radius {ck.rho:.5f}{'; ' + history if history else ''}); nothing written")
         gates.require(f"{name}_sensitivity_{ck.case}", ck.fig["peak_axis_db"], "<=", limit, "dB",
                       f"TRUTH check: per-axis output-sensitivity peak of the {name} with {ck.case} at "
                       f"{ck.fig['peak_axis_hz']:.0f} Hz (ISO 14839-3 zone {iso_zone(ck.fig['peak_axis_db'])})",
                       f"stabilise.{name}: per-axis sensitivity peak {ck.fig['peak_axis_db']:.2f} dB at "
                       f"{ck.fig['peak_axis_hz']:.0f} Hz with the high-order plant {ck.case} exceeds the gate "
-                      f"{limit:g} dB: ISO 14839-3 zone {iso_zone(ck.fig['peak_axis_db'])} reached ({history}); "
+                      f"{limit:g} dB: ISO 14839-3 zone {iso_zone(ck.fig['peak_axis_db'])} reached{' (' + history + ')' if history else ''}; "
                       f"nothing written")
     if checks:
         w = gt.worst_case(rho_model, checks)
@@ -176,7 +176,7 @@ def _gate(ctx: StageContext, name: str, c, inp: _Inputs, f_dense: np.ndarray, ga
                       f"per-axis output-sensitivity peak of the {name} on the identified model and the FRD "
                       f"(ISO 14839-3 zone {iso_zone(w.peak_db)})",
                       f"stabilise.{name}: per-axis sensitivity peak {w.peak_db:.2f} dB on the model/FRD "
-                      f"exceeds the gate {limit:g} dB: ISO 14839-3 zone {iso_zone(w.peak_db)} reached ({history}); nothing written")
+                      f"exceeds the gate {limit:g} dB: ISO 14839-3 zone {iso_zone(w.peak_db)} reached{' (' + history + ')' if history else ''}; nothing written")
     ctx.log(f"{name}: {'truth' if checks else 'model/FRD'} check passed: rho {w.rho:.5f}, per-axis peak "
             f"{w.peak_db:.2f} dB ({w.case}, {w.peak_hz:.0f} Hz)")
     return w
