@@ -557,12 +557,18 @@ class LQGiSearch(Strict):
         "design score (worst per-axis peak on the FRD and the design models) is above stabilise.sensitivity_target_db; "
         "1 (the default) is the one-round search; more rounds can trade robustness at the bending modes at speed for "
         "a better design score (not yet guarded, so not the default).", 1)
-    gain_tuning_steps: Annotated[int, Field(ge=0, le=200)] = _D(
+    gain_tuning_steps: Union[Annotated[int, Field(ge=0, le=200)], None] = _D(
         "Trust-region steps of the fixed-structure tuning of the LQGi gains (K_0, K_i, L_0; the structure kept) on "
         "the design score, run after the weight search only when its best design score (worst per-axis peak on the "
         "FRD and the design models) is above stabilise.sensitivity_target_db; a step is kept only when the score "
-        "improves, so the result is never worse than the weight search's; 0 switches the tuning off.", 20)
+        "improves, so the result is never worse than the weight search's; 0 switches the tuning off.  Unset (the "
+        "default): 20 for stabilise.lqgi, 0 for stabilise.liftoff (the lift-off LQGi lifts the rotor off the "
+        "touchdown bearings through saturation, which the small-signal score does not see).", None)
     seed: Seed = _D("Seed of the random candidates.", 0)
+
+    def tuning_steps(self, goal: str) -> int:
+        """``gain_tuning_steps``, or when unset its default for the goal (20 for "lqgi", else 0)."""
+        return self.gain_tuning_steps if self.gain_tuning_steps is not None else (20 if goal == "lqgi" else 0)
 
     @model_validator(mode="after")
     def _ranges(self):

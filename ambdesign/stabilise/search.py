@@ -234,8 +234,8 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
                 best = p
     tuning = None
     if (best.feasible and not legacy and target_db is not None and best.score > target_db
-            and spec.gain_tuning_steps > 0):
-        best = tune(best, ds, bw_min, spec.gain_tuning_steps, log)
+            and spec.tuning_steps("lqgi") > 0):
+        best = tune(best, ds, bw_min, spec.tuning_steps("lqgi"), log)
         tuning = best.tuning
     if best.feasible and not legacy:  # the same score, every figure
         best = (evaluate(best.lg, ds, bw_min, full=True) if best.rule == "weights"

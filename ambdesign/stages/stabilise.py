@@ -53,8 +53,8 @@ def run(ctx: StageContext) -> Path:
     ctx.log(f"mode shift {100 * drift.fraction:.1f} % (rule {drift.rule})"
             + (f"; the model identified at {inp.speed_model_hz:g} Hz is a design model" if extra else ""))
     ds = DesignSet(inp.model, inp.dt, inp.f_frd, inp.P_frd, drift.fraction, spec.nyquist_phase_max_deg, extra=extra)
-    goals = {name: (g.search, g.bandwidth_min_hz, spec.sensitivity_target_db)
-             for name, g in (("lqgi", spec.lqgi), ("liftoff", spec.liftoff))}
+    goals = {name: (g.search.model_copy(update={"gain_tuning_steps": g.search.tuning_steps(name)}), g.bandwidth_min_hz,
+                    spec.sensitivity_target_db) for name, g in (("lqgi", spec.lqgi), ("liftoff", spec.liftoff))}
     ctx.log("searching LQGi weights: " + ", ".join(f"{k} (bandwidth >= {bw:g} Hz)" for k, (_, bw, _) in goals.items()))
     init = _initial(inp)
     chosen, tables = {}, {}
