@@ -252,6 +252,12 @@ class _Local:
         self.band = unconfirmed_band(ds)  # where the controller's gain may not rise above the start's
         self.gain0 = gain_db_points(*controller_matrices(L), self.z_dense[self.band], grad=False)[0]
 
+    def radius(self, L: LQGi) -> float:
+        """The largest closed-loop spectral radius over the design models (SLSQP may stop at its
+        iteration limit outside the constraints: a step is kept only within ``rho_cap``)."""
+        M = controller_matrices(L)
+        return max(eig_moduli(*M, P, 1, grad=False)[0][0] for P in self.ds.models)
+
     def gain_excess(self, L: LQGi) -> np.ndarray:
         """20 log10 sigma_1(K) - 20 log10 sigma_1(K_start) (dB) on the unconfirmed band."""
         return gain_db_points(*controller_matrices(L), self.z_dense[self.band], grad=False)[0] - self.gain0
@@ -398,7 +404,7 @@ def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None
         n_sqp += nfev
         Ln = prob.gains(x_new)
         feas, s = score(Ln)
-        feas = feas and (not len(prob.band) or prob.gain_excess(Ln).max() <= GAIN_TOL_DB)
+        feas = feas and (not len(prob.band) or prob.gain_excess(Ln).max() <= GAIN_TOL_DB) and prob.radius(Ln) <= prob.rho_cap + 1e-6
         n_eval += 1
         if feas and s < cur - TOL_DB:
             log(f"gain tuning step {k}: {cur:.2f} -> {s:.2f} dB (box {delta:.3g})")
