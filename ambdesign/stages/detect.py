@@ -30,7 +30,7 @@ from ..bench.spindle import INPUT_NAMES, OUTPUT_NAMES, build_spindle
 from ..detect import bank as bk
 from ..detect import report as rp
 from ..detect.estimator import EstimatorUnavailable
-from ..errors import GateError
+from ..errors import GateError, RecipeError
 from ..gates import GateBook
 from ..figures import detect as figs
 from ..recipe import BenchPlant, FEPlant
@@ -58,7 +58,7 @@ def run(ctx: StageContext) -> Path:
     try:
         bank = bk.design_bank(A, B, C, inp.dt, spec)
     except EstimatorUnavailable as exc:
-        raise GateError(_no_virtual_uio(ctx, exc)) from exc
+        raise RecipeError(_no_virtual_uio(ctx, exc)) from exc
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise GateError(f"detect: the bank cannot be designed with these weights: {exc}; nothing written") from exc
     gates = _gate(bank)
