@@ -78,3 +78,18 @@ def test_choose_by_the_recipe_setting():
     assert (choose("auto", m0, None, DT, float("nan"), 0.0).rule) == "no_spin"
     with pytest.raises(DataError, match="mode_shift_fraction"):
         choose("auto", m0, None, DT, float("nan"), 500.0)
+
+
+def test_metrics_of_an_unmatched_mode_are_finite():
+    """A standstill mode whose cell holds no at-speed mode (NaN low/high) is counted, not written as
+    NaN: the artefact refuses NaN metrics, which refused the whole stabilise write (zoo s0-014)."""
+    import numpy as np
+
+    from ambdesign.stabilise.drift import Drift
+
+    d = Drift(0.05, "model_at_speed", 500.0, 1.0, np.array([1100.0, 2000.0]), np.array([1050.0, np.nan]),
+              np.array([1150.0, np.nan]))
+    m = d.metrics()
+    assert m["mode_shift_modes_hz"] == [1100.0] and m["mode_shift_low_hz"] == [1050.0]
+    assert m["mode_shift_high_hz"] == [1150.0] and m["mode_shift_unmatched_modes"] == 1
+    assert all(np.all(np.isfinite(v)) for v in m.values() if not isinstance(v, str))

@@ -87,9 +87,13 @@ class Drift:
         """The rule, the value it chose and what it was read from, for the artefact's metrics."""
         out = {"mode_shift_rule": self.rule, "mode_shift_fraction": float(self.fraction)}
         if self.rule == "model_at_speed":
+            # a standstill mode whose cell holds no at-speed mode has no drift to report (NaN in
+            # low/high): the metrics list the matched modes and count the others
+            hit = np.isfinite(self.low_hz) & np.isfinite(self.high_hz)
             out.update({"mode_shift_speed_hz": float(self.speed_hz), "mode_shift_speed_scale": float(self.scale),
-                        "mode_shift_modes_hz": self.modes_hz.tolist(),
-                        "mode_shift_low_hz": self.low_hz.tolist(), "mode_shift_high_hz": self.high_hz.tolist()})
+                        "mode_shift_modes_hz": self.modes_hz[hit].tolist(),
+                        "mode_shift_low_hz": self.low_hz[hit].tolist(), "mode_shift_high_hz": self.high_hz[hit].tolist(),
+                        "mode_shift_unmatched_modes": int(np.sum(~hit))})
         return out
 
 
