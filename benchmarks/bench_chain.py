@@ -107,6 +107,15 @@ def _spawn(code: Path, args: list[str]) -> dict:
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
+def _zoo_recipe(code: Path, seed: int, out: Path) -> Path:
+    """Zoo spindle 0 of ``seed`` written by the code in ``code`` (its recipe schema)."""
+    env = dict(os.environ, **PINNED, PYTHONPATH=str(code))
+    p = subprocess.run([sys.executable, "-c", "import sys; from ambdesign.zoo import zoo_command; "
+                        f"print(zoo_command(1, {int(seed)}, sys.argv[1])[0])", str(out)],
+                       env=env, cwd=str(code), check=True, capture_output=True, text=True)
+    return Path(p.stdout.strip().splitlines()[-1])
+
+
 def chain(code: Path, recipe: Path, out: Path, zoo_seed: int | None = None) -> dict:
     """One chain in a fresh process on the code in ``code``, after an untimed plant run (the numba
     cache); the zoo chain's first stage is the commissioning."""
@@ -216,17 +225,16 @@ def main(argv=None) -> int:
     if a.baseline_rev:
         codes["before"] = _git_archive(a.baseline_rev, scratch / f"code_{a.baseline_rev}")
         res["baseline_rev"] = a.baseline_rev
-    zoo_recipe = None
-    if not a.no_zoo:
-        sys.path.insert(0, str(ROOT))
-        from ambdesign.zoo import zoo_command
-
-        zoo_recipe = Path(zoo_command(1, a.zoo_seed, scratch / "zoo")[0])
-        res["zoo_spindle"] = str(zoo_recipe)
     res["chains"] = {}
+    recipe = a.recipe.resolve()
     for label, code in codes.items():
-        res["chains"][label] = {"default": chain(code, a.recipe.resolve(), scratch / f"{label}_default")}
-        if zoo_recipe is not None:
+        # each code runs its own copy of the recipe and its own zoo spindle: the recipe keys of
+        # one commit need not be valid for another (new keys are refused as unknown)
+        own = code / recipe.relative_to(ROOT) if recipe.is_relative_to(ROOT) else recipe
+        res["chains"][label] = {"default": chain(code, own if own.is_file() else recipe, scratch / f"{label}_default")}
+        if not a.no_zoo:
+            zoo_recipe = _zoo_recipe(code, a.zoo_seed, scratch / f"zoo_{label}")
+            res.setdefault("zoo_spindle", str(zoo_recipe))
             res["chains"][label]["zoo"] = chain(code, zoo_recipe, scratch / f"{label}_zoo", a.zoo_seed)
     after = res["chains"]["after"]["default"]
     if "stages" not in after:

@@ -184,6 +184,12 @@ def test_line_metrics_against_a_known_tone():
     assert m["iafc.housing_sync_reduction_db"] == pytest.approx(40.0, abs=0.05)
     assert m["iafc.housing_reduction_db"] == pytest.approx(40.0, abs=0.3)
     assert s["housing_psd_f"].max() <= 2.5 * f0 and "iafc_acc_psd" in s
+    # a diverged run (clipped at 1e30: a PSD of 0 once its mean is removed) is not applicable, not
+    # a division by zero; the other runs keep their figures
+    acc["pseudo_gradient"] = np.full((n, 2), 1e30)
+    m2, s2 = housing_vibration(acc, angle, slice(n // 2, n), DT, f0, diverged={"pseudo_gradient"})
+    assert m2["pseudo_gradient.housing_reduction_db"] is None and m2["pseudo_gradient.housing_psd_1x"] is None
+    assert m2["iafc.housing_reduction_db"] == m["iafc.housing_reduction_db"] and "pseudo_gradient_acc_psd" not in s2
 
 
 def test_fe_rotor_has_no_housing_and_reports_not_applicable():

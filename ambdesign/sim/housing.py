@@ -12,7 +12,7 @@ from ..afc.sim import synchronous
 
 
 def housing_vibration(acc: dict[str, np.ndarray], angle: np.ndarray, hold: slice, dt: float, speed_hz: float,
-                      reference: str = "lqgi") -> tuple[dict, dict]:
+                      reference: str = "lqgi", diverged=()) -> tuple[dict, dict]:
     """The accelerometer's line at 1x per run and its reduction against ``reference``.
 
     Parameters
@@ -29,6 +29,9 @@ def housing_vibration(acc: dict[str, np.ndarray], angle: np.ndarray, hold: slice
         The spin speed of the hold (Hz): the 1x line.
     reference : str
         The run the reductions are taken against (LQGi alone).
+    diverged : collection of str
+        Runs that diverged (an unstable comparison law: their signals are clipped at 1e30, whose
+        PSD after the mean is removed is 0): their housing metrics are not applicable (None).
 
     Returns
     -------
@@ -45,6 +48,9 @@ def housing_vibration(acc: dict[str, np.ndarray], angle: np.ndarray, hold: slice
     metrics, series = {}, {}
     nper = min(16384, hold.stop - hold.start)
     amp, line = {}, {}
+    for k in diverged:
+        metrics.update({m: None for m in not_applicable([k]) if m.startswith(f"{k}.")})
+    acc = {k: a for k, a in acc.items() if k not in diverged}
     for k, a in acc.items():
         fw, pw = sig.welch(a[hold, 0], fs=1.0 / dt, nperseg=nper)
         j = int(np.argmin(np.abs(fw - speed_hz)))
@@ -55,7 +61,7 @@ def housing_vibration(acc: dict[str, np.ndarray], angle: np.ndarray, hold: slice
         metrics[f"{k}.housing_psd_1x"] = line[k]
         metrics[f"{k}.housing_sync_1x_ms2"] = amp[k]
     for k in acc:
-        if k != reference:
+        if k != reference and reference in acc:
             metrics[f"{k}.housing_reduction_db"] = float(10 * np.log10(line[reference] / line[k]))
             metrics[f"{k}.housing_sync_reduction_db"] = float(20 * np.log10(amp[reference] / amp[k]))
     return metrics, series

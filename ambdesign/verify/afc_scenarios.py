@@ -269,7 +269,8 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
     # housing vibration at 1x (Fig. 6.18 bottom), reported without a gate: the design's model predicts u and y, not
     # the bearing force k_i i + k_s q the housing feels, so there is no prediction to hold it to
     if has_housing:
-        hm, hs = housing.housing_vibration({k: o["plant.acc"] for k, o in runs.items()}, angle, hold, dt, f)
+        hm, hs = housing.housing_vibration({k: o["plant.acc"] for k, o in runs.items()}, angle, hold, dt, f,
+                                           diverged={k for k, o in runs.items() if o["diverged"]})
         series_h = hs | {f"{k}_acc": o["plant.acc"][::decimate] for k, o in runs.items()}
     else:
         hm, series_h = housing.not_applicable(runs), {}
