@@ -168,7 +168,11 @@ def test_h2_norm_on_the_stage(tmp_path, small_chain):
 
 
 @pytest.mark.slow  # a whole chain (60-150 s each): `make test-slow` and CI
-@pytest.mark.parametrize("name, short", [("ambs_broadband.yaml", True), ("ambs_variant_broadband.yaml", False)])
+# the bench variant's broadband recipe was withdrawn: after the variant's identification removed
+# the records' operating point (identify.detrend), its LQGi leaves the broadband DOBC unstable on
+# the truth plant at 500 Hz for a frozen alpha (spectral radius 1.0055) and the invert stage's gate
+# rightly withholds it; the DOBC weights by rule (issue 14) are what it needs
+@pytest.mark.parametrize("name, short", [("ambs_broadband.yaml", True)])
 def test_shipped_broadband_recipes_pass(tmp_path, name, short):
     """The shipped broadband recipes end to end (the bench one with the small chain's shorter
     experiments and search; the variant as shipped: with the shorter search its LQGi leaves the
