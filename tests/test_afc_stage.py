@@ -71,6 +71,7 @@ def test_afc_comparison_laws_against_the_gafc_lti(small_chain):
     assert m["error_weight_identity"] == 1
 
 
+@pytest.mark.slow  # a stage run on the small chain (10-20 s): `make test-slow` and CI
 def test_error_weight_changes_the_stage_prediction_as_remark4_says(tmp_path, small_chain):
     """afc.error_weight gains 2 (F_L = 2 I): by Remark 4 the GAFC's loop F_L G with Gamma Phi =
     G^H F_L^H is the unweighted one with mu x 4, so its chosen gain and mu_bar drop fourfold with

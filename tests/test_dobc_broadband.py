@@ -128,6 +128,7 @@ SCENARIOS = [
 ]
 
 
+@pytest.mark.slow  # a stage run on the small chain (10-20 s): `make test-slow` and CI
 def test_broadband_stage_and_verify(tmp_path, small_chain):
     """The broadband design on the small chain: corners by the rule (the band and the model's
     first flexible mode), written (its frozen-alpha gate held), a predicted reduction over the whole
@@ -155,6 +156,7 @@ def test_broadband_stage_and_verify(tmp_path, small_chain):
         assert sc["metrics"][f"reduction_db_{tag}"] > 10
 
 
+@pytest.mark.slow  # a stage run on the small chain (10-20 s): `make test-slow` and CI
 def test_h2_norm_on_the_stage(tmp_path, small_chain):
     """invert.dobc.norm: h2 designs both estimators by the Riccati route and reports their H2 cost."""
     out = tmp_path / "a"

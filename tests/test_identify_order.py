@@ -235,6 +235,7 @@ def test_nested_fits_equal_fit_arx_on_the_same_rows(arx3_data):
             np.testing.assert_allclose(x, r, rtol=1e-8, atol=1e-10)
 
 
+@pytest.mark.slow  # a stage run on the small chain (10-20 s): `make test-slow` and CI
 def test_stage_records_the_record_rule(stage_chain, tmp_path):
     """identify.detrend on the small chain's records: 'linear' records the operating point it
     removed (the mean of the PRBS command and output, what the LS line's mean is) and fits a
