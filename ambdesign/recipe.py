@@ -109,21 +109,24 @@ def _bool_ok(tp) -> bool:
     return False
 
 
+def _bare(tp):
+    """``tp`` without its ``Annotated`` metadata."""
+    return typing.get_args(tp)[0] if typing.get_origin(tp) is Annotated else tp
+
+
 def _bool_for_number(tp, v) -> bool:
     """Whether ``v`` (or an item of it) is a bool where ``tp`` expects a number.  Pydantic's lax
     mode takes ``true`` as 1 for int and float fields; a recipe that writes ``substeps: true`` means
     something else, so it is refused (strict mode would also refuse the YAML lists of tuple
     fields, hence this check instead)."""
+    tp = _bare(tp)
     o, a = typing.get_origin(tp), typing.get_args(tp)
-    if o is Annotated:
-        return _bool_for_number(a[0], v)
     if isinstance(v, bool):
         return not _bool_ok(tp)
     if not isinstance(v, (list, tuple)):
         return False
-    if o in (Union, types.UnionType):
-        seqs = [x for x in a if typing.get_origin(x) in (list, tuple)
-                or typing.get_origin(typing.get_args(x)[0] if typing.get_origin(x) is Annotated else x) in (list, tuple)]
+    if o in (Union, types.UnionType):  # refused only if every list-like member would read the bool as a number
+        seqs = [x for x in a if typing.get_origin(_bare(x)) in (list, tuple)]
         return bool(seqs) and all(_bool_for_number(x, v) for x in seqs)
     if o is list:
         return any(_bool_for_number(a[0], x) for x in v)

@@ -34,6 +34,22 @@ def write_recipe(path: Path, data: dict) -> Path:
 
 
 @pytest.fixture
+def kept(monkeypatch):
+    """Figures stay open after saving, so a test can read their texts and lines: a callable
+    returning the open figures."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plt.close("all")
+    monkeypatch.setattr(plt, "close", lambda *a, **k: None)
+    yield lambda: [plt.figure(n) for n in plt.get_fignums()]
+    monkeypatch.undo()
+    plt.close("all")
+
+
+@pytest.fixture
 def small_recipe(tmp_path) -> Path:
     return write_recipe(tmp_path / "small.yaml", SMALL)
 

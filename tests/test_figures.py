@@ -16,16 +16,6 @@ from ambdesign.figures import stabilise as fstab
 from ambdesign.figures import verify as fverify
 
 
-@pytest.fixture
-def kept(monkeypatch):
-    """Figures stay open after saving, so a test can read their texts and lines."""
-    plt.close("all")
-    monkeypatch.setattr(plt, "close", lambda *a, **k: None)
-    yield lambda: [plt.figure(n) for n in plt.get_fignums()]
-    monkeypatch.undo()
-    plt.close("all")
-
-
 def _texts(fig) -> list[str]:
     out = [t.get_text() for t in fig.texts]
     for ax in fig.axes:

@@ -23,16 +23,6 @@ from ambdesign.verify.afc_scenarios import trace_envelopes
 DT = 1e-4
 
 
-@pytest.fixture
-def kept(monkeypatch):
-    """Figures stay open after saving, so a test can read their texts."""
-    plt.close("all")
-    monkeypatch.setattr(plt, "close", lambda *a, **k: None)
-    yield lambda: [plt.figure(n) for n in plt.get_fignums()]
-    monkeypatch.undo()
-    plt.close("all")
-
-
 def _texts(fig) -> str:
     out = [t.get_text() for t in fig.texts]
     for ax in fig.axes:

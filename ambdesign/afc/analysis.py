@@ -227,9 +227,10 @@ def afc_poles(GF, K) -> np.ndarray:
     if Dk is not None and np.any(Dk):
         raise ValueError("use the forward (strictly proper) AFC form")
     ng = Ag.shape[0]
+    # x_g+ = Ag xg + Bg r, e = Cg xg + Dg r; x_k+ = Ak xk + Bk e, r = Ck xk
     Acl = np.block([[Ag, Bg @ Ck], [Bk @ Cg, Ak + Bk @ Dg @ Ck]])
     lam, V = np.linalg.eig(Acl)
-    W = np.linalg.inv(V).T
+    W = np.linalg.inv(V).T  # left eigenvectors (rows of V^-1)
     part = np.abs(V * W)
     sel = part[ng:].sum(axis=0) / np.maximum(part.sum(axis=0), 1e-300) > 0.5
     return lam[sel] if np.any(sel) else lam
@@ -260,21 +261,7 @@ def dominant_afc_pole(GF, K) -> float:
     K : StateSpace or (A, B, C) / (A, B, C, D) tuple
         The AFC in its forward (strictly proper) form, e.g. :func:`iafc_matrices`.
     """
-    Ag, Bg, Cg, Dg = _abcd(GF)
-    Ak, Bk, Ck, Dk = _abcd(K)
-    if Dk is not None and np.any(Dk):
-        raise ValueError("use the forward (strictly proper) AFC form")
-    ng = Ag.shape[0]
-    # x_g+ = Ag xg + Bg r, e = Cg xg + Dg r; x_k+ = Ak xk + Bk e, r = Ck xk
-    Acl = np.block([[Ag, Bg @ Ck], [Bk @ Cg, Ak + Bk @ Dg @ Ck]])
-    lam, V = np.linalg.eig(Acl)
-    W = np.linalg.inv(V).T  # left eigenvectors (rows of V^-1)
-    part = np.abs(V * W)
-    share = part[ng:].sum(axis=0) / np.maximum(part.sum(axis=0), 1e-300)
-    sel = share > 0.5
-    if not np.any(sel):
-        return float(np.max(np.abs(lam)))
-    return float(np.max(np.abs(lam[sel])))
+    return float(np.max(np.abs(afc_poles(GF, K))))
 
 
 def _abcd(sys):
