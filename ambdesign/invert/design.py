@@ -123,32 +123,6 @@ def dense_max(E: ct.StateSpace, n: int) -> float:
     return float(np.linalg.svd(freqresp(E, f[top], E.dt), compute_uv=False)[:, 0].max())
 
 
-def error_peak_sv(G: ct.StateSpace, F: ct.StateSpace, d: int, f_hz: np.ndarray, G_f: np.ndarray | None = None) -> np.ndarray:
-    """sigma_max of E = z^-d I - G F (5.38) at the frequencies ``f_hz`` (Hz): (F,) array (Fig. 6.9).
-
-    Evaluated as z^-d I - G(z) F(z), each factor by the LU evaluation of :func:`ambdesign.lti.freqresp`
-    (the series realisation of E has the states of G, of F and of the delay: up to nine times
-    the work per point); ``G_f``, G on ``f_hz``, is computed when not given (share it over filters)."""
-    f = np.asarray(f_hz, float)
-    Gz = freqresp(G, f, G.dt) if G_f is None else G_f
-    Ez = np.exp(-2j * np.pi * f * d * G.dt)[:, None, None] * np.eye(G.noutputs)[None] - Gz @ freqresp(F, f, G.dt)
-    return np.linalg.svd(Ez, compute_uv=False)[:, 0]
-
-
-def error_curves(G: ct.StateSpace, filters: dict, delays, cfg: int = 1, n_freq: int = 400) -> tuple[np.ndarray, dict]:
-    """sigma_max of E over ``n_freq`` log-spaced frequencies (1 Hz to 0.999 Nyquist) for every
-    delay with a filter of configuration ``cfg`` (G its plant), per method (Fig. 6.9).
-
-    Returns
-    -------
-    (f_hz, {"hinf" | "h2": [(d, (n_freq,) array)]})
-    """
-    f = np.geomspace(1.0, 0.5 / G.dt * 0.999, n_freq)
-    Gz = freqresp(G, f, G.dt)
-    return f, {meth: [(d, error_peak_sv(G, filters[(cfg, meth, d)], d, f, Gz)) for d in delays if (cfg, meth, d) in filters]
-               for meth in ("hinf", "h2")}
-
-
 @dataclass(frozen=True)
 class InversionOptions:
     """The settings of the inversion (the recipe's ``invert`` section, see ``InvertSpec``)."""
@@ -205,8 +179,9 @@ class InversionDesign:
                 f"(its ||E||_inf {row.get('h2_hinf', np.inf):.4f})")
 
 
-def _reference(opt: InversionOptions, cfg: int, d: int, dt: float):
-    """(M z^-d or None for M = 1, H-infinity eps, note when M z^-d is not causal)."""
+def reference_model(opt: InversionOptions, cfg: int, d: int, dt: float):
+    """The reference model M of eq. 5.37 for configuration ``cfg`` and delay ``d``: (M z^-d or None
+    for M = 1, H-infinity eps, note when M z^-d is not causal)."""
     if opt.reference == "highpass" and cfg == 2:
         return dc_blocker_ref(d, opt.highpass_corner_hz, dt), opt.hinf_eps_config2, None
     if opt.reference == "lowpass" and cfg == 1:
@@ -278,7 +253,7 @@ def design_inversions(plants: dict, delays, opt: InversionOptions, log=None) -> 
         G, Gs = (A, B, C, D), ct.ss(A, B, C, D, dt)
         on_circle = out.circle_zero[cfg] = unit_circle_zeros(Gs).size > 0
         for d in delays:
-            ref, eps, not_causal = _reference(opt, cfg, d, dt)
+            ref, eps, not_causal = reference_model(opt, cfg, d, dt)
             # the floor sees the DC blocker only (the lowpass M has M(1) = 1, as M = 1 has)
             circle = unit_circle_zero_floor(Gs, ref if opt.reference == "highpass" else None, d) if on_circle else 0.0
             if not_causal:

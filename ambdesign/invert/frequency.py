@@ -16,9 +16,9 @@ import control as ct
 import numpy as np
 
 from ..lti import freqresp
-from .design import InversionOptions, _reference
+from .design import InversionOptions, reference_model
 
-#: Points of the log-spaced frequency grid, 1 Hz to 0.999 Nyquist (as ``design.error_curves``).
+#: Points of the log-spaced frequency grid, 1 Hz to 0.999 Nyquist (the grid of Fig. 6.9).
 N_FREQ = 400
 
 
@@ -130,9 +130,9 @@ def config_errors(G: ct.StateSpace, filters: dict, delays, cfg: int, opt: Invers
     splits = {}
     for meth in ("hinf", "h2"):
         splits[meth] = [(d, split(error_response(G, filters[(cfg, meth, d)], d, f,
-                                                 _reference(opt, cfg, d, G.dt)[0] if meth == "hinf" else None, Gz)))
+                                                 reference_model(opt, cfg, d, G.dt)[0] if meth == "hinf" else None, Gz)))
                         for d in delays if (cfg, meth, d) in filters]
     hinf_ref = {"highpass": ("M z^-d", "M: DC blocker"), "lowpass": ("M z^-d", "M: zero-phase low-pass")}
-    with_ref = _reference(opt, cfg, max(delays), G.dt)[0] is not None
+    with_ref = reference_model(opt, cfg, max(delays), G.dt)[0] is not None
     refs = {"hinf": hinf_ref.get(opt.reference, ("z^-d", "")) if with_ref else ("z^-d", ""), "h2": ("z^-d", "")}
     return ConfigErrors(f, splits, refs)
