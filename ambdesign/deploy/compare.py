@@ -215,17 +215,11 @@ def _gate(value, limit, op):
 
 
 def gates_step_force(env, sc, log):
-    dt = env.dt
-    n = len(log.y)
-    k0 = int(round(sc.step_at_s / dt))
-    dev = np.abs(log.y - log.y[:k0].mean(axis=0)).max(axis=1)
-    outside = np.nonzero(dev[k0:] > sc.settle_band_um)[0]
-    t_settle = (outside[-1] + 1) * dt if len(outside) else 0.0
-    tail = slice(n - int(round(0.3 / dt)), n)
-    return {"no_touchdown": _gate(log.gap.max(), env.sp.clearance_m * 1e6, "<"),
-            "max_command_v": _gate(np.abs(log.u).max(), env.u_lim, "<"),
-            "steady_error_um": _gate(np.abs(log.y[tail].mean(axis=0)).max(), sc.steady_error_um, "<"),
-            "settling_time_s": _gate(t_settle, sc.settling_time_max_s, "<")}
+    """verify's step-force gates (:func:`ambdesign.verify.scenarios.step_force_gates`) on the compiled run."""
+    from ..verify.scenarios import step_force_gates
+
+    g, _, _ = step_force_gates(sc, log.y, log.u, log.gap, env.dt, env.sp.clearance_m * 1e6, env.u_lim)
+    return {k: _gate(v.value, v.limit, v.op) for k, v in g.items()}
 
 
 def gates_liftoff(env, sc, log):
@@ -242,7 +236,7 @@ def gates_liftoff(env, sc, log):
 def gates_fault(env, sc, log, bank, f):
     """verify's fault gates from the compiled run; beta/alpha are the compiled bank's own
     (in-loop) decision, not the offline one."""
-    from ..verify.detect_scenarios import _lagged, _nrmse
+    from ..verify.detect_scenarios import _lagged, _nrmse, isolation_facts, isolation_gates
 
     dt = env.dt
     n = len(log.y)
@@ -252,16 +246,12 @@ def gates_fault(env, sc, log, bank, f):
     nr = _nrmse(log.status["f_hat"], _lagged(f, bank.delay), sl)
     alpha, beta = log.status["alpha"], log.status["beta"]
     arm = int(round(bank.dec.arm_s / dt))
-    fired = (alpha[max(k0, arm):] >= bank.dec.alarm_level).any(axis=0)
-    false_before = int((alpha[arm:k0] >= bank.dec.alarm_level).any(axis=1).sum())
-    delays = [(np.nonzero(beta[k0:, i] > 0)[0][0] * dt if (beta[k0:, i] > 0).any() else np.inf) for i in range(4)]
+    _, false_before, delays, isolation_ok = isolation_facts(alpha, beta, k0, arm, bank.dec.alarm_level, ch, dt)
     out = {"no_touchdown": _gate(log.gap.max(), env.sp.clearance_m * 1e6, "<")}
     if sc.gtdf_nrmse_max is not None:
         out["gtdf_nrmse"] = _gate(np.nanmax(nr[ch]), sc.gtdf_nrmse_max, "<")
     if sc.isolation:
-        out["isolation"] = _gate(float(all(bool(fired[i]) == (i in ch) for i in range(4))), 1.0, ">=")
-        out["false_alarms_before_onset"] = _gate(false_before, 0.0, "<=")
-        out["detection_delay_s"] = _gate(max(delays[i] for i in ch), sc.detection_delay_max_s, "<")
+        out.update({k: _gate(v.value, v.limit, v.op) for k, v in isolation_gates(sc, false_before, delays, isolation_ok, ch).items()})
     return out
 
 

@@ -94,6 +94,53 @@ def direct_comparison(sc, worst_gtdf: float, worst_direct: float, direct_ok: boo
     return gates, metrics
 
 
+def isolation_facts(alpha: np.ndarray, beta: np.ndarray, k0: int, arm: int, alarm_level: float, ch: list[int],
+                    dt: float) -> tuple[np.ndarray, int, list[float], bool]:
+    """What the decision logic (eqs. 4.21-4.23) did in one fault run (also applied by ``amb deploy``
+    to the compiled bank's in-loop decision).
+
+    Parameters
+    ----------
+    alpha, beta : ndarray, shape (n, 4)
+        Activation and binary decision per detector and sample.
+    k0, arm : int
+        Fault-onset sample and the sample from which the decision is armed.
+    alarm_level : float
+        Activation at which a detector fires.
+    ch : list of int
+        Faulty channels (0-based).
+    dt : float
+        Sample time (s).
+
+    Returns
+    -------
+    fired_after : ndarray of bool, shape (4,)
+        Which detectors fired after the onset (and after arming).
+    false_before : int
+        Samples between arming and onset where any detector fired.
+    delays : list of float
+        Per detector, time from onset to its first positive decision (s; inf: never).
+    isolation_ok : bool
+        The faulty channels fired and no other did.
+    """
+    fired_after = (alpha[max(k0, arm):] >= alarm_level).any(axis=0)
+    false_before = int((alpha[arm:k0] >= alarm_level).any(axis=1).sum())
+    delays = []
+    for i in range(4):
+        hit = np.nonzero(beta[k0:, i] > 0)[0]
+        delays.append(hit[0] * dt if len(hit) else np.inf)
+    isolation_ok = all(bool(fired_after[i]) == (i in ch) for i in range(4))
+    return fired_after, false_before, delays, isolation_ok
+
+
+def isolation_gates(sc, false_before: int, delays: list[float], isolation_ok: bool, ch: list[int]) -> dict:
+    """The gates ``isolation``, ``false_alarms_before_onset`` and ``detection_delay_s`` (the worst
+    faulty channel's delay against ``sc.detection_delay_max_s``) from :func:`isolation_facts`."""
+    return {"isolation": Gate(float(isolation_ok), 1.0, ">="),
+            "false_alarms_before_onset": Gate(float(false_before), 0.0, "<=", "samples"),
+            "detection_delay_s": Gate(float(max(delays[i] for i in ch)), sc.detection_delay_max_s, "<", "s")}
+
+
 def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um: float, clearance_um: float | None,
           decimate: int = 10) -> ScenarioResult:
     """``plant`` is the bench Spindle (sc.plant = truth) or the identified (A, B, C, D) (model)."""
@@ -126,13 +173,7 @@ def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um
     res = apply(bank.res, inp)
     norms, beta, alpha = decisions(res, bank.sizes, bank.eps, bank.window, dt, bank.norm_window)
     arm = int(round(bank.dec.arm_s / dt))
-    fired_after = (alpha[max(k0, arm):] >= bank.dec.alarm_level).any(axis=0)
-    false_before = int((alpha[arm:k0] >= bank.dec.alarm_level).any(axis=1).sum())
-    delays = []
-    for i in range(4):
-        hit = np.nonzero(beta[k0:, i] > 0)[0]
-        delays.append(hit[0] * dt if len(hit) else np.inf)
-    isolation_ok = all(bool(fired_after[i]) == (i in ch) for i in range(4))
+    fired_after, false_before, delays, isolation_ok = isolation_facts(alpha, beta, k0, arm, bank.dec.alarm_level, ch, dt)
 
     gates = {}
     worst_g = float(np.nanmax(nr_gtdf[ch]))
@@ -146,9 +187,7 @@ def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um
     if sc.direct_uio_expected != "any":
         gates[f"direct_uio_{sc.direct_uio_expected}"] = Gate(float(direct_ok == (sc.direct_uio_expected == "exists")), 1.0, ">=")
     if sc.isolation:
-        gates["isolation"] = Gate(float(isolation_ok), 1.0, ">=")
-        gates["false_alarms_before_onset"] = Gate(float(false_before), 0.0, "<=", "samples")
-        gates["detection_delay_s"] = Gate(float(max(delays[i] for i in ch)), sc.detection_delay_max_s, "<", "s")
+        gates.update(isolation_gates(sc, false_before, delays, isolation_ok, ch))
     if clearance_um is not None:
         gates["no_touchdown"] = Gate(float(log.gap.max()), clearance_um, "<", "um")
     metrics = {"direct_uio_exists": int(direct_ok), "false_alarm_samples_before_onset": false_before, **cmp_metrics}

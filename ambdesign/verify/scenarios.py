@@ -180,6 +180,48 @@ def handover_transient(y: np.ndarray, start: int, length: int) -> float:
     return float(np.abs(y[start:start + length] - y[start]).max())
 
 
+def step_force_gates(sc: StepForceScenario, y: np.ndarray, u: np.ndarray, gap: np.ndarray, dt: float,
+                     clearance_um: float, u_lim: float) -> tuple[dict, np.ndarray, float]:
+    """The step-force gates of one run (also applied by ``amb deploy`` to the compiled controller's run).
+
+    Parameters
+    ----------
+    sc : StepForceScenario
+    y, u : ndarray, shape (n, 4)
+        Measured displacement (um) and amplifier command (V) per sample.
+    gap : ndarray, shape (n,)
+        Largest radial excursion at the touchdown bearings (um).
+    dt : float
+        Sample time (s).
+    clearance_um, u_lim : float
+        Touchdown clearance (um) and amplifier command limit (V).
+
+    Returns
+    -------
+    gates : dict of Gate
+        ``no_touchdown``, ``max_command_v``, ``steady_error_um`` (largest axis mean over the last
+        0.3 s), ``settling_time_s`` (last exit from the band ``settle_band_um`` around the
+        pre-step mean, after the step).
+    dev : ndarray, shape (n,)
+        Largest axis deviation from the pre-step mean (um).
+    t_settle : float
+        Settling time (s).
+    """
+    n = len(y)
+    k0 = int(round(sc.step_at_s / dt))
+    dev = np.abs(y - y[:k0].mean(axis=0)).max(axis=1)
+    outside = np.nonzero(dev[k0:] > sc.settle_band_um)[0]
+    t_settle = (outside[-1] + 1) * dt if len(outside) else 0.0
+    tail = slice(n - int(round(0.3 / dt)), n)
+    gates = {
+        "no_touchdown": Gate(float(gap.max()), clearance_um, "<", "um"),
+        "max_command_v": Gate(float(np.abs(u).max()), u_lim, "<", "V"),
+        "steady_error_um": Gate(float(np.abs(y[tail].mean(axis=0)).max()), sc.steady_error_um, "<", "um"),
+        "settling_time_s": Gate(t_settle, sc.settling_time_max_s, "<", "s"),
+    }
+    return gates, dev, t_settle
+
+
 def step_force(sc: StepForceScenario, sp: Spindle, K: ct.StateSpace, dt: float, substeps: int, noise_std_um: float,
                u_lim: float, model=None, decimate: int = 10) -> ScenarioResult:
     """Levitated with the LQGi (gravity, noise), a step force of ``force_n`` along one actuator
@@ -192,17 +234,7 @@ def step_force(sc: StepForceScenario, sp: Spindle, K: ct.StateSpace, dt: float, 
     fe = np.zeros((n, 4))
     fe[k0:, sc.axis - 1] = sc.force_n
     rec = ex.truth_loop(sp, K, dt, substeps, n, f_ext=fe, noise_std_um=noise_std_um, seed=sc.seed, x0=x0)
-    dev = np.abs(rec.y - rec.y[:k0].mean(axis=0)).max(axis=1)
-    outside = np.nonzero(dev[k0:] > sc.settle_band_um)[0]
-    t_settle = (outside[-1] + 1) * dt if len(outside) else 0.0
-    tail = slice(n - int(round(0.3 / dt)), n)
-    clearance_um = sp.clearance_m * 1e6
-    gates = {
-        "no_touchdown": Gate(float(rec.gap.max()), clearance_um, "<", "um"),
-        "max_command_v": Gate(float(np.abs(rec.u).max()), u_lim, "<", "V"),
-        "steady_error_um": Gate(float(np.abs(rec.y[tail].mean(axis=0)).max()), sc.steady_error_um, "<", "um"),
-        "settling_time_s": Gate(t_settle, sc.settling_time_max_s, "<", "s"),
-    }
+    gates, dev, t_settle = step_force_gates(sc, rec.y, rec.u, rec.gap, dt, sp.clearance_m * 1e6, u_lim)
     metrics = {"settling_time_s": t_settle, "peak_deviation_um": float(dev[k0:].max()),
                "steady_error_um": gates["steady_error_um"].value}
     if model is not None:
