@@ -148,7 +148,9 @@ def test_virtual_uio_lag_must_fit_the_bank_lag(mp):
 
 
 def test_plant_files_are_current(tmp_path):
-    """recipes/examples/minphase_*.npz are what tests/minphase_plant.py writes."""
+    """recipes/examples/minphase_*.npz are what tests/minphase_plant.py writes (to 1e-13 relative:
+    the script's matrix exponential and products round differently on another CPU's BLAS kernels,
+    measured 4e-16 between two machines; a changed script changes them by far more)."""
     from pathlib import Path
 
     from minphase_plant import write_files
@@ -159,7 +161,7 @@ def test_plant_files_are_current(tmp_path):
         a, b = np.load(tmp_path / name), np.load(shipped / name)
         assert sorted(a.files) == sorted(b.files)
         for k in a.files:
-            np.testing.assert_array_equal(a[k], b[k])
+            np.testing.assert_allclose(a[k], b[k], rtol=1e-13, atol=0)
 
 
 @pytest.mark.slow  # the whole chain of recipes/minphase_file.yaml (~40 s CPU): `make test-slow` and CI
