@@ -34,9 +34,13 @@ def test_metric_table_sees_every_change(stage_chain, tmp_path, capsys):
     text = capsys.readouterr().out
     assert "changed  stabilise.sensitivity_peak_db" in text and "new      stabilise.brand_new" in text
     ref = json.loads(table.read_text())
+    assert ref["environment"]["numpy"] == __import__("numpy").__version__  # where the table was written
     ref["explained"] = {"stabilise.sensitivity_peak_db": "test", "stabilise.brand_new": "test"}
+    ref["environment"]["scipy"] = "0.0-elsewhere"  # a table written on another numerical environment
     table.write_text(json.dumps(ref))
-    assert mt.main(["check", str(d), str(table)]) == 0
+    capsys.readouterr()
+    assert mt.main(["check", str(d), str(table)]) == 0  # said, but the metrics decide
+    assert '"scipy": "0.0-elsewhere -> ' in capsys.readouterr().out
     (d / "identify.h5").unlink()
     assert mt.main(["check", str(d), str(table)]) == 1
     assert "missing  identify." in capsys.readouterr().out

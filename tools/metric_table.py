@@ -8,6 +8,13 @@ compared against a stored table (the refactoring guard of issue 12: results must
 absolute floor of 1e-12 for values near zero), is missing or is new; 0 when all agree.  Each
 entry of the table's ``explained`` map (``"stage.metric": "why"``) is reported, not failed.
 
+``write`` also stores the numerical environment (Python, the numerical packages' versions, the
+CPU model and its vector extensions); ``check`` prints where the environment differs from the
+stored one, because the chain amplifies rounding: another LAPACK build or CPU moves results by
+up to ~1e-3 relative (measured 2026-12-23: 34 of 603 bench metrics beyond 1e-6, the largest the
+sweep's median error, 0.0143 -> 0.0144 dB).  A differing environment is said, never excused: the
+check still fails, and the table is rebased (``write --why``) on the environment CI runs on.
+
 A metric an artefact records as not applicable (issue 16) is collected as NaN and stored as JSON
 ``null``; NaN (or null) equals NaN, and differs from any number.
 """
@@ -65,6 +72,32 @@ def _flat(v):
     return [v]
 
 
+PACKAGES = ("numpy", "scipy", "control", "slycot", "numba", "llvmlite", "cvxpy", "clarabel", "h5py")
+
+
+def environment() -> dict:
+    """The numerical environment: Python, the packages of :data:`PACKAGES` and the CPU (model
+    and the vector extensions that select BLAS kernels)."""
+    import importlib.metadata as md
+    import platform
+
+    env = {"python": platform.python_version(), "machine": platform.machine()}
+    for p in PACKAGES:
+        try:
+            env[p] = md.version(p)
+        except md.PackageNotFoundError:
+            env[p] = None
+    try:
+        info = Path("/proc/cpuinfo").read_text().split("\n\n")[0]
+        fields = dict(line.split(":", 1) for line in info.splitlines() if ":" in line)
+        env["cpu"] = fields.get("model name\t", "").strip()
+        flags = set(fields.get("flags\t\t", "").split())
+        env["cpu_vector"] = sorted(f for f in flags if f.startswith(("avx", "fma", "sse4")))
+    except OSError:
+        env["cpu"] = platform.processor()
+    return env
+
+
 def differs(a, b, rtol: float) -> bool:
     fa, fb = _flat(a), _flat(b)
     if len(fa) != len(fb):
@@ -105,12 +138,19 @@ def main(argv=None) -> int:
         changed = sum(1 for k in set(was) | set(now) if k not in now or k not in was or differs(was[k], now[k], a.rtol))
         history = old.get("rebased", []) + ([{"why": a.why, "metrics_changed": changed}] if old else [])
         a.table.write_text(json.dumps({"metrics": {k: _json(v) for k, v in now.items()},
-                                       "explained": old.get("explained", {}), "rebased": history},
+                                       "explained": old.get("explained", {}), "rebased": history,
+                                       "environment": environment()},
                                       indent=1, sort_keys=True, allow_nan=False))
         print(f"{a.table}: {len(now)} metrics")
         return 0
     ref = json.loads(a.table.read_text())
     want, explained = ref["metrics"], ref.get("explained", {})
+    here, stored = environment(), ref.get("environment")
+    if stored is None:
+        print(f"{a.table}: no environment stored (written before 2026-12-23); here: {json.dumps(here)}")
+    elif stored != here:
+        diff = {k: f"{stored.get(k)} -> {here.get(k)}" for k in sorted(set(stored) | set(here)) if stored.get(k) != here.get(k)}
+        print(f"{a.table}: the numerical environment differs from the stored one (rounding moves results): {json.dumps(diff)}")
     bad = []
     for k in sorted(set(want) | set(now)):
         if k not in now:
