@@ -41,6 +41,9 @@ def test_metric_table_sees_every_change(stage_chain, tmp_path, capsys):
     capsys.readouterr()
     assert mt.main(["check", str(d), str(table)]) == 0  # said, but the metrics decide
     assert '"scipy": "0.0-elsewhere -> ' in capsys.readouterr().out
+    assert mt.main(["write", str(d), str(table), "--why", "test rebase"]) == 0
+    ref = json.loads(table.read_text())  # the explanations are history now, and excuse nothing later
+    assert ref["explained"] == {} and ref["rebased"][-1]["explained_before"]["stabilise.brand_new"] == "test"
     (d / "identify.h5").unlink()
     assert mt.main(["check", str(d), str(table)]) == 1
     assert "missing  identify." in capsys.readouterr().out

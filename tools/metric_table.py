@@ -2,6 +2,8 @@
 compared against a stored table (the refactoring guard of issue 12: results must not change).
 
     python tools/metric_table.py write DIR TABLE.json [--why "a deliberate design change, and why"]
+        (the table's ``explained`` entries move into its ``rebased`` history: a rebased table
+        excuses no later difference)
     python tools/metric_table.py check DIR TABLE.json [--rtol 1e-6]
 
 ``check`` exits 1 and lists every metric that differs beyond ``rtol`` (relative, with an
@@ -136,9 +138,12 @@ def main(argv=None) -> int:
             return 2
         was = old.get("metrics", {})
         changed = sum(1 for k in set(was) | set(now) if k not in now or k not in was or differs(was[k], now[k], a.rtol))
-        history = old.get("rebased", []) + ([{"why": a.why, "metrics_changed": changed}] if old else [])
+        # the explanations were for differences from the old results: the new ones are the
+        # reference now, so they move into the history and excuse no future difference
+        rebase = {"why": a.why, "metrics_changed": changed, "explained_before": old.get("explained", {})}
+        history = old.get("rebased", []) + ([rebase] if old else [])
         a.table.write_text(json.dumps({"metrics": {k: _json(v) for k, v in now.items()},
-                                       "explained": old.get("explained", {}), "rebased": history,
+                                       "explained": {}, "rebased": history,
                                        "environment": environment()},
                                       indent=1, sort_keys=True, allow_nan=False))
         print(f"{a.table}: {len(now)} metrics")
