@@ -906,10 +906,32 @@ class DOBCSpec(Strict):
         "Blending factors alpha (0..1) tried between the robust and the nominal design.", [0.25, 0.5, 0.75])
     band_hz: tuple[Pos, Pos] = _D("Band (low, high) in Hz where the DOBC metrics are taken; high below Nyquist.",
                                   (10.0, 100.0))
+    weights: Literal["fixed", "auto"] = _D(
+        "fixed: the estimator weights as set here (tones: peak, fu_hz and a second-order W_u; broadband: peak and "
+        "highpass_order); auto (issue 14): the stage picks the strongest of the auto_* family whose frozen-alpha "
+        "gate passes on the identified model, the model at speed and the FRD-residual uncertainty set "
+        "(ambdesign/invert/weights.py; invert.h5 dobc_weights_*).", "fixed")
+    auto_peaks: list[Pos] = _D(
+        "weights auto: the peak (tones) or in-band level of m(z) (broadband) tried, from the largest down.",
+        [160.0, 80.0, 40.0, 20.0, 10.0, 5.0])
+    auto_wu_orders: list[Annotated[int, Field(ge=1, le=4)]] = _D(
+        "weights auto, tones: orders of W_u tried for each peak, the lowest (least penalising) first.", [1, 2])
+    auto_fu_fractions: list[Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]] = _D(
+        "weights auto, tones: corners of W_u tried, as fractions of the first flexible mode of the model and the "
+        "model at speed (the lower), the highest first.", [0.25, 0.125, 0.0625])
+    auto_highpass_orders: list[Annotated[int, Field(ge=1, le=6)]] = _D(
+        "weights auto, broadband: orders of the shelf w(z) tried for each level, the lowest first.", [2, 4, 6])
 
     @model_validator(mode="after")
     def _band_order(self):
         _band("invert.dobc.band_hz", *self.band_hz)
+        return self
+
+    @model_validator(mode="after")
+    def _auto_family(self):
+        for k in ("auto_peaks", "auto_wu_orders", "auto_fu_fractions", "auto_highpass_orders"):
+            if self.weights == "auto" and not getattr(self, k):
+                raise ValueError(f"invert.dobc.{k}: weights auto needs at least one value to try (got [])")
         return self
 
 

@@ -46,15 +46,17 @@ from ..detect.estimator import reduce_stable
 from ..numerics import gamma_iteration, is_schur
 
 
-def weights(tones_hz, peak: float, zeta: float, wu: float, fu_hz: float, ratio: float, dt: float):
-    """The ``tones`` weights: W = sum of resonant peaks of height ``peak`` and damping ``zeta`` at
-    ``tones_hz`` (Hz), W_u = wu ((s/w_u + 1) / (s/(sqrt(ratio) w_u) + 1))^2 at w_u = 2 pi fu_hz;
-    both by Tustin at the sample time dt (s)."""
+def weights(tones_hz, peak: float, zeta: float, wu: float, fu_hz: float, ratio: float, dt: float, order: int = 2):
+    """The ``tones`` weights of eq. 4.9/4.13: W = sum of resonant peaks of height ``peak`` and
+    damping ``zeta`` at ``tones_hz`` (Hz), W_u = wu ((s/w_u + 1) / (s/(ratio^(1/k) w_u) + 1))^k at
+    w_u = 2 pi fu_hz (k = ``order``: the high/low gain ratio is ``ratio`` for every order; k = 2
+    is the recipe's fixed W_u); both by Tustin at the sample time dt (s)."""
     s = ct.tf("s")
     Wc = sum(peak * 2 * zeta * (2 * np.pi * f) * s / (s ** 2 + 2 * zeta * (2 * np.pi * f) * s + (2 * np.pi * f) ** 2)
              for f in tones_hz)
     W = ct.c2d(ct.ss(Wc), dt, "tustin")
-    Wu = ct.c2d(ct.ss(wu * ((s / (2 * np.pi * fu_hz) + 1) / (s / (2 * np.pi * fu_hz * np.sqrt(ratio)) + 1)) ** 2), dt, "tustin")
+    r = np.sqrt(ratio) if order == 2 else ratio ** (1.0 / order)  # sqrt: bit for bit the fixed W_u
+    Wu = ct.c2d(ct.ss(wu * ((s / (2 * np.pi * fu_hz) + 1) / (s / (2 * np.pi * fu_hz * r) + 1)) ** order), dt, "tustin")
     return W, Wu
 
 

@@ -30,6 +30,7 @@ from ..artefacts import (DetectArtefact, IdentifyArtefact, InvertArtefact, Plant
                          metric_or_na, truth_label)
 from ..figures import invert as fig
 from ..invert import dobc as db
+from ..invert import weights as wt
 from ..invert.design import TABLE_COLUMNS, InversionOptions, design_inversions
 from ..invert.frequency import config_errors
 from ..gates import GateBook
@@ -55,10 +56,16 @@ class DOBCResult:
     seconds: float
     rule: db.BroadbandRule | None = None  # the broadband weights' corners (None: tones)
     prediction: db.DisturbanceMap | None = None  # eq. 4.17 on the model, for a written DOBC
+    choice: wt.WeightChoice | None = None  # invert.dobc.weights auto: the rule's outcome
+    refused: str = ""  # why the DOBC was not designed (a failed synthesis, no weights passing the rule)
 
     @property
     def failed(self) -> dict:
         return {k: v for k, v in self.worst.items() if v >= 1}
+
+    @property
+    def withheld(self) -> bool:
+        return bool(self.refused) or bool(self.failed)
 
 
 def _read_inputs(ctx: StageContext) -> Inputs:
@@ -96,6 +103,14 @@ def run(ctx: StageContext) -> Path:
                           f"invert: F_R for d = {d} is unstable; nothing written")
     _figures(ctx, design, inp.stab, spec.delays)
     dobc = _dobc(ctx, inp)
+    if dobc.choice is not None:
+        gates.report("dobc_weights_found", int(dobc.choice.chosen is not None), ">=", 1, "settings",
+                     f"invert.dobc.weights auto: a weight setting of the {len(dobc.choice.trials)} tried passes the "
+                     "frozen-alpha gate on the model, the model at speed and the FRD-residual uncertainty set (a failure "
+                     "withholds the DOBC)")
+    if dobc.refused and (dobc.choice is None or dobc.choice.chosen is not None):
+        gates.report("dobc_synthesis", 0, ">=", 1, "designs", "the DOBC estimator synthesis succeeded (a failure "
+                     "withholds the DOBC)")
     for plant, rho in dobc.worst.items():  # the DOBC's own gate: a failure withholds it, F_R is still written
         gates.report(f"dobc_frozen_alpha_{plant}", rho, "<", 1.0, "1/sample",
                      f"DOBC safety gate: worst spectral radius of LQGi + DOBC with {plant} over {dobc.n_alphas} frozen "
@@ -110,28 +125,66 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
     recorded one) and (labelled truth check) the high-order plant at standstill and at the largest
     speed; otherwise the DOBC is not written (the inversion filters,
     independent of it, still are) and ``dobc_available`` = 0 says why.  A written DOBC comes with
-    its predicted disturbance map (eq. 4.17 on the identified model)."""
+    its predicted disturbance map (eq. 4.17 on the identified model).
+
+    With ``invert.dobc.weights: auto`` the weights come from the rule of
+    :mod:`ambdesign.invert.weights` (rig-visible data only: the model, the model at speed, the FRD
+    residual); when no setting passes it, or the recipe's estimator cannot be synthesised
+    (``ValueError``: no admissible gamma, an unstable H2 estimator), the DOBC is withheld with the
+    reason, as for a failed safety gate (the stage exits 0 with the inversion filters written; the
+    dobc scenarios of verify then fail, exit 1)."""
     spec = ctx.recipe.invert.dobc
     m = inp.ident.model
     A, B, C, dt = m.A, m.B, m.C, m.dt
     K = inp.stab.lqgi.to_control()
-    W, Wu, rule = db.dobc_weights(spec, A, dt)
+    alphas = db.frozen_alphas(spec.alpha_grid)
+    plants = _dobc_plants(inp)
+    residuals = [R.to_control() for R in inp.det.residual.values()]
+    synth = {"q0": lambda W, Wu: db.design_q0(A, B, C, inp.stab.lqgi_gains["L0"], dt, W, Wu, spec.rho,
+                                              spec.reduce_tolerance, spec.norm),
+             "bank": lambda W, Wu: db.design_bank(A, B, C, dt, residuals, W, Wu, spec.rho, spec.reduce_tolerance, spec.norm)}
+    t0 = time.perf_counter()
+    choice, pre = None, {}
+    if spec.weights == "auto":  # issue 14: the strongest setting passing the frozen-alpha gate on rig-visible data
+        rig = {k: plants[k] for k in ("model", "model_at_speed") if k in plants}
+        frd = (inp.ident.frd["freq_hz"], inp.ident.frd["P_re"] + 1j * inp.ident.frd["P_im"])
+        choice = wt.choose(spec, rig, K, frd, dt, synth[spec.estimator], alphas, log=ctx.log)
+        if choice.chosen is None:
+            why = (f"invert.dobc.weights auto: none of the {len(choice.trials)} weight settings passes the frozen-alpha "
+                   "gate on the model, the model at speed and the FRD-residual uncertainty set (first refusal: "
+                   f"{choice.trials[0].candidate.label()}: {choice.trials[0].reason}; last: "
+                   f"{choice.trials[-1].candidate.label()}: {choice.trials[-1].reason}); add weaker settings to "
+                   "invert.dobc.auto_peaks / auto_fu_fractions, or improve the LQGi's robustness (stabilise)")
+            ctx.log(f"WARNING {why}; the DOBC is not written")
+            return DOBCResult({}, {}, {}, len(alphas), A.shape[0], time.perf_counter() - t0, choice=choice, refused=why)
+        W, Wu, rule = choice.weights
+        pre[spec.estimator] = choice.design
+        ctx.log(f"dobc weights by rule: {choice.chosen.label()} (the strongest of {len(choice.trials)} tried)")
+    else:
+        W, Wu, rule = db.dobc_weights(spec, A, dt)
     if rule is not None:
         ctx.log(f"dobc broadband weights: m(z) order {rule.lowpass_order} corner {rule.lowpass_corner_hz:.1f} Hz, w(z) order "
                 f"{rule.highpass_order} from {rule.highpass_start_hz:.1f} to {rule.highpass_top_hz:.1f} Hz")
-    t0 = time.perf_counter()
-    designs = {"q0": db.design_q0(A, B, C, inp.stab.lqgi_gains["L0"], dt, W, Wu, spec.rho, spec.reduce_tolerance, spec.norm),
-               "bank": db.design_bank(A, B, C, dt, [R.to_control() for R in inp.det.residual.values()],
-                                      W, Wu, spec.rho, spec.reduce_tolerance, spec.norm)}
-    plants = _dobc_plants(inp)
+    designs, refused = {}, ""
+    for k in ("q0", "bank"):
+        try:
+            designs[k] = pre[k] if k in pre else synth[k](W, Wu)
+        except ValueError as exc:  # no admissible gamma, an unstable H2 estimator: the estimator is not designed
+            if k == spec.estimator:
+                refused = (f"invert.dobc: the {k} estimator synthesis failed ({exc}); change invert.dobc's weights "
+                           "(peak, fu_hz, wu) or norm, or the estimator")
+            ctx.log(f"WARNING invert.dobc: {k} estimator synthesis failed ({exc})")
     assessed = {k: db.assess(dd, A, B, C, dt, spec.tones_hz, spec.band_hz, plants, K) for k, dd in designs.items()}
     for k, a in assessed.items():
         ctx.log(f"dobc {k}: {spec.norm} cost {designs[k].gamma:.3f}, |1 - G_ii| at {spec.tones_hz} Hz "
                 f"{a.error_db_target_at_tones:.1f} dB (worst), nuisance {a.error_db_nuisance:.1f} dB in band; alpha = 1 loop rho "
                 + ", ".join(f"{p} {v:.6f}" for p, v in a.rho_alpha1.items()))
-    alphas = db.frozen_alphas(spec.alpha_grid)
+    if refused:
+        ctx.log(f"WARNING {refused}; the DOBC is not written (verify's dobc scenarios will refuse to run)")
+        return DOBCResult(designs, assessed, {}, len(alphas), A.shape[0], time.perf_counter() - t0, rule, choice=choice,
+                          refused=refused)
     res = DOBCResult(designs, assessed, db.worst_frozen_radius(plants, K, designs[spec.estimator], alphas), len(alphas),
-                     A.shape[0], 0.0, rule)
+                     A.shape[0], 0.0, rule, choice=choice)
     res.seconds = time.perf_counter() - t0
     if res.failed:  # the DOBC is an add-on: an unsafe one is not written, the inversion filters still are
         ctx.log(f"WARNING invert.dobc: the LQGi + DOBC ({spec.estimator}) loop is unstable for a frozen alpha with "
@@ -170,7 +223,7 @@ def _dobc_figures(ctx: StageContext, res: DOBCResult, spec):
 
 
 def _why(res: DOBCResult) -> str:
-    return ", ".join(f"{k} (spectral radius {v:.6f})" for k, v in res.failed.items())
+    return res.refused or ", ".join(f"{k} (spectral radius {v:.6f})" for k, v in res.failed.items())
 
 
 def _figures(ctx: StageContext, design, stab: StabiliseArtefact, delays):
@@ -225,18 +278,25 @@ def _dobc_payload(spec, res: DOBCResult) -> tuple[dict, dict, dict]:
                         f"dobc_{name}_estimation_error_db_nuisance": a.error_db_nuisance})
         metrics.update({f"dobc_{name}_rho_alpha1_{k}": v for k, v in a.rho_alpha1.items()})
     metrics.update(dobc_weighting_broadband=int(spec.weighting == "broadband"), dobc_norm_h2=int(spec.norm == "h2"))
-    q0, chosen, tones = res.designs["q0"], res.designs[spec.estimator], np.asarray(spec.tones_hz, float)
+    if res.choice is not None:  # weights auto: the rule, its choice, and why each stronger setting was refused
+        metrics.update(res.choice.metrics())
+    tones = np.asarray(spec.tones_hz, float)
     worst = {f"dobc_rho_worst_{k}": v for k, v in res.worst.items()}
-    if res.failed:
-        metrics.update({"dobc_available": 0, "q0_order": q0.orders[0], "dobc_frozen_alpha_cases": res.n_alphas}, **worst)
+    if res.withheld:
+        metrics.update({"dobc_available": 0, "dobc_frozen_alpha_cases": res.n_alphas}, **worst)
+        if "q0" in res.designs:
+            metrics["q0_order"] = res.designs["q0"].orders[0]
         return metrics, {}, {"dobc_tones_hz": tones, "dobc_unavailable_reason": _why(res)}
+    q0, chosen = res.designs["q0"], res.designs[spec.estimator]
     metrics.update({
         "dobc_available": 1, "dobc_estimator_q0": int(spec.estimator == "q0"),
-        "q0_order": q0.orders[0], "q0_order_reduced": q0.orders[1], "dobc_filter_orders": res.designs["bank"].orders,
+        "q0_order": q0.orders[0], "q0_order_reduced": q0.orders[1],
         "dobc_total_states": int(chosen.Q.nstates + chosen.Ru.nstates),
         "estimation_error_db_target": metrics[f"dobc_{spec.estimator}_estimation_error_db_target"],
         "estimation_error_db_nuisance": metrics[f"dobc_{spec.estimator}_estimation_error_db_nuisance"],
         "dobc_design_seconds": res.seconds, "dobc_frozen_alpha_cases": res.n_alphas}, **worst)
+    if "bank" in res.designs:
+        metrics["dobc_filter_orders"] = res.designs["bank"].orders
     metrics.update(_prediction_metrics(spec, res))
     dt, r = chosen.Q.dt, [f"r{i}" for i in range(chosen.Ru.noutputs)]
     systems = {"dobc_Q": System.from_matrices(chosen.Q.A, chosen.Q.B, chosen.Q.C, chosen.Q.D, dt, r,
