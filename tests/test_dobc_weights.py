@@ -40,11 +40,18 @@ def _lqg(A, B, C):
     return ct.ss(A - B @ F - L0 @ C, -L0, -F, np.zeros((4, 4)), DT), L0
 
 
-@pytest.fixture(scope="module")
-def case():
+# (truth gain behind the FRD, flexible mode of the model at speed): the first refuses the strongest
+# candidates on the FRD-residual set (a 50 % gain error), the second on the model at speed (the
+# flexible mode moved from 1000 to 600 Hz)
+CASES = [(1.5, 1000.0), (1.02, 600.0)]
+
+
+@pytest.fixture(scope="module", params=CASES, ids=["uncertainty", "at_speed"])
+def case(request):
+    gain, f_speed = request.param
     model = _plant()
-    at_speed = _plant(f_flex=920.0)
-    truth = _plant(f_flex=1040.0, gain=1.05)
+    at_speed = _plant(f_flex=f_speed)
+    truth = _plant(gain=gain)
     K, L0 = _lqg(*model[:3])
     f = np.geomspace(10.0, 3000.0, 80)
     frd = (f, freqresp(truth, f, DT))
@@ -74,7 +81,7 @@ def test_rule_is_the_strongest_passing_candidate(case):
     plants = {"model": case["model"], "model_at_speed": case["at_speed"]}
     choice = wt.choose(case["spec"], plants, case["K"], case["frd"], DT, case["design"], case["alphas"])
     f1 = wt.first_flexible_hz(list(plants.values()), DT)
-    assert f1 == pytest.approx(920.0, rel=0.02)  # the lower of the two models' first flexible modes
+    assert f1 == pytest.approx(min(1000.0, db.first_flexible_hz(case["at_speed"][0], DT)))  # the lower of the two
     unc = wt.uncertainty_set(case["model"], *case["frd"], DT)
     assert choice.robust_rule == "small_gain" and choice.lqgi_small_gain < 1
     fam = wt.family(case["spec"], f1)
@@ -88,7 +95,47 @@ def test_rule_is_the_strongest_passing_candidate(case):
     assert len(choice.trials) == k + 1 and all(not t.passed for t in choice.trials[:-1])
     m = choice.metrics()
     assert m["dobc_weights_rule"] == "strongest_passing" and m["dobc_weights_peak"] == choice.chosen.peak
-    assert m["dobc_weights_refused"].count("refused") == 0 and m["dobc_weights_refused"] != "none"
+    assert m["dobc_weights_refused"].count("; ") == k - 1 and m["dobc_weights_refused"] != "none"
+
+
+def test_no_setting_passes_is_reported():
+    """With a 100 % gain error behind the FRD the LQGi alone fails the small-gain test, the rule
+    asks the DOBC not to raise the index above the LQGi's, and no setting of a short family meets
+    that: no choice, every candidate refused with its number."""
+    model = _plant()
+    K, L0 = _lqg(*model[:3])
+    A, B, C, _ = model
+    f = np.geomspace(10.0, 3000.0, 80)
+    spec = DOBCSpec(weights="auto", auto_peaks=[160.0], auto_wu_orders=[1], auto_fu_fractions=[0.25, 0.0625])
+    design = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
+    ch = wt.choose(spec, {"model": model}, K, (f, freqresp(_plant(gain=2.0), f, DT)), DT, design,
+                   db.frozen_alphas(spec.alpha_grid))
+    assert ch.robust_rule == "no_worse_than_lqgi" and ch.lqgi_small_gain > 1
+    assert ch.chosen is None and len(ch.trials) == 2
+    assert all(t.check == "uncertainty" and t.value >= ch.lqgi_small_gain for t in ch.trials)
+    assert "dobc_weights_peak" not in ch.metrics()
+
+
+def test_failed_synthesis_refuses_the_candidate():
+    """A synthesis that raises ValueError (no admissible gamma, an unstable H2 estimator) refuses
+    the candidate with the reason; the next one is tried."""
+    model = _plant()
+    K, L0 = _lqg(*model[:3])
+    A, B, C, _ = model
+    f = np.geomspace(10.0, 3000.0, 40)
+    spec = DOBCSpec(weights="auto", auto_peaks=[160.0, 10.0], auto_wu_orders=[2], auto_fu_fractions=[0.25])
+    good = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
+    calls = []
+
+    def design(W, Wu):
+        calls.append(1)
+        if len(calls) == 1:
+            raise ValueError("DOBC synthesis: no admissible gamma below 1e+06")
+        return good(W, Wu)
+
+    ch = wt.choose(spec, {"model": model}, K, (f, freqresp(model, f, DT)), DT, design, db.frozen_alphas(spec.alpha_grid))
+    assert ch.trials[0].check == "synthesis" and "no admissible gamma" in ch.trials[0].reason
+    assert (ch.chosen.peak, ch.chosen.order) == (10.0, 2) and ch.chosen.fu_hz == pytest.approx(0.25 * ch.flexible_hz)
 
 
 def test_family_order_strongest_first():
@@ -121,23 +168,47 @@ def test_uncertainty_set_is_the_frd_residual(case):
     assert unc.f_hz.max() < 0.5 / DT and unc.bound[-1] == pytest.approx(direct[-1])  # held above the sweep
 
 
-def _allpass_match(z0, phase):
-    """A stable first-order all-pass (or its negative) with the phase ``phase`` at z0 = e^{j w dt}:
-    |a(z)| = 1 on the unit circle.  Returns (num, den) in z."""
+def _allpass(z0, phase, dt):
+    """A stable first-order all-pass s (1 - a z) / (z - a) (s = +-1) with the phase ``phase`` at
+    z0 = e^{j w dt} (|.| = 1 on the unit circle), by a dense search over the pole a."""
+    a = np.linspace(-0.9995, 0.9995, 40001)
+    best = None
     for sign in (1.0, -1.0):
-        for a in np.linspace(-0.999, 0.999, 40001):
-            v = sign * (1 - a * z0) / (z0 - a)
-            if abs(np.angle(v / np.exp(1j * phase))) < 2e-3:
-                return sign * np.array([-a, 1.0]), np.array([1.0, -a])
-    raise AssertionError("no all-pass")
+        err = np.abs(np.angle(sign * (1 - a * z0) / (z0 - a) / np.exp(1j * phase)))
+        k = int(np.argmin(err))
+        if best is None or err[k] < best[0]:
+            best = (err[k], sign, a[k])
+    assert best[0] < 1e-3
+    _, sign, ak = best
+    return ct.ss(ct.tf(sign * np.array([-ak, 1.0]), np.array([1.0, -ak]), dt))
+
+
+def _worst_delta(M, z0, dt):
+    """The rank-one perturbation of the small-gain theorem, Delta(z0) = -v u^H / sigma_1 (M = U S
+    V^H at z0), realised element by element with all-passes: Delta_ij(z) = |v_i u_j| a_ij(z),
+    so that g Delta destabilises the loop at g = 1 (det(I + Delta M) = 0 at z0), while on the
+    whole circle sigma_max(Delta) <= ||Delta||_F = ||D0||_F = 1 / sigma_1 (|Delta_ij| = |D0_ij|):
+    g Delta lies inside the set {sigma_max <= g / sigma_1}."""
+    U, S, Vh = np.linalg.svd(M)
+    u, v = U[:, 0], Vh[0].conj()
+    D0 = -np.outer(v, u.conj()) / S[0]
+    n = M.shape[0]
+    blocks = ct.append(*[_allpass(z0, np.angle(D0[i, j]), dt) * abs(D0[i, j]) for i in range(n) for j in range(n)])
+    Ein = np.zeros((n * n, n))
+    Eout = np.zeros((n, n * n))
+    for i in range(n):
+        for j in range(n):
+            Ein[i * n + j, j] = 1
+            Eout[i, i * n + j] = 1
+    return ct.ss(blocks.A, blocks.B @ Ein, Eout @ blocks.C, Eout @ blocks.D @ Ein, dt), D0
 
 
 def test_small_gain_against_perturbed_models():
-    """The uncertainty check against a direct eigenvalue test: on one channel of the test plant,
-    with an additive perturbation Delta = g a(z) (a an all-pass matching the phase of the worst
-    direction at the frequency where sigma(C (I + P C)^-1) delta peaks), the loop with the DOBC is
-    stable for g below the small-gain margin and unstable just above it; random stable
-    perturbations inside the set never destabilise it."""
+    """The uncertainty check against a direct eigenvalue test: with delta = 1, the additive
+    perturbation g Delta (Delta the all-pass realisation of the small-gain theorem's worst rank-one
+    direction at the frequency where sigma(C (I + P C)^-1) peaks, of size 1 / index) leaves the
+    LQGi + DOBC loop stable at g = 0.97 and destabilises it at g = 1.03 (closed-loop eigenvalues);
+    random stable perturbations of peak gain 0.9 / index never destabilise it."""
     model = _plant(coupling=0.0)
     K, L0 = _lqg(*model[:3])
     A, B, C, _ = model
@@ -153,23 +224,16 @@ def test_small_gain_against_perturbed_models():
     Ce = np.linalg.solve(np.eye(4) + H[:, :4], freqresp(K, np.array([f0]), DT)[0] + H[:, 4:])
     M = Ce @ np.linalg.inv(np.eye(4) + P @ Ce)
     assert np.linalg.svd(M, compute_uv=False)[0] == pytest.approx(idx, rel=1e-6)
-    i = int(np.argmax(np.abs(np.diag(M))))
-    assert abs(M[i, i]) == pytest.approx(idx, rel=1e-3)
-    z0 = np.exp(1j * 2 * np.pi * f0 * DT)
-    num, den = _allpass_match(z0, np.angle(-1 / M[i, i]))  # 1 + Delta M = 0 at f0 for g = 1 / |M|
+    Delta, D0 = _worst_delta(M, np.exp(1j * 2 * np.pi * f0 * DT), DT)
+    assert np.allclose(freqresp(Delta, np.array([f0]), DT)[0], D0, atol=1e-3 * np.abs(D0).max())
+    Pd = ct.ss(*model, DT)
 
     def radius(g, extra=None):
-        D = ct.ss(ct.tf(g * num, den, DT))
-        Pd = ct.ss(*model, DT)
-        e = np.zeros((4, 1))
-        e[i] = 1
-        Pp = Pd + ct.ss(D.A, D.B @ e.T, e @ D.C, e @ D.D @ e.T, DT)
-        if extra is not None:
-            Pp = Pp + extra
+        Pp = Pd + (ct.ss(Delta.A, Delta.B, g * Delta.C, g * Delta.D, DT) if extra is None else extra)
         return np.abs(db.closed_loop_poles((Pp.A, Pp.B, Pp.C, Pp.D), K, dd, alpha)).max()
 
-    assert radius(0.97 / idx) < 1
-    assert radius(1.03 / idx) > 1
+    assert radius(0.97) < 1  # ||0.97 Delta|| at f0 is 0.97 / idx: inside the set the test guarantees
+    assert radius(1.03) > 1  # just above the small-gain margin, the worst perturbation destabilises
     rng = np.random.default_rng(0)
     for _ in range(5):  # random stable Delta of peak gain 0.9 / idx (a scaled random stable system)
         R = ct.drss(3, 4, 4)
@@ -177,3 +241,34 @@ def test_small_gain_against_perturbed_models():
         pk = np.linalg.norm(freqresp(R, f, DT), ord=2, axis=(1, 2)).max()
         Rn = ct.ss(R.A, R.B, R.C * (0.9 / idx / pk), R.D * (0.9 / idx / pk), DT)
         assert radius(0.0, Rn) < 1
+
+
+def test_stage_withholds_the_dobc_when_its_synthesis_fails(tmp_path, small_chain, monkeypatch):
+    """The clear-failure rule: an estimator synthesis that fails (here every gamma refused, the
+    ValueError of the bisection) withholds the DOBC with the reason and a failed ``dobc_synthesis``
+    gate, writes the inversion filters, and the invert command exits 0 as for a DOBC refused by its
+    safety gate (it was exit 3, an internal error)."""
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from ambdesign.artefact import read_artefact
+    from ambdesign.artefacts import InvertArtefact
+    from ambdesign.cli import app
+    from conftest import SMALL, write_recipe
+
+    out = tmp_path / "a"
+    shutil.copytree(small_chain[1], out)
+    rp = write_recipe(tmp_path / "r.yaml", dict(SMALL, invert={"delays": [10]}))
+
+    def refuse(*a, **k):
+        raise ValueError("DOBC synthesis: no admissible gamma below 1e+06")
+
+    monkeypatch.setattr(db, "hinf_estimator", refuse)
+    res = CliRunner().invoke(app, ["invert", str(rp), "--out", str(out), "--force"])
+    assert res.exit_code == 0, res.output
+    art = read_artefact(out / "invert.h5", "ambdesign.invert")
+    assert art.metrics["dobc_available"] == 0 and "dobc_Q" not in art.systems and "F_R_d10" in art.systems
+    why = np.asarray(art.data["dobc_unavailable_reason"]).tobytes()
+    assert b"synthesis failed" in why and b"no admissible gamma" in why
+    assert not InvertArtefact.read(out / "invert.h5").gates["dobc_synthesis"].passed
