@@ -1,0 +1,274 @@
+"""The DOBC weights chosen by rule (issue 14, :mod:`ambdesign.invert.weights`) on a small
+four-channel test plant with an observer-based controller: the rule against brute force over the
+whole family, the FRD-residual uncertainty check against a direct closed-loop eigenvalue test on
+perturbed models, and the stage's handling of a failed synthesis."""
+
+import control as ct
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from ambdesign.invert import dobc as db
+from ambdesign.invert import weights as wt
+from ambdesign.lti import freqresp
+from ambdesign.recipe import DOBCSpec
+
+DT = 1e-4
+
+
+def _plant(f_flex=1000.0, gain=1.0, coupling=0.1):
+    """Four coupled channels: a 60 Hz mode and a lightly damped flexible mode at ``f_flex`` (Hz),
+    ZOH at DT: (A, B, C, D)."""
+    s = ct.tf("s")
+    w0, w1 = 2 * np.pi * 60, 2 * np.pi * f_flex
+    g = gain * (w0 ** 2 / (s ** 2 + 2 * 0.3 * w0 * s + w0 ** 2) + 0.3 * w1 ** 2 / (s ** 2 + 2 * 0.01 * w1 * s + w1 ** 2))
+    G = ct.c2d(ct.ss(g), DT, "zoh")
+    blk = ct.append(*[G] * 4)
+    T = np.eye(4) + coupling * (np.ones((4, 4)) - np.eye(4))
+    return blk.A, blk.B @ T, blk.C, blk.D @ T
+
+
+def _lqg(A, B, C):
+    """An observer-based controller in predictor form (the structure the DOBC's Youla argument
+    needs): K (e = -y -> u) and its observer gain L0."""
+    n, R = A.shape[0], 0.1 * np.eye(4)
+    X = sla.solve_discrete_are(A, B, C.T @ C, R)
+    F = np.linalg.solve(R + B.T @ X @ B, B.T @ X @ A)
+    V = 1e-3 * np.eye(4)
+    Y = sla.solve_discrete_are(A.T, C.T, 1e-2 * np.eye(n), V)
+    L0 = A @ Y @ C.T @ np.linalg.inv(C @ Y @ C.T + V)  # predictor gain
+    return ct.ss(A - B @ F - L0 @ C, -L0, -F, np.zeros((4, 4)), DT), L0
+
+
+# (truth gain behind the FRD, flexible mode of the model at speed): the first refuses the strongest
+# candidates on the FRD-residual set (a 50 % gain error), the second on the model at speed (the
+# flexible mode moved from 1000 to 600 Hz)
+CASES = [(1.5, 1000.0), (1.02, 600.0)]
+
+
+@pytest.fixture(scope="module", params=CASES, ids=["uncertainty", "at_speed"])
+def case(request):
+    gain, f_speed = request.param
+    model = _plant()
+    at_speed = _plant(f_flex=f_speed)
+    truth = _plant(gain=gain)
+    K, L0 = _lqg(*model[:3])
+    f = np.geomspace(10.0, 3000.0, 80)
+    frd = (f, freqresp(truth, f, DT))
+    spec = DOBCSpec(weights="auto", auto_peaks=[640.0, 160.0, 40.0, 10.0], auto_wu_orders=[1, 2],
+                    auto_fu_fractions=[0.25, 0.0625])
+    A, B, C, _ = model
+    design = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
+    return dict(model=model, at_speed=at_speed, K=K, L0=L0, frd=frd, spec=spec, design=design,
+                alphas=db.frozen_alphas(spec.alpha_grid))
+
+
+def _brute(c, case, unc, f1):
+    """Every check of one candidate, independently of the rule's code path: eigenvalues of the
+    closed loop for every frozen alpha on the model and the model at speed, and the small-gain
+    index on the uncertainty set."""
+    W, Wu, _ = wt.candidate_weights(case["spec"], c, case["model"][0], DT, f1)
+    dd = case["design"](W, Wu)
+    rho = {name: max(np.abs(db.closed_loop_poles(P, case["K"], dd, a)).max() for a in case["alphas"])
+           for name, P in (("model", case["model"]), ("model_at_speed", case["at_speed"]))}
+    sg, _ = wt.small_gain_index(case["model"], case["K"], dd, case["alphas"], unc)
+    return rho["model"] < 1 and rho["model_at_speed"] < 1 and sg < 1, rho, sg
+
+
+def test_rule_is_the_strongest_passing_candidate(case):
+    """The rule's choice passes every check, every stronger candidate of the family fails one
+    (brute force over the family, eigenvalues and small gain recomputed), and the record says why."""
+    plants = {"model": case["model"], "model_at_speed": case["at_speed"]}
+    choice = wt.choose(case["spec"], plants, case["K"], case["frd"], DT, case["design"], case["alphas"])
+    f1 = wt.first_flexible_hz(list(plants.values()), DT)
+    assert f1 == pytest.approx(min(1000.0, db.first_flexible_hz(case["at_speed"][0], DT)))  # the lower of the two
+    unc = wt.uncertainty_set(case["model"], *case["frd"], DT)
+    assert choice.robust_rule == "small_gain" and choice.lqgi_small_gain < 1
+    fam = wt.family(case["spec"], f1)
+    assert choice.chosen is not None
+    k = fam.index(choice.chosen)
+    assert k >= 1, "the test needs a refused stronger candidate"
+    ok, rho, sg = _brute(choice.chosen, case, unc, f1)
+    assert ok, (rho, sg)
+    for c in fam[:k]:
+        assert not _brute(c, case, unc, f1)[0], c
+    assert len(choice.trials) == k + 1 and all(not t.passed for t in choice.trials[:-1])
+    m = choice.metrics()
+    assert m["dobc_weights_rule"] == "strongest_passing" and m["dobc_weights_peak"] == choice.chosen.peak
+    assert m["dobc_weights_refused"].count("; ") == k - 1 and m["dobc_weights_refused"] != "none"
+
+
+def test_no_setting_passes_is_reported():
+    """With a 100 % gain error behind the FRD the LQGi alone fails the small-gain test, the rule
+    asks the DOBC not to raise the index above the LQGi's, and no setting of a short family meets
+    that: no choice, every candidate refused with its number."""
+    model = _plant()
+    K, L0 = _lqg(*model[:3])
+    A, B, C, _ = model
+    f = np.geomspace(10.0, 3000.0, 80)
+    spec = DOBCSpec(weights="auto", auto_peaks=[160.0], auto_wu_orders=[1], auto_fu_fractions=[0.25, 0.0625])
+    design = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
+    ch = wt.choose(spec, {"model": model}, K, (f, freqresp(_plant(gain=2.0), f, DT)), DT, design,
+                   db.frozen_alphas(spec.alpha_grid))
+    assert ch.robust_rule == "no_worse_than_lqgi" and ch.lqgi_small_gain > 1
+    assert ch.chosen is None and len(ch.trials) == 2
+    assert all(t.check == "uncertainty" and t.value >= ch.lqgi_small_gain for t in ch.trials)
+    assert "dobc_weights_peak" not in ch.metrics()
+
+
+def test_failed_synthesis_refuses_the_candidate():
+    """A synthesis that raises ValueError (no admissible gamma, an unstable H2 estimator) refuses
+    the candidate with the reason; the next one is tried."""
+    model = _plant()
+    K, L0 = _lqg(*model[:3])
+    A, B, C, _ = model
+    f = np.geomspace(10.0, 3000.0, 40)
+    spec = DOBCSpec(weights="auto", auto_peaks=[160.0, 10.0], auto_wu_orders=[2], auto_fu_fractions=[0.25])
+    good = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
+    calls = []
+
+    def design(W, Wu):
+        calls.append(1)
+        if len(calls) == 1:
+            raise ValueError("DOBC synthesis: no admissible gamma below 1e+06")
+        return good(W, Wu)
+
+    ch = wt.choose(spec, {"model": model}, K, (f, freqresp(model, f, DT)), DT, design, db.frozen_alphas(spec.alpha_grid))
+    assert ch.trials[0].check == "synthesis" and "no admissible gamma" in ch.trials[0].reason
+    assert (ch.chosen.peak, ch.chosen.order) == (10.0, 2) and ch.chosen.fu_hz == pytest.approx(0.25 * ch.flexible_hz)
+
+
+def test_family_order_strongest_first():
+    spec = DOBCSpec(weights="auto")
+    fam = wt.family(spec, 1000.0)
+    assert fam[0] == wt.Candidate(160.0, 1, 250.0, 0.25) and fam[-1] == wt.Candidate(5.0, 2, 62.5, 0.0625)
+    assert len(fam) == 6 * 2 * 3
+    bb = wt.family(DOBCSpec(weights="auto", weighting="broadband"), 1000.0)
+    assert [(c.peak, c.order) for c in bb[:3]] == [(160.0, 2), (160.0, 4), (160.0, 6)]
+
+
+def test_fixed_weights_unchanged_by_the_order_argument():
+    """order = 2 is the recipe's fixed W_u bit for bit; order k keeps the high/low ratio."""
+    W0, Wu0 = db.weights([20.0, 40.0], 40.0, 0.05, 0.5, 150.0, 1000.0, DT)
+    W2, Wu2 = db.weights([20.0, 40.0], 40.0, 0.05, 0.5, 150.0, 1000.0, DT, order=2)
+    assert np.array_equal(Wu0.A, Wu2.A) and np.array_equal(Wu0.C, Wu2.C) and np.array_equal(Wu0.D, Wu2.D)
+    for k in (1, 3):
+        _, Wu = db.weights([20.0], 40.0, 0.05, 0.5, 20.0, 1000.0, DT, order=k)
+        lo, hi = (abs(freqresp(Wu, np.array([f]), DT)[0, 0, 0]) for f in (0.01, 4999.0))
+        assert lo == pytest.approx(0.5, rel=1e-3) and hi / lo > 0.6 * 1000  # Tustin warps near Nyquist
+
+
+def test_uncertainty_set_is_the_frd_residual(case):
+    unc = wt.uncertainty_set(case["model"], *case["frd"], DT)
+    Pm = freqresp(case["model"], case["frd"][0], DT)
+    direct = np.array([np.linalg.svd(a - b, compute_uv=False)[0] for a, b in zip(case["frd"][1], Pm)])
+    assert np.allclose(unc.residual, direct)
+    on = np.isin(unc.f_hz, case["frd"][0])
+    assert np.allclose(unc.bound[on], direct, rtol=1e-9)
+    assert unc.f_hz.max() < 0.5 / DT and unc.bound[-1] == pytest.approx(direct[-1])  # held above the sweep
+
+
+def _allpass(z0, phase, dt):
+    """A stable first-order all-pass s (1 - a z) / (z - a) (s = +-1) with the phase ``phase`` at
+    z0 = e^{j w dt} (|.| = 1 on the unit circle), by a dense search over the pole a."""
+    a = np.linspace(-0.9995, 0.9995, 40001)
+    best = None
+    for sign in (1.0, -1.0):
+        err = np.abs(np.angle(sign * (1 - a * z0) / (z0 - a) / np.exp(1j * phase)))
+        k = int(np.argmin(err))
+        if best is None or err[k] < best[0]:
+            best = (err[k], sign, a[k])
+    assert best[0] < 1e-3
+    _, sign, ak = best
+    return ct.ss(ct.tf(sign * np.array([-ak, 1.0]), np.array([1.0, -ak]), dt))
+
+
+def _worst_delta(M, z0, dt):
+    """The rank-one perturbation of the small-gain theorem, Delta(z0) = -v u^H / sigma_1 (M = U S
+    V^H at z0), realised element by element with all-passes: Delta_ij(z) = |v_i u_j| a_ij(z),
+    so that g Delta destabilises the loop at g = 1 (det(I + Delta M) = 0 at z0), while on the
+    whole circle sigma_max(Delta) <= ||Delta||_F = ||D0||_F = 1 / sigma_1 (|Delta_ij| = |D0_ij|):
+    g Delta lies inside the set {sigma_max <= g / sigma_1}."""
+    U, S, Vh = np.linalg.svd(M)
+    u, v = U[:, 0], Vh[0].conj()
+    D0 = -np.outer(v, u.conj()) / S[0]
+    n = M.shape[0]
+    blocks = ct.append(*[_allpass(z0, np.angle(D0[i, j]), dt) * abs(D0[i, j]) for i in range(n) for j in range(n)])
+    Ein = np.zeros((n * n, n))
+    Eout = np.zeros((n, n * n))
+    for i in range(n):
+        for j in range(n):
+            Ein[i * n + j, j] = 1
+            Eout[i, i * n + j] = 1
+    return ct.ss(blocks.A, blocks.B @ Ein, Eout @ blocks.C, Eout @ blocks.D @ Ein, dt), D0
+
+
+def test_small_gain_against_perturbed_models():
+    """The uncertainty check against a direct eigenvalue test: with delta = 1, the additive
+    perturbation g Delta (Delta the all-pass realisation of the small-gain theorem's worst rank-one
+    direction at the frequency where sigma(C (I + P C)^-1) peaks, of size 1 / index) leaves the
+    LQGi + DOBC loop stable at g = 0.97 and destabilises it at g = 1.03 (closed-loop eigenvalues);
+    random stable perturbations of peak gain 0.9 / index never destabilise it."""
+    model = _plant(coupling=0.0)
+    K, L0 = _lqg(*model[:3])
+    A, B, C, _ = model
+    W, Wu = db.weights([20.0, 40.0, 80.0], 40.0, 0.05, 0.5, 150.0, 1000.0, DT)
+    dd = db.design_q0(A, B, C, L0, DT, W, Wu, 0.1, 1e-3, "hinf")
+    alpha = np.ones(4)
+    f = np.geomspace(10.0, 4900.0, 3000)
+    unc = wt.UncertaintySet(f, np.ones_like(f), f, np.ones_like(f))  # delta = 1: the index is the peak of sigma(M)
+    idx, f0 = wt.small_gain_index(model, K, dd, [alpha], unc)
+    # the worst direction: M = C (I + P C)^-1 at f0; channels are decoupled, so the worst is one channel's
+    P = freqresp(model, np.array([f0]), DT)[0]
+    H = freqresp(dd.estimator(), np.array([f0]), DT)[0]
+    Ce = np.linalg.solve(np.eye(4) + H[:, :4], freqresp(K, np.array([f0]), DT)[0] + H[:, 4:])
+    M = Ce @ np.linalg.inv(np.eye(4) + P @ Ce)
+    assert np.linalg.svd(M, compute_uv=False)[0] == pytest.approx(idx, rel=1e-6)
+    Delta, D0 = _worst_delta(M, np.exp(1j * 2 * np.pi * f0 * DT), DT)
+    assert np.allclose(freqresp(Delta, np.array([f0]), DT)[0], D0, atol=1e-3 * np.abs(D0).max())
+    Pd = ct.ss(*model, DT)
+
+    def radius(g, extra=None):
+        Pp = Pd + (ct.ss(Delta.A, Delta.B, g * Delta.C, g * Delta.D, DT) if extra is None else extra)
+        return np.abs(db.closed_loop_poles((Pp.A, Pp.B, Pp.C, Pp.D), K, dd, alpha)).max()
+
+    assert radius(0.97) < 1  # ||0.97 Delta|| at f0 is 0.97 / idx: inside the set the test guarantees
+    assert radius(1.03) > 1  # just above the small-gain margin, the worst perturbation destabilises
+    rng = np.random.default_rng(0)
+    for _ in range(5):  # random stable Delta of peak gain 0.9 / idx (a scaled random stable system)
+        R = ct.drss(3, 4, 4)
+        R = ct.ss(R.A * 0.9, R.B, R.C, R.D, DT)
+        pk = np.linalg.norm(freqresp(R, f, DT), ord=2, axis=(1, 2)).max()
+        Rn = ct.ss(R.A, R.B, R.C * (0.9 / idx / pk), R.D * (0.9 / idx / pk), DT)
+        assert radius(0.0, Rn) < 1
+
+
+def test_stage_withholds_the_dobc_when_its_synthesis_fails(tmp_path, small_chain, monkeypatch):
+    """The clear-failure rule: an estimator synthesis that fails (here every gamma refused, the
+    ValueError of the bisection) withholds the DOBC with the reason and a failed ``dobc_synthesis``
+    gate, writes the inversion filters, and the invert command exits 0 as for a DOBC refused by its
+    safety gate (it was exit 3, an internal error)."""
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from ambdesign.artefact import read_artefact
+    from ambdesign.artefacts import InvertArtefact
+    from ambdesign.cli import app
+    from conftest import SMALL, write_recipe
+
+    out = tmp_path / "a"
+    shutil.copytree(small_chain[1], out)
+    rp = write_recipe(tmp_path / "r.yaml", dict(SMALL, invert={"delays": [10]}))
+
+    def refuse(*a, **k):
+        raise ValueError("DOBC synthesis: no admissible gamma below 1e+06")
+
+    monkeypatch.setattr(db, "hinf_estimator", refuse)
+    res = CliRunner().invoke(app, ["invert", str(rp), "--out", str(out), "--force"])
+    assert res.exit_code == 0, res.output
+    art = read_artefact(out / "invert.h5", "ambdesign.invert")
+    assert art.metrics["dobc_available"] == 0 and "dobc_Q" not in art.systems and "F_R_d10" in art.systems
+    why = np.asarray(art.data["dobc_unavailable_reason"]).tobytes()
+    assert b"synthesis failed" in why and b"no admissible gamma" in why
+    assert not InvertArtefact.read(out / "invert.h5").gates["dobc_synthesis"].passed
