@@ -22,6 +22,10 @@ configuration 1, the measured position y.  Laws, per tone k with phase phi_k = h
   (Gamma = Phi = I: the IAFC with d = 0 and no F_R).
 Remark 4's weighting F_L (``AFCParams.F_L``): the comparison laws minimise e_f = F_L e, with the
 model F_L G in their gains (Gamma Phi = G^H F_L^H).
+The IAFC adapts on the DC-blocked error (``AFCParams.dc_block_hz``, :func:`dc_block`): the
+levitated rotor's command u holds the static load (gravity: 0.18-0.33 V on the bench), which the
+LQGi's integrators already set; demodulated at a tone near DC it is a large spurious tone (the
+start-up kick, :func:`dc_block_corner_hz`).
 The gradient needs X^T (the thesis prints X); see :mod:`ambdesign.afc.analysis`.
 
 Everything runs in one compiled diagram (:mod:`ambdesign.sim.engine`); regressors are exogenous
@@ -103,6 +107,42 @@ class AFCParams:
     configuration: int = 1  # 1: r1 at the LQGi integrators; 2: r2 at the plant input
     engage_hz: float = 0.0  # the AFC adapts and acts only while the measured speed is at least this
     F_L: ct.StateSpace | None = None  # Remark 4's error weighting of the comparison laws (None: I_n)
+    dc_block_hz: float = 0.0  # the IAFC adapts on H(z) e, H the DC blocker of this corner (0: on e itself)
+
+
+#: The DC blocker's corner as a fraction of the lowest design speed (:func:`dc_block_corner_hz`).
+DC_BLOCK_FRACTION = 0.05
+
+
+def dc_block_corner_hz(speed_min_hz: float) -> float:
+    """Corner of the IAFC's DC blocker: 1/20 of the design range's lowest speed (1 Hz on the bench).
+
+    The rule and its reason.  The IAFC's law (6.17) demodulates its error at the tone phi; a
+    constant part u_0 of the error (the static load the LQGi holds: gravity) accumulates in
+    (a, b) as -mu u_0 (1 - e^{-j w t}) / (1 - e^{-j w}), i.e. a spurious tone in r of amplitude
+    mu |u_0| / (2 sin(w / 2)) ~ mu |u_0| / w from the switch-on (w in rad/sample).  At w -> 0 it
+    is unbounded: at standstill the IAFC is a second integrator at DC, and its objective (u -> 0)
+    contradicts the LQGi's (y -> 0) under a static load, so the rotor is pulled to where the
+    magnets' negative stiffness carries the load (bench: y4 +51 um at 2 Hz).  Engaging later only
+    shrinks it as 1 / w (bench, adaptation from 20 Hz: 26 um).  The synchronous disturbance has no
+    DC part, so the IAFC adapts on H(z) e with H = (1 - z^-1) / (1 - rho z^-1) (:func:`dc_block`):
+    at the corner speed_min / 20 its phase lead at the lowest design speed is atan(1/20) = 2.9 deg
+    and its gain -0.008 dB, far inside the IAFC's phase tolerance (Corollary 5: 90 deg), and the
+    static load is forgotten in 1 / (2 pi f_c) = 0.16 s."""
+    return DC_BLOCK_FRACTION * float(speed_min_hz)
+
+
+def dc_block(corner_hz: float, dt: float, n: int = 4) -> ct.StateSpace:
+    """The DC blocker H(z) = (1 - z^-1) / (1 - rho z^-1) I_n, rho = exp(-2 pi f_c dt): a zero at
+    z = 1, unit gain at Nyquist; realised as s(t+1) = rho s(t) + (rho - 1) e(t), H e = s + e."""
+    rho = float(np.exp(-2 * np.pi * corner_hz * dt))
+    return ct.ss(rho * np.eye(n), (rho - 1) * np.eye(n), np.eye(n), np.eye(n), dt)
+
+
+def dc_block_state(H: ct.StateSpace, e_dc: np.ndarray) -> np.ndarray:
+    """The blocker's state after a long constant input ``e_dc`` (it runs from the levitation on:
+    H e_dc = 0)."""
+    return np.linalg.solve(np.eye(H.nstates) - H.A, H.B @ np.asarray(e_dc, float))
 
 
 def _lagged(x: np.ndarray, k: int) -> np.ndarray:
@@ -116,6 +156,9 @@ def _lagged(x: np.ndarray, k: int) -> np.ndarray:
 
 def run(sp, Kr1: ct.StateSpace, speed, angle, dt, substeps, noise_std_um, seed, x0, prm: AFCParams,
         log=("u", "y", "gap", "i")) -> dict:
+    """The truth plant ``sp`` with the LQGi ``Kr1`` and the AFC of ``prm`` through the speed
+    profile; ``x0`` from :func:`spinning_state` (its ``"u_dc"``, the levitated command, starts the
+    IAFC's DC blocker in its steady state)."""
     n = len(speed)
     rng = np.random.default_rng(seed)
     d = Diagram(dt)
@@ -140,7 +183,8 @@ def run(sp, Kr1: ct.StateSpace, speed, angle, dt, substeps, noise_std_um, seed, 
     if prm.kind == "none":
         d.constant("r1", np.zeros(4))
     else:
-        add_afc(d, prm, speed, angle, dt, on, engaged, r_out)
+        # the error's constant part at the start: the levitated command (objective u); y is held at 0 by the LQGi
+        add_afc(d, prm, speed, angle, dt, on, engaged, r_out, x0.get("u_dc") if prm.error == "u" else None)
     res = d.run(n, log=list(log))
     out = {k: res[k] for k in log}
     # a diverged run (an unstable AFC) is recorded, not crashed on: flagged, and clipped finite
@@ -151,14 +195,21 @@ def run(sp, Kr1: ct.StateSpace, speed, angle, dt, substeps, noise_std_um, seed, 
 
 
 def add_afc(d: Diagram, prm: AFCParams, speed: np.ndarray, angle: np.ndarray, dt: float, on: np.ndarray,
-            engaged: np.ndarray, r_out: str) -> None:
+            engaged: np.ndarray, r_out: str, e_dc: np.ndarray | None = None) -> None:
     """The AFC of ``prm`` as blocks of the diagram ``d``: it reads the signal ``prm.error`` (4) and
     writes ``r_out`` (4); ``on`` (n,) gates the adaptation, ``engaged`` (n,) the output.  The laws
     as the thesis prints them (module docstring); with Remark 4's weighting ``prm.F_L`` the
     comparison laws read e_f = F_L e and use the model F_L G_hat (the pseudo-gradient then is the
-    matrix-multiplication form with G_hat = I, Phi = F_L^H)."""
+    matrix-multiplication form with G_hat = I, Phi = F_L^H).  The IAFC with ``prm.dc_block_hz`` > 0
+    adapts on the DC-blocked error (:func:`dc_block_corner_hz`), its blocker started at the steady
+    state of the constant error ``e_dc`` (zeros when None)."""
     n = len(speed)
     kind, G_model, err = prm.kind, prm.G_model, prm.error
+    if kind == "iafc" and prm.dc_block_hz > 0:
+        H = dc_block(prm.dc_block_hz, dt)
+        d.lti("dc_block", H, [err], ["e_dcb"], x0=dc_block_state(H, np.zeros(4) if e_dc is None else e_dc),
+              realise="as_is")
+        err = "e_dcb"
     if prm.F_L is not None and kind != "iafc":
         d.lti("F_L", prm.F_L, [prm.error], ["e_f"])
         err = "e_f"
@@ -259,12 +310,15 @@ def _gafc_regressor_matrices(kind: str, G: ct.StateSpace, ph: np.ndarray, f_tone
 
 
 def spinning_state(sp, K: ct.StateSpace, dt, substeps, speed_hz: float, settle_s: float) -> dict:
-    """Levitated with the LQGi at standstill, then held at ``speed_hz`` for ``settle_s``."""
+    """Levitated with the LQGi at standstill, then held at ``speed_hz`` for ``settle_s``; with
+    ``"u_dc"``, the levitated command at standstill (the static load the LQGi holds; the IAFC's DC
+    blocker has run on it since the lift-off)."""
     x0 = ex.levitated_state(sp, K, dt, substeps, 0.5)
+    u_dc = np.asarray(K.C @ x0["K"], float).ravel()  # K has no feedthrough (a strictly proper LQGi)
     if speed_hz == 0:
-        return x0
+        return dict(x0, u_dc=u_dc)
     n = int(round(settle_s / dt))
-    return ex.truth_loop(sp, K, dt, substeps, n, speed_hz=speed_hz, x0=x0).final
+    return dict(ex.truth_loop(sp, K, dt, substeps, n, speed_hz=speed_hz, x0=x0).final, u_dc=u_dc)
 
 
 def synchronous(x: np.ndarray, angle: np.ndarray, h: int, sl: slice) -> np.ndarray:

@@ -17,7 +17,8 @@ import control as ct
 import numpy as np
 
 from ..afc.analysis import dominant_poles_by_speed, error_weight, law_poles_by_speed, theorem3_margin_by_speed
-from ..afc.sim import AFCParams, closed_loop, profile, run, spinning_state, synchronous, synchronous_track
+from ..afc.sim import (AFCParams, closed_loop, dc_block, dc_block_corner_hz, profile, run, spinning_state, synchronous,
+                       synchronous_track)
 from ..lti import freqresp
 from ..artefacts import metric_or_na
 from .result import Gate, ScenarioResult
@@ -39,6 +40,8 @@ class AFCDesign:
         self.speed_model_hz = float(m.get("speed_model_hz", np.nan))  # NaN: no model identified at speed
         self.p_at_speed_model = float(m.get("p_predicted_at_speed_model", np.nan))
         self.engage_hz = float(m.get("engage_speed_hz", 0.0))
+        # the IAFC adapts on the DC-blocked error (the start-up kick, ambdesign.afc.sim.dc_block_corner_hz)
+        self.dc_block_hz = dc_block_corner_hz(float(m.get("speed_min_hz", 20.0)))
         self.F_L = error_weight_from_metrics(m, self.G.dt)
 
 
@@ -55,10 +58,10 @@ def error_weight_from_metrics(m: dict, dt: float):
 def _params(kind: str, des: AFCDesign, f_hz: float, on_from: int) -> AFCParams:
     if kind == "iafc":
         return AFCParams("iafc", des.mu, (1,), des.d1, des.d2, des.F_R, None, on_from, des.objective, des.configuration,
-                         des.engage_hz)
+                         des.engage_hz, dc_block_hz=des.dc_block_hz)
     if kind == "iafc_double":
         return AFCParams("iafc", des.mu_double, (1, 2), des.d1, des.d2, des.F_R, None, on_from, des.objective,
-                         des.configuration, des.engage_hz)
+                         des.configuration, des.engage_hz, dc_block_hz=des.dc_block_hz)
     base = kind.replace("_normalised", "")
     mu = des.mu
     F_L = getattr(des, "F_L", None)
@@ -390,8 +393,11 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     # model's own loop a 50 %-3 % fit is 24 % off the dominant rate, a 10 %-0.1 % fit 6 %)
     k1 = int(np.argmax(env < 0.1 * a0))
     k2 = int(np.argmax(env < 1e-3 * a0))
-    GF = des.G * des.F_R
+    # the IAFC's loop with its DC blocker H (it commutes: H is scalar); afc.h5's prediction at the speed model has no H
+    H = dc_block(des.dc_block_hz, dt)
+    GF = H * des.G * des.F_R
     p_standstill = float(dominant_poles_by_speed(GF, des.mu, [f], des.d, dt)[0])
+    p_no_block = float(dominant_poles_by_speed(des.G * des.F_R, des.mu, [f], des.d, dt)[0])
     # the design's prediction: from the model identified at this speed when there is one
     p_pred = des.p_at_speed_model if abs(des.speed_model_hz - f) < 1e-9 else p_standstill
     if k1 == 0 or k2 <= k1 + 2:
@@ -405,8 +411,9 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     t_conv = (k2 * win) * dt if k2 > 0 else np.inf
     A, B, C, D = sp.discrete(f, dt)  # labelled truth check: the high-order plant at this speed
     Gt = closed_loop(des.configuration, des.Kr1, (A, B[:, :4], C, D[:, :4]), slice(0, 4) if des.objective == "u" else slice(4, 8))
-    p_truth = dominant_poles_by_speed(Gt * des.F_R, des.mu, [f], des.d, dt)[0]
+    p_truth = dominant_poles_by_speed(H * Gt * des.F_R, des.mu, [f], des.d, dt)[0]
     m = {"decay.p_predicted": p_pred, "decay.p_predicted_standstill_model": p_standstill,
+         "decay.p_predicted_standstill_model_without_dc_block": p_no_block,
          "decay.p_predicted_truth": float(p_truth), "decay.p_measured": metric_or_na(np.exp(-rate_meas)),
          "decay.rate_error": metric_or_na(rel), "decay.convergence_time_s": metric_or_na(t_conv)}  # None: no fit
     g = {"decay_rate_vs_predicted": Gate(float(rel), sc.decay_tolerance, "<=")} if sc.decay_gate else {}
