@@ -139,10 +139,15 @@ def dc_block(corner_hz: float, dt: float, n: int = 4) -> ct.StateSpace:
     return ct.ss(rho * np.eye(n), (rho - 1) * np.eye(n), np.eye(n), np.eye(n), dt)
 
 
-def dc_block_state(H: ct.StateSpace, e_dc: np.ndarray) -> np.ndarray:
+def dc_block_state(H: ct.StateSpace, e_dc: np.ndarray, history: np.ndarray | None = None) -> np.ndarray:
     """The blocker's state after a long constant input ``e_dc`` (it runs from the levitation on:
-    H e_dc = 0)."""
-    return np.linalg.solve(np.eye(H.nstates) - H.A, H.B @ np.asarray(e_dc, float))
+    H e_dc = 0), then, when given, the input ``history`` ((N, n), oldest first: the spin-up before
+    a constant-speed run)."""
+    x = np.linalg.solve(np.eye(H.nstates) - H.A, H.B @ np.asarray(e_dc, float))
+    if history is not None and len(history):
+        for e in np.asarray(history, float):
+            x = H.A @ x + H.B @ e
+    return x
 
 
 def _lagged(x: np.ndarray, k: int) -> np.ndarray:
@@ -183,8 +188,10 @@ def run(sp, Kr1: ct.StateSpace, speed, angle, dt, substeps, noise_std_um, seed, 
     if prm.kind == "none":
         d.constant("r1", np.zeros(4))
     else:
-        # the error's constant part at the start: the levitated command (objective u); y is held at 0 by the LQGi
-        add_afc(d, prm, speed, angle, dt, on, engaged, r_out, x0.get("u_dc") if prm.error == "u" else None)
+        # the blocker's input before the run: the levitated command (objective u; y is held at 0 by the LQGi), then u
+        # while the rotor was brought to speed
+        e_dc = (x0.get("u_dc"), x0.get("u_settle")) if prm.error == "u" else (None, None)
+        add_afc(d, prm, speed, angle, dt, on, engaged, r_out, *e_dc)
     res = d.run(n, log=list(log))
     out = {k: res[k] for k in log}
     # a diverged run (an unstable AFC) is recorded, not crashed on: flagged, and clipped finite
@@ -195,19 +202,21 @@ def run(sp, Kr1: ct.StateSpace, speed, angle, dt, substeps, noise_std_um, seed, 
 
 
 def add_afc(d: Diagram, prm: AFCParams, speed: np.ndarray, angle: np.ndarray, dt: float, on: np.ndarray,
-            engaged: np.ndarray, r_out: str, e_dc: np.ndarray | None = None) -> None:
+            engaged: np.ndarray, r_out: str, e_dc: np.ndarray | None = None,
+            e_history: np.ndarray | None = None) -> None:
     """The AFC of ``prm`` as blocks of the diagram ``d``: it reads the signal ``prm.error`` (4) and
     writes ``r_out`` (4); ``on`` (n,) gates the adaptation, ``engaged`` (n,) the output.  The laws
     as the thesis prints them (module docstring); with Remark 4's weighting ``prm.F_L`` the
     comparison laws read e_f = F_L e and use the model F_L G_hat (the pseudo-gradient then is the
     matrix-multiplication form with G_hat = I, Phi = F_L^H).  The IAFC with ``prm.dc_block_hz`` > 0
     adapts on the DC-blocked error (:func:`dc_block_corner_hz`), its blocker started at the steady
-    state of the constant error ``e_dc`` (zeros when None)."""
+    state of the constant error ``e_dc`` (zeros when None) followed by ``e_history``
+    (:func:`dc_block_state`)."""
     n = len(speed)
     kind, G_model, err = prm.kind, prm.G_model, prm.error
     if kind == "iafc" and prm.dc_block_hz > 0:
         H = dc_block(prm.dc_block_hz, dt)
-        d.lti("dc_block", H, [err], ["e_dcb"], x0=dc_block_state(H, np.zeros(4) if e_dc is None else e_dc),
+        d.lti("dc_block", H, [err], ["e_dcb"], x0=dc_block_state(H, np.zeros(4) if e_dc is None else e_dc, e_history),
               realise="as_is")
         err = "e_dcb"
     if prm.F_L is not None and kind != "iafc":
@@ -312,13 +321,15 @@ def _gafc_regressor_matrices(kind: str, G: ct.StateSpace, ph: np.ndarray, f_tone
 def spinning_state(sp, K: ct.StateSpace, dt, substeps, speed_hz: float, settle_s: float) -> dict:
     """Levitated with the LQGi at standstill, then held at ``speed_hz`` for ``settle_s``; with
     ``"u_dc"``, the levitated command at standstill (the static load the LQGi holds; the IAFC's DC
-    blocker has run on it since the lift-off)."""
+    blocker has run on it since the lift-off) and, spinning, ``"u_settle"``, the command while the
+    rotor was held at speed (the blocker's input since)."""
     x0 = ex.levitated_state(sp, K, dt, substeps, 0.5)
     u_dc = np.asarray(K.C @ x0["K"], float).ravel()  # K has no feedthrough (a strictly proper LQGi)
     if speed_hz == 0:
         return dict(x0, u_dc=u_dc)
     n = int(round(settle_s / dt))
-    return dict(ex.truth_loop(sp, K, dt, substeps, n, speed_hz=speed_hz, x0=x0).final, u_dc=u_dc)
+    rec = ex.truth_loop(sp, K, dt, substeps, n, speed_hz=speed_hz, x0=x0)
+    return dict(rec.final, u_dc=u_dc, u_settle=rec.u)
 
 
 def synchronous(x: np.ndarray, angle: np.ndarray, h: int, sl: slice) -> np.ndarray:
@@ -334,3 +345,21 @@ def synchronous_track(x: np.ndarray, angle: np.ndarray, h: int, win: int) -> np.
     n = (len(x) // win) * win
     z = x[:n] * np.exp(-1j * h * angle[:n])[:, None]
     return 2 * np.abs(z.reshape(-1, win, x.shape[1]).mean(axis=1))
+
+
+def synchronous_track_dc(x: np.ndarray, angle: np.ndarray, h: int, win: int) -> np.ndarray:
+    """Like :func:`synchronous_track`, but the amplitude of the h-th harmonic from a least-squares
+    fit of [1, cos(h theta), sin(h theta)] in each window: the constant part of x (the static load
+    of u) is fitted, not leaked into the harmonic.
+
+    The single-bin DFT of :func:`synchronous_track` is exact only over whole periods: a constant
+    c over a window of P periods reads as 2 |c| |sin(pi P)| / (pi P) (for P >> 1 / win), e.g.
+    0.43 |c| at P = 1.4 (27.5 Hz in 50 ms): on the bench's ramps the levitated command's 0.52 V
+    (norm of the four channels) then dominates the 1x track below ~150 Hz.  Windows where the
+    three regressors are not independent (the rotor at rest) give the minimum-norm fit."""
+    n = (len(x) // win) * win
+    ph = h * np.asarray(angle[:n], float).reshape(-1, win)
+    R = np.stack([np.ones_like(ph), np.cos(ph), np.sin(ph)], axis=2)  # (W, win, 3)
+    X = np.asarray(x[:n], float).reshape(-1, win, x.shape[1])  # (W, win, m)
+    coef = np.linalg.pinv(R) @ X  # (W, 3, m)
+    return np.hypot(coef[:, 1, :], coef[:, 2, :])

@@ -5,7 +5,8 @@ against the AFCs of ``afc.h5``.
 Measures.  The synchronous control effort is the amplitude of the h-th encoder harmonic of u,
 taken along the measured phase (the PSD line at constant speed, exact for a steady tone) and its
 vector norm over the four channels; during ramps the same in 50 ms windows (the spectrogram
-ridge).  Reductions are in dB against LQGi alone with the same noise.  The transmitted force
+ridge), fitted jointly with the window's constant (the static load of u, which a window of a
+fractional number of periods would otherwise read as 1x).  Reductions are in dB against LQGi alone with the same noise.  The transmitted force
 proxy is the synchronous coil force k_i i.  The decay run switches the IAFC on at constant speed
 (noise-free, see ``_decay``) and fits the envelope's exponential rate between 10 % and 0.1 % of
 its start, per sample, against the dominant pole the afc stage predicted at that speed.
@@ -18,7 +19,7 @@ import numpy as np
 
 from ..afc.analysis import dominant_poles_by_speed, error_weight, law_poles_by_speed, theorem3_margin_by_speed
 from ..afc.sim import (AFCParams, closed_loop, dc_block, dc_block_corner_hz, profile, run, spinning_state, synchronous,
-                       synchronous_track)
+                       synchronous_track, synchronous_track_dc)
 from ..lti import freqresp
 from ..artefacts import metric_or_na
 from .result import Gate, ScenarioResult
@@ -243,7 +244,9 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
     other = "y" if sig_name == "u" else "u"
     sync_other = {k: synchronous(o[other], angle, 1, hold) for k, o in runs.items()}
     force = {k: synchronous(o["i"] * ki[None, :], angle, 1, hold) for k, o in runs.items()}
-    tracks = {k: np.linalg.norm(synchronous_track(o[sig_name], angle, 1, win), axis=1) for k, o in runs.items()}
+    # the 1x ridge with the window's constant fitted out: a 50 ms window holds a whole number of periods only by
+    # chance, and the single-bin DFT reads the static load of u as 1x (synchronous_track_dc)
+    tracks = {k: np.linalg.norm(synchronous_track_dc(o[sig_name], angle, 1, win), axis=1) for k, o in runs.items()}
     sp_win = speed[: (n // win) * win].reshape(-1, win).mean(axis=1)
     if sc.profile == "ramp":
         nr = int(round(sc.ramp_s / (win * dt)))
