@@ -1,13 +1,17 @@
-"""Process-wide settings of the ``amb`` command: BLAS threads and the internal-error net."""
+"""Process-wide settings of the ``amb`` command: BLAS threads, the internal-error net, SIGTERM, and
+the worker processes of the stages' Dask tasks (:func:`default_workers`, :func:`can_fork`,
+:func:`worker_init`: stabilise's goal searches and verify's scenarios)."""
 
 from __future__ import annotations
 
 import contextlib
 import datetime
+import multiprocessing
 import os
 import signal
 import sys
 import tempfile
+import threading
 import traceback
 from pathlib import Path
 
@@ -78,3 +82,54 @@ def handle_termination(signals=(signal.SIGTERM, signal.SIGHUP)):
             signal.signal(s, handler)
         except (ValueError, OSError):  # not the main thread
             pass
+
+
+def default_workers() -> int:
+    """Worker processes for a stage's independent tasks: ``AMB_WORKERS`` (default 2, the cores of
+    the bench PC); 1 runs everything in this process."""
+    return max(1, int(os.environ.get("AMB_WORKERS", 2)))
+
+
+def can_fork() -> bool:
+    """Forked Dask workers start in 0.1 s (spawned ones import numpy, scipy and control again,
+    1.5 s each); forking is safe only from a single-threaded process, and a process that is
+    itself a worker (a daemon, or a dask.distributed worker of the zoo) already shares the cores."""
+    if not sys.platform.startswith("linux") or threading.active_count() > 1:
+        return False
+    if multiprocessing.current_process().daemon:
+        return False
+    if "distributed" in sys.modules:
+        try:
+            sys.modules["distributed"].get_worker()
+            return False
+        except ValueError:
+            pass
+    return True
+
+
+def worker_init():
+    """A forked worker neither runs the command's SIGTERM/SIGHUP handler (which removes the
+    parent's temporaries: :func:`handle_termination`) nor more than one BLAS thread, and it
+    ends (SIGTERM, default action) when the command's process does, so that a command ended by
+    SIGTERM (``os._exit`` in its handler, which shuts no pool down) leaves no worker behind."""
+    from threadpoolctl import threadpool_limits
+
+    for s in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(s, signal.SIG_DFL)
+    threadpool_limits(limits=1)
+    _die_with_parent()
+
+
+def _die_with_parent():
+    """Linux ``prctl(PR_SET_PDEATHSIG, SIGTERM)``: this process gets SIGTERM when the thread that
+    forked it ends (the command's main thread: :func:`can_fork` forks only from a single-threaded
+    process); if the parent is already gone, end now.  A no-op where prctl is not there."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        return
+    if os.getppid() == 1:  # the parent ended before prctl took effect
+        os._exit(128 + int(signal.SIGTERM))

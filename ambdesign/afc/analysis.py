@@ -443,9 +443,14 @@ def run_parallel(tasks: list) -> list:
     n = threads()
     if n <= 1 or len(tasks) < 2:
         return [t() for t in tasks]
+    from concurrent.futures import ThreadPoolExecutor
+
     import dask
 
-    return list(dask.compute(*[dask.delayed(t, pure=False)() for t in tasks], scheduler="threads", num_workers=n))
+    # a pool of this call's own, shut down after it: dask's default pools keep their threads, and a process with
+    # threads alive cannot fork the workers of a later stage (verify's scenarios in `amb run`, runtime.can_fork)
+    with ThreadPoolExecutor(n) as pool:
+        return list(dask.compute(*[dask.delayed(t, pure=False)() for t in tasks], scheduler="threads", pool=pool))
 
 
 def _search_delay(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmonics, dt: float, gain_margin: float,

@@ -21,10 +21,6 @@ the result does not depend on the number of workers."""
 
 from __future__ import annotations
 
-import multiprocessing
-import os
-import sys
-import threading
 from dataclasses import dataclass, field
 
 import control as ct
@@ -34,6 +30,9 @@ from scipy.optimize import minimize
 from ..lti import freqresp, freqresp_modal
 from ..numerics import closed_loop_radius
 from ..recipe import LQGiSearch
+# the worker-process helpers live in ambdesign.runtime (verify's scenarios use them too); these names stay, for
+# search_goals and the tests that patch them
+from ..runtime import can_fork as _can_fork, default_workers, worker_init as _worker_init  # noqa: F401
 from .lqgi import LQGi, design_lqgi
 from .tune import TuneResult, tune_gains
 from .robust import (axis_peak, axis_peak_modal, loop_modes, nyquist_consistency_deg, resonance_grid,
@@ -268,41 +267,6 @@ def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: N
     out = score_lqgi(tr.lqgi, c.lg, ds, bw_min)
     out.rule, out.tuning = "gain_tuning", tr
     return out
-
-
-def default_workers() -> int:
-    """Worker processes for independent searches: ``AMB_WORKERS`` (default 2, the cores of the
-    bench PC); 1 runs everything in this process."""
-    return max(1, int(os.environ.get("AMB_WORKERS", 2)))
-
-
-def _can_fork() -> bool:
-    """Forked Dask workers start in 0.1 s (spawned ones import numpy, scipy and control again,
-    1.5 s each); forking is safe only from a single-threaded process, and a process that is
-    itself a worker (a daemon, or a dask.distributed worker of the zoo) already shares the cores."""
-    if not sys.platform.startswith("linux") or threading.active_count() > 1:
-        return False
-    if multiprocessing.current_process().daemon:
-        return False
-    if "distributed" in sys.modules:
-        try:
-            sys.modules["distributed"].get_worker()
-            return False
-        except ValueError:
-            pass
-    return True
-
-
-def _worker_init():
-    """A forked worker neither runs the command's SIGTERM/SIGHUP handler (which removes the
-    parent's temporaries) nor more than one BLAS thread."""
-    import signal
-
-    from threadpoolctl import threadpool_limits
-
-    for s in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(s, signal.SIG_DFL)
-    threadpool_limits(limits=1)
 
 
 def _search_task(ds: DesignSet, spec: LQGiSearch, bw_min: float, legacy: bool, target_db: float | None = None

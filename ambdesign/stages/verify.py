@@ -6,31 +6,160 @@ from __future__ import annotations
 
 import functools
 import json
+import time
 from pathlib import Path
 
 import numpy as np
 
-from ..artefact import atomic_output
+from ..artefact import atomic_output, files_read, note_read
 from ..artefacts import (AFCArtefact, DetectArtefact, IdentifyArtefact, InvertArtefact, PlantArtefact,
                          StabiliseArtefact, VerifyArtefact)
 from ..bench.spindle import build_spindle
 from ..errors import ArtefactError
 from ..recipe import FilePlant
+from ..runtime import can_fork, default_workers, worker_init
 from ..verify import linear, registry
 from ..verify.registry import DesignUnavailable, ScenarioContext
 from .context import StageContext
 
 def run(ctx: StageContext) -> Path:
     """Each scenario of the recipe: look up its kind, run it on the truth plant, draw its figure,
-    log its gates (a scenario that cannot run is recorded as failed); then the report."""
+    log its gates (a scenario that cannot run is recorded as failed); then the report.  The
+    scenarios run as Dask tasks on :func:`ambdesign.runtime.default_workers` processes
+    (:func:`run_scenarios`); the results are the same for any number of workers."""
     c = _read_inputs(ctx)
-    results = []
-    for sc in ctx.recipe.verify.scenarios:
-        ctx.log(f"scenario {sc.name} ({sc.kind})")
-        res = registry.run_scenario(sc, c, ctx.figures)
-        _log_gates(ctx, res)
-        results.append(res)
+    results = run_scenarios(ctx, list(ctx.recipe.verify.scenarios), c)
     return _write(ctx, results)
+
+
+def run_scenarios(ctx: StageContext, scenarios: list, c: ScenarioContext | None, workers: int | None = None) -> list:
+    """:func:`ambdesign.verify.registry.run_scenario` for each scenario, its figures drawn where
+    it ran; the results and the log in recipe order.
+
+    With two or more workers (``workers``, else ``AMB_WORKERS``, default 2) and where forking is
+    safe (:func:`ambdesign.runtime.can_fork`), each scenario is one task on the Dask "processes"
+    scheduler: forked workers (they inherit the truth spindle and the design loaders; each loads
+    only the designs its own scenarios ask for), one BLAS thread each
+    (:func:`ambdesign.runtime.worker_init`), dispatched longest first by
+    :func:`ambdesign.verify.registry.cost` (the longest-processing-time rule: the long spin
+    scenarios start at once, the short ones fill in behind them).  Each scenario draws its own
+    random numbers from its recipe seed, so the results do not depend on where or in which order
+    it ran (``AMB_WORKERS=1`` gives the same verify.h5).  Otherwise they run one after the other
+    in this process, as before.
+
+    The figures are drawn in the worker after the run: they cost as much CPU as the runs of the
+    spin scenarios (measured on the default recipe, serially: 16.6 s of figures against 19.0 s
+    of runs), so drawing them in this process would serialise half the work.  What a worker read
+    (the input files' digests, the recipe fields) is noted here as if read here; an exception
+    that is not a scenario failure (those become failed results inside the run) is raised here,
+    with the worker's traceback as a note, and the CLI's net makes it exit 3."""
+    if c is None:
+        return []
+    n = min(default_workers() if workers is None else workers, len(scenarios))
+    if n <= 1 or not can_fork():
+        results = []
+        for sc in scenarios:
+            ctx.log(f"scenario {sc.name} ({sc.kind})")
+            res = registry.run_scenario(sc, c, ctx.figures)
+            _log_gates(ctx, res)
+            results.append(res)
+        return results
+    import dask
+
+    # longest first: the task dask dispatches first (dask.order ranks independent tasks by their key names) gets
+    # the dearest scenario
+    rank = sorted(range(len(scenarios)), key=lambda i: (-registry.cost(scenarios[i], c.dt), i))
+    keys = _dispatch_keys(len(scenarios))
+    ctx.log(f"{len(scenarios)} scenarios on {n} worker processes, longest first: "
+            + ", ".join(scenarios[i].name for i in rank))
+    tasks = [dask.delayed(_scenario_task, pure=False)(i, dask_key_name=k) for k, i in zip(keys, rank)]
+    _JOB.update(ctx=ctx, scenarios=scenarios, c=c)
+    try:
+        with dask.config.set({"multiprocessing.context": "fork"}):  # chunksize 1: one scenario per dispatch
+            out = dask.compute(*tasks, scheduler="processes", num_workers=n, chunksize=1, initializer=worker_init)
+    except Exception as exc:  # noqa: BLE001 - a worker's exception, raised as itself
+        raise _unwrapped(exc) from None
+    finally:
+        _JOB.clear()
+    by_index = {}
+    cpu = 0.0
+    for i, res, files, reads, t_cpu in out:
+        for path, digest in files.items():
+            note_read(path, digest)  # checked against the stage's key digests as in the worker
+        if reads:
+            getattr(ctx.recipe, "_reads").update(reads)  # a recording recipe view (tests/test_contracts.py)
+        by_index[i] = res
+        cpu += t_cpu
+    results = [by_index[i] for i in range(len(scenarios))]
+    for sc, res in zip(scenarios, results):
+        ctx.log(f"scenario {sc.name} ({sc.kind})")
+        _log_gates(ctx, res)
+    ctx.log(f"scenarios: {cpu:.1f} s CPU in the workers")
+    return results
+
+
+#: What the forked workers inherit (the stage context, the scenarios, the scenario context): set
+#: by :func:`run_scenarios` just before the pool forks, cleared after.
+_JOB: dict = {}
+
+
+class WorkerError(Exception):
+    """A worker's exception, pickled (``payload``) with its formatted traceback (``text``)."""
+
+    def __init__(self, payload: bytes, text: str):
+        super().__init__(payload, text)
+        self.payload, self.text = payload, text
+
+
+def _scenario_task(i: int) -> tuple:
+    """Scenario ``i`` of :data:`_JOB` in a worker (set up by :func:`ambdesign.runtime.worker_init`):
+    its result, the files it read with their digests, the recipe fields it read (a recording
+    view), its CPU seconds.  An exception is raised as :class:`WorkerError`, whatever its type
+    (dask re-raises what it can unpickle, under a type of its own)."""
+    import pickle
+    import traceback
+
+    job = _JOB
+    t0 = time.process_time()
+    try:
+        res = registry.run_scenario(job["scenarios"][i], job["c"], job["ctx"].figures)
+    except Exception as exc:  # noqa: BLE001 - raised again in the parent
+        text = "".join(traceback.format_exception(exc))
+        try:
+            payload = pickle.dumps(exc)
+            pickle.loads(payload)
+        except Exception:  # noqa: BLE001 - an exception that does not pickle: its text
+            payload = pickle.dumps(RuntimeError(f"{type(exc).__name__}: {exc}"))
+        raise WorkerError(payload, text) from None
+    reads = getattr(job["ctx"].recipe, "_reads", None)
+    return i, res, files_read(), set(reads) if reads else None, time.process_time() - t0
+
+
+def _unwrapped(exc: BaseException) -> BaseException:
+    """The exception a worker raised (:class:`WorkerError`, as dask re-raises it), as itself, with
+    the worker's traceback as a note; any other exception (dask's own) as it is."""
+    import pickle
+
+    w = exc if isinstance(exc, WorkerError) else getattr(exc, "exception", None)
+    if not isinstance(w, WorkerError):
+        return exc
+    orig = pickle.loads(w.payload)
+    orig.add_note(f"raised in a verify worker process:\n{w.text.rstrip()}")
+    return orig
+
+
+def _dispatch_keys(n: int) -> list[str]:
+    """``n`` task keys in the order the Dask local scheduler dispatches independent tasks
+    (:func:`dask.order.order`, which breaks ties between equal tasks by the key's name)."""
+    import dask
+    from dask.order import order
+
+    names = [f"verify-scenario-{j:03d}" for j in range(n)]
+    graph = {}
+    for k in names:
+        graph.update(dict(dask.delayed(_scenario_task, pure=False)(0, dask_key_name=k).dask))
+    o = order(graph)
+    return sorted(names, key=o.__getitem__)
 
 
 def _read_inputs(ctx: StageContext) -> ScenarioContext | None:

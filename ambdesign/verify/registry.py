@@ -154,3 +154,43 @@ def run_scenario(sc, c: ScenarioContext, fig_dir: Path) -> ScenarioResult:
         return failed(sc.name, f"scenario {sc.name} ({sc.kind}) not run: {exc}")
     k.figure(fig_dir, sc, res, c)
     return res
+
+
+#: Weight of a sample simulated at speed against one at standstill in :func:`cost`: the spinning
+#: truth runs at about half the standstill rate (issue 19's benchmark: 2.1e5 against 4e5 samples/s),
+#: and a spin scenario's figures (spectrograms, PSDs) cost about as much CPU again as its runs.
+SPIN_WEIGHT = 2.0
+
+
+def cost(sc, dt: float) -> float:
+    """An estimate of the cost of scenario ``sc`` from its recipe alone, to dispatch the dearest
+    first (it changes no result): the samples simulated times the runs.
+
+    The simulated time is ``duration_s`` where the kind has one, else a speed profile's
+    ``2 ramp_s + hold_s`` (profile ramp) or ``hold_s``, else ``lift_s + settle_s + hold_s``; the
+    runs are one (the loop under test) plus one per entry of ``runs`` (the AFC runs beside the
+    LQGi alone), plus one for a decay check; samples at speed (``speed_hz`` > 0) weigh
+    :data:`SPIN_WEIGHT`.
+
+    Parameters
+    ----------
+    sc : recipe scenario model
+    dt : float
+        Controller sample time (s).
+
+    Returns
+    -------
+    float
+        Estimated cost in standstill-sample equivalents.
+    """
+    if getattr(sc, "duration_s", None) is not None:
+        span = float(sc.duration_s)
+    elif getattr(sc, "profile", None) == "ramp":
+        span = 2.0 * float(sc.ramp_s) + float(sc.hold_s)
+    elif getattr(sc, "profile", None) is not None:
+        span = float(sc.hold_s)
+    else:
+        span = sum(float(getattr(sc, k, 0.0) or 0.0) for k in ("lift_s", "settle_s", "hold_s"))
+    runs = 1 + len(getattr(sc, "runs", None) or ()) + int(bool(getattr(sc, "decay_check", False)))
+    weight = SPIN_WEIGHT if float(getattr(sc, "speed_hz", 0.0) or 0.0) > 0.0 else 1.0
+    return span / dt * runs * weight
