@@ -103,6 +103,8 @@ def _stand_in(tmp_path, monkeypatch, durations, run):
 
 def _timed(sc, c, fig_dir):
     t = time.monotonic()
+    c.design("shared")  # loaded once in each worker that needs it
+    c.design(f"own {sc.name}")
     time.sleep(0.2)  # long enough that both workers take tasks
     artefact.note_read(f"/nonexistent/{sc.name}.h5", f"digest-{sc.name}")
     return ScenarioResult(sc.name, {"g": Gate(1.0, 0.5, ">=")}, {"start": t, "pid": float(os.getpid())})
@@ -111,6 +113,16 @@ def _timed(sc, c, fig_dir):
 def test_dearest_first_results_and_log_in_recipe_order(tmp_path, monkeypatch):
     durations = [0.5, 3.0, 0.2, 2.0, 1.0, 0.3]
     ctx, scs, c, lines = _stand_in(tmp_path, monkeypatch, durations, _timed)
+    loads = tmp_path / "loads"
+
+    def loader(name):
+        def load():
+            with open(loads, "a") as f:
+                f.write(f"{name}|{os.getpid()}\n")
+            return name
+        return load
+
+    c.loaders = {"shared": loader("shared")} | {f"own {sc.name}": loader(f"own {sc.name}") for sc in scs}
     with artefact.read_session():
         res = V.run_scenarios(ctx, scs, c, workers=2)
         read = artefact.files_read()
@@ -126,6 +138,11 @@ def test_dearest_first_results_and_log_in_recipe_order(tmp_path, monkeypatch):
     assert [s for s in lines if s.startswith("scenario ")] == [f"scenario {sc.name} (step_force)" for sc in scs]
     assert "longest first: s1, s3, s4, s0, s5, s2" in lines[0]
     assert {k.split("/")[-1]: v for k, v in read.items()} == {f"{sc.name}.h5": f"digest-{sc.name}" for sc in scs}
+    # each design loaded only where a scenario asked for it: once per worker, never in this process
+    done = [line.split("|") for line in loads.read_text().splitlines()]
+    pid_of = {r.name: str(int(r.metrics["pid"])) for r in res}
+    assert sorted(done) == sorted([["shared", p] for p in set(pid_of.values())]
+                                  + [[f"own {n}", p] for n, p in pid_of.items()])
 
 
 def test_cost_is_samples_times_runs():

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 import time
 from pathlib import Path
 
@@ -82,19 +83,20 @@ def run_scenarios(ctx: StageContext, scenarios: list, c: ScenarioContext | None,
     finally:
         _JOB.clear()
     by_index = {}
-    cpu = 0.0
-    for i, res, files, reads, t_cpu in out:
+    cpu: dict[int, float] = {}  # CPU seconds of the scenarios, by worker process
+    for i, res, files, reads, t_cpu, pid in out:
         for path, digest in files.items():
             note_read(path, digest)  # checked against the stage's key digests as in the worker
         if reads:
             getattr(ctx.recipe, "_reads").update(reads)  # a recording recipe view (tests/test_contracts.py)
         by_index[i] = res
-        cpu += t_cpu
+        cpu[pid] = cpu.get(pid, 0.0) + t_cpu
     results = [by_index[i] for i in range(len(scenarios))]
     for sc, res in zip(scenarios, results):
         ctx.log(f"scenario {sc.name} ({sc.kind})")
         _log_gates(ctx, res)
-    ctx.log(f"scenarios: {cpu:.1f} s CPU in the workers")
+    ctx.log(f"scenarios: {sum(cpu.values()):.1f} s CPU in the workers ("
+            + ", ".join(f"{t:.1f}" for t in sorted(cpu.values(), reverse=True)) + " s each)")
     return results
 
 
@@ -114,7 +116,7 @@ class WorkerError(Exception):
 def _scenario_task(i: int) -> tuple:
     """Scenario ``i`` of :data:`_JOB` in a worker (set up by :func:`ambdesign.runtime.worker_init`):
     its result, the files it read with their digests, the recipe fields it read (a recording
-    view), its CPU seconds.  An exception is raised as :class:`WorkerError`, whatever its type
+    view), its CPU seconds and the worker's process id.  An exception is raised as :class:`WorkerError`, whatever its type
     (dask re-raises what it can unpickle, under a type of its own)."""
     import pickle
     import traceback
@@ -132,7 +134,7 @@ def _scenario_task(i: int) -> tuple:
             payload = pickle.dumps(RuntimeError(f"{type(exc).__name__}: {exc}"))
         raise WorkerError(payload, text) from None
     reads = getattr(job["ctx"].recipe, "_reads", None)
-    return i, res, files_read(), set(reads) if reads else None, time.process_time() - t0
+    return i, res, files_read(), set(reads) if reads else None, time.process_time() - t0, os.getpid()
 
 
 def _unwrapped(exc: BaseException) -> BaseException:
