@@ -10,8 +10,9 @@ How each number is measured:
 - **chains**: each chain (default recipe; zoo spindle ``amb zoo --n 1 --seed 0`` then
   ``amb commission``) runs in a fresh process with BLAS on one thread, every stage forced, timed
   with ``time.perf_counter`` (wall) and ``time.process_time`` (CPU of every thread of the process,
-  so a stage running two threads shows more CPU than wall).  One untimed plant run first fills
-  numba's on-disk cache, so no chain pays a compile the other does not (the simulator's diagram
+  so a stage running two threads shows more CPU than wall) plus that of the worker processes it
+  forked and reaped (``RUSAGE_CHILDREN``: stabilise's searches, verify's scenarios).  One untimed
+  plant run first fills numba's on-disk cache, so no chain pays a compile the other does not (the simulator's diagram
   kernel is cached too, under the hash of its source and of ``bench/truth.py``: see
   :func:`ambdesign.sim.engine.kernel`).
 - **before**: with ``--baseline-rev REV`` (e.g. ``fee8683``, main before this branch) the same
@@ -54,10 +55,19 @@ ISSUE_COMMIT = "ad86cba"
 
 
 # ------------------------------------------------------------------ child: one chain ---------
+def _cpu() -> float:
+    """CPU seconds of this process (every thread) and of its reaped children (the stages' Dask
+    worker processes, reaped when their pool shuts down)."""
+    import resource
+
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
+
+
 def _child(recipe: str, out: str, commission: bool, code: str) -> dict:
     """Run every stage of ``recipe`` (or of a zoo spindle, commissioned first) into ``out`` with the
     ambdesign found first on sys.path; per stage wall and CPU seconds."""
-    t_wall, t_cpu = time.perf_counter(), time.process_time()
+    t_wall, t_cpu = time.perf_counter(), _cpu()
     from ambdesign.runtime import pin_blas_threads
 
     pin_blas_threads()
@@ -71,30 +81,30 @@ def _child(recipe: str, out: str, commission: bool, code: str) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     rec = {"code": str(Path(ambdesign.__file__).resolve().parents[1]), "stages": {}}
     assert rec["code"] == str(Path(code).resolve()), (rec["code"], code)
-    rec["import"] = {"wall_s": time.perf_counter() - t_wall, "cpu_s": time.process_time() - t_cpu}
+    rec["import"] = {"wall_s": time.perf_counter() - t_wall, "cpu_s": _cpu() - t_cpu}
     if commission:
         from ambdesign.zoo import commission_command
 
-        w, c = time.perf_counter(), time.process_time()
+        w, c = time.perf_counter(), _cpu()
         target = out_dir / "spindle.yaml"
         commission_command(Path(recipe), target)
-        rec["stages"]["commission"] = {"wall_s": time.perf_counter() - w, "cpu_s": time.process_time() - c}
+        rec["stages"]["commission"] = {"wall_s": time.perf_counter() - w, "cpu_s": _cpu() - c}
         recipe = str(target)
     from ambdesign.errors import AmbError
 
     r = load_recipe(Path(recipe))
     rec["refused"] = None
     for st in STAGES:
-        w, c = time.perf_counter(), time.process_time()
+        w, c = time.perf_counter(), _cpu()
         try:
             run_stage(st, r, Path(recipe), out_dir, force=True, quiet=True)
         except AmbError as exc:  # a zoo spindle's design may refuse a gate: its time still counts, the chain ends
             rec["refused"] = {"stage": st.name, "reason": str(exc).splitlines()[0][:300]}
             break
         finally:
-            rec["stages"][st.name] = {"wall_s": time.perf_counter() - w, "cpu_s": time.process_time() - c}
+            rec["stages"][st.name] = {"wall_s": time.perf_counter() - w, "cpu_s": _cpu() - c}
     rec["total_wall_s"] = time.perf_counter() - t_wall
-    rec["total_cpu_s"] = time.process_time() - t_cpu
+    rec["total_cpu_s"] = _cpu() - t_cpu
     return rec
 
 
