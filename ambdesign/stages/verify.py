@@ -1,6 +1,14 @@
 """Stage ``verify``: every scenario of the recipe in closed loop against the truth plant
 (nonlinear bench spindle with noise).  Writes ``verify.h5`` and ``verify.json`` (each gate with
-pass/fail and its measured value) even when a gate fails; the CLI then exits 1."""
+pass/fail and its measured value) even when a gate fails; the CLI then exits 1.
+
+Cost (issue 19): the scenarios are independent and run as Dask process tasks, the dearest first
+(:func:`run_scenarios`).  On the default recipe (baseline artefacts, a machine loaded 16 to 18
+deep on two cores, so CPU seconds are the figures to compare): one after the other 35.0 s CPU in
+one process; on two workers 38.0 s CPU in all, 16.0 s and 15.6 s of it in the two workers'
+scenarios, about 4.5 s in the parent (imports, inputs, the write).  spin_500hz, the longest
+scenario, is 10.5 s CPU of 35 (its runs 5.5 s, its figures 5.0 s): less than half, so its runs
+are not split further."""
 
 from __future__ import annotations
 
