@@ -27,7 +27,7 @@ from .spec import Block, ControllerSpec
 
 FLT_SAFE = 1e30  # largest coefficient accepted in single precision (FLT_MAX 3.4e38, margin for sums)
 
-BLOCK_IDS = ["lqgi", "liftoff", "bank", "est", "dobc_r", "dobc_q", "f_r"]
+BLOCK_IDS = ["lqgi", "liftoff", "bank", "est", "dobc_r", "dobc_q", "f_r", "dcb"]
 MODE_BITS = {
     "LQGI": (0, "the LQGi: it always runs (it is the feedback); the bit documents the mode"),
     "LIFTOFF": (1, "the lift-off LQGi, blended into the LQGi by amb_start_handover()"),
@@ -126,6 +126,7 @@ typedef {real} amb_real;  /* {'single' if single else 'double'} precision build 
 #define AMB_DT {_fmt(spec.dt, False)}  /* sample period (s) */
 #define AMB_CONFIGURATION {spec.configuration}  /* IAFC: 1 at the LQGi integrators (r1), 2 at the plant input */
 #define AMB_HAVE_DOBC {int(spec.have_dobc)}
+#define AMB_HAVE_DCB {int("dcb" in spec.blocks)}  /* the IAFC adapts on the DC-blocked error */
 #define AMB_N_HARM {len(spec.harmonics)}
 #define AMB_D2 {spec.d2}
 #define AMB_NORM_WINDOW {spec.norm_window}
@@ -152,6 +153,7 @@ typedef struct {{
     amb_real x_dobc_r[AMB_NX_DOBC_R];
     amb_real x_dobc_q[AMB_NX_DOBC_Q];
     amb_real x_f_r[AMB_NX_F_R];
+    amb_real x_dcb[AMB_NX_DCB];  /* the IAFC error's DC blocker (runs in every mode) */
     amb_real n2_hist[4][AMB_NORM_WINDOW > 1 ? AMB_NORM_WINDOW - 1 : 1];  /* ||r_i||^2 history */
     amb_real beta_hist[4][AMB_ALPHA_WINDOW > 1 ? AMB_ALPHA_WINDOW - 1 : 1];
     int32_t n2_head, beta_head;
@@ -311,6 +313,7 @@ amb_real *amb_block_state(amb_state *s, int32_t block, int32_t *n)
     case AMB_BLOCK_DOBC_R: *n = {b['dobc_r'].nx if have_d else 0}; return s->x_dobc_r;
     case AMB_BLOCK_DOBC_Q: *n = {b['dobc_q'].nx if have_d else 0}; return s->x_dobc_q;
     case AMB_BLOCK_F_R: *n = {b['f_r'].nx}; return s->x_f_r;
+    case AMB_BLOCK_DCB: *n = {b['dcb'].nx if 'dcb' in b else 0}; return s->x_dcb;
     default: *n = 0; return 0;
     }}
 }}
@@ -335,7 +338,7 @@ void amb_step(amb_state *s, const double y_um[4], double encoder_angle_rad, doub
 {{
     const uint32_t mode = s->mode;
     amb_real y[4], e[4], in_k[8], uk[4], u[4], uo[4], in_uy[8], r[AMB_NX_BANK > 0 ? {b['bank'].ny} : 1];
-    amb_real n2[4], beta[4], alpha[4], dhat[4], r0[4], raf[4], rf[4], fh[4];
+    amb_real n2[4], beta[4], alpha[4], dhat[4], r0[4], raf[4], rf[4], fh[4], ea[4], eb[4];
     const double ang = encoder_angle_rad, spd = speed_hz;  /* phases in double in both builds */
     amb_real sh = 0.0;
     int32_t i, j, k;
@@ -478,6 +481,15 @@ void amb_step(amb_state *s, const double y_um[4], double encoder_angle_rad, doub
         lti_update(&LTI_DOBC_Q, s->x_dobc_q, r0, s->scratch);
     }}
 #endif
+    /* the IAFC's error, DC-blocked (H(z) = (1 - z^-1) / (1 - rho z^-1)); the blocker runs in every
+       mode, so it holds the static load when the IAFC is switched on */
+    for (i = 0; i < 4; ++i) ea[i] = {"uo[i]" if spec.objective == "u" else "y[i]"};
+#if AMB_HAVE_DCB
+    lti_output(&LTI_DCB, s->x_dcb, ea, eb);
+    lti_update(&LTI_DCB, s->x_dcb, ea, s->scratch);
+#else
+    for (i = 0; i < 4; ++i) eb[i] = ea[i];
+#endif
     if (mode & AMB_MODE_IAFC) {{
         int32_t lag = s->angle_head - AMB_D2;
         const double on = engaged ? 1.0 : 0.0;
@@ -487,8 +499,7 @@ void amb_step(amb_state *s, const double y_um[4], double encoder_angle_rad, doub
             const double phl = (double)HARM[k] * s->angle_hist[lag];
             const amb_real sa = (amb_real)(sin(phl) * on), ca = (amb_real)(cos(phl) * on);
             for (i = 0; i < 4; ++i) {{
-                amb_real err = {"uo[i]" if spec.objective == "u" else "y[i]"};
-                amb_real pa = err * sa, pb = err * ca;
+                amb_real pa = eb[i] * sa, pb = eb[i] * ca;
                 s->iafc_a[k][i] = s->iafc_a[k][i] + AMB_MINUS_MU * pa;
                 s->iafc_b[k][i] = s->iafc_b[k][i] + AMB_MINUS_MU * pb;
             }}
@@ -522,6 +533,7 @@ def _info(spec: ControllerSpec, single: bool) -> dict:
                    for k, b in spec.blocks.items()},
         "configuration": spec.configuration, "objective": spec.objective, "mu": spec.mu,
         "harmonics": list(spec.harmonics), "d1": spec.d1, "d2": spec.d2, "engage_hz": spec.engage_hz,
+        "dc_block_hz": spec.dc_block_hz,
         "norm_window": spec.norm_window, "alpha_window": spec.window, "handover_samples": spec.handover_samples,
         "artefacts": {k: {"file": str(p), **spec.headers.get(k, {})} for k, p in spec.files.items()},
     }
@@ -593,6 +605,7 @@ hold).  Latch `u_v` on the next sample clock, not as soon as `amb_step` returns.
   r = sum a sin(h theta + h 2 pi f d1 dt) + b cos(...), d1 = {spec.d1}; r through F_R to
   {'the LQGi integrators (r1)' if spec.configuration == 1 else 'the plant input (r2)'}.  It adapts and acts
   while speed >= {spec.engage_hz:g} Hz.  Turning the bit off freezes the weights and removes its output.
+  The error it adapts on is DC-blocked ({f"corner {spec.dc_block_hz:g} Hz, H(z) = (1 - z^-1)/(1 - rho z^-1), block `dcb`, run in every mode so that it holds the static load when the IAFC is switched on" if spec.dc_block_hz > 0 else "no blocker: corner 0"}; `ambdesign.afc.sim.dc_block_corner_hz`).
 - **Anti-windup** (`AMB_MODE_AW`, OFF by default, OFF in every verify run: verify has none):
   back-calculation.  When SAT clamps a channel, r1 += -g Ki^-1 (u_sat - u) enters the LQGi's
   integrators (the r1 port of eq. 6.3), g = {spec.aw_gain:g}: the integrators move so that the

@@ -155,6 +155,11 @@ def spin(env: Env, spec, so, sc, des, K, kind: str = "iafc", duration_s: float |
     ref = afc_run(env.sp, des.Kr1, speed, angle, dt, env.substeps, sc.noise_std_um, sc.seed, x0, prm)
     c = Controller(so, spec, mode("LQGI", "SAT"))
     c.set_block_state("lqgi", x0["K"])
+    if "dcb" in spec.blocks:  # the blocker has run since the lift-off, as in verify (afc.sim.dc_block_state)
+        from ..afc.sim import dc_block, dc_block_state
+
+        e_dc = (x0.get("u_dc"), x0.get("u_settle")) if spec.objective == "u" else (np.zeros(4), None)
+        c.set_block_state("dcb", dc_block_state(dc_block(spec.dc_block_hz, dt), *e_dc))
     ev = {on_from: lambda ct_: ct_.set_mode(mode("LQGI", "SAT", "IAFC"))}
     log = run(c, env.sp, dt, env.substeps, n, noise=_noise(sc.noise_std_um, sc.seed, n), x0_plant=x0["plant"],
               speed=speed, angle=angle, events=ev, record_status=False)
@@ -190,17 +195,7 @@ def designs(folder, recipe) -> dict:
     b.sizes = [int(s) for s in np.atleast_1d(de.residual_sizes)]
     b.delay = int(de.estimate_delay_samples)
     b.dec = recipe.detect.decision
-    a = object.__new__(AFCDesign)
-    a.Kr1, a.F_R = af.lqgi_r1.to_control(), af.F_R.to_control()
-    a.configuration = int(af.configuration or 1)
-    a.G = af.G_ur[a.configuration].to_control()
-    m = af.metrics
-    a.d, a.d1, a.d2 = int(m["delay"]), int(m["d1"]), int(m["d2"])
-    a.mu, a.mu_double = float(m["mu"]), float(m["mu_double"])
-    a.objective = str(af.objective or "u")
-    a.speed_model_hz = float(m.get("speed_model_hz", np.nan))  # NaN: no model identified at speed (not applicable)
-    a.p_at_speed_model = float(m.get("p_predicted_at_speed_model", np.nan))
-    a.engage_hz = float(m.get("engage_speed_hz", 0.0))
+    a = AFCDesign(af)  # verify's own reading of afc.h5 (the DC blocker's corner and F_L included)
     dsys = tuple(s.to_control() for s in (iv.dobc_Q, iv.dobc_Ru, iv.dobc_Ry)) if iv.dobc_available else None
     return {"lqgi": st.lqgi.to_control(), "liftoff": st.liftoff.to_control(), "handover_s": float(st.metrics["handover_s"]),
             "bank": b, "afc": a, "dobc": dsys}
@@ -299,7 +294,7 @@ def gates_healthy(env, sc, log):
 
 
 def gates_spin(env, sc, log, base, speed, angle, objective, kind):
-    from ..afc.sim import synchronous, synchronous_track
+    from ..afc.sim import synchronous
 
     dt = env.dt
     n = len(speed)
@@ -320,14 +315,11 @@ def gates_spin(env, sc, log, base, speed, angle, objective, kind):
     if sc.hold_reduction_min_db is not None:
         out["iafc_hold_reduction_db"] = _gate(red, sc.hold_reduction_min_db, ">=")
     if sc.profile == "ramp" and sc.ramp_reduction_min_db is not None:
+        from ..verify.afc_scenarios import ramp_reduction_db, ramp_track, ramp_windows
+
         win = int(round(0.05 / dt))
-        tr = np.linalg.norm(synchronous_track(sig, angle, 1, win), axis=1)
-        tb = np.linalg.norm(synchronous_track(bsig, angle, 1, win), axis=1)
-        sp_win = speed[: (n // win) * win].reshape(-1, win).mean(axis=1)
-        nr = int(round(sc.ramp_s / (win * dt)))
-        rw = np.r_[0:nr, len(sp_win) - nr:len(sp_win)]
-        rw = rw[sp_win[rw] > 0.1 * f]
-        out["iafc_ramp_reduction_db"] = _gate(float(np.median(-20 * np.log10(tr[rw] / tb[rw]))), sc.ramp_reduction_min_db, ">=")
+        red = ramp_reduction_db(ramp_track(sig, angle, win), ramp_track(bsig, angle, win), ramp_windows(sc, speed, win, dt))
+        out["iafc_ramp_reduction_db"] = _gate(red, sc.ramp_reduction_min_db, ">=")
     return out
 
 

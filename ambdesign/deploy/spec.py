@@ -86,6 +86,7 @@ class ControllerSpec:
     aw_gain: float = 0.5
     u_lim_v: float = 10.0
     have_dobc: bool = True
+    dc_block_hz: float = 0.0  # the IAFC error's DC blocker (block "dcb"; 0: none), ambdesign.afc.sim.dc_block_corner_hz
     files: dict[str, Path] = field(default_factory=dict)
     headers: dict[str, dict] = field(default_factory=dict)
 
@@ -186,6 +187,13 @@ def build_spec(folder: Path, harmonics: tuple[int, ...] | None = None, aw_gain: 
     F = af.F_R
     blocks["f_r"] = realise("f_r", F.A, F.B, F.C, F.D, f"{af.path}: F_R")
     mt = af.metrics
+    from ..afc.sim import dc_block, dc_block_corner_hz
+
+    # the corner verify's AFCDesign uses (ambdesign.verify.afc_scenarios), from the afc stage's design range
+    f_dcb = dc_block_corner_hz(float(mt.get("speed_min_hz", 20.0)))
+    if f_dcb > 0:
+        H = dc_block(f_dcb, dt)
+        blocks["dcb"] = realise("dcb", H.A, H.B, H.C, H.D, f"{af.path}: speed_min_hz (DC blocker rule)", auto=False)
     harm = tuple(harmonics) if harmonics else (1,)
     mu = float(mt["mu"]) if len(harm) == 1 else float(mt["mu_double"])
     Ki = np.asarray(st.lqgi_gains["Ki"], float)
@@ -197,7 +205,7 @@ def build_spec(folder: Path, harmonics: tuple[int, ...] | None = None, aw_gain: 
         handover_samples=max(1, int(round(float(st.metrics["handover_s"]) / dt))),
         configuration=int(af.configuration or 1), objective=str(af.objective or "u"), mu=mu, harmonics=harm,
         d1=int(mt["d1"]), d2=int(mt["d2"]), engage_hz=float(mt.get("engage_speed_hz", 0.0)), Ki=Ki,
-        aw_gain=aw_gain, u_lim_v=u_lim_v, have_dobc=have_dobc,
+        aw_gain=aw_gain, u_lim_v=u_lim_v, have_dobc=have_dobc, dc_block_hz=f_dcb,
         files={k: Path(a.path) for k, a in arts.items()},
         headers={k: {"recipe_sha256": a.header.recipe_sha256, "created_utc": a.header.created_utc}
                  for k, a in arts.items()})

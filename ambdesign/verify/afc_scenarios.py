@@ -221,6 +221,32 @@ def spin_profile(sc, sp, K: ct.StateSpace, dt: float, substeps: int):
     return speed, angle, spinning_state(sp, K, dt, substeps, f, 0.5)
 
 
+def ramp_track(x: np.ndarray, angle: np.ndarray, win: int) -> np.ndarray:
+    """The 1x ridge of ``x`` (n, 4) per window of ``win`` samples, the norm over the channels, with
+    the window's constant fitted out: a 50 ms window holds a whole number of periods only by
+    chance, and the single-bin DFT reads the static load of u as 1x
+    (:func:`ambdesign.afc.sim.synchronous_track_dc`)."""
+    return np.linalg.norm(synchronous_track_dc(x, angle, 1, win), axis=1)
+
+
+def ramp_windows(sc, speed: np.ndarray, win: int, dt: float) -> np.ndarray:
+    """The windows of a ramp profile's run-up and run-down (none for a constant speed), without
+    those below a tenth of the top speed: the unbalance force grows as speed^2."""
+    if sc.profile != "ramp":
+        return np.array([], int)
+    n = len(speed)
+    sp_win = speed[: (n // win) * win].reshape(-1, win).mean(axis=1)
+    nr = int(round(sc.ramp_s / (win * dt)))
+    w = np.r_[0:nr, len(sp_win) - nr:len(sp_win)]
+    return w[sp_win[w] > 0.1 * sc.speed_hz]
+
+
+def ramp_reduction_db(track: np.ndarray, track_lqgi: np.ndarray, windows: np.ndarray) -> float:
+    """The ramp's 1x reduction against the LQGi alone: the median over ``windows`` of
+    -20 log10(track / track_lqgi) (dB)."""
+    return float(np.median(-20 * np.log10(track[windows] / track_lqgi[windows])))
+
+
 def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, clearance_um: float,
          ki: np.ndarray, decimate: int = 20) -> ScenarioResult:
     f = sc.speed_hz
@@ -244,16 +270,9 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
     other = "y" if sig_name == "u" else "u"
     sync_other = {k: synchronous(o[other], angle, 1, hold) for k, o in runs.items()}
     force = {k: synchronous(o["i"] * ki[None, :], angle, 1, hold) for k, o in runs.items()}
-    # the 1x ridge with the window's constant fitted out: a 50 ms window holds a whole number of periods only by
-    # chance, and the single-bin DFT reads the static load of u as 1x (synchronous_track_dc)
-    tracks = {k: np.linalg.norm(synchronous_track_dc(o[sig_name], angle, 1, win), axis=1) for k, o in runs.items()}
-    sp_win = speed[: (n // win) * win].reshape(-1, win).mean(axis=1)
-    if sc.profile == "ramp":
-        nr = int(round(sc.ramp_s / (win * dt)))
-        ramp_w = np.r_[0:nr, len(sp_win) - nr:len(sp_win)]
-        ramp_w = ramp_w[sp_win[ramp_w] > 0.1 * f]  # the unbalance force grows as speed^2: skip the lowest tenth
-    else:
-        ramp_w = np.array([], int)
+    tracks = {k: ramp_track(o[sig_name], angle, win) for k, o in runs.items()}
+    ramp_w = ramp_windows(sc, speed, win, dt)
+    sp_win = speed[: (n // win) * win].reshape(-1, win).mean(axis=1)  # the speed per window (figures)
 
     def db(a, b):
         return float(20 * np.log10(np.linalg.norm(a) / np.linalg.norm(b)))
@@ -267,7 +286,7 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
         metrics[f"{k}.force_reduction_db"] = -db(force[k], force["lqgi"])
         metrics[f"{k}.hold_reduction_{other}_db"] = -db(sync_other[k], sync_other["lqgi"])
         if len(ramp_w):
-            metrics[f"{k}.ramp_reduction_db"] = float(np.median(-20 * np.log10(tracks[k][ramp_w] / tracks["lqgi"][ramp_w])))
+            metrics[f"{k}.ramp_reduction_db"] = ramp_reduction_db(tracks[k], tracks["lqgi"], ramp_w)
         metrics[f"{k}.max_gap_um"] = float(runs[k]["gap"].max())
         metrics[f"{k}.diverged"] = float(runs[k]["diverged"])
     from ..sim import housing
