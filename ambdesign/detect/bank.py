@@ -18,7 +18,8 @@ import numpy as np
 from ..lti import freqresp  # noqa: F401 (re-exported for the stage figures)
 from .decision import weight_factor, weight_matrix
 from .estimator import FaultEstimator, choose_kind, design_estimator, virtual_uio_estimator
-from .gtdf import GTDF, design_gtdf
+from ..numerics import is_schur, spectral_radius
+from .gtdf import GTDF, GTDFDesignError, design_gtdf
 from .uio import UIO, UIOExistence, design_uio
 
 
@@ -88,7 +89,12 @@ def design_bank(A, B, C, dt: float, spec) -> Bank:
     kw = dict(delay=e.delay_samples, bandwidth_hz=e.bandwidth_hz, rho_n=rho_n, rho_w=rho_w, reduce_tol=e.reduce_tolerance)
     for i in range(m):
         f = design_gtdf(A, B, C, i, gamma=g.gamma, Q=g.q, V=g.v, N=g.n, thr=g.algorithm1_threshold,
-                        uio_q=u.lqr_q, uio_r=u.lqr_r, gain_form=g.gain_form)
+                        uio_q=u.lqr_q, uio_r=u.lqr_r, gain_form=g.gain_form, q_rule=g.q_rule)
+        if not is_schur(f.A - f.L @ f.C):
+            raise GTDFDesignError(
+                f"GTDF {i + 1}: A - L C is unstable (spectral radius {spectral_radius(f.A - f.L @ f.C):.6f}, {g.gain_form} "
+                f"gain (3.26) at q = {f.q:g}, q_rule {g.q_rule}): set detect.gtdf.q_rule to largest_stable, or lower "
+                f"detect.gtdf.q (only q / gamma matters; the game gain over-corrects as q approaches gamma / v)")
         filters.append(f)
         kind, why = choose_kind(f, e.kind, e.delay_samples)
         if kind == "virtual_uio":

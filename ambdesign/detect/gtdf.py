@@ -115,21 +115,139 @@ def convergence_margin(C, H, Q, V, gamma) -> float:
     return float(np.min(np.linalg.eigvalsh((Mx + Mx.T) / 2)))
 
 
-def steady_state(A, C, E_bar, H, Q, V, N, gamma, eps: float = 0.0) -> np.ndarray:
-    """Steady state P = M^-1 of (3.25).  The inverse-free recursion is the Kalman filter
-    Riccati recursion with process noise Sigma_w = (2 gamma)^-1 E_bar N^-1 E_bar^T and
-    measurement noise R^-1, so its fixed point comes from the filter algebraic Riccati equation
-    (scipy ``solve_discrete_are`` on (A^T, C^T)) as the a-posteriori P.  Needs R > 0, i.e. the
-    convergence condition of (3.25) strictly; ``eps`` adds eps I to Sigma_w where (A, E_bar)
-    leaves unstable modes unexcited."""
+class GTDFDesignError(ValueError):
+    """The game Riccati equation (3.25) has no usable steady state on this model with these weights
+    (the message says why and which recipe key to change)."""
+
+
+@dataclass
+class RiccatiSolution:
+    """Steady state of (3.25) with how it was obtained (recorded in the detect artefact)."""
+
+    P: np.ndarray  # a-posteriori P = M^-1
+    solver: str  # "schur" (scipy's generalized Schur method) or "doubling" (SDA + Newton refinement)
+    residual: float  # ||F(P) - P|| / ||P||, F one step of the inverse-free recursion (3.25)
+    kalman_radius: float  # spectral radius of A - A P C^T R C (the Riccati's own predictor)
+    note: str = ""  # why the Schur method was not used, when it was not
+
+
+def _filter_dare_terms(A, C, E_bar, H, Q, V, N, gamma, eps):
     n = A.shape[0]
     R = 2.0 * (gamma * np.linalg.inv(V) - H @ Q @ H)
     R = (R + R.T) / 2
     Wn = E_bar @ np.linalg.solve(N, E_bar.T) / (2.0 * gamma) + eps * np.eye(n)
     Rinv = np.linalg.inv(R)
-    S = sla.solve_discrete_are(A.T, C.T, (Wn + Wn.T) / 2, (Rinv + Rinv.T) / 2)
+    return R, (Wn + Wn.T) / 2, (Rinv + Rinv.T) / 2
+
+
+def _posterior(S, C, Rinv):
     P = S - S @ C.T @ np.linalg.solve(C @ S @ C.T + Rinv, C @ S)
     return (P + P.T) / 2
+
+
+def riccati_residual(P, A, C, Wn, Rinv) -> float:
+    """Relative residual ||F(P) - P|| / ||P|| of the steady state of (3.25) in its inverse-free
+    form (module docstring): F(P) = S - S C^T (C S C^T + R^-1)^-1 C S, S = A P A^T + Wn."""
+    Pn = _posterior(A @ P @ A.T + Wn, C, Rinv)
+    return float(np.linalg.norm(Pn - P) / max(np.linalg.norm(P), 1e-300))
+
+
+def dare_doubling(A, C, Wn, Rn, tol: float = 1e-14, max_iter: int = 100, newton_steps: int = 2) -> tuple[np.ndarray, int]:
+    """A-priori solution X of the filter DARE X = A X A^T - A X C^T (C X C^T + Rn)^-1 C X A^T + Wn
+    (the steady state of (3.25) before the measurement update) by the structure-preserving
+    doubling algorithm (Chu, Fan, Lin, Linear Algebra Appl. 396, 2005), followed by Newton
+    (Kleinman/Hewer) refinement steps, each a Stein equation on the closed loop A - K C.
+
+    Doubling needs no eigenvalue reordering, so it does not share the failure of the generalized
+    Schur method (LAPACK ``tgsen`` refusing to reorder a badly conditioned pencil) on the
+    ill-conditioned game Riccati of the GTDF (nuisance weight N^-1 / (2 gamma) about 1e10 against
+    a measurement weight about 1e-5).  Its error falls as rho^(2^k), rho the spectral radius of
+    the stabilised closed loop, so even rho = 0.9999 needs about 17 doublings.
+
+    Returns (X, doublings); ValueError when the doubling does not settle in ``max_iter`` steps
+    (a pencil eigenvalue on the unit circle: no stabilising solution)."""
+    n = A.shape[0]
+    Ak = np.array(A, float).T  # control form X = Ak^T X (I + G X)^-1 Ak + H
+    G = C.T @ np.linalg.solve(Rn, C)
+    G = (G + G.T) / 2
+    Hk = np.array(Wn, float)
+    eye = np.eye(n)
+    for k in range(max_iter):
+        Mk = eye + G @ Hk
+        MA = np.linalg.solve(Mk, Ak)
+        MG = np.linalg.solve(Mk, G)
+        Hn = Hk + Ak.T @ Hk @ MA
+        G = Ak @ MG @ Ak.T + G
+        Ak = Ak @ MA
+        G, Hn = (G + G.T) / 2, (Hn + Hn.T) / 2
+        if not np.all(np.isfinite(Hn)):
+            raise ValueError("doubling diverged (no stabilising solution of the game Riccati equation)")
+        d = np.linalg.norm(Hn - Hk) / max(np.linalg.norm(Hn), 1e-300)
+        Hk = Hn
+        if d < tol:
+            break
+    else:
+        raise ValueError(f"doubling did not settle in {max_iter} steps (a pencil eigenvalue on the unit circle: "
+                         "no stabilising solution of the game Riccati equation)")
+    X = Hk
+    for _ in range(newton_steps):  # X = Acl X Acl^T + K Rn K^T + Wn with K from the current X
+        K = A @ X @ C.T @ np.linalg.inv(C @ X @ C.T + Rn)
+        Acl = A - K @ C
+        if spectral_radius(Acl) >= 1.0:
+            break
+        Xn = sla.solve_discrete_lyapunov(Acl, K @ Rn @ K.T + Wn)
+        X = (Xn + Xn.T) / 2
+    return X, k + 1
+
+
+def solve_game_riccati(A, C, E_bar, H, Q, V, N, gamma, eps: float = 0.0, tol: float = 1e-6) -> RiccatiSolution:
+    """Steady state P = M^-1 of (3.25), checked.  The inverse-free recursion is the Kalman filter
+    Riccati recursion with process noise Sigma_w = (2 gamma)^-1 E_bar N^-1 E_bar^T and
+    measurement noise R^-1, R = 2 (gamma V^-1 - H Q H), so its fixed point is the a-posteriori P
+    of the filter algebraic Riccati equation.  First scipy's ``solve_discrete_are`` on
+    (A^T, C^T) (generalized Schur method); where it fails (the reordering of an ill-conditioned
+    pencil, seen on identified models above about 18 states) or returns a solution that is not
+    the stabilising one or leaves a residual above ``tol``, the doubling algorithm
+    (:func:`dare_doubling`) on the problem scaled by ||R|| (the gain does not change when Sigma_w
+    and R^-1 are scaled together).  GTDFDesignError (with the reason) when neither gives a
+    stabilising solution within ``tol``.  ``eps`` adds eps I to Sigma_w."""
+    R, Wn, Rinv = _filter_dare_terms(A, C, E_bar, H, Q, V, N, gamma, eps)
+
+    def check(P):
+        res = riccati_residual(P, A, C, Wn, Rinv)
+        rho = spectral_radius(A - A @ P @ C.T @ R @ C)
+        psd = np.min(np.linalg.eigvalsh(P)) >= -1e-9 * max(np.linalg.norm(P, 2), 1e-300)
+        return res, rho, bool(psd and np.all(np.isfinite(P)))
+
+    note = ""
+    try:
+        S = sla.solve_discrete_are(A.T, C.T, Wn, Rinv)
+        P = _posterior(S, C, Rinv)
+        res, rho, ok = check(P)
+        if ok and res <= tol and rho < 1.0:
+            return RiccatiSolution(P, "schur", res, rho)
+        note = (f"Schur solution rejected (residual {res:.2e}, predictor radius {rho:.6f}"
+                f"{'' if ok else ', not positive semidefinite'})")
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        note = f"Schur method failed: {str(exc).splitlines()[0][:160]}"
+    s = 1.0 / np.linalg.norm(Rinv, 2)
+    try:
+        X, _ = dare_doubling(A, C, Wn * s, Rinv * s)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise GTDFDesignError(f"the game Riccati equation (3.25) has no stabilising solution: {note}; {exc}") from exc
+    P = _posterior(X / s, C, Rinv)
+    res, rho, ok = check(P)
+    if not (ok and res <= tol and rho < 1.0):
+        raise GTDFDesignError(f"the game Riccati equation (3.25) has no stabilising solution: {note}; doubling gave "
+                              f"residual {res:.2e}, predictor radius {rho:.6f}")
+    return RiccatiSolution(P, "doubling", res, rho, note)
+
+
+def steady_state(A, C, E_bar, H, Q, V, N, gamma, eps: float = 0.0) -> np.ndarray:
+    """Steady state P = M^-1 of (3.25) (:func:`solve_game_riccati`, its P only).  Needs R > 0,
+    i.e. the convergence condition of (3.25) strictly; ``eps`` adds eps I to Sigma_w where
+    (A, E_bar) leaves unstable modes unexcited."""
+    return solve_game_riccati(A, C, E_bar, H, Q, V, N, gamma, eps=eps).P
 
 
 def riccati(A, C, E_bar, H, Q, V, N, gamma, tol: float = 1e-12, max_iter: int = 20000, P0=None):
@@ -179,6 +297,11 @@ class GTDF:
     L_printed: np.ndarray | None = None  # 2 gamma M^-1 C^T V^-1 of (3.26) as printed
     rho_printed: float = np.nan  # spectral radius of A - L_printed C
     gain_form: str = "predictor"
+    #: the weight Q the filter was designed with (the recipe's, or lower by the ``largest_stable`` rule)
+    q: float = np.nan
+    q_halvings: int = 0  # times the rule halved the recipe's q
+    riccati: RiccatiSolution | None = None
+    rho_limit: float = np.nan  # spectral radius of A - L C at Q = 0 (the Kalman limit of the game, stable)
 
     def residual_filter(self, dt: float) -> ct.StateSpace:
         """Inputs [u, y] -> projected residual r_i = H (y - C x_hat_i) (3.15-3.17)."""
@@ -228,9 +351,31 @@ def G_i_closed_form(g: "GTDF", z: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
+def _game_gain(A, C, E_bar, H, q, V, N, gamma, eps, gain_form):
+    p, m1 = C.shape[0], E_bar.shape[1]
+    Qm, Vm, Nm = q * np.eye(p), V * np.eye(p), N * np.eye(m1)
+    sol = solve_game_riccati(A, C, E_bar, H, Qm, Vm, Nm, gamma, eps=eps)
+    L_printed = 2.0 * gamma * sol.P @ C.T @ np.linalg.inv(Vm)  # (3.26)
+    if gain_form == "predictor":
+        L = A @ L_printed
+    elif gain_form == "printed":
+        L = L_printed
+    else:
+        raise ValueError(f"gain_form must be 'predictor' or 'printed', not {gain_form!r}")
+    return sol, L_printed, L, convergence_margin(C, H, Qm, Vm, gamma)
+
+
+def stable_enough(rho: float, rho_limit: float) -> bool:
+    """The ``largest_stable`` rule's test: A - L C Schur and slower than the Q = 0 limit by at most
+    half of that limit's distance to the unit circle, rho <= 1 - (1 - rho_0) / 2 (the term
+    -H Q H of (3.25), which the gain (3.26) leaves out, may spend at most half of the stability
+    margin of the game's Kalman limit)."""
+    return rho < 1.0 and rho <= 1.0 - 0.5 * (1.0 - rho_limit)
+
+
 def design_gtdf(A, B, C, i: int, *, gamma: float, Q: float, V: float, N: float, thr: float = 1e-6,
                 uio_q: float = 1.0, uio_r: float = 1e-3, eps: float = 0.0, gain_form: str = "predictor",
-                max_iter: int = 20) -> GTDF:
+                max_iter: int = 20, q_rule: str = "fixed", max_halvings: int = 20) -> GTDF:
     """The i-th filter of the bank: target B[:, i], nuisance the other columns of B.
 
     Gain.  M^-1 from (3.25) is the covariance *after* the measurement update (M(t+1) already
@@ -243,27 +388,43 @@ def design_gtdf(A, B, C, i: int, *, gamma: float, Q: float, V: float, N: float, 
     ``gain_form="predictor"`` (default) builds the residual generator with A L; ``"printed"``
     uses L in x(t+1) = A x + B u + L (y - C x) exactly as the thesis writes it (on the bench
     models stable only at Q = gamma, N = 1; see ``benchmarks/detect_tuning.py`` and the detect
-    stage's ``gtdf_printed_rho`` metric)."""
+    stage's ``gtdf_printed_rho`` metric).
+
+    Weight Q.  ``q_rule="fixed"`` designs with ``Q``.  ``"largest_stable"`` designs with the
+    largest Q * 2^-k (k = 0 .. ``max_halvings``) whose A - L C passes :func:`stable_enough`
+    against the Q = 0 limit (where (3.26) is the Kalman gain of (3.25), stable by the Riccati
+    theory): on models where the game gain over-corrects (identified models above about 18
+    states, soft zoo spindles: spectral radius 1.3-1.5 at the thesis ratio Q / gamma = 0.1) it
+    backs off toward that limit, and where the recipe's Q passes it is kept (k = 0).  The rule
+    sees only the design model.  GTDFDesignError when no k passes."""
     A, B, C = (np.asarray(m, float) for m in (A, B, C))
-    p, m = C.shape[0], B.shape[1]
     E_bar = np.delete(B, i, axis=1)
     space = detection_space(A, C, E_bar, thr, max_iter=max_iter)
     H = projector(C, space.W)
-    Qm, Vm, Nm = Q * np.eye(p), V * np.eye(p), N * np.eye(m - 1)
-    margin = convergence_margin(C, H, Qm, Vm, gamma)
-    P = steady_state(A, C, E_bar, H, Qm, Vm, Nm, gamma, eps=eps)
-    L_printed = 2.0 * gamma * P @ C.T @ np.linalg.inv(Vm)  # (3.26)
+    if q_rule not in ("fixed", "largest_stable"):
+        raise ValueError(f"q_rule must be 'fixed' or 'largest_stable', not {q_rule!r}")
+    rho_limit = np.nan
+    if q_rule == "largest_stable":
+        lim = _game_gain(A, C, E_bar, H, 0.0, V, N, gamma, eps, gain_form)
+        rho_limit = spectral_radius(A - lim[2] @ C)
+    k = 0
+    while True:
+        q = Q * 0.5**k
+        sol, L_printed, L, margin = _game_gain(A, C, E_bar, H, q, V, N, gamma, eps, gain_form)
+        rho = spectral_radius(A - L @ C)
+        if q_rule == "fixed" or stable_enough(rho, rho_limit):
+            break
+        k += 1
+        if k > max_halvings:
+            raise GTDFDesignError(
+                f"GTDF {i + 1}: no Q = {Q:g} * 2^-k (k <= {max_halvings}) gives A - L C within half the stability margin "
+                f"of the Q = 0 limit (spectral radius {rho_limit:.6f}); last tried Q = {q:.3g}: {rho:.6f}")
     rho_printed = spectral_radius(A - L_printed @ C)
-    if gain_form == "predictor":
-        L = A @ L_printed
-    elif gain_form == "printed":
-        L = L_printed
-    else:
-        raise ValueError(f"gain_form must be 'predictor' or 'printed', not {gain_form!r}")
     Ab, Cb, Ei = A - L @ C, H @ C, B[:, [i]]
     uio, ex = design_uio(Ab, np.zeros((A.shape[0], 1)), Cb, Ei, q=uio_q, r=uio_r, tol=thr)
     g = GTDF(index=i, H=H, L=L, space=space, convergence_margin=margin, uio=uio, existence=ex, lam=1.0, A=A, B=B, C=C,
-             L_printed=L_printed, rho_printed=rho_printed, gain_form=gain_form)
+             L_printed=L_printed, rho_printed=rho_printed, gain_form=gain_form, q=q, q_halvings=k, riccati=sol,
+             rho_limit=rho_limit)
     if uio is not None:
         dc = _dc(g.G_i())
         g.lam = float(1.0 / dc) if abs(dc) > 1e-12 else 1.0

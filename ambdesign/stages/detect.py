@@ -30,6 +30,7 @@ from ..bench.spindle import INPUT_NAMES, OUTPUT_NAMES, build_spindle
 from ..detect import bank as bk
 from ..detect import report as rp
 from ..detect.estimator import EstimatorUnavailable
+from ..detect.gtdf import GTDFDesignError
 from ..errors import GateError, RecipeError
 from ..gates import GateBook
 from ..figures import detect as figs
@@ -54,11 +55,13 @@ def run(ctx: StageContext) -> Path:
     A, B, C, _ = inp.model
     g = spec.gtdf
     ctx.log(f"GTDF bank on the {A.shape[0]}-state identified model (gamma {g.gamma:g}, Q {g.q:g}, V {g.v:g}, "
-            f"N {g.n:g}, {g.gain_form} gain)")
+            f"N {g.n:g}, {g.gain_form} gain, q rule {g.q_rule})")
     try:
         bank = bk.design_bank(A, B, C, inp.dt, spec)
     except EstimatorUnavailable as exc:
         raise RecipeError(_no_virtual_uio(ctx, exc)) from exc
+    except GTDFDesignError as exc:
+        raise GateError(f"detect: {exc}; nothing written") from exc
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise GateError(f"detect: the bank cannot be designed with these weights: {exc}; nothing written") from exc
     gates = _gate(bank)
@@ -66,7 +69,7 @@ def run(ctx: StageContext) -> Path:
 
     # ---- frequency metrics: design model, then the labelled truth checks ----------------------
     rep = rp.frequency_report(bank, inp.model, inp.K, inp.truths, spec.band_hz)
-    metrics = {**rp.design_metrics(bank, rep, spec), **rp.truth_metrics(rep)}
+    metrics = {**rp.design_metrics(bank, rep, spec), **rp.truth_metrics(rep), **_design_rule_metrics(bank, g)}
     ctx.log(f"decoupling (residual, design model, {spec.band_hz[0]:g}-{spec.band_hz[1]:g} Hz) {metrics['decoupling_db_min']:.1f} dB; "
             f"truth {metrics.get('decoupling_db_min_truth', float('nan')):.1f} dB; estimates: model "
             f"{metrics['estimate_decoupling_db_min']:.1f} dB, truth {metrics.get('estimate_decoupling_db_min_truth', float('nan')):.1f} dB")
@@ -97,6 +100,17 @@ def run(ctx: StageContext) -> Path:
     # ---- figures: Fig. 4.5 (detection spaces), 4.6 (Algorithm 1), 4.7 (gamma), 4.8 (noise) ----
     _figures(ctx, bank, rep)
     return _write(ctx, metrics, bank, rep, th, gates)
+
+
+def _design_rule_metrics(bank: bk.Bank, g) -> dict:
+    """How each GTDF was designed: the rule that chose Q and the Q it chose (``detect.gtdf.q_rule``),
+    the Q = 0 limit it was held against, and the solver of the game Riccati equation (3.25) (each
+    solution checked to a relative residual of 1e-6, :func:`~ambdesign.detect.gtdf.solve_game_riccati`)."""
+    return {"gtdf_q_rule": g.q_rule,
+            "gtdf_q": [float(f.q) for f in bank.filters],
+            "gtdf_q_halvings": [int(f.q_halvings) for f in bank.filters],
+            "gtdf_spectral_radius_q0": [float(f.rho_limit) for f in bank.filters],
+            "gtdf_riccati_solver": ",".join(f.riccati.solver for f in bank.filters)}
 
 
 def _gate(bank: bk.Bank, gates: GateBook | None = None) -> GateBook:
@@ -134,7 +148,9 @@ def _log_bank(ctx: StageContext, bank: bk.Bank):
     for f in bank.filters:
         ctx.log(f"filter {f.index + 1}: Algorithm 1 {f.space.iterations} iterations, sigma_min [W* N_c] "
                 f"{f.space.sigma_min_before:.2e} -> {f.space.sigma_min_after:.2e}; rank H {rp.projector_rank(f.H)}; "
-                f"virtual-plant UIO (3.30): {f.existence.reason()}")
+                f"virtual-plant UIO (3.30): {f.existence.reason()}; q {f.q:.3g}"
+                f"{f' ({f.q_halvings} halvings of the recipe q by the largest_stable rule)' if f.q_halvings else ''}; "
+                f"Riccati (3.25) by {f.riccati.solver}{f' ({f.riccati.note})' if f.riccati.note else ''}")
     for i, e in enumerate(bank.estimators, start=1):
         ctx.log(f"estimator {i}: {e.kind} ({e.reason})")
 
