@@ -200,6 +200,11 @@ def dare_doubling(A, C, Wn, Rn, tol: float = 1e-14, max_iter: int = 100, newton_
     return X, k + 1
 
 
+def _schur_dare(A, C, Wn, Rinv) -> np.ndarray:
+    """A-priori solution of the filter DARE by scipy's generalized Schur method (balanced)."""
+    return sla.solve_discrete_are(A.T, C.T, Wn, Rinv)
+
+
 def solve_game_riccati(A, C, E_bar, H, Q, V, N, gamma, eps: float = 0.0, tol: float = 1e-6) -> RiccatiSolution:
     """Steady state P = M^-1 of (3.25), checked.  The inverse-free recursion is the Kalman filter
     Riccati recursion with process noise Sigma_w = (2 gamma)^-1 E_bar N^-1 E_bar^T and
@@ -221,8 +226,7 @@ def solve_game_riccati(A, C, E_bar, H, Q, V, N, gamma, eps: float = 0.0, tol: fl
 
     note = ""
     try:
-        S = sla.solve_discrete_are(A.T, C.T, Wn, Rinv)
-        P = _posterior(S, C, Rinv)
+        P = _posterior(_schur_dare(A, C, Wn, Rinv), C, Rinv)
         res, rho, ok = check(P)
         if ok and res <= tol and rho < 1.0:
             return RiccatiSolution(P, "schur", res, rho)
