@@ -725,10 +725,10 @@ class GTDFSpec(Strict):
     q_rule: Literal["fixed", "largest_stable"] = _D(
         "How each filter's Q is chosen on the design model (ambdesign/detect/gtdf.py, design_gtdf). 'fixed': q as "
         "given; where the gain (3.26) then leaves A - L C unstable the stage writes nothing (exit 1). "
-        "'largest_stable': the largest q * 2^-k (k = 0..20) whose A - L C is stable and slower than the Q = 0 limit "
-        "(the Kalman gain of (3.25)) by at most half that limit's margin to the unit circle; q itself wherever it "
-        "passes (the bench), lower on models where the game gain over-corrects (identified models above ~18 states, "
-        "soft zoo spindles). detect.h5 records per filter the q used (metrics gtdf_q, gtdf_q_halvings).",
+        "'largest_stable': q itself wherever its A - L C is stable (the bench); else the largest q * 2^-k (k = 1..20) "
+        "whose A - L C is stable and slower than the Q = 0 limit (the Kalman gain of (3.25)) by at most half that "
+        "limit's margin to the unit circle (models where the game gain over-corrects: identified models above ~18 "
+        "states, soft zoo spindles). detect.h5 records per filter the q used (metrics gtdf_q, gtdf_q_halvings).",
         "largest_stable")
 
     @model_validator(mode="after")

@@ -63,14 +63,18 @@ def test_fixed_q_over_corrects_and_the_rule_backs_off():
 
 @pytest.mark.parametrize("seed", [1, 3, 4])
 def test_rule_keeps_a_q_that_passes(seed):
-    # where the recipe's q already passes, the rule designs exactly the fixed filter (the bench)
+    # where the recipe's q leaves A - L C stable (the stage's gate passes), the rule designs exactly the
+    # fixed filter (the bench, and every recipe that passed before the rule)
     A, B, C = _system(seed)
-    for i in range(3):
-        f = design_gtdf(A, B, C, i, gamma=GAMMA, Q=1e-7, V=V, N=N)
-        g = design_gtdf(A, B, C, i, gamma=GAMMA, Q=1e-7, V=V, N=N, q_rule="largest_stable")
-        assert stable_enough(_rho(f), g.rho_limit)
-        assert g.q_halvings == 0 and g.q == 1e-7
-        np.testing.assert_array_equal(g.L, f.L)
+    for q in (1e-7, 0.3 * GAMMA / V):
+        for i in range(3):
+            f = design_gtdf(A, B, C, i, gamma=GAMMA, Q=q, V=V, N=N)
+            g = design_gtdf(A, B, C, i, gamma=GAMMA, Q=q, V=V, N=N, q_rule="largest_stable")
+            if _rho(f) < 1:
+                assert g.q_halvings == 0 and g.q == q
+                np.testing.assert_array_equal(g.L, f.L)
+            else:
+                assert g.q_halvings >= 1 and stable_enough(_rho(g), g.rho_limit)
 
 
 def test_stable_enough_margin():
@@ -82,7 +86,7 @@ def test_no_q_passes_is_a_design_error(monkeypatch):
     A, B, C = _system(0)
     monkeypatch.setattr(gt, "stable_enough", lambda rho, lim: False)
     with pytest.raises(GTDFDesignError, match="no Q = .* gives A - L C within half the stability margin"):
-        design_gtdf(A, B, C, 0, gamma=GAMMA, Q=1e-6, V=V, N=N, q_rule="largest_stable", max_halvings=3)
+        design_gtdf(A, B, C, 0, gamma=GAMMA, Q=0.5 * GAMMA / V, V=V, N=N, q_rule="largest_stable", max_halvings=3)
 
 
 def test_bank_with_fixed_q_says_what_to_change():

@@ -394,13 +394,15 @@ def design_gtdf(A, B, C, i: int, *, gamma: float, Q: float, V: float, N: float, 
     models stable only at Q = gamma, N = 1; see ``benchmarks/detect_tuning.py`` and the detect
     stage's ``gtdf_printed_rho`` metric).
 
-    Weight Q.  ``q_rule="fixed"`` designs with ``Q``.  ``"largest_stable"`` designs with the
-    largest Q * 2^-k (k = 0 .. ``max_halvings``) whose A - L C passes :func:`stable_enough`
-    against the Q = 0 limit (where (3.26) is the Kalman gain of (3.25), stable by the Riccati
-    theory): on models where the game gain over-corrects (identified models above about 18
-    states, soft zoo spindles: spectral radius 1.3-1.5 at the thesis ratio Q / gamma = 0.1) it
-    backs off toward that limit, and where the recipe's Q passes it is kept (k = 0).  The rule
-    sees only the design model.  GTDFDesignError when no k passes."""
+    Weight Q.  ``q_rule="fixed"`` designs with ``Q``.  ``"largest_stable"`` keeps ``Q`` wherever
+    its A - L C is Schur stable (the stage's gate: every recipe that passed before designs the
+    same filter, bit for bit), and otherwise designs with the largest Q * 2^-k (k = 1 ..
+    ``max_halvings``) whose A - L C passes :func:`stable_enough` against the Q = 0 limit (where
+    (3.26) is the Kalman gain of (3.25), stable by the Riccati theory), so that a backed-off
+    filter does not sit on the stability edge.  It acts on models where the game gain
+    over-corrects (identified models above about 18 states, soft zoo spindles: spectral radius
+    1.3-1.6 at the thesis ratio Q / gamma = 0.1).  The rule sees only the design model.
+    GTDFDesignError when no k passes."""
     A, B, C = (np.asarray(m, float) for m in (A, B, C))
     E_bar = np.delete(B, i, axis=1)
     space = detection_space(A, C, E_bar, thr, max_iter=max_iter)
@@ -416,7 +418,7 @@ def design_gtdf(A, B, C, i: int, *, gamma: float, Q: float, V: float, N: float, 
         q = Q * 0.5**k
         sol, L_printed, L, margin = _game_gain(A, C, E_bar, H, q, V, N, gamma, eps, gain_form)
         rho = spectral_radius(A - L @ C)
-        if q_rule == "fixed" or stable_enough(rho, rho_limit):
+        if q_rule == "fixed" or (rho < 1.0 if k == 0 else stable_enough(rho, rho_limit)):
             break
         k += 1
         if k > max_halvings:
