@@ -16,9 +16,9 @@ import control as ct
 import numpy as np
 
 from ..lti import freqresp  # noqa: F401 (re-exported for the stage figures)
+from ..numerics import is_schur, spectral_radius
 from .decision import weight_factor, weight_matrix
 from .estimator import FaultEstimator, choose_kind, design_estimator, virtual_uio_estimator
-from ..numerics import is_schur, spectral_radius
 from .gtdf import GTDF, GTDFDesignError, design_gtdf
 from .uio import UIO, UIOExistence, design_uio
 
