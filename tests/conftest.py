@@ -28,6 +28,32 @@ SMALL = {
 }
 
 
+def pytest_collection_modifyitems(config, items):
+    """Order the modules by what of the small chain they need: none first, then some stages
+    (``stage_chain``), then all of it (``small_chain``); the order is otherwise kept.
+
+    Under ``make test`` (xdist, two workers) the first worker builds the whole chain (one minute
+    of CPU, :func:`_small_chain_first`) while the other runs the modules that need none of it,
+    then those that wait only for the stage being built, instead of both workers waiting on the
+    chain's lock.  A module stays in one piece (its module-scoped fixtures are built once)."""
+    need = {}
+    for it in items:
+        names = getattr(it, "fixturenames", ())
+        k = 2 if "small_chain" in names else 1 if "stage_chain" in names else 0
+        mod = getattr(getattr(it, "module", None), "__name__", "")
+        need[mod] = max(need.get(mod, 0), k)
+    items.sort(key=lambda it: need[getattr(getattr(it, "module", None), "__name__", "")])
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _small_chain_first(request):
+    """On xdist's first worker, build the whole small chain before its first test, when any
+    selected test needs it (the other worker meanwhile runs the modules that do not)."""
+    if os.environ.get("PYTEST_XDIST_WORKER") == "gw0" and any(
+            "small_chain" in getattr(it, "fixturenames", ()) for it in request.session.items):
+        request.getfixturevalue("small_chain")
+
+
 def write_recipe(path: Path, data: dict) -> Path:
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
