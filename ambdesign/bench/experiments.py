@@ -141,32 +141,57 @@ def sweep_frequencies(spec: SweepSpec, dt: float) -> tuple[np.ndarray, np.ndarra
     return f, n_win[keep]
 
 
+def _sweep_plan(spec: SweepSpec, dt: float) -> tuple:
+    """(f_hz, window samples, settle samples, segment lengths, segment starts, record length) of
+    the stepped-sine sweep: each frequency holds ``settle_s`` then its measurement window."""
+    f, n_win = sweep_frequencies(spec, dt)
+    n_set = int(round(spec.settle_s / dt))
+    seg = n_set + n_win
+    starts = np.concatenate([[0], np.cumsum(seg)[:-1]])
+    return f, n_win, n_set, seg, starts, int(seg.sum())
+
+
+def sweep_channel(sp, K, dt, substeps, spec: SweepSpec, noise_std_um: float, x0: dict, j: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Input channel ``j`` of :func:`sine_sweep`: the closed-loop run exciting u_j with each
+    frequency in turn, reduced to the one-bin DFTs of u and y over each window (columns j of U
+    and Y, both (F, 4) complex).  The channels are independent runs from ``x0`` (noise seed
+    ``spec.seed + j``), so they may run in any order or in parallel."""
+    f, n_win, n_set, seg, starts, n = _sweep_plan(spec, dt)
+    exc = np.zeros((n, 4))
+    for k, fk in enumerate(f):
+        t = np.arange(seg[k]) * dt
+        exc[starts[k] : starts[k] + seg[k], j] = spec.amplitude_v * np.sin(2 * np.pi * fk * t)
+    rec = truth_loop(sp, K, dt, substeps, n, u_extra=exc, noise_std_um=noise_std_um, seed=spec.seed + j, x0=x0)
+    Uj = np.zeros((len(f), 4), complex)
+    Yj = np.zeros((len(f), 4), complex)
+    for k, fk in enumerate(f):
+        a = starts[k] + n_set
+        b = a + n_win[k]
+        ph = np.exp(-2j * np.pi * fk * np.arange(n_win[k]) * dt)
+        Uj[k] = 2.0 / n_win[k] * (ph @ rec.u[a:b])
+        Yj[k] = 2.0 / n_win[k] * (ph @ rec.y[a:b])
+    return Uj, Yj
+
+
+def sweep_frd(spec: SweepSpec, dt: float, columns) -> tuple:
+    """(f_hz, P, U, Y) of :func:`sine_sweep` from the four channels' (U_j, Y_j) of
+    :func:`sweep_channel`: P = Y U^-1 at each frequency (F, 4, 4)."""
+    f = sweep_frequencies(spec, dt)[0]
+    U = np.zeros((len(f), 4, 4), complex)
+    Y = np.zeros((len(f), 4, 4), complex)
+    for j, (Uj, Yj) in enumerate(columns):
+        U[:, :, j], Y[:, :, j] = Uj, Yj
+    P = np.einsum("kij,kjl->kil", Y, np.linalg.inv(U))
+    return f, P, U, Y
+
+
 def sine_sweep(sp, K, dt, substeps, spec: SweepSpec, noise_std_um: float, x0: dict):
     """Stepped-sine sweep on each input channel in turn (closed loop with the PID).
 
     For each frequency, after ``settle_s`` the one-bin DFT of u and y over the window gives
-    column j of U and Y; then P = Y U^-1 (4x4 at each frequency)."""
-    f, n_win = sweep_frequencies(spec, dt)
-    n_set = int(round(spec.settle_s / dt))
-    U = np.zeros((len(f), 4, 4), complex)
-    Y = np.zeros((len(f), 4, 4), complex)
-    seg = n_set + n_win
-    starts = np.concatenate([[0], np.cumsum(seg)[:-1]])
-    n = int(seg.sum())
-    for j in range(4):
-        exc = np.zeros((n, 4))
-        for k, fk in enumerate(f):
-            t = np.arange(seg[k]) * dt
-            exc[starts[k] : starts[k] + seg[k], j] = spec.amplitude_v * np.sin(2 * np.pi * fk * t)
-        rec = truth_loop(sp, K, dt, substeps, n, u_extra=exc, noise_std_um=noise_std_um, seed=spec.seed + j, x0=x0)
-        for k, fk in enumerate(f):
-            a = starts[k] + n_set
-            b = a + n_win[k]
-            ph = np.exp(-2j * np.pi * fk * np.arange(n_win[k]) * dt)
-            U[k, :, j] = 2.0 / n_win[k] * (ph @ rec.u[a:b])
-            Y[k, :, j] = 2.0 / n_win[k] * (ph @ rec.y[a:b])
-    P = np.einsum("kij,kjl->kil", Y, np.linalg.inv(U))
-    return f, P, U, Y
+    column j of U and Y (:func:`sweep_channel`); then P = Y U^-1 (4x4 at each frequency)."""
+    return sweep_frd(spec, dt, [sweep_channel(sp, K, dt, substeps, spec, noise_std_um, x0, j) for j in range(4)])
 
 
 @dataclass
@@ -196,24 +221,53 @@ def prbs_at_speed_record(sp: Spindle, K, dt, substeps, spec: PRBSSpec, noise_std
     return rec, exc, 2 * np.pi * speed_hz * dt * np.arange(n)
 
 
+def run_independent(tasks: list, workers: int | None = None) -> list:
+    """The results of ``tasks`` (each a (function, args) pair), in order: as Dask tasks on
+    ``workers`` forked processes (the processes scheduler, one BLAS thread each, one task per
+    worker at a time; :func:`ambdesign.stabilise.search.default_workers` when None), or one after
+    the other in this process with one worker or where forking is unsafe
+    (:func:`ambdesign.stabilise.search._can_fork`).  The simulator's kernel holds the GIL, so
+    threads would not help; every task computes exactly what it computes alone, so the results
+    do not depend on the number of workers."""
+    from ..stabilise.search import _can_fork, _worker_init, default_workers
+
+    n = min(default_workers() if workers is None else workers, len(tasks))
+    if n <= 1 or not _can_fork():
+        return [fn(*args) for fn, args in tasks]
+    import dask
+
+    with dask.config.set({"multiprocessing.context": "fork"}):
+        return list(dask.compute(*[dask.delayed(fn, pure=False)(*args) for fn, args in tasks], scheduler="processes",
+                                 num_workers=n, chunksize=1, initializer=_worker_init))
+
+
 def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: float, at_speed_hz: float | None = None,
-                    log=lambda s: None) -> ExperimentSet:
+                    log=lambda s: None, workers: int | None = None) -> ExperimentSet:
     """The experiments of the plant stage on ``plant`` (a :class:`Spindle` or (A, B, C, D))
     levitated by the initial controller ``K``: the PRBS and validation records, a PRBS record at
     ``at_speed_hz`` when given (Spindle only), and the stepped-sine sweep; ``spec`` is the
-    recipe's ExperimentSpec, ``noise_std_um`` the sensor noise (um)."""
+    recipe's ExperimentSpec, ``noise_std_um`` the sensor noise (um).
+
+    Every experiment starts from the same levitated state with its own seed, so after the
+    levitation they are independent: they run on ``workers`` processes (:func:`run_independent`,
+    the longest first: the spinning record, the four sweep channels, the two PRBS records), with
+    the same records as one after the other."""
     pe = spec.prbs
     log("levitating with the initial controller")
     x0 = levitated_state(plant, K, dt, substeps, max(pe.settle_s, 0.05))
     log(f"closed-loop PRBS experiment ({pe.duration_s:g} s) and validation record ({pe.validation_duration_s:g} s)")
-    recs, excs = {}, {}
-    for name, dur, seed in [("prbs", pe.duration_s, pe.seed), ("validation", pe.validation_duration_s, pe.validation_seed)]:
-        recs[name], excs[name] = prbs_record(plant, K, dt, substeps, pe, dur, seed, noise_std_um, x0)
-    angle = None
     if at_speed_hz is not None:
         log(f"closed-loop PRBS experiment at {at_speed_hz:g} Hz spin ({pe.duration_s:g} s)")
-        recs["prbs_at_speed"], excs["prbs_at_speed"], angle = prbs_at_speed_record(
-            plant, K, dt, substeps, pe, noise_std_um, x0, at_speed_hz)
     log(f"stepped-sine sweep ({spec.sweep.n_freq} frequencies x 4 channels)")
-    f, P, _, _ = sine_sweep(plant, K, dt, substeps, spec.sweep, noise_std_um, x0)
+    tasks = [] if at_speed_hz is None else [(prbs_at_speed_record, (plant, K, dt, substeps, pe, noise_std_um, x0, at_speed_hz))]
+    tasks += [(sweep_channel, (plant, K, dt, substeps, spec.sweep, noise_std_um, x0, j)) for j in range(4)]
+    names = [("prbs", pe.duration_s, pe.seed), ("validation", pe.validation_duration_s, pe.validation_seed)]
+    tasks += [(prbs_record, (plant, K, dt, substeps, pe, dur, seed, noise_std_um, x0)) for _, dur, seed in names]
+    out = run_independent(tasks, workers)
+    recs, excs, angle = {}, {}, None
+    for (name, _, _), res in zip(names, out[-2:]):
+        recs[name], excs[name] = res
+    if at_speed_hz is not None:
+        recs["prbs_at_speed"], excs["prbs_at_speed"], angle = out[0]
+    f, P, _, _ = sweep_frd(spec.sweep, dt, out[len(out) - 6:len(out) - 2])
     return ExperimentSet(recs, excs, f, P, at_speed_hz, angle)
