@@ -252,15 +252,17 @@ def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: floa
     levitation they are independent: they run on ``workers`` processes (:func:`run_independent`,
     the longest first: the spinning record, the four sweep channels, the two PRBS records), with
     the same records as one after the other."""
-    pe = spec.prbs
+    # plain copies: a recipe view (contracts.RecordingRecipe) records the section as read here
+    # and does not pickle
+    pe, sw = spec.prbs.model_copy(), spec.sweep.model_copy()
     log("levitating with the initial controller")
     x0 = levitated_state(plant, K, dt, substeps, max(pe.settle_s, 0.05))
     log(f"closed-loop PRBS experiment ({pe.duration_s:g} s) and validation record ({pe.validation_duration_s:g} s)")
     if at_speed_hz is not None:
         log(f"closed-loop PRBS experiment at {at_speed_hz:g} Hz spin ({pe.duration_s:g} s)")
-    log(f"stepped-sine sweep ({spec.sweep.n_freq} frequencies x 4 channels)")
+    log(f"stepped-sine sweep ({sw.n_freq} frequencies x 4 channels)")
     tasks = [] if at_speed_hz is None else [(prbs_at_speed_record, (plant, K, dt, substeps, pe, noise_std_um, x0, at_speed_hz))]
-    tasks += [(sweep_channel, (plant, K, dt, substeps, spec.sweep, noise_std_um, x0, j)) for j in range(4)]
+    tasks += [(sweep_channel, (plant, K, dt, substeps, sw, noise_std_um, x0, j)) for j in range(4)]
     names = [("prbs", pe.duration_s, pe.seed), ("validation", pe.validation_duration_s, pe.validation_seed)]
     tasks += [(prbs_record, (plant, K, dt, substeps, pe, dur, seed, noise_std_um, x0)) for _, dur, seed in names]
     out = run_independent(tasks, workers)
@@ -269,5 +271,5 @@ def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: floa
         recs[name], excs[name] = res
     if at_speed_hz is not None:
         recs["prbs_at_speed"], excs["prbs_at_speed"], angle = out[0]
-    f, P, _, _ = sweep_frd(spec.sweep, dt, out[len(out) - 6:len(out) - 2])
+    f, P, _, _ = sweep_frd(sw, dt, out[len(out) - 6:len(out) - 2])
     return ExperimentSet(recs, excs, f, P, at_speed_hz, angle)
