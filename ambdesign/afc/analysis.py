@@ -398,29 +398,34 @@ def gain_limits_by_speed(GF: ct.StateSpace, speeds_hz, harmonics, d: int, dt: fl
     """mu_bar(w), mu_o(w) and p(mu_o(w)) at each speed with the actual G F_R: the numerical
     counterparts of (5.57) and (5.59) over the speed range (Figs. 6.6, 6.7).  mu_bar by bracketing
     on a geometric grid around ``mu_ref`` and bisection to ``rtol``; mu_o by bounded minimisation
-    (scipy) of the dominant pole between the grid neighbours of the grid minimum."""
+    (scipy) of the dominant pole between the grid neighbours of the grid minimum.  The speeds are
+    independent (:func:`gain_limits_at_speed`, which a caller may run in parallel)."""
+    rows = [gain_limits_at_speed(GF, s, harmonics, d, dt, mu_ref, rtol) for s in np.atleast_1d(speeds_hz)]
+    return tuple(np.array([r[k] for r in rows]) for k in range(3))
+
+
+def gain_limits_at_speed(GF: ct.StateSpace, speed_hz: float, harmonics, d: int, dt: float, mu_ref: float,
+                         rtol: float = 1e-3) -> tuple[float, float, float]:
+    """(mu_bar, mu_o, p(mu_o)) at one speed: see :func:`gain_limits_by_speed` (mu_bar nan where the
+    grid found no limit)."""
     from scipy.optimize import minimize_scalar
 
     grid = mu_ref * np.geomspace(0.05, 40.0, 40)
-    mb, mo, po = [], [], []
-    for s in np.atleast_1d(speeds_hz):
-        f = lambda mu: float(dominant_poles_by_speed(GF, mu, [s], d, dt, harmonics)[0])  # noqa: E731
-        p = []
-        for mu in grid:
-            p.append(f(mu))
-            if p[-1] >= 1:
-                break
-        p = np.array(p)
-        if p[-1] >= 1 and len(p) > 1:
-            mb.append(bisect_limit(lambda mu: f(mu) >= 1, grid[len(p) - 2], grid[len(p) - 1], rtol))
-        else:
-            mb.append(np.nan)
-        k = int(np.argmin(p))
-        a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(p) - 1)]
-        res = minimize_scalar(f, bounds=(a, b), method="bounded", options=dict(xatol=rtol * grid[k]))
-        mo.append(float(res.x))
-        po.append(float(res.fun))
-    return np.array(mb), np.array(mo), np.array(po)
+    f = lambda mu: float(dominant_poles_by_speed(GF, mu, [speed_hz], d, dt, harmonics)[0])  # noqa: E731
+    p = []
+    for mu in grid:
+        p.append(f(mu))
+        if p[-1] >= 1:
+            break
+    p = np.array(p)
+    if p[-1] >= 1 and len(p) > 1:
+        mb = bisect_limit(lambda mu: f(mu) >= 1, grid[len(p) - 2], grid[len(p) - 1], rtol)
+    else:
+        mb = np.nan
+    k = int(np.argmin(p))
+    a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(p) - 1)]
+    res = minimize_scalar(f, bounds=(a, b), method="bounded", options=dict(xatol=rtol * grid[k]))
+    return mb, float(res.x), float(res.fun)
 
 
 def threads() -> int:

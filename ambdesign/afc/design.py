@@ -18,7 +18,7 @@ from ..lti import freqresp
 from ..numerics import spectral_radius
 from . import chirp
 from .analysis import (AFCChoice, choose_delay_and_gain, choose_gain, corollary4_margin, corollary5_phase_deg,
-                       dominant_afc_pole, dominant_poles_by_speed, gafc_lti, gain_limits_by_speed, iafc_matrices,
+                       dominant_afc_pole, dominant_poles_by_speed, gafc_lti, gain_limits_at_speed, iafc_matrices,
                        law_poles_by_speed, loop_unstable_at_speed, run_parallel,
                        theorem3_margin_by_speed)
 from .theory import dominant_pole, mu_max_closed, mu_opt_closed, p_opt_closed
@@ -103,10 +103,12 @@ def design_iafc(GF_by_d: dict, speed_min_hz: float, speed_max_hz: float, n_speed
     single = choose_delay_and_gain(GF_by_d, speeds, [1], dt, gain_margin=gain_margin, log=log, guard=g1)
     d = single.d
     lines = []  # the double tone's log line, written after both parts are done
-    double, (mb, mo, po) = run_parallel([
+    # the double tone and the gain limits at each speed are independent: one task each (the longest first)
+    double, *limits = run_parallel([
         lambda: choose_delay_and_gain({d: GF_by_d[d]}, speeds, [1, 2], dt, gain_margin=gain_margin, log=lines.append,
-                                      guard=g2),
-        lambda: gain_limits_by_speed(GF_by_d[d], speeds, [1], d, dt, single.mu)])
+                                      guard=g2)]
+        + [(lambda s=s: gain_limits_at_speed(GF_by_d[d], s, [1], d, dt, single.mu)) for s in speeds])
+    mb, mo, po = (np.array([row[k] for row in limits]) for k in range(3))
     for line in lines if log else ():
         log(line)
     return IAFCDesign(speeds, single, double, d, min(advance_samples, d), mb, mo, po)
@@ -343,14 +345,16 @@ def convergence_curves(GF_by_d: dict, des: IAFCDesign, dt: float) -> Convergence
     """Dominant-pole curves per delay, the gain locus at three speeds and the diagonal of
     G F_R z^d over frequency, for the figures."""
     speeds, mu, d = des.speeds_hz, des.single.mu, des.d
-    by_delay = []
-    for dd, GF in sorted(GF_by_d.items()):
-        row = next(x for x in des.single.table if x[0] == dd)
-        if np.isfinite(row[1]):
-            by_delay.append((dd, row[1], dominant_poles_by_speed(GF, row[1], speeds, dd, dt)))
+    rows = [(dd, next(x for x in des.single.table if x[0] == dd)[1]) for dd in sorted(GF_by_d)]
+    rows = [(dd, m) for dd, m in rows if np.isfinite(m)]
     mus = np.geomspace(mu / 10, mu * 8, 30)
-    locus = {s: [dominant_afc_pole(GF_by_d[d], iafc_matrices(m, [2 * np.pi * s * dt], d, 4)) for m in mus]
-             for s in (speeds[0], speeds[len(speeds) // 2], speeds[-1])}
+    at = (speeds[0], speeds[len(speeds) // 2], speeds[-1])
+    # every curve is independent: one task each (run_parallel keeps the order)
+    out = run_parallel([(lambda dd=dd, m=m: dominant_poles_by_speed(GF_by_d[dd], m, speeds, dd, dt)) for dd, m in rows]
+                       + [(lambda s=s: [dominant_afc_pole(GF_by_d[d], iafc_matrices(m, [2 * np.pi * s * dt], d, 4))
+                                        for m in mus]) for s in at])
+    by_delay = [(dd, m, p) for (dd, m), p in zip(rows, out)]
+    locus = dict(zip(at, out[len(rows):]))
     f = np.geomspace(1.0, 0.5 / dt * 0.99, 400)
     diagonal = {dd: np.einsum("fii->fi", freqresp(GF, f, dt) * np.exp(2j * np.pi * f * dd * dt)[:, None, None])
                 for dd, GF in sorted(GF_by_d.items())}
