@@ -200,6 +200,42 @@ def pole_map(path: Path, poles: dict[str, np.ndarray], title: str, dt: float | N
     return _save(fig, path)
 
 
+class Drawing:
+    """A figure being drawn by :func:`in_background`; :meth:`wait` returns its path (and raises what
+    the drawing raised)."""
+
+    def __init__(self, future=None, executor=None, path: Path | None = None):
+        self._future, self._executor, self._path = future, executor, path
+
+    def wait(self) -> Path:
+        if self._future is None:
+            return self._path
+        try:
+            self._path = self._future.result()
+        finally:
+            self._executor.shutdown(wait=True)
+            self._future = None
+        return self._path
+
+
+def in_background(draw, *args, **kwargs) -> Drawing:
+    """``draw(*args, **kwargs)`` (a figure function of this package, writing one PNG) on one forked
+    worker process while the stage goes on computing: matplotlib holds the GIL, so a thread would
+    not overlap it with the numerics.  The stage calls :meth:`Drawing.wait` before it returns (its
+    figures are published after that).  Drawn here and now when forking is unsafe or the workers
+    are one (``AMB_WORKERS=1``): see :func:`ambdesign.stabilise.search._can_fork`.  The PNG is the
+    same either way (the same function on the same data)."""
+    from ..stabilise.search import _can_fork, _worker_init, default_workers
+
+    if default_workers() <= 1 or not _can_fork():
+        return Drawing(path=draw(*args, **kwargs))
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    ex = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"), initializer=_worker_init)
+    return Drawing(ex.submit(draw, *args, **kwargs), ex)
+
+
 def _save(fig, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -19,6 +19,7 @@ from ..artefacts import IdentifyArtefact, PlantArtefact, frd_group, sweep_frd, t
 from ..bench.spindle import INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS
 from ..errors import DataError
 from ..figures import identify as figs
+from ..figures import in_background
 from ..identify import validate as val
 from ..identify.arx import check_record
 from ..identify.model import (check_model, check_truth, detrend_record, identify_model, model_response,
@@ -81,14 +82,18 @@ def run(ctx: StageContext) -> Path:
                        truth_unstable_pole_error_percent=tc.pole_error_percent, truth_frd_error_db=tc.frd_error_db)
         ctx.log(f"truth check: unstable poles {np.round(mc.unstable_poles_hz, 1)} Hz vs "
                 f"{np.round(tc.unstable_poles_hz, 1)} Hz ({tc.pole_error_percent:.1f} %)")
-    figs.identify_bode(ctx.figures / "identify_bode.png", ctx.recipe.name, fd, H, n, f, inp.P,
-                       None if tc is None else tc.P_truth)
-    art = IdentifyArtefact(metrics=metrics, model=_system(model, dt), arx_realisation=_system(full, dt),
-                           arx={"A": np.array(arx.A), "B": np.array(arx.B), "nk": np.array(arx.nk)},
-                           reduction={"hankel_singular_values": hsv, "na_scores": sel.na_table(),
-                                      "order_scores": sel.order_table()}, frd=frd_group(f, inp.P))
-    if pl.prbs_at_speed:
-        _model_at_speed(ctx, inp, art, sel)
+    # drawn on a worker process while the model at speed is identified (the figure costs as much)
+    bode = in_background(figs.identify_bode, ctx.figures / "identify_bode.png", ctx.recipe.name, fd, H, n, f, inp.P,
+                         None if tc is None else tc.P_truth)
+    try:
+        art = IdentifyArtefact(metrics=metrics, model=_system(model, dt), arx_realisation=_system(full, dt),
+                               arx={"A": np.array(arx.A), "B": np.array(arx.B), "nk": np.array(arx.nk)},
+                               reduction={"hankel_singular_values": hsv, "na_scores": sel.na_table(),
+                                          "order_scores": sel.order_table()}, frd=frd_group(f, inp.P))
+        if pl.prbs_at_speed:
+            _model_at_speed(ctx, inp, art, sel)
+    finally:
+        bode.wait()
     return art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)
 
 
