@@ -27,6 +27,7 @@ from ..artefacts import AFCArtefact, IdentifyArtefact, InvertArtefact, Stabilise
 from ..errors import ArtefactError, GateError
 from ..gates import GateBook
 from ..figures import afc as fig
+from ..figures import in_background
 from ..recipe import BenchPlant, FEPlant, Recipe
 from .context import StageContext
 
@@ -75,6 +76,23 @@ def run(ctx: StageContext) -> Path:
     spec = ctx.recipe.afc
     inp = _read_inputs(ctx)
     dt, vmax = inp.G.dt, _speed_max(ctx.recipe)
+    # Fig. 6.3 needs nothing of the design: drawn on a worker process meanwhile (forked now, before
+    # the design's threads start)
+    ideal = in_background(_ideal_inverse_figure, ctx.figures / "afc_ideal_inverse.png", float(spec.speed_min_hz), vmax,
+                          dt, ctx.recipe.name)
+    try:
+        return _design(ctx, t0, spec, inp, dt, vmax)
+    finally:
+        ideal.wait()
+
+
+def _ideal_inverse_figure(path: Path, vmin: float, vmax: float, dt: float, name: str) -> Path:
+    """Fig. 6.3: the E = 0 reference, Corollary 3 (:func:`ambdesign.afc.ideal.ideal_loci`)."""
+    return fig.ideal_inverse(path, ideal_loci(vmin, vmax, dt, IDEAL_TONES), name)
+
+
+def _design(ctx: StageContext, t0: float, spec, inp: Inputs, dt: float, vmax: float) -> Path:
+    """The design, its checks, the comparison laws, the figures but Fig. 6.3, and afc.h5."""
     GF = {d: inp.G * F.to_control() for d, F in inp.F_R.items()}
     m, g = inp.ident.model, inp.stab.lqgi_gains
     Kr1 = lqgi_with_r1(g["K0"], g["Ki"], g["L0"], m.A, m.B, m.C, dt)
@@ -109,8 +127,6 @@ def run(ctx: StageContext) -> Path:
     fig.dominant_pole(ctx.figures / "afc_dominant_pole.png", curves, des, ctx.recipe.name)
     fig.inverse_diagonal(ctx.figures / "afc_inverse_diagonal.png", curves.f_hz, curves.diagonal, ctx.recipe.name)
     fig.chirp(ctx.figures / "afc_chirp.png", ch, des.speeds_hz, des.single.p_by_speed, mu, d, ctx.recipe.name)
-    fig.ideal_inverse(ctx.figures / "afc_ideal_inverse.png", ideal_loci(spec.speed_min_hz, vmax, dt, IDEAL_TONES),
-                      ctx.recipe.name)  # Fig. 6.3: the E = 0 reference, Corollary 3
     fig.iafc_against_gafc(ctx.figures / "afc_iafc_gafc.png", des, laws, ctx.recipe.name)
     return _write(ctx, inp, des, chk, rig, ch, Kr1, vmax, seconds, gates, laws)
 
