@@ -229,7 +229,7 @@ def run_independent(tasks: list, workers: int | None = None) -> list:
     (:func:`ambdesign.stabilise.search._can_fork`).  The simulator's kernel holds the GIL, so
     threads would not help; every task computes exactly what it computes alone, so the results
     do not depend on the number of workers."""
-    from ..stabilise.search import _can_fork, _worker_init, default_workers
+    from ..runtime import can_fork as _can_fork, default_workers, worker_init as _worker_init
 
     n = min(default_workers() if workers is None else workers, len(tasks))
     if n <= 1 or not _can_fork():

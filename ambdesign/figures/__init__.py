@@ -225,7 +225,7 @@ def in_background(draw, *args, **kwargs) -> Drawing:
     figures are published after that).  Drawn here and now when forking is unsafe or the workers
     are one (``AMB_WORKERS=1``): see :func:`ambdesign.stabilise.search._can_fork`.  The PNG is the
     same either way (the same function on the same data)."""
-    from ..stabilise.search import _can_fork, _worker_init, default_workers
+    from ..runtime import can_fork as _can_fork, default_workers, worker_init as _worker_init
 
     if default_workers() <= 1 or not _can_fork():
         return Drawing(path=draw(*args, **kwargs))
