@@ -187,10 +187,10 @@ def build_spec(folder: Path, harmonics: tuple[int, ...] | None = None, aw_gain: 
     F = af.F_R
     blocks["f_r"] = realise("f_r", F.A, F.B, F.C, F.D, f"{af.path}: F_R")
     mt = af.metrics
-    from ..afc.sim import dc_block, dc_block_corner_hz
+    from ..afc.sim import dc_block
+    from ..verify.afc_scenarios import design_dc_block_hz
 
-    # the corner verify's AFCDesign uses (ambdesign.verify.afc_scenarios), from the afc stage's design range
-    f_dcb = dc_block_corner_hz(float(mt.get("speed_min_hz", 20.0)))
+    f_dcb = design_dc_block_hz(mt)  # the corner the afc stage recorded, as verify reads it
     if f_dcb > 0:
         H = dc_block(f_dcb, dt)
         blocks["dcb"] = realise("dcb", H.A, H.B, H.C, H.D, f"{af.path}: speed_min_hz (DC blocker rule)", auto=False)

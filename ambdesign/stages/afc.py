@@ -20,7 +20,7 @@ import numpy as np
 from ..afc.analysis import error_weight, loop_radius_at_speed, theorem3_margin_by_speed
 from ..afc.design import chirp_analysis, comparison_laws, convergence_curves, design_iafc, pole_at_speed, range_checks
 from ..afc.ideal import ideal_loci
-from ..afc.sim import closed_loop, lqgi_with_r1
+from ..afc.sim import closed_loop, dc_block_corner_hz, lqgi_with_r1
 from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
 from ..artefact import System
 from ..artefacts import AFCArtefact, IdentifyArtefact, InvertArtefact, StabiliseArtefact, metric_or_na
@@ -216,6 +216,9 @@ def _metrics(spec, inp: Inputs, des, chk, ch, vmax: float, laws) -> dict:
         # where the simulated printed law's |e| first exceeds the disturbance (not applicable: never)
         "chirp_printed_divergence_hz": metric_or_na(ch.divergence_hz),
         "chirp_exact_residual_end": ch.exact_residual_end,
+        # the corner of the DC blocker the IAFC adapts through (the start-up kick; rule: 1/20 of the lowest
+        # design speed, ambdesign.afc.sim.dc_block_corner_hz); verify and the deployed code read it here
+        "iafc_dc_block_hz": dc_block_corner_hz(float(spec.speed_min_hz)),
         **_comparison_metrics(spec, laws),
     }
 

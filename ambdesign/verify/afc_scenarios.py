@@ -42,8 +42,17 @@ class AFCDesign:
         self.p_at_speed_model = float(m.get("p_predicted_at_speed_model", np.nan))
         self.engage_hz = float(m.get("engage_speed_hz", 0.0))
         # the IAFC adapts on the DC-blocked error (the start-up kick, ambdesign.afc.sim.dc_block_corner_hz)
-        self.dc_block_hz = dc_block_corner_hz(float(m.get("speed_min_hz", 20.0)))
+        self.dc_block_hz = design_dc_block_hz(m)
         self.F_L = error_weight_from_metrics(m, self.G.dt)
+
+
+def design_dc_block_hz(m: dict) -> float:
+    """The IAFC's DC-blocker corner (Hz) as the afc stage recorded it (``iafc_dc_block_hz``); for an
+    afc.h5 written before it was recorded, the same rule on its ``speed_min_hz``
+    (:func:`ambdesign.afc.sim.dc_block_corner_hz`)."""
+    if "iafc_dc_block_hz" in m:
+        return float(m["iafc_dc_block_hz"])
+    return dc_block_corner_hz(float(m["speed_min_hz"]))
 
 
 def error_weight_from_metrics(m: dict, dt: float):
