@@ -104,6 +104,7 @@ class WeightChoice:
     chosen: Candidate | None = None
     design: object = None
     weights: tuple | None = None  # (W, W_u, BroadbandRule or None) of the chosen candidate
+    refusal: str = ""  # when every candidate is refused: the stage's reason and what to change
 
     def metrics(self) -> dict:
         """The artefact's record: rule name, chosen values, and per candidate why it was refused."""

@@ -52,18 +52,8 @@ def run(ctx: StageContext) -> Path:
     t0 = time.perf_counter()
     r, spec = ctx.recipe, ctx.recipe.detect
     inp = _read_inputs(ctx)
-    A, B, C, _ = inp.model
     g = spec.gtdf
-    ctx.log(f"GTDF bank on the {A.shape[0]}-state identified model (gamma {g.gamma:g}, Q {g.q:g}, V {g.v:g}, "
-            f"N {g.n:g}, {g.gain_form} gain, q rule {g.q_rule})")
-    try:
-        bank = bk.design_bank(A, B, C, inp.dt, spec)
-    except EstimatorUnavailable as exc:
-        raise RecipeError(_no_virtual_uio(ctx, exc)) from exc
-    except GTDFDesignError as exc:
-        raise GateError(f"detect: {exc}; nothing written") from exc
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        raise GateError(f"detect: the bank cannot be designed with these weights: {exc}; nothing written") from exc
+    bank = _design(ctx, inp)
     gates = _gate(bank)
     _log_bank(ctx, bank)
 
@@ -100,6 +90,24 @@ def run(ctx: StageContext) -> Path:
     # ---- figures: Fig. 4.5 (detection spaces), 4.6 (Algorithm 1), 4.7 (gamma), 4.8 (noise) ----
     _figures(ctx, bank, rep)
     return _write(ctx, metrics, bank, rep, th, gates)
+
+
+def _design(ctx: StageContext, inp) -> bk.Bank:
+    """The bank on the identified model; a design that cannot be made is a failed gate (or a
+    recipe error where the recipe asks for an estimator that does not exist), nothing written."""
+    spec = ctx.recipe.detect
+    A, B, C, _ = inp.model
+    g = spec.gtdf
+    ctx.log(f"GTDF bank on the {A.shape[0]}-state identified model (gamma {g.gamma:g}, Q {g.q:g}, V {g.v:g}, "
+            f"N {g.n:g}, {g.gain_form} gain, q rule {g.q_rule})")
+    try:
+        return bk.design_bank(A, B, C, inp.dt, spec)
+    except EstimatorUnavailable as exc:
+        raise RecipeError(_no_virtual_uio(ctx, exc)) from exc
+    except GTDFDesignError as exc:
+        raise GateError(f"detect: {exc}; nothing written") from exc
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise GateError(f"detect: the bank cannot be designed with these weights: {exc}; nothing written") from exc
 
 
 def _design_rule_metrics(bank: bk.Bank, g) -> dict:

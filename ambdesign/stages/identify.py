@@ -42,6 +42,19 @@ class _Inputs:
     truth: tuple | None  # labelled truth (A, B, C, D) at 0 Hz, for the truth_ metrics only
 
 
+def _truth_check(ctx: StageContext, inp, H, mc, fd, metrics: dict):
+    """Labelled truth check (the bench's or the user's plant file): metrics only, no design use;
+    None without a truth."""
+    if inp.truth is None:
+        return None
+    tc = check_truth(H, mc.unstable_poles_hz, inp.truth, fd, inp.dt)
+    metrics.update(truth_unstable_poles_hz=tc.unstable_poles_hz.tolist(),
+                   truth_unstable_pole_error_percent=tc.pole_error_percent, truth_frd_error_db=tc.frd_error_db)
+    ctx.log(f"truth check: unstable poles {np.round(mc.unstable_poles_hz, 1)} Hz vs "
+            f"{np.round(tc.unstable_poles_hz, 1)} Hz ({tc.pole_error_percent:.1f} %)")
+    return tc
+
+
 def run(ctx: StageContext) -> Path:
     spec = ctx.recipe.identify
     inp = _read_inputs(ctx)
@@ -73,15 +86,8 @@ def run(ctx: StageContext) -> Path:
         **_record_metrics(spec, u0 - u, y0 - y),
         **_order_metrics(spec, sel),
     }
-    # labelled truth check (the bench's or the user's plant file): metrics only, no design use
     fd, H = model_response(model, spec.frd_band_hz, dt)
-    tc = None
-    if inp.truth is not None:
-        tc = check_truth(H, mc.unstable_poles_hz, inp.truth, fd, dt)
-        metrics.update(truth_unstable_poles_hz=tc.unstable_poles_hz.tolist(),
-                       truth_unstable_pole_error_percent=tc.pole_error_percent, truth_frd_error_db=tc.frd_error_db)
-        ctx.log(f"truth check: unstable poles {np.round(mc.unstable_poles_hz, 1)} Hz vs "
-                f"{np.round(tc.unstable_poles_hz, 1)} Hz ({tc.pole_error_percent:.1f} %)")
+    tc = _truth_check(ctx, inp, H, mc, fd, metrics)
     # drawn on a worker process while the model at speed is identified (the figure costs as much)
     bode = in_background(figs.identify_bode, ctx.figures / "identify_bode.png", ctx.recipe.name, fd, H, n, f, inp.P,
                          None if tc is None else tc.P_truth)

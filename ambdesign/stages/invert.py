@@ -144,36 +144,11 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
                                               spec.reduce_tolerance, spec.norm),
              "bank": lambda W, Wu: db.design_bank(A, B, C, dt, residuals, W, Wu, spec.rho, spec.reduce_tolerance, spec.norm)}
     t0 = time.perf_counter()
-    choice, pre = None, {}
-    if spec.weights == "auto":  # issue 14: the strongest setting passing the frozen-alpha gate on rig-visible data
-        rig = {k: plants[k] for k in ("model", "model_at_speed") if k in plants}
-        frd = (inp.ident.frd["freq_hz"], inp.ident.frd["P_re"] + 1j * inp.ident.frd["P_im"])
-        choice = wt.choose(spec, rig, K, frd, dt, synth[spec.estimator], alphas, log=ctx.log)
-        if choice.chosen is None:
-            why = (f"invert.dobc.weights auto: none of the {len(choice.trials)} weight settings passes the frozen-alpha "
-                   "gate on the model, the model at speed and the FRD-residual uncertainty set (first refusal: "
-                   f"{choice.trials[0].candidate.label()}: {choice.trials[0].reason}; last: "
-                   f"{choice.trials[-1].candidate.label()}: {choice.trials[-1].reason}); add weaker settings to "
-                   "invert.dobc.auto_peaks / auto_fu_fractions, or improve the LQGi's robustness (stabilise)")
-            ctx.log(f"WARNING {why}; the DOBC is not written")
-            return DOBCResult({}, {}, {}, len(alphas), A.shape[0], time.perf_counter() - t0, choice=choice, refused=why)
-        W, Wu, rule = choice.weights
-        pre[spec.estimator] = choice.design
-        ctx.log(f"dobc weights by rule: {choice.chosen.label()} (the strongest of {len(choice.trials)} tried)")
-    else:
-        W, Wu, rule = db.dobc_weights(spec, A, dt)
-    if rule is not None:
-        ctx.log(f"dobc broadband weights: m(z) order {rule.lowpass_order} corner {rule.lowpass_corner_hz:.1f} Hz, w(z) order "
-                f"{rule.highpass_order} from {rule.highpass_start_hz:.1f} to {rule.highpass_top_hz:.1f} Hz")
-    designs, refused = {}, ""
-    for k in ("q0", "bank"):
-        try:
-            designs[k] = pre[k] if k in pre else synth[k](W, Wu)
-        except ValueError as exc:  # no admissible gamma, an unstable H2 estimator: the estimator is not designed
-            if k == spec.estimator:
-                refused = (f"invert.dobc: the {k} estimator synthesis failed ({exc}); change invert.dobc's weights "
-                           "(peak, fu_hz, wu) or norm, or the estimator")
-            ctx.log(f"WARNING invert.dobc: {k} estimator synthesis failed ({exc})")
+    W, Wu, rule, pre, choice = _dobc_weights(ctx, inp, plants, K, synth[spec.estimator], alphas)
+    if W is None:
+        return DOBCResult({}, {}, {}, len(alphas), A.shape[0], time.perf_counter() - t0, choice=choice,
+                          refused=choice.refusal)
+    designs, refused = _synthesise(ctx, synth, W, Wu, pre)
     assessed = {k: db.assess(dd, A, B, C, dt, spec.tones_hz, spec.band_hz, plants, K) for k, dd in designs.items()}
     for k, a in assessed.items():
         ctx.log(f"dobc {k}: {spec.norm} cost {designs[k].gamma:.3f}, |1 - G_ii| at {spec.tones_hz} Hz "
@@ -186,16 +161,66 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
     res = DOBCResult(designs, assessed, db.worst_frozen_radius(plants, K, designs[spec.estimator], alphas), len(alphas),
                      A.shape[0], 0.0, rule, choice=choice)
     res.seconds = time.perf_counter() - t0
-    if res.failed:  # the DOBC is an add-on: an unsafe one is not written, the inversion filters still are
-        ctx.log(f"WARNING invert.dobc: the LQGi + DOBC ({spec.estimator}) loop is unstable for a frozen alpha with "
-                f"{_why(res)}; the DOBC is not written (verify's dobc scenarios will refuse to run)")
+    if not _safe(ctx, res, spec):
         return res
-    ctx.log(f"dobc {spec.estimator}: stable for all {len(alphas)} frozen alphas on " + ", ".join(
-        f"{k} (rho {v:.6f})" for k, v in res.worst.items()))
     res.prediction = db.predicted_map(designs[spec.estimator], plants["model"], K, spec.tones_hz, spec.band_hz,
                                       frd=(inp.ident.frd["freq_hz"], inp.ident.frd["P_re"] + 1j * inp.ident.frd["P_im"]))
     _dobc_figures(ctx, res, spec)
     return res
+
+
+def _safe(ctx: StageContext, res: DOBCResult, spec) -> bool:
+    """The safety gate's verdict, logged: an unsafe DOBC is not written (it is an add-on: the
+    inversion filters still are)."""
+    if res.failed:
+        ctx.log(f"WARNING invert.dobc: the LQGi + DOBC ({spec.estimator}) loop is unstable for a frozen alpha with "
+                f"{_why(res)}; the DOBC is not written (verify's dobc scenarios will refuse to run)")
+        return False
+    ctx.log(f"dobc {spec.estimator}: stable for all {res.n_alphas} frozen alphas on " + ", ".join(
+        f"{k} (rho {v:.6f})" for k, v in res.worst.items()))
+    return True
+
+
+def _synthesise(ctx: StageContext, synth: dict, W, Wu, pre: dict) -> tuple[dict, str]:
+    """Both estimators (q0 and the bank's) with the weights; a failed synthesis (no admissible
+    gamma, an unstable H2 estimator) leaves that estimator out, and for the recipe's estimator
+    gives the reason the DOBC is withheld."""
+    spec = ctx.recipe.invert.dobc
+    designs, refused = {}, ""
+    for k in ("q0", "bank"):
+        try:
+            designs[k] = pre[k] if k in pre else synth[k](W, Wu)
+        except ValueError as exc:
+            if k == spec.estimator:
+                refused = (f"invert.dobc: the {k} estimator synthesis failed ({exc}); change invert.dobc's weights "
+                           "(peak, fu_hz, wu) or norm, or the estimator")
+            ctx.log(f"WARNING invert.dobc: {k} estimator synthesis failed ({exc})")
+    return designs, refused
+
+
+def _dobc_weights(ctx: StageContext, inp: Inputs, plants: dict, K, synth, alphas):
+    """The estimator weights (W, W_u, broadband rule, pre-designed estimators, the auto rule's
+    choice): the recipe's, or with ``weights: auto`` (issue 14) the strongest setting passing the
+    frozen-alpha gate on rig-visible data (:func:`ambdesign.invert.weights.choose`); W is None
+    when no setting passes (``choice.refusal`` says why and what to change)."""
+    spec = ctx.recipe.invert.dobc
+    A, dt = inp.ident.model.A, inp.ident.model.dt
+    if spec.weights != "auto":
+        return (*db.dobc_weights(spec, A, dt), {}, None)
+    rig = {k: plants[k] for k in ("model", "model_at_speed") if k in plants}
+    frd = (inp.ident.frd["freq_hz"], inp.ident.frd["P_re"] + 1j * inp.ident.frd["P_im"])
+    choice = wt.choose(spec, rig, K, frd, dt, synth, alphas, log=ctx.log)
+    if choice.chosen is None:
+        choice.refusal = (f"invert.dobc.weights auto: none of the {len(choice.trials)} weight settings passes the frozen-alpha "
+                          "gate on the model, the model at speed and the FRD-residual uncertainty set (first refusal: "
+                          f"{choice.trials[0].candidate.label()}: {choice.trials[0].reason}; last: "
+                          f"{choice.trials[-1].candidate.label()}: {choice.trials[-1].reason}); add weaker settings to "
+                          "invert.dobc.auto_peaks / auto_fu_fractions, or improve the LQGi's robustness (stabilise)")
+        ctx.log(f"WARNING {choice.refusal}; the DOBC is not written")
+        return None, None, None, {}, choice
+    W, Wu, rule = choice.weights
+    ctx.log(f"dobc weights by rule: {choice.chosen.label()} (the strongest of {len(choice.trials)} tried)")
+    return W, Wu, rule, {spec.estimator: choice.design}, choice
 
 
 def _dobc_plants(inp: Inputs) -> dict:

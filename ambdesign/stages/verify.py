@@ -41,6 +41,31 @@ def run(ctx: StageContext) -> Path:
     return _write(ctx, results)
 
 
+def _serial(ctx: StageContext, scenarios: list, c: ScenarioContext) -> list:
+    """The scenarios one after the other in this process (one worker, or forking unsafe)."""
+    results = []
+    for sc in scenarios:
+        ctx.log(f"scenario {sc.name} ({sc.kind})")
+        res = registry.run_scenario(sc, c, ctx.figures)
+        _log_gates(ctx, res)
+        results.append(res)
+    return results
+
+
+def _gathered(ctx: StageContext, out, n: int) -> tuple[list, dict]:
+    """The workers' results in recipe order, and their CPU seconds by worker process; what each
+    worker read (the input files' digests, the recipe fields) noted here as if read here."""
+    by_index, cpu = {}, {}
+    for i, res, files, reads, t_cpu, pid in out:
+        for path, digest in files.items():
+            note_read(path, digest)  # checked against the stage's key digests as in the worker
+        if reads:
+            getattr(ctx.recipe, "_reads").update(reads)  # a recording recipe view (tests/test_contracts.py)
+        by_index[i] = res
+        cpu[pid] = cpu.get(pid, 0.0) + t_cpu
+    return [by_index[i] for i in range(n)], cpu
+
+
 def run_scenarios(ctx: StageContext, scenarios: list, c: ScenarioContext | None, workers: int | None = None) -> list:
     """:func:`ambdesign.verify.registry.run_scenario` for each scenario, its figures drawn where
     it ran; the results and the log in recipe order.
@@ -66,13 +91,7 @@ def run_scenarios(ctx: StageContext, scenarios: list, c: ScenarioContext | None,
         return []
     n = min(default_workers() if workers is None else workers, len(scenarios))
     if n <= 1 or not can_fork():
-        results = []
-        for sc in scenarios:
-            ctx.log(f"scenario {sc.name} ({sc.kind})")
-            res = registry.run_scenario(sc, c, ctx.figures)
-            _log_gates(ctx, res)
-            results.append(res)
-        return results
+        return _serial(ctx, scenarios, c)
     import dask
 
     # longest first: the task dask dispatches first (dask.order ranks independent tasks by their key names) gets
@@ -90,16 +109,7 @@ def run_scenarios(ctx: StageContext, scenarios: list, c: ScenarioContext | None,
         raise _unwrapped(exc) from None
     finally:
         _JOB.clear()
-    by_index = {}
-    cpu: dict[int, float] = {}  # CPU seconds of the scenarios, by worker process
-    for i, res, files, reads, t_cpu, pid in out:
-        for path, digest in files.items():
-            note_read(path, digest)  # checked against the stage's key digests as in the worker
-        if reads:
-            getattr(ctx.recipe, "_reads").update(reads)  # a recording recipe view (tests/test_contracts.py)
-        by_index[i] = res
-        cpu[pid] = cpu.get(pid, 0.0) + t_cpu
-    results = [by_index[i] for i in range(len(scenarios))]
+    results, cpu = _gathered(ctx, out, len(scenarios))
     for sc, res in zip(scenarios, results):
         ctx.log(f"scenario {sc.name} ({sc.kind})")
         _log_gates(ctx, res)
