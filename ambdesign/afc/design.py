@@ -359,3 +359,96 @@ def convergence_curves(GF_by_d: dict, des: IAFCDesign, dt: float) -> Convergence
     diagonal = {dd: np.einsum("fii->fi", freqresp(GF, f, dt) * np.exp(2j * np.pi * f * dd * dt)[:, None, None])
                 for dd, GF in sorted(GF_by_d.items())}
     return ConvergenceCurves(by_delay, mus, locus, np.array([dominant_pole(m, d, 1) for m in mus]), f, diagonal)
+
+
+# ------------------------------------------------------------- the prediction from the sweep FRD ------------
+def frd_closed_loop(P: np.ndarray, K_f: np.ndarray, configuration: int, objective: str) -> np.ndarray:
+    """The loop the AFC drives (G_ur1/G_yr1 or G_ur2/G_yr2) at each sweep frequency, from the
+    plant's FRD and the known LQGi, by exact algebra (eqs. 6.3, 6.4 with the measured plant).
+
+    With u = K_e (-y) + K_r r1 (+ r2 at the plant input) and y = P u:
+    G_ur1 = (I + K_e P)^-1 K_r, G_yr1 = P G_ur1, G_ur2 = (I + K_e P)^-1 (u = u_K + r2), G_yr2 = P G_ur2.
+
+    Parameters
+    ----------
+    P : (F, n, n) complex array
+        The plant u (V) -> y (um) at the sweep frequencies.
+    K_f : (F, n, 2 n) complex array
+        The LQGi [e, r1] -> u (``afc.h5``'s ``lqgi_r1``) at the same frequencies.
+    configuration : {1, 2}
+    objective : {"u", "y"}
+
+    Returns
+    -------
+    (F, n, n) complex array
+    """
+    P = np.asarray(P, complex)
+    n = P.shape[-1]
+    Ke, Kr = K_f[:, :, :n], K_f[:, :, n:]
+    S = np.linalg.inv(np.eye(n)[None] + Ke @ P)  # (I + K_e P)^-1
+    Gu = S @ Kr if configuration == 1 else S
+    return Gu if objective == "u" else P @ Gu
+
+
+def _tone_correction(X: np.ndarray, w: float, dt: float) -> ct.StateSpace:
+    """The real filter C(z) = A0 + A1 z^-1 with C(e^{jw}) = X (n x n complex): the FRD's relative
+    correction of the model's loop at the tone w (rad/sample).  Real coefficients make
+    C(e^{-jw}) = conj(X), the value the real sine's second tone -w sees; X = I gives C = I
+    (A1 = 0).  Realised with one state per channel, r(t-1) (A = 0: no Jordan chain, so the loop's
+    eigenvectors, and the AFC-state participation of :func:`ambdesign.afc.analysis.afc_poles`, stay
+    well defined)."""
+    Y = np.asarray(X, complex)  # = A0 + A1 e^{-jw}
+    A1 = -Y.imag / np.sin(w)
+    A0 = Y.real - A1 * np.cos(w)
+    n = Y.shape[0]
+    return ct.ss(np.zeros((n, n)), np.eye(n), A1, A0, dt)
+
+
+def frd_pole_at_speed(G: ct.StateSpace, F_R: ct.StateSpace, mu: float, d: int, speed_hz: float, dt: float,
+                      frd_hz: np.ndarray, G_frd: np.ndarray, H: ct.StateSpace | None = None) -> float:
+    """The dominant IAFC pole at one speed with the loop's value at the tone taken from the sweep FRD.
+
+    The model path (:func:`pole_at_speed`) solves det(I - G F_R K_IAFC) = 0 (6.19, Corollary 4 with
+    the actual E) exactly with the design model G.  Here the same equation is solved with the loop
+    G C F_R, C of :func:`_tone_correction` with C(e^{jw}) = X(w) = G(e^{jw})^-1 G_frd(w) at the tone
+    w = 2 pi speed dt: the loop has the FRD's value at the tone, (G C F_R)(e^{jw}) = G_frd F_R, and
+    the model's shape around it.  Where the FRD equals the model, C = I and the two predictions
+    are the same.
+
+    Between sweep points the relative mismatch X = G^-1 G_frd (not G_frd itself, whose phase turns
+    with frequency) is interpolated linearly in frequency, real and imaginary parts separately.
+
+    Parameters
+    ----------
+    G : StateSpace
+        The design model's loop r -> u (or y), n x n (``afc.h5``'s G_ur).
+    F_R : StateSpace
+        The chosen inversion filter.
+    mu, d : float, int
+        The IAFC's gain and delay (phase advance d).
+    frd_hz : (F,) array, increasing; G_frd : (F, n, n) complex array
+        The loop from the sweep (:func:`frd_closed_loop`).
+    H : StateSpace, optional
+        The IAFC's DC blocker (:func:`ambdesign.afc.sim.dc_block`, scalar times I_n): the loop
+        that runs is H G C F_R.
+
+    Raises
+    ------
+    ValueError
+        When the speed is outside the sweep's range (no extrapolation).
+    """
+    f = np.asarray(frd_hz, float)
+    if not f[0] <= speed_hz <= f[-1]:
+        raise ValueError(f"speed {speed_hz:g} Hz outside the sweep FRD's range {f[0]:g}-{f[-1]:g} Hz")
+    k = int(np.clip(np.searchsorted(f, speed_hz), 1, len(f) - 1))  # the sweep points around the speed
+    pts = [k - 1, k] if f[k] != speed_hz else [k]
+    Xs = [np.linalg.solve(freqresp(G, [f[j]], dt)[0], np.asarray(G_frd[j], complex)) for j in pts]
+    if len(pts) == 1 or f[pts[0]] == speed_hz:
+        X = Xs[-1] if len(pts) == 1 else Xs[0]
+    else:
+        t = (speed_hz - f[pts[0]]) / (f[pts[1]] - f[pts[0]])
+        X = (1 - t) * Xs[0] + t * Xs[1]
+    loop = G * _tone_correction(X, 2 * np.pi * speed_hz * dt, dt) * F_R
+    if H is not None:
+        loop = H * loop
+    return float(dominant_poles_by_speed(loop, mu, [speed_hz], d, dt)[0])
