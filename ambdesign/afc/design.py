@@ -390,33 +390,76 @@ def frd_closed_loop(P: np.ndarray, K_f: np.ndarray, configuration: int, objectiv
     return Gu if objective == "u" else P @ Gu
 
 
-def _tone_correction(X: np.ndarray, w: float, dt: float) -> ct.StateSpace:
-    """The real filter C(z) = A0 + A1 z^-1 with C(e^{jw}) = X (n x n complex): the FRD's relative
-    correction of the model's loop at the tone w (rad/sample).  Real coefficients make
-    C(e^{-jw}) = conj(X), the value the real sine's second tone -w sees; X = I gives C = I
-    (A1 = 0).  Realised with one state per channel, r(t-1) (A = 0: no Jordan chain, so the loop's
-    eigenvectors, and the AFC-state participation of :func:`ambdesign.afc.analysis.afc_poles`, stay
-    well defined)."""
-    Y = np.asarray(X, complex)  # = A0 + A1 e^{-jw}
-    A1 = -Y.imag / np.sin(w)
-    A0 = Y.real - A1 * np.cos(w)
-    n = Y.shape[0]
-    return ct.ss(np.zeros((n, n)), np.eye(n), A1, A0, dt)
+#: The poles of the correction's basis 1, 1/z, 1/(z - a), 1/(z + a) (:func:`_tone_correction`): distinct, so
+#: the loop stays diagonalisable (no Jordan chain: the AFC-state participation of
+#: :func:`ambdesign.afc.analysis.afc_poles` needs the eigenvectors).
+CORRECTION_POLE = 0.5
+
+
+def _tone_correction(X: np.ndarray, dX: np.ndarray, w: float, dt: float) -> ct.StateSpace:
+    """The real filter C(z) = A0 + A1 / z + A2 / (z - a) + A3 / (z + a), a = CORRECTION_POLE, with
+    C(e^{jw}) = X and dC(e^{jw})/dw = dX (n x n complex; w in rad/sample): the FRD's relative
+    correction of the model's loop at the tone, in value and slope.  Real coefficients make
+    C(e^{-jw}) = conj(X), the value the real sine's second tone -w sees.  X = I, dX = 0 gives C = I.
+
+    Four real unknowns per entry against the real and imaginary parts of the two conditions: one
+    4 x 4 real solve shared by the entries.  Realised with three states per channel (poles 0, a, -a)."""
+    a = CORRECTION_POLE
+    z = np.exp(1j * w)
+    b = np.array([1.0, 1 / z, 1 / (z - a), 1 / (z + a)])  # basis at the tone
+    db = 1j * z * np.array([0.0, -1 / z ** 2, -1 / (z - a) ** 2, -1 / (z + a) ** 2])  # d/dw
+    M = np.vstack([b.real, b.imag, db.real, db.imag])
+    X, dX = np.asarray(X, complex), np.asarray(dX, complex)
+    rhs = np.stack([X.real, X.imag, dX.real, dX.imag]).reshape(4, -1)
+    A0, A1, A2, A3 = np.linalg.solve(M, rhs).reshape((4,) + X.shape)
+    n = X.shape[0]
+    I = np.eye(n)
+    Ac = np.kron(np.diag([0.0, a, -a]), I)
+    Bc = np.vstack([I, I, I])
+    return ct.ss(Ac, Bc, np.hstack([A1, A2, A3]), A0, dt)
+
+
+def frd_mismatch_at(G: ct.StateSpace, frd_hz: np.ndarray, G_frd: np.ndarray, speed_hz: float,
+                    dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(X, dX/dw): the loop's relative mismatch X = G(e^{jw})^-1 G_frd(w) at the speed and its slope
+    per rad/sample, from the quadratic (Lagrange) interpolant of X through the three sweep points
+    nearest the speed (the FRD's slope is needed: the pole sits off the unit circle, where the
+    loop's value moves with its derivative).  X, not G_frd, is interpolated: G_frd's phase turns by
+    the loop's delay between sweep points, X is near I where the model is good.
+
+    Raises
+    ------
+    ValueError
+        When the speed is outside the sweep's range (no extrapolation) or the sweep has fewer than
+        three points.
+    """
+    f = np.asarray(frd_hz, float)
+    if len(f) < 3 or not f[0] <= speed_hz <= f[-1]:
+        raise ValueError(f"speed {speed_hz:g} Hz outside the sweep FRD's range {f[0]:g}-{f[-1]:g} Hz "
+                         "(or fewer than 3 sweep points): no FRD-based prediction there")
+    k = int(np.argsort(np.abs(f - speed_hz))[0])
+    k = min(max(k, 1), len(f) - 2)
+    idx = [k - 1, k, k + 1]
+    Gm = freqresp(G, f[idx], dt)
+    Xs = [np.linalg.solve(Gm[i], np.asarray(G_frd[j], complex)) for i, j in enumerate(idx)]
+    x = f[idx]
+    X = sum(Xs[i] * np.prod([(speed_hz - x[j]) / (x[i] - x[j]) for j in range(3) if j != i]) for i in range(3))
+    dXdf = sum(Xs[i] * sum(np.prod([(speed_hz - x[m]) / (x[i] - x[m]) for m in range(3) if m not in (i, j)])
+                           / (x[i] - x[j]) for j in range(3) if j != i) for i in range(3))
+    return X, dXdf / (2 * np.pi * dt)
 
 
 def frd_pole_at_speed(G: ct.StateSpace, F_R: ct.StateSpace, mu: float, d: int, speed_hz: float, dt: float,
                       frd_hz: np.ndarray, G_frd: np.ndarray, H: ct.StateSpace | None = None) -> float:
-    """The dominant IAFC pole at one speed with the loop's value at the tone taken from the sweep FRD.
+    """The dominant IAFC pole at one speed with the loop's value and slope at the tone taken from
+    the sweep FRD.
 
     The model path (:func:`pole_at_speed`) solves det(I - G F_R K_IAFC) = 0 (6.19, Corollary 4 with
     the actual E) exactly with the design model G.  Here the same equation is solved with the loop
-    G C F_R, C of :func:`_tone_correction` with C(e^{jw}) = X(w) = G(e^{jw})^-1 G_frd(w) at the tone
-    w = 2 pi speed dt: the loop has the FRD's value at the tone, (G C F_R)(e^{jw}) = G_frd F_R, and
-    the model's shape around it.  Where the FRD equals the model, C = I and the two predictions
-    are the same.
-
-    Between sweep points the relative mismatch X = G^-1 G_frd (not G_frd itself, whose phase turns
-    with frequency) is interpolated linearly in frequency, real and imaginary parts separately.
+    G C F_R, C of :func:`_tone_correction` with C = X and dC/dw = dX/dw at the tone w = 2 pi speed dt,
+    X = G^-1 G_frd (:func:`frd_mismatch_at`): the loop has the FRD's value and slope at the tone,
+    (G C F_R)(e^{jw}) = G_frd F_R.  Where the FRD equals the model, C = I and the two predictions are
+    the same.
 
     Parameters
     ----------
@@ -437,18 +480,8 @@ def frd_pole_at_speed(G: ct.StateSpace, F_R: ct.StateSpace, mu: float, d: int, s
     ValueError
         When the speed is outside the sweep's range (no extrapolation).
     """
-    f = np.asarray(frd_hz, float)
-    if not f[0] <= speed_hz <= f[-1]:
-        raise ValueError(f"speed {speed_hz:g} Hz outside the sweep FRD's range {f[0]:g}-{f[-1]:g} Hz")
-    k = int(np.clip(np.searchsorted(f, speed_hz), 1, len(f) - 1))  # the sweep points around the speed
-    pts = [k - 1, k] if f[k] != speed_hz else [k]
-    Xs = [np.linalg.solve(freqresp(G, [f[j]], dt)[0], np.asarray(G_frd[j], complex)) for j in pts]
-    if len(pts) == 1 or f[pts[0]] == speed_hz:
-        X = Xs[-1] if len(pts) == 1 else Xs[0]
-    else:
-        t = (speed_hz - f[pts[0]]) / (f[pts[1]] - f[pts[0]])
-        X = (1 - t) * Xs[0] + t * Xs[1]
-    loop = G * _tone_correction(X, 2 * np.pi * speed_hz * dt, dt) * F_R
+    X, dX = frd_mismatch_at(G, frd_hz, G_frd, speed_hz, dt)
+    loop = G * _tone_correction(X, dX, 2 * np.pi * speed_hz * dt, dt) * F_R
     if H is not None:
         loop = H * loop
     return float(dominant_poles_by_speed(loop, mu, [speed_hz], d, dt)[0])

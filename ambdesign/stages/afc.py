@@ -18,12 +18,14 @@ import control as ct
 import numpy as np
 
 from ..afc.analysis import error_weight, loop_radius_at_speed, theorem3_margin_by_speed
-from ..afc.design import chirp_analysis, comparison_laws, convergence_curves, design_iafc, pole_at_speed, range_checks
+from ..afc.design import (chirp_analysis, comparison_laws, convergence_curves, design_iafc, frd_closed_loop,
+                          frd_pole_at_speed, pole_at_speed, range_checks)
 from ..afc.ideal import ideal_loci
-from ..afc.sim import closed_loop, dc_block_corner_hz, lqgi_with_r1
+from ..afc.sim import closed_loop, dc_block, dc_block_corner_hz, lqgi_with_r1
 from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
 from ..artefact import System
-from ..artefacts import AFCArtefact, IdentifyArtefact, InvertArtefact, StabiliseArtefact, metric_or_na
+from ..artefacts import AFCArtefact, IdentifyArtefact, InvertArtefact, StabiliseArtefact, metric_or_na, sweep_frd
+from ..lti import freqresp
 from ..errors import ArtefactError, GateError
 from ..gates import GateBook
 from ..figures import afc as fig
@@ -187,8 +189,24 @@ def _rig_check(ctx: StageContext, inp: Inputs, Kr1, des, FR, GF, F_L=None) -> di
     rho = loop_radius_at_speed(Gv * FR, des.single.mu, des.d, v, inp.G.dt)
     ctx.log(f"afc: Theorem 3 for the GAFC at {v:g} Hz with the model identified there: min Re lambda {t3:.3g}; "
             f"every pole of the IAFC loop there: largest {rho:.6f}")
-    return {"speed_model_hz": v, "p_predicted_at_speed_model": pv, "gafc_theorem3_margin_at_speed_model": t3,
-            "loop_radius_at_speed_model": rho}
+    out = {"speed_model_hz": v, "p_predicted_at_speed_model": pv, "gafc_theorem3_margin_at_speed_model": t3,
+           "loop_radius_at_speed_model": rho}
+    f, Gf = frd_loop(ctx, inp, Kr1)
+    if f[0] <= v <= f[-1]:  # the loop's value at the tone from the standstill sweep, with the blocker that runs
+        H = dc_block(dc_block_corner_hz(float(ctx.recipe.afc.speed_min_hz)), inp.G.dt)
+        pf = frd_pole_at_speed(inp.G, FR, des.single.mu, des.d, v, inp.G.dt, f, Gf, H)
+        ctx.log(f"afc: predicted dominant pole at {v:g} Hz with the loop's value there from the sweep FRD "
+                f"(and the DC blocker): {pf:.5f}")
+        out["p_predicted_frd_at_speed_model"] = pf
+    return out
+
+
+def frd_loop(ctx: StageContext, inp: Inputs, Kr1) -> tuple[np.ndarray, np.ndarray]:
+    """(freq_hz (F,), (F, 4, 4)): the loop the AFC drives (G_ur{cfg}, or G_yr{cfg} for objective y)
+    from identify.h5's sweep FRD and the LQGi by exact algebra (:func:`ambdesign.afc.design.frd_closed_loop`)."""
+    f, P = sweep_frd(inp.ident.frd)
+    spec = ctx.recipe.afc
+    return f, frd_closed_loop(P, freqresp(Kr1, f, Kr1.dt), spec.configuration, spec.objective)
 
 
 def _metrics(spec, inp: Inputs, des, chk, ch, vmax: float, laws) -> dict:
@@ -262,6 +280,9 @@ def _write(ctx: StageContext, inp: Inputs, des, chk, rig: dict, ch, Kr1, vmax: f
     for key, c in (("p_gafc_by_speed", laws.gafc), ("p_gafc_by_speed_double", laws.gafc_double)):
         if c is not None:
             curves[key] = c.p_by_speed
+    # the loop from the sweep FRD (rig-visible): verify's decay gate predicts from its value at the tone
+    f_frd, G_frd = frd_loop(ctx, inp, Kr1)
+    curves.update({"frd_hz": f_frd, "G_frd_re": G_frd.real, "G_frd_im": G_frd.imag})
     art = AFCArtefact(
         metrics=metrics, gates=gates, curves=curves, configuration=cfg, objective=obj,
         law="IAFC (6.17, 6.18), regressors from the encoder angle", F_R=inp.F_R[des.d],

@@ -9,7 +9,9 @@ ridge), fitted jointly with the window's constant (the static load of u, which a
 fractional number of periods would otherwise read as 1x).  Reductions are in dB against LQGi alone with the same noise.  The transmitted force
 proxy is the synchronous coil force k_i i.  The decay run switches the IAFC on at constant speed
 (noise-free, see ``_decay``) and fits the envelope's exponential rate between 10 % and 0.1 % of
-its start, per sample, against the dominant pole the afc stage predicted at that speed.
+its start, per sample, against the dominant pole predicted at that speed: with the loop's value at
+the tone from the sweep FRD where the sweep covers the speed, else with the model identified at
+that speed, else with the standstill model (``decay.prediction_source`` 2, 1, 0).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import control as ct
 import numpy as np
 
 from ..afc.analysis import dominant_poles_by_speed, error_weight, law_poles_by_speed, theorem3_margin_by_speed
+from ..afc.design import frd_pole_at_speed
 from ..afc.sim import (AFCParams, closed_loop, dc_block, dc_block_corner_hz, profile, run, spinning_state, synchronous,
                        synchronous_track, synchronous_track_dc)
 from ..lti import freqresp
@@ -44,6 +47,10 @@ class AFCDesign:
         # the IAFC adapts on the DC-blocked error (the start-up kick, ambdesign.afc.sim.dc_block_corner_hz)
         self.dc_block_hz = design_dc_block_hz(m)
         self.F_L = error_weight_from_metrics(m, self.G.dt)
+        # the loop from the sweep FRD (afc.h5 curves frd_hz, G_frd_re/im; None for an older afc.h5)
+        cv = art.curves or {}
+        self.frd = ((np.asarray(cv["frd_hz"], float), np.asarray(cv["G_frd_re"]) + 1j * np.asarray(cv["G_frd_im"]))
+                    if "frd_hz" in cv else None)
 
 
 def design_dc_block_hz(m: dict) -> float:
@@ -429,8 +436,14 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     GF = H * des.G * des.F_R
     p_standstill = float(dominant_poles_by_speed(GF, des.mu, [f], des.d, dt)[0])
     p_no_block = float(dominant_poles_by_speed(des.G * des.F_R, des.mu, [f], des.d, dt)[0])
-    # the design's prediction: from the model identified at this speed when there is one
-    p_pred = des.p_at_speed_model if abs(des.speed_model_hz - f) < 1e-9 else p_standstill
+    # the design's prediction (decay.prediction_source): 2, the loop's value at the tone from the sweep FRD
+    # where the sweep covers the speed (the model's shape around it, the blocker that runs); else 1, the model
+    # identified at this speed when there is one; else 0, the standstill model
+    p_frd = (frd_pole_at_speed(des.G, des.F_R, des.mu, des.d, f, dt, des.frd[0], des.frd[1], H)
+             if des.frd is not None and des.frd[0][0] <= f <= des.frd[0][-1] else np.nan)
+    at_speed = abs(des.speed_model_hz - f) < 1e-9
+    source = 2 if np.isfinite(p_frd) else 1 if at_speed else 0
+    p_pred = {2: p_frd, 1: des.p_at_speed_model, 0: p_standstill}[source]
     if k1 == 0 or k2 <= k1 + 2:
         rate_meas = np.nan
     else:
@@ -443,7 +456,10 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     A, B, C, D = sp.discrete(f, dt)  # labelled truth check: the high-order plant at this speed
     Gt = closed_loop(des.configuration, des.Kr1, (A, B[:, :4], C, D[:, :4]), slice(0, 4) if des.objective == "u" else slice(4, 8))
     p_truth = dominant_poles_by_speed(H * Gt * des.F_R, des.mu, [f], des.d, dt)[0]
-    m = {"decay.p_predicted": p_pred, "decay.p_predicted_standstill_model": p_standstill,
+    m = {"decay.p_predicted": p_pred, "decay.prediction_source": float(source),
+         "decay.p_predicted_frd": metric_or_na(p_frd),
+         "decay.p_predicted_model_at_speed": metric_or_na(des.p_at_speed_model if at_speed else np.nan),
+         "decay.p_predicted_standstill_model": p_standstill,
          "decay.p_predicted_standstill_model_without_dc_block": p_no_block,
          "decay.p_predicted_truth": float(p_truth), "decay.p_measured": metric_or_na(np.exp(-rate_meas)),
          "decay.rate_error": metric_or_na(rel), "decay.convergence_time_s": metric_or_na(t_conv)}  # None: no fit
