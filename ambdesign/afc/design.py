@@ -434,6 +434,8 @@ def frd_mismatch_at(G: ct.StateSpace, frd_hz: np.ndarray, G_frd: np.ndarray, spe
         three points.
     """
     f = np.asarray(frd_hz, float)
+    if np.any(np.diff(f) <= 0):
+        raise ValueError("the sweep FRD's frequencies must increase strictly")
     if len(f) < 3 or not f[0] <= speed_hz <= f[-1]:
         raise ValueError(f"speed {speed_hz:g} Hz outside the sweep FRD's range {f[0]:g}-{f[-1]:g} Hz "
                          "(or fewer than 3 sweep points): no FRD-based prediction there")
