@@ -359,3 +359,131 @@ def convergence_curves(GF_by_d: dict, des: IAFCDesign, dt: float) -> Convergence
     diagonal = {dd: np.einsum("fii->fi", freqresp(GF, f, dt) * np.exp(2j * np.pi * f * dd * dt)[:, None, None])
                 for dd, GF in sorted(GF_by_d.items())}
     return ConvergenceCurves(by_delay, mus, locus, np.array([dominant_pole(m, d, 1) for m in mus]), f, diagonal)
+
+
+# ------------------------------------------------------------- the prediction from the sweep FRD ------------
+def frd_closed_loop(P: np.ndarray, K_f: np.ndarray, configuration: int, objective: str) -> np.ndarray:
+    """The loop the AFC drives (G_ur1/G_yr1 or G_ur2/G_yr2) at each sweep frequency, from the
+    plant's FRD and the known LQGi, by exact algebra (eqs. 6.3, 6.4 with the measured plant).
+
+    With u = K_e (-y) + K_r r1 (+ r2 at the plant input) and y = P u:
+    G_ur1 = (I + K_e P)^-1 K_r, G_yr1 = P G_ur1, G_ur2 = (I + K_e P)^-1 (u = u_K + r2), G_yr2 = P G_ur2.
+
+    Parameters
+    ----------
+    P : (F, n, n) complex array
+        The plant u (V) -> y (um) at the sweep frequencies.
+    K_f : (F, n, 2 n) complex array
+        The LQGi [e, r1] -> u (``afc.h5``'s ``lqgi_r1``) at the same frequencies.
+    configuration : {1, 2}
+    objective : {"u", "y"}
+
+    Returns
+    -------
+    (F, n, n) complex array
+    """
+    P = np.asarray(P, complex)
+    n = P.shape[-1]
+    Ke, Kr = K_f[:, :, :n], K_f[:, :, n:]
+    S = np.linalg.inv(np.eye(n)[None] + Ke @ P)  # (I + K_e P)^-1
+    Gu = S @ Kr if configuration == 1 else S
+    return Gu if objective == "u" else P @ Gu
+
+
+#: The poles of the correction's basis 1, 1/z, 1/(z - a), 1/(z + a) (:func:`_tone_correction`): distinct, so
+#: the loop stays diagonalisable (no Jordan chain: the AFC-state participation of
+#: :func:`ambdesign.afc.analysis.afc_poles` needs the eigenvectors).
+CORRECTION_POLE = 0.5
+
+
+def _tone_correction(X: np.ndarray, dX: np.ndarray, w: float, dt: float) -> ct.StateSpace:
+    """The real filter C(z) = A0 + A1 / z + A2 / (z - a) + A3 / (z + a), a = CORRECTION_POLE, with
+    C(e^{jw}) = X and dC(e^{jw})/dw = dX (n x n complex; w in rad/sample): the FRD's relative
+    correction of the model's loop at the tone, in value and slope.  Real coefficients make
+    C(e^{-jw}) = conj(X), the value the real sine's second tone -w sees.  X = I, dX = 0 gives C = I.
+
+    Four real unknowns per entry against the real and imaginary parts of the two conditions: one
+    4 x 4 real solve shared by the entries.  Realised with three states per channel (poles 0, a, -a)."""
+    a = CORRECTION_POLE
+    z = np.exp(1j * w)
+    b = np.array([1.0, 1 / z, 1 / (z - a), 1 / (z + a)])  # basis at the tone
+    db = 1j * z * np.array([0.0, -1 / z ** 2, -1 / (z - a) ** 2, -1 / (z + a) ** 2])  # d/dw
+    M = np.vstack([b.real, b.imag, db.real, db.imag])
+    X, dX = np.asarray(X, complex), np.asarray(dX, complex)
+    rhs = np.stack([X.real, X.imag, dX.real, dX.imag]).reshape(4, -1)
+    A0, A1, A2, A3 = np.linalg.solve(M, rhs).reshape((4,) + X.shape)
+    n = X.shape[0]
+    I = np.eye(n)
+    Ac = np.kron(np.diag([0.0, a, -a]), I)
+    Bc = np.vstack([I, I, I])
+    return ct.ss(Ac, Bc, np.hstack([A1, A2, A3]), A0, dt)
+
+
+def frd_mismatch_at(G: ct.StateSpace, frd_hz: np.ndarray, G_frd: np.ndarray, speed_hz: float,
+                    dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(X, dX/dw): the loop's relative mismatch X = G(e^{jw})^-1 G_frd(w) at the speed and its slope
+    per rad/sample, from the quadratic (Lagrange) interpolant of X through the three sweep points
+    nearest the speed (the FRD's slope is needed: the pole sits off the unit circle, where the
+    loop's value moves with its derivative).  X, not G_frd, is interpolated: G_frd's phase turns by
+    the loop's delay between sweep points, X is near I where the model is good.
+
+    Raises
+    ------
+    ValueError
+        When the speed is outside the sweep's range (no extrapolation) or the sweep has fewer than
+        three points.
+    """
+    f = np.asarray(frd_hz, float)
+    if np.any(np.diff(f) <= 0):
+        raise ValueError("the sweep FRD's frequencies must increase strictly")
+    if len(f) < 3 or not f[0] <= speed_hz <= f[-1]:
+        raise ValueError(f"speed {speed_hz:g} Hz outside the sweep FRD's range {f[0]:g}-{f[-1]:g} Hz "
+                         "(or fewer than 3 sweep points): no FRD-based prediction there")
+    k = int(np.argsort(np.abs(f - speed_hz))[0])
+    k = min(max(k, 1), len(f) - 2)
+    idx = [k - 1, k, k + 1]
+    Gm = freqresp(G, f[idx], dt)
+    Xs = [np.linalg.solve(Gm[i], np.asarray(G_frd[j], complex)) for i, j in enumerate(idx)]
+    x = f[idx]
+    X = sum(Xs[i] * np.prod([(speed_hz - x[j]) / (x[i] - x[j]) for j in range(3) if j != i]) for i in range(3))
+    dXdf = sum(Xs[i] * sum(np.prod([(speed_hz - x[m]) / (x[i] - x[m]) for m in range(3) if m not in (i, j)])
+                           / (x[i] - x[j]) for j in range(3) if j != i) for i in range(3))
+    return X, dXdf / (2 * np.pi * dt)
+
+
+def frd_pole_at_speed(G: ct.StateSpace, F_R: ct.StateSpace, mu: float, d: int, speed_hz: float, dt: float,
+                      frd_hz: np.ndarray, G_frd: np.ndarray, H: ct.StateSpace | None = None) -> float:
+    """The dominant IAFC pole at one speed with the loop's value and slope at the tone taken from
+    the sweep FRD.
+
+    The model path (:func:`pole_at_speed`) solves det(I - G F_R K_IAFC) = 0 (6.19, Corollary 4 with
+    the actual E) exactly with the design model G.  Here the same equation is solved with the loop
+    G C F_R, C of :func:`_tone_correction` with C = X and dC/dw = dX/dw at the tone w = 2 pi speed dt,
+    X = G^-1 G_frd (:func:`frd_mismatch_at`): the loop has the FRD's value and slope at the tone,
+    (G C F_R)(e^{jw}) = G_frd F_R.  Where the FRD equals the model, C = I and the two predictions are
+    the same.
+
+    Parameters
+    ----------
+    G : StateSpace
+        The design model's loop r -> u (or y), n x n (``afc.h5``'s G_ur).
+    F_R : StateSpace
+        The chosen inversion filter.
+    mu, d : float, int
+        The IAFC's gain and delay (phase advance d).
+    frd_hz : (F,) array, increasing; G_frd : (F, n, n) complex array
+        The loop from the sweep (:func:`frd_closed_loop`).
+    H : StateSpace, optional
+        The IAFC's DC blocker (:func:`ambdesign.afc.sim.dc_block`, scalar times I_n): the loop
+        that runs is H G C F_R.
+
+    Raises
+    ------
+    ValueError
+        When the speed is outside the sweep's range (no extrapolation).
+    """
+    X, dX = frd_mismatch_at(G, frd_hz, G_frd, speed_hz, dt)
+    loop = G * _tone_correction(X, dX, 2 * np.pi * speed_hz * dt, dt) * F_R
+    if H is not None:
+        loop = H * loop
+    return float(dominant_poles_by_speed(loop, mu, [speed_hz], d, dt)[0])
