@@ -3,10 +3,10 @@
 # x0.81, so every bending mode about 10 % lower). Same recipe otherwise.
 # This copy verifies the bench's AFC scenarios on the variant (issue 18: "the new scenarios pass on the
 # bench and its variant"); recipes/ambs_variant.yaml, which CI runs, verifies the stabilise scenarios.
-# Known failure: spin_500hz's decay_rate_vs_predicted (0.32 against 0.1).  The prediction is right on the
-# truth (its loop predicts 0.97243 per sample, measured 0.97390) but the identified models overstate |P| at
-# 500 Hz by 9-34 % (rear channels 1.98 against the sweep's 1.49), so they predict 0.9620; the sweep FRD
-# itself matches the truth there to 0.3 % (a prediction from it is the fix, in identify or the afc stage).
+# spin_500hz's decay gate compares the measured IAFC rate with the design's prediction from the sweep FRD
+# (the loop's value and slope at the tone, ambdesign.afc.design.frd_pole_at_speed): the identified models
+# overstate |P| at 500 Hz by 9-34 % here (rear channels 1.98 against the sweep's 1.49) and predicted 0.9620
+# per sample against 0.9739 measured (rate error 0.32); the sweep's prediction is 0.97252 (0.05).
 name: bench-spindle-variant-spin
 dt_s: 1.0e-4
 
