@@ -703,7 +703,22 @@ class StabiliseSpec(Strict):
     sensitivity_gate_db: Pos = _D(
         "Largest accepted per-axis output-sensitivity peak (dB) of the LQGi and the lift-off LQGi with the high-order plant at every recipe speed (with the identified model and the FRD when there is no truth plant); above it the stage writes nothing. "
         "ISO 14839-3 zone A/B boundary is 9.5 dB.", 9.5)
-    handover_s: Span = _D("Time over which the lift-off LQGi is blended into the LQGi (s).", 0.2)
+    handover_s: Span = _D(
+        "Time over which the lift-off LQGi is blended into the LQGi (s): with handover_rule 'predicted' the shortest "
+        "duration tried (the first rung of handover_ladder), with 'recipe' the duration used.", 0.2)
+    handover_rule: Literal["predicted", "recipe"] = _D(
+        "How the hand-over duration is chosen: 'predicted' (the default) takes the shortest of handover_s x "
+        "handover_ladder whose hand-over transient, predicted on the identified model (both controllers in their "
+        "steady state after the lift, the records' standstill command, noise-free), is within "
+        "handover_transient_target_um (the longest rung when none is); 'recipe' uses handover_s as given.",
+        "predicted")
+    handover_ladder: tuple[Pos, ...] = _D(
+        "Factors on handover_s tried in order by handover_rule 'predicted' (the first should be 1).",
+        (1.0, 1.5, 2.0, 3.0, 4.0, 6.0))
+    handover_transient_target_um: Pos = _D(
+        "Largest predicted hand-over transient (um) the 'predicted' rule accepts: half the 5 um the bench's verify gate "
+        "accepts (liftoff_lqgi.handover_transient_max_fraction 0.025 of 200 um), a factor 2 for the model's error, the "
+        "nonlinear force law and the sensor noise.", 2.5)
 
 
 # ---------------------------------------------------------------- detect (ch. 3, 4.3) --------

@@ -24,6 +24,7 @@ from ..gates import GateBook, iso_zone
 from ..figures import stabilise as figs
 from ..numerics import closed_loop_radius
 from ..stabilise import gate as gt
+from ..stabilise import handover as ho
 from ..stabilise.drift import choose as choose_drift
 from ..stabilise.search import PARAMS, DesignSet, search_goals, weights
 from .context import StageContext
@@ -42,6 +43,7 @@ class _Inputs:
     model_at_speed: tuple | None  # identified from the PRBS record at speed (a rig record), or None
     speed_model_hz: float
     initial: object | None = None  # the recipe's levitating controller (control.StateSpace, e -> u), or None
+    u_standstill: np.ndarray | None = None  # mean command (V) of the standstill PRBS record (levitated, centred)
 
 
 def run(ctx: StageContext) -> Path:
@@ -89,9 +91,25 @@ def run(ctx: StageContext) -> Path:
     figs.poles(ctx.figures / "stabilise_poles.png",
                gt.closed_loop_poles({f"{k} + LQGi": P for k, P in plants.items()}, K, inp.dt), inp.dt,
                ctx.recipe.name)
+    hand = _handover(ctx, spec, chosen, inp)
     metrics = {**_metrics(spec, chosen["lqgi"], gate, bool(inp.truths)), **drift.metrics(),
-               "design_models": len(ds.models), **_search_metrics(chosen, design, init)}
+               "design_models": len(ds.models), **_search_metrics(chosen, design, init), **hand.metrics()}
     return _write(ctx, chosen, tables, metrics, inp.dt, gates)
+
+
+def _handover(ctx: StageContext, spec, chosen: dict, inp: _Inputs) -> ho.HandoverChoice:
+    """The hand-over duration (:func:`ambdesign.stabilise.handover.choose`): the transient of the
+    blend predicted on the identified model from the standstill command u_g, the mean command of
+    the standstill PRBS record (the levitated rotor's operating point; the PRBS has zero mean)."""
+    c = ho.choose(inp.model, chosen["liftoff"].lqgi.controller, chosen["lqgi"].lqgi.controller, inp.u_standstill,
+                  inp.dt, spec.handover_s, spec.handover_rule, spec.handover_ladder, spec.handover_transient_target_um)
+    ctx.log(f"hand-over {c.handover_s:g} s (rule {c.rule}): predicted transient {c.predicted_um:.2f} um "
+            f"(target {c.target_um:g} um; ladder " + ", ".join(f"{T:g} s {v:.2f} um" for T, v in
+                                                              zip(c.ladder_s, c.predicted_ladder_um)) + ")")
+    if c.predicted_um > c.target_um:
+        ctx.log(f"WARNING stabilise.handover: no hand-over duration up to {c.handover_s:g} s keeps the predicted "
+                f"transient ({c.predicted_um:.2f} um) within {c.target_um:g} um; the longest is used")
+    return c
 
 
 def _initial(inp: _Inputs) -> dict:
@@ -208,7 +226,6 @@ def _metrics(spec, L, gate: dict, truth_checked: bool) -> dict:
         "liftoff_spectral_radius_truth": lift.rho,
         "liftoff_bandwidth_hz": lift.bandwidth_hz_min,
         "liftoff_disk_margin_db_min": lift.disk_margin_db_min,
-        "handover_s": spec.handover_s,
         "truth_checked": int(truth_checked),
     }
 
@@ -221,7 +238,8 @@ def _read_inputs(ctx: StageContext) -> _Inputs:
     return _Inputs((m.A, m.B, m.C, m.D), m.dt, *sweep_frd(ident.frd), plant.truth_models(), plant.max_speed_hz,
                    None if ms is None else (ms.A, ms.B, ms.C, ms.D),
                    float(ident.metrics.get("speed_model_hz", float("nan"))) if ms is not None else float("nan"),
-                   None if plant.initial is None else plant.initial.to_control())
+                   None if plant.initial is None else plant.initial.to_control(),
+                   np.asarray(plant.prbs["u"], float).mean(axis=0))
 
 
 def _write(ctx: StageContext, chosen: dict, tables: dict, metrics: dict, dt: float, gates: GateBook) -> Path:
