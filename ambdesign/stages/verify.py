@@ -200,6 +200,7 @@ def _read_inputs(ctx: StageContext) -> ScenarioContext | None:
         "lqgi": lambda: stab().lqgi.to_control(),
         "liftoff": lambda: stab().liftoff.to_control(),
         "handover_s": lambda: float(stab().metrics["handover_s"]),
+        "handover prediction": lambda: stab().metrics.get("handover_transient_predicted_um"),
         "detect bank": lambda: DetectBank(DetectArtefact.read(f["detect"]), r.detect.decision),
         "afc design": lambda: AFCDesign(AFCArtefact.read(f["afc"])),
         "dobc": dobc,

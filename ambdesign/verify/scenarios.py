@@ -89,10 +89,15 @@ def _overshoot_gate(y, y0, lift_idx, fraction) -> Gate:
 
 
 def liftoff_lqgi(sc: LiftoffLQGiScenario, sp: Spindle, K_lift: ct.StateSpace, K_lqgi: ct.StateSpace, handover_s: float,
-                 dt: float, substeps: int, noise_std_um: float, u_lim: float, decimate: int = 10) -> ScenarioResult:
+                 dt: float, substeps: int, noise_std_um: float, u_lim: float, decimate: int = 10,
+                 predicted_um: float | None = None) -> ScenarioResult:
     """Lift from touchdown with the lift-off controller (reference ramp from the resting
     position), then blend its command into the LQGi's over ``handover_s`` (both run on the same
-    error from the start, so the hand-over needs no state transfer), then hold with noise."""
+    error from the start, so the hand-over needs no state transfer), then hold with noise.
+
+    ``predicted_um``: the stabilise stage's prediction of the hand-over transient on the identified
+    model (:func:`ambdesign.stabilise.handover.predict`), reported beside the measured one with
+    their ratio (None for a stabilise.h5 without it)."""
     from ..sim.engine import Diagram
 
     n_lift = int(round(sc.lift_s / dt))
@@ -139,6 +144,8 @@ def liftoff_lqgi(sc: LiftoffLQGiScenario, sp: Spindle, K_lift: ct.StateSpace, K_
         "lift_time_s": lift_idx * dt,
         "handover_start_s": n_ho0 * dt,
         "handover_transient_um": transient,
+        "handover_transient_predicted_um": None if predicted_um is None else float(predicted_um),
+        "handover_transient_vs_predicted": (None if not predicted_um else float(transient / predicted_um)),
         "overshoot_um": over,
         "max_gap_after_lift_um": float(rec["gap"][lift_idx:].max()) if lift_idx < n else None,
         "hold_position_rms_um": float(np.sqrt(np.mean(rec["y"][hold] ** 2))),
@@ -261,8 +268,14 @@ def _run_levitate(sc, c):
 
 
 def _run_liftoff_lqgi(sc, c):
+    from .registry import DesignUnavailable
+
+    try:  # reported beside the measured transient; optional (an older stabilise.h5 has none)
+        predicted = c.design("handover prediction")
+    except DesignUnavailable:
+        predicted = None
     return liftoff_lqgi(sc, c.spindle, c.design("liftoff"), c.design("lqgi"), c.design("handover_s"), c.dt, c.substeps,
-                        c.noise_std_um, c.command_limit_v)
+                        c.noise_std_um, c.command_limit_v, predicted_um=predicted)
 
 
 def _run_step_force(sc, c):
