@@ -720,6 +720,14 @@ class StabiliseSpec(Strict):
         "accepts (liftoff_lqgi.handover_transient_max_fraction 0.025 of 200 um), a factor 2 for the model's error, the "
         "nonlinear force law and the sensor noise.", 2.5)
 
+    @model_validator(mode="after")
+    def _ladder(self):
+        f = self.handover_ladder
+        if not f or any(b <= a for a, b in zip(f, f[1:])):
+            raise ValueError(f"handover_ladder: expected increasing factors on handover_s, like (1, 1.5, 2, 3), "
+                             f"got {list(f)}")
+        return self
+
 
 # ---------------------------------------------------------------- detect (ch. 3, 4.3) --------
 class GTDFSpec(Strict):

@@ -88,3 +88,34 @@ def test_rejects_a_controller_without_integrators():
     K = ct.ss(np.eye(2) * 0.5, np.eye(2), np.eye(2), np.zeros((2, 2)), DT)
     with pytest.raises(ValueError):
         ho.integrator_split(K)
+
+
+def test_recipe_ladder_must_increase():
+    from pydantic import ValidationError
+
+    from ambdesign.recipe import StabiliseSpec
+
+    assert StabiliseSpec().handover_rule == "predicted" and StabiliseSpec().handover_ladder[0] == 1.0
+    for bad in ((), (1.0, 1.0), (2.0, 1.0)):
+        with pytest.raises(ValidationError, match="handover_ladder"):
+            StabiliseSpec(handover_ladder=bad)
+
+
+def test_feedthrough_model_and_metrics(loop):
+    """A model with D != 0 (y = C x + D du, the controllers strictly proper) against the same
+    loop simulated by python-control (instant switch as above)."""
+    model, K_lift, K_lqgi, u_g = loop
+    A, B, C, _ = model
+    D = 1e-3 * np.ones((4, 4))
+    peak, y, _ = ho.predict((A, B, C, D), K_lift, K_lqgi, u_g, DT, DT, tail_s=0.02, full=True)
+    xq = ho.steady_state(K_lqgi, np.linalg.solve(ho.dc_integral_gain(K_lift), u_g))
+    P = ct.ss(A, B, C, D, DT)
+    # u = d - K y: K's state there reads y, not e = -y, so it starts at -x_lqgi
+    cl = ct.feedback(P, ct.ss(K_lqgi.A, K_lqgi.B, K_lqgi.C, K_lqgi.D, DT))
+    n = len(y) - 1
+    ref = ct.forced_response(cl, T=np.arange(n) * DT, U=np.repeat(-u_g[:, None], n, axis=1),
+                             X0=np.concatenate([np.zeros(A.shape[0]), -xq])).outputs.T
+    # y[0] carries D (u_lift - u_g) = 0; from the second sample the LQGi alone
+    np.testing.assert_allclose(y[1:], ref, atol=1e-8 * np.abs(ref).max())
+    m = ho.HandoverChoice(0.2, float("nan"), 2.5, "recipe", (0.2,), (float("nan"),), np.full(4, np.nan)).metrics()
+    assert m["handover_transient_predicted_um"] is None and m["handover_target_met"] is None

@@ -75,7 +75,7 @@ def predict(model, K_lift: ct.StateSpace, K_lqgi: ct.StateSpace, u_g: np.ndarray
     Parameters
     ----------
     model : tuple
-        Identified (A, B, C, D); D must be zero (the computation delay is in the model).
+        Identified (A, B, C, D), in deviation from the levitated operating point.
     K_lift, K_lqgi : control.StateSpace
         The lift-off LQGi and the LQGi (e -> u), states [x_hat, x_i].
     u_g : ndarray, shape (4,)
@@ -93,25 +93,26 @@ def predict(model, K_lift: ct.StateSpace, K_lqgi: ct.StateSpace, u_g: np.ndarray
         max_k,i |y_i(k) - y_i(0)| over the blend and ``tail_s`` after it.
     """
     A, B, C, D = (np.asarray(x, float) for x in model)
-    if np.abs(D).max(initial=0.0) > 0:
-        raise ValueError("the hand-over prediction needs a strictly proper model (D = 0)")
+    for K in (K_lift, K_lqgi):
+        if np.abs(np.asarray(K.D, float)).max(initial=0.0) > 0:
+            raise ValueError("the hand-over prediction needs strictly proper controllers (an LQGi has D = 0)")
     u_g = np.asarray(u_g, float)
     G_lift, G_lqgi = dc_integral_gain(K_lift), dc_integral_gain(K_lqgi)
     z = np.linalg.solve(G_lift, u_g)
     xl, xq = steady_state(K_lift, z), steady_state(K_lqgi, z)
-    Al, Bl, Cl, Dl = (np.asarray(x, float) for x in (K_lift.A, K_lift.B, K_lift.C, K_lift.D))
-    Aq, Bq, Cq, Dq = (np.asarray(x, float) for x in (K_lqgi.A, K_lqgi.B, K_lqgi.C, K_lqgi.D))
+    Al, Bl, Cl = (np.asarray(x, float) for x in (K_lift.A, K_lift.B, K_lift.C))
+    Aq, Bq, Cq = (np.asarray(x, float) for x in (K_lqgi.A, K_lqgi.B, K_lqgi.C))
     n_ho = max(1, int(round(handover_s / dt)))
     n = n_ho + int(round(tail_s / dt))
     s = smooth_ramp(n, n_ho)
     xp = np.zeros(A.shape[0])
     y = np.empty((n, C.shape[0]))
     for k in range(n):
-        yk = C @ xp
+        du = (1.0 - s[k]) * (Cl @ xl) + s[k] * (Cq @ xq) - u_g
+        yk = C @ xp + D @ du
         y[k] = yk
         e = -yk
-        u = (1.0 - s[k]) * (Cl @ xl + Dl @ e) + s[k] * (Cq @ xq + Dq @ e)
-        xp = A @ xp + B @ (u - u_g)
+        xp = A @ xp + B @ du
         xl = Al @ xl + Bl @ e
         xq = Aq @ xq + Bq @ e
     peak = float(np.abs(y - y[0]).max())
@@ -131,13 +132,15 @@ class HandoverChoice:
     bump_v: np.ndarray  # predicted LQGi - lift-off command mismatch at the hand-over (V)
 
     def metrics(self) -> dict:
+        """stabilise.h5's record of the rule (None where there is no prediction)."""
+        known = bool(np.isfinite(self.predicted_um))
         return {
             "handover_s": self.handover_s,
             "handover_rule": int(self.rule == "predicted"),  # 1 the predicted-transient rule, 0 the recipe's value
-            "handover_transient_predicted_um": self.predicted_um,
+            "handover_transient_predicted_um": float(self.predicted_um) if known else None,
             "handover_transient_target_um": self.target_um,
-            "handover_target_met": int(self.predicted_um <= self.target_um),
-            "handover_bump_v_max": float(np.abs(self.bump_v).max()),
+            "handover_target_met": int(self.predicted_um <= self.target_um) if known else None,
+            "handover_bump_v_max": float(np.abs(self.bump_v).max()) if known else None,
             "handover_rungs_tried": len(self.ladder_s),
         }
 
@@ -147,7 +150,7 @@ def choose(model, K_lift, K_lqgi, u_g, dt: float, handover_s: float, rule: str, 
     """The hand-over duration: with ``rule`` "predicted", the shortest of ``handover_s`` x ``ladder``
     whose :func:`predict` transient is within ``target_um`` (the longest rung when none is; the
     stage logs it); with "recipe", ``handover_s`` itself (its prediction recorded)."""
-    rungs = tuple(float(handover_s * f) for f in ladder) if rule == "predicted" else (float(handover_s),)
+    rungs = tuple(round(float(handover_s * f), 9) for f in ladder) if rule == "predicted" else (float(handover_s),)
     preds, bump = [], None
     for T in rungs:
         peak, _, bump = predict(model, K_lift, K_lqgi, u_g, T, dt, full=True)

@@ -101,8 +101,15 @@ def _handover(ctx: StageContext, spec, chosen: dict, inp: _Inputs) -> ho.Handove
     """The hand-over duration (:func:`ambdesign.stabilise.handover.choose`): the transient of the
     blend predicted on the identified model from the standstill command u_g, the mean command of
     the standstill PRBS record (the levitated rotor's operating point; the PRBS has zero mean)."""
-    c = ho.choose(inp.model, chosen["liftoff"].lqgi.controller, chosen["lqgi"].lqgi.controller, inp.u_standstill,
-                  inp.dt, spec.handover_s, spec.handover_rule, spec.handover_ladder, spec.handover_transient_target_um)
+    try:
+        c = ho.choose(inp.model, chosen["liftoff"].lqgi.controller, chosen["lqgi"].lqgi.controller, inp.u_standstill,
+                      inp.dt, spec.handover_s, spec.handover_rule, spec.handover_ladder,
+                      spec.handover_transient_target_um)
+    except (ValueError, np.linalg.LinAlgError) as exc:  # e.g. a singular lift-off integral gain: no prediction
+        ctx.log(f"WARNING stabilise.handover: no prediction of the hand-over transient ({exc}); "
+                f"stabilise.handover_s {spec.handover_s:g} s is used")
+        return ho.HandoverChoice(float(spec.handover_s), float("nan"), spec.handover_transient_target_um, "recipe",
+                                 (float(spec.handover_s),), (float("nan"),), np.full(4, np.nan))
     ctx.log(f"hand-over {c.handover_s:g} s (rule {c.rule}): predicted transient {c.predicted_um:.2f} um "
             f"(target {c.target_um:g} um; ladder " + ", ".join(f"{T:g} s {v:.2f} um" for T, v in
                                                               zip(c.ladder_s, c.predicted_ladder_um)) + ")")
