@@ -362,7 +362,7 @@ def convergence_curves(GF_by_d: dict, des: IAFCDesign, dt: float) -> Convergence
 
 
 # ------------------------------------------------------------- the prediction from the sweep FRD ------------
-def frd_closed_loop(P: np.ndarray, K_f: np.ndarray, configuration: int, objective: str) -> np.ndarray:
+def frd_closed_loop(P: np.ndarray, K_f, configuration: int, objective: str, f_hz: np.ndarray | None = None) -> np.ndarray:
     """The loop the AFC drives (G_ur1/G_yr1 or G_ur2/G_yr2) at each sweep frequency, from the
     plant's FRD and the known LQGi, by exact algebra (eqs. 6.3, 6.4 with the measured plant).
 
@@ -373,10 +373,13 @@ def frd_closed_loop(P: np.ndarray, K_f: np.ndarray, configuration: int, objectiv
     ----------
     P : (F, n, n) complex array
         The plant u (V) -> y (um) at the sweep frequencies.
-    K_f : (F, n, 2 n) complex array
-        The LQGi [e, r1] -> u (``afc.h5``'s ``lqgi_r1``) at the same frequencies.
+    K_f : (F, n, 2 n) complex array, or StateSpace
+        The LQGi [e, r1] -> u (``afc.h5``'s ``lqgi_r1``) at the same frequencies, or the LQGi
+        itself, evaluated at ``f_hz``.
     configuration : {1, 2}
     objective : {"u", "y"}
+    f_hz : (F,) array, optional
+        The sweep frequencies (Hz); needed when ``K_f`` is a StateSpace.
 
     Returns
     -------
@@ -384,6 +387,8 @@ def frd_closed_loop(P: np.ndarray, K_f: np.ndarray, configuration: int, objectiv
     """
     P = np.asarray(P, complex)
     n = P.shape[-1]
+    if isinstance(K_f, ct.StateSpace):
+        K_f = freqresp(K_f, np.asarray(f_hz, float), K_f.dt)
     Ke, Kr = K_f[:, :, :n], K_f[:, :, n:]
     S = np.linalg.inv(np.eye(n)[None] + Ke @ P)  # (I + K_e P)^-1
     Gu = S @ Kr if configuration == 1 else S

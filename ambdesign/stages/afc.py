@@ -25,7 +25,6 @@ from ..afc.sim import closed_loop, dc_block, dc_block_corner_hz, lqgi_with_r1
 from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
 from ..artefact import System
 from ..artefacts import AFCArtefact, IdentifyArtefact, InvertArtefact, StabiliseArtefact, metric_or_na, sweep_frd
-from ..lti import freqresp
 from ..errors import ArtefactError, GateError
 from ..gates import GateBook
 from ..figures import afc as fig
@@ -206,7 +205,7 @@ def frd_loop(ctx: StageContext, inp: Inputs, Kr1) -> tuple[np.ndarray, np.ndarra
     from identify.h5's sweep FRD and the LQGi by exact algebra (:func:`ambdesign.afc.design.frd_closed_loop`)."""
     f, P = sweep_frd(inp.ident.frd)
     spec = ctx.recipe.afc
-    return f, frd_closed_loop(P, freqresp(Kr1, f, Kr1.dt), spec.configuration, spec.objective)
+    return f, frd_closed_loop(P, Kr1, spec.configuration, spec.objective, f_hz=f)
 
 
 def _metrics(spec, inp: Inputs, des, chk, ch, vmax: float, laws) -> dict:
