@@ -11,6 +11,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from enum import Enum
 from typing import Optional
 
 import typer
@@ -48,6 +49,16 @@ OutOpt = typer.Option(Path("artefacts"), "--out", help="Folder for artefacts and
 ForceOpt = typer.Option(False, "--force", help="Re-run even when up to date; accept stale inputs.")
 
 
+class Figures(str, Enum):
+    on = "on"
+    off = "off"
+
+
+FiguresOpt = typer.Option(Figures.on, "--figures", case_sensitive=False,
+                          help="Draw the stage's figures (on) or not (off: faster; the artefacts are the same, the "
+                               "stage's earlier figures are removed and the report says 'figures not drawn').")
+
+
 def _fail(exc: Exception, code: int | None = None):
     """One paragraph on stderr; exit 1 for a refused safety gate, 2 for any other user error."""
     if code is None:
@@ -56,11 +67,12 @@ def _fail(exc: Exception, code: int | None = None):
     raise typer.Exit(code)
 
 
-def _stage(name: str, recipe: Path, out: Path, force: bool):
+def _stage(name: str, recipe: Path, out: Path, force: bool, figures: Figures = Figures.on):
     try:
         r = load_recipe(recipe)
         t0 = time.perf_counter()
-        path, _ = pipeline.run_stage(pipeline.BY_NAME[name], r, recipe, out, force=force, quiet=console.quiet())
+        path, _ = pipeline.run_stage(pipeline.BY_NAME[name], r, recipe, out, force=force, quiet=console.quiet(),
+                                     figures=figures == Figures.on)
         typer.echo(f"{name}: wrote {path} ({time.perf_counter() - t0:.1f} s)")
         return path
     except AmbError as exc:
@@ -90,8 +102,8 @@ def check(recipe: Optional[Path] = typer.Argument(None, help="Recipe to validate
 def _stage_command(name: str):
     """``amb NAME RECIPE``: one stage, its help from its contract."""
 
-    def command(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
-        _stage(name, recipe, out, force)
+    def command(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt, figures: Figures = FiguresOpt):
+        _stage(name, recipe, out, force, figures)
 
     command.__doc__ = pipeline.BY_NAME[name].help[0].upper() + pipeline.BY_NAME[name].help[1:] + \
         f": {pipeline.BY_NAME[name].filename}."
@@ -104,18 +116,18 @@ for _st in pipeline.STAGES:
 
 
 @app.command()
-def design(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
+def design(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt, figures: Figures = FiguresOpt):
     """Every design stage in order (stabilise, then detect, invert and afc as they arrive)."""
     for name in pipeline.DESIGN_STAGES:
-        _stage(name, recipe, out, force)
+        _stage(name, recipe, out, force, figures)
 
 
 @app.command()
-def verify(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
+def verify(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt, figures: Figures = FiguresOpt):
     """Run the recipe's verify scenarios against the truth plant: verify.h5, verify.json."""
     from .stages import verify as st_verify
 
-    path = _stage("verify", recipe, out, force)
+    path = _stage("verify", recipe, out, force, figures)
     _report_verify(st_verify, path)
 
 
@@ -132,7 +144,7 @@ def _report_verify(st_verify, path: Path):
 
 
 @app.command()
-def run(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
+def run(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt, figures: Figures = FiguresOpt):
     """Run every stage in order, skipping those whose artefact is up to date."""
     from .stages import verify as st_verify
 
@@ -142,7 +154,8 @@ def run(recipe: Path, out: Path = OutOpt, force: bool = ForceOpt):
             t0 = time.perf_counter()
             if not console.quiet():
                 typer.echo(f"{st.name}: running ...", err=True)
-            path, ran = pipeline.run_stage(st, r, recipe, out, force=force, skip_if_current=True, quiet=console.quiet())
+            path, ran = pipeline.run_stage(st, r, recipe, out, force=force, skip_if_current=True, quiet=console.quiet(),
+                                           figures=figures == Figures.on)
             if ran:
                 typer.echo(f"{st.name}: wrote {path} ({time.perf_counter() - t0:.1f} s)")
             else:

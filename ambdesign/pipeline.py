@@ -28,7 +28,7 @@ from .stages.context import StageContext
 
 
 def context(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, force: bool, quiet: bool = False,
-            files: dict[str, str] | None = None) -> StageContext:
+            files: dict[str, str] | None = None, figures: bool = True) -> StageContext:
     inputs = {}
     for name in stage.inputs:
         p = out_dir / BY_NAME[name].filename
@@ -36,7 +36,7 @@ def context(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, forc
             raise ArtefactError(f"{p}: missing input artefact of stage '{stage.name}'; run `amb {name}` (or `amb run`) first")
         inputs[name] = p
     return StageContext(recipe=recipe, recipe_path=recipe_path, out_dir=out_dir, recipe_hash=stage.recipe_hash(recipe, files),
-                        input_files=inputs, force=force, quiet=quiet, stage=stage.name)
+                        input_files=inputs, force=force, quiet=quiet, stage=stage.name, figures_on=figures)
 
 
 def up_to_date(stage: Stage, ctx: StageContext) -> tuple[bool, str]:
@@ -72,18 +72,23 @@ def check_inputs(stage: Stage, recipe: Recipe, out_dir: Path, force: bool = Fals
 
 
 def run_stage(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, *, force: bool = False,
-              skip_if_current: bool = False, quiet: bool = False) -> tuple[Path, bool]:
+              skip_if_current: bool = False, quiet: bool = False, figures: bool = True) -> tuple[Path, bool]:
     """Run one stage (or skip it when current and allowed); returns (artefact, ran).
 
     The contents of the recipe's input files are hashed once, into the stage's key; the stage's
     readers hash what they read and a file that changed in between refuses the write.  Figures
     go to a staging folder and are moved into ``out_dir/figures`` once the artefact is written;
-    a failed stage leaves the old figures (and the old artefact) as they were."""
+    a failed stage leaves the old figures (and the old artefact) as they were.
+
+    ``figures=False`` (``--figures off``) draws none: the artefact is the same (the switch is not in
+    the stage's key, so a current stage is skipped either way), and once it is written the
+    stage's figures of an earlier run are removed, so that none of them sits beside an artefact
+    it was not drawn from (the report says "figures not drawn")."""
     h5layer.check_writable_folder(out_dir)
     h5layer.clean_stale_temporaries(out_dir)
     h5layer.clean_stale_temporaries(out_dir / "figures")
     files = stage.input_files(recipe)
-    ctx = context(stage, recipe, recipe_path, out_dir, force, quiet, files)
+    ctx = context(stage, recipe, recipe_path, out_dir, force, quiet, files, figures)
     if skip_if_current and not force:
         ok, why = up_to_date(stage, ctx)
         if ok:
@@ -101,11 +106,23 @@ def run_stage(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, *,
                     f"{exc}; `amb {stage.name}` computed it from the recipe fields {', '.join(stage.recipe_fields)} of "
                     f"{recipe_path}" + (f" and {', '.join(BY_NAME[i].filename for i in stage.inputs)}" if stage.inputs else "")
                     + " (check them for values out of range); the previous artefact is unchanged") from None
+        if not figures:
+            remove_figures(out_dir / "figures", stage.name)
         publish_figures(staging, out_dir / "figures")
     finally:
         shutil.rmtree(staging, ignore_errors=True)
         h5layer._LIVE.discard(str(staging))
     return path, True
+
+
+def remove_figures(figures: Path, stage: str) -> list[Path]:
+    """Remove the figures of ``stage`` (``figures/<stage>_*.png``, the names the report shows for it)."""
+    gone = sorted(figures.glob(f"{stage}_*.png")) if figures.is_dir() else []
+    for p in gone:
+        p.unlink(missing_ok=True)
+    if gone:
+        h5layer.fsync_dir(figures)
+    return gone
 
 
 def publish_figures(staging: Path, figures: Path) -> list[Path]:

@@ -15,6 +15,10 @@ Per spindle: its drawn and derived parameters, every gate with value and limit (
 each stage's artefact metrics against the recipe's limits, a stage that raised as a failed gate
 with its message, and every verify.json gate), stage times.  Summary: pass rate per gate and
 overall, worst margin per gate (value relative to its limit), median time per spindle.
+
+Figures are not drawn by default (``--figures off``: nobody looks at 24-48 spindles' figures, and
+they cost about a third of a stage's time; the artefacts and gates are the same either way);
+``--figures on`` draws every stage's figures into each spindle's work folder.
 """
 
 from __future__ import annotations
@@ -51,7 +55,7 @@ def stage_gates(gates) -> dict:
     return {k: _gate(g.value, g.limit, g.op, g.unit, g.passed) for k, g in gates.items()}
 
 
-def run_spindle(recipe_path: str, out_dir: str, scenarios: list[str] | None = None) -> dict:
+def run_spindle(recipe_path: str, out_dir: str, scenarios: list[str] | None = None, figures: bool = False) -> dict:
     """commission -> every stage of ambdesign.contracts.STAGES -> verify.json; never raises."""
     import numpy as np
     import yaml
@@ -94,7 +98,7 @@ def run_spindle(recipe_path: str, out_dir: str, scenarios: list[str] | None = No
             stage = st.name
             t = time.time()
             try:
-                art, _ = run_stage(st, recipe, target, out, force=True, quiet=True)
+                art, _ = run_stage(st, recipe, target, out, force=True, quiet=True, figures=figures)
             except AmbError as exc:  # a refused design: keep the gates it applied, failing one included
                 for k, g in stage_gates(getattr(exc, "gates", {})).items():
                     rec["gates"][f"{st.name}.{k}"] = g
@@ -181,6 +185,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scenarios", nargs="*", default=None, help="verify scenario names or kinds to keep (default: all)")
     ap.add_argument("--out", default=None, help="work folder (default: next to --json)")
     ap.add_argument("--json", required=True, dest="json_out")
+    ap.add_argument("--figures", choices=("on", "off"), default="off",
+                    help="draw every stage's figures (default off: the gates and artefacts are the same)")
     a = ap.parse_args(argv)
 
     from dask.distributed import Client, LocalCluster, as_completed, progress
@@ -202,7 +208,8 @@ def main(argv=None) -> int:
         client = Client(cluster)
     client.run(lambda: os.environ.update(env))
     t0 = time.time()
-    futures = {client.submit(run_spindle, str(p), str(work / p.stem), a.scenarios, key=f"zoo-{p.stem}", retries=2,
+    futures = {client.submit(run_spindle, str(p), str(work / p.stem), a.scenarios, a.figures == "on", key=f"zoo-{p.stem}",
+                             retries=2,
                              pure=False): p.stem for p in recipes}
     progress(list(futures))
     results, retried = [], []

@@ -27,7 +27,7 @@ from ..artefacts import AFCArtefact, IdentifyArtefact, InvertArtefact, Stabilise
 from ..errors import ArtefactError, GateError
 from ..gates import GateBook
 from ..figures import afc as fig
-from ..figures import in_background
+from ..figures import Drawing, in_background
 from ..recipe import BenchPlant, FEPlant, Recipe
 from .context import StageContext
 
@@ -79,7 +79,7 @@ def run(ctx: StageContext) -> Path:
     # Fig. 6.3 needs nothing of the design: drawn on a worker process meanwhile (forked now, before
     # the design's threads start)
     ideal = in_background(_ideal_inverse_figure, ctx.figures / "afc_ideal_inverse.png", float(spec.speed_min_hz), vmax,
-                          dt, ctx.recipe.name)
+                          dt, ctx.recipe.name) if ctx.figures_on else Drawing()
     try:
         return _design(ctx, t0, spec, inp, dt, vmax)
     finally:
@@ -123,11 +123,12 @@ def _design(ctx: StageContext, t0: float, spec, inp: Inputs, dt: float, vmax: fl
     gates = _gates(spec, des, chk, inp.fr_error[d], vmax, rig)
     ch = chirp_analysis(GF[d], mu, d, des.speeds_hz, vmax, spec.chirp_ramp_s, dt)
     ctx.log(ch.log_line(vmax, spec.chirp_ramp_s))
-    curves = convergence_curves(GF, des, dt)
-    fig.dominant_pole(ctx.figures / "afc_dominant_pole.png", curves, des, ctx.recipe.name)
-    fig.inverse_diagonal(ctx.figures / "afc_inverse_diagonal.png", curves.f_hz, curves.diagonal, ctx.recipe.name)
-    fig.chirp(ctx.figures / "afc_chirp.png", ch, des.speeds_hz, des.single.p_by_speed, mu, d, ctx.recipe.name)
-    fig.iafc_against_gafc(ctx.figures / "afc_iafc_gafc.png", des, laws, ctx.recipe.name)
+    if ctx.figures_on:  # the convergence curves are for the figures only
+        curves = convergence_curves(GF, des, dt)
+        fig.dominant_pole(ctx.figures / "afc_dominant_pole.png", curves, des, ctx.recipe.name)
+        fig.inverse_diagonal(ctx.figures / "afc_inverse_diagonal.png", curves.f_hz, curves.diagonal, ctx.recipe.name)
+        fig.chirp(ctx.figures / "afc_chirp.png", ch, des.speeds_hz, des.single.p_by_speed, mu, d, ctx.recipe.name)
+        fig.iafc_against_gafc(ctx.figures / "afc_iafc_gafc.png", des, laws, ctx.recipe.name)
     return _write(ctx, inp, des, chk, rig, ch, Kr1, vmax, seconds, gates, laws)
 
 

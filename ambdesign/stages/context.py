@@ -23,6 +23,10 @@ class StageContext:
     #: where the stage's figures go while it runs: the pipeline points it at a staging folder and
     #: moves the figures into ``out_dir/figures`` after the artefact is written (none on failure)
     figures_dir: Path | None = None
+    #: draw the stage's figures (``amb ... --figures on|off``; default on).  Not a design input: the
+    #: artefact is the same either way and the recipe hash does not see it; off, the figures and
+    #: the data computed only for them are skipped (the zoo benchmark, tests that read metrics)
+    figures_on: bool = True
     _t0: float = field(default_factory=time.perf_counter)
 
     @property

@@ -98,7 +98,8 @@ def run(ctx: StageContext) -> Path:
             f"operating point u0 {np.round(th.u0, 3).tolist()} V")
 
     # ---- figures: Fig. 4.5 (detection spaces), 4.6 (Algorithm 1), 4.7 (gamma), 4.8 (noise) ----
-    _figures(ctx, bank, rep)
+    if ctx.figures_on:
+        _figures(ctx, bank, rep)
     return _write(ctx, metrics, bank, rep, th, gates)
 
 

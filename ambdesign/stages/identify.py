@@ -19,7 +19,7 @@ from ..artefacts import IdentifyArtefact, PlantArtefact, frd_group, sweep_frd, t
 from ..bench.spindle import INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS
 from ..errors import DataError
 from ..figures import identify as figs
-from ..figures import in_background
+from ..figures import Drawing, in_background
 from ..identify import validate as val
 from ..identify.arx import check_record
 from ..identify.model import (check_model, check_truth, detrend_record, identify_model, model_response,
@@ -84,7 +84,7 @@ def run(ctx: StageContext) -> Path:
                 f"{np.round(tc.unstable_poles_hz, 1)} Hz ({tc.pole_error_percent:.1f} %)")
     # drawn on a worker process while the model at speed is identified (the figure costs as much)
     bode = in_background(figs.identify_bode, ctx.figures / "identify_bode.png", ctx.recipe.name, fd, H, n, f, inp.P,
-                         None if tc is None else tc.P_truth)
+                         None if tc is None else tc.P_truth) if ctx.figures_on else Drawing()
     try:
         art = IdentifyArtefact(metrics=metrics, model=_system(model, dt), arx_realisation=_system(full, dt),
                                arx={"A": np.array(arx.A), "B": np.array(arx.B), "nk": np.array(arx.nk)},

@@ -101,7 +101,8 @@ def run(ctx: StageContext) -> Path:
             gates.require(f"F_R_d{d}_stable", spectral_radius(F.A), "<", 1.0, "1/sample",
                           f"spectral radius of the inversion filter F_R for d = {d}",
                           f"invert: F_R for d = {d} is unstable; nothing written")
-    _figures(ctx, design, inp.stab, spec.delays)
+    if ctx.figures_on:
+        _figures(ctx, design, inp.stab, spec.delays)
     dobc = _dobc(ctx, inp)
     if dobc.choice is not None:
         gates.report("dobc_weights_found", int(dobc.choice.chosen is not None), ">=", 1, "settings",
@@ -194,7 +195,8 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
         f"{k} (rho {v:.6f})" for k, v in res.worst.items()))
     res.prediction = db.predicted_map(designs[spec.estimator], plants["model"], K, spec.tones_hz, spec.band_hz,
                                       frd=(inp.ident.frd["freq_hz"], inp.ident.frd["P_re"] + 1j * inp.ident.frd["P_im"]))
-    _dobc_figures(ctx, res, spec)
+    if ctx.figures_on:
+        _dobc_figures(ctx, res, spec)
     return res
 
 

@@ -21,7 +21,7 @@ from ..bench.initial import initial_controller
 from ..bench.measured import read_record, read_sweep
 from ..bench.spindle import FORCE_NAMES, INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS, Spindle, build_spindle
 from ..errors import DataError
-from ..figures import in_background
+from ..figures import Drawing, in_background
 from ..figures import plant as figs
 from ..recipe import BenchPlant, FEPlant, MeasuredPlant
 from .context import StageContext
@@ -84,9 +84,9 @@ def run(ctx: StageContext) -> Path:
 
     # the Bode grid is drawn on a worker process meanwhile (the figure costs as much as the rest)
     bode = in_background(figs.plant_bode, ctx.figures / "plant_bode.png", r.name, *summary.truth_bode(truth0, dt),
-                         es.f_hz, es.P)
+                         es.f_hz, es.P) if ctx.figures_on else Drawing()
     try:
-        if isinstance(pl.sim, Spindle) and max(speeds) > 0:
+        if ctx.figures_on and isinstance(pl.sim, Spindle) and max(speeds) > 0:
             grid = np.linspace(0.0, 1.2 * max(speeds), 49)
             figs.campbell(ctx.figures / "plant_campbell.png", r.name,
                           figs.campbell_modes(pl.sim.continuous, grid, 0.5 / dt), speeds,

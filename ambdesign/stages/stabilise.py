@@ -80,15 +80,16 @@ def run(ctx: StageContext) -> Path:
                  f"LQGi per-axis sensitivity peak ({gate['lqgi'].case}) within the design target (quality, not safety)")
 
     # ---- figures: singular values of S and T (model and truth), closed-loop poles -----------
-    K = chosen["lqgi"].lqgi.controller
-    shown = {truth_label(0.0), truth_label(inp.max_speed_hz)}
-    plants = {"model": inp.model, **{k: T for k, T in inp.truths.items() if k in shown}}
-    figs.sensitivity(ctx.figures / "stabilise_sensitivity.png", ctx.recipe.name, ds.f_dense,
-                     gt.sensitivity_curves(plants, K, ds.f_dense, inp.dt), spec.sensitivity_gate_db,
-                     spec.sensitivity_target_db)
-    figs.poles(ctx.figures / "stabilise_poles.png",
-               gt.closed_loop_poles({f"{k} + LQGi": P for k, P in plants.items()}, K, inp.dt), inp.dt,
-               ctx.recipe.name)
+    if ctx.figures_on:
+        K = chosen["lqgi"].lqgi.controller
+        shown = {truth_label(0.0), truth_label(inp.max_speed_hz)}
+        plants = {"model": inp.model, **{k: T for k, T in inp.truths.items() if k in shown}}
+        figs.sensitivity(ctx.figures / "stabilise_sensitivity.png", ctx.recipe.name, ds.f_dense,
+                         gt.sensitivity_curves(plants, K, ds.f_dense, inp.dt), spec.sensitivity_gate_db,
+                         spec.sensitivity_target_db)
+        figs.poles(ctx.figures / "stabilise_poles.png",
+                   gt.closed_loop_poles({f"{k} + LQGi": P for k, P in plants.items()}, K, inp.dt), inp.dt,
+                   ctx.recipe.name)
     metrics = {**_metrics(spec, chosen["lqgi"], gate, bool(inp.truths)), **drift.metrics(),
                "design_models": len(ds.models), **_search_metrics(chosen, design, init)}
     return _write(ctx, chosen, tables, metrics, inp.dt, gates)
