@@ -84,7 +84,7 @@ def test_configuration_2_end_to_end(tmp_path, small_chain):
                afc={"configuration": 2, "n_speeds": 6}, verify={"scenarios": sc})
     rp = write_recipe(tmp_path / "c2.yaml", rec)
     shutil.copytree(small_chain[1], tmp_path / "a")
-    r = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a")])
+    r = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a"), "--figures", "off"])
     assert r.exit_code == 0, r.output[-3000:]
     from ambdesign.artefact import read_artefact
 

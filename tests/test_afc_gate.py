@@ -18,7 +18,7 @@ def _ctx(tmp_path, small_chain, extra: dict):
     shutil.copytree(small_chain[1], out)
     (out / "afc.h5").unlink()
     rp = write_recipe(tmp_path / "r.yaml", dict(SMALL, **extra))
-    return pipeline.context(AFC, load_recipe(rp), rp, out, force=True, quiet=True), out
+    return pipeline.context(AFC, load_recipe(rp), rp, out, force=True, quiet=True, figures=False), out
 
 
 def test_configuration_mismatch(tmp_path, small_chain):

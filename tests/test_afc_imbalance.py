@@ -17,7 +17,7 @@ def test_imbalance_compensation(tmp_path, small_chain):
     rec = dict(SMALL, invert={"delays": [10]}, afc={"objective": "y", "n_speeds": 6}, verify={"scenarios": sc})
     rp = write_recipe(tmp_path / "y.yaml", rec)
     shutil.copytree(small_chain[1], tmp_path / "a")
-    r = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a")])
+    r = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a"), "--figures", "off"])
     rep = json.loads((tmp_path / "a" / "verify.json").read_text())
     assert r.exit_code == 0, r.output[-3000:]
     m = rep["scenarios"]["y500"]["metrics"]

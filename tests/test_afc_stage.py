@@ -85,7 +85,7 @@ def test_error_weight_changes_the_stage_prediction_as_remark4_says(tmp_path, sma
 
     rp = write_recipe(tmp_path / "w.yaml", dict(SMALL, afc={"error_weight": {"gains": [2.0, 2.0, 2.0, 2.0]}}))
     shutil.copytree(small_chain[1], tmp_path / "a")
-    r = CliRunner().invoke(app, ["afc", str(rp), "--out", str(tmp_path / "a"), "--force"])
+    r = CliRunner().invoke(app, ["afc", str(rp), "--out", str(tmp_path / "a"), "--force", "--figures", "off"])
     assert r.exit_code == 0, r.output
     a = read_artefact(small_chain[1] / "afc.h5", "ambdesign.afc").metrics
     b = read_artefact(tmp_path / "a" / "afc.h5", "ambdesign.afc").metrics

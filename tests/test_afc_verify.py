@@ -36,7 +36,7 @@ def test_comparison_laws_against_theorem3(tmp_path, small_chain):
            "hold_reduction_min_db": None, "ramp_reduction_min_db": None, "decay_check": False}]
     rp = write_recipe(tmp_path / "s.yaml", dict(SMALL, verify={"scenarios": sc}))
     shutil.copytree(small_chain[1], tmp_path / "a")
-    r = runner.invoke(app, ["verify", str(rp), "--out", str(tmp_path / "a"), "--force"])
+    r = runner.invoke(app, ["verify", str(rp), "--out", str(tmp_path / "a"), "--force", "--figures", "off"])
     rep = json.loads((tmp_path / "a" / "verify.json").read_text())
     assert r.exit_code == 0, json.dumps(rep, indent=1)[:3000]
     s = rep["scenarios"]["laws"]

@@ -88,7 +88,7 @@ def test_failed_gate_exits_1(tmp_path, small_chain):
                                                 "centre_tolerance_um": 1e-9}]})
     rp = write_recipe(tmp_path / "s.yaml", strict)
     shutil.copytree(small_chain[1], tmp_path / "a")
-    r = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a")])
+    r = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a"), "--figures", "off"])
     assert r.exit_code == 1
     assert r.output.count("up to date") == 6  # only verify re-ran
     rep = json.loads((tmp_path / "a" / "verify.json").read_text())

@@ -51,7 +51,7 @@ def test_residual_weight_scales_a_rank_one_residual_and_its_threshold(tmp_path, 
     R = [4.0, 1.0, 0.25, 2.0]
     rp = write_recipe(tmp_path / "w.yaml", dict(SMALL, detect={"decision": {"residual_weight": R}}))
     shutil.copytree(detect_dir, tmp_path / "a")
-    r = runner.invoke(app, ["detect", str(rp), "--out", str(tmp_path / "a"), "--force"])
+    r = runner.invoke(app, ["detect", str(rp), "--out", str(tmp_path / "a"), "--force", "--figures", "off"])
     assert r.exit_code == 0, r.output
     w = DetectArtefact.read(tmp_path / "a" / "detect.h5", force=True)
     base = DetectArtefact.read(detect_dir / "detect.h5", force=True)

@@ -26,7 +26,7 @@ def test_dobc_design_and_loop(tmp_path, small_chain):
                             {"channel": 2, "freq_hz": 20.0, "amplitude_v": 0.2}]}]
     rp = write_recipe(tmp_path / "d.yaml", dict(SMALL, verify={"scenarios": sc}))
     shutil.copytree(small_chain[1], tmp_path / "a")
-    r = runner.invoke(app, ["verify", str(rp), "--out", str(tmp_path / "a")])
+    r = runner.invoke(app, ["verify", str(rp), "--out", str(tmp_path / "a"), "--figures", "off"])
     rep = json.loads((tmp_path / "a" / "verify.json").read_text())
     assert r.exit_code == 0, json.dumps(rep, indent=1)[:2000]
     g = rep["scenarios"]["d20"]["gates"]

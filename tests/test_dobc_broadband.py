@@ -147,7 +147,7 @@ def test_broadband_stage_and_verify(tmp_path, small_chain):
     assert m["dobc_lowpass_corner_hz"] == pytest.approx(100.0 / (10 ** 0.1 - 1) ** (1 / 8))
     assert m["dobc_predicted_reduction_db_band_min"] > 10
     assert (out / "figures" / "invert_dobc_disturbance_map.png").exists()
-    res = runner.invoke(app, ["verify", str(rp), "--out", str(out), "--force"])
+    res = runner.invoke(app, ["verify", str(rp), "--out", str(out), "--force", "--figures", "off"])
     rep = json.loads((out / "verify.json").read_text())
     assert res.exit_code == 0, json.dumps(rep, indent=1)[:3000]
     for name, tag in (("d55", "55hz"), ("dnoise", "band")):
@@ -163,7 +163,8 @@ def test_h2_norm_on_the_stage(tmp_path, small_chain):
     shutil.copytree(small_chain[1], out)
     rp = write_recipe(tmp_path / "r.yaml", dict(SMALL, invert={"delays": [10], "dobc": {"norm": "h2"}}))
     r = load_recipe(rp)
-    pipeline.BY_NAME["invert"].run(pipeline.context(pipeline.BY_NAME["invert"], r, rp, out, force=True, quiet=True))
+    pipeline.BY_NAME["invert"].run(pipeline.context(pipeline.BY_NAME["invert"], r, rp, out, force=True, quiet=True,
+                                                    figures=False))
     m = read_artefact(out / "invert.h5", "ambdesign.invert").metrics
     assert m["dobc_norm_h2"] == 1
     assert m["dobc_q0_h2_cost"] > 0 and "dobc_q0_gamma" not in m
@@ -189,7 +190,7 @@ def test_shipped_broadband_recipes_pass(tmp_path, name, short):
     if short:
         r.update({k: SMALL[k] for k in ("experiment", "stabilise")})
     rp = write_recipe(tmp_path / name, r)
-    res = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a")])
+    res = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a"), "--figures", "off"])
     rep = json.loads((tmp_path / "a" / "verify.json").read_text())
     assert res.exit_code == 0 and rep["passed"], json.dumps(rep, indent=1)[:3000]
     assert rep["scenarios"]["dobc_55hz"]["gates"]["reduction_vs_prediction_55hz"]["passed"]

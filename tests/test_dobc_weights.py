@@ -265,7 +265,7 @@ def test_stage_withholds_the_dobc_when_its_synthesis_fails(tmp_path, small_chain
         raise ValueError("DOBC synthesis: no admissible gamma below 1e+06")
 
     monkeypatch.setattr(db, "hinf_estimator", refuse)
-    res = CliRunner().invoke(app, ["invert", str(rp), "--out", str(out), "--force"])
+    res = CliRunner().invoke(app, ["invert", str(rp), "--out", str(out), "--force", "--figures", "off"])
     assert res.exit_code == 0, res.output
     art = read_artefact(out / "invert.h5", "ambdesign.invert")
     assert art.metrics["dobc_available"] == 0 and "dobc_Q" not in art.systems and "F_R_d10" in art.systems

@@ -58,13 +58,14 @@ def test_plant_artefact_experiments(plant_artefact):
 def test_experiments_reproducible_with_seed(tmp_path, plant_artefact):
     short = dict(SMALL["experiment"], sweep=dict(SMALL["experiment"]["sweep"], n_freq=4))
     rp = write_recipe(tmp_path / "r.yaml", dict(SMALL, experiment=short))
-    p2, _ = pipeline.run_stage(pipeline.BY_NAME["plant"], load_recipe(rp), rp, tmp_path / "o", quiet=True)
+    p2, _ = pipeline.run_stage(pipeline.BY_NAME["plant"], load_recipe(rp), rp, tmp_path / "o", quiet=True, figures=False)
     a, b = read_artefact(plant_artefact), read_artefact(p2)
     for k in ["experiments/prbs/y", "experiments/validation/u"]:
         np.testing.assert_array_equal(a.data[k], b.data[k])
     other = dict(SMALL, experiment=dict(short, prbs=dict(SMALL["experiment"]["prbs"], seed=7)))
     rp3 = write_recipe(tmp_path / "r3.yaml", other)
-    p3, _ = pipeline.run_stage(pipeline.BY_NAME["plant"], load_recipe(rp3), rp3, tmp_path / "o3", quiet=True)
+    p3, _ = pipeline.run_stage(pipeline.BY_NAME["plant"], load_recipe(rp3), rp3, tmp_path / "o3", quiet=True,
+                               figures=False)
     assert not np.array_equal(read_artefact(p3).data["experiments/prbs/y"], a.data["experiments/prbs/y"])
 
 

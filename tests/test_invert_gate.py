@@ -20,7 +20,8 @@ def _ctx(tmp_path, small_chain, extra: dict):
     shutil.copytree(small_chain[1], out)
     (out / "invert.h5").unlink()
     rp = write_recipe(tmp_path / "r.yaml", dict(SMALL, **extra))
-    return pipeline.context(pipeline.BY_NAME["invert"], load_recipe(rp), rp, out, force=True, quiet=True), out
+    return pipeline.context(pipeline.BY_NAME["invert"], load_recipe(rp), rp, out, force=True, quiet=True,
+                            figures=False), out
 
 
 def test_no_stable_filter_writes_nothing(tmp_path, small_chain):

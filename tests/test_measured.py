@@ -35,7 +35,7 @@ def test_round_trip_identifies_the_same_model(small_chain, tmp_path, fmt):
     r = load_recipe(rp)
     o = tmp_path / "o"
     for st in ("plant", "identify"):
-        pipeline.run_stage(pipeline.BY_NAME[st], r, rp, o, quiet=True)
+        pipeline.run_stage(pipeline.BY_NAME[st], r, rp, o, quiet=True, figures=False)
     a = read_artefact(out / "identify.h5").systems["model"]
     b = read_artefact(o / "identify.h5").systems["model"]
     for m in "ABCD":

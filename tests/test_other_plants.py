@@ -25,7 +25,7 @@ def _shortened(name: str, tmp_path, **extra):
 @pytest.mark.slow  # a whole chain (40-65 s): `make test-slow` and CI
 def test_bench_variant_passes_every_gate(tmp_path):
     rp = _shortened("ambs_variant.yaml", tmp_path)
-    res = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a")])
+    res = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a"), "--figures", "off"])
     assert res.exit_code == 0, res.output
     rep = json.loads((tmp_path / "a" / "verify.json").read_text())
     assert rep["passed"] and len(rep["scenarios"]) == 3
@@ -43,7 +43,7 @@ def test_rotor_b_as_a_state_space_file(tmp_path):
     r = dict(SMALL, plant={"source": "file", "path": str(ROOT / "recipes" / "examples" / "own_plant.npz")},
              experiment=dict(SMALL["experiment"], pid=pid), verify={"scenarios": []})
     rp = write_recipe(tmp_path / "file.yaml", r)
-    res = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "b")])
+    res = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "b"), "--figures", "off"])
     assert res.exit_code == 0, res.output
     assert "no scenarios" in res.output
     m = read_artefact(tmp_path / "b" / "stabilise.h5").metrics

@@ -125,7 +125,7 @@ def test_hard_noncollocated_fe_rotor(tmp_path):
         pipeline.run_stage(pipeline.BY_NAME["plant"], load_recipe(rp), rp, tmp_path / "a", quiet=True)
     st = [dict(type="pid", **PID), dict(type="notch", f_hz=850.0, zeta_zero=0.02, zeta_pole=0.3)]
     rp = _hard_recipe(tmp_path, {"controller": {"kind": "chain", "front": st, "rear": st}})
-    res = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "b")])
+    res = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "b"), "--figures", "off"])
     assert res.exit_code == 0, res.output
     m = read_artefact(tmp_path / "b" / "stabilise.h5").metrics
     assert m["spectral_radius_truth"] < 1 and m["sensitivity_peak_db"] <= 9.5

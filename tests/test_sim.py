@@ -99,10 +99,14 @@ def test_cached_kernel_is_keyed_on_the_spindle_source_it_inlines(tmp_path, monke
     """numba keys its cache on the defining file only; the engine's kernel is compiled from a
     generated module named by the hash of its own source and of bench/truth.py, so an edit of
     the spindle functions can never run a stale inlined copy, and the cached module runs the
-    same loop as the in-memory compile."""
-    from pathlib import Path
+    same loop as its Python source, interpreted.
 
-    from numba import njit
+    The module is written into a fresh folder (``AMB_CACHE_DIR``) and loaded from it; numba
+    compiles lazily, so what is run is the session's kernel (:func:`engine.kernel`), the same
+    generated module (the same source, asserted) loaded from the session's cache folder: one
+    compile per process for the whole test run, not two more here (issue 19: 9-23 s)."""
+    import inspect
+    from pathlib import Path
 
     from ambdesign.bench import truth
     from ambdesign.sim import engine
@@ -111,9 +115,13 @@ def test_cached_kernel_is_keyed_on_the_spindle_source_it_inlines(tmp_path, monke
     code, key = engine.kernel_source(src)
     assert engine.kernel_source(src) == (code, key)
     assert engine.kernel_source(src + b"\n# an edit\n")[1] != key
+    session = engine.kernel()  # before the folder changes: the session's cache folder
     monkeypatch.setenv("AMB_CACHE_DIR", str(tmp_path))
-    cached = engine._cached_kernel()
+    fresh = engine._cached_kernel()
     assert (tmp_path / "kernels" / f"engine_kernel_{key}.py").read_text() == code
+    # the kernel the session runs is that module: the same generated source, compiled by numba
+    assert inspect.getsource(fresh.py_func) == inspect.getsource(session.py_func)
+    assert inspect.getsourcefile(session.py_func).endswith(f"engine_kernel_{key}.py")
     # one LTI block x+ = 0.5 x + u, y = x, driven by exo u = 1: both compiles give the same log
     ops = np.array([[engine.OP_LTI, 0, 0, 0, 0]], np.int64)
     blk = np.array([[1, 1, 1, 0, 0, 1, 0, 2, 3, 4, 5, 0]], np.int64)
@@ -121,7 +129,7 @@ def test_cached_kernel_is_keyed_on_the_spindle_source_it_inlines(tmp_path, monke
     fpar = np.array([0.0, 0.0, 0.5, 1.0, 1.0, 0.0])  # (unused), A values at ai=2, B at 3, C at 4, D at 5
     ipar = np.array([0, 1, 0], np.int64)  # CSR row pointers [0, 1], column 0
     outs = []
-    for k in (cached, njit(cache=False)(engine._kernel_py)):
+    for k in (session, engine._kernel_py):  # compiled, and the Python source it was generated from
         sig, x, logs = np.zeros(2), np.zeros(1), np.zeros((5, 1))
         k(5, sig, np.ones((5, 1)), np.array([0], np.int64), ops, blk, idx, fpar, ipar, x, np.zeros(1),
           np.zeros(1, np.int64), np.zeros(1), np.array([1], np.int64), logs)
