@@ -98,8 +98,7 @@ def run(ctx: StageContext) -> Path:
             f"operating point u0 {np.round(th.u0, 3).tolist()} V")
 
     # ---- figures: Fig. 4.5 (detection spaces), 4.6 (Algorithm 1), 4.7 (gamma), 4.8 (noise) ----
-    if ctx.figures_on:
-        _figures(ctx, bank, rep)
+    _figures(ctx, bank, rep)
     return _write(ctx, metrics, bank, rep, th, gates)
 
 
@@ -157,6 +156,8 @@ def _log_bank(ctx: StageContext, bank: bk.Bank):
 
 
 def _figures(ctx: StageContext, bank: bk.Bank, rep: rp.FrequencyReport):
+    if not ctx.figures_on:  # --figures off: neither the figures nor their curves
+        return
     g, name, fg = ctx.recipe.detect.gtdf, ctx.recipe.name, rep.f_hz
     before, after = rp.algorithm1_curves(bank, g, fg)
     figs.algorithm1(ctx.figures / "detect_algorithm1.png", name, fg, before, after, bank.filters[0].space.iterations)

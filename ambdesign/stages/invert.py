@@ -101,8 +101,7 @@ def run(ctx: StageContext) -> Path:
             gates.require(f"F_R_d{d}_stable", spectral_radius(F.A), "<", 1.0, "1/sample",
                           f"spectral radius of the inversion filter F_R for d = {d}",
                           f"invert: F_R for d = {d} is unstable; nothing written")
-    if ctx.figures_on:
-        _figures(ctx, design, inp.stab, spec.delays)
+    _figures(ctx, design, inp.stab, spec.delays)
     dobc = _dobc(ctx, inp)
     if dobc.choice is not None:
         gates.report("dobc_weights_found", int(dobc.choice.chosen is not None), ">=", 1, "settings",
@@ -195,8 +194,7 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
         f"{k} (rho {v:.6f})" for k, v in res.worst.items()))
     res.prediction = db.predicted_map(designs[spec.estimator], plants["model"], K, spec.tones_hz, spec.band_hz,
                                       frd=(inp.ident.frd["freq_hz"], inp.ident.frd["P_re"] + 1j * inp.ident.frd["P_im"]))
-    if ctx.figures_on:
-        _dobc_figures(ctx, res, spec)
+    _dobc_figures(ctx, res, spec)
     return res
 
 
@@ -215,6 +213,8 @@ def _dobc_plants(inp: Inputs) -> dict:
 
 
 def _dobc_figures(ctx: StageContext, res: DOBCResult, spec):
+    if not ctx.figures_on:  # --figures off
+        return
     fig.dobc_estimation_error(ctx.figures / "invert_dobc_estimation_error.png", res.assessed["q0"].f_hz,
                               {k: (a.target, a.nuisance) for k, a in res.assessed.items()}, spec.tones_hz, ctx.recipe.name)
     fig.dobc_orders(ctx.figures / "invert_dobc_orders.png", res.designs["q0"].orders, res.designs["bank"].orders, res.n_obs,
@@ -229,6 +229,8 @@ def _why(res: DOBCResult) -> str:
 
 
 def _figures(ctx: StageContext, design, stab: StabiliseArtefact, delays):
+    if not ctx.figures_on:  # --figures off: neither the figures nor the error curves E(f) they show
+        return
     name, spec, opt = ctx.recipe.name, ctx.recipe.invert, InversionOptions.of(ctx.recipe.invert)
     fig.error_vs_delay(ctx.figures / "invert_error_vs_delay.png", design.rows, delays, name)
     # E over frequency for each delay from the identified G_ur1 / G_ur2 and the filters, H-inf vs H2
