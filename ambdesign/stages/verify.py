@@ -69,7 +69,7 @@ def run_scenarios(ctx: StageContext, scenarios: list, c: ScenarioContext | None,
         results = []
         for sc in scenarios:
             ctx.log(f"scenario {sc.name} ({sc.kind})")
-            res = registry.run_scenario(sc, c, ctx.figures, figures=ctx.figures_on)
+            res = registry.run_scenario(sc, c, ctx.figures if ctx.figures_on else None)
             _log_gates(ctx, res)
             results.append(res)
         return results
@@ -132,7 +132,8 @@ def _scenario_task(i: int) -> tuple:
     job = _JOB
     t0 = time.process_time()
     try:
-        res = registry.run_scenario(job["scenarios"][i], job["c"], job["ctx"].figures, figures=job["ctx"].figures_on)
+        ctx = job["ctx"]
+        res = registry.run_scenario(job["scenarios"][i], job["c"], ctx.figures if ctx.figures_on else None)
     except Exception as exc:  # noqa: BLE001 - raised again in the parent
         text = "".join(traceback.format_exception(exc))
         try:

@@ -137,12 +137,12 @@ def not_applicable(name: str, reason: str) -> ScenarioResult:
     return ScenarioResult(name, {}, {}, {}, not_applicable=reason)
 
 
-def run_scenario(sc, c: ScenarioContext, fig_dir: Path, figures: bool = True) -> ScenarioResult:
+def run_scenario(sc, c: ScenarioContext, fig_dir: Path | None) -> ScenarioResult:
     """Look up the kind of ``sc``, check its designs, run it and draw its figure.  A missing
     design, a ``GateError`` or a ``ValueError`` inside the run gives :func:`failed` with the
     reason instead (no figure); on a linear plant file a kind that does not run there gives
     :func:`not_applicable` with its reason (no design is loaded, nothing is simulated).
-    ``figures=False`` (``amb verify --figures off``): no figure, the result is the same."""
+    ``fig_dir`` None (``amb verify --figures off``): no figure, the same result."""
     k = lookup(sc.kind)
     if c.linear_plant is not None and k.linear_plant is not True:
         why = k.linear_plant or f"the scenario kind '{sc.kind}' does not declare a run on a linear plant"
@@ -153,7 +153,7 @@ def run_scenario(sc, c: ScenarioContext, fig_dir: Path, figures: bool = True) ->
         res = k.run(sc, c)
     except (DesignUnavailable, GateError, ValueError) as exc:
         return failed(sc.name, f"scenario {sc.name} ({sc.kind}) not run: {exc}")
-    if figures:
+    if fig_dir is not None:
         k.figure(fig_dir, sc, res, c)
     return res
 
