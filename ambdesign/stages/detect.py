@@ -164,6 +164,8 @@ def _log_bank(ctx: StageContext, bank: bk.Bank):
 
 
 def _figures(ctx: StageContext, bank: bk.Bank, rep: rp.FrequencyReport):
+    if not ctx.figures_on:  # --figures off: neither the figures nor their curves
+        return
     g, name, fg = ctx.recipe.detect.gtdf, ctx.recipe.name, rep.f_hz
     before, after = rp.algorithm1_curves(bank, g, fg)
     figs.algorithm1(ctx.figures / "detect_algorithm1.png", name, fg, before, after, bank.filters[0].space.iterations)

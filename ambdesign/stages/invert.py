@@ -238,6 +238,8 @@ def _dobc_plants(inp: Inputs) -> dict:
 
 
 def _dobc_figures(ctx: StageContext, res: DOBCResult, spec):
+    if not ctx.figures_on:  # --figures off
+        return
     fig.dobc_estimation_error(ctx.figures / "invert_dobc_estimation_error.png", res.assessed["q0"].f_hz,
                               {k: (a.target, a.nuisance) for k, a in res.assessed.items()}, spec.tones_hz, ctx.recipe.name)
     fig.dobc_orders(ctx.figures / "invert_dobc_orders.png", res.designs["q0"].orders, res.designs["bank"].orders, res.n_obs,
@@ -252,6 +254,8 @@ def _why(res: DOBCResult) -> str:
 
 
 def _figures(ctx: StageContext, design, stab: StabiliseArtefact, delays):
+    if not ctx.figures_on:  # --figures off: neither the figures nor the error curves E(f) they show
+        return
     name, spec, opt = ctx.recipe.name, ctx.recipe.invert, InversionOptions.of(ctx.recipe.invert)
     fig.error_vs_delay(ctx.figures / "invert_error_vs_delay.png", design.rows, delays, name)
     # E over frequency for each delay from the identified G_ur1 / G_ur2 and the filters, H-inf vs H2

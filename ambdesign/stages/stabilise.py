@@ -82,6 +82,18 @@ def run(ctx: StageContext) -> Path:
                  f"LQGi per-axis sensitivity peak ({gate['lqgi'].case}) within the design target (quality, not safety)")
 
     # ---- figures: singular values of S and T (model and truth), closed-loop poles -----------
+    _figures(ctx, chosen, inp, ds, spec)
+    hand = _handover(ctx, spec, chosen, inp)
+    metrics = {**_metrics(spec, chosen["lqgi"], gate, bool(inp.truths)), **drift.metrics(),
+               "design_models": len(ds.models), **_search_metrics(chosen, design, init), **hand.metrics()}
+    return _write(ctx, chosen, tables, metrics, inp.dt, gates)
+
+
+def _figures(ctx: StageContext, chosen: dict, inp: _Inputs, ds, spec):
+    """Singular values of S and T (model and truth) and the closed-loop poles of the LQGi
+    (nothing with ``--figures off``: the curves are computed for the figures only)."""
+    if not ctx.figures_on:
+        return
     K = chosen["lqgi"].lqgi.controller
     shown = {truth_label(0.0), truth_label(inp.max_speed_hz)}
     plants = {"model": inp.model, **{k: T for k, T in inp.truths.items() if k in shown}}
@@ -91,10 +103,6 @@ def run(ctx: StageContext) -> Path:
     figs.poles(ctx.figures / "stabilise_poles.png",
                gt.closed_loop_poles({f"{k} + LQGi": P for k, P in plants.items()}, K, inp.dt), inp.dt,
                ctx.recipe.name)
-    hand = _handover(ctx, spec, chosen, inp)
-    metrics = {**_metrics(spec, chosen["lqgi"], gate, bool(inp.truths)), **drift.metrics(),
-               "design_models": len(ds.models), **_search_metrics(chosen, design, init), **hand.metrics()}
-    return _write(ctx, chosen, tables, metrics, inp.dt, gates)
 
 
 def _handover(ctx: StageContext, spec, chosen: dict, inp: _Inputs) -> ho.HandoverChoice:

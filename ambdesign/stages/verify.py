@@ -46,7 +46,7 @@ def _serial(ctx: StageContext, scenarios: list, c: ScenarioContext) -> list:
     results = []
     for sc in scenarios:
         ctx.log(f"scenario {sc.name} ({sc.kind})")
-        res = registry.run_scenario(sc, c, ctx.figures)
+        res = registry.run_scenario(sc, c, ctx.figures if ctx.figures_on else None)
         _log_gates(ctx, res)
         results.append(res)
     return results
@@ -142,7 +142,8 @@ def _scenario_task(i: int) -> tuple:
     job = _JOB
     t0 = time.process_time()
     try:
-        res = registry.run_scenario(job["scenarios"][i], job["c"], job["ctx"].figures)
+        ctx = job["ctx"]
+        res = registry.run_scenario(job["scenarios"][i], job["c"], ctx.figures if ctx.figures_on else None)
     except Exception as exc:  # noqa: BLE001 - raised again in the parent
         text = "".join(traceback.format_exception(exc))
         try:
