@@ -133,3 +133,20 @@ def _die_with_parent():
         return
     if os.getppid() == 1:  # the parent ended before prctl took effect
         os._exit(128 + int(signal.SIGTERM))
+
+
+def run_independent(tasks: list, workers: int | None = None) -> list:
+    """The results of ``tasks`` (each a (function, args) pair), in order: as Dask tasks on
+    ``workers`` forked processes (:func:`default_workers` when None; the processes scheduler, one
+    BLAS thread each (:func:`worker_init`), one task per worker at a time), or one after the other
+    in this process with one worker or where forking is unsafe (:func:`can_fork`).  For the
+    simulator and the design searches, which hold the GIL (threads would not overlap them); every
+    task computes exactly what it computes alone, so the results do not depend on the workers."""
+    n = min(default_workers() if workers is None else workers, len(tasks))
+    if n <= 1 or not can_fork():
+        return [fn(*args) for fn, args in tasks]
+    import dask
+
+    with dask.config.set({"multiprocessing.context": "fork"}):  # chunksize 1: one task per dispatch, not a batch
+        return list(dask.compute(*[dask.delayed(fn, pure=False)(*args) for fn, args in tasks], scheduler="processes",
+                                 num_workers=n, chunksize=1, initializer=worker_init))

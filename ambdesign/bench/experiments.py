@@ -14,6 +14,7 @@ import control as ct
 import numpy as np
 
 from ..recipe import PRBSSpec, SweepSpec
+from ..runtime import run_independent
 from ..sim.engine import Diagram
 from .spindle import Spindle
 
@@ -221,26 +222,6 @@ def prbs_at_speed_record(sp: Spindle, K, dt, substeps, spec: PRBSSpec, noise_std
     return rec, exc, 2 * np.pi * speed_hz * dt * np.arange(n)
 
 
-def run_independent(tasks: list, workers: int | None = None) -> list:
-    """The results of ``tasks`` (each a (function, args) pair), in order: as Dask tasks on
-    ``workers`` forked processes (the processes scheduler, one BLAS thread each, one task per
-    worker at a time; :func:`ambdesign.stabilise.search.default_workers` when None), or one after
-    the other in this process with one worker or where forking is unsafe
-    (:func:`ambdesign.stabilise.search._can_fork`).  The simulator's kernel holds the GIL, so
-    threads would not help; every task computes exactly what it computes alone, so the results
-    do not depend on the number of workers."""
-    from ..runtime import can_fork as _can_fork, default_workers, worker_init as _worker_init
-
-    n = min(default_workers() if workers is None else workers, len(tasks))
-    if n <= 1 or not _can_fork():
-        return [fn(*args) for fn, args in tasks]
-    import dask
-
-    with dask.config.set({"multiprocessing.context": "fork"}):
-        return list(dask.compute(*[dask.delayed(fn, pure=False)(*args) for fn, args in tasks], scheduler="processes",
-                                 num_workers=n, chunksize=1, initializer=_worker_init))
-
-
 def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: float, at_speed_hz: float | None = None,
                     log=lambda s: None, workers: int | None = None) -> ExperimentSet:
     """The experiments of the plant stage on ``plant`` (a :class:`Spindle` or (A, B, C, D))
@@ -249,7 +230,8 @@ def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: floa
     recipe's ExperimentSpec, ``noise_std_um`` the sensor noise (um).
 
     Every experiment starts from the same levitated state with its own seed, so after the
-    levitation they are independent: they run on ``workers`` processes (:func:`run_independent`,
+    levitation they are independent: they run on ``workers`` processes
+    (:func:`ambdesign.runtime.run_independent`,
     the longest first: the spinning record, the four sweep channels, the two PRBS records), with
     the same records as one after the other."""
     # plain copies: a recipe view (contracts.RecordingRecipe) records the section as read here
@@ -265,7 +247,7 @@ def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: floa
     tasks += [(sweep_channel, (plant, K, dt, substeps, sw, noise_std_um, x0, j)) for j in range(4)]
     names = [("prbs", pe.duration_s, pe.seed), ("validation", pe.validation_duration_s, pe.validation_seed)]
     tasks += [(prbs_record, (plant, K, dt, substeps, pe, dur, seed, noise_std_um, x0)) for _, dur, seed in names]
-    out = run_independent(tasks, workers)
+    out = run_independent(tasks, workers)  # the simulator holds the GIL: processes, not threads
     recs, excs, angle = {}, {}, None
     for (name, _, _), res in zip(names, out[-2:]):
         recs[name], excs[name] = res

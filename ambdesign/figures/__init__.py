@@ -223,16 +223,17 @@ def in_background(draw, *args, **kwargs) -> Drawing:
     worker process while the stage goes on computing: matplotlib holds the GIL, so a thread would
     not overlap it with the numerics.  The stage calls :meth:`Drawing.wait` before it returns (its
     figures are published after that).  Drawn here and now when forking is unsafe or the workers
-    are one (``AMB_WORKERS=1``): see :func:`ambdesign.stabilise.search._can_fork`.  The PNG is the
-    same either way (the same function on the same data)."""
-    from ..runtime import can_fork as _can_fork, default_workers, worker_init as _worker_init
+    are one (``AMB_WORKERS=1``): see :func:`ambdesign.runtime.can_fork`.  The PNG is the same
+    either way (the same function on the same data).  A standard-library process pool of one, not
+    Dask: Dask's local schedulers block in ``compute``, and the point is to overlap."""
+    from ..runtime import can_fork, default_workers, worker_init
 
-    if default_workers() <= 1 or not _can_fork():
+    if default_workers() <= 1 or not can_fork():
         return Drawing(path=draw(*args, **kwargs))
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    ex = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"), initializer=_worker_init)
+    ex = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"), initializer=worker_init)
     return Drawing(ex.submit(draw, *args, **kwargs), ex)
 
 
