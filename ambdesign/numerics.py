@@ -104,3 +104,24 @@ def bisect_limit(fails: Callable[[float], bool], lo: float, hi: float, rtol: flo
         else:
             lo = mid
     return hi
+
+
+#: How long after the blend the hand-over transient is measured (s): verify's gate and the stabilise
+#: stage's prediction of it (:mod:`ambdesign.stabilise.handover`) use the same window.
+HANDOVER_TAIL_S = 0.1
+
+
+def smooth_ramp(n: int, n_ramp: int) -> np.ndarray:
+    """0 -> 1 over n_ramp samples with zero slope at both ends (raised cosine), then 1: the
+    lift-off reference and the hand-over blend of verify, the stabilise stage's prediction and
+    the deployed code."""
+    s = np.ones(n)
+    k = np.arange(min(n, n_ramp))
+    s[: len(k)] = 0.5 - 0.5 * np.cos(np.pi * k / max(n_ramp, 1))
+    return s
+
+
+def handover_transient(y: np.ndarray, start: int, length: int) -> float:
+    """Largest change of any channel of ``y`` (um) from its value at the hand-over ``start``
+    over the next ``length`` samples (the blend and :data:`HANDOVER_TAIL_S` after it)."""
+    return float(np.abs(y[start:start + length] - y[start]).max())

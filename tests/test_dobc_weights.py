@@ -67,7 +67,7 @@ def _brute(c, case, unc, f1):
     """Every check of one candidate, independently of the rule's code path: eigenvalues of the
     closed loop for every frozen alpha on the model and the model at speed, and the small-gain
     index on the uncertainty set."""
-    W, Wu, _ = wt.candidate_weights(case["spec"], c, case["model"][0], DT, f1)
+    W, Wu, _ = wt.candidate_weights(case["spec"], c, DT, f1)
     dd = case["design"](W, Wu)
     rho = {name: max(np.abs(db.closed_loop_poles(P, case["K"], dd, a)).max() for a in case["alphas"])
            for name, P in (("model", case["model"]), ("model_at_speed", case["at_speed"]))}

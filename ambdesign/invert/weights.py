@@ -153,14 +153,14 @@ def uncertainty_set(model, frd_f_hz, frd_P, dt: float, n_grid: int = 1200) -> Un
     return UncertaintySet(grid, bound, f, res)
 
 
-def small_gain_index(model, K, dobc, alphas, unc: UncertaintySet) -> tuple[float, float]:
+def small_gain_index(model, K, dobc, alphas, unc: UncertaintySet, loop: tuple | None = None) -> tuple[float, float]:
     """max over the frozen activations ``alphas`` and the grid of sigma_max(C_alpha (I + P
     C_alpha)^-1) delta (the small-gain test of the module docstring; < 1: every plant of the set
     is stabilised, given the nominal loop is).  ``dobc`` None: the LQGi alone.  Returns (index,
-    frequency (Hz) where it peaks)."""
+    frequency (Hz) where it peaks).  ``loop``: (P, K) on the grid, as :func:`loop_on_grid` gives
+    them (computed here when None; the rule evaluates them once for all its candidates)."""
     f, dt = unc.f_hz, K.dt
-    P = freqresp(tuple(np.asarray(x, float) for x in model), f, dt)
-    Kf = freqresp(K, f, dt)
+    P, Kf = loop_on_grid(model, K, unc) if loop is None else loop
     I = np.eye(P.shape[2])
     H = freqresp(dobc.estimator(), f, dt) if dobc is not None else None
     m = P.shape[2]
@@ -177,6 +177,11 @@ def small_gain_index(model, K, dobc, alphas, unc: UncertaintySet) -> tuple[float
         if s[k] > worst:
             worst, at = float(s[k]), float(f[k])
     return worst, at
+
+
+def loop_on_grid(model, K, unc: UncertaintySet) -> tuple[np.ndarray, np.ndarray]:
+    """(P, K) of the model (A, B, C, D) and the LQGi on the uncertainty set's grid, (F, n, n) each."""
+    return freqresp(tuple(np.asarray(x, float) for x in model), unc.f_hz, K.dt), freqresp(K, unc.f_hz, K.dt)
 
 
 # ------------------------------------------------------------------------------ the family ---
@@ -197,7 +202,7 @@ def family(spec, f1_hz: float) -> list[Candidate]:
     return [Candidate(float(p), int(o)) for p in peaks for o in sorted(spec.auto_highpass_orders)]
 
 
-def candidate_weights(spec, c: Candidate, A, dt: float, top_hz: float):
+def candidate_weights(spec, c: Candidate, dt: float, top_hz: float):
     """(W, W_u, rule) of candidate ``c``: the ``tones`` weights of :func:`ambdesign.invert.dobc.weights`
     with its peak, W_u order and corner (zeta, wu, wu_ratio from the recipe), or the ``broadband``
     ones with its level and shelf order (band, droop, start factor from the recipe; the shelf's top
@@ -238,12 +243,14 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
     model = plants["model"]
     f1 = first_flexible_hz(list(plants.values()), dt)
     unc = uncertainty_set(model, frd[0], frd[1], dt)
-    lqgi_sg, _ = small_gain_index(model, K, None, alphas, unc)
+    loop = loop_on_grid(model, K, unc)  # the same for every candidate
+    top_hz = db.first_flexible_hz(model[0], dt)  # the broadband shelf's top: the model's first flexible mode
+    lqgi_sg, _ = small_gain_index(model, K, None, alphas, unc, loop)
     robust_rule = "small_gain" if lqgi_sg < 1 else "no_worse_than_lqgi"
     sg_limit = 1.0 if lqgi_sg < 1 else lqgi_sg
     out = WeightChoice("strongest_passing", f1, robust_rule, lqgi_sg, [])
     for c in _family_below_nyquist(spec, f1, dt):
-        W, Wu, rule = candidate_weights(spec, c, model[0], dt, db.first_flexible_hz(model[0], dt))
+        W, Wu, rule = candidate_weights(spec, c, dt, top_hz)
         try:
             dd = design(W, Wu)
         except ValueError as exc:
@@ -261,7 +268,7 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
                 trial.reason = f"frozen-alpha loop unstable on the {name.replace('_', ' ')} (spectral radius {rho:.6f})"
                 break
         if trial.passed:
-            sg, at = small_gain_index(model, K, dd, alphas, unc)
+            sg, at = small_gain_index(model, K, dd, alphas, unc, loop)
             trial.small_gain = sg
             if sg >= sg_limit:
                 trial.check, trial.value = "uncertainty", sg

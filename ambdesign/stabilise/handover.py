@@ -28,8 +28,10 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
+from ..numerics import HANDOVER_TAIL_S, handover_transient, smooth_ramp
+
 #: the hand-over window after the blend that verify's ``handover_transient`` measures (s)
-TAIL_S = 0.1
+TAIL_S = HANDOVER_TAIL_S  # verify's window (ambdesign.numerics)
 
 
 def integrator_split(K: ct.StateSpace) -> int:
@@ -58,14 +60,6 @@ def dc_integral_gain(K: ct.StateSpace) -> np.ndarray:
     p = integrator_split(K)
     C = np.asarray(K.C, float)
     return np.column_stack([C @ steady_state(K, np.eye(p)[:, j]) for j in range(p)])
-
-
-def smooth_ramp(n: int, n_ramp: int) -> np.ndarray:
-    """0 -> 1 over ``n_ramp`` samples (raised cosine), then 1 (verify's and the deployed code's blend)."""
-    s = np.ones(n)
-    k = np.arange(min(n, n_ramp))
-    s[: len(k)] = 0.5 - 0.5 * np.cos(np.pi * k / max(n_ramp, 1))
-    return s
 
 
 def predict(model, K_lift: ct.StateSpace, K_lqgi: ct.StateSpace, u_g: np.ndarray, handover_s: float, dt: float,
@@ -115,7 +109,7 @@ def predict(model, K_lift: ct.StateSpace, K_lqgi: ct.StateSpace, u_g: np.ndarray
         xp = A @ xp + B @ du
         xl = Al @ xl + Bl @ e
         xq = Aq @ xq + Bq @ e
-    peak = float(np.abs(y - y[0]).max())
+    peak = handover_transient(y, 0, n)
     return (peak, y, u_g - G_lqgi @ z) if full else peak
 
 

@@ -14,15 +14,8 @@ from ..bench import experiments as ex
 from ..bench import truth
 from ..bench.spindle import Spindle
 from ..recipe import LevitateScenario, LiftoffLQGiScenario, StepForceScenario
+from ..numerics import HANDOVER_TAIL_S, handover_transient, smooth_ramp  # noqa: F401 (deploy imports them here)
 from .result import Gate, ScenarioResult
-
-
-def smooth_ramp(n: int, n_ramp: int) -> np.ndarray:
-    """0 -> 1 over n_ramp samples with zero slope at both ends (raised cosine), then 1."""
-    s = np.ones(n)
-    k = np.arange(min(n, n_ramp))
-    s[: len(k)] = 0.5 - 0.5 * np.cos(np.pi * k / max(n_ramp, 1))
-    return s
 
 
 def levitate(sc: LevitateScenario, sp: Spindle, K: ct.StateSpace, dt: float, substeps: int, noise_std_um: float,
@@ -136,7 +129,7 @@ def liftoff_lqgi(sc: LiftoffLQGiScenario, sp: Spindle, K_lift: ct.StateSpace, K_
     tail = slice(n - int(round(0.5 / dt)), n)
     hold = slice(n_ho0 + n_ho, n)
     gates["steady_error_um"] = Gate(float(np.abs(rec["y"][tail].mean(axis=0)).max()), sc.steady_error_um, "<", "um")
-    transient = handover_transient(rec["y"], n_ho0, n_ho + int(round(0.1 / dt)))
+    transient = handover_transient(rec["y"], n_ho0, n_ho + int(round(HANDOVER_TAIL_S / dt)))
     if sc.handover_transient_max_fraction is not None:  # None: reported only
         gates["handover_transient_um"] = Gate(transient, sc.handover_transient_max_fraction * sp.clearance_m * 1e6,
                                               "<=", "um")
@@ -179,12 +172,6 @@ def peak_factor_gate(measured: float, predicted: float, factor: float) -> Gate:
     r = measured / predicted."""
     r = measured / predicted if predicted > 0 else np.inf
     return Gate(float(max(r, 1.0 / r)) if r > 0 else np.inf, factor, "<=")
-
-
-def handover_transient(y: np.ndarray, start: int, length: int) -> float:
-    """Largest change of any channel of ``y`` (um) from its value at the hand-over ``start``
-    over the next ``length`` samples (the blend and 0.1 s after it)."""
-    return float(np.abs(y[start:start + length] - y[start]).max())
 
 
 def step_force_gates(sc: StepForceScenario, y: np.ndarray, u: np.ndarray, gap: np.ndarray, dt: float,
