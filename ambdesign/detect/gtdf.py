@@ -356,6 +356,9 @@ def G_i_closed_form(g: "GTDF", z: np.ndarray) -> np.ndarray:
 
 
 def _game_gain(A, C, E_bar, H, q, V, N, gamma, eps, gain_form):
+    """The game filter's Riccati solution (3.25) at Q = q I, V I, N I (:func:`solve_game_riccati`)
+    and its gain: the printed L = 2 gamma P C^T V^-1 of (3.26), in predictor form A L where
+    ``gain_form`` asks for it; with the convergence margin and the printed gain for the record."""
     p, m1 = C.shape[0], E_bar.shape[1]
     Qm, Vm, Nm = q * np.eye(p), V * np.eye(p), N * np.eye(m1)
     sol = solve_game_riccati(A, C, E_bar, H, Qm, Vm, Nm, gamma, eps=eps)

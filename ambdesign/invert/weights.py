@@ -155,7 +155,8 @@ def uncertainty_set(model, frd_f_hz, frd_P, dt: float, n_grid: int = 1200) -> Un
 
 def small_gain_index(model, K, dobc, alphas, unc: UncertaintySet, loop: tuple | None = None) -> tuple[float, float]:
     """max over the frozen activations ``alphas`` and the grid of sigma_max(C_alpha (I + P
-    C_alpha)^-1) delta (the small-gain test of the module docstring; < 1: every plant of the set
+    C_alpha)^-1) delta (the small-gain theorem for additive uncertainty, not a thesis equation: the
+    test of the module docstring, beside the frozen-alpha gate of ch. 4; < 1: every plant of the set
     is stabilised, given the nominal loop is).  ``dobc`` None: the LQGi alone.  Returns (index,
     frequency (Hz) where it peaks).  ``loop``: (P, K) on the grid, as :func:`loop_on_grid` gives
     them (computed here when None; the rule evaluates them once for all its candidates)."""
