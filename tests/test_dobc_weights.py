@@ -155,7 +155,8 @@ def test_fixed_weights_unchanged_by_the_order_argument():
     for k in (1, 3):
         _, Wu = db.weights([20.0], 40.0, 0.05, 0.5, 20.0, 1000.0, DT, order=k)
         lo, hi = (abs(freqresp(Wu, np.array([f]), DT)[0, 0, 0]) for f in (0.01, 4999.0))
-        assert lo == pytest.approx(0.5, rel=1e-3) and hi / lo > 0.6 * 1000  # Tustin warps near Nyquist
+        # Tustin maps 4999 Hz to (2/dt) tan(pi f dt), far above the top corner: the full high/low ratio (to ~2e-6)
+        assert lo == pytest.approx(0.5, rel=1e-5) and hi / lo == pytest.approx(1000.0, rel=1e-4)
 
 
 def test_uncertainty_set_is_the_frd_residual(case):
@@ -223,7 +224,8 @@ def test_small_gain_against_perturbed_models():
     H = freqresp(dd.estimator(), np.array([f0]), DT)[0]
     Ce = np.linalg.solve(np.eye(4) + H[:, :4], freqresp(K, np.array([f0]), DT)[0] + H[:, 4:])
     M = Ce @ np.linalg.inv(np.eye(4) + P @ Ce)
-    assert np.linalg.svd(M, compute_uv=False)[0] == pytest.approx(idx, rel=1e-6)
+    # the same algebra as small_gain_index at f0 (rounding only): the independent check is the eigenvalue test below
+    assert np.linalg.svd(M, compute_uv=False)[0] == pytest.approx(idx, rel=1e-12)
     Delta, D0 = _worst_delta(M, np.exp(1j * 2 * np.pi * f0 * DT), DT)
     assert np.allclose(freqresp(Delta, np.array([f0]), DT)[0], D0, atol=1e-3 * np.abs(D0).max())
     Pd = ct.ss(*model, DT)

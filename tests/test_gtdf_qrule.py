@@ -70,11 +70,9 @@ def test_rule_keeps_a_q_that_passes(seed):
         for i in range(3):
             f = design_gtdf(A, B, C, i, gamma=GAMMA, Q=q, V=V, N=N)
             g = design_gtdf(A, B, C, i, gamma=GAMMA, Q=q, V=V, N=N, q_rule="largest_stable")
-            if _rho(f) < 1:
-                assert g.q_halvings == 0 and g.q == q
-                np.testing.assert_array_equal(g.L, f.L)
-            else:
-                assert g.q_halvings >= 1 and stable_enough(_rho(g), g.rho_limit)
+            assert _rho(f) < 1  # the premise: these weights pass the fixed design's gate
+            assert g.q_halvings == 0 and g.q == q
+            np.testing.assert_array_equal(g.L, f.L)
 
 
 def test_stable_enough_margin():

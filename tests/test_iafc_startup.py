@@ -60,8 +60,11 @@ def test_dc_block_against_scipy():
     mine = np.array([complex(np.squeeze(H(np.exp(2j * np.pi * x * dt)))) for x in f])
     assert np.allclose(mine, h, atol=1e-12)
     assert abs(mine[0]) < 1e-12
-    assert np.degrees(np.angle(mine[3])) == pytest.approx(np.degrees(np.arctan(fc / 20.0)), rel=2e-3)
-    assert 20 * np.log10(abs(mine[3])) == pytest.approx(-10 * np.log10(1 + (fc / 20.0) ** 2), abs=4e-3)  # -0.008 dB
+    # against s / (s + w_c): the discrete phase differs by O((2 pi f dt)^2) (measured 1.3e-5 relative); the gain
+    # by the unnormalised matched pole's exact factor e^{pi fc dt} (+0.0027 dB), which leaves 2e-7 dB
+    assert np.degrees(np.angle(mine[3])) == pytest.approx(np.degrees(np.arctan(fc / 20.0)), rel=1e-4)
+    assert 20 * np.log10(abs(mine[3])) == pytest.approx(
+        -10 * np.log10(1 + (fc / 20.0) ** 2) + 20 * np.log10(np.e) * np.pi * fc * dt, abs=1e-5)  # -0.008 dB
     # started at the steady state of a constant input, its output stays at zero
     x = sim.dc_block_state(sim.dc_block(fc, dt), np.array([0.2, -0.1, 0.3, 0.0]))
     assert np.allclose(x, -np.array([0.2, -0.1, 0.3, 0.0]))
