@@ -19,7 +19,7 @@ import pytest
 from ambdesign import artefact, contracts, pipeline, runtime
 from ambdesign import recipe as rc
 from ambdesign.recipe import load_recipe
-from ambdesign.stages import verify as V
+from ambdesign.verify import runner as V
 from ambdesign.stages.context import StageContext
 from ambdesign.verify import registry
 from ambdesign.verify.registry import ScenarioContext
