@@ -118,10 +118,33 @@ def truth_loop(
 
 def levitated_state(sp: Spindle, K: ct.StateSpace, dt: float, substeps: int, settle_s: float) -> dict:
     """States of plant and controller after the PID has held the rotor at the centre (gravity
-    on, no noise) for ``settle_s``: the starting point of every experiment."""
+    on, no noise) for ``settle_s``: the starting point of every experiment.
+
+    On the bench spindle the run is made once per (dt, substeps, samples, controller) and kept
+    on the spindle (copies returned): it is deterministic, so a second run would give the same
+    bits (verify asks for the LQGi's 0.5 s levitation in ten of its runs)."""
     n = max(1, int(round(settle_s / dt)))
-    rec = truth_loop(sp, K, dt, substeps, n)
-    return rec.final
+    if not isinstance(sp, Spindle):
+        return truth_loop(sp, K, dt, substeps, n).final
+    # the same levitation is asked for by most verify scenarios (the LQGi for 0.5 s): a noise-free,
+    # deterministic run, kept on the spindle (like its propagator tables) by the controller's bits
+    key = (float(dt), int(substeps), n, _digest(K))
+    cache = sp.__dict__.setdefault("_levitated_states", {})
+    if key not in cache:
+        cache[key] = truth_loop(sp, K, dt, substeps, n).final
+    return {k: np.array(v, copy=True) for k, v in cache[key].items()}
+
+
+def _digest(K) -> str:
+    """sha256 of a discrete controller's dt and A, B, C, D (a control.StateSpace or a 4-tuple)."""
+    import hashlib
+
+    mats = (K.A, K.B, K.C, K.D) if isinstance(K, ct.StateSpace) else K
+    h = hashlib.sha256(repr(getattr(K, "dt", None)).encode())
+    for m in mats:
+        m = np.ascontiguousarray(m, float)
+        h.update(repr(m.shape).encode() + m.tobytes())
+    return h.hexdigest()
 
 
 def prbs_record(sp, K, dt, substeps, spec: PRBSSpec, duration_s: float, seed: int, noise_std_um: float, x0: dict):

@@ -85,6 +85,21 @@ def frequency_report(bank: bk.Bank, model, K: ct.StateSpace, truths: dict, band_
     return FrequencyReport(fg, in_band(fg, *band_hz), mm, mc, tm, bk.residual_separation_db(mm))
 
 
+def report_and_thresholds(bank: bk.Bank, model, K: ct.StateSpace, truths: dict, band_hz, plant, substeps: int,
+                          noise_std_um: float, dec) -> tuple[FrequencyReport, "Thresholds"]:
+    """(:func:`frequency_report`, :func:`healthy_thresholds`) of the bank: independent of each
+    other (the maps are frequency responses of the bank with the models, the thresholds come
+    from a simulated healthy record), so they run as two tasks of
+    :func:`ambdesign.runtime.run_independent` (two forked workers, or one after the other in this
+    process); each computes exactly what it computes alone.  Measured on the default recipe
+    (issue 19): 1.3 s and 1.1 s CPU, one after the other before."""
+    from ..runtime import run_independent
+
+    rep, th = run_independent([(frequency_report, (bank, model, K, truths, band_hz)),
+                               (healthy_thresholds, (bank, plant, K, substeps, noise_std_um, dec))])
+    return rep, th
+
+
 def design_metrics(bank: bk.Bank, rep: FrequencyReport, spec) -> dict:
     """Metrics of the bank on the design model (keys are the detect stage's metric names):
     decoupling of residuals and estimates (dB, min over the band), estimator bandwidth (Hz),

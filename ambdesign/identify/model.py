@@ -65,6 +65,57 @@ def select_and_identify(u, y, spec, d):
     return sel, model, hsv
 
 
+def model_at_speed(angle_rad, u, y, detrend: str, na: int, nb: int, nk: int, order: int | None, name: str):
+    """The model (A, B, C, D) of a spinning PRBS record with the given orders: the synchronous
+    unbalance and runout (and their second harmonics) regressed out along the encoder angle
+    ``angle_rad`` with the record rule ``detrend`` (:func:`remove_synchronous`), the record
+    checked (:func:`~ambdesign.identify.arx.check_record`, ``name`` in its message), then
+    :func:`identify_model`."""
+    from .arx import check_record
+
+    ua, ya = remove_synchronous(angle_rad, u, y, detrend=detrend)
+    check_record(ua, ya, na, nb, nk, name=name)
+    return identify_model(ua, ya, na, nb, nk, order)[2]
+
+
+def fixed_orders(spec) -> tuple[int, int, int | None] | None:
+    """(na, nb, order) when the recipe's ``identify`` section ``spec`` fixes them all (one na,
+    an explicit order), so that :func:`select_and_identify` can only return them; None when a
+    rule chooses (``na: auto`` with several candidates, or ``order: auto``)."""
+    if len(spec.na_tried) != 1 or spec.order == "auto":
+        return None
+    na = int(spec.na_tried[0])
+    return na, (na if spec.nb == "auto" else int(spec.nb)), spec.order
+
+
+def select_and_identify_with_speed(u, y, spec, d, at_speed: tuple | None):
+    """(selection, model, hsv, model at speed or None): :func:`select_and_identify` on the
+    identification record and, with ``at_speed`` (the :func:`model_at_speed` arguments after
+    the orders: angle, u, y, detrend rule, record name), the model of the spinning record with
+    the orders chosen.
+
+    Where the recipe fixes the orders (:func:`fixed_orders`) the two fits do not depend on each
+    other and run as two tasks of :func:`ambdesign.runtime.run_independent` (two forked
+    workers, or one after the other here); each computes exactly what it computes alone.  Where
+    a rule chooses them, the model at speed waits for the choice.  Measured on the default
+    recipe (issue 19): 1.0 s and 1.0 s CPU, one after the other before."""
+    from ..runtime import run_independent
+
+    fixed = fixed_orders(spec)
+    if at_speed is None or fixed is None:
+        sel, model, hsv = select_and_identify(u, y, spec, d)
+        if at_speed is None:
+            return sel, model, hsv, None
+        ang, ua, ya, rule, name = at_speed
+        return sel, model, hsv, model_at_speed(ang, ua, ya, rule, sel.na, sel.nb, spec.nk, sel.order, name)
+    ang, ua, ya, rule, name = at_speed
+    na, nb, order = fixed
+    (sel, model, hsv), ms = run_independent([(select_and_identify, (u, y, spec, d)),
+                                             (model_at_speed, (ang, ua, ya, rule, na, nb, spec.nk, order, name))])
+    assert (sel.na, sel.nb, sel.order) == (na, nb, order), "fixed_orders disagrees with select_orders"
+    return sel, model, hsv, ms
+
+
 #: the record rules of :func:`detrend_record`: what is removed from each channel before the fit
 DETREND_RULES = ("linear", "constant", "none")
 

@@ -446,7 +446,7 @@ class Diagram:
                     raise ValueError(f"block '{b.name}': negative spin speeds are not supported (the gyroscopic "
                                      "propagator table is built for speeds >= 0)")
                 vmax = float(np.max(sv))
-                spf, sph = truth.pack(b.data["sp"], self.dt, b.data["substeps"], max_speed_hz=vmax)
+                spf, sph = packed(b.data["sp"], self.dt, b.data["substeps"], vmax)
                 spx = b.data["x0"].copy()
                 spname = b.name
         exo_names = list(self.exo)
@@ -474,6 +474,19 @@ class Diagram:
         return SimResult(t=np.arange(n_steps) * self.dt, signals=out, final_states=finals)
 
 
+def packed(sp, dt: float, substeps: int, max_speed_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`ambdesign.bench.truth.pack` of the spindle, computed once per (dt, substeps, top
+    speed, gyroscopic path) and kept on the spindle, as truth keeps its propagator tables there
+    (the spindle is not changed after it is built).  The kernel only reads the packed arrays, so
+    every run gets exactly the arrays a fresh pack gives: about 45 matrix exponentials
+    (14 ms CPU) saved per run after the first (a verify run builds 39 diagrams on one spindle)."""
+    key = (float(dt), int(substeps), float(max_speed_hz), truth.GYRO_PATH)
+    cache = sp.__dict__.setdefault("_engine_packs", {})
+    if key not in cache:
+        cache[key] = truth.pack(sp, dt, substeps, max_speed_hz=max_speed_hz)
+    return cache[key]
+
+
 def _csr(A: np.ndarray):
     nx = A.shape[0]
     indptr = np.zeros(nx + 1, np.int64)
@@ -486,7 +499,31 @@ def _csr(A: np.ndarray):
     return indptr, np.array(indices, np.int64), np.array(vals, float)
 
 
+#: :func:`_block_diagonal_basis` of the last matrices realised, by the digest of A's bytes: a
+#: verify run realises the same LQGi (and plant and bank filters) in every scenario's diagram, and
+#: the block-diagonal Schur form is a pure function of A (the same bits in, the same bits out)
+_BDSCHUR_CACHE: dict = {}
+_BDSCHUR_CACHE_SIZE = 64
+
+
 def _block_diagonal_basis(A: np.ndarray, condmax: float = 1e4):
+    """:func:`_block_diagonal_basis_of` ``A``, remembered for the last
+    :data:`_BDSCHUR_CACHE_SIZE` matrices (copies returned: callers own their arrays)."""
+    import hashlib
+
+    # the memory layout is part of the key and is kept in the copies: the products with T that
+    # follow (B, C, x0) round differently for a C- and a Fortran-ordered operand
+    key = (A.shape, A.dtype.str, A.flags.f_contiguous, hashlib.sha256(np.ascontiguousarray(A).tobytes()).hexdigest(),
+           float(condmax))
+    if key not in _BDSCHUR_CACHE:
+        if len(_BDSCHUR_CACHE) >= _BDSCHUR_CACHE_SIZE:
+            _BDSCHUR_CACHE.pop(next(iter(_BDSCHUR_CACHE)))
+        _BDSCHUR_CACHE[key] = _block_diagonal_basis_of(A, condmax)
+    bd = _BDSCHUR_CACHE[key]
+    return None if bd is None else (bd[0].copy(order="K"), bd[1].copy(order="K"))
+
+
+def _block_diagonal_basis_of(A: np.ndarray, condmax: float = 1e4):
     """(T^-1 A T, T) with T^-1 A T block diagonal in small blocks (exact zeros outside them),
     or None when that does not pay (few blocks) or T is ill-conditioned.
 

@@ -57,8 +57,14 @@ def run(ctx: StageContext) -> Path:
     gates = _gate(bank)
     _log_bank(ctx, bank)
 
-    # ---- frequency metrics: design model, then the labelled truth checks ----------------------
-    rep = rp.frequency_report(bank, inp.model, inp.K, inp.truths, spec.band_hz)
+    # ---- frequency metrics (design model, then the labelled truth checks) and the thresholds from
+    # a healthy, noise-only closed-loop record: independent, so two tasks on the stage's workers -----
+    dec = spec.decision
+    bench = isinstance(r.plant, (BenchPlant, FEPlant))
+    plant = build_spindle(r.plant) if bench else inp.model
+    noise = r.plant.sensors.noise_std_um if bench else dec.model_noise_std_um
+    rep, th = rp.report_and_thresholds(bank, inp.model, inp.K, inp.truths, spec.band_hz, plant,
+                                       r.plant.substeps if bench else 1, noise, dec)
     metrics = {**rp.design_metrics(bank, rep, spec), **rp.truth_metrics(rep), **_design_rule_metrics(bank, g)}
     ctx.log(f"decoupling (residual, design model, {spec.band_hz[0]:g}-{spec.band_hz[1]:g} Hz) {metrics['decoupling_db_min']:.1f} dB; "
             f"truth {metrics.get('decoupling_db_min_truth', float('nan')):.1f} dB; estimates: model "
@@ -66,12 +72,6 @@ def run(ctx: StageContext) -> Path:
     ctx.log(f"estimator bandwidth {np.round(metrics['estimator_bandwidth_hz'], 1).tolist()} Hz, noise blocking "
             f"{metrics['noise_blocking_db_min']:.1f} dB re 1 um/V, orders {metrics['estimator_orders']}")
 
-    # ---- thresholds from a healthy, noise-only closed-loop record -----------------------------
-    dec = spec.decision
-    bench = isinstance(r.plant, (BenchPlant, FEPlant))
-    plant = build_spindle(r.plant) if bench else inp.model
-    noise = r.plant.sensors.noise_std_um if bench else dec.model_noise_std_um
-    th = rp.healthy_thresholds(bank, plant, inp.K, r.plant.substeps if bench else 1, noise, dec)
     metrics.update({
         "detection_threshold": [float(x) for x in th.eps],
         "healthy_residual_rms": [float(x) for x in th.healthy_rms],

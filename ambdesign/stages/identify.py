@@ -23,7 +23,7 @@ from ..figures import Drawing, in_background
 from ..identify import validate as val
 from ..identify.arx import check_record
 from ..identify.model import (check_model, check_truth, detrend_record, identify_model, model_response,
-                              remove_synchronous, select_and_identify)
+                              select_and_identify_with_speed)
 from ..identify.order import SCORE_COLUMNS
 from ..identify.order import Data as OrderData
 from .context import StageContext
@@ -66,7 +66,7 @@ def run(ctx: StageContext) -> Path:
     u, y = detrend_record(spec.detrend, u, y)  # the fit is of deviations from the operating point
     d = OrderData(inp.K, pl.validation["excitation"], pl.validation["y"], f, inp.P, tuple(spec.frd_band_hz), dt)
     ctx.log(f"ARX na in {spec.na_tried} (nb {spec.nb}, nk={spec.nk}), order {spec.order}, on {len(u)} samples")
-    sel, model, hsv = select_and_identify(u, y, spec, d)
+    sel, model, hsv, ms = select_and_identify_with_speed(u, y, spec, d, _speed_record(inp, spec))
     arx, full = sel.arx, sel.full
     n = model[0].shape[0]
     ctx.log(f"{sel.rule}: ARX(na={sel.na}, nb={sel.nb}, nk={spec.nk}) realised {full[0].shape[0]} states"
@@ -96,8 +96,8 @@ def run(ctx: StageContext) -> Path:
                                arx={"A": np.array(arx.A), "B": np.array(arx.B), "nk": np.array(arx.nk)},
                                reduction={"hankel_singular_values": hsv, "na_scores": sel.na_table(),
                                           "order_scores": sel.order_table()}, frd=frd_group(f, inp.P))
-        if pl.prbs_at_speed:
-            _model_at_speed(ctx, inp, art, sel)
+        if ms is not None:
+            _model_at_speed(ctx, inp, art, ms)
     finally:
         bode.wait()
     return art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)
@@ -136,15 +136,22 @@ def _order_metrics(spec, sel) -> dict:
     return m
 
 
-def _model_at_speed(ctx: StageContext, inp: _Inputs, art: IdentifyArtefact, sel):
-    """A model at speed from the spinning record, with the orders chosen at standstill: the
-    synchronous unbalance and runout (and their second harmonics) are regressed out along the
-    encoder angle first; they are no response to the excitation, and left in they bias the ARX fit."""
-    spec, rec = ctx.recipe.identify, inp.plant.prbs_at_speed
-    ua, ya = remove_synchronous(rec["angle_rad"], rec["u"], rec["y"], detrend="constant" if spec.detrend == "none"
-                                else spec.detrend)
-    check_record(ua, ya, sel.na, sel.nb, spec.nk, name=f"{inp.src}: the PRBS record at speed")
-    _, _, ms, _ = identify_model(ua, ya, sel.na, sel.nb, spec.nk, sel.order)
+def _speed_record(inp: _Inputs, spec) -> tuple | None:
+    """The spinning PRBS record as :func:`ambdesign.identify.model.model_at_speed` takes it (its
+    synchronous content is removed with the record rule, at least the constant), or None."""
+    rec = inp.plant.prbs_at_speed
+    if not rec:
+        return None
+    return (rec["angle_rad"], rec["u"], rec["y"], "constant" if spec.detrend == "none" else spec.detrend,
+            f"{inp.src}: the PRBS record at speed")
+
+
+def _model_at_speed(ctx: StageContext, inp: _Inputs, art: IdentifyArtefact, ms):
+    """The model at speed ``ms`` (A, B, C, D), identified from the spinning record with the orders
+    chosen at standstill (:func:`ambdesign.identify.model.model_at_speed`: the synchronous
+    unbalance and runout and their second harmonics regressed out along the encoder angle first;
+    they are no response to the excitation, and left in they bias the ARX fit), into the artefact."""
+    rec = inp.plant.prbs_at_speed
     v = float(rec["speed_hz"])
     art.model_at_speed = _system(ms, inp.dt)
     metrics = art.metrics
