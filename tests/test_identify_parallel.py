@@ -69,3 +69,17 @@ def test_a_rule_that_chooses_the_orders_is_waited_for(update):
 
 def test_nb_auto_is_na_under_fixed_orders():
     assert im.fixed_orders(IdentifySpec(na=5, nb="auto", nk=2, order=None)) == (5, 5, None)
+
+
+def test_a_recording_view_of_the_recipe_crosses_to_the_workers(monkeypatch):
+    """The contract test runs the stage on a recording view of the recipe (it does not pickle):
+    a plain copy of the section goes to the worker, and the section is recorded as read here."""
+    from ambdesign.contracts import RecordingRecipe
+
+    u, y, at_speed = _records(n=1500)
+    spec = IdentifySpec(na=2, nb=2, nk=2, order=4, detrend="none")
+    view = RecordingRecipe(spec, "identify")
+    got = _run(view, u, y, at_speed, 2, monkeypatch)
+    want = _run(spec, u, y, at_speed, 1, monkeypatch)
+    assert all(np.array_equal(a, b) for a, b in zip(got[1] + got[3], want[1] + want[3]))
+    assert "identify" in view.reads

@@ -95,6 +95,7 @@ def report_and_thresholds(bank: bk.Bank, model, K: ct.StateSpace, truths: dict, 
     (issue 19): 1.3 s and 1.1 s CPU, one after the other before."""
     from ..runtime import run_independent
 
+    dec = dec.model_copy()  # a plain copy of the section crosses to the worker (a view of the recipe does not pickle)
     rep, th = run_independent([(frequency_report, (bank, model, K, truths, band_hz)),
                                (healthy_thresholds, (bank, plant, K, substeps, noise_std_um, dec))])
     return rep, th

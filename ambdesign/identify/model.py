@@ -110,6 +110,7 @@ def select_and_identify_with_speed(u, y, spec, d, at_speed: tuple | None):
         return sel, model, hsv, model_at_speed(ang, ua, ya, rule, sel.na, sel.nb, spec.nk, sel.order, name)
     ang, ua, ya, rule, name = at_speed
     na, nb, order = fixed
+    spec = spec.model_copy()  # a plain copy of the section crosses to the worker (a view of the recipe does not pickle)
     (sel, model, hsv), ms = run_independent([(select_and_identify, (u, y, spec, d)),
                                              (model_at_speed, (ang, ua, ya, rule, na, nb, spec.nk, order, name))])
     assert (sel.na, sel.nb, sel.order) == (na, nb, order), "fixed_orders disagrees with select_orders"
