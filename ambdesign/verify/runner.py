@@ -3,11 +3,19 @@ workers, dispatched dearest first, the results and the log in recipe order; or o
 other in this process (one worker, or forking unsafe).  The stage (``ambdesign.stages.verify``)
 reads the inputs, calls :func:`run_scenarios` and writes.
 
-Cost (issue 19): on the default recipe (baseline artefacts, a machine loaded 16 to 18 deep on two
+Cost (issue 19), figures on: on the default recipe (baseline artefacts, a machine loaded 16 to 18 deep on two
 cores, so CPU seconds are the figures to compare): one after the other 35.0 s CPU in one process;
 on two workers 38.0 s CPU in all, 16.0 s and 15.6 s of it in the two workers' scenarios, about
 4.5 s in the parent (imports, inputs, the write).  spin_500hz, the longest scenario, is 10.5 s CPU
-of 35 (its runs 5.5 s, its figures 5.0 s): less than half, so its runs are not split further."""
+of 35 (its runs 5.5 s, its figures 5.0 s): less than half, so its runs are not split further.
+
+Figures off, 2026-12-23 (serial, each scenario's CPU, old and new code alternated): 15.1 s CPU
+before the simulator's caches (:func:`ambdesign.sim.engine.packed`, the block-diagonal
+realisations, :func:`ambdesign.bench.experiments.levitated_state`), 14.1 s after; spin_500hz
+4.1 s of it, healthy 3.1 s, spin_250hz_tones 1.7 s, dobc 1.2 s each.  The dispatch by
+:func:`~ambdesign.verify.registry.cost` (which ranks the DOBC scenarios far too cheap: 3e4
+against 4e5 for healthy, at 40 % of its CPU) still balances the two workers to 0.1 s
+(8.2 and 8.1 s), so the runs of spin_500hz are still not split."""
 
 from __future__ import annotations
 
