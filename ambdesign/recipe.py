@@ -940,18 +940,25 @@ class DOBCSpec(Strict):
     weights: Literal["fixed", "auto"] = _D(
         "fixed: the estimator weights as set here (tones: peak, fu_hz and a second-order W_u; broadband: peak and "
         "highpass_order); auto (issue 14): the stage picks the strongest of the auto_* family whose frozen-alpha "
-        "gate passes on the identified model, the model at speed and the FRD-residual uncertainty set "
-        "(ambdesign/invert/weights.py; invert.h5 dobc_weights_*).", "fixed")
+        "gate passes on the identified model, the model at speed and the FRD-residual uncertainty set around each "
+        "and whose predicted reduction is largest (auto_select; ambdesign/invert/weights.py; invert.h5 "
+        "dobc_weights_*).", "fixed")
     auto_peaks: list[Pos] = _D(
         "weights auto: the peak (tones) or in-band level of m(z) (broadband) tried, from the largest down.",
         [160.0, 80.0, 40.0, 20.0, 10.0, 5.0])
     auto_wu_orders: list[Annotated[int, Field(ge=1, le=4)]] = _D(
-        "weights auto, tones: orders of W_u tried for each peak, the lowest (least penalising) first.", [1, 2])
+        "weights auto, tones: orders of W_u tried for each peak, the lowest (least penalising) first; the high/low "
+        "ratio is wu_ratio for every order, so a higher order rises more steeply from the tones to the flexible modes "
+        "(order 1, 20 dB/decade, cannot separate them: not tried by default).", [2, 3, 4])
     auto_fu_fractions: list[Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]] = _D(
         "weights auto, tones: corners of W_u tried, as fractions of the first flexible mode of the model and the "
         "model at speed (the lower), the highest first.", [0.25, 0.125, 0.0625])
     auto_highpass_orders: list[Annotated[int, Field(ge=1, le=6)]] = _D(
         "weights auto, broadband: orders of the shelf w(z) tried for each level, the lowest first.", [2, 4, 6])
+    auto_select: Literal["prediction", "peak"] = _D(
+        "weights auto: prediction: of the candidates passing every check, the one with the largest predicted "
+        "reduction (eq. 4.17 on the model: the worst channel at the tones, or over band_hz for broadband); peak: the "
+        "first passing in the family's order (largest peak first).", "prediction")
 
     @model_validator(mode="after")
     def _band_order(self):

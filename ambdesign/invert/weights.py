@@ -2,19 +2,26 @@
 
 ``invert.dobc.weights: auto`` replaces the bench-chosen constants of the estimator weights (the
 resonant peak height, the order and corner of W_u for ``weighting: tones``; the level of m(z) and
-the order of the shelf w(z) for ``weighting: broadband``) by the **strongest setting of a small
-ordered family whose frozen-alpha gate passes on what a rig gives**:
+the order of the shelf w(z) for ``weighting: broadband``) by the setting of a small ordered family
+**with the largest predicted reduction (eq. 4.17 on the model) among those whose checks pass on
+what a rig gives** (``auto_select: prediction``; ``peak``: the first passing in the family's
+order, the rule's first version):
 
-(a) the identified model,
-(b) the model identified at speed (where the plant stage recorded one),
-(c) an uncertainty set derived from the sweep FRD's residual against the model.
+(a) the frozen-alpha gate on the identified model,
+(b) the frozen-alpha gate on the model identified at speed (where the plant stage recorded one),
+(c) an uncertainty set derived from the sweep FRD's residual against the model, around the model
+    and around the model at speed.
 
-The family (:func:`family`) is ordered from strongest to weakest: the peak first (what the user
-gets: the rejection, eq. 4.17), from the largest of ``auto_peaks`` down; for each peak the effort
-weight from the least to the most penalising (W_u order 1 before 2, its corner from the highest
-to the lowest fraction of the first flexible mode; broadband: the shelf w(z) of the lowest order
-first).  The first candidate that passes every check is chosen; each refused candidate is
-recorded with the check that refused it and its number.
+The family (:func:`family`) is ordered from strongest to weakest peak, from the largest of
+``auto_peaks`` down; for each peak the effort weight from the least to the most penalising (W_u
+order from the lowest, its corner from the highest to the lowest fraction of the first flexible
+mode; broadband: the shelf w(z) of the lowest order first).  Each refused candidate is recorded
+with the check that refused it and its number.  Why the prediction and not the peak decides:
+the H-infinity design equalises |W (1 - G_ii)| to its cost gamma at the tones, so the residual
+ratio there is about gamma / peak, and gamma grows with the peak and with the effort weight W_u
+at the tones (on the bench variant: peak 80 with a second-order W_u from 56 Hz has gamma 8.65 and
+predicts 19.5 dB; peak 40 with a fourth-order W_u from 224 Hz has gamma 3.99 and predicts 20.3 dB,
+both passing every check).
 
 The uncertainty set (c) is additive, unstructured and stable: P_true = P + Delta with Delta
 stable and sigma_max(Delta(e^{j w dt})) <= delta(f), delta the FRD residual's per-frequency
@@ -86,6 +93,8 @@ class Trial:
     reason: str
     rho: dict = field(default_factory=dict)
     small_gain: float = float("nan")
+    predicted_db: float = float("nan")  # eq. 4.17 on the model (:func:`predicted_reduction_db`)
+    small_gain_by: dict = field(default_factory=dict)  # uncertainty set name -> small-gain index
 
     @property
     def passed(self) -> bool:
@@ -105,17 +114,21 @@ class WeightChoice:
     design: object = None
     weights: tuple | None = None  # (W, W_u, BroadbandRule or None) of the chosen candidate
     refusal: str = ""  # when every candidate is refused: the stage's reason and what to change
+    lqgi_small_gain_at_speed: float = float("nan")  # the LQGi's index on the set around the model at speed
 
     def metrics(self) -> dict:
         """The artefact's record: rule name, chosen values, and per candidate why it was refused."""
         out = {"dobc_weights_rule": self.rule, "dobc_weights_flexible_hz": self.flexible_hz,
                "dobc_weights_robust_rule": self.robust_rule, "dobc_weights_lqgi_small_gain": self.lqgi_small_gain,
+               "dobc_weights_lqgi_small_gain_at_speed": self.lqgi_small_gain_at_speed,
                "dobc_weights_candidates_tried": len(self.trials),
                "dobc_weights_refused": "; ".join(f"{t.candidate.label()}: {t.reason}" for t in self.trials
                                                  if not t.passed) or "none"}
         if self.chosen is not None:
             c, t = self.chosen, self.trials[-1]
-            out.update(dobc_weights_peak=c.peak, dobc_weights_order=c.order, dobc_weights_small_gain=t.small_gain)
+            out.update(dobc_weights_peak=c.peak, dobc_weights_order=c.order, dobc_weights_small_gain=t.small_gain,
+                       dobc_weights_small_gain_at_speed=t.small_gain_by.get("uncertainty_at_speed", float("nan")),
+                       dobc_weights_predicted_db=t.predicted_db)
             if c.fu_hz is not None:
                 out.update(dobc_weights_fu_hz=c.fu_hz, dobc_weights_fu_fraction=c.fu_fraction)
         return out
@@ -217,13 +230,52 @@ def candidate_weights(spec, c: Candidate, dt: float, top_hz: float):
     return (*db.broadband_weights(rule, c.peak, spec.wu, dt), rule)
 
 
-def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=lambda s: None) -> WeightChoice:
-    """The rule: the strongest candidate of :func:`family` whose frozen-alpha gate passes.
+def predicted_reduction_db(spec, dd, model, K, dt: float) -> float:
+    """What a candidate gives the user, eq. 4.17 on the identified ``model`` with every channel on
+    (alpha = 1): ``tones``: the smallest worst-channel reduction over ``tones_hz``; ``broadband``:
+    the smallest over ``band_hz`` (200 points) (:func:`ambdesign.invert.dobc.worst_channel_reduction_db`, dB)."""
+    f = np.asarray(spec.tones_hz, float) if spec.weighting == "tones" else np.linspace(*spec.band_hz, 200)
+    G0, G = db.disturbance_maps(dd, model, K, f, np.ones(4))
+    return float(db.worst_channel_reduction_db(G0, G).min())
+
+
+def _synthesise(design, W, Wu):
+    """One candidate's synthesis, the ValueError's text in place of the design when it fails."""
+    try:
+        return design(W, Wu), ""
+    except ValueError as exc:
+        return None, str(exc)
+
+
+def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=lambda s: None,
+           workers: int | None = None) -> WeightChoice:
+    """The rule: among the candidates of :func:`family` whose checks all pass, the one that gives
+    the largest predicted reduction (``auto_select: prediction``), or the first in the family's
+    order (``auto_select: peak``, the rule of issue 14's first version).
+
+    ``prediction``: every candidate is synthesised (on ``workers`` processes,
+    :func:`ambdesign.runtime.run_independent`), ordered by :func:`predicted_reduction_db` (largest
+    first; ties in the family's order) and checked in that order; the first that passes is the
+    largest-predicted passing one.  Why: the rejection is what the user gets, and the peak is not
+    it: the H-infinity design equalises |W (1 - G_ii)| to its cost gamma at the tones, so the
+    residual ratio is about gamma / peak, and gamma grows with the peak and with the effort weight
+    at the tones; a lower peak with a steeper, higher-cornered W_u can reject more than a higher
+    peak with a low corner, at the same robustness.
+
+    The checks, in order: the frozen-alpha loop stable on the model and on the model at speed,
+    then the small-gain index of the FRD-residual uncertainty set around the model and (where the
+    rig recorded one) around the model at speed, each below 1, or when the LQGi alone already
+    fails that test below the LQGi's own index ("no_worse_than_lqgi").  The set around the model at
+    speed takes the standstill sweep's residual as the bound of the at-speed model's error: the
+    rig sweeps only at standstill, and the model at speed comes from the same ARX + reduction of a
+    PRBS record of the same length, so that residual is the rig's measure of the method's error;
+    it is the only check that sees the spinning plant's split modes (the backward whirl of the
+    first bending mode) with an error bar.
 
     Parameters
     ----------
     spec : DOBCSpec
-        The recipe's ``invert.dobc`` (``auto_*`` keys give the family).
+        The recipe's ``invert.dobc`` (``auto_*`` keys give the family and the selection).
     plants : dict
         Rig-visible plants name -> (A, B, C, D): ``"model"`` (required) and ``"model_at_speed"``
         (optional).  Never the truth.
@@ -236,29 +288,55 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
         ``ValueError`` (no admissible gamma, unstable H2 estimator) refuses the candidate.
     alphas : list of arrays
         The frozen activations of the stage's gate (:func:`ambdesign.invert.dobc.frozen_alphas`).
+    workers : int or None
+        Processes for the syntheses (``prediction``; None: :func:`ambdesign.runtime.default_workers`).
 
     Returns
     -------
     WeightChoice
     """
+    from ..runtime import run_independent
+
     model = plants["model"]
     f1 = first_flexible_hz(list(plants.values()), dt)
     unc = uncertainty_set(model, frd[0], frd[1], dt)
-    loop = loop_on_grid(model, K, unc)  # the same for every candidate
+    sets = {"uncertainty": (model, loop_on_grid(model, K, unc))}  # the same for every candidate
+    if "model_at_speed" in plants:
+        ms = plants["model_at_speed"]
+        sets["uncertainty_at_speed"] = (ms, loop_on_grid(ms, K, unc))
     top_hz = db.first_flexible_hz(model[0], dt)  # the broadband shelf's top: the model's first flexible mode
-    lqgi_sg, _ = small_gain_index(model, K, None, alphas, unc, loop)
-    robust_rule = "small_gain" if lqgi_sg < 1 else "no_worse_than_lqgi"
-    sg_limit = 1.0 if lqgi_sg < 1 else lqgi_sg
-    out = WeightChoice("strongest_passing", f1, robust_rule, lqgi_sg, [])
-    for c in _family_below_nyquist(spec, f1, dt):
-        W, Wu, rule = candidate_weights(spec, c, dt, top_hz)
-        try:
-            dd = design(W, Wu)
-        except ValueError as exc:
-            out.trials.append(Trial(c, "synthesis", float("nan"), f"synthesis failed ({exc})"))
-            log(f"dobc weights: {c.label()} refused: synthesis failed ({exc})")
+    limits = {}
+    for name, (P, loop) in sets.items():
+        lqgi_sg, _ = small_gain_index(P, K, None, alphas, unc, loop)
+        limits[name] = (lqgi_sg, 1.0 if lqgi_sg < 1 else lqgi_sg)
+    lqgi_sg = limits["uncertainty"][0]
+    robust_rule = "small_gain" if all(v[0] < 1 for v in limits.values()) else "no_worse_than_lqgi"
+    select = spec.auto_select
+    out = WeightChoice("largest_predicted_passing" if select == "prediction" else "strongest_passing", f1, robust_rule,
+                       lqgi_sg, [])
+    out.lqgi_small_gain_at_speed = limits.get("uncertainty_at_speed", (float("nan"),))[0]
+    fam = _family_below_nyquist(spec, f1, dt)
+    weights_of = [candidate_weights(spec, c, dt, top_hz) for c in fam]
+    if select == "prediction":
+        built = run_independent([(_synthesise, (design, W, Wu)) for W, Wu, _ in weights_of], workers)
+        pred = [predicted_reduction_db(spec, dd, model, K, dt) if dd is not None else -np.inf for dd, _ in built]
+        for i, (dd, err) in enumerate(built):  # a failed synthesis is refused whatever its place
+            if dd is None:
+                out.trials.append(Trial(fam[i], "synthesis", float("nan"), f"synthesis failed ({err})"))
+                log(f"dobc weights: {fam[i].label()} refused: synthesis failed ({err})")
+        order = sorted((i for i in range(len(fam)) if built[i][0] is not None), key=lambda i: (-pred[i], i))
+    else:
+        built, pred, order = None, [float("nan")] * len(fam), list(range(len(fam)))
+    for i in order:
+        c, (W, Wu, rule) = fam[i], weights_of[i]
+        dd, err = built[i] if built is not None else _synthesise(design, W, Wu)
+        if dd is None:
+            out.trials.append(Trial(c, "synthesis", float("nan"), f"synthesis failed ({err})"))
+            log(f"dobc weights: {c.label()} refused: synthesis failed ({err})")
             continue
-        trial = Trial(c, "", float("nan"), "passed")
+        if built is None:
+            pred[i] = predicted_reduction_db(spec, dd, model, K, dt)
+        trial = Trial(c, "", float("nan"), "passed", predicted_db=float(pred[i]))
         for name in ("model", "model_at_speed"):
             if name not in plants:
                 continue
@@ -268,15 +346,20 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
                 trial.check, trial.value = name, rho
                 trial.reason = f"frozen-alpha loop unstable on the {name.replace('_', ' ')} (spectral radius {rho:.6f})"
                 break
-        if trial.passed:
-            sg, at = small_gain_index(model, K, dd, alphas, unc, loop)
-            trial.small_gain = sg
-            if sg >= sg_limit:
-                trial.check, trial.value = "uncertainty", sg
-                trial.reason = (f"small-gain index {sg:.3f} at {at:.0f} Hz >= {sg_limit:.3f} on the FRD-residual "
-                                "uncertainty set")
+        for name, (P, loop) in sets.items():
+            if not trial.passed:
+                break
+            sg, at = small_gain_index(P, K, dd, alphas, unc, loop)
+            trial.small_gain_by[name] = sg
+            if name == "uncertainty":
+                trial.small_gain = sg
+            if sg >= limits[name][1]:
+                trial.check, trial.value = name, sg
+                trial.reason = (f"small-gain index {sg:.3f} at {at:.0f} Hz >= {limits[name][1]:.3f} on the FRD-residual "
+                                "uncertainty set" + (" around the model at speed" if name == "uncertainty_at_speed" else ""))
         out.trials.append(trial)
-        log(f"dobc weights: {c.label()} " + ("chosen" if trial.passed else f"refused: {trial.reason}"))
+        log(f"dobc weights: {c.label()} (predicted {pred[i]:.1f} dB) "
+            + ("chosen" if trial.passed else f"refused: {trial.reason}"))
         if trial.passed:
             out.chosen, out.design, out.weights = c, dd, (W, Wu, rule)
             return out

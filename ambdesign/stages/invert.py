@@ -219,7 +219,8 @@ def _dobc_weights(ctx: StageContext, inp: Inputs, plants: dict, K, synth, alphas
         ctx.log(f"WARNING {choice.refusal}; the DOBC is not written")
         return None, None, None, {}, choice
     W, Wu, rule = choice.weights
-    ctx.log(f"dobc weights by rule: {choice.chosen.label()} (the strongest of {len(choice.trials)} tried)")
+    ctx.log(f"dobc weights by rule ({choice.rule}): {choice.chosen.label()}, predicted {choice.trials[-1].predicted_db:.1f} dB "
+            f"({len(choice.trials)} checked)")
     return W, Wu, rule, {spec.estimator: choice.design}, choice
 
 
