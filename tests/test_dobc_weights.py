@@ -56,7 +56,7 @@ def case(request):
     f = np.geomspace(10.0, 3000.0, 80)
     frd = (f, freqresp(truth, f, DT))
     spec = DOBCSpec(weights="auto", auto_peaks=[640.0, 160.0, 40.0, 10.0], auto_wu_orders=[1, 2],
-                    auto_fu_fractions=[0.25, 0.0625])
+                    auto_fu_fractions=[0.25, 0.0625], auto_select="peak")
     A, B, C, _ = model
     design = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
     return dict(model=model, at_speed=at_speed, K=K, L0=L0, frd=frd, spec=spec, design=design,
@@ -72,7 +72,16 @@ def _brute(c, case, unc, f1):
     rho = {name: max(np.abs(db.closed_loop_poles(P, case["K"], dd, a)).max() for a in case["alphas"])
            for name, P in (("model", case["model"]), ("model_at_speed", case["at_speed"]))}
     sg, _ = wt.small_gain_index(case["model"], case["K"], dd, case["alphas"], unc)
-    return rho["model"] < 1 and rho["model_at_speed"] < 1 and sg < 1, rho, sg
+    sgs, _ = wt.small_gain_index(case["at_speed"], case["K"], dd, case["alphas"], unc)  # the set around the model at speed
+    # eq. 4.17's prediction independently of its code path: the loop d -> y solved point by point from
+    # the blocks' frequency responses (on the model R_u + R_y P = 0, so this is 4.17), LQGi alone vs alpha = 1
+    f = np.asarray(case["spec"].tones_hz, float)
+    P, Kf = freqresp(case["model"], f, DT), freqresp(case["K"], f, DT)
+    H = freqresp(dd.estimator(), f, DT)
+    G0, G = (db.loop_map(P, Kf, H[:, :, :4], H[:, :, 4:], a) for a in (np.zeros(4), np.ones(4)))
+    pred = float(min(20 * np.log10(np.linalg.norm(G0[k][:, i]) / np.linalg.norm(G[k][:, i]))
+                     for k in range(len(f)) for i in range(4)))
+    return rho["model"] < 1 and rho["model_at_speed"] < 1 and sg < 1 and sgs < 1, rho, (sg, sgs), pred
 
 
 def test_rule_is_the_strongest_passing_candidate(case):
@@ -88,7 +97,7 @@ def test_rule_is_the_strongest_passing_candidate(case):
     assert choice.chosen is not None
     k = fam.index(choice.chosen)
     assert k >= 1, "the test needs a refused stronger candidate"
-    ok, rho, sg = _brute(choice.chosen, case, unc, f1)
+    ok, rho, sg, _ = _brute(choice.chosen, case, unc, f1)
     assert ok, (rho, sg)
     for c in fam[:k]:
         assert not _brute(c, case, unc, f1)[0], c
@@ -96,6 +105,29 @@ def test_rule_is_the_strongest_passing_candidate(case):
     m = choice.metrics()
     assert m["dobc_weights_rule"] == "strongest_passing" and m["dobc_weights_peak"] == choice.chosen.peak
     assert m["dobc_weights_refused"].count("; ") == k - 1 and m["dobc_weights_refused"] != "none"
+
+
+def test_rule_by_prediction_is_the_largest_predicted_passing_candidate(case):
+    """``auto_select: prediction``: the choice passes every check and no passing candidate of the
+    family predicts more (brute force over the whole family: eigenvalues, both small-gain sets and
+    eq. 4.17 recomputed); the candidates checked before it each predict at least as much and fail."""
+    spec = case["spec"].model_copy(update={"auto_select": "prediction"})
+    plants = {"model": case["model"], "model_at_speed": case["at_speed"]}
+    choice = wt.choose(spec, plants, case["K"], case["frd"], DT, case["design"], case["alphas"], workers=1)
+    f1 = wt.first_flexible_hz(list(plants.values()), DT)
+    unc = wt.uncertainty_set(case["model"], *case["frd"], DT)
+    brute = {c: _brute(c, case, unc, f1) for c in wt.family(spec, f1)}
+    passing = {c: b[3] for c, b in brute.items() if b[0]}
+    assert choice.chosen is not None and brute[choice.chosen][0]
+    best = max(passing.values())
+    assert brute[choice.chosen][3] == pytest.approx(best, abs=1e-6)
+    assert choice.trials[-1].predicted_db == pytest.approx(best, abs=1e-6)
+    if len(choice.trials) == 1:  # the best-predicted candidate of the whole family passes
+        assert best == pytest.approx(max(b[3] for b in brute.values()), abs=1e-6)
+    for t in choice.trials[:-1]:
+        assert not t.passed and t.predicted_db >= best - 1e-6 and not brute[t.candidate][0]
+    m = choice.metrics()
+    assert m["dobc_weights_rule"] == "largest_predicted_passing" and m["dobc_weights_predicted_db"] == pytest.approx(best)
 
 
 def test_no_setting_passes_is_reported():
@@ -133,7 +165,8 @@ def test_failed_synthesis_refuses_the_candidate():
             raise ValueError("DOBC synthesis: no admissible gamma below 1e+06")
         return good(W, Wu)
 
-    ch = wt.choose(spec, {"model": model}, K, (f, freqresp(model, f, DT)), DT, design, db.frozen_alphas(spec.alpha_grid))
+    ch = wt.choose(spec, {"model": model}, K, (f, freqresp(model, f, DT)), DT, design, db.frozen_alphas(spec.alpha_grid),
+                   workers=1)  # in this process: the failing first call is counted here
     assert ch.trials[0].check == "synthesis" and "no admissible gamma" in ch.trials[0].reason
     assert (ch.chosen.peak, ch.chosen.order) == (10.0, 2) and ch.chosen.fu_hz == pytest.approx(0.25 * ch.flexible_hz)
 
@@ -141,8 +174,8 @@ def test_failed_synthesis_refuses_the_candidate():
 def test_family_order_strongest_first():
     spec = DOBCSpec(weights="auto")
     fam = wt.family(spec, 1000.0)
-    assert fam[0] == wt.Candidate(160.0, 1, 250.0, 0.25) and fam[-1] == wt.Candidate(5.0, 2, 62.5, 0.0625)
-    assert len(fam) == 6 * 2 * 3
+    assert fam[0] == wt.Candidate(160.0, 2, 250.0, 0.25) and fam[-1] == wt.Candidate(5.0, 4, 62.5, 0.0625)
+    assert len(fam) == 6 * 3 * 3
     bb = wt.family(DOBCSpec(weights="auto", weighting="broadband"), 1000.0)
     assert [(c.peak, c.order) for c in bb[:3]] == [(160.0, 2), (160.0, 4), (160.0, 6)]
 
@@ -274,3 +307,24 @@ def test_stage_withholds_the_dobc_when_its_synthesis_fails(tmp_path, small_chain
     why = np.asarray(art.data["dobc_unavailable_reason"]).tobytes()
     assert b"synthesis failed" in why and b"no admissible gamma" in why
     assert not InvertArtefact.read(out / "invert.h5").gates["dobc_synthesis"].passed
+
+
+@pytest.mark.parametrize("peak,order,fu", [(40.0, 2, 150.0), (40.0, 4, 224.0), (160.0, 2, 56.0)])
+def test_tone_error_is_bounded_by_the_cost_over_the_peak(peak, order, fu):
+    """What limits the tone reduction (the rule's premise): the H-infinity cost gamma bounds every
+    entry of [W (1 - G); W_u G], so at a tone |1 - G_ii| <= gamma / |W| (the reduction is at least
+    20 log10(|W| / gamma), to the reduction tolerance), and the design equalises it there (within
+    15 % of the bound); checked on the estimation map's frequency response at the tones."""
+    model = _plant()
+    K, L0 = _lqg(*model[:3])
+    A, B, C, _ = model
+    tones = [20.0, 40.0, 80.0]
+    W, Wu = db.weights(tones, peak, 0.05, 0.5, fu, 1000.0, DT, order=order)
+    dd = db.design_q0(A, B, C, L0, DT, W, Wu, 0.1, 1e-3, "hinf")
+    f = np.asarray(tones)
+    G = db.estimation_maps(dd, A, B, C, f, DT)
+    e = np.abs(1 - np.einsum("fii->fi", G))
+    w, wu = np.abs(freqresp(W, f, DT)[:, 0, 0]), np.abs(freqresp(Wu, f, DT)[:, 0, 0])
+    assert np.all(w[:, None] * e <= dd.gamma * 1.01)
+    assert np.all(wu[:, None] * np.abs(np.einsum("fii->fi", G)) <= dd.gamma * 1.01)
+    assert np.all(w[:, None] * e >= 0.85 * dd.gamma)
