@@ -17,9 +17,9 @@ The family (:func:`family`) is ordered from strongest to weakest peak, from the 
 order from the lowest, its corner from the highest to the lowest fraction of the first flexible
 mode; broadband: the shelf w(z) of the lowest order first).  Each refused candidate is recorded
 with the check that refused it and its number.  Why the prediction and not the peak decides:
-the H-infinity design equalises |W (1 - G_ii)| to its cost gamma at the tones, so the residual
-ratio there is about gamma / peak, and gamma grows with the peak and with the effort weight W_u
-at the tones (on the bench variant: peak 80 with a second-order W_u from 56 Hz has gamma 8.65 and
+the H-infinity cost gamma bounds |W (1 - G_ii)| at the tones, so the residual ratio there is at
+most gamma / peak (and on the bench and its variant within 4 % of it: the design sits on the
+bound), and gamma grows with the peak and with the effort weight W_u (on the bench variant: peak 80 with a second-order W_u from 56 Hz has gamma 8.65 and
 predicts 19.5 dB; peak 40 with a fourth-order W_u from 224 Hz has gamma 3.99 and predicts 20.3 dB,
 both passing every check).
 
@@ -257,9 +257,9 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
     :func:`ambdesign.runtime.run_independent`), ordered by :func:`predicted_reduction_db` (largest
     first; ties in the family's order) and checked in that order; the first that passes is the
     largest-predicted passing one.  Why: the rejection is what the user gets, and the peak is not
-    it: the H-infinity design equalises |W (1 - G_ii)| to its cost gamma at the tones, so the
-    residual ratio is about gamma / peak, and gamma grows with the peak and with the effort weight
-    at the tones; a lower peak with a steeper, higher-cornered W_u can reject more than a higher
+    it: the H-infinity cost gamma bounds |W (1 - G_ii)| at the tones, so the residual ratio is at
+    most gamma / peak (on the bench within 4 % of it), and gamma grows with the peak and with the
+    effort weight; a lower peak with a steeper, higher-cornered W_u can reject more than a higher
     peak with a low corner, at the same robustness.
 
     The checks, in order: the frozen-alpha loop stable on the model and on the model at speed,
