@@ -56,7 +56,8 @@ def closed_loop_radius(P, K: ct.StateSpace) -> float:
 
 
 def gamma_iteration(attempt: Callable[[float], T | None], rtol: float, *, start: float = 1.0,
-                    cap: float = 1e6, what: str = "H-infinity synthesis") -> tuple[T, float, float]:
+                    cap: float = 1e6, what: str = "H-infinity synthesis",
+                    infeasible_below: float = 0.0) -> tuple[T, float, float]:
     """Smallest admissible gamma of a synthesis, by doubling from ``start`` until ``attempt``
     succeeds, then bisection to the relative width ``rtol``.
 
@@ -69,23 +70,34 @@ def gamma_iteration(attempt: Callable[[float], T | None], rtol: float, *, start:
         Relative width of the final bracket, (hi - lo) <= rtol * hi.
     start, cap : float
         First gamma tried; the doubling gives up above ``cap`` (ValueError).
+    infeasible_below : float
+        A certified lower bound of the optimal gamma (e.g. the Nevanlinna-Pick bound of the
+        right inverse, :func:`ambdesign.invert.matching.pick_bound`): every gamma below it is
+        infeasible in exact arithmetic, so ``attempt`` is not called there and the answer is
+        None.  The doubling and the bisection visit the same gammas as without it, so when
+        ``attempt`` would indeed have failed there the result is bit for bit the same, with
+        fewer syntheses (about half of the bisection's steps when the optimum sits on the
+        bound).  0 (the default): every gamma is attempted.
 
     Returns
     -------
     (result, gamma_feasible, gamma_infeasible)
         The controller at the smallest gamma found feasible and the largest gamma proved
-        infeasible (0 when the first attempt succeeded).
+        infeasible, by ``attempt`` or by ``infeasible_below`` (0 when the first attempt succeeded).
     """
+    def tried(g):
+        return None if g < infeasible_below else attempt(g)
+
     lo, hi = 0.0, float(start)
-    best = attempt(hi)
+    best = tried(hi)
     while best is None:
         lo, hi = hi, 2 * hi
         if hi > cap:
             raise ValueError(f"{what}: no admissible gamma below {cap:g}")
-        best = attempt(hi)
+        best = tried(hi)
     while hi - lo > rtol * hi:
         mid = 0.5 * (lo + hi)
-        r = attempt(mid)
+        r = tried(mid)
         if r is None:
             lo = mid
         else:

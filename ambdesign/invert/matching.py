@@ -28,13 +28,19 @@ from ..lti import freqresp_schur
 from ..numerics import SYNTHESIS_MARGIN, gamma_iteration, is_schur
 
 
+#: The gamma bisection takes gammas below (1 - this) times the Nevanlinna-Pick bound as
+#: infeasible without a synthesis (the bound is a generalised eigenvalue, exact to far better than
+#: this; the margin keeps a rounding of the bound from ever skipping a feasible gamma).
+PICK_SKIP_RTOL = 1e-6
+
+
 @dataclass
 class InverseResult:
     F: ct.StateSpace
     d: int
     achieved_norm: float  # ||E||_inf of the synthesised (unreduced) filter, exact
     gamma_feasible: float
-    gamma_infeasible: float  # largest gamma the synthesis proved infeasible (regularised problem)
+    gamma_infeasible: float  # largest gamma proved infeasible (regularised problem; by the synthesis or the bound)
     pick_bound: float  # certified lower bound on the optimum
     floor: float  # max |z_i|^-d over the zeros outside the unit circle
     seconds: float
@@ -207,12 +213,15 @@ def right_inverse(A, B, C, D, dt: float, d: int, *, eps: float = 1e-6, rtol: flo
     A, B, C, D = (np.asarray(x, float) for x in (A, B, C, D))
     p = C.shape[0]
     P = _generalised_plant(A, B, C, D, d, eps, ref)
-    K, hi, lo = gamma_iteration(lambda g: _synthesise(P, p, g), rtol, what="H-infinity right inverse")
+    bound, floor = pick_bound(A, B, C, D, d, ref)
+    # the closed loop [E; eps F] of any stable F has norm >= ||E|| >= the bound: no gamma below it is
+    # feasible, and the bisection skips the syntheses there (PICK_SKIP_RTOL: the bound's own rounding)
+    K, hi, lo = gamma_iteration(lambda g: _synthesise(P, p, g), rtol, what="H-infinity right inverse",
+                                infeasible_below=bound * (1.0 - PICK_SKIP_RTOL))
     Ak, Bk, Ck, Dk = K
     F = ct.ss(Ak, Bk, Ck, Dk, dt)
     G = ct.ss(A, B, C, D, dt)
     achieved = hinf_norm(error_system(G, F, d, ref))
-    bound, floor = pick_bound(A, B, C, D, d, ref)
     res = InverseResult(F=F, d=d, achieved_norm=achieved, gamma_feasible=hi, gamma_infeasible=lo,
                         pick_bound=bound, floor=floor, seconds=time.perf_counter() - t0)
     if reduce_tol is not None:
