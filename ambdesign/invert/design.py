@@ -35,11 +35,14 @@ UNIT_CIRCLE_TOL = 1e-6
 NULL_SPACE_RTOL = 1e-6
 #: The unit-circle floor counts as 1 (no H-infinity optimum with M = 1) above 1 - this.
 FLOOR_ONE_TOL = 1e-9
-#: Columns of the stored table (``invert.h5:/data/table``), in order.
+#: Columns of the stored table (``invert.h5:/data/table``), in order: results only.
 TABLE_COLUMNS = ["config", "d", "pick_bound", "single_zero_floor", "unit_circle_floor", "hinf_norm",
                  "hinf_gamma_infeasible", "hinf_gap_percent", "hinf_order", "hinf_order_reduced", "hinf_norm_reduced",
-                 "hinf_dense_max", "hinf_h2", "hinf_seconds", "hinf_filter_gain", "h2_norm", "h2_hinf", "h2_order",
-                 "h2_seconds"]
+                 "hinf_dense_max", "hinf_h2", "hinf_filter_gain", "h2_norm", "h2_hinf", "h2_order"]
+#: The wall-clock seconds of each row's syntheses: measurements of the machine, not results, so
+#: not in the table (whose digest is content: a re-run with the same results must keep it) but
+#: stored as the timing metrics ``fr_table_<name>`` (``*_seconds``, left out of the content digest).
+TIMING_COLUMNS = ["hinf_seconds", "h2_seconds"]
 
 
 def unit_circle_zeros(G: ct.StateSpace, tol: float = UNIT_CIRCLE_TOL) -> np.ndarray:
@@ -168,6 +171,11 @@ class InversionDesign:
         t = np.array([[float(r.get(c, np.nan)) for c in TABLE_COLUMNS] for r in self.rows.values()])
         return np.where(np.isfinite(t), t, np.nan)
 
+    def timings(self) -> dict[str, np.ndarray]:
+        """Metric name -> (rows,) wall-clock seconds per table row (:data:`TIMING_COLUMNS`; 0 where
+        that synthesis did not run)."""
+        return {f"fr_table_{c}": np.array([float(r.get(c, 0.0)) for r in self.rows.values()]) for c in TIMING_COLUMNS}
+
     def notes(self) -> list[str]:
         return [f"config {r['config']} d {r['d']}: {r.get('hinf_note', '')} {r.get('h2_note', '')}".strip()
                 for r in self.rows.values()]
@@ -228,8 +236,71 @@ def _h2(G, Gs, d, opt: InversionOptions, row: dict):
         return None
 
 
-def design_inversions(plants: dict, delays, opt: InversionOptions, log=None) -> InversionDesign:
+def _hinf_task(cfg: int, plant: tuple, d: int, opt: InversionOptions, row: dict) -> tuple[dict, object]:
+    """One H-infinity synthesis (:func:`_hinf`) as an independent task: (its row, the filter or None)."""
+    A, B, C, D, dt = plant
+    ref, eps, _ = reference_model(opt, cfg, d, dt)
+    row = dict(row)
+    return row, _hinf((A, B, C, D), ct.ss(A, B, C, D, dt), d, ref, eps, opt, row)
+
+
+def _h2_task(cfg: int, plant: tuple, d: int, opt: InversionOptions, row: dict) -> tuple[dict, object]:
+    """One H2 solution (:func:`_h2`) as an independent task: (its row, the filter or None)."""
+    A, B, C, D, dt = plant
+    row = dict(row)
+    return row, _h2((A, B, C, D), ct.ss(A, B, C, D, dt), d, opt, row)
+
+
+def synthesis_cost(meth: str, order: int, hinf_possible: bool = True) -> float:
+    """A relative CPU estimate of one synthesis, to share them out (largest first): the
+    H-infinity bisection's SB10DD calls and the AB13DD / dense-grid rechecks scale like the cube of
+    the generalised plant's ``order`` (n + p d for M = 1; measured on the default recipe: d = 20
+    costs 3.1 times d = 10, against 4.4 for the cube), the H2 Riccati solution is a few percent of
+    that, and an H-infinity problem refused before its synthesis (zeros on the unit circle) costs
+    nothing."""
+    scale = float(order) ** 3
+    return scale * (1.0 if hinf_possible else 0.001) if meth == "hinf" else 0.05 * scale
+
+
+def share_out(costs: list[float], bins: int) -> list[list[int]]:
+    """The longest-processing-time rule: indices of ``costs``, largest first, each to the bin with
+    the least cost so far; ``bins`` non-empty lists (fewer when there are fewer items)."""
+    load, out = [0.0] * bins, [[] for _ in range(bins)]
+    for i in sorted(range(len(costs)), key=lambda i: (-costs[i], i)):
+        b = min(range(bins), key=lambda b: (load[b], b))
+        load[b] += costs[i]
+        out[b].append(i)
+    return [b for b in out if b]
+
+
+def _run_batch(tasks: list) -> list:
+    """The results of ``tasks`` ((function, args) pairs) one after the other: one worker's share."""
+    return [fn(*args) for fn, args in tasks]
+
+
+def run_syntheses(tasks: list, costs: list[float], workers: int | None = None) -> list:
+    """The results of the independent ``tasks`` in order, shared out by :func:`share_out` over
+    ``workers`` forked processes (:func:`ambdesign.runtime.run_independent`; default
+    :func:`ambdesign.runtime.default_workers`), one batch per worker: the Dask scheduler orders
+    independent tasks by their random key names, so a batch per worker is what keeps the largest
+    first.  Each task computes what it computes alone: the results do not depend on ``workers``."""
+    from ..runtime import default_workers, run_independent
+
+    bins = share_out(costs, max(1, default_workers() if workers is None else workers))
+    done = run_independent([(_run_batch, ([tasks[i] for i in b],)) for b in bins], len(bins))
+    out = [None] * len(tasks)
+    for b, res in zip(bins, done):
+        for i, r in zip(b, res):
+            out[i] = r
+    return out
+
+
+def design_inversions(plants: dict, delays, opt: InversionOptions, log=None, workers: int | None = None) -> InversionDesign:
     """F_R = argmin ||M z^-d I - G F|| (eq. 5.37) for every configuration and delay.
+
+    The H-infinity and H2 syntheses of the (configuration, d) pairs are independent: they run on
+    ``workers`` processes (:func:`run_syntheses`), with the same filters and table as one after
+    the other; the log follows the configurations and delays in order.
 
     Parameters
     ----------
@@ -242,6 +313,8 @@ def design_inversions(plants: dict, delays, opt: InversionOptions, log=None) -> 
         Reference model, regularisations, bisection and reduction tolerances, recheck grid.
     log : callable, optional
         Called with one progress line per (configuration, d).
+    workers : int, optional
+        Worker processes (:func:`ambdesign.runtime.default_workers` when None; 1: this process).
 
     Returns
     -------
@@ -249,8 +322,9 @@ def design_inversions(plants: dict, delays, opt: InversionOptions, log=None) -> 
         The table rows and the stable filters.
     """
     out = InversionDesign()
+    tasks, costs, keys = [], [], []
     for cfg, (A, B, C, D, dt) in plants.items():
-        G, Gs = (A, B, C, D), ct.ss(A, B, C, D, dt)
+        Gs = ct.ss(A, B, C, D, dt)
         on_circle = out.circle_zero[cfg] = unit_circle_zeros(Gs).size > 0
         for d in delays:
             ref, eps, not_causal = reference_model(opt, cfg, d, dt)
@@ -260,13 +334,19 @@ def design_inversions(plants: dict, delays, opt: InversionOptions, log=None) -> 
                 out.rows[(cfg, d)] = dict(config=cfg, d=d, unit_circle_floor=circle, pick_bound=np.nan,
                                           single_zero_floor=np.nan, hinf_norm=np.inf, h2_norm=np.inf, hinf_note=not_causal)
                 continue
-            bound, floor = pick_bound(*G, d, ref)
-            row = dict(config=cfg, d=d, unit_circle_floor=circle, pick_bound=max(bound, circle),
-                       single_zero_floor=max(floor, circle))
-            for meth, F in (("hinf", _hinf(G, Gs, d, ref, eps, opt, row)), ("h2", _h2(G, Gs, d, opt, row))):
-                if F is not None:
-                    out.filters[(cfg, meth, d)] = F
-            out.rows[(cfg, d)] = row
-            if log:
-                log(out.log_line(cfg, d))
+            bound, floor = pick_bound(A, B, C, D, d, ref)
+            row = out.rows[(cfg, d)] = dict(config=cfg, d=d, unit_circle_floor=circle, pick_bound=max(bound, circle),
+                                            single_zero_floor=max(floor, circle))
+            order = A.shape[0] + C.shape[0] * (d if ref is None else ref.nstates)
+            for meth, task in (("hinf", _hinf_task), ("h2", _h2_task)):
+                tasks.append((task, (cfg, (A, B, C, D, dt), d, opt, row)))
+                costs.append(synthesis_cost(meth, order, circle < 1.0 - FLOOR_ONE_TOL))
+                keys.append((cfg, meth, d))
+    for (cfg, meth, d), (row, F) in zip(keys, run_syntheses(tasks, costs, workers)):
+        out.rows[(cfg, d)].update(row)
+        if F is not None:
+            out.filters[(cfg, meth, d)] = F
+    for cfg, d in dict.fromkeys((cfg, d) for cfg, _, d in keys):  # in order; a non-causal M z^-d was not solved
+        if log:
+            log(out.log_line(cfg, d))
     return out

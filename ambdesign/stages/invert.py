@@ -35,6 +35,7 @@ from ..invert.design import TABLE_COLUMNS, InversionOptions, design_inversions
 from ..invert.frequency import config_errors
 from ..gates import GateBook
 from ..numerics import spectral_radius
+from ..runtime import run_independent
 from .context import StageContext
 
 
@@ -134,22 +135,16 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
     reason, as for a failed safety gate (the stage exits 0 with the inversion filters written; the
     dobc scenarios of verify then fail, exit 1)."""
     spec = ctx.recipe.invert.dobc
-    m = inp.ident.model
-    A, B, C, dt = m.A, m.B, m.C, m.dt
-    K = inp.stab.lqgi.to_control()
+    A, K = inp.ident.model.A, inp.stab.lqgi.to_control()
     alphas = db.frozen_alphas(spec.alpha_grid)
     plants = _dobc_plants(inp)
-    residuals = [R.to_control() for R in inp.det.residual.values()]
-    synth = {"q0": lambda W, Wu: db.design_q0(A, B, C, inp.stab.lqgi_gains["L0"], dt, W, Wu, spec.rho,
-                                              spec.reduce_tolerance, spec.norm),
-             "bank": lambda W, Wu: db.design_bank(A, B, C, dt, residuals, W, Wu, spec.rho, spec.reduce_tolerance, spec.norm)}
+    synth, assess = _estimator_makers(inp, spec, plants, K)
     t0 = time.perf_counter()
     W, Wu, rule, pre, choice = _dobc_weights(ctx, inp, plants, K, synth[spec.estimator], alphas)
     if W is None:
         return DOBCResult({}, {}, {}, len(alphas), A.shape[0], time.perf_counter() - t0, choice=choice,
                           refused=choice.refusal)
-    designs, refused = _synthesise(ctx, synth, W, Wu, pre)
-    assessed = {k: db.assess(dd, A, B, C, dt, spec.tones_hz, spec.band_hz, plants, K) for k, dd in designs.items()}
+    designs, assessed, refused = _synthesise(ctx, synth, W, Wu, pre, assess)
     for k, a in assessed.items():
         ctx.log(f"dobc {k}: {spec.norm} cost {designs[k].gamma:.3f}, |1 - G_ii| at {spec.tones_hz} Hz "
                 f"{a.error_db_target_at_tones:.1f} dB (worst), nuisance {a.error_db_nuisance:.1f} dB in band; alpha = 1 loop rho "
@@ -169,6 +164,18 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
     return res
 
 
+def _estimator_makers(inp: Inputs, spec, plants: dict, K):
+    """(estimator -> (W, W_u) -> DOBC design, design -> its assessment), closures over plain values
+    (not ``inp``, not the recipe view: they are pickled to the worker processes)."""
+    m = inp.ident.model
+    A, B, C, dt, L0 = m.A, m.B, m.C, m.dt, inp.stab.lqgi_gains["L0"]
+    residuals = [R.to_control() for R in inp.det.residual.values()]
+    rho, red, norm, tones, band = spec.rho, spec.reduce_tolerance, spec.norm, list(spec.tones_hz), tuple(spec.band_hz)
+    synth = {"q0": lambda W, Wu: db.design_q0(A, B, C, L0, dt, W, Wu, rho, red, norm),
+             "bank": lambda W, Wu: db.design_bank(A, B, C, dt, residuals, W, Wu, rho, red, norm)}
+    return synth, lambda dd: db.assess(dd, A, B, C, dt, tones, band, plants, K)
+
+
 def _safe(ctx: StageContext, res: DOBCResult, spec) -> bool:
     """The safety gate's verdict, logged: an unsafe DOBC is not written (it is an add-on: the
     inversion filters still are)."""
@@ -181,21 +188,35 @@ def _safe(ctx: StageContext, res: DOBCResult, spec) -> bool:
     return True
 
 
-def _synthesise(ctx: StageContext, synth: dict, W, Wu, pre: dict) -> tuple[dict, str]:
-    """Both estimators (q0 and the bank's) with the weights; a failed synthesis (no admissible
-    gamma, an unstable H2 estimator) leaves that estimator out, and for the recipe's estimator
-    gives the reason the DOBC is withheld."""
+def _synthesise(ctx: StageContext, synth: dict, W, Wu, pre: dict, assess) -> tuple[dict, dict, str]:
+    """Both estimators (q0 and the bank's) with the weights, each designed and assessed as an
+    independent task on the worker processes (:func:`ambdesign.runtime.run_independent`; the same
+    designs as one after the other); a failed synthesis (no admissible gamma, an unstable H2
+    estimator) leaves that estimator out, and for the recipe's estimator gives the reason the
+    DOBC is withheld."""
     spec = ctx.recipe.invert.dobc
-    designs, refused = {}, ""
-    for k in ("q0", "bank"):
-        try:
-            designs[k] = pre[k] if k in pre else synth[k](W, Wu)
-        except ValueError as exc:
-            if k == spec.estimator:
-                refused = (f"invert.dobc: the {k} estimator synthesis failed ({exc}); change invert.dobc's weights "
-                           "(peak, fu_hz, wu) or norm, or the estimator")
-            ctx.log(f"WARNING invert.dobc: {k} estimator synthesis failed ({exc})")
-    return designs, refused
+    keys = ("q0", "bank")
+    done = run_independent([(_estimator, ((lambda W, Wu, d=pre[k]: d) if k in pre else synth[k], W, Wu, assess))
+                            for k in keys])
+    designs, assessed, refused = {}, {}, ""
+    for k, (dd, a, err) in zip(keys, done):
+        if dd is not None:
+            designs[k], assessed[k] = dd, a
+            continue
+        if k == spec.estimator:
+            refused = (f"invert.dobc: the {k} estimator synthesis failed ({err}); change invert.dobc's weights "
+                       "(peak, fu_hz, wu) or norm, or the estimator")
+        ctx.log(f"WARNING invert.dobc: {k} estimator synthesis failed ({err})")
+    return designs, assessed, refused
+
+
+def _estimator(synth, W, Wu, assess) -> tuple:
+    """One estimator as a task: (design, its assessment, "") or (None, None, why its synthesis failed)."""
+    try:
+        dd = synth(W, Wu)
+    except ValueError as exc:
+        return None, None, str(exc)
+    return dd, assess(dd), ""
 
 
 def _dobc_weights(ctx: StageContext, inp: Inputs, plants: dict, K, synth, alphas):
@@ -356,7 +377,7 @@ def _write(ctx: StageContext, design, chosen: dict, dobc: DOBCResult, seconds: f
     afc_in = [f"afc{i}" for i in range(1, 5)]
     metrics = _metrics(spec, design)
     dm, dsys, dfields = _dobc_payload(spec.dobc, dobc)
-    metrics.update(dm, design_seconds=seconds)
+    metrics.update(dm, design_seconds=seconds, **design.timings())
     art = InvertArtefact(
         metrics=metrics, gates=gates, configuration=cfg, method=meth,
         problem=f"F_R = argmin ||M z^-d I - G F|| (eq. 5.37), M = {spec.reference}",
