@@ -31,7 +31,7 @@ from ..artefacts import (DetectArtefact, IdentifyArtefact, InvertArtefact, Plant
 from ..figures import invert as fig
 from ..invert import dobc as db
 from ..invert import weights as wt
-from ..invert.design import TABLE_COLUMNS, InversionOptions, design_inversions
+from ..invert.design import TABLE_COLUMNS, InversionOptions, design_inversions, run_syntheses
 from ..invert.frequency import config_errors
 from ..gates import GateBook
 from ..numerics import spectral_radius
@@ -153,7 +153,7 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
         ctx.log(f"WARNING {refused}; the DOBC is not written (verify's dobc scenarios will refuse to run)")
         return DOBCResult(designs, assessed, {}, len(alphas), A.shape[0], time.perf_counter() - t0, rule, choice=choice,
                           refused=refused)
-    res = DOBCResult(designs, assessed, db.worst_frozen_radius(plants, K, designs[spec.estimator], alphas), len(alphas),
+    res = DOBCResult(designs, assessed, _worst_radius(plants, K, designs[spec.estimator], alphas), len(alphas),
                      A.shape[0], 0.0, rule, choice=choice)
     res.seconds = time.perf_counter() - t0
     if not _safe(ctx, res, spec):
@@ -174,6 +174,14 @@ def _estimator_makers(inp: Inputs, spec, plants: dict, K):
     synth = {"q0": lambda W, Wu: db.design_q0(A, B, C, L0, dt, W, Wu, rho, red, norm),
              "bank": lambda W, Wu: db.design_bank(A, B, C, dt, residuals, W, Wu, rho, red, norm)}
     return synth, lambda dd: db.assess(dd, A, B, C, dt, tones, band, plants, K)
+
+
+def _worst_radius(plants: dict, K, dobc, alphas) -> dict:
+    """:func:`ambdesign.invert.dobc.worst_frozen_radius` plant by plant, as independent tasks on
+    the worker processes, the largest plants first (the same numbers as all at once)."""
+    tasks = [(db.worst_frozen_radius, ({k: P}, K, dobc, alphas)) for k, P in plants.items()]
+    done = run_syntheses(tasks, [float(P[0].shape[0]) ** 3 for P in plants.values()])
+    return {k: v for d in done for k, v in d.items()}
 
 
 def _safe(ctx: StageContext, res: DOBCResult, spec) -> bool:
