@@ -14,6 +14,12 @@ its filters are designed and written.
 
 Design sees the identified model only (G_ur1/G_ur2 are built from it).  Written: the F_R of the
 recipe's configuration and method for every delay (the AFC stage chooses among them).
+
+The independent syntheses (every configuration and delay, H-infinity and H2; the two DOBC
+estimators; the safety gate's radii per plant) run on the forked worker processes
+(``AMB_WORKERS``, :func:`ambdesign.runtime.run_independent`) with the same results as one after
+the other; their wall-clock seconds are timing metrics (``*_seconds``), outside the content
+digest, so a re-run with the same results leaves afc and verify up to date.
 """
 
 from __future__ import annotations
