@@ -154,8 +154,9 @@ class InversionDesign:
     Attributes
     ----------
     rows : dict
-        (config, d) -> table row (keys of :data:`TABLE_COLUMNS`, plus ``hinf_note`` / ``h2_note``
-        and ``h2_objective``, ``h2_filter_stable``); norms are inf where no solution exists.
+        (config, d) -> table row (keys of :data:`TABLE_COLUMNS` and :data:`TIMING_COLUMNS`, plus
+        ``hinf_note`` / ``h2_note`` and ``h2_objective``, ``h2_filter_stable``); norms are inf where no
+        solution exists.
     filters : dict
         (config, "hinf" | "h2", d) -> stable F_R (the reduced H-infinity filter; the H2 filter).
     circle_zero : dict
@@ -295,7 +296,8 @@ def run_syntheses(tasks: list, costs: list[float], workers: int | None = None) -
     return out
 
 
-def design_inversions(plants: dict, delays, opt: InversionOptions, log=None, workers: int | None = None) -> InversionDesign:
+def design_inversions(plants: dict, delays, opt: InversionOptions, log=None,
+                      workers: int | None = None) -> InversionDesign:
     """F_R = argmin ||M z^-d I - G F|| (eq. 5.37) for every configuration and delay.
 
     The H-infinity and H2 syntheses of the (configuration, d) pairs are independent: they run on
