@@ -77,6 +77,9 @@ def test_configuration_recipe_errors(tmp_path, data, key):
     assert r.exit_code == 2 and key in r.output and "bad.yaml" in r.output
 
 
+# invert, afc and verify on the small chain (17 s CPU): `make test-slow` and CI; CI's config-2 chain
+# (recipes/ambs_config2.yaml) also gates its spin hold reduction (40 dB) and checks its afc metrics in the table
+@pytest.mark.slow
 def test_configuration_2_end_to_end(tmp_path, small_chain):
     sc = [{"kind": "spin", "name": "c2", "profile": "constant", "speed_hz": 200.0, "hold_s": 0.8, "afc_on_s": 0.1,
            "runs": ["iafc"], "hold_reduction_min_db": 30.0, "ramp_reduction_min_db": None, "decay_check": False}]

@@ -4,6 +4,8 @@ measured position, and at constant 500 Hz the synchronous y falls."""
 import json
 import shutil
 
+import pytest
+
 from ambdesign.cli import app
 from conftest import SMALL, write_recipe
 from typer.testing import CliRunner
@@ -11,6 +13,7 @@ from typer.testing import CliRunner
 runner = CliRunner()
 
 
+@pytest.mark.slow  # invert, afc and verify on the small chain (16 s CPU): `make test-slow` and CI
 def test_imbalance_compensation(tmp_path, small_chain):
     sc = [{"kind": "spin", "name": "y500", "profile": "constant", "speed_hz": 500.0, "hold_s": 0.8, "afc_on_s": 0.1,
            "runs": ["iafc"], "hold_reduction_min_db": 20.0, "ramp_reduction_min_db": None, "decay_check": False}]
