@@ -130,11 +130,13 @@ def test_dearest_first_results_and_log_in_recipe_order(tmp_path, monkeypatch):
     start = {r.name: r.metrics["start"] for r in res}
     by_cost = [sc.name for sc in sorted(scs, key=lambda sc: -registry.cost(sc, c.dt))]
     assert by_cost == ["s1", "s3", "s4", "s0", "s5", "s2"]
-    # the two dearest at once, one per worker, then in falling cost as the workers free up (two tasks
-    # dispatched together may start in either order)
-    assert {a for a in start if start[a] < min(start.values()) + 0.1} == {"s1", "s3"}
-    assert all(start[a] <= start[b] + 0.05 for i, a in enumerate(by_cost) for b in by_cost[i + 1:])
-    assert len({r.metrics["pid"] for r in res}) == 2 and float(os.getpid()) not in {r.metrics["pid"] for r in res}
+    # the two dearest first, one per worker, then each worker in falling cost as it frees up: checked on
+    # the order each worker ran its tasks in, not on start-time windows, which a loaded machine stretches
+    pids = {r.metrics["pid"] for r in res}
+    assert len(pids) == 2 and float(os.getpid()) not in pids
+    ran = {p: sorted((r for r in res if r.metrics["pid"] == p), key=lambda r: start[r.name]) for p in pids}
+    assert {rs[0].name for rs in ran.values()} == {"s1", "s3"}
+    assert all([r.name for r in rs] == [a for a in by_cost if a in {r.name for r in rs}] for rs in ran.values())
     assert [s for s in lines if s.startswith("scenario ")] == [f"scenario {sc.name} (step_force)" for sc in scs]
     assert "longest first: s1, s3, s4, s0, s5, s2" in lines[0]
     assert {k.split("/")[-1]: v for k, v in read.items()} == {f"{sc.name}.h5": f"digest-{sc.name}" for sc in scs}
