@@ -9,6 +9,7 @@ import control as ct
 import numpy as np
 import pytest
 
+from ambdesign import runtime
 from ambdesign.lti import freqresp
 from ambdesign.recipe import LQGiSearch
 from ambdesign.stabilise import search as S
@@ -96,6 +97,7 @@ def test_search_is_the_same_on_any_number_of_workers(ds, monkeypatch):
     goals = {"a": (SPEC, 16.0), "b": (SPEC.model_copy(update={"seed": 1}), 5.0)}
     one = S.search_goals(ds, goals, workers=1)
     monkeypatch.setattr(S, "_can_fork", lambda: True)
+    monkeypatch.setattr(runtime, "can_fork", lambda: True)  # the shared runner's own test (pytest may hold threads)
     search = S.search
 
     def in_process(*a, log, **k):  # forked workers inherit the patch: each search names its process

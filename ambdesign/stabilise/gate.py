@@ -14,7 +14,6 @@ import control as ct
 import numpy as np
 
 from ..lti import freqresp
-from ..numerics import closed_loop_radius
 from .robust import resonance_grid, sensitivity_figures
 
 
@@ -64,14 +63,26 @@ def check_loops(K: ct.StateSpace, plants: dict, dt: float, f_hz: np.ndarray) -> 
     """
     out = []
     for key, P in plants.items():
-        Pss = ct.ss(*P, dt)
-        rho = closed_loop_radius(Pss, K)
+        poles = ct.feedback(ct.ss(*P, dt), K).poles()  # once: the radius (numerics.closed_loop_radius) and the grid
+        rho = float(np.max(np.abs(poles)))
         fig = None
         if rho < 1:
-            fg = resonance_grid(f_hz, ct.feedback(Pss, K).poles(), dt)
+            fg = resonance_grid(f_hz, poles, dt)
             fig = sensitivity_figures(freqresp(P, fg, dt), freqresp(K, fg, dt), fg)
         out.append(LoopCheck(key, rho, fig))
     return out
+
+
+def check_designs(controllers: dict, plants: dict, dt: float, f_hz: np.ndarray) -> dict:
+    """:func:`check_loops` of each controller (name -> StateSpace) with every plant: name -> list
+    of LoopCheck.  The designs are independent: one task each on the forked workers of
+    :func:`ambdesign.runtime.run_independent` (each computes what it computes alone, bit for bit);
+    in this process when there is no plant to check (measured data only)."""
+    from .. import runtime
+
+    tasks = [(check_loops, (K, plants, dt, f_hz)) for K in controllers.values()]
+    out = runtime.run_independent(tasks) if plants else [fn(*a) for fn, a in tasks]
+    return dict(zip(controllers, out))
 
 
 def worst_case(rho_model: float, checks: list[LoopCheck]) -> WorstCase:

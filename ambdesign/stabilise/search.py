@@ -30,8 +30,9 @@ from scipy.optimize import minimize
 from ..lti import freqresp, freqresp_modal
 from ..numerics import closed_loop_radius
 from ..recipe import LQGiSearch
-# the worker-process helpers live in ambdesign.runtime (verify's scenarios use them too); these names stay, for
-# search_goals and the tests that patch them
+# the worker processes are ambdesign.runtime's (run_independent: verify's scenarios use them too); these names
+# stay, for search_goals's choice between one process and the workers, and the tests that patch them
+from .. import runtime
 from ..runtime import can_fork as _can_fork, default_workers, worker_init as _worker_init  # noqa: F401
 from .lqgi import LQGi, design_lqgi
 from .tune import TuneResult, tune_gains
@@ -280,10 +281,10 @@ def _search_task(ds: DesignSet, spec: LQGiSearch, bw_min: float, legacy: bool, t
 
 def search_goals(ds: DesignSet, goals: dict, workers: int | None = None, log=lambda s: None,
                  legacy: bool = False) -> dict:
-    """:func:`search` for every goal, as independent Dask tasks on ``workers`` processes
-    (:func:`default_workers` when None; the processes scheduler, forked workers, one BLAS thread
-    each).  With one worker, or where forking is unsafe (see :func:`_can_fork`), the searches
-    run one after the other in this process.  Each search is one task, so the designs are the
+    """:func:`search` for every goal, as independent tasks on ``workers`` forked processes
+    (:func:`ambdesign.runtime.run_independent`; :func:`default_workers` when None).  With one
+    worker, or where forking is unsafe (see :func:`_can_fork`), the searches run one after the
+    other in this process, logging as they go.  Each search is one task, so the designs are the
     same for any number of workers.
 
     Parameters
@@ -312,12 +313,8 @@ def search_goals(ds: DesignSet, goals: dict, workers: int | None = None, log=lam
     if n <= 1 or not _can_fork():
         return {name: search(ds, spec, bw, log=lambda s, name=name: log(f"{name}: {s}"), legacy=legacy, target_db=t)
                 for name, (spec, bw, t) in goals.items()}
-    import dask
-
     log(f"searching {', '.join(goals)} on {n} worker processes")
-    tasks = [dask.delayed(_search_task, pure=False)(ds, spec, bw, legacy, t) for spec, bw, t in goals.values()]
-    with dask.config.set({"multiprocessing.context": "fork"}):  # chunksize 1: one search per worker, not a batch
-        out = dask.compute(*tasks, scheduler="processes", num_workers=n, chunksize=1, initializer=_worker_init)
+    out = runtime.run_independent([(_search_task, (ds, spec, bw, legacy, t)) for spec, bw, t in goals.values()], n)
     res = {}
     for name, (best, cands, lines) in zip(goals, out):
         for line in lines:

@@ -72,7 +72,8 @@ def run(ctx: StageContext) -> Path:
     # ---- safety gate: identified model and the high-order plant at every speed (truth check) --
     gates = GateBook()
     design = {name: max([c.frd["peak_axis_db"]] + [m["peak_axis_db"] for m in c.model]) for name, c in chosen.items()}
-    gate = {name: _gate(ctx, name, c, inp, ds.f_dense, gates, _history(c, design[name], init, name))
+    truth = gt.check_designs({name: c.lqgi.controller for name, c in chosen.items()}, inp.truths, inp.dt, ds.f_dense)
+    gate = {name: _gate(ctx, name, c, inp, truth[name], gates, _history(c, design[name], init, name))
             for name, c in chosen.items()}
     if "frd_db" in init:
         gates.report("lqgi_frd_not_worse_than_initial", chosen["lqgi"].frd["peak_axis_db"], "<=", init["frd_db"], "dB",
@@ -175,9 +176,10 @@ def _history(c, design_db: float, init: dict, name: str) -> str:
     return out
 
 
-def _gate(ctx: StageContext, name: str, c, inp: _Inputs, f_dense: np.ndarray, gates: GateBook | None = None,
+def _gate(ctx: StageContext, name: str, c, inp: _Inputs, checks: list, gates: GateBook | None = None,
           history: str = "") -> gt.WorstCase:
     """Safety gate of one design: stable with the identified model, then with every truth plant
+    (``checks``: :func:`ambdesign.stabilise.gate.check_designs` of the design, on the dense grid)
     and its per-axis sensitivity peak within the gate (on the model/FRD when there is no truth);
     each check recorded in ``gates``; a refusal names the ISO 14839-3 zone reached and how the
     design was found (``history``, :func:`_history`)."""
@@ -188,7 +190,6 @@ def _gate(ctx: StageContext, name: str, c, inp: _Inputs, f_dense: np.ndarray, ga
     gates.require(f"{name}_stable_model", rho_model, "<", 1.0, "1/sample",
                   f"closed-loop spectral radius of the {name} with the identified model",
                   f"stabilise.{name}: closed loop with the identified model is unstable (rho {rho_model:.5f})")
-    checks = gt.check_loops(K, inp.truths, inp.dt, f_dense)
     for ck in checks:
         gates.require(f"{name}_stable_{ck.case}", ck.rho, "<", 1.0, "1/sample",
                       f"TRUTH check: closed-loop spectral radius of the {name} with the high-order plant {ck.case}",
