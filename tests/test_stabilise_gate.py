@@ -63,7 +63,7 @@ def _stage_gate(model, truths, limit_db=9.5):
     fig = gt.check_loops(K, {"m": model}, DT, F)[0].fig or {}  # the design-side figures of the model
     c = SimpleNamespace(lqgi=SimpleNamespace(controller=K), model=[fig], frd=fig, rounds=1)
     inp = st._Inputs(model, DT, F, None, truths, 0.0, None, float("nan"))
-    return st._gate(ctx, "lqgi", c, inp, F)
+    return st._gate(ctx, "lqgi", c, inp, gt.check_designs({"lqgi": K}, truths, DT, F)["lqgi"])
 
 
 def test_stage_gate_refuses_an_unstable_model_loop():
@@ -113,3 +113,26 @@ def test_no_feasible_candidate_is_refused_and_nothing_written(small_chain, tmp_p
     with pytest.raises(GateError, match=r"stabilise.lqgi: no feasible LQGi .*FRD loop departs from the model"):
         pipeline.run_stage(pipeline.BY_NAME["stabilise"], load_recipe(rp), rp, out, quiet=True)
     assert not (out / "stabilise.h5").exists()
+
+
+def test_the_designs_truth_checks_as_tasks_are_the_serial_ones(monkeypatch):
+    """check_designs (one task per design on runtime.run_independent's forked workers) gives
+    check_loops's result of each design, bit for bit, with the workers and without them."""
+    from ambdesign import runtime
+
+    plants = {"a": _plant(0.9), "b": _plant(0.5), "c": _plant(1.2)}
+    Ks = {"lqgi": _static(1.0), "liftoff": _static(3.0)}
+    serial = {name: gt.check_loops(K, plants, DT, F) for name, K in Ks.items()}
+    monkeypatch.setattr(runtime, "can_fork", lambda: True)
+    for workers in ("1", "2"):
+        monkeypatch.setenv("AMB_WORKERS", workers)
+        got = gt.check_designs(Ks, plants, DT, F)
+        assert list(got) == list(Ks)
+        for name in Ks:
+            assert [(c.case, c.rho) for c in got[name]] == [(c.case, c.rho) for c in serial[name]]
+            for a, b in zip(got[name], serial[name]):
+                assert (a.fig is None) == (b.fig is None)
+                if a.fig is not None:
+                    assert a.fig.keys() == b.fig.keys()
+                    assert all(np.array_equal(a.fig[k], b.fig[k]) for k in a.fig)
+    assert gt.check_designs(Ks, {}, DT, F) == {"lqgi": [], "liftoff": []}
