@@ -17,6 +17,9 @@ SHORT = {k: SMALL[k] for k in ("experiment", "stabilise", "verify")}
 
 def _shortened(name: str, tmp_path, **extra):
     r = yaml.safe_load((ROOT / "recipes" / name).read_text())
+    # the short chain verifies SMALL's three stabilise scenarios, no DOBC one: the variant's DOBC weight rule
+    # (invert.dobc.weights auto, 54 candidate syntheses) is CI's full run of the recipe, not this test's
+    r.pop("invert", None)
     r.update(SHORT)
     r.update(extra)
     return write_recipe(tmp_path / name, r)
