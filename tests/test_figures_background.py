@@ -1,6 +1,11 @@
 """Figures drawn on a forked worker while a stage computes (issue 19): the same PNG as drawn in
-the stage's process, the error of a failed drawing raised by wait(), and the in-process path
-with one worker."""
+the stage's process, the error of a failed drawing raised by wait(), a worker that dies reported,
+a failed stage ending its drawing unseen, no thread kept in the stage's process, and the
+in-process path with one worker."""
+
+import os
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -18,7 +23,8 @@ def _curves():
 def test_background_png_is_the_foreground_png(tmp_path):
     ref = bode_grid(tmp_path / "ref.png", _curves(), "a Bode grid (Fig. 2.3)")
     job = in_background(bode_grid, tmp_path / "bg.png", _curves(), "a Bode grid (Fig. 2.3)")
-    assert job._future is not None  # drawn on the worker process (pytest's process may fork)
+    assert job._process is not None  # drawn on the worker process (pytest's process may fork)
+    assert threading.active_count() == 1  # no manager thread: the stage's own forks stay allowed
     out = job.wait()
     assert out == tmp_path / "bg.png" and out.read_bytes() == ref.read_bytes()
     assert job.wait() == out  # a second wait returns the same path, nothing drawn again
@@ -37,5 +43,38 @@ def test_background_error_is_raised_by_wait(tmp_path):
 def test_one_worker_draws_in_process(tmp_path, monkeypatch):
     monkeypatch.setenv("AMB_WORKERS", "1")
     job = in_background(bode_grid, tmp_path / "fg.png", _curves(), "t")
-    assert job._future is None and job.wait() == tmp_path / "fg.png" and (tmp_path / "fg.png").is_file()
+    assert job._process is None and job.wait() == tmp_path / "fg.png" and (tmp_path / "fg.png").is_file()
     assert figures.plt.get_fignums() == []  # closed after saving
+
+
+def _dies(path):
+    os._exit(7)
+
+
+def test_worker_that_dies_is_reported(tmp_path):
+    job = in_background(_dies, tmp_path / "x.png")
+    with pytest.raises(RuntimeError, match="exit code 7"):
+        job.wait()
+
+
+def _slow(path):
+    time.sleep(30)
+    path.write_bytes(b"late")
+    return path
+
+
+def test_failed_stage_ends_its_drawing_unseen(tmp_path):
+    """An exception inside ``with in_background(...)`` ends the drawing at once (no figure written
+    after the stage's staging folder is gone) and propagates as itself."""
+    t0 = time.perf_counter()
+    with pytest.raises(KeyError, match="stage failed"):
+        with in_background(_slow, tmp_path / "late.png") as job:
+            raise KeyError("stage failed")
+    assert time.perf_counter() - t0 < 10 and job._process is None
+    assert not (tmp_path / "late.png").exists()
+
+
+def test_with_waits_on_normal_exit(tmp_path):
+    with in_background(bode_grid, tmp_path / "w.png", _curves(), "t") as job:
+        pass
+    assert job._process is None and (tmp_path / "w.png").is_file()

@@ -5,6 +5,7 @@ Every figure's title says what is shown; the thesis figure it reproduces is its 
 
 from __future__ import annotations
 
+import pickle
 import re
 from pathlib import Path
 
@@ -86,8 +87,49 @@ def bode_grid(path: Path, curves: list[dict], title: str, f_max_hz: float | None
             if f_max_hz:
                 ax.set_xlim(right=f_max_hz)
     axes[0, 0].legend(fontsize=7, loc="lower left")
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title)))
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, title)))
     return _save(fig, path)
+
+
+def tight_layout(fig, rect=None) -> None:
+    """``tight_layout(fig, rect=rect)`` with each axes' tight bounding box measured once, not twice.
+
+    Given a ``rect``, matplotlib's tight layout (``matplotlib._tight_layout.get_tight_layout_figure``)
+    searches the margins twice, the second time inside the ``rect`` shrunk by the first margins;
+    nothing moves between the two searches (the subplot parameters are set after both), so both
+    measure the same bounding boxes, and measuring them (every tick, tick label and axis label of
+    every axes) is most of a layout's cost.  Here the second search reuses the first's boxes: the
+    same subplot parameters, the same picture, in about half the time.  Every figure but the
+    suptitle is laid out by it (:func:`suptitle` leaves its room in the ``rect``)."""
+    boxes = {}
+
+    def measured(ax):
+        orig = ax.get_tightbbox
+
+        def get_tightbbox(renderer=None, *args, **kwargs):
+            key = (id(renderer), args, tuple(sorted(kwargs.items())))
+            if key not in boxes.setdefault(id(ax), {}):
+                bb = orig(renderer, *args, **kwargs)
+                boxes[id(ax)][key] = bb
+            bb = boxes[id(ax)][key]
+            return None if bb is None else bb.frozen()
+
+        return get_tightbbox
+
+    for ax in fig.axes:
+        ax.get_tightbbox = measured(ax)  # an instance attribute over the method, removed below
+    try:
+        fig.tight_layout(rect=rect)
+    finally:
+        for ax in fig.axes:
+            ax.__dict__.pop("get_tightbbox", None)
+
+
+#: the PNG resolution of every figure (dots per inch)
+DPI = 110
+#: PNG encoder settings: zlib level 3, not Pillow's 6, the same pixels (lossless) encoded in about
+#: 60 % of the CPU for files about 10 % larger (measured on the default chain's figures)
+PNG = {"compress_level": 3}
 
 
 def time_series(path: Path, t: np.ndarray, panels: list[dict], title: str) -> Path:
@@ -108,7 +150,7 @@ def time_series(path: Path, t: np.ndarray, panels: list[dict], title: str) -> Pa
         if p.get("labels"):
             ax.legend(fontsize=7, ncol=len(p["labels"]) + 1, loc="upper right")
     axes[-1, 0].set_xlabel("time (s)")
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title)))
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, title)))
     return _save(fig, path)
 
 
@@ -145,7 +187,7 @@ def sv_plot(path: Path, f_hz: np.ndarray, curves: list[tuple[str, np.ndarray, np
         ax.set_ylabel("magnitude (dB)")
         ax.grid(True, which="both", lw=0.3)
         ax.legend(fontsize=7, loc="lower right" if ax is axes[0] else "lower left")
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title)))
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, title)))
     return _save(fig, path)
 
 
@@ -196,52 +238,117 @@ def pole_map(path: Path, poles: dict[str, np.ndarray], title: str, dt: float | N
     axes[1].set_ylim(-0.65 * span, 0.65 * span)
     axes[1].set_title(f"zoom on z = 1 (±{span:.3g})", fontsize=9)
     axes[0].legend(fontsize=7, loc="lower left")
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title)))
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, title)))
     return _save(fig, path)
 
 
 class Drawing:
-    """A figure being drawn by :func:`in_background`; :meth:`wait` returns its path (and raises what
-    the drawing raised)."""
+    """Figures being drawn by :func:`in_background` on a forked process: :meth:`wait` returns what
+    the drawing returned (its path) and raises what it raised; as a context manager it waits on a
+    normal exit and, when the stage raises, ends the drawing unseen (the stage publishes no
+    figure then)."""
 
-    def __init__(self, future=None, executor=None, path: Path | None = None):
-        self._future, self._executor, self._path = future, executor, path
+    def __init__(self, process=None, conn=None, path=None):
+        self._process, self._conn, self._path = process, conn, path
 
-    def wait(self) -> Path:
-        if self._future is None:
+    def wait(self):
+        if self._process is None:
             return self._path
+        from multiprocessing.connection import wait
+
+        proc, conn = self._process, self._conn
         try:
-            self._path = self._future.result()
+            wait([conn, proc.sentinel])
+            msg = conn.recv() if conn.poll() else ("died",)
+        except EOFError:
+            msg = ("died",)
         finally:
-            self._executor.shutdown(wait=True)
-            self._future = None
-        return self._path
+            proc.join()
+            conn.close()
+            self._process = self._conn = None
+        if msg[0] == "ok":
+            self._path = msg[1]
+            return self._path
+        if msg[0] == "err":
+            exc = pickle.loads(msg[1])
+            exc.add_note(f"raised drawing a figure on a worker process:\n{msg[2]}")
+            raise exc
+        raise RuntimeError(f"the figure worker process ended (exit code {proc.exitcode}) before it finished drawing")
+
+    def cancel(self):
+        """End the drawing, if it is still going, and forget it (a failed stage publishes no figure)."""
+        if self._process is not None:
+            self._process.terminate()
+            self._process.join()
+            self._conn.close()
+            self._process = self._conn = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.wait()
+        else:
+            self.cancel()
+        return False
+
+
+def _draw_in_child(conn, draw, args, kwargs):
+    """The forked process of :func:`in_background`: one BLAS thread, the command's signal handlers
+    reset (:func:`ambdesign.runtime.worker_init`), then ``draw`` and its outcome sent to the parent."""
+    import traceback
+
+    from ..runtime import worker_init
+
+    worker_init()
+    try:
+        conn.send(("ok", draw(*args, **kwargs)))
+    except BaseException as exc:  # noqa: BLE001 - raised again in the parent by Drawing.wait
+        text = traceback.format_exc()
+        try:
+            payload = pickle.dumps(exc)
+            pickle.loads(payload)
+        except Exception:  # noqa: BLE001 - an exception that does not pickle: its text
+            payload = pickle.dumps(RuntimeError(f"{type(exc).__name__}: {exc}"))
+        conn.send(("err", payload, text))
+    finally:
+        conn.close()
 
 
 def in_background(draw, *args, **kwargs) -> Drawing:
-    """``draw(*args, **kwargs)`` (a figure function of this package, writing one PNG) on one forked
-    worker process while the stage goes on computing: matplotlib holds the GIL, so a thread would
-    not overlap it with the numerics.  The stage calls :meth:`Drawing.wait` before it returns (its
-    figures are published after that).  Drawn here and now when forking is unsafe or the workers
-    are one (``AMB_WORKERS=1``): see :func:`ambdesign.runtime.can_fork`.  The PNG is the same
-    either way (the same function on the same data).  A standard-library process pool of one, not
-    Dask: Dask's local schedulers block in ``compute``, and the point is to overlap."""
-    from ..runtime import can_fork, default_workers, worker_init
+    """``draw(*args, **kwargs)`` (figure functions of this package, writing PNGs, with the curves
+    they show when those are for the figures only) on a forked process while the stage goes on
+    computing: matplotlib holds the GIL, so a thread would not overlap it with the numerics.  The
+    stage waits (:meth:`Drawing.wait`, or ``with``) before it returns: its figures are published
+    after that.  Drawn here and now when forking is unsafe or the workers are one
+    (``AMB_WORKERS=1``): see :func:`ambdesign.runtime.can_fork`.  The PNG is the same either way
+    (the same function on the same data).
+
+    A bare fork (``multiprocessing.Process``), neither a pool nor Dask: the child inherits
+    ``draw`` and its arguments (closures, designs, control systems: nothing is pickled but the
+    outcome), the parent keeps no thread (a pool's manager thread would make
+    :func:`~ambdesign.runtime.can_fork` refuse the stage's own parallel work meanwhile), and
+    Dask's local schedulers block in ``compute`` where the point is to overlap."""
+    from ..runtime import can_fork, default_workers
 
     if default_workers() <= 1 or not can_fork():
         return Drawing(path=draw(*args, **kwargs))
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
 
-    ex = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"), initializer=worker_init)
-    return Drawing(ex.submit(draw, *args, **kwargs), ex)
+    mp = multiprocessing.get_context("fork")
+    r, w = mp.Pipe(duplex=False)
+    proc = mp.Process(target=_draw_in_child, args=(w, draw, args, kwargs), daemon=True, name="ambdesign-figure")
+    proc.start()
+    w.close()
+    return Drawing(proc, r)
 
 
 def _save(fig, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
+    fig.savefig(tmp, dpi=DPI, pil_kwargs=PNG)
     plt.close(fig)
     tmp.replace(path)
     return path
@@ -263,5 +370,5 @@ def magnitude_panels(path: Path, f_hz: np.ndarray, panels: list[dict], title: st
         ax.set_ylabel(p.get("ylabel", "magnitude (dB)"))
         ax.grid(True, which="both", lw=0.3)
         ax.legend(fontsize=7)
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title, thesis)))
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, title, thesis)))
     return _save(fig, path)

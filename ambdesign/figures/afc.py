@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..afc.theory import mu_max_closed, mu_opt_closed
-from . import _save, magnitude_panels, plt, suptitle
+from . import _save, magnitude_panels, plt, suptitle, tight_layout
 
 
 def dominant_pole(path: Path, curves, des, name: str) -> Path:
@@ -52,7 +52,7 @@ def dominant_pole(path: Path, curves, des, name: str) -> Path:
     ax.set_title(f"gain limits over the range, d = {d} (Figs. 6.6, 6.7)", fontsize=9)
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: IAFC convergence with the actual inversion error",
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, f"{name}: IAFC convergence with the actual inversion error",
                                              "thesis Figs. 5.5, 6.4-6.7, 6.10")))
     return _save(fig, path)
 
@@ -91,7 +91,7 @@ def iafc_against_gafc(path: Path, des, laws, name: str) -> Path:
             ax.ticklabel_format(axis="y", useOffset=False)
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(fontsize=7)
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: IAFC against GAFC, dominant closed-loop pole (Theorem 3's loop)",
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, f"{name}: IAFC against GAFC, dominant closed-loop pole (Theorem 3's loop)",
                                              "thesis Figs. 6.10, 6.11")))
     return _save(fig, path)
 
@@ -126,7 +126,7 @@ def chirp(path: Path, ch, speeds_hz, p_design, mu: float, d: int, name: str) -> 
     ax.set_title("the adaptive law simulated on the ramp, G F_R = z^-d", fontsize=9)
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: Theorem 5 against the simulated chirp IAFC",
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, f"{name}: Theorem 5 against the simulated chirp IAFC",
                                              "thesis ch. 5.7, Theorem 5")))
     return _save(fig, path)
 
@@ -169,5 +169,5 @@ def ideal_inverse(path: Path, loci, name: str) -> Path:
         top.legend(fontsize=6.5, loc="lower left")
         bot.text(0.03, 0.04, "colours as above; dashed: Corollary 3, mu/2", transform=bot.transAxes, fontsize=7, color="0.3")
     title = f"{name}: dominant IAFC pole against the gain with ideal inversion G F_R = 1 (E = 0, d = {loci.d}), real sines"
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title, "thesis Fig. 6.3, Corollary 3 (eq. 5.35)")))
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, title, "thesis Fig. 6.3, Corollary 3 (eq. 5.35)")))
     return _save(fig, path)

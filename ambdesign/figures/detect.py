@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _save, magnitude_panels, plt, suptitle
+from . import _save, magnitude_panels, plt, suptitle, tight_layout
 
 _SV = "max singular value (dB um/V)"
 
@@ -71,6 +71,6 @@ def detection_space(path: Path, name: str, curves: dict, thr: float) -> Path:
            title=f"singular values of [W N_c] (zeros drawn at {_SV_FLOOR:g})")
     a1.title.set_fontsize(9)
     a2.title.set_fontsize(9)
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: detection spaces, direct computation and Algorithm 1",
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, f"{name}: detection spaces, direct computation and Algorithm 1",
                                              "thesis Fig. 4.5")))
     return _save(fig, path)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _save, magnitude_panels, plt, suptitle
+from . import _save, magnitude_panels, plt, suptitle, tight_layout
 
 
 def error_vs_delay(path: Path, rows: dict, delays, name: str) -> Path:
@@ -31,7 +31,7 @@ def error_vs_delay(path: Path, rows: dict, delays, name: str) -> Path:
     ax.set_ylabel("||E||_inf (dB)")
     ax.grid(True, lw=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: model-matching error ||z^-d I - G F_R||_inf versus "
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, f"{name}: model-matching error ||z^-d I - G F_R||_inf versus "
                                              "the delay d", "thesis Figs. 6.8, 6.9")))
     return _save(fig, path)
 
@@ -88,7 +88,7 @@ def error_frequency_config2(path: Path, errs, rows: dict, delays, name: str) -> 
         ax.set_ylabel("max singular value of E (dB)")
         ax.grid(True, which="both", lw=0.3)
         ax.legend(fontsize=7, loc="upper right")
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: model-matching error over frequency, configuration 2 "
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, f"{name}: model-matching error over frequency, configuration 2 "
                                              "(AFC at the plant input), identified model", "thesis Fig. 6.8")))
     return _save(fig, path)
 
@@ -126,7 +126,7 @@ def dobc_estimation_error(path: Path, f_hz: np.ndarray, maps: dict, tones_hz, na
     ax.set_ylabel("estimation error (dB)")
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: DOBC estimation error |1 - G_dd_ii| and nuisance "
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, f"{name}: DOBC estimation error |1 - G_dd_ii| and nuisance "
                                              "|G_dd_ij|, design model", "thesis Fig. 4.9")))
     return _save(fig, path)
 
@@ -140,7 +140,7 @@ def dobc_orders(path: Path, q0_orders, bank_orders, n_obs: int, name: str = "") 
     ax.set_title(f"Q_0: {q0_orders[0]} -> {q0_orders[1]} states + one {n_obs}-state observer; bank: {bank_orders} "
                  f"+ four observers", fontsize=8)
     title = "states of the real-time DOBC, Q_0 against the bank"
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: {title}" if name else title, "thesis eqs. 4.9, 4.13")))
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, f"{name}: {title}" if name else title, "thesis eqs. 4.9, 4.13")))
     return _save(fig, path)
 
 
@@ -163,6 +163,6 @@ def dobc_disturbance_map(path: Path, f_hz: np.ndarray, sv0: np.ndarray, sv: np.n
             a.axvline(ft, color="k", lw=0.4, ls=":", label="design tones" if (a is ax and ft == tones_hz[0]) else None)
         a.grid(True, which="both", lw=0.3)
         a.legend(fontsize=7)
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: predicted G_yd, model-based ({design})",
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, f"{name}: predicted G_yd, model-based ({design})",
                                              "thesis eqs. 4.15-4.17: identified model, not measured")))
     return _save(fig, path)

@@ -43,7 +43,7 @@ def campbell(path: Path, name: str, modes: dict, recipe_speeds_hz, label: str) -
     the unbalance excites a mode) and the recipe speeds.  ``label`` says which model (TRUTH)."""
     import matplotlib.pyplot as plt
 
-    from . import _save, suptitle
+    from . import _save, suptitle, tight_layout
 
     v = modes["speeds_hz"]
     n = max(len(f) for f in modes["freq_hz"])
@@ -67,5 +67,5 @@ def campbell(path: Path, name: str, modes: dict, recipe_speeds_hz, label: str) -
     ax.set_ylabel("mode frequency (Hz)")
     ax.grid(True, lw=0.3)
     ax.legend(fontsize=8, loc="center right", framealpha=0.95)
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, f"{name}: Campbell diagram, {label}")))
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, f"{name}: Campbell diagram, {label}")))
     return _save(fig, path)

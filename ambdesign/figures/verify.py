@@ -7,7 +7,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from . import _save, overlay_style, suptitle, time_series
+from . import _save, overlay_style, suptitle, time_series, tight_layout
 
 
 def levitation(path: Path, s: dict, clearance_um: float, title: str) -> Path:
@@ -125,7 +125,7 @@ def spin_traces(path: Path, s: dict, sc) -> Path:
                 ax.tick_params(labelbottom=False)
     title = (f"{sc.name}: position y and command u, {' against '.join(run_label(k) for k in runs)}, "
              f"truth plant, noise {sc.noise_std_um:g} um")
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title, "thesis Figs. 6.16, 6.17")))
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, title, "thesis Figs. 6.16, 6.17")))
     return _save(fig, path)
 
 
@@ -146,7 +146,7 @@ def spin_spectrogram_u3(path: Path, s: dict, sc, runs) -> Path:
         ax.set_title(f"channel 3 control command u3, {run_label(k)}", fontsize=9)
     axes[-1, 0].set_xlabel("time (s)")
     title = f"{sc.name}: short-time FFT of u3 through the ramp to {sc.speed_hz:g} Hz, truth plant, noise {sc.noise_std_um:g} um"
-    fig.tight_layout(rect=(0, 0, 1, suptitle(fig, title, "thesis Fig. 6.22")))
+    tight_layout(fig, rect=(0, 0, 1, suptitle(fig, title, "thesis Fig. 6.22")))
     return _save(fig, path)
 
 
@@ -192,7 +192,7 @@ def spin(fig_dir: Path, s: dict, sc) -> None:
             ax.axis("off")
     top = suptitle(fig, f"{sc.name}: unbalance through {sc.profile} to {sc.speed_hz:g} Hz, truth plant, "
                    f"noise {sc.noise_std_um:g} um", "thesis Figs. 6.16-6.19")
-    fig.tight_layout(rect=(0, 0, 1, top))
+    tight_layout(fig, rect=(0, 0, 1, top))
     _save(fig, fig_dir / f"verify_{sc.name}.png")
     if "decay_env" in s and sc.profile == "ramp":
         fig, ax = plt.subplots(figsize=(6, 4))
@@ -200,7 +200,7 @@ def spin(fig_dir: Path, s: dict, sc) -> None:
         ax.grid(True, which="both", lw=0.3)
         ax.legend(fontsize=7)
         ax.set_title(f"{sc.name}: IAFC decay at {sc.speed_hz:g} Hz, measured against the predicted pole", fontsize=9)
-        fig.tight_layout()
+        tight_layout(fig)
         _save(fig, fig_dir / f"verify_{sc.name}_decay.png")
 
 
@@ -224,5 +224,5 @@ def housing_psd(fig_dir: Path, s: dict, sc) -> None:
                  "bottom)", fontsize=9)
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
+    tight_layout(fig)
     _save(fig, fig_dir / f"verify_{sc.name}_housing.png")

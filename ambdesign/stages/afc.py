@@ -120,17 +120,24 @@ def _design(ctx: StageContext, t0: float, spec, inp: Inputs, dt: float, vmax: fl
     for line in laws.log_lines():
         ctx.log(line)
     seconds = time.perf_counter() - t0
-    rig = _rig_check(ctx, inp, Kr1, des, FR, GF[d], F_L)
-    gates = _gates(spec, des, chk, inp.fr_error[d], vmax, rig)
-    ch = chirp_analysis(GF[d], mu, d, des.speeds_hz, vmax, spec.chirp_ramp_s, dt)
+    # Figs. 5.5, 6.4-6.7, 6.10-6.14 (the convergence curves are for them only) on a worker process meanwhile
+    with in_background(_convergence_figures, ctx, GF, des, laws, dt) if ctx.figures_on else Drawing():
+        rig = _rig_check(ctx, inp, Kr1, des, FR, GF[d], F_L)
+        gates = _gates(spec, des, chk, inp.fr_error[d], vmax, rig)
+        ch = chirp_analysis(GF[d], mu, d, des.speeds_hz, vmax, spec.chirp_ramp_s, dt)
     ctx.log(ch.log_line(vmax, spec.chirp_ramp_s))
-    if ctx.figures_on:  # the convergence curves are for the figures only
-        curves = convergence_curves(GF, des, dt)
-        fig.dominant_pole(ctx.figures / "afc_dominant_pole.png", curves, des, ctx.recipe.name)
-        fig.inverse_diagonal(ctx.figures / "afc_inverse_diagonal.png", curves.f_hz, curves.diagonal, ctx.recipe.name)
+    if ctx.figures_on:
         fig.chirp(ctx.figures / "afc_chirp.png", ch, des.speeds_hz, des.single.p_by_speed, mu, d, ctx.recipe.name)
-        fig.iafc_against_gafc(ctx.figures / "afc_iafc_gafc.png", des, laws, ctx.recipe.name)
     return _write(ctx, inp, des, chk, rig, ch, Kr1, vmax, seconds, gates, laws)
+
+
+def _convergence_figures(ctx: StageContext, GF: dict, des, laws, dt: float):
+    """Figs. 5.5, 6.4-6.7, 6.10 (dominant pole), 6.13, 6.14 (diagonal of G F_R z^d) and 6.10, 6.11
+    (IAFC against GAFC), from the convergence curves (:func:`ambdesign.afc.design.convergence_curves`)."""
+    curves = convergence_curves(GF, des, dt)
+    fig.dominant_pole(ctx.figures / "afc_dominant_pole.png", curves, des, ctx.recipe.name)
+    fig.inverse_diagonal(ctx.figures / "afc_inverse_diagonal.png", curves.f_hz, curves.diagonal, ctx.recipe.name)
+    fig.iafc_against_gafc(ctx.figures / "afc_iafc_gafc.png", des, laws, ctx.recipe.name)
 
 
 def _at_speed(ctx: StageContext, inp: Inputs, Kr1) -> tuple | None:

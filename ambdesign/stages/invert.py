@@ -28,6 +28,7 @@ import numpy as np
 from ..artefact import System
 from ..artefacts import (DetectArtefact, IdentifyArtefact, InvertArtefact, PlantArtefact, StabiliseArtefact,
                          metric_or_na, truth_label)
+from ..figures import Drawing, in_background
 from ..figures import invert as fig
 from ..invert import dobc as db
 from ..invert import weights as wt
@@ -101,8 +102,8 @@ def run(ctx: StageContext) -> Path:
             gates.require(f"F_R_d{d}_stable", spectral_radius(F.A), "<", 1.0, "1/sample",
                           f"spectral radius of the inversion filter F_R for d = {d}",
                           f"invert: F_R for d = {d} is unstable; nothing written")
-    _figures(ctx, design, inp.stab, spec.delays)
-    dobc = _dobc(ctx, inp)
+    with _figures(ctx, design, inp.stab, spec.delays):  # drawn on a worker process while the DOBC is designed
+        dobc = _dobc(ctx, inp)
     if dobc.choice is not None:
         gates.report("dobc_weights_found", int(dobc.choice.chosen is not None), ">=", 1, "settings",
                      f"invert.dobc.weights auto: a weight setting of the {len(dobc.choice.trials)} tried passes the "
@@ -253,9 +254,13 @@ def _why(res: DOBCResult) -> str:
     return res.refused or ", ".join(f"{k} (spectral radius {v:.6f})" for k, v in res.failed.items())
 
 
-def _figures(ctx: StageContext, design, stab: StabiliseArtefact, delays):
-    if not ctx.figures_on:  # --figures off: neither the figures nor the error curves E(f) they show
-        return
+def _figures(ctx: StageContext, design, stab: StabiliseArtefact, delays) -> Drawing:
+    """Figs. 6.8, 6.9, 6.12 with the error curves E(f) they show, on a worker process
+    (:func:`ambdesign.figures.in_background`); neither with ``--figures off``."""
+    return in_background(_draw_figures, ctx, design, stab, delays) if ctx.figures_on else Drawing()
+
+
+def _draw_figures(ctx: StageContext, design, stab: StabiliseArtefact, delays):
     name, spec, opt = ctx.recipe.name, ctx.recipe.invert, InversionOptions.of(ctx.recipe.invert)
     fig.error_vs_delay(ctx.figures / "invert_error_vs_delay.png", design.rows, delays, name)
     # E over frequency for each delay from the identified G_ur1 / G_ur2 and the filters, H-inf vs H2

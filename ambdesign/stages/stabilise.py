@@ -21,6 +21,7 @@ from ..artefacts import IdentifyArtefact, PlantArtefact, StabiliseArtefact, swee
 from ..bench.spindle import INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS
 from ..errors import GateError
 from ..gates import GateBook, iso_zone
+from ..figures import Drawing, in_background
 from ..figures import stabilise as figs
 from ..numerics import closed_loop_radius
 from ..stabilise import gate as gt
@@ -81,19 +82,22 @@ def run(ctx: StageContext) -> Path:
     gates.report("lqgi_sensitivity_target", gate["lqgi"].peak_db, "<=", spec.sensitivity_target_db, "dB",
                  f"LQGi per-axis sensitivity peak ({gate['lqgi'].case}) within the design target (quality, not safety)")
 
-    # ---- figures: singular values of S and T (model and truth), closed-loop poles -----------
-    _figures(ctx, chosen, inp, ds, spec)
-    hand = _handover(ctx, spec, chosen, inp)
+    # ---- figures: singular values of S and T (model and truth), closed-loop poles, on a worker process
+    with _figures(ctx, chosen, inp, ds, spec):  # while the hand-over is chosen
+        hand = _handover(ctx, spec, chosen, inp)
     metrics = {**_metrics(spec, chosen["lqgi"], gate, bool(inp.truths)), **drift.metrics(),
                "design_models": len(ds.models), **_search_metrics(chosen, design, init), **hand.metrics()}
     return _write(ctx, chosen, tables, metrics, inp.dt, gates)
 
 
-def _figures(ctx: StageContext, chosen: dict, inp: _Inputs, ds, spec):
-    """Singular values of S and T (model and truth) and the closed-loop poles of the LQGi
-    (nothing with ``--figures off``: the curves are computed for the figures only)."""
-    if not ctx.figures_on:
-        return
+def _figures(ctx: StageContext, chosen: dict, inp: _Inputs, ds, spec) -> Drawing:
+    """Singular values of S and T (model and truth) and the closed-loop poles of the LQGi, curves
+    and all, on a worker process (:func:`ambdesign.figures.in_background`); nothing with
+    ``--figures off`` (the curves are computed for the figures only)."""
+    return in_background(_draw_figures, ctx, chosen, inp, ds, spec) if ctx.figures_on else Drawing()
+
+
+def _draw_figures(ctx: StageContext, chosen: dict, inp: _Inputs, ds, spec):
     K = chosen["lqgi"].lqgi.controller
     shown = {truth_label(0.0), truth_label(inp.max_speed_hz)}
     plants = {"model": inp.model, **{k: T for k, T in inp.truths.items() if k in shown}}
