@@ -33,7 +33,6 @@ from ..detect.estimator import EstimatorUnavailable
 from ..detect.gtdf import GTDFDesignError
 from ..errors import GateError, RecipeError
 from ..gates import GateBook
-from ..figures import Drawing, in_background
 from ..figures import detect as figs
 from ..recipe import BenchPlant, FEPlant
 from .context import StageContext
@@ -72,8 +71,7 @@ def run(ctx: StageContext) -> Path:
     bench = isinstance(r.plant, (BenchPlant, FEPlant))
     plant = build_spindle(r.plant) if bench else inp.model
     noise = r.plant.sensors.noise_std_um if bench else dec.model_noise_std_um
-    with _figures(ctx, bank, rep):  # Figs. 4.5-4.8, drawn on a worker process while the healthy record runs
-        th = rp.healthy_thresholds(bank, plant, inp.K, r.plant.substeps if bench else 1, noise, dec)
+    th = rp.healthy_thresholds(bank, plant, inp.K, r.plant.substeps if bench else 1, noise, dec)
     metrics.update({
         "detection_threshold": [float(x) for x in th.eps],
         "healthy_residual_rms": [float(x) for x in th.healthy_rms],
@@ -88,6 +86,9 @@ def run(ctx: StageContext) -> Path:
             f"{'truth plant' if bench else 'identified model'}; x{np.round(metrics['threshold_factor_over_max'], 2).tolist()} the "
             f"healthy max, predicted {[float(f'{x:.2g}') for x in th.rate_per_hour]} false alarms/h); "
             f"operating point u0 {np.round(th.u0, 3).tolist()} V")
+
+    # ---- figures: Fig. 4.5 (detection spaces), 4.6 (Algorithm 1), 4.7 (gamma), 4.8 (noise) ----
+    _figures(ctx, bank, rep)
     return _write(ctx, metrics, bank, rep, th, gates)
 
 
@@ -162,13 +163,9 @@ def _log_bank(ctx: StageContext, bank: bk.Bank):
         ctx.log(f"estimator {i}: {e.kind} ({e.reason})")
 
 
-def _figures(ctx: StageContext, bank: bk.Bank, rep: rp.FrequencyReport) -> Drawing:
-    """Fig. 4.5 (detection spaces), 4.6 (Algorithm 1), 4.7 (gamma), 4.8 (noise), curves and all, on
-    a worker process (:func:`ambdesign.figures.in_background`); none with ``--figures off``."""
-    return in_background(_draw_figures, ctx, bank, rep) if ctx.figures_on else Drawing()
-
-
-def _draw_figures(ctx: StageContext, bank: bk.Bank, rep: rp.FrequencyReport):
+def _figures(ctx: StageContext, bank: bk.Bank, rep: rp.FrequencyReport):
+    if not ctx.figures_on:  # --figures off: neither the figures nor their curves
+        return
     g, name, fg = ctx.recipe.detect.gtdf, ctx.recipe.name, rep.f_hz
     before, after = rp.algorithm1_curves(bank, g, fg)
     figs.algorithm1(ctx.figures / "detect_algorithm1.png", name, fg, before, after, bank.filters[0].space.iterations)
