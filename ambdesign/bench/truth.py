@@ -281,6 +281,12 @@ def pack(sp: Spindle, dt: float, substeps: int, max_speed_hz: float = 0.0,
         "GT": gyro_table(sp, h, max_speed_hz) if max_speed_hz > 0 and gyro == "dense" else np.zeros(2),
         "MT": modal_table(sp, h, max_speed_hz) if max_speed_hz > 0 and gyro == "modal" else np.zeros(4),
         "H": housing_coeffs(sp, h),
+        # the standstill kernel's layouts (_update_still): per mode the 12 row coefficients its one
+        # pass over the modes needs (bearing v/w, touchdown x1 y1 x2 y2, sensor), contiguous; the
+        # force map and the per-mode propagators column by column (contiguous across modes)
+        "SS": np.hstack([(sp.T @ sp.Cb).T, sp.Ctd.T, (1e6 * sp.Cs).T]).ravel(),
+        "FT": np.concatenate([sp.f_gravity_modal, sp.Cu.ravel(), (sp.Cb.T @ sp.T.T).T.ravel(), sp.Ctd.ravel()]),
+        "PT": P.T.ravel(),
     }
     scal = dict(
         h=h, n_sub=substeps, amp_a=np.exp(-sp.amp_w * h), amp_k=sp.amp_k, u_lim=sp.u_lim,
@@ -291,7 +297,8 @@ def pack(sp: Spindle, dt: float, substeps: int, max_speed_hz: float = 0.0,
     f = [np.array([scal[k] for k in _SCALARS], dtype=float)]
     hdr = [len(_SCALARS)]
     off = len(_SCALARS)
-    for k in ["P", "Qvw", "Bvw", "Ctd", "Btd", "Cs", "Bu", "Gm", "fg", "km", "i0", "g0", "GT", "MT", "H"]:
+    for k in ["P", "Qvw", "Bvw", "Ctd", "Btd", "Cs", "Bu", "Gm", "fg", "km", "i0", "g0", "GT", "MT", "H", "SS", "FT",
+              "PT"]:
         hdr.append(off)
         f.append(np.asarray(arrays[k], dtype=float))
         off += arrays[k].size
@@ -571,7 +578,7 @@ def spindle_output(f, hdr, x, noise, angle, y, cur, gap):
 
 
 @njit(cache=True, fastmath=False)
-def _update_modal(f, hdr, x, f_ext, om, angle, gi):
+def _update_modal(f, hdr, x, f_ext, om, angle, gi, buf):
     """One sample of the spinning rotor in the block coordinates of grid speed ``gi`` (x already
     converted): the same forces and ETD-AB2 as the dense path, with the rotor propagated block
     by block and only the rows and columns the forces need formed.
@@ -633,7 +640,7 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
     so = 2 * nm + 4
     uo = 2 * nm + 8
     have_prev = x[fo + nm] > 0.5
-    buf = np.empty(3 * n2 + 24)  # one allocation per sample for every scratch vector
+    # every scratch vector in the caller's buffer (scratch_size): no allocation per sample
     uz = buf[:n2]
     sl = buf[n2 : 2 * n2]
     wn = buf[2 * n2 : 3 * n2]
@@ -752,10 +759,232 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi):
         for a in range(4):
             x[io + a] = _amplifier(x[io + a], x[uo + a], amp_a, amp_k, u_lim, i_lim)
 
+@njit(cache=True)
+def scratch_size(f):
+    """Length of the scratch buffer :func:`spindle_update` takes (``buf``): the largest the
+    standstill, modal and per-mode paths need for the packed spindle ``f`` (1 for an empty pack)."""
+    if f.shape[0] <= 16:
+        return 1
+    nm = int(f[16])
+    return 12 * nm + 32
+
 
 @njit(cache=True, fastmath=False)
-def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
-    """Advance the state by one sample under the held command x[u_prev]; store u_cmd for the next."""
+def _update_still(f, hdr, x, f_ext, om, angle, buf):
+    """One sample of the rotor at standstill (``om`` == 0, no gyroscopic term): the same forces,
+    ETD-AB2 and rounding as the per-mode path of :func:`spindle_update`, arranged for speed.
+
+    Every physical displacement a sub-step needs (bearing v/w 4, touchdown positions and
+    velocities 8, sensor 4) is formed in one pass over the modes with sixteen independent sums,
+    each in mode order as before (so bit for bit), from coefficients contiguous per mode; the
+    sensor rows after a sub-interval are those before the next (the rotor does not change in
+    between), so they are formed once, not twice; the unbalance angle is constant at standstill,
+    so its sines and cosines are taken once per sample; the force map and the propagators are
+    read column by column (contiguous across modes).  Scratch in ``buf`` (no allocation)."""
+    h = f[0]
+    n_sub = int(f[1])
+    amp_a = f[2]
+    amp_k = f[3]
+    u_lim = f[4]
+    i_lim = f[5]
+    sens_a = f[6]
+    clr = f[7]
+    kc = f[8]
+    dc = f[9]
+    me = f[10]
+    uph = f[11]
+    uh2 = f[12]
+    nm = int(f[16])
+    sens_g = f[17]
+    sens_r = f[18]
+    fo = 2 * nm + 12
+    io = 2 * nm
+    so = 2 * nm + 4
+    uo = 2 * nm + 8
+    have_prev = x[fo + nm] > 0.5
+    km = f[hdr[10] : hdr[10] + 4]
+    i0 = f[hdr[11] : hdr[11] + 4]
+    g0 = f[hdr[12] : hdr[12] + 4]
+    hb = hdr[15]
+    has_h = f[hb] > 0.5
+    ho = 5 * nm + 14
+    SS = f[hdr[16] : hdr[16] + 12 * nm]
+    ft = hdr[17]
+    fg = f[ft : ft + nm]
+    Bu0 = f[ft + nm : ft + 2 * nm]
+    Bu1 = f[ft + 2 * nm : ft + 3 * nm]
+    Bv0 = f[ft + 3 * nm : ft + 4 * nm]
+    Bv1 = f[ft + 4 * nm : ft + 5 * nm]
+    Bv2 = f[ft + 5 * nm : ft + 6 * nm]
+    Bv3 = f[ft + 6 * nm : ft + 7 * nm]
+    Bt0 = f[ft + 7 * nm : ft + 8 * nm]
+    Bt1 = f[ft + 8 * nm : ft + 9 * nm]
+    Bt2 = f[ft + 9 * nm : ft + 10 * nm]
+    Bt3 = f[ft + 10 * nm : ft + 11 * nm]
+    pt = hdr[18]
+    P0 = f[pt : pt + nm]
+    P1 = f[pt + nm : pt + 2 * nm]
+    P2 = f[pt + 2 * nm : pt + 3 * nm]
+    P3 = f[pt + 3 * nm : pt + 4 * nm]
+    P4 = f[pt + 4 * nm : pt + 5 * nm]
+    P5 = f[pt + 5 * nm : pt + 6 * nm]
+    P6 = f[pt + 6 * nm : pt + 7 * nm]
+    P7 = f[pt + 7 * nm : pt + 8 * nm]
+    fm = buf[:nm]
+    sl = buf[nm : 2 * nm]
+    fb = buf[2 * nm : 2 * nm + 4]
+    ftd = buf[2 * nm + 4 : 2 * nm + 8]
+    qs = buf[2 * nm + 8 : 2 * nm + 12]
+    xe = x[:nm]
+    xv = x[nm : 2 * nm]
+    xf = x[fo : fo + nm]
+    # unbalance: the angle does not advance at standstill (om h s is a zero of om's sign)
+    th = angle + om * h * 0
+    fu0 = me * om * om
+    c1 = np.cos(th + uph)
+    s1 = np.sin(th + uph)
+    c2 = np.cos(2.0 * (th + uph))
+    s2 = np.sin(2.0 * (th + uph))
+    fux = fu0 * (c1 + uh2 * c2)
+    fuy = fu0 * (s1 + uh2 * s2)
+    for s in range(n_sub + 1):
+        q0 = 0.0
+        q1 = 0.0
+        q2 = 0.0
+        q3 = 0.0
+        p0 = 0.0
+        p1 = 0.0
+        p2 = 0.0
+        p3 = 0.0
+        v0 = 0.0
+        v1 = 0.0
+        v2 = 0.0
+        v3 = 0.0
+        y0 = 0.0
+        y1 = 0.0
+        y2 = 0.0
+        y3 = 0.0
+        if s < n_sub:
+            for j in range(nm):  # sixteen independent sums, each in mode order
+                c = 12 * j
+                xj = xe[j]
+                vj = xv[j]
+                q0 += SS[c] * xj
+                q1 += SS[c + 1] * xj
+                q2 += SS[c + 2] * xj
+                q3 += SS[c + 3] * xj
+                p0 += SS[c + 4] * xj
+                p1 += SS[c + 5] * xj
+                p2 += SS[c + 6] * xj
+                p3 += SS[c + 7] * xj
+                v0 += SS[c + 4] * vj
+                v1 += SS[c + 5] * vj
+                v2 += SS[c + 6] * vj
+                v3 += SS[c + 7] * vj
+                y0 += SS[c + 8] * xj
+                y1 += SS[c + 9] * xj
+                y2 += SS[c + 10] * xj
+                y3 += SS[c + 11] * xj
+        else:  # after the last sub-interval only the sensor rows
+            for j in range(nm):
+                c = 12 * j
+                xj = xe[j]
+                y0 += SS[c + 8] * xj
+                y1 += SS[c + 9] * xj
+                y2 += SS[c + 10] * xj
+                y3 += SS[c + 11] * xj
+        if s > 0:  # the sensor low-pass of the sub-interval just done (input: first-order hold)
+            x[so] = sens_a * x[so] + sens_g * qs[0] + sens_r * (y0 - qs[0]) / h
+            x[so + 1] = sens_a * x[so + 1] + sens_g * qs[1] + sens_r * (y1 - qs[1]) / h
+            x[so + 2] = sens_a * x[so + 2] + sens_g * qs[2] + sens_r * (y2 - qs[2]) / h
+            x[so + 3] = sens_a * x[so + 3] + sens_g * qs[3] + sens_r * (y3 - qs[3]) / h
+        if s == n_sub:
+            break
+        qs[0] = y0
+        qs[1] = y1
+        qs[2] = y2
+        qs[3] = y3
+        # reluctance force along each actuator axis, plus the external force
+        for a in range(4):
+            q = q0 if a == 0 else (q1 if a == 1 else (q2 if a == 2 else q3))
+            ia = x[io + a]
+            gp = g0[a] - q
+            gm = g0[a] + q
+            if gp < 1e-6 * g0[a]:
+                gp = 1e-6 * g0[a]
+            if gm < 1e-6 * g0[a]:
+                gm = 1e-6 * g0[a]
+            ip = i0[a] + ia
+            imn = i0[a] - ia
+            fb[a] = km[a] * (ip * ip / (gp * gp) - imn * imn / (gm * gm)) + f_ext[a]
+        # touchdown contact (radial spring-damper beyond the clearance)
+        for e in range(2):
+            px = p0 if e == 0 else p2
+            py = p1 if e == 0 else p3
+            vx = v0 if e == 0 else v2
+            vy = v1 if e == 0 else v3
+            r = np.sqrt(px * px + py * py)
+            ftd[2 * e] = 0.0
+            ftd[2 * e + 1] = 0.0
+            if r > clr:
+                rd = (px * vx + py * vy) / r
+                fr = kc * (r - clr) + (dc * rd if rd > 0.0 else 0.1 * dc * rd)
+                if fr < 0.0:
+                    fr = 0.0
+                ftd[2 * e] = -fr * px / r
+                ftd[2 * e + 1] = -fr * py / r
+        # modal forces (each row summed as the per-mode path: gravity, unbalance, then per axis)
+        fb0 = fb[0]
+        fb1 = fb[1]
+        fb2 = fb[2]
+        fb3 = fb[3]
+        t0 = ftd[0]
+        t1 = ftd[1]
+        t2 = ftd[2]
+        t3 = ftd[3]
+        for j in range(nm):
+            acc = fg[j] + Bu0[j] * fux + Bu1[j] * fuy
+            acc += Bv0[j] * fb0 + Bt0[j] * t0
+            acc += Bv1[j] * fb1 + Bt1[j] * t1
+            acc += Bv2[j] * fb2 + Bt2[j] * t2
+            acc += Bv3[j] * fb3 + Bt3[j] * t3
+            fm[j] = acc
+        if has_h:  # the housing, driven by the reactions (one way)
+            _housing_substep(f, hb, x, ho, fb, f_ext, ftd, h, have_prev)
+        # exact propagation of each mode under the linearly extrapolated force (ETD-AB2)
+        if have_prev:
+            for j in range(nm):
+                sl[j] = (fm[j] - xf[j]) / h
+        else:
+            for j in range(nm):
+                sl[j] = 0.0
+        for j in range(nm):
+            e0 = xe[j]
+            e1 = xv[j]
+            xe[j] = P0[j] * e0 + P1[j] * e1 + P4[j] * fm[j] + P6[j] * sl[j]
+            xv[j] = P2[j] * e0 + P3[j] * e1 + P5[j] * fm[j] + P7[j] * sl[j]
+            xf[j] = fm[j]
+        have_prev = True
+        x[fo + nm] = 1.0
+        for a in range(4):  # amplifiers (held command, saturations)
+            x[io + a] = _amplifier(x[io + a], x[uo + a], amp_a, amp_k, u_lim, i_lim)
+
+
+@njit(cache=True, fastmath=False)
+def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle, buf=None):
+    """Advance the state by one sample under the held command x[u_prev]; store u_cmd for the next.
+
+    ``buf``: scratch of at least :func:`scratch_size` entries, reused across samples (the
+    engine's diagram loop passes one per run); without it one is allocated per call."""
+    if buf is None:
+        _spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle, np.empty(scratch_size(f)))
+    else:
+        _spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle, buf)
+
+
+@njit(cache=True, fastmath=False)
+def _spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle, buf):
+    """:func:`spindle_update` with its scratch."""
     h = f[0]
     n_sub = int(f[1])
     amp_a = f[2]
@@ -809,7 +1038,7 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
     if mng > 0 and om != 0.0 and speed_hz >= 0.0 and int(speed_hz / f[hdr[14]] + 0.5) <= mng - 1:
         mgi = int(speed_hz / f[hdr[14]] + 0.5)
         _convert(f, hdr, x, mgi)
-        _update_modal(f, hdr, x, f_ext, om, angle, mgi)
+        _update_modal(f, hdr, x, f_ext, om, angle, mgi, buf)
         for a in range(4):
             x[2 * nm + 8 + a] = u_cmd[a]
         if has_h:  # the accelerometer: mean acceleration over the sample
@@ -818,15 +1047,23 @@ def spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
         return
     if x[5 * nm + 13] > 0.5:  # left in block coordinates by the modal path: back to eta, eta'
         _convert(f, hdr, x, -1)
-    xn = np.empty(2 * nm)
-    slopes = np.empty(nm)
     io = 2 * nm
     so = 2 * nm + 4
     uo = 2 * nm + 8
-    fb = np.empty(4)
-    ftd = np.empty(4)
-    fm = np.empty(nm)
-    qs = np.empty(4)
+    if om == 0.0:  # standstill: no gyroscopic term, the arranged per-mode path
+        _update_still(f, hdr, x, f_ext, om, angle, buf)
+        for a in range(4):
+            x[uo + a] = u_cmd[a]
+        if has_h:  # the accelerometer: mean acceleration over the sample
+            x[ho + 12] = (_housing_velocity(f, hb, x, ho, 0) - vax) / (n_sub * h)
+            x[ho + 13] = (_housing_velocity(f, hb, x, ho, 1) - vay) / (n_sub * h)
+        return
+    xn = buf[:2 * nm]  # the spinning rotor without a modal table: scratch from the buffer
+    slopes = buf[2 * nm : 3 * nm]
+    fm = buf[3 * nm : 4 * nm]
+    fb = buf[4 * nm : 4 * nm + 4]
+    ftd = buf[4 * nm + 4 : 4 * nm + 8]
+    qs = buf[4 * nm + 8 : 4 * nm + 12]
     for s in range(n_sub):
         th = angle + om * h * s
         # reluctance force along each actuator axis, plus the external force

@@ -44,6 +44,7 @@ def _kernel_py(n_steps, sig, exo, exo_idx, ops, blk, idx, fpar, ipar, x, spf, sp
     uc = np.empty(4)
     fe = np.empty(4)
     av = np.empty(2)
+    sb = np.empty(truth.scratch_size(spf))  # the spindle's scratch (truth.spindle_update's buf)
     for k in range(n_steps):
         for e in range(nexo):
             sig[exo_idx[e]] = exo[k, e]
@@ -129,7 +130,7 @@ def _kernel_py(n_steps, sig, exo, exo_idx, ops, blk, idx, fpar, ipar, x, spf, sp
                 for r in range(4):
                     uc[r] = sig[idx[io + r]]
                     fe[r] = sig[idx[io + 4 + r]]
-                truth.spindle_update(spf, sph, spx, uc, fe, sig[idx[io + 12]], sig[idx[io + 13]])
+                truth.spindle_update(spf, sph, spx, uc, fe, sig[idx[io + 12]], sig[idx[io + 13]], sb)
         for r in range(nlog):
             logs[k, r] = sig[log_idx[r]]
 
