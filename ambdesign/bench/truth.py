@@ -26,6 +26,8 @@ contact and reluctance forces at 10 kHz closed loop.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import scipy.linalg as sla
 from numba import njit
@@ -165,13 +167,71 @@ def modal_table(sp: Spindle, h: float, max_speed_hz: float, step_hz: float = 2.0
     displacements the forces need (bearing, touchdown, sensor) and the force map in (bearing,
     touchdown and unbalance forces): O(n) instead of O(n^2).  Cached on the spindle; a table for
     a higher speed serves every lower one, and a new table covers at least the speeds of every
-    earlier one (a state left in the coordinates of such a speed stays readable)."""
+    earlier one (a state left in the coordinates of such a speed stays readable).
+
+    Also kept on disk (:func:`_table_path`, keyed by everything it is computed from): the 251
+    eigen-decompositions of the 500 Hz table cost about 2 s CPU in every process that spins, a
+    stored table loads in milliseconds, bit for bit the one computed."""
     cache = sp.__dict__.setdefault("_modal_tables", {})
     ng = int(np.ceil(max_speed_hz / step_hz)) + 1
     ng = max([ng] + [n for (_, st, n, _) in cache if st == float(step_hz)])
     for (hh, st, n, cm), tab in cache.items():
         if hh == round(h, 15) and st == float(step_hz) and cm == pmax and n >= ng:
             return tab
+    path = _table_path(sp, h, step_hz, ng, pmax)
+    if path is not None and path.is_file():
+        try:
+            with np.load(path) as z:
+                table = z["table"]
+                sp.__dict__["_modal_cond_max"] = float(z["cond_max"])
+            cache[(round(h, 15), float(step_hz), ng, pmax)] = table
+            return table
+        except (OSError, ValueError, KeyError):  # unreadable (e.g. a torn file): build it again
+            pass
+    table = _build_modal_table(sp, h, step_hz, ng, pmax)
+    cache[(round(h, 15), float(step_hz), ng, pmax)] = table
+    if path is not None:
+        try:
+            tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+            np.savez(tmp, table=table, cond_max=sp.__dict__["_modal_cond_max"])
+            os.replace(tmp, path)
+        except OSError:
+            pass
+    return table
+
+
+def _table_path(sp: Spindle, h: float, step_hz: float, ng: int, pmax: float):
+    """Where :func:`modal_table` keeps a table on disk, or None (no writable cache folder).
+
+    The name is the sha256 of everything the table is computed from: the spindle's matrices that
+    :func:`modal_basis` and :func:`_build_modal_table` read, the sub-interval, grid and pmax, the
+    source of this module and the versions of numpy, scipy and slycot (whose LAPACK and SLICOT
+    give the eigen-decompositions): a change of any is a new table, computed afresh.  The folder
+    is ``$AMB_CACHE_DIR/modal_tables`` (default ``~/.cache/ambdesign``), as the engine's kernel."""
+    import hashlib
+    from pathlib import Path
+
+    import scipy
+    import slycot
+
+    try:
+        folder = Path(os.environ.get("AMB_CACHE_DIR") or Path.home() / ".cache" / "ambdesign") / "modal_tables"
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    hs = hashlib.sha256()
+    hs.update(Path(__file__).read_bytes())
+    hs.update(repr((np.__version__, scipy.__version__, getattr(slycot, "__version__", "?"), int(sp.nm),
+                    float(round(h, 15)).hex(), float(step_hz).hex(), int(ng), float(pmax).hex())).encode())
+    for a in (sp.w, sp.zeta, sp.Gm, sp.T, sp.Cb, sp.Cs, sp.Ctd, sp.Cu, sp.f_gravity_modal):
+        a = np.ascontiguousarray(np.asarray(a, dtype=float))
+        hs.update(repr(a.shape).encode())
+        hs.update(a.tobytes())
+    return folder / f"modal_table_{hs.hexdigest()[:24]}.npz"
+
+
+def _build_modal_table(sp: Spindle, h: float, step_hz: float, ng: int, pmax: float) -> np.ndarray:
+    """:func:`modal_table`'s computation (one :func:`modal_basis` and batched expm per grid speed)."""
     bcache = sp.__dict__.setdefault("_modal_bases", {})
     nm = sp.nm
     n2 = 2 * nm
@@ -221,9 +281,7 @@ def modal_table(sp: Spindle, h: float, max_speed_hz: float, step_hz: float = 2.0
         for key, (o, n) in L.items():
             if key != "_size":
                 out[k, o : o + n] = rec[key]
-    table = np.concatenate([[step_hz, ng, bm, per], out.ravel()])
-    cache[(round(h, 15), float(step_hz), ng, pmax)] = table
-    return table
+    return np.concatenate([[step_hz, ng, bm, per], out.ravel()])
 
 
 def physical_state(sp: Spindle, x: np.ndarray, step_hz: float = 2.0, pmax: float = 3.0) -> np.ndarray:
