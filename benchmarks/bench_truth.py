@@ -5,7 +5,8 @@ propagators (``gyro="dense"``, the path before issue 19) and by the block-diagon
 (``gyro="modal"``, the default), measured side by side in the same run; each timing is the best
 of ``--repeat`` runs (the machine may be shared).  Also the agreement of the two paths (largest
 difference of y, u, i and gap over the run, relative to the largest value) and the cost of the
-propagator tables.  Prints one JSON line.
+propagator tables (the modal one computed, and read back from its disk cache by a fresh spindle,
+which includes building that spindle).  Prints one JSON line.
 
     python benchmarks/bench_truth.py [--seconds 2] [--repeat 3] [--speeds 0,250,500]
 
@@ -48,9 +49,14 @@ def rates(seconds: float = 2.0, repeat: int = 3, speeds=(0.0, 250.0, 500.0)) -> 
     x0 = ex.levitated_state(sp, K, DT, SUBSTEPS, 0.2)
     n = int(round(seconds / DT))
     tables = {}
-    for gyro, fn in [("dense", truth.gyro_table), ("modal", truth.modal_table)]:
+    h, ng = DT / SUBSTEPS, int(np.ceil(max(speeds) / 2.0)) + 1
+    for gyro, fn in [("dense", lambda: truth.gyro_table(sp, h, max(speeds))),
+                     ("modal", lambda: truth._build_modal_table(sp, h, 2.0, ng, 3.0)),  # computed
+                     ("modal_from_disk", lambda: truth.modal_table(build_spindle(BenchPlant()), h, max(speeds)))]:
+        if gyro == "modal_from_disk":
+            truth.modal_table(sp, h, max(speeds))  # stored (if not yet): the next spindle reads it
         t0 = time.perf_counter()
-        fn(sp, DT / SUBSTEPS, max(speeds))
+        fn()
         tables[gyro] = round(time.perf_counter() - t0, 3)
     for gyro in ("dense", "modal"):  # compile outside the timing
         _run(sp, K, x0, 50, max(speeds), gyro)
