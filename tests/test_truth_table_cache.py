@@ -50,3 +50,24 @@ def test_state_readable_after_disk_table(tmp_path, monkeypatch):
     z[: 2 * sp.nm] = np.linalg.solve(tf, x[: 2 * sp.nm])
     z[5 * sp.nm + 13] = 4.0  # grid speed 3 (6 Hz)
     assert np.array_equal(truth.physical_state(sp, z), truth.physical_state(sp2, z))
+
+
+def test_cache_keeps_the_most_recently_used_tables(tmp_path, monkeypatch):
+    """A new table prunes the folder to TABLES_KEPT files, the least recently used going first (a read
+    counts as a use)."""
+    import os
+
+    monkeypatch.setenv("AMB_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(truth, "TABLES_KEPT", 2)
+    sp = build_spindle(BenchPlant())
+    folder = tmp_path / "modal_tables"
+    truth.modal_table(sp, H, 4.0)
+    first = next(folder.glob("modal_table_*.npz"))
+    os.utime(first, (1e9, 1e9))  # old
+    truth.modal_table(build_spindle(BenchPlant()), H / 2, 4.0)
+    second = [p for p in folder.glob("modal_table_*.npz") if p != first][0]
+    os.utime(second, (1.5e9, 1.5e9))  # newer than first, older than now
+    truth.modal_table(build_spindle(BenchPlant()), H, 4.0)  # a read of the first: now the most recent
+    truth.modal_table(build_spindle(BenchPlant()), H / 3, 4.0)  # a third table: one must go
+    left = set(folder.glob("modal_table_*.npz"))
+    assert len(left) == 2 and first in left and second not in left

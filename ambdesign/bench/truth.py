@@ -184,6 +184,7 @@ def modal_table(sp: Spindle, h: float, max_speed_hz: float, step_hz: float = 2.0
             with np.load(path) as z:
                 table = z["table"]
                 sp.__dict__["_modal_cond_max"] = float(z["cond_max"])
+            os.utime(path)  # recently used: kept by _prune_tables
             cache[(round(h, 15), float(step_hz), ng, pmax)] = table
             return table
         except (OSError, ValueError, KeyError):  # unreadable (e.g. a torn file): build it again
@@ -195,9 +196,26 @@ def modal_table(sp: Spindle, h: float, max_speed_hz: float, step_hz: float = 2.0
             tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
             np.savez(tmp, table=table, cond_max=sp.__dict__["_modal_cond_max"])
             os.replace(tmp, path)
+            _prune_tables(path.parent)
         except OSError:
             pass
     return table
+
+
+#: tables kept on disk (~40 MB each at 500 Hz): a zoo of spindles, or edits of this module, would
+#: otherwise fill the cache folder without bound
+TABLES_KEPT = 8
+
+
+def _prune_tables(folder) -> None:
+    """Delete all but the :data:`TABLES_KEPT` most recently used tables of ``folder`` (a read
+    touches its file); a table deleted under a reader is rebuilt by it."""
+    files = sorted(folder.glob("modal_table_*.npz"), key=lambda p: p.stat().st_mtime, reverse=True)
+    for old in files[TABLES_KEPT:]:
+        try:
+            old.unlink()
+        except OSError:
+            pass
 
 
 def _table_path(sp: Spindle, h: float, step_hz: float, ng: int, pmax: float):
