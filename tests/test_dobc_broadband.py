@@ -174,7 +174,9 @@ def test_h2_norm_on_the_stage(tmp_path, small_chain):
 # the bench variant's broadband recipe was withdrawn: after the variant's identification removed
 # the records' operating point (identify.detrend), its LQGi leaves the broadband DOBC unstable on
 # the truth plant at 500 Hz for a frozen alpha (spectral radius 1.0055) and the invert stage's gate
-# rightly withholds it; the DOBC weights by rule (issue 14) are what it needs
+# rightly withholds it; with the DOBC weights by rule (issue 14) it passes every gate again
+# (recipes/ambs_variant_broadband.yaml, a full chain with the rule's candidates: recorded in
+# benchmarks/results, too dear for this test)
 @pytest.mark.parametrize("name, short", [("ambs_broadband.yaml", True)])
 def test_shipped_broadband_recipes_pass(tmp_path, name, short):
     """The shipped broadband recipes end to end (the bench one with the small chain's shorter
