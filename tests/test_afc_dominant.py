@@ -77,10 +77,9 @@ def test_participation_matches_the_eigenvectors():
     lam, V = np.linalg.eig(Acl)
     part = np.abs(V * np.linalg.inv(V).T)
     ratio = part[ng:].sum(axis=0) / part.sum(axis=0)
-    sc = A._schur_of(Ag, Bg, Cg)
-    loop = (sc, Ak + Bk @ Dg @ Ck, Bk @ sc[3], Bk, Ck)
+    schur = A._schur_of(Ag, Bg, Cg)
     top = [i for i in np.argsort(-np.abs(lam)) if lam[i].imag >= 0][:12]
-    got = [A._participation(loop, lam[i]) for i in top]
+    got = [A._participation(schur, Dg, Ak, Bk, Ck, lam[i]) for i in top]
     assert all(g is not None for g in got)
     assert np.allclose(got, ratio[top], atol=1e-6)
     assert max(ratio[top]) > 0.5 > min(ratio[top])  # both kinds of pole are among them

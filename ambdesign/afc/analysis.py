@@ -296,13 +296,12 @@ def _dominant(Ag, Bg, Cg, Dg, Ak, Bk, Ck) -> float:
     lam = sla.eigvals(Acl, check_finite=False, overwrite_a=True)
     mag = np.abs(lam)
     order = [i for i in np.argsort(-mag, kind="stable") if lam[i].imag >= 0][:DOMINANT_MAX_CANDIDATES]
-    sc = _schur_of(Ag, Bg, Cg)
-    loop = (sc, Ak + Bk @ Dg @ Ck, Bk @ sc[3], Bk, Ck)  # per loop, not per pole
+    schur = _schur_of(Ag, Bg, Cg)
     tol = 1e-10 * max(1.0, float(mag.max()))
     for i in order:
         if np.partition(np.abs(lam - lam[i]), 1)[1] < tol:  # a (near-)multiple pole: its eigenvectors are ill-posed
             break
-        r = _participation(loop, lam[i])
+        r = _participation(schur, Dg, Ak, Bk, Ck, lam[i])
         if r is None or abs(r - 0.5) < PARTICIPATION_AMBIGUOUS:
             break
         if r > 0.5:
@@ -317,9 +316,9 @@ _SCHUR_CACHE: dict = {}
 
 
 def _schur_of(Ag, Bg, Cg) -> tuple:
-    """(-T, U, U^H Bg, Cg U, U^H, ztrtrs): the complex Schur form Ag = U T U^H of the loop G F_R,
-    its input and output matrices in Schur coordinates and LAPACK's triangular solver; kept for
-    the last few loops (the design evaluates one G F_R at many gains and speeds)."""
+    """(T, U, U^H Bg, Cg U): the complex Schur form Ag = U T U^H of the loop G F_R, with its
+    input and output matrices in Schur coordinates; kept for the last few loops (the design
+    evaluates one G F_R at many gains and speeds)."""
     import hashlib
 
     import scipy.linalg as sla
@@ -329,15 +328,14 @@ def _schur_of(Ag, Bg, Cg) -> tuple:
     hit = _SCHUR_CACHE.get(key)
     if hit is None:
         T, U = sla.schur(Ag.astype(complex), output="complex", check_finite=False)
-        Uh = np.ascontiguousarray(U.conj().T)
-        hit = (np.asfortranarray(-T), U, Uh @ Bg, Cg @ U, Uh, sla.get_lapack_funcs("trtrs", (T,)))
+        hit = (T, U, U.conj().T @ Bg, Cg @ U)
         if len(_SCHUR_CACHE) >= 16:
             _SCHUR_CACHE.pop(next(iter(_SCHUR_CACHE)), None)
         _SCHUR_CACHE[key] = hit
     return hit
 
 
-def _participation(loop: tuple, lam: complex) -> float | None:
+def _participation(schur: tuple, Dg, Ak, Bk, Ck, lam: complex) -> float | None:
     """The participation of the closed-loop pole ``lam`` in the AFC states, sum_AFC |v_j w_j| /
     sum_j |v_j w_j| (the criterion of :func:`afc_poles`; invariant to the scaling of either
     eigenvector), from the Schur complement of the loop [[Ag, Bg Ck], [Bk Cg, Ak + Bk Dg Ck]]:
@@ -347,17 +345,15 @@ def _participation(loop: tuple, lam: complex) -> float | None:
 
     with Ag = U T U^H (:func:`_schur_of`: triangular solves only).  x_k and w_k are the singular
     vectors of M's smallest singular value.  None when that is not a clean simple null space
-    (the caller then decides with the full eigen-decomposition).
+    (the caller then decides with the full eigen-decomposition)."""
+    import scipy.linalg as sla
 
-    ``loop``: (:func:`_schur_of`'s tuple, Ak + Bk Dg Ck, Bk Cg U, Bk, Ck)."""
-    (negT, U, UhB, _, Uh, trtrs), Akk, BkCU, Bk, Ck = loop
-    S = negT.copy(order="F")
-    S.flat[:: S.shape[0] + 1] += lam  # lam I - T
-    Y, info = trtrs(S, UhB)  # (lam - T)^-1 U^H Bg
-    if info != 0:  # lam exactly on a pole of G F_R
+    T, U, UhB, CU = schur
+    S = lam * np.eye(T.shape[0]) - T
+    if not np.all(np.diag(S)):  # lam exactly on a pole of G F_R
         return None
-    M = -(Akk + (BkCU @ Y) @ Ck)
-    M.flat[:: M.shape[0] + 1] += lam
+    Y = sla.solve_triangular(S, UhB, check_finite=False)  # (lam - T)^-1 U^H Bg
+    M = lam * np.eye(Ak.shape[0]) - Ak - Bk @ (CU @ Y + Dg) @ Ck
     if not np.all(np.isfinite(M)):
         return None
     Ls, sv, Rh = np.linalg.svd(M)
@@ -367,12 +363,12 @@ def _participation(loop: tuple, lam: complex) -> float | None:
         return None
     xk = Rh[-1].conj()  # M xk = 0
     wk = Ls[:, -1].conj()  # wk^T M = 0
-    q, info = trtrs(S, wk @ BkCU, trans=1)  # q^T = wk^T Bk Cg U (lam - T)^-1
     xg = U @ (Y @ (Ck @ xk))
-    wg = q @ Uh  # wg^T = q^T U^H
+    q = sla.solve_triangular(S, (wk @ Bk @ CU), trans="T", check_finite=False)  # q^T = wk^T Bk Cg U (lam - T)^-1
+    wg = U.conj() @ q  # wg^T = q^T U^H
     pk, pg = np.abs(xk * wk).sum(), np.abs(xg * wg).sum()
     tot = pk + pg
-    return float(pk / tot) if info == 0 and np.isfinite(tot) and tot > 0 else None
+    return float(pk / tot) if np.isfinite(tot) and tot > 0 else None
 
 
 def _abcd(sys):
