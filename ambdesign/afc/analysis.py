@@ -252,14 +252,7 @@ def error_weight(gains, lowpass_hz: float | None, dt: float) -> ct.StateSpace | 
 
 def dominant_afc_pole(GF, K) -> float:
     """Largest |p| among the closed-loop poles of e = G F r + e_d, r = K e that participate
-    mostly in the AFC states of K (the slowest AFC mode of Corollary 4's loop, det(I - G F_R K) = 0).
-
-    The same selection as :func:`afc_poles` (participation |v_i w_i| in the AFC states above one
-    half; the largest |p| of all poles when none does), at a fraction of its cost (issue 19): the
-    poles from LAPACK's eigenvalue-only QR (no eigenvectors, no inverse), then the right and
-    left eigenvectors of the largest poles only, largest first, from the loop's Schur complement
-    (:func:`_participation`), until the first AFC pole; an ambiguous participation (near one
-    half, a near-multiple pole, a pole on one of G F's) falls back to :func:`afc_poles`.
+    mostly in the AFC states of K.
 
     Parameters
     ----------
@@ -268,107 +261,7 @@ def dominant_afc_pole(GF, K) -> float:
     K : StateSpace or (A, B, C) / (A, B, C, D) tuple
         The AFC in its forward (strictly proper) form, e.g. :func:`iafc_matrices`.
     """
-    Ag, Bg, Cg, Dg = _abcd(GF)
-    Ak, Bk, Ck, Dk = _abcd(K)
-    if Dk is not None and np.any(Dk):
-        raise ValueError("use the forward (strictly proper) AFC form")
-    return _dominant(Ag, Bg, Cg, Dg, Ak, Bk, Ck)
-
-
-#: Candidate poles (upper half plane, largest first) whose participation :func:`_dominant` computes
-#: before it falls back to the full eigen-decomposition (:func:`afc_poles`).
-DOMINANT_MAX_CANDIDATES = 40
-#: Participations within this distance of one half are decided by :func:`afc_poles` itself.
-PARTICIPATION_AMBIGUOUS = 0.05
-#: Largest ratio of the two smallest singular values of the Schur complement M(lam) for which
-#: :func:`_participation` takes its singular vectors as the eigenvectors' AFC parts.
-NULL_GAP = 1e-4
-
-
-def _dominant(Ag, Bg, Cg, Dg, Ak, Bk, Ck) -> float:
-    """:func:`dominant_afc_pole` on the loop's matrices (see there)."""
-    import scipy.linalg as sla
-
-    ng = Ag.shape[0]
-    Acl = np.empty((ng + Ak.shape[0],) * 2)
-    Acl[:ng, :ng], Acl[:ng, ng:], Acl[ng:, :ng] = Ag, Bg @ Ck, Bk @ Cg
-    Acl[ng:, ng:] = Ak + Bk @ Dg @ Ck
-    lam = sla.eigvals(Acl, check_finite=False, overwrite_a=True)
-    mag = np.abs(lam)
-    order = [i for i in np.argsort(-mag, kind="stable") if lam[i].imag >= 0][:DOMINANT_MAX_CANDIDATES]
-    schur = _schur_of(Ag, Bg, Cg)
-    tol = 1e-10 * max(1.0, float(mag.max()))
-    for i in order:
-        if np.partition(np.abs(lam - lam[i]), 1)[1] < tol:  # a (near-)multiple pole: its eigenvectors are ill-posed
-            break
-        r = _participation(schur, Dg, Ak, Bk, Ck, lam[i])
-        if r is None or abs(r - 0.5) < PARTICIPATION_AMBIGUOUS:
-            break
-        if r > 0.5:
-            return float(mag[i])
-    else:
-        if len(order) < DOMINANT_MAX_CANDIDATES:  # every pole checked: none is an AFC pole (afc_poles: all of them)
-            return float(mag.max())
-    return float(np.max(np.abs(afc_poles((Ag, Bg, Cg, Dg), (Ak, Bk, Ck)))))
-
-
-_SCHUR_CACHE: dict = {}
-
-
-def _schur_of(Ag, Bg, Cg) -> tuple:
-    """(T, U, U^H Bg, Cg U): the complex Schur form Ag = U T U^H of the loop G F_R, with its
-    input and output matrices in Schur coordinates; kept for the last few loops (the design
-    evaluates one G F_R at many gains and speeds)."""
-    import hashlib
-
-    import scipy.linalg as sla
-
-    key = hashlib.sha1(b"".join(np.ascontiguousarray(x).tobytes() for x in (Ag, Bg, Cg))
-                       + repr((Ag.shape, Bg.shape, Cg.shape)).encode()).hexdigest()
-    hit = _SCHUR_CACHE.get(key)
-    if hit is None:
-        T, U = sla.schur(Ag.astype(complex), output="complex", check_finite=False)
-        hit = (T, U, U.conj().T @ Bg, Cg @ U)
-        if len(_SCHUR_CACHE) >= 16:
-            _SCHUR_CACHE.pop(next(iter(_SCHUR_CACHE)), None)
-        _SCHUR_CACHE[key] = hit
-    return hit
-
-
-def _participation(schur: tuple, Dg, Ak, Bk, Ck, lam: complex) -> float | None:
-    """The participation of the closed-loop pole ``lam`` in the AFC states, sum_AFC |v_j w_j| /
-    sum_j |v_j w_j| (the criterion of :func:`afc_poles`; invariant to the scaling of either
-    eigenvector), from the Schur complement of the loop [[Ag, Bg Ck], [Bk Cg, Ak + Bk Dg Ck]]:
-
-        M(lam) = lam I - Ak - Bk (Cg (lam I - Ag)^-1 Bg + Dg) Ck,   M(lam) x_k = 0,  w_k^T M(lam) = 0,
-        x_g = (lam I - Ag)^-1 Bg Ck x_k,   w_g^T = w_k^T Bk Cg (lam I - Ag)^-1,
-
-    with Ag = U T U^H (:func:`_schur_of`: triangular solves only).  x_k and w_k are the singular
-    vectors of M's smallest singular value.  None when that is not a clean simple null space
-    (the caller then decides with the full eigen-decomposition)."""
-    import scipy.linalg as sla
-
-    T, U, UhB, CU = schur
-    S = lam * np.eye(T.shape[0]) - T
-    if not np.all(np.diag(S)):  # lam exactly on a pole of G F_R
-        return None
-    Y = sla.solve_triangular(S, UhB, check_finite=False)  # (lam - T)^-1 U^H Bg
-    M = lam * np.eye(Ak.shape[0]) - Ak - Bk @ (CU @ Y + Dg) @ Ck
-    if not np.all(np.isfinite(M)):
-        return None
-    Ls, sv, Rh = np.linalg.svd(M)
-    # the null vectors' angle error is about sv[-1] / sv[-2] (M's rounding, amplified near a pole of
-    # G F_R, shows in sv[-1]); a second small singular value is a multiple pole
-    if len(sv) > 1 and sv[-1] > NULL_GAP * sv[-2]:
-        return None
-    xk = Rh[-1].conj()  # M xk = 0
-    wk = Ls[:, -1].conj()  # wk^T M = 0
-    xg = U @ (Y @ (Ck @ xk))
-    q = sla.solve_triangular(S, (wk @ Bk @ CU), trans="T", check_finite=False)  # q^T = wk^T Bk Cg U (lam - T)^-1
-    wg = U.conj() @ q  # wg^T = q^T U^H
-    pk, pg = np.abs(xk * wk).sum(), np.abs(xg * wg).sum()
-    tot = pk + pg
-    return float(pk / tot) if np.isfinite(tot) and tot > 0 else None
+    return float(np.max(np.abs(afc_poles(GF, K))))
 
 
 def _abcd(sys):
@@ -437,12 +330,8 @@ def law_poles_by_speed(G: ct.StateSpace, law: str, mu: float, speeds_hz, dt: flo
         FL = freqresp(F_L, f, dt) if F_L is not None else [None] * len(f)
         w = [2 * np.pi * x * dt for x in f]
         GP = [law_product(law, Gh[k], w[k], d, FL[k], n) for k in range(len(f))]
-        K = afc_matrices(mu, w, GP)
-        if fastest:
-            lam = np.abs(afc_poles(P, K))
-            out.append((lam.max(), lam.min()))
-        else:
-            out.append(_dominant(*P, *K))
+        lam = np.abs(afc_poles(P, afc_matrices(mu, w, GP)))
+        out.append((lam.max(), lam.min()) if fastest else lam.max())
     return np.array(out, float)
 
 
