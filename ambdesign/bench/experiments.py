@@ -135,16 +135,13 @@ def levitated_state(sp: Spindle, K: ct.StateSpace, dt: float, substeps: int, set
     return {k: np.array(v, copy=True) for k, v in cache[key].items()}
 
 
-def _digest(K) -> str:
-    """sha256 of a discrete controller's dt and A, B, C, D (a control.StateSpace or a 4-tuple)."""
-    import hashlib
+def _digest(K) -> tuple:
+    """The key of a discrete controller (a control.StateSpace or an (A, B, C, D) tuple): its dt and
+    the :func:`ambdesign.artefact.value_digest` of each matrix."""
+    from ..artefact import value_digest
 
     mats = (K.A, K.B, K.C, K.D) if isinstance(K, ct.StateSpace) else K
-    h = hashlib.sha256(repr(getattr(K, "dt", None)).encode())
-    for m in mats:
-        m = np.ascontiguousarray(m, float)
-        h.update(repr(m.shape).encode() + m.tobytes())
-    return h.hexdigest()
+    return (repr(getattr(K, "dt", None)),) + tuple(value_digest(np.asarray(m, float)) for m in mats)
 
 
 def prbs_record(sp, K, dt, substeps, spec: PRBSSpec, duration_s: float, seed: int, noise_std_um: float, x0: dict):

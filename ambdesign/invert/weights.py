@@ -247,6 +247,12 @@ def _synthesise(design, W, Wu):
         return None, str(exc)
 
 
+def _refuse_synthesis(out: "WeightChoice", c: Candidate, err: str, log) -> None:
+    """Record and log a candidate refused because its synthesis failed."""
+    out.trials.append(Trial(c, "synthesis", float("nan"), f"synthesis failed ({err})"))
+    log(f"dobc weights: {c.label()} refused: synthesis failed ({err})")
+
+
 def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=lambda s: None,
            workers: int | None = None) -> WeightChoice:
     """The rule: among the candidates of :func:`family` whose checks all pass, the one that gives
@@ -322,17 +328,15 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
         pred = [predicted_reduction_db(spec, dd, model, K, dt) if dd is not None else -np.inf for dd, _ in built]
         for i, (dd, err) in enumerate(built):  # a failed synthesis is refused whatever its place
             if dd is None:
-                out.trials.append(Trial(fam[i], "synthesis", float("nan"), f"synthesis failed ({err})"))
-                log(f"dobc weights: {fam[i].label()} refused: synthesis failed ({err})")
+                _refuse_synthesis(out, fam[i], err, log)
         order = sorted((i for i in range(len(fam)) if built[i][0] is not None), key=lambda i: (-pred[i], i))
     else:
         built, pred, order = None, [float("nan")] * len(fam), list(range(len(fam)))
     for i in order:
         c, (W, Wu, rule) = fam[i], weights_of[i]
         dd, err = built[i] if built is not None else _synthesise(design, W, Wu)
-        if dd is None:
-            out.trials.append(Trial(c, "synthesis", float("nan"), f"synthesis failed ({err})"))
-            log(f"dobc weights: {c.label()} refused: synthesis failed ({err})")
+        if dd is None:  # auto_select peak: synthesised here, in the family's order
+            _refuse_synthesis(out, c, err, log)
             continue
         if built is None:
             pred[i] = predicted_reduction_db(spec, dd, model, K, dt)

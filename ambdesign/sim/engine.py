@@ -510,12 +510,11 @@ _BDSCHUR_CACHE_SIZE = 64
 def _block_diagonal_basis(A: np.ndarray, condmax: float = 1e4):
     """:func:`_block_diagonal_basis_of` ``A``, remembered for the last
     :data:`_BDSCHUR_CACHE_SIZE` matrices (copies returned: callers own their arrays)."""
-    import hashlib
+    from ..artefact import value_digest
 
     # the memory layout is part of the key and is kept in the copies: the products with T that
     # follow (B, C, x0) round differently for a C- and a Fortran-ordered operand
-    key = (A.shape, A.dtype.str, A.flags.f_contiguous, hashlib.sha256(np.ascontiguousarray(A).tobytes()).hexdigest(),
-           float(condmax))
+    key = (A.flags.f_contiguous, value_digest(A), float(condmax))  # the digest holds dtype and shape
     if key not in _BDSCHUR_CACHE:
         if len(_BDSCHUR_CACHE) >= _BDSCHUR_CACHE_SIZE:
             _BDSCHUR_CACHE.pop(next(iter(_BDSCHUR_CACHE)))
