@@ -576,3 +576,45 @@ def corollary5_phase_deg(G: ct.StateSpace, F_R: ct.StateSpace, d: int, freqs_hz,
     f = np.asarray(freqs_hz, float)
     H = freqresp(G * F_R, f, dt) * np.exp(2j * np.pi * f * d * dt)[:, None, None]
     return np.rad2deg(np.angle(np.einsum("fii->fi", H)))
+
+
+def law_loop_radius(G: ct.StateSpace, law: str, mu: float, speed_hz: float, dt: float, *,
+                    G_hat: ct.StateSpace | None = None, F_L: ct.StateSpace | None = None, d: float = 0.0) -> float:
+    """Spectral radius of the whole loop of a real-sine law at one speed (single tone): every pole of
+    det(I - F_L G K) = 0, K of (6.9) with the law's Gamma Phi (:func:`law_product`), not only those
+    in the AFC states (:func:`law_poles_by_speed`).  Theorem 3's proof has two groups of poles, those
+    from K's poles on the unit circle and those of the loop F_L G; a gain may leave the first inside
+    while it drives a mode of the second out: zoo-s0-000 at 755 Hz, the GAFC at the normalised gain
+    mu / sigma_max(G_k)^2 with the model identified at 755 Hz, a loop pole at 53 Hz with |p| = 1.0037
+    while every AFC pole is inside (0.9924).  Arguments as :func:`law_poles_by_speed`."""
+    G_hat = G if G_hat is None else G_hat
+    loop = G if F_L is None else F_L * G
+    P = _abcd(loop)
+    n = P[2].shape[0]
+    w = 2 * np.pi * speed_hz * dt
+    Gh = freqresp(G_hat, [speed_hz], dt)[0] if law == "gafc" else None
+    FL = freqresp(F_L, [speed_hz], dt)[0] if F_L is not None else None
+    Ak, Bk, Ck = afc_matrices(mu, [w], [law_product(law, Gh, w, d, FL, n)])
+    Ag, Bg, Cg, Dg = P
+    Acl = np.block([[Ag, Bg @ Ck], [Bk @ Cg, Ak + Bk @ Dg @ Ck]])
+    return float(np.max(np.abs(np.linalg.eigvals(Acl))))
+
+
+def law_gain_limit(loops: list, law: str, mu_ref: float, speed_hz: float, dt: float, *,
+                   G_hat: ct.StateSpace | None = None, F_L: ct.StateSpace | None = None,
+                   rtol: float = 2e-3) -> float:
+    """mu_bar of a real-sine law at one speed: the smallest gain at which the whole loop
+    (:func:`law_loop_radius`) with any of ``loops`` (e.g. the standstill model and the model
+    identified at that speed) reaches the unit circle; bracketed on the geometric grid
+    mu_ref x [0.05 .. 20] and bisected to ``rtol``; inf where the grid finds no limit.  ``G_hat``:
+    the model in the law's Gamma Phi (default: each loop itself)."""
+    def fails(mu):
+        return any(law_loop_radius(L, law, mu, speed_hz, dt, G_hat=G_hat, F_L=F_L) >= 1.0 for L in loops)
+
+    grid = mu_ref * np.geomspace(0.05, 20.0, 28)
+    prev = 0.0
+    for mu in grid:
+        if fails(mu):
+            return bisect_limit(fails, prev, mu, rtol)
+        prev = mu
+    return np.inf

@@ -363,3 +363,49 @@ def synchronous_track_dc(x: np.ndarray, angle: np.ndarray, h: int, win: int) -> 
     X = np.asarray(x[:n], float).reshape(-1, win, x.shape[1])  # (W, win, m)
     coef = np.linalg.pinv(R) @ X  # (W, 3, m)
     return np.hypot(coef[:, 1, :], coef[:, 2, :])
+
+
+#: Length of the decay runs' envelope window in periods of the tone (:func:`synchronous_envelope`).
+DECAY_WINDOW_PERIODS = 8
+
+
+def synchronous_envelope(x: np.ndarray, angle: np.ndarray, h: int, win: int, stride: int,
+                         harmonics: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """The h-th encoder harmonic's amplitude of ``x`` (n, m) in windows of ``win`` samples started
+    every ``stride`` samples: a Blackman-weighted least-squares fit of [1, cos k theta, sin k theta],
+    k = 1 .. ``harmonics``, along the measured angle.
+
+    Why not :func:`synchronous_track`.  Its one-period window is exact only when a period is a whole
+    number of samples (the bench: 500 Hz at 10 kHz, 20 samples).  At 755 Hz (13.25 samples) the
+    13-sample DFT reads the static load of u (1.47 V, the norm of the four channels) as 0.056 V of 1x,
+    13 % of the IAFC's starting error, and the decay never reaches 10 % (zoo-s0-000); fitting the
+    constant and the 2x (runout) removes that floor, but a window of one period passes anything within
+    about one speed of the tone: a lightly damped loop mode of the model at speed (zoo-s0-000: 1017 Hz,
+    |p| = 0.9967, 0.4 % AFC participation) excited by the switch-on then reads as 1x below 0.3 % of
+    the start and halves the fitted rate.  The Blackman taper over ``win`` samples passes the tone's
+    neighbourhood (main lobe +-3 / win cycles per sample: +-3/8 of the speed for 8 periods) and
+    attenuates the rest by at least 58 dB; the constant and the harmonics are fitted, not leaked.
+
+    A finite window does not bias a decay rate: a mode c p^t e^{j phi t} in x gives, in every window
+    that lies wholly after the switch-on, c' p^t with the same p (the window's sum is a fixed factor),
+    so the envelope of windows wholly after the switch-on has the loop's rates exactly.
+
+    Returns
+    -------
+    centres : (W,) array
+        Centre of each window (samples from the start of ``x``, fractional).
+    amplitude : (W, m) array
+    """
+    if not 1 <= h <= harmonics:
+        raise ValueError(f"harmonic {h} must be among the fitted 1..{harmonics}")
+    x = np.asarray(x, float)
+    starts = np.arange(0, len(x) - win + 1, stride)
+    idx = starts[:, None] + np.arange(win)[None, :]
+    ph = np.asarray(angle, float)[idx]  # (W, win)
+    cols = [np.ones_like(ph)]
+    for k in range(1, harmonics + 1):
+        cols += [np.cos(k * ph), np.sin(k * ph)]
+    sw = np.sqrt(np.blackman(win + 2)[1:-1])[None, :, None]  # the taper without its zero end points
+    R = np.stack(cols, axis=2) * sw  # (W, win, 2H + 1)
+    coef = np.linalg.pinv(R) @ (x[idx] * sw)  # (W, 2H + 1, m)
+    return starts + 0.5 * (win - 1), np.hypot(coef[:, 2 * h - 1, :], coef[:, 2 * h, :])

@@ -17,7 +17,7 @@ from pathlib import Path
 import control as ct
 import numpy as np
 
-from ..afc.analysis import error_weight, loop_radius_at_speed, theorem3_margin_by_speed
+from ..afc.analysis import error_weight, law_gain_limit, loop_radius_at_speed, theorem3_margin_by_speed
 from ..afc.design import (chirp_analysis, comparison_laws, convergence_curves, design_iafc, frd_closed_loop,
                           frd_pole_at_speed, pole_at_speed, range_checks)
 from ..afc.ideal import ideal_loci
@@ -27,6 +27,7 @@ from ..artefact import System
 from ..artefacts import AFCArtefact, IdentifyArtefact, InvertArtefact, StabiliseArtefact, metric_or_na, sweep_frd
 from ..errors import ArtefactError, GateError
 from ..gates import GateBook
+from ..lti import freqresp
 from ..figures import afc as fig
 from ..figures import Drawing, in_background
 from ..recipe import BenchPlant, FEPlant, Recipe
@@ -196,8 +197,16 @@ def _rig_check(ctx: StageContext, inp: Inputs, Kr1, des, FR, GF, F_L=None) -> di
     rho = loop_radius_at_speed(Gv * FR, des.single.mu, des.d, v, inp.G.dt)
     ctx.log(f"afc: Theorem 3 for the GAFC at {v:g} Hz with the model identified there: min Re lambda {t3:.3g}; "
             f"every pole of the IAFC loop there: largest {rho:.6f}")
+    # the normalised GAFC's gain limit on the whole loop at speed (verify's normalised_gain takes mu_bar / gain_margin
+    # where it is below the normalised gain mu / sigma_max(F_L G_k)^2): Gamma Phi from the standstill model, as it runs
+    Gk = freqresp(inp.G if F_L is None else F_L * inp.G, [v], inp.G.dt)[0]
+    mu_n = des.single.mu / float(np.linalg.svd(Gk, compute_uv=False)[0] ** 2)
+    mb = law_gain_limit([Gv], "gafc", mu_n, v, inp.G.dt, G_hat=inp.G, F_L=F_L)
+    ctx.log(f"afc: normalised GAFC at {v:g} Hz: gain mu / sigma_max^2 = {mu_n:.4g}; every pole of the loop with the model "
+            f"identified there inside up to {mb:.4g} ({mb / mu_n:.3g} times it)")
     out = {"speed_model_hz": v, "p_predicted_at_speed_model": pv, "gafc_theorem3_margin_at_speed_model": t3,
-           "loop_radius_at_speed_model": rho}
+           "loop_radius_at_speed_model": rho, "gafc_normalised_mu_at_speed_model": mu_n,
+           "gafc_normalised_mu_bar_at_speed_model": metric_or_na(mb)}
     f, Gf = frd_loop(ctx, inp, Kr1)
     if f[0] <= v <= f[-1]:  # the loop's value at the tone from the standstill sweep, with the blocker that runs
         H = dc_block(dc_block_corner_hz(float(ctx.recipe.afc.speed_min_hz)), inp.G.dt)
@@ -231,6 +240,7 @@ def _metrics(spec, inp: Inputs, des, chk, ch, vmax: float, laws) -> dict:
         "corollary4_margin_min": float(c4.min()), "corollary4_holds": int(c4.min() > 0),
         "corollary5_max_phase_deg": chk.corollary5_deg, "corollary5_holds": int(chk.corollary5_deg < 90.0),
         "speed_max_hz": vmax, "speed_min_hz": spec.speed_min_hz, "fr_hinf_error_chosen": metric_or_na(inp.fr_error[d]),
+        "gain_margin": spec.gain_margin,
         "objective_y": int(spec.objective == "y"), "configuration": spec.configuration,
         "thesis_delay": THESIS["d"], "thesis_mu_single": THESIS["mu_single"], "thesis_mu_double": THESIS["mu_double"],
         # ch. 5.7, Theorem 5

@@ -19,10 +19,11 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
-from ..afc.analysis import dominant_poles_by_speed, error_weight, law_poles_by_speed, theorem3_margin_by_speed
+from ..afc.analysis import (dominant_poles_by_speed, error_weight, law_gain_limit, law_loop_radius, law_poles_by_speed,
+                            theorem3_margin_by_speed)
 from ..afc.design import frd_pole_at_speed
-from ..afc.sim import (AFCParams, closed_loop, dc_block, dc_block_corner_hz, profile, run, spinning_state, synchronous,
-                       synchronous_track, synchronous_track_dc)
+from ..afc.sim import (DECAY_WINDOW_PERIODS, AFCParams, closed_loop, dc_block, dc_block_corner_hz, profile, run,
+                       spinning_state, synchronous, synchronous_envelope, synchronous_track_dc)
 from ..lti import freqresp
 from ..artefacts import metric_or_na
 from .result import Gate, ScenarioResult
@@ -51,6 +52,15 @@ class AFCDesign:
         cv = art.curves or {}
         self.frd = ((np.asarray(cv["frd_hz"], float), np.asarray(cv["G_frd_re"]) + 1j * np.asarray(cv["G_frd_im"]))
                     if "frd_hz" in cv else None)
+        # the normalised GAFC's gain rule (normalised_gain): the stage's gain margin, and the GAFC's gain limit
+        # on the whole loop with the model identified at speed_model_hz (NaN: an older afc.h5, or no such model)
+        self.gain_margin = float(m.get("gain_margin", 2.0))
+        self.gafc_mu_bar_at_speed_model = float(m.get("gafc_normalised_mu_bar_at_speed_model", np.nan))
+        self._gains = {}
+
+    def at_speed_model(self, f_hz: float) -> bool:
+        """True when ``f_hz`` is the speed of the model identified at speed."""
+        return bool(abs(self.speed_model_hz - f_hz) < 1e-9)
 
 
 def design_dc_block_hz(m: dict) -> float:
@@ -82,10 +92,48 @@ def _params(kind: str, des: AFCDesign, f_hz: float, on_from: int) -> AFCParams:
     base = kind.replace("_normalised", "")
     mu = des.mu
     F_L = getattr(des, "F_L", None)
-    if kind.endswith("_normalised"):  # normalised gradient: mu / sigma_max(G_k)^2 at the scenario speed
-        Gk = freqresp(des.G if F_L is None else F_L * des.G, [f_hz], des.G.dt)[0]
-        mu = des.mu / float(np.linalg.svd(Gk, compute_uv=False)[0] ** 2)
+    if kind.endswith("_normalised"):
+        mu = normalised_gain(kind, des, f_hz)["mu"]
     return AFCParams(base, mu, (1,), 0, 0, None, des.G, on_from, des.objective, des.configuration, des.engage_hz, F_L)
+
+
+def normalised_gain(kind: str, des: AFCDesign, f_hz: float) -> dict:
+    """The gain of a normalised comparison law at the scenario speed: the normalised gradient
+    mu / sigma_max(F_L G_k)^2 (mu the IAFC's), at most mu_bar / gain_margin, mu_bar the smallest
+    gain at which the whole loop (every pole, :func:`ambdesign.afc.analysis.law_loop_radius`) with
+    the standstill model, and at the speed of the model identified at speed with that model
+    (``afc.h5``'s ``gafc_normalised_mu_bar_at_speed_model``), reaches the unit circle; the margin is
+    the IAFC's (``gain_margin``).
+
+    The rule and its reason.  The normalisation sets the AFC modes' rates (their poles move as
+    1 - (mu / 2) lambda(G_k G_k^H), Theorem 3's proof), but the law also has gain away from the tone,
+    mu |G| / |z - e^{jw}|, which can drive a mode of the loop itself unstable.  zoo-s0-000 at 755 Hz:
+    at the normalised gain every AFC pole is inside (0.9924 with the standstill model, the model at
+    speed and the truth alike), yet the whole loop with the model identified at 755 Hz has a pole at
+    53 Hz with |p| = 1.0037 (the truth: 1.0031 at 54 Hz) and the run diverged (touchdown); mu_bar
+    there is 0.60 of the normalised gain, so the rule takes 0.30 of it.  On the bench (500 Hz) mu_bar
+    is 3.1 times the normalised gain: the rule keeps it.  Only rig-visible loops are used.
+
+    Returns
+    -------
+    dict
+        ``mu`` (the gain), ``mu_normalised``, ``mu_bar`` (inf: none found up to 20 times the
+        normalised gain), ``limited`` (1.0 when the limit set the gain).
+    """
+    key = (kind, float(f_hz))
+    if key in des._gains:
+        return des._gains[key]
+    F_L = getattr(des, "F_L", None)
+    Gk = freqresp(des.G if F_L is None else F_L * des.G, [f_hz], des.G.dt)[0]
+    mu_n = des.mu / float(np.linalg.svd(Gk, compute_uv=False)[0] ** 2)
+    law = comparison_law(kind)
+    mu_bar = law_gain_limit([des.G], law, mu_n, f_hz, des.G.dt, G_hat=des.G, F_L=F_L)
+    if des.at_speed_model(f_hz) and np.isfinite(des.gafc_mu_bar_at_speed_model) and law == "gafc":
+        mu_bar = min(mu_bar, des.gafc_mu_bar_at_speed_model)
+    mu = min(mu_n, mu_bar / des.gain_margin)
+    out = {"mu": mu, "mu_normalised": mu_n, "mu_bar": mu_bar, "limited": float(mu < mu_n)}
+    des._gains[key] = out
+    return out
 
 
 def comparison_law(kind: str) -> str | None:
@@ -109,15 +157,27 @@ def predicted(kind: str, des: AFCDesign, sc, f_hz: float, on_from: int) -> dict:
     F_L = getattr(des, "F_L", None)
     p = law_poles_by_speed(des.G, law, prm.mu, speeds, des.G.dt, F_L=F_L, fastest=True)
     margin = theorem3_margin_by_speed(des.G, law, speeds, des.G.dt, F_L=F_L)
+    # every pole of the loop, not only the AFC modes (normalised_gain); at the speed of the model identified at
+    # speed, the GAFC's limit on that model's loop too
+    p_loop = max(law_loop_radius(des.G, law, prm.mu, s, des.G.dt, F_L=F_L) for s in speeds)
+    at_speed_ok = not (law == "gafc" and sc.profile == "constant" and des.at_speed_model(f_hz)
+                       and prm.mu >= getattr(des, "gafc_mu_bar_at_speed_model", np.nan))
     return {"p_dominant": float(p[:, 0].max()), "p_fastest": float(p[:, 1].min()), "theorem3_margin": float(margin.min()),
-            "stable": bool(p[:, 0].max() < 1.0)}
+            "p_loop": float(p_loop), "stable": bool(p[:, 0].max() < 1.0 and p_loop < 1.0 and at_speed_ok)}
 
 
-def measured_rate(env: np.ndarray, win: int, hi: float = 0.1, lo: float = 1e-3) -> float:
+def measured_rate(env: np.ndarray, win: int, hi: float = 0.1, lo: float = 1e-3, *, t: np.ndarray | None = None,
+                  a0: float | None = None) -> float:
     """Decay rate (1/sample) of an envelope (one value per window of ``win`` samples) from its
     first fall below ``hi`` to its first fall below ``lo`` of the start (or three times its floor,
     the median of its last quarter, where that is higher), by a least-squares fit of its
-    logarithm; NaN when the floor is above hi / 2 or it never gets there."""
+    logarithm; NaN when the floor is above hi / 2 or it never gets there.
+
+    With ``t`` (the windows' times, samples) and ``a0`` (the start, measured before the switch-on:
+    :func:`decay_envelope`) the fit runs over ``t`` from the first window below ``hi a0``, which
+    may be the first."""
+    if t is not None:
+        return _rate_from_start(np.asarray(t, float), np.asarray(env, float), float(a0), hi, lo)
     a0 = env[0]
     low = max(lo * a0, 3.0 * float(np.median(env[3 * len(env) // 4:])))
     if low >= 0.5 * hi * a0:
@@ -130,17 +190,58 @@ def measured_rate(env: np.ndarray, win: int, hi: float = 0.1, lo: float = 1e-3) 
     return float(-np.polyfit(tt, np.log(env[k1 - 1:k2 + 1]), 1)[0])
 
 
-def law_decay(kind: str, des: AFCDesign, sp, dt: float, substeps: int, sc, f: float, x0: dict, pred: dict) -> np.ndarray:
+def _rate_from_start(t: np.ndarray, env: np.ndarray, a0: float, hi: float, lo: float) -> float:
+    """:func:`measured_rate` on windows at times ``t`` against a start ``a0`` measured before them."""
+    low = max(lo * a0, 3.0 * float(np.median(env[3 * len(env) // 4:])))
+    if low >= 0.5 * hi * a0 or not np.any(env < hi * a0) or not np.any(env < low):
+        return np.nan
+    k1 = int(np.argmax(env < hi * a0))
+    k2 = int(np.argmax(env < low))
+    if k2 < k1 + 2:
+        return np.nan
+    return float(-np.polyfit(t[k1:k2 + 1], np.log(env[k1:k2 + 1]), 1)[0])
+
+
+def decay_window(f: float, dt: float) -> tuple[int, int]:
+    """(window, stride) in samples of the decay runs' envelope at the speed ``f`` (Hz):
+    ``DECAY_WINDOW_PERIODS`` periods, one value per period (:func:`decay_envelope`)."""
+    return max(int(round(DECAY_WINDOW_PERIODS / (f * dt))), 3), max(int(round(1.0 / (f * dt))), 1)
+
+
+def decay_envelope(x: np.ndarray, angle: np.ndarray, f: float, dt: float, on: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """The 1x envelope of a switch-on run (:func:`ambdesign.afc.sim.synchronous_envelope`, the norm over
+    the channels): (t, env, a0), ``t`` the centres (samples after the switch-on ``on``) of the windows
+    that lie wholly after it, ``env`` their values, ``a0`` the value of the last window wholly before
+    it (the LQGi's steady 1x error: the start the thresholds 10 % and 0.1 % refer to).
+
+    Raises
+    ------
+    ValueError
+        When no whole window precedes the switch-on.
+    """
+    win, stride = decay_window(f, dt)
+    c, amp = synchronous_envelope(x, angle, 1, win, stride)
+    env = np.linalg.norm(amp, axis=1)
+    start = c - 0.5 * (win - 1)
+    pre, post = start + win <= on, start >= on
+    if not np.any(pre):
+        raise ValueError(f"decay run: no {win}-sample window before the switch-on at sample {on}")
+    return c[post] - on, env[post], float(env[pre][-1])
+
+
+def law_decay(kind: str, des: AFCDesign, sp, dt: float, substeps: int, sc, f: float, x0: dict,
+              pred: dict) -> tuple[np.ndarray, np.ndarray, float]:
     """A comparison-law run switched on at constant speed ``f`` without noise (as the IAFC's decay
     run, ``_decay``: at 0.5 um a one-period envelope's noise floor is a quarter of the bench's
-    synchronous effort): its one-period envelope of the minimised signal from the switch-on.
-    It lasts three times the predicted time to 0.1 % (slowest AFC mode), at most 1 s."""
-    on = int(round(0.02 / dt))
+    synchronous effort): the envelope of the minimised signal (:func:`decay_envelope`).  It is
+    switched on after 20 ms (at least one envelope window) and lasts three times the predicted time
+    to 0.1 % (slowest AFC mode) after it, at most 1 s, at least four windows."""
+    win, _ = decay_window(f, dt)
+    on = max(int(round(0.02 / dt)), win)
     n_dec = np.log(1e-3) / np.log(min(pred["p_dominant"], 1 - 1e-12))
-    speed, angle = profile([(min(1.0, on * dt + 3 * n_dec * dt), f, f)], dt)
+    speed, angle = profile([(max(min(1.0, on * dt + 3 * n_dec * dt), (on + 4 * win) * dt), f, f)], dt)
     o = run(sp, des.Kr1, speed, angle, dt, substeps, 0.0, sc.seed + 2, x0, _params(kind, des, f, on))
-    win = max(int(round(1.0 / (f * dt))), 1)
-    return np.linalg.norm(synchronous_track(o[des.objective][on:], angle[on:], 1, win), axis=1)
+    return decay_envelope(o[des.objective], angle, f, dt, on)
 
 
 def prediction_checks(sc, kind: str, pred: dict, o: dict, env, win: int, metrics: dict,
@@ -158,13 +259,16 @@ def prediction_checks(sc, kind: str, pred: dict, o: dict, env, win: int, metrics
     halve in 1 s (a GAFC at the IAFC's gain: |p| = 1 - 3e-8) has no measurable decay and no such gate."""
     m = {f"{kind}.p_predicted": pred["p_dominant"], f"{kind}.p_predicted_fastest": pred["p_fastest"],
          f"{kind}.theorem3_margin": pred["theorem3_margin"], f"{kind}.predicted_stable": float(pred["stable"])}
+    if "p_loop" in pred:
+        m[f"{kind}.p_predicted_loop"] = pred["p_loop"]
     red = metrics.get(f"{kind}.hold_reduction_db", metrics.get(f"{kind}.ramp_reduction_db", 0.0))
     unstable = bool(o["diverged"]) or float(o["gap"].max()) >= clearance_um or not red > -3.0
     m[f"{kind}.measured_stable"] = float(not unstable)
     decisive = pred["stable"] or n_on * np.log(pred["p_dominant"]) > np.log(2.0)
     gates = {f"{kind}_stability_as_predicted": Gate(float(pred["stable"] != unstable), 1.0, ">=")} if decisive else {}
     if pred["stable"] and env is not None:
-        r = measured_rate(env(), win)
+        e = env()
+        r = measured_rate(e[1], win, t=e[0], a0=e[2]) if isinstance(e, tuple) else measured_rate(e, win)
         m[f"{kind}.p_measured"] = metric_or_na(np.exp(-r))
         r_slow, r_fast = -np.log(pred["p_dominant"]), -np.log(max(pred["p_fastest"], 1e-300))
         excess = max(r_slow / r, r / r_fast) if np.isfinite(r) and r > 0 else np.inf
@@ -328,6 +432,10 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
         if comparison_law(k) is None:
             continue
         pred = predicted(k, des, sc, f, on_from)
+        if k.endswith("_normalised"):  # the gain rule's record (normalised_gain)
+            ng = normalised_gain(k, des, f)
+            metrics.update({f"{k}.mu": ng["mu"], f"{k}.mu_normalised": ng["mu_normalised"],
+                            f"{k}.mu_bar": metric_or_na(ng["mu_bar"]), f"{k}.gain_limited": ng["limited"]})
         # measurable: constant speed, and the fastest predicted AFC mode at least halves in the decay run's
         # longest 1 s (a GAFC at the IAFC's gain predicts |p| = 1 - 3e-8 on the bench: nothing to fit)
         measurable = sc.profile == "constant" and pred["p_fastest"] ** (1.0 / dt) < 0.5
@@ -419,18 +527,17 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     dur = 1.0
     speed, angle = profile([(dur, f, f)], dt)
     x0 = spinning_state(sp, K, dt, substeps, f, 0.5)
-    on = int(round(0.1 / dt))
+    on = max(int(round(0.1 / dt)), decay_window(f, dt)[0])
     # noise-free: the decay rate is a property of the loop, and at 0.5 um the noise floor of a
     # one-period window hides all but the first two time constants
     o = run(sp, des.Kr1, speed, angle, dt, substeps, 0.0, sc.seed + 1, x0,
             _params("iafc", des, f, on))
-    win = max(int(round(1.0 / (f * dt))), 1)  # one period
-    env = np.linalg.norm(synchronous_track(o[des.objective][on:], angle[on:], 1, win), axis=1)
-    a0 = env[0]
+    # the envelope of the windows wholly after the switch-on against the steady 1x error before it
+    # (decay_envelope: a one-period DFT read the static load as 1x at 755 Hz, 13.25 samples a period)
+    t_env, env, a0 = decay_envelope(o[des.objective], angle, f, dt, on)
     # the tail, where the dominant pole has taken over from the faster AFC modes (on the design
     # model's own loop a 50 %-3 % fit is 24 % off the dominant rate, a 10 %-0.1 % fit 6 %)
-    k1 = int(np.argmax(env < 0.1 * a0))
-    k2 = int(np.argmax(env < 1e-3 * a0))
+    below = env < 1e-3 * a0
     # the IAFC's loop with its DC blocker H (it commutes: H is scalar); afc.h5's prediction at the speed model has no H
     H = dc_block(des.dc_block_hz, dt)
     GF = H * des.G * des.F_R
@@ -444,15 +551,10 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     at_speed = abs(des.speed_model_hz - f) < 1e-9
     source = 2 if np.isfinite(p_frd) else 1 if at_speed else 0
     p_pred = {2: p_frd, 1: des.p_at_speed_model, 0: p_standstill}[source]
-    if k1 == 0 or k2 <= k1 + 2:
-        rate_meas = np.nan
-    else:
-        tt = (np.arange(k1, k2) + 0.5) * win
-        slope = np.polyfit(tt, np.log(env[k1:k2]), 1)[0]
-        rate_meas = -slope
+    rate_meas = measured_rate(env, 1, t=t_env, a0=a0)
     rate_pred = -np.log(p_pred)
     rel = abs(rate_meas / rate_pred - 1.0) if np.isfinite(rate_meas) else np.inf
-    t_conv = (k2 * win) * dt if k2 > 0 else np.inf
+    t_conv = float(t_env[int(np.argmax(below))]) * dt if np.any(below) else np.inf
     A, B, C, D = sp.discrete(f, dt)  # labelled truth check: the high-order plant at this speed
     Gt = closed_loop(des.configuration, des.Kr1, (A, B[:, :4], C, D[:, :4]), slice(0, 4) if des.objective == "u" else slice(4, 8))
     p_truth = dominant_poles_by_speed(H * Gt * des.F_R, des.mu, [f], des.d, dt)[0]
@@ -464,8 +566,7 @@ def _decay(des, sp, K, dt, substeps, sc, f):
          "decay.p_predicted_truth": float(p_truth), "decay.p_measured": metric_or_na(np.exp(-rate_meas)),
          "decay.rate_error": metric_or_na(rel), "decay.convergence_time_s": metric_or_na(t_conv)}  # None: no fit
     g = {"decay_rate_vs_predicted": Gate(float(rel), sc.decay_tolerance, "<=")} if sc.decay_gate else {}
-    s = {"decay_env": env, "decay_t": (np.arange(len(env)) + 0.5) * win * dt,
-         "decay_pred": env[0] * p_pred ** ((np.arange(len(env)) + 0.5) * win)}
+    s = {"decay_env": env, "decay_t": t_env * dt, "decay_pred": env[0] * p_pred ** (t_env - t_env[0])}
     return m, g, s
 
 
