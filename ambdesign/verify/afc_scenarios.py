@@ -99,7 +99,7 @@ def _params(kind: str, des: AFCDesign, f_hz: float, on_from: int) -> AFCParams:
 
 def normalised_gain(kind: str, des: AFCDesign, f_hz: float) -> dict:
     """The gain of a normalised comparison law at the scenario speed: the normalised gradient
-    mu / sigma_max(F_L G_k)^2 (mu the IAFC's), at most mu_bar / gain_margin, mu_bar the smallest
+    mu / sigma_max(F_L G_k)^2 (mu the IAFC's); for the GAFC at most mu_bar / gain_margin, mu_bar the smallest
     gain at which the whole loop (every pole, :func:`ambdesign.afc.analysis.law_loop_radius`) with
     the standstill model, and at the speed of the model identified at speed with that model
     (``afc.h5``'s ``gafc_normalised_mu_bar_at_speed_model``), reaches the unit circle; the margin is
@@ -112,7 +112,9 @@ def normalised_gain(kind: str, des: AFCDesign, f_hz: float) -> dict:
     speed and the truth alike), yet the whole loop with the model identified at 755 Hz has a pole at
     53 Hz with |p| = 1.0037 (the truth: 1.0031 at 54 Hz) and the run diverged (touchdown); mu_bar
     there is 0.60 of the normalised gain, so the rule takes 0.30 of it.  On the bench (500 Hz) mu_bar
-    is 3.1 times the normalised gain: the rule keeps it.  Only rig-visible loops are used.
+    is 3.1 times the normalised gain: the rule keeps it.  Only rig-visible loops are used.  The
+    pseudo-gradient keeps the normalised gradient: it violates Theorem 3 on the bench (min Re
+    lambda(G_k) < 0 at 500 Hz), no gain is stable, and it is run to show that it diverges.
 
     Returns
     -------
@@ -126,9 +128,12 @@ def normalised_gain(kind: str, des: AFCDesign, f_hz: float) -> dict:
     F_L = getattr(des, "F_L", None)
     Gk = freqresp(des.G if F_L is None else F_L * des.G, [f_hz], des.G.dt)[0]
     mu_n = des.mu / float(np.linalg.svd(Gk, compute_uv=False)[0] ** 2)
-    law = comparison_law(kind)
-    mu_bar = law_gain_limit([des.G], law, mu_n, f_hz, des.G.dt, G_hat=des.G, F_L=F_L)
-    if des.at_speed_model(f_hz) and np.isfinite(des.gafc_mu_bar_at_speed_model) and law == "gafc":
+    if comparison_law(kind) != "gafc":  # the pseudo-gradient keeps the normalised gradient: it is run to show
+        out = {"mu": mu_n, "mu_normalised": mu_n, "mu_bar": np.nan, "limited": 0.0}  # Theorem 3 violated (diverges)
+        des._gains[key] = out
+        return out
+    mu_bar = law_gain_limit([des.G], "gafc", mu_n, f_hz, des.G.dt, G_hat=des.G, F_L=F_L)
+    if des.at_speed_model(f_hz) and np.isfinite(des.gafc_mu_bar_at_speed_model):
         mu_bar = min(mu_bar, des.gafc_mu_bar_at_speed_model)
     mu = min(mu_n, mu_bar / des.gain_margin)
     out = {"mu": mu, "mu_normalised": mu_n, "mu_bar": mu_bar, "limited": float(mu < mu_n)}
