@@ -147,3 +147,34 @@ def test_normalised_gain_leaves_the_pseudo_gradient_at_the_normalised_gradient()
     des.gafc_mu_bar_at_speed_model = 1e-30
     g = normalised_gain("pseudo_gradient_normalised", des, 755.0)
     assert g["mu"] == g["mu_normalised"] and g["limited"] == 0.0
+
+
+def test_predicted_envelope_rate_equals_a_brute_force_simulation_of_the_loop():
+    """On a static loop (every closed-loop mode is an AFC mode) the closed-form modal response of
+    predicted_envelope_rate is the loop's time-stepped response: the same fitted rate; the record
+    before the switch-on gives the start."""
+    from ambdesign.afc.analysis import iafc_matrices
+    from ambdesign.verify.afc_scenarios import decay_envelope, measured_rate, predicted_envelope_rate
+
+    rng = np.random.default_rng(5)
+    M = rng.standard_normal((4, 4))
+    Dm = np.eye(4) + 0.15 * (M + M.T)
+    L = ct.ss(np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((4, 0)), Dm, DT)
+    f, mu, d, on, n = 755.0, 0.02, 0, 1000, 6000
+    x, angle = _switch_on_signal(f, 0.0, on, n)
+    x = np.where(np.arange(n)[:, None] < on, x, 0.0)  # only the record before the switch-on is used
+    rate = predicted_envelope_rate(L, mu, d, x, angle, f, DT, on, n)
+    # brute force: e = D r + e_d, r = K e, K switched on at `on`
+    sl = slice(0, on)
+    ph = angle[sl]
+    R = np.stack([np.ones_like(ph), np.cos(ph), np.sin(ph), np.cos(2 * ph), np.sin(2 * ph)], axis=1)
+    c = np.linalg.lstsq(R, x[sl], rcond=None)[0]
+    e_d = np.cos(angle)[:, None] * c[1] + np.sin(angle)[:, None] * c[2]
+    Ak, Bk, Ck = iafc_matrices(mu, [2 * np.pi * f * DT], d, 4)
+    xk, e = np.zeros(Ak.shape[0]), np.empty((n, 4))
+    for t in range(n):
+        e[t] = Dm @ (Ck @ xk) + e_d[t]
+        xk = Ak @ xk + (Bk @ e[t] if t >= on else 0.0)
+    tt, env, a0 = decay_envelope(e, angle, f, DT, on)
+    ref = measured_rate(env, 1, t=tt, a0=a0)
+    assert np.isfinite(ref) and rate == pytest.approx(ref, rel=1e-6)

@@ -487,8 +487,14 @@ def frd_pole_at_speed(G: ct.StateSpace, F_R: ct.StateSpace, mu: float, d: int, s
     ValueError
         When the speed is outside the sweep's range (no extrapolation).
     """
+    return float(dominant_poles_by_speed(frd_loop_at_speed(G, F_R, speed_hz, dt, frd_hz, G_frd, H), mu, [speed_hz],
+                                         d, dt)[0])
+
+
+def frd_loop_at_speed(G: ct.StateSpace, F_R: ct.StateSpace, speed_hz: float, dt: float, frd_hz: np.ndarray,
+                      G_frd: np.ndarray, H: ct.StateSpace | None = None) -> ct.StateSpace:
+    """The loop (H) G C F_R of :func:`frd_pole_at_speed`: the design model's loop with the sweep FRD's
+    value and slope at the tone (C of :func:`_tone_correction`).  Arguments as there."""
     X, dX = frd_mismatch_at(G, frd_hz, G_frd, speed_hz, dt)
     loop = G * _tone_correction(X, dX, 2 * np.pi * speed_hz * dt, dt) * F_R
-    if H is not None:
-        loop = H * loop
-    return float(dominant_poles_by_speed(loop, mu, [speed_hz], d, dt)[0])
+    return loop if H is None else H * loop

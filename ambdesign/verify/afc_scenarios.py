@@ -9,7 +9,8 @@ ridge), fitted jointly with the window's constant (the static load of u, which a
 fractional number of periods would otherwise read as 1x).  Reductions are in dB against LQGi alone with the same noise.  The transmitted force
 proxy is the synchronous coil force k_i i.  The decay run switches the IAFC on at constant speed
 (noise-free, see ``_decay``) and fits the envelope's exponential rate between 10 % and 0.1 % of
-its start, per sample, against the dominant pole predicted at that speed: with the loop's value at
+its start (the 1x before the switch-on; the envelope of 8-period windows wholly after it, the
+constant and 2x fitted out: :func:`decay_envelope`), per sample, against the dominant pole predicted at that speed: with the loop's value at
 the tone from the sweep FRD where the sweep covers the speed, else with the model identified at
 that speed, else with the standstill model (``decay.prediction_source`` 2, 1, 0).
 """
@@ -19,9 +20,9 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
-from ..afc.analysis import (dominant_poles_by_speed, error_weight, law_gain_limit, law_loop_radius, law_poles_by_speed,
-                            theorem3_margin_by_speed)
-from ..afc.design import frd_pole_at_speed
+from ..afc.analysis import (dominant_poles_by_speed, error_weight, iafc_matrices, law_gain_limit, law_loop_radius,
+                            law_poles_by_speed, theorem3_margin_by_speed)
+from ..afc.design import frd_loop_at_speed
 from ..afc.sim import (DECAY_WINDOW_PERIODS, AFCParams, closed_loop, dc_block, dc_block_corner_hz, profile, run,
                        spinning_state, synchronous, synchronous_envelope, synchronous_track_dc)
 from ..lti import freqresp
@@ -525,7 +526,15 @@ def trace_envelopes(k: str, o: dict, win: int, dt: float) -> dict:
 
 
 def _decay(des, sp, K, dt, substeps, sc, f):
-    """IAFC switched on at constant speed ``f``: envelope decay against the predicted pole.
+    """IAFC switched on at constant speed ``f``: envelope decay against the prediction.
+
+    Gate ``decay_rate_vs_predicted``: |r / r_pred - 1| <= decay_tolerance, r the rate measured from
+    10 % to 0.1 % of the start (:func:`decay_envelope`, :func:`measured_rate`), r_pred the same fit of
+    the envelope the design predicts with its loop (:func:`predicted_envelope_rate`: the sweep FRD's
+    loop at the tone, else the standstill model) where it has one, else -ln of the dominant pole (the
+    model identified at speed: verify has its pole only).  The dominant pole's own rate error is
+    reported (``decay.rate_error_vs_dominant_pole``): with two groups of AFC modes of similar rates
+    the 10 %-0.1 % fit lies between them (:func:`predicted_envelope_rate`).
 
     Also the prediction from the truth plant's G_ur1 at that speed (a labelled truth check), which
     separates model mismatch from the dominant-pole summary itself."""
@@ -551,14 +560,22 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     # the design's prediction (decay.prediction_source): 2, the loop's value at the tone from the sweep FRD
     # where the sweep covers the speed (the model's shape around it, the blocker that runs); else 1, the model
     # identified at this speed when there is one; else 0, the standstill model
-    p_frd = (frd_pole_at_speed(des.G, des.F_R, des.mu, des.d, f, dt, des.frd[0], des.frd[1], H)
-             if des.frd is not None and des.frd[0][0] <= f <= des.frd[0][-1] else np.nan)
+    L_frd = (frd_loop_at_speed(des.G, des.F_R, f, dt, des.frd[0], des.frd[1], H)
+             if des.frd is not None and des.frd[0][0] <= f <= des.frd[0][-1] else None)
+    p_frd = float(dominant_poles_by_speed(L_frd, des.mu, [f], des.d, dt)[0]) if L_frd is not None else np.nan
     at_speed = abs(des.speed_model_hz - f) < 1e-9
     source = 2 if np.isfinite(p_frd) else 1 if at_speed else 0
     p_pred = {2: p_frd, 1: des.p_at_speed_model, 0: p_standstill}[source]
     rate_meas = measured_rate(env, 1, t=t_env, a0=a0)
+    # the envelope the design predicts (predicted_envelope): the same loop switched on against the 1x measured
+    # before the switch-on, measured by the same fit; none with the model at speed (verify has its pole only)
+    L_pred = {2: L_frd, 1: None, 0: GF}[source]
+    rate_fit = (predicted_envelope_rate(L_pred, des.mu, des.d, o[des.objective], angle, f, dt, on, len(angle))
+                if L_pred is not None else np.nan)
     rate_pred = -np.log(p_pred)
-    rel = abs(rate_meas / rate_pred - 1.0) if np.isfinite(rate_meas) else np.inf
+    rate_ref = rate_fit if np.isfinite(rate_fit) else rate_pred
+    rel = abs(rate_meas / rate_ref - 1.0) if np.isfinite(rate_meas) else np.inf
+    rel_dominant = abs(rate_meas / rate_pred - 1.0) if np.isfinite(rate_meas) else np.inf
     t_conv = float(t_env[int(np.argmax(below))]) * dt if np.any(below) else np.inf
     A, B, C, D = sp.discrete(f, dt)  # labelled truth check: the high-order plant at this speed
     Gt = closed_loop(des.configuration, des.Kr1, (A, B[:, :4], C, D[:, :4]), slice(0, 4) if des.objective == "u" else slice(4, 8))
@@ -569,10 +586,71 @@ def _decay(des, sp, K, dt, substeps, sc, f):
          "decay.p_predicted_standstill_model": p_standstill,
          "decay.p_predicted_standstill_model_without_dc_block": p_no_block,
          "decay.p_predicted_truth": float(p_truth), "decay.p_measured": metric_or_na(np.exp(-rate_meas)),
-         "decay.rate_error": metric_or_na(rel), "decay.convergence_time_s": metric_or_na(t_conv)}  # None: no fit
+         "decay.rate_error": metric_or_na(rel), "decay.convergence_time_s": metric_or_na(t_conv),  # None: no fit
+         "decay.p_predicted_envelope": metric_or_na(np.exp(-rate_fit)),
+         "decay.rate_error_vs_dominant_pole": metric_or_na(rel_dominant)}
     g = {"decay_rate_vs_predicted": Gate(float(rel), sc.decay_tolerance, "<=")} if sc.decay_gate else {}
     s = {"decay_env": env, "decay_t": t_env * dt, "decay_pred": env[0] * p_pred ** (t_env - t_env[0])}
     return m, g, s
+
+
+def predicted_envelope_rate(loop: ct.StateSpace, mu: float, d: int, x: np.ndarray, angle: np.ndarray, f: float,
+                            dt: float, on: int, n: int) -> float:
+    """The decay rate the design predicts for the decay run's fit (:func:`measured_rate` of
+    :func:`decay_envelope`): the linear loop e = L r + e_d, r = K_IAFC e (6.19, the forward form of
+    :func:`ambdesign.afc.analysis.iafc_matrices`, on from sample ``on``) with e_d the 1x of ``x``
+    fitted over the record before the switch-on (the rig's own measurement of the synchronous error
+    the AFC starts from), its response in closed form as the sum over the AFC modes (the closed-loop
+    eigenvectors, participation in the AFC states above one half as in
+    :func:`ambdesign.afc.analysis.afc_poles`), measured by the same envelope and fit.  The loop's own
+    modes are left out: the sweep FRD's tone correction (:func:`ambdesign.afc.design.frd_loop_at_speed`)
+    is exact at the tone only, and away from it its loop may even have an unstable mode
+    (zoo-s0-004 at 1108 Hz) that the truth has not.
+
+    Why not the dominant pole alone.  The fit runs from 10 % to 0.1 % of the start (ln 100 = 4.6
+    time constants of the slowest mode, rate r1); a second group of AFC modes of rate r2 keeps the
+    weight q exp(-(r2 - r1) t) in the local rate r1 + (r2 - r1) q e / (1 + q e), so over the fit its
+    weight falls only by exp(-4.6 (r2 / r1 - 1)).  zoo-s0-001 at 445 Hz: AFC modes 0.9891 and 0.9864
+    (standstill model; truth 0.9899 and 0.9862), r2 / r1 - 1 = 0.25: the weight falls by a factor 3
+    only, and the measured 10 %-0.1 % rate is 0.98883 per sample against the dominant pole's 0.98986
+    (10.3 % off, the truth's own dominant pole 0.98991 as far): the dominant pole does not predict
+    that fit.  Which modes the switch-on excites, and how much, depends on the direction of the
+    synchronous error over the four channels; the measured 1x before the switch-on gives it.
+
+    Returns
+    -------
+    float
+        The rate (1/sample); NaN where the predicted envelope cannot be fitted.
+    """
+    sl = slice(0, on)
+    ph = np.asarray(angle[sl], float)
+    R = np.stack([np.ones_like(ph), np.cos(ph), np.sin(ph), np.cos(2 * ph), np.sin(2 * ph)], axis=1)
+    coef = np.linalg.lstsq(R, np.asarray(x[sl], float), rcond=None)[0]
+    th = np.asarray(angle[:n], float)
+    e_d = np.cos(th)[:, None] * coef[1][None, :] + np.sin(th)[:, None] * coef[2][None, :]
+    Ag, Bg, Cg, Dg = (np.asarray(m_, float) for m_ in (loop.A, loop.B, loop.C, loop.D))
+    w = 2 * np.pi * f * dt
+    Ak, Bk, Ck = iafc_matrices(mu, [w], d, Cg.shape[0])
+    ng = Ag.shape[0]
+    # z = [x_L; x_K]: z+ = Acl z + Bd e_d, e = Ccl z + e_d (the poles of afc_poles); e_d = Re(D e^{j theta})
+    Acl = np.block([[Ag, Bg @ Ck], [Bk @ Cg, Ak + Bk @ Dg @ Ck]])
+    Bd = np.vstack([np.zeros((ng, Cg.shape[0])), Bk])
+    Ccl = np.hstack([Cg, Dg @ Ck])
+    D = coef[1] - 1j * coef[2]
+    # with the AFC on, the tone is rejected in steady state (K's poles at e^{+-jw}): e = Ccl z_tr, the transient
+    # from z(on) = 0 (r = 0 before) minus the steady state Re(Z e^{j theta}); only the AFC modes (participation
+    # above one half, afc_poles) are kept: the prediction is theirs, the loop's own modes are the model's
+    Z = np.linalg.solve(np.exp(1j * w) * np.eye(Acl.shape[0]) - Acl, Bd @ D)
+    lam, V = np.linalg.eig(Acl)
+    Winv = np.linalg.inv(V)
+    part = np.abs(V * Winv.T)
+    sel = part[ng:].sum(axis=0) / np.maximum(part.sum(axis=0), 1e-300) > 0.5
+    q = Winv[sel] @ (-(Z * np.exp(1j * th[on])).real)
+    k = np.arange(n - on)
+    e = e_d.copy()
+    e[on:] = ((Ccl @ V[:, sel]) @ (q[:, None] * lam[sel][:, None] ** k[None, :])).real.T
+    tt, env, a0 = decay_envelope(e, angle[:n], f, dt, on)
+    return measured_rate(env, 1, t=tt, a0=a0)
 
 
 # ------------------------------------------------------------- registration ------------------
