@@ -129,7 +129,32 @@ def broadband_weights(rule: BroadbandRule, peak: float, wu: float, dt: float):
 def matching_plant(E: ct.StateSpace, W, Wu, rho: float):
     """The generalised plant of the estimator problem, inputs [d (q), n (p), u = d_hat (q)],
     outputs [z1 = W (d - u) (q), z2 = W_u u (q), y = E d + rho n (p)] (the SISO weights on every
-    channel): (A, B, C, D)."""
+    channel): (A, B, C, D).
+
+    One copy of W per channel, driven by d - u: the realisation of order q (n_W + n_Wu) + n_E.
+    :func:`matching_plant_copies` (the realisation before issue 14's cost work) drives one copy
+    of W by d and another by u; its q n_W extra modes (the sum of the two copies' states) are
+    stable and seen by neither z nor y, so both realisations have the same transfer function and
+    the same H-infinity and H2 optima, and the synthesis of eq. 4.9/4.13 costs (order)^3: about
+    a third of the time here (74 -> 50 states for three tones and a second-order W_u).  On a
+    well-conditioned problem the bisection visits the same gammas and the filters agree to
+    rounding (``tests/test_dobc_weights_search.py``); the unreduced filter's order
+    (``q0_order``) drops by q n_W."""
+    q, p = E.ninputs, E.noutputs
+    blocks = ct.append(*([W] * q + [Wu] * q), E, ct.ss([], [], [], np.eye(p), E.dt))
+    Iq, Ip = np.eye(q), np.eye(p)
+    Zqp, Zpq, Zqq = np.zeros((q, p)), np.zeros((p, q)), np.zeros((q, q))
+    # block inputs [W (q), W_u (q), E (q), the identity (p)] from [d, n, u]
+    Min = np.block([[Iq, Zqp, -Iq], [Zqq, Zqp, Iq], [Iq, Zqp, Zqq], [Zpq, Ip, Zpq]])
+    Mout = np.block([[Iq, Zqq, Zqp, Zqp], [Zqq, Iq, Zqp, Zqp], [Zpq, Zpq, Ip, rho * Ip]])
+    return blocks.A, blocks.B @ Min, Mout @ blocks.C, Mout @ blocks.D @ Min
+
+
+def matching_plant_copies(E: ct.StateSpace, W, Wu, rho: float):
+    """:func:`matching_plant` as it was realised before (one copy of W on d and one on u, z1 =
+    W d - W u): the same transfer function with q n_W more (hidden, stable) states.  Kept as the
+    reference of the test that the cheaper realisation gives the same designs and the same
+    weight choice (``tests/test_dobc_weights_search.py``)."""
     q, p = E.ninputs, E.noutputs
     blocks = ct.append(*([W] * q + [W] * q + [Wu] * q), E, ct.ss([], [], [], np.eye(p), E.dt))
     Iq, Ip = np.eye(q), np.eye(p)
