@@ -54,6 +54,16 @@ stabilise:
   sensitivity_gate_db: 9.5      # ISO 14839-3 zone A/B
   handover_s: 0.2
 
+invert:
+  # the DOBC's weights by the rule on rig-visible data (invert.dobc.weights auto, ambdesign/invert/weights.py;
+  # the recipe default is still 'fixed'): the largest predicted tone reduction (eq. 4.17 on the model) among the
+  # 54 settings whose frozen-alpha loop is stable on the model and the model at speed and whose FRD-residual
+  # small-gain index is below 1 around both. The former fixed weights (peak 40, second-order W_u from 150 Hz)
+  # fail that index around the model at speed (2.83 at 956 Hz; 0.86 around the model).
+  # The rule picks peak 40 with a fourth-order W_u from 252 Hz (0.25 f1): predicted 20.9 dB at the tones,
+  # measured 20.96 dB (dobc_20hz) and 20.70 dB (dobc_80_40hz) against the 20 dB gate (21.85 / 21.63 dB fixed)
+  dobc: {weights: auto}
+
 verify:
   scenarios:
     - {kind: levitate, name: levitate, lift_s: 0.3, hold_s: 2.0, centre_tolerance_um: 5.0}
