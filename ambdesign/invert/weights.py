@@ -268,6 +268,16 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
     effort weight; a lower peak with a steeper, higher-cornered W_u can reject more than a higher
     peak with a low corner, at the same robustness.
 
+    Why every candidate is synthesised (no branch and bound): the bound above runs the wrong way
+    for one.  sigma_max(W (1 - G)) <= gamma bounds the residual from above, so 20 log10(peak /
+    gamma) (less the mixing of G_0yd) is a *lower* bound of a candidate's prediction; pruning
+    needs an *upper* bound before the synthesis, i.e. a lower bound of the residual at the tones,
+    and the cost gives none: at a tone the effort and noise terms allow |F| up to gamma / (rho
+    peak) and gamma / |W_u|, enough for F E = I, and the tradeoff that keeps the residual up is
+    global (an H-infinity optimum need not be pointwise optimal), nor is the prediction monotone
+    in the peak (the example above).  The synthesis is made cheaper instead
+    (:func:`ambdesign.invert.dobc.matching_plant`: the same problem in fewer states).
+
     The checks, in order: the frozen-alpha loop stable on the model and on the model at speed,
     then the small-gain index of the FRD-residual uncertainty set around the model and (where the
     rig recorded one) around the model at speed, each below 1, or when the LQGi alone already
