@@ -43,30 +43,52 @@ def _lqg(A, B, C):
 # (truth gain behind the FRD, flexible mode of the model at speed): the first refuses the strongest
 # candidates on the FRD-residual set (a 50 % gain error), the second on the model at speed (the
 # flexible mode moved from 1000 to 600 Hz)
-CASES = [(1.5, 1000.0), (1.02, 600.0)]
+CASES = {"uncertainty": (1.5, 1000.0), "at_speed": (1.02, 600.0)}
+# the family of every case: 4 peaks x 2 W_u orders x 2 corners (16 candidates, ~1.5 s of brute force each)
+FULL_GRID = dict(auto_peaks=[640.0, 160.0, 40.0, 10.0], auto_wu_orders=[1, 2], auto_fu_fractions=[0.25, 0.0625])
+# the fast suite's sub-families (4 candidates each; together they vary the peak, the W_u order and the corner),
+# chosen so that neither rule's answer is the family's first candidate nor its best-predicted one (the tests
+# assert both by brute force): uncertainty: peak 640 refused (small gain 1.06 and 14.1), peak 40 corner 0.25
+# chosen, which predicts 8.69 dB below the refused 640/0.25's 8.81; at speed: the three settings predicting
+# 9.0, 8.6 and 4.7 dB refused on the model at speed (spectral radius 1.015-1.033), order 2 corner 0.0625 chosen
+SMALL_GRIDS = {"uncertainty": dict(auto_peaks=[640.0, 40.0], auto_wu_orders=[1], auto_fu_fractions=[0.25, 0.0625]),
+               "at_speed": dict(auto_peaks=[640.0], auto_wu_orders=[1, 2], auto_fu_fractions=[0.25, 0.0625])}
+# the full family under `make test-slow`, a sub-family of it under `make test`
+GRIDS = ["small", pytest.param("full", marks=pytest.mark.slow)]
 
 
-@pytest.fixture(scope="module", params=CASES, ids=["uncertainty", "at_speed"])
+@pytest.fixture(scope="module", params=list(CASES), ids=list(CASES))
 def case(request):
-    gain, f_speed = request.param
+    gain, f_speed = CASES[request.param]
     model = _plant()
     at_speed = _plant(f_flex=f_speed)
     truth = _plant(gain=gain)
     K, L0 = _lqg(*model[:3])
     f = np.geomspace(10.0, 3000.0, 80)
     frd = (f, freqresp(truth, f, DT))
-    spec = DOBCSpec(weights="auto", auto_peaks=[640.0, 160.0, 40.0, 10.0], auto_wu_orders=[1, 2],
-                    auto_fu_fractions=[0.25, 0.0625], auto_select="peak")
+    spec = DOBCSpec(weights="auto", auto_select="peak", **FULL_GRID)
     A, B, C, _ = model
     design = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
     return dict(model=model, at_speed=at_speed, K=K, L0=L0, frd=frd, spec=spec, design=design,
-                alphas=db.frozen_alphas(spec.alpha_grid))
+                alphas=db.frozen_alphas(spec.alpha_grid), id=request.param, brute={})
+
+
+def _spec(case, grid, **update):
+    """The case's recipe section on the ``full`` family or on the case's ``small`` sub-family."""
+    return case["spec"].model_copy(update=dict(FULL_GRID if grid == "full" else SMALL_GRIDS[case["id"]], **update))
 
 
 def _brute(c, case, unc, f1):
     """Every check of one candidate, independently of the rule's code path: eigenvalues of the
     closed loop for every frozen alpha on the model and the model at speed, and the small-gain
-    index on the uncertainty set."""
+    index on the uncertainty set.  Computed once per case and candidate (``unc`` and ``f1`` are
+    the case's own): both rules' tests read the same verdicts."""
+    if c not in case["brute"]:
+        case["brute"][c] = _brute_checks(c, case, unc, f1)
+    return case["brute"][c]
+
+
+def _brute_checks(c, case, unc, f1):
     W, Wu, _ = wt.candidate_weights(case["spec"], c, DT, f1)
     dd = case["design"](W, Wu)
     rho = {name: max(np.abs(db.closed_loop_poles(P, case["K"], dd, a)).max() for a in case["alphas"])
@@ -84,16 +106,20 @@ def _brute(c, case, unc, f1):
     return rho["model"] < 1 and rho["model_at_speed"] < 1 and sg < 1 and sgs < 1, rho, (sg, sgs), pred
 
 
-def test_rule_is_the_strongest_passing_candidate(case):
+@pytest.mark.parametrize("grid", GRIDS)
+def test_rule_is_the_strongest_passing_candidate(case, grid):
     """The rule's choice passes every check, every stronger candidate of the family fails one
-    (brute force over the family, eigenvalues and small gain recomputed), and the record says why."""
+    (brute force over the family, eigenvalues and small gain recomputed), and the record says why.
+    ``small``: the case's sub-family (the fast suite); ``full``: the whole family (slow)."""
+    spec = _spec(case, grid)
     plants = {"model": case["model"], "model_at_speed": case["at_speed"]}
-    choice = wt.choose(case["spec"], plants, case["K"], case["frd"], DT, case["design"], case["alphas"])
+    choice = wt.choose(spec, plants, case["K"], case["frd"], DT, case["design"], case["alphas"])
     f1 = wt.first_flexible_hz(list(plants.values()), DT)
     assert f1 == pytest.approx(min(1000.0, db.first_flexible_hz(case["at_speed"][0], DT)))  # the lower of the two
     unc = wt.uncertainty_set(case["model"], *case["frd"], DT)
     assert choice.robust_rule == "small_gain" and choice.lqgi_small_gain < 1
-    fam = wt.family(case["spec"], f1)
+    fam = wt.family(spec, f1)
+    assert len(fam) == (16 if grid == "full" else 4)
     assert choice.chosen is not None
     k = fam.index(choice.chosen)
     assert k >= 1, "the test needs a refused stronger candidate"
@@ -107,19 +133,25 @@ def test_rule_is_the_strongest_passing_candidate(case):
     assert m["dobc_weights_refused"].count("; ") == k - 1 and m["dobc_weights_refused"] != "none"
 
 
-def test_rule_by_prediction_is_the_largest_predicted_passing_candidate(case):
+@pytest.mark.parametrize("grid", GRIDS)
+def test_rule_by_prediction_is_the_largest_predicted_passing_candidate(case, grid):
     """``auto_select: prediction``: the choice passes every check and no passing candidate of the
     family predicts more (brute force over the whole family: eigenvalues, both small-gain sets and
-    eq. 4.17 recomputed); the candidates checked before it each predict at least as much and fail."""
-    spec = case["spec"].model_copy(update={"auto_select": "prediction"})
+    eq. 4.17 recomputed); the candidates checked before it each predict at least as much and fail.
+    ``small``: the case's sub-family, where the best-predicted candidate fails a check (asserted by
+    brute force), so the rule must pass over it; ``full``: the whole family (slow)."""
+    spec = _spec(case, grid, auto_select="prediction")
     plants = {"model": case["model"], "model_at_speed": case["at_speed"]}
     choice = wt.choose(spec, plants, case["K"], case["frd"], DT, case["design"], case["alphas"], workers=1)
     f1 = wt.first_flexible_hz(list(plants.values()), DT)
     unc = wt.uncertainty_set(case["model"], *case["frd"], DT)
     brute = {c: _brute(c, case, unc, f1) for c in wt.family(spec, f1)}
+    assert len(brute) == (16 if grid == "full" else 4)
     passing = {c: b[3] for c, b in brute.items() if b[0]}
     assert choice.chosen is not None and brute[choice.chosen][0]
     best = max(passing.values())
+    if grid == "small":  # not trivially the best-predicted candidate: one that predicts more fails
+        assert max(b[3] for b in brute.values()) > best + 0.05
     assert brute[choice.chosen][3] == pytest.approx(best, abs=1e-6)
     assert choice.trials[-1].predicted_db == pytest.approx(best, abs=1e-6)
     if len(choice.trials) == 1:  # the best-predicted candidate of the whole family passes
