@@ -18,7 +18,19 @@ runner = CliRunner()
 
 
 def amb(*args):
+    """``amb ARGS`` in a real process (the console entry point: its exit code and stderr)."""
     return subprocess.run([sys.executable, "-m", "ambdesign.cli", *map(str, args)], capture_output=True, text=True)
+
+
+def amb_here(*args):
+    """``amb ARGS`` in this process (no interpreter start and imports, ~3 s of CPU each): the exit
+    code and stderr of the command itself; an exception the command did not turn into its own
+    exit code (exit 3 from the console entry point) fails here.  The real-process path is tested
+    by test_bad_recipe_exit_2_no_traceback and test_corrupt_artefact_exit_2."""
+    r = runner.invoke(app, [str(a) for a in args])
+    assert r.exception is None or isinstance(r.exception, SystemExit), f"uncaught {r.exception!r}"
+    assert "Traceback" not in r.output
+    return r
 
 
 def test_check_default_recipe():
@@ -78,9 +90,9 @@ def test_run_show_export_and_skip(tmp_path, small_chain):
     with h5py.File(out / "plant.h5", "a") as f:  # other content, re-signed as a re-run of the plant stage would
         f.attrs["note"] = "touched"
         f.attrs["content_sha256"] = _tree_digest(f)
-    p = amb("verify", rp, "--out", out)
-    assert p.returncode == 2 and "stale" in p.stderr and "plant.h5" in p.stderr
-    assert amb("verify", rp, "--out", out, "--force").returncode == 0
+    p = amb_here("verify", rp, "--out", out)
+    assert p.exit_code == 2 and "stale" in p.stderr and "plant.h5" in p.stderr
+    assert amb_here("verify", rp, "--out", out, "--force").exit_code == 0
 
 
 def test_failed_gate_exits_1(tmp_path, small_chain):
@@ -117,13 +129,13 @@ def test_file_plant(tmp_path, spindle):
     r = runner.invoke(app, ["plant", str(rp), "--out", str(tmp_path / "o")])
     assert r.exit_code == 0, r.output
     np.savez(tmp_path / "p.npz", A=A, B=B, C=C, D=D, dt=1e-4)  # 8 inputs: wrong shape
-    p = amb("plant", rp, "--out", tmp_path / "o2")
-    assert p.returncode == 2 and "B must be 100x4" in p.stderr
+    p = amb_here("plant", rp, "--out", tmp_path / "o2")
+    assert p.exit_code == 2 and "B must be 100x4" in p.stderr
     np.savez(tmp_path / "p.npz", A=A, B=B[:, :4], C=C, D=D[:, :4], dt=2e-4)
-    p = amb("plant", rp, "--out", tmp_path / "o2")
-    assert p.returncode == 2 and "dt" in p.stderr
+    p = amb_here("plant", rp, "--out", tmp_path / "o2")
+    assert p.exit_code == 2 and "dt" in p.stderr
     A2 = A.copy()
     A2[0, 0] = np.nan
     np.savez(tmp_path / "p.npz", A=A2, B=B[:, :4], C=C, D=D[:, :4], dt=1e-4)
-    p = amb("plant", rp, "--out", tmp_path / "o2")
-    assert p.returncode == 2 and "NaN" in p.stderr
+    p = amb_here("plant", rp, "--out", tmp_path / "o2")
+    assert p.exit_code == 2 and "NaN" in p.stderr
