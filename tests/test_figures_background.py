@@ -11,13 +11,20 @@ import numpy as np
 import pytest
 
 from ambdesign import figures
-from ambdesign.figures import bode_grid, in_background
+from ambdesign.figures import bode_grid, in_background, magnitude_panels
 
 
 def _curves():
     f = np.geomspace(5.0, 5000.0, 60)
     H = (1.0 / (1.0 + 1j * f[:, None, None] / 300.0)) * np.arange(1, 17).reshape(1, 4, 4)
     return [dict(f=f, H=H, label="model", style=dict(lw=0.8))]
+
+
+def _one_panel(path):
+    """A one-axes figure of the module (a 20th of the Bode grid's drawing: its 20 axes' ticks are
+    what costs), for the tests of where and when a figure is drawn rather than of what it shows."""
+    f = np.geomspace(5.0, 5000.0, 60)
+    return magnitude_panels(path, f, [dict(title="t", curves=[("model", 1.0 / (1.0 + 1j * f / 300.0), None)])], "t")
 
 
 def test_background_png_is_the_foreground_png(tmp_path):
@@ -42,7 +49,7 @@ def test_background_error_is_raised_by_wait(tmp_path):
 
 def test_one_worker_draws_in_process(tmp_path, monkeypatch):
     monkeypatch.setenv("AMB_WORKERS", "1")
-    job = in_background(bode_grid, tmp_path / "fg.png", _curves(), "t")
+    job = in_background(_one_panel, tmp_path / "fg.png")
     assert job._process is None and job.wait() == tmp_path / "fg.png" and (tmp_path / "fg.png").is_file()
     assert figures.plt.get_fignums() == []  # closed after saving
 
@@ -75,6 +82,6 @@ def test_failed_stage_ends_its_drawing_unseen(tmp_path):
 
 
 def test_with_waits_on_normal_exit(tmp_path):
-    with in_background(bode_grid, tmp_path / "w.png", _curves(), "t") as job:
+    with in_background(_one_panel, tmp_path / "w.png") as job:
         pass
     assert job._process is None and (tmp_path / "w.png").is_file()
