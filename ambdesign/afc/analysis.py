@@ -600,6 +600,30 @@ def law_loop_radius(G: ct.StateSpace, law: str, mu: float, speed_hz: float, dt: 
     return float(np.max(np.abs(np.linalg.eigvals(Acl))))
 
 
+
+def normalised_mu(G: ct.StateSpace, mu: float, speed_hz: float, F_L: ct.StateSpace | None = None) -> float:
+    """The normalised-gradient gain of a comparison law at one speed, mu / sigma_max(F_L G_k)^2
+    (thesis eq. 6.13 with Gamma = G_k^H normalised so that the AFC modes' rates match the IAFC's
+    mu; G_k the model's response at the tone).
+
+    Parameters
+    ----------
+    G : control.StateSpace
+        The model (discrete, 4 x 4).
+    mu : float
+        The IAFC's gain.
+    speed_hz : float
+        The tone (Hz).
+    F_L : control.StateSpace, optional
+        Remark 4's output weighting, applied before the norm.
+
+    Returns
+    -------
+    float
+    """
+    Gk = freqresp(G if F_L is None else F_L * G, [speed_hz], G.dt)[0]
+    return mu / float(np.linalg.svd(Gk, compute_uv=False)[0] ** 2)
+
 def law_gain_limit(loops: list, law: str, mu_ref: float, speed_hz: float, dt: float, *,
                    G_hat: ct.StateSpace | None = None, F_L: ct.StateSpace | None = None,
                    rtol: float = 2e-3) -> float:

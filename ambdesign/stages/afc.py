@@ -17,7 +17,7 @@ from pathlib import Path
 import control as ct
 import numpy as np
 
-from ..afc.analysis import error_weight, law_gain_limit, loop_radius_at_speed, theorem3_margin_by_speed
+from ..afc.analysis import error_weight, law_gain_limit, loop_radius_at_speed, normalised_mu, theorem3_margin_by_speed
 from ..afc.design import (chirp_analysis, comparison_laws, convergence_curves, design_iafc, frd_closed_loop,
                           frd_pole_at_speed, pole_at_speed, range_checks)
 from ..afc.ideal import ideal_loci
@@ -27,7 +27,6 @@ from ..artefact import System
 from ..artefacts import AFCArtefact, IdentifyArtefact, InvertArtefact, StabiliseArtefact, metric_or_na, sweep_frd
 from ..errors import ArtefactError, GateError
 from ..gates import GateBook
-from ..lti import freqresp
 from ..figures import afc as fig
 from ..figures import Drawing, in_background
 from ..recipe import BenchPlant, FEPlant, Recipe
@@ -199,8 +198,7 @@ def _rig_check(ctx: StageContext, inp: Inputs, Kr1, des, FR, GF, F_L=None) -> di
             f"every pole of the IAFC loop there: largest {rho:.6f}")
     # the normalised GAFC's gain limit on the whole loop at speed (verify's normalised_gain takes mu_bar / gain_margin
     # where it is below the normalised gain mu / sigma_max(F_L G_k)^2): Gamma Phi from the standstill model, as it runs
-    Gk = freqresp(inp.G if F_L is None else F_L * inp.G, [v], inp.G.dt)[0]
-    mu_n = des.single.mu / float(np.linalg.svd(Gk, compute_uv=False)[0] ** 2)
+    mu_n = normalised_mu(inp.G, des.single.mu, v, F_L)
     mb = law_gain_limit([Gv], "gafc", mu_n, v, inp.G.dt, G_hat=inp.G, F_L=F_L)
     ctx.log(f"afc: normalised GAFC at {v:g} Hz: gain mu / sigma_max^2 = {mu_n:.4g}; every pole of the loop with the model "
             f"identified there inside up to {mb:.4g} ({mb / mu_n:.3g} times it)")

@@ -21,11 +21,10 @@ import control as ct
 import numpy as np
 
 from ..afc.analysis import (dominant_poles_by_speed, error_weight, iafc_matrices, law_gain_limit, law_loop_radius,
-                            law_poles_by_speed, theorem3_margin_by_speed)
+                            law_poles_by_speed, normalised_mu, theorem3_margin_by_speed)
 from ..afc.design import frd_loop_at_speed
 from ..afc.sim import (DECAY_WINDOW_PERIODS, AFCParams, closed_loop, dc_block, dc_block_corner_hz, profile, run,
                        spinning_state, synchronous, synchronous_envelope, synchronous_track_dc)
-from ..lti import freqresp
 from ..artefacts import metric_or_na
 from .result import Gate, ScenarioResult
 
@@ -127,8 +126,7 @@ def normalised_gain(kind: str, des: AFCDesign, f_hz: float) -> dict:
     if key in des._gains:
         return des._gains[key]
     F_L = getattr(des, "F_L", None)
-    Gk = freqresp(des.G if F_L is None else F_L * des.G, [f_hz], des.G.dt)[0]
-    mu_n = des.mu / float(np.linalg.svd(Gk, compute_uv=False)[0] ** 2)
+    mu_n = normalised_mu(des.G, des.mu, f_hz, F_L)
     if comparison_law(kind) != "gafc":  # the pseudo-gradient keeps the normalised gradient: it is run to show
         out = {"mu": mu_n, "mu_normalised": mu_n, "mu_bar": np.nan, "limited": 0.0}  # Theorem 3 violated (diverges)
         des._gains[key] = out
