@@ -47,12 +47,19 @@ CASES = {"uncertainty": (1.5, 1000.0), "at_speed": (1.02, 600.0)}
 # the family of every case: 4 peaks x 2 W_u orders x 2 corners (16 candidates, ~1.5 s of brute force each)
 FULL_GRID = dict(auto_peaks=[640.0, 160.0, 40.0, 10.0], auto_wu_orders=[1, 2], auto_fu_fractions=[0.25, 0.0625])
 # the fast suite's sub-families (4 candidates each; together they vary the peak, the W_u order and the corner),
-# chosen so that neither rule's answer is the family's first candidate nor its best-predicted one (the tests
-# assert both by brute force): uncertainty: peak 640 refused (small gain 1.06 and 14.1), peak 40 corner 0.25
-# chosen, which predicts 8.69 dB below the refused 640/0.25's 8.81; at speed: the three settings predicting
-# 9.0, 8.6 and 4.7 dB refused on the model at speed (spectral radius 1.015-1.033), order 2 corner 0.0625 chosen
-SMALL_GRIDS = {"uncertainty": dict(auto_peaks=[640.0, 40.0], auto_wu_orders=[1], auto_fu_fractions=[0.25, 0.0625]),
-               "at_speed": dict(auto_peaks=[640.0], auto_wu_orders=[1, 2], auto_fu_fractions=[0.25, 0.0625])}
+# per case and rule, chosen by brute force (``_brute`` over the full family; the tests assert it again) so that
+# neither rule's answer is trivial: the strongest-passing rule ("peak") must pass over a refused stronger
+# candidate, the prediction rule over a refused candidate predicting more than the best passing one.
+# uncertainty, peak: 640/order 2/0.25 refused (small gain 1.27), 640/2/0.0625 chosen; uncertainty, prediction:
+# 10/1/0.0625 (9.47 dB, small gain 1.002) and 10/2/0.0625 refused, 640/2/0.0625 (7.90 dB) chosen over 640/1 (7.19);
+# at speed (both rules): 640/1/0.25, 640/1/0.0625 and 640/2/0.25 (10.2, 7.8, 9.0 dB) refused on the model at speed
+# (spectral radius 1.016-1.021), 640/2/0.0625 (9.45 dB) chosen.  (The H-infinity estimator's realisation with one
+# copy of W per channel, 707b8ab, moved the test plant's predictions: its syntheses are ill-conditioned, see
+# tests/test_dobc_weights_search.py; the sub-families were re-chosen on it.)
+_AT_SPEED = dict(auto_peaks=[640.0], auto_wu_orders=[1, 2], auto_fu_fractions=[0.25, 0.0625])
+SMALL_GRIDS = {("uncertainty", "peak"): dict(auto_peaks=[640.0, 40.0], auto_wu_orders=[2], auto_fu_fractions=[0.25, 0.0625]),
+               ("uncertainty", "prediction"): dict(auto_peaks=[640.0, 10.0], auto_wu_orders=[1, 2], auto_fu_fractions=[0.0625]),
+               ("at_speed", "peak"): _AT_SPEED, ("at_speed", "prediction"): _AT_SPEED}
 # the full family under `make test-slow`, a sub-family of it under `make test`
 GRIDS = ["small", pytest.param("full", marks=pytest.mark.slow)]
 
@@ -75,7 +82,8 @@ def case(request):
 
 def _spec(case, grid, **update):
     """The case's recipe section on the ``full`` family or on the case's ``small`` sub-family."""
-    return case["spec"].model_copy(update=dict(FULL_GRID if grid == "full" else SMALL_GRIDS[case["id"]], **update))
+    rule = update.get("auto_select", case["spec"].auto_select)
+    return case["spec"].model_copy(update=dict(FULL_GRID if grid == "full" else SMALL_GRIDS[case["id"], rule], **update))
 
 
 def _brute(c, case, unc, f1):
