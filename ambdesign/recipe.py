@@ -837,6 +837,20 @@ class DecisionSpec(Strict):
         "directions of the residual.", None)
     residual_weight_by_filter: dict[Annotated[int, Field(ge=1, le=4)], _Weight] = _D(
         "R_i for single filters (1..4), overriding residual_weight for those filters (same forms).", {})
+    notch_harmonics: list[Annotated[int, Field(ge=1, le=8)]] = _D(
+        "Harmonics h of the rotation speed removed from each residual before its norm (eq. 4.21), along the encoder "
+        "angle (ambdesign/detect/notch.py): the unbalance (1x, 2x) is a synchronous input disturbance and the runout "
+        "a synchronous output disturbance, both of which the GTDF bank would flag. [] evaluates the residual as "
+        "printed. A fault within about notch_bandwidth_hz / 2 of a notched line is not detected, by design.", [1, 2])
+    notch_bandwidth_hz: Pos = _D(
+        "-3 dB bandwidth of each speed-tracking notch (Hz); the notches act while the rotor turns (measured speed above "
+        "0; at standstill the residual is read as printed). Wider follows speed ramps faster (amplitude time constant 1 / (pi B)) and blinds more of the band around "
+        "each line.", 10.0)
+    notch_dc_bandwidth_hz: NonNeg = _D(
+        "Corner (Hz) of the residual's DC tracker while the notches act (spinning): the operating point moves when the "
+        "rotor spins (at standstill the runout at the stop angle offsets the rotor, at speed it averages out: on "
+        "the bench 0.0094 V on u2, 1.45 thresholds on residual 2). 0: none. A constant (bias) fault at speed is "
+        "flagged at its onset and then forgotten in about 1 / (2 pi f_c).", 0.5)
 
     @model_validator(mode="after")
     def _weights_spd(self):
@@ -1177,14 +1191,28 @@ class FaultScenario(Strict):
 
 
 class HealthyScenario(Strict):
-    """Noise only, LQGi at standstill on the truth plant: no detector may fire, on a record
-    independent of the thresholds' calibration run (another seed than detect.decision.seed)."""
+    """Noise only, LQGi alone on the truth plant, at standstill or spinning with the plant's
+    unbalance and runout: no detector may fire, on a record independent of the thresholds'
+    calibration run (another seed than detect.decision.seed)."""
 
     kind: Literal["healthy"] = _D("Scenario kind: healthy.", "healthy")
     name: str = _D(_NAME, "healthy")
     duration_s: Span = _D("Length of the run (s); longer is a stricter false-alarm test (one alarm in T s is "
                           "3600/T per hour).", 10.0)
+    speed_hz: NonNeg = _D("Rotation speed (Hz): 0 at standstill; above 0 the plant's unbalance and runout act "
+                          "(bench plants only).", 0.0)
+    profile: Literal["constant", "ramp"] = _D(
+        "constant: spun up beforehand, speed_hz from the start; ramp: levitated at rest for 1 s, up to speed_hz in "
+        "ramp_s, held, and down to rest in ramp_s at the end of duration_s.", "constant")
+    ramp_s: Span = _D("Duration of each ramp (s), profile ramp; 2 ramp_s below duration_s.", 5.0)
     seed: Seed = _D(_SEED + " Must differ from detect.decision.seed (the thresholds' calibration record).", 32)
+
+    @model_validator(mode="after")
+    def _ramps_fit(self):
+        if self.profile == "ramp" and (self.speed_hz <= 0 or 1.0 + 2 * self.ramp_s >= self.duration_s):
+            raise ValueError(f"verify.scenarios[{self.name}]: profile ramp needs speed_hz > 0 and 1 s + 2 ramp_s = "
+                             f"{1.0 + 2 * self.ramp_s:g} below duration_s = {self.duration_s:g}")
+        return self
 
 
 _REDUCTION = "; None: no gate."

@@ -81,6 +81,10 @@ verify:
     # 40 s, not the issue's 60 s: a 60 s record costs 6 s CPU (verify 22.7 s CPU); 40 s keeps verify at the
     # 21.5 s CPU it had before issue 18 (spin_500hz no longer runs two GAFCs at the IAFC's gain)
     - {kind: healthy, name: healthy, duration_s: 40.0}
+    # issue 18: 60 s at 500 Hz with the plant's unbalance and runout, another seed than the calibration record's (21);
+    # the decision reads the residual through the 1x/2x speed-tracking notches and the DC tracker (detect.decision
+    # notch_*, ambdesign/detect/notch.py)
+    - {kind: healthy, name: healthy_500hz, duration_s: 60.0, speed_hz: 500.0, profile: constant, seed: 34}
     # thesis ch. 6.4: unbalance and runout, output noise 0.5 um, LQGi alone against the AFCs
     - {kind: spin, name: spin_500hz, profile: ramp, speed_hz: 500.0, ramp_s: 5.0, hold_s: 6.0,
        runs: [iafc], hold_reduction_min_db: 40.0, ramp_reduction_min_db: 10.0}

@@ -40,10 +40,12 @@ class LoopLog:
 
 
 def run_loop(plant, K: ct.StateSpace, n: int, dt: float, substeps: int, noise_std_um: float, seed: int,
-             fault: np.ndarray | None = None, x0: dict | None = None) -> LoopLog:
-    """``plant`` is the bench Spindle (nonlinear truth) or a linear (A, B, C, D)."""
+             fault: np.ndarray | None = None, x0: dict | None = None, speed_hz: np.ndarray | float = 0.0) -> LoopLog:
+    """``plant`` is the bench Spindle (nonlinear truth) or a linear (A, B, C, D); ``speed_hz``
+    (Hz, a constant or per sample) spins the Spindle, with its unbalance and runout."""
     fault = np.zeros((n, 4)) if fault is None else fault
-    rec = ex.truth_loop(plant, K, dt, substeps, n, u_extra=fault, noise_std_um=noise_std_um, seed=seed, x0=x0)
+    rec = ex.truth_loop(plant, K, dt, substeps, n, u_extra=fault, noise_std_um=noise_std_um, seed=seed, x0=x0,
+                        speed_hz=speed_hz)
     return LoopLog(rec.u - fault, rec.y, fault, rec.gap)
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..bench import experiments as ex
+from ..detect import notch
 from ..detect.bank import parallel
 from ..detect.closedloop import apply, bank_inputs, decisions, fault_signals, run_loop
 from ..artefacts import metric_or_na
@@ -203,33 +204,83 @@ def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um
     return ScenarioResult(sc.name, gates, _flat(metrics), series)
 
 
+#: Levitated at standstill before a healthy ramp starts (s): the bank and the notches run from the levitation on, as
+#: on a rig, so the record does not start the bank from zero state on a spinning rotor.
+RAMP_LEAD_S = 1.0
+
+
+def healthy_profile(sc, sp, K, dt: float, substeps: int):
+    """(speed (Hz) or None, encoder angle (rad) or None, initial state) of a healthy run: at
+    standstill levitated for 0.5 s (None, None: no rotation); spinning, the spin scenarios' own
+    profile and state (:func:`ambdesign.afc.sim.profile`, :func:`ambdesign.afc.sim.spinning_state`):
+    ``constant`` levitated and held at ``speed_hz`` for 0.5 s beforehand, ``ramp`` levitated at rest for
+    :data:`RAMP_LEAD_S`, up in ``ramp_s``, held, down in ``ramp_s``."""
+    from ..afc.sim import profile, spinning_state
+
+    n = int(round(sc.duration_s / dt))
+    if sc.speed_hz == 0:
+        return None, None, ex.levitated_state(sp, K, dt, substeps, 0.5)
+    f = sc.speed_hz
+    if sc.profile == "ramp":
+        lead = RAMP_LEAD_S
+        speed, angle = profile([(lead, 0.0, 0.0), (sc.ramp_s, 0.0, f), (sc.duration_s - lead - 2 * sc.ramp_s, f, f),
+                                (sc.ramp_s, f, 0.0)], dt)
+        x0 = spinning_state(sp, K, dt, substeps, 0.0, 0.0)
+    else:
+        speed, angle = profile([(sc.duration_s, f, f)], dt)
+        x0 = spinning_state(sp, K, dt, substeps, f, 0.5)
+    speed, angle = np.resize(speed, n), np.resize(angle, n)
+    return speed, angle, {k: v for k, v in x0.items() if k in ("plant", "K")}
+
+
+def spinning_start_s(sc, dec) -> float:
+    """Extra arming time (s) of a healthy run that starts spinning (profile constant): its record
+    starts the bank and the DC tracker from zero state on a spinning rotor (on a rig they run from
+    the levitation on), so the decision is armed three DC-tracker time constants later,
+    3 / (2 pi f_c) (0.95 s at the bench's 0.5 Hz); 0 at standstill and for a ramp from rest."""
+    if sc.speed_hz == 0 or sc.profile == "ramp" or dec.notch_dc_bandwidth_hz <= 0:
+        return 0.0
+    return 3.0 / (2 * np.pi * dec.notch_dc_bandwidth_hz)
+
+
 def healthy(sc, bank: DetectBank, sp, K, dt: float, substeps: int, noise_std_um: float, clearance_um: float | None,
             decimate: int = 10) -> ScenarioResult:
-    """Noise only, the LQGi holding the rotor: no detector may fire.  ``sp`` is the bench
-    Spindle or a linear plant file's (A, B, C, D) (then ``clearance_um`` is None and the
-    touchdown gate is left out: the file models no touchdown bearing).
+    """Noise only, the LQGi alone holding the rotor, at standstill or spinning (``sc.speed_hz``,
+    ``sc.profile``) with the plant's unbalance and runout: no detector may fire.  ``sp`` is the
+    bench Spindle or a linear plant file's (A, B, C, D) (then ``clearance_um`` is None and the
+    touchdown gate is left out: the file models no touchdown bearing; a file has no rotation, so a
+    spinning healthy run is refused there).
 
     The record must be independent of the one the thresholds were calibrated on (the detect
-    stage's healthy run, ``detect.decision.seed``): the same seed would replay it, whose residual
-    peak sits at 1/safety_factor of the threshold by construction, so a scenario with that seed
-    is refused (``ValueError``, recorded as failed).  Gates: the false-alarm rate (alarm events,
-    rising edges of "some alpha_i >= alarm_level", per hour) within the design's target
-    ``detect.decision.false_alarms_per_hour`` (on a record of T s one event is 3600/T per hour,
-    so the gate means: no alarm), and no threshold crossing at all (largest ||r_i|| / eps_i < 1).
+    stage's healthy run, ``detect.decision.seed``): the same seed would replay it, so a scenario
+    with that seed is refused (``ValueError``, recorded as failed).  Gates: the false-alarm rate
+    (alarm events, rising edges of "some alpha_i >= alarm_level", per hour) within the design's
+    target ``detect.decision.false_alarms_per_hour`` (on a record of T s one event is 3600/T per
+    hour, so the gate means: no alarm), and no threshold crossing at all (largest
+    ||r_i|| / eps_i < 1).
 
-    At speed the bank is not healthy: with the LQGi alone the unbalance is a synchronous force at
-    the bearings, an input-channel disturbance the GTDF bank is built to flag (on the bench at
-    50 and 500 Hz the residual norms reach 2.2-4.8 times the thresholds), so this scenario runs
-    at standstill."""
+    Spinning, the decision reads the residual through the speed-tracking notches and the DC
+    tracker of ``detect.decision`` (:mod:`ambdesign.detect.notch`), fed by the encoder's speed and
+    angle, as the AFC is.  Why that and not the alternatives (measured on the bench, LQGi alone,
+    thresholds of the base chain): with the residual as printed the unbalance and runout reach
+    2.5-3.4 thresholds at 500 Hz and 2.8-3.7 at 50 Hz; the 1x and 2x notches leave a DC shift of
+    the operating point (residual 2 at 2.1, the rotor re-centred when the runout averages out),
+    which the DC tracker removes (0.28-0.30 thresholds at the hold, the standstill level).  (a) An
+    IAFC running does not help: the residual is an open-loop quantity, r = M (y - P u), and reads
+    the unbalance force whatever the controller does with it; feeding it u minus the AFC's
+    injection adds a second synchronous input instead.  (c) Thresholds calibrated at speed would
+    have to sit above the 1x line, 3.7 times higher, for every fault at every tone."""
     if sc.seed == bank.dec.seed:
         raise ValueError(f"the healthy scenario's seed {sc.seed} is detect.decision.seed, the seed of the record the "
                          "thresholds were calibrated on: it would replay that record; choose another seed")
+    if sc.speed_hz > 0 and isinstance(sp, tuple):
+        raise ValueError(f"{sc.name}: speed_hz {sc.speed_hz:g} on a linear plant file, which has no rotation")
     n = int(round(sc.duration_s / dt))
-    x0 = ex.levitated_state(sp, K, dt, substeps, 0.5)
-    log = run_loop(sp, K, n, dt, substeps, noise_std_um, sc.seed, x0=x0)
-    res = apply(bank.res, bank_inputs(log, bank.u0))
+    speed, angle, x0 = healthy_profile(sc, sp, K, dt, substeps)
+    log = run_loop(sp, K, n, dt, substeps, noise_std_um, sc.seed, x0=x0, speed_hz=0.0 if speed is None else speed)
+    res = notch.evaluate(apply(bank.res, bank_inputs(log, bank.u0)), angle, speed, bank.dec, dt)
     norms, beta, alpha = decisions(res, bank.sizes, bank.eps, bank.window, dt, bank.norm_window)
-    arm = int(round(bank.dec.arm_s / dt))
+    arm = int(round((bank.dec.arm_s + spinning_start_s(sc, bank.dec)) / dt))
     fired = (alpha[arm:] >= bank.dec.alarm_level).any(axis=1)
     fa = int(fired.sum())
     events = alarm_events(fired)
@@ -242,6 +293,8 @@ def healthy(sc, bank: DetectBank, sp, K, dt: float, substeps: int, noise_std_um:
     metrics = {"false_alarm_samples": fa, "false_alarm_events": events, "false_alarms_per_hour": events / hours,
                "false_alarm_rate_resolution_per_hour": 1.0 / hours, "beta_samples": int(beta[arm:].sum()),
                "residual_peak_over_threshold": [float(x) for x in peak]}
+    if speed is not None:
+        metrics["speed_hz"] = float(sc.speed_hz)
     s = slice(None, None, decimate)
     series = dict(t=np.arange(n)[s] * dt, y=log.y[s], u=log.u_cmd[s], gap=log.gap[s], alpha=alpha[s],
                   residual_norm=(norms / bank.eps)[s])
@@ -293,7 +346,8 @@ def _run_healthy(sc, c):
 def _healthy_figure(fig_dir, sc, res, c):
     from ..figures.verify import detect
 
-    detect(fig_dir / f"verify_{sc.name}.png", res.series, f"{sc.name}: healthy: noise only, LQGi at standstill ({c.plant_label})")
+    where = "at standstill" if sc.speed_hz == 0 else f"{sc.profile} {sc.speed_hz:g} Hz, unbalance and runout"
+    detect(fig_dir / f"verify_{sc.name}.png", res.series, f"{sc.name}: healthy: noise only, LQGi {where} ({c.plant_label})")
 
 
 def _register():

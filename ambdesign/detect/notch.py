@@ -1,0 +1,161 @@
+"""Speed-tracking notch of the residual evaluation: the synchronous (1x, 2x ...) part of each
+residual removed before the norm of eq. 4.21, along the measured encoder angle.
+
+Why the residual needs it.  The unbalance of a spinning rotor is a synchronous force at the
+bearings: an input-channel disturbance, which the GTDF bank is built to flag (on the bench, with
+the LQGi alone, the residual norms reach 2.2-4.8 times the thresholds at 50 and 500 Hz); the
+sensor runout is a synchronous output disturbance.  The residual generator is an open-loop
+quantity (r = M(z)(y - P(z) u) on a consistent model), so no controller changes what the
+unbalance writes into it: an IAFC running (thesis ch. 6) moves the synchronous content from u
+into y or back, but the residual of the true plant input still reads the unbalance force, and
+feeding the bank only the feedback part of u (u minus the AFC's injection) adds the injection as
+a second unmodelled synchronous input rather than cancelling the first (closed form in
+``tests/test_detect_notch.py``).  The rotation speed and angle are rig-visible (the encoder the
+AFC reads), so the residual is evaluated with the synchronous lines removed.
+
+The filter.  Per harmonic h and residual component, the adaptive noise canceller with the
+encoder's reference (Glover 1977; the IAFC's law 6.17 with no plant, d = 0):
+
+    e(t)     = r(t) - sum_h [a_h(t) sin(h theta(t)) + b_h(t) cos(h theta(t))]
+    a_h(t+1) = a_h(t) + 2 mu e(t) sin(h theta(t)),   b_h(t+1) = b_h(t) + 2 mu e(t) cos(h theta(t))
+
+At a constant speed with one harmonic it is exactly the LTI notch
+
+    E(z) / R(z) = (z^2 - 2 cos(w) z + 1) / (z^2 - 2 (1 - mu) cos(w) z + 1 - 2 mu),  w = 2 pi h f dt,
+
+with a zero pair on the unit circle at w (a steady synchronous tone is removed exactly) and a pole
+pair at radius sqrt(1 - 2 mu): the -3 dB bandwidth is mu / (pi dt) Hz, so mu = pi B dt for the
+recipe's bandwidth B (``detect.decision.notch_bandwidth_hz``).  Under a speed ramp the reference
+follows the measured angle, so the notch tracks the speed; the amplitude is followed with the
+time constant 1 / (pi B).  At standstill (speed 0) the canceller is off: the residual passes
+unchanged and its weights are held at zero, so every standstill result (the fault scenarios, the
+standstill healthy run, the thresholds' calibration record) is the same with and without it.
+
+The DC tracker.  Spinning, the operating point of the residual moves: at standstill the LQGi
+holds the *measured* position at 0, so the rotor sits off-centre by the runout at the stop angle
+and the calibrated u_0 holds it there; spinning, the runout averages out and the rotor
+re-centres (bench, 500 Hz: u2 moves by 0.0094 V, residual 2 by 1.45 thresholds).  The same
+canceller with h = 0 (``notch_dc_bandwidth_hz`` f_c, a first-order high-pass) follows it while
+the rotor spins.
+
+What it costs, by design.  A fault at exactly a notched harmonic of the rotation frequency
+(within about +-B/2 of h f) is not detected: it is indistinguishable from the unbalance.  A
+constant (bias) fault while spinning is flagged at its onset and then forgotten by the DC
+tracker in about 1 / (2 pi f_c).  Faults at other tones reach the decision through
+|E/R| = 1 - O((B / 2 delta)^2) for a tone delta Hz from the line (-0.1 dB at 10 B from it).
+
+What it does not fix (measured on the bench, LQGi alone, 3.5 x max thresholds): the spin-up from
+rest.  In the first rotations the runout changes from its standstill value at frequencies below
+the notch's bandwidth, where no notch can tell it from DC; the residual reaches 4.5 thresholds
+in the first 0.3 s of a 100 Hz/s ramp.  On 167 Hz/s ramps, once past the first 0.5 s, the
+notched residual stays below 0.7 thresholds.  A spin-up needs the runout itself removed from y (a slow-roll runout map
+on the encoder angle), which this module does not do.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+def notch_mu(bandwidth_hz: float, dt: float) -> float:
+    """The canceller's step mu = pi B dt for a -3 dB bandwidth of B Hz (module docstring)."""
+    mu = float(np.pi * bandwidth_hz * dt)
+    if not 0.0 < mu < 0.25:
+        raise ValueError(f"a notch bandwidth of {bandwidth_hz:g} Hz at dt = {dt:g} s gives mu = {mu:g}, outside (0, 0.25)")
+    return mu
+
+
+def notch_response(f_hz: np.ndarray, line_hz: float, bandwidth_hz: float, dt: float) -> np.ndarray:
+    """E/R of the single-harmonic notch at a constant line ``line_hz``, at ``f_hz`` (the closed
+    form of the module docstring)."""
+    mu = notch_mu(bandwidth_hz, dt)
+    w = 2 * np.pi * line_hz * dt
+    z = np.exp(2j * np.pi * np.asarray(f_hz, float) * dt)
+    return (z**2 - 2 * np.cos(w) * z + 1) / (z**2 - 2 * (1 - mu) * np.cos(w) * z + 1 - 2 * mu)
+
+
+@numba.njit(cache=True)
+def _cancel(r, s, c, active, mu):  # pragma: no cover - compiled
+    n, m = r.shape
+    k = s.shape[1]
+    e = np.empty_like(r)
+    a = np.zeros((k, m))
+    b = np.zeros((k, m))
+    for t in range(n):
+        if not active[t]:
+            for j in range(m):
+                e[t, j] = r[t, j]
+            a[:, :] = 0.0
+            b[:, :] = 0.0
+            continue
+        for j in range(m):
+            est = 0.0
+            for h in range(k):
+                est += a[h, j] * s[t, h] + b[h, j] * c[t, h]
+            e[t, j] = r[t, j] - est
+        for j in range(m):
+            g = 2.0 * e[t, j]
+            for h in range(k):
+                a[h, j] += g * mu[h] * s[t, h]
+                b[h, j] += g * mu[h] * c[t, h]
+    return e
+
+
+def synchronous_notch(r: np.ndarray, angle: np.ndarray, speed_hz: np.ndarray, harmonics, bandwidth_hz: float,
+                      dt: float, dc_bandwidth_hz: float = 0.0, on_from: int = 0) -> np.ndarray:
+    """The residual ``r`` (n, m) with its synchronous lines removed (module docstring).
+
+    Parameters
+    ----------
+    r : ndarray, shape (n, m)
+        Residual components, one row per sample.
+    angle : ndarray, shape (n,)
+        Encoder angle theta (rad).
+    speed_hz : ndarray, shape (n,)
+        Measured speed (Hz); the canceller runs where it is above 0 (at standstill the residual
+        passes unchanged and the weights are held at zero).
+    harmonics : sequence of int
+        The notched harmonics h of the rotation (1: synchronous; 2: twice the speed).
+    bandwidth_hz : float
+        -3 dB bandwidth B of each notch (Hz); mu = pi B dt.
+    dt : float
+        Sample time (s).
+    dc_bandwidth_hz : float
+        Corner f_c of the DC tracker that runs with the notches (0: none): the harmonic h = 0 of
+        the same canceller, b(t+1) = b(t) + 2 mu_0 e(t), a first-order high-pass with its corner at
+        f_c (mu_0 = pi f_c dt).  It follows the operating point, which moves when the rotor spins
+        (:class:`ambdesign.recipe.DecisionSpec`, ``notch_dc_bandwidth_hz``).
+    on_from : int
+        First sample the canceller adapts (the decision's arming time): before it the residual
+        passes unchanged, so the bank's own start-up transient (its filters start from zero
+        state) is not learnt as a DC or synchronous part and released slowly afterwards.
+
+    Returns
+    -------
+    ndarray, shape (n, m)
+        e(t), the canceller's error: the residual without its synchronous lines.
+    """
+    r = np.ascontiguousarray(np.atleast_2d(np.asarray(r, float)).reshape(len(r), -1))
+    h = [float(x) for x in harmonics]
+    mu = [notch_mu(bandwidth_hz, dt)] * len(h)
+    if dc_bandwidth_hz > 0:
+        h, mu = [0.0] + h, [notch_mu(dc_bandwidth_hz, dt)] + mu
+    if len(h) == 0:
+        return r.copy()
+    ph = np.asarray(angle, float)[:, None] * np.asarray(h)[None, :]
+    active = np.asarray(speed_hz, float) > 0.0
+    active[: int(on_from)] = False
+    mu = np.asarray(mu)
+    return _cancel(r, np.ascontiguousarray(np.sin(ph)), np.ascontiguousarray(np.cos(ph)), active, mu)
+
+
+def evaluate(r: np.ndarray, angle: np.ndarray | None, speed_hz: np.ndarray | None, dec, dt: float) -> np.ndarray:
+    """The residual as the decision reads it: :func:`synchronous_notch` with the recipe's
+    ``detect.decision`` notches (``notch_harmonics``, ``notch_bandwidth_hz``,
+    ``notch_dc_bandwidth_hz``); ``r`` itself at standstill (``speed_hz`` None or below the
+    notches' speed everywhere), so standstill results do not depend on the notches."""
+    if speed_hz is None or not np.any(np.asarray(speed_hz) > 0.0):
+        return r
+    return synchronous_notch(r, angle, speed_hz, dec.notch_harmonics, dec.notch_bandwidth_hz, dt,
+                             dec.notch_dc_bandwidth_hz)
