@@ -1180,6 +1180,11 @@ class FaultScenario(Strict):
     detection_delay_max_s: Pos = _D("Gate: longest onset -> beta_i = 1 delay, for every faulty channel (s).", 0.05)
     direct_uio_expected: Literal["exists", "absent", "any"] = _D(
         "Gate on the existence of the direct UIO for these channels (ch. 3.1): exists, absent or any.", "any")
+    speed_hz: NonNeg = _D(
+        "Rotation speed (Hz), plant truth on a bench plant only: 0 at standstill; above 0 the rotor is spun up "
+        "beforehand and held there with the plant's unbalance and runout, and the decision reads the residual through "
+        "detect.decision's notches (a fault at other tones than the notched lines must still be isolated in time).",
+        0.0)
     seed: Seed = _D(_SEED, 31)
 
     @model_validator(mode="after")
@@ -1187,6 +1192,9 @@ class FaultScenario(Strict):
         if self.onset_s + self.score_after_s >= self.duration_s:
             raise ValueError(f"verify.scenarios[{self.name}].onset_s + score_after_s = {self.onset_s + self.score_after_s:g} must be below "
                              f"duration_s = {self.duration_s:g} (the NRMSE window [onset + score_after, end] is empty)")
+        if self.speed_hz > 0 and self.plant != "truth":
+            raise ValueError(f"verify.scenarios[{self.name}].speed_hz = {self.speed_hz:g} needs plant: truth (the identified "
+                             "model has no rotation)")
         return self
 
 

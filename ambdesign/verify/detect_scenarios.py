@@ -148,7 +148,14 @@ def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um
     n = int(round(sc.duration_s / dt))
     k0 = int(round(sc.onset_s / dt))
     f = fault_signals(sc.faults, n, dt, sc.onset_s)
-    if sc.plant == "truth":
+    speed = angle = None
+    if sc.plant == "truth" and sc.speed_hz > 0:
+        if isinstance(plant, tuple):
+            raise ValueError(f"{sc.name}: speed_hz {sc.speed_hz:g} on a linear plant file, which has no rotation")
+        speed, angle, x0 = healthy_profile(sc, plant, K, dt, substeps)
+        log = run_loop(plant, K, n, dt, substeps, noise_std_um, sc.seed, fault=f, x0=x0, speed_hz=speed)
+        u0 = bank.u0
+    elif sc.plant == "truth":
         x0 = ex.levitated_state(plant, K, dt, substeps, 0.5)
         log = run_loop(plant, K, n, dt, substeps, noise_std_um, sc.seed, fault=f, x0=x0)
         u0 = bank.u0
@@ -171,9 +178,12 @@ def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um
         dch = []
         fd = np.zeros((n, 4))
         nr_direct = np.full(4, np.nan)
-    res = apply(bank.res, inp)
+    res = notch.evaluate(apply(bank.res, inp), angle, speed, bank.dec, dt)
     norms, beta, alpha = decisions(res, bank.sizes, bank.eps, bank.window, dt, bank.norm_window)
-    arm = int(round(bank.dec.arm_s / dt))
+    arm = int(round((bank.dec.arm_s + spinning_start_s(sc, bank.dec)) / dt))
+    if arm >= k0:
+        raise ValueError(f"{sc.name}: the decision is armed at {arm * dt:g} s (arm_s plus the DC tracker's settling when "
+                         f"spinning), not before the onset {sc.onset_s:g} s; move onset_s later")
     fired_after, false_before, delays, isolation_ok = isolation_facts(alpha, beta, k0, arm, bank.dec.alarm_level, ch, dt)
 
     gates = {}
@@ -210,7 +220,8 @@ RAMP_LEAD_S = 1.0
 
 
 def healthy_profile(sc, sp, K, dt: float, substeps: int):
-    """(speed (Hz) or None, encoder angle (rad) or None, initial state) of a healthy run: at
+    """(speed (Hz) or None, encoder angle (rad) or None, initial state) of a healthy run (or of a
+    fault run at speed, always profile constant): at
     standstill levitated for 0.5 s (None, None: no rotation); spinning, the spin scenarios' own
     profile and state (:func:`ambdesign.afc.sim.profile`, :func:`ambdesign.afc.sim.spinning_state`):
     ``constant`` levitated and held at ``speed_hz`` for 0.5 s beforehand, ``ramp`` levitated at rest for
@@ -221,7 +232,7 @@ def healthy_profile(sc, sp, K, dt: float, substeps: int):
     if sc.speed_hz == 0:
         return None, None, ex.levitated_state(sp, K, dt, substeps, 0.5)
     f = sc.speed_hz
-    if sc.profile == "ramp":
+    if getattr(sc, "profile", "constant") == "ramp":
         lead = RAMP_LEAD_S
         speed, angle = profile([(lead, 0.0, 0.0), (sc.ramp_s, 0.0, f), (sc.duration_s - lead - 2 * sc.ramp_s, f, f),
                                 (sc.ramp_s, f, 0.0)], dt)
@@ -238,7 +249,7 @@ def spinning_start_s(sc, dec) -> float:
     starts the bank and the DC tracker from zero state on a spinning rotor (on a rig they run from
     the levitation on), so the decision is armed three DC-tracker time constants later,
     3 / (2 pi f_c) (0.95 s at the bench's 0.5 Hz); 0 at standstill and for a ramp from rest."""
-    if sc.speed_hz == 0 or sc.profile == "ramp" or dec.notch_dc_bandwidth_hz <= 0:
+    if sc.speed_hz == 0 or getattr(sc, "profile", "constant") == "ramp" or dec.notch_dc_bandwidth_hz <= 0:
         return 0.0
     return 3.0 / (2 * np.pi * dec.notch_dc_bandwidth_hz)
 
@@ -334,7 +345,8 @@ def _fault_figure(fig_dir, sc, res, c):
     from ..figures.verify import detect
 
     title = (f"faults on channels {sorted({f.channel for f in sc.faults})}, "
-             f"{'identified model, no noise' if sc.plant == 'model' else c.plant_label + ', noise'}")
+             f"{'identified model, no noise' if sc.plant == 'model' else c.plant_label + ', noise'}"
+             + (f", {sc.speed_hz:g} Hz with unbalance and runout" if sc.speed_hz > 0 else ""))
     detect(fig_dir / f"verify_{sc.name}.png", res.series, f"{sc.name}: {title}")
 
 
