@@ -280,7 +280,12 @@ def healthy(sc, bank: DetectBank, sp, K, dt: float, substeps: int, noise_std_um:
     IAFC running does not help: the residual is an open-loop quantity, r = M (y - P u), and reads
     the unbalance force whatever the controller does with it; feeding it u minus the AFC's
     injection adds a second synchronous input instead.  (c) Thresholds calibrated at speed would
-    have to sit above the 1x line, 3.7 times higher, for every fault at every tone."""
+    have to sit above the 1x line, 3.7 times higher, for every fault at every tone.
+
+    The bench runs it at constant speed (spun up beforehand, :func:`spinning_start_s`).  A spin-up
+    from rest (profile ramp) is not fit for the gates yet: in the first rotations the runout
+    changes from its standstill value below the notches' bandwidth, and the residual reaches 4.5
+    thresholds 0.1-0.2 s into a 100 Hz/s ramp (then at most 0.5); see :mod:`ambdesign.detect.notch`."""
     if sc.seed == bank.dec.seed:
         raise ValueError(f"the healthy scenario's seed {sc.seed} is detect.decision.seed, the seed of the record the "
                          "thresholds were calibrated on: it would replay that record; choose another seed")
