@@ -140,3 +140,21 @@ def test_notch_bandwidth_is_the_stated_one():
     assert abs(notch_response(f, f, B, DT)) < 1e-9
     for side in (-1, 1):
         assert abs(notch_response(f + side * B / 2, f, B, DT)) == pytest.approx(1 / np.sqrt(2), abs=0.01)
+
+
+def test_spinning_scenarios_refused_where_nothing_spins():
+    """A healthy run at speed on a linear plant file, a fault at speed on the identified model, a
+    ramp that does not fit its duration: refused (the file and the model have no rotation)."""
+    from ambdesign import recipe as rc
+    from ambdesign.verify.detect_scenarios import healthy
+
+    class Bank:
+        dec = rc.DecisionSpec(seed=21)
+
+    P = (np.zeros((1, 1)), np.zeros((1, 4)), np.zeros((4, 1)), np.zeros((4, 4)))
+    with pytest.raises(ValueError, match="no rotation"):
+        healthy(rc.HealthyScenario(seed=32, speed_hz=500.0), Bank(), P, None, 1e-4, 1, 0.0, None)
+    with pytest.raises(ValueError, match="plant: truth"):
+        rc.FaultScenario(plant="model", speed_hz=500.0)
+    with pytest.raises(ValueError, match="below duration_s"):
+        rc.HealthyScenario(speed_hz=500.0, profile="ramp", ramp_s=5.0, duration_s=10.0)
