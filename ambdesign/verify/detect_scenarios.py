@@ -245,7 +245,7 @@ def healthy_profile(sc, sp, K, dt: float, substeps: int):
 
 
 def spinning_start_s(sc, dec) -> float:
-    """Extra arming time (s) of a healthy run that starts spinning (profile constant): its record
+    """Extra arming time (s) of a healthy or fault run that starts spinning (profile constant): its record
     starts the bank and the DC tracker from zero state on a spinning rotor (on a rig they run from
     the levitation on), so the decision is armed three DC-tracker time constants later,
     3 / (2 pi f_c) (0.95 s at the bench's 0.5 Hz); 0 at standstill and for a ramp from rest."""
@@ -274,7 +274,7 @@ def healthy(sc, bank: DetectBank, sp, K, dt: float, substeps: int, noise_std_um:
     tracker of ``detect.decision`` (:mod:`ambdesign.detect.notch`), fed by the encoder's speed and
     angle, as the AFC is.  Why that and not the alternatives (measured on the bench, LQGi alone,
     thresholds of the base chain): with the residual as printed the unbalance and runout reach
-    2.5-3.4 thresholds at 500 Hz and 2.8-3.7 at 50 Hz; the 1x and 2x notches leave a DC shift of
+    1.4-3.4 thresholds at 500 Hz and 2.8-3.7 at 50 Hz; the 1x and 2x notches leave a DC shift of
     the operating point (residual 2 at 2.1, the rotor re-centred when the runout averages out),
     which the DC tracker removes (0.28-0.30 thresholds at the hold, the standstill level).  (a) An
     IAFC running does not help: the residual is an open-loop quantity, r = M (y - P u), and reads
