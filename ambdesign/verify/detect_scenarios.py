@@ -180,8 +180,9 @@ def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um
         nr_direct = np.full(4, np.nan)
     res = notch.evaluate(apply(bank.res, inp), angle, speed, bank.dec, dt)
     norms, beta, alpha = decisions(res, bank.sizes, bank.eps, bank.window, dt, bank.norm_window)
-    arm = int(round((bank.dec.arm_s + spinning_start_s(sc, bank.dec)) / dt))
-    if arm >= k0:
+    extra = spinning_start_s(sc, bank.dec)
+    arm = int(round((bank.dec.arm_s + extra) / dt))
+    if extra > 0 and arm >= k0:
         raise ValueError(f"{sc.name}: the decision is armed at {arm * dt:g} s (arm_s plus the DC tracker's settling when "
                          f"spinning), not before the onset {sc.onset_s:g} s; move onset_s later")
     fired_after, false_before, delays, isolation_ok = isolation_facts(alpha, beta, k0, arm, bank.dec.alarm_level, ch, dt)
