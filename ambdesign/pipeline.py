@@ -78,7 +78,11 @@ def run_stage(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, *,
     The contents of the recipe's input files are hashed once, into the stage's key; the stage's
     readers hash what they read and a file that changed in between refuses the write.  Figures
     go to a staging folder and are moved into ``out_dir/figures`` once the artefact is written;
-    a failed stage leaves the old figures (and the old artefact) as they were.
+    a failed stage leaves the old figures (and the old artefact) as they were.  The figures the
+    stage saves in this process are drawn on forked processes while it goes on
+    (:func:`ambdesign.figures.deferred`, the same PNGs) and waited for before they are published;
+    one that fails to draw after the stage wrote its artefact fails the command (the error raised,
+    exit 3) with the stage's old figures removed, as with ``figures=False``.
 
     ``figures=False`` (``--figures off``) draws none: the artefact is the same (the switch is not in
     the stage's key, so a current stage is skipped either way), and once it is written the
@@ -98,7 +102,7 @@ def run_stage(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, *,
     h5layer._LIVE.add(str(staging))
     ctx.figures_dir = staging
     try:
-        with h5layer.read_session(expected=files):
+        with h5layer.read_session(expected=files), _deferred_figures(figures) as wait_figures:
             try:
                 path = stage.run(ctx)
             except NonFiniteError as exc:
@@ -106,6 +110,12 @@ def run_stage(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, *,
                     f"{exc}; `amb {stage.name}` computed it from the recipe fields {', '.join(stage.recipe_fields)} of "
                     f"{recipe_path}" + (f" and {', '.join(BY_NAME[i].filename for i in stage.inputs)}" if stage.inputs else "")
                     + " (check them for values out of range); the previous artefact is unchanged") from None
+            try:
+                wait_figures()
+            except BaseException:
+                # the artefact is written, its figures failed: none of the old run's may stay beside it
+                remove_figures(out_dir / "figures", stage.name)
+                raise
         if not figures:
             remove_figures(out_dir / "figures", stage.name)
         publish_figures(staging, out_dir / "figures")
@@ -113,6 +123,19 @@ def run_stage(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, *,
         shutil.rmtree(staging, ignore_errors=True)
         h5layer._LIVE.discard(str(staging))
     return path, True
+
+
+def _deferred_figures(on: bool):
+    """The figures a stage saves in this process drawn on forked processes while it goes on
+    (:func:`ambdesign.figures.deferred`; the same PNGs), all waited for before they are
+    published; with ``--figures off`` nothing (and matplotlib is not imported)."""
+    if not on:
+        import contextlib
+
+        return contextlib.nullcontext(lambda: None)
+    from .figures import deferred
+
+    return deferred()
 
 
 def remove_figures(figures: Path, stage: str) -> list[Path]:

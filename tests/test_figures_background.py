@@ -78,3 +78,57 @@ def test_with_waits_on_normal_exit(tmp_path):
     with in_background(bode_grid, tmp_path / "w.png", _curves(), "t") as job:
         pass
     assert job._process is None and (tmp_path / "w.png").is_file()
+
+
+def test_deferred_figures_are_the_in_place_pngs_drawn_on_forked_processes(tmp_path, monkeypatch):
+    """Inside figures.deferred() the layout and the drawing happen on forked processes, at most
+    AMB_WORKERS at a time, and the PNG's pixels and bytes equal those drawn in place; on leaving
+    the block every drawing has finished and no figure is left open here."""
+    from multiprocessing import active_children
+
+    ref = [bode_grid(tmp_path / f"ref{k}.png", _curves(), f"grid {k} (Fig. 2.3)") for k in range(3)]
+    started, orig = [], figures.in_background
+
+    def counting(draw, *a, **k):
+        job = orig(draw, *a, **k)
+        started.append(job)
+        assert sum(j._process is not None for j in started) <= 2  # AMB_WORKERS (default 2) at a time
+        return job
+
+    monkeypatch.setattr(figures, "in_background", counting)
+    with figures.deferred():
+        outs = [bode_grid(tmp_path / f"d{k}.png", _curves(), f"grid {k} (Fig. 2.3)") for k in range(3)]
+        assert figures.plt.get_fignums() == []  # built here, closed here: the child draws its copy
+    assert len(started) == 3 and all(j._process is None for j in started)
+    assert not [p for p in active_children() if p.name == "ambdesign-figure"]
+    for r, o in zip(ref, outs):
+        assert o.read_bytes() == r.read_bytes()
+
+
+def _bad_figure(path):
+    fig = figures.plt.figure()
+    fig.text(0.5, 0.5, "$\\frac{$")  # a mathtext error, raised when the text is laid out
+    figures.tight_layout(fig)
+    return figures._save(fig, path)
+
+
+def test_deferred_figure_error_is_raised_on_leaving_the_block(tmp_path):
+    with pytest.raises(ValueError):
+        with figures.deferred():
+            _bad_figure(tmp_path / "bad.png")
+    assert not (tmp_path / "bad.png").exists() and not figures._deferring()
+
+
+def test_deferred_block_that_raises_ends_its_drawings(tmp_path):
+    with pytest.raises(KeyError, match="stage failed"):
+        with figures.deferred():
+            bode_grid(tmp_path / "late.png", _curves(), "t")
+            raise KeyError("stage failed")
+    assert not figures._deferring()
+
+
+def test_deferred_with_one_worker_draws_in_place(tmp_path, monkeypatch):
+    monkeypatch.setenv("AMB_WORKERS", "1")
+    with figures.deferred():
+        bode_grid(tmp_path / "fg.png", _curves(), "t")
+        assert (tmp_path / "fg.png").is_file()  # drawn before the block ends

@@ -5,6 +5,8 @@ Every figure's title says what is shown; the thesis figure it reproduces is its 
 
 from __future__ import annotations
 
+import contextlib
+import os
 import pickle
 import re
 from pathlib import Path
@@ -100,7 +102,18 @@ def tight_layout(fig, rect=None) -> None:
     measure the same bounding boxes, and measuring them (every tick, tick label and axis label of
     every axes) is most of a layout's cost.  Here the second search reuses the first's boxes: the
     same subplot parameters, the same picture, in about half the time.  Every figure but the
-    suptitle is laid out by it (:func:`suptitle` leaves its room in the ``rect``)."""
+    suptitle is laid out by it (:func:`suptitle` leaves its room in the ``rect``).
+
+    Inside :func:`deferred` the layout is only noted on the figure and made by :func:`_save`, on
+    the process that draws the PNG (every figure here is laid out just before it is saved)."""
+    if _deferring():
+        fig._amb_tight_layout = rect
+        return
+    _tight_layout_now(fig, rect)
+
+
+def _tight_layout_now(fig, rect=None) -> None:
+    """:func:`tight_layout` made here and now."""
     boxes = {}
 
     def measured(ax):
@@ -330,7 +343,7 @@ def in_background(draw, *args, **kwargs) -> Drawing:
     outcome), the parent keeps no thread (a pool's manager thread would make
     :func:`~ambdesign.runtime.can_fork` refuse the stage's own parallel work meanwhile), and
     Dask's local schedulers block in ``compute`` where the point is to overlap."""
-    from ..runtime import can_fork, default_workers
+    from ..runtime import can_fork, default_workers, frozen_heap
 
     if default_workers() <= 1 or not can_fork():
         return Drawing(path=draw(*args, **kwargs))
@@ -339,19 +352,99 @@ def in_background(draw, *args, **kwargs) -> Drawing:
     mp = multiprocessing.get_context("fork")
     r, w = mp.Pipe(duplex=False)
     proc = mp.Process(target=_draw_in_child, args=(w, draw, args, kwargs), daemon=True, name="ambdesign-figure")
-    proc.start()
+    with frozen_heap():
+        proc.start()
     w.close()
     return Drawing(proc, r)
 
 
 def _save(fig, path: Path) -> Path:
+    """Lay out (a layout :func:`tight_layout` noted) and write ``fig`` as the PNG ``path``
+    (atomically: a temporary renamed), then close it; inside :func:`deferred`, on a forked
+    process while the caller goes on (:func:`_render` on the same figure: the same pixels)."""
     path = Path(path)
+    if _deferring():
+        from ..runtime import can_fork, default_workers
+
+        if can_fork():
+            jobs = _DEFERRED[os.getpid()]
+            _free_slot(jobs, default_workers())
+            jobs.append(in_background(_render, fig, path))
+            plt.close(fig)  # the child draws its own copy
+            return path
+    return _render(fig, path)
+
+
+def _render(fig, path: Path) -> Path:
+    """The layout :func:`tight_layout` noted on ``fig`` (if any), then the PNG."""
+    if "_amb_tight_layout" in vars(fig):
+        _tight_layout_now(fig, rect=vars(fig).pop("_amb_tight_layout"))
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.png")
     fig.savefig(tmp, dpi=DPI, pil_kwargs=PNG)
     plt.close(fig)
     tmp.replace(path)
     return path
+
+
+#: the drawings of :func:`deferred` still going, by the process id that started them (a forked
+#: child inherits the dict, not the deferral: its own figures are drawn in place)
+_DEFERRED: dict[int, list] = {}
+
+
+def _deferring() -> bool:
+    return os.getpid() in _DEFERRED
+
+
+def _free_slot(jobs: list, n: int) -> None:
+    """Wait until fewer than ``n`` of ``jobs`` are drawing (one process each, ``n`` the cores),
+    collecting each finished one (its error raised here)."""
+    from multiprocessing.connection import wait
+
+    while True:
+        for j in jobs:
+            if j._process is not None and not j._process.is_alive():
+                j.wait()
+        live = [j for j in jobs if j._process is not None]
+        if len(live) < n:
+            return
+        wait([j._process.sentinel for j in live])
+
+
+@contextlib.contextmanager
+def deferred():
+    """Within the block, the figures this process saves (:func:`_save`, with the layout
+    :func:`tight_layout` noted) are drawn on forked processes, at most
+    :func:`ambdesign.runtime.default_workers` at a time, while the caller goes on computing
+    (matplotlib holds the GIL: a thread would not overlap).  The figure is built here; the
+    costly part (measuring the text for the layout, rasterising, encoding) is the child's.
+
+    Yields :func:`wait_deferred`, for the caller to call before it publishes the figures; on
+    leaving the block every drawing has ended: waited for on a normal exit (an error raised),
+    ended unseen when the block raises.  Where forking is unsafe or with one worker
+    (:func:`ambdesign.runtime.can_fork`, ``AMB_WORKERS=1``) the figures are drawn in place, as
+    before: the PNGs are the same either way (the same figure, laid out and drawn by the same
+    calls).  Nested, the outer block does the waiting."""
+    pid = os.getpid()
+    if pid in _DEFERRED:
+        yield wait_deferred
+        return
+    _DEFERRED[pid] = []
+    try:
+        yield wait_deferred
+        wait_deferred()
+    finally:
+        for j in _DEFERRED.pop(pid, []):
+            j.cancel()
+
+
+def wait_deferred() -> None:
+    """Wait for this process's :func:`deferred` drawings (none outside one); the first error is
+    raised, the others are ended unseen when the block is left."""
+    jobs = _DEFERRED.get(os.getpid(), [])
+    while jobs:
+        jobs[0].wait()
+        jobs.pop(0)
 
 
 def magnitude_panels(path: Path, f_hz: np.ndarray, panels: list[dict], title: str, thesis: str | None = None) -> Path:

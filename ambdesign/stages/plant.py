@@ -21,7 +21,7 @@ from ..bench.initial import initial_controller
 from ..bench.measured import read_record, read_sweep
 from ..bench.spindle import FORCE_NAMES, INPUT_NAMES, INPUT_UNITS, OUTPUT_NAMES, OUTPUT_UNITS, Spindle, build_spindle
 from ..errors import DataError
-from ..figures import Drawing, in_background
+from ..figures import Drawing, in_background, wait_deferred
 from ..figures import plant as figs
 from ..recipe import BenchPlant, FEPlant, MeasuredPlant
 from .context import StageContext
@@ -93,6 +93,7 @@ def run(ctx: StageContext) -> Path:
                           "TRUTH: the bench rotor in its bearings, no control (open loop)")
     finally:
         bode.wait()
+    wait_deferred()  # the Campbell diagram, drawn on a forked process (ambdesign.figures.deferred)
     return _write(ctx, art)
 
 

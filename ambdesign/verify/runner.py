@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from ..artefact import files_read, note_read
-from ..runtime import can_fork, default_workers, worker_init
+from ..runtime import can_fork, default_workers, frozen_heap, worker_init
 from . import registry
 from .registry import ScenarioContext
 
@@ -95,7 +95,8 @@ def run_scenarios(ctx, scenarios: list, c: ScenarioContext | None, workers: int 
     tasks = [dask.delayed(_scenario_task, pure=False)(i, dask_key_name=k) for k, i in zip(keys, rank)]
     _JOB.update(ctx=ctx, scenarios=scenarios, c=c)
     try:
-        with dask.config.set({"multiprocessing.context": "fork"}):  # chunksize 1: one scenario per dispatch
+        # chunksize 1: one scenario per dispatch; the workers fork with the heap frozen (runtime.frozen_heap)
+        with dask.config.set({"multiprocessing.context": "fork"}), frozen_heap():
             out = dask.compute(*tasks, scheduler="processes", num_workers=n, chunksize=1, initializer=worker_init)
     except Exception as exc:  # noqa: BLE001 - a worker's exception, raised as itself
         raise _unwrapped(exc) from None
