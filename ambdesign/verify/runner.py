@@ -136,7 +136,8 @@ def _scenario_task(i: int) -> tuple:
     t0 = time.process_time()
     try:
         ctx = job["ctx"]
-        res = registry.run_scenario(job["scenarios"][i], job["c"], ctx.figures if ctx.figures_on else None)
+        with _figures_deferred(ctx.figures_on):
+            res = registry.run_scenario(job["scenarios"][i], job["c"], ctx.figures if ctx.figures_on else None)
     except Exception as exc:  # noqa: BLE001 - raised again in the parent
         text = "".join(traceback.format_exception(exc))
         try:
@@ -147,6 +148,20 @@ def _scenario_task(i: int) -> tuple:
         raise WorkerError(payload, text) from None
     reads = getattr(job["ctx"].recipe, "_reads", None)
     return i, res, files_read(), set(reads) if reads else None, time.process_time() - t0, os.getpid()
+
+
+def _figures_deferred(on: bool):
+    """A worker's scenario figures drawn on processes forked from it, two at a time, all finished
+    before its task returns (:func:`ambdesign.figures.deferred`, the same PNGs): the figures of a
+    scenario (four for a spin scenario) no longer queue one after the other on its worker while
+    the other worker, done with its share, idles at the end of the stage."""
+    import contextlib
+
+    if not on:
+        return contextlib.nullcontext()
+    from ..figures import deferred
+
+    return deferred()
 
 
 def _unwrapped(exc: BaseException) -> BaseException:
