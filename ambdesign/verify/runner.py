@@ -73,9 +73,11 @@ def run_scenarios(ctx, scenarios: list, c: ScenarioContext | None, workers: int 
     it ran (``AMB_WORKERS=1`` gives the same verify.h5).  Otherwise they run one after the other
     in this process, as before.
 
-    The figures are drawn in the worker after the run: they cost as much CPU as the runs of the
-    spin scenarios (measured on the default recipe, serially: 16.6 s of figures against 19.0 s
-    of runs), so drawing them in this process would serialise half the work.  What a worker read
+    The figures are drawn by the worker after the run, on processes forked from it two at a time
+    (:func:`_figures_deferred`): they cost as much CPU as the runs of the spin scenarios
+    (measured on the default recipe, serially: 16.6 s of figures against 19.0 s of runs), so
+    drawing them in this process would serialise half the work, and one after the other on the
+    worker they kept the last spin scenario's worker busy while the other idled.  What a worker read
     (the input files' digests, the recipe fields) is noted here as if read here; an exception
     that is not a scenario failure (those become failed results inside the run) is raised here,
     with the worker's traceback as a note, and the CLI's net makes it exit 3."""
