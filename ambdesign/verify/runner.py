@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from ..artefact import files_read, note_read
-from ..runtime import can_fork, default_workers, worker_init
+from ..runtime import can_fork, default_workers, frozen_heap, worker_init
 from . import registry
 from .registry import ScenarioContext
 
@@ -73,9 +73,11 @@ def run_scenarios(ctx, scenarios: list, c: ScenarioContext | None, workers: int 
     it ran (``AMB_WORKERS=1`` gives the same verify.h5).  Otherwise they run one after the other
     in this process, as before.
 
-    The figures are drawn in the worker after the run: they cost as much CPU as the runs of the
-    spin scenarios (measured on the default recipe, serially: 16.6 s of figures against 19.0 s
-    of runs), so drawing them in this process would serialise half the work.  What a worker read
+    The figures are drawn by the worker after the run, on processes forked from it two at a time
+    (:func:`_figures_deferred`): they cost as much CPU as the runs of the spin scenarios
+    (measured on the default recipe, serially: 16.6 s of figures against 19.0 s of runs), so
+    drawing them in this process would serialise half the work, and one after the other on the
+    worker they kept the last spin scenario's worker busy while the other idled.  What a worker read
     (the input files' digests, the recipe fields) is noted here as if read here; an exception
     that is not a scenario failure (those become failed results inside the run) is raised here,
     with the worker's traceback as a note, and the CLI's net makes it exit 3."""
@@ -95,7 +97,8 @@ def run_scenarios(ctx, scenarios: list, c: ScenarioContext | None, workers: int 
     tasks = [dask.delayed(_scenario_task, pure=False)(i, dask_key_name=k) for k, i in zip(keys, rank)]
     _JOB.update(ctx=ctx, scenarios=scenarios, c=c)
     try:
-        with dask.config.set({"multiprocessing.context": "fork"}):  # chunksize 1: one scenario per dispatch
+        # chunksize 1: one scenario per dispatch; the workers fork with the heap frozen (runtime.frozen_heap)
+        with dask.config.set({"multiprocessing.context": "fork"}), frozen_heap():
             out = dask.compute(*tasks, scheduler="processes", num_workers=n, chunksize=1, initializer=worker_init)
     except Exception as exc:  # noqa: BLE001 - a worker's exception, raised as itself
         raise _unwrapped(exc) from None
@@ -135,7 +138,8 @@ def _scenario_task(i: int) -> tuple:
     t0 = time.process_time()
     try:
         ctx = job["ctx"]
-        res = registry.run_scenario(job["scenarios"][i], job["c"], ctx.figures if ctx.figures_on else None)
+        with _figures_deferred(ctx.figures_on):
+            res = registry.run_scenario(job["scenarios"][i], job["c"], ctx.figures if ctx.figures_on else None)
     except Exception as exc:  # noqa: BLE001 - raised again in the parent
         text = "".join(traceback.format_exception(exc))
         try:
@@ -146,6 +150,20 @@ def _scenario_task(i: int) -> tuple:
         raise WorkerError(payload, text) from None
     reads = getattr(job["ctx"].recipe, "_reads", None)
     return i, res, files_read(), set(reads) if reads else None, time.process_time() - t0, os.getpid()
+
+
+def _figures_deferred(on: bool):
+    """A worker's scenario figures drawn on processes forked from it, two at a time, all finished
+    before its task returns (:func:`ambdesign.figures.deferred`, the same PNGs): the figures of a
+    scenario (four for a spin scenario) no longer queue one after the other on its worker while
+    the other worker, done with its share, idles at the end of the stage."""
+    import contextlib
+
+    if not on:
+        return contextlib.nullcontext()
+    from ..figures import deferred
+
+    return deferred()
 
 
 def _unwrapped(exc: BaseException) -> BaseException:
