@@ -51,13 +51,25 @@ def weights(tones_hz, peak: float, zeta: float, wu: float, fu_hz: float, ratio: 
     damping ``zeta`` at ``tones_hz`` (Hz), W_u = wu ((s/w_u + 1) / (s/(ratio^(1/k) w_u) + 1))^k at
     w_u = 2 pi fu_hz (k = ``order``: the high/low gain ratio is ``ratio`` for every order; k = 2
     is the recipe's fixed W_u); both by Tustin at the sample time dt (s)."""
+    return resonant_weight(tones_hz, peak, zeta, dt), effort_weight(wu, fu_hz, ratio, dt, order)
+
+
+def resonant_weight(tones_hz, peak: float, zeta: float, dt: float) -> ct.StateSpace:
+    """W of :func:`weights` (eq. 4.9/4.13): the sum of resonant peaks of height ``peak`` and damping
+    ``zeta`` at ``tones_hz`` (Hz), by Tustin at dt (s).  It does not depend on W_u, so the weight
+    rule builds it once per peak (the python-control transfer-function sum is the slow part)."""
     s = ct.tf("s")
     Wc = sum(peak * 2 * zeta * (2 * np.pi * f) * s / (s ** 2 + 2 * zeta * (2 * np.pi * f) * s + (2 * np.pi * f) ** 2)
              for f in tones_hz)
-    W = ct.c2d(ct.ss(Wc), dt, "tustin")
+    return ct.c2d(ct.ss(Wc), dt, "tustin")
+
+
+def effort_weight(wu: float, fu_hz: float, ratio: float, dt: float, order: int = 2) -> ct.StateSpace:
+    """W_u of :func:`weights` (eq. 4.9/4.13): wu ((s/w_u + 1) / (s/(ratio^(1/k) w_u) + 1))^k at
+    w_u = 2 pi fu_hz, k = ``order``, by Tustin at dt (s)."""
+    s = ct.tf("s")
     r = np.sqrt(ratio) if order == 2 else ratio ** (1.0 / order)  # sqrt: bit for bit the fixed W_u
-    Wu = ct.c2d(ct.ss(wu * ((s / (2 * np.pi * fu_hz) + 1) / (s / (2 * np.pi * fu_hz * r) + 1)) ** order), dt, "tustin")
-    return W, Wu
+    return ct.c2d(ct.ss(wu * ((s / (2 * np.pi * fu_hz) + 1) / (s / (2 * np.pi * fu_hz * r) + 1)) ** order), dt, "tustin")
 
 
 @dataclass(frozen=True)

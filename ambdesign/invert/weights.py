@@ -216,14 +216,21 @@ def family(spec, f1_hz: float) -> list[Candidate]:
     return [Candidate(float(p), int(o)) for p in peaks for o in sorted(spec.auto_highpass_orders)]
 
 
-def candidate_weights(spec, c: Candidate, dt: float, top_hz: float):
+def candidate_weights(spec, c: Candidate, dt: float, top_hz: float, memo: dict | None = None):
     """(W, W_u, rule) of candidate ``c``: the ``tones`` weights of :func:`ambdesign.invert.dobc.weights`
     with its peak, W_u order and corner (zeta, wu, wu_ratio from the recipe), or the ``broadband``
     ones with its level and shelf order (band, droop, start factor from the recipe; the shelf's top
-    at ``top_hz``)."""
+    at ``top_hz``).  ``memo`` (a dict the caller keeps over the family): W is built once per peak
+    and W_u once per (order, corner), the same objects as built one candidate at a time (the
+    construction is deterministic); 54 candidates of the bench need 6 W and 9 W_u."""
     if spec.weighting == "tones":
-        W, Wu = db.weights(spec.tones_hz, c.peak, spec.zeta, spec.wu, c.fu_hz, spec.wu_ratio, dt, order=c.order)
-        return W, Wu, None
+        memo = {} if memo is None else memo
+        kw, ku = ("W", c.peak), ("Wu", c.order, c.fu_hz)
+        if kw not in memo:
+            memo[kw] = db.resonant_weight(spec.tones_hz, c.peak, spec.zeta, dt)
+        if ku not in memo:
+            memo[ku] = db.effort_weight(spec.wu, c.fu_hz, spec.wu_ratio, dt, c.order)
+        return memo[kw], memo[ku], None
     top = spec.highpass_top_hz if spec.highpass_top_hz is not None else top_hz
     rule = db.broadband_rule(spec.band_hz, spec.lowpass_droop_db, spec.lowpass_order, spec.highpass_start_factor,
                              c.order, top)
@@ -332,7 +339,8 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
                        lqgi_sg, [])
     out.lqgi_small_gain_at_speed = limits.get("uncertainty_at_speed", (float("nan"),))[0]
     fam = _family_below_nyquist(spec, f1, dt)
-    weights_of = [candidate_weights(spec, c, dt, top_hz) for c in fam]
+    memo: dict = {}
+    weights_of = [candidate_weights(spec, c, dt, top_hz, memo) for c in fam]
     if select == "prediction":
         built = run_independent([(_synthesise, (design, W, Wu)) for W, Wu, _ in weights_of], workers)
         pred = [predicted_reduction_db(spec, dd, model, K, dt) if dd is not None else -np.inf for dd, _ in built]
@@ -341,43 +349,67 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
                 _refuse_synthesis(out, fam[i], err, log)
         order = sorted((i for i in range(len(fam)) if built[i][0] is not None), key=lambda i: (-pred[i], i))
     else:
-        built, pred, order = None, [float("nan")] * len(fam), list(range(len(fam)))
-    for i in order:
-        c, (W, Wu, rule) = fam[i], weights_of[i]
-        dd, err = built[i] if built is not None else _synthesise(design, W, Wu)
-        if dd is None:  # auto_select peak: synthesised here, in the family's order
-            _refuse_synthesis(out, c, err, log)
+        built, order = None, list(range(len(fam)))
+    if built is not None:  # prediction: the checks in the order, as tasks, a batch of one per worker at a time
+        from ..runtime import default_workers
+
+        batch = max(1, min(default_workers() if workers is None else workers, len(order)))
+        for start in range(0, len(order), batch):
+            idx = order[start:start + batch]
+            done = run_independent([(_check, (fam[i], built[i][0], float(pred[i]), plants, K, alphas, unc, sets, limits))
+                                    for i in idx], workers)
+            for i, trial in zip(idx, done):
+                if _record(out, trial, built[i][0], weights_of[i], log):
+                    return out
+        return out
+    for i in order:  # auto_select peak: synthesised here, in the family's order
+        dd, err = _synthesise(design, *weights_of[i][:2])
+        if dd is None:
+            _refuse_synthesis(out, fam[i], err, log)
             continue
-        if built is None:
-            pred[i] = predicted_reduction_db(spec, dd, model, K, dt)
-        trial = Trial(c, "", float("nan"), "passed", predicted_db=float(pred[i]))
-        for name in ("model", "model_at_speed"):
-            if name not in plants:
-                continue
-            rho = db.worst_frozen_radius({name: plants[name]}, K, dd, alphas)[name]
-            trial.rho[name] = rho
-            if rho >= 1:
-                trial.check, trial.value = name, rho
-                trial.reason = f"frozen-alpha loop unstable on the {name.replace('_', ' ')} (spectral radius {rho:.6f})"
-                break
-        for name, (P, loop) in sets.items():
-            if not trial.passed:
-                break
-            sg, at = small_gain_index(P, K, dd, alphas, unc, loop)
-            trial.small_gain_by[name] = sg
-            if name == "uncertainty":
-                trial.small_gain = sg
-            if sg >= limits[name][1]:
-                trial.check, trial.value = name, sg
-                trial.reason = (f"small-gain index {sg:.3f} at {at:.0f} Hz >= {limits[name][1]:.3f} on the FRD-residual "
-                                "uncertainty set" + (" around the model at speed" if name == "uncertainty_at_speed" else ""))
-        out.trials.append(trial)
-        log(f"dobc weights: {c.label()} (predicted {pred[i]:.1f} dB) "
-            + ("chosen" if trial.passed else f"refused: {trial.reason}"))
-        if trial.passed:
-            out.chosen, out.design, out.weights = c, dd, (W, Wu, rule)
+        trial = _check(fam[i], dd, predicted_reduction_db(spec, dd, model, K, dt), plants, K, alphas, unc, sets, limits)
+        if _record(out, trial, dd, weights_of[i], log):
             return out
     return out
+
+
+def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: UncertaintySet, sets: dict,
+           limits: dict) -> Trial:
+    """The checks of :func:`choose` on one synthesised candidate, in order, up to the first that
+    refuses it: the frozen-alpha radius on the model and the model at speed, then the small-gain
+    index on each uncertainty set of ``sets`` against its limit of ``limits``."""
+    trial = Trial(c, "", float("nan"), "passed", predicted_db=pred)
+    for name in ("model", "model_at_speed"):
+        if name not in plants:
+            continue
+        rho = db.worst_frozen_radius({name: plants[name]}, K, dd, alphas)[name]
+        trial.rho[name] = rho
+        if rho >= 1:
+            trial.check, trial.value = name, rho
+            trial.reason = f"frozen-alpha loop unstable on the {name.replace('_', ' ')} (spectral radius {rho:.6f})"
+            break
+    for name, (P, loop) in sets.items():
+        if not trial.passed:
+            break
+        sg, at = small_gain_index(P, K, dd, alphas, unc, loop)
+        trial.small_gain_by[name] = sg
+        if name == "uncertainty":
+            trial.small_gain = sg
+        if sg >= limits[name][1]:
+            trial.check, trial.value = name, sg
+            trial.reason = (f"small-gain index {sg:.3f} at {at:.0f} Hz >= {limits[name][1]:.3f} on the FRD-residual "
+                            "uncertainty set" + (" around the model at speed" if name == "uncertainty_at_speed" else ""))
+    return trial
+
+
+def _record(out: "WeightChoice", trial: Trial, dd, weights, log) -> bool:
+    """Append ``trial`` to the record and log it; when it passed, make it the choice (True)."""
+    out.trials.append(trial)
+    log(f"dobc weights: {trial.candidate.label()} (predicted {trial.predicted_db:.1f} dB) "
+        + ("chosen" if trial.passed else f"refused: {trial.reason}"))
+    if trial.passed:
+        out.chosen, out.design, out.weights = trial.candidate, dd, weights
+    return trial.passed
 
 
 def _family_below_nyquist(spec, f1_hz: float, dt: float) -> list[Candidate]:
