@@ -113,3 +113,98 @@ def test_rule_same_choice_as_with_the_copies(monkeypatch):
     E = ct.ss(A - L0 @ C, B, C, np.zeros((4, 4)), DT)
     for c in differ:
         assert not all(_sound(E, c, f1)), c
+
+
+def test_weights_memo_same_as_one_at_a_time():
+    """The rule builds W once per peak and W_u once per (order, corner): the same matrices, bit
+    for bit, as :func:`ambdesign.invert.dobc.weights` builds for each candidate alone, and one
+    object per distinct weight (6 W and 9 W_u for the 54 candidates of 6 peaks x 3 orders x 3 corners)."""
+    spec = DOBCSpec(weights="auto", auto_peaks=[10.0, 20.0, 40.0, 80.0, 160.0, 320.0], auto_wu_orders=[2, 3, 4],
+                    auto_fu_fractions=[0.25, 0.125, 0.0625])
+    fam = wt.family(spec, 1000.0)
+    memo: dict = {}
+    got = [wt.candidate_weights(spec, c, DT, 1000.0, memo) for c in fam]
+    assert len(fam) == 54 and len({id(W) for W, _, _ in got}) == 6 and len({id(Wu) for _, Wu, _ in got}) == 9
+    for c, (W, Wu, rule) in zip(fam, got):
+        W0, Wu0 = db.weights(spec.tones_hz, c.peak, spec.zeta, spec.wu, c.fu_hz, spec.wu_ratio, DT, order=c.order)
+        assert rule is None
+        for a, b in ((W, W0), (Wu, Wu0)):
+            for x in ("A", "B", "C", "D"):
+                assert np.array_equal(getattr(a, x), getattr(b, x))
+
+
+def test_rule_checks_in_batches_same_record():
+    """``auto_select: prediction`` with the checks run as tasks, two candidates at a time on two
+    forked workers, keeps the serial record: the same trials in the same order with the same
+    verdicts and numbers, the same choice and the same chosen filter (a batch's candidates after
+    the first that passes are not recorded)."""
+    from ambdesign.runtime import can_fork
+
+    if not can_fork():
+        pytest.skip("no forked workers here: run_independent would run serially")
+    spec = DOBCSpec(weights="auto", auto_peaks=[640.0, 10.0], auto_wu_orders=[2], auto_fu_fractions=[0.25, 0.0625])
+    model, at_speed, truth = _plant(), _plant(f_flex=950.0), _plant(gain=1.5)
+    K, L0 = _lqg(*model[:3])
+    f = np.geomspace(10.0, 3000.0, 80)
+    frd = (f, freqresp(truth, f, DT))
+    A, B, C, _ = model
+    design = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
+    alphas = db.frozen_alphas(spec.alpha_grid)
+    plants = {"model": model, "model_at_speed": at_speed}
+    serial = wt.choose(spec, plants, K, frd, DT, design, alphas, workers=1)
+    batched = wt.choose(spec, plants, K, frd, DT, design, alphas, workers=2)
+    rec = lambda ch: [(t.candidate, t.check, t.value, t.predicted_db, t.small_gain, dict(t.rho),  # noqa: E731
+                       dict(t.small_gain_by)) for t in ch.trials]
+    assert len(serial.trials) >= 1
+    assert str(rec(batched)) == str(rec(serial)) and batched.chosen == serial.chosen
+    if serial.design is not None:
+        for x in ("A", "B", "C", "D"):
+            assert np.array_equal(getattr(batched.design.Q, x), getattr(serial.design.Q, x))
+
+
+def test_weight_bound_pointwise_minimum():
+    """The bound's per-frequency value |W| |W_u| / sqrt(|W|^2 + |W_u|^2) is the minimum over the
+    estimate x of |[W (1 - x); W_u x]| (scalar channel), checked by brute force over a grid of
+    complex x and by Nelder-Mead (scipy), at a tone and above the corner."""
+    from scipy.optimize import minimize
+
+    W, Wu = db.weights(SPEC.tones_hz, 40.0, SPEC.zeta, SPEC.wu, 250.0, SPEC.wu_ratio, DT, order=4)
+    for f in (40.0, 700.0):
+        a, b = abs(freqresp(W, [f], DT)[0, 0, 0]), abs(freqresp(Wu, [f], DT)[0, 0, 0])
+        cost = lambda x: np.sqrt(a ** 2 * np.abs(1 - x) ** 2 + b ** 2 * np.abs(x) ** 2)  # noqa: E731
+        xs = (np.linspace(-1.5, 1.5, 601)[:, None] + 1j * np.linspace(-1.5, 1.5, 601)[None, :]).ravel()
+        brute = cost(xs).min()
+        best = minimize(lambda v: cost(v[0] + 1j * v[1]), [0.3, 0.3], method="Nelder-Mead",
+                        options={"xatol": 1e-10, "fatol": 1e-14}).fun
+        closed = a * b / np.hypot(a, b)
+        assert closed <= brute <= closed * (1 + 1e-3) and abs(best - closed) <= 1e-8 * closed
+
+
+@pytest.mark.parametrize("peak, order, fraction", [(40.0, 4, 0.25), (640.0, 2, 0.0625), (640.0, 4, 0.25)])
+def test_weight_bound_below_gamma_and_same_bisection(peak, order, fraction, monkeypatch):
+    """The gamma iteration with the weights' lower bound (:func:`ambdesign.invert.dobc.weight_bound`)
+    accepts the gamma of the plain bisection (bound 0: every gamma attempted), with the same
+    largest infeasible gamma and the same filter bit for bit, for the MIMO E_0 and a scalar E_i;
+    the bound is below that gamma and the plain bisection's attempts below the bound all failed."""
+    from ambdesign import numerics
+
+    E = _E0()
+    W, Wu = db.weights(SPEC.tones_hz, peak, SPEC.zeta, SPEC.wu, fraction * 1000.0, SPEC.wu_ratio, DT, order=order)
+    bound = db.weight_bound(W, Wu, DT)
+    assert bound > 0
+    real_iter = numerics.gamma_iteration
+    for Ei in (E, E[0, 0]):
+        F, hi, lo = db.hinf_estimator(Ei, W, Wu, SPEC.rho, DT)
+        seen = []
+
+        def plain(attempt, rtol, **kw):
+            kw["infeasible_below"] = 0.0
+            return real_iter(lambda g: seen.append((g, attempt(g))) or seen[-1][1], rtol, **kw)
+
+        with monkeypatch.context() as m:
+            m.setattr(db, "gamma_iteration", plain)
+            F0, hi0, lo0 = db.hinf_estimator(Ei, W, Wu, SPEC.rho, DT)
+        assert (hi, lo) == (hi0, lo0) and bound < hi
+        assert all(r is None for g, r in seen if g < bound)
+        for x in ("A", "B", "C", "D"):
+            assert np.array_equal(getattr(F, x), getattr(F0, x))

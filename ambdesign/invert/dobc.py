@@ -193,8 +193,29 @@ def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float =
             return None  # an unstable F is no Youla parameter
         return out[1:5]
 
-    Kb, hi, lo = gamma_iteration(attempt, rtol, what="DOBC synthesis")
+    Kb, hi, lo = gamma_iteration(attempt, rtol, what="DOBC synthesis", infeasible_below=weight_bound(W, Wu, dt))
     return ct.ss(*Kb, dt), hi, lo
+
+
+def weight_bound(W, Wu, dt: float, n_freq: int = 2000) -> float:
+    """A certified lower bound of the optimal cost of :func:`hinf_estimator` from the weights alone:
+
+        gamma_opt >= max_f |W| |W_u| / sqrt(|W|^2 + |W_u|^2)   (at z = e^{j 2 pi f dt}).
+
+    The cost's d -> z block at one frequency is [W (I - X); W_u X] with X = F E (eqs. 4.9/4.13);
+    for every unit vector v, ||[W (v - X v); W_u X v]||^2 >= min_w |W|^2 |v - w|^2 + |W_u|^2 |w|^2
+    = |W|^2 |W_u|^2 / (|W|^2 + |W_u|^2) (at w = |W|^2 v / (|W|^2 + |W_u|^2)), whatever E and F, and
+    the H-infinity norm is at least the largest singular value of any column block at any
+    frequency, so the maximum over any grid (here ``n_freq`` log-spaced from 0.1 Hz to 0.4999 /
+    dt) bounds it from below.  It is the ``infeasible_below`` of the gamma iteration
+    (:func:`ambdesign.numerics.gamma_iteration`): the doubling does not attempt the gammas below
+    it.  Not a thesis equation."""
+    from ..lti import freqresp
+
+    f = np.geomspace(0.1, 0.4999 / dt, n_freq)
+    a = np.abs(freqresp(W, f, dt)[:, 0, 0])
+    b = np.abs(freqresp(Wu, f, dt)[:, 0, 0])
+    return float(np.max(a * b / np.sqrt(a * a + b * b)) * (1 - 1e-9))
 
 
 def h2_synthesis(A, B1, B2, C1, C2, D11, D12, D21, dt: float) -> ct.StateSpace:
