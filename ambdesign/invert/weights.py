@@ -283,7 +283,14 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
     peak) and gamma / |W_u|, enough for F E = I, and the tradeoff that keeps the residual up is
     global (an H-infinity optimum need not be pointwise optimal), nor is the prediction monotone
     in the peak (the example above).  The synthesis is made cheaper instead
-    (:func:`ambdesign.invert.dobc.matching_plant`: the same problem in fewer states).
+    (:func:`ambdesign.invert.dobc.matching_plant`: the same problem in fewer states; the gamma
+    iteration skips the gammas below :func:`ambdesign.invert.dobc.weight_bound`, a certified lower
+    bound from the weights alone, so it visits the same gammas with fewer SB10DD calls), W is built
+    once per peak and W_u once per (order, corner), and the checks run in the prediction's order
+    as tasks, one candidate per worker at a time (the record stops at the first that passes, as
+    one after the other).  On the bench three candidates with the W_u corner below a tone (0.0625
+    f1 = 62.9 Hz < 80 Hz) had been accepted by SB10DD below that bound (peak 40 order 4: 3.75 <
+    5.43): numerically unsound syntheses; with the bound they stop just above it (7.36).
 
     The checks, in order: the frozen-alpha loop stable on the model and on the model at speed,
     then the small-gain index of the FRD-residual uncertainty set around the model and (where the
