@@ -51,13 +51,25 @@ def weights(tones_hz, peak: float, zeta: float, wu: float, fu_hz: float, ratio: 
     damping ``zeta`` at ``tones_hz`` (Hz), W_u = wu ((s/w_u + 1) / (s/(ratio^(1/k) w_u) + 1))^k at
     w_u = 2 pi fu_hz (k = ``order``: the high/low gain ratio is ``ratio`` for every order; k = 2
     is the recipe's fixed W_u); both by Tustin at the sample time dt (s)."""
+    return resonant_weight(tones_hz, peak, zeta, dt), effort_weight(wu, fu_hz, ratio, dt, order)
+
+
+def resonant_weight(tones_hz, peak: float, zeta: float, dt: float) -> ct.StateSpace:
+    """W of :func:`weights` (eq. 4.9/4.13): the sum of resonant peaks of height ``peak`` and damping
+    ``zeta`` at ``tones_hz`` (Hz), by Tustin at dt (s).  It does not depend on W_u, so the weight
+    rule builds it once per peak (the python-control transfer-function sum is the slow part)."""
     s = ct.tf("s")
     Wc = sum(peak * 2 * zeta * (2 * np.pi * f) * s / (s ** 2 + 2 * zeta * (2 * np.pi * f) * s + (2 * np.pi * f) ** 2)
              for f in tones_hz)
-    W = ct.c2d(ct.ss(Wc), dt, "tustin")
+    return ct.c2d(ct.ss(Wc), dt, "tustin")
+
+
+def effort_weight(wu: float, fu_hz: float, ratio: float, dt: float, order: int = 2) -> ct.StateSpace:
+    """W_u of :func:`weights` (eq. 4.9/4.13): wu ((s/w_u + 1) / (s/(ratio^(1/k) w_u) + 1))^k at
+    w_u = 2 pi fu_hz, k = ``order``, by Tustin at dt (s)."""
+    s = ct.tf("s")
     r = np.sqrt(ratio) if order == 2 else ratio ** (1.0 / order)  # sqrt: bit for bit the fixed W_u
-    Wu = ct.c2d(ct.ss(wu * ((s / (2 * np.pi * fu_hz) + 1) / (s / (2 * np.pi * fu_hz * r) + 1)) ** order), dt, "tustin")
-    return W, Wu
+    return ct.c2d(ct.ss(wu * ((s / (2 * np.pi * fu_hz) + 1) / (s / (2 * np.pi * fu_hz * r) + 1)) ** order), dt, "tustin")
 
 
 @dataclass(frozen=True)
@@ -181,8 +193,29 @@ def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float =
             return None  # an unstable F is no Youla parameter
         return out[1:5]
 
-    Kb, hi, lo = gamma_iteration(attempt, rtol, what="DOBC synthesis")
+    Kb, hi, lo = gamma_iteration(attempt, rtol, what="DOBC synthesis", infeasible_below=weight_bound(W, Wu, dt))
     return ct.ss(*Kb, dt), hi, lo
+
+
+def weight_bound(W, Wu, dt: float, n_freq: int = 2000) -> float:
+    """A certified lower bound of the optimal cost of :func:`hinf_estimator` from the weights alone:
+
+        gamma_opt >= max_f |W| |W_u| / sqrt(|W|^2 + |W_u|^2)   (at z = e^{j 2 pi f dt}).
+
+    The cost's d -> z block at one frequency is [W (I - X); W_u X] with X = F E (eqs. 4.9/4.13);
+    for every unit vector v, ||[W (v - X v); W_u X v]||^2 >= min_w |W|^2 |v - w|^2 + |W_u|^2 |w|^2
+    = |W|^2 |W_u|^2 / (|W|^2 + |W_u|^2) (at w = |W|^2 v / (|W|^2 + |W_u|^2)), whatever E and F, and
+    the H-infinity norm is at least the largest singular value of any column block at any
+    frequency, so the maximum over any grid (here ``n_freq`` log-spaced from 0.1 Hz to 0.4999 /
+    dt) bounds it from below.  It is the ``infeasible_below`` of the gamma iteration
+    (:func:`ambdesign.numerics.gamma_iteration`): the doubling does not attempt the gammas below
+    it.  Not a thesis equation."""
+    from ..lti import freqresp
+
+    f = np.geomspace(0.1, 0.4999 / dt, n_freq)
+    a = np.abs(freqresp(W, f, dt)[:, 0, 0])
+    b = np.abs(freqresp(Wu, f, dt)[:, 0, 0])
+    return float(np.max(a * b / np.sqrt(a * a + b * b)) * (1 - 1e-9))
 
 
 def h2_synthesis(A, B1, B2, C1, C2, D11, D12, D21, dt: float) -> ct.StateSpace:
