@@ -6,38 +6,17 @@ perturbed models, and the stage's handling of a failed synthesis."""
 import control as ct
 import numpy as np
 import pytest
-import scipy.linalg as sla
 
 from ambdesign.invert import dobc as db
 from ambdesign.invert import weights as wt
 from ambdesign.lti import freqresp
 from ambdesign.recipe import DOBCSpec
 
-DT = 1e-4
+from dobc_plant import DT
+from dobc_plant import lqg as _lqg
+from dobc_plant import plant as _plant
 
 
-def _plant(f_flex=1000.0, gain=1.0, coupling=0.1):
-    """Four coupled channels: a 60 Hz mode and a lightly damped flexible mode at ``f_flex`` (Hz),
-    ZOH at DT: (A, B, C, D)."""
-    s = ct.tf("s")
-    w0, w1 = 2 * np.pi * 60, 2 * np.pi * f_flex
-    g = gain * (w0 ** 2 / (s ** 2 + 2 * 0.3 * w0 * s + w0 ** 2) + 0.3 * w1 ** 2 / (s ** 2 + 2 * 0.01 * w1 * s + w1 ** 2))
-    G = ct.c2d(ct.ss(g), DT, "zoh")
-    blk = ct.append(*[G] * 4)
-    T = np.eye(4) + coupling * (np.ones((4, 4)) - np.eye(4))
-    return blk.A, blk.B @ T, blk.C, blk.D @ T
-
-
-def _lqg(A, B, C):
-    """An observer-based controller in predictor form (the structure the DOBC's Youla argument
-    needs): K (e = -y -> u) and its observer gain L0."""
-    n, R = A.shape[0], 0.1 * np.eye(4)
-    X = sla.solve_discrete_are(A, B, C.T @ C, R)
-    F = np.linalg.solve(R + B.T @ X @ B, B.T @ X @ A)
-    V = 1e-3 * np.eye(4)
-    Y = sla.solve_discrete_are(A.T, C.T, 1e-2 * np.eye(n), V)
-    L0 = A @ Y @ C.T @ np.linalg.inv(C @ Y @ C.T + V)  # predictor gain
-    return ct.ss(A - B @ F - L0 @ C, -L0, -F, np.zeros((4, 4)), DT), L0
 
 
 # (truth gain behind the FRD, flexible mode of the model at speed): the first refuses the strongest

@@ -12,36 +12,17 @@ the strongest settings on the FRD-residual set and one on the model at speed."""
 import control as ct
 import numpy as np
 import pytest
-import scipy.linalg as sla
 
 from ambdesign.invert import dobc as db
 from ambdesign.invert import weights as wt
 from ambdesign.lti import freqresp
 from ambdesign.recipe import DOBCSpec
 
-DT = 1e-4
+from dobc_plant import DT, problem
+from dobc_plant import lqg as _lqg
+from dobc_plant import plant as _plant
 
 
-def _plant(f_flex=1000.0, gain=1.0, coupling=0.1):
-    """Four coupled channels: a 60 Hz mode and a lightly damped flexible mode at ``f_flex`` (Hz),
-    ZOH at DT: (A, B, C, D)."""
-    s = ct.tf("s")
-    w0, w1 = 2 * np.pi * 60, 2 * np.pi * f_flex
-    g = gain * (w0 ** 2 / (s ** 2 + 2 * 0.3 * w0 * s + w0 ** 2) + 0.3 * w1 ** 2 / (s ** 2 + 2 * 0.01 * w1 * s + w1 ** 2))
-    blk = ct.append(*[ct.c2d(ct.ss(g), DT, "zoh")] * 4)
-    T = np.eye(4) + coupling * (np.ones((4, 4)) - np.eye(4))
-    return blk.A, blk.B @ T, blk.C, blk.D @ T
-
-
-def _lqg(A, B, C):
-    """An observer-based controller in predictor form: K (e = -y -> u) and its observer gain L0."""
-    n, R = A.shape[0], 0.1 * np.eye(4)
-    X = sla.solve_discrete_are(A, B, C.T @ C, R)
-    F = np.linalg.solve(R + B.T @ X @ B, B.T @ X @ A)
-    V = 1e-3 * np.eye(4)
-    Y = sla.solve_discrete_are(A.T, C.T, 1e-2 * np.eye(n), V)
-    L0 = A @ Y @ C.T @ np.linalg.inv(C @ Y @ C.T + V)
-    return ct.ss(A - B @ F - L0 @ C, -L0, -F, np.zeros((4, 4)), DT), L0
 
 
 SPEC = DOBCSpec(weights="auto", auto_peaks=[640.0, 40.0, 10.0], auto_wu_orders=[2, 4], auto_fu_fractions=[0.25, 0.0625])
@@ -93,14 +74,8 @@ def test_rule_same_choice_as_with_the_copies(monkeypatch):
     another verdict or prediction), the candidate's synthesis is numerically unsound with at
     least one realisation (its estimator misses the gamma SB10DD accepted: the rounding of two
     realisations then gives two different filters, and neither is the optimum)."""
-    model, at_speed, truth = _plant(), _plant(), _plant(gain=1.5)
-    K, L0 = _lqg(*model[:3])
-    f = np.geomspace(10.0, 3000.0, 80)
-    frd = (f, freqresp(truth, f, DT))
-    A, B, C, _ = model
-    design = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, SPEC.rho, SPEC.reduce_tolerance, "hinf")  # noqa: E731
-    alphas = db.frozen_alphas(SPEC.alpha_grid)
-    plants = {"model": model, "model_at_speed": at_speed}
+    pb = problem(SPEC)
+    plants, K, frd, design, alphas = pb["plants"], pb["K"], pb["frd"], pb["design"], pb["alphas"]
     new = wt.choose(SPEC, plants, K, frd, DT, design, alphas, workers=1)
     with monkeypatch.context() as m:
         m.setattr(db, "matching_plant", db.matching_plant_copies)
@@ -110,7 +85,8 @@ def test_rule_same_choice_as_with_the_copies(monkeypatch):
     rn, ro = rec(new), rec(old)
     differ = [c for c in set(rn) | set(ro) if rn.get(c) != ro.get(c)]
     f1 = wt.first_flexible_hz(list(plants.values()), DT)
-    E = ct.ss(A - L0 @ C, B, C, np.zeros((4, 4)), DT)
+    A, B, C, _ = pb["model"]
+    E = ct.ss(A - pb["L0"] @ C, B, C, np.zeros((4, 4)), DT)
     for c in differ:
         assert not all(_sound(E, c, f1)), c
 
@@ -143,14 +119,8 @@ def test_rule_checks_in_batches_same_record():
     if not can_fork():
         pytest.skip("no forked workers here: run_independent would run serially")
     spec = DOBCSpec(weights="auto", auto_peaks=[640.0, 10.0], auto_wu_orders=[2], auto_fu_fractions=[0.25, 0.0625])
-    model, at_speed, truth = _plant(), _plant(f_flex=950.0), _plant(gain=1.5)
-    K, L0 = _lqg(*model[:3])
-    f = np.geomspace(10.0, 3000.0, 80)
-    frd = (f, freqresp(truth, f, DT))
-    A, B, C, _ = model
-    design = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
-    alphas = db.frozen_alphas(spec.alpha_grid)
-    plants = {"model": model, "model_at_speed": at_speed}
+    pb = problem(spec, f_speed=950.0)
+    plants, K, frd, design, alphas = pb["plants"], pb["K"], pb["frd"], pb["design"], pb["alphas"]
     serial = wt.choose(spec, plants, K, frd, DT, design, alphas, workers=1)
     batched = wt.choose(spec, plants, K, frd, DT, design, alphas, workers=2)
     rec = lambda ch: [(t.candidate, t.check, t.value, t.predicted_db, t.small_gain, dict(t.rho),  # noqa: E731
