@@ -24,6 +24,7 @@ from . import artefact as h5layer
 from .contracts import BY_NAME, DESIGN_STAGES, STAGES, Stage  # noqa: F401  (re-exported)
 from .errors import ArtefactError, NonFiniteError
 from .recipe import Recipe
+from .runtime import deferred_figures
 from .stages.context import StageContext
 
 
@@ -102,7 +103,7 @@ def run_stage(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, *,
     h5layer._LIVE.add(str(staging))
     ctx.figures_dir = staging
     try:
-        with h5layer.read_session(expected=files), _deferred_figures(figures) as wait_figures:
+        with h5layer.read_session(expected=files), deferred_figures(figures) as wait_figures:
             try:
                 path = stage.run(ctx)
             except NonFiniteError as exc:
@@ -123,19 +124,6 @@ def run_stage(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, *,
         shutil.rmtree(staging, ignore_errors=True)
         h5layer._LIVE.discard(str(staging))
     return path, True
-
-
-def _deferred_figures(on: bool):
-    """The figures a stage saves in this process drawn on forked processes while it goes on
-    (:func:`ambdesign.figures.deferred`; the same PNGs), all waited for before they are
-    published; with ``--figures off`` nothing (and matplotlib is not imported)."""
-    if not on:
-        import contextlib
-
-        return contextlib.nullcontext(lambda: None)
-    from .figures import deferred
-
-    return deferred()
 
 
 def remove_figures(figures: Path, stage: str) -> list[Path]:

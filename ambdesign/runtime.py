@@ -153,6 +153,19 @@ def frozen_heap():
         gc.unfreeze()
 
 
+def deferred_figures(on: bool):
+    """The figures this process saves drawn on forked processes while it goes on
+    (:func:`ambdesign.figures.deferred`, the same PNGs), all waited for when the block ends; the
+    block yields the wait (a no-op with ``on`` False: ``--figures off`` draws none and does not
+    import matplotlib).  Used around a stage (:func:`ambdesign.pipeline.run_stage`) and around
+    each of verify's scenario tasks (:mod:`ambdesign.verify.runner`)."""
+    if not on:
+        return contextlib.nullcontext(lambda: None)
+    from .figures import deferred
+
+    return deferred()
+
+
 def run_independent(tasks: list, workers: int | None = None) -> list:
     """The results of ``tasks`` (each a (function, args) pair), in order: as Dask tasks on
     ``workers`` forked processes (:func:`default_workers` when None; the processes scheduler, one

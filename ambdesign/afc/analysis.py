@@ -226,14 +226,50 @@ def afc_poles(GF, K) -> np.ndarray:
     Ak, Bk, Ck, Dk = _abcd(K)
     if Dk is not None and np.any(Dk):
         raise ValueError("use the forward (strictly proper) AFC form")
-    ng = Ag.shape[0]
-    # x_g+ = Ag xg + Bg r, e = Cg xg + Dg r; x_k+ = Ak xk + Bk e, r = Ck xk
-    Acl = np.block([[Ag, Bg @ Ck], [Bk @ Cg, Ak + Bk @ Dg @ Ck]])
-    lam, V = np.linalg.eig(Acl)
-    W = np.linalg.inv(V).T  # left eigenvectors (rows of V^-1)
-    part = np.abs(V * W)
-    sel = part[ng:].sum(axis=0) / np.maximum(part.sum(axis=0), 1e-300) > 0.5
+    lam, _, _, sel = afc_modes(loop_matrix((Ag, Bg, Cg, Dg), (Ak, Bk, Ck)), Ag.shape[0])
     return lam[sel] if np.any(sel) else lam
+
+
+def loop_matrix(G, K) -> np.ndarray:
+    """The state matrix of the loop e = G r + e_d, r = K e (eq. 6.19's forward form, K strictly
+    proper): x_g+ = Ag x_g + Bg r, e = Cg x_g + Dg r; x_k+ = Ak x_k + Bk e, r = Ck x_k.
+
+    Parameters
+    ----------
+    G : tuple (Ag, Bg, Cg, Dg)
+        The loop G F_R (or F_L G), ng states.
+    K : tuple (Ak, Bk, Ck)
+        The AFC (or comparison law), nk states.
+
+    Returns
+    -------
+    ndarray, shape (ng + nk, ng + nk)
+        [[Ag, Bg Ck], [Bk Cg, Ak + Bk Dg Ck]], the plant's states first.
+    """
+    Ag, Bg, Cg, Dg = G
+    Ak, Bk, Ck = K
+    return np.block([[Ag, Bg @ Ck], [Bk @ Cg, Ak + Bk @ Dg @ Ck]])
+
+
+def afc_modes(Acl: np.ndarray, ng: int):
+    """The eigen-decomposition of a :func:`loop_matrix` and which modes are the AFC's: those whose
+    participation factors (|v_i w_i|, right and left eigenvectors) lie above one half in the AFC
+    states (the states after the first ``ng``).
+
+    Returns
+    -------
+    lam : (N,) complex array
+        The closed-loop poles.
+    V, Vinv : (N, N) complex arrays
+        Right eigenvectors and their inverse (the left eigenvectors as rows).
+    sel : (N,) bool array
+        The AFC modes.
+    """
+    lam, V = np.linalg.eig(Acl)
+    Vinv = np.linalg.inv(V)
+    part = np.abs(V * Vinv.T)
+    sel = part[ng:].sum(axis=0) / np.maximum(part.sum(axis=0), 1e-300) > 0.5
+    return lam, V, Vinv, sel
 
 
 def error_weight(gains, lowpass_hz: float | None, dt: float) -> ct.StateSpace | None:
@@ -496,9 +532,8 @@ def loop_radius_at_speed(GF, mu: float, d: float, speed_hz: float, dt: float, ha
     the first inside while it drives a lightly damped mode of the second out (the bench variant's
     model identified at 500 Hz: a pair at 992 Hz, 3 % AFC participation, |p| = 1.0010 at mu = 0.093)."""
     Ag, Bg, Cg, Dg = _abcd(GF)
-    Ak, Bk, Ck = iafc_matrices(mu, [2 * np.pi * h * speed_hz * dt for h in harmonics], d, Cg.shape[0])
-    Acl = np.block([[Ag, Bg @ Ck], [Bk @ Cg, Ak + Bk @ Dg @ Ck]])
-    return float(np.max(np.abs(np.linalg.eigvals(Acl))))
+    K = iafc_matrices(mu, [2 * np.pi * h * speed_hz * dt for h in harmonics], d, Cg.shape[0])
+    return float(np.max(np.abs(np.linalg.eigvals(loop_matrix((Ag, Bg, Cg, Dg), K)))))
 
 
 def loop_unstable_at_speed(GF_by_d: dict, speed_hz: float, dt: float, harmonics=(1,)) -> dict:
@@ -594,11 +629,8 @@ def law_loop_radius(G: ct.StateSpace, law: str, mu: float, speed_hz: float, dt: 
     w = 2 * np.pi * speed_hz * dt
     Gh = freqresp(G_hat, [speed_hz], dt)[0] if law == "gafc" else None
     FL = freqresp(F_L, [speed_hz], dt)[0] if F_L is not None else None
-    Ak, Bk, Ck = afc_matrices(mu, [w], [law_product(law, Gh, w, d, FL, n)])
-    Ag, Bg, Cg, Dg = P
-    Acl = np.block([[Ag, Bg @ Ck], [Bk @ Cg, Ak + Bk @ Dg @ Ck]])
-    return float(np.max(np.abs(np.linalg.eigvals(Acl))))
-
+    K = afc_matrices(mu, [w], [law_product(law, Gh, w, d, FL, n)])
+    return float(np.max(np.abs(np.linalg.eigvals(loop_matrix(P, K)))))
 
 
 def normalised_mu(G: ct.StateSpace, mu: float, speed_hz: float, F_L: ct.StateSpace | None = None) -> float:
@@ -623,6 +655,7 @@ def normalised_mu(G: ct.StateSpace, mu: float, speed_hz: float, F_L: ct.StateSpa
     """
     Gk = freqresp(G if F_L is None else F_L * G, [speed_hz], G.dt)[0]
     return mu / float(np.linalg.svd(Gk, compute_uv=False)[0] ** 2)
+
 
 def law_gain_limit(loops: list, law: str, mu_ref: float, speed_hz: float, dt: float, *,
                    G_hat: ct.StateSpace | None = None, F_L: ct.StateSpace | None = None,

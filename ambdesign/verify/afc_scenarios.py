@@ -20,8 +20,8 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
-from ..afc.analysis import (dominant_poles_by_speed, error_weight, iafc_matrices, law_gain_limit, law_loop_radius,
-                            law_poles_by_speed, normalised_mu, theorem3_margin_by_speed)
+from ..afc.analysis import (afc_modes, dominant_poles_by_speed, error_weight, iafc_matrices, law_gain_limit,
+                            law_loop_radius, law_poles_by_speed, loop_matrix, normalised_mu, theorem3_margin_by_speed)
 from ..afc.design import frd_loop_at_speed
 from ..afc.sim import (DECAY_WINDOW_PERIODS, AFCParams, closed_loop, dc_block, dc_block_corner_hz, profile, run,
                        spinning_state, synchronous, synchronous_envelope, synchronous_track_dc)
@@ -631,7 +631,7 @@ def predicted_envelope_rate(loop: ct.StateSpace, mu: float, d: int, x: np.ndarra
     Ak, Bk, Ck = iafc_matrices(mu, [w], d, Cg.shape[0])
     ng = Ag.shape[0]
     # z = [x_L; x_K]: z+ = Acl z + Bd e_d, e = Ccl z + e_d (the poles of afc_poles); e_d = Re(D e^{j theta})
-    Acl = np.block([[Ag, Bg @ Ck], [Bk @ Cg, Ak + Bk @ Dg @ Ck]])
+    Acl = loop_matrix((Ag, Bg, Cg, Dg), (Ak, Bk, Ck))
     Bd = np.vstack([np.zeros((ng, Cg.shape[0])), Bk])
     Ccl = np.hstack([Cg, Dg @ Ck])
     D = coef[1] - 1j * coef[2]
@@ -639,10 +639,7 @@ def predicted_envelope_rate(loop: ct.StateSpace, mu: float, d: int, x: np.ndarra
     # from z(on) = 0 (r = 0 before) minus the steady state Re(Z e^{j theta}); only the AFC modes (participation
     # above one half, afc_poles) are kept: the prediction is theirs, the loop's own modes are the model's
     Z = np.linalg.solve(np.exp(1j * w) * np.eye(Acl.shape[0]) - Acl, Bd @ D)
-    lam, V = np.linalg.eig(Acl)
-    Winv = np.linalg.inv(V)
-    part = np.abs(V * Winv.T)
-    sel = part[ng:].sum(axis=0) / np.maximum(part.sum(axis=0), 1e-300) > 0.5
+    lam, V, Winv, sel = afc_modes(Acl, ng)
     q = Winv[sel] @ (-(Z * np.exp(1j * th[on])).real)
     k = np.arange(n - on)
     e = e_d.copy()

@@ -150,8 +150,6 @@ def fault(sc, bank: DetectBank, plant, K, dt: float, substeps: int, noise_std_um
     f = fault_signals(sc.faults, n, dt, sc.onset_s)
     speed = angle = None
     if sc.plant == "truth" and sc.speed_hz > 0:
-        if isinstance(plant, tuple):
-            raise ValueError(f"{sc.name}: speed_hz {sc.speed_hz:g} on a linear plant file, which has no rotation")
         speed, angle, x0 = healthy_profile(sc, plant, K, dt, substeps)
         log = run_loop(plant, K, n, dt, substeps, noise_std_um, sc.seed, fault=f, x0=x0, speed_hz=speed)
         u0 = bank.u0
@@ -226,10 +224,13 @@ def healthy_profile(sc, sp, K, dt: float, substeps: int):
     standstill levitated for 0.5 s (None, None: no rotation); spinning, the spin scenarios' own
     profile and state (:func:`ambdesign.afc.sim.profile`, :func:`ambdesign.afc.sim.spinning_state`):
     ``constant`` levitated and held at ``speed_hz`` for 0.5 s beforehand, ``ramp`` levitated at rest for
-    :data:`RAMP_LEAD_S`, up in ``ramp_s``, held, down in ``ramp_s``."""
+    :data:`RAMP_LEAD_S`, up in ``ramp_s``, held, down in ``ramp_s``.  A linear plant file's (A, B, C, D)
+    has no rotation: spinning there is refused (``ValueError``, recorded as failed)."""
     from ..afc.sim import profile, spinning_state
 
     n = int(round(sc.duration_s / dt))
+    if sc.speed_hz > 0 and isinstance(sp, tuple):
+        raise ValueError(f"{sc.name}: speed_hz {sc.speed_hz:g} on a linear plant file, which has no rotation")
     if sc.speed_hz == 0:
         return None, None, ex.levitated_state(sp, K, dt, substeps, 0.5)
     f = sc.speed_hz
@@ -290,8 +291,6 @@ def healthy(sc, bank: DetectBank, sp, K, dt: float, substeps: int, noise_std_um:
     if sc.seed == bank.dec.seed:
         raise ValueError(f"the healthy scenario's seed {sc.seed} is detect.decision.seed, the seed of the record the "
                          "thresholds were calibrated on: it would replay that record; choose another seed")
-    if sc.speed_hz > 0 and isinstance(sp, tuple):
-        raise ValueError(f"{sc.name}: speed_hz {sc.speed_hz:g} on a linear plant file, which has no rotation")
     n = int(round(sc.duration_s / dt))
     speed, angle, x0 = healthy_profile(sc, sp, K, dt, substeps)
     log = run_loop(sp, K, n, dt, substeps, noise_std_um, sc.seed, x0=x0, speed_hz=0.0 if speed is None else speed)

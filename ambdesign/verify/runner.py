@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from ..artefact import files_read, note_read
-from ..runtime import can_fork, default_workers, frozen_heap, worker_init
+from ..runtime import can_fork, default_workers, deferred_figures, frozen_heap, worker_init
 from . import registry
 from .registry import ScenarioContext
 
@@ -74,7 +74,7 @@ def run_scenarios(ctx, scenarios: list, c: ScenarioContext | None, workers: int 
     in this process, as before.
 
     The figures are drawn by the worker after the run, on processes forked from it two at a time
-    (:func:`_figures_deferred`): they cost as much CPU as the runs of the spin scenarios
+    (:func:`ambdesign.runtime.deferred_figures`): they cost as much CPU as the runs of the spin scenarios
     (measured on the default recipe, serially: 16.6 s of figures against 19.0 s of runs), so
     drawing them in this process would serialise half the work, and one after the other on the
     worker they kept the last spin scenario's worker busy while the other idled.  What a worker read
@@ -138,7 +138,7 @@ def _scenario_task(i: int) -> tuple:
     t0 = time.process_time()
     try:
         ctx = job["ctx"]
-        with _figures_deferred(ctx.figures_on):
+        with deferred_figures(ctx.figures_on):  # a scenario's figures on processes forked from the worker
             res = registry.run_scenario(job["scenarios"][i], job["c"], ctx.figures if ctx.figures_on else None)
     except Exception as exc:  # noqa: BLE001 - raised again in the parent
         text = "".join(traceback.format_exception(exc))
@@ -150,20 +150,6 @@ def _scenario_task(i: int) -> tuple:
         raise WorkerError(payload, text) from None
     reads = getattr(job["ctx"].recipe, "_reads", None)
     return i, res, files_read(), set(reads) if reads else None, time.process_time() - t0, os.getpid()
-
-
-def _figures_deferred(on: bool):
-    """A worker's scenario figures drawn on processes forked from it, two at a time, all finished
-    before its task returns (:func:`ambdesign.figures.deferred`, the same PNGs): the figures of a
-    scenario (four for a spin scenario) no longer queue one after the other on its worker while
-    the other worker, done with its share, idles at the end of the stage."""
-    import contextlib
-
-    if not on:
-        return contextlib.nullcontext()
-    from ..figures import deferred
-
-    return deferred()
 
 
 def _unwrapped(exc: BaseException) -> BaseException:
