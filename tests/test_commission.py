@@ -70,3 +70,24 @@ def test_impossible_case_reports_best_radius(tmp_path):
     p.write_text(yaml.safe_dump(raw))
     with pytest.raises(GateError, match=r"best reaches a closed-loop spectral radius [1-9]\.\d+"):
         commission(load_recipe(p), polish_evals=40)
+
+
+@pytest.mark.parametrize("structure", ["pid+lead_lag+lowpass2", "pid+notch"])
+def test_evaluate_bit_for_bit_with_the_former_evaluation(tmp_path, structure):
+    """The score with each stage's polynomials built once per candidate and the chain's response
+    on the grid once for all speeds is the former evaluation's, bit for bit (so the same search
+    and the same design), at the rule starts and along a short Nelder-Mead polish (stable and
+    unstable candidates, the refined grid at the closed loop's poles included)."""
+    import scipy.optimize as so
+
+    from ambdesign.zoo import commission as cm
+
+    g = generate_one(0, 0, tmp_path)
+    ps = cm.plant_set(load_recipe(g.recipe))
+    xs = list(cm.starts(structure, ps))
+    so.minimize(lambda x: (xs.append(x.copy()), cm.evaluate(*cm.decode(x, structure, ps), ps).value)[1], xs[0],
+                method="Nelder-Mead", options={"maxfev": 25, "adaptive": True})
+    scores = [(cm.evaluate(*cm.decode(x, structure, ps), ps), cm.evaluate_legacy(*cm.decode(x, structure, ps), ps))
+              for x in xs]
+    assert all(a == b for a, b in scores)
+    assert any(a.rho < 1 for a, _ in scores)  # the sensitivity and the refined grid were compared too

@@ -294,7 +294,105 @@ def _peak(Pf, f, front, rear, dt) -> float:
     return float(20 * np.log10(np.abs(np.diagonal(So, axis1=1, axis2=2)).max()))
 
 
+def _series_ss(tfs):
+    """(A, B, C, D) of the series chain of discrete stages given as (num, den): as
+    :func:`chain_ss` (the same arithmetic, so the same bits)."""
+    import scipy.signal as sig
+
+    A = np.zeros((0, 0)); B = np.zeros((0, 1)); C = np.zeros((1, 0)); D = np.eye(1)
+    for num, den in tfs:
+        if len(den) == 1:
+            a, b, cc, d = np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[num[0] / den[0]]])
+        else:
+            a, b, cc, d = sig.tf2ss(num, den)
+        n1, n2 = A.shape[0], a.shape[0]
+        A = np.block([[A, np.zeros((n1, n2))], [b @ C, a]])
+        B = np.vstack([B, b @ D])
+        C = np.hstack([d @ C, cc])
+        D = d @ D
+    return A, B, C, D
+
+
+def _series_frd(tfs, f_hz: np.ndarray, dt: float) -> np.ndarray:
+    """:func:`chain_frd` from the stages' (num, den) (the same arithmetic)."""
+    z = np.exp(2j * np.pi * f_hz * dt)
+    out = np.ones_like(z)
+    for num, den in tfs:
+        out = out * np.polyval(num, z) / np.polyval(den, z)
+    return out
+
+
+_ROT = _rot(DEG)
+
+
+def _loop_gain(kf: np.ndarray, kr: np.ndarray) -> np.ndarray:
+    """T diag(k_f, k_f, k_r, k_r) (F, 4, 4): the decentralised chain with the sensor-to-actuator
+    rotation, as :func:`_peak` forms it (the same matmul, so the same bits)."""
+    Kd = np.zeros((len(kf), 4, 4), complex)
+    for i, k in enumerate((kf, kf, kr, kr)):
+        Kd[:, i, i] = k
+    return _ROT[None] @ Kd
+
+
+def _axis_peak_db(Pf: np.ndarray, TK: np.ndarray) -> float:
+    So = np.linalg.inv(np.eye(4) + Pf @ TK)
+    return float(20 * np.log10(np.abs(np.diagonal(So, axis1=1, axis2=2)).max()))
+
+
 def evaluate(front, rear, ps: PlantSet) -> Score:
+    """Score of the decentralised chain (``front``, ``rear``) on the plant set: the worst per-axis
+    output-sensitivity peak max_speeds max_f max_i |S_o,ii| (dB) on the plant set's grid and across
+    the closed loop's own lightly damped poles (zeta < 0.1, f (1 + k zeta), k = -1..1), or
+    100 dB + 1000 (rho - 1) where the closed loop (the recipe's ZOH plant with the chain,
+    state matrix [[A - B D_k C, B C_k], [-B_k C, A_k]]) has a spectral radius rho >= 1 at a speed.
+
+    The same figures, bit for bit, as :func:`evaluate_legacy` (tested): each stage's Tustin
+    polynomials are built once per candidate (not once for the state space and again for each
+    speed's frequency response), the chain's response on the plant set's grid once for all speeds.
+    """
+    dt = ps.dt
+    tf_f = [stage_tf(st, dt) for st in front]
+    tf_r = [stage_tf(st, dt) for st in rear]
+    sf, sr = _series_ss(tf_f), _series_ss(tf_r)
+    ax = [sf, sf, sr, sr]
+    Ak = sla.block_diag(*[a[0] for a in ax])
+    Bk = sla.block_diag(*[a[1] for a in ax])
+    Ck = _ROT @ sla.block_diag(*[a[2] for a in ax])
+    Dk = _ROT @ sla.block_diag(*[a[3] for a in ax])
+    rho_all, eig_all = [], []
+    for (A, B, C, D) in ps.systems:
+        Acl = np.block([[A - B @ Dk @ C, B @ Ck], [-Bk @ C, Ak]])
+        ev = np.linalg.eigvals(Acl)
+        eig_all.append(ev)
+        rho_all.append(float(np.max(np.abs(ev))))
+    rho = max(rho_all)
+    rs = ps.speeds[int(np.argmax(rho_all))]
+    if not np.isfinite(rho) or rho >= 1.0:
+        return Score(100.0 + 1000.0 * (rho - 1.0) if np.isfinite(rho) else 1e6, rho, np.inf, rs)
+    TK = _loop_gain(_series_frd(tf_f, ps.f_hz, dt), _series_frd(tf_r, ps.f_hz, dt))
+    peak = -np.inf
+    for k, Pf in enumerate(ps.frd):
+        peak = max(peak, _axis_peak_db(Pf, TK))
+        zc = eig_all[k]
+        zc = zc[np.abs(zc) > 1e-9]
+        sc = np.log(zc.astype(complex)) / dt
+        fc = np.abs(sc) / (2 * np.pi)
+        zeta = -sc.real / np.maximum(np.abs(sc), 1e-300)
+        sel = (sc.imag > 0) & (zeta < 0.1) & (fc < 0.5 / dt) & (fc > 1.0)
+        if np.any(sel):
+            fx = np.unique((fc[sel][:, None] * (1 + np.outer(zeta[sel], [-1.0, -0.5, 0.0, 0.5, 1.0]))).ravel())
+            fx = fx[(fx > 0) & (fx < 0.5 / dt)]
+            lam, CV, VB = ps.modal[k]
+            zz = np.exp(2j * np.pi * fx * dt)
+            Px = np.einsum("on,fn,ni->foi", CV, 1.0 / (zz[:, None] - lam[None, :]), VB)
+            peak = max(peak, _axis_peak_db(Px, _loop_gain(_series_frd(tf_f, fx, dt), _series_frd(tf_r, fx, dt))))
+    return Score(peak, rho, peak, rs)
+
+
+def evaluate_legacy(front, rear, ps: PlantSet) -> Score:
+    """:func:`evaluate` as it was before issue 19 (every stage's Tustin polynomials rebuilt for the
+    state space and again for each speed's frequency response), kept for the same-process
+    comparison and the bit-for-bit test (``tests/test_commission.py``)."""
     dt = ps.dt
     Ak, Bk, Ck, Dk = decentralised_ss(front, rear, dt)
     rho_all, eig_all = [], []
