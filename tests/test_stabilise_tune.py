@@ -188,3 +188,27 @@ def test_gain_tuning_steps_is_bounded():
 
     with pytest.raises(ValidationError, match="gain_tuning_steps"):
         LQGiSearch(gain_tuning_steps=-1)
+
+
+def test_union_resolvents_give_each_group_its_own_bits(ds):
+    """The local problem solves the controller's resolvents once on the union of its constraint
+    points; each group's values and gradients are those of its own solve, bit for bit (so the
+    SLSQP steps, the tuned gains and the design are unchanged)."""
+    best, _ = S.search(ds, LQGiSearch(n_random=12, n_polish=0, gain_tuning_steps=0), 16.0)
+    assert best.feasible
+    L = best.lqgi
+    prob = T._Local(L, ds, 16.0, rho_cap=1 - 1e-6)
+    prob.select(L, best.score)
+    assert len(prob.z_union) < sum(len(g[2]) for g in prob.groups)  # the groups share points
+    x = np.random.default_rng(3).standard_normal(prob.d) * 0.01
+    M = T.controller_matrices(prob.gains(x))
+    Rb, cR = T.resolvents(*M, prob.z_union)
+    for (kind, P, z, ax, _), r in zip(prob.groups, prob.rows):
+        np.testing.assert_array_equal(prob.z_union[r], z)
+        if kind == "gain":
+            own, union = T.gain_db_points(*M, z), T.gain_db_points(*M, z, res=(Rb[r], cR[r]))
+        else:
+            own, union = T.axis_db_points(*M, P, z, ax), T.axis_db_points(*M, P, z, ax, res=(Rb[r], cR[r]))
+        np.testing.assert_array_equal(own[0], union[0])
+        for a, b in zip(own[1], union[1]):
+            np.testing.assert_array_equal(a, b)

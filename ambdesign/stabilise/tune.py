@@ -111,7 +111,8 @@ def chain_rule(L: LQGi, GA: np.ndarray, GB: np.ndarray, GC: np.ndarray):
     return gK0, gKi, gL
 
 
-def trace_gradients(Ac, Bc, Cc, z: np.ndarray, Y: np.ndarray, Rb: np.ndarray | None = None):
+def trace_gradients(Ac, Bc, Cc, z: np.ndarray, Y: np.ndarray, Rb: np.ndarray | None = None,
+                    cR: np.ndarray | None = None):
     """Gradients of Re tr(Y_k dK(z_k)) in (A_c, B_c, C_c) for each point k.
 
     Parameters
@@ -125,17 +126,17 @@ def trace_gradients(Ac, Bc, Cc, z: np.ndarray, Y: np.ndarray, Rb: np.ndarray | N
 
     Rb : (N, nc, p) complex, optional
         (z_k I - A_c)^-1 B_c when the caller has it (see :func:`_K`).
+    cR : (N, m, nc) complex, optional
+        C_c (z_k I - A_c)^-1 when the caller has it (see :func:`resolvents`).
 
     Returns
     -------
     GA (N, nc, nc), GB (N, nc, p), GC (N, m, nc): real arrays.
     """
-    nc = Ac.shape[0]
-    M = z[:, None, None] * np.eye(nc)[None] - Ac[None]
-    if Rb is None:
-        Rb = np.linalg.solve(M, np.broadcast_to(Bc, (len(z),) + Bc.shape).astype(complex))
-    cR = np.swapaxes(np.linalg.solve(np.swapaxes(M, 1, 2), np.broadcast_to(Cc.T, (len(z),) + Cc.T.shape)
-                                     .astype(complex)), 1, 2)
+    if Rb is None or cR is None:
+        Rb2, cR2 = resolvents(Ac, Bc, Cc, z, left=cR is None)
+        Rb = Rb2 if Rb is None else Rb
+        cR = cR2 if cR is None else cR
     RbY = Rb @ Y
     GC = np.swapaxes(RbY, 1, 2).real
     GA = np.swapaxes(RbY @ cR, 1, 2).real
@@ -143,18 +144,41 @@ def trace_gradients(Ac, Bc, Cc, z: np.ndarray, Y: np.ndarray, Rb: np.ndarray | N
     return GA, GB, GC
 
 
-def _K(Ac, Bc, Cc, z, with_rb: bool = False):
-    """K(z_k) = C_c (z_k I - A_c)^-1 B_c (N, m, p), and (``with_rb``) the resolvent times B_c."""
+def resolvents(Ac, Bc, Cc, z, left: bool = True):
+    """(z_k I - A_c)^-1 B_c (N, nc, p) and (``left``) C_c (z_k I - A_c)^-1 (N, m, nc), else None.
+
+    One LU solve per point and side; numpy's batched solve treats every point on its own, so
+    the values at a point do not depend on which other points share the call (what lets
+    :meth:`_Local._eval` solve once on the union of its constraint points)."""
     nc = Ac.shape[0]
     M = z[:, None, None] * np.eye(nc)[None] - Ac[None]
     Rb = np.linalg.solve(M, np.broadcast_to(Bc, (len(z),) + Bc.shape).astype(complex))
+    if not left:
+        return Rb, None
+    cR = np.swapaxes(np.linalg.solve(np.swapaxes(M, 1, 2), np.broadcast_to(Cc.T, (len(z),) + Cc.T.shape)
+                                     .astype(complex)), 1, 2)
+    return Rb, cR
+
+
+def _K(Ac, Bc, Cc, z, with_rb: bool = False):
+    """K(z_k) = C_c (z_k I - A_c)^-1 B_c (N, m, p), and (``with_rb``) the resolvent times B_c."""
+    Rb = resolvents(Ac, Bc, Cc, z, left=False)[0]
     return (Cc[None] @ Rb, Rb) if with_rb else Cc[None] @ Rb
 
 
-def axis_db_points(Ac, Bc, Cc, P: np.ndarray, z: np.ndarray, axis: np.ndarray, grad: bool = True):
+def _at(Ac, Bc, Cc, z, res):
+    """(K(z_k), Rb, cR) from the resolvents ``res`` = (Rb, cR) at the points when given, else solved."""
+    if res is None:
+        Kz, Rb = _K(Ac, Bc, Cc, z, with_rb=True)
+        return Kz, Rb, None
+    return Cc[None] @ res[0], res[0], res[1]
+
+
+def axis_db_points(Ac, Bc, Cc, P: np.ndarray, z: np.ndarray, axis: np.ndarray, grad: bool = True, res=None):
     """20 log10 |S_ii(z_k)| of the loop with plant responses ``P`` (N, p, m) at points ``z`` (N,)
-    on axes ``axis`` (N,), and (when ``grad``) its gradients in (A_c, B_c, C_c)."""
-    Kz, Rb = _K(Ac, Bc, Cc, z, with_rb=True)
+    on axes ``axis`` (N,), and (when ``grad``) its gradients in (A_c, B_c, C_c); ``res`` the
+    resolvents (Rb, cR) at ``z`` (:func:`resolvents`) when the caller has them."""
+    Kz, Rb, cR = _at(Ac, Bc, Cc, z, res)
     p = P.shape[1]
     S = np.linalg.inv(np.eye(p)[None] + P @ Kz)
     k = np.arange(len(z))
@@ -164,13 +188,14 @@ def axis_db_points(Ac, Bc, Cc, P: np.ndarray, z: np.ndarray, axis: np.ndarray, g
         return val, None
     SP = S @ P
     Y = -DB * S[k, :, axis][:, :, None] * SP[k, axis, :][:, None, :] / Sii[:, None, None]
-    return val, trace_gradients(Ac, Bc, Cc, z, Y, Rb)
+    return val, trace_gradients(Ac, Bc, Cc, z, Y, Rb, cR)
 
 
-def nyquist_points(Ac, Bc, Cc, P_meas, P_model, z, grad: bool = True):
+def nyquist_points(Ac, Bc, Cc, P_meas, P_model, z, grad: bool = True, res=None):
     """Phase (deg) of det(I + P K) on the FRD against the model's at the FRD points, and its
-    gradients in (A_c, B_c, C_c) (see :func:`ambdesign.stabilise.robust.nyquist_consistency_deg`)."""
-    Kz, Rb = _K(Ac, Bc, Cc, z, with_rb=True)
+    gradients in (A_c, B_c, C_c) (see :func:`ambdesign.stabilise.robust.nyquist_consistency_deg`);
+    ``res`` as in :func:`axis_db_points`."""
+    Kz, Rb, cR = _at(Ac, Bc, Cc, z, res)
     p = P_meas.shape[1]
     I = np.eye(p)[None]
     Dm, Dn = I + P_meas @ Kz, I + P_model @ Kz
@@ -178,7 +203,7 @@ def nyquist_points(Ac, Bc, Cc, P_meas, P_model, z, grad: bool = True):
     if not grad:
         return phi, None
     Y = -1j * np.degrees(1.0) * (np.linalg.solve(Dm, P_meas) - np.linalg.solve(Dn, P_model))
-    return phi, trace_gradients(Ac, Bc, Cc, z, Y, Rb)
+    return phi, trace_gradients(Ac, Bc, Cc, z, Y, Rb, cR)
 
 
 def eig_moduli(Ac, Bc, Cc, P: tuple, k: int, grad: bool = True):
@@ -210,16 +235,16 @@ def unconfirmed_band(ds, rel_err_max: float = 1.0) -> np.ndarray:
     return np.nonzero((ds.f_dense > ds.f_frd.max()) | (err[near] > rel_err_max))[0]
 
 
-def gain_db_points(Ac, Bc, Cc, z: np.ndarray, grad: bool = True):
+def gain_db_points(Ac, Bc, Cc, z: np.ndarray, grad: bool = True, res=None):
     """20 log10 of the largest singular value of K(z_k), and its gradients in (A_c, B_c, C_c)
-    (d sigma_1 = Re(u_1^H dK v_1))."""
-    Kz, Rb = _K(Ac, Bc, Cc, z, with_rb=True)
+    (d sigma_1 = Re(u_1^H dK v_1)); ``res`` as in :func:`axis_db_points`."""
+    Kz, Rb, cR = _at(Ac, Bc, Cc, z, res)
     U, sv, Vh = np.linalg.svd(Kz)
     val = DB * np.log(sv[:, 0])
     if not grad:
         return val, None
     Y = DB * Vh[:, 0, :].conj()[:, :, None] * U[:, :, 0].conj()[:, None, :] / sv[:, 0, None, None]
-    return val, trace_gradients(Ac, Bc, Cc, z, Y, Rb)
+    return val, trace_gradients(Ac, Bc, Cc, z, Y, Rb, cR)
 
 
 def _local_maxima(d: np.ndarray, floor: float, top: int) -> np.ndarray:
@@ -309,6 +334,15 @@ class _Local:
             # excess is 0 everywhere, so no subset of local maxima would do)
             groups.append(("gain", self.gain0, self.z_dense[self.band], None, None))
         self.groups = groups
+        # the union of every group's points (and the Nyquist points): _eval solves the resolvents once
+        # there and each group takes its rows (the same values as its own solve: see resolvents)
+        zs = [g[2] for g in groups] + ([self.z_frd[self.ny_idx]] if self.ny and len(self.ny_idx) else [])
+        if zs:
+            self.z_union, inv = np.unique(np.concatenate(zs), return_inverse=True)
+            cuts = np.cumsum([len(z) for z in zs])[:-1]
+            self.rows = np.split(inv.ravel(), cuts)
+        else:
+            self.z_union, self.rows = np.zeros(0, complex), []
         self._cache = (None, None)
 
     def _eval(self, x):
@@ -316,18 +350,21 @@ class _Local:
             return self._cache[1]
         L = self.gains(x[:-1])
         Ac, Bc, Cc = controller_matrices(L)
+        Rb_u, cR_u = resolvents(Ac, Bc, Cc, self.z_union)
         vals, grads = [], []
-        for kind, P, z, ax, _ in self.groups:
+        for (kind, P, z, ax, _), r in zip(self.groups, self.rows):
+            res = (Rb_u[r], cR_u[r])
             if kind == "gain":  # P holds the start's gain (dB) at these points
-                v, g = gain_db_points(Ac, Bc, Cc, z)
+                v, g = gain_db_points(Ac, Bc, Cc, z, res=res)
                 vals.append(P - v)
             else:
-                v, g = axis_db_points(Ac, Bc, Cc, P, z, ax)
+                v, g = axis_db_points(Ac, Bc, Cc, P, z, ax, res=res)
                 vals.append((x[-1] - v) if kind == "peak" else (BW_DB - BW_MARGIN_DB - v))
             grads.append((g, -1.0, kind == "peak"))
         if self.ny and len(self.ny_idx):
-            j = self.ny_idx
-            phi, g = nyquist_points(Ac, Bc, Cc, self.ds.P_frd[j], self.ds.P_model_at_frd[j], self.z_frd[j])
+            j, r = self.ny_idx, self.rows[len(self.groups)]
+            phi, g = nyquist_points(Ac, Bc, Cc, self.ds.P_frd[j], self.ds.P_model_at_frd[j], self.z_frd[j],
+                                    res=(Rb_u[r], cR_u[r]))
             ny = self.ds.nyquist_max_deg - NY_MARGIN_DEG
             vals += [ny - phi, ny + phi]
             grads += [(g, -1.0, False), (g, 1.0, False)]
