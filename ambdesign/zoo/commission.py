@@ -41,6 +41,14 @@ margins (from the input sensitivity) at the design are reported beside it.
    with ``control.feedback(P, K).poles()`` at every speed as the plant stage does, and its
    sensitivity re-evaluated on a grid refined at its own closed-loop resonances.  Where nothing
    stabilises every speed, :class:`GateError` names the best spectral radius found.
+
+**Cost (issue 19).** The search is 2432 evaluations (32 starts, 8 polishes of 300), nearly all of
+them stable candidates (2385 of 2432 on zoo-s0-000).  Each stage's Tustin polynomials are built
+once per candidate and the chain's response on the plant set's grid once for all speeds
+(:func:`evaluate`; the former :func:`evaluate_legacy` gives the same bits).  What remains is the
+closed loop's eigenvalues at each speed (a dense real ~100 x 100 matrix: about 3 ms each, 45 % of
+an evaluation), which both decide stability and place the refined grid at the closed loop's
+lightly damped poles, and the per-axis sensitivity on ~700 grid points per speed.
 """
 
 from __future__ import annotations
