@@ -479,8 +479,10 @@ def threads() -> int:
 
 def run_parallel(tasks: list) -> list:
     """The results of the zero-argument callables ``tasks``, in order, computed on Dask's
-    threaded scheduler with :func:`threads` workers (serially with one).  Every task computes
-    exactly what it computes alone, so the results do not depend on the thread count."""
+    threaded scheduler with :func:`threads` workers (serially with one), dispatched in list order
+    (:func:`_dispatch_keys`: a caller that lists the longest first gets them started first).  Every
+    task computes exactly what it computes alone, so the results do not depend on the thread count
+    or the order."""
     n = threads()
     if n <= 1 or len(tasks) < 2:
         return [t() for t in tasks]
@@ -488,10 +490,28 @@ def run_parallel(tasks: list) -> list:
 
     import dask
 
+    keys = _dispatch_keys(len(tasks))
     # a pool of this call's own, shut down after it: dask's default pools keep their threads, and a process with
     # threads alive cannot fork the workers of a later stage (verify's scenarios in `amb run`, runtime.can_fork)
     with ThreadPoolExecutor(n) as pool:
-        return list(dask.compute(*[dask.delayed(t, pure=False)() for t in tasks], scheduler="threads", pool=pool))
+        return list(dask.compute(*[dask.delayed(t, pure=False)(dask_key_name=k) for k, t in zip(keys, tasks)],
+                                 scheduler="threads", pool=pool))
+
+
+def _dispatch_keys(n: int) -> list[str]:
+    """``n`` task keys in the order Dask's local scheduler dispatches independent tasks
+    (:func:`dask.order.order` breaks ties between equal tasks by the key's name; with the random
+    names of ``pure=False`` the dispatch order was arbitrary, so "the longest first" did not hold:
+    measured, 12 tasks went 6, 5, 1, 2, 11, ...)."""
+    import dask
+    from dask.order import order
+
+    names = [f"afc-task-{j:04d}" for j in range(n)]
+    graph = {}
+    for k in names:
+        graph.update(dict(dask.delayed(threads, pure=False)(dask_key_name=k).dask))
+    o = order(graph)
+    return sorted(names, key=o.__getitem__)
 
 
 def _search_delay(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmonics, dt: float, gain_margin: float,

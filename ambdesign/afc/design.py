@@ -9,7 +9,7 @@ with the inversion filter of ``invert.h5``), speeds in Hz; tones are harmonics o
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import control as ct
 import numpy as np
@@ -56,6 +56,8 @@ class IAFCDesign:
     mu_bar_w: np.ndarray
     mu_opt_w: np.ndarray
     p_opt_w: np.ndarray
+    #: the results of :func:`design_iafc`'s ``also`` tasks, in their order
+    also: list = field(default_factory=list)
 
     @property
     def mu_bar(self) -> float:
@@ -70,7 +72,8 @@ class IAFCDesign:
 
 
 def design_iafc(GF_by_d: dict, speed_min_hz: float, speed_max_hz: float, n_speeds: int, dt: float, *,
-                gain_margin: float, advance_samples: int, log=None, at_speed: tuple | None = None) -> IAFCDesign:
+                gain_margin: float, advance_samples: int, log=None, at_speed: tuple | None = None,
+                also=None) -> IAFCDesign:
     """d and mu of the IAFC (6.17-6.19) from the dominant pole of det(I - G F_R K_IAFC) = 0 over
     ``n_speeds`` speeds from ``speed_min_hz`` to ``speed_max_hz`` (Corollary 4 with the actual E),
     mu <= mu_bar / ``gain_margin``; see :func:`ambdesign.afc.analysis.choose_delay_and_gain`.
@@ -87,6 +90,11 @@ def design_iafc(GF_by_d: dict, speed_min_hz: float, speed_max_hz: float, n_speed
         (:func:`ambdesign.afc.analysis.loop_unstable_at_speed`): the standstill model has no
         gyroscopics, and a mode the spin moves can be driven out by the AFC while every AFC pole
         stays inside.
+    also : callable, optional
+        ``also(single)`` of the single-tone :class:`~ambdesign.afc.analysis.AFCChoice` (its d and mu):
+        further zero-argument tasks that need only the chosen d and mu (the stage's checks, comparison
+        laws and chirp analysis), run in the same parallel batch as the double tone and the gain limits
+        (one batch keeps both threads busy to its end; issue 19); their results in ``IAFCDesign.also``.
 
     Returns
     -------
@@ -103,15 +111,18 @@ def design_iafc(GF_by_d: dict, speed_min_hz: float, speed_max_hz: float, n_speed
     single = choose_delay_and_gain(GF_by_d, speeds, [1], dt, gain_margin=gain_margin, log=log, guard=g1)
     d = single.d
     lines = []  # the double tone's log line, written after both parts are done
-    # the double tone and the gain limits at each speed are independent: one task each (the longest first)
-    double, *limits = run_parallel([
+    # the double tone, the caller's further tasks and the gain limits at each speed are independent: one task each,
+    # dispatched in this order (the longest first)
+    extra = [] if also is None else list(also(single))
+    double, *rest = run_parallel([
         lambda: choose_delay_and_gain({d: GF_by_d[d]}, speeds, [1, 2], dt, gain_margin=gain_margin, log=lines.append,
-                                      guard=g2)]
+                                      guard=g2)] + extra
         + [(lambda s=s: gain_limits_at_speed(GF_by_d[d], s, [1], d, dt, single.mu)) for s in speeds])
+    done, limits = rest[:len(extra)], rest[len(extra):]
     mb, mo, po = (np.array([row[k] for row in limits]) for k in range(3))
     for line in lines if log else ():
         log(line)
-    return IAFCDesign(speeds, single, double, d, min(advance_samples, d), mb, mo, po)
+    return IAFCDesign(speeds, single, double, d, min(advance_samples, d), mb, mo, po, done)
 
 
 def gafc_pole_sweep(G: ct.StateSpace, mu: float, speeds_hz, dt: float) -> np.ndarray:
@@ -163,13 +174,22 @@ class ComparisonLaws:
 def comparison_laws(G: ct.StateSpace, des: IAFCDesign, dt: float, *, gain_margin: float,
                     F_L: ct.StateSpace | None = None) -> ComparisonLaws:
     """The GAFC and the pseudo-gradient over the IAFC's design range with the design model G
-    (r -> u or y; Remark 4's weighting ``F_L``, None: I_n): see :class:`ComparisonLaws`."""
-    from ..lti import freqresp
+    (r -> u or y; Remark 4's weighting ``F_L``, None: I_n): see :class:`ComparisonLaws`.  Its
+    independent parts (:func:`comparison_law_tasks`) run in parallel (:func:`run_parallel`)."""
+    tasks, assemble = comparison_law_tasks(G, des.single.mu, des.speeds_hz, dt, gain_margin=gain_margin, F_L=F_L)
+    return assemble(run_parallel(tasks))
 
-    speeds = des.speeds_hz
+
+def comparison_law_tasks(G: ct.StateSpace, mu: float, speeds_hz, dt: float, *, gain_margin: float,
+                         F_L: ct.StateSpace | None = None) -> tuple[list, object]:
+    """:func:`comparison_laws` as (tasks, assemble): five independent zero-argument tasks (the GAFC's gain,
+    single and double tone, the longest first; Theorem 3's margins; the pseudo-gradient at the IAFC's
+    ``mu``) and ``assemble(results)`` -> :class:`ComparisonLaws`, for a caller that runs them in a batch
+    of its own (:func:`design_iafc`'s ``also``)."""
+    speeds = np.asarray(speeds_hz, float)
     Gw = G if F_L is None else F_L * G
     smax = max(float(np.linalg.svd(H, compute_uv=False)[0]) for H in freqresp(Gw, speeds, dt))
-    mu_ref = des.single.mu / smax ** 2
+    mu_ref = mu / smax ** 2
 
     def gain(harm):
         try:
@@ -177,12 +197,16 @@ def comparison_laws(G: ct.StateSpace, des: IAFCDesign, dt: float, *, gain_margin
         except ValueError:
             return None
 
-    g1, g2, t_g, t_p, p_p = run_parallel([
-        lambda: gain([1]), lambda: gain([1, 2]),
-        lambda: theorem3_margin_by_speed(G, "gafc", speeds, dt, F_L=F_L),
-        lambda: theorem3_margin_by_speed(G, "pseudo_gradient", speeds, dt, F_L=F_L),
-        lambda: law_poles_by_speed(G, "pseudo_gradient", des.single.mu, speeds, dt, F_L=F_L)])
-    return ComparisonLaws(g1, g2, mu_ref, t_g, t_p, p_p)
+    tasks = [lambda: gain([1]), lambda: gain([1, 2]),
+             lambda: theorem3_margin_by_speed(G, "gafc", speeds, dt, F_L=F_L),
+             lambda: theorem3_margin_by_speed(G, "pseudo_gradient", speeds, dt, F_L=F_L),
+             lambda: law_poles_by_speed(G, "pseudo_gradient", mu, speeds, dt, F_L=F_L)]
+
+    def assemble(results):
+        g1, g2, t_g, t_p, p_p = results
+        return ComparisonLaws(g1, g2, mu_ref, t_g, t_p, p_p)
+
+    return tasks, assemble
 
 
 @dataclass
@@ -228,16 +252,32 @@ def range_checks(G: ct.StateSpace, F_R: ct.StateSpace, GF: ct.StateSpace, des: I
     """Below the range (where the AFC may engage: configuration 2 cannot work near DC, G_ur2(1) = 0,
     so G F_R z^d -> M -> 0 with M's phase -> 90 deg), the GAFC at the same gain (as the thesis
     compares them, Figs. 6.15-6.19), the top speed, and Corollaries 4 and 5 up to twice the top
-    speed, for the chosen d (``GF`` = G F_R of that d)."""
-    mu, d, speeds = des.single.mu, des.d, des.speeds_hz
+    speed, for the chosen d (``GF`` = G F_R of that d); the parts of :func:`range_check_tasks` one
+    after the other."""
+    tasks, assemble = range_check_tasks(G, F_R, GF, des.single.mu, des.d, des.speeds_hz, dt)
+    return assemble([t() for t in tasks])
+
+
+def range_check_tasks(G: ct.StateSpace, F_R: ct.StateSpace, GF: ct.StateSpace, mu: float, d: int, speeds_hz,
+                      dt: float) -> tuple[list, object]:
+    """:func:`range_checks` of the gain ``mu`` and delay ``d`` over ``speeds_hz`` as (tasks, assemble):
+    independent zero-argument tasks and ``assemble(results)`` -> :class:`RangeChecks`."""
+    speeds = np.asarray(speeds_hz, float)
     vmin, vmax = float(speeds[0]), float(speeds[-1])
     low = np.geomspace(BELOW_RANGE_FROM_HZ, vmin, N_BELOW_RANGE)[:-1]
-    p_low = dominant_poles_by_speed(GF, mu, low, d, dt)
-    engage = 0.0 if not np.any(p_low >= 1.0) else vmin
     fc = np.linspace(vmin, 2 * vmax, N_COROLLARY)
-    return RangeChecks(low, p_low, engage, gafc_pole_sweep(G, mu, speeds, dt),
-                       float(dominant_poles_by_speed(GF, mu, [vmax], d, dt)[0]), corollary4_margin(G, F_R, d, fc, dt),
-                       float(np.abs(corollary5_phase_deg(G, F_R, d, fc, dt)).max()))
+    tasks = [lambda: gafc_pole_sweep(G, mu, speeds, dt),
+             lambda: dominant_poles_by_speed(GF, mu, low, d, dt),
+             lambda: float(dominant_poles_by_speed(GF, mu, [vmax], d, dt)[0]),
+             lambda: corollary4_margin(G, F_R, d, fc, dt),
+             lambda: float(np.abs(corollary5_phase_deg(G, F_R, d, fc, dt)).max())]
+
+    def assemble(results):
+        p_gafc, p_low, p_top, c4, c5 = results
+        engage = 0.0 if not np.any(p_low >= 1.0) else vmin
+        return RangeChecks(low, p_low, engage, p_gafc, p_top, c4, c5)
+
+    return tasks, assemble
 
 
 def pole_at_speed(Gv: ct.StateSpace, F_R: ct.StateSpace, mu: float, d: int, speed_hz: float, dt: float) -> float:

@@ -18,8 +18,8 @@ import control as ct
 import numpy as np
 
 from ..afc.analysis import error_weight, law_gain_limit, loop_radius_at_speed, normalised_mu, theorem3_margin_by_speed
-from ..afc.design import (chirp_analysis, comparison_laws, convergence_curves, design_iafc, frd_closed_loop,
-                          frd_pole_at_speed, pole_at_speed, range_checks)
+from ..afc.design import (chirp_analysis, comparison_law_tasks, convergence_curves, design_iafc, frd_closed_loop,
+                          frd_pole_at_speed, pole_at_speed, range_check_tasks)
 from ..afc.ideal import ideal_loci
 from ..afc.sim import closed_loop, dc_block, dc_block_corner_hz, lqgi_with_r1
 from ..afc.theory import mu_max_closed, mu_opt_closed, p_opt_closed
@@ -93,21 +93,38 @@ def _ideal_inverse_figure(path: Path, vmin: float, vmax: float, dt: float, name:
 
 
 def _design(ctx: StageContext, t0: float, spec, inp: Inputs, dt: float, vmax: float) -> Path:
-    """The design, its checks, the comparison laws, the figures but Fig. 6.3, and afc.h5."""
+    """The design, its checks, the comparison laws, the figures but Fig. 6.3, and afc.h5.
+
+    Everything after the single-tone choice (the double tone, the gain limits at each speed, the checks
+    on the model, the comparison laws and the chirp analysis) needs only the chosen d and mu: one
+    parallel batch (:func:`ambdesign.afc.design.design_iafc`'s ``also``; issue 19), each task computing
+    what it computed alone before, so afc.h5 is the same; the log keeps its order."""
     GF = {d: inp.G * F.to_control() for d, F in inp.F_R.items()}
     m, g = inp.ident.model, inp.stab.lqgi_gains
     Kr1 = lqgi_with_r1(g["K0"], g["Ki"], g["L0"], m.A, m.B, m.C, dt)
+    F_L = error_weight(spec.error_weight.gains, spec.error_weight.lowpass_hz, dt)  # Remark 4 (None: I_n)
+    parts = {}
+
+    def also(single):
+        d, mu, speeds = single.d, single.mu, single.speeds_hz
+        law_tasks, parts["laws"] = comparison_law_tasks(inp.G, mu, speeds, dt, gain_margin=spec.gain_margin, F_L=F_L)
+        chk_tasks, parts["checks"] = range_check_tasks(inp.G, inp.F_R[d].to_control(), GF[d], mu, d, speeds, dt)
+        parts["n"] = len(law_tasks)
+        return law_tasks + [lambda: chirp_analysis(GF[d], mu, d, speeds, vmax, spec.chirp_ramp_s, dt)] + chk_tasks
+
     # design: d and mu from the dominant pole over the range, every pole of the loop with the model identified
     # at speed inside the unit circle there; safety gate: stable over the whole range
     try:
         des = design_iafc(GF, spec.speed_min_hz, vmax, spec.n_speeds, dt, gain_margin=spec.gain_margin,
-                          advance_samples=spec.advance_samples, log=ctx.log, at_speed=_at_speed(ctx, inp, Kr1))
+                          advance_samples=spec.advance_samples, log=ctx.log, at_speed=_at_speed(ctx, inp, Kr1),
+                          also=also)
     except ValueError as exc:
         raise GateError(f"afc: {exc}; nothing written") from exc
+    k = parts["n"]
+    laws, ch, chk = parts["laws"](des.also[:k]), des.also[k], parts["checks"](des.also[k + 1:])
     ctx.log(des.log_line())
     d, mu, FR = des.d, des.single.mu, inp.F_R[des.d].to_control()
-    chk = range_checks(inp.G, FR, GF[d], des, dt)  # checks on the model: below the range, GAFC, Corollaries 4, 5
-    for line in chk.log_lines(mu, des.speeds_hz):
+    for line in chk.log_lines(mu, des.speeds_hz):  # checks on the model: below the range, GAFC, Corollaries 4, 5
         ctx.log(line)
     ctx.log(f"afc: Corollary 4 (5.40) margin over {spec.speed_min_hz:g}-{2 * vmax:g} Hz: min {chk.corollary4.min():.4f} "
             f"({'holds' if chk.corollary4.min() > 0 else 'violated'}); Remark 6 ||E||_inf < 1: {_na(inp.fr_error[d], '.4f')}; "
@@ -115,16 +132,13 @@ def _design(ctx: StageContext, t0: float, spec, inp: Inputs, dt: float, vmax: fl
     ctx.log(f"afc: chosen d = {d} (d1 {des.d1}, d2 {d - des.d1}), mu {mu:.4g} single / {des.double.mu:.4g} double tone; "
             f"worst dominant pole {des.single.p_worst:.5f} / {des.double.p_worst:.5f}, at {vmax:g} Hz {chk.p_max_speed:.5f} "
             f"(thesis: d = 10, mu = 0.04 / 0.02)")
-    F_L = error_weight(spec.error_weight.gains, spec.error_weight.lowpass_hz, dt)  # Remark 4 (None: I_n)
-    laws = comparison_laws(inp.G, des, dt, gain_margin=spec.gain_margin, F_L=F_L)  # Theorem 3: GAFC, pseudo-gradient
-    for line in laws.log_lines():
+    for line in laws.log_lines():  # Theorem 3: GAFC, pseudo-gradient
         ctx.log(line)
     seconds = time.perf_counter() - t0
     # Figs. 5.5, 6.4-6.7, 6.10-6.14 (the convergence curves are for them only) on a worker process meanwhile
     with in_background(_convergence_figures, ctx, GF, des, laws, dt) if ctx.figures_on else Drawing():
         rig = _rig_check(ctx, inp, Kr1, des, FR, GF[d], F_L)
         gates = _gates(spec, des, chk, inp.fr_error[d], vmax, rig)
-        ch = chirp_analysis(GF[d], mu, d, des.speeds_hz, vmax, spec.chirp_ramp_s, dt)
     ctx.log(ch.log_line(vmax, spec.chirp_ramp_s))
     if ctx.figures_on:
         fig.chirp(ctx.figures / "afc_chirp.png", ch, des.speeds_hz, des.single.p_by_speed, mu, d, ctx.recipe.name)
