@@ -524,17 +524,18 @@ def _search_delay(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmonics, dt: 
 
     mu0 = mu_opt_closed(d, len(harmonics))
     bad = (lambda mu: False) if guard is None else guard  # noqa: E731
-    rows = []
+    rows, order = [], np.arange(len(speeds))
     for r in rel:
         mu = r * mu0
-        p = dominant_poles_by_speed(GF, mu, speeds, d, dt, harmonics)
-        rows.append((mu, float(p.max()), p, bool(p.max() >= 1 or bad(mu))))
+        p, order = _row_until_unstable(lambda i, mu=mu: dominant_poles_by_speed(GF, mu, [speeds[i]], d, dt, harmonics)[0],
+                                       order)
+        rows.append((mu, float(np.nanmax(p)), p, bool(np.nanmax(p) >= 1 or bad(mu))))
         if rows[-1][3]:
             break
     unstable = [x[0] for x in rows if x[3]]
     mu_bar = unstable[0] if unstable else rows[-1][0]
     if unstable and len(rows) > 1:  # refine the grid's bracket by bisection (to 0.2 %)
-        order = np.argsort(-rows[-1][2])  # the speeds that went unstable first are tried first
+        # the speed that went unstable first is tried first, then the others by their pole one grid point lower
         mu_bar = bisect_limit(lambda mu: bad(mu) or any(dominant_poles_by_speed(GF, mu, [speeds[i]], d, dt, harmonics)[0]
                                                         >= 1 for i in order), rows[-2][0], rows[-1][0], 2e-3)
     ok = [x[:3] for x in rows if x[0] <= mu_bar / gain_margin and not x[3]]
@@ -543,6 +544,27 @@ def _search_delay(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmonics, dt: 
         if pm.max() < 1 and not bad(mu_bar / gain_margin):
             ok.append((mu_bar / gain_margin, float(pm.max()), pm))
     return mu_bar, bool(unstable), (min(ok, key=lambda x: x[1]) if ok else None), mu0
+
+
+def _row_until_unstable(pole, order: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One grid row of a gain search: ``pole(i)`` (the dominant pole at speed i) for the speeds in
+    ``order``, stopping at the first at or outside the unit circle (issue 19: the rest of an unstable
+    row decided nothing; the row's values mattered only while it is stable).
+
+    Returns
+    -------
+    p : (S,) array
+        The poles, NaN where not evaluated (only in an unstable row).
+    order : (S,) int array
+        The order for the next row or the bisection: the unstable speed first, else the speeds by
+        their pole, largest first (the speed nearest the limit is tried first).
+    """
+    p = np.full(len(order), np.nan)
+    for i in order:
+        p[i] = pole(i)
+        if p[i] >= 1:
+            return p, np.concatenate([[i], order[order != i]])
+    return p, np.argsort(-p, kind="stable")
 
 
 def loop_radius_at_speed(GF, mu: float, d: float, speed_hz: float, dt: float, harmonics=(1,)) -> float:
