@@ -20,7 +20,7 @@ participation in the AFC states exceeds one half (participation factors |v_i w_i
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import control as ct
 import numpy as np
@@ -316,6 +316,9 @@ class AFCChoice:
     speeds_hz: np.ndarray
     p_by_speed: np.ndarray
     table: list  # (d, mu, p_worst, mu_bar) for every delay tried
+    #: d -> the dominant pole over the speeds at that delay's chosen gain (each delay with one), as the
+    #: search computed it: the convergence figure's curves (:func:`ambdesign.afc.design.convergence_curves`)
+    p_by_delay: dict = field(default_factory=dict)
 
 
 def dominant_poles_by_speed(GF: ct.StateSpace, mu: float, speeds_hz, d: float, dt: float,
@@ -605,7 +608,7 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
     found = dict(zip(work, run_parallel([
         (lambda d=d: _search_delay(GF_by_d[d], d, speeds, harmonics, dt, gain_margin, rel,
                                    None if guard is None else guard.get(d))) for d in work])))
-    best, table = None, []
+    best, table, by_delay = None, [], {}
     for d in delays:
         mu_bar, bracketed, choice, mu0 = found[d]
         if choice is None:
@@ -613,6 +616,7 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
             continue
         mu, pw, p = choice
         table.append((d, mu, pw, mu_bar))
+        by_delay[d] = p
         if log:
             log(f"afc: d = {d:2d}: mu_bar {mu_bar:.4g}{'' if bracketed else ' (grid end, lower bound)'}, chosen mu {mu:.4g} "
                 f"(mu_o theory {mu0:.4g}), worst dominant pole {pw:.5f} over {speeds.min():g}-{speeds.max():g} Hz")
@@ -621,7 +625,7 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
     if best is None:
         raise ValueError("no delay admits a stable AFC gain with the required gain margin: "
                          + ", ".join(f"d={d}: mu_bar {mb:.3g}" for d, _, _, mb in table))
-    best.table = table
+    best.table, best.p_by_delay = table, by_delay
     return best
 
 

@@ -389,12 +389,16 @@ def convergence_curves(GF_by_d: dict, des: IAFCDesign, dt: float) -> Convergence
     rows = [(dd, m) for dd, m in rows if np.isfinite(m)]
     mus = np.geomspace(mu / 10, mu * 8, 30)
     at = (speeds[0], speeds[len(speeds) // 2], speeds[-1])
-    # every curve is independent: one task each (run_parallel keeps the order)
-    out = run_parallel([(lambda dd=dd, m=m: dominant_poles_by_speed(GF_by_d[dd], m, speeds, dd, dt)) for dd, m in rows]
+    # every curve is independent: one task each (run_parallel keeps the order); a delay's curve at its chosen gain is
+    # the one the search computed (des.single.p_by_delay: the same loop, gain and speeds, so the same values)
+    known = getattr(des.single, "p_by_delay", {}) or {}
+    todo = [(dd, m) for dd, m in rows if dd not in known]
+    out = run_parallel([(lambda dd=dd, m=m: dominant_poles_by_speed(GF_by_d[dd], m, speeds, dd, dt)) for dd, m in todo]
                        + [(lambda s=s: [dominant_afc_pole(GF_by_d[d], iafc_matrices(m, [2 * np.pi * s * dt], d, 4))
                                         for m in mus]) for s in at])
-    by_delay = [(dd, m, p) for (dd, m), p in zip(rows, out)]
-    locus = dict(zip(at, out[len(rows):]))
+    computed = dict(zip([dd for dd, _ in todo], out))
+    by_delay = [(dd, m, known[dd] if dd in known else computed[dd]) for dd, m in rows]
+    locus = dict(zip(at, out[len(todo):]))
     f = np.geomspace(1.0, 0.5 / dt * 0.99, 400)
     diagonal = {dd: np.einsum("fii->fi", freqresp(GF, f, dt) * np.exp(2j * np.pi * f * dd * dt)[:, None, None])
                 for dd, GF in sorted(GF_by_d.items())}
