@@ -20,7 +20,7 @@ participation in the AFC states exceeds one half (participation factors |v_i w_i
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import control as ct
 import numpy as np
@@ -316,6 +316,9 @@ class AFCChoice:
     speeds_hz: np.ndarray
     p_by_speed: np.ndarray
     table: list  # (d, mu, p_worst, mu_bar) for every delay tried
+    #: d -> the dominant pole over the speeds at that delay's chosen gain (each delay with one), as the
+    #: search computed it: the convergence figure's curves (:func:`ambdesign.afc.design.convergence_curves`)
+    p_by_delay: dict = field(default_factory=dict)
 
 
 def dominant_poles_by_speed(GF: ct.StateSpace, mu: float, speeds_hz, d: float, dt: float,
@@ -479,8 +482,10 @@ def threads() -> int:
 
 def run_parallel(tasks: list) -> list:
     """The results of the zero-argument callables ``tasks``, in order, computed on Dask's
-    threaded scheduler with :func:`threads` workers (serially with one).  Every task computes
-    exactly what it computes alone, so the results do not depend on the thread count."""
+    threaded scheduler with :func:`threads` workers (serially with one), dispatched in list order
+    (:func:`_dispatch_keys`: a caller that lists the longest first gets them started first).  Every
+    task computes exactly what it computes alone, so the results do not depend on the thread count
+    or the order."""
     n = threads()
     if n <= 1 or len(tasks) < 2:
         return [t() for t in tasks]
@@ -488,10 +493,28 @@ def run_parallel(tasks: list) -> list:
 
     import dask
 
+    keys = _dispatch_keys(len(tasks))
     # a pool of this call's own, shut down after it: dask's default pools keep their threads, and a process with
     # threads alive cannot fork the workers of a later stage (verify's scenarios in `amb run`, runtime.can_fork)
     with ThreadPoolExecutor(n) as pool:
-        return list(dask.compute(*[dask.delayed(t, pure=False)() for t in tasks], scheduler="threads", pool=pool))
+        return list(dask.compute(*[dask.delayed(t, pure=False)(dask_key_name=k) for k, t in zip(keys, tasks)],
+                                 scheduler="threads", pool=pool))
+
+
+def _dispatch_keys(n: int) -> list[str]:
+    """``n`` task keys in the order Dask's local scheduler dispatches independent tasks
+    (:func:`dask.order.order` breaks ties between equal tasks by the key's name; with the random
+    names of ``pure=False`` the dispatch order was arbitrary, so "the longest first" did not hold:
+    measured, 12 tasks went 6, 5, 1, 2, 11, ...)."""
+    import dask
+    from dask.order import order
+
+    names = [f"afc-task-{j:04d}" for j in range(n)]
+    graph = {}
+    for k in names:
+        graph.update(dict(dask.delayed(threads, pure=False)(dask_key_name=k).dask))
+    o = order(graph)
+    return sorted(names, key=o.__getitem__)
 
 
 def _search_delay(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmonics, dt: float, gain_margin: float,
@@ -504,17 +527,18 @@ def _search_delay(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmonics, dt: 
 
     mu0 = mu_opt_closed(d, len(harmonics))
     bad = (lambda mu: False) if guard is None else guard  # noqa: E731
-    rows = []
+    rows, order = [], np.arange(len(speeds))
     for r in rel:
         mu = r * mu0
-        p = dominant_poles_by_speed(GF, mu, speeds, d, dt, harmonics)
-        rows.append((mu, float(p.max()), p, bool(p.max() >= 1 or bad(mu))))
+        p, order = _row_until_unstable(lambda i, mu=mu: dominant_poles_by_speed(GF, mu, [speeds[i]], d, dt, harmonics)[0],
+                                       order)
+        rows.append((mu, float(np.nanmax(p)), p, bool(np.nanmax(p) >= 1 or bad(mu))))
         if rows[-1][3]:
             break
     unstable = [x[0] for x in rows if x[3]]
     mu_bar = unstable[0] if unstable else rows[-1][0]
     if unstable and len(rows) > 1:  # refine the grid's bracket by bisection (to 0.2 %)
-        order = np.argsort(-rows[-1][2])  # the speeds that went unstable first are tried first
+        # the speed that went unstable first is tried first, then the others by their pole one grid point lower
         mu_bar = bisect_limit(lambda mu: bad(mu) or any(dominant_poles_by_speed(GF, mu, [speeds[i]], d, dt, harmonics)[0]
                                                         >= 1 for i in order), rows[-2][0], rows[-1][0], 2e-3)
     ok = [x[:3] for x in rows if x[0] <= mu_bar / gain_margin and not x[3]]
@@ -523,6 +547,27 @@ def _search_delay(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmonics, dt: 
         if pm.max() < 1 and not bad(mu_bar / gain_margin):
             ok.append((mu_bar / gain_margin, float(pm.max()), pm))
     return mu_bar, bool(unstable), (min(ok, key=lambda x: x[1]) if ok else None), mu0
+
+
+def _row_until_unstable(pole, order: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One grid row of a gain search: ``pole(i)`` (the dominant pole at speed i) for the speeds in
+    ``order``, stopping at the first at or outside the unit circle (issue 19: the rest of an unstable
+    row decided nothing; the row's values mattered only while it is stable).
+
+    Returns
+    -------
+    p : (S,) array
+        The poles, NaN where not evaluated (only in an unstable row).
+    order : (S,) int array
+        The order for the next row or the bisection: the unstable speed first, else the speeds by
+        their pole, largest first (the speed nearest the limit is tried first).
+    """
+    p = np.full(len(order), np.nan)
+    for i in order:
+        p[i] = pole(i)
+        if p[i] >= 1:
+            return p, np.concatenate([[i], order[order != i]])
+    return p, np.argsort(-p, kind="stable")
 
 
 def loop_radius_at_speed(GF, mu: float, d: float, speed_hz: float, dt: float, harmonics=(1,)) -> float:
@@ -563,7 +608,7 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
     found = dict(zip(work, run_parallel([
         (lambda d=d: _search_delay(GF_by_d[d], d, speeds, harmonics, dt, gain_margin, rel,
                                    None if guard is None else guard.get(d))) for d in work])))
-    best, table = None, []
+    best, table, by_delay = None, [], {}
     for d in delays:
         mu_bar, bracketed, choice, mu0 = found[d]
         if choice is None:
@@ -571,6 +616,7 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
             continue
         mu, pw, p = choice
         table.append((d, mu, pw, mu_bar))
+        by_delay[d] = p
         if log:
             log(f"afc: d = {d:2d}: mu_bar {mu_bar:.4g}{'' if bracketed else ' (grid end, lower bound)'}, chosen mu {mu:.4g} "
                 f"(mu_o theory {mu0:.4g}), worst dominant pole {pw:.5f} over {speeds.min():g}-{speeds.max():g} Hz")
@@ -579,7 +625,7 @@ def choose_delay_and_gain(GF_by_d: dict[int, ct.StateSpace], speeds_hz, harmonic
     if best is None:
         raise ValueError("no delay admits a stable AFC gain with the required gain margin: "
                          + ", ".join(f"d={d}: mu_bar {mb:.3g}" for d, _, _, mb in table))
-    best.table = table
+    best.table, best.p_by_delay = table, by_delay
     return best
 
 
