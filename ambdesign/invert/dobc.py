@@ -374,17 +374,70 @@ def frozen_alphas(alpha_grid) -> list[np.ndarray]:
     return [np.array(a, float) for a in itertools.product((0.0, 1.0), repeat=4)] + [np.full(4, a) for a in alpha_grid]
 
 
+def frozen_loop_matrices(plant, K: ct.StateSpace, dobc: DOBC, alphas, est: ct.StateSpace | None = None) -> np.ndarray:
+    """The state matrices of the loop of :func:`closed_loop_poles` for every frozen activation of
+    ``alphas``, stacked: (n_alpha, N, N), N = n_plant + n_K + n_estimator (ch. 4.4's frozen-alpha
+    loop, Fig. 4.4: u = K(-y) - diag(alpha) Q (R_u u + R_y y), y = C x + D u).
+
+    The loop is affine in diag(alpha) up to the algebraic loop through D: with the estimator
+    [u, y] -> d_hat = (A_e, [B_eu, B_ey], C_e, [0, D_ey]) (R_u strictly proper, so no u -> d_hat
+    feedthrough) and M = D_K + diag(alpha) D_ey, S = (I + M D)^-1,
+
+        u = S (-M C x + C_K x_K - diag(alpha) C_e x_e),   y = C x + D u,
+
+        [x; x_K; x_e]+ = blkdiag(A, A_K, A_e) [x; x_K; x_e] + [B; 0; B_eu] u + [0; -B_K; B_ey] y.
+
+    The same matrix as python-control's ``feedback`` interconnection up to a similarity (the state
+    order), so the same eigenvalues to rounding (``tests/test_dobc_weights_search.py`` checks them
+    against :func:`closed_loop_poles`); built once per (plant, estimator) and handed to one batched
+    ``eigvals``: the python-control interconnection per alpha was most of the weight rule's check time.
+    ``est``: ``dobc.estimator()`` when the caller already has it."""
+    A, B, C, D = (np.asarray(x, float) for x in plant)
+    est = dobc.estimator() if est is None else est
+    Ak, Bk, Ck, Dk = (np.asarray(x, float) for x in (K.A, K.B, K.C, K.D))
+    Ae, Be, Ce, De = (np.asarray(x, float) for x in (est.A, est.B, est.C, est.D))
+    m, p = B.shape[1], C.shape[0]
+    Beu, Bey, Deu, Dey = Be[:, :m], Be[:, m:], De[:, :m], De[:, m:]
+    if np.any(Deu):
+        raise ValueError("frozen_loop_matrices: the estimator has a u -> d_hat feedthrough (R_u must be strictly proper)")
+    n, nk, ne = A.shape[0], Ak.shape[0], Ae.shape[0]
+    al = np.asarray([np.asarray(a, float) for a in alphas])  # (n_alpha, m)
+    M = Dk[None] + al[:, :, None] * Dey[None]  # (n_alpha, m, p)
+    rows = np.concatenate([np.broadcast_to(-M @ C, (len(al), m, n)), np.broadcast_to(Ck, (len(al), m, nk)),
+                           -al[:, :, None] * Ce[None]], axis=2)  # u before S
+    Fu = np.linalg.solve(np.eye(m)[None] + M @ D, rows) if np.any(D) else rows
+    Fy = np.concatenate([C, np.zeros((p, nk + ne))], axis=1)[None] + D[None] @ Fu
+    A0 = sla.block_diag(A, Ak, Ae)
+    Bu = np.vstack([B, np.zeros((nk, m)), Beu])
+    By = np.vstack([np.zeros((n, p)), -Bk, Bey])
+    return A0[None] + Bu[None] @ Fu + By[None] @ Fy
+
+
+def frozen_radii(plant, K: ct.StateSpace, dobc: DOBC, alphas, est: ct.StateSpace | None = None) -> np.ndarray:
+    """(n_alpha,) spectral radii of the frozen-alpha loops of :func:`frozen_loop_matrices`, by one
+    batched ``eigvals`` (LAPACK dgeev on each matrix of the stack, the same call as one by one)."""
+    return np.abs(np.linalg.eigvals(frozen_loop_matrices(plant, K, dobc, alphas, est))).max(axis=1)
+
+
 def loop_radius(plant, K: ct.StateSpace, dobc: DOBC, alpha) -> float:
     """Spectral radius of the LQGi + DOBC loop with the activation frozen at ``alpha`` (see
-    :func:`closed_loop_poles`); below 1 when the loop is stable."""
-    return float(np.max(np.abs(closed_loop_poles(plant, K, dobc, alpha))))
+    :func:`closed_loop_poles`, :func:`frozen_loop_matrices`); below 1 when the loop is stable."""
+    return float(frozen_radii(plant, K, dobc, [alpha])[0])
 
 
 def worst_frozen_radius(plants: dict, K: ct.StateSpace, dobc: DOBC, alphas) -> dict:
     """The safety gate's number: for each plant (name -> (A, B, C, D)) the largest loop spectral
     radius over the frozen activations ``alphas`` (ch. 4.4: the switched DOBC is stable for every
-    frozen alpha)."""
-    return {k: max(loop_radius(P, K, dobc, a) for a in alphas) for k, P in plants.items()}
+    frozen alpha), by :func:`frozen_radii`."""
+    est = dobc.estimator()
+    return {k: float(frozen_radii(P, K, dobc, alphas, est).max()) for k, P in plants.items()}
+
+
+def worst_frozen_radius_feedback(plants: dict, K: ct.StateSpace, dobc: DOBC, alphas) -> dict:
+    """:func:`worst_frozen_radius` as it was computed before issue 19 (python-control's ``feedback``
+    interconnection and ``poles`` per alpha): the reference of its test and of
+    ``benchmarks/bench_invert.py``."""
+    return {k: max(float(np.max(np.abs(closed_loop_poles(P, K, dobc, a)))) for a in alphas) for k, P in plants.items()}
 
 
 @dataclass

@@ -166,13 +166,62 @@ def uncertainty_set(model, frd_f_hz, frd_P, dt: float, n_grid: int = 1200) -> Un
     return UncertaintySet(grid, bound, f, res)
 
 
-def small_gain_index(model, K, dobc, alphas, unc: UncertaintySet, loop: tuple | None = None) -> tuple[float, float]:
+def small_gain_index(model, K, dobc, alphas, unc: UncertaintySet, loop: tuple | None = None,
+                     H: np.ndarray | None = None) -> tuple[float, float]:
     """max over the frozen activations ``alphas`` and the grid of sigma_max(C_alpha (I + P
     C_alpha)^-1) delta (the small-gain theorem for additive uncertainty, not a thesis equation: the
     test of the module docstring, beside the frozen-alpha gate of ch. 4; < 1: every plant of the set
     is stabilised, given the nominal loop is).  ``dobc`` None: the LQGi alone.  Returns (index,
     frequency (Hz) where it peaks).  ``loop``: (P, K) on the grid, as :func:`loop_on_grid` gives
-    them (computed here when None; the rule evaluates them once for all its candidates)."""
+    them (computed here when None; the rule evaluates them once for all its candidates); ``H``:
+    the estimator's response on the grid, :func:`estimator_response` (computed here when None; the
+    rule computes it once per candidate for both of its sets).
+
+    Evaluated for every alpha at once, with C_alpha = X^-1 Y (X = I + diag(alpha) H_u, Y = K +
+    diag(alpha) H_y) in the push-through form C_alpha (I + P C_alpha)^-1 = (I + C_alpha P)^-1
+    C_alpha = (X + Y P)^-1 Y: one batched solve per point instead of a solve, an inverse and a
+    product (the same matrix in exact arithmetic; :func:`small_gain_index_loop` is the form before
+    issue 19, kept as the test's reference).  sigma_max is the largest singular value at every
+    grid point (:func:`sigma_max`): nothing is skipped."""
+    f = unc.f_hz
+    P, Kf = loop_on_grid(model, K, unc) if loop is None else loop
+    m = P.shape[2]
+    if dobc is None:
+        X, Y = np.broadcast_to(np.eye(m, dtype=complex), Kf.shape)[None], Kf[None]
+    else:
+        H = estimator_response(dobc, f, K.dt) if H is None else H
+        al = np.asarray([np.asarray(a, float) for a in alphas])[:, None, :, None]  # diag(alpha) on the left
+        X = np.eye(m)[None, None] + al * H[None, :, :, :m]
+        Y = Kf[None] + al * H[None, :, :, m:]
+    M = np.linalg.solve(X + Y @ P[None], Y)
+    s = sigma_max(M) * unc.bound[None]  # (n_alpha, F)
+    j, k = np.unravel_index(int(np.argmax(s)), s.shape)
+    return float(s[j, k]), float(f[k])
+
+
+def sigma_max(M: np.ndarray) -> np.ndarray:
+    """Largest singular value of each matrix of the stack ``M`` (..., r, c): sqrt(lambda_max(M^H M))
+    by the batched Hermitian eigenvalue solver, half the time of the SVD of ``np.linalg.norm(ord=2)``
+    on the 4x4 stacks here.  Not an approximation: lambda_max(M^H M) = sigma_max(M)^2 exactly, and the
+    computed largest eigenvalue of the Hermitian Gram matrix has an absolute error of a few eps
+    ||M||^2 (Weyl), so sigma_max to a relative few eps (the test compares it with the SVD)."""
+    G = np.conj(np.swapaxes(M, -1, -2)) @ M
+    return np.sqrt(np.maximum(np.linalg.eigvalsh(G)[..., -1], 0.0))
+
+
+def estimator_response(dobc, f_hz, dt: float) -> np.ndarray:
+    """[u, y] -> d_hat of ``dobc`` on the grid ``f_hz`` (F, q, 2 p): Q(z) [R_u(z), R_y(z)], the two
+    factors' responses multiplied (the series connection of :meth:`ambdesign.invert.dobc.DOBC.estimator`
+    has the same transfer function; its product realisation costs (n_Q + n_R)^3 per point against
+    n_Q^3 + n_R^3 here)."""
+    R = (dobc.Ru.A, np.hstack([dobc.Ru.B, dobc.Ry.B]), dobc.Ru.C, np.hstack([dobc.Ru.D, dobc.Ry.D]))
+    return freqresp(dobc.Q, f_hz, dt) @ freqresp(R, f_hz, dt)
+
+
+def small_gain_index_loop(model, K, dobc, alphas, unc: UncertaintySet, loop: tuple | None = None) -> tuple[float, float]:
+    """:func:`small_gain_index` as computed before issue 19 (one alpha at a time: C_alpha by a
+    solve, then C_alpha (I + P C_alpha)^-1 by an inverse, the estimator's response through its
+    product realisation): the reference of the test and of ``benchmarks/bench_invert.py``."""
     f, dt = unc.f_hz, K.dt
     P, Kf = loop_on_grid(model, K, unc) if loop is None else loop
     I = np.eye(P.shape[2])
@@ -395,10 +444,11 @@ def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: Uncertai
             trial.check, trial.value = name, rho
             trial.reason = f"frozen-alpha loop unstable on the {name.replace('_', ' ')} (spectral radius {rho:.6f})"
             break
+    H = estimator_response(dd, unc.f_hz, K.dt) if trial.passed else None  # once for both sets (the same grid)
     for name, (P, loop) in sets.items():
         if not trial.passed:
             break
-        sg, at = small_gain_index(P, K, dd, alphas, unc, loop)
+        sg, at = small_gain_index(P, K, dd, alphas, unc, loop, H)
         trial.small_gain_by[name] = sg
         if name == "uncertainty":
             trial.small_gain = sg
