@@ -1,8 +1,22 @@
-"""Speed and optimality of the H-infinity right inverse (eq. 5.37, M = 1): the 4x4 F_R of the
-closed loop G_ur1 (identified model with the LQGi, eq. 6.3) with d = 10.  Needs
-artefacts/stabilise.h5 (``make run``).  Prints one JSON line; norms as plain gains.
+"""Speed of the invert stage's kernels (issue 19).
+
+Two measurements, one JSON line each run:
+
+- ``right_inverse`` (default): speed and optimality of the H-infinity right inverse (eq. 5.37,
+  M = 1): the 4x4 F_R of the closed loop G_ur1 (identified model with the LQGi, eq. 6.3) with
+  d = 10.  Needs ``stabilise.h5``.
+- ``--dobc RECIPE``: the DOBC weight rule's checks (``invert.dobc.weights: auto``,
+  :mod:`ambdesign.invert.weights`) on the artefacts of RECIPE's chain (plant, identify,
+  stabilise, detect), the code before issue 19 (python-control's ``feedback`` + ``poles`` per
+  frozen alpha, :func:`ambdesign.invert.dobc.worst_frozen_radius_feedback`; the small-gain index
+  one alpha at a time with the SVD, :func:`ambdesign.invert.weights.small_gain_index_loop`)
+  against the current one in the same process, alternating, on ``--candidates`` syntheses of the
+  rule's family; plus the final safety gate's radii on every plant of the gate (truth included)
+  and the SB10DD syntheses' own time for scale.  Wall (``time.perf_counter``) and CPU
+  (``time.process_time``) seconds per candidate, the largest relative difference of the numbers.
 
     python benchmarks/bench_invert.py [--delay 10] [--artefacts artefacts]
+    python benchmarks/bench_invert.py --dobc recipes/ambs.yaml --artefacts DIR [--candidates 6] [--repeat 2]
 """
 
 import argparse
@@ -11,25 +25,105 @@ import time
 from pathlib import Path
 
 import control as ct
+import numpy as np
 
-from ambdesign.artefacts import StabiliseArtefact
-from ambdesign.invert.matching import right_inverse
+
+def right_inverse_bench(a):
+    from ambdesign.artefacts import StabiliseArtefact
+    from ambdesign.invert.matching import right_inverse
+
+    s = StabiliseArtefact.read(a.artefacts / "stabilise.h5").G_r1
+    G = (s.A, s.B, s.C[:4], s.D[:4])  # r1 -> u
+    t0 = time.perf_counter()
+    r = right_inverse(*G, s.dt, a.delay, reduce_tol=None)
+    secs = time.perf_counter() - t0
+    return {"delay": a.delay, "seconds": round(secs, 3), "achieved_norm": r.achieved_norm,
+            "bound": r.pick_bound, "gap_percent": r.gap_percent, "single_zero_floor": r.floor,
+            "filter_states": r.F.nstates, "filter_hinf_gain": float(ct.norm(r.F, p="inf")),
+            "gamma_infeasible": r.gamma_infeasible}
+
+
+def _timed(fn, *args):
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = fn(*args)
+    return out, time.perf_counter() - t0, time.process_time() - c0
+
+
+def dobc_bench(a):
+    from ambdesign.artefacts import DetectArtefact, IdentifyArtefact, PlantArtefact, StabiliseArtefact
+    from ambdesign.invert import dobc as db
+    from ambdesign.invert import weights as wt
+    from ambdesign.recipe import load_recipe
+    from ambdesign.stages.invert import Inputs, _dobc_plants, _estimator_makers
+
+    d = a.artefacts
+    inp = Inputs(stab=StabiliseArtefact.read(d / "stabilise.h5"), ident=IdentifyArtefact.read(d / "identify.h5"),
+                 det=DetectArtefact.read(d / "detect.h5"), plant=PlantArtefact.read(d / "plant.h5"))
+    spec = load_recipe(a.dobc).invert.dobc
+    K, dt = inp.stab.lqgi.to_control(), inp.ident.model.dt
+    alphas = db.frozen_alphas(spec.alpha_grid)
+    gate_plants = _dobc_plants(inp)
+    rig = {k: gate_plants[k] for k in ("model", "model_at_speed") if k in gate_plants}
+    design = _estimator_makers(inp, spec, gate_plants, K)[0][spec.estimator]
+    frd = (inp.ident.frd["freq_hz"], inp.ident.frd["P_re"] + 1j * inp.ident.frd["P_im"])
+    unc = wt.uncertainty_set(rig["model"], frd[0], frd[1], dt)
+    loops = {k: wt.loop_on_grid(P, K, unc) for k, P in rig.items()}
+    f1 = wt.first_flexible_hz(list(rig.values()), dt)
+    fam = wt._family_below_nyquist(spec, f1, dt)
+    pick = np.linspace(0, len(fam) - 1, min(a.candidates, len(fam))).round().astype(int)
+    memo, top = {}, db.first_flexible_hz(rig["model"][0], dt)
+    acc = {k: [0.0, 0.0] for k in ("synthesis", "radius_old", "radius_new", "small_gain_old", "small_gain_new")}
+    worst_rel = {"radius": 0.0, "small_gain": 0.0}
+    designs = []
+    for i in pick:
+        W, Wu, _ = wt.candidate_weights(spec, fam[i], dt, top, memo)
+        dd, w, c = _timed(design, W, Wu)
+        acc["synthesis"][0] += w
+        acc["synthesis"][1] += c
+        designs.append(dd)
+    for _ in range(a.repeat):
+        for dd in designs:
+            for tag, rad, sgi in (("old", db.worst_frozen_radius_feedback, wt.small_gain_index_loop),
+                                  ("new", db.worst_frozen_radius, None)):
+                r, w, c = _timed(rad, rig, K, dd, alphas)
+                acc[f"radius_{tag}"][0] += w
+                acc[f"radius_{tag}"][1] += c
+                t0, c0 = time.perf_counter(), time.process_time()
+                if tag == "old":
+                    sg = {k: sgi(P, K, dd, alphas, unc, loops[k])[0] for k, P in rig.items()}
+                else:  # as the rule's check does: the estimator's response once for both sets
+                    H = wt.estimator_response(dd, unc.f_hz, dt)
+                    sg = {k: wt.small_gain_index(P, K, dd, alphas, unc, loops[k], H)[0] for k, P in rig.items()}
+                acc[f"small_gain_{tag}"][0] += time.perf_counter() - t0
+                acc[f"small_gain_{tag}"][1] += time.process_time() - c0
+                if tag == "old":
+                    r_old, sg_old = r, sg
+            worst_rel["radius"] = max(worst_rel["radius"], max(abs(r[k] - r_old[k]) / r_old[k] for k in r))
+            worst_rel["small_gain"] = max(worst_rel["small_gain"], max(abs(sg[k] - sg_old[k]) / sg_old[k] for k in sg))
+    n = len(designs) * a.repeat
+    per = {k: {"wall": round(v[0] / (len(designs) if k == "synthesis" else n), 4),
+               "cpu": round(v[1] / (len(designs) if k == "synthesis" else n), 4)} for k, v in acc.items()}
+    gate = {}
+    for tag, rad in (("old", db.worst_frozen_radius_feedback), ("new", db.worst_frozen_radius)):
+        r, w, c = _timed(rad, gate_plants, K, designs[0], alphas)
+        gate[tag] = {"wall": round(w, 3), "cpu": round(c, 3), "radii": r}
+    return {"recipe": str(a.dobc), "candidates": [fam[i].label() for i in pick], "repeat": a.repeat,
+            "family_size": len(fam), "per_candidate_seconds": per,
+            "check_speedup_cpu": round((per["radius_old"]["cpu"] + per["small_gain_old"]["cpu"])
+                                       / (per["radius_new"]["cpu"] + per["small_gain_new"]["cpu"]), 2),
+            "largest_relative_difference": worst_rel, "final_gate": gate,
+            "gate_plants": {k: int(P[0].shape[0]) for k, P in gate_plants.items()}}
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--delay", type=int, default=10)
     ap.add_argument("--artefacts", type=Path, default=Path("artefacts"))
+    ap.add_argument("--dobc", type=Path, default=None, help="recipe: bench the DOBC weight rule's checks instead")
+    ap.add_argument("--candidates", type=int, default=6)
+    ap.add_argument("--repeat", type=int, default=2)
     a = ap.parse_args()
-    s = StabiliseArtefact.read(a.artefacts / "stabilise.h5").G_r1
-    G = (s.A, s.B, s.C[:4], s.D[:4])  # r1 -> u
-    t0 = time.perf_counter()
-    r = right_inverse(*G, s.dt, a.delay, reduce_tol=None)
-    secs = time.perf_counter() - t0
-    print(json.dumps({"delay": a.delay, "seconds": round(secs, 3), "achieved_norm": r.achieved_norm,
-                      "bound": r.pick_bound, "gap_percent": r.gap_percent, "single_zero_floor": r.floor,
-                      "filter_states": r.F.nstates, "filter_hinf_gain": float(ct.norm(r.F, p="inf")),
-                      "gamma_infeasible": r.gamma_infeasible}))
+    print(json.dumps(dobc_bench(a) if a.dobc is not None else right_inverse_bench(a)))
 
 
 if __name__ == "__main__":

@@ -127,3 +127,18 @@ def test_rule_record_same_with_the_reference_checks(monkeypatch):
     fm, rm = fast.metrics(), ref.metrics()
     assert fm["dobc_weights_refused"] == rm["dobc_weights_refused"]
     assert {k: v for k, v in fm.items() if isinstance(v, str)} == {k: v for k, v in rm.items() if isinstance(v, str)}
+
+
+def test_largest_scaled_sigma_is_the_full_argmax():
+    """The Frobenius-bracket pruning returns the full evaluation's maximum and its first maximiser,
+    on a stack with one dominant peak, on a flat one (nothing pruned) and with exact ties."""
+    rng = np.random.default_rng(1)
+    M = rng.standard_normal((5, 400, 4, 4)) + 1j * rng.standard_normal((5, 400, 4, 4))
+    bound = np.geomspace(1e-3, 1.0, 400)
+    M[3, 120] *= 1e3
+    flat = np.ones((2, 30, 4, 4), complex)
+    for S, b in ((M, bound), (M, np.ones(400)), (flat, np.ones(30))):
+        full = wt.sigma_max(S) * b[None]
+        j, k, v = wt._largest_scaled_sigma(S, b)
+        jj, kk = np.unravel_index(int(np.argmax(full)), full.shape)
+        assert (j, k) == (jj, kk) and v == full[jj, kk]

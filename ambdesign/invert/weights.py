@@ -181,8 +181,10 @@ def small_gain_index(model, K, dobc, alphas, unc: UncertaintySet, loop: tuple | 
     diag(alpha) H_y) in the push-through form C_alpha (I + P C_alpha)^-1 = (I + C_alpha P)^-1
     C_alpha = (X + Y P)^-1 Y: one batched solve per point instead of a solve, an inverse and a
     product (the same matrix in exact arithmetic; :func:`small_gain_index_loop` is the form before
-    issue 19, kept as the test's reference).  sigma_max is the largest singular value at every
-    grid point (:func:`sigma_max`): nothing is skipped."""
+    issue 19, kept as the test's reference).  sigma_max is the largest singular value
+    (:func:`sigma_max`), evaluated exactly wherever the maximum can be (:func:`_largest_scaled_sigma`:
+    a point is left out only when a certified upper bound of its value, the Frobenius norm, is
+    below the certified lower bound of another's): the same index and frequency as at every point."""
     f = unc.f_hz
     P, Kf = loop_on_grid(model, K, unc) if loop is None else loop
     m = P.shape[2]
@@ -194,9 +196,34 @@ def small_gain_index(model, K, dobc, alphas, unc: UncertaintySet, loop: tuple | 
         X = np.eye(m)[None, None] + al * H[None, :, :, :m]
         Y = Kf[None] + al * H[None, :, :, m:]
     M = np.linalg.solve(X + Y @ P[None], Y)
-    s = sigma_max(M) * unc.bound[None]  # (n_alpha, F)
-    j, k = np.unravel_index(int(np.argmax(s)), s.shape)
-    return float(s[j, k]), float(f[k])
+    j, k, s = _largest_scaled_sigma(M, unc.bound)
+    return s, float(f[k])
+
+
+#: Rounding allowance of the Frobenius-norm brackets of :func:`_largest_scaled_sigma` (relative).
+_BRACKET_SLACK = 1e-12
+
+
+def _largest_scaled_sigma(M: np.ndarray, bound: np.ndarray) -> tuple[int, int, float]:
+    """(alpha index, grid index, value) of max over the stack ``M`` (n_alpha, F, r, c) of
+    sigma_max(M) bound(f): the same maximiser and the same value as :func:`sigma_max` at every
+    point (the first maximiser in (alpha, f) order, as ``np.argmax`` on the full array), with
+    the exact sigma_max computed only where it can be the maximum.
+
+    Certified pruning: for an r x c matrix ||M||_F / sqrt(min(r, c)) <= sigma_max(M) <= ||M||_F,
+    so with L = max over the stack of the lower bracket times bound, a point whose upper bracket
+    times bound is below L cannot reach the maximum (its sigma_max is at most its bracket < L <=
+    the maximum); only the points at or above L are evaluated exactly (each the same LAPACK call
+    as on the full stack, so the same number).  The brackets are widened by a relative 1e-12
+    against the rounding of the Frobenius norm."""
+    fro = np.sqrt(np.sum(M.real ** 2 + M.imag ** 2, axis=(-2, -1))) * bound[None]  # (n_alpha, F)
+    lower = fro / np.sqrt(min(M.shape[-2:])) * (1 - _BRACKET_SLACK)
+    keep = np.flatnonzero(fro.ravel() * (1 + _BRACKET_SLACK) >= lower.max())  # ascending: argmax keeps the first
+    flat = M.reshape((-1,) + M.shape[-2:])[keep]
+    s = sigma_max(flat) * bound[None].repeat(M.shape[0], axis=0).ravel()[keep]
+    i = int(np.argmax(s))
+    j, k = np.unravel_index(int(keep[i]), M.shape[:2])
+    return int(j), int(k), float(s[i])
 
 
 def sigma_max(M: np.ndarray) -> np.ndarray:
