@@ -364,7 +364,18 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
     bound from the weights alone, so it visits the same gammas with fewer SB10DD calls), W is built
     once per peak and W_u once per (order, corner), and the checks run in the prediction's order
     as tasks, one candidate per worker at a time (the record stops at the first that passes, as
-    one after the other).  On the bench three candidates with the W_u corner below a tone (0.0625
+    one after the other).  The checks themselves (issue 19): the frozen-alpha radii from the
+    loop's state matrix for every alpha at once (:func:`ambdesign.invert.dobc.frozen_radii`), the
+    small-gain index for every alpha at once with the estimator's response computed once per
+    candidate and the exact sigma_max only where the maximum can be
+    (:func:`small_gain_index`); every refused candidate's printed number is the same maximum over
+    the same alphas and grid as before (the frozen-alpha refusal prints the worst radius, so a
+    refusal does not stop at the first unstable alpha).  No candidate's synthesis is skipped:
+    an upper bound of the prediction before the synthesis would be needed (above), and the
+    pointwise (Parrott) minimum of the cost over constant F, max(|W||W_u| / sqrt(|W|^2 +
+    |W_u|^2), |W| / sqrt(1 + sigma_min(E)^2 / rho^2)), adds nothing to :func:`ambdesign.invert.dobc.weight_bound`
+    on the bench but for one candidate (peak 160, second-order W_u from 0.25 f1: 3.19 against
+    2.59, gamma 8.30), so it would not save SB10DD calls either.  On the bench three candidates with the W_u corner below a tone (0.0625
     f1 = 62.9 Hz < 80 Hz) had been accepted by SB10DD below that bound (peak 40 order 4: 3.75 <
     5.43): numerically unsound syntheses; with the bound they stop just above it (7.36).
 
