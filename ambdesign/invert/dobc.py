@@ -387,11 +387,16 @@ def frozen_loop_matrices(plant, K: ct.StateSpace, dobc: DOBC, alphas, est: ct.St
 
         [x; x_K; x_e]+ = blkdiag(A, A_K, A_e) [x; x_K; x_e] + [B; 0; B_eu] u + [0; -B_K; B_ey] y.
 
-    The same matrix as python-control's ``feedback`` interconnection up to a similarity (the state
-    order), so the same eigenvalues to rounding (``tests/test_dobc_weights_search.py`` checks them
-    against :func:`closed_loop_poles`); built once per (plant, estimator) and handed to one batched
-    ``eigvals``: the python-control interconnection per alpha was most of the weight rule's check time.
-    ``est``: ``dobc.estimator()`` when the caller already has it."""
+    python-control's ``feedback`` interconnection of :func:`closed_loop_poles` realises the same
+    loop with a second copy of the estimator's states (one in (I + Q_u)^-1, one in K + Q_y): their
+    difference is a hidden mode with the eigenvalues of A_e, so its spectrum is this matrix's plus
+    eig(A_e) once more.  Those are in this matrix's spectrum at alpha = 0 (block triangular there),
+    which the frozen set always holds, so the worst radius over the set is the same; per alpha the
+    radii agree where the loop's own eigenvalue is the largest (``tests/test_dobc_checks_fast.py``:
+    against :func:`closed_loop_poles` and one step of the simulated loop).  Built once per (plant,
+    estimator) for all alphas and handed to one batched ``eigvals``: the python-control
+    interconnection per alpha was most of the weight rule's check time (issue 19).  ``est``:
+    ``dobc.estimator()`` when the caller already has it."""
     A, B, C, D = (np.asarray(x, float) for x in plant)
     est = dobc.estimator() if est is None else est
     Ak, Bk, Ck, Dk = (np.asarray(x, float) for x in (K.A, K.B, K.C, K.D))
