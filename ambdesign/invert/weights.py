@@ -166,13 +166,89 @@ def uncertainty_set(model, frd_f_hz, frd_P, dt: float, n_grid: int = 1200) -> Un
     return UncertaintySet(grid, bound, f, res)
 
 
-def small_gain_index(model, K, dobc, alphas, unc: UncertaintySet, loop: tuple | None = None) -> tuple[float, float]:
+def small_gain_index(model, K, dobc, alphas, unc: UncertaintySet, loop: tuple | None = None,
+                     H: np.ndarray | None = None) -> tuple[float, float]:
     """max over the frozen activations ``alphas`` and the grid of sigma_max(C_alpha (I + P
     C_alpha)^-1) delta (the small-gain theorem for additive uncertainty, not a thesis equation: the
     test of the module docstring, beside the frozen-alpha gate of ch. 4; < 1: every plant of the set
     is stabilised, given the nominal loop is).  ``dobc`` None: the LQGi alone.  Returns (index,
     frequency (Hz) where it peaks).  ``loop``: (P, K) on the grid, as :func:`loop_on_grid` gives
-    them (computed here when None; the rule evaluates them once for all its candidates)."""
+    them (computed here when None; the rule evaluates them once for all its candidates); ``H``:
+    the estimator's response on the grid, :func:`estimator_response` (computed here when None; the
+    rule computes it once per candidate for both of its sets).
+
+    Evaluated for every alpha at once, with C_alpha = X^-1 Y (X = I + diag(alpha) H_u, Y = K +
+    diag(alpha) H_y) in the push-through form C_alpha (I + P C_alpha)^-1 = (I + C_alpha P)^-1
+    C_alpha = (X + Y P)^-1 Y: one batched solve per point instead of a solve, an inverse and a
+    product (the same matrix in exact arithmetic; :func:`small_gain_index_loop` is the form before
+    issue 19, kept as the test's reference).  sigma_max is the largest singular value
+    (:func:`sigma_max`), evaluated exactly wherever the maximum can be (:func:`_largest_scaled_sigma`:
+    a point is left out only when a certified upper bound of its value, the Frobenius norm, is
+    below the certified lower bound of another's): the same index and frequency as at every point."""
+    f = unc.f_hz
+    P, Kf = loop_on_grid(model, K, unc) if loop is None else loop
+    m = P.shape[2]
+    if dobc is None:
+        X, Y = np.broadcast_to(np.eye(m, dtype=complex), Kf.shape)[None], Kf[None]
+    else:
+        H = estimator_response(dobc, f, K.dt) if H is None else H
+        al = np.asarray([np.asarray(a, float) for a in alphas])[:, None, :, None]  # diag(alpha) on the left
+        X = np.eye(m)[None, None] + al * H[None, :, :, :m]
+        Y = Kf[None] + al * H[None, :, :, m:]
+    M = np.linalg.solve(X + Y @ P[None], Y)
+    j, k, s = _largest_scaled_sigma(M, unc.bound)
+    return s, float(f[k])
+
+
+#: Rounding allowance of the Frobenius-norm brackets of :func:`_largest_scaled_sigma` (relative).
+_BRACKET_SLACK = 1e-12
+
+
+def _largest_scaled_sigma(M: np.ndarray, bound: np.ndarray) -> tuple[int, int, float]:
+    """(alpha index, grid index, value) of max over the stack ``M`` (n_alpha, F, r, c) of
+    sigma_max(M) bound(f): the same maximiser and the same value as :func:`sigma_max` at every
+    point (the first maximiser in (alpha, f) order, as ``np.argmax`` on the full array), with
+    the exact sigma_max computed only where it can be the maximum.
+
+    Certified pruning: for an r x c matrix ||M||_F / sqrt(min(r, c)) <= sigma_max(M) <= ||M||_F,
+    so with L = max over the stack of the lower bracket times bound, a point whose upper bracket
+    times bound is below L cannot reach the maximum (its sigma_max is at most its bracket < L <=
+    the maximum); only the points at or above L are evaluated exactly (each the same LAPACK call
+    as on the full stack, so the same number).  The brackets are widened by a relative 1e-12
+    against the rounding of the Frobenius norm."""
+    fro = np.sqrt(np.sum(M.real ** 2 + M.imag ** 2, axis=(-2, -1))) * bound[None]  # (n_alpha, F)
+    lower = fro / np.sqrt(min(M.shape[-2:])) * (1 - _BRACKET_SLACK)
+    keep = np.flatnonzero(fro.ravel() * (1 + _BRACKET_SLACK) >= lower.max())  # ascending: argmax keeps the first
+    flat = M.reshape((-1,) + M.shape[-2:])[keep]
+    s = sigma_max(flat) * bound[None].repeat(M.shape[0], axis=0).ravel()[keep]
+    i = int(np.argmax(s))
+    j, k = np.unravel_index(int(keep[i]), M.shape[:2])
+    return int(j), int(k), float(s[i])
+
+
+def sigma_max(M: np.ndarray) -> np.ndarray:
+    """Largest singular value of each matrix of the stack ``M`` (..., r, c): sqrt(lambda_max(M^H M))
+    by the batched Hermitian eigenvalue solver, half the time of the SVD of ``np.linalg.norm(ord=2)``
+    on the 4x4 stacks here.  Not an approximation: lambda_max(M^H M) = sigma_max(M)^2 exactly, and the
+    computed largest eigenvalue of the Hermitian Gram matrix has an absolute error of a few eps
+    ||M||^2 (Weyl), so sigma_max to a relative few eps (the test compares it with the SVD)."""
+    G = np.conj(np.swapaxes(M, -1, -2)) @ M
+    return np.sqrt(np.maximum(np.linalg.eigvalsh(G)[..., -1], 0.0))
+
+
+def estimator_response(dobc, f_hz, dt: float) -> np.ndarray:
+    """[u, y] -> d_hat of ``dobc`` on the grid ``f_hz`` (F, q, 2 p): Q(z) [R_u(z), R_y(z)], the two
+    factors' responses multiplied (the series connection of :meth:`ambdesign.invert.dobc.DOBC.estimator`
+    has the same transfer function; its product realisation costs (n_Q + n_R)^3 per point against
+    n_Q^3 + n_R^3 here)."""
+    R = (dobc.Ru.A, np.hstack([dobc.Ru.B, dobc.Ry.B]), dobc.Ru.C, np.hstack([dobc.Ru.D, dobc.Ry.D]))
+    return freqresp(dobc.Q, f_hz, dt) @ freqresp(R, f_hz, dt)
+
+
+def small_gain_index_loop(model, K, dobc, alphas, unc: UncertaintySet, loop: tuple | None = None) -> tuple[float, float]:
+    """:func:`small_gain_index` as computed before issue 19 (one alpha at a time: C_alpha by a
+    solve, then C_alpha (I + P C_alpha)^-1 by an inverse, the estimator's response through its
+    product realisation): the reference of the test and of ``benchmarks/bench_invert.py``."""
     f, dt = unc.f_hz, K.dt
     P, Kf = loop_on_grid(model, K, unc) if loop is None else loop
     I = np.eye(P.shape[2])
@@ -288,7 +364,18 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
     bound from the weights alone, so it visits the same gammas with fewer SB10DD calls), W is built
     once per peak and W_u once per (order, corner), and the checks run in the prediction's order
     as tasks, one candidate per worker at a time (the record stops at the first that passes, as
-    one after the other).  On the bench three candidates with the W_u corner below a tone (0.0625
+    one after the other).  The checks themselves (issue 19): the frozen-alpha radii from the
+    loop's state matrix for every alpha at once (:func:`ambdesign.invert.dobc.frozen_radii`), the
+    small-gain index for every alpha at once with the estimator's response computed once per
+    candidate and the exact sigma_max only where the maximum can be
+    (:func:`small_gain_index`); every refused candidate's printed number is the same maximum over
+    the same alphas and grid as before (the frozen-alpha refusal prints the worst radius, so a
+    refusal does not stop at the first unstable alpha).  No candidate's synthesis is skipped:
+    an upper bound of the prediction before the synthesis would be needed (above), and the
+    pointwise (Parrott) minimum of the cost over constant F, max(|W||W_u| / sqrt(|W|^2 +
+    |W_u|^2), |W| / sqrt(1 + sigma_min(E)^2 / rho^2)), adds nothing to :func:`ambdesign.invert.dobc.weight_bound`
+    on the bench but for one candidate (peak 160, second-order W_u from 0.25 f1: 3.19 against
+    2.59, gamma 8.30), so it would not save SB10DD calls either.  On the bench three candidates with the W_u corner below a tone (0.0625
     f1 = 62.9 Hz < 80 Hz) had been accepted by SB10DD below that bound (peak 40 order 4: 3.75 <
     5.43): numerically unsound syntheses; with the bound they stop just above it (7.36).
 
@@ -395,10 +482,11 @@ def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: Uncertai
             trial.check, trial.value = name, rho
             trial.reason = f"frozen-alpha loop unstable on the {name.replace('_', ' ')} (spectral radius {rho:.6f})"
             break
+    H = estimator_response(dd, unc.f_hz, K.dt) if trial.passed else None  # once for both sets (the same grid)
     for name, (P, loop) in sets.items():
         if not trial.passed:
             break
-        sg, at = small_gain_index(P, K, dd, alphas, unc, loop)
+        sg, at = small_gain_index(P, K, dd, alphas, unc, loop, H)
         trial.small_gain_by[name] = sg
         if name == "uncertainty":
             trial.small_gain = sg
