@@ -73,13 +73,21 @@ def test_rule_same_choice_as_with_the_copies(monkeypatch):
     reference); where the two records differ (a candidate checked by one and not the other, or
     another verdict or prediction), the candidate's synthesis is numerically unsound with at
     least one realisation (its estimator misses the gamma SB10DD accepted: the rounding of two
-    realisations then gives two different filters, and neither is the optimum)."""
-    pb = problem(SPEC)
+    realisations then gives two different filters, and neither is the optimum).
+
+    The family is SPEC's without peak 10 (8 candidates, not 12: every one is synthesised twice):
+    a candidate's prediction does not depend on the others, and the two the records reach (640 Hz
+    order 4 at 0.0625 f1, refused by the FRD-residual set with the cheaper realisation; 40 Hz
+    order 2 at 0.25 f1, chosen by both) are the two largest predictions of the 12 with the cheaper
+    realisation, and the 40 Hz one the largest with the copies."""
+    spec = DOBCSpec(weights="auto", auto_peaks=[640.0, 40.0], auto_wu_orders=[2, 4], auto_fu_fractions=[0.25, 0.0625])
+    pb = problem(spec)
     plants, K, frd, design, alphas = pb["plants"], pb["K"], pb["frd"], pb["design"], pb["alphas"]
-    new = wt.choose(SPEC, plants, K, frd, DT, design, alphas, workers=1)
+    new = wt.choose(spec, plants, K, frd, DT, design, alphas, workers=1)
     with monkeypatch.context() as m:
         m.setattr(db, "matching_plant", db.matching_plant_copies)
-        old = wt.choose(SPEC, plants, K, frd, DT, design, alphas, workers=1)
+        old = wt.choose(spec, plants, K, frd, DT, design, alphas, workers=1)
+    assert any(t.check == "uncertainty" for t in new.trials)  # the case: a stronger candidate refused
     assert new.chosen is not None and new.chosen == old.chosen
     rec = lambda ch: {t.candidate: (t.check, round(t.predicted_db, 4)) for t in ch.trials}  # noqa: E731
     rn, ro = rec(new), rec(old)
