@@ -90,10 +90,13 @@ def test_with_waits_on_normal_exit(tmp_path):
 def test_deferred_figures_are_the_in_place_pngs_drawn_on_forked_processes(tmp_path, monkeypatch):
     """Inside figures.deferred() the layout and the drawing happen on forked processes, at most
     AMB_WORKERS at a time, and the PNG's pixels and bytes equal those drawn in place; on leaving
-    the block every drawing has finished and no figure is left open here."""
+    the block every drawing has finished and no figure is left open here.  One Bode grid (the
+    20 axes whose deferred layout is the costly one) and two one-axes figures: three drawings, for
+    the limit of two at a time, at a third of three grids' cost."""
     from multiprocessing import active_children
 
-    ref = [bode_grid(tmp_path / f"ref{k}.png", _curves(), f"grid {k} (Fig. 2.3)") for k in range(3)]
+    draws = [lambda p: bode_grid(p, _curves(), "grid 0 (Fig. 2.3)"), _one_panel, _one_panel]
+    ref = [d(tmp_path / f"ref{k}.png") for k, d in enumerate(draws)]
     started, orig = [], figures.in_background
 
     def counting(draw, *a, **k):
@@ -104,7 +107,7 @@ def test_deferred_figures_are_the_in_place_pngs_drawn_on_forked_processes(tmp_pa
 
     monkeypatch.setattr(figures, "in_background", counting)
     with figures.deferred():
-        outs = [bode_grid(tmp_path / f"d{k}.png", _curves(), f"grid {k} (Fig. 2.3)") for k in range(3)]
+        outs = [d(tmp_path / f"d{k}.png") for k, d in enumerate(draws)]
         assert figures.plt.get_fignums() == []  # built here, closed here: the child draws its copy
     assert len(started) == 3 and all(j._process is None for j in started)
     assert not [p for p in active_children() if p.name == "ambdesign-figure"]
@@ -137,5 +140,5 @@ def test_deferred_block_that_raises_ends_its_drawings(tmp_path):
 def test_deferred_with_one_worker_draws_in_place(tmp_path, monkeypatch):
     monkeypatch.setenv("AMB_WORKERS", "1")
     with figures.deferred():
-        bode_grid(tmp_path / "fg.png", _curves(), "t")
+        _one_panel(tmp_path / "fg.png")
         assert (tmp_path / "fg.png").is_file()  # drawn before the block ends
