@@ -92,7 +92,8 @@ def test_run_show_export_and_skip(tmp_path, small_chain):
         f.attrs["content_sha256"] = _tree_digest(f)
     p = amb_here("verify", rp, "--out", out)
     assert p.exit_code == 2 and "stale" in p.stderr and "plant.h5" in p.stderr
-    assert amb_here("verify", rp, "--out", out, "--force").exit_code == 0
+    # (figures off: what --force is tested for is the refusal lifted, not the PNGs checked above)
+    assert amb_here("verify", rp, "--out", out, "--force", "--figures", "off").exit_code == 0
 
 
 def test_failed_gate_exits_1(tmp_path, small_chain):
