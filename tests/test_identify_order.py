@@ -192,7 +192,8 @@ def _identify(stage_chain, tmp_path, identify: dict):
 
     shutil.copy(stage_chain("plant")[1] / "plant.h5", tmp_path / "plant.h5")
     rp = write_recipe(tmp_path / "r.yaml", dict(SMALL, identify=identify))
-    r = CliRunner().invoke(app, ["--quiet", "identify", str(rp), "--out", str(tmp_path), "--force"])
+    # figures off: these tests read the artefact (the switch is not a design input, tests/test_figures_switch.py)
+    r = CliRunner().invoke(app, ["--quiet", "identify", str(rp), "--out", str(tmp_path), "--force", "--figures", "off"])
     assert r.exit_code == 0, r.output
     return IdentifyArtefact.read(tmp_path / "identify.h5")
 

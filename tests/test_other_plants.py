@@ -66,6 +66,7 @@ def test_example_controller_file_levitates_rotor_b(tmp_path):
     r["experiment"]["controller"]["path"] = str(ROOT / "recipes" / "examples" / "own_controller.npz")
     r["experiment"].update({k: SMALL["experiment"][k] for k in ("prbs", "sweep")})
     rp = write_recipe(tmp_path / "own.yaml", r)
-    res = runner.invoke(app, ["plant", str(rp), "--out", str(tmp_path / "o")])
+    # figures off: the test reads the artefact; a file plant's figures are drawn in tests/test_cli.py::test_file_plant
+    res = runner.invoke(app, ["plant", str(rp), "--out", str(tmp_path / "o"), "--figures", "off"])
     assert res.exit_code == 0, res.output
     assert read_artefact(tmp_path / "o" / "plant.h5").metrics["initial_controller_spectral_radius"] < 1
