@@ -26,6 +26,13 @@ def report(small_chain, tmp_path_factory):
     return out, path, path.read_text()
 
 
+@pytest.fixture(scope="module")
+def run(small_chain):
+    """The reference the report is checked against: :func:`load_run` of the same folder, read once
+    for the module (about a second of CPU each: every artefact read and its digest checked)."""
+    return load_run(small_chain[1])
+
+
 def test_self_contained_no_network(report):
     _, _, text = report
     assert "<script" not in text.lower()
@@ -42,10 +49,9 @@ def test_every_figure_of_the_run_is_embedded(report):
     assert sorted(embedded) == figs
 
 
-def test_verdict_first_and_matches_verify_json(report):
+def test_verdict_first_and_matches_verify_json(report, run):
     out, _, text = report
     vj = json.loads((out / "verify.json").read_text())
-    run = load_run(out)
     m = re.search(r'<div id="verdict" class="verdict (ok|bad)" data-passed="(true|false)"\s+data-verify-passed="(\w+)"',
                   text)
     assert m, "no verdict block"
@@ -59,9 +65,8 @@ def test_verdict_first_and_matches_verify_json(report):
         assert f'data-scenario="{sc}" data-passed="{"true" if d["passed"] else "false"}"' in text
 
 
-def test_stage_gates_with_margin_and_meaning(report):
+def test_stage_gates_with_margin_and_meaning(report, run):
     out, _, text = report
-    run = load_run(out)
     st = run.stages["stabilise"]
     assert st.art.gates
     for name, g in st.art.gates.items():
@@ -69,9 +74,8 @@ def test_stage_gates_with_margin_and_meaning(report):
         assert f"{g.margin:+.6g}" in row and htmlmod.escape(g.meaning, quote=False) in row
 
 
-def test_iso_zone_at_every_speed(report, small_chain):
+def test_iso_zone_at_every_speed(report, run):
     out, _, text = report
-    run = load_run(out)
     rows = run.iso_rows
     speeds = {r["speed_hz"] for r in rows if r["design"] == "lqgi"}
     plant = run.stages["plant"].art
@@ -81,10 +85,9 @@ def test_iso_zone_at_every_speed(report, small_chain):
         assert f'zone-{iso_zone(r["peak_db"])}' in table
 
 
-def test_provenance(report):
+def test_provenance(report, run):
     out, _, text = report
     prov = text[text.index('id="provenance"'):]
-    run = load_run(out)
     for lib, vs in run.libraries.items():
         assert f"<th>{lib}</th>" in prov and vs[0] in prov
     for st in run.stages.values():
