@@ -28,8 +28,10 @@ def _one_panel(path):
 
 
 def test_background_png_is_the_foreground_png(tmp_path):
-    ref = bode_grid(tmp_path / "ref.png", _curves(), "a Bode grid (Fig. 2.3)")
-    job = in_background(bode_grid, tmp_path / "bg.png", _curves(), "a Bode grid (Fig. 2.3)")
+    """(On a one-axes figure: the same bytes do not depend on the figure's size; a Bode grid drawn
+    on a forked process is compared with the one drawn in place by the deferred test below.)"""
+    ref = _one_panel(tmp_path / "ref.png")
+    job = in_background(_one_panel, tmp_path / "bg.png")
     assert job._process is not None  # drawn on the worker process (pytest's process may fork)
     assert threading.active_count() == 1  # no manager thread: the stage's own forks stay allowed
     out = job.wait()
