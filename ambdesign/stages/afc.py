@@ -92,6 +92,20 @@ def _ideal_inverse_figure(path: Path, vmin: float, vmax: float, dt: float, name:
     return fig.ideal_inverse(path, ideal_loci(vmin, vmax, dt, IDEAL_TONES), name)
 
 
+def _after_choice(spec, inp: Inputs, GF: dict, F_L, dt: float, vmax: float, parts: dict):
+    """The tasks that need only the chosen d and mu (``design_iafc``'s ``also``): the comparison laws,
+    the chirp analysis and the range checks, in that order; ``parts`` receives how to read them back."""
+
+    def also(single):
+        d, mu, speeds = single.d, single.mu, single.speeds_hz
+        law_tasks, parts["laws"] = comparison_law_tasks(inp.G, mu, speeds, dt, gain_margin=spec.gain_margin, F_L=F_L)
+        chk_tasks, parts["checks"] = range_check_tasks(inp.G, inp.F_R[d].to_control(), GF[d], mu, d, speeds, dt)
+        parts["n"] = len(law_tasks)
+        return law_tasks + [lambda: chirp_analysis(GF[d], mu, d, speeds, vmax, spec.chirp_ramp_s, dt)] + chk_tasks
+
+    return also
+
+
 def _design(ctx: StageContext, t0: float, spec, inp: Inputs, dt: float, vmax: float) -> Path:
     """The design, its checks, the comparison laws, the figures but Fig. 6.3, and afc.h5.
 
@@ -103,15 +117,8 @@ def _design(ctx: StageContext, t0: float, spec, inp: Inputs, dt: float, vmax: fl
     m, g = inp.ident.model, inp.stab.lqgi_gains
     Kr1 = lqgi_with_r1(g["K0"], g["Ki"], g["L0"], m.A, m.B, m.C, dt)
     F_L = error_weight(spec.error_weight.gains, spec.error_weight.lowpass_hz, dt)  # Remark 4 (None: I_n)
-    parts = {}
-
-    def also(single):
-        d, mu, speeds = single.d, single.mu, single.speeds_hz
-        law_tasks, parts["laws"] = comparison_law_tasks(inp.G, mu, speeds, dt, gain_margin=spec.gain_margin, F_L=F_L)
-        chk_tasks, parts["checks"] = range_check_tasks(inp.G, inp.F_R[d].to_control(), GF[d], mu, d, speeds, dt)
-        parts["n"] = len(law_tasks)
-        return law_tasks + [lambda: chirp_analysis(GF[d], mu, d, speeds, vmax, spec.chirp_ramp_s, dt)] + chk_tasks
-
+    parts: dict = {}
+    also = _after_choice(spec, inp, GF, F_L, dt, vmax, parts)
     # design: d and mu from the dominant pole over the range, every pole of the loop with the model identified
     # at speed inside the unit circle there; safety gate: stable over the whole range
     try:
