@@ -99,20 +99,37 @@ def gyro_table(sp: Spindle, h: float, max_speed_hz: float, step_hz: float = 2.0)
     return table
 
 
-# per-grid-speed record of modal_table (offsets inside one record; n2 = 2 nm rotor states, bm the
-# largest block): block start and size per row, the block-diagonal E, G, R (row r holds the
-# entries of its block, padded to bm), rows of the physical outputs the forces need, the force
-# map in (column-major), the basis both ways (for a change of grid speed or a return to
-# standstill), the number of 2x2 blocks, which come first, and their E, G, R packed 12 per block.
-def _modal_layout(n2: int, bm: int) -> dict[str, tuple[int, int]]:
-    sizes = [("bs", n2), ("bn", n2), ("E", n2 * bm), ("G", n2 * bm), ("R", n2 * bm),
-             ("Y", 12 * n2), ("V", 4 * n2), ("W", n2 * 10), ("c", n2), ("T", n2 * n2), ("Ti", n2 * n2), ("np", 1), ("P2", 6 * n2)]
+# per-grid-speed record of modal_table (offsets inside one record; n2 = 2 nm rotor states).  The
+# block coordinates are ordered for the kernel (:func:`_kernel_order`): the first coordinate of
+# every 2x2 block, then the second of every 2x2 block, then the larger blocks (the rigid-body
+# cluster, any merged whirl pairs) together, so that every loop of a sub-step runs over contiguous
+# rows.  Fields: the number of 2x2 blocks and of the remaining rows; per 2x2 block its 12
+# coefficients by kind [E00 E01 G00 G01 R00/h R01/h E10 E11 G10 G11 R10/h R11/h] (12 rows of n2 / 2,
+# each contiguous across the blocks; R divided by the sub-interval, so that the kernel multiplies
+# the force's increment instead of dividing it); the remaining rows' E, G, R / h as dense nr x nr,
+# transposed (column c of the block is row c: contiguous over the rows it updates; block
+# diagonal, nr at most ``nrmax``); rows of the physical outputs the forces need, the force map in (column by
+# column), the gravity's modal force, and the basis both ways (a change of grid speed, a return to
+# standstill).
+def _modal_layout(n2: int, nrmax: int) -> dict[str, tuple[int, int]]:
+    sizes = [("np", 1), ("nr", 1), ("PP", 12 * (n2 // 2)), ("ER", nrmax * nrmax), ("GR", nrmax * nrmax),
+             ("RR", nrmax * nrmax), ("Y", 12 * n2), ("V", 4 * n2), ("W", n2 * 10), ("c", n2), ("T", n2 * n2),
+             ("Ti", n2 * n2)]
     out, off = {}, 0
     for k, n in sizes:
         out[k] = (off, n)
         off += n
     out["_size"] = (off, 0)
     return out
+
+
+def _kernel_order(blocks: list[tuple[int, int]]) -> np.ndarray:
+    """The permutation of :func:`modal_basis`'s block coordinates that :func:`modal_table` stores
+    them in (``w_table = w_basis[perm]``): first coordinates of the 2x2 blocks, their second
+    coordinates, then the rows of the larger blocks in their order."""
+    pairs = [st for st, b in blocks if b == 2]
+    rest = [i for st, b in blocks if b != 2 for i in range(st, st + b)]
+    return np.array(pairs + [st + 1 for st in pairs] + rest, dtype=int)
 
 
 def modal_basis(sp: Spindle, speed_hz: float, pmax: float = 3.0):
@@ -249,7 +266,8 @@ def _table_path(sp: Spindle, h: float, step_hz: float, ng: int, pmax: float):
 
 
 def _build_modal_table(sp: Spindle, h: float, step_hz: float, ng: int, pmax: float) -> np.ndarray:
-    """:func:`modal_table`'s computation (one :func:`modal_basis` and batched expm per grid speed)."""
+    """:func:`modal_table`'s computation (one :func:`modal_basis` and batched expm per grid speed),
+    in the kernel's order of the block coordinates (:func:`_kernel_order`)."""
     bcache = sp.__dict__.setdefault("_modal_bases", {})
     nm = sp.nm
     n2 = 2 * nm
@@ -259,21 +277,29 @@ def _build_modal_table(sp: Spindle, h: float, step_hz: float, ng: int, pmax: flo
         if key not in bcache:
             bcache[key] = modal_basis(sp, step_hz * k, pmax)
         bases.append(bcache[key])
-    bm = max(b for B in bases for _, b in B[2])
+    nrmax = max(sum(b for _, b in B[2] if b != 2) for B in bases)
     sp.__dict__["_modal_cond_max"] = max(B[4] for B in bases)  # reported by the benchmark
-    L = _modal_layout(n2, bm)
+    L = _modal_layout(n2, nrmax)
     per = L["_size"][0]
+    half = n2 // 2
     out = np.zeros((ng, per))
     Qvw = sp.T @ sp.Cb
     Cs = 1e6 * sp.Cs
     Ctd = sp.Ctd
     Bin = np.hstack([sp.Cb.T @ sp.T.T, Ctd.T, sp.Cu.T])  # nm x 10: bearing v/w, touchdown x/y, unbalance x/y
-    for k, (Tf, Ti, blocks, Ab, _) in enumerate(bases):
+    for k, (Tf0, Ti0, blocks, Ab, _) in enumerate(bases):
         rec = {key: np.zeros(n) for key, (_, n) in L.items() if key != "_size"}
-        rec["np"][0] = sum(1 for _, b in blocks if b == 2)
-        E = rec["E"].reshape(n2, bm)
-        G = rec["G"].reshape(n2, bm)
-        R = rec["R"].reshape(n2, bm)
+        pairs = [st for st, b in blocks if b == 2]
+        npair = len(pairs)
+        rest = [(st, b) for st, b in blocks if b != 2]
+        nr = sum(b for _, b in rest)
+        rec["np"][0] = npair
+        rec["nr"][0] = nr
+        PP = rec["PP"].reshape(12, half)
+        ER = rec["ER"].reshape(nrmax, nrmax)
+        GR = rec["GR"].reshape(nrmax, nrmax)
+        RR = rec["RR"].reshape(nrmax, nrmax)
+        Xb = {}  # the larger blocks' exponentials by first row
         for b in sorted({b for _, b in blocks}):  # one batched expm per block size
             sts = [st for st, bb in blocks if bb == b]
             M = np.zeros((len(sts), 3 * b, 3 * b))
@@ -283,13 +309,18 @@ def _build_modal_table(sp: Spindle, h: float, step_hz: float, ng: int, pmax: flo
             M[:, b : 2 * b, 2 * b :] = np.eye(b)
             X = sla.expm(M * h)
             for q, st in enumerate(sts):
-                if b == 2:  # row-major [E, G, R] of the block, both rows
-                    rec["P2"][6 * st : 6 * st + 12] = np.hstack([X[q, :2, :2], X[q, :2, 2:4], X[q, :2, 4:6]]).ravel()
-                rec["bs"][st : st + b] = st
-                rec["bn"][st : st + b] = b
-                E[st : st + b, :b] = X[q, :b, :b]
-                G[st : st + b, :b] = X[q, :b, b : 2 * b]
-                R[st : st + b, :b] = X[q, :b, 2 * b :]
+                if b == 2:  # [E, G, R / h] of the block, both rows, by kind
+                    PP[:, pairs.index(st)] = np.hstack([X[q, :2, :2], X[q, :2, 2:4], X[q, :2, 4:6] / h]).ravel()
+                else:
+                    Xb[st] = X[q]
+        ro = 0  # the larger blocks in their order, dense among the remaining rows, transposed
+        for st, b in rest:
+            ER[ro : ro + b, ro : ro + b] = Xb[st][:b, :b].T
+            GR[ro : ro + b, ro : ro + b] = Xb[st][:b, b : 2 * b].T
+            RR[ro : ro + b, ro : ro + b] = Xb[st][:b, 2 * b :].T / h
+            ro += b
+        perm = _kernel_order(blocks)
+        Tf, Ti = Tf0[:, perm], Ti0[perm, :]
         rec["Y"][:] = np.vstack([Qvw @ Tf[:nm], Ctd @ Tf[:nm], Cs @ Tf[:nm]]).ravel()
         rec["V"][:] = (Ctd @ Tf[nm:]).ravel()
         rec["W"][:] = (Ti[:, nm:] @ Bin).T.ravel()
@@ -299,7 +330,7 @@ def _build_modal_table(sp: Spindle, h: float, step_hz: float, ng: int, pmax: flo
         for key, (o, n) in L.items():
             if key != "_size":
                 out[k, o : o + n] = rec[key]
-    return np.concatenate([[step_hz, ng, bm, per], out.ravel()])
+    return np.concatenate([[step_hz, ng, nrmax, per], out.ravel()])
 
 
 def physical_state(sp: Spindle, x: np.ndarray, step_hz: float = 2.0, pmax: float = 3.0) -> np.ndarray:
@@ -314,7 +345,8 @@ def physical_state(sp: Spindle, x: np.ndarray, step_hz: float = 2.0, pmax: float
         return x
     key = (float(step_hz), tag - 1, pmax)
     bases = sp.__dict__.get("_modal_bases", {})
-    Tf = (bases[key] if key in bases else modal_basis(sp, step_hz * (tag - 1), pmax))[0]
+    B = bases[key] if key in bases else modal_basis(sp, step_hz * (tag - 1), pmax)
+    Tf = B[0][:, _kernel_order(B[2])]  # the table's order of the block coordinates
     ez = 3 * nm + 13
     x[: 2 * nm] = Tf @ x[: 2 * nm]
     x[2 * nm + 12 : 3 * nm + 12] = (Tf @ x[ez : ez + 2 * nm])[nm:]
@@ -468,25 +500,27 @@ def _amplifier(i_prev, u_cmd, amp_a, amp_k, u_lim, i_lim):
 
 @njit(cache=True)
 def _mt(f, hdr):
-    """Modal table header: (grid step, grid count, largest block, record size, first record)."""
+    """Modal table header: (grid step, grid count, most rows outside the 2x2 blocks, record size,
+    first record)."""
     mt0 = hdr[14]
     return f[mt0], int(f[mt0 + 1]), int(f[mt0 + 2]), int(f[mt0 + 3]), mt0 + 4
 
 
 @njit(cache=True)
-def _mt_offsets(n2, bm):
-    """Offsets inside one modal_table record (:func:`_modal_layout`)."""
-    oE = 2 * n2
-    oG = oE + n2 * bm
-    oR = oG + n2 * bm
-    oY = oR + n2 * bm
+def _mt_offsets(n2, nrmax):
+    """Offsets inside one modal_table record (:func:`_modal_layout`): PP, ER, GR, RR, Y, V, W, c,
+    T, Ti (the block counts are the record's first two entries)."""
+    oPP = 2
+    oER = oPP + 12 * (n2 // 2)
+    oGR = oER + nrmax * nrmax
+    oRR = oGR + nrmax * nrmax
+    oY = oRR + nrmax * nrmax
     oV = oY + 12 * n2
     oW = oV + 4 * n2
     oc = oW + 10 * n2
     oT = oc + n2
     oTi = oT + n2 * n2
-    onp = oTi + n2 * n2
-    return oE, oG, oR, oY, oV, oW, oc, oT, oTi, onp, onp + 1
+    return oPP, oER, oGR, oRR, oY, oV, oW, oc, oT, oTi
 
 
 @njit(cache=True, fastmath=False)
@@ -503,8 +537,8 @@ def _convert(f, hdr, x, gi_new):
     tag = int(x[tg] + 0.5)
     if tag == gi_new + 1:
         return
-    _, ng, bm, per, r0 = _mt(f, hdr)
-    oE, oG, oR, oY, oV, oW, oc, oT, oTi, onp, oP2 = _mt_offsets(n2, bm)
+    _, ng, nrmax, per, r0 = _mt(f, hdr)
+    oT, oTi = _mt_offsets(n2, nrmax)[8:]
     tmp = np.empty(n2)
     fz = np.empty(n2)
     if tag > 0:
@@ -620,12 +654,12 @@ def spindle_output(f, hdr, x, noise, angle, y, cur, gap):
     tag = int(x[5 * nm + 13] + 0.5)
     if tag > 0:  # rotor in block coordinates (modal path): the touchdown rows of its record
         n2 = 2 * nm
-        _, ng, bm, per, r0 = _mt(f, hdr)
+        _, ng, nrmax, per, r0 = _mt(f, hdr)
         if tag - 1 >= ng:
             gap[0] = np.nan
             gap[1] = np.nan
             return
-        oY = _mt_offsets(n2, bm)[3]
+        oY = _mt_offsets(n2, nrmax)[4]
         b = r0 + (tag - 1) * per + oY
         Yx1 = f[b + 4 * n2 : b + 5 * n2]
         Yy1 = f[b + 5 * n2 : b + 6 * n2]
@@ -653,17 +687,22 @@ def spindle_output(f, hdr, x, noise, angle, y, cur, gap):
         gap[e] = 1e6 * np.sqrt(px * px + py * py)
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _update_modal(f, hdr, x, f_ext, om, angle, gi, buf):
     """One sample of the spinning rotor in the block coordinates of grid speed ``gi`` (x already
     converted): the same forces and ETD-AB2 as the dense path, with the rotor propagated block
     by block and only the rows and columns the forces need formed.
 
-    Every vector a loop streams through is its own contiguous slice taken once per sample (the
-    force map column by column, the rotor and force-memory parts of ``x``): LLVM then vectorises
-    the per-row loops (the modal force, its slope, the copies) across rows, each row still summed
-    in the written order, so the result is bit for bit that of the indexed form, in about 70 % of
-    its time (issue 19; ``benchmarks/bench_spin_cpu.py``)."""
+    Arranged so that LLVM vectorises every per-row loop (issue 19): the block coordinates are
+    stored first coordinates of the 2x2 blocks, then their second coordinates, then the larger
+    blocks (:func:`_kernel_order`), and every loop indexes contiguous slices by its own loop
+    variable only (numba emits a negative-index fix-up, which stops vectorisation, for any
+    computed index such as ``2 * k + 1``); the 2x2 coefficients are stored by kind, contiguous
+    across the blocks, and the larger blocks as one small dense matrix.  ``error_model="numpy"``
+    drops the division-by-zero branch of the slope (h > 0 always; IEEE division otherwise).
+    Every row is summed in the same order as before this arrangement; only the dgemv of the
+    physical rows sums its columns in another order (the coordinates are permuted), so results
+    move by rounding only.  No fastmath: no reassociation or contraction of any sum."""
     h = f[0]
     n_sub = int(f[1])
     amp_a = f[2]
@@ -681,20 +720,37 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi, buf):
     sens_g = f[17]
     sens_r = f[18]
     n2 = 2 * nm
+    half = n2 // 2
     km = f[hdr[10] : hdr[10] + 4]
     i0 = f[hdr[11] : hdr[11] + 4]
     g0 = f[hdr[12] : hdr[12] + 4]
-    _, ng, bm, per, r0 = _mt(f, hdr)
-    oE, oG, oR, oY, oV, oW, oc, oT, oTi, onp, oP2 = _mt_offsets(n2, bm)
+    _, ng, nrmax, per, r0 = _mt(f, hdr)
+    oPP, oER, oGR, oRR, oY, oV, oW, oc, oT, oTi = _mt_offsets(n2, nrmax)
     base = r0 + gi * per
-    bs = f[base : base + n2]
-    bn = f[base + n2 : base + 2 * n2]
-    E = f[base + oE : base + oE + n2 * bm]
-    G = f[base + oG : base + oG + n2 * bm]
-    R = f[base + oR : base + oR + n2 * bm]
+    npair = int(f[base])
+    nr = int(f[base + 1])
+    p2 = 2 * npair
+    PP = f[base + oPP : base + oPP + 12 * half]
+    # the 2x2 blocks' coefficients by kind: E, G, R of the first rows, then of the second rows
+    Ea0 = PP[0:npair]
+    Ea1 = PP[half : half + npair]
+    Ga0 = PP[2 * half : 2 * half + npair]
+    Ga1 = PP[3 * half : 3 * half + npair]
+    Ra0 = PP[4 * half : 4 * half + npair]
+    Ra1 = PP[5 * half : 5 * half + npair]
+    Eb0 = PP[6 * half : 6 * half + npair]
+    Eb1 = PP[7 * half : 7 * half + npair]
+    Gb0 = PP[8 * half : 8 * half + npair]
+    Gb1 = PP[9 * half : 9 * half + npair]
+    Rb0 = PP[10 * half : 10 * half + npair]
+    Rb1 = PP[11 * half : 11 * half + npair]
+    ER = f[base + oER : base + oER + nrmax * nrmax].reshape((nrmax, nrmax))
+    GR = f[base + oGR : base + oGR + nrmax * nrmax].reshape((nrmax, nrmax))
+    RR = f[base + oRR : base + oRR + nrmax * nrmax].reshape((nrmax, nrmax))
     Y = f[base + oY : base + oY + 12 * n2]
     Y2 = Y.reshape((12, n2))
-    V = f[base + oV : base + oV + 4 * n2]
+    Ys = Y[8 * n2 : 12 * n2].reshape((4, n2))  # the sensor rows (contiguous: BLAS without a copy)
+    V = f[base + oV : base + oV + 4 * n2].reshape((4, n2))
     W = f[base + oW : base + oW + 10 * n2]
     # the force map in, one contiguous column per force (bearing v/w, touchdown x/y, unbalance x/y)
     W0 = W[0:n2]
@@ -708,8 +764,6 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi, buf):
     W8 = W[8 * n2 : 9 * n2]
     W9 = W[9 * n2 : 10 * n2]
     cz = f[base + oc : base + oc + n2]
-    npair = int(f[base + onp])
-    P2 = f[base + oP2 : base + oP2 + 12 * npair]
     fo = 2 * nm + 12
     ez = 3 * nm + 13
     io = 2 * nm
@@ -724,15 +778,27 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi, buf):
     ftd = buf[3 * n2 + 4 : 3 * n2 + 8]
     qs = buf[3 * n2 + 8 : 3 * n2 + 12]
     yr = buf[3 * n2 + 12 : 3 * n2 + 24]  # bearing v/w (4), touchdown x/y (4), sensor (4) displacements
+    ys = yr[8:12]
     xr = x[:n2]  # the rotor in block coordinates
     xz = x[ez : ez + n2]  # the modal force of the last sub-interval, in block coordinates
+    # the same vectors split by kind of row: first and second rows of the 2x2 blocks, the rest
+    xa = xr[0:npair]
+    xb = xr[npair:p2]
+    xc = xr[p2:n2]
+    za = xz[0:npair]
+    zb = xz[npair:p2]
+    zc = xz[p2:n2]
+    ua = uz[0:npair]
+    ub = uz[npair:p2]
+    uc = uz[p2:n2]
+    dn = sl[0:nr]  # the larger blocks' force increments
     for s in range(n_sub + 1):
         # every row the forces and the sensor need: one small BLAS dgemv (vectorised; numba leaves
         # the plain dot-product loops scalar without fastmath)
         if s < n_sub:
             np.dot(Y2, xr, yr)
         else:  # after the last sub-interval only the sensor rows
-            np.dot(Y2[8:], xr, yr[8:])
+            np.dot(Ys, xr, ys)
         if s > 0:  # the sensor low-pass of the sub-interval just done (input: first-order hold)
             for a in range(4):
                 x[so + a] = sens_a * x[so + a] + sens_g * qs[a] + sens_r * (yr[8 + a] - qs[a]) / h
@@ -763,9 +829,11 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi, buf):
             if r > clr:
                 vx = 0.0
                 vy = 0.0
+                Vx = V[2 * e]
+                Vy = V[2 * e + 1]
                 for j in range(n2):  # velocities only in contact
-                    vx += V[(2 * e) * n2 + j] * x[j]
-                    vy += V[(2 * e + 1) * n2 + j] * x[j]
+                    vx += Vx[j] * xr[j]
+                    vy += Vy[j] * xr[j]
                 rd = (px * vx + py * vy) / r
                 fr = kc * (r - clr) + (dc * rd if rd > 0.0 else 0.1 * dc * rd)
                 if fr < 0.0:
@@ -782,7 +850,8 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi, buf):
         s2 = 2.0 * s1 * c1
         fux = fu0 * (c1 + uh2 * c2)
         fuy = fu0 * (s1 + uh2 * s2)
-        # the modal force in block coordinates, and its slope (ETD-AB2 as the other paths)
+        # the modal force in block coordinates (ETD-AB2 as the other paths: its slope is the
+        # increment over the last sub-interval, divided by h in the table's R)
         fb0 = fb[0]
         fb1 = fb[1]
         fb2 = fb[2]
@@ -796,44 +865,42 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi, buf):
             t3 = ftd[3]
             for r in range(n2):
                 uz[r] += W4[r] * t0 + W5[r] * t1 + W6[r] * t2 + W7[r] * t3
-        if have_prev:
+        if not have_prev:  # the first sub-interval of a run: no slope (an increment of exactly 0)
             for r in range(n2):
-                sl[r] = (uz[r] - xz[r]) / h
-        else:
-            for r in range(n2):
-                sl[r] = 0.0
-        for k in range(npair):  # 2x2 blocks, unrolled; coefficients 12 per block, contiguous
-            r = 2 * k
-            p = 12 * k
-            w0 = xr[r]
-            w1 = xr[r + 1]
-            u0 = uz[r]
-            u1 = uz[r + 1]
-            s0 = sl[r]
-            s1 = sl[r + 1]
-            wn[r] = P2[p] * w0 + P2[p + 1] * w1 + P2[p + 2] * u0 + P2[p + 3] * u1 + P2[p + 4] * s0 + P2[p + 5] * s1
-            wn[r + 1] = (P2[p + 6] * w0 + P2[p + 7] * w1 + P2[p + 8] * u0 + P2[p + 9] * u1 + P2[p + 10] * s0
-                         + P2[p + 11] * s1)
-        r = 2 * npair
-        while r < n2:  # the larger blocks, column by column (independent sums over the block's rows)
-            b = int(bn[r])
-            for i in range(r, r + b):
-                wn[i] = 0.0
-            for c in range(b):
-                xc = xr[r + c]
-                uc = uz[r + c]
-                sc = sl[r + c]
-                for i in range(r, r + b):
-                    p = i * bm + c
-                    wn[i] += E[p] * xc + G[p] * uc + R[p] * sc
-            r += b
-        for r in range(n2):
-            xr[r] = wn[r]
+                xz[r] = uz[r]
+        # the 2x2 blocks, in place: row one and row two of every block, contiguous across blocks
+        for k in range(npair):
+            w0 = xa[k]
+            w1 = xb[k]
+            u0 = ua[k]
+            u1 = ub[k]
+            d0 = u0 - za[k]
+            d1 = u1 - zb[k]
+            xa[k] = Ea0[k] * w0 + Ea1[k] * w1 + Ga0[k] * u0 + Ga1[k] * u1 + Ra0[k] * d0 + Ra1[k] * d1
+            xb[k] = Eb0[k] * w0 + Eb1[k] * w1 + Gb0[k] * u0 + Gb1[k] * u1 + Rb0[k] * d0 + Rb1[k] * d1
+        # the larger blocks: one small dense (block-diagonal) product, column by column, each row
+        # summed over the columns in order (the zeros of the other blocks change no sum)
+        for i in range(nr):
+            wn[i] = 0.0
+            dn[i] = uc[i] - zc[i]
+        for c in range(nr):
+            xcc = xc[c]
+            ucc = uc[c]
+            dcc = dn[c]
+            Ec = ER[c]
+            Gc = GR[c]
+            Rc = RR[c]
+            for i in range(nr):
+                wn[i] += Ec[i] * xcc + Gc[i] * ucc + Rc[i] * dcc
+        for i in range(nr):
+            xc[i] = wn[i]
+        for r in range(n2):  # the memory becomes this sub-interval's force
             xz[r] = uz[r]
         have_prev = True
         x[fo + nm] = 1.0
         for a in range(4):
             x[io + a] = _amplifier(x[io + a], x[uo + a], amp_a, amp_k, u_lim, i_lim)
+
 
 @njit(cache=True)
 def scratch_size(f):
