@@ -144,9 +144,12 @@ def chain(code: Path, recipe: Path, out: Path, zoo_seed: int | None = None) -> d
 
 
 # ------------------------------------------------------------------ kernels (old vs new) -----
-def kernels(run_dir: Path) -> dict:
+def kernels(run_dir: Path, spin_baseline_rev: str = "adc2b6b") -> dict:
     """The replaced inner loops against the old code kept callable, on the default recipe's
-    artefacts in ``run_dir`` (CPU seconds, best of three)."""
+    artefacts in ``run_dir`` (CPU seconds, best of three); and the spinning truth's modal kernel
+    against the one of ``spin_baseline_rev`` (the layout before its rows were vectorised, not
+    kept in the tree): ``benchmarks/bench_spin_cpu.py``'s closed loop at 500 Hz in samples per
+    CPU-second, the two codes in fresh processes alternating twice, best of three each."""
     import control as ct
     import numpy as np
 
@@ -185,7 +188,27 @@ def kernels(run_dir: Path) -> dict:
         "invert_schur_grid_4000": {"d": d, "states": E.nstates, "old_solve_triangular_cpu_s": s_old,
                                    "direct_ztrtrs_cpu_s": s_new, "speedup": s_old / s_new,
                                    "identical": bool(np.array_equal(r_old, r_new))},
+        "spinning_truth_500hz_modal": _spin_kernel(spin_baseline_rev),
     }
+
+
+def _spin_kernel(rev: str) -> dict:
+    """:func:`kernels`' spinning-truth entry (bench_spin_cpu against ``rev``)."""
+    import contextlib
+    import io
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import bench_spin_cpu
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        bench_spin_cpu.main(["--baseline-rev", rev, "--seconds", "1", "--repeat", "3", "--rounds", "2",
+                             "--speeds", "500", "--gyros", "modal"])
+    r = json.loads(buf.getvalue())
+    best = r["best_samples_per_cpu_s"]
+    return {"baseline_rev": rev, "old_samples_per_cpu_s": best["old"]["500hz_modal"],
+            "new_samples_per_cpu_s": best["new"]["500hz_modal"], "speedup": r["speedup"]["500hz_modal"],
+            "max_rel_diff": r["max_rel_diff_new_vs_old"]["500hz_modal"], "load_average_1min": r["load_average_1min"]}
 
 
 # ------------------------------------------------------------------ driver -------------------
