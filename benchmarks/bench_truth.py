@@ -3,7 +3,8 @@ spindle with the initial PID, sensor noise, unbalance, runout and gravity, 4 sub
 10 kHz), at standstill and spinning, the spinning rotor propagated by the dense whole-rotor
 propagators (``gyro="dense"``, the path before issue 19) and by the block-diagonal modal path
 (``gyro="modal"``, the default), measured side by side in the same run; each timing is the best
-of ``--repeat`` runs (the machine may be shared).  Also the agreement of the two paths (largest
+of ``--repeat`` runs (the machine may be shared: wall-clock and, beside it, per CPU-second of
+this process, ``time.process_time``).  Also the agreement of the two paths (largest
 difference of y, u, i and gap over the run, relative to the largest value) and the cost of the
 propagator tables (the modal one computed, and read back from its disk cache by a fresh spindle,
 which includes building that spindle).  Prints one JSON line.
@@ -33,12 +34,13 @@ SUBSTEPS = 4
 
 
 def _run(sp, K, x0, n, speed, gyro, seed=0):
+    """(wall seconds, CPU seconds of this process, record) of one closed-loop run."""
     old = truth.GYRO_PATH
     truth.GYRO_PATH = gyro
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         rec = ex.truth_loop(sp, K, DT, SUBSTEPS, n, speed_hz=speed, noise_std_um=sp.noise_std_um, seed=seed, x0=x0)
-        return time.perf_counter() - t0, rec
+        return time.perf_counter() - t0, time.process_time() - c0, rec
     finally:
         truth.GYRO_PATH = old
 
@@ -66,11 +68,12 @@ def rates(seconds: float = 2.0, repeat: int = 3, speeds=(0.0, 250.0, 500.0)) -> 
     for speed in speeds:
         row, recs = {}, {}
         for gyro in (("modal",) if speed == 0 else ("dense", "modal")):
-            best = np.inf
+            best, best_cpu = np.inf, np.inf
             for _ in range(repeat):
-                t, recs[gyro] = _run(sp, K, x0, n, speed, gyro)
-                best = min(best, t)
+                t, c, recs[gyro] = _run(sp, K, x0, n, speed, gyro)
+                best, best_cpu = min(best, t), min(best_cpu, c)
             row[f"{gyro}_samples_per_s"] = round(n / best)
+            row[f"{gyro}_samples_per_cpu_s"] = round(n / best_cpu)  # on a shared machine: the CPU it got
         if speed != 0:
             row["speedup"] = round(row["modal_samples_per_s"] / row["dense_samples_per_s"], 2)
             a, b = recs["dense"], recs["modal"]

@@ -16,7 +16,8 @@ While the rotor spins, the gyroscopic term couples the modes and is propagated e
 block-diagonal coordinates of A_m(Omega) at the nearest speed of a 2 Hz grid
 (:func:`modal_table`: 2x2 blocks per whirl mode, one small block for the rigid-body cluster, a
 nearly orthogonal basis), which costs O(n) per sub-interval like the standstill path, with the
-physical rows the forces need formed from the block coordinates; the former whole-rotor dense
+physical rows the forces need formed from the block coordinates, every per-row loop vectorised
+(:func:`_update_modal`); the former whole-rotor dense
 propagators (:func:`gyro_table`, O(n^2)) stay selectable (``pack(gyro="dense")`` or
 :data:`GYRO_PATH`) and agree with it to rounding (about 1e-13 relative over closed-loop runs).
 
@@ -179,7 +180,8 @@ def modal_table(sp: Spindle, h: float, max_speed_hz: float, step_hz: float = 2.0
     """The spinning rotor in block-diagonal coordinates w = T^-1 [eta; eta'] of A_m(Omega) at each
     speed of the grid of :func:`gyro_table` (:func:`modal_basis`), with the exact ETD
     coefficients per block for a force that varies linearly across the sub-interval:
-    w(h) = E w + G u + R u', u = T^-1 [0; I] (modal force).  Exact in exact arithmetic like the
+    w(h) = E w + G u + R u', u = T^-1 [0; I] (modal force), stored for the kernel as R / h and in
+    the order of :func:`_kernel_order` (:func:`_modal_layout`).  Exact in exact arithmetic like the
     dense table; per sub-step it costs the block-diagonal products plus the rows of the physical
     displacements the forces need (bearing, touchdown, sensor) and the force map in (bearing,
     touchdown and unbalance forces): O(n) instead of O(n^2).  Cached on the spindle; a table for
@@ -698,11 +700,16 @@ def _update_modal(f, hdr, x, f_ext, om, angle, gi, buf):
     blocks (:func:`_kernel_order`), and every loop indexes contiguous slices by its own loop
     variable only (numba emits a negative-index fix-up, which stops vectorisation, for any
     computed index such as ``2 * k + 1``); the 2x2 coefficients are stored by kind, contiguous
-    across the blocks, and the larger blocks as one small dense matrix.  ``error_model="numpy"``
-    drops the division-by-zero branch of the slope (h > 0 always; IEEE division otherwise).
-    Every row is summed in the same order as before this arrangement; only the dgemv of the
-    physical rows sums its columns in another order (the coordinates are permuted), so results
-    move by rounding only.  No fastmath: no reassociation or contraction of any sum."""
+    across the blocks, the larger blocks as one small dense matrix stored by column, and R
+    divided by h (the table's), so the slope term is R/h times the force's increment instead of
+    R times the increment divided by h.  ``error_model="numpy"`` drops numba's division-by-zero
+    branches (every divisor here is positive).  Each row is summed in the order of the layout
+    before (adc2b6b) except that the slope's division moved into the table and the dgemv of the
+    physical rows sums its (permuted) columns in another order: results move by rounding only
+    (7.8e-15 relative over a 1 s closed loop at 500 Hz).  No fastmath: no reassociation or
+    contraction of any sum the code writes.  Per sub-step (ETD-AB2, thesis sec. 2.2's plant
+    with the gyroscopic term): w(h) = E w + G u + (R / h) (u - u_prev), u the modal force in
+    block coordinates."""
     h = f[0]
     n_sub = int(f[1])
     amp_a = f[2]
