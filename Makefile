@@ -48,7 +48,7 @@ examples: $(STAMP)
 	$(PY) recipes/examples/make_examples.py
 
 deploy: $(STAMP)
-	$(AMB) deploy $(OUT) --out $(OUT)/deploy
+	$(AMB) deploy $(OUT) --out $(OUT)/deploy --recipe $(RECIPE)
 	$(MAKE) -C $(OUT)/deploy test
 
 zoo: $(STAMP)

@@ -217,12 +217,15 @@ def diff(a: Path, b: Path, as_json: bool = typer.Option(False, "--json", help="O
 @app.command()
 def deploy(folder: Path = typer.Argument(..., help="Folder of the design artefacts (stabilise, detect, invert, afc)."),
            out: Path = typer.Option(..., "--out", help="Folder for the generated C library."),
-           precision: str = typer.Option("double", "--precision", help="double or single.")):
+           precision: str = typer.Option("double", "--precision", help="double or single."),
+           recipe: Path = typer.Option(None, "--recipe", help="The recipe of the artefacts: its detect.decision "
+                                       "notch keys set the bank's speed-tracking notches (default: the recipe "
+                                       "defaults; detect.h5 does not record them).")):
     """Generate the whole runtime controller as a C99 library (amb_controller.h/.c, README, Makefile)."""
     from .deploy.cli import deploy_command
 
     try:
-        path = deploy_command(folder, out, precision)
+        path = deploy_command(folder, out, precision, recipe)
     except AmbError as exc:
         _fail(exc)
     typer.echo(f"deploy: wrote {path}")

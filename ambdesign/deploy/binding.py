@@ -59,6 +59,7 @@ class Controller:
         L.amb_init.argtypes = [C.c_void_p, C.c_uint32]
         L.amb_set_mode.argtypes = [C.c_void_p, C.c_uint32]
         L.amb_step.argtypes = [C.c_void_p, dp, C.c_double, C.c_double, dp, C.POINTER(Status)]
+        L.amb_residual_notch.argtypes = [C.c_void_p, C.c_void_p, C.c_double, C.c_double]
         L.amb_start_handover.argtypes = [C.c_void_p]
         L.amb_set_reference.argtypes = [C.c_void_p, dp]
         L.amb_block_state.argtypes = [C.c_void_p, C.c_int32, C.POINTER(C.c_int32)]
@@ -105,6 +106,13 @@ class Controller:
         self.y[0], self.y[1], self.y[2], self.y[3] = y[0], y[1], y[2], y[3]
         self._step(self.ptr, self._yp, angle, speed, self._up, self._sp)
         return np.array(self.u[:])
+
+    def residual_notch(self, r, angle: float, speed: float) -> np.ndarray:
+        """``amb_residual_notch`` alone on one sample of residuals ``r`` (the bank's
+        ``AMB_NR`` components, in the build's precision): the canceller's error."""
+        buf = np.ascontiguousarray(r, np.float32 if self.single else np.float64).copy()
+        self.lib.amb_residual_notch(self.ptr, buf.ctypes.data, float(angle), float(speed))
+        return buf.astype(float)
 
     def status(self) -> dict:
         s = self.st

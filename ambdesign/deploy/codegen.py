@@ -9,7 +9,9 @@ to the bit and reads back to the same numbers.
 One call of ``amb_step`` per sample does, in this order (the order of the verify diagrams, see
 :mod:`ambdesign.verify`): the error e = r - y; the LQGi output (and the lift-off LQGi's, blended
 by the raised-cosine hand-over); the bank's residuals, their windowed norms, beta (the saturated
-high-gain comparison verify uses) and alpha (moving average); the DOBC command
+high-gain comparison verify uses) and alpha (moving average), the residuals read through the
+speed-tracking notches and the DC tracker while the measured speed is above 0
+(:mod:`ambdesign.detect.notch`, eq. 4.21 as verify evaluates it at speed); the DOBC command
 u -= diag(alpha) d_hat; the IAFC output through F_R (to r1 in configuration 1, added to u in
 configuration 2); saturation and anti-windup; then every state advanced with this sample's
 signals.  The command returned is for the next sample (the truth plant holds it one sample).
@@ -128,6 +130,8 @@ typedef {real} amb_real;  /* {'single' if single else 'double'} precision build 
 #define AMB_HAVE_DOBC {int(spec.have_dobc)}
 #define AMB_HAVE_DCB {int("dcb" in spec.blocks)}  /* the IAFC adapts on the DC-blocked error */
 #define AMB_N_HARM {len(spec.harmonics)}
+#define AMB_N_NOTCH {len(spec.notch_h)}  /* residual canceller lines (DC tracker h = 0 included), 0: none */
+#define AMB_NR {b['bank'].ny}  /* residual components */
 #define AMB_D2 {spec.d2}
 #define AMB_NORM_WINDOW {spec.norm_window}
 #define AMB_ALPHA_WINDOW {spec.window}
@@ -158,6 +162,8 @@ typedef struct {{
     amb_real beta_hist[4][AMB_ALPHA_WINDOW > 1 ? AMB_ALPHA_WINDOW - 1 : 1];
     int32_t n2_head, beta_head;
     amb_real iafc_a[AMB_N_HARM][4], iafc_b[AMB_N_HARM][4];  /* IAFC weights */
+    amb_real notch_a[AMB_N_NOTCH > 0 ? AMB_N_NOTCH : 1][AMB_NR];  /* residual canceller weights (sin, cos) */
+    amb_real notch_b[AMB_N_NOTCH > 0 ? AMB_N_NOTCH : 1][AMB_NR];  /* held at 0 at standstill */
     double angle_hist[AMB_D2 + 1];  /* encoder angle history for the delayed-phase regressors (double in both builds) */
     int32_t angle_head, angle_primed;
     int32_t handover_on, handover_k;
@@ -181,9 +187,15 @@ typedef struct {{
 /* zero every state, set the mode; the reference is 0, u_lim_v the recipe default */
 void amb_init(amb_state *s, uint32_t mode);
 /* one sample: y_um measured positions (um), encoder angle (rad, unwrapped or not), measured
- * speed (Hz); u_v the command (V) to write to the amplifiers at the next sample instant */
+ * speed (Hz); u_v the command (V) to write to the amplifiers at the next sample instant.
+ * The angle and speed drive the IAFC and, with AMB_MODE_BANK, the residuals' speed-tracking
+ * notches and DC tracker (on while speed_hz > 0; pass 0 at standstill) */
 void amb_step(amb_state *s, const double y_um[4], double encoder_angle_rad, double speed_hz,
               double u_v[4], amb_status *st);
+/* the decision's speed-tracking notches and DC tracker alone (amb_step runs it on the bank's
+ * residuals with AMB_MODE_BANK): r (AMB_NR components) replaced in place by the canceller's error;
+ * on while speed_hz > 0, at standstill r unchanged and the weights reset to 0 */
+void amb_residual_notch(amb_state *s, amb_real r[AMB_NR], double encoder_angle_rad, double speed_hz);
 /* start blending the lift-off LQGi into the LQGi over AMB_HANDOVER_SAMPLES (raised cosine) */
 void amb_start_handover(amb_state *s);
 void amb_set_reference(amb_state *s, const double r_um[4]);
@@ -212,6 +224,8 @@ def _source(spec: ControllerSpec, single: bool) -> str:
     eps2 = spec.eps ** 2
     aw = -spec.aw_gain * np.linalg.pinv(spec.Ki)
     harm = ", ".join(str(int(h)) for h in spec.harmonics)
+    nh = ", ".join(_fmt(h, False) for h in spec.notch_h) or "0.0"
+    nmu = ", ".join(fmt(m) for m in spec.notch_mu) or fmt(0.0)
     n2 = "\n".join(f"        n2[{i}] = 0.0; for (j = {a}; j < {e}; ++j) n2[{i}] = n2[{i}] + r[j] * r[j];"
                    for i, (a, e) in enumerate(grp))
     info = json.dumps(_info(spec, single)).replace("\\", "\\\\").replace('"', '\\"')
@@ -236,6 +250,11 @@ static const amb_real U0[4] = {{{", ".join(R(v) for v in spec.u0)}}};
 static const amb_real EPS2[4] = {{{", ".join(R(v) for v in eps2)}}};
 static const amb_real AW[4][4] = {{{", ".join("{" + ", ".join(R(v) for v in row) + "}" for row in aw)}}};
 static const int32_t HARM[AMB_N_HARM] = {{{harm}}};
+/* the decision's residual canceller (ambdesign.detect.notch): harmonic h (0: DC tracker) and step mu */
+#if AMB_N_NOTCH > 0
+static const double NOTCH_H[AMB_N_NOTCH] = {{{nh}}};
+static const amb_real NOTCH_MU[AMB_N_NOTCH] = {{{nmu}}};
+#endif
 #define AMB_PI {_fmt(np.pi, False)}
 #define AMB_MINUS_MU {fmt(-spec.mu)}
 #define AMB_ENGAGE_HZ {_fmt(spec.engage_hz, False)}
@@ -333,6 +352,45 @@ const char *amb_info(void)
     return "{info}";
 }}
 
+void amb_residual_notch(amb_state *s, amb_real r[AMB_NR], double encoder_angle_rad, double speed_hz)
+{{
+#if AMB_N_NOTCH > 0
+    /* speed-tracking notches + DC tracker on the residuals (adaptive noise canceller on the
+       encoder angle, ambdesign.detect.notch.synchronous_notch, in its order of operations):
+       e = r - sum_h (a_h sin(h theta) + b_h cos(h theta)), a_h += 2 e mu_h sin(h theta), likewise b_h;
+       at standstill r passes unchanged and the weights are held at 0 */
+    int32_t j, k;
+    if (speed_hz > 0.0) {{
+        amb_real sn[AMB_N_NOTCH], cs[AMB_N_NOTCH];
+        for (k = 0; k < AMB_N_NOTCH; ++k) {{
+            const double ph = encoder_angle_rad * NOTCH_H[k];
+            sn[k] = (amb_real)sin(ph);
+            cs[k] = (amb_real)cos(ph);
+        }}
+        for (j = 0; j < AMB_NR; ++j) {{
+            amb_real est = 0.0, en, g;
+            for (k = 0; k < AMB_N_NOTCH; ++k) {{
+                amb_real pa = s->notch_a[k][j] * sn[k], pb = s->notch_b[k][j] * cs[k];
+                est = est + (pa + pb);
+            }}
+            en = r[j] - est;
+            g = (amb_real)2.0 * en;
+            for (k = 0; k < AMB_N_NOTCH; ++k) {{
+                amb_real gm = g * NOTCH_MU[k];
+                s->notch_a[k][j] = s->notch_a[k][j] + gm * sn[k];
+                s->notch_b[k][j] = s->notch_b[k][j] + gm * cs[k];
+            }}
+            r[j] = en;
+        }}
+    }} else {{
+        memset(s->notch_a, 0, sizeof(s->notch_a));
+        memset(s->notch_b, 0, sizeof(s->notch_b));
+    }}
+#else
+    (void)s; (void)r; (void)encoder_angle_rad; (void)speed_hz;
+#endif
+}}
+
 void amb_step(amb_state *s, const double y_um[4], double encoder_angle_rad, double speed_hz,
               double u_v[4], amb_status *st)
 {{
@@ -391,6 +449,7 @@ void amb_step(amb_state *s, const double y_um[4], double encoder_angle_rad, doub
     /* detection bank and decision (eq. 4.21 as verify runs it in the loop) */
     if (mode & AMB_MODE_BANK) {{
         lti_output(&LTI_BANK, s->x_bank, in_uy, r);
+        amb_residual_notch(s, r, ang, spd);
 {n2}
         for (i = 0; i < 4; ++i) {{
             amb_real n2w = n2[i], pre;
@@ -534,6 +593,8 @@ def _info(spec: ControllerSpec, single: bool) -> dict:
         "configuration": spec.configuration, "objective": spec.objective, "mu": spec.mu,
         "harmonics": list(spec.harmonics), "d1": spec.d1, "d2": spec.d2, "engage_hz": spec.engage_hz,
         "dc_block_hz": spec.dc_block_hz,
+        "residual_notch": {"harmonics": list(spec.notch_h), "mu": list(spec.notch_mu), "on": "speed_hz > 0",
+                           "source": spec.notch_source},
         "norm_window": spec.norm_window, "alpha_window": spec.window, "handover_samples": spec.handover_samples,
         "artefacts": {k: {"file": str(p), **spec.headers.get(k, {})} for k, p in spec.files.items()},
     }
@@ -547,6 +608,10 @@ def flops(spec: ControllerSpec, blocks: list[str] | None = None) -> dict:
         out[k] = blk.flops()
     out["decision"] = 4 * (2 * (spec.norm_window - 1) + 2 * (spec.window - 1) + 8) + 2 * b["bank"].ny
     out["iafc_law"] = len(spec.harmonics) * (4 * 8 + 10) + 4 * 4  # products, sums, phase; 4 sin/cos counted as 1 each
+    if spec.notch_h:  # per line: phase, sin, cos (1 each); per line and residual: 4 (estimate) + 5 (g mu, two
+        # products and sums of the update); per residual: e = r - est, g = 2 e
+        k = len(spec.notch_h)
+        out["residual_notch"] = 3 * k + b["bank"].ny * (9 * k + 2)
     out["total"] = int(sum(out.values()))
     return out
 
@@ -598,6 +663,14 @@ hold).  Latch `u_v` on the next sample clock, not as soon as `amb_step` returns.
   (verify's in-loop realisation of beta = [||r_i|| >= eps_i]; it differs from the step only within
   1e-12 of the threshold), alpha_i = moving average of beta_i over {spec.window} samples (eq. 4.21).
   A detector fires when alpha_i >= the recipe's alarm level.
+  While the measured speed is above 0 the residuals are read through the speed-tracking notches
+  and the DC tracker of `detect.decision` (adaptive noise canceller on the encoder angle,
+  `ambdesign.detect.notch`): per line h in {list(spec.notch_h)} (0: the DC tracker) and residual
+  component, e = r - sum (a_h sin(h theta) + b_h cos(h theta)), a_h += 2 mu_h e sin(h theta), b_h
+  likewise, mu = {[float(f"{m:.6g}") for m in spec.notch_mu]} ({spec.notch_source}).  At standstill
+  (speed 0) r passes unchanged and the weights are held at 0.  So pass the encoder's speed and angle
+  with the bank on, as for the IAFC: a spinning rotor's unbalance and runout are synchronous
+  residual content, and without the notches the bank false-alarms at speed.
 - **DOBC** (needs BANK; {'present' if spec.have_dobc else 'ABSENT: the invert stage refused it'}):
   u -= diag(alpha) d_hat, d_hat = Q r0, r0 the observer residual of [u - u0, y].
 - **IAFC** (configuration {spec.configuration}, objective {spec.objective}): per harmonic h in {list(spec.harmonics)},
@@ -623,7 +696,7 @@ modes of those runs:
 
 | verify scenario | mode word | events |
 |---|---|---|
-| `step_force`, `healthy`, `fault` | LQGI, BANK (EST for f_hat), SAT | none |
+| `step_force`, `healthy`, `fault` | LQGI, BANK (EST for f_hat), SAT | at speed (`speed_hz` > 0): speed, encoder angle |
 | `liftoff_lqgi` | LQGI, LIFTOFF, SAT | reference ramp; `amb_start_handover()` after settle_s |
 | `dobc` | LQGI, BANK, DOBC, SAT | none |
 | `spin` (iafc) | LQGI, SAT, then IAFC from the AFC switch-on sample | speed, encoder angle |

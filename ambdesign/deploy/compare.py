@@ -84,19 +84,30 @@ def liftoff(env: Env, spec, so, sc, K_lift, K, handover_s) -> dict:
             "_ref": ref.series}
 
 
+def _profile(env: Env, sc, K):
+    """(speed or None, angle or None, initial state) of a healthy or fault run, verify's own
+    (:func:`ambdesign.verify.detect_scenarios.healthy_profile`): levitated at standstill, or
+    spinning with the encoder's speed and angle (the compiled bank's notches read them)."""
+    from ..verify.detect_scenarios import healthy_profile
+
+    return healthy_profile(sc, env.sp, K, env.dt, env.substeps)
+
+
 def fault(env: Env, spec, so, sc, bank, K) -> dict:
     """LQGi + bank on the truth plant with actuator faults (verify ``fault``, plant truth): u, y,
-    and the bank's estimates and activations against verify's (offline) bank."""
+    and the bank's estimates and activations against verify's (offline) bank; at speed
+    (``sc.speed_hz`` > 0) with verify's speed profile, the decision through the notches."""
     from ..detect.closedloop import fault_signals
     from ..verify.detect_scenarios import fault as ref_run
 
     ref = ref_run(sc, bank, env.sp, K, env.dt, env.substeps, env.noise, env.sp.clearance_m * 1e6, decimate=1)
     n = int(round(sc.duration_s / env.dt))
     f = fault_signals(sc.faults, n, env.dt, sc.onset_s)
-    x0 = ex.levitated_state(env.sp, K, env.dt, env.substeps, 0.5)
+    speed, angle, x0 = _profile(env, sc, K)
     c = Controller(so, spec, mode("LQGI", "BANK", "EST", "SAT"))
     c.set_block_state("lqgi", x0["K"])
-    log = run(c, env.sp, env.dt, env.substeps, n, noise=_noise(env.noise, sc.seed, n), x0_plant=x0["plant"], u_extra=f)
+    log = run(c, env.sp, env.dt, env.substeps, n, noise=_noise(env.noise, sc.seed, n), x0_plant=x0["plant"], u_extra=f,
+              speed=speed, angle=angle)
     s = ref.series
     a_ref = s["alpha"]
     return {"u": rel(log.u, s["u"]), "y": rel(log.y, s["y"]), "f_hat": rel(log.status["f_hat"], s["f_hat"]),
@@ -106,15 +117,17 @@ def fault(env: Env, spec, so, sc, bank, K) -> dict:
 
 
 def healthy(env: Env, spec, so, sc, bank, K) -> dict:
-    """LQGi + bank, noise only (verify ``healthy``)."""
+    """LQGi + bank, noise only (verify ``healthy``); at speed with verify's speed profile, the
+    unbalance and runout of the truth plant, the decision through the notches."""
     from ..verify.detect_scenarios import healthy as ref_run
 
-    ref = ref_run(sc, bank, env.sp, K, env.dt, env.substeps, env.noise, decimate=1)
+    ref = ref_run(sc, bank, env.sp, K, env.dt, env.substeps, env.noise, env.sp.clearance_m * 1e6, decimate=1)
     n = int(round(sc.duration_s / env.dt))
-    x0 = ex.levitated_state(env.sp, K, env.dt, env.substeps, 0.5)
+    speed, angle, x0 = _profile(env, sc, K)
     c = Controller(so, spec, mode("LQGI", "BANK", "SAT"))
     c.set_block_state("lqgi", x0["K"])
-    log = run(c, env.sp, env.dt, env.substeps, n, noise=_noise(env.noise, sc.seed, n), x0_plant=x0["plant"])
+    log = run(c, env.sp, env.dt, env.substeps, n, noise=_noise(env.noise, sc.seed, n), x0_plant=x0["plant"],
+              speed=speed, angle=angle)
     s = ref.series
     return {"u": rel(log.u, s["u"]), "y": rel(log.y, s["y"]), "alpha": rel(log.status["alpha"], s["alpha"]), "n": n,
             "alpha_samples_differing": int(np.sum(np.abs(log.status["alpha"] - s["alpha"]) > 1e-9)),
@@ -240,7 +253,9 @@ def gates_fault(env, sc, log, bank, f):
     sl = slice(k0 + int(round(sc.score_after_s / dt)), n)
     nr = _nrmse(log.status["f_hat"], _lagged(f, bank.delay), sl)
     alpha, beta = log.status["alpha"], log.status["beta"]
-    arm = int(round(bank.dec.arm_s / dt))
+    from ..verify.detect_scenarios import spinning_start_s
+
+    arm = int(round((bank.dec.arm_s + spinning_start_s(sc, bank.dec)) / dt))  # verify's arming, at speed too
     _, false_before, delays, isolation_ok = isolation_facts(alpha, beta, k0, arm, bank.dec.alarm_level, ch, dt)
     out = {"no_touchdown": _gate(log.gap.max(), env.sp.clearance_m * 1e6, "<")}
     if sc.gtdf_nrmse_max is not None:
@@ -282,11 +297,12 @@ def gates_dobc(env, sc, log, base_y, base_gap, alarm, arm_s: float = 0.0):
 
 def gates_healthy(env, sc, log):
     """verify's healthy gates on the compiled run: alarm events per hour (verify's
-    ``alarm_events``) within ``detect.decision.false_alarms_per_hour``, and no touchdown."""
-    from ..verify.detect_scenarios import alarm_events
+    ``alarm_events``) within ``detect.decision.false_alarms_per_hour``, and no touchdown; armed
+    as verify arms it (``arm_s``, plus the DC tracker's settling on a run that starts spinning)."""
+    from ..verify.detect_scenarios import alarm_events, spinning_start_s
 
     dec = env.recipe.detect.decision
-    arm = int(round(dec.arm_s / env.dt))
+    arm = int(round((dec.arm_s + spinning_start_s(sc, dec)) / env.dt))
     fired = (log.status["alpha"][arm:] >= dec.alarm_level).any(axis=1)
     hours = len(fired) * env.dt / 3600.0
     return {"false_alarms_per_hour": _gate(alarm_events(fired) / hours, dec.false_alarms_per_hour, "<="),
@@ -340,7 +356,7 @@ def report(folder, recipe_path, build_dir, log=print) -> dict:
     D = designs(folder, env.recipe)
     libs = {}
     for harm in ((1,), (1, 2)):
-        spec = build_spec(folder, harmonics=harm)
+        spec = build_spec(folder, harmonics=harm, decision=env.recipe.detect.decision)
         for prec in ("double", "single"):
             tag = f"{prec}_h{''.join(map(str, harm))}"
             libs[(harm, prec)] = (spec, compile_library(generate(spec, build_dir / f"src_{tag}", prec), build_dir / tag))

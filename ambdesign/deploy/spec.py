@@ -22,6 +22,13 @@ dobc_r     DOBC observer residual, [u - u0, y] -> r0        invert.h5 ``dobc_Ru`
 dobc_q     DOBC estimator, r0 -> d_hat                      invert.h5 ``dobc_Q``
 f_r        IAFC inversion filter F_R, r -> r1 (or r2)       afc.h5 ``F_R``
 =========  ==============================================  =====================================
+
+Besides the LTI blocks, the decision's speed-tracking notches and DC tracker
+(:mod:`ambdesign.detect.notch`: the canceller of ``synchronous_notch`` on the encoder angle, run
+while the measured speed is above 0) are given by ``notch_h`` (the harmonics, the DC tracker's
+h = 0 first) and ``notch_mu`` (mu = pi B dt of each, :func:`ambdesign.detect.notch.notch_mu`),
+read from the recipe's ``detect.decision`` (detect.h5 does not record them, see
+:func:`notch_params`).
 """
 
 from __future__ import annotations
@@ -87,6 +94,9 @@ class ControllerSpec:
     u_lim_v: float = 10.0
     have_dobc: bool = True
     dc_block_hz: float = 0.0  # the IAFC error's DC blocker (block "dcb"; 0: none), ambdesign.afc.sim.dc_block_corner_hz
+    notch_h: tuple[float, ...] = ()  # the residual canceller's harmonics (0: the DC tracker), ambdesign.detect.notch
+    notch_mu: tuple[float, ...] = ()  # its step mu = pi B dt per harmonic
+    notch_source: str = ""  # where the notch parameters come from
     files: dict[str, Path] = field(default_factory=dict)
     headers: dict[str, dict] = field(default_factory=dict)
 
@@ -95,6 +105,7 @@ class ControllerSpec:
         n = sum(b.nx for b in self.blocks.values())
         n += 4 * (self.norm_window - 1) + 4 * (self.window - 1)  # moving-average shift registers
         n += 8 * len(self.harmonics) + (self.d2 + 1)  # IAFC weights a, b and the angle history
+        n += 2 * len(self.notch_h) * self.blocks["bank"].ny  # the residual canceller's weights a, b
         return n
 
 
@@ -149,8 +160,25 @@ def read_artefacts(folder: Path) -> dict:
     return out
 
 
+def notch_params(decision, dt: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(harmonics h, steps mu) of the decision's canceller exactly as
+    :func:`ambdesign.detect.notch.synchronous_notch` builds them from ``detect.decision``
+    (``notch_harmonics``, ``notch_bandwidth_hz``, ``notch_dc_bandwidth_hz``): the DC tracker
+    (h = 0, mu_0 = pi f_c dt) first when f_c > 0, then each harmonic with mu = pi B dt."""
+    from ..detect.notch import notch_mu
+
+    h = [float(x) for x in decision.notch_harmonics]
+    mu = [notch_mu(decision.notch_bandwidth_hz, dt)] * len(h)
+    if decision.notch_dc_bandwidth_hz > 0:
+        h, mu = [0.0] + h, [notch_mu(decision.notch_dc_bandwidth_hz, dt)] + mu
+    return tuple(h), tuple(float(m) for m in mu)
+
+
 def build_spec(folder: Path, harmonics: tuple[int, ...] | None = None, aw_gain: float = 0.5,
-               u_lim_v: float = 10.0) -> ControllerSpec:
+               u_lim_v: float = 10.0, decision=None) -> ControllerSpec:
+    """The controller of the artefacts in ``folder``.  ``decision``: the recipe's
+    ``detect.decision`` (its notch keys set the residual canceller); None takes the recipe
+    defaults (:class:`ambdesign.recipe.DecisionSpec`), because detect.h5 does not record them."""
     arts = read_artefacts(folder)
     st, de, iv, af = arts["stabilise"], arts["detect"], arts["invert"], arts["afc"]
     K, Kr1 = st.lqgi, af.lqgi_r1
@@ -199,13 +227,21 @@ def build_spec(folder: Path, harmonics: tuple[int, ...] | None = None, aw_gain: 
     Ki = np.asarray(st.lqgi_gains["Ki"], float)
     sizes = [int(s) for s in np.atleast_1d(de.residual_sizes)]
     nw = int(np.asarray(de.norm_window_samples).item()) if de.norm_window_samples is not None else 1
+    if decision is None:
+        from ..recipe import DecisionSpec
+
+        decision, src = DecisionSpec(), "recipe defaults of detect.decision (detect.h5 does not record the notches)"
+    else:
+        src = "the recipe's detect.decision"
+    nh, nmu = notch_params(decision, dt)
     spec = ControllerSpec(
         dt=dt, blocks=blocks, u0=np.asarray(de.u0, float).ravel(), eps=np.asarray(de.threshold, float).ravel(),
         residual_sizes=sizes, window=int(np.asarray(de.window_samples).item()), norm_window=nw,
         handover_samples=max(1, int(round(float(st.metrics["handover_s"]) / dt))),
         configuration=int(af.configuration or 1), objective=str(af.objective or "u"), mu=mu, harmonics=harm,
         d1=int(mt["d1"]), d2=int(mt["d2"]), engage_hz=float(mt.get("engage_speed_hz", 0.0)), Ki=Ki,
-        aw_gain=aw_gain, u_lim_v=u_lim_v, have_dobc=have_dobc, dc_block_hz=f_dcb,
+        aw_gain=aw_gain, u_lim_v=u_lim_v, have_dobc=have_dobc, dc_block_hz=f_dcb, notch_h=nh, notch_mu=nmu,
+        notch_source=src,
         files={k: Path(a.path) for k, a in arts.items()},
         headers={k: {"recipe_sha256": a.header.recipe_sha256, "created_utc": a.header.created_utc}
                  for k, a in arts.items()})
