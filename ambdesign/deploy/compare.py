@@ -302,7 +302,8 @@ def gates_healthy(env, sc, log):
     from ..verify.detect_scenarios import alarm_events, spinning_start_s
 
     dec = env.recipe.detect.decision
-    arm = int(round((dec.arm_s + spinning_start_s(sc, dec)) / env.dt))
+    extra = spinning_start_s(sc, dec) if sc is not None else 0.0  # sc None: a record at standstill
+    arm = int(round((dec.arm_s + extra) / env.dt))
     fired = (log.status["alpha"][arm:] >= dec.alarm_level).any(axis=1)
     hours = len(fired) * env.dt / 3600.0
     return {"false_alarms_per_hour": _gate(alarm_events(fired) / hours, dec.false_alarms_per_hour, "<="),
