@@ -181,6 +181,7 @@ class PlantSet:
     f_unstable_low_hz: float
     f_bending_hz: float
     info: dict = field(default_factory=dict)
+    f_bending2_hz: float = 0.0  # the second flexible mode at standstill (0: none below Nyquist)
 
 
 def plant_set(recipe, n_grid: int = 360) -> PlantSet:
@@ -214,7 +215,14 @@ def plant_set(recipe, n_grid: int = 360) -> PlantSet:
         modal.append((lam, C @ V, np.linalg.solve(V, B)))
     return PlantSet(modal=modal, speeds=speeds, systems=systems, dt=dt, f_hz=f, frd=frd, ks=sp.ks[[0, 2]], ki=sp.ki[[0, 2]],
                     amp_k=sp.amp_k, f_unstable_hz=max(uns), f_unstable_low_hz=min(uns), f_bending_hz=flex[0],
-                    info={"unstable_poles_hz": uns, "flexible_modes_hz": flex[:4]})
+                    f_bending2_hz=second_mode_hz(flex), info={"unstable_poles_hz": uns, "flexible_modes_hz": flex[:4]})
+
+
+def second_mode_hz(flex: list[float]) -> float:
+    """The second distinct flexible mode of a list (modes come in pairs, one per plane, and split
+    with spin): the first one above 1.2 times the first; 0 where there is none."""
+    up = [f for f in flex if f > 1.2 * flex[0]]
+    return float(up[0]) if up else 0.0
 
 
 # ------------------------------------------------------------------ parametrisation ---------
@@ -224,6 +232,11 @@ STRUCTURES = {
     "pid+notch": ["notch", "lowpass2"],
     "pid+lead_lag+lowpass2": ["lead_lag", "lowpass2"],
 }
+# searched beside STRUCTURES, with its own polish and restarts (so that it can only add a better
+# design, never displace one of the four from the restarts): a notch on each of the first two
+# flexible modes of the FE model, the low-pass above the second (see :func:`starts`)
+TWO_NOTCH = "pid+notch+notch+lowpass2"
+ALL_STRUCTURES = {**STRUCTURES, TWO_NOTCH: ["notch", "notch", "lowpass2"]}
 NPAR = {"lowpass2": 2, "notch": 3, "lead_lag": 2}
 
 
@@ -234,7 +247,7 @@ def _clipf(f, dt):
 def decode(x: np.ndarray, structure: str, ps: PlantSet) -> tuple[list[dict], list[dict]]:
     """Log-parameters -> (front, rear) stage lists."""
     dt = ps.dt
-    extra = STRUCTURES[structure]
+    extra = ALL_STRUCTURES[structure]
     per = 3 + sum(NPAR[e] for e in extra)
     sides = []
     for s in range(2):
@@ -270,6 +283,14 @@ def starts(structure: str, ps: PlantSet) -> list[np.ndarray]:
     for kappa in (1.6, 2.5):
         for fz_ratio in (0.7, 1.2):
             base = [np.log(kappa), np.log(fz_ratio * fu), np.log(6 * fu)]
+            if structure == TWO_NOTCH:
+                # gain stabilisation of both of the first two flexible modes: a notch at each
+                # (as wide as the single-notch start), the low-pass at twice the second
+                f2 = ps.f_bending2_hz if ps.f_bending2_hz > 0 else 2.0 * f1
+                side = base + [np.log(f1), np.log(0.25), np.log(0.1), np.log(f2), np.log(0.25), np.log(0.1),
+                               np.log(min(2.0 * f2, 0.4 / ps.dt)), np.log(0.7)]
+                out.append(np.array(side + side))
+                continue
             fill = {"lowpass2": [[np.log(0.6 * f1), np.log(0.5)], [np.log(0.35 * f1), np.log(0.7)]],
                     "notch": [[np.log(f1), np.log(0.25), np.log(0.1)]],
                     "lead_lag": [[np.log(0.5 * f1), np.log(3.0)], [np.log(2.0 * fu), np.log(3.0)]]}
@@ -453,12 +474,13 @@ def _polish(name, x0, ps, evals):
     return res.x, evaluate(*decode(res.x, name, ps), ps), res.nfev
 
 
-def design(ps: PlantSet, polish_evals: int = 300, restarts: int = 2, log=lambda m: None) -> Design:
-    """Steps 2-3 of the search: rule starts per structure, Nelder-Mead on the best of each."""
+def _search(names, ps: PlantSet, polish_evals: int, restarts: int, log):
+    """Rule starts of the structures ``names``, Nelder-Mead on the best start of each, then
+    ``restarts`` rounds of a fresh simplex on the two best; (sorted polished, evaluations, tried)."""
     n_eval = 0
     tried = []
     cands = []
-    for name in STRUCTURES:
+    for name in names:
         for x0 in starts(name, ps):
             s = evaluate(*decode(x0, name, ps), ps)
             n_eval += 1
@@ -488,6 +510,25 @@ def design(ps: PlantSet, polish_evals: int = 300, restarts: int = 2, log=lambda 
                           "sensitivity_peak_db": s.peak_db, "round": 2})
             log(f"  {name} (restart): {v0:.2f} -> {s.value:.2f} (rho {s.rho:.5f})")
         polished = sorted(again + polished[2:], key=lambda c: c[0])
+    return polished, n_eval, tried
+
+
+def design(ps: PlantSet, polish_evals: int = 300, restarts: int = 2, log=lambda m: None) -> Design:
+    """Steps 2-3 of the search: rule starts per structure, Nelder-Mead on the best of each.
+
+    The four structures of :data:`STRUCTURES` are searched together (the two best restarted);
+    the two-notch structure (:data:`TWO_NOTCH`, a notch on each of the FE model's first two
+    flexible modes) is searched on its own with the same polish and restarts, so that it can only
+    replace the four's best by a strictly better score (zoo-s0-003: the four leave the rigid-body
+    pair near 80 Hz, the first bending whirls near 625-640 Hz and the second's backward whirl near
+    1280 Hz unstable together, best spectral radius 1.00385; one notch cannot gain-stabilise both
+    bending modes, and a low-pass below the second takes the phase the rigid-body crossover needs).
+    """
+    polished, n_eval, tried = _search(list(STRUCTURES), ps, polish_evals, restarts, log)
+    two, n2, t2 = _search([TWO_NOTCH], ps, polish_evals, restarts, log)
+    if two[0][0] < polished[0][0]:
+        polished = two + polished
+    n_eval, tried = n_eval + n2, tried + t2
     v, name, x, s = polished[0]
     fr, rr = decode(x, name, ps)
     best = Design(name, fr, rr, s, 0, [])
@@ -538,7 +579,7 @@ def commission(recipe, polish_evals: int = 300, log=lambda m: None) -> dict:
     d = design(ps, polish_evals, log=log)
     if d.score.rho >= 1.0:
         raise GateError(
-            f"commission: no decentralised chain in the search (structures {', '.join(STRUCTURES)}, "
+            f"commission: no decentralised chain in the search (structures {', '.join(ALL_STRUCTURES)}, "
             f"{d.evaluations} candidates) stabilises the plant at every recipe speed: the best reaches a closed-loop "
             f"spectral radius {d.score.rho:.5f} at {d.score.rho_speed:g} Hz spin (must be < 1; unstable poles "
             f"{ps.f_unstable_low_hz:.0f}-{ps.f_unstable_hz:.0f} Hz, first flexible mode {ps.f_bending_hz:.0f} Hz); "
