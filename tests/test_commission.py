@@ -91,3 +91,16 @@ def test_evaluate_bit_for_bit_with_the_former_evaluation(tmp_path, structure):
               for x in xs]
     assert all(a == b for a, b in scores)
     assert any(a.rho < 1 for a, _ in scores)  # the sensitivity and the refined grid were compared too
+
+
+def test_two_bending_modes_in_reach(tmp_path):
+    """zoo-s0-003 (12 kg, unstable poles up to 216 Hz, first bending 636 Hz with a 612-660 Hz whirl
+    split at top speed, second bending 1370 Hz, rear sensor outboard): none of the four structures
+    stabilises every speed (the 80 Hz rigid-body pair and both bending modes trade off, best
+    spectral radius 1.00385); the notch on each of the FE model's first two flexible modes does."""
+    g = generate_one(0, 3, tmp_path)
+    out = commission_command(g.recipe, tmp_path / "s003.yaml")
+    assert max(_radii(out)) < 1.0
+    res = json.loads(out.with_suffix(".commission.json").read_text())
+    assert res["structure"] == "pid+notch+notch+lowpass2"
+    assert all(t["spectral_radius"] >= 1.0 for t in res["tried"] if t["structure"] != res["structure"])

@@ -103,3 +103,62 @@ def test_benchmark_summary_on_fabricated_results():
     assert s["retried"] == ["b"]
     assert s["failed_stage"] == {"b": "stabilise"}
     assert "stabilise.completed" in b.table(s)
+
+
+def _plant_set_stub(f2):
+    """A plant set with only the physics the rule starts read (no state space: starts and decode
+    never touch it)."""
+    from ambdesign.zoo import commission as cm
+
+    return cm.PlantSet(speeds=[0.0], systems=[], dt=1e-4, f_hz=np.array([10.0]), frd=[], modal=[],
+                       ks=np.array([5e6, 4e6]), ki=np.array([1000.0, 900.0]), amp_k=0.5, f_unstable_hz=200.0,
+                       f_unstable_low_hz=150.0, f_bending_hz=640.0, f_bending2_hz=f2)
+
+
+def test_second_flexible_mode_rule():
+    from ambdesign.zoo.commission import second_mode_hz
+
+    assert second_mode_hz([635.9, 635.9, 1369.7, 1369.7]) == 1369.7
+    assert second_mode_hz([611.7, 659.7, 1298.6]) == 1298.6  # a whirl split is not a second mode
+    assert second_mode_hz([640.0, 700.0]) == 0.0
+
+
+@pytest.mark.parametrize("f2, expect_f2", [(1370.0, 1370.0), (0.0, 1280.0)])
+def test_two_notch_starts_sit_on_the_fe_modes(f2, expect_f2):
+    """The two-notch structure's rule starts: a notch on each of the first two flexible modes of
+    the FE model (twice the first where there is no second), the low-pass at twice the second
+    (capped at 0.4 / dt), the PID from the bearing physics as for the other structures."""
+    from ambdesign.zoo import commission as cm
+
+    ps = _plant_set_stub(f2)
+    xs = cm.starts(cm.TWO_NOTCH, ps)
+    assert len(xs) == 4
+    for x in xs:
+        front, rear = cm.decode(x, cm.TWO_NOTCH, ps)
+        for side, s in ((front, 0), (rear, 1)):
+            assert [st["type"] for st in side] == ["pid", "notch", "notch", "lowpass2"]
+            assert side[1]["f_hz"] == pytest.approx(640.0) and side[2]["f_hz"] == pytest.approx(expect_f2)
+            assert side[1]["zeta_pole"] == pytest.approx(0.25) and side[1]["zeta_zero"] == pytest.approx(0.025)
+            assert side[3]["f_hz"] == pytest.approx(min(2 * expect_f2, 0.4 / ps.dt))
+            kappa = side[0]["kp_v_per_um"] * ps.amp_k * ps.ki[s] * 1e6 / ps.ks[s]
+            assert kappa == pytest.approx(1.6) or kappa == pytest.approx(2.5)
+
+
+def test_two_notch_replaces_the_four_only_when_strictly_better(monkeypatch):
+    """design(): the two-notch search cannot displace the four structures' best unless it scores
+    strictly lower (so spindles the four commission keep their design)."""
+    from ambdesign.zoo import commission as cm
+
+    ps = _plant_set_stub(1370.0)
+    x4 = cm.starts("pid+lowpass2", ps)[0]
+    x2 = cm.starts(cm.TWO_NOTCH, ps)[0]
+    for four, two, winner in ((3.0, 3.0, "pid+lowpass2"), (3.0, 2.9, cm.TWO_NOTCH), (100.4, 17.8, cm.TWO_NOTCH)):
+        def fake(names, ps_, pe, rs, log, four=four, two=two):
+            if names == [cm.TWO_NOTCH]:
+                return [(two, cm.TWO_NOTCH, x2, cm.Score(two, 0.99, two, 0.0))], 900, [{"structure": cm.TWO_NOTCH}]
+            assert names == list(cm.STRUCTURES)
+            return [(four, "pid+lowpass2", x4, cm.Score(four, 0.99, four, 0.0))], 2432, [{"structure": "pid+lowpass2"}]
+
+        monkeypatch.setattr(cm, "_search", fake)
+        d = cm.design(ps)
+        assert d.structure == winner and d.evaluations == 3332 and len(d.tried) == 2

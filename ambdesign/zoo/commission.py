@@ -28,11 +28,15 @@ margins (from the input sensitivity) at the design are reported beside it.
    phase-stabilises or attenuates the bending mode); ``pid + notch`` (gain stabilisation: a notch
    at f_1 wide enough for the whirl split, plus a low-pass well above); ``pid + lead_lag +
    lowpass2`` (phase stabilisation of a collocated mode: the lead restores the phase the delays
-   take at f_1, the low-pass rolls off above).  Every start is a small grid around the rule
-   values (kappa, f_z, and the filter frequency).
+   take at f_1, the low-pass rolls off above); ``pid + notch + notch + lowpass2`` (gain
+   stabilisation of the first two flexible modes f_1, f_2 of the FE model at standstill: a notch
+   at each, the low-pass at 2 f_2; for a rotor whose second bending mode is within the loop's
+   reach, as zoo-s0-003's at 1370 Hz, 2.15 f_1, with unstable poles up to 216 Hz).  Every start
+   is a small grid around the rule values (kappa, f_z, and the filter frequency).
 3. Every start is scored; the best start of each structure is polished by Nelder-Mead (scipy) on
    the log-parameters (front and rear separately), then the two best results are restarted
-   twice from a fresh simplex, minimising the worst per-axis sensitivity
+   twice from a fresh simplex (the two-notch structure is searched on its own in the same way and
+   replaces the four's best only when strictly better), minimising the worst per-axis sensitivity
    peak over speeds, with an unstable speed scored as 100 dB + 1000 (rho - 1).  Frequencies are
    a log grid plus the half-power points of every lightly damped open-loop pole at each speed and
    of every lightly damped closed-loop pole of the candidate (the plant evaluated there from its
@@ -42,8 +46,8 @@ margins (from the input sensitivity) at the design are reported beside it.
    sensitivity re-evaluated on a grid refined at its own closed-loop resonances.  Where nothing
    stabilises every speed, :class:`GateError` names the best spectral radius found.
 
-**Cost (issue 19).** The search is 2432 evaluations (32 starts, 8 polishes of 300), nearly all of
-them stable candidates (2385 of 2432 on zoo-s0-000).  Each stage's Tustin polynomials are built
+**Cost (issue 19).** The search is 3336 evaluations (36 starts, 11 polishes of 300; 2432 of them
+the four structures'), nearly all of them stable candidates (2385 of the four's 2432 on zoo-s0-000).  Each stage's Tustin polynomials are built
 once per candidate and the chain's response on the plant set's grid once for all speeds
 (:func:`evaluate`; the former :func:`evaluate_legacy` gives the same bits).  What remains is the
 closed loop's eigenvalues at each speed (a dense real ~100 x 100 matrix: about 3 ms each, 45 % of
