@@ -46,7 +46,7 @@ margins (from the input sensitivity) at the design are reported beside it.
    sensitivity re-evaluated on a grid refined at its own closed-loop resonances.  Where nothing
    stabilises every speed, :class:`GateError` names the best spectral radius found.
 
-**Cost (issue 19).** The search is 3336 evaluations (36 starts, 11 polishes of 300; 2432 of them
+**Cost (issue 19).** The search is about 3336-4536 evaluations (36 starts, 11-15 polishes of 300; 2432 of them
 the four structures'), nearly all of them stable candidates (2385 of the four's 2432 on zoo-s0-000).  Each stage's Tustin polynomials are built
 once per candidate and the chain's response on the plant set's grid once for all speeds
 (:func:`evaluate`; the former :func:`evaluate_legacy` gives the same bits).  What remains is the
@@ -478,9 +478,12 @@ def _polish(name, x0, ps, evals):
     return res.x, evaluate(*decode(res.x, name, ps), ps), res.nfev
 
 
-def _search(names, ps: PlantSet, polish_evals: int, restarts: int, log):
+def _search(names, ps: PlantSet, polish_evals: int, restarts: int, log, more_while_db: float = 0.0,
+            more_max: int = 0):
     """Rule starts of the structures ``names``, Nelder-Mead on the best start of each, then
-    ``restarts`` rounds of a fresh simplex on the two best; (sorted polished, evaluations, tried)."""
+    ``restarts`` rounds of a fresh simplex on the two best, then up to ``more_max`` further rounds
+    while the last round improved the best score by at least ``more_while_db``; (sorted polished,
+    evaluations, tried)."""
     n_eval = 0
     tried = []
     cands = []
@@ -504,7 +507,10 @@ def _search(names, ps: PlantSet, polish_evals: int, restarts: int, log):
         log(f"  {name}: start {v0:.2f} -> {s.value:.2f} (rho {s.rho:.5f}, {nf} evaluations)")
     # restarts (a fresh simplex escapes Nelder-Mead's collapse) on the two best structures
     polished.sort(key=lambda c: c[0])
-    for _ in range(restarts):
+    k, gain = 0, np.inf
+    while k < restarts or (k < restarts + more_max and gain >= more_while_db):
+        k += 1
+        before = polished[0][0]
         again = []
         for v0, name, x0, s0 in polished[:2]:
             x, s, nf = _polish(name, x0, ps, polish_evals)
@@ -514,6 +520,7 @@ def _search(names, ps: PlantSet, polish_evals: int, restarts: int, log):
                           "sensitivity_peak_db": s.peak_db, "round": 2})
             log(f"  {name} (restart): {v0:.2f} -> {s.value:.2f} (rho {s.rho:.5f})")
         polished = sorted(again + polished[2:], key=lambda c: c[0])
+        gain = before - polished[0][0]
     return polished, n_eval, tried
 
 
@@ -522,14 +529,16 @@ def design(ps: PlantSet, polish_evals: int = 300, restarts: int = 2, log=lambda 
 
     The four structures of :data:`STRUCTURES` are searched together (the two best restarted);
     the two-notch structure (:data:`TWO_NOTCH`, a notch on each of the FE model's first two
-    flexible modes) is searched on its own with the same polish and restarts, so that it can only
+    flexible modes) is searched on its own with the same polish and restarts (and up to four more
+    while a restart gains at least 0.5 dB: its 16 log-parameters converge more slowly), so that it can only
     replace the four's best by a strictly better score (zoo-s0-003: the four leave the rigid-body
     pair near 80 Hz, the first bending whirls near 625-640 Hz and the second's backward whirl near
     1280 Hz unstable together, best spectral radius 1.00385; one notch cannot gain-stabilise both
     bending modes, and a low-pass below the second takes the phase the rigid-body crossover needs).
     """
     polished, n_eval, tried = _search(list(STRUCTURES), ps, polish_evals, restarts, log)
-    two, n2, t2 = _search([TWO_NOTCH], ps, polish_evals, restarts, log)
+    # 16 log-parameters converge more slowly: restart on while a round gains 0.5 dB (at most 4 more)
+    two, n2, t2 = _search([TWO_NOTCH], ps, polish_evals, restarts, log, more_while_db=0.5, more_max=4)
     if two[0][0] < polished[0][0]:
         polished = two + polished
     n_eval, tried = n_eval + n2, tried + t2
