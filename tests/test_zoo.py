@@ -153,10 +153,12 @@ def test_two_notch_replaces_the_four_only_when_strictly_better(monkeypatch):
     x4 = cm.starts("pid+lowpass2", ps)[0]
     x2 = cm.starts(cm.TWO_NOTCH, ps)[0]
     for four, two, winner in ((3.0, 3.0, "pid+lowpass2"), (3.0, 2.9, cm.TWO_NOTCH), (100.4, 17.8, cm.TWO_NOTCH)):
-        def fake(names, ps_, pe, rs, log, four=four, two=two):
+        def fake(names, ps_, pe, rs, log, more_while_db=0.0, more_max=0, four=four, two=two):
+            assert (pe, rs) == (300, 2)
             if names == [cm.TWO_NOTCH]:
+                assert (more_while_db, more_max) == (0.5, 4)  # restarts on while a round gains 0.5 dB
                 return [(two, cm.TWO_NOTCH, x2, cm.Score(two, 0.99, two, 0.0))], 900, [{"structure": cm.TWO_NOTCH}]
-            assert names == list(cm.STRUCTURES)
+            assert names == list(cm.STRUCTURES) and more_max == 0  # the four searched as before
             return [(four, "pid+lowpass2", x4, cm.Score(four, 0.99, four, 0.0))], 2432, [{"structure": "pid+lowpass2"}]
 
         monkeypatch.setattr(cm, "_search", fake)
