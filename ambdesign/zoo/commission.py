@@ -372,6 +372,37 @@ def _axis_peak_db(Pf: np.ndarray, TK: np.ndarray) -> float:
     return float(20 * np.log10(np.abs(np.diagonal(So, axis1=1, axis2=2)).max()))
 
 
+def _closed_loop_eigs(ps: PlantSet, Ak, Bk, Ck, Dk):
+    """(eigenvalues per speed, worst spectral radius, the speed where it is) of the closed loop
+    [[A - B D_k C, B C_k], [-B_k C, A_k]] of each plant of ``ps`` with the controller (A_k .. D_k)."""
+    rho_all, eig_all = [], []
+    for (A, B, C, D) in ps.systems:
+        Acl = np.block([[A - B @ Dk @ C, B @ Ck], [-Bk @ C, Ak]])
+        ev = np.linalg.eigvals(Acl)
+        eig_all.append(ev)
+        rho_all.append(float(np.max(np.abs(ev))))
+    return eig_all, max(rho_all), ps.speeds[int(np.argmax(rho_all))]
+
+
+def _resonance_points(zc: np.ndarray, modal, dt: float):
+    """The frequencies f (1 + k zeta / 2), k = -2..2, of the closed loop's lightly damped poles
+    ``zc`` (zeta < 0.1; their sensitivity peaks fall between grid points) and the plant's response
+    there from its eigendecomposition ``modal`` = (lambda, C V, V^-1 B): (fx (F,), P (F, 4, 4)), or
+    (None, None) when there is no such pole."""
+    zc = zc[np.abs(zc) > 1e-9]
+    sc = np.log(zc.astype(complex)) / dt
+    fc = np.abs(sc) / (2 * np.pi)
+    zeta = -sc.real / np.maximum(np.abs(sc), 1e-300)
+    sel = (sc.imag > 0) & (zeta < 0.1) & (fc < 0.5 / dt) & (fc > 1.0)
+    if not np.any(sel):
+        return None, None
+    fx = np.unique((fc[sel][:, None] * (1 + np.outer(zeta[sel], [-1.0, -0.5, 0.0, 0.5, 1.0]))).ravel())
+    fx = fx[(fx > 0) & (fx < 0.5 / dt)]
+    lam, CV, VB = modal
+    zz = np.exp(2j * np.pi * fx * dt)
+    return fx, np.einsum("on,fn,ni->foi", CV, 1.0 / (zz[:, None] - lam[None, :]), VB)
+
+
 def evaluate(front, rear, ps: PlantSet) -> Score:
     """Score of the decentralised chain (``front``, ``rear``) on the plant set: the worst per-axis
     output-sensitivity peak max_speeds max_f max_i |S_o,ii| (dB) on the plant set's grid and across
@@ -392,32 +423,15 @@ def evaluate(front, rear, ps: PlantSet) -> Score:
     Bk = sla.block_diag(*[a[1] for a in ax])
     Ck = _ROT @ sla.block_diag(*[a[2] for a in ax])
     Dk = _ROT @ sla.block_diag(*[a[3] for a in ax])
-    rho_all, eig_all = [], []
-    for (A, B, C, D) in ps.systems:
-        Acl = np.block([[A - B @ Dk @ C, B @ Ck], [-Bk @ C, Ak]])
-        ev = np.linalg.eigvals(Acl)
-        eig_all.append(ev)
-        rho_all.append(float(np.max(np.abs(ev))))
-    rho = max(rho_all)
-    rs = ps.speeds[int(np.argmax(rho_all))]
+    eig_all, rho, rs = _closed_loop_eigs(ps, Ak, Bk, Ck, Dk)
     if not np.isfinite(rho) or rho >= 1.0:
         return Score(100.0 + 1000.0 * (rho - 1.0) if np.isfinite(rho) else 1e6, rho, np.inf, rs)
     TK = _loop_gain(_series_frd(tf_f, ps.f_hz, dt), _series_frd(tf_r, ps.f_hz, dt))
     peak = -np.inf
     for k, Pf in enumerate(ps.frd):
         peak = max(peak, _axis_peak_db(Pf, TK))
-        zc = eig_all[k]
-        zc = zc[np.abs(zc) > 1e-9]
-        sc = np.log(zc.astype(complex)) / dt
-        fc = np.abs(sc) / (2 * np.pi)
-        zeta = -sc.real / np.maximum(np.abs(sc), 1e-300)
-        sel = (sc.imag > 0) & (zeta < 0.1) & (fc < 0.5 / dt) & (fc > 1.0)
-        if np.any(sel):
-            fx = np.unique((fc[sel][:, None] * (1 + np.outer(zeta[sel], [-1.0, -0.5, 0.0, 0.5, 1.0]))).ravel())
-            fx = fx[(fx > 0) & (fx < 0.5 / dt)]
-            lam, CV, VB = ps.modal[k]
-            zz = np.exp(2j * np.pi * fx * dt)
-            Px = np.einsum("on,fn,ni->foi", CV, 1.0 / (zz[:, None] - lam[None, :]), VB)
+        fx, Px = _resonance_points(eig_all[k], ps.modal[k], dt)
+        if fx is not None:
             peak = max(peak, _axis_peak_db(Px, _loop_gain(_series_frd(tf_f, fx, dt), _series_frd(tf_r, fx, dt))))
     return Score(peak, rho, peak, rs)
 
@@ -428,32 +442,15 @@ def evaluate_legacy(front, rear, ps: PlantSet) -> Score:
     comparison and the bit-for-bit test (``tests/test_commission.py``)."""
     dt = ps.dt
     Ak, Bk, Ck, Dk = decentralised_ss(front, rear, dt)
-    rho_all, eig_all = [], []
-    for (A, B, C, D) in ps.systems:
-        Acl = np.block([[A - B @ Dk @ C, B @ Ck], [-Bk @ C, Ak]])
-        ev = np.linalg.eigvals(Acl)
-        eig_all.append(ev)
-        rho_all.append(float(np.max(np.abs(ev))))
-    rho = max(rho_all)
-    rs = ps.speeds[int(np.argmax(rho_all))]
+    eig_all, rho, rs = _closed_loop_eigs(ps, Ak, Bk, Ck, Dk)
     if not np.isfinite(rho) or rho >= 1.0:
         return Score(100.0 + 1000.0 * (rho - 1.0) if np.isfinite(rho) else 1e6, rho, np.inf, rs)
     peak = -np.inf
     for k, Pf in enumerate(ps.frd):
         peak = max(peak, _peak(Pf, ps.f_hz, front, rear, dt))
         # the closed loop's own lightly damped poles: their peaks fall between grid points
-        zc = eig_all[k]
-        zc = zc[np.abs(zc) > 1e-9]
-        sc = np.log(zc.astype(complex)) / dt
-        fc = np.abs(sc) / (2 * np.pi)
-        zeta = -sc.real / np.maximum(np.abs(sc), 1e-300)
-        sel = (sc.imag > 0) & (zeta < 0.1) & (fc < 0.5 / dt) & (fc > 1.0)
-        if np.any(sel):
-            fx = np.unique((fc[sel][:, None] * (1 + np.outer(zeta[sel], [-1.0, -0.5, 0.0, 0.5, 1.0]))).ravel())
-            fx = fx[(fx > 0) & (fx < 0.5 / dt)]
-            lam, CV, VB = ps.modal[k]
-            zz = np.exp(2j * np.pi * fx * dt)
-            Px = np.einsum("on,fn,ni->foi", CV, 1.0 / (zz[:, None] - lam[None, :]), VB)
+        fx, Px = _resonance_points(eig_all[k], ps.modal[k], dt)
+        if fx is not None:
             peak = max(peak, _peak(Px, fx, front, rear, dt))
     return Score(peak, rho, peak, rs)
 
