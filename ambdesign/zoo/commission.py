@@ -125,23 +125,8 @@ def stage_tf(st: dict, dt: float):
 
 
 def chain_ss(stages: list[dict], dt: float):
-    """(A, B, C, D) of the series chain (SISO)."""
-    import scipy.signal as sig
-
-    A = np.zeros((0, 0)); B = np.zeros((0, 1)); C = np.zeros((1, 0)); D = np.eye(1)
-    for st in stages:
-        num, den = stage_tf(st, dt)
-        if len(den) == 1:
-            a, b, cc, d = np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[num[0] / den[0]]])
-        else:
-            a, b, cc, d = sig.tf2ss(num, den)
-        # series: new stage after the chain so far
-        n1, n2 = A.shape[0], a.shape[0]
-        A = np.block([[A, np.zeros((n1, n2))], [b @ C, a]])
-        B = np.vstack([B, b @ D])
-        C = np.hstack([d @ C, cc])
-        D = d @ D
-    return A, B, C, D
+    """(A, B, C, D) of the series chain (SISO): :func:`_series_ss` of the stages' Tustin polynomials."""
+    return _series_ss([stage_tf(st, dt) for st in stages])
 
 
 def chain_frd(stages: list[dict], f_hz: np.ndarray, dt: float) -> np.ndarray:
@@ -328,8 +313,8 @@ def _peak(Pf, f, front, rear, dt) -> float:
 
 
 def _series_ss(tfs):
-    """(A, B, C, D) of the series chain of discrete stages given as (num, den): as
-    :func:`chain_ss` (the same arithmetic, so the same bits)."""
+    """(A, B, C, D) of the series chain of discrete stages given as (num, den), each stage after
+    the chain so far (the realisation :func:`chain_ss` and the scoring share)."""
     import scipy.signal as sig
 
     A = np.zeros((0, 0)); B = np.zeros((0, 1)); C = np.zeros((1, 0)); D = np.eye(1)
