@@ -165,12 +165,9 @@ def notch_params(decision, dt: float) -> tuple[tuple[float, ...], tuple[float, .
     :func:`ambdesign.detect.notch.synchronous_notch` builds them from ``detect.decision``
     (``notch_harmonics``, ``notch_bandwidth_hz``, ``notch_dc_bandwidth_hz``): the DC tracker
     (h = 0, mu_0 = pi f_c dt) first when f_c > 0, then each harmonic with mu = pi B dt."""
-    from ..detect.notch import notch_mu
+    from ..detect.notch import canceller_lines
 
-    h = [float(x) for x in decision.notch_harmonics]
-    mu = [notch_mu(decision.notch_bandwidth_hz, dt)] * len(h)
-    if decision.notch_dc_bandwidth_hz > 0:
-        h, mu = [0.0] + h, [notch_mu(decision.notch_dc_bandwidth_hz, dt)] + mu
+    h, mu = canceller_lines(decision.notch_harmonics, decision.notch_bandwidth_hz, dt, decision.notch_dc_bandwidth_hz)
     return tuple(h), tuple(float(m) for m in mu)
 
 

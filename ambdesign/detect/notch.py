@@ -102,6 +102,18 @@ def _cancel(r, s, c, active, mu):  # pragma: no cover - compiled
     return e
 
 
+def canceller_lines(harmonics, bandwidth_hz: float, dt: float, dc_bandwidth_hz: float = 0.0):
+    """(harmonics h, steps mu) of the canceller of :func:`synchronous_notch`: the DC tracker
+    (h = 0, mu_0 = pi f_c dt) first when ``dc_bandwidth_hz`` f_c > 0, then each harmonic with
+    mu = pi B dt (:func:`notch_mu`).  The deployed C bank takes the same lines
+    (:func:`ambdesign.deploy.spec.notch_params`)."""
+    h = [float(x) for x in harmonics]
+    mu = [notch_mu(bandwidth_hz, dt)] * len(h)
+    if dc_bandwidth_hz > 0:
+        h, mu = [0.0] + h, [notch_mu(dc_bandwidth_hz, dt)] + mu
+    return h, mu
+
+
 def synchronous_notch(r: np.ndarray, angle: np.ndarray, speed_hz: np.ndarray, harmonics, bandwidth_hz: float,
                       dt: float, dc_bandwidth_hz: float = 0.0, on_from: int = 0) -> np.ndarray:
     """The residual ``r`` (n, m) with its synchronous lines removed (module docstring).
@@ -137,10 +149,7 @@ def synchronous_notch(r: np.ndarray, angle: np.ndarray, speed_hz: np.ndarray, ha
         e(t), the canceller's error: the residual without its synchronous lines.
     """
     r = np.ascontiguousarray(np.atleast_2d(np.asarray(r, float)).reshape(len(r), -1))
-    h = [float(x) for x in harmonics]
-    mu = [notch_mu(bandwidth_hz, dt)] * len(h)
-    if dc_bandwidth_hz > 0:
-        h, mu = [0.0] + h, [notch_mu(dc_bandwidth_hz, dt)] + mu
+    h, mu = canceller_lines(harmonics, bandwidth_hz, dt, dc_bandwidth_hz)
     if len(h) == 0:
         return r.copy()
     ph = np.asarray(angle, float)[:, None] * np.asarray(h)[None, :]
