@@ -391,7 +391,7 @@ def convergence_curves(GF_by_d: dict, des: IAFCDesign, dt: float) -> Convergence
     at = (speeds[0], speeds[len(speeds) // 2], speeds[-1])
     # every curve is independent: one task each (run_parallel keeps the order); a delay's curve at its chosen gain is
     # the one the search computed (des.single.p_by_delay: the same loop, gain and speeds, so the same values)
-    known = getattr(des.single, "p_by_delay", {}) or {}
+    known = des.single.p_by_delay
     todo = [(dd, m) for dd, m in rows if dd not in known]
     out = run_parallel([(lambda dd=dd, m=m: dominant_poles_by_speed(GF_by_d[dd], m, speeds, dd, dt)) for dd, m in todo]
                        + [(lambda s=s: [dominant_afc_pole(GF_by_d[d], iafc_matrices(m, [2 * np.pi * s * dt], d, 4))

@@ -84,26 +84,18 @@ def liftoff(env: Env, spec, so, sc, K_lift, K, handover_s) -> dict:
             "_ref": ref.series}
 
 
-def _profile(env: Env, sc, K):
-    """(speed or None, angle or None, initial state) of a healthy or fault run, verify's own
-    (:func:`ambdesign.verify.detect_scenarios.healthy_profile`): levitated at standstill, or
-    spinning with the encoder's speed and angle (the compiled bank's notches read them)."""
-    from ..verify.detect_scenarios import healthy_profile
-
-    return healthy_profile(sc, env.sp, K, env.dt, env.substeps)
-
-
 def fault(env: Env, spec, so, sc, bank, K) -> dict:
     """LQGi + bank on the truth plant with actuator faults (verify ``fault``, plant truth): u, y,
     and the bank's estimates and activations against verify's (offline) bank; at speed
     (``sc.speed_hz`` > 0) with verify's speed profile, the decision through the notches."""
     from ..detect.closedloop import fault_signals
     from ..verify.detect_scenarios import fault as ref_run
+    from ..verify.detect_scenarios import healthy_profile
 
     ref = ref_run(sc, bank, env.sp, K, env.dt, env.substeps, env.noise, env.sp.clearance_m * 1e6, decimate=1)
     n = int(round(sc.duration_s / env.dt))
     f = fault_signals(sc.faults, n, env.dt, sc.onset_s)
-    speed, angle, x0 = _profile(env, sc, K)
+    speed, angle, x0 = healthy_profile(sc, env.sp, K, env.dt, env.substeps)  # verify's start, at speed too
     c = Controller(so, spec, mode("LQGI", "BANK", "EST", "SAT"))
     c.set_block_state("lqgi", x0["K"])
     log = run(c, env.sp, env.dt, env.substeps, n, noise=_noise(env.noise, sc.seed, n), x0_plant=x0["plant"], u_extra=f,
@@ -120,10 +112,11 @@ def healthy(env: Env, spec, so, sc, bank, K) -> dict:
     """LQGi + bank, noise only (verify ``healthy``); at speed with verify's speed profile, the
     unbalance and runout of the truth plant, the decision through the notches."""
     from ..verify.detect_scenarios import healthy as ref_run
+    from ..verify.detect_scenarios import healthy_profile
 
     ref = ref_run(sc, bank, env.sp, K, env.dt, env.substeps, env.noise, env.sp.clearance_m * 1e6, decimate=1)
     n = int(round(sc.duration_s / env.dt))
-    speed, angle, x0 = _profile(env, sc, K)
+    speed, angle, x0 = healthy_profile(sc, env.sp, K, env.dt, env.substeps)  # verify's start, at speed too
     c = Controller(so, spec, mode("LQGI", "BANK", "SAT"))
     c.set_block_state("lqgi", x0["K"])
     log = run(c, env.sp, env.dt, env.substeps, n, noise=_noise(env.noise, sc.seed, n), x0_plant=x0["plant"],

@@ -133,10 +133,10 @@ def trace_gradients(Ac, Bc, Cc, z: np.ndarray, Y: np.ndarray, Rb: np.ndarray | N
     -------
     GA (N, nc, nc), GB (N, nc, p), GC (N, m, nc): real arrays.
     """
-    if Rb is None or cR is None:
-        Rb2, cR2 = resolvents(Ac, Bc, Cc, z, left=cR is None)
-        Rb = Rb2 if Rb is None else Rb
-        cR = cR2 if cR is None else cR
+    if Rb is None:
+        Rb = resolvents(Ac, Bc, Cc, z, left=False)[0]
+    if cR is None:
+        cR = _left_resolvent(Ac, Cc, z)
     RbY = Rb @ Y
     GC = np.swapaxes(RbY, 1, 2).real
     GA = np.swapaxes(RbY @ cR, 1, 2).real
@@ -150,14 +150,16 @@ def resolvents(Ac, Bc, Cc, z, left: bool = True):
     One LU solve per point and side; numpy's batched solve treats every point on its own, so
     the values at a point do not depend on which other points share the call (what lets
     :meth:`_Local._eval` solve once on the union of its constraint points)."""
-    nc = Ac.shape[0]
-    M = z[:, None, None] * np.eye(nc)[None] - Ac[None]
+    M = z[:, None, None] * np.eye(Ac.shape[0])[None] - Ac[None]
     Rb = np.linalg.solve(M, np.broadcast_to(Bc, (len(z),) + Bc.shape).astype(complex))
-    if not left:
-        return Rb, None
-    cR = np.swapaxes(np.linalg.solve(np.swapaxes(M, 1, 2), np.broadcast_to(Cc.T, (len(z),) + Cc.T.shape)
-                                     .astype(complex)), 1, 2)
-    return Rb, cR
+    return Rb, (_left_resolvent(Ac, Cc, z) if left else None)
+
+
+def _left_resolvent(Ac, Cc, z):
+    """C_c (z_k I - A_c)^-1 (N, m, nc): one LU solve per point of the transposed system."""
+    M = z[:, None, None] * np.eye(Ac.shape[0])[None] - Ac[None]
+    return np.swapaxes(np.linalg.solve(np.swapaxes(M, 1, 2), np.broadcast_to(Cc.T, (len(z),) + Cc.T.shape)
+                                       .astype(complex)), 1, 2)
 
 
 def _K(Ac, Bc, Cc, z, with_rb: bool = False):
