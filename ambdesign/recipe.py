@@ -787,7 +787,15 @@ class EstimatorSpec(Strict):
         "detect.h5 records per filter the choice and its reason (metrics estimator_kind, estimator_reason_i).",
         "auto")
     delay_samples: Annotated[int, Field(ge=0, le=400)] = _D(
-        "Smoothing lag of the fault estimate (samples); more lag gives a more accurate estimate (ch. 3.3).", 20)
+        "Smoothing lag of the fault estimate (samples); more lag gives a more accurate estimate (ch. 3.3). With "
+        "delay_rule converged, the lag the rule starts from.", 20)
+    delay_rule: Literal["fixed", "converged"] = _D(
+        "How the lag is chosen (ambdesign/detect/bank.py, choose_delay). 'fixed': delay_samples. 'converged': from "
+        "delay_samples, doubled until every estimator's normalised H2 error on the design model at the lag is within "
+        "delay_tolerance of its value at twice the lag (at most 400 samples); detect.h5 records the lag and the "
+        "lags tried (metrics estimator_delay_samples, estimator_delay_trace).", "converged")
+    delay_tolerance: Annotated[float, Field(gt=0.0, lt=1.0, allow_inf_nan=False)] = _D(
+        "Relative H2-error gain of doubling the lag below which the converged rule stops.", 0.05)
     bandwidth_hz: Pos = _D("Corner of the fault weight W_f, a first-order low-pass (Hz): the fault band.", 100.0)
     fault_rms_v: Pos = _D("Fault level the H2 weights are scaled to (V rms).", 0.1)
     nuisance_ratio: Pos = _D("Nuisance (other faults) level relative to the target fault.", 1.0)
@@ -804,12 +812,21 @@ _Weight = Union[list[Annotated[float, Field(allow_inf_nan=False)]],
 class DecisionSpec(Strict):
     """eq. 4.21: beta_i = [||r_i|| >= eps_i], alpha_i = moving average (window k) of beta_i."""
 
-    healthy_duration_s: Span = _D("Length of the healthy run whose residual norms set the thresholds eps_i (s).", 2.0)
+    healthy_duration_s: Span = _D(
+        "Length of each healthy run whose residual norms set the thresholds eps_i (s): one at standstill and, on bench "
+        "and fe plants, one at each positive plant.speeds_hz. threshold_rule false_alarm_rate needs at least "
+        "threshold_min_blocks blocks of (norm_window_samples + window_samples) samples after the arming time.", 10.0)
     threshold_rule: Literal["safety_factor", "false_alarm_rate"] = _D(
-        "How eps_i comes from the healthy run (ambdesign/detect/decision.py): 'safety_factor' (safety_factor times the "
-        "largest healthy norm) or 'false_alarm_rate' (the Gumbel fit of the healthy block maxima, at "
-        "false_alarms_per_hour). The artefact records the rate each rule's thresholds imply either way.",
-        "safety_factor")
+        "How eps_i comes from the healthy runs (ambdesign/detect/decision.py): 'false_alarm_rate' (per residual, the "
+        "upper threshold_confidence bound of the Gumbel quantile of the healthy block maxima at false_alarms_per_hour "
+        "split over the residuals, the largest over the runs) or 'safety_factor' (safety_factor times the largest "
+        "healthy norm: a tuning, kept for comparison). The artefact records the rate each rule's thresholds imply "
+        "either way.", "false_alarm_rate")
+    threshold_confidence: Annotated[float, Field(ge=0.5, lt=1.0, allow_inf_nan=False)] = _D(
+        "One-sided confidence of the false_alarm_rate threshold: eps_i^2 is the upper bound of the fitted Gumbel "
+        "quantile at this confidence (delta method on the ML fit); 0.5 is the ML point.", 0.95)
+    threshold_min_blocks: Annotated[int, Field(ge=10, le=100000)] = _D(
+        "Fewest block maxima the false_alarm_rate rule fits (per healthy run); a shorter run is refused (exit 2).", 100)
     safety_factor: Annotated[float, Field(ge=1.0, allow_inf_nan=False)] = _D(
         "Threshold eps_i = this times the largest healthy residual norm (eq. 4.21), threshold_rule 'safety_factor'; "
         "larger means fewer false alarms.", 3.5)

@@ -104,8 +104,8 @@ verify:
       name: fault_case2_500hz
       plant: truth
       speed_hz: 500.0
-      onset_s: 2.0
-      duration_s: 3.5
+      onset_s: 2.5             # after the arming at speed: arm_s + six DC-tracker time constants (2.11 s)
+      duration_s: 4.0
       direct_uio_expected: absent
       faults:
         - {channel: 1, tones_hz: [4.0, 13.0], amplitude_v: [0.2, 0.1]}

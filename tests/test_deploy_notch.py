@@ -106,13 +106,15 @@ def test_bank_at_speed_matches_python(nb):
     bank (notches and DC tracker on the encoder's angle and speed) against verify's decision."""
     spec, off, so, env, D = nb
     dec = env.recipe.detect.decision
-    onset = dec.arm_s + 3.0 / (2 * np.pi * dec.notch_dc_bandwidth_hz) + 0.1  # verify arms later when spinning
+    from ambdesign.detect.notch import dc_settling_s
+
+    onset = dec.arm_s + dc_settling_s(dec) + 0.1  # verify arms later when spinning
     sc = FaultScenario(plant="truth", speed_hz=500.0, onset_s=onset, duration_s=onset + 0.3, score_after_s=0.1)
     r = cmp.fault(env, spec, so["double"], sc, D["bank"], D["lqgi"])
     assert r["u"] <= TOL and r["y"] <= TOL and r["alpha"] <= TOL, r
     assert r["f_hat"] <= 1e-9 and r["alpha_samples_differing"] == 0, r
     assert r["_ref"]["alpha"].max() > 0  # the faults reached the decision
-    hs = HealthyScenario(speed_hz=500.0, duration_s=onset + 0.3, seed=dec.seed + 1)
+    hs = HealthyScenario(speed_hz=500.0, duration_s=onset + 0.3, seed=dec.seed + 100)  # not a calibration record's seed
     h = cmp.healthy(env, spec, so["double"], hs, D["bank"], D["lqgi"])
     assert h["u"] <= TOL and h["y"] <= TOL and h["alpha"] <= TOL and h["alpha_samples_differing"] == 0, h
     # without the notches the compiled decision would not be verify's at speed

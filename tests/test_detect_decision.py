@@ -78,3 +78,66 @@ def test_block_maxima_brute_force():
 
     x = np.random.default_rng(0).standard_normal(1003)
     np.testing.assert_array_equal(block_maxima(x, 10), [max(x[i:i + 10]) for i in range(0, 1000, 10)])
+
+
+# ---------------------------------------------------------------- the confidence bound -----------
+def test_gumbel_quantile_variance_is_kimballs_closed_form():
+    """The delta-method variance of the ML Gumbel quantile against Kimball's published closed form
+    sigma^2 (1.1087 + 0.5140 y + 0.6079 y^2) / n (Gumbel 1958, sec. 6.2.3)."""
+    from ambdesign.detect.decision import gumbel_quantile_variance
+
+    for s, y, n in [(1.0, 0.0, 1), (0.3, 4.6, 100), (2.0, 17.5, 280)]:
+        ref = s**2 * (1.1087 + 0.5140 * y + 0.6079 * y**2) / n
+        assert gumbel_quantile_variance(s, y, n) == pytest.approx(ref, rel=2e-4)
+
+
+def test_upper_bound_covers_the_true_quantile_at_its_confidence():
+    """Brute force: 400 records of 100 maxima of a known Gumbel law; the one-sided 0.9 bound of
+    the quantile at p = 1e-4 lies above the true quantile in about 90 % of them (binomial 3
+    sigma: 0.855..0.945), the ML point in about half, and the bound is always above the point."""
+    from scipy import stats
+
+    from ambdesign.detect.decision import gumbel_threshold
+
+    rng = np.random.default_rng(11)
+    loc, scale, p, n = 10.0, 1.0, 1e-4, 100
+    z_true = stats.gumbel_r.isf(p, loc, scale)
+    per_hour = 3600.0  # block 1, dt 1 s: 3600 blocks per hour
+    cover = point = 0
+    for _ in range(400):
+        x = stats.gumbel_r.rvs(loc, scale, size=n, random_state=rng)
+        g = gumbel_threshold(np.sqrt(x), 1, 1.0, p * per_hour, confidence=0.9)
+        assert g.eps > g.eps_ml and g.confidence == 0.9 and g.n_blocks == n
+        cover += g.eps**2 >= z_true
+        point += g.eps_ml**2 >= z_true
+    assert 0.855 <= cover / 400 <= 0.945, cover
+    assert 0.35 <= point / 400 <= 0.65, point
+
+
+def test_false_alarm_bound_against_brute_force_count_on_an_ar_record():
+    """A bench-like record (300 blocks of a windowed AR(1) residual) at 1e-3 per block and 0.95
+    confidence: on 40000 fresh blocks the counted exceedances stay below the target's 40 (the
+    bound is conservative) but not absurdly (at least 1: the threshold is not a 'never'); the
+    ML rate the fit states for the bound is below the target."""
+    from ambdesign.detect.decision import block_maxima, gumbel_threshold
+
+    rng = np.random.default_rng(7)
+    B, dt, p = 70, 1e-4, 1e-3
+    per_hour = 3600 / (B * dt)
+    g = gumbel_threshold(_healthy_norms(rng, 300 * B), B, dt, p * per_hour, confidence=0.95)
+    m = block_maxima(_healthy_norms(rng, 40000 * B), B)
+    hits = int(np.sum(m >= g.eps))
+    assert 1 <= hits <= 40, hits
+    assert g.rate_per_hour(g.eps) < p * per_hour and g.eps > g.eps_ml
+    # neighbouring maxima share the windowed norm's memory: the fit counts fewer, independent ones
+    assert 0.0 <= g.ks_pvalue <= 1.0 and 0.0 < g.lag1_corr < 0.6
+    assert g.n_effective == pytest.approx(300 * (1 - g.lag1_corr) / (1 + g.lag1_corr))
+
+
+def test_record_too_short_names_the_length_needed():
+    from ambdesign.detect.decision import RecordTooShort, gumbel_threshold
+
+    B, dt = 350, 1e-4
+    with pytest.raises(RecordTooShort, match=r"give 51 blocks of 350; the Gumbel fit needs at least 100 \(3.5 s"):
+        gumbel_threshold(np.random.default_rng(0).random(51 * B + 10), B, dt, 1e-2, 0.95, min_blocks=100)
+    assert issubclass(RecordTooShort, ValueError)

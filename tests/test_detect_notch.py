@@ -82,11 +82,11 @@ def test_alarm_events_on_constructed_records():
 
 
 def test_spinning_start_arming():
-    """Three DC-tracker time constants for a run starting at speed, none at standstill or on a ramp."""
+    """Six DC-tracker time constants for a run starting at speed, none at standstill or on a ramp."""
     from ambdesign.recipe import DecisionSpec, HealthyScenario
 
     dec = DecisionSpec()
-    assert spinning_start_s(HealthyScenario(speed_hz=500.0), dec) == pytest.approx(3 / (2 * np.pi * 0.5))
+    assert spinning_start_s(HealthyScenario(speed_hz=500.0), dec) == pytest.approx(6 / (2 * np.pi * 0.5))
     assert spinning_start_s(HealthyScenario(), dec) == 0.0
     assert spinning_start_s(HealthyScenario(speed_hz=500.0, profile="ramp", duration_s=20.0), dec) == 0.0
 

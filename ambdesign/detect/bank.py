@@ -47,6 +47,9 @@ class Bank:
     #: (:func:`~ambdesign.detect.decision.weight_factor`); None for R_i = I
     weights: list = None
     factors: list = None
+    #: the estimates' lag (samples) and the lags tried by its rule (:func:`choose_delay`)
+    delay: int = 0
+    delay_trace: list = None
 
     def residual_generator(self, i: int) -> ct.StateSpace:
         """[u, y] -> S_i U_i^T r_i: the residual in the coordinates of Im H_i, weighted so that its
@@ -83,10 +86,7 @@ def design_bank(A, B, C, dt: float, spec) -> Bank:
     each residual is weighted by the R_i of ``spec.decision`` (eq. 4.21)."""
     g, e, u = spec.gtdf, spec.estimator, spec.uio
     m, p = B.shape[1], C.shape[0]
-    filters, ests = [], []
-    rho_n = e.nuisance_ratio
-    rho_w = e.noise_weight_um / e.fault_rms_v
-    kw = dict(delay=e.delay_samples, bandwidth_hz=e.bandwidth_hz, rho_n=rho_n, rho_w=rho_w, reduce_tol=e.reduce_tolerance)
+    filters = []
     for i in range(m):
         f = design_gtdf(A, B, C, i, gamma=g.gamma, Q=g.q, V=g.v, N=g.n, thr=g.algorithm1_threshold,
                         uio_q=u.lqr_q, uio_r=u.lqr_r, gain_form=g.gain_form, q_rule=g.q_rule)
@@ -96,12 +96,7 @@ def design_bank(A, B, C, dt: float, spec) -> Bank:
                 f"gain (3.26) at q = {f.q:g}, q_rule {g.q_rule}): set detect.gtdf.q_rule to largest_stable, or lower "
                 f"detect.gtdf.q (only q / gamma matters; the game gain over-corrects as q approaches gamma / v)")
         filters.append(f)
-        kind, why = choose_kind(f, e.kind, e.delay_samples)
-        if kind == "virtual_uio":
-            ests.append(virtual_uio_estimator(f, dt, reason=why, **kw))
-        else:
-            ests.append(design_estimator(f, dt, **kw))
-            ests[-1].reason = why
+    delay, ests, trace = choose_delay(filters, dt, e)
     dec = spec.decision
     weights = [weight_matrix(dec.residual_weight_by_filter.get(i + 1, dec.residual_weight), p) for i in range(m)]
     factors = [weight_factor(est.U, R) for est, R in zip(ests, weights)]
@@ -109,7 +104,61 @@ def design_bank(A, B, C, dt: float, spec) -> Bank:
     for name, ch in (("case1", [c - 1 for c in u.case1_channels]), ("case2", list(range(m)))):
         uio, ex = design_uio(A, B, C, B[:, ch], q=u.lqr_q, r=u.lqr_r, tol=u.existence_tolerance)
         direct[name] = DirectUIO(ch, uio, ex)
-    return Bank(np.asarray(A), np.asarray(B), np.asarray(C), dt, filters, ests, direct, weights, factors)
+    return Bank(np.asarray(A), np.asarray(B), np.asarray(C), dt, filters, ests, direct, weights, factors, delay, trace)
+
+
+def estimators_at(filters: list[GTDF], dt: float, e, delay: int) -> list[FaultEstimator]:
+    """Each filter's target-fault estimator at the lag ``delay`` (the kind ``e.kind`` chooses,
+    :func:`~ambdesign.detect.estimator.choose_kind`, with its reason); ``e`` the recipe's
+    ``detect.estimator``."""
+    kw = dict(delay=delay, bandwidth_hz=e.bandwidth_hz, rho_n=e.nuisance_ratio, rho_w=e.noise_weight_um / e.fault_rms_v,
+              reduce_tol=e.reduce_tolerance)
+    ests = []
+    for f in filters:
+        kind, why = choose_kind(f, e.kind, delay)
+        if kind == "virtual_uio":
+            ests.append(virtual_uio_estimator(f, dt, reason=why, **kw))
+        else:
+            ests.append(design_estimator(f, dt, **kw))
+            ests[-1].reason = why
+    return ests
+
+
+#: Longest lag the ``converged`` rule may choose (samples; the recipe's bound on delay_samples).
+MAX_DELAY = 400
+
+
+def choose_delay(filters: list[GTDF], dt: float, e) -> tuple[int, list[FaultEstimator], list]:
+    """The estimates' lag d and the estimators at it (thesis ch. 3.3: more lag, a more accurate
+    fixed-lag estimate, down to a floor set by the noise and the nuisance).
+
+    ``e.delay_rule`` ``fixed``: d = ``e.delay_samples``.  ``converged``: starting at
+    ``delay_samples``, double d until every estimator's normalised H2 error (the steady error
+    variance over the fault variance on the design model, :func:`~ambdesign.detect.estimator.error_variance`)
+    at d is within ``delay_tolerance`` (relative) of its value at 2 d: the smallest lag past which
+    waiting longer no longer buys accuracy, from the model alone.  Stops at :data:`MAX_DELAY`.
+
+    Returns
+    -------
+    delay : int
+    estimators : list of FaultEstimator
+        At ``delay``.
+    trace : list of [d, worst ratio h2(d) / h2(2 d) - 1]
+        One row per lag tried (empty for ``fixed``).
+    """
+    d = int(e.delay_samples)
+    ests = estimators_at(filters, dt, e, d)
+    trace = []
+    if getattr(e, "delay_rule", "fixed") == "fixed":
+        return d, ests, trace
+    while 2 * d <= MAX_DELAY and d > 0:
+        nxt = estimators_at(filters, dt, e, 2 * d)
+        gain = max(a.h2_error / b.h2_error - 1.0 for a, b in zip(ests, nxt))
+        trace.append([d, float(gain)])
+        if gain <= e.delay_tolerance:
+            break
+        d, ests = 2 * d, nxt
+    return d, ests, trace
 
 
 # ------------------------------------------------------------------ frequency maps --------------

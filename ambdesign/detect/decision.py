@@ -6,16 +6,38 @@
 Thresholds come from a noise-only (healthy) record, by one of two rules:
 
 - ``safety_factor``: eps_i = safety * max_t ||r_i(t)||_{R_i} (the factor is a tuning);
-- ``false_alarm_rate``: eps_i such that the healthy norm exceeds it at a stated rate per hour.
-  The record (after the arming time) is cut into independent blocks of the decision's memory
-  (norm window + moving-average window, samples); the block maxima M_b^2 of the squared windowed
-  norm (a mean square: chi-square-like, exponential tail, so its maxima approach the Gumbel law
-  quickly, where those of the norm itself do not) are fitted by a Gumbel law (extreme-value type
-  I; maximum likelihood, ``scipy.stats.gumbel_r``), and eps_i^2 = G^-1(1 - p) with
-  p = lambda_i / (blocks per hour): the expected number of blocks per
-  hour whose maximum reaches eps_i, an upper bound of the alarms (an alarm needs alpha_i >=
-  alarm_level, i.e. beta_i = 1 on many samples), is lambda_i.  lambda_i = lambda / (number of
-  residuals) (Bonferroni: the bank's rate is at most lambda).
+- ``false_alarm_rate``: eps_i such that the healthy norm exceeds it at a stated rate per hour,
+  with a stated confidence.  The statistics, in order:
+
+  1. *Blocks.*  The record (after the arming time) is cut into consecutive blocks of the
+     decision's memory, B = norm window + moving-average window samples: an alarm needs
+     alpha_i >= alarm_level, i.e. beta_i = 1 on many samples of one window of the decision, and
+     the windowed norm forgets a sample after the norm window, so only maxima near a block's
+     boundary are shared with its neighbour: the lag-1 correlation rho of the maxima is measured
+     (about 0.3 on the bench's and the zoo's records) and the fit's sample counts as
+     n_eff = n (1 - rho) / (1 + rho) maxima in step 4 (the variance inflation of an AR(1)
+     sequence's mean; rho <= 0 counts n).
+  2. *Fit.*  The block maxima M_b^2 of the squared windowed norm (a mean square: chi-square-like,
+     exponential tail, so its maxima approach the Gumbel law quickly, where those of the norm
+     itself do not) are fitted by a Gumbel law G (extreme-value type I; maximum likelihood,
+     ``scipy.stats.gumbel_r``); the Kolmogorov-Smirnov p-value of the fit is recorded (a check,
+     not a gate: with estimated parameters it is optimistic).
+  3. *Extrapolation.*  The per-block exceedance probability is p = lambda_i / (blocks per hour),
+     lambda_i = lambda / (number of residuals) (Bonferroni: the bank's rate is at most lambda);
+     the ML threshold is z_p = G^-1(1 - p) = mu + sigma y_p, y_p = -ln(-ln(1 - p)).  A record of
+     n blocks observes return periods up to about n blocks; 1 / p (2.4e7 blocks on the bench's
+     0.035 s blocks at 1e-2 per hour) is reached only through the fitted tail.
+  4. *Confidence.*  The ML estimate (mu, sigma) has the asymptotic covariance I^-1 / n, I the
+     Gumbel Fisher information per maximum, sigma^-2 [[1, gamma_E - 1], [gamma_E - 1,
+     pi^2 / 6 + (1 - gamma_E)^2]]; by the delta method Var z_p = [1, y_p] I^-1 [1, y_p]^T / n_eff
+     (Kimball's sigma^2 (1.109 + 0.514 y_p + 0.608 y_p^2) / n), and eps_i^2 = z_p + z_c sqrt(Var
+     z_p) is the one-sided upper bound at confidence c (z_c the standard normal quantile): the
+     false-alarm rate is at most lambda_i with confidence c.  The bound widens with y_p^2 / n,
+     so a short record gives a higher, conservative threshold.
+  5. *Record length.*  Fewer than ``min_blocks`` maxima is an error naming the record length the
+     rule needs (the asymptotic normal bound is not trusted on fewer).
+
+  ``GumbelThreshold.rate_per_hour`` is the ML fit's prediction for any eps (under either rule).
 """
 
 from __future__ import annotations
@@ -90,12 +112,32 @@ def block_maxima(x: np.ndarray, block: int) -> np.ndarray:
     return np.asarray(x[: nb * block], float).reshape(nb, block).max(axis=1)
 
 
+#: Euler-Mascheroni constant (the Gumbel law's mean is mu + gamma_E sigma).
+EULER_GAMMA = 0.5772156649015329
+
+
+class RecordTooShort(ValueError):
+    """The healthy record holds fewer block maxima than the false-alarm rule needs."""
+
+
+def gumbel_quantile_variance(scale: float, y: float, n: float) -> float:
+    """Asymptotic variance of the ML Gumbel quantile mu + sigma y from n maxima (delta method on
+    the inverse Fisher information; module docstring, step 4)."""
+    g = EULER_GAMMA
+    I = np.array([[1.0, g - 1.0], [g - 1.0, np.pi**2 / 6 + (1.0 - g) ** 2]]) / scale**2
+    d = np.array([1.0, y])
+    return float(d @ np.linalg.solve(I, d) / n)
+
+
 @dataclass
 class GumbelThreshold:
-    """A false-alarm-rate threshold: the Gumbel fit of the squared block maxima (``loc``,
-    ``scale``, in norm units squared), the
-    threshold ``eps``, the blocks (count, length in samples), the per-block exceedance
-    probability ``p_block`` and blocks per hour, and ``factor_over_max`` = eps / the record's max."""
+    """A false-alarm-rate threshold (module docstring): the Gumbel fit of the squared block maxima
+    (``loc``, ``scale``, in norm units squared), the threshold ``eps`` (the upper bound at
+    ``confidence``) and ``eps_ml`` (the ML point), the blocks (count, length in samples), the
+    per-block exceedance probability ``p_block`` and blocks per hour, the standard error of the
+    squared threshold ``quantile_se_sq``, the fit's Kolmogorov-Smirnov p-value ``ks_pvalue``, the
+    lag-1 correlation of the block maxima ``lag1_corr`` and the effective count ``n_effective``,
+    and ``factor_over_max`` = eps / the record's max."""
 
     loc: float
     scale: float
@@ -105,23 +147,41 @@ class GumbelThreshold:
     p_block: float
     blocks_per_hour: float
     factor_over_max: float
+    eps_ml: float = float("nan")
+    confidence: float = 0.5
+    quantile_se_sq: float = 0.0
+    ks_pvalue: float = float("nan")
+    lag1_corr: float = float("nan")
+    n_effective: float = float("nan")
 
     def rate_per_hour(self, eps: float) -> float:
-        """Exceedances per hour the fit predicts for a threshold ``eps``."""
+        """Exceedances per hour the ML fit predicts for a threshold ``eps``."""
         return float(self.blocks_per_hour * stats.gumbel_r.sf(eps**2, self.loc, self.scale))
 
 
-def gumbel_threshold(norm: np.ndarray, block: int, dt: float, rate_per_hour: float) -> GumbelThreshold:
-    """eps with ``rate_per_hour`` expected exceedances per hour of the healthy norm ``norm`` (N,)
-    (module docstring); needs at least 10 blocks."""
+def gumbel_threshold(norm: np.ndarray, block: int, dt: float, rate_per_hour: float, confidence: float = 0.5,
+                     min_blocks: int = 10) -> GumbelThreshold:
+    """eps with ``rate_per_hour`` expected exceedances per hour of the healthy norm ``norm`` (N,),
+    at the one-sided ``confidence`` (0.5: the ML point) (module docstring, steps 1-5); fewer than
+    ``min_blocks`` blocks raise :class:`RecordTooShort`."""
     m = block_maxima(norm, block)
-    if len(m) < 10:
-        raise ValueError(f"{len(norm)} healthy samples give {len(m)} blocks of {block}; the Gumbel fit needs at least 10")
-    loc, scale = stats.gumbel_r.fit(m**2)
     per_hour = 3600.0 / (block * dt)
+    if len(m) < max(int(min_blocks), 3):
+        raise RecordTooShort(f"{len(norm)} healthy samples give {len(m)} blocks of {block}; the Gumbel fit needs at least "
+                             f"{min_blocks} ({min_blocks * block * dt:.3g} s after the arming time)")
     p = rate_per_hour / per_hour
     if not 0.0 < p < 1.0:
         raise ValueError(f"{rate_per_hour:g} false alarms per hour is not below the {per_hour:.3g} blocks per hour")
-    eps = float(np.sqrt(stats.gumbel_r.isf(p, loc, scale)))
+    x = m**2
+    loc, scale = stats.gumbel_r.fit(x)
+    y = -np.log(-np.log1p(-p))
+    lag1 = float(np.corrcoef(x[:-1], x[1:])[0, 1]) if np.std(x) > 0 else 0.0
+    n_eff = len(m) * (1.0 - lag1) / (1.0 + lag1) if lag1 > 0 else float(len(m))
+    se = np.sqrt(gumbel_quantile_variance(scale, y, n_eff))
+    z_ml = loc + scale * y
+    z = z_ml + stats.norm.ppf(confidence) * se
+    ks = float(stats.kstest(x, "gumbel_r", args=(loc, scale)).pvalue)
+    eps = float(np.sqrt(max(z, 0.0)))
     return GumbelThreshold(float(loc), float(scale), eps, len(m), int(block), float(p), per_hour,
-                           eps / float(np.max(norm)))
+                           eps / float(np.max(norm)), float(np.sqrt(max(z_ml, 0.0))), float(confidence), float(se), ks, lag1,
+                           float(n_eff))

@@ -159,6 +159,23 @@ def synchronous_notch(r: np.ndarray, angle: np.ndarray, speed_hz: np.ndarray, ha
     return _cancel(r, np.ascontiguousarray(np.sin(ph)), np.ascontiguousarray(np.cos(ph)), active, mu)
 
 
+#: Time constants of the DC tracker a record started on a spinning rotor waits before the decision
+#: reads it (:func:`dc_settling_s`).
+DC_SETTLING_TIME_CONSTANTS = 6.0
+
+
+def dc_settling_s(dec) -> float:
+    """Six time constants of the DC tracker, 6 / (2 pi f_c) (s; 1.91 s at 0.5 Hz; 0 without one):
+    a record that starts the bank and the tracker from zero state on a spinning rotor (a rig runs
+    them from the levitation on) is read by the decision only after it, when e^-6 (0.25 %) of the
+    start-up offset is left.  The thresholds' calibration records at speed and verify's
+    constant-speed healthy and fault runs read alike.  Three time constants (5 % left) were
+    enough against thresholds of 3.5 times the healthy maximum, not against the false-alarm
+    rule's: bench, LQGi alone, 500 Hz, residual 2 at 1.15 of its false-alarm threshold 0.95 s
+    after arming, 0.97 at 1.5 s, at most 0.79 from 1.8 s on (and 0.72 over the next 58 s)."""
+    return DC_SETTLING_TIME_CONSTANTS / (2 * np.pi * dec.notch_dc_bandwidth_hz) if dec.notch_dc_bandwidth_hz > 0 else 0.0
+
+
 def evaluate(r: np.ndarray, angle: np.ndarray | None, speed_hz: np.ndarray | None, dec, dt: float) -> np.ndarray:
     """The residual as the decision reads it: :func:`synchronous_notch` with the recipe's
     ``detect.decision`` notches (``notch_harmonics``, ``notch_bandwidth_hz``,

@@ -86,7 +86,7 @@ def frequency_report(bank: bk.Bank, model, K: ct.StateSpace, truths: dict, band_
 
 
 def report_and_thresholds(bank: bk.Bank, model, K: ct.StateSpace, truths: dict, band_hz, plant, substeps: int,
-                          noise_std_um: float, dec) -> tuple[FrequencyReport, "Thresholds"]:
+                          noise_std_um: float, dec, speeds_hz=(0.0,)) -> tuple[FrequencyReport, "Thresholds"]:
     """(:func:`frequency_report`, :func:`healthy_thresholds`) of the bank: independent of each
     other (the maps are frequency responses of the bank with the models, the thresholds come
     from a simulated healthy record), so they run as two tasks of
@@ -97,7 +97,7 @@ def report_and_thresholds(bank: bk.Bank, model, K: ct.StateSpace, truths: dict, 
 
     dec = dec.model_copy()  # a plain copy of the section crosses to the worker (a view of the recipe does not pickle)
     rep, th = run_independent([(frequency_report, (bank, model, K, truths, band_hz)),
-                               (healthy_thresholds, (bank, plant, K, substeps, noise_std_um, dec))])
+                               (healthy_thresholds, (bank, plant, K, substeps, noise_std_um, dec, speeds_hz))])
     return rep, th
 
 
@@ -117,7 +117,9 @@ def design_metrics(bank: bk.Bank, rep: FrequencyReport, spec) -> dict:
         "estimator_bandwidth_hz_min": float(bw.min()),
         "estimator_bandwidth_hz": [float(x) for x in bw],
         "noise_blocking_db_min": float(bk.noise_blocking_db(mm)[band].min()),
-        "estimator_delay_samples": spec.estimator.delay_samples,
+        "estimator_delay_samples": int(bank.delay),
+        "estimator_delay_rule": spec.estimator.delay_rule,
+        "estimator_delay_trace": [x for row in (bank.delay_trace or []) for x in row],
         "estimator_orders": [int(e.sys.nstates) for e in bank.estimators],
         "estimator_h2_error": [e.h2_error for e in bank.estimators],
         "direct_uio_exists_case1": int(bank.direct["case1"].existence.exists),
@@ -189,9 +191,13 @@ def truth_metrics(rep: FrequencyReport) -> dict:
 class Thresholds:
     """Detection thresholds eps_i after the recipe's rule (``rule``: ``safety_factor`` or
     ``false_alarm_rate``, :mod:`ambdesign.detect.decision`), the healthy RMS and maximum of each
-    norm after the arming time, the operating point u0 (V), the residual sizes, and per residual
-    the Gumbel fit of the healthy block maxima (``fits``) with the false-alarm rate per hour it
-    predicts for the chosen eps_i (``rate_per_hour``, under either rule)."""
+    norm after the arming time (standstill record), the operating point u0 (V), the residual
+    sizes, and per residual the Gumbel fit of the healthy block maxima of the record that set its
+    threshold (``fits``; None where the record is too short for the fit and the rule does not
+    need it) with the false-alarm rate per hour it predicts for the chosen eps_i
+    (``rate_per_hour``, under either rule).  ``speeds_hz``: the speed of each healthy record (0:
+    standstill); ``eps_by_speed`` (records x residuals): the threshold each record alone gives;
+    ``governing_speed_hz``: per residual, the record whose threshold was taken (the largest)."""
 
     eps: np.ndarray
     healthy_rms: np.ndarray
@@ -201,48 +207,128 @@ class Thresholds:
     healthy_max: np.ndarray | None = None
     fits: list = field(default_factory=list)
     rate_per_hour: np.ndarray | None = None
+    speeds_hz: list = field(default_factory=lambda: [0.0])
+    eps_by_speed: np.ndarray | None = None
+    governing_speed_hz: list = field(default_factory=list)
+    record_s: float = float("nan")
 
     def metrics(self) -> dict:
-        """The rule, its fitted parameters and what it chose, per residual."""
+        """The rule, the statistics of its fit and what it chose, per residual (``nan`` where no
+        fit was made)."""
+        def col(name):
+            return [float(getattr(g, name)) if g is not None else float("nan") for g in self.fits]
+
+        g0 = next((g for g in self.fits if g is not None), None)
         return {"threshold_rule": self.rule,
                 "threshold_factor_over_max": (self.eps / self.healthy_max).tolist(),
                 "threshold_false_alarms_per_hour": self.rate_per_hour.tolist(),
-                "threshold_gumbel_loc_sq": [g.loc for g in self.fits],
-                "threshold_gumbel_scale_sq": [g.scale for g in self.fits],
-                "threshold_blocks": [self.fits[0].n_blocks, self.fits[0].block_samples]}
+                "threshold_gumbel_loc_sq": col("loc"),
+                "threshold_gumbel_scale_sq": col("scale"),
+                "threshold_blocks": [g0.n_blocks, g0.block_samples] if g0 else [0, 0],
+                "threshold_ml": col("eps_ml"),
+                "threshold_confidence": float(g0.confidence) if g0 else float("nan"),
+                "threshold_quantile_se_sq": col("quantile_se_sq"),
+                "threshold_gumbel_ks_pvalue": col("ks_pvalue"),
+                "threshold_block_maxima_lag1_corr": col("lag1_corr"),
+                "threshold_effective_blocks": col("n_effective"),
+                "threshold_p_block": float(g0.p_block) if g0 else float("nan"),
+                "threshold_record_s": float(self.record_s),
+                "threshold_record_speeds_hz": [float(x) for x in self.speeds_hz],
+                "threshold_governing_speed_hz": [float(x) for x in self.governing_speed_hz],
+                "threshold_by_speed": np.asarray(self.eps_by_speed).ravel().tolist()}
 
 
-def healthy_thresholds(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, noise_std_um: float, dec) -> Thresholds:
-    """Thresholds from a healthy, noise-only closed-loop record of ``dec.healthy_duration_s``.
+def healthy_speeds(plant, speeds_hz) -> list[float]:
+    """The speeds of the healthy records: standstill, and on a bench or FE spindle (``plant`` a
+    :class:`Spindle`) every positive speed of ``plant.speeds_hz`` (the operating points the rig
+    records; a linear plant file has no rotation)."""
+    if not isinstance(plant, Spindle):
+        return [0.0]
+    return [0.0] + sorted({float(s) for s in speeds_hz if s > 0})
 
-    ``plant`` is the bench :class:`Spindle` (nonlinear truth at standstill, levitated first; u0 the
-    mean command of the record) or a linear (A, B, C, D) (from zero state; u0 = 0).  ``dec`` is the
-    recipe's decision section: seed, arming time (s), windows (samples), the threshold rule with
-    its safety factor or false-alarm rate per hour.
-    """
+
+def healthy_record(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, noise_std_um: float, dec, speed_hz: float,
+                   seed: int, u0: np.ndarray | None = None):
+    """One healthy, noise-only closed-loop record as the decision reads it: (norms after the
+    arming time (N x m), u0).  ``plant`` the bench :class:`Spindle` (nonlinear truth, levitated
+    first; spinning: held at ``speed_hz`` for 0.5 s beforehand, the residual read through the
+    decision's notches and DC tracker, read :func:`~ambdesign.detect.notch.dc_settling_s` after
+    the arming time, as verify's constant-speed runs) or a linear (A, B, C, D) (from zero state;
+    u0 = 0).
+    ``u0`` None: the mean command of this record (standstill) is the operating point."""
+    from ..afc.sim import spinning_state
+    from . import notch
+
     dt = bank.dt
     n = int(round(dec.healthy_duration_s / dt))
+    angle = speed = None
     if isinstance(plant, Spindle):
-        x0 = ex.levitated_state(plant, K, dt, substeps, HEALTHY_SETTLE_S)
-        log = run_loop(plant, K, n, dt, substeps, noise_std_um, dec.seed, x0=x0)
-        u0 = log.u_cmd.mean(axis=0)
+        x0 = spinning_state(plant, K, dt, substeps, speed_hz, HEALTHY_SETTLE_S) if speed_hz > 0 else \
+            ex.levitated_state(plant, K, dt, substeps, HEALTHY_SETTLE_S)
+        x0 = {k: v for k, v in x0.items() if k in ("plant", "K")}
+        log = run_loop(plant, K, n, dt, substeps, noise_std_um, seed, x0=x0, speed_hz=speed_hz)
+        u0 = log.u_cmd.mean(axis=0) if u0 is None else u0
+        if speed_hz > 0:
+            speed = np.full(n, float(speed_hz))
+            angle = 2 * np.pi * speed_hz * dt * np.arange(n)
     else:
-        log = run_loop(plant, K, n, dt, 1, noise_std_um, dec.seed)
+        log = run_loop(plant, K, n, dt, 1, noise_std_um, seed)
         u0 = np.zeros(plant[1].shape[1])
-    res = apply(bank.residuals(), bank_inputs(log, u0))
+    res = notch.evaluate(apply(bank.residuals(), bank_inputs(log, u0)), angle, speed, dec, dt)
     sizes = [e.U.shape[1] for e in bank.estimators]
-    skip = int(round(dec.arm_s / dt))
+    skip = int(round((dec.arm_s + (notch.dc_settling_s(dec) if speed_hz > 0 else 0.0)) / dt))
     norms, _, _ = decisions(res, sizes, np.full(len(sizes), np.inf), dec.window_samples, dt, dec.norm_window_samples)
-    h = norms[skip:]
+    return norms[skip:], u0
+
+
+def healthy_thresholds(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, noise_std_um: float, dec,
+                       speeds_hz=(0.0,)) -> Thresholds:
+    """Thresholds from healthy, noise-only closed-loop records of ``dec.healthy_duration_s``, one
+    per speed of :func:`healthy_speeds` (``speeds_hz``: the plant's operating speeds), each
+    :func:`healthy_record` (record k with seed ``dec.seed + k``; u0 from the standstill one).
+
+    ``dec`` is the recipe's decision section.  Rule ``false_alarm_rate``: per record and residual
+    the Gumbel bound of :func:`~ambdesign.detect.decision.gumbel_threshold` at
+    ``false_alarms_per_hour`` / m (m residuals), confidence ``threshold_confidence``, at least
+    ``threshold_min_blocks`` blocks (fewer: :class:`~ambdesign.detect.decision.RecordTooShort`);
+    eps_i is the largest over the records, so at each recorded speed the bank's rate is at most
+    the target with that confidence.  Rule ``safety_factor``: ``safety_factor`` times the largest
+    healthy norm over the records (the fits only report the rate it implies).
+    """
+    dt = bank.dt
+    far = dec.threshold_rule == "false_alarm_rate"
+    conf = getattr(dec, "threshold_confidence", 0.5)
+    min_blocks = getattr(dec, "threshold_min_blocks", 10)
+    speeds = healthy_speeds(plant, speeds_hz)
     block = dec.norm_window_samples + dec.window_samples  # the decision's memory: independent blocks
-    lam = dec.false_alarms_per_hour / len(sizes)  # Bonferroni: the bank's rate at most the recipe's
-    fits = [dn.gumbel_threshold(h[:, i], block, dt, lam) for i in range(len(sizes))]
-    if dec.threshold_rule == "false_alarm_rate":
-        eps = np.array([g.eps for g in fits])
+    records, u0 = [], None
+    for k, s in enumerate(speeds):
+        h, u0 = healthy_record(bank, plant, K, substeps, noise_std_um, dec, s, dec.seed + k, u0)
+        records.append(h)
+    m = records[0].shape[1]
+    lam = dec.false_alarms_per_hour / m  # Bonferroni: the bank's rate at most the recipe's
+
+    def fit(h, i):
+        try:
+            return dn.gumbel_threshold(h[:, i], block, dt, lam, conf, min_blocks)
+        except dn.RecordTooShort:
+            if far:
+                raise
+            return None
+
+    fits = [[fit(h, i) for i in range(m)] for h in records]
+    if far:
+        by_speed = np.array([[g.eps for g in row] for row in fits])
     else:
-        eps = dec.safety_factor * h.max(axis=0)
-    rate = np.array([g.rate_per_hour(e) for g, e in zip(fits, eps)])
-    return Thresholds(eps, np.sqrt(np.mean(h**2, axis=0)), u0, sizes, dec.threshold_rule, h.max(axis=0), fits, rate)
+        by_speed = np.array([dec.safety_factor * h.max(axis=0) for h in records])
+    gov = by_speed.argmax(axis=0)
+    eps = by_speed[gov, np.arange(m)]
+    chosen = [fits[gov[i]][i] for i in range(m)]
+    rate = np.array([g.rate_per_hour(e) if g is not None else np.nan for g, e in zip(chosen, eps)])
+    h0 = records[0]
+    return Thresholds(eps, np.sqrt(np.mean(h0**2, axis=0)), u0, [e.U.shape[1] for e in bank.estimators], dec.threshold_rule,
+                      np.max([h.max(axis=0) for h in records], axis=0), chosen, rate, speeds, by_speed,
+                      [speeds[g] for g in gov], h0.shape[0] * dt)
 
 
 # ------------------------------------------------------------------ figure data --------------------

@@ -29,6 +29,7 @@ from ..artefacts import DetectArtefact, IdentifyArtefact, PlantArtefact, Stabili
 from ..bench.spindle import INPUT_NAMES, OUTPUT_NAMES, build_spindle
 from ..detect import bank as bk
 from ..detect import report as rp
+from ..detect.decision import RecordTooShort
 from ..detect.estimator import EstimatorUnavailable
 from ..detect.gtdf import GTDFDesignError
 from ..errors import GateError, RecipeError
@@ -63,8 +64,7 @@ def run(ctx: StageContext) -> Path:
     bench = isinstance(r.plant, (BenchPlant, FEPlant))
     plant = build_spindle(r.plant) if bench else inp.model
     noise = r.plant.sensors.noise_std_um if bench else dec.model_noise_std_um
-    rep, th = rp.report_and_thresholds(bank, inp.model, inp.K, inp.truths, spec.band_hz, plant,
-                                       r.plant.substeps if bench else 1, noise, dec)
+    rep, th = _report_and_thresholds(ctx, bank, inp, plant, r.plant.substeps if bench else 1, noise)
     metrics = {**rp.design_metrics(bank, rep, spec), **rp.truth_metrics(rep), **_design_rule_metrics(bank, g)}
     ctx.log(f"decoupling (residual, design model, {spec.band_hz[0]:g}-{spec.band_hz[1]:g} Hz) {metrics['decoupling_db_min']:.1f} dB; "
             f"truth {metrics.get('decoupling_db_min_truth', float('nan')):.1f} dB; estimates: model "
@@ -80,16 +80,35 @@ def run(ctx: StageContext) -> Path:
         "design_seconds": time.perf_counter() - t0,
         **th.metrics(),
     })
-    how = (f"safety {dec.safety_factor:g} x max" if th.rule == "safety_factor" else
-           f"Gumbel fit of block maxima at {dec.false_alarms_per_hour:g} false alarms/h")
-    ctx.log(f"thresholds {np.round(th.eps, 4).tolist()} ({how} over {dec.healthy_duration_s:g} s, "
-            f"{'truth plant' if bench else 'identified model'}; x{np.round(metrics['threshold_factor_over_max'], 2).tolist()} the "
-            f"healthy max, predicted {[float(f'{x:.2g}') for x in th.rate_per_hour]} false alarms/h); "
-            f"operating point u0 {np.round(th.u0, 3).tolist()} V")
+    _log_thresholds(ctx, th, metrics, bench)
 
     # ---- figures: Fig. 4.5 (detection spaces), 4.6 (Algorithm 1), 4.7 (gamma), 4.8 (noise) ----
     _figures(ctx, bank, rep)
     return _write(ctx, metrics, bank, rep, th, gates)
+
+
+def _report_and_thresholds(ctx: StageContext, bank: bk.Bank, inp, plant, substeps: int, noise: float):
+    """The frequency report and the thresholds; a healthy record too short for the false-alarm
+    rule is a user error naming the key."""
+    spec, r = ctx.recipe.detect, ctx.recipe
+    try:
+        return rp.report_and_thresholds(bank, inp.model, inp.K, inp.truths, spec.band_hz, plant, substeps, noise,
+                                        spec.decision, r.plant.speeds_hz if hasattr(r.plant, "speeds_hz") else (0.0,))
+    except RecordTooShort as exc:
+        raise RecipeError(f"{ctx.recipe_path}: detect.decision.healthy_duration_s = {spec.decision.healthy_duration_s:g} s "
+                          f"is too short for threshold_rule false_alarm_rate: {exc}; expected a longer healthy record "
+                          "(or fewer threshold_min_blocks); nothing written") from exc
+
+
+def _log_thresholds(ctx: StageContext, th: rp.Thresholds, metrics: dict, bench: bool):
+    dec = ctx.recipe.detect.decision
+    how = (f"safety {dec.safety_factor:g} x max" if th.rule == "safety_factor" else
+           f"Gumbel upper {dec.threshold_confidence:g} bound of block maxima at {dec.false_alarms_per_hour:g} false alarms/h")
+    ctx.log(f"thresholds {np.round(th.eps, 4).tolist()} ({how} over {len(th.speeds_hz)} records of "
+            f"{dec.healthy_duration_s:g} s at {th.speeds_hz} Hz, {'truth plant' if bench else 'identified model'}; set by "
+            f"the records at {th.governing_speed_hz} Hz; x{np.round(metrics['threshold_factor_over_max'], 2).tolist()} the "
+            f"healthy max, predicted {[float(f'{x:.2g}') for x in th.rate_per_hour]} false alarms/h by the ML fit); "
+            f"operating point u0 {np.round(th.u0, 3).tolist()} V")
 
 
 def _design(ctx: StageContext, inp) -> bk.Bank:
@@ -161,6 +180,9 @@ def _log_bank(ctx: StageContext, bank: bk.Bank):
                 f"Riccati (3.25) by {f.riccati.solver}{f' ({f.riccati.note})' if f.riccati.note else ''}")
     for i, e in enumerate(bank.estimators, start=1):
         ctx.log(f"estimator {i}: {e.kind} ({e.reason})")
+    ctx.log(f"estimate lag {bank.delay} samples ({ctx.recipe.detect.estimator.delay_rule} rule; H2-error gain of doubling "
+            f"the lag: {', '.join(f'{d}: {g:.3g}' for d, g in bank.delay_trace or [])}), H2 errors "
+            f"{[round(e.h2_error, 3) for e in bank.estimators]}")
 
 
 def _figures(ctx: StageContext, bank: bk.Bank, rep: rp.FrequencyReport):
@@ -196,7 +218,7 @@ def _write(ctx: StageContext, metrics: dict, bank: bk.Bank, rep: rp.FrequencyRep
         norm_window_samples=np.array(dec.norm_window_samples), residual_sizes=np.array(th.sizes), freq_hz=rep.f_hz,
         separation_model_db=rep.separation_model_db, estimate_model_re=rep.model.estimate.real,
         estimate_model_im=rep.model.estimate.imag, bank_inputs="[u - u0 (V), y (um)]",
-        estimate_delay_samples=spec.estimator.delay_samples)
+        estimate_delay_samples=bank.delay)
     for i, e in enumerate(bank.estimators, start=1):
         R, Es, f = bank.residual_generator(i - 1), e.sys, bank.filters[i - 1]
         art.residual[i] = System.from_matrices(R.A, R.B, R.C, R.D, dt, io, [f"r{i}_{k}" for k in range(R.noutputs)])

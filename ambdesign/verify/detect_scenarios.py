@@ -43,6 +43,9 @@ class DetectBank:
         self.sizes = [int(s) for s in np.atleast_1d(art.residual_sizes)]
         self.delay = int(art.estimate_delay_samples)
         self.dec = decision_spec
+        #: seeds of the thresholds' calibration records (one per recorded speed, detect.report.healthy_thresholds)
+        n_rec = len(np.atleast_1d((getattr(art, "metrics", None) or {}).get("threshold_record_speeds_hz", [0.0])))
+        self.calibration_seeds = [decision_spec.seed + k for k in range(max(n_rec, 1))]
 
     @property
     def split(self):
@@ -249,11 +252,12 @@ def healthy_profile(sc, sp, K, dt: float, substeps: int):
 def spinning_start_s(sc, dec) -> float:
     """Extra arming time (s) of a healthy or fault run that starts spinning (profile constant): its record
     starts the bank and the DC tracker from zero state on a spinning rotor (on a rig they run from
-    the levitation on), so the decision is armed three DC-tracker time constants later,
-    3 / (2 pi f_c) (0.95 s at the bench's 0.5 Hz); 0 at standstill and for a ramp from rest."""
-    if sc.speed_hz == 0 or getattr(sc, "profile", "constant") == "ramp" or dec.notch_dc_bandwidth_hz <= 0:
+    the levitation on), so the decision is armed :func:`ambdesign.detect.notch.dc_settling_s`
+    later (six DC-tracker time constants, 1.91 s at the bench's 0.5 Hz; the thresholds'
+    calibration records at speed are read alike); 0 at standstill and for a ramp from rest."""
+    if sc.speed_hz == 0 or getattr(sc, "profile", "constant") == "ramp":
         return 0.0
-    return 3.0 / (2 * np.pi * dec.notch_dc_bandwidth_hz)
+    return notch.dc_settling_s(dec)
 
 
 def healthy(sc, bank: DetectBank, sp, K, dt: float, substeps: int, noise_std_um: float, clearance_um: float | None,
@@ -264,9 +268,10 @@ def healthy(sc, bank: DetectBank, sp, K, dt: float, substeps: int, noise_std_um:
     touchdown gate is left out: the file models no touchdown bearing; a file has no rotation, so a
     spinning healthy run is refused there).
 
-    The record must be independent of the one the thresholds were calibrated on (the detect
-    stage's healthy run, ``detect.decision.seed``): the same seed would replay it, so a scenario
-    with that seed is refused (``ValueError``, recorded as failed).  Gates: the false-alarm rate
+    The record must be independent of the ones the thresholds were calibrated on (the detect
+    stage's healthy runs, seeds ``detect.decision.seed`` + k, one per recorded speed): the same
+    seed would replay one, so a scenario with such a seed is refused (``ValueError``, recorded as
+    failed).  Gates: the false-alarm rate
     (alarm events, rising edges of "some alpha_i >= alarm_level", per hour) within the design's
     target ``detect.decision.false_alarms_per_hour`` (on a record of T s one event is 3600/T per
     hour, so the gate means: no alarm), and no threshold crossing at all (largest
@@ -288,9 +293,10 @@ def healthy(sc, bank: DetectBank, sp, K, dt: float, substeps: int, noise_std_um:
     from rest (profile ramp) is not fit for the gates yet: in the first rotations the runout
     changes from its standstill value below the notches' bandwidth, and the residual reaches 4.5
     thresholds 0.1-0.2 s into a 100 Hz/s ramp (then at most 0.5); see :mod:`ambdesign.detect.notch`."""
-    if sc.seed == bank.dec.seed:
-        raise ValueError(f"the healthy scenario's seed {sc.seed} is detect.decision.seed, the seed of the record the "
-                         "thresholds were calibrated on: it would replay that record; choose another seed")
+    if sc.seed in getattr(bank, "calibration_seeds", [bank.dec.seed]):
+        raise ValueError(f"the healthy scenario's seed {sc.seed} is the seed of a record the thresholds were calibrated "
+                         f"on (detect.decision.seed + k, k = 0.. one per recorded speed: {bank.calibration_seeds if hasattr(bank, 'calibration_seeds') else [bank.dec.seed]}): "
+                         "it would replay that record; choose another seed")
     n = int(round(sc.duration_s / dt))
     speed, angle, x0 = healthy_profile(sc, sp, K, dt, substeps)
     log = run_loop(sp, K, n, dt, substeps, noise_std_um, sc.seed, x0=x0, speed_hz=0.0 if speed is None else speed)
