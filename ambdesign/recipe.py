@@ -801,7 +801,11 @@ class EstimatorSpec(Strict):
     nuisance_ratio: Pos = _D("Nuisance (other faults) level relative to the target fault.", 1.0)
     noise_weight_um: Pos = _D(
         "Noise level the H2 weights assume (um): sensor noise 0.05 um plus model mismatch; larger is smoother.", 0.5)
-    reduce_tolerance: Pos = _D("Relative H-infinity error allowed when reducing each estimator.", 1.0e-3)
+    reduce_tolerance: Pos = _D(
+        "Relative H-infinity error allowed when reducing each estimator. 1e-4: at the lag the converged rule picks "
+        "on the bench (40 samples) a 1e-3 reduction breaks the cancellation of the estimator's u and y paths on the "
+        "model (closed-loop consistency 0.084 dB, estimate decoupling 42 dB; 1e-4: 0.000 dB, 103 dB, 49 states "
+        "instead of 47).", 1.0e-4)
 
 
 #: a residual weighting R_i (eq. 4.21): diagonal entries or a full matrix (sizes checked by DecisionSpec)
