@@ -22,10 +22,17 @@ configuration 1, the measured position y.  Laws, per tone k with phase phi_k = h
   (Gamma = Phi = I: the IAFC with d = 0 and no F_R).
 Remark 4's weighting F_L (``AFCParams.F_L``): the comparison laws minimise e_f = F_L e, with the
 model F_L G in their gains (Gamma Phi = G^H F_L^H).
-The IAFC adapts on the DC-blocked error (``AFCParams.dc_block_hz``, :func:`dc_block`): the
+Every law adapts on the DC-blocked error when ``AFCParams.dc_block_hz`` > 0 (:func:`dc_block`): the
 levitated rotor's command u holds the static load (gravity: 0.18-0.33 V on the bench), which the
 LQGi's integrators already set; demodulated at a tone near DC it is a large spurious tone (the
-start-up kick, :func:`dc_block_corner_hz`).
+IAFC's start-up kick, :func:`dc_block_corner_hz`).  A comparison law at the normalised gain
+mu / sigma_max(G_k)^2 demodulates the static load at the tone too: its accumulators carry a tone
+of amplitude mu |G_k^T u_0| / (2 sin(w / 2)) whose product with the regressors puts a constant in
+r, which the LQGi's integrators (configuration 1) turn into a static offset of the rotor
+(zoo-s0-001 at 445 Hz, static load 1.37 V a channel: y2, y4 +84, +157 um, max gap 161 um of a
+200 um clearance, against 7 um for the LQGi alone; the bench at 500 Hz: +16, +18 um).  The
+synchronous disturbance has no DC part, so verify runs them on the IAFC's blocker
+(:func:`ambdesign.verify.afc_scenarios._params`).
 The gradient needs X^T (the thesis prints X); see :mod:`ambdesign.afc.analysis`.
 
 Everything runs in one compiled diagram (:mod:`ambdesign.sim.engine`); regressors are exogenous
@@ -107,7 +114,7 @@ class AFCParams:
     configuration: int = 1  # 1: r1 at the LQGi integrators; 2: r2 at the plant input
     engage_hz: float = 0.0  # the AFC adapts and acts only while the measured speed is at least this
     F_L: ct.StateSpace | None = None  # Remark 4's error weighting of the comparison laws (None: I_n)
-    dc_block_hz: float = 0.0  # the IAFC adapts on H(z) e, H the DC blocker of this corner (0: on e itself)
+    dc_block_hz: float = 0.0  # the law adapts on H(z) e, H the DC blocker of this corner (0: on e itself)
 
 
 #: The DC blocker's corner as a fraction of the lowest design speed (:func:`dc_block_corner_hz`).
@@ -208,19 +215,19 @@ def add_afc(d: Diagram, prm: AFCParams, speed: np.ndarray, angle: np.ndarray, dt
     writes ``r_out`` (4); ``on`` (n,) gates the adaptation, ``engaged`` (n,) the output.  The laws
     as the thesis prints them (module docstring); with Remark 4's weighting ``prm.F_L`` the
     comparison laws read e_f = F_L e and use the model F_L G_hat (the pseudo-gradient then is the
-    matrix-multiplication form with G_hat = I, Phi = F_L^H).  The IAFC with ``prm.dc_block_hz`` > 0
-    adapts on the DC-blocked error (:func:`dc_block_corner_hz`), its blocker started at the steady
-    state of the constant error ``e_dc`` (zeros when None) followed by ``e_history``
-    (:func:`dc_block_state`)."""
+    matrix-multiplication form with G_hat = I, Phi = F_L^H).  With ``prm.dc_block_hz`` > 0 a law
+    adapts on the DC-blocked error (:func:`dc_block_corner_hz`; a comparison law's weighting F_L
+    after the blocker), its blocker started at the steady state of the constant error ``e_dc``
+    (zeros when None) followed by ``e_history`` (:func:`dc_block_state`)."""
     n = len(speed)
     kind, G_model, err = prm.kind, prm.G_model, prm.error
-    if kind == "iafc" and prm.dc_block_hz > 0:
+    if prm.dc_block_hz > 0:
         H = dc_block(prm.dc_block_hz, dt)
         d.lti("dc_block", H, [err], ["e_dcb"], x0=dc_block_state(H, np.zeros(4) if e_dc is None else e_dc, e_history),
               realise="as_is")
         err = "e_dcb"
     if prm.F_L is not None and kind != "iafc":
-        d.lti("F_L", prm.F_L, [prm.error], ["e_f"])
+        d.lti("F_L", prm.F_L, [err], ["e_f"])
         err = "e_f"
         if kind == "pseudo_gradient":
             kind, G_model = "gafc_mm", prm.F_L

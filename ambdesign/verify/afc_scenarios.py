@@ -94,7 +94,10 @@ def _params(kind: str, des: AFCDesign, f_hz: float, on_from: int) -> AFCParams:
     F_L = getattr(des, "F_L", None)
     if kind.endswith("_normalised"):
         mu = normalised_gain(kind, des, f_hz)["mu"]
-    return AFCParams(base, mu, (1,), 0, 0, None, des.G, on_from, des.objective, des.configuration, des.engage_hz, F_L)
+    # on the IAFC's DC-blocked error (ambdesign.afc.sim: at the normalised gain the static load demodulated at the
+    # tone put a constant in r, a static offset of the rotor: zoo-s0-001, 157 um of a 200 um clearance)
+    return AFCParams(base, mu, (1,), 0, 0, None, des.G, on_from, des.objective, des.configuration, des.engage_hz, F_L,
+                     dc_block_hz=des.dc_block_hz)
 
 
 def normalised_gain(kind: str, des: AFCDesign, f_hz: float) -> dict:
@@ -154,16 +157,19 @@ def predicted(kind: str, des: AFCDesign, sc, f_hz: float, on_from: int) -> dict:
     """Theorem 3's prediction for a comparison-law run, with the loop the design model gives
     (G_ur of afc.h5, F_L G with Remark 4's weighting): the exact dominant and fastest AFC poles
     of (6.9) at the scenario speed (profile constant) or the worst over the engaged ramp speeds
-    (frozen time, ``engage_hz`` or 1 Hz up to speed_hz), and the Theorem 3 margin (5.25) there."""
+    (frozen time, ``engage_hz`` or 1 Hz up to speed_hz), and the Theorem 3 margin (5.25) there.
+    The loop the law adapts on is H G, H the DC blocker of its error (:func:`_params`; its pole
+    rho = exp(-2 pi f_c dt) is one of the whole loop's), its Gamma Phi the model's G^H."""
     prm = _params(kind, des, f_hz, on_from)
     law = comparison_law(kind)
     speeds = [f_hz] if sc.profile == "constant" else np.geomspace(max(des.engage_hz, 1.0), f_hz, 16)
     F_L = getattr(des, "F_L", None)
-    p = law_poles_by_speed(des.G, law, prm.mu, speeds, des.G.dt, F_L=F_L, fastest=True)
-    margin = theorem3_margin_by_speed(des.G, law, speeds, des.G.dt, F_L=F_L)
+    HG = dc_block(prm.dc_block_hz, des.G.dt) * des.G if prm.dc_block_hz > 0 else des.G
+    p = law_poles_by_speed(HG, law, prm.mu, speeds, des.G.dt, G_hat=des.G, F_L=F_L, fastest=True)
+    margin = theorem3_margin_by_speed(HG, law, speeds, des.G.dt, G_hat=des.G, F_L=F_L)
     # every pole of the loop, not only the AFC modes (normalised_gain); at the speed of the model identified at
     # speed, the GAFC's limit on that model's loop too
-    p_loop = max(law_loop_radius(des.G, law, prm.mu, s, des.G.dt, F_L=F_L) for s in speeds)
+    p_loop = max(law_loop_radius(HG, law, prm.mu, s, des.G.dt, G_hat=des.G, F_L=F_L) for s in speeds)
     at_speed_ok = not (law == "gafc" and sc.profile == "constant" and des.at_speed_model(f_hz)
                        and prm.mu >= getattr(des, "gafc_mu_bar_at_speed_model", np.nan))
     return {"p_dominant": float(p[:, 0].max()), "p_fastest": float(p[:, 1].min()), "theorem3_margin": float(margin.min()),
@@ -244,6 +250,7 @@ def law_decay(kind: str, des: AFCDesign, sp, dt: float, substeps: int, sc, f: fl
     on = max(int(round(0.02 / dt)), win)
     n_dec = np.log(1e-3) / np.log(min(pred["p_dominant"], 1 - 1e-12))
     speed, angle = profile([(max(min(1.0, on * dt + 3 * n_dec * dt), (on + 4 * win) * dt), f, f)], dt)
+    angle = angle + settled_angle(f, SETTLE_S, dt)  # x0 is the scenario's (spin_profile)
     o = run(sp, des.Kr1, speed, angle, dt, substeps, 0.0, sc.seed + 2, x0, _params(kind, des, f, on))
     return decay_envelope(o[des.objective], angle, f, dt, on)
 
@@ -334,15 +341,34 @@ def gafc_comparison(sc, metrics: dict, runs: list[str]) -> dict:
     return gates
 
 
+#: The time (s) a constant-speed run's rotor is held at speed before it starts (:func:`spinning_state`).
+SETTLE_S = 0.5
+
+
+def settled_angle(f_hz: float, settle_s: float, dt: float) -> float:
+    """The encoder angle (rad, in [0, 2 pi)) the rotor has reached after ``settle_s`` at ``f_hz``
+    in :func:`ambdesign.afc.sim.spinning_state` (its angle 2 pi f k dt, k = 0 .. n - 1, n =
+    round(settle_s / dt)): the angle a run continuing from that state starts at.
+
+    Why.  A run started at angle 0 from the settled state turns the unbalance force and the runout
+    by this angle in one sample: zoo-s0-000 at 755 Hz settles 377.5 revolutions, the force reverses
+    and the LQGi alone shows a 23.5 um transient at 2.5 ms (1.9 um of 1x in steady state; the
+    ramp's LQGi 4.0 um).  Whole revolutions (the bench's 500 Hz: 250) give 0."""
+    rev = float(f_hz) * int(round(settle_s / dt)) * dt
+    frac = rev - round(rev)
+    return 0.0 if abs(frac) < 1e-9 else float(2 * np.pi * (frac % 1.0))
+
+
 def spin_profile(sc, sp, K: ct.StateSpace, dt: float, substeps: int):
     """(speed (Hz), encoder angle (rad), initial state) of a spin scenario: ramp 0 -> speed_hz,
-    hold, ramp back (from rest), or a constant speed (levitated and spinning from the start)."""
+    hold, ramp back (from rest), or a constant speed (levitated, held at speed for ``SETTLE_S``,
+    the angle continued from there: :func:`settled_angle`)."""
     f = sc.speed_hz
     if sc.profile == "ramp":
         speed, angle = profile([(sc.ramp_s, 0.0, f), (sc.hold_s, f, f), (sc.ramp_s, f, 0.0)], dt)
         return speed, angle, spinning_state(sp, K, dt, substeps, 0.0, 0.0)
     speed, angle = profile([(sc.hold_s, f, f)], dt)
-    return speed, angle, spinning_state(sp, K, dt, substeps, f, 0.5)
+    return speed, angle + settled_angle(f, SETTLE_S, dt), spinning_state(sp, K, dt, substeps, f, SETTLE_S)
 
 
 def ramp_track(x: np.ndarray, angle: np.ndarray, win: int) -> np.ndarray:
@@ -538,7 +564,8 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     separates model mismatch from the dominant-pole summary itself."""
     dur = 1.0
     speed, angle = profile([(dur, f, f)], dt)
-    x0 = spinning_state(sp, K, dt, substeps, f, 0.5)
+    angle = angle + settled_angle(f, SETTLE_S, dt)  # continued from the settled state (spin_profile)
+    x0 = spinning_state(sp, K, dt, substeps, f, SETTLE_S)
     on = max(int(round(0.1 / dt)), decay_window(f, dt)[0])
     # noise-free: the decay rate is a property of the loop, and at 0.5 um the noise floor of a
     # one-period window hides all but the first two time constants
