@@ -13,6 +13,10 @@ its start (the 1x before the switch-on; the envelope of 8-period windows wholly 
 constant and 2x fitted out: :func:`decay_envelope`), per sample, against the dominant pole predicted at that speed: with the loop's value at
 the tone from the sweep FRD where the sweep covers the speed, else with the model identified at
 that speed, else with the standstill model (``decay.prediction_source`` 2, 1, 0).
+
+Every law, the comparison laws included, adapts on the error through the IAFC's DC blocker
+(:func:`_params`, :mod:`ambdesign.afc.sim`), and a constant-speed run continues the encoder angle
+of the rotor held at speed before it (:func:`settled_angle`).
 """
 
 from __future__ import annotations
@@ -158,15 +162,20 @@ def predicted(kind: str, des: AFCDesign, sc, f_hz: float, on_from: int) -> dict:
     (G_ur of afc.h5, F_L G with Remark 4's weighting): the exact dominant and fastest AFC poles
     of (6.9) at the scenario speed (profile constant) or the worst over the engaged ramp speeds
     (frozen time, ``engage_hz`` or 1 Hz up to speed_hz), and the Theorem 3 margin (5.25) there.
-    The loop the law adapts on is H G, H the DC blocker of its error (:func:`_params`; its pole
-    rho = exp(-2 pi f_c dt) is one of the whole loop's), its Gamma Phi the model's G^H."""
+
+    The law adapts on H e, H the DC blocker of its error (:func:`_params`).  The whole loop's
+    radius is that of H G (Gamma Phi = G^H): the blocker's pole rho = exp(-2 pi f_c dt) is one of
+    its poles.  The AFC modes and the margin are those of G: at the tone H is 1 within
+    (f_c / f)^2 / 2 in gain and atan(f_c / f) in phase (6e-6 and 0.2 deg at 200 Hz with the zoo's
+    1 Hz corner), and on H G the real pole rho, near the AFC modes of a small gain, was read as
+    one of them (the IAFC-gain GAFC's fastest 0.99937 = rho at 755 Hz)."""
     prm = _params(kind, des, f_hz, on_from)
     law = comparison_law(kind)
     speeds = [f_hz] if sc.profile == "constant" else np.geomspace(max(des.engage_hz, 1.0), f_hz, 16)
     F_L = getattr(des, "F_L", None)
     HG = dc_block(prm.dc_block_hz, des.G.dt) * des.G if prm.dc_block_hz > 0 else des.G
-    p = law_poles_by_speed(HG, law, prm.mu, speeds, des.G.dt, G_hat=des.G, F_L=F_L, fastest=True)
-    margin = theorem3_margin_by_speed(HG, law, speeds, des.G.dt, G_hat=des.G, F_L=F_L)
+    p = law_poles_by_speed(des.G, law, prm.mu, speeds, des.G.dt, F_L=F_L, fastest=True)
+    margin = theorem3_margin_by_speed(des.G, law, speeds, des.G.dt, F_L=F_L)
     # every pole of the loop, not only the AFC modes (normalised_gain); at the speed of the model identified at
     # speed, the GAFC's limit on that model's loop too
     p_loop = max(law_loop_radius(HG, law, prm.mu, s, des.G.dt, G_hat=des.G, F_L=F_L) for s in speeds)
