@@ -107,3 +107,26 @@ def test_the_continued_angle_is_the_settle_run_continued(f):
     cont = hold + settled_angle(f, 0.5, DT)
     d = np.angle(np.exp(1j * (whole[n_settle:] - cont)))
     assert np.max(np.abs(d)) < 1e-9
+
+
+@pytest.mark.parametrize("periods", [422.75, 222.5, 475.0])
+def test_synchronous_fit_reads_the_tone_and_not_the_static_load(periods):
+    """A constant 1.37 V, a 2x of 0.05 V and a 1x of 1e-3 V over a fractional number of periods
+    (zoo-s0-001's gafc_realisations hold at 445 Hz: 422.75; its last 0.5 s: 222.5): synchronous_fit
+    returns the 1x and the 2x to rounding, where the DFT (synchronous) reads the constant as 1x
+    (2 |c| |sin(pi P)| / (pi P), its closed form); over whole periods (475) both are the tone."""
+    from ambdesign.afc.sim import synchronous, synchronous_fit
+
+    n = int(round(periods * 20))
+    th = 2 * np.pi * np.arange(n) / 20 + 0.3
+    amp1 = np.array([1e-3, 2e-3, 0.5e-3, 1.5e-3])
+    x = 1.37 + amp1[None, :] * np.cos(th[:, None] + 0.7) + 0.05 * np.sin(2 * th[:, None])
+    sl = slice(0, n)
+    assert np.allclose(synchronous_fit(x, th, 1, sl), amp1, rtol=1e-9, atol=1e-12)
+    assert np.allclose(synchronous_fit(x, th, 2, sl), 0.05, rtol=1e-9)
+    leak = 2 * 1.37 * abs(np.sin(np.pi * periods)) / (np.pi * periods)
+    dft = synchronous(x, th, 1, sl)
+    if leak > 0.1 * amp1.max():
+        assert np.all(np.abs(dft - amp1) > 0.2 * leak)  # the DFT's floor, near its closed form
+    else:
+        assert np.allclose(dft, amp1, rtol=1e-6, atol=1e-9)

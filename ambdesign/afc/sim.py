@@ -346,6 +346,32 @@ def synchronous(x: np.ndarray, angle: np.ndarray, h: int, sl: slice) -> np.ndarr
     return 2 * np.abs((x[sl] * ph[:, None]).mean(axis=0))
 
 
+def synchronous_fit(x: np.ndarray, angle: np.ndarray, h: int, sl: slice, harmonics: int = 2) -> np.ndarray:
+    """Amplitude of the h-th harmonic of the encoder angle in each column over ``sl`` by a
+    least-squares fit of [1, cos k theta, sin k theta], k = 1 .. ``harmonics``, along the measured
+    phase: :func:`synchronous` with the constant and the other harmonics fitted, not leaked.
+
+    Why.  The single-bin DFT of :func:`synchronous` is exact only over whole periods; a constant c
+    over P periods reads as 2 |c| |sin(pi P)| / (pi P) of 1x.  The gafc_realisations hold (1.05 to
+    2 s) is 422.75 periods at 445 Hz: zoo-s0-001's static load (1.37 V a channel) read as 1.5e-3 V
+    of 1x, 47 dB under the LQGi's 0.32 V, and the GAFC's measured hold reduction was that floor
+    (41.0 dB; 32.7 dB over 1.5 to 2 s, 222.5 periods).  Over whole periods (the bench's 500 Hz) the
+    regressors are orthogonal and the fit is the DFT.
+
+    Returns
+    -------
+    (m,) array
+    """
+    if not 1 <= h <= harmonics:
+        raise ValueError(f"harmonic {h} must be among the fitted 1..{harmonics}")
+    ph = np.asarray(angle[sl], float)
+    cols = [np.ones_like(ph)]
+    for k in range(1, harmonics + 1):
+        cols += [np.cos(k * ph), np.sin(k * ph)]
+    coef = np.linalg.lstsq(np.stack(cols, axis=1), np.asarray(x[sl], float), rcond=None)[0]
+    return np.hypot(coef[2 * h - 1], coef[2 * h])
+
+
 def synchronous_track(x: np.ndarray, angle: np.ndarray, h: int, win: int) -> np.ndarray:
     """Sliding (window ``win``) amplitude of the h-th harmonic: the spectrogram ridge along the
     measured speed, one value per window (non-overlapping), per column."""

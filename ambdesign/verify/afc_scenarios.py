@@ -3,8 +3,9 @@ profile with unbalance and runout (second harmonics included), output noise 0.5 
 against the AFCs of ``afc.h5``.
 
 Measures.  The synchronous control effort is the amplitude of the h-th encoder harmonic of u,
-taken along the measured phase (the PSD line at constant speed, exact for a steady tone) and its
-vector norm over the four channels; during ramps the same in 50 ms windows (the spectrogram
+taken along the measured phase over the hold, fitted jointly with the constant and the other
+harmonic (:func:`ambdesign.afc.sim.synchronous_fit`: the PSD line at constant speed, exact for a
+steady tone over any number of periods), and its vector norm over the four channels; during ramps the same in 50 ms windows (the spectrogram
 ridge), fitted jointly with the window's constant (the static load of u, which a window of a
 fractional number of periods would otherwise read as 1x).  Reductions are in dB against LQGi alone with the same noise.  The transmitted force
 proxy is the synchronous coil force k_i i.  The decay run switches the IAFC on at constant speed
@@ -28,7 +29,7 @@ from ..afc.analysis import (afc_modes, dominant_poles_by_speed, error_weight, ia
                             law_loop_radius, law_poles_by_speed, loop_matrix, normalised_mu, theorem3_margin_by_speed)
 from ..afc.design import frd_loop_at_speed
 from ..afc.sim import (DECAY_WINDOW_PERIODS, AFCParams, closed_loop, dc_block, dc_block_corner_hz, profile, run,
-                       spinning_state, synchronous, synchronous_envelope, synchronous_track_dc)
+                       spinning_state, synchronous_envelope, synchronous_fit, synchronous_track_dc)
 from ..artefacts import metric_or_na
 from .result import Gate, ScenarioResult
 
@@ -274,8 +275,8 @@ def prediction_checks(sc, kind: str, pred: dict, o: dict, env, win: int, metrics
     ``{kind}_decay_vs_theorem3``: max(r_slow / r, r / r_fast) <= prediction_factor, r the rate
     measured on a noise-free switch-on (``env()``: :func:`law_decay`, 10 % to 0.1 %), r_slow and
     r_fast those of the slowest (dominant) and fastest AFC modes, predicted with the design model
-    on the truth plant (bench, 500 Hz, normalised GAFC: measured 0.99082 per sample against the
-    predicted 0.99104 .. 0.97670, inside the band).  A run whose fastest predicted mode does not
+    on the truth plant (bench, 500 Hz, normalised GAFC on the DC-blocked error: measured 0.99095
+    per sample against the predicted 0.99104 .. 0.97670, inside the band).  A run whose fastest predicted mode does not
     halve in 1 s (a GAFC at the IAFC's gain: |p| = 1 - 3e-8) has no measurable decay and no such gate."""
     m = {f"{kind}.p_predicted": pred["p_dominant"], f"{kind}.p_predicted_fastest": pred["p_fastest"],
          f"{kind}.theorem3_margin": pred["theorem3_margin"], f"{kind}.predicted_stable": float(pred["stable"])}
@@ -424,11 +425,13 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
         runs[kind] = run(sp, des.Kr1, speed, angle, dt, substeps, sc.noise_std_um, sc.seed, x0, _params(kind, des, f, on_from),
                          log=log)
     sig_name = des.objective  # the minimised signal: u (automation balancing) or y (imbalance compensation)
-    sync = {k: synchronous(o[sig_name], angle, 1, hold) for k, o in runs.items()}
-    sync2 = {k: synchronous(o[sig_name], angle, 2, hold) for k, o in runs.items()}
+    # the hold's harmonics with the constant fitted out (synchronous_fit: the hold of a constant-speed run is a
+    # fractional number of periods at most zoo speeds, and the DFT read the static load of u as 1x)
+    sync = {k: synchronous_fit(o[sig_name], angle, 1, hold) for k, o in runs.items()}
+    sync2 = {k: synchronous_fit(o[sig_name], angle, 2, hold) for k, o in runs.items()}
     other = "y" if sig_name == "u" else "u"
-    sync_other = {k: synchronous(o[other], angle, 1, hold) for k, o in runs.items()}
-    force = {k: synchronous(o["i"] * ki[None, :], angle, 1, hold) for k, o in runs.items()}
+    sync_other = {k: synchronous_fit(o[other], angle, 1, hold) for k, o in runs.items()}
+    force = {k: synchronous_fit(o["i"] * ki[None, :], angle, 1, hold) for k, o in runs.items()}
     tracks = {k: ramp_track(o[sig_name], angle, win) for k, o in runs.items()}
     ramp_w = ramp_windows(sc, speed, win, dt)
     sp_win = speed[: (n // win) * win].reshape(-1, win).mean(axis=1)  # the speed per window (figures)
