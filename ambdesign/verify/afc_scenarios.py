@@ -5,8 +5,8 @@ against the AFCs of ``afc.h5``.
 Measures.  The synchronous control effort is the amplitude of the h-th encoder harmonic of u,
 taken along the measured phase over the hold, fitted jointly with the constant and the other
 harmonic (:func:`ambdesign.afc.sim.synchronous_fit`: the PSD line at constant speed, exact for a
-steady tone over any number of periods), and its vector norm over the four channels; during ramps the same in 50 ms windows (the spectrogram
-ridge), fitted jointly with the window's constant (the static load of u, which a window of a
+steady tone over any number of periods), and its vector norm over the four channels; during
+ramps the same in 50 ms windows (the spectrogram ridge), fitted jointly with the window's constant (the static load of u, which a window of a
 fractional number of periods would otherwise read as 1x).  Reductions are in dB against LQGi alone with the same noise.  The transmitted force
 proxy is the synchronous coil force k_i i.  The decay run switches the IAFC on at constant speed
 (noise-free, see ``_decay``) and fits the envelope's exponential rate between 10 % and 0.1 % of
@@ -276,8 +276,8 @@ def prediction_checks(sc, kind: str, pred: dict, o: dict, env, win: int, metrics
     measured on a noise-free switch-on (``env()``: :func:`law_decay`, 10 % to 0.1 %), r_slow and
     r_fast those of the slowest (dominant) and fastest AFC modes, predicted with the design model
     on the truth plant (bench, 500 Hz, normalised GAFC on the DC-blocked error: measured 0.99095
-    per sample against the predicted 0.99104 .. 0.97670, inside the band).  A run whose fastest predicted mode does not
-    halve in 1 s (a GAFC at the IAFC's gain: |p| = 1 - 3e-8) has no measurable decay and no such gate."""
+    per sample against the predicted 0.99104 .. 0.97670, inside the band).  A run whose fastest
+    predicted mode does not halve in 1 s (a GAFC at the IAFC's gain: |p| = 1 - 3e-8) has no measurable decay and no such gate."""
     m = {f"{kind}.p_predicted": pred["p_dominant"], f"{kind}.p_predicted_fastest": pred["p_fastest"],
          f"{kind}.theorem3_margin": pred["theorem3_margin"], f"{kind}.predicted_stable": float(pred["stable"])}
     if "p_loop" in pred:
