@@ -463,7 +463,10 @@ class AFCArtefact(TypedArtefact):
     STAGE: ClassVar[str] = "afc"
     SCHEMA: ClassVar[str] = "ambdesign.afc"
     FILENAME: ClassVar[str] = "afc.h5"
-    VERSION: ClassVar[int] = 2  # 2: "not applicable" is NaN in mu_bar_by_speed and table (was -1)
+    # 2: "not applicable" is NaN in mu_bar_by_speed and table (was -1); 3: the normalised GAFC's gain
+    # limit on the whole loop (metrics gain_margin, gafc_normalised_mu_bar_at_speed_model, 035ee0d), which
+    # verify applies: an afc.h5 of version 2 is stale (ambdesign.pipeline.older_schema)
+    VERSION: ClassVar[int] = 3
 
     F_R: System | None = system("F_R", "the chosen inversion filter")
     lqgi_r1: System | None = system("lqgi_r1", "the LQGi with the AFC input r1: [e, r1] -> u")

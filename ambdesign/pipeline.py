@@ -3,8 +3,9 @@
 A stage is skipped when its artefact exists, reads cleanly, records the same recipe-section
 hash and the same input hashes as the files on disk now.  Before a stage runs, each input
 artefact must be current: its own inputs unchanged on disk and made from the current recipe
-(its recorded recipe hash equals its contract's hash of this recipe); ``force`` accepts stale
-inputs and re-runs a current stage.
+(its recorded recipe hash equals its contract's hash of this recipe) and written with the schema
+version this ambdesign writes (an older one may lack records a later stage reads); ``force``
+accepts stale inputs and re-runs a current stage.
 
 A stage's key (:meth:`Stage.recipe_hash`) covers the *contents* of the files its recipe fields
 point to; input artefacts are compared by their content digest (a byte-identical re-run of an
@@ -48,12 +49,22 @@ def up_to_date(stage: Stage, ctx: StageContext) -> tuple[bool, str]:
         art = stage.artefact.read(out, expected_inputs=ctx.input_files)
     except ArtefactError as exc:
         return False, str(exc)
+    if art.header.schema_version < stage.artefact.VERSION:
+        return False, older_schema(art, stage)
     if art.header.recipe_sha256 != ctx.recipe_hash:
         return False, "recipe section changed"
     # the artefacts it read (a measured plant also records its user files, which are in the key)
     if {k for k in art.header.inputs if k in BY_NAME} != set(ctx.input_files):
         return False, "inputs changed"
     return True, "up to date"
+
+
+def older_schema(art, stage: Stage) -> str:
+    """Why an artefact written by an older ambdesign is stale: its ``schema_version`` is below the
+    one this ambdesign writes (the version grows when a stage adds a record a later stage reads,
+    e.g. afc.h5 version 3: the normalised GAFC's gain limit that verify applies)."""
+    return (f"written by an older ambdesign (schema_version {art.header.schema_version}; this one writes "
+            f"{stage.artefact.VERSION})")
 
 
 def check_inputs(stage: Stage, recipe: Recipe, out_dir: Path, force: bool = False):
@@ -65,6 +76,9 @@ def check_inputs(stage: Stage, recipe: Recipe, out_dir: Path, force: bool = Fals
         p = out_dir / up.filename
         upstream = {m: out_dir / BY_NAME[m].filename for m in up.inputs}
         art = up.artefact.read(p, expected_inputs=upstream, force=force)
+        if not force and art.header.schema_version < up.artefact.VERSION:
+            raise ArtefactError(f"{p}: stale: {older_schema(art, up)}; re-run `amb {name}` (or `amb run`), or pass "
+                                f"--force to use it anyway (what the newer version adds is then missing)")
         if not force and art.header.recipe_sha256 != up.recipe_hash(recipe):
             files = f" (or the files they point to: {', '.join(up.input_files(recipe))})" if up.input_files(recipe) else ""
             raise ArtefactError(
