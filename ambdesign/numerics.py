@@ -55,11 +55,11 @@ def closed_loop_radius(P, K: ct.StateSpace) -> float:
     return float(np.max(np.abs(ct.feedback(P, K).poles())))
 
 
-def gamma_iteration(attempt: Callable[[float], T | None], rtol: float, *, start: float = 1.0,
-                    cap: float = 1e6, what: str = "H-infinity synthesis",
-                    infeasible_below: float = 0.0) -> tuple[T, float, float]:
+def gamma_iteration_legacy(attempt: Callable[[float], T | None], rtol: float, *, start: float = 1.0,
+                           cap: float = 1e6, what: str = "H-infinity synthesis",
+                           infeasible_below: float = 0.0) -> tuple[T, float, float]:
     """Smallest admissible gamma of a synthesis, by doubling from ``start`` until ``attempt``
-    succeeds, then bisection to the relative width ``rtol``.
+    succeeds, then bisection to the relative width ``rtol``: one ``attempt`` per gamma visited.
 
     Parameters
     ----------
@@ -103,6 +103,170 @@ def gamma_iteration(attempt: Callable[[float], T | None], rtol: float, *, start:
         else:
             hi, best = mid, r
     return best, hi, lo
+
+
+class _Unknown(Exception):
+    """Raised by the replayed bisection at a gamma whose outcome is not known yet."""
+
+    def __init__(self, gamma: float):
+        super().__init__(gamma)
+        self.gamma = gamma
+
+
+def _visits(feasible: Callable[[float], bool], rtol: float, start: float, cap: float, what: str) -> tuple[float, float]:
+    """The doubling and bisection of :func:`gamma_iteration_legacy` on an outcome oracle
+    ``feasible(gamma) -> bool``: its final (hi, lo), the same arithmetic on the same gammas."""
+    lo, hi = 0.0, float(start)
+    while not feasible(hi):
+        lo, hi = hi, 2 * hi
+        if hi > cap:
+            raise ValueError(f"{what}: no admissible gamma below {cap:g}")
+    while hi - lo > rtol * hi:
+        mid = 0.5 * (lo + hi)
+        if feasible(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi, lo
+
+
+def gamma_iteration(attempt: Callable[[float], T | None], rtol: float, *, start: float = 1.0,
+                    cap: float = 1e6, what: str = "H-infinity synthesis", infeasible_below: float = 0.0,
+                    indicator: Callable[[T], float] | None = None, guesses: int = 3,
+                    band: float = 0.0, stats: dict | None = None) -> tuple[T, float, float]:
+    """The result of :func:`gamma_iteration_legacy` (the same final bracket and the controller of
+    the same ``attempt`` at the same gamma), with fewer attempts when ``indicator`` is given.
+
+    The legacy doubling and bisection is a search for the feasibility threshold on a fixed grid:
+    its answer is the controller at the smallest feasible gamma of that grid, next to a largest
+    infeasible one.  In exact arithmetic feasibility is monotone in gamma (a filter achieving
+    gamma achieves every larger gamma), so every gamma above one found feasible is feasible and
+    every gamma below one found infeasible is infeasible.  This function replays the legacy
+    search on those inferred outcomes and pays an ``attempt`` only where the outcome is not
+    known; there it first spends the attempt where the threshold is predicted: ``indicator(r)``
+    of a feasible result r is a positive number that vanishes at the threshold (e.g. the
+    smallest reciprocal condition number SB10DD reports, of a matrix that turns singular at the
+    optimum), the secant through the two smallest feasible gammas predicts where, and the final
+    bracket the legacy search would reach with the threshold there is attempted (its upper end,
+    then its lower end).  A wrong prediction costs those attempts only; the replay never takes an
+    outcome it has not inferred.  At most ``guesses`` predictions per call.
+
+    The replay answers each gamma of the legacy search as the legacy search's own ``attempt``
+    would, as long as the attempts are monotone; the controller returned is ``attempt`` at the
+    final upper end.  Where the attempts made contradict monotonicity (a feasible gamma below an
+    infeasible one, numerically possible next to the optimum), or the final upper end, inferred
+    feasible, fails when attempted, the legacy search runs instead (on the attempts already
+    made, which it reuses): the result is then the legacy one whatever the numerics.  Not a
+    thesis equation.
+
+    Parameters
+    ----------
+    attempt, rtol, start, cap, what, infeasible_below
+        As in :func:`gamma_iteration_legacy`; ``attempt`` must be deterministic (the same gamma,
+        the same result), as a synthesis on fixed data is.
+    indicator : callable or None
+        None: :func:`gamma_iteration_legacy` itself.
+    guesses : int
+        Predictions allowed per call.
+    band : float
+        No outcome is inferred within this relative distance of an attempt with the other
+        outcome: there the legacy search's own attempts are made (next to the optimum SB10DD's
+        outcomes need not be monotone).
+    stats : dict or None
+        When given, receives ``attempts`` (the attempts made), ``legacy_visits`` (the gammas the
+        legacy search visits above ``infeasible_below``) and ``fallback`` (bool).
+
+    Returns
+    -------
+    (result, gamma_feasible, gamma_infeasible)
+        As :func:`gamma_iteration_legacy`.
+    """
+    if indicator is None:
+        return gamma_iteration_legacy(attempt, rtol, start=start, cap=cap, what=what, infeasible_below=infeasible_below)
+    made: dict[float, object] = {}
+
+    def real(g):
+        if g not in made:
+            made[g] = None if g < infeasible_below else attempt(g)
+        return made[g]
+
+    def known(g):
+        if g < infeasible_below:
+            return False
+        if g in made:
+            return made[g] is not None
+        ok = [h for h, r in made.items() if r is not None]
+        bad = [h for h, r in made.items() if r is None and h >= infeasible_below]
+        # monotone inference, but not within ``band`` of an attempt with the other outcome: next to
+        # the optimum SB10DD's outcomes are not monotone (bench: a failure at 1.2109 between
+        # successes at 1.2090 and 1.2129), and there the legacy search's own attempts decide
+        if any(h <= g for h in ok) and all(g >= h * (1 + band) for h in bad):
+            return True
+        if any(h >= g for h in bad) and all(g <= h * (1 - band) for h in ok):
+            return False
+        return None
+
+    def consistent():
+        ok = [h for h, r in made.items() if r is not None]
+        bad = [h for h, r in made.items() if r is None]
+        return not ok or not bad or min(ok) > max(bad)
+
+    def ask(g):
+        k = known(g)
+        if k is None:
+            raise _Unknown(g)
+        return k
+
+    def guess():
+        ok = sorted(h for h, r in made.items() if r is not None)[:3]
+        floor = max([infeasible_below] + [h for h, r in made.items() if r is None])
+        pts = [(h, float(indicator(made[h]))) for h in ok]
+        for k in (3, 2):  # inverse quadratic interpolation through three, else the secant through two
+            if len(pts) < k:
+                continue
+            g, s = zip(*pts[:k])
+            if not (all(np.isfinite(s)) and all(0 < a < b for a, b in zip(s, s[1:]))):
+                continue
+            t = sum(g[i] * np.prod([-s[j] / (s[i] - s[j]) for j in range(k) if j != i]) for i in range(k))
+            if floor < t < ok[0]:
+                return float(t)
+        return None
+
+    def legacy():
+        if stats is not None:
+            stats["fallback"] = True
+        return gamma_iteration_legacy(real, rtol, start=start, cap=cap, what=what, infeasible_below=infeasible_below)
+
+    used = 0
+    while True:
+        if not consistent():
+            out = legacy()
+            break
+        try:
+            hi, lo = _visits(ask, rtol, start, cap, what)
+        except _Unknown as u:
+            t = guess() if used < guesses else None
+            targets = [u.gamma]
+            if t is not None:  # the legacy search's visits just outside the band around the predicted optimum
+                used += 1
+                seen = []
+                _visits(lambda g: (seen.append(g), known(g) if known(g) is not None else g > t)[1], rtol, start, cap, what)
+                above = [g for g in seen if g >= t * (1 + band) and known(g) is None]
+                below = [g for g in seen if g <= t * (1 - band) and known(g) is None]
+                targets = [g for g in (min(above, default=None), max(below, default=None)) if g is not None] or targets
+            for g in targets:
+                if known(g) is None:
+                    real(g)
+            continue
+        best = real(hi)
+        out = (best, hi, lo) if best is not None and consistent() else legacy()
+        break
+    if stats is not None:
+        seen = []
+        _visits(lambda g: (seen.append(g), bool(g >= out[1]))[1], rtol, start, cap, what)
+        stats.update(attempts=sum(g >= infeasible_below for g in made), fallback=stats.get("fallback", False),
+                     legacy_visits=sum(g >= infeasible_below for g in seen))
+    return out
 
 
 def bisect_limit(fails: Callable[[float], bool], lo: float, hi: float, rtol: float) -> float:

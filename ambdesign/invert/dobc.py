@@ -176,10 +176,17 @@ def matching_plant_copies(E: ct.StateSpace, W, Wu, rho: float):
     return blocks.A, blocks.B @ Min, Mout @ blocks.C, Mout @ blocks.D @ Min
 
 
-def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float = 1e-3) -> tuple[ct.StateSpace, float, float]:
+def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float = 1e-3,
+                   legacy: bool = False) -> tuple[ct.StateSpace, float, float]:
     """min ||[W (d - F y); W_u F y]||_inf over stable F, y = E d + rho n (E: q inputs, p
     outputs; the SISO weights on every channel), eqs. 4.9/4.13 in H-infinity.  Returns (F, gamma,
-    largest infeasible gamma)."""
+    largest infeasible gamma).
+
+    The gamma iteration (:func:`ambdesign.numerics.gamma_iteration`) replays the legacy doubling
+    and bisection on the outcomes monotonicity implies and attempts first where
+    :func:`synthesis_indicator` predicts the optimum: the same final bracket and the same SB10DD
+    filter as ``legacy=True`` (:func:`ambdesign.numerics.gamma_iteration_legacy`, every gamma of
+    the search attempted), with about half the SB10DD calls on the bench (issue 19)."""
     q, p = E.ninputs, E.noutputs
     A, B, C, D = matching_plant(E, W, Wu, rho)
     n = A.shape[0]
@@ -191,10 +198,24 @@ def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float =
             return None
         if not is_schur(out[1]):
             return None  # an unstable F is no Youla parameter
-        return out[1:5]
+        return out[1:5] + (out[5], out[6])
 
-    Kb, hi, lo = gamma_iteration(attempt, rtol, what="DOBC synthesis", infeasible_below=weight_bound(W, Wu, dt))
-    return ct.ss(*Kb, dt), hi, lo
+    Kb, hi, lo = gamma_iteration(attempt, rtol, what="DOBC synthesis", infeasible_below=weight_bound(W, Wu, dt),
+                                 indicator=None if legacy else synthesis_indicator)
+    return ct.ss(*Kb[:4], dt), hi, lo
+
+
+def synthesis_indicator(result) -> float:
+    """The gamma iteration's predictor (:func:`ambdesign.numerics.gamma_iteration`) of one SB10DD
+    result (A_K, B_K, C_K, D_K, X, Z): 1 / rho(X Z), the reciprocal spectral radius of the product
+    of its two Riccati solutions, which grows without bound as gamma approaches the optimum
+    (Green and Limebeer's coupling condition) and is close to linear in gamma there (on the
+    bench's estimator problems its secant through two feasible gammas within 1 % of the optimum
+    lands within 0.01 % of it).  It only steers where the iteration attempts first, never an
+    outcome (those come from SB10DD itself)."""
+    X, Z = np.asarray(result[4]), np.asarray(result[5])
+    rho = float(np.max(np.abs(np.linalg.eigvals(X @ Z)))) if X.size else 0.0
+    return 1.0 / rho if rho > 0 else float("inf")
 
 
 def weight_bound(W, Wu, dt: float, n_freq: int = 2000) -> float:
