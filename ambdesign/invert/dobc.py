@@ -177,16 +177,22 @@ def matching_plant_copies(E: ct.StateSpace, W, Wu, rho: float):
 
 
 def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float = 1e-3,
-                   legacy: bool = False) -> tuple[ct.StateSpace, float, float]:
+                   predict: bool = False) -> tuple[ct.StateSpace, float, float]:
     """min ||[W (d - F y); W_u F y]||_inf over stable F, y = E d + rho n (E: q inputs, p
     outputs; the SISO weights on every channel), eqs. 4.9/4.13 in H-infinity.  Returns (F, gamma,
     largest infeasible gamma).
 
-    The gamma iteration (:func:`ambdesign.numerics.gamma_iteration`) replays the legacy doubling
-    and bisection on the outcomes monotonicity implies and attempts first where
-    :func:`synthesis_indicator` predicts the optimum: the same final bracket and the same SB10DD
-    filter as ``legacy=True`` (:func:`ambdesign.numerics.gamma_iteration_legacy`, every gamma of
-    the search attempted), with about half the SB10DD calls on the bench (issue 19)."""
+    ``predict=True`` (issue 19, not the default): the gamma iteration replays the doubling and
+    bisection on the outcomes monotonicity implies and attempts first where
+    :func:`synthesis_indicator` predicts the optimum (:func:`ambdesign.numerics.gamma_iteration`).
+    On the bench's 58 estimator problems it makes 593 SB10DD calls against 717 with the same
+    bracket and filter for 57 of them; the 58th (peak 5, fourth-order W_u from 125.8 Hz, not
+    among the candidates the rule checks) ends at gamma 1.2090 against 1.2129, because SB10DD
+    fails at 1.2109 between successes at 1.2090 and 1.2129 and the replay inferred that gamma
+    feasible.  On the small plant of ``tests/test_invert_gamma_replay.py`` SB10DD also fails far
+    above the optimum (gamma 1000), and one problem moves (80.06 against 80.69).  Its outcomes
+    are not monotone in gamma, so the replay is not the legacy search and stays opt-in; the
+    default attempts every gamma of the search (:func:`ambdesign.numerics.gamma_iteration_legacy`)."""
     q, p = E.ninputs, E.noutputs
     A, B, C, D = matching_plant(E, W, Wu, rho)
     n = A.shape[0]
@@ -201,7 +207,7 @@ def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float =
         return out[1:5] + (out[5], out[6])
 
     Kb, hi, lo = gamma_iteration(attempt, rtol, what="DOBC synthesis", infeasible_below=weight_bound(W, Wu, dt),
-                                 indicator=None if legacy else synthesis_indicator)
+                                 indicator=synthesis_indicator if predict else None)
     return ct.ss(*Kb[:4], dt), hi, lo
 
 

@@ -210,9 +210,9 @@ def right_inverse(A, B, C, D, dt: float, d: int, *, eps: float = 1e-6, rtol: flo
 
     The bisection attempts every gamma it visits above the Nevanlinna-Pick bound: the predicted
     search of :func:`ambdesign.numerics.gamma_iteration` (steered by 1 / rho(X Z), as the DOBC
-    estimator's is) made more SB10DD calls here on the bench (70 against 45 over the five delays
-    of configuration 1, the same filters): with eps = 1e-6 the indicator is far from linear next
-    to the optimum, and the bound already sits within 2e-5 of it."""
+    estimator's can be) made more SB10DD calls here on the bench (70 against 45 over the five
+    delays of configuration 1, the same filters): with eps = 1e-6 the indicator is far from
+    linear next to the optimum, and the bound already sits within 2e-5 of it."""
     if d < 1:
         raise ValueError("the delay d must be at least one sample")
     t0 = time.perf_counter()
