@@ -15,8 +15,16 @@ Two measurements, one JSON line each run:
   and the SB10DD syntheses' own time for scale.  Wall (``time.perf_counter``) and CPU
   (``time.process_time``) seconds per candidate, the largest relative difference of the numbers.
 
+- ``--gamma RECIPE``: the DOBC estimator syntheses of the weight rule's family (the q0 problem of
+  every candidate, ``--candidates`` of them spread over the family) with the legacy gamma
+  iteration (every gamma of the doubling and bisection attempted, the default) and with the
+  replay steered by 1 / rho(X Z) (``hinf_estimator(predict=True)``, issue 19), alternating in
+  the same process: SB10DD calls, wall and CPU seconds, and which candidates end with another
+  bracket or filter.
+
     python benchmarks/bench_invert.py [--delay 10] [--artefacts artefacts]
     python benchmarks/bench_invert.py --dobc recipes/ambs.yaml --artefacts DIR [--candidates 6] [--repeat 2]
+    python benchmarks/bench_invert.py --gamma recipes/ambs.yaml --artefacts DIR [--candidates 54]
 """
 
 import argparse
@@ -115,14 +123,64 @@ def dobc_bench(a):
             "gate_plants": {k: int(P[0].shape[0]) for k, P in gate_plants.items()}}
 
 
+def gamma_bench(a):
+    import slycot
+
+    from ambdesign.artefacts import IdentifyArtefact, StabiliseArtefact
+    from ambdesign.invert import dobc as db
+    from ambdesign.invert import weights as wt
+    from ambdesign.recipe import load_recipe
+
+    d = a.artefacts
+    ident, stab = IdentifyArtefact.read(d / "identify.h5"), StabiliseArtefact.read(d / "stabilise.h5")
+    spec = load_recipe(a.gamma).invert.dobc
+    m = ident.model
+    E0 = ct.ss(m.A - stab.lqgi_gains["L0"] @ m.C, m.B, m.C, np.zeros((m.C.shape[0], m.B.shape[1])), m.dt)
+    models = [(m.A,)] + ([(ident.model_at_speed.A,)] if ident.model_at_speed is not None else [])
+    fam = wt._family_below_nyquist(spec, wt.first_flexible_hz(models, m.dt), m.dt)
+    pick = np.linspace(0, len(fam) - 1, min(a.candidates, len(fam))).round().astype(int)
+    memo, top = {}, db.first_flexible_hz(m.A, m.dt)
+    real, calls = slycot.sb10dd, [0]
+
+    def counting(*args, **kw):
+        calls[0] += 1
+        return real(*args, **kw)
+    slycot.sb10dd = counting
+    acc = {k: {"sb10dd_calls": 0, "wall": 0.0, "cpu": 0.0} for k in ("legacy", "predict")}
+    moved = []
+    try:
+        for i in pick:
+            W, Wu, _ = wt.candidate_weights(spec, fam[i], m.dt, top, memo)
+            res = {}
+            for tag in ("legacy", "predict"):  # alternating, the same process
+                calls[0] = 0
+                res[tag], w, c = _timed(lambda: db.hinf_estimator(E0, W, Wu, spec.rho, m.dt, predict=tag == "predict"))
+                acc[tag]["sb10dd_calls"] += calls[0]
+                acc[tag]["wall"] += w
+                acc[tag]["cpu"] += c
+            (F0, hi0, lo0), (F1, hi1, lo1) = res["legacy"], res["predict"]
+            if (hi0, lo0) != (hi1, lo1) or not all(np.array_equal(getattr(F0, x), getattr(F1, x)) for x in "ABCD"):
+                moved.append({"candidate": fam[i].label(), "gamma_legacy": hi0, "gamma_predict": hi1})
+    finally:
+        slycot.sb10dd = real
+    for v in acc.values():
+        v["wall"], v["cpu"] = round(v["wall"], 3), round(v["cpu"], 3)
+    return {"recipe": str(a.gamma), "candidates": len(pick), "family_size": len(fam), "totals": acc,
+            "cpu_ratio": round(acc["legacy"]["cpu"] / max(acc["predict"]["cpu"], 1e-12), 3), "moved": moved}
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--delay", type=int, default=10)
     ap.add_argument("--artefacts", type=Path, default=Path("artefacts"))
     ap.add_argument("--dobc", type=Path, default=None, help="recipe: bench the DOBC weight rule's checks instead")
+    ap.add_argument("--gamma", type=Path, default=None, help="recipe: bench the gamma iteration (legacy vs predict)")
     ap.add_argument("--candidates", type=int, default=6)
     ap.add_argument("--repeat", type=int, default=2)
     a = ap.parse_args()
+    if a.gamma is not None:
+        print(json.dumps(gamma_bench(a)))
+        return
     print(json.dumps(dobc_bench(a) if a.dobc is not None else right_inverse_bench(a)))
 
 
