@@ -134,30 +134,32 @@ def gamma_iteration(attempt: Callable[[float], T | None], rtol: float, *, start:
                     cap: float = 1e6, what: str = "H-infinity synthesis", infeasible_below: float = 0.0,
                     indicator: Callable[[T], float] | None = None, guesses: int = 3,
                     band: float = 0.0, stats: dict | None = None) -> tuple[T, float, float]:
-    """The result of :func:`gamma_iteration_legacy` (the same final bracket and the controller of
-    the same ``attempt`` at the same gamma), with fewer attempts when ``indicator`` is given.
+    """Smallest admissible gamma of a synthesis: :func:`gamma_iteration_legacy` (``indicator``
+    None, the default), or its search replayed on inferred outcomes with fewer attempts.
 
     The legacy doubling and bisection is a search for the feasibility threshold on a fixed grid:
     its answer is the controller at the smallest feasible gamma of that grid, next to a largest
     infeasible one.  In exact arithmetic feasibility is monotone in gamma (a filter achieving
     gamma achieves every larger gamma), so every gamma above one found feasible is feasible and
-    every gamma below one found infeasible is infeasible.  This function replays the legacy
-    search on those inferred outcomes and pays an ``attempt`` only where the outcome is not
-    known; there it first spends the attempt where the threshold is predicted: ``indicator(r)``
-    of a feasible result r is a positive number that vanishes at the threshold (e.g. the
-    smallest reciprocal condition number SB10DD reports, of a matrix that turns singular at the
-    optimum), the secant through the two smallest feasible gammas predicts where, and the final
-    bracket the legacy search would reach with the threshold there is attempted (its upper end,
-    then its lower end).  A wrong prediction costs those attempts only; the replay never takes an
-    outcome it has not inferred.  At most ``guesses`` predictions per call.
+    every gamma below one found infeasible is infeasible.  With ``indicator``, this function
+    replays the legacy search on those inferred outcomes and pays an ``attempt`` only where the
+    outcome is not known; there it first spends attempts where the threshold is predicted:
+    ``indicator(r)`` of a feasible result r is a positive number that vanishes at the threshold
+    (e.g. 1 / rho(X Z) of SB10DD's Riccati solutions, :func:`ambdesign.invert.dobc.synthesis_indicator`),
+    inverse quadratic interpolation through the three smallest feasible gammas (the secant
+    through two) predicts where, and the final bracket the legacy search would reach with the
+    threshold there is attempted (its upper end, then its lower end).  A wrong prediction costs
+    those two attempts; at most ``guesses`` predictions per call.
 
-    The replay answers each gamma of the legacy search as the legacy search's own ``attempt``
-    would, as long as the attempts are monotone; the controller returned is ``attempt`` at the
-    final upper end.  Where the attempts made contradict monotonicity (a feasible gamma below an
-    infeasible one, numerically possible next to the optimum), or the final upper end, inferred
-    feasible, fails when attempted, the legacy search runs instead (on the attempts already
-    made, which it reuses): the result is then the legacy one whatever the numerics.  Not a
-    thesis equation.
+    The answer is the legacy one when ``attempt`` is monotone on the gammas the legacy search
+    visits.  A synthesis's numerics need not be: SB10DD fails at some gammas above feasible ones
+    (next to the optimum, and on a small test plant at gamma 1000), and there the replay, which
+    infers the gammas it does not attempt, can end at another bracket (bench: 1 of 58 DOBC
+    estimator problems; ``tests/test_invert_gamma_replay.py``).  That answer is still
+    admissible: the controller is ``attempt`` at the returned gamma, the lower end failed or lies
+    below ``infeasible_below``, the bracket is as narrow as asked.  Where the attempts made
+    contradict monotonicity, or the final upper end, inferred feasible, fails when attempted,
+    the legacy search runs on the attempts made (reused).  Not a thesis equation.
 
     Parameters
     ----------
@@ -174,7 +176,8 @@ def gamma_iteration(attempt: Callable[[float], T | None], rtol: float, *, start:
         outcomes need not be monotone).
     stats : dict or None
         When given, receives ``attempts`` (the attempts made), ``legacy_visits`` (the gammas the
-        legacy search visits above ``infeasible_below``) and ``fallback`` (bool).
+        legacy search visits above ``infeasible_below`` on monotone outcomes with the returned
+        bracket) and ``fallback`` (bool: the legacy search ran).
 
     Returns
     -------
