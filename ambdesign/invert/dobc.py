@@ -301,9 +301,10 @@ def lft_cost(A, B, C, D, K: ct.StateSpace, nw: int, nz: int) -> ct.StateSpace:
     return ct.ss(Acl, Bcl, Ccl, D11 + D12 @ Dk @ D21, K.dt)
 
 
-def estimator(norm: str, E, W, Wu, rho, dt):
-    """The estimator of eq. 4.9/4.13 in the recipe's norm: ``hinf`` or ``h2``."""
-    return hinf_estimator(E, W, Wu, rho, dt) if norm == "hinf" else h2_estimator(E, W, Wu, rho, dt)
+def estimator(norm: str, E, W, Wu, rho, dt, predict: bool = False):
+    """The estimator of eq. 4.9/4.13 in the recipe's norm: ``hinf`` (``predict``: the replayed
+    gamma iteration of :func:`hinf_estimator`) or ``h2``."""
+    return hinf_estimator(E, W, Wu, rho, dt, predict=predict) if norm == "hinf" else h2_estimator(E, W, Wu, rho, dt)
 
 
 def observer_residual(A, B, C, L0, dt) -> tuple[ct.StateSpace, ct.StateSpace]:
@@ -332,18 +333,20 @@ class DOBC:
                               np.hstack([self.Ru.D, self.Ry.D]), self.Ru.dt)
 
 
-def design_q0(A, B, C, L0, dt, W, Wu, rho, reduce_tol, norm: str = "hinf") -> DOBC:
-    """Q_0 of eq. 4.9 on E_0: d -> r_0 (4.6/4.7) in ``norm`` (hinf | h2), reduced to ``reduce_tol``."""
+def design_q0(A, B, C, L0, dt, W, Wu, rho, reduce_tol, norm: str = "hinf", predict: bool = False) -> DOBC:
+    """Q_0 of eq. 4.9 on E_0: d -> r_0 (4.6/4.7) in ``norm`` (hinf | h2), reduced to ``reduce_tol``
+    (``predict``: see :func:`hinf_estimator`)."""
     E0 = ct.ss(A - L0 @ C, B, C, np.zeros((C.shape[0], B.shape[1])), dt)
-    Q0, g, lo = estimator(norm, E0, W, Wu, rho, dt)
+    Q0, g, lo = estimator(norm, E0, W, Wu, rho, dt, predict)
     Q0r = reduce_stable(Q0, reduce_tol)
     Ru, Ry = observer_residual(A, B, C, L0, dt)
     return DOBC("q0", Q0r, Ru, Ry, g, lo, [Q0.nstates, Q0r.nstates])
 
 
-def design_bank(A, B, C, dt, residual_generators, W, Wu, rho, reduce_tol, norm: str = "hinf") -> DOBC:
+def design_bank(A, B, C, dt, residual_generators, W, Wu, rho, reduce_tol, norm: str = "hinf",
+                predict: bool = False) -> DOBC:
     """F_i on each GTDF residual (4.13) in ``norm`` (hinf | h2); residual_generators: [u, y] ->
-    U_i^T r_i (1 output each)."""
+    U_i^T r_i (1 output each); ``predict``: see :func:`hinf_estimator`."""
     Fs, gs, los, orders = [], [], [], []
     for i, R in enumerate(residual_generators):
         Pm = ct.ss(A, B[:, [i]], C, np.zeros((C.shape[0], 1)), dt)
@@ -354,7 +357,7 @@ def design_bank(A, B, C, dt, residual_generators, W, Wu, rho, reduce_tol, norm: 
             Ei = ct.ss(R.A, -R.B[:, [i]], R.C, -R.D[:, [i]], dt)
         else:
             Ei = ct.minreal(ct.ss(R.A, R.B[:, B.shape[1]:], R.C, R.D[:, B.shape[1]:], dt) * Pm, verbose=False)
-        F, g, lo = estimator(norm, Ei, W, Wu, rho, dt)
+        F, g, lo = estimator(norm, Ei, W, Wu, rho, dt, predict)
         Fr = reduce_stable(F, reduce_tol)
         Fs.append(Fr)
         gs.append(g)

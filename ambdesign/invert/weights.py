@@ -55,6 +55,15 @@ from ..lti import freqresp
 from . import dobc as db
 
 
+#: The candidates' syntheses use the replayed gamma iteration (:func:`ambdesign.invert.dobc.hinf_estimator`
+#: ``predict=True``, issue 19): 620 -> 505 SB10DD calls over the bench's 54 candidates (613 -> 485 on the
+#: variant), the same bracket and filter for every candidate but one of the bench's (peak 5, fourth-order
+#: W_u from 125.8 Hz: gamma 1.2129 -> 1.2090, SB10DD failing at 1.2109 between two successes; it is not
+#: among the candidates checked, and the record, the choice and every metric are the same).  The chosen
+#: candidate's design is the written q0; the bank and the fixed weights keep the legacy iteration.
+PREDICTED_GAMMA = True
+
+
 @dataclass(frozen=True)
 class Candidate:
     """One setting of the estimator weights.

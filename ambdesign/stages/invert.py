@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import control as ct
@@ -147,7 +148,8 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
     plants = _dobc_plants(inp)
     synth, assess = _estimator_makers(inp, spec, plants, K)
     t0 = time.perf_counter()
-    W, Wu, rule, pre, choice = _dobc_weights(ctx, inp, plants, K, synth[spec.estimator], alphas)
+    W, Wu, rule, pre, choice = _dobc_weights(ctx, inp, plants, K, partial(synth[spec.estimator],
+                                                                          predict=wt.PREDICTED_GAMMA), alphas)
     if W is None:
         return DOBCResult({}, {}, {}, len(alphas), A.shape[0], time.perf_counter() - t0, choice=choice,
                           refused=choice.refusal)
@@ -173,13 +175,14 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
 
 def _estimator_makers(inp: Inputs, spec, plants: dict, K):
     """(estimator -> (W, W_u) -> DOBC design, design -> its assessment), closures over plain values
-    (not ``inp``, not the recipe view: they are pickled to the worker processes)."""
+    (not ``inp``, not the recipe view: they are pickled to the worker processes); a design's
+    ``predict`` is :func:`ambdesign.invert.dobc.hinf_estimator`'s."""
     m = inp.ident.model
     A, B, C, dt, L0 = m.A, m.B, m.C, m.dt, inp.stab.lqgi_gains["L0"]
     residuals = [R.to_control() for R in inp.det.residual.values()]
     rho, red, norm, tones, band = spec.rho, spec.reduce_tolerance, spec.norm, list(spec.tones_hz), tuple(spec.band_hz)
-    synth = {"q0": lambda W, Wu: db.design_q0(A, B, C, L0, dt, W, Wu, rho, red, norm),
-             "bank": lambda W, Wu: db.design_bank(A, B, C, dt, residuals, W, Wu, rho, red, norm)}
+    synth = {"q0": lambda W, Wu, predict=False: db.design_q0(A, B, C, L0, dt, W, Wu, rho, red, norm, predict),
+             "bank": lambda W, Wu, predict=False: db.design_bank(A, B, C, dt, residuals, W, Wu, rho, red, norm, predict)}
     return synth, lambda dd: db.assess(dd, A, B, C, dt, tones, band, plants, K)
 
 
