@@ -191,8 +191,10 @@ def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float =
     fails at 1.2109 between successes at 1.2090 and 1.2129 and the replay inferred that gamma
     feasible.  On the small plant of ``tests/test_invert_gamma_replay.py`` SB10DD also fails far
     above the optimum (gamma 1000), and one problem moves (80.06 against 80.69).  Its outcomes
-    are not monotone in gamma, so the replay is not the legacy search and stays opt-in; the
-    default attempts every gamma of the search (:func:`ambdesign.numerics.gamma_iteration_legacy`)."""
+    are not monotone in gamma, so the replay is not the legacy search: it is this function's
+    option, taken by the weight rule's candidates (:data:`ambdesign.invert.weights.PREDICTED_GAMMA`,
+    where the bench's and the variant's records and invert.h5 are unchanged); the default attempts
+    every gamma of the search (:func:`ambdesign.numerics.gamma_iteration_legacy`)."""
     q, p = E.ninputs, E.noutputs
     A, B, C, D = matching_plant(E, W, Wu, rho)
     n = A.shape[0]
