@@ -21,6 +21,7 @@ the result does not depend on the number of workers."""
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import control as ct
@@ -34,6 +35,7 @@ from ..recipe import LQGiSearch
 # stay, for search_goals's choice between one process and the workers, and the tests that patch them
 from .. import runtime
 from ..runtime import can_fork as _can_fork, default_workers, worker_init as _worker_init  # noqa: F401
+from .initial import FitResult, fit_initial
 from .lqgi import LQGi, design_lqgi
 from .tune import TuneResult, tune_gains
 from .robust import (axis_peak, axis_peak_modal, loop_modes, nyquist_consistency_deg, resonance_grid,
@@ -93,8 +95,13 @@ class Candidate:
     model: list | None = None
     nyquist_deg: float = np.nan
     rounds: int = 0  # search rounds run before this candidate was chosen (see :func:`search`)
-    rule: str = "weights"  # what made the gains: "weights" (the weight search) or "gain_tuning"
+    # what made the gains: "weights" (the weight search), "gain_tuning" (the tuning from the weight
+    # search's best), "initial_fit" (the LQGi fitted to the initial controller's loop) or
+    # "initial_fit_tuning" (the tuning from that fit): see :func:`search`
+    rule: str = "weights"
     tuning: TuneResult | None = None  # the record of the gain tuning, when it ran (see :func:`tune`)
+    fit: FitResult | None = None  # the record of the fit to the initial controller, when it ran
+    initial_frd_db: float | None = None  # the initial controller's FRD per-axis peak, when given
 
 
 def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool = False) -> Candidate:
@@ -194,7 +201,7 @@ def _ranked(lg, L: LQGi, frd, mods, ny: float, ny_max: float, bw_min: float) -> 
 
 
 def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, legacy: bool = False,
-           target_db: float | None = None) -> tuple[Candidate, list[Candidate]]:
+           target_db: float | None = None, initial=None) -> tuple[Candidate, list[Candidate]]:
     """Random search, then Nelder-Mead polish of the best ``n_polish`` feasible candidates, in
     rounds: the first round is the recipe's (``n_random`` candidates); while the best design score
     (the worst per-axis peak over the FRD and the design models, rig-visible) is above
@@ -202,6 +209,16 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
     are drawn from the same random stream and the best ``n_polish`` feasible ones of that round
     polished.  A design that meets the target in the first round is the one-round search's, bit
     for bit; ``target_db`` None (or ``max_rounds`` 1) is the one-round search.
+
+    The initial controller (``initial``, (A, B, C, D) of the controller that levitated the rotor
+    in the experiments, e -> u; issue 14 §1): its per-axis peak on the FRD is the most the search's
+    design may have there (``init_db``, the quantity and the limit of the stage's gate
+    ``lqgi_frd_not_worse_than_initial``).  When the weight search's best design is above it, the
+    gain tuning starts from the LQGi closest to the initial controller's loop
+    (:func:`ambdesign.stabilise.initial.fit_initial`, from the weight search's best gains)
+    instead, with the FRD cap as a constraint; when the best design is within it but above
+    ``target_db``, the tuning starts from it as before, with the cap.  A design that meets both
+    is the weight search's, bit for bit.
 
     Returns the best candidate (with its full figures), the ranked list of every random
     candidate, and records the rounds run in ``best.rounds``.  ``legacy`` selects the evaluation
@@ -232,33 +249,78 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
             log(f"polished {c.score:.2f} -> {p.score:.2f}")
             if p.score < best.score:
                 best = p
-    tuning = None
-    if (best.feasible and not legacy and target_db is not None and best.score > target_db
-            and spec.tuning_steps("lqgi") > 0):
-        best = tune(best, ds, bw_min, spec.tuning_steps("lqgi"), log)
-        tuning = best.tuning
+    tuning, fit, init_db = None, None, None
+    if initial is not None and not legacy:
+        init_db = float(axis_peak(ds.P_frd, freqresp(initial, ds.f_frd, ds.dt), ds.f_frd)["peak_axis_db"])
+    above_init = init_db is not None and (not best.feasible or best.frd["peak_axis_db"] > init_db)
+    steps = spec.tuning_steps("lqgi")
+    if (not legacy and target_db is not None and steps > 0 and best.lqgi is not None
+            and (above_init or (best.feasible and best.score > target_db))):
+        start = best
+        if above_init:  # start from the initial controller's loop (the weight search's gains do not beat it)
+            t0 = time.process_time()
+            fit = fit_initial(best.lqgi, initial, ds)
+            cf = score_lqgi(fit.lqgi, best.lg, ds, bw_min)
+            log(f"initial controller: FRD per-axis peak {init_db:.2f} dB; the weight search's best "
+                + (f"{best.frd['peak_axis_db']:.2f} dB" if best.feasible else "is infeasible")
+                + f"; LQGi fitted to the initial loop (relative residual {fit.rel_residual:.3f}, {fit.nfev} evaluations, "
+                f"{time.process_time() - t0:.1f} s CPU): "
+                + (f"score {cf.score:.2f} dB, FRD peak {cf.frd['peak_axis_db']:.2f} dB" if cf.feasible else cf.why))
+            if cf.feasible and (not best.feasible or capped_score(cf, init_db) < capped_score(best, init_db)):
+                start, cf.rule = cf, "initial_fit"
+        if start.feasible:
+            rule, ws_score = start.rule, best.score
+            best = tune(start, ds, bw_min, steps, log, frd_cap_db=init_db)
+            tuning = best.tuning
+            tuning.weight_search_score = ws_score
+            if tuning.accepted:
+                best.rule = "gain_tuning" if rule == "weights" else "initial_fit_tuning"
+            else:
+                best.rule = rule
     if best.feasible and not legacy:  # the same score, every figure
-        best = (evaluate(best.lg, ds, bw_min, full=True) if best.rule == "weights"
+        rule = best.rule
+        best = (evaluate(best.lg, ds, bw_min, full=True) if rule == "weights"
                 else score_lqgi(best.lqgi, best.lg, ds, bw_min, full=True))
-    best.rounds, best.tuning = rounds, tuning
-    if tuning is not None and tuning.accepted:
-        best.rule = "gain_tuning"
+        best.rule = rule
+    best.rounds, best.tuning, best.fit, best.initial_frd_db = rounds, tuning, fit, init_db
     return best, cands
 
 
-def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: None) -> Candidate:
-    """The fixed-structure tuning of the gains (K_0, K_i, L_0) of the feasible candidate ``c``
-    (:func:`ambdesign.stabilise.tune.tune_gains`) on the score of :func:`score_lqgi`: the returned
-    candidate is ``c`` itself when no step improved its score, else the tuned design, with the
-    record in ``tuning`` (and ``rule`` "gain_tuning")."""
+#: dB of score per dB of the design's FRD per-axis peak above the initial controller's: the
+#: tuning's exact score when it is given the cap (a design above it is worse on the rig's own
+#: measurement than the controller the rig already had; 10 makes 0.1 dB there cost as much as
+#: 1 dB of peak elsewhere)
+CAP_PENALTY = 10.0
 
-    s_start = c.score
+
+def capped_score(c: Candidate, cap_db: float | None) -> float:
+    """The design score of the feasible ``c`` plus :data:`CAP_PENALTY` per dB of its FRD per-axis
+    peak above ``cap_db`` (nothing when ``cap_db`` is None)."""
+    if cap_db is None:
+        return c.score
+    return c.score + CAP_PENALTY * max(0.0, c.frd["peak_axis_db"] - cap_db)
+
+
+def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: None,
+         frd_cap_db: float | None = None) -> Candidate:
+    """The fixed-structure tuning of the gains (K_0, K_i, L_0) of the feasible candidate ``c``
+    (:func:`ambdesign.stabilise.tune.tune_gains`) on the score of :func:`score_lqgi` (with
+    ``frd_cap_db``, the initial controller's FRD peak, on :func:`capped_score`, and the cap a
+    constraint of the local problems): the returned candidate is ``c`` itself when no step
+    improved its score, else the tuned design, with the record in ``tuning`` (and ``rule``
+    "gain_tuning")."""
+
+    s_start = capped_score(c, frd_cap_db)
 
     def score(L):  # on the grids refined at each loop's resonances, and never above the start's score
         r = score_lqgi(L, c.lg, ds, bw_min, refine=True)
-        return r.feasible and score_lqgi(L, c.lg, ds, bw_min).score <= s_start + 1e-9, r.score  # (modal vs LU: 1e-11)
+        if not r.feasible:
+            return False, r.score
+        exact = score_lqgi(L, c.lg, ds, bw_min)
+        return (exact.feasible and capped_score(exact, frd_cap_db) <= s_start + 1e-9,  # (modal vs LU: 1e-11)
+                capped_score(r, frd_cap_db))
 
-    tr = tune_gains(c.lqgi, ds, bw_min, score, steps, log)
+    tr = tune_gains(c.lqgi, ds, bw_min, score, steps, log, frd_cap_db=frd_cap_db)
     tr.weight_search_score = s_start
     log(f"gain tuning: {tr.score_start:.2f} -> {tr.score:.2f} dB in {tr.steps} step(s) ({tr.accepted} accepted), "
         f"{tr.evals} score evaluations, {tr.sqp_evals} SLSQP evaluations")
@@ -270,12 +332,12 @@ def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: N
     return out
 
 
-def _search_task(ds: DesignSet, spec: LQGiSearch, bw_min: float, legacy: bool, target_db: float | None = None
-                 ) -> tuple:
+def _search_task(ds: DesignSet, spec: LQGiSearch, bw_min: float, legacy: bool, target_db: float | None = None,
+                 initial=None) -> tuple:
     """One goal's whole search in a worker process (set up by :func:`_worker_init`); its log
     lines are returned, not printed, so the stage's log stays in order."""
     lines: list[str] = []
-    best, cands = search(ds, spec, bw_min, log=lines.append, legacy=legacy, target_db=target_db)
+    best, cands = search(ds, spec, bw_min, log=lines.append, legacy=legacy, target_db=target_db, initial=initial)
     return best, cands, lines
 
 
@@ -292,7 +354,9 @@ def search_goals(ds: DesignSet, goals: dict, workers: int | None = None, log=lam
     ds : DesignSet
     goals : dict
         name -> (LQGiSearch, bandwidth goal in Hz) or (LQGiSearch, bandwidth goal, design-score
-        target in dB): with a target, :func:`search` runs further rounds while above it.
+        target in dB): with a target, :func:`search` runs further rounds while above it; a
+        fourth element, the initial controller (A, B, C, D) or None, is :func:`search`'s
+        ``initial``.
     workers : int, optional
     log : callable
         Receives each search's progress lines prefixed by its name (as they happen in this
@@ -307,14 +371,16 @@ def search_goals(ds: DesignSet, goals: dict, workers: int | None = None, log=lam
     """
     # plain copies: a recipe view (contracts.RecordingRecipe) records the section as read here
     # and does not pickle
-    goals = {name: (g[0].model_copy(), float(g[1]), None if len(g) < 3 or g[2] is None else float(g[2]))
+    goals = {name: (g[0].model_copy(), float(g[1]), None if len(g) < 3 or g[2] is None else float(g[2]),
+                    None if len(g) < 4 or g[3] is None else tuple(np.asarray(M, float) for M in g[3]))
              for name, g in goals.items()}
     n = min(default_workers() if workers is None else workers, len(goals))
     if n <= 1 or not _can_fork():
-        return {name: search(ds, spec, bw, log=lambda s, name=name: log(f"{name}: {s}"), legacy=legacy, target_db=t)
-                for name, (spec, bw, t) in goals.items()}
+        return {name: search(ds, spec, bw, log=lambda s, name=name: log(f"{name}: {s}"), legacy=legacy, target_db=t,
+                             initial=k) for name, (spec, bw, t, k) in goals.items()}
     log(f"searching {', '.join(goals)} on {n} worker processes")
-    out = runtime.run_independent([(_search_task, (ds, spec, bw, legacy, t)) for spec, bw, t in goals.values()], n)
+    out = runtime.run_independent([(_search_task, (ds, spec, bw, legacy, t, k)) for spec, bw, t, k in goals.values()],
+                                  n)
     res = {}
     for name, (best, cands, lines) in zip(goals, out):
         for line in lines:

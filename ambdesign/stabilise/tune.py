@@ -69,6 +69,9 @@ TOL_DB = 1e-3
 #: exact score punishes in steps (a bandwidth one grid point short, an infeasible design): the
 #: sensitivity below the bandwidth goal (dB) and the Nyquist phase (deg)
 BW_MARGIN_DB, NY_MARGIN_DEG = 0.01, 0.5
+#: margin (dB) of the local problem's cap on the FRD per-axis sensitivity (the initial
+#: controller's FRD peak, when the tuning is given one: see :func:`tune_gains`)
+CAP_MARGIN_DB = 0.01
 #: how far (dB) the tuned controller's gain may exceed the start's on the unconfirmed band
 #: (:func:`unconfirmed_band`): rounding of SLSQP's constraint satisfaction, nothing more
 GAIN_TOL_DB = 0.05
@@ -264,8 +267,8 @@ class _Local:
     """The epigraph problem at the current gains: variables [x, t] with x the gains' offset from
     the current ones relative to each block's RMS size."""
 
-    def __init__(self, L: LQGi, ds, bw_min: float, rho_cap: float):
-        self.L, self.ds, self.bw_min, self.rho_cap = L, ds, bw_min, rho_cap
+    def __init__(self, L: LQGi, ds, bw_min: float, rho_cap: float, frd_cap_db: float | None = None):
+        self.L, self.ds, self.bw_min, self.rho_cap, self.frd_cap_db = L, ds, bw_min, rho_cap, frd_cap_db
         self.shapes = [L.K0.shape, L.Ki.shape, L.L0.shape]
         self.scale = [max(float(np.sqrt(np.mean(M ** 2))), 1e-12) for M in (L.K0, L.Ki, L.L0)]
         self.sizes = [int(np.prod(s)) for s in self.shapes]
@@ -298,13 +301,12 @@ class _Local:
 
     def select(self, L: LQGi, t_now: float) -> None:
         """The constrained points at gains ``L``: local maxima within :data:`WINDOW_DB` of the
-        worst peak ``t_now`` on every design model and axis, the FRD points within it, the
+        worst peak (``t_peak``, or the score ``t_now`` when lower) on every design model and axis, the FRD points within it, the
         bandwidth points (below ``bw_min`` on the FRD and the model, within 2 dB of -3 dB), the FRD
         points whose Nyquist phase is beyond half its bound, every point of the unconfirmed band
         (the controller-gain guard) and the points across each loop's own resonances."""
         ds = self.ds
         Ac, Bc, Cc = controller_matrices(L)
-        floor = t_now - WINDOW_DB
         groups = []
         Kd = freqresp((Ac, Bc, Cc, np.zeros((Cc.shape[0], Bc.shape[1]))), ds.f_dense, ds.dt)
         Kf = _K(Ac, Bc, Cc, self.z_frd)
@@ -316,19 +318,31 @@ class _Local:
             if len(fr):
                 zr = np.exp(2j * np.pi * fr * ds.dt)
                 curves.append((f"loop{j}", freqresp(m, fr, ds.dt), zr, fr, _K(Ac, Bc, Cc, zr)))
+        dd = []
         for name, P, z, f, Kz in curves:
+            S = np.linalg.inv(np.eye(P.shape[1])[None] + P @ Kz)
+            dd.append(DB * np.log(np.abs(np.diagonal(S, axis1=1, axis2=2))))  # (F, p)
+        # the window is about the worst peak itself: the score t_now may hold the bandwidth's and
+        # the FRD cap's penalties besides, and a window below every peak constrains none
+        self.t_peak = float(max(d.max() for d in dd))
+        floor = min(t_now, self.t_peak) - WINDOW_DB
+        for (name, P, z, f, Kz), d in zip(curves, dd):
             p = P.shape[1]
-            S = np.linalg.inv(np.eye(p)[None] + P @ Kz)
-            d = DB * np.log(np.abs(np.diagonal(S, axis1=1, axis2=2)))  # (F, p)
             for i in range(p):
                 idx = (_local_maxima(d[:, i], floor, PEAKS_PER_AXIS) if name.startswith("model")
                        else np.nonzero(d[:, i] > floor)[0])
                 if len(idx):
                     groups.append(("peak", P[idx], z[idx], np.full(len(idx), i), None))
+                if name == "frd" and self.frd_cap_db is not None:  # the initial controller's FRD peak
+                    cap = np.nonzero(d[:, i] > self.frd_cap_db - WINDOW_DB)[0]
+                    if len(cap):
+                        groups.append(("cap", P[cap], z[cap], np.full(len(cap), i), None))
                 if name in ("frd", "model0"):
                     low = np.nonzero((f < self.bw_min) & (d[:, i] > BW_DB - 2.0))[0]
-                    if len(low):
-                        groups.append(("bw", P[low], z[low], np.full(len(low), i), None))
+                    if len(low):  # below -3 dB where it is, else no higher than now (a start short of
+                        # the goal, the fit to the initial controller's loop, could not move otherwise)
+                        groups.append(("bw", P[low], z[low], np.full(len(low), i),
+                                       np.maximum(BW_DB - BW_MARGIN_DB, d[low, i])))
         if self.ny:  # the Nyquist phase where it is beyond half its bound
             phi = nyquist_points(Ac, Bc, Cc, ds.P_frd, ds.P_model_at_frd, self.z_frd, grad=False)[0]
             self.ny_idx = np.nonzero(np.abs(phi) > ds.nyquist_max_deg / 2)[0]
@@ -354,14 +368,15 @@ class _Local:
         Ac, Bc, Cc = controller_matrices(L)
         Rb_u, cR_u = resolvents(Ac, Bc, Cc, self.z_union)
         vals, grads = [], []
-        for (kind, P, z, ax, _), r in zip(self.groups, self.rows):
+        for (kind, P, z, ax, lim), r in zip(self.groups, self.rows):
             res = (Rb_u[r], cR_u[r])
             if kind == "gain":  # P holds the start's gain (dB) at these points
                 v, g = gain_db_points(Ac, Bc, Cc, z, res=res)
                 vals.append(P - v)
             else:
                 v, g = axis_db_points(Ac, Bc, Cc, P, z, ax, res=res)
-                vals.append((x[-1] - v) if kind == "peak" else (BW_DB - BW_MARGIN_DB - v))
+                vals.append((x[-1] - v) if kind == "peak" else (self.frd_cap_db - CAP_MARGIN_DB - v) if kind == "cap"
+                            else (lim - v))
             grads.append((g, -1.0, kind == "peak"))
         if self.ny and len(self.ny_idx):
             j, r = self.ny_idx, self.rows[len(self.groups)]
@@ -403,7 +418,8 @@ class _Local:
         return res.x[:-1], self.nfev
 
 
-def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None) -> TuneResult:
+def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None,
+               frd_cap_db: float | None = None) -> TuneResult:
     """Tune the gains of ``L`` on the design set ``ds`` (a :class:`ambdesign.stabilise.search.DesignSet`)
     by the trust-region SQP of the module docstring.
 
@@ -420,6 +436,10 @@ def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None
         refined at each loop's resonances: :func:`ambdesign.stabilise.search.score_lqgi`).
     steps : int
         Trust-region steps at most (each one SLSQP solve of at most :data:`SQP_ITER` iterations).
+    frd_cap_db : float, optional
+        A cap on the per-axis sensitivity on the FRD (dB; the initial controller's FRD peak): a
+        hard constraint of each local problem (less :data:`CAP_MARGIN_DB`); ``score`` is expected
+        to punish a design above it (see :func:`ambdesign.stabilise.search.tune`).
 
     Returns
     -------
@@ -433,13 +453,13 @@ def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None
     # (the integrators sit near 1), nor beyond 1 - 1e-6
     Ac, Bc, Cc = controller_matrices(L)
     rho0 = max(eig_moduli(Ac, Bc, Cc, P, 1, grad=False)[0][0] for P in ds.models)
-    prob = _Local(L, ds, bw_min, rho_cap=min(max(rho0, 1 - 1e-3), 1 - 1e-6))
+    prob = _Local(L, ds, bw_min, rho_cap=min(max(rho0, 1 - 1e-3), 1 - 1e-6), frd_cap_db=frd_cap_db)
     x, cur, delta = np.zeros(prob.d), s0, DELTA0
     n_eval, n_sqp, accepted, k = 1, 0, 0, 0
     for k in range(1, steps + 1):
         Lc = prob.gains(x)
         prob.select(Lc, cur)
-        x_new, nfev = prob.solve(x, cur, delta, SQP_ITER)
+        x_new, nfev = prob.solve(x, min(cur, prob.t_peak), delta, SQP_ITER)
         n_sqp += nfev
         Ln = prob.gains(x_new)
         feas, s = score(Ln)

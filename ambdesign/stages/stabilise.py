@@ -56,10 +56,15 @@ def run(ctx: StageContext) -> Path:
     ctx.log(f"mode shift {100 * drift.fraction:.1f} % (rule {drift.rule})"
             + (f"; the model identified at {inp.speed_model_hz:g} Hz is a design model" if extra else ""))
     ds = DesignSet(inp.model, inp.dt, inp.f_frd, inp.P_frd, drift.fraction, spec.nyquist_phase_max_deg, extra=extra)
-    goals = {name: (g.search.model_copy(update={"gain_tuning_steps": g.search.tuning_steps(name)}), g.bandwidth_min_hz,
-                    spec.sensitivity_target_db) for name, g in (("lqgi", spec.lqgi), ("liftoff", spec.liftoff))}
-    ctx.log("searching LQGi weights: " + ", ".join(f"{k} (bandwidth >= {bw:g} Hz)" for k, (_, bw, _) in goals.items()))
     init = _initial(inp)
+    # the LQGi must not be worse on the FRD than the initial controller: its search is given it
+    # (when it is stable with the identified model), the lift-off LQGi's is not
+    k_init = None if "frd_db" not in init else tuple(np.asarray(M, float) for M in
+                                                   (inp.initial.A, inp.initial.B, inp.initial.C, inp.initial.D))
+    goals = {name: (g.search.model_copy(update={"gain_tuning_steps": g.search.tuning_steps(name)}), g.bandwidth_min_hz,
+                    spec.sensitivity_target_db, k_init if name == "lqgi" else None)
+             for name, g in (("lqgi", spec.lqgi), ("liftoff", spec.liftoff))}
+    ctx.log("searching LQGi weights: " + ", ".join(f"{k} (bandwidth >= {g[1]:g} Hz)" for k, g in goals.items()))
     chosen, tables = {}, {}
     for name, (best, cands) in search_goals(ds, goals, log=ctx.log).items():
         if not best.feasible:
@@ -68,7 +73,9 @@ def run(ctx: StageContext) -> Path:
                             f"bounds or check the identified model")
         chosen[name], tables[name] = best, gt.candidate_table(cands)
         ctx.log(f"{name}: score {best.score:.2f} dB after {best.rounds} search round(s)"
-                + (" and the gain tuning" if best.rule == "gain_tuning" else "") + f", FRD per-axis peak "
+                + {"gain_tuning": " and the gain tuning", "initial_fit": " and the fit to the initial controller's loop",
+                   "initial_fit_tuning": ", the fit to the initial controller's loop and the gain tuning"}.get(best.rule, "")
+                + f", FRD per-axis peak "
                 f"{best.frd['peak_axis_db']:.2f} dB, bandwidth {best.model[0]['bandwidth_hz']:.1f} Hz")
     # ---- safety gate: identified model and the high-order plant at every speed (truth check) --
     gates = GateBook()
@@ -152,7 +159,12 @@ def _search_metrics(chosen: dict, design: dict, init: dict) -> dict:
     out["lqgi_design_zone"] = "ABCD".index(iso_zone(design["lqgi"]))  # 0 A, 1 B, 2 C, 3 D
     for name, c in chosen.items():  # which rule made the gains, and the tuning's record when it ran
         t = c.tuning
-        out[f"{name}_gains_rule"] = int(c.rule == "gain_tuning")  # 0 the weight search alone, 1 the gain tuning
+        # 0 the weight search alone, 1 the gain tuning from it, 2 the fit to the initial controller's
+        # loop, 3 the gain tuning from that fit (ambdesign.stabilise.search.search)
+        out[f"{name}_gains_rule"] = ["weights", "gain_tuning", "initial_fit", "initial_fit_tuning"].index(c.rule)
+        f = getattr(c, "fit", None)
+        out[f"{name}_initial_fit_rel_residual"] = None if f is None else f.rel_residual
+        out[f"{name}_initial_fit_evals"] = None if f is None else f.nfev
         out[f"{name}_weight_search_score_db"] = c.score if t is None else t.weight_search_score
         out[f"{name}_gain_tuning_score_db"] = None if t is None else t.score
         out[f"{name}_gain_tuning_steps"] = None if t is None else t.steps
@@ -170,6 +182,8 @@ def _history(c, design_db: float, init: dict, name: str) -> str:
     FRD and the design models), the search rounds, the gain tuning's scores when it ran, and its
     FRD peak against the initial controller's when that one is not beaten."""
     out = f"design score {design_db:.2f} dB on the FRD and the design models, {c.rounds} search round(s)"
+    if getattr(c, "fit", None) is not None:
+        out += f", the LQGi fitted to the initial controller's loop (relative residual {c.fit.rel_residual:.3f})"
     if c.tuning is not None:
         out += (f", gain tuning {c.tuning.score_start:.2f} -> {c.tuning.score:.2f} dB in {c.tuning.steps} step(s) "
                 f"(scores on grids refined at the loop's resonances)" if c.tuning.accepted

@@ -1,0 +1,192 @@
+"""An LQGi that reproduces the loop of the initial controller (issue 14 §1, stabilise item).
+
+The rig levitated the rotor with an initial controller K_init (``plant.h5``: ``initial``); the
+LQGi the search returns must not be worse on the measured FRD than K_init.  The weight search
+(:mod:`ambdesign.stabilise.search`) reaches only the controllers an LQR and a Kalman filter give
+for its eight weights, which need not come near K_init's loop.  This module finds the gains
+(K_0, K_i, L_0) of the LQGi structure of thesis ch. 2.1 (Fig. 6.1,
+:class:`ambdesign.stabilise.lqgi.LQGi`) whose loop is closest to K_init's, so that the gain
+tuning (:mod:`ambdesign.stabilise.tune`) can start from the initial controller's loop.
+
+"Closest loop" is the first-order change of the output sensitivity S = (I + P K)^-1 (thesis
+eq. 6.3's S_o; dS = -S P dK S): the residual at each frequency f_k of the FRD (measured P) and of
+the dense design grid (the identified model's P) is
+
+    r_k = S_init(f_k) P(f_k) (K(z_k) - K_init(z_k)) S_init(f_k),
+
+so the controller mismatch counts where it changes the loop (where |P| is small, at high
+frequency, it hardly does: K_init's feedthrough, which the strictly proper LQGi cannot have, costs
+nothing there).  The sum of |r_k|^2 is minimised over the gains by scipy's trust-region
+least squares with the exact Jacobian: with R = (zI - A_c)^-1, R_B = R B_c, C_R = C_c R and the
+realisation of :attr:`LQGi.controller`,
+
+    dK = -(I + C_R,x B) dK_0 R_B,x - (I + C_R,x B) dK_i R_B,i - C_R,x dL_0 (C R_B,x + I),
+
+(x the observer rows/columns, i the integrators'), checked against finite differences in
+``tests/test_stabilise_initial.py``.  The iterates keep the controller's own poles (those of
+A - B K_0 - L_0 C) inside the unit circle, as the initial controller's are: a fit whose response
+follows K_init's but with an unstable pole more would wind det(I + P K) as K_init does about one
+more open-loop unstable pole, an unstable closed loop (Nyquist criterion); the unconstrained fit
+does this on the zoo (controller poles at |z| 2.8).  Nothing here looks at the truth plant.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..lti import freqresp
+from .lqgi import LQGi
+from .tune import _with_gains, controller_matrices
+
+#: iterations (Jacobian evaluations) of the least-squares fit at most
+FIT_NFEV = 60
+#: every DENSE_STRIDE-th point of the dense design grid is a fit point (with every sweep point)
+DENSE_STRIDE = 3
+#: the fit keeps the controller's poles (but the integrators') within the larger of the start's
+#: and the initial controller's radius, and never beyond this: the initial controller is stable,
+#: and a fit with an unstable pole is not its loop
+RHO_CAP = 1 - 1e-4
+#: the residual of a gain set beyond it: the start's norm times this, added to every entry
+BARRIER = 10.0
+
+
+@dataclass
+class FitResult:
+    """The fitted LQGi, the relative residual sqrt(sum |r|^2 / sum |r_0|^2) against the start
+    (``rel_residual``; 1 is no better than the start), the least-squares cost at the start and
+    at the end and the function evaluations used."""
+
+    lqgi: LQGi
+    rel_residual: float
+    cost_start: float
+    cost: float
+    nfev: int
+
+
+def _loop_weights(P: np.ndarray, Kinit: np.ndarray):
+    """M = S_init P (F, p, m) and N = S_init (F, p, p) of the initial loop on plant responses P."""
+    p = P.shape[1]
+    S = np.linalg.inv(np.eye(p)[None] + P @ Kinit)
+    return S @ P, S
+
+
+def residual_and_jacobian(L: LQGi, z: np.ndarray, M: np.ndarray, N: np.ndarray, Kinit: np.ndarray,
+                          jac: bool = True):
+    """r_k = M_k (K(z_k) - K_init(z_k)) N_k (complex, (F, p, p)) and, when ``jac``, its Jacobian in
+    the gains (F, p, p, d) with the gains ordered [K_0, K_i, L_0] (row-major), from the closed
+    forms of the module docstring."""
+    Ac, Bc, Cc = controller_matrices(L)
+    n, p, m = L.A.shape[0], L.C.shape[0], L.B.shape[1]
+    nc = Ac.shape[0]
+    Z = z[:, None, None] * np.eye(nc)[None] - Ac[None]
+    Rb = np.linalg.solve(Z, np.broadcast_to(Bc, (len(z),) + Bc.shape).astype(complex))  # (F, nc, p)
+    K = Cc[None] @ Rb
+    r = M @ (K - Kinit) @ N
+    if not jac:
+        return r, None
+    cR = np.swapaxes(np.linalg.solve(np.swapaxes(Z, 1, 2), np.broadcast_to(Cc.T, (len(z),) + Cc.T.shape)
+                                     .astype(complex)), 1, 2)  # (F, m, nc)
+    cRx = cR[:, :, :n]
+    G = np.eye(m)[None] + cRx @ L.B  # (F, m, m)
+    H = L.C @ Rb[:, :n, :] + np.eye(p)[None]  # (F, p, p)
+    MG = M @ G
+    J0 = -np.einsum("fai,fjb->fabij", MG, Rb[:, :n, :] @ N)  # (F, p, p, m, n)
+    Ji = -np.einsum("fai,fjb->fabij", MG, Rb[:, n:, :] @ N)  # (F, p, p, m, p)
+    JL = -np.einsum("fai,fjb->fabij", M @ cRx, H @ N)  # (F, p, p, n, p)
+    F = len(z)
+    return r, np.concatenate([J0.reshape(F, p, p, -1), Ji.reshape(F, p, p, -1), JL.reshape(F, p, p, -1)], axis=3)
+
+
+def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV) -> FitResult:
+    """The LQGi gains whose loop is closest to the initial controller's (module docstring).
+
+    Parameters
+    ----------
+    L0 : LQGi
+        The start of the fit (the weight search's best design): its A, B, C (the identified
+        model) are kept, its gains fitted.
+    Kinit : control.StateSpace or (A, B, C, D)
+        The initial controller (e = r - y to u), the design model's sample time.
+    ds : DesignSet
+        FRD (``f_frd``, ``P_frd``), the identified model's response on the dense grid
+        (``P_dense[0]``, ``f_dense``) and the sample time.
+    max_nfev : int
+        Function evaluations of the least-squares fit at most.
+
+    Returns
+    -------
+    FitResult
+    """
+    sub = slice(None, None, DENSE_STRIDE)
+    f = np.concatenate([ds.f_frd, ds.f_dense[sub]])
+    z = np.exp(2j * np.pi * f * ds.dt)
+    P = np.concatenate([ds.P_frd, ds.P_dense[0][sub]])
+    Ki = freqresp(Kinit, f, ds.dt)
+    M, N = _loop_weights(P, Ki)
+    # each frequency point weighted by its share of log-frequency (the dense grid is refined at
+    # the resonances, the sweep is log-spaced: both grids count as one log-frequency measure each)
+    w = np.concatenate([_log_weights(ds.f_frd), _log_weights(ds.f_dense[sub])])
+    sw = np.sqrt(w)[:, None, None]
+    blocks = [L0.K0, L0.Ki, L0.L0]
+    shapes = [b.shape for b in blocks]
+    scale = np.concatenate([np.full(b.size, max(float(np.sqrt(np.mean(b ** 2))), 1e-12)) for b in blocks])
+    x0 = np.concatenate([b.ravel() for b in blocks]) / scale
+
+    def gains(x):
+        v = x * scale
+        out, a = [], 0
+        for s in shapes:
+            k = int(np.prod(s))
+            out.append(v[a:a + k].reshape(s))
+            a += k
+        return _with_gains(L0, *out)
+
+    def fun(x):
+        Lx = gains(x)
+        r, _ = residual_and_jacobian(Lx, z, M, N, Ki, jac=False)
+        r = (sw * r).ravel()
+        r = np.concatenate([r.real, r.imag])
+        # a gain set whose controller has an unstable pole (beyond the integrators) is no fit: its
+        # loop on the unit circle may follow the initial one, but with an unstable controller pole
+        # more the same winding of det(I + P K) is an unstable closed loop (Nyquist).  Its residual is
+        # made larger than the start's, so the trust region rejects the step and shrinks.
+        return r if _own_radius(Lx) <= own_cap else r + BARRIER * r0_norm / np.sqrt(len(r))
+
+    def jac(x):
+        _, J = residual_and_jacobian(gains(x), z, M, N, Ki)
+        J = (sw[..., None] * J).reshape(-1, len(x)) * scale[None]
+        return np.vstack([J.real, J.imag])
+
+    # the controller's own poles no slower than the start's or the initial controller's (but its
+    # integrators): a pole the fit drives to the unit circle is a loop at the edge of stability
+    A_i = np.asarray(Kinit.A if hasattr(Kinit, "A") else Kinit[0], float)
+    lam = np.linalg.eigvals(A_i)
+    lam = lam[np.abs(lam - 1.0) > 1e-6]
+    own_cap = min(max(_own_radius(L0), float(np.abs(lam).max()) if len(lam) else 0.0), RHO_CAP)
+    r0_norm = np.inf
+    r0 = fun(x0)
+    r0_norm = float(np.linalg.norm(r0))
+    res = least_squares(fun, x0, jac=jac, method="trf", x_scale="jac", max_nfev=max_nfev, xtol=1e-10, ftol=1e-8)
+    c0, c1 = 0.5 * float(r0 @ r0), float(res.cost)
+    if c1 >= c0:
+        return FitResult(L0, 1.0, c0, c0, int(res.nfev))
+    return FitResult(gains(res.x), float(np.sqrt(c1 / c0)) if c0 > 0 else 0.0, c0, c1, int(res.nfev))
+
+
+def _own_radius(L: LQGi) -> float:
+    """The spectral radius of the controller's observer block A - B K_0 - L_0 C (its poles but
+    the integrators')."""
+    return float(np.abs(np.linalg.eigvals(L.A - L.B @ L.K0 - L.L0 @ L.C)).max())
+
+
+def _log_weights(f: np.ndarray) -> np.ndarray:
+    """The log-frequency width each point of the ascending grid ``f`` stands for (sums to the
+    grid's log span)."""
+    lf = np.log(np.asarray(f, float))
+    if len(lf) < 2:
+        return np.ones(len(lf))
+    edges = np.concatenate([[lf[0]], (lf[1:] + lf[:-1]) / 2, [lf[-1]]])
+    return np.diff(edges) / (lf[-1] - lf[0])
