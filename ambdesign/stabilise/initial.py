@@ -45,10 +45,11 @@ from .tune import _with_gains, controller_matrices
 FIT_NFEV = 60
 #: every DENSE_STRIDE-th point of the dense design grid is a fit point (with every sweep point)
 DENSE_STRIDE = 3
-#: the fit keeps the controller's poles (but the integrators') within the larger of the start's
-#: and the initial controller's radius, and never beyond this: the initial controller is stable,
-#: and a fit with an unstable pole is not its loop
-RHO_CAP = 1 - 1e-4
+#: the fit keeps the controller's poles (but the integrators') within the largest of this, the
+#: initial controller's radius and the start's (times 1 + OWN_SLACK: a start on the bound could
+#: not move): the initial controller is stable, and a fit with an unstable pole is not its loop
+RHO_CAP = 0.999
+OWN_SLACK = 1e-3
 #: the residual of a gain set beyond it: the start's norm times this, added to every entry
 BARRIER = 10.0
 
@@ -165,7 +166,7 @@ def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV) -> FitResult:
     A_i = np.asarray(Kinit.A if hasattr(Kinit, "A") else Kinit[0], float)
     lam = np.linalg.eigvals(A_i)
     lam = lam[np.abs(lam - 1.0) > 1e-6]
-    own_cap = min(max(_own_radius(L0), float(np.abs(lam).max()) if len(lam) else 0.0), RHO_CAP)
+    own_cap = max(_own_radius(gains(x0)) * (1 + OWN_SLACK), float(np.abs(lam).max()) if len(lam) else 0.0, RHO_CAP)
     r0_norm = np.inf
     r0 = fun(x0)
     r0_norm = float(np.linalg.norm(r0))

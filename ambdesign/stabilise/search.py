@@ -37,6 +37,7 @@ from .. import runtime
 from ..runtime import can_fork as _can_fork, default_workers, worker_init as _worker_init  # noqa: F401
 from .initial import FitResult, fit_initial
 from .lqgi import LQGi, design_lqgi
+from . import tune as tune_mod
 from .tune import TuneResult, tune_gains
 from .robust import (axis_peak, axis_peak_modal, loop_modes, nyquist_consistency_deg, resonance_grid,
                      sensitivity_figures, shift_modes)
@@ -252,7 +253,8 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
     tuning, fit, init_db = None, None, None
     if initial is not None and not legacy:
         init_db = float(axis_peak(ds.P_frd, freqresp(initial, ds.f_frd, ds.dt), ds.f_frd)["peak_axis_db"])
-    above_init = init_db is not None and (not best.feasible or best.frd["peak_axis_db"] > init_db)
+    # (1e-9 dB: the modal and the LU-solved FRD figures agree to 1e-11 relative)
+    above_init = init_db is not None and (not best.feasible or best.frd["peak_axis_db"] > init_db + 1e-9)
     steps = spec.tuning_steps("lqgi")
     if (not legacy and target_db is not None and steps > 0 and best.lqgi is not None
             and (above_init or (best.feasible and best.score > target_db))):
@@ -288,9 +290,8 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
 
 #: dB of score per dB of the design's FRD per-axis peak above the initial controller's: the
 #: tuning's exact score when it is given the cap (a design above it is worse on the rig's own
-#: measurement than the controller the rig already had; 10 makes 0.1 dB there cost as much as
-#: 1 dB of peak elsewhere)
-CAP_PENALTY = 10.0
+#: measurement than the controller the rig already had; see ambdesign.stabilise.tune.CAP_PENALTY)
+CAP_PENALTY = tune_mod.CAP_PENALTY
 
 
 def capped_score(c: Candidate, cap_db: float | None) -> float:

@@ -72,6 +72,11 @@ BW_MARGIN_DB, NY_MARGIN_DEG = 0.01, 0.5
 #: margin (dB) of the local problem's cap on the FRD per-axis sensitivity (the initial
 #: controller's FRD peak, when the tuning is given one: see :func:`tune_gains`)
 CAP_MARGIN_DB = 0.01
+#: dB of the local objective per dB of the FRD cap's slack, and the exact score's penalty
+#: (:data:`ambdesign.stabilise.search.CAP_PENALTY`): the rule is "never worse than the initial
+#: controller on the FRD" first, the design score second (10 left a design 0.002 dB above the cap
+#: in tests/test_stabilise_initial.py)
+CAP_PENALTY = 100.0
 #: how far (dB) the tuned controller's gain may exceed the start's on the unconfirmed band
 #: (:func:`unconfirmed_band`): rounding of SLSQP's constraint satisfaction, nothing more
 GAIN_TOL_DB = 0.05
@@ -269,6 +274,8 @@ class _Local:
 
     def __init__(self, L: LQGi, ds, bw_min: float, rho_cap: float, frd_cap_db: float | None = None):
         self.L, self.ds, self.bw_min, self.rho_cap, self.frd_cap_db = L, ds, bw_min, rho_cap, frd_cap_db
+        self.n_aux = 1 if frd_cap_db is None else 2  # t, and the FRD cap's slack s with a cap
+        self.cap_excess = 0.0
         self.shapes = [L.K0.shape, L.Ki.shape, L.L0.shape]
         self.scale = [max(float(np.sqrt(np.mean(M ** 2))), 1e-12) for M in (L.K0, L.Ki, L.L0)]
         self.sizes = [int(np.prod(s)) for s in self.shapes]
@@ -325,6 +332,8 @@ class _Local:
         # the window is about the worst peak itself: the score t_now may hold the bandwidth's and
         # the FRD cap's penalties besides, and a window below every peak constrains none
         self.t_peak = float(max(d.max() for d in dd))
+        if self.frd_cap_db is not None:  # the FRD's excess over the cap now (the slack's start)
+            self.cap_excess = max(0.0, float(dd[0].max()) - self.frd_cap_db + CAP_MARGIN_DB)
         floor = min(t_now, self.t_peak) - WINDOW_DB
         for (name, P, z, f, Kz), d in zip(curves, dd):
             p = P.shape[1]
@@ -339,10 +348,8 @@ class _Local:
                         groups.append(("cap", P[cap], z[cap], np.full(len(cap), i), None))
                 if name in ("frd", "model0"):
                     low = np.nonzero((f < self.bw_min) & (d[:, i] > BW_DB - 2.0))[0]
-                    if len(low):  # below -3 dB where it is, else no higher than now (a start short of
-                        # the goal, the fit to the initial controller's loop, could not move otherwise)
-                        groups.append(("bw", P[low], z[low], np.full(len(low), i),
-                                       np.maximum(BW_DB - BW_MARGIN_DB, d[low, i])))
+                    if len(low):
+                        groups.append(("bw", P[low], z[low], np.full(len(low), i), BW_DB - BW_MARGIN_DB))
         if self.ny:  # the Nyquist phase where it is beyond half its bound
             phi = nyquist_points(Ac, Bc, Cc, ds.P_frd, ds.P_model_at_frd, self.z_frd, grad=False)[0]
             self.ny_idx = np.nonzero(np.abs(phi) > ds.nyquist_max_deg / 2)[0]
@@ -364,7 +371,8 @@ class _Local:
     def _eval(self, x):
         if self._cache[0] is not None and np.array_equal(self._cache[0], x):
             return self._cache[1]
-        L = self.gains(x[:-1])
+        d = self.d
+        L = self.gains(x[:d])
         Ac, Bc, Cc = controller_matrices(L)
         Rb_u, cR_u = resolvents(Ac, Bc, Cc, self.z_union)
         vals, grads = [], []
@@ -375,29 +383,31 @@ class _Local:
                 vals.append(P - v)
             else:
                 v, g = axis_db_points(Ac, Bc, Cc, P, z, ax, res=res)
-                vals.append((x[-1] - v) if kind == "peak" else (self.frd_cap_db - CAP_MARGIN_DB - v) if kind == "cap"
-                            else (lim - v))
-            grads.append((g, -1.0, kind == "peak"))
+                vals.append((x[d] - v) if kind == "peak" else (self.frd_cap_db - CAP_MARGIN_DB + x[d + 1] - v)
+                            if kind == "cap" else (lim - v))
+            grads.append((g, -1.0, kind == "peak", kind == "cap"))
         if self.ny and len(self.ny_idx):
             j, r = self.ny_idx, self.rows[len(self.groups)]
             phi, g = nyquist_points(Ac, Bc, Cc, self.ds.P_frd[j], self.ds.P_model_at_frd[j], self.z_frd[j],
                                     res=(Rb_u[r], cR_u[r]))
             ny = self.ds.nyquist_max_deg - NY_MARGIN_DEG
             vals += [ny - phi, ny + phi]
-            grads += [(g, -1.0, False), (g, 1.0, False)]
+            grads += [(g, -1.0, False, False), (g, 1.0, False, False)]
         for P in self.ds.models:
             r, g = eig_moduli(Ac, Bc, Cc, P, N_EIG)
             vals.append(self.rho_cap - r)
-            grads.append((g, -1.0, False))
+            grads.append((g, -1.0, False, False))
         c = np.concatenate(vals)
-        J = np.zeros((len(c), self.d + 1))
+        J = np.zeros((len(c), d + self.n_aux))
         a = 0
-        for (GA, GB, GC), sign, with_t in grads:
+        for (GA, GB, GC), sign, with_t, with_s in grads:
             N = GA.shape[0]
             blocks = chain_rule(L, GA, GB, GC)
             J[a:a + N, :self.d] = sign * np.hstack([(sc * g).reshape(N, -1) for g, sc in zip(blocks, self.scale)])
             if with_t:
-                J[a:a + N, -1] = 1.0
+                J[a:a + N, d] = 1.0
+            if with_s:
+                J[a:a + N, d + 1] = 1.0
             a += N
         self._cache = (x.copy(), (c, J))
         return c, J
@@ -411,11 +421,17 @@ class _Local:
             return self._eval(x)[0]
 
         bounds = [(a - delta, a + delta) for a in x0] + [(None, None)]
-        res = minimize(lambda v: v[-1], np.r_[x0, t0], jac=lambda v: np.r_[np.zeros(self.d), 1.0],
+        obj = np.r_[np.zeros(self.d), 1.0]
+        v0 = np.r_[x0, t0]
+        if self.n_aux == 2:  # the FRD cap's slack s >= 0, at CAP_PENALTY dB per dB (the exact score's)
+            bounds.append((0.0, None))
+            obj = np.r_[obj, CAP_PENALTY]
+            v0 = np.r_[v0, self.cap_excess]
+        res = minimize(lambda v: obj @ v, v0, jac=lambda v: obj,
                        method="SLSQP", bounds=bounds,
                        constraints=[{"type": "ineq", "fun": cons, "jac": lambda x: self._eval(x)[1]}],
                        options=dict(maxiter=maxiter, ftol=1e-4))
-        return res.x[:-1], self.nfev
+        return res.x[:self.d], self.nfev
 
 
 def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None,
