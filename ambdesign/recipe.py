@@ -682,7 +682,9 @@ class LQGiSearch(Strict):
 class ControllerGoal(Strict):
     """One LQGi design (thesis ch. 2.1 / 6.3): the bandwidth it must reach and its weight search."""
 
-    bandwidth_min_hz: Pos = _D("Smallest acceptable closed-loop bandwidth (Hz); candidates below are rejected.")
+    bandwidth_min_hz: Pos = _D(
+        "Closed-loop bandwidth goal (Hz): each Hz a candidate falls short costs 2 dB of its design score; for the "
+        "LQGi, when the initial controller's own bandwidth is below it, see stabilise.initial_conflict.")
     search: LQGiSearch = _D("The weight search.", LQGiSearch())
 
 
@@ -697,6 +699,17 @@ class StabiliseSpec(Strict):
         "Relative shift of the flexible-mode frequencies the LQGi must tolerate: 'auto' reads it off the models "
         "identified at standstill and at speed (the largest whirl drift, scaled to the top speed; the model at speed "
         "is then a design model too); a number sets it.", "auto")
+    initial_conflict: Literal["relax_bandwidth", "keep_bandwidth", "refuse"] = _D(
+        "What gives way when the LQGi's two requirements conflict: never worse on the measured FRD than the initial "
+        "(levitating) controller (gate lqgi_frd_not_worse_than_initial), and stabilise.lqgi.bandwidth_min_hz, when the "
+        "initial controller's own bandwidth is below that goal and the weight search's best (which reaches it) is "
+        "worse on the FRD.  'relax_bandwidth' (the default, as a demanding user decides: the rig already runs the "
+        "initial controller, and its replacement may not be worse on the rig's own measurement; a bandwidth goal "
+        "the initial controller itself misses is a wish, not a measured capability) lowers the goal to the initial "
+        "controller's bandwidth for the LQGi fitted to its loop; 'keep_bandwidth' keeps the goal and lets the LQGi be "
+        "worse on the FRD (the gate then fails, by the margin it reports); 'refuse' writes nothing and says what to "
+        "change.  stabilise.h5 records which one gave way (metric lqgi_relaxed: 0 none, 1 the bandwidth goal, 2 the "
+        "FRD rule).", "relax_bandwidth")
     nyquist_phase_max_deg: Annotated[float, Field(gt=0, le=90)] = _D(
         "Largest phase lag (deg) the loop may add at the flexible modes (phase-stabilisation margin).", 45.0)
     sensitivity_target_db: Pos = _D("Sensitivity peak (dB) the search aims for; candidates are ranked by it.", 8.0)

@@ -2,8 +2,9 @@
 independent references: the Jacobian of its residual against central finite differences; on a
 plant whose initial controller is itself an LQGi (so the structure can reproduce it exactly), the
 fit from other gains recovers that controller's frequency response and its closed-loop stability
-(python-control); and the search given an initial controller never returns a design worse on
-the FRD than it."""
+(python-control); the fit's cap pass holds the FRD peak below the initial controller's; and the
+search given an initial controller never returns a design worse on the FRD than it (with the
+bandwidth conflict decided by the recipe's rule, stated in the candidate's record)."""
 
 import control as ct
 import numpy as np
@@ -99,9 +100,6 @@ def four():
 SMALL = LQGiSearch(n_random=8, n_polish=0, polish_evals=0, gain_tuning_steps=8, seed=3)
 
 
-@pytest.mark.xfail(strict=True, reason="known gap (issue 14): on this plant the fit to the initial loop reaches "
-                   "3.706 dB on the FRD against the initial controller's 3.704 dB and the gain tuning accepts no step, "
-                   "so the rule is missed by 0.002 dB")
 def test_search_is_never_worse_on_the_frd_than_the_initial_controller(four):
     """A small search whose weight search does not reach the initial controller's FRD peak: the
     design returned is no worse on the FRD than the initial controller (the stage's gate
@@ -116,6 +114,63 @@ def test_search_is_never_worse_on_the_frd_than_the_initial_controller(four):
     assert best.initial_frd_db == pytest.approx(init_db, abs=1e-12)
     assert best.frd["peak_axis_db"] <= init_db + 1e-9
     assert np.abs(ct.feedback(ct.ss(*ds.model, DT), best.lqgi.controller).poles()).max() < 1
+    # the initial controller's bandwidth (1 Hz on the model grid) misses the goal (5 Hz): under the
+    # default rule the goal gave way, to the initial controller's bandwidth, and the record says so
+    fig = S.axis_peak(ds.P_dense[0], freqresp(Ki, ds.f_dense, DT), ds.f_dense)
+    assert best.initial_bandwidth_hz == pytest.approx(min(fig["bandwidth_hz"], 2.0)) and best.initial_bandwidth_hz < 5
+    assert best.relaxed == "bandwidth" and best.bandwidth_goal_hz == best.initial_bandwidth_hz
+    assert best.weight_search_frd_db == pytest.approx(plain.frd["peak_axis_db"], abs=1e-9)
+
+
+def test_keep_bandwidth_ranks_by_the_plain_score(four):
+    """Under 'keep_bandwidth' the bandwidth goal the initial controller misses is kept: the two
+    starts are ranked by the design score at the goal, the fit's (8 dB of bandwidth penalty) loses
+    to the weight search's here, and the design is recorded as worse on the FRD."""
+    ds, Ki = four
+    init_db = S.axis_peak(ds.P_frd, freqresp(Ki, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
+    best, _ = S.search(ds, SMALL, 5.0, target_db=1e3, initial=Ki, conflict="keep_bandwidth")
+    assert best.bandwidth_goal_hz == 5.0 and best.fit is not None
+    if best.frd["peak_axis_db"] > init_db:
+        assert best.relaxed == "initial" and best.rule in ("weights", "gain_tuning")
+    else:  # the tuning from the weight search's best met the cap too: nothing gave way
+        assert best.relaxed == ""
+
+
+def test_cap_pass_holds_the_fit_below_the_initial_peak(four):
+    """The fit's cap pass: from a fit whose FRD peak lands above the initial controller's, the
+    second pass holds every FRD point and axis below it (the figure checked by the search's own
+    axis_peak, an LU solve per frequency), at a small cost in the loop's likeness."""
+    ds, Ki = four
+    init_db = S.axis_peak(ds.P_frd, freqresp(Ki, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
+    plain, _ = S.search(ds, SMALL.model_copy(update={"gain_tuning_steps": 0}), 5.0, target_db=1e3)
+    free = I.fit_initial(plain.lqgi, Ki, ds)
+    capped = I.fit_initial(plain.lqgi, Ki, ds, cap_db=init_db)
+    before = S.axis_peak(ds.P_frd, freqresp(free.lqgi.controller, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
+    after = S.axis_peak(ds.P_frd, freqresp(capped.lqgi.controller, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
+    assert before > init_db  # the plain fit misses the cap (3.706 against 3.704 dB) ...
+    assert capped.frd_peak_before_cap_db == pytest.approx(before, abs=1e-9) and capped.cap_nfev > 0
+    assert after <= init_db - 0.5 * I.CAP_TARGET_MARGIN_DB  # ... the cap pass does not
+    assert capped.frd_peak_db == pytest.approx(after, abs=1e-9)
+    assert free.rel_residual <= capped.rel_residual < 2 * free.rel_residual
+    assert I._own_radius(capped.lqgi) < 1
+
+
+def test_frd_axis_db_jacobian_against_finite_differences(exact):
+    """The gradient of the cap pass's FRD figures in the gains (chain rule through the
+    controller's realisation) against central finite differences."""
+    ds, Li, _ = exact
+    v, J = I.frd_axis_db(Li, ds, jac=True)
+    x0 = np.r_[Li.K0.ravel(), Li.Ki.ravel(), Li.L0.ravel()]
+    a, b = Li.K0.size, Li.K0.size + Li.Ki.size
+
+    def val(x):
+        Lx = LQGi(x[:a].reshape(Li.K0.shape), x[a:b].reshape(Li.Ki.shape), x[b:].reshape(Li.L0.shape), Li.A, Li.B,
+                  Li.C, DT)
+        return I.frd_axis_db(Lx, ds)[0]
+
+    h = 1e-6 * np.maximum(np.abs(x0), 1e-3)
+    F = np.stack([(val(x0 + hk * e) - val(x0 - hk * e)) / (2 * hk) for hk, e in zip(h, np.eye(len(x0)))], axis=-1)
+    assert np.abs(F - J).max() <= 1e-5 * np.abs(F).max()
 
 
 def test_search_unchanged_when_the_weight_search_beats_the_initial_controller(four):

@@ -39,7 +39,7 @@ from scipy.optimize import least_squares
 
 from ..lti import freqresp
 from .lqgi import LQGi
-from .tune import _with_gains, controller_matrices
+from .tune import _with_gains, axis_db_points, chain_rule, controller_matrices
 
 #: iterations (Jacobian evaluations) of the least-squares fit at most
 FIT_NFEV = 60
@@ -52,6 +52,13 @@ RHO_CAP = 0.999
 OWN_SLACK = 1e-3
 #: the residual of a gain set beyond it: the start's norm times this, added to every entry
 BARRIER = 10.0
+#: the cap pass (:func:`fit_initial` with ``cap_db``): the FRD per-axis sensitivity is held this
+#: far (dB) below the initial controller's peak, each dB above it weighing CAP_WEIGHT times the
+#: norm of the first pass's start residual (so the cap, not the loop's likeness, decides), at
+#: most CAP_NFEV further evaluations
+CAP_TARGET_MARGIN_DB = 0.005
+CAP_WEIGHT = 100.0
+CAP_NFEV = 40
 
 
 @dataclass
@@ -65,6 +72,12 @@ class FitResult:
     cost_start: float
     cost: float
     nfev: int
+    # the cap pass (when given a cap and the first pass's FRD per-axis peak was above it less
+    # CAP_TARGET_MARGIN_DB): the FRD peaks (dB) before and after it and its evaluations
+    cap_db: float | None = None
+    frd_peak_before_cap_db: float | None = None
+    frd_peak_db: float | None = None
+    cap_nfev: int = 0
 
 
 def _loop_weights(P: np.ndarray, Kinit: np.ndarray):
@@ -101,7 +114,21 @@ def residual_and_jacobian(L: LQGi, z: np.ndarray, M: np.ndarray, N: np.ndarray, 
     return r, np.concatenate([J0.reshape(F, p, p, -1), Ji.reshape(F, p, p, -1), JL.reshape(F, p, p, -1)], axis=3)
 
 
-def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV) -> FitResult:
+def frd_axis_db(L: LQGi, ds, jac: bool = False):
+    """20 log10 |S_ii| of the LQGi's loop at every FRD point and axis (F * p,), the FRD's point
+    index major, and (``jac``) its gradient in the gains [K_0, K_i, L_0] (row-major), (F * p, d)."""
+    Ac, Bc, Cc = controller_matrices(L)
+    F, p = len(ds.f_frd), ds.P_frd.shape[1]
+    z = np.repeat(np.exp(2j * np.pi * ds.f_frd * ds.dt), p)
+    P = np.repeat(ds.P_frd, p, axis=0)
+    v, g = axis_db_points(Ac, Bc, Cc, P, z, np.tile(np.arange(p), F), grad=jac)
+    if not jac:
+        return v, None
+    N = len(v)
+    return v, np.hstack([b.reshape(N, -1) for b in chain_rule(L, *g)])
+
+
+def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV, cap_db: float | None = None) -> FitResult:
     """The LQGi gains whose loop is closest to the initial controller's (module docstring).
 
     Parameters
@@ -116,6 +143,13 @@ def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV) -> FitResult:
         (``P_dense[0]``, ``f_dense``) and the sample time.
     max_nfev : int
         Function evaluations of the least-squares fit at most.
+    cap_db : float, optional
+        The initial controller's FRD per-axis peak (dB).  When the fit's FRD per-axis peak is above
+        ``cap_db - CAP_TARGET_MARGIN_DB`` (its loop follows K_init's only to the fit's accuracy, so
+        its peak lands a few thousandths of a dB either side of K_init's), a second least-squares
+        pass from the fit adds to the residual, at every FRD point and axis, the hinge
+        CAP_WEIGHT * |r_0| * max(0, 20 log10 |S_ii| - (cap_db - CAP_TARGET_MARGIN_DB)) (exact
+        Jacobian: :func:`frd_axis_db`), so the fit gives up likeness where the cap needs it.
 
     Returns
     -------
@@ -173,8 +207,40 @@ def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV) -> FitResult:
     res = least_squares(fun, x0, jac=jac, method="trf", x_scale="jac", max_nfev=max_nfev, xtol=1e-10, ftol=1e-8)
     c0, c1 = 0.5 * float(r0 @ r0), float(res.cost)
     if c1 >= c0:
-        return FitResult(L0, 1.0, c0, c0, int(res.nfev))
-    return FitResult(gains(res.x), float(np.sqrt(c1 / c0)) if c0 > 0 else 0.0, c0, c1, int(res.nfev))
+        out = FitResult(L0, 1.0, c0, c0, int(res.nfev))
+        x1 = x0
+    else:
+        out = FitResult(gains(res.x), float(np.sqrt(c1 / c0)) if c0 > 0 else 0.0, c0, c1, int(res.nfev))
+        x1 = res.x
+    if cap_db is None:
+        return out
+    out.cap_db = float(cap_db)
+    out.frd_peak_db = out.frd_peak_before_cap_db = float(frd_axis_db(out.lqgi, ds)[0].max())
+    target = cap_db - CAP_TARGET_MARGIN_DB
+    if out.frd_peak_db <= target:
+        return out
+    w = CAP_WEIGHT * r0_norm
+
+    def fun_cap(x):
+        v = frd_axis_db(gains(x), ds)[0]
+        return np.concatenate([fun(x), w * np.maximum(0.0, v - target)])
+
+    def jac_cap(x):
+        v, Jv = frd_axis_db(gains(x), ds, jac=True)
+        Jv = w * (v > target)[:, None] * Jv * scale[None]
+        return np.vstack([jac(x), Jv])
+
+    rc = least_squares(fun_cap, x1, jac=jac_cap, method="trf", x_scale="jac", max_nfev=CAP_NFEV, xtol=1e-12,
+                       ftol=1e-10)
+    Lc = gains(rc.x)
+    peak = float(frd_axis_db(Lc, ds)[0].max())
+    out.cap_nfev = int(rc.nfev)
+    if peak < out.frd_peak_db and _own_radius(Lc) <= own_cap:
+        rr = fun(rc.x)
+        out.lqgi, out.frd_peak_db = Lc, peak
+        out.cost = 0.5 * float(rr @ rr)
+        out.rel_residual = float(np.sqrt(out.cost / c0)) if c0 > 0 else 0.0
+    return out
 
 
 def _own_radius(L: LQGi) -> float:

@@ -103,6 +103,13 @@ class Candidate:
     tuning: TuneResult | None = None  # the record of the gain tuning, when it ran (see :func:`tune`)
     fit: FitResult | None = None  # the record of the fit to the initial controller, when it ran
     initial_frd_db: float | None = None  # the initial controller's FRD per-axis peak, when given
+    initial_bandwidth_hz: float | None = None  # its bandwidth (the smaller of the FRD's and the model's)
+    weight_search_frd_db: float | None = None  # the weight search's best's FRD per-axis peak
+    bandwidth_goal_hz: float | None = None  # the bandwidth goal the design was scored with
+    start_why: str = ""  # which start the gain tuning took and why (see :func:`search`)
+    # which requirement gave way: "" none, "bandwidth" (the goal lowered to the initial
+    # controller's), "initial" (the design is worse on the FRD than the initial controller)
+    relaxed: str = ""
 
 
 def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool = False) -> Candidate:
@@ -202,7 +209,8 @@ def _ranked(lg, L: LQGi, frd, mods, ny: float, ny_max: float, bw_min: float) -> 
 
 
 def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, legacy: bool = False,
-           target_db: float | None = None, initial=None) -> tuple[Candidate, list[Candidate]]:
+           target_db: float | None = None, initial=None, conflict: str = "relax_bandwidth"
+           ) -> tuple[Candidate, list[Candidate]]:
     """Random search, then Nelder-Mead polish of the best ``n_polish`` feasible candidates, in
     rounds: the first round is the recipe's (``n_random`` candidates); while the best design score
     (the worst per-axis peak over the FRD and the design models, rig-visible) is above
@@ -214,12 +222,30 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
     The initial controller (``initial``, (A, B, C, D) of the controller that levitated the rotor
     in the experiments, e -> u; issue 14 §1): its per-axis peak on the FRD is the most the search's
     design may have there (``init_db``, the quantity and the limit of the stage's gate
-    ``lqgi_frd_not_worse_than_initial``).  When the weight search's best design is above it, the
-    gain tuning starts from the LQGi closest to the initial controller's loop
-    (:func:`ambdesign.stabilise.initial.fit_initial`, from the weight search's best gains)
-    instead, with the FRD cap as a constraint; when the best design is within it but above
-    ``target_db``, the tuning starts from it as before, with the cap.  A design that meets both
-    is the weight search's, bit for bit.
+    ``lqgi_frd_not_worse_than_initial``).  The rule:
+
+    1. the weight search's best is within ``init_db`` (1e-9 dB): it stands, and the gain tuning
+       runs from it (with ``init_db`` as a cap) only when its score is above ``target_db``; a
+       design that meets both is the weight search's, bit for bit (the bench);
+    2. else the LQGi closest to the initial controller's loop is fitted
+       (:func:`ambdesign.stabilise.initial.fit_initial`, from the weight search's best gains, with
+       the cap pass that holds its FRD peak below ``init_db``: the LQGi structure represents
+       K_init's loop only to the fit's accuracy, a few thousandths of a dB either side), and the
+       start of the gain tuning is whichever of the fit and the weight search's best has the
+       lower design score plus :data:`CAP_PENALTY` dB per dB of FRD peak above ``init_db``
+       (:func:`capped_score`), the cap a constraint of the tuning's local problems;
+    3. the bandwidth conflict: when the initial controller's own bandwidth (the smaller of the
+       FRD's and the model's, as a candidate's is ranked) is below ``bw_min``, no LQGi that
+       follows its loop reaches ``bw_min``.  ``conflict`` "relax_bandwidth" (the default: the rig
+       already runs the initial controller, and its replacement may not be worse on the rig's own
+       measurement) scores the fit and the tuning from it at the initial controller's bandwidth
+       (``bandwidth_goal_hz``; ``relaxed`` "bandwidth"); "keep_bandwidth" and "refuse" score them
+       at ``bw_min`` and rank the two starts by the plain design score, so the design may stay
+       worse on the FRD (``relaxed`` "initial"; the stage refuses it under "refuse").
+
+    The returned candidate records ``initial_frd_db``, ``initial_bandwidth_hz``,
+    ``weight_search_frd_db``, ``bandwidth_goal_hz``, ``start_why`` (which start won and why) and
+    ``relaxed`` (which requirement gave way, "" none).
 
     Returns the best candidate (with its full figures), the ranked list of every random
     candidate, and records the rounds run in ``best.rounds``.  ``legacy`` selects the evaluation
@@ -250,29 +276,56 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
             log(f"polished {c.score:.2f} -> {p.score:.2f}")
             if p.score < best.score:
                 best = p
-    tuning, fit, init_db = None, None, None
+    tuning, fit, init_db, init_bw = None, None, None, None
     if initial is not None and not legacy:
-        init_db = float(axis_peak(ds.P_frd, freqresp(initial, ds.f_frd, ds.dt), ds.f_frd)["peak_axis_db"])
+        init_fig = axis_peak(ds.P_frd, freqresp(initial, ds.f_frd, ds.dt), ds.f_frd)
+        init_db = float(init_fig["peak_axis_db"])
+        # its bandwidth as a candidate's is ranked (the smaller of the FRD's and the model's)
+        init_bw = float(min(init_fig["bandwidth_hz"],
+                            axis_peak(ds.P_dense[0], freqresp(initial, ds.f_dense, ds.dt), ds.f_dense)["bandwidth_hz"]))
     # (1e-9 dB: the modal and the LU-solved FRD figures agree to 1e-11 relative)
     above_init = init_db is not None and (not best.feasible or best.frd["peak_axis_db"] > init_db + 1e-9)
+    ws_frd = best.frd["peak_axis_db"] if best.feasible else None
     steps = spec.tuning_steps("lqgi")
+    bw_goal, why = bw_min, ("the weight search's best is not worse on the FRD than the initial controller"
+                            if init_db is not None and not above_init else "no initial controller given")
     if (not legacy and target_db is not None and steps > 0 and best.lqgi is not None
             and (above_init or (best.feasible and best.score > target_db))):
         start = best
         if above_init:  # start from the initial controller's loop (the weight search's gains do not beat it)
+            # the bandwidth conflict (the initial controller below the goal): see the docstring
+            short = init_bw < bw_min
+            bw_fit = min(bw_min, init_bw) if conflict == "relax_bandwidth" else bw_min
+            # the ranking of the two starts: with the FRD cap, unless the bandwidth goal the initial
+            # controller misses is to be kept (then the plain score at bw_min)
+            rank_cap = None if short and conflict != "relax_bandwidth" else init_db
             t0 = time.process_time()
-            fit = fit_initial(best.lqgi, initial, ds)
-            cf = score_lqgi(fit.lqgi, best.lg, ds, bw_min)
-            log(f"initial controller: FRD per-axis peak {init_db:.2f} dB; the weight search's best "
-                + (f"{best.frd['peak_axis_db']:.2f} dB" if best.feasible else "is infeasible")
-                + f"; LQGi fitted to the initial loop (relative residual {fit.rel_residual:.3f}, {fit.nfev} evaluations, "
-                f"{time.process_time() - t0:.1f} s CPU): "
-                + (f"score {cf.score:.2f} dB, FRD peak {cf.frd['peak_axis_db']:.2f} dB" if cf.feasible else cf.why))
-            if cf.feasible and (not best.feasible or capped_score(cf, init_db) < capped_score(best, init_db)):
-                start, cf.rule = cf, "initial_fit"
+            fit = fit_initial(best.lqgi, initial, ds, cap_db=init_db)
+            cf = score_lqgi(fit.lqgi, best.lg, ds, bw_fit)
+            ref = best if bw_fit == bw_min or not best.feasible else score_lqgi(best.lqgi, best.lg, ds, bw_fit)
+            log(f"initial controller: FRD per-axis peak {init_db:.3f} dB, bandwidth {init_bw:.1f} Hz; the weight "
+                "search's best " + (f"{ws_frd:.3f} dB" if best.feasible else "is infeasible")
+                + f"; LQGi fitted to the initial loop (relative residual {fit.rel_residual:.4f}, {fit.nfev} evaluations"
+                + (f", FRD peak {fit.frd_peak_before_cap_db:.4f} dB before the cap pass ({fit.cap_nfev} evaluations)"
+                   if fit.cap_nfev else "")
+                + f", {time.process_time() - t0:.1f} s CPU): "
+                + (f"score {cf.score:.2f} dB (bandwidth goal {bw_fit:g} Hz), FRD peak {cf.frd['peak_axis_db']:.4f} dB"
+                   if cf.feasible else cf.why))
+            how = (f"the design score at {bw_fit:.3g} Hz plus 100 dB per dB above the initial's FRD peak"
+                   if rank_cap is not None else f"the design score at {bw_min:g} Hz (initial_conflict '{conflict}')")
+            if cf.feasible and (not ref.feasible or capped_score(cf, rank_cap) < capped_score(ref, rank_cap)):
+                start, cf.rule, bw_goal = cf, "initial_fit", bw_fit
+                why = ("the weight search's best is worse on the FRD than the initial controller; the fit to its loop "
+                       f"ranks better ({how}: {capped_score(cf, rank_cap):.2f} against "
+                       + (f"{capped_score(ref, rank_cap):.2f} dB)" if ref.feasible else "an infeasible one)"))
+            else:
+                why = ("the weight search's best is worse on the FRD than the initial controller, but the fit to its "
+                       f"loop ranks no better ({how}): " + (cf.why if not cf.feasible else
+                                                           f"{capped_score(cf, rank_cap):.2f} against "
+                                                           f"{capped_score(ref, rank_cap):.2f} dB"))
         if start.feasible:
             rule, ws_score = start.rule, best.score
-            best = tune(start, ds, bw_min, steps, log, frd_cap_db=init_db)
+            best = tune(start, ds, bw_goal, steps, log, frd_cap_db=init_db)
             tuning = best.tuning
             tuning.weight_search_score = ws_score
             if tuning.accepted:
@@ -282,9 +335,16 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
     if best.feasible and not legacy:  # the same score, every figure
         rule = best.rule
         best = (evaluate(best.lg, ds, bw_min, full=True) if rule == "weights"
-                else score_lqgi(best.lqgi, best.lg, ds, bw_min, full=True))
+                else score_lqgi(best.lqgi, best.lg, ds, bw_goal, full=True))
         best.rule = rule
     best.rounds, best.tuning, best.fit, best.initial_frd_db = rounds, tuning, fit, init_db
+    best.initial_bandwidth_hz, best.bandwidth_goal_hz, best.weight_search_frd_db = init_bw, bw_goal, ws_frd
+    best.start_why = why
+    if init_db is not None and best.feasible:
+        if best.frd["peak_axis_db"] > init_db + 1e-9:
+            best.relaxed = "initial"  # the never-worse rule is missed (by how much: the stage's gate)
+        elif bw_goal < bw_min:
+            best.relaxed = "bandwidth"
     return best, cands
 
 
@@ -312,6 +372,7 @@ def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: N
     "gain_tuning")."""
 
     s_start = capped_score(c, frd_cap_db)
+    t0 = time.process_time()
 
     def score(L):  # on the grids refined at each loop's resonances, and never above the start's score
         r = score_lqgi(L, c.lg, ds, bw_min, refine=True)
@@ -324,7 +385,7 @@ def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: N
     tr = tune_gains(c.lqgi, ds, bw_min, score, steps, log, frd_cap_db=frd_cap_db)
     tr.weight_search_score = s_start
     log(f"gain tuning: {tr.score_start:.2f} -> {tr.score:.2f} dB in {tr.steps} step(s) ({tr.accepted} accepted), "
-        f"{tr.evals} score evaluations, {tr.sqp_evals} SLSQP evaluations")
+        f"{tr.evals} score evaluations, {tr.sqp_evals} SLSQP evaluations, {time.process_time() - t0:.1f} s CPU")
     if not tr.accepted:
         c.tuning = tr
         return c
@@ -334,11 +395,12 @@ def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: N
 
 
 def _search_task(ds: DesignSet, spec: LQGiSearch, bw_min: float, legacy: bool, target_db: float | None = None,
-                 initial=None) -> tuple:
+                 initial=None, conflict: str = "relax_bandwidth") -> tuple:
     """One goal's whole search in a worker process (set up by :func:`_worker_init`); its log
     lines are returned, not printed, so the stage's log stays in order."""
     lines: list[str] = []
-    best, cands = search(ds, spec, bw_min, log=lines.append, legacy=legacy, target_db=target_db, initial=initial)
+    best, cands = search(ds, spec, bw_min, log=lines.append, legacy=legacy, target_db=target_db, initial=initial,
+                         conflict=conflict)
     return best, cands, lines
 
 
@@ -357,7 +419,7 @@ def search_goals(ds: DesignSet, goals: dict, workers: int | None = None, log=lam
         name -> (LQGiSearch, bandwidth goal in Hz) or (LQGiSearch, bandwidth goal, design-score
         target in dB): with a target, :func:`search` runs further rounds while above it; a
         fourth element, the initial controller (A, B, C, D) or None, is :func:`search`'s
-        ``initial``.
+        ``initial``; a fifth, :func:`search`'s ``conflict`` (default "relax_bandwidth").
     workers : int, optional
     log : callable
         Receives each search's progress lines prefixed by its name (as they happen in this
@@ -373,15 +435,16 @@ def search_goals(ds: DesignSet, goals: dict, workers: int | None = None, log=lam
     # plain copies: a recipe view (contracts.RecordingRecipe) records the section as read here
     # and does not pickle
     goals = {name: (g[0].model_copy(), float(g[1]), None if len(g) < 3 or g[2] is None else float(g[2]),
-                    None if len(g) < 4 or g[3] is None else tuple(np.asarray(M, float) for M in g[3]))
+                    None if len(g) < 4 or g[3] is None else tuple(np.asarray(M, float) for M in g[3]),
+                    "relax_bandwidth" if len(g) < 5 else str(g[4]))
              for name, g in goals.items()}
     n = min(default_workers() if workers is None else workers, len(goals))
     if n <= 1 or not _can_fork():
         return {name: search(ds, spec, bw, log=lambda s, name=name: log(f"{name}: {s}"), legacy=legacy, target_db=t,
-                             initial=k) for name, (spec, bw, t, k) in goals.items()}
+                             initial=k, conflict=cf) for name, (spec, bw, t, k, cf) in goals.items()}
     log(f"searching {', '.join(goals)} on {n} worker processes")
-    out = runtime.run_independent([(_search_task, (ds, spec, bw, legacy, t, k)) for spec, bw, t, k in goals.values()],
-                                  n)
+    out = runtime.run_independent([(_search_task, (ds, spec, bw, legacy, t, k, cf))
+                                   for spec, bw, t, k, cf in goals.values()], n)
     res = {}
     for name, (best, cands, lines) in zip(goals, out):
         for line in lines:

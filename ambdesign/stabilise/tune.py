@@ -348,8 +348,11 @@ class _Local:
                         groups.append(("cap", P[cap], z[cap], np.full(len(cap), i), None))
                 if name in ("frd", "model0"):
                     low = np.nonzero((f < self.bw_min) & (d[:, i] > BW_DB - 2.0))[0]
-                    if len(low):
-                        groups.append(("bw", P[low], z[low], np.full(len(low), i), BW_DB - BW_MARGIN_DB))
+                    if len(low):  # below -3 dB where it is, else no higher than now (a start short of
+                        # the goal, like the fit to an initial controller of lower bandwidth, would begin
+                        # infeasible and SLSQP wander off to meet it; the same where the start meets it)
+                        groups.append(("bw", P[low], z[low], np.full(len(low), i),
+                                       np.maximum(BW_DB - BW_MARGIN_DB, d[low, i])))
         if self.ny:  # the Nyquist phase where it is beyond half its bound
             phi = nyquist_points(Ac, Bc, Cc, ds.P_frd, ds.P_model_at_frd, self.z_frd, grad=False)[0]
             self.ny_idx = np.nonzero(np.abs(phi) > ds.nyquist_max_deg / 2)[0]
@@ -435,7 +438,7 @@ class _Local:
 
 
 def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None,
-               frd_cap_db: float | None = None) -> TuneResult:
+               frd_cap_db: float | None = None, delta0: float = DELTA0) -> TuneResult:
     """Tune the gains of ``L`` on the design set ``ds`` (a :class:`ambdesign.stabilise.search.DesignSet`)
     by the trust-region SQP of the module docstring.
 
@@ -466,11 +469,13 @@ def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None
     if not feasible:
         raise ValueError("the gain tuning needs a feasible start")
     # the stability constraint: no eigenvalue of any design loop beyond the start's largest
-    # (the integrators sit near 1), nor beyond 1 - 1e-6
+    # (the integrators sit near 1), nor beyond 1 - 1e-6 unless the start is (a loop of low
+    # bandwidth, like the fit to a soft initial controller, has its integrators within 1e-7 of 1:
+    # a cap below the start made its local problem infeasible from the start)
     Ac, Bc, Cc = controller_matrices(L)
     rho0 = max(eig_moduli(Ac, Bc, Cc, P, 1, grad=False)[0][0] for P in ds.models)
-    prob = _Local(L, ds, bw_min, rho_cap=min(max(rho0, 1 - 1e-3), 1 - 1e-6), frd_cap_db=frd_cap_db)
-    x, cur, delta = np.zeros(prob.d), s0, DELTA0
+    prob = _Local(L, ds, bw_min, rho_cap=max(min(max(rho0, 1 - 1e-3), 1 - 1e-6), rho0), frd_cap_db=frd_cap_db)
+    x, cur, delta = np.zeros(prob.d), s0, delta0
     n_eval, n_sqp, accepted, k = 1, 0, 0, 0
     for k in range(1, steps + 1):
         Lc = prob.gains(x)

@@ -57,12 +57,11 @@ def run(ctx: StageContext) -> Path:
             + (f"; the model identified at {inp.speed_model_hz:g} Hz is a design model" if extra else ""))
     ds = DesignSet(inp.model, inp.dt, inp.f_frd, inp.P_frd, drift.fraction, spec.nyquist_phase_max_deg, extra=extra)
     init = _initial(inp)
-    # the LQGi must not be worse on the FRD than the initial controller: its search is given it
-    # (when it is stable with the identified model), the lift-off LQGi's is not
+    # the LQGi's search is given the initial controller (stable with the model), the lift-off LQGi's not
     k_init = None if "frd_db" not in init else tuple(np.asarray(M, float) for M in
                                                    (inp.initial.A, inp.initial.B, inp.initial.C, inp.initial.D))
     goals = {name: (g.search.model_copy(update={"gain_tuning_steps": g.search.tuning_steps(name)}), g.bandwidth_min_hz,
-                    spec.sensitivity_target_db, k_init if name == "lqgi" else None)
+                    spec.sensitivity_target_db, k_init if name == "lqgi" else None, spec.initial_conflict)
              for name, g in (("lqgi", spec.lqgi), ("liftoff", spec.liftoff))}
     ctx.log("searching LQGi weights: " + ", ".join(f"{k} (bandwidth >= {g[1]:g} Hz)" for k, g in goals.items()))
     chosen, tables = {}, {}
@@ -77,6 +76,7 @@ def run(ctx: StageContext) -> Path:
                    "initial_fit_tuning": ", the fit to the initial controller's loop and the gain tuning"}.get(best.rule, "")
                 + f", FRD per-axis peak "
                 f"{best.frd['peak_axis_db']:.2f} dB, bandwidth {best.model[0]['bandwidth_hz']:.1f} Hz")
+    _initial_rule(ctx, spec, chosen["lqgi"], init)
     # ---- safety gate: identified model and the high-order plant at every speed (truth check) --
     gates = GateBook()
     design = {name: max([c.frd["peak_axis_db"]] + [m["peak_axis_db"] for m in c.model]) for name, c in chosen.items()}
@@ -86,7 +86,8 @@ def run(ctx: StageContext) -> Path:
     if "frd_db" in init:
         gates.report("lqgi_frd_not_worse_than_initial", chosen["lqgi"].frd["peak_axis_db"], "<=", init["frd_db"], "dB",
                      "LQGi per-axis sensitivity peak on the measured FRD against that of the initial (levitating) controller "
-                     "on the same FRD (quality, not safety: the safety gates above bound the LQGi itself)")
+                     "on the same FRD (quality, not safety: the safety gates above bound the LQGi itself)"
+                     + _initial_miss(chosen["lqgi"], init, spec))
     gates.report("lqgi_sensitivity_target", gate["lqgi"].peak_db, "<=", spec.sensitivity_target_db, "dB",
                  f"LQGi per-axis sensitivity peak ({gate['lqgi'].case}) within the design target (quality, not safety)")
 
@@ -151,6 +152,41 @@ def _initial(inp: _Inputs) -> dict:
             f"on the FRD (zone {iso_zone(fig['peak_axis_db'])})"}
 
 
+def _initial_rule(ctx: StageContext, spec, c, init: dict) -> None:
+    """Log which start of the LQGi won and why (:func:`ambdesign.stabilise.search.search`) and
+    which requirement gave way; under ``stabilise.initial_conflict`` 'refuse', refuse an LQGi worse
+    on the FRD than an initial controller that misses the bandwidth goal, saying what to change."""
+    if "frd_db" not in init:
+        return
+    ctx.log(f"lqgi: start rule: {c.start_why}")
+    bw_min, bw_init = spec.lqgi.bandwidth_min_hz, c.initial_bandwidth_hz
+    if c.relaxed == "bandwidth":
+        ctx.log(f"WARNING stabilise.lqgi: bandwidth goal {bw_min:g} Hz relaxed to {c.bandwidth_goal_hz:.2f} Hz, the "
+                f"initial controller's (stabilise.initial_conflict 'relax_bandwidth'): the weight search's best at "
+                f"{bw_min:g} Hz is {c.weight_search_frd_db:.3f} dB on the FRD against the initial controller's "
+                f"{init['frd_db']:.3f} dB; 'keep_bandwidth' keeps the goal")
+    elif c.relaxed == "initial" and bw_init < bw_min and spec.initial_conflict == "refuse":
+        raise GateError(f"stabilise.lqgi: the initial controller's bandwidth {bw_init:.2f} Hz is below "
+                        f"stabilise.lqgi.bandwidth_min_hz {bw_min:g} Hz, and the LQGi scored at {bw_min:g} Hz is worse "
+                        f"on the FRD ({c.frd['peak_axis_db']:.3f} dB against {init['frd_db']:.3f} dB); nothing written. "
+                        f"Set stabilise.initial_conflict to 'relax_bandwidth' (the LQGi follows the initial loop at its "
+                        f"bandwidth) or 'keep_bandwidth' (the goal kept, the LQGi worse on the FRD), or lower "
+                        f"stabilise.lqgi.bandwidth_min_hz to {bw_init:.2f}")
+
+
+def _initial_miss(c, init: dict, spec) -> str:
+    """The never-worse gate's reason when it is missed: by how much, and why."""
+    miss = c.frd["peak_axis_db"] - init["frd_db"]
+    if miss <= 0:
+        return ""
+    why = (f"stabilise.initial_conflict 'keep_bandwidth': the bandwidth goal {spec.lqgi.bandwidth_min_hz:g} Hz kept "
+           f"above the initial controller's {c.initial_bandwidth_hz:.2f} Hz"
+           if c.initial_bandwidth_hz < spec.lqgi.bandwidth_min_hz and spec.initial_conflict != "relax_bandwidth"
+           else "the LQGi structure does not reproduce the initial controller's loop closely enough (fit relative "
+           f"residual {c.fit.rel_residual:.4f})" if c.fit is not None else "no fit to the initial loop ran")
+    return f"; MISSED by {miss:.4f} dB: {why}"
+
+
 def _search_metrics(chosen: dict, design: dict, init: dict) -> dict:
     """The search rule's values: rounds run and design score (worst per-axis peak over the FRD and
     the design models) of each goal, and the initial controller's FRD peak beside the LQGi's."""
@@ -172,6 +208,17 @@ def _search_metrics(chosen: dict, design: dict, init: dict) -> dict:
         out[f"{name}_gain_tuning_score_evals"] = None if t is None else t.evals
         out[f"{name}_gain_tuning_sqp_evals"] = None if t is None else t.sqp_evals
     out["initial_controller_frd_peak_db"] = init.get("frd_db")
+    c = chosen["lqgi"]
+    if c.fit is not None:  # the never-worse rule's record, when the initial controller's loop was fitted
+        out["lqgi_start_rule"] = int(c.rule in ("initial_fit", "initial_fit_tuning"))  # 0 weight search, 1 fit
+        out["lqgi_start_why"] = c.start_why
+        out["lqgi_weight_search_frd_peak_db"] = c.weight_search_frd_db
+        out["lqgi_initial_fit_frd_peak_db"] = c.fit.frd_peak_db
+        out["lqgi_initial_fit_frd_peak_before_cap_db"] = c.fit.frd_peak_before_cap_db
+        out["lqgi_initial_fit_cap_evals"] = c.fit.cap_nfev
+        out["initial_controller_bandwidth_hz"] = c.initial_bandwidth_hz
+        out["lqgi_bandwidth_goal_hz"] = c.bandwidth_goal_hz
+        out["lqgi_relaxed"] = ["", "bandwidth", "initial"].index(c.relaxed)  # 0 none, 1 bandwidth goal, 2 FRD rule
     out["lqgi_frd_not_worse_than_initial"] = (None if "frd_db" not in init
                                               else int(chosen["lqgi"].frd["peak_axis_db"] <= init["frd_db"]))
     return out
