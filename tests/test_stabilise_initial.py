@@ -182,3 +182,39 @@ def test_search_unchanged_when_the_weight_search_beats_the_initial_controller(fo
     assert best.rule == "weights" and best.fit is None
     np.testing.assert_array_equal(best.lqgi.K0, plain.lqgi.K0)
     assert best.score == plain.score
+
+
+def _cand(relaxed, frd_db, fit=None):
+    from types import SimpleNamespace
+    return SimpleNamespace(start_why="why", initial_bandwidth_hz=4.87, bandwidth_goal_hz=4.87 if relaxed == "bandwidth"
+                           else 16.0, relaxed=relaxed, weight_search_frd_db=5.1, frd={"peak_axis_db": frd_db}, fit=fit)
+
+
+@pytest.mark.parametrize("conflict", ["relax_bandwidth", "keep_bandwidth", "refuse"])
+def test_stage_states_the_conflict_rule(conflict):
+    """The stage's record of the bandwidth conflict: the relaxed goal is logged with its numbers;
+    under 'refuse' an LQGi worse on the FRD than an initial controller below the goal is refused
+    (exit 1) with the recipe keys to change; the never-worse gate's text says by how much it is
+    missed and why."""
+    from ambdesign.errors import GateError
+    from ambdesign.recipe import StabiliseSpec
+    from ambdesign.stages import stabilise as st
+
+    spec = StabiliseSpec(initial_conflict=conflict)
+    lines = []
+    ctx = type("Ctx", (), {"log": staticmethod(lines.append)})()
+    init = {"frd_db": 2.516}
+    if conflict == "relax_bandwidth":
+        st._initial_rule(ctx, spec, _cand("bandwidth", 2.01), init)
+        assert any("bandwidth goal 16 Hz relaxed to 4.87 Hz" in s and "5.100 dB" in s for s in lines)
+        assert st._initial_miss(_cand("bandwidth", 2.01), init, spec) == ""
+        return
+    c = _cand("initial", 5.1)
+    if conflict == "refuse":
+        with pytest.raises(GateError, match="initial_conflict.*bandwidth_min_hz to 4.87"):
+            st._initial_rule(ctx, spec, c, init)
+    else:
+        st._initial_rule(ctx, spec, c, init)  # kept, not refused: the gate reports the miss
+        assert lines == ["lqgi: start rule: why"]
+    miss = st._initial_miss(c, init, spec)
+    assert "MISSED by 2.5840 dB" in miss and "keep_bandwidth" in miss

@@ -233,7 +233,10 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
        K_init's loop only to the fit's accuracy, a few thousandths of a dB either side), and the
        start of the gain tuning is whichever of the fit and the weight search's best has the
        lower design score plus :data:`CAP_PENALTY` dB per dB of FRD peak above ``init_db``
-       (:func:`capped_score`), the cap a constraint of the tuning's local problems;
+       (:func:`capped_score`), the cap a constraint of the tuning's local problems from the fit
+       (from the weight search's best, above the cap, the tuning runs on the plain design score:
+       a cap at 100 dB per dB it cannot reach would rank the FRD before the design models'
+       robustness, which the safety gate checks);
     3. the bandwidth conflict: when the initial controller's own bandwidth (the smaller of the
        FRD's and the model's, as a candidate's is ranked) is below ``bw_min``, no LQGi that
        follows its loop reaches ``bw_min``.  ``conflict`` "relax_bandwidth" (the default: the rig
@@ -325,7 +328,11 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
                                                            f"{capped_score(ref, rank_cap):.2f} dB"))
         if start.feasible:
             rule, ws_score = start.rule, best.score
-            best = tune(start, ds, bw_goal, steps, log, frd_cap_db=init_db)
+            # the cap where the start is the fit or within it; a weight-search start above it (the fit
+            # lost) is tuned on the plain design score: 100 dB per dB would put a cap the tuning cannot
+            # reach before the design models' robustness, which the safety gate checks
+            cap = init_db if init_db is not None and (rule == "initial_fit" or not above_init) else None
+            best = tune(start, ds, bw_goal, steps, log, frd_cap_db=cap)
             tuning = best.tuning
             tuning.weight_search_score = ws_score
             if tuning.accepted:

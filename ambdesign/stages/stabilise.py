@@ -199,8 +199,8 @@ def _search_metrics(chosen: dict, design: dict, init: dict) -> dict:
         # loop, 3 the gain tuning from that fit (ambdesign.stabilise.search.search)
         out[f"{name}_gains_rule"] = ["weights", "gain_tuning", "initial_fit", "initial_fit_tuning"].index(c.rule)
         f = getattr(c, "fit", None)
-        out[f"{name}_initial_fit_rel_residual"] = None if f is None else f.rel_residual
-        out[f"{name}_initial_fit_evals"] = None if f is None else f.nfev
+        if f is not None:  # only where the initial controller's loop was fitted (the bench's metrics unchanged)
+            out[f"{name}_initial_fit_rel_residual"], out[f"{name}_initial_fit_evals"] = f.rel_residual, f.nfev
         out[f"{name}_weight_search_score_db"] = c.score if t is None else t.weight_search_score
         out[f"{name}_gain_tuning_score_db"] = None if t is None else t.score
         out[f"{name}_gain_tuning_steps"] = None if t is None else t.steps
