@@ -348,11 +348,13 @@ class _Local:
                         groups.append(("cap", P[cap], z[cap], np.full(len(cap), i), None))
                 if name in ("frd", "model0"):
                     low = np.nonzero((f < self.bw_min) & (d[:, i] > BW_DB - 2.0))[0]
-                    if len(low):  # below -3 dB where it is, else no higher than now (a start short of
-                        # the goal, like the fit to an initial controller of lower bandwidth, would begin
-                        # infeasible and SLSQP wander off to meet it; the same where the start meets it)
+                    if len(low):  # below -3 dB; with an FRD cap (the start may be the fit to the initial
+                        # controller's loop, short of the goal by construction) no higher than now where it
+                        # is above: a start forced to climb to the goal began infeasible, and SLSQP wandered
+                        # off to meet it.  Without a cap the goal is forced (tests/test_stabilise_tune.py)
+                        lim = BW_DB - BW_MARGIN_DB
                         groups.append(("bw", P[low], z[low], np.full(len(low), i),
-                                       np.maximum(BW_DB - BW_MARGIN_DB, d[low, i])))
+                                       lim if self.frd_cap_db is None else np.maximum(lim, d[low, i])))
         if self.ny:  # the Nyquist phase where it is beyond half its bound
             phi = nyquist_points(Ac, Bc, Cc, ds.P_frd, ds.P_model_at_frd, self.z_frd, grad=False)[0]
             self.ny_idx = np.nonzero(np.abs(phi) > ds.nyquist_max_deg / 2)[0]
