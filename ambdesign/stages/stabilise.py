@@ -230,7 +230,8 @@ def _history(c, design_db: float, init: dict, name: str) -> str:
     FRD peak against the initial controller's when that one is not beaten."""
     out = f"design score {design_db:.2f} dB on the FRD and the design models, {c.rounds} search round(s)"
     if getattr(c, "fit", None) is not None:
-        out += f", the LQGi fitted to the initial controller's loop (relative residual {c.fit.rel_residual:.3f})"
+        out += (f", the LQGi fitted to the initial controller's loop (relative residual {c.fit.rel_residual:.3f})"
+                + ("" if c.rule in ("initial_fit", "initial_fit_tuning") else f" not used: {c.start_why}"))
     if c.tuning is not None:
         out += (f", gain tuning {c.tuning.score_start:.2f} -> {c.tuning.score:.2f} dB in {c.tuning.steps} step(s) "
                 f"(scores on grids refined at the loop's resonances)" if c.tuning.accepted
