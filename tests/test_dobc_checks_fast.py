@@ -109,11 +109,23 @@ def test_sigma_max_is_the_svd():
     assert wt.sigma_max(np.zeros((2, 3, 3)))[0] == 0.0
 
 
+@pytest.mark.slow
 def test_rule_record_same_with_the_reference_checks(monkeypatch):
     """The rule's whole record (every trial's verdict and numbers, the choice and its filter) with
-    the fast checks equals the record with the reference checks."""
-    pb = problem(SPEC, f_speed=950.0)
-    args = (SPEC, pb["plants"], pb["K"], pb["frd"], DT, pb["design"], pb["alphas"])
+    the fast checks equals the record with the reference checks (SPEC's 8 candidates; ``make
+    test`` runs :func:`test_rule_record_same_with_the_reference_checks_on_two_candidates`)."""
+    _same_record_with_the_reference_checks(SPEC, monkeypatch)
+
+
+def test_rule_record_same_with_the_reference_checks_on_two_candidates(monkeypatch):
+    """The same on 2 candidates (640 Hz and 10 Hz at order 2 and 0.0625 f1)."""
+    spec = DOBCSpec(weights="auto", auto_peaks=[640.0, 10.0], auto_wu_orders=[2], auto_fu_fractions=[0.0625])
+    _same_record_with_the_reference_checks(spec, monkeypatch)
+
+
+def _same_record_with_the_reference_checks(spec, monkeypatch):
+    pb = problem(spec, f_speed=950.0)
+    args = (spec, pb["plants"], pb["K"], pb["frd"], DT, pb["design"], pb["alphas"])
     fast = wt.choose(*args, workers=1)
     monkeypatch.setattr(db, "worst_frozen_radius", db.worst_frozen_radius_feedback)
     monkeypatch.setattr(wt, "small_gain_index", lambda *a: wt.small_gain_index_loop(*a[:6]))

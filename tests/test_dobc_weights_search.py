@@ -67,6 +67,7 @@ def _sound(E, c, f1):
     return tuple(out)
 
 
+@pytest.mark.slow
 def test_rule_same_choice_as_with_the_copies(monkeypatch):
     """``auto_select: prediction`` on the case whose strongest settings the FRD-residual set
     refuses: the rule with the cheaper realisation chooses what it chooses with the copies (the
@@ -81,18 +82,39 @@ def test_rule_same_choice_as_with_the_copies(monkeypatch):
     order 2 at 0.25 f1, chosen by both) are the two largest predictions of the 12 with the cheaper
     realisation, and the 40 Hz one the largest with the copies."""
     spec = DOBCSpec(weights="auto", auto_peaks=[640.0, 40.0], auto_wu_orders=[2, 4], auto_fu_fractions=[0.25, 0.0625])
+    new, old, pb = _choose_with_both_realisations(spec, monkeypatch)
+    assert any(t.check == "uncertainty" for t in new.trials)  # the case: a stronger candidate refused
+    _same_choice_differences_unsound(new, old, pb)
+
+
+def test_rule_same_choice_as_with_the_copies_on_two_candidates(monkeypatch):
+    """The fast version in ``make test`` (2 candidates, 640 Hz and 40 Hz at order 2 and 0.25 f1,
+    not 8: the slow test above keeps the case with a refused stronger candidate): the same choice
+    (40 Hz) with both realisations, and the candidate whose record differs (the chosen one's
+    prediction, 10.31 dB against 10.17 dB with the copies) is numerically unsound with one
+    realisation at least."""
+    spec = DOBCSpec(weights="auto", auto_peaks=[640.0, 40.0], auto_wu_orders=[2], auto_fu_fractions=[0.25])
+    new, old, pb = _choose_with_both_realisations(spec, monkeypatch)
+    _same_choice_differences_unsound(new, old, pb)
+
+
+def _choose_with_both_realisations(spec, monkeypatch):
+    """The rule's choice on the test plant with the cheaper realisation and with the copies."""
     pb = problem(spec)
     plants, K, frd, design, alphas = pb["plants"], pb["K"], pb["frd"], pb["design"], pb["alphas"]
     new = wt.choose(spec, plants, K, frd, DT, design, alphas, workers=1)
     with monkeypatch.context() as m:
         m.setattr(db, "matching_plant", db.matching_plant_copies)
         old = wt.choose(spec, plants, K, frd, DT, design, alphas, workers=1)
-    assert any(t.check == "uncertainty" for t in new.trials)  # the case: a stronger candidate refused
+    return new, old, pb
+
+
+def _same_choice_differences_unsound(new, old, pb):
     assert new.chosen is not None and new.chosen == old.chosen
     rec = lambda ch: {t.candidate: (t.check, round(t.predicted_db, 4)) for t in ch.trials}  # noqa: E731
     rn, ro = rec(new), rec(old)
     differ = [c for c in set(rn) | set(ro) if rn.get(c) != ro.get(c)]
-    f1 = wt.first_flexible_hz(list(plants.values()), DT)
+    f1 = wt.first_flexible_hz(list(pb["plants"].values()), DT)
     A, B, C, _ = pb["model"]
     E = ct.ss(A - pb["L0"] @ C, B, C, np.zeros((4, 4)), DT)
     for c in differ:
