@@ -38,11 +38,25 @@ SCENARIOS = SMALL["verify"]["scenarios"] + [
 ]
 
 
-def _verify(src, d, workers, monkeypatch):
+# five of the kinds above, which between them read every design and plant.h5, in a fraction of the time (0.2 s
+# to 0.5 s runs): the fast version of the equivalence in `make test`; the seven above run in `make test-slow`
+TINY = [
+    {"kind": "step_force", "duration_s": 0.2, "step_at_s": 0.1},
+    {"kind": "levitate", "name": "levitate_tiny", "lift_s": 0.1, "hold_s": 0.1, "overshoot_fraction": 0.2},
+    {"kind": "fault", "name": "fault_tiny", "plant": "truth", "onset_s": 0.1, "score_after_s": 0.1, "duration_s": 0.3},
+    {"kind": "spin", "name": "spin_tiny", "profile": "constant", "speed_hz": 200.0, "hold_s": 0.1, "runs": ["iafc"],
+     "hold_reduction_min_db": None, "ramp_reduction_min_db": None, "decay_check": False},
+    {"kind": "dobc", "name": "dobc_tiny", "duration_s": 0.5, "onset_s": 0.1, "score_window_s": 0.2,
+     "disturbances": [{"channel": 1, "freq_hz": 20.0, "amplitude_v": 0.2}]},
+]
+
+
+def _verify(src, d, workers, monkeypatch, scenarios=SCENARIOS):
     """verify of the small chain's artefacts (copied from ``src`` into ``d``) with ``workers``
-    worker processes; (verify.h5 path, verify.json, the log lines without their times)."""
+    worker processes and the recipe's ``scenarios``; (verify.h5 path, verify.json, the log lines
+    without their times)."""
     shutil.copytree(src, d)
-    rp = write_recipe(d / "r.yaml", dict(SMALL, verify={"scenarios": SCENARIOS}))
+    rp = write_recipe(d / "r.yaml", dict(SMALL, verify={"scenarios": scenarios}))
     monkeypatch.setenv("AMB_WORKERS", str(workers))
     monkeypatch.setattr(V, "can_fork", lambda: True)  # under pytest-xdist the worker has execnet's threads
     lines = []
@@ -59,15 +73,14 @@ def _datasets(path):
     return out, attrs
 
 
-def test_the_same_results_on_one_and_two_workers(stage_chain, tmp_path, monkeypatch):
-    _, src = stage_chain("afc")
-    h1, j1, log1 = _verify(src, tmp_path / "one", 1, monkeypatch)
-    h2, j2, log2 = _verify(src, tmp_path / "two", 2, monkeypatch)
-    assert any("7 scenarios on 2 worker processes, longest first" in s for s in log2)
+def _same_on_one_and_two_workers(src, tmp_path, monkeypatch, scenarios, n_datasets):
+    h1, j1, log1 = _verify(src, tmp_path / "one", 1, monkeypatch, scenarios)
+    h2, j2, log2 = _verify(src, tmp_path / "two", 2, monkeypatch, scenarios)
+    assert any(f"{len(scenarios)} scenarios on 2 worker processes, longest first" in s for s in log2)
     assert not any("worker processes" in s for s in log1)
     d1, a1 = _datasets(h1)
     d2, a2 = _datasets(h2)
-    assert sorted(d1) == sorted(d2) and len(d1) > 50
+    assert sorted(d1) == sorted(d2) and len(d1) > n_datasets
     for k in d1:  # every metric, gate and series, bit for bit
         assert np.array_equal(np.asarray(d1[k]), np.asarray(d2[k]), equal_nan=np.asarray(d1[k]).dtype.kind in "fc"), k
     assert all(np.array_equal(a1[k], a2[k]) for k in a1) and a1.keys() == a2.keys()  # content digest included
@@ -76,7 +89,7 @@ def test_the_same_results_on_one_and_two_workers(stage_chain, tmp_path, monkeypa
     # the gate lines in recipe order, as the serial run logs them
     body2 = [s for s in log2 if "worker processes" not in s and "CPU in the workers" not in s]
     assert body2 == log1
-    assert [s.split()[1] for s in log1 if s.startswith("scenario ")] == [sc.get("name", sc["kind"]) for sc in SCENARIOS]
+    assert [s.split()[1] for s in log1 if s.startswith("scenario ")] == [sc.get("name", sc["kind"]) for sc in scenarios]
     # every design was read in a worker, and the files' digests still reach verify.h5 as read
     with h5py.File(h1) as f1, h5py.File(h2) as f2:
         r1, r2 = json.loads(f1.attrs["files_read"]), json.loads(f2.attrs["files_read"])
@@ -84,6 +97,20 @@ def test_the_same_results_on_one_and_two_workers(stage_chain, tmp_path, monkeypa
     assert sorted(r1.values()) == sorted(r2.values()) and len(r2) == 6
     assert sorted(p.name for p in (tmp_path / "one" / "figures").iterdir()) == \
         sorted(p.name for p in (tmp_path / "two" / "figures").iterdir())
+
+
+@pytest.mark.slow
+def test_the_same_results_on_one_and_two_workers(stage_chain, tmp_path, monkeypatch):
+    """The small chain's three scenarios and four that load the other designs, on one worker and
+    on two: the same verify.h5 bit for bit, the same verify.json, the log in recipe order
+    (``make test`` runs :func:`test_tiny_scenarios_same_on_one_and_two_workers`)."""
+    _same_on_one_and_two_workers(stage_chain("afc")[1], tmp_path, monkeypatch, SCENARIOS, 50)
+
+
+def test_tiny_scenarios_same_on_one_and_two_workers(stage_chain, tmp_path, monkeypatch):
+    """The same property on five short scenarios that between them read every design (the
+    detect bank, the AFC design, the DOBC, plant.h5's initial controller) in the workers."""
+    _same_on_one_and_two_workers(stage_chain("afc")[1], tmp_path, monkeypatch, TINY, 20)
 
 
 # ----------------------------------------------------------- the runner on stand-in scenarios --
