@@ -93,8 +93,8 @@ def test_each_candidate_scores_as_before_issue_19(ds):
             assert full.model[0]["disk_gain_margin_db"] == pytest.approx(old.model[0]["disk_gain_margin_db"], rel=1e-9)
 
 
-def test_search_is_the_same_on_any_number_of_workers(ds, monkeypatch):
-    goals = {"a": (SPEC, 16.0), "b": (SPEC.model_copy(update={"seed": 1}), 5.0)}
+def _same_on_one_and_two_workers(ds, monkeypatch, spec):
+    goals = {"a": (spec, 16.0), "b": (spec.model_copy(update={"seed": 1}), 5.0)}
     one = S.search_goals(ds, goals, workers=1)
     monkeypatch.setattr(S, "_can_fork", lambda: True)
     monkeypatch.setattr(runtime, "can_fork", lambda: True)  # the shared runner's own test (pytest may hold threads)
@@ -120,6 +120,19 @@ def test_search_is_the_same_on_any_number_of_workers(ds, monkeypatch):
     old, _ = search(ds, goals["a"][0], 16.0, legacy=True)
     np.testing.assert_allclose(one["a"][0].lg, old.lg, rtol=1e-9)
     np.testing.assert_allclose(one["a"][0].lqgi.controller.A, old.lqgi.controller.A, rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_search_is_the_same_on_any_number_of_workers(ds, monkeypatch):
+    """Two goals (24 random candidates and a 30-evaluation polish each) on one process and on two
+    forked workers: the same designs and candidate scores, and the design of the evaluation
+    before issue 19 (``make test`` runs :func:`test_tiny_search_is_the_same_on_any_number_of_workers`)."""
+    _same_on_one_and_two_workers(ds, monkeypatch, SPEC)
+
+
+def test_tiny_search_is_the_same_on_any_number_of_workers(ds, monkeypatch):
+    """The same property on 6 random candidates and an 8-evaluation polish per goal."""
+    _same_on_one_and_two_workers(ds, monkeypatch, LQGiSearch(n_random=6, n_polish=1, polish_evals=8))
 
 
 def test_no_forking_from_a_worker_or_a_threaded_process(monkeypatch):
