@@ -28,6 +28,8 @@ _spec = importlib.util.spec_from_file_location("metric_table", ROOT / "tools" / 
 mt = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(mt)
 runner = CliRunner()
+# one xdist worker runs the module (``make test`` distributes with --dist loadgroup): na_run is built once
+pytestmark = pytest.mark.xdist_group("not_applicable")
 
 
 def _no_minus_one(art):
@@ -161,8 +163,16 @@ def _verify_run(small_chain, tmp_path) -> Path:
     return d
 
 
-def test_verify_writes_not_applicable_as_absent(small_chain, tmp_path):
-    d = _verify_run(small_chain, tmp_path)
+@pytest.fixture(scope="module")
+def na_run(small_chain, tmp_path_factory) -> Path:
+    """:func:`_verify_run` once for the module (the tests below only read it; what they write goes
+    to their own tmp_path).  Under xdist the module is one group (``pytestmark``), so one worker
+    builds it."""
+    return _verify_run(small_chain, tmp_path_factory.mktemp("na"))
+
+
+def test_verify_writes_not_applicable_as_absent(na_run):
+    d = na_run
     art = VerifyArtefact.read(d / "verify.h5", force=True)
     assert "never.activation_delay_s_1" not in art.metrics and "never.activation_delay_s_1" in art.not_applicable
     assert "never.gate.lifted" not in art.metrics and art.metrics["never.gate.ok"] == 0.5  # no 1e300
@@ -179,10 +189,10 @@ def test_detect_scenario_metrics_keep_not_applicable():
 
 
 # ------------------------------------------------------------------ readers: report, diff, table
-def test_report_and_diff_say_na(small_chain, tmp_path):
+def test_report_and_diff_say_na(small_chain, na_run, tmp_path):
     from ambdesign.report.cli import diff_command, report_command
 
-    d = _verify_run(small_chain, tmp_path)
+    d = na_run
     html = report_command(d, tmp_path / "r.html").read_text()
     assert "<code>never.activation_delay_s_1</code></td><td class=\"num\">n/a</td>" in html
     same = diff_command(d, d, "json", None, 1e-3)
@@ -197,11 +207,11 @@ def test_report_and_diff_say_na(small_chain, tmp_path):
     assert ">n/a</td>" in page
 
 
-def test_metric_table_nan_equals_nan(small_chain, tmp_path, capsys):
+def test_metric_table_nan_equals_nan(na_run, tmp_path, capsys):
     assert not mt.differs(float("nan"), float("nan"), 1e-6) and not mt.differs(None, float("nan"), 1e-6)
     assert mt.differs(-1.0, float("nan"), 1e-6) and mt.differs([1.0, None], [1.0, 2.0], 1e-6)
     assert not mt.differs([1.0, float("nan")], [1.0, None], 1e-6)
-    d = _verify_run(small_chain, tmp_path)
+    d = na_run
     table = tmp_path / "t.json"
     assert mt.main(["write", str(d), str(table)]) == 0
     assert json.loads(table.read_text())["metrics"]["verify.never.activation_delay_s_1"] is None  # strict JSON

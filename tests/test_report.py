@@ -15,6 +15,10 @@ from ambdesign.gates import iso_zone
 from ambdesign.report.cli import report_command
 from ambdesign.report.run import load_run
 
+# one xdist worker runs the module (``make test`` distributes with --dist loadgroup): its module
+# fixtures (the report, about 2 s of CPU, and load_run, 1 s) are built once, not on both workers
+pytestmark = pytest.mark.xdist_group("report")
+
 CHROMIUM = next((p for p in (shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome")) if p), None)
 
 
