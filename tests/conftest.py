@@ -36,6 +36,7 @@ def pytest_collection_modifyitems(config, items):
     of CPU, :func:`_small_chain_first`) while the other runs the modules that need none of it,
     then those that wait only for the stage being built, instead of both workers waiting on the
     chain's lock.  A module stays in one piece (its module-scoped fixtures are built once)."""
+    _group_modules_with_module_fixtures(items)
     need = {}
     for it in items:
         names = getattr(it, "fixturenames", ())
@@ -43,6 +44,20 @@ def pytest_collection_modifyitems(config, items):
         mod = getattr(getattr(it, "module", None), "__name__", "")
         need[mod] = max(need.get(mod, 0), k)
     items.sort(key=lambda it: need[getattr(getattr(it, "module", None), "__name__", "")])
+
+
+def _group_modules_with_module_fixtures(items):
+    """Under ``--dist loadgroup`` (pyproject.toml) a test without an ``xdist_group`` is sent to
+    whichever worker asks, one at a time, so a module's tests land on both workers and its
+    module-scoped fixtures are built twice (the zoo, the compiled deploy code, the notch bank: 2-4
+    CPU-s each on the second worker).  Each test that uses a module-scoped fixture joins its
+    module's group, so one worker runs them and builds the fixture once."""
+    for it in items:
+        info = getattr(it, "_fixtureinfo", None)
+        if info is None or it.get_closest_marker("xdist_group"):
+            continue
+        if any(defs and defs[-1].scope == "module" for defs in info.name2fixturedefs.values()):
+            it.add_marker(pytest.mark.xdist_group(getattr(getattr(it, "module", None), "__name__", "")))
 
 
 @pytest.fixture(scope="session", autouse=True)

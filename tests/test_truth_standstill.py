@@ -14,6 +14,9 @@ from ambdesign.bench.truth import _amplifier, _housing_substep, _housing_velocit
 from ambdesign.recipe import BenchPlant
 
 DT = 1e-4
+# one xdist worker runs the module: the reference below is compiled (numba, no cache) once per process that
+# calls it, about 3.5 CPU-s, so once and not on both workers
+pytestmark = pytest.mark.xdist_group("test_truth_standstill")
 
 
 @njit(cache=False, fastmath=False)
