@@ -221,9 +221,45 @@ def _tree_digest(f, known: dict[str, str] | None = None) -> str:
     return h.hexdigest()
 
 
+#: digests of files unchanged since they were digested in this process, by (kind, resolved path)
+#: -> (the file's stat identity, digest); see :func:`_stat_key`
+_DIGEST_CACHE: dict[tuple[str, str], tuple[tuple, str]] = {}
+
+
+def _stat_key(path: str | Path) -> tuple[str, tuple]:
+    """The resolved path and the stat identity of the file: device, inode, size and the
+    modification and status-change times in ns.  Any write (in place or by replacing the file,
+    as :func:`atomic_path` does) changes the status-change time, which no call can set back
+    (``os.utime`` sets only the access and modification times), so an unchanged key is an
+    unchanged file."""
+    st = os.stat(path)
+    return os.path.realpath(path), (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+
+
+def _cached(kind: str, path: str | Path, compute) -> str:
+    """``compute(path)``, remembered while the file's stat identity stays the same: a report or a
+    diff of one run digests the same seven artefacts dozens of times (each recorded input of each
+    artefact), 1.3 CPU-s a ``load_run`` without this (issue 19)."""
+    real, ident = _stat_key(path)
+    hit = _DIGEST_CACHE.get((kind, real))
+    if hit is not None and hit[0] == ident:
+        return hit[1]
+    d = compute(path)
+    if _stat_key(path)[1] == ident:  # not changed while it was read
+        if len(_DIGEST_CACHE) > 4096:
+            _DIGEST_CACHE.clear()
+        _DIGEST_CACHE[(kind, real)] = (ident, d)
+    return d
+
+
 def content_digest(path: str | Path) -> str:
     """An artefact's content digest (see the module docstring) without reading its datasets;
-    a file that is not an ambdesign artefact gets the sha256 of its bytes."""
+    a file that is not an ambdesign artefact gets the sha256 of its bytes.  Remembered for a
+    file whose stat identity has not changed since (:func:`_cached`)."""
+    return _cached("content", path, _content_digest_now)
+
+
+def _content_digest_now(path: str | Path) -> str:
     try:
         with h5py.File(path, "r") as f:
             if "schema" in f.attrs:
