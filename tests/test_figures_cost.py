@@ -53,6 +53,7 @@ def test_tight_layout_is_matplotlibs_with_half_the_measuring(tmp_path, monkeypat
     pngs, pars, n = [], [], []
     for lay in (lambda fig, top: fig.tight_layout(rect=(0, 0, 1, top)), lambda fig, top: tight_layout(fig, rect=(0, 0, 1, top))):
         fig, top = build()
+        figures._for_png(fig)  # what tight_layout does first (the minor log grids as lines): both alike
         calls.clear()
         lay(fig, top)
         n.append(len(calls))
@@ -76,3 +77,115 @@ def test_png_setting_keeps_the_pixels(tmp_path):
     plt.close(fig)
     a, b = (np.asarray(Image.open(tmp_path / n)) for n in ("pillow_default.png", "ours.png"))
     assert np.array_equal(a, b)
+
+
+def _minor_grid_lines(ax, which="x"):
+    """The positions of the minor grid lines :func:`figures.minor_log_grids` drew on ``ax``."""
+    (grid,) = [c for c in ax.collections if c.get_gid() == f"minor_grid_{which}"]
+    k = 0 if which == "x" else 1
+    return np.array(sorted(seg[0, k] for seg in grid.get_segments()))
+
+
+def test_bode_minor_grid_lines_sit_at_2_to_9_times_each_decade_inside_the_limits(tmp_path, kept):
+    """The decision of issue 19: a Bode grid keeps its minor grid lines (values between decades
+    are read off them), drawn as one line collection per axes, without minor tick objects."""
+    from matplotlib.ticker import NullLocator
+
+    f = np.geomspace(7.0, 2600.0, 120)
+    H = np.ones((120, 4, 4)) / (1 + 1j * f[:, None, None] / 100)
+    figures.bode_grid(tmp_path / "b.png", [dict(f=f, H=H, label="model")], "plant (Fig. 2.3)")
+    (fig,) = kept()
+    assert len(fig.axes) == 20
+    for ax in fig.axes:  # every one of the shared-x axes, not only the first (they share one locator)
+        lo, hi = ax.get_xlim()
+        want = np.array(sorted(m * 10.0 ** k for k in range(-1, 5) for m in range(2, 10) if lo <= m * 10.0 ** k <= hi))
+        assert 15 <= len(want) <= 30
+        np.testing.assert_allclose(_minor_grid_lines(ax), want, rtol=1e-12)
+        assert isinstance(ax.xaxis.get_minor_locator(), NullLocator)  # no minor Tick objects any more
+        assert len(ax.xaxis.get_majorticklocs()) >= 3  # the decades' major ticks stay
+        assert all(t.gridline.get_visible() for t in ax.xaxis.get_major_ticks())  # and their grid lines
+        grid = next(c for c in ax.collections if c.get_gid() == "minor_grid_x")
+        assert grid.get_linewidth()[0] == pytest.approx(0.3)  # the style ax.grid(lw=0.3) asked for
+        assert grid.get_zorder() == ax.xaxis.get_zorder()  # under the data, as the tick grid lines
+    assert not [c for ax in fig.axes for c in ax.collections if c.get_gid() == "minor_grid_y"]  # linear y: untouched
+
+
+def _log_figure(minor_ticks_as_lines: bool):
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.5), dpi=figures.DPI)
+    f = np.geomspace(3.0, 4000.0, 300)
+    axes[0].semilogx(f, 20 * np.log10(np.abs(1 / (1 + 1j * f / 150))), label="first order")
+    axes[0].legend(fontsize=7)
+    axes[1].semilogy(np.linspace(0, 1, 200), np.exp(-8 * np.linspace(0, 1, 200)) * 3e-2)
+    for ax in axes:
+        ax.grid(True, which="both", lw=0.3)
+        if not minor_ticks_as_lines:
+            ax.tick_params(which="minor", length=0)  # matplotlib's minor ticks without their marks
+    if minor_ticks_as_lines:
+        assert figures.minor_log_grids(fig) == 2
+    fig.tight_layout()
+    return fig
+
+
+def test_minor_grid_lines_are_the_pixels_of_matplotlibs_minor_grid(tmp_path):
+    """The lines are drawn where and as matplotlib draws its minor tick grid lines (x and y log
+    axes): the same PNG as matplotlib's minor ticks with zero-length marks."""
+    pngs = []
+    for as_lines in (False, True):
+        fig = _log_figure(as_lines)
+        p = tmp_path / f"{as_lines}.png"
+        fig.savefig(p, dpi=figures.DPI)
+        plt.close(fig)
+        pngs.append(np.asarray(Image.open(p)))
+    assert np.array_equal(pngs[0], pngs[1])
+
+
+def test_labelled_minor_ticks_and_linear_axes_are_left_alone(tmp_path):
+    """A log axis spanning less than a decade carries its numbers on the minor ticks: kept as
+    ticks; linear axes and axes without a minor grid are not touched."""
+    from matplotlib.ticker import NullLocator
+
+    fig, axes = plt.subplots(1, 3, figsize=(9, 3))
+    axes[0].semilogx([200.0, 700.0], [0, 1])  # half a decade: labelled minor ticks
+    axes[1].semilogx([1.0, 1e3], [0, 1])  # no minor grid asked for
+    axes[2].plot([0, 1], [0, 1])
+    for ax in (axes[0], axes[2]):
+        ax.grid(True, which="both")
+    fig.canvas.draw()
+    labels = [t.get_text() for t in axes[0].xaxis.get_minorticklabels() if t.get_text()]
+    assert labels  # matplotlib labels them here
+    assert figures.minor_log_grids(fig) == 0
+    for ax in axes:
+        assert not ax.collections
+    assert not isinstance(axes[0].xaxis.get_minor_locator(), NullLocator)
+    plt.close(fig)
+
+
+def test_render_draws_the_figure_once(tmp_path, monkeypatch):
+    """``savefig`` after matplotlib's tight layout drew the whole figure twice (once without
+    rendering, for a layout engine left behind); :func:`figures._render` draws it once, the same pixels."""
+    from matplotlib.figure import Figure
+
+    draws = []
+    orig = Figure.draw
+
+    def counting(self, renderer):
+        draws.append(1)
+        return orig(self, renderer)
+
+    monkeypatch.setattr(Figure, "draw", counting)
+    pngs = []
+    for engine_left in (True, False):
+        fig, top = _bode_like()
+        tight_layout(fig, rect=(0, 0, 1, top))
+        draws.clear()
+        p = tmp_path / f"{engine_left}.png"
+        if engine_left:
+            assert fig.get_layout_engine() is not None  # the placeholder matplotlib leaves
+            fig.savefig(p, dpi=figures.DPI, pil_kwargs=figures.PNG)
+            plt.close(fig)
+            assert len(draws) == 2
+        else:
+            figures._render(fig, p)
+            assert len(draws) == 1
+        pngs.append(np.asarray(Image.open(p)))
+    assert np.array_equal(pngs[0], pngs[1])

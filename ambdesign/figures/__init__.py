@@ -104,12 +104,22 @@ def tight_layout(fig, rect=None) -> None:
     same subplot parameters, the same picture, in about half the time.  Every figure but the
     suptitle is laid out by it (:func:`suptitle` leaves its room in the ``rect``).
 
-    Inside :func:`deferred` the layout is only noted on the figure and made by :func:`_save`, on
-    the process that draws the PNG (every figure here is laid out just before it is saved)."""
+    The figure is first made what its PNG shows (:func:`_for_png`: the minor grids of its log axes
+    as lines), so that the layout measures what is drawn.  Inside
+    :func:`deferred` the layout is only noted on the figure and made by :func:`_save`, on the
+    process that draws the PNG (every figure here is laid out just before it is saved)."""
     if _deferring():
         fig._amb_tight_layout = rect
         return
+    _for_png(fig)
     _tight_layout_now(fig, rect)
+
+
+def _for_png(fig) -> None:
+    """The last changes to ``fig`` before its layout and its PNG (by :func:`tight_layout` or
+    :func:`_render`; a second call changes nothing): the minor grid of each log axis drawn as
+    lines, its minor ticks off (:func:`minor_log_grids`)."""
+    minor_log_grids(fig)
 
 
 def _tight_layout_now(fig, rect=None) -> None:
@@ -136,6 +146,62 @@ def _tight_layout_now(fig, rect=None) -> None:
     finally:
         for ax in fig.axes:
             ax.__dict__.pop("get_tightbbox", None)
+
+
+def minor_log_grids(fig) -> int:
+    """The minor grid of every log axis of ``fig`` as ONE line collection per axis, its minor
+    ticks turned off (``NullLocator``); returns how many axes' axis were changed.
+
+    The decision (issue 19): the minor grid lines stay, engineers read values between the decades
+    off them (2..9 x 10^k on a Bode plot's frequency axis); the minor tick *marks* go.  Drawn as
+    ticks, every minor grid line is a matplotlib ``Tick`` (a grid line, two tick marks and two
+    labels, created, positioned, formatted and measured for the layout and again for the picture):
+    a 4x4 Bode grid with its phase row holds some 700 of them, about half the figure's CPU.  Here
+    the lines sit exactly where matplotlib's own minor locator puts them (``get_minorticklocs``:
+    the locator's positions, those on a major tick removed; kept inside the final view limits with
+    the tolerance of ``Axis._update_ticks``), in the style of the axis' minor grid line (taken from
+    one minor tick) at the axis' z-order, clipped to the axes like a grid line, and outside the
+    layout.  So the pixels are those of the tick grid lines but for the tick marks.
+
+    Run just before the layout (:func:`_for_png`), when the figure is complete and its view limits
+    final (they are read, autoscaling if pending; nothing after this changes them but an aspect
+    ratio, so axes with a fixed aspect are left alone).  Measured on the default chain (issue 19):
+    ``identify_bode.png`` 3.0 -> 1.7 s CPU, the chain's 42 PNGs 30.7 -> 21.6 s.  Left alone as well: linear axes, axes without a minor grid, and
+    a log axis whose minor ticks carry labels (one spanning about a decade or less, where the
+    minor labels are the axis' numbers)."""
+    from matplotlib.collections import LineCollection
+    from matplotlib.ticker import NullLocator
+
+    grids = []  # every axis measured first: shared axes share their locators, turned off below
+    for ax in fig.axes:
+        if ax.get_aspect() != "auto":
+            continue
+        for axis, trans, vertical in ((ax.xaxis, ax.get_xaxis_transform(which="grid"), True),
+                                      (ax.yaxis, ax.get_yaxis_transform(which="grid"), False)):
+            if (axis.get_scale() != "log" or not axis.get_visible() or not axis._minor_tick_kw.get("gridOn", False)
+                    or isinstance(axis.get_minor_locator(), NullLocator)):
+                continue
+            locs = np.asarray(axis.get_minorticklocs(), float)
+            lo, hi = np.log10(sorted(axis.get_view_interval()))
+            tol = (hi - lo) * 1e-10  # matplotlib's inclusive test (transforms._interval_contains_close)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lg = np.log10(locs)
+            locs = locs[(lg >= lo - tol) & (lg <= hi + tol)]
+            if any(axis.get_minor_formatter().format_ticks(locs)):
+                continue  # labelled minor ticks: the axis' numbers, kept as ticks
+            line = axis.get_minor_ticks(1)[0].gridline  # the style of a minor grid line
+            segs = [((v, 0.0), (v, 1.0)) if vertical else ((0.0, v), (1.0, v)) for v in locs]
+            grid = LineCollection(segs, transform=trans, colors=[line.get_color()], linewidths=[line.get_linewidth()],
+                                  linestyles=[line.get_linestyle()], alpha=line.get_alpha(),
+                                  capstyle=line.get_solid_capstyle(), antialiaseds=[line.get_antialiased()],
+                                  zorder=axis.get_zorder(), label="_minor grid")
+            grid.set_in_layout(False)
+            grid.set_gid("minor_grid_" + ("x" if vertical else "y"))
+            grids.append((ax, axis, grid))
+    for ax, axis, grid in grids:
+        ax.add_collection(grid, autolim=False)
+        axis.set_minor_locator(NullLocator())
+    return len(grids)
 
 
 #: the PNG resolution of every figure (dots per inch)
@@ -376,9 +442,17 @@ def _save(fig, path: Path) -> Path:
 
 
 def _render(fig, path: Path) -> Path:
-    """The layout :func:`tight_layout` noted on ``fig`` (if any), then the PNG."""
+    """The figure made what its PNG shows (:func:`_for_png`), the layout :func:`tight_layout` noted
+    on ``fig`` (if any), then the PNG.
+
+    After the layout the figure's layout engine is unset: :meth:`~matplotlib.figure.Figure.tight_layout`
+    leaves a placeholder engine behind, and with any engine set ``savefig`` first draws the whole
+    figure without rendering ("to make sure constrained layout works"), every tick of every axes
+    updated once more for nothing; the PNG is the same pixels without that pass."""
+    _for_png(fig)
     if "_amb_tight_layout" in vars(fig):
         _tight_layout_now(fig, rect=vars(fig).pop("_amb_tight_layout"))
+    fig.set_layout_engine(None)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.png")
     fig.savefig(tmp, dpi=DPI, pil_kwargs=PNG)
@@ -465,3 +539,4 @@ def magnitude_panels(path: Path, f_hz: np.ndarray, panels: list[dict], title: st
         ax.legend(fontsize=7)
     tight_layout(fig, rect=(0, 0, 1, suptitle(fig, title, thesis)))
     return _save(fig, path)
+
