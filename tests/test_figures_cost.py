@@ -53,7 +53,7 @@ def test_tight_layout_is_matplotlibs_with_half_the_measuring(tmp_path, monkeypat
     pngs, pars, n = [], [], []
     for lay in (lambda fig, top: fig.tight_layout(rect=(0, 0, 1, top)), lambda fig, top: tight_layout(fig, rect=(0, 0, 1, top))):
         fig, top = build()
-        figures._for_png(fig)  # what tight_layout does first (the minor log grids as lines): both alike
+        figures._for_png(fig)  # what tight_layout does first (minor log grids as lines, the PNG's dpi): both alike
         calls.clear()
         lay(fig, top)
         n.append(len(calls))
@@ -189,3 +189,31 @@ def test_render_draws_the_figure_once(tmp_path, monkeypatch):
             assert len(draws) == 1
         pngs.append(np.asarray(Image.open(p)))
     assert np.array_equal(pngs[0], pngs[1])
+
+
+def test_texts_are_measured_at_the_pngs_resolution_only(tmp_path, monkeypatch):
+    """The layout measures every text at the resolution the PNG draws it at (matplotlib caches a
+    text's layout per resolution): laid out at the default 100 dpi and drawn at 110, each was
+    measured at both."""
+    from matplotlib.text import Text
+
+    seen = []
+    orig = Text._get_layout
+
+    def recording(self, renderer):
+        seen.append(renderer.dpi)
+        return orig(self, renderer)
+
+    monkeypatch.setattr(Text, "_get_layout", recording)
+    fig, top = _bode_like()
+    assert fig.dpi == 100  # matplotlib's default, as the figure functions create them
+    fig.tight_layout(rect=(0, 0, 1, top))
+    fig.savefig(tmp_path / "mpl.png", dpi=figures.DPI)
+    plt.close(fig)
+    assert set(seen) == {100, figures.DPI}
+    seen.clear()
+    fig, top = _bode_like()
+    tight_layout(fig, rect=(0, 0, 1, top))
+    figures._render(fig, tmp_path / "ours.png")
+    assert set(seen) == {figures.DPI}
+    assert Image.open(tmp_path / "ours.png").size == Image.open(tmp_path / "mpl.png").size

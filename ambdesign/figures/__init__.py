@@ -105,7 +105,7 @@ def tight_layout(fig, rect=None) -> None:
     suptitle is laid out by it (:func:`suptitle` leaves its room in the ``rect``).
 
     The figure is first made what its PNG shows (:func:`_for_png`: the minor grids of its log axes
-    as lines), so that the layout measures what is drawn.  Inside
+    as lines, its resolution the PNG's), so that the layout measures what is drawn.  Inside
     :func:`deferred` the layout is only noted on the figure and made by :func:`_save`, on the
     process that draws the PNG (every figure here is laid out just before it is saved)."""
     if _deferring():
@@ -117,9 +117,18 @@ def tight_layout(fig, rect=None) -> None:
 
 def _for_png(fig) -> None:
     """The last changes to ``fig`` before its layout and its PNG (by :func:`tight_layout` or
-    :func:`_render`; a second call changes nothing): the minor grid of each log axis drawn as
-    lines, its minor ticks off (:func:`minor_log_grids`)."""
+    :func:`_render`; a second call changes nothing):
+
+    - the minor grid of each log axis drawn as lines, its minor ticks off (:func:`minor_log_grids`);
+    - the figure's resolution set to the PNG's (:data:`DPI`), so that the layout measures every text
+      at the resolution it is drawn at.  matplotlib caches a text's layout (and parses a mathtext
+      label such as the log axes' "10^2") per resolution: laid out at the default 100 dpi and drawn
+      at 110, every label was measured twice, once for nothing.  The margins now fit the text as
+      drawn (glyph extents do not scale exactly with the resolution): the axes' edges sit up to
+      1.6 px from where the 100-dpi layout put them, on the default chain's figures."""
     minor_log_grids(fig)
+    if fig.dpi != DPI:
+        fig.set_dpi(DPI)
 
 
 def _tight_layout_now(fig, rect=None) -> None:
