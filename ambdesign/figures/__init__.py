@@ -174,10 +174,13 @@ def minor_log_grids(fig) -> int:
 
     Run just before the layout (:func:`_for_png`), when the figure is complete and its view limits
     final (they are read, autoscaling if pending; nothing after this changes them but an aspect
-    ratio, so axes with a fixed aspect are left alone).  Measured on the default chain (issue 19):
-    ``identify_bode.png`` 3.0 -> 1.7 s CPU, the chain's 42 PNGs 30.7 -> 21.6 s.  Left alone as well: linear axes, axes without a minor grid, and
-    a log axis whose minor ticks carry labels (one spanning about a decade or less, where the
-    minor labels are the axis' numbers)."""
+    ratio, so axes with a fixed aspect are left alone).  Left alone as well: linear axes, axes
+    without a minor grid (matplotlib keeps ``grid(which="minor")`` in ``Axis._minor_tick_kw``;
+    ``tests/test_figures_cost.py`` fails should that change), and a log axis whose minor ticks
+    carry labels (one spanning about a decade or less, where the minor labels are the axis'
+    numbers).  Measured on the default chain's captured figures (issue 19, same process,
+    alternating): ``identify_bode.png`` 3.04 -> 1.73 s CPU, ``plant_bode.png`` 3.22 -> 1.37, the
+    chain's 42 PNGs 30.7 -> 21.6 s."""
     from matplotlib.collections import LineCollection
     from matplotlib.ticker import NullLocator
 
@@ -548,4 +551,3 @@ def magnitude_panels(path: Path, f_hz: np.ndarray, panels: list[dict], title: st
         ax.legend(fontsize=7)
     tight_layout(fig, rect=(0, 0, 1, suptitle(fig, title, thesis)))
     return _save(fig, path)
-
