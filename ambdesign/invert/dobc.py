@@ -470,6 +470,20 @@ def worst_frozen_radius(plants: dict, K: ct.StateSpace, dobc: DOBC, alphas) -> d
     return {k: float(frozen_radii(P, K, dobc, alphas, est).max()) for k, P in plants.items()}
 
 
+def worst_frozen_pole(plant, K: ct.StateSpace, dobc: DOBC, alphas) -> tuple[float, np.ndarray, float]:
+    """Where the frozen-alpha gate of ch. 4.4 fails: (the largest spectral radius over ``alphas``
+    of the loop of :func:`frozen_loop_matrices` with ``plant`` (A, B, C, D), the alpha it occurs at,
+    the frequency (Hz) of that loop's largest-modulus pole, |arg z| / (2 pi dt)).  The radius is
+    :func:`worst_frozen_radius`'s number (the same matrices and ``eigvals``); the alpha and the
+    frequency say whether a refused estimator destabilises a flexible mode (its corner too high)
+    or the rigid band where it inverts the model at the tones (issue 14's diagnosis)."""
+    ev = np.linalg.eigvals(frozen_loop_matrices(plant, K, dobc, alphas))
+    r = np.abs(ev)
+    j = int(np.argmax(r.max(axis=1)))
+    k = int(np.argmax(r[j]))
+    return float(r[j, k]), np.asarray(alphas[j], float), float(abs(np.angle(ev[j, k])) / (2 * np.pi * K.dt))
+
+
 def worst_frozen_radius_feedback(plants: dict, K: ct.StateSpace, dobc: DOBC, alphas) -> dict:
     """:func:`worst_frozen_radius` as it was computed before issue 19 (python-control's ``feedback``
     interconnection and ``poles`` per alpha): the reference of its test and of

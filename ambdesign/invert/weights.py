@@ -104,6 +104,8 @@ class Trial:
     small_gain: float = float("nan")
     predicted_db: float = float("nan")  # eq. 4.17 on the model (:func:`predicted_reduction_db`)
     small_gain_by: dict = field(default_factory=dict)  # uncertainty set name -> small-gain index
+    alpha: tuple | None = None  # frozen-alpha refusal: the alpha of the worst radius (:func:`ambdesign.invert.dobc.worst_frozen_pole`)
+    pole_hz: float = float("nan")  # ... and the frequency (Hz) of that loop's largest pole
 
     @property
     def passed(self) -> bool:
@@ -124,6 +126,33 @@ class WeightChoice:
     weights: tuple | None = None  # (W, W_u, BroadbandRule or None) of the chosen candidate
     refusal: str = ""  # when every candidate is refused: the stage's reason and what to change
     lqgi_small_gain_at_speed: float = float("nan")  # the LQGi's index on the set around the model at speed
+    speed_error: dict = field(default_factory=dict)  # tone (Hz) -> :func:`speed_error_at_tones` (log and refusal only)
+
+    def refusal_summary(self) -> str:
+        """Why every candidate was refused, in numbers (the stage's refusal text; not a metric): the
+        count per check, where the frozen-alpha refusals' worst poles sit (below 300 Hz, the rigid
+        band where :func:`ambdesign.identify.validate.flexible_modes_hz` starts counting flexible
+        modes, or above), the weakest refused radius, and the model at speed's relative error at
+        the tones (:func:`speed_error_at_tones`)."""
+        parts = []
+        for check in ("synthesis", "model", "model_at_speed", "uncertainty", "uncertainty_at_speed"):
+            ts = [t for t in self.trials if t.check == check]
+            if not ts:
+                continue
+            s = f"{len(ts)} on {check.replace('_', ' ')}"
+            poles = np.array([t.pole_hz for t in ts if np.isfinite(t.pole_hz)])
+            if poles.size:
+                lo = poles[poles < 300.0]
+                s += (f" (worst radius {min(t.value for t in ts):.6f} to {max(t.value for t in ts):.6f}; "
+                      f"worst pole below 300 Hz for {lo.size}" + (f", at {lo.min():.0f}-{lo.max():.0f} Hz" if lo.size else "")
+                      + (f"; above for {poles.size - lo.size}, at {poles[poles >= 300].min():.0f}-"
+                         f"{poles[poles >= 300].max():.0f} Hz" if poles.size > lo.size else "") + ")")
+            parts.append(s)
+        out = "refused: " + ", ".join(parts)
+        if self.speed_error:
+            out += ("; model at speed vs model, sigma_max((P_speed - P) P^-1) at the tones: "
+                    + ", ".join(f"{f:g} Hz {v:.2f}" for f, v in self.speed_error.items()))
+        return out
 
     def metrics(self) -> dict:
         """The artefact's record: rule name, chosen values, and per candidate why it was refused."""
@@ -276,6 +305,21 @@ def small_gain_index_loop(model, K, dobc, alphas, unc: UncertaintySet, loop: tup
         if s[k] > worst:
             worst, at = float(s[k]), float(f[k])
     return worst, at
+
+
+def speed_error_at_tones(model, model_at_speed, tones_hz, dt: float) -> dict:
+    """tone (Hz) -> sigma_max((P_s - P) P^-1) at z = e^{j 2 pi f dt}: the output-multiplicative
+    relative error of the model at speed P_s against the model P (both (A, B, C, D), square), the
+    rig's measure of how far the spinning plant moves from the one the DOBC inverts (eq. 4.9 matches
+    d_hat to d through the model's residual map at the tones).  Not a thesis equation and no gate: a
+    diagnostic of the weight rule's refusal (issue 14: on zoo-s0-000 it is 0.88, 3.4 and 7.6 at 20,
+    40 and 80 Hz, where the gyroscopic coupling at 755 Hz turns the rigid modes into a whirling pair
+    at 62 Hz, and every candidate's frozen-alpha loop is unstable on the model at speed)."""
+    f = np.asarray(tones_hz, float)
+    P = freqresp(tuple(np.asarray(x, float) for x in model), f, dt)
+    Ps = freqresp(tuple(np.asarray(x, float) for x in model_at_speed), f, dt)
+    rel = np.linalg.solve(np.swapaxes(P, 1, 2), np.swapaxes(Ps - P, 1, 2))  # ((Ps - P) P^-1)^T
+    return {float(t): float(v) for t, v in zip(f, sigma_max(rel))}
 
 
 def loop_on_grid(model, K, unc: UncertaintySet) -> tuple[np.ndarray, np.ndarray]:
@@ -441,6 +485,10 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
     out = WeightChoice("largest_predicted_passing" if select == "prediction" else "strongest_passing", f1, robust_rule,
                        lqgi_sg, [])
     out.lqgi_small_gain_at_speed = limits.get("uncertainty_at_speed", (float("nan"),))[0]
+    if "model_at_speed" in plants:
+        out.speed_error = speed_error_at_tones(model, plants["model_at_speed"], spec.tones_hz, dt)
+        log("dobc weights: model at speed vs model, sigma_max((P_speed - P) P^-1) at the tones: "
+            + ", ".join(f"{f:g} Hz {v:.3f}" for f, v in out.speed_error.items()))
     fam = _family_below_nyquist(spec, f1, dt)
     memo: dict = {}
     weights_of = [candidate_weights(spec, c, dt, top_hz, memo) for c in fam]
@@ -489,6 +537,8 @@ def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: Uncertai
         trial.rho[name] = rho
         if rho >= 1:
             trial.check, trial.value = name, rho
+            _, a, trial.pole_hz = db.worst_frozen_pole(plants[name], K, dd, alphas)
+            trial.alpha = tuple(float(x) for x in a)
             trial.reason = f"frozen-alpha loop unstable on the {name.replace('_', ' ')} (spectral radius {rho:.6f})"
             break
     H = estimator_response(dd, unc.f_hz, K.dt) if trial.passed else None  # once for both sets (the same grid)
@@ -509,8 +559,10 @@ def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: Uncertai
 def _record(out: "WeightChoice", trial: Trial, dd, weights, log) -> bool:
     """Append ``trial`` to the record and log it; when it passed, make it the choice (True)."""
     out.trials.append(trial)
+    where = (f" at alpha {list(trial.alpha)}, its largest pole at {trial.pole_hz:.1f} Hz"
+             if trial.alpha is not None else "")
     log(f"dobc weights: {trial.candidate.label()} (predicted {trial.predicted_db:.1f} dB) "
-        + ("chosen" if trial.passed else f"refused: {trial.reason}"))
+        + ("chosen" if trial.passed else f"refused: {trial.reason}{where}"))
     if trial.passed:
         out.chosen, out.design, out.weights = trial.candidate, dd, weights
     return trial.passed

@@ -253,8 +253,10 @@ def _dobc_weights(ctx: StageContext, inp: Inputs, plants: dict, K, synth, alphas
         choice.refusal = (f"invert.dobc.weights auto: none of the {len(choice.trials)} weight settings passes the frozen-alpha "
                           "gate on the model, the model at speed and the FRD-residual uncertainty set (first refusal: "
                           f"{choice.trials[0].candidate.label()}: {choice.trials[0].reason}; last: "
-                          f"{choice.trials[-1].candidate.label()}: {choice.trials[-1].reason}); add weaker settings to "
-                          "invert.dobc.auto_peaks / auto_fu_fractions, or improve the LQGi's robustness (stabilise)")
+                          f"{choice.trials[-1].candidate.label()}: {choice.trials[-1].reason}; {choice.refusal_summary()}); "
+                          "add weaker settings to invert.dobc.auto_peaks / auto_fu_fractions, or improve the LQGi's robustness "
+                          "(stabilise); where the model at speed's relative error at a tone is 1 or more, the DOBC inverts at "
+                          "that tone a model the spinning plant is not close to (issue 14, zoo-s0-000)")
         ctx.log(f"WARNING {choice.refusal}; the DOBC is not written")
         return None, None, None, {}, choice
     W, Wu, rule = choice.weights
