@@ -231,6 +231,10 @@ def _recipe_dict(name: str, npz_name: str, p: dict, pos: dict, caps: tuple[float
             "touchdown": {"positions_m": [round(pos["front_bearing_m"], 9), round(pos["rear_bearing_m"], 9)]},
             "speeds_hz": speeds,
         },
+        # the DOBC's weights by the rule on rig-visible data, as recipes/ambs.yaml sets them: the recipe default
+        # 'fixed' is the bench's hand-set peak 40 / second-order W_u at 150 Hz, which the zoo ran until now
+        # (DOBC refused on zoo-s0-001 and -005, where the rule finds a design; issue 14)
+        "invert": {"dobc": {"weights": "auto"}},
         "verify": {"scenarios": default_scenarios(top, half)},
     }
 
