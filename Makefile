@@ -47,6 +47,7 @@ own-fe: $(STAMP)
 examples: $(STAMP)
 	$(PY) recipes/examples/make_examples.py
 
+# the bank's notches come from detect.h5; --recipe only checks that OUT was made from RECIPE (exit 2 otherwise)
 deploy: $(STAMP)
 	$(AMB) deploy $(OUT) --out $(OUT)/deploy --recipe $(RECIPE)
 	$(MAKE) -C $(OUT)/deploy test

@@ -386,6 +386,10 @@ class DetectArtefact(TypedArtefact):
     STAGE: ClassVar[str] = "detect"
     SCHEMA: ClassVar[str] = "ambdesign.detect"
     FILENAME: ClassVar[str] = "detect.h5"
+    # 2: the decision's residual canceller (notch_harmonics, notch_bandwidth_hz, notch_dc_bandwidth_hz of
+    # detect.decision, ambdesign.detect.notch), which `amb deploy` compiles into the bank: a detect.h5 of
+    # version 1 is stale (ambdesign.pipeline.older_schema) and `amb deploy` refuses it (re-run amb detect)
+    VERSION: ClassVar[int] = 2
 
     residual: dict = systems("residual_{}", int, "GTDF residual generator i: [u - u0, y] -> projected residual")
     estimator: dict = systems("estimator_{}", int, "target-fault estimator i: [u - u0, y] -> f_hat_i(t - d)")
@@ -405,6 +409,31 @@ class DetectArtefact(TypedArtefact):
     estimate_model_im: np.ndarray | None = dataset("estimate_model_im", "estimator maps on the model (imag)", optional=True)
     bank_inputs: str | None = attr("bank_inputs", "what the bank reads")
     estimate_delay_samples: int | None = attr("estimate_delay_samples", "fixed lag d of the estimates")
+    notch_harmonics: np.ndarray | None = attr("notch_harmonics", "detect.decision.notch_harmonics: the harmonics of "
+                                              "the speed-tracking notches (empty: none)", optional=True)
+    notch_bandwidth_hz: float | None = attr("notch_bandwidth_hz", "detect.decision.notch_bandwidth_hz: -3 dB "
+                                            "bandwidth of each notch (Hz)", optional=True)
+    notch_dc_bandwidth_hz: float | None = attr("notch_dc_bandwidth_hz", "detect.decision.notch_dc_bandwidth_hz: "
+                                               "corner of the DC tracker (Hz; 0: none)", optional=True)
+
+    #: the recipe keys (of ``detect.decision``) the canceller settings above record
+    NOTCH_KEYS: ClassVar[tuple[str, ...]] = ("notch_harmonics", "notch_bandwidth_hz", "notch_dc_bandwidth_hz")
+
+    def notch_settings(self) -> dict:
+        """The decision's residual canceller as the detect stage recorded it (version 2 on):
+        ``{"notch_harmonics": [int], "notch_bandwidth_hz": float, "notch_dc_bandwidth_hz": float}``,
+        the arguments of :func:`ambdesign.detect.notch.canceller_lines`.  Raises
+        :class:`ArtefactError` naming the file when it does not record them (a detect.h5 of an
+        older ambdesign: re-run ``amb detect``)."""
+        missing = [k for k in self.NOTCH_KEYS if getattr(self, k) is None]
+        if missing:
+            raise ArtefactError(
+                f"{self.path}: does not record the decision's notch settings ({', '.join(missing)}; schema_version "
+                f"{self.header.schema_version}, written by an older ambdesign; this one writes {self.VERSION}): re-run "
+                f"amb detect (or `amb run`) on the recipe of these artefacts, then amb deploy")
+        return {"notch_harmonics": [int(h) for h in np.atleast_1d(np.asarray(self.notch_harmonics)).tolist()],
+                "notch_bandwidth_hz": float(self.notch_bandwidth_hz),
+                "notch_dc_bandwidth_hz": float(self.notch_dc_bandwidth_hz)}
 
 
 @dataclass

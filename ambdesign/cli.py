@@ -218,9 +218,9 @@ def diff(a: Path, b: Path, as_json: bool = typer.Option(False, "--json", help="O
 def deploy(folder: Path = typer.Argument(..., help="Folder of the design artefacts (stabilise, detect, invert, afc)."),
            out: Path = typer.Option(..., "--out", help="Folder for the generated C library."),
            precision: str = typer.Option("double", "--precision", help="double or single."),
-           recipe: Path = typer.Option(None, "--recipe", help="The recipe of the artefacts: its detect.decision "
-                                       "notch keys set the bank's speed-tracking notches (default: the recipe "
-                                       "defaults; detect.h5 does not record them).")):
+           recipe: Path = typer.Option(None, "--recipe", help="Optional check: the recipe the artefacts were made "
+                                       "from (its detect.decision notch keys must equal detect.h5's, every artefact "
+                                       "must be current for it; exit 2 otherwise). The notches come from detect.h5.")):
     """Generate the whole runtime controller as a C99 library (amb_controller.h/.c, README, Makefile)."""
     from .deploy.cli import deploy_command
 

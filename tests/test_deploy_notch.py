@@ -29,7 +29,7 @@ def nb(stage_chain, tmp_path_factory):
     notches removed (double), the comparison environment and verify's designs."""
     rp, d = stage_chain("afc")
     env = cmp.Env(load_recipe(rp))
-    spec = build_spec(d, decision=env.recipe.detect.decision)
+    spec = build_spec(d, recipe=env.recipe, recipe_path=rp)  # the notches of detect.h5, checked against the recipe
     root = tmp_path_factory.mktemp("deploy_notch")
     so = {p: compile_library(generate(spec, root / f"src_{p}", p), root / f"b_{p}") for p in ("double", "single")}
     off = copy.deepcopy(spec)

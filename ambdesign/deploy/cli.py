@@ -13,10 +13,12 @@ from .spec import build_spec
 def deploy_command(dir: Path, out: Path, precision: str = "double", recipe: Path | None = None) -> Path:
     """Write the C library of the controller in ``dir``'s artefacts to ``out``; returns ``out``.
 
-    ``recipe``: the recipe the artefacts were made from; its ``detect.decision`` notch keys
-    (``notch_harmonics``, ``notch_bandwidth_hz``, ``notch_dc_bandwidth_hz``) set the bank's
-    speed-tracking notches and DC tracker (detect.h5 does not record them); None: the recipe
-    defaults, as the info JSON and README of the output say.
+    The residual canceller (speed-tracking notches and DC tracker) is the one detect.h5 records
+    (an older detect.h5 without the record is refused: re-run ``amb detect``).  ``recipe``: the
+    recipe the artefacts were made from, optional, only checked: its ``detect.decision`` notch
+    keys must equal detect.h5's and every artefact must be current for it
+    (:func:`~ambdesign.deploy.spec.check_recipe`); a disagreement is a user error, never an
+    override.
 
     Raises :class:`~ambdesign.errors.ArtefactError` (missing, stale, corrupt or mismatched
     artefacts, naming the file), :class:`~ambdesign.errors.GateError` (a realisation that would
@@ -28,10 +30,10 @@ def deploy_command(dir: Path, out: Path, precision: str = "double", recipe: Path
         raise ArtefactError(f"{dir}: no such artefact folder")
     if out.resolve() == dir.resolve():
         raise AmbError(f"{out}: --out must not be the artefact folder")
-    decision = None
+    rec = None
     if recipe is not None:
         from ..recipe import load_recipe
 
-        decision = load_recipe(recipe).detect.decision
-    spec = build_spec(dir, decision=decision)
+        rec = load_recipe(recipe)
+    spec = build_spec(dir, recipe=rec, recipe_path=recipe)
     return generate(spec, out, precision)

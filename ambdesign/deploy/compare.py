@@ -350,7 +350,8 @@ def report(folder, recipe_path, build_dir, log=print) -> dict:
     D = designs(folder, env.recipe)
     libs = {}
     for harm in ((1,), (1, 2)):
-        spec = build_spec(folder, harmonics=harm, decision=env.recipe.detect.decision)
+        # the notches from detect.h5; the recipe verify's comparison runs on checked against it
+        spec = build_spec(folder, harmonics=harm, recipe=env.recipe, recipe_path=recipe_path)
         for prec in ("double", "single"):
             tag = f"{prec}_h{''.join(map(str, harm))}"
             libs[(harm, prec)] = (spec, compile_library(generate(spec, build_dir / f"src_{tag}", prec), build_dir / tag))

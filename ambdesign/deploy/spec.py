@@ -27,8 +27,10 @@ Besides the LTI blocks, the decision's speed-tracking notches and DC tracker
 (:mod:`ambdesign.detect.notch`: the canceller of ``synchronous_notch`` on the encoder angle, run
 while the measured speed is above 0) are given by ``notch_h`` (the harmonics, the DC tracker's
 h = 0 first) and ``notch_mu`` (mu = pi B dt of each, :func:`ambdesign.detect.notch.notch_mu`),
-read from the recipe's ``detect.decision`` (detect.h5 does not record them, see
-:func:`notch_params`).
+read from detect.h5, which records the ``detect.decision`` settings they were designed with
+(:meth:`ambdesign.artefacts.DetectArtefact.notch_settings`, version 2 on; an older detect.h5 is
+refused: re-run ``amb detect``).  A recipe given beside the artefacts is only checked against
+them (:func:`check_recipe`), never read in their place.
 """
 
 from __future__ import annotations
@@ -160,23 +162,60 @@ def read_artefacts(folder: Path) -> dict:
     return out
 
 
-def notch_params(decision, dt: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+def notch_params(settings, dt: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """(harmonics h, steps mu) of the decision's canceller exactly as
-    :func:`ambdesign.detect.notch.synchronous_notch` builds them from ``detect.decision``
-    (``notch_harmonics``, ``notch_bandwidth_hz``, ``notch_dc_bandwidth_hz``): the DC tracker
-    (h = 0, mu_0 = pi f_c dt) first when f_c > 0, then each harmonic with mu = pi B dt."""
+    :func:`ambdesign.detect.notch.synchronous_notch` builds them from the ``detect.decision``
+    keys ``notch_harmonics``, ``notch_bandwidth_hz``, ``notch_dc_bandwidth_hz`` (``settings``:
+    a mapping of them, as :meth:`~ambdesign.artefacts.DetectArtefact.notch_settings` gives,
+    or an object with them as attributes, as :class:`ambdesign.recipe.DecisionSpec`): the DC
+    tracker (h = 0, mu_0 = pi f_c dt) first when f_c > 0, then each harmonic with mu = pi B dt."""
     from ..detect.notch import canceller_lines
 
-    h, mu = canceller_lines(decision.notch_harmonics, decision.notch_bandwidth_hz, dt, decision.notch_dc_bandwidth_hz)
+    get = settings.__getitem__ if isinstance(settings, dict) else lambda k: getattr(settings, k)
+    h, mu = canceller_lines(get("notch_harmonics"), get("notch_bandwidth_hz"), dt, get("notch_dc_bandwidth_hz"))
     return tuple(h), tuple(float(m) for m in mu)
 
 
+def check_recipe(arts: dict, recipe, recipe_path) -> None:
+    """Check that the artefacts ``arts`` (:func:`read_artefacts`) were made from ``recipe``
+    (loaded from ``recipe_path``): the decision's notch settings recorded in detect.h5 equal the
+    recipe's ``detect.decision`` keys, and each artefact's recipe hash is the one its stage
+    computes from the recipe (:meth:`ambdesign.contracts.Stage.recipe_hash`, the pipeline's
+    staleness rule).  The artefacts are what is deployed; a recipe that disagrees is a user error
+    (:class:`ArtefactError`, one paragraph naming the file, the key and both values), never an
+    override."""
+    from ..contracts import BY_NAME
+
+    de = arts["detect"]
+    rec = de.notch_settings()
+    dec = recipe.detect.decision
+    for k in DetectArtefact.NOTCH_KEYS:
+        want = [int(x) for x in getattr(dec, k)] if k == "notch_harmonics" else float(getattr(dec, k))
+        if want != rec[k]:
+            raise ArtefactError(
+                f"{recipe_path}: detect.decision.{k} = {want} disagrees with {de.path}, which was designed with "
+                f"{k} = {rec[k]}; amb deploy compiles the settings the bank was designed with (detect.h5's), so pass the "
+                f"recipe these artefacts were made from, or none (the settings come from detect.h5), or re-run "
+                f"`amb run` with this recipe first")
+    for name, art in arts.items():
+        if art.header.recipe_sha256 != BY_NAME[name].recipe_hash(recipe):
+            raise ArtefactError(
+                f"{art.path}: made from other values of the recipe fields {', '.join(BY_NAME[name].recipe_fields)} "
+                f"than {recipe_path}'s; pass the recipe these artefacts were made from, or none, or re-run `amb run` "
+                f"with this recipe first")
+
+
 def build_spec(folder: Path, harmonics: tuple[int, ...] | None = None, aw_gain: float = 0.5,
-               u_lim_v: float = 10.0, decision=None) -> ControllerSpec:
-    """The controller of the artefacts in ``folder``.  ``decision``: the recipe's
-    ``detect.decision`` (its notch keys set the residual canceller); None takes the recipe
-    defaults (:class:`ambdesign.recipe.DecisionSpec`), because detect.h5 does not record them."""
+               u_lim_v: float = 10.0, recipe=None, recipe_path=None) -> ControllerSpec:
+    """The controller of the artefacts in ``folder``.  The residual canceller's notches and DC
+    tracker are the ones detect.h5 records (:meth:`DetectArtefact.notch_settings`; a detect.h5
+    without them raises :class:`ArtefactError`: re-run ``amb detect``).  ``recipe`` (a loaded
+    :class:`ambdesign.recipe.Recipe`, from ``recipe_path``): when given, the artefacts are checked
+    against it (:func:`check_recipe`) and a disagreement raises :class:`ArtefactError`."""
     arts = read_artefacts(folder)
+    notches = arts["detect"].notch_settings()
+    if recipe is not None:
+        check_recipe(arts, recipe, recipe_path or recipe.name)
     st, de, iv, af = arts["stabilise"], arts["detect"], arts["invert"], arts["afc"]
     K, Kr1 = st.lqgi, af.lqgi_r1
     where = f"{af.path}"
@@ -224,13 +263,9 @@ def build_spec(folder: Path, harmonics: tuple[int, ...] | None = None, aw_gain: 
     Ki = np.asarray(st.lqgi_gains["Ki"], float)
     sizes = [int(s) for s in np.atleast_1d(de.residual_sizes)]
     nw = int(np.asarray(de.norm_window_samples).item()) if de.norm_window_samples is not None else 1
-    if decision is None:
-        from ..recipe import DecisionSpec
-
-        decision, src = DecisionSpec(), "recipe defaults of detect.decision (detect.h5 does not record the notches)"
-    else:
-        src = "the recipe's detect.decision"
-    nh, nmu = notch_params(decision, dt)
+    nh, nmu = notch_params(notches, dt)
+    src = (f"{Path(de.path).name}: detect.decision as designed: notch_harmonics {notches['notch_harmonics']}, notch_bandwidth_hz "
+           f"{notches['notch_bandwidth_hz']:g}, notch_dc_bandwidth_hz {notches['notch_dc_bandwidth_hz']:g}")
     spec = ControllerSpec(
         dt=dt, blocks=blocks, u0=np.asarray(de.u0, float).ravel(), eps=np.asarray(de.threshold, float).ravel(),
         residual_sizes=sizes, window=int(np.asarray(de.window_samples).item()), norm_window=nw,

@@ -196,7 +196,9 @@ def _write(ctx: StageContext, metrics: dict, bank: bk.Bank, rep: rp.FrequencyRep
         norm_window_samples=np.array(dec.norm_window_samples), residual_sizes=np.array(th.sizes), freq_hz=rep.f_hz,
         separation_model_db=rep.separation_model_db, estimate_model_re=rep.model.estimate.real,
         estimate_model_im=rep.model.estimate.imag, bank_inputs="[u - u0 (V), y (um)]",
-        estimate_delay_samples=spec.estimator.delay_samples)
+        estimate_delay_samples=spec.estimator.delay_samples,
+        notch_harmonics=np.asarray(dec.notch_harmonics, dtype=np.int64), notch_bandwidth_hz=float(dec.notch_bandwidth_hz),
+        notch_dc_bandwidth_hz=float(dec.notch_dc_bandwidth_hz))  # the canceller amb deploy compiles
     for i, e in enumerate(bank.estimators, start=1):
         R, Es, f = bank.residual_generator(i - 1), e.sys, bank.filters[i - 1]
         art.residual[i] = System.from_matrices(R.A, R.B, R.C, R.D, dt, io, [f"r{i}_{k}" for k in range(R.noutputs)])
