@@ -92,6 +92,14 @@ def test_disagreeing_recipe_is_a_user_error(other, tmp_path):
     amb("deploy", d, "--out", tmp_path / "o", "--recipe", rp, code=2,
         says=("detect.decision.notch_harmonics = [1, 2]", "notch_harmonics = [1, 3]", "detect.h5", str(rp)))
     assert not (tmp_path / "o").exists()
+    # the notch keys agree but another detect.decision key does not: the artefacts are not that recipe's
+    data = yaml.safe_load(rp.read_text())
+    data.setdefault("detect", {}).setdefault("decision", {}).update(OTHER, alarm_level=0.6)
+    rp3 = tmp_path / "other_alarm.yaml"
+    rp3.write_text(yaml.safe_dump(data, sort_keys=False))
+    amb("deploy", d, "--out", tmp_path / "o", "--recipe", rp3, code=2,
+        says=("detect.h5: stale or from another recipe", "detect, plant, dt_s", str(rp3)))
+    assert not (tmp_path / "o").exists()
 
 
 def test_older_detect_is_refused(stage_chain, tmp_path, monkeypatch):

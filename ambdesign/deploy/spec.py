@@ -200,9 +200,10 @@ def check_recipe(arts: dict, recipe, recipe_path) -> None:
     for name, art in arts.items():
         if art.header.recipe_sha256 != BY_NAME[name].recipe_hash(recipe):
             raise ArtefactError(
-                f"{art.path}: made from other values of the recipe fields {', '.join(BY_NAME[name].recipe_fields)} "
-                f"than {recipe_path}'s; pass the recipe these artefacts were made from, or none, or re-run `amb run` "
-                f"with this recipe first")
+                f"{art.path}: stale or from another recipe: made from other values of the recipe fields "
+                f"{', '.join(BY_NAME[name].recipe_fields)} than {recipe_path}'s (a default that this ambdesign changed "
+                f"counts too, as in `amb run`); pass the recipe these artefacts were made from, or none, or re-run "
+                f"`amb run` with this recipe first")
 
 
 def build_spec(folder: Path, harmonics: tuple[int, ...] | None = None, aw_gain: float = 0.5,
