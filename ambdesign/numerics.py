@@ -121,12 +121,7 @@ def _visits(feasible: Callable[[float], bool], rtol: float, start: float, cap: f
         lo, hi = hi, 2 * hi
         if hi > cap:
             raise ValueError(f"{what}: no admissible gamma below {cap:g}")
-    while hi - lo > rtol * hi:
-        mid = 0.5 * (lo + hi)
-        if feasible(mid):
-            hi = mid
-        else:
-            lo = mid
+    lo, hi = bisect_bracket(feasible, lo, hi, rtol)
     return hi, lo
 
 
@@ -272,17 +267,23 @@ def gamma_iteration(attempt: Callable[[float], T | None], rtol: float, *, start:
     return out
 
 
+def bisect_bracket(upper: Callable[[float], bool], lo: float, hi: float, rtol: float) -> tuple[float, float]:
+    """A bracket (lo, hi) with ``upper(hi)`` true and ``upper(lo)`` false halved, at the midpoint,
+    until its relative width is at most ``rtol``; returns the final (lo, hi)."""
+    while hi - lo > rtol * hi:
+        mid = 0.5 * (lo + hi)
+        if upper(mid):
+            hi = mid
+        else:
+            lo = mid
+    return lo, hi
+
+
 def bisect_limit(fails: Callable[[float], bool], lo: float, hi: float, rtol: float) -> float:
     """The boundary of a stability limit bracketed by ``fails(lo) = False`` and ``fails(hi) = True``,
     bisected to the relative width ``rtol``; returns the upper end of the final bracket (a value
     at which ``fails`` holds), so a gain chosen below it by a margin is never optimistic."""
-    while hi - lo > rtol * hi:
-        mid = 0.5 * (lo + hi)
-        if fails(mid):
-            hi = mid
-        else:
-            lo = mid
-    return hi
+    return bisect_bracket(fails, lo, hi, rtol)[1]
 
 
 #: How long after the blend the hand-over transient is measured (s): verify's gate and the stabilise
