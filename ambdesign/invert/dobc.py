@@ -176,10 +176,25 @@ def matching_plant_copies(E: ct.StateSpace, W, Wu, rho: float):
     return blocks.A, blocks.B @ Min, Mout @ blocks.C, Mout @ blocks.D @ Min
 
 
-def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float = 1e-3) -> tuple[ct.StateSpace, float, float]:
+def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float = 1e-3,
+                   predict: bool = False) -> tuple[ct.StateSpace, float, float]:
     """min ||[W (d - F y); W_u F y]||_inf over stable F, y = E d + rho n (E: q inputs, p
     outputs; the SISO weights on every channel), eqs. 4.9/4.13 in H-infinity.  Returns (F, gamma,
-    largest infeasible gamma)."""
+    largest infeasible gamma).
+
+    ``predict=True`` (issue 19, not the default): the gamma iteration replays the doubling and
+    bisection on the outcomes monotonicity implies and attempts first where
+    :func:`synthesis_indicator` predicts the optimum (:func:`ambdesign.numerics.gamma_iteration`).
+    On the bench's 58 estimator problems it makes 593 SB10DD calls against 717 with the same
+    bracket and filter for 57 of them; the 58th (peak 5, fourth-order W_u from 125.8 Hz, not
+    among the candidates the rule checks) ends at gamma 1.2090 against 1.2129, because SB10DD
+    fails at 1.2109 between successes at 1.2090 and 1.2129 and the replay inferred that gamma
+    feasible.  On the small plant of ``tests/test_invert_gamma_replay.py`` SB10DD also fails far
+    above the optimum (gamma 1000), and one problem moves (80.06 against 80.69).  Its outcomes
+    are not monotone in gamma, so the replay is not the legacy search: it is this function's
+    option, taken by the weight rule's candidates (:data:`ambdesign.invert.weights.PREDICTED_GAMMA`,
+    where the bench's and the variant's records and invert.h5 are unchanged); the default attempts
+    every gamma of the search (:func:`ambdesign.numerics.gamma_iteration_legacy`)."""
     q, p = E.ninputs, E.noutputs
     A, B, C, D = matching_plant(E, W, Wu, rho)
     n = A.shape[0]
@@ -191,10 +206,24 @@ def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float =
             return None
         if not is_schur(out[1]):
             return None  # an unstable F is no Youla parameter
-        return out[1:5]
+        return out[1:5] + (out[5], out[6])
 
-    Kb, hi, lo = gamma_iteration(attempt, rtol, what="DOBC synthesis", infeasible_below=weight_bound(W, Wu, dt))
-    return ct.ss(*Kb, dt), hi, lo
+    Kb, hi, lo = gamma_iteration(attempt, rtol, what="DOBC synthesis", infeasible_below=weight_bound(W, Wu, dt),
+                                 indicator=synthesis_indicator if predict else None)
+    return ct.ss(*Kb[:4], dt), hi, lo
+
+
+def synthesis_indicator(result) -> float:
+    """The gamma iteration's predictor (:func:`ambdesign.numerics.gamma_iteration`) of one SB10DD
+    result (A_K, B_K, C_K, D_K, X, Z): 1 / rho(X Z), the reciprocal spectral radius of the product
+    of its two Riccati solutions, which grows without bound as gamma approaches the optimum
+    (Green and Limebeer's coupling condition) and is close to linear in gamma there (on the
+    bench's estimator problems its secant through two feasible gammas within 1 % of the optimum
+    lands within 0.01 % of it).  It only steers where the iteration attempts first, never an
+    outcome (those come from SB10DD itself)."""
+    X, Z = np.asarray(result[4]), np.asarray(result[5])
+    rho = float(np.max(np.abs(np.linalg.eigvals(X @ Z)))) if X.size else 0.0
+    return 1.0 / rho if rho > 0 else float("inf")
 
 
 def weight_bound(W, Wu, dt: float, n_freq: int = 2000) -> float:
@@ -274,9 +303,10 @@ def lft_cost(A, B, C, D, K: ct.StateSpace, nw: int, nz: int) -> ct.StateSpace:
     return ct.ss(Acl, Bcl, Ccl, D11 + D12 @ Dk @ D21, K.dt)
 
 
-def estimator(norm: str, E, W, Wu, rho, dt):
-    """The estimator of eq. 4.9/4.13 in the recipe's norm: ``hinf`` or ``h2``."""
-    return hinf_estimator(E, W, Wu, rho, dt) if norm == "hinf" else h2_estimator(E, W, Wu, rho, dt)
+def estimator(norm: str, E, W, Wu, rho, dt, predict: bool = False):
+    """The estimator of eq. 4.9/4.13 in the recipe's norm: ``hinf`` (``predict``: the replayed
+    gamma iteration of :func:`hinf_estimator`) or ``h2``."""
+    return hinf_estimator(E, W, Wu, rho, dt, predict=predict) if norm == "hinf" else h2_estimator(E, W, Wu, rho, dt)
 
 
 def observer_residual(A, B, C, L0, dt) -> tuple[ct.StateSpace, ct.StateSpace]:
@@ -305,18 +335,20 @@ class DOBC:
                               np.hstack([self.Ru.D, self.Ry.D]), self.Ru.dt)
 
 
-def design_q0(A, B, C, L0, dt, W, Wu, rho, reduce_tol, norm: str = "hinf") -> DOBC:
-    """Q_0 of eq. 4.9 on E_0: d -> r_0 (4.6/4.7) in ``norm`` (hinf | h2), reduced to ``reduce_tol``."""
+def design_q0(A, B, C, L0, dt, W, Wu, rho, reduce_tol, norm: str = "hinf", predict: bool = False) -> DOBC:
+    """Q_0 of eq. 4.9 on E_0: d -> r_0 (4.6/4.7) in ``norm`` (hinf | h2), reduced to ``reduce_tol``
+    (``predict``: see :func:`hinf_estimator`)."""
     E0 = ct.ss(A - L0 @ C, B, C, np.zeros((C.shape[0], B.shape[1])), dt)
-    Q0, g, lo = estimator(norm, E0, W, Wu, rho, dt)
+    Q0, g, lo = estimator(norm, E0, W, Wu, rho, dt, predict)
     Q0r = reduce_stable(Q0, reduce_tol)
     Ru, Ry = observer_residual(A, B, C, L0, dt)
     return DOBC("q0", Q0r, Ru, Ry, g, lo, [Q0.nstates, Q0r.nstates])
 
 
-def design_bank(A, B, C, dt, residual_generators, W, Wu, rho, reduce_tol, norm: str = "hinf") -> DOBC:
+def design_bank(A, B, C, dt, residual_generators, W, Wu, rho, reduce_tol, norm: str = "hinf",
+                predict: bool = False) -> DOBC:
     """F_i on each GTDF residual (4.13) in ``norm`` (hinf | h2); residual_generators: [u, y] ->
-    U_i^T r_i (1 output each)."""
+    U_i^T r_i (1 output each); ``predict``: see :func:`hinf_estimator`."""
     Fs, gs, los, orders = [], [], [], []
     for i, R in enumerate(residual_generators):
         Pm = ct.ss(A, B[:, [i]], C, np.zeros((C.shape[0], 1)), dt)
@@ -327,7 +359,7 @@ def design_bank(A, B, C, dt, residual_generators, W, Wu, rho, reduce_tol, norm: 
             Ei = ct.ss(R.A, -R.B[:, [i]], R.C, -R.D[:, [i]], dt)
         else:
             Ei = ct.minreal(ct.ss(R.A, R.B[:, B.shape[1]:], R.C, R.D[:, B.shape[1]:], dt) * Pm, verbose=False)
-        F, g, lo = estimator(norm, Ei, W, Wu, rho, dt)
+        F, g, lo = estimator(norm, Ei, W, Wu, rho, dt, predict)
         Fr = reduce_stable(F, reduce_tol)
         Fs.append(Fr)
         gs.append(g)
@@ -436,6 +468,20 @@ def worst_frozen_radius(plants: dict, K: ct.StateSpace, dobc: DOBC, alphas) -> d
     frozen alpha), by :func:`frozen_radii`."""
     est = dobc.estimator()
     return {k: float(frozen_radii(P, K, dobc, alphas, est).max()) for k, P in plants.items()}
+
+
+def worst_frozen_pole(plant, K: ct.StateSpace, dobc: DOBC, alphas) -> tuple[float, np.ndarray, float]:
+    """Where the frozen-alpha gate of ch. 4.4 fails: (the largest spectral radius over ``alphas``
+    of the loop of :func:`frozen_loop_matrices` with ``plant`` (A, B, C, D), the alpha it occurs at,
+    the frequency (Hz) of that loop's largest-modulus pole, |arg z| / (2 pi dt)).  The radius is
+    :func:`worst_frozen_radius`'s number (the same matrices and ``eigvals``); the alpha and the
+    frequency say whether a refused estimator destabilises a flexible mode (its corner too high)
+    or the rigid band where it inverts the model at the tones (issue 14's diagnosis)."""
+    ev = np.linalg.eigvals(frozen_loop_matrices(plant, K, dobc, alphas))
+    r = np.abs(ev)
+    j = int(np.argmax(r.max(axis=1)))
+    k = int(np.argmax(r[j]))
+    return float(r[j, k]), np.asarray(alphas[j], float), float(abs(np.angle(ev[j, k])) / (2 * np.pi * K.dt))
 
 
 def worst_frozen_radius_feedback(plants: dict, K: ct.StateSpace, dobc: DOBC, alphas) -> dict:

@@ -3,9 +3,10 @@ profile with unbalance and runout (second harmonics included), output noise 0.5 
 against the AFCs of ``afc.h5``.
 
 Measures.  The synchronous control effort is the amplitude of the h-th encoder harmonic of u,
-taken along the measured phase (the PSD line at constant speed, exact for a steady tone) and its
-vector norm over the four channels; during ramps the same in 50 ms windows (the spectrogram
-ridge), fitted jointly with the window's constant (the static load of u, which a window of a
+taken along the measured phase over the hold, fitted jointly with the constant and the other
+harmonic (:func:`ambdesign.afc.sim.synchronous_fit`: the PSD line at constant speed, exact for a
+steady tone over any number of periods), and its vector norm over the four channels; during
+ramps the same in 50 ms windows (the spectrogram ridge), fitted jointly with the window's constant (the static load of u, which a window of a
 fractional number of periods would otherwise read as 1x).  Reductions are in dB against LQGi alone with the same noise.  The transmitted force
 proxy is the synchronous coil force k_i i.  The decay run switches the IAFC on at constant speed
 (noise-free, see ``_decay``) and fits the envelope's exponential rate between 10 % and 0.1 % of
@@ -13,6 +14,10 @@ its start (the 1x before the switch-on; the envelope of 8-period windows wholly 
 constant and 2x fitted out: :func:`decay_envelope`), per sample, against the dominant pole predicted at that speed: with the loop's value at
 the tone from the sweep FRD where the sweep covers the speed, else with the model identified at
 that speed, else with the standstill model (``decay.prediction_source`` 2, 1, 0).
+
+Every law, the comparison laws included, adapts on the error through the IAFC's DC blocker
+(:func:`_params`, :mod:`ambdesign.afc.sim`), and a constant-speed run continues the encoder angle
+of the rotor held at speed before it (:func:`settled_angle`).
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ from ..afc.analysis import (afc_modes, dominant_poles_by_speed, error_weight, ia
                             law_loop_radius, law_poles_by_speed, loop_matrix, normalised_mu, theorem3_margin_by_speed)
 from ..afc.design import frd_loop_at_speed
 from ..afc.sim import (DECAY_WINDOW_PERIODS, AFCParams, closed_loop, dc_block, dc_block_corner_hz, profile, run,
-                       spinning_state, synchronous, synchronous_envelope, synchronous_track_dc)
+                       spinning_state, synchronous_envelope, synchronous_fit, synchronous_track_dc)
 from ..artefacts import metric_or_na
 from .result import Gate, ScenarioResult
 
@@ -94,7 +99,10 @@ def _params(kind: str, des: AFCDesign, f_hz: float, on_from: int) -> AFCParams:
     F_L = getattr(des, "F_L", None)
     if kind.endswith("_normalised"):
         mu = normalised_gain(kind, des, f_hz)["mu"]
-    return AFCParams(base, mu, (1,), 0, 0, None, des.G, on_from, des.objective, des.configuration, des.engage_hz, F_L)
+    # on the IAFC's DC-blocked error (ambdesign.afc.sim: at the normalised gain the static load demodulated at the
+    # tone put a constant in r, a static offset of the rotor: zoo-s0-001, 157 um of a 200 um clearance)
+    return AFCParams(base, mu, (1,), 0, 0, None, des.G, on_from, des.objective, des.configuration, des.engage_hz, F_L,
+                     dc_block_hz=des.dc_block_hz)
 
 
 def normalised_gain(kind: str, des: AFCDesign, f_hz: float) -> dict:
@@ -154,16 +162,24 @@ def predicted(kind: str, des: AFCDesign, sc, f_hz: float, on_from: int) -> dict:
     """Theorem 3's prediction for a comparison-law run, with the loop the design model gives
     (G_ur of afc.h5, F_L G with Remark 4's weighting): the exact dominant and fastest AFC poles
     of (6.9) at the scenario speed (profile constant) or the worst over the engaged ramp speeds
-    (frozen time, ``engage_hz`` or 1 Hz up to speed_hz), and the Theorem 3 margin (5.25) there."""
+    (frozen time, ``engage_hz`` or 1 Hz up to speed_hz), and the Theorem 3 margin (5.25) there.
+
+    The law adapts on H e, H the DC blocker of its error (:func:`_params`).  The whole loop's
+    radius is that of H G (Gamma Phi = G^H): the blocker's pole rho = exp(-2 pi f_c dt) is one of
+    its poles.  The AFC modes and the margin are those of G: at the tone H is 1 within
+    (f_c / f)^2 / 2 in gain and atan(f_c / f) in phase (6e-6 and 0.2 deg at 200 Hz with the zoo's
+    1 Hz corner), and on H G the real pole rho, near the AFC modes of a small gain, was read as
+    one of them (the IAFC-gain GAFC's fastest 0.99937 = rho at 755 Hz)."""
     prm = _params(kind, des, f_hz, on_from)
     law = comparison_law(kind)
     speeds = [f_hz] if sc.profile == "constant" else np.geomspace(max(des.engage_hz, 1.0), f_hz, 16)
     F_L = getattr(des, "F_L", None)
+    HG = dc_block(prm.dc_block_hz, des.G.dt) * des.G if prm.dc_block_hz > 0 else des.G
     p = law_poles_by_speed(des.G, law, prm.mu, speeds, des.G.dt, F_L=F_L, fastest=True)
     margin = theorem3_margin_by_speed(des.G, law, speeds, des.G.dt, F_L=F_L)
     # every pole of the loop, not only the AFC modes (normalised_gain); at the speed of the model identified at
     # speed, the GAFC's limit on that model's loop too
-    p_loop = max(law_loop_radius(des.G, law, prm.mu, s, des.G.dt, F_L=F_L) for s in speeds)
+    p_loop = max(law_loop_radius(HG, law, prm.mu, s, des.G.dt, G_hat=des.G, F_L=F_L) for s in speeds)
     at_speed_ok = not (law == "gafc" and sc.profile == "constant" and des.at_speed_model(f_hz)
                        and prm.mu >= getattr(des, "gafc_mu_bar_at_speed_model", np.nan))
     return {"p_dominant": float(p[:, 0].max()), "p_fastest": float(p[:, 1].min()), "theorem3_margin": float(margin.min()),
@@ -244,6 +260,7 @@ def law_decay(kind: str, des: AFCDesign, sp, dt: float, substeps: int, sc, f: fl
     on = max(int(round(0.02 / dt)), win)
     n_dec = np.log(1e-3) / np.log(min(pred["p_dominant"], 1 - 1e-12))
     speed, angle = profile([(max(min(1.0, on * dt + 3 * n_dec * dt), (on + 4 * win) * dt), f, f)], dt)
+    angle = angle + settled_angle(f, SETTLE_S, dt)  # x0 is the scenario's (spin_profile)
     o = run(sp, des.Kr1, speed, angle, dt, substeps, 0.0, sc.seed + 2, x0, _params(kind, des, f, on))
     return decay_envelope(o[des.objective], angle, f, dt, on)
 
@@ -258,9 +275,9 @@ def prediction_checks(sc, kind: str, pred: dict, o: dict, env, win: int, metrics
     ``{kind}_decay_vs_theorem3``: max(r_slow / r, r / r_fast) <= prediction_factor, r the rate
     measured on a noise-free switch-on (``env()``: :func:`law_decay`, 10 % to 0.1 %), r_slow and
     r_fast those of the slowest (dominant) and fastest AFC modes, predicted with the design model
-    on the truth plant (bench, 500 Hz, normalised GAFC: measured 0.99082 per sample against the
-    predicted 0.99104 .. 0.97670, inside the band).  A run whose fastest predicted mode does not
-    halve in 1 s (a GAFC at the IAFC's gain: |p| = 1 - 3e-8) has no measurable decay and no such gate."""
+    on the truth plant (bench, 500 Hz, normalised GAFC on the DC-blocked error: measured 0.99095
+    per sample against the predicted 0.99104 .. 0.97670, inside the band).  A run whose fastest
+    predicted mode does not halve in 1 s (a GAFC at the IAFC's gain: |p| = 1 - 3e-8) has no measurable decay and no such gate."""
     m = {f"{kind}.p_predicted": pred["p_dominant"], f"{kind}.p_predicted_fastest": pred["p_fastest"],
          f"{kind}.theorem3_margin": pred["theorem3_margin"], f"{kind}.predicted_stable": float(pred["stable"])}
     if "p_loop" in pred:
@@ -334,15 +351,34 @@ def gafc_comparison(sc, metrics: dict, runs: list[str]) -> dict:
     return gates
 
 
+#: The time (s) a constant-speed run's rotor is held at speed before it starts (:func:`spinning_state`).
+SETTLE_S = 0.5
+
+
+def settled_angle(f_hz: float, settle_s: float, dt: float) -> float:
+    """The encoder angle (rad, in [0, 2 pi)) the rotor has reached after ``settle_s`` at ``f_hz``
+    in :func:`ambdesign.afc.sim.spinning_state` (its angle 2 pi f k dt, k = 0 .. n - 1, n =
+    round(settle_s / dt)): the angle a run continuing from that state starts at.
+
+    Why.  A run started at angle 0 from the settled state turns the unbalance force and the runout
+    by this angle in one sample: zoo-s0-000 at 755 Hz settles 377.5 revolutions, the force reverses
+    and the LQGi alone shows a 23.5 um transient at 2.5 ms (1.9 um of 1x in steady state; the
+    ramp's LQGi 4.0 um).  Whole revolutions (the bench's 500 Hz: 250) give 0."""
+    rev = float(f_hz) * int(round(settle_s / dt)) * dt
+    frac = rev - round(rev)
+    return 0.0 if abs(frac) < 1e-9 else float(2 * np.pi * (frac % 1.0))
+
+
 def spin_profile(sc, sp, K: ct.StateSpace, dt: float, substeps: int):
     """(speed (Hz), encoder angle (rad), initial state) of a spin scenario: ramp 0 -> speed_hz,
-    hold, ramp back (from rest), or a constant speed (levitated and spinning from the start)."""
+    hold, ramp back (from rest), or a constant speed (levitated, held at speed for ``SETTLE_S``,
+    the angle continued from there: :func:`settled_angle`)."""
     f = sc.speed_hz
     if sc.profile == "ramp":
         speed, angle = profile([(sc.ramp_s, 0.0, f), (sc.hold_s, f, f), (sc.ramp_s, f, 0.0)], dt)
         return speed, angle, spinning_state(sp, K, dt, substeps, 0.0, 0.0)
     speed, angle = profile([(sc.hold_s, f, f)], dt)
-    return speed, angle, spinning_state(sp, K, dt, substeps, f, 0.5)
+    return speed, angle + settled_angle(f, SETTLE_S, dt), spinning_state(sp, K, dt, substeps, f, SETTLE_S)
 
 
 def ramp_track(x: np.ndarray, angle: np.ndarray, win: int) -> np.ndarray:
@@ -389,11 +425,13 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
         runs[kind] = run(sp, des.Kr1, speed, angle, dt, substeps, sc.noise_std_um, sc.seed, x0, _params(kind, des, f, on_from),
                          log=log)
     sig_name = des.objective  # the minimised signal: u (automation balancing) or y (imbalance compensation)
-    sync = {k: synchronous(o[sig_name], angle, 1, hold) for k, o in runs.items()}
-    sync2 = {k: synchronous(o[sig_name], angle, 2, hold) for k, o in runs.items()}
+    # the hold's harmonics with the constant fitted out (synchronous_fit: the hold of a constant-speed run is a
+    # fractional number of periods at most zoo speeds, and the DFT read the static load of u as 1x)
+    sync = {k: synchronous_fit(o[sig_name], angle, 1, hold) for k, o in runs.items()}
+    sync2 = {k: synchronous_fit(o[sig_name], angle, 2, hold) for k, o in runs.items()}
     other = "y" if sig_name == "u" else "u"
-    sync_other = {k: synchronous(o[other], angle, 1, hold) for k, o in runs.items()}
-    force = {k: synchronous(o["i"] * ki[None, :], angle, 1, hold) for k, o in runs.items()}
+    sync_other = {k: synchronous_fit(o[other], angle, 1, hold) for k, o in runs.items()}
+    force = {k: synchronous_fit(o["i"] * ki[None, :], angle, 1, hold) for k, o in runs.items()}
     tracks = {k: ramp_track(o[sig_name], angle, win) for k, o in runs.items()}
     ramp_w = ramp_windows(sc, speed, win, dt)
     sp_win = speed[: (n // win) * win].reshape(-1, win).mean(axis=1)  # the speed per window (figures)
@@ -538,7 +576,8 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     separates model mismatch from the dominant-pole summary itself."""
     dur = 1.0
     speed, angle = profile([(dur, f, f)], dt)
-    x0 = spinning_state(sp, K, dt, substeps, f, 0.5)
+    angle = angle + settled_angle(f, SETTLE_S, dt)  # continued from the settled state (spin_profile)
+    x0 = spinning_state(sp, K, dt, substeps, f, SETTLE_S)
     on = max(int(round(0.1 / dt)), decay_window(f, dt)[0])
     # noise-free: the decay rate is a property of the loop, and at 0.5 um the noise floor of a
     # one-period window hides all but the first two time constants

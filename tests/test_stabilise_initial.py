@@ -1,0 +1,220 @@
+"""The LQGi fitted to the initial controller's loop (issue 14 §1, stabilise item) against
+independent references: the Jacobian of its residual against central finite differences; on a
+plant whose initial controller is itself an LQGi (so the structure can reproduce it exactly), the
+fit from other gains recovers that controller's frequency response and its closed-loop stability
+(python-control); the fit's cap pass holds the FRD peak below the initial controller's; and the
+search given an initial controller never returns a design worse on the FRD than it (with the
+bandwidth conflict decided by the recipe's rule, stated in the candidate's record)."""
+
+import control as ct
+import numpy as np
+import pytest
+
+from ambdesign.lti import freqresp
+from ambdesign.recipe import LQGiSearch
+from ambdesign.stabilise import initial as I
+from ambdesign.stabilise import search as S
+from ambdesign.stabilise.lqgi import LQGi, design_lqgi
+
+DT = 1e-4
+
+
+def _plant(seed=0, k=2):
+    """``k`` inputs and outputs, one unstable real pole (a bearing axis) and a lightly damped mode
+    (``k`` = 4 for the search, whose weights are per bearing axis)."""
+    rng = np.random.default_rng(seed)
+    a = np.exp(2 * np.pi * 30 * DT)
+    w, z = 2 * np.pi * 900, 0.02
+    Am = np.array([[0.0, 1.0], [-w * w, -2 * z * w]])
+    import scipy.linalg as sla
+    A = sla.block_diag(np.diag([a, 0.999]), sla.expm(Am * DT))
+    B = 0.05 * rng.standard_normal((4, k))
+    B[0, :2] = [0.05, 0.01]
+    C = rng.standard_normal((k, 4))
+    C[:2, 0] = [1.0, 0.3]
+    return A, B, C, np.zeros((k, k))
+
+
+def test_jacobian_against_finite_differences():
+    A, B, C, D = _plant()
+    L = design_lqgi(A, B, C, DT, q_y=1.0, q_i=1e-3, r_u=1e2, w_u=1.0, v_y=1.0)
+    f = np.array([5.0, 80.0, 900.0, 3000.0])
+    z = np.exp(2j * np.pi * f * DT)
+    P = freqresp((A, B, C, D), f, DT)
+    Kinit = freqresp(L.controller, f, DT) * 1.3
+    M, N = I._loop_weights(P, Kinit)
+    r, J = I.residual_and_jacobian(L, z, M, N, Kinit)
+    x0 = np.r_[L.K0.ravel(), L.Ki.ravel(), L.L0.ravel()]
+    a, b = L.K0.size, L.K0.size + L.Ki.size
+
+    def res(x):
+        Lx = LQGi(x[:a].reshape(L.K0.shape), x[a:b].reshape(L.Ki.shape), x[b:].reshape(L.L0.shape), A, B, C, DT)
+        return I.residual_and_jacobian(Lx, z, M, N, Kinit, jac=False)[0]
+
+    h = 1e-7 * np.maximum(np.abs(x0), 1e-3)  # per gain, relative to its size
+    F = np.stack([(res(x0 + hk * e) - res(x0 - hk * e)) / (2 * hk) for hk, e in zip(h, np.eye(len(x0)))], axis=-1)
+    assert np.abs(F - J).max() <= 1e-5 * np.abs(F).max()
+
+
+@pytest.fixture(scope="module")
+def exact():
+    """The initial controller is an LQGi of the model (weights w1); the fit starts from the LQGi
+    of other weights (w2)."""
+    A, B, C, D = _plant()
+    f = np.geomspace(2.0, 0.499 / DT, 80)
+    ds = S.DesignSet((A, B, C, D), DT, f, freqresp((A, B, C, D), f, DT), 0.0, 45.0)
+    Li = design_lqgi(A, B, C, DT, q_y=1.0, q_i=1e-3, r_u=1e4, w_u=0.1, v_y=10.0)  # its own poles stable (|z| 0.97)
+    L0 = design_lqgi(A, B, C, DT, q_y=1.0, q_i=1e-2, r_u=1e4, w_u=0.01, v_y=100.0)  # stable own poles too (0.96)
+    return ds, Li, L0
+
+
+def test_fit_recovers_an_lqgi_initial_controller(exact):
+    ds, Li, L0 = exact
+    Ki = Li.controller
+    fr = I.fit_initial(L0, Ki, ds, max_nfev=200)
+    f = ds.f_dense
+    Kf, Kt, K0 = (freqresp(K, f, DT) for K in (fr.lqgi.controller, Ki, L0.controller))
+    P = ds.P_dense[0]
+    dS = lambda K: np.abs(np.linalg.inv(np.eye(2) + P @ K) - np.linalg.inv(np.eye(2) + P @ Kt)).max()  # noqa: E731
+    assert dS(K0) > 0.1  # the start's loop is far from the initial one ...
+    assert dS(Kf) < 1e-2 * dS(K0)  # ... the fitted one close to it
+    assert fr.rel_residual < 1e-2
+    # its own poles stay inside the unit circle, and the closed loop is stable (python-control)
+    assert I._own_radius(fr.lqgi) < 1
+    assert np.abs(ct.feedback(ct.ss(*ds.model, DT), fr.lqgi.controller).poles()).max() < 1
+
+
+@pytest.fixture(scope="module")
+def four():
+    """A 4 x 4 plant (the search's weights are per bearing axis); the initial controller is the
+    best design of a larger weight search than the one under test (so it can beat it)."""
+    A, B, C, D = _plant(k=4)
+    f = np.geomspace(2.0, 0.499 / DT, 80)
+    ds = S.DesignSet((A, B, C, D), DT, f, freqresp((A, B, C, D), f, DT), 0.0, 45.0)
+    big, _ = S.search(ds, LQGiSearch(n_random=150, n_polish=1, polish_evals=60, gain_tuning_steps=0, seed=7), 5.0,
+                      target_db=1e3)
+    assert big.feasible
+    return ds, big.lqgi.controller
+
+
+SMALL = LQGiSearch(n_random=8, n_polish=0, polish_evals=0, gain_tuning_steps=8, seed=3)
+
+
+def test_search_is_never_worse_on_the_frd_than_the_initial_controller(four):
+    """A small search whose weight search does not reach the initial controller's FRD peak: the
+    design returned is no worse on the FRD than the initial controller (the stage's gate
+    ``lqgi_frd_not_worse_than_initial`` compares the same two figures), and stable with the
+    model (python-control)."""
+    ds, Ki = four
+    init_db = S.axis_peak(ds.P_frd, freqresp(Ki, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
+    plain, _ = S.search(ds, SMALL, 5.0, target_db=1e3)
+    assert plain.feasible and plain.frd["peak_axis_db"] > init_db  # the small weight search alone is worse
+    best, _ = S.search(ds, SMALL, 5.0, target_db=1e3, initial=Ki)
+    assert best.rule in ("initial_fit", "initial_fit_tuning") and best.fit is not None
+    assert best.initial_frd_db == pytest.approx(init_db, abs=1e-12)
+    assert best.frd["peak_axis_db"] <= init_db + 1e-9
+    assert np.abs(ct.feedback(ct.ss(*ds.model, DT), best.lqgi.controller).poles()).max() < 1
+    # the initial controller's bandwidth (1 Hz on the model grid) misses the goal (5 Hz): under the
+    # default rule the goal gave way, to the initial controller's bandwidth, and the record says so
+    fig = S.axis_peak(ds.P_dense[0], freqresp(Ki, ds.f_dense, DT), ds.f_dense)
+    assert best.initial_bandwidth_hz == pytest.approx(min(fig["bandwidth_hz"], 2.0)) and best.initial_bandwidth_hz < 5
+    assert best.relaxed == "bandwidth" and best.bandwidth_goal_hz == best.initial_bandwidth_hz
+    assert best.weight_search_frd_db == pytest.approx(plain.frd["peak_axis_db"], abs=1e-9)
+
+
+def test_keep_bandwidth_ranks_by_the_plain_score(four):
+    """Under 'keep_bandwidth' the bandwidth goal the initial controller misses is kept: the two
+    starts are ranked by the design score at the goal, the fit's (8 dB of bandwidth penalty) loses
+    to the weight search's here, and the design is recorded as worse on the FRD."""
+    ds, Ki = four
+    init_db = S.axis_peak(ds.P_frd, freqresp(Ki, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
+    best, _ = S.search(ds, SMALL, 5.0, target_db=1e3, initial=Ki, conflict="keep_bandwidth")
+    assert best.bandwidth_goal_hz == 5.0 and best.fit is not None
+    if best.frd["peak_axis_db"] > init_db:
+        assert best.relaxed == "initial" and best.rule in ("weights", "gain_tuning")
+    else:  # the tuning from the weight search's best met the cap too: nothing gave way
+        assert best.relaxed == ""
+
+
+def test_cap_pass_holds_the_fit_below_the_initial_peak(four):
+    """The fit's cap pass: from a fit whose FRD peak lands above the initial controller's, the
+    second pass holds every FRD point and axis below it (the figure checked by the search's own
+    axis_peak, an LU solve per frequency), at a small cost in the loop's likeness."""
+    ds, Ki = four
+    init_db = S.axis_peak(ds.P_frd, freqresp(Ki, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
+    plain, _ = S.search(ds, SMALL.model_copy(update={"gain_tuning_steps": 0}), 5.0, target_db=1e3)
+    free = I.fit_initial(plain.lqgi, Ki, ds)
+    capped = I.fit_initial(plain.lqgi, Ki, ds, cap_db=init_db)
+    before = S.axis_peak(ds.P_frd, freqresp(free.lqgi.controller, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
+    after = S.axis_peak(ds.P_frd, freqresp(capped.lqgi.controller, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
+    assert before > init_db  # the plain fit misses the cap (3.706 against 3.704 dB) ...
+    assert capped.frd_peak_before_cap_db == pytest.approx(before, abs=1e-9) and capped.cap_nfev > 0
+    assert after <= init_db - 0.5 * I.CAP_TARGET_MARGIN_DB  # ... the cap pass does not
+    assert capped.frd_peak_db == pytest.approx(after, abs=1e-9)
+    assert free.rel_residual <= capped.rel_residual < 2 * free.rel_residual
+    assert I._own_radius(capped.lqgi) < 1
+
+
+def test_frd_axis_db_jacobian_against_finite_differences(exact):
+    """The gradient of the cap pass's FRD figures in the gains (chain rule through the
+    controller's realisation) against central finite differences."""
+    ds, Li, _ = exact
+    v, J = I.frd_axis_db(Li, ds, jac=True)
+    x0 = np.r_[Li.K0.ravel(), Li.Ki.ravel(), Li.L0.ravel()]
+    a, b = Li.K0.size, Li.K0.size + Li.Ki.size
+
+    def val(x):
+        Lx = LQGi(x[:a].reshape(Li.K0.shape), x[a:b].reshape(Li.Ki.shape), x[b:].reshape(Li.L0.shape), Li.A, Li.B,
+                  Li.C, DT)
+        return I.frd_axis_db(Lx, ds)[0]
+
+    h = 1e-6 * np.maximum(np.abs(x0), 1e-3)
+    F = np.stack([(val(x0 + hk * e) - val(x0 - hk * e)) / (2 * hk) for hk, e in zip(h, np.eye(len(x0)))], axis=-1)
+    assert np.abs(F - J).max() <= 1e-5 * np.abs(F).max()
+
+
+def test_search_unchanged_when_the_weight_search_beats_the_initial_controller(four):
+    """An initial controller the weight search does not lose to (its own design) changes
+    nothing: the same design, bit for bit, as without it."""
+    ds, _ = four
+    plain, _ = S.search(ds, SMALL, 5.0, target_db=1e3)
+    best, _ = S.search(ds, SMALL, 5.0, target_db=1e3, initial=plain.lqgi.controller)
+    assert best.rule == "weights" and best.fit is None
+    np.testing.assert_array_equal(best.lqgi.K0, plain.lqgi.K0)
+    assert best.score == plain.score
+
+
+def _cand(relaxed, frd_db, fit=None):
+    from types import SimpleNamespace
+    return SimpleNamespace(start_why="why", initial_bandwidth_hz=4.87, bandwidth_goal_hz=4.87 if relaxed == "bandwidth"
+                           else 16.0, relaxed=relaxed, weight_search_frd_db=5.1, frd={"peak_axis_db": frd_db}, fit=fit)
+
+
+@pytest.mark.parametrize("conflict", ["relax_bandwidth", "keep_bandwidth", "refuse"])
+def test_stage_states_the_conflict_rule(conflict):
+    """The stage's record of the bandwidth conflict: the relaxed goal is logged with its numbers;
+    under 'refuse' an LQGi worse on the FRD than an initial controller below the goal is refused
+    (exit 1) with the recipe keys to change; the never-worse gate's text says by how much it is
+    missed and why."""
+    from ambdesign.errors import GateError
+    from ambdesign.recipe import StabiliseSpec
+    from ambdesign.stages import stabilise as st
+
+    spec = StabiliseSpec(initial_conflict=conflict)
+    lines = []
+    ctx = type("Ctx", (), {"log": staticmethod(lines.append)})()
+    init = {"frd_db": 2.516}
+    if conflict == "relax_bandwidth":
+        st._initial_rule(ctx, spec, _cand("bandwidth", 2.01), init)
+        assert any("bandwidth goal 16 Hz relaxed to 4.87 Hz" in s and "5.100 dB" in s for s in lines)
+        assert st._initial_miss(_cand("bandwidth", 2.01), init, spec) == ""
+        return
+    c = _cand("initial", 5.1)
+    if conflict == "refuse":
+        with pytest.raises(GateError, match="initial_conflict.*bandwidth_min_hz to 4.87"):
+            st._initial_rule(ctx, spec, c, init)
+    else:
+        st._initial_rule(ctx, spec, c, init)  # kept, not refused: the gate reports the miss
+        assert lines == ["lqgi: start rule: why"]
+    miss = st._initial_miss(c, init, spec)
+    assert "MISSED by 2.5840 dB" in miss and "keep_bandwidth" in miss
