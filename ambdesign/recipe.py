@@ -839,6 +839,20 @@ class DecisionSpec(Strict):
         "split over the residuals, the largest over the runs) or 'safety_factor' (safety_factor times the largest "
         "healthy norm: a tuning, kept for comparison). The artefact records the rate each rule's thresholds imply "
         "either way.", "false_alarm_rate")
+    threshold_floor: Literal["frd_leak", "none"] = _D(
+        "The model-error part of eps_i (ambdesign/detect/robust.py): 'frd_leak' raises each threshold to "
+        "isolation_fault_v times the largest, over the sweep frequencies inside detect.band_hz, summed cross-leak "
+        "sum_{j != i} |f_j -> r_i| of the bank in closed loop with the LQGi on the sweep FRD (the leak the model error "
+        "causes, as the rig measures it; on the identified model it is ~0), so that actuator faults up to that peak "
+        "amplitude on any of the other channels do not raise residual i in the FRD's linear response; eps_i is the "
+        "larger of the false-alarm part and this part, and detect.h5 records both and which one set eps_i. 'none': "
+        "the false-alarm part alone.", "frd_leak")
+    isolation_fault_v: Pos | None = _D(
+        "Peak amplitude (V) of the actuator faults the threshold floor isolates (threshold_floor frd_leak), on each "
+        "of the other channels at once. null (default): experiment.sweep.amplitude_v, the level at which the sweep "
+        "measured the leak (0.3 V): the floor extrapolates neither the FRD's frequencies nor its amplitude. A larger "
+        "value isolates larger faults and raises the smallest detectable fault alike (detect.h5 metric "
+        "threshold_detectable_fault_v).", None)
     threshold_confidence: Annotated[float, Field(ge=0.5, lt=1.0, allow_inf_nan=False)] = _D(
         "One-sided confidence of the false_alarm_rate threshold: eps_i^2 is the upper bound of the fitted Gumbel "
         "quantile at this confidence (delta method on the ML fit); 0.5 is the ML point.", 0.95)

@@ -5,7 +5,7 @@ record, and the data of Figs. 4.5-4.8."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import control as ct
 import numpy as np
@@ -211,6 +211,10 @@ class Thresholds:
     eps_by_speed: np.ndarray | None = None
     governing_speed_hz: list = field(default_factory=list)
     record_s: float = float("nan")
+    #: the false-alarm (or safety-factor) part of eps before the model-error floor, and the floor
+    #: (:class:`~ambdesign.detect.robust.ModelErrorFloor`; None: no floor, ``detect.decision.threshold_floor`` none)
+    eps_healthy: np.ndarray | None = None
+    floor: object = None
 
     def metrics(self) -> dict:
         """The rule, the statistics of its fit and what it chose, per residual (``nan`` where no
@@ -235,7 +239,40 @@ class Thresholds:
                 "threshold_record_s": float(self.record_s),
                 "threshold_record_speeds_hz": [float(x) for x in self.speeds_hz],
                 "threshold_governing_speed_hz": [float(x) for x in self.governing_speed_hz],
-                "threshold_by_speed": np.asarray(self.eps_by_speed).ravel().tolist()}
+                "threshold_by_speed": np.asarray(self.eps_by_speed).ravel().tolist(),
+                **self.floor_metrics()}
+
+    def floor_metrics(self) -> dict:
+        """Which part set each eps_i (``threshold_set_by``, comma-separated in filter order: the
+        healthy-record rule or ``frd_leak``),
+        both parts, and the floor's figures (:mod:`ambdesign.detect.robust`); the floor keys are
+        absent without a floor."""
+        healthy = self.eps if self.eps_healthy is None else self.eps_healthy
+        out = {"threshold_healthy_part": [float(x) for x in healthy]}
+        if self.floor is None:
+            return {**out, "threshold_floor": "none", "threshold_set_by": ",".join([self.rule] * len(self.eps))}
+        fl = self.floor
+        return {**out, "threshold_floor": "frd_leak",
+                "threshold_set_by": ",".join("frd_leak" if m > h else self.rule for h, m in zip(healthy, fl.eps)),
+                "threshold_model_error_part": [float(x) for x in fl.eps],
+                "threshold_isolation_fault_v": fl.fault_v,
+                "threshold_cross_leak_frd_per_v": [float(x) for x in fl.leak_per_v],
+                "threshold_cross_leak_frd_hz": [float(x) for x in fl.leak_hz],
+                "threshold_cross_leak_model_per_v": [float(x) for x in fl.leak_model_per_v],
+                "threshold_target_frd_min_per_v": [float(x) for x in fl.target_min_per_v],
+                "threshold_detectable_fault_v": [float(e / t) for e, t in zip(self.eps, fl.target_min_per_v)],
+                "threshold_leak_band_hz": list(fl.band_hz)}
+
+
+def with_model_error_floor(th: Thresholds, floor) -> Thresholds:
+    """``th`` with eps_i = max(eps_i, floor.eps_i) (:func:`~ambdesign.detect.robust.model_error_floor`;
+    ``floor`` None: unchanged), the healthy part kept in ``eps_healthy`` and the false-alarm rate
+    the fits predict re-evaluated at the new eps."""
+    if floor is None:
+        return th
+    eps = np.maximum(th.eps, floor.eps)
+    rate = np.array([g.rate_per_hour(e) if g is not None else np.nan for g, e in zip(th.fits, eps)])
+    return replace(th, eps=eps, rate_per_hour=rate, eps_healthy=np.asarray(th.eps), floor=floor)
 
 
 def healthy_speeds(plant, speeds_hz) -> list[float]:

@@ -25,10 +25,11 @@ from pathlib import Path
 import numpy as np
 
 from ..artefact import System
-from ..artefacts import DetectArtefact, IdentifyArtefact, PlantArtefact, StabiliseArtefact, truth_label
+from ..artefacts import DetectArtefact, IdentifyArtefact, PlantArtefact, StabiliseArtefact, sweep_frd, truth_label
 from ..bench.spindle import INPUT_NAMES, OUTPUT_NAMES, build_spindle
 from ..detect import bank as bk
 from ..detect import report as rp
+from ..detect import robust
 from ..detect.decision import RecordTooShort
 from ..detect.estimator import EstimatorUnavailable
 from ..detect.gtdf import GTDFDesignError
@@ -47,6 +48,7 @@ class _Inputs:
     dt: float
     K: object  # the LQGi (control.StateSpace)
     truths: dict  # labelled truth: name -> (A, B, C, D) at 0 Hz and the top speed (empty without truth)
+    frd: tuple  # the sweep FRD identify.h5 carries: (freq_hz (F,), P (F, 4, 4)), rig-visible
 
 
 def run(ctx: StageContext) -> Path:
@@ -65,6 +67,7 @@ def run(ctx: StageContext) -> Path:
     plant = build_spindle(r.plant) if bench else inp.model
     noise = r.plant.sensors.noise_std_um if bench else dec.model_noise_std_um
     rep, th = _report_and_thresholds(ctx, bank, inp, plant, r.plant.substeps if bench else 1, noise)
+    th = _model_error_floor(ctx, bank, inp, th)
     metrics = {**rp.design_metrics(bank, rep, spec), **rp.truth_metrics(rep), **_design_rule_metrics(bank, g)}
     ctx.log(f"decoupling (residual, design model, {spec.band_hz[0]:g}-{spec.band_hz[1]:g} Hz) {metrics['decoupling_db_min']:.1f} dB; "
             f"truth {metrics.get('decoupling_db_min_truth', float('nan')):.1f} dB; estimates: model "
@@ -100,13 +103,35 @@ def _report_and_thresholds(ctx: StageContext, bank: bk.Bank, inp, plant, substep
                           "(or fewer threshold_min_blocks); nothing written") from exc
 
 
+def _model_error_floor(ctx: StageContext, bank: bk.Bank, inp, th: rp.Thresholds) -> rp.Thresholds:
+    """The thresholds raised to the FRD-measured cross-leak of ``detect.decision.isolation_fault_v``
+    (``threshold_floor`` frd_leak, :mod:`ambdesign.detect.robust`); a band without sweep
+    frequencies is a user error naming the keys."""
+    spec, r = ctx.recipe.detect, ctx.recipe
+    dec = spec.decision
+    if dec.threshold_floor == "none":
+        return th
+    a = dec.isolation_fault_v if dec.isolation_fault_v is not None else r.experiment.sweep.amplitude_v
+    try:
+        floor = robust.model_error_floor(bank, inp.K, *inp.frd, spec.band_hz, a)
+    except ValueError as exc:
+        raise RecipeError(f"{ctx.recipe_path}: detect.band_hz {list(spec.band_hz)} with detect.decision.threshold_floor "
+                          f"frd_leak: {exc}; expected a band that holds sweep frequencies (experiment.sweep), or "
+                          "threshold_floor none; nothing written") from exc
+    th = rp.with_model_error_floor(th, floor)
+    ctx.log(f"model-error floor (FRD, {floor.band_hz[0]:g}-{floor.band_hz[1]:g} Hz, {floor.band_hz[2]} sweep frequencies): "
+            f"cross-leak {np.round(floor.leak_per_v, 3).tolist()} per V (model {np.round(floor.leak_model_per_v, 4).tolist()}) "
+            f"x {a:g} V = {np.round(floor.eps, 4).tolist()} against the healthy part {np.round(th.eps_healthy, 4).tolist()}")
+    return th
+
+
 def _log_thresholds(ctx: StageContext, th: rp.Thresholds, metrics: dict, bench: bool):
     dec = ctx.recipe.detect.decision
     how = (f"safety {dec.safety_factor:g} x max" if th.rule == "safety_factor" else
            f"Gumbel upper {dec.threshold_confidence:g} bound of block maxima at {dec.false_alarms_per_hour:g} false alarms/h")
     ctx.log(f"thresholds {np.round(th.eps, 4).tolist()} ({how} over {len(th.speeds_hz)} records of "
-            f"{dec.healthy_duration_s:g} s at {th.speeds_hz} Hz, {'truth plant' if bench else 'identified model'}; set by "
-            f"the records at {th.governing_speed_hz} Hz; x{np.round(metrics['threshold_factor_over_max'], 2).tolist()} the "
+            f"{dec.healthy_duration_s:g} s at {th.speeds_hz} Hz, {'truth plant' if bench else 'identified model'}; each set "
+            f"by {metrics['threshold_set_by']}, healthy part by the records at {th.governing_speed_hz} Hz; x{np.round(metrics['threshold_factor_over_max'], 2).tolist()} the "
             f"healthy max, predicted {[float(f'{x:.2g}') for x in th.rate_per_hour]} false alarms/h by the ML fit); "
             f"operating point u0 {np.round(th.u0, 3).tolist()} V")
 
@@ -199,14 +224,15 @@ def _figures(ctx: StageContext, bank: bk.Bank, rep: rp.FrequencyReport):
 
 
 def _read_inputs(ctx: StageContext) -> _Inputs:
-    m = IdentifyArtefact.read(ctx.input_files["identify"]).model
+    ident = IdentifyArtefact.read(ctx.input_files["identify"])
+    m = ident.model
     stab = StabiliseArtefact.read(ctx.input_files["stabilise"])
     plant = PlantArtefact.read(ctx.input_files["plant"])
     every = plant.truth_models()
     truths = {}
     if truth_label(0.0) in every:  # labelled truth at standstill and at the top speed
         truths = {truth_label(s): every[truth_label(s)] for s in sorted({0.0, plant.max_speed_hz})}
-    return _Inputs((m.A, m.B, m.C, m.D), m.dt, stab.lqgi.to_control(), truths)
+    return _Inputs((m.A, m.B, m.C, m.D), m.dt, stab.lqgi.to_control(), truths, sweep_frd(ident.frd))
 
 
 def _write(ctx: StageContext, metrics: dict, bank: bk.Bank, rep: rp.FrequencyReport, th: rp.Thresholds,

@@ -1,0 +1,100 @@
+"""The model-error part of the detection thresholds: the fault cross-leak of the bank measured
+on the sweep FRD (thesis ch. 3.4, eq. 4.21; issue 14).
+
+The bank decouples the faults on the identified model: there |f_j -> r_i|, j != i, is at the
+level of the reduction error (1e-3 thresholds per volt on the bench).  On the real plant the
+model error leaks the other channels' faults into r_i, and a false-alarm threshold, set by the
+noise alone, flags them: the bench's case-1 faults raise r3 and r4 to 1.8 and 1.9 false-alarm
+thresholds.  The rig measures that leak: the stepped-sine sweep of the plant stage is the
+plant's frequency response P_frd(e^{jw}) (u -> y, the plant input where an actuator fault
+enters), so the bank's closed-loop fault response on it,
+
+    T_i(w) = R_i^u(w) U_f(w) + R_i^y(w) Y_f(w),    Y_f = (I + P_frd K)^-1 P_frd,   U_f = -K Y_f
+
+(the interconnection of :func:`ambdesign.detect.bank.closed_loop_maps`, K the LQGi, R_i the
+residual generator [u - u0, y] -> r_i), is the residual's response to an actuator fault as the
+rig would show it, at the sweep's frequencies.
+
+Floor.  A sinusoidal fault of amplitude a_j on channel j drives r_i to the complex amplitude
+T_i(w) e_j a_j, whose instantaneous norm is at most ||T_i(w) e_j|| a_j (and so is its windowed
+RMS norm, the decision's).  Faults of peak amplitude up to ``a`` on any set of the other channels,
+at any frequencies of the fault band and any phases, therefore keep ||r_i|| below
+
+    eps_i^model = a * max_{w in band} sum_{j != i} ||T_i(w) e_j||           (triangle inequality)
+
+and eps_i = max(eps_i^false-alarm, eps_i^model): the threshold that keeps the stated false-alarm
+rate and isolates those faults in the FRD's linear response.  ``a`` is the recipe's
+``detect.decision.isolation_fault_v`` (default: the sweep's own amplitude, the level at which the
+rig measured the leak).  The band is ``detect.band_hz`` intersected with the sweep's frequencies:
+the sweep does not see below its f_min (10 Hz on the bench), and the floor does not extrapolate
+(what the truth shows there is reported by the stage's labelled truth checks, not used).
+
+The price is detectability: the smallest fault on channel i the threshold still flags in the
+linear response is eps_i / min_{w in band} ||T_i(w) e_i|| (reported, per residual).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import bank as bk
+
+
+def fault_leak(bank: bk.Bank, P: np.ndarray, Kd: np.ndarray | None, f_hz: np.ndarray) -> np.ndarray:
+    """|f_j -> r_i|(w): (F, m, m) array, [k, i, j] = ||T_i(w_k) e_j|| (the residual's 2-norm per
+    volt of actuator fault j), on the plant response ``P`` (F, p, m) closed with the controller
+    response ``Kd`` (F, m, p) (u = -K y); ``Kd`` None: open loop on ``P`` (the design model, where
+    the residual does not depend on u)."""
+    maps = bk._maps(bank, np.asarray(f_hz, float), P, Kd)
+    return np.stack([np.linalg.norm(R, axis=1) for R in maps.residual], axis=1)
+
+
+@dataclass
+class ModelErrorFloor:
+    """The model-error part of the thresholds (module docstring).
+
+    ``eps`` (m,): a * the largest summed cross-leak over the band; ``leak_per_v`` (m,): that
+    summed leak (residual norm per volt), ``leak_hz`` (m,): where it peaks; ``leak_model_per_v``:
+    the same on the design model (what the bank was designed to); ``target_min_per_v`` (m,): min
+    over the band of ||T_i e_i||; ``band_hz``: the sweep frequencies used (lowest, highest, count);
+    ``fault_v``: a."""
+
+    eps: np.ndarray
+    leak_per_v: np.ndarray
+    leak_hz: np.ndarray
+    leak_model_per_v: np.ndarray
+    target_min_per_v: np.ndarray
+    band_hz: tuple
+    fault_v: float
+
+
+def summed_cross_leak(L: np.ndarray) -> np.ndarray:
+    """(F, m): sum over j != i of L[:, i, j] (L from :func:`fault_leak`)."""
+    m = L.shape[1]
+    return L.sum(axis=2) - L[:, np.arange(m), np.arange(m)]
+
+
+def model_error_floor(bank: bk.Bank, K, f_frd: np.ndarray, P_frd: np.ndarray, band_hz, fault_v: float) -> ModelErrorFloor:
+    """:class:`ModelErrorFloor` of the bank on the sweep FRD (``f_frd`` (F,) Hz, ``P_frd`` (F, p, m)
+    um/V) in closed loop with the controller ``K`` (control.StateSpace, u = -K y), over the sweep
+    frequencies inside ``band_hz``; ``fault_v`` the peak fault amplitude to isolate (V).  A band
+    without sweep frequencies is a ValueError naming both."""
+    f = np.asarray(f_frd, float)
+    sel = (f >= band_hz[0]) & (f <= band_hz[1])
+    if not sel.any():
+        raise ValueError(f"no sweep frequency ({f.min():g}-{f.max():g} Hz) lies in the band {band_hz[0]:g}-{band_hz[1]:g} Hz")
+    fb = f[sel]
+    Kd = bk.freqresp(K, fb, bank.dt)
+    L = fault_leak(bank, np.asarray(P_frd)[sel], Kd, fb)
+    p = bank.C.shape[0]
+    Pm = bk.freqresp((bank.A, bank.B, bank.C, np.zeros((p, bank.B.shape[1]))), fb, bank.dt)
+    Lm = fault_leak(bank, Pm, None, fb)
+    s, sm = summed_cross_leak(L), summed_cross_leak(Lm)
+    k = s.argmax(axis=0)
+    m = L.shape[1]
+    leak = s[k, np.arange(m)]
+    target = L[:, np.arange(m), np.arange(m)].min(axis=0)
+    return ModelErrorFloor(float(fault_v) * leak, leak, fb[k], sm.max(axis=0), target,
+                           (float(fb.min()), float(fb.max()), int(len(fb))), float(fault_v))
