@@ -215,6 +215,7 @@ class Thresholds:
     #: (:class:`~ambdesign.detect.robust.ModelErrorFloor`; None: no floor, ``detect.decision.threshold_floor`` none)
     eps_healthy: np.ndarray | None = None
     floor: object = None
+    floor_truth: dict = field(default_factory=dict)  # labelled truth checks of the floor (metric -> per residual)
 
     def metrics(self) -> dict:
         """The rule, the statistics of its fit and what it chose, per residual (``nan`` where no
@@ -261,18 +262,21 @@ class Thresholds:
                 "threshold_cross_leak_model_per_v": [float(x) for x in fl.leak_model_per_v],
                 "threshold_target_frd_min_per_v": [float(x) for x in fl.target_min_per_v],
                 "threshold_detectable_fault_v": [float(e / t) for e, t in zip(self.eps, fl.target_min_per_v)],
-                "threshold_leak_band_hz": list(fl.band_hz)}
+                "threshold_leak_band_hz": list(fl.band_hz),
+                **{k: [float(x) for x in v] for k, v in self.floor_truth.items()}}
 
 
-def with_model_error_floor(th: Thresholds, floor) -> Thresholds:
+def with_model_error_floor(th: Thresholds, floor, truth_checks: dict | None = None) -> Thresholds:
     """``th`` with eps_i = max(eps_i, floor.eps_i) (:func:`~ambdesign.detect.robust.model_error_floor`;
     ``floor`` None: unchanged), the healthy part kept in ``eps_healthy`` and the false-alarm rate
-    the fits predict re-evaluated at the new eps."""
+    the fits predict re-evaluated at the new eps; ``truth_checks`` (metric name -> per residual)
+    the floor's labelled truth checks, recorded beside it."""
     if floor is None:
         return th
     eps = np.maximum(th.eps, floor.eps)
     rate = np.array([g.rate_per_hour(e) if g is not None else np.nan for g, e in zip(th.fits, eps)])
-    return replace(th, eps=eps, rate_per_hour=rate, eps_healthy=np.asarray(th.eps), floor=floor)
+    return replace(th, eps=eps, rate_per_hour=rate, eps_healthy=np.asarray(th.eps), floor=floor,
+                   floor_truth=dict(truth_checks or {}))
 
 
 def healthy_speeds(plant, speeds_hz) -> list[float]:

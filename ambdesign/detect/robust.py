@@ -98,3 +98,27 @@ def model_error_floor(bank: bk.Bank, K, f_frd: np.ndarray, P_frd: np.ndarray, ba
     target = L[:, np.arange(m), np.arange(m)].min(axis=0)
     return ModelErrorFloor(float(fault_v) * leak, leak, fb[k], sm.max(axis=0), target,
                            (float(fb.min()), float(fb.max()), int(len(fb))), float(fault_v))
+
+
+def largest_summed_leak(bank: bk.Bank, plant, K, f_hz: np.ndarray) -> np.ndarray:
+    """(m,): max over ``f_hz`` of sum_{j != i} |f_j -> r_i| of the bank closed with ``K`` on the
+    state-space ``plant`` (A, B, C, D): the labelled truth check of the floor (the same number the
+    FRD gives, on the truth plant), never a design input."""
+    f = np.asarray(f_hz, float)
+    L = fault_leak(bank, bk.freqresp(plant, f, bank.dt), bk.freqresp(K, f, bank.dt), f)
+    return summed_cross_leak(L).max(axis=0)
+
+
+def floor_truth_checks(bank: bk.Bank, truth, K, f_frd: np.ndarray, floor: ModelErrorFloor, band_hz) -> dict:
+    """The floor's labelled truth checks (metric name -> (m,)): :func:`largest_summed_leak` on the
+    ``truth`` plant at standstill at the sweep frequencies the floor used
+    (``threshold_cross_leak_per_v_truth_0hz``: how well the FRD measured it) and over the whole
+    detect band on the stage's frequency grid (``threshold_cross_leak_band_per_v_truth_0hz``: the
+    frequencies below the sweep included, which the FRD cannot see)."""
+    from .report import frequency_grid, in_band
+
+    f = np.asarray(f_frd, float)
+    lo, hi, _ = floor.band_hz
+    grid = frequency_grid(bank.dt)
+    return {"threshold_cross_leak_per_v_truth_0hz": largest_summed_leak(bank, truth, K, f[(f >= lo) & (f <= hi)]),
+            "threshold_cross_leak_band_per_v_truth_0hz": largest_summed_leak(bank, truth, K, grid[in_band(grid, *band_hz)])}

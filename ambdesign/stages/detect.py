@@ -4,8 +4,12 @@ Design sees the identified model (``identify.h5``) and the LQGi (``stabilise.h5`
 come from a noise-only closed-loop record, as a rig would give it: on the bench that record is
 run on the nonlinear truth plant at standstill (the plant a real rig is); with a file or
 measured plant there is no rig to run, so it is run on the identified model with the recipe's
-sensor noise and the metric ``thresholds_from_model`` says so.  The truth systems of
-``plant.h5`` enter only the labelled ``*_truth`` metrics and figures.
+sensor noise and the metric ``thresholds_from_model`` says so.  Each threshold is then raised,
+where it is lower, to the model-error part (``detect.decision.threshold_floor`` frd_leak,
+:mod:`ambdesign.detect.robust`): the other channels' fault leak into the residual, measured on the
+sweep FRD of ``identify.h5`` in closed loop with the LQGi, at ``isolation_fault_v``; the metrics
+record both parts and which one set each eps_i.  The truth systems of ``plant.h5`` enter only the
+labelled ``*_truth`` metrics and figures.
 
 Each filter's target-fault estimator is the one ``detect.estimator.kind`` chooses (the
 virtual-plant UIO of eqs. 3.27-3.34 where condition (3.30) holds, or the H2 fixed-lag estimator;
@@ -118,11 +122,18 @@ def _model_error_floor(ctx: StageContext, bank: bk.Bank, inp, th: rp.Thresholds)
         raise RecipeError(f"{ctx.recipe_path}: detect.band_hz {list(spec.band_hz)} with detect.decision.threshold_floor "
                           f"frd_leak: {exc}; expected a band that holds sweep frequencies (experiment.sweep), or "
                           "threshold_floor none; nothing written") from exc
-    th = rp.with_model_error_floor(th, floor)
+    th = rp.with_model_error_floor(th, floor, _floor_truth_checks(bank, inp, floor, spec.band_hz))
     ctx.log(f"model-error floor (FRD, {floor.band_hz[0]:g}-{floor.band_hz[1]:g} Hz, {floor.band_hz[2]} sweep frequencies): "
             f"cross-leak {np.round(floor.leak_per_v, 3).tolist()} per V (model {np.round(floor.leak_model_per_v, 4).tolist()}) "
             f"x {a:g} V = {np.round(floor.eps, 4).tolist()} against the healthy part {np.round(th.eps_healthy, 4).tolist()}")
     return th
+
+
+def _floor_truth_checks(bank: bk.Bank, inp, floor, band_hz) -> dict:
+    """Labelled truth checks of the floor (:func:`~ambdesign.detect.robust.floor_truth_checks`;
+    none without a truth plant)."""
+    T = inp.truths.get(truth_label(0.0))
+    return {} if T is None else robust.floor_truth_checks(bank, T, inp.K, inp.frd[0], floor, band_hz)
 
 
 def _log_thresholds(ctx: StageContext, th: rp.Thresholds, metrics: dict, bench: bool):
