@@ -110,3 +110,19 @@ def test_floor_raises_only_the_thresholds_below_it():
     assert m["threshold_detectable_fault_v"] == pytest.approx([3.0 / 300.0, 5.0 / 100.0])
     assert rp.with_model_error_floor(th, None) is th
     assert th.floor_metrics()["threshold_floor"] == "none" and th.floor_metrics()["threshold_set_by"] == "false_alarm_rate,false_alarm_rate"
+
+
+def test_recipe_defaults_and_a_band_without_sweep_frequencies_is_a_user_error():
+    from ambdesign.errors import RecipeError
+    from ambdesign.recipe import DecisionSpec
+    from ambdesign.stages import detect as st
+
+    d = DecisionSpec()
+    assert d.threshold_rule == "false_alarm_rate" and d.threshold_floor == "frd_leak" and d.isolation_fault_v is None
+    ctx = SimpleNamespace(recipe_path="r.yaml", recipe=SimpleNamespace(
+        detect=SimpleNamespace(decision=d, band_hz=(1.0, 5.0)), experiment=SimpleNamespace(sweep=SimpleNamespace(amplitude_v=0.3))))
+    inp = SimpleNamespace(K=None, frd=(np.array([10.0, 20.0]), np.zeros((2, 4, 4))), truths={})
+    with pytest.raises(RecipeError, match=r"detect.band_hz \[1.0, 5.0\].*no sweep frequency \(10-20 Hz\)"):
+        st._model_error_floor(ctx, None, inp, None)
+    ctx.recipe.detect.decision = DecisionSpec(threshold_floor="none")
+    assert st._model_error_floor(ctx, None, inp, "unchanged") == "unchanged"
