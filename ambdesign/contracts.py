@@ -107,7 +107,7 @@ STAGES: list[Stage] = [
           "MIMO ARX on the closed-loop PRBS record -> state space, checked on the validation record and the sweep"),
     Stage("stabilise", ("identify", "plant"), ("stabilise",), StabiliseArtefact, "ambdesign.stages.stabilise:run",
           "LQGi and lift-off LQGi, ranked on the FRD, gated on the model and the high-order plant"),
-    Stage("detect", ("identify", "stabilise", "plant"), ("detect", "plant", "dt_s"), DetectArtefact,
+    Stage("detect", ("identify", "stabilise", "plant"), ("detect", "plant", "dt_s", "experiment.sweep.amplitude_v"), DetectArtefact,
           "ambdesign.stages.detect:run",
           "the detection-filter bank: GTDF per channel, target-fault estimators, direct UIO, thresholds"),
     Stage("invert", ("stabilise", "identify", "detect", "plant"), ("invert", "afc.objective"), InvertArtefact,

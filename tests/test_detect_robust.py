@@ -34,7 +34,8 @@ def loop():
     gens = [_random_ss(rng, 3, 2, 2 * M, 0.6) for _ in range(M)]
     est = bk.parallel([_random_ss(rng, 2, 1, 2 * M, 0.5) for _ in range(M)])
     Pm = _random_ss(rng, 4, M, M)  # the "design model" of the stand-in bank
-    bank = SimpleNamespace(A=Pm.A, B=Pm.B, C=Pm.C, dt=DT, residual_generator=lambda i: gens[i], estimates=lambda: est)
+    bank = SimpleNamespace(A=Pm.A, B=Pm.B, C=Pm.C, dt=DT, filters=[None] * M, residual_generator=lambda i: gens[i],
+                           estimates=lambda: est)
     return P, K, gens, bank
 
 
@@ -58,6 +59,15 @@ def test_fault_leak_matches_python_control_interconnection(loop):
         for k, fk in enumerate(f):
             G = np.asarray(T(np.exp(2j * np.pi * fk * DT)))
             assert L[k, i] == pytest.approx(np.linalg.norm(G, axis=0), rel=1e-9)
+
+
+def test_fault_leak_agrees_with_the_stage_closed_loop_maps(loop):
+    P, K, _, bank = loop
+    f = np.geomspace(1.0, 400.0, 12)
+    L = robust.fault_leak(bank, freqresp(P, f, DT), freqresp(K, f, DT), f)
+    maps = bk.closed_loop_maps(bank, P, K, f)
+    for i, R in enumerate(maps.residual):
+        assert L[:, i] == pytest.approx(np.linalg.norm(R, axis=1), rel=1e-10)
 
 
 def test_fault_leak_is_the_steady_residual_amplitude_of_a_simulated_fault(loop):
