@@ -800,13 +800,25 @@ class EstimatorSpec(Strict):
         "detect.h5 records per filter the choice and its reason (metrics estimator_kind, estimator_reason_i).",
         "auto")
     delay_samples: Annotated[int, Field(ge=0, le=400)] = _D(
-        "Smoothing lag of the fault estimate (samples); more lag gives a more accurate estimate (ch. 3.3).", 20)
+        "Smoothing lag of the fault estimate (samples); more lag gives a more accurate estimate (ch. 3.3). With "
+        "delay_rule converged, the lag the rule starts from.", 20)
+    delay_rule: Literal["fixed", "converged"] = _D(
+        "How the lag is chosen (ambdesign/detect/bank.py, choose_delay). 'fixed': delay_samples. 'converged': from "
+        "delay_samples, doubled until every estimator's normalised H2 error on the design model at the lag is within "
+        "delay_tolerance of its value at twice the lag (at most 400 samples); detect.h5 records the lag and the "
+        "lags tried (metrics estimator_delay_samples, estimator_delay_trace).", "converged")
+    delay_tolerance: Annotated[float, Field(gt=0.0, lt=1.0, allow_inf_nan=False)] = _D(
+        "Relative H2-error gain of doubling the lag below which the converged rule stops.", 0.05)
     bandwidth_hz: Pos = _D("Corner of the fault weight W_f, a first-order low-pass (Hz): the fault band.", 100.0)
     fault_rms_v: Pos = _D("Fault level the H2 weights are scaled to (V rms).", 0.1)
     nuisance_ratio: Pos = _D("Nuisance (other faults) level relative to the target fault.", 1.0)
     noise_weight_um: Pos = _D(
         "Noise level the H2 weights assume (um): sensor noise 0.05 um plus model mismatch; larger is smoother.", 0.5)
-    reduce_tolerance: Pos = _D("Relative H-infinity error allowed when reducing each estimator.", 1.0e-3)
+    reduce_tolerance: Pos = _D(
+        "Relative H-infinity error allowed when reducing each estimator. 1e-4: at the lag the converged rule picks "
+        "on the bench (40 samples) a 1e-3 reduction breaks the cancellation of the estimator's u and y paths on the "
+        "model (closed-loop consistency 0.084 dB, estimate decoupling 42 dB; 1e-4: 0.000 dB, 103 dB, 49 states "
+        "instead of 47).", 1.0e-4)
 
 
 #: a residual weighting R_i (eq. 4.21): diagonal entries or a full matrix (sizes checked by DecisionSpec)
@@ -817,12 +829,35 @@ _Weight = Union[list[Annotated[float, Field(allow_inf_nan=False)]],
 class DecisionSpec(Strict):
     """eq. 4.21: beta_i = [||r_i|| >= eps_i], alpha_i = moving average (window k) of beta_i."""
 
-    healthy_duration_s: Span = _D("Length of the healthy run whose residual norms set the thresholds eps_i (s).", 2.0)
+    healthy_duration_s: Span = _D(
+        "Length of each healthy run whose residual norms set the thresholds eps_i (s): one at standstill and, on bench "
+        "and fe plants, one at each positive plant.speeds_hz. threshold_rule false_alarm_rate needs at least "
+        "threshold_min_blocks blocks of (norm_window_samples + window_samples) samples after the arming time.", 10.0)
     threshold_rule: Literal["safety_factor", "false_alarm_rate"] = _D(
-        "How eps_i comes from the healthy run (ambdesign/detect/decision.py): 'safety_factor' (safety_factor times the "
-        "largest healthy norm) or 'false_alarm_rate' (the Gumbel fit of the healthy block maxima, at "
-        "false_alarms_per_hour). The artefact records the rate each rule's thresholds imply either way.",
-        "safety_factor")
+        "How eps_i comes from the healthy runs (ambdesign/detect/decision.py): 'false_alarm_rate' (per residual, the "
+        "upper threshold_confidence bound of the Gumbel quantile of the healthy block maxima at false_alarms_per_hour "
+        "split over the residuals, the largest over the runs) or 'safety_factor' (safety_factor times the largest "
+        "healthy norm: a tuning, kept for comparison). The artefact records the rate each rule's thresholds imply "
+        "either way.", "false_alarm_rate")
+    threshold_floor: Literal["frd_leak", "none"] = _D(
+        "The model-error part of eps_i (ambdesign/detect/robust.py): 'frd_leak' raises each threshold to "
+        "isolation_fault_v times the largest, over the sweep frequencies inside detect.band_hz, summed cross-leak "
+        "sum_{j != i} |f_j -> r_i| of the bank in closed loop with the LQGi on the sweep FRD (the leak the model error "
+        "causes, as the rig measures it; on the identified model it is ~0), so that actuator faults up to that peak "
+        "amplitude on any of the other channels do not raise residual i in the FRD's linear response; eps_i is the "
+        "larger of the false-alarm part and this part, and detect.h5 records both and which one set eps_i. 'none': "
+        "the false-alarm part alone.", "frd_leak")
+    isolation_fault_v: Pos | None = _D(
+        "Peak amplitude (V) of the actuator faults the threshold floor isolates (threshold_floor frd_leak), on each "
+        "of the other channels at once. null (default): experiment.sweep.amplitude_v, the level at which the sweep "
+        "measured the leak (0.3 V): the floor extrapolates neither the FRD's frequencies nor its amplitude. A larger "
+        "value isolates larger faults and raises the smallest detectable fault alike (detect.h5 metric "
+        "threshold_detectable_fault_v).", None)
+    threshold_confidence: Annotated[float, Field(ge=0.5, lt=1.0, allow_inf_nan=False)] = _D(
+        "One-sided confidence of the false_alarm_rate threshold: eps_i^2 is the upper bound of the fitted Gumbel "
+        "quantile at this confidence (delta method on the ML fit); 0.5 is the ML point.", 0.95)
+    threshold_min_blocks: Annotated[int, Field(ge=10, le=100000)] = _D(
+        "Fewest block maxima the false_alarm_rate rule fits (per healthy run); a shorter run is refused (exit 2).", 100)
     safety_factor: Annotated[float, Field(ge=1.0, allow_inf_nan=False)] = _D(
         "Threshold eps_i = this times the largest healthy residual norm (eq. 4.21), threshold_rule 'safety_factor'; "
         "larger means fewer false alarms.", 3.5)

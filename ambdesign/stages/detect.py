@@ -4,8 +4,12 @@ Design sees the identified model (``identify.h5``) and the LQGi (``stabilise.h5`
 come from a noise-only closed-loop record, as a rig would give it: on the bench that record is
 run on the nonlinear truth plant at standstill (the plant a real rig is); with a file or
 measured plant there is no rig to run, so it is run on the identified model with the recipe's
-sensor noise and the metric ``thresholds_from_model`` says so.  The truth systems of
-``plant.h5`` enter only the labelled ``*_truth`` metrics and figures.
+sensor noise and the metric ``thresholds_from_model`` says so.  Each threshold is then raised,
+where it is lower, to the model-error part (``detect.decision.threshold_floor`` frd_leak,
+:mod:`ambdesign.detect.robust`): the other channels' fault leak into the residual, measured on the
+sweep FRD of ``identify.h5`` in closed loop with the LQGi, at ``isolation_fault_v``; the metrics
+record both parts and which one set each eps_i.  The truth systems of ``plant.h5`` enter only the
+labelled ``*_truth`` metrics and figures.
 
 Each filter's target-fault estimator is the one ``detect.estimator.kind`` chooses (the
 virtual-plant UIO of eqs. 3.27-3.34 where condition (3.30) holds, or the H2 fixed-lag estimator;
@@ -25,10 +29,12 @@ from pathlib import Path
 import numpy as np
 
 from ..artefact import System
-from ..artefacts import DetectArtefact, IdentifyArtefact, PlantArtefact, StabiliseArtefact, truth_label
+from ..artefacts import DetectArtefact, IdentifyArtefact, PlantArtefact, StabiliseArtefact, sweep_frd, truth_label
 from ..bench.spindle import INPUT_NAMES, OUTPUT_NAMES, build_spindle
 from ..detect import bank as bk
 from ..detect import report as rp
+from ..detect import robust
+from ..detect.decision import RecordTooShort
 from ..detect.estimator import EstimatorUnavailable
 from ..detect.gtdf import GTDFDesignError
 from ..errors import GateError, RecipeError
@@ -46,6 +52,7 @@ class _Inputs:
     dt: float
     K: object  # the LQGi (control.StateSpace)
     truths: dict  # labelled truth: name -> (A, B, C, D) at 0 Hz and the top speed (empty without truth)
+    frd: tuple  # the sweep FRD identify.h5 carries: (freq_hz (F,), P (F, 4, 4)), rig-visible
 
 
 def run(ctx: StageContext) -> Path:
@@ -63,8 +70,8 @@ def run(ctx: StageContext) -> Path:
     bench = isinstance(r.plant, (BenchPlant, FEPlant))
     plant = build_spindle(r.plant) if bench else inp.model
     noise = r.plant.sensors.noise_std_um if bench else dec.model_noise_std_um
-    rep, th = rp.report_and_thresholds(bank, inp.model, inp.K, inp.truths, spec.band_hz, plant,
-                                       r.plant.substeps if bench else 1, noise, dec)
+    rep, th = _report_and_thresholds(ctx, bank, inp, plant, r.plant.substeps if bench else 1, noise)
+    th = _model_error_floor(ctx, bank, inp, th)
     metrics = {**rp.design_metrics(bank, rep, spec), **rp.truth_metrics(rep), **_design_rule_metrics(bank, g)}
     ctx.log(f"decoupling (residual, design model, {spec.band_hz[0]:g}-{spec.band_hz[1]:g} Hz) {metrics['decoupling_db_min']:.1f} dB; "
             f"truth {metrics.get('decoupling_db_min_truth', float('nan')):.1f} dB; estimates: model "
@@ -80,16 +87,64 @@ def run(ctx: StageContext) -> Path:
         "design_seconds": time.perf_counter() - t0,
         **th.metrics(),
     })
-    how = (f"safety {dec.safety_factor:g} x max" if th.rule == "safety_factor" else
-           f"Gumbel fit of block maxima at {dec.false_alarms_per_hour:g} false alarms/h")
-    ctx.log(f"thresholds {np.round(th.eps, 4).tolist()} ({how} over {dec.healthy_duration_s:g} s, "
-            f"{'truth plant' if bench else 'identified model'}; x{np.round(metrics['threshold_factor_over_max'], 2).tolist()} the "
-            f"healthy max, predicted {[float(f'{x:.2g}') for x in th.rate_per_hour]} false alarms/h); "
-            f"operating point u0 {np.round(th.u0, 3).tolist()} V")
+    _log_thresholds(ctx, th, metrics, bench)
 
     # ---- figures: Fig. 4.5 (detection spaces), 4.6 (Algorithm 1), 4.7 (gamma), 4.8 (noise) ----
     _figures(ctx, bank, rep)
     return _write(ctx, metrics, bank, rep, th, gates)
+
+
+def _report_and_thresholds(ctx: StageContext, bank: bk.Bank, inp, plant, substeps: int, noise: float):
+    """The frequency report and the thresholds; a healthy record too short for the false-alarm
+    rule is a user error naming the key."""
+    spec, r = ctx.recipe.detect, ctx.recipe
+    try:
+        return rp.report_and_thresholds(bank, inp.model, inp.K, inp.truths, spec.band_hz, plant, substeps, noise,
+                                        spec.decision, r.plant.speeds_hz if hasattr(r.plant, "speeds_hz") else (0.0,))
+    except RecordTooShort as exc:
+        raise RecipeError(f"{ctx.recipe_path}: detect.decision.healthy_duration_s = {spec.decision.healthy_duration_s:g} s "
+                          f"is too short for threshold_rule false_alarm_rate: {exc}; expected a longer healthy record "
+                          "(or fewer threshold_min_blocks); nothing written") from exc
+
+
+def _model_error_floor(ctx: StageContext, bank: bk.Bank, inp, th: rp.Thresholds) -> rp.Thresholds:
+    """The thresholds raised to the FRD-measured cross-leak of ``detect.decision.isolation_fault_v``
+    (``threshold_floor`` frd_leak, :mod:`ambdesign.detect.robust`); a band without sweep
+    frequencies is a user error naming the keys."""
+    spec, r = ctx.recipe.detect, ctx.recipe
+    dec = spec.decision
+    if dec.threshold_floor == "none":
+        return th
+    a = dec.isolation_fault_v if dec.isolation_fault_v is not None else r.experiment.sweep.amplitude_v
+    try:
+        floor = robust.model_error_floor(bank, inp.K, *inp.frd, spec.band_hz, a)
+    except ValueError as exc:
+        raise RecipeError(f"{ctx.recipe_path}: detect.band_hz {list(spec.band_hz)} with detect.decision.threshold_floor "
+                          f"frd_leak: {exc}; expected a band that holds sweep frequencies (experiment.sweep), or "
+                          "threshold_floor none; nothing written") from exc
+    th = rp.with_model_error_floor(th, floor, _floor_truth_checks(bank, inp, floor, spec.band_hz))
+    ctx.log(f"model-error floor (FRD, {floor.band_hz[0]:g}-{floor.band_hz[1]:g} Hz, {floor.band_hz[2]} sweep frequencies): "
+            f"cross-leak {np.round(floor.leak_per_v, 3).tolist()} per V (model {np.round(floor.leak_model_per_v, 4).tolist()}) "
+            f"x {a:g} V = {np.round(floor.eps, 4).tolist()} against the healthy part {np.round(th.eps_healthy, 4).tolist()}")
+    return th
+
+
+def _floor_truth_checks(bank: bk.Bank, inp, floor, band_hz) -> dict:
+    """Labelled truth checks of the floor (:func:`~ambdesign.detect.robust.floor_truth_checks`;
+    none without a truth plant)."""
+    T = inp.truths.get(truth_label(0.0))
+    return {} if T is None else robust.floor_truth_checks(bank, T, inp.K, inp.frd[0], floor, band_hz)
+
+
+def _log_thresholds(ctx: StageContext, th: rp.Thresholds, metrics: dict, bench: bool):
+    dec = ctx.recipe.detect.decision
+    how = (f"safety {dec.safety_factor:g} x max" if th.rule == "safety_factor" else
+           f"Gumbel upper {dec.threshold_confidence:g} bound of block maxima at {dec.false_alarms_per_hour:g} false alarms/h")
+    ctx.log(f"thresholds {np.round(th.eps, 4).tolist()} ({how} over {len(th.speeds_hz)} records of "
+            f"{dec.healthy_duration_s:g} s at {th.speeds_hz} Hz, {'truth plant' if bench else 'identified model'}; each set "
+            f"by {metrics['threshold_set_by']}, healthy part by the records at {th.governing_speed_hz} Hz; x{np.round(metrics['threshold_factor_over_max'], 2).tolist()} the "
+            f"healthy max, predicted {[float(f'{x:.2g}') for x in th.rate_per_hour]} false alarms/h by the ML fit); "
+            f"operating point u0 {np.round(th.u0, 3).tolist()} V")
 
 
 def _design(ctx: StageContext, inp) -> bk.Bank:
@@ -161,6 +216,9 @@ def _log_bank(ctx: StageContext, bank: bk.Bank):
                 f"Riccati (3.25) by {f.riccati.solver}{f' ({f.riccati.note})' if f.riccati.note else ''}")
     for i, e in enumerate(bank.estimators, start=1):
         ctx.log(f"estimator {i}: {e.kind} ({e.reason})")
+    ctx.log(f"estimate lag {bank.delay} samples ({ctx.recipe.detect.estimator.delay_rule} rule; H2-error gain of doubling "
+            f"the lag: {', '.join(f'{d}: {g:.3g}' for d, g in bank.delay_trace or [])}), H2 errors "
+            f"{[round(e.h2_error, 3) for e in bank.estimators]}")
 
 
 def _figures(ctx: StageContext, bank: bk.Bank, rep: rp.FrequencyReport):
@@ -177,14 +235,15 @@ def _figures(ctx: StageContext, bank: bk.Bank, rep: rp.FrequencyReport):
 
 
 def _read_inputs(ctx: StageContext) -> _Inputs:
-    m = IdentifyArtefact.read(ctx.input_files["identify"]).model
+    ident = IdentifyArtefact.read(ctx.input_files["identify"])
+    m = ident.model
     stab = StabiliseArtefact.read(ctx.input_files["stabilise"])
     plant = PlantArtefact.read(ctx.input_files["plant"])
     every = plant.truth_models()
     truths = {}
     if truth_label(0.0) in every:  # labelled truth at standstill and at the top speed
         truths = {truth_label(s): every[truth_label(s)] for s in sorted({0.0, plant.max_speed_hz})}
-    return _Inputs((m.A, m.B, m.C, m.D), m.dt, stab.lqgi.to_control(), truths)
+    return _Inputs((m.A, m.B, m.C, m.D), m.dt, stab.lqgi.to_control(), truths, sweep_frd(ident.frd))
 
 
 def _write(ctx: StageContext, metrics: dict, bank: bk.Bank, rep: rp.FrequencyReport, th: rp.Thresholds,
@@ -196,7 +255,7 @@ def _write(ctx: StageContext, metrics: dict, bank: bk.Bank, rep: rp.FrequencyRep
         norm_window_samples=np.array(dec.norm_window_samples), residual_sizes=np.array(th.sizes), freq_hz=rep.f_hz,
         separation_model_db=rep.separation_model_db, estimate_model_re=rep.model.estimate.real,
         estimate_model_im=rep.model.estimate.imag, bank_inputs="[u - u0 (V), y (um)]",
-        estimate_delay_samples=spec.estimator.delay_samples,
+        estimate_delay_samples=bank.delay,
         notch_harmonics=np.asarray(dec.notch_harmonics, dtype=np.int64), notch_bandwidth_hz=float(dec.notch_bandwidth_hz),
         notch_dc_bandwidth_hz=float(dec.notch_dc_bandwidth_hz))  # the canceller amb deploy compiles
     for i, e in enumerate(bank.estimators, start=1):
