@@ -222,12 +222,54 @@ def afc_poles(GF, K) -> np.ndarray:
     """The closed-loop poles of e = G F r + e_d, r = K e that participate mostly in the AFC states
     (participation above one half; all poles when none does): the AFC modes whose slowest one is
     :func:`dominant_afc_pole`.  Arguments as there."""
+    return _afc_poles_of(*_afc_loop(GF, K))
+
+
+def _afc_loop(GF, K) -> tuple[np.ndarray, int]:
+    """The :func:`loop_matrix` of G F and the forward-form AFC K, and the plant's state count."""
     Ag, Bg, Cg, Dg = _abcd(GF)
     Ak, Bk, Ck, Dk = _abcd(K)
     if Dk is not None and np.any(Dk):
         raise ValueError("use the forward (strictly proper) AFC form")
-    lam, _, _, sel = afc_modes(loop_matrix((Ag, Bg, Cg, Dg), (Ak, Bk, Ck)), Ag.shape[0])
+    return loop_matrix((Ag, Bg, Cg, Dg), (Ak, Bk, Ck)), Ag.shape[0]
+
+
+def _afc_poles_of(Acl: np.ndarray, ng: int) -> np.ndarray:
+    lam, _, _, sel = afc_modes(Acl, ng)
     return lam[sel] if np.any(sel) else lam
+
+
+#: Every pole of the loop (LAPACK's eigenvalues without eigenvectors) inside this radius decides
+#: that the dominant AFC pole is inside the unit circle (:func:`afc_pole_reaches`).  The margin
+#: covers the rounding difference between LAPACK's eigenvalues with and without vectors (each
+#: backward stable: a few eps times the eigenvalue's condition number; 1e-7 is 5e8 eps).
+FAST_STABLE_RADIUS = 1.0 - 1e-7
+
+
+def afc_pole_reaches(GF, K) -> bool:
+    """``dominant_afc_pole(GF, K) >= 1`` (the stability test of the gain searches: a dominant AFC
+    pole on or outside the unit circle), decided without the eigenvectors where it can be.
+
+    The AFC poles are among the poles of the loop, so when every pole lies inside
+    :data:`FAST_STABLE_RADIUS` (``numpy.linalg.eigvals``, about half the cost of the
+    eigen-decomposition and its inverse that the participation factors need) the answer is False.
+    Otherwise it is :func:`dominant_afc_pole`'s own comparison on the same loop matrix, so the
+    answer is the same in every case (issue 19: the bisections for mu_bar need only this bit).
+    Not a thesis equation; the test of Corollary 4's loop (5.24) as :func:`dominant_afc_pole`.
+
+    Parameters
+    ----------
+    GF, K
+        As :func:`dominant_afc_pole`.
+
+    Returns
+    -------
+    bool
+    """
+    Acl, ng = _afc_loop(GF, K)
+    if float(np.max(np.abs(np.linalg.eigvals(Acl)))) < FAST_STABLE_RADIUS:
+        return False
+    return float(np.max(np.abs(_afc_poles_of(Acl, ng)))) >= 1
 
 
 def loop_matrix(G, K) -> np.ndarray:
@@ -331,6 +373,33 @@ def dominant_poles_by_speed(GF: ct.StateSpace, mu: float, speeds_hz, d: float, d
                      for s in np.atleast_1d(speeds_hz)])
 
 
+def dominant_pole_reaches(GF, mu: float, speed_hz: float, d: float, dt: float, harmonics=(1,)) -> bool:
+    """``dominant_poles_by_speed(GF, mu, [speed_hz], d, dt, harmonics)[0] >= 1``, the same answer,
+    by :func:`afc_pole_reaches` (no eigenvectors where every pole of the loop is well inside)."""
+    P = _abcd(GF)
+    return afc_pole_reaches(P, iafc_matrices(mu, [2 * np.pi * h * speed_hz * dt for h in harmonics], d, P[2].shape[0]))
+
+
+def _law_gp(law: str, G_hat, F_L, f, dt: float, d: float, n: int) -> tuple[list, list]:
+    """The tones ``f`` (Hz) in rad/sample and the law's Gamma_k Phi_k there (:func:`law_poles_by_speed`)."""
+    Gh = freqresp(G_hat, f, dt) if law == "gafc" else [None] * len(f)
+    FL = freqresp(F_L, f, dt) if F_L is not None else [None] * len(f)
+    w = [2 * np.pi * x * dt for x in f]
+    return w, [law_product(law, Gh[k], w[k], d, FL[k], n) for k in range(len(f))]
+
+
+def law_pole_reaches(G: ct.StateSpace, law: str, mu: float, speed_hz: float, dt: float, harmonics=(1,), *,
+                     G_hat: ct.StateSpace | None = None, F_L: ct.StateSpace | None = None, d: float = 0.0) -> bool:
+    """``law_poles_by_speed(G, law, mu, [speed_hz], dt, harmonics, ...)[0] >= 1``, the same answer,
+    by :func:`afc_pole_reaches` (no eigenvectors where every pole of the loop is well inside).
+    Arguments as :func:`law_poles_by_speed`."""
+    G_hat = G if G_hat is None else G_hat
+    loop = G if F_L is None else F_L * G
+    P = _abcd(loop)
+    w, GP = _law_gp(law, G_hat, F_L, [h * speed_hz for h in harmonics], dt, d, P[2].shape[0])
+    return afc_pole_reaches(P, afc_matrices(mu, w, GP))
+
+
 def law_poles_by_speed(G: ct.StateSpace, law: str, mu: float, speeds_hz, dt: float, harmonics=(1,), *,
                        G_hat: ct.StateSpace | None = None, F_L: ct.StateSpace | None = None, d: float = 0.0,
                        fastest: bool = False) -> np.ndarray:
@@ -364,11 +433,7 @@ def law_poles_by_speed(G: ct.StateSpace, law: str, mu: float, speeds_hz, dt: flo
     n = P[2].shape[0]
     out = []
     for s in np.atleast_1d(speeds_hz):
-        f = [h * s for h in harmonics]
-        Gh = freqresp(G_hat, f, dt) if law == "gafc" else [None] * len(f)
-        FL = freqresp(F_L, f, dt) if F_L is not None else [None] * len(f)
-        w = [2 * np.pi * x * dt for x in f]
-        GP = [law_product(law, Gh[k], w[k], d, FL[k], n) for k in range(len(f))]
+        w, GP = _law_gp(law, G_hat, F_L, [h * s for h in harmonics], dt, d, n)
         lam = np.abs(afc_poles(P, afc_matrices(mu, w, GP)))
         out.append((lam.max(), lam.min()) if fastest else lam.max())
     return np.array(out, float)
@@ -419,8 +484,9 @@ def choose_gain(G: ct.StateSpace, law: str, speeds_hz, harmonics, dt: float, *, 
     mu_bar = unstable[0] if unstable else rows[-1][0]
     if unstable and len(rows) > 1:
         order = np.argsort(-rows[-1][2])
-        mu_bar = bisect_limit(lambda mu: any(poles(mu, [speeds[i]])[0] >= 1 for i in order), rows[-2][0], rows[-1][0],
-                              2e-3)
+        # the bisection needs only whether a speed's dominant pole reaches the circle (law_pole_reaches: the same answer)
+        mu_bar = bisect_limit(lambda mu: any(law_pole_reaches(G, law, mu, speeds[i], dt, harmonics, F_L=F_L) for i in order),
+                              rows[-2][0], rows[-1][0], 2e-3)
     ok = [x for x in rows if x[0] <= mu_bar / gain_margin and x[1] < 1]
     if unstable:
         pm = poles(mu_bar / gain_margin)
@@ -458,7 +524,9 @@ def gain_limits_at_speed(GF: ct.StateSpace, speed_hz: float, harmonics, d: int, 
             break
     p = np.array(p)
     if p[-1] >= 1 and len(p) > 1:
-        mb = bisect_limit(lambda mu: f(mu) >= 1, grid[len(p) - 2], grid[len(p) - 1], rtol)
+        # f(mu) >= 1 by dominant_pole_reaches (the same answer; no eigenvectors where the loop is well inside)
+        mb = bisect_limit(lambda mu: dominant_pole_reaches(GF, mu, speed_hz, d, dt, harmonics), grid[len(p) - 2],
+                          grid[len(p) - 1], rtol)
     else:
         mb = np.nan
     k = int(np.argmin(p))
@@ -539,8 +607,9 @@ def _search_delay(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmonics, dt: 
     mu_bar = unstable[0] if unstable else rows[-1][0]
     if unstable and len(rows) > 1:  # refine the grid's bracket by bisection (to 0.2 %)
         # the speed that went unstable first is tried first, then the others by their pole one grid point lower
-        mu_bar = bisect_limit(lambda mu: bad(mu) or any(dominant_poles_by_speed(GF, mu, [speeds[i]], d, dt, harmonics)[0]
-                                                        >= 1 for i in order), rows[-2][0], rows[-1][0], 2e-3)
+        # (dominant_pole_reaches: the answer of dominant_poles_by_speed(...)[0] >= 1, without eigenvectors where it can)
+        mu_bar = bisect_limit(lambda mu: bad(mu) or any(dominant_pole_reaches(GF, mu, speeds[i], d, dt, harmonics)
+                                                        for i in order), rows[-2][0], rows[-1][0], 2e-3)
     ok = [x[:3] for x in rows if x[0] <= mu_bar / gain_margin and not x[3]]
     if unstable:  # the margin itself is a candidate: the grid need not land on it
         pm = dominant_poles_by_speed(GF, mu_bar / gain_margin, speeds, d, dt, harmonics)
