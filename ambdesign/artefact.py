@@ -541,10 +541,69 @@ def read_artefact(
 ) -> Artefact:
     """Read and validate an artefact.  Refuses (ArtefactError) a missing, truncated or non-HDF5
     file, a wrong schema, a newer schema_version, missing datasets or systems, NaN/Inf, and,
-    unless ``force``, recorded input hashes that no longer match ``expected_inputs``."""
+    unless ``force``, recorded input hashes that no longer match ``expected_inputs``.
+
+    The parsed and validated content of a file is remembered while its stat identity stays the
+    same (:func:`_stat_key`, as the digests are: any write changes its status-change time), and a
+    later read of it in this process gets a deep copy of it (issue 19: in a chain each artefact
+    is read by the input check of every later stage and again by the stage, 3.5 CPU-s of the
+    default chain's serial part).  The read is noted (:func:`note_read`) and the required records
+    and the recorded inputs are checked on every call, as without it."""
     path = Path(path)
     if not path.is_file():
         raise ArtefactError(f"{path}: artefact not found (run the stage that writes it first)")
+    art = _parsed(path, schema, version)
+    note_read(path, art.digest)
+    missing = [r for r in required if r not in art.data]
+    if missing:
+        raise ArtefactError(f"{path}: missing datasets {missing}")
+    missing = [r for r in required_systems if r not in art.systems]
+    if missing:
+        raise ArtefactError(f"{path}: missing systems {missing}")
+    if expected_inputs and not force:
+        rec = art.inputs
+        for name, p in expected_inputs.items():
+            if name not in rec:
+                raise ArtefactError(f"{path}: records no input '{name}'")
+            if not Path(p).is_file():
+                raise ArtefactError(f"{path}: its input '{name}' ({p}) is missing")
+            if not matches_recorded(p, rec[name]):
+                raise ArtefactError(
+                    f"{path}: stale: input '{name}' ({p}) changed since it was written; re-run the stage or pass --force")
+    return art
+
+
+#: the validated content of artefacts read in this process, by (resolved path, schema, version) -> (the
+#: file's stat identity, the Artefact); see :func:`read_artefact`.  At most :data:`_PARSED_MAX` entries.
+_PARSED: dict[tuple, tuple[tuple, Artefact]] = {}
+_PARSED_MAX = 16
+
+
+def _parsed(path: Path, schema: str | None, version: int | None) -> Artefact:
+    """:func:`_parse_artefact` of ``path``, or a deep copy of the one remembered for the file's
+    unchanged stat identity (its ``path`` the one given here)."""
+    import copy
+
+    real, ident = _stat_key(path)
+    key = (real, schema, version)
+    hit = _PARSED.get(key)
+    if hit is not None and hit[0] == ident:
+        art = copy.deepcopy(hit[1])
+        art.path = path
+        return art
+    art = _parse_artefact(path, schema, version)
+    if _stat_key(path)[1] == ident:  # not changed while it was read
+        _PARSED.pop(key, None)
+        while _PARSED and len(_PARSED) >= _PARSED_MAX:
+            _PARSED.pop(next(iter(_PARSED)))  # the oldest
+        if _PARSED_MAX > 0:
+            _PARSED[key] = (ident, copy.deepcopy(art))
+    return art
+
+
+def _parse_artefact(path: Path, schema: str | None, version: int | None) -> Artefact:
+    """The content of the artefact at ``path``, validated (:func:`read_artefact`'s refusals but
+    those of the required records and the recorded inputs)."""
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
@@ -638,21 +697,4 @@ def read_artefact(
         raise
     except (OSError, KeyError, ValueError, TypeError) as exc:
         raise ArtefactError(f"{path}: unreadable artefact content: {exc}") from None
-    note_read(path, art.digest)
-    missing = [r for r in required if r not in art.data]
-    if missing:
-        raise ArtefactError(f"{path}: missing datasets {missing}")
-    missing = [r for r in required_systems if r not in art.systems]
-    if missing:
-        raise ArtefactError(f"{path}: missing systems {missing}")
-    if expected_inputs and not force:
-        rec = art.inputs
-        for name, p in expected_inputs.items():
-            if name not in rec:
-                raise ArtefactError(f"{path}: records no input '{name}'")
-            if not Path(p).is_file():
-                raise ArtefactError(f"{path}: its input '{name}' ({p}) is missing")
-            if not matches_recorded(p, rec[name]):
-                raise ArtefactError(
-                    f"{path}: stale: input '{name}' ({p}) changed since it was written; re-run the stage or pass --force")
     return art
