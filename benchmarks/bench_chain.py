@@ -12,9 +12,16 @@ How each number is measured:
   with ``time.perf_counter`` (wall) and ``time.process_time`` (CPU of every thread of the process,
   so a stage running two threads shows more CPU than wall) plus that of the worker processes it
   forked and reaped (``RUSAGE_CHILDREN``: stabilise's searches, verify's scenarios).  One untimed
-  plant run first fills numba's on-disk cache, so no chain pays a compile the other does not (the simulator's diagram
+  run first fills numba's on-disk cache, so no chain pays a compile the other does not (the simulator's diagram
   kernel is cached too, under the hash of its source and of ``bench/truth.py``: see
-  :func:`ambdesign.sim.engine.kernel`).
+  :func:`ambdesign.sim.engine.kernel`).  By default (``--warm plant``) that run is the plant stage;
+  detect (the notch's ``_cancel``) and verify (``truth.spindle_output`` called with Python floats
+  by the levitate scenario) compile kernels the plant stage does not, so a baseline checked out
+  fresh (``--baseline-rev``, no cache of its own) pays those compiles in its timed chain: measured
+  on b8c4a5f's fresh archive (first run against second, CPU incl. children), detect 5.79 -> 5.43 s,
+  verify 25.81 -> 24.96 s, about 1.2 CPU-s in all, by which the speed-up against it is
+  overstated.  ``--warm chain`` runs the whole chain without figures first instead (a chain's
+  CPU more per code) and leaves no compile in either timed chain.
 - **before**: with ``--baseline-rev REV`` (e.g. ``fee8683``, main before this branch) the same
   chains run on the code of REV, checked out with ``git archive`` into a temporary folder, in the
   same run, beside the current code; ``speedup`` is before / after per stage.  Without it the
@@ -126,19 +133,24 @@ def _zoo_recipe(code: Path, seed: int, out: Path) -> Path:
     return Path(p.stdout.strip().splitlines()[-1])
 
 
-def chain(code: Path, recipe: Path, out: Path, zoo_seed: int | None = None) -> dict:
-    """One chain in a fresh process on the code in ``code``, after an untimed plant run (the numba
-    cache); the zoo chain's first stage is the commissioning."""
-    warm = out.parent / (out.name + "_warm")
+def chain(code: Path, recipe: Path, out: Path, zoo_seed: int | None = None, warm: str = "plant") -> dict:
+    """One chain in a fresh process on the code in ``code``, after an untimed run (the numba
+    cache: the whole chain without figures, or with ``warm`` "plant" the plant stage alone); the zoo
+    chain's first stage is the commissioning."""
+    warm_dir = out.parent / (out.name + "_warm")
     warm_recipe = recipe
     if zoo_seed is not None:  # commission into the warm-up folder so the plant stage can run
         env = dict(os.environ, **PINNED, PYTHONPATH=str(code))
         subprocess.run([sys.executable, "-m", "ambdesign.cli", "commission", str(recipe), "--out",
-                        str(warm / "spindle.yaml")], env=env, cwd=str(code), check=True, capture_output=True)
-        warm_recipe = warm / "spindle.yaml"
+                        str(warm_dir / "spindle.yaml")], env=env, cwd=str(code), check=True, capture_output=True)
+        warm_recipe = warm_dir / "spindle.yaml"
     env = dict(os.environ, **PINNED, PYTHONPATH=str(code))
-    subprocess.run([sys.executable, "-m", "ambdesign.cli", "plant", str(warm_recipe), "--out", str(warm), "--force"],
-                   env=env, cwd=str(code), check=True, capture_output=True)
+    if warm == "plant":
+        subprocess.run([sys.executable, "-m", "ambdesign.cli", "plant", str(warm_recipe), "--out", str(warm_dir), "--force"],
+                       env=env, cwd=str(code), check=True, capture_output=True)
+    else:  # a gate a zoo spindle's design refuses ends the warm-up there (as it ends the timed chain): not checked
+        subprocess.run([sys.executable, "-m", "ambdesign.cli", "-q", "run", str(warm_recipe), "--out", str(warm_dir),
+                        "--force", "--figures", "off"], env=env, cwd=str(code), capture_output=True)
     args = ["--recipe", str(recipe), "--out", str(out)] + ([] if zoo_seed is None else ["--child-commission"])
     return _spawn(code, args)
 
@@ -237,6 +249,9 @@ def main(argv=None) -> int:
     ap.add_argument("--sim-seconds", type=float, default=2.0)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--json", type=Path, default=None, help="also write the JSON here")
+    ap.add_argument("--warm", choices=("plant", "chain"), default="plant",
+                    help="the untimed run before each chain that fills numba's cache: the plant stage (default) or the "
+                         "whole chain without figures (no compile left in either timed chain)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--child-commission", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--code", default=str(ROOT), help=argparse.SUPPRESS)
@@ -250,7 +265,7 @@ def main(argv=None) -> int:
     scratch = Path(a.out or tempfile.mkdtemp(prefix="bench_chain_"))
     scratch.mkdir(parents=True, exist_ok=True)
     res = {"load_average_1min": round(os.getloadavg()[0], 2), "cpus": len(os.sched_getaffinity(0)),
-           "amb_threads": os.environ.get("AMB_THREADS", "2"), "recipe": str(a.recipe),
+           "amb_threads": os.environ.get("AMB_THREADS", "2"), "recipe": str(a.recipe), "warm": a.warm,
            "git_head": subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
                                       text=True).stdout.strip(),
            "issue_table": {"commit": ISSUE_COMMIT, "seconds": ISSUE_TABLE}}
@@ -264,11 +279,12 @@ def main(argv=None) -> int:
         # each code runs its own copy of the recipe and its own zoo spindle: the recipe keys of
         # one commit need not be valid for another (new keys are refused as unknown)
         own = code / recipe.relative_to(ROOT) if recipe.is_relative_to(ROOT) else recipe
-        res["chains"][label] = {"default": chain(code, own if own.is_file() else recipe, scratch / f"{label}_default")}
+        res["chains"][label] = {"default": chain(code, own if own.is_file() else recipe, scratch / f"{label}_default",
+                                                    warm=a.warm)}
         if not a.no_zoo:
             zoo_recipe = _zoo_recipe(code, a.zoo_seed, scratch / f"zoo_{label}")
             res.setdefault("zoo_spindle", str(zoo_recipe))
-            res["chains"][label]["zoo"] = chain(code, zoo_recipe, scratch / f"{label}_zoo", a.zoo_seed)
+            res["chains"][label]["zoo"] = chain(code, zoo_recipe, scratch / f"{label}_zoo", a.zoo_seed, a.warm)
     after = res["chains"]["after"]["default"]
     if "stages" not in after:
         print(json.dumps(res, indent=1, default=float))
