@@ -452,6 +452,14 @@ def _dataset(g, name: str, arr, **kw):
     return ds
 
 
+#: How the datasets above 4096 entries are stored: deflate at level 1 behind the byte shuffle (issue
+#: 19).  Measured on the default recipe's artefacts (CPU-s to write, MB on disk): plant.h5 0.36 s,
+#: 10.5 MB at the former level 4 without the shuffle against 0.25 s, 9.6 MB; verify.h5 0.77 s,
+#: 17.3 MB against 0.58 s, 15.8 MB (uncompressed: 0.04 s, 15.6 MB and 0.19 s, 23.5 MB).  The
+#: values, their digests and the content digest do not depend on it (filters are not content).
+_COMPRESSED = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
+
+
 def write_artefact(
     path: str | Path,
     schema: str,
@@ -517,7 +525,7 @@ def write_artefact(
             for k, v in (data or {}).items():
                 arr = np.asarray(v)
                 _check_finite(f"{path}: not written: dataset {k}", arr, NonFiniteError, allow_nan=k in nan_allowed)
-                ds = _dataset(f, k, arr, compression="gzip" if arr.size > 4096 else None)
+                ds = _dataset(f, k, arr, **(_COMPRESSED if arr.size > 4096 else {}))
                 if k in nan_allowed:
                     ds.attrs[NAN_ATTR] = "not applicable"
             digest = _tree_digest(f)

@@ -81,3 +81,19 @@ def test_per_call_checks_run_on_a_remembered_read(tmp_path):
     with a.read_session() as reads:
         a.read_artefact(p)
         assert reads[str(p.resolve())] == a.content_digest(p)  # noted on a remembered read too
+
+
+def test_large_datasets_are_stored_compressed_and_read_back_exactly(tmp_path):
+    """The storage filters of the large datasets (deflate behind the shuffle) keep every value and
+    the digests; a small dataset is stored plain."""
+    a._PARSED.clear()
+    p = tmp_path / "afc.h5"
+    rng = np.random.default_rng(1)
+    big, small = rng.standard_normal((3000, 4)), np.arange(10.0)
+    a.write_artefact(p, "ambdesign.afc", recipe_sha256="0" * 64, inputs={}, data={"big": big, "small": small})
+    with h5py.File(p, "r") as f:
+        assert f["big"].compression == "gzip" and f["big"].shuffle and f["small"].compression is None
+    art = a.read_artefact(p)
+    assert np.array_equal(art.data["big"], big) and np.array_equal(art.data["small"], small)
+    with h5py.File(p, "r") as f:
+        assert f["big"].attrs[a.DIGEST_ATTR] == a.value_digest(big)
