@@ -582,9 +582,17 @@ def read_artefact(
 
 
 #: the validated content of artefacts read in this process, by (resolved path, schema, version) -> (the
-#: file's stat identity, the Artefact); see :func:`read_artefact`.  At most :data:`_PARSED_MAX` entries.
-_PARSED: dict[tuple, tuple[tuple, Artefact]] = {}
+#: file's stat identity, the Artefact, its bytes); see :func:`read_artefact`.  At most :data:`_PARSED_MAX`
+#: entries and :data:`_PARSED_BYTES` bytes of arrays (the oldest go first; a long-lived process, a zoo
+#: worker, reads many runs): the default chain's inputs hold 16 MB, 15 of them plant.h5's records.
+_PARSED: dict[tuple, tuple[tuple, Artefact, int]] = {}
 _PARSED_MAX = 16
+_PARSED_BYTES = 64 << 20
+
+
+def _nbytes(art: Artefact) -> int:
+    return (sum(np.asarray(v).nbytes for v in art.data.values())
+            + sum(getattr(s, m).nbytes for s in art.systems.values() for m in "ABCD"))
 
 
 def _parsed(path: Path, schema: str | None, version: int | None) -> Artefact:
@@ -600,12 +608,13 @@ def _parsed(path: Path, schema: str | None, version: int | None) -> Artefact:
         art.path = path
         return art
     art = _parse_artefact(path, schema, version)
-    if _stat_key(path)[1] == ident:  # not changed while it was read
+    size = _nbytes(art)
+    if _stat_key(path)[1] == ident and size <= _PARSED_BYTES:  # not changed while it was read
         _PARSED.pop(key, None)
-        while _PARSED and len(_PARSED) >= _PARSED_MAX:
+        while _PARSED and (len(_PARSED) >= _PARSED_MAX or sum(v[2] for v in _PARSED.values()) + size > _PARSED_BYTES):
             _PARSED.pop(next(iter(_PARSED)))  # the oldest
         if _PARSED_MAX > 0:
-            _PARSED[key] = (ident, copy.deepcopy(art))
+            _PARSED[key] = (ident, copy.deepcopy(art), size)
     return art
 
 

@@ -97,3 +97,18 @@ def test_large_datasets_are_stored_compressed_and_read_back_exactly(tmp_path):
     assert np.array_equal(art.data["big"], big) and np.array_equal(art.data["small"], small)
     with h5py.File(p, "r") as f:
         assert f["big"].attrs[a.DIGEST_ATTR] == a.value_digest(big)
+
+
+def test_the_memory_held_is_bounded(tmp_path, monkeypatch):
+    """The oldest remembered artefacts go first when the bytes held would pass the budget."""
+    a._PARSED.clear()
+    monkeypatch.setattr(a, "_PARSED_BYTES", 3 * 8 * 1000 + 1000)
+    paths = []
+    for i in range(4):
+        p = tmp_path / f"afc{i}.h5"
+        a.write_artefact(p, "ambdesign.afc", recipe_sha256="0" * 64, inputs={}, data={"v": np.full(1000, float(i))})
+        a.read_artefact(p)
+        paths.append(str(p.resolve()))
+    held = [k[0] for k in a._PARSED]
+    assert held == paths[1:]  # the first went to make room for the fourth
+    assert sum(v[2] for v in a._PARSED.values()) <= a._PARSED_BYTES
