@@ -452,6 +452,14 @@ def _dataset(g, name: str, arr, **kw):
     return ds
 
 
+#: How the datasets above 4096 entries are stored: deflate at level 1 behind the byte shuffle (issue
+#: 19).  Measured on the default recipe's artefacts (CPU-s to write, MB on disk): plant.h5 0.36 s,
+#: 10.5 MB at the former level 4 without the shuffle against 0.25 s, 9.6 MB; verify.h5 0.77 s,
+#: 17.3 MB against 0.58 s, 15.8 MB (uncompressed: 0.04 s, 15.6 MB and 0.19 s, 23.5 MB).  The
+#: values, their digests and the content digest do not depend on it (filters are not content).
+_COMPRESSED = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
+
+
 def write_artefact(
     path: str | Path,
     schema: str,
@@ -517,7 +525,7 @@ def write_artefact(
             for k, v in (data or {}).items():
                 arr = np.asarray(v)
                 _check_finite(f"{path}: not written: dataset {k}", arr, NonFiniteError, allow_nan=k in nan_allowed)
-                ds = _dataset(f, k, arr, compression="gzip" if arr.size > 4096 else None)
+                ds = _dataset(f, k, arr, **(_COMPRESSED if arr.size > 4096 else {}))
                 if k in nan_allowed:
                     ds.attrs[NAN_ATTR] = "not applicable"
             digest = _tree_digest(f)
@@ -541,10 +549,78 @@ def read_artefact(
 ) -> Artefact:
     """Read and validate an artefact.  Refuses (ArtefactError) a missing, truncated or non-HDF5
     file, a wrong schema, a newer schema_version, missing datasets or systems, NaN/Inf, and,
-    unless ``force``, recorded input hashes that no longer match ``expected_inputs``."""
+    unless ``force``, recorded input hashes that no longer match ``expected_inputs``.
+
+    The parsed and validated content of a file is remembered while its stat identity stays the
+    same (:func:`_stat_key`, as the digests are: any write changes its status-change time), and a
+    later read of it in this process gets a deep copy of it (issue 19: in a chain each artefact
+    is read by the input check of every later stage and again by the stage, 3.5 CPU-s of the
+    default chain's serial part).  The read is noted (:func:`note_read`) and the required records
+    and the recorded inputs are checked on every call, as without it."""
     path = Path(path)
     if not path.is_file():
         raise ArtefactError(f"{path}: artefact not found (run the stage that writes it first)")
+    art = _parsed(path, schema, version)
+    note_read(path, art.digest)
+    missing = [r for r in required if r not in art.data]
+    if missing:
+        raise ArtefactError(f"{path}: missing datasets {missing}")
+    missing = [r for r in required_systems if r not in art.systems]
+    if missing:
+        raise ArtefactError(f"{path}: missing systems {missing}")
+    if expected_inputs and not force:
+        rec = art.inputs
+        for name, p in expected_inputs.items():
+            if name not in rec:
+                raise ArtefactError(f"{path}: records no input '{name}'")
+            if not Path(p).is_file():
+                raise ArtefactError(f"{path}: its input '{name}' ({p}) is missing")
+            if not matches_recorded(p, rec[name]):
+                raise ArtefactError(
+                    f"{path}: stale: input '{name}' ({p}) changed since it was written; re-run the stage or pass --force")
+    return art
+
+
+#: the validated content of artefacts read in this process, by (resolved path, schema, version) -> (the
+#: file's stat identity, the Artefact, its bytes); see :func:`read_artefact`.  At most :data:`_PARSED_MAX`
+#: entries and :data:`_PARSED_BYTES` bytes of arrays (the oldest go first; a long-lived process, a zoo
+#: worker, reads many runs): the default chain's inputs hold 16 MB, 15 of them plant.h5's records.
+_PARSED: dict[tuple, tuple[tuple, Artefact, int]] = {}
+_PARSED_MAX = 16
+_PARSED_BYTES = 64 << 20
+
+
+def _nbytes(art: Artefact) -> int:
+    return (sum(np.asarray(v).nbytes for v in art.data.values())
+            + sum(getattr(s, m).nbytes for s in art.systems.values() for m in "ABCD"))
+
+
+def _parsed(path: Path, schema: str | None, version: int | None) -> Artefact:
+    """:func:`_parse_artefact` of ``path``, or a deep copy of the one remembered for the file's
+    unchanged stat identity (its ``path`` the one given here)."""
+    import copy
+
+    real, ident = _stat_key(path)
+    key = (real, schema, version)
+    hit = _PARSED.get(key)
+    if hit is not None and hit[0] == ident:
+        art = copy.deepcopy(hit[1])
+        art.path = path
+        return art
+    art = _parse_artefact(path, schema, version)
+    size = _nbytes(art)
+    if _stat_key(path)[1] == ident and size <= _PARSED_BYTES:  # not changed while it was read
+        _PARSED.pop(key, None)
+        while _PARSED and (len(_PARSED) >= _PARSED_MAX or sum(v[2] for v in _PARSED.values()) + size > _PARSED_BYTES):
+            _PARSED.pop(next(iter(_PARSED)))  # the oldest
+        if _PARSED_MAX > 0:
+            _PARSED[key] = (ident, copy.deepcopy(art), size)
+    return art
+
+
+def _parse_artefact(path: Path, schema: str | None, version: int | None) -> Artefact:
+    """The content of the artefact at ``path``, validated (:func:`read_artefact`'s refusals but
+    those of the required records and the recorded inputs)."""
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
@@ -638,21 +714,4 @@ def read_artefact(
         raise
     except (OSError, KeyError, ValueError, TypeError) as exc:
         raise ArtefactError(f"{path}: unreadable artefact content: {exc}") from None
-    note_read(path, art.digest)
-    missing = [r for r in required if r not in art.data]
-    if missing:
-        raise ArtefactError(f"{path}: missing datasets {missing}")
-    missing = [r for r in required_systems if r not in art.systems]
-    if missing:
-        raise ArtefactError(f"{path}: missing systems {missing}")
-    if expected_inputs and not force:
-        rec = art.inputs
-        for name, p in expected_inputs.items():
-            if name not in rec:
-                raise ArtefactError(f"{path}: records no input '{name}'")
-            if not Path(p).is_file():
-                raise ArtefactError(f"{path}: its input '{name}' ({p}) is missing")
-            if not matches_recorded(p, rec[name]):
-                raise ArtefactError(
-                    f"{path}: stale: input '{name}' ({p}) changed since it was written; re-run the stage or pass --force")
     return art
