@@ -150,9 +150,10 @@ def test_rule_by_prediction_is_the_largest_predicted_passing_candidate(case, gri
 
 
 def test_no_setting_passes_is_reported():
-    """With a 100 % gain error behind the FRD the LQGi alone fails the small-gain test, the rule
-    asks the DOBC not to raise the index above the LQGi's, and no setting of a short family meets
-    that: no choice, every candidate refused with its number."""
+    """With a 100 % gain error behind the FRD the LQGi alone fails the small-gain test on the
+    additive set, the rule takes the FRD increment test instead (robust rule frd_increment), and
+    no setting of a short family meets it (the LQGi is not even stable on that plant): no choice,
+    every candidate refused with its number."""
     model = _plant()
     K, L0 = _lqg(*model[:3])
     A, B, C, _ = model
@@ -161,9 +162,10 @@ def test_no_setting_passes_is_reported():
     design = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
     ch = wt.choose(spec, {"model": model}, K, (f, freqresp(_plant(gain=2.0), f, DT)), DT, design,
                    db.frozen_alphas(spec.alpha_grid))
-    assert ch.robust_rule == "no_worse_than_lqgi" and ch.lqgi_small_gain > 1
+    assert ch.robust_rule == "frd_increment" and ch.lqgi_small_gain > 1
     assert ch.chosen is None and len(ch.trials) == 2
-    assert all(t.check == "uncertainty" and t.value >= ch.lqgi_small_gain for t in ch.trials)
+    assert all(t.check == "frd_increment" and t.value >= 1 for t in ch.trials)
+    assert "frd increment" in ch.refusal_summary()
     assert "dobc_weights_peak" not in ch.metrics()
 
 

@@ -106,6 +106,7 @@ class Trial:
     small_gain_by: dict = field(default_factory=dict)  # uncertainty set name -> small-gain index
     alpha: tuple | None = None  # frozen-alpha refusal: the alpha of the worst radius (:func:`ambdesign.invert.dobc.worst_frozen_pole`)
     pole_hz: float = float("nan")  # ... and the frequency (Hz) of that loop's largest pole
+    frd_increment: float = float("nan")  # :func:`frd_increment_index` (robust rule frd_increment only)
 
     @property
     def passed(self) -> bool:
@@ -135,7 +136,7 @@ class WeightChoice:
         modes, or above), the weakest refused radius, and the model at speed's relative error at
         the tones (:func:`speed_error_at_tones`)."""
         parts = []
-        for check in ("synthesis", "model", "model_at_speed", "uncertainty", "uncertainty_at_speed"):
+        for check in ("synthesis", "model", "model_at_speed", "frd_increment", "uncertainty", "uncertainty_at_speed"):
             ts = [t for t in self.trials if t.check == check]
             if not ts:
                 continue
@@ -167,6 +168,8 @@ class WeightChoice:
             out.update(dobc_weights_peak=c.peak, dobc_weights_order=c.order, dobc_weights_small_gain=t.small_gain,
                        dobc_weights_small_gain_at_speed=t.small_gain_by.get("uncertainty_at_speed", float("nan")),
                        dobc_weights_predicted_db=t.predicted_db)
+            if np.isfinite(t.frd_increment):
+                out["dobc_weights_frd_increment"] = t.frd_increment
             if c.fu_hz is not None:
                 out.update(dobc_weights_fu_hz=c.fu_hz, dobc_weights_fu_fraction=c.fu_fraction)
         return out
@@ -307,6 +310,153 @@ def small_gain_index_loop(model, K, dobc, alphas, unc: UncertaintySet, loop: tup
     return worst, at
 
 
+def no_worse_by_frequency(model, K, dobc, alphas, unc: UncertaintySet, loop: tuple | None = None,
+                          H: np.ndarray | None = None) -> tuple[bool, float, float]:
+    """The robust rule ``no_worse_than_lqgi`` where the LQGi alone fails the additive set (its
+    small-gain index of :func:`small_gain_index` is 1 or more): frequency by frequency, with
+    s(f) = max over the frozen ``alphas`` of sigma_max(C_alpha (I + P C_alpha)^-1)(f) delta(f) and
+    s_0(f) the LQGi's own (alpha = 0), the DOBC is refused where s(f) >= 1 while s_0(f) < 1 (there
+    the set is informative and the small-gain theorem applies) and where s(f) > s_0(f) while
+    s_0(f) >= 1 (there the set holds plants the LQGi does not stabilise: the DOBC may not make it
+    worse; "worse" beyond a relative 1e-12, the rounding of the two evaluations, where a DOBC that
+    is negligible at that frequency ties the LQGi).  Not a thesis equation.  Returns (refused, the
+    worst offending value, its frequency (Hz)); (False, max s, its frequency) when none offends.
+
+    Why by frequency: the maximum over the set includes alpha = 0 (every frozen set of
+    :func:`ambdesign.invert.dobc.frozen_alphas` does), so the DOBC's maximum is never below the
+    LQGi's and the comparison of the two maxima (the rule's first version, "index >= the LQGi's"
+    refuses) refused every candidate; and a DOBC whose index stays below the LQGi's peak can still
+    fail the test at a frequency where the LQGi passes it (zoo-s0-000 at speed: the LQGi's index
+    1.474 at the first bending mode, 1260 Hz, and a candidate's 1.14 at 26 Hz, where the LQGi's is
+    below 1)."""
+    f = unc.f_hz
+    P, Kf = loop_on_grid(model, K, unc) if loop is None else loop
+    m = P.shape[2]
+    H = estimator_response(dobc, f, K.dt) if H is None else H
+    al = np.asarray([np.asarray(a, float) for a in alphas])
+    if not np.any(np.all(al == 0, axis=1)):
+        al = np.vstack([np.zeros((1, m)), al])
+    X = np.eye(m)[None, None] + al[:, None, :, None] * H[None, :, :, :m]
+    Y = Kf[None] + al[:, None, :, None] * H[None, :, :, m:]
+    sv = sigma_max(np.linalg.solve(X + Y @ P[None], Y)) * unc.bound[None]  # (n_alpha, F)
+    s0 = sv[int(np.flatnonzero(np.all(al == 0, axis=1))[0])]
+    s = sv.max(axis=0)
+    bad = np.where(s0 < 1, s >= 1, s > s0 * (1 + _BRACKET_SLACK))  # the slack: rounding, not a margin
+    if bad.any():
+        k = int(np.flatnonzero(bad)[np.argmax(s[bad])])
+        return True, float(s[k]), float(f[k])
+    k = int(np.argmax(s))
+    return False, float(s[k]), float(f[k])
+
+
+def robust_rules(limits: dict) -> tuple[str, bool]:
+    """(the robust rule's name, whether the FRD increment test replaces the set around the model)
+    from ``limits`` (set name -> (the LQGi's own small-gain index, limit)): ``small_gain`` when the
+    LQGi alone passes every set (index < 1); otherwise, when it passes the set around the model
+    but not the one around the model at speed, ``no_worse_than_lqgi`` (the rule's first version);
+    when it fails the set around the model, ``frd_increment`` (:func:`frd_increment_index` on the
+    sweep FRD in place of that set), with ``+no_worse_than_lqgi_at_speed`` when it also fails the
+    set around the model at speed."""
+    at_speed = limits.get("uncertainty_at_speed", (0.0,))[0] >= 1
+    if limits["uncertainty"][0] < 1:
+        return ("no_worse_than_lqgi" if at_speed else "small_gain"), False
+    return "frd_increment" + ("+no_worse_than_lqgi_at_speed" if at_speed else ""), True
+
+
+@dataclass
+class FRDLoop:
+    """The LQGi's loop on the swept plant, once for every candidate of :func:`choose`.
+
+    Attributes
+    ----------
+    f_hz : (M,) array
+        The frequencies (Hz): the sweep's, and ``n_ext`` below and above it (:func:`frd_increment_loop`).
+    P : (M, p, m) complex array
+        The plant there (um/V): the measured P_frd at the sweep's frequencies, the model with the
+        sweep's end relative error outside them.
+    S : (M, m, m) complex array
+        (I + K P)^-1, K the LQGi (e = -y -> u), on the same frequencies.
+    measured : (M,) bool array
+        True at the sweep's own frequencies.
+    """
+
+    f_hz: np.ndarray
+    P: np.ndarray
+    S: np.ndarray
+    measured: np.ndarray
+
+
+def frd_increment_loop(K, f_hz, P, dt: float, model, n_ext: int = 40) -> FRDLoop:
+    """:class:`FRDLoop` of the LQGi ``K`` on the sweep FRD (frequencies ``f_hz`` (M,), responses
+    ``P`` (M, p, m)), extended below the sweep down to a hundredth of its lowest frequency and
+    above it up to 0.999 Nyquist (``n_ext`` log-spaced points each) by the ``model`` (A, B, C, D)
+    times the output-multiplicative error the sweep measured at its nearer end, P_t = (I + E) P,
+    E = (P_frd - P) P^-1 there (the rig has not measured outside the sweep; its end values are
+    the best it knows, as :func:`uncertainty_set` holds the residual there).  Below the sweep is
+    where a DOBC that inverts the model at the tones can move a real pole of the loop through
+    z = 1 (the test plant of ``tests/test_dobc_robust_rules.py``: unstable at 0 Hz with an index
+    of 0.65 on the sweep's frequencies alone)."""
+    f = np.asarray(f_hz, float)
+    Pm = np.asarray(P)
+    mdl = tuple(np.asarray(x, float) for x in model)
+    lo = np.geomspace(f.min() / 100, f.min(), n_ext, endpoint=False)
+    hi = np.geomspace(f.max(), 0.999 * 0.5 / dt, n_ext + 1)[1:]
+    hi = hi[hi > f.max()]
+    parts, meas = [], []
+    for ext, end in ((lo, 0), (None, None), (hi, -1)):
+        if ext is None:
+            parts.append(Pm)
+            meas.append(np.ones(len(f), bool))
+            continue
+        if not ext.size:
+            continue
+        P_end = freqresp(mdl, f[[end]], dt)[0]
+        E = np.linalg.solve(P_end.T, (Pm[end] - P_end).T).T  # (P_frd - P) P^-1 at the sweep's end
+        parts.append((np.eye(E.shape[0]) + E)[None] @ freqresp(mdl, ext, dt))
+        meas.append(np.zeros(len(ext), bool))
+    ff = np.concatenate([lo, f, hi])
+    Pt = np.concatenate(parts)
+    Kf = freqresp(K, ff, dt)
+    return FRDLoop(ff, Pt, np.linalg.inv(np.eye(Kf.shape[1])[None] + Kf @ Pt), np.concatenate(meas))
+
+
+def frd_increment_index(K, dobc, alphas, loop: FRDLoop) -> tuple[float, float]:
+    """max over the frozen activations ``alphas`` and the sweep's frequencies of
+
+        sigma_max(diag(alpha) Q (R_u + R_y P_frd) (I + K P_frd)^-1),
+
+    the small-gain index of the DOBC's increment on the loop the rig runs (not a thesis equation:
+    the robustness test of the weight rule when the LQGi alone fails the additive set around the
+    model, ``robust_rule`` ``frd_increment``).  Returns (index, frequency (Hz) where it peaks).
+
+    Why it decides: with u = -C_alpha y, C_alpha = X^-1 Y, X = I + diag(alpha) Q R_u, Y = K +
+    diag(alpha) Q R_y (the loop of :func:`small_gain_index`), the return difference on a plant P_t
+    factors as
+
+        X + Y P_t = (I + K P_t) (I + (I + K P_t)^-1 diag(alpha) Q (R_u + R_y P_t)),
+
+    and det(I + M) = det(I + M') with M' = diag(alpha) Q (R_u + R_y P_t) (I + K P_t)^-1 (Sylvester).
+    Q, R_u, R_y are stable, so the loop's open-loop unstable poles are those of the LQGi loop; when
+    the LQGi stabilises P_t (the stabilise stage's FRD Nyquist check) and sigma_max(M') < 1 at
+    every frequency, det(I + lambda M') never vanishes for lambda in [0, 1] and the winding number
+    stays the LQGi's: the LQGi + DOBC loop is stable for that alpha (and for lambda alpha).  On the
+    design model R_u + R_y P = 0 (the residual does not see u, eq. 4.14) and the index is 0: the
+    Youla parameterisation of eq. 4.8; on the measured plant R_u + R_y P_frd = R_y (P_frd - P), the
+    index is the DOBC seeing the model's error through the LQGi's sensitivity.  The additive set
+    of :func:`uncertainty_set` says nothing about the DOBC when the LQGi alone fails it (it holds
+    plants the LQGi does not stabilise); the FRD is the swept plant itself.  Evaluated at the
+    sweep's frequencies (what the rig measured; a resonance between two of them is not seen, as
+    the additive set's interpolated residual does not see it either) and outside the sweep on the
+    model with the sweep's end error (:func:`frd_increment_loop`)."""
+    H = estimator_response(dobc, loop.f_hz, K.dt)
+    m = loop.S.shape[1]
+    inc = (H[:, :, :m] + H[:, :, m:] @ loop.P) @ loop.S  # (M, q, m)
+    al = np.asarray([np.asarray(a, float) for a in alphas])[:, None, :, None]
+    s = sigma_max(al * inc[None]).max(axis=0)
+    k = int(np.argmax(s))
+    return float(s[k]), float(loop.f_hz[k])
+
+
 def speed_error_at_tones(model, model_at_speed, tones_hz, dt: float) -> dict:
     """tone (Hz) -> sigma_max((P_s - P) P^-1) at z = e^{j 2 pi f dt}: the output-multiplicative
     relative error of the model at speed P_s against the model P (both (A, B, C, D), square), the
@@ -390,7 +540,8 @@ def _refuse_synthesis(out: "WeightChoice", c: Candidate, err: str, log) -> None:
 
 
 def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=lambda s: None,
-           workers: int | None = None) -> WeightChoice:
+           workers: int | None = None, unc: "UncertaintySet | None" = None,
+           flexible_hz: float | None = None) -> WeightChoice:
     """The rule: among the candidates of :func:`family` whose checks all pass, the one that gives
     the largest predicted reduction (``auto_select: prediction``), or the first in the family's
     order (``auto_select: peak``, the rule of issue 14's first version).
@@ -468,8 +619,8 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
     from ..runtime import run_independent
 
     model = plants["model"]
-    f1 = first_flexible_hz(list(plants.values()), dt)
-    unc = uncertainty_set(model, frd[0], frd[1], dt)
+    f1 = first_flexible_hz(list(plants.values()), dt) if flexible_hz is None else float(flexible_hz)
+    unc = uncertainty_set(model, frd[0], frd[1], dt) if unc is None else unc
     sets = {"uncertainty": (model, loop_on_grid(model, K, unc))}  # the same for every candidate
     if "model_at_speed" in plants:
         ms = plants["model_at_speed"]
@@ -480,7 +631,11 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
         lqgi_sg, _ = small_gain_index(P, K, None, alphas, unc, loop)
         limits[name] = (lqgi_sg, 1.0 if lqgi_sg < 1 else lqgi_sg)
     lqgi_sg = limits["uncertainty"][0]
-    robust_rule = "small_gain" if all(v[0] < 1 for v in limits.values()) else "no_worse_than_lqgi"
+    robust_rule, on_frd = robust_rules(limits)
+    frd_loop = None
+    if on_frd:  # the LQGi alone fails the additive set around the model: the measured FRD decides instead
+        frd_loop = frd_increment_loop(K, frd[0], frd[1], dt, model)
+        limits["uncertainty"] = (lqgi_sg, np.inf)  # recorded, no longer a gate
     select = spec.auto_select
     out = WeightChoice("largest_predicted_passing" if select == "prediction" else "strongest_passing", f1, robust_rule,
                        lqgi_sg, [])
@@ -507,8 +662,8 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
         batch = max(1, min(default_workers() if workers is None else workers, len(order)))
         for start in range(0, len(order), batch):
             idx = order[start:start + batch]
-            done = run_independent([(_check, (fam[i], built[i][0], float(pred[i]), plants, K, alphas, unc, sets, limits))
-                                    for i in idx], workers)
+            done = run_independent([(_check, (fam[i], built[i][0], float(pred[i]), plants, K, alphas, unc, sets, limits,
+                                              frd_loop)) for i in idx], workers)
             for i, trial in zip(idx, done):
                 if _record(out, trial, built[i][0], weights_of[i], log):
                     return out
@@ -518,17 +673,20 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
         if dd is None:
             _refuse_synthesis(out, fam[i], err, log)
             continue
-        trial = _check(fam[i], dd, predicted_reduction_db(spec, dd, model, K, dt), plants, K, alphas, unc, sets, limits)
+        trial = _check(fam[i], dd, predicted_reduction_db(spec, dd, model, K, dt), plants, K, alphas, unc, sets, limits,
+                       frd_loop)
         if _record(out, trial, dd, weights_of[i], log):
             return out
     return out
 
 
 def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: UncertaintySet, sets: dict,
-           limits: dict) -> Trial:
+           limits: dict, frd_loop: "FRDLoop | None" = None) -> Trial:
     """The checks of :func:`choose` on one synthesised candidate, in order, up to the first that
-    refuses it: the frozen-alpha radius on the model and the model at speed, then the small-gain
-    index on each uncertainty set of ``sets`` against its limit of ``limits``."""
+    refuses it: the frozen-alpha radius on the model and the model at speed, the FRD increment
+    index (:func:`frd_increment_index`, when ``frd_loop`` is given: the LQGi alone fails the set
+    around the model), then the small-gain index on each uncertainty set of ``sets`` against its
+    limit of ``limits``."""
     trial = Trial(c, "", float("nan"), "passed", predicted_db=pred)
     for name in ("model", "model_at_speed"):
         if name not in plants:
@@ -541,6 +699,13 @@ def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: Uncertai
             trial.alpha = tuple(float(x) for x in a)
             trial.reason = f"frozen-alpha loop unstable on the {name.replace('_', ' ')} (spectral radius {rho:.6f})"
             break
+    if trial.passed and frd_loop is not None:
+        inc, at = frd_increment_index(K, dd, alphas, frd_loop)
+        trial.frd_increment = inc
+        if inc >= 1:
+            trial.check, trial.value = "frd_increment", inc
+            trial.reason = (f"FRD increment index {inc:.3f} at {at:.0f} Hz >= 1 on the sweep FRD (the DOBC may "
+                            "destabilise the LQGi loop of the swept plant)")
     H = estimator_response(dd, unc.f_hz, K.dt) if trial.passed else None  # once for both sets (the same grid)
     for name, (P, loop) in sets.items():
         if not trial.passed:
@@ -549,10 +714,17 @@ def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: Uncertai
         trial.small_gain_by[name] = sg
         if name == "uncertainty":
             trial.small_gain = sg
-        if sg >= limits[name][1]:
+        where = " around the model at speed" if name == "uncertainty_at_speed" else ""
+        lim = limits[name][1]
+        if lim == 1.0 and sg >= 1.0:  # the LQGi alone passes the set: the small-gain theorem's bound
             trial.check, trial.value = name, sg
-            trial.reason = (f"small-gain index {sg:.3f} at {at:.0f} Hz >= {limits[name][1]:.3f} on the FRD-residual "
-                            "uncertainty set" + (" around the model at speed" if name == "uncertainty_at_speed" else ""))
+            trial.reason = f"small-gain index {sg:.3f} at {at:.0f} Hz >= 1 on the FRD-residual uncertainty set{where}"
+        elif 1.0 < lim < np.inf:  # the LQGi alone fails it: no worse than the LQGi, frequency by frequency
+            worse, value, f_at = no_worse_by_frequency(P, K, dd, alphas, unc, loop, H)
+            if worse:
+                trial.check, trial.value = name, value
+                trial.reason = (f"small-gain index {value:.3f} at {f_at:.0f} Hz on the FRD-residual uncertainty set{where} "
+                                "above the LQGi's own there (or above 1 where the LQGi's is below 1)")
     return trial
 
 
