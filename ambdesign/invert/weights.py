@@ -38,8 +38,15 @@ the index :func:`small_gain_index` (for complex unstructured Delta the condition
 necessary).  Additive rather than multiplicative (P_true = (I + Delta) P): the residual is what
 the sweep measures, without inverting P, which is ill conditioned at the transmission zeros of
 the non-collocated sensors.  When the LQGi alone (alpha = 0) already fails the test, the set says
-nothing about the DOBC; the rule then asks the DOBC not to raise the index above the LQGi's own
-(``robust_rule`` "no_worse_than_lqgi", recorded).
+nothing about the DOBC (it holds plants the LQGi does not stabilise).  Around the model the rule
+then asks the measured plant instead (``robust_rule`` "frd_increment", :func:`frd_increment_index`:
+the small-gain index of the DOBC's increment on the LQGi loop of the swept plant, below 1); around
+the model at speed, where the rig has no sweep, the DOBC may not make the test worse than the
+LQGi's own, frequency by frequency (:func:`no_worse_by_frequency`; "no_worse_than_lqgi", recorded
+with ``_at_speed`` when the set around the model uses the FRD).  The rule's first version compared
+the two maxima, which no candidate can pass (the frozen set holds alpha = 0, so the DOBC's maximum
+is never below the LQGi's): on zoo-s0-000 (the LQGi's index 1.712 around the model, 1.474 around
+the model at speed, both at the first bending mode, 1260 Hz) it refused all 54 candidates.
 
 Nothing here reads the truth plant.
 """
@@ -540,8 +547,7 @@ def _refuse_synthesis(out: "WeightChoice", c: Candidate, err: str, log) -> None:
 
 
 def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=lambda s: None,
-           workers: int | None = None, unc: "UncertaintySet | None" = None,
-           flexible_hz: float | None = None) -> WeightChoice:
+           workers: int | None = None, flexible_hz: float | None = None) -> WeightChoice:
     """The rule: among the candidates of :func:`family` whose checks all pass, the one that gives
     the largest predicted reduction (``auto_select: prediction``), or the first in the family's
     order (``auto_select: peak``, the rule of issue 14's first version).
@@ -585,8 +591,11 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
 
     The checks, in order: the frozen-alpha loop stable on the model and on the model at speed,
     then the small-gain index of the FRD-residual uncertainty set around the model and (where the
-    rig recorded one) around the model at speed, each below 1, or when the LQGi alone already
-    fails that test below the LQGi's own index ("no_worse_than_lqgi").  The set around the model at
+    rig recorded one) around the model at speed, each below 1; where the LQGi alone already fails
+    the set around the model, the FRD increment index below 1 in its place (:func:`frd_increment_index`,
+    "frd_increment"; the additive index is still recorded), and where it fails the set around the
+    model at speed, no worse than the LQGi there frequency by frequency (:func:`no_worse_by_frequency`,
+    "no_worse_than_lqgi"); :func:`robust_rules` names the combination.  The set around the model at
     speed takes the standstill sweep's residual as the bound of the at-speed model's error: the
     rig sweeps only at standstill, and the model at speed comes from the same ARX + reduction of a
     PRBS record of the same length, so that residual is the rig's measure of the method's error;
@@ -611,6 +620,9 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
         The frozen activations of the stage's gate (:func:`ambdesign.invert.dobc.frozen_alphas`).
     workers : int or None
         Processes for the syntheses (``prediction``; None: :func:`ambdesign.runtime.default_workers`).
+    flexible_hz : float or None
+        The first flexible mode (Hz) the family's W_u corners are fractions of; None: the lowest
+        of ``plants`` (:func:`first_flexible_hz`).
 
     Returns
     -------
@@ -620,7 +632,7 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
 
     model = plants["model"]
     f1 = first_flexible_hz(list(plants.values()), dt) if flexible_hz is None else float(flexible_hz)
-    unc = uncertainty_set(model, frd[0], frd[1], dt) if unc is None else unc
+    unc = uncertainty_set(model, frd[0], frd[1], dt)
     sets = {"uncertainty": (model, loop_on_grid(model, K, unc))}  # the same for every candidate
     if "model_at_speed" in plants:
         ms = plants["model_at_speed"]
@@ -718,7 +730,7 @@ def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: Uncertai
         lim = limits[name][1]
         if lim == 1.0 and sg >= 1.0:  # the LQGi alone passes the set: the small-gain theorem's bound
             trial.check, trial.value = name, sg
-            trial.reason = f"small-gain index {sg:.3f} at {at:.0f} Hz >= 1 on the FRD-residual uncertainty set{where}"
+            trial.reason = f"small-gain index {sg:.3f} at {at:.0f} Hz >= {lim:.3f} on the FRD-residual uncertainty set{where}"
         elif 1.0 < lim < np.inf:  # the LQGi alone fails it: no worse than the LQGi, frequency by frequency
             worse, value, f_at = no_worse_by_frequency(P, K, dd, alphas, unc, loop, H)
             if worse:
