@@ -43,7 +43,28 @@ def pytest_collection_modifyitems(config, items):
         k = 2 if "small_chain" in names else 1 if "stage_chain" in names else 0
         mod = getattr(getattr(it, "module", None), "__name__", "")
         need[mod] = max(need.get(mod, 0), k)
-    items.sort(key=lambda it: need[getattr(getattr(it, "module", None), "__name__", "")])
+    cost = _module_costs()
+    items.sort(key=lambda it: (need[_module_of(it)], -cost.get(it.nodeid.split("::")[0], 0.0)))
+
+
+def _module_of(item) -> str:
+    return getattr(getattr(item, "module", None), "__name__", "")
+
+
+def _module_costs() -> dict:
+    """CPU seconds per test module (``tests/test_x.py``: setup, call and teardown of its tests, the
+    small chain's build left out) of a measured ``make test``, from tests/costs.json (written by
+    ``--cost-report``).  Within each of the three need levels the dearest modules go first, so that
+    the last tests on each xdist worker are short ones and neither worker idles at the end while
+    the other finishes a 10-second test.  A module not in the file costs 0 (last in its level, in
+    collection order).  The file is read, never written, at collection: every xdist worker sorts
+    the same items the same way (xdist requires the same collection on each)."""
+    import json
+
+    f = ROOT / "tests" / "costs.json"
+    if not f.is_file():
+        return {}
+    return {k: float(v["cpu_s"]) for k, v in json.loads(f.read_text())["modules"].items()}
 
 
 def _group_modules_with_module_fixtures(items):
@@ -58,6 +79,80 @@ def _group_modules_with_module_fixtures(items):
             continue
         if any(defs and defs[-1].scope == "module" for defs in info.name2fixturedefs.values()):
             it.add_marker(pytest.mark.xdist_group(getattr(getattr(it, "module", None), "__name__", "")))
+
+
+def pytest_addoption(parser):
+    parser.addoption("--cost-report", metavar="PATH", default=None,
+                     help="write the CPU seconds (this process and its children: forked workers, subprocesses) and "
+                          "the wall seconds of each test module, setup + call + teardown, to PATH as JSON, the small "
+                          "chain's build apart; tests/costs.json, which orders the modules, is such a report")
+
+
+_CHAIN_CPU = [0.0]  # CPU seconds this process spent building the small chain's stages (_built_once)
+
+
+def _cpu_now() -> float:
+    """CPU seconds (user + system) of this process and of its children waited for."""
+    import resource
+
+    s, c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
+
+
+def _cpu_phase(item, when):
+    """One phase of a test under --cost-report: its CPU seconds, the small chain's build taken out
+    (counted apart), become user properties of its report, which xdist carries to the controller."""
+    if not item.config.getoption("--cost-report"):
+        yield
+        return
+    c0, b0 = _cpu_now(), _CHAIN_CPU[0]
+    yield
+    chain = _CHAIN_CPU[0] - b0
+    item.user_properties.append((f"cpu_{when}", _cpu_now() - c0 - chain))
+    if chain:
+        item.user_properties.append((f"chain_cpu_{when}", chain))
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_setup(item):
+    yield from _cpu_phase(item, "setup")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item):
+    yield from _cpu_phase(item, "call")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_teardown(item):
+    yield from _cpu_phase(item, "teardown")
+
+
+_COSTS: dict = {"modules": {}, "small_chain_cpu_s": 0.0}
+
+
+def pytest_runtest_logreport(report):
+    """--cost-report's sums, where the reports arrive (the controller under xdist)."""
+    m = _COSTS["modules"].setdefault(report.nodeid.split("::")[0], {"cpu_s": 0.0, "wall_s": 0.0, "tests": 0})
+    m["wall_s"] += report.duration
+    if report.when == "teardown":
+        props = dict(report.user_properties)
+        m["cpu_s"] += sum(props.get(f"cpu_{w}", 0.0) for w in ("setup", "call", "teardown"))
+        m["tests"] += 1
+        _COSTS["small_chain_cpu_s"] += sum(props.get(f"chain_cpu_{w}", 0.0) for w in ("setup", "call", "teardown"))
+
+
+def pytest_sessionfinish(session):
+    import json
+
+    path = session.config.getoption("--cost-report")
+    if not path or os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    mods = {k: {"cpu_s": round(v["cpu_s"], 2), "wall_s": round(v["wall_s"], 2), "tests": v["tests"]}
+            for k, v in sorted(_COSTS["modules"].items(), key=lambda kv: -kv[1]["cpu_s"])}
+    Path(path).write_text(json.dumps({"small_chain_cpu_s": round(_COSTS["small_chain_cpu_s"], 2),
+                                      "tests_cpu_s": round(sum(v["cpu_s"] for v in mods.values()), 2),
+                                      "modules": mods}, indent=1) + "\n")
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -171,7 +266,9 @@ def _built_once(tmp_path_factory, name: str, build) -> Path:
     with open(root / f"{name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not (d / "done").exists():
+            c0 = _cpu_now()
             d.mkdir(exist_ok=True)
             build(d)
             (d / "done").write_text("ok")
+            _CHAIN_CPU[0] += _cpu_now() - c0
     return d
