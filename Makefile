@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 RECIPE ?= recipes/ambs.yaml
 OUT    ?= artefacts
 
-.PHONY: install run test test-slow bench bench-chain clean plant verify variant config2 rotor-b own-fe examples zoo deploy
+.PHONY: install run test test-slow test-costs bench bench-chain clean plant verify variant config2 rotor-b own-fe examples zoo deploy
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,11 @@ test: $(STAMP)
 
 test-slow: $(STAMP)
 	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -q -n 2 -m slow
+
+# `make test` measured: CPU seconds (with the forked workers and subprocesses) and wall seconds per test module,
+# written to tests/costs.json, which orders the modules of `make test` (dearest first within each need level)
+test-costs: $(STAMP)
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(PY) -m pytest -q -n 2 -m "not slow" --cost-report tests/costs.json
 
 variant: $(STAMP)
 	$(AMB) run recipes/ambs_variant.yaml --out $(OUT)/variant
