@@ -151,3 +151,26 @@ def test_initial_controller_beside_the_lqgi_on_the_frd(small_chain):
     assert m["lqgi_design_score_db"] >= m["design_sensitivity_peak_model_db"]
     assert m["lqgi_design_zone"] == "ABCD".index(next(z for z, lim in (("A", 9.5), ("B", 12), ("C", 14), ("D", 1e9))
                                                     if m["lqgi_design_score_db"] <= lim))
+
+
+def test_liftoff_contact_rule_recorded(small_chain):
+    """Issue 14 (zoo-s0-005): stabilise.h5 records the contact loop gain of both controllers on the touchdown
+    bearings and which one lifts; the figures are those of ambdesign.stabilise.touchdown on the written systems
+    and the recipe's plant data, and the lift-off system is the LQGi exactly when rule 1 chose it."""
+    from ambdesign.artefacts import PlantArtefact, StabiliseArtefact
+    from ambdesign.stabilise import touchdown as td
+
+    rp, out = small_chain
+    stab = StabiliseArtefact.read(out / "stabilise.h5", force=True)
+    plant = PlantArtefact.read(out / "plant.h5", force=True)
+    m = stab.metrics
+    cm = td.contact_model(load_recipe(rp).plant, np.asarray(plant.prbs["u"], float).mean(axis=0))
+    assert cm is not None and m["liftoff_contact_rule"] in (0, 1, 2)
+    k_lift = td.contact_loop_gain(stab.liftoff.to_control(), cm, stab.liftoff.dt)[0]
+    k_lqgi = td.contact_loop_gain(stab.lqgi.to_control(), cm, stab.lqgi.dt)[0]
+    assert m["liftoff_contact_gain"] == pytest.approx(k_lift, rel=1e-12)
+    assert m["liftoff_contact_gain_lqgi"] == pytest.approx(k_lqgi, rel=1e-12)
+    same = np.array_equal(stab.liftoff.A, stab.lqgi.A) and np.array_equal(stab.liftoff.C, stab.lqgi.C)
+    assert same == (m["liftoff_contact_rule"] == 1)
+    if m["liftoff_contact_rule"] == 0:
+        assert m["liftoff_contact_gain_liftoff_lqgi"] < 1.0

@@ -26,6 +26,7 @@ from ..figures import stabilise as figs
 from ..numerics import closed_loop_radius
 from ..stabilise import gate as gt
 from ..stabilise import handover as ho
+from ..stabilise import touchdown as td
 from ..stabilise.drift import choose as choose_drift
 from ..stabilise.search import PARAMS, DesignSet, search_goals, weights
 from .context import StageContext
@@ -77,6 +78,12 @@ def run(ctx: StageContext) -> Path:
                 + f", FRD per-axis peak "
                 f"{best.frd['peak_axis_db']:.2f} dB, bandwidth {best.model[0]['bandwidth_hz']:.1f} Hz")
     _initial_rule(ctx, spec, chosen["lqgi"], init)
+    # the lift-off on the touchdown bearings: the lift-off LQGi must not chatter there (rig-visible contact loop gain)
+    lift = td.choose_liftoff(ctx.recipe.plant, inp.u_standstill, chosen["liftoff"].lqgi.controller,
+                             chosen["lqgi"].lqgi.controller, inp.dt)
+    ctx.log(lift.message())
+    if lift.use_lqgi:
+        chosen["liftoff"] = chosen["lqgi"]
     # ---- safety gate: identified model and the high-order plant at every speed (truth check) --
     gates = GateBook()
     design = {name: max([c.frd["peak_axis_db"]] + [m["peak_axis_db"] for m in c.model]) for name, c in chosen.items()}
@@ -95,7 +102,8 @@ def run(ctx: StageContext) -> Path:
     with _figures(ctx, chosen, inp, ds, spec):  # while the hand-over is chosen
         hand = _handover(ctx, spec, chosen, inp)
     metrics = {**_metrics(spec, chosen["lqgi"], gate, bool(inp.truths)), **drift.metrics(),
-               "design_models": len(ds.models), **_search_metrics(chosen, design, init), **hand.metrics()}
+               "design_models": len(ds.models), **_search_metrics(chosen, design, init), **hand.metrics(),
+               **lift.metrics()}
     return _write(ctx, chosen, tables, metrics, inp.dt, gates)
 
 

@@ -1,0 +1,235 @@
+"""The lift-off controller against the rotor resting on its touchdown bearings (issue 14,
+zoo-s0-005 ``liftoff_lqgi.touchdowns_after_lift``).
+
+Before the lift the rotor rests on the touchdown (backup) bearings, gravity side.  There the plant
+the controller sees is not the levitated one it was designed on: each bearing's share m_b of the
+rotor sits on the touchdown bearing's contact spring k_c (damping c_c), a stable resonance at
+
+    f_c = sqrt(k_c / m_b) / (2 pi)          (400 - 750 Hz on the bench and the zoo),
+
+driven by the actuator's force ki_td k_a u through the amplifier.  A controller with much gain
+near f_c closes a loop through that contact mode: it chatters on the touchdown bearing (the rotor
+hops off and lands again at f_c, the coil current grows to its limit) until the lift-off
+reference has pulled it clear.  The contact loop of bearing b, in the gravity direction y
+(actuator axes v, w at 45 degrees to the sensor axes x, y, :func:`ambdesign.bench.spindle.rot45`),
+
+    L(jw) = diag_b[ ki_td,b k_a |H_a(jw)| / (k_c - m_b w^2 + j c_c w) ] T_u K(e^{jwT}) S_y,
+
+(T_u: the y force direction of each bearing's two actuator commands, S_y: the y error channels,
+|H_a| the amplifier's first-order lag and the zero-order hold's sinc), and the rule's figure is its
+largest singular value over the octave either side of the contact resonances,
+
+    kappa = max_{f_c,min / 2 <= f <= 2 f_c,max} sigma_max(L(j 2 pi f)).
+
+kappa < 1 is the small-gain condition on the contact mode: the loop through it cannot sustain an
+oscillation there.  Outside that band the contact plant is its static compliance 1 / k_c (below;
+the controller's integrator then winds up against the bearing, which is the lift itself) or the
+mass line 1 / (m_b w^2) (above).
+
+Every number is rig-visible: the recipe's data sheet (bearing capacity F_max, air gap g_0 and bias
+current i_0; amplifier gain k_a and bandwidth; the touchdown clearance, contact stiffness and
+damping) and the records' standstill command u_g, not the truth plant:
+
+- force law of thesis ch. 2, f = k_m [(i_0 + i)^2 / (g_0 - q)^2 - (i_0 - i)^2 / (g_0 + q)^2], with
+  the capacity F_max = k_m (2 i_0)^2 / g_0^2 (one coil at 2 i_0, at the centre); the current gain
+  at the touchdown position q = -clearance / sqrt(2) along each actuator axis, at zero control
+  current (its largest value there; the lift current lowers it):
+  ki_td = 2 k_m i_0 [1 / (g_0 + |q|)^2 + 1 / (g_0 - |q|)^2] = (F_max / i_0) [(g_0 / (g_0 + |q|))^2 + (g_0 / (g_0 - |q|))^2] / 2;
+- the bearing's share of the rotor from the hold force of the levitated rotor (at the centre the
+  law is exactly linear in i: f = (F_max / i_0) k_a u): m_b = |f_y,b(u_g)| / g.
+
+Approximations (stated, not hidden): each bearing's share is a rigid mass on its own contact
+spring (the two bearings decoupled), the sensor reads the rotor at the touchdown bearing, the
+contact is linear (a real contact only pushes: the bound is for the rotor pressed onto it by the
+bias flux, which it is).  The criterion is sufficient, not necessary, for no chatter: on the zoo
+and the bench every controller that chattered in the truth's lift had kappa >= 1.2 and every
+one with kappa < 1 lifted cleanly (the figures are in the note of session s35).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from ..bench.spindle import rot45
+
+#: the contact band: this factor below the lowest and above the highest contact resonance
+BAND_FACTOR = 2.0
+#: frequency points per band (linear spacing; the contact resonances are wide, zeta ~ 0.4)
+N_FREQ = 600
+
+
+@dataclass(frozen=True)
+class ContactModel:
+    """The rig-visible contact loop data of :func:`contact_model` (per bearing: front, rear)."""
+
+    ki_td_n_per_a: np.ndarray  # (2,) current gain at the touchdown position, zero control current (N/A)
+    mass_kg: np.ndarray  # (2,) bearing share of the rotor from the hold force (kg)
+    amp_k_a_per_v: float
+    amp_bandwidth_hz: float
+    contact_stiffness_n_per_m: float
+    contact_damping_ns_per_m: float
+
+    @property
+    def resonance_hz(self) -> np.ndarray:
+        """Contact resonance of each bearing, sqrt(k_c / m_b) / (2 pi) (Hz)."""
+        return np.sqrt(self.contact_stiffness_n_per_m / self.mass_kg) / (2 * np.pi)
+
+    def band_hz(self, dt: float) -> tuple[float, float]:
+        """The band of :func:`contact_loop_gain`: f_c,min / 2 .. min(2 f_c,max, Nyquist) (Hz)."""
+        f = self.resonance_hz
+        return float(f.min() / BAND_FACTOR), float(min(BAND_FACTOR * f.max(), 0.5 / dt * (1 - 1e-9)))
+
+
+def contact_model(plant, u_g) -> ContactModel | None:
+    """The contact loop data from the recipe's plant section and the standstill command.
+
+    Parameters
+    ----------
+    plant : recipe plant section
+        A bench or FE plant (bearings, amplifier, touchdown, gravity); anything else (a plant file,
+        measured records) gives None: no touchdown data.
+    u_g : array_like, shape (4,), or None
+        Mean command (V) that holds the levitated rotor at the centre at standstill (the standstill
+        record's mean command).
+
+    Returns
+    -------
+    ContactModel or None
+        None when the recipe states no touchdown bearing, no gravity (a vertical spindle does not
+        rest on its radial touchdown bearings) or no standstill command.
+    """
+    td = getattr(plant, "touchdown", None)
+    g = float(getattr(plant, "gravity_m_per_s2", 0.0) or 0.0)
+    if td is None or g <= 0.0 or u_g is None or not np.all(np.isfinite(u_g)):
+        return None
+    bearings = (plant.front_bearing, plant.rear_bearing)
+    cap = np.array([b.capacity_n for b in bearings], float)
+    i0 = np.array([b.bias_current_a for b in bearings], float)
+    g0 = np.array([b.air_gap_m for b in bearings], float)
+    q = td.clearance_um * 1e-6 / np.sqrt(2.0)  # along each actuator axis at 45 degrees
+    if np.any(q >= g0):
+        return None  # a touchdown clearance beyond the air gap: the stator, not the bearing, stops the rotor
+    ki0 = cap / i0  # thesis ch. 2 law at the centre: ki = 4 k_m i_0 / g_0^2 = F_max / i_0
+    ki_td = ki0 * 0.5 * ((g0 / (g0 + q)) ** 2 + (g0 / (g0 - q)) ** 2)
+    ka = float(plant.amplifier.gain_a_per_v)
+    u = np.asarray(u_g, float).reshape(2, 2)  # [v, w] per bearing
+    f_y = ki0 * ka * (u @ rot45()[:, 1])  # y force of the hold command per bearing (N)
+    m_b = np.abs(f_y) / g
+    if np.any(m_b <= 0.0):
+        return None
+    return ContactModel(ki_td, m_b, ka, float(plant.amplifier.bandwidth_hz), float(td.contact_stiffness_n_per_m),
+                        float(td.contact_damping_ns_per_m))
+
+
+def contact_loop_gain(K: ct.StateSpace, cm: ContactModel, dt: float, n_freq: int = N_FREQ) -> tuple[float, float]:
+    """kappa = max sigma_max(L(jw)) over the contact band (module docstring) and where it peaks.
+
+    Parameters
+    ----------
+    K : control.StateSpace
+        Discrete controller e (um, [x_f, y_f, x_r, y_r]) -> u (V, [v_f, w_f, v_r, w_r]).
+    cm : ContactModel
+    dt : float
+        Sample time (s).
+    n_freq : int
+        Frequency points over the band.
+
+    Returns
+    -------
+    (float, float)
+        kappa (dimensionless) and the frequency of its peak (Hz).
+    """
+    f_lo, f_hi = cm.band_hz(dt)
+    f = np.linspace(f_lo, f_hi, n_freq)
+    w = 2 * np.pi * f
+    H = np.asarray(K(np.exp(1j * w * dt)))  # (4, 4, F), V/um
+    if H.ndim == 2:
+        H = H[:, :, None]
+    r_y = rot45()[:, 1]  # y force per unit command along [v, w]; y displacement's [v, w] components
+    Tu = np.zeros((2, 4))
+    Tu[0, :2], Tu[1, 2:] = r_y, r_y
+    Sy = np.zeros((4, 2))
+    Sy[1, 0] = Sy[3, 1] = 1.0
+    Kyy = np.einsum("ij,jkf,kl->fil", Tu, H, Sy) * 1e6  # V/m
+    amp = np.abs(1.0 / (1.0 + 1j * f / cm.amp_bandwidth_hz)) * np.abs(np.sinc(f * dt))
+    Pc = (cm.ki_td_n_per_a[None, :] * cm.amp_k_a_per_v * amp[:, None]
+          / (cm.contact_stiffness_n_per_m - cm.mass_kg[None, :] * w[:, None] ** 2
+             + 1j * cm.contact_damping_ns_per_m * w[:, None]))  # (F, 2) m/N * N/V
+    sv = np.linalg.svd(Pc[:, :, None] * Kyy, compute_uv=False)[:, 0]
+    k = int(np.argmax(sv))
+    return float(sv[k]), float(f[k])
+
+
+@dataclass
+class LiftoffChoice:
+    """Which controller lifts the rotor and the rule's record."""
+
+    use_lqgi: bool
+    rule: int  # 0 the lift-off LQGi (kappa < 1), 1 the LQGi (smaller kappa), 2 the lift-off LQGi kept (none < 1), -1 n/a
+    kappa_liftoff: float | None
+    kappa_lqgi: float | None
+    peak_hz_liftoff: float | None
+    peak_hz_lqgi: float | None
+    resonance_hz: tuple | None
+
+    @property
+    def kappa(self) -> float | None:
+        """kappa of the controller that lifts."""
+        return self.kappa_lqgi if self.use_lqgi else self.kappa_liftoff
+
+    def metrics(self) -> dict:
+        """stabilise.h5's record of the rule (None where it does not apply)."""
+        return {
+            "liftoff_contact_rule": self.rule,
+            "liftoff_contact_gain": self.kappa,
+            "liftoff_contact_gain_liftoff_lqgi": self.kappa_liftoff,
+            "liftoff_contact_gain_lqgi": self.kappa_lqgi,
+            "liftoff_contact_gain_peak_hz": self.peak_hz_lqgi if self.use_lqgi else self.peak_hz_liftoff,
+            "liftoff_contact_resonance_hz_min": None if self.resonance_hz is None else float(min(self.resonance_hz)),
+            "liftoff_contact_resonance_hz_max": None if self.resonance_hz is None else float(max(self.resonance_hz)),
+        }
+
+    def message(self) -> str:
+        """The stage's log line."""
+        if self.rule < 0:
+            return "lift-off on the touchdown bearings: no contact check (no touchdown data, gravity or standstill command)"
+        head = (f"lift-off on the touchdown bearings (contact resonances {min(self.resonance_hz):.0f}-"
+                f"{max(self.resonance_hz):.0f} Hz): contact loop gain {self.kappa_liftoff:.3f} lift-off LQGi, "
+                f"{self.kappa_lqgi:.3f} LQGi; ")
+        return head + {0: "the lift-off LQGi lifts (below 1)",
+                       1: "WARNING the lift-off LQGi would chatter on the touchdown bearings (at or above 1): the LQGi "
+                          "lifts (smaller)" + ("" if self.kappa_lqgi < 1 else ", itself not below 1"),
+                       2: "WARNING neither is below 1: the lift-off LQGi is kept (smaller); it may chatter on the "
+                          "touchdown bearings"}[self.rule]
+
+
+def choose_liftoff(plant, u_g, K_liftoff: ct.StateSpace, K_lqgi: ct.StateSpace, dt: float) -> LiftoffChoice:
+    """The controller that lifts the rotor off its touchdown bearings: the lift-off LQGi when its
+    contact loop gain :func:`contact_loop_gain` is below 1; else the one of the lift-off LQGi and the
+    LQGi with the smaller contact loop gain (the LQGi then lifts and the hand-over is to itself).
+
+    Parameters
+    ----------
+    plant : recipe plant section
+    u_g : array_like, shape (4,), or None
+        Standstill command (V) of the records.
+    K_liftoff, K_lqgi : control.StateSpace
+        The two designed controllers (e -> u).
+    dt : float
+        Sample time (s).
+
+    Returns
+    -------
+    LiftoffChoice
+        rule -1 (and the lift-off LQGi) when :func:`contact_model` gives None.
+    """
+    cm = contact_model(plant, u_g)
+    if cm is None:
+        return LiftoffChoice(False, -1, None, None, None, None, None)
+    kl, fl = contact_loop_gain(K_liftoff, cm, dt)
+    kq, fq = contact_loop_gain(K_lqgi, cm, dt)
+    rule = 0 if kl < 1.0 else (1 if kq < kl else 2)
+    return LiftoffChoice(rule == 1, rule, kl, kq, fl, fq, tuple(float(x) for x in cm.resonance_hz))
