@@ -693,8 +693,12 @@ class StabiliseSpec(Strict):
 
     lqgi: ControllerGoal = _D("The main LQGi (levitated operation, the loop of detect, invert and afc).",
                               ControllerGoal(bandwidth_min_hz=16.0))
-    liftoff: ControllerGoal = _D("The lift-off LQGi (lifts the rotor from the touchdown bearings, then hands over).",
-                                 ControllerGoal(bandwidth_min_hz=5.0, search=LQGiSearch(seed=1)))
+    liftoff: ControllerGoal = _D(
+        "The lift-off LQGi (lifts the rotor from the touchdown bearings, then hands over).  Where its contact loop "
+        "gain on the touchdown bearings (rig-visible: the recipe's bearing, amplifier and touchdown data and the "
+        "standstill command; ambdesign.stabilise.touchdown) is 1 or more and the LQGi's is smaller, the LQGi lifts "
+        "instead (stabilise.h5 metric liftoff_contact_rule 1).",
+        ControllerGoal(bandwidth_min_hz=5.0, search=LQGiSearch(seed=1)))
     mode_shift_fraction: Union[Literal["auto"], Annotated[float, Field(ge=0, lt=0.5)]] = _D(
         "Relative shift of the flexible-mode frequencies the LQGi must tolerate: 'auto' reads it off the models "
         "identified at standstill and at speed (the largest whirl drift, scaled to the top speed; the model at speed "

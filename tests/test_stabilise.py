@@ -170,6 +170,8 @@ def test_liftoff_contact_rule_recorded(small_chain):
     k_lqgi = td.contact_loop_gain(stab.lqgi.to_control(), cm, stab.lqgi.dt)[0]
     assert m["liftoff_contact_gain"] == pytest.approx(k_lift, rel=1e-12)
     assert m["liftoff_contact_gain_lqgi"] == pytest.approx(k_lqgi, rel=1e-12)
+    k_init = td.contact_loop_gain(plant.initial.to_control(), cm, stab.lqgi.dt)[0]
+    assert m["liftoff_contact_gain_initial"] == pytest.approx(k_init, rel=1e-12)
     same = np.array_equal(stab.liftoff.A, stab.lqgi.A) and np.array_equal(stab.liftoff.C, stab.lqgi.C)
     assert same == (m["liftoff_contact_rule"] == 1)
     if m["liftoff_contact_rule"] == 0:

@@ -145,6 +145,12 @@ def test_choose_liftoff_rules():
     assert (c.rule, c.use_lqgi, c.kappa) == (2, False, pytest.approx(1.5))
     m = c.metrics()
     assert m["liftoff_contact_gain_liftoff_lqgi"] == pytest.approx(1.5) and m["liftoff_contact_gain_lqgi"] == pytest.approx(2.0)
+    assert m["liftoff_contact_gain_initial"] is None
+    # the initial controller's figure is recorded and warned about, never acted on
+    c = td.choose_liftoff(p, U_G, soft, mid, DT, K_initial=hard)
+    assert (c.rule, c.use_lqgi) == (0, False) and c.metrics()["liftoff_contact_gain_initial"] == pytest.approx(1.5)
+    assert "initial controller's is 1.500" in c.message()
+    assert "initial" not in td.choose_liftoff(p, U_G, soft, mid, DT, K_initial=soft).message()
     assert m["liftoff_contact_resonance_hz_min"] <= m["liftoff_contact_resonance_hz_max"]
 
 

@@ -165,3 +165,13 @@ def test_the_liftoff_gates_are_reported_only_unless_the_recipe_sets_them():
     sc = rc.LiftoffLQGiScenario()
     assert sc.overshoot_fraction is None and sc.handover_transient_max_fraction is None
     assert rc.LevitateScenario().overshoot_fraction == 0.1
+
+
+def test_no_ratio_to_a_predicted_transient_of_nothing():
+    """Issue 14 (zoo-s0-005): when the LQGi lifts and hands over to itself the stabilise stage predicts
+    1.2e-13 um (rounding) and verify measures the noise's 0.32 um; their ratio (2.6e12) is no figure."""
+    from ambdesign.verify.scenarios import PREDICTED_FLOOR_UM, vs_predicted
+
+    assert vs_predicted(0.3174, 1.2e-13) is None and vs_predicted(0.3174, 0.0) is None
+    assert vs_predicted(0.3174, None) is None and vs_predicted(0.3174, float("nan")) is None
+    assert vs_predicted(2.0, 2.5) == 0.8 and vs_predicted(1.0, 2 * PREDICTED_FLOOR_UM) == 5e5

@@ -174,6 +174,7 @@ class LiftoffChoice:
     peak_hz_liftoff: float | None
     peak_hz_lqgi: float | None
     resonance_hz: tuple | None
+    kappa_initial: float | None = None  # the recipe's levitating controller's (verify's levitate lifts with it)
 
     @property
     def kappa(self) -> float | None:
@@ -187,6 +188,7 @@ class LiftoffChoice:
             "liftoff_contact_gain": self.kappa,
             "liftoff_contact_gain_liftoff_lqgi": self.kappa_liftoff,
             "liftoff_contact_gain_lqgi": self.kappa_lqgi,
+            "liftoff_contact_gain_initial": self.kappa_initial,
             "liftoff_contact_gain_peak_hz": self.peak_hz_lqgi if self.use_lqgi else self.peak_hz_liftoff,
             "liftoff_contact_resonance_hz_min": None if self.resonance_hz is None else float(min(self.resonance_hz)),
             "liftoff_contact_resonance_hz_max": None if self.resonance_hz is None else float(max(self.resonance_hz)),
@@ -199,14 +201,18 @@ class LiftoffChoice:
         head = (f"lift-off on the touchdown bearings (contact resonances {min(self.resonance_hz):.0f}-"
                 f"{max(self.resonance_hz):.0f} Hz): contact loop gain {self.kappa_liftoff:.3f} lift-off LQGi, "
                 f"{self.kappa_lqgi:.3f} LQGi; ")
+        tail = ("" if self.kappa_initial is None or self.kappa_initial < 1 else
+                f"; WARNING the initial controller's is {self.kappa_initial:.3f}: it may chatter on the touchdown "
+                f"bearings when it lifts the rotor (verify's levitate)")
         return head + {0: "the lift-off LQGi lifts (below 1)",
                        1: "WARNING the lift-off LQGi would chatter on the touchdown bearings (at or above 1): the LQGi "
                           "lifts (smaller)" + ("" if self.kappa_lqgi < 1 else ", itself not below 1"),
                        2: "WARNING neither is below 1: the lift-off LQGi is kept (smaller); it may chatter on the "
-                          "touchdown bearings"}[self.rule]
+                          "touchdown bearings"}[self.rule] + tail
 
 
-def choose_liftoff(plant, u_g, K_liftoff: ct.StateSpace, K_lqgi: ct.StateSpace, dt: float) -> LiftoffChoice:
+def choose_liftoff(plant, u_g, K_liftoff: ct.StateSpace, K_lqgi: ct.StateSpace, dt: float,
+                   K_initial: ct.StateSpace | None = None) -> LiftoffChoice:
     """The controller that lifts the rotor off its touchdown bearings: the lift-off LQGi when its
     contact loop gain :func:`contact_loop_gain` is below 1; else the one of the lift-off LQGi and the
     LQGi with the smaller contact loop gain (the LQGi then lifts and the hand-over is to itself).
@@ -220,6 +226,9 @@ def choose_liftoff(plant, u_g, K_liftoff: ct.StateSpace, K_lqgi: ct.StateSpace, 
         The two designed controllers (e -> u).
     dt : float
         Sample time (s).
+    K_initial : control.StateSpace, optional
+        The recipe's levitating controller: its contact loop gain is recorded (and warned about
+        from 1 up), not acted on (the user's controller is not the stage's to change).
 
     Returns
     -------
@@ -232,4 +241,5 @@ def choose_liftoff(plant, u_g, K_liftoff: ct.StateSpace, K_lqgi: ct.StateSpace, 
     kl, fl = contact_loop_gain(K_liftoff, cm, dt)
     kq, fq = contact_loop_gain(K_lqgi, cm, dt)
     rule = 0 if kl < 1.0 else (1 if kq < kl else 2)
-    return LiftoffChoice(rule == 1, rule, kl, kq, fl, fq, tuple(float(x) for x in cm.resonance_hz))
+    ki = None if K_initial is None else contact_loop_gain(K_initial, cm, dt)[0]
+    return LiftoffChoice(rule == 1, rule, kl, kq, fl, fq, tuple(float(x) for x in cm.resonance_hz), ki)

@@ -80,7 +80,7 @@ def run(ctx: StageContext) -> Path:
     _initial_rule(ctx, spec, chosen["lqgi"], init)
     # the lift-off on the touchdown bearings: the lift-off LQGi must not chatter there (rig-visible contact loop gain)
     lift = td.choose_liftoff(ctx.recipe.plant, inp.u_standstill, chosen["liftoff"].lqgi.controller,
-                             chosen["lqgi"].lqgi.controller, inp.dt)
+                             chosen["lqgi"].lqgi.controller, inp.dt, inp.initial)
     ctx.log(lift.message())
     if lift.use_lqgi:
         chosen["liftoff"] = chosen["lqgi"]

@@ -81,6 +81,18 @@ def _overshoot_gate(y, y0, lift_idx, fraction) -> Gate:
     return Gate(overshoot(y, y0, lift_idx), fraction * float(np.abs(y0).max()), "<=", "um")
 
 
+#: a predicted hand-over transient at or below this (um) is no transient (identical controllers: rounding)
+PREDICTED_FLOOR_UM = 1e-6
+
+
+def vs_predicted(measured_um: float, predicted_um: float | None) -> float | None:
+    """Measured over predicted hand-over transient; None without a prediction or when the prediction is
+    no transient (at most :data:`PREDICTED_FLOOR_UM`)."""
+    if predicted_um is None or not predicted_um > PREDICTED_FLOOR_UM:
+        return None
+    return float(measured_um / predicted_um)
+
+
 def liftoff_lqgi(sc: LiftoffLQGiScenario, sp: Spindle, K_lift: ct.StateSpace, K_lqgi: ct.StateSpace, handover_s: float,
                  dt: float, substeps: int, noise_std_um: float, u_lim: float, decimate: int = 10,
                  predicted_um: float | None = None) -> ScenarioResult:
@@ -90,7 +102,9 @@ def liftoff_lqgi(sc: LiftoffLQGiScenario, sp: Spindle, K_lift: ct.StateSpace, K_
 
     ``predicted_um``: the stabilise stage's prediction of the hand-over transient on the identified
     model (:func:`ambdesign.stabilise.handover.predict`), reported beside the measured one with
-    their ratio (None for a stabilise.h5 without it)."""
+    their ratio (None for a stabilise.h5 without it, and for a prediction of no transient at all,
+    at most :data:`PREDICTED_FLOOR_UM`: the LQGi lifting and handing over to itself, where the measured
+    transient is the sensor noise's and a ratio to a rounding error would read 1e12)."""
     from ..sim.engine import Diagram
 
     n_lift = int(round(sc.lift_s / dt))
@@ -138,7 +152,7 @@ def liftoff_lqgi(sc: LiftoffLQGiScenario, sp: Spindle, K_lift: ct.StateSpace, K_
         "handover_start_s": n_ho0 * dt,
         "handover_transient_um": transient,
         "handover_transient_predicted_um": None if predicted_um is None else float(predicted_um),
-        "handover_transient_vs_predicted": (None if not predicted_um else float(transient / predicted_um)),
+        "handover_transient_vs_predicted": vs_predicted(transient, predicted_um),
         "overshoot_um": over,
         "max_gap_after_lift_um": float(rec["gap"][lift_idx:].max()) if lift_idx < n else None,
         "hold_position_rms_um": float(np.sqrt(np.mean(rec["y"][hold] ** 2))),
