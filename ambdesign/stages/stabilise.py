@@ -78,25 +78,14 @@ def run(ctx: StageContext) -> Path:
                 + f", FRD per-axis peak "
                 f"{best.frd['peak_axis_db']:.2f} dB, bandwidth {best.model[0]['bandwidth_hz']:.1f} Hz")
     _initial_rule(ctx, spec, chosen["lqgi"], init)
-    # the lift-off on the touchdown bearings: the lift-off LQGi must not chatter there (rig-visible contact loop gain)
-    lift = td.choose_liftoff(ctx.recipe.plant, inp.u_standstill, chosen["liftoff"].lqgi.controller,
-                             chosen["lqgi"].lqgi.controller, inp.dt, inp.initial)
-    ctx.log(lift.message())
-    if lift.use_lqgi:
-        chosen["liftoff"] = chosen["lqgi"]
+    lift = _liftoff(ctx, inp, chosen)
     # ---- safety gate: identified model and the high-order plant at every speed (truth check) --
     gates = GateBook()
     design = {name: max([c.frd["peak_axis_db"]] + [m["peak_axis_db"] for m in c.model]) for name, c in chosen.items()}
     truth = gt.check_designs({name: c.lqgi.controller for name, c in chosen.items()}, inp.truths, inp.dt, ds.f_dense)
     gate = {name: _gate(ctx, name, c, inp, truth[name], gates, _history(c, design[name], init, name))
             for name, c in chosen.items()}
-    if "frd_db" in init:
-        gates.report("lqgi_frd_not_worse_than_initial", chosen["lqgi"].frd["peak_axis_db"], "<=", init["frd_db"], "dB",
-                     "LQGi per-axis sensitivity peak on the measured FRD against that of the initial (levitating) controller "
-                     "on the same FRD (quality, not safety: the safety gates above bound the LQGi itself)"
-                     + _initial_miss(chosen["lqgi"], init, spec))
-    gates.report("lqgi_sensitivity_target", gate["lqgi"].peak_db, "<=", spec.sensitivity_target_db, "dB",
-                 f"LQGi per-axis sensitivity peak ({gate['lqgi'].case}) within the design target (quality, not safety)")
+    _quality_gates(gates, spec, chosen["lqgi"], gate["lqgi"], init)
 
     # ---- figures: singular values of S and T (model and truth), closed-loop poles, on a worker process
     with _figures(ctx, chosen, inp, ds, spec):  # while the hand-over is chosen
@@ -105,6 +94,30 @@ def run(ctx: StageContext) -> Path:
                "design_models": len(ds.models), **_search_metrics(chosen, design, init), **hand.metrics(),
                **lift.metrics()}
     return _write(ctx, chosen, tables, metrics, inp.dt, gates)
+
+
+def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict):
+    """The lift-off on the touchdown bearings: the lift-off LQGi must not chatter there (the
+    rig-visible contact loop gain, :func:`ambdesign.stabilise.touchdown.choose_liftoff`); where it
+    would and the LQGi would not, the LQGi lifts (``chosen["liftoff"]`` replaced)."""
+    lift = td.choose_liftoff(ctx.recipe.plant, inp.u_standstill, chosen["liftoff"].lqgi.controller,
+                             chosen["lqgi"].lqgi.controller, inp.dt, inp.initial)
+    ctx.log(lift.message())
+    if lift.use_lqgi:
+        chosen["liftoff"] = chosen["lqgi"]
+    return lift
+
+
+def _quality_gates(gates: GateBook, spec, lqgi, gate, init: dict) -> None:
+    """The LQGi's quality gates (reported, never blocking): not worse on the measured FRD than the
+    initial controller, and the sensitivity target."""
+    if "frd_db" in init:
+        gates.report("lqgi_frd_not_worse_than_initial", lqgi.frd["peak_axis_db"], "<=", init["frd_db"], "dB",
+                     "LQGi per-axis sensitivity peak on the measured FRD against that of the initial (levitating) controller "
+                     "on the same FRD (quality, not safety: the safety gates above bound the LQGi itself)"
+                     + _initial_miss(lqgi, init, spec))
+    gates.report("lqgi_sensitivity_target", gate.peak_db, "<=", spec.sensitivity_target_db, "dB",
+                 f"LQGi per-axis sensitivity peak ({gate.case}) within the design target (quality, not safety)")
 
 
 def _figures(ctx: StageContext, chosen: dict, inp: _Inputs, ds, spec) -> Drawing:
