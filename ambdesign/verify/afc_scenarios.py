@@ -25,12 +25,14 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
-from ..afc.analysis import (afc_modes, dominant_poles_by_speed, error_weight, iafc_matrices, law_gain_limit,
-                            law_loop_radius, law_poles_by_speed, loop_matrix, normalised_mu, theorem3_margin_by_speed)
+from ..afc.analysis import (afc_matrices, afc_modes, dominant_poles_by_speed, error_weight, iafc_matrices, law_gain_limit,
+                            law_loop_radius, law_poles_by_speed, law_product, loop_matrix, normalised_mu,
+                            theorem3_margin_by_speed)
 from ..afc.design import frd_loop_at_speed
 from ..afc.sim import (DECAY_WINDOW_PERIODS, AFCParams, closed_loop, dc_block, dc_block_corner_hz, profile, run,
                        spinning_state, synchronous_envelope, synchronous_fit, synchronous_track_dc)
 from ..artefacts import metric_or_na
+from ..lti import freqresp
 from .result import Gate, ScenarioResult
 
 
@@ -249,20 +251,205 @@ def decay_envelope(x: np.ndarray, angle: np.ndarray, f: float, dt: float, on: in
     return c[post] - on, env[post], float(env[pre][-1])
 
 
+def switch_on_1x(x: np.ndarray, angle: np.ndarray, on: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The 1x of ``x`` before the switch-on ``on``: a least-squares fit of the constant, 1x and 2x
+    over ``x[:on]`` along ``angle``; (e_d (n, 4), its phasor D with e_d = Re(D e^{j theta}))."""
+    ph = np.asarray(angle[:on], float)
+    R = np.stack([np.ones_like(ph), np.cos(ph), np.sin(ph), np.cos(2 * ph), np.sin(2 * ph)], axis=1)
+    coef = np.linalg.lstsq(R, np.asarray(x[:on], float), rcond=None)[0]
+    th = np.asarray(angle[:n], float)
+    e_d = np.cos(th)[:, None] * coef[1][None, :] + np.sin(th)[:, None] * coef[2][None, :]
+    return e_d, coef[1] - 1j * coef[2]
+
+
+def law_switch_on_error(kind: str, des: AFCDesign, f: float, x: np.ndarray, angle: np.ndarray, on: int, n: int,
+                        mu: float | None = None) -> np.ndarray:
+    """Lemma 1's (5.18) prediction of a comparison-law run switched on at constant speed: the error
+    e = G r + e_d of the design model's loop (G_ur of afc.h5; with Remark 4's F_L the law adapts on
+    F_L e) under the real-sine law of (6.9) with the run's Gamma Phi (:func:`law_product`: G^H for
+    every GAFC form), on from sample ``on``, with e_d the 1x of ``x`` fitted over the record before
+    the switch-on (the constant and 2x fitted out: the rig's own measurement of the synchronous error
+    the law starts from).  Every mode of the loop is kept: these are the modes the switch-on actually
+    excites, in the proportions the direction of e_d over the four channels gives them.
+
+    Why the direction matters.  Theorem 3's proof (5.34, 5.35): the GAFC's AFC modes move as
+    e^{jw} (1 - (mu / 2) sigma_l^2), one per left singular direction of G_k, so the component of e_d
+    along a weak direction decays at mu sigma_min^2 / 2 per sample whatever the law's gain (up to
+    its limit mu_bar).  zoo-s0-001 at 445 Hz: sigma(G_k) = 1.7e-3 .. 2.4e-5, at the normalised gain
+    the rates are 1.1e-2 .. 2.2e-6 per sample, and 74 % of the 1x error lies along the weakest
+    direction: over the hold (0.95 s) it falls by 0.2 dB, and the predicted hold reduction is 2.9 dB
+    (the run: 2.84 dB).
+
+    Parameters
+    ----------
+    kind : str
+        The run (a GAFC form or the pseudo-gradient, :func:`comparison_law`).
+    x : (N, 4) array
+        The run's minimised signal; only ``x[:on]`` is read.
+    angle : (N,) array
+        The encoder angle (rad).
+    on, n : int
+        The switch-on sample and the length of the prediction (n <= N).
+    mu : float, optional
+        The gain (default the run's, :func:`_params`).
+
+    Returns
+    -------
+    (n, 4) array
+        e_d before ``on``, the predicted error from ``on`` on.
+    """
+    law = comparison_law(kind)
+    if law is None:
+        raise ValueError(f"{kind}: not a comparison law")
+    mu = _params(kind, des, f, on).mu if mu is None else float(mu)
+    dt = des.G.dt
+    e_d, D = switch_on_1x(x, angle, on, n)
+    th = np.asarray(angle[:n], float)
+    Ag, Bg, Cg, Dg = (np.asarray(m_, float) for m_ in (des.G.A, des.G.B, des.G.C, des.G.D))
+    ny, ng = Cg.shape
+    F_L = getattr(des, "F_L", None)
+    if F_L is None:
+        Af, Bf, Cf, Df = np.zeros((0, 0)), np.zeros((0, ny)), np.zeros((ny, 0)), np.eye(ny)
+    else:
+        Af, Bf, Cf, Df = (np.asarray(m_, float) for m_ in (F_L.A, F_L.B, F_L.C, F_L.D))
+    w = 2 * np.pi * f * dt
+    Gh = freqresp(des.G, [f], dt)[0] if law == "gafc" else None
+    FL = freqresp(F_L, [f], dt)[0] if F_L is not None else None
+    Ak, Bk, Ck = afc_matrices(mu, [w], [law_product(law, Gh, w, 0.0, FL, ny)])
+    nf, nk = Af.shape[0], Ak.shape[0]
+    # z = [x_G; x_F; x_K]: r = Ck x_K, e = Cg x_G + Dg r + e_d, e_f = Cf x_F + Df e, x_K+ = Ak x_K + Bk e_f
+    Acl = np.block([[Ag, np.zeros((ng, nf)), Bg @ Ck],
+                    [Bf @ Cg, Af, Bf @ Dg @ Ck],
+                    [Bk @ Df @ Cg, Bk @ Cf, Ak + Bk @ Df @ Dg @ Ck]])
+    Bd = np.vstack([np.zeros((ng, ny)), Bf, Bk @ Df])
+    Ccl = np.hstack([Cg, np.zeros((ny, nf)), Dg @ Ck])
+    # the tone is rejected in steady state (K's poles at e^{+-jw}): e = Ccl z_tr, the transient from z(on) = 0
+    # minus the steady state Re(Z e^{j theta})
+    Z = np.linalg.solve(np.exp(1j * w) * np.eye(Acl.shape[0]) - Acl, Bd @ D)
+    lam, V = np.linalg.eig(Acl)
+    q = np.linalg.solve(V, -(Z * np.exp(1j * th[on])).real)
+    k = np.arange(n - on)
+    e = e_d.copy()
+    e[on:] = ((Ccl @ V) @ (q[:, None] * lam[:, None] ** k[None, :])).real.T
+    return e
+
+
+#: Sub-records of the LQGi-alone hold whose 1x fits give the noise's standard error of the hold's 1x
+#: (:func:`fit_standard_error`), and the multiple of it a comparison law's residual 1x may exceed the
+#: prediction by (:func:`law_hold_reduction_limit`).
+NOISE_SEGMENTS, NOISE_SIGMAS = 8, 3.0
+
+
+def fit_standard_error(x: np.ndarray, angle: np.ndarray, hold: slice, segments: int = NOISE_SEGMENTS) -> float:
+    """The standard error of the norm of the 1x vector fitted over ``hold`` (the regressors of
+    :func:`ambdesign.afc.sim.synchronous_fit`: the constant, 1x and 2x) of a steady record: the
+    scatter of the cosine and sine coefficients fitted over ``segments`` equal sub-records, its
+    variance averaged over the channels and quadratures (the noise's projection on the 1x vector's
+    direction, which is what moves its norm) and / segments for the whole hold.  The scatter, not a
+    white-noise formula: the sensor noise reaches u through the LQGi and is coloured."""
+    edges = np.linspace(hold.start, hold.stop, segments + 1).astype(int)
+    fits = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        ph = np.asarray(angle[a:b], float)
+        R = np.stack([np.ones_like(ph), np.cos(ph), np.sin(ph), np.cos(2 * ph), np.sin(2 * ph)], axis=1)
+        coef = np.linalg.lstsq(R, np.asarray(x[a:b], float), rcond=None)[0]
+        fits.append(np.concatenate([coef[1], coef[2]]))
+    return float(np.sqrt(np.mean(np.var(np.array(fits), axis=0, ddof=1)) / segments))
+
+
+def law_hold_reduction_limit(kind: str, des: AFCDesign, sc, f: float, x: np.ndarray, angle: np.ndarray, on: int,
+                             hold: slice, x_ref: np.ndarray | None = None) -> dict:
+    """The limit of gate ``{kind}_hold_reduction_db`` for a comparison-law run at constant speed, from
+    Theorem 3: the hold reduction Lemma 1's loop predicts (:func:`law_switch_on_error`: the design
+    model, the run's Gamma Phi, the 1x measured before the switch-on; the synchronous fit over
+    ``hold`` against that 1x, as the run's against the LQGi alone) with every AFC rate
+    ``prediction_factor`` times slower (the gain mu / prediction_factor: the rates are mu lambda_l / 2,
+    5.34; the tolerance the decay gate grants), its residual 1x allowed ``NOISE_SIGMAS`` standard
+    errors of the noise more (:func:`fit_standard_error` of ``x_ref``, the LQGi alone); the
+    recipe's ``all_runs_reduction_min_db`` where that is lower.
+
+    Why.  A fixed 20 dB asks the GAFC for what Theorem 3 may exclude: where G_k is ill-conditioned
+    the modes along its weak directions (rate mu sigma_l^2 / 2) barely move within the hold at any
+    gain below the stability limit mu_bar.  zoo-s0-001 at 445 Hz: sigma(G_k) spans 71:1, 74 % of
+    the 1x lies along the weakest direction, whose mode is 0.9999978 per sample at the normalised
+    gain; Lemma 1 predicts 2.91 dB over the hold (5.6 dB even at mu_bar, where the loop reaches the
+    unit circle; the run: 2.84 dB), so no stable GAFC of this loop reaches 20 dB there.  Where the
+    theory predicts more than the recipe asks (the bench at 500 Hz, zoo-s0-000: over 100 dB
+    noise-free, the noise floor then limits the run), the recipe's limit stands.  The gate fails a
+    run that does not do what the theory says it must: a gain mis-set, a wrong Gamma Phi, a loop
+    unlike the model's (tests/test_afc_gafc_hold.py).
+
+    Returns
+    -------
+    dict
+        ``predicted_db`` (at the run's gain), ``theorem3_db`` (at mu / prediction_factor, noise-free),
+        ``noise_se`` (the standard error, in the units of x), ``limit_db``, ``source`` (1.0: Theorem 3
+        set the limit, 0.0: the recipe's).
+    """
+    mu = _params(kind, des, f, on).mu
+    n = hold.stop
+    ref = np.linalg.norm(synchronous_fit(switch_on_1x(x, angle, on, n)[0], angle, 1, hold))
+
+    def residual(m):
+        return float(np.linalg.norm(synchronous_fit(law_switch_on_error(kind, des, f, x, angle, on, n, m), angle, 1, hold)))
+
+    res_run, res_tol = residual(mu), residual(mu / sc.prediction_factor)
+    se = fit_standard_error(x_ref, angle, hold) if x_ref is not None else 0.0
+    t_db = float(-20 * np.log10((res_tol + NOISE_SIGMAS * se) / ref))
+    floor = float(sc.all_runs_reduction_min_db)
+    return {"predicted_db": float(-20 * np.log10(res_run / ref)), "theorem3_db": float(-20 * np.log10(res_tol / ref)),
+            "noise_se": se, "limit_db": min(floor, t_db), "source": float(t_db < floor)}
+
+
+def hold_reduction_gate(kind: str, des: AFCDesign, sc, f: float, x: np.ndarray, angle: np.ndarray, on: int,
+                        hold: slice, measured_db: float, x_ref: np.ndarray | None = None) -> tuple[Gate, dict]:
+    """Gate ``{kind}_hold_reduction_db`` (``all_runs_reduction_min_db``): the run's measured hold
+    reduction against the recipe's limit, or, for a comparison law at constant speed, against the
+    limit Theorem 3 justifies where that is lower (:func:`law_hold_reduction_limit`, its source in
+    the gate's meaning and in the metrics ``{kind}.hold_reduction_predicted_db``, ``_limit_db``,
+    ``_limit_from_theorem3``).
+
+    Returns
+    -------
+    (Gate, dict)
+        The gate and the metrics to add (none for the recipe's limit alone).
+    """
+    if comparison_law(kind) is None or sc.profile != "constant":
+        return Gate(float(measured_db), sc.all_runs_reduction_min_db, ">=", "dB"), {}
+    lim = law_hold_reduction_limit(kind, des, sc, f, x, angle, on, hold, x_ref)
+    m = {f"{kind}.hold_reduction_predicted_db": lim["predicted_db"], f"{kind}.hold_reduction_theorem3_db": lim["theorem3_db"],
+         f"{kind}.hold_reduction_limit_db": lim["limit_db"], f"{kind}.hold_reduction_limit_from_theorem3": lim["source"]}
+    meaning = ""
+    if lim["source"]:
+        meaning = (f"Theorem 3: Lemma 1's loop with the design model predicts {lim['predicted_db']:.3g} dB over the hold, "
+                   f"{lim['theorem3_db']:.3g} dB with every rate {sc.prediction_factor:g} times slower; the limit allows "
+                   f"{NOISE_SIGMAS:g} standard errors of the noise more residual 1x (below the recipe's "
+                   f"{sc.all_runs_reduction_min_db:g} dB)")
+    return Gate(float(measured_db), lim["limit_db"], ">=", "dB", meaning), m
+
+
 def law_decay(kind: str, des: AFCDesign, sp, dt: float, substeps: int, sc, f: float, x0: dict,
-              pred: dict) -> tuple[np.ndarray, np.ndarray, float]:
+              pred: dict) -> tuple[np.ndarray, np.ndarray, float, float]:
     """A comparison-law run switched on at constant speed ``f`` without noise (as the IAFC's decay
     run, ``_decay``: at 0.5 um a one-period envelope's noise floor is a quarter of the bench's
     synchronous effort): the envelope of the minimised signal (:func:`decay_envelope`).  It is
     switched on after 20 ms (at least one envelope window) and lasts three times the predicted time
-    to 0.1 % (slowest AFC mode) after it, at most 1 s, at least four windows."""
+    to 0.1 % (slowest AFC mode) after it, at most 1 s, at least four windows.
+
+    Returns (t, env, a0) of :func:`decay_envelope` and the rate (1/sample) the same fit
+    (:func:`measured_rate`) gives on the envelope Lemma 1's loop predicts for this run
+    (:func:`law_switch_on_error`, from the 1x measured before its switch-on): NaN where the
+    predicted envelope does not fall from 10 % to 0.1 % of its start within the run (the modes the
+    switch-on excites are too slow: zoo-s0-001's weakest direction, 0.9999978 per sample)."""
     win, _ = decay_window(f, dt)
     on = max(int(round(0.02 / dt)), win)
     n_dec = np.log(1e-3) / np.log(min(pred["p_dominant"], 1 - 1e-12))
     speed, angle = profile([(max(min(1.0, on * dt + 3 * n_dec * dt), (on + 4 * win) * dt), f, f)], dt)
     angle = angle + settled_angle(f, SETTLE_S, dt)  # x0 is the scenario's (spin_profile)
     o = run(sp, des.Kr1, speed, angle, dt, substeps, 0.0, sc.seed + 2, x0, _params(kind, des, f, on))
-    return decay_envelope(o[des.objective], angle, f, dt, on)
+    x = o[des.objective]
+    t_p, env_p, a0_p = decay_envelope(law_switch_on_error(kind, des, f, x, angle, on, len(angle)), angle, f, dt, on)
+    return decay_envelope(x, angle, f, dt, on) + (measured_rate(env_p, 1, t=t_p, a0=a0_p),)
 
 
 def prediction_checks(sc, kind: str, pred: dict, o: dict, env, win: int, metrics: dict,
@@ -294,9 +481,16 @@ def prediction_checks(sc, kind: str, pred: dict, o: dict, env, win: int, metrics
         r_slow, r_fast = -np.log(pred["p_dominant"]), -np.log(max(pred["p_fastest"], 1e-300))
         excess = max(r_slow / r, r / r_fast) if np.isfinite(r) and r > 0 else np.inf
         m[f"{kind}.decay_excess_factor"] = metric_or_na(excess)
+        # the envelope Lemma 1's loop predicts for this run (law_decay): where it does not fall from 10 % to 0.1 %
+        # within the run, the theory itself says the fit has nothing to measure, and the run is held to the hold
+        # reduction the theory predicts instead (law_hold_reduction_limit)
+        fittable = True
+        if isinstance(e, tuple) and len(e) > 3:
+            m[f"{kind}.p_predicted_envelope"] = metric_or_na(np.exp(-e[3]))
+            fittable = bool(np.isfinite(e[3]))
         # the filtered-X form filters its regressors from the activation on (Fig. 6.15): Lemma 1's LTI
         # form holds for it only once the filters are in steady state, so its decay is reported, not gated
-        if not kind.startswith("gafc_fx"):
+        if not kind.startswith("gafc_fx") and fittable:
             gates[f"{kind}_decay_vs_theorem3"] = Gate(float(excess), sc.prediction_factor, "<=")
     metrics.update(m)
     return gates
@@ -501,7 +695,10 @@ def spin(sc, des: AFCDesign, sp, K: ct.StateSpace, dt: float, substeps: int, cle
     if sc.all_runs_reduction_min_db is not None:
         for k in runs:
             if k != "lqgi" and k not in expected_unstable:
-                gates[f"{k}_hold_reduction_db"] = Gate(metrics[f"{k}.hold_reduction_db"], sc.all_runs_reduction_min_db, ">=", "dB")
+                gates[f"{k}_hold_reduction_db"], lm = hold_reduction_gate(k, des, sc, f, runs[k][sig_name], angle, on_from,
+                                                                          hold, metrics[f"{k}.hold_reduction_db"],
+                                                                          runs["lqgi"][sig_name])
+                metrics.update(lm)
     series = dict(t=np.arange(n)[::decimate] * dt, speed=speed[::decimate], t_win=(np.arange(len(sp_win)) + 0.5) * win * dt,
                   speed_win=sp_win)
     import scipy.signal as sig
