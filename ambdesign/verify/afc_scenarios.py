@@ -263,7 +263,7 @@ def switch_on_1x(x: np.ndarray, angle: np.ndarray, on: int, n: int) -> tuple[np.
 
 
 def law_switch_on_error(kind: str, des: AFCDesign, f: float, x: np.ndarray, angle: np.ndarray, on: int, n: int,
-                        mu: float | None = None) -> np.ndarray:
+                        mu: float | None = None, loop: ct.StateSpace | None = None) -> np.ndarray:
     """Lemma 1's (5.18) prediction of a comparison-law run switched on at constant speed: the error
     e = G r + e_d of the design model's loop (G_ur of afc.h5; with Remark 4's F_L the law adapts on
     F_L e) under the real-sine law of (6.9) with the run's Gamma Phi (:func:`law_product`: G^H for
@@ -292,6 +292,9 @@ def law_switch_on_error(kind: str, des: AFCDesign, f: float, x: np.ndarray, angl
         The switch-on sample and the length of the prediction (n <= N).
     mu : float, optional
         The gain (default the run's, :func:`_params`).
+    loop : control.StateSpace, optional
+        The loop the law drives (default the design model G; the truth's at speed for the labelled
+        truth check of :func:`law_decay`); Gamma Phi is always the design model's, as the law runs.
 
     Returns
     -------
@@ -305,7 +308,8 @@ def law_switch_on_error(kind: str, des: AFCDesign, f: float, x: np.ndarray, angl
     dt = des.G.dt
     e_d, D = switch_on_1x(x, angle, on, n)
     th = np.asarray(angle[:n], float)
-    Ag, Bg, Cg, Dg = (np.asarray(m_, float) for m_ in (des.G.A, des.G.B, des.G.C, des.G.D))
+    L = des.G if loop is None else loop
+    Ag, Bg, Cg, Dg = (np.asarray(m_, float) for m_ in (L.A, L.B, L.C, L.D))
     ny, ng = Cg.shape
     F_L = getattr(des, "F_L", None)
     if F_L is None:
@@ -429,18 +433,19 @@ def hold_reduction_gate(kind: str, des: AFCDesign, sc, f: float, x: np.ndarray, 
 
 
 def law_decay(kind: str, des: AFCDesign, sp, dt: float, substeps: int, sc, f: float, x0: dict,
-              pred: dict) -> tuple[np.ndarray, np.ndarray, float, float]:
+              pred: dict) -> tuple[np.ndarray, np.ndarray, float, float, float]:
     """A comparison-law run switched on at constant speed ``f`` without noise (as the IAFC's decay
     run, ``_decay``: at 0.5 um a one-period envelope's noise floor is a quarter of the bench's
     synchronous effort): the envelope of the minimised signal (:func:`decay_envelope`).  It is
     switched on after 20 ms (at least one envelope window) and lasts three times the predicted time
     to 0.1 % (slowest AFC mode) after it, at most 1 s, at least four windows.
 
-    Returns (t, env, a0) of :func:`decay_envelope` and the rate (1/sample) the same fit
+    Returns (t, env, a0) of :func:`decay_envelope`, the rate (1/sample) the same fit
     (:func:`measured_rate`) gives on the envelope Lemma 1's loop predicts for this run
     (:func:`law_switch_on_error`, from the 1x measured before its switch-on): NaN where the
     predicted envelope does not fall from 10 % to 0.1 % of its start within the run (the modes the
-    switch-on excites are too slow: zoo-s0-001's weakest direction, 0.9999978 per sample)."""
+    switch-on excites are too slow: zoo-s0-001's weakest direction, 0.9999978 per sample), and the
+    same with the truth's loop (:func:`truth_law_rate`, a labelled truth check, reported only)."""
     win, _ = decay_window(f, dt)
     on = max(int(round(0.02 / dt)), win)
     n_dec = np.log(1e-3) / np.log(min(pred["p_dominant"], 1 - 1e-12))
@@ -449,7 +454,24 @@ def law_decay(kind: str, des: AFCDesign, sp, dt: float, substeps: int, sc, f: fl
     o = run(sp, des.Kr1, speed, angle, dt, substeps, 0.0, sc.seed + 2, x0, _params(kind, des, f, on))
     x = o[des.objective]
     t_p, env_p, a0_p = decay_envelope(law_switch_on_error(kind, des, f, x, angle, on, len(angle)), angle, f, dt, on)
-    return decay_envelope(x, angle, f, dt, on) + (measured_rate(env_p, 1, t=t_p, a0=a0_p),)
+    return decay_envelope(x, angle, f, dt, on) + (measured_rate(env_p, 1, t=t_p, a0=a0_p),
+                                                  truth_law_rate(kind, des, sp, f, x, angle, on))
+
+
+def truth_law_rate(kind: str, des: AFCDesign, sp, f: float, x: np.ndarray, angle: np.ndarray, on: int) -> float:
+    """A labelled truth check of a comparison-law decay run: the same fit on the envelope Lemma 1's
+    loop predicts with the truth plant's G_ur at speed ``f`` (the law's Gamma Phi the design
+    model's, as it runs).  zoo-s0-000 at 755 Hz, the normalised GAFC: measured 0.99895 per sample,
+    the truth's loop 0.99895, the design model's 0.99862 (slowest AFC mode 0.99864): the truth has a
+    mode 17 Hz below the tone (738 Hz with the LQGi) that changes G_k, which the design's models
+    lack; the decay gate's failure there is the design model's G_k at speed, not the theory."""
+    dt = des.G.dt
+    A, B, C, D = sp.discrete(f, dt)
+    Gt = closed_loop(des.configuration, des.Kr1, (A, B[:, :4], C, D[:, :4]),
+                     slice(0, 4) if des.objective == "u" else slice(4, 8))
+    t_p, env_p, a0_p = decay_envelope(law_switch_on_error(kind, des, f, x, angle, on, len(angle), loop=Gt), angle, f,
+                                      dt, on)
+    return measured_rate(env_p, 1, t=t_p, a0=a0_p)
 
 
 def prediction_checks(sc, kind: str, pred: dict, o: dict, env, win: int, metrics: dict,
@@ -464,7 +486,12 @@ def prediction_checks(sc, kind: str, pred: dict, o: dict, env, win: int, metrics
     r_fast those of the slowest (dominant) and fastest AFC modes, predicted with the design model
     on the truth plant (bench, 500 Hz, normalised GAFC on the DC-blocked error: measured 0.99095
     per sample against the predicted 0.99104 .. 0.97670, inside the band).  A run whose fastest
-    predicted mode does not halve in 1 s (a GAFC at the IAFC's gain: |p| = 1 - 3e-8) has no measurable decay and no such gate."""
+    predicted mode does not halve in 1 s (a GAFC at the IAFC's gain: |p| = 1 - 3e-8) has no measurable decay and no such gate;
+    nor has one whose predicted envelope (Lemma 1's loop with the modes the switch-on excites,
+    :func:`law_decay`'s fourth value, ``{kind}.p_predicted_envelope``) does not itself fall from 10 %
+    to 0.1 % within the run: zoo-s0-001's normalised GAFC, 74 % of its 1x along the weakest direction
+    of G_k (0.9999978 per sample), is predicted at 0.71 of its start after 1 s; its hold gate then
+    takes the reduction the theory predicts (:func:`hold_reduction_gate`)."""
     m = {f"{kind}.p_predicted": pred["p_dominant"], f"{kind}.p_predicted_fastest": pred["p_fastest"],
          f"{kind}.theorem3_margin": pred["theorem3_margin"], f"{kind}.predicted_stable": float(pred["stable"])}
     if "p_loop" in pred:
@@ -488,6 +515,8 @@ def prediction_checks(sc, kind: str, pred: dict, o: dict, env, win: int, metrics
         if isinstance(e, tuple) and len(e) > 3:
             m[f"{kind}.p_predicted_envelope"] = metric_or_na(np.exp(-e[3]))
             fittable = bool(np.isfinite(e[3]))
+        if isinstance(e, tuple) and len(e) > 4:  # labelled truth check (truth_law_rate)
+            m[f"{kind}.p_predicted_truth_envelope"] = metric_or_na(np.exp(-e[4]))
         # the filtered-X form filters its regressors from the activation on (Fig. 6.15): Lemma 1's LTI
         # form holds for it only once the filters are in steady state, so its decay is reported, not gated
         if not kind.startswith("gafc_fx") and fittable:
@@ -770,7 +799,12 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     the 10 %-0.1 % fit lies between them (:func:`predicted_envelope_rate`).
 
     Also the prediction from the truth plant's G_ur1 at that speed (a labelled truth check), which
-    separates model mismatch from the dominant-pole summary itself."""
+    separates model mismatch from the dominant-pole summary itself: its dominant AFC pole
+    (``decay.p_predicted_truth``) and the same fit on the truth's loop with every mode the switch-on
+    excites (``decay.p_predicted_truth_every_mode``, :func:`predicted_envelope_rate`): where a mode of
+    the loop at speed sits at the tone, the run measures it (zoo-s0-000 at 755 Hz: measured 0.98525,
+    the truth's every-mode envelope 0.98521, its dominant AFC pole 0.97533, the design's sweep-FRD
+    envelope 0.98198), and the gate's failure is the design's loop at speed, not the theory."""
     dur = 1.0
     speed, angle = profile([(dur, f, f)], dt)
     angle = angle + settled_angle(f, SETTLE_S, dt)  # continued from the settled state (spin_profile)
@@ -814,12 +848,17 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     A, B, C, D = sp.discrete(f, dt)  # labelled truth check: the high-order plant at this speed
     Gt = closed_loop(des.configuration, des.Kr1, (A, B[:, :4], C, D[:, :4]), slice(0, 4) if des.objective == "u" else slice(4, 8))
     p_truth = dominant_poles_by_speed(H * Gt * des.F_R, des.mu, [f], des.d, dt)[0]
+    # the truth's loop with every mode the switch-on excites, by the same fit (predicted_envelope_rate, every_mode):
+    # where it agrees with the run and the design's prediction does not, the design's loop is what is off
+    rate_truth_env = predicted_envelope_rate(H * Gt * des.F_R, des.mu, des.d, o[des.objective], angle, f, dt, on,
+                                             len(angle), every_mode=True)
     m = {"decay.p_predicted": p_pred, "decay.prediction_source": float(source),
          "decay.p_predicted_frd": metric_or_na(p_frd),
          "decay.p_predicted_model_at_speed": metric_or_na(des.p_at_speed_model if at_speed else np.nan),
          "decay.p_predicted_standstill_model": p_standstill,
          "decay.p_predicted_standstill_model_without_dc_block": p_no_block,
          "decay.p_predicted_truth": float(p_truth), "decay.p_measured": metric_or_na(np.exp(-rate_meas)),
+         "decay.p_predicted_truth_every_mode": metric_or_na(np.exp(-rate_truth_env)),
          "decay.rate_error": metric_or_na(rel), "decay.convergence_time_s": metric_or_na(t_conv),  # None: no fit
          "decay.p_predicted_envelope": metric_or_na(np.exp(-rate_fit)),
          "decay.rate_error_vs_dominant_pole": metric_or_na(rel_dominant)}
@@ -829,7 +868,7 @@ def _decay(des, sp, K, dt, substeps, sc, f):
 
 
 def predicted_envelope_rate(loop: ct.StateSpace, mu: float, d: int, x: np.ndarray, angle: np.ndarray, f: float,
-                            dt: float, on: int, n: int) -> float:
+                            dt: float, on: int, n: int, every_mode: bool = False) -> float:
     """The decay rate the design predicts for the decay run's fit (:func:`measured_rate` of
     :func:`decay_envelope`): the linear loop e = L r + e_d, r = K_IAFC e (6.19, the forward form of
     :func:`ambdesign.afc.analysis.iafc_matrices`, on from sample ``on``) with e_d the 1x of ``x``
@@ -850,6 +889,14 @@ def predicted_envelope_rate(loop: ct.StateSpace, mu: float, d: int, x: np.ndarra
     (10.3 % off, the truth's own dominant pole 0.98991 as far): the dominant pole does not predict
     that fit.  Which modes the switch-on excites, and how much, depends on the direction of the
     synchronous error over the four channels; the measured 1x before the switch-on gives it.
+
+    With ``every_mode`` every mode of the loop is kept (the truth's loop at speed, ``_decay``'s
+    labelled truth check): zoo-s0-000 at 755 Hz, the truth's loop with the LQGi has a mode at 738 Hz
+    (|p| 0.971) that neither the standstill model nor the sweep has and the model identified at speed
+    places at 766 Hz (|p| 0.961); with the IAFC on it becomes a mode at 758 Hz, 0.98545 per sample,
+    half in the AFC states (participation 0.48), slower than every AFC mode (the truth's dominant
+    one 0.97533) and inside the envelope's 8-period window of the tone: the run measures 0.98525,
+    the truth's loop with every mode 0.98521, with its AFC modes only 0.97051.
 
     Returns
     -------
@@ -876,6 +923,8 @@ def predicted_envelope_rate(loop: ct.StateSpace, mu: float, d: int, x: np.ndarra
     # above one half, afc_poles) are kept: the prediction is theirs, the loop's own modes are the model's
     Z = np.linalg.solve(np.exp(1j * w) * np.eye(Acl.shape[0]) - Acl, Bd @ D)
     lam, V, Winv, sel = afc_modes(Acl, ng)
+    if every_mode:  # the truth's loop (a labelled truth check, _decay): its own modes are physical
+        sel = np.ones_like(sel)
     q = Winv[sel] @ (-(Z * np.exp(1j * th[on])).real)
     k = np.arange(n - on)
     e = e_d.copy()
