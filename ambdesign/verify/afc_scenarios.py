@@ -386,9 +386,10 @@ def law_hold_reduction_limit(kind: str, des: AFCDesign, sc, f: float, x: np.ndar
     Returns
     -------
     dict
-        ``predicted_db`` (at the run's gain), ``theorem3_db`` (at mu / prediction_factor, noise-free),
-        ``noise_se`` (the standard error, in the units of x), ``limit_db``, ``source`` (1.0: Theorem 3
-        set the limit, 0.0: the recipe's).
+        ``predicted_db`` (at the run's gain, its residual floored at the noise's standard error),
+        ``theorem3_db`` (the limit Theorem 3 justifies: at mu / prediction_factor, with the noise
+        allowance), ``noise_se`` (the standard error, in the units of x), ``limit_db`` (the lower of
+        ``theorem3_db`` and the recipe's), ``source`` (1.0: Theorem 3 set the limit, 0.0: the recipe's).
     """
     mu = _params(kind, des, f, on).mu
     n = hold.stop
@@ -401,7 +402,9 @@ def law_hold_reduction_limit(kind: str, des: AFCDesign, sc, f: float, x: np.ndar
     se = fit_standard_error(x_ref, angle, hold) if x_ref is not None else 0.0
     t_db = float(-20 * np.log10((res_tol + NOISE_SIGMAS * se) / ref))
     floor = float(sc.all_runs_reduction_min_db)
-    return {"predicted_db": float(-20 * np.log10(res_run / ref)), "theorem3_db": float(-20 * np.log10(res_tol / ref)),
+    # the prediction at the run's gain down to the noise's standard error (what the run can measure: the bench's
+    # noise-free prediction is a residual of 1e-10 of the start, round-off)
+    return {"predicted_db": float(-20 * np.log10(max(res_run, se) / ref)), "theorem3_db": t_db,
             "noise_se": se, "limit_db": min(floor, t_db), "source": float(t_db < floor)}
 
 
@@ -425,8 +428,8 @@ def hold_reduction_gate(kind: str, des: AFCDesign, sc, f: float, x: np.ndarray, 
          f"{kind}.hold_reduction_limit_db": lim["limit_db"], f"{kind}.hold_reduction_limit_from_theorem3": lim["source"]}
     meaning = ""
     if lim["source"]:
-        meaning = (f"Theorem 3: Lemma 1's loop with the design model predicts {lim['predicted_db']:.3g} dB over the hold, "
-                   f"{lim['theorem3_db']:.3g} dB with every rate {sc.prediction_factor:g} times slower; the limit allows "
+        meaning = (f"Theorem 3: Lemma 1's loop with the design model predicts {lim['predicted_db']:.3g} dB over the hold; "
+                   f"the limit is its reduction with every rate {sc.prediction_factor:g} times slower and "
                    f"{NOISE_SIGMAS:g} standard errors of the noise more residual 1x (below the recipe's "
                    f"{sc.all_runs_reduction_min_db:g} dB)")
     return Gate(float(measured_db), lim["limit_db"], ">=", "dB", meaning), m
