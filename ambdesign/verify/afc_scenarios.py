@@ -64,6 +64,7 @@ class AFCDesign:
         self.gain_margin = float(m.get("gain_margin", 2.0))
         self.gafc_mu_bar_at_speed_model = float(m.get("gafc_normalised_mu_bar_at_speed_model", np.nan))
         self._gains = {}
+        self._predictions = {}  # law_switch_on_error's results: the GAFC forms share Gamma Phi, gain and record
 
     def at_speed_model(self, f_hz: float) -> bool:
         """True when ``f_hz`` is the speed of the model identified at speed."""
@@ -305,6 +306,22 @@ def law_switch_on_error(kind: str, des: AFCDesign, f: float, x: np.ndarray, angl
     if law is None:
         raise ValueError(f"{kind}: not a comparison law")
     mu = _params(kind, des, f, on).mu if mu is None else float(mu)
+    # the GAFC forms of a scenario (mm, fx, regressor) share the law, the gain and the record before the switch-on:
+    # one prediction for all (bench gafc_realisations: three runs, 0.6 s CPU each with the truth check)
+    cache = getattr(des, "_predictions", None)
+    key = (law, mu, float(f), int(on), int(n), id(loop), hash(np.asarray(x[:on], float).tobytes()),
+           hash(np.asarray(angle[:n], float).tobytes()))
+    if cache is not None and key in cache:
+        return cache[key][1].copy()
+    e = _law_switch_on_error(law, des, f, x, angle, on, n, mu, loop)
+    if cache is not None:
+        cache[key] = (loop, e)  # the loop kept with its id: the id cannot be reused while it is cached
+    return e.copy()
+
+
+def _law_switch_on_error(law: str, des: AFCDesign, f: float, x: np.ndarray, angle: np.ndarray, on: int, n: int,
+                         mu: float, loop: ct.StateSpace | None) -> np.ndarray:
+    """:func:`law_switch_on_error` without its cache."""
     dt = des.G.dt
     e_d, D = switch_on_1x(x, angle, on, n)
     th = np.asarray(angle[:n], float)
@@ -469,9 +486,12 @@ def truth_law_rate(kind: str, des: AFCDesign, sp, f: float, x: np.ndarray, angle
     mode 17 Hz below the tone (738 Hz with the LQGi) that changes G_k, which the design's models
     lack; the decay gate's failure there is the design model's G_k at speed, not the theory."""
     dt = des.G.dt
-    A, B, C, D = sp.discrete(f, dt)
-    Gt = closed_loop(des.configuration, des.Kr1, (A, B[:, :4], C, D[:, :4]),
-                     slice(0, 4) if des.objective == "u" else slice(4, 8))
+    cache = getattr(des, "_predictions", {})
+    if ("truth loop", float(f)) not in cache:
+        A, B, C, D = sp.discrete(f, dt)
+        cache[("truth loop", float(f))] = closed_loop(des.configuration, des.Kr1, (A, B[:, :4], C, D[:, :4]),
+                                                      slice(0, 4) if des.objective == "u" else slice(4, 8))
+    Gt = cache[("truth loop", float(f))]
     t_p, env_p, a0_p = decay_envelope(law_switch_on_error(kind, des, f, x, angle, on, len(angle), loop=Gt), angle, f,
                                       dt, on)
     return measured_rate(env_p, 1, t=t_p, a0=a0_p)
