@@ -181,3 +181,35 @@ def test_fit_standard_error_is_the_white_noise_closed_form(seed):
     hold = slice(4000, n)
     se = fit_standard_error(x, angle, hold)
     assert se == pytest.approx(s * np.sqrt(2.0 / (hold.stop - hold.start)), rel=0.35)
+
+
+def test_every_mode_envelope_is_the_brute_force_loop_with_a_mode_at_the_tone():
+    """zoo-s0-000's spin_top: a lightly damped mode of the loop a few hertz from the tone joins the
+    IAFC's modes.  On a loop I + a resonance at 738 Hz (|p| 0.993, slower than the AFC modes)
+    and the tone at 755 Hz, predicted_envelope_rate with every mode equals the sample-by-sample
+    march of the loop (the labelled truth check decay.p_predicted_truth_every_mode)."""
+    from ambdesign.afc.analysis import iafc_matrices
+    from ambdesign.verify.afc_scenarios import decay_envelope, measured_rate, predicted_envelope_rate
+
+    f, f_m, r_m, mu, d, on, n = 755.0, 738.0, 0.993, 0.03, 0, 1000, 8000
+    wm = 2 * np.pi * f_m * DT
+    res = ct.ss([[2 * r_m * np.cos(wm), -r_m ** 2], [1.0, 0.0]], [[1.0], [0.0]], [[0.08, -0.08 * r_m]], [[0.0]], DT)
+    L = ct.append(*([res] * 4)) + ct.ss([], [], [], np.eye(4), DT)
+    angle = 2 * np.pi * f * DT * np.arange(n) + 0.4
+    x = 0.5 + 0.2 * np.cos(angle[:, None] + np.array([0.0, 0.7, 1.3, 2.1])[None, :])
+    x[on:] = 0.0  # only the record before the switch-on is read
+    every = predicted_envelope_rate(L, mu, d, x, angle, f, DT, on, n, every_mode=True)
+    afc_only = predicted_envelope_rate(L, mu, d, x, angle, f, DT, on, n)
+    e_d = 0.2 * np.cos(angle[:, None] + np.array([0.0, 0.7, 1.3, 2.1])[None, :])
+    Ak, Bk, Ck = iafc_matrices(mu, [2 * np.pi * f * DT], d, 4)
+    A, B, C, D = (np.asarray(m) for m in (L.A, L.B, L.C, L.D))
+    xl, xk, e = np.zeros(A.shape[0]), np.zeros(Ak.shape[0]), np.empty((n, 4))
+    for t in range(n):
+        r = Ck @ xk
+        e[t] = C @ xl + D @ r + e_d[t]
+        xl = A @ xl + B @ r
+        xk = Ak @ xk + (Bk @ e[t] if t >= on else 0.0)
+    tt, env, a0 = decay_envelope(e, angle, f, DT, on)
+    ref = measured_rate(env, 1, t=tt, a0=a0)
+    assert np.isfinite(ref) and every == pytest.approx(ref, rel=1e-6)
+    assert np.isfinite(afc_only)
