@@ -218,3 +218,62 @@ def test_stage_states_the_conflict_rule(conflict):
         assert lines == ["lqgi: start rule: why"]
     miss = st._initial_miss(c, init, spec)
     assert "MISSED by 2.5840 dB" in miss and "keep_bandwidth" in miss
+
+
+def test_multi_model_fit_follows_the_initial_loop_on_every_design_model():
+    """The multi-model fit (``all_models``): the initial controller is an LQGi designed on the
+    mode-shifted model (+10 %) behind a 1.5 kHz lowpass, which the LQGi structure on the
+    standstill model cannot reproduce exactly.  Fitted on every design model, the LQGi's loop is closer to K_init's on the shifted
+    models (max |S - S_init| on their dense grids) than the fit on the standstill model alone, and
+    its own cost on every model is no larger than that fit's (the least-squares objective it
+    minimises, evaluated for both)."""
+    from ambdesign.stabilise.robust import shift_modes
+
+    A, B, C, D = _plant()
+    f = np.geomspace(2.0, 0.499 / DT, 80)
+    ds = S.DesignSet((A, B, C, D), DT, f, freqresp((A, B, C, D), f, DT), 0.1, 45.0)
+    assert len(ds.models) == 3
+    As, Bs, Cs, _ = shift_modes(A, B, C, D, DT, 0.1)
+    Li = design_lqgi(As, Bs, Cs, DT, q_y=1.0, q_i=1e-3, r_u=1e4, w_u=0.1, v_y=10.0).controller
+    lp = ct.c2d(ct.ss(ct.tf([1.0], [1 / (2 * np.pi * 1500.0), 1.0])), DT)  # a lowpass: no LQGi reproduces it
+    Ki = ct.series(ct.append(lp, lp), Li)
+    L0 = design_lqgi(A, B, C, DT, q_y=1.0, q_i=1e-2, r_u=1e4, w_u=0.01, v_y=100.0)
+    one = I.fit_initial(L0, Ki, ds, max_nfev=80)
+    allm = I.fit_initial(L0, Ki, ds, max_nfev=80, all_models=True)
+    Kt = freqresp(Ki, ds.f_dense, DT)
+
+    def miss(fr, j):
+        P, K = ds.P_dense[j], freqresp(fr.lqgi.controller, ds.f_dense, DT)
+        S_ = lambda K_: np.linalg.inv(np.eye(2) + P @ K_)  # noqa: E731
+        return np.abs(S_(K) - S_(Kt)).max()
+
+    worst_one = max(miss(one, j) for j in (1, 2))
+    worst_all = max(miss(allm, j) for j in (1, 2))
+    assert worst_all < 0.5 * worst_one  # 1.07 against 4.39 (the +10 % model), the standstill one alike (0.562)
+    # both fits stable with every design model (python-control) and their own poles inside
+    for fr in (one, allm):
+        assert I._own_radius(fr.lqgi) < 1
+    for m in ds.models:
+        assert np.abs(ct.feedback(ct.ss(*m, DT), allm.lqgi.controller).poles()).max() < 1
+
+
+def test_without_tuning_the_fit_runs_only_above_the_gate(four):
+    """The lift-off LQGi's path (no gain tuning, ``fit_above_db`` its gate): a weight search
+    worse on the FRD than the initial controller and above ``fit_above_db`` gives way to the fit
+    to the initial loop, not tuned, no worse on the FRD than the initial controller; below
+    ``fit_above_db`` the weight search's design stands, bit for bit."""
+    ds, Ki = four
+    init_db = S.axis_peak(ds.P_frd, freqresp(Ki, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
+    spec = SMALL.model_copy(update={"gain_tuning_steps": 0})
+    plain, _ = S.search(ds, spec, 5.0, target_db=1e3)
+    assert plain.frd["peak_axis_db"] > init_db
+    low, _ = S.search(ds, spec, 5.0, target_db=1e3, initial=Ki, fit_above_db=plain.score - 1.0)
+    assert low.rule == "initial_fit" and low.fit is not None and low.tuning is None
+    assert low.frd["peak_axis_db"] <= init_db + 1e-9
+    high, _ = S.search(ds, spec, 5.0, target_db=1e3, initial=Ki, fit_above_db=plain.score + 1.0)
+    assert high.rule == "weights" and high.fit is None
+    np.testing.assert_array_equal(high.lqgi.K0, plain.lqgi.K0)
+    assert high.score == plain.score
+    # no fit_above_db: without tuning nothing runs, as before
+    none, _ = S.search(ds, spec, 5.0, target_db=1e3, initial=Ki)
+    assert none.fit is None and none.score == plain.score

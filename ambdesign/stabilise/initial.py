@@ -128,7 +128,8 @@ def frd_axis_db(L: LQGi, ds, jac: bool = False):
     return v, np.hstack([b.reshape(N, -1) for b in chain_rule(L, *g)])
 
 
-def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV, cap_db: float | None = None) -> FitResult:
+def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV, cap_db: float | None = None,
+                all_models: bool = False) -> FitResult:
     """The LQGi gains whose loop is closest to the initial controller's (module docstring).
 
     Parameters
@@ -150,20 +151,33 @@ def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV, cap_db: float | N
         pass from the fit adds to the residual, at every FRD point and axis, the hinge
         CAP_WEIGHT * |r_0| * max(0, 20 log10 |S_ii| - (cap_db - CAP_TARGET_MARGIN_DB)) (exact
         Jacobian: :func:`frd_axis_db`), so the fit gives up likeness where the cap needs it.
+    all_models : bool
+        Fit the loop on every design model of ``ds`` (``P_dense``: the model, the mode-shifted
+        models, the model identified at speed), each one more log-frequency measure of residual
+        where it differs from the model (:data:`DIFFER_REL`), not only on the identified model: the multi-model fit, whose LQGi follows K_init's loop
+        where the design models' bending modes sit at speed, so it inherits K_init's robustness
+        there (the single-model fit follows it only where the standstill model has its modes;
+        see :func:`ambdesign.stabilise.search.search`).
 
     Returns
     -------
     FitResult
     """
     sub = slice(None, None, DENSE_STRIDE)
-    f = np.concatenate([ds.f_frd, ds.f_dense[sub]])
+    fd, P0 = ds.f_dense[sub], ds.P_dense[0][sub]
+    wd = _log_weights(fd)
+    # each frequency point weighted by its share of log-frequency (the dense grid is refined at
+    # the resonances, the sweep is log-spaced: the FRD and each design model's grid count as one
+    # log-frequency measure each); a further design model only where it differs from the model
+    # (elsewhere its residual is the model's again: the multi-model fit's cost stays near the
+    # single one's)
+    keep = [np.ones(len(fd), bool)] + [_differs(Pj[sub], P0) for Pj in (ds.P_dense[1:] if all_models else [])]
+    f = np.concatenate([ds.f_frd] + [fd[k] for k in keep])
     z = np.exp(2j * np.pi * f * ds.dt)
-    P = np.concatenate([ds.P_frd, ds.P_dense[0][sub]])
+    P = np.concatenate([ds.P_frd] + [Pj[sub][k] for Pj, k in zip(ds.P_dense, keep)])
     Ki = freqresp(Kinit, f, ds.dt)
     M, N = _loop_weights(P, Ki)
-    # each frequency point weighted by its share of log-frequency (the dense grid is refined at
-    # the resonances, the sweep is log-spaced: both grids count as one log-frequency measure each)
-    w = np.concatenate([_log_weights(ds.f_frd), _log_weights(ds.f_dense[sub])])
+    w = np.concatenate([_log_weights(ds.f_frd)] + [wd[k] for k in keep])
     sw = np.sqrt(w)[:, None, None]
     blocks = [L0.K0, L0.Ki, L0.L0]
     shapes = [b.shape for b in blocks]
@@ -241,6 +255,17 @@ def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV, cap_db: float | N
         out.cost = 0.5 * float(rr @ rr)
         out.rel_residual = float(np.sqrt(out.cost / c0)) if c0 > 0 else 0.0
     return out
+
+
+#: a further design model's point is a fit point where its response differs from the model's by
+#: more than this (relative, largest singular values)
+DIFFER_REL = 0.02
+
+
+def _differs(Pj: np.ndarray, P0: np.ndarray, rel: float = DIFFER_REL) -> np.ndarray:
+    """Points (F,) where ||P_j - P_0|| > rel ||P_0|| (largest singular values)."""
+    return (np.linalg.norm(Pj - P0, ord=2, axis=(1, 2))
+            > rel * np.maximum(np.linalg.norm(P0, ord=2, axis=(1, 2)), 1e-300))
 
 
 def _own_radius(L: LQGi) -> float:

@@ -209,8 +209,8 @@ def _ranked(lg, L: LQGi, frd, mods, ny: float, ny_max: float, bw_min: float) -> 
 
 
 def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, legacy: bool = False,
-           target_db: float | None = None, initial=None, conflict: str = "relax_bandwidth"
-           ) -> tuple[Candidate, list[Candidate]]:
+           target_db: float | None = None, initial=None, conflict: str = "relax_bandwidth",
+           fit_above_db: float | None = None) -> tuple[Candidate, list[Candidate]]:
     """Random search, then Nelder-Mead polish of the best ``n_polish`` feasible candidates, in
     rounds: the first round is the recipe's (``n_random`` candidates); while the best design score
     (the worst per-axis peak over the FRD and the design models, rig-visible) is above
@@ -245,6 +245,13 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
        (``bandwidth_goal_hz``; ``relaxed`` "bandwidth"); "keep_bandwidth" and "refuse" score them
        at ``bw_min`` and rank the two starts by the plain design score, so the design may stay
        worse on the FRD (``relaxed`` "initial"; the stage refuses it under "refuse").
+
+    Without the gain tuning (``spec`` 0 steps, the lift-off LQGi's default), none of this runs,
+    unless ``fit_above_db`` is given (the stage gives the lift-off LQGi its gate,
+    ``stabilise.sensitivity_gate_db``): then, when the weight search's best has a design score
+    above it (it misses ISO 14839-3 zone A on the rig's own data) and is worse on the FRD than the
+    initial controller, which lifted the rotor in the rig's experiments, the fit to the initial
+    controller's loop replaces it if it ranks better (rule 2's ranking, the fit not tuned).
 
     The returned candidate records ``initial_frd_db``, ``initial_bandwidth_hz``,
     ``weight_search_frd_db``, ``bandwidth_goal_hz``, ``start_why`` (which start won and why) and
@@ -292,7 +299,9 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
     steps = spec.tuning_steps("lqgi")
     bw_goal, why = bw_min, ("the weight search's best is not worse on the FRD than the initial controller"
                             if init_db is not None and not above_init else "no initial controller given")
-    if (not legacy and target_db is not None and steps > 0 and best.lqgi is not None
+    fit_only = (steps == 0 and fit_above_db is not None and above_init
+                and (not best.feasible or best.score > fit_above_db))
+    if (not legacy and target_db is not None and (steps > 0 or fit_only) and best.lqgi is not None
             and (above_init or (best.feasible and best.score > target_db))):
         start = best
         if above_init:  # start from the initial controller's loop (the weight search's gains do not beat it)
@@ -303,7 +312,7 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
             # controller misses is to be kept (then the plain score at bw_min)
             rank_cap = None if short and conflict != "relax_bandwidth" else init_db
             t0 = time.process_time()
-            fit = fit_initial(best.lqgi, initial, ds, cap_db=init_db)
+            fit = fit_initial(best.lqgi, initial, ds, cap_db=init_db, all_models=True)
             cf = score_lqgi(fit.lqgi, best.lg, ds, bw_fit)
             ref = best if bw_fit == bw_min or not best.feasible else score_lqgi(best.lqgi, best.lg, ds, bw_fit)
             log(f"initial controller: FRD per-axis peak {init_db:.3f} dB, bandwidth {init_bw:.1f} Hz; the weight "
@@ -326,7 +335,9 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
                        f"loop ranks no better ({how}): " + (cf.why if not cf.feasible else
                                                            f"{capped_score(cf, rank_cap):.2f} against "
                                                            f"{capped_score(ref, rank_cap):.2f} dB"))
-        if start.feasible:
+        if fit_only:
+            best = start
+        elif start.feasible:
             rule, ws_score = start.rule, best.score
             # the cap where the start is the fit or within it; a weight-search start above it (the fit
             # lost) is tuned on the plain design score: 100 dB per dB would put a cap the tuning cannot
@@ -402,12 +413,12 @@ def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: N
 
 
 def _search_task(ds: DesignSet, spec: LQGiSearch, bw_min: float, legacy: bool, target_db: float | None = None,
-                 initial=None, conflict: str = "relax_bandwidth") -> tuple:
+                 initial=None, conflict: str = "relax_bandwidth", fit_above_db: float | None = None) -> tuple:
     """One goal's whole search in a worker process (set up by :func:`_worker_init`); its log
     lines are returned, not printed, so the stage's log stays in order."""
     lines: list[str] = []
     best, cands = search(ds, spec, bw_min, log=lines.append, legacy=legacy, target_db=target_db, initial=initial,
-                         conflict=conflict)
+                         conflict=conflict, fit_above_db=fit_above_db)
     return best, cands, lines
 
 
@@ -426,7 +437,8 @@ def search_goals(ds: DesignSet, goals: dict, workers: int | None = None, log=lam
         name -> (LQGiSearch, bandwidth goal in Hz) or (LQGiSearch, bandwidth goal, design-score
         target in dB): with a target, :func:`search` runs further rounds while above it; a
         fourth element, the initial controller (A, B, C, D) or None, is :func:`search`'s
-        ``initial``; a fifth, :func:`search`'s ``conflict`` (default "relax_bandwidth").
+        ``initial``; a fifth, :func:`search`'s ``conflict`` (default "relax_bandwidth"); a sixth,
+        its ``fit_above_db`` (default None).
     workers : int, optional
     log : callable
         Receives each search's progress lines prefixed by its name (as they happen in this
@@ -443,15 +455,16 @@ def search_goals(ds: DesignSet, goals: dict, workers: int | None = None, log=lam
     # and does not pickle
     goals = {name: (g[0].model_copy(), float(g[1]), None if len(g) < 3 or g[2] is None else float(g[2]),
                     None if len(g) < 4 or g[3] is None else tuple(np.asarray(M, float) for M in g[3]),
-                    "relax_bandwidth" if len(g) < 5 else str(g[4]))
+                    "relax_bandwidth" if len(g) < 5 else str(g[4]),
+                    None if len(g) < 6 or g[5] is None else float(g[5]))
              for name, g in goals.items()}
     n = min(default_workers() if workers is None else workers, len(goals))
     if n <= 1 or not _can_fork():
         return {name: search(ds, spec, bw, log=lambda s, name=name: log(f"{name}: {s}"), legacy=legacy, target_db=t,
-                             initial=k, conflict=cf) for name, (spec, bw, t, k, cf) in goals.items()}
+                             initial=k, conflict=cf, fit_above_db=fa) for name, (spec, bw, t, k, cf, fa) in goals.items()}
     log(f"searching {', '.join(goals)} on {n} worker processes")
-    out = runtime.run_independent([(_search_task, (ds, spec, bw, legacy, t, k, cf))
-                                   for spec, bw, t, k, cf in goals.values()], n)
+    out = runtime.run_independent([(_search_task, (ds, spec, bw, legacy, t, k, cf, fa))
+                                   for spec, bw, t, k, cf, fa in goals.values()], n)
     res = {}
     for name, (best, cands, lines) in zip(goals, out):
         for line in lines:
