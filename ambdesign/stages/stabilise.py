@@ -57,14 +57,12 @@ def run(ctx: StageContext) -> Path:
             + (f"; the model identified at {inp.speed_model_hz:g} Hz is a design model" if extra else ""))
     ds = DesignSet(inp.model, inp.dt, inp.f_frd, inp.P_frd, drift.fraction, spec.nyquist_phase_max_deg, extra=extra)
     init = _initial(inp)
-    # both searches are given the initial controller (stable with the model); the lift-off LQGi's
-    # fits its loop only when its weight search misses the gate (zone A) on the design score
+    # both searches get the initial controller (stable with the model); the lift-off's fits it only above the gate
     k_init = None if "frd_db" not in init else tuple(np.asarray(M, float) for M in
                                                    (inp.initial.A, inp.initial.B, inp.initial.C, inp.initial.D))
     goals = {name: (g.search.model_copy(update={"gain_tuning_steps": g.search.tuning_steps(name)}), g.bandwidth_min_hz,
-                    spec.sensitivity_target_db, k_init, spec.initial_conflict,
-                    None if name == "lqgi" else spec.sensitivity_gate_db)
-             for name, g in (("lqgi", spec.lqgi), ("liftoff", spec.liftoff))}
+                    spec.sensitivity_target_db, k_init, spec.initial_conflict, fit_above)
+             for name, g, fit_above in (("lqgi", spec.lqgi, None), ("liftoff", spec.liftoff, spec.sensitivity_gate_db))}
     ctx.log("searching LQGi weights: " + ", ".join(f"{k} (bandwidth >= {g[1]:g} Hz)" for k, g in goals.items()))
     chosen, tables = {}, {}
     for name, (best, cands) in search_goals(ds, goals, log=ctx.log).items():
