@@ -236,7 +236,8 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
        (:func:`capped_score`), the cap a constraint of the tuning's local problems from the fit
        (from the weight search's best, above the cap, the tuning runs on the plain design score:
        a cap at 100 dB per dB it cannot reach would rank the FRD before the design models'
-       robustness, which the safety gate checks);
+       robustness, which the safety gate checks); a fit that wins and whose capped score meets
+       ``target_db`` stands untuned (as the weight search's best does under rule 1);
     3. the bandwidth conflict: when the initial controller's own bandwidth (the smaller of the
        FRD's and the model's, as a candidate's is ranked) is below ``bw_min``, no LQGi that
        follows its loop reaches ``bw_min``.  ``conflict`` "relax_bandwidth" (the default: the rig
@@ -335,8 +336,8 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
                        f"loop ranks no better ({how}): " + (cf.why if not cf.feasible else
                                                            f"{capped_score(cf, rank_cap):.2f} against "
                                                            f"{capped_score(ref, rank_cap):.2f} dB"))
-        if fit_only:
-            best = start
+        if fit_only or (start.rule == "initial_fit" and capped_score(start, init_db) <= target_db):
+            best = start  # the fit already meets the target (not worse on the FRD): no tuning, as in rule 1
         elif start.feasible:
             rule, ws_score = start.rule, best.score
             # the cap where the start is the fit or within it; a weight-search start above it (the fit
