@@ -885,9 +885,19 @@ def _decay(des, sp, K, dt, substeps, sc, f):
          "decay.rate_error": metric_or_na(rel), "decay.convergence_time_s": metric_or_na(t_conv),  # None: no fit
          "decay.p_predicted_envelope": metric_or_na(np.exp(-rate_fit)),
          "decay.rate_error_vs_dominant_pole": metric_or_na(rel_dominant)}
-    g = {"decay_rate_vs_predicted": Gate(float(rel), sc.decay_tolerance, "<=")} if sc.decay_gate else {}
-    s = {"decay_env": env, "decay_t": t_env * dt, "decay_pred": env[0] * p_pred ** (t_env - t_env[0])}
+    why = (f"the design's prediction (decay.prediction_source {source}) is a growing envelope, |p| = {p_pred:.4g} "
+           f"(model identified at this speed: {des.p_at_speed_model if at_speed else float('nan'):.4g}, standstill "
+           f"model {p_standstill:.4g}): the sweep's tone correction does not describe this loop" if p_pred >= 1 else "")
+    g = {"decay_rate_vs_predicted": Gate(float(rel), sc.decay_tolerance, "<=", reason=why)} if sc.decay_gate else {}
+    s = {"decay_env": env, "decay_t": t_env * dt, "decay_pred": predicted_curve(env[0], p_pred, t_env - t_env[0])}
     return m, g, s
+
+
+def predicted_curve(a0: float, p: float, k: np.ndarray, ceiling: float = 1e6) -> np.ndarray:
+    """The predicted envelope a0 p^k (k samples after the first window) for the decay figure, a
+    growing one (p >= 1, an unstable prediction) drawn up to ``ceiling`` times a0: p^k overflowed
+    to inf for |p| 1.57 over 1 s at 460 Hz (zoo-s0-005), which verify.h5 refuses to store."""
+    return a0 * np.exp(np.minimum(np.asarray(k, float) * np.log(p), np.log(ceiling)))
 
 
 def predicted_envelope_rate(loop: ct.StateSpace, mu: float, d: int, x: np.ndarray, angle: np.ndarray, f: float,
