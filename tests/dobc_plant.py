@@ -48,3 +48,12 @@ def problem(spec, f_speed=1000.0, gain=1.5):
     design = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
     return dict(model=model, at_speed=at_speed, plants={"model": model, "model_at_speed": at_speed}, K=K, L0=L0,
                 frd=(f, freqresp(truth, f, DT)), design=design, alphas=db.frozen_alphas(spec.alpha_grid))
+
+
+def problem_with_design(spec, f_speed, peak=640.0, corner_hz=250.0, wu_order=2):
+    """:func:`problem` with one q0 design of it in ``"dd"``: the resonant weight ``peak`` at the
+    spec's tones and a ``wu_order`` W_u with its corner at ``corner_hz``."""
+    pb = problem(spec, f_speed=f_speed)
+    W, Wu = db.weights(spec.tones_hz, peak, spec.zeta, spec.wu, corner_hz, spec.wu_ratio, DT, wu_order)
+    pb["dd"] = pb["design"](W, Wu)
+    return pb

@@ -88,7 +88,7 @@ def test_gumbel_quantile_variance_is_kimballs_closed_form():
 
     for s, y, n in [(1.0, 0.0, 1), (0.3, 4.6, 100), (2.0, 17.5, 280)]:
         ref = s**2 * (1.1087 + 0.5140 * y + 0.6079 * y**2) / n
-        assert gumbel_quantile_variance(s, y, n) == pytest.approx(ref, rel=2e-4)
+        assert gumbel_quantile_variance(s, y, n) == pytest.approx(ref, rel=2e-4)  # the published constants: 4 digits
 
 
 def test_upper_bound_covers_the_true_quantile_at_its_confidence():

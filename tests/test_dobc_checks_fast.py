@@ -18,17 +18,14 @@ from ambdesign.invert import dobc as db
 from ambdesign.invert import weights as wt
 from ambdesign.recipe import DOBCSpec
 
-from dobc_plant import DT, problem
+from dobc_plant import DT, problem, problem_with_design
 
 SPEC = DOBCSpec(weights="auto", auto_peaks=[640.0, 10.0], auto_wu_orders=[2, 4], auto_fu_fractions=[0.25, 0.0625])
 
 
 @pytest.fixture(scope="module")
 def case():
-    pb = problem(SPEC, f_speed=950.0)
-    W, Wu = db.weights(SPEC.tones_hz, 640.0, SPEC.zeta, SPEC.wu, 250.0, SPEC.wu_ratio, DT, 2)
-    pb["dd"] = pb["design"](W, Wu)
-    return pb
+    return problem_with_design(SPEC, f_speed=950.0)
 
 
 def _with_feedthrough(P, scale=1e-3):
