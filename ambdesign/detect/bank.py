@@ -188,24 +188,35 @@ def closed_loop_maps(bank: Bank, plant, K, f_hz: np.ndarray) -> Maps:
     return _maps(bank, f_hz, P, Kd)
 
 
+def _loop(P, Kd, nf: int, m: int, p: int):
+    """(Uf, Yf, Uw, Yw): the plant input and output per volt of actuator fault (f) and per unit of
+    sensor noise (w), on the plant response ``P`` (nf, p, m) closed with ``Kd`` (nf, m, p),
+    u = -K y; ``Kd`` None: open loop."""
+    if Kd is None:
+        return np.zeros((nf, m, m)), P, np.zeros((nf, m, p)), np.broadcast_to(np.eye(p), (nf, p, p))
+    S = np.linalg.inv(np.eye(p)[None] + P @ Kd)
+    Yf = S @ P
+    return -Kd @ Yf, Yf, -Kd @ S, S
+
+
+def residual_maps(bank: Bank, f_hz, P, Kd) -> list:
+    """The residuals' responses to the actuator faults, [i] (nf, q_i, m): residual generator i on
+    the loop of :func:`_loop` (``P``, ``Kd`` as there)."""
+    m, p = bank.B.shape[1], bank.C.shape[0]
+    Uf, Yf, _, _ = _loop(P, Kd, len(f_hz), m, p)
+    return [_residual(bank, i, f_hz, Uf, Yf) for i in range(len(bank.filters))]
+
+
+def _residual(bank: Bank, i: int, f_hz, Uf, Yf):
+    R = freqresp(bank.residual_generator(i), f_hz, bank.dt)
+    m = Uf.shape[2]
+    return R[:, :, :m] @ Uf + R[:, :, m:] @ Yf
+
+
 def _maps(bank: Bank, f_hz, P, Kd) -> Maps:
     m, p = bank.B.shape[1], bank.C.shape[0]
-    nf = len(f_hz)
-    if Kd is None:
-        Uf = np.zeros((nf, m, m))
-        Yf = P
-        Uw = np.zeros((nf, m, p))
-        Yw = np.broadcast_to(np.eye(p), (nf, p, p))
-    else:
-        S = np.linalg.inv(np.eye(p)[None] + P @ Kd)
-        Yf = S @ P
-        Uf = -Kd @ Yf
-        Yw = S
-        Uw = -Kd @ S
-    res = []
-    for i in range(m):
-        R = freqresp(bank.residual_generator(i), f_hz, bank.dt)
-        res.append(R[:, :, :m] @ Uf + R[:, :, m:] @ Yf)
+    Uf, Yf, Uw, Yw = _loop(P, Kd, len(f_hz), m, p)
+    res = [_residual(bank, i, f_hz, Uf, Yf) for i in range(m)]
     E = freqresp(bank.estimates(), f_hz, bank.dt)
     est = E[:, :, :m] @ Uf + E[:, :, m:] @ Yf
     noise = E[:, :, :m] @ Uw + E[:, :, m:] @ Yw

@@ -47,19 +47,9 @@ def fault_leak(bank: bk.Bank, P: np.ndarray, Kd: np.ndarray | None, f_hz: np.nda
     volt of actuator fault j), on the plant response ``P`` (F, p, m) closed with the controller
     response ``Kd`` (F, m, p) (u = -K y); ``Kd`` None: open loop on ``P`` (the design model, where
     the residual does not depend on u)."""
-    f = np.asarray(f_hz, float)
-    P = np.asarray(P)
-    m, p = P.shape[2], P.shape[1]
-    if Kd is None:
-        Uf, Yf = np.zeros((len(f), m, m)), P
-    else:  # the interconnection of bank.closed_loop_maps, residuals only (no estimator maps)
-        Yf = np.linalg.solve(np.eye(p)[None] + P @ Kd, P)
-        Uf = -Kd @ Yf
-    out = []
-    for i in range(len(bank.filters)):
-        R = bk.freqresp(bank.residual_generator(i), f, bank.dt)
-        out.append(np.linalg.norm(R[:, :, :m] @ Uf + R[:, :, m:] @ Yf, axis=1))
-    return np.stack(out, axis=1)
+    # the interconnection of bank.closed_loop_maps, residuals only (no estimator maps)
+    res = bk.residual_maps(bank, np.asarray(f_hz, float), np.asarray(P), Kd)
+    return np.stack([np.linalg.norm(R, axis=1) for R in res], axis=1)
 
 
 @dataclass
