@@ -258,7 +258,11 @@ def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV, cap_db: float | N
 
 
 #: a further design model's point is a fit point where its response differs from the model's by
-#: more than this (relative, largest singular values)
+#: more than this (relative, largest singular values).  A hand-set cost cut, not a tuned value: the
+#: points where a design model equals the standstill model add nothing the standstill points do not
+#: already fit, and dropping them took the fit on zoo-s0-002 from 59 to 35 CPU-s.  It was not chosen
+#: on any truth result (zoo-s0-002's truth peak is 8.33 dB without the mask and 9.12 dB with it: the
+#: note of session s35 records both)
 DIFFER_REL = 0.02
 
 
