@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 RECIPE ?= recipes/ambs.yaml
 OUT    ?= artefacts
 
-.PHONY: install run test test-slow test-costs bench bench-chain clean plant verify variant config2 rotor-b own-fe examples zoo deploy
+.PHONY: install run test test-slow test-costs bench bench-chain clean plant verify variant config2 rotor-b own-fe zoo-001 examples zoo deploy
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -48,6 +48,10 @@ rotor-b: $(STAMP)
 
 own-fe: $(STAMP)
 	$(AMB) run recipes/own_spindle_fe.yaml --out $(OUT)/own_fe
+
+# a zoo spindle the defaults were not tuned on (ambdesign.zoo, seed 0 index 1), commissioned; CI runs it
+zoo-001: $(STAMP)
+	$(AMB) run recipes/zoo_s0_001.yaml --out $(OUT)/zoo_s0_001
 
 examples: $(STAMP)
 	$(PY) recipes/examples/make_examples.py

@@ -164,3 +164,20 @@ def test_two_notch_replaces_the_four_only_when_strictly_better(monkeypatch):
         monkeypatch.setattr(cm, "_search", fake)
         d = cm.design(ps)
         assert d.structure == winner and d.evaluations == 3332 and len(d.tried) == 2
+
+
+def test_ci_zoo_spindle_is_the_generators(tmp_path):
+    """CI's zoo spindle (recipes/zoo_s0_001.yaml, recipes/examples/zoo-s0-001.npz) is what the
+    generator draws for seed 0, index 1: the FE matrices bit for bit, and the recipe's plant,
+    identify, stabilise and verify sections as generated.  Only the FE path (moved beside the
+    other example data) and ``experiment.controller`` (written by ``amb commission``, which takes
+    minutes, so CI runs the committed result) may differ."""
+    g = generate_one(0, 1, tmp_path)
+    with np.load(tmp_path / "zoo-s0-001.npz") as a, np.load(ROOT / "recipes/examples/zoo-s0-001.npz") as b:
+        assert sorted(a) == sorted(b) and all(np.array_equal(a[k], b[k]) for k in b)
+    gen = load_recipe(g.recipe).model_dump()
+    ci = load_recipe(ROOT / "recipes/zoo_s0_001.yaml").model_dump()
+    for r in (gen, ci):
+        r["plant"]["fe"].pop("path")
+        r["experiment"].pop("controller")
+    assert ci == gen
