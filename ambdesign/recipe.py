@@ -1019,6 +1019,16 @@ class DOBCSpec(Strict):
     auto_fu_fractions: list[Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]] = _D(
         "weights auto, tones: corners of W_u tried, as fractions of the first flexible mode of the model and the "
         "model at speed (the lower), the highest first.", [0.25, 0.125, 0.0625])
+    auto_wu_bumps: list[Annotated[float, Field(gt=1.0, allow_inf_nan=False)]] = _D(
+        "weights auto, tones, q0: the extended family's heights of W_u's rise at the first flexible modes of the model "
+        "and the model at speed (their geometric mean, damping zeta), with the estimator's noise through the observer "
+        "(eqs. 4.6/4.7); searched only when the best passing setting of the family predicts less than required_db ([]: never).",
+        [10.0, 31.6])
+    required_db: Pos | None = _D(
+        "The predicted tone reduction (dB, eq. 4.17 on the model, worst channel and tone) the DOBC is designed for: "
+        "with weights auto, a best passing setting below it sends the rule to the extended family (auto_wu_bumps); "
+        "a written tones DOBC predicting less fails invert.h5's dobc_predicted_meets_verify; no dobc scenario may ask "
+        "more (reduction_min_db); null: neither.", 20.0)
     auto_highpass_orders: list[Annotated[int, Field(ge=1, le=6)]] = _D(
         "weights auto, broadband: orders of the shelf w(z) tried for each level, the lowest first.", [2, 4, 6])
     auto_select: Literal["prediction", "peak"] = _D(
@@ -1429,6 +1439,8 @@ class VerifySpec(Strict):
 
 
 # ---------------------------------------------------------------- recipe ---------------------
+
+
 class Recipe(Strict):
     """One design: the plant and every stage's settings."""
 
@@ -1502,6 +1514,16 @@ class Recipe(Strict):
                 raise ValueError(f"identify.na = {na}, nb = {nb} on a {ex.prbs.duration_s:g} s "
                                  f"PRBS record at dt_s = {dt:g} s need a {n / 1e9:.3g} GB ARX regressor: above "
                                  f"{MAX_ARX_BYTES / 1e9:g} GB; shorten experiment.prbs.duration_s or lower na, nb")
+        return self
+
+    @model_validator(mode="after")
+    def _dobc_asks_what_it_is_designed_for(self):
+        req = self.invert.dobc.required_db
+        for sc in self.verify.scenarios:
+            if isinstance(sc, DOBCScenario) and req is not None and sc.reduction_min_db > req:
+                raise ValueError(f"verify.scenarios[{sc.name}].reduction_min_db = {sc.reduction_min_db:g} dB: above "
+                                 f"invert.dobc.required_db = {req:g} dB, the reduction the DOBC is designed for; expected "
+                                 "at most required_db (raise invert.dobc.required_db or lower the scenario's gate)")
         return self
 
     @model_validator(mode="after")

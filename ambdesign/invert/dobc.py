@@ -138,10 +138,51 @@ def broadband_weights(rule: BroadbandRule, peak: float, wu: float, dt: float):
     return W, Wu
 
 
-def matching_plant(E: ct.StateSpace, W, Wu, rho: float):
+@dataclass(frozen=True)
+class NoisePath:
+    """The measurement noise of the estimator problem entering through the observer, as in the
+    thesis's virtual model (eqs. 4.6/4.7): e_0+ = (A - L_0 C) e_0 + B d - L_0 w, r_0 = C e_0 + w,
+    with the sensor noise w weighted by rho: the noise input n = w / rho enters E's states through
+    ``B`` = -rho L_0 and the residual through ``D`` = rho I.  :func:`matching_plant` takes it in
+    place of the scalar rho (white noise of weight rho added on the residual, the form before):
+    the residual's noise is then the sensor noise through the residual generator's y-part R_y, small
+    wherever the observer tracks the output, as the residual's response to d is (E_0 = R_y P on the
+    model); the scalar form weighs a fixed rho against E_0, which on a fast observer (zoo-s0-004:
+    sigma_min(E_0) = 0.021 at the tones against rho 0.1) caps |1 - F E_0| near 1 whatever the
+    resonant peak (:func:`noise_limit_db`)."""
+
+    B: np.ndarray  # (n_E, p): how n enters E's states
+    D: np.ndarray  # (p, p): how n enters the residual
+    rho: float
+
+    @classmethod
+    def observer(cls, L0, rho: float) -> "NoisePath":
+        """Eqs. 4.6/4.7 for the observer gain ``L0`` (n, p) and the noise weight ``rho``."""
+        L0 = np.asarray(L0, float)
+        return cls(-rho * L0, rho * np.eye(L0.shape[1]), float(rho))
+
+
+def noise_limit_db(E: ct.StateSpace, rho: float, f_hz, dt: float) -> np.ndarray:
+    """(F,) at each frequency of ``f_hz`` (Hz): -20 log10 of rho^2 / (sigma_min(E)^2 + rho^2), the
+    residual |1 - g sigma| in E's weakest direction of the pointwise least-squares optimum
+    G = E^H (E E^H + rho^2 I)^-1 of ||I - G E||^2 + rho^2 ||G||^2 (d and the residual's white
+    noise of weight rho alike, :func:`matching_plant` with a scalar rho; I - G E = rho^2 (E^H E +
+    rho^2 I)^-1 there).  A diagnostic, not a bound on the H-infinity design (which trades the two
+    terms by its own weights): the reduction (dB) a residual-noise estimator reaches at that
+    frequency in its weakest direction when it weighs noise and disturbance alike; sigma_min(E)
+    below rho caps it near 0 dB (zoo-s0-004: sigma_min(E_0) 0.021 at 20-80 Hz, rho 0.1: 0.38 dB).
+    Not a thesis equation (eq. 4.9 has no noise term; rho is the regularisation SB10DD needs)."""
+    from ..lti import freqresp
+
+    smin = np.linalg.svd(freqresp(E, np.atleast_1d(np.asarray(f_hz, float)), dt), compute_uv=False)[:, -1]
+    return -20 * np.log10(rho ** 2 / (smin ** 2 + rho ** 2))
+
+
+def matching_plant(E: ct.StateSpace, W, Wu, rho):
     """The generalised plant of the estimator problem, inputs [d (q), n (p), u = d_hat (q)],
     outputs [z1 = W (d - u) (q), z2 = W_u u (q), y = E d + rho n (p)] (the SISO weights on every
-    channel): (A, B, C, D).
+    channel): (A, B, C, D).  ``rho`` a :class:`NoisePath`: y = E d + N n with N sharing E's states
+    (eqs. 4.6/4.7: the sensor noise through the observer), the same order.
 
     One copy of W per channel, driven by d - u: the realisation of order q (n_W + n_Wu) + n_E.
     :func:`matching_plant_copies` (the realisation before issue 14's cost work) drives one copy
@@ -153,11 +194,16 @@ def matching_plant(E: ct.StateSpace, W, Wu, rho: float):
     rounding (``tests/test_dobc_weights_search.py``); the unreduced filter's order
     (``q0_order``) drops by q n_W."""
     q, p = E.ninputs, E.noutputs
-    blocks = ct.append(*([W] * q + [Wu] * q), E, ct.ss([], [], [], np.eye(p), E.dt))
     Iq, Ip = np.eye(q), np.eye(p)
     Zqp, Zpq, Zqq = np.zeros((q, p)), np.zeros((p, q)), np.zeros((q, q))
     # block inputs [W (q), W_u (q), E (q), the identity (p)] from [d, n, u]
     Min = np.block([[Iq, Zqp, -Iq], [Zqq, Zqp, Iq], [Iq, Zqp, Zqq], [Zpq, Ip, Zpq]])
+    if isinstance(rho, NoisePath):  # E's block takes [d, n]: the same Min, y = E's output alone
+        En = ct.ss(E.A, np.hstack([E.B, rho.B]), E.C, np.hstack([E.D, rho.D]), E.dt)
+        blocks = ct.append(*([W] * q + [Wu] * q), En)
+        Mout = np.block([[Iq, Zqq, Zqp], [Zqq, Iq, Zqp], [Zpq, Zpq, Ip]])
+        return blocks.A, blocks.B @ Min, Mout @ blocks.C, Mout @ blocks.D @ Min
+    blocks = ct.append(*([W] * q + [Wu] * q), E, ct.ss([], [], [], np.eye(p), E.dt))
     Mout = np.block([[Iq, Zqq, Zqp, Zqp], [Zqq, Iq, Zqp, Zqp], [Zpq, Zpq, Ip, rho * Ip]])
     return blocks.A, blocks.B @ Min, Mout @ blocks.C, Mout @ blocks.D @ Min
 
@@ -335,11 +381,14 @@ class DOBC:
                               np.hstack([self.Ru.D, self.Ry.D]), self.Ru.dt)
 
 
-def design_q0(A, B, C, L0, dt, W, Wu, rho, reduce_tol, norm: str = "hinf", predict: bool = False) -> DOBC:
+def design_q0(A, B, C, L0, dt, W, Wu, rho, reduce_tol, norm: str = "hinf", predict: bool = False,
+              noise: str = "residual") -> DOBC:
     """Q_0 of eq. 4.9 on E_0: d -> r_0 (4.6/4.7) in ``norm`` (hinf | h2), reduced to ``reduce_tol``
-    (``predict``: see :func:`hinf_estimator`)."""
+    (``predict``: see :func:`hinf_estimator`); ``noise``: "residual" (white noise of weight rho
+    on r_0) or "observer" (the sensor noise of weight rho through the observer, eqs. 4.6/4.7,
+    :class:`NoisePath`)."""
     E0 = ct.ss(A - L0 @ C, B, C, np.zeros((C.shape[0], B.shape[1])), dt)
-    Q0, g, lo = estimator(norm, E0, W, Wu, rho, dt, predict)
+    Q0, g, lo = estimator(norm, E0, W, Wu, NoisePath.observer(L0, rho) if noise == "observer" else rho, dt, predict)
     Q0r = reduce_stable(Q0, reduce_tol)
     Ru, Ry = observer_residual(A, B, C, L0, dt)
     return DOBC("q0", Q0r, Ru, Ry, g, lo, [Q0.nstates, Q0r.nstates])

@@ -48,6 +48,19 @@ the two maxima, which no candidate can pass (the frozen set holds alpha = 0, so 
 is never below the LQGi's): on zoo-s0-000 (the LQGi's index 1.712 around the model, 1.474 around
 the model at speed, both at the first bending mode, 1260 Hz) it refused all 54 candidates.
 
+The extended family (issue 14, zoo-s0-004; :func:`extended_family`), searched only where the best
+passing setting above predicts less than ``invert.dobc.required_db`` (20 dB, which no dobc scenario
+may exceed): the same settings with the estimator's noise entering through the observer as in the
+thesis's virtual model (eqs. 4.6/4.7, :class:`ambdesign.invert.dobc.NoisePath`) instead of white
+noise of weight rho on the residual, and W_u raised at the first flexible modes of the model and the
+model at speed (:func:`mode_bump`, heights ``auto_wu_bumps``).  On zoo-s0-004 the LQGi's observer
+is fast: sigma_min(E_0) is 0.021 at 20-80 Hz against rho 0.1, so with white residual noise no peak
+or W_u can invert E_0 there (:func:`ambdesign.invert.dobc.noise_limit_db`: 0.38 dB in E_0's weakest
+direction; the best passing setting of the family predicts 2.29 dB); through the observer the noise
+shrinks with E_0 and the stronger estimators then meet the small-gain checks at the first flexible
+mode (640 Hz), which the W_u bump penalises.  The stage states a written DOBC predicting less than
+required_db (invert.h5 gate ``dobc_predicted_meets_verify``).
+
 Nothing here reads the truth plant.
 """
 
@@ -56,6 +69,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable
 
+import control as ct
 import numpy as np
 
 from ..lti import freqresp
@@ -91,10 +105,15 @@ class Candidate:
     order: int
     fu_hz: float | None = None
     fu_fraction: float | None = None
+    noise: str = "residual"  # the estimator's noise path (:class:`ambdesign.invert.dobc.NoisePath`): "residual" | "observer"
+    bump: float | None = None  # tones, extended family: W_u's resonant rise at the flexible modes (:func:`mode_bump`)
+    bump_hz: float | None = None  # ... its centre (Hz)
 
     def label(self) -> str:
         s = f"peak {self.peak:g}, order {self.order}"
-        return s + (f", corner {self.fu_hz:.1f} Hz ({self.fu_fraction:g} f1)" if self.fu_hz is not None else "")
+        s += f", corner {self.fu_hz:.1f} Hz ({self.fu_fraction:g} f1)" if self.fu_hz is not None else ""
+        s += f", W_u x{self.bump:g} at {self.bump_hz:.1f} Hz" if self.bump is not None else ""
+        return s + (", noise through the observer (eq. 4.6/4.7)" if self.noise == "observer" else "")
 
 
 @dataclass
@@ -135,6 +154,10 @@ class WeightChoice:
     refusal: str = ""  # when every candidate is refused: the stage's reason and what to change
     lqgi_small_gain_at_speed: float = float("nan")  # the LQGi's index on the set around the model at speed
     speed_error: dict = field(default_factory=dict)  # tone (Hz) -> :func:`speed_error_at_tones` (log and refusal only)
+    chosen_trial: Trial | None = None  # the chosen candidate's trial
+    required_db: float = float("nan")  # invert.dobc.required_db (no dobc scenario asks more); NaN: none
+    tiers_searched: int = 1  # 1: the family of :func:`family`; 2: also :func:`extended_family`
+    noise_limit_db: dict = field(default_factory=dict)  # tone (Hz) -> :func:`ambdesign.invert.dobc.noise_limit_db` (residual path)
 
     def refusal_summary(self) -> str:
         """Why every candidate was refused, in numbers (the stage's refusal text; not a metric): the
@@ -170,8 +193,12 @@ class WeightChoice:
                "dobc_weights_candidates_tried": len(self.trials),
                "dobc_weights_refused": "; ".join(f"{t.candidate.label()}: {t.reason}" for t in self.trials
                                                  if not t.passed) or "none"}
+        out["dobc_weights_tiers_searched"] = self.tiers_searched
+        if np.isfinite(self.required_db):
+            out["dobc_weights_required_db"] = self.required_db
+        out.update({f"dobc_weights_noise_limit_db_{f:g}hz": v for f, v in self.noise_limit_db.items()})
         if self.chosen is not None:
-            c, t = self.chosen, self.trials[-1]
+            c, t = self.chosen, self.chosen_trial
             out.update(dobc_weights_peak=c.peak, dobc_weights_order=c.order, dobc_weights_small_gain=t.small_gain,
                        dobc_weights_small_gain_at_speed=t.small_gain_by.get("uncertainty_at_speed", float("nan")),
                        dobc_weights_predicted_db=t.predicted_db)
@@ -179,6 +206,10 @@ class WeightChoice:
                 out["dobc_weights_frd_increment"] = t.frd_increment
             if c.fu_hz is not None:
                 out.update(dobc_weights_fu_hz=c.fu_hz, dobc_weights_fu_fraction=c.fu_fraction)
+            if self.tiers_searched > 1:  # only where the extended family was searched: the bench's record unchanged
+                out["dobc_weights_noise_observer"] = int(c.noise == "observer")
+                if c.bump is not None:
+                    out.update(dobc_weights_wu_bump=c.bump, dobc_weights_wu_bump_hz=c.bump_hz)
         return out
 
 
@@ -502,6 +533,38 @@ def family(spec, f1_hz: float) -> list[Candidate]:
     return [Candidate(float(p), int(o)) for p in peaks for o in sorted(spec.auto_highpass_orders)]
 
 
+def extended_family(spec, plants: dict, dt: float) -> list[Candidate]:
+    """The second tier of the rule (searched only when the best passing setting of :func:`family`
+    predicts less than ``invert.dobc.required_db``, :func:`choose` ``required_db``): every setting
+    of :func:`family` again, with the estimator's noise through the observer as in the thesis's
+    virtual model (eqs. 4.6/4.7, :class:`ambdesign.invert.dobc.NoisePath`) in place of white
+    noise on the residual, and W_u raised at the rig-visible first flexible modes by each height
+    of ``auto_wu_bumps`` (:func:`mode_bump`).  Why: with white residual noise of weight rho the
+    estimator cannot invert a residual map E_0 whose gain at the tones is below rho
+    (:func:`ambdesign.invert.dobc.noise_limit_db`: zoo-s0-004's sigma_min(E_0) is 0.021 against
+    rho 0.1, the fast observer of its LQGi tracking the output), whatever the peak or W_u; through
+    the observer the noise is as small as E_0 wherever the observer tracks, and the stronger
+    inversion then meets the robustness checks at the first flexible mode, which the bump
+    penalises where the FRD residual is largest.  Only for ``weighting: tones`` and the ``q0``
+    estimator (the bank's GTDF residual has one output for four sensor noises); [] otherwise."""
+    if spec.weighting != "tones" or spec.estimator != "q0" or not spec.auto_wu_bumps:
+        return []
+    f1 = first_flexible_hz(list(plants.values()), dt)
+    modes = [db.first_flexible_hz(np.asarray(M[0], float), dt) for M in plants.values()]
+    centre = float(np.sqrt(min(modes) * max(modes)))
+    return [Candidate(c.peak, c.order, c.fu_hz, c.fu_fraction, "observer", float(h), centre)
+            for h in spec.auto_wu_bumps for c in family(spec, f1)]
+
+
+def mode_bump(f_hz: float, height: float, zeta: float, dt: float) -> ct.StateSpace:
+    """(s^2 + 2 h zeta w s + w^2) / (s^2 + 2 zeta w s + w^2) at w = 2 pi ``f_hz`` by Tustin at dt:
+    1 away from f_hz, ``height`` (h) at it; the factor of W_u in :func:`extended_family` (its
+    zeta is the resonant weights' own, ``invert.dobc.zeta``).  Not a thesis equation."""
+    s = ct.tf("s")
+    w = 2 * np.pi * f_hz
+    return ct.c2d(ct.ss((s ** 2 + 2 * height * zeta * w * s + w ** 2) / (s ** 2 + 2 * zeta * w * s + w ** 2)), dt, "tustin")
+
+
 def candidate_weights(spec, c: Candidate, dt: float, top_hz: float, memo: dict | None = None):
     """(W, W_u, rule) of candidate ``c``: the ``tones`` weights of :func:`ambdesign.invert.dobc.weights`
     with its peak, W_u order and corner (zeta, wu, wu_ratio from the recipe), or the ``broadband``
@@ -511,11 +574,13 @@ def candidate_weights(spec, c: Candidate, dt: float, top_hz: float, memo: dict |
     construction is deterministic); 54 candidates of the bench need 6 W and 9 W_u."""
     if spec.weighting == "tones":
         memo = {} if memo is None else memo
-        kw, ku = ("W", c.peak), ("Wu", c.order, c.fu_hz)
+        kw, ku = ("W", c.peak), ("Wu", c.order, c.fu_hz) + ((c.bump, c.bump_hz) if c.bump is not None else ())
         if kw not in memo:
             memo[kw] = db.resonant_weight(spec.tones_hz, c.peak, spec.zeta, dt)
         if ku not in memo:
             memo[ku] = db.effort_weight(spec.wu, c.fu_hz, spec.wu_ratio, dt, c.order)
+            if c.bump is not None:
+                memo[ku] = memo[ku] * mode_bump(c.bump_hz, c.bump, spec.zeta, dt)
         return memo[kw], memo[ku], None
     top = spec.highpass_top_hz if spec.highpass_top_hz is not None else top_hz
     rule = db.broadband_rule(spec.band_hz, spec.lowpass_droop_db, spec.lowpass_order, spec.highpass_start_factor,
@@ -532,10 +597,11 @@ def predicted_reduction_db(spec, dd, model, K, dt: float) -> float:
     return float(db.worst_channel_reduction_db(G0, G).min())
 
 
-def _synthesise(design, W, Wu):
-    """One candidate's synthesis, the ValueError's text in place of the design when it fails."""
+def _synthesise(design, W, Wu, noise: str = "residual"):
+    """One candidate's synthesis, the ValueError's text in place of the design when it fails
+    (``noise`` "observer": ``design(W, Wu, noise="observer")``, :class:`ambdesign.invert.dobc.NoisePath`)."""
     try:
-        return design(W, Wu), ""
+        return (design(W, Wu) if noise == "residual" else design(W, Wu, noise=noise)), ""
     except ValueError as exc:
         return None, str(exc)
 
@@ -547,7 +613,8 @@ def _refuse_synthesis(out: "WeightChoice", c: Candidate, err: str, log) -> None:
 
 
 def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=lambda s: None,
-           workers: int | None = None, flexible_hz: float | None = None) -> WeightChoice:
+           workers: int | None = None, flexible_hz: float | None = None, required_db: float | None = None,
+           L0=None) -> WeightChoice:
     """The rule: among the candidates of :func:`family` whose checks all pass, the one that gives
     the largest predicted reduction (``auto_select: prediction``), or the first in the family's
     order (``auto_select: peak``, the rule of issue 14's first version).
@@ -623,13 +690,19 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
     flexible_hz : float or None
         The first flexible mode (Hz) the family's W_u corners are fractions of; None: the lowest
         of ``plants`` (:func:`first_flexible_hz`).
+    required_db : float or None
+        ``invert.dobc.required_db``: when the best passing setting of :func:`family` predicts less
+        (or none passes), the rule searches :func:`extended_family` with the same checks and takes
+        the larger-predicted of the two tiers' choices (tier 1 kept on a tie); None: tier 1 only.
+        Where tier 1 meets it nothing changes (the bench: 20.87 dB, the variant: 20.3 dB).
+    L0 : (n, p) array or None
+        The LQGi's observer gain (the residual map E_0 of eq. 4.6/4.7 for the record's
+        :func:`ambdesign.invert.dobc.noise_limit_db`, and the extended family's noise path).
 
     Returns
     -------
     WeightChoice
     """
-    from ..runtime import run_independent
-
     model = plants["model"]
     f1 = first_flexible_hz(list(plants.values()), dt) if flexible_hz is None else float(flexible_hz)
     unc = uncertainty_set(model, frd[0], frd[1], dt)
@@ -656,40 +729,84 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
         out.speed_error = speed_error_at_tones(model, plants["model_at_speed"], spec.tones_hz, dt)
         log("dobc weights: model at speed vs model, sigma_max((P_speed - P) P^-1) at the tones: "
             + ", ".join(f"{f:g} Hz {v:.3f}" for f, v in out.speed_error.items()))
-    fam = _family_below_nyquist(spec, f1, dt)
     memo: dict = {}
-    weights_of = [candidate_weights(spec, c, dt, top_hz, memo) for c in fam]
-    if select == "prediction":
-        built = run_independent([(_synthesise, (design, W, Wu)) for W, Wu, _ in weights_of], workers)
-        pred = [predicted_reduction_db(spec, dd, model, K, dt) if dd is not None else -np.inf for dd, _ in built]
-        for i, (dd, err) in enumerate(built):  # a failed synthesis is refused whatever its place
+    ctx = _Search(spec, plants, K, dt, design, alphas, unc, sets, limits, frd_loop, top_hz, memo, log, workers)
+    ctx.run(out, _family_below_nyquist(spec, f1, dt))
+    out.required_db = float("nan") if required_db is None else float(required_db)
+    if required_db is None or (out.chosen is not None and out.chosen_trial.predicted_db >= required_db):
+        return out
+    ext = [c for c in extended_family(spec, plants, dt) if c.fu_hz is None or c.fu_hz < 0.5 / dt]
+    out.noise_limit_db = {float(f): v for f, v in zip(spec.tones_hz, db.noise_limit_db(
+        ct.ss(model[0] - L0 @ model[2], model[1], model[2], np.zeros((model[2].shape[0], model[1].shape[1])), dt),
+        spec.rho, spec.tones_hz, dt))} if L0 is not None else {}
+    if not ext:
+        return out
+    log(f"dobc weights: the best passing setting of the family predicts "
+        + (f"{out.chosen_trial.predicted_db:.1f} dB" if out.chosen is not None else "nothing (every setting refused)")
+        + f", below the {required_db:g} dB it is designed for (required_db): the extended family ({len(ext)} settings, the noise through "
+        "the observer and W_u raised at the flexible modes)")
+    second = WeightChoice(out.rule, f1, out.robust_rule, out.lqgi_small_gain, [])
+    ctx.run(second, ext)
+    out.tiers_searched = 2
+    out.trials.extend(second.trials)
+    if second.chosen is not None and (out.chosen is None
+                                      or second.chosen_trial.predicted_db > out.chosen_trial.predicted_db):
+        out.chosen, out.design, out.weights, out.chosen_trial = (second.chosen, second.design, second.weights,
+                                                                 second.chosen_trial)
+    return out
+
+
+@dataclass
+class _Search:
+    """What :func:`choose` searches a family with (the same sets, limits and loops for every tier)."""
+
+    spec: object
+    plants: dict
+    K: object
+    dt: float
+    design: Callable
+    alphas: list
+    unc: UncertaintySet
+    sets: dict
+    limits: dict
+    frd_loop: object
+    top_hz: float
+    memo: dict
+    log: Callable
+    workers: int | None
+
+    def run(self, out: "WeightChoice", fam: list) -> None:
+        """Search ``fam`` into ``out`` by the rule of :func:`choose` (``auto_select``)."""
+        from ..runtime import default_workers, run_independent
+
+        spec, model, K, dt, log, workers = self.spec, self.plants["model"], self.K, self.dt, self.log, self.workers
+        args = (self.plants, K, self.alphas, self.unc, self.sets, self.limits, self.frd_loop)
+        weights_of = [candidate_weights(spec, c, dt, self.top_hz, self.memo) for c in fam]
+        if spec.auto_select == "prediction":
+            built = run_independent([(_synthesise, (self.design, W, Wu, c.noise)) for c, (W, Wu, _) in zip(fam, weights_of)],
+                                    workers)
+            pred = [predicted_reduction_db(spec, dd, model, K, dt) if dd is not None else -np.inf for dd, _ in built]
+            for i, (dd, err) in enumerate(built):  # a failed synthesis is refused whatever its place
+                if dd is None:
+                    _refuse_synthesis(out, fam[i], err, log)
+            order = sorted((i for i in range(len(fam)) if built[i][0] is not None), key=lambda i: (-pred[i], i))
+            # the checks in the order, as tasks, a batch of one per worker at a time
+            batch = max(1, min(default_workers() if workers is None else workers, len(order)))
+            for start in range(0, len(order), batch):
+                idx = order[start:start + batch]
+                done = run_independent([(_check, (fam[i], built[i][0], float(pred[i])) + args) for i in idx], workers)
+                for i, trial in zip(idx, done):
+                    if _record(out, trial, built[i][0], weights_of[i], log):
+                        return
+            return
+        for i in range(len(fam)):  # auto_select peak: synthesised here, in the family's order
+            dd, err = _synthesise(self.design, *weights_of[i][:2], fam[i].noise)
             if dd is None:
                 _refuse_synthesis(out, fam[i], err, log)
-        order = sorted((i for i in range(len(fam)) if built[i][0] is not None), key=lambda i: (-pred[i], i))
-    else:
-        built, order = None, list(range(len(fam)))
-    if built is not None:  # prediction: the checks in the order, as tasks, a batch of one per worker at a time
-        from ..runtime import default_workers
-
-        batch = max(1, min(default_workers() if workers is None else workers, len(order)))
-        for start in range(0, len(order), batch):
-            idx = order[start:start + batch]
-            done = run_independent([(_check, (fam[i], built[i][0], float(pred[i]), plants, K, alphas, unc, sets, limits,
-                                              frd_loop)) for i in idx], workers)
-            for i, trial in zip(idx, done):
-                if _record(out, trial, built[i][0], weights_of[i], log):
-                    return out
-        return out
-    for i in order:  # auto_select peak: synthesised here, in the family's order
-        dd, err = _synthesise(design, *weights_of[i][:2])
-        if dd is None:
-            _refuse_synthesis(out, fam[i], err, log)
-            continue
-        trial = _check(fam[i], dd, predicted_reduction_db(spec, dd, model, K, dt), plants, K, alphas, unc, sets, limits,
-                       frd_loop)
-        if _record(out, trial, dd, weights_of[i], log):
-            return out
-    return out
+                continue
+            trial = _check(fam[i], dd, predicted_reduction_db(spec, dd, model, K, dt), *args)
+            if _record(out, trial, dd, weights_of[i], log):
+                return
 
 
 def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: UncertaintySet, sets: dict,
@@ -748,7 +865,7 @@ def _record(out: "WeightChoice", trial: Trial, dd, weights, log) -> bool:
     log(f"dobc weights: {trial.candidate.label()} (predicted {trial.predicted_db:.1f} dB) "
         + ("chosen" if trial.passed else f"refused: {trial.reason}{where}"))
     if trial.passed:
-        out.chosen, out.design, out.weights = trial.candidate, dd, weights
+        out.chosen, out.design, out.weights, out.chosen_trial = trial.candidate, dd, weights, trial
     return trial.passed
 
 

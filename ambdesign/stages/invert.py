@@ -120,11 +120,45 @@ def run(ctx: StageContext) -> Path:
     if dobc.refused and (dobc.choice is None or dobc.choice.chosen is not None):
         gates.report("dobc_synthesis", 0, ">=", 1, "designs", "the DOBC estimator synthesis succeeded (a failure "
                      "withholds the DOBC)")
+    _predicted_gate(ctx, gates, dobc)
     for plant, rho in dobc.worst.items():  # the DOBC's own gate: a failure withholds it, F_R is still written
         gates.report(f"dobc_frozen_alpha_{plant}", rho, "<", 1.0, "1/sample",
                      f"DOBC safety gate: worst spectral radius of LQGi + DOBC with {plant} over {dobc.n_alphas} frozen "
                      "alpha (a failure withholds the DOBC)")
     return _write(ctx, design, chosen, dobc, time.perf_counter() - t_all, gates)
+
+
+def _predicted_gate(ctx: StageContext, gates: GateBook, dobc: DOBCResult) -> None:
+    """A written ``tones`` DOBC whose own prediction (eq. 4.17 on the model, the worst channel at
+    the design tones) is below ``invert.dobc.required_db`` (which no dobc scenario's
+    ``reduction_min_db`` may exceed): a failed quality gate and a warning saying why, at design
+    time (the DOBC is still written: it is stable on every check and reduces what it predicts)."""
+    spec = ctx.recipe.invert.dobc
+    req = spec.required_db
+    if req is None or dobc.prediction is None or spec.weighting != "tones":
+        return
+    pred = float(min(dobc.prediction.at_tones_db.values()))
+    g = gates.report("dobc_predicted_meets_verify", pred, ">=", req, "dB",
+                     "the DOBC's predicted tone reduction (eq. 4.17 on the model, worst channel and tone) against the "
+                     "reduction it is designed for (invert.dobc.required_db; the dobc scenarios ask at most that)")
+    if g.passed:
+        return
+    why = ""
+    ch = dobc.choice
+    if ch is not None:
+        stronger = [t for t in ch.trials if not t.passed and t.predicted_db > pred]
+        why = (f"; {len(stronger)} settings predicting more were refused ("
+               + _refusals(stronger) + ")" if stronger else "; no setting of the family predicts more")
+        if ch.noise_limit_db:
+            why += ("; with white residual noise (rho) the estimator's least-squares limit in E_0's weakest direction is "
+                    + ", ".join(f"{f:g} Hz {v:.1f} dB" for f, v in ch.noise_limit_db.items()))
+    ctx.log(f"WARNING invert.dobc: the DOBC predicts {pred:.2f} dB at the tones, below the {req:g} dB it is designed for "
+            f"(invert.dobc.required_db, what the dobc scenarios may ask): it cannot meet them{why}")
+
+
+def _refusals(trials) -> str:
+    """:meth:`ambdesign.invert.weights.WeightChoice.refusal_summary` of ``trials`` (without its prefix)."""
+    return wt.WeightChoice("", 0.0, "", float("nan"), list(trials)).refusal_summary().removeprefix("refused: ")
 
 
 def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
@@ -181,7 +215,8 @@ def _estimator_makers(inp: Inputs, spec, plants: dict, K):
     A, B, C, dt, L0 = m.A, m.B, m.C, m.dt, inp.stab.lqgi_gains["L0"]
     residuals = [R.to_control() for R in inp.det.residual.values()]
     rho, red, norm, tones, band = spec.rho, spec.reduce_tolerance, spec.norm, list(spec.tones_hz), tuple(spec.band_hz)
-    synth = {"q0": lambda W, Wu, predict=False: db.design_q0(A, B, C, L0, dt, W, Wu, rho, red, norm, predict),
+    synth = {"q0": lambda W, Wu, predict=False, noise="residual": db.design_q0(A, B, C, L0, dt, W, Wu, rho, red, norm,
+                                                                                predict, noise),
              "bank": lambda W, Wu, predict=False: db.design_bank(A, B, C, dt, residuals, W, Wu, rho, red, norm, predict)}
     return synth, lambda dd: db.assess(dd, A, B, C, dt, tones, band, plants, K)
 
@@ -248,7 +283,8 @@ def _dobc_weights(ctx: StageContext, inp: Inputs, plants: dict, K, synth, alphas
         return (*db.dobc_weights(spec, A, dt), {}, None)
     rig = {k: plants[k] for k in ("model", "model_at_speed") if k in plants}
     frd = (inp.ident.frd["freq_hz"], inp.ident.frd["P_re"] + 1j * inp.ident.frd["P_im"])
-    choice = wt.choose(spec, rig, K, frd, dt, synth, alphas, log=ctx.log)
+    choice = wt.choose(spec, rig, K, frd, dt, synth, alphas, log=ctx.log, required_db=spec.required_db,
+                       L0=inp.stab.lqgi_gains["L0"])
     if choice.chosen is None:
         choice.refusal = (f"invert.dobc.weights auto: none of the {len(choice.trials)} weight settings passes the frozen-alpha "
                           "gate on the model, the model at speed and the FRD-residual uncertainty set (first refusal: "
@@ -260,7 +296,7 @@ def _dobc_weights(ctx: StageContext, inp: Inputs, plants: dict, K, synth, alphas
         ctx.log(f"WARNING {choice.refusal}; the DOBC is not written")
         return None, None, None, {}, choice
     W, Wu, rule = choice.weights
-    ctx.log(f"dobc weights by rule ({choice.rule}): {choice.chosen.label()}, predicted {choice.trials[-1].predicted_db:.1f} dB "
+    ctx.log(f"dobc weights by rule ({choice.rule}): {choice.chosen.label()}, predicted {choice.chosen_trial.predicted_db:.1f} dB "
             f"({len(choice.trials)} checked)")
     return W, Wu, rule, {spec.estimator: choice.design}, choice
 
