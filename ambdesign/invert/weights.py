@@ -736,11 +736,12 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
     if required_db is None or (out.chosen is not None and out.chosen_trial.predicted_db >= required_db):
         return out
     ext = [c for c in extended_family(spec, plants, dt) if c.fu_hz is None or c.fu_hz < 0.5 / dt]
-    out.noise_limit_db = {float(f): v for f, v in zip(spec.tones_hz, db.noise_limit_db(
-        ct.ss(model[0] - L0 @ model[2], model[1], model[2], np.zeros((model[2].shape[0], model[1].shape[1])), dt),
-        spec.rho, spec.tones_hz, dt))} if L0 is not None else {}
-    if not ext:
+    if not ext:  # broadband, the bank, or auto_wu_bumps []: nothing more to search
         return out
+    if L0 is not None:  # why the residual-noise family could not reach it, where that is the cause (zoo-s0-004)
+        E0 = ct.ss(model[0] - L0 @ model[2], model[1], model[2], np.zeros((model[2].shape[0], model[1].shape[1])), dt)
+        out.noise_limit_db = {float(f): float(v) for f, v in zip(spec.tones_hz, db.noise_limit_db(E0, spec.rho,
+                                                                                                   spec.tones_hz, dt))}
     log(f"dobc weights: the best passing setting of the family predicts "
         + (f"{out.chosen_trial.predicted_db:.1f} dB" if out.chosen is not None else "nothing (every setting refused)")
         + f", below the {required_db:g} dB it is designed for (required_db): the extended family ({len(ext)} settings, the noise through "
