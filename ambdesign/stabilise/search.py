@@ -472,3 +472,103 @@ def search_goals(ds: DesignSet, goals: dict, workers: int | None = None, log=lam
             log(f"{name}: {line}")
         res[name] = (best, cands)
     return res
+
+
+# ------------------------------------------------ the lift-off LQGi under the contact constraint ---
+#: dB of the constrained lift-off search's score per unit of contact loop gain above its limit (the
+#: same exchange rate as the FRD cap, :data:`CAP_PENALTY`: large against the few dB a design score
+#: spans, so the polish is steered back below the limit; the design returned is the best one evaluated
+#: that is below it, so this weight only steers, never admits)
+CONTACT_PENALTY = CAP_PENALTY
+
+
+@dataclass
+class ContactSearch:
+    """The record of :func:`search_contact`: the best admissible design (None when no feasible
+    candidate evaluated had kappa below the limit), its contact loop gain and where it peaks, and
+    the search's counts."""
+
+    best: Candidate | None
+    kappa: float | None
+    peak_hz: float | None
+    kappa_max: float
+    evals: int  # candidates evaluated (random draws and the polish's)
+    admissible_random: int  # random candidates feasible and below the limit
+    feasible_random: int
+    cpu_s: float
+
+
+def search_contact(ds: DesignSet, spec: LQGiSearch, bw_min: float, kappa_of, kappa_max: float = 1.0,
+                   log=lambda s: None) -> ContactSearch:
+    """The lift-off LQGi's weight search with the touchdown contact loop gain as a constraint
+    (issue 14, zoo-s0-005): kappa(K) < ``kappa_max``, the small-gain condition on the contact loop
+    of :mod:`ambdesign.stabilise.touchdown` (its module docstring), beside the search's own
+    feasibility (stability on every design model, Nyquist consistency on the FRD).
+
+    The same draws as :func:`search`'s first round (``spec.seed``, ``spec.n_random`` candidates in
+    the same box, the same design score of :func:`evaluate`), ranked by the penalised score
+
+        J(lg) = score(lg) + CONTACT_PENALTY max(0, kappa(K(lg)) - kappa_max),
+
+    and the best ``spec.n_polish`` feasible ones polished by Nelder-Mead on J (``spec.polish_evals``
+    evaluations each, :func:`search`'s tolerances).  Returned is the best design score among every
+    evaluated design that is feasible and has kappa < ``kappa_max`` (the admissible set), with its
+    full figures; the penalty only steers the polish.
+
+    Parameters
+    ----------
+    ds : DesignSet
+    spec : LQGiSearch
+        The lift-off LQGi's search settings (``stabilise.liftoff.search``).
+    bw_min : float
+        Its bandwidth goal (Hz).
+    kappa_of : callable
+        control.StateSpace -> (kappa, peak frequency in Hz): the contact loop gain,
+        :meth:`ambdesign.stabilise.touchdown.LiftoffChoice.kappa_of`.
+    kappa_max : float
+        The limit (1: the small-gain condition itself).
+    log : callable
+
+    Returns
+    -------
+    ContactSearch
+    """
+    t0 = time.process_time()
+    bounds = np.array([spec.log10_q_i, spec.log10_r_u, spec.log10_w_u, spec.log10_v_y, spec.log10_w_state,
+                       spec.log10_rear_q_y, spec.log10_rear_r_u, spec.log10_q_dy], float)
+    rng = np.random.default_rng(spec.seed)
+    # the best admissible design evaluated (feasible, kappa < kappa_max): (candidate, kappa, peak Hz)
+    seen = {"evals": 0, "best": None}
+
+    def penalised(lg) -> tuple[float, Candidate, tuple | None]:
+        c = evaluate(np.clip(lg, bounds[:, 0], bounds[:, 1]), ds, bw_min)
+        seen["evals"] += 1
+        if not c.feasible:
+            return c.score, c, None
+        kap = kappa_of(c.lqgi.controller)
+        if kap[0] < kappa_max and (seen["best"] is None or c.score < seen["best"][0].score):
+            seen["best"] = (c, *kap)
+        return c.score + CONTACT_PENALTY * max(0.0, kap[0] - kappa_max), c, kap
+
+    batch = sorted((penalised(rng.uniform(bounds[:, 0], bounds[:, 1])) for _ in range(spec.n_random)),
+                   key=lambda r: r[0])
+    feas = [r for r in batch if r[1].feasible]
+    n_adm = sum(1 for r in feas if r[2][0] < kappa_max)
+    log(f"contact-constrained search: {len(feas)} of {len(batch)} random candidates feasible, {n_adm} of them with "
+        f"contact loop gain below {kappa_max:g}; best penalised score {batch[0][0]:.2f}")
+    for j, c, _ in feas[: spec.n_polish]:
+        if spec.polish_evals == 0:
+            break
+        res = minimize(lambda x: penalised(x)[0], c.lg, method="Nelder-Mead",
+                       options=dict(maxfev=spec.polish_evals, xatol=0.01, fatol=0.005))
+        jp, p, kap = penalised(res.x)
+        log(f"polished {j:.2f} -> {jp:.2f} (score {p.score:.2f}"
+            + (f", contact loop gain {kap[0]:.3f})" if kap is not None else ")"))
+    if seen["best"] is None:
+        return ContactSearch(None, None, None, kappa_max, seen["evals"], n_adm, len(feas), time.process_time() - t0)
+    b, kappa, f_pk = seen["best"]
+    best = evaluate(b.lg, ds, bw_min, full=True)  # the same score, every figure
+    best.rounds = 1
+    log(f"contact-constrained search: best admissible score {best.score:.2f} dB, contact loop gain {kappa:.3f} at "
+        f"{f_pk:.0f} Hz ({seen['evals']} evaluations, {time.process_time() - t0:.1f} s CPU)")
+    return ContactSearch(best, kappa, f_pk, kappa_max, seen["evals"], n_adm, len(feas), time.process_time() - t0)

@@ -48,7 +48,7 @@ one with kappa < 1 lifted cleanly (the figures are in the note of session s35).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import control as ct
 import numpy as np
@@ -124,7 +124,8 @@ def contact_model(plant, u_g) -> ContactModel | None:
                         float(td.contact_damping_ns_per_m))
 
 
-def contact_loop_gain(K: ct.StateSpace, cm: ContactModel, dt: float, n_freq: int = N_FREQ) -> tuple[float, float]:
+def contact_loop_gain(K: ct.StateSpace, cm: ContactModel, dt: float, n_freq: int = N_FREQ,
+                      refine: bool = False) -> tuple[float, float]:
     """kappa = max sigma_max(L(jw)) over the contact band (module docstring) and where it peaks.
 
     Parameters
@@ -135,7 +136,13 @@ def contact_loop_gain(K: ct.StateSpace, cm: ContactModel, dt: float, n_freq: int
     dt : float
         Sample time (s).
     n_freq : int
-        Frequency points over the band.
+        Frequency points over the band (linear spacing).
+    refine : bool
+        Add, for every lightly damped pole of K (damping ratio below 0.05) in the band, points
+        across its half-power width (:func:`ambdesign.stabilise.robust.resonance_grid`), so that a
+        sharp peak of the controller between the band's points is sampled at its top.  The
+        constrained lift-off search (:func:`ambdesign.stabilise.search.search_contact`) needs it:
+        an optimiser could otherwise place such a peak between the points of a fixed grid.
 
     Returns
     -------
@@ -144,6 +151,11 @@ def contact_loop_gain(K: ct.StateSpace, cm: ContactModel, dt: float, n_freq: int
     """
     f_lo, f_hi = cm.band_hz(dt)
     f = np.linspace(f_lo, f_hi, n_freq)
+    if refine and np.asarray(K.A).size:
+        from .robust import resonance_grid
+
+        f = resonance_grid(f, np.linalg.eigvals(np.asarray(K.A, float)), dt)
+        f = f[(f >= f_lo) & (f <= f_hi)]
     w = 2 * np.pi * f
     H = np.asarray(K(np.exp(1j * w * dt)))  # (4, 4, F), V/um
     if H.ndim == 2:
@@ -163,36 +175,85 @@ def contact_loop_gain(K: ct.StateSpace, cm: ContactModel, dt: float, n_freq: int
     return float(sv[k]), float(f[k])
 
 
+#: the rules of :class:`LiftoffChoice` (stabilise.h5 metric ``liftoff_contact_rule``)
+RULES = {-1: "no contact check (no touchdown data, gravity or standstill command)",
+         0: "the lift-off LQGi of the weight search lifts (contact loop gain below 1)",
+         1: "the LQGi lifts (its contact loop gain smaller than the lift-off LQGi's)",
+         2: "the lift-off LQGi is kept (no controller below 1); it may chatter",
+         3: "the lift-off LQGi of the contact-constrained weight search lifts (below 1, design score within the gate)"}
+
+
 @dataclass
 class LiftoffChoice:
-    """Which controller lifts the rotor and the rule's record."""
+    """Which controller lifts the rotor and the rule's record (:data:`RULES`)."""
 
     use_lqgi: bool
-    rule: int  # 0 the lift-off LQGi (kappa < 1), 1 the LQGi (smaller kappa), 2 the lift-off LQGi kept (none < 1), -1 n/a
-    kappa_liftoff: float | None
+    rule: int  # a key of RULES
+    kappa_liftoff: float | None  # the weight search's lift-off LQGi (unconstrained)
     kappa_lqgi: float | None
     peak_hz_liftoff: float | None
     peak_hz_lqgi: float | None
     resonance_hz: tuple | None
     kappa_initial: float | None = None  # the recipe's levitating controller's (verify's levitate lifts with it)
+    contact: ContactModel | None = None
+    dt: float | None = None
+    #: the contact-constrained search's record (ambdesign.stabilise.search.ContactSearch), when it ran
+    search: object | None = None
+    search_design_db: float | None = None  # its design's design score (dB), when it found one
+    gate_db: float | None = None  # the design-score limit rule 3 applies (stabilise.sensitivity_gate_db)
+
+    def kappa_of(self, K: ct.StateSpace) -> tuple[float, float]:
+        """:func:`contact_loop_gain` of ``K`` on this choice's contact model, on the refined grid."""
+        return contact_loop_gain(K, self.contact, self.dt, refine=True)
 
     @property
     def kappa(self) -> float | None:
         """kappa of the controller that lifts."""
+        if self.rule == 3:
+            return self.search.kappa
         return self.kappa_lqgi if self.use_lqgi else self.kappa_liftoff
 
+    @property
+    def peak_hz(self) -> float | None:
+        """Where the lifting controller's contact loop gain peaks (Hz)."""
+        if self.rule == 3:
+            return self.search.peak_hz
+        return self.peak_hz_lqgi if self.use_lqgi else self.peak_hz_liftoff
+
+    def with_search(self, cs, gate_db: float) -> "LiftoffChoice":
+        """This choice after the contact-constrained lift-off search ``cs``
+        (:func:`ambdesign.stabilise.search.search_contact`): rule 3 when it found an admissible
+        design (kappa below its limit) whose design score (the worst per-axis sensitivity peak on the
+        FRD and the design models, rig-visible) is within ``gate_db`` (ISO 14839-3 zone A by default:
+        the lift-off LQGi's own gate); else the rule stands, with the search recorded."""
+        c = cs.best
+        design = None if c is None else float(max([c.frd["peak_axis_db"]] + [m["peak_axis_db"] for m in c.model]))
+        ok = design is not None and design <= gate_db
+        return replace(self, rule=3 if ok else self.rule, use_lqgi=False if ok else self.use_lqgi, search=cs,
+                       search_design_db=design, gate_db=float(gate_db))
+
     def metrics(self) -> dict:
-        """stabilise.h5's record of the rule (None where it does not apply)."""
-        return {
+        """stabilise.h5's record of the rule (None where it does not apply; the constrained search's
+        record only where it ran)."""
+        out = {
             "liftoff_contact_rule": self.rule,
             "liftoff_contact_gain": self.kappa,
             "liftoff_contact_gain_liftoff_lqgi": self.kappa_liftoff,
             "liftoff_contact_gain_lqgi": self.kappa_lqgi,
             "liftoff_contact_gain_initial": self.kappa_initial,
-            "liftoff_contact_gain_peak_hz": self.peak_hz_lqgi if self.use_lqgi else self.peak_hz_liftoff,
+            "liftoff_contact_gain_peak_hz": self.peak_hz,
             "liftoff_contact_resonance_hz_min": None if self.resonance_hz is None else float(min(self.resonance_hz)),
             "liftoff_contact_resonance_hz_max": None if self.resonance_hz is None else float(max(self.resonance_hz)),
         }
+        cs = self.search
+        if cs is not None:
+            out.update({"liftoff_contact_search_gain": cs.kappa, "liftoff_contact_search_gain_max": cs.kappa_max,
+                        "liftoff_contact_search_design_score_db": self.search_design_db,
+                        "liftoff_contact_search_evals": cs.evals,
+                        "liftoff_contact_search_feasible_random": cs.feasible_random,
+                        "liftoff_contact_search_admissible_random": cs.admissible_random,
+                        "liftoff_contact_search_cpu_seconds": cs.cpu_s})
+        return out
 
     def message(self) -> str:
         """The stage's log line."""
@@ -204,18 +265,36 @@ class LiftoffChoice:
         tail = ("" if self.kappa_initial is None or self.kappa_initial < 1 else
                 f"; WARNING the initial controller's is {self.kappa_initial:.3f}: it may chatter on the touchdown "
                 f"bearings when it lifts the rotor (verify's levitate)")
-        return head + {0: "the lift-off LQGi lifts (below 1)",
-                       1: "WARNING the lift-off LQGi would chatter on the touchdown bearings (at or above 1): the LQGi "
-                          "lifts (smaller)" + ("" if self.kappa_lqgi < 1 else ", itself not below 1"),
-                       2: "WARNING neither is below 1: the lift-off LQGi is kept (smaller); it may chatter on the "
-                          "touchdown bearings"}[self.rule] + tail
+        cs = self.search
+        found = ("" if cs is None else "; the contact-constrained lift-off search found no feasible design below "
+                 f"{cs.kappa_max:g}" if cs.best is None else
+                 f"; the contact-constrained lift-off search's best ({cs.kappa:.3f}) has design score "
+                 f"{self.search_design_db:.2f} dB, above the gate {self.gate_db:g} dB")
+        if self.rule == 0:
+            body = "the lift-off LQGi lifts (below 1)"
+        elif self.rule == 1:
+            body = ("WARNING the lift-off LQGi would chatter on the touchdown bearings (at or above 1)" + found
+                    + ": the LQGi lifts (smaller)" + ("" if self.kappa_lqgi < 1 else ", itself not below 1"))
+        elif self.rule == 2:
+            body = ("WARNING neither is below 1" + found + ": the lift-off LQGi is kept (smaller); it may chatter on "
+                    "the touchdown bearings")
+        else:
+            body = ("the lift-off LQGi would chatter on the touchdown bearings (at or above 1): the lift-off LQGi "
+                    f"searched again with the contact loop gain as a constraint lifts ({self.kappa:.3f} at "
+                    f"{self.peak_hz:.0f} Hz, design score {self.search_design_db:.2f} dB within the gate "
+                    f"{self.gate_db:g} dB)")
+        return head + body + tail
 
 
 def choose_liftoff(plant, u_g, K_liftoff: ct.StateSpace, K_lqgi: ct.StateSpace, dt: float,
                    K_initial: ct.StateSpace | None = None) -> LiftoffChoice:
     """The controller that lifts the rotor off its touchdown bearings: the lift-off LQGi when its
-    contact loop gain :func:`contact_loop_gain` is below 1; else the one of the lift-off LQGi and the
-    LQGi with the smaller contact loop gain (the LQGi then lifts and the hand-over is to itself).
+    contact loop gain :func:`contact_loop_gain` (on the refined grid) is below 1 (rule 0); else the
+    one of the lift-off LQGi and the LQGi with the smaller contact loop gain (rule 1: the LQGi then
+    lifts and the hand-over is to itself; rule 2: the lift-off LQGi kept).  Rules 1 and 2 are
+    provisional: the stage then runs the contact-constrained lift-off search
+    (:func:`ambdesign.stabilise.search.search_contact`, with :meth:`LiftoffChoice.kappa_of`) and
+    :meth:`LiftoffChoice.with_search` makes it rule 3 where that search's design qualifies.
 
     Parameters
     ----------
@@ -238,8 +317,8 @@ def choose_liftoff(plant, u_g, K_liftoff: ct.StateSpace, K_lqgi: ct.StateSpace, 
     cm = contact_model(plant, u_g)
     if cm is None:
         return LiftoffChoice(False, -1, None, None, None, None, None)
-    kl, fl = contact_loop_gain(K_liftoff, cm, dt)
-    kq, fq = contact_loop_gain(K_lqgi, cm, dt)
+    kl, fl = contact_loop_gain(K_liftoff, cm, dt, refine=True)
+    kq, fq = contact_loop_gain(K_lqgi, cm, dt, refine=True)
     rule = 0 if kl < 1.0 else (1 if kq < kl else 2)
-    ki = None if K_initial is None else contact_loop_gain(K_initial, cm, dt)[0]
-    return LiftoffChoice(rule == 1, rule, kl, kq, fl, fq, tuple(float(x) for x in cm.resonance_hz), ki)
+    ki = None if K_initial is None else contact_loop_gain(K_initial, cm, dt, refine=True)[0]
+    return LiftoffChoice(rule == 1, rule, kl, kq, fl, fq, tuple(float(x) for x in cm.resonance_hz), ki, cm, float(dt))

@@ -28,7 +28,7 @@ from ..stabilise import gate as gt
 from ..stabilise import handover as ho
 from ..stabilise import touchdown as td
 from ..stabilise.drift import choose as choose_drift
-from ..stabilise.search import PARAMS, DesignSet, search_goals, weights
+from ..stabilise.search import PARAMS, DesignSet, search_contact, search_goals, weights
 from .context import StageContext
 
 E_NAMES = [f"e{i}" for i in range(1, 5)]
@@ -78,7 +78,7 @@ def run(ctx: StageContext) -> Path:
                 + f", FRD per-axis peak "
                 f"{best.frd['peak_axis_db']:.2f} dB, bandwidth {best.model[0]['bandwidth_hz']:.1f} Hz")
     _initial_rule(ctx, spec, chosen["lqgi"], init)
-    lift = _liftoff(ctx, inp, chosen)
+    lift = _liftoff(ctx, inp, chosen, ds)
     # ---- safety gate: identified model and the high-order plant at every speed (truth check) --
     gates = GateBook()
     design = {name: max([c.frd["peak_axis_db"]] + [m["peak_axis_db"] for m in c.model]) for name, c in chosen.items()}
@@ -96,14 +96,26 @@ def run(ctx: StageContext) -> Path:
     return _write(ctx, chosen, tables, metrics, inp.dt, gates)
 
 
-def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict):
+def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet):
     """The lift-off on the touchdown bearings: the lift-off LQGi must not chatter there (the
     rig-visible contact loop gain, :func:`ambdesign.stabilise.touchdown.choose_liftoff`); where it
-    would and the LQGi would not, the LQGi lifts (``chosen["liftoff"]`` replaced)."""
+    would, the lift-off LQGi is searched again with the contact loop gain as a constraint
+    (:func:`ambdesign.stabilise.search.search_contact`) and lifts when that design is below 1 and
+    within the gate (rule 3); else, where the LQGi's is smaller, the LQGi lifts (rule 1;
+    ``chosen["liftoff"]`` replaced either way)."""
+    spec = ctx.recipe.stabilise
     lift = td.choose_liftoff(ctx.recipe.plant, inp.u_standstill, chosen["liftoff"].lqgi.controller,
                              chosen["lqgi"].lqgi.controller, inp.dt, inp.initial)
+    if lift.rule in (1, 2):
+        ctx.log(f"the lift-off LQGi's contact loop gain is {lift.kappa_liftoff:.3f} (at or above 1): searching it "
+                "again with the contact loop gain as a constraint")
+        cs = search_contact(ds, spec.liftoff.search, spec.liftoff.bandwidth_min_hz, lift.kappa_of,
+                            log=lambda s: ctx.log(f"liftoff: {s}"))
+        lift = lift.with_search(cs, spec.sensitivity_gate_db)
     ctx.log(lift.message())
-    if lift.use_lqgi:
+    if lift.rule == 3:
+        chosen["liftoff"] = lift.search.best
+    elif lift.use_lqgi:
         chosen["liftoff"] = chosen["lqgi"]
     return lift
 
