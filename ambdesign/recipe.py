@@ -696,8 +696,11 @@ class StabiliseSpec(Strict):
     liftoff: ControllerGoal = _D(
         "The lift-off LQGi (lifts the rotor from the touchdown bearings, then hands over).  Where its contact loop "
         "gain on the touchdown bearings (rig-visible: the recipe's bearing, amplifier and touchdown data and the "
-        "standstill command; ambdesign.stabilise.touchdown) is 1 or more and the LQGi's is smaller, the LQGi lifts "
-        "instead (stabilise.h5 metric liftoff_contact_rule 1).",
+        "standstill command; ambdesign.stabilise.touchdown) is 1 or more, its weight search is run again with that "
+        "gain below 1 as a constraint (the same draws and polish settings), and the design found lifts when its "
+        "design score is within stabilise.sensitivity_gate_db (stabilise.h5 metric liftoff_contact_rule 3); else, "
+        "where the LQGi's gain is smaller, the LQGi lifts (rule 1), or the lift-off LQGi is kept with a warning "
+        "(rule 2).",
         ControllerGoal(bandwidth_min_hz=5.0, search=LQGiSearch(seed=1)))
     mode_shift_fraction: Union[Literal["auto"], Annotated[float, Field(ge=0, lt=0.5)]] = _D(
         "Relative shift of the flexible-mode frequencies the LQGi must tolerate: 'auto' reads it off the models "

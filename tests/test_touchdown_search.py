@@ -182,3 +182,34 @@ def test_kappa_of_is_the_refined_contact_gain():
     c = td.choose_liftoff(p, U_G, _static(1e-3), _static(1e-3), DT)
     _, K = _resonant(700.0, 1e-3, 1e-4)
     assert c.kappa_of(K) == td.contact_loop_gain(K, cm, DT, refine=True)
+
+
+def test_the_stage_lifts_with_the_constrained_design(monkeypatch):
+    """The stage's wiring (ambdesign.stages.stabilise._liftoff): the weight search's lift-off LQGi
+    would chatter, the constrained search's design (stubbed here: its numerics are tested above)
+    replaces it in what is written; where rule 0 holds the search does not run."""
+    from ambdesign.recipe import StabiliseSpec
+    from ambdesign.stages import stabilise as stage
+
+    p = _plant()
+    cm = td.contact_model(p, U_G)
+    k1, _ = td.contact_loop_gain(_static(1.0), cm, DT)
+    design = SimpleNamespace(frd={"peak_axis_db": 7.0}, model=[{"peak_axis_db": 7.5}])
+    calls = []
+
+    def fake(ds, spec, bw, kappa_of, log=None):
+        calls.append((spec.seed, bw, kappa_of(_static(0.5 / k1))[0]))
+        return S.ContactSearch(design, 0.7, 650.0, 1.0, 10, 2, 5, 0.0)
+
+    monkeypatch.setattr(stage, "search_contact", fake)
+    ctx = SimpleNamespace(recipe=SimpleNamespace(plant=p, stabilise=StabiliseSpec()), log=lambda s: None)
+    inp = SimpleNamespace(u_standstill=U_G, dt=DT, initial=None)
+    ctrl = lambda g: SimpleNamespace(lqgi=SimpleNamespace(controller=_static(g / k1)))  # noqa: E731
+    chosen = {"liftoff": ctrl(1.5), "lqgi": ctrl(0.8)}
+    lift = stage._liftoff(ctx, inp, chosen, ds=None)
+    assert lift.rule == 3 and chosen["liftoff"] is design and lift.metrics()["liftoff_contact_gain"] == 0.7
+    spec = StabiliseSpec()
+    assert calls == [(spec.liftoff.search.seed, spec.liftoff.bandwidth_min_hz, pytest.approx(0.5))]
+    chosen = {"liftoff": ctrl(0.5), "lqgi": ctrl(0.8)}
+    keep = chosen["liftoff"]
+    assert stage._liftoff(ctx, inp, chosen, ds=None).rule == 0 and chosen["liftoff"] is keep and len(calls) == 1

@@ -38,6 +38,15 @@ damping) and the records' standstill command u_g, not the truth plant:
 - the bearing's share of the rotor from the hold force of the levitated rotor (at the centre the
   law is exactly linear in i: f = (F_max / i_0) k_a u): m_b = |f_y,b(u_g)| / g.
 
+The rules (:data:`RULES`, stabilise.h5 metric ``liftoff_contact_rule``): 0 the lift-off LQGi of the
+weight search lifts (kappa < 1); where it would chatter (kappa >= 1), the lift-off LQGi is searched
+again with kappa < 1 as a constraint (:func:`ambdesign.stabilise.search.search_contact`) and that
+design lifts when its design score is within the lift-off LQGi's gate (3); else the LQGi lifts
+when its kappa is smaller (1), or the lift-off LQGi is kept with a warning (2).  The constraint's
+limit is the small-gain condition itself, 1: no margin is added, because the bound is already
+conservative in the two approximations that matter (the current gain taken at its largest, zero
+control current; a contact that could pull as well as push).
+
 Approximations (stated, not hidden): each bearing's share is a rigid mass on its own contact
 spring (the two bearings decoupled), the sensor reads the rotor at the touchdown bearing, the
 contact is linear (a real contact only pushes: the bound is for the rotor pressed onto it by the
