@@ -4,7 +4,6 @@ sharp resonance in the contact band, which the plain grid misses), the constrain
 against a brute-force rerun of its random draws and, with the constraint not binding, against the
 plain weight search, and the rule that makes the constrained design lift (rule 3)."""
 
-from pathlib import Path
 from types import SimpleNamespace
 
 import control as ct
@@ -15,22 +14,10 @@ import scipy.signal as sig
 from ambdesign.recipe import LQGiSearch
 from ambdesign.stabilise import search as S
 from ambdesign.stabilise import touchdown as td
+from test_touchdown import U_G, _closed_form, _plant, _static  # the contact loop of test_touchdown.py
 
 DT = 1e-4
 SPEC = LQGiSearch(n_random=16, n_polish=1, polish_evals=20, seed=1)
-
-
-def _plant():
-    b = SimpleNamespace(capacity_n=1400.0, air_gap_m=5e-4, bias_current_a=2.5)
-    return SimpleNamespace(front_bearing=b, rear_bearing=SimpleNamespace(capacity_n=600.0, air_gap_m=5e-4,
-                                                                         bias_current_a=2.5),
-                           amplifier=SimpleNamespace(gain_a_per_v=0.5, bandwidth_hz=1500.0),
-                           touchdown=SimpleNamespace(clearance_um=200.0, contact_stiffness_n_per_m=1e8,
-                                                     contact_damping_ns_per_m=2e4),
-                           gravity_m_per_s2=9.81)
-
-
-U_G = np.array([0.12, 0.11, 0.25, 0.24])
 
 
 def _resonant(f0, zeta, gain):
@@ -43,15 +30,6 @@ def _resonant(f0, zeta, gain):
     A, B, C, D = sig.tf2ss(b, a)
     K = ct.ss(np.kron(np.eye(4), A), np.kron(np.eye(4), B), np.kron(np.eye(4), C), np.kron(np.eye(4), D), DT)
     return (b, a), K
-
-
-def _closed_form(cm, f, k_abs):
-    """max over the bearings of |ki k_a |H_a| k(f) 1e6 cos45 / (kc - m w^2 + j c w)| for a diagonal
-    controller (the y-direction loop of each bearing: both actuator axes at 45 degrees)."""
-    w = 2 * np.pi * f
-    amp = np.abs(1 / (1 + 1j * f / 1500.0)) * np.abs(np.sinc(f * DT))
-    return np.max([np.abs(cm.ki_td_n_per_a[b] * 0.5 * amp * k_abs * 1e6 * np.cos(np.pi / 4)
-                          / (1e8 - cm.mass_kg[b] * w**2 + 2e4j * w)) for b in range(2)], axis=0)
 
 
 def test_refined_contact_gain_finds_a_sharp_resonance_against_brute_force():
@@ -138,8 +116,11 @@ def test_constrained_search_without_a_binding_limit_is_the_weight_search(bench):
     assert cs.best.score == plain.score
 
 
-def _static(g):
-    return ct.ss([], [], [], g * np.eye(4), DT)
+def _scaled(*kappas):
+    """The test plant, and static controllers with these contact loop gains."""
+    p = _plant()
+    k1, _ = td.contact_loop_gain(_static(1.0), td.contact_model(p, U_G), DT)
+    return p, [_static(k / k1) for k in kappas]
 
 
 def _search_record(best, kappa, design_db):
@@ -149,10 +130,7 @@ def _search_record(best, kappa, design_db):
 
 
 def test_rule_3_the_constrained_design_lifts_within_the_gate():
-    p = _plant()
-    cm = td.contact_model(p, U_G)
-    k1, _ = td.contact_loop_gain(_static(1.0), cm, DT)
-    hard, mid, harder = _static(1.5 / k1), _static(0.8 / k1), _static(2.0 / k1)
+    p, (hard, mid, harder) = _scaled(1.5, 0.8, 2.0)
     c = td.choose_liftoff(p, U_G, hard, mid, DT)
     assert c.rule == 1
     # the constrained search's design within the gate: it lifts (rule 3), not the LQGi
