@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.linalg import block_diag, expm
 
-from ambdesign.stabilise.drift import flexible_modes_hz, measured_drift, pair_modes
+from ambdesign.stabilise.drift import Drift, flexible_modes_hz, measured_drift, pair_modes
 
 DT = 1e-4
 
@@ -93,3 +93,135 @@ def test_metrics_of_an_unmatched_mode_are_finite():
     assert m["mode_shift_modes_hz"] == [1100.0] and m["mode_shift_low_hz"] == [1050.0]
     assert m["mode_shift_high_hz"] == [1150.0] and m["mode_shift_unmatched_modes"] == 1
     assert all(np.all(np.isfinite(v)) for v in m.values() if not isinstance(v, str))
+
+
+# ---- per mode and whirl direction (issue 14, zoo-s0-002: the second mode drifts half as far as the first)
+
+def gyro_rotor(f0_hz, ratios, speed_hz, zeta=0.0):
+    """Continuous-time modal model of tilting disks on a massless shaft, one per mode: for each
+    mode, I_d th_x'' + I_p W th_y' + k th_x = 0, I_d th_y'' - I_p W th_x' + k th_y = 0 (ratio
+    I_p / I_d, natural frequency f0 at standstill), with damping ratio ``zeta``.  Returns the
+    discrete (ZOH, DT) model with unit input/output on every tilt, and the closed-form whirls
+    f_b,f = sqrt(f0^2 + a^2) -+ a, a = (I_p / I_d) f_spin / 2 (undamped)."""
+    blocks, whirls = [], []
+    W = 2 * np.pi * speed_hz
+    for f0, r in zip(f0_hz, ratios):
+        w0 = 2 * np.pi * f0
+        G = r * W * np.array([[0.0, 1.0], [-1.0, 0.0]])  # gyroscopic (skew), per unit I_d
+        K = w0 ** 2 * np.eye(2)
+        Cd = 2 * zeta * w0 * np.eye(2)
+        blocks.append(np.block([[np.zeros((2, 2)), np.eye(2)], [-K, -(Cd + G)]]))
+        a = r * speed_hz / 2
+        whirls.append((np.sqrt(f0 ** 2 + a ** 2) - a, np.sqrt(f0 ** 2 + a ** 2) + a))
+    Ac = block_diag(*blocks)
+    n = Ac.shape[0]
+    B = np.zeros((n, 2 * len(f0_hz)))
+    C = np.zeros((2 * len(f0_hz), n))
+    for k in range(len(f0_hz)):
+        B[4 * k + 2: 4 * k + 4, 2 * k: 2 * k + 2] = np.eye(2)
+        C[2 * k: 2 * k + 2, 4 * k: 4 * k + 2] = np.eye(2)
+    return (expm(Ac * DT), np.linalg.solve(Ac, (expm(Ac * DT) - np.eye(n)) @ B), C, np.zeros((C.shape[0], B.shape[1]))), whirls
+
+
+def test_per_mode_drift_of_a_gyroscopic_rotor_matches_the_closed_form_whirls():
+    """Two bending modes with different polar/diametral inertia ratios split by different
+    fractions; the drift read off the two models equals the closed-form whirls per mode and
+    direction (and scipy's eigenvalues of the continuous model), and the largest is the old
+    single fraction."""
+    from scipy.linalg import eigvals
+
+    f0, ratios, spin = [1000.0, 2000.0], [1.2, 0.4], 500.0
+    m0, _ = gyro_rotor(f0, ratios, 0.0)
+    ms, whirls = gyro_rotor(f0, ratios, spin)
+    d = measured_drift(m0, ms, DT, spin, spin)
+    low = np.array([(f - b) / f for f, (b, _) in zip(f0, whirls)])
+    high = np.array([(fw - f) / f for f, (_, fw) in zip(f0, whirls)])
+    np.testing.assert_allclose(d.modes_hz, f0, rtol=1e-9)
+    np.testing.assert_allclose(d.low_fraction, low, rtol=1e-7)
+    np.testing.assert_allclose(d.high_fraction, high, rtol=1e-7)
+    assert list(d.mode_rules) == [0, 0]
+    assert d.fraction == pytest.approx(max(low.max(), high.max()), rel=1e-9)
+    assert high[1] < 0.5 * high[0]  # the second mode drifts far less: one fraction would over-shift it
+    # the closed form agrees with scipy's eigenvalues of the continuous-time model (independent check)
+    W = 2 * np.pi * spin
+    Ac = np.block([[np.zeros((2, 2)), np.eye(2)], [-(2 * np.pi * 1000.0) ** 2 * np.eye(2),
+                                                  -1.2 * W * np.array([[0.0, 1.0], [-1.0, 0.0]])]])
+    fe = np.sort(np.abs(eigvals(Ac).imag))[::2] / (2 * np.pi)
+    np.testing.assert_allclose(fe, whirls[0], rtol=1e-9)
+
+
+def test_shifted_models_put_each_mode_on_its_own_whirls():
+    """The two design models carry every mode at f0_k (1 - low_k) and f0_k (1 + high_k) at its own
+    damping, the other poles (a real pole, an unstable one) untouched."""
+    f0, ratios, spin = [1000.0, 2000.0], [1.2, 0.4], 500.0
+    m0, _ = gyro_rotor(f0, ratios, 0.0, zeta=0.004)
+    ms, whirls = gyro_rotor(f0, ratios, spin, zeta=0.004)
+    d = measured_drift(m0, ms, DT, spin, spin)
+    lo, hi = d.shifted_models(m0, DT)
+
+    def poles(A):
+        s = np.log(np.linalg.eigvals(A).astype(complex)) / DT
+        s = s[s.imag > 0]
+        return np.sort(np.abs(s)) / (2 * np.pi), -s.real / np.abs(s)
+
+    f_lo, z_lo = poles(lo[0])
+    f_hi, z_hi = poles(hi[0])
+    np.testing.assert_allclose(f_lo, np.repeat(np.array(f0) * (1 - d.low_fraction), 2), rtol=1e-8)
+    np.testing.assert_allclose(f_hi, np.repeat(np.array(f0) * (1 + d.high_fraction), 2), rtol=1e-8)
+    np.testing.assert_allclose(z_lo, 0.004, rtol=1e-6)
+    np.testing.assert_allclose(z_hi, 0.004, rtol=1e-6)
+    # the measured whirls of the damped rotor are within 1e-4 of the undamped closed form
+    np.testing.assert_allclose(d.low_hz, [b for b, _ in whirls], rtol=1e-4)
+    # one fraction for all modes (rule recipe): no per-mode models, DesignSet shifts by it
+    assert not Drift(0.1, "recipe").per_mode and Drift(0.1, "recipe").shifted_models(m0, DT) == []
+
+
+def test_per_mode_shift_equals_the_single_fraction_shift_when_the_fractions_agree():
+    """shift_modes with one fraction per mode, all equal, gives the single-fraction model's bits."""
+    from ambdesign.stabilise.robust import shift_modes
+
+    m0 = modal([1000.0, 1000.5, 2000.0, 2001.0], zeta=0.005, extra=(-300.0,))
+    one = shift_modes(*m0, DT, 0.08)
+    each = shift_modes(*m0, DT, np.array([0.08, 0.08]), modes_hz=np.array([1000.25, 2000.5]))
+    for a, b in zip(one, each):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_unresolved_modes_mirror_or_take_the_largest_measured_drift():
+    """Only the forward whirl of the first mode found: mirrored (rule 1); no at-speed mode near the
+    second: the largest drift measured on any mode (rule 2); the third measured both ways (rule 0)."""
+    m0 = modal([1000.0, 2000.0, 4000.0])
+    ms = modal([1060.0, 3900.0, 4120.0])
+    d = measured_drift(m0, ms, DT, 500.0, 500.0)
+    assert list(d.mode_rules) == [1, 2, 0]
+    np.testing.assert_allclose(d.low_fraction, [0.06, 0.06, 0.025], rtol=1e-9)
+    np.testing.assert_allclose(d.high_fraction, [0.06, 0.06, 0.03], rtol=1e-9)
+    m = d.metrics()
+    assert m["mode_shift_mode_rules"] == [1, 2, 0] and m["mode_shift_unmatched_modes"] == 1
+    assert all(np.all(np.isfinite(v)) for v in m.values() if not isinstance(v, str))
+    # scaled to a top speed twice the record's: every drift doubles
+    d2 = measured_drift(m0, ms, DT, 250.0, 500.0)
+    np.testing.assert_allclose(d2.high_fraction, 2 * d.high_fraction, rtol=1e-12)
+
+
+def test_the_sweep_check_finds_a_standstill_mode_the_model_misplaces():
+    """The sweep FRD of a rotor whose first mode sits 0.5 % above the model's: the check puts it
+    there (offset +0.005 on the 0.1 % grid, the second mode 0) and widens both of its drifts by it;
+    a sweep that stops below the second mode's cell leaves it unchecked."""
+    from ambdesign.lti import freqresp
+    from ambdesign.stabilise.robust import shift_modes
+
+    f0, ratios, spin = [1000.0, 2000.0], [1.2, 0.4], 500.0
+    m0, _ = gyro_rotor(f0, ratios, 0.0, zeta=0.005)
+    ms, _ = gyro_rotor(f0, ratios, spin, zeta=0.005)
+    rig = shift_modes(*m0, DT, np.array([0.005, 0.0]), modes_hz=np.array(f0))
+    f = np.geomspace(10.0, 3000.0, 89)  # the chain's sweep spacing, about 5 % at 1 kHz
+    plain = measured_drift(m0, ms, DT, spin, spin)
+    d = measured_drift(m0, ms, DT, spin, spin, frd=(f, freqresp(rig, f, DT)))
+    np.testing.assert_allclose(d.sweep_offset, [0.005, 0.0], atol=1e-12)
+    np.testing.assert_allclose(d.low_fraction, plain.low_fraction + [0.005, 0.0], rtol=1e-12)
+    np.testing.assert_allclose(d.high_fraction, plain.high_fraction + [0.005, 0.0], rtol=1e-12)
+    assert d.metrics()["mode_shift_sweep_unchecked_modes"] == 0
+    short = f[f < 1300.0]
+    d = measured_drift(m0, ms, DT, spin, spin, frd=(short, freqresp(rig, short, DT)))
+    assert list(d.sweep_checked) == [True, False] and d.metrics()["mode_shift_sweep_unchecked_modes"] == 1

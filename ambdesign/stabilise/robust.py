@@ -8,7 +8,8 @@ drift of the flexible modes with spin speed.
   the encirclement count (and with it closed-loop stability) the model predicts carries over.
 - Mode-shifted models: gyroscopic coupling splits each bending mode into forward and backward
   whirls that move apart with speed; the identified model's lightly damped poles shifted by +-
-  a fraction of their frequency stand in for the spinning rotor.
+  a fraction of their frequency (one for all modes, or one per mode and whirl direction,
+  :mod:`ambdesign.stabilise.drift`) stand in for the spinning rotor.
 """
 
 from __future__ import annotations
@@ -161,16 +162,33 @@ def nyquist_consistency_deg(Pf_meas: np.ndarray, Pf_model: np.ndarray, Kf: np.nd
     return float(np.degrees(np.max(np.abs(np.angle(dm / dn)))))
 
 
-def shift_modes(A, B, C, D, dt: float, fraction: float, f_min_hz: float = 300.0, zeta_max: float = 0.05):
+def shift_modes(A, B, C, D, dt: float, fraction, f_min_hz: float = 300.0, zeta_max: float = 0.05,
+                modes_hz=None):
     """The model with every lightly damped pole above ``f_min_hz`` moved to (1 + fraction) times
-    its frequency at the same damping (residues kept), returned as a real state space."""
+    its frequency at the same damping (residues kept), returned as a real state space.
+
+    Parameters
+    ----------
+    A, B, C, D : arrays
+        The discrete model (sample time ``dt``, s).
+    fraction : float or (k,) array
+        The relative shift: one for every pole, or, with ``modes_hz``, one per mode.
+    modes_hz : (k,) array, optional
+        The modes the fractions belong to (Hz): each moved pole takes the fraction of the mode
+        nearest to it in log-frequency (the cells of :func:`ambdesign.stabilise.drift.measured_drift`).
+    """
     z, V = np.linalg.eig(np.asarray(A, float))
     s = np.log(z.astype(complex)) / dt
     f = np.abs(s) / (2 * np.pi)
     zeta = -s.real / np.maximum(np.abs(s), 1e-300)
     sel = (f > f_min_hz) & (zeta < zeta_max) & (np.abs(s.imag) > 0)
     s2 = s.copy()
-    s2[sel] = s[sel] * (1.0 + fraction)
+    if modes_hz is None:
+        s2[sel] = s[sel] * (1.0 + fraction)
+    elif np.any(sel):
+        lm = np.log(np.asarray(modes_hz, float))
+        k = np.argmin(np.abs(np.log(f[sel])[:, None] - lm[None, :]), axis=1)
+        s2[sel] = s[sel] * (1.0 + np.asarray(fraction, float)[k])
     z2 = np.where(sel, np.exp(s2 * dt), z)
     Vi = np.linalg.inv(V)
     A2 = (V * z2) @ Vi

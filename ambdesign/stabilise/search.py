@@ -62,7 +62,7 @@ class DesignSet:
     shift: float
     nyquist_max_deg: float
     f_dense: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    extra: tuple = ()  # further design models as they are (the model identified at speed)
+    extra: tuple = ()  # further design models as they are (the per-mode drift models, the model identified at speed)
 
     def __post_init__(self):
         A, B, C, D = self.model

@@ -52,11 +52,13 @@ def run(ctx: StageContext) -> Path:
     spec = ctx.recipe.stabilise
     inp = _read_inputs(ctx)
     drift = choose_drift(spec.mode_shift_fraction, inp.model, inp.model_at_speed, inp.dt, inp.speed_model_hz,
-                         inp.max_speed_hz)
+                         inp.max_speed_hz, frd=(inp.f_frd, inp.P_frd))
     extra = (inp.model_at_speed,) if drift.rule == "model_at_speed" else ()
-    ctx.log(f"mode shift {100 * drift.fraction:.1f} % (rule {drift.rule})"
+    ctx.log(f"mode shift {100 * drift.fraction:.1f} % (rule {drift.rule})" + drift.describe()
             + (f"; the model identified at {inp.speed_model_hz:g} Hz is a design model" if extra else ""))
-    ds = DesignSet(inp.model, inp.dt, inp.f_frd, inp.P_frd, drift.fraction, spec.nyquist_phase_max_deg, extra=extra)
+    # per mode and whirl direction under rule model_at_speed (drift.shifted_models), else one fraction for all modes
+    ds = DesignSet(inp.model, inp.dt, inp.f_frd, inp.P_frd, 0.0 if drift.per_mode else drift.fraction,
+                   spec.nyquist_phase_max_deg, extra=tuple(drift.shifted_models(inp.model, inp.dt)) + extra)
     init = _initial(inp)
     # both searches get the initial controller (stable with the model); the lift-off's fits it only above the gate
     k_init = None if "frd_db" not in init else tuple(np.asarray(M, float) for M in
