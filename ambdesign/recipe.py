@@ -701,8 +701,10 @@ class StabiliseSpec(Strict):
         ControllerGoal(bandwidth_min_hz=5.0, search=LQGiSearch(seed=1)))
     mode_shift_fraction: Union[Literal["auto"], Annotated[float, Field(ge=0, lt=0.5)]] = _D(
         "Relative shift of the flexible-mode frequencies the LQGi must tolerate: 'auto' reads it off the models "
-        "identified at standstill and at speed (the largest whirl drift, scaled to the top speed; the model at speed "
-        "is then a design model too); a number sets it.", "auto")
+        "identified at standstill and at speed, per mode and whirl direction (each mode's backward and forward whirl "
+        "drift, scaled to the top speed and widened by how far the sweep FRD puts the standstill mode from the "
+        "model's; ambdesign/stabilise/drift.py; the model at speed is then a design model too); a number shifts "
+        "every mode by it, both ways.", "auto")
     initial_conflict: Literal["relax_bandwidth", "keep_bandwidth", "refuse"] = _D(
         "What gives way when the LQGi's two requirements conflict: never worse on the measured FRD than the initial "
         "(levitating) controller (gate lqgi_frd_not_worse_than_initial), and stabilise.lqgi.bandwidth_min_hz, when the "

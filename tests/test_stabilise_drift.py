@@ -205,23 +205,28 @@ def test_unresolved_modes_mirror_or_take_the_largest_measured_drift():
 
 
 def test_the_sweep_check_finds_a_standstill_mode_the_model_misplaces():
-    """The sweep FRD of a rotor whose first mode sits 0.5 % above the model's: the check puts it
-    there (offset +0.005 on the 0.1 % grid, the second mode 0) and widens both of its drifts by it;
-    a sweep that stops below the second mode's cell leaves it unchecked."""
+    """Sweep FRDs of a rotor whose first mode sits 0.5 % and 2 % above the model's: the check puts
+    it there (offset on the 0.1 % grid, the second mode 0).  0.5 % is within the mode's half-power
+    width 2 zeta = 1 %: confirmed, the drifts unchanged; 2 % is beyond it: both of the mode's drifts
+    widen by 0.02.  A sweep that stops below the second mode's cell leaves it unchecked."""
     from ambdesign.lti import freqresp
+    from ambdesign.stabilise.drift import half_power_width
     from ambdesign.stabilise.robust import shift_modes
 
     f0, ratios, spin = [1000.0, 2000.0], [1.2, 0.4], 500.0
     m0, _ = gyro_rotor(f0, ratios, 0.0, zeta=0.005)
     ms, _ = gyro_rotor(f0, ratios, spin, zeta=0.005)
-    rig = shift_modes(*m0, DT, np.array([0.005, 0.0]), modes_hz=np.array(f0))
+    np.testing.assert_allclose(half_power_width(m0[0], DT, np.array(f0)), 0.01, rtol=1e-6)
     f = np.geomspace(10.0, 3000.0, 89)  # the chain's sweep spacing, about 5 % at 1 kHz
     plain = measured_drift(m0, ms, DT, spin, spin)
-    d = measured_drift(m0, ms, DT, spin, spin, frd=(f, freqresp(rig, f, DT)))
-    np.testing.assert_allclose(d.sweep_offset, [0.005, 0.0], atol=1e-12)
-    np.testing.assert_allclose(d.low_fraction, plain.low_fraction + [0.005, 0.0], rtol=1e-12)
-    np.testing.assert_allclose(d.high_fraction, plain.high_fraction + [0.005, 0.0], rtol=1e-12)
-    assert d.metrics()["mode_shift_sweep_unchecked_modes"] == 0
+    for off, widened in ((0.005, 0), (0.02, 1)):
+        rig = shift_modes(*m0, DT, np.array([off, 0.0]), modes_hz=np.array(f0))
+        d = measured_drift(m0, ms, DT, spin, spin, frd=(f, freqresp(rig, f, DT)))
+        np.testing.assert_allclose(d.sweep_offset, [off, 0.0], atol=1e-12)
+        np.testing.assert_allclose(d.low_fraction, plain.low_fraction + [widened * off, 0.0], rtol=1e-12)
+        np.testing.assert_allclose(d.high_fraction, plain.high_fraction + [widened * off, 0.0], rtol=1e-12)
+        m = d.metrics()
+        assert m["mode_shift_sweep_unchecked_modes"] == 0 and m["mode_shift_sweep_widened"] == [widened, 0]
     short = f[f < 1300.0]
     d = measured_drift(m0, ms, DT, spin, spin, frd=(short, freqresp(rig, short, DT)))
     assert list(d.sweep_checked) == [True, False] and d.metrics()["mode_shift_sweep_unchecked_modes"] == 1

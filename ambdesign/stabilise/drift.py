@@ -16,10 +16,14 @@ large split (zoo-s0-002: 1249 Hz drifts -20.4/+21.0 %, 2201 Hz -10.4/+14.3 %).
 
 The sweep checks the reference: the standstill sweep FRD puts each standstill mode at
 f0_k (1 + delta_k), delta_k the offset that best fits the model to the sweep on the mode's cell
-(:func:`sweep_offsets`).  Which of the two models errs by delta_k the rig cannot tell, so |delta_k|
-widens both of the mode's drifts (``mode_shift_sweep_offset``; a mode the sweep does not reach is
-counted in ``mode_shift_sweep_unchecked_modes`` and not widened).  On the bench and zoo-s0-002..005
-|delta_k| <= 0.7 %.
+(:func:`sweep_offsets`, ``mode_shift_sweep_offset``).  The shifted models are built to land on
+the at-speed model's whirls (f0_k (1 -+ drift) is where that model has them), so an error of the
+standstill model alone does not enter them.  Within the mode's half-power width 2 zeta_k (its
+damping from the model) the sweep confirms the mode; beyond it the model misplaces the mode, the
+model at speed, identified the same way, may too, and |delta_k| widens both of the mode's drifts
+(``mode_shift_sweep_widened``).  A mode the sweep does not reach is counted in
+``mode_shift_sweep_unchecked_modes``.  On the bench and zoo-s0-002..005 |delta_k| <= 0.7 %, within
+every mode's width (1 % or more): nothing is widened there.
 
 A mode the model at speed does not resolve (``mode_shift_mode_rules``):
 
@@ -75,13 +79,20 @@ def flexible_modes_hz(A: np.ndarray, dt: float, f_min_hz: float = F_MIN_HZ, zeta
     -------
     (m,) array of |s| / 2 pi (Hz).
     """
+    return flexible_poles(A, dt, f_min_hz, zeta_max)[0]
+
+
+def flexible_poles(A: np.ndarray, dt: float, f_min_hz: float = F_MIN_HZ,
+                   zeta_max: float = ZETA_MAX) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`flexible_modes_hz` and the damping ratio of each (both sorted by frequency)."""
     z = np.linalg.eigvals(np.asarray(A, float))
     z = z[np.abs(z) > 1e-12]
     s = np.log(z.astype(complex)) / dt
     f = np.abs(s) / (2 * np.pi)
     zeta = -s.real / np.maximum(np.abs(s), 1e-300)
     sel = (f > f_min_hz) & (zeta < zeta_max) & (s.imag > 0) & (f < 0.5 / dt)
-    return np.sort(f[sel])
+    o = np.argsort(f[sel])
+    return f[sel][o], zeta[sel][o]
 
 
 @dataclass
@@ -109,9 +120,11 @@ class Drift:
         How each mode's drift was found: 0 measured, 1 mirrored, 2 largest resolved (module docstring).
     sweep_offset : (k,) array
         How far the sweep FRD puts each standstill mode from the model's, relative
-        (:func:`sweep_offsets`; 0 where unchecked); its magnitude is added to both drifts.
+        (:func:`sweep_offsets`; 0 where unchecked).
     sweep_checked : (k,) bool array
         Whether the sweep saw the mode (two or more sweep frequencies in its cell).
+    sweep_widened : (k,) bool array
+        Whether the offset exceeds the mode's half-power width and so widens both drifts.
     """
 
     fraction: float
@@ -126,6 +139,7 @@ class Drift:
     mode_rules: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     sweep_offset: np.ndarray = field(default_factory=lambda: np.zeros(0))
     sweep_checked: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    sweep_widened: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
 
     @property
     def per_mode(self) -> bool:
@@ -171,6 +185,7 @@ class Drift:
                         "mode_shift_mode_rules": np.asarray(self.mode_rules, int).tolist(),
                         "mode_shift_sweep_offset": np.asarray(self.sweep_offset, float).tolist(),
                         "mode_shift_sweep_unchecked_modes": int(np.sum(~np.asarray(self.sweep_checked, bool))),
+                        "mode_shift_sweep_widened": np.asarray(self.sweep_widened, int).tolist(),
                         "mode_shift_mode_rule_codes": "0 both whirls measured, 1 one side measured and mirrored, "
                                                       "2 no at-speed mode: the largest drift of the measured modes"})
         return out
@@ -197,6 +212,15 @@ def _cells(f0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     lo = np.concatenate([[lf[0] - half[0]], lf[1:] - half])
     hi = np.concatenate([lf[:-1] + half, [lf[-1] + half[-1]]])
     return lo, hi
+
+
+def half_power_width(A: np.ndarray, dt: float, modes_hz: np.ndarray) -> np.ndarray:
+    """Relative half-power width 2 zeta of each standstill mode (its poles' mean damping ratio,
+    each pole given to the mode nearest in log-frequency), the band within which the sweep
+    confirms the mode (:func:`measured_drift`)."""
+    f, zeta = flexible_poles(A, dt)
+    k = np.argmin(np.abs(np.log(f)[:, None] - np.log(modes_hz)[None, :]), axis=1)
+    return np.array([2 * zeta[k == j].mean() for j in range(len(modes_hz))])
 
 
 def sweep_offsets(model: tuple, dt: float, modes_hz: np.ndarray, f_frd: np.ndarray, P_frd: np.ndarray,
@@ -249,15 +273,16 @@ def measured_drift(model: tuple, model_at_speed: tuple, dt: float, speed_hz: flo
     top_speed_hz : float
         The recipe's top speed (Hz); the drift is scaled by ``top_speed_hz / speed_hz`` when larger.
     frd : (f_hz, P) tuple, optional
-        The standstill sweep FRD ((F,), (F, p, m)): each mode's drift is widened, both ways, by how
-        far the sweep puts the mode from the model's (:func:`sweep_offsets`); without it, no check.
+        The standstill sweep FRD ((F,), (F, p, m)): a mode the sweep puts farther from the model's
+        than its half-power width 2 zeta_k has its drifts widened, both ways, by that offset
+        (:func:`sweep_offsets`, :func:`half_power_width`); without it, no check.
 
     Returns
     -------
     Drift
-        Per standstill mode f0_k, ``low_fraction = scale * max(0, (f0_k - min cell) / f0_k) +
-        |delta_k|`` and ``high_fraction = scale * max(0, (max cell - f0_k) / f0_k) + |delta_k|``
-        (delta_k the sweep's offset), with the cell of f0_k the
+        Per standstill mode f0_k, ``low_fraction = scale * max(0, (f0_k - min cell) / f0_k) + w_k``
+        and ``high_fraction = scale * max(0, (max cell - f0_k) / f0_k) + w_k`` (w_k = |delta_k|,
+        the sweep's offset, where it exceeds 2 zeta_k, else 0), with the cell of f0_k the
         log-frequency interval between the geometric midpoints to its neighbours (the outer cells
         as wide, on their open side, as their inner half-width), a side without an at-speed mode
         mirrored from the other, a mode without any given the largest drift of the others (module
@@ -291,9 +316,10 @@ def measured_drift(model: tuple, model_at_speed: tuple, dt: float, speed_hz: flo
     down, up = np.where(rules == 2, largest, down), np.where(rules == 2, largest, up)
     scale = max(1.0, float(top_speed_hz) / float(speed_hz))
     off, checked = (np.zeros(len(f0)), np.zeros(len(f0), bool)) if frd is None else sweep_offsets(model, dt, f0, *frd)
-    down, up = down * scale + np.abs(off), up * scale + np.abs(off)
+    widen = np.abs(off) > half_power_width(model[0], dt, f0)
+    down, up = down * scale + np.where(widen, np.abs(off), 0.0), up * scale + np.where(widen, np.abs(off), 0.0)
     return Drift(float(max(down.max(), up.max())), "model_at_speed", float(speed_hz), scale, f0, low, high, down, up,
-                 rules.astype(int), off, checked)
+                 rules.astype(int), off, checked, widen)
 
 
 def choose(setting, model: tuple, model_at_speed: tuple | None, dt: float, speed_hz: float,
