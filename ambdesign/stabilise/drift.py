@@ -30,8 +30,9 @@ A mode the model at speed does not resolve (``mode_shift_mode_rules``):
 - 0 ``measured``: both whirls found in the cell;
 - 1 ``mirrored``: only one side found (the other whirl not identified, or the two not split):
   the missing side takes the found side's drift, since to first order in speed the gyroscopic
-  split is symmetric about f0 (the whirls at f0 (1 -+ c Omega), Genta, Dynamics of Rotating
-  Systems, ch. 4);
+  split is symmetric about f0 (a tilting disk of inertia ratio I_p / I_d whirls at
+  sqrt(f0^2 + a^2) -+ a, a = (I_p / I_d) f_spin / 2, from its equations of motion; the closed form
+  tests/test_stabilise_drift.py checks);
 - 2 ``largest_resolved``: no at-speed mode in the cell: the largest drift, over both sides, of
   the modes that were found (the most the rig has shown any mode move).
 
