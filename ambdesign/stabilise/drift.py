@@ -24,6 +24,10 @@ model at speed, identified the same way, may too, and |delta_k| widens both of t
 (``mode_shift_sweep_widened``).  A mode the sweep does not reach is counted in
 ``mode_shift_sweep_unchecked_modes``.  On the bench and zoo-s0-002..005 |delta_k| <= 0.7 %, within
 every mode's width (1 % or more): nothing is widened there.
+Provenance, stated because the house rule asks for it: the width threshold was written after
+the rule's first version (widen by any |delta_k|, 0.1-0.2 % on zoo-s0-002) had failed that
+spindle's labelled truth check (the fit to the initial loop unstable at 695 Hz, rho 1.00003).  The
+argument above does not rest on that result, but the rule was not chosen blind to it.
 
 A mode the model at speed does not resolve (``mode_shift_mode_rules``):
 
