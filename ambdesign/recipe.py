@@ -770,6 +770,30 @@ class GTDFSpec(Strict):
         "limit's margin to the unit circle (models where the game gain over-corrects: identified models above ~18 "
         "states, soft zoo spindles). detect.h5 records per filter the q used (metrics gtdf_q, gtdf_q_halvings).",
         "largest_stable")
+    weights_rule: Literal["fixed", "model_decoupling"] = _D(
+        "How each filter's V, N and Q / gamma are chosen (ambdesign/detect/gtdf.py, choose_weights; issue 14). "
+        "'model_decoupling': from rig-visible data only. V is the sensor-noise variance measured by the identification "
+        "(the ARX residual with its moving-average gain 1 + sum_k ||A_k row||^2 divided out; the recipe's v where "
+        "identify.h5 holds no ARX); N is N_phys 10^-k (k = 0..n_decades, N_phys = 2 / a^2 for nuisance faults of the "
+        "isolation size a = detect.decision.isolation_fault_v, default the sweep amplitude) at Q = 0, then "
+        "rho = Q V / gamma is rho_max 2^-k (k = 0..rho_halvings) or 0 at that N; in each step the admissible "
+        "candidates (a stabilising Riccati solution of (3.25); A - L C Schur, and for Q within the largest_stable test) "
+        "best by the maximin decoupling (target fault over the other channels' summed leak into the residual, worst "
+        "over detect.band_hz) on the identified model, the model identified at speed and the sweep FRD, each closed "
+        "with the LQGi, each model's decoupling capped at the best the FRD measured over the candidates, ties within decoupling_tolerance_db broken by the next worst source, then by the largest N "
+        "(closest to the physical weight) and the largest rho (the strongest nuisance rejection). gamma fixes only the "
+        "scale (only N V and Q V / gamma set the gain). detect.h5 records per filter the values chosen and every "
+        "candidate's criterion. 'fixed': gamma, q, v, n as given, with q_rule.",
+        "model_decoupling")
+    n_decades: Annotated[int, Field(ge=0, le=12)] = _D(
+        "weights_rule model_decoupling: the N candidates are N_phys 10^-k, k = 0..n_decades.", 6)
+    rho_max: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)] = _D(
+        "weights_rule model_decoupling: the largest Q V / gamma tried (the convergence condition of (3.25) is "
+        "Q V / gamma < 1).", 0.5)
+    rho_halvings: Annotated[int, Field(ge=0, le=30)] = _D(
+        "weights_rule model_decoupling: the Q V / gamma candidates are rho_max 2^-k, k = 0..rho_halvings, and 0.", 7)
+    decoupling_tolerance_db: Annotated[float, Field(ge=0, le=20, allow_inf_nan=False)] = _D(
+        "weights_rule model_decoupling: candidates whose decoupling is within this of the best (dB) tie.", 0.5)
 
     @model_validator(mode="after")
     def _convergence(self):

@@ -19,7 +19,7 @@ from ..lti import freqresp  # noqa: F401 (re-exported for the stage figures)
 from ..numerics import is_schur, spectral_radius
 from .decision import weight_factor, weight_matrix
 from .estimator import FaultEstimator, choose_kind, design_estimator, virtual_uio_estimator
-from .gtdf import GTDF, GTDFDesignError, design_gtdf
+from .gtdf import GTDF, GTDFDesignError, choose_weights, design_gtdf
 from .uio import UIO, UIOExistence, design_uio
 
 
@@ -50,6 +50,10 @@ class Bank:
     #: the estimates' lag (samples) and the lags tried by its rule (:func:`choose_delay`)
     delay: int = 0
     delay_trace: list = None
+    #: per filter, the weights ``detect.gtdf.weights_rule`` chose (:class:`~ambdesign.detect.gtdf.WeightChoice`),
+    #: and the rig data it chose them on (:class:`WeightData`); None where the recipe's weights were used
+    weight_choices: list = None
+    weight_data: "WeightData" = None
 
     def residual_generator(self, i: int) -> ct.StateSpace:
         """[u, y] -> S_i U_i^T r_i: the residual in the coordinates of Im H_i, weighted so that its
@@ -68,6 +72,20 @@ class Bank:
         return parallel([e.sys for e in self.estimators])
 
 
+@dataclass
+class WeightData:
+    """The rig-visible data of ``detect.gtdf.weights_rule`` model_decoupling
+    (:func:`~ambdesign.detect.gtdf.choose_weights`): the sensor-noise variance ``V`` (um^2) and where
+    it came from (``v_source``, with the per-channel estimate ``sigma_um``), the physical nuisance
+    weight ``N_phys`` = 2 / a^2 of the isolation fault a (V), and the decoupling sources."""
+
+    V: float
+    v_source: str
+    sigma_um: np.ndarray
+    N_phys: float
+    sources: list
+
+
 def parallel(systems: list[ct.StateSpace]) -> ct.StateSpace:
     """Systems that read the same input, outputs stacked (block-diagonal A)."""
     import scipy.linalg as sla
@@ -79,17 +97,27 @@ def parallel(systems: list[ct.StateSpace]) -> ct.StateSpace:
     return ct.ss(A, B, C, D, systems[0].dt)
 
 
-def design_bank(A, B, C, dt: float, spec) -> Bank:
-    """``spec`` is a :class:`ambdesign.recipe.DetectSpec`.  Each filter's estimator is the one
+def design_bank(A, B, C, dt: float, spec, rig: WeightData | None = None) -> Bank:
+    """``spec`` is a :class:`ambdesign.recipe.DetectSpec`.  Each filter's weights: with
+    ``spec.gtdf.weights_rule`` model_decoupling and the rig data ``rig``, those
+    :func:`~ambdesign.detect.gtdf.choose_weights` chooses; otherwise (``fixed``, or no ``rig``: a
+    bank on a bare model) the recipe's gamma, q, v, n with ``q_rule``.  Each filter's estimator is the one
     ``spec.estimator.kind`` chooses (:func:`~ambdesign.detect.estimator.choose_kind`: the
     virtual-plant UIO of (3.27-3.34) or the H2 fixed-lag estimator), recorded with its reason;
     each residual is weighted by the R_i of ``spec.decision`` (eq. 4.21)."""
     g, e, u = spec.gtdf, spec.estimator, spec.uio
     m, p = B.shape[1], C.shape[0]
-    filters = []
+    filters, choices = [], None
+    by_rule = rig is not None and g.weights_rule == "model_decoupling"
+    kw = dict(thr=g.algorithm1_threshold, uio_q=u.lqr_q, uio_r=u.lqr_r, gain_form=g.gain_form)
     for i in range(m):
-        f = design_gtdf(A, B, C, i, gamma=g.gamma, Q=g.q, V=g.v, N=g.n, thr=g.algorithm1_threshold,
-                        uio_q=u.lqr_q, uio_r=u.lqr_r, gain_form=g.gain_form, q_rule=g.q_rule)
+        if by_rule:
+            f, ch = choose_weights(A, B, C, dt, i, rig.sources, gamma=g.gamma, V=rig.V, N_phys=rig.N_phys,
+                                   n_decades=g.n_decades, rho_max=g.rho_max, rho_halvings=g.rho_halvings,
+                                   tol_db=g.decoupling_tolerance_db, **kw)
+            choices = (choices or []) + [ch]
+        else:
+            f = design_gtdf(A, B, C, i, gamma=g.gamma, Q=g.q, V=g.v, N=g.n, q_rule=g.q_rule, **kw)
         if not is_schur(f.A - f.L @ f.C):
             raise GTDFDesignError(
                 f"GTDF {i + 1}: A - L C is unstable (spectral radius {spectral_radius(f.A - f.L @ f.C):.6f}, {g.gain_form} "
@@ -104,7 +132,8 @@ def design_bank(A, B, C, dt: float, spec) -> Bank:
     for name, ch in (("case1", [c - 1 for c in u.case1_channels]), ("case2", list(range(m)))):
         uio, ex = design_uio(A, B, C, B[:, ch], q=u.lqr_q, r=u.lqr_r, tol=u.existence_tolerance)
         direct[name] = DirectUIO(ch, uio, ex)
-    return Bank(np.asarray(A), np.asarray(B), np.asarray(C), dt, filters, ests, direct, weights, factors, delay, trace)
+    return Bank(np.asarray(A), np.asarray(B), np.asarray(C), dt, filters, ests, direct, weights, factors, delay, trace,
+                choices, rig if by_rule else None)
 
 
 def estimators_at(filters: list[GTDF], dt: float, e, delay: int) -> list[FaultEstimator]:

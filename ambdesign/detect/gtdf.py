@@ -444,3 +444,233 @@ def _dc(sys: ct.StateSpace) -> float:
     """Gain at z = 1 by a linear solve (stable or not, no pole at 1)."""
     A, B, C, D = (np.asarray(x, float) for x in (sys.A, sys.B, sys.C, sys.D))
     return float((C @ np.linalg.solve(np.eye(A.shape[0]) - A, B) + D)[0, 0])
+
+
+# ------------------------------------------------------------ weights from rig-visible data ----
+def sensor_noise_variance(arx_A, residual_std) -> tuple[float, np.ndarray]:
+    """Sensor-noise variance V (um^2) of the game (3.24) from the identification's ARX fit.
+
+    The ARX equation y(t) + sum_k A_k y(t-k) = sum_j B_j u(t-nk-j) + e(t) fitted to records whose
+    outputs carry white sensor noise w (variance sigma^2 per channel, independent channels) on
+    a noise-free plant response leaves, where the fit is right, the equation error
+    e(t) = w(t) + sum_k A_k w(t-k), a moving average of w, whose variance on output c is
+
+        var e_c = sigma^2 (1 + sum_k ||A_k[c, :]||^2).
+
+    So sigma_c^2 = residual_std_c^2 / (1 + sum_k ||A_k[c, :]||^2); V is their mean.  Process
+    noise or model error would raise the residual above this, so the estimate is an upper bound
+    of the sensor noise (the bench and zoo records give 0.050-0.052 um against the 0.05 um they
+    were simulated with).
+
+    Parameters
+    ----------
+    arx_A : (na, p, p) array
+        A_1 .. A_na of the ARX (``identify.h5`` group ``arx``).
+    residual_std : (p,) array
+        RMS of each output's ARX residual (um).
+
+    Returns
+    -------
+    V : float
+        Mean of sigma_c^2 (um^2).
+    sigma : (p,) array
+        sigma_c per channel (um).
+    """
+    A = np.asarray(arx_A, float)
+    g = 1.0 + (A**2).sum(axis=(0, 2)) if A.size else np.ones(len(residual_std))
+    sigma = np.asarray(residual_std, float) / np.sqrt(g)
+    return float(np.mean(sigma**2)), sigma
+
+
+@dataclass
+class DecouplingSource:
+    """A plant response on which a filter's decoupling is scored: per volt of actuator fault, the
+    plant input ``Uf`` (F, m, m) and output ``Yf`` (F, p, m) at ``f_hz`` (F,) (the loop closed with
+    the LQGi; :func:`ambdesign.detect.robust.decoupling_sources`)."""
+
+    name: str
+    f_hz: np.ndarray
+    Uf: np.ndarray
+    Yf: np.ndarray
+
+
+def residual_decoupling_db(g: "GTDF", dt: float, src: DecouplingSource) -> float:
+    """The filter's decoupling over the band of ``src``, dB:
+
+        20 log10( min_w ||T(w) e_i||  /  max_w sum_{j != i} ||T(w) e_j|| ),
+
+    T(w) the fault -> residual response r_i = H_i (y - C x_hat_i) (3.15-3.17) of the filter on
+    the source's loop: the weakest target response over the strongest summed leak of the other
+    channels.  It is the ratio the thresholds see: with the floor eps_i = a max_w sum_j ||T e_j||
+    (:mod:`ambdesign.detect.robust`, triangle bound) the smallest target fault the threshold
+    flags is eps_i / min_w ||T e_i|| = a 10^(-decoupling / 20)."""
+    from ..lti import freqresp
+
+    R = freqresp(g.residual_filter(dt), src.f_hz, dt)
+    m = src.Uf.shape[2]
+    T = R[:, :, :m] @ src.Uf + R[:, :, m:] @ src.Yf
+    n = np.linalg.norm(T, axis=1)
+    i = g.index
+    leak = n.sum(axis=1) - n[:, i]
+    return float(20.0 * np.log10(max(n[:, i].min(), 1e-300) / max(leak.max(), 1e-300)))
+
+
+#: the decoupling written for a candidate the rule did not admit (so not scored), dB
+NOT_SCORED_DB = -999.0
+
+
+@dataclass
+class WeightCandidate:
+    """One weight set of the rule (:func:`choose_weights`): N, rho = Q V / gamma, the spectral
+    radius of A - L C, whether the rule admits it and why not, and its decoupling per source (dB)."""
+
+    step: str  # "n" (N at Q = 0) or "q" (Q / gamma at the chosen N)
+    N: float
+    rho: float
+    radius: float = np.nan
+    admissible: bool = False
+    why: str = ""
+    decoupling_db: dict = field(default_factory=dict)
+
+    def row(self, names) -> list:
+        r = self.radius if np.isfinite(self.radius) else -1.0
+        return [self.N, self.rho, r, float(self.admissible)] + [self.decoupling_db.get(k, NOT_SCORED_DB) for k in names]
+
+
+def best_by_decoupling(cands: list[WeightCandidate], names, tol_db: float, measured: str = "frd") -> list[WeightCandidate]:
+    """The admissible candidates that are best by the worst-source decoupling, ties (within
+    ``tol_db``) broken by the next worst, and so on (a maximin with tolerance, by successive
+    filtering, so that it is well defined): at level l each survivor's l-th smallest decoupling
+    over the sources ``names`` must be within ``tol_db`` of the best l-th smallest.
+
+    No model counts for more decoupling than the rig has measured: where the source ``measured``
+    (the sweep FRD) is among ``names``, every other source's decoupling is capped at the best
+    the FRD shows over the admissible candidates.  (On the identified model the projector H
+    blocks the nuisance by construction, and what is left, 40-110 dB on the bench, is the
+    conditioning of the Riccati solution, not a property a rig could confirm.)"""
+    keep = [c for c in cands if c.admissible]
+    cap = max((c.decoupling_db[measured] for c in keep), default=np.inf) if measured in names else np.inf
+
+    def score(c, k):
+        v = c.decoupling_db[k]
+        return v if k == measured else min(v, cap)
+
+    for lvl in range(len(names)):
+        if not keep:
+            break
+        key = [sorted(score(c, k) for k in names)[lvl] for c in keep]
+        best = max(key)
+        keep = [c for c, v in zip(keep, key) if v >= best - tol_db]
+    return keep
+
+
+@dataclass
+class WeightChoice:
+    """What :func:`choose_weights` chose for one filter, with every candidate's criterion."""
+
+    N: float
+    q: float
+    rho: float
+    candidates: list[WeightCandidate]
+    sources: list[str]
+
+
+def choose_weights(A, B, C, dt: float, i: int, sources: list[DecouplingSource], *, gamma: float, V: float,
+                   N_phys: float, n_decades: int = 6, rho_max: float = 0.5, rho_halvings: int = 7,
+                   tol_db: float = 0.5, **kw) -> tuple["GTDF", WeightChoice]:
+    """The weights of GTDF i chosen on rig-visible data (issue 14), the game (3.24)-(3.26) with V
+    given (the measured sensor-noise variance, :func:`sensor_noise_variance`).
+
+    Only N V and rho = Q V / gamma set the gain (scaling Sigma_w = E_bar N^-1 E_bar^T / (2 gamma)
+    and R^-1 = V (I - rho H)^-1 / (2 gamma) of (3.25) together leaves L unchanged), and (3.25)
+    converges for rho < 1.  Two steps, each scored by the filter's decoupling
+    (:func:`residual_decoupling_db`) on every source (the identified model, the model identified
+    at speed, the sweep FRD, each in closed loop with the LQGi, over ``detect.band_hz``):
+
+    1. N: N_phys 10^-k, k = 0 .. ``n_decades``, at Q = 0 (the Kalman limit of the game, stable
+       by the Riccati theory).  N_phys = 2 / a^2 weights nuisance faults of the isolation size a
+       (a sinusoid's variance a^2 / 2), the physical reading of (3.24); smaller N lets the filter
+       treat the nuisance as larger and block it harder.  Admissible: the Riccati equation has a
+       stabilising solution and A - L C is Schur.
+    2. Q / gamma at that N: rho = ``rho_max`` 2^-k, k = 0 .. ``rho_halvings``, and 0.  Admissible:
+       the Riccati solution exists and A - L C passes :func:`stable_enough` against the Q = 0
+       limit (the ``largest_stable`` test).
+
+    In each step the choice is among :func:`best_by_decoupling` (maximin over the sources, each
+    model's decoupling capped at the best the FRD measured, ties within ``tol_db`` by the next
+    worst source); its tie-break: in step 1 the largest N (the
+    weight closest to the physical one), in step 2 the largest rho (the strongest nuisance
+    rejection the decoupling allows).  GTDFDesignError when no candidate is admissible.
+
+    Returns the filter at the chosen (N, Q) and the :class:`WeightChoice` (every candidate).
+    """
+    names = [s.name for s in sources]
+    cands: list[WeightCandidate] = []
+    built = {}
+
+    def trial(step, N, rho, rho_limit=None):
+        c = WeightCandidate(step, float(N), float(rho))
+        try:
+            g = design_gtdf(A, B, C, i, gamma=gamma, Q=rho * gamma / V, V=V, N=N, q_rule="fixed", **kw)
+        except (GTDFDesignError, ValueError, np.linalg.LinAlgError) as exc:
+            c.why = f"no Riccati solution: {str(exc)[:120]}"
+            cands.append(c)
+            return c
+        c.radius = spectral_radius(g.A - g.L @ g.C)
+        ok = c.radius < 1.0 if rho_limit is None else stable_enough(c.radius, rho_limit)
+        c.admissible, c.why = ok, "" if ok else "A - L C unstable" if c.radius >= 1.0 else "A - L C too slow (stable_enough)"
+        if ok:
+            c.decoupling_db = {s.name: residual_decoupling_db(g, dt, s) for s in sources}
+            built[(c.step, c.N, c.rho)] = g
+        cands.append(c)
+        return c
+
+    for k in range(n_decades + 1):
+        trial("n", N_phys * 10.0**-k, 0.0)
+    best = best_by_decoupling([c for c in cands if c.step == "n"], names, tol_db)
+    if not best:
+        raise GTDFDesignError(f"GTDF {i + 1}: no N = {N_phys:.3g} * 10^-k (k <= {n_decades}) gives a stabilising game "
+                              f"Riccati solution (3.25) at Q = 0 with V = {V:.3g}")
+    N = max(best, key=lambda c: c.N).N
+    g0 = built[("n", N, 0.0)]
+    rho_limit = g0.rho_limit if np.isfinite(g0.rho_limit) else spectral_radius(g0.A - g0.L @ g0.C)
+    for k in range(rho_halvings + 1):
+        trial("q", N, rho_max * 0.5**k, rho_limit)
+    cq = WeightCandidate("q", N, 0.0, spectral_radius(g0.A - g0.L @ g0.C), True, "",
+                         dict(next(c for c in cands if c.step == "n" and c.N == N).decoupling_db))
+    cands.append(cq)
+    built[("q", N, 0.0)] = g0
+    best = best_by_decoupling([c for c in cands if c.step == "q"], names, tol_db)
+    rho = max(best, key=lambda c: c.rho).rho
+    g = built[("q", N, rho)]
+    g.rho_limit = rho_limit
+    return g, WeightChoice(N, rho * gamma / V, rho, cands, names)
+
+
+#: columns of each row of the metric ``gtdf_weight_candidates_<i>`` (flattened, one row per candidate)
+CANDIDATE_COLUMNS = ("step (0: N at Q = 0, 1: Q / gamma)", "N", "rho = Q V / gamma",
+                     "spectral radius of A - L C (-1: no Riccati solution)", "admissible")
+
+
+def weight_metrics(choices, data, spec) -> dict:
+    """detect.h5 metrics of ``detect.gtdf.weights_rule`` (``spec`` the recipe's GTDFSpec): the rule,
+    and where it chose (``choices`` the bank's :class:`WeightChoice` list, ``data`` its
+    :class:`~ambdesign.detect.bank.WeightData`): V and its source, the sensor-noise estimate, N_phys,
+    per filter N, rho = Q V / gamma and the decoupling of the choice per source (dB), and every
+    candidate's row (:data:`CANDIDATE_COLUMNS`, then the decoupling per source; :data:`NOT_SCORED_DB`
+    where not admissible)."""
+    if not choices:
+        return {"gtdf_weights_rule": "fixed", "gtdf_v": float(spec.v), "gtdf_n": float(spec.n)}
+    names = choices[0].sources
+    out = {"gtdf_weights_rule": "model_decoupling", "gtdf_v": float(data.V), "gtdf_v_source": data.v_source,
+           "gtdf_sensor_noise_std_um": [float(x) for x in data.sigma_um], "gtdf_n_phys": float(data.N_phys),
+           "gtdf_n": [float(c.N) for c in choices], "gtdf_rho": [float(c.rho) for c in choices],
+           "gtdf_decoupling_sources": ",".join(names),
+           "gtdf_candidate_columns": ", ".join(CANDIDATE_COLUMNS + tuple(f"decoupling {k} (dB)" for k in names))}
+    for s in names:
+        out[f"gtdf_decoupling_db_{s}"] = [float(next(c for c in ch.candidates if c.step == "q" and c.rho == ch.rho)
+                                                .decoupling_db[s]) for ch in choices]
+    for i, ch in enumerate(choices, start=1):
+        out[f"gtdf_weight_candidates_{i}"] = [float(x) for c in ch.candidates
+                                              for x in [float(c.step == "q")] + c.row(names)]
+    return out

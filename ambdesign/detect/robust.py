@@ -123,3 +123,32 @@ def floor_truth_checks(bank: bk.Bank, truth, K, f_frd: np.ndarray, floor: ModelE
     grid = frequency_grid(bank.dt)
     return {"threshold_cross_leak_per_v_truth_0hz": largest_summed_leak(bank, truth, K, f[(f >= lo) & (f <= hi)]),
             "threshold_cross_leak_band_per_v_truth_0hz": largest_summed_leak(bank, truth, K, grid[in_band(grid, *band_hz)])}
+
+
+def decoupling_sources(K, model, model_at_speed, f_frd, P_frd, band_hz, dt: float) -> list:
+    """The rig-visible plants the GTDF weights are scored on (:func:`ambdesign.detect.gtdf.choose_weights`),
+    each closed with the controller ``K`` (u = -K y, the loop of :func:`ambdesign.detect.bank.closed_loop_maps`):
+    the identified ``model`` and ``model_at_speed`` ((A, B, C, D); None: left out) on the stage's
+    frequency grid inside ``band_hz``, and the sweep FRD (``f_frd`` (F,), ``P_frd`` (F, p, m)) at its
+    frequencies inside ``band_hz`` (left out when none lies there).  No truth plant."""
+    from .gtdf import DecouplingSource
+    from .report import frequency_grid, in_band
+
+    grid = frequency_grid(dt)
+    fg = grid[in_band(grid, *band_hz)]
+    out = []
+
+    def add(name, P, f):
+        Kd = bk.freqresp(K, f, dt)
+        Uf, Yf, _, _ = bk._loop(P, Kd, len(f), P.shape[2], P.shape[1])
+        out.append(DecouplingSource(name, np.asarray(f, float), Uf, Yf))
+
+    for name, M in (("model", model), ("model_at_speed", model_at_speed)):
+        if M is not None:
+            A, B, C, _ = (np.asarray(x, float) for x in M)
+            add(name, bk.freqresp((A, B, C, np.zeros((C.shape[0], B.shape[1]))), fg, dt), fg)
+    f = np.asarray(f_frd, float)
+    sel = (f >= band_hz[0]) & (f <= band_hz[1])
+    if sel.any():
+        add("frd", np.asarray(P_frd)[sel], f[sel])
+    return out

@@ -33,7 +33,7 @@ from ..artefacts import DetectArtefact, IdentifyArtefact, PlantArtefact, Stabili
 from ..bench.spindle import INPUT_NAMES, OUTPUT_NAMES, build_spindle
 from ..detect import bank as bk
 from ..detect import report as rp
-from ..detect import robust
+from ..detect import gtdf, robust
 from ..detect.decision import RecordTooShort
 from ..detect.estimator import EstimatorUnavailable
 from ..detect.gtdf import GTDFDesignError
@@ -53,6 +53,8 @@ class _Inputs:
     K: object  # the LQGi (control.StateSpace)
     truths: dict  # labelled truth: name -> (A, B, C, D) at 0 Hz and the top speed (empty without truth)
     frd: tuple  # the sweep FRD identify.h5 carries: (freq_hz (F,), P (F, 4, 4)), rig-visible
+    model_at_speed: tuple | None = None  # the model identified at speed (A, B, C, D), rig-visible
+    arx: dict | None = None  # the identification's ARX (A, B, nk) and residual_std (um), rig-visible
 
 
 def run(ctx: StageContext) -> Path:
@@ -115,7 +117,7 @@ def _model_error_floor(ctx: StageContext, bank: bk.Bank, inp, th: rp.Thresholds)
     dec = spec.decision
     if dec.threshold_floor == "none":
         return th
-    a = dec.isolation_fault_v if dec.isolation_fault_v is not None else r.experiment.sweep.amplitude_v
+    a = _isolation_fault_v(ctx)
     try:
         floor = robust.model_error_floor(bank, inp.K, *inp.frd, spec.band_hz, a)
     except ValueError as exc:
@@ -127,6 +129,28 @@ def _model_error_floor(ctx: StageContext, bank: bk.Bank, inp, th: rp.Thresholds)
             f"cross-leak {np.round(floor.leak_per_v, 3).tolist()} per V (model {np.round(floor.leak_model_per_v, 4).tolist()}) "
             f"x {a:g} V = {np.round(floor.eps, 4).tolist()} against the healthy part {np.round(th.eps_healthy, 4).tolist()}")
     return th
+
+
+def _isolation_fault_v(ctx: StageContext) -> float:
+    """The fault size to isolate: ``detect.decision.isolation_fault_v``, default the sweep amplitude."""
+    dec, r = ctx.recipe.detect.decision, ctx.recipe
+    return dec.isolation_fault_v if dec.isolation_fault_v is not None else r.experiment.sweep.amplitude_v
+
+
+def _weight_data(ctx: StageContext, inp) -> bk.WeightData | None:
+    """The rig data of ``detect.gtdf.weights_rule`` model_decoupling (None for ``fixed``): V from the
+    identification's ARX residual (the recipe's v without an ARX), N_phys from the isolation fault,
+    the decoupling sources (model, model at speed, sweep FRD with the LQGi)."""
+    g, band = ctx.recipe.detect.gtdf, ctx.recipe.detect.band_hz
+    if g.weights_rule != "model_decoupling":
+        return None
+    if inp.arx is not None:
+        V, sigma = gtdf.sensor_noise_variance(inp.arx["A"], inp.arx["residual_std"])
+        src = "arx_residual"
+    else:
+        V, sigma, src = g.v, np.full(inp.model[2].shape[0], g.v) ** 0.5, "recipe detect.gtdf.v (no ARX in identify.h5)"
+    sources = robust.decoupling_sources(inp.K, inp.model, inp.model_at_speed, *inp.frd, band, inp.dt)
+    return bk.WeightData(V, src, sigma, 2.0 / _isolation_fault_v(ctx) ** 2, sources)
 
 
 def _floor_truth_checks(bank: bk.Bank, inp, floor, band_hz) -> dict:
@@ -153,10 +177,12 @@ def _design(ctx: StageContext, inp) -> bk.Bank:
     spec = ctx.recipe.detect
     A, B, C, _ = inp.model
     g = spec.gtdf
-    ctx.log(f"GTDF bank on the {A.shape[0]}-state identified model (gamma {g.gamma:g}, Q {g.q:g}, V {g.v:g}, "
-            f"N {g.n:g}, {g.gain_form} gain, q rule {g.q_rule})")
+    rig = _weight_data(ctx, inp)
+    ctx.log(f"GTDF bank on the {A.shape[0]}-state identified model ({g.gain_form} gain, " + (
+        f"weights rule model_decoupling: V {rig.V:.4g} um^2 from {rig.v_source}, N_phys {rig.N_phys:.4g}, sources "
+        f"{[s.name for s in rig.sources]})" if rig else f"gamma {g.gamma:g}, Q {g.q:g}, V {g.v:g}, N {g.n:g}, q rule {g.q_rule})"))
     try:
-        return bk.design_bank(A, B, C, inp.dt, spec)
+        return bk.design_bank(A, B, C, inp.dt, spec, rig)
     except EstimatorUnavailable as exc:
         raise RecipeError(_no_virtual_uio(ctx, exc)) from exc
     except GTDFDesignError as exc:
@@ -169,7 +195,7 @@ def _design_rule_metrics(bank: bk.Bank, g) -> dict:
     """How each GTDF was designed: the rule that chose Q and the Q it chose (``detect.gtdf.q_rule``),
     the Q = 0 limit it was held against, and the solver of the game Riccati equation (3.25) (each
     solution checked to a relative residual of 1e-6, :func:`~ambdesign.detect.gtdf.solve_game_riccati`)."""
-    return {"gtdf_q_rule": g.q_rule,
+    return {"gtdf_q_rule": g.q_rule, **gtdf.weight_metrics(bank.weight_choices, bank.weight_data, g),
             "gtdf_q": [float(f.q) for f in bank.filters],
             "gtdf_q_halvings": [int(f.q_halvings) for f in bank.filters],
             "gtdf_spectral_radius_q0": [float(f.rho_limit) for f in bank.filters],
@@ -243,7 +269,10 @@ def _read_inputs(ctx: StageContext) -> _Inputs:
     truths = {}
     if truth_label(0.0) in every:  # labelled truth at standstill and at the top speed
         truths = {truth_label(s): every[truth_label(s)] for s in sorted({0.0, plant.max_speed_hz})}
-    return _Inputs((m.A, m.B, m.C, m.D), m.dt, stab.lqgi.to_control(), truths, sweep_frd(ident.frd))
+    ms = ident.model_at_speed
+    arx = None if not ident.arx else {"A": ident.arx["A"], "residual_std": ident.metrics["arx_residual_std_um"]}
+    return _Inputs((m.A, m.B, m.C, m.D), m.dt, stab.lqgi.to_control(), truths, sweep_frd(ident.frd),
+                   None if ms is None else (ms.A, ms.B, ms.C, ms.D), arx)
 
 
 def _write(ctx: StageContext, metrics: dict, bank: bk.Bank, rep: rp.FrequencyReport, th: rp.Thresholds,
