@@ -1,54 +1,78 @@
-"""GTDF weights against the truth figures (issue 4: "tune gamma, Q, V, N for the best truth
-figures").  Reads the default pipeline's artefacts (run `make run` first); for each weight set it
-designs the bank on the identified model and prints the design-model decoupling and the labelled
-truth figures (filters on the 100-state plant in closed loop with the LQGi, standstill and
-500 Hz spin), in the 1-100 Hz band.
+"""A labelled TRUTH CHECK of the GTDF weights the detect stage chose (issue 14): never the source of
+a default.
 
-    python benchmarks/detect_tuning.py [artefacts]
+The weights are chosen by ``detect.gtdf.weights_rule`` (model_decoupling, the default) on
+rig-visible data only: V from the identification's ARX residual, N and Q / gamma by the filter's
+decoupling on the identified model, the model identified at speed and the sweep FRD
+(:func:`ambdesign.detect.gtdf.choose_weights`); detect.h5 records every candidate the rule scored.
+This script re-designs each admissible candidate of that record, scores it by the same criterion
+(:func:`~ambdesign.detect.gtdf.residual_decoupling_db`: the weakest target response over the
+strongest summed leak of the other channels, in ``detect.band_hz``) on the truth plants of
+plant.h5 (standstill and the top speed, in closed loop with the LQGi), and prints, per filter and
+step of the rule, where the rule's choice ranks among the candidates by the truth's worst case.
+Nothing here feeds back into a recipe default: before issue 14 the defaults were ranked by this
+script's truth figures, which is what the issue forbids.
+
+    python benchmarks/detect_tuning.py ARTEFACTS [RECIPE]
+
+ARTEFACTS holds plant.h5, identify.h5, stabilise.h5 and detect.h5 (written by the rule); RECIPE
+(default recipes/ambs.yaml) gives detect.band_hz and the filter design keys.
 """
 
 import sys
-import time
 import warnings
 
 import numpy as np
 
-from ambdesign.artefacts import IdentifyArtefact, PlantArtefact, StabiliseArtefact, truth_label
-from ambdesign.detect import bank as bk
-from ambdesign.recipe import DetectSpec
+from ambdesign.artefacts import DetectArtefact, IdentifyArtefact, PlantArtefact, StabiliseArtefact, truth_label
+from ambdesign.detect import robust
+from ambdesign.detect.gtdf import CANDIDATE_COLUMNS, design_gtdf, residual_decoupling_db
+from ambdesign.recipe import load_recipe
 
 warnings.simplefilter("ignore")
 
 
-def main(folder="artefacts"):
+def main(folder="artefacts", recipe="recipes/ambs.yaml"):
+    spec = load_recipe(recipe).detect
+    g, band = spec.gtdf, spec.band_hz
     m = IdentifyArtefact.read(f"{folder}/identify.h5").model
     K = StabiliseArtefact.read(f"{folder}/stabilise.h5").lqgi.to_control()
     plant = PlantArtefact.read(f"{folder}/plant.h5")
-    truths = {truth_label(v): plant.truth[v] for v in (0.0, 500.0) if v in plant.truth}
-    f = np.geomspace(1.0, 100.0, 120)
-    print("| gain | Q/gamma | N | V | rho(A-LC) | decoupling model (dB) | truth 0 Hz | truth 500 Hz | estimate decoupling truth 0 / 500 Hz (dB) | s |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    grid = [("printed", r, N) for r in (1.0, 0.5) for N in (1.0, 1e-6)]
-    grid += [("predictor", r, N) for r in (1.0, 0.5, 0.1, 0.01) for N in (1.0, 1e-3, 1e-6)]
-    for form, ratio, N in grid:
-            for V in (0.7,):
-                spec = DetectSpec(gtdf=dict(gamma=1e-5, q=1e-5 * ratio, v=V, n=N, gain_form=form))
-                t0 = time.perf_counter()
-                try:
-                    b = bk.design_bank(m.A, m.B, m.C, m.dt, spec)
-                except ValueError as exc:
-                    print(f"| {form} | {ratio:g} | {N:g} | {V:g} | unstable: {str(exc).split('(')[1].split(',')[0]} | | | | | |")
-                    continue
-                rho = max(float(np.max(np.abs(np.linalg.eigvals(g.A - g.L @ g.C)))) for g in b.filters)
-                mm = bk.open_loop_maps(b, f)
-                row = [bk.residual_separation_db(mm).min()]
-                est = []
-                for T in truths.values():
-                    tm = bk.closed_loop_maps(b, (T.A, T.B, T.C, T.D), K, f)
-                    row.append(bk.residual_separation_db(tm).min())
-                    est.append(bk.estimate_separation_db(tm).min())
-                print(f"| {form} | {ratio:g} | {N:g} | {V:g} | {rho:.5f} | " + " | ".join(f"{x:.1f}" for x in row)
-                      + f" | {' / '.join(f'{x:.1f}' for x in est)} | {time.perf_counter() - t0:.1f} |")
+    met = DetectArtefact.read(f"{folder}/detect.h5").metrics
+    if met.get("gtdf_weights_rule") != "model_decoupling":
+        sys.exit(f"{folder}/detect.h5 was not designed by weights_rule model_decoupling: nothing to check")
+    every = plant.truth_models()
+    speeds = sorted({0.0, plant.max_speed_hz})
+    truths = [T for T in (every.get(truth_label(s)) for s in speeds) if T is not None]
+    srcs = []
+    for s, T in zip(speeds, truths):
+        src = robust.decoupling_sources(K, T, None, [], np.zeros((0, 4, 4)), band, m.dt)[0]
+        src.name = f"truth_{s:g}hz"
+        srcs.append(src)
+    V = float(met["gtdf_v"])
+    ncol = len(CANDIDATE_COLUMNS) + len(met["gtdf_decoupling_sources"].split(","))
+    print(f"# labelled truth check of the rule's GTDF weights ({folder}; V {V:.4g} um^2 from {met['gtdf_v_source']}; "
+          f"criterion: worst over {[s.name for s in srcs]} of min target / max summed leak, {band[0]:g}-{band[1]:g} Hz)")
+    print("| filter | step | candidates scored | rule's choice (N, rho) | its truth worst (dB) | truth's best (dB) "
+          "| rank of the choice by the truth |")
+    print("|---|---|---|---|---|---|---|")
+    for i in range(1, len(met["gtdf_n"]) + 1):
+        rows = np.asarray(met[f"gtdf_weight_candidates_{i}"], float).reshape(-1, ncol)
+        chosen = (met["gtdf_n"][i - 1], met["gtdf_rho"][i - 1])
+        for step, label in ((0.0, "N at Q = 0"), (1.0, "Q / gamma")):
+            sel = rows[(rows[:, 0] == step) & (rows[:, 4] == 1.0)]
+            scores = []
+            for N, rho in sel[:, 1:3]:
+                f = design_gtdf(m.A, m.B, m.C, i - 1, gamma=g.gamma, Q=rho * g.gamma / V, V=V, N=N,
+                                thr=g.algorithm1_threshold, gain_form=g.gain_form)
+                scores.append(min(residual_decoupling_db(f, m.dt, s) for s in srcs))
+            scores = np.array(scores)
+            pick = (np.isclose(sel[:, 1], chosen[0], rtol=1e-9) &
+                    (np.isclose(sel[:, 2], chosen[1], rtol=1e-9) if step else sel[:, 2] == 0.0))
+            k = int(np.flatnonzero(pick)[0])
+            rank = 1 + int(np.sum(scores > scores[k] + 1e-9))
+            print(f"| {i} | {label} | {len(sel)} | ({sel[k, 1]:.3g}, {sel[k, 2]:.3g}) | {scores[k]:.2f} | "
+                  f"{scores.max():.2f} | {rank} of {len(sel)} |")
 
 
 if __name__ == "__main__":

@@ -114,22 +114,31 @@ def _cand(N, rho, **d):
     return gt.WeightCandidate("n", N, rho, 0.9, True, "", d)
 
 
-def test_maximin_with_the_frd_cap_and_tolerance():
+def test_least_regret_with_the_frd_cap_and_tolerance():
     names = ["model", "model_at_speed", "frd"]
     c = [_cand(10.0, 0, model=40.0, model_at_speed=18.0, frd=26.0),
          _cand(1.0, 0, model=55.0, model_at_speed=18.3, frd=29.0),
          _cand(0.1, 0, model=90.0, model_at_speed=18.1, frd=29.3),
          _cand(0.01, 0, model=100.0, model_at_speed=12.0, frd=31.0)]
     best = gt.best_by_decoupling(c, names, 0.5)
-    # worst source: 18.0-18.3 tie (12.0 is out); next: the FRD 26 is out, 29.0 and 29.3 tie; the models are capped
-    # at the best FRD (31.0), so the third level ties too: the rule's tie-break (largest N) picks 1.0
+    # the models are capped at the best FRD (31 dB), so all four tie on the model; the largest regrets are
+    # 5.0 (FRD), 2.0 (FRD), 1.7 (FRD), 6.3 (speed): 1.0 and 0.1 within 0.5 dB of the least; next regrets 0 and 0.2
+    # tie too, and the rule's tie-break (the largest N) then picks 1.0
     assert [x.N for x in best] == [1.0, 0.1]
-    # without the cap the (unverifiable) model decoupling would decide
+    # without the cap the (unverifiable) model decoupling outweighs the speed model: 100 against 90 dB
     no_cap = gt.best_by_decoupling(c, ["model", "model_at_speed"], 0.5)
-    assert [x.N for x in no_cap] == [0.1]  # speed 18.0-18.3 tie, then the model's 90 dB alone
-    # candidates the rule did not admit never survive
+    assert [x.N for x in no_cap] == [0.01]
+    # candidates the rule did not admit never survive, nor set the best a source allows
     c[1].admissible = c[2].admissible = False
     assert [x.N for x in gt.best_by_decoupling(c, names, 0.5)] == [10.0]
+
+
+def test_a_source_no_weight_decouples_does_not_outvote():
+    # on a model at speed where the leak exceeds the target for every weight (zoo-s0-000: about -15 dB) a maximin
+    # would follow its 1 dB spread and give up 10 dB on the FRD; the least regret does not
+    names = ["model_at_speed", "frd"]
+    c = [_cand(22.2, 0, model_at_speed=-14.5, frd=20.3), _cand(0.22, 0, model_at_speed=-15.5, frd=30.9)]
+    assert [x.N for x in gt.best_by_decoupling(c, names, 0.5)] == [0.22]
 
 
 def _sources(A, B, C):

@@ -538,10 +538,13 @@ class WeightCandidate:
 
 
 def best_by_decoupling(cands: list[WeightCandidate], names, tol_db: float, measured: str = "frd") -> list[WeightCandidate]:
-    """The admissible candidates that are best by the worst-source decoupling, ties (within
-    ``tol_db``) broken by the next worst, and so on (a maximin with tolerance, by successive
-    filtering, so that it is well defined): at level l each survivor's l-th smallest decoupling
-    over the sources ``names`` must be within ``tol_db`` of the best l-th smallest.
+    """The admissible candidates of least regret: on each source s (of ``names``) a candidate's
+    regret is the best decoupling any admissible candidate reaches on s minus its own, and the
+    survivors are those whose largest regret is within ``tol_db`` of the least, ties broken by
+    the next largest regret, and so on (a minimax with tolerance, by successive filtering, so that
+    it is well defined).  The regret, not the decoupling itself, so that a source where no weight
+    decouples (the model at speed of a spindle whose dynamics move far with speed: -15 dB on
+    zoo-s0-000 for every candidate) does not outvote the sources where the weights matter.
 
     No model counts for more decoupling than the rig has measured: where the source ``measured``
     (the sweep FRD) is among ``names``, every other source's decoupling is capped at the best
@@ -549,18 +552,20 @@ def best_by_decoupling(cands: list[WeightCandidate], names, tol_db: float, measu
     blocks the nuisance by construction, and what is left, 40-110 dB on the bench, is the
     conditioning of the Riccati solution, not a property a rig could confirm.)"""
     keep = [c for c in cands if c.admissible]
-    cap = max((c.decoupling_db[measured] for c in keep), default=np.inf) if measured in names else np.inf
+    if not keep:
+        return keep
+    cap = max(c.decoupling_db[measured] for c in keep) if measured in names else np.inf
 
     def score(c, k):
         v = c.decoupling_db[k]
         return v if k == measured else min(v, cap)
 
+    best = {k: max(score(c, k) for c in keep) for k in names}
+    regret = {id(c): sorted((best[k] - score(c, k) for k in names), reverse=True) for c in keep}
     for lvl in range(len(names)):
-        if not keep:
-            break
-        key = [sorted(score(c, k) for k in names)[lvl] for c in keep]
-        best = max(key)
-        keep = [c for c, v in zip(keep, key) if v >= best - tol_db]
+        key = [regret[id(c)][lvl] for c in keep]
+        least = min(key)
+        keep = [c for c, v in zip(keep, key) if v <= least + tol_db]
     return keep
 
 
@@ -596,9 +601,9 @@ def choose_weights(A, B, C, dt: float, i: int, sources: list[DecouplingSource], 
        the Riccati solution exists and A - L C passes :func:`stable_enough` against the Q = 0
        limit (the ``largest_stable`` test).
 
-    In each step the choice is among :func:`best_by_decoupling` (maximin over the sources, each
-    model's decoupling capped at the best the FRD measured, ties within ``tol_db`` by the next
-    worst source); its tie-break: in step 1 the largest N (the
+    In each step the choice is among :func:`best_by_decoupling` (the least regret over the
+    sources against the best decoupling each source allows, each model's decoupling capped at
+    the best the FRD measured, ties within ``tol_db`` by the next largest regret); its tie-break: in step 1 the largest N (the
     weight closest to the physical one), in step 2 the largest rho (the strongest nuisance
     rejection the decoupling allows).  GTDFDesignError when no candidate is admissible.
 
