@@ -748,8 +748,11 @@ class StabiliseSpec(Strict):
 
 # ---------------------------------------------------------------- detect (ch. 3, 4.3) --------
 class GTDFSpec(Strict):
-    """Weights of the game (3.24); only Q / gamma, V and N matter (scaling gamma and Q together
-    leaves L unchanged).  Thesis defaults are gamma = Q = 1e-5, V = 0.7, N = 1."""
+    """Weights of the game (3.24); only N V and Q V / gamma set the gain (scaling gamma and Q
+    together, or N^-1 and V, leaves L unchanged).  Thesis defaults are gamma = Q = 1e-5, V = 0.7,
+    N = 1.  By default (``weights_rule`` model_decoupling) the stage chooses V, N and Q per filter
+    on rig-visible data and gamma, q, v, n below serve only ``weights_rule`` fixed (gamma also
+    fixes the scale of the rule's Q)."""
 
     gamma: Pos = _D("Disturbance-attenuation level gamma of the GTDF game (3.24); only q / gamma matters.", 1.0e-5)
     q: Pos = _D("Weight Q on the projected nuisance (3.24); larger rejects nuisance harder. Must satisfy the "

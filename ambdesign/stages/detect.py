@@ -1,6 +1,11 @@
 """Stage ``detect`` (thesis ch. 3, 4.3): the detection-filter bank on the identified model.
 
-Design sees the identified model (``identify.h5``) and the LQGi (``stabilise.h5``).  Thresholds
+Design sees the identified model (``identify.h5``) and the LQGi (``stabilise.h5``).  The GTDF
+weights are chosen per filter by ``detect.gtdf.weights_rule`` (model_decoupling, issue 14) on
+rig-visible data only: V from the identification's ARX residual (the sensor noise), N and
+Q / gamma by the filter's decoupling on the identified model, the model identified at speed and
+the sweep FRD, each closed with the LQGi (:func:`ambdesign.detect.gtdf.choose_weights`); the
+metrics record the values chosen and every candidate's criterion.  Thresholds
 come from a noise-only closed-loop record, as a rig would give it: on the bench that record is
 run on the nonlinear truth plant at standstill (the plant a real rig is); with a file or
 measured plant there is no rig to run, so it is run on the identified model with the recipe's
@@ -240,6 +245,9 @@ def _log_bank(ctx: StageContext, bank: bk.Bank):
                 f"virtual-plant UIO (3.30): {f.existence.reason()}; q {f.q:.3g}"
                 f"{f' ({f.q_halvings} halvings of the recipe q by the largest_stable rule)' if f.q_halvings else ''}; "
                 f"Riccati (3.25) by {f.riccati.solver}{f' ({f.riccati.note})' if f.riccati.note else ''}")
+    for i, ch in enumerate(bank.weight_choices or [], start=1):
+        ctx.log(f"filter {i}: weights rule model_decoupling chose N {ch.N:.3g}, Q V / gamma {ch.rho:.3g} of "
+                f"{len(ch.candidates)} candidates scored on {ch.sources}")
     for i, e in enumerate(bank.estimators, start=1):
         ctx.log(f"estimator {i}: {e.kind} ({e.reason})")
     ctx.log(f"estimate lag {bank.delay} samples ({ctx.recipe.detect.estimator.delay_rule} rule; H2-error gain of doubling "
