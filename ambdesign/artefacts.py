@@ -353,6 +353,8 @@ class IdentifyArtefact(TypedArtefact):
                                             optional=True)
     model_at_speed: System | None = system("model_at_speed", "the model identified with the rotor spinning",
                                            optional=True)
+    arx_realisation_at_speed: System | None = system(
+        "arx_realisation_at_speed", "the full ARX realisation the model at speed was reduced from", optional=True)
     arx: dict = group("arx", "ARX coefficients A (na x 4 x 4), B (nb x 4 x 4), nk", optional=True)
     frd: dict = group("frd", "the measured FRD the designs use: freq_hz, P_re, P_im", members=_FRD)
     reduction: dict = group("reduction", "hankel_singular_values of the stable part", optional=True)
@@ -500,6 +502,9 @@ class AFCArtefact(TypedArtefact):
     F_R: System | None = system("F_R", "the chosen inversion filter")
     lqgi_r1: System | None = system("lqgi_r1", "the LQGi with the AFC input r1: [e, r1] -> u")
     G_ur: dict = systems("G_ur{}", int, "r -> u (or y for objective y) of the loop, by configuration")
+    G_ur_at_speed: System | None = system(
+        "G_ur_at_speed", "the same loop with the model at speed closest to the spinning record (metrics "
+        "speed_model_hz, at_speed_loop_model); verify's decay prediction at that speed", optional=True)
     curves: dict = group("", "analysis curves over the speed range (speeds_hz, p_by_speed, ...; NaN in "
                          "mu_bar_by_speed and table: no stability limit, not applicable)", optional=True,
                          nan_members=("mu_bar_by_speed", "table"))

@@ -606,6 +606,13 @@ class IdentifySpec(Strict):
         "pair, which is one lightly damped mode).", 1.1)
     frd_band_hz: tuple[Pos, Pos] = _D(
         "Band (low, high) in Hz where the model is compared with the sweep FRD; high below Nyquist.", (10.0, 2500.0))
+    speed_check_band_fraction: Annotated[float, Field(gt=0.0, le=0.5, allow_inf_nan=False)] = _D(
+        "Half-width, as a fraction of the spin speed, of the band around it where the models identified from the "
+        "PRBS record at speed (the reduced model at speed and the full ARX realisation it was cut from) are "
+        "compared with that record's own empirical transfer function estimate (ambdesign/identify/speed.py); the "
+        "afc stage predicts the convergence at speed with the one closer to the record. 0.15: the AFC modes of "
+        "the default designs decay at up to 0.03 per sample, a half-bandwidth of 0.03 / (2 pi dt) = 48 Hz at "
+        "dt 1e-4 s, 6 % of a 755 Hz tone; 0.15 holds it with room on each side.", 0.15)
     detrend: Literal["linear", "constant", "none"] = _D(
         "What is removed from each channel of the PRBS records (u and y, at standstill and at speed) before the ARX "
         "fit: 'linear' its least-squares line (the operating point, i.e. the command holding the rotor against "

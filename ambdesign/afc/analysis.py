@@ -790,3 +790,31 @@ def law_gain_limit(loops: list, law: str, mu_ref: float, speed_hz: float, dt: fl
             return bisect_limit(fails, prev, mu, rtol)
         prev = mu
     return np.inf
+
+
+#: The models identified from the spinning record that the at-speed convergence prediction may use
+#: (identify.h5's systems), in the order that breaks a tie: the reduced model at speed first.
+AT_SPEED_MODELS = ("model_at_speed", "arx_realisation_at_speed")
+
+
+def at_speed_loop_model(errors: dict) -> tuple[str, str]:
+    """Which model identified at speed the convergence prediction there uses: the one closest to the
+    spinning record's own estimate near the spin speed (``errors``: name -> median relative error,
+    identify.h5's ``speed_record_error_{name}``, :mod:`ambdesign.identify.speed`), the reduced model at
+    speed on a tie or without the check (an identify.h5 written before it).
+
+    Why not always the reduced model.  Its order was chosen at standstill, and at speed it may cut
+    the gyroscopic mode next to the tone that the AFC's modes couple with: zoo-s0-000 at 755 Hz,
+    relative error 0.53 for the 18-state model at speed, 0.055 for the 84-state ARX realisation (the
+    record's own scatter 0.05); the IAFC decay run measured 0.96806 per sample, the two loops predict
+    0.97218 and 0.96819.
+
+    Returns
+    -------
+    (name, rule) : the model's name in :data:`AT_SPEED_MODELS` and the rule that chose it
+    ("closest_to_speed_record" or "no_speed_record_check").
+    """
+    known = {k: float(errors[k]) for k in AT_SPEED_MODELS if k in errors and np.isfinite(errors[k])}
+    if not known:
+        return AT_SPEED_MODELS[0], "no_speed_record_check"
+    return min(known, key=lambda k: (known[k], AT_SPEED_MODELS.index(k))), "closest_to_speed_record"

@@ -65,17 +65,21 @@ def select_and_identify(u, y, spec, d):
     return sel, model, hsv
 
 
-def model_at_speed(angle_rad, u, y, detrend: str, na: int, nb: int, nk: int, order: int | None, name: str):
+def model_at_speed(angle_rad, u, y, detrend: str, na: int, nb: int, nk: int, order: int | None, name: str,
+                   with_full: bool = False):
     """The model (A, B, C, D) of a spinning PRBS record with the given orders: the synchronous
     unbalance and runout (and their second harmonics) regressed out along the encoder angle
     ``angle_rad`` with the record rule ``detrend`` (:func:`remove_synchronous`), the record
     checked (:func:`~ambdesign.identify.arx.check_record`, ``name`` in its message), then
-    :func:`identify_model`."""
+    :func:`identify_model`.  With ``with_full``: (that model, the full ARX realisation it was
+    reduced from), the second for the check of :mod:`ambdesign.identify.speed` (the order was
+    chosen at standstill; at speed it may cut a mode next to the spin tone)."""
     from .arx import check_record
 
     ua, ya = remove_synchronous(angle_rad, u, y, detrend=detrend)
     check_record(ua, ya, na, nb, nk, name=name)
-    return identify_model(ua, ya, na, nb, nk, order)[2]
+    _, full, model, _ = identify_model(ua, ya, na, nb, nk, order)
+    return (model, full) if with_full else model
 
 
 def fixed_orders(spec) -> tuple[int, int, int | None] | None:
@@ -88,11 +92,11 @@ def fixed_orders(spec) -> tuple[int, int, int | None] | None:
     return na, (na if spec.nb == "auto" else int(spec.nb)), spec.order
 
 
-def select_and_identify_with_speed(u, y, spec, d, at_speed: tuple | None):
+def select_and_identify_with_speed(u, y, spec, d, at_speed: tuple | None, with_full: bool = False):
     """(selection, model, hsv, model at speed or None): :func:`select_and_identify` on the
     identification record and, with ``at_speed`` (the :func:`model_at_speed` arguments after
     the orders: angle, u, y, detrend rule, record name), the model of the spinning record with
-    the orders chosen.
+    the orders chosen (with ``with_full``: the pair of :func:`model_at_speed`'s ``with_full``).
 
     Where the recipe fixes the orders (:func:`fixed_orders`) the two fits do not depend on each
     other and run as two tasks of :func:`ambdesign.runtime.run_independent` (two forked
@@ -107,12 +111,12 @@ def select_and_identify_with_speed(u, y, spec, d, at_speed: tuple | None):
         if at_speed is None:
             return sel, model, hsv, None
         ang, ua, ya, rule, name = at_speed
-        return sel, model, hsv, model_at_speed(ang, ua, ya, rule, sel.na, sel.nb, spec.nk, sel.order, name)
+        return sel, model, hsv, model_at_speed(ang, ua, ya, rule, sel.na, sel.nb, spec.nk, sel.order, name, with_full)
     ang, ua, ya, rule, name = at_speed
     na, nb, order = fixed
     spec = spec.model_copy()  # a plain copy of the section crosses to the worker (a view of the recipe does not pickle)
     (sel, model, hsv), ms = run_independent([(select_and_identify, (u, y, spec, d)),
-                                             (model_at_speed, (ang, ua, ya, rule, na, nb, spec.nk, order, name))])
+                                             (model_at_speed, (ang, ua, ya, rule, na, nb, spec.nk, order, name, with_full))])
     assert (sel.na, sel.nb, sel.order) == (na, nb, order), "fixed_orders disagrees with select_orders"
     return sel, model, hsv, ms
 

@@ -17,7 +17,8 @@ from pathlib import Path
 import control as ct
 import numpy as np
 
-from ..afc.analysis import error_weight, law_gain_limit, loop_radius_at_speed, normalised_mu, theorem3_margin_by_speed
+from ..afc.analysis import (AT_SPEED_MODELS, at_speed_loop_model, error_weight, law_gain_limit, loop_radius_at_speed,
+                             normalised_mu, theorem3_margin_by_speed)
 from ..afc.design import (chirp_analysis, comparison_law_tasks, convergence_curves, design_iafc, frd_closed_loop,
                           frd_pole_at_speed, pole_at_speed, range_check_tasks)
 from ..afc.ideal import ideal_loci
@@ -144,12 +145,13 @@ def _design(ctx: StageContext, t0: float, spec, inp: Inputs, dt: float, vmax: fl
     seconds = time.perf_counter() - t0
     # Figs. 5.5, 6.4-6.7, 6.10-6.14 (the convergence curves are for them only) on a worker process meanwhile
     with in_background(_convergence_figures, ctx, GF, des, laws, dt) if ctx.figures_on else Drawing():
-        rig = _rig_check(ctx, inp, Kr1, des, FR, GF[d], F_L)
+        Gv, speed_loop = _speed_loop(ctx, inp, Kr1, des, FR)
+        rig = {**_rig_check(ctx, inp, Kr1, des, FR, GF[d], F_L), **speed_loop}
         gates = _gates(spec, des, chk, inp.fr_error[d], vmax, rig)
     ctx.log(ch.log_line(vmax, spec.chirp_ramp_s))
     if ctx.figures_on:
         fig.chirp(ctx.figures / "afc_chirp.png", ch, des.speeds_hz, des.single.p_by_speed, mu, d, ctx.recipe.name)
-    return _write(ctx, inp, des, chk, rig, ch, Kr1, vmax, seconds, gates, laws)
+    return _write(ctx, inp, des, chk, rig, ch, Kr1, vmax, seconds, gates, laws, Gv)
 
 
 def _convergence_figures(ctx: StageContext, GF: dict, des, laws, dt: float):
@@ -236,6 +238,31 @@ def _rig_check(ctx: StageContext, inp: Inputs, Kr1, des, FR, GF, F_L=None) -> di
     return out
 
 
+def _speed_loop(ctx: StageContext, inp: Inputs, Kr1, des, FR) -> tuple:
+    """(G_ur at speed, metrics): the loop with the model identified at speed that is closest to the
+    spinning record near the spin speed (:func:`ambdesign.afc.analysis.at_speed_loop_model`; identify.h5's
+    check, :mod:`ambdesign.identify.speed`), which verify's decay prediction at that speed uses, and the
+    dominant pole it predicts there with the chosen mu and d; (None, {}) without a model at speed."""
+    ident = inp.ident
+    if ident.model_at_speed is None:
+        return None, {}
+    m, v = ident.metrics, float(ident.metrics["speed_model_hz"])
+    name, rule = at_speed_loop_model({k: m.get(f"speed_record_error_{k}", np.nan) for k in AT_SPEED_MODELS})
+    ms = getattr(ident, name)
+    if ms is None:  # an identify.h5 without that system
+        name, rule, ms = AT_SPEED_MODELS[0], "no_speed_record_check", ident.model_at_speed
+    Gv = closed_loop(ctx.recipe.afc.configuration, Kr1, (ms.A, ms.B, ms.C, ms.D), inp.rows)
+    pv = pole_at_speed(Gv, FR, des.single.mu, des.d, v, inp.G.dt)
+    err = float(m.get(f"speed_record_error_{name}", np.nan))
+    ctx.log(f"afc: the loop at {v:g} Hz for verify's decay prediction: {name} ({ms.A.shape[0]} states; rule {rule}, "
+            f"relative error against the spinning record {_na(err, '.3f')}, the record's scatter "
+            f"{_na(float(m.get('speed_record_noise', np.nan)), '.3f')}); predicted dominant pole {pv:.5f}")
+    return Gv, {"at_speed_loop_model": name, "at_speed_loop_rule": rule, "at_speed_loop_states": int(ms.A.shape[0]),
+                "at_speed_loop_record_error": metric_or_na(err),
+                "at_speed_record_noise": metric_or_na(float(m.get("speed_record_noise", np.nan))),
+                "p_predicted_at_speed_loop": pv}
+
+
 def frd_loop(ctx: StageContext, inp: Inputs, Kr1) -> tuple[np.ndarray, np.ndarray]:
     """(freq_hz (F,), (F, 4, 4)): the loop the AFC drives (G_ur{cfg}, or G_yr{cfg} for objective y)
     from identify.h5's sweep FRD and the LQGi by exact algebra (:func:`ambdesign.afc.design.frd_closed_loop`)."""
@@ -296,7 +323,7 @@ def _comparison_metrics(spec, laws) -> dict:
 
 
 def _write(ctx: StageContext, inp: Inputs, des, chk, rig: dict, ch, Kr1, vmax: float, seconds: float,
-           gates: GateBook, laws) -> Path:
+           gates: GateBook, laws, Gv=None) -> Path:
     """afc.h5: the chosen F_R, the LQGi with its r1 input, G_ur{cfg}, the design over the range."""
     spec = ctx.recipe.afc
     cfg, obj, G, dt = spec.configuration, spec.objective, inp.G, inp.G.dt
@@ -325,5 +352,8 @@ def _write(ctx: StageContext, inp: Inputs, des, chk, rig: dict, ch, Kr1, vmax: f
         lqgi_r1=System.from_matrices(Kr1.A, Kr1.B, Kr1.C, Kr1.D, dt, [f"e{i}" for i in range(1, 5)] +
                                      [f"r1_{i}" for i in range(1, 5)], [f"u{i}" for i in range(1, 5)]),
         G_ur={cfg: System.from_matrices(G.A, G.B, G.C, G.D, dt, [f"r{cfg}_{i}" for i in range(1, 5)],
-                                        [f"{obj}{i}" for i in range(1, 5)])})  # G_yr1 for objective y, in G_ur[1]
+                                        [f"{obj}{i}" for i in range(1, 5)])},  # G_yr1 for objective y, in G_ur[1]
+        G_ur_at_speed=None if Gv is None else System.from_matrices(Gv.A, Gv.B, Gv.C, Gv.D, dt,
+                                                                   [f"r{cfg}_{i}" for i in range(1, 5)],
+                                                                   [f"{obj}{i}" for i in range(1, 5)]))
     return art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)

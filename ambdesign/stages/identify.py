@@ -23,7 +23,8 @@ from ..figures import Drawing, in_background
 from ..identify import validate as val
 from ..identify.arx import check_record
 from ..identify.model import (check_model, check_truth, detrend_record, identify_model, model_response,
-                              select_and_identify_with_speed)
+                              remove_synchronous, select_and_identify_with_speed)
+from ..identify.speed import check_models_at_speed
 from ..identify.order import SCORE_COLUMNS
 from ..identify.order import Data as OrderData
 from .context import StageContext
@@ -66,7 +67,7 @@ def run(ctx: StageContext) -> Path:
     u, y = detrend_record(spec.detrend, u, y)  # the fit is of deviations from the operating point
     d = OrderData(inp.K, pl.validation["excitation"], pl.validation["y"], f, inp.P, tuple(spec.frd_band_hz), dt)
     ctx.log(f"ARX na in {spec.na_tried} (nb {spec.nb}, nk={spec.nk}), order {spec.order}, on {len(u)} samples")
-    sel, model, hsv, ms = select_and_identify_with_speed(u, y, spec, d, _speed_record(inp, spec))
+    sel, model, hsv, ms = select_and_identify_with_speed(u, y, spec, d, _speed_record(inp, spec), with_full=True)
     arx, full = sel.arx, sel.full
     n = model[0].shape[0]
     ctx.log(f"{sel.rule}: ARX(na={sel.na}, nb={sel.nb}, nk={spec.nk}) realised {full[0].shape[0]} states"
@@ -147,18 +148,30 @@ def _speed_record(inp: _Inputs, spec) -> tuple | None:
 
 
 def _model_at_speed(ctx: StageContext, inp: _Inputs, art: IdentifyArtefact, ms):
-    """The model at speed ``ms`` (A, B, C, D), identified from the spinning record with the orders
-    chosen at standstill (:func:`ambdesign.identify.model.model_at_speed`: the synchronous
-    unbalance and runout and their second harmonics regressed out along the encoder angle first;
-    they are no response to the excitation, and left in they bias the ARX fit), into the artefact."""
-    rec = inp.plant.prbs_at_speed
+    """The model at speed and the full ARX realisation it was cut from, ``ms`` ((A, B, C, D) each),
+    identified from the spinning record with the orders chosen at standstill
+    (:func:`ambdesign.identify.model.model_at_speed`: the synchronous unbalance and runout and their
+    second harmonics regressed out along the encoder angle first; they are no response to the
+    excitation, and left in they bias the ARX fit), into the artefact, with both checked against
+    that record's own estimate near the spin speed (:mod:`ambdesign.identify.speed`)."""
+    rec, (ms, full) = inp.plant.prbs_at_speed, ms
     v = float(rec["speed_hz"])
-    art.model_at_speed = _system(ms, inp.dt)
+    art.model_at_speed, art.arx_realisation_at_speed = _system(ms, inp.dt), _system(full, inp.dt)
     metrics = art.metrics
     metrics["speed_model_hz"] = v
     metrics["speed_model_unstable_poles_hz"] = val.unstable_poles_hz(ms[0], inp.dt).tolist()
+    spec = ctx.recipe.identify
+    ua, ya = remove_synchronous(rec["angle_rad"], rec["u"], rec["y"], detrend=_speed_record(inp, spec)[3])
+    chk = check_models_at_speed({"model_at_speed": ms, "arx_realisation_at_speed": full}, rec["excitation"], ua, ya,
+                                v, inp.dt, spec.speed_check_band_fraction)
+    metrics.update({f"speed_record_error_{k}": e for k, e in chk.errors.items()})
+    metrics.update(speed_record_noise=chk.noise, speed_record_band_hz=list(chk.band_hz),
+                   speed_record_resolution_hz=chk.resolution_hz, speed_record_closest=chk.best())
     ctx.log(f"model at {v:g} Hz spin from the spinning PRBS record ({ms[0].shape[0]} states, harmonics 1 and 2 of "
-            "the encoder angle removed)")
+            "the encoder angle removed); against that record's own estimate over "
+            f"{chk.band_hz[0]:.0f}-{chk.band_hz[1]:.0f} Hz: median relative error {chk.errors['model_at_speed']:.3f}, "
+            f"its full ARX realisation ({full[0].shape[0]} states) {chk.errors['arx_realisation_at_speed']:.3f} "
+            f"(the estimate's own scatter {chk.noise:.3f})")
 
 
 def _system(m, dt: float) -> System:

@@ -11,9 +11,9 @@ fractional number of periods would otherwise read as 1x).  Reductions are in dB 
 proxy is the synchronous coil force k_i i.  The decay run switches the IAFC on at constant speed
 (noise-free, see ``_decay``) and fits the envelope's exponential rate between 10 % and 0.1 % of
 its start (the 1x before the switch-on; the envelope of 8-period windows wholly after it, the
-constant and 2x fitted out: :func:`decay_envelope`), per sample, against the dominant pole predicted at that speed: with the loop's value at
-the tone from the sweep FRD where the sweep covers the speed, else with the model identified at
-that speed, else with the standstill model (``decay.prediction_source`` 2, 1, 0).
+constant and 2x fitted out: :func:`decay_envelope`), per sample, against the decay predicted at that speed: with the model identified at that speed where
+there is one, else with the loop's value at the tone from the sweep FRD where the sweep covers the
+speed, else with the standstill model (``decay.prediction_source`` 1, 2, 0; :func:`decay_prediction_source`).
 
 Every law, the comparison laws included, adapts on the error through the IAFC's DC blocker
 (:func:`_params`, :mod:`ambdesign.afc.sim`), and a constant-speed run continues the encoder angle
@@ -51,6 +51,13 @@ class AFCDesign:
         self.objective = str(art.objective)  # the signal the AFC minimises
         self.speed_model_hz = float(m.get("speed_model_hz", np.nan))  # NaN: no model identified at speed
         self.p_at_speed_model = float(m.get("p_predicted_at_speed_model", np.nan))
+        # the loop with the model at speed closest to the spinning record (afc.h5's G_ur_at_speed; None for an
+        # older afc.h5, which has the dominant pole of the reduced model's loop only), and how close it is
+        G_v = getattr(art, "G_ur_at_speed", None)
+        self.G_at_speed = G_v.to_control() if G_v is not None else None
+        self.at_speed_loop_model = str(m.get("at_speed_loop_model", "model_at_speed"))
+        self.at_speed_loop_record_error = _number(m.get("at_speed_loop_record_error"))
+        self.at_speed_record_noise = _number(m.get("at_speed_record_noise"))
         self.engage_hz = float(m.get("engage_speed_hz", 0.0))
         # the IAFC adapts on the DC-blocked error (the start-up kick, ambdesign.afc.sim.dc_block_corner_hz)
         self.dc_block_hz = design_dc_block_hz(m)
@@ -69,6 +76,11 @@ class AFCDesign:
     def at_speed_model(self, f_hz: float) -> bool:
         """True when ``f_hz`` is the speed of the model identified at speed."""
         return bool(abs(self.speed_model_hz - f_hz) < 1e-9)
+
+
+def _number(v) -> float:
+    """A metric as a float, NaN where it is absent or not applicable (None)."""
+    return np.nan if v is None else float(v)
 
 
 def design_dc_block_hz(m: dict) -> float:
@@ -810,24 +822,59 @@ def trace_envelopes(k: str, o: dict, win: int, dt: float) -> dict:
     return out
 
 
+#: The sources of the decay prediction (``decay.prediction_source``), in the order of :func:`decay_prediction_source`.
+DECAY_SOURCES = {1: "the model identified at this speed", 2: "the sweep FRD's value at the tone (standstill)",
+                 0: "the standstill model"}
+
+
+def decay_prediction_source(at_speed_model: bool, frd_covers: bool) -> int:
+    """The rule that chooses the decay prediction's loop at the decay run's speed (rig-visible data only):
+
+    1. where the plant stage identified a model at this speed (the spinning PRBS record), that model's loop
+       (afc.h5's ``G_ur_at_speed``: of the model at speed and its full ARX realisation, the one closer to the
+       spinning record near the tone, :func:`ambdesign.afc.analysis.at_speed_loop_model`): it is what the
+       rig measured at this speed, gyroscopics included;
+    2. else, where the standstill sweep covers the speed, the design model's loop with the sweep FRD's value
+       and slope at the tone (:func:`ambdesign.afc.design.frd_loop_at_speed`);
+    3. else the standstill model's loop.
+
+    Why the model at speed before the sweep.  The sweep is taken at standstill: at speed the gyroscopic
+    modes move, and the AFC's modes couple with those next to the tone.  zoo-s0-000 at 755 Hz: the
+    sweep's tone correction predicts |p| 0.99938 (no mode of that loop lies above one half in the AFC
+    states, and the largest pole, the DC blocker's, was taken), the 84-state model at speed 0.96819,
+    the run measured 0.96806; the bench at 500 Hz: 0.97431 and 0.97416 against 0.97402.  Both sources
+    are recorded (``decay.p_predicted_frd_envelope``, ``decay.p_predicted_model_at_speed_envelope``) and
+    whether they agree within the gate's tolerance (``decay.sources_agree``).
+
+    Returns
+    -------
+    int
+        The ``decay.prediction_source`` code: 1, 2 or 0 (:data:`DECAY_SOURCES`).
+    """
+    return 1 if at_speed_model else 2 if frd_covers else 0
+
+
 def _decay(des, sp, K, dt, substeps, sc, f):
     """IAFC switched on at constant speed ``f``: envelope decay against the prediction.
 
     Gate ``decay_rate_vs_predicted``: |r / r_pred - 1| <= decay_tolerance, r the rate measured from
     10 % to 0.1 % of the start (:func:`decay_envelope`, :func:`measured_rate`), r_pred the same fit of
-    the envelope the design predicts with its loop (:func:`predicted_envelope_rate`: the sweep FRD's
-    loop at the tone, else the standstill model) where it has one, else -ln of the dominant pole (the
-    model identified at speed: verify has its pole only).  The dominant pole's own rate error is
-    reported (``decay.rate_error_vs_dominant_pole``): with two groups of AFC modes of similar rates
-    the 10 %-0.1 % fit lies between them (:func:`predicted_envelope_rate`).
+    the envelope the design predicts (:func:`predicted_envelope_rate`) with the loop of
+    :func:`decay_prediction_source` (the model identified at this speed, every mode of its loop kept:
+    the rig measured them at this speed; the sweep FRD's loop at the tone, or the standstill model, with
+    their AFC modes only) where it can be fitted, else -ln of that loop's dominant pole (an older afc.h5
+    has the dominant pole of the model at speed only).  The gate's meaning names the source and, for the
+    model at speed, its relative error against the spinning record near the tone and that record's own
+    scatter (afc.h5's ``at_speed_loop_record_error``, ``at_speed_record_noise``: how far to trust it).
+    The dominant pole's own rate error is reported (``decay.rate_error_vs_dominant_pole``): with two
+    groups of AFC modes of similar rates the 10 %-0.1 % fit lies between them (:func:`predicted_envelope_rate`).
 
     Also the prediction from the truth plant's G_ur1 at that speed (a labelled truth check), which
     separates model mismatch from the dominant-pole summary itself: its dominant AFC pole
     (``decay.p_predicted_truth``) and the same fit on the truth's loop with every mode the switch-on
-    excites (``decay.p_predicted_truth_every_mode``, :func:`predicted_envelope_rate`): where a mode of
-    the loop at speed sits at the tone, the run measures it (zoo-s0-000 at 755 Hz: measured 0.98525,
-    the truth's every-mode envelope 0.98521, its dominant AFC pole 0.97533, the design's sweep-FRD
-    envelope 0.98198), and the gate's failure is the design's loop at speed, not the theory."""
+    excites (``decay.p_predicted_truth_every_mode``, :func:`predicted_envelope_rate`): where it agrees
+    with the run and the design's prediction does not, the design's loop is what is off (zoo-s0-000 at
+    755 Hz: measured 0.96806, the truth's every-mode envelope 0.96811, its dominant AFC pole 0.97974)."""
     dur = 1.0
     speed, angle = profile([(dur, f, f)], dt)
     angle = angle + settled_angle(f, SETTLE_S, dt)  # continued from the settled state (spin_profile)
@@ -837,9 +884,10 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     # one-period window hides all but the first two time constants
     o = run(sp, des.Kr1, speed, angle, dt, substeps, 0.0, sc.seed + 1, x0,
             _params("iafc", des, f, on))
+    x = o[des.objective]
     # the envelope of the windows wholly after the switch-on against the steady 1x error before it
     # (decay_envelope: a one-period DFT read the static load as 1x at 755 Hz, 13.25 samples a period)
-    t_env, env, a0 = decay_envelope(o[des.objective], angle, f, dt, on)
+    t_env, env, a0 = decay_envelope(x, angle, f, dt, on)
     # the tail, where the dominant pole has taken over from the faster AFC modes (on the design
     # model's own loop a 50 %-3 % fit is 24 % off the dominant rate, a 10 %-0.1 % fit 6 %)
     below = env < 1e-3 * a0
@@ -848,21 +896,24 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     GF = H * des.G * des.F_R
     p_standstill = float(dominant_poles_by_speed(GF, des.mu, [f], des.d, dt)[0])
     p_no_block = float(dominant_poles_by_speed(des.G * des.F_R, des.mu, [f], des.d, dt)[0])
-    # the design's prediction (decay.prediction_source): 2, the loop's value at the tone from the sweep FRD
-    # where the sweep covers the speed (the model's shape around it, the blocker that runs); else 1, the model
-    # identified at this speed when there is one; else 0, the standstill model
     L_frd = (frd_loop_at_speed(des.G, des.F_R, f, dt, des.frd[0], des.frd[1], H)
              if des.frd is not None and des.frd[0][0] <= f <= des.frd[0][-1] else None)
     p_frd = float(dominant_poles_by_speed(L_frd, des.mu, [f], des.d, dt)[0]) if L_frd is not None else np.nan
-    at_speed = abs(des.speed_model_hz - f) < 1e-9
-    source = 2 if np.isfinite(p_frd) else 1 if at_speed else 0
-    p_pred = {2: p_frd, 1: des.p_at_speed_model, 0: p_standstill}[source]
+    at_speed = des.at_speed_model(f)
+    G_v = getattr(des, "G_at_speed", None)
+    L_v = H * G_v * des.F_R if at_speed and G_v is not None else None
+    p_v = (float(dominant_poles_by_speed(L_v, des.mu, [f], des.d, dt)[0]) if L_v is not None
+           else des.p_at_speed_model if at_speed else np.nan)
+    source = decay_prediction_source(at_speed, L_frd is not None)
+    p_pred = {1: p_v, 2: p_frd, 0: p_standstill}[source]
     rate_meas = measured_rate(env, 1, t=t_env, a0=a0)
-    # the envelope the design predicts (predicted_envelope): the same loop switched on against the 1x measured
-    # before the switch-on, measured by the same fit; none with the model at speed (verify has its pole only)
-    L_pred = {2: L_frd, 1: None, 0: GF}[source]
-    rate_fit = (predicted_envelope_rate(L_pred, des.mu, des.d, o[des.objective], angle, f, dt, on, len(angle))
-                if L_pred is not None else np.nan)
+
+    def envelope(L, every_mode=False):  # predicted_envelope_rate of the loop L (NaN: none, or no fit)
+        return (predicted_envelope_rate(L, des.mu, des.d, x, angle, f, dt, on, len(angle), every_mode=every_mode)
+                if L is not None else np.nan)
+
+    rate_v, rate_frd = envelope(L_v, every_mode=True), envelope(L_frd)
+    rate_fit = {1: rate_v, 2: rate_frd, 0: envelope(GF) if source == 0 else np.nan}[source]
     rate_pred = -np.log(p_pred)
     rate_ref = rate_fit if np.isfinite(rate_fit) else rate_pred
     rel = abs(rate_meas / rate_ref - 1.0) if np.isfinite(rate_meas) else np.inf
@@ -873,24 +924,52 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     p_truth = dominant_poles_by_speed(H * Gt * des.F_R, des.mu, [f], des.d, dt)[0]
     # the truth's loop with every mode the switch-on excites, by the same fit (predicted_envelope_rate, every_mode):
     # where it agrees with the run and the design's prediction does not, the design's loop is what is off
-    rate_truth_env = predicted_envelope_rate(H * Gt * des.F_R, des.mu, des.d, o[des.objective], angle, f, dt, on,
+    rate_truth_env = predicted_envelope_rate(H * Gt * des.F_R, des.mu, des.d, x, angle, f, dt, on,
                                              len(angle), every_mode=True)
+    agree = (abs(rate_frd / rate_v - 1.0) <= sc.decay_tolerance) if np.isfinite(rate_frd) and np.isfinite(rate_v) else None
     m = {"decay.p_predicted": p_pred, "decay.prediction_source": float(source),
          "decay.p_predicted_frd": metric_or_na(p_frd),
-         "decay.p_predicted_model_at_speed": metric_or_na(des.p_at_speed_model if at_speed else np.nan),
+         "decay.p_predicted_model_at_speed": metric_or_na(p_v),
          "decay.p_predicted_standstill_model": p_standstill,
          "decay.p_predicted_standstill_model_without_dc_block": p_no_block,
          "decay.p_predicted_truth": float(p_truth), "decay.p_measured": metric_or_na(np.exp(-rate_meas)),
          "decay.p_predicted_truth_every_mode": metric_or_na(np.exp(-rate_truth_env)),
          "decay.rate_error": metric_or_na(rel), "decay.convergence_time_s": metric_or_na(t_conv),  # None: no fit
          "decay.p_predicted_envelope": metric_or_na(np.exp(-rate_fit)),
-         "decay.rate_error_vs_dominant_pole": metric_or_na(rel_dominant)}
-    why = (f"the design's prediction (decay.prediction_source {source}) is a growing envelope, |p| = {p_pred:.4g} "
-           f"(model identified at this speed: {des.p_at_speed_model if at_speed else float('nan'):.4g}, standstill "
-           f"model {p_standstill:.4g}): the sweep's tone correction does not describe this loop" if p_pred >= 1 else "")
-    g = {"decay_rate_vs_predicted": Gate(float(rel), sc.decay_tolerance, "<=", reason=why)} if sc.decay_gate else {}
+         "decay.rate_error_vs_dominant_pole": metric_or_na(rel_dominant),
+         # both rig-visible sources, whichever the rule chose, and whether they agree within the gate's tolerance
+         "decay.p_predicted_frd_envelope": metric_or_na(np.exp(-rate_frd)),
+         "decay.p_predicted_model_at_speed_envelope": metric_or_na(np.exp(-rate_v)),
+         "decay.sources_agree": metric_or_na(np.nan if agree is None else float(agree)),
+         # how far the model at speed can be trusted: its error against the spinning record near the tone, and
+         # that record's own scatter (afc.h5; NaN: no model at this speed, or an older afc.h5)
+         "decay.model_at_speed_record_error": metric_or_na(des.at_speed_loop_record_error if at_speed else np.nan),
+         "decay.speed_record_noise": metric_or_na(des.at_speed_record_noise if at_speed else np.nan),
+         "decay.model_at_speed_full_realisation": metric_or_na(
+             float(des.at_speed_loop_model == "arx_realisation_at_speed") if L_v is not None else np.nan)}
+    g = {"decay_rate_vs_predicted": Gate(float(rel), sc.decay_tolerance, "<=", meaning=_decay_meaning(des, source, f),
+                                         reason=_decay_reason(des, source, p_pred, p_v, p_standstill))} if sc.decay_gate else {}
     s = {"decay_env": env, "decay_t": t_env * dt, "decay_pred": predicted_curve(env[0], p_pred, t_env - t_env[0])}
     return m, g, s
+
+
+def _decay_meaning(des, source: int, f: float) -> str:
+    """The decay gate's prediction source in words, with the trust figures of the model at speed."""
+    text = f"predicted with {DECAY_SOURCES[source]} ({f:g} Hz)"
+    if source == 1:
+        text += (f": {getattr(des, 'at_speed_loop_model', 'model_at_speed')}, relative error against the spinning "
+                 f"record near the tone {getattr(des, 'at_speed_loop_record_error', np.nan):.3g} (the record's "
+                 f"scatter {getattr(des, 'at_speed_record_noise', np.nan):.3g})")
+    return text
+
+
+def _decay_reason(des, source: int, p_pred: float, p_v: float, p_standstill: float) -> str:
+    """Why the gate fails where the prediction itself grows (|p| >= 1); empty otherwise."""
+    if p_pred < 1:
+        return ""
+    return (f"the design's prediction (decay.prediction_source {source}: {DECAY_SOURCES[source]}) is a growing "
+            f"envelope, |p| = {p_pred:.4g} (model identified at this speed: {p_v:.4g}, standstill model "
+            f"{p_standstill:.4g}): that loop does not describe the run")
 
 
 def predicted_curve(a0: float, p: float, k: np.ndarray, ceiling: float = 1e6) -> np.ndarray:
