@@ -253,14 +253,16 @@ def _speed_loop(ctx: StageContext, inp: Inputs, Kr1, des, FR) -> tuple:
         name, rule, ms = AT_SPEED_MODELS[0], "no_speed_record_check", ident.model_at_speed
     Gv = closed_loop(ctx.recipe.afc.configuration, Kr1, (ms.A, ms.B, ms.C, ms.D), inp.rows)
     pv = pole_at_speed(Gv, FR, des.single.mu, des.d, v, inp.G.dt)
+    rho = loop_radius_at_speed(Gv * FR, des.single.mu, des.d, v, inp.G.dt)  # the design's guard on this loop
     err = float(m.get(f"speed_record_error_{name}", np.nan))
     ctx.log(f"afc: the loop at {v:g} Hz for verify's decay prediction: {name} ({ms.A.shape[0]} states; rule {rule}, "
             f"relative error against the spinning record {_na(err, '.3f')}, the record's scatter "
-            f"{_na(float(m.get('speed_record_noise', np.nan)), '.3f')}); predicted dominant pole {pv:.5f}")
+            f"{_na(float(m.get('speed_record_noise', np.nan)), '.3f')}); predicted dominant pole {pv:.5f}, every pole "
+            f"of the IAFC loop inside {rho:.6f}")
     return Gv, {"at_speed_loop_model": name, "at_speed_loop_rule": rule, "at_speed_loop_states": int(ms.A.shape[0]),
                 "at_speed_loop_record_error": metric_or_na(err),
                 "at_speed_record_noise": metric_or_na(float(m.get("speed_record_noise", np.nan))),
-                "p_predicted_at_speed_loop": pv}
+                "p_predicted_at_speed_loop": pv, "loop_radius_at_speed_loop": rho}
 
 
 def frd_loop(ctx: StageContext, inp: Inputs, Kr1) -> tuple[np.ndarray, np.ndarray]:

@@ -929,7 +929,10 @@ def _decay(des, sp, K, dt, substeps, sc, f):
     agree = (abs(rate_frd / rate_v - 1.0) <= sc.decay_tolerance) if np.isfinite(rate_frd) and np.isfinite(rate_v) else None
     m = {"decay.p_predicted": p_pred, "decay.prediction_source": float(source),
          "decay.p_predicted_frd": metric_or_na(p_frd),
-         "decay.p_predicted_model_at_speed": metric_or_na(p_v),
+         # the reduced model at speed's dominant pole (afc.h5, without the DC blocker), as before; and that of the
+         # loop the rule uses at this speed (afc.h5's G_ur_at_speed, with the blocker)
+         "decay.p_predicted_model_at_speed": metric_or_na(des.p_at_speed_model if at_speed else np.nan),
+         "decay.p_predicted_at_speed_loop": metric_or_na(p_v if L_v is not None else np.nan),
          "decay.p_predicted_standstill_model": p_standstill,
          "decay.p_predicted_standstill_model_without_dc_block": p_no_block,
          "decay.p_predicted_truth": float(p_truth), "decay.p_measured": metric_or_na(np.exp(-rate_meas)),
