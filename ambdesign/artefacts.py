@@ -504,7 +504,7 @@ class AFCArtefact(TypedArtefact):
     G_ur: dict = systems("G_ur{}", int, "r -> u (or y for objective y) of the loop, by configuration")
     G_ur_at_speed: System | None = system(
         "G_ur_at_speed", "the same loop with the model at speed closest to the spinning record (metrics "
-        "speed_model_hz, at_speed_loop_model); verify's decay prediction at that speed", optional=True)
+        "speed_model_hz, at_speed_loop_full_realisation); verify's decay prediction at that speed", optional=True)
     curves: dict = group("", "analysis curves over the speed range (speeds_hz, p_by_speed, ...; NaN in "
                          "mu_bar_by_speed and table: no stability limit, not applicable)", optional=True,
                          nan_members=("mu_bar_by_speed", "table"))

@@ -259,7 +259,10 @@ def _speed_loop(ctx: StageContext, inp: Inputs, Kr1, des, FR) -> tuple:
             f"relative error against the spinning record {_na(err, '.3f')}, the record's scatter "
             f"{_na(float(m.get('speed_record_noise', np.nan)), '.3f')}); predicted dominant pole {pv:.5f}, every pole "
             f"of the IAFC loop inside {rho:.6f}")
-    return Gv, {"at_speed_loop_model": name, "at_speed_loop_rule": rule, "at_speed_loop_states": int(ms.A.shape[0]),
+    # numbers only (afc.h5 holds no text metric): 1 = the full ARX realisation, 1 = chosen by the record check
+    return Gv, {"at_speed_loop_full_realisation": int(name == "arx_realisation_at_speed"),
+                "at_speed_loop_from_record_check": int(rule == "closest_to_speed_record"),
+                "at_speed_loop_states": int(ms.A.shape[0]),
                 "at_speed_loop_record_error": metric_or_na(err),
                 "at_speed_record_noise": metric_or_na(float(m.get("speed_record_noise", np.nan))),
                 "p_predicted_at_speed_loop": pv, "loop_radius_at_speed_loop": rho}

@@ -55,7 +55,8 @@ class AFCDesign:
         # older afc.h5, which has the dominant pole of the reduced model's loop only), and how close it is
         G_v = getattr(art, "G_ur_at_speed", None)
         self.G_at_speed = G_v.to_control() if G_v is not None else None
-        self.at_speed_loop_model = str(m.get("at_speed_loop_model", "model_at_speed"))
+        self.at_speed_loop_model = ("arx_realisation_at_speed" if _number(m.get("at_speed_loop_full_realisation")) == 1
+                                    else "model_at_speed")
         self.at_speed_loop_record_error = _number(m.get("at_speed_loop_record_error"))
         self.at_speed_record_noise = _number(m.get("at_speed_record_noise"))
         self.engage_hz = float(m.get("engage_speed_hz", 0.0))
@@ -843,7 +844,7 @@ def decay_prediction_source(at_speed_model: bool, frd_covers: bool) -> int:
     sweep's tone correction predicts |p| 0.99938 (no mode of that loop lies above one half in the AFC
     states, and the largest pole, the DC blocker's, was taken), the 84-state model at speed 0.96819,
     the run measured 0.96806; the bench at 500 Hz: 0.97431 and 0.97416 against 0.97402.  Both sources
-    are recorded (``decay.p_predicted_frd_envelope``, ``decay.p_predicted_model_at_speed_envelope``) and
+    are recorded (``decay.p_predicted_frd_envelope``, ``decay.p_predicted_at_speed_loop_envelope``) and
     whether they agree within the gate's tolerance (``decay.sources_agree``).
 
     Returns
@@ -942,13 +943,13 @@ def _decay(des, sp, K, dt, substeps, sc, f):
          "decay.rate_error_vs_dominant_pole": metric_or_na(rel_dominant),
          # both rig-visible sources, whichever the rule chose, and whether they agree within the gate's tolerance
          "decay.p_predicted_frd_envelope": metric_or_na(np.exp(-rate_frd)),
-         "decay.p_predicted_model_at_speed_envelope": metric_or_na(np.exp(-rate_v)),
+         "decay.p_predicted_at_speed_loop_envelope": metric_or_na(np.exp(-rate_v)),
          "decay.sources_agree": metric_or_na(np.nan if agree is None else float(agree)),
          # how far the model at speed can be trusted: its error against the spinning record near the tone, and
          # that record's own scatter (afc.h5; NaN: no model at this speed, or an older afc.h5)
          "decay.model_at_speed_record_error": metric_or_na(des.at_speed_loop_record_error if at_speed else np.nan),
          "decay.speed_record_noise": metric_or_na(des.at_speed_record_noise if at_speed else np.nan),
-         "decay.model_at_speed_full_realisation": metric_or_na(
+         "decay.at_speed_loop_full_realisation": metric_or_na(
              float(des.at_speed_loop_model == "arx_realisation_at_speed") if L_v is not None else np.nan)}
     g = {"decay_rate_vs_predicted": Gate(float(rel), sc.decay_tolerance, "<=", meaning=_decay_meaning(des, source, f),
                                          reason=_decay_reason(des, source, p_pred, p_v, p_standstill))} if sc.decay_gate else {}
