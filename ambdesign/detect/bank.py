@@ -213,11 +213,26 @@ def _residual(bank: Bank, i: int, f_hz, Uf, Yf):
     return R[:, :, :m] @ Uf + R[:, :, m:] @ Yf
 
 
+def estimates_response(bank: Bank, f_hz) -> np.ndarray:
+    """:func:`~ambdesign.lti.freqresp` of ``bank.estimates()`` on ``f_hz``, (nf, m, m + p), computed once
+    per bank and grid and kept on the bank (it depends on neither the plant nor K: the frequency
+    report's open-loop map and its closed-loop maps on the model and each truth plant read the
+    same array).  The estimates are the parallel of the fixed-lag estimators (order 49 each at the
+    bench's lag 40, 196 states), one dense solve per frequency: 0.96 s CPU per grid of 500 (issue
+    19, chain60), paid once instead of four times; the same bits as computed each time."""
+    f = np.asarray(f_hz, float)
+    cache = bank.__dict__.setdefault("_estimates_response", {})
+    key = (f.shape, f.tobytes())
+    if key not in cache:
+        cache[key] = freqresp(bank.estimates(), f, bank.dt)
+    return cache[key]
+
+
 def _maps(bank: Bank, f_hz, P, Kd) -> Maps:
     m, p = bank.B.shape[1], bank.C.shape[0]
     Uf, Yf, Uw, Yw = _loop(P, Kd, len(f_hz), m, p)
     res = [_residual(bank, i, f_hz, Uf, Yf) for i in range(m)]
-    E = freqresp(bank.estimates(), f_hz, bank.dt)
+    E = estimates_response(bank, f_hz)
     est = E[:, :, :m] @ Uf + E[:, :, m:] @ Yf
     noise = E[:, :, :m] @ Uw + E[:, :, m:] @ Yw
     return Maps(np.asarray(f_hz), res, est, noise)
