@@ -33,10 +33,14 @@ def _kernel_py(n_steps, sig, exo, exo_idx, ops, blk, idx, fpar, ipar, x, spf, sp
     nlog = log_idx.shape[0]
     # scratch vectors, allocated once per run rather than once per sample and block
     nxmax = 1
+    numax = 1
     for b in range(blk.shape[0]):
         if blk[b, 0] > nxmax:
             nxmax = blk[b, 0]
+        if blk[b, 1] > numax:
+            numax = blk[b, 1]
     xn = np.empty(nxmax)
+    uv = np.empty(numax)  # a block's inputs, gathered once per sample (not once per row of B or D)
     yv = np.empty(4)
     cv = np.empty(4)
     gv = np.empty(2)
@@ -62,13 +66,16 @@ def _kernel_py(n_steps, sig, exo, exo_idx, ops, blk, idx, fpar, ipar, x, spf, sp
                 co = blk[b, 9]
                 do = blk[b, 10]
                 hasd = blk[b, 11]
+                if hasd:
+                    for c in range(nu):
+                        uv[c] = sig[idx[io + c]]
                 for r in range(ny):
                     acc = 0.0
                     for c in range(nx):
                         acc += fpar[co + r * nx + c] * x[xo + c]
                     if hasd:
                         for c in range(nu):
-                            acc += fpar[do + r * nu + c] * sig[idx[io + c]]
+                            acc += fpar[do + r * nu + c] * uv[c]
                     sig[idx[oo + r]] = acc
             elif t == OP_SAT:
                 n = ops[o, 1]
@@ -116,12 +123,14 @@ def _kernel_py(n_steps, sig, exo, exo_idx, ops, blk, idx, fpar, ipar, x, spf, sp
                 ap = blk[b, 6]
                 ai = blk[b, 7]
                 bo = blk[b, 8]
+                for c in range(nu):
+                    uv[c] = sig[idx[io + c]]
                 for r in range(nx):
                     acc = 0.0
                     for p in range(ipar[ap + r], ipar[ap + r + 1]):
                         acc += fpar[ai + p] * x[xo + ipar[ap + nx + 1 + p]]
                     for c in range(nu):
-                        acc += fpar[bo + r * nu + c] * sig[idx[io + c]]
+                        acc += fpar[bo + r * nu + c] * uv[c]
                     xn[r] = acc
                 for r in range(nx):
                     x[xo + r] = xn[r]
