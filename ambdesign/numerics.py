@@ -125,10 +125,22 @@ def _visits(feasible: Callable[[float], bool], rtol: float, start: float, cap: f
     return hi, lo
 
 
+def fractional_root(g, s) -> float:
+    """The zero-indicator gamma of the linear-fractional curve gamma = (p + q s) / (1 + r s)
+    through three points (g_i, s_i): p, from the 3 x 3 system p + q s_i - r s_i g_i = g_i
+    (NaN where it is singular).  Steers :func:`gamma_iteration` (``fit="fractional"``); not a
+    thesis equation."""
+    M = np.array([[1.0, si, -si * gi] for gi, si in zip(g, s)])
+    try:
+        return float(np.linalg.solve(M, np.asarray(g, float))[0])
+    except np.linalg.LinAlgError:
+        return float("nan")
+
+
 def gamma_iteration(attempt: Callable[[float], T | None], rtol: float, *, start: float = 1.0,
                     cap: float = 1e6, what: str = "H-infinity synthesis", infeasible_below: float = 0.0,
                     indicator: Callable[[T], float] | None = None, guesses: int = 3,
-                    band: float = 0.0, stats: dict | None = None) -> tuple[T, float, float]:
+                    band: float = 0.0, stats: dict | None = None, fit: str = "iqi") -> tuple[T, float, float]:
     """Smallest admissible gamma of a synthesis: :func:`gamma_iteration_legacy` (``indicator``
     None, the default), or its search replayed on inferred outcomes with fewer attempts.
 
@@ -169,6 +181,15 @@ def gamma_iteration(attempt: Callable[[float], T | None], rtol: float, *, start:
         No outcome is inferred within this relative distance of an attempt with the other
         outcome: there the legacy search's own attempts are made (next to the optimum SB10DD's
         outcomes need not be monotone).
+    fit : {"iqi", "fractional"}
+        How the prediction extrapolates the indicator to zero.  ``"iqi"``: inverse quadratic
+        interpolation through the three smallest feasible gammas (the secant through two).
+        ``"fractional"`` (:func:`fractional_root`): the linear-fractional curve
+        gamma = (p + q s) / (1 + r s) through the three, which is exact for an indicator
+        s = c (gamma - gamma*) / (gamma - g_p) (a linear distance over a pole, as 1 / rho(X Z)
+        bends: it falls steeply near the optimum and flattens far above it), and the secant
+        through two, where three are not known or the curve's root falls outside the bracket.
+        Only where the search attempts first changes; the outcomes come from ``attempt``.
     stats : dict or None
         When given, receives ``attempts`` (the attempts made), ``legacy_visits`` (the gammas the
         legacy search visits above ``infeasible_below`` on monotone outcomes with the returned
@@ -182,6 +203,7 @@ def gamma_iteration(attempt: Callable[[float], T | None], rtol: float, *, start:
     if indicator is None:
         return gamma_iteration_legacy(attempt, rtol, start=start, cap=cap, what=what, infeasible_below=infeasible_below)
     made: dict[float, object] = {}
+    seen_ind: dict[float, float] = {}  # indicator(made[g]) once per feasible gamma (an eigenvalue problem each)
 
     def real(g):
         if g not in made:
@@ -218,14 +240,17 @@ def gamma_iteration(attempt: Callable[[float], T | None], rtol: float, *, start:
     def guess():
         ok = sorted(h for h, r in made.items() if r is not None)[:3]
         floor = max([infeasible_below] + [h for h, r in made.items() if r is None])
-        pts = [(h, float(indicator(made[h]))) for h in ok]
-        for k in (3, 2):  # inverse quadratic interpolation through three, else the secant through two
+        pts = [(h, seen_ind[h] if h in seen_ind else seen_ind.setdefault(h, float(indicator(made[h])))) for h in ok]
+        for k in (3, 2):  # through three (inverse quadratic or linear fractional), else the secant through two
             if len(pts) < k:
                 continue
             g, s = zip(*pts[:k])
             if not (all(np.isfinite(s)) and all(0 < a < b for a, b in zip(s, s[1:]))):
                 continue
-            t = sum(g[i] * np.prod([-s[j] / (s[i] - s[j]) for j in range(k) if j != i]) for i in range(k))
+            if fit == "fractional" and k == 3:
+                t = fractional_root(g, s)
+            else:
+                t = sum(g[i] * np.prod([-s[j] / (s[i] - s[j]) for j in range(k) if j != i]) for i in range(k))
             if floor < t < ok[0]:
                 return float(t)
         return None

@@ -176,6 +176,15 @@ def matching_plant_copies(E: ct.StateSpace, W, Wu, rho: float):
     return blocks.A, blocks.B @ Min, Mout @ blocks.C, Mout @ blocks.D @ Min
 
 
+#: How the predicted gamma iteration (``predict=True``) extrapolates :func:`synthesis_indicator`
+#: to the optimum (:func:`ambdesign.numerics.gamma_iteration`'s ``fit``).  ``"fractional"``
+#: (issue 19, chain60): the linear-fractional curve through the three smallest feasible gammas.
+#: Measured on the bench's 54 candidate problems (their first three feasible gammas): median
+#: error of the predicted optimum 4.8e-4 relative against 7.1e-3 for the inverse quadratic
+#: interpolation (``"iqi"``, before), within the final bracket's 1e-3 for 35 problems against 16.
+PREDICT_FIT = "fractional"
+
+
 def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float = 1e-3,
                    predict: bool = False) -> tuple[ct.StateSpace, float, float]:
     """min ||[W (d - F y); W_u F y]||_inf over stable F, y = E d + rho n (E: q inputs, p
@@ -209,7 +218,7 @@ def hinf_estimator(E: ct.StateSpace, W, Wu, rho: float, dt: float, rtol: float =
         return out[1:5] + (out[5], out[6])
 
     Kb, hi, lo = gamma_iteration(attempt, rtol, what="DOBC synthesis", infeasible_below=weight_bound(W, Wu, dt),
-                                 indicator=synthesis_indicator if predict else None)
+                                 indicator=synthesis_indicator if predict else None, fit=PREDICT_FIT)
     return ct.ss(*Kb[:4], dt), hi, lo
 
 
