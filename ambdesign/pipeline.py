@@ -25,7 +25,7 @@ from . import artefact as h5layer
 from .contracts import BY_NAME, DESIGN_STAGES, STAGES, Stage  # noqa: F401  (re-exported)
 from .errors import ArtefactError, NonFiniteError
 from .recipe import Recipe
-from .runtime import deferred_figures
+from .runtime import deferred_figures, ensure_blas_pinned
 from .stages.context import StageContext
 
 
@@ -103,6 +103,7 @@ def run_stage(stage: Stage, recipe: Recipe, recipe_path: Path, out_dir: Path, *,
     the stage's key, so a current stage is skipped either way), and once it is written the
     stage's figures of an earlier run are removed, so that none of them sits beside an artefact
     it was not drawn from (the report says "figures not drawn")."""
+    ensure_blas_pinned()  # as cli.main does, for the callers in-process (tests, benchmarks)
     h5layer.check_writable_folder(out_dir)
     h5layer.clean_stale_temporaries(out_dir)
     h5layer.clean_stale_temporaries(out_dir / "figures")

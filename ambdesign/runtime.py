@@ -32,6 +32,29 @@ def pin_blas_threads(n: int = 1):
     return _PINNED
 
 
+def ensure_blas_pinned(n: int = 1):
+    """:func:`pin_blas_threads` once per process, for the stages' in-process entry points called
+    outside ``cli.main`` (:func:`ambdesign.pipeline.run_stage`, :func:`run_independent` and
+    verify's scenarios one after the other in this process: tests, benchmarks, notebooks); a
+    no-op where the process is pinned already (``cli.main``, a forked worker inherits its limits).
+
+    threadpoolctl limits only the libraries loaded when it is called, and scipy's linear algebra
+    may bring its own OpenBLAS (scipy-openblas) beside numpy's, so both are imported first: the
+    note of issue 19 found ``tests/test_verify_parallel.py``'s one-worker run in the last bits
+    off the two-worker one (``fault_short.gtdf_nrmse_ch1``) without ``OMP_NUM_THREADS=1``, the
+    in-process path on multi-threaded BLAS, the workers on one thread each."""
+    if _PINNED is not None:
+        return _PINNED
+    import numpy  # noqa: F401 - loads numpy's BLAS
+    import scipy.linalg  # noqa: F401 - loads scipy's, where it has its own
+
+    try:
+        import slycot  # noqa: F401 - and slycot's (SLICOT is linked to a third OpenBLAS in this environment)
+    except ImportError:
+        pass
+    return pin_blas_threads(n)
+
+
 def log_dir() -> Path:
     d = Path(os.environ.get("AMB_LOG_DIR", Path(tempfile.gettempdir()) / "ambdesign-logs"))
     d.mkdir(parents=True, exist_ok=True)
@@ -175,6 +198,7 @@ def run_independent(tasks: list, workers: int | None = None) -> list:
     task computes exactly what it computes alone, so the results do not depend on the workers."""
     n = min(default_workers() if workers is None else workers, len(tasks))
     if n <= 1 or not can_fork():
+        ensure_blas_pinned()  # here as on the workers: one BLAS thread
         return [fn(*args) for fn, args in tasks]
     import dask
 

@@ -25,13 +25,15 @@ import time
 import numpy as np
 
 from ..artefact import files_read, note_read
-from ..runtime import can_fork, default_workers, deferred_figures, frozen_heap, worker_init
+from ..runtime import can_fork, default_workers, deferred_figures, ensure_blas_pinned, frozen_heap, worker_init
 from . import registry
 from .registry import ScenarioContext
 
 
 def _serial(ctx, scenarios: list, c: ScenarioContext) -> list:
-    """The scenarios one after the other in this process (one worker, or forking unsafe)."""
+    """The scenarios one after the other in this process (one worker, or forking unsafe), BLAS on
+    one thread as on the workers (:func:`ambdesign.runtime.ensure_blas_pinned`)."""
+    ensure_blas_pinned()
     results = []
     for sc in scenarios:
         ctx.log(f"scenario {sc.name} ({sc.kind})")
