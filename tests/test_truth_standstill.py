@@ -14,12 +14,13 @@ from ambdesign.bench.truth import _amplifier, _housing_substep, _housing_velocit
 from ambdesign.recipe import BenchPlant
 
 DT = 1e-4
-# one xdist worker runs the module: the reference below is compiled (numba, no cache) once per process that
-# calls it, about 3.5 CPU-s, so once and not on both workers
+# one xdist worker runs the module: the reference below is compiled (numba) once per process that calls it,
+# about 3.5 CPU-s, so once and not on both workers; cached on disk (tests/__pycache__, keyed on this file's time
+# stamp as numba does, so an edit here recompiles it): the same machine code, loaded on the next run
 pytestmark = pytest.mark.xdist_group("test_truth_standstill")
 
 
-@njit(cache=False, fastmath=False)
+@njit(cache=True, fastmath=False)
 def _reference_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle):
     """spindle_update before issue 19's standstill kernel (the commit before it), its modal branch
     dropped: the per-mode path at standstill and the spinning per-mode path without a table."""
