@@ -85,11 +85,10 @@ def pytest_addoption(parser):
     parser.addoption("--cost-report", metavar="PATH", default=None,
                      help="write the CPU seconds (this process and its children: forked workers, subprocesses) and "
                           "the wall seconds of each test module, setup + call + teardown, to PATH as JSON, the small "
-                          "chain's build and the numba kernels' compile (_kernels_once) apart; tests/costs.json, which orders the modules, is such a report")
+                          "chain's build apart; tests/costs.json, which orders the modules, is such a report")
 
 
 _CHAIN_CPU = [0.0]  # CPU seconds this process spent building the small chain's stages (_built_once)
-_KERNEL_CPU = [0.0]  # CPU seconds this process spent compiling the numba kernels for both workers (_kernels_once)
 
 
 def _cpu_now() -> float:
@@ -106,14 +105,12 @@ def _cpu_phase(item, when):
     if not item.config.getoption("--cost-report"):
         yield
         return
-    c0, b0, k0 = _cpu_now(), _CHAIN_CPU[0], _KERNEL_CPU[0]
+    c0, b0 = _cpu_now(), _CHAIN_CPU[0]
     yield
-    chain, kern = _CHAIN_CPU[0] - b0, _KERNEL_CPU[0] - k0
-    item.user_properties.append((f"cpu_{when}", _cpu_now() - c0 - chain - kern))
+    chain = _CHAIN_CPU[0] - b0
+    item.user_properties.append((f"cpu_{when}", _cpu_now() - c0 - chain))
     if chain:
         item.user_properties.append((f"chain_cpu_{when}", chain))
-    if kern:
-        item.user_properties.append((f"kernel_cpu_{when}", kern))
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -131,7 +128,7 @@ def pytest_runtest_teardown(item):
     yield from _cpu_phase(item, "teardown")
 
 
-_COSTS: dict = {"modules": {}, "small_chain_cpu_s": 0.0, "kernels_cpu_s": 0.0}
+_COSTS: dict = {"modules": {}, "small_chain_cpu_s": 0.0}
 
 
 def pytest_runtest_logreport(report):
@@ -143,7 +140,6 @@ def pytest_runtest_logreport(report):
         m["cpu_s"] += sum(props.get(f"cpu_{w}", 0.0) for w in ("setup", "call", "teardown"))
         m["tests"] += 1
         _COSTS["small_chain_cpu_s"] += sum(props.get(f"chain_cpu_{w}", 0.0) for w in ("setup", "call", "teardown"))
-        _COSTS["kernels_cpu_s"] += sum(props.get(f"kernel_cpu_{w}", 0.0) for w in ("setup", "call", "teardown"))
 
 
 def pytest_sessionfinish(session):
@@ -155,54 +151,12 @@ def pytest_sessionfinish(session):
     mods = {k: {"cpu_s": round(v["cpu_s"], 2), "wall_s": round(v["wall_s"], 2), "tests": v["tests"]}
             for k, v in sorted(_COSTS["modules"].items(), key=lambda kv: -kv[1]["cpu_s"])}
     Path(path).write_text(json.dumps({"small_chain_cpu_s": round(_COSTS["small_chain_cpu_s"], 2),
-                                      "kernels_cpu_s": round(_COSTS["kernels_cpu_s"], 2),
                                       "tests_cpu_s": round(sum(v["cpu_s"] for v in mods.values()), 2),
                                       "modules": mods}, indent=1) + "\n")
 
 
-def _compile_kernels(d: Path) -> None:
-    """Compile the simulator's numba kernels into their on-disk caches (``cache=True``; the
-    engine's diagram loop under ``$AMB_CACHE_DIR``, see :func:`ambdesign.sim.engine.kernel`): the
-    engine loop with the spindle in it (which compiles every ``bench/truth.py`` kernel it calls)
-    and :func:`ambdesign.bench.truth.spindle_update` without a scratch buffer (the signature the
-    tests call directly), each on the bench spindle for a few samples, with the argument types
-    of every real call (the engine's packing, the spindle's own state)."""
-    import numpy as np
-
-    from ambdesign.bench import truth
-    from ambdesign.bench.spindle import build_spindle
-    from ambdesign.recipe import BenchPlant
-    from ambdesign.sim.engine import Diagram
-
-    sp = build_spindle(BenchPlant())
-    n = 3
-    dg = Diagram(1e-4)
-    dg.exogenous("u", np.zeros((n, 4)))
-    for name, v in (("f", np.zeros(4)), ("noise", np.zeros(4)), ("speed", [0.0]), ("angle", [0.0])):
-        dg.constant(name, v)
-    dg.spindle("sp", sp, 4, dict(u="u", f="f", noise="noise", speed_hz="speed", angle="angle"),
-               dict(y="y", i="i", gap="gap"))
-    dg.run(n, log=["y"])
-    f, hdr = truth.pack(sp, 1e-4, 4)
-    truth.spindle_update(f, hdr, truth.initial_state(sp), np.zeros(4), np.zeros(4), 0.0, 0.0)
-
-
 @pytest.fixture(scope="session", autouse=True)
-def _kernels_once(request, tmp_path_factory):
-    """Under xdist, the numba kernels compiled once for both workers: on a fresh clone (no
-    numba cache: what CI pays) the engine loop and the spindle kernels are ~36 CPU-s of
-    compiling, which each worker used to spend on its own when its first simulation ran.  The
-    first worker here compiles them into numba's on-disk caches under a file lock; the other
-    waits for the lock and then loads them from the cache (milliseconds).  Only when the small
-    chain is selected (``make test``: its plant stage simulates anyway); a warm cache makes this
-    a few tenths of a second."""
-    if os.environ.get("PYTEST_XDIST_WORKER") and any(
-            {"small_chain", "stage_chain"} & set(getattr(it, "fixturenames", ())) for it in request.session.items):
-        _built_once(tmp_path_factory, "numba_kernels", _compile_kernels, counter=_KERNEL_CPU)
-
-
-@pytest.fixture(scope="session", autouse=True)
-def _small_chain_first(request, _kernels_once):
+def _small_chain_first(request):
     """On xdist's first worker, build the whole small chain before its first test, when any
     selected test needs it (the other worker meanwhile runs the modules that do not)."""
     if os.environ.get("PYTEST_XDIST_WORKER") == "gw0" and any(
@@ -301,9 +255,8 @@ def plant_artefact(stage_chain) -> Path:
     return stage_chain("plant")[1] / "plant.h5"
 
 
-def _built_once(tmp_path_factory, name: str, build, counter=None) -> Path:
-    """Build into a folder shared by all xdist workers, under a file lock, once per test run; the
-    CPU seconds of the build go to ``counter`` (default the small chain's, ``_CHAIN_CPU``)."""
+def _built_once(tmp_path_factory, name: str, build) -> Path:
+    """Build into a folder shared by all xdist workers, under a file lock, once per test run."""
     import fcntl
 
     base = tmp_path_factory.getbasetemp()
@@ -317,5 +270,5 @@ def _built_once(tmp_path_factory, name: str, build, counter=None) -> Path:
             d.mkdir(exist_ok=True)
             build(d)
             (d / "done").write_text("ok")
-            (_CHAIN_CPU if counter is None else counter)[0] += _cpu_now() - c0
+            _CHAIN_CPU[0] += _cpu_now() - c0
     return d
