@@ -106,7 +106,7 @@ def test_no_feasible_candidate_is_refused_and_nothing_written(small_chain, tmp_p
 
     tiny = {"n_random": 3, "n_polish": 0, "polish_evals": 0}
     # the lift-off's search tiny too: the stage checks the LQGi's result first and raises on it, so the lift-off
-    # search's result is never read here (its 40 candidates, further rounds and fit were ~14 CPU-s of the test)
+    # search's result is never read here (its 40 candidates and further rounds: 3-6 of the test's ~70 CPU-s, measured)
     rp = write_recipe(tmp_path / "r.yaml", dict(SMALL, stabilise=dict(
         SMALL["stabilise"], nyquist_phase_max_deg=1e-9, lqgi=dict(SMALL["stabilise"]["lqgi"], search=tiny),
         liftoff=dict(SMALL["stabilise"]["liftoff"], search=dict(tiny, seed=1)))))
