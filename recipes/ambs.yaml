@@ -29,26 +29,23 @@ experiment:
   sweep: {f_min_hz: 10.0, f_max_hz: 3000.0, n_freq: 100, amplitude_v: 0.3, settle_s: 0.03, measure_s: 0.05}
 
 identify:
-  # ARX(20, 20, 2) realised (84 states) and reduced to 18: the fewest states that place the
-  # unstable poles within 10 % and keep both bending modes in both planes
-  # (benchmarks/compare_identify.py)
-  na: 20
-  nb: 20
+  # every order by the rules on rig-visible data (ambdesign/identify/order.py: validation fit, FRD error against
+  # the sweep, Hankel singular value gaps): here ARX(15, 15, 2), realised 64 states, reduced to 20. It was held at
+  # ARX(20, 20, 2) reduced to 18 (chosen on the truth's unstable poles) and detrend 'none' until session s36, when
+  # the chain on the rules passed all 78 verify gates (issue 14)
+  na: auto
+  nb: auto
   nk: 2
-  order: 18
+  order: auto
   frd_band_hz: [10.0, 2500.0]
-  # 'linear' (the default) removes the records' operating point before the fit: a better model here
-  # (validation fit 96.5 % on every channel, not 89 %; 0.9 % FRD error below 70 Hz, not 2.9 %), but with it
-  # the bench chain fails four verify gates (lift-off touchdowns, hand-over, spin_500hz decay, 250 Hz ramp);
-  # held at 'none' until the lift-off and AFC designs tolerate it (issue 14)
-  detrend: none
+  detrend: linear
 
 stabilise:
   lqgi: {bandwidth_min_hz: 16.0}
   liftoff: {bandwidth_min_hz: 5.0}
-  # 'auto' (the default) reads the drift off the models identified at 0 and 500 Hz: 8.7 % here, and that LQGi
-  # moves spin_500hz's IAFC decay 14.6 % off its prediction (gate 10 %); held at 0.1 until that check is fixed
-  mode_shift_fraction: 0.1
+  # 'auto' reads each bending mode's drift off the models identified at 0 and 500 Hz (ambdesign/stabilise/drift.py);
+  # it was held at 0.1 (the bench's drift read off the truth) until the decay check predicted from the model at speed
+  mode_shift_fraction: auto
   nyquist_phase_max_deg: 45.0
   sensitivity_target_db: 8.0
   sensitivity_gate_db: 9.5      # ISO 14839-3 zone A/B

@@ -15,8 +15,8 @@ SMALL = {
         "prbs": {"duration_s": 2.0, "validation_duration_s": 0.5, "settle_s": 0.1},
         "sweep": {"n_freq": 40, "f_min_hz": 10.0, "f_max_hz": 3000.0, "settle_s": 0.02, "measure_s": 0.03},
     },
-    # the bench's record rule (recipes/ambs.yaml holds identify.detrend: none; with 'linear' the bench chain and this
-    # small copy of it fail AFC-decay and DOBC checks downstream, issue 14)
+    # the bench's former record rule: recipes/ambs.yaml held identify.detrend: none until s36 (with 'linear' the bench
+    # chain then failed AFC-decay and DOBC checks); the bench now takes 'linear', this small chain was not re-tuned
     "identify": {"detrend": "none"},
     "stabilise": {"lqgi": {"bandwidth_min_hz": 16.0, "search": FAST_SEARCH},
                   "liftoff": {"bandwidth_min_hz": 5.0, "search": dict(FAST_SEARCH, seed=1)}},
