@@ -67,6 +67,7 @@ def test_noise_limit_against_brute_force():
 
     x = so.minimize(cost, [0.0, 0.0], method="Nelder-Mead", options=dict(xatol=1e-12, fatol=1e-14, maxiter=5000)).x
     resid = abs(1 - (x[0] + 1j * x[1]) * e)
+    # the brute-force optimum (Nelder-Mead, xatol 1e-12) against the closed form, to 1e-4 dB
     assert db.noise_limit_db(E, rho, [f], DT)[0] == pytest.approx(-20 * np.log10(resid), abs=1e-4)
 
 
@@ -124,7 +125,7 @@ def test_prediction_against_simulation(pb):
     """Eq. 4.17 on the model for a design with the noise through the observer (rho 0.01, the sound
     synthesis of the test above): the predicted tone
     reduction ||G_0yd e_i|| / ||G_yd e_i|| against the simulated loop's steady-state amplitudes,
-    within 0.05 dB (the least-squares fit of 1 s of steady state)."""
+    within 1e-6 dB (the least-squares fit of 1 s of steady state; measured 4e-12 dB)."""
     A, B, C, _ = pb["model"]
     W, Wu = db.weights([20.0, 80.0], 40.0, 0.05, 0.5, 250.0, 1000.0, DT, 2)
     dd = db.design_q0(A, B, C, pb["L0"], DT, W, Wu, 0.01, 1e-3, "hinf", noise="observer")
@@ -136,7 +137,8 @@ def test_prediction_against_simulation(pb):
     y1 = _amplitude(_simulate_tone(pb["model"], pb["K"], dd, f, ch, n, True), f, start)
     meas = 20 * np.log10(np.linalg.norm(y0) / np.linalg.norm(y1))
     assert pred > 10  # the case is a working DOBC
-    assert meas == pytest.approx(pred, abs=0.05)
+    # a noiseless linear loop in steady state: the fit and eq. 4.17 agree to round-off (4e-12 dB measured)
+    assert meas == pytest.approx(pred, abs=1e-6)
 
 
 def _choose(pb, spec, required_db):
