@@ -536,7 +536,7 @@ def family(spec, f1_hz: float) -> list[Candidate]:
 def extended_family(spec, plants: dict, dt: float) -> list[Candidate]:
     """The second tier of the rule (searched only when the best passing setting of :func:`family`
     predicts less than ``invert.dobc.required_db``, :func:`choose` ``required_db``): every setting
-    of :func:`family` again, with the estimator's noise through the observer as in the thesis's
+    of :func:`family` below Nyquist again, with the estimator's noise through the observer as in the thesis's
     virtual model (eqs. 4.6/4.7, :class:`ambdesign.invert.dobc.NoisePath`) in place of white
     noise on the residual, and W_u raised at the rig-visible first flexible modes by each height
     of ``auto_wu_bumps`` (:func:`mode_bump`).  Why: with white residual noise of weight rho the
@@ -553,7 +553,7 @@ def extended_family(spec, plants: dict, dt: float) -> list[Candidate]:
     modes = [db.first_flexible_hz(np.asarray(M[0], float), dt) for M in plants.values()]
     centre = float(np.sqrt(min(modes) * max(modes)))
     return [Candidate(c.peak, c.order, c.fu_hz, c.fu_fraction, "observer", float(h), centre)
-            for h in spec.auto_wu_bumps for c in family(spec, f1)]
+            for h in spec.auto_wu_bumps for c in _family_below_nyquist(spec, f1, dt)]
 
 
 def mode_bump(f_hz: float, height: float, zeta: float, dt: float) -> ct.StateSpace:
@@ -735,7 +735,7 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
     out.required_db = float("nan") if required_db is None else float(required_db)
     if required_db is None or (out.chosen is not None and out.chosen_trial.predicted_db >= required_db):
         return out
-    ext = [c for c in extended_family(spec, plants, dt) if c.fu_hz is None or c.fu_hz < 0.5 / dt]
+    ext = extended_family(spec, plants, dt)
     if not ext:  # broadband, the bank, or auto_wu_bumps []: nothing more to search
         return out
     if L0 is not None:  # why the residual-noise family could not reach it, where that is the cause (zoo-s0-004)
