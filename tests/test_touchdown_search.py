@@ -175,8 +175,8 @@ def test_the_stage_lifts_with_the_constrained_design(monkeypatch):
     design = SimpleNamespace(frd={"peak_axis_db": 7.0}, model=[{"peak_axis_db": 7.5}])
     calls = []
 
-    def fake(ds, spec, bw, kappa_of, log=None):
-        calls.append((spec.seed, bw, kappa_of(_static(0.5 / k1))[0]))
+    def fake(ds, spec, bw, kappa_of, log=None, drawn=None):
+        calls.append((spec.seed, bw, kappa_of(_static(0.5 / k1))[0], drawn))
         return S.ContactSearch(design, 0.7, 650.0, 1.0, 10, 2, 5, 0.0)
 
     monkeypatch.setattr(stage, "search_contact", fake)
@@ -184,10 +184,11 @@ def test_the_stage_lifts_with_the_constrained_design(monkeypatch):
     inp = SimpleNamespace(u_standstill=U_G, dt=DT, initial=None)
     ctrl = lambda g: SimpleNamespace(lqgi=SimpleNamespace(controller=_static(g / k1)))  # noqa: E731
     chosen = {"liftoff": ctrl(1.5), "lqgi": ctrl(0.8)}
-    lift = stage._liftoff(ctx, inp, chosen, ds=None)
+    drawn = ["the lift-off weight search's candidates"]  # handed on (issue 19: its draws are reused)
+    lift = stage._liftoff(ctx, inp, chosen, ds=None, drawn=drawn)
     assert lift.rule == 3 and chosen["liftoff"] is design and lift.metrics()["liftoff_contact_gain"] == 0.7
     spec = StabiliseSpec()
-    assert calls == [(spec.liftoff.search.seed, spec.liftoff.bandwidth_min_hz, pytest.approx(0.5))]
+    assert calls == [(spec.liftoff.search.seed, spec.liftoff.bandwidth_min_hz, pytest.approx(0.5), drawn)]
     chosen = {"liftoff": ctrl(0.5), "lqgi": ctrl(0.8)}
     keep = chosen["liftoff"]
     assert stage._liftoff(ctx, inp, chosen, ds=None).rule == 0 and chosen["liftoff"] is keep and len(calls) == 1

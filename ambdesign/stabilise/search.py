@@ -110,6 +110,11 @@ class Candidate:
     # which requirement gave way: "" none, "bandwidth" (the goal lowered to the initial
     # controller's), "initial" (the design is worse on the FRD than the initial controller)
     relaxed: str = ""
+    # the index of a random candidate in the search's random stream (round-major: round r's k-th
+    # draw is (r - 1) n_random + k), -1 for the polish's and the tuning's: lets the
+    # contact-constrained search take the first round's draws instead of drawing them again
+    # (:func:`search_contact`)
+    draw: int = -1
 
 
 def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool = False) -> Candidate:
@@ -271,6 +276,8 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
         rounds += 1
         batch = [evaluate(rng.uniform(bounds[:, 0], bounds[:, 1]), ds, bw_min, legacy=legacy)
                  for _ in range(spec.n_random)]
+        for k, c in enumerate(batch):
+            c.draw = (rounds - 1) * spec.n_random + k
         batch.sort(key=lambda c: c.score)
         feas = [c for c in batch if c.feasible]
         log(f"round {rounds}: {len(feas)} of {len(batch)} random candidates feasible; best score {batch[0].score:.2f}"
@@ -499,7 +506,7 @@ class ContactSearch:
 
 
 def search_contact(ds: DesignSet, spec: LQGiSearch, bw_min: float, kappa_of, kappa_max: float = 1.0,
-                   log=lambda s: None) -> ContactSearch:
+                   log=lambda s: None, drawn: list | None = None, workers: int | None = None) -> ContactSearch:
     """The lift-off LQGi's weight search with the touchdown contact loop gain as a constraint
     (issue 14, zoo-s0-005): kappa(K) < ``kappa_max``, the small-gain condition on the contact loop
     of :mod:`ambdesign.stabilise.touchdown` (its module docstring), beside the search's own
@@ -515,6 +522,15 @@ def search_contact(ds: DesignSet, spec: LQGiSearch, bw_min: float, kappa_of, kap
     evaluated design that is feasible and has kappa < ``kappa_max`` (the admissible set), with its
     full figures; the penalty only steers the polish.
 
+    Cost (issue 19): the draws are :func:`search`'s first round, so ``drawn`` (the ranked
+    candidates :func:`search` returned for the same ``spec``, ``bw_min`` and design set) gives them
+    already scored, and kappa is computed only for their feasible ones; the polishes are
+    independent (each from its own start, on its own evaluations) and run as tasks on ``workers``
+    forked processes (:func:`ambdesign.runtime.run_independent`).  The admissible best is then the
+    first strict minimum over the random draws in draw order, then each polish's evaluations in
+    the polishes' order: the design the serial search returns, bit for bit, for any number of
+    workers.
+
     Parameters
     ----------
     ds : DesignSet
@@ -524,51 +540,97 @@ def search_contact(ds: DesignSet, spec: LQGiSearch, bw_min: float, kappa_of, kap
         Its bandwidth goal (Hz).
     kappa_of : callable
         control.StateSpace -> (kappa, peak frequency in Hz): the contact loop gain,
-        :meth:`ambdesign.stabilise.touchdown.LiftoffChoice.kappa_of`.
+        :meth:`ambdesign.stabilise.touchdown.LiftoffChoice.kappa_of` (picklable, for the workers).
     kappa_max : float
         The limit (1: the small-gain condition itself).
     log : callable
+    drawn : list of Candidate, optional
+        :func:`search`'s candidates for this ``spec`` and ``bw_min`` on ``ds``; its first round
+        (``draw`` 0 .. n_random - 1) is taken instead of drawing and scoring again.  None draws.
+    workers : int, optional
+        Processes for the polishes (:func:`default_workers` when None; 1: in this process).
 
     Returns
     -------
     ContactSearch
+        ``evals`` counts the random draws (scored here or by the search ``drawn`` came from) and
+        every evaluation of the polishes; ``cpu_s`` this process's CPU and the workers'.
     """
     t0 = time.process_time()
-    bounds = np.array([spec.log10_q_i, spec.log10_r_u, spec.log10_w_u, spec.log10_v_y, spec.log10_w_state,
-                       spec.log10_rear_q_y, spec.log10_rear_r_u, spec.log10_q_dy], float)
-    rng = np.random.default_rng(spec.seed)
-    # the best admissible design evaluated (feasible, kappa < kappa_max): (candidate, kappa, peak Hz)
-    seen = {"evals": 0, "best": None}
-
-    def penalised(lg) -> tuple[float, Candidate, tuple | None]:
-        c = evaluate(np.clip(lg, bounds[:, 0], bounds[:, 1]), ds, bw_min)
-        seen["evals"] += 1
-        if not c.feasible:
-            return c.score, c, None
-        kap = kappa_of(c.lqgi.controller)
-        if kap[0] < kappa_max and (seen["best"] is None or c.score < seen["best"][0].score):
-            seen["best"] = (c, *kap)
-        return c.score + CONTACT_PENALTY * max(0.0, kap[0] - kappa_max), c, kap
-
-    batch = sorted((penalised(rng.uniform(bounds[:, 0], bounds[:, 1])) for _ in range(spec.n_random)),
-                   key=lambda r: r[0])
+    bounds = _bounds(spec)
+    if drawn is not None:
+        first = sorted((c for c in drawn if 0 <= c.draw < spec.n_random), key=lambda c: c.draw)
+        if [c.draw for c in first] != list(range(spec.n_random)):
+            raise ValueError(f"search_contact: drawn holds {len(first)} of the first round's {spec.n_random} "
+                             "draws; pass the candidates of search() for the same spec, or None")
+    else:
+        rng = np.random.default_rng(spec.seed)
+        first = [evaluate(rng.uniform(bounds[:, 0], bounds[:, 1]), ds, bw_min) for _ in range(spec.n_random)]
+    # the random draws in draw order: (J, candidate, (kappa, peak Hz) or None)
+    rows = []
+    best = None  # the best admissible design evaluated (feasible, kappa < kappa_max): (candidate, kappa, peak Hz)
+    for c in first:
+        kap = kappa_of(c.lqgi.controller) if c.feasible else None
+        rows.append((_penalised_score(c, kap, kappa_max), c, kap))
+        if kap is not None and kap[0] < kappa_max and (best is None or c.score < best[0].score):
+            best = (c, *kap)
+    batch = sorted(rows, key=lambda r: r[0])
     feas = [r for r in batch if r[1].feasible]
     n_adm = sum(1 for r in feas if r[2][0] < kappa_max)
     log(f"contact-constrained search: {len(feas)} of {len(batch)} random candidates feasible, {n_adm} of them with "
-        f"contact loop gain below {kappa_max:g}; best penalised score {batch[0][0]:.2f}")
-    for j, c, _ in feas[: spec.n_polish]:
-        if spec.polish_evals == 0:
-            break
-        res = minimize(lambda x: penalised(x)[0], c.lg, method="Nelder-Mead",
-                       options=dict(maxfev=spec.polish_evals, xatol=0.01, fatol=0.005))
-        jp, p, kap = penalised(res.x)
-        log(f"polished {j:.2f} -> {jp:.2f} (score {p.score:.2f}"
-            + (f", contact loop gain {kap[0]:.3f})" if kap is not None else ")"))
-    if seen["best"] is None:
-        return ContactSearch(None, None, None, kappa_max, seen["evals"], n_adm, len(feas), time.process_time() - t0)
-    b, kappa, f_pk = seen["best"]
-    best = evaluate(b.lg, ds, bw_min, full=True)  # the same score, every figure
-    best.rounds = 1
-    log(f"contact-constrained search: best admissible score {best.score:.2f} dB, contact loop gain {kappa:.3f} at "
-        f"{f_pk:.0f} Hz ({seen['evals']} evaluations, {time.process_time() - t0:.1f} s CPU)")
-    return ContactSearch(best, kappa, f_pk, kappa_max, seen["evals"], n_adm, len(feas), time.process_time() - t0)
+        f"contact loop gain below {kappa_max:g}; best penalised score {batch[0][0]:.2f}"
+        + (" (the weight search's draws)" if drawn is not None else ""))
+    starts = [(j, c) for j, c, _ in feas[: spec.n_polish]] if spec.polish_evals > 0 else []
+    tasks = [(_contact_polish, (ds, spec, bw_min, kappa_of, kappa_max, c.lg)) for _, c in starts]
+    evals, cpu = spec.n_random, 0.0
+    for (j, _), r in zip(starts, runtime.run_independent(tasks, workers)):
+        evals, cpu = evals + r["evals"], cpu + r["cpu_s"]
+        if r["best"] is not None and (best is None or r["best"][0].score < best[0].score):
+            best = r["best"]
+        log(f"polished {j:.2f} -> {r['j']:.2f} (score {r['score']:.2f}"
+            + (f", contact loop gain {r['kappa']:.3f})" if r["kappa"] is not None else ")"))
+    if best is None:
+        return ContactSearch(None, None, None, kappa_max, evals, n_adm, len(feas), time.process_time() - t0 + cpu)
+    b, kappa, f_pk = best
+    out = evaluate(b.lg, ds, bw_min, full=True)  # the same score, every figure
+    out.rounds = 1
+    cpu_s = time.process_time() - t0 + cpu
+    log(f"contact-constrained search: best admissible score {out.score:.2f} dB, contact loop gain {kappa:.3f} at "
+        f"{f_pk:.0f} Hz ({evals} evaluations, {cpu_s:.1f} s CPU)")
+    return ContactSearch(out, kappa, f_pk, kappa_max, evals, n_adm, len(feas), cpu_s)
+
+
+def _bounds(spec: LQGiSearch) -> np.ndarray:
+    """The search box, (8, 2) log10 bounds in the order of :data:`PARAMS`."""
+    return np.array([spec.log10_q_i, spec.log10_r_u, spec.log10_w_u, spec.log10_v_y, spec.log10_w_state,
+                     spec.log10_rear_q_y, spec.log10_rear_r_u, spec.log10_q_dy], float)
+
+
+def _penalised_score(c: Candidate, kap: tuple | None, kappa_max: float) -> float:
+    """J of :func:`search_contact`: the design score, plus :data:`CONTACT_PENALTY` per unit of
+    contact loop gain above ``kappa_max`` for a feasible candidate (its kappa ``kap``)."""
+    return c.score if kap is None else c.score + CONTACT_PENALTY * max(0.0, kap[0] - kappa_max)
+
+
+def _contact_polish(ds: DesignSet, spec: LQGiSearch, bw_min: float, kappa_of, kappa_max: float, lg0) -> dict:
+    """One Nelder-Mead polish of :func:`search_contact` on J from ``lg0`` (a task: everything it
+    needs is its arguments); returns its evaluations' count, their first strict admissible
+    minimum ("best": (candidate, kappa, peak Hz) or None), J, the score and kappa at the polish's
+    end, and its CPU time."""
+    t0 = time.process_time()
+    bounds = _bounds(spec)
+    seen = {"evals": 0, "best": None}
+
+    def penalised(lg):
+        c = evaluate(np.clip(lg, bounds[:, 0], bounds[:, 1]), ds, bw_min)
+        seen["evals"] += 1
+        kap = kappa_of(c.lqgi.controller) if c.feasible else None
+        if kap is not None and kap[0] < kappa_max and (seen["best"] is None or c.score < seen["best"][0].score):
+            seen["best"] = (c, *kap)
+        return _penalised_score(c, kap, kappa_max), c, kap
+
+    res = minimize(lambda x: penalised(x)[0], lg0, method="Nelder-Mead",
+                   options=dict(maxfev=spec.polish_evals, xatol=0.01, fatol=0.005))
+    jp, p, kap = penalised(res.x)
+    return {"evals": seen["evals"], "best": seen["best"], "j": jp, "score": p.score,
+            "kappa": None if kap is None else kap[0], "cpu_s": time.process_time() - t0}

@@ -166,7 +166,7 @@ def contact_loop_gain(K: ct.StateSpace, cm: ContactModel, dt: float, n_freq: int
         f = resonance_grid(f, np.linalg.eigvals(np.asarray(K.A, float)), dt)
         f = f[(f >= f_lo) & (f <= f_hi)]
     w = 2 * np.pi * f
-    H = np.asarray(K(np.exp(1j * w * dt)))  # (4, 4, F), V/um
+    H = _response(K, np.exp(1j * w * dt))  # (4, 4, F), V/um
     if H.ndim == 2:
         H = H[:, :, None]
     r_y = rot45()[:, 1]  # y force per unit command along [v, w]; y displacement's [v, w] components
@@ -182,6 +182,34 @@ def contact_loop_gain(K: ct.StateSpace, cm: ContactModel, dt: float, n_freq: int
     sv = np.linalg.svd(Pc[:, :, None] * Kyy, compute_uv=False)[:, 0]
     k = int(np.argmax(sv))
     return float(sv[k]), float(f[k])
+
+
+def _response(K: ct.StateSpace, z: np.ndarray) -> np.ndarray:
+    """K(z) at the points ``z`` as python-control evaluates it (``K(z)``: slycot TB05AD, one
+    Hessenberg reduction, then one Hessenberg solve per point), the same numbers bit for bit
+    without its Python overhead per point (issue 19: 8.2 -> 4.6 ms on the bench's 650 points);
+    python-control's own call where slycot is missing or TB05AD reports a point too near a pole
+    (python-control then falls back to its own solve).  Returns a (ny, nu, F) array."""
+    try:
+        from slycot import _wrapper
+    except ImportError:  # pragma: no cover - slycot is a dependency
+        return np.asarray(K(z))
+    A, B, C, D = (np.asarray(M, float) for M in (K.A, K.B, K.C, K.D))
+    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    z = np.atleast_1d(np.asarray(z, complex))
+    if n == 0 or len(z) == 0:
+        return np.asarray(K(z))
+    at, bt, c_t, g, _, info = _wrapper.tb05ad_ng(n, m, p, z[0], A, B, C)
+    if info:
+        return np.asarray(K(z))
+    out = np.empty((p, m, len(z)), complex)
+    out[:, :, 0] = g + D
+    for k in range(1, len(z)):
+        g, _, info = _wrapper.tb05ad_nh(n, m, p, z[k], at, bt, c_t)
+        if info:
+            return np.asarray(K(z))
+        out[:, :, k] = g + D
+    return out
 
 
 #: the rules of :class:`LiftoffChoice` (stabilise.h5 metric ``liftoff_contact_rule``)

@@ -67,20 +67,20 @@ def run(ctx: StageContext) -> Path:
                     spec.sensitivity_target_db, k_init, spec.initial_conflict, fit_above)
              for name, g, fit_above in (("lqgi", spec.lqgi, None), ("liftoff", spec.liftoff, spec.sensitivity_gate_db))}
     ctx.log("searching LQGi weights: " + ", ".join(f"{k} (bandwidth >= {g[1]:g} Hz)" for k, g in goals.items()))
-    chosen, tables = {}, {}
+    chosen, tables, drawn = {}, {}, {}
     for name, (best, cands) in search_goals(ds, goals, log=ctx.log).items():
         if not best.feasible:
             raise GateError(f"stabilise.{name}: no feasible LQGi among the candidates of {best.rounds} search "
                             f"round(s) (best: {best.why}){init.get('refusal', '')}; widen stabilise.{name}.search "
                             f"bounds or check the identified model")
-        chosen[name], tables[name] = best, gt.candidate_table(cands)
+        chosen[name], tables[name], drawn[name] = best, gt.candidate_table(cands), cands
         ctx.log(f"{name}: score {best.score:.2f} dB after {best.rounds} search round(s)"
                 + {"gain_tuning": " and the gain tuning", "initial_fit": " and the fit to the initial controller's loop",
                    "initial_fit_tuning": ", the fit to the initial controller's loop and the gain tuning"}.get(best.rule, "")
                 + f", FRD per-axis peak "
                 f"{best.frd['peak_axis_db']:.2f} dB, bandwidth {best.model[0]['bandwidth_hz']:.1f} Hz")
     _initial_rule(ctx, spec, chosen["lqgi"], init)
-    lift = _liftoff(ctx, inp, chosen, ds)
+    lift = _liftoff(ctx, inp, chosen, ds, drawn["liftoff"])
     # ---- safety gate: identified model and the high-order plant at every speed (truth check) --
     gates = GateBook()
     design = {name: max([c.frd["peak_axis_db"]] + [m["peak_axis_db"] for m in c.model]) for name, c in chosen.items()}
@@ -98,13 +98,14 @@ def run(ctx: StageContext) -> Path:
     return _write(ctx, chosen, tables, metrics, inp.dt, gates)
 
 
-def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet):
+def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet, drawn: list | None = None):
     """The lift-off on the touchdown bearings: the lift-off LQGi must not chatter there (the
     rig-visible contact loop gain, :func:`ambdesign.stabilise.touchdown.choose_liftoff`); where it
     would, the lift-off LQGi is searched again with the contact loop gain as a constraint
-    (:func:`ambdesign.stabilise.search.search_contact`) and lifts when that design is below 1 and
-    within the gate (rule 3); else, where the LQGi's is smaller, the LQGi lifts (rule 1;
-    ``chosen["liftoff"]`` replaced either way)."""
+    (:func:`ambdesign.stabilise.search.search_contact`, from the lift-off weight search's own
+    random draws ``drawn``, the same seed and box, and its polishes on the worker processes) and
+    lifts when that design is below 1 and within the gate (rule 3); else, where the LQGi's is
+    smaller, the LQGi lifts (rule 1; ``chosen["liftoff"]`` replaced either way)."""
     spec = ctx.recipe.stabilise
     lift = td.choose_liftoff(ctx.recipe.plant, inp.u_standstill, chosen["liftoff"].lqgi.controller,
                              chosen["lqgi"].lqgi.controller, inp.dt, inp.initial)
@@ -112,7 +113,7 @@ def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet):
         ctx.log(f"the lift-off LQGi's contact loop gain is {lift.kappa_liftoff:.3f} (at or above 1): searching it "
                 "again with the contact loop gain as a constraint")
         cs = search_contact(ds, spec.liftoff.search, spec.liftoff.bandwidth_min_hz, lift.kappa_of,
-                            log=lambda s: ctx.log(f"liftoff: {s}"))
+                            log=lambda s: ctx.log(f"liftoff: {s}"), drawn=drawn)
         lift = lift.with_search(cs, spec.sensitivity_gate_db)
     ctx.log(lift.message())
     if lift.rule == 3:
