@@ -88,12 +88,16 @@ def solve_dare(A, B, Q, R) -> np.ndarray:
     return sla.solve_discrete_are(A, B, Q, R)
 
 
-def design_lqgi(A, B, C, dt: float, *, q_y, q_i, r_u, w_u, v_y, w_state: float = 1e-6, q_dy: float = 0.0) -> LQGi:
+def design_lqgi(A, B, C, dt: float, *, q_y, q_i, r_u, w_u, v_y, w_state: float = 1e-6, q_dy: float = 0.0,
+                riccati: str = "slycot") -> LQGi:
     """LQR weights: x^T C^T Q_y C x + q_dy |C (A - I) x|^2 + x_i^T Q_i x_i + u^T R u with
     diagonal Q_y = diag(q_y), Q_i = diag(q_i), R = diag(r_u) (scalars broadcast; y in um, u in V,
     x_i in um samples); the q_dy term weighs the free-response output increment per sample, a
     velocity (damping) weight.
-    Kalman weights: process noise B diag(w_u) B^T + w_state I, measurement noise diag(v_y) um^2."""
+    Kalman weights: process noise B diag(w_u) B^T + w_state I, measurement noise diag(v_y) um^2.
+    ``riccati``: "slycot" (:func:`solve_dare`) or "scipy" (``solve_discrete_are``, the solver
+    before issue 19, for ``benchmarks/bench_stabilise.py``'s "before")."""
+    dare = solve_dare if riccati == "slycot" else sla.solve_discrete_are
     A, B, C = (np.asarray(m, float) for m in (A, B, C))
     n, m = B.shape
     p = C.shape[0]
@@ -105,11 +109,11 @@ def design_lqgi(A, B, C, dt: float, *, q_y, q_i, r_u, w_u, v_y, w_state: float =
     Qa = sla.block_diag(C.T @ Qy @ C + q_dy * Cv.T @ Cv + 1e-9 * np.max(Qy) * np.eye(n), dg(q_i, p))
     Qa = (Qa + Qa.T) / 2
     Ra = dg(r_u, m)
-    X = solve_dare(Aa, Ba, Qa, Ra)
+    X = dare(Aa, Ba, Qa, Ra)
     K = np.linalg.solve(Ra + Ba.T @ X @ Ba, Ba.T @ X @ Aa)
     W = B @ dg(w_u, m) @ B.T + w_state * np.eye(n)
     W = (W + W.T) / 2
     V = dg(v_y, p)
-    Pf = solve_dare(A.T, C.T, W, V)
+    Pf = dare(A.T, C.T, W, V)
     L = A @ Pf @ C.T @ np.linalg.inv(C @ Pf @ C.T + V)
     return LQGi(K0=K[:, :n], Ki=K[:, n:], L0=L, A=A, B=B, C=C, dt=dt)

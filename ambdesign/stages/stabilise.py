@@ -5,7 +5,10 @@ gate then checks, before anything is written, the closed loop with the identifie
 labelled truth check, with the high-order plant at every recipe speed (from ``plant.h5``).
 The two weight searches are independent and run as two Dask tasks on forked worker processes
 (``AMB_WORKERS``, default 2; 1, or a process that is itself a worker, searches in-process): the
-same designs either way (:func:`ambdesign.stabilise.search.search_goals`).
+same designs either way (:func:`ambdesign.stabilise.search.search_goals`).  Where the lift-off
+LQGi would chatter on the touchdown bearings, the contact-constrained search starts from the
+lift-off search's own random draws and runs its polishes on the same workers
+(:func:`ambdesign.stabilise.search.search_contact`: the same design as serially, bit for bit).
 """
 
 from __future__ import annotations
