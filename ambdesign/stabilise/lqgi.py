@@ -9,7 +9,7 @@ output integrators x_i:
     u          = -K_0 x_hat - K_i x_i
 
 K = [K_0 K_i] from a discrete LQR on the model augmented with the integrators,
-L_0 = A P C^T (C P C^T + V)^-1 from the filter Riccati equation (both Riccati equations by :func:`solve_dare`).
+L_0 = A P C^T (C P C^T + V)^-1 from the filter Riccati equation (scipy solve_discrete_are).
 As a block the controller maps the error e = r - y to u (the same convention as the PID).
 """
 
@@ -65,39 +65,12 @@ class LQGi:
         return ct.ss(Acl, Bcl, Ccl, Dcl, self.dt)
 
 
-def solve_dare(A, B, Q, R) -> np.ndarray:
-    """The stabilising solution X of the discrete algebraic Riccati equation
-    A^T X A - X - A^T X B (R + B^T X B)^-1 B^T X A + Q = 0 (the LQR's and, dualised, the filter's
-    of :func:`design_lqgi`): SLICOT SB02OD (slycot; the generalised Schur method on the extended
-    symplectic pencil, as scipy's ``solve_discrete_are``, in Fortran without its balancing and
-    Python checks), scipy's where SB02OD reports a failure (then scipy's error, if it fails too).
-
-    Issue 19: 1.47 against 3.33 ms on the bench's 24-state LQR (half of a weight-search
-    candidate's evaluation); the two agree to 1e-12 relative there, and the bench's weight searches
-    take the same Nelder-Mead path with either (the same weights bit for bit, controllers within
-    3e-12 relative)."""
-    from slycot import sb02od
-    from slycot.exceptions import SlycotError
-
-    try:
-        X = sb02od(A.shape[0], B.shape[1], A, B, Q, R, "D")[0]
-    except (SlycotError, ArithmeticError, ValueError):
-        X = None
-    if X is not None and np.all(np.isfinite(X)):
-        return X
-    return sla.solve_discrete_are(A, B, Q, R)
-
-
-def design_lqgi(A, B, C, dt: float, *, q_y, q_i, r_u, w_u, v_y, w_state: float = 1e-6, q_dy: float = 0.0,
-                riccati: str = "slycot") -> LQGi:
+def design_lqgi(A, B, C, dt: float, *, q_y, q_i, r_u, w_u, v_y, w_state: float = 1e-6, q_dy: float = 0.0) -> LQGi:
     """LQR weights: x^T C^T Q_y C x + q_dy |C (A - I) x|^2 + x_i^T Q_i x_i + u^T R u with
     diagonal Q_y = diag(q_y), Q_i = diag(q_i), R = diag(r_u) (scalars broadcast; y in um, u in V,
     x_i in um samples); the q_dy term weighs the free-response output increment per sample, a
     velocity (damping) weight.
-    Kalman weights: process noise B diag(w_u) B^T + w_state I, measurement noise diag(v_y) um^2.
-    ``riccati``: "slycot" (:func:`solve_dare`) or "scipy" (``solve_discrete_are``, the solver
-    before issue 19, for ``benchmarks/bench_stabilise.py``'s "before")."""
-    dare = solve_dare if riccati == "slycot" else sla.solve_discrete_are
+    Kalman weights: process noise B diag(w_u) B^T + w_state I, measurement noise diag(v_y) um^2."""
     A, B, C = (np.asarray(m, float) for m in (A, B, C))
     n, m = B.shape
     p = C.shape[0]
@@ -109,11 +82,11 @@ def design_lqgi(A, B, C, dt: float, *, q_y, q_i, r_u, w_u, v_y, w_state: float =
     Qa = sla.block_diag(C.T @ Qy @ C + q_dy * Cv.T @ Cv + 1e-9 * np.max(Qy) * np.eye(n), dg(q_i, p))
     Qa = (Qa + Qa.T) / 2
     Ra = dg(r_u, m)
-    X = dare(Aa, Ba, Qa, Ra)
+    X = sla.solve_discrete_are(Aa, Ba, Qa, Ra)
     K = np.linalg.solve(Ra + Ba.T @ X @ Ba, Ba.T @ X @ Aa)
     W = B @ dg(w_u, m) @ B.T + w_state * np.eye(n)
     W = (W + W.T) / 2
     V = dg(v_y, p)
-    Pf = dare(A.T, C.T, W, V)
+    Pf = sla.solve_discrete_are(A.T, C.T, W, V)
     L = A @ Pf @ C.T @ np.linalg.inv(C @ Pf @ C.T + V)
     return LQGi(K0=K[:, :n], Ki=K[:, n:], L0=L, A=A, B=B, C=C, dt=dt)

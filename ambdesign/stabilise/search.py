@@ -20,9 +20,7 @@ are independent and run as Dask tasks (:func:`search_goals`), each search whole 
 the result does not depend on the number of workers.  The contact-constrained lift-off search
 (:func:`search_contact`) takes the lift-off search's own random draws (its first round: the same
 seed, box and score) instead of scoring them again, and runs its polishes as tasks on the same
-workers.  The LQR's and the filter's Riccati equations are solved by SLICOT SB02OD
-(:func:`ambdesign.stabilise.lqgi.solve_dare`), half the cost of scipy's solver, which ``legacy``
-keeps."""
+workers."""
 
 from __future__ import annotations
 
@@ -136,9 +134,8 @@ def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool 
     full : bool
         Compute every sensitivity figure (for the chosen candidate), not only the ranked two.
     legacy : bool
-        The evaluation before issue 19 (scipy's Riccati solver, python-control's closed loops,
-        one LU solve per frequency, every figure, the FRD and the dense grid before the Nyquist
-        test), kept for
+        The evaluation before issue 19 (python-control's closed loops, one LU solve per
+        frequency, every figure, the FRD and the dense grid before the Nyquist test), kept for
         ``benchmarks/bench_stabilise.py``; the same scores to rounding (1e-11 relative), so the
         same ranking and the same design.
 
@@ -148,7 +145,7 @@ def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool 
     """
     lg = np.asarray(lg)
     try:
-        L = design_lqgi(*ds.model[:3], ds.dt, **weights(lg), riccati="scipy" if legacy else "slycot")
+        L = design_lqgi(*ds.model[:3], ds.dt, **weights(lg))
     except (np.linalg.LinAlgError, ValueError) as exc:
         return Candidate(lg, INFEASIBLE + 20, False, f"Riccati: {exc}")
     if legacy:
