@@ -22,15 +22,16 @@ def loop(d: int, a: float = 0.3, n: int = 4) -> ct.StateSpace:
 
 
 def _counting(monkeypatch):
-    """Count the calls of the eigen-decomposition path (the participation factors)."""
+    """Count the calls of the participation path (:func:`ambdesign.afc.analysis._dominant_of`: the
+    modes' AFC participation, which the eigenvalues alone cannot replace)."""
     calls = {"full": 0}
-    orig = an._afc_poles_of
+    orig = an._dominant_of
 
-    def wrapped(Acl, ng):
+    def wrapped(Acl, ng, lam=None):
         calls["full"] += 1
-        return orig(Acl, ng)
+        return orig(Acl, ng, lam)
 
-    monkeypatch.setattr(an, "_afc_poles_of", wrapped)
+    monkeypatch.setattr(an, "_dominant_of", wrapped)
     return calls
 
 

@@ -239,6 +239,67 @@ def _afc_poles_of(Acl: np.ndarray, ng: int) -> np.ndarray:
     return lam[sel] if np.any(sel) else lam
 
 
+#: How many modes (a conjugate pair counted once), largest |p| first, :func:`_dominant_of` tests for
+#: AFC participation by inverse iteration before it falls back to the whole eigen-decomposition.
+DOMINANT_CANDIDATES = 16
+#: The relative shift of the inverse iteration off the computed eigenvalue (keeps the LU regular).
+_SHIFT = 1e-13
+
+
+def _afc_participation(Acl: np.ndarray, lam: complex, ng: int) -> float | None:
+    """The share of the mode ``lam`` of ``Acl`` in the AFC states (the states after ``ng``):
+    sum_{j > ng} |v_j w_j| / sum_j |v_j w_j| with v, w its right and left eigenvectors, the
+    participation factors of :func:`afc_modes` (invariant to the eigenvectors' scaling), from two
+    steps of inverse iteration on one LU of (Acl - lam I) (LAPACK zgetrf/zgetrs; lam shifted by
+    :data:`_SHIFT` |lam|, so that the factor is regular); None where the factor is singular or a
+    solve is not finite."""
+    from scipy.linalg.lapack import zgetrf, zgetrs
+
+    n = Acl.shape[0]
+    M = Acl.astype(complex)
+    M.flat[::n + 1] -= lam + _SHIFT * max(abs(lam), 1.0) * (1 + 1j)
+    lu, piv, info = zgetrf(M, overwrite_a=1)
+    if info != 0:
+        return None
+    v = np.ones(n, complex)
+    w = v
+    for _ in range(2):
+        v, i1 = zgetrs(lu, piv, v)
+        w, i2 = zgetrs(lu, piv, w, trans=2)  # (Acl - shift I)^H w = b: the left vector, conjugated
+        nv, nw = np.linalg.norm(v), np.linalg.norm(w)
+        if i1 or i2 or not (np.isfinite(nv) and np.isfinite(nw)) or nv == 0 or nw == 0:
+            return None
+        v, w = v / nv, w / nw
+    part = np.abs(v) * np.abs(w)
+    return float(part[ng:].sum() / max(part.sum(), 1e-300))
+
+
+def _dominant_of(Acl: np.ndarray, ng: int, lam: np.ndarray | None = None) -> float:
+    """:func:`dominant_afc_pole` of a :func:`loop_matrix`: the largest |p| among its modes with AFC
+    participation above one half (all modes when none has), without the whole eigen-decomposition
+    (issue 19).  The eigenvalues come from LAPACK without vectors (``lam``, when the caller has
+    them); the modes are tested largest |p| first (a conjugate pair once: the same participation),
+    each by :func:`_afc_participation`, and the first AFC mode is the answer.  Where none of the
+    first :data:`DOMINANT_CANDIDATES` is an AFC mode (or a solve fails) the participation of every
+    mode is taken from the eigen-decomposition (:func:`afc_modes`), the computation before issue 19.
+    The same modes and participations as :func:`afc_modes`: the eigenvalues and the shares differ
+    by rounding only (measured on the bench's loops: below 1e-12)."""
+    lam = np.linalg.eigvals(Acl) if lam is None else lam
+    mag = np.abs(lam)
+    seen = {}
+    for i in np.argsort(-mag, kind="stable"):
+        key = (lam[i].real, abs(lam[i].imag))
+        if key not in seen:
+            if len(seen) >= DOMINANT_CANDIDATES:
+                break
+            seen[key] = _afc_participation(Acl, complex(lam[i]), ng)
+            if seen[key] is None:
+                break
+        if seen[key] > 0.5:
+            return float(mag[i])
+    return float(np.max(np.abs(_afc_poles_of(Acl, ng))))
+
+
 #: Every pole of the loop (LAPACK's eigenvalues without eigenvectors) inside this radius decides
 #: that the dominant AFC pole is inside the unit circle (:func:`afc_pole_reaches`).  The margin
 #: covers the rounding difference between LAPACK's eigenvalues with and without vectors (each
@@ -267,9 +328,10 @@ def afc_pole_reaches(GF, K) -> bool:
     bool
     """
     Acl, ng = _afc_loop(GF, K)
-    if float(np.max(np.abs(np.linalg.eigvals(Acl)))) < FAST_STABLE_RADIUS:
+    lam = np.linalg.eigvals(Acl)
+    if float(np.max(np.abs(lam))) < FAST_STABLE_RADIUS:
         return False
-    return float(np.max(np.abs(_afc_poles_of(Acl, ng)))) >= 1
+    return _dominant_of(Acl, ng, lam) >= 1
 
 
 def loop_matrix(G, K) -> np.ndarray:
@@ -338,7 +400,17 @@ def dominant_afc_pole(GF, K) -> float:
         The loop G F_R (ng states).
     K : StateSpace or (A, B, C) / (A, B, C, D) tuple
         The AFC in its forward (strictly proper) form, e.g. :func:`iafc_matrices`.
+
+    Computed by :func:`_dominant_of` (eigenvalues without vectors, the participation of the largest
+    modes by inverse iteration; issue 19); :func:`dominant_afc_pole_eig` is the eigen-decomposition
+    of every mode, the path before it, kept as the reference.
     """
+    return _dominant_of(*_afc_loop(GF, K))
+
+
+def dominant_afc_pole_eig(GF, K) -> float:
+    """:func:`dominant_afc_pole` from the whole eigen-decomposition (:func:`afc_modes`): the
+    computation before issue 19, kept for the tests and ``benchmarks/bench_chain.py``."""
     return float(np.max(np.abs(afc_poles(GF, K))))
 
 
@@ -434,8 +506,12 @@ def law_poles_by_speed(G: ct.StateSpace, law: str, mu: float, speeds_hz, dt: flo
     out = []
     for s in np.atleast_1d(speeds_hz):
         w, GP = _law_gp(law, G_hat, F_L, [h * s for h in harmonics], dt, d, n)
-        lam = np.abs(afc_poles(P, afc_matrices(mu, w, GP)))
-        out.append((lam.max(), lam.min()) if fastest else lam.max())
+        K = afc_matrices(mu, w, GP)
+        if fastest:  # every AFC mode: the eigen-decomposition
+            lam = np.abs(afc_poles(P, K))
+            out.append((lam.max(), lam.min()))
+        else:
+            out.append(dominant_afc_pole(P, K))
     return np.array(out, float)
 
 
