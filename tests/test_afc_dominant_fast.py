@@ -97,3 +97,37 @@ def test_participation_is_that_of_the_eigenvectors():
     want = part[GF.nstates:].sum(axis=0) / part.sum(axis=0)
     got = np.array([an._afc_participation(A, complex(x), GF.nstates) for x in lam])
     assert np.max(np.abs(got - want)) < 1e-9
+
+
+@pytest.mark.parametrize("n", [1, 4])
+@pytest.mark.parametrize("ws", [[0.1], [0.2, 0.4], [0.1, 0.2, 0.3]])
+def test_the_builders_are_the_kron_forms(n, ws):
+    """iafc_matrices and afc_matrices, written without kron / block_diag (issue 19), give the entries of
+    the kron forms (equal arrays), and loop_matrix those of np.block."""
+    from scipy.linalg import block_diag
+
+    mu, d, m, e = 0.037, 7, len(ws), np.eye(n)
+    a, c, b = np.zeros((2 * m, 2 * m)), np.zeros(2 * m), np.zeros(2 * m)
+    for k, wk in enumerate(ws):
+        a[2 * k, 2 * k], a[2 * k, 2 * k + 1], a[2 * k + 1, 2 * k] = 2 * np.cos(wk), -1.0, 1.0
+        c[2 * k], c[2 * k + 1] = -mu * np.cos(wk * (d + 1)), mu * np.cos(wk * d)
+    b[0::2] = 1.0
+    A, B, C = an.iafc_matrices(mu, ws, d, n)
+    assert np.array_equal(A, np.kron(e, a)) and np.array_equal(B, np.kron(e, b[:, None]))
+    assert np.array_equal(C, np.kron(e, c[None, :]))
+    rng = np.random.default_rng(0)
+    GP = [rng.standard_normal((n, n)) + 1j * rng.standard_normal((n, n)) for _ in ws]
+    As, Bs, Cs = [], [], []
+    for wk, P in zip(ws, GP):
+        N1 = P.real * np.cos(wk) - P.imag * np.sin(wk)
+        As.append(np.kron(e, np.array([[2 * np.cos(wk), -1.0], [1.0, 0.0]])))
+        Bs.append(np.kron(e, np.array([[1.0], [0.0]])))
+        Ck = np.zeros((n, 2 * n))
+        Ck[:, 0::2], Ck[:, 1::2] = -mu * N1, mu * P.real
+        Cs.append(Ck)
+    A2, B2, C2 = an.afc_matrices(mu, ws, GP)
+    assert np.array_equal(A2, block_diag(*As)) and np.array_equal(B2, np.vstack(Bs)) and np.array_equal(C2, np.hstack(Cs))
+    G = _loop(2, 0.3, n=n)
+    P = an._abcd(G)
+    want = np.block([[P[0], P[1] @ C], [B @ P[2], A + B @ P[3] @ C]])
+    assert np.array_equal(an.loop_matrix(P, (A, B, C)), want)

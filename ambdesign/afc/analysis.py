@@ -55,8 +55,15 @@ def iafc_matrices(mu: float, omegas, d: float, n: int) -> tuple[np.ndarray, np.n
         c[2 * k], c[2 * k + 1] = -mu * np.cos(wk * (d + 1)), mu * np.cos(wk * d)
     b = np.zeros(2 * m)
     b[0::2] = 1.0
-    eye = np.eye(n)
-    return np.kron(eye, a), np.kron(eye, b[:, None]), np.kron(eye, c[None, :])
+    # block-diagonal over the channels, written directly (the kron with I_n, without its overhead:
+    # the same entries, issue 19)
+    k = 2 * m
+    A, B, C = np.zeros((n * k, n * k)), np.zeros((n * k, n)), np.zeros((n, n * k))
+    for i in range(n):
+        A[i * k:(i + 1) * k, i * k:(i + 1) * k] = a
+        B[i * k:(i + 1) * k, i] = b
+        C[i, i * k:(i + 1) * k] = c
+    return A, B, C
 
 
 def iafc_lti(mu: float, omegas, d: int, n: int, dt: float) -> ct.StateSpace:
@@ -204,18 +211,19 @@ def afc_matrices(mu: float, omegas, GP: list[np.ndarray]) -> tuple[np.ndarray, n
     """
     w = np.atleast_1d(np.asarray(omegas, float))
     n = np.asarray(GP[0]).shape[0]
-    As, Bs, Cs = [], [], []
-    for wk, P in zip(w, GP):
+    m = len(w)
+    # tone k's block (its 2 n states, channel by channel) written directly: the entries of the block
+    # diagonal of kron(I_n, [[2 cos w_k, -1], [1, 0]]) and of kron(I_n, [1, 0]^T) (issue 19)
+    A, B, C = np.zeros((2 * m * n, 2 * m * n)), np.zeros((2 * m * n, n)), np.zeros((n, 2 * m * n))
+    j = np.arange(n)
+    for k, (wk, P) in enumerate(zip(w, GP)):
         P = np.asarray(P, complex)
         N1 = P.real * np.cos(wk) - P.imag * np.sin(wk)
-        As.append(np.kron(np.eye(n), np.array([[2 * np.cos(wk), -1.0], [1.0, 0.0]])))
-        Bs.append(np.kron(np.eye(n), np.array([[1.0], [0.0]])))
-        C = np.zeros((n, 2 * n))
-        C[:, 0::2], C[:, 1::2] = -mu * N1, mu * P.real
-        Cs.append(C)
-    from scipy.linalg import block_diag
-
-    return block_diag(*As), np.vstack(Bs), np.hstack(Cs)
+        r = 2 * k * n + 2 * j  # the first state of each pair
+        A[r, r], A[r, r + 1], A[r + 1, r] = 2 * np.cos(wk), -1.0, 1.0
+        B[r, j] = 1.0
+        C[:, r], C[:, r + 1] = -mu * N1, mu * P.real
+    return A, B, C
 
 
 def afc_poles(GF, K) -> np.ndarray:
@@ -263,15 +271,17 @@ def _afc_participation(Acl: np.ndarray, lam: complex, ng: int) -> float | None:
         return None
     v = np.ones(n, complex)
     w = v
-    for _ in range(2):
+    for _ in range(2):  # no normalisation between the steps: the shares do not depend on the scale
         v, i1 = zgetrs(lu, piv, v)
         w, i2 = zgetrs(lu, piv, w, trans=2)  # (Acl - shift I)^H w = b: the left vector, conjugated
-        nv, nw = np.linalg.norm(v), np.linalg.norm(w)
-        if i1 or i2 or not (np.isfinite(nv) and np.isfinite(nw)) or nv == 0 or nw == 0:
+        if i1 or i2:
             return None
-        v, w = v / nv, w / nw
+    v, w = v / np.abs(v).max(), w / np.abs(w).max()
     part = np.abs(v) * np.abs(w)
-    return float(part[ng:].sum() / max(part.sum(), 1e-300))
+    total = float(part.sum())
+    if not np.isfinite(total) or total == 0:
+        return None
+    return float(part[ng:].sum() / total)
 
 
 def _dominant_of(Acl: np.ndarray, ng: int, lam: np.ndarray | None = None) -> float:
@@ -352,7 +362,11 @@ def loop_matrix(G, K) -> np.ndarray:
     """
     Ag, Bg, Cg, Dg = G
     Ak, Bk, Ck = K
-    return np.block([[Ag, Bg @ Ck], [Bk @ Cg, Ak + Bk @ Dg @ Ck]])
+    ng, nk = Ag.shape[0], Ak.shape[0]
+    out = np.empty((ng + nk, ng + nk), np.result_type(Ag, Bg, Cg, Dg, Ak, Bk, Ck))
+    out[:ng, :ng], out[:ng, ng:] = Ag, Bg @ Ck  # np.block's entries, without its checks (issue 19)
+    out[ng:, :ng], out[ng:, ng:] = Bk @ Cg, Ak + Bk @ Dg @ Ck
+    return out
 
 
 def afc_modes(Acl: np.ndarray, ng: int):
