@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
-from ..lti import freqresp
+from ..lti import freqresp, freqresp_schur
 from ..numerics import spectral_radius
 from . import chirp
 from .analysis import (AFCChoice, choose_delay_and_gain, choose_gain, corollary4_margin, corollary5_phase_deg,
@@ -400,7 +400,9 @@ def convergence_curves(GF_by_d: dict, des: IAFCDesign, dt: float) -> Convergence
     by_delay = [(dd, m, known[dd] if dd in known else computed[dd]) for dd, m in rows]
     locus = dict(zip(at, out[len(todo):]))
     f = np.geomspace(1.0, 0.5 / dt * 0.99, 400)
-    diagonal = {dd: np.einsum("fii->fi", freqresp(GF, f, dt) * np.exp(2j * np.pi * f * dd * dt)[:, None, None])
+    # the figure's curves: one Schur form per loop and a triangular solve per frequency (freqresp_schur, O(n^2) per
+    # point; issue 19) instead of an LU per frequency; the same values to about 1e-12, far below what a plot shows
+    diagonal = {dd: np.einsum("fii->fi", freqresp_schur(GF, f, dt) * np.exp(2j * np.pi * f * dd * dt)[:, None, None])
                 for dd, GF in sorted(GF_by_d.items())}
     return ConvergenceCurves(by_delay, mus, locus, np.array([dominant_pole(m, d, 1) for m in mus]), f, diagonal)
 
