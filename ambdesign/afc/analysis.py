@@ -650,13 +650,16 @@ def run_parallel(tasks: list) -> list:
     from concurrent.futures import ThreadPoolExecutor
 
     import dask
+    import dask.threaded
 
     keys = _dispatch_keys(len(tasks))
     # a pool of this call's own, shut down after it: dask's default pools keep their threads, and a process with
-    # threads alive cannot fork the workers of a later stage (verify's scenarios in `amb run`, runtime.can_fork)
+    # threads alive cannot fork the workers of a later stage (verify's scenarios in `amb run`, runtime.can_fork).
+    # The threaded scheduler's function itself, not its name: the name makes dask import dask.distributed to look
+    # for a client (0.2-0.5 CPU-s once per process), which a local scheduler does not use (issue 19)
     with ThreadPoolExecutor(n) as pool:
         return list(dask.compute(*[dask.delayed(t, pure=False)(dask_key_name=k) for k, t in zip(keys, tasks)],
-                                 scheduler="threads", pool=pool))
+                                 scheduler=dask.threaded.get, pool=pool))
 
 
 def _dispatch_keys(n: int) -> list[str]:
