@@ -55,8 +55,15 @@ def iafc_matrices(mu: float, omegas, d: float, n: int) -> tuple[np.ndarray, np.n
         c[2 * k], c[2 * k + 1] = -mu * np.cos(wk * (d + 1)), mu * np.cos(wk * d)
     b = np.zeros(2 * m)
     b[0::2] = 1.0
-    eye = np.eye(n)
-    return np.kron(eye, a), np.kron(eye, b[:, None]), np.kron(eye, c[None, :])
+    # block-diagonal over the channels, written directly (the kron with I_n, without its overhead:
+    # the same entries, issue 19)
+    k = 2 * m
+    A, B, C = np.zeros((n * k, n * k)), np.zeros((n * k, n)), np.zeros((n, n * k))
+    for i in range(n):
+        A[i * k:(i + 1) * k, i * k:(i + 1) * k] = a
+        B[i * k:(i + 1) * k, i] = b
+        C[i, i * k:(i + 1) * k] = c
+    return A, B, C
 
 
 def iafc_lti(mu: float, omegas, d: int, n: int, dt: float) -> ct.StateSpace:
@@ -204,18 +211,19 @@ def afc_matrices(mu: float, omegas, GP: list[np.ndarray]) -> tuple[np.ndarray, n
     """
     w = np.atleast_1d(np.asarray(omegas, float))
     n = np.asarray(GP[0]).shape[0]
-    As, Bs, Cs = [], [], []
-    for wk, P in zip(w, GP):
+    m = len(w)
+    # tone k's block (its 2 n states, channel by channel) written directly: the entries of the block
+    # diagonal of kron(I_n, [[2 cos w_k, -1], [1, 0]]) and of kron(I_n, [1, 0]^T) (issue 19)
+    A, B, C = np.zeros((2 * m * n, 2 * m * n)), np.zeros((2 * m * n, n)), np.zeros((n, 2 * m * n))
+    j = np.arange(n)
+    for k, (wk, P) in enumerate(zip(w, GP)):
         P = np.asarray(P, complex)
         N1 = P.real * np.cos(wk) - P.imag * np.sin(wk)
-        As.append(np.kron(np.eye(n), np.array([[2 * np.cos(wk), -1.0], [1.0, 0.0]])))
-        Bs.append(np.kron(np.eye(n), np.array([[1.0], [0.0]])))
-        C = np.zeros((n, 2 * n))
-        C[:, 0::2], C[:, 1::2] = -mu * N1, mu * P.real
-        Cs.append(C)
-    from scipy.linalg import block_diag
-
-    return block_diag(*As), np.vstack(Bs), np.hstack(Cs)
+        r = 2 * k * n + 2 * j  # the first state of each pair
+        A[r, r], A[r, r + 1], A[r + 1, r] = 2 * np.cos(wk), -1.0, 1.0
+        B[r, j] = 1.0
+        C[:, r], C[:, r + 1] = -mu * N1, mu * P.real
+    return A, B, C
 
 
 def afc_poles(GF, K) -> np.ndarray:
@@ -237,6 +245,69 @@ def _afc_loop(GF, K) -> tuple[np.ndarray, int]:
 def _afc_poles_of(Acl: np.ndarray, ng: int) -> np.ndarray:
     lam, _, _, sel = afc_modes(Acl, ng)
     return lam[sel] if np.any(sel) else lam
+
+
+#: How many modes (a conjugate pair counted once), largest |p| first, :func:`_dominant_of` tests for
+#: AFC participation by inverse iteration before it falls back to the whole eigen-decomposition.
+DOMINANT_CANDIDATES = 16
+#: The relative shift of the inverse iteration off the computed eigenvalue (keeps the LU regular).
+_SHIFT = 1e-13
+
+
+def _afc_participation(Acl: np.ndarray, lam: complex, ng: int) -> float | None:
+    """The share of the mode ``lam`` of ``Acl`` in the AFC states (the states after ``ng``):
+    sum_{j > ng} |v_j w_j| / sum_j |v_j w_j| with v, w its right and left eigenvectors, the
+    participation factors of :func:`afc_modes` (invariant to the eigenvectors' scaling), from two
+    steps of inverse iteration on one LU of (Acl - lam I) (LAPACK zgetrf/zgetrs; lam shifted by
+    :data:`_SHIFT` |lam|, so that the factor is regular); None where the factor is singular or a
+    solve is not finite."""
+    from scipy.linalg.lapack import zgetrf, zgetrs
+
+    n = Acl.shape[0]
+    M = Acl.astype(complex)
+    M.flat[::n + 1] -= lam + _SHIFT * max(abs(lam), 1.0) * (1 + 1j)
+    lu, piv, info = zgetrf(M, overwrite_a=1)
+    if info != 0:
+        return None
+    v = np.ones(n, complex)
+    w = v
+    for _ in range(2):  # no normalisation between the steps: the shares do not depend on the scale
+        v, i1 = zgetrs(lu, piv, v)
+        w, i2 = zgetrs(lu, piv, w, trans=2)  # (Acl - shift I)^H w = b: the left vector, conjugated
+        if i1 or i2:
+            return None
+    v, w = v / np.abs(v).max(), w / np.abs(w).max()
+    part = np.abs(v) * np.abs(w)
+    total = float(part.sum())
+    if not np.isfinite(total) or total == 0:
+        return None
+    return float(part[ng:].sum() / total)
+
+
+def _dominant_of(Acl: np.ndarray, ng: int, lam: np.ndarray | None = None) -> float:
+    """:func:`dominant_afc_pole` of a :func:`loop_matrix`: the largest |p| among its modes with AFC
+    participation above one half (all modes when none has), without the whole eigen-decomposition
+    (issue 19).  The eigenvalues come from LAPACK without vectors (``lam``, when the caller has
+    them); the modes are tested largest |p| first (a conjugate pair once: the same participation),
+    each by :func:`_afc_participation`, and the first AFC mode is the answer.  Where none of the
+    first :data:`DOMINANT_CANDIDATES` is an AFC mode (or a solve fails) the participation of every
+    mode is taken from the eigen-decomposition (:func:`afc_modes`), the computation before issue 19.
+    The same modes and participations as :func:`afc_modes`: the eigenvalues and the shares differ
+    by rounding only (measured on the bench's loops: below 1e-12)."""
+    lam = np.linalg.eigvals(Acl) if lam is None else lam
+    mag = np.abs(lam)
+    seen = {}
+    for i in np.argsort(-mag, kind="stable"):
+        key = (lam[i].real, abs(lam[i].imag))
+        if key not in seen:
+            if len(seen) >= DOMINANT_CANDIDATES:
+                break
+            seen[key] = _afc_participation(Acl, complex(lam[i]), ng)
+            if seen[key] is None:
+                break
+        if seen[key] > 0.5:
+            return float(mag[i])
+    return float(np.max(np.abs(_afc_poles_of(Acl, ng))))
 
 
 #: Every pole of the loop (LAPACK's eigenvalues without eigenvectors) inside this radius decides
@@ -267,9 +338,10 @@ def afc_pole_reaches(GF, K) -> bool:
     bool
     """
     Acl, ng = _afc_loop(GF, K)
-    if float(np.max(np.abs(np.linalg.eigvals(Acl)))) < FAST_STABLE_RADIUS:
+    lam = np.linalg.eigvals(Acl)
+    if float(np.max(np.abs(lam))) < FAST_STABLE_RADIUS:
         return False
-    return float(np.max(np.abs(_afc_poles_of(Acl, ng)))) >= 1
+    return _dominant_of(Acl, ng, lam) >= 1
 
 
 def loop_matrix(G, K) -> np.ndarray:
@@ -290,7 +362,11 @@ def loop_matrix(G, K) -> np.ndarray:
     """
     Ag, Bg, Cg, Dg = G
     Ak, Bk, Ck = K
-    return np.block([[Ag, Bg @ Ck], [Bk @ Cg, Ak + Bk @ Dg @ Ck]])
+    ng, nk = Ag.shape[0], Ak.shape[0]
+    out = np.empty((ng + nk, ng + nk), np.result_type(Ag, Bg, Cg, Dg, Ak, Bk, Ck))
+    out[:ng, :ng], out[:ng, ng:] = Ag, Bg @ Ck  # np.block's entries, without its checks (issue 19)
+    out[ng:, :ng], out[ng:, ng:] = Bk @ Cg, Ak + Bk @ Dg @ Ck
+    return out
 
 
 def afc_modes(Acl: np.ndarray, ng: int):
@@ -338,7 +414,17 @@ def dominant_afc_pole(GF, K) -> float:
         The loop G F_R (ng states).
     K : StateSpace or (A, B, C) / (A, B, C, D) tuple
         The AFC in its forward (strictly proper) form, e.g. :func:`iafc_matrices`.
+
+    Computed by :func:`_dominant_of` (eigenvalues without vectors, the participation of the largest
+    modes by inverse iteration; issue 19); :func:`dominant_afc_pole_eig` is the eigen-decomposition
+    of every mode, the path before it, kept as the reference.
     """
+    return _dominant_of(*_afc_loop(GF, K))
+
+
+def dominant_afc_pole_eig(GF, K) -> float:
+    """:func:`dominant_afc_pole` from the whole eigen-decomposition (:func:`afc_modes`): the
+    computation before issue 19, kept for the tests and ``benchmarks/bench_chain.py``."""
     return float(np.max(np.abs(afc_poles(GF, K))))
 
 
@@ -434,8 +520,12 @@ def law_poles_by_speed(G: ct.StateSpace, law: str, mu: float, speeds_hz, dt: flo
     out = []
     for s in np.atleast_1d(speeds_hz):
         w, GP = _law_gp(law, G_hat, F_L, [h * s for h in harmonics], dt, d, n)
-        lam = np.abs(afc_poles(P, afc_matrices(mu, w, GP)))
-        out.append((lam.max(), lam.min()) if fastest else lam.max())
+        K = afc_matrices(mu, w, GP)
+        if fastest:  # every AFC mode: the eigen-decomposition
+            lam = np.abs(afc_poles(P, K))
+            out.append((lam.max(), lam.min()))
+        else:
+            out.append(dominant_afc_pole(P, K))
     return np.array(out, float)
 
 
@@ -560,13 +650,16 @@ def run_parallel(tasks: list) -> list:
     from concurrent.futures import ThreadPoolExecutor
 
     import dask
+    import dask.threaded
 
     keys = _dispatch_keys(len(tasks))
     # a pool of this call's own, shut down after it: dask's default pools keep their threads, and a process with
-    # threads alive cannot fork the workers of a later stage (verify's scenarios in `amb run`, runtime.can_fork)
+    # threads alive cannot fork the workers of a later stage (verify's scenarios in `amb run`, runtime.can_fork).
+    # The threaded scheduler's function itself, not its name: the name makes dask import dask.distributed to look
+    # for a client (0.2-0.5 CPU-s once per process), which a local scheduler does not use (issue 19)
     with ThreadPoolExecutor(n) as pool:
         return list(dask.compute(*[dask.delayed(t, pure=False)(dask_key_name=k) for k, t in zip(keys, tasks)],
-                                 scheduler="threads", pool=pool))
+                                 scheduler=dask.threaded.get, pool=pool))
 
 
 def _dispatch_keys(n: int) -> list[str]:
