@@ -8,7 +8,14 @@ the candidate was fitted to:
   of the four outputs (percent, :func:`ambdesign.identify.validate.closed_loop_fit`); the record
   was taken in closed loop with the initial controller, so the model is simulated in that loop;
 - ``frd``: the median of the per-element magnitude error against the sine-sweep FRD in the band
-  (dB, :func:`ambdesign.identify.validate.frd_error_db`).
+  (dB, :func:`ambdesign.identify.validate.frd_error_db`);
+- ``worst``: the largest, over the sweep frequencies in the band, of the relative matrix error
+  ||P_model - P_sweep||_F / ||P_sweep||_F (:func:`ambdesign.identify.validate.frd_relative_error`).
+  The median cannot see a bending mode: a lightly damped mode occupies two to four of the
+  sweep's log-spaced points, so a model that drops or misplaces it keeps the median of the
+  other eighty.  On zoo-s0-003 the 18-state cut of ARX(20, 20, 2) misses the 2378 Hz mode and
+  is wrong by 0.58 at 900 Hz and 2.3 at 1900 Hz with a median of 0.64 dB, and its 24-state cut
+  (0.20 at 2000 Hz) has a median of 0.043 dB against the best 0.021.
 
 Rule ``validation_fit_frd_hsv``:
 
@@ -22,12 +29,14 @@ Rule ``validation_fit_frd_hsv``:
    floor plus its own misfit, and a model that leaves several times more of the output
    unexplained is not "as good" however few points it loses); among them, with the best median
    FRD error E*, those with frd <= E* + ``frd_tolerance_db`` and frd <= ``frd_error_ratio`` E*
-   (the same argument on the sweep); the smallest na wins.
+   (the same argument on the sweep) and, with the smallest worst-frequency error W* among the
+   fit-admissible, worst <= ``frd_error_ratio`` W* (the same argument at the frequency where the
+   model is furthest from the sweep, which is where a mode is missed); the smallest na wins.
 2. Reduced order: the stable part of the chosen realisation is balanced (SLICOT AB09MD) and cut
    only at a gap of its Hankel singular values, sigma_k / sigma_(k+1) >= ``hsv_gap_ratio`` (a
    lightly damped mode gives a near-equal pair; cutting inside it keeps half a mode); the
-   smallest cut whose truncated model still meets both admissibility bounds of step 1 (the fit
-   bound, frd <= E* + tolerance) wins; none: the full realisation.
+   smallest cut whose truncated model still meets the admissibility bounds of step 1 (the fit
+   bound, the median and the worst-frequency FRD bounds) wins; none: the full realisation.
 """
 
 from __future__ import annotations
@@ -44,7 +53,7 @@ from .reduce import balanced_truncation_unstable
 RULE = "validation_fit_frd_hsv"
 #: columns of the score tables (IdentifyArtefact reduction/na_scores and reduction/order_scores)
 SCORE_COLUMNS = ("na", "nb", "n_states", "fit_worst_percent", "frd_error_db_median", "lowest_unstable_pole_hz",
-                 "admissible")
+                 "admissible", "frd_worst_relative")  # the last one appended after "admissible" (readers index it 6)
 
 
 @dataclass
@@ -57,6 +66,7 @@ class Score:
     fit_percent: np.ndarray  # validation fit per output (percent)
     frd_median_db: float
     lowest_unstable_hz: float  # inf when the model has no unstable pole
+    frd_worst_rel: float = np.inf  # largest relative matrix error against the sweep over the band
 
     @property
     def fit_worst(self) -> float:
@@ -67,7 +77,8 @@ class Score:
         """The table row (finite: a fit below -999 %, a diverging simulation, is written as -999;
         no unstable pole as -1)."""
         return [self.na, self.nb, self.n_states, max(self.fit_worst, -999.0), self.frd_median_db,
-                self.lowest_unstable_hz if np.isfinite(self.lowest_unstable_hz) else -1.0, float(admissible)]
+                self.lowest_unstable_hz if np.isfinite(self.lowest_unstable_hz) else -1.0, float(admissible),
+                min(self.frd_worst_rel, 1e300)]
 
 
 @dataclass
@@ -89,22 +100,26 @@ def score(model, na: int, nb: int, d: Data) -> Score:
     """The scores of ``model`` (A, B, C, D) on the validation record and the sweep."""
     with np.errstate(all="ignore"):
         fit = val.closed_loop_fit(model, d.K, d.excitation, d.y, d.dt)
-    med, _, _ = val.frd_error_db(model, d.f_hz, d.P, d.dt, d.band_hz)
+    med, _, _, rel = val.frd_errors(model, d.f_hz, d.P, d.dt, d.band_hz)
     uns = val.unstable_poles_hz(model[0], d.dt)
+    worst = float(np.max(rel)) if len(rel) else 0.0
     return Score(na, nb, int(model[0].shape[0]), np.nan_to_num(fit, nan=-np.inf), med,
-                 float(uns.min()) if len(uns) else np.inf)
+                 float(uns.min()) if len(uns) else np.inf, worst if np.isfinite(worst) else np.inf)
 
 
 @dataclass
 class Bounds:
-    """The admissibility bounds of step 1: worst-channel fit >= ``fit_min`` (percent) and median
-    FRD error <= ``frd_max`` (dB)."""
+    """The admissibility bounds of step 1: worst-channel fit >= ``fit_min`` (percent), median
+    FRD error <= ``frd_max`` (dB) and (``worst_max`` not None) worst-frequency relative FRD
+    error <= ``worst_max``."""
 
     fit_min: float
     frd_max: float
+    worst_max: float | None = None
 
     def admits(self, s: Score) -> bool:
-        return s.fit_worst >= self.fit_min and s.frd_median_db <= self.frd_max
+        return (s.fit_worst >= self.fit_min and s.frd_median_db <= self.frd_max
+                and (self.worst_max is None or s.frd_worst_rel <= self.worst_max))
 
 
 @dataclass
@@ -130,6 +145,12 @@ def frd_bound(e_best: float, frd_tol: float, frd_ratio: float | None) -> float:
     return e_best + frd_tol if frd_ratio is None else min(e_best + frd_tol, frd_ratio * e_best)
 
 
+def worst_bound(w_best: float, frd_ratio: float | None) -> float | None:
+    """The largest admissible worst-frequency relative FRD error given the best ``w_best``:
+    ``frd_ratio`` times it (None: no such bound, the rule before the bound was added)."""
+    return None if frd_ratio is None or not np.isfinite(w_best) else frd_ratio * w_best
+
+
 def choose_na(scores: list[Score], f_low_hz: float, fit_tol: float, frd_tol: float,
               fit_ratio: float | None = None, frd_ratio: float | None = None) -> NaChoice:
     """Step 1 of the rule (module docstring) on the candidates' ``scores``."""
@@ -139,7 +160,8 @@ def choose_na(scores: list[Score], f_low_hz: float, fit_tol: float, frd_tol: flo
     f_min = fit_bound(f_best, fit_tol, fit_ratio)
     by_fit = [i for i in pool if scores[i].fit_worst >= f_min]
     e_best = min(scores[i].frd_median_db for i in by_fit)
-    bounds = Bounds(f_min, frd_bound(e_best, frd_tol, frd_ratio))
+    w_best = min(scores[i].frd_worst_rel for i in by_fit)
+    bounds = Bounds(f_min, frd_bound(e_best, frd_tol, frd_ratio), worst_bound(w_best, frd_ratio))
     adm = [i in pool and bounds.admits(s) for i, s in enumerate(scores)]
     best = min((i for i in range(len(scores)) if adm[i]), key=lambda i: (scores[i].na, scores[i].nb))
     return NaChoice(best, scores, bounds, adm, len(pool) < len(scores))
@@ -276,6 +298,7 @@ def select_orders(u: np.ndarray, y: np.ndarray, nk: int, na_candidates, nb, orde
     if order != "auto":
         return Selection(RULE if nc else "recipe", na_, nb_, order, arx, full, nc, None, nc.bounds if nc else None)
     bounds = nc.bounds if nc else Bounds(fit_bound(scores[0].fit_worst, fit_tol, fit_ratio),
-                                         frd_bound(scores[0].frd_median_db, frd_tol, frd_ratio))
+                                         frd_bound(scores[0].frd_median_db, frd_tol, frd_ratio),
+                                         worst_bound(scores[0].frd_worst_rel, frd_ratio))
     oc = choose_order(full, na_, nb_, d, bounds, gap_ratio)
     return Selection(RULE, na_, nb_, oc.order if oc.order < full[0].shape[0] else None, arx, full, nc, oc, bounds)

@@ -37,6 +37,23 @@ def frd_error_db(model, f_hz: np.ndarray, P_meas: np.ndarray, dt: float, band=(1
     return float(np.median(e)), float(np.max(e)), e
 
 
+def frd_errors(model, f_hz: np.ndarray, P_meas: np.ndarray, dt: float, band=(10.0, 2500.0)):
+    """:func:`frd_error_db`'s (median, max, all) and :func:`frd_relative_error`'s per-frequency
+    errors from one frequency response of the model."""
+    sel = (f_hz >= band[0]) & (f_hz <= band[1])
+    Pm = freqresp(model, f_hz[sel], dt)
+    e = np.abs(20 * np.log10(np.abs(Pm) / np.abs(P_meas[sel])))
+    rel = np.linalg.norm(Pm - P_meas[sel], axis=(1, 2)) / np.linalg.norm(P_meas[sel], axis=(1, 2))
+    return float(np.median(e)), float(np.max(e)), e, rel
+
+
+def frd_relative_error(model, f_hz: np.ndarray, P_meas: np.ndarray, dt: float, band=(10.0, 2500.0)) -> np.ndarray:
+    """Relative matrix error ||P_model(f) - P_meas(f)||_F / ||P_meas(f)||_F at each sweep
+    frequency inside the band (complex: magnitude and phase; one number per frequency, so an
+    element's anti-resonance does not dominate it as it does the per-element dB error)."""
+    return frd_errors(model, f_hz, P_meas, dt, band)[3]
+
+
 def unstable_poles_hz(A: np.ndarray, dt: float) -> np.ndarray:
     """Unstable poles as continuous-time |s| / 2 pi (Hz), sorted."""
     z = np.linalg.eigvals(A)

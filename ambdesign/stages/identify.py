@@ -126,6 +126,8 @@ def _order_metrics(spec, sel) -> dict:
                  order_source="auto" if spec.order == "auto" else "recipe", order_score_columns=", ".join(SCORE_COLUMNS))
     if sel.bounds is not None:
         m.update(order_fit_min_percent=sel.bounds.fit_min, order_frd_max_db=sel.bounds.frd_max)
+        if sel.bounds.worst_max is not None:
+            m.update(order_frd_worst_max_relative=sel.bounds.worst_max)
         m.update({f"order_{k}": getattr(spec, k) for k in ("fit_error_ratio", "frd_error_ratio")
                   if getattr(spec, k) is not None})
     if sel.na_choice is not None:
