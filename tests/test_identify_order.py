@@ -255,3 +255,75 @@ def test_stage_records_the_record_rule(stage_chain, tmp_path):
     none = _identify(stage_chain, tmp_path / "none", {"detrend": "none"})
     assert none.metrics["record_detrend"] == "none" and "record_offset_u_v" not in none.metrics
     assert not np.allclose(lin.model.A, none.model.A)
+
+
+def _score(na, fit, med, worst):
+    return rule.Score(na, na, 4 * na, np.full(4, fit), med, np.inf, worst)
+
+
+def test_worst_frequency_bound_refuses_what_the_median_admits():
+    """Two candidates alike in fit and median FRD error; the smaller is five times further from
+    the sweep at its worst frequency (a dropped mode): the worst-frequency bound (frd_error_ratio
+    x the best's) refuses it, and without a ratio (the rule before the bound) it is chosen."""
+    scores = [_score(10, 99.0, 0.030, 0.50), _score(20, 99.2, 0.025, 0.10)]
+    c = rule.choose_na(scores, 10.0, 5.0, 0.5, fit_ratio=2.0, frd_ratio=2.0)
+    assert c.bounds.worst_max == pytest.approx(0.2) and c.admissible == [False, True] and c.index == 1
+    c0 = rule.choose_na(scores, 10.0, 5.0, 0.5, fit_ratio=2.0, frd_ratio=None)
+    assert c0.bounds.worst_max is None and c0.index == 0
+    # at exactly the bound the candidate is admitted (<=), just above it is not
+    assert rule.Bounds(0.0, 1.0, 0.2).admits(_score(5, 99.0, 0.03, 0.2))
+    assert not rule.Bounds(0.0, 1.0, 0.2).admits(_score(5, 99.0, 0.03, 0.2 + 1e-12))
+
+
+def test_frd_relative_error_against_python_control():
+    """frd_relative_error equals ||P_model - P||_F / ||P||_F computed from python-control's
+    frequency response of the same discrete system, and frd_errors' dB figures equal
+    frd_error_db's bit for bit."""
+    from ambdesign.identify import validate as val
+
+    rng = np.random.default_rng(3)
+    sys_ = ct.drss(8, 4, 4)
+    sys_ = ct.ss(sys_.A * 0.95, sys_.B, sys_.C, sys_.D, DT)
+    m = (sys_.A, sys_.B, sys_.C, sys_.D)
+    f = np.geomspace(10, 3000, 40)
+    P = freqresp(m, f, DT) * (1 + 0.05 * rng.standard_normal((40, 4, 4)))
+    band = (20.0, 2500.0)
+    rel = val.frd_relative_error(m, f, P, DT, band)
+    s = (f >= band[0]) & (f <= band[1])
+    H = np.moveaxis(ct.frequency_response(sys_, 2 * np.pi * f[s]).complex, -1, 0)  # (F, 4, 4)
+    ref = np.linalg.norm(H - P[s], axis=(1, 2)) / np.linalg.norm(P[s], axis=(1, 2))
+    np.testing.assert_allclose(rel, ref, rtol=1e-9)
+    med, mx, e, _ = val.frd_errors(m, f, P, DT, band)
+    med0, mx0, e0 = val.frd_error_db(m, f, P, DT, band)
+    assert (med, mx) == (med0, mx0) and np.array_equal(e, e0)
+
+
+def test_order_step_keeps_a_weak_mode_the_median_does_not_see():
+    """A strong 100 Hz mode and a weak, lightly damped 2 kHz mode: the Hankel cut that drops the
+    weak mode is within 0.1 dB of the sweep at the median (the mode spans a few of the 60
+    log-spaced points) but wrong by about its resonant peak at 2 kHz; with the worst-frequency
+    bound the cut is refused and the order keeps the mode."""
+    def mode(f0, zeta, g):
+        w = 2 * np.pi * f0
+        return ct.ss([[0, 1], [-w * w, -2 * zeta * w]], [[0], [g * w * w]], [[1, 0]], [[0]])
+
+    siso = ct.c2d(ct.parallel(mode(100.0, 0.3, 1.0), mode(2000.0, 0.003, 0.002)), DT, "zoh")
+    diag = ct.append(siso, siso, siso, siso)
+    M = np.eye(4) + 0.3 * np.random.default_rng(2).standard_normal((4, 4))  # every element nonzero
+    full_sys = ct.ss(diag.A, diag.B @ M, diag.C, diag.D @ M, DT)
+    full = (full_sys.A, full_sys.B, full_sys.C, full_sys.D)
+    f = np.geomspace(10, 4000, 60)
+    P = freqresp(full, f, DT)
+    K = ct.ss(np.zeros((1, 1)), np.zeros((1, 4)), np.zeros((4, 1)), np.zeros((4, 4)), DT)
+    rng = np.random.default_rng(1)
+    exc = rng.standard_normal((2000, 4))
+    yv = ct.forced_response(full_sys, U=exc.T).outputs.T
+    d = rule.Data(K, exc, yv, f, P, (10.0, 4000.0), DT)
+    loose = rule.Bounds(-np.inf, 0.1, None)
+    oc = rule.choose_order(full, 2, 2, d, loose, 1.1)
+    assert oc.order == 8  # the median admits the cut that keeps only the 100 Hz modes
+    assert oc.scores[-1].frd_median_db < 0.1 and oc.scores[-1].frd_worst_rel > 1.0
+    strict = rule.Bounds(-np.inf, 0.1, 0.1)
+    oc2 = rule.choose_order(full, 2, 2, d, strict, 1.1)
+    # every cut below the full 16 states misses part of the 2 kHz mode (worst 1.9-58): none admitted
+    assert not any(oc2.admissible) and min(s.frd_worst_rel for s in oc2.scores) > 1.0 and oc2.order == 16
