@@ -224,10 +224,13 @@ def test_explicit_recipe_values_keep_todays_model(stage_chain):
 
 
 def test_nested_fits_equal_fit_arx_on_the_same_rows(arx3_data):
-    """Each candidate of the one-QR fit equals fit_arx on the same equations (fit_arx on the
-    record with the first a_max - a samples' equations dropped, i.e. the same t0)."""
+    """Each candidate of the one-factor fit equals fit_arx on the same equations (fit_arx on the
+    record with the first a_max - a samples' equations dropped, i.e. the same t0); the record is
+    well conditioned, so the factor is the Gram matrix's Cholesky factor."""
     u, y, _ = arx3_data
     nested = rule.nested_fits(u, y, 2, [1, 3, 5])
+    Z = np.hstack([u[:500], y[:500]])
+    assert rule._triangular_factor(Z, 4)[1] == "gram"
     t0 = max(5, 2 + 5 - 1)
     for a in (1, 3, 5):
         drop = t0 - max(a, 2 + a - 1)  # fit_arx's own t0 for ARX(a, a, 2) is max(a, a + 1)
@@ -327,3 +330,26 @@ def test_order_step_keeps_a_weak_mode_the_median_does_not_see():
     oc2 = rule.choose_order(full, 2, 2, d, strict, 1.1)
     # every cut below the full 16 states misses part of the 2 kHz mode (worst 1.9-58): none admitted
     assert not any(oc2.admissible) and min(s.frd_worst_rel for s in oc2.scores) > 1.0 and oc2.order == 16
+
+
+def test_triangular_factor_gram_equals_qr_and_falls_back_when_ill_conditioned():
+    """The Gram-Cholesky factor solves the least squares as the QR does (to 1e-10 on a
+    condition number of 1e2), and a regressor conditioned beyond GRAM_COND_MAX (two columns
+    equal to 1e-7) or rank-deficient is factored by the QR."""
+    from scipy.linalg import solve_triangular
+
+    rng = np.random.default_rng(5)
+    X = rng.standard_normal((4000, 12)) @ np.diag(np.geomspace(1, 1e-2, 12))
+    Z = np.hstack([X, X @ rng.standard_normal((12, 2)) + 0.1 * rng.standard_normal((4000, 2))])
+    R, how = rule._triangular_factor(Z, 12)
+    assert how == "gram"
+    th = solve_triangular(R[:12, :12], R[:12, 12:])
+    ref = np.linalg.lstsq(X, Z[:, 12:], rcond=None)[0]
+    np.testing.assert_allclose(th, ref, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(np.abs(R), np.abs(np.linalg.qr(Z, mode="r")), rtol=1e-8, atol=1e-10)
+    bad = Z.copy()
+    bad[:, 1] = bad[:, 0] + 1e-7 * rng.standard_normal(4000)
+    assert rule._triangular_factor(bad, 12)[1] == "qr"
+    dead = Z.copy()
+    dead[:, 3] = dead[:, 2]
+    assert rule._triangular_factor(dead, 12)[1] == "qr"

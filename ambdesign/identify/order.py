@@ -206,14 +206,37 @@ def choose_order(full, na: int, nb: int, d: Data, bounds: Bounds, gap_ratio: flo
     return oc
 
 
+#: the largest condition number of the column-scaled regressor at which :func:`nested_fits` solves
+#: by the Gram matrix; above it, by a QR of the regressor (the normal equations lose about
+#: eps cond^2 in relative accuracy: 2e-6 at 1e5; the bench's record has 1.8e3, 1e-10 measured)
+GRAM_COND_MAX = 1e5
+
+
+def _triangular_factor(Z: np.ndarray, nc: int) -> tuple[np.ndarray, str]:
+    """(R, method): an upper-triangular R with R^T R = Z^T Z (the R of a QR of ``Z`` up to the
+    signs of its rows), from the Cholesky factor of the Gram matrix Z^T Z (one BLAS-3 product,
+    about an eighth of the QR's cost on the bench's 60000 x 244 regressor) when the leading
+    ``nc`` columns are conditioned well enough (:data:`GRAM_COND_MAX`), else from the QR."""
+    from scipy.linalg import LinAlgError, cholesky
+
+    try:
+        R = cholesky(Z.T @ Z, lower=False, check_finite=False)
+        if np.all(np.isfinite(R)) and np.linalg.cond(R[:nc, :nc]) <= GRAM_COND_MAX:
+            return R, "gram"
+    except LinAlgError:  # the Gram matrix is not numerically positive definite (an exact fit)
+        pass
+    return np.linalg.qr(Z, mode="r"), "qr"
+
+
 def nested_fits(u: np.ndarray, y: np.ndarray, nk: int, cands) -> dict[int, ARXModel]:
-    """ARX(a, a, nk) least-squares fits for every a in ``cands`` from one QR factorisation.
+    """ARX(a, a, nk) least-squares fits for every a in ``cands`` from one triangular factor.
 
     The regressor of the largest candidate is built with its columns interleaved by lag,
     [-y(t-1), u(t-nk), -y(t-2), u(t-nk-1), ...], so the regressor of ARX(a, a, nk) is its leading
     (p + m) a columns and its least-squares solution is the triangular solve of the leading block
-    of R from the QR of [Phi | Y] (order-recursive least squares).  All candidates use the rows of
-    the largest (t0 = max(a_max, nk + a_max - 1)): a_max - a fewer equations than
+    of R, R^T R = [Phi | Y]^T [Phi | Y] (order-recursive least squares; R from the Cholesky
+    factor of that Gram matrix or from a QR, :func:`_triangular_factor`).  All candidates use the
+    rows of the largest (t0 = max(a_max, nk + a_max - 1)): a_max - a fewer equations than
     :func:`ambdesign.identify.arx.fit_arx` uses for ARX(a, a, nk), which the selection refits.
     ``residual_std`` is the RMS of each output's residual."""
     from scipy.linalg import solve_triangular
@@ -222,15 +245,16 @@ def nested_fits(u: np.ndarray, y: np.ndarray, nk: int, cands) -> dict[int, ARXMo
     m = u.shape[1]
     L = max(cands)
     t0 = max(L, nk + L - 1)
-    Phi = np.empty((N - t0, (p + m) * L))
+    nc = (p + m) * L
+    Z = np.empty((N - t0, nc + p))  # [Phi | Y], Phi's columns scaled to unit RMS in place
     for j in range(L):
         c = (p + m) * j
-        Phi[:, c:c + p] = -y[t0 - 1 - j: N - 1 - j]
-        Phi[:, c + p:c + p + m] = u[t0 - nk - j: N - nk - j]
-    sc = np.maximum(np.sqrt(np.mean(Phi**2, axis=0)), 1e-300)
-    nc = Phi.shape[1]
-    Phi /= sc
-    R = np.linalg.qr(np.hstack([Phi, y[t0:]]), mode="r")
+        Z[:, c:c + p] = -y[t0 - 1 - j: N - 1 - j]
+        Z[:, c + p:c + p + m] = u[t0 - nk - j: N - nk - j]
+    Z[:, nc:] = y[t0:]
+    sc = np.maximum(np.sqrt(np.mean(Z[:, :nc] ** 2, axis=0)), 1e-300)
+    Z[:, :nc] /= sc
+    R, _ = _triangular_factor(Z, nc)
     out = {}
     for a in cands:
         k = (p + m) * a
