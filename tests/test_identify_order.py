@@ -208,6 +208,13 @@ def test_identify_artefact_states_the_rule(stage_chain, tmp_path):
     adm = tab[tab[:, 6] == 1]
     assert adm[:, 0].min() == m["na_chosen"] and m["nb_chosen"] == m["na_chosen"]
     assert adm[:, 3].min() >= m["order_fit_min_percent"]
+    # the worst-frequency bound is frd_error_ratio x the best fit-admissible candidate's, and holds
+    pool = (tab[:, 5] < 0) | (tab[:, 5] >= 10.0)  # the pole filter (no unstable pole, or none below frd_band_hz[0])
+    if not pool.any() or m["order_pole_filter_applied"] == 0:
+        pool = np.ones(len(tab), bool)
+    assert m["order_frd_worst_max_relative"] == pytest.approx(
+        2.0 * tab[pool & (tab[:, 3] >= m["order_fit_min_percent"]), 7].min(), rel=1e-12)
+    assert (adm[:, 7] <= m["order_frd_worst_max_relative"]).all()
     assert m["n_states"] == m["order_chosen"]
     otab = np.asarray(art.reduction["order_scores"])
     if m["order_chosen"] < m["arx_states"]:
