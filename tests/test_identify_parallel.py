@@ -83,3 +83,38 @@ def test_a_recording_view_of_the_recipe_crosses_to_the_workers(monkeypatch):
     want = _run(spec, u, y, at_speed, 1, monkeypatch)
     assert all(np.array_equal(a, b) for a, b in zip(got[1] + got[3], want[1] + want[3]))
     assert "identify" in view.reads
+
+
+@pytest.mark.parametrize("update", [dict(na="auto", nb="auto", order="auto", na_candidates=[2, 3, 4]),
+                                    dict(order="auto")])
+def test_a_rule_s_refit_and_the_fit_at_speed_run_beside_each_other(monkeypatch, update):
+    """Where a rule chooses the orders, na is chosen first, then the refit with the order's choice
+    and the spinning record's ARX fit run as two worker tasks: the result is exactly the
+    sequential one (select_orders, then model_at_speed with the orders it returned)."""
+    import dask
+
+    u, y, at_speed = _records()
+    spec = IdentifySpec(na=3, nb=3, nk=2, order=6, detrend="none").model_copy(update=update)
+    assert im.fixed_orders(spec) is None
+    f = np.geomspace(10, 4000, 30)
+    K = __import__("control").ss(np.zeros((1, 1)), np.zeros((1, 4)), np.zeros((4, 1)), np.zeros((4, 4)), 1e-4)
+    from ambdesign.identify import order as rule
+    from ambdesign.lti import freqresp
+
+    sel0 = rule.select_orders(u, y, 2, spec.na_tried, spec.nb, "auto", rule.Data(
+        K, u[:1000], y[:1000], f, np.ones((30, 4, 4)), (10.0, 4000.0), 1e-4), 5.0, 0.5, 1.1, 2.0, 2.0)
+    d = rule.Data(K, u[:1000], y[:1000], f, freqresp(sel0.full, f, 1e-4), (10.0, 4000.0), 1e-4)
+    calls = []
+    compute = dask.compute
+    monkeypatch.setattr(dask, "compute", lambda *a, **k: calls.append(k.get("scheduler")) or compute(*a, **k))
+    monkeypatch.setenv("AMB_WORKERS", "2")
+    monkeypatch.setattr(runtime, "can_fork", lambda: True)
+    sel2, m2, h2, (ms2, full2) = im.select_and_identify_with_speed(u, y, spec, d, at_speed, with_full=True)
+    assert calls == ["processes"]
+    ref_sel, ref_m, ref_h = im.select_and_identify(u, y, spec, d)
+    ref_ms, ref_full = im.model_at_speed(*at_speed[:4], ref_sel.na, ref_sel.nb, 2, ref_sel.order, at_speed[4],
+                                         with_full=True)
+    assert (sel2.na, sel2.nb, sel2.order) == (ref_sel.na, ref_sel.nb, ref_sel.order)
+    for a, b in zip(m2 + ms2 + full2, ref_m + ref_ms + ref_full):
+        assert np.array_equal(a, b)
+    assert np.array_equal(h2, ref_h) and np.array_equal(sel2.na_table(), ref_sel.na_table())

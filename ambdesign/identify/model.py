@@ -92,29 +92,59 @@ def fixed_orders(spec) -> tuple[int, int, int | None] | None:
     return na, (na if spec.nb == "auto" else int(spec.nb)), spec.order
 
 
+def _finish_under_spec(step, u, y, spec, d):
+    """(selection, model, hsv): :func:`ambdesign.identify.order.finish_selection` after the na
+    step ``step`` under the recipe's ``identify`` section ``spec``, and the model it selects, as
+    :func:`select_and_identify` returns them."""
+    sel = order_rule.finish_selection(step, u, y, spec.nk, spec.order, d, spec.fit_tolerance_percent,
+                                      spec.frd_tolerance_db, spec.hsv_gap_ratio, spec.fit_error_ratio,
+                                      spec.frd_error_ratio)
+    model, hsv = reduced(sel.full, sel.order)
+    return (sel, model, hsv)
+
+
+def full_at_speed(angle_rad, u, y, detrend: str, na: int, nb: int, nk: int, name: str):
+    """The full ARX realisation (A, B, C, D) that :func:`model_at_speed` cuts its model from
+    (the same steps up to the reduction)."""
+    from .arx import check_record
+
+    ua, ya = remove_synchronous(angle_rad, u, y, detrend=detrend)
+    check_record(ua, ya, na, nb, nk, name=name)
+    return realise(fit_arx(ua, ya, na, nb, nk))
+
+
 def select_and_identify_with_speed(u, y, spec, d, at_speed: tuple | None, with_full: bool = False):
     """(selection, model, hsv, model at speed or None): :func:`select_and_identify` on the
     identification record and, with ``at_speed`` (the :func:`model_at_speed` arguments after
     the orders: angle, u, y, detrend rule, record name), the model of the spinning record with
     the orders chosen (with ``with_full``: the pair of :func:`model_at_speed`'s ``with_full``).
 
-    Where the recipe fixes the orders (:func:`fixed_orders`) the two fits do not depend on each
-    other and run as two tasks of :func:`ambdesign.runtime.run_independent` (two forked
-    workers, or one after the other here); each computes exactly what it computes alone.  Where
-    a rule chooses them, the model at speed waits for the choice.  Measured on the default
-    recipe (issue 19): 1.0 s and 1.0 s CPU, one after the other before."""
+    The fits that do not depend on each other run as two tasks of
+    :func:`ambdesign.runtime.run_independent` (two forked workers, or one after the other here);
+    each computes exactly what it computes alone.  Where the recipe fixes the orders
+    (:func:`fixed_orders`) they are the whole standstill selection and the model at speed.
+    Where a rule chooses them, na is chosen first (the candidates' scores), then the refit of
+    the chosen na with the reduced order's choice and the ARX fit of the spinning record with
+    that na run beside each other, and the latter is cut to the chosen order here (what
+    :func:`model_at_speed` does).  Measured on the default recipe (issue 19): 1.0 s and 1.0 s
+    CPU, one after the other before."""
     from ..runtime import run_independent
 
     fixed = fixed_orders(spec)
-    if at_speed is None or fixed is None:
+    if at_speed is None:
         sel, model, hsv = select_and_identify(u, y, spec, d)
-        if at_speed is None:
-            return sel, model, hsv, None
-        ang, ua, ya, rule, name = at_speed
-        return sel, model, hsv, model_at_speed(ang, ua, ya, rule, sel.na, sel.nb, spec.nk, sel.order, name, with_full)
+        return sel, model, hsv, None
     ang, ua, ya, rule, name = at_speed
-    na, nb, order = fixed
     spec = spec.model_copy()  # a plain copy of the section crosses to the worker (a view of the recipe does not pickle)
+    if fixed is None:
+        step = order_rule.choose_na_step(u, y, spec.nk, spec.na_tried, spec.nb, spec.order, d,
+                                         spec.fit_tolerance_percent, spec.frd_tolerance_db, spec.fit_error_ratio,
+                                         spec.frd_error_ratio)
+        (sel, model, hsv), full = run_independent([(_finish_under_spec, (step, u, y, spec, d)),
+                                                   (full_at_speed, (ang, ua, ya, rule, step.na, step.nb, spec.nk, name))])
+        ms = reduced(full, sel.order)[0]
+        return sel, model, hsv, ((ms, full) if with_full else ms)
+    na, nb, order = fixed
     (sel, model, hsv), ms = run_independent([(select_and_identify, (u, y, spec, d)),
                                              (model_at_speed, (ang, ua, ya, rule, na, nb, spec.nk, order, name, with_full))])
     assert (sel.na, sel.nb, sel.order) == (na, nb, order), "fixed_orders disagrees with select_orders"

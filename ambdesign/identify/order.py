@@ -289,17 +289,25 @@ class Selection:
         return np.array([s.row(a) for s, a in zip(c.scores, c.admissible)]) if c else np.zeros((0, len(SCORE_COLUMNS)))
 
 
-def select_orders(u: np.ndarray, y: np.ndarray, nk: int, na_candidates, nb, order, d: Data,
-                  fit_tol: float, frd_tol: float, gap_ratio: float, fit_ratio: float | None = None,
-                  frd_ratio: float | None = None) -> Selection:
-    """Choose na (from ``na_candidates``; one candidate: that na) and the reduced order
-    (``order`` "auto", an int, or None for the full realisation) by the rule of the module
-    docstring, on the identification record ``u`` (N, 4) V, ``y`` (N, 4) um and the data ``d``.
+@dataclass
+class NaStep:
+    """Step 1's outcome (:func:`choose_na_step`): the chosen (na, nb), the choice record (None:
+    one candidate), the candidates' scores, and the candidate's fit and realisation (from
+    :func:`nested_fits` when ``nested``: :func:`finish_selection` refits it)."""
 
-    ``nb`` is an int or "auto" (nb = na; the candidates are then scored on :func:`nested_fits`).
-    The model returned is :func:`fit_arx`'s for the chosen orders, exactly what an explicit na
-    gives.  ``fit_ratio`` and ``frd_ratio`` (None: no such bound) are the error ratios of step 1.
-    """
+    na: int
+    nb: int
+    na_choice: NaChoice | None
+    scores: list
+    arx: ARXModel
+    full: tuple
+    nested: bool
+
+
+def choose_na_step(u: np.ndarray, y: np.ndarray, nk: int, na_candidates, nb, order, d: Data, fit_tol: float,
+                   frd_tol: float, fit_ratio: float | None = None, frd_ratio: float | None = None) -> NaStep:
+    """Step 1 of the rule for :func:`select_orders` (same arguments): every candidate fitted and
+    scored, and na chosen (one candidate: that na)."""
     cands = sorted(set(int(a) for a in na_candidates))
     fits, scores = [], []
     nested = nested_fits(u, y, nk, cands) if nb == "auto" and len(cands) > 1 else None
@@ -315,8 +323,18 @@ def select_orders(u: np.ndarray, y: np.ndarray, nk: int, na_candidates, nb, orde
     else:
         nc, i = None, 0
     arx, full = fits[i]
-    na_, nb_ = arx.na, arx.nb
-    if nested:  # the chosen na refitted on its own rows: exactly the model an explicit na gives
+    return NaStep(arx.na, arx.nb, nc, scores, arx, full, nested is not None)
+
+
+def finish_selection(step: NaStep, u: np.ndarray, y: np.ndarray, nk: int, order, d: Data, fit_tol: float,
+                     frd_tol: float, gap_ratio: float, fit_ratio: float | None = None,
+                     frd_ratio: float | None = None) -> Selection:
+    """Step 2 of the rule for :func:`select_orders` after :func:`choose_na_step`: the chosen na
+    refitted on its own rows where it came from the nested fits (exactly the model an explicit
+    na gives), and the reduced order chosen."""
+    nc, scores, arx, full = step.na_choice, step.scores, step.arx, step.full
+    na_, nb_ = step.na, step.nb
+    if step.nested:  # the chosen na refitted on its own rows: exactly the model an explicit na gives
         arx = fit_arx(u, y, na_, nb_, nk)
         full = realise(arx)
     if order != "auto":
@@ -326,3 +344,19 @@ def select_orders(u: np.ndarray, y: np.ndarray, nk: int, na_candidates, nb, orde
                                          worst_bound(scores[0].frd_worst_rel, frd_ratio))
     oc = choose_order(full, na_, nb_, d, bounds, gap_ratio)
     return Selection(RULE, na_, nb_, oc.order if oc.order < full[0].shape[0] else None, arx, full, nc, oc, bounds)
+
+
+def select_orders(u: np.ndarray, y: np.ndarray, nk: int, na_candidates, nb, order, d: Data,
+                  fit_tol: float, frd_tol: float, gap_ratio: float, fit_ratio: float | None = None,
+                  frd_ratio: float | None = None) -> Selection:
+    """Choose na (from ``na_candidates``; one candidate: that na) and the reduced order
+    (``order`` "auto", an int, or None for the full realisation) by the rule of the module
+    docstring, on the identification record ``u`` (N, 4) V, ``y`` (N, 4) um and the data ``d``.
+
+    ``nb`` is an int or "auto" (nb = na; the candidates are then scored on :func:`nested_fits`).
+    The model returned is :func:`fit_arx`'s for the chosen orders, exactly what an explicit na
+    gives.  ``fit_ratio`` and ``frd_ratio`` (None: no such bound) are the error ratios of step 1.
+    The two steps are :func:`choose_na_step` and :func:`finish_selection`.
+    """
+    step = choose_na_step(u, y, nk, na_candidates, nb, order, d, fit_tol, frd_tol, fit_ratio, frd_ratio)
+    return finish_selection(step, u, y, nk, order, d, fit_tol, frd_tol, gap_ratio, fit_ratio, frd_ratio)
