@@ -118,3 +118,24 @@ def test_a_rule_s_refit_and_the_fit_at_speed_run_beside_each_other(monkeypatch, 
     for a, b in zip(m2 + ms2 + full2, ref_m + ref_ms + ref_full):
         assert np.array_equal(a, b)
     assert np.array_equal(h2, ref_h) and np.array_equal(sel2.na_table(), ref_sel.na_table())
+
+
+def test_a_recording_view_crosses_to_the_workers_under_a_rule(monkeypatch):
+    """As above, where a rule chooses the order (the na step here, the rest on the workers)."""
+    from ambdesign.contracts import RecordingRecipe
+
+    u, y, at_speed = _records(n=1500)
+    spec = IdentifySpec(na=2, nb=2, nk=2, order="auto", detrend="none")
+    f = np.geomspace(10, 4000, 20)
+    K = __import__("control").ss(np.zeros((1, 1)), np.zeros((1, 4)), np.zeros((4, 1)), np.zeros((4, 4)), 1e-4)
+    from ambdesign.identify import order as rule
+
+    d = rule.Data(K, u[:500], y[:500], f, np.ones((20, 4, 4)), (10.0, 4000.0), 1e-4)
+    view = RecordingRecipe(spec, "identify")
+    monkeypatch.setenv("AMB_WORKERS", "2")
+    monkeypatch.setattr(runtime, "can_fork", lambda: True)
+    got = im.select_and_identify_with_speed(u, y, view, d, at_speed)
+    monkeypatch.setenv("AMB_WORKERS", "1")
+    want = im.select_and_identify_with_speed(u, y, spec, d, at_speed)
+    assert all(np.array_equal(a, b) for a, b in zip(got[1] + got[3], want[1] + want[3]))
+    assert "identify" in view.reads
