@@ -158,6 +158,8 @@ class WeightChoice:
     required_db: float = float("nan")  # invert.dobc.required_db (no dobc scenario asks more); NaN: none
     tiers_searched: int = 1  # 1: the family of :func:`family`; 2: also :func:`extended_family`
     noise_limit_db: dict = field(default_factory=dict)  # tone (Hz) -> :func:`ambdesign.invert.dobc.noise_limit_db` (residual path)
+    standstill_only: bool = False  # :func:`_standstill_fallback`: the choice passes the standstill checks only
+    at_speed_refusal: str = ""  # ... and why no setting passed at the identified speed (:meth:`refusal_summary`)
 
     def refusal_summary(self) -> str:
         """Why every candidate was refused, in numbers (the stage's refusal text; not a metric): the
@@ -206,6 +208,8 @@ class WeightChoice:
                 out["dobc_weights_frd_increment"] = t.frd_increment
             if c.fu_hz is not None:
                 out.update(dobc_weights_fu_hz=c.fu_hz, dobc_weights_fu_fraction=c.fu_fraction)
+            if self.standstill_only:  # only where no setting passes at the identified speed: the bench's record unchanged
+                out.update(dobc_weights_standstill_only=1, dobc_weights_at_speed_refusal=self.at_speed_refusal)
             if self.tiers_searched > 1:  # only where the extended family was searched: the bench's record unchanged
                 out["dobc_weights_noise_observer"] = int(c.noise == "observer")
                 if c.bump is not None:
@@ -732,12 +736,13 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
     memo: dict = {}
     ctx = _Search(spec, plants, K, dt, design, alphas, unc, sets, limits, frd_loop, top_hz, memo, log, workers)
     ctx.run(out, _family_below_nyquist(spec, f1, dt))
+    n_tier1 = len(out.trials)
     out.required_db = float("nan") if required_db is None else float(required_db)
     if required_db is None or (out.chosen is not None and out.chosen_trial.predicted_db >= required_db):
-        return out
+        return _standstill_fallback(out, ctx, n_tier1, required_db)
     ext = extended_family(spec, plants, dt)
     if not ext:  # broadband, the bank, or auto_wu_bumps []: nothing more to search
-        return out
+        return _standstill_fallback(out, ctx, n_tier1, required_db)
     if L0 is not None:  # why the residual-noise family could not reach it, where that is the cause (zoo-s0-004)
         E0 = ct.ss(model[0] - L0 @ model[2], model[1], model[2], np.zeros((model[2].shape[0], model[1].shape[1])), dt)
         out.noise_limit_db = {float(f): float(v) for f, v in zip(spec.tones_hz, db.noise_limit_db(E0, spec.rho,
@@ -754,6 +759,60 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
                                       or second.chosen_trial.predicted_db > out.chosen_trial.predicted_db):
         out.chosen, out.design, out.weights, out.chosen_trial = (second.chosen, second.design, second.weights,
                                                                  second.chosen_trial)
+    return _standstill_fallback(out, ctx, n_tier1, required_db)
+
+
+#: The checks of :func:`_check` that look at the spinning plant (the model identified at speed): a
+#: candidate refused by one of them alone may still pass every check at standstill.
+AT_SPEED_CHECKS = ("model_at_speed", "uncertainty_at_speed")
+
+
+def _standstill_fallback(out: "WeightChoice", ctx: "_Search", n_tier1: int, required_db) -> "WeightChoice":
+    """The standstill entry of the speed schedule (rule ``identified_speeds``, issue 14,
+    zoo-s0-000/005): when no candidate passes the checks at every identified speed (the model at
+    standstill and the model identified at speed), choose among those whose only refusal was at
+    speed (:data:`AT_SPEED_CHECKS`) the one the rule of :func:`choose` takes on the standstill
+    checks alone (the frozen-alpha gate on the model, then the FRD-residual set around it or,
+    where the LQGi alone fails that set, the FRD increment index), and mark the choice
+    ``standstill_only``: the filter is valid at standstill, and the stage declares the DOBC
+    unavailable above it.  No check is dropped at a speed the filter is declared valid at: the
+    at-speed refusals stay in the record, and they are why the DOBC stops at standstill.  The same
+    two tiers: tier 1's standstill choice unless it predicts less than ``required_db`` and tier
+    2's (searched only then) predicts more.  Not a thesis equation (a gain-scheduling rule around
+    eqs. 4.6/4.7 and 4.17).  Unchanged when a candidate passes every check or when the rig
+    recorded no model at speed."""
+    if out.chosen is not None or "model_at_speed" not in ctx.plants:
+        return out
+    out.at_speed_refusal = out.refusal_summary()
+    standstill = {"model": ctx.plants["model"]}
+    sets = {"uncertainty": ctx.sets["uncertainty"]}
+    limits = {"uncertainty": ctx.limits["uncertainty"]}
+    best = []
+    for trials in (out.trials[:n_tier1], out.trials[n_tier1:]):
+        found = None
+        for i in sorted(range(len(trials)), key=lambda i: (-trials[i].predicted_db, i)):
+            t = trials[i]
+            if t.check not in AT_SPEED_CHECKS:
+                continue  # refused at standstill (or its synthesis failed): refused whatever the speed
+            dd, weights = ctx.built[t.candidate]
+            trial = _check(t.candidate, dd, t.predicted_db, standstill, ctx.K, ctx.alphas, ctx.unc, sets, limits,
+                           ctx.frd_loop)
+            ctx.log(f"dobc weights, standstill: {t.candidate.label()} (predicted {t.predicted_db:.1f} dB) "
+                    + ("passes" if trial.passed else f"refused: {trial.reason}"))
+            if trial.passed:
+                found = (trial, dd, weights)
+                break
+        best.append(found)
+        if found is not None and (required_db is None or found[0].predicted_db >= required_db):
+            break
+    cands = [b for b in best if b is not None]
+    if not cands:
+        return out
+    trial, dd, weights = max(cands, key=lambda b: b[0].predicted_db)  # max keeps the first (tier 1) on a tie
+    out.chosen, out.design, out.weights, out.chosen_trial = trial.candidate, dd, weights, trial
+    out.standstill_only = True
+    ctx.log(f"dobc weights: no setting passes at the identified speed; at standstill: {trial.candidate.label()} "
+            f"(predicted {trial.predicted_db:.1f} dB), valid at standstill only")
     return out
 
 
@@ -775,6 +834,7 @@ class _Search:
     memo: dict
     log: Callable
     workers: int | None
+    built: dict = field(default_factory=dict)  # candidate -> (its design, its weights), for :func:`_standstill_fallback`
 
     def run(self, out: "WeightChoice", fam: list) -> None:
         """Search ``fam`` into ``out`` by the rule of :func:`choose` (``auto_select``)."""
@@ -787,6 +847,7 @@ class _Search:
             built = run_independent([(_synthesise, (self.design, W, Wu, c.noise)) for c, (W, Wu, _) in zip(fam, weights_of)],
                                     workers)
             pred = [predicted_reduction_db(spec, dd, model, K, dt) if dd is not None else -np.inf for dd, _ in built]
+            self.built.update({c: (dd, w) for c, (dd, _), w in zip(fam, built, weights_of) if dd is not None})
             for i, (dd, err) in enumerate(built):  # a failed synthesis is refused whatever its place
                 if dd is None:
                     _refuse_synthesis(out, fam[i], err, log)
@@ -805,6 +866,7 @@ class _Search:
             if dd is None:
                 _refuse_synthesis(out, fam[i], err, log)
                 continue
+            self.built[fam[i]] = (dd, weights_of[i])
             trial = _check(fam[i], dd, predicted_reduction_db(spec, dd, model, K, dt), *args)
             if _record(out, trial, dd, weights_of[i], log):
                 return

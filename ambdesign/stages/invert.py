@@ -67,6 +67,14 @@ class DOBCResult:
     prediction: db.DisturbanceMap | None = None  # eq. 4.17 on the model, for a written DOBC
     choice: wt.WeightChoice | None = None  # invert.dobc.weights auto: the rule's outcome
     refused: str = ""  # why the DOBC was not designed (a failed synthesis, no weights passing the rule)
+    speed_max_hz: float = 0.0  # the speed schedule: the written filter is valid from standstill up to here (Hz)
+    identified_hz: tuple = (0.0,)  # the speeds with an identified model (standstill, the model at speed's)
+
+    @property
+    def unavailable_above_hz(self) -> float | None:
+        """The speed above which the DOBC is declared unavailable (None: it is valid at every
+        identified speed)."""
+        return None if self.speed_max_hz >= max(self.identified_hz) else self.speed_max_hz
 
     @property
     def failed(self) -> dict:
@@ -180,13 +188,18 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
     A, K = inp.ident.model.A, inp.stab.lqgi.to_control()
     alphas = db.frozen_alphas(spec.alpha_grid)
     plants = _dobc_plants(inp)
+    speeds = _plant_speeds(inp, plants)
     synth, assess = _estimator_makers(inp, spec, plants, K)
     t0 = time.perf_counter()
     W, Wu, rule, pre, choice = _dobc_weights(ctx, inp, plants, K, partial(synth[spec.estimator],
                                                                           predict=wt.PREDICTED_GAMMA), alphas)
+    identified = tuple(sorted({speeds[k] for k in ("model", "model_at_speed") if k in plants}))
     if W is None:
         return DOBCResult({}, {}, {}, len(alphas), A.shape[0], time.perf_counter() - t0, choice=choice,
-                          refused=choice.refusal)
+                          refused=choice.refusal, identified_hz=identified)
+    top = 0.0 if choice is not None and choice.standstill_only else max(identified)
+    plants = _in_schedule(plants, speeds, top)  # the safety gate at the speeds the filter is declared valid at
+    assess = _estimator_makers(inp, spec, plants, K)[1]
     designs, assessed, refused = _synthesise(ctx, synth, W, Wu, pre, assess)
     for k, a in assessed.items():
         ctx.log(f"dobc {k}: {spec.norm} cost {designs[k].gamma:.3f}, |1 - G_ii| at {spec.tones_hz} Hz "
@@ -195,12 +208,16 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
     if refused:
         ctx.log(f"WARNING {refused}; the DOBC is not written (verify's dobc scenarios will refuse to run)")
         return DOBCResult(designs, assessed, {}, len(alphas), A.shape[0], time.perf_counter() - t0, rule, choice=choice,
-                          refused=refused)
+                          refused=refused, speed_max_hz=top, identified_hz=identified)
     res = DOBCResult(designs, assessed, _worst_radius(plants, K, designs[spec.estimator], alphas), len(alphas),
-                     A.shape[0], 0.0, rule, choice=choice)
+                     A.shape[0], 0.0, rule, choice=choice, speed_max_hz=top, identified_hz=identified)
     res.seconds = time.perf_counter() - t0
     if not _safe(ctx, res, spec):
         return res
+    if res.unavailable_above_hz is not None:
+        ctx.log(f"WARNING invert.dobc: speed schedule {SCHEDULE_RULE}: the DOBC is written for standstill and declared "
+                f"unavailable above {res.unavailable_above_hz:g} Hz: no weight setting passes the checks on the model "
+                f"identified at {max(identified):g} Hz ({choice.at_speed_refusal})")
     res.prediction = db.predicted_map(designs[spec.estimator], plants["model"], K, spec.tones_hz, spec.band_hz,
                                       frd=(inp.ident.frd["freq_hz"], inp.ident.frd["P_re"] + 1j * inp.ident.frd["P_im"]))
     _dobc_figures(ctx, res, spec)
@@ -301,6 +318,11 @@ def _dobc_weights(ctx: StageContext, inp: Inputs, plants: dict, K, synth, alphas
     return W, Wu, rule, {spec.estimator: choice.design}, choice
 
 
+#: The DOBC's speed schedule rule (invert.h5 ``dobc_schedule_rule``; :func:`_in_schedule`,
+#: :func:`ambdesign.invert.weights._standstill_fallback`).
+SCHEDULE_RULE = "identified_speeds"
+
+
 def _dobc_plants(inp: Inputs) -> dict:
     """The plants of the DOBC's safety gate: name -> (A, B, C, D)."""
     m = inp.ident.model
@@ -313,6 +335,26 @@ def _dobc_plants(inp: Inputs) -> dict:
         for sk in sorted({truth_label(0.0), truth_label(inp.plant.max_speed_hz)}):
             plants[sk] = every[sk]
     return plants
+
+
+def _plant_speeds(inp: Inputs, plants: dict) -> dict:
+    """name -> speed (Hz) of each plant of :func:`_dobc_plants`: the model at standstill, the
+    model at speed at the spinning PRBS record's speed, each truth plant at its own."""
+    rec = inp.plant.prbs_at_speed
+    at_speed = float(rec["speed_hz"]) if rec is not None else inp.plant.max_speed_hz
+    truth = {truth_label(v): float(v) for v in (inp.plant.truth or {})}
+    return {k: 0.0 if k == "model" else at_speed if k == "model_at_speed" else truth[k] for k in plants}
+
+
+def _in_schedule(plants: dict, speeds: dict, top_hz: float) -> dict:
+    """The speed schedule (rule :data:`SCHEDULE_RULE`, issue 14): the written filter is declared
+    valid from standstill up to ``top_hz``, the highest identified speed at which it passed every
+    rig check of :func:`ambdesign.invert.weights.choose` (standstill only where
+    :func:`ambdesign.invert.weights._standstill_fallback` chose it), so its safety gate runs on the
+    plants at those speeds: the model, the model at speed where ``top_hz`` reaches its speed, and
+    (labelled truth checks) the high-order plant at the speeds up to ``top_hz``.  With every
+    identified speed passing (the bench) these are all the plants, as before the schedule."""
+    return {k: P for k, P in plants.items() if speeds[k] <= top_hz}
 
 
 def _dobc_figures(ctx: StageContext, res: DOBCResult, spec):
@@ -388,7 +430,11 @@ def _dobc_payload(spec, res: DOBCResult) -> tuple[dict, dict, dict]:
                         f"dobc_{name}_estimation_error_db_target_at_tones": a.error_db_target_at_tones,
                         f"dobc_{name}_estimation_error_db_nuisance": a.error_db_nuisance})
         metrics.update({f"dobc_{name}_rho_alpha1_{k}": v for k, v in a.rho_alpha1.items()})
-    metrics.update(dobc_weighting_broadband=int(spec.weighting == "broadband"), dobc_norm_h2=int(spec.norm == "h2"))
+    metrics.update(dobc_weighting_broadband=int(spec.weighting == "broadband"), dobc_norm_h2=int(spec.norm == "h2"),
+                   dobc_schedule_rule=SCHEDULE_RULE, dobc_identified_speed_max_hz=max(res.identified_hz))
+    if not res.withheld:  # the written filter's valid speeds, and where the DOBC is declared unavailable
+        metrics.update(dobc_speed_min_hz=0.0, dobc_speed_max_hz=res.speed_max_hz,
+                       dobc_available_at_every_identified_speed=int(res.unavailable_above_hz is None))
     if res.choice is not None:  # weights auto: the rule, its choice, and why each stronger setting was refused
         metrics.update(res.choice.metrics())
     tones = np.asarray(spec.tones_hz, float)

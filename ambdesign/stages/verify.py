@@ -51,7 +51,9 @@ def _read_inputs(ctx: StageContext) -> ScenarioContext | None:
 
     def dobc():
         try:
-            return InvertArtefact.read(f["invert"]).dobc_systems()
+            from ..verify.dobc_scenarios import DOBCSchedule
+
+            return DOBCSchedule.of(InvertArtefact.read(f["invert"]))  # the filter for a scenario's speed
         except ArtefactError as exc:
             raise DesignUnavailable(str(exc)) from None
 

@@ -18,10 +18,42 @@ from __future__ import annotations
 
 import numpy as np
 
+from dataclasses import dataclass
+
 from ..bench import experiments as ex
 from ..sim.engine import Diagram
 from .linear import add_plant
+from .registry import DesignUnavailable
 from .result import Gate, ScenarioResult
+
+
+@dataclass(frozen=True)
+class DOBCSchedule:
+    """The DOBC of ``invert.h5`` with its speed schedule (rule ``dobc_schedule_rule``,
+    :data:`ambdesign.stages.invert.SCHEDULE_RULE`): the filter (Q, R_u, R_y) and the speeds it is
+    declared valid at, ``speed_min_hz`` to ``speed_max_hz`` (an artefact written before the
+    schedule: every speed, as its stage claimed)."""
+
+    systems: tuple
+    speed_min_hz: float = 0.0
+    speed_max_hz: float = float("inf")
+    rule: str = ""
+
+    @classmethod
+    def of(cls, iv) -> "DOBCSchedule":
+        """From an :class:`ambdesign.artefacts.InvertArtefact` (its ``dobc_systems`` and its
+        ``dobc_speed_min_hz`` / ``dobc_speed_max_hz`` / ``dobc_schedule_rule`` metrics)."""
+        m = iv.metrics
+        return cls(iv.dobc_systems(), float(m.get("dobc_speed_min_hz", 0.0)),
+                   float(m.get("dobc_speed_max_hz", float("inf"))), str(m.get("dobc_schedule_rule", "")))
+
+    def at(self, speed_hz: float) -> tuple:
+        """(Q, R_u, R_y) of the filter for ``speed_hz``; :class:`DesignUnavailable` where the
+        schedule declares the DOBC unavailable."""
+        if not self.speed_min_hz <= speed_hz <= self.speed_max_hz:
+            raise DesignUnavailable(f"dobc: the invert stage's speed schedule ({self.rule}) declares the DOBC "
+                                    f"valid at {self.speed_min_hz:g}-{self.speed_max_hz:g} Hz only, not at {speed_hz:g} Hz")
+        return self.systems
 
 
 def _split(sys_, m):
@@ -251,8 +283,15 @@ def dobc(sc, dsys, bank, sp, K, dt, substeps, noise_std_um, clearance_um, alarm,
 
 
 # ------------------------------------------------------------- registration ------------------
+#: The speed (Hz) of every dobc scenario: they run at standstill (:func:`run_dobc`, the recipe's
+#: DOBCScenario has no speed key), so they use the schedule's filter for standstill.
+SCENARIO_SPEED_HZ = 0.0
+
+
 def _run_dobc(sc, c):
-    return dobc(sc, c.design("dobc"), c.design("detect bank"), c.plant, c.design("lqgi"), c.dt, c.substeps,
+    dsys = c.design("dobc")
+    dsys = dsys.at(SCENARIO_SPEED_HZ) if isinstance(dsys, DOBCSchedule) else dsys
+    return dobc(sc, dsys, c.design("detect bank"), c.plant, c.design("lqgi"), c.dt, c.substeps,
                 c.noise_std_um, c.clearance_um, c.alarm_level, c.design("identified model"))
 
 
