@@ -253,3 +253,26 @@ def test_single_precision_gates_follow_verify():
     h = cmp.gates_healthy(env, None, SimpleNamespace(gap=np.zeros(10), status={"alpha": quiet}))
     assert not h["false_alarms_per_hour"]["passed"] and h["false_alarms_per_hour"]["value"] == pytest.approx(
         3600 / (40 - rec.detect.decision.arm_s), rel=1e-9)
+
+
+def test_dobc_off_above_its_scheduled_speed(built, tmp_path):
+    """invert's speed schedule in the compiled controller: above ``AMB_DOBC_SPEED_MAX_HZ`` the
+    command is bit for bit the one without the DOBC, below it the DOBC acts (the same inputs;
+    large random outputs so that the detectors fire)."""
+    import copy
+
+    spec = copy.deepcopy(built[0])
+    assert spec.have_dobc and spec.dobc_speed_max_hz == 500.0  # the small chain's model at speed
+    spec.dobc_speed_max_hz = 100.0
+    so = compile_library(generate(spec, tmp_path / "src", "double"), tmp_path / "build")
+    assert "#define AMB_DOBC_SPEED_MAX_HZ 100.0" in (tmp_path / "src" / "amb_controller.h").read_text()
+    for speed, same in ((200.0, True), (50.0, False)):
+        a = Controller(so, spec, mode("LQGI", "BANK"))
+        b = Controller(so, spec, mode("LQGI", "BANK", "DOBC"))
+        rng = np.random.default_rng(1)
+        diff = 0.0
+        for k in range(2000):
+            y = 50.0 * rng.standard_normal(4)
+            ua, ub = a.step(y, 0.01 * k, speed), b.step(y, 0.01 * k, speed)
+            diff = max(diff, float(np.abs(ua - ub).max()))
+        assert (diff == 0.0) if same else (diff > 1e-6), (speed, diff)

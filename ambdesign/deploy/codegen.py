@@ -128,6 +128,7 @@ typedef {real} amb_real;  /* {'single' if single else 'double'} precision build 
 #define AMB_DT {_fmt(spec.dt, False)}  /* sample period (s) */
 #define AMB_CONFIGURATION {spec.configuration}  /* IAFC: 1 at the LQGi integrators (r1), 2 at the plant input */
 #define AMB_HAVE_DOBC {int(spec.have_dobc)}
+#define AMB_DOBC_SPEED_MAX_HZ {_speed_limit(spec.dobc_speed_max_hz)}  /* the DOBC acts up to this speed (invert's speed schedule) */
 #define AMB_HAVE_DCB {int("dcb" in spec.blocks)}  /* the IAFC adapts on the DC-blocked error */
 #define AMB_N_HARM {len(spec.harmonics)}
 #define AMB_N_NOTCH {len(spec.notch_h)}  /* residual canceller lines (DC tracker h = 0 included), 0: none */
@@ -465,10 +466,14 @@ void amb_step(amb_state *s, const double y_um[4], double encoder_angle_rad, doub
     }}
 #if AMB_HAVE_DOBC
     if (mode & AMB_MODE_DOBC) {{
+        /* the speed schedule: above the speeds the filter is valid at, its observer and estimator
+           run on (their states stay current) and the command is not applied */
+        const amb_real on = (spd <= AMB_DOBC_SPEED_MAX_HZ) ? (amb_real)1.0 : (amb_real)0.0;
         lti_output(&LTI_DOBC_R, s->x_dobc_r, in_uy, r0);
         lti_output(&LTI_DOBC_Q, s->x_dobc_q, r0, dhat);
         for (i = 0; i < 4; ++i) {{
             amb_real so = alpha[i] * dhat[i];
+            so = so * on;
             u[i] = u[i] - so;
         }}
     }}
@@ -582,6 +587,12 @@ void amb_step(amb_state *s, const double y_um[4], double encoder_angle_rad, doub
 """
 
 
+def _speed_limit(v: float) -> str:
+    """The DOBC's speed limit as a C literal (1e300: valid at every speed, an artefact without a
+    schedule)."""
+    return "1e300" if not np.isfinite(v) else repr(float(v))
+
+
 def _info(spec: ControllerSpec, single: bool) -> dict:
     return {
         "precision": "single" if single else "double",
@@ -592,7 +603,7 @@ def _info(spec: ControllerSpec, single: bool) -> dict:
                    for k, b in spec.blocks.items()},
         "configuration": spec.configuration, "objective": spec.objective, "mu": spec.mu,
         "harmonics": list(spec.harmonics), "d1": spec.d1, "d2": spec.d2, "engage_hz": spec.engage_hz,
-        "dc_block_hz": spec.dc_block_hz,
+        "dc_block_hz": spec.dc_block_hz, "dobc_speed_max_hz": _speed_limit(spec.dobc_speed_max_hz),
         "residual_notch": {"harmonics": list(spec.notch_h), "mu": list(spec.notch_mu), "on": "speed_hz > 0",
                            "source": spec.notch_source},
         "norm_window": spec.norm_window, "alpha_window": spec.window, "handover_samples": spec.handover_samples,
@@ -672,7 +683,9 @@ hold).  Latch `u_v` on the next sample clock, not as soon as `amb_step` returns.
   with the bank on, as for the IAFC: a spinning rotor's unbalance and runout are synchronous
   residual content, and without the notches the bank false-alarms at speed.
 - **DOBC** (needs BANK; {'present' if spec.have_dobc else 'ABSENT: the invert stage refused it'}):
-  u -= diag(alpha) d_hat, d_hat = Q r0, r0 the observer residual of [u - u0, y].
+  u -= diag(alpha) d_hat, d_hat = Q r0, r0 the observer residual of [u - u0, y], while the measured
+  speed is at most {_speed_limit(spec.dobc_speed_max_hz)} Hz (AMB_DOBC_SPEED_MAX_HZ, invert's speed schedule: the
+  speeds the filter passed its checks at; above them the command is not applied).
 - **IAFC** (configuration {spec.configuration}, objective {spec.objective}): per harmonic h in {list(spec.harmonics)},
   a <- a - mu sin(h theta(t - d2)) {spec.objective}, b likewise with cos, mu = {spec.mu:.6g}, d2 = {spec.d2};
   r = sum a sin(h theta + h 2 pi f d1 dt) + b cos(...), d1 = {spec.d1}; r through F_R to

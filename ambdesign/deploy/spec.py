@@ -95,6 +95,7 @@ class ControllerSpec:
     aw_gain: float = 0.5
     u_lim_v: float = 10.0
     have_dobc: bool = True
+    dobc_speed_max_hz: float = float("inf")  # the DOBC's speed schedule (invert.h5 dobc_speed_max_hz): off above it
     dc_block_hz: float = 0.0  # the IAFC error's DC blocker (block "dcb"; 0: none), ambdesign.afc.sim.dc_block_corner_hz
     notch_h: tuple[float, ...] = ()  # the residual canceller's harmonics (0: the DC tracker), ambdesign.detect.notch
     notch_mu: tuple[float, ...] = ()  # its step mu = pi B dt per harmonic
@@ -273,7 +274,8 @@ def build_spec(folder: Path, harmonics: tuple[int, ...] | None = None, aw_gain: 
         handover_samples=max(1, int(round(float(st.metrics["handover_s"]) / dt))),
         configuration=int(af.configuration or 1), objective=str(af.objective or "u"), mu=mu, harmonics=harm,
         d1=int(mt["d1"]), d2=int(mt["d2"]), engage_hz=float(mt.get("engage_speed_hz", 0.0)), Ki=Ki,
-        aw_gain=aw_gain, u_lim_v=u_lim_v, have_dobc=have_dobc, dc_block_hz=f_dcb, notch_h=nh, notch_mu=nmu,
+        aw_gain=aw_gain, u_lim_v=u_lim_v, have_dobc=have_dobc,
+        dobc_speed_max_hz=float(iv.metrics.get("dobc_speed_max_hz", float("inf"))), dc_block_hz=f_dcb, notch_h=nh, notch_mu=nmu,
         notch_source=src,
         files={k: Path(a.path) for k, a in arts.items()},
         headers={k: {"recipe_sha256": a.header.recipe_sha256, "created_utc": a.header.created_utc}
