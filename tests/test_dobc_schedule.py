@@ -65,6 +65,7 @@ def test_standstill_choice_when_no_setting_passes_at_speed(pb):
     m = both.metrics()
     assert m["dobc_weights_standstill_only"] == 1 and "model at speed" in m["dobc_weights_at_speed_refusal"]
     assert "dobc_weights_standstill_only" not in alone.metrics()
+    assert all(np.isfinite(v) for v in m.values() if isinstance(v, float)), m  # invert.h5 refuses NaN metrics
 
 
 def test_no_fallback_when_a_setting_passes_at_speed():

@@ -61,6 +61,17 @@ shrinks with E_0 and the stronger estimators then meet the small-gain checks at 
 mode (640 Hz), which the W_u bump penalises.  The stage states a written DOBC predicting less than
 required_db (invert.h5 gate ``dobc_predicted_meets_verify``).
 
+The speed schedule (issue 14, rule ``identified_speeds``, :func:`_standstill_fallback`): a filter
+is declared valid at the identified speeds where it passed every check above.  Where no setting
+of either tier passes on the model identified at speed (zoo-s0-000: the model at 755 Hz differs
+from the standstill model by 0.88 / 3.41 / 7.64 relative at 20 / 40 / 80 Hz, and 153 of 162
+settings are unstable there for a frozen alpha), the rule takes the choice the same checks make at
+standstill alone and the stage writes it valid at standstill only, the DOBC unavailable above
+(invert.h5 ``dobc_speed_max_hz``, ``dobc_weights_standstill_only``); the at-speed refusals stay in
+the record.  No gate is loosened: a filter is never declared valid at a speed whose checks it
+failed.  A filter designed on the model at speed is not built (its residual generator would need
+an observer of the model at speed, which the LQGi does not have).
+
 Nothing here reads the truth plant.
 """
 
@@ -202,8 +213,9 @@ class WeightChoice:
         if self.chosen is not None:
             c, t = self.chosen, self.chosen_trial
             out.update(dobc_weights_peak=c.peak, dobc_weights_order=c.order, dobc_weights_small_gain=t.small_gain,
-                       dobc_weights_small_gain_at_speed=t.small_gain_by.get("uncertainty_at_speed", float("nan")),
                        dobc_weights_predicted_db=t.predicted_db)
+            if "uncertainty_at_speed" in t.small_gain_by:  # not for a standstill-only choice (:func:`_standstill_fallback`)
+                out["dobc_weights_small_gain_at_speed"] = t.small_gain_by["uncertainty_at_speed"]
             if np.isfinite(t.frd_increment):
                 out["dobc_weights_frd_increment"] = t.frd_increment
             if c.fu_hz is not None:
