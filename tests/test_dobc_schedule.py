@@ -93,3 +93,26 @@ def test_verify_takes_the_filter_for_its_speed():
     with pytest.raises(DesignUnavailable, match="valid at 0-0 Hz only, not at 375 Hz"):
         s.at(375.0)
     assert DOBCSchedule(("Q",)).at(755.0) == ("Q",)  # an artefact written before the schedule: every speed
+
+
+def test_standstill_choice_when_the_one_valid_at_speed_is_below_required():
+    """The flexible mode at 600 Hz at speed: the best setting valid at both speeds predicts less
+    than required_db, a stronger one refused only at speed meets it at standstill: the rule takes
+    that one, standstill only; with required_db below the first, the first is kept."""
+    spec = SPEC.model_copy(update=dict(auto_fu_fractions=[0.25, 0.0625], auto_peaks=[640.0], auto_wu_bumps=[]))
+    pb = problem(spec, f_speed=600.0, gain=1.02)
+    args = (spec, pb["plants"], pb["K"], pb["frd"], DT, pb["design"], pb["alphas"])
+    f1 = wt.first_flexible_hz(list(pb["plants"].values()), DT)  # the at-speed mode: the same family in every call
+    base = wt.choose(*args, workers=1, flexible_hz=f1)
+    assert base.chosen is not None and not base.standstill_only
+    p_all = base.chosen_trial.predicted_db
+    stronger = [t for t in base.trials if not t.passed]
+    assert stronger and all(t.check in wt.AT_SPEED_CHECKS for t in stronger)
+    alone = wt.choose(spec, {"model": pb["model"]}, *args[2:], workers=1, flexible_hz=f1)
+    p_still = alone.chosen_trial.predicted_db
+    assert p_still > p_all + 0.1
+    req = 0.5 * (p_all + p_still)
+    ch = wt.choose(*args, workers=1, flexible_hz=f1, required_db=req)
+    assert ch.standstill_only and ch.chosen == alone.chosen
+    keep = wt.choose(*args, workers=1, flexible_hz=f1, required_db=p_all - 0.1)
+    assert not keep.standstill_only and keep.chosen == base.chosen

@@ -790,10 +790,18 @@ def _standstill_fallback(out: "WeightChoice", ctx: "_Search", n_tier1: int, requ
     unavailable above it.  No check is dropped at a speed the filter is declared valid at: the
     at-speed refusals stay in the record, and they are why the DOBC stops at standstill.  The same
     two tiers: tier 1's standstill choice unless it predicts less than ``required_db`` and tier
-    2's (searched only then) predicts more.  Not a thesis equation (a gain-scheduling rule around
+    2's (searched only then) predicts more.  Also where the choice valid at every identified
+    speed predicts less than ``required_db`` (the reduction the dobc scenarios, at standstill,
+    ask) and a standstill choice meets it (zoo-s0-005: 17.48 dB valid at 460 Hz, 23.4 dB at
+    standstill, the stronger settings refused only on the set around the model at speed): the
+    standstill choice, the DOBC then unavailable above standstill (one filter per artefact: a
+    schedule holding both is the next step).  Not a thesis equation (a gain-scheduling rule around
     eqs. 4.6/4.7 and 4.17).  Unchanged when a candidate passes every check or when the rig
     recorded no model at speed."""
-    if out.chosen is not None or "model_at_speed" not in ctx.plants:
+    if "model_at_speed" not in ctx.plants:
+        return out
+    weak = out.chosen is not None and required_db is not None and out.chosen_trial.predicted_db < required_db
+    if out.chosen is not None and not weak:
         return out
     out.at_speed_refusal = out.refusal_summary()
     standstill = {"model": ctx.plants["model"]}
@@ -818,8 +826,13 @@ def _standstill_fallback(out: "WeightChoice", ctx: "_Search", n_tier1: int, requ
         if found is not None and (required_db is None or found[0].predicted_db >= required_db):
             break
     cands = [b for b in best if b is not None]
+    if weak:  # the choice valid at every identified speed is kept unless standstill alone meets required_db
+        cands = [b for b in cands if b[0].predicted_db >= required_db]
     if not cands:
         return out
+    if weak:
+        ctx.log(f"dobc weights: the setting valid at every identified speed predicts {out.chosen_trial.predicted_db:.1f} dB, "
+                f"below required_db {required_db:g}; at standstill a setting meets it")
     trial, dd, weights = max(cands, key=lambda b: b[0].predicted_db)  # max keeps the first (tier 1) on a tie
     out.chosen, out.design, out.weights, out.chosen_trial = trial.candidate, dd, weights, trial
     out.standstill_only = True
