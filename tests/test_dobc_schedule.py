@@ -114,5 +114,6 @@ def test_standstill_choice_when_the_one_valid_at_speed_is_below_required():
     req = 0.5 * (p_all + p_still)
     ch = wt.choose(*args, workers=1, flexible_hz=f1, required_db=req)
     assert ch.standstill_only and ch.chosen == alone.chosen
+    assert ch.metrics()["dobc_weights_valid_at_speed_predicted_db"] == pytest.approx(p_all, abs=1e-9)
     keep = wt.choose(*args, workers=1, flexible_hz=f1, required_db=p_all - 0.1)
     assert not keep.standstill_only and keep.chosen == base.chosen

@@ -171,6 +171,7 @@ class WeightChoice:
     noise_limit_db: dict = field(default_factory=dict)  # tone (Hz) -> :func:`ambdesign.invert.dobc.noise_limit_db` (residual path)
     standstill_only: bool = False  # :func:`_standstill_fallback`: the choice passes the standstill checks only
     at_speed_refusal: str = ""  # ... and why no setting passed at the identified speed (:meth:`refusal_summary`)
+    valid_at_speed_db: float = float("nan")  # ... the prediction of the setting it replaced, valid at every identified speed (NaN: none)
 
     def refusal_summary(self) -> str:
         """Why every candidate was refused, in numbers (the stage's refusal text; not a metric): the
@@ -222,6 +223,8 @@ class WeightChoice:
                 out.update(dobc_weights_fu_hz=c.fu_hz, dobc_weights_fu_fraction=c.fu_fraction)
             if self.standstill_only:  # only where no setting passes at the identified speed: the bench's record unchanged
                 out.update(dobc_weights_standstill_only=1, dobc_weights_at_speed_refusal=self.at_speed_refusal)
+                if np.isfinite(self.valid_at_speed_db):
+                    out["dobc_weights_valid_at_speed_predicted_db"] = self.valid_at_speed_db
             if self.tiers_searched > 1:  # only where the extended family was searched: the bench's record unchanged
                 out["dobc_weights_noise_observer"] = int(c.noise == "observer")
                 if c.bump is not None:
@@ -833,6 +836,8 @@ def _standstill_fallback(out: "WeightChoice", ctx: "_Search", n_tier1: int, requ
     if weak:
         ctx.log(f"dobc weights: the setting valid at every identified speed predicts {out.chosen_trial.predicted_db:.1f} dB, "
                 f"below required_db {required_db:g}; at standstill a setting meets it")
+    if weak:
+        out.valid_at_speed_db = float(out.chosen_trial.predicted_db)
     trial, dd, weights = max(cands, key=lambda b: b[0].predicted_db)  # max keeps the first (tier 1) on a tie
     out.chosen, out.design, out.weights, out.chosen_trial = trial.candidate, dd, weights, trial
     out.standstill_only = True

@@ -216,8 +216,11 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
         return res
     if res.unavailable_above_hz is not None:
         ctx.log(f"WARNING invert.dobc: speed schedule {SCHEDULE_RULE}: the DOBC is written for standstill and declared "
-                f"unavailable above {res.unavailable_above_hz:g} Hz: no weight setting passes the checks on the model "
-                f"identified at {max(identified):g} Hz ({choice.at_speed_refusal})")
+                f"unavailable above {res.unavailable_above_hz:g} Hz: " + (
+                    f"the best setting passing the checks on the model identified at {max(identified):g} Hz predicts "
+                    f"{choice.valid_at_speed_db:.2f} dB, below required_db" if np.isfinite(choice.valid_at_speed_db) else
+                    f"no weight setting passes the checks on the model identified at {max(identified):g} Hz")
+                + f" ({choice.at_speed_refusal})")
     res.prediction = db.predicted_map(designs[spec.estimator], plants["model"], K, spec.tones_hz, spec.band_hz,
                                       frd=(inp.ident.frd["freq_hz"], inp.ident.frd["P_re"] + 1j * inp.ident.frd["P_im"]))
     _dobc_figures(ctx, res, spec)
