@@ -92,8 +92,15 @@ def test_run_show_export_and_skip(tmp_path, small_chain):
         f.attrs["content_sha256"] = _tree_digest(f)
     p = amb_here("verify", rp, "--out", out)
     assert p.exit_code == 2 and "stale" in p.stderr and "plant.h5" in p.stderr
-    # (figures off: what --force is tested for is the refusal lifted, not the PNGs checked above)
-    assert amb_here("verify", rp, "--out", out, "--force", "--figures", "off").exit_code == 0
+    # --force lifts the refusal: what is tested is that verify then runs and passes on the stale inputs, not its
+    # scenarios (tested above and in tests/test_verify*.py), so the small chain's step_force scenario alone (0.6 s of
+    # simulation instead of the three scenarios' 2.2 s), figures off; refused without --force on that recipe too
+    one = [sc for sc in SMALL["verify"]["scenarios"] if sc["kind"] == "step_force"]
+    rq = write_recipe(tmp_path / "one_scenario.yaml", dict(SMALL, verify={"scenarios": one}))
+    assert amb_here("verify", rq, "--out", out, "--figures", "off").exit_code == 2
+    p = amb_here("verify", rq, "--out", out, "--force", "--figures", "off")
+    assert p.exit_code == 0, p.output
+    assert "verify: all" in p.output and json.loads((out / "verify.json").read_text())["passed"]
 
 
 def test_failed_gate_exits_1(tmp_path, small_chain):
@@ -112,13 +119,21 @@ def test_failed_gate_exits_1(tmp_path, small_chain):
 def test_refused_design_gate_exits_1_and_writes_nothing(tmp_path, small_chain):
     """A design stage that cannot meet its safety gate is a failed gate (exit 1), not a user error
     (exit 2): one paragraph, the stage's refusal, and the previous artefact left as it was."""
-    rec = dict(SMALL, stabilise=dict(SMALL.get("stabilise", {}), sensitivity_gate_db=0.5))
+    # a gate of 0.5 dB no LQGi meets; the refusal does not depend on the search's size, so an eight-candidate search
+    # without polish or gain tuning (the small recipe's 40 candidates, polish and tuning cost about 4 CPU-s more):
+    # a stage that wrote its artefact, raised, or exited other than 1 on it still fails below
+    tiny = {"n_random": 8, "n_polish": 0, "polish_evals": 0, "gain_tuning_steps": 0}
+    rec = dict(SMALL, stabilise={"lqgi": {"bandwidth_min_hz": 16.0, "search": tiny},
+                                 "liftoff": {"bandwidth_min_hz": 5.0, "search": dict(tiny, seed=1)},
+                                 "sensitivity_gate_db": 0.5})
     rp = write_recipe(tmp_path / "g.yaml", rec)
     shutil.copytree(small_chain[1], tmp_path / "a")
     before = (tmp_path / "a" / "stabilise.h5").read_bytes()
     r = runner.invoke(app, ["stabilise", str(rp), "--out", str(tmp_path / "a"), "--force"])
     assert r.exit_code == 1, r.output
     assert "stabilise" in r.output and "Traceback" not in r.output and "\n\n" not in r.output.strip()
+    # the safety gate's refusal (the searches found feasible designs), not the no-feasible-candidate one
+    assert "exceeds the gate 0.5 dB" in r.output and "nothing written" in r.output, r.output
     assert (tmp_path / "a" / "stabilise.h5").read_bytes() == before
 
 
