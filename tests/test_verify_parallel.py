@@ -241,9 +241,14 @@ def test_no_worker_outlives_a_command_ended_by_sigterm(tmp_path):
     """)
     p = subprocess.Popen([sys.executable, "-c", script], env=dict(os.environ, PYTHONPATH=str(ROOT)),
                          stderr=subprocess.PIPE, text=True)
+    # the script's start (interpreter, dask, ambdesign imports) is not what is tested: at load average 30 on two
+    # cores it took more than the 30 s this waited before (FileNotFoundError on pids, s37), so up to 180 s
     t0 = time.monotonic()
-    while (not pids.exists() or len(pids.read_text().split()) < 2) and time.monotonic() - t0 < 30:
+    while (not pids.exists() or len(pids.read_text().split()) < 2) and time.monotonic() - t0 < 180:
         time.sleep(0.1)
+    if not pids.exists():
+        p.kill()
+        raise AssertionError(f"the script's workers did not start in 180 s (script exit {p.wait()})")
     workers = [int(x) for x in pids.read_text().split()]
     assert len(workers) == 2 and p.pid not in workers
     p.send_signal(signal.SIGTERM)
