@@ -802,6 +802,13 @@ class GTDFSpec(Strict):
         "scale (only N V and Q V / gamma set the gain). detect.h5 records per filter the values chosen and every "
         "candidate's criterion. 'fixed': gamma, q, v, n as given, with q_rule.",
         "model_decoupling")
+    weights_criterion: Literal["smallest_detectable_fault", "decoupling"] = _D(
+        "weights_rule model_decoupling: the score of each candidate on each source (ambdesign/detect/gtdf.py, "
+        "choose_weights). 'smallest_detectable_fault': the smallest fault on the filter's own channel the threshold "
+        "flags, max(noise part, a x summed cross-leak) / weakest target response, the noise part predicted from V "
+        "through the residual filter in closed loop with the LQGi on the identified model and the decision's norm "
+        "window and false-alarm rate (predicted_noise_threshold); 'decoupling': the weakest target response over the "
+        "summed cross-leak alone (no noise; the rule of s36).", "smallest_detectable_fault")
     n_decades: Annotated[int, Field(ge=0, le=12)] = _D(
         "weights_rule model_decoupling: the N candidates are N_phys 10^-k, k = 0..n_decades.", 6)
     rho_max: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)] = _D(

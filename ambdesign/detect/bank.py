@@ -10,7 +10,7 @@ any other plant, for the labelled truth checks.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import control as ct
 import numpy as np
@@ -77,13 +77,22 @@ class WeightData:
     """The rig-visible data of ``detect.gtdf.weights_rule`` model_decoupling
     (:func:`~ambdesign.detect.gtdf.choose_weights`): the sensor-noise variance ``V`` (um^2) and where
     it came from (``v_source``, with the per-channel estimate ``sigma_um``), the physical nuisance
-    weight ``N_phys`` = 2 / a^2 of the isolation fault a (V), and the decoupling sources."""
+    weight ``N_phys`` = 2 / a^2 of the isolation fault a (V), and the decoupling sources; with
+    ``noise`` (the sensor-noise path of the closed loop on the identified model,
+    :func:`~ambdesign.detect.robust.noise_loop`) the rule scores the smallest detectable fault
+    instead of the decoupling (:func:`~ambdesign.detect.gtdf.choose_weights`)."""
 
     V: float
     v_source: str
     sigma_um: np.ndarray
     N_phys: float
     sources: list
+    noise: object = None
+
+    @property
+    def fault_v(self) -> float:
+        """The isolation fault a (V) of N_phys = 2 / a^2."""
+        return float(np.sqrt(2.0 / self.N_phys))
 
 
 def parallel(systems: list[ct.StateSpace]) -> ct.StateSpace:
@@ -110,11 +119,15 @@ def design_bank(A, B, C, dt: float, spec, rig: WeightData | None = None) -> Bank
     filters, choices = [], None
     by_rule = rig is not None and g.weights_rule == "model_decoupling"
     kw = dict(thr=g.algorithm1_threshold, uio_q=u.lqr_q, uio_r=u.lqr_r, gain_form=g.gain_form)
+    dec = spec.decision
+    weights = [weight_matrix(dec.residual_weight_by_filter.get(i + 1, dec.residual_weight), p) for i in range(m)]
     for i in range(m):
         if by_rule:
+            noise = None if rig.noise is None else replace(rig.noise, weight=weights[i])
             f, ch = choose_weights(A, B, C, dt, i, rig.sources, gamma=g.gamma, V=rig.V, N_phys=rig.N_phys,
                                    n_decades=g.n_decades, rho_max=g.rho_max, rho_halvings=g.rho_halvings,
-                                   tol_db=g.decoupling_tolerance_db, **kw)
+                                   tol_db=g.decoupling_tolerance_db, noise=noise,
+                                   fault_v=rig.fault_v if noise is not None else None, **kw)
             choices = (choices or []) + [ch]
         else:
             f = design_gtdf(A, B, C, i, gamma=g.gamma, Q=g.q, V=g.v, N=g.n, q_rule=g.q_rule, **kw)
@@ -125,8 +138,6 @@ def design_bank(A, B, C, dt: float, spec, rig: WeightData | None = None) -> Bank
                 f"detect.gtdf.q (only q / gamma matters; the game gain over-corrects as q approaches gamma / v)")
         filters.append(f)
     delay, ests, trace = choose_delay(filters, dt, e)
-    dec = spec.decision
-    weights = [weight_matrix(dec.residual_weight_by_filter.get(i + 1, dec.residual_weight), p) for i in range(m)]
     factors = [weight_factor(est.U, R) for est, R in zip(ests, weights)]
     direct = {}
     for name, ch in (("case1", [c - 1 for c in u.case1_channels]), ("case2", list(range(m)))):
@@ -136,19 +147,23 @@ def design_bank(A, B, C, dt: float, spec, rig: WeightData | None = None) -> Bank
                 choices, rig if by_rule else None)
 
 
-def estimators_at(filters: list[GTDF], dt: float, e, delay: int) -> list[FaultEstimator]:
+def _estimator_kw(e) -> dict:
+    return dict(bandwidth_hz=e.bandwidth_hz, rho_n=e.nuisance_ratio, rho_w=e.noise_weight_um / e.fault_rms_v)
+
+
+def estimators_at(filters: list[GTDF], dt: float, e, delay: int, smoothers: list | None = None) -> list[FaultEstimator]:
     """Each filter's target-fault estimator at the lag ``delay`` (the kind ``e.kind`` chooses,
     :func:`~ambdesign.detect.estimator.choose_kind`, with its reason); ``e`` the recipe's
-    ``detect.estimator``."""
-    kw = dict(delay=delay, bandwidth_hz=e.bandwidth_hz, rho_n=e.nuisance_ratio, rho_w=e.noise_weight_um / e.fault_rms_v,
-              reduce_tol=e.reduce_tolerance)
+    ``detect.estimator``; ``smoothers`` the filters' :func:`~ambdesign.detect.estimator.filter_smoother`
+    where already computed (None: computed here)."""
+    kw = dict(delay=delay, **_estimator_kw(e), reduce_tol=e.reduce_tolerance)
     ests = []
-    for f in filters:
+    for i, f in enumerate(filters):
         kind, why = choose_kind(f, e.kind, delay)
         if kind == "virtual_uio":
             ests.append(virtual_uio_estimator(f, dt, reason=why, **kw))
         else:
-            ests.append(design_estimator(f, dt, **kw))
+            ests.append(design_estimator(f, dt, smoother=smoothers[i] if smoothers else None, **kw))
             ests[-1].reason = why
     return ests
 
@@ -167,6 +182,11 @@ def choose_delay(filters: list[GTDF], dt: float, e) -> tuple[int, list[FaultEsti
     at d is within ``delay_tolerance`` (relative) of its value at 2 d: the smallest lag past which
     waiting longer no longer buys accuracy, from the model alone.  Stops at :data:`MAX_DELAY`.
 
+    The H2 fixed-lag estimators' errors at every lag come from one Kalman filter per filter in
+    closed form (:func:`~ambdesign.detect.estimator.fixed_lag_smoother`, the same numbers as
+    the estimator built at each lag), so only the chosen lag's estimators are built (a
+    virtual-plant UIO is still built at each lag tried, to rate it).
+
     Returns
     -------
     delay : int
@@ -175,19 +195,35 @@ def choose_delay(filters: list[GTDF], dt: float, e) -> tuple[int, list[FaultEsti
     trace : list of [d, worst ratio h2(d) / h2(2 d) - 1]
         One row per lag tried (empty for ``fixed``).
     """
+    from .estimator import filter_smoother
+
     d = int(e.delay_samples)
-    ests = estimators_at(filters, dt, e, d)
     trace = []
     if getattr(e, "delay_rule", "fixed") == "fixed":
-        return d, ests, trace
+        return d, estimators_at(filters, dt, e, d), trace
+    top = d
+    while 2 * top <= MAX_DELAY and top > 0:
+        top *= 2
+    smoothers = [filter_smoother(f, dt, lags=top, **_estimator_kw(e)) for f in filters]
+
+    def errors(lag):
+        out = []
+        for f, sm in zip(filters, smoothers):
+            if choose_kind(f, e.kind, lag)[0] == "virtual_uio":
+                out.append(estimators_at([f], dt, e, lag)[0].h2_error)
+            else:
+                out.append(sm.error(lag))
+        return out
+
+    now = errors(d)
     while 2 * d <= MAX_DELAY and d > 0:
-        nxt = estimators_at(filters, dt, e, 2 * d)
-        gain = max(a.h2_error / b.h2_error - 1.0 for a, b in zip(ests, nxt))
+        nxt = errors(2 * d)
+        gain = max(a / b - 1.0 for a, b in zip(now, nxt))
         trace.append([d, float(gain)])
         if gain <= e.delay_tolerance:
             break
-        d, ests = 2 * d, nxt
-    return d, ests, trace
+        d, now = 2 * d, nxt
+    return d, estimators_at(filters, dt, e, d, smoothers), trace
 
 
 # ------------------------------------------------------------------ frequency maps --------------

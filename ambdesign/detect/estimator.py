@@ -82,16 +82,140 @@ def fault_weight(bandwidth_hz: float, order: int, dt: float) -> tuple[np.ndarray
     return Aw, Bw, Cw
 
 
+def _fixed_lag_problem(Ab, Bt, Bn, L, H, C, dt, bandwidth_hz, rho_n, rho_w, weight_order):
+    """The filtering problem of the fixed-lag smoother without the lag: state s = [e (n), x_w (nw)],
+    s(t+1) = As s + G v, r~ = Cs s + Dv v, v = [nu, d (nn), w (p)] with covariance Sig; returns
+    (As, Cs, Qn, Rn, Sn, cf, U) with cf the row f = cf s (the fault, W_f's output)."""
+    n = Ab.shape[0]
+    U = _range_basis(H)
+    k = U.shape[1]
+    Aw, Bw, Cw = fault_weight(bandwidth_hz, weight_order, dt)
+    nw = Aw.shape[0]
+    nn, p = Bn.shape[1], C.shape[0]
+    ns = n + nw
+    As = np.zeros((ns, ns))
+    As[:n, :n] = Ab
+    As[:n, n:] = Bt @ Cw
+    As[n:, n:] = Aw
+    G = np.zeros((ns, 1 + nn + p))
+    G[:n, 1:1 + nn] = Bn
+    G[:n, 1 + nn:] = -L
+    G[n:, 0] = Bw[:, 0]
+    Cs = np.zeros((k, ns))
+    Cs[:, :n] = U.T @ C
+    Dv = np.zeros((k, 1 + nn + p))
+    Dv[:, 1 + nn:] = U.T
+    Sig = sla.block_diag(np.eye(1), rho_n ** 2 * np.eye(nn), rho_w ** 2 * np.eye(p))
+    Qn, Rn, Sn = G @ Sig @ G.T, Dv @ Sig @ Dv.T, G @ Sig @ Dv.T
+    cf = np.zeros((1, ns))
+    cf[0, n:] = Cw[0]
+    return As, Cs, (Qn + Qn.T) / 2, (Rn + Rn.T) / 2, Sn, cf, U
+
+
+@dataclass
+class FixedLagSmoother:
+    """The Kalman filter of the lag-free problem (:func:`_fixed_lag_problem`) from which every lag's
+    fixed-lag smoother follows in closed form (:func:`fixed_lag_smoother`): a-priori covariance P,
+    innovation covariance Sinn, predictor gain Kp, the fault row cf, and
+    g_j = cf Gamma_j C_s^T Sinn^-1, Gamma_j = P ((A_s - Kp C_s)^T)^j (the gain of the innovation
+    nu(t - d + j) in f_hat(t - d | t)), with the error reduction h_j = g_j Sinn g_j^T."""
+
+    As: np.ndarray
+    Cs: np.ndarray
+    P: np.ndarray
+    Sinn: np.ndarray
+    Kp: np.ndarray
+    cf: np.ndarray
+    U: np.ndarray
+    g: np.ndarray  # (lags + 1, k): g_0 .. g_lags
+    h: np.ndarray  # (lags + 1,)
+
+    def error(self, delay: int) -> float:
+        """Normalised steady error variance of f_hat(t - delay | t):
+        cf P cf^T - sum_{j=0}^{delay} h_j (Anderson & Moore, Optimal Filtering, ch. 7.3)."""
+        return float((self.cf @ self.P @ self.cf.T)[0, 0] - np.sum(self.h[:int(delay) + 1]))
+
+    def errors(self) -> np.ndarray:
+        """:meth:`error` at every lag 0 .. len(g) - 1."""
+        return float((self.cf @ self.P @ self.cf.T)[0, 0]) - np.cumsum(self.h)
+
+
+def fixed_lag_smoother(Ab, Bt, Bn, L, H, C, dt: float, *, lags: int, bandwidth_hz: float, rho_n: float, rho_w: float,
+                       weight_order: int = 1) -> FixedLagSmoother:
+    """:class:`FixedLagSmoother` up to ``lags``: one DARE on the n + nw states of the lag-free
+    problem instead of one on the n + nw + d states of the lag-augmented one.
+
+    The lag states q_j = f(t - j) of :func:`fixed_lag_estimator` are neither measured nor fed
+    back, so the augmented Riccati's s-block is the lag-free filter's P, and with the filter's
+    error e_s(t + 1) = (A_s - Kp C_s) e_s(t) + (noise independent of s(t - j)) the cross
+    covariance E[s(t - j) e_s(t)^T] is Gamma_j = P ((A_s - Kp C_s)^T)^j.  Hence (Anderson &
+    Moore ch. 7.3, the fixed-lag smoother from the Kalman filter)
+    f_hat(t - j | t) = f_hat(t - j | t - 1) + cf Gamma_j C_s^T Sinn^-1 nu(t): the q-rows of the
+    augmented predictor gain are g_0 .. g_(d-1), its filtered-output gain is g_d, and the error
+    variance at lag d is cf P cf^T - sum_{j<=d} g_j Sinn g_j^T.  Cost O(d n^2) for every lag at once."""
+    As, Cs, Qn, Rn, Sn, cf, U = _fixed_lag_problem(Ab, Bt, Bn, L, H, C, dt, bandwidth_hz, rho_n, rho_w, weight_order)
+    P = sla.solve_discrete_are(As.T, Cs.T, Qn, Rn, s=Sn)
+    Sinn = Cs @ P @ Cs.T + Rn
+    Kp = np.linalg.solve(Sinn, (As @ P @ Cs.T + Sn).T).T
+    Acl = As - Kp @ Cs
+    row = cf @ P  # cf Gamma_0; cf Gamma_(j+1) = (cf Gamma_j) Acl^T
+    rows = np.empty((int(lags) + 1, As.shape[0]))
+    for j in range(int(lags) + 1):
+        rows[j] = row[0]
+        row = row @ Acl.T
+    g = np.linalg.solve(Sinn, (rows @ Cs.T).T).T  # (cf Gamma_j C_s^T) Sinn^-1, Sinn symmetric
+    h = np.einsum("jk,kl,jl->j", g, Sinn, g)
+    return FixedLagSmoother(As, Cs, P, Sinn, Kp, cf, U, g, h)
+
+
 def fixed_lag_estimator(Ab: np.ndarray, Bt: np.ndarray, Bn: np.ndarray, L: np.ndarray, H: np.ndarray, C: np.ndarray,
                         dt: float, *, delay: int, bandwidth_hz: float, rho_n: float, rho_w: float,
-                        weight_order: int = 1) -> tuple[ct.StateSpace, np.ndarray, float]:
+                        weight_order: int = 1, smoother: FixedLagSmoother | None = None
+                        ) -> tuple[ct.StateSpace, np.ndarray, float]:
     """F_i of the module docstring: inputs U^T r_i, output f_hat(t - delay).
 
     Ab = A - L C (must be stable), Bt = B_i (n x 1), Bn = E_bar, L the GTDF gain, H the projector.
     ``rho_n`` and ``rho_w`` are the nuisance and noise levels relative to the fault (H2 weights);
     the fault is W_f-filtered white noise (:func:`fault_weight`).  ``delay = 0`` asks for the
     current f(t), a prediction (the target path has a relative degree of two or more).
-    Returns (F, U, normalised steady error variance)."""
+
+    The predictor of the lag-augmented state [s, q_1 .. q_d] (q_1(t+1) = f(t), q_(j+1)(t+1) =
+    q_j(t)), built from the lag-free Kalman filter in closed form (:func:`fixed_lag_smoother`;
+    the same filter as the augmented DARE, :func:`fixed_lag_estimator_augmented`, at O(d n^2)
+    instead of O((n + d)^3)); ``smoother`` one already computed for at least ``delay`` lags on the
+    same problem.  Returns (F, U, normalised steady error variance)."""
+    d = int(delay)
+    sm = smoother if smoother is not None and len(smoother.g) > d else fixed_lag_smoother(
+        Ab, Bt, Bn, L, H, C, dt, lags=d, bandwidth_hz=bandwidth_hz, rho_n=rho_n, rho_w=rho_w, weight_order=weight_order)
+    ns, k = sm.As.shape[0], sm.Cs.shape[0]
+    N = ns + d
+    Af = np.zeros((N, N))
+    Af[:ns, :ns] = sm.As - sm.Kp @ sm.Cs
+    Bf = np.zeros((N, k))
+    Bf[:ns] = sm.Kp
+    Cf, Df = np.zeros((1, N)), np.zeros((1, k))
+    if d:
+        # q_1(t+1|t) = cf s(t|t-1) + g_0 nu,  q_(j+1)(t+1|t) = q_j(t|t-1) + g_j nu,  nu = r - C_s s(t|t-1)
+        Af[ns, :ns] = sm.cf[0] - sm.g[0] @ sm.Cs
+        Bf[ns] = sm.g[0]
+        for j in range(1, d):
+            Af[ns + j, ns + j - 1] = 1.0
+            Af[ns + j, :ns] = -sm.g[j] @ sm.Cs
+            Bf[ns + j] = sm.g[j]
+        Cf[0, N - 1] = 1.0  # f_hat(t - d | t) = q_d(t|t-1) + g_d nu
+        Cf[0, :ns] = -sm.g[d] @ sm.Cs
+        Df[0] = sm.g[d]
+    else:
+        Cf[0, :ns] = sm.cf[0] - sm.g[0] @ sm.Cs
+        Df[0] = sm.g[0]
+    return ct.ss(Af, Bf, Cf, Df, dt), sm.U, sm.error(d)
+
+
+def fixed_lag_estimator_augmented(Ab: np.ndarray, Bt: np.ndarray, Bn: np.ndarray, L: np.ndarray, H: np.ndarray,
+                                  C: np.ndarray, dt: float, *, delay: int, bandwidth_hz: float, rho_n: float,
+                                  rho_w: float, weight_order: int = 1) -> tuple[ct.StateSpace, np.ndarray, float]:
+    """:func:`fixed_lag_estimator` by one DARE on the lag-augmented state (the construction before
+    issue 14's lag study; kept as the reference the closed form is tested against)."""
     n = Ab.shape[0]
     U = _range_basis(H)
     k = U.shape[1]
@@ -137,19 +261,35 @@ def fixed_lag_estimator(Ab: np.ndarray, Bt: np.ndarray, Bn: np.ndarray, L: np.nd
     return F, U, err
 
 
+def filter_smoother(g, dt: float, *, lags: int, bandwidth_hz: float, rho_n: float, rho_w: float,
+                    weight_order: int = 1) -> FixedLagSmoother:
+    """:func:`fixed_lag_smoother` of filter ``g`` (its error dynamics, module docstring) up to ``lags``;
+    ValueError where A - L C is not stable."""
+    A, B, C, L, H = g.A, g.B, g.C, g.L, g.H
+    Ab = A - L @ C
+    if not is_schur(Ab):
+        rho = spectral_radius(Ab)
+        raise ValueError(f"GTDF {g.index + 1}: A - L C is not stable (spectral radius {rho:.6f}, {g.gain_form} gain)")
+    return fixed_lag_smoother(Ab, B[:, [g.index]], np.delete(B, g.index, axis=1), L, H, C, dt, lags=lags,
+                              bandwidth_hz=bandwidth_hz, rho_n=rho_n, rho_w=rho_w, weight_order=weight_order)
+
+
 def design_estimator(g, dt: float, *, delay: int, bandwidth_hz: float, rho_n: float, rho_w: float,
-                     reduce_tol: float = 1e-3, weight_order: int = 1) -> FaultEstimator:
+                     reduce_tol: float = 1e-3, weight_order: int = 1,
+                     smoother: FixedLagSmoother | None = None) -> FaultEstimator:
     """The estimator of filter ``g`` (a :class:`~ambdesign.detect.gtdf.GTDF`): residual generator
     [u, y] -> r_i, the range reduction U^T and F_i, balanced-truncated to the fewest states whose
     Hankel tail bound 2 sum sigma_k stays below ``reduce_tol`` times the largest Hankel singular
-    value."""
+    value.  ``smoother``: the filter's :func:`filter_smoother` for at least ``delay`` lags, if
+    already computed."""
     A, B, C, L, H = g.A, g.B, g.C, g.L, g.H
     Ab = A - L @ C
     if not is_schur(Ab):
         rho = spectral_radius(Ab)
         raise ValueError(f"GTDF {g.index + 1}: A - L C is not stable (spectral radius {rho:.6f}, {g.gain_form} gain)")
     F, U, err = fixed_lag_estimator(Ab, B[:, [g.index]], np.delete(B, g.index, axis=1), L, H, C, dt, delay=delay,
-                                    bandwidth_hz=bandwidth_hz, rho_n=rho_n, rho_w=rho_w, weight_order=weight_order)
+                                    bandwidth_hz=bandwidth_hz, rho_n=rho_n, rho_w=rho_w, weight_order=weight_order,
+                                    smoother=smoother)
     res = g.residual_filter(dt)
     Ur = ct.ss(res.A, res.B, U.T @ res.C, U.T @ res.D, dt)
     est = F * Ur

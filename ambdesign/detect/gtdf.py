@@ -504,6 +504,111 @@ def residual_decoupling_db(g: "GTDF", dt: float, src: DecouplingSource) -> float
     channels.  It is the ratio the thresholds see: with the floor eps_i = a max_w sum_j ||T e_j||
     (:mod:`ambdesign.detect.robust`, triangle bound) the smallest target fault the threshold
     flags is eps_i / min_w ||T e_i|| = a 10^(-decoupling / 20)."""
+    target, leak = residual_target_and_leak(g, dt, src)
+    return float(20.0 * np.log10(max(target, 1e-300) / max(leak, 1e-300)))
+
+
+@dataclass
+class NoiseLoop:
+    """The sensor-noise path of the closed loop on the identified model (rig-visible): sensor noise
+    w (p, white, variance ``V`` um^2 per channel, :func:`sensor_noise_variance`) at the measured
+    output, u = -K y_meas, to the filter inputs [u, y_meas], as the state space (A, B, C, D) of
+    :func:`ambdesign.detect.robust.noise_loop`; and how the decision reads the residual: the norm
+    window W (``norm_window``, samples) and the per-window false-alarm probability ``p_window``
+    the noise part of the threshold is predicted at (:func:`predicted_noise_threshold`)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    V: float
+    norm_window: int
+    p_window: float
+    weight: np.ndarray | None = None  # R_i of eq. 4.21 (None: the identity)
+
+
+def noise_to_residual(g: "GTDF", dt: float, loop: NoiseLoop):
+    """(A, B, C, D) from the sensor noise w to the projected residual r_i = H_i (y_meas - C x_hat_i)
+    (3.15-3.17) of filter ``g`` running in the closed loop ``loop`` (weighted by the Cholesky
+    factor of R_i where ``loop.weight`` is set, so that ||r|| is ||r_i||_{R_i} of eq. 4.21)."""
+    R = g.residual_filter(dt)
+    Af, Bf, Cf, Df = (np.asarray(x, float) for x in (R.A, R.B, R.C, R.D))
+    Al, Bl, Cl, Dl = loop.A, loop.B, loop.C, loop.D
+    nl, nf = Al.shape[0], Af.shape[0]
+    A = np.block([[Al, np.zeros((nl, nf))], [Bf @ Cl, Af]])
+    B = np.vstack([Bl, Bf @ Dl])
+    C = np.hstack([Df @ Cl, Cf])
+    D = Df @ Dl
+    if loop.weight is not None:
+        S = np.linalg.cholesky((loop.weight + loop.weight.T) / 2).T
+        C, D = S @ C, S @ D
+    return A, B, C, D
+
+
+def residual_autocovariance(A, B, C, D, V: float, lags: int) -> np.ndarray:
+    """R(tau) = E[r(t + tau) r(t)^T], tau = 0 .. lags - 1, of the stable system (A, B, C, D) driven
+    by white noise of covariance V I: with X = A X A^T + V B B^T (one discrete Lyapunov equation),
+    R(0) = C X C^T + V D D^T and R(tau) = C A^tau X C^T + V C A^(tau-1) B D^T for tau >= 1."""
+    X = sla.solve_discrete_lyapunov(A, V * B @ B.T)
+    out = np.empty((lags, C.shape[0], C.shape[0]))
+    out[0] = C @ X @ C.T + V * D @ D.T
+    F, G = A @ X @ C.T, V * B @ D.T  # A^tau X C^T and A^(tau-1) B V D^T, advanced in step
+    for tau in range(1, lags):
+        out[tau] = C @ F + C @ G
+        F, G = A @ F, A @ G
+    return out
+
+
+@dataclass
+class NoiseThreshold:
+    """The predicted noise part of a threshold (:func:`predicted_noise_threshold`): the residual's
+    RMS norm ``rms``, the effective degrees of freedom ``dof`` of its windowed mean square, the
+    factor ``kappa`` = eps / rms and ``eps``."""
+
+    rms: float
+    dof: float
+    kappa: float
+    eps: float
+
+
+def predicted_noise_threshold(g: "GTDF", dt: float, loop: NoiseLoop) -> NoiseThreshold:
+    """The noise part of the detection threshold of filter ``g``, predicted from the sensor-noise
+    variance V through the residual filter (thesis ch. 3, eqs. 3.15-3.17, the residual
+    r_i = H_i (y - C x_hat_i) in the closed loop, and the decision (4.21) on its windowed norm).
+
+    Sensor noise w (white, V I) gives the residual a stationary Gaussian law with autocovariance
+    R(tau) (:func:`residual_autocovariance`).  The decision reads the mean square over the last W
+    samples, z = (1/W) sum_{s < W} ||r(t - s)||^2, whose mean and variance are (Isserlis)
+
+        E z = tr R(0),   Var z = (2 / W^2) sum_{|tau| < W} (W - |tau|) tr(R(tau) R(tau)^T),
+
+    so z is close to (E z) chi^2_nu / nu with nu = 2 (E z)^2 / Var z (Satterthwaite).  The
+    threshold that a healthy window exceeds with probability p = ``loop.p_window`` (the decision's
+    false-alarm rate per residual times the window length, windows taken as independent) is
+    eps^2 = E z * chi^2_nu^-1(1 - p) / nu.  It is a model prediction, used only to rank weight
+    candidates (:func:`choose_weights`); the stage's thresholds still come from the healthy
+    records (:mod:`ambdesign.detect.decision`)."""
+    from scipy import stats
+
+    A, B, C, D = noise_to_residual(g, dt, loop)
+    rho = spectral_radius(A)
+    if not rho < 1.0:
+        raise ValueError(f"GTDF {g.index + 1}: the noise loop with the filter is not stable (spectral radius {rho:.6f}): "
+                         "no stationary noise threshold")
+    W = int(loop.norm_window)
+    Rt = residual_autocovariance(A, B, C, D, loop.V, W)
+    m = float(np.trace(Rt[0]))
+    tr2 = np.einsum("tij,tij->t", Rt, Rt)
+    w = W - np.arange(W)
+    var = 2.0 / W**2 * (W * tr2[0] + 2.0 * np.sum(w[1:] * tr2[1:]))
+    nu = 2.0 * m * m / max(var, 1e-300)
+    kappa = float(np.sqrt(stats.chi2.isf(loop.p_window, nu) / nu))
+    return NoiseThreshold(float(np.sqrt(m)), float(nu), kappa, float(kappa * np.sqrt(m)))
+
+
+def residual_target_and_leak(g: "GTDF", dt: float, src: DecouplingSource) -> tuple[float, float]:
+    """min_w ||T(w) e_i|| and max_w sum_{j != i} ||T(w) e_j|| of :func:`residual_decoupling_db` (per
+    volt of actuator fault)."""
     from ..lti import freqresp
 
     R = freqresp(g.residual_filter(dt), src.f_hz, dt)
@@ -512,7 +617,19 @@ def residual_decoupling_db(g: "GTDF", dt: float, src: DecouplingSource) -> float
     n = np.linalg.norm(T, axis=1)
     i = g.index
     leak = n.sum(axis=1) - n[:, i]
-    return float(20.0 * np.log10(max(n[:, i].min(), 1e-300) / max(leak.max(), 1e-300)))
+    return float(n[:, i].min()), float(leak.max())
+
+
+def detectability_db(target: float, leak: float, fault_v: float, eps_noise: float) -> float:
+    """-20 log10 of the smallest detectable fault (V) on the filter's own channel:
+
+        f_min = max(a * leak, eps_noise) / target,
+
+    the threshold eps_i = max(eps_noise, a * max_w sum_j ||T e_j||) of the stage
+    (:mod:`ambdesign.detect.robust`, the frd_leak floor at isolation fault a) over the weakest
+    target response min_w ||T e_i||.  Without noise (eps_noise = 0) it is the decoupling of
+    :func:`residual_decoupling_db` minus 20 log10 a."""
+    return float(-20.0 * np.log10(max(max(fault_v * leak, eps_noise), 1e-300) / max(target, 1e-300)))
 
 
 #: the decoupling written for a candidate the rule did not admit (so not scored), dB
@@ -531,13 +648,24 @@ class WeightCandidate:
     admissible: bool = False
     why: str = ""
     decoupling_db: dict = field(default_factory=dict)
+    #: -20 log10 of the smallest detectable fault per source (:func:`detectability_db`), with the noise
+    #: part of the threshold predicted from V (``noise``, :class:`NoiseThreshold`); empty without a noise loop
+    detectability_db: dict = field(default_factory=dict)
+    noise: "NoiseThreshold | None" = None
 
-    def row(self, names) -> list:
+    def row(self, names, noisy: bool = False) -> list:
+        """The candidate's metric row (:data:`CANDIDATE_COLUMNS`, the decoupling per source, and with
+        ``noisy`` the predicted noise threshold and the detectability per source)."""
         r = self.radius if np.isfinite(self.radius) else -1.0
-        return [self.N, self.rho, r, float(self.admissible)] + [self.decoupling_db.get(k, NOT_SCORED_DB) for k in names]
+        out = [self.N, self.rho, r, float(self.admissible)] + [self.decoupling_db.get(k, NOT_SCORED_DB) for k in names]
+        if noisy:
+            eps = self.noise.eps if self.noise is not None else -1.0
+            out += [eps] + [self.detectability_db.get(k, NOT_SCORED_DB) for k in names]
+        return out
 
 
-def best_by_decoupling(cands: list[WeightCandidate], names, tol_db: float, measured: str = "frd") -> list[WeightCandidate]:
+def best_by_decoupling(cands: list[WeightCandidate], names, tol_db: float, measured: str = "frd",
+                       key: str = "decoupling_db") -> list[WeightCandidate]:
     """The admissible candidates of least regret: on each source s (of ``names``) a candidate's
     regret is the best decoupling any admissible candidate reaches on s minus its own, and the
     survivors are those whose largest regret is within ``tol_db`` of the least, ties broken by
@@ -550,14 +678,17 @@ def best_by_decoupling(cands: list[WeightCandidate], names, tol_db: float, measu
     (the sweep FRD) is among ``names``, every other source's decoupling is capped at the best
     the FRD shows over the admissible candidates.  (On the identified model the projector H
     blocks the nuisance by construction, and what is left, 40-110 dB on the bench, is the
-    conditioning of the Riccati solution, not a property a rig could confirm.)"""
+    conditioning of the Riccati solution, not a property a rig could confirm.)
+
+    ``key`` names the per-source score of the candidates: ``decoupling_db`` or ``detectability_db``
+    (-20 log10 of the smallest detectable fault, noise included, :func:`detectability_db`)."""
     keep = [c for c in cands if c.admissible]
     if not keep:
         return keep
-    cap = max(c.decoupling_db[measured] for c in keep) if measured in names else np.inf
+    cap = max(getattr(c, key)[measured] for c in keep) if measured in names else np.inf
 
     def score(c, k):
-        v = c.decoupling_db[k]
+        v = getattr(c, key)[k]
         return v if k == measured else min(v, cap)
 
     best = {k: max(score(c, k) for c in keep) for k in names}
@@ -582,7 +713,8 @@ class WeightChoice:
 
 def choose_weights(A, B, C, dt: float, i: int, sources: list[DecouplingSource], *, gamma: float, V: float,
                    N_phys: float, n_decades: int = 6, rho_max: float = 0.5, rho_halvings: int = 7,
-                   tol_db: float = 0.5, **kw) -> tuple["GTDF", WeightChoice]:
+                   tol_db: float = 0.5, noise: NoiseLoop | None = None, fault_v: float | None = None,
+                   **kw) -> tuple["GTDF", WeightChoice]:
     """The weights of GTDF i chosen on rig-visible data (issue 14), the game (3.24)-(3.26) with V
     given (the measured sensor-noise variance, :func:`sensor_noise_variance`).
 
@@ -607,8 +739,21 @@ def choose_weights(A, B, C, dt: float, i: int, sources: list[DecouplingSource], 
     weight closest to the physical one), in step 2 the largest rho (the strongest nuisance
     rejection the decoupling allows).  GTDFDesignError when no candidate is admissible.
 
+    With the sensor-noise path ``noise`` (:class:`NoiseLoop`) and the isolation fault ``fault_v``
+    (the a of the frd_leak floor) the score is not the decoupling but the smallest detectable
+    fault on the filter's own channel (:func:`detectability_db`): the threshold is the larger of
+    the noise part, predicted from V through the residual filter in the closed loop on the
+    identified model (:func:`predicted_noise_threshold`, the same on every source), and a times
+    the summed cross-leak on the source, over the weakest target response on that source.  A
+    weight that blocks the nuisance harder than the noise lets the threshold fall no longer
+    helps, and one that weakens the target response then costs detectability: the criterion
+    sees both (issue 14: zoo-s0-001's noise-set channels 2 and 4).
+
     Returns the filter at the chosen (N, Q) and the :class:`WeightChoice` (every candidate).
     """
+    if noise is not None and fault_v is None:
+        raise ValueError("choose_weights: a noise loop needs the isolation fault fault_v")
+    key = "decoupling_db" if noise is None else "detectability_db"
     names = [s.name for s in sources]
     cands: list[WeightCandidate] = []
     built = {}
@@ -625,14 +770,18 @@ def choose_weights(A, B, C, dt: float, i: int, sources: list[DecouplingSource], 
         ok = c.radius < 1.0 if rho_limit is None else stable_enough(c.radius, rho_limit)
         c.admissible, c.why = ok, "" if ok else "A - L C unstable" if c.radius >= 1.0 else "A - L C too slow (stable_enough)"
         if ok:
-            c.decoupling_db = {s.name: residual_decoupling_db(g, dt, s) for s in sources}
+            tl = {s.name: residual_target_and_leak(g, dt, s) for s in sources}
+            c.decoupling_db = {k: float(20.0 * np.log10(max(t, 1e-300) / max(lk, 1e-300))) for k, (t, lk) in tl.items()}
+            if noise is not None:
+                c.noise = predicted_noise_threshold(g, dt, noise)
+                c.detectability_db = {k: detectability_db(t, lk, fault_v, c.noise.eps) for k, (t, lk) in tl.items()}
             built[(c.step, c.N, c.rho)] = g
         cands.append(c)
         return c
 
     for k in range(n_decades + 1):
         trial("n", N_phys * 10.0**-k, 0.0)
-    best = best_by_decoupling([c for c in cands if c.step == "n"], names, tol_db)
+    best = best_by_decoupling([c for c in cands if c.step == "n"], names, tol_db, key=key)
     if not best:
         raise GTDFDesignError(f"GTDF {i + 1}: no N = {N_phys:.3g} * 10^-k (k <= {n_decades}) gives a stabilising game "
                               f"Riccati solution (3.25) at Q = 0 with V = {V:.3g}")
@@ -641,11 +790,12 @@ def choose_weights(A, B, C, dt: float, i: int, sources: list[DecouplingSource], 
     rho_limit = g0.rho_limit if np.isfinite(g0.rho_limit) else spectral_radius(g0.A - g0.L @ g0.C)
     for k in range(rho_halvings + 1):
         trial("q", N, rho_max * 0.5**k, rho_limit)
-    cq = WeightCandidate("q", N, 0.0, spectral_radius(g0.A - g0.L @ g0.C), True, "",
-                         dict(next(c for c in cands if c.step == "n" and c.N == N).decoupling_db))
+    c0 = next(c for c in cands if c.step == "n" and c.N == N)
+    cq = WeightCandidate("q", N, 0.0, spectral_radius(g0.A - g0.L @ g0.C), True, "", dict(c0.decoupling_db),
+                         dict(c0.detectability_db), c0.noise)
     cands.append(cq)
     built[("q", N, 0.0)] = g0
-    best = best_by_decoupling([c for c in cands if c.step == "q"], names, tol_db)
+    best = best_by_decoupling([c for c in cands if c.step == "q"], names, tol_db, key=key)
     rho = max(best, key=lambda c: c.rho).rho
     g = built[("q", N, rho)]
     g.rho_limit = rho_limit
@@ -667,15 +817,28 @@ def weight_metrics(choices, data, spec) -> dict:
     if not choices:
         return {"gtdf_weights_rule": "fixed", "gtdf_v": float(spec.v), "gtdf_n": float(spec.n)}
     names = choices[0].sources
+    chosen = [next(c for c in ch.candidates if c.step == "q" and c.rho == ch.rho) for ch in choices]
+    noisy = chosen[0].noise is not None
+    cols = CANDIDATE_COLUMNS + tuple(f"decoupling {k} (dB)" for k in names)
+    if noisy:
+        cols += ("predicted noise threshold (-1: not admissible)",) + tuple(
+            f"-20 log10 smallest detectable fault {k} (dB re 1 V)" for k in names)
     out = {"gtdf_weights_rule": "model_decoupling", "gtdf_v": float(data.V), "gtdf_v_source": data.v_source,
            "gtdf_sensor_noise_std_um": [float(x) for x in data.sigma_um], "gtdf_n_phys": float(data.N_phys),
            "gtdf_n": [float(c.N) for c in choices], "gtdf_rho": [float(c.rho) for c in choices],
            "gtdf_decoupling_sources": ",".join(names),
-           "gtdf_candidate_columns": ", ".join(CANDIDATE_COLUMNS + tuple(f"decoupling {k} (dB)" for k in names))}
+           "gtdf_weights_criterion": "smallest_detectable_fault" if noisy else "decoupling",
+           "gtdf_candidate_columns": ", ".join(cols)}
     for s in names:
-        out[f"gtdf_decoupling_db_{s}"] = [float(next(c for c in ch.candidates if c.step == "q" and c.rho == ch.rho)
-                                                .decoupling_db[s]) for ch in choices]
+        out[f"gtdf_decoupling_db_{s}"] = [float(c.decoupling_db[s]) for c in chosen]
+    if noisy:
+        out["gtdf_noise_threshold_predicted"] = [float(c.noise.eps) for c in chosen]
+        out["gtdf_noise_residual_rms_predicted"] = [float(c.noise.rms) for c in chosen]
+        out["gtdf_noise_threshold_kappa"] = [float(c.noise.kappa) for c in chosen]
+        out["gtdf_noise_dof"] = [float(c.noise.dof) for c in chosen]
+        for s in names:
+            out[f"gtdf_detectable_fault_predicted_v_{s}"] = [float(10.0 ** (-c.detectability_db[s] / 20.0)) for c in chosen]
     for i, ch in enumerate(choices, start=1):
         out[f"gtdf_weight_candidates_{i}"] = [float(x) for c in ch.candidates
-                                              for x in [float(c.step == "q")] + c.row(names)]
+                                              for x in [float(c.step == "q")] + c.row(names, noisy)]
     return out

@@ -152,3 +152,24 @@ def decoupling_sources(K, model, model_at_speed, f_frd, P_frd, band_hz, dt: floa
     if sel.any():
         add("frd", np.asarray(P_frd)[sel], f[sel])
     return out
+
+
+def noise_loop(K, model, V: float, norm_window: int, p_window: float, weight=None):
+    """The sensor-noise path of the closed loop on the identified ``model`` (A, B, C, D; D = 0 is
+    assumed, as for the identified models) with the controller ``K`` (control.StateSpace,
+    u = -K y_meas), y_meas = C x + w: the state space w -> [u, y_meas] (the filter inputs, the loop
+    of :func:`ambdesign.detect.bank.closed_loop_maps` for sensor noise), wrapped with V and the
+    decision's window as a :class:`~ambdesign.detect.gtdf.NoiseLoop` (rig-visible: the model,
+    the LQGi and the measured V; no truth plant)."""
+    from .gtdf import NoiseLoop
+
+    A, B, C, _ = (np.asarray(x, float) for x in model)
+    Ak, Bk, Ck, Dk = (np.asarray(x, float) for x in (K.A, K.B, K.C, K.D))
+    n, nk, p = A.shape[0], Ak.shape[0], C.shape[0]
+    # u = -Ck xk - Dk (C x + w); x+ = A x + B u; xk+ = Ak xk + Bk (C x + w)
+    Acl = np.block([[A - B @ Dk @ C, -B @ Ck], [Bk @ C, Ak]])
+    Bcl = np.vstack([-B @ Dk, Bk])
+    Ccl = np.vstack([np.hstack([-Dk @ C, -Ck]), np.hstack([C, np.zeros((p, nk))])])
+    Dcl = np.vstack([-Dk, np.eye(p)])
+    return NoiseLoop(Acl, Bcl, Ccl, Dcl, float(V), int(norm_window), float(p_window),
+                     None if weight is None else np.asarray(weight, float))

@@ -155,7 +155,15 @@ def _weight_data(ctx: StageContext, inp) -> bk.WeightData | None:
     else:
         V, sigma, src = g.v, np.full(inp.model[2].shape[0], g.v) ** 0.5, "recipe detect.gtdf.v (no ARX in identify.h5)"
     sources = robust.decoupling_sources(inp.K, inp.model, inp.model_at_speed, *inp.frd, band, inp.dt)
-    return bk.WeightData(V, src, sigma, 2.0 / _isolation_fault_v(ctx) ** 2, sources)
+    noise = None
+    if g.weights_criterion == "smallest_detectable_fault":
+        dec = ctx.recipe.detect.decision
+        m = inp.model[1].shape[1]
+        # per residual the decision's false-alarm rate (Bonferroni over the m residuals, as the thresholds)
+        # per window of norm_window_samples
+        p_window = dec.false_alarms_per_hour / m * dec.norm_window_samples * inp.dt / 3600.0
+        noise = robust.noise_loop(inp.K, inp.model, V, dec.norm_window_samples, p_window)
+    return bk.WeightData(V, src, sigma, 2.0 / _isolation_fault_v(ctx) ** 2, sources, noise)
 
 
 def _floor_truth_checks(bank: bk.Bank, inp, floor, band_hz) -> dict:
