@@ -26,7 +26,7 @@ def _plant(seed=3, n=6, m=3, p=4):
 def _controller(p=4, m=3):
     # a dynamic controller (one state) so that the noise path runs through its states too
     # (small gains on the stable test plant: the loop stays stable, checked in the tests that need it)
-    return ct.ss([[0.5]], 0.02 * np.ones((1, p)), 0.02 * np.ones((m, 1)), 0.01 * np.ones((m, p)), DT)
+    return ct.ss([[0.5]], 0.005 * np.ones((1, p)), 0.005 * np.ones((m, 1)), 0.0025 * np.ones((m, p)), DT)
 
 
 def _simulated_residual(g, K, A, B, C, V, n, seed=0):
@@ -162,4 +162,5 @@ def test_the_bank_records_the_noise_criterion():
     assert len(m["gtdf_noise_threshold_predicted"]) == 3 and all(x > 0 for x in m["gtdf_noise_threshold_predicted"])
     ncol = len(gt.CANDIDATE_COLUMNS) + 3 + 1 + 3  # the columns, decoupling per source, noise eps, detectability
     assert len(m["gtdf_weight_candidates_1"]) == ncol * len(b.weight_choices[0].candidates)
-    assert len(m["gtdf_candidate_columns"].split(", ")) == ncol + 1  # and the step column
+    # one name per column (the step column's own name holds one ", ")
+    assert len(m["gtdf_candidate_columns"].split(", ")) == ncol + 1
