@@ -17,7 +17,10 @@ smoother (the H2-optimal causal estimate of f_i(t - d) given r_i up to t, the fa
 W_f-filtered white noise), so it is solved by one discrete algebraic Riccati equation (scipy's
 ``solve_discrete_are`` with the noise cross-covariance, because the sensor noise drives both the
 GTDF error and the residual).  No library offers the fixed-lag smoother as a state space, hence
-the construction below.
+the construction below: one DARE on the lag-free state [e, x_w] and the smoother's gains in
+closed form (Anderson & Moore, Optimal Filtering, ch. 7.3; :func:`fixed_lag_smoother`), the same
+filter as the DARE on the lag-augmented state (:func:`fixed_lag_estimator_augmented`) at
+O(d n^2) instead of O((n + d)^3), with the error at every lag at once (the lag rule's curve).
 
 Error dynamics of filter i (model exact; (3.15)-(3.17)):
 

@@ -3,7 +3,9 @@
 Design sees the identified model (``identify.h5``) and the LQGi (``stabilise.h5``).  The GTDF
 weights are chosen per filter by ``detect.gtdf.weights_rule`` (model_decoupling, issue 14) on
 rig-visible data only: V from the identification's ARX residual (the sensor noise), N and
-Q / gamma by the filter's decoupling on the identified model, the model identified at speed and
+Q / gamma by the smallest detectable fault (``detect.gtdf.weights_criterion``; the noise part of
+the threshold predicted from V through each residual filter in the closed loop on the identified
+model, the leak part on each source) on the identified model, the model identified at speed and
 the sweep FRD, each closed with the LQGi (:func:`ambdesign.detect.gtdf.choose_weights`); the
 metrics record the values chosen and every candidate's criterion.  Thresholds
 come from a noise-only closed-loop record, as a rig would give it: on the bench that record is
