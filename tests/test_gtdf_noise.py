@@ -7,6 +7,7 @@ import control as ct
 import numpy as np
 import pytest
 from scipy import stats
+from scipy.signal import fftconvolve
 
 from ambdesign.detect import gtdf as gt
 from ambdesign.detect import robust
@@ -40,7 +41,21 @@ def _simulated_residual(g, K, A, B, C, V, n, seed=0):
     R = g.residual_filter(DT)
     T = R * ct.append(U, S) * ct.ss([], [], [], np.vstack([np.eye(p), np.eye(p)]), DT)
     w = np.sqrt(V) * np.random.default_rng(seed).standard_normal((p, n))
-    return ct.forced_response(T, U=w).outputs.T
+    # the record by convolution with the impulse response of python-control's interconnection (its Markov
+    # parameters D, C B, C A B, ...), decayed below 1e-8 of its peak after `taps` samples (the loop's spectral
+    # radius is below 0.98); a forced_response of this length would take minutes
+    taps = 1500
+    At, Bt, Ct, Dt = (np.asarray(x, float) for x in (T.A, T.B, T.C, T.D))
+    h = np.empty((Ct.shape[0], p, taps))
+    h[:, :, 0], X = Dt, Bt
+    for k in range(1, taps):
+        h[:, :, k], X = Ct @ X, At @ X
+    assert np.abs(h[:, :, -50:]).max() < 1e-8 * np.abs(h).max()
+    r = np.zeros((h.shape[0], n))
+    for o in range(h.shape[0]):
+        for i in range(p):
+            r[o] += fftconvolve(w[i], h[o, i])[:n]
+    return r.T
 
 
 def test_the_noise_loop_and_autocovariance_against_a_simulation():
