@@ -793,7 +793,8 @@ class GTDFSpec(Strict):
         "isolation size a = detect.decision.isolation_fault_v, default the sweep amplitude) at Q = 0, then "
         "rho = Q V / gamma is rho_max 2^-k (k = 0..rho_halvings) or 0 at that N; in each step the admissible "
         "candidates (a stabilising Riccati solution of (3.25); A - L C Schur, and for Q within the largest_stable test) "
-        "of least regret in decoupling (the weakest target-fault response over the strongest summed leak of the "
+        "of least regret in the score of weights_criterion (default the smallest detectable fault, noise included; "
+        "'decoupling': the weakest target-fault response over the strongest summed leak of the "
         "other channels into the residual, in detect.band_hz; regret: the best any candidate reaches on a source minus "
         "the candidate's own) over the identified model, the model identified at speed and the sweep FRD, each closed "
         "with the LQGi, each model's decoupling capped at the best the FRD measured over the candidates, ties within "
@@ -802,6 +803,13 @@ class GTDFSpec(Strict):
         "scale (only N V and Q V / gamma set the gain). detect.h5 records per filter the values chosen and every "
         "candidate's criterion. 'fixed': gamma, q, v, n as given, with q_rule.",
         "model_decoupling")
+    weights_criterion: Literal["smallest_detectable_fault", "decoupling"] = _D(
+        "weights_rule model_decoupling: the score of each candidate on each source (ambdesign/detect/gtdf.py, "
+        "choose_weights). 'smallest_detectable_fault': the smallest fault on the filter's own channel the threshold "
+        "flags, max(noise part, a x summed cross-leak) / weakest target response, the noise part predicted from V "
+        "through the residual filter in closed loop with the LQGi on the identified model and the decision's norm "
+        "window and false-alarm rate (predicted_noise_threshold); 'decoupling': the weakest target response over the "
+        "summed cross-leak alone (no noise; the rule of s36).", "smallest_detectable_fault")
     n_decades: Annotated[int, Field(ge=0, le=12)] = _D(
         "weights_rule model_decoupling: the N candidates are N_phys 10^-k, k = 0..n_decades.", 6)
     rho_max: Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)] = _D(
