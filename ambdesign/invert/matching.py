@@ -46,6 +46,9 @@ class InverseResult:
     seconds: float
     F_reduced: ct.StateSpace | None = None
     reduced_norm: float = np.nan
+    #: gammas whose SB10DD filter had ||E||_inf above gamma (1 + rtol): counted as failed
+    #: (:func:`right_inverse`'s certificate, issue 14)
+    certificate_rejections: int = 0
 
     @property
     def gap_percent(self) -> float:
@@ -224,20 +227,29 @@ def right_inverse(A, B, C, D, dt: float, d: int, *, eps: float = 1e-6, rtol: flo
     # feasible, and the bisection skips the syntheses there (PICK_SKIP_RTOL: the bound's own rounding)
     below = bound * (1.0 - PICK_SKIP_RTOL)
     made: dict = {}
+    rejected: set = set()
 
     def attempt(g):
+        if g in rejected:
+            return None
         if g not in made:
             made[g] = _synthesise(P, p, g)
         return made[g]
 
-    K, hi, lo = _bracket_at_bound(attempt, rtol, below) or gamma_iteration(
-        attempt, rtol, what="H-infinity right inverse", infeasible_below=below)
-    Ak, Bk, Ck, Dk = K
-    F = ct.ss(Ak, Bk, Ck, Dk, dt)
     G = ct.ss(A, B, C, D, dt)
-    achieved = hinf_norm(error_system(G, F, d, ref))
+    while True:
+        # the certificate (issue 14): gamma bounds the closed loop [E; eps F], so ||E||_inf (exact,
+        # AB13DD) above gamma (1 + rtol) is a claim SB10DD's filter misses; that gamma counts as failed
+        K, hi, lo = (None if rejected else _bracket_at_bound(attempt, rtol, below)) or gamma_iteration(
+            attempt, rtol, what="H-infinity right inverse", infeasible_below=below)
+        F = ct.ss(*K, dt)
+        achieved = hinf_norm(error_system(G, F, d, ref))
+        if achieved <= hi * (1 + rtol):
+            break
+        rejected.add(hi)
     res = InverseResult(F=F, d=d, achieved_norm=achieved, gamma_feasible=hi, gamma_infeasible=lo,
-                        pick_bound=bound, floor=floor, seconds=time.perf_counter() - t0)
+                        pick_bound=bound, floor=floor, seconds=time.perf_counter() - t0,
+                        certificate_rejections=len(rejected))
     if reduce_tol is not None:
         res.F_reduced, res.reduced_norm = _reduce(G, F, d, achieved * (1 + reduce_tol), ref, achieved)
         res.seconds = time.perf_counter() - t0
