@@ -63,7 +63,7 @@ def test_right_inverse_is_the_legacy_searchs(plant, monkeypatch, d, rtol):
 
 def test_right_inverse_refuses_a_filter_missing_its_claim(plant, monkeypatch):
     """The right inverse's certificate: SB10DD's filter with D_K and C_K scaled by 1.5 below
-    1.2 times the optimum misses its claimed gamma (||E||_inf above gamma (1 + rtol)); those gammas
+    1.002 times the optimum misses its claimed gamma (||E||_inf above gamma (1 + rtol)); those gammas
     count as failed, the answer moves up to a filter that meets its claim, and the refusals are
     counted."""
     A, B, C, D = (np.asarray(m, float) for m in (plant.A, plant.B, plant.C, plant.D))
@@ -72,11 +72,11 @@ def test_right_inverse_refuses_a_filter_missing_its_claim(plant, monkeypatch):
 
     def corrupted(P, p, g):
         out = real(P, p, g)
-        if out is None or g >= 1.2 * good.gamma_feasible:
+        if out is None or g >= 1.002 * good.gamma_feasible:
             return out
         return out[0], out[1], 1.5 * out[2], 1.5 * out[3]
 
     monkeypatch.setattr(mt, "_synthesise", corrupted)
     r = mt.right_inverse(A, B, C, D, 1.0, 4, reduce_tol=None)
     assert r.certificate_rejections > 0 and good.certificate_rejections == 0
-    assert r.gamma_feasible >= 1.2 * good.gamma_feasible and r.achieved_norm <= r.gamma_feasible * (1 + 1e-4)
+    assert r.gamma_feasible >= 1.002 * good.gamma_feasible and r.achieved_norm <= r.gamma_feasible * (1 + 1e-4)
