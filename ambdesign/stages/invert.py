@@ -201,10 +201,7 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
     plants = _in_schedule(plants, speeds, top)  # the safety gate at the speeds the filter is declared valid at
     assess = _estimator_makers(inp, spec, plants, K)[1]
     designs, assessed, refused = _synthesise(ctx, synth, W, Wu, pre, assess)
-    for k, a in assessed.items():
-        ctx.log(f"dobc {k}: {spec.norm} cost {designs[k].gamma:.3f}, |1 - G_ii| at {spec.tones_hz} Hz "
-                f"{a.error_db_target_at_tones:.1f} dB (worst), nuisance {a.error_db_nuisance:.1f} dB in band; alpha = 1 loop rho "
-                + ", ".join(f"{p} {v:.6f}" for p, v in a.rho_alpha1.items()))
+    _log_assessed(ctx, spec, designs, assessed)
     if refused:
         ctx.log(f"WARNING {refused}; the DOBC is not written (verify's dobc scenarios will refuse to run)")
         return DOBCResult(designs, assessed, {}, len(alphas), A.shape[0], time.perf_counter() - t0, rule, choice=choice,
@@ -215,16 +212,28 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
     if not _safe(ctx, res, spec):
         return res
     if res.unavailable_above_hz is not None:
-        ctx.log(f"WARNING invert.dobc: speed schedule {SCHEDULE_RULE}: the DOBC is written for standstill and declared "
-                f"unavailable above {res.unavailable_above_hz:g} Hz: " + (
-                    f"the best setting passing the checks on the model identified at {max(identified):g} Hz predicts "
-                    f"{choice.valid_at_speed_db:.2f} dB, below required_db" if np.isfinite(choice.valid_at_speed_db) else
-                    f"no weight setting passes the checks on the model identified at {max(identified):g} Hz")
-                + f" ({choice.at_speed_refusal})")
+        _warn_schedule(ctx, res, choice, max(identified))
     res.prediction = db.predicted_map(designs[spec.estimator], plants["model"], K, spec.tones_hz, spec.band_hz,
                                       frd=(inp.ident.frd["freq_hz"], inp.ident.frd["P_re"] + 1j * inp.ident.frd["P_im"]))
     _dobc_figures(ctx, res, spec)
     return res
+
+
+def _log_assessed(ctx: StageContext, spec, designs: dict, assessed: dict) -> None:
+    """One log line per synthesised estimator: its cost, tone error, nuisance and alpha = 1 radii."""
+    for k, a in assessed.items():
+        ctx.log(f"dobc {k}: {spec.norm} cost {designs[k].gamma:.3f}, |1 - G_ii| at {spec.tones_hz} Hz "
+                f"{a.error_db_target_at_tones:.1f} dB (worst), nuisance {a.error_db_nuisance:.1f} dB in band; alpha = 1 loop rho "
+                + ", ".join(f"{p} {v:.6f}" for p, v in a.rho_alpha1.items()))
+
+
+def _warn_schedule(ctx: StageContext, res: DOBCResult, choice, top_identified_hz: float) -> None:
+    """The log's WARNING when the speed schedule stops the DOBC at standstill, and why."""
+    why = (f"the best setting passing the checks on the model identified at {top_identified_hz:g} Hz predicts "
+           f"{choice.valid_at_speed_db:.2f} dB, below required_db" if np.isfinite(choice.valid_at_speed_db) else
+           f"no weight setting passes the checks on the model identified at {top_identified_hz:g} Hz")
+    ctx.log(f"WARNING invert.dobc: speed schedule {SCHEDULE_RULE}: the DOBC is written for standstill and declared "
+            f"unavailable above {res.unavailable_above_hz:g} Hz: {why} ({choice.at_speed_refusal})")
 
 
 def _estimator_makers(inp: Inputs, spec, plants: dict, K):
