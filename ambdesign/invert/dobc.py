@@ -43,7 +43,7 @@ import slycot
 
 from ..detect.bank import parallel
 from ..detect.estimator import reduce_stable
-from ..numerics import gamma_iteration, is_schur
+from ..numerics import gamma_iteration, is_schur, spectral_radius
 
 
 def weights(tones_hz, peak: float, zeta: float, wu: float, fu_hz: float, ratio: float, dt: float, order: int = 2):
@@ -390,6 +390,24 @@ class DOBC:
                               np.hstack([self.Ru.D, self.Ry.D]), self.Ru.dt)
 
 
+def _stable_filter(F: ct.StateSpace, what: str) -> ct.StateSpace:
+    """``F`` when it is asymptotically stable; otherwise a ``ValueError`` (a failed synthesis, which
+    the stage reports as such) rather than the balanced truncation's arithmetic error: AB09AD
+    reduces stable systems only, and an unstable model-matching filter cannot be deployed anyway.
+
+    Parameters
+    ----------
+    F : control.StateSpace
+        The synthesised filter (Q_0 of eq. 4.9 or a bank filter F_i of eq. 4.13), discrete time.
+    what : str
+        Its name, for the message.
+    """
+    if F.nstates and not is_schur(F.A):
+        raise ValueError(f"{what} synthesised unstable (spectral radius {spectral_radius(F.A):.6f} >= 1), "
+                         "so it cannot be reduced or deployed")
+    return F
+
+
 def design_q0(A, B, C, L0, dt, W, Wu, rho, reduce_tol, norm: str = "hinf", predict: bool = False,
               noise: str = "residual") -> DOBC:
     """Q_0 of eq. 4.9 on E_0: d -> r_0 (4.6/4.7) in ``norm`` (hinf | h2), reduced to ``reduce_tol``
@@ -398,7 +416,7 @@ def design_q0(A, B, C, L0, dt, W, Wu, rho, reduce_tol, norm: str = "hinf", predi
     :class:`NoisePath`)."""
     E0 = ct.ss(A - L0 @ C, B, C, np.zeros((C.shape[0], B.shape[1])), dt)
     Q0, g, lo = estimator(norm, E0, W, Wu, NoisePath.observer(L0, rho) if noise == "observer" else rho, dt, predict)
-    Q0r = reduce_stable(Q0, reduce_tol)
+    Q0r = reduce_stable(_stable_filter(Q0, "Q_0"), reduce_tol)
     Ru, Ry = observer_residual(A, B, C, L0, dt)
     return DOBC("q0", Q0r, Ru, Ry, g, lo, [Q0.nstates, Q0r.nstates])
 
@@ -418,7 +436,7 @@ def design_bank(A, B, C, dt, residual_generators, W, Wu, rho, reduce_tol, norm: 
         else:
             Ei = ct.minreal(ct.ss(R.A, R.B[:, B.shape[1]:], R.C, R.D[:, B.shape[1]:], dt) * Pm, verbose=False)
         F, g, lo = estimator(norm, Ei, W, Wu, rho, dt, predict)
-        Fr = reduce_stable(F, reduce_tol)
+        Fr = reduce_stable(_stable_filter(F, f"the bank's F_{i + 1}"), reduce_tol)
         Fs.append(Fr)
         gs.append(g)
         los.append(lo)
