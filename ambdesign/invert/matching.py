@@ -46,9 +46,6 @@ class InverseResult:
     seconds: float
     F_reduced: ct.StateSpace | None = None
     reduced_norm: float = np.nan
-    #: gammas whose SB10DD filter had ||E||_inf above gamma (1 + rtol): counted as failed
-    #: (:func:`right_inverse`'s certificate, issue 14)
-    certificate_rejections: int = 0
 
     @property
     def gap_percent(self) -> float:
@@ -225,72 +222,29 @@ def right_inverse(A, B, C, D, dt: float, d: int, *, eps: float = 1e-6, rtol: flo
     bound, floor = pick_bound(A, B, C, D, d, ref)
     # the closed loop [E; eps F] of any stable F has norm >= ||E|| >= the bound: no gamma below it is
     # feasible, and the bisection skips the syntheses there (PICK_SKIP_RTOL: the bound's own rounding)
-    below = bound * (1.0 - PICK_SKIP_RTOL)
-    made: dict = {}
-    rejected: set = set()
-
-    def attempt(g):
-        if g in rejected:
-            return None
-        if g not in made:
-            made[g] = _synthesise(P, p, g)
-        return made[g]
-
+    K, hi, lo = gamma_iteration(lambda g: _synthesise(P, p, g), rtol, what="H-infinity right inverse",
+                                infeasible_below=bound * (1.0 - PICK_SKIP_RTOL))
+    Ak, Bk, Ck, Dk = K
+    F = ct.ss(Ak, Bk, Ck, Dk, dt)
     G = ct.ss(A, B, C, D, dt)
-    while True:
-        # the certificate (issue 14): gamma bounds the closed loop [E; eps F], so ||E||_inf (exact,
-        # AB13DD) above gamma (1 + rtol) is a claim SB10DD's filter misses; that gamma counts as failed
-        K, hi, lo = (None if rejected else _bracket_at_bound(attempt, rtol, below)) or gamma_iteration(
-            attempt, rtol, what="H-infinity right inverse", infeasible_below=below)
-        F = ct.ss(*K, dt)
-        achieved = hinf_norm(error_system(G, F, d, ref))
-        if achieved <= hi * (1 + rtol):
-            break
-        rejected.add(hi)
+    achieved = hinf_norm(error_system(G, F, d, ref))
     res = InverseResult(F=F, d=d, achieved_norm=achieved, gamma_feasible=hi, gamma_infeasible=lo,
-                        pick_bound=bound, floor=floor, seconds=time.perf_counter() - t0,
-                        certificate_rejections=len(rejected))
+                        pick_bound=bound, floor=floor, seconds=time.perf_counter() - t0)
     if reduce_tol is not None:
-        res.F_reduced, res.reduced_norm = _reduce(G, F, d, achieved * (1 + reduce_tol), ref, achieved)
+        res.F_reduced, res.reduced_norm = _reduce(G, F, d, achieved * (1 + reduce_tol), ref)
         res.seconds = time.perf_counter() - t0
     return res
-
-
-def _bracket_at_bound(attempt, rtol: float, below: float):
-    """The final bracket of :func:`ambdesign.numerics.gamma_iteration_legacy` (start 1, doubling,
-    bisection to ``rtol``, gammas under ``below`` infeasible) when the optimum sits just above the
-    Nevanlinna-Pick bound ``below``, in one or two syntheses instead of the ten or so of the
-    bisection: the legacy search's visits with the threshold at ``below`` give a bracket (lo, hi);
-    where ``attempt(hi)`` succeeds and lo is infeasible (under ``below``, or ``attempt(lo)``
-    fails), every gamma the legacy search visits lies outside (lo, hi), so on outcomes monotone in
-    gamma (exact arithmetic) it ends at the same bracket with the same filter: (K, hi, lo).  None
-    otherwise (the optimum is not within the bracket's width of the bound; the caller runs the
-    search, with these attempts reused).  On the bench the optimum sits within 2e-5 of the bound
-    (the delays of configuration 1: 11 SB10DD calls for d = 20 before, issue 19).  Not a thesis
-    equation."""
-    from ..numerics import _visits
-
-    try:
-        hi, lo = _visits(lambda g: g > below, rtol, 1.0, 1e6, "H-infinity right inverse")
-    except ValueError:
-        return None
-    K = attempt(hi)
-    if K is None or (lo >= below and attempt(lo) is not None):
-        return None
-    return K, hi, lo
 
 
 def _grid_norm(E: ct.StateSpace, f: np.ndarray) -> float:
     return float(np.linalg.svd(freqresp_schur(E, f, E.dt), compute_uv=False)[:, 0].max())
 
 
-def _reduce(G, F, d, limit, ref=None, achieved: float | None = None):
+def _reduce(G, F, d, limit, ref=None):
     """Lowest-order balanced truncation of the stable F (SLICOT AB09AD) within the error limit.
 
     The bisection over the order screens each candidate on a 600-point grid (cheap); the order
-    it settles on is then checked with the exact norm (AB13DD) and raised until that passes.  ``achieved``: the exact
-    norm of F's own error system where the caller has it (:func:`right_inverse`), used in place of
-    recomputing it when the search reaches the full order."""
+    it settles on is then checked with the exact norm (AB13DD) and raised until that passes."""
     n = F.nstates
     f = np.concatenate([np.geomspace(0.1, 0.5 / G.dt, 400), np.linspace(0, 0.5 / G.dt, 200)])
 
@@ -313,9 +267,9 @@ def _reduce(G, F, d, limit, ref=None, achieved: float | None = None):
     for k in range(lo, n + 1):
         try:
             Fr = trunc(k) if k < n else F
-            e = achieved if k == n and achieved is not None else hinf_norm(error_system(G, Fr, d, ref))
+            e = hinf_norm(error_system(G, Fr, d, ref))
         except Exception:
             continue
         if e <= limit or k == n:
             return Fr, e
-    return F, achieved if achieved is not None else hinf_norm(error_system(G, F, d, ref))
+    return F, hinf_norm(error_system(G, F, d, ref))
