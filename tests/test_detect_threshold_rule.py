@@ -95,34 +95,57 @@ def test_stage_turns_a_short_record_into_a_user_error(monkeypatch):
 
 # ---------------------------------------------------------------- the estimate lag rule ----------
 def _fake_estimators(monkeypatch, h2):
-    tried = []
+    """Filter i's H2 error at lag d is h2(d, i): through the closed-form smoother's error curve
+    (what the rule reads at each lag it tries) and through the estimators built at the chosen lag.
+    Returns (lags read off the curve, in order; lags at which estimators were built)."""
+    from ambdesign.detect import estimator as es
 
-    def at(filters, dt, e, d):
-        tried.append(d)
+    read, built = [], []
+
+    class Curve:
+        def __init__(self, i):
+            self.i = i
+
+        def error(self, lag):
+            if self.i == 0:
+                read.append(lag)
+            return h2(lag, self.i)
+
+    count = iter(range(10 ** 6))
+    monkeypatch.setattr(es, "filter_smoother", lambda f, dt, lags, **kw: Curve(next(count)))
+    monkeypatch.setattr(bk, "choose_kind", lambda f, kind, lag: ("h2", "test"))
+
+    def at(filters, dt, e, d, smoothers=None):
+        built.append(d)
         return [SimpleNamespace(h2_error=h2(d, i)) for i in range(len(filters))]
 
     monkeypatch.setattr(bk, "estimators_at", at)
-    return tried
+    return read, built
+
+
+def _e(**kw):
+    return SimpleNamespace(bandwidth_hz=100.0, nuisance_ratio=1.0, noise_weight_um=0.5, fault_rms_v=0.1,
+                           kind="h2", **kw)
 
 
 def test_delay_doubles_until_the_h2_error_converges(monkeypatch):
     """h2(d) = 0.25 + 0.4 exp(-d / 10) (+ a second filter slower to converge): the gain of doubling
     is 18 % at 20 and 2.9 % at 40 for the first, and the worst filter decides."""
-    tried = _fake_estimators(monkeypatch, lambda d, i: 0.25 + 0.4 * np.exp(-d / (10.0 if i == 0 else 20.0)))
-    e = SimpleNamespace(delay_samples=20, delay_rule="converged", delay_tolerance=0.05)
+    read, built = _fake_estimators(monkeypatch, lambda d, i: 0.25 + 0.4 * np.exp(-d / (10.0 if i == 0 else 20.0)))
+    e = _e(delay_samples=20, delay_rule="converged", delay_tolerance=0.05)
     d, ests, trace = bk.choose_delay([None, None], DT, e)
     worst = lambda d: max((0.25 + 0.4 * np.exp(-d / s)) / (0.25 + 0.4 * np.exp(-2 * d / s)) - 1 for s in (10.0, 20.0))
-    assert d == 80 and tried == [20, 40, 80, 160]
+    assert d == 80 and read == [20, 40, 80, 160] and built == [80]  # estimators only at the chosen lag
     np.testing.assert_allclose([t[1] for t in trace], [worst(20), worst(40), worst(80)])
     assert worst(40) > 0.05 >= worst(80)
     assert [x.h2_error for x in ests] == pytest.approx([0.25 + 0.4 * np.exp(-8.0), 0.25 + 0.4 * np.exp(-4.0)])
 
 
 def test_delay_fixed_rule_and_the_cap(monkeypatch):
-    tried = _fake_estimators(monkeypatch, lambda d, i: 1.0 + 1.0 / max(d, 1) ** 0.01 * 100)
-    d, _, trace = bk.choose_delay([None], DT, SimpleNamespace(delay_samples=20, delay_rule="fixed", delay_tolerance=0.05))
-    assert d == 20 and trace == [] and tried == [20]
+    read, built = _fake_estimators(monkeypatch, lambda d, i: 1.0 + 1.0 / max(d, 1) ** 0.01 * 100)
+    d, _, trace = bk.choose_delay([None], DT, _e(delay_samples=20, delay_rule="fixed", delay_tolerance=0.05))
+    assert d == 20 and trace == [] and built == [20] and read == []
     # never converging: stops at the largest doubling within MAX_DELAY (20 -> 320; 640 > 400)
-    tried.clear()
-    d, _, trace = bk.choose_delay([None], DT, SimpleNamespace(delay_samples=20, delay_rule="converged", delay_tolerance=1e-9))
-    assert d == 320 and tried == [20, 40, 80, 160, 320] and len(trace) == 4
+    built.clear()
+    d, _, trace = bk.choose_delay([None], DT, _e(delay_samples=20, delay_rule="converged", delay_tolerance=1e-9))
+    assert d == 320 and read == [20, 40, 80, 160, 320] and built == [320] and len(trace) == 4

@@ -35,7 +35,10 @@ pytestmark = pytest.mark.xdist_group("not_applicable")
 def _no_minus_one(art):
     """No metric and no float dataset of a typed artefact holds the old -1 / 1e300 markers."""
     for k, v in art.metrics.items():
-        assert not isinstance(v, str) and not np.any(np.isin(np.asarray(v, float), [-1.0, 1e300])), k
+        if isinstance(v, str):  # a rule's name (e.g. dobc_schedule_rule): never a number's marker
+            assert v.strip() not in ("-1", "-1.0", "1e300", "nan"), k
+            continue
+        assert not np.any(np.isin(np.asarray(v, float), [-1.0, 1e300])), k
 
 
 # ------------------------------------------------------------------ the HDF5 layer -------------
