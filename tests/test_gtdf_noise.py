@@ -13,15 +13,10 @@ from ambdesign.detect import gtdf as gt
 from ambdesign.detect import robust
 from ambdesign.detect.bank import WeightData, design_bank
 from ambdesign.recipe import DetectSpec
+from test_gtdf_weights import _plant
+from test_gtdf_weights import _sources as sources_under
 
 DT = 1e-4
-
-
-def _plant(seed=3, n=6, m=3, p=4):
-    rng = np.random.default_rng(seed)
-    A = rng.standard_normal((n, n))
-    A *= 0.97 / np.max(np.abs(np.linalg.eigvals(A)))
-    return A, rng.standard_normal((n, m)), rng.standard_normal((p, n))
 
 
 def _controller(p=4, m=3):
@@ -131,10 +126,7 @@ def test_the_rule_follows_the_noise_where_the_threshold_is_noise_set():
 
 
 def _sources(A, B, C):
-    f = np.geomspace(5.0, 500.0, 30)
-    Ap = A + 0.02 * np.random.default_rng(9).standard_normal(A.shape)
-    Pf = np.stack([C @ np.linalg.solve(np.exp(2j * np.pi * fk * DT) * np.eye(len(A)) - Ap, B) for fk in f])
-    return robust.decoupling_sources(_controller(), (A, B, C, 0), (Ap, B, C, 0), f, Pf, (5.0, 500.0), DT)
+    return sources_under(A, B, C, _controller())
 
 
 def test_choose_weights_scores_the_smallest_detectable_fault():

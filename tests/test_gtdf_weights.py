@@ -141,11 +141,14 @@ def test_a_source_no_weight_decouples_does_not_outvote():
     assert [x.N for x in gt.best_by_decoupling(c, names, 0.5)] == [0.22]
 
 
-def _sources(A, B, C):
+def _sources(A, B, C, K=None):
+    """The model, a perturbed "model at speed" and its exact FRD, as decoupling sources under ``K``
+    (default: this module's static controller); tests/test_gtdf_noise.py passes its dynamic one."""
     f = np.geomspace(5.0, 500.0, 30)
     Ap = A + 0.02 * np.random.default_rng(9).standard_normal(A.shape)
     Pf = np.stack([C @ np.linalg.solve(np.exp(2j * np.pi * fk * DT) * np.eye(len(A)) - Ap, B) for fk in f])
-    return robust.decoupling_sources(_controller(), (A, B, C, 0), (Ap, B, C, 0), f, Pf, (5.0, 500.0), DT)
+    return robust.decoupling_sources(_controller() if K is None else K, (A, B, C, 0), (Ap, B, C, 0), f, Pf,
+                                     (5.0, 500.0), DT)
 
 
 def test_choose_weights_picks_the_largest_of_the_best():
