@@ -117,3 +117,17 @@ def test_standstill_choice_when_the_one_valid_at_speed_is_below_required():
     assert ch.metrics()["dobc_weights_valid_at_speed_predicted_db"] == pytest.approx(p_all, abs=1e-9)
     keep = wt.choose(*args, workers=1, flexible_hz=f1, required_db=p_all - 0.1)
     assert not keep.standstill_only and keep.chosen == base.chosen
+
+
+def test_plant_speeds_without_a_spinning_record():
+    """A plant file has no PRBS record at speed: its optional group reads as {} (not None), and the
+    schedule's speeds must still come out (own_spindle_file's invert stopped with KeyError 'speed_hz')."""
+    from types import SimpleNamespace
+
+    from ambdesign.stages.invert import _plant_speeds
+
+    for rec in ({}, None):
+        inp = SimpleNamespace(plant=SimpleNamespace(prbs_at_speed=rec, max_speed_hz=300.0, truth={}))
+        assert _plant_speeds(inp, {"model": None}) == {"model": 0.0}
+    inp = SimpleNamespace(plant=SimpleNamespace(prbs_at_speed={"speed_hz": 250.0}, max_speed_hz=300.0, truth={}))
+    assert _plant_speeds(inp, {"model": None, "model_at_speed": None}) == {"model": 0.0, "model_at_speed": 250.0}

@@ -353,7 +353,7 @@ def _plant_speeds(inp: Inputs, plants: dict) -> dict:
     """name -> speed (Hz) of each plant of :func:`_dobc_plants`: the model at standstill, the
     model at speed at the spinning PRBS record's speed, each truth plant at its own."""
     rec = inp.plant.prbs_at_speed
-    at_speed = float(rec["speed_hz"]) if rec is not None else inp.plant.max_speed_hz
+    at_speed = float(rec["speed_hz"]) if rec else inp.plant.max_speed_hz  # an absent optional group reads as {}
     truth = {truth_label(v): float(v) for v in (inp.plant.truth or {})}
     return {k: 0.0 if k == "model" else at_speed if k == "model_at_speed" else truth[k] for k in plants}
 
