@@ -79,7 +79,8 @@ def test_the_predicted_envelope_is_the_brute_force_decay_of_its_loop(f):
     measured = A.measured_rate(env, 1, t=t, a0=a0)
     assert np.isfinite(measured)
     predicted = A.predicted_envelope_rate(L, mu, d, e, th, f, dt, on, n, every_mode=True)
-    assert predicted == pytest.approx(measured, rel=1e-9)  # the same linear loop: agreement to round-off (1e-13)
+    # the same linear loop and the same fit: agreement to round-off (measured 1.3e-15 at 480 Hz, 1.1e-13 at 505 Hz)
+    assert predicted == pytest.approx(measured, rel=1e-11)
     # here no mode lies mostly in the AFC states (the pair at 520 Hz shares them), as on zoo-s0-000's sweep loop
     # at 755 Hz: the AFC modes alone give no envelope to fit
     assert np.isnan(A.predicted_envelope_rate(L, mu, d, e, th, f, dt, on, n))

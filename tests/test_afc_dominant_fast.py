@@ -61,6 +61,7 @@ def test_larger_loop_modes_come_first(monkeypatch):
             K = an.iafc_matrices(mu, [2 * np.pi * s * DT], 2, 4)
             lam = np.linalg.eigvals(an.loop_matrix(an._abcd(GF), K))
             assert np.sort(np.abs(lam))[-1] > an.dominant_afc_pole_eig(GF, K)  # a larger mode that is not the AFC's
+            # inverse iteration's eigenvalue vs LAPACK's with vectors: rounding times the modes' condition
             assert an.dominant_afc_pole(GF, K) == pytest.approx(an.dominant_afc_pole_eig(GF, K), rel=1e-11)
     assert max(abs(x) for x in tested) > 0.9989  # the slow modes were among those tested
 
@@ -79,13 +80,16 @@ def test_falls_back_to_the_eigen_decomposition(monkeypatch):
 
 def test_no_afc_mode_gives_the_largest_pole():
     """Where no mode has AFC participation above one half, both give the largest |p| of the loop."""
-    GF = _loop(0, 0.3, n=1)
-    K = an.iafc_matrices(50.0, [2 * np.pi * 100 * DT], 0, 1)  # a huge gain: the modes mix
+    # a huge gain at a tone near Nyquist on a slow lag: the modes mix (largest AFC share 0.42, found by a
+    # scan of delay, lag, gain and tone; the earlier d = 0, a = 0.3, mu = 50, 100 Hz case had an AFC mode)
+    GF = _loop(1, 0.9, n=1)
+    K = an.iafc_matrices(20.0, [2 * np.pi * 3000 * DT], 1, 1)
     A = an.loop_matrix(an._abcd(GF), K)
     lam, _, _, sel = an.afc_modes(A, GF.nstates)
+    assert not np.any(sel)  # the case this test is about
+    # eigenvalues with and without vectors: LAPACK rounding only (a few eps)
     assert an.dominant_afc_pole(GF, K) == pytest.approx(an.dominant_afc_pole_eig(GF, K), rel=1e-12)
-    if not np.any(sel):
-        assert an.dominant_afc_pole(GF, K) == pytest.approx(np.abs(lam).max(), rel=1e-12)
+    assert an.dominant_afc_pole(GF, K) == pytest.approx(np.abs(lam).max(), rel=1e-12)
 
 
 def test_participation_is_that_of_the_eigenvectors():

@@ -48,7 +48,8 @@ def test_standstill_choice_when_no_setting_passes_at_speed(pb):
     alone = _choose(pb, {"model": pb["model"]})
     assert both.standstill_only and not alone.standstill_only
     assert alone.chosen is not None and both.chosen == alone.chosen
-    assert both.chosen_trial.predicted_db == pytest.approx(alone.chosen_trial.predicted_db, abs=1e-9)
+    # the same setting synthesised on the same model by the same code: the same number (measured bit for bit)
+    assert both.chosen_trial.predicted_db == alone.chosen_trial.predicted_db
     fam = wt.family(SPEC, F1)
     assert len(both.trials) == len(fam)
     assert all(t.check in wt.AT_SPEED_CHECKS for t in both.trials)
