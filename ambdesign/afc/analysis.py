@@ -424,7 +424,7 @@ def dominant_afc_pole(GF, K) -> float:
 
 def dominant_afc_pole_eig(GF, K) -> float:
     """:func:`dominant_afc_pole` from the whole eigen-decomposition (:func:`afc_modes`): the
-    computation before issue 19, kept for the tests and ``benchmarks/bench_chain.py``."""
+    computation before issue 19, kept as the tests' reference (tests/test_afc_dominant_fast.py)."""
     return float(np.max(np.abs(afc_poles(GF, K))))
 
 

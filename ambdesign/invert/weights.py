@@ -836,13 +836,12 @@ def _standstill_fallback(out: "WeightChoice", ctx: "_Search", n_tier1: int, requ
     if weak:
         ctx.log(f"dobc weights: the setting valid at every identified speed predicts {out.chosen_trial.predicted_db:.1f} dB, "
                 f"below required_db {required_db:g}; at standstill a setting meets it")
-    if weak:
         out.valid_at_speed_db = float(out.chosen_trial.predicted_db)
     trial, dd, weights = max(cands, key=lambda b: b[0].predicted_db)  # max keeps the first (tier 1) on a tie
     out.chosen, out.design, out.weights, out.chosen_trial = trial.candidate, dd, weights, trial
     out.standstill_only = True
-    ctx.log(f"dobc weights: no setting passes at the identified speed; at standstill: {trial.candidate.label()} "
-            f"(predicted {trial.predicted_db:.1f} dB), valid at standstill only")
+    ctx.log(f"dobc weights: at standstill: {trial.candidate.label()} (predicted {trial.predicted_db:.1f} dB), "
+            "valid at standstill only" + ("" if weak else " (no setting passes at the identified speed)"))
     return out
 
 
