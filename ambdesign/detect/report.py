@@ -262,6 +262,9 @@ class Thresholds:
                 "threshold_cross_leak_model_per_v": [float(x) for x in fl.leak_model_per_v],
                 "threshold_target_frd_min_per_v": [float(x) for x in fl.target_min_per_v],
                 "threshold_detectable_fault_v": [float(e / t) for e, t in zip(self.eps, fl.target_min_per_v)],
+                **({} if fl.target_tone_min_per_v is None or np.isnan(fl.target_tone_min_per_v).all() else {
+                    "threshold_detectable_tone_v": [float(e / t) if t > 0 else float("inf")
+                                                    for e, t in zip(self.eps, fl.target_tone_min_per_v)]}),
                 "threshold_leak_band_hz": list(fl.band_hz),
                 **{k: [float(x) for x in v] for k, v in self.floor_truth.items()}}
 

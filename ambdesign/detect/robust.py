@@ -30,7 +30,16 @@ the sweep does not see below its f_min (10 Hz on the bench), and the floor does 
 (what the truth shows there is reported by the stage's labelled truth checks, not used).
 
 The price is detectability: the smallest fault on channel i the threshold still flags in the
-linear response is eps_i / min_{w in band} ||T_i(w) e_i|| (reported, per residual).
+linear response is eps_i / min_{w in band} ||T_i(w) e_i|| (reported, per residual).  That is the
+fault whose residual *peak* reaches eps_i.  The decision reads the windowed RMS norm (eq. 4.21 over
+``norm_window_samples``, :func:`ambdesign.detect.closedloop.decisions`), and a tone's windowed RMS is
+below its peak: at least 1 / sqrt(2) of it only where the window holds whole half-periods, and
+falling towards 0 at the low end of the band (:func:`tone_window_factor`).  So the smallest *tone*
+the decision flags at every sample is also reported, eps_i / min_w (||T_i(w) e_i|| c(w))
+(``threshold_detectable_tone_v``).  On zoo-s0-005 with the ``decoupling`` weights criterion
+(eps_1 3.08) the peak-based figure is 0.206 V but the tone figure 0.33 V over the band (0.27 V at
+80 Hz): above the 0.2 V tones of its dobc_80_40hz scenario, whose channel-1 detector never fired;
+with ``smallest_detectable_fault`` (eps_1 0.48) they are 0.0062 and 0.0088 V.
 """
 
 from __future__ import annotations
@@ -60,7 +69,9 @@ class ModelErrorFloor:
     summed leak (residual norm per volt), ``leak_hz`` (m,): where it peaks; ``leak_model_per_v``:
     the same on the design model (what the bank was designed to); ``target_min_per_v`` (m,): min
     over the band of ||T_i e_i||; ``band_hz``: the sweep frequencies used (lowest, highest, count);
-    ``fault_v``: a."""
+    ``fault_v``: a; ``target_tone_min_per_v`` (m,): min over the band of ||T_i e_i|| c(w)
+    (:func:`tone_window_factor` at the decision's norm window: the smallest windowed RMS a 1 V tone
+    gives; NaN where the floor was built without the window)."""
 
     eps: np.ndarray
     leak_per_v: np.ndarray
@@ -69,6 +80,30 @@ class ModelErrorFloor:
     target_min_per_v: np.ndarray
     band_hz: tuple
     fault_v: float
+    target_tone_min_per_v: np.ndarray | None = None
+
+
+def tone_window_factor(f_hz, norm_window: int, dt: float) -> np.ndarray:
+    """c(f): the smallest, over the phase, windowed RMS of a unit-peak sinusoid at ``f_hz`` (the
+    decision's norm of eq. 4.21 over the last W = ``norm_window`` samples).
+
+    With r(s) = sin(w s + phi), w = 2 pi f dt, the mean of r^2 over W consecutive samples is
+    (1 - Re(e^{j psi} D)) / 2, D = sin(W w) / (W sin w) (a Dirichlet kernel at 2 w), so its
+    minimum over the phase is
+
+        c(f)^2 = (1 - |sin(W w) / (W sin w)|) / 2.
+
+    c = 1 / sqrt(2) where W holds whole half-periods; c -> 0 as f -> 0 (and for W = 1: the
+    instantaneous norm of a scalar tone passes through zero).  For a residual of rank > 1,
+    r(s) = Re(v e^{j w s}), the windowed mean square is (|v|^2 - Re(e^{j psi} v^T v D)) / 2 >=
+    |v|^2 c^2: c is a lower bound there (exact for the rank-one projectors of the zoo and the
+    bench)."""
+    w = 2.0 * np.pi * np.asarray(f_hz, float) * dt
+    W = int(norm_window)
+    s = np.sin(w)
+    safe = np.abs(s) > 1e-15
+    D = np.where(safe, np.sin(W * w) / (W * np.where(safe, s, 1.0)), 1.0)
+    return np.sqrt(np.maximum(1.0 - np.abs(D), 0.0) / 2.0)
 
 
 def summed_cross_leak(L: np.ndarray) -> np.ndarray:
@@ -77,11 +112,13 @@ def summed_cross_leak(L: np.ndarray) -> np.ndarray:
     return L.sum(axis=2) - L[:, np.arange(m), np.arange(m)]
 
 
-def model_error_floor(bank: bk.Bank, K, f_frd: np.ndarray, P_frd: np.ndarray, band_hz, fault_v: float) -> ModelErrorFloor:
+def model_error_floor(bank: bk.Bank, K, f_frd: np.ndarray, P_frd: np.ndarray, band_hz, fault_v: float,
+                      norm_window: int | None = None) -> ModelErrorFloor:
     """:class:`ModelErrorFloor` of the bank on the sweep FRD (``f_frd`` (F,) Hz, ``P_frd`` (F, p, m)
     um/V) in closed loop with the controller ``K`` (control.StateSpace, u = -K y), over the sweep
-    frequencies inside ``band_hz``; ``fault_v`` the peak fault amplitude to isolate (V).  A band
-    without sweep frequencies is a ValueError naming both."""
+    frequencies inside ``band_hz``; ``fault_v`` the peak fault amplitude to isolate (V);
+    ``norm_window`` the decision's norm window (samples) for the tone detectability (None: not
+    computed).  A band without sweep frequencies is a ValueError naming both."""
     f = np.asarray(f_frd, float)
     sel = (f >= band_hz[0]) & (f <= band_hz[1])
     if not sel.any():
@@ -96,9 +133,11 @@ def model_error_floor(bank: bk.Bank, K, f_frd: np.ndarray, P_frd: np.ndarray, ba
     k = s.argmax(axis=0)
     m = L.shape[1]
     leak = s[k, np.arange(m)]
-    target = L[:, np.arange(m), np.arange(m)].min(axis=0)
-    return ModelErrorFloor(float(fault_v) * leak, leak, fb[k], sm.max(axis=0), target,
-                           (float(fb.min()), float(fb.max()), int(len(fb))), float(fault_v))
+    own = L[:, np.arange(m), np.arange(m)]
+    tone = np.full(m, np.nan) if norm_window is None else \
+        (own * tone_window_factor(fb, norm_window, bank.dt)[:, None]).min(axis=0)
+    return ModelErrorFloor(float(fault_v) * leak, leak, fb[k], sm.max(axis=0), own.min(axis=0),
+                           (float(fb.min()), float(fb.max()), int(len(fb))), float(fault_v), tone)
 
 
 def largest_summed_leak(bank: bk.Bank, plant, K, f_hz: np.ndarray) -> np.ndarray:

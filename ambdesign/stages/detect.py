@@ -126,7 +126,7 @@ def _model_error_floor(ctx: StageContext, bank: bk.Bank, inp, th: rp.Thresholds)
         return th
     a = _isolation_fault_v(ctx)
     try:
-        floor = robust.model_error_floor(bank, inp.K, *inp.frd, spec.band_hz, a)
+        floor = robust.model_error_floor(bank, inp.K, *inp.frd, spec.band_hz, a, dec.norm_window_samples)
     except ValueError as exc:
         raise RecipeError(f"{ctx.recipe_path}: detect.band_hz {list(spec.band_hz)} with detect.decision.threshold_floor "
                           f"frd_leak: {exc}; expected a band that holds sweep frequencies (experiment.sweep), or "
@@ -134,8 +134,14 @@ def _model_error_floor(ctx: StageContext, bank: bk.Bank, inp, th: rp.Thresholds)
     th = rp.with_model_error_floor(th, floor, _floor_truth_checks(bank, inp, floor, spec.band_hz))
     ctx.log(f"model-error floor (FRD, {floor.band_hz[0]:g}-{floor.band_hz[1]:g} Hz, {floor.band_hz[2]} sweep frequencies): "
             f"cross-leak {np.round(floor.leak_per_v, 3).tolist()} per V (model {np.round(floor.leak_model_per_v, 4).tolist()}) "
-            f"x {a:g} V = {np.round(floor.eps, 4).tolist()} against the healthy part {np.round(th.eps_healthy, 4).tolist()}")
+            f"x {a:g} V = {np.round(floor.eps, 4).tolist()} against the healthy part {np.round(th.eps_healthy, 4).tolist()}; "
+            f"smallest fault flagged: {_fmt(th.floor_metrics()['threshold_detectable_fault_v'])} V (residual peak at eps), "
+            f"{_fmt(th.floor_metrics().get('threshold_detectable_tone_v', []))} V (a tone, windowed norm at eps at every sample)")
     return th
+
+
+def _fmt(x) -> list:
+    return [float(f"{v:.3g}") for v in x]
 
 
 def _isolation_fault_v(ctx: StageContext) -> float:
