@@ -362,9 +362,8 @@ def _law_switch_on_error(law: str, des: AFCDesign, f: float, x: np.ndarray, angl
     Z = np.linalg.solve(np.exp(1j * w) * np.eye(Acl.shape[0]) - Acl, Bd @ D)
     lam, V = np.linalg.eig(Acl)
     q = np.linalg.solve(V, -(Z * np.exp(1j * th[on])).real)
-    k = np.arange(n - on)
     e = e_d.copy()
-    e[on:] = ((Ccl @ V) @ (q[:, None] * lam[:, None] ** k[None, :])).real.T
+    e[on:] = modal_sum((Ccl @ V) * q[None, :], lam, n - on)
     return e
 
 
@@ -976,6 +975,44 @@ def _decay_reason(des, source: int, p_pred: float, p_v: float, p_standstill: flo
             f"{p_standstill:.4g}): that loop does not describe the run")
 
 
+def modal_sum(W: np.ndarray, lam: np.ndarray, n: int) -> np.ndarray:
+    """Re(sum_i W[:, i] lam_i^k) for k = 0 .. n-1, as an (n, rows) array: the free response
+    e_k = C A^k z_0 of a loop in its modal form (C V) diag(lam)^k V^-1 z_0, ``W`` = (C V) scaled by
+    the modal coordinates V^-1 z_0 (the transient of thesis eq. 6.19's loop after the switch-on).
+
+    The powers are built by blocks, lam^(a B + b) = (lam^B)^a lam^b with B = ceil(sqrt(n)): about
+    2 sqrt(n) complex powers per mode and one complex product per sample and mode, in a matrix
+    product, instead of n powers (issue 19: the n x modes powers were 1.1 CPU-s of spin_500hz's
+    4.6, the truth's loop with every mode, 200 modes over 9000 samples).  Each power is rounded
+    once more than ``lam ** k`` (a relative error of a few units of 1e-16 more: tested against a
+    long-double reference in ``tests/test_verify_modal_sum.py``).
+
+    Parameters
+    ----------
+    W : (rows, m) complex array
+    lam : (m,) complex array
+        The modes (eigenvalues of the loop).
+    n : int
+        Samples.
+
+    Returns
+    -------
+    (n, rows) float array
+    """
+    W = np.asarray(W, complex)
+    lam = np.asarray(lam, complex)
+    rows, m = W.shape
+    if n <= 0:
+        return np.zeros((0, rows))
+    B = int(np.ceil(np.sqrt(n)))
+    na = -(-n // B)
+    LB = lam[:, None] ** np.arange(B)[None, :]  # (m, B): lam^b
+    LA = lam[:, None] ** (B * np.arange(na))[None, :]  # (m, na): lam^(a B)
+    M = (W[:, :, None] * LA[None, :, :]).transpose(2, 0, 1).reshape(na * rows, m)  # (a, row) x mode
+    E = (M @ LB).real.reshape(na, rows, B).transpose(0, 2, 1).reshape(na * B, rows)
+    return E[:n]
+
+
 def predicted_curve(a0: float, p: float, k: np.ndarray, ceiling: float = 1e6) -> np.ndarray:
     """The predicted envelope a0 p^k (k samples after the first window) for the decay figure, a
     growing one (p >= 1, an unstable prediction) drawn up to ``ceiling`` times a0: p^k overflowed
@@ -1042,9 +1079,8 @@ def predicted_envelope_rate(loop: ct.StateSpace, mu: float, d: int, x: np.ndarra
     if every_mode:  # the truth's loop (a labelled truth check, _decay): its own modes are physical
         sel = np.ones_like(sel)
     q = Winv[sel] @ (-(Z * np.exp(1j * th[on])).real)
-    k = np.arange(n - on)
     e = e_d.copy()
-    e[on:] = ((Ccl @ V[:, sel]) @ (q[:, None] * lam[sel][:, None] ** k[None, :])).real.T
+    e[on:] = modal_sum((Ccl @ V[:, sel]) * q[None, :], lam[sel], n - on)
     tt, env, a0 = decay_envelope(e, angle[:n], f, dt, on)
     return measured_rate(env, 1, t=tt, a0=a0)
 
