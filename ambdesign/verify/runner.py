@@ -89,6 +89,7 @@ def run_scenarios(ctx, scenarios: list, c: ScenarioContext | None, workers: int 
     if n <= 1 or not can_fork():
         return _serial(ctx, scenarios, c)
     import dask
+    import dask.multiprocessing
 
     # longest first: the task dask dispatches first (dask.order ranks independent tasks by their key names) gets
     # the dearest scenario
@@ -99,9 +100,12 @@ def run_scenarios(ctx, scenarios: list, c: ScenarioContext | None, workers: int 
     tasks = [dask.delayed(_scenario_task, pure=False)(i, dask_key_name=k) for k, i in zip(keys, rank)]
     _JOB.update(ctx=ctx, scenarios=scenarios, c=c)
     try:
-        # chunksize 1: one scenario per dispatch; the workers fork with the heap frozen (runtime.frozen_heap)
+        # chunksize 1: one scenario per dispatch; the workers fork with the heap frozen (runtime.frozen_heap).
+        # The scheduler is given as the function ("processes" names the same one): by its name dask first imports
+        # dask.distributed to look for a client (1.2 s CPU in this process, before the workers start; issue 19)
         with dask.config.set({"multiprocessing.context": "fork"}), frozen_heap():
-            out = dask.compute(*tasks, scheduler="processes", num_workers=n, chunksize=1, initializer=worker_init)
+            out = dask.compute(*tasks, scheduler=dask.multiprocessing.get, num_workers=n, chunksize=1,
+                               initializer=worker_init)
     except Exception as exc:  # noqa: BLE001 - a worker's exception, raised as itself
         raise _unwrapped(exc) from None
     finally:
