@@ -201,11 +201,8 @@ def run_independent(tasks: list, workers: int | None = None) -> list:
         ensure_blas_pinned()  # here as on the workers: one BLAS thread
         return [fn(*args) for fn, args in tasks]
     import dask
-    import dask.multiprocessing
 
-    # chunksize 1: one task per dispatch, not a batch; the workers fork with the heap frozen (frozen_heap).  The
-    # scheduler is given as the function ("processes" names the same one): by its name dask first imports
-    # dask.distributed to look for a client (1.7 s CPU of the plant stage's 9.4, the first stage that forks; issue 19)
+    # chunksize 1: one task per dispatch, not a batch; the workers fork with the heap frozen (frozen_heap)
     with dask.config.set({"multiprocessing.context": "fork"}), frozen_heap():
-        return list(dask.compute(*[dask.delayed(fn, pure=False)(*args) for fn, args in tasks],
-                                 scheduler=dask.multiprocessing.get, num_workers=n, chunksize=1, initializer=worker_init))
+        return list(dask.compute(*[dask.delayed(fn, pure=False)(*args) for fn, args in tasks], scheduler="processes",
+                                 num_workers=n, chunksize=1, initializer=worker_init))
