@@ -982,8 +982,9 @@ def modal_sum(W: np.ndarray, lam: np.ndarray, n: int) -> np.ndarray:
 
     The powers are built by blocks, lam^(a B + b) = (lam^B)^a lam^b with B = ceil(sqrt(n)): about
     2 sqrt(n) complex powers per mode and one complex product per sample and mode, in a matrix
-    product, instead of n powers (issue 19: the n x modes powers were 1.1 CPU-s of spin_500hz's
-    4.6, the truth's loop with every mode, 200 modes over 9000 samples).  Each power is rounded
+    product, instead of n powers (issue 19, measured in one process on the default recipe:
+    0.028 against 1.53 CPU-s over the seven calls of spin_500hz, spin_250hz_tones and
+    gafc_realisations, the largest the truth's loop with every mode, 188 modes over 9000 samples).  Each power is rounded
     once more than ``lam ** k`` (a relative error of a few units of 1e-16 more: tested against a
     long-double reference in ``tests/test_verify_modal_sum.py``).
 

@@ -15,7 +15,19 @@ realisations, :func:`ambdesign.bench.experiments.levitated_state`), 14.1 s after
 4.1 s of it, healthy 3.1 s, spin_250hz_tones 1.7 s, dobc 1.2 s each.  The dispatch by
 :func:`~ambdesign.verify.registry.cost` (which ranks the DOBC scenarios far too cheap: 3e4
 against 4e5 for healthy, at 40 % of its CPU) still balances the two workers to 0.1 s
-(8.2 and 8.1 s), so the runs of spin_500hz are still not split."""
+(8.2 and 8.1 s), so the runs of spin_500hz are still not split.
+
+2026-12-24 (vp19, figures on as ``amb run`` draws them, old 86eecb7 and new alternated, load 17-23 on
+two cores): ``amb verify`` 46.2 and 44.5 s CPU (user + sys, workers and figure processes included)
+before, 40.0 and 41.6 after; the workers' scenarios 28.2 / 24.6 s before, 21.0 / 22.6 after.  The
+cut is the AFC switch-on transients' powers (:func:`ambdesign.verify.afc_scenarios.modal_sum`,
+1.53 -> 0.03 CPU-s in one process); the scheduler passed as its function saves dask.distributed's
+import (0.2 CPU-s).  Serial, figures off, each scenario's CPU (cProfile off, loaded): healthy_500hz
+6.1 s (600 000 samples spinning: the truth with the LQGi 3.1-3.9 s, 1.5-1.9e5 samples/s, the
+80-state residual bank on the record 1.6-2.3 s), spin_500hz 4.6, healthy 2.7, spin_250hz_tones 2.3,
+gafc_realisations 1.9, dobc 1.4 each; the two workers stay balanced (9.5 and 9.1 s).  The parent's
+serial part is about 9 s CPU: imports about 3, the input check 1.9, the inputs 1.0, the write of the
+16 MB verify.h5 2.1 and the CLI's reading it back 2.0 (measured under cProfile)."""
 
 from __future__ import annotations
 
@@ -102,7 +114,8 @@ def run_scenarios(ctx, scenarios: list, c: ScenarioContext | None, workers: int 
     try:
         # chunksize 1: one scenario per dispatch; the workers fork with the heap frozen (runtime.frozen_heap).
         # The scheduler is given as the function ("processes" names the same one): by its name dask first imports
-        # dask.distributed to look for a client (1.2 s CPU in this process, before the workers start; issue 19)
+        # dask.distributed to look for a client (issue 19: 0.2 CPU-s, 0.5 s wall
+        # on a loaded machine, in this process before the workers start; cProfile had inflated it to 1.2 s)
         with dask.config.set({"multiprocessing.context": "fork"}), frozen_heap():
             out = dask.compute(*tasks, scheduler=dask.multiprocessing.get, num_workers=n, chunksize=1,
                                initializer=worker_init)
