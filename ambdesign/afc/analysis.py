@@ -678,9 +678,90 @@ def _dispatch_keys(n: int) -> list[str]:
     return sorted(names, key=o.__getitem__)
 
 
+#: False: :func:`choose_delay_and_gain` searches each delay by :func:`_search_delay_reference` (the code
+#: before the rows kept their eigenvalues; the benchmark's "old").
+SEARCH_PRUNED = True
+
+
 def _search_delay(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmonics, dt: float, gain_margin: float,
                   rel: np.ndarray, guard=None) -> tuple:
     """One delay of :func:`choose_delay_and_gain`: (mu_bar, bracketed (bool), the chosen (mu, worst pole,
+    poles by speed) or None, mu_o of the theory).  ``guard(mu)``: True where a further loop (the
+    model identified at speed, :func:`loop_unstable_at_speed`) is unstable; such a gain counts as
+    unstable too.
+
+    The same result as :func:`_search_delay_reference`, bit for bit, with fewer participation solves
+    (issue 19).  A grid row needs the dominant pole p(mu, speed) at every speed only where the row can
+    be the choice; elsewhere it needs only whether some speed's pole reaches the unit circle.  So each
+    row keeps the loop's eigenvalues at each speed (LAPACK without vectors) and decides stability as
+    :func:`afc_pole_reaches` does (every pole inside :data:`FAST_STABLE_RADIUS`: stable without the
+    participation factors).  Once mu_bar is known, the admissible rows (mu <= mu_bar / gain_margin,
+    stable) are completed lazily: rows by their largest |eigenvalue| over the speeds (an upper bound
+    of their worst dominant pole), speeds by their largest |eigenvalue|, and a row is dropped as soon
+    as one of its dominant poles exceeds the worst pole of a completed row (it cannot be the minimum).
+    Every dominant pole computed is :func:`_dominant_of` on the same matrix and eigenvalues as
+    :func:`dominant_poles_by_speed` computes it, and the minimum is taken in the grid's order with the
+    margin's candidate last, as before (a tie goes to the same row)."""
+    from .theory import mu_opt_closed
+
+    if not SEARCH_PRUNED:
+        return _search_delay_reference(GF, d, speeds, harmonics, dt, gain_margin, rel, guard)
+    mu0 = mu_opt_closed(d, len(harmonics))
+    bad = (lambda mu: False) if guard is None else guard  # noqa: E731
+    P = _abcd(GF)
+    n, ng = P[2].shape[0], P[0].shape[0]
+
+    def loop_at(mu, i):  # the loop matrix of dominant_poles_by_speed(GF, mu, [speeds[i]], d, dt, harmonics)
+        return loop_matrix(P, iafc_matrices(mu, [2 * np.pi * h * speeds[i] * dt for h in harmonics], d, n))
+
+    rows, order = [], np.arange(len(speeds))
+    for r in rel:
+        mu = r * mu0
+        lams, p, top = [None] * len(speeds), np.full(len(speeds), np.nan), np.full(len(speeds), np.nan)
+        hit = None
+        for i in order:
+            Acl = loop_at(mu, i)
+            lams[i] = np.linalg.eigvals(Acl)
+            top[i] = float(np.max(np.abs(lams[i])))
+            if top[i] >= FAST_STABLE_RADIUS:
+                p[i] = _dominant_of(Acl, ng, lams[i])
+                if p[i] >= 1:
+                    hit = i
+                    break
+        order = np.concatenate([[hit], order[order != hit]]) if hit is not None else np.argsort(-top, kind="stable")
+        rows.append((mu, lams, p, top, bool(hit is not None or bad(mu))))
+        if rows[-1][4]:
+            break
+    unstable = [x[0] for x in rows if x[4]]
+    mu_bar = unstable[0] if unstable else rows[-1][0]
+    if unstable and len(rows) > 1:  # refine the grid's bracket by bisection (to 0.2 %), as the reference
+        mu_bar = bisect_limit(lambda mu: bad(mu) or any(dominant_pole_reaches(GF, mu, speeds[i], d, dt, harmonics)
+                                                        for i in order), rows[-2][0], rows[-1][0], 2e-3)
+    admissible = [j for j, x in enumerate(rows) if x[0] <= mu_bar / gain_margin and not x[4]]
+    best, done = np.inf, {}
+    for j in sorted(admissible, key=lambda j: (float(np.max(rows[j][3])), j)):
+        mu, lams, p, top, _ = rows[j]
+        for i in np.argsort(-top, kind="stable"):
+            if np.isnan(p[i]):
+                p[i] = _dominant_of(loop_at(mu, i), ng, lams[i])
+            if p[i] > best:
+                break
+        else:
+            done[j] = (mu, float(np.max(p)), p)
+            best = min(best, done[j][1])
+    ok = [done[j] for j in sorted(done)]
+    if unstable:  # the margin itself is a candidate: the grid need not land on it
+        pm = dominant_poles_by_speed(GF, mu_bar / gain_margin, speeds, d, dt, harmonics)
+        if pm.max() < 1 and not bad(mu_bar / gain_margin):
+            ok.append((mu_bar / gain_margin, float(pm.max()), pm))
+    return mu_bar, bool(unstable), (min(ok, key=lambda x: x[1]) if ok else None), mu0
+
+
+def _search_delay_reference(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmonics, dt: float, gain_margin: float,
+                  rel: np.ndarray, guard=None) -> tuple:
+    """:func:`_search_delay` as written before its rows kept their eigenvalues (every row's dominant pole at
+    every speed it reached): kept as the reference of the tests (tests/test_afc_search_pruned.py) and of
+    benchmarks/bench_afc_schedule.py's before/after.  One delay of :func:`choose_delay_and_gain`: (mu_bar, bracketed (bool), the chosen (mu, worst pole,
     poles by speed) or None, mu_o of the theory).  ``guard(mu)``: True where a further loop (the
     model identified at speed, :func:`loop_unstable_at_speed`) is unstable; such a gain counts as
     unstable too."""
