@@ -1,6 +1,7 @@
 """The afc stage's parallel batches on two threads, from per-task CPU seconds (issue 19).  Prints JSON.
 
     python benchmarks/bench_afc_schedule.py RECIPE OUT_DIR
+    python benchmarks/bench_afc_schedule.py --compare RECIPE OUT_DIR [REPEATS]
 
 ``OUT_DIR`` holds the chain's artefacts up to ``invert.h5`` (a copy: ``afc.h5`` is rewritten, figures
 off).  The ambdesign found first on ``sys.path`` runs: for the code before this benchmark, a
@@ -16,6 +17,13 @@ scheduling (each task to the thread that frees first) in the dispatch order: the
 after issue 19's ordered keys) or random orders (dask's random ``pure=False`` keys before them: 500
 draws, mean and range).  The GIL is not modelled: about 10 % of a task is Python (measured: 0.2-0.3 ms
 of 3.5 ms per N = 83 loop), so the figures are lower bounds by that much.
+
+``--compare`` (issue 19, the delay search that keeps its rows' eigenvalues): the stage run serially
+(``AMB_THREADS=1``, figures off) with the old search (``analysis.SEARCH_PRUNED = False``, the
+reference :func:`ambdesign.afc.analysis._search_delay_reference`) and the new one, alternated in one
+process ``REPEATS`` times (default 2), each run's stage CPU seconds (``time.process_time``) and wall,
+the CPU seconds inside the delay searches, their dominant-pole solves (``_dominant_of`` calls), and
+whether every metric of afc.h5 (timings aside) is equal between the two (bit for bit).
 """
 
 from __future__ import annotations
@@ -95,5 +103,61 @@ def main(recipe: Path, out: Path) -> dict:
             "load_average_1min": os.getloadavg()[0]}
 
 
+def compare(recipe: Path, out: Path, repeats: int = 2) -> dict:
+    """Old and new delay search alternated in one process: see the module docstring."""
+    from ambdesign.runtime import pin_blas_threads
+
+    pin_blas_threads()
+    import ambdesign.afc.analysis as an
+    from ambdesign.artefact import read_artefact
+    from ambdesign.contracts import STAGES
+    from ambdesign.pipeline import run_stage
+    from ambdesign.recipe import load_recipe
+
+    stage = next(s for s in STAGES if s.name == "afc")
+    rec = load_recipe(recipe)
+    counts, inner = {"n": 0}, {"s": 0.0}
+    dominant, search = an._dominant_of, an._search_delay
+
+    def counted(*a, **k):
+        counts["n"] += 1
+        return dominant(*a, **k)
+
+    def timed(*a, **k):
+        c = time.process_time()
+        try:
+            return search(*a, **k)
+        finally:
+            inner["s"] += time.process_time() - c
+
+    an._dominant_of, an._search_delay = counted, timed
+    runs, metrics = {"old": [], "new": []}, {}
+    try:
+        for _ in range(repeats):
+            for mode in ("old", "new"):
+                an.SEARCH_PRUNED = mode == "new"
+                counts["n"], inner["s"] = 0, 0.0
+                c, w = time.process_time(), time.perf_counter()
+                run_stage(stage, rec, recipe, out, force=True, quiet=True, figures=False)
+                runs[mode].append({"stage_cpu_s": round(time.process_time() - c, 3),
+                                   "stage_wall_s": round(time.perf_counter() - w, 3),
+                                   "delay_search_cpu_s": round(inner["s"], 3), "dominant_pole_solves": counts["n"],
+                                   "load_average_1min": os.getloadavg()[0]})
+                metrics[mode] = {k: v for k, v in read_artefact(out / "afc.h5").metrics.items()
+                                 if not k.endswith("seconds")}
+    finally:
+        an._dominant_of, an._search_delay, an.SEARCH_PRUNED = dominant, search, True
+    same = [k for k in metrics["old"] if k in metrics["new"] and repr(metrics["old"][k]) == repr(metrics["new"][k])]
+    return {"recipe": str(recipe), "runs": runs,
+            "stage_cpu_s_mean": {m: sum(r["stage_cpu_s"] for r in v) / len(v) for m, v in runs.items()},
+            "delay_search_cpu_s_mean": {m: sum(r["delay_search_cpu_s"] for r in v) / len(v) for m, v in runs.items()},
+            "afc_metrics": len(metrics["old"]), "afc_metrics_equal": len(same),
+            "afc_metrics_differing": sorted(set(metrics["old"]) ^ set(metrics["new"]) | (set(metrics["old"]) - set(same)))}
+
+
 if __name__ == "__main__":
-    print(json.dumps(main(Path(sys.argv[1]), Path(sys.argv[2])), indent=1))
+    if sys.argv[1] == "--compare":
+        print(json.dumps(compare(Path(sys.argv[2]), Path(sys.argv[3]), int(sys.argv[4]) if len(sys.argv) > 4 else 2),
+                         indent=1))
+    else:
+        print(json.dumps(main(Path(sys.argv[1]), Path(sys.argv[2])), indent=1))
