@@ -18,11 +18,12 @@ after issue 19's ordered keys) or random orders (dask's random ``pure=False`` ke
 draws, mean and range).  The GIL is not modelled: about 10 % of a task is Python (measured: 0.2-0.3 ms
 of 3.5 ms per N = 83 loop), so the figures are lower bounds by that much.
 
-``--compare`` (issue 19, the delay search that keeps its rows' eigenvalues): the stage run serially
-(``AMB_THREADS=1``, figures off) with the old search (``analysis.SEARCH_PRUNED = False``, the
-reference :func:`ambdesign.afc.analysis._search_delay_reference`) and the new one, alternated in one
-process ``REPEATS`` times (default 2), each run's stage CPU seconds (``time.process_time``) and wall,
-the CPU seconds inside the delay searches, their dominant-pole solves (``_dominant_of`` calls), and
+``--compare`` (issue 19, the gain searches that keep their rows' eigenvalues): the stage run serially
+(``AMB_THREADS=1``, figures off) with the old searches (``analysis.SEARCH_PRUNED = False``, the
+references :func:`ambdesign.afc.analysis._search_delay_reference` and ``choose_gain_reference``) and
+the new ones, alternated in one process ``REPEATS`` times (default 2), each run's stage CPU seconds
+(``time.process_time``) and wall, the CPU seconds inside the delay searches and inside the comparison
+laws' gain searches, the stage's dominant-pole solves (``_dominant_of`` calls), and
 whether every metric of afc.h5 (timings aside) is equal between the two (bit for bit).
 """
 
@@ -109,6 +110,7 @@ def compare(recipe: Path, out: Path, repeats: int = 2) -> dict:
 
     pin_blas_threads()
     import ambdesign.afc.analysis as an
+    import ambdesign.afc.design as de
     from ambdesign.artefact import read_artefact
     from ambdesign.contracts import STAGES
     from ambdesign.pipeline import run_stage
@@ -116,8 +118,8 @@ def compare(recipe: Path, out: Path, repeats: int = 2) -> dict:
 
     stage = next(s for s in STAGES if s.name == "afc")
     rec = load_recipe(recipe)
-    counts, inner = {"n": 0}, {"s": 0.0}
-    dominant, search = an._dominant_of, an._search_delay
+    counts, inner = {"n": 0}, {"s": 0.0, "g": 0.0}
+    dominant, search, gain = an._dominant_of, an._search_delay, de.choose_gain
 
     def counted(*a, **k):
         counts["n"] += 1
@@ -130,27 +132,36 @@ def compare(recipe: Path, out: Path, repeats: int = 2) -> dict:
         finally:
             inner["s"] += time.process_time() - c
 
-    an._dominant_of, an._search_delay = counted, timed
+    def timed_gain(*a, **k):
+        c = time.process_time()
+        try:
+            return gain(*a, **k)
+        finally:
+            inner["g"] += time.process_time() - c
+
+    an._dominant_of, an._search_delay, de.choose_gain = counted, timed, timed_gain
     runs, metrics = {"old": [], "new": []}, {}
     try:
         for _ in range(repeats):
             for mode in ("old", "new"):
                 an.SEARCH_PRUNED = mode == "new"
-                counts["n"], inner["s"] = 0, 0.0
+                counts["n"], inner["s"], inner["g"] = 0, 0.0, 0.0
                 c, w = time.process_time(), time.perf_counter()
                 run_stage(stage, rec, recipe, out, force=True, quiet=True, figures=False)
                 runs[mode].append({"stage_cpu_s": round(time.process_time() - c, 3),
                                    "stage_wall_s": round(time.perf_counter() - w, 3),
-                                   "delay_search_cpu_s": round(inner["s"], 3), "dominant_pole_solves": counts["n"],
+                                   "delay_search_cpu_s": round(inner["s"], 3),
+                                   "gain_search_cpu_s": round(inner["g"], 3), "dominant_pole_solves": counts["n"],
                                    "load_average_1min": os.getloadavg()[0]})
                 metrics[mode] = {k: v for k, v in read_artefact(out / "afc.h5").metrics.items()
                                  if not k.endswith("seconds")}
     finally:
-        an._dominant_of, an._search_delay, an.SEARCH_PRUNED = dominant, search, True
+        an._dominant_of, an._search_delay, de.choose_gain, an.SEARCH_PRUNED = dominant, search, gain, True
     same = [k for k in metrics["old"] if k in metrics["new"] and repr(metrics["old"][k]) == repr(metrics["new"][k])]
     return {"recipe": str(recipe), "runs": runs,
             "stage_cpu_s_mean": {m: sum(r["stage_cpu_s"] for r in v) / len(v) for m, v in runs.items()},
             "delay_search_cpu_s_mean": {m: sum(r["delay_search_cpu_s"] for r in v) / len(v) for m, v in runs.items()},
+            "gain_search_cpu_s_mean": {m: sum(r["gain_search_cpu_s"] for r in v) / len(v) for m, v in runs.items()},
             "afc_metrics": len(metrics["old"]), "afc_metrics_equal": len(same),
             "afc_metrics_differing": sorted(set(metrics["old"]) ^ set(metrics["new"]) | (set(metrics["old"]) - set(same)))}
 

@@ -94,3 +94,31 @@ def test_choose_delay_and_gain_either_way(monkeypatch):
     assert (a.d, a.mu, a.p_worst) == (b.d, b.mu, b.p_worst) and a.table == b.table
     assert np.array_equal(a.p_by_speed, b.p_by_speed)
     assert all(np.array_equal(a.p_by_delay[d], b.p_by_delay[d]) for d in b.p_by_delay)
+
+
+@pytest.mark.parametrize("law", ["gafc", "pseudo_gradient"])
+@pytest.mark.parametrize("weighted", [False, True])
+def test_choose_gain_the_reference_bit_for_bit(law, weighted):
+    """The comparison laws' gain search (choose_gain) against choose_gain_reference, with and without
+    Remark 4's weighting."""
+    G = loop(2)
+    F_L = an.error_weight([1.0, 2.0, 1.0, 0.5], 300.0, DT) if weighted else None
+    speeds = np.linspace(20.0, 500.0, 5)
+    for margin in (1.5, 3.0):
+        a = an.choose_gain(G, law, speeds, [1], DT, gain_margin=margin, mu_ref=0.5, F_L=F_L)
+        b = an.choose_gain_reference(G, law, speeds, [1], DT, gain_margin=margin, mu_ref=0.5, F_L=F_L)
+        assert (a.mu, a.p_worst, a.table) == (b.mu, b.p_worst, b.table)
+        assert np.array_equal(a.p_by_speed, b.p_by_speed)
+        assert b.table[0][3] < 12.0 * 0.5  # the grid found the limit: the case this test is about
+
+
+def test_choose_gain_no_stable_gain_either_way():
+    """Where no gain of the grid keeps the margin, both raise the same error."""
+    G = loop(2)
+    speeds = np.linspace(20.0, 500.0, 3)
+    msgs = []
+    for f in (an.choose_gain, an.choose_gain_reference):
+        with pytest.raises(ValueError) as e:
+            f(G, "gafc", speeds, [1], DT, gain_margin=2.0, mu_ref=50.0, mu_grid_rel=[10.0, 20.0])
+        msgs.append(str(e.value))
+    assert msgs[0] == msgs[1]

@@ -556,6 +556,59 @@ def choose_gain(G: ct.StateSpace, law: str, speeds_hz, harmonics, dt: float, *, 
     the largest sigma_max(G_k)^2 of the range, Corollary 3: a fixed GAFC gain must suit the whole
     range, so the limit may lie far below the normalised gain).  ``d`` of the result is 0.
 
+    The same result as :func:`choose_gain_reference`, bit for bit, with fewer solves (issue 19): each
+    speed's tones and Gamma_k Phi_k once (they do not depend on the gain), and the rows as the delay
+    search keeps them (:class:`_GridRows`: stability from the eigenvalues where they decide it, the
+    admissible rows' dominant poles lazily).
+
+    Raises
+    ------
+    ValueError
+        When no gain of the grid is stable with the margin (e.g. Theorem 3 fails somewhere).
+    """
+    if not SEARCH_PRUNED:
+        return choose_gain_reference(G, law, speeds_hz, harmonics, dt, gain_margin=gain_margin, mu_ref=mu_ref, F_L=F_L,
+                                     mu_grid_rel=mu_grid_rel)
+    speeds = np.asarray(speeds_hz, float)
+    rel = np.geomspace(1e-3, 12.0, 40) if mu_grid_rel is None else np.asarray(mu_grid_rel)
+    P = _abcd(G if F_L is None else F_L * G)  # law_poles_by_speed's loop and its Gamma_k Phi_k at each speed
+    n = P[2].shape[0]
+    gp = [_law_gp(law, G, F_L, [h * s for h in harmonics], dt, 0.0, n) for s in speeds]
+    grid, order = _GridRows(lambda mu, i: loop_matrix(P, afc_matrices(mu, *gp[i])), P[0].shape[0], len(speeds)), \
+        np.arange(len(speeds))
+    for r in rel:
+        hit, order = grid.row(r * mu_ref, order)
+        if hit is not None:
+            break
+    mus = [x[0] for x in grid.rows]
+    unstable = [x[0] for x in grid.rows if x[4] is not None]
+    mu_bar = unstable[0] if unstable else mus[-1]
+    if unstable and len(mus) > 1:
+        # the bisection needs only whether a speed's dominant pole reaches the circle (law_pole_reaches: the same answer)
+        mu_bar = bisect_limit(lambda mu: any(law_pole_reaches(G, law, mu, speeds[i], dt, harmonics, F_L=F_L) for i in order),
+                              mus[-2], mus[-1], 2e-3)
+    ok = grid.complete([j for j, x in enumerate(grid.rows) if x[0] <= mu_bar / gain_margin and x[4] is None])
+    if unstable:
+        pm = law_poles_by_speed(G, law, mu_bar / gain_margin, speeds, dt, harmonics, F_L=F_L)
+        if pm.max() < 1:
+            ok.append((mu_bar / gain_margin, float(pm.max()), pm))
+    if not ok:
+        raise ValueError(f"{law}: no stable gain with the margin {gain_margin:g} (mu_bar {mu_bar:.3g})")
+    mu, pw, p = min(ok, key=lambda x: x[1])
+    return AFCChoice(0, mu, pw, speeds, p, [(0, mu, pw, mu_bar)])
+
+
+def choose_gain_reference(G: ct.StateSpace, law: str, speeds_hz, harmonics, dt: float, *, gain_margin: float, mu_ref: float,
+                F_L: ct.StateSpace | None = None, mu_grid_rel=None) -> AFCChoice:
+    """:func:`choose_gain` as written before its rows kept their eigenvalues (every speed of every row's
+    dominant pole, :func:`law_poles_by_speed`): the tests' reference and the benchmark's "old".
+    The fixed gain of a comparison law (GAFC, pseudo-gradient) chosen as the IAFC's is
+    (:func:`choose_delay_and_gain`): mu_bar the smallest gain whose dominant pole reaches the
+    unit circle somewhere on the range (bisected to 0.2 %), then mu <= mu_bar / gain_margin minimising
+    the worst dominant pole.  The grid is ``mu_ref`` x 1e-3 .. 12, 40 points (e.g. the IAFC's mu over
+    the largest sigma_max(G_k)^2 of the range, Corollary 3: a fixed GAFC gain must suit the whole
+    range, so the limit may lie far below the normalised gain).  ``d`` of the result is 0.
+
     Raises
     ------
     ValueError
@@ -678,6 +731,68 @@ def _dispatch_keys(n: int) -> list[str]:
     return sorted(names, key=o.__getitem__)
 
 
+class _GridRows:
+    """The rows of a gain search (issue 19): at each grid gain, the loop's eigenvalues at each speed
+    (LAPACK without vectors) and whether the row is stable, decided as :func:`afc_pole_reaches` decides
+    it (every pole inside :data:`FAST_STABLE_RADIUS`: stable without the participation factors; else
+    the dominant pole :func:`_dominant_of` against 1); then, once the caller knows which rows are
+    admissible, the one that minimises the worst dominant pole, its poles computed lazily
+    (:meth:`complete`).  ``loop_at(mu, i)`` is the loop matrix at gain mu and speed i, the same matrix
+    the dominant-pole function of the search builds, so every pole computed here has its bits.
+
+    Parameters
+    ----------
+    loop_at : callable
+        (mu, i) -> the :func:`loop_matrix` at gain mu and speed index i.
+    ng : int
+        The plant's state count (the AFC states follow).
+    n_speeds : int
+    """
+
+    def __init__(self, loop_at, ng: int, n_speeds: int):
+        self.loop_at, self.ng, self.S = loop_at, ng, n_speeds
+        self.rows = []  # (mu, eigenvalues by speed, dominant poles (NaN: not yet), largest |eigenvalue| by speed, hit)
+
+    def row(self, mu: float, order: np.ndarray) -> tuple[int | None, np.ndarray]:
+        """Append the row at gain ``mu``, the speeds in ``order``, stopping at the first whose dominant pole
+        reaches the unit circle.  Returns that speed (None: the row is stable) and the order for the next
+        row: that speed first, else the speeds by their largest |eigenvalue|, largest first."""
+        lams, p, top = [None] * self.S, np.full(self.S, np.nan), np.full(self.S, np.nan)
+        hit = None
+        for i in order:
+            Acl = self.loop_at(mu, i)
+            lams[i] = np.linalg.eigvals(Acl)
+            top[i] = float(np.max(np.abs(lams[i])))
+            if top[i] >= FAST_STABLE_RADIUS:
+                p[i] = _dominant_of(Acl, self.ng, lams[i])
+                if p[i] >= 1:
+                    hit = i
+                    break
+        self.rows.append((mu, lams, p, top, hit))
+        nxt = np.concatenate([[hit], order[order != hit]]) if hit is not None else np.argsort(-top, kind="stable")
+        return hit, nxt
+
+    def complete(self, admissible) -> list:
+        """(mu, worst pole, poles by speed) of the admissible rows (indices into the rows) that can be
+        the minimum of the worst pole, in the grid's order: the rows by their largest |eigenvalue| over
+        the speeds (an upper bound of their worst dominant pole), each row's speeds by their largest
+        |eigenvalue|, and a row dropped as soon as one of its poles exceeds a completed row's worst
+        (strictly: a row that ties is completed, so ``min`` in the grid's order picks the row it picked
+        from every row)."""
+        best, done = np.inf, {}
+        for j in sorted(admissible, key=lambda j: (float(np.max(self.rows[j][3])), j)):
+            mu, lams, p, top, _ = self.rows[j]
+            for i in np.argsort(-top, kind="stable"):
+                if np.isnan(p[i]):
+                    p[i] = _dominant_of(self.loop_at(mu, i), self.ng, lams[i])
+                if p[i] > best:
+                    break
+            else:
+                done[j] = (mu, float(np.max(p)), p)
+                best = min(best, done[j][1])
+        return [done[j] for j in sorted(done)]
+
+
 #: False: :func:`choose_delay_and_gain` searches each delay by :func:`_search_delay_reference` (the code
 #: before the rows kept their eigenvalues; the benchmark's "old").
 SEARCH_PRUNED = True
@@ -714,42 +829,20 @@ def _search_delay(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmonics, dt: 
     def loop_at(mu, i):  # the loop matrix of dominant_poles_by_speed(GF, mu, [speeds[i]], d, dt, harmonics)
         return loop_matrix(P, iafc_matrices(mu, [2 * np.pi * h * speeds[i] * dt for h in harmonics], d, n))
 
-    rows, order = [], np.arange(len(speeds))
+    grid, order, unstable_rows = _GridRows(loop_at, ng, len(speeds)), np.arange(len(speeds)), []
     for r in rel:
         mu = r * mu0
-        lams, p, top = [None] * len(speeds), np.full(len(speeds), np.nan), np.full(len(speeds), np.nan)
-        hit = None
-        for i in order:
-            Acl = loop_at(mu, i)
-            lams[i] = np.linalg.eigvals(Acl)
-            top[i] = float(np.max(np.abs(lams[i])))
-            if top[i] >= FAST_STABLE_RADIUS:
-                p[i] = _dominant_of(Acl, ng, lams[i])
-                if p[i] >= 1:
-                    hit = i
-                    break
-        order = np.concatenate([[hit], order[order != hit]]) if hit is not None else np.argsort(-top, kind="stable")
-        rows.append((mu, lams, p, top, bool(hit is not None or bad(mu))))
-        if rows[-1][4]:
+        hit, order = grid.row(mu, order)
+        unstable_rows.append(bool(hit is not None or bad(mu)))
+        if unstable_rows[-1]:
             break
-    unstable = [x[0] for x in rows if x[4]]
-    mu_bar = unstable[0] if unstable else rows[-1][0]
-    if unstable and len(rows) > 1:  # refine the grid's bracket by bisection (to 0.2 %), as the reference
+    mus = [x[0] for x in grid.rows]
+    unstable = [m for m, u in zip(mus, unstable_rows) if u]
+    mu_bar = unstable[0] if unstable else mus[-1]
+    if unstable and len(mus) > 1:  # refine the grid's bracket by bisection (to 0.2 %), as the reference
         mu_bar = bisect_limit(lambda mu: bad(mu) or any(dominant_pole_reaches(GF, mu, speeds[i], d, dt, harmonics)
-                                                        for i in order), rows[-2][0], rows[-1][0], 2e-3)
-    admissible = [j for j, x in enumerate(rows) if x[0] <= mu_bar / gain_margin and not x[4]]
-    best, done = np.inf, {}
-    for j in sorted(admissible, key=lambda j: (float(np.max(rows[j][3])), j)):
-        mu, lams, p, top, _ = rows[j]
-        for i in np.argsort(-top, kind="stable"):
-            if np.isnan(p[i]):
-                p[i] = _dominant_of(loop_at(mu, i), ng, lams[i])
-            if p[i] > best:
-                break
-        else:
-            done[j] = (mu, float(np.max(p)), p)
-            best = min(best, done[j][1])
-    ok = [done[j] for j in sorted(done)]
+                                                        for i in order), mus[-2], mus[-1], 2e-3)
+    ok = grid.complete([j for j, m in enumerate(mus) if m <= mu_bar / gain_margin and not unstable_rows[j]])
     if unstable:  # the margin itself is a candidate: the grid need not land on it
         pm = dominant_poles_by_speed(GF, mu_bar / gain_margin, speeds, d, dt, harmonics)
         if pm.max() < 1 and not bad(mu_bar / gain_margin):
