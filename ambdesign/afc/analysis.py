@@ -854,7 +854,8 @@ def _search_delay_reference(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmo
                   rel: np.ndarray, guard=None) -> tuple:
     """:func:`_search_delay` as written before its rows kept their eigenvalues (every row's dominant pole at
     every speed it reached): kept as the reference of the tests (tests/test_afc_search_pruned.py) and of
-    benchmarks/bench_afc_schedule.py's before/after.  One delay of :func:`choose_delay_and_gain`: (mu_bar, bracketed (bool), the chosen (mu, worst pole,
+    benchmarks/bench_afc_schedule.py's before/after.  One delay of :func:`choose_delay_and_gain`:
+    (mu_bar, bracketed (bool), the chosen (mu, worst pole,
     poles by speed) or None, mu_o of the theory).  ``guard(mu)``: True where a further loop (the
     model identified at speed, :func:`loop_unstable_at_speed`) is unstable; such a gain counts as
     unstable too."""
