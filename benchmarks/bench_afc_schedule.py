@@ -21,7 +21,9 @@ of 3.5 ms per N = 83 loop), so the figures are lower bounds by that much.
 ``--compare`` (issue 19, the gain searches that keep their rows' eigenvalues): the stage run serially
 (``AMB_THREADS=1``, figures off) with the old searches (``analysis.SEARCH_PRUNED = False``, the
 references :func:`ambdesign.afc.analysis._search_delay_reference` and ``choose_gain_reference``) and
-the new ones, alternated in one process ``REPEATS`` times (default 2), each run's stage CPU seconds
+the new ones (and the chirp analysis's frozen speed limit one polynomial at a time,
+``chirp.frozen_speed_limit_reference``, against the stacked solve), alternated in one process
+``REPEATS`` times (default 2), each run's stage CPU seconds
 (``time.process_time``) and wall, the CPU seconds inside the delay searches and inside the comparison
 laws' gain searches, the stage's dominant-pole solves (``_dominant_of`` calls), and
 whether every metric of afc.h5 (timings aside) is equal between the two (bit for bit).
@@ -110,6 +112,7 @@ def compare(recipe: Path, out: Path, repeats: int = 2) -> dict:
 
     pin_blas_threads()
     import ambdesign.afc.analysis as an
+    import ambdesign.afc.chirp as ch
     import ambdesign.afc.design as de
     from ambdesign.artefact import read_artefact
     from ambdesign.contracts import STAGES
@@ -119,7 +122,7 @@ def compare(recipe: Path, out: Path, repeats: int = 2) -> dict:
     stage = next(s for s in STAGES if s.name == "afc")
     rec = load_recipe(recipe)
     counts, inner = {"n": 0}, {"s": 0.0, "g": 0.0}
-    dominant, search, gain = an._dominant_of, an._search_delay, de.choose_gain
+    dominant, search, gain, limit = an._dominant_of, an._search_delay, de.choose_gain, ch.frozen_speed_limit
 
     def counted(*a, **k):
         counts["n"] += 1
@@ -145,6 +148,7 @@ def compare(recipe: Path, out: Path, repeats: int = 2) -> dict:
         for _ in range(repeats):
             for mode in ("old", "new"):
                 an.SEARCH_PRUNED = mode == "new"
+                ch.frozen_speed_limit = limit if mode == "new" else ch.frozen_speed_limit_reference
                 counts["n"], inner["s"], inner["g"] = 0, 0.0, 0.0
                 c, w = time.process_time(), time.perf_counter()
                 run_stage(stage, rec, recipe, out, force=True, quiet=True, figures=False)
@@ -157,6 +161,7 @@ def compare(recipe: Path, out: Path, repeats: int = 2) -> dict:
                                  if not k.endswith("seconds")}
     finally:
         an._dominant_of, an._search_delay, de.choose_gain, an.SEARCH_PRUNED = dominant, search, gain, True
+        ch.frozen_speed_limit = limit
     same = [k for k in metrics["old"] if k in metrics["new"] and repr(metrics["old"][k]) == repr(metrics["new"][k])]
     return {"recipe": str(recipe), "runs": runs,
             "stage_cpu_s_mean": {m: sum(r["stage_cpu_s"] for r in v) / len(v) for m, v in runs.items()},

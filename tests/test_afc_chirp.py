@@ -106,3 +106,19 @@ def test_floquet_rate_of_a_slow_chirp_is_the_frozen_average():
     quasi = np.exp(np.mean([np.log(C.frozen_pole(MU, D, t)) for t in th]))
     rate = C.floquet_rate(MU, D, ETA_RAMP)
     assert quasi > 1.002 and abs(rate - quasi) < 2e-4
+
+
+@pytest.mark.parametrize("mu, d", [(0.04, 10), (0.02, 10), (0.2, 3), (0.5, 1)])
+def test_frozen_poles_stacked_is_one_by_one(mu, d):
+    """frozen_poles (one stacked eigenvalue solve, issue 19) gives frozen_pole's bits at every phase
+    error, and the speed limit is the reference's; each pole is a root of Theorem 4's polynomial
+    (an independent check: |z^{d+1} - z^d + mu e^{j theta}| at the largest root, to rounding)."""
+    th = C.printed_phase_error(2 * np.pi * np.linspace(0.0, 500.0, 2001) / FS, d)
+    got = C.frozen_poles(mu, d, th)
+    assert np.array_equal(got, np.array([C.frozen_pole(mu, d, t) for t in th]))
+    assert C.frozen_speed_limit(mu, d, 1 / FS, 500.0) == C.frozen_speed_limit_reference(mu, d, 1 / FS, 500.0)
+    for t in th[::200]:
+        r = np.roots(np.r_[1.0, -1.0, np.zeros(d - 1), mu * np.exp(1j * t)])
+        z = r[np.argmax(np.abs(r))]
+        assert abs(z ** (d + 1) - z ** d + mu * np.exp(1j * t)) < 1e-12
+        assert abs(abs(z) - C.frozen_pole(mu, d, t)) < 1e-15

@@ -149,9 +149,34 @@ def frozen_pole(mu: float, d: int, theta: float = 0.0) -> float:
     return float(np.max(np.abs(np.roots(c))))
 
 
+def frozen_poles(mu: float, d: int, thetas) -> np.ndarray:
+    """:func:`frozen_pole` at each phase error of ``thetas``, bit for bit: the same companion matrix
+    as ``numpy.roots`` builds for each polynomial, their eigenvalues in one stacked
+    ``numpy.linalg.eigvals`` call (LAPACK zgeev on each matrix, as ``roots`` calls it; issue 19: the
+    chirp analysis solved 2001 polynomials one call each)."""
+    th = np.atleast_1d(np.asarray(thetas, float))
+    c = np.zeros((th.size, d + 2), complex)
+    c[:, 0], c[:, 1], c[:, -1] = 1.0, -1.0, mu * np.exp(1j * th)
+    A = np.zeros((th.size, d + 1, d + 1), complex)
+    A[:, np.arange(1, d + 1), np.arange(d)] = 1.0  # numpy.roots: diag(ones(N - 2), -1), first row -p[1:] / p[0]
+    A[:, 0, :] = -c[:, 1:] / c[:, :1]
+    return np.max(np.abs(np.linalg.eigvals(A)), axis=1)
+
+
 def frozen_speed_limit(mu: float, d: int, dt: float, f_max: float) -> float:
     """Highest frequency (Hz, up to ``f_max``) below which the printed chirp law is locally stable
-    (frozen_pole(theta(w)) < 1); ``f_max`` if it is stable over the whole range."""
+    (frozen_pole(theta(w)) < 1, Theorem 4's (5.50) with the printed law's phase error); ``f_max`` if it
+    is stable over the whole range.  The 2001 poles by :func:`frozen_poles` (one stacked solve; the
+    same bits as :func:`frozen_pole` one by one, :func:`frozen_speed_limit_reference`)."""
+    f = np.linspace(0.0, f_max, 2001)
+    p = frozen_poles(mu, d, printed_phase_error(2 * np.pi * f * dt, d))
+    bad = np.nonzero(p >= 1.0)[0]
+    return float(f_max if bad.size == 0 else f[max(bad[0] - 1, 0)])
+
+
+def frozen_speed_limit_reference(mu: float, d: int, dt: float, f_max: float) -> float:
+    """:func:`frozen_speed_limit` with one :func:`frozen_pole` call per frequency, as before issue 19
+    (the tests' reference)."""
     f = np.linspace(0.0, f_max, 2001)
     p = np.array([frozen_pole(mu, d, th) for th in printed_phase_error(2 * np.pi * f * dt, d)])
     bad = np.nonzero(p >= 1.0)[0]
