@@ -25,7 +25,7 @@ workers."""
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import control as ct
 import numpy as np
@@ -392,13 +392,15 @@ def capped_score(c: Candidate, cap_db: float | None) -> float:
 
 
 def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: None,
-         frd_cap_db: float | None = None) -> Candidate:
+         frd_cap_db: float | None = None, admissible=None) -> Candidate:
     """The fixed-structure tuning of the gains (K_0, K_i, L_0) of the feasible candidate ``c``
     (:func:`ambdesign.stabilise.tune.tune_gains`) on the score of :func:`score_lqgi` (with
     ``frd_cap_db``, the initial controller's FRD peak, on :func:`capped_score`, and the cap a
     constraint of the local problems): the returned candidate is ``c`` itself when no step
     improved its score, else the tuned design, with the record in ``tuning`` (and ``rule``
-    "gain_tuning")."""
+    "gain_tuning").  ``admissible`` (LQGi -> bool, optional) is a further condition every
+    accepted step must meet (the lift-off LQGi's contact loop gain below 1,
+    :func:`tune_to_gate`); a step that breaks it is rejected like one that does not improve."""
 
     s_start = capped_score(c, frd_cap_db)
     t0 = time.process_time()
@@ -408,8 +410,8 @@ def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: N
         if not r.feasible:
             return False, r.score
         exact = score_lqgi(L, c.lg, ds, bw_min)
-        return (exact.feasible and capped_score(exact, frd_cap_db) <= s_start + 1e-9,  # (modal vs LU: 1e-11)
-                capped_score(r, frd_cap_db))
+        return (exact.feasible and capped_score(exact, frd_cap_db) <= s_start + 1e-9  # (modal vs LU: 1e-11)
+                and (admissible is None or bool(admissible(L))), capped_score(r, frd_cap_db))
 
     tr = tune_gains(c.lqgi, ds, bw_min, score, steps, log, frd_cap_db=frd_cap_db)
     tr.weight_search_score = s_start
@@ -421,6 +423,64 @@ def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: N
     out = score_lqgi(tr.lqgi, c.lg, ds, bw_min)
     out.rule, out.tuning = "gain_tuning", tr
     return out
+
+
+#: trust-region steps of the lift-off LQGi's zone-A tuning (:func:`tune_to_gate`) when
+#: stabilise.liftoff.search.gain_tuning_steps is unset: the LQGi's default (20)
+ZONE_A_STEPS = 20
+
+
+def design_db(c: Candidate) -> float:
+    """The design score without the bandwidth penalty: the worst per-axis sensitivity peak (dB)
+    over the FRD and every design model of the feasible ``c`` (what the stage compares with
+    stabilise.sensitivity_gate_db, rig-visible)."""
+    return float(max([c.frd["peak_axis_db"]] + [m["peak_axis_db"] for m in c.model]))
+
+
+def tune_to_gate(c: Candidate, ds: DesignSet, bw_min: float, gate_db: float, steps: int, log=lambda s: None,
+                 admissible=None) -> Candidate:
+    """The lift-off LQGi's zone-A rule (issue 14, zoo-s0-003): where the design that is to lift
+    has a design score (:func:`design_db`: the worst per-axis output-sensitivity peak, ISO 14839-3,
+    over the sweep FRD and every design model -- the model, its per-mode drifted copies and the
+    model identified at speed) above ``gate_db`` (stabilise.sensitivity_gate_db, zone A), its gains
+    are tuned by :func:`tune` (the fixed-structure tuning of the LQGi's K_0, K_i, L_0 on the same
+    design score, thesis ch. 2.1 structure kept), with ``admissible`` (e.g. the contact loop gain
+    below 1) a condition of every accepted step.
+
+    The weight search alone leaves the lift-off LQGi untuned (stabilise.liftoff.search
+    gain_tuning_steps defaults to 0: the lift saturates, which the small-signal score does not
+    see); this rule tunes it only where the untuned design misses the gate on the rig's own data,
+    i.e. where the stage would otherwise have to refuse it.  On zoo-s0-003 (identify order auto)
+    the weight search's lift-off LQGi scores 10.69 dB (its drifted models; 9.64 dB on the model
+    identified at 395 Hz, 9.46 dB on the sweep) and the tuning brings it to 8.18 dB.
+
+    A start that is the fit to the initial controller's loop (:func:`search`'s ``fit_above_db``
+    rule) is tuned as :func:`search` tunes one: at its bandwidth goal, with the initial
+    controller's FRD peak as the cap (``rule`` "initial_fit_tuning").
+
+    Returns ``c`` itself (same object) when it is within the gate, ``steps`` is 0, it does not meet
+    ``admissible`` itself, or no step improved it (then with the tuning's record in ``tuning``); else the tuned candidate with every
+    figure (``rule`` "gain_tuning", record in ``tuning``, ``rounds`` and the start's records kept)."""
+    if not c.feasible or c.lqgi is None or steps <= 0 or design_db(c) <= gate_db:
+        return c
+    if admissible is not None and not admissible(c.lqgi):
+        log(f"design score {design_db(c):.2f} dB above the gate {gate_db:g} dB, but the start does not meet the "
+            "tuning's condition: not tuned")
+        return c
+    log(f"design score {design_db(c):.2f} dB above the gate {gate_db:g} dB (ISO 14839-3 zone A on the sweep and the "
+        f"design models): tuning its gains ({steps} steps)")
+    fitted = c.rule in ("initial_fit", "initial_fit_tuning")
+    bw = c.bandwidth_goal_hz if fitted and c.bandwidth_goal_hz is not None else bw_min
+    out = tune(c, ds, bw, steps, log, frd_cap_db=c.initial_frd_db if fitted else None, admissible=admissible)
+    if out is c:
+        return c
+    full = score_lqgi(out.lqgi, c.lg, ds, bw, full=True)
+    full.rule, full.tuning, full.rounds = "initial_fit_tuning" if fitted else "gain_tuning", out.tuning, c.rounds
+    full.fit, full.relaxed = c.fit, c.relaxed
+    full.initial_frd_db, full.initial_bandwidth_hz, full.bandwidth_goal_hz = (c.initial_frd_db, c.initial_bandwidth_hz,
+                                                                              c.bandwidth_goal_hz)
+    full.weight_search_frd_db, full.start_why = c.weight_search_frd_db, c.start_why
+    return full
 
 
 def _search_task(ds: DesignSet, spec: LQGiSearch, bw_min: float, legacy: bool, target_db: float | None = None,
@@ -506,6 +566,7 @@ class ContactSearch:
     admissible_random: int  # random candidates feasible and below the limit
     feasible_random: int
     cpu_s: float
+    tuned: bool = False  # its design's gains tuned to the gate afterwards (:func:`contact_to_gate`)
 
 
 def search_contact(ds: DesignSet, spec: LQGiSearch, bw_min: float, kappa_of, kappa_max: float = 1.0,
@@ -601,6 +662,22 @@ def search_contact(ds: DesignSet, spec: LQGiSearch, bw_min: float, kappa_of, kap
     log(f"contact-constrained search: best admissible score {out.score:.2f} dB, contact loop gain {kappa:.3f} at "
         f"{f_pk:.0f} Hz ({evals} evaluations, {cpu_s:.1f} s CPU)")
     return ContactSearch(out, kappa, f_pk, kappa_max, evals, n_adm, len(feas), cpu_s)
+
+
+def contact_to_gate(cs: ContactSearch, ds: DesignSet, bw_min: float, gate_db: float, steps: int, kappa_of,
+                    log=lambda s: None) -> ContactSearch:
+    """:func:`tune_to_gate` of the contact-constrained search's best design, with its contact loop
+    gain below ``cs.kappa_max`` a condition of every accepted step (``kappa_of`` as for
+    :func:`search_contact`): ``cs`` itself when it found no design, or its design is within
+    ``gate_db``, or no step improved it; else the record with the tuned design, its contact loop
+    gain and where it peaks (``tuned`` True)."""
+    if cs.best is None:
+        return cs
+    out = tune_to_gate(cs.best, ds, bw_min, gate_db, steps, log, admissible=lambda L: kappa_of(L.controller)[0] < cs.kappa_max)
+    if out is cs.best:
+        return cs
+    kappa, f_pk = kappa_of(out.lqgi.controller)
+    return replace(cs, best=out, kappa=kappa, peak_hz=f_pk, tuned=True)
 
 
 def _bounds(spec: LQGiSearch) -> np.ndarray:

@@ -269,6 +269,15 @@ class LiftoffChoice:
         return replace(self, rule=3 if ok else self.rule, use_lqgi=False if ok else self.use_lqgi, search=cs,
                        search_design_db=design, gate_db=float(gate_db))
 
+    def with_liftoff(self, K: ct.StateSpace) -> "LiftoffChoice":
+        """This choice with the lift-off LQGi replaced by ``K`` (its gains tuned to the gate,
+        :func:`ambdesign.stabilise.search.tune_to_gate`): its contact loop gain recomputed and the
+        rule 0/1/2 decided again as :func:`choose_liftoff` does (rule 3 and the search's record
+        stand)."""
+        kl, fl = self.kappa_of(K)
+        rule = 3 if self.rule == 3 else (0 if kl < 1.0 else (1 if self.kappa_lqgi < kl else 2))
+        return replace(self, kappa_liftoff=kl, peak_hz_liftoff=fl, rule=rule, use_lqgi=rule == 1)
+
     def metrics(self) -> dict:
         """stabilise.h5's record of the rule (None where it does not apply; the constrained search's
         record only where it ran)."""
@@ -290,6 +299,8 @@ class LiftoffChoice:
                         "liftoff_contact_search_feasible_random": cs.feasible_random,
                         "liftoff_contact_search_admissible_random": cs.admissible_random,
                         "liftoff_contact_search_cpu_seconds": cs.cpu_s})
+            if getattr(cs, "tuned", False):  # its design's gains tuned to the gate (only where that ran)
+                out["liftoff_contact_search_tuned"] = 1
         return out
 
     def message(self) -> str:
@@ -306,7 +317,8 @@ class LiftoffChoice:
         found = ("" if cs is None else "; the contact-constrained lift-off search found no feasible design below "
                  f"{cs.kappa_max:g}" if cs.best is None else
                  f"; the contact-constrained lift-off search's best ({cs.kappa:.3f}) has design score "
-                 f"{self.search_design_db:.2f} dB, above the gate {self.gate_db:g} dB")
+                 f"{self.search_design_db:.2f} dB" + (", its gains tuned," if getattr(cs, "tuned", False) else "")
+                 + f" above the gate {self.gate_db:g} dB")
         if self.rule == 0:
             body = "the lift-off LQGi lifts (below 1)"
         elif self.rule == 1:
@@ -319,7 +331,8 @@ class LiftoffChoice:
             body = ("the lift-off LQGi would chatter on the touchdown bearings (at or above 1): the lift-off LQGi "
                     f"searched again with the contact loop gain as a constraint lifts ({self.kappa:.3f} at "
                     f"{self.peak_hz:.0f} Hz, design score {self.search_design_db:.2f} dB within the gate "
-                    f"{self.gate_db:g} dB)")
+                    f"{self.gate_db:g} dB" + (", its gains tuned to the gate with the contact loop gain kept below 1"
+                                              if getattr(cs, "tuned", False) else "") + ")")
         return head + body + tail
 
 

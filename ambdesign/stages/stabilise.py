@@ -31,7 +31,8 @@ from ..stabilise import gate as gt
 from ..stabilise import handover as ho
 from ..stabilise import touchdown as td
 from ..stabilise.drift import choose as choose_drift
-from ..stabilise.search import PARAMS, DesignSet, search_contact, search_goals, weights
+from ..stabilise.search import (PARAMS, ZONE_A_STEPS, DesignSet, contact_to_gate, search_contact, search_goals,
+                                tune_to_gate, weights)
 from .context import StageContext
 
 E_NAMES = [f"e{i}" for i in range(1, 5)]
@@ -108,16 +109,41 @@ def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet, drawn
     (:func:`ambdesign.stabilise.search.search_contact`, from the lift-off weight search's own
     random draws ``drawn``, the same seed and box, and its polishes on the worker processes) and
     lifts when that design is below 1 and within the gate (rule 3); else, where the LQGi's is
-    smaller, the LQGi lifts (rule 1; ``chosen["liftoff"]`` replaced either way)."""
+    smaller, the LQGi lifts (rule 1; ``chosen["liftoff"]`` replaced either way).
+
+    Zone A on the rig's data (issue 14): the design that is to lift -- the lift-off LQGi under
+    rule 0, the contact-constrained search's design, the lift-off LQGi kept under rule 2 -- has its
+    gains tuned when its design score (sweep FRD and every design model) is above
+    stabilise.sensitivity_gate_db (:func:`ambdesign.stabilise.search.tune_to_gate`; the contact
+    loop gain kept below 1 where it was), so that the truth gate checks a design the rig's data
+    already put in zone A.  ``stabilise.liftoff.search.gain_tuning_steps`` sets its steps (unset:
+    :data:`ambdesign.stabilise.search.ZONE_A_STEPS`; 0: off)."""
     spec = ctx.recipe.stabilise
+    gate_db, bw = spec.sensitivity_gate_db, spec.liftoff.bandwidth_min_hz
+    n = spec.liftoff.search.gain_tuning_steps
+    steps = ZONE_A_STEPS if n is None else n
+
+    def to_gate(c, admissible=None):
+        return tune_to_gate(c, ds, bw, gate_db, steps, log=lambda s: ctx.log(f"liftoff: {s}"), admissible=admissible)
+
     lift = td.choose_liftoff(ctx.recipe.plant, inp.u_standstill, chosen["liftoff"].lqgi.controller,
                              chosen["lqgi"].lqgi.controller, inp.dt, inp.initial)
+    if lift.rule == 0:  # it lifts cleanly: tuned to the gate only with its contact loop gain kept below 1
+        kappa_of = lift.kappa_of
+        tuned = to_gate(chosen["liftoff"], admissible=lambda L: kappa_of(L.controller)[0] < 1.0)
+        if tuned is not chosen["liftoff"]:
+            chosen["liftoff"], lift = tuned, lift.with_liftoff(tuned.lqgi.controller)
     if lift.rule in (1, 2):
         ctx.log(f"the lift-off LQGi's contact loop gain is {lift.kappa_liftoff:.3f} (at or above 1): searching it "
                 "again with the contact loop gain as a constraint")
-        cs = search_contact(ds, spec.liftoff.search, spec.liftoff.bandwidth_min_hz, lift.kappa_of,
-                            log=lambda s: ctx.log(f"liftoff: {s}"), drawn=drawn)
-        lift = lift.with_search(cs, spec.sensitivity_gate_db)
+        cs = search_contact(ds, spec.liftoff.search, bw, lift.kappa_of, log=lambda s: ctx.log(f"liftoff: {s}"),
+                            drawn=drawn)
+        cs = contact_to_gate(cs, ds, bw, gate_db, steps, lift.kappa_of, log=lambda s: ctx.log(f"liftoff: {s}"))
+        lift = lift.with_search(cs, gate_db)
+    if lift.rule == 2:  # nothing below 1 within the gate: the lift-off LQGi kept, tuned to the gate on the rig's data
+        tuned = to_gate(chosen["liftoff"])
+        if tuned is not chosen["liftoff"]:
+            chosen["liftoff"], lift = tuned, lift.with_liftoff(tuned.lqgi.controller)
     ctx.log(lift.message())
     if lift.rule == 3:
         chosen["liftoff"] = lift.search.best

@@ -1,0 +1,158 @@
+"""The lift-off LQGi's zone-A rule (issue 14, zoo-s0-003): a design that is to lift and whose
+rig-visible design score is above stabilise.sensitivity_gate_db has its gains tuned
+(ambdesign.stabilise.search.tune_to_gate), with a further condition (the contact loop gain below 1)
+on every accepted step; within the gate, or with 0 steps, nothing changes (the same object).
+Checked against independent references: python-control's closed loops and K(z), the design score
+recomputed from scratch, and the contact loop gain's closed form for static controllers
+(tests/test_touchdown.py)."""
+
+from types import SimpleNamespace
+
+import control as ct
+import numpy as np
+import pytest
+
+from ambdesign.lti import freqresp
+from ambdesign.stabilise import search as S
+from ambdesign.stabilise import touchdown as td
+from ambdesign.stabilise.lqgi import design_lqgi
+
+DT = 1e-4
+
+
+@pytest.fixture(scope="module")
+def siso():
+    """P(z) = b / (z - a), an unstable pole at 30 Hz; the FRD is the model; a start far from the
+    best gains (tests/test_stabilise_tune.py: more than 10 dB to gain)."""
+    a = np.exp(2 * np.pi * 30 * DT)
+    A, B, C, D = np.array([[a]]), np.array([[0.05]]), np.array([[1.0]]), np.zeros((1, 1))
+    f_frd = np.geomspace(5, 0.499 / DT, 60)
+    ds = S.DesignSet((A, B, C, D), DT, f_frd, freqresp((A, B, C, D), f_frd, DT), 0.0, 45.0)
+    L = design_lqgi(A, B, C, DT, q_y=1.0, q_i=1e-3, r_u=1e2, w_u=1.0, v_y=1.0, w_state=1e-6)
+    c = S.score_lqgi(L, np.zeros(8), ds, 20.0, full=True)
+    assert c.feasible
+    return ds, c, 20.0
+
+
+def _peak_db(K, ds):
+    """The design score without penalty from scratch: python-control's K(z) and P(z) on the FRD
+    and dense grids, |1 / (1 + P K)| at its largest (SISO: the per-axis peak)."""
+    out = []
+    for f in (ds.f_frd, ds.f_dense):
+        z = np.exp(2j * np.pi * f * DT)
+        P = ct.ss(*ds.model, DT)
+        S_ = 1.0 / (1.0 + np.squeeze(P(z)) * np.squeeze(K(z)))
+        out.append(20 * np.log10(np.abs(S_).max()))
+    return max(out)
+
+
+def test_within_the_gate_or_no_steps_is_the_start_itself(siso):
+    ds, c, bw = siso
+    d = S.design_db(c)
+    assert d == pytest.approx(_peak_db(c.lqgi.controller, ds), abs=1e-9)
+    assert S.tune_to_gate(c, ds, bw, d, 20) is c  # at the gate: within it
+    assert S.tune_to_gate(c, ds, bw, d + 5.0, 20) is c
+    assert S.tune_to_gate(c, ds, bw, d - 5.0, 0) is c  # 0 steps: the rule is off
+    assert c.tuning is None  # and nothing ran
+
+
+def test_above_the_gate_tunes_and_is_never_worse(siso):
+    ds, c, bw = siso
+    d0 = S.design_db(c)
+    lines = []
+    out = S.tune_to_gate(c, ds, bw, d0 - 1.0, 6, log=lines.append)
+    assert out is not c and out.rule == "gain_tuning" and out.tuning.accepted >= 1
+    assert "above the gate" in lines[0]
+    d1 = S.design_db(out)
+    assert d1 < d0 - 1.0  # this start has far better gains near it (> 10 dB)
+    assert d1 == pytest.approx(_peak_db(out.lqgi.controller, ds), abs=1e-6)  # independent evaluation
+    assert out.score <= c.score
+    assert np.abs(ct.feedback(ct.ss(*ds.model, DT), out.lqgi.controller).poles()).max() < 1
+    assert out.frd is not None and "peak_axis_hz" in out.frd  # every figure, as the stage's metrics need
+
+
+def test_a_condition_no_step_meets_returns_the_start(siso):
+    ds, c, bw = siso
+    c2 = S.score_lqgi(c.lqgi, c.lg, ds, bw, full=True)
+    start = (c2.lqgi.K0.copy(), c2.lqgi.Ki.copy(), c2.lqgi.L0.copy())
+    only_start = lambda L: all(np.array_equal(a, b) for a, b in zip((L.K0, L.Ki, L.L0), start))  # noqa: E731
+    out = S.tune_to_gate(c2, ds, bw, S.design_db(c2) - 1.0, 4, admissible=only_start)
+    assert out is c2 and out.tuning is not None and out.tuning.accepted == 0
+    c3 = S.score_lqgi(c.lqgi, c.lg, ds, bw, full=True)
+    lines = []
+    assert S.tune_to_gate(c3, ds, bw, S.design_db(c3) - 1.0, 4, log=lines.append, admissible=lambda L: False) is c3
+    assert c3.tuning is None and "does not meet" in lines[0]  # a start outside the condition: not tuned
+
+
+def test_every_accepted_step_meets_the_condition(siso):
+    """A condition that binds: the controller's gain at 2 kHz at most 3 times the start's (the
+    tuning alone raises it 7 times in 6 steps); the tuned design meets it by python-control's
+    K(z), and still improves on the start."""
+    ds, c, bw = siso
+    z = np.exp(2j * np.pi * 2000.0 * DT)
+    gain = lambda L: abs(complex(np.squeeze(L.controller(z))))  # noqa: E731
+    g0 = gain(c.lqgi)
+    free = S.tune_to_gate(S.score_lqgi(c.lqgi, c.lg, ds, bw, full=True), ds, bw, S.design_db(c) - 1.0, 6)
+    assert gain(free.lqgi) > 3 * g0  # the condition is not vacuous here
+    held = S.tune_to_gate(S.score_lqgi(c.lqgi, c.lg, ds, bw, full=True), ds, bw, S.design_db(c) - 1.0, 6,
+                          admissible=lambda L: gain(L) <= 3 * g0)
+    assert held.tuning.accepted >= 1 and gain(held.lqgi) <= 3 * g0
+    assert S.design_db(free) < S.design_db(held) < S.design_db(c)
+
+
+def _plant():
+    b = SimpleNamespace(capacity_n=1000.0, air_gap_m=5e-4, bias_current_a=2.5)
+    return SimpleNamespace(front_bearing=b, rear_bearing=b, amplifier=SimpleNamespace(gain_a_per_v=0.5, bandwidth_hz=1500.0),
+                           touchdown=SimpleNamespace(clearance_um=200.0, contact_stiffness_n_per_m=1e8,
+                                                     contact_damping_ns_per_m=2e4), gravity_m_per_s2=9.81)
+
+
+U_G = np.array([0.12, 0.11, 0.25, 0.24])
+
+
+def _static(g):
+    return ct.ss(np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((4, 0)), g * np.eye(4), DT)
+
+
+def test_with_liftoff_decides_the_rule_again():
+    p = _plant()
+    k1, _ = td.contact_loop_gain(_static(1.0), td.contact_model(p, U_G), DT)
+    soft, mid, hard = _static(0.5 / k1), _static(0.8 / k1), _static(1.5 / k1)
+    c = td.choose_liftoff(p, U_G, hard, mid, DT)
+    assert c.rule == 1
+    s = c.with_liftoff(soft)  # the lift-off LQGi's tuned gains below 1: it lifts
+    assert (s.rule, s.use_lqgi, s.kappa) == (0, False, pytest.approx(0.5))
+    h = td.choose_liftoff(p, U_G, soft, _static(2.0 / k1), DT).with_liftoff(hard)
+    assert (h.rule, h.use_lqgi, h.kappa) == (2, False, pytest.approx(1.5))  # neither below 1, the lift-off LQGi smaller
+    from dataclasses import replace
+
+    r3 = replace(c, rule=3, use_lqgi=False, search=SimpleNamespace(kappa=0.7, peak_hz=500.0))
+    k = r3.with_liftoff(soft)  # rule 3 stands (the search's design lifts); the lift-off LQGi's figure updated
+    assert (k.rule, k.kappa, k.kappa_liftoff) == (3, 0.7, pytest.approx(0.5))
+
+
+def test_contact_to_gate_keeps_the_search_without_a_design_or_within_the_gate(siso):
+    ds, c, bw = siso
+    none = S.ContactSearch(None, None, None, 1.0, 0, 0, 0, 0.0)
+    assert S.contact_to_gate(none, ds, bw, 0.0, 10, kappa_of=lambda K: (0.5, 1.0)) is none
+    within = S.ContactSearch(c, 0.5, 100.0, 1.0, 1, 1, 1, 0.0)
+    assert S.contact_to_gate(within, ds, bw, S.design_db(c) + 1.0, 10, kappa_of=lambda K: (0.5, 1.0)) is within
+
+
+def test_contact_to_gate_tunes_with_the_limit_kept(siso):
+    """The contact loop gain stood in for by the controller's gain at 2 kHz over 3 times the
+    start's (1/3 at the start): its limit 1 binds (see above); the record carries the tuned
+    design and its value, and qualifies for rule 3."""
+    ds, c0, bw = siso
+    c = S.score_lqgi(c0.lqgi, c0.lg, ds, bw, full=True)
+    z = np.exp(2j * np.pi * 2000.0 * DT)
+    g0 = abs(complex(np.squeeze(c.lqgi.controller(z))))
+    kappa_of = lambda K: (abs(complex(np.squeeze(K(z)))) / (3 * g0), 2000.0)  # noqa: E731
+    cs = S.ContactSearch(c, 1 / 3, 2000.0, 1.0, 1, 1, 1, 0.0)
+    out = S.contact_to_gate(cs, ds, bw, S.design_db(c) - 1.0, 6, kappa_of)
+    assert out is not cs and out.tuned and out.best.rule == "gain_tuning" and not cs.tuned
+    assert 1 / 3 < out.kappa < 1.0 and out.kappa == pytest.approx(kappa_of(out.best.lqgi.controller)[0], rel=1e-12)
+    assert S.design_db(out.best) < S.design_db(c)
+    lift = td.LiftoffChoice(False, 2, 2.0, 3.0, 1.0, 1.0, (600.0, 600.0)).with_search(out, S.design_db(out.best))
+    assert lift.rule == 3 and lift.metrics()["liftoff_contact_search_tuned"] == 1 and "its gains tuned" in lift.message()
+    assert "liftoff_contact_search_tuned" not in lift.with_search(cs, 1e3).metrics()
