@@ -156,3 +156,25 @@ def test_contact_to_gate_tunes_with_the_limit_kept(siso):
     lift = td.LiftoffChoice(False, 2, 2.0, 3.0, 1.0, 1.0, (600.0, 600.0)).with_search(out, S.design_db(out.best))
     assert lift.rule == 3 and lift.metrics()["liftoff_contact_search_tuned"] == 1 and "its gains tuned" in lift.message()
     assert "liftoff_contact_search_tuned" not in lift.with_search(cs, 1e3).metrics()
+
+
+def test_controller_radius_and_its_condition(siso):
+    """The LQGi controller's own poles besides its integrators against python-control's poles of
+    the whole controller; the condition keeps a stable controller stable and an unstable one no
+    worse; the zone-A tuning's result meets it."""
+    from dataclasses import replace
+
+    ds, c, bw = siso
+    L = c.lqgi
+    poles = np.abs(ct.ss(L.controller).poles())
+    r = S.controller_radius(L)
+    assert r < 1.0 and r == pytest.approx(np.sort(poles)[-2], abs=1e-12)  # the other pole is the integrator at 1
+    ok = S.keeps_controller_stable(L)
+    a = L.A[0, 0]
+    # K0 such that a - b K0 - L0 c = 1.01: an unstable controller pole (the loop itself may still close)
+    bad = replace(L, K0=np.array([[(a - L.L0[0, 0] * L.C[0, 0] - 1.01) / L.B[0, 0]]]))
+    assert S.controller_radius(bad) == pytest.approx(1.01, abs=1e-12) and not ok(bad) and ok(L)
+    worse = replace(L, K0=np.array([[(a - L.L0[0, 0] * L.C[0, 0] - 1.02) / L.B[0, 0]]]))
+    assert S.keeps_controller_stable(bad)(bad) and not S.keeps_controller_stable(bad)(worse)
+    out = S.tune_to_gate(S.score_lqgi(L, c.lg, ds, bw, full=True), ds, bw, S.design_db(c) - 1.0, 6)
+    assert S.controller_radius(out.lqgi) < 1.0

@@ -354,7 +354,7 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
             # lost) is tuned on the plain design score: 100 dB per dB would put a cap the tuning cannot
             # reach before the design models' robustness, which the safety gate checks
             cap = init_db if init_db is not None and (rule == "initial_fit" or not above_init) else None
-            best = tune(start, ds, bw_goal, steps, log, frd_cap_db=cap)
+            best = tune(start, ds, bw_goal, steps, log, frd_cap_db=cap, admissible=keeps_controller_stable(start.lqgi))
             tuning = best.tuning
             tuning.weight_search_score = ws_score
             if tuning.accepted:
@@ -425,6 +425,26 @@ def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: N
     return out
 
 
+def controller_radius(L: LQGi) -> float:
+    """The LQGi controller's own spectral radius besides its integrators (which sit at z = 1 by
+    construction, :attr:`ambdesign.stabilise.lqgi.LQGi.controller`): max |eig(A - B K_0 - L_0 C)|."""
+    return float(np.abs(np.linalg.eigvals(L.A - L.B @ L.K0 - L.L0 @ L.C)).max())
+
+
+def keeps_controller_stable(start: LQGi):
+    """The gain tuning's condition on the controller itself (LQGi -> bool): a start whose own poles
+    (:func:`controller_radius`) are inside the unit circle stays so; an unstable start gets no worse.
+
+    Why: the hand-over runs the LQGi unapplied while the lift-off LQGi lifts the rotor (both on the
+    same error, verify's ``liftoff_lqgi`` and deploy), so the LQGi's states then evolve in open loop,
+    and an unstable controller pole grows from the sensor noise until the blend applies it.  The
+    closed-loop score cannot see that.  On zoo-s0-003 (identify order auto) the tuned LQGi had a
+    pole pair at |z| = 1.0077, 1425 Hz, where the weight search's design had none above 1: every
+    lift-off controller then failed the truth's hand-over at its start (0.6 s), the command at 1e80 V."""
+    r0 = controller_radius(start)
+    return (lambda L: controller_radius(L) < 1.0) if r0 < 1.0 else (lambda L: controller_radius(L) <= r0)
+
+
 #: trust-region steps of the lift-off LQGi's zone-A tuning (:func:`tune_to_gate`) when
 #: stabilise.liftoff.search.gain_tuning_steps is unset: the LQGi's default (20)
 ZONE_A_STEPS = 20
@@ -445,7 +465,7 @@ def tune_to_gate(c: Candidate, ds: DesignSet, bw_min: float, gate_db: float, ste
     model identified at speed) above ``gate_db`` (stabilise.sensitivity_gate_db, zone A), its gains
     are tuned by :func:`tune` (the fixed-structure tuning of the LQGi's K_0, K_i, L_0 on the same
     design score, thesis ch. 2.1 structure kept), with ``admissible`` (e.g. the contact loop gain
-    below 1) a condition of every accepted step.
+    below 1) and :func:`keeps_controller_stable` conditions of every accepted step.
 
     The weight search alone leaves the lift-off LQGi untuned (stabilise.liftoff.search
     gain_tuning_steps defaults to 0: the lift saturates, which the small-signal score does not
@@ -471,7 +491,9 @@ def tune_to_gate(c: Candidate, ds: DesignSet, bw_min: float, gate_db: float, ste
         f"design models): tuning its gains ({steps} steps)")
     fitted = c.rule in ("initial_fit", "initial_fit_tuning")
     bw = c.bandwidth_goal_hz if fitted and c.bandwidth_goal_hz is not None else bw_min
-    out = tune(c, ds, bw, steps, log, frd_cap_db=c.initial_frd_db if fitted else None, admissible=admissible)
+    own = keeps_controller_stable(c.lqgi)  # (its states run unapplied after the hand-over)
+    cond = own if admissible is None else (lambda L: own(L) and admissible(L))
+    out = tune(c, ds, bw, steps, log, frd_cap_db=c.initial_frd_db if fitted else None, admissible=cond)
     if out is c:
         return c
     full = score_lqgi(out.lqgi, c.lg, ds, bw, full=True)
