@@ -178,3 +178,47 @@ def test_controller_radius_and_its_condition(siso):
     assert S.keeps_controller_stable(bad)(bad) and not S.keeps_controller_stable(bad)(worse)
     out = S.tune_to_gate(S.score_lqgi(L, c.lg, ds, bw, full=True), ds, bw, S.design_db(c) - 1.0, 6)
     assert S.controller_radius(out.lqgi) < 1.0
+
+
+def test_the_stage_tunes_the_design_that_lifts(monkeypatch):
+    """The stage's wiring (ambdesign.stages.stabilise._liftoff), the numerics stubbed (tested
+    above): rule 0 tunes the lift-off LQGi with the contact loop gain kept below 1 and re-decides
+    the rule on the tuned controller; rules 1/2 tune the contact-constrained search's design
+    (contact_to_gate), and a rule 2 left after it tunes the lift-off LQGi kept, without the
+    contact condition; gain_tuning_steps 0 is handed on (the rule off)."""
+    from ambdesign.recipe import LQGiSearch, StabiliseSpec
+    from ambdesign.stages import stabilise as stage
+
+    p = _plant()
+    cm = td.contact_model(p, U_G)
+    k1, _ = td.contact_loop_gain(_static(1.0), cm, DT)
+    ctrl = lambda g: SimpleNamespace(lqgi=SimpleNamespace(controller=_static(g / k1)))  # noqa: E731
+    calls = []
+
+    def fake_tune(c, ds, bw, gate, steps, log=None, admissible=None):
+        # None: no condition; else whether it admits a controller of kappa 0.9 and refuses one of 1.1
+        calls.append(("tune", steps, None if admissible is None else
+                      (admissible(SimpleNamespace(controller=_static(0.9 / k1))),
+                       admissible(SimpleNamespace(controller=_static(1.1 / k1))))))
+        return ctrl(0.6) if steps else c  # a tuned controller (kappa 0.6), or the rule off
+
+    none = S.ContactSearch(None, None, None, 1.0, 0, 0, 0, 0.0)
+    monkeypatch.setattr(stage, "tune_to_gate", fake_tune)
+    monkeypatch.setattr(stage, "search_contact", lambda *a, **k: none)
+    monkeypatch.setattr(stage, "contact_to_gate", lambda cs, *a, **k: calls.append(("contact",)) or cs)
+    ctx = SimpleNamespace(recipe=SimpleNamespace(plant=p, stabilise=StabiliseSpec()), log=lambda s: None)
+    inp = SimpleNamespace(u_standstill=U_G, dt=DT, initial=None)
+    chosen = {"liftoff": ctrl(0.5), "lqgi": ctrl(2.0)}
+    lift = stage._liftoff(ctx, inp, chosen, ds=None)
+    assert calls == [("tune", S.ZONE_A_STEPS, (True, False))]  # with the contact condition (below 1)
+    assert lift.rule == 0 and lift.kappa == pytest.approx(0.6)  # the tuned controller's figure
+    calls.clear()
+    chosen = {"liftoff": ctrl(1.5), "lqgi": ctrl(2.0)}  # rule 2: the search finds nothing below 1
+    lift = stage._liftoff(ctx, inp, chosen, ds=None)
+    assert calls == [("contact",), ("tune", S.ZONE_A_STEPS, None)]  # the kept one tuned without the condition
+    assert lift.rule == 0 and lift.kappa == pytest.approx(0.6)  # its tuned gains happen to lift below 1
+    calls.clear()
+    off = StabiliseSpec(liftoff={"bandwidth_min_hz": 5.0, "search": LQGiSearch(seed=1, gain_tuning_steps=0)})
+    ctx.recipe.stabilise = off
+    chosen = {"liftoff": ctrl(1.5), "lqgi": ctrl(2.0)}
+    assert stage._liftoff(ctx, inp, chosen, ds=None).rule == 2 and calls == [("contact",), ("tune", 0, None)]

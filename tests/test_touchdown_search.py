@@ -180,6 +180,9 @@ def test_the_stage_lifts_with_the_constrained_design(monkeypatch):
         return S.ContactSearch(design, 0.7, 650.0, 1.0, 10, 2, 5, 0.0)
 
     monkeypatch.setattr(stage, "search_contact", fake)
+    # the zone-A tuning's wiring is tests/test_stabilise_zone_a.py's (these stubs are within the gate)
+    monkeypatch.setattr(stage, "tune_to_gate", lambda c, *a, **k: c)
+    monkeypatch.setattr(stage, "contact_to_gate", lambda cs, *a, **k: cs)
     ctx = SimpleNamespace(recipe=SimpleNamespace(plant=p, stabilise=StabiliseSpec()), log=lambda s: None)
     inp = SimpleNamespace(u_standstill=U_G, dt=DT, initial=None)
     ctrl = lambda g: SimpleNamespace(lqgi=SimpleNamespace(controller=_static(g / k1)))  # noqa: E731
