@@ -125,6 +125,10 @@ def _same_record_with_the_reference_checks(spec, monkeypatch):
     args = (spec, pb["plants"], pb["K"], pb["frd"], DT, pb["design"], pb["alphas"])
     fast = wt.choose(*args, workers=1)
     monkeypatch.setattr(db, "worst_frozen_radius", db.worst_frozen_radius_feedback)
+    # the rule's check takes the radius, the alpha and the pole from one solve (db.worst_frozen): the
+    # reference takes the radius from the feedback interconnection, the alpha and pole from worst_frozen_pole
+    monkeypatch.setattr(db, "worst_frozen", lambda P, K, dd, alphas, est=None: (
+        db.worst_frozen_radius_feedback({"p": P}, K, dd, alphas)["p"], *db.worst_frozen_pole(P, K, dd, alphas)[1:]))
     monkeypatch.setattr(wt, "small_gain_index", lambda *a: wt.small_gain_index_loop(*a[:6]))
     ref = wt.choose(*args, workers=1)
     assert [t.reason for t in fast.trials] == [t.reason for t in ref.trials] and fast.chosen == ref.chosen

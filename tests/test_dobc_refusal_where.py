@@ -36,6 +36,18 @@ def test_worst_frozen_pole_is_the_feedback_loop_pole(case, name):
     assert max(np.abs(db.closed_loop_poles(P, K, dd, a)).max() for a in alphas) <= rho + 1e-7
 
 
+@pytest.mark.parametrize("name", ["model", "at_speed"])
+def test_worst_frozen_is_the_radius_and_the_pole_bit_for_bit(case, name):
+    """:func:`ambdesign.invert.dobc.worst_frozen` (one eigenvalue solve, the weight rule's check)
+    returns exactly :func:`worst_frozen_radius`'s number and :func:`worst_frozen_pole`'s alpha and
+    frequency (the same matrices and LAPACK calls), with and without the estimator handed in."""
+    P, K, dd, alphas = case[name], case["K"], case["dd"], case["alphas"]
+    rho, alpha, f_hz = db.worst_frozen_pole(P, K, dd, alphas)
+    for got in (db.worst_frozen(P, K, dd, alphas), db.worst_frozen(P, K, dd, alphas, dd.estimator())):
+        assert got[0] == db.worst_frozen_radius({"p": P}, K, dd, alphas)["p"] == rho
+        assert np.array_equal(got[1], alpha) and got[2] == f_hz
+
+
 def test_speed_error_at_tones_closed_form():
     """P_s = T P with a constant T: (P_s - P) P^-1 = T - I at every frequency, so the error is
     sigma_max(T - I) (numpy's SVD) at each tone; P_s = P gives 0."""

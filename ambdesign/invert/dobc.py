@@ -560,6 +560,24 @@ def worst_frozen_pole(plant, K: ct.StateSpace, dobc: DOBC, alphas) -> tuple[floa
     return float(r[j, k]), np.asarray(alphas[j], float), float(abs(np.angle(ev[j, k])) / (2 * np.pi * K.dt))
 
 
+def worst_frozen(plant, K: ct.StateSpace, dobc: DOBC, alphas, est: ct.StateSpace | None = None
+                 ) -> tuple[float, np.ndarray, float]:
+    """(the largest spectral radius over ``alphas``, the alpha it occurs at, the frequency (Hz) of
+    that loop's largest-modulus pole) of the frozen-alpha loops of :func:`frozen_loop_matrices`
+    with ``plant``: :func:`worst_frozen_radius`'s number and :func:`worst_frozen_pole`'s alpha and
+    frequency from one batched ``eigvals`` (the weight rule's check needs the radius of every
+    candidate and, for a refused one, where it fails; the two functions called one after the other
+    build the same matrices and solve the same eigenvalue problems twice).  The same LAPACK calls
+    on the same matrices, so bit for bit their numbers (``tests/test_dobc_checks_fast.py``).
+    ``est``: ``dobc.estimator()`` when the caller already has it."""
+    ev = np.linalg.eigvals(frozen_loop_matrices(plant, K, dobc, alphas, est))
+    r = np.abs(ev)
+    rad = r.max(axis=1)
+    j = int(np.argmax(rad))
+    k = int(np.argmax(r[j]))
+    return float(rad[j]), np.asarray(alphas[j], float), float(abs(np.angle(ev[j, k])) / (2 * np.pi * K.dt))
+
+
 def worst_frozen_radius_feedback(plants: dict, K: ct.StateSpace, dobc: DOBC, alphas) -> dict:
     """:func:`worst_frozen_radius` as it was computed before issue 19 (python-control's ``feedback``
     interconnection and ``poles`` per alpha): the reference of its test and of

@@ -909,14 +909,15 @@ def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: Uncertai
     around the model), then the small-gain index on each uncertainty set of ``sets`` against its
     limit of ``limits``."""
     trial = Trial(c, "", float("nan"), "passed", predicted_db=pred)
+    est = dd.estimator()  # once for the model and the model at speed
     for name in ("model", "model_at_speed"):
         if name not in plants:
             continue
-        rho = db.worst_frozen_radius({name: plants[name]}, K, dd, alphas)[name]
+        # the radius and, for a refusal, its alpha and pole from one eigenvalue solve (:func:`ambdesign.invert.dobc.worst_frozen`)
+        rho, a, pole_hz = db.worst_frozen(plants[name], K, dd, alphas, est)
         trial.rho[name] = rho
         if rho >= 1:
-            trial.check, trial.value = name, rho
-            _, a, trial.pole_hz = db.worst_frozen_pole(plants[name], K, dd, alphas)
+            trial.check, trial.value, trial.pole_hz = name, rho, pole_hz
             trial.alpha = tuple(float(x) for x in a)
             trial.reason = f"frozen-alpha loop unstable on the {name.replace('_', ' ')} (spectral radius {rho:.6f})"
             break
