@@ -225,8 +225,9 @@ def _h2(G, Gs, d, opt: InversionOptions, row: dict):
     """The H2 solution into ``row``; the filter when it is stable, else None."""
     t0 = time.perf_counter()
     try:
-        F2, J = h2_right_inverse(*G, Gs.dt, d, eps=opt.h2_eps)
-        E2 = error_system(Gs, F2, d)
+        # E2 in the filter's error coordinates (order n + p d, half error_system's): the same
+        # transfer function, its AB13DD norm 5-8x cheaper (h2_right_inverse ``error``)
+        F2, J, E2 = h2_right_inverse(*G, Gs.dt, d, eps=opt.h2_eps, error=True)
         stable = is_schur(F2.A, REDUCTION_MARGIN)
         row.update(h2_objective=J, h2_norm=h2_norm(E2), h2_order=F2.nstates,
                    h2_hinf=hinf_norm(E2) if stable else np.inf, h2_seconds=time.perf_counter() - t0,

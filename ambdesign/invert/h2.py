@@ -20,8 +20,20 @@ import scipy.linalg as sla
 from ..numerics import is_schur
 
 
-def h2_right_inverse(A, B, C, D, dt: float, d: int, eps: float = 1e-3) -> tuple[ct.StateSpace, float]:
-    """Returns (F_R, optimal value J = ||z^-d I - G F||_2^2 + eps^2 ||F||_2^2)."""
+def h2_right_inverse(A, B, C, D, dt: float, d: int, eps: float = 1e-3, error: bool = False):
+    """Returns (F_R, optimal value J = ||z^-d I - G F||_2^2 + eps^2 ||F||_2^2), and with ``error``
+    also the error system E = z^-d I - G F_R (eq. 5.38) in a realisation of order n + p d: (F_R, J, E).
+
+    Why E from here: :func:`ambdesign.invert.matching.error_system` realises E as the delay, G and
+    F_R in series, order p d + n + (n + p d), twice this one (its other half is hidden: G's and the
+    delay's modes cancel against the copies inside F_R).  By transposition E^T = z^-d I - F_L G^T is
+    the estimation error of the fixed-lag filter F_L: with e = x_a - x_hat_a,
+
+        e+ = (A_a - K_p C_a) e + (G_w - K_p D^T) w,   w(t - d) - w_hat = c_s (I - M_f C_a) e - c_s M_f D^T w,
+
+    the same transfer function (``tests/test_invert_h2.py`` compares the two on a grid and their
+    H2 and H-infinity norms), and AB13DD, O(order^3) per iteration, runs on half the order (the
+    stage's H-infinity norms of the H2 filters' errors were most of its H2 cost)."""
     A, B, C, D = (np.asarray(x, float) for x in (A, B, C, D))
     if not is_schur(A):
         raise ValueError("the H2 right inverse needs a stable G")
@@ -56,7 +68,11 @@ def h2_right_inverse(A, B, C, D, dt: float, d: int, eps: float = 1e-3) -> tuple[
         raise ValueError("the H2 right inverse needs d >= 1 (G is strictly proper here)")
     # estimator y -> w_hat of G^T, transposed: F_R = F_L^T
     F = ct.ss(FL.A.T, FL.C.T, FL.B.T, FL.D.T, dt)
-    return F, J
+    if not error:
+        return F, J
+    Ae, Be = Aa - Kp @ Ca, Gw - Kp @ Dt
+    Ce, De = cs @ (np.eye(N) - Mf @ Ca), -cs @ Mf @ Dt
+    return F, J, ct.ss(Ae.T, Ce.T, Be.T, De.T, dt)  # E = (E^T)^T
 
 
 def h2_norm(sys: ct.StateSpace) -> float:
