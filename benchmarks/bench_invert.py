@@ -22,9 +22,23 @@ Two measurements, one JSON line each run:
   the same process: SB10DD calls, wall and CPU seconds, and which candidates end with another
   bracket or filter.
 
+- ``--stage RECIPE --artefacts DIR``: the whole invert stage (``amb invert RECIPE --force
+  --figures off``) with this tree's code and with the code of ``--old`` (a commit; its tree is
+  exported by ``git archive`` into a temporary directory, so the old path stays callable),
+  alternating, ``--repeat`` times each, each run in a fresh copy of DIR (its plant, identify,
+  stabilise and detect artefacts; the recipe's relative paths resolved as from DIR): wall and
+  CPU seconds (the child's user + sys, its workers included, ``resource.getrusage``) per run, and
+  every metric of invert.h5 that differs between the two (timing metrics ``*_seconds`` left out;
+  relative difference above ``--rtol``).  ``AMB_WORKERS`` is passed through (1: everything in the
+  stage's own process).
+
     python benchmarks/bench_invert.py [--delay 10] [--artefacts artefacts]
     python benchmarks/bench_invert.py --dobc recipes/ambs.yaml --artefacts DIR [--candidates 6] [--repeat 2]
     python benchmarks/bench_invert.py --gamma recipes/ambs.yaml --artefacts DIR [--candidates 54]
+    python benchmarks/bench_invert.py --stage recipes/ambs.yaml --artefacts DIR [--old 86eecb7] [--repeat 1]
+
+Recorded (issue 19, inv19, ``--stage``, AMB_WORKERS=1, a machine loaded by other jobs, load 13;
+old 86eecb7 against new): in ``benchmarks/results/bench_invert_stage.json``.
 """
 
 import argparse
@@ -169,6 +183,77 @@ def gamma_bench(a):
             "cpu_ratio": round(acc["legacy"]["cpu"] / max(acc["predict"]["cpu"], 1e-12), 3), "moved": moved}
 
 
+def _invert_metrics(path: Path) -> dict:
+    """invert.h5's metrics without the timing ones (``*_seconds``: outside the content digest)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        out = {}
+        for k, v in f["metrics"].items():
+            if k.endswith("_seconds"):
+                continue
+            x = v[()]
+            out[k] = x.decode() if isinstance(x, bytes) else (x.tolist() if hasattr(x, "tolist") else x)
+        return out
+
+
+def _differs(x, y, rtol: float) -> bool:
+    if isinstance(x, str) or isinstance(y, str):
+        return x != y
+    x, y = np.atleast_1d(np.asarray(x, float)), np.atleast_1d(np.asarray(y, float))
+    if x.shape != y.shape:
+        return True
+    both_nan = np.isnan(x) & np.isnan(y)
+    return bool(np.any(~both_nan & (np.abs(x - y) > np.maximum(rtol * np.maximum(np.abs(x), np.abs(y)), 1e-12))))
+
+
+def stage_bench(a):
+    """Old and new code's invert stage on the same artefacts, alternating (see the module docstring)."""
+    import os
+    import resource
+    import shutil
+    import subprocess
+    import sys
+    import tempfile
+
+    repo = Path(__file__).resolve().parents[1]
+    recipe, src = a.stage.resolve(), a.artefacts.resolve()
+    tmp = Path(tempfile.mkdtemp(prefix="bench_invert_"))
+    try:
+        old_tree = tmp / "old_src"
+        old_tree.mkdir()
+        tar = subprocess.run(["git", "-C", str(repo), "archive", a.old], check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(old_tree)], input=tar, check=True)
+        runs, metrics = {"old": [], "new": []}, {}
+        for r in range(a.repeat):
+            for tag, tree in (("old", old_tree), ("new", repo)):
+                out = tmp / f"{tag}{r}" / src.name
+                shutil.copytree(src, out, ignore=shutil.ignore_patterns("invert.h5", "afc.h5", "verify.h5", "figures"))
+                env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
+                           MPLBACKEND="Agg")
+                r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                t0 = time.perf_counter()
+                p = subprocess.run([sys.executable, "-m", "ambdesign.cli", "invert", str(recipe), "--out", str(out),
+                                    "--force", "--figures", "off"], env=env, cwd=str(recipe.parent),
+                                   capture_output=True, text=True)
+                wall = time.perf_counter() - t0
+                r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+                runs[tag].append({"wall": round(wall, 2), "cpu": round(cpu, 2), "exit": p.returncode})
+                metrics[tag] = _invert_metrics(out / "invert.h5")
+                if a.keep is not None and tag == "new" and r == a.repeat - 1:  # the new code's invert.h5 for a metric table check
+                    shutil.copy2(out / "invert.h5", a.keep / "invert.h5")
+        o, n = metrics["old"], metrics["new"]
+        moved = {k: {"old": o.get(k), "new": n.get(k)} for k in sorted(set(o) | set(n))
+                 if k not in o or k not in n or _differs(o[k], n[k], a.rtol)}
+        cpu = {t: float(np.mean([x["cpu"] for x in v])) for t, v in runs.items()}
+        return {"recipe": str(a.stage), "artefacts": str(src), "old": a.old, "workers": os.environ.get("AMB_WORKERS", "2"),
+                "runs": runs, "cpu_old_over_new": round(cpu["old"] / max(cpu["new"], 1e-9), 3),
+                "metrics_compared": len(set(o) | set(n)), "rtol": a.rtol, "metrics_moved": moved}
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--delay", type=int, default=10)
@@ -177,7 +262,14 @@ def main():
     ap.add_argument("--gamma", type=Path, default=None, help="recipe: bench the gamma iteration (legacy vs predict)")
     ap.add_argument("--candidates", type=int, default=6)
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--stage", type=Path, default=None, help="recipe: the whole invert stage, old code against new")
+    ap.add_argument("--old", default="86eecb7", help="--stage: the commit whose code is the old path")
+    ap.add_argument("--rtol", type=float, default=1e-9, help="--stage: relative difference reported as moved")
+    ap.add_argument("--keep", type=Path, default=None, help="--stage: copy the new code's last invert.h5 into this directory")
     a = ap.parse_args()
+    if a.stage is not None:
+        print(json.dumps(stage_bench(a)))
+        return
     if a.gamma is not None:
         print(json.dumps(gamma_bench(a)))
         return

@@ -208,3 +208,25 @@ def test_weight_bound_below_gamma_and_same_bisection(peak, order, fraction, monk
         assert all(r is None for g, r in seen if g < bound)
         for x in ("A", "B", "C", "D"):
             assert np.array_equal(getattr(F, x), getattr(F0, x))
+
+
+def test_weight_bound_memo_is_the_direct_evaluation():
+    """:func:`ambdesign.invert.dobc.weight_bound` with its memo of the weights' magnitudes equals,
+    bit for bit, the bound evaluated from scratch (the formula on freshly computed responses), for
+    the same weights, for equal copies of them (a worker's unpickled weights) and after the memo is
+    emptied; a different weight is not confused with a memoised one."""
+    def direct(W, Wu, n=2000):
+        f = np.geomspace(0.1, 0.4999 / DT, n)
+        a, b = np.abs(freqresp(W, f, DT)[:, 0, 0]), np.abs(freqresp(Wu, f, DT)[:, 0, 0])
+        return float(np.max(a * b / np.sqrt(a * a + b * b)) * (1 - 1e-9))
+
+    W = db.resonant_weight([20.0, 40.0, 80.0], 40.0, 0.05, DT)
+    Wu, Wu2 = db.effort_weight(0.1, 250.0, 100.0, DT, 2), db.effort_weight(0.1, 125.0, 100.0, DT, 4)
+    db._WEIGHT_MAGNITUDES.clear()
+    first = db.weight_bound(W, Wu, DT)
+    assert first == direct(W, Wu)
+    copies = [ct.ss(*(np.array(getattr(S, x)) for x in "ABCD"), DT) for S in (W, Wu)]  # as a worker's unpickled ones
+    assert db.weight_bound(*copies, DT) == first
+    assert db.weight_bound(W, Wu2, DT) == direct(W, Wu2) != first
+    db._WEIGHT_MAGNITUDES.clear()
+    assert db.weight_bound(W, Wu, DT) == first

@@ -294,12 +294,34 @@ def weight_bound(W, Wu, dt: float, n_freq: int = 2000) -> float:
     dt) bounds it from below.  It is the ``infeasible_below`` of the gamma iteration
     (:func:`ambdesign.numerics.gamma_iteration`): the doubling does not attempt the gammas below
     it.  Not a thesis equation."""
+    a = _weight_magnitude(W, dt, n_freq)
+    b = _weight_magnitude(Wu, dt, n_freq)
+    return float(np.max(a * b / np.sqrt(a * a + b * b)) * (1 - 1e-9))
+
+
+#: :func:`_weight_magnitude`'s memo: (realisation bytes, dt, n_freq) -> |W| on the grid.  The weight
+#: rule's family has 6 W and 9 W_u (bench) for 54 candidates, and every candidate's
+#: :func:`weight_bound` evaluated both on 2000 points (zoo-s0-000: 166 calls, 3.8 CPU-s); keyed by the
+#: realisation's bytes (not the object: a worker gets its tasks' weights unpickled), so the same
+#: matrices give the very array computed the first time.  Bounded (a long-lived process).
+_WEIGHT_MAGNITUDES: dict = {}
+
+
+def _weight_magnitude(S, dt: float, n_freq: int) -> np.ndarray:
+    """|S(e^{j 2 pi f dt})| of the SISO weight ``S`` on :func:`weight_bound`'s grid (``n_freq``
+    log-spaced from 0.1 Hz to 0.4999 / dt), memoised by the realisation (see :data:`_WEIGHT_MAGNITUDES`)."""
     from ..lti import freqresp
 
-    f = np.geomspace(0.1, 0.4999 / dt, n_freq)
-    a = np.abs(freqresp(W, f, dt)[:, 0, 0])
-    b = np.abs(freqresp(Wu, f, dt)[:, 0, 0])
-    return float(np.max(a * b / np.sqrt(a * a + b * b)) * (1 - 1e-9))
+    key = tuple(np.ascontiguousarray(np.asarray(x, float)).tobytes() + str(np.shape(x)).encode()
+                for x in (S.A, S.B, S.C, S.D)) + (float(dt), int(n_freq))
+    out = _WEIGHT_MAGNITUDES.get(key)
+    if out is None:
+        if len(_WEIGHT_MAGNITUDES) > 256:
+            _WEIGHT_MAGNITUDES.clear()
+        out = np.abs(freqresp(S, np.geomspace(0.1, 0.4999 / dt, n_freq), dt)[:, 0, 0])
+        out.setflags(write=False)
+        _WEIGHT_MAGNITUDES[key] = out
+    return out
 
 
 def h2_synthesis(A, B1, B2, C1, C2, D11, D12, D21, dt: float) -> ct.StateSpace:
