@@ -215,12 +215,20 @@ def test_identify_artefact_states_the_rule(stage_chain, tmp_path):
     assert m["order_frd_worst_max_relative"] == pytest.approx(
         2.0 * tab[pool & (tab[:, 3] >= m["order_fit_min_percent"]), 7].min(), rel=1e-12)
     assert (adm[:, 7] <= m["order_frd_worst_max_relative"]).all()
-    assert m["n_states"] == m["order_chosen"]
+    # step 3 (sweep_checked_modes): the design model is the chosen cut less the unchecked modes it dropped
+    assert m["order_mode_rule"] == rule.MODE_RULE and m["order_unchecked_zeta_max"] == rule.UNCHECKED_ZETA_MAX
+    assert m["order_checked_top_hz"] == pytest.approx(np.max(np.asarray(art.frd["freq_hz"])))
+    assert m["n_states"] == m["order_chosen"] - m["order_states_dropped"]
+    assert all(f > m["order_checked_top_hz"] for f in m["order_modes_dropped_hz"] + m["unchecked_modes_hz"])
     otab = np.asarray(art.reduction["order_scores"])
     if m["order_chosen"] < m["arx_states"]:
-        assert otab[-1, 2] == m["order_chosen"] and otab[-1, 6] == 1 and (otab[:-1, 6] == 0).all()
+        assert otab[-1, 2] + otab[-1, 8] == m["order_chosen"] and otab[-1, 6] == 1 and (otab[:-1, 6] == 0).all()
+        assert otab[-1, 8] == m["order_states_dropped"]
         assert m["order_chosen"] in m["order_hsv_cuts"]
-    assert art.model.to_control().nstates == m["order_chosen"]
+    A = art.model.to_control().A
+    assert A.shape[0] == m["n_states"]
+    left = rule.unchecked_modes(A, DT, m["order_checked_top_hz"])
+    assert left.sum() == len(m["unchecked_modes_hz"])  # one entry per eigenvalue: only those stated as unchecked stay
 
 
 def test_explicit_recipe_values_keep_todays_model(stage_chain):

@@ -43,13 +43,17 @@ def identify_model(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, orde
     return arx, full, (Ar, Br, Cr, Dr), hsv
 
 
-def reduced(full, order: int | None):
+def reduced(full, order: int | None, mode_filter=None):
     """(model, hsv): ``full`` (A, B, C, D) reduced to ``order`` states as :func:`identify_model`
-    does (None or >= its order: ``full`` itself and no Hankel singular values)."""
+    does (None or >= its order: ``full`` itself and no Hankel singular values), then, with
+    ``mode_filter`` (:class:`ambdesign.identify.order.ModeFilter`, step 3 of the order rule), its
+    modes above the band the sweep checks dropped."""
     if order is None or order >= full[0].shape[0]:
-        return full, np.zeros(0)
-    Ar, Br, Cr, Dr, hsv = balanced_truncation_unstable(*full, order)
-    return (Ar, Br, Cr, Dr), hsv
+        model, hsv = full, np.zeros(0)
+    else:
+        Ar, Br, Cr, Dr, hsv = balanced_truncation_unstable(*full, order)
+        model = (Ar, Br, Cr, Dr)
+    return (model if mode_filter is None else mode_filter.apply(model)[0]), hsv
 
 
 def select_and_identify(u, y, spec, d):
@@ -60,9 +64,16 @@ def select_and_identify(u, y, spec, d):
     Returns (selection, model, hsv)."""
     sel = order_rule.select_orders(u, y, spec.nk, spec.na_tried, spec.nb, spec.order, d,
                                    spec.fit_tolerance_percent, spec.frd_tolerance_db, spec.hsv_gap_ratio,
-                                   spec.fit_error_ratio, spec.frd_error_ratio)
-    model, hsv = reduced(sel.full, sel.order)
+                                   spec.fit_error_ratio, spec.frd_error_ratio, unchecked_zeta_max(spec))
+    model, hsv = reduced(sel.full, sel.order, sel.mode_filter)
     return sel, model, hsv
+
+
+def unchecked_zeta_max(spec) -> float | None:
+    """The damping below which step 3 of the order rule drops a mode above the band the sweep
+    checks (:data:`ambdesign.identify.order.UNCHECKED_ZETA_MAX`), from the recipe's ``identify``
+    section where it has the key ``unchecked_mode_zeta_max`` (a number, or None: step 3 off)."""
+    return getattr(spec, "unchecked_mode_zeta_max", order_rule.UNCHECKED_ZETA_MAX)
 
 
 def model_at_speed(angle_rad, u, y, detrend: str, na: int, nb: int, nk: int, order: int | None, name: str,
@@ -98,8 +109,8 @@ def _finish_under_spec(step, u, y, spec, d):
     :func:`select_and_identify` returns them."""
     sel = order_rule.finish_selection(step, u, y, spec.nk, spec.order, d, spec.fit_tolerance_percent,
                                       spec.frd_tolerance_db, spec.hsv_gap_ratio, spec.fit_error_ratio,
-                                      spec.frd_error_ratio)
-    model, hsv = reduced(sel.full, sel.order)
+                                      spec.frd_error_ratio, unchecked_zeta_max(spec))
+    model, hsv = reduced(sel.full, sel.order, sel.mode_filter)
     return (sel, model, hsv)
 
 
@@ -142,7 +153,7 @@ def select_and_identify_with_speed(u, y, spec, d, at_speed: tuple | None, with_f
                                          spec.frd_error_ratio)
         (sel, model, hsv), full = run_independent([(_finish_under_spec, (step, u, y, spec, d)),
                                                    (full_at_speed, (ang, ua, ya, rule, step.na, step.nb, spec.nk, name))])
-        ms = reduced(full, sel.order)[0]
+        ms = reduced(full, sel.order, sel.mode_filter)[0]  # at speed too: no rig check above the sweep either
         return sel, model, hsv, ((ms, full) if with_full else ms)
     na, nb, order = fixed
     (sel, model, hsv), ms = run_independent([(select_and_identify, (u, y, spec, d)),

@@ -37,6 +37,22 @@ Rule ``validation_fit_frd_hsv``:
    lightly damped mode gives a near-equal pair; cutting inside it keeps half a mode); the
    smallest cut whose truncated model still meets the admissibility bounds of step 1 (the fit
    bound, the median and the worst-frequency FRD bounds) wins; none: the full realisation.
+3. Modes the sweep cannot check (rule ``sweep_checked_modes``, applied to every cut step 2
+   scores, before its bounds): a lightly damped mode (zeta < ``UNCHECKED_ZETA_MAX``, the
+   definition of :func:`ambdesign.identify.validate.flexible_modes_hz`) above the top of what
+   the sweep checks (f_top, the sweep's highest frequency, :attr:`Data.checked_top_hz`) is a
+   mode no rig measurement confirms: nothing bounds where the model puts it or how large it is
+   there.  Such modes are removed from the cut
+   (modal truncation, :func:`drop_modes`) unless the rig-visible scores need them, i.e. unless
+   the cut without them misses one of the bounds of step 1 (validation fit, median or
+   worst-frequency FRD error) that the cut with them meets; kept, they are stated in the
+   artefact as unchecked (``unchecked_modes_hz``).  Step 3 therefore never rejects a cut step
+   2 admits: it chooses step 2's cut or a smaller one, with fewer or as many states.  On zoo-s0-002 every cut from 22 states up and
+   the full ARX(15) realisation carry a pair near 5 kHz (zeta 0.02-0.04, the Nyquist
+   frequency, above the 3 kHz sweep); the 24-state cut without it loses 0.000 % of validation
+   fit and its worst FRD error moves from 0.212 to 0.221 (bound 0.330): 22 states.  On the
+   bench variant under ``auto`` the 26-state cut's modes above 3 kHz are needed by the median
+   FRD bound (0.047 dB without them against 0.038): kept and listed.
 """
 
 from __future__ import annotations
@@ -51,9 +67,15 @@ from .arx import ARXModel, fit_arx, realise
 from .reduce import balanced_truncation_unstable
 
 RULE = "validation_fit_frd_hsv"
+#: step 3 of the rule (module docstring): modes above what the sweep checks are dropped unless the validation fit needs them
+MODE_RULE = "sweep_checked_modes"
+#: damping ratio below which a pole above the checked band is a mode the rule drops (the definition of a flexible
+#: mode in :func:`ambdesign.identify.validate.flexible_modes_hz` and :mod:`ambdesign.stabilise.drift`)
+UNCHECKED_ZETA_MAX = 0.05
 #: columns of the score tables (IdentifyArtefact reduction/na_scores and reduction/order_scores)
 SCORE_COLUMNS = ("na", "nb", "n_states", "fit_worst_percent", "frd_error_db_median", "lowest_unstable_pole_hz",
-                 "admissible", "frd_worst_relative")  # the last one appended after "admissible" (readers index it 6)
+                 "admissible", "frd_worst_relative", "states_dropped")  # the last two appended after "admissible"
+# (readers index it 6); states_dropped: the states of unchecked modes step 3 removed from the cut (0 in the na table)
 
 
 @dataclass
@@ -67,6 +89,7 @@ class Score:
     frd_median_db: float
     lowest_unstable_hz: float  # inf when the model has no unstable pole
     frd_worst_rel: float = np.inf  # largest relative matrix error against the sweep over the band
+    states_dropped: int = 0  # states of unchecked modes removed by step 3 of the rule before scoring
 
     @property
     def fit_worst(self) -> float:
@@ -78,7 +101,7 @@ class Score:
         no unstable pole as -1)."""
         return [self.na, self.nb, self.n_states, max(self.fit_worst, -999.0), self.frd_median_db,
                 self.lowest_unstable_hz if np.isfinite(self.lowest_unstable_hz) else -1.0, float(admissible),
-                min(self.frd_worst_rel, 1e300)]
+                min(self.frd_worst_rel, 1e300), self.states_dropped]
 
 
 @dataclass
@@ -94,6 +117,15 @@ class Data:
     P: np.ndarray
     band_hz: tuple
     dt: float
+
+    @property
+    def checked_top_hz(self) -> float:
+        """The top of what the sweep checks (Hz): its highest frequency.  Above it no rig
+        measurement constrains the model (stabilise ranks its designs on the whole sweep; the
+        scores here use ``band_hz`` inside it).  At speed the bending modes move (on zoo-s0-002
+        the 2201 Hz mode splits to 1972 and 2515 Hz at 695 Hz spin), so the band's top (2500 Hz)
+        would cut a mode the sweep holds at standstill."""
+        return float(np.max(self.f_hz))
 
 
 def score(model, na: int, nb: int, d: Data) -> Score:
@@ -175,6 +207,64 @@ def hsv_cuts(hsv: np.ndarray, gap_ratio: float) -> list[int]:
     return [k + 1 for k in range(len(r)) if r[k] >= gap_ratio]
 
 
+def unchecked_modes(A: np.ndarray, dt: float, f_top_hz: float, zeta_max: float = UNCHECKED_ZETA_MAX) -> np.ndarray:
+    """Mask of the eigenvalues z of the discrete ``A`` that are modes the sweep cannot check
+    (step 3 of the rule): stable (|z| < 1), oscillatory (not on the positive real axis, so a
+    negative real z, a mode at the Nyquist frequency, counts), with s = ln(z) / dt above the
+    checked band (|s| / 2 pi > ``f_top_hz``) and damping ratio -Re(s) / |s| < ``zeta_max``.  The
+    mask is closed under conjugation."""
+    z = np.linalg.eigvals(np.asarray(A, float))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.log(z.astype(complex)) / dt
+        zeta = -s.real / np.abs(s)
+    osc = ~((np.abs(z.imag) <= 1e-12 * np.maximum(np.abs(z), 1e-300)) & (z.real > 0))
+    return (np.abs(z) < 1.0) & osc & (np.abs(s) / (2 * np.pi) > f_top_hz) & (zeta < zeta_max)
+
+
+def drop_modes(model, dt: float, f_top_hz: float, zeta_max: float = UNCHECKED_ZETA_MAX):
+    """(model without its unchecked modes, their frequencies |s| / 2 pi (Hz, ascending)):
+    modal truncation of the eigenvalues :func:`unchecked_modes` marks.
+
+    The real Schur form of A is ordered (LAPACK DTRSEN through :func:`scipy.linalg.schur`) with
+    the kept eigenvalues first, A = Z [[A11, A12], [0, A22]] Z^T, and decoupled by the solution X
+    of the Sylvester equation A11 X - X A22 = -A12 (the kept and the dropped spectra are
+    disjoint); the kept part is (A11, B1 - X B2, C1, D) with [B1; B2] = Z^T B, [C1, C2] = C Z,
+    whose transfer function is the model's minus exactly the dropped modes' partial fractions
+    (C2 + C1 X)(zI - A22)^-1 B2.  D is unchanged (a one-sample delay stays one).  No mode marked:
+    the model itself."""
+    from scipy.linalg import schur, solve_sylvester
+
+    A, B, C, D = (np.asarray(m, float) for m in model)
+    if not unchecked_modes(A, dt, f_top_hz, zeta_max).any():
+        return (A, B, C, D), np.zeros(0)
+
+    def keep(re, im):  # the same test on one eigenvalue of the Schur form, as DTRSEN's selection
+        return not unchecked_modes(np.array([[re, im], [-im, re]]) if im else np.array([[re]]), dt, f_top_hz,
+                                   zeta_max)[0]
+
+    T, Z, k = schur(A, output="real", sort=keep)
+    if k == A.shape[0]:
+        return (A, B, C, D), np.zeros(0)
+    z = np.linalg.eigvals(T[k:, k:])  # the dropped eigenvalues as the Schur form holds them
+    f = np.sort(np.abs(np.log(z.astype(complex)) / dt) / (2 * np.pi))
+    X = solve_sylvester(T[:k, :k], -T[k:, k:], -T[:k, k:])
+    Bs, Cs = Z.T @ B, C @ Z
+    return (T[:k, :k], Bs[:k] - X @ Bs[k:], Cs[:, :k], D), f
+
+
+@dataclass
+class ModeFilter:
+    """Step 3 of the rule as :func:`ambdesign.identify.model.reduced` applies it to a cut:
+    modes above ``f_top_hz`` with damping below ``zeta_max`` are dropped (sample period ``dt``)."""
+
+    f_top_hz: float
+    zeta_max: float
+    dt: float
+
+    def apply(self, model):
+        return drop_modes(model, self.dt, self.f_top_hz, self.zeta_max)
+
+
 @dataclass
 class OrderChoice:
     order: int  # states of the design model (the full realisation's when no cut qualifies)
@@ -183,26 +273,59 @@ class OrderChoice:
     cuts: list  # the stable states kept at each HSV gap
     scores: list = field(default_factory=list)  # one Score per cut tried, in order
     admissible: list = field(default_factory=list)
+    mode_filter: ModeFilter | None = None  # step 3: the chosen cut's unchecked modes dropped (None: none dropped)
+    dropped_hz: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the modes step 3 dropped from the chosen cut
+    unchecked_kept_hz: np.ndarray = field(default_factory=lambda: np.zeros(0))  # unchecked modes it kept (fit needs)
+    f_top_hz: float = np.inf  # the top of the band the sweep checks
 
 
-def choose_order(full, na: int, nb: int, d: Data, bounds: Bounds, gap_ratio: float) -> OrderChoice:
-    """Step 2 of the rule: the smallest HSV-gap cut of ``full`` (A, B, C, D) whose truncated
-    model meets ``bounds``; the cuts are tried in increasing order and scoring stops at the first
-    that passes."""
+def _checked_cut(m, na: int, nb: int, d: Data, bounds: Bounds, zeta_max: float | None):
+    """(score, dropped Hz, kept unchecked Hz) of the cut ``m`` under step 3 of the rule: its
+    unchecked modes dropped when the cut without them still meets ``bounds`` (the validation fit
+    and both FRD bounds), else the cut scored as it is, its unchecked modes listed as kept
+    (``zeta_max`` None: step 3 off, the cut scored as it is).  So step 3 never rejects a cut
+    that step 2 admits: it chooses the cut step 2 chooses or a smaller one (where dropping the
+    modes makes an earlier cut admissible)."""
+    if zeta_max is None:
+        return score(m, na, nb, d), np.zeros(0), np.zeros(0)
+    md, f = drop_modes(m, d.dt, d.checked_top_hz, zeta_max)
+    if not len(f):
+        return score(m, na, nb, d), f, f
+    sd = score(md, na, nb, d)
+    sd.states_dropped = int(m[0].shape[0] - md[0].shape[0])
+    if bounds.admits(sd):  # neither the validation record nor the sweep inside its band needs them
+        return sd, f, np.zeros(0)
+    return score(m, na, nb, d), np.zeros(0), f
+
+
+def choose_order(full, na: int, nb: int, d: Data, bounds: Bounds, gap_ratio: float,
+                 zeta_max: float | None = UNCHECKED_ZETA_MAX) -> OrderChoice:
+    """Steps 2 and 3 of the rule: the smallest HSV-gap cut of ``full`` (A, B, C, D) whose
+    truncated model meets ``bounds``, less the modes above the checked band that it meets them
+    without (step 3, :func:`_checked_cut`; ``zeta_max`` None: step 3 off); the cuts are tried in
+    increasing order and scoring stops at the first that passes."""
     A = full[0]
     n = A.shape[0]
     n_uns = int(np.sum(np.abs(np.linalg.eigvals(A)) >= 1.0))
     hsv = balanced_truncation_unstable(*full, n - 1)[4] if n - 1 >= n_uns else np.zeros(0)
     cuts = [k for k in hsv_cuts(hsv, gap_ratio) if hsv[k - 1] > 1e-12 * hsv[0]]  # not beyond a minimal order
-    oc = OrderChoice(n, hsv, n_uns, cuts)
+    oc = OrderChoice(n, hsv, n_uns, cuts, f_top_hz=d.checked_top_hz)
     for k in cuts:
         m = balanced_truncation_unstable(*full, n_uns + k)[:4]
-        s = score(m, na, nb, d)  # n_states: SLICOT stops at a minimal realisation's order
-        oc.scores.append(s)
+        s, dropped, kept = _checked_cut(m, na, nb, d, bounds, zeta_max)
+        oc.scores.append(s)  # n_states: SLICOT stops at a minimal realisation's order (less the states dropped)
         oc.admissible.append(bounds.admits(s))
         if oc.admissible[-1]:
-            oc.order = s.n_states
+            oc.order = s.n_states + s.states_dropped
+            oc.dropped_hz, oc.unchecked_kept_hz = dropped, kept
             break
+    else:  # no cut qualifies: the full realisation, under step 3 as well
+        if zeta_max is not None and unchecked_modes(A, d.dt, d.checked_top_hz, zeta_max).any():
+            s, oc.dropped_hz, oc.unchecked_kept_hz = _checked_cut(full, na, nb, d, bounds, zeta_max)
+            oc.scores.append(s)
+            oc.admissible.append(bounds.admits(s))
+    if len(oc.dropped_hz):
+        oc.mode_filter = ModeFilter(d.checked_top_hz, zeta_max, d.dt)
     return oc
 
 
@@ -280,6 +403,11 @@ class Selection:
     order_choice: OrderChoice | None
     bounds: Bounds | None = None  # the admissibility bounds the rule applied (None: explicit values)
 
+    @property
+    def mode_filter(self) -> ModeFilter | None:
+        """Step 3's filter on the cut (None: no mode dropped; :func:`ambdesign.identify.model.reduced`)."""
+        return None if self.order_choice is None else self.order_choice.mode_filter
+
     def na_table(self) -> np.ndarray:
         c = self.na_choice
         return np.array([s.row(a) for s, a in zip(c.scores, c.admissible)]) if c else np.zeros((0, len(SCORE_COLUMNS)))
@@ -328,10 +456,10 @@ def choose_na_step(u: np.ndarray, y: np.ndarray, nk: int, na_candidates, nb, ord
 
 def finish_selection(step: NaStep, u: np.ndarray, y: np.ndarray, nk: int, order, d: Data, fit_tol: float,
                      frd_tol: float, gap_ratio: float, fit_ratio: float | None = None,
-                     frd_ratio: float | None = None) -> Selection:
-    """Step 2 of the rule for :func:`select_orders` after :func:`choose_na_step`: the chosen na
-    refitted on its own rows where it came from the nested fits (exactly the model an explicit
-    na gives), and the reduced order chosen."""
+                     frd_ratio: float | None = None, zeta_max: float | None = UNCHECKED_ZETA_MAX) -> Selection:
+    """Steps 2 and 3 of the rule for :func:`select_orders` after :func:`choose_na_step`: the
+    chosen na refitted on its own rows where it came from the nested fits (exactly the model an
+    explicit na gives), and the reduced order chosen (``zeta_max``: :func:`choose_order`)."""
     nc, scores, arx, full = step.na_choice, step.scores, step.arx, step.full
     na_, nb_ = step.na, step.nb
     if step.nested:  # the chosen na refitted on its own rows: exactly the model an explicit na gives
@@ -342,21 +470,22 @@ def finish_selection(step: NaStep, u: np.ndarray, y: np.ndarray, nk: int, order,
     bounds = nc.bounds if nc else Bounds(fit_bound(scores[0].fit_worst, fit_tol, fit_ratio),
                                          frd_bound(scores[0].frd_median_db, frd_tol, frd_ratio),
                                          worst_bound(scores[0].frd_worst_rel, frd_ratio))
-    oc = choose_order(full, na_, nb_, d, bounds, gap_ratio)
+    oc = choose_order(full, na_, nb_, d, bounds, gap_ratio, zeta_max)
     return Selection(RULE, na_, nb_, oc.order if oc.order < full[0].shape[0] else None, arx, full, nc, oc, bounds)
 
 
 def select_orders(u: np.ndarray, y: np.ndarray, nk: int, na_candidates, nb, order, d: Data,
                   fit_tol: float, frd_tol: float, gap_ratio: float, fit_ratio: float | None = None,
-                  frd_ratio: float | None = None) -> Selection:
+                  frd_ratio: float | None = None, zeta_max: float | None = UNCHECKED_ZETA_MAX) -> Selection:
     """Choose na (from ``na_candidates``; one candidate: that na) and the reduced order
     (``order`` "auto", an int, or None for the full realisation) by the rule of the module
     docstring, on the identification record ``u`` (N, 4) V, ``y`` (N, 4) um and the data ``d``.
 
     ``nb`` is an int or "auto" (nb = na; the candidates are then scored on :func:`nested_fits`).
     The model returned is :func:`fit_arx`'s for the chosen orders, exactly what an explicit na
-    gives.  ``fit_ratio`` and ``frd_ratio`` (None: no such bound) are the error ratios of step 1.
-    The two steps are :func:`choose_na_step` and :func:`finish_selection`.
+    gives.  ``fit_ratio`` and ``frd_ratio`` (None: no such bound) are the error ratios of step 1;
+    ``zeta_max`` the damping below which step 3 drops a mode above the checked band (None: step 3
+    off).  The steps are :func:`choose_na_step` and :func:`finish_selection`.
     """
     step = choose_na_step(u, y, nk, na_candidates, nb, order, d, fit_tol, frd_tol, fit_ratio, frd_ratio)
-    return finish_selection(step, u, y, nk, order, d, fit_tol, frd_tol, gap_ratio, fit_ratio, frd_ratio)
+    return finish_selection(step, u, y, nk, order, d, fit_tol, frd_tol, gap_ratio, fit_ratio, frd_ratio, zeta_max)

@@ -23,9 +23,9 @@ from ..figures import Drawing, in_background
 from ..identify import validate as val
 from ..identify.arx import check_record
 from ..identify.model import (check_model, check_truth, detrend_record, identify_model, model_response,
-                              remove_synchronous, select_and_identify_with_speed)
+                              remove_synchronous, select_and_identify_with_speed, unchecked_zeta_max)
 from ..identify.speed import check_models_at_speed
-from ..identify.order import SCORE_COLUMNS
+from ..identify.order import MODE_RULE, SCORE_COLUMNS
 from ..identify.order import Data as OrderData
 from .context import StageContext
 
@@ -72,6 +72,15 @@ def run(ctx: StageContext) -> Path:
     n = model[0].shape[0]
     ctx.log(f"{sel.rule}: ARX(na={sel.na}, nb={sel.nb}, nk={spec.nk}) realised {full[0].shape[0]} states"
             + (f", reduced to {n}" if n < full[0].shape[0] else ""))
+    if sel.mode_filter is not None:
+        oc = sel.order_choice
+        ctx.log(f"{MODE_RULE}: dropped the modes at {np.round(oc.dropped_hz, 0)} Hz from the {oc.order}-state cut "
+                f"(above {oc.f_top_hz:g} Hz, the top of what the sweep checks; the fit and FRD bounds hold without them)")
+    elif sel.order_choice is not None and len(sel.order_choice.unchecked_kept_hz):
+        oc = sel.order_choice
+        ctx.log(f"{MODE_RULE}: kept the modes at {np.round(oc.unchecked_kept_hz, 0)} Hz, above {oc.f_top_hz:g} Hz "
+                "(the top of what the sweep checks): the fit and FRD bounds do not hold without them; no rig "
+                "measurement confirms them (unchecked_modes_hz)")
     mc = check_model(model, inp.K, pl.validation["excitation"], pl.validation["y"], f, inp.P, dt, spec.frd_band_hz)
     metrics = {
         "n_states": int(n),
@@ -134,9 +143,25 @@ def _order_metrics(spec, sel) -> dict:
         m.update(na_candidates=[int(s.na) for s in sel.na_choice.scores],
                  order_pole_filter_applied=int(sel.na_choice.pole_filter_applied))
     if sel.order_choice is not None:
-        m.update(order_hsv_cuts=[sel.order_choice.n_unstable + k for k in sel.order_choice.cuts],
-                 order_hsv_gap_ratio=spec.hsv_gap_ratio)
+        oc = sel.order_choice
+        m.update(order_hsv_cuts=[oc.n_unstable + k for k in oc.cuts], order_hsv_gap_ratio=spec.hsv_gap_ratio)
+        m.update(_mode_rule_metrics(spec, oc))
     return m
+
+
+def _mode_rule_metrics(spec, oc) -> dict:
+    """Step 3 of the order rule (:data:`ambdesign.identify.order.MODE_RULE`): the top of the band
+    the sweep checks, the damping below which a mode above it is unchecked, the modes dropped
+    from the chosen cut (Hz, one entry per eigenvalue) and the states they took, and the
+    unchecked modes kept because the fit or FRD bounds need them (``unchecked_modes_hz``: no rig
+    measurement confirms them)."""
+    zeta = unchecked_zeta_max(spec)
+    if zeta is None:
+        return {"order_mode_rule": "off"}
+    return {"order_mode_rule": MODE_RULE, "order_checked_top_hz": oc.f_top_hz, "order_unchecked_zeta_max": zeta,
+            "order_modes_dropped_hz": np.round(oc.dropped_hz, 1).tolist(),
+            "order_states_dropped": int(oc.scores[-1].states_dropped) if oc.scores and len(oc.dropped_hz) else 0,
+            "unchecked_modes_hz": np.round(oc.unchecked_kept_hz, 1).tolist()}
 
 
 def _speed_record(inp: _Inputs, spec) -> tuple | None:
