@@ -42,17 +42,19 @@ Rule ``validation_fit_frd_hsv``:
    definition of :func:`ambdesign.identify.validate.flexible_modes_hz`) above the top of what
    the sweep checks (f_top, the sweep's highest frequency, :attr:`Data.checked_top_hz`) is a
    mode no rig measurement confirms: nothing bounds where the model puts it or how large it is
-   there.  Such modes are removed from the cut
-   (modal truncation, :func:`drop_modes`) unless the rig-visible scores need them, i.e. unless
-   the cut without them misses one of the bounds of step 1 (validation fit, median or
-   worst-frequency FRD error) that the cut with them meets; kept, they are stated in the
-   artefact as unchecked (``unchecked_modes_hz``).  Step 3 therefore never rejects a cut step
-   2 admits: it chooses step 2's cut or a smaller one, with fewer or as many states.  On zoo-s0-002 every cut from 22 states up and
-   the full ARX(15) realisation carry a pair near 5 kHz (zeta 0.02-0.04, the Nyquist
-   frequency, above the 3 kHz sweep); the 24-state cut without it loses 0.000 % of validation
-   fit and its worst FRD error moves from 0.212 to 0.221 (bound 0.330): 22 states.  On the
-   bench variant under ``auto`` the 26-state cut's modes above 3 kHz are needed by the median
-   FRD bound (0.047 dB without them against 0.038): kept and listed.
+   there.  Such modes are removed from the cut (modal truncation, :func:`drop_modes`) unless
+   the rig-visible scores need them, i.e. unless the cut without them misses one of the bounds
+   of step 1 (validation fit, median or worst-frequency FRD error) that the cut with them
+   meets; kept, they are stated in the artefact as unchecked (``unchecked_modes_hz``).  Step 3
+   therefore never rejects a cut step 2 admits: it chooses step 2's cut or a smaller one, with
+   fewer or as many states.  On zoo-s0-002 every cut from 22 states up and the full ARX(15)
+   realisation carry a pair near 5 kHz (zeta 0.02-0.04, the Nyquist frequency, above the 3 kHz
+   sweep); the 24-state cut without it loses 0.000 % of validation fit and its worst FRD error
+   moves from 0.212 to 0.221 (bound 0.330): 22 states.  On the bench variant under ``auto`` the
+   26-state cut's modes above 3 kHz are needed by the median FRD bound (0.047 dB without them
+   against 0.038): kept and listed.  The model at speed is cut to the same order and loses its
+   own modes above f_top (nothing at speed checks them either; its record is compared near the
+   spin speed only).
 """
 
 from __future__ import annotations
@@ -67,7 +69,7 @@ from .arx import ARXModel, fit_arx, realise
 from .reduce import balanced_truncation_unstable
 
 RULE = "validation_fit_frd_hsv"
-#: step 3 of the rule (module docstring): modes above what the sweep checks are dropped unless the validation fit needs them
+#: step 3 of the rule (module docstring): modes above what the sweep checks are dropped unless the bounds need them
 MODE_RULE = "sweep_checked_modes"
 #: damping ratio below which a pole above the checked band is a mode the rule drops (the definition of a flexible
 #: mode in :func:`ambdesign.identify.validate.flexible_modes_hz` and :mod:`ambdesign.stabilise.drift`)
@@ -275,7 +277,7 @@ class OrderChoice:
     admissible: list = field(default_factory=list)
     mode_filter: ModeFilter | None = None  # step 3: the chosen cut's unchecked modes dropped (None: none dropped)
     dropped_hz: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the modes step 3 dropped from the chosen cut
-    unchecked_kept_hz: np.ndarray = field(default_factory=lambda: np.zeros(0))  # unchecked modes it kept (fit needs)
+    unchecked_kept_hz: np.ndarray = field(default_factory=lambda: np.zeros(0))  # unchecked modes it kept (the bounds need them)
     f_top_hz: float = np.inf  # the top of the band the sweep checks
 
 

@@ -72,15 +72,7 @@ def run(ctx: StageContext) -> Path:
     n = model[0].shape[0]
     ctx.log(f"{sel.rule}: ARX(na={sel.na}, nb={sel.nb}, nk={spec.nk}) realised {full[0].shape[0]} states"
             + (f", reduced to {n}" if n < full[0].shape[0] else ""))
-    if sel.mode_filter is not None:
-        oc = sel.order_choice
-        ctx.log(f"{MODE_RULE}: dropped the modes at {np.round(oc.dropped_hz, 0)} Hz from the {oc.order}-state cut "
-                f"(above {oc.f_top_hz:g} Hz, the top of what the sweep checks; the fit and FRD bounds hold without them)")
-    elif sel.order_choice is not None and len(sel.order_choice.unchecked_kept_hz):
-        oc = sel.order_choice
-        ctx.log(f"{MODE_RULE}: kept the modes at {np.round(oc.unchecked_kept_hz, 0)} Hz, above {oc.f_top_hz:g} Hz "
-                "(the top of what the sweep checks): the fit and FRD bounds do not hold without them; no rig "
-                "measurement confirms them (unchecked_modes_hz)")
+    _log_mode_rule(ctx, sel)
     mc = check_model(model, inp.K, pl.validation["excitation"], pl.validation["y"], f, inp.P, dt, spec.frd_band_hz)
     metrics = {
         "n_states": int(n),
@@ -111,6 +103,19 @@ def run(ctx: StageContext) -> Path:
     finally:
         bode.wait()
     return art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)
+
+
+def _log_mode_rule(ctx: StageContext, sel) -> None:
+    """The log line of step 3 of the order rule (:data:`MODE_RULE`), where it dropped or kept a
+    mode above the top of what the sweep checks."""
+    oc = sel.order_choice
+    if sel.mode_filter is not None:
+        ctx.log(f"{MODE_RULE}: dropped the modes at {np.round(oc.dropped_hz, 0)} Hz from the {oc.order}-state cut "
+                f"(above {oc.f_top_hz:g} Hz, the top of what the sweep checks; the fit and FRD bounds hold without them)")
+    elif oc is not None and len(oc.unchecked_kept_hz):
+        ctx.log(f"{MODE_RULE}: kept the modes at {np.round(oc.unchecked_kept_hz, 0)} Hz, above {oc.f_top_hz:g} Hz "
+                "(the top of what the sweep checks): the fit and FRD bounds do not hold without them; no rig "
+                "measurement confirms them (unchecked_modes_hz)")
 
 
 def _record_metrics(spec, du: np.ndarray, dy: np.ndarray) -> dict:
