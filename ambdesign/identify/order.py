@@ -41,20 +41,22 @@ Rule ``validation_fit_frd_hsv``:
    scores, before its bounds): a lightly damped mode (zeta < ``UNCHECKED_ZETA_MAX``, the
    definition of :func:`ambdesign.identify.validate.flexible_modes_hz`) above the top of what
    the sweep checks (f_top, the sweep's highest frequency, :attr:`Data.checked_top_hz`) is a
-   mode no rig measurement confirms: nothing bounds where the model puts it or how large it is
-   there.  Such modes are removed from the cut (modal truncation, :func:`drop_modes`) unless
-   the rig-visible scores need them, i.e. unless the cut without them misses one of the bounds
-   of step 1 (validation fit, median or worst-frequency FRD error) that the cut with them
-   meets; kept, they are stated in the artefact as unchecked (``unchecked_modes_hz``).  Step 3
-   therefore never rejects a cut step 2 admits: it chooses step 2's cut or a smaller one, with
-   fewer or as many states.  On zoo-s0-002 every cut from 22 states up and the full ARX(15)
-   realisation carry a pair near 5 kHz (zeta 0.02-0.04, the Nyquist frequency, above the 3 kHz
-   sweep); the 24-state cut without it loses 0.000 % of validation fit and its worst FRD error
-   moves from 0.212 to 0.221 (bound 0.330): 22 states.  On the bench variant under ``auto`` the
-   26-state cut's modes above 3 kHz are needed by the median FRD bound (0.047 dB without them
-   against 0.038): kept and listed.  The model at speed is cut to the same order and loses its
-   own modes above f_top (nothing at speed checks them either; its record is compared near the
-   spin speed only).
+   mode no rig measurement confirms.  Those on the negative real axis (real poles z < 0, at the
+   Nyquist frequency: :func:`nyquist_poles`; no mode of a sampled continuous plant gives one)
+   are removed from the cut (modal truncation, :func:`drop_modes`) unless the rig-visible
+   scores need them, i.e. unless the cut without them misses one of the bounds of step 1
+   (validation fit, median or worst-frequency FRD error) that the cut with them meets.  The
+   others (complex pairs, which the PRBS may have excited above the sweep) are kept and stated
+   in the artefact as unchecked (``unchecked_modes_hz``).  Step 3 never rejects a cut step 2
+   admits: it chooses step 2's cut or a smaller one, with fewer or as many states.  On
+   zoo-s0-002 every cut from 22 states up and the full ARX(15) realisation carry two real
+   poles near -0.89 (5003 Hz, zeta 0.035-0.039, above the 3 kHz sweep); the 24-state cut
+   without them loses 0.000 % of validation fit and its worst FRD error moves from 0.212 to
+   0.221 (bound 0.330): 22 states.  The first version dropped every unchecked mode; on
+   own_spindle_fe under 'auto' it dropped a complex pair at 3991/3999 Hz that the labelled
+   truth check shows is a real mode (3993 Hz), and the LQGi then failed its truth check at
+   3886 Hz.  The model at speed is cut to the same order and loses its own poles of that kind
+   (nothing at speed checks them either).
 """
 
 from __future__ import annotations
@@ -69,7 +71,8 @@ from .arx import ARXModel, fit_arx, realise
 from .reduce import balanced_truncation_unstable
 
 RULE = "validation_fit_frd_hsv"
-#: step 3 of the rule (module docstring): modes above what the sweep checks are dropped unless the bounds need them
+#: step 3 of the rule (module docstring): poles at the Nyquist frequency above what the sweep checks are dropped
+#: unless the bounds need them; the other modes above it are listed as unchecked
 MODE_RULE = "sweep_checked_modes"
 #: damping ratio below which a pole above the checked band is a mode the rule drops (the definition of a flexible
 #: mode in :func:`ambdesign.identify.validate.flexible_modes_hz` and :mod:`ambdesign.stabilise.drift`)
@@ -223,9 +226,23 @@ def unchecked_modes(A: np.ndarray, dt: float, f_top_hz: float, zeta_max: float =
     return (np.abs(z) < 1.0) & osc & (np.abs(s) / (2 * np.pi) > f_top_hz) & (zeta < zeta_max)
 
 
+def nyquist_poles(A: np.ndarray, dt: float, f_top_hz: float, zeta_max: float = UNCHECKED_ZETA_MAX) -> np.ndarray:
+    """Mask of the unchecked modes (:func:`unchecked_modes`) that lie on the negative real axis:
+    a real discrete pole z < 0, s = (ln|z| + j pi) / dt, at the Nyquist frequency.  No mode of a
+    continuous plant sampled at ``dt`` gives one (exp(lambda dt) is never negative for a real
+    lambda, and a complex lambda gives a conjugate pair, a double pole on the axis only exactly
+    at Nyquist), so it is a feature of the fit, not of the rotor: these are the poles step 3
+    drops.  The complex unchecked modes may be real modes the PRBS excited above the sweep (on
+    own_spindle_fe under 'auto', a pair at 3991/3999 Hz that the labelled truth check shows at
+    3993 Hz; dropped, the LQGi failed its truth check at 3886 Hz): they are kept and listed."""
+    z = np.linalg.eigvals(np.asarray(A, float))
+    on_axis = (np.abs(z.imag) <= 1e-12 * np.maximum(np.abs(z), 1e-300)) & (z.real < 0)
+    return unchecked_modes(A, dt, f_top_hz, zeta_max) & on_axis
+
+
 def drop_modes(model, dt: float, f_top_hz: float, zeta_max: float = UNCHECKED_ZETA_MAX):
-    """(model without its unchecked modes, their frequencies |s| / 2 pi (Hz, ascending)):
-    modal truncation of the eigenvalues :func:`unchecked_modes` marks.
+    """(model without its unchecked poles on the negative real axis, their frequencies
+    |s| / 2 pi (Hz, ascending)): modal truncation of the eigenvalues :func:`nyquist_poles` marks.
 
     The real Schur form of A is ordered (LAPACK DTRSEN through :func:`scipy.linalg.schur`) with
     the kept eigenvalues first, A = Z [[A11, A12], [0, A22]] Z^T, and decoupled by the solution X
@@ -237,12 +254,11 @@ def drop_modes(model, dt: float, f_top_hz: float, zeta_max: float = UNCHECKED_ZE
     from scipy.linalg import schur, solve_sylvester
 
     A, B, C, D = (np.asarray(m, float) for m in model)
-    if not unchecked_modes(A, dt, f_top_hz, zeta_max).any():
+    if not nyquist_poles(A, dt, f_top_hz, zeta_max).any():
         return (A, B, C, D), np.zeros(0)
 
     def keep(re, im):  # the same test on one eigenvalue of the Schur form, as DTRSEN's selection
-        return not unchecked_modes(np.array([[re, im], [-im, re]]) if im else np.array([[re]]), dt, f_top_hz,
-                                   zeta_max)[0]
+        return bool(im) or not nyquist_poles(np.array([[re]]), dt, f_top_hz, zeta_max)[0]
 
     T, Z, k = schur(A, output="real", sort=keep)
     if k == A.shape[0]:
@@ -276,28 +292,34 @@ class OrderChoice:
     scores: list = field(default_factory=list)  # one Score per cut tried, in order
     admissible: list = field(default_factory=list)
     mode_filter: ModeFilter | None = None  # step 3: the chosen cut's unchecked modes dropped (None: none dropped)
-    dropped_hz: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the modes step 3 dropped from the chosen cut
-    unchecked_kept_hz: np.ndarray = field(default_factory=lambda: np.zeros(0))  # unchecked modes it kept (the bounds need them)
+    dropped_hz: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the Nyquist poles step 3 dropped from the cut
+    unchecked_kept_hz: np.ndarray = field(default_factory=lambda: np.zeros(0))  # unchecked modes left in the model
     f_top_hz: float = np.inf  # the top of the band the sweep checks
 
 
 def _checked_cut(m, na: int, nb: int, d: Data, bounds: Bounds, zeta_max: float | None):
     """(score, dropped Hz, kept unchecked Hz) of the cut ``m`` under step 3 of the rule: its
-    unchecked modes dropped when the cut without them still meets ``bounds`` (the validation fit
-    and both FRD bounds), else the cut scored as it is, its unchecked modes listed as kept
-    (``zeta_max`` None: step 3 off, the cut scored as it is).  So step 3 never rejects a cut
+    unchecked poles on the negative real axis (:func:`nyquist_poles`) dropped when the cut
+    without them still meets ``bounds`` (the validation fit and both FRD bounds), else the cut
+    scored as it is; the unchecked modes left in the model are listed as kept (``zeta_max``
+    None: step 3 off, the cut scored as it is).  So step 3 never rejects a cut
     that step 2 admits: it chooses the cut step 2 chooses or a smaller one (where dropping the
     modes makes an earlier cut admissible)."""
     if zeta_max is None:
         return score(m, na, nb, d), np.zeros(0), np.zeros(0)
     md, f = drop_modes(m, d.dt, d.checked_top_hz, zeta_max)
-    if not len(f):
-        return score(m, na, nb, d), f, f
-    sd = score(md, na, nb, d)
-    sd.states_dropped = int(m[0].shape[0] - md[0].shape[0])
-    if bounds.admits(sd):  # neither the validation record nor the sweep inside its band needs them
-        return sd, f, np.zeros(0)
-    return score(m, na, nb, d), np.zeros(0), f
+    if len(f):
+        sd = score(md, na, nb, d)
+        sd.states_dropped = int(m[0].shape[0] - md[0].shape[0])
+        if bounds.admits(sd):  # neither the validation record nor the sweep inside its band needs them
+            return sd, f, _unchecked_hz(md[0], d, zeta_max)
+    return score(m, na, nb, d), np.zeros(0), _unchecked_hz(m[0], d, zeta_max)
+
+
+def _unchecked_hz(A: np.ndarray, d: Data, zeta_max: float) -> np.ndarray:
+    """|s| / 2 pi (Hz, ascending, one per eigenvalue) of the unchecked modes of ``A``."""
+    z = np.linalg.eigvals(A)[unchecked_modes(A, d.dt, d.checked_top_hz, zeta_max)]
+    return np.sort(np.abs(np.log(z.astype(complex)) / d.dt) / (2 * np.pi))
 
 
 def choose_order(full, na: int, nb: int, d: Data, bounds: Bounds, gap_ratio: float,
@@ -322,7 +344,7 @@ def choose_order(full, na: int, nb: int, d: Data, bounds: Bounds, gap_ratio: flo
             oc.dropped_hz, oc.unchecked_kept_hz = dropped, kept
             break
     else:  # no cut qualifies: the full realisation, under step 3 as well
-        if zeta_max is not None and unchecked_modes(A, d.dt, d.checked_top_hz, zeta_max).any():
+        if zeta_max is not None and nyquist_poles(A, d.dt, d.checked_top_hz, zeta_max).any():
             s, oc.dropped_hz, oc.unchecked_kept_hz = _checked_cut(full, na, nb, d, bounds, zeta_max)
             oc.scores.append(s)
             oc.admissible.append(bounds.admits(s))

@@ -110,12 +110,12 @@ def _log_mode_rule(ctx: StageContext, sel) -> None:
     mode above the top of what the sweep checks."""
     oc = sel.order_choice
     if sel.mode_filter is not None:
-        ctx.log(f"{MODE_RULE}: dropped the modes at {np.round(oc.dropped_hz, 0)} Hz from the {oc.order}-state cut "
-                f"(above {oc.f_top_hz:g} Hz, the top of what the sweep checks; the fit and FRD bounds hold without them)")
-    elif oc is not None and len(oc.unchecked_kept_hz):
-        ctx.log(f"{MODE_RULE}: kept the modes at {np.round(oc.unchecked_kept_hz, 0)} Hz, above {oc.f_top_hz:g} Hz "
-                "(the top of what the sweep checks): the fit and FRD bounds do not hold without them; no rig "
-                "measurement confirms them (unchecked_modes_hz)")
+        ctx.log(f"{MODE_RULE}: dropped the real poles z < 0 (at the Nyquist frequency) at {np.round(oc.dropped_hz, 0)} Hz "
+                f"from the {oc.order}-state cut (above {oc.f_top_hz:g} Hz, the top of what the sweep checks; the fit and "
+                "FRD bounds hold without them)")
+    if oc is not None and len(oc.unchecked_kept_hz):
+        ctx.log(f"{MODE_RULE}: the model keeps modes at {np.round(oc.unchecked_kept_hz, 0)} Hz above {oc.f_top_hz:g} Hz "
+                "(the top of what the sweep checks) that no rig measurement confirms (unchecked_modes_hz)")
 
 
 def _record_metrics(spec, du: np.ndarray, dy: np.ndarray) -> dict:
@@ -158,8 +158,8 @@ def _mode_rule_metrics(spec, oc) -> dict:
     """Step 3 of the order rule (:data:`ambdesign.identify.order.MODE_RULE`): the top of the band
     the sweep checks, the damping below which a mode above it is unchecked, the modes dropped
     from the chosen cut (Hz, one entry per eigenvalue) and the states they took, and the
-    unchecked modes kept because the fit or FRD bounds need them (``unchecked_modes_hz``: no rig
-    measurement confirms them)."""
+    unchecked modes the design model keeps (``unchecked_modes_hz``: complex pairs above the
+    sweep, or Nyquist poles the bounds need; no rig measurement confirms them)."""
     zeta = unchecked_zeta_max(spec)
     if zeta is None:
         return {"order_mode_rule": "off"}
