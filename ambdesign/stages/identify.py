@@ -23,9 +23,9 @@ from ..figures import Drawing, in_background
 from ..identify import validate as val
 from ..identify.arx import check_record
 from ..identify.model import (check_model, check_truth, detrend_record, identify_model, model_response,
-                              remove_synchronous, select_and_identify_with_speed)
+                              remove_synchronous, select_and_identify_with_speed, unchecked_zeta_max)
 from ..identify.speed import check_models_at_speed
-from ..identify.order import SCORE_COLUMNS
+from ..identify.order import MODE_RULE, SCORE_COLUMNS
 from ..identify.order import Data as OrderData
 from .context import StageContext
 
@@ -72,6 +72,7 @@ def run(ctx: StageContext) -> Path:
     n = model[0].shape[0]
     ctx.log(f"{sel.rule}: ARX(na={sel.na}, nb={sel.nb}, nk={spec.nk}) realised {full[0].shape[0]} states"
             + (f", reduced to {n}" if n < full[0].shape[0] else ""))
+    _log_mode_rule(ctx, sel)
     mc = check_model(model, inp.K, pl.validation["excitation"], pl.validation["y"], f, inp.P, dt, spec.frd_band_hz)
     metrics = {
         "n_states": int(n),
@@ -104,6 +105,19 @@ def run(ctx: StageContext) -> Path:
     return art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)
 
 
+def _log_mode_rule(ctx: StageContext, sel) -> None:
+    """The log line of step 3 of the order rule (:data:`MODE_RULE`), where it dropped or kept a
+    mode above the top of what the sweep checks."""
+    oc = sel.order_choice
+    if sel.mode_filter is not None:
+        ctx.log(f"{MODE_RULE}: dropped the real poles z < 0 (at the Nyquist frequency) at {np.round(oc.dropped_hz, 0)} Hz "
+                f"from the {oc.order}-state cut (above {oc.f_top_hz:g} Hz, the top of what the sweep checks; the fit and "
+                "FRD bounds hold without them)")
+    if oc is not None and len(oc.unchecked_kept_hz):
+        ctx.log(f"{MODE_RULE}: the model keeps modes at {np.round(oc.unchecked_kept_hz, 0)} Hz above {oc.f_top_hz:g} Hz "
+                "(the top of what the sweep checks) that no rig measurement confirms (unchecked_modes_hz)")
+
+
 def _record_metrics(spec, du: np.ndarray, dy: np.ndarray) -> dict:
     """The record rule and what it removed: the mean of the removed part of u (V) and y (um) per
     channel (the operating point) and, under 'linear', its change over the record."""
@@ -134,9 +148,25 @@ def _order_metrics(spec, sel) -> dict:
         m.update(na_candidates=[int(s.na) for s in sel.na_choice.scores],
                  order_pole_filter_applied=int(sel.na_choice.pole_filter_applied))
     if sel.order_choice is not None:
-        m.update(order_hsv_cuts=[sel.order_choice.n_unstable + k for k in sel.order_choice.cuts],
-                 order_hsv_gap_ratio=spec.hsv_gap_ratio)
+        oc = sel.order_choice
+        m.update(order_hsv_cuts=[oc.n_unstable + k for k in oc.cuts], order_hsv_gap_ratio=spec.hsv_gap_ratio)
+        m.update(_mode_rule_metrics(spec, oc))
     return m
+
+
+def _mode_rule_metrics(spec, oc) -> dict:
+    """Step 3 of the order rule (:data:`ambdesign.identify.order.MODE_RULE`): the top of the band
+    the sweep checks, the damping below which a mode above it is unchecked, the modes dropped
+    from the chosen cut (Hz, one entry per eigenvalue) and the states they took, and the
+    unchecked modes the design model keeps (``unchecked_modes_hz``: complex pairs above the
+    sweep, or Nyquist poles the bounds need; no rig measurement confirms them)."""
+    zeta = unchecked_zeta_max(spec)
+    if zeta is None:
+        return {"order_mode_rule": "off"}
+    return {"order_mode_rule": MODE_RULE, "order_checked_top_hz": oc.f_top_hz, "order_unchecked_zeta_max": zeta,
+            "order_modes_dropped_hz": np.round(oc.dropped_hz, 1).tolist(),
+            "order_states_dropped": int(oc.scores[-1].states_dropped) if oc.scores and len(oc.dropped_hz) else 0,
+            "unchecked_modes_hz": np.round(oc.unchecked_kept_hz, 1).tolist()}
 
 
 def _speed_record(inp: _Inputs, spec) -> tuple | None:
