@@ -95,14 +95,28 @@ def test_candidate_table_columns():
     assert t.shape == (2, 10) and t[0, 8] == 3.5 and t[0, 9] == 1.0 and t[1, 9] == 0.0
 
 
-def test_no_feasible_candidate_is_refused_and_nothing_written(small_chain, tmp_path):
+def test_no_feasible_candidate_is_refused_and_nothing_written(small_chain, tmp_path, monkeypatch):
     """A Nyquist-consistency bound no loop on the measured FRD can meet: every candidate is
-    infeasible, the stage raises and writes nothing."""
+    infeasible, the stage raises and writes nothing.  Every candidate includes each goal's fit
+    to the initial (PID) loop, which the stage tries when the weight search has no feasible
+    design; it runs here on a budget of 3 evaluations (cap pass 2) instead of 60 (40): no loop
+    meets the bound whatever the fit's accuracy, and the fit itself is tested in
+    tests/test_stabilise_initial.py (its full budgets were 58 of this test's 60 CPU-s, measured)."""
+    import functools
+    import re
     import shutil
 
     from ambdesign import pipeline
     from ambdesign.recipe import load_recipe
+    from ambdesign.stabilise import initial as ini
+    from ambdesign.stabilise import search as srch
+    from ambdesign.stages.context import StageContext
     from conftest import SMALL, write_recipe
+
+    monkeypatch.setattr(srch, "fit_initial", functools.partial(ini.fit_initial, max_nfev=3))
+    monkeypatch.setattr(ini, "CAP_NFEV", 2)  # forked search workers inherit both patches
+    lines = []
+    monkeypatch.setattr(StageContext, "log", lambda self, msg: lines.append(msg))
 
     tiny = {"n_random": 3, "n_polish": 0, "polish_evals": 0}
     # the lift-off's search tiny too: the stage checks the LQGi's result first and raises on it, so the lift-off
@@ -116,6 +130,12 @@ def test_no_feasible_candidate_is_refused_and_nothing_written(small_chain, tmp_p
     with pytest.raises(GateError, match=r"stabilise.lqgi: no feasible LQGi .*FRD loop departs from the model"):
         pipeline.run_stage(pipeline.BY_NAME["stabilise"], load_recipe(rp), rp, out, quiet=True)
     assert not (out / "stabilise.h5").exists()
+    # both goals' searches tried the fit to the initial loop, on its small budget, and found it infeasible too
+    fitted = [s for s in lines if "LQGi fitted to the initial loop" in s]
+    assert len(fitted) == 2, lines
+    for s in fitted:
+        assert int(re.search(r"initial loop \(relative residual [^,]*, (\d+) evaluations", s).group(1)) <= 3, s
+        assert "): score" not in s, s  # the fit is no feasible design either
 
 
 def test_the_designs_truth_checks_as_tasks_are_the_serial_ones(monkeypatch):
