@@ -43,6 +43,16 @@ SMALL_GRIDS = {("uncertainty", "peak"): dict(auto_peaks=[640.0, 40.0], auto_wu_o
 GRIDS = ["small", pytest.param("full", marks=pytest.mark.slow)]
 
 
+#: the q0 designs of the cases, by their weights' matrices: both cases design on the same model (they differ in
+#: the truth behind the FRD and the model at speed only), and the rule (``wt.choose``) and ``_brute`` design the
+#: same candidates, so each (W, W_u) is synthesised once in the module (a deterministic synthesis: the same design)
+_DESIGNS: dict = {}
+
+
+def _key(*systems):
+    return tuple(np.asarray(getattr(S, m)).tobytes() for S in systems for m in "ABCD")
+
+
 @pytest.fixture(scope="module", params=list(CASES), ids=list(CASES))
 def case(request):
     gain, f_speed = CASES[request.param]
@@ -54,7 +64,13 @@ def case(request):
     frd = (f, freqresp(truth, f, DT))
     spec = DOBCSpec(weights="auto", auto_select="peak", **FULL_GRID)
     A, B, C, _ = model
-    design = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
+
+    def design(W, Wu):
+        k = _key(W, Wu) + (A.tobytes(), L0.tobytes())
+        if k not in _DESIGNS:
+            _DESIGNS[k] = db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")
+        return _DESIGNS[k]
+
     return dict(model=model, at_speed=at_speed, K=K, L0=L0, frd=frd, spec=spec, design=design,
                 alphas=db.frozen_alphas(spec.alpha_grid), id=request.param, brute={})
 
