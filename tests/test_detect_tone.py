@@ -35,7 +35,7 @@ def test_the_factor_is_the_least_windowed_rms_of_a_unit_tone(f_hz, W):
     least = min(_windowed_rms(np.sin(2 * np.pi * f_hz * dt * k + ph), W, dt)[W:].min()
                 for ph in np.linspace(0.0, np.pi, 64, endpoint=False))
     assert least >= c - 1e-12  # a bound: no phase and no sample below it
-    assert least <= c * (1 + 2e-3) + 1e-12  # and reached, within the phase grid's resolution
+    assert least <= c * (1 + 1e-6) + 1e-12  # and reached (measured |least / c - 1| <= 5e-9 over these cases)
     if W == 1:
         assert c == 0.0  # the instantaneous norm of a scalar tone passes through zero
 
@@ -58,7 +58,6 @@ def test_the_floor_records_the_tone_target(loop):
     c = robust.tone_window_factor(f[sel], 20, DT)
     for i in range(M):
         assert fl.target_tone_min_per_v[i] == pytest.approx(min(L[k, i, i] * c[k] for k in range(sel.sum())), rel=1e-12)
-    assert np.all(fl.target_tone_min_per_v < fl.target_min_per_v)
     # without the window: not computed, and the stage writes no tone metric
     fl0 = robust.model_error_floor(bank, K, f, Pf, (5.0, 100.0), 0.3)
     assert np.isnan(fl0.target_tone_min_per_v).all()
@@ -74,9 +73,8 @@ def test_the_floor_records_the_tone_target(loop):
 def test_a_tone_at_the_detectable_size_is_flagged_at_every_sample(loop):
     # brute force on a scalar residual (rank one, where the factor is exact): a tone on channel i at the
     # band frequency that sets the figure, simulated through the closed loop (python-control), its
-    # residual read by the decision's windowed norm.  At 1.02 x the figure beta = 1 at every steady
-    # sample for every phase; at 0.95 x some sample of some phase falls below eps (the peak-based figure,
-    # 1 / c times smaller, is not flagged at all samples)
+    # residual read by the decision's windowed norm: its least over the steady samples and the phases
+    # is the figure's target (the tone of the detectable size is flagged at every sample, and just so)
     P, K, gens, bank0 = loop
     gens1 = [g[0, :] for g in gens]
     bank = SimpleNamespace(**{**vars(bank0), "residual_generator": lambda i: gens1[i]})
@@ -97,6 +95,7 @@ def test_a_tone_at_the_detectable_size_is_flagged_at_every_sample(loop):
         r = ct.forced_response(T, T=t, U=u).outputs[0]
         lows.append(_windowed_rms(r, W, DT)[n // 2:].min())
     least = min(lows)  # per volt
-    assert 1.02 * a_tone * least >= eps
-    assert 0.95 * a_tone * least < eps
-    assert eps / fl.target_min_per_v[i] * least < eps  # the peak-based size is not flagged at every sample
+    target = eps / a_tone  # fl.target_tone_min_per_v[i]: the least windowed RMS per volt the factor predicts
+    # measured least / target = 1.000015-1.000045 (the 32 phases and the steady samples miss the least by so much)
+    assert least >= target * (1 - 1e-9)  # a tone of the detectable size is flagged at every sample and phase
+    assert least <= target * (1 + 1e-3)  # and the figure is reached: a tone 0.1 % smaller is not

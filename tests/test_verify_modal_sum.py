@@ -52,5 +52,5 @@ def test_modal_sum_against_a_long_double_reference():
     err_direct = float(np.abs((V @ (lam[:, None] ** np.arange(n)[None, :])).real.T - ref).max()) / scale
     # both at rounding level; the blocks no worse than a few times the direct powers
     # (measured 5.1e-15 and 7.0e-15: the blocks are the closer here)
-    assert err_blocks < 1e-13
+    assert err_blocks < 2e-14  # measured 5.1e-15
     assert err_blocks <= 4 * max(err_direct, 1e-16)
