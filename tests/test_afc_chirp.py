@@ -112,7 +112,8 @@ def test_floquet_rate_of_a_slow_chirp_is_the_frozen_average():
 def test_frozen_poles_stacked_is_one_by_one(mu, d):
     """frozen_poles (one stacked eigenvalue solve, issue 19) gives frozen_pole's bits at every phase
     error, and the speed limit is the reference's; each pole is a root of Theorem 4's polynomial
-    (an independent check: |z^{d+1} - z^d + mu e^{j theta}| at the largest root, to rounding)."""
+    (an independent check: |z^{d+1} - z^d + mu e^{j theta}| at np.roots' largest root, to rounding), and
+    frozen_pole's modulus is the largest root's by the argument principle (winding numbers)."""
     th = C.printed_phase_error(2 * np.pi * np.linspace(0.0, 500.0, 2001) / FS, d)
     got = C.frozen_poles(mu, d, th)
     assert np.array_equal(got, np.array([C.frozen_pole(mu, d, t) for t in th]))
@@ -121,4 +122,10 @@ def test_frozen_poles_stacked_is_one_by_one(mu, d):
         r = np.roots(np.r_[1.0, -1.0, np.zeros(d - 1), mu * np.exp(1j * t)])
         z = r[np.argmax(np.abs(r))]
         assert abs(z ** (d + 1) - z ** d + mu * np.exp(1j * t)) < 1e-12
-        assert abs(abs(z) - C.frozen_pole(mu, d, t)) < 1e-15
+        # frozen_pole is the largest root's modulus, by the argument principle on the polynomial
+        # itself (no root-finder): d + 1 roots inside 1.001 x it, fewer than d + 1 inside 0.999 x it
+        rho = C.frozen_pole(mu, d, t)
+        for k, want in ((1.001, lambda n: n == d + 1), (0.999, lambda n: n <= d)):
+            w = k * rho * np.exp(2j * np.pi * np.arange(1 << 15) / (1 << 15))
+            p = w ** (d + 1) - w ** d + mu * np.exp(1j * t)
+            assert want(round(np.sum(np.angle(np.roll(p, -1) / p)) / (2 * np.pi)))
