@@ -34,7 +34,8 @@ linear response is eps_i / min_{w in band} ||T_i(w) e_i|| (reported, per residua
 (or real) residual vector that is the fault whose residual *peak* reaches eps_i; for a complex
 residual vector of higher rank the components peak at different phases, and the peak of its
 norm lies between this size's ||.|| / sqrt(2) and ||.|| (sqrt((|v|^2 + |v^T v|) / 2) for the
-residual Re(v e^{jwt})).  The decision reads the windowed RMS norm (eq. 4.21 over ``norm_window_samples``, :func:`ambdesign.detect.closedloop.decisions`), and a tone's windowed RMS is
+residual Re(v e^{jwt})).  The decision reads the windowed RMS norm (eq. 4.21 over
+``norm_window_samples``, :func:`ambdesign.detect.closedloop.decisions`), and a tone's windowed RMS is
 below its peak: at least 1 / sqrt(2) of it only where the window holds whole half-periods, and
 falling towards 0 at the low end of the band (:func:`tone_window_factor`).  So the smallest *tone*
 the decision flags at every sample is also reported, eps_i / min_w (||T_i(w) e_i|| c(w))
