@@ -221,3 +221,10 @@ def test_the_stage_tunes_the_design_that_lifts(monkeypatch):
     ctx.recipe.stabilise = off
     chosen = {"liftoff": ctrl(1.5), "lqgi": ctrl(2.0)}
     assert stage._liftoff(ctx, inp, chosen, ds=None).rule == 2 and calls == [("contact",), ("tune", 0, None)]
+    calls.clear()
+    ctx.recipe.stabilise = StabiliseSpec()
+    ctx.recipe.plant = SimpleNamespace(**{**vars(p), "touchdown": None})  # a file plant: no touchdown data
+    chosen = {"liftoff": ctrl(1.5), "lqgi": ctrl(2.0)}
+    lift = stage._liftoff(ctx, inp, chosen, ds=None)
+    assert lift.rule == -1 and calls == [("tune", S.ZONE_A_STEPS, None)]  # tuned, no contact condition
+    assert chosen["liftoff"].lqgi.controller.D[0, 0] == pytest.approx(0.6 / k1)  # the tuned design is the one kept

@@ -112,9 +112,9 @@ def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet, drawn
     smaller, the LQGi lifts (rule 1; ``chosen["liftoff"]`` replaced either way).
 
     Zone A on the rig's data (issue 14): the design that is to lift -- the lift-off LQGi under
-    rule 0, the contact-constrained search's design, the lift-off LQGi kept under rule 2 -- has its
-    gains tuned when its design score (sweep FRD and every design model) is above
-    stabilise.sensitivity_gate_db (:func:`ambdesign.stabilise.search.tune_to_gate`; the contact
+    rule 0 or -1 (no touchdown data: no contact condition), the contact-constrained search's design,
+    the lift-off LQGi kept under rule 2 -- has its gains tuned when its design score (sweep FRD and
+    every design model) is above stabilise.sensitivity_gate_db (:func:`ambdesign.stabilise.search.tune_to_gate`; the contact
     loop gain kept below 1 where it was), so that the truth gate checks a design the rig's data
     already put in zone A.  ``stabilise.liftoff.search.gain_tuning_steps`` sets its steps (unset:
     :data:`ambdesign.stabilise.search.ZONE_A_STEPS`; 0: off)."""
@@ -133,6 +133,8 @@ def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet, drawn
         tuned = to_gate(chosen["liftoff"], admissible=lambda L: kappa_of(L.controller)[0] < 1.0)
         if tuned is not chosen["liftoff"]:
             chosen["liftoff"], lift = tuned, lift.with_liftoff(tuned.lqgi.controller)
+    elif lift.rule == -1:  # no touchdown data (file plants): no contact loop gain to keep, tuned to the gate alone
+        chosen["liftoff"] = to_gate(chosen["liftoff"])
     if lift.rule in (1, 2):
         ctx.log(f"the lift-off LQGi's contact loop gain is {lift.kappa_liftoff:.3f} (at or above 1): searching it "
                 "again with the contact loop gain as a constraint")
