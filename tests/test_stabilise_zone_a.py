@@ -228,3 +228,61 @@ def test_the_stage_tunes_the_design_that_lifts(monkeypatch):
     lift = stage._liftoff(ctx, inp, chosen, ds=None)
     assert lift.rule == -1 and calls == [("tune", S.ZONE_A_STEPS, None)]  # tuned, no contact condition
     assert chosen["liftoff"].lqgi.controller.D[0, 0] == pytest.approx(0.6 / k1)  # the tuned design is the one kept
+
+
+@pytest.fixture(scope="module")
+def nmp():
+    """A plant whose good loops want an unstable controller: an unstable pole at 30 Hz, a
+    right-half-plane zero at 33 Hz just above it (strongly stabilisable, but only just) and a
+    stable pole at 300 Hz, zero-order hold at DT.  From the LQGi of q_y 1, r_u 1e-2 (controller
+    radius 0.967, design score 33.6 dB) the tuning alone takes the controller's own poles out of
+    the unit circle: measured radius 1.0136 after 12 steps (30.6 dB)."""
+    p, z, a = 2 * np.pi * 30, 2 * np.pi * 33, 2 * np.pi * 300
+    Pd = ct.c2d(ct.ss(ct.tf([-1.0, z], [1.0, a - p, -a * p]) * (a / z)), DT, "zoh")
+    A, B, C, D = (np.asarray(m) for m in (Pd.A, Pd.B, Pd.C, Pd.D))
+    f_frd = np.geomspace(5, 0.499 / DT, 60)
+    ds = S.DesignSet((A, B, C, D), DT, f_frd, freqresp((A, B, C, D), f_frd, DT), 0.0, 45.0)
+    L = design_lqgi(A, B, C, DT, q_y=1.0, q_i=1e-3, r_u=1e-2, w_u=1.0, v_y=1.0, w_state=1e-6)
+    fresh = lambda: S.score_lqgi(L, np.zeros(8), ds, 20.0, full=True)  # noqa: E731
+    c = fresh()
+    assert c.feasible and S.controller_radius(c.lqgi) < 1.0
+    return ds, fresh, 20.0
+
+
+def _own_poles_max(L):
+    """The largest |pole| of the LQGi controller besides its integrator at z = 1 (python-control)."""
+    poles = ct.ss(L.controller).poles()
+    return float(np.abs(poles[np.abs(poles - 1.0) > 1e-9]).max())
+
+
+def test_the_controller_condition_binds_in_tune_to_gate(nmp):
+    """Without :func:`keeps_controller_stable` the tuning makes the controller unstable on this
+    plant (the check that the condition is not vacuous); tune_to_gate keeps it inside the unit
+    circle, by python-control's poles of K(z), and still improves on the start."""
+    ds, fresh, bw = nmp
+    c = fresh()
+    free = S.tune(fresh(), ds, bw, 12)
+    assert free.tuning.accepted >= 1 and _own_poles_max(free.lqgi) >= 1.0  # measured 1.0136
+    held = S.tune_to_gate(fresh(), ds, bw, S.design_db(c) - 1.0, 12)
+    assert held.rule == "gain_tuning" and held.tuning.accepted >= 1
+    assert _own_poles_max(held.lqgi) < 1.0  # measured 0.99971
+    assert S.design_db(free) < S.design_db(held) < S.design_db(c)
+    # and with a further condition, both hold
+    both = S.tune_to_gate(fresh(), ds, bw, S.design_db(c) - 1.0, 12, admissible=lambda L: True)
+    assert _own_poles_max(both.lqgi) < 1.0
+
+
+def test_the_controller_condition_binds_in_search(nmp, monkeypatch):
+    """The weight search's tuning (:func:`search`, its best above target_db): the weight search is
+    stood in for by the start above (every draw scores it; the box finds nothing feasible on this
+    plant), the tuning is the real one: its result keeps the controller's own poles inside the unit
+    circle where the free tuning (previous test) leaves them."""
+    from ambdesign.recipe import LQGiSearch
+
+    ds, fresh, bw = nmp
+    monkeypatch.setattr(S, "evaluate", lambda lg, ds_, bw_, legacy=False, **k: fresh())
+    spec = LQGiSearch(n_random=2, n_polish=0, gain_tuning_steps=12, seed=0, max_rounds=1)
+    best, _ = S.search(ds, spec, bw, target_db=0.0)
+    assert best.rule == "gain_tuning" and best.tuning.accepted >= 1
+    assert _own_poles_max(best.lqgi) < 1.0
+    assert S.design_db(best) < S.design_db(fresh())
