@@ -96,6 +96,6 @@ def test_a_tone_at_the_detectable_size_is_flagged_at_every_sample(loop):
         lows.append(_windowed_rms(r, W, DT)[n // 2:].min())
     least = min(lows)  # per volt
     target = eps / a_tone  # fl.target_tone_min_per_v[i]: the least windowed RMS per volt the factor predicts
-    # measured least / target = 1.000015-1.000045 (the 32 phases and the steady samples miss the least by so much)
+    # measured least / target = 1.0000248 here (1.000015-1.000045 in review): the 32 phases miss the least by so much
     assert least >= target * (1 - 1e-9)  # a tone of the detectable size is flagged at every sample and phase
     assert least <= target * (1 + 1e-3)  # and the figure is reached: a tone 0.1 % smaller is not

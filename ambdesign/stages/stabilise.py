@@ -114,8 +114,9 @@ def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet, drawn
     Zone A on the rig's data (issue 14): the design that is to lift -- the lift-off LQGi under
     rule 0 or -1 (no touchdown data: no contact condition), the contact-constrained search's design,
     the lift-off LQGi kept under rule 2 -- has its gains tuned when its design score (sweep FRD and
-    every design model) is above stabilise.sensitivity_gate_db (:func:`ambdesign.stabilise.search.tune_to_gate`; the contact
-    loop gain kept below 1 where it was), so that the truth gate checks a design the rig's data
+    every design model) is above stabilise.sensitivity_gate_db
+    (:func:`ambdesign.stabilise.search.tune_to_gate`; the contact loop gain kept below 1 where it
+    was), so that the truth gate checks a design the rig's data
     already put in zone A.  ``stabilise.liftoff.search.gain_tuning_steps`` sets its steps (unset:
     :data:`ambdesign.stabilise.search.ZONE_A_STEPS`; 0: off)."""
     spec = ctx.recipe.stabilise

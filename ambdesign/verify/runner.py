@@ -24,8 +24,8 @@ cut is the AFC switch-on transients' powers (:func:`ambdesign.verify.afc_scenari
 1.53 -> 0.03 CPU-s in one process); the scheduler passed as its function saves dask.distributed's
 import (0.2 CPU-s): those 1.7 CPU-s are the measured part of the ~4.5 CPU-s difference, the rest
 is noise between alternated runs on a machine at load 17-23.  Serial, figures off, each scenario's
-CPU (cProfile off, loaded): healthy_500hz 6.1 s (600 000 samples spinning: the truth with the LQGi 3.1-3.9 s, 1.5-1.9e5 samples/s, the
-80-state residual bank on the record 1.6-2.3 s), spin_500hz 4.6, healthy 2.7, spin_250hz_tones 2.3,
+CPU (cProfile off, loaded): healthy_500hz 6.1 s (600 000 samples spinning: the truth with the
+LQGi 3.1-3.9 s, 1.5-1.9e5 samples/s, the 80-state residual bank on the record 1.6-2.3 s), spin_500hz 4.6, healthy 2.7, spin_250hz_tones 2.3,
 gafc_realisations 1.9, dobc 1.4 each; the two workers stay balanced (9.5 and 9.1 s).  The parent's
 serial part is about 9 s CPU: imports about 3, the input check 1.9, the inputs 1.0, the write of the
 16 MB verify.h5 2.1 and the CLI's reading it back 2.0 (measured under cProfile)."""
