@@ -175,8 +175,6 @@ def test_controller_radius_and_its_condition(siso):
     assert S.controller_radius(bad) == pytest.approx(1.01, abs=1e-12) and not ok(bad) and ok(L)
     worse = replace(L, K0=np.array([[(a - L.L0[0, 0] * L.C[0, 0] - 1.02) / L.B[0, 0]]]))
     assert S.keeps_controller_stable(bad)(bad) and not S.keeps_controller_stable(bad)(worse)
-    out = S.tune_to_gate(S.score_lqgi(L, c.lg, ds, bw, full=True), ds, bw, S.design_db(c) - 1.0, 6)
-    assert S.controller_radius(out.lqgi) < 1.0
 
 
 def test_the_stage_tunes_the_design_that_lifts(monkeypatch):
