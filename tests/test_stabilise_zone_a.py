@@ -160,10 +160,10 @@ def test_contact_to_gate_tunes_with_the_limit_kept(siso):
 def test_controller_radius_and_its_condition(siso):
     """The LQGi controller's own poles besides its integrators against python-control's poles of
     the whole controller; the condition keeps a stable controller stable and an unstable one no
-    worse; the zone-A tuning's result meets it."""
+    worse (the zone-A tuning's use of it: the nmp fixture's tests below)."""
     from dataclasses import replace
 
-    ds, c, bw = siso
+    c = siso[1]
     L = c.lqgi
     poles = np.abs(ct.ss(L.controller).poles())
     r = S.controller_radius(L)
