@@ -565,24 +565,24 @@ class ExperimentSpec(Strict):
 class IdentifySpec(Strict):
     """MIMO ARX on the closed-loop PRBS record, realised in observer form, reduced by balanced
     truncation of the stable part (unstable part exact). The ARX order and the reduced order are
-    chosen by a rule on rig-visible data (``auto``, ambdesign/identify/order.py: validation fit,
-    FRD error against the sweep, Hankel singular value gaps) or given explicitly."""
+    chosen by default by a rule on rig-visible data (``auto``, ambdesign/identify/order.py:
+    validation fit, FRD error against the sweep, Hankel singular value gaps) or given explicitly."""
 
     na: Annotated[int, Field(ge=1, le=60)] | Literal["auto"] = _D(
-        "ARX output lag order (samples of past y); thesis ch. 2.1. 'auto': the smallest of na_candidates whose "
-        "worst-channel validation fit is within fit_tolerance_percent of the best and whose median FRD error is "
-        "within frd_tolerance_db of the best (ambdesign/identify/order.py). Default 20, not 'auto': on the bench "
-        "'auto' chooses na 15 and order 20 (detrend linear; na 20, order 21 on the raw records), on own_spindle_fe "
-        "na 15 and order 24, and with both the GTDF bank is unstable (GTDF 1 spectral radius 1.48 and 1.06; "
-        "issue 14).", 20)
+        "ARX output lag order (samples of past y); thesis ch. 2.1. 'auto' (the default, issue 14): the smallest of "
+        "na_candidates whose worst-channel validation fit and median FRD error against the sweep are within the "
+        "tolerances of the best (ambdesign/identify/order.py; identify.h5 metrics order_rule, na_source). A number "
+        "fixes it: 20 was the default until s37, chosen with order 18 on the bench truth's unstable poles "
+        "(benchmarks/compare_identify.py), not a rule.", "auto")
     nb: Annotated[int, Field(ge=1, le=60)] | Literal["auto"] = _D(
-        "ARX input lag order (samples of past u); 'auto': equal to na.", 20)
+        "ARX input lag order (samples of past u); 'auto' (the default): equal to na (20 until s37).", "auto")
     nk: Annotated[int, Field(ge=1, le=10)] = _D(
         "Input delay of the ARX model (samples); at least 1 (the computation delay makes D = 0).", 2)
     order: Annotated[int, Field(ge=4, le=400)] | Literal["auto"] | None = _D(
-        "States of the reduced design model (balanced truncation); None: keep the full ARX realisation; 'auto': "
-        "the smallest cut at a Hankel singular value gap (ratio >= hsv_gap_ratio) whose model still meets the "
-        "fit and FRD bounds of the na rule. Must not be below the number of unstable poles.", 18)
+        "States of the reduced design model (balanced truncation); 'auto' (the default, issue 14): the smallest cut "
+        "at a Hankel singular value gap (ratio >= hsv_gap_ratio) whose model still meets the fit and FRD bounds of "
+        "the na rule; None: keep the full ARX realisation; a number fixes it (18 until s37, chosen on the bench "
+        "truth's unstable poles). Must not be below the number of unstable poles.", "auto")
     na_candidates: Annotated[list[Annotated[int, Field(ge=1, le=60)]], Field(min_length=1, max_length=12)] = _D(
         "ARX orders na the 'auto' rule scores (each costs one least-squares fit of the PRBS record).",
         [5, 10, 15, 20, 25, 30])
@@ -1045,11 +1045,12 @@ class DOBCSpec(Strict):
     band_hz: tuple[Pos, Pos] = _D("Band (low, high) in Hz where the DOBC metrics are taken; high below Nyquist.",
                                   (10.0, 100.0))
     weights: Literal["fixed", "auto"] = _D(
+        "auto (the default, issue 14): the stage picks the strongest of the auto_* family whose frozen-alpha gate "
+        "passes on the identified model, the model at speed and the FRD-residual uncertainty set around each and "
+        "whose predicted reduction is largest (auto_select; ambdesign/invert/weights.py; invert.h5 dobc_weights_*); "
         "fixed: the estimator weights as set here (tones: peak, fu_hz and a second-order W_u; broadband: peak and "
-        "highpass_order); auto (issue 14): the stage picks the strongest of the auto_* family whose frozen-alpha "
-        "gate passes on the identified model, the model at speed and the FRD-residual uncertainty set around each "
-        "and whose predicted reduction is largest (auto_select; ambdesign/invert/weights.py; invert.h5 "
-        "dobc_weights_*).", "fixed")
+        "highpass_order), the default until s37: the second-order W_u was picked on the bench's truth (a "
+        "first-order one let the 3.5 kHz mode, which neither the model nor the sweep shows, go unstable).", "auto")
     auto_peaks: list[Pos] = _D(
         "weights auto: the peak (tones) or in-band level of m(z) (broadband) tried, from the largest down.",
         [160.0, 80.0, 40.0, 20.0, 10.0, 5.0])

@@ -29,37 +29,30 @@ experiment:
   sweep: {f_min_hz: 10.0, f_max_hz: 3000.0, n_freq: 100, amplitude_v: 0.3, settle_s: 0.03, measure_s: 0.05}
 
 identify:
-  # every order by the rules on rig-visible data (ambdesign/identify/order.py: validation fit, FRD error against
-  # the sweep, Hankel singular value gaps): here ARX(15, 15, 2), realised 64 states, reduced to 20. It was held at
+  # na, nb, order and detrend by the rules on rig-visible data (the defaults since s37, issue 14;
+  # ambdesign/identify/order.py: validation fit, FRD error against the sweep, Hankel singular value gaps): here
+  # ARX(15, 15, 2), realised 64 states, reduced to 20, on the linearly detrended records. This recipe held
   # ARX(20, 20, 2) reduced to 18 (chosen on the truth's unstable poles) and detrend 'none' until session s36, when
-  # the chain on the rules passed all 78 verify gates (issue 14)
-  na: auto
-  nb: auto
+  # the chain on the rules passed all 78 verify gates
   nk: 2
-  order: auto
   frd_band_hz: [10.0, 2500.0]
-  detrend: linear
 
 stabilise:
   lqgi: {bandwidth_min_hz: 16.0}
   liftoff: {bandwidth_min_hz: 5.0}
-  # 'auto' reads each bending mode's drift off the models identified at 0 and 500 Hz (ambdesign/stabilise/drift.py);
-  # it was held at 0.1 (the bench's drift read off the truth) until the decay check predicted from the model at speed
-  mode_shift_fraction: auto
+  # mode_shift_fraction (default 'auto') reads each bending mode's drift off the models identified at 0 and 500 Hz
+  # (ambdesign/stabilise/drift.py); it was held at 0.1 (the bench's drift read off the truth) until s36
   nyquist_phase_max_deg: 45.0
   sensitivity_target_db: 8.0
   sensitivity_gate_db: 9.5      # ISO 14839-3 zone A/B
   handover_s: 0.2
 
-invert:
-  # the DOBC's weights by the rule on rig-visible data (invert.dobc.weights auto, ambdesign/invert/weights.py;
-  # the recipe default is still 'fixed'): the largest predicted tone reduction (eq. 4.17 on the model) among the
-  # 54 settings whose frozen-alpha loop is stable on the model and the model at speed and whose FRD-residual
-  # small-gain index is below 1 around both. The former fixed weights (peak 40, second-order W_u from 150 Hz)
-  # fail that index around the model at speed (2.83 at 956 Hz; 0.86 around the model).
-  # The rule picks peak 40 with a fourth-order W_u from 252 Hz (0.25 f1): predicted 20.9 dB at the tones,
-  # measured 20.96 dB (dobc_20hz) and 20.70 dB (dobc_80_40hz) against the 20 dB gate (21.85 / 21.63 dB fixed)
-  dobc: {weights: auto}
+# invert: the DOBC's weights by the rule on rig-visible data (invert.dobc.weights auto, the default since s37;
+# ambdesign/invert/weights.py): the largest predicted tone reduction (eq. 4.17 on the model) among the 54 settings
+# whose frozen-alpha loop is stable on the model and the model at speed and whose FRD-residual small-gain index is
+# below 1 around both. The former fixed weights (peak 40, second-order W_u from 150 Hz) fail that index around the
+# model at speed (2.83 at 956 Hz; 0.86 around the model). The rule picks peak 80 with a fourth-order W_u from
+# 252 Hz (0.25 f1): predicted 23.5 dB at the tones against the 20 dB gate
 
 verify:
   scenarios:

@@ -31,26 +31,14 @@ experiment:
   sweep: {f_min_hz: 10.0, f_max_hz: 3000.0, n_freq: 100, amplitude_v: 0.3, settle_s: 0.03, measure_s: 0.05}
 
 identify:
-  # ARX(20, 20, 2) realised (84 states) and reduced to 18: the fewest states that place the
-  # unstable poles within 10 % and keep both bending modes in both planes
-  # (benchmarks/compare_identify.py)
-  na: 20
-  nb: 20
+  # na, nb, order and detrend by the rules (the defaults since s37, as recipes/ambs.yaml); this recipe held
+  # ARX(20, 20, 2) reduced to 18 (the truth's unstable poles) and detrend 'none' until then
   nk: 2
-  order: 18
   frd_band_hz: [10.0, 2500.0]
-  # 'linear' (the default) removes the records' operating point before the fit: a better model here
-  # (validation fit 96.5 % on every channel, not 89 %; 0.9 % FRD error below 70 Hz, not 2.9 %), but with it
-  # the bench chain fails four verify gates (lift-off touchdowns, hand-over, spin_500hz decay, 250 Hz ramp);
-  # held at 'none' until the lift-off and AFC designs tolerate it (issue 14)
-  detrend: none
 
 stabilise:
   lqgi: {bandwidth_min_hz: 16.0}
   liftoff: {bandwidth_min_hz: 5.0}
-  # 'auto' (the default) reads the drift off the models identified at 0 and 500 Hz: 8.7 % here, and that LQGi
-  # moves spin_500hz's IAFC decay 14.6 % off its prediction (gate 10 %); held at 0.1 until that check is fixed
-  mode_shift_fraction: 0.1
   nyquist_phase_max_deg: 45.0
   sensitivity_target_db: 8.0
   sensitivity_gate_db: 9.5      # ISO 14839-3 zone A/B

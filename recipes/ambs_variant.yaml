@@ -6,13 +6,10 @@
 # (the loop's value and slope at the tone, ambdesign.afc.design.frd_pole_at_speed): the identified models
 # overstate |P| at 500 Hz by 9-34 % here (rear channels 1.98 against the sweep's 1.49) and predicted 0.9620
 # per sample against 0.9739 measured (rate error 0.32); the sweep's prediction is 0.97252 (0.05).
-# The DOBC's weights come from the rule on rig-visible data (invert.dobc.weights auto,
-# ambdesign/invert/weights.py): the largest predicted tone reduction (eq. 4.17 on the model) among the
-# settings whose frozen-alpha loop is stable on the model and the model at speed and whose FRD-residual
-# small-gain index is below 1 around both. The bench's fixed weights (peak 40, second-order W_u from
-# 150 Hz) fail that index (1.44 at 1000 Hz around the model, 4.8 at 853 Hz around the model at speed: the
-# backward whirl of the first bending mode, which the truth check finds unstable at 858 Hz); the rule picks
-# peak 40 with a fourth-order W_u from 224 Hz (predicted 20.3 dB at the tones, gate 20 dB: a 0.3 dB margin).
+# Every identification order, the bending-mode drift and the DOBC's weights come from the rules on
+# rig-visible data, the recipe defaults since s37 (issue 14): identify na/nb/order auto, detrend linear,
+# stabilise.mode_shift_fraction auto, invert.dobc.weights auto. Until s37 this recipe held ARX(20, 20, 2)
+# reduced to 18 (chosen on the truth's unstable poles) and mode_shift_fraction 0.1 (the bench's drift).
 name: bench-spindle-variant
 dt_s: 1.0e-4
 
@@ -43,28 +40,16 @@ experiment:
   sweep: {f_min_hz: 10.0, f_max_hz: 3000.0, n_freq: 100, amplitude_v: 0.3, settle_s: 0.03, measure_s: 0.05}
 
 identify:
-  # ARX(20, 20, 2) realised (84 states) and reduced to 18: the fewest states that place the
-  # unstable poles within 10 % and keep both bending modes in both planes
-  # (benchmarks/compare_identify.py)
-  na: 20
-  nb: 20
   nk: 2
-  order: 18
   frd_band_hz: [10.0, 2500.0]
 
 stabilise:
   lqgi: {bandwidth_min_hz: 16.0}
   liftoff: {bandwidth_min_hz: 5.0}
-  # 'auto' (the default) reads the drift off the models identified at 0 and 500 Hz: 8.7 % here, and that LQGi
-  # moves spin_500hz's IAFC decay 14.6 % off its prediction (gate 10 %); held at 0.1 until that check is fixed
-  mode_shift_fraction: 0.1
   nyquist_phase_max_deg: 45.0
   sensitivity_target_db: 8.0
   sensitivity_gate_db: 9.5      # ISO 14839-3 zone A/B
   handover_s: 0.2
-
-invert:
-  dobc: {weights: auto}
 
 verify:
   scenarios:

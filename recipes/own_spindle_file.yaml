@@ -16,7 +16,8 @@ experiment:
     input: measurement               # the file computes u = K y (an error-input file: error)
   prbs: {amplitude_v: 0.3, clock_divider: 3, duration_s: 6.0, validation_duration_s: 3.0}
   sweep: {f_min_hz: 10.0, f_max_hz: 3000.0, n_freq: 100}
-identify: {na: 20, nb: 20, nk: 2, order: 18}
+# identify: the orders by the rules on the records (na, nb, order auto, the defaults since s37; held at
+# ARX(20, 20, 2) reduced to 18, the bench's truth-chosen orders, until then)
 verify:
   scenarios:
     - {kind: levitate, name: levitate, lift_s: 0.3, hold_s: 2.0, centre_tolerance_um: 5.0}

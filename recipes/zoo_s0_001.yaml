@@ -16,8 +16,6 @@ plant:
   touchdown:
     positions_m: [0.124195742, 0.437572472]
   speeds_hz: [0.0, 220.0, 445.0]
-invert:
-  dobc: {weights: auto}
 verify:
   scenarios:
   - {kind: levitate, name: levitate, lift_s: 0.3, hold_s: 2.0, centre_tolerance_um: 5.0}
