@@ -15,9 +15,13 @@ SMALL = {
         "prbs": {"duration_s": 2.0, "validation_duration_s": 0.5, "settle_s": 0.1},
         "sweep": {"n_freq": 40, "f_min_hz": 10.0, "f_max_hz": 3000.0, "settle_s": 0.02, "measure_s": 0.03},
     },
-    # the bench's former record rule: recipes/ambs.yaml held identify.detrend: none until s36 (with 'linear' the bench
-    # chain then failed AFC-decay and DOBC checks); the bench now takes 'linear', this small chain was not re-tuned
-    "identify": {"detrend": "none"},
+    # the small chain tests the plumbing on the bench's former identification, not the rules: recipes/ambs.yaml held
+    # identify.detrend: none until s36 (with 'linear' the bench chain then failed AFC-decay and DOBC checks) and
+    # ARX(20, 20, 2) reduced to 18 (the recipe defaults until s37, now 'auto'); this small chain was not re-tuned
+    "identify": {"na": 20, "nb": 20, "order": 18, "detrend": "none"},
+    # the DOBC's weights as they were by default until s37 (invert.dobc.weights fixed; 'auto' is the default now and
+    # searches 54 syntheses, tested in tests/test_dobc_weights*.py and CI's full recipes)
+    "invert": {"dobc": {"weights": "fixed"}},
     "stabilise": {"lqgi": {"bandwidth_min_hz": 16.0, "search": FAST_SEARCH},
                   "liftoff": {"bandwidth_min_hz": 5.0, "search": dict(FAST_SEARCH, seed=1)}},
     # the small chain tests the plumbing: its lift (0.2 s, the bench's 0.3 s) overshoots 12 %, outside the bench's

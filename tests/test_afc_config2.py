@@ -83,7 +83,7 @@ def test_configuration_recipe_errors(tmp_path, data, key):
 def test_configuration_2_end_to_end(tmp_path, small_chain):
     sc = [{"kind": "spin", "name": "c2", "profile": "constant", "speed_hz": 200.0, "hold_s": 0.8, "afc_on_s": 0.1,
            "runs": ["iafc"], "hold_reduction_min_db": 30.0, "ramp_reduction_min_db": None, "decay_check": False}]
-    rec = dict(SMALL, invert={"delays": [10], "configuration": 2, "reference": "highpass"},
+    rec = dict(SMALL, invert={"delays": [10], "configuration": 2, "reference": "highpass", "dobc": {"weights": "fixed"}},
                afc={"configuration": 2, "n_speeds": 6}, verify={"scenarios": sc})
     rp = write_recipe(tmp_path / "c2.yaml", rec)
     shutil.copytree(small_chain[1], tmp_path / "a")

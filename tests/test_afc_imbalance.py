@@ -17,7 +17,7 @@ runner = CliRunner()
 def test_imbalance_compensation(tmp_path, small_chain):
     sc = [{"kind": "spin", "name": "y500", "profile": "constant", "speed_hz": 500.0, "hold_s": 0.8, "afc_on_s": 0.1,
            "runs": ["iafc"], "hold_reduction_min_db": 20.0, "ramp_reduction_min_db": None, "decay_check": False}]
-    rec = dict(SMALL, invert={"delays": [10]}, afc={"objective": "y", "n_speeds": 6}, verify={"scenarios": sc})
+    rec = dict(SMALL, invert={"delays": [10], "dobc": {"weights": "fixed"}}, afc={"objective": "y", "n_speeds": 6}, verify={"scenarios": sc})
     rp = write_recipe(tmp_path / "y.yaml", rec)
     shutil.copytree(small_chain[1], tmp_path / "a")
     r = runner.invoke(app, ["run", str(rp), "--out", str(tmp_path / "a"), "--figures", "off"])

@@ -119,7 +119,7 @@ def test_mixed_kinds_are_refused(tmp_path):
     assert r.exit_code == 2 and "use two scenarios" in r.output
 
 
-BROADBAND = {"delays": [10], "dobc": {"weighting": "broadband", "peak": 80.0}}
+BROADBAND = {"delays": [10], "dobc": {"weighting": "broadband", "peak": 80.0, "weights": "fixed"}}
 SCENARIOS = [
     {"kind": "dobc", "name": "d55", "duration_s": 2.0, "reduction_min_db": 10.0,
      "disturbances": [{"channel": 1, "freq_hz": 55.0, "amplitude_v": 0.2}, {"channel": 2, "freq_hz": 55.0, "amplitude_v": 0.2}]},
@@ -161,7 +161,7 @@ def test_h2_norm_on_the_stage(tmp_path, small_chain):
     """invert.dobc.norm: h2 designs both estimators by the Riccati route and reports their H2 cost."""
     out = tmp_path / "a"
     shutil.copytree(small_chain[1], out)
-    rp = write_recipe(tmp_path / "r.yaml", dict(SMALL, invert={"delays": [10], "dobc": {"norm": "h2"}}))
+    rp = write_recipe(tmp_path / "r.yaml", dict(SMALL, invert={"delays": [10], "dobc": {"norm": "h2", "weights": "fixed"}}))
     r = load_recipe(rp)
     pipeline.BY_NAME["invert"].run(pipeline.context(pipeline.BY_NAME["invert"], r, rp, out, force=True, quiet=True,
                                                     figures=False))

@@ -170,10 +170,11 @@ def test_order_rule_is_the_smallest_passing_cut_by_brute_force():
 
 
 def test_recipe_keys_auto_and_explicit():
-    s = IdentifySpec()
-    assert (s.na, s.nb, s.order) == (20, 20, 18) and s.na_tried == [20]  # 'auto' is not the default (docstring)
-    s = IdentifySpec(na="auto", nb="auto", order="auto")
+    s = IdentifySpec()  # 'auto' is the default since s37 (issue 14)
+    assert (s.na, s.nb, s.order) == ("auto", "auto", "auto")
     assert s.na_tried == [5, 10, 15, 20, 25, 30] and s.largest_na_nb == (30, 30)
+    s = IdentifySpec(na=20, nb=20, order=18)  # the former defaults stay selectable
+    assert s.na_tried == [20] and s.largest_na_nb == (20, 20)
     s = IdentifySpec(na=12, nb=8, order=18)
     assert s.na_tried == [12] and s.largest_na_nb == (12, 8)
     with pytest.raises(Exception, match="na"):

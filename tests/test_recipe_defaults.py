@@ -1,0 +1,52 @@
+"""The recipe defaults that tune a design are the rules on rig-visible data (issue 14, part 1: no
+default may stand because it passed on the bench's truth); the former hand-set values stay
+selectable, and the CI recipes run on the rules."""
+
+import pytest
+import yaml
+
+from ambdesign.recipe import DOBCSpec, IdentifySpec, Recipe, StabiliseSpec, load_recipe
+from conftest import ROOT
+
+#: (section path, key, the rule's value): the schema default of each former hand-set tuning
+RULES = [(("identify",), "na", "auto"), (("identify",), "nb", "auto"), (("identify",), "order", "auto"),
+         (("identify",), "detrend", "linear"), (("stabilise",), "mode_shift_fraction", "auto"),
+         (("detect", "gtdf"), "weights_rule", "model_decoupling"),
+         (("detect", "decision"), "threshold_rule", "false_alarm_rate"),
+         (("detect", "decision"), "threshold_floor", "frd_leak"),
+         (("detect", "estimator"), "delay_rule", "converged"), (("invert", "dobc"), "weights", "auto"),
+         (("stabilise",), "handover_rule", "predicted")]
+
+#: the recipes CI runs end to end (.ci/run)
+CI = ["ambs", "ambs_variant", "ambs_config2", "own_spindle_file", "own_spindle_fe", "zoo_s0_001"]
+
+
+def _get(obj, path, key):
+    for p in path:
+        obj = getattr(obj, p) if not isinstance(obj, dict) else obj.get(p, {})
+    return getattr(obj, key) if not isinstance(obj, dict) else obj.get(key, None)
+
+
+@pytest.mark.parametrize("path, key, rule", RULES, ids=[".".join(p + (k,)) for p, k, _ in RULES])
+def test_the_default_is_the_rule(path, key, rule):
+    assert _get(Recipe(), path, key) == rule
+
+
+def test_the_former_hand_set_values_stay_selectable():
+    s = IdentifySpec(na=20, nb=20, order=18, detrend="none")
+    assert (s.na, s.nb, s.order, s.na_tried, s.largest_na_nb) == (20, 20, 18, [20], (20, 20))
+    assert DOBCSpec(weights="fixed").weights == "fixed"
+    assert StabiliseSpec(mode_shift_fraction=0.1).mode_shift_fraction == 0.1
+    with pytest.raises(Exception, match="weights"):
+        DOBCSpec(weights="tuned")
+
+
+@pytest.mark.parametrize("name", CI)
+def test_ci_recipes_run_on_the_rules(name):
+    """Every CI recipe resolves each rule key to the rule (a held value would need a reason in
+    the recipe and a line here), and writes none of them out (the default is the rule)."""
+    r = load_recipe(ROOT / "recipes" / f"{name}.yaml")
+    assert [(".".join(p + (k,)), _get(r, p, k)) for p, k, v in RULES if _get(r, p, k) != v] == []
+    raw = yaml.safe_load((ROOT / "recipes" / f"{name}.yaml").read_text())
+    written = [".".join(p + (k,)) for p, k, _ in RULES if _get(raw, p, k) is not None]
+    assert written == []
