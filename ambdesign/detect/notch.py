@@ -54,6 +54,8 @@ on the encoder angle), which this module does not do.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numba
 import numpy as np
 
@@ -185,3 +187,160 @@ def evaluate(r: np.ndarray, angle: np.ndarray | None, speed_hz: np.ndarray | Non
         return r
     return synchronous_notch(r, angle, speed_hz, dec.notch_harmonics, dec.notch_bandwidth_hz, dt,
                              dec.notch_dc_bandwidth_hz)
+
+
+# ------------------------------------------------------------------ the bandwidths by a rule ---------
+#: Name of :func:`bandwidth_rule` in an artefact's metrics (``notch_bandwidth_rule``).
+BANDWIDTH_RULE = "speed_ramp_tracking"
+
+
+def line_amplitudes(r: np.ndarray, angle: np.ndarray, harmonics) -> tuple[np.ndarray, np.ndarray]:
+    """The DC part and the synchronous lines of a record at constant speed, by least squares on
+    the encoder angle: r(t) ~ d + sum_h Re(g_h exp(j h theta(t))).
+
+    Parameters
+    ----------
+    r : ndarray, shape (n, m)
+        Residual components of a record at one constant speed (rig-visible: the residual generator
+        on the recorded u and y).
+    angle : ndarray, shape (n,)
+        Encoder angle theta (rad).
+    harmonics : sequence of int
+        The harmonics h of the rotation.
+
+    Returns
+    -------
+    d : ndarray, shape (m,)
+        The DC part of each component.
+    g : ndarray, shape (len(harmonics), m), complex
+        g_h: the complex amplitude of each component's line at h (the phase referred to the encoder's
+        zero, so lines recorded at different speeds can be subtracted).
+    """
+    r = np.atleast_2d(np.asarray(r, float)).reshape(len(r), -1)
+    th = np.asarray(angle, float)
+    cols = [np.ones_like(th)]
+    for h in harmonics:
+        cols += [np.cos(h * th), -np.sin(h * th)]
+    X = np.column_stack(cols)
+    coef, *_ = np.linalg.lstsq(X, r, rcond=None)
+    g = coef[1::2] + 1j * coef[2::2]
+    return coef[0], g
+
+
+def ramp_lag_norm(slopes: np.ndarray, ramp_hz_per_s: float, bandwidth_hz: float) -> float:
+    """The windowed RMS norm (eq. 4.21's ||r_i|| over a whole number of periods) of the canceller's
+    tracking error on a linear speed ramp: each line g_h(Omega) followed with the time constant
+    1 / (pi B) (module docstring) lags by alpha dg_h/dOmega / (pi B), a sinusoid of that complex
+    amplitude, so the norm is ||alpha g'|| / (sqrt(2) pi B) over all components and harmonics.
+
+    ``slopes`` (k, m) complex: dg_h/dOmega per harmonic and component (per Hz of speed);
+    ``ramp_hz_per_s`` alpha."""
+    s = np.asarray(slopes)
+    return float(abs(ramp_hz_per_s) * np.sqrt(np.sum(np.abs(s) ** 2)) / (np.sqrt(2.0) * np.pi * bandwidth_hz))
+
+
+def dc_lag_norm(dc_slope: np.ndarray, ramp_hz_per_s: float, dc_bandwidth_hz: float) -> float:
+    """The norm of the DC tracker's lag on a linear speed ramp: the first-order high-pass with the
+    corner f_c (time constant 1 / (2 pi f_c)) lags a DC part moving at alpha dd/dOmega by
+    ||alpha d'|| / (2 pi f_c), a constant vector."""
+    return float(abs(ramp_hz_per_s) * np.linalg.norm(np.asarray(dc_slope, float)) / (2 * np.pi * dc_bandwidth_hz))
+
+
+@dataclass
+class BandwidthChoice:
+    """Outcome of :func:`bandwidth_rule` (what a stage writes into its metrics)."""
+
+    rule: str
+    bandwidth_hz: float  # B of every notched harmonic
+    dc_bandwidth_hz: float  # f_c of the DC tracker
+    ramp_hz_per_s: float  # alpha
+    fraction: float  # kappa: the share of each threshold the tracking error may take
+    line_slope: np.ndarray  # (m,) per residual: sqrt(sum_h ||dg_h/dOmega||^2), the steepest segment
+    dc_slope: np.ndarray  # (m,) per residual: ||dd/dOmega||, the steepest segment
+    governing: tuple[int, int]  # the residual (0-based) that set B, and the one that set f_c
+    blind_band_hz: float  # +-B/2 around each notched line: faults there are not detected
+
+    def metrics(self) -> dict:
+        return {"notch_bandwidth_rule": self.rule, "notch_bandwidth_hz": self.bandwidth_hz,
+                "notch_dc_bandwidth_hz": self.dc_bandwidth_hz, "notch_ramp_hz_per_s": self.ramp_hz_per_s,
+                "notch_tracking_fraction": self.fraction, "notch_line_slope_per_hz": self.line_slope.tolist(),
+                "notch_dc_slope_per_hz": self.dc_slope.tolist(), "notch_blind_band_hz": self.blind_band_hz}
+
+
+def _steepest(speeds: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Per component (last axis, after summing squares over the others), the largest
+    ||Delta value|| / Delta speed over consecutive recorded speeds."""
+    order = np.argsort(speeds)
+    s, v = speeds[order], values[order]
+    dv = np.diff(v, axis=0) / np.diff(s).reshape((-1,) + (1,) * (v.ndim - 1))
+    per = np.sqrt(np.sum(np.abs(dv) ** 2, axis=tuple(range(1, dv.ndim - 1)))) if dv.ndim > 2 else np.abs(dv)
+    return per.max(axis=0)
+
+
+def bandwidth_rule(speeds_hz, dc, lines, eps, ramp_hz_per_s: float, dt: float, fraction: float = 0.25,
+                   min_hz: float = 0.0) -> BandwidthChoice:
+    """The notch bandwidth B and the DC tracker's corner f_c from rig-visible data: the narrowest
+    ones whose tracking error on the spindle's speed ramp stays within ``fraction`` of every
+    threshold (rule ``speed_ramp_tracking``).
+
+    The synchronous lines g_h(Omega) and the DC part d(Omega) of each residual are measured on the
+    healthy records at the recorded constant speeds (:func:`line_amplitudes`; the residual is an
+    open-loop quantity, so the records' controller does not matter).  Between two recorded speeds
+    the rule takes them linear in Omega; on a ramp alpha the canceller lags by
+    :func:`ramp_lag_norm` and the DC tracker by :func:`dc_lag_norm`.  So
+
+        B   = alpha max_i sqrt(sum_h ||g_h,i'||^2) / (sqrt(2) pi kappa eps_i),
+        f_c = alpha max_i ||d_i'|| / (2 pi kappa eps_i),
+
+    each at least ``min_hz`` (a floor, e.g. the speed record's line width when the reference is not
+    the encoder), with g' and d' the steepest segment between recorded speeds.  The narrowest
+    bandwidth blinds the least: a fault within B/2 of a notched line is not detected.
+
+    Parameters
+    ----------
+    speeds_hz : sequence of float, length p >= 2
+        The positive recorded speeds (Hz).
+    dc : array_like, shape (p, m)
+        The DC part of each residual component at each speed (:func:`line_amplitudes`).
+    lines : array_like, shape (p, k, m), complex
+        The lines g_h at each speed.
+    eps : array_like, length n_res, or (m,)
+        The thresholds eps_i; with ``m`` components grouped into residuals by equal size
+        (m / n_res each), as the bank's rank-one projectors give one component per residual.
+    ramp_hz_per_s : float
+        alpha: the speed ramp the spindle runs (e.g. afc.speed_max_hz / afc.chirp_ramp_s).
+    dt : float
+        Sample time (s): B and f_c stay below the canceller's stability limit (:func:`notch_mu`).
+    fraction : float
+        kappa in (0, 1): the share of the threshold the tracking error may take (the rest is the
+        noise the false-alarm rule calibrated).
+    min_hz : float
+        Floor on B and f_c (Hz).
+
+    Returns
+    -------
+    BandwidthChoice
+    """
+    s = np.asarray(speeds_hz, float)
+    if s.size < 2 or np.any(s <= 0) or len(set(s.tolist())) != s.size:
+        raise ValueError(f"the notch bandwidth rule needs two or more distinct positive recorded speeds, got {s.tolist()}")
+    if not 0.0 < fraction < 1.0:
+        raise ValueError(f"the tracking fraction must lie in (0, 1), got {fraction:g}")
+    dc, lines = np.asarray(dc, float), np.asarray(lines, complex)
+    eps = np.asarray(eps, float)
+    m = dc.shape[1]
+    if m % eps.size:
+        raise ValueError(f"{m} residual components do not split into {eps.size} residuals")
+    per = m // eps.size
+    lslope = _steepest(s, lines)  # (m,)
+    dslope = _steepest(s, dc)
+    lres = np.sqrt(np.add.reduceat(lslope**2, np.arange(0, m, per)))
+    dres = np.sqrt(np.add.reduceat(dslope**2, np.arange(0, m, per)))
+    b = abs(ramp_hz_per_s) * lres / (np.sqrt(2.0) * np.pi * fraction * eps)
+    f = abs(ramp_hz_per_s) * dres / (2 * np.pi * fraction * eps)
+    B, fc = max(float(b.max()), min_hz), max(float(f.max()), min_hz)
+    notch_mu(B, dt)  # within the canceller's stability range, else ValueError
+    if fc > 0:
+        notch_mu(fc, dt)
+    return BandwidthChoice(BANDWIDTH_RULE, B, fc, float(ramp_hz_per_s), float(fraction), lres, dres,
+                           (int(b.argmax()), int(f.argmax())), B / 2)
