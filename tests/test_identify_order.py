@@ -247,12 +247,13 @@ def test_stage_records_the_record_rule(stage_chain, tmp_path):
     pl = PlantArtefact.read(stage_chain("plant")[1] / "plant.h5")
     for sub in ("lin", "none"):
         (tmp_path / sub).mkdir()
-    lin = _identify(stage_chain, tmp_path / "lin", {"detrend": "linear"})
+    fixed = {"na": 20, "nb": 20, "order": 18}  # the same orders both ways (the defaults are the rules since s37)
+    lin = _identify(stage_chain, tmp_path / "lin", dict(fixed, detrend="linear"))
     m = lin.metrics
     assert m["record_detrend"] == "linear"
     np.testing.assert_allclose(m["record_offset_u_v"], pl.prbs["u"].mean(axis=0), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(m["record_offset_y_um"], pl.prbs["y"].mean(axis=0), rtol=1e-9, atol=1e-12)
     assert abs(np.mean(m["record_offset_u_v"])) > 0.1  # the command holding the rotor against gravity
-    none = _identify(stage_chain, tmp_path / "none", {"detrend": "none"})
+    none = _identify(stage_chain, tmp_path / "none", dict(fixed, detrend="none"))
     assert none.metrics["record_detrend"] == "none" and "record_offset_u_v" not in none.metrics
     assert not np.allclose(lin.model.A, none.model.A)
