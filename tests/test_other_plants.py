@@ -18,8 +18,11 @@ SHORT = {k: SMALL[k] for k in ("experiment", "stabilise", "verify")}
 def _shortened(name: str, tmp_path, **extra):
     r = yaml.safe_load((ROOT / "recipes" / name).read_text())
     # the short chain verifies SMALL's three stabilise scenarios, no DOBC one: the variant's DOBC weight rule
-    # (invert.dobc.weights auto, 54 candidate syntheses) is CI's full run of the recipe, not this test's
-    r.pop("invert", None)
+    # (invert.dobc.weights auto, the default since s37: 54 candidate syntheses) is CI's full run of the recipe, not
+    # this test's; nor are the identification rules on its full records (identify na/nb/order auto): on the short
+    # records the chain keeps the orders the recipe held until s37
+    r["invert"] = {"dobc": {"weights": "fixed"}}
+    r["identify"] = dict(r.get("identify", {}), na=20, nb=20, order=18)
     r.update(SHORT)
     r.update(extra)
     return write_recipe(tmp_path / name, r)
