@@ -938,12 +938,17 @@ class DecisionSpec(Strict):
     notch_bandwidth_hz: Pos = _D(
         "-3 dB bandwidth of each speed-tracking notch (Hz); the notches act while the rotor turns (measured speed above "
         "0; at standstill the residual is read as printed). Wider follows speed ramps faster (amplitude time constant 1 / (pi B)) and blinds more of the band around "
-        "each line.", 10.0)
+        "each line. 10 Hz is hand-set (issue 18, fb17fd3), not a rule; the rule ambdesign.detect.notch.bandwidth_rule "
+        "(speed_ramp_tracking: the narrowest B whose lag on the afc design ramp, speed_max / chirp_ramp_s, stays within "
+        "a quarter of every threshold, from the lines of the constant-speed healthy records) gives 12.4 Hz on the bench "
+        "and 5.0 Hz on its variant, and is not yet wired into the detect stage.", 10.0)
     notch_dc_bandwidth_hz: NonNeg = _D(
         "Corner (Hz) of the residual's DC tracker while the notches act (spinning): the operating point moves when the "
         "rotor spins (at standstill the runout at the stop angle offsets the rotor, at speed it averages out: on "
         "the bench 0.0094 V on u2, 1.45 thresholds on residual 2). 0: none. A constant (bias) fault at speed is "
-        "flagged at its onset and then forgotten in about 1 / (2 pi f_c).", 0.5)
+        "flagged at its onset and then forgotten in about 1 / (2 pi f_c). 0.5 Hz is hand-set (issue 18, fb17fd3); the residual's DC "
+        "part moves at the spin-up, not along the ramp (bench: the same at 100, 250 and 500 Hz to 0.004 of a threshold), "
+        "so the ramp rule (ambdesign.detect.notch.bandwidth_rule) bounds it only from below (0.001 Hz).", 0.5)
 
     @model_validator(mode="after")
     def _weights_spd(self):
