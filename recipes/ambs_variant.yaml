@@ -10,6 +10,12 @@
 # rig-visible data, the recipe defaults since s37 (issue 14): identify na/nb/order auto, detrend linear,
 # stabilise.mode_shift_fraction auto, invert.dobc.weights auto. Until s37 this recipe held ARX(20, 20, 2)
 # reduced to 18 (chosen on the truth's unstable poles) and mode_shift_fraction 0.1 (the bench's drift).
+# On the rules (s37, 183c1df + these defaults) the rules choose ARX(15, 15, 2) -> 64 states -> 26 (FRD error
+# 0.048 median over 850-1150 Hz against 0.264 for the held 18-state model), per-mode drift 9.7 % at most, and
+# 76 of the 78 verify gates pass: the DOBC reaches 17.1 dB (predicted 17.07) against the 20 dB gate. The LQGi
+# on that model alone exceeds 1 in the DOBC's FRD-residual small-gain index (1.18 around the model, 1.46 around
+# the model at speed, at the 990 Hz bending mode; 0.37 / 0.69 with the held model), so the weight rule admits
+# only settings no worse than the LQGi there: tier 2's best is peak 160, fourth-order W_u from 56 Hz (s37 note).
 name: bench-spindle-variant
 dt_s: 1.0e-4
 
