@@ -14,8 +14,9 @@
 # 0.048 median over 850-1150 Hz against 0.264 for the held 18-state model), per-mode drift 9.7 % at most, and
 # 76 of the 78 verify gates pass: the DOBC reaches 17.1 dB (predicted 17.07) against the 20 dB gate. The LQGi
 # on that model alone exceeds 1 in the DOBC's FRD-residual small-gain index (1.18 around the model, 1.46 around
-# the model at speed, at the 990 Hz bending mode; 0.37 / 0.69 with the held model), so the weight rule admits
-# only settings no worse than the LQGi there: tier 2's best is peak 160, fourth-order W_u from 56 Hz (s37 note).
+# the model at speed; 0.37 / 0.69 with the held model), so the weight rule admits only settings no worse than the
+# LQGi (the stronger ones are refused at 1000 Hz, by the 990 Hz bending mode, or unstable on the model at speed
+# at 775-813 Hz): tier 2's best is peak 160, fourth-order W_u from 56 Hz (s37 note).
 name: bench-spindle-variant
 dt_s: 1.0e-4
 
