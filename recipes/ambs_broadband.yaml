@@ -59,6 +59,10 @@ invert:
     # 500 Hz with a factor 2 to spare (160 fails it); orders 4 (the defaults): w(z) from 200 Hz to the
     # 1100 Hz first flexible mode, a 915x rise, enough for the gyroscopic split of that mode at speed
     peak: 80.0
+    # held: the fixed in-band level above (80 was checked on the truth at 500 Hz, so it is not a rule) while the
+    # schema default is the rule (weights auto since s37); this recipe, its held identify orders and mode shift
+    # were not re-run on the rules in s37 (not in CI; tests/test_dobc_broadband.py runs it as shipped)
+    weights: fixed
 
 verify:
   scenarios:

@@ -61,7 +61,7 @@ invert:
   dobc:
     weighting: broadband
     band_hz: [10.0, 100.0]
-    weights: auto
+    # weights: auto (the default since s37)
 
 verify:
   scenarios:
