@@ -18,6 +18,13 @@ experiment:
   sweep: {f_min_hz: 10.0, f_max_hz: 3000.0, n_freq: 100}
 # identify: the orders by the rules on the records (na, nb, order auto, the defaults since s37; held at
 # ARX(20, 20, 2) reduced to 18, the bench's truth-chosen orders, until then)
+# invert.dobc.weights held at fixed, not for a result: with the rule (the default since s37) the invert stage
+# chooses peak 160, third-order W_u from 133 Hz (21.8 dB predicted) and then refuses to write invert.h5 (exit 2),
+# because a plant file has no model at speed and the rule's metrics dobc_weights_lqgi_small_gain_at_speed and
+# dobc_weights_small_gain_at_speed are NaN (ambdesign/invert/weights.py, WeightChoice.metrics, should leave them
+# out there); drop this key when that is fixed
+invert:
+  dobc: {weights: fixed}
 verify:
   scenarios:
     - {kind: levitate, name: levitate, lift_s: 0.3, hold_s: 2.0, centre_tolerance_um: 5.0}

@@ -20,6 +20,10 @@ RULES = [(("identify",), "na", "auto"), (("identify",), "nb", "auto"), (("identi
 #: the recipes CI runs end to end (.ci/run)
 CI = ["ambs", "ambs_variant", "ambs_config2", "own_spindle_file", "own_spindle_fe", "zoo_s0_001"]
 
+#: held values, each with its reason in the recipe: own_spindle_file's plant file has no model at speed, and the
+#: DOBC weight rule's at-speed metrics are NaN there, which the artefact refuses (exit 2; ambdesign/invert/weights.py)
+HELD = {"own_spindle_file": {"invert.dobc.weights": "fixed"}}
+
 
 def _get(obj, path, key):
     for p in path:
@@ -46,7 +50,8 @@ def test_ci_recipes_run_on_the_rules(name):
     """Every CI recipe resolves each rule key to the rule (a held value would need a reason in
     the recipe and a line here), and writes none of them out (the default is the rule)."""
     r = load_recipe(ROOT / "recipes" / f"{name}.yaml")
-    assert [(".".join(p + (k,)), _get(r, p, k)) for p, k, v in RULES if _get(r, p, k) != v] == []
+    held = HELD.get(name, {})
+    assert {".".join(p + (k,)): _get(r, p, k) for p, k, v in RULES if _get(r, p, k) != v} == held
     raw = yaml.safe_load((ROOT / "recipes" / f"{name}.yaml").read_text())
     written = [".".join(p + (k,)) for p, k, _ in RULES if _get(raw, p, k) is not None]
-    assert written == []
+    assert written == list(held)
