@@ -315,7 +315,7 @@ def test_stage_withholds_the_dobc_when_its_synthesis_fails(tmp_path, small_chain
 
     out = tmp_path / "a"
     shutil.copytree(small_chain[1], out)
-    rp = write_recipe(tmp_path / "r.yaml", dict(SMALL, invert={"delays": [10]}))
+    rp = write_recipe(tmp_path / "r.yaml", dict(SMALL, invert={"delays": [10], "dobc": {"weights": "fixed"}}))
 
     def refuse(*a, **k):
         raise ValueError("DOBC synthesis: no admissible gamma below 1e+06")

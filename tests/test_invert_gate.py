@@ -27,7 +27,7 @@ def _ctx(tmp_path, small_chain, extra: dict):
 def test_no_stable_filter_writes_nothing(tmp_path, small_chain):
     """Configuration 2 with M = 1: G_ur2(1) = 0 puts ||E||_inf >= 1 for every stable F, so no
     H-infinity F_R exists at any delay."""
-    ctx, out = _ctx(tmp_path, small_chain, {"invert": {"configuration": 2, "delays": [1]}, "afc": {"configuration": 2}})
+    ctx, out = _ctx(tmp_path, small_chain, {"invert": {"configuration": 2, "delays": [1], "dobc": {"weights": "fixed"}}, "afc": {"configuration": 2}})
     with pytest.raises(GateError, match="no stable F_R for configuration 2"):
         pipeline.BY_NAME["invert"].run(ctx)
     assert not (out / "invert.h5").exists()
@@ -36,7 +36,7 @@ def test_no_stable_filter_writes_nothing(tmp_path, small_chain):
 def test_unsafe_dobc_is_not_written(tmp_path, small_chain, monkeypatch):
     """A frozen alpha whose loop is unstable: the DOBC is withheld and says why, F_R is written."""
     monkeypatch.setattr(db, "worst_frozen_radius", lambda plants, K, dobc, alphas: {k: 1.25 for k in plants})
-    ctx, out = _ctx(tmp_path, small_chain, {"invert": {"delays": [10]}})
+    ctx, out = _ctx(tmp_path, small_chain, {"invert": {"delays": [10], "dobc": {"weights": "fixed"}}})
     pipeline.BY_NAME["invert"].run(ctx)
     art = read_artefact(out / "invert.h5", "ambdesign.invert")
     assert art.metrics["dobc_available"] == 0 and art.metrics["dobc_rho_worst_model"] == 1.25
