@@ -18,13 +18,11 @@ experiment:
   sweep: {f_min_hz: 10.0, f_max_hz: 3000.0, n_freq: 100}
 # identify: the orders by the rules on the records (na, nb, order auto, the defaults since s37; held at
 # ARX(20, 20, 2) reduced to 18, the bench's truth-chosen orders, until then)
-# invert.dobc.weights held at fixed, not for a result: with the rule (the default since s37) the invert stage
-# chooses peak 160, third-order W_u from 133 Hz (21.8 dB predicted) and then refuses to write invert.h5 (exit 2),
-# because a plant file has no model at speed and the rule's metrics dobc_weights_lqgi_small_gain_at_speed and
-# dobc_weights_small_gain_at_speed are NaN (ambdesign/invert/weights.py, WeightChoice.metrics, should leave them
-# out there); drop this key when that is fixed
-invert:
-  dobc: {weights: fixed}
+# invert.dobc.weights: auto (the default since s37). On a plant file (no model at speed) the weight rule's
+# at-speed metrics are NaN and the invert stage refuses to write invert.h5 (exit 2) until
+# ambdesign/invert/weights.py WeightChoice.metrics leaves them out there; with that fixed the rule picks peak 160,
+# third-order W_u from 133 Hz (21.8 dB predicted) and all 28 gates pass, where the former fixed weights on the
+# rules' 20-state model predict 19.7 dB and fail both DOBC gates (19.76 / 17.06 dB; measured in s37)
 verify:
   scenarios:
     - {kind: levitate, name: levitate, lift_s: 0.3, hold_s: 2.0, centre_tolerance_um: 5.0}

@@ -20,9 +20,8 @@ RULES = [(("identify",), "na", "auto"), (("identify",), "nb", "auto"), (("identi
 #: the recipes CI runs end to end (.ci/run)
 CI = ["ambs", "ambs_variant", "ambs_config2", "own_spindle_file", "own_spindle_fe", "zoo_s0_001"]
 
-#: held values, each with its reason in the recipe: own_spindle_file's plant file has no model at speed, and the
-#: DOBC weight rule's at-speed metrics are NaN there, which the artefact refuses (exit 2; ambdesign/invert/weights.py)
-HELD = {"own_spindle_file": {"invert.dobc.weights": "fixed"}}
+#: held values, each with its reason in the recipe (none)
+HELD: dict = {}
 
 
 def _get(obj, path, key):
