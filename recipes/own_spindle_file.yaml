@@ -16,7 +16,13 @@ experiment:
     input: measurement               # the file computes u = K y (an error-input file: error)
   prbs: {amplitude_v: 0.3, clock_divider: 3, duration_s: 6.0, validation_duration_s: 3.0}
   sweep: {f_min_hz: 10.0, f_max_hz: 3000.0, n_freq: 100}
-identify: {na: 20, nb: 20, nk: 2, order: 18}
+# identify: the orders by the rules on the records (na, nb, order auto, the defaults since s37; held at
+# ARX(20, 20, 2) reduced to 18, the bench's truth-chosen orders, until then)
+# invert.dobc.weights: auto (the default since s37). On a plant file (no model at speed) the weight rule's
+# at-speed metrics are NaN and the invert stage refuses to write invert.h5 (exit 2) until
+# ambdesign/invert/weights.py WeightChoice.metrics leaves them out there; with that fixed the rule picks peak 160,
+# third-order W_u from 133 Hz (21.8 dB predicted) and all 28 gates pass, where the former fixed weights on the
+# rules' 20-state model predict 19.7 dB and fail both DOBC gates (19.76 / 17.06 dB; measured in s37)
 verify:
   scenarios:
     - {kind: levitate, name: levitate, lift_s: 0.3, hold_s: 2.0, centre_tolerance_um: 5.0}

@@ -170,10 +170,11 @@ def test_order_rule_is_the_smallest_passing_cut_by_brute_force():
 
 
 def test_recipe_keys_auto_and_explicit():
-    s = IdentifySpec()
-    assert (s.na, s.nb, s.order) == (20, 20, 18) and s.na_tried == [20]  # 'auto' is not the default (docstring)
-    s = IdentifySpec(na="auto", nb="auto", order="auto")
+    s = IdentifySpec()  # 'auto' is the default since s37 (issue 14)
+    assert (s.na, s.nb, s.order) == ("auto", "auto", "auto")
     assert s.na_tried == [5, 10, 15, 20, 25, 30] and s.largest_na_nb == (30, 30)
+    s = IdentifySpec(na=20, nb=20, order=18)  # the former defaults stay selectable
+    assert s.na_tried == [20] and s.largest_na_nb == (20, 20)
     s = IdentifySpec(na=12, nb=8, order=18)
     assert s.na_tried == [12] and s.largest_na_nb == (12, 8)
     with pytest.raises(Exception, match="na"):
@@ -256,13 +257,14 @@ def test_stage_records_the_record_rule(stage_chain, tmp_path):
     pl = PlantArtefact.read(stage_chain("plant")[1] / "plant.h5")
     for sub in ("lin", "none"):
         (tmp_path / sub).mkdir()
-    lin = _identify(stage_chain, tmp_path / "lin", {"detrend": "linear"})
+    fixed = {"na": 20, "nb": 20, "order": 18}  # the same orders both ways (the defaults are the rules since s37)
+    lin = _identify(stage_chain, tmp_path / "lin", dict(fixed, detrend="linear"))
     m = lin.metrics
     assert m["record_detrend"] == "linear"
     np.testing.assert_allclose(m["record_offset_u_v"], pl.prbs["u"].mean(axis=0), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(m["record_offset_y_um"], pl.prbs["y"].mean(axis=0), rtol=1e-9, atol=1e-12)
     assert abs(np.mean(m["record_offset_u_v"])) > 0.1  # the command holding the rotor against gravity
-    none = _identify(stage_chain, tmp_path / "none", {"detrend": "none"})
+    none = _identify(stage_chain, tmp_path / "none", dict(fixed, detrend="none"))
     assert none.metrics["record_detrend"] == "none" and "record_offset_u_v" not in none.metrics
     assert not np.allclose(lin.model.A, none.model.A)
 
