@@ -10,13 +10,20 @@
 # rig-visible data, the recipe defaults since s37 (issue 14): identify na/nb/order auto, detrend linear,
 # stabilise.mode_shift_fraction auto, invert.dobc.weights auto. Until s37 this recipe held ARX(20, 20, 2)
 # reduced to 18 (chosen on the truth's unstable poles) and mode_shift_fraction 0.1 (the bench's drift).
-# On the rules (s37, 183c1df + these defaults) the rules choose ARX(15, 15, 2) -> 64 states -> 26 (FRD error
-# 0.048 median over 850-1150 Hz against 0.264 for the held 18-state model), per-mode drift 9.7 % at most, and
-# 76 of the 78 verify gates pass: the DOBC reaches 17.1 dB (predicted 17.07) against the 20 dB gate. The LQGi
-# on that model alone exceeds 1 in the DOBC's FRD-residual small-gain index (1.18 around the model, 1.46 around
-# the model at speed; 0.37 / 0.69 with the held model), so the weight rule admits only settings no worse than the
-# LQGi (the stronger ones are refused at 1000 Hz, by the 990 Hz bending mode, or unstable on the model at speed
-# at 775-813 Hz): tier 2's best is peak 160, fourth-order W_u from 56 Hz (s37 note).
+# On the rules (s38, main 86eecb7 + these defaults) the rules choose ARX(15, 15, 2) -> 64 states -> 26 (FRD error
+# 0.048 median over 850-1150 Hz against 0.264 for the held 18-state model) and per-mode drift 9.7 % at most, and all
+# 78 verify gates pass, the DOBC at standstill only (speed schedule identified_speeds): peak 80, third-order W_u from
+# 224 Hz, predicted 34.17 dB, measured 34.18 (dobc_20hz) / 38.08 dB (dobc_80_40hz) against the 20 dB gate. At speed
+# no setting passes at 20 dB: the best passing the checks on the model identified at 500 Hz predicts 17.07 dB (tier 2),
+# so invert.h5 declares the DOBC unavailable above 0 Hz (dobc_speed_max_hz 0; it was valid to 500 Hz with the held
+# model). Why: the sweep point at 1000 Hz sits on the first bending mode (FRD residual 4.66 um/V against 0.18 at
+# 940 Hz and 0.55 at 1060 Hz); the LQGi alone exceeds 1 on the FRD-residual small-gain index there (1.18 around the
+# model, 1.46 around the model at speed; 0.37 / 0.69 with the held model), and every setting predicting 17 dB or more
+# is refused on that set around the model at speed, also where the LQGi's own index is below 1 (992 Hz: the LQGi 0.94,
+# the settings 1.00-5.7), or its frozen-alpha loop is unstable on the model at speed (775-813 Hz). Measured in s38
+# (dflt14): letting the DOBC reach the LQGi's own index everywhere (1.46) admits nothing above 9.0 dB in tier 1, and
+# the FRD increment index on the sweep shifted by the models' speed change (P_frd + P_speed - P), in place of that
+# set, 19.0 dB (tier 1; three settings at 20.6-21.1 dB miss it at 1.001-1.007, 800 Hz, the model at speed's split mode).
 name: bench-spindle-variant
 dt_s: 1.0e-4
 
