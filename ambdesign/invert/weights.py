@@ -203,10 +203,11 @@ class WeightChoice:
         """The artefact's record: rule name, chosen values, and per candidate why it was refused."""
         out = {"dobc_weights_rule": self.rule, "dobc_weights_flexible_hz": self.flexible_hz,
                "dobc_weights_robust_rule": self.robust_rule, "dobc_weights_lqgi_small_gain": self.lqgi_small_gain,
-               "dobc_weights_lqgi_small_gain_at_speed": self.lqgi_small_gain_at_speed,
                "dobc_weights_candidates_tried": len(self.trials),
                "dobc_weights_refused": "; ".join(f"{t.candidate.label()}: {t.reason}" for t in self.trials
                                                  if not t.passed) or "none"}
+        if np.isfinite(self.lqgi_small_gain_at_speed):  # NaN without a model at speed (a plant file): not a metric
+            out["dobc_weights_lqgi_small_gain_at_speed"] = self.lqgi_small_gain_at_speed
         out["dobc_weights_tiers_searched"] = self.tiers_searched
         if np.isfinite(self.required_db):
             out["dobc_weights_required_db"] = self.required_db
