@@ -20,8 +20,9 @@ RULES = [(("identify",), "na", "auto"), (("identify",), "nb", "auto"), (("identi
 #: the recipes CI runs end to end (.ci/run)
 CI = ["ambs", "ambs_variant", "ambs_config2", "own_spindle_file", "own_spindle_fe", "zoo_s0_001"]
 
-#: held values, each with its reason in the recipe (none)
-HELD: dict = {}
+#: held values, each with its reason in the recipe: zoo_s0_001's order (its 30-state rule model gives a DOBC that
+#: passes every rig check but is unstable on the labelled truth check at 445 Hz; s38)
+HELD: dict = {"zoo_s0_001": {"identify.order": 18}}
 
 
 def _get(obj, path, key):
