@@ -669,9 +669,13 @@ class LQGiSearch(Strict):
         "Trust-region steps of the fixed-structure tuning of the LQGi gains (K_0, K_i, L_0; the structure kept) on "
         "the design score, run after the weight search only when its best design score (worst per-axis peak on the "
         "FRD and the design models) is above stabilise.sensitivity_target_db; a step is kept only when the score "
-        "improves, so the result is never worse than the weight search's; 0 switches the tuning off.  Unset (the "
-        "default): 20 for stabilise.lqgi, 0 for stabilise.liftoff (the lift-off LQGi lifts the rotor off the "
-        "touchdown bearings through saturation, which the small-signal score does not see).", None)
+        "improves and the controller's own poles stay inside the unit circle (an unstable start may not get worse), "
+        "so the result is never worse than the weight search's; 0 switches the tuning off.  Unset (the default): 20 "
+        "for stabilise.lqgi; for stabilise.liftoff no tuning after the weight search (the lift-off LQGi lifts the "
+        "rotor off the touchdown bearings through saturation, which the small-signal score does not see), but the "
+        "zone-A rule: the design that is to lift gets 20 steps (stabilise.search.ZONE_A_STEPS) only where its design "
+        "score is above stabilise.sensitivity_gate_db, with the contact loop gain kept below 1 where the touchdown "
+        "data give one; a number N sets both to N steps, 0 switches both off.", None)
     seed: Seed = _D("Seed of the random candidates.", 0)
 
     def tuning_steps(self, goal: str) -> int:
