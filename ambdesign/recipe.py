@@ -1660,8 +1660,10 @@ MAX_RECIPE_BYTES = 1 << 20  # a recipe is a few kB of text
 MAX_RECIPE_NODES = 100_000  # values after expanding YAML aliases (an alias bomb expands to billions)
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the last one)."""
+class _UniqueKeyLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
+    """SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the last one): on
+    libyaml's C parser where PyYAML has it (``yaml.CSafeLoader``; the same safe constructors, the
+    parse about 5x faster), else the pure-Python ``yaml.SafeLoader``."""
 
 
 def _construct_mapping(loader, node, deep=False):
@@ -1735,6 +1737,8 @@ def load_recipe(path: str | Path, deep: bool = False) -> Recipe:
     try:
         raw = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as exc:
+        if "maximum nesting depth" in str(exc):  # libyaml's own limit (the pure-Python parser recurses instead)
+            raise RecipeError(f"{path}: not valid YAML: nested too deeply ({exc})") from None
         raise RecipeError(f"{path}: not valid YAML: {exc}") from None
     except RecursionError:
         raise RecipeError(f"{path}: not valid YAML: nested too deeply") from None
