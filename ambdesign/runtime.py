@@ -201,8 +201,12 @@ def run_independent(tasks: list, workers: int | None = None) -> list:
         ensure_blas_pinned()  # here as on the workers: one BLAS thread
         return [fn(*args) for fn, args in tasks]
     import dask
+    import dask.multiprocessing
 
-    # chunksize 1: one task per dispatch, not a batch; the workers fork with the heap frozen (frozen_heap)
+    # chunksize 1: one task per dispatch, not a batch; the workers fork with the heap frozen (frozen_heap).
+    # The processes scheduler as its function (as verify's runner): by its name "processes" dask imports
+    # dask.distributed to look for a client first (0.2 CPU-s per stage process, issue 19)
     with dask.config.set({"multiprocessing.context": "fork"}), frozen_heap():
-        return list(dask.compute(*[dask.delayed(fn, pure=False)(*args) for fn, args in tasks], scheduler="processes",
+        return list(dask.compute(*[dask.delayed(fn, pure=False)(*args) for fn, args in tasks],
+                                 scheduler=dask.multiprocessing.get,
                                  num_workers=n, chunksize=1, initializer=worker_init))

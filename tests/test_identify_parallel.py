@@ -43,12 +43,13 @@ def test_fixed_orders_fit_beside_each_other_as_one_after_the_other(monkeypatch):
     spec = IdentifySpec(na=3, nb=3, nk=2, order=6, detrend="none")
     assert im.fixed_orders(spec) == (3, 3, 6)
     import dask
+    import dask.multiprocessing
 
     calls = []
     compute = dask.compute
     monkeypatch.setattr(dask, "compute", lambda *a, **k: calls.append(k.get("scheduler")) or compute(*a, **k))
     sel2, m2, h2, ms2 = _run(spec, u, y, at_speed, 2, monkeypatch)
-    assert calls == ["processes"]  # the fits did run on the workers
+    assert calls == [dask.multiprocessing.get]  # the fits did run on the workers
     sel1, m1, h1, ms1 = _run(spec, u, y, at_speed, 1, monkeypatch)
     assert (sel1.na, sel1.nb, sel1.order) == (sel2.na, sel2.nb, sel2.order) == (3, 3, 6)
     for a, b in zip(m1 + ms1, m2 + ms2):
@@ -92,6 +93,7 @@ def test_a_rule_s_refit_and_the_fit_at_speed_run_beside_each_other(monkeypatch, 
     and the spinning record's ARX fit run as two worker tasks: the result is exactly the
     sequential one (select_orders, then model_at_speed with the orders it returned)."""
     import dask
+    import dask.multiprocessing
 
     u, y, at_speed = _records()
     spec = IdentifySpec(na=3, nb=3, nk=2, order=6, detrend="none").model_copy(update=update)
@@ -110,7 +112,7 @@ def test_a_rule_s_refit_and_the_fit_at_speed_run_beside_each_other(monkeypatch, 
     monkeypatch.setenv("AMB_WORKERS", "2")
     monkeypatch.setattr(runtime, "can_fork", lambda: True)
     sel2, m2, h2, (ms2, full2) = im.select_and_identify_with_speed(u, y, spec, d, at_speed, with_full=True)
-    assert calls == ["processes"]
+    assert calls == [dask.multiprocessing.get]
     ref_sel, ref_m, ref_h = im.select_and_identify(u, y, spec, d)
     ref_ms, ref_full = im.model_at_speed(*at_speed[:4], ref_sel.na, ref_sel.nb, 2, ref_sel.order, at_speed[4],
                                          with_full=True)

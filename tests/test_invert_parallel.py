@@ -48,12 +48,13 @@ def test_workers_give_the_serial_design(small_plants, monkeypatch):
     log1, log2 = [], []
     serial = ds.design_inversions(plants, [3, 5], opt, log=log1.append, workers=1)
     import dask
+    import dask.multiprocessing
 
     calls = []
     compute = dask.compute
     monkeypatch.setattr(dask, "compute", lambda *a, **k: calls.append(k.get("scheduler")) or compute(*a, **k))
     forked = ds.design_inversions(plants, [3, 5], opt, log=log2.append, workers=2)
-    assert calls == ["processes"]  # the syntheses did run on the worker processes
+    assert calls == [dask.multiprocessing.get]  # the syntheses did run on the worker processes
     _same_design(serial, forked)
     assert log1 == log2 and len(log1) == 4
     assert all(r.get("hinf_seconds", 0) >= 0 for r in forked.rows.values())

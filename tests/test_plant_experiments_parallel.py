@@ -21,12 +21,13 @@ def test_experiments_on_workers_match_serial(spindle, monkeypatch):
     monkeypatch.setattr(ex, "prbs_at_speed_record", _short_at_speed(ex.prbs_at_speed_record))
     serial = ex.run_experiments(spindle, K, DT, 4, spec, 0.05, 300.0, workers=1)
     import dask
+    import dask.multiprocessing
 
     calls = []
     compute = dask.compute
     monkeypatch.setattr(dask, "compute", lambda *a, **k: calls.append(k.get("scheduler")) or compute(*a, **k))
     forked = ex.run_experiments(spindle, K, DT, 4, spec, 0.05, 300.0, workers=2)
-    assert calls == ["processes"]  # the records below did come from the worker processes
+    assert calls == [dask.multiprocessing.get]  # the records below did come from the worker processes
     assert list(serial.records) == list(forked.records) == ["prbs", "validation", "prbs_at_speed"]
     for name in serial.records:
         a, b = serial.records[name], forked.records[name]
