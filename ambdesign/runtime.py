@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime
+import functools
 import multiprocessing
 import os
 import signal
@@ -205,8 +206,12 @@ def run_independent(tasks: list, workers: int | None = None) -> list:
 
     # chunksize 1: one task per dispatch, not a batch; the workers fork with the heap frozen (frozen_heap).
     # The processes scheduler as its function (as verify's runner): by its name "processes" dask imports
-    # dask.distributed to look for a client first (0.2 CPU-s per stage process, issue 19)
+    # dask.distributed to look for a client first (0.33 CPU-s once per stage process, measured, issue 19)
+    # Each task as one opaque callable (functools.partial, traverse=False): dask.delayed(fn)(*args) walks
+    # every argument for dask collections, dataclasses and containers included (detect's bank and
+    # models: unpack_collections 0.8 CPU-s, issue 19); the arguments reach the worker as they are
+    tasks = [dask.delayed(functools.partial(fn, *args), pure=False, traverse=False)() for fn, args in tasks]
     with dask.config.set({"multiprocessing.context": "fork"}), frozen_heap():
-        return list(dask.compute(*[dask.delayed(fn, pure=False)(*args) for fn, args in tasks],
+        return list(dask.compute(*tasks,
                                  scheduler=dask.multiprocessing.get,
                                  num_workers=n, chunksize=1, initializer=worker_init))
