@@ -170,8 +170,10 @@ def test_ci_zoo_spindle_is_the_generators(tmp_path):
     """CI's zoo spindle (recipes/zoo_s0_001.yaml, recipes/examples/zoo-s0-001.npz) is what the
     generator draws for seed 0, index 1: the FE matrices bit for bit, and the recipe's plant,
     identify, stabilise and verify sections as generated.  Only the FE path (moved beside the
-    other example data) and ``experiment.controller`` (written by ``amb commission``, which takes
-    minutes, so CI runs the committed result) may differ."""
+    other example data), ``experiment.controller`` (written by ``amb commission``, which takes
+    minutes, so CI runs the committed result) and the one value CI's recipe holds against the
+    rule, with its reason in the recipe (``identify.order: 18``, tests/test_recipe_defaults.HELD)
+    may differ."""
     g = generate_one(0, 1, tmp_path)
     with np.load(tmp_path / "zoo-s0-001.npz") as a, np.load(ROOT / "recipes/examples/zoo-s0-001.npz") as b:
         assert sorted(a) == sorted(b) and all(np.array_equal(a[k], b[k]) for k in b)
@@ -180,4 +182,5 @@ def test_ci_zoo_spindle_is_the_generators(tmp_path):
     for r in (gen, ci):
         r["plant"]["fe"].pop("path")
         r["experiment"].pop("controller")
+    assert (gen["identify"].pop("order"), ci["identify"].pop("order")) == ("auto", 18)
     assert ci == gen

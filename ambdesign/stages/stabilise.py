@@ -121,8 +121,7 @@ def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet, drawn
     :data:`ambdesign.stabilise.search.ZONE_A_STEPS`; 0: off)."""
     spec = ctx.recipe.stabilise
     gate_db, bw = spec.sensitivity_gate_db, spec.liftoff.bandwidth_min_hz
-    n = spec.liftoff.search.gain_tuning_steps
-    steps = ZONE_A_STEPS if n is None else n
+    steps = ZONE_A_STEPS if (n := spec.liftoff.search.gain_tuning_steps) is None else n
 
     def to_gate(c, admissible=None):
         return tune_to_gate(c, ds, bw, gate_db, steps, log=lambda s: ctx.log(f"liftoff: {s}"), admissible=admissible)
