@@ -22,7 +22,11 @@ CI = ["ambs", "ambs_variant", "ambs_config2", "own_spindle_file", "own_spindle_f
 
 #: held values, each with its reason in the recipe: zoo_s0_001's order (its 30-state rule model gives a DOBC that
 #: passes every rig check but is unstable on the labelled truth check at 445 Hz; s38)
-HELD: dict = {"zoo_s0_001": {"identify.order": 18}}
+#: the variant's orders and drift (its 26-state rule model passes every gate, but its invert costs 143 s against 26,
+#: more than CI's budget holds; s38)
+HELD: dict = {"zoo_s0_001": {"identify.order": 18},
+              "ambs_variant": {"identify.na": 20, "identify.nb": 20, "identify.order": 18,
+                               "stabilise.mode_shift_fraction": 0.1}}
 
 
 def _get(obj, path, key):
