@@ -604,6 +604,11 @@ class IdentifySpec(Strict):
     hsv_gap_ratio: Annotated[float, Field(ge=1.0, le=100.0, allow_inf_nan=False)] = _D(
         "The 'auto' reduced order cuts only where sigma_k / sigma_(k+1) >= this (1.1: never inside a near-equal "
         "pair, which is one lightly damped mode).", 1.1)
+    unchecked_mode_zeta_max: Annotated[float, Field(gt=0.0, lt=1.0, allow_inf_nan=False)] | None = _D(
+        "Step 3 of the 'auto' reduced order (rule sweep_checked_modes, ambdesign/identify/order.py): a pole on the "
+        "negative real axis (at the Nyquist frequency, which no mode of a sampled continuous plant gives) above the "
+        "sweep's top frequency and damped below this is dropped from the cut unless the fit and FRD bounds need it; "
+        "complex modes above the sweep are kept and listed as unchecked_modes_hz. None: step 3 off.", 0.05)
     frd_band_hz: tuple[Pos, Pos] = _D(
         "Band (low, high) in Hz where the model is compared with the sweep FRD; high below Nyquist.", (10.0, 2500.0))
     speed_check_band_fraction: Annotated[float, Field(gt=0.0, le=0.5, allow_inf_nan=False)] = _D(

@@ -19,9 +19,9 @@ experiment:
 # identify: the orders by the rules on the records (na, nb, order auto, the defaults since s37; held at
 # ARX(20, 20, 2) reduced to 18, the bench's truth-chosen orders, until then)
 # invert.dobc.weights: auto (the default since s37). On a plant file (no model at speed) the weight rule's
-# at-speed metrics are NaN and the invert stage refuses to write invert.h5 (exit 2) until
-# ambdesign/invert/weights.py WeightChoice.metrics leaves them out there; with that fixed the rule picks peak 160,
-# third-order W_u from 133 Hz (21.8 dB predicted) and all 28 gates pass, where the former fixed weights on the
+# at-speed figure is NaN, and WeightChoice.metrics (ambdesign/invert/weights.py) leaves it out (until s38 the stage
+# refused to write invert.h5 there, exit 2); the rule picks peak 160, third-order W_u from 133 Hz (21.8 dB
+# predicted) and all 28 gates pass, where the former fixed weights on the
 # rules' 20-state model predict 19.7 dB and fail both DOBC gates (19.76 / 17.06 dB; measured in s37)
 verify:
   scenarios:

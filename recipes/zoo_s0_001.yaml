@@ -16,7 +16,7 @@ plant:
   touchdown:
     positions_m: [0.124195742, 0.437572472]
   speeds_hz: [0.0, 220.0, 445.0]
-# identify.order held at 18 (the default until s38): the rule (order auto) reduces this spindle's ARX(20) to 30
+# identify.order held at 18 (the default until s37): the rule (order auto) reduces this spindle's ARX(20) to 30
 # states, and on that model the DOBC the weight rule picks (peak 160, second-order W_u from 83.7 Hz, predicted
 # 21.1 dB, every rig check passing, the model at 445 Hz included: rho 0.999782) is unstable on the labelled truth
 # check at 445 Hz (spectral radius 1.000229), so invert withholds it and both dobc scenarios fail (60 of 62 gates;

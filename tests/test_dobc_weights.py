@@ -66,7 +66,7 @@ def case(request):
     A, B, C, _ = model
 
     def design(W, Wu):
-        k = _key(W, Wu) + (A.tobytes(), L0.tobytes())
+        k = _key(W, Wu) + (A.tobytes(), B.tobytes(), C.tobytes(), L0.tobytes(), spec.rho, spec.reduce_tolerance)
         if k not in _DESIGNS:
             _DESIGNS[k] = db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")
         return _DESIGNS[k]

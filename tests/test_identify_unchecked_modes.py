@@ -198,3 +198,19 @@ def test_choose_order_drops_the_poles_and_reduced_reproduces_the_model():
     off = rule.choose_order(m, 3, 3, d, bounds, 1.1, zeta_max=None)
     assert off.order == 6 and off.mode_filter is None and len(off.dropped_hz) == 0
     assert rule.nyquist_poles(reduced(m, off.order)[0][0], DT, 3000.0).sum() == 2
+
+
+def test_the_recipe_key_sets_step_3():
+    """identify.unchecked_mode_zeta_max reaches the rule (model.unchecked_zeta_max, which the stage
+    passes to select_orders) and the stage's metrics: the default is the rule's 0.05, a number
+    replaces it, None switches step 3 off and the artefact says so ("off", no step-3 figures)."""
+    from ambdesign.identify.model import unchecked_zeta_max
+    from ambdesign.recipe import IdentifySpec
+    from ambdesign.stages.identify import _mode_rule_metrics
+
+    assert unchecked_zeta_max(IdentifySpec()) == rule.UNCHECKED_ZETA_MAX == 0.05
+    assert unchecked_zeta_max(IdentifySpec(unchecked_mode_zeta_max=0.02)) == 0.02
+    assert unchecked_zeta_max(IdentifySpec(unchecked_mode_zeta_max=None)) is None
+    assert _mode_rule_metrics(IdentifySpec(unchecked_mode_zeta_max=None), None) == {"order_mode_rule": "off"}
+    with pytest.raises(Exception, match="unchecked_mode_zeta_max"):
+        IdentifySpec(unchecked_mode_zeta_max=1.5)

@@ -81,7 +81,7 @@ def test_error_system_in_filter_coordinates_is_the_series_error(plant, which, d)
     # digits there that the error coordinates keep
     th = np.linspace(0.0, 1.0, 4096, endpoint=False)
     ref = np.sqrt(np.mean(np.sum(np.abs(freqresp(E0, th, 1.0)) ** 2, axis=(1, 2))))
-    assert h2_norm(E) == pytest.approx(ref, rel=1e-7)  # measured 3.6e-9 (the series realisation: 3.2e-7)
+    assert h2_norm(E) == pytest.approx(ref, rel=1e-7)  # measured up to 3.6e-8 (d = 4, MIMO) (the series realisation: 3.2e-7)
     assert abs(h2_norm(E) - ref) <= abs(h2_norm(E0) - ref) + 1e-12 * ref
     assert hinf_norm(E) == pytest.approx(hinf_norm(E0), rel=1e-9)
     assert J == pytest.approx(h2_norm(E) ** 2 + 1e-4 * h2_norm(F) ** 2, rel=1e-8)

@@ -71,8 +71,9 @@ def select_and_identify(u, y, spec, d):
 
 def unchecked_zeta_max(spec) -> float | None:
     """The damping below which step 3 of the order rule drops a mode above the band the sweep
-    checks (:data:`ambdesign.identify.order.UNCHECKED_ZETA_MAX`), from the recipe's ``identify``
-    section where it has the key ``unchecked_mode_zeta_max`` (a number, or None: step 3 off)."""
+    checks: the recipe's ``identify.unchecked_mode_zeta_max`` (default
+    :data:`ambdesign.identify.order.UNCHECKED_ZETA_MAX`, 0.05; None: step 3 off); a spec object
+    without the key (a test's stand-in) gets the default."""
     return getattr(spec, "unchecked_mode_zeta_max", order_rule.UNCHECKED_ZETA_MAX)
 
 

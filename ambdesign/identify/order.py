@@ -55,8 +55,9 @@ Rule ``validation_fit_frd_hsv``:
    0.221 (bound 0.330): 22 states.  The first version dropped every unchecked mode; on
    own_spindle_fe under 'auto' it dropped a complex pair at 3991/3999 Hz that the labelled
    truth check shows is a real mode (3993 Hz), and the LQGi then failed its truth check at
-   3886 Hz.  The model at speed is cut to the same order and loses its own poles of that kind
-   (nothing at speed checks them either).
+   3886 Hz.  Where step 3 dropped poles from the standstill cut, the model at speed is cut to
+   the same order and loses its own poles of that kind (nothing at speed checks them either;
+   no bound is re-checked there).
 """
 
 from __future__ import annotations
