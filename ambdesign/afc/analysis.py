@@ -576,22 +576,17 @@ def choose_gain(G: ct.StateSpace, law: str, speeds_hz, harmonics, dt: float, *, 
     gp = [_law_gp(law, G, F_L, [h * s for h in harmonics], dt, 0.0, n) for s in speeds]
     grid, order = _GridRows(lambda mu, i: loop_matrix(P, afc_matrices(mu, *gp[i])), P[0].shape[0], len(speeds)), \
         np.arange(len(speeds))
+    unstable_rows = []
     for r in rel:
         hit, order = grid.row(r * mu_ref, order)
+        unstable_rows.append(hit is not None)
         if hit is not None:
             break
-    mus = [x[0] for x in grid.rows]
-    unstable = [x[0] for x in grid.rows if x[4] is not None]
-    mu_bar = unstable[0] if unstable else mus[-1]
-    if unstable and len(mus) > 1:
-        # the bisection needs only whether a speed's dominant pole reaches the circle (law_pole_reaches: the same answer)
-        mu_bar = bisect_limit(lambda mu: any(law_pole_reaches(G, law, mu, speeds[i], dt, harmonics, F_L=F_L) for i in order),
-                              mus[-2], mus[-1], 2e-3)
-    ok = grid.complete([j for j, x in enumerate(grid.rows) if x[0] <= mu_bar / gain_margin and x[4] is None])
-    if unstable:
-        pm = law_poles_by_speed(G, law, mu_bar / gain_margin, speeds, dt, harmonics, F_L=F_L)
-        if pm.max() < 1:
-            ok.append((mu_bar / gain_margin, float(pm.max()), pm))
+    # the bisection needs only whether a speed's dominant pole reaches the circle (law_pole_reaches: the same answer)
+    mu_bar, _, ok = grid.choose(
+        unstable_rows, gain_margin,
+        lambda mu: any(law_pole_reaches(G, law, mu, speeds[i], dt, harmonics, F_L=F_L) for i in order),
+        lambda mu: law_poles_by_speed(G, law, mu, speeds, dt, harmonics, F_L=F_L))
     if not ok:
         raise ValueError(f"{law}: no stable gain with the margin {gain_margin:g} (mu_bar {mu_bar:.3g})")
     mu, pw, p = min(ok, key=lambda x: x[1])
@@ -792,6 +787,26 @@ class _GridRows:
                 best = min(best, done[j][1])
         return [done[j] for j in sorted(done)]
 
+    def choose(self, unstable_rows: list, gain_margin: float, reaches, poles_at, bad=None) -> tuple:
+        """The end of both pruned searches (the references' steps, in their order): mu_bar the first
+        unstable row's gain (``unstable_rows``, one bool per row; none: the last row's), refined by
+        bisection to 0.2 % between the last two rows on ``reaches`` (mu -> bool); the admissible rows
+        (mu <= mu_bar / gain_margin, stable) completed (:meth:`complete`); and, where a row was unstable,
+        the margin's gain itself a candidate when its poles (``poles_at``: mu -> poles by speed) are
+        inside the circle and ``bad`` (mu -> bool, optional) does not refuse it.  Returns (mu_bar,
+        bracketed, the candidates (mu, worst pole, poles by speed) in the grid's order, the margin's last)."""
+        mus = [x[0] for x in self.rows]
+        unstable = [m for m, u in zip(mus, unstable_rows) if u]
+        mu_bar = unstable[0] if unstable else mus[-1]
+        if unstable and len(mus) > 1:
+            mu_bar = bisect_limit(reaches, mus[-2], mus[-1], 2e-3)
+        ok = self.complete([j for j, m in enumerate(mus) if m <= mu_bar / gain_margin and not unstable_rows[j]])
+        if unstable:  # the margin itself is a candidate: the grid need not land on it
+            pm = poles_at(mu_bar / gain_margin)
+            if pm.max() < 1 and not (bad is not None and bad(mu_bar / gain_margin)):
+                ok.append((mu_bar / gain_margin, float(pm.max()), pm))
+        return mu_bar, bool(unstable), ok
+
 
 #: False: :func:`choose_delay_and_gain` searches each delay by :func:`_search_delay_reference` (the code
 #: before the rows kept their eigenvalues; the benchmark's "old").
@@ -836,18 +851,11 @@ def _search_delay(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmonics, dt: 
         unstable_rows.append(bool(hit is not None or bad(mu)))
         if unstable_rows[-1]:
             break
-    mus = [x[0] for x in grid.rows]
-    unstable = [m for m, u in zip(mus, unstable_rows) if u]
-    mu_bar = unstable[0] if unstable else mus[-1]
-    if unstable and len(mus) > 1:  # refine the grid's bracket by bisection (to 0.2 %), as the reference
-        mu_bar = bisect_limit(lambda mu: bad(mu) or any(dominant_pole_reaches(GF, mu, speeds[i], d, dt, harmonics)
-                                                        for i in order), mus[-2], mus[-1], 2e-3)
-    ok = grid.complete([j for j, m in enumerate(mus) if m <= mu_bar / gain_margin and not unstable_rows[j]])
-    if unstable:  # the margin itself is a candidate: the grid need not land on it
-        pm = dominant_poles_by_speed(GF, mu_bar / gain_margin, speeds, d, dt, harmonics)
-        if pm.max() < 1 and not bad(mu_bar / gain_margin):
-            ok.append((mu_bar / gain_margin, float(pm.max()), pm))
-    return mu_bar, bool(unstable), (min(ok, key=lambda x: x[1]) if ok else None), mu0
+    mu_bar, bracketed, ok = grid.choose(
+        unstable_rows, gain_margin,
+        lambda mu: bad(mu) or any(dominant_pole_reaches(GF, mu, speeds[i], d, dt, harmonics) for i in order),
+        lambda mu: dominant_poles_by_speed(GF, mu, speeds, d, dt, harmonics), bad)
+    return mu_bar, bracketed, (min(ok, key=lambda x: x[1]) if ok else None), mu0
 
 
 def _search_delay_reference(GF: ct.StateSpace, d: int, speeds: np.ndarray, harmonics, dt: float, gain_margin: float,

@@ -472,7 +472,9 @@ def tune_to_gate(c: Candidate, ds: DesignSet, bw_min: float, gate_db: float, ste
     see); this rule tunes it only where the untuned design misses the gate on the rig's own data,
     i.e. where the stage would otherwise have to refuse it.  On zoo-s0-003 (identify order auto)
     the weight search's lift-off LQGi scores 10.69 dB (its drifted models; 9.64 dB on the model
-    identified at 395 Hz, 9.46 dB on the sweep) and the tuning brings it to 8.18 dB.
+    identified at 395 Hz, 9.46 dB on the sweep), with contact loop gain 2.05 (rule 2), and the
+    contact-constrained search's design (12.71 dB, contact loop gain 0.999) is tuned to 9.10 dB
+    with contact loop gain 0.818, so it lifts (rule 3; the truth check, labelled: 9.16 dB).
 
     A start that is the fit to the initial controller's loop (:func:`search`'s ``fit_above_db``
     rule) is tuned as :func:`search` tunes one: at its bandwidth goal, with the initial
