@@ -166,21 +166,41 @@ def test_two_notch_replaces_the_four_only_when_strictly_better(monkeypatch):
         assert d.structure == winner and d.evaluations == 3332 and len(d.tried) == 2
 
 
-def test_ci_zoo_spindle_is_the_generators(tmp_path):
-    """CI's zoo spindle (recipes/zoo_s0_001.yaml, recipes/examples/zoo-s0-001.npz) is what the
-    generator draws for seed 0, index 1: the FE matrices bit for bit, and the recipe's plant,
-    identify, stabilise and verify sections as generated.  Only the FE path (moved beside the
-    other example data), ``experiment.controller`` (written by ``amb commission``, which takes
-    minutes, so CI runs the committed result) and the one value CI's recipe holds against the
-    rule, with its reason in the recipe (``identify.order: 18``, tests/test_recipe_defaults.HELD)
-    may differ."""
-    g = generate_one(0, 1, tmp_path)
-    with np.load(tmp_path / "zoo-s0-001.npz") as a, np.load(ROOT / "recipes/examples/zoo-s0-001.npz") as b:
-        assert sorted(a) == sorted(b) and all(np.array_equal(a[k], b[k]) for k in b)
+#: CI's zoo spindles: the generator's seed 0 at these indices (recipes/zoo_s0_III.yaml)
+CI_ZOO = [1]
+
+
+@pytest.mark.parametrize("index", CI_ZOO)
+def test_ci_zoo_spindle_is_the_generators(tmp_path, index):
+    """CI's zoo spindles (recipes/zoo_s0_III.yaml, recipes/examples/zoo-s0-III.npz) are what the
+    generator draws for seed 0 at their index: the FE matrices (to rounding: the node positions bit
+    for bit, M, K, G within 1e-9 of their largest entry), the recipe's plant,
+    identify, stabilise and verify sections as generated, and the generator's header comment (the
+    drawn parameters).  Only the FE path (moved beside the other example data),
+    ``experiment.controller`` (written by ``amb commission``, which takes minutes, so CI runs the
+    committed result) and the values a recipe holds against the rule, each with its reason in the
+    recipe and listed in tests/test_recipe_defaults.HELD (zoo_s0_001: ``identify.order: 18``), may
+    differ."""
+    from test_recipe_defaults import HELD, RULES
+
+    name = f"zoo_s0_{index:03d}"
+    g = generate_one(0, index, tmp_path)
+    npz = f"zoo-s0-{index:03d}.npz"
+    with np.load(tmp_path / npz) as a, np.load(ROOT / "recipes/examples" / npz) as b:
+        assert sorted(a) == sorted(b) and np.array_equal(a["z"], b["z"])
+        # the geometry's root (the centre diameter whose FE f1 is the drawn one, through an eigensolve)
+        # moves in its 12th digit between machines: zoo-s0-001's 0.07513789141968 m was written as
+        # 0.07513789141995 m here (s39), and M, K, G by 1.4e-11 of their largest entry; a draw moves them by percents
+        assert all(np.abs(a[k] - b[k]).max() <= 1e-9 * np.abs(b[k]).max() for k in "MKG")
+    header = [ln for ln in g.recipe.read_text().splitlines() if ln.startswith("#")]
+    assert (ROOT / "recipes" / f"{name}.yaml").read_text().splitlines()[:len(header)] == header
     gen = load_recipe(g.recipe).model_dump()
-    ci = load_recipe(ROOT / "recipes/zoo_s0_001.yaml").model_dump()
+    ci = load_recipe(ROOT / "recipes" / f"{name}.yaml").model_dump()
     for r in (gen, ci):
         r["plant"]["fe"].pop("path")
         r["experiment"].pop("controller")
-    assert (gen["identify"].pop("order"), ci["identify"].pop("order")) == ("auto", 18)
+    rule = {".".join(path + (key,)): v for path, key, v in RULES}
+    for key, value in HELD.get(name, {}).items():
+        section, k = key.split(".")
+        assert (gen[section].pop(k), ci[section].pop(k)) == (rule[key], value)
     assert ci == gen
