@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 RECIPE ?= recipes/ambs.yaml
 OUT    ?= artefacts
 
-.PHONY: install run test test-slow test-costs bench bench-chain clean plant verify variant config2 rotor-b own-fe zoo-001 examples zoo deploy
+.PHONY: install run test test-slow test-costs bench bench-chain clean plant verify variant config2 rotor-b own-fe zoo-001 zoo-000 examples zoo deploy
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -52,6 +52,11 @@ own-fe: $(STAMP)
 # a zoo spindle the defaults were not tuned on (ambdesign.zoo, seed 0 index 1), commissioned; CI runs it
 zoo-001: $(STAMP)
 	$(AMB) run recipes/zoo_s0_001.yaml --out $(OUT)/zoo_s0_001
+
+# the stiff high-speed zoo spindle with a collocated bending mode (seed 0 index 0: first bending 1269 Hz, top speed
+# 755 Hz), commissioned; proposed as CI's second zoo spindle (.ci/run)
+zoo-000: $(STAMP)
+	$(AMB) run recipes/zoo_s0_000.yaml --out $(OUT)/zoo_s0_000
 
 examples: $(STAMP)
 	$(PY) recipes/examples/make_examples.py

@@ -167,7 +167,7 @@ def test_two_notch_replaces_the_four_only_when_strictly_better(monkeypatch):
 
 
 #: CI's zoo spindles: the generator's seed 0 at these indices (recipes/zoo_s0_III.yaml)
-CI_ZOO = [1]
+CI_ZOO = [0, 1]
 
 
 @pytest.mark.parametrize("index", CI_ZOO)
