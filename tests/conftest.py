@@ -93,6 +93,35 @@ def pytest_addoption(parser):
 
 
 _CHAIN_CPU = [0.0]  # CPU seconds this process spent building the small chain's stages (_built_once)
+_CHAIN_STAGES: dict = {}  # the same, by stage (``small_plant``, ...), numba's compilation included
+_NUMBA = {"cpu": 0.0, "depth": 0, "t0": 0.0}  # CPU seconds of numba compilations (cache misses), under --cost-report
+
+
+def pytest_configure(config):
+    """Under --cost-report, count the CPU seconds numba spends compiling (its ``numba:compile``
+    event, which fires on a cache miss only: a function loaded from its ``cache=True`` file costs
+    nothing here), so that a cold run's compilation shows apart in the report."""
+    if config.getoption("--cost-report"):
+        _count_numba_compilation()
+
+
+def _count_numba_compilation():
+    import time
+
+    from numba.core import event
+
+    class Compilation(event.Listener):
+        def on_start(self, ev):  # nested compilations (a callee compiled for its caller) count once
+            if _NUMBA["depth"] == 0:
+                _NUMBA["t0"] = time.process_time()
+            _NUMBA["depth"] += 1
+
+        def on_end(self, ev):
+            _NUMBA["depth"] -= 1
+            if _NUMBA["depth"] == 0:
+                _NUMBA["cpu"] += time.process_time() - _NUMBA["t0"]
+
+    event.register("numba:compile", Compilation())
 
 
 def _cpu_now() -> float:
@@ -109,12 +138,14 @@ def _cpu_phase(item, when):
     if not item.config.getoption("--cost-report"):
         yield
         return
-    c0, b0 = _cpu_now(), _CHAIN_CPU[0]
+    c0, b0, n0, s0 = _cpu_now(), _CHAIN_CPU[0], _NUMBA["cpu"], dict(_CHAIN_STAGES)
     yield
     chain = _CHAIN_CPU[0] - b0
     item.user_properties.append((f"cpu_{when}", _cpu_now() - c0 - chain))
+    item.user_properties.append((f"numba_cpu_{when}", _NUMBA["cpu"] - n0))
     if chain:
         item.user_properties.append((f"chain_cpu_{when}", chain))
+        item.user_properties.append((f"chain_stages_{when}", {k: v for k, v in _CHAIN_STAGES.items() if k not in s0}))
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -132,7 +163,7 @@ def pytest_runtest_teardown(item):
     yield from _cpu_phase(item, "teardown")
 
 
-_COSTS: dict = {"modules": {}, "small_chain_cpu_s": 0.0}
+_COSTS: dict = {"modules": {}, "small_chain_cpu_s": 0.0, "small_chain_stages_cpu_s": {}, "numba_cpu_s": 0.0}
 
 
 def pytest_runtest_logreport(report):
@@ -144,6 +175,10 @@ def pytest_runtest_logreport(report):
         m["cpu_s"] += sum(props.get(f"cpu_{w}", 0.0) for w in ("setup", "call", "teardown"))
         m["tests"] += 1
         _COSTS["small_chain_cpu_s"] += sum(props.get(f"chain_cpu_{w}", 0.0) for w in ("setup", "call", "teardown"))
+        # numba's compilations, the small chain's included (where a cold run pays them)
+        _COSTS["numba_cpu_s"] += sum(props.get(f"numba_cpu_{w}", 0.0) for w in ("setup", "call", "teardown"))
+        for w in ("setup", "call", "teardown"):
+            _COSTS["small_chain_stages_cpu_s"].update(props.get(f"chain_stages_{w}", {}))
 
 
 def pytest_sessionfinish(session):
@@ -154,7 +189,10 @@ def pytest_sessionfinish(session):
         return
     mods = {k: {"cpu_s": round(v["cpu_s"], 2), "wall_s": round(v["wall_s"], 2), "tests": v["tests"]}
             for k, v in sorted(_COSTS["modules"].items(), key=lambda kv: -kv[1]["cpu_s"])}
+    stages = {k: round(v, 2) for k, v in _COSTS["small_chain_stages_cpu_s"].items()}
     Path(path).write_text(json.dumps({"small_chain_cpu_s": round(_COSTS["small_chain_cpu_s"], 2),
+                                      "small_chain_stages_cpu_s": stages,
+                                      "numba_compile_cpu_s": round(_COSTS["numba_cpu_s"], 2),
                                       "tests_cpu_s": round(sum(v["cpu_s"] for v in mods.values()), 2),
                                       "modules": mods}, indent=1) + "\n")
 
@@ -274,5 +312,6 @@ def _built_once(tmp_path_factory, name: str, build) -> Path:
             d.mkdir(exist_ok=True)
             build(d)
             (d / "done").write_text("ok")
-            _CHAIN_CPU[0] += _cpu_now() - c0
+            _CHAIN_STAGES[name] = _cpu_now() - c0  # the stages before it were built before this lock
+            _CHAIN_CPU[0] += _CHAIN_STAGES[name]
     return d

@@ -1,5 +1,6 @@
 """Theorem 4 and Table 5.1: closed forms against brute-force roots of eq. 5.50."""
 
+import functools
 import json
 
 import pytest
@@ -7,6 +8,20 @@ from typer.testing import CliRunner
 
 from ambdesign.afc import theory as th
 from ambdesign.cli import app
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _root_loci_once():
+    """Each root locus of eq. 5.50 computed once in the module (a function of (d, m) alone, no
+    state): ``mu_opt_numeric`` starts from ``mu_max_numeric`` of the same (d, m), which the test
+    has just computed, and ``table`` (the thesis table, ``amb afc-table``) recomputes both at
+    delays the parametrised test covers; 6000 to 10000 ``np.roots`` each.  Module-scoped, so
+    the module runs on one xdist worker (tests/conftest.py) and shares the memo."""
+    mp = pytest.MonkeyPatch()
+    for name in ("mu_max_numeric", "mu_opt_numeric"):
+        mp.setattr(th, name, functools.lru_cache(maxsize=None)(getattr(th, name)))
+    yield
+    mp.undo()
 
 
 @pytest.mark.parametrize("d", [1, 2, 3, 5, 10, 20])
