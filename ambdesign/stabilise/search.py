@@ -20,7 +20,12 @@ are independent and run as Dask tasks (:func:`search_goals`), each search whole 
 the result does not depend on the number of workers.  The contact-constrained lift-off search
 (:func:`search_contact`) takes the lift-off search's own random draws (its first round: the same
 seed, box and score) instead of scoring them again, and runs its polishes as tasks on the same
-workers."""
+workers.  The Nelder-Mead polishes' simplex steps (three quarters of the evaluations) design
+their LQGi by the doubling Riccati solver (:func:`ambdesign.stabilise.lqgi.solve_dare_doubling`)
+and, in the constrained search, take the modal contact loop gain: both only steer the simplex,
+and every candidate kept or returned is evaluated by the Schur solver and python-control's
+evaluation, so the designs are those of the steps on the Schur solver, bit for bit (bench and
+own_spindle_fe: every controller matrix and metric of stabilise.h5 unchanged)."""
 
 from __future__ import annotations
 
@@ -120,7 +125,8 @@ class Candidate:
     draw: int = -1
 
 
-def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool = False) -> Candidate:
+def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool = False,
+             riccati: str = "schur") -> Candidate:
     """Design the LQGi of log10 weights ``lg`` and score it on ``ds`` (see the module docstring).
 
     Parameters
@@ -138,6 +144,14 @@ def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool 
         frequency, every figure, the FRD and the dense grid before the Nyquist test), kept for
         ``benchmarks/bench_stabilise.py``; the same scores to rounding (1e-11 relative), so the
         same ranking and the same design.
+    riccati : {"schur", "doubling"}
+        The Riccati solver of :func:`ambdesign.stabilise.lqgi.design_lqgi`: "doubling" (the same
+        gains to about 1e-10 relative, 3 times cheaper) for the evaluations inside the Nelder-Mead
+        polishes, which only steer the simplex; every candidate a search keeps, ranks against
+        the others or returns (the random draws, each polish's end point, the chosen design) is
+        evaluated with "schur", so the designs are those of the Schur solver, bit for bit, unless
+        two of the polish's scores came within that 1e-10 of each other (issue 19: the bench,
+        own_spindle_fe and the tests' plants give the same designs bit for bit).
 
     Returns
     -------
@@ -145,7 +159,7 @@ def evaluate(lg, ds: DesignSet, bw_min: float, full: bool = False, legacy: bool 
     """
     lg = np.asarray(lg)
     try:
-        L = design_lqgi(*ds.model[:3], ds.dt, **weights(lg))
+        L = design_lqgi(*ds.model[:3], ds.dt, **weights(lg), riccati=riccati)
     except (np.linalg.LinAlgError, ValueError) as exc:
         return Candidate(lg, INFEASIBLE + 20, False, f"Riccati: {exc}")
     if legacy:
@@ -291,7 +305,8 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
         for c in feas[: spec.n_polish]:
             if spec.polish_evals == 0:
                 break
-            res = minimize(lambda x: evaluate(np.clip(x, bounds[:, 0], bounds[:, 1]), ds, bw_min, legacy=legacy).score,
+            res = minimize(lambda x: evaluate(np.clip(x, bounds[:, 0], bounds[:, 1]), ds, bw_min, legacy=legacy,
+                                              riccati="schur" if legacy else "doubling").score,
                            c.lg, method="Nelder-Mead", options=dict(maxfev=spec.polish_evals, xatol=0.01, fatol=0.005))
             p = evaluate(np.clip(res.x, bounds[:, 0], bounds[:, 1]), ds, bw_min, legacy=legacy)
             log(f"polished {c.score:.2f} -> {p.score:.2f}")
@@ -629,6 +644,11 @@ def search_contact(ds: DesignSet, spec: LQGiSearch, bw_min: float, kappa_of, kap
     kappa_of : callable
         control.StateSpace -> (kappa, peak frequency in Hz): the contact loop gain,
         :meth:`ambdesign.stabilise.touchdown.LiftoffChoice.kappa_of` (picklable, for the workers).
+        One with a ``modal`` method (:class:`ambdesign.stabilise.touchdown.ContactGain`) gives the
+        polishes' simplex steps that cheaper kappa (the same to rounding); with it, and the steps'
+        LQGi gains from the doubling Riccati solver (:func:`evaluate`'s ``riccati``), the steps
+        only steer the simplex: each polish's end point and the design returned are measured by
+        ``kappa_of`` itself and the Schur solver.
     kappa_max : float
         The limit (1: the small-gain condition itself).
     log : callable
@@ -679,8 +699,8 @@ def search_contact(ds: DesignSet, spec: LQGiSearch, bw_min: float, kappa_of, kap
             + (f", contact loop gain {r['kappa']:.3f})" if r["kappa"] is not None else ")"))
     if best is None:
         return ContactSearch(None, None, None, kappa_max, evals, n_adm, len(feas), time.process_time() - t0 + cpu)
-    b, kappa, f_pk = best
-    out = evaluate(b.lg, ds, bw_min, full=True)  # the same score, every figure
+    out = evaluate(best[0].lg, ds, bw_min, full=True)  # the same score, every figure (the Schur solver's)
+    kappa, f_pk = kappa_of(out.lqgi.controller)  # of that design (a polish's steps use the doubling solver)
     out.rounds = 1
     cpu_s = time.process_time() - t0 + cpu
     log(f"contact-constrained search: best admissible score {out.score:.2f} dB, contact loop gain {kappa:.3f} at "
@@ -720,21 +740,22 @@ def _contact_polish(ds: DesignSet, spec: LQGiSearch, bw_min: float, kappa_of, ka
     """One Nelder-Mead polish of :func:`search_contact` on J from ``lg0`` (a task: everything it
     needs is its arguments); returns its evaluations' count, their first strict admissible
     minimum ("best": (candidate, kappa, peak Hz) or None), J, the score and kappa at the polish's
-    end, and its CPU time."""
+    end, and its CPU time.  The simplex's steps use the doubling Riccati solver and
+    ``kappa_of.modal`` where it has one, its end point the Schur solver and ``kappa_of``."""
     t0 = time.process_time()
     bounds = _bounds(spec)
     seen = {"evals": 0, "best": None}
 
-    def penalised(lg):
-        c = evaluate(np.clip(lg, bounds[:, 0], bounds[:, 1]), ds, bw_min)
+    def penalised(lg, riccati="doubling", kof=getattr(kappa_of, "modal", kappa_of)):
+        c = evaluate(np.clip(lg, bounds[:, 0], bounds[:, 1]), ds, bw_min, riccati=riccati)
         seen["evals"] += 1
-        kap = kappa_of(c.lqgi.controller) if c.feasible else None
+        kap = kof(c.lqgi.controller) if c.feasible else None
         if kap is not None and kap[0] < kappa_max and (seen["best"] is None or c.score < seen["best"][0].score):
             seen["best"] = (c, *kap)
         return _penalised_score(c, kap, kappa_max), c, kap
 
     res = minimize(lambda x: penalised(x)[0], lg0, method="Nelder-Mead",
                    options=dict(maxfev=spec.polish_evals, xatol=0.01, fatol=0.005))
-    jp, p, kap = penalised(res.x)
+    jp, p, kap = penalised(res.x, "schur", kappa_of)
     return {"evals": seen["evals"], "best": seen["best"], "j": jp, "score": p.score,
             "kappa": None if kap is None else kap[0], "cpu_s": time.process_time() - t0}

@@ -63,6 +63,7 @@ import control as ct
 import numpy as np
 
 from ..bench.spindle import rot45
+from ..lti import freqresp_modal
 
 #: the contact band: this factor below the lowest and above the highest contact resonance
 BAND_FACTOR = 2.0
@@ -134,7 +135,7 @@ def contact_model(plant, u_g) -> ContactModel | None:
 
 
 def contact_loop_gain(K: ct.StateSpace, cm: ContactModel, dt: float, n_freq: int = N_FREQ,
-                      refine: bool = False) -> tuple[float, float]:
+                      refine: bool = False, modal: bool = False) -> tuple[float, float]:
     """kappa = max sigma_max(L(jw)) over the contact band (module docstring) and where it peaks.
 
     Parameters
@@ -152,6 +153,13 @@ def contact_loop_gain(K: ct.StateSpace, cm: ContactModel, dt: float, n_freq: int
         sharp peak of the controller between the band's points is sampled at its top.  The
         constrained lift-off search (:func:`ambdesign.stabilise.search.search_contact`) needs it:
         an optimiser could otherwise place such a peak between the points of a fixed grid.
+    modal : bool
+        K(z) from one eigen-decomposition of K (:func:`ambdesign.lti.freqresp_modal`, its LU
+        fallback for a near-defective K) instead of python-control's Hessenberg evaluation
+        (:func:`_response`): the same kappa to rounding at half the cost (the bench's lift-off
+        LQGi draws: 4e-14 relative, the same peak frequency, 2.8 against 5.9 ms), for
+        the constrained search's simplex steps (:func:`ambdesign.stabilise.search.search_contact`),
+        whose kept designs are measured without it.
 
     Returns
     -------
@@ -166,7 +174,10 @@ def contact_loop_gain(K: ct.StateSpace, cm: ContactModel, dt: float, n_freq: int
         f = resonance_grid(f, np.linalg.eigvals(np.asarray(K.A, float)), dt)
         f = f[(f >= f_lo) & (f <= f_hi)]
     w = 2 * np.pi * f
-    H = _response(K, np.exp(1j * w * dt))  # (4, 4, F), V/um
+    if modal:
+        H = np.moveaxis(freqresp_modal(K, f, dt), 0, -1)  # (4, 4, F), V/um
+    else:
+        H = _response(K, np.exp(1j * w * dt))  # (4, 4, F), V/um
     if H.ndim == 2:
         H = H[:, :, None]
     r_y = rot45()[:, 1]  # y force per unit command along [v, w]; y displacement's [v, w] components
@@ -212,6 +223,23 @@ def _response(K: ct.StateSpace, z: np.ndarray) -> np.ndarray:
     return out
 
 
+@dataclass(frozen=True)
+class ContactGain:
+    """kappa on one contact model (:func:`contact_loop_gain` on the refined grid): called, with
+    python-control's evaluation of K(z) (:meth:`LiftoffChoice.kappa_of`, bit for bit); ``modal``,
+    with K(z) from K's modes (``modal=True``: the same to rounding at half the cost), for the
+    simplex steps of :func:`ambdesign.stabilise.search.search_contact`'s polishes."""
+
+    contact: ContactModel
+    dt: float
+
+    def __call__(self, K: ct.StateSpace) -> tuple[float, float]:
+        return contact_loop_gain(K, self.contact, self.dt, refine=True)
+
+    def modal(self, K: ct.StateSpace) -> tuple[float, float]:
+        return contact_loop_gain(K, self.contact, self.dt, refine=True, modal=True)
+
+
 #: the rules of :class:`LiftoffChoice` (stabilise.h5 metric ``liftoff_contact_rule``)
 RULES = {-1: "no contact check (no touchdown data, gravity or standstill command)",
          0: "the lift-off LQGi of the weight search lifts (contact loop gain below 1)",
@@ -242,6 +270,12 @@ class LiftoffChoice:
     def kappa_of(self, K: ct.StateSpace) -> tuple[float, float]:
         """:func:`contact_loop_gain` of ``K`` on this choice's contact model, on the refined grid."""
         return contact_loop_gain(K, self.contact, self.dt, refine=True)
+
+    @property
+    def contact_gain(self) -> "ContactGain":
+        """:meth:`kappa_of` as a picklable callable that also has the cheaper modal evaluation
+        (:class:`ContactGain`), for the constrained search (:func:`ambdesign.stabilise.search.search_contact`)."""
+        return ContactGain(self.contact, self.dt)
 
     @property
     def kappa(self) -> float | None:

@@ -138,7 +138,7 @@ def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet, drawn
     if lift.rule in (1, 2):
         ctx.log(f"the lift-off LQGi's contact loop gain is {lift.kappa_liftoff:.3f} (at or above 1): searching it "
                 "again with the contact loop gain as a constraint")
-        cs = search_contact(ds, spec.liftoff.search, bw, lift.kappa_of, log=lambda s: ctx.log(f"liftoff: {s}"),
+        cs = search_contact(ds, spec.liftoff.search, bw, lift.contact_gain, log=lambda s: ctx.log(f"liftoff: {s}"),
                             drawn=drawn)
         cs = contact_to_gate(cs, ds, bw, gate_db, steps, lift.kappa_of, log=lambda s: ctx.log(f"liftoff: {s}"))
         lift = lift.with_search(cs, gate_db)
