@@ -97,7 +97,8 @@ def _brute_checks(c, case, unc, f1):
     rho = {name: max(np.abs(db.closed_loop_poles(P, case["K"], dd, a)).max() for a in case["alphas"])
            for name, P in (("model", case["model"]), ("model_at_speed", case["at_speed"]))}
     sg, _ = wt.small_gain_index(case["model"], case["K"], dd, case["alphas"], unc)
-    sgs, _ = wt.small_gain_index(case["at_speed"], case["K"], dd, case["alphas"], unc)  # the set around the model at speed
+    unc_s = wt.uncertainty_set(case["model"], *case["frd"], DT, around=case["at_speed"])  # the set around the model at speed
+    sgs, _ = wt.small_gain_index(case["at_speed"], case["K"], dd, case["alphas"], unc_s)
     # eq. 4.17's prediction independently of its code path: the loop d -> y solved point by point from
     # the blocks' frequency responses (on the model R_u + R_y P = 0, so this is 4.17), LQGi alone vs alpha = 1
     f = np.asarray(case["spec"].tones_hz, float)

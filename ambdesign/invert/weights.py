@@ -25,9 +25,11 @@ both passing every check).
 
 The uncertainty set (c) is additive, unstructured and stable: P_true = P + Delta with Delta
 stable and sigma_max(Delta(e^{j w dt})) <= delta(f), delta the FRD residual's per-frequency
-largest singular value sigma_max(P_frd(f) - P(f)), interpolated log-log between the sweep's
-frequencies and held at its end values outside them (the rig has not measured there; the
-sweep's top end is the best it knows).  By the small-gain theorem the loop u = -C_alpha y
+largest singular value sigma_max(P_frd(f) - P(f)), between the sweep's frequencies the larger of
+its log-log interpolation and the interpolated relative residual times the gain of the plant the
+set is around (:func:`uncertainty_set`, rule :data:`INTERPOLATION_RULE`: a lightly damped mode
+between two sweep points), and held at its end values outside them (the rig has not measured
+there; the sweep's top end is the best it knows).  By the small-gain theorem the loop u = -C_alpha y
 (C_alpha = (I + diag(alpha) Q R_u)^-1 (K + diag(alpha) Q R_y), the LQGi K plus the DOBC frozen at
 alpha; the same loop as :func:`ambdesign.invert.dobc.closed_loop_poles`) stays stable for every
 such Delta iff the nominal loop (check a) is stable and
@@ -203,6 +205,7 @@ class WeightChoice:
         """The artefact's record: rule name, chosen values, and per candidate why it was refused."""
         out = {"dobc_weights_rule": self.rule, "dobc_weights_flexible_hz": self.flexible_hz,
                "dobc_weights_robust_rule": self.robust_rule, "dobc_weights_lqgi_small_gain": self.lqgi_small_gain,
+               "dobc_weights_uncertainty_interpolation": INTERPOLATION_RULE,
                "dobc_weights_candidates_tried": len(self.trials),
                "dobc_weights_refused": "; ".join(f"{t.candidate.label()}: {t.reason}" for t in self.trials
                                                  if not t.passed) or "none"}
@@ -252,16 +255,47 @@ class UncertaintySet:
     residual: np.ndarray
 
 
-def uncertainty_set(model, frd_f_hz, frd_P, dt: float, n_grid: int = 1200) -> UncertaintySet:
-    """delta(f) = sigma_max(P_frd(f) - P(f)) of the model (A, B, C, D) against the sweep FRD
-    (frequencies ``frd_f_hz`` (M,), responses ``frd_P`` (M, p, m)), interpolated log-log onto
-    ``n_grid`` log-spaced frequencies from the sweep's lowest frequency to 0.999 Nyquist (held at
-    its end values outside the sweep)."""
+#: How :func:`uncertainty_set` reads the sweep between its frequencies (invert.h5
+#: ``dobc_weights_uncertainty_interpolation``): the larger of the residual and the relative
+#: residual times the gain of the model the set is around (issue 14, zoo-s0-001).
+INTERPOLATION_RULE = "max_absolute_relative"
+
+
+def uncertainty_set(model, frd_f_hz, frd_P, dt: float, n_grid: int = 1200, around=None) -> UncertaintySet:
+    """delta(f) of the additive set around ``around`` (A, B, C, D; None: the ``model``) from the
+    residual r_k = sigma_max(P_frd(f_k) - P(f_k)) of the model (A, B, C, D) against the sweep FRD
+    (frequencies ``frd_f_hz`` (M,), responses ``frd_P`` (M, p, m)), on ``n_grid`` log-spaced
+    frequencies from the sweep's lowest frequency to 0.999 Nyquist.  Not a thesis equation.
+
+    Inside the sweep (rule :data:`INTERPOLATION_RULE`), delta(f) = max(r(f), e(f) sigma_max(P_c(f))):
+    r interpolated log-log between the sweep's frequencies, and the relative residual e_k =
+    r_k / sigma_max(P(f_k)) interpolated log-log, times the gain of the centre P_c (``around``).
+    Why both: between two sweep points the rig knows the error's size, but not whether it is
+    absolute or relative to the plant's gain, and a lightly damped mode between them has a gain
+    far above theirs, with an error of its damping or frequency that scales with it.  The
+    absolute reading alone takes the residual of the off-peak points as the bound at the peak
+    (zoo-s0-001: sweep points at 680 / 720 / 760 Hz, the first bending mode at 706 Hz with zeta
+    0.005 in the plant and 0.0067-0.0073 in every identified model, its forward whirl at 744 Hz
+    at 445 Hz spin: the DOBC that passed every check on that reading is unstable on the labelled
+    truth check there).  Around the model at speed the relative reading moves the bound with
+    the spinning plant's split modes, where the standstill residual holds no peak.  Outside the
+    sweep r is held at its end values (the rig has not measured there; the sweep's top end is
+    the best it knows), as before the rule; at the sweep's frequencies and around the model
+    delta is r_k itself."""
     f = np.asarray(frd_f_hz, float)
     Pm = freqresp(tuple(np.asarray(x, float) for x in model), f, dt)
     res = np.linalg.norm(np.asarray(frd_P) - Pm, ord=2, axis=(1, 2))
     grid = np.unique(np.concatenate([np.geomspace(f.min(), 0.5 / dt * 0.999, n_grid), f]))
-    bound = np.exp(np.interp(np.log(grid), np.log(f), np.log(np.maximum(res, 1e-300))))
+
+    def interp(v):
+        return np.exp(np.interp(np.log(grid), np.log(f), np.log(np.maximum(v, 1e-300))))
+
+    bound = interp(res)
+    centre = model if around is None else around
+    gain = sigma_max(freqresp(tuple(np.asarray(x, float) for x in centre), grid, dt))
+    relative = interp(res / sigma_max(Pm)) * gain
+    inside = grid <= f.max()
+    bound[inside] = np.maximum(bound[inside], relative[inside])
     return UncertaintySet(grid, bound, f, res)
 
 
@@ -726,14 +760,15 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
     model = plants["model"]
     f1 = first_flexible_hz(list(plants.values()), dt) if flexible_hz is None else float(flexible_hz)
     unc = uncertainty_set(model, frd[0], frd[1], dt)
-    sets = {"uncertainty": (model, loop_on_grid(model, K, unc))}  # the same for every candidate
+    sets = {"uncertainty": (model, loop_on_grid(model, K, unc), unc)}  # the same for every candidate
     if "model_at_speed" in plants:
         ms = plants["model_at_speed"]
-        sets["uncertainty_at_speed"] = (ms, loop_on_grid(ms, K, unc))
+        unc_s = uncertainty_set(model, frd[0], frd[1], dt, around=ms)  # the same grid, the bound around ms
+        sets["uncertainty_at_speed"] = (ms, loop_on_grid(ms, K, unc_s), unc_s)
     top_hz = db.first_flexible_hz(model[0], dt)  # the broadband shelf's top: the model's first flexible mode
     limits = {}
-    for name, (P, loop) in sets.items():
-        lqgi_sg, _ = small_gain_index(P, K, None, alphas, unc, loop)
+    for name, (P, loop, u) in sets.items():
+        lqgi_sg, _ = small_gain_index(P, K, None, alphas, u, loop)
         limits[name] = (lqgi_sg, 1.0 if lqgi_sg < 1 else lqgi_sg)
     lqgi_sg = limits["uncertainty"][0]
     robust_rule, on_frd = robust_rules(limits)
@@ -907,8 +942,9 @@ def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: Uncertai
     """The checks of :func:`choose` on one synthesised candidate, in order, up to the first that
     refuses it: the frozen-alpha radius on the model and the model at speed, the FRD increment
     index (:func:`frd_increment_index`, when ``frd_loop`` is given: the LQGi alone fails the set
-    around the model), then the small-gain index on each uncertainty set of ``sets`` against its
-    limit of ``limits``."""
+    around the model), then the small-gain index on each uncertainty set of ``sets`` (name -> (the
+    plant it is around, its loop on the grid, its :class:`UncertaintySet`); every set on ``unc``'s
+    grid) against its limit of ``limits``."""
     trial = Trial(c, "", float("nan"), "passed", predicted_db=pred)
     est = dd.estimator()  # once for the model and the model at speed
     for name in ("model", "model_at_speed"):
@@ -930,10 +966,10 @@ def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: Uncertai
             trial.reason = (f"FRD increment index {inc:.3f} at {at:.0f} Hz >= 1 on the sweep FRD (the DOBC may "
                             "destabilise the LQGi loop of the swept plant)")
     H = estimator_response(dd, unc.f_hz, K.dt) if trial.passed else None  # once for both sets (the same grid)
-    for name, (P, loop) in sets.items():
+    for name, (P, loop, u) in sets.items():
         if not trial.passed:
             break
-        sg, at = small_gain_index(P, K, dd, alphas, unc, loop, H)
+        sg, at = small_gain_index(P, K, dd, alphas, u, loop, H)
         trial.small_gain_by[name] = sg
         if name == "uncertainty":
             trial.small_gain = sg
@@ -943,7 +979,7 @@ def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: Uncertai
             trial.check, trial.value = name, sg
             trial.reason = f"small-gain index {sg:.3f} at {at:.0f} Hz >= {lim:.3f} on the FRD-residual uncertainty set{where}"
         elif 1.0 < lim < np.inf:  # the LQGi alone fails it: no worse than the LQGi, frequency by frequency
-            worse, value, f_at = no_worse_by_frequency(P, K, dd, alphas, unc, loop, H)
+            worse, value, f_at = no_worse_by_frequency(P, K, dd, alphas, u, loop, H)
             if worse:
                 trial.check, trial.value = name, value
                 trial.reason = (f"small-gain index {value:.3f} at {f_at:.0f} Hz on the FRD-residual uncertainty set{where} "
