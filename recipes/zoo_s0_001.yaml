@@ -16,13 +16,10 @@ plant:
   touchdown:
     positions_m: [0.124195742, 0.437572472]
   speeds_hz: [0.0, 220.0, 445.0]
-# identify.order held at 18 (the default until s37): the rule (order auto) reduces this spindle's ARX(20) to 30
-# states, and on that model the DOBC the weight rule picks (peak 160, second-order W_u from 83.7 Hz, predicted
-# 21.1 dB, every rig check passing, the model at 445 Hz included: rho 0.999782) is unstable on the labelled truth
-# check at 445 Hz (spectral radius 1.000229), so invert withholds it and both dobc scenarios fail (60 of 62 gates;
-# s38, dflt14). With 18 states the chain passes its 62 gates (main 86eecb7).
-identify:
-  order: 18
+# identify on the rules (order auto: ARX(20) reduced to 30 states; held at 18 until s39): the DOBC weight rule's
+# FRD-residual sets read the sweep between its points relatively too (invert.weights.INTERPOLATION_RULE), which refuses
+# the setting that was unstable on the labelled truth check at 445 Hz (peak 80, third-order W_u from 167.4 Hz: index
+# 1.281 at 658 Hz around the model at speed) and takes peak 160, fourth-order W_u from 167.4 Hz (predicted 20.9 dB).
 verify:
   scenarios:
   - {kind: levitate, name: levitate, lift_s: 0.3, hold_s: 2.0, centre_tolerance_um: 5.0}

@@ -20,12 +20,10 @@ RULES = [(("identify",), "na", "auto"), (("identify",), "nb", "auto"), (("identi
 #: the recipes CI runs end to end (.ci/run)
 CI = ["ambs", "ambs_variant", "ambs_config2", "own_spindle_file", "own_spindle_fe", "zoo_s0_001"]
 
-#: held values, each with its reason in the recipe: zoo_s0_001's order (its 30-state rule model gives a DOBC that
-#: passes every rig check but is unstable on the labelled truth check at 445 Hz; s38)
+#: held values, each with its reason in the recipe (zoo_s0_001's order, held in s38, is on the rule since s39):
 #: the variant's orders and drift (its 26-state rule model passes every gate, but its invert costs 143 s against 26,
 #: more than CI's budget holds; s38)
-HELD: dict = {"zoo_s0_001": {"identify.order": 18},
-              "ambs_variant": {"identify.na": 20, "identify.nb": 20, "identify.order": 18,
+HELD: dict = {"ambs_variant": {"identify.na": 20, "identify.nb": 20, "identify.order": 18,
                                "stabilise.mode_shift_fraction": 0.1}}
 
 
