@@ -418,6 +418,9 @@ class DetectArtefact(TypedArtefact):
     notch_dc_bandwidth_hz: float | None = attr("notch_dc_bandwidth_hz", "detect.decision.notch_dc_bandwidth_hz: "
                                                "corner of the DC tracker (Hz; 0: none)", optional=True)
 
+    arm_s: float | None = attr("arm_s", "detect.decision.arm_s as designed (auto: the start_transient rule's): the "
+                               "decision's arming time (s)", optional=True)
+
     #: the recipe keys (of ``detect.decision``) the canceller settings above record
     NOTCH_KEYS: ClassVar[tuple[str, ...]] = ("notch_harmonics", "notch_bandwidth_hz", "notch_dc_bandwidth_hz")
 

@@ -109,7 +109,7 @@ STAGES: list[Stage] = [
           ("stabilise", "plant.front_bearing", "plant.rear_bearing", "plant.amplifier", "plant.touchdown",
            "plant.gravity_m_per_s2"), StabiliseArtefact, "ambdesign.stages.stabilise:run",
           "LQGi and lift-off LQGi, ranked on the FRD, gated on the model and the high-order plant"),
-    Stage("detect", ("identify", "stabilise", "plant"), ("detect", "plant", "dt_s", "experiment.sweep.amplitude_v"), DetectArtefact,
+    Stage("detect", ("identify", "stabilise", "plant"), ("detect", "plant", "dt_s", "experiment.sweep.amplitude_v", "afc.speed_max_hz", "afc.chirp_ramp_s"), DetectArtefact,
           "ambdesign.stages.detect:run",
           "the detection-filter bank: GTDF per channel, target-fault estimators, direct UIO, thresholds"),
     Stage("invert", ("stabilise", "identify", "detect", "plant"), ("invert", "afc.objective"), InvertArtefact,

@@ -928,13 +928,37 @@ class DecisionSpec(Strict):
         "'false_alarm_rate'. 1e-2: one per 100 operating hours, about one per two weeks of two-shift machining, "
         "where a false alarm costs a stop and a restart, not a part or a bearing.", 1e-2)
     window_samples: Annotated[int, Field(ge=1, le=10000)] = _D(
-        "Moving-average window k of beta_i (samples), eq. 4.21; longer is slower and steadier.", 100)
+        "Moving-average window k of beta_i (samples), eq. 4.21; longer is slower and steadier. A specification, "
+        "not a detection tuning: alpha_i = T(z) beta_i is the gain that schedules the DOBC's compensation in and out "
+        "(ch. 4.3: k makes it 'linearly increase to one once the target disturbance is detected', to alleviate the "
+        "switching transient), so k dt (10 ms at 100 samples) is the engagement ramp the integrated DOBC is run "
+        "with; the thesis names k without a value. The thresholds account for it (their blocks are norm window + "
+        "k samples) and the arming rule adds it (alpha's memory).", 100)
     # norm over the last N samples (1: the instantaneous norm of eq. 4.21); 250 = half a period at 20 Hz
     norm_window_samples: Annotated[int, Field(ge=1, le=10000)] = _D(
         "Residual norm over the last N samples (1: the instantaneous norm of eq. 4.21); 250 is half a period "
-        "at 20 Hz.", 250)
-    alarm_level: Annotated[float, Field(gt=0, le=1)] = _D("A detector fires when alpha_i >= this (0..1).", 0.5)
-    arm_s: NonNegSpan = _D("Start-up time ignored by the decision (s): filter transients.", 0.2)
+        "at 20 Hz (afc.speed_min_hz on the bench), where the windowed norm of a steady tone is constant. Still "
+        "hand-set (issue 14): a design tuning of the detection delay (a longer window averages more noise away and "
+        "lowers the threshold, but flags later) that no rule on the healthy records chooses yet.", 250)
+    alarm_level: Annotated[float, Field(gt=0, le=1)] = _D(
+        "A detector fires when alpha_i >= this (0..1). A specification of the reported alarm: 0.5 declares a "
+        "fault when beta_i = 1 on at least half of the moving average's window (a majority over k dt), the point "
+        "of the DOBC's engagement ramp at which the compensation is half in; the thesis (eq. 4.21) uses alpha_i "
+        "itself, without an alarm level. The false-alarm rule calibrates the thresholds on the decision's blocks "
+        "whatever its value.", 0.5)
+    arm_s: NonNegSpan | Literal["auto"] = _D(
+        "Start-up time ignored by the decision (s): the bank's filters start from zero state where the running "
+        "bank's state is not. 'auto' (default): the rule start_transient (ambdesign.detect.report.resolve_arm): on "
+        "the standstill healthy record, the bank started from zero at several times against the bank running "
+        "through (their difference is the start-up transient C A^n x(t0) of the designed filters), the first time "
+        "after which every start's windowed transient norm stays within arm_transient_fraction of each threshold's "
+        "false-alarm part, plus the moving average's window (alpha's memory); detect.h5 records the rule, the time "
+        "and the transient's peak (metrics decision_arm_*), and verify arms at it. A number: that time (0.2 s was "
+        "hand-set).", "auto")
+    arm_transient_fraction: Annotated[float, Field(gt=0.0, lt=1.0, allow_inf_nan=False)] = _D(
+        "The share of each threshold (its false-alarm part) the start-up transient may still take once the decision "
+        "is armed (arm_s auto); the same allowance as notch_tracking_fraction, a specification of the margin, not a "
+        "tuning of the result.", 0.25)
     seed: Seed = _D("Seed of the sensor noise of the healthy run.", 21)
     model_noise_std_um: Pos = _D(
         "Sensor noise of the model-based healthy run (um), used for file and measured plants only.", 0.05)
@@ -952,20 +976,35 @@ class DecisionSpec(Strict):
         "angle (ambdesign/detect/notch.py): the unbalance (1x, 2x) is a synchronous input disturbance and the runout "
         "a synchronous output disturbance, both of which the GTDF bank would flag. [] evaluates the residual as "
         "printed. A fault within about notch_bandwidth_hz / 2 of a notched line is not detected, by design.", [1, 2])
-    notch_bandwidth_hz: Pos = _D(
-        "-3 dB bandwidth of each speed-tracking notch (Hz); the notches act while the rotor turns (measured speed above "
-        "0; at standstill the residual is read as printed). Wider follows speed ramps faster (amplitude time constant 1 / (pi B)) and blinds more of the band around "
-        "each line. 10 Hz is hand-set (issue 18, fb17fd3), not a rule; the rule ambdesign.detect.notch.bandwidth_rule "
-        "(speed_ramp_tracking: the narrowest B whose lag on the afc design ramp, speed_max / chirp_ramp_s, stays within "
-        "a quarter of every threshold, from the lines of the constant-speed healthy records) gives 12.4 Hz on the bench "
-        "and 5.0 Hz on its variant, and is not yet wired into the detect stage.", 10.0)
+    notch_bandwidth_hz: Pos | Literal["auto"] = _D(
+        "-3 dB bandwidth B of each speed-tracking notch (Hz); the notches act while the rotor turns (measured speed "
+        "above 0; at standstill the residual is read as printed). Wider follows speed ramps faster (amplitude time "
+        "constant 1 / (pi B)) and blinds more of the band around each line (+-B/2). 'auto' (default): the rule "
+        "speed_ramp_tracking (ambdesign.detect.notch.bandwidth_rule, resolved by ambdesign.detect.report."
+        "resolve_notch): the narrowest B whose lag on the ramp notch_ramp_hz_per_s stays within "
+        "notch_tracking_fraction of every threshold's false-alarm part, from the synchronous lines of the healthy "
+        "records at the recorded constant speeds (plant.speeds_hz above 0), the thresholds and B solved together; "
+        "detect.h5 records the rule, B, the ramp, the line slopes and the iterations (metrics notch_bandwidth_*). "
+        "Without two recorded positive speeds (a linear plant file) there are no lines to read and B is the former "
+        "hand-set 10 Hz, recorded as rule no_speed_records. A number: that B (10 Hz was hand-set, issue 18).", "auto")
+    notch_tracking_fraction: Annotated[float, Field(gt=0.0, lt=1.0, allow_inf_nan=False)] = _D(
+        "kappa of the notch rule: the share of each threshold (its false-alarm part) the notches' tracking lag on "
+        "the design ramp may take; the rest stays with the noise the false-alarm rule calibrated. A specification "
+        "of how much of the false-alarm margin a speed ramp may use, not a tuning of the result.", 0.25)
+    notch_ramp_hz_per_s: Pos | None = _D(
+        "Speed ramp alpha (Hz/s) the notch rule tracks; null (default): the afc design ramp, afc.speed_max_hz "
+        "(null: the largest plant.speeds_hz) / afc.chirp_ramp_s (ch. 5.7): the spindle's run-up specification.", None)
     notch_dc_bandwidth_hz: NonNeg = _D(
-        "Corner (Hz) of the residual's DC tracker while the notches act (spinning): the operating point moves when the "
-        "rotor spins (at standstill the runout at the stop angle offsets the rotor, at speed it averages out: on "
-        "the bench 0.0094 V on u2, 1.45 thresholds on residual 2). 0: none. A constant (bias) fault at speed is "
-        "flagged at its onset and then forgotten in about 1 / (2 pi f_c). 0.5 Hz is hand-set (issue 18, fb17fd3); the residual's DC "
-        "part moves at the spin-up, not along the ramp (bench: the same at 100, 250 and 500 Hz to 0.004 of a threshold), "
-        "so the ramp rule (ambdesign.detect.notch.bandwidth_rule) bounds it only from below (0.001 Hz).", 0.5)
+        "Corner f_c (Hz) of the residual's DC tracker while the notches act (spinning): the operating point moves when "
+        "the rotor spins (at standstill the runout at the stop angle offsets the rotor, at speed it averages out: on "
+        "the bench 0.0094 V on u2, 1.45 thresholds on residual 2). 0: none. A specification, not a tuning: f_c "
+        "sets how long a constant (bias) fault at speed stays flagged (it is forgotten in about 1 / (2 pi f_c), "
+        "0.32 s at 0.5 Hz) against how soon after a start on a spinning rotor the decision reads "
+        "(ambdesign.detect.notch.dc_settling_s, 6 / (2 pi f_c) = 1.91 s), two operating requirements no rig "
+        "record decides. The rig data bound it only from below: the residual's DC part moves at the spin-up, not "
+        "along the ramp (bench: the same at 100, 250 and 500 Hz to 0.004 of a threshold), so the ramp rule "
+        "(speed_ramp_tracking) asks for at least ~0.001 Hz; detect.h5 records that bound (metric "
+        "notch_dc_bandwidth_min_hz) and the stage refuses (exit 1) an f_c below it.", 0.5)
 
     @model_validator(mode="after")
     def _weights_spd(self):

@@ -233,7 +233,9 @@ def test_single_precision_gates_follow_verify():
 
     dt, n = 1e-4, 4000
     rec = load_recipe(ROOT / "recipes" / "ambs.yaml")
-    env = SimpleNamespace(dt=dt, sp=SimpleNamespace(clearance_m=2e-4), recipe=rec)
+    # the decision as detect.h5 gives it (arm_s auto resolved to a number by the detect stage)
+    env = SimpleNamespace(dt=dt, sp=SimpleNamespace(clearance_m=2e-4), recipe=rec,
+                          dec=rec.detect.decision.model_copy(update={"arm_s": 0.2}))
     t = np.arange(n) * dt
     base_y = np.sin(2 * np.pi * 20 * t)[:, None] * np.ones(4)
     alpha = np.zeros((n, 4))
@@ -252,7 +254,7 @@ def test_single_precision_gates_follow_verify():
     quiet[int(20 / dt):int(20 / dt) + 50, 2] = 1.0  # one event of 50 samples: 90 per hour on 40 s
     h = cmp.gates_healthy(env, None, SimpleNamespace(gap=np.zeros(10), status={"alpha": quiet}))
     assert not h["false_alarms_per_hour"]["passed"] and h["false_alarms_per_hour"]["value"] == pytest.approx(
-        3600 / (40 - rec.detect.decision.arm_s), rel=1e-9)
+        3600 / (40 - env.dec.arm_s), rel=1e-9)
 
 
 def test_dobc_off_above_its_scheduled_speed(built, tmp_path):

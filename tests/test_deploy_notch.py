@@ -35,7 +35,9 @@ def nb(stage_chain, tmp_path_factory):
     off = copy.deepcopy(spec)
     off.notch_h, off.notch_mu = (), ()
     so["off"] = compile_library(generate(off, root / "src_off", "double"), root / "b_off")
-    return spec, off, so, env, cmp.designs(d, env.recipe)
+    D = cmp.designs(d, env.recipe)
+    env.dec = D["bank"].dec  # the decision as designed, as cmp.compare sets it
+    return spec, off, so, env, D
 
 
 def _synthetic(spec, speed):
@@ -57,8 +59,8 @@ def _c_notch(so, spec, r, angle, speed):
 
 @pytest.mark.parametrize("profile", ["constant", "ramp"])
 def test_c_notch_alone_matches_python(nb, profile):
-    spec, _, so, env, _ = nb
-    dt, dec = spec.dt, env.recipe.detect.decision
+    spec, _, so, env, D = nb
+    dt, dec = spec.dt, D["bank"].dec  # the decision as designed (detect.h5's notch bandwidth)
     n0, n = 300, 6000  # a standstill lead (notch off), then spinning
     spin = np.full(n - n0, 300.0) if profile == "constant" else np.linspace(20.0, 400.0, n - n0)
     speed = np.concatenate([np.zeros(n0), spin])
@@ -88,8 +90,8 @@ def test_notch_resets_at_standstill(nb):
 
 
 def test_parameters_info_and_flops(nb):
-    spec, off, so, env, _ = nb
-    dec = env.recipe.detect.decision
+    spec, off, so, env, D = nb
+    dec = D["bank"].dec  # the decision as designed (detect.h5's notch bandwidth)
     h, mu = notch_params(dec, spec.dt)
     assert h == ((0.0,) if dec.notch_dc_bandwidth_hz > 0 else ()) + tuple(float(x) for x in dec.notch_harmonics)
     assert mu[-1] == pytest.approx(np.pi * dec.notch_bandwidth_hz * spec.dt, rel=1e-15)
@@ -105,7 +107,7 @@ def test_bank_at_speed_matches_python(nb):
     """Healthy and faulty at 500 Hz with the truth plant's unbalance and runout: the compiled
     bank (notches and DC tracker on the encoder's angle and speed) against verify's decision."""
     spec, off, so, env, D = nb
-    dec = env.recipe.detect.decision
+    dec = D["bank"].dec  # the decision as designed (detect.h5's arming time)
     from ambdesign.detect.notch import dc_settling_s
 
     onset = dec.arm_s + dc_settling_s(dec) + 0.1  # verify arms later when spinning

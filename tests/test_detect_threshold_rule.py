@@ -17,23 +17,24 @@ DT = 1e-4
 def _dec(**kw):
     d = dict(healthy_duration_s=1.0, seed=21, arm_s=0.0, window_samples=10, norm_window_samples=20,
              safety_factor=3.5, threshold_rule="false_alarm_rate", false_alarms_per_hour=1e-2, threshold_confidence=0.95,
-             threshold_min_blocks=100, notch_dc_bandwidth_hz=0.5)
+             threshold_min_blocks=100, notch_dc_bandwidth_hz=0.5, notch_bandwidth_hz=10.0)
     d.update(kw)
     return SimpleNamespace(**d)
 
 
 def _fake_records(monkeypatch, scales):
-    """healthy_record replaced by i.i.d. |Gaussian| norms (4 residuals) scaled per speed, and the
-    arguments it was called with recorded."""
+    """healthy_record replaced by i.i.d. |Gaussian| norms (4 residuals) scaled per speed, read as
+    they are (read_norms: the record itself), and the arguments it was called with recorded."""
     calls = []
 
     def rec(bank, plant, K, substeps, noise, dec, speed, seed, u0=None):
         calls.append((speed, seed, None if u0 is None else tuple(u0)))
         rng = np.random.default_rng(seed)
         n = int(round(dec.healthy_duration_s / DT))
-        return scales[speed] * np.abs(rng.standard_normal((n, 4))), np.full(4, 0.1)
+        return rp.HealthyRecord(scales[speed] * np.abs(rng.standard_normal((n, 4))), None, None, speed, np.full(4, 0.1))
 
     monkeypatch.setattr(rp, "healthy_record", rec)
+    monkeypatch.setattr(rp, "read_norms", lambda r, sizes, dec, dt: r.r)
     monkeypatch.setattr(rp, "healthy_speeds", lambda plant, speeds: [0.0] + [float(s) for s in speeds if s > 0])
     return calls
 
@@ -85,7 +86,7 @@ def test_stage_turns_a_short_record_into_a_user_error(monkeypatch):
         raise RecordTooShort("1000 healthy samples give 2 blocks of 350; the Gumbel fit needs at least 100 (3.5 s ...)")
 
     monkeypatch.setattr(rp, "report_and_thresholds", short)
-    dec = SimpleNamespace(healthy_duration_s=0.1)
+    dec = SimpleNamespace(healthy_duration_s=0.1, notch_ramp_hz_per_s=100.0)
     ctx = SimpleNamespace(recipe=SimpleNamespace(detect=SimpleNamespace(band_hz=(1, 100), decision=dec),
                                                  plant=SimpleNamespace(speeds_hz=[0.0])), recipe_path="r.yaml")
     inp = SimpleNamespace(model=None, K=None, truths={})

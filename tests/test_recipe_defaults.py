@@ -15,7 +15,8 @@ RULES = [(("identify",), "na", "auto"), (("identify",), "nb", "auto"), (("identi
          (("detect", "decision"), "threshold_rule", "false_alarm_rate"),
          (("detect", "decision"), "threshold_floor", "frd_leak"),
          (("detect", "estimator"), "delay_rule", "converged"), (("invert", "dobc"), "weights", "auto"),
-         (("stabilise",), "handover_rule", "predicted")]
+         (("stabilise",), "handover_rule", "predicted"),
+         (("detect", "decision"), "notch_bandwidth_hz", "auto"), (("detect", "decision"), "arm_s", "auto")]
 
 #: the recipes CI runs end to end (.ci/run)
 CI = ["ambs", "ambs_variant", "ambs_config2", "own_spindle_file", "own_spindle_fe", "zoo_s0_001"]

@@ -28,6 +28,7 @@ class Env:
         from ..bench.spindle import build_spindle
 
         self.recipe = recipe
+        self.dec = recipe.detect.decision  # the decision as designed once detect.h5 is read (designs)
         self.sp = build_spindle(recipe.plant)
         self.dt = recipe.dt_s
         self.substeps = recipe.plant.substeps
@@ -179,6 +180,7 @@ def designs(folder, recipe) -> dict:
 
     from ..artefacts import AFCArtefact, DetectArtefact, InvertArtefact, StabiliseArtefact
     from ..detect.bank import parallel
+    from ..detect.decision import as_designed
     from ..verify.afc_scenarios import AFCDesign
     from ..verify.detect_scenarios import DetectBank
 
@@ -200,7 +202,7 @@ def designs(folder, recipe) -> dict:
     b.norm_window = int(np.asarray(de.norm_window_samples).item()) if de.norm_window_samples is not None else 1
     b.sizes = [int(s) for s in np.atleast_1d(de.residual_sizes)]
     b.delay = int(de.estimate_delay_samples)
-    b.dec = recipe.detect.decision
+    b.dec = as_designed(recipe.detect.decision, de)  # the notch bandwidth and arming detect.h5 chose (auto: the rules')
     a = AFCDesign(af)  # verify's own reading of afc.h5 (the DC blocker's corner and F_L included)
     dsys = tuple(s.to_control() for s in (iv.dobc_Q, iv.dobc_Ru, iv.dobc_Ry)) if iv.dobc_available else None
     return {"lqgi": st.lqgi.to_control(), "liftoff": st.liftoff.to_control(), "handover_s": float(st.metrics["handover_s"]),
@@ -294,7 +296,7 @@ def gates_healthy(env, sc, log):
     as verify arms it (``arm_s``, plus the DC tracker's settling on a run that starts spinning)."""
     from ..verify.detect_scenarios import alarm_events, spinning_start_s
 
-    dec = env.recipe.detect.decision
+    dec = env.dec
     extra = spinning_start_s(sc, dec) if sc is not None else 0.0  # sc None: a record at standstill
     arm = int(round((dec.arm_s + extra) / env.dt))
     fired = (log.status["alpha"][arm:] >= dec.alarm_level).any(axis=1)
@@ -348,6 +350,7 @@ def report(folder, recipe_path, build_dir, log=print) -> dict:
     folder, build_dir = Path(folder), Path(build_dir)
     env = Env(load_recipe(recipe_path))
     D = designs(folder, env.recipe)
+    env.dec = D["bank"].dec
     libs = {}
     for harm in ((1,), (1, 2)):
         # the notches from detect.h5; the recipe verify's comparison runs on checked against it
@@ -383,8 +386,7 @@ def report(folder, recipe_path, build_dir, log=print) -> dict:
 
             rd, rs = both(lambda s, so: dobc(env, s, so, sc, D["dobc"], D["bank"], K))
             base = _dobc_base(env, sc, D, K, run_dobc)
-            g = gates_dobc(env, sc, rs["_log"], base["y"], base["gap"], env.recipe.detect.decision.alarm_level,
-                           env.recipe.detect.decision.arm_s)
+            g = gates_dobc(env, sc, rs["_log"], base["y"], base["gap"], env.dec.alarm_level, env.dec.arm_s)
         elif sc.kind == "spin" and any(k in ("iafc", "iafc_double") for k in sc.runs):
             from ..afc.sim import AFCParams, run as afc_run
             from ..verify.afc_scenarios import spin_profile

@@ -191,6 +191,8 @@ def check_recipe(arts: dict, recipe, recipe_path) -> None:
     rec = de.notch_settings()
     dec = recipe.detect.decision
     for k in DetectArtefact.NOTCH_KEYS:
+        if getattr(dec, k) == "auto":  # the rule's value is detect.h5's (the recipe hash below ties the two)
+            continue
         want = [int(x) for x in getattr(dec, k)] if k == "notch_harmonics" else float(getattr(dec, k))
         if want != rec[k]:
             raise ArtefactError(

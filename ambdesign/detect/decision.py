@@ -49,6 +49,57 @@ import numpy as np
 from scipy import stats
 
 
+def as_designed(dec, art):
+    """The recipe's decision section ``dec`` with the settings ``detect.h5`` (``art``, a
+    :class:`~ambdesign.artefacts.DetectArtefact`) was designed with: the residual canceller
+    (:meth:`~ambdesign.artefacts.DetectArtefact.notch_settings`) and the arming time ``arm_s``.
+    With ``notch_bandwidth_hz`` or ``arm_s`` auto the recipe names a rule and the artefact holds
+    the value it chose, which every reader of the decision (verify, deploy's comparison) must use.
+    A setting the artefact does not record stays the recipe's."""
+    upd = {} if getattr(art, "notch_bandwidth_hz", None) is None else dict(art.notch_settings())
+    if getattr(art, "arm_s", None) is not None:
+        upd["arm_s"] = float(art.arm_s)
+    return dec.model_copy(update=upd) if upd else dec
+
+
+class TransientNotSettled(ValueError):
+    """The bank's start-up transient does not fall within the arming rule's share of the thresholds
+    on the records read."""
+
+
+def arm_samples(transient_norms: np.ndarray, eps: np.ndarray, fraction: float, window: int) -> tuple[int, int]:
+    """The arming time of the start_transient rule (:func:`ambdesign.detect.report.resolve_arm`).
+
+    Parameters
+    ----------
+    transient_norms : ndarray, shape (starts, n, residuals)
+        The windowed norm (eq. 4.21's ||.||, over the decision's norm window) of the bank's
+        start-up transient d(k) = r(t0 + k) - r_{t0}(k) at each start t0: the running bank's
+        residual minus that of the bank started from zero at t0, i.e. C A^k x(t0).
+    eps : ndarray, shape (residuals,)
+        The thresholds' false-alarm part.
+    fraction : float
+        kappa: the share of eps_i the transient may take once armed.
+    window : int
+        The moving average's window k (alpha's memory of beta).
+
+    Returns
+    -------
+    (n_t, n_arm) : tuple of int
+        n_t, the first sample from which every start's transient stays within kappa eps_i (so no
+        beta_i the transient raises is later than n_t - 1), and n_arm = n_t + k, when alpha no
+        longer remembers such a beta.  :class:`TransientNotSettled` when the transient is still
+        above kappa eps at the end of the records (n_t = n).
+    """
+    over = (np.asarray(transient_norms) > fraction * np.asarray(eps, float)).any(axis=(0, 2))
+    bad = np.flatnonzero(over)
+    n_t = 0 if bad.size == 0 else int(bad[-1]) + 1
+    if n_t >= over.size:
+        raise TransientNotSettled(f"the bank's start-up transient is still above {fraction:g} of a threshold after "
+                         f"{over.size} samples")
+    return n_t, n_t + int(window)
+
+
 def weighted_norm(r: np.ndarray, R: np.ndarray | None = None) -> np.ndarray:
     """||r(t)||_R = sqrt(r^T R r) for each row of r (N x p); R = I when None."""
     r = np.atleast_2d(r)

@@ -185,6 +185,9 @@ def evaluate(r: np.ndarray, angle: np.ndarray | None, speed_hz: np.ndarray | Non
     notches' speed everywhere), so standstill results do not depend on the notches."""
     if speed_hz is None or not np.any(np.asarray(speed_hz) > 0.0):
         return r
+    if dec.notch_bandwidth_hz == "auto":
+        raise ValueError("the decision reads the residual with the notch bandwidth the detect stage chose: resolve "
+                         "notch_bandwidth_hz auto first (ambdesign.detect.report.resolve_notch, or as_designed from detect.h5)")
     return synchronous_notch(r, angle, speed_hz, dec.notch_harmonics, dec.notch_bandwidth_hz, dt,
                              dec.notch_dc_bandwidth_hz)
 

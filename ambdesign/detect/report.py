@@ -86,18 +86,20 @@ def frequency_report(bank: bk.Bank, model, K: ct.StateSpace, truths: dict, band_
 
 
 def report_and_thresholds(bank: bk.Bank, model, K: ct.StateSpace, truths: dict, band_hz, plant, substeps: int,
-                          noise_std_um: float, dec, speeds_hz=(0.0,)) -> tuple[FrequencyReport, "Thresholds"]:
+                          noise_std_um: float, dec, speeds_hz=(0.0,), ramp_hz_per_s: float | None = None
+                          ) -> tuple[FrequencyReport, "Thresholds"]:
     """(:func:`frequency_report`, :func:`healthy_thresholds`) of the bank: independent of each
     other (the maps are frequency responses of the bank with the models, the thresholds come
     from a simulated healthy record), so they run as two tasks of
     :func:`ambdesign.runtime.run_independent` (two forked workers, or one after the other in this
     process); each computes exactly what it computes alone.  Measured on the default recipe
-    (issue 19): 1.3 s and 1.1 s CPU, one after the other before."""
+    (issue 19): 1.3 s and 1.1 s CPU, one after the other before.  ``ramp_hz_per_s``: the ramp the
+    notch rule tracks (:func:`healthy_thresholds`)."""
     from ..runtime import run_independent
 
     dec = dec.model_copy()  # a plain copy of the section crosses to the worker (a view of the recipe does not pickle)
     rep, th = run_independent([(frequency_report, (bank, model, K, truths, band_hz)),
-                               (healthy_thresholds, (bank, plant, K, substeps, noise_std_um, dec, speeds_hz))])
+                               (healthy_thresholds, (bank, plant, K, substeps, noise_std_um, dec, speeds_hz, ramp_hz_per_s))])
     return rep, th
 
 
@@ -216,6 +218,10 @@ class Thresholds:
     eps_healthy: np.ndarray | None = None
     floor: object = None
     floor_truth: dict = field(default_factory=dict)  # labelled truth checks of the floor (metric -> per residual)
+    #: the notches' bandwidth the records were read with and how it was chosen (:class:`NotchChoice`)
+    notch: object = None
+    #: the arming time the records were read with and how it was chosen (:class:`ArmChoice`)
+    arm: object = None
 
     def metrics(self) -> dict:
         """The rule, the statistics of its fit and what it chose, per residual (``nan`` where no
@@ -241,6 +247,8 @@ class Thresholds:
                 "threshold_record_speeds_hz": [float(x) for x in self.speeds_hz],
                 "threshold_governing_speed_hz": [float(x) for x in self.governing_speed_hz],
                 "threshold_by_speed": np.asarray(self.eps_by_speed).ravel().tolist(),
+                **(self.notch.metrics(self.eps if self.eps_healthy is None else self.eps_healthy) if self.notch else {}),
+                **(self.arm.metrics() if self.arm else {}),
                 **self.floor_metrics()}
 
     def floor_metrics(self) -> dict:
@@ -291,17 +299,29 @@ def healthy_speeds(plant, speeds_hz) -> list[float]:
     return [0.0] + sorted({float(s) for s in speeds_hz if s > 0})
 
 
+@dataclass
+class HealthyRecord:
+    """One healthy, noise-only closed-loop record of the bank's residual, before the decision
+    reads it: ``r`` (n, m) the stacked projected residuals, ``angle`` and ``speed`` (n,) the
+    encoder angle (rad) and speed (Hz) while spinning (None at standstill), ``speed_hz`` the
+    record's constant speed, ``u0`` the operating point its inputs were taken about (V)."""
+
+    r: np.ndarray
+    angle: np.ndarray | None
+    speed: np.ndarray | None
+    speed_hz: float
+    u0: np.ndarray
+    u: np.ndarray | None = None  # the bank's inputs [u - u0, y] (n, 8), for the start-up transients
+
+
 def healthy_record(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, noise_std_um: float, dec, speed_hz: float,
-                   seed: int, u0: np.ndarray | None = None):
-    """One healthy, noise-only closed-loop record as the decision reads it: (norms after the
-    arming time (N x m), u0).  ``plant`` the bench :class:`Spindle` (nonlinear truth, levitated
-    first; spinning: held at ``speed_hz`` for 0.5 s beforehand, the residual read through the
-    decision's notches and DC tracker, read :func:`~ambdesign.detect.notch.dc_settling_s` after
-    the arming time, as verify's constant-speed runs) or a linear (A, B, C, D) (from zero state;
-    u0 = 0).
-    ``u0`` None: the mean command of this record (standstill) is the operating point."""
+                   seed: int, u0: np.ndarray | None = None) -> HealthyRecord:
+    """One healthy, noise-only closed-loop record (:class:`HealthyRecord`).  ``plant`` the bench
+    :class:`Spindle` (nonlinear truth, levitated first; spinning: held at ``speed_hz`` for 0.5 s
+    beforehand, as verify's constant-speed runs) or a linear (A, B, C, D) (from zero state;
+    u0 = 0).  ``u0`` None: the mean command of this record (standstill) is the operating point.
+    :func:`read_norms` reads it as the decision does."""
     from ..afc.sim import spinning_state
-    from . import notch
 
     dt = bank.dt
     n = int(round(dec.healthy_duration_s / dt))
@@ -318,18 +338,31 @@ def healthy_record(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, noise_
     else:
         log = run_loop(plant, K, n, dt, 1, noise_std_um, seed)
         u0 = np.zeros(plant[1].shape[1])
-    res = notch.evaluate(apply(bank.residuals(), bank_inputs(log, u0)), angle, speed, dec, dt)
-    sizes = [e.U.shape[1] for e in bank.estimators]
-    skip = int(round((dec.arm_s + (notch.dc_settling_s(dec) if speed_hz > 0 else 0.0)) / dt))
+    u = bank_inputs(log, u0)
+    return HealthyRecord(apply(bank.residuals(), u), angle, speed, float(speed_hz), u0, u)
+
+
+def read_norms(rec: HealthyRecord, sizes: list, dec, dt: float) -> np.ndarray:
+    """The windowed residual norms (N x residuals) of a healthy record as the decision reads
+    them: through the decision's notches and DC tracker (:func:`~ambdesign.detect.notch.evaluate`,
+    ``dec.notch_bandwidth_hz`` a number), after the arming time and, spinning,
+    :func:`~ambdesign.detect.notch.dc_settling_s` after it, as verify's constant-speed runs."""
+    from . import notch
+
+    res = notch.evaluate(rec.r, rec.angle, rec.speed, dec, dt)
+    skip = int(round((dec.arm_s + (notch.dc_settling_s(dec) if rec.speed_hz > 0 else 0.0)) / dt))
     norms, _, _ = decisions(res, sizes, np.full(len(sizes), np.inf), dec.window_samples, dt, dec.norm_window_samples)
-    return norms[skip:], u0
+    return norms[skip:]
 
 
 def healthy_thresholds(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, noise_std_um: float, dec,
-                       speeds_hz=(0.0,)) -> Thresholds:
+                       speeds_hz=(0.0,), ramp_hz_per_s: float | None = None) -> Thresholds:
     """Thresholds from healthy, noise-only closed-loop records of ``dec.healthy_duration_s``, one
     per speed of :func:`healthy_speeds` (``speeds_hz``: the plant's operating speeds), each
-    :func:`healthy_record` (record k with seed ``dec.seed + k``; u0 from the standstill one).
+    :func:`healthy_record` (record k with seed ``dec.seed + k``; u0 from the standstill one) read
+    by :func:`read_norms` with the notch bandwidth :func:`resolve_notch` gives (the recipe's, or
+    with ``notch_bandwidth_hz`` auto the rule's on these records and ``ramp_hz_per_s``), recorded
+    in ``Thresholds.notch``.
 
     ``dec`` is the recipe's decision section.  Rule ``false_alarm_rate``: per record and residual
     the Gumbel bound of :func:`~ambdesign.detect.decision.gumbel_threshold` at
@@ -339,16 +372,32 @@ def healthy_thresholds(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, no
     the target with that confidence.  Rule ``safety_factor``: ``safety_factor`` times the largest
     healthy norm over the records (the fits only report the rate it implies).
     """
-    dt = bank.dt
+    speeds = healthy_speeds(plant, speeds_hz)
+    records, u0 = [], None
+    for k, s in enumerate(speeds):
+        records.append(healthy_record(bank, plant, K, substeps, noise_std_um, dec, s, dec.seed + k, u0))
+        u0 = records[-1].u0
+    sizes = [e.U.shape[1] for e in bank.estimators]
+
+    def eps_of(d, recs):
+        return _fit_thresholds([read_norms(r, sizes, d, bank.dt) for r in recs], d, bank.dt).eps
+
+    arm = resolve_arm(records, bank, dec, sizes, eps_of)
+    dec = with_values(dec, arm_s=arm.arm_s)
+    choice = resolve_notch(records, dec, bank.dt, ramp_hz_per_s, eps_of)
+    dec = with_values(dec, notch_bandwidth_hz=choice.bandwidth_hz)
+    th = _fit_thresholds([read_norms(r, sizes, dec, bank.dt) for r in records], dec, bank.dt)
+    return replace(th, u0=u0, sizes=sizes, speeds_hz=speeds, governing_speed_hz=[speeds[g] for g in th.governing_speed_hz],
+                   notch=choice, arm=arm)
+
+
+def _fit_thresholds(records: list, dec, dt: float) -> Thresholds:
+    """The thresholds of :func:`healthy_thresholds` from the records' norms (``governing_speed_hz``
+    as record indices, ``u0``, ``sizes`` and ``speeds_hz`` left for the caller)."""
     far = dec.threshold_rule == "false_alarm_rate"
     conf = getattr(dec, "threshold_confidence", 0.5)
     min_blocks = getattr(dec, "threshold_min_blocks", 10)
-    speeds = healthy_speeds(plant, speeds_hz)
     block = dec.norm_window_samples + dec.window_samples  # the decision's memory: independent blocks
-    records, u0 = [], None
-    for k, s in enumerate(speeds):
-        h, u0 = healthy_record(bank, plant, K, substeps, noise_std_um, dec, s, dec.seed + k, u0)
-        records.append(h)
     m = records[0].shape[1]
     lam = dec.false_alarms_per_hour / m  # Bonferroni: the bank's rate at most the recipe's
 
@@ -370,9 +419,98 @@ def healthy_thresholds(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, no
     chosen = [fits[gov[i]][i] for i in range(m)]
     rate = np.array([g.rate_per_hour(e) if g is not None else np.nan for g, e in zip(chosen, eps)])
     h0 = records[0]
-    return Thresholds(eps, np.sqrt(np.mean(h0**2, axis=0)), u0, [e.U.shape[1] for e in bank.estimators], dec.threshold_rule,
-                      np.max([h.max(axis=0) for h in records], axis=0), chosen, rate, speeds, by_speed,
-                      [speeds[g] for g in gov], h0.shape[0] * dt)
+    return Thresholds(eps, np.sqrt(np.mean(h0**2, axis=0)), None, [], dec.threshold_rule,
+                      np.max([h.max(axis=0) for h in records], axis=0), chosen, rate, [], by_speed,
+                      [int(g) for g in gov], h0.shape[0] * dt)
+
+
+# ------------------------------------------------------------------ the notch bandwidth by its rule --
+#: B (Hz) where no rule applies: ``notch_bandwidth_hz`` auto without two recorded positive speeds
+#: (no lines to read; the notches then act in no record of the stage, only in what is deployed):
+#: the former hand-set value (issue 18, fb17fd3), recorded as rule ``no_speed_records``
+NOTCH_NO_RECORDS_HZ = 10.0
+#: the rule's fixed point: B and the thresholds solved together until B moves by less than this share
+NOTCH_RULE_RTOL = 0.01
+NOTCH_RULE_MAX_ITER = 10
+
+
+def with_values(dec, **values):
+    """The decision section ``dec`` with ``values`` (``dec`` itself when it already says so)."""
+    if all(getattr(dec, k) == v for k, v in values.items()):
+        return dec
+    return dec.model_copy(update={k: float(v) for k, v in values.items()})
+
+
+@dataclass
+class NotchChoice:
+    """How the notch bandwidth B the decision reads the records with was chosen: ``rule``
+    (``recipe``: the recipe's number; ``speed_ramp_tracking``: :func:`ambdesign.detect.notch.bandwidth_rule`;
+    ``no_speed_records``: :data:`NOTCH_NO_RECORDS_HZ`), ``bandwidth_hz`` B, the rule's outcome
+    ``choice`` (:class:`~ambdesign.detect.notch.BandwidthChoice` at the final thresholds, None
+    without the rule; its ``dc_bandwidth_hz`` is the DC tracker's lower bound) and ``trace`` (B
+    at each step of the fixed point)."""
+
+    rule: str
+    bandwidth_hz: float
+    choice: object = None
+    trace: list = field(default_factory=list)
+
+    def metrics(self, eps_healthy) -> dict:
+        """``notch_bandwidth_rule`` and ``notch_bandwidth_hz``; with the rule, its data (ramp,
+        fraction, line slopes per residual, blind band, the DC tracker's lower bound
+        ``notch_dc_bandwidth_min_hz``), the fixed point's trace and the share of each threshold's
+        false-alarm part the tracking lag takes at the chosen B (``notch_tracking_share``)."""
+        out = {"notch_bandwidth_rule": self.rule, "notch_bandwidth_hz": float(self.bandwidth_hz)}
+        c = self.choice
+        if c is None:
+            return out
+        from .notch import ramp_lag_norm
+
+        share = [ramp_lag_norm(np.array([s]), c.ramp_hz_per_s, self.bandwidth_hz) / e
+                 for s, e in zip(c.line_slope, np.asarray(eps_healthy, float))]
+        return {**out, "notch_ramp_hz_per_s": c.ramp_hz_per_s, "notch_tracking_fraction": c.fraction,
+                "notch_line_slope_per_hz": [float(x) for x in c.line_slope], "notch_blind_band_hz": self.bandwidth_hz / 2,
+                "notch_governing_residual": c.governing[0] + 1, "notch_dc_bandwidth_min_hz": c.dc_bandwidth_hz,
+                "notch_dc_slope_per_hz": [float(x) for x in c.dc_slope], "notch_rule_trace_hz": list(self.trace),
+                "notch_tracking_share": [float(x) for x in share]}
+
+
+def resolve_notch(records: list, dec, dt: float, ramp_hz_per_s: float | None, eps_of) -> NotchChoice:
+    """The notch bandwidth B of ``dec.notch_bandwidth_hz`` (thesis eq. 4.21's residual read through
+    the notches of :mod:`ambdesign.detect.notch`): the recipe's number, or for ``auto`` the rule
+    speed_ramp_tracking on the healthy ``records`` (:class:`HealthyRecord`, one per recorded
+    speed): the lines g_h and DC part d of each raw residual at each positive speed
+    (:func:`~ambdesign.detect.notch.line_amplitudes`, after the arming time) and the thresholds'
+    false-alarm part eps_i give B = alpha max_i ||g_i'|| / (sqrt(2) pi kappa eps_i)
+    (:func:`~ambdesign.detect.notch.bandwidth_rule`, kappa ``notch_tracking_fraction``, alpha
+    ``ramp_hz_per_s``).  eps_i depends on B (the notched noise), so the two are solved together:
+    B_0 from the standstill record's thresholds (which no notch touches), then B_{k+1} = rule(eps(B_k))
+    until B moves by less than :data:`NOTCH_RULE_RTOL` of itself.  ``eps_of(dec, records)``: the
+    thresholds' false-alarm part of ``records`` read with ``dec``."""
+    from . import notch
+
+    B = dec.notch_bandwidth_hz
+    if B != "auto":
+        return NotchChoice("recipe", float(B))
+    pos = [r for r in records if r.speed_hz > 0]
+    if len(pos) < 2 or not dec.notch_harmonics:
+        return NotchChoice("no_speed_records", NOTCH_NO_RECORDS_HZ)
+    skip = int(round(dec.arm_s / dt))
+    lines = [notch.line_amplitudes(r.r[skip:], r.angle[skip:], dec.notch_harmonics) for r in pos]
+
+    def rule(eps):
+        return notch.bandwidth_rule([r.speed_hz for r in pos], [x[0] for x in lines], [x[1] for x in lines], eps,
+                                    ramp_hz_per_s, dt, dec.notch_tracking_fraction)
+
+    c = rule(eps_of(with_values(dec, notch_bandwidth_hz=NOTCH_NO_RECORDS_HZ), [r for r in records if r.speed_hz == 0]
+                    or records[:1]))
+    trace = [c.bandwidth_hz]
+    for _ in range(NOTCH_RULE_MAX_ITER):
+        c = rule(eps_of(with_values(dec, notch_bandwidth_hz=trace[-1]), records))
+        trace.append(c.bandwidth_hz)
+        if abs(trace[-1] - trace[-2]) <= NOTCH_RULE_RTOL * trace[-2]:
+            break
+    return NotchChoice(notch.BANDWIDTH_RULE, trace[-1], c, trace)
 
 
 # ------------------------------------------------------------------ figure data --------------------
@@ -424,3 +562,73 @@ def estimate_curves(maps: bk.Maps) -> list[tuple]:
 def noise_curves(maps: bk.Maps) -> list[tuple]:
     """Fig. 4.8: sensor noise -> each estimate (row 2-norm)."""
     return [(f"w -> f_hat{i + 1}", np.linalg.norm(maps.noise[:, i, :], axis=1), None) for i in range(maps.noise.shape[1])]
+
+
+# ------------------------------------------------------------------ the arming time by its rule ------
+#: the longest start-up transient the arming rule reads (s), and the starts it takes on the standstill record
+ARM_SEARCH_S = 1.0
+ARM_STARTS = 8
+
+
+@dataclass
+class ArmChoice:
+    """How the decision's arming time was chosen: ``rule`` (``recipe``: the recipe's number;
+    ``start_transient``: :func:`resolve_arm`), ``arm_s``; with the rule, ``transient_s`` (n_t dt
+    of :func:`~ambdesign.detect.decision.arm_samples`), ``fraction`` kappa, ``peak`` (per residual,
+    the transient's largest windowed norm over the starts, as a share of its threshold's
+    false-alarm part), ``starts_s`` (the start times read) and ``eps`` (the false-alarm part it
+    was held against)."""
+
+    rule: str
+    arm_s: float
+    transient_s: float = float("nan")
+    fraction: float = float("nan")
+    peak: list = field(default_factory=list)
+    starts_s: list = field(default_factory=list)
+
+    def metrics(self) -> dict:
+        out = {"decision_arm_rule": self.rule, "decision_arm_s": float(self.arm_s)}
+        if self.rule == "recipe":
+            return out
+        return {**out, "decision_arm_transient_s": self.transient_s, "decision_arm_transient_fraction": self.fraction,
+                "decision_arm_transient_peak": [float(x) for x in self.peak],
+                "decision_arm_starts_s": [float(x) for x in self.starts_s]}
+
+
+def start_transients(R: ct.StateSpace, rec: HealthyRecord, starts, length: int, sizes: list, norm_window: int,
+                     dt: float) -> np.ndarray:
+    """(len(starts), length, residuals): the windowed norm (the decision's norm window, eq. 4.21)
+    of the bank's start-up transient at each start t0 of the record: d(k) = r(t0 + k) - r_{t0}(k),
+    the residual of the bank running through the record minus that of the bank ``R`` started from
+    zero state at t0 on the same inputs: by linearity C A^k x(t0), the free response of the
+    designed filters from the running bank's state."""
+    out = []
+    for t0 in starts:
+        d = rec.r[t0:t0 + length] - apply(R, rec.u[t0:t0 + length])
+        out.append(decisions(d, sizes, np.full(len(sizes), np.inf), 1, dt, norm_window)[0])
+    return np.asarray(out)
+
+
+def resolve_arm(records: list, bank: bk.Bank, dec, sizes: list, eps_of) -> ArmChoice:
+    """The decision's arming time ``dec.arm_s``: the recipe's number, or for ``auto`` the rule
+    start_transient: on the standstill healthy record (:class:`HealthyRecord`; a rig's bank starts
+    from zero state when the decision is switched on, the rotor levitated), the bank started from
+    zero at :data:`ARM_STARTS` times t0 spread over it (:func:`start_transients`, up to
+    :data:`ARM_SEARCH_S` each), and the arming time n_arm dt of
+    :func:`~ambdesign.detect.decision.arm_samples`: after it every start's transient stays within
+    ``arm_transient_fraction`` of each threshold's false-alarm part and alpha remembers none of the
+    beta it raised.  The false-alarm part is that of the standstill record read after
+    :data:`ARM_SEARCH_S` (no transient in it).  ``eps_of(dec, records)`` as for
+    :func:`resolve_notch`."""
+    if dec.arm_s != "auto":
+        return ArmChoice("recipe", float(dec.arm_s))
+    dt = bank.dt
+    rec = next(r for r in records if r.speed_hz == 0)
+    n = rec.r.shape[0]
+    length = min(int(round(ARM_SEARCH_S / dt)), n // 2)
+    starts = sorted({int(x) for x in np.linspace(length, n - length, ARM_STARTS)})
+    eps = eps_of(with_values(dec, arm_s=length * dt), [rec])
+    tr = start_transients(bank.residuals(), rec, starts, length, sizes, dec.norm_window_samples, dt)
+    n_t, n_arm = dn.arm_samples(tr, eps, dec.arm_transient_fraction, dec.window_samples)
+    return ArmChoice("start_transient", n_arm * dt, n_t * dt, float(dec.arm_transient_fraction),
+                     (tr.max(axis=(0, 1)) / eps).tolist(), [t * dt for t in starts])

@@ -41,7 +41,7 @@ from ..bench.spindle import INPUT_NAMES, OUTPUT_NAMES, build_spindle
 from ..detect import bank as bk
 from ..detect import report as rp
 from ..detect import gtdf, robust
-from ..detect.decision import RecordTooShort
+from ..detect.decision import RecordTooShort, TransientNotSettled
 from ..detect.estimator import EstimatorUnavailable
 from ..detect.gtdf import GTDFDesignError
 from ..errors import GateError, RecipeError
@@ -97,6 +97,7 @@ def run(ctx: StageContext) -> Path:
         **th.metrics(),
     })
     _log_thresholds(ctx, th, metrics, bench)
+    _rule_gates(ctx, th, gates)
 
     # ---- figures: Fig. 4.5 (detection spaces), 4.6 (Algorithm 1), 4.7 (gamma), 4.8 (noise) ----
     _figures(ctx, bank, rep)
@@ -109,11 +110,25 @@ def _report_and_thresholds(ctx: StageContext, bank: bk.Bank, inp, plant, substep
     spec, r = ctx.recipe.detect, ctx.recipe
     try:
         return rp.report_and_thresholds(bank, inp.model, inp.K, inp.truths, spec.band_hz, plant, substeps, noise,
-                                        spec.decision, r.plant.speeds_hz if hasattr(r.plant, "speeds_hz") else (0.0,))
+                                        spec.decision, r.plant.speeds_hz if hasattr(r.plant, "speeds_hz") else (0.0,),
+                                        notch_ramp_hz_per_s(r))
     except RecordTooShort as exc:
         raise RecipeError(f"{ctx.recipe_path}: detect.decision.healthy_duration_s = {spec.decision.healthy_duration_s:g} s "
                           f"is too short for threshold_rule false_alarm_rate: {exc}; expected a longer healthy record "
                           "(or fewer threshold_min_blocks); nothing written") from exc
+    except TransientNotSettled as exc:
+        raise GateError(f"detect.decision.arm_s auto (start_transient rule): {exc} on the standstill healthy record; "
+                        "set detect.decision.arm_s to a number or raise arm_transient_fraction; nothing written") from exc
+
+
+def notch_ramp_hz_per_s(r) -> float:
+    """alpha of the notch rule (Hz/s): ``detect.decision.notch_ramp_hz_per_s``, default the afc
+    design ramp of ch. 5.7, the top of the design range (``afc.speed_max_hz``, default the largest
+    ``plant.speeds_hz``) over ``afc.chirp_ramp_s``."""
+    from .afc import _speed_max
+
+    dec = r.detect.decision
+    return float(dec.notch_ramp_hz_per_s) if dec.notch_ramp_hz_per_s is not None else _speed_max(r) / r.afc.chirp_ramp_s
 
 
 def _model_error_floor(ctx: StageContext, bank: bk.Bank, inp, th: rp.Thresholds) -> rp.Thresholds:
@@ -179,6 +194,28 @@ def _floor_truth_checks(bank: bk.Bank, inp, floor, band_hz) -> dict:
     none without a truth plant)."""
     T = inp.truths.get(truth_label(0.0))
     return {} if T is None else robust.floor_truth_checks(bank, T, inp.K, inp.frd[0], floor, band_hz)
+
+
+def _rule_gates(ctx: StageContext, th: rp.Thresholds, gates: GateBook):
+    """Log the arming time and the notch bandwidth and how each was chosen; with the notch rule,
+    the DC tracker's corner ``notch_dc_bandwidth_hz`` (a specification) must be at least the rule's
+    lower bound (the ramp's lag on the DC part within the tracking fraction), else a failed gate."""
+    a, n, fc = th.arm, th.notch, ctx.recipe.detect.decision.notch_dc_bandwidth_hz
+    c = n.choice
+    ctx.log(f"decision armed at {a.arm_s:.4g} s ({a.rule}" + (
+        f": the bank's start-up transient within {a.fraction:g} of each threshold's false-alarm part from "
+        f"{a.transient_s:.4g} s on, over {len(a.starts_s)} starts on the standstill record (peak "
+        f"{[float(f'{x:.3g}') for x in a.peak]} of eps), plus the moving average's window)" if a.rule != "recipe" else ")"))
+    ctx.log(f"notch bandwidth {n.bandwidth_hz:.3g} Hz ({n.rule}" + (
+        f": ramp {c.ramp_hz_per_s:g} Hz/s within {c.fraction:g} of each threshold's false-alarm part, residual "
+        f"{c.governing[0] + 1} governing, fixed point {[float(f'{b:.4g}') for b in n.trace]} Hz; DC tracker {fc:g} Hz, "
+        f"the rule's lower bound {c.dc_bandwidth_hz:.3g} Hz)" if c is not None else ")"))
+    if c is not None and fc > 0:
+        gates.require("notch_dc_bandwidth_covers_ramp", fc, ">=", c.dc_bandwidth_hz, "Hz",
+                      "the DC tracker's corner against the ramp rule's lower bound",
+                      f"detect.decision.notch_dc_bandwidth_hz = {fc:g} Hz is below {c.dc_bandwidth_hz:.3g} Hz, the "
+                      "corner at which its lag on the speed ramp stays within notch_tracking_fraction of the "
+                      "thresholds; nothing written")
 
 
 def _log_thresholds(ctx: StageContext, th: rp.Thresholds, metrics: dict, bench: bool):
@@ -309,8 +346,9 @@ def _write(ctx: StageContext, metrics: dict, bank: bk.Bank, rep: rp.FrequencyRep
         separation_model_db=rep.separation_model_db, estimate_model_re=rep.model.estimate.real,
         estimate_model_im=rep.model.estimate.imag, bank_inputs="[u - u0 (V), y (um)]",
         estimate_delay_samples=bank.delay,
-        notch_harmonics=np.asarray(dec.notch_harmonics, dtype=np.int64), notch_bandwidth_hz=float(dec.notch_bandwidth_hz),
-        notch_dc_bandwidth_hz=float(dec.notch_dc_bandwidth_hz))  # the canceller amb deploy compiles
+        notch_harmonics=np.asarray(dec.notch_harmonics, dtype=np.int64), notch_bandwidth_hz=float(th.notch.bandwidth_hz),
+        notch_dc_bandwidth_hz=float(dec.notch_dc_bandwidth_hz),  # the canceller amb deploy compiles
+        arm_s=float(th.arm.arm_s))
     for i, e in enumerate(bank.estimators, start=1):
         R, Es, f = bank.residual_generator(i - 1), e.sys, bank.filters[i - 1]
         art.residual[i] = System.from_matrices(R.A, R.B, R.C, R.D, dt, io, [f"r{i}_{k}" for k in range(R.noutputs)])

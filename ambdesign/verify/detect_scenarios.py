@@ -21,6 +21,7 @@ from ..bench import experiments as ex
 from ..detect import notch
 from ..detect.bank import parallel
 from ..detect.closedloop import apply, bank_inputs, decisions, fault_signals, run_loop
+from ..detect.decision import as_designed
 from ..artefacts import metric_or_na
 from .result import Gate, ScenarioResult
 
@@ -42,7 +43,7 @@ class DetectBank:
         self.norm_window = int(art.norm_window_samples) if art.norm_window_samples is not None else 1
         self.sizes = [int(s) for s in np.atleast_1d(art.residual_sizes)]
         self.delay = int(art.estimate_delay_samples)
-        self.dec = decision_spec
+        self.dec = as_designed(decision_spec, art)  # the notch bandwidth and arming detect.h5 chose (auto: the rules')
         #: seeds of the thresholds' calibration records (one per recorded speed, detect.report.healthy_thresholds)
         n_rec = len(np.atleast_1d((getattr(art, "metrics", None) or {}).get("threshold_record_speeds_hz", [0.0])))
         self.calibration_seeds = [decision_spec.seed + k for k in range(max(n_rec, 1))]
