@@ -136,22 +136,32 @@ def test_keep_bandwidth_ranks_by_the_plain_score(four):
         assert best.relaxed == ""
 
 
-def test_cap_pass_holds_the_fit_below_the_initial_peak(four):
-    """The fit's cap pass: from a fit whose FRD peak lands above the initial controller's, the
-    second pass holds every FRD point and axis below it (the figure checked by the search's own
-    axis_peak, an LU solve per frequency), at a small cost in the loop's likeness."""
+@pytest.mark.parametrize("miss_db", [0.01, 0.05])
+def test_cap_pass_holds_the_fit_below_the_initial_peak(four, miss_db):
+    """The fit's cap pass: from a fit whose FRD peak lands above the cap, the second pass holds
+    every FRD point and axis below it (the figure checked by the search's own axis_peak, an LU
+    solve per frequency), at a small cost in the loop's likeness: its relative residual within
+    twice that of the plain fit given the same evaluations (FIT_NFEV and the cap pass's).
+
+    The cap is set ``miss_db`` below the plain fit's FRD peak, not at the initial controller's
+    peak: whether the plain fit lands above that one is decided by a few thousandths of a dB
+    (3.706 against 3.704 dB on one machine, 3.486 against 3.481 dB on another, where the weight
+    search building the initial controller rounds its way to another design), so a fixture at the
+    initial peak tests the pass only where rounding lets it.  A cap pass that goes straight to the
+    full hinge weight (CAP_CONTINUATION = (1.0,)) crawls along the cap: relative residual 0.136
+    against 0.0115 at a 0.005 dB miss, which this test rejects."""
     ds, Ki = four
-    init_db = S.axis_peak(ds.P_frd, freqresp(Ki, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
     plain, _ = S.search(ds, SMALL.model_copy(update={"gain_tuning_steps": 0}), 5.0, target_db=1e3)
     free = I.fit_initial(plain.lqgi, Ki, ds)
-    capped = I.fit_initial(plain.lqgi, Ki, ds, cap_db=init_db)
     before = S.axis_peak(ds.P_frd, freqresp(free.lqgi.controller, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
+    cap_db = before - miss_db  # the plain fit misses the cap by miss_db ...
+    capped = I.fit_initial(plain.lqgi, Ki, ds, cap_db=cap_db)
     after = S.axis_peak(ds.P_frd, freqresp(capped.lqgi.controller, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
-    assert before > init_db  # the plain fit misses the cap (3.706 against 3.704 dB) ...
     assert capped.frd_peak_before_cap_db == pytest.approx(before, abs=1e-9) and capped.cap_nfev > 0
-    assert after <= init_db - 0.5 * I.CAP_TARGET_MARGIN_DB  # ... the cap pass does not
+    assert after <= cap_db - 0.5 * I.CAP_TARGET_MARGIN_DB  # ... the cap pass does not
     assert capped.frd_peak_db == pytest.approx(after, abs=1e-9)
-    assert free.rel_residual <= capped.rel_residual < 2 * free.rel_residual
+    same = I.fit_initial(plain.lqgi, Ki, ds, max_nfev=I.FIT_NFEV + capped.cap_nfev)
+    assert same.rel_residual <= capped.rel_residual < 2 * same.rel_residual
     assert I._own_radius(capped.lqgi) < 1
 
 
