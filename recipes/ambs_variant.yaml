@@ -116,7 +116,7 @@ verify:
       name: fault_case2_500hz
       plant: truth
       speed_hz: 500.0
-      onset_s: 2.5             # after the arming at speed: arm_s + six DC-tracker time constants (2.11 s)
+      onset_s: 2.5             # after the arming at speed: arm_s (rule, 0.010 s) + six DC-tracker time constants: 1.92 s
       duration_s: 4.0
       direct_uio_expected: absent
       faults:

@@ -88,6 +88,22 @@ def test_a_number_or_no_speed_records_are_not_the_rule():
     ch = rp.resolve_notch(recs[:2], _dec(), DT, 100.0, lambda d, r: np.ones(2))  # one positive speed
     assert (ch.rule, ch.bandwidth_hz) == ("no_speed_records", rp.NOTCH_NO_RECORDS_HZ)
     assert ch.metrics(np.ones(2)) == {"notch_bandwidth_rule": "no_speed_records", "notch_bandwidth_hz": 10.0}
+    # no notched harmonics: the rule has nothing to track, and says so (not "no speed records")
+    assert rp.resolve_notch(recs, _dec(notch_harmonics=[]), DT, 100.0, None).rule == "no_harmonics"
+
+
+def test_a_fixed_point_that_does_not_settle_is_refused_not_taken():
+    """eps(B) that sends B back and forth (eps small at a narrow B, large at a wide one) never
+    meets the 1 % criterion: the stage refuses (exit 1) and names the key to set, rather than
+    taking the last step as if it had converged."""
+    from ambdesign.errors import GateError
+
+    def eps_of(dec, recs):
+        B = dec.notch_bandwidth_hz
+        return np.full(2, 5.0 if B > 10.0 else 0.05) if any(r.speed_hz > 0 for r in recs) else np.full(2, 0.2)
+
+    with pytest.raises(GateError, match="did not converge.*notch_bandwidth_hz"):
+        rp.resolve_notch(_records(), _dec(), DT, 100.0, eps_of)
 
 
 # ---------------------------------------------------------------- the arming time ---------------

@@ -50,3 +50,17 @@ def test_the_set_around_the_model_at_speed_follows_its_moved_mode():
     base = wt.uncertainty_set(model, F_SWEEP, frd, DT)
     assert np.allclose(base.bound[np.isin(base.f_hz, F_SWEEP)], base.residual, rtol=1e-9)
     assert np.all(unc.bound[on] >= base.residual * (1 - 1e-9))
+
+
+def test_above_the_sweep_the_bound_is_the_last_residual_not_the_relative_one():
+    """Beyond the sweep's top frequency nothing was measured: the bound holds the last measured
+    residual (the interpolation's end value) and does not scale with the model's gain there
+    (the relative reading applies between sweep points only): here a flexible mode at 4 kHz,
+    above the sweep's 3 kHz, where the relative reading would rise with the mode's peak."""
+    model = plant(f_flex=4000.0)
+    unc = wt.uncertainty_set(model, F_SWEEP, freqresp(plant(gain=1.5, f_flex=4000.0), F_SWEEP, DT), DT)
+    above = unc.f_hz > F_SWEEP.max()
+    assert above.sum() > 10
+    assert np.allclose(unc.bound[above], unc.residual[-1], rtol=1e-12)
+    relative = (unc.residual[-1] / _sigma(freqresp(model, F_SWEEP[-1:], DT))[0]) * _sigma(freqresp(model, unc.f_hz[above], DT))
+    assert np.max(relative) > 3 * unc.residual[-1]  # the relative reading would be far above it at the mode

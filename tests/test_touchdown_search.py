@@ -145,6 +145,9 @@ def test_rule_3_the_constrained_design_lifts_within_the_gate():
     c1 = c.with_search(_search_record(object(), 0.9, 10.0), 9.5)
     assert (c1.rule, c1.use_lqgi) == (1, True)
     assert c1.metrics()["liftoff_contact_search_design_score_db"] == 10.0 and "above the gate 9.5 dB" in c1.message()
+    # within the gate, but its exact contact loop gain (the final Schur-solver design's) at the limit 1.0,
+    # where a polish step's modal kappa had read it below: rule 3 is not claimed, rule 1 stands
+    assert c.with_search(_search_record(object(), 1.0, 8.0), 9.5).rule == 1
     # no admissible design, neither below 1: rule 2 stands
     c2 = td.choose_liftoff(p, U_G, hard, harder, DT).with_search(_search_record(None, None, 0.0), 9.5)
     assert (c2.rule, c2.use_lqgi, c2.kappa) == (2, False, pytest.approx(1.5))

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..bench import experiments as ex
 from ..bench.spindle import Spindle
+from ..errors import GateError
 from ..numerics import spectral_radius
 from . import bank as bk
 from . import decision as dn
@@ -445,9 +446,9 @@ def with_values(dec, **values):
 class NotchChoice:
     """How the notch bandwidth B the decision reads the records with was chosen: ``rule``
     (``recipe``: the recipe's number; ``speed_ramp_tracking``: :func:`ambdesign.detect.notch.bandwidth_rule`;
-    ``no_speed_records``: :data:`NOTCH_NO_RECORDS_HZ`), ``bandwidth_hz`` B, the rule's outcome
-    ``choice`` (:class:`~ambdesign.detect.notch.BandwidthChoice` at the final thresholds, None
-    without the rule; its ``dc_bandwidth_hz`` is the DC tracker's lower bound) and ``trace`` (B
+    ``no_speed_records`` or ``no_harmonics``: :data:`NOTCH_NO_RECORDS_HZ`), ``bandwidth_hz`` B, the rule's outcome
+    ``choice`` (:class:`~ambdesign.detect.notch.BandwidthChoice` at the thresholds read with the
+    fixed point's last-but-one B, within :data:`NOTCH_RULE_RTOL` of the final B; None without the rule; its ``dc_bandwidth_hz`` is the DC tracker's lower bound) and ``trace`` (B
     at each step of the fixed point)."""
 
     rule: str
@@ -493,7 +494,9 @@ def resolve_notch(records: list, dec, dt: float, ramp_hz_per_s: float | None, ep
     if B != "auto":
         return NotchChoice("recipe", float(B))
     pos = [r for r in records if r.speed_hz > 0]
-    if len(pos) < 2 or not dec.notch_harmonics:
+    if not dec.notch_harmonics:
+        return NotchChoice("no_harmonics", NOTCH_NO_RECORDS_HZ)
+    if len(pos) < 2:
         return NotchChoice("no_speed_records", NOTCH_NO_RECORDS_HZ)
     skip = int(round(dec.arm_s / dt))
     lines = [notch.line_amplitudes(r.r[skip:], r.angle[skip:], dec.notch_harmonics) for r in pos]
@@ -510,6 +513,10 @@ def resolve_notch(records: list, dec, dt: float, ramp_hz_per_s: float | None, ep
         trace.append(c.bandwidth_hz)
         if abs(trace[-1] - trace[-2]) <= NOTCH_RULE_RTOL * trace[-2]:
             break
+    else:
+        raise GateError(f"detect: the notch bandwidth rule ({notch.BANDWIDTH_RULE}) did not converge in "
+                        f"{NOTCH_RULE_MAX_ITER} rounds (B = {', '.join(f'{b:.4g}' for b in trace)} Hz); set "
+                        "detect.decision.notch_bandwidth_hz to a number (Hz) in the recipe")
     return NotchChoice(notch.BANDWIDTH_RULE, trace[-1], c, trace)
 
 
@@ -576,8 +583,7 @@ class ArmChoice:
     ``start_transient``: :func:`resolve_arm`), ``arm_s``; with the rule, ``transient_s`` (n_t dt
     of :func:`~ambdesign.detect.decision.arm_samples`), ``fraction`` kappa, ``peak`` (per residual,
     the transient's largest windowed norm over the starts, as a share of its threshold's
-    false-alarm part), ``starts_s`` (the start times read) and ``eps`` (the false-alarm part it
-    was held against)."""
+    false-alarm part, which is what it is held against) and ``starts_s`` (the start times read)."""
 
     rule: str
     arm_s: float

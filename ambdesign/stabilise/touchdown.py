@@ -299,7 +299,9 @@ class LiftoffChoice:
         the lift-off LQGi's own gate); else the rule stands, with the search recorded."""
         c = cs.best
         design = None if c is None else float(max([c.frd["peak_axis_db"]] + [m["peak_axis_db"] for m in c.model]))
-        ok = design is not None and design <= gate_db
+        # the exact kappa (the Schur solver's design, search_contact's final kappa_of), not only the
+        # polish's modal one, must be below the limit for rule 3 to claim it
+        ok = design is not None and design <= gate_db and cs.kappa is not None and cs.kappa < cs.kappa_max
         return replace(self, rule=3 if ok else self.rule, use_lqgi=False if ok else self.use_lqgi, search=cs,
                        search_design_db=design, gate_db=float(gate_db))
 
