@@ -430,6 +430,21 @@ def _stable_filter(F: ct.StateSpace, what: str) -> ct.StateSpace:
     return F
 
 
+def _reduced(F: ct.StateSpace, what: str, reduce_tol: float) -> ct.StateSpace:
+    """:func:`ambdesign.detect.estimator.reduce_stable` of :func:`_stable_filter` ``(F, what)``;
+    a filter with a pole so close to the unit circle that AB09AD's own test finds it not
+    convergent (``is_schur`` passed it: zoo-s0-001 on 18 states, s39) is the same ValueError, a
+    failed synthesis the stage reports, not an internal error."""
+    import slycot
+
+    try:
+        return reduce_stable(_stable_filter(F, what), reduce_tol)
+    except slycot.exceptions.SlycotArithmeticError as exc:
+        raise ValueError(f"{what} synthesised with a pole at the unit circle (spectral radius "
+                         f"{spectral_radius(F.A):.12f}; balanced truncation: {str(exc).strip()}), so it cannot be "
+                         "reduced or deployed") from exc
+
+
 def design_q0(A, B, C, L0, dt, W, Wu, rho, reduce_tol, norm: str = "hinf", predict: bool = False,
               noise: str = "residual") -> DOBC:
     """Q_0 of eq. 4.9 on E_0: d -> r_0 (4.6/4.7) in ``norm`` (hinf | h2), reduced to ``reduce_tol``
@@ -438,7 +453,7 @@ def design_q0(A, B, C, L0, dt, W, Wu, rho, reduce_tol, norm: str = "hinf", predi
     :class:`NoisePath`)."""
     E0 = ct.ss(A - L0 @ C, B, C, np.zeros((C.shape[0], B.shape[1])), dt)
     Q0, g, lo = estimator(norm, E0, W, Wu, NoisePath.observer(L0, rho) if noise == "observer" else rho, dt, predict)
-    Q0r = reduce_stable(_stable_filter(Q0, "Q_0"), reduce_tol)
+    Q0r = _reduced(Q0, "Q_0", reduce_tol)
     Ru, Ry = observer_residual(A, B, C, L0, dt)
     return DOBC("q0", Q0r, Ru, Ry, g, lo, [Q0.nstates, Q0r.nstates])
 
@@ -458,7 +473,7 @@ def design_bank(A, B, C, dt, residual_generators, W, Wu, rho, reduce_tol, norm: 
         else:
             Ei = ct.minreal(ct.ss(R.A, R.B[:, B.shape[1]:], R.C, R.D[:, B.shape[1]:], dt) * Pm, verbose=False)
         F, g, lo = estimator(norm, Ei, W, Wu, rho, dt, predict)
-        Fr = reduce_stable(_stable_filter(F, f"the bank's F_{i + 1}"), reduce_tol)
+        Fr = _reduced(F, f"the bank's F_{i + 1}", reduce_tol)
         Fs.append(Fr)
         gs.append(g)
         los.append(lo)
