@@ -16,10 +16,15 @@ plant:
   touchdown:
     positions_m: [0.124195742, 0.437572472]
   speeds_hz: [0.0, 220.0, 445.0]
-# identify on the rules (order auto: ARX(20) reduced to 30 states; held at 18 until s39): the DOBC weight rule's
-# FRD-residual sets read the sweep between its points relatively too (invert.weights.INTERPOLATION_RULE), which refuses
-# the setting that was unstable on the labelled truth check at 445 Hz (peak 80, third-order W_u from 167.4 Hz: index
-# 1.281 at 658 Hz around the model at speed) and takes peak 160, fourth-order W_u from 167.4 Hz (predicted 20.9 dB).
+# identify.order HELD at 18 for CI's time, not for a result (s39). On the rule (order auto: ARX(20) reduced to 30
+# states) all 63 gates pass since the DOBC weight rule's FRD-residual sets read the sweep between its points
+# relatively too (invert.weights.INTERPOLATION_RULE, s39: it refuses the setting that was unstable on the labelled
+# truth check at 445 Hz and takes peak 160, fourth-order W_u from 167.4 Hz, predicted 20.9 dB), but stabilise costs
+# 240 s wall there (the LQGi fit to the initial controller's loop, 159 CPU-s with its cap pass) against 47 s on 18
+# states, where all 62 gates pass too (DOBC peak 160, fourth-order W_u from 167.2 Hz with W_u x10 at 687 Hz,
+# predicted 20.3 dB). tests/test_recipe_defaults.HELD lists it.
+identify:
+  order: 18
 verify:
   scenarios:
   - {kind: levitate, name: levitate, lift_s: 0.3, hold_s: 2.0, centre_tolerance_um: 5.0}

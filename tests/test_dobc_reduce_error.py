@@ -22,3 +22,23 @@ def test_a_filter_ab09ad_refuses_is_a_failed_synthesis(monkeypatch):
     # an unstable filter is refused before the truncation, as before
     with pytest.raises(ValueError, match="synthesised unstable"):
         dobc._reduced(ct.ss(np.diag([1.01]), np.ones((1, 1)), np.ones((1, 1)), 0.0, 1e-4), "Q_0", 1e-6)
+
+
+def test_the_orders_figure_draws_an_estimator_whose_synthesis_failed(tmp_path, monkeypatch):
+    """After such a refusal of the bank (the Q_0 estimator chosen), invert's orders figure shows Q_0's
+    bars and says the bank's synthesis failed (it raised KeyError / TypeError before, exit 3)."""
+    from matplotlib import pyplot as plt
+
+    from ambdesign.figures import invert as fig
+
+    seen, real = {}, fig.tight_layout
+
+    def keep(f, **kw):
+        ax = f.axes[0]
+        seen["labels"], seen["title"] = [t.get_text() for t in ax.get_xticklabels()], ax.get_title()
+        return real(f, **kw)
+
+    monkeypatch.setattr(fig, "tight_layout", keep)
+    out = fig.dobc_orders(tmp_path / "orders.png", (40, 12), None, 18, "zoo")
+    plt.close("all")
+    assert out.is_file() and len(seen["labels"]) == 2 and "bank: synthesis failed" in seen["title"]

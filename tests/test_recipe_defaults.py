@@ -21,11 +21,13 @@ RULES = [(("identify",), "na", "auto"), (("identify",), "nb", "auto"), (("identi
 #: the recipes CI runs end to end (.ci/run)
 CI = ["ambs", "ambs_variant", "ambs_config2", "own_spindle_file", "own_spindle_fe", "zoo_s0_001"]
 
-#: held values, each with its reason in the recipe (zoo_s0_001's order, held in s38, is on the rule since s39):
-#: the variant's orders and drift (its 26-state rule model passes every gate, but its invert costs 143 s against 26,
-#: more than CI's budget holds; s38)
+#: held values, each with its reason in the recipe, both for CI's time: the variant's orders and drift (its 26-state
+#: rule model passes every gate, but its invert costs 143 s against 26; s38) and zoo_s0_001's order (held in s38 for
+#: a DOBC unstable on the truth, which the FRD-residual rule of s39 refuses; held since for its 30-state model's
+#: stabilise, 240 s against 47)
 HELD: dict = {"ambs_variant": {"identify.na": 20, "identify.nb": 20, "identify.order": 18,
-                               "stabilise.mode_shift_fraction": 0.1}}
+                               "stabilise.mode_shift_fraction": 0.1},
+              "zoo_s0_001": {"identify.order": 18}}
 
 
 def _get(obj, path, key):

@@ -132,13 +132,19 @@ def dobc_estimation_error(path: Path, f_hz: np.ndarray, maps: dict, tones_hz, na
 
 
 def dobc_orders(path: Path, q0_orders, bank_orders, n_obs: int, name: str = "") -> Path:
-    """Q_0 against the decoupled bank: states of the real-time DOBC (observers + filters)."""
+    """Q_0 against the decoupled bank: states of the real-time DOBC (observers + filters); an
+    estimator whose synthesis failed (orders None) is drawn as no bar and said so in the title."""
     fig, ax = plt.subplots(figsize=(7, 4.4))
-    ax.bar(["Q_0 (eq. 4.9)\nunreduced", "Q_0\nreduced", "bank F_i\n(4.13, reduced)"],
-           [q0_orders[0] + n_obs, q0_orders[1] + n_obs, sum(bank_orders) + 4 * n_obs], color=["C0", "C0", "C1"])
+    bars = []
+    if q0_orders is not None:
+        bars += [("Q_0 (eq. 4.9)\nunreduced", q0_orders[0] + n_obs, "C0"), ("Q_0\nreduced", q0_orders[1] + n_obs, "C0")]
+    if bank_orders is not None:
+        bars += [("bank F_i\n(4.13, reduced)", sum(bank_orders) + 4 * n_obs, "C1")]
+    ax.bar([b[0] for b in bars], [b[1] for b in bars], color=[b[2] for b in bars])
     ax.set_ylabel("DOBC states (filters + observers)")
-    ax.set_title(f"Q_0: {q0_orders[0]} -> {q0_orders[1]} states + one {n_obs}-state observer; bank: {bank_orders} "
-                 f"+ four observers", fontsize=8)
+    q0 = "synthesis failed" if q0_orders is None else f"{q0_orders[0]} -> {q0_orders[1]} states + one {n_obs}-state observer"
+    bank = "synthesis failed" if bank_orders is None else f"{bank_orders} + four observers"
+    ax.set_title(f"Q_0: {q0}; bank: {bank}", fontsize=8)
     title = "states of the real-time DOBC, Q_0 against the bank"
     tight_layout(fig, rect=(0, 0, 1, suptitle(fig, f"{name}: {title}" if name else title, "thesis eqs. 4.9, 4.13")))
     return _save(fig, path)

@@ -372,10 +372,11 @@ def _in_schedule(plants: dict, speeds: dict, top_hz: float) -> dict:
 def _dobc_figures(ctx: StageContext, res: DOBCResult, spec):
     if not ctx.figures_on:  # --figures off
         return
-    fig.dobc_estimation_error(ctx.figures / "invert_dobc_estimation_error.png", res.assessed["q0"].f_hz,
+    # the chosen estimator exists here; the other one's synthesis may have failed (logged), and is drawn as such
+    fig.dobc_estimation_error(ctx.figures / "invert_dobc_estimation_error.png", res.assessed[spec.estimator].f_hz,
                               {k: (a.target, a.nuisance) for k, a in res.assessed.items()}, spec.tones_hz, ctx.recipe.name)
-    fig.dobc_orders(ctx.figures / "invert_dobc_orders.png", res.designs["q0"].orders, res.designs["bank"].orders, res.n_obs,
-                    ctx.recipe.name)
+    q0, bank = (res.designs[k].orders if k in res.designs else None for k in ("q0", "bank"))
+    fig.dobc_orders(ctx.figures / "invert_dobc_orders.png", q0, bank, res.n_obs, ctx.recipe.name)
     p = res.prediction
     fig.dobc_disturbance_map(ctx.figures / "invert_dobc_disturbance_map.png", p.f_hz, p.sv0, p.sv, p.reduction_db,
                              spec.tones_hz, spec.band_hz, f"{spec.estimator}, {spec.weighting}, {spec.norm}", ctx.recipe.name)
