@@ -16,8 +16,6 @@ plant:
   touchdown:
     positions_m: [0.043152248, 0.25265631]
   speeds_hz: [0.0, 375.0, 755.0]
-invert:
-  dobc: {weights: auto}
 verify:
   scenarios:
   - {kind: levitate, name: levitate, lift_s: 0.3, hold_s: 2.0, centre_tolerance_um: 5.0}

@@ -19,7 +19,7 @@ RULES = [(("identify",), "na", "auto"), (("identify",), "nb", "auto"), (("identi
          (("detect", "decision"), "notch_bandwidth_hz", "auto"), (("detect", "decision"), "arm_s", "auto")]
 
 #: the recipes CI runs end to end (.ci/run)
-CI = ["ambs", "ambs_variant", "ambs_config2", "own_spindle_file", "own_spindle_fe", "zoo_s0_001"]
+CI = ["ambs", "ambs_variant", "ambs_config2", "own_spindle_file", "own_spindle_fe", "zoo_s0_001", "zoo_s0_000"]
 
 #: held values, each with its reason in the recipe, both for CI's time: the variant's orders and drift (its 26-state
 #: rule model passes every gate, but its invert costs 143 s against 26; s38) and zoo_s0_001's order (held in s38 for
