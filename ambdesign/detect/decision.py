@@ -96,7 +96,7 @@ def arm_samples(transient_norms: np.ndarray, eps: np.ndarray, fraction: float, w
     n_t = 0 if bad.size == 0 else int(bad[-1]) + 1
     if n_t >= over.size:
         raise TransientNotSettled(f"the bank's start-up transient is still above {fraction:g} of a threshold after "
-                         f"{over.size} samples")
+                                  f"{over.size} samples")
     return n_t, n_t + int(window)
 
 

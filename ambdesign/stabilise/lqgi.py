@@ -77,7 +77,7 @@ def design_lqgi(A, B, C, dt: float, *, q_y, q_i, r_u, w_u, v_y, w_state: float =
 
     ``riccati`` "schur" solves both Riccati equations by scipy's ``solve_discrete_are`` (the
     ordered QZ of the symplectic pencil: the design of record); "doubling" by
-    :func:`solve_dare_doubling` (about 3 times cheaper, the same gains to about 1e-10 relative; for
+    :func:`solve_dare_doubling` (about 3 times cheaper, the same gains within 1e-8 relative; for
     the weight search's inner Nelder-Mead evaluations, whose results only steer the search:
     :func:`ambdesign.stabilise.search.evaluate`)."""
     solve = sla.solve_discrete_are if riccati == "schur" else solve_dare_doubling
@@ -125,7 +125,7 @@ def solve_dare_doubling(A, B, Q, R, max_it: int = DOUBLING_MAX_IT) -> np.ndarray
 
     H_k -> X quadratically (the error as rho(A - B K)^(2^k)).  Only n x n solves and products, no
     QZ of the 2n x 2n pencil: about 3 times cheaper than scipy's ``solve_discrete_are`` on the
-    search's 20 to 28 state models, with the same gains to about 1e-9 relative (the bench's
+    search's 20 to 28 state models, with the same gains within 1e-8 relative (the bench's
     random weight sets: median 4e-13, largest 7e-9 of 400).  When it does not settle in
     ``max_it`` doublings (a closed loop near the unit circle, :data:`DOUBLING_MAX_IT`), or
     diverges (no stabilising solution), the equation goes to ``solve_discrete_are``, which
