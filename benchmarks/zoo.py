@@ -125,6 +125,16 @@ def run_spindle(recipe_path: str, out_dir: str, scenarios: list[str] | None = No
 
 
 # ------------------------------------------------------------------ summary -----------------
+def _done_line(r: dict, k: int, n: int, elapsed_s: float) -> str:
+    """One line per finished spindle (dask's progress bar redraws ten times a second, which in a
+    log file left 4,500 lines of bar per hour of run)."""
+    gates = r.get("gates", {})
+    ok = sum(bool(g.get("passed")) for g in gates.values())
+    failed = [name for name, g in gates.items() if not g.get("passed")]
+    tail = f"; failed: {', '.join(failed[:4])}{' ...' if len(failed) > 4 else ''}" if failed else ""
+    return f"[{k}/{n} after {elapsed_s:.0f} s] {r.get('spindle', '?')}: {ok}/{len(gates)} gates{tail}"
+
+
 def _margin(g: dict) -> float | None:
     """Signed margin relative to the limit: > 0 passes (value below an upper limit, above a lower)."""
     v, lim = g.get("value"), g.get("limit")
@@ -189,7 +199,7 @@ def main(argv=None) -> int:
                     help="draw every stage's figures (default off: the gates and artefacts are the same)")
     a = ap.parse_args(argv)
 
-    from dask.distributed import Client, LocalCluster, as_completed, progress
+    from dask.distributed import Client, LocalCluster, as_completed
 
     from ambdesign.zoo import zoo_command  # noqa: F401  (the spindles are generated here, commissioned per task)
     from ambdesign.zoo.generator import generate
@@ -211,7 +221,6 @@ def main(argv=None) -> int:
     futures = {client.submit(run_spindle, str(p), str(work / p.stem), a.scenarios, a.figures == "on", key=f"zoo-{p.stem}",
                              retries=2,
                              pure=False): p.stem for p in recipes}
-    progress(list(futures))
     results, retried = [], []
     for fut in as_completed(list(futures)):
         name = futures[fut]
@@ -222,6 +231,7 @@ def main(argv=None) -> int:
                 "task.completed": _gate(0, 1, ">=", reason=f"{type(exc).__name__}: {exc}"[:400])},
                 "times_s": {}, "failed_stage": "task", "error": str(exc), "passed": False, "attempts": 3})
             retried.append(name)
+        print(_done_line(results[-1], len(results), len(futures), time.time() - t0), flush=True)
     results.sort(key=lambda r: r["spindle"])
     summ = summarise(results, retried)
     summ["wall_time_s"] = time.time() - t0
