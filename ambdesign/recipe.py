@@ -846,6 +846,16 @@ class UIOSpec(Strict):
     case1_channels: list[Annotated[int, Field(ge=1, le=4)]] = _D(
         "Actuator channels (1..4) of the direct UIO of case 1 (faults in two actuators, ch. 3.4.1).", [1, 2])
     existence_tolerance: Pos = _D("Rank tolerance of the UIO existence conditions.", 1.0e-6)
+    shift_tolerance: Annotated[float, Field(ge=0.0, lt=1.0, allow_inf_nan=False)] = _D(
+        "Relative rule of the direct UIO's relative-degree shift (ambdesign/detect/uio.py, ce_negligible): the fault "
+        "input E is shifted to A E (the estimate one sample later) while ||C E||_2 <= this times ||C A E||_2, as well "
+        "as while rank(C E) = 0 at existence_tolerance (0: that absolute rule alone). A balanced truncation of a plant "
+        "with C B = 0 (the computation delay) leaves a residue of C B that the absolute rule takes for a direct path: "
+        "zoo s0-003's model has ||C E|| / ||C A E|| = 1.8e-3, the UIO of (3.10) built on it fails (3.9)(ii) with "
+        "modes at |z| 78. The shifted observer neglects C E f(t-1), a model error of at most this share of the fault's "
+        "path: 1e-2 is the 1 % the ideal-case direct UIO is asked to estimate to (verify direct_uio_nrmse_max 0.01); "
+        "the identified bench and s0-002 models (ratios 0.30, 0.21) take no shift. detect.h5 records the ratio, the "
+        "rule and the shift (metrics direct_uio_ce_ratio_*, direct_uio_shift_rule_*, direct_uio_shift_*).", 1.0e-2)
 
 
 class EstimatorSpec(Strict):

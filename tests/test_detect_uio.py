@@ -83,3 +83,58 @@ def test_relative_degree_two_shift():
     X, Y = _simulate(A, B, C, E, u, f, np.zeros(6))
     est = ct.forced_response(uio.estimator(), np.arange(N), np.hstack([u, Y]).T).outputs.T
     np.testing.assert_allclose(est[80:, 0], f[78:-2, 0], atol=1e-8)  # two samples late
+
+
+def _invariant_zeros(A, E, C):
+    """Finite invariant zeros of the square (A, E, C, 0): the Rosenbrock pencil's generalised
+    eigenvalues (scipy), an independent reference for the undetectable modes of (C, A_1)."""
+    n, m = E.shape
+    M = np.block([[A, E], [C, np.zeros((C.shape[0], m))]])
+    N = np.block([[np.eye(n), np.zeros((n, m))], [np.zeros((C.shape[0], n + m))]])
+    import scipy.linalg as sla
+
+    z = sla.eigvals(M, N)
+    return z[np.isfinite(z)]
+
+
+def test_relative_shift_on_a_near_zero_ce():
+    """A model with C B = 0 up to a residue 1e-4 of C A B (what balanced truncation leaves of the
+    computation delay, zoo s0-003): the absolute rule takes no shift, and (3.10) on the near-zero
+    C E leaves unstable undetectable modes of (C, A_1) (the invariant zeros near 1 / residue);
+    the relative rule ||C E|| <= 1e-2 ||C A E|| shifts once and builds a stable UIO whose
+    estimate is within 1e-3 of the fault."""
+    rng = np.random.default_rng(5)
+    A, B, C = _plant(rng, n=6, m=3, p=2, rel2=True)
+    E = B[:, :2]
+    dC = rng.standard_normal(C.shape)
+    C = C + dC * (1e-4 * np.linalg.norm(C @ A @ E, 2) / np.linalg.norm(dC @ E, 2))
+    ratio = np.linalg.norm(C @ E, 2) / np.linalg.norm(C @ A @ E, 2)
+    assert 0.5e-4 < ratio < 2e-4  # ~1e-4 relative (dC E's norm, within the perturbation of C A E)
+
+    absolute, ex0 = design_uio(A, B, C, E, shift_tol=0.0)
+    assert ex0.shift == 0 and ex0.rank_ok and not ex0.exists and absolute is None
+    bad = np.sort([abs(z) for z in ex0.undetectable])
+    zeros = np.abs(_invariant_zeros(A, E, C))
+    zeros = np.sort(zeros[(zeros >= 1) & (zeros < 1e7)])  # the pencil's infinite ones come out near 1e8
+    assert bad.min() > 100 and len(bad) == len(zeros)
+    np.testing.assert_allclose(bad, zeros, rtol=1e-3)  # both ill-conditioned at |z| ~ 1e4: 1e-3 agreement
+
+    uio, ex = design_uio(A, B, C, E, shift_tol=1e-2)
+    assert ex.exists and ex.shift == 1 and ex.shift_rule == "relative" and np.isclose(ex.ce_ratio, ratio)
+    assert np.max(np.abs(np.linalg.eigvals(uio.F))) < 1
+    N = 300
+    u = rng.standard_normal((N, 3))
+    f = rng.standard_normal((N, 2))
+    X, Y = _simulate(A, B, C, E, u, f, np.zeros(6))
+    est = ct.forced_response(uio.estimator(), np.arange(N), np.hstack([u, Y]).T).outputs.T
+    err = est[150:] - f[148:-2]  # two samples late
+    assert np.sqrt(np.mean(err ** 2)) < 1e-3 * np.sqrt(np.mean(f ** 2))
+
+
+def test_relative_rule_keeps_a_genuine_direct_path():
+    """A C E of 0.3 of C A E (the bench's ratio) takes no shift under the relative rule."""
+    rng = np.random.default_rng(2)
+    A, B, C = _plant(rng)
+    E = B[:, :2]
+    ex, _ = check_existence(A, C, E, shift_tol=1e-2)
+    assert ex.shift == 0 and ex.shift_rule == "none" and ex.ce_ratio > 1e-2

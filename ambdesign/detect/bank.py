@@ -141,7 +141,8 @@ def design_bank(A, B, C, dt: float, spec, rig: WeightData | None = None) -> Bank
     factors = [weight_factor(est.U, R) for est, R in zip(ests, weights)]
     direct = {}
     for name, ch in (("case1", [c - 1 for c in u.case1_channels]), ("case2", list(range(m)))):
-        uio, ex = design_uio(A, B, C, B[:, ch], q=u.lqr_q, r=u.lqr_r, tol=u.existence_tolerance)
+        uio, ex = design_uio(A, B, C, B[:, ch], q=u.lqr_q, r=u.lqr_r, tol=u.existence_tolerance,
+                             shift_tol=u.shift_tolerance)
         direct[name] = DirectUIO(ch, uio, ex)
     return Bank(np.asarray(A), np.asarray(B), np.asarray(C), dt, filters, ests, direct, weights, factors, delay, trace,
                 choices, rig if by_rule else None)

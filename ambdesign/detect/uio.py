@@ -13,8 +13,18 @@ f_hat(t-1) = (CE)^+ [y(t) - C A x_hat(t-1) - C B u(t-1)] (3.14).
 Relative degree two.  With the computation delay and the hold, C B = 0 on this plant, so
 rank(CE) = 0 for actuator faults and (3.9)(i) fails.  Since C E = 0, x' = x - E f(t-1) obeys
 x'(t+1) = A x' + B u + (A E) f(t-1), y = C x' exactly; the UIO is then built on (A, AE, C) and
-estimates f one sample later (``shift``).  Each shift is taken only when C E is numerically
-zero (``tol``), and recorded.
+estimates f one sample later (``shift``).  Each shift is taken when C E is numerically zero
+(absolute rule: every singular value below ``tol``) or, with ``shift_tol`` > 0, small against
+the next Markov parameter (relative rule, :func:`ce_negligible`):
+
+    ||C E||_2 <= shift_tol ||C A E||_2,
+
+and recorded.  The relative rule is for an identified model: a balanced truncation of a plant
+with C B = 0 keeps a residue of C B (zoo s0-003: ||C B_12|| 3.9e-4 against ||C A B_12|| 0.218,
+ratio 1.8e-3) that passes the absolute test, so that (3.10) builds G = E (CE)^+ on a near-zero
+C E: a gain of 1 / sigma_min(CE) that sends A_1 = T A (3.12) unstable modes (|z| 78 there) and
+fails (3.9)(ii).  Neglecting C E after the shift leaves the shifted model y = C x' + (C E) f(t-1)
+with a relative error ||C E|| / ||C A E|| in the fault's path, which ``shift_tol`` bounds.
 """
 
 from __future__ import annotations
@@ -50,10 +60,16 @@ def unobservable_unstable_modes(A: np.ndarray, C: np.ndarray, tol: float = 1e-8)
 
 @dataclass
 class UIOExistence:
+    """Condition (3.9) on (A, A^shift E, C).  ``ce_ratio``: ||C E||_2 / ||C A E||_2 of the
+    unshifted E (the relative rule's reading, :func:`ce_negligible`); ``shift_rule``: which rule
+    took the shifts (``none``, ``absolute`` or ``relative``)."""
+
     rank_ce: int
     rank_e: int
     shift: int
     undetectable: list[complex] = field(default_factory=list)
+    ce_ratio: float = float("nan")
+    shift_rule: str = "none"
 
     @property
     def rank_ok(self) -> bool:
@@ -115,15 +131,42 @@ class UIO:
         return ct.ss(Ao, Bo, Co, Do, dt)
 
 
-def check_existence(A, C, E, tol: float = 1e-6, max_shift: int = 3) -> tuple[UIOExistence, np.ndarray]:
-    """Condition (3.9), after shifting E -> A E while C E is numerically zero (see module doc)."""
+def markov_ratio(A: np.ndarray, C: np.ndarray, E: np.ndarray) -> float:
+    """||C E||_2 / ||C A E||_2: the first Markov parameter of the fault path (n, m) -> (p, m)
+    against the second (inf where C A E = 0)."""
+    top = np.linalg.norm(C @ A @ E, 2)
+    return float(np.linalg.norm(C @ E, 2) / top) if top > 0 else float("inf")
+
+
+def ce_negligible(A, C, E, tol: float, shift_tol: float = 0.0) -> str | None:
+    """Which rule finds C E zero, or None: ``absolute`` when rank(C E) = 0 at ``tol`` (condition
+    (3.9)(i) cannot hold), ``relative`` when ||C E||_2 <= ``shift_tol`` ||C A E||_2 (module doc)."""
+    if numerical_rank(C @ E, tol) == 0:
+        return "absolute"
+    if shift_tol > 0 and markov_ratio(A, C, E) <= shift_tol:
+        return "relative"
+    return None
+
+
+def check_existence(A, C, E, tol: float = 1e-6, max_shift: int = 3,
+                    shift_tol: float = 0.0) -> tuple[UIOExistence, np.ndarray]:
+    """Condition (3.9) (thesis ch. 3.1: (i) rank(CE) = rank(E), (ii) (C, A_1) detectable with
+    A_1 of (3.12)), after shifting E -> A E while :func:`ce_negligible` finds C E zero (module
+    doc); ``shift_tol`` 0 is the absolute rule alone.  Returns the existence record and A^shift E
+    (n, m)."""
     Es = np.asarray(E, float)
-    shift = 0
-    while shift < max_shift and numerical_rank(C @ Es, tol) == 0 and numerical_rank(Es, tol) > 0:
+    shift, rules = 0, []
+    ratio = markov_ratio(A, C, Es)
+    while shift < max_shift and numerical_rank(Es, tol) > 0:
+        rule = ce_negligible(A, C, Es, tol, shift_tol)
+        if rule is None:
+            break
+        rules.append(rule)
         Es = A @ Es
         shift += 1
     r_ce, r_e = numerical_rank(C @ Es, tol), numerical_rank(Es, tol)
-    ex = UIOExistence(rank_ce=r_ce, rank_e=r_e, shift=shift)
+    ex = UIOExistence(rank_ce=r_ce, rank_e=r_e, shift=shift, ce_ratio=ratio,
+                      shift_rule="relative" if "relative" in rules else ("absolute" if rules else "none"))
     if ex.rank_ok:
         CE = C @ Es
         G = Es @ np.linalg.solve(CE.T @ CE, CE.T)
@@ -132,11 +175,13 @@ def check_existence(A, C, E, tol: float = 1e-6, max_shift: int = 3) -> tuple[UIO
     return ex, Es
 
 
-def design_uio(A, B, C, E, *, q: float = 1.0, r: float = 1e-3, tol: float = 1e-6) -> tuple[UIO | None, UIOExistence]:
+def design_uio(A, B, C, E, *, q: float = 1.0, r: float = 1e-3, tol: float = 1e-6,
+               shift_tol: float = 0.0) -> tuple[UIO | None, UIOExistence]:
     """The UIO of eqs. 3.10-3.13 with K_1 from a discrete LQR on the dual pair (A_1^T, C^T)
-    (state weight q I, output weight r I); ``None`` (with the failed condition) when (3.9) fails."""
+    (state weight q I, output weight r I); ``None`` (with the failed condition) when (3.9) fails.
+    ``tol``, ``shift_tol``: the shift rules of :func:`check_existence`."""
     A, B, C = (np.asarray(m, float) for m in (A, B, C))
-    ex, Es = check_existence(A, C, E, tol)
+    ex, Es = check_existence(A, C, E, tol, shift_tol=shift_tol)
     if not ex.exists:
         return None, ex
     n = A.shape[0]

@@ -290,8 +290,10 @@ def _no_virtual_uio(ctx: StageContext, exc: Exception) -> str:
 
 def _log_bank(ctx: StageContext, bank: bk.Bank):
     for k, dv in bank.direct.items():
+        ex = dv.existence
         ctx.log(f"direct UIO {k} (channels {[c + 1 for c in dv.channels]}): "
-                f"{'exists' if dv.existence.exists else 'does not exist: ' + dv.existence.reason()}")
+                f"{'exists' if ex.exists else 'does not exist: ' + ex.reason()}; ||C E|| / ||C A E|| {ex.ce_ratio:.3g}, "
+                f"shift {ex.shift} (rule {ex.shift_rule})")
     for f in bank.filters:
         ctx.log(f"filter {f.index + 1}: Algorithm 1 {f.space.iterations} iterations, sigma_min [W* N_c] "
                 f"{f.space.sigma_min_before:.2e} -> {f.space.sigma_min_after:.2e}; rank H {rp.projector_rank(f.H)}; "
