@@ -850,12 +850,15 @@ class UIOSpec(Strict):
         "Relative rule of the direct UIO's relative-degree shift (ambdesign/detect/uio.py, ce_negligible): the fault "
         "input E is shifted to A E (the estimate one sample later) while ||C E||_2 <= this times ||C A E||_2, as well "
         "as while rank(C E) = 0 at existence_tolerance (0: that absolute rule alone). A balanced truncation of a plant "
-        "with C B = 0 (the computation delay) leaves a residue of C B that the absolute rule takes for a direct path: "
-        "zoo s0-003's model has ||C E|| / ||C A E|| = 1.8e-3, the UIO of (3.10) built on it fails (3.9)(ii) with "
-        "modes at |z| 78. The shifted observer neglects C E f(t-1), a model error of at most this share of the fault's "
-        "path: 1e-2 is the 1 % the ideal-case direct UIO is asked to estimate to (verify direct_uio_nrmse_max 0.01); "
-        "the identified bench and s0-002 models (ratios 0.30, 0.21) take no shift. detect.h5 records the ratio, the "
-        "rule and the shift (metrics direct_uio_ce_ratio_*, direct_uio_shift_rule_*, direct_uio_shift_*).", 1.0e-2)
+        "with C B = 0 (the computation delay) leaves a residue of C B that the absolute rule takes for a direct path "
+        "(zoo s0-003's model: ||C E|| / ||C A E|| = 1.8e-3; the UIO of (3.10) on it fails (3.9)(ii), modes at |z| "
+        "78). The shifted observer neglects C E f(t-1); the shift stands only if the estimate error that causes on "
+        "the model, max over frequency of sigma_max(H_y C E) (neglected_error), is at most this share of the fault, "
+        "else it is refused (rule relative_refused). 1e-2 is the 1 % the ideal-case direct UIO is asked to estimate "
+        "to (verify direct_uio_nrmse_max 0.01); the identified bench and s0-002 models (ratios 0.30, 0.21) take no "
+        "shift; s0-003's is refused (error 14 of the fault). detect.h5 records the ratio, the error, the rule and "
+        "the shift (metrics direct_uio_ce_ratio_*, direct_uio_neglect_error_*, direct_uio_shift_rule_*, "
+        "direct_uio_shift_*).", 1.0e-2)
 
 
 class EstimatorSpec(Strict):

@@ -121,14 +121,41 @@ def test_relative_shift_on_a_near_zero_ce():
 
     uio, ex = design_uio(A, B, C, E, shift_tol=1e-2)
     assert ex.exists and ex.shift == 1 and ex.shift_rule == "relative" and np.isclose(ex.ce_ratio, ratio)
-    assert np.max(np.abs(np.linalg.eigvals(uio.F))) < 1
-    N = 300
-    u = rng.standard_normal((N, 3))
-    f = rng.standard_normal((N, 2))
-    X, Y = _simulate(A, B, C, E, u, f, np.zeros(6))
+    assert np.max(np.abs(np.linalg.eigvals(uio.F))) < 1 and not ex.shift_refused
+    err = _shifted_error(uio, A, B, C, E, rng)
+    assert err < ex.neglect_error <= 1e-2  # the bound holds and admits the shift
+
+
+def _shifted_error(uio, A, B, C, E, rng, N=400):
+    """RMS of the shifted UIO's estimate error over the fault's RMS, by simulation of the model
+    (the fault white: the error gain's RMS over frequency, below its maximum)."""
+    u = rng.standard_normal((N, B.shape[1]))
+    f = rng.standard_normal((N, E.shape[1]))
+    X, Y = _simulate(A, B, C, E, u, f, np.zeros(A.shape[0]))
     est = ct.forced_response(uio.estimator(), np.arange(N), np.hstack([u, Y]).T).outputs.T
-    err = est[150:] - f[148:-2]  # two samples late
-    assert np.sqrt(np.mean(err ** 2)) < 1e-3 * np.sqrt(np.mean(f ** 2))
+    err = est[200:] - f[198:-2]  # two samples late
+    return float(np.sqrt(np.mean(err ** 2)) / np.sqrt(np.mean(f[198:-2] ** 2)))
+
+
+def test_relative_shift_refused_where_neglecting_ce_moves_the_estimate():
+    """The same plant with a residue 5e-3 of C A E: inside the ratio screen (1e-2), but the shifted
+    UIO's estimate error on the model (:func:`neglected_error`, H_y C E) is above 1e-2: the shift is
+    refused and the UIO of the model without it (unstable invariant zeros) does not exist; the
+    simulated error of the refused observer confirms the bound's verdict."""
+    from ambdesign.detect.uio import _build
+
+    rng = np.random.default_rng(5)
+    A, B, C = _plant(rng, n=6, m=3, p=2, rel2=True)
+    E = B[:, :2]
+    dC = rng.standard_normal(C.shape)
+    C = C + dC * (5e-3 * np.linalg.norm(C @ A @ E, 2) / np.linalg.norm(dC @ E, 2))
+    uio, ex = design_uio(A, B, C, E, shift_tol=1e-2)
+    assert 1e-3 < ex.ce_ratio < 1e-2 and ex.shift_refused and ex.shift_rule == "relative_refused"
+    assert uio is None and not ex.exists and ex.shift == 0 and "relative shift refused" in ex.reason()
+    assert ex.neglect_error > 1e-2
+    shifted = _build(A, B, C, A @ E, 1, 1.0, 1e-3)  # the observer the rule refused
+    sim = _shifted_error(shifted, A, B, C, E, rng)
+    assert 1e-2 < sim <= ex.neglect_error
 
 
 def test_relative_rule_keeps_a_genuine_direct_path():

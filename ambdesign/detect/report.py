@@ -104,6 +104,11 @@ def report_and_thresholds(bank: bk.Bank, model, K: ct.StateSpace, truths: dict, 
     return rep, th
 
 
+def _finite(x: float) -> float | None:
+    """``x``, or None (not applicable) where it is not finite."""
+    return float(x) if np.isfinite(x) else None
+
+
 def design_metrics(bank: bk.Bank, rep: FrequencyReport, spec) -> dict:
     """Metrics of the bank on the design model (keys are the detect stage's metric names):
     decoupling of residuals and estimates (dB, min over the band), estimator bandwidth (Hz),
@@ -131,8 +136,8 @@ def design_metrics(bank: bk.Bank, rep: FrequencyReport, spec) -> dict:
         "direct_uio_shift_case2": bank.direct["case2"].existence.shift,
         "direct_uio_shift_rule_case1": bank.direct["case1"].existence.shift_rule,
         "direct_uio_shift_rule_case2": bank.direct["case2"].existence.shift_rule,
-        "direct_uio_ce_ratio_case1": bank.direct["case1"].existence.ce_ratio,
-        "direct_uio_ce_ratio_case2": bank.direct["case2"].existence.ce_ratio,
+        **{f"direct_uio_{k}_{c}": _finite(getattr(bank.direct[c].existence, a))
+           for c in ("case1", "case2") for k, a in (("ce_ratio", "ce_ratio"), ("neglect_error", "neglect_error"))},
         "direct_uio_shift_tolerance": spec.uio.shift_tolerance,
         "direct_uio_undetectable_case2": len(bank.direct["case2"].existence.undetectable),
         "virtual_uio_exists": [int(f.existence.exists) for f in bank.filters],

@@ -24,7 +24,12 @@ with C B = 0 keeps a residue of C B (zoo s0-003: ||C B_12|| 3.9e-4 against ||C A
 ratio 1.8e-3) that passes the absolute test, so that (3.10) builds G = E (CE)^+ on a near-zero
 C E: a gain of 1 / sigma_min(CE) that sends A_1 = T A (3.12) unstable modes (|z| 78 there) and
 fails (3.9)(ii).  Neglecting C E after the shift leaves the shifted model y = C x' + (C E) f(t-1)
-with a relative error ||C E|| / ||C A E|| in the fault's path, which ``shift_tol`` bounds.
+whose effect on the estimate is, exactly, H_y(z) (C E) z^-1 f (H_y the y-path of (3.14)): the
+shift stands only where that gain is at most ``shift_tol`` at every frequency
+(:func:`neglected_error`), else it is refused and recorded.  The ratio alone does not bound it:
+H_y inverts the fault path, and on s0-003 the 1.8e-3 residue moves the estimate by 0.66 of the
+fault at 4-13 Hz (14 at the worst frequency): the residue is an invariant zero pair of the model's
+fault path (|z| 78, 5.53) that no exact UIO of that model inverts stably.
 """
 
 from __future__ import annotations
@@ -70,6 +75,8 @@ class UIOExistence:
     undetectable: list[complex] = field(default_factory=list)
     ce_ratio: float = float("nan")
     shift_rule: str = "none"
+    neglect_error: float = float("nan")  # :func:`neglected_error` of the relative rule's shift (nan: none taken)
+    shift_refused: bool = False  # the relative rule's shift refused: neglect_error above shift_tol
 
     @property
     def rank_ok(self) -> bool:
@@ -80,6 +87,10 @@ class UIOExistence:
         return self.rank_ok and not self.undetectable
 
     def reason(self) -> str:
+        return self._reason() + (f"; the relative shift refused: neglecting C E (||C E|| / ||C A E|| {self.ce_ratio:.2g}) "
+                                 f"moves the estimate by {self.neglect_error:.3g} of the fault" if self.shift_refused else "")
+
+    def _reason(self) -> str:
         if not self.rank_ok:
             return f"rank(CE) = {self.rank_ce} < rank(E) = {self.rank_e} (condition 3.9 i)"
         if self.undetectable:
@@ -175,15 +186,8 @@ def check_existence(A, C, E, tol: float = 1e-6, max_shift: int = 3,
     return ex, Es
 
 
-def design_uio(A, B, C, E, *, q: float = 1.0, r: float = 1e-3, tol: float = 1e-6,
-               shift_tol: float = 0.0) -> tuple[UIO | None, UIOExistence]:
-    """The UIO of eqs. 3.10-3.13 with K_1 from a discrete LQR on the dual pair (A_1^T, C^T)
-    (state weight q I, output weight r I); ``None`` (with the failed condition) when (3.9) fails.
-    ``tol``, ``shift_tol``: the shift rules of :func:`check_existence`."""
-    A, B, C = (np.asarray(m, float) for m in (A, B, C))
-    ex, Es = check_existence(A, C, E, tol, shift_tol=shift_tol)
-    if not ex.exists:
-        return None, ex
+def _build(A, B, C, Es, shift: int, q: float, r: float) -> UIO:
+    """The observer matrices (3.10)-(3.13), (3.8) on (A, Es, C)."""
     n = A.shape[0]
     CE = C @ Es
     G = Es @ np.linalg.solve(CE.T @ CE, CE.T)  # (3.10)
@@ -193,4 +197,53 @@ def design_uio(A, B, C, E, *, q: float = 1.0, r: float = 1e-3, tol: float = 1e-6
     K1 = (np.linalg.solve(r * np.eye(C.shape[0]) + C @ X @ C.T, C @ X @ A1.T)).T  # dual LQR gain
     F = A1 - K1 @ C  # (3.13)
     K = K1 + F @ G  # K = K_1 + K_2, K_2 = F G (3.8)
-    return UIO(F=F, T=T, K=K, G=G, E=Es, shift=ex.shift, A=A, B=B, C=C), ex
+    return UIO(F=F, T=T, K=K, G=G, E=Es, shift=shift, A=A, B=B, C=C)
+
+
+#: normalised frequencies (rad/sample) of :func:`neglected_error`: DC, then log-spaced to Nyquist
+NEGLECT_GRID = np.concatenate([[0.0], np.pi * np.logspace(-5, 0, 400)])
+
+
+def neglected_error(uio: UIO, E: np.ndarray) -> float:
+    """The shifted UIO's estimate error on the model it neglects C A^k E in (k < shift), as a gain:
+    max over :data:`NEGLECT_GRID` of sigma_max(H_y(z) D(z)), D(z) = sum_{k < shift} C A^k E z^-(k+1)
+    (p, m), H_y the (3.14) estimator's y -> f_hat path.
+
+    After s shifts the model is, exactly, x'(t+1) = A x' + B u + A^s E f(t-s), y = C x' + D(z) f
+    with x' = x - sum_{k<s} A^k E f(t-1-k); the UIO is exact for D = 0 and linear, so on the model
+    f_hat - f(delayed) = H_y(z) D(z) f: the error relative to the fault, for every fault and from
+    any state.  ``E`` (n, m) the unshifted fault input."""
+    A, C = uio.A, uio.C
+    est = uio.estimator(1.0)
+    m, p = uio.B.shape[1], C.shape[0]
+    Ao, By, Cy, Dy = est.A, est.B[:, m:], est.C, est.D[:, m:]
+    marks = [C @ np.linalg.matrix_power(A, k) @ E for k in range(uio.shift)]
+    worst = 0.0
+    for w in NEGLECT_GRID:
+        z = np.exp(1j * w)
+        Hy = Cy @ np.linalg.solve(z * np.eye(Ao.shape[0]) - Ao, By) + Dy
+        D = sum(M * z ** -(k + 1) for k, M in enumerate(marks))
+        worst = max(worst, float(np.linalg.norm(Hy @ D, 2)))
+    return worst
+
+
+def design_uio(A, B, C, E, *, q: float = 1.0, r: float = 1e-3, tol: float = 1e-6,
+               shift_tol: float = 0.0) -> tuple[UIO | None, UIOExistence]:
+    """The UIO of eqs. 3.10-3.13 with K_1 from a discrete LQR on the dual pair (A_1^T, C^T)
+    (state weight q I, output weight r I); ``None`` (with the failed condition) when (3.9) fails.
+    ``tol``, ``shift_tol``: the shift rules of :func:`check_existence`.  A shift the relative rule
+    took stands only if the estimate error it causes on the model, :func:`neglected_error`, is at
+    most ``shift_tol`` (the fault's share); otherwise the shift is refused (recorded in
+    ``neglect_error``, ``shift_refused``) and the UIO is the one without it, which may not exist."""
+    A, B, C = (np.asarray(m, float) for m in (A, B, C))
+    E = np.asarray(E, float)
+    ex, Es = check_existence(A, C, E, tol, shift_tol=shift_tol)
+    uio = _build(A, B, C, Es, ex.shift, q, r) if ex.exists else None
+    if ex.shift_rule == "relative" and uio is not None:
+        err = neglected_error(uio, E)
+        if err > shift_tol:  # not a UIO of the model to the fault's share shift_tol: refused
+            ex, Es = check_existence(A, C, E, tol)
+            ex.shift_refused, ex.shift_rule = True, "relative_refused"
+            uio = _build(A, B, C, Es, ex.shift, q, r) if ex.exists else None
+        ex.neglect_error = err
+    return uio, ex
