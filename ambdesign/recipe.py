@@ -950,9 +950,17 @@ class DecisionSpec(Strict):
     # norm over the last N samples (1: the instantaneous norm of eq. 4.21); 250 = half a period at 20 Hz
     norm_window_samples: Annotated[int, Field(ge=1, le=10000)] = _D(
         "Residual norm over the last N samples (1: the instantaneous norm of eq. 4.21); 250 is half a period "
-        "at 20 Hz (afc.speed_min_hz on the bench), where the windowed norm of a steady tone is constant. Still "
-        "hand-set (issue 14): a design tuning of the detection delay (a longer window averages more noise away and "
-        "lowers the threshold, but flags later) that no rule on the healthy records chooses yet.", 250)
+        "at 20 Hz (afc.speed_min_hz on the bench), where the windowed norm of a steady tone is constant. A "
+        "specification of the detection delay (a longer window averages more noise away and lowers the threshold, "
+        "but flags later), not chosen by a rule (issue 14; measured s40 on the standstill healthy records of the "
+        "bench, ambs_variant and zoo_s0_001): the threshold's false-alarm part falls 7-13 % per doubling of W from "
+        "125 to 500 samples on all three, with no knee for a rule to find; the healthy residual is close to white "
+        "(relative spread of its windowed mean square at W = 250: 0.09-0.15, white noise sqrt(2 / W) = 0.089), so "
+        "a 'settles to relative accuracy a' rule is W ~ 2 / a^2, the accuracy a being the whole choice (a = 0.15: "
+        "245 / 117 / 108; a = 0.1: 535 / 283 / 249 samples), and the residual generators' slowest time constants "
+        "(116 / 32 / 248 samples) are not the residual's correlation time. W also enters the weights rule's "
+        "predicted thresholds (detect.gtdf.weights_criterion), which a rule on the bank's residual would make a "
+        "fixed point through the weight search.", 250)
     alarm_level: Annotated[float, Field(gt=0, le=1)] = _D(
         "A detector fires when alpha_i >= this (0..1). A specification of the reported alarm: 0.5 declares a "
         "fault when beta_i = 1 on at least half of the moving average's window (a majority over k dt), the point "
