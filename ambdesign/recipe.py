@@ -846,6 +846,19 @@ class UIOSpec(Strict):
     case1_channels: list[Annotated[int, Field(ge=1, le=4)]] = _D(
         "Actuator channels (1..4) of the direct UIO of case 1 (faults in two actuators, ch. 3.4.1).", [1, 2])
     existence_tolerance: Pos = _D("Rank tolerance of the UIO existence conditions.", 1.0e-6)
+    shift_tolerance: Annotated[float, Field(ge=0.0, lt=1.0, allow_inf_nan=False)] = _D(
+        "Relative rule of the direct UIO's relative-degree shift (ambdesign/detect/uio.py, ce_negligible): the fault "
+        "input E is shifted to A E (the estimate one sample later) while ||C E||_2 <= this times ||C A E||_2, as well "
+        "as while rank(C E) = 0 at existence_tolerance (0: that absolute rule alone). A balanced truncation of a plant "
+        "with C B = 0 (the computation delay) leaves a residue of C B that the absolute rule takes for a direct path "
+        "(zoo s0-003's model: ||C E|| / ||C A E|| = 1.8e-3; the UIO of (3.10) on it fails (3.9)(ii), modes at |z| "
+        "78). The shifted observer neglects C E f(t-1); the shift stands only if the estimate error that causes on "
+        "the model, max over frequency of sigma_max(H_y C E) (neglected_error), is at most this share of the fault, "
+        "else it is refused (rule relative_refused). 1e-2 is the 1 % the ideal-case direct UIO is asked to estimate "
+        "to (verify direct_uio_nrmse_max 0.01); the identified bench and s0-002 models (ratios 0.30, 0.21) take no "
+        "shift; s0-003's is refused (error 14 of the fault). detect.h5 records the ratio, the error, the rule and "
+        "the shift (metrics direct_uio_ce_ratio_*, direct_uio_neglect_error_*, direct_uio_shift_rule_*, "
+        "direct_uio_shift_*).", 1.0e-2)
 
 
 class EstimatorSpec(Strict):
@@ -937,9 +950,17 @@ class DecisionSpec(Strict):
     # norm over the last N samples (1: the instantaneous norm of eq. 4.21); 250 = half a period at 20 Hz
     norm_window_samples: Annotated[int, Field(ge=1, le=10000)] = _D(
         "Residual norm over the last N samples (1: the instantaneous norm of eq. 4.21); 250 is half a period "
-        "at 20 Hz (afc.speed_min_hz on the bench), where the windowed norm of a steady tone is constant. Still "
-        "hand-set (issue 14): a design tuning of the detection delay (a longer window averages more noise away and "
-        "lowers the threshold, but flags later) that no rule on the healthy records chooses yet.", 250)
+        "at 20 Hz (afc.speed_min_hz on the bench), where the windowed norm of a steady tone is constant. A "
+        "specification of the detection delay (a longer window averages more noise away and lowers the threshold, "
+        "but flags later), not chosen by a rule (issue 14; measured s40 on the standstill healthy records of the "
+        "bench, ambs_variant and zoo_s0_001): the threshold's false-alarm part falls 7-13 % per doubling of W from "
+        "125 to 500 samples on all three, with no knee for a rule to find; the healthy residual is close to white "
+        "(relative spread of its windowed mean square at W = 250: 0.09-0.15, white noise sqrt(2 / W) = 0.089), so "
+        "a 'settles to relative accuracy a' rule is W ~ 2 / a^2, the accuracy a being the whole choice (a = 0.15: "
+        "245 / 117 / 108; a = 0.1: 535 / 283 / 249 samples), and the residual generators' slowest time constants "
+        "(116 / 32 / 248 samples) are not the residual's correlation time. W also enters the weights rule's "
+        "predicted thresholds (detect.gtdf.weights_criterion), which a rule on the bank's residual would make a "
+        "fixed point through the weight search.", 250)
     alarm_level: Annotated[float, Field(gt=0, le=1)] = _D(
         "A detector fires when alpha_i >= this (0..1). A specification of the reported alarm: 0.5 declares a "
         "fault when beta_i = 1 on at least half of the moving average's window (a majority over k dt), the point "
