@@ -287,3 +287,66 @@ def test_without_tuning_the_fit_runs_only_above_the_gate(four):
     # no fit_above_db: without tuning nothing runs, as before
     none, _ = S.search(ds, spec, 5.0, target_db=1e3, initial=Ki)
     assert none.fit is None and none.score == plain.score
+
+
+def test_gram_against_the_formed_jacobian():
+    """residual_and_gram's Gram matrix and gradients (from the Jacobian's outer-product factors,
+    J never formed) against J_R^T J_R and J_R^T [Re v; Im v] of the formed Jacobian J_R =
+    [Re J; Im J] of residual_and_jacobian (itself checked against finite differences)."""
+    A, B, C, D = _plant(k=4)
+    L = design_lqgi(A, B, C, DT, q_y=1.0, q_i=1e-3, r_u=1e2, w_u=1.0, v_y=1.0)
+    f = np.geomspace(3.0, 4000.0, 9)
+    z = np.exp(2j * np.pi * f * DT)
+    P = freqresp((A, B, C, D), f, DT)
+    Kinit = freqresp(L.controller, f, DT) * 1.3
+    M, N = I._loop_weights(P, Kinit)
+    v = np.random.default_rng(1).standard_normal((len(f), 4, 4, 2)) @ np.array([1.0, 1j])
+    r, J = I.residual_and_jacobian(L, z, M, N, Kinit)
+    r2, G, (g, gv) = I.residual_and_gram(L, z, M, N, Kinit, (v,))
+    JR = np.vstack([J.reshape(-1, J.shape[-1]).real, J.reshape(-1, J.shape[-1]).imag])
+    np.testing.assert_allclose(r2, r, rtol=0, atol=1e-14 * np.abs(r).max())
+    np.testing.assert_allclose(G, JR.T @ JR, rtol=0, atol=1e-12 * np.abs(G).max())
+    for a, b in ((g, r), (gv, v)):
+        ref = JR.T @ np.concatenate([b.real.ravel(), b.imag.ravel()])
+        np.testing.assert_allclose(a, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+
+
+def test_reduced_problem_steps_as_the_full_one(four):
+    """The (d + 1)-row problem of _compressed has the full one's J^T J, J^T f and |f|, and scipy's
+    trust-region reflective least squares on it ends where it ends on the full problem (the fit's
+    own residual and Jacobian, formed) to the rounding of the iterates."""
+    from scipy.optimize import least_squares
+
+    ds, Ki = four
+    L0 = design_lqgi(*ds.model[:3], DT, q_y=1.0, q_i=1e-2, r_u=1e4, w_u=0.01, v_y=100.0)
+    f = ds.f_frd
+    z = np.exp(2j * np.pi * f * DT)
+    Kf = freqresp(Ki, f, DT)
+    M, N = I._loop_weights(ds.P_frd, Kf)
+    x0 = np.r_[L0.K0.ravel(), L0.Ki.ravel(), L0.L0.ravel()]
+    a, b = L0.K0.size, L0.K0.size + L0.Ki.size
+    Lx = lambda x: LQGi(x[:a].reshape(L0.K0.shape), x[a:b].reshape(L0.Ki.shape), x[b:].reshape(L0.L0.shape),  # noqa: E731
+                        *ds.model[:3], DT)
+
+    def full(x):
+        r, J = I.residual_and_jacobian(Lx(x), z, M, N, Kf)
+        J = J.reshape(-1, len(x))
+        return np.concatenate([r.real.ravel(), r.imag.ravel()]), np.vstack([J.real, J.imag])
+
+    def normal(x):
+        r, G, (g,) = I.residual_and_gram(Lx(x), z, M, N, Kf)
+        return G, g, float(np.vdot(r, r).real)
+
+    fr, Jr = full(x0)
+    fc, Jc = I._compressed(*normal(x0))
+    assert Jc.shape == (len(x0) + 1, len(x0))
+    np.testing.assert_allclose(Jc.T @ Jc, Jr.T @ Jr, rtol=0, atol=1e-10 * np.abs(Jr.T @ Jr).max())
+    np.testing.assert_allclose(Jc.T @ fc, Jr.T @ fr, rtol=0, atol=1e-10 * np.abs(Jr.T @ fr).max())
+    assert fc @ fc == pytest.approx(fr @ fr, rel=1e-12)
+    red = I._Reduced(normal, full)
+    kw = dict(method="trf", x_scale="jac", max_nfev=30, xtol=1e-10, ftol=1e-8)
+    ref = least_squares(lambda x: full(x)[0], x0, jac=lambda x: full(x)[1], **kw)
+    new = least_squares(red.fun, x0, jac=red.jac, **kw)
+    assert new.nfev == ref.nfev and ref.cost < 0.5 * (fr @ fr)
+    assert new.cost == pytest.approx(ref.cost, rel=1e-9)
+    np.testing.assert_allclose(new.x, ref.x, rtol=0, atol=1e-8 * np.abs(ref.x).max())

@@ -35,6 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import solve_triangular
 from scipy.optimize import least_squares
 
 from ..lti import freqresp
@@ -90,11 +91,10 @@ def _loop_weights(P: np.ndarray, Kinit: np.ndarray):
     return S @ P, S
 
 
-def residual_and_jacobian(L: LQGi, z: np.ndarray, M: np.ndarray, N: np.ndarray, Kinit: np.ndarray,
-                          jac: bool = True):
-    """r_k = M_k (K(z_k) - K_init(z_k)) N_k (complex, (F, p, p)) and, when ``jac``, its Jacobian in
-    the gains (F, p, p, d) with the gains ordered [K_0, K_i, L_0] (row-major), from the closed
-    forms of the module docstring."""
+def _factors(L: LQGi, z: np.ndarray, M: np.ndarray, N: np.ndarray, Kinit: np.ndarray, jac: bool = True):
+    """r_k (F, p, p) and (``jac``) the factors (U, V) of the Jacobian's three gain blocks
+    [K_0, K_i, L_0]: dr_k / d(block)_ij = -U_k[:, i] V_k[j, :] (module docstring), with
+    (U, V) = (M G, R_B,x N), (M G, R_B,i N) and (M C_R,x, H N), G = I + C_R,x B, H = C R_B,x + I."""
     Ac, Bc, Cc = controller_matrices(L)
     n, p, m = L.A.shape[0], L.C.shape[0], L.B.shape[1]
     nc = Ac.shape[0]
@@ -110,11 +110,94 @@ def residual_and_jacobian(L: LQGi, z: np.ndarray, M: np.ndarray, N: np.ndarray, 
     G = np.eye(m)[None] + cRx @ L.B  # (F, m, m)
     H = L.C @ Rb[:, :n, :] + np.eye(p)[None]  # (F, p, p)
     MG = M @ G
-    J0 = -np.einsum("fai,fjb->fabij", MG, Rb[:, :n, :] @ N)  # (F, p, p, m, n)
-    Ji = -np.einsum("fai,fjb->fabij", MG, Rb[:, n:, :] @ N)  # (F, p, p, m, p)
-    JL = -np.einsum("fai,fjb->fabij", M @ cRx, H @ N)  # (F, p, p, n, p)
+    return r, ((MG, Rb[:, :n, :] @ N), (MG, Rb[:, n:, :] @ N), (M @ cRx, H @ N))
+
+
+def residual_and_jacobian(L: LQGi, z: np.ndarray, M: np.ndarray, N: np.ndarray, Kinit: np.ndarray,
+                          jac: bool = True):
+    """r_k = M_k (K(z_k) - K_init(z_k)) N_k (complex, (F, p, p)) and, when ``jac``, its Jacobian in
+    the gains (F, p, p, d) with the gains ordered [K_0, K_i, L_0] (row-major), from the closed
+    forms of the module docstring."""
+    r, UV = _factors(L, z, M, N, Kinit, jac)
+    if not jac:
+        return r, None
+    F, p = r.shape[:2]
+    return r, np.concatenate([-np.einsum("fai,fjb->fabij", U, V).reshape(F, p, p, -1) for U, V in UV], axis=3)
+
+
+def residual_and_gram(L: LQGi, z: np.ndarray, M: np.ndarray, N: np.ndarray, Kinit: np.ndarray,
+                      vectors: tuple = ()):
+    """The residual r of :func:`residual_and_jacobian` (F, p, p) with the Gram matrix
+    Re(J^H J) = J_R^T J_R (d, d) of its Jacobian J (J_R = [Re J; Im J], the real least-squares
+    problem's) and J_R^T [Re v; Im v] (d,) for r and each complex (F, p, p) array of ``vectors``,
+    without forming J.
+
+    Each gain block's Jacobian is an outer product, dr_k / dX_ij = -U_k[:, i] V_k[j, :]
+    (:func:`_factors`), so the Gram block of blocks s and t is
+    Re sum_k (U_s,k^H U_t,k)_ik (conj(V_s,k) V_t,k^T)_jl: one product over the points of
+    (i k)-by-(j l) arrays, O(F d^2 / p^2) instead of the O(F p^2 d^2) of J_R^T J_R, and
+    J_R^T [Re v; Im v] = -Re sum_k (U_k^H v_k V_k^H)_ij."""
+    r, UV = _factors(L, z, M, N, Kinit)
     F = len(z)
-    return r, np.concatenate([J0.reshape(F, p, p, -1), Ji.reshape(F, p, p, -1), JL.reshape(F, p, p, -1)], axis=3)
+    H = [(np.swapaxes(U, 1, 2).conj(), V.conj()) for U, V in UV]
+    rows = []
+    for s, (Uh_s, Vc_s) in enumerate(H):
+        row = []
+        for t, (U_t, V_t) in enumerate(UV):
+            if t < s:
+                row.append(rows[t][s].T)
+                continue
+            A, B = Uh_s @ U_t, Vc_s @ np.swapaxes(V_t, 1, 2)  # (F, i, k), (F, j, l)
+            i, k, j, l = A.shape[1], A.shape[2], B.shape[1], B.shape[2]
+            g = (A.reshape(F, -1).T @ B.reshape(F, -1)).real.reshape(i, k, j, l)
+            row.append(g.transpose(0, 2, 1, 3).reshape(i * j, k * l))
+        rows.append(row)
+    gv = [np.concatenate([-(Uh @ v @ np.swapaxes(Vc, 1, 2)).sum(axis=0).real.ravel() for Uh, Vc in H])
+          for v in (r,) + tuple(vectors)]
+    return r, np.block(rows), gv
+
+
+def _compressed(G: np.ndarray, g: np.ndarray, rr: float):
+    """The (d + 1)-row least-squares problem (f_c, J_c) with J_c^T J_c = G, J_c^T f_c = g and
+    |f_c|^2 = rr, from a full problem's Gram matrix G = J^T J, gradient g = J^T f and |f|^2;
+    None when G is not numerically positive definite (Cholesky fails).
+
+    J_c = [R; 0] with G = R^T R (Cholesky), f_c = [q; sqrt(rr - |q|^2)] with R^T q = g: the
+    least-squares QR reduction ([J f] = Q [[R, q], [0, rho]], |rho|^2 = |f|^2 - |q|^2).  scipy's
+    trust-region reflective method reads a problem only through J^T J, J^T f, |f| and J's column
+    norms (the diagonal of G), so its steps on (f_c, J_c) are those on the full problem, at the
+    cost of a (d + 1)-by-d SVD per iteration instead of an (F p^2)-by-d one."""
+    try:
+        R = np.linalg.cholesky(G).T
+    except np.linalg.LinAlgError:
+        return None
+    q = solve_triangular(R, g, trans="T")
+    return np.append(q, np.sqrt(max(rr - float(q @ q), 0.0))), np.vstack([R, np.zeros((1, len(g)))])
+
+
+class _Reduced:
+    """fun and jac for scipy's least_squares on the reduced problem of :func:`_compressed`:
+    ``normal(x)`` gives (G, g, |f|^2) of the full problem at x and ``full(x)`` its residual and
+    Jacobian (f, J), used (through the QR reduction of [J f]) where G's Cholesky fails.  fun
+    evaluates both at a point and jac returns the Jacobian of fun's last point (scipy's trf asks
+    for it at the point it has just accepted, which is fun's last)."""
+
+    def __init__(self, normal, full):
+        self.normal, self.full, self.x, self.J = normal, full, None, None
+
+    def fun(self, x):
+        out = _compressed(*self.normal(x))
+        if out is None:
+            f, J = self.full(x)
+            R = np.linalg.qr(np.column_stack([J, f]), mode="r")
+            out = R[:, -1], R[:, :-1]
+        self.x, self.J = x.copy(), out[1]
+        return out[0]
+
+    def jac(self, x):
+        if self.x is None or not np.array_equal(x, self.x):
+            self.fun(x)
+        return self.J
 
 
 def frd_axis_db(L: LQGi, ds, jac: bool = False):
@@ -214,6 +297,21 @@ def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV, cap_db: float | N
         J = (sw[..., None] * J).reshape(-1, len(x)) * scale[None]
         return np.vstack([J.real, J.imag])
 
+    Mw, ones = sw * M, np.full(M.shape[:1] + (N.shape[2],) * 2, 1 + 1j)
+
+    def normal(x):
+        """(J^T J, J^T f, |f|^2) of fun's residual f and jac's J at x (:func:`residual_and_gram`;
+        the barrier's shift c adds c J^T 1, J^T 1 = Re(J^H (1 + 1j)) of the stacked real problem)."""
+        Lx = gains(x)
+        r, G, (g, s1) = residual_and_gram(Lx, z, Mw, N, Ki, (ones,))
+        rr = float(np.vdot(r, r).real)
+        if _own_radius(Lx) > own_cap:
+            c = BARRIER * r0_norm / np.sqrt(2 * r.size)
+            g, rr = g + c * s1, rr + 2 * c * float(r.real.sum() + r.imag.sum()) + c * c * 2 * r.size
+        return scale[:, None] * G * scale[None], scale * g, rr
+
+    fit = _Reduced(normal, lambda x: (fun(x), jac(x)))
+
     # the controller's own poles no slower than the start's or the initial controller's (but its
     # integrators): a pole the fit drives to the unit circle is a loop at the edge of stability
     A_i = np.asarray(Kinit.A if hasattr(Kinit, "A") else Kinit[0], float)
@@ -223,7 +321,7 @@ def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV, cap_db: float | N
     r0_norm = np.inf
     r0 = fun(x0)
     r0_norm = float(np.linalg.norm(r0))
-    res = least_squares(fun, x0, jac=jac, method="trf", x_scale="jac", max_nfev=max_nfev, xtol=1e-10, ftol=1e-8)
+    res = least_squares(fit.fun, x0, jac=fit.jac, method="trf", x_scale="jac", max_nfev=max_nfev, xtol=1e-10, ftol=1e-8)
     c0, c1 = 0.5 * float(r0 @ r0), float(res.cost)
     if c1 >= c0:
         out = FitResult(L0, 1.0, c0, c0, int(res.nfev))
@@ -248,6 +346,14 @@ def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV, cap_db: float | N
         Jv = w * (v > target)[:, None] * Jv * scale[None]
         return np.vstack([jac(x), Jv])
 
+    def normal_cap(x):  # normal() with the hinge rows'
+        G, g, rr = normal(x)
+        v, Jv = frd_axis_db(gains(x), ds, jac=True)
+        h, Jh = w * np.maximum(0.0, v - target), w * (v > target)[:, None] * Jv * scale[None]
+        return G + Jh.T @ Jh, g + Jh.T @ h, rr + float(h @ h)
+
+    cap = _Reduced(normal_cap, lambda x: (fun_cap(x), jac_cap(x)))
+
     # a continuation in the hinge's weight: CAP_WEIGHT at once makes the hinge rows outweigh the
     # residual's by orders of magnitude, and the trust region then crawls along the cap (the cap-pass
     # test's fixture at a 0.005 dB miss: rel. residual 0.136 in CAP_NFEV evaluations, 0.0116 by this
@@ -255,7 +361,7 @@ def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV, cap_db: float | N
     x = x1
     for k in CAP_CONTINUATION:
         w = k * CAP_WEIGHT * r0_norm
-        rc = least_squares(fun_cap, x, jac=jac_cap, method="trf", x_scale="jac", max_nfev=CAP_NFEV, xtol=1e-12,
+        rc = least_squares(cap.fun, x, jac=cap.jac, method="trf", x_scale="jac", max_nfev=CAP_NFEV, xtol=1e-12,
                            ftol=1e-10)
         x, out.cap_nfev = rc.x, out.cap_nfev + int(rc.nfev)
         if frd_axis_db(gains(x), ds)[0].max() <= target:
