@@ -23,11 +23,16 @@ realisation of :attr:`LQGi.controller`,
     dK = -(I + C_R,x B) dK_0 R_B,x - (I + C_R,x B) dK_i R_B,i - C_R,x dL_0 (C R_B,x + I),
 
 (x the observer rows/columns, i the integrators'), checked against finite differences in
-``tests/test_stabilise_initial.py``.  The iterates keep the controller's own poles (those of
-A - B K_0 - L_0 C) inside the unit circle, as the initial controller's are: a fit whose response
-follows K_init's but with an unstable pole more would wind det(I + P K) as K_init does about one
-more open-loop unstable pole, an unstable closed loop (Nyquist criterion); the unconstrained fit
-does this on the zoo (controller poles at |z| 2.8).  Nothing here looks at the truth plant.
+``tests/test_stabilise_initial.py``.  Each block of it is an outer product per point, so the
+least-squares problem (F p^2 complex rows, d = (m + p) n + m p gains) reaches scipy only as its
+(d + 1)-row QR reduction, built from J^T J, J^T r and |r| without forming J
+(:func:`residual_and_gram`, :func:`_compressed`): the trust-region steps are the full problem's
+(to rounding), at a (d + 1)-by-d SVD per iteration instead of a (2 F p^2)-by-d one.  The
+iterates keep the controller's own poles (those of A - B K_0 - L_0 C) inside the unit circle, as
+the initial controller's are: a fit whose response follows K_init's but with an unstable pole
+more would wind det(I + P K) as K_init does about one more open-loop unstable pole, an unstable
+closed loop (Nyquist criterion); the unconstrained fit does this on the zoo (controller poles at
+|z| 2.8).  Nothing here looks at the truth plant.
 """
 
 from __future__ import annotations
