@@ -16,15 +16,9 @@ plant:
   touchdown:
     positions_m: [0.124195742, 0.437572472]
   speeds_hz: [0.0, 220.0, 445.0]
-# identify.order HELD at 18 for CI's time, not for a result (s39). On the rule (order auto: ARX(20) reduced to 30
-# states) all 63 gates pass since the DOBC weight rule's FRD-residual sets read the sweep between its points
-# relatively too (invert.weights.INTERPOLATION_RULE, s39: it refuses the setting that was unstable on the labelled
-# truth check at 445 Hz and takes peak 160, fourth-order W_u from 167.4 Hz, predicted 20.9 dB), but stabilise costs
-# 240 s wall there (the LQGi fit to the initial controller's loop, 159 CPU-s with its cap pass) against 47 s on 18
-# states, where all 62 gates pass too (DOBC peak 160, fourth-order W_u from 167.2 Hz with W_u x10 at 687 Hz,
-# predicted 20.3 dB). tests/test_recipe_defaults.HELD lists it.
-identify:
-  order: 18
+# identify on the rule (order auto: ARX(20) reduced to 30 states; held at 18 in s38-s40 for CI's time, s40 stab30:
+# the LQGi fit to the initial loop hands scipy its least-squares problem's QR reduction, 159 -> 19.5 CPU-s on 30
+# states, stabilise 47.7 CPU-s against 72.7 on 18 before; all 63 gates pass on the 30-state model).
 verify:
   scenarios:
   - {kind: levitate, name: levitate, lift_s: 0.3, hold_s: 2.0, centre_tolerance_um: 5.0}

@@ -21,13 +21,12 @@ RULES = [(("identify",), "na", "auto"), (("identify",), "nb", "auto"), (("identi
 #: the recipes CI runs end to end (.ci/run)
 CI = ["ambs", "ambs_variant", "ambs_config2", "own_spindle_file", "own_spindle_fe", "zoo_s0_001", "zoo_s0_000"]
 
-#: held values, each with its reason in the recipe, both for CI's time: the variant's orders and drift (its 26-state
-#: rule model passes every gate, but its invert costs 143 s against 26; s38) and zoo_s0_001's order (held in s38 for
-#: a DOBC unstable on the truth, which the FRD-residual rule of s39 refuses; held since for its 30-state model's
-#: stabilise, 240 s against 47)
+#: held values, each with its reason in the recipe, for CI's time: the variant's orders and drift (its 26-state
+#: rule model passes every gate, but its invert costs 143 s against 26; s38).  zoo_s0_001's order, held at 18 in
+#: s38-s40 (for CI's time since s39: its 30-state model's stabilise, 240 s against 47), runs on the rule since s40
+#: (the LQGi fit to the initial loop on the least-squares problem's QR reduction: stabilise 47.7 CPU-s on 30 states)
 HELD: dict = {"ambs_variant": {"identify.na": 20, "identify.nb": 20, "identify.order": 18,
-                               "stabilise.mode_shift_fraction": 0.1},
-              "zoo_s0_001": {"identify.order": 18}}
+                               "stabilise.mode_shift_fraction": 0.1}}
 
 
 def _get(obj, path, key):

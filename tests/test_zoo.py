@@ -179,8 +179,7 @@ def test_ci_zoo_spindle_is_the_generators(tmp_path, index):
     drawn parameters).  Only the FE path (moved beside the other example data),
     ``experiment.controller`` (written by ``amb commission``, which takes minutes, so CI runs the
     committed result) and the values a recipe holds against the rule, each with its reason in the
-    recipe and listed in tests/test_recipe_defaults.HELD (zoo_s0_001: ``identify.order: 18``, for CI's time), may
-    differ."""
+    recipe and listed in tests/test_recipe_defaults.HELD (none for CI's zoo spindles since s40), may differ."""
     from test_recipe_defaults import HELD, RULES
 
     name = f"zoo_s0_{index:03d}"
