@@ -145,6 +145,19 @@ def test_initial_controller_beside_the_lqgi_on_the_frd(small_chain):
     assert m["lqgi_frd_not_worse_than_initial"] == int(m["design_sensitivity_peak_frd_db"] <= ref)
     g = stab.gates["lqgi_frd_not_worse_than_initial"]
     assert g.value == pytest.approx(m["design_sensitivity_peak_frd_db"]) and g.limit == pytest.approx(ref)
+    # the MIMO rule's record: the initial controller's and the LQGi's largest singular value of S_o on
+    # the FRD (numpy's SVD here), the limit the larger of the initial's and the target, and its gate
+    sv_ref = 20 * np.log10(np.linalg.svd(S, compute_uv=False).max())
+    Kl = np.moveaxis(ct.frequency_response(stab.lqgi.to_control(), 2 * np.pi * f).complex, -1, 0)
+    sv_lqgi = 20 * np.log10(np.linalg.svd(np.linalg.inv(np.eye(4) + P @ Kl), compute_uv=False).max())
+    assert m["initial_controller_frd_sv_peak_db"] == pytest.approx(sv_ref, rel=1e-9)
+    assert m["lqgi_frd_sv_peak_db"] == pytest.approx(sv_lqgi, rel=1e-9)
+    target = m["sensitivity_target_db"]
+    assert m["lqgi_frd_sv_limit_db"] == pytest.approx(max(sv_ref, target), rel=1e-9)
+    assert m["lqgi_frd_sv_rule"] == ("initial_peak" if sv_ref >= target else "target")
+    assert m["lqgi_frd_sv_not_above_limit"] == int(sv_lqgi <= max(sv_ref, target) + 1e-9)
+    gs = stab.gates["lqgi_frd_sv_not_worse_than_initial"]
+    assert gs.value == pytest.approx(sv_lqgi, rel=1e-9) and gs.limit == pytest.approx(max(sv_ref, target), rel=1e-9)
     # the default search is one round; the design score is the worst of FRD and design models
     assert m["lqgi_search_rounds"] == 1 and m["liftoff_search_rounds"] == 1
     assert m["lqgi_design_score_db"] >= m["design_sensitivity_peak_frd_db"]

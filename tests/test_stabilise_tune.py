@@ -35,9 +35,9 @@ def _unflat(x, L):
 
 
 def test_gradients_against_finite_differences():
-    """Per-axis sensitivity (dB), Nyquist phase (deg), closed-loop eigenvalue moduli and the
-    controller's largest singular value (dB): the analytic gradients in (K_0, K_i, L_0) against
-    central differences."""
+    """Per-axis sensitivity (dB), Nyquist phase (deg), closed-loop eigenvalue moduli, the
+    controller's largest singular value (dB) and the largest singular value of S (dB, the MIMO
+    rule's cap): the analytic gradients in (K_0, K_i, L_0) against central differences."""
     rng, A, B, C = _small_mimo()
     L = design_lqgi(A, B, C, DT, q_y=1, q_i=1e-3, r_u=10, w_u=1, v_y=1)
     Pm = (A + 1e-3 * rng.standard_normal(A.shape), B, C, np.zeros((2, 2)))
@@ -49,7 +49,7 @@ def test_gradients_against_finite_differences():
     def figs(Lx, grad):
         M = T.controller_matrices(Lx)
         return [T.axis_db_points(*M, P1, z, axis, grad), T.nyquist_points(*M, P1, P2, z, grad),
-                T.eig_moduli(*M, Pm, 3, grad), T.gain_db_points(*M, z, grad)]
+                T.eig_moduli(*M, Pm, 3, grad), T.gain_db_points(*M, z, grad), T.sv_db_points(*M, P1, z, grad)]
 
     G = np.vstack([np.hstack([b.reshape(b.shape[0], -1) for b in T.chain_rule(L, *g)]) for _, g in figs(L, True)])
     x0, h = _flat(L), 1e-6

@@ -246,13 +246,16 @@ def time_series(path: Path, t: np.ndarray, panels: list[dict], title: str) -> Pa
 
 
 def sv_plot(path: Path, f_hz: np.ndarray, curves: list[tuple[str, np.ndarray, np.ndarray]], title: str,
-            gate_db: float | None = None, target_db: float | None = None) -> Path:
+            gate_db: float | None = None, target_db: float | None = None, points: list | None = None,
+            sv_limit: tuple | None = None) -> Path:
     """Output sensitivity S and complementary sensitivity T for each (label, S, T), (F, 4, 4).
 
     Left: the per-axis magnitude max_i |S_ii| (what the ISO 14839-3 gate bounds, solid, its
     peak marked) and the largest singular value of S (dotted, not gated: it includes the
-    cross-coupling), with the recipe's gate and target labelled when given.  Right: the largest
-    singular value of T."""
+    cross-coupling), with the recipe's gate and target labelled when given; ``points``, a list
+    of (label, f (F',), sigma_1(S) in dB (F',)), adds the largest singular value of S at other
+    frequencies as markers (the sweep FRD's points), and ``sv_limit`` (label, dB) a limit on it.
+    Right: the largest singular value of T."""
     fig, axes = plt.subplots(1, 2, figsize=(13, 5), sharex=True)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for k, (label, S, T) in enumerate(curves):
@@ -267,6 +270,11 @@ def sv_plot(path: Path, f_hz: np.ndarray, curves: list[tuple[str, np.ndarray, np
         axes[0].semilogx(f_hz, svS, color=c, lw=0.8, ls=":", zorder=2,
                          label=f"{label}: max singular value of S, not gated (peak {svS.max():.2f} dB)")
         axes[1].semilogx(f_hz, svT, color=c, lw=1.0, label=f"{label}: max singular value of T")
+    for k, (label, fp, svp) in enumerate(points or []):
+        axes[0].semilogx(fp, svp, ".", color=colours[(len(curves) + k) % len(colours)], ms=3.5, zorder=3,
+                         label=f"{label} (peak {np.max(svp):.2f} dB at {fp[int(np.argmax(svp))]:.0f} Hz)")
+    if sv_limit is not None:
+        axes[0].axhline(sv_limit[1], color="m", lw=0.9, ls=(0, (4, 2, 1, 2)), label=sv_limit[0])
     if gate_db is not None:
         axes[0].axhline(gate_db, color="r", lw=0.9, ls="--", label=f"gate {gate_db:g} dB (stabilise.sensitivity_gate_db)")
     if target_db is not None:

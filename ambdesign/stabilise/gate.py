@@ -14,7 +14,7 @@ import control as ct
 import numpy as np
 
 from ..lti import freqresp
-from .robust import resonance_grid, sensitivity_figures
+from .robust import resonance_grid, sensitivity_figures, sv_curve
 
 
 @dataclass
@@ -150,6 +150,13 @@ def frd_axis_peak(K, f_hz: np.ndarray, P_frd: np.ndarray, dt: float) -> dict:
     dict with ``peak_axis_db`` (dB) and ``peak_axis_hz`` (Hz) among the figures.
     """
     return sensitivity_figures(P_frd, freqresp(K, f_hz, dt), f_hz)
+
+
+def frd_sv_curve(K, f_hz: np.ndarray, P_frd: np.ndarray, dt: float) -> np.ndarray:
+    """20 log10 of the largest singular value of S_o = (I + P K)^-1 (dB, (F,)) of controller ``K``
+    on the measured FRD ``P_frd`` (F, 4, 4) at the sweep frequencies ``f_hz`` (Hz): the curve the
+    MIMO rule of :func:`ambdesign.stabilise.search.search` bounds."""
+    return 20 * np.log10(sv_curve(P_frd, freqresp(K, f_hz, dt)))
 
 
 def candidate_table(cands: list) -> np.ndarray:

@@ -123,6 +123,22 @@ def axis_peak(Pf: np.ndarray, Kf: np.ndarray, f_hz: np.ndarray) -> dict:
     return {"peak_axis_db": float(20 * np.log10(worst.max())), "bandwidth_hz": bw}
 
 
+def sv_curve(Pf: np.ndarray, Kf: np.ndarray) -> np.ndarray:
+    """The largest singular value of S_o = (I + P K)^-1 at each frequency, (F,), for plant and
+    controller responses ``Pf``, ``Kf`` as in :func:`axis_peak`; the arithmetic of
+    :func:`sensitivity_figures`'s ``peak_sv_db``, so both give the same bits."""
+    So = np.linalg.inv(np.eye(Pf.shape[1]) + Pf @ Kf)
+    return np.linalg.svd(So, compute_uv=False)[:, 0]
+
+
+def sv_peak(Pf: np.ndarray, Kf: np.ndarray, f_hz: np.ndarray) -> tuple[float, float]:
+    """The worst-direction output-sensitivity peak: max over ``f_hz`` (Hz) of :func:`sv_curve`
+    (dB) and its frequency (Hz), the quantity of the MIMO rule of
+    :func:`ambdesign.stabilise.search.search`."""
+    sv = sv_curve(Pf, Kf)
+    return float(20 * np.log10(sv.max())), float(f_hz[int(np.argmax(sv))])
+
+
 def sensitivity_figures(Pf: np.ndarray, Kf: np.ndarray, f_hz: np.ndarray) -> dict:
     """Output sensitivity S_o = (I + P K)^-1 and input sensitivity S_i = (I + K P)^-1 (K maps
     e = -y to u) at each frequency: per-axis (diagonal, ISO 14839-3 style) and singular-value

@@ -48,7 +48,7 @@ from .lqgi import LQGi, design_lqgi
 from . import tune as tune_mod
 from .tune import TuneResult, tune_gains
 from .robust import (axis_peak, axis_peak_modal, loop_modes, nyquist_consistency_deg, resonance_grid,
-                     sensitivity_figures, shift_modes)
+                     sensitivity_figures, shift_modes, sv_peak)
 
 INFEASIBLE = 100.0
 PARAMS = ["q_i", "r_u", "w_u", "v_y", "w_state", "rear_q_y", "rear_r_u", "q_dy"]
@@ -116,8 +116,17 @@ class Candidate:
     bandwidth_goal_hz: float | None = None  # the bandwidth goal the design was scored with
     start_why: str = ""  # which start the gain tuning took and why (see :func:`search`)
     # which requirement gave way: "" none, "bandwidth" (the goal lowered to the initial
-    # controller's), "initial" (the design is worse on the FRD than the initial controller)
+    # controller's), "initial" (the design is worse on the FRD than the initial controller),
+    # "mimo" (its worst-direction FRD peak is above the MIMO rule's limit: see :func:`search`)
     relaxed: str = ""
+    # the MIMO rule (issue 14, zoo-s0-002; :func:`search`'s ``mimo``): the largest singular value of
+    # S_o on the FRD, its peak (dB) and frequency (Hz) for this design (computed when needed,
+    # :func:`frd_sv_db`), the initial controller's peak, the limit and which rule set it
+    frd_sv_db: float | None = None
+    frd_sv_hz: float | None = None
+    initial_frd_sv_db: float | None = None
+    frd_sv_cap_db: float | None = None
+    frd_sv_rule: str = ""  # "initial_peak" (the initial controller's peak) or "target" (sensitivity_target_db)
     # the index of a random candidate in the search's random stream (round-major: round r's k-th
     # draw is (r - 1) n_random + k), -1 for the polish's and the tuning's: lets the
     # contact-constrained search take the first round's draws instead of drawing them again
@@ -232,7 +241,7 @@ def _ranked(lg, L: LQGi, frd, mods, ny: float, ny_max: float, bw_min: float) -> 
 
 def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, legacy: bool = False,
            target_db: float | None = None, initial=None, conflict: str = "relax_bandwidth",
-           fit_above_db: float | None = None) -> tuple[Candidate, list[Candidate]]:
+           fit_above_db: float | None = None, mimo: bool = False) -> tuple[Candidate, list[Candidate]]:
     """Random search, then Nelder-Mead polish of the best ``n_polish`` feasible candidates, in
     rounds: the first round is the recipe's (``n_random`` candidates); while the best design score
     (the worst per-axis peak over the FRD and the design models, rig-visible) is above
@@ -276,9 +285,30 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
     initial controller, which lifted the rotor in the rig's experiments, the fit to the initial
     controller's loop replaces it if it ranks better (rule 2's ranking, the fit not tuned).
 
+    The MIMO rule (``mimo``, with an initial controller; issue 14, zoo-s0-002): the per-axis
+    peak alone lets a design buy its score with cross-coupled robustness (zoo-s0-002: the gain
+    tuning took the per-axis FRD peak from 7.76 to 6.65 dB and the largest singular value of
+    S_o = (I + P K)^-1 on the FRD from 8.49 dB at 260 Hz to 18.47 dB at 30 Hz; the compliance
+    (I + P K)^-1 P below 300 Hz rose 4.3 times and verify's LQGi-alone run touched down).  So the
+    design's worst-direction FRD peak max_k sigma_1(S_o(z_k)) may not exceed
+
+        sv_cap = max(that of the initial controller, ``target_db``)    (dB)
+
+    (rule "initial_peak" where the initial controller's peak sets it, "target" where the recipe's
+    per-axis target does: a design within the target in every direction costs the rig nothing,
+    while "not above the initial's" alone would refuse zoo-s0-000's and -001's fits, 0.03-0.05 dB
+    above their initial controllers' 4.45 and 2.90 dB peaks, which are the per-axis fits' own
+    accuracy).  It is a constraint of the design, as the per-axis cap is: a weight search's best
+    above ``sv_cap`` counts as worse than the initial controller (the fit runs, rule 2), the ranking
+    of the two starts and the untuned fit's standing add :data:`CAP_PENALTY` dB per dB above it
+    (:func:`capped_score`), and the gain tuning holds it as a constraint of its local problems
+    (:func:`ambdesign.stabilise.tune.tune_gains`'s ``sv_cap_db``) and of its exact score.
+    A design the rule does not bind (the bench: 6.63 against 12.17 dB) is the same, bit for bit.
+
     The returned candidate records ``initial_frd_db``, ``initial_bandwidth_hz``,
     ``weight_search_frd_db``, ``bandwidth_goal_hz``, ``start_why`` (which start won and why) and
-    ``relaxed`` (which requirement gave way, "" none).
+    ``relaxed`` (which requirement gave way, "" none), and the MIMO rule's ``frd_sv_db``,
+    ``frd_sv_hz``, ``initial_frd_sv_db``, ``frd_sv_cap_db`` and ``frd_sv_rule`` (with ``mimo``).
 
     Returns the best candidate (with its full figures), the ranked list of every random
     candidate, and records the rounds run in ``best.rounds``.  ``legacy`` selects the evaluation
@@ -319,8 +349,14 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
         # its bandwidth as a candidate's is ranked (the smaller of the FRD's and the model's)
         init_bw = float(min(init_fig["bandwidth_hz"],
                             axis_peak(ds.P_dense[0], freqresp(initial, ds.f_dense, ds.dt), ds.f_dense)["bandwidth_hz"]))
+    sv_cap, sv_rule, init_sv = None, "", None  # the MIMO rule (see the docstring)
+    if mimo and init_db is not None:
+        init_sv = sv_peak(ds.P_frd, freqresp(initial, ds.f_frd, ds.dt), ds.f_frd)[0]
+        sv_cap, sv_rule = ((init_sv, "initial_peak") if target_db is None or init_sv >= target_db
+                           else (float(target_db), "target"))
     # (1e-9 dB: the modal and the LU-solved FRD figures agree to 1e-11 relative)
-    above_init = init_db is not None and (not best.feasible or best.frd["peak_axis_db"] > init_db + 1e-9)
+    above_init = init_db is not None and (not best.feasible or best.frd["peak_axis_db"] > init_db + 1e-9
+                                          or (sv_cap is not None and frd_sv_db(best, ds) > sv_cap + 1e-9))
     ws_frd = best.frd["peak_axis_db"] if best.feasible else None
     steps = spec.tuning_steps("lqgi")
     bw_goal, why = bw_min, ("the weight search's best is not worse on the FRD than the initial controller"
@@ -337,6 +373,10 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
             # the ranking of the two starts: with the FRD cap, unless the bandwidth goal the initial
             # controller misses is to be kept (then the plain score at bw_min)
             rank_cap = None if short and conflict != "relax_bandwidth" else init_db
+            rank_sv = None if rank_cap is None else sv_cap
+
+            def ranked(c):
+                return capped_score(c, rank_cap, rank_sv, ds)
             t0 = time.process_time()
             fit = fit_initial(best.lqgi, initial, ds, cap_db=init_db, all_models=True)
             cf = score_lqgi(fit.lqgi, best.lg, ds, bw_fit)
@@ -350,18 +390,19 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
                 + (f"score {cf.score:.2f} dB (bandwidth goal {bw_fit:g} Hz), FRD peak {cf.frd['peak_axis_db']:.4f} dB"
                    if cf.feasible else cf.why))
             how = (f"the design score at {bw_fit:.3g} Hz plus 100 dB per dB above the initial's FRD peak"
+                   + (f" and above the MIMO limit {sv_cap:.2f} dB" if rank_sv is not None else "")
                    if rank_cap is not None else f"the design score at {bw_min:g} Hz (initial_conflict '{conflict}')")
-            if cf.feasible and (not ref.feasible or capped_score(cf, rank_cap) < capped_score(ref, rank_cap)):
+            if cf.feasible and (not ref.feasible or ranked(cf) < ranked(ref)):
                 start, cf.rule, bw_goal = cf, "initial_fit", bw_fit
                 why = ("the weight search's best is worse on the FRD than the initial controller; the fit to its loop "
-                       f"ranks better ({how}: {capped_score(cf, rank_cap):.2f} against "
-                       + (f"{capped_score(ref, rank_cap):.2f} dB)" if ref.feasible else "an infeasible one)"))
+                       f"ranks better ({how}: {ranked(cf):.2f} against "
+                       + (f"{ranked(ref):.2f} dB)" if ref.feasible else "an infeasible one)"))
             else:
                 why = ("the weight search's best is worse on the FRD than the initial controller, but the fit to its "
                        f"loop ranks no better ({how}): " + (cf.why if not cf.feasible else
-                                                           f"{capped_score(cf, rank_cap):.2f} against "
-                                                           f"{capped_score(ref, rank_cap):.2f} dB"))
-        if fit_only or (start.rule == "initial_fit" and capped_score(start, init_db) <= target_db):
+                                                           f"{ranked(cf):.2f} against "
+                                                           f"{ranked(ref):.2f} dB"))
+        if fit_only or (start.rule == "initial_fit" and capped_score(start, init_db, sv_cap, ds) <= target_db):
             best = start  # the fit already meets the target (not worse on the FRD): no tuning, as in rule 1
         elif start.feasible:
             rule, ws_score = start.rule, best.score
@@ -369,7 +410,11 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
             # lost) is tuned on the plain design score: 100 dB per dB would put a cap the tuning cannot
             # reach before the design models' robustness, which the safety gate checks
             cap = init_db if init_db is not None and (rule == "initial_fit" or not above_init) else None
-            best = tune(start, ds, bw_goal, steps, log, frd_cap_db=cap, admissible=keeps_controller_stable(start.lqgi))
+            # the MIMO cap of the tuning: the rule's limit, or the start's own peak where the start (the fit to
+            # the initial loop, which follows it to the fit's accuracy) is above it: the tuning never raises it
+            sv_tune = None if cap is None or sv_cap is None else max(sv_cap, frd_sv_db(start, ds))
+            best = tune(start, ds, bw_goal, steps, log, frd_cap_db=cap, admissible=keeps_controller_stable(start.lqgi),
+                        sv_cap_db=sv_tune)
             tuning = best.tuning
             tuning.weight_search_score = ws_score
             if tuning.accepted:
@@ -384,9 +429,14 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
     best.rounds, best.tuning, best.fit, best.initial_frd_db = rounds, tuning, fit, init_db
     best.initial_bandwidth_hz, best.bandwidth_goal_hz, best.weight_search_frd_db = init_bw, bw_goal, ws_frd
     best.start_why = why
+    if sv_cap is not None and best.feasible:  # the MIMO rule's record (the same bits as frd["peak_sv_db"])
+        best.frd_sv_db, best.frd_sv_hz = sv_peak(ds.P_frd, freqresp(best.lqgi.controller, ds.f_frd, ds.dt), ds.f_frd)
+        best.initial_frd_sv_db, best.frd_sv_cap_db, best.frd_sv_rule = init_sv, sv_cap, sv_rule
     if init_db is not None and best.feasible:
         if best.frd["peak_axis_db"] > init_db + 1e-9:
             best.relaxed = "initial"  # the never-worse rule is missed (by how much: the stage's gate)
+        elif sv_cap is not None and best.frd_sv_db > sv_cap + 1e-9:
+            best.relaxed = "mimo"  # the MIMO rule is missed (the stage's gate says by how much)
         elif bw_goal < bw_min:
             best.relaxed = "bandwidth"
     return best, cands
@@ -398,16 +448,27 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
 CAP_PENALTY = tune_mod.CAP_PENALTY
 
 
-def capped_score(c: Candidate, cap_db: float | None) -> float:
+def capped_score(c: Candidate, cap_db: float | None, sv_cap_db: float | None = None,
+                 ds: DesignSet | None = None) -> float:
     """The design score of the feasible ``c`` plus :data:`CAP_PENALTY` per dB of its FRD per-axis
-    peak above ``cap_db`` (nothing when ``cap_db`` is None)."""
-    if cap_db is None:
-        return c.score
-    return c.score + CAP_PENALTY * max(0.0, c.frd["peak_axis_db"] - cap_db)
+    peak above ``cap_db`` (nothing when ``cap_db`` is None) and per dB of its worst-direction FRD
+    peak (:func:`frd_sv_db` on ``ds``) above ``sv_cap_db`` (the MIMO rule of :func:`search`;
+    nothing when None)."""
+    out = c.score if cap_db is None else c.score + CAP_PENALTY * max(0.0, c.frd["peak_axis_db"] - cap_db)
+    return out if sv_cap_db is None else out + CAP_PENALTY * max(0.0, frd_sv_db(c, ds) - sv_cap_db)
+
+
+def frd_sv_db(c: Candidate, ds: DesignSet) -> float:
+    """The worst-direction sensitivity peak of the feasible ``c`` on the FRD,
+    max_k 20 log10 sigma_1((I + P_FRD K)^-1 (z_k)) (dB, :func:`ambdesign.stabilise.robust.sv_peak`),
+    computed once and kept in ``c.frd_sv_db``."""
+    if c.frd_sv_db is None:
+        c.frd_sv_db = sv_peak(ds.P_frd, freqresp(c.lqgi.controller, ds.f_frd, ds.dt), ds.f_frd)[0]
+    return c.frd_sv_db
 
 
 def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: None,
-         frd_cap_db: float | None = None, admissible=None) -> Candidate:
+         frd_cap_db: float | None = None, admissible=None, sv_cap_db: float | None = None) -> Candidate:
     """The fixed-structure tuning of the gains (K_0, K_i, L_0) of the feasible candidate ``c``
     (:func:`ambdesign.stabilise.tune.tune_gains`) on the score of :func:`score_lqgi` (with
     ``frd_cap_db``, the initial controller's FRD peak, on :func:`capped_score`, and the cap a
@@ -415,9 +476,11 @@ def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: N
     improved its score, else the tuned design, with the record in ``tuning`` (and ``rule``
     "gain_tuning").  ``admissible`` (LQGi -> bool, optional) is a further condition every
     accepted step must meet (the lift-off LQGi's contact loop gain below 1,
-    :func:`tune_to_gate`); a step that breaks it is rejected like one that does not improve."""
+    :func:`tune_to_gate`); a step that breaks it is rejected like one that does not improve.
+    ``sv_cap_db`` (the MIMO rule of :func:`search`) caps the worst-direction FRD peak the same way:
+    in :func:`capped_score` and in the local problems."""
 
-    s_start = capped_score(c, frd_cap_db)
+    s_start = capped_score(c, frd_cap_db, sv_cap_db, ds)
     t0 = time.process_time()
 
     def score(L):  # on the grids refined at each loop's resonances, and never above the start's score
@@ -425,10 +488,12 @@ def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: N
         if not r.feasible:
             return False, r.score
         exact = score_lqgi(L, c.lg, ds, bw_min)
-        return (exact.feasible and capped_score(exact, frd_cap_db) <= s_start + 1e-9  # (modal vs LU: 1e-11)
-                and (admissible is None or bool(admissible(L))), capped_score(r, frd_cap_db))
+        if sv_cap_db is not None and exact.feasible:  # one controller, one FRD: the same worst-direction peak
+            exact.frd_sv_db = r.frd_sv_db = frd_sv_db(r, ds)
+        return (exact.feasible and capped_score(exact, frd_cap_db, sv_cap_db, ds) <= s_start + 1e-9  # (modal vs LU: 1e-11)
+                and (admissible is None or bool(admissible(L))), capped_score(r, frd_cap_db, sv_cap_db, ds))
 
-    tr = tune_gains(c.lqgi, ds, bw_min, score, steps, log, frd_cap_db=frd_cap_db)
+    tr = tune_gains(c.lqgi, ds, bw_min, score, steps, log, frd_cap_db=frd_cap_db, sv_cap_db=sv_cap_db)
     tr.weight_search_score = s_start
     log(f"gain tuning: {tr.score_start:.2f} -> {tr.score:.2f} dB in {tr.steps} step(s) ({tr.accepted} accepted), "
         f"{tr.evals} score evaluations, {tr.sqp_evals} SLSQP evaluations, {time.process_time() - t0:.1f} s CPU")
@@ -523,12 +588,13 @@ def tune_to_gate(c: Candidate, ds: DesignSet, bw_min: float, gate_db: float, ste
 
 
 def _search_task(ds: DesignSet, spec: LQGiSearch, bw_min: float, legacy: bool, target_db: float | None = None,
-                 initial=None, conflict: str = "relax_bandwidth", fit_above_db: float | None = None) -> tuple:
+                 initial=None, conflict: str = "relax_bandwidth", fit_above_db: float | None = None,
+                 mimo: bool = False) -> tuple:
     """One goal's whole search in a worker process (set up by :func:`_worker_init`); its log
     lines are returned, not printed, so the stage's log stays in order."""
     lines: list[str] = []
     best, cands = search(ds, spec, bw_min, log=lines.append, legacy=legacy, target_db=target_db, initial=initial,
-                         conflict=conflict, fit_above_db=fit_above_db)
+                         conflict=conflict, fit_above_db=fit_above_db, mimo=mimo)
     return best, cands, lines
 
 
@@ -548,7 +614,7 @@ def search_goals(ds: DesignSet, goals: dict, workers: int | None = None, log=lam
         target in dB): with a target, :func:`search` runs further rounds while above it; a
         fourth element, the initial controller (A, B, C, D) or None, is :func:`search`'s
         ``initial``; a fifth, :func:`search`'s ``conflict`` (default "relax_bandwidth"); a sixth,
-        its ``fit_above_db`` (default None).
+        its ``fit_above_db`` (default None); a seventh, its ``mimo`` (default False).
     workers : int, optional
     log : callable
         Receives each search's progress lines prefixed by its name (as they happen in this
@@ -566,15 +632,16 @@ def search_goals(ds: DesignSet, goals: dict, workers: int | None = None, log=lam
     goals = {name: (g[0].model_copy(), float(g[1]), None if len(g) < 3 or g[2] is None else float(g[2]),
                     None if len(g) < 4 or g[3] is None else tuple(np.asarray(M, float) for M in g[3]),
                     "relax_bandwidth" if len(g) < 5 else str(g[4]),
-                    None if len(g) < 6 or g[5] is None else float(g[5]))
+                    None if len(g) < 6 or g[5] is None else float(g[5]), len(g) >= 7 and bool(g[6]))
              for name, g in goals.items()}
     n = min(default_workers() if workers is None else workers, len(goals))
     if n <= 1 or not _can_fork():
         return {name: search(ds, spec, bw, log=lambda s, name=name: log(f"{name}: {s}"), legacy=legacy, target_db=t,
-                             initial=k, conflict=cf, fit_above_db=fa) for name, (spec, bw, t, k, cf, fa) in goals.items()}
+                             initial=k, conflict=cf, fit_above_db=fa, mimo=mi)
+                for name, (spec, bw, t, k, cf, fa, mi) in goals.items()}
     log(f"searching {', '.join(goals)} on {n} worker processes")
-    out = runtime.run_independent([(_search_task, (ds, spec, bw, legacy, t, k, cf, fa))
-                                   for spec, bw, t, k, cf, fa in goals.values()], n)
+    out = runtime.run_independent([(_search_task, (ds, spec, bw, legacy, t, k, cf, fa, mi))
+                                   for spec, bw, t, k, cf, fa, mi in goals.values()], n)
     res = {}
     for name, (best, cands, lines) in zip(goals, out):
         for line in lines:

@@ -15,7 +15,11 @@ the Nyquist consistency on the FRD as constraints.  One more constraint keeps th
 the rig confirms: on the band where the sweep FRD contradicts the model (relative error above 1)
 or does not reach (above its top frequency), the controller's gain (largest singular value of
 K) may not rise above the start's (:func:`unconfirmed_band`): there the model's peaks are not the
-plant's, and gain added to shape them is gain on dynamics nobody measured.
+plant's, and gain added to shape them is gain on dynamics nobody measured.  And, when the
+search gives one (issue 14, zoo-s0-002), a cap on the worst-direction sensitivity on the FRD:
+20 log10 sigma_1(S_o(z_k)) at the sweep points no higher than the initial controller's peak (or
+the recipe's target, the larger), so that the per-axis score is not bought with cross-coupled
+robustness (:func:`sv_db_points`; the rule is :func:`ambdesign.stabilise.search.search`'s).
 
 Why this optimiser: the score is a max over thousands of frequency points, nonsmooth where two
 peaks trade places, in 8 n + 16 gains (160 on an 18-state model), too many for a derivative-free
@@ -31,7 +35,8 @@ the box grows, else it shrinks.  So the result is never worse than the start.
 Gradients.  With K(z) = C_c (zI - A_c)^-1 B_c and R = (zI - A_c)^-1, any figure whose
 differential is Re tr(Y dK) has gradients Re((R B_c Y)^T) in C_c, Re((R B_c Y C_c R)^T) in A_c and
 Re((Y C_c R)^T) in B_c: for 20 log10 sigma_1(K), Y = (20 / ln 10) v_1 u_1^H / sigma_1; for 20 log10 |S_ii|, Y = -(20 / ln 10) S e_i e_i^T S P / S_ii (from
-dS = -S P dK S); for the Nyquist phase of det(I + P K) on the FRD against the model,
+dS = -S P dK S); for 20 log10 sigma_1(S) with S = U Sigma V^H, Y = -(20 / ln 10) S v_1 u_1^H S P / sigma_1
+(d sigma_1 = Re(u_1^H dS v_1), a simple largest singular value); for the Nyquist phase of det(I + P K) on the FRD against the model,
 Y = -j (180 / pi) (S P |_FRD - S P |_model).  A closed-loop eigenvalue lambda with right and left
 eigenvectors v, w has d|lambda| = Re(conj(lambda) w^H dA_cl v / (|lambda| w^H v)).  The chain rule
 through A_c = [[A - B K_0 - L_0 C, -B K_i], [0, I]], B_c = [-L_0; I], C_c = [-K_0, -K_i] gives the
@@ -201,6 +206,24 @@ def axis_db_points(Ac, Bc, Cc, P: np.ndarray, z: np.ndarray, axis: np.ndarray, g
     return val, trace_gradients(Ac, Bc, Cc, z, Y, Rb, cR)
 
 
+def sv_db_points(Ac, Bc, Cc, P: np.ndarray, z: np.ndarray, grad: bool = True, res=None):
+    """20 log10 sigma_1(S_o(z_k)), the largest singular value of S_o = (I + P K)^-1 of the loop with
+    plant responses ``P`` (N, p, m) at points ``z`` (N,), and (when ``grad``) its gradients in
+    (A_c, B_c, C_c): Y = -(20 / ln 10) S v_1 u_1^H S P / sigma_1 (module docstring); ``res`` as in
+    :func:`axis_db_points`."""
+    Kz, Rb, cR = _at(Ac, Bc, Cc, z, res)
+    p = P.shape[1]
+    S = np.linalg.inv(np.eye(p)[None] + P @ Kz)
+    U, sv, Vh = np.linalg.svd(S)
+    val = DB * np.log(sv[:, 0])
+    if not grad:
+        return val, None
+    Sv = S @ Vh[:, 0, :].conj()[:, :, None]  # S v_1 (N, p, 1)
+    uSP = U[:, :, 0].conj()[:, None, :] @ S @ P  # u_1^H S P (N, 1, m)
+    Y = -DB * Sv * uSP / sv[:, 0, None, None]
+    return val, trace_gradients(Ac, Bc, Cc, z, Y, Rb, cR)
+
+
 def nyquist_points(Ac, Bc, Cc, P_meas, P_model, z, grad: bool = True, res=None):
     """Phase (deg) of det(I + P K) on the FRD against the model's at the FRD points, and its
     gradients in (A_c, B_c, C_c) (see :func:`ambdesign.stabilise.robust.nyquist_consistency_deg`);
@@ -272,14 +295,20 @@ class _Local:
     """The epigraph problem at the current gains: variables [x, t] with x the gains' offset from
     the current ones relative to each block's RMS size."""
 
-    def __init__(self, L: LQGi, ds, bw_min: float, rho_cap: float, frd_cap_db: float | None = None):
+    def __init__(self, L: LQGi, ds, bw_min: float, rho_cap: float, frd_cap_db: float | None = None,
+                 sv_cap_db: float | None = None):
         self.L, self.ds, self.bw_min, self.rho_cap, self.frd_cap_db = L, ds, bw_min, rho_cap, frd_cap_db
-        self.n_aux = 1 if frd_cap_db is None else 2  # t, and the FRD cap's slack s with a cap
-        self.cap_excess = 0.0
+        self.sv_cap_db = sv_cap_db
+        # the auxiliary variables after the gains: t, then the slack of each cap given (the per-axis
+        # FRD cap's "cap", the worst-direction FRD cap's "sv"), each >= 0 at CAP_PENALTY dB per dB
+        self.aux = ["t"] + (["cap"] if frd_cap_db is not None else []) + (["sv"] if sv_cap_db is not None else [])
+        self.n_aux = len(self.aux)
+        self.cap_excess, self.sv_excess = 0.0, 0.0
         self.shapes = [L.K0.shape, L.Ki.shape, L.L0.shape]
         self.scale = [max(float(np.sqrt(np.mean(M ** 2))), 1e-12) for M in (L.K0, L.Ki, L.L0)]
         self.sizes = [int(np.prod(s)) for s in self.shapes]
         self.d = sum(self.sizes)
+        self.col = {a: self.d + k for k, a in enumerate(self.aux)}  # the columns of the auxiliary variables
         self.z_frd = np.exp(2j * np.pi * ds.f_frd * ds.dt)
         self.z_dense = np.exp(2j * np.pi * ds.f_dense * ds.dt)
         self.groups: list = []
@@ -334,6 +363,12 @@ class _Local:
         self.t_peak = float(max(d.max() for d in dd))
         if self.frd_cap_db is not None:  # the FRD's excess over the cap now (the slack's start)
             self.cap_excess = max(0.0, float(dd[0].max()) - self.frd_cap_db + CAP_MARGIN_DB)
+        if self.sv_cap_db is not None:  # the worst direction on the FRD: every point within the window of its cap
+            sv = sv_db_points(Ac, Bc, Cc, ds.P_frd, self.z_frd, grad=False)[0]
+            self.sv_excess = max(0.0, float(sv.max()) - self.sv_cap_db + CAP_MARGIN_DB)
+            near = np.nonzero(sv > self.sv_cap_db - WINDOW_DB)[0]
+            if len(near):
+                groups.append(("sv", ds.P_frd[near], self.z_frd[near], None, None))
         floor = min(t_now, self.t_peak) - WINDOW_DB
         for (name, P, z, f, Kz), d in zip(curves, dd):
             p = P.shape[1]
@@ -381,38 +416,40 @@ class _Local:
         Ac, Bc, Cc = controller_matrices(L)
         Rb_u, cR_u = resolvents(Ac, Bc, Cc, self.z_union)
         vals, grads = [], []
+        col = self.col
         for (kind, P, z, ax, lim), r in zip(self.groups, self.rows):
             res = (Rb_u[r], cR_u[r])
             if kind == "gain":  # P holds the start's gain (dB) at these points
                 v, g = gain_db_points(Ac, Bc, Cc, z, res=res)
                 vals.append(P - v)
+            elif kind == "sv":  # sigma_1(S) on the FRD below its cap, less the margin, plus the slack
+                v, g = sv_db_points(Ac, Bc, Cc, P, z, res=res)
+                vals.append(self.sv_cap_db - CAP_MARGIN_DB + x[col["sv"]] - v)
             else:
                 v, g = axis_db_points(Ac, Bc, Cc, P, z, ax, res=res)
-                vals.append((x[d] - v) if kind == "peak" else (self.frd_cap_db - CAP_MARGIN_DB + x[d + 1] - v)
+                vals.append((x[d] - v) if kind == "peak" else (self.frd_cap_db - CAP_MARGIN_DB + x[col["cap"]] - v)
                             if kind == "cap" else (lim - v))
-            grads.append((g, -1.0, kind == "peak", kind == "cap"))
+            grads.append((g, -1.0, col["t"] if kind == "peak" else col.get(kind) if kind in ("cap", "sv") else None))
         if self.ny and len(self.ny_idx):
             j, r = self.ny_idx, self.rows[len(self.groups)]
             phi, g = nyquist_points(Ac, Bc, Cc, self.ds.P_frd[j], self.ds.P_model_at_frd[j], self.z_frd[j],
                                     res=(Rb_u[r], cR_u[r]))
             ny = self.ds.nyquist_max_deg - NY_MARGIN_DEG
             vals += [ny - phi, ny + phi]
-            grads += [(g, -1.0, False, False), (g, 1.0, False, False)]
+            grads += [(g, -1.0, None), (g, 1.0, None)]
         for P in self.ds.models:
             r, g = eig_moduli(Ac, Bc, Cc, P, N_EIG)
             vals.append(self.rho_cap - r)
-            grads.append((g, -1.0, False, False))
+            grads.append((g, -1.0, None))
         c = np.concatenate(vals)
         J = np.zeros((len(c), d + self.n_aux))
         a = 0
-        for (GA, GB, GC), sign, with_t, with_s in grads:
+        for (GA, GB, GC), sign, aux in grads:  # aux: the column of the auxiliary variable in the row, or None
             N = GA.shape[0]
             blocks = chain_rule(L, GA, GB, GC)
             J[a:a + N, :self.d] = sign * np.hstack([(sc * g).reshape(N, -1) for g, sc in zip(blocks, self.scale)])
-            if with_t:
-                J[a:a + N, d] = 1.0
-            if with_s:
-                J[a:a + N, d + 1] = 1.0
+            if aux is not None:
+                J[a:a + N, aux] = 1.0
             a += N
         self._cache = (x.copy(), (c, J))
         return c, J
@@ -428,10 +465,10 @@ class _Local:
         bounds = [(a - delta, a + delta) for a in x0] + [(None, None)]
         obj = np.r_[np.zeros(self.d), 1.0]
         v0 = np.r_[x0, t0]
-        if self.n_aux == 2:  # the FRD cap's slack s >= 0, at CAP_PENALTY dB per dB (the exact score's)
+        for a in self.aux[1:]:  # each cap's slack s >= 0, at CAP_PENALTY dB per dB (the exact score's)
             bounds.append((0.0, None))
             obj = np.r_[obj, CAP_PENALTY]
-            v0 = np.r_[v0, self.cap_excess]
+            v0 = np.r_[v0, self.cap_excess if a == "cap" else self.sv_excess]
         res = minimize(lambda v: obj @ v, v0, jac=lambda v: obj,
                        method="SLSQP", bounds=bounds,
                        constraints=[{"type": "ineq", "fun": cons, "jac": lambda x: self._eval(x)[1]}],
@@ -440,7 +477,7 @@ class _Local:
 
 
 def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None,
-               frd_cap_db: float | None = None, delta0: float = DELTA0) -> TuneResult:
+               frd_cap_db: float | None = None, delta0: float = DELTA0, sv_cap_db: float | None = None) -> TuneResult:
     """Tune the gains of ``L`` on the design set ``ds`` (a :class:`ambdesign.stabilise.search.DesignSet`)
     by the trust-region SQP of the module docstring.
 
@@ -461,6 +498,10 @@ def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None
         A cap on the per-axis sensitivity on the FRD (dB; the initial controller's FRD peak): a
         hard constraint of each local problem (less :data:`CAP_MARGIN_DB`); ``score`` is expected
         to punish a design above it (see :func:`ambdesign.stabilise.search.tune`).
+    sv_cap_db : float, optional
+        A cap on the largest singular value of S_o on the FRD (dB; the MIMO rule of
+        :func:`ambdesign.stabilise.search.search`), the same way: a constraint of each local
+        problem at every sweep point within :data:`WINDOW_DB` of it, with its own slack.
 
     Returns
     -------
@@ -476,7 +517,8 @@ def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None
     # a cap below the start made its local problem infeasible from the start)
     Ac, Bc, Cc = controller_matrices(L)
     rho0 = max(eig_moduli(Ac, Bc, Cc, P, 1, grad=False)[0][0] for P in ds.models)
-    prob = _Local(L, ds, bw_min, rho_cap=max(min(max(rho0, 1 - 1e-3), 1 - 1e-6), rho0), frd_cap_db=frd_cap_db)
+    prob = _Local(L, ds, bw_min, rho_cap=max(min(max(rho0, 1 - 1e-3), 1 - 1e-6), rho0), frd_cap_db=frd_cap_db,
+                  sv_cap_db=sv_cap_db)
     x, cur, delta = np.zeros(prob.d), s0, delta0
     n_eval, n_sqp, accepted, k = 1, 0, 0, 0
     for k in range(1, steps + 1):

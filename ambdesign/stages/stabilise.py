@@ -64,11 +64,12 @@ def run(ctx: StageContext) -> Path:
     ds = DesignSet(inp.model, inp.dt, inp.f_frd, inp.P_frd, 0.0 if drift.per_mode else drift.fraction,
                    spec.nyquist_phase_max_deg, extra=tuple(drift.shifted_models(inp.model, inp.dt)) + extra)
     init = _initial(inp)
-    # both searches get the initial controller (stable with the model); the lift-off's fits it only above the gate
+    # both searches get the initial controller (stable with the model); the lift-off's fits it only above the gate;
+    # the LQGi's is held to the MIMO rule too (its worst-direction FRD peak: search's mimo)
     k_init = None if "frd_db" not in init else tuple(np.asarray(M, float) for M in
                                                    (inp.initial.A, inp.initial.B, inp.initial.C, inp.initial.D))
     goals = {name: (g.search.model_copy(update={"gain_tuning_steps": g.search.tuning_steps(name)}), g.bandwidth_min_hz,
-                    spec.sensitivity_target_db, k_init, spec.initial_conflict, fit_above)
+                    spec.sensitivity_target_db, k_init, spec.initial_conflict, fit_above, name == "lqgi")
              for name, g, fit_above in (("lqgi", spec.lqgi, None), ("liftoff", spec.liftoff, spec.sensitivity_gate_db))}
     ctx.log("searching LQGi weights: " + ", ".join(f"{k} (bandwidth >= {g[1]:g} Hz)" for k, g in goals.items()))
     chosen, tables, drawn = {}, {}, {}
@@ -156,12 +157,18 @@ def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet, drawn
 
 def _quality_gates(gates: GateBook, spec, lqgi, gate, init: dict) -> None:
     """The LQGi's quality gates (reported, never blocking): not worse on the measured FRD than the
-    initial controller, and the sensitivity target."""
+    initial controller, per axis and in the worst direction (the MIMO rule of
+    :func:`ambdesign.stabilise.search.search`), and the sensitivity target."""
     if "frd_db" in init:
         gates.report("lqgi_frd_not_worse_than_initial", lqgi.frd["peak_axis_db"], "<=", init["frd_db"], "dB",
                      "LQGi per-axis sensitivity peak on the measured FRD against that of the initial (levitating) controller "
                      "on the same FRD (quality, not safety: the safety gates above bound the LQGi itself)"
                      + _initial_miss(lqgi, init, spec))
+    if lqgi.frd_sv_cap_db is not None:
+        gates.report("lqgi_frd_sv_not_worse_than_initial", lqgi.frd_sv_db, "<=", lqgi.frd_sv_cap_db, "dB",
+                     f"LQGi largest singular value of S on the measured FRD (peak at {lqgi.frd_sv_hz:.0f} Hz) against the "
+                     f"MIMO rule's limit, rule {lqgi.frd_sv_rule}: the larger of the initial controller's "
+                     f"({lqgi.initial_frd_sv_db:.2f} dB) and stabilise.sensitivity_target_db (quality, not safety)")
     gates.report("lqgi_sensitivity_target", gate.peak_db, "<=", spec.sensitivity_target_db, "dB",
                  f"LQGi per-axis sensitivity peak ({gate.case}) within the design target (quality, not safety)")
 
@@ -174,12 +181,19 @@ def _figures(ctx: StageContext, chosen: dict, inp: _Inputs, ds, spec) -> Drawing
 
 
 def _draw_figures(ctx: StageContext, chosen: dict, inp: _Inputs, ds, spec):
-    K = chosen["lqgi"].lqgi.controller
+    c = chosen["lqgi"]
+    K = c.lqgi.controller
     shown = {truth_label(0.0), truth_label(inp.max_speed_hz)}
     plants = {"model": inp.model, **{k: T for k, T in inp.truths.items() if k in shown}}
+    points, limit = None, None
+    if c.frd_sv_cap_db is not None:  # the MIMO rule: sigma_1(S) on the sweep FRD, the LQGi's and the initial's
+        points = [(f"sweep FRD + {lab}: max singular value of S", inp.f_frd, gt.frd_sv_curve(Kc, inp.f_frd, inp.P_frd, inp.dt))
+                  for lab, Kc in (("LQGi", K), ("initial controller", inp.initial))]
+        limit = (f"MIMO rule: FRD max singular value of S <= {c.frd_sv_cap_db:.2f} dB (rule {c.frd_sv_rule})",
+                 c.frd_sv_cap_db)
     figs.sensitivity(ctx.figures / "stabilise_sensitivity.png", ctx.recipe.name, ds.f_dense,
                      gt.sensitivity_curves(plants, K, ds.f_dense, inp.dt), spec.sensitivity_gate_db,
-                     spec.sensitivity_target_db)
+                     spec.sensitivity_target_db, points=points, sv_limit=limit)
     figs.poles(ctx.figures / "stabilise_poles.png",
                gt.closed_loop_poles({f"{k} + LQGi": P for k, P in plants.items()}, K, inp.dt), inp.dt,
                ctx.recipe.name)
@@ -232,6 +246,11 @@ def _initial_rule(ctx: StageContext, spec, c, init: dict) -> None:
                 f"initial controller's (stabilise.initial_conflict 'relax_bandwidth'): the weight search's best at "
                 f"{bw_min:g} Hz is {c.weight_search_frd_db:.3f} dB on the FRD against the initial controller's "
                 f"{init['frd_db']:.3f} dB; 'keep_bandwidth' keeps the goal")
+    elif c.relaxed == "mimo":
+        ctx.log(f"WARNING stabilise.lqgi: the MIMO rule is missed: the largest singular value of S on the FRD peaks at "
+                f"{c.frd_sv_db:.2f} dB ({c.frd_sv_hz:.0f} Hz), above its limit {c.frd_sv_cap_db:.2f} dB (rule "
+                f"{c.frd_sv_rule}; the initial controller's {c.initial_frd_sv_db:.2f} dB): neither the fit to the "
+                "initial loop nor the gain tuning held it there")
     elif c.relaxed == "initial" and bw_init < bw_min and spec.initial_conflict == "refuse":
         raise GateError(f"stabilise.lqgi: the initial controller's bandwidth {bw_init:.2f} Hz is below "
                         f"stabilise.lqgi.bandwidth_min_hz {bw_min:g} Hz, and the LQGi scored at {bw_min:g} Hz is worse "
@@ -285,9 +304,16 @@ def _search_metrics(chosen: dict, design: dict, init: dict) -> dict:
         out["lqgi_initial_fit_cap_evals"] = c.fit.cap_nfev
         out["initial_controller_bandwidth_hz"] = c.initial_bandwidth_hz
         out["lqgi_bandwidth_goal_hz"] = c.bandwidth_goal_hz
-        out["lqgi_relaxed"] = ["", "bandwidth", "initial"].index(c.relaxed)  # 0 none, 1 bandwidth goal, 2 FRD rule
+        # 0 none, 1 bandwidth goal, 2 FRD rule, 3 the MIMO rule
+        out["lqgi_relaxed"] = ["", "bandwidth", "initial", "mimo"].index(c.relaxed)
     out["lqgi_frd_not_worse_than_initial"] = (None if "frd_db" not in init
                                               else int(chosen["lqgi"].frd["peak_axis_db"] <= init["frd_db"]))
+    if c.frd_sv_cap_db is not None:  # the MIMO rule (search's mimo): which limit, the initial's and the design's peaks
+        out["lqgi_frd_sv_rule"] = c.frd_sv_rule
+        out["lqgi_frd_sv_limit_db"] = c.frd_sv_cap_db
+        out["initial_controller_frd_sv_peak_db"] = c.initial_frd_sv_db
+        out["lqgi_frd_sv_peak_db"], out["lqgi_frd_sv_peak_hz"] = c.frd_sv_db, c.frd_sv_hz
+        out["lqgi_frd_sv_not_above_limit"] = int(c.frd_sv_db <= c.frd_sv_cap_db + 1e-9)
     return out
 
 
