@@ -69,3 +69,17 @@ def test_the_limit_is_the_larger_of_the_initial_peak_and_the_target(coupled, tar
     assert best.frd_sv_db <= best.frd_sv_cap_db + 1e-9 and best.relaxed != "mimo"
     plain, _ = S.search(ds, SPEC, 5.0, target_db=target_db, initial=start.lqgi.controller)
     assert plain.frd_sv_cap_db is None and plain.frd_sv_db is None  # without mimo: no rule, no record
+
+
+def test_the_tuning_stops_at_the_target(coupled):
+    """``stop_db``: the tuning ends at its first accepted step whose score meets the target (on
+    this fixture the free tuning accepts a further step after it)."""
+    ds, start = coupled
+    lines = []
+    free = S.tune(start, ds, 5.0, SPEC.gain_tuning_steps, log=lines.append)
+    scores = [float(ln.split("-> ")[1].split(" dB")[0]) for ln in lines if ln.startswith("gain tuning step")]
+    assert free.tuning.accepted >= 2 and len(scores) == free.tuning.accepted
+    first_step = int(lines[0].split("step ")[1].split(":")[0])
+    stopped = S.tune(start, ds, 5.0, SPEC.gain_tuning_steps, stop_db=scores[0] + 0.005)
+    assert stopped.tuning.accepted == 1 and stopped.tuning.steps == first_step
+    assert stopped.score == pytest.approx(scores[0], abs=0.006) and stopped.score > free.score

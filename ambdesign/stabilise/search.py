@@ -302,7 +302,11 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
     above ``sv_cap`` counts as worse than the initial controller (the fit runs, rule 2), the ranking
     of the two starts and the untuned fit's standing add :data:`CAP_PENALTY` dB per dB above it
     (:func:`capped_score`), and the gain tuning holds it as a constraint of its local problems
-    (:func:`ambdesign.stabilise.tune.tune_gains`'s ``sv_cap_db``) and of its exact score.
+    (:func:`ambdesign.stabilise.tune.tune_gains`'s ``sv_cap_db``) and of its exact score; where the
+    tuning's start is above ``sv_cap`` (the fit follows the initial loop only to its accuracy:
+    zoo-s0-002's fit 8.59 dB against the initial's 8.49 dB) the tuning's cap is the start's own
+    peak, so the tuning never raises it, and the record says by how much the rule is missed
+    (``relaxed`` "mimo").
     A design the rule does not bind (the bench: 6.63 against 12.17 dB) is the same, bit for bit.
 
     The returned candidate records ``initial_frd_db``, ``initial_bandwidth_hz``,
@@ -413,8 +417,10 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
             # the MIMO cap of the tuning: the rule's limit, or the start's own peak where the start (the fit to
             # the initial loop, which follows it to the fit's accuracy) is above it: the tuning never raises it
             sv_tune = None if cap is None or sv_cap is None else max(sv_cap, frd_sv_db(start, ds))
+            # under the MIMO rule the tuning stops at the target: on zoo-s0-002, held in the worst direction, the
+            # 20 steps pushed the per-axis score on (design score 5.53 dB, FRD 5.43 dB) past the target 8 dB
             best = tune(start, ds, bw_goal, steps, log, frd_cap_db=cap, admissible=keeps_controller_stable(start.lqgi),
-                        sv_cap_db=sv_tune)
+                        sv_cap_db=sv_tune, stop_db=None if sv_tune is None else target_db)
             tuning = best.tuning
             tuning.weight_search_score = ws_score
             if tuning.accepted:
@@ -468,7 +474,8 @@ def frd_sv_db(c: Candidate, ds: DesignSet) -> float:
 
 
 def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: None,
-         frd_cap_db: float | None = None, admissible=None, sv_cap_db: float | None = None) -> Candidate:
+         frd_cap_db: float | None = None, admissible=None, sv_cap_db: float | None = None,
+         stop_db: float | None = None) -> Candidate:
     """The fixed-structure tuning of the gains (K_0, K_i, L_0) of the feasible candidate ``c``
     (:func:`ambdesign.stabilise.tune.tune_gains`) on the score of :func:`score_lqgi` (with
     ``frd_cap_db``, the initial controller's FRD peak, on :func:`capped_score`, and the cap a
@@ -478,7 +485,8 @@ def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: N
     accepted step must meet (the lift-off LQGi's contact loop gain below 1,
     :func:`tune_to_gate`); a step that breaks it is rejected like one that does not improve.
     ``sv_cap_db`` (the MIMO rule of :func:`search`) caps the worst-direction FRD peak the same way:
-    in :func:`capped_score` and in the local problems."""
+    in :func:`capped_score` and in the local problems; ``stop_db`` stops the tuning at the first
+    accepted step within it (:func:`ambdesign.stabilise.tune.tune_gains`)."""
 
     s_start = capped_score(c, frd_cap_db, sv_cap_db, ds)
     t0 = time.process_time()
@@ -493,7 +501,8 @@ def tune(c: Candidate, ds: DesignSet, bw_min: float, steps: int, log=lambda s: N
         return (exact.feasible and capped_score(exact, frd_cap_db, sv_cap_db, ds) <= s_start + 1e-9  # (modal vs LU: 1e-11)
                 and (admissible is None or bool(admissible(L))), capped_score(r, frd_cap_db, sv_cap_db, ds))
 
-    tr = tune_gains(c.lqgi, ds, bw_min, score, steps, log, frd_cap_db=frd_cap_db, sv_cap_db=sv_cap_db)
+    tr = tune_gains(c.lqgi, ds, bw_min, score, steps, log, frd_cap_db=frd_cap_db, sv_cap_db=sv_cap_db,
+                    stop_db=stop_db)
     tr.weight_search_score = s_start
     log(f"gain tuning: {tr.score_start:.2f} -> {tr.score:.2f} dB in {tr.steps} step(s) ({tr.accepted} accepted), "
         f"{tr.evals} score evaluations, {tr.sqp_evals} SLSQP evaluations, {time.process_time() - t0:.1f} s CPU")

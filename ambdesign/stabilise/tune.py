@@ -477,7 +477,8 @@ class _Local:
 
 
 def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None,
-               frd_cap_db: float | None = None, delta0: float = DELTA0, sv_cap_db: float | None = None) -> TuneResult:
+               frd_cap_db: float | None = None, delta0: float = DELTA0, sv_cap_db: float | None = None,
+               stop_db: float | None = None) -> TuneResult:
     """Tune the gains of ``L`` on the design set ``ds`` (a :class:`ambdesign.stabilise.search.DesignSet`)
     by the trust-region SQP of the module docstring.
 
@@ -502,6 +503,9 @@ def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None
         A cap on the largest singular value of S_o on the FRD (dB; the MIMO rule of
         :func:`ambdesign.stabilise.search.search`), the same way: a constraint of each local
         problem at every sweep point within :data:`WINDOW_DB` of it, with its own slack.
+    stop_db : float, optional
+        The design-score target (dB): the tuning stops at the first accepted step that meets it
+        (its job is the target; further steps trade robustness nobody measured for score).
 
     Returns
     -------
@@ -533,6 +537,8 @@ def tune_gains(L: LQGi, ds, bw_min: float, score, steps: int, log=lambda s: None
         if feas and s < cur - TOL_DB:
             log(f"gain tuning step {k}: {cur:.2f} -> {s:.2f} dB (box {delta:.3g})")
             x, cur, accepted, delta = x_new, s, accepted + 1, min(2 * delta, DELTA_MAX)
+            if stop_db is not None and cur <= stop_db:
+                break
         else:
             delta /= 4
             if delta < DELTA_MIN:
