@@ -167,7 +167,7 @@ def _quality_gates(gates: GateBook, spec, lqgi, gate, init: dict) -> None:
     if lqgi.frd_sv_cap_db is not None:
         gates.report("lqgi_frd_sv_not_worse_than_initial", lqgi.frd_sv_db, "<=", lqgi.frd_sv_cap_db, "dB",
                      f"LQGi largest singular value of S on the measured FRD (peak at {lqgi.frd_sv_hz:.0f} Hz) against the "
-                     f"MIMO rule's limit, rule {lqgi.frd_sv_rule}: the larger of the initial controller's "
+                     f"limit of the MIMO rule (rule {lqgi.frd_sv_rule}): the larger of the initial controller peak "
                      f"({lqgi.initial_frd_sv_db:.2f} dB) and stabilise.sensitivity_target_db (quality, not safety)")
     gates.report("lqgi_sensitivity_target", gate.peak_db, "<=", spec.sensitivity_target_db, "dB",
                  f"LQGi per-axis sensitivity peak ({gate.case}) within the design target (quality, not safety)")
