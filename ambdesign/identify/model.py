@@ -13,7 +13,7 @@ from ..lti import freqresp
 from . import order as order_rule
 from . import validate as val
 from .arx import fit_arx, realise
-from .reduce import balanced_truncation_unstable
+from .reduce import DelayChoice, truncate_keeping_delay
 
 
 def identify_model(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, order: int | None):
@@ -26,7 +26,8 @@ def identify_model(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, orde
     na, nb, nk : int
         ARX orders and input delay (samples).
     order : int or None
-        States kept by balanced truncation of the stable part (unstable part kept exactly);
+        States kept by balanced truncation of the stable part (unstable part kept exactly; the
+        computation delay kept by :func:`ambdesign.identify.reduce.truncate_keeping_delay`);
         None or >= the realisation's order keeps the full realisation.
 
     Returns
@@ -37,10 +38,7 @@ def identify_model(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int, orde
     """
     arx = fit_arx(u, y, na, nb, nk)
     full = realise(arx)
-    if order is None or order >= full[0].shape[0]:
-        return arx, full, full, np.zeros(0)
-    Ar, Br, Cr, Dr, hsv = balanced_truncation_unstable(*full, order)
-    return arx, full, (Ar, Br, Cr, Dr), hsv
+    return (arx, full, *reduced(full, order))
 
 
 def reduced(full, order: int | None, mode_filter=None):
@@ -48,12 +46,29 @@ def reduced(full, order: int | None, mode_filter=None):
     does (None or >= its order: ``full`` itself and no Hankel singular values), then, with
     ``mode_filter`` (:class:`ambdesign.identify.order.ModeFilter`, step 3 of the order rule), its
     modes above the band the sweep checks dropped."""
+    return reduced_with_choice(full, order, mode_filter)[:2]
+
+
+def reduced_with_choice(full, order: int | None, mode_filter=None):
+    """(model, hsv, choice): :func:`reduced` and the
+    :class:`~ambdesign.identify.reduce.DelayChoice` of the reduction
+    (:func:`~ambdesign.identify.reduce.truncate_keeping_delay`: plain balanced truncation, or
+    the one-sample computation delay of an nk >= 2 realisation kept where plain truncation
+    leaves only a residue of C B = 0)."""
     if order is None or order >= full[0].shape[0]:
-        model, hsv = full, np.zeros(0)
+        model, hsv, choice = full, np.zeros(0), DelayChoice(int(not np.any(full[2] @ full[1])), float("nan"),
+                                                            "not_reduced")
     else:
-        Ar, Br, Cr, Dr, hsv = balanced_truncation_unstable(*full, order)
-        model = (Ar, Br, Cr, Dr)
-    return (model if mode_filter is None else mode_filter.apply(model)[0]), hsv
+        *model, hsv, choice = truncate_keeping_delay(*full, order)
+        model = tuple(model)
+    return (model if mode_filter is None else mode_filter.apply(model)[0]), hsv, choice
+
+
+def _reduce_selection(sel):
+    """(sel, model, hsv): the model the selection ``sel`` chooses (:func:`reduced_with_choice`),
+    its reduction's choice recorded in ``sel.delay_choice``."""
+    model, hsv, sel.delay_choice = reduced_with_choice(sel.full, sel.order, sel.mode_filter)
+    return sel, model, hsv
 
 
 def select_and_identify(u, y, spec, d):
@@ -65,8 +80,7 @@ def select_and_identify(u, y, spec, d):
     sel = order_rule.select_orders(u, y, spec.nk, spec.na_tried, spec.nb, spec.order, d,
                                    spec.fit_tolerance_percent, spec.frd_tolerance_db, spec.hsv_gap_ratio,
                                    spec.fit_error_ratio, spec.frd_error_ratio, unchecked_zeta_max(spec))
-    model, hsv = reduced(sel.full, sel.order, sel.mode_filter)
-    return sel, model, hsv
+    return _reduce_selection(sel)
 
 
 def unchecked_zeta_max(spec) -> float | None:
@@ -111,8 +125,7 @@ def _finish_under_spec(step, u, y, spec, d):
     sel = order_rule.finish_selection(step, u, y, spec.nk, spec.order, d, spec.fit_tolerance_percent,
                                       spec.frd_tolerance_db, spec.hsv_gap_ratio, spec.fit_error_ratio,
                                       spec.frd_error_ratio, unchecked_zeta_max(spec))
-    model, hsv = reduced(sel.full, sel.order, sel.mode_filter)
-    return (sel, model, hsv)
+    return _reduce_selection(sel)
 
 
 def full_at_speed(angle_rad, u, y, detrend: str, na: int, nb: int, nk: int, name: str):

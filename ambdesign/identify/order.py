@@ -427,6 +427,7 @@ class Selection:
     na_choice: NaChoice | None
     order_choice: OrderChoice | None
     bounds: Bounds | None = None  # the admissibility bounds the rule applied (None: explicit values)
+    delay_choice: object = None  # reduce.DelayChoice of the model's reduction (ambdesign.identify.model.reduced_with_choice)
 
     @property
     def mode_filter(self) -> ModeFilter | None:

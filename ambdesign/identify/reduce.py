@@ -5,6 +5,8 @@ passes DICO = 'C' whatever the system, so it treats a discrete model as continuo
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from slycot import ab09md
 
@@ -24,3 +26,90 @@ def balanced_truncation_unstable(A, B, C, D, order: int, alpha: float = 1.0):
     nr, Ar, Br, Cr, ns, hsv = ab09md("D", "B", "S", n, m, p, A.copy(), B.copy(), C.copy(),
                                      alpha=alpha, nr=order, tol=0.0)
     return Ar[:nr, :nr], Br[:nr], Cr[:, :nr], np.asarray(D, float), np.asarray(hsv[:ns])
+
+
+#: the rule of :func:`truncate_keeping_delay` (identify's metric ``reduction_delay_rule``)
+DELAY_RULE = "keep_computation_delay"
+#: ||C B|| <= DELAY_TOL ||C A B|| on the plain truncation reads as a residue of a structural
+#: C B = 0: the value is detect's ``detect.uio.shift_tolerance`` default (1e-2), the bound below
+#: which detect takes a model's C E for a near-zero residue and shifts E -> A E (thesis (3.9)-(3.10)),
+#: so that a model this rule leaves alone is one detect reads at face value.  Measured on the plain
+#: truncations: zoo s0-003 1.8e-3 (fires), bench ambs 1.96, zoo s0-002/s0-004 above 0.1 (do not).
+DELAY_TOL = 1e-2
+
+
+@dataclass(frozen=True)
+class DelayChoice:
+    """Which reduction :func:`truncate_keeping_delay` took: ``structural`` is 1 when the
+    realisation has C B = 0 exactly (ARX nk >= 2: the one-sample computation delay), ``ratio``
+    ||C B||_2 / ||C A B||_2 of the plain truncation (nan when not reduced or C A B = 0), ``taken``
+    ``"plain"``, ``"delay_kept"`` or ``"not_reduced"``."""
+
+    structural: int
+    ratio: float
+    taken: str
+
+    def metrics(self) -> dict:
+        """identify's metrics of the rule: its name and tolerance, the ratio, the reduction taken."""
+        return {"reduction_delay_rule": DELAY_RULE, "reduction_delay_tol": DELAY_TOL,
+                "reduction_cb_structural_zero": self.structural, "reduction_cb_cab_ratio": self.ratio,
+                "reduction_taken": self.taken}
+
+
+def cb_ratio(A, B, C) -> float:
+    """||C B||_2 / ||C A B||_2 (spectral norms of the (p, m) first and second Markov parameters;
+    nan when C A B = 0)."""
+    cab = np.linalg.norm(C @ A @ B, 2)
+    return float(np.linalg.norm(C @ B, 2) / cab) if cab > 0 else float("nan")
+
+
+def truncate_keeping_delay(A, B, C, D, order: int, alpha: float = 1.0, tol: float = DELAY_TOL):
+    """Reduce the discrete model G(z) = C (zI - A)^-1 B + D to ``order`` states keeping its
+    one-sample computation delay where plain balanced truncation loses it.
+
+    Rule (:data:`DELAY_RULE`, rig-visible data only): where the realisation has C B = 0 exactly
+    and D = 0 (the ARX model of eq. (2.1) with nk >= 2 realised by
+    :func:`ambdesign.identify.arx.realise`) and its plain truncation
+    (:func:`balanced_truncation_unstable`) has ||C_r B_r|| <= ``tol`` ||C_r A_r B_r||, the
+    advanced model z G(z) = C A (zI - A)^-1 B + C B, realised (A, B, C A, C B = 0), is truncated
+    to ``order - p`` states (H_r = (A_r, B_r, C_r, 0)) and the delay re-appended on the output,
+    G_r(z) = z^-1 H_r(z):
+
+        [x; w](t+1) = [[A_r, 0], [C_r, 0]] [x; w](t) + [B_r; 0] u(t),   y(t) = w(t),
+
+    so that C B = 0 exactly (the first Markov parameter, thesis (3.9)(i) with E = B needs it
+    for the direct UIO) and the order is ``order`` still.  Otherwise the plain truncation.
+
+    Parameters
+    ----------
+    A, B, C, D : (n, n), (n, m), (p, n), (p, m) arrays
+        The discrete realisation (u in V, y in um).
+    order : int
+        States of the reduced model.
+    alpha : float
+        Poles with |z| >= alpha are kept exactly (:func:`balanced_truncation_unstable`).
+    tol : float
+        The ratio below which the plain truncation's C B reads as a residue.
+
+    Returns
+    -------
+    (Ar, Br, Cr, Dr, hsv, choice)
+        The reduced model, the Hankel singular values of G's stable part (the order rule's)
+        and the :class:`DelayChoice`.
+    """
+    A, B, C, D = (np.asarray(m, float) for m in (A, B, C, D))
+    p = C.shape[0]
+    structural = int(not np.any(C @ B) and not np.any(D))
+    Ar, Br, Cr, Dr, hsv = balanced_truncation_unstable(A, B, C, D, order, alpha)
+    if order >= A.shape[0]:
+        return Ar, Br, Cr, Dr, hsv, DelayChoice(structural, float("nan"), "not_reduced")
+    ratio = cb_ratio(Ar, Br, Cr)
+    n_uns = int(np.sum(np.abs(np.linalg.eigvals(A)) >= alpha))
+    if not (structural and ratio <= tol and order - p >= max(n_uns, 1)):
+        return Ar, Br, Cr, Dr, hsv, DelayChoice(structural, ratio, "plain")
+    Ah, Bh, Ch, _, _ = balanced_truncation_unstable(A, B, C @ A, C @ B, order - p, alpha)
+    nh = Ah.shape[0]
+    Ad = np.block([[Ah, np.zeros((nh, p))], [Ch, np.zeros((p, p))]])
+    Bd = np.vstack([Bh, np.zeros((p, B.shape[1]))])
+    Cd = np.hstack([np.zeros((p, nh)), np.eye(p)])
+    return Ad, Bd, Cd, D, hsv, DelayChoice(structural, ratio, "delay_kept")

@@ -87,6 +87,7 @@ def run(ctx: StageContext) -> Path:
         "arx_residual_std_um": arx.residual_std.tolist(),
         **_record_metrics(spec, u0 - u, y0 - y),
         **_order_metrics(spec, sel),
+        **sel.delay_choice.metrics(),
     }
     fd, H = model_response(model, spec.frd_band_hz, dt)
     tc = _truth_check(ctx, inp, H, mc, fd, metrics)
