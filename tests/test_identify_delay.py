@@ -12,7 +12,7 @@ from ambdesign.identify.reduce import DELAY_TOL, balanced_truncation_unstable, c
 DT = 1e-4
 
 
-def _delayed_plant(weak_gain: float = 0.1):
+def _delayed_plant(weak_gain: float = 0.2):
     """G(z) = z^-1 H(z), realised as the ARX realisation does (y = the delay state, C B = 0
     exactly): H an unstable real pole at 150 Hz and modes at 50, 300, 1200 and 3000 Hz, the last
     with input gain ``weak_gain`` (its Hankel singular values are the ones truncation cuts)."""
