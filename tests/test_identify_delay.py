@@ -73,4 +73,5 @@ def test_plain_truncation_where_the_residue_is_not_small_or_cb_is_not_structural
     B2[-1] = 1e-9  # C B = 1e-9: not structurally zero, plain truncation kept whatever the ratio
     *model, hsv, choice = truncate_keeping_delay(A, B2, C, D, 8)
     assert (choice.structural, choice.taken) == (0, "plain")
-    assert reduced_with_choice(full, None)[2].taken == "not_reduced"
+    unreduced = reduced_with_choice(full, None)[2]
+    assert unreduced.taken == "not_reduced" and unreduced.metrics()["reduction_cb_cab_ratio"] is None

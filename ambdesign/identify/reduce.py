@@ -50,9 +50,11 @@ class DelayChoice:
     taken: str
 
     def metrics(self) -> dict:
-        """identify's metrics of the rule: its name and tolerance, the ratio, the reduction taken."""
+        """identify's metrics of the rule: its name and tolerance, the ratio (None, i.e. not
+        applicable, where nan: metrics hold no NaN), the reduction taken."""
+        ratio = self.ratio if np.isfinite(self.ratio) else None
         return {"reduction_delay_rule": DELAY_RULE, "reduction_delay_tol": DELAY_TOL,
-                "reduction_cb_structural_zero": self.structural, "reduction_cb_cab_ratio": self.ratio,
+                "reduction_cb_structural_zero": self.structural, "reduction_cb_cab_ratio": ratio,
                 "reduction_taken": self.taken}
 
 
