@@ -34,7 +34,9 @@ DELAY_RULE = "keep_computation_delay"
 #: C B = 0: the value is detect's ``detect.uio.shift_tolerance`` default (1e-2), the bound below
 #: which detect takes a model's C E for a near-zero residue and shifts E -> A E (thesis (3.9)-(3.10)),
 #: so that a model this rule leaves alone is one detect reads at face value.  Measured on the plain
-#: truncations: zoo s0-003 1.8e-3 (fires), bench ambs 1.96, zoo s0-002/s0-004 above 0.1 (do not).
+#: truncations (spectral norms): zoo s0-003 3.1e-3 (fires); bench ambs 0.30, ambs_variant 1.42, the
+#: CI zoo_s0_000/001 0.99/1.11, own_spindle_file/fe 0.37/0.24, the seed-0 zoo's s0-002 0.28, s0-004
+#: 0.30, s0-005/006/009 1.62/0.108/0.46 (do not: the nearest, s0-006, is 11x above).
 DELAY_TOL = 1e-2
 
 
@@ -79,8 +81,10 @@ def truncate_keeping_delay(A, B, C, D, order: int, alpha: float = 1.0, tol: floa
 
         [x; w](t+1) = [[A_r, 0], [C_r, 0]] [x; w](t) + [B_r; 0] u(t),   y(t) = w(t),
 
-    so that C B = 0 exactly (the first Markov parameter, thesis (3.9)(i) with E = B needs it
-    for the direct UIO) and the order is ``order`` still.  Otherwise the plain truncation.
+    so that C B = 0 exactly (the first Markov parameter: detect's direct UIO, thesis
+    (3.9)-(3.10) with E columns of B, then shifts E -> A E on an exact zero instead of building
+    G = E (C E)^+ on a residue) and the order is ``order`` still.  Otherwise the plain
+    truncation, returned as :func:`balanced_truncation_unstable` gives it.
 
     Parameters
     ----------
