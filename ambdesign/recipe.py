@@ -735,7 +735,7 @@ class StabiliseSpec(Strict):
         "worse on the FRD (the gate then fails, by the margin it reports); 'refuse' writes nothing and says what to "
         "change.  stabilise.h5 records which one gave way (metric lqgi_relaxed: 0 none, 1 the bandwidth goal, 2 the "
         "FRD rule, 3 the MIMO rule: the LQGi's largest singular value of S on the FRD above the larger of the initial "
-        "controller's and stabilise.sensitivity_target_db, gate lqgi_frd_sv_not_worse_than_initial).", "relax_bandwidth")
+        "controller's and stabilise.sensitivity_target_db, gate lqgi_frd_sv_within_limit).", "relax_bandwidth")
     nyquist_phase_max_deg: Annotated[float, Field(gt=0, le=90)] = _D(
         "Largest phase lag (deg) the loop may add at the flexible modes (phase-stabilisation margin).", 45.0)
     sensitivity_target_db: Pos = _D("Sensitivity peak (dB) the search aims for; candidates are ranked by it.", 8.0)

@@ -3,6 +3,7 @@ fault estimates, existence conditions, and the relative-degree shift."""
 
 import control as ct
 import numpy as np
+import pytest
 
 from ambdesign.detect.uio import check_existence, design_uio
 
@@ -165,3 +166,48 @@ def test_relative_rule_keeps_a_genuine_direct_path():
     E = B[:, :2]
     ex, _ = check_existence(A, C, E, shift_tol=1e-2)
     assert ex.shift == 0 and ex.shift_rule == "none" and ex.ce_ratio > 1e-2
+
+
+@pytest.mark.parametrize("shift", [1, 2])
+def test_neglected_error_is_the_peak_over_every_frequency(shift):
+    """:func:`neglected_error` (the H-infinity norm of H_y D by AB13DD, D(z) = sum_{k<s} C A^k E
+    z^-(k+1) as a delay line) against brute force: the largest singular value of H_y(z) D(z) on
+    20,001 frequencies, each term evaluated directly: no grid point above it, and the grid's
+    maximum within 1e-6 of it (the peaks here sit at DC and Nyquist); two shifts exercise the delay
+    line's second block."""
+    from ambdesign.detect.uio import _build, neglected_error
+
+    rng = np.random.default_rng(5)
+    A, B, C = _plant(rng, n=6, m=3, p=2, rel2=True)
+    E = B[:, :2]
+    dC = rng.standard_normal(C.shape)
+    C = C + dC * (1e-4 * np.linalg.norm(C @ A @ E, 2) / np.linalg.norm(dC @ E, 2))
+    uio = _build(A, B, C, np.linalg.matrix_power(A, shift) @ E, shift, 1.0, 1e-3)
+    est = uio.estimator(1.0)
+    m = B.shape[1]
+    Ao, By, Cy, Dy = est.A, est.B[:, m:], est.C, est.D[:, m:]
+    marks = [C @ np.linalg.matrix_power(A, k) @ E for k in range(shift)]
+    z = np.exp(1j * np.linspace(0.0, np.pi, 20_001))[:, None, None]
+    Hy = Cy @ np.linalg.solve(z * np.eye(Ao.shape[0]) - Ao, By) + Dy  # (N, m, p), one solve per frequency
+    Dz = sum(M * z ** -(k + 1) for k, M in enumerate(marks))
+    brute = float(np.linalg.norm(Hy @ Dz, 2, axis=(1, 2)).max())
+    bound = neglected_error(uio, E)
+    assert brute <= bound * (1 + 1e-9) and bound == pytest.approx(brute, rel=1e-6)
+
+
+def test_neglected_error_finds_a_resonant_peak_between_grid_points():
+    """A lightly damped estimator (poles 0.9995 e^{+-j 0.7}, off any log grid) on a one-shift D:
+    :func:`neglected_error` equals brute force on a fine grid around the resonance (1e-6); a
+    400-point log grid to Nyquist (the first version) read 0.59 of it."""
+    from types import SimpleNamespace
+
+    from ambdesign.detect.uio import neglected_error
+
+    r, th = 0.9995, 0.7
+    Ao = np.array([[2 * r * np.cos(th), -r * r], [1.0, 0.0]])
+    est = ct.ss(Ao, np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]), np.array([[0.0, 1.0]]), np.zeros((1, 3)), 1.0)
+    A, C, E = np.eye(2) * 0.5, np.array([[1.0, 0.0]]), np.array([[1.0], [0.0]])
+    uio = SimpleNamespace(A=A, C=C, B=np.zeros((2, 2)), shift=1, estimator=lambda dt=1.0: est)
+    z = np.exp(1j * np.linspace(th - 0.01, th + 0.01, 200_001))
+    brute = np.abs(1.0 / (z * z - 2 * r * np.cos(th) * z + r * r) / z).max()  # H_y (z^-1 y -> state 2) times C E z^-1
+    assert neglected_error(uio, E) == pytest.approx(brute, rel=1e-6)

@@ -156,7 +156,7 @@ def test_initial_controller_beside_the_lqgi_on_the_frd(small_chain):
     assert m["lqgi_frd_sv_limit_db"] == pytest.approx(max(sv_ref, target), rel=1e-9)
     assert m["lqgi_frd_sv_rule"] == ("initial_peak" if sv_ref >= target else "target")
     assert m["lqgi_frd_sv_not_above_limit"] == int(sv_lqgi <= max(sv_ref, target) + 1e-9)
-    gs = stab.gates["lqgi_frd_sv_not_worse_than_initial"]
+    gs = stab.gates["lqgi_frd_sv_within_limit"]
     assert gs.value == pytest.approx(sv_lqgi, rel=1e-9) and gs.limit == pytest.approx(max(sv_ref, target), rel=1e-9)
     # the default search is one round; the design score is the worst of FRD and design models
     assert m["lqgi_search_rounds"] == 1 and m["liftoff_search_rounds"] == 1

@@ -200,31 +200,30 @@ def _build(A, B, C, Es, shift: int, q: float, r: float) -> UIO:
     return UIO(F=F, T=T, K=K, G=G, E=Es, shift=shift, A=A, B=B, C=C)
 
 
-#: normalised frequencies (rad/sample) of :func:`neglected_error`: DC, then log-spaced to Nyquist
-NEGLECT_GRID = np.concatenate([[0.0], np.pi * np.logspace(-5, 0, 400)])
-
-
 def neglected_error(uio: UIO, E: np.ndarray) -> float:
     """The shifted UIO's estimate error on the model it neglects C A^k E in (k < shift), as a gain:
-    max over :data:`NEGLECT_GRID` of sigma_max(H_y(z) D(z)), D(z) = sum_{k < shift} C A^k E z^-(k+1)
-    (p, m), H_y the (3.14) estimator's y -> f_hat path.
+    the H-infinity norm of H_y(z) D(z), D(z) = sum_{k < shift} C A^k E z^-(k+1) (p, m), H_y the
+    (3.14) estimator's y -> f_hat path (python-control's ``linfnorm``, SLICOT AB13DD: the peak over
+    every frequency, which a frequency grid can miss on a lightly damped observer).
 
     After s shifts the model is, exactly, x'(t+1) = A x' + B u + A^s E f(t-s), y = C x' + D(z) f
     with x' = x - sum_{k<s} A^k E f(t-1-k); the UIO is exact for D = 0 and linear, so on the model
     f_hat - f(delayed) = H_y(z) D(z) f: the error relative to the fault, for every fault and from
-    any state.  ``E`` (n, m) the unshifted fault input."""
+    any state.  ``E`` (n, m) the unshifted fault input; inf where the estimator is not stable."""
     A, C = uio.A, uio.C
     est = uio.estimator(1.0)
-    m, p = uio.B.shape[1], C.shape[0]
-    Ao, By, Cy, Dy = est.A, est.B[:, m:], est.C, est.D[:, m:]
-    marks = [C @ np.linalg.matrix_power(A, k) @ E for k in range(uio.shift)]
-    worst = 0.0
-    for w in NEGLECT_GRID:
-        z = np.exp(1j * w)
-        Hy = Cy @ np.linalg.solve(z * np.eye(Ao.shape[0]) - Ao, By) + Dy
-        D = sum(M * z ** -(k + 1) for k, M in enumerate(marks))
-        worst = max(worst, float(np.linalg.norm(Hy @ D, 2)))
-    return worst
+    m, mf = uio.B.shape[1], E.shape[1]
+    Hy = ct.ss(est.A, est.B[:, m:], est.C, est.D[:, m:], 1.0)
+    s = uio.shift
+    # D(z) as a delay line: state [f(t-1); ...; f(t-s)], output sum_k C A^k E f(t-1-k)
+    Ad = np.zeros((s * mf, s * mf))
+    Ad[mf:, :-mf] = np.eye((s - 1) * mf)
+    Bd = np.vstack([np.eye(mf), np.zeros(((s - 1) * mf, mf))])
+    Cd = np.hstack([C @ np.linalg.matrix_power(A, k) @ E for k in range(s)])
+    D = ct.ss(Ad, Bd, Cd, np.zeros((C.shape[0], mf)), 1.0)
+    if np.max(np.abs(np.linalg.eigvals(est.A)), initial=0.0) >= 1.0:
+        return float("inf")
+    return float(ct.linfnorm(ct.series(D, Hy))[0])
 
 
 def design_uio(A, B, C, E, *, q: float = 1.0, r: float = 1e-3, tol: float = 1e-6,

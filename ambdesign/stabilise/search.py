@@ -307,7 +307,11 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
     zoo-s0-002's fit 8.59 dB against the initial's 8.49 dB) the tuning's cap is the start's own
     peak, so the tuning never raises it, and the record says by how much the rule is missed
     (``relaxed`` "mimo").
-    A design the rule does not bind (the bench: 6.63 against 12.17 dB) is the same, bit for bit.
+    Under the rule the tuning also stops at the first step within ``target_db`` (zoo-s0-002: held in
+    the worst direction, 20 steps pushed the per-axis score to 5.53 dB, past the 8 dB target), for
+    every tuned start, so a tuned design moves even where the cap does not bind; a design that is
+    not tuned (every CI recipe: the bench's weight search meets the target, 6.63 against 12.17 dB
+    in the worst direction) is the same, bit for bit.
 
     The returned candidate records ``initial_frd_db``, ``initial_bandwidth_hz``,
     ``weight_search_frd_db``, ``bandwidth_goal_hz``, ``start_why`` (which start won and why) and
@@ -360,7 +364,7 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
                            else (float(target_db), "target"))
     # (1e-9 dB: the modal and the LU-solved FRD figures agree to 1e-11 relative)
     above_init = init_db is not None and (not best.feasible or best.frd["peak_axis_db"] > init_db + 1e-9
-                                          or (sv_cap is not None and frd_sv_db(best, ds) > sv_cap + 1e-9))
+                                          or (sv_cap is not None and frd_sv_db(best, ds) > sv_cap + SV_TOL_DB))
     ws_frd = best.frd["peak_axis_db"] if best.feasible else None
     steps = spec.tuning_steps("lqgi")
     bw_goal, why = bw_min, ("the weight search's best is not worse on the FRD than the initial controller"
@@ -414,9 +418,11 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
             # lost) is tuned on the plain design score: 100 dB per dB would put a cap the tuning cannot
             # reach before the design models' robustness, which the safety gate checks
             cap = init_db if init_db is not None and (rule == "initial_fit" or not above_init) else None
-            # the MIMO cap of the tuning: the rule's limit, or the start's own peak where the start (the fit to
-            # the initial loop, which follows it to the fit's accuracy) is above it: the tuning never raises it
-            sv_tune = None if cap is None or sv_cap is None else max(sv_cap, frd_sv_db(start, ds))
+            # the MIMO cap of the tuning: the rule's limit, or the start's own peak where the start is above it (the
+            # fit to the initial loop follows it only to the fit's accuracy; a weight-search start the MIMO limit
+            # alone rejected): the tuning never raises it.  Unlike the per-axis cap it is held for every start: the
+            # start's own peak is a cap the start already meets
+            sv_tune = None if sv_cap is None else max(sv_cap, frd_sv_db(start, ds))
             # under the MIMO rule the tuning stops at the target: on zoo-s0-002, held in the worst direction, the
             # 20 steps pushed the per-axis score on (design score 5.53 dB, FRD 5.43 dB) past the target 8 dB
             best = tune(start, ds, bw_goal, steps, log, frd_cap_db=cap, admissible=keeps_controller_stable(start.lqgi),
@@ -441,7 +447,7 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
     if init_db is not None and best.feasible:
         if best.frd["peak_axis_db"] > init_db + 1e-9:
             best.relaxed = "initial"  # the never-worse rule is missed (by how much: the stage's gate)
-        elif sv_cap is not None and best.frd_sv_db > sv_cap + 1e-9:
+        elif sv_cap is not None and best.frd_sv_db > sv_cap + SV_TOL_DB:
             best.relaxed = "mimo"  # the MIMO rule is missed (the stage's gate says by how much)
         elif bw_goal < bw_min:
             best.relaxed = "bandwidth"
@@ -452,6 +458,9 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
 #: tuning's exact score when it is given the cap (a design above it is worse on the rig's own
 #: measurement than the controller the rig already had; see ambdesign.stabilise.tune.CAP_PENALTY)
 CAP_PENALTY = tune_mod.CAP_PENALTY
+#: the MIMO rule's tolerance (dB) in the search, the metric and the gate alike: the modal and the LU-solved
+#: FRD figures agree to 1e-11 relative
+SV_TOL_DB = 1e-9
 
 
 def capped_score(c: Candidate, cap_db: float | None, sv_cap_db: float | None = None,

@@ -31,7 +31,7 @@ from ..stabilise import gate as gt
 from ..stabilise import handover as ho
 from ..stabilise import touchdown as td
 from ..stabilise.drift import choose as choose_drift
-from ..stabilise.search import (PARAMS, ZONE_A_STEPS, DesignSet, contact_to_gate, search_contact, search_goals,
+from ..stabilise.search import (PARAMS, SV_TOL_DB, ZONE_A_STEPS, DesignSet, contact_to_gate, search_contact, search_goals,
                                 tune_to_gate, weights)
 from .context import StageContext
 
@@ -165,7 +165,7 @@ def _quality_gates(gates: GateBook, spec, lqgi, gate, init: dict) -> None:
                      "on the same FRD (quality, not safety: the safety gates above bound the LQGi itself)"
                      + _initial_miss(lqgi, init, spec))
     if lqgi.frd_sv_cap_db is not None:
-        gates.report("lqgi_frd_sv_not_worse_than_initial", lqgi.frd_sv_db, "<=", lqgi.frd_sv_cap_db, "dB",
+        gates.report("lqgi_frd_sv_within_limit", lqgi.frd_sv_db, "<=", lqgi.frd_sv_cap_db + SV_TOL_DB, "dB",
                      f"LQGi largest singular value of S on the measured FRD (peak at {lqgi.frd_sv_hz:.0f} Hz) against the "
                      f"limit of the MIMO rule (rule {lqgi.frd_sv_rule}): the larger of the initial controller peak "
                      f"({lqgi.initial_frd_sv_db:.2f} dB) and stabilise.sensitivity_target_db (quality, not safety)")
@@ -313,7 +313,7 @@ def _search_metrics(chosen: dict, design: dict, init: dict) -> dict:
         out["lqgi_frd_sv_limit_db"] = c.frd_sv_cap_db
         out["initial_controller_frd_sv_peak_db"] = c.initial_frd_sv_db
         out["lqgi_frd_sv_peak_db"], out["lqgi_frd_sv_peak_hz"] = c.frd_sv_db, c.frd_sv_hz
-        out["lqgi_frd_sv_not_above_limit"] = int(c.frd_sv_db <= c.frd_sv_cap_db + 1e-9)
+        out["lqgi_frd_sv_not_above_limit"] = int(c.frd_sv_db <= c.frd_sv_cap_db + SV_TOL_DB)
     return out
 
 
