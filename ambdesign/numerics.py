@@ -41,6 +41,14 @@ def spectral_radius(A) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
 
 
+def markov_ratio(A, C, E) -> float:
+    """||C E||_2 / ||C A E||_2: the first Markov parameter of the path E -> y of (A, E, C), (p, m),
+    against the second (spectral norms; inf where C A E = 0).  Read by identify's
+    keep_computation_delay rule (E = B) and detect's UIO shift rule (thesis (3.9)-(3.10))."""
+    top = np.linalg.norm(C @ A @ E, 2)
+    return float(np.linalg.norm(C @ E, 2) / top) if top > 0 else float("inf")
+
+
 def is_schur(A, margin: float = 0.0) -> bool:
     """True when every eigenvalue of ``A`` lies strictly inside the circle of radius ``1 - margin``
     (discrete-time asymptotic stability); see the module's tolerance policy."""

@@ -7,7 +7,8 @@ import numpy as np
 from scipy.linalg import block_diag
 
 from ambdesign.identify.model import reduced, reduced_with_choice
-from ambdesign.identify.reduce import DELAY_TOL, balanced_truncation_unstable, cb_ratio, truncate_keeping_delay
+from ambdesign.identify.reduce import DELAY_TOL, balanced_truncation_unstable, truncate_keeping_delay
+from ambdesign.numerics import markov_ratio
 
 DT = 1e-4
 
@@ -41,7 +42,7 @@ def test_truncation_leaves_a_residue_the_rule_restores_exactly():
     A, B, C, D = full
     assert not np.any(C @ B)  # the structural zero
     plain = balanced_truncation_unstable(*full, 8)
-    ratio = cb_ratio(*plain[:3])
+    ratio = markov_ratio(plain[0], plain[2], plain[1])
     assert 1e-5 < ratio < 1e-3  # what plain truncation leaves: a residue, not zero
     (Ar, Br, Cr, Dr), hsv, choice = reduced_with_choice(full, 8)
     assert (choice.structural, choice.taken) == (1, "delay_kept")
@@ -63,7 +64,7 @@ def test_plain_truncation_where_the_residue_is_not_small_or_cb_is_not_structural
     full = _delayed_plant()
     for order in (5, 7):  # the truncation's C B is of the order of C A B: the rule does not fire
         plain = balanced_truncation_unstable(*full, order)
-        assert cb_ratio(*plain[:3]) > DELAY_TOL
+        assert markov_ratio(plain[0], plain[2], plain[1]) > DELAY_TOL
         *model, hsv, choice = truncate_keeping_delay(*full, order)
         assert choice.taken == "plain"
         for a, b in zip(model, plain[:4]):

@@ -40,6 +40,8 @@ import control as ct
 import numpy as np
 import scipy.linalg as sla
 
+from ..numerics import markov_ratio
+
 
 def numerical_rank(M: np.ndarray, tol: float) -> int:
     """Number of singular values above tol times the largest (and above tol absolutely for a
@@ -140,13 +142,6 @@ class UIO:
         Co = np.hstack([Z((E.shape[1], n)), -CEp @ C @ A, -CEp @ C @ A @ G, -CEp @ C @ B])
         Do = np.hstack([Z((E.shape[1], m)), CEp])
         return ct.ss(Ao, Bo, Co, Do, dt)
-
-
-def markov_ratio(A: np.ndarray, C: np.ndarray, E: np.ndarray) -> float:
-    """||C E||_2 / ||C A E||_2: the first Markov parameter of the fault path (n, m) -> (p, m)
-    against the second (inf where C A E = 0)."""
-    top = np.linalg.norm(C @ A @ E, 2)
-    return float(np.linalg.norm(C @ E, 2) / top) if top > 0 else float("inf")
 
 
 def ce_negligible(A, C, E, tol: float, shift_tol: float = 0.0) -> str | None:

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 from slycot import ab09md
 
+from ..numerics import markov_ratio
+
 
 def balanced_truncation_unstable(A, B, C, D, order: int, alpha: float = 1.0):
     """Reduce (A, B, C, D) (discrete) to ``order`` states: the poles with |z| >= alpha are kept
@@ -44,7 +46,8 @@ DELAY_TOL = 1e-2
 class DelayChoice:
     """Which reduction :func:`truncate_keeping_delay` took: ``structural`` is 1 when the
     realisation has C B = 0 exactly (ARX nk >= 2: the one-sample computation delay), ``ratio``
-    ||C B||_2 / ||C A B||_2 of the plain truncation (nan when not reduced or C A B = 0), ``taken``
+    ||C B||_2 / ||C A B||_2 of the plain truncation (:func:`ambdesign.numerics.markov_ratio`;
+    nan when not reduced, inf when C A B = 0), ``taken``
     ``"plain"``, ``"delay_kept"`` or ``"not_reduced"``."""
 
     structural: int
@@ -58,13 +61,6 @@ class DelayChoice:
         return {"reduction_delay_rule": DELAY_RULE, "reduction_delay_tol": DELAY_TOL,
                 "reduction_cb_structural_zero": self.structural, "reduction_cb_cab_ratio": ratio,
                 "reduction_taken": self.taken}
-
-
-def cb_ratio(A, B, C) -> float:
-    """||C B||_2 / ||C A B||_2 (spectral norms of the (p, m) first and second Markov parameters;
-    nan when C A B = 0)."""
-    cab = np.linalg.norm(C @ A @ B, 2)
-    return float(np.linalg.norm(C @ B, 2) / cab) if cab > 0 else float("nan")
 
 
 def truncate_keeping_delay(A, B, C, D, order: int, alpha: float = 1.0, tol: float = DELAY_TOL):
@@ -109,7 +105,7 @@ def truncate_keeping_delay(A, B, C, D, order: int, alpha: float = 1.0, tol: floa
     Ar, Br, Cr, Dr, hsv = balanced_truncation_unstable(A, B, C, D, order, alpha)
     if order >= A.shape[0]:
         return Ar, Br, Cr, Dr, hsv, DelayChoice(structural, float("nan"), "not_reduced")
-    ratio = cb_ratio(Ar, Br, Cr)
+    ratio = markov_ratio(Ar, Cr, Br)
     n_uns = int(np.sum(np.abs(np.linalg.eigvals(A)) >= alpha))
     if not (structural and ratio <= tol and order - p >= max(n_uns, 1)):
         return Ar, Br, Cr, Dr, hsv, DelayChoice(structural, ratio, "plain")

@@ -352,14 +352,15 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
                 best = p
     tuning, fit, init_db, init_bw = None, None, None, None
     if initial is not None and not legacy:
-        init_fig = axis_peak(ds.P_frd, freqresp(initial, ds.f_frd, ds.dt), ds.f_frd)
+        K_init = freqresp(initial, ds.f_frd, ds.dt)  # the initial controller on the sweep frequencies
+        init_fig = axis_peak(ds.P_frd, K_init, ds.f_frd)
         init_db = float(init_fig["peak_axis_db"])
         # its bandwidth as a candidate's is ranked (the smaller of the FRD's and the model's)
         init_bw = float(min(init_fig["bandwidth_hz"],
                             axis_peak(ds.P_dense[0], freqresp(initial, ds.f_dense, ds.dt), ds.f_dense)["bandwidth_hz"]))
     sv_cap, sv_rule, init_sv = None, "", None  # the MIMO rule (see the docstring)
     if mimo and init_db is not None:
-        init_sv = sv_peak(ds.P_frd, freqresp(initial, ds.f_frd, ds.dt), ds.f_frd)[0]
+        init_sv = sv_peak(ds.P_frd, K_init, ds.f_frd)[0]
         sv_cap, sv_rule = ((init_sv, "initial_peak") if target_db is None or init_sv >= target_db
                            else (float(target_db), "target"))
     # (1e-9 dB: the modal and the LU-solved FRD figures agree to 1e-11 relative)
