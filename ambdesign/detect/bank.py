@@ -121,13 +121,10 @@ def design_bank(A, B, C, dt: float, spec, rig: WeightData | None = None) -> Bank
     kw = dict(thr=g.algorithm1_threshold, uio_q=u.lqr_q, uio_r=u.lqr_r, gain_form=g.gain_form)
     dec = spec.decision
     weights = [weight_matrix(dec.residual_weight_by_filter.get(i + 1, dec.residual_weight), p) for i in range(m)]
+    chosen = _weights_by_rule(A, B, C, dt, g, rig, weights, kw) if by_rule else None
     for i in range(m):
         if by_rule:
-            noise = None if rig.noise is None else replace(rig.noise, weight=weights[i])
-            f, ch = choose_weights(A, B, C, dt, i, rig.sources, gamma=g.gamma, V=rig.V, N_phys=rig.N_phys,
-                                   n_decades=g.n_decades, rho_max=g.rho_max, rho_halvings=g.rho_halvings,
-                                   tol_db=g.decoupling_tolerance_db, noise=noise,
-                                   fault_v=rig.fault_v if noise is not None else None, **kw)
+            f, ch = chosen[i]
             choices = (choices or []) + [ch]
         else:
             f = design_gtdf(A, B, C, i, gamma=g.gamma, Q=g.q, V=g.v, N=g.n, q_rule=g.q_rule, **kw)
@@ -146,6 +143,37 @@ def design_bank(A, B, C, dt: float, spec, rig: WeightData | None = None) -> Bank
         direct[name] = DirectUIO(ch, uio, ex)
     return Bank(np.asarray(A), np.asarray(B), np.asarray(C), dt, filters, ests, direct, weights, factors, delay, trace,
                 choices, rig if by_rule else None)
+
+
+def _weights_by_rule(A, B, C, dt: float, g, rig: WeightData, weights: list, kw: dict) -> list:
+    """(GTDF, WeightChoice) of :func:`~ambdesign.detect.gtdf.choose_weights` for each filter i (its
+    residual weight R_i ``weights[i]`` in the noise loop), in filter order.  The filters' choices are
+    independent, so they run as tasks of :func:`ambdesign.runtime.run_independent` (forked workers,
+    or one after the other in this process), each computing exactly what it computes alone; a task
+    returns its exception instead of raising it, and the first filter's (in filter order) is raised
+    here, as the loop over the filters raised it (issue 19: the four choices were 1.7 CPU-s one
+    after the other on the default recipe)."""
+    from ..runtime import run_independent
+
+    g = g.model_copy()  # a plain copy of the section crosses to the workers (a view of the recipe does not pickle)
+    out = run_independent([(_choose_one, (A, B, C, dt, i, g, rig, weights[i], kw)) for i in range(len(weights))])
+    for r in out:
+        if isinstance(r, Exception):
+            raise r
+    return out
+
+
+def _choose_one(A, B, C, dt: float, i: int, g, rig: WeightData, weight, kw: dict):
+    """Filter i's :func:`~ambdesign.detect.gtdf.choose_weights` (the recipe's ``detect.gtdf`` section
+    ``g``, the rig data ``rig``), or the exception it raised."""
+    noise = None if rig.noise is None else replace(rig.noise, weight=weight)
+    try:
+        return choose_weights(A, B, C, dt, i, rig.sources, gamma=g.gamma, V=rig.V, N_phys=rig.N_phys,
+                              n_decades=g.n_decades, rho_max=g.rho_max, rho_halvings=g.rho_halvings,
+                              tol_db=g.decoupling_tolerance_db, noise=noise,
+                              fault_v=rig.fault_v if noise is not None else None, **kw)
+    except Exception as exc:  # noqa: BLE001 - raised by the caller, in filter order
+        return exc
 
 
 def _estimator_kw(e) -> dict:

@@ -89,19 +89,31 @@ def frequency_report(bank: bk.Bank, model, K: ct.StateSpace, truths: dict, band_
 def report_and_thresholds(bank: bk.Bank, model, K: ct.StateSpace, truths: dict, band_hz, plant, substeps: int,
                           noise_std_um: float, dec, speeds_hz=(0.0,), ramp_hz_per_s: float | None = None
                           ) -> tuple[FrequencyReport, "Thresholds"]:
-    """(:func:`frequency_report`, :func:`healthy_thresholds`) of the bank: independent of each
-    other (the maps are frequency responses of the bank with the models, the thresholds come
-    from a simulated healthy record), so they run as two tasks of
-    :func:`ambdesign.runtime.run_independent` (two forked workers, or one after the other in this
-    process); each computes exactly what it computes alone.  Measured on the default recipe
-    (issue 19): 1.3 s and 1.1 s CPU, one after the other before.  ``ramp_hz_per_s``: the ramp the
-    notch rule tracks (:func:`healthy_thresholds`)."""
+    """(:func:`frequency_report`, :func:`healthy_thresholds`) of the bank.  The maps and the healthy
+    records are independent of each other (frequency responses of the bank with the models; one
+    simulated closed loop per speed of :func:`healthy_speeds`), so they run as tasks of
+    :func:`ambdesign.runtime.run_independent` (forked workers, or one after the other in this
+    process): the maps and each record's closed loop (:func:`healthy_loop`) in one batch, then each
+    record's residual (:func:`healthy_record_of`, which needs the standstill record's operating
+    point u0) in a second; each task computes exactly what it computes alone, so the thresholds
+    are those of :func:`healthy_thresholds` computing its records one after the other, bit for bit.
+    The spindle's levitation, which every record starts from, is run here once before the workers
+    fork (:func:`ambdesign.bench.experiments.levitated_state` keeps it on the spindle), not once per
+    worker.  Issue 19: the thresholds' four records were one task of about 6 CPU-s on the default
+    recipe beside the maps' 0.8 s, the second worker idle for most of it.  ``ramp_hz_per_s``: the
+    ramp the notch rule tracks (:func:`healthy_thresholds`)."""
     from ..runtime import run_independent
 
     dec = dec.model_copy()  # a plain copy of the section crosses to the worker (a view of the recipe does not pickle)
-    rep, th = run_independent([(frequency_report, (bank, model, K, truths, band_hz)),
-                               (healthy_thresholds, (bank, plant, K, substeps, noise_std_um, dec, speeds_hz, ramp_hz_per_s))])
-    return rep, th
+    speeds = healthy_speeds(plant, speeds_hz)
+    if isinstance(plant, Spindle):
+        ex.levitated_state(plant, K, bank.dt, substeps, HEALTHY_SETTLE_S)
+    rep, *loops = run_independent([(frequency_report, (bank, model, K, truths, band_hz))]
+                                  + [(healthy_loop, (plant, K, bank.dt, substeps, noise_std_um, dec, s, dec.seed + k))
+                                     for k, s in enumerate(speeds)])
+    first = healthy_record_of(bank, loops[0])
+    records = [first] + run_independent([(healthy_record_of, (bank, lp, first.u0)) for lp in loops[1:]])
+    return rep, healthy_thresholds(bank, plant, K, substeps, noise_std_um, dec, speeds_hz, ramp_hz_per_s, records)
 
 
 def _finite(x: float) -> float | None:
@@ -326,32 +338,62 @@ class HealthyRecord:
     u: np.ndarray | None = None  # the bank's inputs [u - u0, y] (n, 8), for the start-up transients
 
 
-def healthy_record(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, noise_std_um: float, dec, speed_hz: float,
-                   seed: int, u0: np.ndarray | None = None) -> HealthyRecord:
-    """One healthy, noise-only closed-loop record (:class:`HealthyRecord`).  ``plant`` the bench
-    :class:`Spindle` (nonlinear truth, levitated first; spinning: held at ``speed_hz`` for 0.5 s
-    beforehand, as verify's constant-speed runs) or a linear (A, B, C, D) (from zero state;
-    u0 = 0).  ``u0`` None: the mean command of this record (standstill) is the operating point.
-    :func:`read_norms` reads it as the decision does."""
+@dataclass
+class HealthyLoop:
+    """The closed loop of one healthy record (:func:`healthy_loop`), before the bank reads it:
+    the commanded ``u_cmd`` (n, 4) (V) and measured ``y`` (n, 4) (um), the record's constant
+    ``speed_hz`` and whether it ran on the bench spindle (``spindle``)."""
+
+    u_cmd: np.ndarray
+    y: np.ndarray
+    speed_hz: float
+    spindle: bool
+
+
+def healthy_loop(plant, K: ct.StateSpace, dt: float, substeps: int, noise_std_um: float, dec, speed_hz: float,
+                 seed: int) -> HealthyLoop:
+    """The healthy, noise-only closed loop of :func:`healthy_record` (``plant`` the bench
+    :class:`Spindle`, levitated first and, spinning, held at ``speed_hz`` for 0.5 s beforehand; or a
+    linear (A, B, C, D) from zero state), ``dec.healthy_duration_s`` long."""
     from ..afc.sim import spinning_state
 
-    dt = bank.dt
     n = int(round(dec.healthy_duration_s / dt))
-    angle = speed = None
-    if isinstance(plant, Spindle):
-        x0 = spinning_state(plant, K, dt, substeps, speed_hz, HEALTHY_SETTLE_S) if speed_hz > 0 else \
-            ex.levitated_state(plant, K, dt, substeps, HEALTHY_SETTLE_S)
-        x0 = {k: v for k, v in x0.items() if k in ("plant", "K")}
-        log = run_loop(plant, K, n, dt, substeps, noise_std_um, seed, x0=x0, speed_hz=speed_hz)
-        u0 = log.u_cmd.mean(axis=0) if u0 is None else u0
-        if speed_hz > 0:
-            speed = np.full(n, float(speed_hz))
-            angle = 2 * np.pi * speed_hz * dt * np.arange(n)
-    else:
+    if not isinstance(plant, Spindle):
         log = run_loop(plant, K, n, dt, 1, noise_std_um, seed)
-        u0 = np.zeros(plant[1].shape[1])
-    u = bank_inputs(log, u0)
-    return HealthyRecord(apply(bank.residuals(), u), angle, speed, float(speed_hz), u0, u)
+        return HealthyLoop(log.u_cmd, log.y, float(speed_hz), False)
+    x0 = spinning_state(plant, K, dt, substeps, speed_hz, HEALTHY_SETTLE_S) if speed_hz > 0 else \
+        ex.levitated_state(plant, K, dt, substeps, HEALTHY_SETTLE_S)
+    x0 = {k: v for k, v in x0.items() if k in ("plant", "K")}
+    log = run_loop(plant, K, n, dt, substeps, noise_std_um, seed, x0=x0, speed_hz=speed_hz)
+    return HealthyLoop(log.u_cmd, log.y, float(speed_hz), True)
+
+
+def healthy_record_of(bank: bk.Bank, loop: HealthyLoop, u0: np.ndarray | None = None) -> HealthyRecord:
+    """The :class:`HealthyRecord` of the bank on the closed loop ``loop`` (:func:`healthy_loop`):
+    its inputs taken about ``u0`` (None: on the spindle the record's own mean command, the
+    standstill record's operating point; on a linear plant 0)."""
+    n, dt = loop.u_cmd.shape[0], bank.dt
+    angle = speed = None
+    if loop.spindle:
+        u0 = loop.u_cmd.mean(axis=0) if u0 is None else u0
+        if loop.speed_hz > 0:
+            speed = np.full(n, float(loop.speed_hz))
+            angle = 2 * np.pi * loop.speed_hz * dt * np.arange(n)
+    else:
+        u0 = np.zeros(loop.u_cmd.shape[1])
+    u = bank_inputs(loop, u0)
+    return HealthyRecord(apply(bank.residuals(), u), angle, speed, float(loop.speed_hz), u0, u)
+
+
+def healthy_record(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, noise_std_um: float, dec, speed_hz: float,
+                   seed: int, u0: np.ndarray | None = None) -> HealthyRecord:
+    """One healthy, noise-only closed-loop record (:class:`HealthyRecord`): :func:`healthy_loop`
+    read by the bank (:func:`healthy_record_of`).  ``plant`` the bench :class:`Spindle` (nonlinear
+    truth, levitated first; spinning: held at ``speed_hz`` for 0.5 s beforehand, as verify's
+    constant-speed runs) or a linear (A, B, C, D) (from zero state; u0 = 0).  ``u0`` None: the mean
+    command of this record (standstill) is the operating point.  :func:`read_norms` reads it as
+    the decision does."""
+    return healthy_record_of(bank, healthy_loop(plant, K, bank.dt, substeps, noise_std_um, dec, speed_hz, seed), u0)
 
 
 def read_norms(rec: HealthyRecord, sizes: list, dec, dt: float) -> np.ndarray:
@@ -368,7 +410,7 @@ def read_norms(rec: HealthyRecord, sizes: list, dec, dt: float) -> np.ndarray:
 
 
 def healthy_thresholds(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, noise_std_um: float, dec,
-                       speeds_hz=(0.0,), ramp_hz_per_s: float | None = None) -> Thresholds:
+                       speeds_hz=(0.0,), ramp_hz_per_s: float | None = None, records: list | None = None) -> Thresholds:
     """Thresholds from healthy, noise-only closed-loop records of ``dec.healthy_duration_s``, one
     per speed of :func:`healthy_speeds` (``speeds_hz``: the plant's operating speeds), each
     :func:`healthy_record` (record k with seed ``dec.seed + k``; u0 from the standstill one) read
@@ -383,12 +425,17 @@ def healthy_thresholds(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, no
     eps_i is the largest over the records, so at each recorded speed the bank's rate is at most
     the target with that confidence.  Rule ``safety_factor``: ``safety_factor`` times the largest
     healthy norm over the records (the fits only report the rate it implies).
+
+    ``records``: those records (:class:`HealthyRecord`, in the order of :func:`healthy_speeds`)
+    when the caller has made them (:func:`report_and_thresholds`, in parallel); None makes them here.
     """
     speeds = healthy_speeds(plant, speeds_hz)
-    records, u0 = [], None
-    for k, s in enumerate(speeds):
-        records.append(healthy_record(bank, plant, K, substeps, noise_std_um, dec, s, dec.seed + k, u0))
-        u0 = records[-1].u0
+    if records is None:
+        records, u0 = [], None
+        for k, s in enumerate(speeds):
+            records.append(healthy_record(bank, plant, K, substeps, noise_std_um, dec, s, dec.seed + k, u0))
+            u0 = records[-1].u0
+    u0 = records[-1].u0
     sizes = [e.U.shape[1] for e in bank.estimators]
 
     def eps_of(d, recs):
