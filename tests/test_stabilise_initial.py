@@ -289,18 +289,25 @@ def test_without_tuning_the_fit_runs_only_above_the_gate(four):
     assert none.fit is None and none.score == plain.score
 
 
-def test_gram_against_the_formed_jacobian():
-    """residual_and_gram's Gram matrix and gradients (from the Jacobian's outer-product factors,
-    J never formed) against J_R^T J_R and J_R^T [Re v; Im v] of the formed Jacobian J_R =
-    [Re J; Im J] of residual_and_jacobian (itself checked against finite differences)."""
+def _loop_problem(n_points: int):
+    """(L, z, M, N, K_init) of the fit's residual on ``n_points`` log-spaced points of _plant(k=4):
+    an LQGi and an initial controller 1.3 times its response."""
     A, B, C, D = _plant(k=4)
     L = design_lqgi(A, B, C, DT, q_y=1.0, q_i=1e-3, r_u=1e2, w_u=1.0, v_y=1.0)
-    f = np.geomspace(3.0, 4000.0, 9)
+    f = np.geomspace(3.0, 4000.0, n_points)
     z = np.exp(2j * np.pi * f * DT)
     P = freqresp((A, B, C, D), f, DT)
     Kinit = freqresp(L.controller, f, DT) * 1.3
     M, N = I._loop_weights(P, Kinit)
-    v = np.random.default_rng(1).standard_normal((len(f), 4, 4, 2)) @ np.array([1.0, 1j])
+    return L, z, M, N, Kinit
+
+
+def test_gram_against_the_formed_jacobian():
+    """residual_and_gram's Gram matrix and gradients (from the Jacobian's outer-product factors,
+    J never formed) against J_R^T J_R and J_R^T [Re v; Im v] of the formed Jacobian J_R =
+    [Re J; Im J] of residual_and_jacobian (itself checked against finite differences)."""
+    L, z, M, N, Kinit = _loop_problem(9)
+    v = np.random.default_rng(1).standard_normal((len(z), 4, 4, 2)) @ np.array([1.0, 1j])
     r, J = I.residual_and_jacobian(L, z, M, N, Kinit)
     r2, G, (g, gv) = I.residual_and_gram(L, z, M, N, Kinit, (v,))
     JR = np.vstack([J.reshape(-1, J.shape[-1]).real, J.reshape(-1, J.shape[-1]).imag])
@@ -350,3 +357,23 @@ def test_reduced_problem_steps_as_the_full_one(four):
     assert new.nfev == ref.nfev and ref.cost < 0.5 * (fr @ fr)
     assert new.cost == pytest.approx(ref.cost, rel=1e-9)
     np.testing.assert_allclose(new.x, ref.x, rtol=0, atol=1e-8 * np.abs(ref.x).max())
+
+
+def test_factors_on_threads_are_the_one_call_bit_for_bit(monkeypatch):
+    """_factors splits the points into a chunk a thread (issue 19): r and every factor equal, bit for
+    bit, those of one call on every point (_factors_at), with and without the Jacobian's factors."""
+    import ambdesign.afc.analysis as an
+
+    L, z, M, N, Kinit = _loop_problem(301)
+    batches, run = [], an.run_parallel
+    monkeypatch.setenv("AMB_THREADS", "2")
+    monkeypatch.setattr(an, "run_parallel", lambda tasks: batches.append(len(tasks)) or run(tasks))
+    ref = I._factors_at(L, I.controller_matrices(L), z, M, N, Kinit)
+    r, UV = I._factors(L, z, M, N, Kinit)
+    assert batches == [2]  # two chunks, on two threads
+    assert np.array_equal(r, ref[0])
+    for (U, V), (U0, V0) in zip(UV, ref[1]):
+        assert U.shape == U0.shape and np.array_equal(U, U0) and np.array_equal(V, V0)
+    assert np.array_equal(I._factors(L, z, M, N, Kinit, jac=False)[0], ref[0])
+    monkeypatch.setenv("AMB_THREADS", "1")
+    assert np.array_equal(I._factors(L, z, M, N, Kinit)[0], ref[0]) and batches[-1] == 1

@@ -99,8 +99,37 @@ def _loop_weights(P: np.ndarray, Kinit: np.ndarray):
 def _factors(L: LQGi, z: np.ndarray, M: np.ndarray, N: np.ndarray, Kinit: np.ndarray, jac: bool = True):
     """r_k (F, p, p) and (``jac``) the factors (U, V) of the Jacobian's three gain blocks
     [K_0, K_i, L_0]: dr_k / d(block)_ij = -U_k[:, i] V_k[j, :] (module docstring), with
-    (U, V) = (M G, R_B,x N), (M G, R_B,i N) and (M C_R,x, H N), G = I + C_R,x B, H = C R_B,x + I."""
-    Ac, Bc, Cc = controller_matrices(L)
+    (U, V) = (M G, R_B,x N), (M G, R_B,i N) and (M C_R,x, H N), G = I + C_R,x B, H = C R_B,x + I.
+
+    Every factor is a function of its own point k alone (the resolvents' LU solves and the small
+    products, each per point of a stacked LAPACK/BLAS call), so the points are split into
+    contiguous chunks, one a thread (:func:`ambdesign.afc.analysis.run_parallel`, Dask's threaded
+    scheduler; numpy's stacked solves and products release the GIL), and the chunks joined in
+    order: the same arrays, bit for bit, as one call on every point (tests/test_stabilise_initial.py).
+    Issue 19: the fit's solves were 11 of its 26 CPU-s on zoo s0-001, in the one search worker left
+    busy while the other search had ended."""
+    from ..afc.analysis import run_parallel, threads
+
+    mats = controller_matrices(L)
+    cuts = np.array_split(np.arange(len(z)), min(threads(), max(len(z) // CHUNK_MIN_POINTS, 1)))
+    parts = run_parallel([(lambda s=slice(c[0], c[-1] + 1): _factors_at(L, mats, z[s], M[s], N[s], Kinit[s], jac))
+                          for c in cuts if len(c)])
+    if len(parts) == 1:
+        return parts[0]
+    r = np.concatenate([q[0] for q in parts])
+    if not jac:
+        return r, None
+    return r, tuple(tuple(np.concatenate([q[1][b][j] for q in parts]) for j in range(2)) for b in range(3))
+
+
+#: the fewest points a thread of :func:`_factors` takes (fewer: one call, no threads)
+CHUNK_MIN_POINTS = 64
+
+
+def _factors_at(L: LQGi, mats: tuple, z: np.ndarray, M: np.ndarray, N: np.ndarray, Kinit: np.ndarray, jac: bool = True):
+    """:func:`_factors` on the points ``z`` (one call, this thread); ``mats`` the controller's
+    (A_c, B_c, C_c) (:func:`~ambdesign.stabilise.tune.controller_matrices`)."""
+    Ac, Bc, Cc = mats
     n, p, m = L.A.shape[0], L.C.shape[0], L.B.shape[1]
     nc = Ac.shape[0]
     Z = z[:, None, None] * np.eye(nc)[None] - Ac[None]
