@@ -12,7 +12,7 @@ base, then the new code (``--rounds`` rounds), each a fresh process with BLAS on
 Dask workers and figure processes).  On a shared machine compare the CPU seconds (the wall is the
 load's), medians over the rounds.  After each run the stage's artefact is compared with the first
 base run's, every dataset and attribute bit for bit but the timings (``*_seconds``) and the paths
-of the files read: ``identical`` says whether all agree.
+of the files read and the time of writing (``created_utc``): ``identical`` says whether all agree.
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ def _items(path: Path) -> dict:
 
     with h5py.File(path, "r") as f:
         f.visititems(visit)
-        out.update({f"A:/@{k}": a for k, a in f.attrs.items() if k not in ("files_read", "created")})
+        out.update({f"A:/@{k}": a for k, a in f.attrs.items() if k not in ("files_read", "created_utc")})
     return out
 
 

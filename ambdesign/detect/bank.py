@@ -151,8 +151,8 @@ def _weights_by_rule(A, B, C, dt: float, g, rig: WeightData, weights: list, kw: 
     independent, so they run as tasks of :func:`ambdesign.runtime.run_independent` (forked workers,
     or one after the other in this process), each computing exactly what it computes alone; a task
     returns its exception instead of raising it, and the first filter's (in filter order) is raised
-    here, as the loop over the filters raised it (issue 19: the four choices were 1.7 CPU-s one
-    after the other on the default recipe)."""
+    here, as the loop over the filters raised it (issue 19: the four choices were 1.2 CPU-s one
+    after the other on the default recipe, 0.27-0.32 s each)."""
     from ..runtime import run_independent
 
     g = g.model_copy()  # a plain copy of the section crosses to the workers (a view of the recipe does not pickle)

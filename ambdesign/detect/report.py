@@ -99,9 +99,12 @@ def report_and_thresholds(bank: bk.Bank, model, K: ct.StateSpace, truths: dict, 
     are those of :func:`healthy_thresholds` computing its records one after the other, bit for bit.
     The spindle's levitation, which every record starts from, is run here once before the workers
     fork (:func:`ambdesign.bench.experiments.levitated_state` keeps it on the spindle), not once per
-    worker.  Issue 19: the thresholds' four records were one task of about 6 CPU-s on the default
-    recipe beside the maps' 0.8 s, the second worker idle for most of it.  ``ramp_hz_per_s``: the
-    ramp the notch rule tracks (:func:`healthy_thresholds`)."""
+    worker.  Issue 19, measured on the default recipe (figures off, each task's CPU seconds in one
+    process): the thresholds were one task of 5.0 CPU-s (the four records and the rules) beside the
+    maps' 0.6 s, the second worker idle for most of it; now the records are 0.3-0.7 s a task and the
+    stage's wall on two idle workers is estimated 7.4 -> 5.4 s, for about 0.4 CPU-s more (the forks
+    and pickles of the three batches: benchmarks/results/dv19_detect_stabilise_2026-12-25.json).
+    ``ramp_hz_per_s``: the ramp the notch rule tracks (:func:`healthy_thresholds`)."""
     from ..runtime import run_independent
 
     dec = dec.model_copy()  # a plain copy of the section crosses to the worker (a view of the recipe does not pickle)
