@@ -1,7 +1,7 @@
 """One stage, the code of a base revision against this tree's, alternated in fresh processes on the
 same artefacts (issue 19).  Prints JSON.
 
-    python benchmarks/bench_stage_ab.py STAGE RECIPE DIR [--base REV] [--rounds N] [--figures on|off]
+    python benchmarks/bench_stage_ab.py STAGE RECIPE DIR [--base REV] [--rounds N] [--figures on|off] [--schedule]
 
 ``DIR`` holds the chain's artefacts up to the stage's inputs (a copy: the stage's own artefact is
 rewritten).  The base revision is checked out with ``git archive REV`` into a temporary folder and
@@ -13,6 +13,13 @@ Dask workers and figure processes).  On a shared machine compare the CPU seconds
 load's), medians over the rounds.  After each run the stage's artefact is compared with the first
 base run's, every dataset and attribute bit for bit but the timings (``*_seconds``) and the paths
 of the files read and the time of writing (``created_utc``): ``identical`` says whether all agree.
+
+``--schedule`` adds, for each code once, the stage's wall on two idle workers estimated from CPU
+seconds (a loaded machine's walls say nothing about it): the stage in one process
+(``AMB_WORKERS=1``, figures off) with every :func:`ambdesign.runtime.run_independent` task's CPU
+seconds recorded, the rest taken as serial; the estimate is the serial part plus each batch's
+list-scheduling makespan on two workers, longest first (the forks and pickles are not modelled:
+the alternated runs measure them).
 """
 
 from __future__ import annotations
@@ -50,6 +57,43 @@ c0, w0 = cpu(), time.perf_counter()
 run_stage(st, r, Path(recipe), Path(out), force=True, quiet=True, figures=figures == "on")
 print(json.dumps({"cpu_s": cpu() - c0, "wall_s": time.perf_counter() - w0,
                   "code": str(Path(ambdesign.__file__).resolve().parents[1])}))
+"""
+
+
+SCHEDULE_CHILD = r"""
+import json, sys, time
+from pathlib import Path
+from ambdesign import runtime
+from ambdesign.runtime import pin_blas_threads
+pin_blas_threads()
+batches = []
+def recorded(tasks, workers=None):
+    out, cpu = [], []
+    for fn, args in tasks:
+        c = time.process_time()
+        out.append(fn(*args))
+        cpu.append(time.process_time() - c)
+    batches.append(cpu)
+    return out
+runtime.run_independent = recorded  # the stages import it at call time
+from ambdesign.contracts import STAGES
+from ambdesign.pipeline import run_stage
+from ambdesign.recipe import load_recipe
+stage, recipe, out = sys.argv[1:4]
+c0 = time.process_time()
+run_stage(next(s for s in STAGES if s.name == stage), load_recipe(Path(recipe)), Path(recipe), Path(out), force=True,
+          quiet=True, figures=False)
+total = time.process_time() - c0
+def makespan(d, k=2):
+    free = [0.0] * k
+    for x in sorted(d, reverse=True):
+        i = free.index(min(free))
+        free[i] += x
+    return max(free)
+inside = sum(map(sum, batches))
+print(json.dumps({"stage_cpu_s": total, "serial_cpu_s": total - inside,
+                  "batches_task_cpu_s": [[round(x, 3) for x in b] for b in batches],
+                  "wall_2_workers_estimate_s": total - inside + sum(makespan(b) for b in batches)}))
 """
 
 
@@ -92,14 +136,15 @@ def differing(a: Path, b: Path) -> list[str]:
     return bad
 
 
-def run_once(code: Path, stage: str, recipe: Path, out: Path, figures: str) -> dict:
-    env = dict(os.environ, **PINNED, PYTHONPATH=str(code))
-    p = subprocess.run([sys.executable, "-c", CHILD, stage, str(recipe), str(out), figures], env=env,
-                       capture_output=True, text=True, cwd=str(code))
+def run_once(code: Path, stage: str, recipe: Path, out: Path, figures: str, child: str = CHILD) -> dict:
+    env = dict(os.environ, **PINNED, PYTHONPATH=str(code), AMB_WORKERS="1" if child is SCHEDULE_CHILD else
+               os.environ.get("AMB_WORKERS", "2"))
+    args = [stage, str(recipe), str(out)] + ([figures] if child is CHILD else [])
+    p = subprocess.run([sys.executable, "-c", child, *args], env=env, capture_output=True, text=True, cwd=str(code))
     if p.returncode != 0:
         raise RuntimeError(f"{code}: exit {p.returncode}\n{p.stderr[-3000:]}")
     rec = json.loads(p.stdout.strip().splitlines()[-1])
-    assert Path(rec["code"]) == code.resolve(), (rec["code"], code)
+    assert child is SCHEDULE_CHILD or Path(rec["code"]) == code.resolve(), (rec["code"], code)
     return rec
 
 
@@ -111,6 +156,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--base", default="main")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--figures", default="on", choices=["on", "off"])
+    ap.add_argument("--schedule", action="store_true")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
     art = a.dir / f"{a.stage}.h5"
@@ -131,12 +177,16 @@ def main(argv=None) -> dict:
                     shutil.copy(art, ref)
                 rec["differing"] = differing(ref, art)
                 runs[name].append(rec)
-    med = {n: {k: statistics.median(r[k] for r in rs) for k in ("cpu_s", "wall_s")} for n, rs in runs.items()}
+        schedule = {name: run_once(code, a.stage, a.recipe.resolve(), a.dir.resolve(), a.figures, SCHEDULE_CHILD)
+                    for name, code in (("base", base), ("new", ROOT))} if a.schedule else None
+    med = {n: {k: statistics.median(r[k] for r in rs) if rs else None for k in ("cpu_s", "wall_s")}
+           for n, rs in runs.items()}
     out = {"stage": a.stage, "recipe": str(a.recipe), "base": rev, "head": head, "figures": a.figures,
            "rounds": a.rounds, "load_average_1min_end": os.getloadavg()[0], "median": med,
-           "cpu_saving_s": med["base"]["cpu_s"] - med["new"]["cpu_s"],
+           "cpu_saving_s": med["base"]["cpu_s"] - med["new"]["cpu_s"] if a.rounds else None,
            "identical": all(not r["differing"] for rs in runs.values() for r in rs),
-           "runs": {n: [{k: r[k] for k in ("cpu_s", "wall_s", "differing")} for r in rs] for n, rs in runs.items()}}
+           "runs": {n: [{k: r[k] for k in ("cpu_s", "wall_s", "differing")} for r in rs] for n, rs in runs.items()},
+           "schedule": schedule}
     text = json.dumps(out, indent=1)
     if a.json:
         a.json.write_text(text + "\n")
