@@ -129,7 +129,9 @@ def _same_record_with_the_reference_checks(spec, monkeypatch):
     # reference takes the radius from the feedback interconnection, the alpha and pole from worst_frozen_pole
     monkeypatch.setattr(db, "worst_frozen", lambda P, K, dd, alphas, est=None: (
         db.worst_frozen_radius_feedback({"p": P}, K, dd, alphas)["p"], *db.worst_frozen_pole(P, K, dd, alphas)[1:]))
-    monkeypatch.setattr(wt, "small_gain_index", lambda *a: wt.small_gain_index_loop(*a[:6]))
+    # the index one alpha at a time, the verdict by frequency on every point (the references)
+    monkeypatch.setattr(wt, "robust_indices", lambda *a, by_frequency=False: wt.small_gain_index_loop(*a[:6]) + (
+        wt.no_worse_by_frequency_full(*a) if by_frequency else ()))
     ref = wt.choose(*args, workers=1)
     assert [t.reason for t in fast.trials] == [t.reason for t in ref.trials] and fast.chosen == ref.chosen
     for a, b in zip(fast.trials, ref.trials):
@@ -155,3 +157,41 @@ def test_largest_scaled_sigma_is_the_full_argmax():
         j, k, v = wt._largest_scaled_sigma(S, b)
         jj, kk = np.unravel_index(int(np.argmax(full)), full.shape)
         assert (j, k) == (jj, kk) and v == full[jj, kk]
+
+
+def _no_worse_full(sv: np.ndarray, zero: int) -> tuple[bool, float, int]:
+    """:func:`ambdesign.invert.weights.no_worse_by_frequency_full`'s verdict on the full (n_alpha, F) values."""
+    s0, s = sv[zero], sv.max(axis=0)
+    bad = np.where(s0 < 1, s >= 1, s > s0 * (1 + wt._BRACKET_SLACK))
+    k = int(np.flatnonzero(bad)[np.argmax(s[bad])]) if bad.any() else int(np.argmax(s))
+    return bool(bad.any()), float(s[k]), k
+
+
+def test_scaled_sigma_no_worse_is_the_full_verdict():
+    """The pruned verdict by frequency (:meth:`ambdesign.invert.weights.ScaledSigma.no_worse`) and
+    the index from the same stack equal the full evaluation's, bit for bit: the LQGi's s_0 above 1
+    in a band and the DOBC worse there, the DOBC worse where s_0 < 1 only, and nothing worse (the
+    rows a copy of s_0, or below it), with the largest s then returned."""
+    rng = np.random.default_rng(7)
+    F = 500
+    base = rng.standard_normal((F, 4, 4)) + 1j * rng.standard_normal((F, 4, 4))
+    bound = np.geomspace(1e-3, 0.3, F)
+    bound[200:220] *= 40  # s_0 above 1 there
+    for case in ("worse_where_lqgi_fails", "worse_where_lqgi_passes", "none_worse"):
+        M = np.repeat(base[None], 6, axis=0)
+        if case == "worse_where_lqgi_fails":
+            M[3, 205:210] *= 1.5
+        elif case == "worse_where_lqgi_passes":
+            M[2, 400] *= 4 / (wt.sigma_max(base[400]) * bound[400])
+        else:
+            M[1:] *= 0.5
+        sv = wt.sigma_max(M) * bound[None]
+        sig = wt.ScaledSigma(M, bound)
+        got = sig.no_worse(0)
+        assert got == _no_worse_full(sv, 0), case
+        assert got[0] == (case != "none_worse")
+        assert not sig.done.all()  # pruned: some points never evaluated
+        j, k, v = sig.largest()
+        jj, kk = np.unravel_index(int(np.argmax(sv)), sv.shape)
+        assert (j, k, v) == (jj, kk, sv[jj, kk])
+

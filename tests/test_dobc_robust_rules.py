@@ -156,6 +156,7 @@ def test_no_worse_by_frequency_against_brute_force(designs):
     verdicts = []
     for dd in list(designs["designs"].values()) + [tiny]:
         worse, value, f_at = wt.no_worse_by_frequency(model, K, dd, alphas, unc)
+        assert (worse, value, f_at) == wt.no_worse_by_frequency_full(model, K, dd, alphas, unc)  # pruned: bit for bit
         s, s0 = _no_worse_brute(model, K, dd, alphas, unc)
         excess = np.max(np.where(s0 >= 1, s / s0 - 1, -np.inf))
         informative = np.max(np.where(s0 < 1, s, -np.inf))

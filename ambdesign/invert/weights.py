@@ -315,48 +315,116 @@ def small_gain_index(model, K, dobc, alphas, unc: UncertaintySet, loop: tuple | 
     C_alpha = (X + Y P)^-1 Y: one batched solve per point instead of a solve, an inverse and a
     product (the same matrix in exact arithmetic; :func:`small_gain_index_loop` is the form before
     issue 19, kept as the test's reference).  sigma_max is the largest singular value
-    (:func:`sigma_max`), evaluated exactly wherever the maximum can be (:func:`_largest_scaled_sigma`:
+    (:func:`sigma_max`), evaluated exactly wherever the maximum can be (:class:`ScaledSigma`:
     a point is left out only when a certified upper bound of its value, the Frobenius norm, is
     below the certified lower bound of another's): the same index and frequency as at every point."""
+    return robust_indices(model, K, dobc, alphas, unc, loop, H)[:2]
+
+
+def robust_indices(model, K, dobc, alphas, unc: UncertaintySet, loop: tuple | None = None,
+                   H: np.ndarray | None = None, by_frequency: bool = False) -> tuple:
+    """(index, its frequency (Hz)) of :func:`small_gain_index` and, with ``by_frequency`` (and a
+    ``dobc``), the verdict (refused, value, frequency (Hz)) of :func:`no_worse_by_frequency`
+    appended, both from one stack of loop gains (X + Y P)^-1 Y and one :class:`ScaledSigma` (the
+    weight rule's check needs both on a set the LQGi alone fails: issue 19, the variant's 123
+    at-speed refusals).  Each number is the one the function alone computes, bit for bit: the
+    same solve of the same matrices (LAPACK per matrix, whatever the stack) and the same
+    sigma_max where it is evaluated.  Arguments as :func:`small_gain_index`."""
     f = unc.f_hz
     P, Kf = loop_on_grid(model, K, unc) if loop is None else loop
     m = P.shape[2]
     if dobc is None:
         X, Y = np.broadcast_to(np.eye(m, dtype=complex), Kf.shape)[None], Kf[None]
+        al, rows = np.zeros((1, m)), slice(None)
     else:
         H = estimator_response(dobc, f, K.dt) if H is None else H
-        al = np.asarray([np.asarray(a, float) for a in alphas])[:, None, :, None]  # diag(alpha) on the left
-        X = np.eye(m)[None, None] + al * H[None, :, :, :m]
-        Y = Kf[None] + al * H[None, :, :, m:]
-    M = np.linalg.solve(X + Y @ P[None], Y)
-    j, k, s = _largest_scaled_sigma(M, unc.bound)
-    return s, float(f[k])
+        al = np.asarray([np.asarray(a, float) for a in alphas])
+        rows = slice(None)
+        if by_frequency and not np.any(np.all(al == 0, axis=1)):  # s_0 of the LQGi alone, not an index row
+            al, rows = np.vstack([np.zeros((1, m)), al]), slice(1, None)
+        X = np.eye(m)[None, None] + al[:, None, :, None] * H[None, :, :, :m]  # diag(alpha) on the left
+        Y = Kf[None] + al[:, None, :, None] * H[None, :, :, m:]
+    sig = ScaledSigma(np.linalg.solve(X + Y @ P[None], Y), unc.bound)
+    j, k, s = sig.largest(rows)
+    out = (s, float(f[k]))
+    if by_frequency and dobc is not None:
+        worse, value, at = sig.no_worse(int(np.flatnonzero(np.all(al == 0, axis=1))[0]))
+        out += (worse, value, float(f[at]))
+    return out
 
 
-#: Rounding allowance of the Frobenius-norm brackets of :func:`_largest_scaled_sigma` (relative).
+#: Rounding allowance of the Frobenius-norm brackets of :class:`ScaledSigma` (relative).
 _BRACKET_SLACK = 1e-12
+
+
+class ScaledSigma:
+    """sigma_max(M) bound(f) over a stack ``M`` (n_alpha, F, r, c) of loop gains, each point's
+    value :func:`sigma_max` itself but evaluated only where a question about the stack needs it
+    (issue 19).  Not a thesis equation.
+
+    Certified pruning: for an r x c matrix ||M||_F / sqrt(min(r, c)) <= sigma_max(M) <= ||M||_F,
+    so a point whose upper bracket (the Frobenius norm times bound) is below a value another point
+    is known to reach, or below a threshold a question asks about, cannot change the answer; the
+    brackets are widened by a relative 1e-12 against the rounding of the Frobenius norm.  A point
+    evaluated is the same LAPACK call as on the full stack, so the same number (the Gram matrix and
+    its eigenvalues are computed matrix by matrix, whatever the batch)."""
+
+    def __init__(self, M: np.ndarray, bound: np.ndarray):
+        self.flat = M.reshape((-1,) + M.shape[-2:])
+        self.shape = M.shape[:2]
+        self.b = np.ascontiguousarray(np.broadcast_to(bound[None], self.shape)).ravel()
+        fro = np.sqrt(np.sum(M.real ** 2 + M.imag ** 2, axis=(-2, -1))) * bound[None]  # (n_alpha, F)
+        self.upper = fro * (1 + _BRACKET_SLACK)
+        self.lower = fro / np.sqrt(min(M.shape[-2:])) * (1 - _BRACKET_SLACK)
+        self.s = np.full(self.shape, -np.inf)  # sigma_max times bound where evaluated
+        self.done = np.zeros(self.shape, bool)
+
+    def evaluate(self, where: np.ndarray) -> None:
+        """sigma_max times bound at the points of the boolean mask ``where`` (n_alpha, F) not yet evaluated."""
+        idx = np.flatnonzero(where.ravel() & ~self.done.ravel())
+        if idx.size:
+            self.s.ravel()[idx] = sigma_max(self.flat[idx]) * self.b[idx]
+            self.done.ravel()[idx] = True
+
+    def largest(self, rows=slice(None)) -> tuple[int, int, float]:
+        """(alpha index, grid index, value) of the largest value over the alpha rows ``rows`` (a
+        slice): the same maximiser (the first in (alpha, f) order, as ``np.argmax`` on the full
+        evaluation) and the same value; evaluated where the upper bracket reaches the largest lower one."""
+        mask = np.zeros(self.shape, bool)
+        mask[rows] = True
+        self.evaluate(mask & (self.upper >= self.lower[rows].max()))
+        s = np.where(mask, self.s, -np.inf)
+        j, k = np.unravel_index(int(np.argmax(s)), self.shape)
+        return int(j), int(k), float(s[j, k])
+
+    def no_worse(self, zero: int) -> tuple[bool, float, int]:
+        """:func:`no_worse_by_frequency`'s verdict with s_0(f) the row ``zero`` (alpha = 0) and s(f)
+        the maximum over every row: (refused, the worst offending value or, when none offends, the
+        largest s, its grid index).  A point is evaluated where its upper bracket reaches the
+        frequency's threshold (1 where s_0 < 1, s_0 (1 + 1e-12) where s_0 >= 1): any point above the
+        threshold, and so every offending maximiser, is evaluated exactly; when none offends, also
+        where it reaches the largest s known (the maximiser of s)."""
+        row = np.zeros(self.shape, bool)
+        row[zero] = True
+        self.evaluate(row)
+        s0 = self.s[zero]
+        self.evaluate(self.upper >= np.where(s0 < 1, 1.0, s0 * (1 + _BRACKET_SLACK))[None])
+        s = self.s.max(axis=0)  # exact wherever a point reaches the threshold
+        bad = np.where(s0 < 1, s >= 1, s > s0 * (1 + _BRACKET_SLACK))  # the slack: rounding, not a margin
+        if bad.any():
+            k = int(np.flatnonzero(bad)[np.argmax(s[bad])])
+            return True, float(s[k]), k
+        self.evaluate(self.upper >= s.max())
+        s = self.s.max(axis=0)
+        k = int(np.argmax(s))
+        return False, float(s[k]), k
 
 
 def _largest_scaled_sigma(M: np.ndarray, bound: np.ndarray) -> tuple[int, int, float]:
     """(alpha index, grid index, value) of max over the stack ``M`` (n_alpha, F, r, c) of
-    sigma_max(M) bound(f): the same maximiser and the same value as :func:`sigma_max` at every
-    point (the first maximiser in (alpha, f) order, as ``np.argmax`` on the full array), with
-    the exact sigma_max computed only where it can be the maximum.
-
-    Certified pruning: for an r x c matrix ||M||_F / sqrt(min(r, c)) <= sigma_max(M) <= ||M||_F,
-    so with L = max over the stack of the lower bracket times bound, a point whose upper bracket
-    times bound is below L cannot reach the maximum (its sigma_max is at most its bracket < L <=
-    the maximum); only the points at or above L are evaluated exactly (each the same LAPACK call
-    as on the full stack, so the same number).  The brackets are widened by a relative 1e-12
-    against the rounding of the Frobenius norm."""
-    fro = np.sqrt(np.sum(M.real ** 2 + M.imag ** 2, axis=(-2, -1))) * bound[None]  # (n_alpha, F)
-    lower = fro / np.sqrt(min(M.shape[-2:])) * (1 - _BRACKET_SLACK)
-    keep = np.flatnonzero(fro.ravel() * (1 + _BRACKET_SLACK) >= lower.max())  # ascending: argmax keeps the first
-    flat = M.reshape((-1,) + M.shape[-2:])[keep]
-    s = sigma_max(flat) * bound[None].repeat(M.shape[0], axis=0).ravel()[keep]
-    i = int(np.argmax(s))
-    j, k = np.unravel_index(int(keep[i]), M.shape[:2])
-    return int(j), int(k), float(s[i])
+    sigma_max(M) bound(f): :meth:`ScaledSigma.largest` (the same maximiser and the same value as
+    :func:`sigma_max` at every point, the first maximiser in (alpha, f) order)."""
+    return ScaledSigma(M, bound).largest()
 
 
 def sigma_max(M: np.ndarray) -> np.ndarray:
@@ -375,7 +443,31 @@ def estimator_response(dobc, f_hz, dt: float) -> np.ndarray:
     has the same transfer function; its product realisation costs (n_Q + n_R)^3 per point against
     n_Q^3 + n_R^3 here)."""
     R = (dobc.Ru.A, np.hstack([dobc.Ru.B, dobc.Ry.B]), dobc.Ru.C, np.hstack([dobc.Ru.D, dobc.Ry.D]))
-    return freqresp(dobc.Q, f_hz, dt) @ freqresp(R, f_hz, dt)
+    return freqresp(dobc.Q, f_hz, dt) @ _residual_response(R, f_hz, dt)
+
+
+#: :func:`_residual_response`'s memo: (realisation bytes, grid bytes, dt) -> [R_u, R_y] on the grid.
+#: Every candidate of the weight rule has the same residual generator (the LQGi's observer, or
+#: detect's bank) and only its Q differs, so its response is computed once per process (issue 19;
+#: keyed by the matrices' bytes, not the object: a worker gets its tasks' designs unpickled).
+_RESIDUAL_RESPONSES: dict = {}
+
+
+def _residual_response(R: tuple, f_hz, dt: float) -> np.ndarray:
+    """:func:`ambdesign.lti.freqresp` of the residual generator R = (A, B, C, D) on ``f_hz``,
+    memoised by the realisation and the grid (:data:`_RESIDUAL_RESPONSES`): the very array the
+    first evaluation gave."""
+    f = np.ascontiguousarray(np.asarray(f_hz, float))
+    key = tuple(np.ascontiguousarray(np.asarray(x, float)).tobytes() + str(np.shape(x)).encode() for x in R) + (
+        f.tobytes(), float(dt))
+    out = _RESIDUAL_RESPONSES.get(key)
+    if out is None:
+        if len(_RESIDUAL_RESPONSES) > 16:
+            _RESIDUAL_RESPONSES.clear()
+        out = freqresp(R, f, dt)
+        out.setflags(write=False)
+        _RESIDUAL_RESPONSES[key] = out
+    return out
 
 
 def small_gain_index_loop(model, K, dobc, alphas, unc: UncertaintySet, loop: tuple | None = None) -> tuple[float, float]:
@@ -420,7 +512,18 @@ def no_worse_by_frequency(model, K, dobc, alphas, unc: UncertaintySet, loop: tup
     refuses) refused every candidate; and a DOBC whose index stays below the LQGi's peak can still
     fail the test at a frequency where the LQGi passes it (zoo-s0-000 at speed: the LQGi's index
     1.474 at the first bending mode, 1260 Hz, and a candidate's 1.14 at 26 Hz, where the LQGi's is
-    below 1)."""
+    below 1).
+
+    Evaluated by :func:`robust_indices` (sigma_max only where the verdict can depend on it,
+    :meth:`ScaledSigma.no_worse`); :func:`no_worse_by_frequency_full`, every point evaluated, is the
+    form before it, kept as the test's reference: the same verdict, value and frequency."""
+    return robust_indices(model, K, dobc, alphas, unc, loop, H, by_frequency=True)[2:]
+
+
+def no_worse_by_frequency_full(model, K, dobc, alphas, unc: UncertaintySet, loop: tuple | None = None,
+                               H: np.ndarray | None = None) -> tuple[bool, float, float]:
+    """:func:`no_worse_by_frequency` with sigma_max evaluated at every alpha and frequency (the
+    computation before issue 19's pruning): the reference of its test."""
     f = unc.f_hz
     P, Kf = loop_on_grid(model, K, unc) if loop is None else loop
     m = P.shape[2]
@@ -854,8 +957,11 @@ def _standstill_fallback(out: "WeightChoice", ctx: "_Search", n_tier1: int, requ
             if t.check not in AT_SPEED_CHECKS:
                 continue  # refused at standstill (or its synthesis failed): refused whatever the speed
             dd, weights = ctx.built[t.candidate]
-            trial = _check(t.candidate, dd, t.predicted_db, standstill, ctx.K, ctx.alphas, ctx.unc, sets, limits,
-                           ctx.frd_loop)
+            if t.check == "uncertainty_at_speed":  # every standstill check ran, and passed, in the search
+                trial = _standstill_trial(t)
+            else:
+                trial = _check(t.candidate, dd, t.predicted_db, standstill, ctx.K, ctx.alphas, ctx.unc, sets, limits,
+                               ctx.frd_loop)
             ctx.log(f"dobc weights, standstill: {t.candidate.label()} (predicted {t.predicted_db:.1f} dB) "
                     + ("passes" if trial.passed else f"refused: {trial.reason}"))
             if trial.passed:
@@ -879,6 +985,16 @@ def _standstill_fallback(out: "WeightChoice", ctx: "_Search", n_tier1: int, requ
     ctx.log(f"dobc weights: at standstill: {trial.candidate.label()} (predicted {trial.predicted_db:.1f} dB), "
             "valid at standstill only" + ("" if weak else " (no setting passes at the identified speed)"))
     return out
+
+
+def _standstill_trial(t: Trial) -> Trial:
+    """The standstill checks' verdict on a candidate the search refused on the set around the model
+    at speed (the last check): it had passed the frozen-alpha gate on the model, the FRD increment
+    test (where it applies) and the set around the model, whose numbers are those :func:`_check`
+    gives on the standstill plants alone (the same calls on the same design; issue 19: not computed twice)."""
+    return Trial(t.candidate, "", float("nan"), "passed", rho={"model": t.rho["model"]}, small_gain=t.small_gain,
+                 predicted_db=t.predicted_db, small_gain_by={"uncertainty": t.small_gain_by["uncertainty"]},
+                 frd_increment=t.frd_increment)
 
 
 @dataclass
@@ -969,17 +1085,18 @@ def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: Uncertai
     for name, (P, loop, u) in sets.items():
         if not trial.passed:
             break
-        sg, at = small_gain_index(P, K, dd, alphas, u, loop, H)
+        lim = limits[name][1]
+        # the index and, where the LQGi alone fails the set, the verdict by frequency from one stack
+        sg, at, *by_f = robust_indices(P, K, dd, alphas, u, loop, H, by_frequency=1.0 < lim < np.inf)
         trial.small_gain_by[name] = sg
         if name == "uncertainty":
             trial.small_gain = sg
         where = " around the model at speed" if name == "uncertainty_at_speed" else ""
-        lim = limits[name][1]
         if lim == 1.0 and sg >= 1.0:  # the LQGi alone passes the set: the small-gain theorem's bound
             trial.check, trial.value = name, sg
             trial.reason = f"small-gain index {sg:.3f} at {at:.0f} Hz >= {lim:.3f} on the FRD-residual uncertainty set{where}"
-        elif 1.0 < lim < np.inf:  # the LQGi alone fails it: no worse than the LQGi, frequency by frequency
-            worse, value, f_at = no_worse_by_frequency(P, K, dd, alphas, u, loop, H)
+        elif by_f:  # the LQGi alone fails it: no worse than the LQGi, frequency by frequency
+            worse, value, f_at = by_f
             if worse:
                 trial.check, trial.value = name, value
                 trial.reason = (f"small-gain index {value:.3f} at {f_at:.0f} Hz on the FRD-residual uncertainty set{where} "
