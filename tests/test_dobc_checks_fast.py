@@ -195,3 +195,23 @@ def test_scaled_sigma_no_worse_is_the_full_verdict():
         jj, kk = np.unravel_index(int(np.argmax(sv)), sv.shape)
         assert (j, k, v) == (jj, kk, sv[jj, kk])
 
+
+def test_q0_model_radius_is_the_assembled_loops(case):
+    """On the model its q0 residual is built on, the frozen-alpha loop is block triangular in the
+    states (x, x_K, x_Q, e = x - x_hat_0): its eigenvalues are the LQGi loop's, Q's and A - L_0 C's
+    for every alpha.  The structural radius (:func:`ambdesign.invert.dobc.q0_model_radius`) is
+    the assembled loop's (:func:`ambdesign.invert.dobc.frozen_radii`, every alpha) to rounding,
+    each eigenvalue of the assembled loop at alpha = 1 is one of the three blocks' (python-control's
+    feedback poles for the LQGi loop); on the model at speed and on a plant with D it is None."""
+    P, K, dd, alphas = case["model"], case["K"], case["dd"], case["alphas"]
+    lqgi_poles = ct.feedback(ct.ss(*P, DT), K).poles()
+    loop = db.lqgi_loop_radius(P, K)
+    assert loop == pytest.approx(np.abs(lqgi_poles).max(), rel=1e-12)
+    radii = db.frozen_radii(P, K, dd, alphas)
+    assert db.q0_model_radius(P, dd, loop) == pytest.approx(radii.max(), abs=1e-12)
+    assert radii.max() - radii.min() < 1e-12  # the same for every alpha
+    blocks = np.concatenate([lqgi_poles, np.linalg.eigvals(dd.Q.A), np.linalg.eigvals(P[0] - case["L0"] @ P[2])])
+    ev = np.linalg.eigvals(db.frozen_loop_matrices(P, K, dd, [np.ones(4)])[0])
+    assert len(ev) == len(blocks) and np.abs(ev[:, None] - blocks[None]).min(axis=1).max() < 1e-6
+    assert db.q0_model_radius(case["at_speed"], dd, loop) is None
+    assert db.q0_model_radius(_with_feedthrough(P), dd, loop) is None

@@ -597,6 +597,48 @@ def worst_frozen_pole(plant, K: ct.StateSpace, dobc: DOBC, alphas) -> tuple[floa
     return float(r[j, k]), np.asarray(alphas[j], float), float(abs(np.angle(ev[j, k])) / (2 * np.pi * K.dt))
 
 
+def lqgi_loop_radius(plant, K: ct.StateSpace) -> float:
+    """Spectral radius of the LQGi loop u = K(-y) on ``plant`` (A, B, C, 0) alone: the state matrix
+    [[A - B D_K C, B C_K], [-B_K C, A_K]] (the loop of :func:`frozen_loop_matrices` without the
+    estimator)."""
+    A, B, C, D = (np.asarray(x, float) for x in plant)
+    if np.any(D):
+        raise ValueError("lqgi_loop_radius: the plant has a feedthrough (the model's D is 0)")
+    Ak, Bk, Ck, Dk = (np.asarray(x, float) for x in (K.A, K.B, K.C, K.D))
+    return spectral_radius(np.block([[A - B @ Dk @ C, B @ Ck], [-Bk @ C, Ak]]))
+
+
+def q0_model_radius(plant, dobc: DOBC, loop_radius: float) -> float | None:
+    """The frozen-alpha radius of :func:`worst_frozen_radius` on the design model for a q0 DOBC,
+    from the loop's structure (issue 19): ``max(loop_radius, rho(A_Q), rho(A - L_0 C))``, the same
+    for every alpha; None where the structure does not hold (another estimator, a plant other
+    than the one the residual is built on).
+
+    Why (eqs. 4.3/4.4 and 4.6): the q0 residual r_0 = y - C x_hat_0 of :func:`observer_residual`
+    is built on the model (A, B, C, 0) with the LQGi's observer gain L_0, so on the model the
+    estimation error e = x - x_hat_0 obeys e(t+1) = (A - L_0 C) e(t) whatever u is, and r_0 = C e.
+    In the states (x, x_K, x_Q, e) the frozen loop u = K(-y) - diag(alpha) Q r_0 is block upper
+    triangular: e drives Q, Q drives the LQGi loop, nothing drives e back.  Its eigenvalues are
+    those of the LQGi loop (``loop_radius``: :func:`lqgi_loop_radius` on the model), of Q and of
+    A - L_0 C, for every alpha (the DOBC cannot destabilise the model it inverts, 4.14).  The
+    structure is checked on the matrices themselves (R_u = (A - L_0 C, B, -C, 0) and R_y = (A -
+    L_0 C, L_0, -C, I) with the model's A, B, C, bit for bit as :func:`observer_residual` builds
+    them).  Against the eigenvalues of the assembled loop (:func:`worst_frozen`) it differs by
+    rounding only: 1e-14 on the variant's candidates, whose 19 alphas' radii spread by 1e-14."""
+    A, B, C, D = (np.asarray(x, float) for x in plant)
+    Ru, Ry = dobc.Ru, dobc.Ry
+    Ao, L0 = np.asarray(Ry.A, float), np.asarray(Ry.B, float)
+    same = (dobc.kind == "q0" and not np.any(D) and Ao.shape == A.shape and L0.shape == (A.shape[0], C.shape[0])
+            and np.array_equal(Ao, A - L0 @ C) and np.array_equal(np.asarray(Ru.A, float), Ao)
+            and np.array_equal(np.asarray(Ru.B, float), B) and np.array_equal(np.asarray(Ru.C, float), -C)
+            and np.array_equal(np.asarray(Ry.C, float), -C) and not np.any(Ru.D)
+            and np.array_equal(np.asarray(Ry.D, float), np.eye(C.shape[0])))
+    if not same:
+        return None
+    return float(max(loop_radius, spectral_radius(np.asarray(dobc.Q.A, float)) if dobc.Q.nstates else 0.0,
+                     spectral_radius(Ao)))
+
+
 def worst_frozen(plant, K: ct.StateSpace, dobc: DOBC, alphas, est: ct.StateSpace | None = None
                  ) -> tuple[float, np.ndarray, float]:
     """(the largest spectral radius over ``alphas``, the alpha it occurs at, the frequency (Hz) of

@@ -888,7 +888,8 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
         log("dobc weights: model at speed vs model, sigma_max((P_speed - P) P^-1) at the tones: "
             + ", ".join(f"{f:g} Hz {v:.3f}" for f, v in out.speed_error.items()))
     memo: dict = {}
-    ctx = _Search(spec, plants, K, dt, design, alphas, unc, sets, limits, frd_loop, top_hz, memo, log, workers)
+    ctx = _Search(spec, plants, K, dt, design, alphas, unc, sets, limits, frd_loop, top_hz, memo, log, workers,
+                  model_loop_radius=None if np.any(model[3]) else db.lqgi_loop_radius(model, K))
     ctx.run(out, _family_below_nyquist(spec, f1, dt))
     n_tier1 = len(out.trials)
     out.required_db = float("nan") if required_db is None else float(required_db)
@@ -961,7 +962,7 @@ def _standstill_fallback(out: "WeightChoice", ctx: "_Search", n_tier1: int, requ
                 trial = _standstill_trial(t)
             else:
                 trial = _check(t.candidate, dd, t.predicted_db, standstill, ctx.K, ctx.alphas, ctx.unc, sets, limits,
-                               ctx.frd_loop)
+                               ctx.frd_loop, ctx.model_loop_radius)
             ctx.log(f"dobc weights, standstill: {t.candidate.label()} (predicted {t.predicted_db:.1f} dB) "
                     + ("passes" if trial.passed else f"refused: {trial.reason}"))
             if trial.passed:
@@ -1016,13 +1017,14 @@ class _Search:
     log: Callable
     workers: int | None
     built: dict = field(default_factory=dict)  # candidate -> (its design, its weights), for :func:`_standstill_fallback`
+    model_loop_radius: float | None = None  # :func:`ambdesign.invert.dobc.lqgi_loop_radius` on the model (None: its D is not 0)
 
     def run(self, out: "WeightChoice", fam: list) -> None:
         """Search ``fam`` into ``out`` by the rule of :func:`choose` (``auto_select``)."""
         from ..runtime import default_workers, run_independent
 
         spec, model, K, dt, log, workers = self.spec, self.plants["model"], self.K, self.dt, self.log, self.workers
-        args = (self.plants, K, self.alphas, self.unc, self.sets, self.limits, self.frd_loop)
+        args = (self.plants, K, self.alphas, self.unc, self.sets, self.limits, self.frd_loop, self.model_loop_radius)
         weights_of = [candidate_weights(spec, c, dt, self.top_hz, self.memo) for c in fam]
         if spec.auto_select == "prediction":
             built = run_independent([(_synthesise, (self.design, W, Wu, c.noise)) for c, (W, Wu, _) in zip(fam, weights_of)],
@@ -1053,10 +1055,18 @@ class _Search:
                 return
 
 
+#: :func:`_check` takes the frozen-alpha radius on the model from the loop's structure
+#: (:func:`ambdesign.invert.dobc.q0_model_radius`) where it is below 1 by more than this; nearer 1
+#: the assembled loop's eigenvalues decide, as before (the two differ by rounding, 1e-14).
+MODEL_RADIUS_MARGIN = 1e-6
+
+
 def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: UncertaintySet, sets: dict,
-           limits: dict, frd_loop: "FRDLoop | None" = None) -> Trial:
+           limits: dict, frd_loop: "FRDLoop | None" = None, model_loop_radius: float | None = None) -> Trial:
     """The checks of :func:`choose` on one synthesised candidate, in order, up to the first that
-    refuses it: the frozen-alpha radius on the model and the model at speed, the FRD increment
+    refuses it: the frozen-alpha radius on the model (``model_loop_radius``, the LQGi loop's own
+    radius on the model when given: for a q0 DOBC from the loop's structure,
+    :func:`ambdesign.invert.dobc.q0_model_radius`) and the model at speed, the FRD increment
     index (:func:`frd_increment_index`, when ``frd_loop`` is given: the LQGi alone fails the set
     around the model), then the small-gain index on each uncertainty set of ``sets`` (name -> (the
     plant it is around, its loop on the grid, its :class:`UncertaintySet`); every set on ``unc``'s
@@ -1066,6 +1076,11 @@ def _check(c: Candidate, dd, pred: float, plants: dict, K, alphas, unc: Uncertai
     for name in ("model", "model_at_speed"):
         if name not in plants:
             continue
+        if name == "model" and model_loop_radius is not None:  # q0 on its own model: alpha changes no eigenvalue
+            rho = db.q0_model_radius(plants[name], dd, model_loop_radius)
+            if rho is not None and rho < 1 - MODEL_RADIUS_MARGIN:
+                trial.rho[name] = rho
+                continue
         # the radius and, for a refusal, its alpha and pole from one eigenvalue solve (:func:`ambdesign.invert.dobc.worst_frozen`)
         rho, a, pole_hz = db.worst_frozen(plants[name], K, dd, alphas, est)
         trial.rho[name] = rho
