@@ -32,16 +32,28 @@ Two measurements, one JSON line each run:
   relative difference above ``--rtol``).  ``AMB_WORKERS`` is passed through (1: everything in the
   stage's own process).
 
+- ``--checks RECIPE --artefacts DIR``: the weight rule's checks (:func:`ambdesign.invert.weights._check`)
+  on ``--candidates`` syntheses spread over both tiers of the family, as before issue 19's s41
+  changes and now, alternating in one process (CPU seconds per check, and whether every trial's
+  verdict, reason and numbers are the same).
+
     python benchmarks/bench_invert.py [--delay 10] [--artefacts artefacts]
     python benchmarks/bench_invert.py --dobc recipes/ambs.yaml --artefacts DIR [--candidates 6] [--repeat 2]
     python benchmarks/bench_invert.py --gamma recipes/ambs.yaml --artefacts DIR [--candidates 54]
     python benchmarks/bench_invert.py --stage recipes/ambs.yaml --artefacts DIR [--old 86eecb7] [--repeat 1]
+    python benchmarks/bench_invert.py --checks recipes/ambs_variant.yaml --artefacts DIR [--candidates 16] [--repeat 2]
 
 Recorded (issue 19, inv19, ``--stage``, AMB_WORKERS=1, a machine loaded by other jobs, load 13;
-old 86eecb7 against new): in ``benchmarks/results/bench_invert_stage.json``.
+old 86eecb7 against new): in ``benchmarks/results/bench_invert_stage.json``.  Session s41 (inv19,
+``--stage`` against 8dd3f15 and ``--checks``, AMB_WORKERS=1, load 9-12 on 2 cores): in
+``benchmarks/results/bench_invert_s41.json`` (stage: the variant 99.2 -> 83.1 CPU-s, own_spindle_fe
+126.9 -> 96.5; checks per candidate: the variant 0.31 -> 0.17, own_spindle_fe 0.49 -> 0.28,
+zoo-s0-000 0.11 -> 0.06; the bench unchanged, 23.7 -> 23.9, its cost the 54 syntheses' SB10DD calls;
+invert.h5's content digest the same on all seven CI recipes).
 """
 
 import argparse
+import functools
 import json
 import time
 from pathlib import Path
@@ -71,23 +83,31 @@ def _timed(fn, *args):
     return out, time.perf_counter() - t0, time.process_time() - c0
 
 
-def dobc_bench(a):
+def _rule_inputs(d: Path, recipe: Path):
+    """What the weight rule works on, from the artefacts in ``d`` of ``recipe``'s chain: (the stage's
+    inputs, the recipe's ``invert.dobc``, the LQGi, dt, the frozen alphas, the gate's plants, the
+    rig-visible ones, the estimator synthesis (W, W_u) -> DOBC, the sweep FRD (f, P))."""
     from ambdesign.artefacts import DetectArtefact, IdentifyArtefact, PlantArtefact, StabiliseArtefact
     from ambdesign.invert import dobc as db
-    from ambdesign.invert import weights as wt
     from ambdesign.recipe import load_recipe
     from ambdesign.stages.invert import Inputs, _dobc_plants, _estimator_makers
 
-    d = a.artefacts
     inp = Inputs(stab=StabiliseArtefact.read(d / "stabilise.h5"), ident=IdentifyArtefact.read(d / "identify.h5"),
                  det=DetectArtefact.read(d / "detect.h5"), plant=PlantArtefact.read(d / "plant.h5"))
-    spec = load_recipe(a.dobc).invert.dobc
+    spec = load_recipe(recipe).invert.dobc
     K, dt = inp.stab.lqgi.to_control(), inp.ident.model.dt
-    alphas = db.frozen_alphas(spec.alpha_grid)
     gate_plants = _dobc_plants(inp)
     rig = {k: gate_plants[k] for k in ("model", "model_at_speed") if k in gate_plants}
     design = _estimator_makers(inp, spec, gate_plants, K)[0][spec.estimator]
     frd = (inp.ident.frd["freq_hz"], inp.ident.frd["P_re"] + 1j * inp.ident.frd["P_im"])
+    return inp, spec, K, dt, db.frozen_alphas(spec.alpha_grid), gate_plants, rig, design, frd
+
+
+def dobc_bench(a):
+    from ambdesign.invert import dobc as db
+    from ambdesign.invert import weights as wt
+
+    _, spec, K, dt, alphas, gate_plants, rig, design, frd = _rule_inputs(a.artefacts, a.dobc)
     unc = wt.uncertainty_set(rig["model"], frd[0], frd[1], dt)
     loops = {k: wt.loop_on_grid(P, K, unc) for k, P in rig.items()}
     f1 = wt.first_flexible_hz(list(rig.values()), dt)
@@ -183,6 +203,85 @@ def gamma_bench(a):
             "cpu_ratio": round(acc["legacy"]["cpu"] / max(acc["predict"]["cpu"], 1e-12), 3), "moved": moved}
 
 
+def _rule_context(inp, spec, K, dt, design, alphas, rig, frd):
+    """The weight rule's search context (:class:`ambdesign.invert.weights._Search`: its sets, limits,
+    FRD loop and the LQGi's radius on the model) as :func:`ambdesign.invert.weights.choose` builds it."""
+    from ambdesign.invert import weights as wt
+
+    got, run = [], wt._Search.run
+    wt._Search.run = lambda self, out, fam: got.append(self)
+    try:
+        wt.choose(spec, rig, K, frd, dt, design, alphas, workers=1, L0=inp.stab.lqgi_gains["L0"])
+    finally:
+        wt._Search.run = run
+    return got[0]
+
+
+def checks_bench(a):
+    """The weight rule's checks (:func:`ambdesign.invert.weights._check`) on ``--candidates``
+    syntheses spread over both tiers of the family, as computed before issue 19's s41 changes (the
+    frozen-alpha radius on the model from the assembled loop's eigenvalues, the small-gain index and
+    the verdict by frequency from two stacks with sigma_max at every point, the residual generator's
+    response once per candidate) and now, alternating in one process: CPU seconds and whether every
+    trial (verdict, reason, numbers) is the same."""
+    from ambdesign.invert import dobc as db
+    from ambdesign.invert import weights as wt
+    from ambdesign.lti import freqresp
+
+    inp, spec, K, dt, alphas, _, rig, design, frd = _rule_inputs(a.artefacts, a.checks)
+    synth = functools.partial(design, predict=wt.PREDICTED_GAMMA)  # as the stage hands it to the rule
+    ctx = _rule_context(inp, spec, K, dt, design, alphas, rig, frd)
+    f1 = wt.first_flexible_hz(list(rig.values()), dt)
+    fam = wt._family_below_nyquist(spec, f1, dt) + wt.extended_family(spec, rig, dt)
+    pick = np.linspace(0, len(fam) - 1, min(a.candidates, len(fam))).round().astype(int)
+
+    def old_indices(P, K, dd, alphas, u, loop, H, by_frequency=False):  # two stacks, every point's sigma_max
+        Pf, Kf = loop
+        al = np.asarray([np.asarray(x, float) for x in alphas])[:, None, :, None]
+        M = np.linalg.solve(np.eye(4)[None, None] + al * H[None, :, :, :4] + (Kf[None] + al * H[None, :, :, 4:]) @ Pf[None],
+                            Kf[None] + al * H[None, :, :, 4:])
+        j, k, s = wt.ScaledSigma(M, u.bound).largest()
+        return (s, float(u.f_hz[k])) + (wt.no_worse_by_frequency_full(P, K, dd, alphas, u, loop, H) if by_frequency else ())
+
+    old_patch = {(db, "q0_model_radius"): lambda *x: None, (wt, "robust_indices"): old_indices,
+                 (wt, "_residual_response"): lambda R, f, dt: freqresp(R, f, dt)}
+    args = (ctx.plants, K, alphas, ctx.unc, ctx.sets, ctx.limits, ctx.frd_loop, ctx.model_loop_radius)
+    cpu = {"old": [], "new": []}
+    same, memo, differ = True, {}, []
+    for i in pick:
+        W, Wu, _ = wt.candidate_weights(spec, fam[i], dt, ctx.top_hz, memo)
+        dd, err = wt._synthesise(synth, W, Wu, fam[i].noise)
+        if dd is None:
+            continue
+        pred = wt.predicted_reduction_db(spec, dd, ctx.plants["model"], K, dt)
+        trials = {}
+        for _ in range(a.repeat):
+            for tag in ("old", "new"):
+                saved = {k: getattr(*k) for k in old_patch} if tag == "old" else {}
+                for (mod, name), fn in (old_patch.items() if tag == "old" else ()):
+                    setattr(mod, name, fn)
+                try:
+                    c0 = time.process_time()
+                    trials[tag] = wt._check(fam[i], dd, pred, *args)
+                    cpu[tag].append(time.process_time() - c0)
+                finally:
+                    for (mod, name), fn in saved.items():
+                        setattr(mod, name, fn)
+        o, n = trials["old"], trials["new"]
+        ok = (o.check, o.reason, o.small_gain_by) == (n.check, n.reason, n.small_gain_by) and all(
+            x == y or (x != x and y != y) for x, y in ((o.value, n.value), (o.small_gain, n.small_gain),
+                                                       (o.frd_increment, n.frd_increment))) and all(
+            abs(o.rho[k] - n.rho[k]) < 1e-12 for k in o.rho) and o.rho.keys() == n.rho.keys()  # NaN: not applicable
+        if not ok:
+            differ.append({"candidate": fam[i].label(), "old": [o.check, o.reason, o.small_gain_by, o.rho, o.frd_increment],
+                           "new": [n.check, n.reason, n.small_gain_by, n.rho, n.frd_increment]})
+        same &= ok
+    return {"recipe": str(a.checks), "candidates": len(cpu["new"]) // a.repeat, "repeat": a.repeat,
+            "check_cpu_median_s": {k: round(float(np.median(v)), 4) for k, v in cpu.items()},
+            "check_cpu_total_s": {k: round(float(np.sum(v)) / a.repeat, 3) for k, v in cpu.items()},
+            "trials_same": bool(same), "trials_differing": differ}
+
+
 def _invert_metrics(path: Path) -> dict:
     """invert.h5's metrics without the timing ones (``*_seconds``: outside the content digest)."""
     import h5py
@@ -263,6 +362,7 @@ def main():
     ap.add_argument("--candidates", type=int, default=6)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--stage", type=Path, default=None, help="recipe: the whole invert stage, old code against new")
+    ap.add_argument("--checks", type=Path, default=None, help="recipe: the weight rule's checks, before s41 and now")
     ap.add_argument("--old", default="86eecb7", help="--stage: the commit whose code is the old path")
     ap.add_argument("--rtol", type=float, default=1e-9, help="--stage: relative difference reported as moved")
     ap.add_argument("--keep", type=Path, default=None, help="--stage: copy the new code's last invert.h5 into this directory")
@@ -272,6 +372,9 @@ def main():
         return
     if a.gamma is not None:
         print(json.dumps(gamma_bench(a)))
+        return
+    if a.checks is not None:
+        print(json.dumps(checks_bench(a)))
         return
     print(json.dumps(dobc_bench(a) if a.dobc is not None else right_inverse_bench(a)))
 

@@ -802,9 +802,13 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
     loop's state matrix for every alpha at once (:func:`ambdesign.invert.dobc.frozen_radii`), the
     small-gain index for every alpha at once with the estimator's response computed once per
     candidate and the exact sigma_max only where the maximum can be
-    (:func:`small_gain_index`); every refused candidate's printed number is the same maximum over
-    the same alphas and grid as before (the frozen-alpha refusal prints the worst radius, so a
-    refusal does not stop at the first unstable alpha).  No candidate's synthesis is skipped:
+    (:func:`small_gain_index`), on a set the LQGi alone fails the index and the verdict by
+    frequency from one stack (:func:`robust_indices`), the residual generator's response once per
+    process, and on the model a q0 DOBC's radius from the loop's structure
+    (:func:`ambdesign.invert.dobc.q0_model_radius`; the variant's checks 0.32 -> 0.18 CPU-s each,
+    ``benchmarks/bench_invert.py --checks``); every refused candidate's printed number is the same
+    maximum over the same alphas and grid as before (the frozen-alpha refusal prints the worst
+    radius, so a refusal does not stop at the first unstable alpha).  No candidate's synthesis is skipped:
     an upper bound of the prediction before the synthesis would be needed (above), and the
     pointwise (Parrott) minimum of the cost over constant F, max(|W||W_u| / sqrt(|W|^2 +
     |W_u|^2), |W| / sqrt(1 + sigma_min(E)^2 / rho^2)), adds nothing to :func:`ambdesign.invert.dobc.weight_bound`
