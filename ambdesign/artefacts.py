@@ -316,6 +316,8 @@ class PlantArtefact(TypedArtefact):
     validation: dict = group("experiments/validation", "validation record, same layout", members=_RECORD)
     prbs_at_speed: dict = group("experiments/prbs_at_speed", "PRBS with the rotor spinning (+ speed_hz, angle_rad)",
                                 optional=True, members=_RECORD + ("speed_hz", "angle_rad"))
+    contact: dict = group("experiments/contact", "PRBS with the rotor resting on its touchdown bearings, no controller: "
+                          "u (V), y (um), excitation (N x 4)", optional=True, members=_RECORD)
     sweep: dict = group("experiments/sweep", "sine-sweep FRD: freq_hz (F), P_re, P_im (F x 4 x 4), P = Y U^-1",
                         members=_FRD)
     truth: dict = systems("truth_{}hz", parse_speed, "TRUTH: the high-order plant u -> y at each speed", fmt=speed_key)

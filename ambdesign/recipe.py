@@ -405,6 +405,11 @@ class MeasuredPlant(Strict):
     prbs_path: str = _F("CSV record of the closed-loop PRBS experiment (identification data), relative to the recipe.")
     validation_path: str = _F("CSV record of the second PRBS experiment (validation data), relative to the recipe.")
     sweep_path: str = _F("CSV record of the sine sweep (FRD for validation and the sensitivity gate).")
+    contact_path: str | None = _D(
+        "CSV record (the prbs_path layout) of a PRBS on the commands with the rotor resting on its touchdown bearings "
+        "and no controller (experiment.contact describes the experiment), relative to the recipe; stabilise checks "
+        "the lift-off controller on its contact FRD (stabilise.liftoff_contact_model). None: no such record, the "
+        "rigid contact model is used.", None, json_schema_extra={"input_file": True})
 
 
 def _plant_tag(v) -> str:
@@ -523,6 +528,33 @@ class PRBSSpec(Strict):
     validation_seed: Seed = _D("Seed of the validation record.", 2)
 
 
+class ContactPRBSSpec(Strict):
+    """The PRBS on the touchdown bearings (issue 14, zoo s0-003's lift-off): with no controller and
+    the rotor resting on its touchdown bearings (the bias flux and gravity press it on), a
+    maximum-length sequence on the four commands; its record gives stabilise the contact FRD on
+    which the lift-off controller's contact loop gain is checked
+    (``stabilise.liftoff_contact_model: measured``; :func:`ambdesign.bench.experiments.contact_record`,
+    :func:`ambdesign.identify.contact.contact_frd`).  Bench and FE plants with touchdown bearings
+    and gravity; a measured plant gives it as ``plant.contact_path``."""
+
+    enabled: bool = _D("Run the experiment (bench and fe plants with gravity); false: no contact record, "
+                       "stabilise checks the lift-off on the rigid bearing-mass contact model.", True)
+    amplitude_v: Pos = _D("PRBS amplitude along each bearing's y force direction (V; the x directions are not excited); small against press_v, so that the rotor stays on its "
+                          "bearings and rolls little (plant.h5 gate contact_stays_on_touchdown).", 0.1)
+    press_v: NonNeg = _D("Static command pressing each bearing's share of the rotor down (gravity's side) onto its "
+                         "touchdown bearing (V along the -y force direction); with gravity it holds the rotor at the "
+                         "bottom of the clearance circle against the PRBS's x force.", 2.0)
+    register_bits: Annotated[int, Field(ge=3, le=20)] = _D("Shift-register length of the m-sequence.", 11)
+    clock_divider: Annotated[int, Field(ge=1, le=100)] = _D(
+        "Samples per PRBS chip (2: a flat excitation spectrum to a quarter of the sample rate, the contact band).", 2)
+    duration_s: Span = _D("Length of the record (s); longer lowers the FRD's variance (Welch segments).", 2.0)
+    settle_s: NonNegSpan = _D("Time on the bearings with zero command before the record starts (s), discarded.", 0.1)
+    seed: Seed = _D("Seed of the PRBS offsets and the sensor noise of the record.", 5)
+    substeps: Annotated[int, Field(ge=1, le=64)] = _D(
+        "Least integration substeps of the truth simulation for this record (bench and fe plants): the contact held "
+        "for the whole record is stiff (at plant.substeps 4 the bench rotor chatters numerically on its bearings).", 16)
+
+
 class SweepSpec(Strict):
     """Stepped-sine sweep for the frequency response data (FRD) used by identify and stabilise."""
 
@@ -553,6 +585,8 @@ class ExperimentSpec(Strict):
         "An initial controller instead of the PID: kind chain (filter stages) or file; None: use pid.", None)
     prbs: PRBSSpec = _D("The PRBS identification and validation experiments.", PRBSSpec())
     sweep: SweepSpec = _D("The sine sweep for the FRD.", SweepSpec())
+    contact: ContactPRBSSpec = _D("The PRBS with the rotor resting on its touchdown bearings (the contact FRD of the "
+                                  "lift-off check).", ContactPRBSSpec())
     # a second PRBS record with the rotor spinning at the largest plant speed (bench and FE plants),
     # for a model at speed (the AFC's convergence prediction there; the standstill model has no
     # gyroscopics)
@@ -718,6 +752,16 @@ class StabiliseSpec(Strict):
         "where the LQGi's gain is smaller, the LQGi lifts (rule 1), or the lift-off LQGi is kept with a warning "
         "(rule 2).",
         ControllerGoal(bandwidth_min_hz=5.0, search=LQGiSearch(seed=1)))
+    liftoff_contact_model: Literal["measured", "rigid"] = _D(
+        "The contact plant the lift-off's contact loop gain is checked on (issue 14, zoo s0-003): 'rigid' (the "
+        "default), each bearing's share of the rotor as a rigid mass on the data sheet's contact spring "
+        "(ambdesign.stabilise.touchdown; not conservative above the first bending mode); 'measured', the contact FRD "
+        "from the PRBS record with the rotor resting on its touchdown bearings (experiment.contact, or "
+        "plant.contact_path for a measured plant; ambdesign.identify.contact) where plant.h5 has that record, else the "
+        "rigid model. stabilise.h5 metric liftoff_contact_model says which was used, and "
+        "liftoff_contact_gain_{rigid,measured}_model the other's kappa of the same controller. 'rigid' stays the "
+        "default until every CI recipe's lift-off has been verified on the measured rule (s41: the bench and "
+        "ambs_variant lift on it; zoo s0-003 finds no design below 1 within the gate).", "rigid")
     mode_shift_fraction: Union[Literal["auto"], Annotated[float, Field(ge=0, lt=0.5)]] = _D(
         "Relative shift of the flexible-mode frequencies the LQGi must tolerate: 'auto' reads it off the models "
         "identified at standstill and at speed, per mode and whirl direction (each mode's backward and forward whirl "
@@ -1823,6 +1867,8 @@ def load_recipe(path: str | Path, deep: bool = False) -> Recipe:
         raise RecipeError(f"{path}: invalid recipe: nested too deeply (a recursive YAML alias?)") from None
     keys = {FilePlant: ["path"], MeasuredPlant: ["prbs_path", "validation_path", "sweep_path"]}.get(type(recipe.plant), [])
     upd = {}
+    if isinstance(recipe.plant, MeasuredPlant) and recipe.plant.contact_path is not None:
+        keys = keys + ["contact_path"]
     for k in keys:
         upd[k] = _existing(path, f"plant.{k}", getattr(recipe.plant, k))
     if isinstance(recipe.plant, FEPlant):
@@ -1870,6 +1916,8 @@ def check_meaning(recipe: Recipe, path: Path) -> None:
             raise RecipeError(f"{path}: plant.validation_path: {spec.validation_path}: the validation record needs "
                               "the excitation columns x1..x4 (the closed-loop validation simulation is driven by them)")
         run("plant.sweep_path", lambda: read_sweep(spec.sweep_path))
+        if spec.contact_path is not None:
+            run("plant.contact_path", lambda: read_record(spec.contact_path, dt, open_loop=True))
     else:
         from .bench.spindle import build_spindle
 

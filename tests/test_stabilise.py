@@ -169,7 +169,8 @@ def test_initial_controller_beside_the_lqgi_on_the_frd(small_chain):
 def test_liftoff_contact_rule_recorded(small_chain):
     """Issue 14 (zoo-s0-005): stabilise.h5 records the contact loop gain of both controllers on the touchdown
     bearings and which one lifts; the figures are those of ambdesign.stabilise.touchdown on the written systems
-    and the recipe's plant data, and the lift-off system is the LQGi exactly when rule 1 chose it."""
+    and the recipe's plant data (the rigid contact model, the default; the measured model's kappa, from plant.h5's
+    contact record, beside it), and the lift-off system is the LQGi exactly when rule 1 chose it."""
     from ambdesign.artefacts import PlantArtefact, StabiliseArtefact
     from ambdesign.stabilise import touchdown as td
 
@@ -185,6 +186,12 @@ def test_liftoff_contact_rule_recorded(small_chain):
     assert m["liftoff_contact_gain_lqgi"] == pytest.approx(k_lqgi, rel=1e-12)
     k_init = td.contact_loop_gain(plant.initial.to_control(), cm, stab.lqgi.dt)[0]
     assert m["liftoff_contact_gain_initial"] == pytest.approx(k_init, rel=1e-12)
+    # the default stabilise.liftoff_contact_model is the rigid model; the measured one (the contact FRD of plant.h5's
+    # record on the bearings) gives the lifting controller's kappa beside it
+    assert m["liftoff_contact_model"] == "rigid" and plant.contact
+    measured = td.measured_contact(plant.contact["u"], plant.contact["y"], stab.liftoff.dt)
+    k_meas = td.contact_loop_gain(stab.liftoff.to_control(), measured, stab.liftoff.dt, refine=True)[0]
+    assert m["liftoff_contact_gain_measured_model"] == pytest.approx(k_meas, rel=1e-12)
     same = np.array_equal(stab.liftoff.A, stab.lqgi.A) and np.array_equal(stab.liftoff.C, stab.lqgi.C)
     assert same == (m["liftoff_contact_rule"] == 1)
     if m["liftoff_contact_rule"] == 0:

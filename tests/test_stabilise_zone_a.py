@@ -204,7 +204,7 @@ def test_the_stage_tunes_the_design_that_lifts(monkeypatch):
     monkeypatch.setattr(stage, "search_contact", lambda *a, **k: none)
     monkeypatch.setattr(stage, "contact_to_gate", lambda cs, *a, **k: calls.append(("contact",)) or cs)
     ctx = SimpleNamespace(recipe=SimpleNamespace(plant=p, stabilise=StabiliseSpec()), log=lambda s: None)
-    inp = SimpleNamespace(u_standstill=U_G, dt=DT, initial=None)
+    inp = SimpleNamespace(u_standstill=U_G, dt=DT, initial=None, contact=None)  # no record on the bearings: rigid
     chosen = {"liftoff": ctrl(0.5), "lqgi": ctrl(2.0)}
     lift = stage._liftoff(ctx, inp, chosen, ds=None)
     assert calls == [("tune", S.ZONE_A_STEPS, (True, False))]  # with the contact condition (below 1)

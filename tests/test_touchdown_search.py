@@ -187,7 +187,7 @@ def test_the_stage_lifts_with_the_constrained_design(monkeypatch):
     monkeypatch.setattr(stage, "tune_to_gate", lambda c, *a, **k: c)
     monkeypatch.setattr(stage, "contact_to_gate", lambda cs, *a, **k: cs)
     ctx = SimpleNamespace(recipe=SimpleNamespace(plant=p, stabilise=StabiliseSpec()), log=lambda s: None)
-    inp = SimpleNamespace(u_standstill=U_G, dt=DT, initial=None)
+    inp = SimpleNamespace(u_standstill=U_G, dt=DT, initial=None, contact=None)  # no record on the bearings: rigid
     ctrl = lambda g: SimpleNamespace(lqgi=SimpleNamespace(controller=_static(g / k1)))  # noqa: E731
     chosen = {"liftoff": ctrl(1.5), "lqgi": ctrl(0.8)}
     drawn = ["the lift-off weight search's candidates"]  # handed on (issue 19: its draws are reused)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
-from ..recipe import PRBSSpec, SweepSpec
+from ..recipe import ContactPRBSSpec, PRBSSpec, SweepSpec
 from ..runtime import run_independent
 from ..sim.engine import Diagram
 from .spindle import Spindle
@@ -215,12 +215,57 @@ def sine_sweep(sp, K, dt, substeps, spec: SweepSpec, noise_std_um: float, x0: di
     return sweep_frd(spec, dt, [sweep_channel(sp, K, dt, substeps, spec, noise_std_um, x0, j) for j in range(4)])
 
 
+def contact_record(sp: Spindle, dt: float, substeps: int, spec: ContactPRBSSpec, noise_std_um: float
+                   ) -> tuple[LoopRecord, np.ndarray]:
+    """PRBS on the commands with the rotor resting on its touchdown bearings (issue 14, zoo
+    s0-003's lift-off): the experiment a rig can always run before the first lift, giving the
+    contact FRD P_td (:func:`ambdesign.identify.contact.contact_frd`).
+
+    No controller: u = u_p + PRBS (``spec.amplitude_v`` along each bearing's y force direction,
+    two uncorrelated channels; x is not excited: with x forces as large the rotor rolls 86-138 um
+    rms on the clearance circle and y is no longer linear, zoo s0-003 and the bench).  The coils' bias flux
+    (its negative stiffness) and gravity press the rotor onto the touchdown bearings (the truth's
+    radial spring-damper contact beyond the clearance, the contact verify's lift-off scenarios
+    start from); the static press command u_p (``spec.press_v`` along each bearing's -y force
+    direction, gravity's side) adds a downward force F_p, which gives the rotor, rolling on the
+    clearance circle of radius c, the tangential (x) stiffness (m_b g + F_p) / c: without it a
+    PRBS force above the rotor's weight rolls it around the circle and neither direction is linear.
+    The rotor starts at rest at -clearance along y (:func:`ambdesign.bench.truth.initial_state`),
+    is left ``spec.settle_s`` on its bearings under u_p (discarded), then excited for
+    ``spec.duration_s``; the sensors carry their noise (seed ``spec.seed + 1000``).  The truth is
+    integrated with at least ``spec.substeps`` sub-steps per sample: the stiff contact held for
+    the whole record is not stable in the explicit integrator at the levitated records' 4 (the
+    bench rotor chatters +-15 um at 1 kHz with a 0.001 V PRBS; steady from 10 up, the same to 0.01 um
+    at 40 and 160).
+
+    Returns
+    -------
+    (LoopRecord, ndarray)
+        The record (u = u_p + excitation (V), y (um), coil currents, radial gap at the touchdown
+        bearings (um), N x 4 / N x 2) and the excitation (N, 4) V.
+    """
+    from . import truth
+    from .spindle import rot45
+
+    K0 = ct.ss(np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((4, 0)), np.zeros((4, 4)), dt)
+    u_p = np.tile(-spec.press_v * rot45()[:, 1], 2)  # [v, w] of a -y force at each bearing
+    substeps = max(substeps, spec.substeps)
+    n_set = max(1, int(round(spec.settle_s / dt)))
+    x1 = truth_loop(sp, K0, dt, substeps, n_set, u_extra=np.tile(u_p, (n_set, 1)),
+                    x0={"plant": truth.initial_state(sp, -sp.clearance_m)}).final
+    n = int(round(spec.duration_s / dt))
+    exc = np.kron(prbs(n, spec, spec.seed, channels=2), rot45()[:, 1])  # along each bearing's y force direction
+    rec = truth_loop(sp, K0, dt, substeps, n, u_extra=exc + u_p, noise_std_um=noise_std_um, seed=spec.seed + 1000,
+                     x0={"plant": x1["plant"]})
+    return rec, exc
+
+
 @dataclass
 class ExperimentSet:
     """Every record of the plant stage: ``records`` name -> LoopRecord and ``excitation`` name ->
     (N, 4) V for ``prbs``, ``validation`` and, when run, ``prbs_at_speed`` (at ``speed_hz``, with
-    the encoder angle ``angle_rad`` of each sample); the sweep FRD ``P`` (F, 4, 4) um/V at
-    ``f_hz``."""
+    the encoder angle ``angle_rad`` of each sample), and ``contact`` (:func:`contact_record`)
+    when run; the sweep FRD ``P`` (F, 4, 4) um/V at ``f_hz``."""
 
     records: dict
     excitation: dict
@@ -243,11 +288,12 @@ def prbs_at_speed_record(sp: Spindle, K, dt, substeps, spec: PRBSSpec, noise_std
 
 
 def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: float, at_speed_hz: float | None = None,
-                    log=lambda s: None, workers: int | None = None) -> ExperimentSet:
+                    log=lambda s: None, workers: int | None = None, contact: bool = False) -> ExperimentSet:
     """The experiments of the plant stage on ``plant`` (a :class:`Spindle` or (A, B, C, D))
     levitated by the initial controller ``K``: the PRBS and validation records, a PRBS record at
-    ``at_speed_hz`` when given (Spindle only), and the stepped-sine sweep; ``spec`` is the
-    recipe's ExperimentSpec, ``noise_std_um`` the sensor noise (um).
+    ``at_speed_hz`` when given (Spindle only), the stepped-sine sweep and, with ``contact``
+    (Spindle only), the PRBS record on the touchdown bearings (:func:`contact_record`); ``spec``
+    is the recipe's ExperimentSpec, ``noise_std_um`` the sensor noise (um).
 
     Every experiment starts from the same levitated state with its own seed, so after the
     levitation they are independent: they run on ``workers`` processes
@@ -267,8 +313,14 @@ def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: floa
     tasks += [(sweep_channel, (plant, K, dt, substeps, sw, noise_std_um, x0, j)) for j in range(4)]
     names = [("prbs", pe.duration_s, pe.seed), ("validation", pe.validation_duration_s, pe.validation_seed)]
     tasks += [(prbs_record, (plant, K, dt, substeps, pe, dur, seed, noise_std_um, x0)) for _, dur, seed in names]
+    if contact:  # from rest on the touchdown bearings: independent of the levitated state
+        cp = spec.contact.model_copy()
+        log(f"PRBS on the touchdown bearings, rotor resting ({cp.duration_s:g} s, no controller)")
+        tasks.append((contact_record, (plant, dt, substeps, cp, noise_std_um)))
     out = run_independent(tasks, workers)  # the simulator holds the GIL: processes, not threads
     recs, excs, angle = {}, {}, None
+    if contact:
+        recs["contact"], excs["contact"] = out.pop()
     for (name, _, _), res in zip(names, out[-2:]):
         recs[name], excs[name] = res
     if at_speed_hz is not None:

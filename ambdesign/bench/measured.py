@@ -124,7 +124,11 @@ def check_signals(path: Path, dt: float, **sig: np.ndarray | None) -> None:
                                     f"from row {s + 1} (t = {s * dt:.4f} s); a saturated record cannot be identified")
 
 
-def read_record(path: str | Path, dt_expected: float) -> Record:
+def read_record(path: str | Path, dt_expected: float, open_loop: bool = False) -> Record:
+    """A measured record (the documented CSV or HDF5 layout), checked.  ``open_loop``: a record
+    with no controller (the PRBS on the touchdown bearings, ``plant.contact_path``), whose command
+    u is the piecewise-constant excitation by design: u gets the NaN check only, y the clipping
+    check as well."""
     path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: measured record not found")
@@ -173,7 +177,9 @@ def read_record(path: str | Path, dt_expected: float) -> Record:
         raise DataError(f"{path}: the sample period dt must be a positive number, got {dt:g} s")
     if abs(dt - dt_expected) > 1e-6 * dt_expected:
         raise DataError(f"{path}: sampled at {1 / dt:.6g} Hz (dt {dt:.6g} s) but the recipe's dt_s is {dt_expected:g} s")
-    check_signals(path, dt, u=u, y=y)  # the excitation is piecewise constant by design: NaN check only
+    check_signals(path, dt, u=None if open_loop else u, y=y)  # the excitation is piecewise constant by design:
+    if open_loop:  # NaN check only (and so is an open-loop command)
+        _finite(path, dt, "u", u)
     if x is not None:
         _finite(path, dt, "x", x)
     return Record(u=u, y=y, excitation=x, dt=dt)

@@ -87,10 +87,125 @@ class ContactModel:
         """Contact resonance of each bearing, sqrt(k_c / m_b) / (2 pi) (Hz)."""
         return np.sqrt(self.contact_stiffness_n_per_m / self.mass_kg) / (2 * np.pi)
 
+    #: stabilise.h5's liftoff_contact_model for this model
+    KIND = "rigid"
+
     def band_hz(self, dt: float) -> tuple[float, float]:
         """The band of :func:`contact_loop_gain`: f_c,min / 2 .. min(2 f_c,max, Nyquist) (Hz)."""
         f = self.resonance_hz
         return float(f.min() / BAND_FACTOR), float(min(BAND_FACTOR * f.max(), 0.5 / dt * (1 - 1e-9)))
+
+    def loop_sv(self, f: np.ndarray, Kyy: np.ndarray, dt: float) -> np.ndarray:
+        """sigma_max(L(j 2 pi f)) (F,) of the rigid bearing-mass loop (module docstring) for K_yy
+        (F, 2, 2) V/m at sample time ``dt`` (s)."""
+        w = 2 * np.pi * f
+        amp = np.abs(1.0 / (1.0 + 1j * f / self.amp_bandwidth_hz)) * np.abs(np.sinc(f * dt))
+        Pc = (self.ki_td_n_per_a[None, :] * self.amp_k_a_per_v * amp[:, None]
+              / (self.contact_stiffness_n_per_m - self.mass_kg[None, :] * w[:, None] ** 2
+                 + 1j * self.contact_damping_ns_per_m * w[:, None]))  # (F, 2) m/N * N/V
+        return np.linalg.svd(Pc[:, :, None] * Kyy, compute_uv=False)[:, 0]
+
+
+@dataclass(frozen=True)
+class MeasuredContact:
+    """The contact plant the rig measures (issue 14, zoo s0-003): the y block of the contact FRD
+    P_td (:func:`ambdesign.identify.contact.contact_frd` on the PRBS record with the rotor resting
+    on its touchdown bearings, :func:`ambdesign.bench.experiments.contact_record`), from each
+    bearing's y force command (V along the y force direction of its [v, w] commands) to the y
+    sensors (um).  The contact loop on it is
+
+        L(jw) = P_td,yy(jw) K_yy(e^{jwT}),        kappa = max over the band of sigma_max(L),
+
+    the same small-gain figure as the rigid model's with P_td,yy in place of diag_b(P_c,b): the
+    front-rear coupling and the rotor's bending in contact are in it, the sensor read where it
+    is.  sigma_max, not the spectral radius rho(L) (the generalised Nyquist figure of
+    det(I + L), P_td stable): sigma_max >= rho bounds the loop for any phase, so kappa < 1 holds
+    through the FRD's estimation error in phase and the contact's nonlinearity (it only pushes),
+    and it is the figure the rigid rule's limit 1 was set on.
+
+    The band: f_c,min / 2 .. the FRD's last excited bin (below the Nyquist frequency), with f_c,b the
+    frequency of the largest |P_td,yy,bb| (each bearing's contact resonance on the record).  Below
+    it the contact is the static compliance the lift's integrator winds up against (the lift
+    itself); above f_c the measured FRD, unlike the rigid mass line, holds the rotor's bending in
+    contact, through which a controller can chatter at any frequency up to Nyquist (zoo s0-003:
+    1212 Hz, between the first two bending modes), so the band is not cut at 2 f_c,max.  Between the FRD's bins
+    (10 Hz apart) P_td,yy is interpolated linearly in its real and imaginary parts, so that the
+    refined grid of :func:`contact_loop_gain` (the controller's sharp peaks) can be used.
+
+    x, the rotor rolling on the clearance circle, is not in the rule: it is not pressed on the
+    bearing (the record does not excite it), its plant is the free rotor's (no contact spring
+    acts tangentially), which the controller stabilises in levitation already.
+    """
+
+    f_hz: np.ndarray  # (F,) the FRD's bins
+    P_yy_um_per_v: np.ndarray  # (F, 2, 2)
+    coherence: np.ndarray  # (F, 2) the multiple coherence of the y outputs [y_f, y_r]
+
+    KIND = "measured"
+
+    @property
+    def resonance_hz(self) -> np.ndarray:
+        """Each bearing's contact resonance on the record: where |P_td,yy,bb| peaks (Hz)."""
+        return self.f_hz[np.argmax(np.abs(self.P_yy_um_per_v[:, [0, 1], [0, 1]]), axis=0)]
+
+    def band_hz(self, dt: float) -> tuple[float, float]:
+        """f_c,min / 2 .. min(last bin, Nyquist) (Hz)."""
+        return float(self.resonance_hz.min() / BAND_FACTOR), float(min(self.f_hz[-1], 0.5 / dt * (1 - 1e-9)))
+
+    def coherence_at(self, f_hz: float) -> float:
+        """The smaller y output's multiple coherence at ``f_hz`` (interpolated): how far the FRD
+        there is linear in the record's commands (1) rather than noise or nonlinearity (0)."""
+        return float(min(np.interp(f_hz, self.f_hz, self.coherence[:, b]) for b in range(2)))
+
+    def plant_yy(self, f: np.ndarray) -> np.ndarray:
+        """P_td,yy at ``f`` (F, 2, 2) um/V, interpolated linearly between the bins."""
+        P = self.P_yy_um_per_v.reshape(len(self.f_hz), 4)
+        out = np.stack([np.interp(f, self.f_hz, P[:, k].real) + 1j * np.interp(f, self.f_hz, P[:, k].imag)
+                        for k in range(4)], axis=-1)
+        return out.reshape(len(f), 2, 2)
+
+    def loop_sv(self, f: np.ndarray, Kyy: np.ndarray, dt: float) -> np.ndarray:
+        """sigma_max(P_td,yy K_yy) (F,) for K_yy (F, 2, 2) V/m (the FRD holds the hold and the
+        amplifier; ``dt`` unused)."""
+        return np.linalg.svd(1e-6 * self.plant_yy(f) @ Kyy, compute_uv=False)[:, 0]
+
+
+def measured_contact(u: np.ndarray, y: np.ndarray, dt: float) -> MeasuredContact:
+    """The measured contact model from the record on the touchdown bearings: the contact FRD
+    (:func:`ambdesign.identify.contact.contact_frd`) from each bearing's y force command
+    (u_y,b = r_y . [v_b, w_b], :func:`ambdesign.bench.spindle.rot45`) to the four sensors, its y
+    block kept, on the bins the record excites (:attr:`ambdesign.identify.contact.ContactFRD.excited`).
+
+    Parameters
+    ----------
+    u : ndarray, shape (N, 4)
+        Commands [v_f, w_f, v_r, w_r] (V) of the record (plant.h5 ``experiments/contact``).
+    y : ndarray, shape (N, 4)
+        Sensor readings [x_f, y_f, x_r, y_r] (um).
+    dt : float
+        Sample time (s).
+    """
+    from ..identify.contact import contact_frd
+
+    r_y = rot45()[:, 1]
+    u = np.asarray(u, float)
+    frd = contact_frd(np.stack([u[:, :2] @ r_y, u[:, 2:] @ r_y], axis=1), y, dt)
+    k = frd.excited  # only where the record excites the plant (a PRBS's spectrum falls to its nulls)
+    return MeasuredContact(np.asarray(frd.f_hz, float)[k], np.asarray(frd.P, complex)[k][:, [1, 3], :],
+                           np.asarray(frd.coherence, float)[k][:, [1, 3]])
+
+
+def contact_models(plant, u_g, record: dict | None, dt: float, kind: str
+                   ) -> tuple["MeasuredContact | None", "ContactModel | MeasuredContact | None"]:
+    """(the measured model the rule uses, or None: the rigid one; the other model, or None) for
+    ``stabilise.liftoff_contact_model`` ``kind``: the measured model (:func:`measured_contact`)
+    where ``kind`` is 'measured' and plant.h5 has the contact ``record`` (u, y), with the rigid
+    :func:`contact_model` beside it; else the rigid model, with the measured one beside it where
+    the record exists."""
+    measured = measured_contact(record["u"], record["y"], dt) if record else None
+    if kind == "measured" and measured is not None:
+        return measured, contact_model(plant, u_g)
+    return None, measured
 
 
 def contact_model(plant, u_g) -> ContactModel | None:
@@ -134,7 +249,7 @@ def contact_model(plant, u_g) -> ContactModel | None:
                         float(td.contact_damping_ns_per_m))
 
 
-def contact_loop_gain(K: ct.StateSpace, cm: ContactModel, dt: float, n_freq: int = N_FREQ,
+def contact_loop_gain(K: ct.StateSpace, cm: "ContactModel | MeasuredContact", dt: float, n_freq: int = N_FREQ,
                       refine: bool = False, modal: bool = False) -> tuple[float, float]:
     """kappa = max sigma_max(L(jw)) over the contact band (module docstring) and where it peaks.
 
@@ -142,7 +257,9 @@ def contact_loop_gain(K: ct.StateSpace, cm: ContactModel, dt: float, n_freq: int
     ----------
     K : control.StateSpace
         Discrete controller e (um, [x_f, y_f, x_r, y_r]) -> u (V, [v_f, w_f, v_r, w_r]).
-    cm : ContactModel
+    cm : ContactModel or MeasuredContact
+        The rigid bearing-mass contact plant (module docstring) or the measured contact FRD's y
+        block (:class:`MeasuredContact`): its band and its loop's sigma_max.
     dt : float
         Sample time (s).
     n_freq : int
@@ -173,11 +290,10 @@ def contact_loop_gain(K: ct.StateSpace, cm: ContactModel, dt: float, n_freq: int
 
         f = resonance_grid(f, np.linalg.eigvals(np.asarray(K.A, float)), dt)
         f = f[(f >= f_lo) & (f <= f_hi)]
-    w = 2 * np.pi * f
     if modal:
         H = np.moveaxis(freqresp_modal(K, f, dt), 0, -1)  # (4, 4, F), V/um
     else:
-        H = _response(K, np.exp(1j * w * dt))  # (4, 4, F), V/um
+        H = _response(K, np.exp(1j * (2 * np.pi * f) * dt))  # (4, 4, F), V/um
     if H.ndim == 2:
         H = H[:, :, None]
     r_y = rot45()[:, 1]  # y force per unit command along [v, w]; y displacement's [v, w] components
@@ -186,11 +302,7 @@ def contact_loop_gain(K: ct.StateSpace, cm: ContactModel, dt: float, n_freq: int
     Sy = np.zeros((4, 2))
     Sy[1, 0] = Sy[3, 1] = 1.0
     Kyy = np.einsum("ij,jkf,kl->fil", Tu, H, Sy) * 1e6  # V/m
-    amp = np.abs(1.0 / (1.0 + 1j * f / cm.amp_bandwidth_hz)) * np.abs(np.sinc(f * dt))
-    Pc = (cm.ki_td_n_per_a[None, :] * cm.amp_k_a_per_v * amp[:, None]
-          / (cm.contact_stiffness_n_per_m - cm.mass_kg[None, :] * w[:, None] ** 2
-             + 1j * cm.contact_damping_ns_per_m * w[:, None]))  # (F, 2) m/N * N/V
-    sv = np.linalg.svd(Pc[:, :, None] * Kyy, compute_uv=False)[:, 0]
+    sv = cm.loop_sv(f, Kyy, dt)
     k = int(np.argmax(sv))
     return float(sv[k]), float(f[k])
 
@@ -266,6 +378,17 @@ class LiftoffChoice:
     search: object | None = None
     search_design_db: float | None = None  # its design's design score (dB), when it found one
     gate_db: float | None = None  # the design-score limit rule 3 applies (stabilise.sensitivity_gate_db)
+    #: the contact model the rule did not use (the rigid one beside the measured, or the measured
+    #: one beside the rigid where plant.h5 has the record), and its kappa of the lifting controller
+    #: (:meth:`with_other`; reported, not used)
+    other: "ContactModel | MeasuredContact | None" = None
+    kappa_other: float | None = None
+
+    def with_other(self, K: ct.StateSpace) -> "LiftoffChoice":
+        """This choice with :attr:`other`'s kappa of ``K`` (the controller that lifts) recorded."""
+        if self.other is None or self.contact is None:
+            return self
+        return replace(self, kappa_other=contact_loop_gain(K, self.other, self.dt, refine=True)[0])
 
     def kappa_of(self, K: ct.StateSpace) -> tuple[float, float]:
         """:func:`contact_loop_gain` of ``K`` on this choice's contact model, on the refined grid."""
@@ -316,8 +439,12 @@ class LiftoffChoice:
 
     def metrics(self) -> dict:
         """stabilise.h5's record of the rule (None where it does not apply; the constrained search's
-        record only where it ran)."""
+        record only where it ran).  ``liftoff_contact_model`` names the contact plant kappa is on
+        (``rigid``: the bearing-mass model; ``measured``: the contact FRD, with its y coherence
+        where kappa peaks); ``liftoff_contact_gain_{rigid,measured}_model`` the other model's
+        kappa of the same controller, where both exist."""
         out = {
+            "liftoff_contact_model": None if self.contact is None else self.contact.KIND,
             "liftoff_contact_rule": self.rule,
             "liftoff_contact_gain": self.kappa,
             "liftoff_contact_gain_liftoff_lqgi": self.kappa_liftoff,
@@ -327,6 +454,11 @@ class LiftoffChoice:
             "liftoff_contact_resonance_hz_min": None if self.resonance_hz is None else float(min(self.resonance_hz)),
             "liftoff_contact_resonance_hz_max": None if self.resonance_hz is None else float(max(self.resonance_hz)),
         }
+        if isinstance(self.contact, MeasuredContact):
+            out["liftoff_contact_coherence_at_peak"] = (None if self.peak_hz is None else
+                                                        self.contact.coherence_at(self.peak_hz))
+        if self.other is not None and self.kappa_other is not None:
+            out[f"liftoff_contact_gain_{self.other.KIND}_model"] = self.kappa_other
         cs = self.search
         if cs is not None:
             out.update({"liftoff_contact_search_gain": cs.kappa, "liftoff_contact_search_gain_max": cs.kappa_max,
@@ -343,7 +475,9 @@ class LiftoffChoice:
         """The stage's log line."""
         if self.rule < 0:
             return "lift-off on the touchdown bearings: no contact check (no touchdown data, gravity or standstill command)"
-        head = (f"lift-off on the touchdown bearings (contact resonances {min(self.resonance_hz):.0f}-"
+        kind = ContactModel.KIND if self.contact is None else self.contact.KIND
+        head = (f"lift-off on the touchdown bearings ({kind} contact model, contact resonances "
+                f"{min(self.resonance_hz):.0f}-"
                 f"{max(self.resonance_hz):.0f} Hz): contact loop gain {self.kappa_liftoff:.3f} lift-off LQGi, "
                 f"{self.kappa_lqgi:.3f} LQGi; ")
         tail = ("" if self.kappa_initial is None or self.kappa_initial < 1 else
@@ -373,7 +507,7 @@ class LiftoffChoice:
 
 
 def choose_liftoff(plant, u_g, K_liftoff: ct.StateSpace, K_lqgi: ct.StateSpace, dt: float,
-                   K_initial: ct.StateSpace | None = None) -> LiftoffChoice:
+                   K_initial: ct.StateSpace | None = None, models: tuple | None = None) -> LiftoffChoice:
     """The controller that lifts the rotor off its touchdown bearings: the lift-off LQGi when its
     contact loop gain :func:`contact_loop_gain` (on the refined grid) is below 1 (rule 0); else the
     one of the lift-off LQGi and the LQGi with the smaller contact loop gain (rule 1: the LQGi then
@@ -394,17 +528,23 @@ def choose_liftoff(plant, u_g, K_liftoff: ct.StateSpace, K_lqgi: ct.StateSpace, 
     K_initial : control.StateSpace, optional
         The recipe's levitating controller: its contact loop gain is recorded (and warned about
         from 1 up), not acted on (the user's controller is not the stage's to change).
+    models : (MeasuredContact or None, model or None), optional
+        :func:`contact_models`: the measured contact model kappa is on instead of the rigid
+        :func:`contact_model` (None: the rigid one), and the other model, whose kappa of the
+        lifting controller :meth:`LiftoffChoice.with_other` records.
 
     Returns
     -------
     LiftoffChoice
-        rule -1 (and the lift-off LQGi) when :func:`contact_model` gives None.
+        rule -1 (and the lift-off LQGi) when neither a measured nor a rigid contact model exists.
     """
-    cm = contact_model(plant, u_g)
+    measured, other = (None, None) if models is None else models
+    cm = measured if measured is not None else contact_model(plant, u_g)
     if cm is None:
         return LiftoffChoice(False, -1, None, None, None, None, None)
     kl, fl = contact_loop_gain(K_liftoff, cm, dt, refine=True)
     kq, fq = contact_loop_gain(K_lqgi, cm, dt, refine=True)
     rule = 0 if kl < 1.0 else (1 if kq < kl else 2)
     ki = None if K_initial is None else contact_loop_gain(K_initial, cm, dt, refine=True)[0]
-    return LiftoffChoice(rule == 1, rule, kl, kq, fl, fq, tuple(float(x) for x in cm.resonance_hz), ki, cm, float(dt))
+    return LiftoffChoice(rule == 1, rule, kl, kq, fl, fq, tuple(float(x) for x in cm.resonance_hz), ki, cm, float(dt),
+                         other=other)

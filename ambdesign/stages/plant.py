@@ -71,12 +71,16 @@ def run(ctx: StageContext) -> Path:
 
     spins = r.experiment.prbs_at_speed and isinstance(pl.sim, Spindle) and max(speeds) > 0
     at_speed = float(max(speeds)) if spins else None
-    es = ex.run_experiments(pl.sim, K, dt, pl.substeps, r.experiment, pl.noise_um, at_speed, log=ctx.log)
-    _gate_records(es.records, pl)
+    contact = _contact_on(r, pl)
+    es = ex.run_experiments(pl.sim, K, dt, pl.substeps, r.experiment, pl.noise_um, at_speed, log=ctx.log,
+                            contact=contact)
+    _gate_records({k: v for k, v in es.records.items() if k != "contact"}, pl)
     _experiment_data(art, es, dt)
     recs = es.records
     art.metrics.update(prbs_samples=int(len(recs["prbs"].u)), validation_samples=int(len(recs["validation"].u)),
                       prbs_y_rms_um=summary.rms(recs["prbs"].y), sweep_n_freq=int(len(es.f_hz)))
+    if contact:
+        _gate_contact(recs["contact"], pl)
     # labelled truth check: how far the measured FRD is from the linear high-order model
     truth0 = pl.truths[speeds[0]]
     med, mx = summary.sweep_truth_error_db(es.f_hz, es.P, truth0, dt)
@@ -172,6 +176,30 @@ def _gate_records(recs: dict, pl: _Plant):
                           f"{pl.u_lim_v:g} V): lower experiment.prbs.amplitude_v")
 
 
+def _contact_on(r, pl: _Plant) -> bool:
+    """Whether the PRBS on the touchdown bearings is run (:func:`ambdesign.bench.experiments.contact_record`):
+    ``experiment.contact.enabled`` on a bench or FE spindle with gravity (a vertical spindle's rotor does not
+    rest on its radial touchdown bearings)."""
+    g = float(getattr(r.plant, "gravity_m_per_s2", 0.0) or 0.0)
+    return bool(r.experiment.contact.enabled and isinstance(pl.sim, Spindle) and g > 0.0)
+
+
+def _gate_contact(rec, pl: _Plant) -> None:
+    """Safety gate of the contact record: the rotor stayed on both touchdown bearings (radial gap
+    beyond the clearance at every sample: a linear contact, not a rotor hopping off); its
+    metrics: the smallest gap, and the rms of the x readings (how far the rotor rolled on the
+    clearance circle, which the record does not excite)."""
+    gap = float(rec.gap.min())
+    pl.art.gates.require(
+        "contact_stays_on_touchdown", gap, ">", pl.clearance_um, "um",
+        "smallest radial displacement at the touchdown bearings during the PRBS with the rotor resting on them",
+        f"the rotor left its touchdown bearings during the contact PRBS (radial {gap:.1f} um <= clearance "
+        f"{pl.clearance_um:g} um): lower experiment.contact.amplitude_v or raise experiment.contact.press_v")
+    x = rec.y[:, [0, 2]]
+    pl.art.metrics.update(contact_samples=int(len(rec.u)), contact_gap_min_um=gap,
+                          contact_x_rms_um=float(np.sqrt(np.mean((x - x.mean(axis=0)) ** 2))))
+
+
 def _controller_system(K) -> System:
     return System.from_matrices(K.A, K.B, K.C, K.D, K.dt, [f"e{i}" for i in range(1, 5)], INPUT_NAMES,
                                 OUTPUT_UNITS, INPUT_UNITS)
@@ -187,6 +215,11 @@ def _run_measured(ctx: StageContext, K, inp: _Inputs) -> Path:
         setattr(art, name, {"u": rec.u, "y": rec.y,
                             "excitation": rec.excitation if rec.excitation is not None else np.zeros_like(rec.u)})
         metrics[f"{name}_samples"] = int(len(rec.u))
+    if spec.contact_path is not None:
+        rec = read_record(spec.contact_path, ctx.recipe.dt_s, open_loop=True)
+        art.contact = {"u": rec.u, "y": rec.y,
+                       "excitation": rec.excitation if rec.excitation is not None else np.zeros_like(rec.u)}
+        metrics["contact_samples"] = int(len(rec.u))
     f, P = inp.sweep
     art.sweep = frd_group(f, P)
     metrics["sweep_n_freq"] = int(len(f))
@@ -194,6 +227,8 @@ def _run_measured(ctx: StageContext, K, inp: _Inputs) -> Path:
             f"{len(f)} sweep frequencies")
     inputs = dict(ctx.input_files, prbs_record=Path(spec.prbs_path), validation_record=Path(spec.validation_path),
                   sweep_record=Path(spec.sweep_path))
+    if spec.contact_path is not None:
+        inputs["contact_record"] = Path(spec.contact_path)
     return _write(ctx, art, inputs)
 
 

@@ -50,6 +50,7 @@ class _Inputs:
     speed_model_hz: float
     initial: object | None = None  # the recipe's levitating controller (control.StateSpace, e -> u), or None
     u_standstill: np.ndarray | None = None  # mean command (V) of the standstill PRBS record (levitated, centred)
+    contact: dict | None = None  # the PRBS record on the touchdown bearings (u, y), when plant.h5 has one
 
 
 def run(ctx: StageContext) -> Path:
@@ -115,10 +116,9 @@ def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet, drawn
     Zone A on the rig's data (issue 14): the design that is to lift -- the lift-off LQGi under
     rule 0 or -1 (no touchdown data: no contact condition), the contact-constrained search's design,
     the lift-off LQGi kept under rule 2 -- has its gains tuned when its design score (sweep FRD and
-    every design model) is above stabilise.sensitivity_gate_db
-    (:func:`ambdesign.stabilise.search.tune_to_gate`; the contact loop gain kept below 1 where it
-    was), so that the truth gate checks a design the rig's data
-    already put in zone A.  ``stabilise.liftoff.search.gain_tuning_steps`` sets its steps (unset:
+    every design model) is above stabilise.sensitivity_gate_db (:func:`ambdesign.stabilise.search.tune_to_gate`;
+    the contact loop gain kept below 1 where it was), so that the truth gate checks a design the rig's
+    data already put in zone A.  ``stabilise.liftoff.search.gain_tuning_steps`` sets its steps (unset:
     :data:`ambdesign.stabilise.search.ZONE_A_STEPS`; 0: off)."""
     spec = ctx.recipe.stabilise
     gate_db, bw = spec.sensitivity_gate_db, spec.liftoff.bandwidth_min_hz
@@ -127,8 +127,9 @@ def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet, drawn
     def to_gate(c, admissible=None):
         return tune_to_gate(c, ds, bw, gate_db, steps, log=lambda s: ctx.log(f"liftoff: {s}"), admissible=admissible)
 
+    models = td.contact_models(ctx.recipe.plant, inp.u_standstill, inp.contact, inp.dt, spec.liftoff_contact_model)
     lift = td.choose_liftoff(ctx.recipe.plant, inp.u_standstill, chosen["liftoff"].lqgi.controller,
-                             chosen["lqgi"].lqgi.controller, inp.dt, inp.initial)
+                             chosen["lqgi"].lqgi.controller, inp.dt, inp.initial, models)
     if lift.rule == 0:  # it lifts cleanly: tuned to the gate only with its contact loop gain kept below 1
         kappa_of = lift.kappa_of
         tuned = to_gate(chosen["liftoff"], admissible=lambda L: kappa_of(L.controller)[0] < 1.0)
@@ -152,7 +153,7 @@ def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet, drawn
         chosen["liftoff"] = lift.search.best
     elif lift.use_lqgi:
         chosen["liftoff"] = chosen["lqgi"]
-    return lift
+    return lift if lift.other is None else lift.with_other(chosen["liftoff"].lqgi.controller)
 
 
 def _quality_gates(gates: GateBook, spec, lqgi, gate, init: dict) -> None:
@@ -414,7 +415,7 @@ def _read_inputs(ctx: StageContext) -> _Inputs:
                    None if ms is None else (ms.A, ms.B, ms.C, ms.D),
                    float(ident.metrics.get("speed_model_hz", float("nan"))) if ms is not None else float("nan"),
                    None if plant.initial is None else plant.initial.to_control(),
-                   np.asarray(plant.prbs["u"], float).mean(axis=0))
+                   np.asarray(plant.prbs["u"], float).mean(axis=0), plant.contact or None)
 
 
 def _write(ctx: StageContext, chosen: dict, tables: dict, metrics: dict, dt: float, gates: GateBook) -> Path:

@@ -1,0 +1,178 @@
+"""The contact FRD and the lift-off check on it (issue 14, zoo s0-003's violent lift-off):
+ambdesign.identify.contact, ambdesign.bench.experiments.contact_record and
+ambdesign.stabilise.touchdown.MeasuredContact."""
+
+from __future__ import annotations
+
+import control as ct
+import numpy as np
+import pytest
+
+from ambdesign.bench import experiments as ex
+from ambdesign.bench.spindle import rot45
+from ambdesign.identify.contact import contact_frd
+from ambdesign.recipe import BenchPlant, ContactPRBSSpec
+from ambdesign.stabilise import touchdown as td
+
+DT = 1e-4
+
+
+def _contact_plant(m_b, k_c, c_c, gain):
+    """The linear contact model of each bearing (touchdown.py's rigid model, decoupled): its y force
+    command (V) -> y (um), gain (N/V) / (k_c - m_b w^2 + j c_c w), continuous, 2 x 2 diagonal."""
+    sys = [ct.tf([gain[b] * 1e6], [m_b[b], c_c, k_c]) for b in range(2)]
+    return ct.append(*(ct.tf2ss(s) for s in sys))
+
+
+def test_contact_frd_against_closed_form():
+    """H1 from a synthetic open-loop record (PRBS through the ZOH-sampled linear contact model, sensor noise)
+    against the model's closed form: the exact ZOH response (python-control's c2d) within 3 % of its peak over
+    100-2000 Hz, and the continuous closed form gain / (k_c - m_b w^2 + j c_c w) in magnitude where the hold's
+    lag is small (below 500 Hz, 2 %); coherence near 1 to 1 kHz (above it the mass line falls towards the noise); no cross-coupling where the model has none."""
+    m_b, k_c, c_c, gain = np.array([8.0, 5.0]), 1e8, 2e4, np.array([400.0, 300.0])
+    G = _contact_plant(m_b, k_c, c_c, gain)
+    Gd = ct.c2d(G, DT, "zoh")
+    n = 40000
+    u = ex.prbs(n, ContactPRBSSpec(amplitude_v=0.3, clock_divider=1), seed=3, channels=2)
+    y = ct.forced_response(Gd, U=u.T).outputs.T
+    y = y + 0.05 * np.random.default_rng(0).standard_normal(y.shape)
+    c = contact_frd(u + 2.0, y - 200.0, DT)  # the press command and the resting offset removed per segment
+    band = (c.f_hz >= 100) & (c.f_hz <= 2000)
+    ref = np.moveaxis(np.asarray(Gd(np.exp(2j * np.pi * c.f_hz * DT))), -1, 0)  # (F, 2, 2)
+    err = np.abs(c.P - ref)[band].max(axis=0)
+    peak = np.abs(ref[band]).max(axis=0)
+    assert np.all(err[[0, 1], [0, 1]] < 0.03 * peak[[0, 1], [0, 1]])
+    assert np.all(err[[0, 1], [1, 0]] < 0.03 * peak[[0, 1], [0, 1]])  # no coupling estimated where none is
+    lo = (c.f_hz >= 100) & (c.f_hz <= 500)
+    w = 2 * np.pi * c.f_hz[lo]
+    for b in range(2):
+        closed = gain[b] * 1e6 / (k_c - m_b[b] * w**2 + 1j * c_c * w)
+        np.testing.assert_allclose(np.abs(c.P[lo, b, b]), np.abs(closed), rtol=0.02)
+    assert c.coherence[(c.f_hz >= 100) & (c.f_hz <= 1000)].min() > 0.95  # noise-free the record's own bound
+
+
+def test_contact_record_bench_stays_on_bearings():
+    """The bench rotor resting on its touchdown bearings under the default experiment.contact: it stays on them
+    (radial gap beyond the clearance at every sample), does not roll (x readings at the noise level), and the y
+    FRD's coherence is high over the contact band; with the levitated records' 4 sub-steps (spec.substeps 1)
+    the explicit integrator's stiff contact chatters and the rotor leaves its bearings (the reason for the
+    experiment's sub-step floor)."""
+    from ambdesign.bench.spindle import build_spindle
+
+    plant = BenchPlant()
+    sp = build_spindle(plant)
+    spec = ContactPRBSSpec(duration_s=0.5)
+    rec, exc = ex.contact_record(sp, DT, plant.substeps, spec, plant.sensors.noise_std_um)
+    clearance = plant.touchdown.clearance_um
+    assert rec.gap.min() > clearance
+    assert np.std(rec.y[:, [0, 2]], axis=0).max() < 3 * plant.sensors.noise_std_um
+    np.testing.assert_allclose(exc[:, :2] @ rot45()[:, 0], 0.0, atol=1e-12)  # no x excitation
+    mc = td.measured_contact(rec.u, rec.y, DT)
+    lo = mc.band_hz(DT)[0]
+    assert np.median(mc.coherence[(mc.f_hz >= lo) & (mc.f_hz <= 2 * mc.resonance_hz.max())]) > 0.9
+    coarse, _ = ex.contact_record(sp, DT, plant.substeps, spec.model_copy(update={"substeps": 1}), 0.0)
+    assert coarse.gap.min() < clearance
+
+
+_Y_SEL = np.array([[0, 1.0, 0, 0], [0, 0, 0, 1.0]])  # (2, 4): the y errors
+_Y_OUT = np.kron(np.eye(2), rot45()[:, 1][:, None])  # (4, 2): each bearing's y force command -> [v, w]
+
+
+def _bench_rigid():
+    """The rigid contact model of the bench recipe, for a hold command of 1 V per bearing on its y direction."""
+    plant = BenchPlant()
+    u_g = np.tile(rot45()[:, 1], 2) * np.array([1.0, 1.0, 0.6, 0.6])
+    return plant, u_g, td.contact_model(plant, u_g)
+
+
+def _measured_like(cm, f, coupling=None):
+    """A MeasuredContact whose y block is the rigid model's diag(P_c) (um/V), plus ``coupling`` (F, 2, 2)."""
+    w = 2 * np.pi * f
+    amp = np.abs(1.0 / (1.0 + 1j * f / cm.amp_bandwidth_hz)) * np.abs(np.sinc(f * DT))
+    Pc = (cm.ki_td_n_per_a[None, :] * cm.amp_k_a_per_v * amp[:, None]
+          / (cm.contact_stiffness_n_per_m - cm.mass_kg[None, :] * w[:, None] ** 2
+             + 1j * cm.contact_damping_ns_per_m * w[:, None])) * 1e6
+    P = np.zeros((len(f), 2, 2), complex)
+    P[:, 0, 0], P[:, 1, 1] = Pc[:, 0], Pc[:, 1]
+    if coupling is not None:
+        P = P + coupling
+    return td.MeasuredContact(f, P, np.ones((len(f), 2)))
+
+
+def test_measured_kappa_equals_rigid_on_the_rigid_plant():
+    """On an FRD that is the rigid model itself (10 Hz bins), the measured kappa of a static y controller (its
+    peak at the contact resonance, inside both bands) is the rigid one: the same loop, sigma_max(P K_yy), to the
+    bins' interpolation error."""
+    plant, u_g, cm = _bench_rigid()
+    f = np.arange(10.0, 4990.0, 10.0)
+    K = ct.ss([], [], [], 0.02 * _Y_OUT @ _Y_SEL, DT)  # 0.02 V/um from each y error to its bearing's y force
+    mc = _measured_like(cm, f)
+    k_r, f_r = td.contact_loop_gain(K, cm, DT, refine=True)
+    k_m, f_m = td.contact_loop_gain(K, mc, DT, refine=True)
+    lo, hi = mc.band_hz(DT)
+    assert lo < f_r < hi and hi == f[-1]  # the measured band: f_c,min / 2 to the last bin
+    assert k_m == pytest.approx(k_r, rel=0.01) and f_m == pytest.approx(f_r, abs=10.0)
+
+
+def test_rule_refuses_what_the_rigid_kappa_accepts():
+    """A case like zoo s0-003's: the rotor's bending in contact puts a coupled front-rear resonance at 1200 Hz,
+    between bending modes, where the rigid bearing-mass model is 2.5x too small; a lift-off controller with its
+    peak gain there has rigid kappa 0.9 (rule 0: it would lift) but measured kappa above 1, so
+    choose_liftoff with the measured contact model refuses it (rule 1 or 2: the contact-constrained search
+    runs).  Without the measured model (the rigid rule) it is accepted: this test fails without the rule."""
+    plant, u_g, cm = _bench_rigid()
+    f = np.arange(10.0, 4990.0, 10.0)
+    # a coupled resonance at 1200 Hz (front and rear in opposite phase), 2.5x the rigid line there
+    f0, z0 = 1200.0, 0.02
+    i0 = int(np.argmin(np.abs(f - f0)))
+    rigid_line = np.abs(_measured_like(cm, f).P_yy_um_per_v[i0, 1, 1])
+    r = 2.5 * rigid_line * (2j * z0 * f0 * f) / (f0**2 - f**2 + 2j * z0 * f0 * f)
+    coupling = np.einsum("f,ij->fij", r, np.array([[1.0, -1.0], [-1.0, 1.0]]))
+    mc = _measured_like(cm, f, coupling)
+    # a controller whose y gain peaks at 1200 Hz: a band-pass on each y channel
+    w0 = 2 * np.pi * f0
+    bp = ct.tf2ss(ct.c2d(ct.tf([2 * 0.05 * w0, 0], [1, 2 * 0.05 * w0, w0**2]), DT, "tustin"))
+    Kbp = ct.append(bp, bp)
+    K0 = ct.ss(Kbp.A, Kbp.B @ _Y_SEL, _Y_OUT @ Kbp.C, _Y_OUT @ Kbp.D @ _Y_SEL, DT)
+    k0 = td.contact_loop_gain(K0, cm, DT, refine=True)[0]
+    K = K0 * (0.9 / k0)  # rigid kappa 0.9
+    K_lqgi = K * 10.0
+    rigid = td.choose_liftoff(plant, u_g, K, K_lqgi, DT)
+    assert rigid.rule == 0 and rigid.kappa_liftoff == pytest.approx(0.9, rel=1e-6)
+    meas = td.choose_liftoff(plant, u_g, K, K_lqgi, DT, models=(mc, cm))
+    assert meas.contact.KIND == "measured" and meas.kappa_liftoff > 1.0 and meas.rule in (1, 2)
+    assert abs(meas.peak_hz_liftoff - f0) < 30.0
+    m = meas.with_other(K).metrics()
+    assert m["liftoff_contact_model"] == "measured" and m["liftoff_contact_gain_rigid_model"] == pytest.approx(0.9, rel=1e-6)
+    assert rigid.metrics()["liftoff_contact_model"] == "rigid"
+
+
+def test_measured_plant_reads_the_contact_record(small_chain, tmp_path):
+    """A rig's CSV record on the touchdown bearings (plant.contact_path) reaches plant.h5 as the bench's does,
+    sample for sample, so that stabilise checks the lift-off on its FRD; without it plant.h5 has no contact
+    record (stabilise then uses the rigid model)."""
+    from ambdesign import pipeline
+    from ambdesign.artefacts import PlantArtefact
+    from ambdesign.bench.measured import write_record_csv
+    from ambdesign.recipe import load_recipe
+    from conftest import SMALL, write_recipe
+    from typer.testing import CliRunner
+
+    from ambdesign.cli import app
+
+    _, out = small_chain
+    bench = PlantArtefact.read(out / "plant.h5", force=True)
+    r = CliRunner().invoke(app, ["export-records", str(out / "plant.h5"), "--out", str(tmp_path), "--format", "csv"])
+    assert r.exit_code == 0, r.output
+    write_record_csv(tmp_path / "contact.csv", bench.contact["u"], bench.contact["y"], bench.contact["excitation"], DT)
+    plant = {"source": "measured", **{f"{k}_path": str(tmp_path / f"{k}.csv") for k in ("prbs", "validation", "sweep")}}
+    for name, extra in (("with", {"contact_path": str(tmp_path / "contact.csv")}), ("without", {})):
+        rp = write_recipe(tmp_path / f"{name}.yaml", dict(SMALL, plant={**plant, **extra}, verify={"scenarios": []}))
+        o = tmp_path / name
+        pipeline.run_stage(pipeline.BY_NAME["plant"], load_recipe(rp), rp, o, quiet=True, figures=False)
+        got = PlantArtefact.read(o / "plant.h5", force=True).contact
+        if extra:
+            for k in ("u", "y", "excitation"):
+                np.testing.assert_array_equal(got[k], bench.contact[k])
+        else:
+            assert not got
