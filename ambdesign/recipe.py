@@ -530,8 +530,9 @@ class PRBSSpec(Strict):
 
 class ContactPRBSSpec(Strict):
     """The PRBS on the touchdown bearings (issue 14, zoo s0-003's lift-off): with no controller and
-    the rotor resting on its touchdown bearings (the bias flux and gravity press it on), a
-    maximum-length sequence on the four commands; its record gives stabilise the contact FRD on
+    the rotor resting on its touchdown bearings (the bias flux, gravity and a press command hold it
+    on), a maximum-length sequence along each bearing's y force direction; its record gives
+    stabilise the contact FRD on
     which the lift-off controller's contact loop gain is checked
     (``stabilise.liftoff_contact_model: measured``; :func:`ambdesign.bench.experiments.contact_record`,
     :func:`ambdesign.identify.contact.contact_frd`).  Bench and FE plants with touchdown bearings
@@ -539,8 +540,9 @@ class ContactPRBSSpec(Strict):
 
     enabled: bool = _D("Run the experiment (bench and fe plants with gravity); false: no contact record, "
                        "stabilise checks the lift-off on the rigid bearing-mass contact model.", True)
-    amplitude_v: Pos = _D("PRBS amplitude along each bearing's y force direction (V; the x directions are not excited); small against press_v, so that the rotor stays on its "
-                          "bearings and rolls little (plant.h5 gate contact_stays_on_touchdown).", 0.1)
+    amplitude_v: Pos = _D("PRBS amplitude along each bearing's y force direction (V; x is not excited); small against "
+                          "press_v, so that the rotor stays on its bearings (plant.h5 gate contact_stays_on_touchdown).",
+                          0.1)
     press_v: NonNeg = _D("Static command pressing each bearing's share of the rotor down (gravity's side) onto its "
                          "touchdown bearing (V along the -y force direction); with gravity it holds the rotor at the "
                          "bottom of the clearance circle against the PRBS's x force.", 2.0)
@@ -548,7 +550,8 @@ class ContactPRBSSpec(Strict):
     clock_divider: Annotated[int, Field(ge=1, le=100)] = _D(
         "Samples per PRBS chip (2: a flat excitation spectrum to a quarter of the sample rate, the contact band).", 2)
     duration_s: Span = _D("Length of the record (s); longer lowers the FRD's variance (Welch segments).", 2.0)
-    settle_s: NonNegSpan = _D("Time on the bearings with zero command before the record starts (s), discarded.", 0.1)
+    settle_s: NonNegSpan = _D("Time on the bearings under the press command before the record starts (s), discarded.",
+                              0.1)
     seed: Seed = _D("Seed of the PRBS offsets and the sensor noise of the record.", 5)
     substeps: Annotated[int, Field(ge=1, le=64)] = _D(
         "Least integration substeps of the truth simulation for this record (bench and fe plants): the contact held "
