@@ -76,15 +76,19 @@ def test_run_show_export_and_skip(tmp_path, small_chain):
         assert k in s["metrics"]
     v = json.loads(runner.invoke(app, ["show", str(out / "verify.h5"), "--json"]).stdout)
     assert set(v["inputs"]) == {"plant", "identify", "stabilise", "detect", "invert", "afc"}
-    # export
-    for fmt in ["mat", "npz", "json"]:
-        r4 = runner.invoke(app, ["export", str(out / "plant.h5"), "--format", fmt])
+    # export.  The JSON of stabilise.h5 (114 kB, text datasets and the weights' JSON among its numbers), not of
+    # plant.h5 (3.5 MB of numbers: 2.4 CPU-s of JSON text for the same command path); the JSON export's content is
+    # tested in tests/test_export.py
+    for art, fmt in [("plant", "mat"), ("plant", "npz"), ("stabilise", "json")]:
+        r4 = runner.invoke(app, ["export", str(out / f"{art}.h5"), "--format", fmt])
         assert r4.exit_code == 0, r4.output
     m = scipy.io.loadmat(out / "plant.mat")
     with h5py.File(out / "plant.h5") as f:
         np.testing.assert_array_equal(m["initial_A"], f["systems/initial/A"][()])
     assert "truth_0hz_A" in np.load(out / "plant.npz").files
-    assert json.loads((out / "plant.json").read_text())["schema"] == "ambdesign.plant"
+    j = json.loads((out / "stabilise.json").read_text())
+    with h5py.File(out / "stabilise.h5") as f:
+        assert j["schema"] == "ambdesign.stabilise" and j["systems"]["lqgi"]["A"] == f["systems/lqgi/A"][()].tolist()
     assert runner.invoke(app, ["export", str(out / "plant.h5"), "--format", "xls"]).exit_code == 2
     # a changed plant.h5 makes the inputs of verify stale: refused, unless --force
     with h5py.File(out / "plant.h5", "a") as f:  # other content, re-signed as a re-run of the plant stage would
