@@ -100,6 +100,25 @@ def four():
 SMALL = LQGiSearch(n_random=8, n_polish=0, polish_evals=0, gain_tuning_steps=8, seed=3)
 
 
+@pytest.fixture(scope="module")
+def plain_fits(four):
+    """The weight search without gain tuning and ``fit(max_nfev)``, the plain fit (no cap) from its
+    design to the initial controller's loop with that many evaluations: the start of
+    :func:`test_cap_pass_holds_the_fit_below_the_initial_peak`, whose misses share the plain fit
+    and (when their cap passes take as many evaluations) the fit given the cap pass's evaluations
+    too.  Each fit is made once in the module (deterministic: the same fit, bit for bit)."""
+    ds, Ki = four
+    plain, _ = S.search(ds, SMALL.model_copy(update={"gain_tuning_steps": 0}), 5.0, target_db=1e3)
+    fits = {}
+
+    def fit(max_nfev=I.FIT_NFEV):
+        if max_nfev not in fits:
+            fits[max_nfev] = I.fit_initial(plain.lqgi, Ki, ds, max_nfev=max_nfev)
+        return fits[max_nfev]
+
+    return plain, fit
+
+
 def test_search_is_never_worse_on_the_frd_than_the_initial_controller(four):
     """A small search whose weight search does not reach the initial controller's FRD peak: the
     design returned is no worse on the FRD than the initial controller (the stage's gate
@@ -137,7 +156,7 @@ def test_keep_bandwidth_ranks_by_the_plain_score(four):
 
 
 @pytest.mark.parametrize("miss_db", [0.01, 0.05])
-def test_cap_pass_holds_the_fit_below_the_initial_peak(four, miss_db):
+def test_cap_pass_holds_the_fit_below_the_initial_peak(four, plain_fits, miss_db):
     """The fit's cap pass: from a fit whose FRD peak lands above the cap, the second pass holds
     every FRD point and axis below it (the figure checked by the search's own axis_peak, an LU
     solve per frequency), at a small cost in the loop's likeness: its relative residual within
@@ -151,8 +170,8 @@ def test_cap_pass_holds_the_fit_below_the_initial_peak(four, miss_db):
     full hinge weight (CAP_CONTINUATION = (1.0,)) crawls along the cap: relative residual 0.136
     against 0.0115 at a 0.005 dB miss, which this test rejects."""
     ds, Ki = four
-    plain, _ = S.search(ds, SMALL.model_copy(update={"gain_tuning_steps": 0}), 5.0, target_db=1e3)
-    free = I.fit_initial(plain.lqgi, Ki, ds)
+    plain, fit = plain_fits
+    free = fit()
     before = S.axis_peak(ds.P_frd, freqresp(free.lqgi.controller, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
     cap_db = before - miss_db  # the plain fit misses the cap by miss_db ...
     capped = I.fit_initial(plain.lqgi, Ki, ds, cap_db=cap_db)
@@ -160,7 +179,7 @@ def test_cap_pass_holds_the_fit_below_the_initial_peak(four, miss_db):
     assert capped.frd_peak_before_cap_db == pytest.approx(before, abs=1e-9) and capped.cap_nfev > 0
     assert after <= cap_db - 0.5 * I.CAP_TARGET_MARGIN_DB  # ... the cap pass does not
     assert capped.frd_peak_db == pytest.approx(after, abs=1e-9)
-    same = I.fit_initial(plain.lqgi, Ki, ds, max_nfev=I.FIT_NFEV + capped.cap_nfev)
+    same = fit(I.FIT_NFEV + capped.cap_nfev)
     assert same.rel_residual <= capped.rel_residual < 2 * same.rel_residual
     assert I._own_radius(capped.lqgi) < 1
 

@@ -39,10 +39,19 @@ def coupled():
     return ds, start
 
 
-def test_per_axis_tuning_trades_the_worst_direction_and_the_cap_holds_it(coupled):
+@pytest.fixture(scope="module")
+def free(coupled):
+    """The gain tuning of the start without a cap or a stop, and its log lines (the log only
+    reports: the tuning is the same with or without it), made once for the two tests that read it."""
+    ds, start = coupled
+    lines = []
+    return S.tune(start, ds, 5.0, SPEC.gain_tuning_steps, log=lines.append), lines
+
+
+def test_per_axis_tuning_trades_the_worst_direction_and_the_cap_holds_it(coupled, free):
     ds, start = coupled
     sv0 = _sv_db(ds, start.lqgi.controller)
-    free = S.tune(start, ds, 5.0, SPEC.gain_tuning_steps)
+    free, _ = free
     # the fixture: without the rule the per-axis peak falls and the worst direction rises (by > 5 dB)
     assert free.frd["peak_axis_db"] < start.frd["peak_axis_db"] - 1.0
     assert _sv_db(ds, free.lqgi.controller) > sv0 + 5.0
@@ -71,12 +80,11 @@ def test_the_limit_is_the_larger_of_the_initial_peak_and_the_target(coupled, tar
     assert plain.frd_sv_cap_db is None and plain.frd_sv_db is None  # without mimo: no rule, no record
 
 
-def test_the_tuning_stops_at_the_target(coupled):
+def test_the_tuning_stops_at_the_target(coupled, free):
     """``stop_db``: the tuning ends at its first accepted step whose score meets the target (on
     this fixture the free tuning accepts a further step after it)."""
     ds, start = coupled
-    lines = []
-    free = S.tune(start, ds, 5.0, SPEC.gain_tuning_steps, log=lines.append)
+    free, lines = free
     scores = [float(ln.split("-> ")[1].split(" dB")[0]) for ln in lines if ln.startswith("gain tuning step")]
     assert free.tuning.accepted >= 2 and len(scores) == free.tuning.accepted
     first_step = int(lines[0].split("step ")[1].split(":")[0])
