@@ -37,17 +37,38 @@ def lqg(A, B, C):
     return ct.ss(A - B @ F - L0 @ C, -L0, -F, np.zeros((4, 4)), DT), L0
 
 
-def problem(spec, f_speed=1000.0, gain=1.5):
+def problem(spec, f_speed=1000.0, gain=1.5, once=False):
     """The rule's inputs on the test plant: the model, the model at speed (flexible mode at
     ``f_speed``), the LQG, the FRD of a plant ``gain`` times the model, the q0 H-infinity design
-    and the frozen activations.  Returns a dict (model, at_speed, plants, K, L0, frd, design, alphas)."""
+    and the frozen activations.  Returns a dict (model, at_speed, plants, K, L0, frd, design, alphas).
+
+    ``once``: ``design`` synthesises each (W, W_u) once and returns that design to every later call
+    (the synthesis is deterministic: the same weights give the same design, bit for bit), for the
+    modules whose several rule runs and brute-force checks on one problem design the same
+    candidates and change nothing in the synthesis (tests/test_dobc_weights_search.py replaces its
+    realisation, and does not use it)."""
     model, at_speed, truth = plant(), plant(f_flex=f_speed), plant(gain=gain)
     K, L0 = lqg(*model[:3])
     f = np.geomspace(10.0, 3000.0, 80)
     A, B, C, _ = model
     design = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
+    if once:
+        design = _once(design)
     return dict(model=model, at_speed=at_speed, plants={"model": model, "model_at_speed": at_speed}, K=K, L0=L0,
                 frd=(f, freqresp(truth, f, DT)), design=design, alphas=db.frozen_alphas(spec.alpha_grid))
+
+
+def _once(design):
+    """``design`` with each (W, W_u), keyed by their matrices, synthesised once."""
+    made = {}
+
+    def get(W, Wu):
+        key = tuple((np.shape(getattr(S, m)), np.asarray(getattr(S, m)).tobytes()) for S in (W, Wu) for m in "ABCD")
+        if key not in made:
+            made[key] = design(W, Wu)
+        return made[key]
+
+    return get
 
 
 def problem_with_design(spec, f_speed, peak=640.0, corner_hz=250.0, wu_order=2):

@@ -121,7 +121,7 @@ def test_rule_record_same_with_the_reference_checks_on_two_candidates(monkeypatc
 
 
 def _same_record_with_the_reference_checks(spec, monkeypatch):
-    pb = problem(spec, f_speed=950.0)
+    pb = problem(spec, f_speed=950.0, once=True)  # both runs check the same syntheses
     args = (spec, pb["plants"], pb["K"], pb["frd"], DT, pb["design"], pb["alphas"])
     fast = wt.choose(*args, workers=1)
     monkeypatch.setattr(db, "worst_frozen_radius", db.worst_frozen_radius_feedback)
