@@ -146,7 +146,9 @@ def test_file_plant(tmp_path, spindle):
     np.savez(tmp_path / "p.npz", A=A, B=B[:, :4], C=C, D=D[:, :4], dt=1e-4)
     rec = dict(SMALL, plant={"source": "file", "path": "p.npz"}, verify={"scenarios": []})
     rp = write_recipe(tmp_path / "f.yaml", rec)
-    r = runner.invoke(app, ["plant", str(rp), "--out", str(tmp_path / "o")])
+    # figures off: the file plant's Bode grid (the figure the bench's chain draws, as costly as the stage's rest) is
+    # not what is tested here
+    r = runner.invoke(app, ["plant", str(rp), "--out", str(tmp_path / "o"), "--figures", "off"])
     assert r.exit_code == 0, r.output
     np.savez(tmp_path / "p.npz", A=A, B=B, C=C, D=D, dt=1e-4)  # 8 inputs: wrong shape
     p = amb_here("plant", rp, "--out", tmp_path / "o2")
