@@ -1196,7 +1196,7 @@ def _spindle_update(f, hdr, x, u_cmd, f_ext, speed_hz, angle, buf):
             x[ho + 13] = (_housing_velocity(f, hb, x, ho, 1) - vay) / (n_sub * h)
         return
     if x[5 * nm + 13] > 0.5:  # left in block coordinates by the modal path: back to eta, eta'
-        _convert(f, hdr, x, -1)
+        _convert(f, hdr, x, np.int64(-1))  # int64, not Literal[int](-1): one specialisation of _convert
     io = 2 * nm
     so = 2 * nm + 4
     uo = 2 * nm + 8

@@ -139,7 +139,7 @@ def _kernel_py(n_steps, sig, exo, exo_idx, ops, blk, idx, fpar, ipar, x, spf, sp
                 for r in range(4):
                     uc[r] = sig[idx[io + r]]
                     fe[r] = sig[idx[io + 4 + r]]
-                truth.spindle_update(spf, sph, spx, uc, fe, sig[idx[io + 12]], sig[idx[io + 13]], sb)
+                truth._spindle_update(spf, sph, spx, uc, fe, sig[idx[io + 12]], sig[idx[io + 13]], sb)
         for r in range(nlog):
             logs[k, r] = sig[log_idx[r]]
 
