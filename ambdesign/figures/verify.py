@@ -220,8 +220,9 @@ def housing_psd(fig_dir: Path, s: dict, sc) -> None:
     ax.axvline(sc.speed_hz, color="k", ls=":", lw=0.8)
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("PSD of the housing accelerometer, x ((m/s^2)^2/Hz)")
-    ax.set_title(f"{sc.name}: housing vibration at constant speed {sc.speed_hz:g} Hz, truth plant (thesis Fig. 6.18, "
-                 "bottom)", fontsize=9)
+    # two lines: on one, a long scenario name ran the title off the 7-inch canvas (legibility_faults)
+    ax.set_title(f"{sc.name}: housing vibration at constant speed {sc.speed_hz:g} Hz,\ntruth plant (thesis "
+                 "Fig. 6.18, bottom)", fontsize=9)
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=7)
     tight_layout(fig)
