@@ -87,11 +87,7 @@ def _bench_rigid():
 
 def _measured_like(cm, f, coupling=None):
     """A MeasuredContact whose y block is the rigid model's diag(P_c) (um/V), plus ``coupling`` (F, 2, 2)."""
-    w = 2 * np.pi * f
-    amp = np.abs(1.0 / (1.0 + 1j * f / cm.amp_bandwidth_hz)) * np.abs(np.sinc(f * DT))
-    Pc = (cm.ki_td_n_per_a[None, :] * cm.amp_k_a_per_v * amp[:, None]
-          / (cm.contact_stiffness_n_per_m - cm.mass_kg[None, :] * w[:, None] ** 2
-             + 1j * cm.contact_damping_ns_per_m * w[:, None])) * 1e6
+    Pc = cm.plant(f, DT) * 1e6
     P = np.zeros((len(f), 2, 2), complex)
     P[:, 0, 0], P[:, 1, 1] = Pc[:, 0], Pc[:, 1]
     if coupling is not None:

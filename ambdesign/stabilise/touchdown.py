@@ -95,15 +95,20 @@ class ContactModel:
         f = self.resonance_hz
         return float(f.min() / BAND_FACTOR), float(min(BAND_FACTOR * f.max(), 0.5 / dt * (1 - 1e-9)))
 
-    def loop_sv(self, f: np.ndarray, Kyy: np.ndarray, dt: float) -> np.ndarray:
-        """sigma_max(L(j 2 pi f)) (F,) of the rigid bearing-mass loop (module docstring) for K_yy
-        (F, 2, 2) V/m at sample time ``dt`` (s)."""
+    def plant(self, f: np.ndarray, dt: float) -> np.ndarray:
+        """P_c,b(j 2 pi f) (F, 2) m/V of each bearing's rigid contact plant (module docstring): the
+        amplifier's first-order lag and the zero-order hold's |sinc| times k_i,td k_a over the
+        bearing-mass spring-damper k_c - m_b w^2 + j c_c w, at sample time ``dt`` (s)."""
         w = 2 * np.pi * f
         amp = np.abs(1.0 / (1.0 + 1j * f / self.amp_bandwidth_hz)) * np.abs(np.sinc(f * dt))
-        Pc = (self.ki_td_n_per_a[None, :] * self.amp_k_a_per_v * amp[:, None]
-              / (self.contact_stiffness_n_per_m - self.mass_kg[None, :] * w[:, None] ** 2
-                 + 1j * self.contact_damping_ns_per_m * w[:, None]))  # (F, 2) m/N * N/V
-        return np.linalg.svd(Pc[:, :, None] * Kyy, compute_uv=False)[:, 0]
+        return (self.ki_td_n_per_a[None, :] * self.amp_k_a_per_v * amp[:, None]
+                / (self.contact_stiffness_n_per_m - self.mass_kg[None, :] * w[:, None] ** 2
+                   + 1j * self.contact_damping_ns_per_m * w[:, None]))
+
+    def loop_sv(self, f: np.ndarray, Kyy: np.ndarray, dt: float) -> np.ndarray:
+        """sigma_max(L(j 2 pi f)) (F,) of the rigid bearing-mass loop diag_b(P_c,b) K_yy (module
+        docstring) for K_yy (F, 2, 2) V/m at sample time ``dt`` (s)."""
+        return np.linalg.svd(self.plant(f, dt)[:, :, None] * Kyy, compute_uv=False)[:, 0]
 
 
 @dataclass(frozen=True)
