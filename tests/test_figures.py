@@ -118,6 +118,23 @@ def test_spin_figure_colour_bars_and_distinct_styles(tmp_path, kept):
     assert "thesis Figs. 6.16-6.19" in _texts(fig)
 
 
+def test_spin_figure_without_spectrograms_has_no_blank_row(tmp_path, kept):
+    # a constant-speed scenario (gafc_realisations) records no spectrogram and no decay: one row of two drawn
+    # panels, not a 2x2 figure whose lower half is empty
+    class Sc:
+        name, profile, speed_hz, noise_std_um = "gafc_x", "constant", 500.0, 0.5
+
+    t = np.linspace(0, 1, 50)
+    s = {"t": t, "speed": np.full(50, 500.0), "t_win": t, "psd_f": np.linspace(1, 1000, 40)}
+    for k in ("lqgi", "gafc_mm"):
+        s[f"{k}_sync"], s[f"{k}_psd"] = np.full(50, 0.1), np.full(40, 1e-6)
+    fverify.spin(tmp_path, s, Sc)
+    fig = kept()[0]
+    plots = [a for a in fig.axes if a.get_visible() and a.get_ylabel() != "speed (Hz)"]
+    assert len(plots) == 2 and all(a.get_lines() for a in plots)
+    assert fig.get_size_inches()[1] < 6
+
+
 def test_campbell_modes_split_with_speed_and_figure_is_labelled_truth(tmp_path, kept):
     # a gyroscopic pair: x'' + G(Om) x' + w^2 x = 0 splits into forward and backward whirl
     w = 2 * np.pi * 800.0

@@ -155,7 +155,10 @@ def spin(fig_dir: Path, s: dict, sc) -> None:
     spectrograms of u1 (LQGi alone and IAFC), and the decay against the prediction
     (``verify_<name>.png``; a ramp with a decay run also ``verify_<name>_decay.png``)."""
     runs = [k[:-5] for k in s if k.endswith("_sync")]
-    fig, axes = plt.subplots(2, 2, figsize=(13, 8))
+    # the bottom row holds the spectrograms (or the IAFC decay); a constant-speed scenario without them
+    # gets one row, not a blank lower half (verify_gafc_realisations.png until s42)
+    bottom = "lqgi_spec" in s or "iafc_spec" in s or "decay_env" in s
+    fig, axes = plt.subplots(2 if bottom else 1, 2, figsize=(13, 8 if bottom else 4.4), squeeze=False)
     ax = axes[0, 0]
     for j, k in enumerate(runs):
         ax.plot(s["t_win"], 20 * np.log10(np.maximum(s[f"{k}_sync"], 1e-12)), label=k, **overlay_style(j, len(runs)))
@@ -175,7 +178,7 @@ def spin(fig_dir: Path, s: dict, sc) -> None:
     ax.set_title(f"PSD of u1 at constant speed {sc.speed_hz:g} Hz (Fig. 6.18)", fontsize=9)
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=7)
-    for ax, k in ((axes[1, 0], "lqgi"), (axes[1, 1], "iafc")):
+    for ax, k in ((axes[1, 0], "lqgi"), (axes[1, 1], "iafc")) if bottom else ():
         if f"{k}_spec" in s:
             pcm = ax.pcolormesh(s["spec_t"], s["spec_f"], 10 * np.log10(np.maximum(s[f"{k}_spec"], 1e-16)),
                                 shading="auto", vmin=-120, vmax=-20)
