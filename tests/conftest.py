@@ -100,9 +100,22 @@ _NUMBA = {"cpu": 0.0, "depth": 0, "t0": 0.0}  # CPU seconds of numba compilation
 def pytest_configure(config):
     """Under --cost-report, count the CPU seconds numba spends compiling (its ``numba:compile``
     event, which fires on a cache miss only: a function loaded from its ``cache=True`` file costs
-    nothing here), so that a cold run's compilation shows apart in the report."""
+    nothing here), so that a cold run's compilation shows apart in the report.  On an xdist worker,
+    one thread per worker (:func:`_one_thread_per_xdist_worker`)."""
     if config.getoption("--cost-report"):
         _count_numba_compilation()
+    _one_thread_per_xdist_worker()
+
+
+def _one_thread_per_xdist_worker():
+    """``AMB_THREADS=1`` on an xdist worker unless the caller set it: ``make test`` runs two
+    workers on two cores, so the stages' second thread (:func:`ambdesign.afc.analysis.threads`:
+    the AFC design's tasks, the initial-controller fit's per-point factors) only contends with the
+    other worker for a core.  The threaded results are the one-thread results bit for bit (tested
+    with the thread count set by the test: tests/test_afc_analysis.py, test_afc_design_tasks.py,
+    test_stabilise_initial.py, which monkeypatch ``AMB_THREADS`` and so still run on two)."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        os.environ.setdefault("AMB_THREADS", "1")
 
 
 def _count_numba_compilation():
