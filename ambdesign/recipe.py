@@ -765,6 +765,16 @@ class StabiliseSpec(Strict):
         "liftoff_contact_gain_{rigid,measured}_model the other's kappa of the same controller. 'rigid' stays the "
         "default until every CI recipe's lift-off has been verified on the measured rule (s41: the bench and "
         "ambs_variant lift on it; zoo s0-003 finds no design below 1 within the gate).", "rigid")
+    liftoff_contact_criterion: Literal["small_gain", "nyquist"] = _D(
+        "The figure the lift-off's contact loop is checked with, limit 1 (issue 14): 'small_gain' (the default), "
+        "kappa = max sigma_max(L) over the contact band; 'nyquist' (needs liftoff_contact_model: measured), nu = the "
+        "largest magnitude at which an eigenvalue locus of L = P_td,yy K_yy crosses the negative real axis over the "
+        "contact FRD's band, the generalised Nyquist condition for the contact loop with its gain lowered by any factor "
+        "(ambdesign.stabilise.touchdown.MeasuredContactNyquist; weaker than the small gain: it asks nothing of the "
+        "loop's phase away from -180 degrees). stabilise.h5 metric liftoff_contact_criterion says 'nyquist' where it is "
+        "used (no such metric: the small gain), liftoff_contact_gain holds nu then, and "
+        "liftoff_contact_nyquist_unstable the exact count of the lifting controller's closed-loop contact poles outside "
+        "the unit circle (ambdesign.stabilise.touchdown.contact_nyquist).", "small_gain")
     mode_shift_fraction: Union[Literal["auto"], Annotated[float, Field(ge=0, lt=0.5)]] = _D(
         "Relative shift of the flexible-mode frequencies the LQGi must tolerate: 'auto' reads it off the models "
         "identified at standstill and at speed, per mode and whirl direction (each mode's backward and forward whirl "
@@ -805,6 +815,13 @@ class StabiliseSpec(Strict):
         "Largest predicted hand-over transient (um) the 'predicted' rule accepts: half the 5 um the bench's verify gate "
         "accepts (liftoff_lqgi.handover_transient_max_fraction 0.025 of 200 um), a factor 2 for the model's error, the "
         "nonlinear force law and the sensor noise.", 2.5)
+
+    @model_validator(mode="after")
+    def _criterion(self):
+        if self.liftoff_contact_criterion == "nyquist" and self.liftoff_contact_model != "measured":
+            raise ValueError("liftoff_contact_criterion: 'nyquist' needs the measured contact FRD, expected "
+                             f"liftoff_contact_model: measured, got {self.liftoff_contact_model!r}")
+        return self
 
     @model_validator(mode="after")
     def _ladder(self):

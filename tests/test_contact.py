@@ -172,3 +172,135 @@ def test_measured_plant_reads_the_contact_record(small_chain, tmp_path):
                 np.testing.assert_array_equal(got[k], bench.contact[k])
         else:
             assert not got
+
+
+# ---- the generalised Nyquist count and the Nyquist criterion (stabilise.liftoff_contact_criterion: nyquist) ----
+
+def _coupled_contact_plant():
+    """A sampled 2 x 2 contact plant P_td,yy (um/V, ZOH at DT): each bearing's share on its contact spring
+    (490, 550 Hz, zeta 0.35, 0.45), front-rear coupled (0.3, 0.2); stable, like the rotor pressed on its bearings."""
+    G = _contact_plant(np.array([8.0, 5.0]), 1e8, 2e4, np.array([400.0, 300.0]))
+    C = np.array([[1.0, 0.3], [0.2, 1.0]])
+    return ct.c2d(ct.ss(G.A, G.B, C @ G.C, C @ G.D), DT, "zoh")
+
+
+def _frd_of(P, f):
+    """The MeasuredContact of the sampled plant ``P`` on the bins ``f`` (its exact response, coherence 1)."""
+    return td.MeasuredContact(f, np.moveaxis(P(np.exp(2j * np.pi * f * DT)), -1, 0), np.ones((len(f), 2)))
+
+
+def _zpole(a):
+    """a DT z / (z - a): an integrator at a = 1 (an unstable pole for a > 1), sampled at DT."""
+    return ct.tf([DT, 0.0], [1.0, -a], DT)
+
+
+def _y_controller(k_yy):
+    """(K_yy, K): the SISO controller ``k_yy`` (V/um) with one sample's computation delay on each y channel, and
+    the 4 x 4 controller that applies it from each y error to its bearing's y force direction."""
+    k = ct.tf2ss(k_yy * ct.tf([1.0], [1.0, 0.0], DT))
+    Kyy = ct.append(k, k)
+    return Kyy, ct.ss(Kyy.A, Kyy.B @ _Y_SEL, _Y_OUT @ Kyy.C, _Y_OUT @ Kyy.D @ _Y_SEL, DT)
+
+
+def _pid(kp, ki, kd, f_d=2000.0):
+    """kp + ki DT z / (z - 1) + kd s / (1 + s / (2 pi f_d)) (Tustin), V/um."""
+    d = ct.c2d(ct.tf([kd, 0.0], [1 / (2 * np.pi * f_d), 1.0]), DT, "tustin")
+    return kp + ki * _zpole(1.0) + d
+
+
+def _unstable_poles(P, Kyy):
+    """The reference: closed-loop poles of (I + P K_yy)^-1 outside the unit circle, from python-control's
+    feedback interconnection (its state matrix's eigenvalues)."""
+    return int(np.sum(np.abs(np.linalg.eigvals(ct.feedback(P * Kyy, np.eye(2)).A)) > 1.0))
+
+
+@pytest.mark.parametrize("k_yy", [_pid(0.05, 20, 1e-5), _pid(0.3, 20, 1e-5), _pid(0.6, 50, 2e-5), _pid(0.2, 20, 1e-4),
+                                  _pid(1.0, 10, 0.0), _pid(0.1, 2000, 1e-5), 0.3 + 20 * _zpole(1.01),
+                                  0.05 + 20 * _zpole(1.002)],
+                         ids=["pid-low", "pid-mid", "pid-high", "pid-lead", "pi-stiff", "pi-windup", "unstable-k",
+                              "unstable-k-slow"])
+def test_contact_nyquist_count_against_python_control(k_yy):
+    """Z = P + N of contact_nyquist on the plant's FRD (10 Hz bins to 4300 Hz, the contour closed below and
+    above them as its docstring says) against the closed loop's poles outside the unit circle from
+    python-control: PID loops stable (Z 0) and unstable in contact (Z 4), and controllers with an unstable pole
+    (P 2: at z = 1.01, which the loop leaves unstable, Z 2; at z = 1.002, which it stabilises, Z 0)."""
+    P = _coupled_contact_plant()
+    mc = _frd_of(P, np.arange(10.0, 4300.0, 10.0))
+    Kyy, K = _y_controller(k_yy)
+    r = td.contact_nyquist(K, mc, DT)
+    assert r.unstable == _unstable_poles(P, Kyy)
+    assert r.open_loop_unstable == int(np.sum(np.abs(np.linalg.eigvals(Kyy.A)) > 1 + td.INDENT))
+
+
+def test_contact_nyquist_crossing_is_the_inverse_gain_margin():
+    """nu (the largest negative-real crossing of the eigenvalue loci) against brute force: the loop scaled by
+    0.97 / nu is stable in contact and by 1.03 / nu is not (python-control's closed-loop poles), for a loop that
+    is unstable at its own gain; the Nyquist criterion's nu on its grid is contact_nyquist's dense one."""
+    P = _coupled_contact_plant()
+    mc = _frd_of(P, np.arange(10.0, 4300.0, 10.0))
+    Kyy, K = _y_controller(_pid(0.6, 50, 2e-5))
+    nu = td.contact_nyquist(K, mc, DT).crossing
+    assert nu > 1.0 and _unstable_poles(P, Kyy) > 0
+    assert _unstable_poles(P, Kyy * (0.97 / nu)) == 0 and _unstable_poles(P, Kyy * (1.03 / nu)) > 0
+    mn = td.MeasuredContactNyquist(mc.f_hz, mc.P_yy_um_per_v, mc.coherence)
+    assert td.contact_loop_gain(K, mn, DT, refine=True)[0] == pytest.approx(nu, rel=0.01)
+
+
+def test_contact_nyquist_needs_the_band_to_cover_the_crossover():
+    """Where the loop's gain may reach 1 above the FRD's last bin (here an FRD to 1 kHz and a controller with
+    its gain rising to 2 kHz) the count is not defined by the data: ValueError, not a number."""
+    P = _coupled_contact_plant()
+    mc = _frd_of(P, np.arange(10.0, 1000.0, 10.0))
+    _, K = _y_controller(_pid(0.3, 20, 1e-3))
+    with pytest.raises(ValueError, match="last bin"):
+        td.contact_nyquist(K, mc, DT)
+
+
+def test_nyquist_criterion_refuses_a_low_frequency_instability_the_small_gain_accepts():
+    """An integral controller behind a 50 Hz low-pass: its loop crosses -180 degrees at 47 Hz with gain 1.6,
+    below the small gain's contact band (f_c,min / 2 = 245 Hz), so kappa is 0.03 (rule 0: it would lift) though
+    the loop in contact is unstable (python-control: 2 poles outside the unit circle).  The Nyquist criterion's
+    nu (over the FRD's whole band) is above 1 and choose_liftoff refuses it (rule 1 or 2), its metrics naming the
+    criterion and, after with_count, the exact count 2.  This test fails without the criterion."""
+    plant, u_g, cm = _bench_rigid()
+    P = _coupled_contact_plant()
+    mc = _frd_of(P, np.arange(10.0, 4300.0, 10.0))
+    lp = ct.c2d(ct.tf([1.0], [1 / (2 * np.pi * 50.0), 1.0]) ** 2, DT, "tustin")
+    Kyy, K = _y_controller(200.0 * _zpole(1.0) * lp)
+    assert _unstable_poles(P, Kyy) == 2
+    K_lqgi = K * 10.0
+    small = td.choose_liftoff(plant, u_g, K, K_lqgi, DT, models=(mc, cm))
+    assert small.rule == 0 and small.kappa_liftoff < 0.1
+    mn = td.MeasuredContactNyquist(mc.f_hz, mc.P_yy_um_per_v, mc.coherence)
+    nyq = td.choose_liftoff(plant, u_g, K, K_lqgi, DT, models=(mn, cm))
+    assert nyq.rule in (1, 2) and nyq.kappa_liftoff > 1.0 and abs(nyq.peak_hz_liftoff - 47.0) < 5.0
+    m = nyq.with_count(K).metrics()
+    assert m["liftoff_contact_criterion"] == "nyquist" and m["liftoff_contact_nyquist_unstable"] == 2
+    assert "liftoff_contact_criterion" not in small.with_count(K).metrics()
+
+
+def test_nyquist_criterion_accepts_a_stable_loop_the_small_gain_refuses():
+    """A PID whose loop gain exceeds 1 at the contact resonance with its phase well away from -180 degrees
+    (kappa above 1: the small gain refuses it) but stable in contact (python-control: no pole outside) and
+    nu below 1: the Nyquist criterion lets it lift (rule 0), like the bench's own lift-off LQGi (kappa 1.59, nu 0.84)."""
+    plant, u_g, cm = _bench_rigid()
+    P = _coupled_contact_plant()
+    mc = _frd_of(P, np.arange(10.0, 4300.0, 10.0))
+    Kyy, K = _y_controller(_pid(0.2, 20, 1e-4))
+    assert _unstable_poles(P, Kyy) == 0
+    small = td.choose_liftoff(plant, u_g, K, K * 10.0, DT, models=(mc, cm))
+    mn = td.MeasuredContactNyquist(mc.f_hz, mc.P_yy_um_per_v, mc.coherence)
+    nyq = td.choose_liftoff(plant, u_g, K, K * 10.0, DT, models=(mn, cm))
+    assert small.kappa_liftoff > 1.0 and small.rule in (1, 2)
+    assert nyq.kappa_liftoff < 1.0 and nyq.rule == 0
+
+
+def test_nyquist_criterion_needs_the_measured_model():
+    """stabilise.liftoff_contact_criterion: nyquist with the rigid contact model is a user error naming both keys."""
+    from pydantic import ValidationError
+
+    from ambdesign.recipe import StabiliseSpec
+
+    with pytest.raises(ValidationError, match="liftoff_contact_model: measured"):
+        StabiliseSpec(liftoff_contact_criterion="nyquist")
+    assert StabiliseSpec(liftoff_contact_criterion="nyquist", liftoff_contact_model="measured")

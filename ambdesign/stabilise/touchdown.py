@@ -89,6 +89,10 @@ class ContactModel:
 
     #: stabilise.h5's liftoff_contact_model for this model
     KIND = "rigid"
+    #: the loop figure (stabilise.liftoff_contact_criterion): the small gain, sigma_max
+    CRITERION = "small_gain"
+    #: frequency points of :func:`contact_loop_gain` over the band
+    n_freq = N_FREQ
 
     def band_hz(self, dt: float) -> tuple[float, float]:
         """The band of :func:`contact_loop_gain`: f_c,min / 2 .. min(2 f_c,max, Nyquist) (Hz)."""
@@ -109,6 +113,12 @@ class ContactModel:
         """sigma_max(L(j 2 pi f)) (F,) of the rigid bearing-mass loop diag_b(P_c,b) K_yy (module
         docstring) for K_yy (F, 2, 2) V/m at sample time ``dt`` (s)."""
         return np.linalg.svd(self.plant(f, dt)[:, :, None] * Kyy, compute_uv=False)[:, 0]
+
+    def loop_figure(self, f: np.ndarray, Kyy: np.ndarray, dt: float) -> tuple[float, float]:
+        """kappa = max sigma_max of :meth:`loop_sv` over ``f`` and where it peaks (Hz)."""
+        sv = self.loop_sv(f, Kyy, dt)
+        k = int(np.argmax(sv))
+        return float(sv[k]), float(f[k])
 
 
 @dataclass(frozen=True)
@@ -147,6 +157,8 @@ class MeasuredContact:
     coherence: np.ndarray  # (F, 2) the multiple coherence of the y outputs [y_f, y_r]
 
     KIND = "measured"
+    CRITERION = "small_gain"
+    n_freq = N_FREQ
 
     @property
     def resonance_hz(self) -> np.ndarray:
@@ -174,6 +186,41 @@ class MeasuredContact:
         amplifier; ``dt`` unused)."""
         return np.linalg.svd(1e-6 * self.plant_yy(f) @ Kyy, compute_uv=False)[:, 0]
 
+    loop_figure = ContactModel.loop_figure
+
+
+@dataclass(frozen=True)
+class MeasuredContactNyquist(MeasuredContact):
+    """The measured contact plant with the generalised Nyquist figure in place of the small gain
+    (``stabilise.liftoff_contact_criterion: nyquist``): the loop's figure is the largest magnitude
+    x at which an eigenvalue locus lambda_i(f) of L = P_td,yy K_yy crosses the negative real axis,
+    over the FRD's whole band f_1 .. f_n (:func:`_largest_crossing`),
+
+        nu = max { |lambda_i(f)| : lambda_i(f) real and negative },       limit 1.
+
+    nu < 1 is the generalised Nyquist condition (:func:`contact_nyquist`) for every scaled loop
+    gamma L, 0 < gamma <= 1: as gamma grows from 0 (where the loop in contact is stable: P_td and
+    K stable, K's integrators drawn inside the circle) the count can change only where a locus
+    gamma lambda_i passes through -1, at gamma = 1 / nu.  So the loop in contact is stable with the
+    contact's stiffness lowered by any factor, as it is when the rotor starts to hop (a unilateral
+    contact pushes less, on average, than the linear spring), and a gain margin 1 / nu remains.
+    It is weaker than the small gain (sigma_max(L) < 1 gives |lambda_i| < 1 at every frequency):
+    it asks nothing of the loop's phase away from -180 degrees.  The exact count at gamma = 1 is
+    reported beside it (:func:`contact_nyquist`, stabilise.h5 ``liftoff_contact_nyquist_unstable``)."""
+
+    CRITERION = "nyquist"
+    #: ~3 points per FRD bin over 10 - 4300 Hz: the crossing is interpolated between points
+    n_freq = 1500
+
+    def band_hz(self, dt: float) -> tuple[float, float]:
+        """The FRD's bins f_1 .. min(f_n, Nyquist) (Hz): a crossing can lie anywhere the loop is measured."""
+        return float(self.f_hz[0]), float(min(self.f_hz[-1], 0.5 / dt * (1 - 1e-9)))
+
+    def loop_figure(self, f: np.ndarray, Kyy: np.ndarray, dt: float) -> tuple[float, float]:
+        """nu (class docstring) and where the locus crosses (Hz; the band's lower end where none does)."""
+        x, at = _largest_crossing(np.linalg.eigvals(1e-6 * self.plant_yy(f) @ Kyy), f)
+        return x, float(f[0]) if at is None else at
+
 
 def measured_contact(u: np.ndarray, y: np.ndarray, dt: float) -> MeasuredContact:
     """The measured contact model from the record on the touchdown bearings: the contact FRD
@@ -200,15 +247,18 @@ def measured_contact(u: np.ndarray, y: np.ndarray, dt: float) -> MeasuredContact
                            np.asarray(frd.coherence, float)[k][:, [1, 3]])
 
 
-def contact_models(plant, u_g, record: dict | None, dt: float, kind: str
+def contact_models(plant, u_g, record: dict | None, dt: float, kind: str, criterion: str = "small_gain"
                    ) -> tuple["MeasuredContact | None", "ContactModel | MeasuredContact | None"]:
     """(the measured model the rule uses, or None: the rigid one; the other model, or None) for
     ``stabilise.liftoff_contact_model`` ``kind``: the measured model (:func:`measured_contact`)
     where ``kind`` is 'measured' and plant.h5 has the contact ``record`` (u, y), with the rigid
     :func:`contact_model` beside it; else the rigid model, with the measured one beside it where
-    the record exists."""
+    the record exists.  ``criterion`` (``stabilise.liftoff_contact_criterion``) 'nyquist' makes the
+    measured model the rule uses a :class:`MeasuredContactNyquist` (its figure nu, not kappa)."""
     measured = measured_contact(record["u"], record["y"], dt) if record else None
     if kind == "measured" and measured is not None:
+        if criterion == "nyquist":
+            measured = MeasuredContactNyquist(measured.f_hz, measured.P_yy_um_per_v, measured.coherence)
         return measured, contact_model(plant, u_g)
     return None, measured
 
@@ -254,7 +304,7 @@ def contact_model(plant, u_g) -> ContactModel | None:
                         float(td.contact_damping_ns_per_m))
 
 
-def contact_loop_gain(K: ct.StateSpace, cm: "ContactModel | MeasuredContact", dt: float, n_freq: int = N_FREQ,
+def contact_loop_gain(K: ct.StateSpace, cm: "ContactModel | MeasuredContact", dt: float, n_freq: int | None = None,
                       refine: bool = False, modal: bool = False) -> tuple[float, float]:
     """kappa = max sigma_max(L(jw)) over the contact band (module docstring) and where it peaks.
 
@@ -267,8 +317,8 @@ def contact_loop_gain(K: ct.StateSpace, cm: "ContactModel | MeasuredContact", dt
         block (:class:`MeasuredContact`): its band and its loop's sigma_max.
     dt : float
         Sample time (s).
-    n_freq : int
-        Frequency points over the band (linear spacing).
+    n_freq : int, optional
+        Frequency points over the band (linear spacing); None: the model's ``n_freq``.
     refine : bool
         Add, for every lightly damped pole of K (damping ratio below 0.05) in the band, points
         across its half-power width (:func:`ambdesign.stabilise.robust.resonance_grid`), so that a
@@ -289,7 +339,7 @@ def contact_loop_gain(K: ct.StateSpace, cm: "ContactModel | MeasuredContact", dt
         kappa (dimensionless) and the frequency of its peak (Hz).
     """
     f_lo, f_hi = cm.band_hz(dt)
-    f = np.linspace(f_lo, f_hi, n_freq)
+    f = np.linspace(f_lo, f_hi, cm.n_freq if n_freq is None else n_freq)
     if refine and np.asarray(K.A).size:
         from .robust import resonance_grid
 
@@ -299,6 +349,12 @@ def contact_loop_gain(K: ct.StateSpace, cm: "ContactModel | MeasuredContact", dt
         H = np.moveaxis(freqresp_modal(K, f, dt), 0, -1)  # (4, 4, F), V/um
     else:
         H = _response(K, np.exp(1j * (2 * np.pi * f) * dt))  # (4, 4, F), V/um
+    return cm.loop_figure(f, _yy_block(H), dt)
+
+
+def _yy_block(H: np.ndarray) -> np.ndarray:
+    """K_yy (F, 2, 2) V/m from K's response ``H`` (4, 4, F) or (4, 4) V/um: each bearing's y force
+    command (T_u, along r_y of its [v, w] commands) from the y error channels (S_y)."""
     if H.ndim == 2:
         H = H[:, :, None]
     r_y = rot45()[:, 1]  # y force per unit command along [v, w]; y displacement's [v, w] components
@@ -306,10 +362,7 @@ def contact_loop_gain(K: ct.StateSpace, cm: "ContactModel | MeasuredContact", dt
     Tu[0, :2], Tu[1, 2:] = r_y, r_y
     Sy = np.zeros((4, 2))
     Sy[1, 0] = Sy[3, 1] = 1.0
-    Kyy = np.einsum("ij,jkf,kl->fil", Tu, H, Sy) * 1e6  # V/m
-    sv = cm.loop_sv(f, Kyy, dt)
-    k = int(np.argmax(sv))
-    return float(sv[k]), float(f[k])
+    return np.einsum("ij,jkf,kl->fil", Tu, H, Sy) * 1e6
 
 
 def _response(K: ct.StateSpace, z: np.ndarray) -> np.ndarray:
@@ -357,6 +410,140 @@ class ContactGain:
         return contact_loop_gain(K, self.contact, self.dt, refine=True, modal=True)
 
 
+@dataclass(frozen=True)
+class ContactNyquist:
+    """The generalised Nyquist count of the contact loop (:func:`contact_nyquist`)."""
+
+    unstable: int  # Z: closed-loop contact poles outside the unit circle (0: stable in contact)
+    encirclements: int  # N: clockwise encirclements of the origin by det(I + L) on the whole contour
+    open_loop_unstable: int  # P: K's poles outside the unit circle (P_td is stable), integrators not counted
+    integrators: int  # K's poles at z = 1 (within the indentation), counted as stable
+    crossing: float  # the largest |lambda| where an eigenvalue locus of L crosses the negative real axis
+    crossing_hz: float | None  # where (None: no crossing)
+
+
+#: radius of the contour's indentation about K's integrator poles at z = 1 (a pole within it is an
+#: integrator; 1e-6: 0.016 Hz at 10 kHz, well below any closed-loop pole of a lift)
+INDENT = 1e-6
+
+
+def _det_phase(L: np.ndarray) -> np.ndarray:
+    """Unwrapped arg det(I + L) (F,) rad along a path of loops ``L`` (F, 2, 2)."""
+    return np.unwrap(np.angle(np.linalg.det(np.eye(2)[None] + L)))
+
+
+def contact_nyquist(K: ct.StateSpace, mc: MeasuredContact, dt: float, n_freq: int = 20000,
+                    max_step_rad: float = 0.5) -> ContactNyquist:
+    """Generalised Nyquist count of the contact loop L = P_td,yy K_yy on the measured contact FRD
+    (MacFarlane & Postlethwaite 1977; Skogestad & Postlethwaite, *Multivariable Feedback Control*,
+    2nd ed., theorem 4.9, here for a sampled loop): the closed loop in contact has
+
+        Z = P + N
+
+    poles outside the unit circle, with P the open-loop poles outside it (P_td, the rotor pressed on its
+    touchdown bearings, is stable: only K's count) and N the clockwise encirclements of the origin by
+    det(I + L(z)) as z runs once, anticlockwise, round the unit circle, indented outwards (radius
+    :data:`INDENT`) about K's integrator poles at z = 1, which are so counted as stable (no
+    indentation where K has none).
+
+    The contour where the FRD has no bins (it is measured on its excited bins f_1 .. f_n only):
+
+    - below f_1 (and on the indentation, z ~ 1): P_td is its low-frequency asymptote, the contact's
+      spring-damper compliance Re P(f_1) + j Im P(f_1) f / f_1 (real at DC; the contact resonances,
+      f_c >= 300 Hz, lie far above f_1 ~ 10 Hz, so it is flat there to (f_1 / f_c)^2);
+    - above f_n up to the Nyquist frequency: sigma_max(L) < 1 there is required, bounded as
+      sigma_max(P(f_n)) sigma_max(K_yy) (P_td no larger than at its last bin: the rotor's mass line
+      falls with frequency).  Where it holds, det(I + L) = prod (1 + lambda_i) with every
+      |lambda_i| < 1 cannot encircle the origin there, and that arc and its conjugate add
+      -2 sum_i arg(1 + lambda_i(f_n)) (principal values) to the phase, whatever P_td does there;
+    - the lower half of the circle is the conjugate of the upper one (real P_td, K).
+
+    Parameters
+    ----------
+    K : control.StateSpace
+        The controller (e -> u, 4 x 4, V/um), sampled at ``dt``.
+    mc : MeasuredContact
+        The measured contact model (P_td,yy in um/V on its bins).
+    dt : float
+        Sample time (s).
+    n_freq : int
+        Points on the unit circle up to f_n (refined at K's lightly damped poles and where arg det
+        steps by more than ``max_step_rad``).
+
+    Returns
+    -------
+    ContactNyquist
+
+    Raises
+    ------
+    ValueError
+        Where sigma_max(L) may reach 1 above the FRD's last bin: the FRD's band does not cover the
+        loop's crossover, so the count is not defined by the data.
+    """
+    from .robust import resonance_grid
+
+    poles = np.linalg.eigvals(np.asarray(K.A, float)) if np.asarray(K.A).size else np.zeros(0)
+    near_one = np.abs(poles - 1.0) < INDENT
+    n_open = int(np.sum((np.abs(poles) > 1.0) & ~near_one))
+    f1, fn, f_nyq = float(mc.f_hz[0]), float(mc.f_hz[-1]), 0.5 / dt
+
+    def loop(z: np.ndarray, f: np.ndarray) -> np.ndarray:
+        P1 = mc.plant_yy(np.array([f1]))[0]
+        P = np.where((f < f1)[:, None, None], P1.real[None] + 1j * P1.imag[None] * (f / f1)[:, None, None],
+                     mc.plant_yy(np.clip(f, f1, fn)))
+        return 1e-6 * P @ _yy_block(_response(K, z))
+
+    w0 = 2 * np.arcsin(INDENT / 2) if near_one.any() else 0.0  # where the indentation meets the unit circle
+    z_ind = 1.0 + INDENT * np.exp(1j * np.linspace(0.0, np.pi / 2 + w0 / 2, 400)) if w0 else np.ones(1)
+    f_lo = w0 / (2 * np.pi * dt)
+    f = np.unique(np.concatenate([np.geomspace(max(f_lo, 1e-3 * f1), f1, 2000), np.linspace(f1, fn, n_freq),
+                                  mc.f_hz, [f_lo]]))
+    f = resonance_grid(f, poles, dt)
+    f = np.unique(np.concatenate([[f_lo], f[(f >= f_lo) & (f <= fn)]]))
+    for _ in range(12):  # refine where arg det(I + L) steps by more than max_step_rad
+        step = np.abs(np.diff(_det_phase(loop(np.exp(2j * np.pi * f * dt), f))))
+        big = step > max_step_rad
+        if not big.any():
+            break
+        f = np.unique(np.concatenate([f, 0.5 * (f[:-1][big] + f[1:][big])]))
+    L_ind = loop(z_ind, np.zeros(len(z_ind)))
+    L = loop(np.exp(2j * np.pi * f * dt), f)
+    phase = _det_phase(np.concatenate([L_ind, L]))
+    # above the last bin: the bound and the closing arc
+    f_hi = np.linspace(fn, f_nyq * (1 - 1e-9), 2000)
+    bound = (np.linalg.svd(1e-6 * mc.plant_yy(np.array([fn])), compute_uv=False)[0, 0]
+             * np.linalg.svd(_yy_block(_response(K, np.exp(2j * np.pi * f_hi * dt))), compute_uv=False)[:, 0])
+    if bound.max() >= 1.0:
+        raise ValueError(f"the contact loop's gain may reach 1 above the contact FRD's last bin ({fn:.0f} Hz; "
+                         f"bound {bound.max():.3g} at {f_hi[np.argmax(bound)]:.0f} Hz): no Nyquist count")
+    lam_n = np.linalg.eigvals(L[-1])
+    total = 2 * (phase[-1] - phase[0]) - 2 * float(np.sum(np.angle(1.0 + lam_n)))
+    n_cw = -int(round(total / (2 * np.pi)))
+    crossing, at = _largest_crossing(np.linalg.eigvals(L), f)
+    return ContactNyquist(n_open + n_cw, n_cw, n_open, int(near_one.sum()), crossing, at)
+
+
+def _largest_crossing(lam: np.ndarray, f: np.ndarray) -> tuple[float, float | None]:
+    """The largest |lambda| (and its frequency) where an eigenvalue locus ``lam`` (F, 2) crosses the
+    negative real axis: the factor by which the loop gain may fall before that crossing passes -1
+    (the contact loop's gain margin, inverted).  The loci are followed by nearest continuation
+    (numpy's eigenvalue order is arbitrary from point to point)."""
+    lam = lam.copy()
+    for k in range(1, len(lam)):
+        if abs(lam[k, 0] - lam[k - 1, 0]) + abs(lam[k, 1] - lam[k - 1, 1]) > \
+                abs(lam[k, 1] - lam[k - 1, 0]) + abs(lam[k, 0] - lam[k - 1, 1]):
+            lam[k] = lam[k, ::-1]
+    a, b = lam[:-1], lam[1:]
+    hit = (np.sign(a.imag) != np.sign(b.imag)) & (a.real < 0) & (b.real < 0)
+    if not hit.any():
+        return 0.0, None
+    # the real axis crossing, linearly between the two points
+    t = np.where(hit, a.imag / np.where(hit, a.imag - b.imag, 1.0), 0.0)
+    x = np.where(hit, -(a.real + t * (b.real - a.real)), 0.0)
+    k, i = np.unravel_index(np.argmax(x), x.shape)
+    return float(x[k, i]), float(f[k] + t[k, i] * (f[k + 1] - f[k]))
+
+
 #: the rules of :class:`LiftoffChoice` (stabilise.h5 metric ``liftoff_contact_rule``)
 RULES = {-1: "no contact check (no touchdown data, gravity or standstill command)",
          0: "the lift-off LQGi of the weight search lifts (contact loop gain below 1)",
@@ -388,6 +575,22 @@ class LiftoffChoice:
     #: (:meth:`with_other`; reported, not used)
     other: "ContactModel | MeasuredContact | None" = None
     kappa_other: float | None = None
+    #: the exact Nyquist count of the lifting controller's contact loop (:meth:`with_count`; only
+    #: where the criterion is 'nyquist', :class:`MeasuredContactNyquist`)
+    nyquist: ContactNyquist | None = None
+
+    def with_count(self, lifting) -> "LiftoffChoice":
+        """This choice with :func:`contact_nyquist` of the controller that lifts recorded, where the
+        rule's figure is the Nyquist one; else unchanged.  ``lifting``: that controller
+        (control.StateSpace) or the stage's design holding it (``lifting.lqgi.controller``), read
+        only then."""
+        if not isinstance(self.contact, MeasuredContactNyquist):
+            return self
+        K = lifting.lqgi.controller if hasattr(lifting, "lqgi") else lifting
+        try:
+            return replace(self, nyquist=contact_nyquist(K, self.contact, self.dt))
+        except ValueError:  # the FRD's band does not cover the loop's crossover: no count (metric None)
+            return self
 
     def with_other(self, K: ct.StateSpace) -> "LiftoffChoice":
         """This choice with :attr:`other`'s kappa of ``K`` (the controller that lifts) recorded."""
@@ -459,6 +662,9 @@ class LiftoffChoice:
             "liftoff_contact_resonance_hz_min": None if self.resonance_hz is None else float(min(self.resonance_hz)),
             "liftoff_contact_resonance_hz_max": None if self.resonance_hz is None else float(max(self.resonance_hz)),
         }
+        if isinstance(self.contact, MeasuredContactNyquist):
+            out["liftoff_contact_criterion"] = self.contact.CRITERION
+            out["liftoff_contact_nyquist_unstable"] = None if self.nyquist is None else self.nyquist.unstable
         if isinstance(self.contact, MeasuredContact):
             out["liftoff_contact_coherence_at_peak"] = (None if self.peak_hz is None else
                                                         self.contact.coherence_at(self.peak_hz))
@@ -481,7 +687,8 @@ class LiftoffChoice:
         if self.rule < 0:
             return "lift-off on the touchdown bearings: no contact check (no touchdown data, gravity or standstill command)"
         kind = ContactModel.KIND if self.contact is None else self.contact.KIND
-        head = (f"lift-off on the touchdown bearings ({kind} contact model, contact resonances "
+        nyq = ", its Nyquist crossing nu as the loop gain" if isinstance(self.contact, MeasuredContactNyquist) else ""
+        head = (f"lift-off on the touchdown bearings ({kind} contact model{nyq}, contact resonances "
                 f"{min(self.resonance_hz):.0f}-"
                 f"{max(self.resonance_hz):.0f} Hz): contact loop gain {self.kappa_liftoff:.3f} lift-off LQGi, "
                 f"{self.kappa_lqgi:.3f} LQGi; ")
@@ -508,7 +715,9 @@ class LiftoffChoice:
                     f"{self.peak_hz:.0f} Hz, design score {self.search_design_db:.2f} dB within the gate "
                     f"{self.gate_db:g} dB" + (", its gains tuned to the gate with the contact loop gain kept below 1"
                                               if getattr(cs, "tuned", False) else "") + ")")
-        return head + body + tail
+        count = ("" if self.nyquist is None else f"; the lifting controller's contact loop (Nyquist count): "
+                 f"{self.nyquist.unstable} closed-loop pole(s) outside the unit circle")
+        return head + body + tail + count
 
 
 def choose_liftoff(plant, u_g, K_liftoff: ct.StateSpace, K_lqgi: ct.StateSpace, dt: float,

@@ -105,13 +105,11 @@ def run(ctx: StageContext) -> Path:
 
 
 def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet, drawn: list | None = None):
-    """The lift-off on the touchdown bearings: the lift-off LQGi must not chatter there (the
-    rig-visible contact loop gain, :func:`ambdesign.stabilise.touchdown.choose_liftoff`); where it
-    would, the lift-off LQGi is searched again with the contact loop gain as a constraint
-    (:func:`ambdesign.stabilise.search.search_contact`, from the lift-off weight search's own
-    random draws ``drawn``, the same seed and box, and its polishes on the worker processes) and
-    lifts when that design is below 1 and within the gate (rule 3); else, where the LQGi's is
-    smaller, the LQGi lifts (rule 1; ``chosen["liftoff"]`` replaced either way).
+    """The lift-off on the touchdown bearings: the lift-off LQGi must not chatter there (the rig-visible contact
+    loop figure, kappa or nu by stabilise.liftoff_contact_criterion, :func:`~ambdesign.stabilise.touchdown.choose_liftoff`);
+    where it would, it is searched again with that figure as a constraint (:func:`~ambdesign.stabilise.search.search_contact`
+    on the weight search's draws ``drawn``, polishes on the workers) and lifts when that design is below 1 and within
+    the gate (rule 3); else, where the LQGi's is smaller, the LQGi lifts (rule 1; ``chosen["liftoff"]`` replaced).
 
     Zone A on the rig's data (issue 14): the design that is to lift -- the lift-off LQGi under
     rule 0 or -1 (no touchdown data: no contact condition), the contact-constrained search's design,
@@ -127,7 +125,8 @@ def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet, drawn
     def to_gate(c, admissible=None):
         return tune_to_gate(c, ds, bw, gate_db, steps, log=lambda s: ctx.log(f"liftoff: {s}"), admissible=admissible)
 
-    models = td.contact_models(ctx.recipe.plant, inp.u_standstill, inp.contact, inp.dt, spec.liftoff_contact_model)
+    models = td.contact_models(ctx.recipe.plant, inp.u_standstill, inp.contact, inp.dt, spec.liftoff_contact_model,
+                               spec.liftoff_contact_criterion)
     lift = td.choose_liftoff(ctx.recipe.plant, inp.u_standstill, chosen["liftoff"].lqgi.controller,
                              chosen["lqgi"].lqgi.controller, inp.dt, inp.initial, models)
     if lift.rule == 0:  # it lifts cleanly: tuned to the gate only with its contact loop gain kept below 1
@@ -148,11 +147,12 @@ def _liftoff(ctx: StageContext, inp: _Inputs, chosen: dict, ds: DesignSet, drawn
         tuned = to_gate(chosen["liftoff"])
         if tuned is not chosen["liftoff"]:
             chosen["liftoff"], lift = tuned, lift.with_liftoff(tuned.lqgi.controller)
-    ctx.log(lift.message())
     if lift.rule == 3:
         chosen["liftoff"] = lift.search.best
     elif lift.use_lqgi:
         chosen["liftoff"] = chosen["lqgi"]
+    lift = lift.with_count(chosen["liftoff"])  # the Nyquist criterion's exact count (else unchanged)
+    ctx.log(lift.message())
     return lift if lift.other is None else lift.with_other(chosen["liftoff"].lqgi.controller)
 
 
