@@ -774,7 +774,11 @@ class StabiliseSpec(Strict):
         "loop's phase away from -180 degrees). stabilise.h5 metric liftoff_contact_criterion says 'nyquist' where it is "
         "used (no such metric: the small gain), liftoff_contact_gain holds nu then, and "
         "liftoff_contact_nyquist_unstable the exact count of the lifting controller's closed-loop contact poles outside "
-        "the unit circle (ambdesign.stabilise.touchdown.contact_nyquist).", "small_gain")
+        "the unit circle (ambdesign.stabilise.touchdown.contact_nyquist). s42: on zoo s0-003 it lifts cleanly where "
+        "the small gain finds no design within the gate; 'small_gain' stays the default because a measured contact "
+        "FRD can be incoherent (zoo_s0_000: the rotor rolls on its bearings, median y coherence 0.19/0.16, and nu "
+        "refuses every controller there, the initial one included, at a 64 Hz bin of coherence 0.02; its verify still "
+        "passes, the LQGi lifting under rule 1).", "small_gain")
     mode_shift_fraction: Union[Literal["auto"], Annotated[float, Field(ge=0, lt=0.5)]] = _D(
         "Relative shift of the flexible-mode frequencies the LQGi must tolerate: 'auto' reads it off the models "
         "identified at standstill and at speed, per mode and whirl direction (each mode's backward and forward whirl "
