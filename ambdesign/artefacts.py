@@ -318,7 +318,8 @@ class PlantArtefact(TypedArtefact):
                                 optional=True, members=_RECORD + ("speed_hz", "angle_rad"))
     contact: dict = group("experiments/contact", "PRBS with the rotor resting on its touchdown bearings, no controller: "
                           "u (V), y (um), excitation (N x 4)", optional=True, members=_RECORD)
-    sweep: dict = group("experiments/sweep", "sine-sweep FRD: freq_hz (F), P_re, P_im (F x 4 x 4), P = Y U^-1",
+    sweep: dict = group("experiments/sweep", "sine-sweep FRD: freq_hz (F), P_re, P_im (F x 4 x 4), P = Y U^-1; "
+                        "log_spaced (F, bool; absent: all), False at the points the adaptive sweep added",
                         members=_FRD)
     truth: dict = systems("truth_{}hz", parse_speed, "TRUTH: the high-order plant u -> y at each speed", fmt=speed_key)
     truth_force: dict = systems("truth_force_{}hz", parse_speed, "TRUTH: force inputs (N) -> y at each speed",

@@ -571,6 +571,29 @@ class SweepSpec(Strict):
     measure_s: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = _D(
         "Measuring time per frequency (s); longer averages out the noise.", 0.05)
     seed: Seed = _D("Seed of the sensor noise during the sweep.", 3)
+    refine: bool = _D(
+        "Adaptive sweep: after the log-spaced pass, bisect each interval where a diagonal element of the measured "
+        "FRD moves more than refine_db or refine_deg between neighbours, and repeat on the merged FRD (a lightly damped "
+        "mode between two log-spaced points is otherwise missed: zoo s0-011's 1242 Hz mode, 12 Hz wide between 1200 "
+        "and 1260 Hz); off keeps the log-spaced sweep alone.  A measured plant's sweep_path is used as recorded.", True)
+    refine_db: Annotated[float, Field(gt=0, le=40, allow_inf_nan=False)] = _D(
+        "Magnitude change (dB) of a diagonal element between neighbouring sweep points above which the interval is "
+        "bisected: the half-power ratio, 3 dB (a smooth 40 dB/decade slope moves 1 dB per 5.9 % step).", 3.0)
+    refine_deg: Annotated[float, Field(gt=0, lt=180, allow_inf_nan=False)] = _D(
+        "Phase change (deg) of a diagonal element between neighbouring sweep points above which the interval is "
+        "bisected: a second-order mode's peak between two points closer than theta in phase is at most "
+        "-20 log10 cos(theta/2) dB above them (0.69 dB at 45 deg).", 45.0)
+    refine_levels: Annotated[int, Field(ge=1, le=8)] = _D(
+        "Most bisection levels (4 halve the 5.9 % log spacing of 100 points over 10-3000 Hz to 0.4 %, 4.5 Hz at "
+        "1.2 kHz, below a 0.005-damped mode's half-power width 2 zeta f).", 4)
+    refine_settle_s: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)] = _D(
+        "Settling time (s) before each refined point's window: the refined points sit on lightly damped modes, whose "
+        "transient from the previous frequency outlasts settle_s (zoo s0-011's 17 points at 1159-1299 Hz measured "
+        "again with 0.03/0.1/0.25/0.5 s of settling differ from those with 1 s by at most 2.6/0.86/0.22/0.29 dB in "
+        "sigma_max: 0.25 s is the shortest within the sweep's repeatability).", 0.25)
+    refine_max_points: Annotated[int, Field(ge=0, le=400)] = _D(
+        "Most points the refinement adds over all levels (about 0.08 CPU-s per point and channel on the bench); "
+        "the largest phase changes are bisected first.", 60)
 
     @model_validator(mode="after")
     def _band(self):

@@ -40,9 +40,12 @@ def test_plant_artefact_experiments(plant_artefact):
     assert a.data["experiments/prbs/u"].shape == (n, 4)
     assert a.data["experiments/prbs/y"].shape == (n, 4)
     nf = len(a.data["experiments/sweep/freq_hz"])
-    assert 30 <= nf <= 40 and np.all(np.diff(a.data["experiments/sweep/freq_hz"]) > 0)
-    assert a.data["experiments/sweep/P_re"].shape == (nf, 4, 4)
     m = a.metrics
+    # the log-spaced pass (40 points, fewer where snapping merges neighbours) and the adaptive sweep's points
+    n_log = int(np.sum(a.data["experiments/sweep/log_spaced"]))
+    assert 30 <= n_log <= 40 and nf == n_log + m["sweep_refined_points"] == m["sweep_n_freq"]
+    assert np.all(np.diff(a.data["experiments/sweep/freq_hz"]) > 0)
+    assert a.data["experiments/sweep/P_re"].shape == (nf, 4, 4)
     assert m["n_states"] == 100 and m["unstable_pole_count"] == 4
     assert m["initial_controller_spectral_radius"] < 1
     assert len(m["unstable_poles_hz"]) == 4

@@ -12,7 +12,8 @@ DT = 1e-4
 
 def _spec():
     return ExperimentSpec(prbs=PRBSSpec(duration_s=0.06, settle_s=0.02, validation_duration_s=0.04),
-                          sweep=SweepSpec(f_min_hz=50.0, f_max_hz=2000.0, n_freq=4, settle_s=0.005, measure_s=0.01))
+                          sweep=SweepSpec(f_min_hz=50.0, f_max_hz=2000.0, n_freq=4, settle_s=0.005, measure_s=0.01,
+                                          refine_levels=1, refine_max_points=2, refine_settle_s=0.005))
 
 
 def test_experiments_on_workers_match_serial(spindle, monkeypatch):
@@ -27,7 +28,8 @@ def test_experiments_on_workers_match_serial(spindle, monkeypatch):
     compute = dask.compute
     monkeypatch.setattr(dask, "compute", lambda *a, **k: calls.append(k.get("scheduler")) or compute(*a, **k))
     forked = ex.run_experiments(spindle, K, DT, 4, spec, 0.05, 300.0, workers=2)
-    assert calls == [dask.multiprocessing.get]  # the records below did come from the worker processes
+    # the records below did come from the worker processes: the experiments, then the sweep's refinement level
+    assert calls == [dask.multiprocessing.get] * 2
     assert list(serial.records) == list(forked.records) == ["prbs", "validation", "prbs_at_speed"]
     for name in serial.records:
         a, b = serial.records[name], forked.records[name]
@@ -35,6 +37,7 @@ def test_experiments_on_workers_match_serial(spindle, monkeypatch):
             assert np.array_equal(getattr(a, field), getattr(b, field)), (name, field)
         assert np.array_equal(serial.excitation[name], forked.excitation[name])
     assert np.array_equal(serial.f_hz, forked.f_hz) and np.array_equal(serial.P, forked.P)
+    assert len(serial.refinement.f_hz) == 2 and np.array_equal(serial.log_spaced, forked.log_spaced)
     assert np.array_equal(serial.angle_rad, forked.angle_rad)
 
 

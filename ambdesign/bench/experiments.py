@@ -162,28 +162,133 @@ def sweep_frequencies(spec: SweepSpec, dt: float) -> tuple[np.ndarray, np.ndarra
     return f, n_win[keep]
 
 
-def _sweep_plan(spec: SweepSpec, dt: float) -> tuple:
+def snapped_window(f_hz: float, spec: SweepSpec, dt: float) -> tuple[float, int]:
+    """A refinement frequency near ``f_hz`` (Hz) with its window (samples): the window of at least
+    ``measure_s`` and 4 periods (as :func:`sweep_frequencies`), lengthened by up to a quarter so
+    that an integer number of periods c fits n samples with c / (n dt) nearest to ``f_hz`` (the
+    log-spaced windows' fixed length puts frequencies on a 1/measure_s grid, 20 Hz at 0.05 s,
+    too coarse for a 12 Hz wide mode)."""
+    n0 = int(max(round(spec.measure_s / dt), np.ceil(4.0 / (f_hz * dt))))
+    n = np.arange(n0, n0 + max(1, n0 // 4) + 1)
+    c = np.maximum(1, np.round(f_hz * n * dt))
+    k = int(np.argmin(np.abs(c / (n * dt) - f_hz)))
+    return float(c[k] / (n[k] * dt)), int(n[k])
+
+
+#: an element counts in :func:`refine_targets` where its noise is at most this fraction of its
+#: magnitude at both neighbours (20 dB signal to noise: the noise of a neighbour's change is then
+#: 0.87 dB and 5.7 deg rms, a quarter of the 3 dB and an eighth of the 45 deg thresholds); below it
+#: the change is the noise's (zoo s0-011's rear diagonal at 2.2-2.5 kHz, 0.005-0.03 um/V against
+#: 0.015 um/V of noise)
+REFINE_NOISE_RATIO = 0.1
+
+
+def sweep_noise(U: np.ndarray, n_win: np.ndarray, noise_std_um: float) -> np.ndarray:
+    """The rms noise (um/V) of each diagonal element of P = Y U^-1 from white sensor noise of
+    ``noise_std_um`` (um per sample): the one-bin DFT (2/N) sum y e^{-jwt} over N samples carries
+    2 sigma / sqrt(N) rms, and P_ij = sum_k Y_ik (U^-1)_kj adds it over column j of U^-1.
+
+    Parameters
+    ----------
+    U : (F, 4, 4) complex array
+        The measured command DFTs (V).
+    n_win : (F,) int array
+        The window of each frequency (samples).
+    noise_std_um : float
+        The sensor noise (um rms per sample), a rig's sensor figure.
+
+    Returns
+    -------
+    (F, 4) array
+        The rms noise of P_ii (um/V).
+    """
+    Ui = np.linalg.inv(U)
+    return 2.0 * noise_std_um / np.sqrt(np.asarray(n_win, float))[:, None] * np.linalg.norm(Ui, axis=1)
+
+
+def refine_targets(f_hz: np.ndarray, P: np.ndarray, spec: SweepSpec, budget: int,
+                   noise: np.ndarray | None = None) -> np.ndarray:
+    """The intervals of a measured sweep to bisect: between neighbours f_k < f_k+1 where a
+    diagonal element P_ii changes by more than ``spec.refine_db`` in magnitude or
+    ``spec.refine_deg`` in phase, the element above its noise (``noise`` at most
+    :data:`REFINE_NOISE_RATIO` of |P_ii| at both; None: every element counts); returns their
+    log-midpoints sqrt(f_k f_k+1) (Hz), the largest changes (in units of the thresholds) first,
+    at most ``budget``.
+
+    The rule reads the measured FRD only (each command's own sensor, the best signal to noise).
+    Its thresholds: the phase of a lightly damped mode H = 1 / (1 - (f/f_n)^2 + 2j zeta f/f_n)
+    moves by 2 atan(d / (zeta f_n)) between points d either side of f_n, where |H| is
+    cos(theta/2) of its peak (theta that phase change), so neighbours closer than theta in phase
+    miss a peak between them by at most -20 log10 cos(theta/2) dB (0.69 dB at 45 deg); and a
+    magnitude change above the half-power ratio (3 dB) says the response left a mode's
+    half-power band between them, which the phase may not show where the mode comes with an
+    anti-resonance (zoo s0-011 at 1200 and 1260 Hz: 66 and 62 deg, 0.16 and 0.89 um/V).  A
+    smooth response moves far less between neighbours (1 dB per 5.9 % step at 40 dB/decade).
+
+    Parameters
+    ----------
+    f_hz : (F,) array
+        Ascending sweep frequencies (Hz).
+    P : (F, 4, 4) complex array
+        The measured FRD (um/V) at ``f_hz``.
+    spec : SweepSpec
+        Its ``refine_db`` (dB) and ``refine_deg`` (deg).
+    budget : int
+        The most points to return.
+    noise : (F, 4) array, optional
+        The rms noise of each P_ii (um/V, :func:`sweep_noise`).
+    """
+    d = np.einsum("kii->ki", P)
+    r = d[1:] / d[:-1]  # (F - 1, 4): neighbour ratios
+    change = np.maximum(np.abs(20 * np.log10(np.abs(r))) / spec.refine_db, np.degrees(np.abs(np.angle(r))) / spec.refine_deg)
+    if noise is not None:
+        clean = noise <= REFINE_NOISE_RATIO * np.abs(d)
+        change = np.where(clean[1:] & clean[:-1], change, 0.0)
+    change = change.max(axis=1)
+    hit = np.flatnonzero(change > 1.0)
+    hit = hit[np.argsort(-change[hit], kind="stable")][:max(0, budget)]
+    return np.sort(np.sqrt(f_hz[hit] * f_hz[hit + 1]))
+
+
+@dataclass
+class SweepGrid:
+    """The frequencies (Hz) of one stepped-sine pass with their windows (samples), the noise
+    seed of channel 0 (channel j: ``seed + j``) and the settling time before each window (s)."""
+
+    f_hz: np.ndarray
+    n_win: np.ndarray
+    seed: int
+    settle_s: float
+
+    @classmethod
+    def log_spaced(cls, spec: SweepSpec, dt: float) -> "SweepGrid":
+        return cls(*sweep_frequencies(spec, dt), spec.seed, spec.settle_s)
+
+
+def _sweep_plan(spec: SweepSpec, dt: float, grid: SweepGrid) -> tuple:
     """(f_hz, window samples, settle samples, segment lengths, segment starts, record length) of
-    the stepped-sine sweep: each frequency holds ``settle_s`` then its measurement window."""
-    f, n_win = sweep_frequencies(spec, dt)
-    n_set = int(round(spec.settle_s / dt))
+    the stepped-sine pass on ``grid``: each frequency holds ``grid.settle_s`` then its measurement window."""
+    f, n_win = grid.f_hz, grid.n_win
+    n_set = int(round(grid.settle_s / dt))
     seg = n_set + n_win
     starts = np.concatenate([[0], np.cumsum(seg)[:-1]])
     return f, n_win, n_set, seg, starts, int(seg.sum())
 
 
-def sweep_channel(sp, K, dt, substeps, spec: SweepSpec, noise_std_um: float, x0: dict, j: int
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def sweep_channel(sp, K, dt, substeps, spec: SweepSpec, noise_std_um: float, x0: dict, j: int,
+                  grid: SweepGrid | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Input channel ``j`` of :func:`sine_sweep`: the closed-loop run exciting u_j with each
-    frequency in turn, reduced to the one-bin DFTs of u and y over each window (columns j of U
-    and Y, both (F, 4) complex).  The channels are independent runs from ``x0`` (noise seed
-    ``spec.seed + j``), so they may run in any order or in parallel."""
-    f, n_win, n_set, seg, starts, n = _sweep_plan(spec, dt)
+    frequency of ``grid`` (None: the log-spaced one) in turn, reduced to the one-bin DFTs of u
+    and y over each window (columns j of U and Y, both (F, 4) complex).  The channels are
+    independent runs from ``x0`` (noise seed ``grid.seed + j``), so they may run in any order or
+    in parallel."""
+    grid = SweepGrid.log_spaced(spec, dt) if grid is None else grid
+    f, n_win, n_set, seg, starts, n = _sweep_plan(spec, dt, grid)
     exc = np.zeros((n, 4))
     for k, fk in enumerate(f):
         t = np.arange(seg[k]) * dt
         exc[starts[k] : starts[k] + seg[k], j] = spec.amplitude_v * np.sin(2 * np.pi * fk * t)
-    rec = truth_loop(sp, K, dt, substeps, n, u_extra=exc, noise_std_um=noise_std_um, seed=spec.seed + j, x0=x0)
+    rec = truth_loop(sp, K, dt, substeps, n, u_extra=exc, noise_std_um=noise_std_um, seed=grid.seed + j, x0=x0)
     Uj = np.zeros((len(f), 4), complex)
     Yj = np.zeros((len(f), 4), complex)
     for k, fk in enumerate(f):
@@ -195,10 +300,11 @@ def sweep_channel(sp, K, dt, substeps, spec: SweepSpec, noise_std_um: float, x0:
     return Uj, Yj
 
 
-def sweep_frd(spec: SweepSpec, dt: float, columns) -> tuple:
+def sweep_frd(spec: SweepSpec, dt: float, columns, f_hz: np.ndarray | None = None) -> tuple:
     """(f_hz, P, U, Y) of :func:`sine_sweep` from the four channels' (U_j, Y_j) of
-    :func:`sweep_channel`: P = Y U^-1 at each frequency (F, 4, 4)."""
-    f = sweep_frequencies(spec, dt)[0]
+    :func:`sweep_channel` at ``f_hz`` (None: the log-spaced frequencies): P = Y U^-1 at each
+    frequency (F, 4, 4)."""
+    f = sweep_frequencies(spec, dt)[0] if f_hz is None else f_hz
     U = np.zeros((len(f), 4, 4), complex)
     Y = np.zeros((len(f), 4, 4), complex)
     for j, (Uj, Yj) in enumerate(columns):
@@ -213,6 +319,66 @@ def sine_sweep(sp, K, dt, substeps, spec: SweepSpec, noise_std_um: float, x0: di
     For each frequency, after ``settle_s`` the one-bin DFT of u and y over the window gives
     column j of U and Y (:func:`sweep_channel`); then P = Y U^-1 (4x4 at each frequency)."""
     return sweep_frd(spec, dt, [sweep_channel(sp, K, dt, substeps, spec, noise_std_um, x0, j) for j in range(4)])
+
+
+@dataclass
+class SweepRefinement:
+    """What :func:`refine_sweep` added: the frequencies (Hz) and the level (1, 2, ...) of each
+    added point, and how many levels added points (it stops at the first level with nothing to
+    bisect, at ``refine_levels`` or when ``refine_max_points`` are added)."""
+
+    f_hz: np.ndarray
+    level: np.ndarray
+    levels_run: int
+
+    def bands(self, f_sweep: np.ndarray) -> str:
+        """The added points grouped by the log-spaced interval they fall in: 'lo-hi Hz: n, ...'."""
+        if not len(self.f_hz):
+            return "none"
+        k = np.searchsorted(f_sweep, self.f_hz)
+        out = []
+        for i in np.unique(k):
+            out.append(f"{f_sweep[i - 1]:.0f}-{f_sweep[i]:.0f} Hz: {int(np.sum(k == i))}")
+        return ", ".join(out)
+
+
+def refine_sweep(run_pass, spec: SweepSpec, dt: float, grid: SweepGrid, U: np.ndarray, Y: np.ndarray,
+                 noise_std_um: float = 0.0):
+    """The adaptive stepped-sine sweep: bisect the intervals of the measured FRD that
+    :func:`refine_targets` names, measure the new points (``run_pass(grid)``: the four channels'
+    columns of :func:`sweep_channel` on that :class:`SweepGrid`), and repeat on the merged FRD for
+    ``spec.refine_levels`` levels or until ``spec.refine_max_points`` are added (what a
+    frequency-response analyser's adaptive sweep does).  Level L's noise seeds are
+    ``spec.seed + 100 L + j``.  ``grid`` is the log-spaced pass, (U, Y) its (F, 4, 4) DFTs and
+    ``noise_std_um`` the sensor noise (um rms; :func:`sweep_noise`: where an element is within its
+    noise it does not count).
+
+    Returns
+    -------
+    (f_hz, P, U, Y, SweepRefinement)
+        The merged sweep (ascending, (F,), (F, 4, 4)) and what was added.
+    """
+    added, lev, levels = [], [], 0
+    f_hz, n_win = grid.f_hz, grid.n_win
+    P = np.einsum("kij,kjl->kil", Y, np.linalg.inv(U))
+    for level in range(1, spec.refine_levels + 1 if spec.refine else 1):
+        targets = refine_targets(f_hz, P, spec, spec.refine_max_points - len(added), sweep_noise(U, n_win, noise_std_um))
+        fw = [snapped_window(t, spec, dt) for t in targets]
+        fw = sorted({fn: n for fn, n in fw if not np.any(np.isclose(fn, f_hz, rtol=1e-9, atol=0))}.items())
+        if not fw:
+            break
+        levels = level
+        grid = SweepGrid(np.array([a for a, _ in fw]), np.array([b for _, b in fw], int), spec.seed + 100 * level,
+                         spec.refine_settle_s)
+        _, _, Un, Yn = sweep_frd(spec, dt, run_pass(grid), grid.f_hz)
+        order = np.argsort(np.concatenate([f_hz, grid.f_hz]), kind="stable")
+        f_hz, n_win = np.concatenate([f_hz, grid.f_hz])[order], np.concatenate([n_win, grid.n_win])[order]
+        U, Y = np.concatenate([U, Un])[order], np.concatenate([Y, Yn])[order]
+        P = np.einsum("kij,kjl->kil", Y, np.linalg.inv(U))
+        added += list(grid.f_hz)
+        lev += [level] * len(grid.f_hz)
+    k = np.argsort(added, kind="stable")
+    return f_hz, P, U, Y, SweepRefinement(np.asarray(added, float)[k], np.asarray(lev, int)[k], levels)
 
 
 def contact_record(sp: Spindle, dt: float, substeps: int, spec: ContactPRBSSpec, noise_std_um: float
@@ -265,7 +431,8 @@ class ExperimentSet:
     """Every record of the plant stage: ``records`` name -> LoopRecord and ``excitation`` name ->
     (N, 4) V for ``prbs``, ``validation`` and, when run, ``prbs_at_speed`` (at ``speed_hz``, with
     the encoder angle ``angle_rad`` of each sample), and ``contact`` (:func:`contact_record`)
-    when run; the sweep FRD ``P`` (F, 4, 4) um/V at ``f_hz``."""
+    when run; the sweep FRD ``P`` (F, 4, 4) um/V at ``f_hz``, with what the adaptive sweep
+    added (``refinement``, :func:`refine_sweep`)."""
 
     records: dict
     excitation: dict
@@ -273,6 +440,13 @@ class ExperimentSet:
     P: np.ndarray
     speed_hz: float | None = None
     angle_rad: np.ndarray | None = None
+    refinement: SweepRefinement | None = None
+
+    @property
+    def log_spaced(self) -> np.ndarray:
+        """(F,) bool: the points of the log-spaced pass (False: added by the refinement)."""
+        added = np.zeros(0) if self.refinement is None else self.refinement.f_hz
+        return ~np.isin(self.f_hz, added)
 
 
 def prbs_at_speed_record(sp: Spindle, K, dt, substeps, spec: PRBSSpec, noise_std_um: float, x0: dict, speed_hz: float):
@@ -308,7 +482,10 @@ def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: floa
     log(f"closed-loop PRBS experiment ({pe.duration_s:g} s) and validation record ({pe.validation_duration_s:g} s)")
     if at_speed_hz is not None:
         log(f"closed-loop PRBS experiment at {at_speed_hz:g} Hz spin ({pe.duration_s:g} s)")
-    log(f"stepped-sine sweep ({sw.n_freq} frequencies x 4 channels)")
+    log(f"stepped-sine sweep ({sw.n_freq} frequencies x 4 channels" + (
+        f", then bisected where a diagonal element moves more than {sw.refine_db:g} dB or {sw.refine_deg:g} deg "
+        "between neighbours, "
+        f"up to {sw.refine_levels} levels and {sw.refine_max_points} points)" if sw.refine else ")"))
     tasks = [] if at_speed_hz is None else [(prbs_at_speed_record, (plant, K, dt, substeps, pe, noise_std_um, x0, at_speed_hz))]
     tasks += [(sweep_channel, (plant, K, dt, substeps, sw, noise_std_um, x0, j)) for j in range(4)]
     names = [("prbs", pe.duration_s, pe.seed), ("validation", pe.validation_duration_s, pe.validation_seed)]
@@ -325,5 +502,14 @@ def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: floa
         recs[name], excs[name] = res
     if at_speed_hz is not None:
         recs["prbs_at_speed"], excs["prbs_at_speed"], angle = out[0]
-    f, P, _, _ = sweep_frd(sw, dt, out[len(out) - 6:len(out) - 2])
-    return ExperimentSet(recs, excs, f, P, at_speed_hz, angle)
+    base = SweepGrid.log_spaced(sw, dt)
+    _, _, U, Y = sweep_frd(sw, dt, out[len(out) - 6:len(out) - 2])
+
+    def run_pass(grid):
+        return run_independent([(sweep_channel, (plant, K, dt, substeps, sw, noise_std_um, x0, j, grid))
+                                for j in range(4)], workers)
+
+    f, P, _, _, added = refine_sweep(run_pass, sw, dt, base, U, Y, noise_std_um)
+    if sw.refine:
+        log(f"sweep refinement: {len(added.f_hz)} points in {added.levels_run} level(s) ({added.bands(base.f_hz)})")
+    return ExperimentSet(recs, excs, f, P, at_speed_hz, angle, added)

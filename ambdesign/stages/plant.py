@@ -75,7 +75,7 @@ def run(ctx: StageContext) -> Path:
     es = ex.run_experiments(pl.sim, K, dt, pl.substeps, r.experiment, pl.noise_um, at_speed, log=ctx.log,
                             contact=contact)
     _gate_records({k: v for k, v in es.records.items() if k != "contact"}, pl)
-    _experiment_data(art, es, dt)
+    _experiment_data(art, es, dt, r.experiment.sweep)
     recs = es.records
     art.metrics.update(prbs_samples=int(len(recs["prbs"].u)), validation_samples=int(len(recs["validation"].u)),
                       prbs_y_rms_um=summary.rms(recs["prbs"].y), sweep_n_freq=int(len(es.f_hz)))
@@ -148,15 +148,29 @@ def _file_plant(P: tuple, spec, dt: float) -> _Plant:
     return pl
 
 
-def _experiment_data(art: PlantArtefact, es: ex.ExperimentSet, dt: float):
-    """The records and the sweep into the artefact (what a rig gives)."""
+def _experiment_data(art: PlantArtefact, es: ex.ExperimentSet, dt: float, sweep):
+    """The records and the sweep into the artefact (what a rig gives), with the adaptive sweep's
+    metrics (``sweep``: the recipe's SweepSpec)."""
     for name, rec in es.records.items():
         setattr(art, name, {"u": rec.u, "y": rec.y, "excitation": es.excitation[name]})
     if "prbs_at_speed" in es.records:
         # the encoder angle of the record (constant speed from angle 0 at its first sample)
         art.prbs_at_speed.update(speed_hz=np.array(es.speed_hz), angle_rad=es.angle_rad)
-    art.sweep = frd_group(es.f_hz, es.P)
+    art.sweep = {**frd_group(es.f_hz, es.P), "log_spaced": es.log_spaced}
     art.dt_s = np.array(dt)
+    art.metrics.update(_refine_metrics(sweep, es))
+
+
+def _refine_metrics(sw, es: ex.ExperimentSet) -> dict:
+    """The adaptive sweep's rule and what it added (:func:`ambdesign.bench.experiments.refine_sweep`)."""
+    if not sw.refine:
+        return {"sweep_refine_rule": "off"}
+    ref = es.refinement
+    return {"sweep_refine_rule": f"bisect where a diagonal element moves > {sw.refine_db:g} dB or > {sw.refine_deg:g} deg "
+                                 f"between neighbours (above {ex.REFINE_NOISE_RATIO:g} x its noise), "
+                                 f"<= {sw.refine_levels} levels, <= {sw.refine_max_points} points",
+            "sweep_refined_points": int(len(ref.f_hz)), "sweep_refine_levels_run": int(ref.levels_run),
+            "sweep_refined_bands": ref.bands(es.f_hz[es.log_spaced])}
 
 
 def _gate_records(recs: dict, pl: _Plant):
@@ -223,6 +237,7 @@ def _run_measured(ctx: StageContext, K, inp: _Inputs) -> Path:
     f, P = inp.sweep
     art.sweep = frd_group(f, P)
     metrics["sweep_n_freq"] = int(len(f))
+    metrics["sweep_refine_rule"] = "off: the measured sweep_path as recorded (a record cannot be refined)"
     ctx.log(f"measured records read: {metrics['prbs_samples']} + {metrics['validation_samples']} samples, "
             f"{len(f)} sweep frequencies")
     inputs = dict(ctx.input_files, prbs_record=Path(spec.prbs_path), validation_record=Path(spec.validation_path),
