@@ -246,12 +246,13 @@ class ModelCheck:
 
 
 def check_model(model, K: ct.StateSpace, excitation: np.ndarray, y_val: np.ndarray, f_hz: np.ndarray,
-                P: np.ndarray, dt: float, band_hz) -> ModelCheck:
+                P: np.ndarray, dt: float, band_hz, log_spaced: np.ndarray | None = None) -> ModelCheck:
     """The checks of :class:`ModelCheck` for ``model`` (A, B, C, D) with the initial controller
     ``K``, the validation record (excitation (N, 4) V, y (N, 4) um) and the sweep FRD ``P``
-    (F, 4, 4) at ``f_hz`` compared inside ``band_hz``."""
+    (F, 4, 4) at ``f_hz`` compared inside ``band_hz`` (the median over the ``log_spaced`` points,
+    :func:`ambdesign.identify.validate.frd_error_db`)."""
     fit = val.closed_loop_fit(model, K, excitation, y_val, dt)
-    med, mx, _ = val.frd_error_db(model, f_hz, P, dt, band_hz)
+    med, mx, _ = val.frd_error_db(model, f_hz, P, dt, band_hz, log_spaced)
     A = model[0]
     return ModelCheck(fit, med, mx, val.unstable_poles_hz(A, dt), np.round(val.flexible_modes_hz(A, dt), 1).tolist())
 

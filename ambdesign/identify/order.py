@@ -114,7 +114,9 @@ class Score:
 class Data:
     """The rig-visible data the scores are taken on: the initial controller ``K``, the validation
     record (``excitation`` (N, 4) V, ``y`` (N, 4) um), the sweep FRD ``P`` (F, 4, 4) at ``f_hz``,
-    the band of the FRD comparison and the sample period (s)."""
+    the band of the FRD comparison, the sample period (s) and which sweep points are the
+    log-spaced pass's (``log_spaced`` (F,) bool, None: all; the medians are over them,
+    :func:`ambdesign.identify.validate.frd_error_db`)."""
 
     K: ct.StateSpace
     excitation: np.ndarray
@@ -123,6 +125,7 @@ class Data:
     P: np.ndarray
     band_hz: tuple
     dt: float
+    log_spaced: np.ndarray | None = None
 
     @property
     def checked_top_hz(self) -> float:
@@ -138,7 +141,7 @@ def score(model, na: int, nb: int, d: Data) -> Score:
     """The scores of ``model`` (A, B, C, D) on the validation record and the sweep."""
     with np.errstate(all="ignore"):
         fit = val.closed_loop_fit(model, d.K, d.excitation, d.y, d.dt)
-    med, _, _, rel = val.frd_errors(model, d.f_hz, d.P, d.dt, d.band_hz)
+    med, _, _, rel = val.frd_errors(model, d.f_hz, d.P, d.dt, d.band_hz, d.log_spaced)
     uns = val.unstable_poles_hz(model[0], d.dt)
     worst = float(np.max(rel)) if len(rel) else 0.0
     return Score(na, nb, int(model[0].shape[0]), np.nan_to_num(fit, nan=-np.inf), med,

@@ -29,22 +29,35 @@ def closed_loop_fit(model, K: ct.StateSpace, excitation: np.ndarray, y_meas: np.
     return 100.0 * (1.0 - np.linalg.norm(ym - yh, axis=0) / np.linalg.norm(ym, axis=0))
 
 
-def frd_error_db(model, f_hz: np.ndarray, P_meas: np.ndarray, dt: float, band=(10.0, 2500.0)) -> tuple[float, float, np.ndarray]:
-    """Per-element |20 log10 |P_model / P_meas|| inside the band: (median, max, all)."""
-    sel = (f_hz >= band[0]) & (f_hz <= band[1])
-    Pm = freqresp(model, f_hz[sel], dt)
-    e = np.abs(20 * np.log10(np.abs(Pm) / np.abs(P_meas[sel])))
-    return float(np.median(e)), float(np.max(e)), e
+def _band_median(e: np.ndarray, sel: np.ndarray, log_spaced) -> float:
+    """The median of the per-element errors ``e`` (F_band, 4, 4) over the band's log-spaced points
+    (``log_spaced`` (F,) bool over the whole sweep, None: all points)."""
+    return float(np.median(e if log_spaced is None else e[np.asarray(log_spaced, bool)[sel]]))
 
 
-def frd_errors(model, f_hz: np.ndarray, P_meas: np.ndarray, dt: float, band=(10.0, 2500.0)):
+def frd_error_db(model, f_hz: np.ndarray, P_meas: np.ndarray, dt: float, band=(10.0, 2500.0),
+                 log_spaced: np.ndarray | None = None) -> tuple[float, float, np.ndarray]:
+    """Per-element |20 log10 |P_model / P_meas|| inside the band: (median, max, all).
+
+    The median is over the log-spaced pass's points (``log_spaced`` (F,) bool; None: all): the
+    points the adaptive sweep adds crowd around lightly damped modes (zoo s0-011: 15 of them
+    within 1159-1299 Hz against 4 log-spaced points), where a model is furthest from the sweep, so
+    a median over every point would rise with the refinement (s0-011's model: 0.050 -> 0.078 dB)
+    and no longer be the typical error over log frequency the order rule's tolerances are stated
+    in; the max is over every point (that is what the refinement is for)."""
+    med, mx, e, _ = frd_errors(model, f_hz, P_meas, dt, band, log_spaced)
+    return med, mx, e
+
+
+def frd_errors(model, f_hz: np.ndarray, P_meas: np.ndarray, dt: float, band=(10.0, 2500.0),
+               log_spaced: np.ndarray | None = None):
     """:func:`frd_error_db`'s (median, max, all) and :func:`frd_relative_error`'s per-frequency
-    errors from one frequency response of the model."""
+    errors from one frequency response of the model (the median over the ``log_spaced`` points)."""
     sel = (f_hz >= band[0]) & (f_hz <= band[1])
     Pm = freqresp(model, f_hz[sel], dt)
     e = np.abs(20 * np.log10(np.abs(Pm) / np.abs(P_meas[sel])))
     rel = np.linalg.norm(Pm - P_meas[sel], axis=(1, 2)) / np.linalg.norm(P_meas[sel], axis=(1, 2))
-    return float(np.median(e)), float(np.max(e)), e, rel
+    return _band_median(e, sel, log_spaced), float(np.max(e)), e, rel
 
 
 def frd_relative_error(model, f_hz: np.ndarray, P_meas: np.ndarray, dt: float, band=(10.0, 2500.0)) -> np.ndarray:

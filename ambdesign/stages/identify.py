@@ -65,7 +65,8 @@ def run(ctx: StageContext) -> Path:
         check_record(u, y, na, na if spec.nb == "auto" else spec.nb, spec.nk, name=f"{inp.src}: experiments/prbs")
     u0, y0 = u, y
     u, y = detrend_record(spec.detrend, u, y)  # the fit is of deviations from the operating point
-    d = OrderData(inp.K, pl.validation["excitation"], pl.validation["y"], f, inp.P, tuple(spec.frd_band_hz), dt)
+    d = OrderData(inp.K, pl.validation["excitation"], pl.validation["y"], f, inp.P, tuple(spec.frd_band_hz), dt,
+                  pl.sweep.get("log_spaced"))  # the medians' points; absent (a measured sweep): every point
     ctx.log(f"ARX na in {spec.na_tried} (nb {spec.nb}, nk={spec.nk}), order {spec.order}, on {len(u)} samples")
     sel, model, hsv, ms = select_and_identify_with_speed(u, y, spec, d, _speed_record(inp, spec), with_full=True)
     arx, full = sel.arx, sel.full
@@ -73,7 +74,8 @@ def run(ctx: StageContext) -> Path:
     ctx.log(f"{sel.rule}: ARX(na={sel.na}, nb={sel.nb}, nk={spec.nk}) realised {full[0].shape[0]} states"
             + (f", reduced to {n}" if n < full[0].shape[0] else ""))
     _log_mode_rule(ctx, sel)
-    mc = check_model(model, inp.K, pl.validation["excitation"], pl.validation["y"], f, inp.P, dt, spec.frd_band_hz)
+    mc = check_model(model, inp.K, pl.validation["excitation"], pl.validation["y"], f, inp.P, dt, spec.frd_band_hz,
+                     d.log_spaced)
     metrics = {
         "n_states": int(n),
         "arx_states": int(full[0].shape[0]),
