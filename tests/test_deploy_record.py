@@ -64,10 +64,18 @@ def test_detect_records_the_notch_settings(other, stage_chain):
     assert a.notch_settings() == {**{k: getattr(dec, k) for k in DetectArtefact.NOTCH_KEYS},
                                   "notch_bandwidth_hz": a.metrics["notch_bandwidth_hz"]}
     assert b.notch_settings() == OTHER
-    # the notches act only spinning: the bank and the standstill thresholds are the same, to the bit
+    # the notches act only spinning: the bank, the standstill thresholds and the FRD floor are the same, to the bit
+    # (eps_i is the larger of the floor and the healthy part over the record's speeds, spinning included: where a
+    # spinning healthy part sets it, the notch settings move it, as OTHER's 500 Hz part on the small chain's channel 1)
     for i in a.residual:
         assert all(np.array_equal(getattr(a.residual[i], m), getattr(b.residual[i], m)) for m in "ABCD")
-    assert np.array_equal(a.threshold, b.threshold) and np.array_equal(a.u0, b.u0)
+    by_speed = [np.reshape(x.metrics["threshold_by_speed"], (len(x.metrics["threshold_record_speeds_hz"]), -1))
+                for x in (a, b)]
+    assert a.metrics["threshold_record_speeds_hz"][0] == 0.0 and np.array_equal(by_speed[0][0], by_speed[1][0])
+    assert np.array_equal(a.metrics["threshold_model_error_part"], b.metrics["threshold_model_error_part"])
+    floor = [np.array(x.metrics["threshold_set_by"].split(",")) == "frd_leak" for x in (a, b)]
+    assert np.array_equal(a.threshold[floor[0] & floor[1]], b.threshold[floor[0] & floor[1]])
+    assert np.array_equal(a.u0, b.u0)
 
 
 def test_other_notches_deploy_without_recipe(other, tmp_path):
