@@ -13,7 +13,7 @@ DT = 1e-4
 def _spec():
     return ExperimentSpec(prbs=PRBSSpec(duration_s=0.06, settle_s=0.02, validation_duration_s=0.04),
                           sweep=SweepSpec(f_min_hz=50.0, f_max_hz=2000.0, n_freq=4, settle_s=0.005, measure_s=0.01,
-                                          refine_levels=1, refine_max_points=2, refine_settle_s=0.005))
+                                          refine=True, refine_levels=1, refine_max_points=2, refine_settle_s=0.005))
 
 
 def test_experiments_on_workers_match_serial(spindle, monkeypatch):

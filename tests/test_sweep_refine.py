@@ -41,7 +41,7 @@ def test_refinement_resolves_a_mode_between_two_log_spaced_points():
     sweep adds points inside that interval, stops where no neighbours differ by more than the
     thresholds, and its peak is within -20 log10 cos(refine_deg / 2) (0.69 dB) of the closed form
     1 / (2 zeta sqrt(1 - zeta^2))."""
-    spec = SweepSpec(refine_levels=8, refine_max_points=200)
+    spec = SweepSpec(refine=True, refine_levels=8, refine_max_points=200)
     f0 = ex.sweep_frequencies(spec, DT)[0]
     k = int(np.searchsorted(f0, 1200.0))
     fn = float(np.sqrt(f0[k] * f0[k + 1]))

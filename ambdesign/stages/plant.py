@@ -164,7 +164,7 @@ def _experiment_data(art: PlantArtefact, es: ex.ExperimentSet, dt: float, sweep)
 def _refine_metrics(sw, es: ex.ExperimentSet) -> dict:
     """The adaptive sweep's rule and what it added (:func:`ambdesign.bench.experiments.refine_sweep`)."""
     if not sw.refine:
-        return {"sweep_refine_rule": "off"}
+        return {"sweep_refine_rule": "off", "sweep_refined_points": 0, "sweep_refine_levels_run": 0}
     ref = es.refinement
     return {"sweep_refine_rule": f"bisect where a diagonal element moves > {sw.refine_db:g} dB or > {sw.refine_deg:g} deg "
                                  f"between neighbours (above {ex.REFINE_NOISE_RATIO:g} x its noise), "
