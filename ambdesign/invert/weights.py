@@ -749,8 +749,17 @@ def predicted_reduction_db(spec, dd, model, K, dt: float) -> float:
     """What a candidate gives the user, eq. 4.17 on the identified ``model`` with every channel on
     (alpha = 1): ``tones``: the smallest worst-channel reduction over ``tones_hz``; ``broadband``:
     the smallest over ``band_hz`` (200 points) (:func:`ambdesign.invert.dobc.worst_channel_reduction_db`, dB)."""
-    f = np.asarray(spec.tones_hz, float) if spec.weighting == "tones" else np.linspace(*spec.band_hz, 200)
-    G0, G = db.disturbance_maps(dd, model, K, f, np.ones(4))
+    return reduction_db_on(dd, model, K, prediction_grid(spec))
+
+
+def prediction_grid(spec) -> np.ndarray:
+    """The frequencies (Hz) :func:`predicted_reduction_db` takes the smallest reduction over."""
+    return np.asarray(spec.tones_hz, float) if spec.weighting == "tones" else np.linspace(*spec.band_hz, 200)
+
+
+def reduction_db_on(dd, model, K, f_hz: np.ndarray) -> float:
+    """:func:`predicted_reduction_db` on the grid ``f_hz`` (:func:`prediction_grid`), dB."""
+    G0, G = db.disturbance_maps(dd, model, K, f_hz, np.ones(4))
     return float(db.worst_channel_reduction_db(G0, G).min())
 
 
@@ -761,6 +770,17 @@ def _synthesise(design, W, Wu, noise: str = "residual"):
         return (design(W, Wu) if noise == "residual" else design(W, Wu, noise=noise)), ""
     except ValueError as exc:
         return None, str(exc)
+
+
+def _synthesise_predicted(design, W, Wu, noise: str, model, K, f_hz: np.ndarray) -> tuple:
+    """:func:`_synthesise` and the design's :func:`reduction_db_on` (-inf for a failed synthesis)
+    as one task: the prediction (eq. 4.17 on each of the bench's 54 candidates: 1.2 % of the stage,
+    1.3 of 105 s under cProfile on one process at load 9) runs where the design was made, beside the
+    other worker's, instead of one after the other in the stage's process with the second core
+    idle; the same function on the same design, so the same number (invert.h5's content digest
+    unchanged on the seven CI recipes)."""
+    dd, err = _synthesise(design, W, Wu, noise)
+    return dd, err, (reduction_db_on(dd, model, K, f_hz) if dd is not None else -np.inf)
 
 
 def _refuse_synthesis(out: "WeightChoice", c: Candidate, err: str, log) -> None:
@@ -1031,9 +1051,10 @@ class _Search:
         args = (self.plants, K, self.alphas, self.unc, self.sets, self.limits, self.frd_loop, self.model_loop_radius)
         weights_of = [candidate_weights(spec, c, dt, self.top_hz, self.memo) for c in fam]
         if spec.auto_select == "prediction":
-            built = run_independent([(_synthesise, (self.design, W, Wu, c.noise)) for c, (W, Wu, _) in zip(fam, weights_of)],
-                                    workers)
-            pred = [predicted_reduction_db(spec, dd, model, K, dt) if dd is not None else -np.inf for dd, _ in built]
+            f_hz = prediction_grid(spec)
+            made = run_independent([(_synthesise_predicted, (self.design, W, Wu, c.noise, model, K, f_hz))
+                                    for c, (W, Wu, _) in zip(fam, weights_of)], workers)
+            built, pred = [(dd, err) for dd, err, _ in made], [p for *_, p in made]
             self.built.update({c: (dd, w) for c, (dd, _), w in zip(fam, built, weights_of) if dd is not None})
             for i, (dd, err) in enumerate(built):  # a failed synthesis is refused whatever its place
                 if dd is None:

@@ -43,7 +43,6 @@ from ..invert.design import TABLE_COLUMNS, InversionOptions, design_inversions, 
 from ..invert.frequency import config_errors
 from ..gates import GateBook
 from ..numerics import spectral_radius
-from ..runtime import run_independent
 from .context import StageContext
 
 
@@ -200,13 +199,13 @@ def _dobc(ctx: StageContext, inp: Inputs) -> DOBCResult:
     top = 0.0 if choice is not None and choice.standstill_only else max(identified)
     plants = _in_schedule(plants, speeds, top)  # the safety gate at the speeds the filter is declared valid at
     assess = _estimator_makers(inp, spec, plants, K)[1]
-    designs, assessed, refused = _synthesise(ctx, synth, W, Wu, pre, assess)
+    designs, assessed, refused, worst = _synthesise(ctx, synth, W, Wu, pre, assess, (plants, K, alphas))
     _log_assessed(ctx, spec, designs, assessed)
     if refused:
         ctx.log(f"WARNING {refused}; the DOBC is not written (verify's dobc scenarios will refuse to run)")
         return DOBCResult(designs, assessed, {}, len(alphas), A.shape[0], time.perf_counter() - t0, rule, choice=choice,
                           refused=refused, speed_max_hz=top, identified_hz=identified)
-    res = DOBCResult(designs, assessed, _worst_radius(plants, K, designs[spec.estimator], alphas), len(alphas),
+    res = DOBCResult(designs, assessed, worst or _worst_radius(plants, K, designs[spec.estimator], alphas), len(alphas),
                      A.shape[0], 0.0, rule, choice=choice, speed_max_hz=top, identified_hz=identified)
     res.seconds = time.perf_counter() - t0
     if not _safe(ctx, res, spec):
@@ -253,9 +252,14 @@ def _estimator_makers(inp: Inputs, spec, plants: dict, K):
 def _worst_radius(plants: dict, K, dobc, alphas) -> dict:
     """:func:`ambdesign.invert.dobc.worst_frozen_radius` plant by plant, as independent tasks on
     the worker processes, the largest plants first (the same numbers as all at once)."""
-    tasks = [(db.worst_frozen_radius, ({k: P}, K, dobc, alphas)) for k, P in plants.items()]
-    done = run_syntheses(tasks, [float(P[0].shape[0]) ** 3 for P in plants.values()])
-    return {k: v for d in done for k, v in d.items()}
+    tasks, costs = _radius_tasks(plants, K, dobc, alphas)
+    return {k: v for d in run_syntheses(tasks, costs) for k, v in d.items()}
+
+
+def _radius_tasks(plants: dict, K, dobc, alphas) -> tuple[list, list]:
+    """:func:`_worst_radius`'s tasks (one per plant) and their relative costs (the plant's order cubed)."""
+    return ([(db.worst_frozen_radius, ({k: P}, K, dobc, alphas)) for k, P in plants.items()],
+            [float(P[0].shape[0]) ** 3 for P in plants.values()])
 
 
 def _safe(ctx: StageContext, res: DOBCResult, spec) -> bool:
@@ -270,18 +274,30 @@ def _safe(ctx: StageContext, res: DOBCResult, spec) -> bool:
     return True
 
 
-def _synthesise(ctx: StageContext, synth: dict, W, Wu, pre: dict, assess) -> tuple[dict, dict, str]:
+def _synthesise(ctx: StageContext, synth: dict, W, Wu, pre: dict, assess, gate: tuple) -> tuple[dict, dict, str, dict]:
     """Both estimators (q0 and the bank's) with the weights, each designed and assessed as an
     independent task on the worker processes (:func:`ambdesign.runtime.run_independent`; the same
     designs as one after the other); a failed synthesis (no admissible gamma, an unstable H2
     estimator) leaves that estimator out, and for the recipe's estimator gives the reason the
-    DOBC is withheld."""
+    DOBC is withheld.
+
+    When the weight rule already designed the recipe's estimator (``pre``), its safety gate
+    (:func:`_worst_radius` on ``gate`` = (plants, K, alphas)) runs in the same tasks, beside the
+    other estimator's synthesis, and its radii are returned (else {}: the stage runs the gate
+    after, on the design made here).  The same tasks, shared out by cost
+    (:func:`ambdesign.invert.design.run_syntheses`), so the same numbers: on the bench the bank's
+    synthesis and assessment, the longest task, no longer runs alone with the other core idle
+    before the gate's."""
     spec = ctx.recipe.invert.dobc
     keys = ("q0", "bank")
-    done = run_independent([(_estimator, ((lambda W, Wu, d=pre[k]: d) if k in pre else synth[k], W, Wu, assess))
-                            for k in keys])
+    tasks = [(_estimator, ((lambda W, Wu, d=pre[k]: d) if k in pre else synth[k], W, Wu, assess)) for k in keys]
+    radii, costs = _radius_tasks(gate[0], gate[1], pre[spec.estimator], gate[2]) if spec.estimator in pre else ([], [])
+    # a synthesis costs more than its assessment and the gate's radii together (bench, cProfile: 5.5 against 1.6 + 2.7 s)
+    top = 2.0 * sum(costs) + 1.0
+    done = run_syntheses(tasks + radii, [0.5 * top if k in pre else top for k in keys] + costs)
+    worst = {k: v for d in done[len(keys):] for k, v in d.items()}
     designs, assessed, refused = {}, {}, ""
-    for k, (dd, a, err) in zip(keys, done):
+    for k, (dd, a, err) in zip(keys, done[:len(keys)]):
         if dd is not None:
             designs[k], assessed[k] = dd, a
             continue
@@ -289,7 +305,7 @@ def _synthesise(ctx: StageContext, synth: dict, W, Wu, pre: dict, assess) -> tup
             refused = (f"invert.dobc: the {k} estimator synthesis failed ({err}); change invert.dobc's weights "
                        "(peak, fu_hz, wu) or norm, or the estimator")
         ctx.log(f"WARNING invert.dobc: {k} estimator synthesis failed ({err})")
-    return designs, assessed, refused
+    return designs, assessed, refused, worst
 
 
 def _estimator(synth, W, Wu, assess) -> tuple:
