@@ -133,9 +133,10 @@ def summarise(samples: list, marks: list, cores: int = 2) -> dict:
     out = {}
     for (_, t0), (name, t1) in zip(marks[:-1], marks[1:]):
         i0, i1 = np.searchsorted(t, t0), min(np.searchsorted(t, t1), len(t) - 1)
-        k = np.arange(i0, max(i0, i1))  # the sampled intervals (t[k], t[k + 1]] inside the section
-        dt = t[k + 1] - t[k]
-        rm, rc = (m[k + 1] - m[k]) / dt, (c[k + 1] - c[k]) / dt
+        k = np.arange(max(i0 - 1, 0), max(i0, i1))  # the sampled intervals (t[k], t[k + 1]] meeting the section
+        span = t[k + 1] - t[k]
+        dt = np.clip(np.minimum(t[k + 1], t1) - np.maximum(t[k], t0), 0.0, None)  # each one's part inside it
+        rm, rc = (m[k + 1] - m[k]) / span, (c[k + 1] - c[k]) / span
         out[name] = {"wall_s": round(t1 - t0, 3), "main_cpu_s": round(float(m[i1] - m[i0]), 2),
                      "workers_cpu_s": round(float(c[i1] - c[i0]), 2),
                      "idle_core_s": round(cores * (t1 - t0) - float(m[i1] - m[i0] + c[i1] - c[i0]), 2),
