@@ -29,7 +29,10 @@ wrapping :func:`ambdesign.pipeline.deferred_figures` in the chain's process (the
 Measured 2026-12-25 on 12d4005 (load 7-9, so seconds inflated about 4x, shares not): the lone
 share of each stage's own run: afc 0.98 (its main process computes alone, 9.7 of its 13 CPU-s),
 identify 0.51, plant 0.48, detect 0.37, stabilise 0.19, invert 0.17, verify 0.04; the figure
-waits 2.4 s (detect), 0.6 (invert), 0.5 (afc), 0 elsewhere (loaded seconds).
+waits 2.4 s (detect), 0.6 (invert), 0.5 (afc), 0 elsewhere (loaded seconds).  Those shares counted
+runnable *processes*; since s42 the count is of runnable threads, and afc's threaded tasks show:
+on e585d50 (load ~5, stages afc and stabilise only) afc's lone share is 0.68 (9.5 of its 13.2
+CPU-s still serial in the main thread), stabilise's 0.21.
 """
 
 from __future__ import annotations
@@ -50,21 +53,37 @@ PINNED = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS"
 TICK = os.sysconf("SC_CLK_TCK")
 
 
-def _stat(pid: int) -> tuple[int, float, float, bool] | None:
-    """(parent pid, own CPU s, reaped children's CPU s, runnable) of ``pid``, or None if it is gone."""
+def _fields(path: str) -> list[str] | None:
+    """The fields of a ``/proc`` stat file from field 3 (state) on, or None if it is gone."""
     try:
-        with open(f"/proc/{pid}/stat") as f:
+        with open(path) as f:
             s = f.read()
     except OSError:
         return None
-    v = s[s.rindex(")") + 2:].split()  # fields from 3 (state) on
-    return int(v[1]), (int(v[11]) + int(v[12])) / TICK, (int(v[13]) + int(v[14])) / TICK, v[0] == "R"
+    return s[s.rindex(")") + 2:].split()
+
+
+def _stat(pid: int) -> tuple[int, float, float, int] | None:
+    """(parent pid, own CPU s, reaped children's CPU s, runnable threads) of ``pid``, or None if it
+    is gone.  The runnable count is over the process's threads (``/proc/<pid>/task/<tid>/stat``):
+    the process's own state is its main thread's only, so a stage computing on threads (afc's
+    tasks, stabilise's fit factors) would read as one runnable process."""
+    v = _fields(f"/proc/{pid}/stat")
+    if v is None:
+        return None
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        tids = []
+    states = [t[0] for t in (_fields(f"/proc/{pid}/task/{tid}/stat") for tid in tids) if t]
+    running = sum(st == "R" for st in states) if states else int(v[0] == "R")
+    return int(v[1]), (int(v[11]) + int(v[12])) / TICK, (int(v[13]) + int(v[14])) / TICK, running
 
 
 def sample(root: int) -> tuple[float, float, float, int] | None:
-    """(time, main process CPU, descendants' CPU, runnable processes) of the tree under ``root``:
+    """(time, main process CPU, descendants' CPU, runnable threads) of the tree under ``root``:
     the descendants' own CPU (live) plus what the main process has reaped, and how many processes
-    of the tree are runnable (state R: running or waiting for a core, so the count does not
+    (threads) of the tree are runnable (state R: running or waiting for a core, so the count does not
     depend on the machine's load); None once ``root`` is gone."""
     procs = {}
     for d in os.listdir("/proc"):

@@ -49,3 +49,33 @@ def test_sample_reads_this_process():
     t1, m1, _, r1 = tl.sample(os.getpid())
     assert t1 > t0 and m1 >= m0 and r0 >= 1 and r1 >= 1
     assert tl.sample(2 ** 22 + 12345) is None or pytest.skip("pid in use")
+
+
+def test_sample_counts_runnable_threads():
+    """Two threads in numpy's LAPACK (the GIL released) are two runnable threads of one process,
+    as afc's threaded tasks are: counted per process (the main thread's state) they read as one,
+    and a threaded stage looked as if a core idled."""
+    import threading
+
+    import numpy as np
+
+    stop = threading.Event()
+    a = np.random.default_rng(0).standard_normal((300, 300))
+
+    def busy():
+        while not stop.is_set():
+            np.linalg.eigvals(a)
+
+    threads = [threading.Thread(target=busy) for _ in range(2)]
+    for t in threads:
+        t.start()
+    try:
+        counts = []
+        for _ in range(40):
+            counts.append(tl.sample(os.getpid())[3])
+            stop.wait(0.01)
+    finally:
+        stop.set()
+        for t in threads:
+            t.join()
+    assert max(counts) >= 3  # the two busy threads and this one, sampling
