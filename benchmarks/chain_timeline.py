@@ -31,7 +31,7 @@ share of each stage's own run: afc 0.98 (its main process computes alone, 9.7 of
 identify 0.51, plant 0.48, detect 0.37, stabilise 0.19, invert 0.17, verify 0.04; the figure
 waits 2.4 s (detect), 0.6 (invert), 0.5 (afc), 0 elsewhere (loaded seconds).  Those shares counted
 runnable *processes*; since s42 the count is of runnable threads, and afc's threaded tasks show:
-on e585d50 (load ~5, stages afc and stabilise only) afc's lone share is 0.68 (9.5 of its 13.2
+on e585d50 (load ~5, stages afc and stabilise only) afc's lone share is 0.68 (0.69 idle, 7.4 of its 10.7 s; 9.5 of its 13.2
 CPU-s still serial in the main thread), stabilise's 0.21.
 """
 
@@ -63,21 +63,21 @@ def _fields(path: str) -> list[str] | None:
     return s[s.rindex(")") + 2:].split()
 
 
-def _stat(pid: int) -> tuple[int, float, float, int] | None:
-    """(parent pid, own CPU s, reaped children's CPU s, runnable threads) of ``pid``, or None if it
-    is gone.  The runnable count is over the process's threads (``/proc/<pid>/task/<tid>/stat``):
-    the process's own state is its main thread's only, so a stage computing on threads (afc's
-    tasks, stabilise's fit factors) would read as one runnable process."""
+def _stat(pid: int) -> tuple[int, float, float] | None:
+    """(parent pid, own CPU s, reaped children's CPU s) of ``pid``, or None if it is gone."""
     v = _fields(f"/proc/{pid}/stat")
-    if v is None:
-        return None
+    return None if v is None else (int(v[1]), (int(v[11]) + int(v[12])) / TICK, (int(v[13]) + int(v[14])) / TICK)
+
+
+def _running_threads(pid: int) -> int:
+    """How many of ``pid``'s threads are runnable (``/proc/<pid>/task/<tid>/stat`` state R): the
+    process's own state is its main thread's only, so a stage computing on threads (afc's tasks,
+    stabilise's fit factors) would read as one runnable process."""
     try:
         tids = os.listdir(f"/proc/{pid}/task")
     except OSError:
-        tids = []
-    states = [t[0] for t in (_fields(f"/proc/{pid}/task/{tid}/stat") for tid in tids) if t]
-    running = sum(st == "R" for st in states) if states else int(v[0] == "R")
-    return int(v[1]), (int(v[11]) + int(v[12])) / TICK, (int(v[13]) + int(v[14])) / TICK, running
+        return 0
+    return sum(1 for t in (_fields(f"/proc/{pid}/task/{tid}/stat") for tid in tids) if t and t[0] == "R")
 
 
 def sample(root: int) -> tuple[float, float, float, int] | None:
@@ -101,7 +101,7 @@ def sample(root: int) -> tuple[float, float, float, int] | None:
                 kids[q] = st
                 frontier.append(q)
     main = procs[root]
-    runnable = int(main[3]) + sum(st[3] for st in kids.values())
+    runnable = _running_threads(root) + sum(_running_threads(q) for q in kids)
     return time.monotonic(), main[1], main[2] + sum(st[1] + st[2] for st in kids.values()), runnable
 
 

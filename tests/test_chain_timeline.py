@@ -52,30 +52,28 @@ def test_sample_reads_this_process():
 
 
 def test_sample_counts_runnable_threads():
-    """Two threads in numpy's LAPACK (the GIL released) are two runnable threads of one process,
-    as afc's threaded tasks are: counted per process (the main thread's state) they read as one,
-    and a threaded stage looked as if a core idled."""
-    import threading
+    """A process whose main thread waits while two threads compute in numpy's LAPACK (the GIL
+    released), as afc's threaded tasks do: two runnable threads (counted by the process's own
+    state, its main thread's, it read as none, and a threaded stage looked as if a core idled).
+    The process is a child, so that this sampler does not wait for its GIL."""
+    import subprocess
+    import time
 
-    import numpy as np
-
-    stop = threading.Event()
-    a = np.random.default_rng(0).standard_normal((300, 300))
-
-    def busy():
-        while not stop.is_set():
-            np.linalg.eigvals(a)
-
-    threads = [threading.Thread(target=busy) for _ in range(2)]
-    for t in threads:
-        t.start()
+    code = ("import threading, numpy as np\n"
+            "a = np.random.default_rng(0).standard_normal((400, 400))\n"
+            "def busy():\n"
+            "    for _ in range(40): np.linalg.eigvals(a)\n"
+            "ts = [threading.Thread(target=busy) for _ in range(2)]\n"
+            "[t.start() for t in ts]; [t.join() for t in ts]\n")
+    child = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "OMP_NUM_THREADS": "1",
+                                                                  "OPENBLAS_NUM_THREADS": "1"})
     try:
         counts = []
-        for _ in range(40):
-            counts.append(tl.sample(os.getpid())[3])
-            stop.wait(0.01)
+        while child.poll() is None and max(counts, default=0) < 2:
+            s = tl.sample(child.pid)
+            counts.append(0 if s is None else s[3])
+            time.sleep(0.02)
     finally:
-        stop.set()
-        for t in threads:
-            t.join()
-    assert max(counts) >= 3  # the two busy threads and this one, sampling
+        child.kill()
+        child.wait()
+    assert max(counts) >= 2
