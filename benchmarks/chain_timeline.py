@@ -31,8 +31,9 @@ share of each stage's own run: afc 0.98 (its main process computes alone, 9.7 of
 identify 0.51, plant 0.48, detect 0.37, stabilise 0.19, invert 0.17, verify 0.04; the figure
 waits 2.4 s (detect), 0.6 (invert), 0.5 (afc), 0 elsewhere (loaded seconds).  Those shares counted
 runnable *processes*; since s42 the count is of runnable threads, and afc's threaded tasks show:
-on e585d50 (load ~5, stages afc and stabilise only) afc's lone share is 0.68 (0.69 idle, 7.4 of its 10.7 s; 9.5 of its 13.2
-CPU-s still serial in the main thread), stabilise's 0.21.
+on e585d50 (load ~5, stages afc and stabilise only) afc's lone share is 0.68 (9.5 of its 13.2
+CPU-s in the main process, most of it serial), stabilise's 0.21; on 44a6b82 (idle, afc only) afc
+0.69: 7.4 of its 10.7 s with one core idle.
 """
 
 from __future__ import annotations
