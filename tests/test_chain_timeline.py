@@ -7,7 +7,6 @@ import os
 import sys
 from pathlib import Path
 
-import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import chain_timeline as tl  # noqa: E402
@@ -48,7 +47,7 @@ def test_sample_reads_this_process():
         x += i
     t1, m1, _, r1 = tl.sample(os.getpid())
     assert t1 > t0 and m1 >= m0 and r0 >= 1 and r1 >= 1
-    assert tl.sample(2 ** 22 + 12345) is None or pytest.skip("pid in use")
+    assert tl.sample(2 ** 22 + 12345) is None  # above Linux's PID_MAX_LIMIT (2^22): no such process can exist
 
 
 def test_sample_counts_runnable_threads():

@@ -243,6 +243,8 @@ def test_contact_nyquist_crossing_is_the_inverse_gain_margin():
     assert nu > 1.0 and _unstable_poles(P, Kyy) > 0
     assert _unstable_poles(P, Kyy * (0.97 / nu)) == 0 and _unstable_poles(P, Kyy * (1.03 / nu)) > 0
     mn = td.MeasuredContactNyquist(mc.f_hz, mc.P_yy_um_per_v, mc.coherence)
+    # the stage's 1500-point grid against contact_nyquist's 20,000 refined points, the crossing interpolated
+    # linearly on each: they agree to the grid's resolution (1 %), far inside the 0.97 / 1.03 bracket above
     assert td.contact_loop_gain(K, mn, DT, refine=True)[0] == pytest.approx(nu, rel=0.01)
 
 
