@@ -396,3 +396,62 @@ def test_factors_on_threads_are_the_one_call_bit_for_bit(monkeypatch):
     assert np.array_equal(I._factors(L, z, M, N, Kinit, jac=False)[0], ref[0])
     monkeypatch.setenv("AMB_THREADS", "1")
     assert np.array_equal(I._factors(L, z, M, N, Kinit)[0], ref[0]) and batches[-1] == 1
+
+
+def test_frd_sv_db_jacobian_against_finite_differences(exact):
+    """The gradient of the MIMO cap's figure, 20 log10 sigma_1(S_o) at the FRD points, in the gains
+    against central finite differences."""
+    ds, Li, _ = exact
+    v, J = I.frd_sv_db(Li, ds, jac=True)
+    x0 = np.r_[Li.K0.ravel(), Li.Ki.ravel(), Li.L0.ravel()]
+    a, b = Li.K0.size, Li.K0.size + Li.Ki.size
+
+    def val(x):
+        Lx = LQGi(x[:a].reshape(Li.K0.shape), x[a:b].reshape(Li.Ki.shape), x[b:].reshape(Li.L0.shape), Li.A, Li.B,
+                  Li.C, DT)
+        return I.frd_sv_db(Lx, ds)[0]
+
+    h = 1e-6 * np.maximum(np.abs(x0), 1e-3)
+    F = np.stack([(val(x0 + hk * e) - val(x0 - hk * e)) / (2 * hk) for hk, e in zip(h, np.eye(len(x0)))], axis=-1)
+    assert np.abs(F - J).max() <= 1e-5 * np.abs(F).max()
+
+
+def _sv_peak(ds, K):
+    """The MIMO rule's figure as the search records it (an SVD per FRD point of the LU-solved S)."""
+    return S.sv_peak(ds.P_frd, freqresp(K, ds.f_frd, DT), ds.f_frd)[0]
+
+
+def test_cap_pass_holds_sigma1_below_the_mimo_cap(four, plain_fits):
+    """The fit's cap pass with a MIMO cap (zoo-s0-005, s43: the fit's sigma_1 0.011 dB above the initial
+    controller's, which the tuning could not remove): from a fit whose sigma_1 peak on the FRD lands
+    0.02 dB above ``sv_cap_db`` while its per-axis peak is within its cap, the pass brings sigma_1
+    below the cap less half the margin, and leaves the per-axis peak within its cap.  Without the
+    sigma_1 hinge the pass would not run at all (the per-axis peak meets its cap)."""
+    ds, Ki = four
+    plain, fit = plain_fits
+    free = fit()
+    axis = S.axis_peak(ds.P_frd, freqresp(free.lqgi.controller, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
+    sv0 = _sv_peak(ds, free.lqgi.controller)
+    cap_db, sv_cap = axis + 0.5, sv0 - 0.02
+    capped = I.fit_initial(plain.lqgi, Ki, ds, cap_db=cap_db, sv_cap_db=sv_cap)
+    assert capped.frd_sv_before_cap_db == pytest.approx(sv0, abs=1e-9) and capped.cap_nfev > 0
+    sv1 = _sv_peak(ds, capped.lqgi.controller)
+    assert sv1 <= sv_cap - 0.5 * I.CAP_TARGET_MARGIN_DB and capped.frd_sv_db == pytest.approx(sv1, abs=1e-9)
+    assert S.axis_peak(ds.P_frd, freqresp(capped.lqgi.controller, ds.f_frd, DT), ds.f_frd)["peak_axis_db"] <= cap_db
+    assert I._own_radius(capped.lqgi) < 1
+
+
+def test_a_mimo_cap_that_does_not_bind_changes_nothing(four, plain_fits):
+    """A MIMO cap above the fit's sigma_1 peak leaves the fit (and a per-axis cap pass) bit for bit
+    as without it: the sigma_1 hinge is added only where sigma_1 is above its target."""
+    ds, Ki = four
+    plain, fit = plain_fits
+    free = fit()
+    axis = S.axis_peak(ds.P_frd, freqresp(free.lqgi.controller, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
+    sv0 = _sv_peak(ds, free.lqgi.controller)
+    for cap_db in (axis + 0.5, axis - 0.01):  # no cap pass; a per-axis cap pass
+        a = I.fit_initial(plain.lqgi, Ki, ds, cap_db=cap_db)
+        b = I.fit_initial(plain.lqgi, Ki, ds, cap_db=cap_db, sv_cap_db=sv0 + 1.0)
+        assert a.cap_nfev == b.cap_nfev and b.frd_sv_db is not None
+        for m in ("K0", "Ki", "L0"):
+            assert np.array_equal(getattr(a.lqgi, m), getattr(b.lqgi, m))

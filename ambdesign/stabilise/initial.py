@@ -45,7 +45,7 @@ from scipy.optimize import least_squares
 
 from ..lti import freqresp
 from .lqgi import LQGi
-from .tune import _with_gains, axis_db_points, chain_rule, controller_matrices
+from .tune import _with_gains, axis_db_points, chain_rule, controller_matrices, eig_moduli, sv_db_points
 
 #: iterations (Jacobian evaluations) of the least-squares fit at most
 FIT_NFEV = 60
@@ -87,6 +87,10 @@ class FitResult:
     frd_peak_before_cap_db: float | None = None
     frd_peak_db: float | None = None
     cap_nfev: int = 0
+    # the MIMO cap (``sv_cap_db``): the FRD's largest singular value of S (dB) before and after the pass
+    sv_cap_db: float | None = None
+    frd_sv_before_cap_db: float | None = None
+    frd_sv_db: float | None = None
 
 
 def _loop_weights(P: np.ndarray, Kinit: np.ndarray):
@@ -248,8 +252,21 @@ def frd_axis_db(L: LQGi, ds, jac: bool = False):
     return v, np.hstack([b.reshape(N, -1) for b in chain_rule(L, *g)])
 
 
+def frd_sv_db(L: LQGi, ds, jac: bool = False):
+    """20 log10 sigma_1(S_o) of the LQGi's loop at every FRD point (F,), S_o = (I + P_FRD K)^-1, and
+    (``jac``) its gradient in the gains [K_0, K_i, L_0] (row-major), (F, d): the MIMO rule's figure
+    (:func:`ambdesign.stabilise.robust.sv_peak`) with :func:`ambdesign.stabilise.tune.sv_db_points`'
+    exact derivative of a simple largest singular value, d sigma_1 = Re(u_1^H dS v_1)."""
+    Ac, Bc, Cc = controller_matrices(L)
+    z = np.exp(2j * np.pi * ds.f_frd * ds.dt)
+    v, g = sv_db_points(Ac, Bc, Cc, ds.P_frd, z, grad=jac)
+    if not jac:
+        return v, None
+    return v, np.hstack([b.reshape(len(v), -1) for b in chain_rule(L, *g)])
+
+
 def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV, cap_db: float | None = None,
-                all_models: bool = False) -> FitResult:
+                all_models: bool = False, sv_cap_db: float | None = None) -> FitResult:
     """The LQGi gains whose loop is closest to the initial controller's (module docstring).
 
     Parameters
@@ -273,6 +290,16 @@ def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV, cap_db: float | N
         Jacobian: :func:`frd_axis_db`), so the fit gives up likeness where the cap needs it; the
         hinge's weight rises through :data:`CAP_CONTINUATION` (a pass each) until the peak meets
         the target.
+    sv_cap_db : float, optional
+        The MIMO rule's limit on the FRD's largest singular value of S (dB; with ``cap_db`` only):
+        where the sigma_1 peak after the per-axis cap pass (or the first pass, when that needs
+        none) is above ``sv_cap_db - CAP_TARGET_MARGIN_DB``, a further pass from there adds the
+        same hinge on 20 log10 sigma_1(S_o) at every FRD point (exact Jacobian: :func:`frd_sv_db`)
+        and keeps its end only where it lowers the sigma_1 peak, does not raise the per-axis peak
+        above both its start and its target, and is stable with every design model (the per-axis
+        pass is left bit for bit as it was without ``sv_cap_db``): the fit follows the initial loop only
+        to its accuracy, so its sigma_1 lands a few hundredths of a dB either side of the initial
+        controller's (zoo-s0-005, s43: 0.011 dB above, which the gain tuning could not remove).
     all_models : bool
         Fit the loop on every design model of ``ds`` (``P_dense``: the model, the mode-shifted
         models, the model identified at speed), each one more log-frequency measure of residual
@@ -368,23 +395,111 @@ def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV, cap_db: float | N
     out.cap_db = float(cap_db)
     out.frd_peak_db = out.frd_peak_before_cap_db = float(frd_axis_db(out.lqgi, ds)[0].max())
     target = cap_db - CAP_TARGET_MARGIN_DB
-    if out.frd_peak_db <= target:
-        return out
+    if sv_cap_db is not None:
+        out.sv_cap_db = float(sv_cap_db)
+        out.frd_sv_db = out.frd_sv_before_cap_db = float(frd_sv_db(out.lqgi, ds)[0].max())
+    x_end = x1
+    if out.frd_peak_db > target:  # the per-axis cap pass
+        x_end = _cap_pass(out, fun, normal, jac, gains, x1, ds, scale, r0_norm, c0, own_cap, target, None)
+    if sv_cap_db is not None and out.frd_sv_db > sv_cap_db - CAP_TARGET_MARGIN_DB:
+        # the sigma_1 pass from the per-axis pass's end (the same hinges, sigma_1's added), kept only where it is
+        # stable with every design model: a pass from a fit far from the initial loop can trade stability for the
+        # cap (zoo-s0-002, s43, both hinges in one pass from the plain fit: sigma_1 10.44 -> 8.49 dB, relative
+        # residual 0.19 -> 0.71, unstable on the model, rho 1.0041)
+        _cap_pass(out, fun, normal, jac, gains, x_end, ds, scale, r0_norm, c0, own_cap, target,
+                  sv_cap_db - CAP_TARGET_MARGIN_DB)
+    return out
 
-    def fun_cap(x):  # w: the hinge's weight of the continuation's pass
-        v = frd_axis_db(gains(x), ds)[0]
-        return np.concatenate([fun(x), w * np.maximum(0.0, v - target)])
 
-    def jac_cap(x):
-        v, Jv = frd_axis_db(gains(x), ds, jac=True)
-        Jv = w * (v > target)[:, None] * Jv * scale[None]
-        return np.vstack([jac(x), Jv])
+def _cap_pass(out: FitResult, fun, normal, jac, gains, x0, ds, scale, r0_norm: float, c0: float, own_cap: float,
+              target: float, sv_target: float | None):
+    """One cap pass of :func:`fit_initial` from ``x0`` (its closures and figures): the hinges on the FRD
+    per-axis peak above ``target`` and (``sv_target`` not None) on sigma_1 above ``sv_target``, weighted
+    through :data:`CAP_CONTINUATION`; its end replaces ``out``'s fit where it lowers the figure the pass is
+    for (the per-axis peak; sigma_1, without the per-axis peak rising above both its start and ``target``,
+    and stable with every design model of ``ds``) and keeps the controller's own poles within ``own_cap``.
+    Returns the parameter vector of ``out``'s fit after the pass."""
+    with_sv = sv_target is not None
+
+    def hinges(x, jac_too: bool):
+        """The hinge values (and Jacobian rows): per axis, and sigma_1 where ``with_sv``."""
+        v, Jv = frd_axis_db(gains(x), ds, jac=jac_too)
+        h, J = [np.maximum(0.0, v - target)], [None if Jv is None else (v > target)[:, None] * Jv]
+        if with_sv:
+            s1, Js = frd_sv_db(gains(x), ds, jac=jac_too)
+            h.append(np.maximum(0.0, s1 - sv_target))
+            J.append(None if Js is None else (s1 > sv_target)[:, None] * Js)
+        return w * np.concatenate(h), (None if not jac_too else w * np.vstack(J) * scale[None])
 
     def normal_cap(x):  # normal() with the hinge rows'
         G, g, rr = normal(x)
-        v, Jv = frd_axis_db(gains(x), ds, jac=True)
-        h, Jh = w * np.maximum(0.0, v - target), w * (v > target)[:, None] * Jv * scale[None]
+        h, Jh = hinges(x, True)
         return G + Jh.T @ Jh, g + Jh.T @ h, rr + float(h @ h)
+
+    def met(x):
+        return (frd_axis_db(gains(x), ds)[0].max() <= target
+                and (not with_sv or frd_sv_db(gains(x), ds)[0].max() <= sv_target))
+
+    cap = _Reduced(normal_cap, lambda x: (np.concatenate([fun(x), hinges(x, False)[0]]),
+                                          np.vstack([jac(x), hinges(x, True)[1]])))
+
+    # a continuation in the hinge's weight: CAP_WEIGHT at once makes the hinge rows outweigh the
+    # residual's by orders of magnitude, and the trust region then crawls along the cap (the cap-pass
+    # test's fixture at a 0.005 dB miss: rel. residual 0.136 in CAP_NFEV evaluations, 0.0116 by this
+    # continuation in 80; scipy's SLSQP under the cap as a constraint, 500 iterations: 0.0116)
+    x = x0
+    for k in CAP_CONTINUATION:
+        w = k * CAP_WEIGHT * r0_norm
+        rc = least_squares(cap.fun, x, jac=cap.jac, method="trf", x_scale="jac", max_nfev=CAP_NFEV, xtol=1e-12,
+                           ftol=1e-10)
+        x, out.cap_nfev = rc.x, out.cap_nfev + int(rc.nfev)
+        if met(x):
+            break
+    Lc = gains(x)
+    peak = float(frd_axis_db(Lc, ds)[0].max())
+    if with_sv:
+        sv = float(frd_sv_db(Lc, ds)[0].max())
+        Ac, Bc, Cc = controller_matrices(Lc)
+        better = (sv < out.frd_sv_db and peak <= max(out.frd_peak_db, target)
+                  and all(eig_moduli(Ac, Bc, Cc, P, 1, grad=False)[0][0] < 1.0 for P in ds.models))
+    else:
+        better = peak < out.frd_peak_db
+    if not (better and _own_radius(Lc) <= own_cap):
+        return x0
+    rr = fun(x)
+    out.lqgi, out.frd_peak_db = Lc, peak
+    if with_sv:
+        out.frd_sv_db = sv
+    elif out.sv_cap_db is not None:
+        out.frd_sv_db = float(frd_sv_db(Lc, ds)[0].max())
+    out.cost = 0.5 * float(rr @ rr)
+    out.rel_residual = float(np.sqrt(out.cost / c0)) if c0 > 0 else 0.0
+    return x
+
+    def hinges(x, jac_too: bool):
+        """The hinge values (and Jacobian rows): per axis, and sigma_1 where ``with_sv``."""
+        v, Jv = frd_axis_db(gains(x), ds, jac=jac_too)
+        h, J = [np.maximum(0.0, v - target)], [None if Jv is None else (v > target)[:, None] * Jv]
+        if with_sv:
+            s1, Js = frd_sv_db(gains(x), ds, jac=jac_too)
+            h.append(np.maximum(0.0, s1 - sv_target))
+            J.append(None if Js is None else (s1 > sv_target)[:, None] * Js)
+        return w * np.concatenate(h), (None if not jac_too else w * np.vstack(J) * scale[None])
+
+    def fun_cap(x):  # w: the hinge's weight of the continuation's pass
+        return np.concatenate([fun(x), hinges(x, False)[0]])
+
+    def jac_cap(x):
+        return np.vstack([jac(x), hinges(x, True)[1]])
+
+    def normal_cap(x):  # normal() with the hinge rows'
+        G, g, rr = normal(x)
+        h, Jh = hinges(x, True)
+        return G + Jh.T @ Jh, g + Jh.T @ h, rr + float(h @ h)
+
+    def met(x):
+        return (frd_axis_db(gains(x), ds)[0].max() <= target
+                and (not with_sv or frd_sv_db(gains(x), ds)[0].max() <= sv_target))
 
     cap = _Reduced(normal_cap, lambda x: (fun_cap(x), jac_cap(x)))
 
@@ -398,13 +513,20 @@ def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV, cap_db: float | N
         rc = least_squares(cap.fun, x, jac=cap.jac, method="trf", x_scale="jac", max_nfev=CAP_NFEV, xtol=1e-12,
                            ftol=1e-10)
         x, out.cap_nfev = rc.x, out.cap_nfev + int(rc.nfev)
-        if frd_axis_db(gains(x), ds)[0].max() <= target:
+        if met(x):
             break
     Lc = gains(x)
     peak = float(frd_axis_db(Lc, ds)[0].max())
-    if peak < out.frd_peak_db and _own_radius(Lc) <= own_cap:
+    if with_sv:  # sigma_1 lower, the per-axis peak not above both its start and its target
+        sv = float(frd_sv_db(Lc, ds)[0].max())
+        better = sv < out.frd_sv_db and peak <= max(out.frd_peak_db, target)
+    else:
+        better = peak < out.frd_peak_db
+    if better and _own_radius(Lc) <= own_cap:
         rr = fun(x)
         out.lqgi, out.frd_peak_db = Lc, peak
+        if with_sv:
+            out.frd_sv_db = sv
         out.cost = 0.5 * float(rr @ rr)
         out.rel_residual = float(np.sqrt(out.cost / c0)) if c0 > 0 else 0.0
     return out

@@ -302,11 +302,14 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
     above ``sv_cap`` counts as worse than the initial controller (the fit runs, rule 2), the ranking
     of the two starts and the untuned fit's standing add :data:`CAP_PENALTY` dB per dB above it
     (:func:`capped_score`), and the gain tuning holds it as a constraint of its local problems
-    (:func:`ambdesign.stabilise.tune.tune_gains`'s ``sv_cap_db``) and of its exact score; where the
-    tuning's start is above ``sv_cap`` (the fit follows the initial loop only to its accuracy:
-    zoo-s0-002's fit 8.59 dB against the initial's 8.49 dB) the tuning's cap is the start's own
-    peak, so the tuning never raises it, and the record says by how much the rule is missed
-    (``relaxed`` "mimo").
+    (:func:`ambdesign.stabilise.tune.tune_gains`'s ``sv_cap_db``) and of its exact score.  The fit
+    follows the initial loop only to its accuracy (zoo-s0-002's fit 8.59 dB against the initial's
+    8.49 dB), so its cap pass holds ``sv_cap`` too (:func:`ambdesign.stabilise.initial.fit_initial`'s
+    ``sv_cap_db``), and a fit start is tuned against ``sv_cap`` itself: until s43 the tuning's cap
+    was the start's own peak, and zoo-s0-002's and -005's LQGi came out 0.085 and 0.011 dB above the
+    initial controller's, worse on the rig's own measurement.  Where a weight-search start is above
+    ``sv_cap`` (the fit lost), the tuning's cap is that start's own peak, so the tuning never raises
+    it; where the rule is missed the record says by how much (``relaxed`` "mimo").
     Under the rule the tuning also stops at the first step within ``target_db`` (zoo-s0-002: held in
     the worst direction, 20 steps pushed the per-axis score to 5.53 dB, past the 8 dB target), for
     every tuned start, so a tuned design moves even where the cap does not bind; a design that is
@@ -387,7 +390,7 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
             def ranked(c):
                 return capped_score(c, rank_cap, rank_sv, ds)
             t0 = time.process_time()
-            fit = fit_initial(best.lqgi, initial, ds, cap_db=init_db, all_models=True)
+            fit = fit_initial(best.lqgi, initial, ds, cap_db=init_db, all_models=True, sv_cap_db=sv_cap)
             cf = score_lqgi(fit.lqgi, best.lg, ds, bw_fit)
             ref = best if bw_fit == bw_min or not best.feasible else score_lqgi(best.lqgi, best.lg, ds, bw_fit)
             log(f"initial controller: FRD per-axis peak {init_db:.3f} dB, bandwidth {init_bw:.1f} Hz; the weight "
@@ -395,6 +398,8 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
                 + f"; LQGi fitted to the initial loop (relative residual {fit.rel_residual:.4f}, {fit.nfev} evaluations"
                 + (f", FRD peak {fit.frd_peak_before_cap_db:.4f} dB before the cap pass ({fit.cap_nfev} evaluations)"
                    if fit.cap_nfev else "")
+                + (f", FRD sigma_1 peak {fit.frd_sv_before_cap_db:.4f} -> {fit.frd_sv_db:.4f} dB (MIMO limit "
+                   f"{fit.sv_cap_db:.4f} dB)" if fit.cap_nfev and fit.frd_sv_db is not None else "")
                 + f", {time.process_time() - t0:.1f} s CPU): "
                 + (f"score {cf.score:.2f} dB (bandwidth goal {bw_fit:g} Hz), FRD peak {cf.frd['peak_axis_db']:.4f} dB"
                    if cf.feasible else cf.why))
@@ -419,11 +424,15 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
             # lost) is tuned on the plain design score: 100 dB per dB would put a cap the tuning cannot
             # reach before the design models' robustness, which the safety gate checks
             cap = init_db if init_db is not None and (rule == "initial_fit" or not above_init) else None
-            # the MIMO cap of the tuning: the rule's limit, or the start's own peak where the start is above it (the
-            # fit to the initial loop follows it only to the fit's accuracy; a weight-search start the MIMO limit
-            # alone rejected): the tuning never raises it.  Unlike the per-axis cap it is held for every start: the
-            # start's own peak is a cap the start already meets
-            sv_tune = None if sv_cap is None else max(sv_cap, frd_sv_db(start, ds))
+            # the MIMO cap of the tuning: the rule's limit where the start is the fit to the initial loop (the fit
+            # follows that loop only to its accuracy, so its worst-direction peak lands a few hundredths of a dB either
+            # side of the initial controller's: on zoo-s0-002 and -005 (s43) 0.085 and 0.011 dB above, which the
+            # returned LQGi kept, worse on the rig's own measurement than the controller it replaces; the capped
+            # score's 100 dB per dB makes removing that excess the tuning's first job, as the per-axis cap does);
+            # for a weight-search start the MIMO limit alone rejected, its own peak (the tuning never raises it; 100
+            # dB per dB from far above would trade the design models' robustness for the cap)
+            sv_tune = (None if sv_cap is None else sv_cap if rule == "initial_fit"
+                       else max(sv_cap, frd_sv_db(start, ds)))
             # under the MIMO rule the tuning stops at the target: on zoo-s0-002, held in the worst direction, the
             # 20 steps pushed the per-axis score on (design score 5.53 dB, FRD 5.43 dB) past the target 8 dB
             best = tune(start, ds, bw_goal, steps, log, frd_cap_db=cap, admissible=keeps_controller_stable(start.lqgi),

@@ -303,6 +303,9 @@ def _search_metrics(chosen: dict, design: dict, init: dict) -> dict:
         out["lqgi_initial_fit_frd_peak_db"] = c.fit.frd_peak_db
         out["lqgi_initial_fit_frd_peak_before_cap_db"] = c.fit.frd_peak_before_cap_db
         out["lqgi_initial_fit_cap_evals"] = c.fit.cap_nfev
+        if c.fit.frd_sv_db is not None:  # the MIMO rule's sigma_1 peak of the fit, before and after its cap pass
+            out["lqgi_initial_fit_frd_sv_db"] = c.fit.frd_sv_db
+            out["lqgi_initial_fit_frd_sv_before_cap_db"] = c.fit.frd_sv_before_cap_db
         out["initial_controller_bandwidth_hz"] = c.initial_bandwidth_hz
         out["lqgi_bandwidth_goal_hz"] = c.bandwidth_goal_hz
         # 0 none, 1 bandwidth goal, 2 FRD rule, 3 the MIMO rule
