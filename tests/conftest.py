@@ -219,6 +219,19 @@ def _small_chain_first(request):
         request.getfixturevalue("small_chain")
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _shared_q0_cache(tmp_path_factory):
+    """tests/q0_cache.py's folder: one per test run, shared by the xdist workers (the folder the
+    workers' own temporary folders are in, as the small chain's), so that each q0 synthesis of the
+    DOBC modules' test plant is made once per run whichever worker needs it first."""
+    import q0_cache
+
+    q0_cache.FOLDER = _run_folder(tmp_path_factory) / "q0_cache"
+    q0_cache.FOLDER.mkdir(exist_ok=True)
+    yield
+    q0_cache.FOLDER = None
+
+
 def write_recipe(path: Path, data: dict) -> Path:
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
@@ -314,9 +327,7 @@ def _built_once(tmp_path_factory, name: str, build) -> Path:
     """Build into a folder shared by all xdist workers, under a file lock, once per test run."""
     import fcntl
 
-    base = tmp_path_factory.getbasetemp()
-    # under xdist each worker has its own basetemp below the run's folder; share that folder
-    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    root = _run_folder(tmp_path_factory)
     d = root / name
     with open(root / f"{name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -328,3 +339,10 @@ def _built_once(tmp_path_factory, name: str, build) -> Path:
             _CHAIN_STAGES[name] = _cpu_now() - c0  # the stages before it were built before this lock
             _CHAIN_CPU[0] += _CHAIN_STAGES[name]
     return d
+
+
+def _run_folder(tmp_path_factory) -> Path:
+    """This test run's temporary folder, the same for all xdist workers (under xdist each worker
+    has its own base temporary folder below it)."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base

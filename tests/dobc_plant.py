@@ -10,6 +10,8 @@ import scipy.linalg as sla
 from ambdesign.invert import dobc as db
 from ambdesign.lti import freqresp
 
+import q0_cache
+
 DT = 1e-4
 
 
@@ -42,33 +44,21 @@ def problem(spec, f_speed=1000.0, gain=1.5, once=False):
     ``f_speed``), the LQG, the FRD of a plant ``gain`` times the model, the q0 H-infinity design
     and the frozen activations.  Returns a dict (model, at_speed, plants, K, L0, frd, design, alphas).
 
-    ``once``: ``design`` synthesises each (W, W_u) once and returns that design to every later call
-    (the synthesis is deterministic: the same weights give the same design, bit for bit), for the
-    modules whose several rule runs and brute-force checks on one problem design the same
-    candidates and change nothing in the synthesis (tests/test_dobc_weights_search.py replaces its
-    realisation, and does not use it)."""
+    ``design`` synthesises each (W, W_u) once per test run (tests/q0_cache.py: the synthesis is
+    deterministic, the same inputs give the same design bit for bit), for the modules whose rule
+    runs and brute-force checks on this plant design the same candidates; a call while a test has
+    replaced part of the synthesis (tests/test_dobc_weights_search.py's realisation with copies)
+    synthesises directly.  ``once``: each (W, W_u) also in this call's own memo
+    (:func:`q0_cache.memo`), for the test that runs the rule again with its checks replaced."""
     model, at_speed, truth = plant(), plant(f_flex=f_speed), plant(gain=gain)
     K, L0 = lqg(*model[:3])
     f = np.geomspace(10.0, 3000.0, 80)
     A, B, C, _ = model
-    design = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
+    design = lambda W, Wu: q0_cache.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
     if once:
-        design = _once(design)
+        design = q0_cache.memo(design)
     return dict(model=model, at_speed=at_speed, plants={"model": model, "model_at_speed": at_speed}, K=K, L0=L0,
                 frd=(f, freqresp(truth, f, DT)), design=design, alphas=db.frozen_alphas(spec.alpha_grid))
-
-
-def _once(design):
-    """``design`` with each (W, W_u), keyed by their matrices, synthesised once."""
-    made = {}
-
-    def get(W, Wu):
-        key = tuple((np.shape(getattr(S, m)), np.asarray(getattr(S, m)).tobytes()) for S in (W, Wu) for m in "ABCD")
-        if key not in made:
-            made[key] = design(W, Wu)
-        return made[key]
-
-    return get
 
 
 def problem_with_design(spec, f_speed, peak=640.0, corner_hz=250.0, wu_order=2):

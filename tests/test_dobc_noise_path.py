@@ -22,6 +22,7 @@ from ambdesign.invert import dobc as db
 from ambdesign.invert import weights as wt
 from ambdesign.lti import freqresp
 from ambdesign.recipe import DOBCSpec
+import q0_cache
 from dobc_plant import DT, lqg, plant
 
 SPEC = DOBCSpec(weights="auto", auto_peaks=[40.0], auto_wu_orders=[2], auto_fu_fractions=[0.25], auto_wu_bumps=[10.0])
@@ -128,7 +129,7 @@ def test_prediction_against_simulation(pb):
     within 1e-6 dB (the least-squares fit of 1 s of steady state; measured 4e-12 dB)."""
     A, B, C, _ = pb["model"]
     W, Wu = db.weights([20.0, 80.0], 40.0, 0.05, 0.5, 250.0, 1000.0, DT, 2)
-    dd = db.design_q0(A, B, C, pb["L0"], DT, W, Wu, 0.01, 1e-3, "hinf", noise="observer")
+    dd = q0_cache.design_q0(A, B, C, pb["L0"], DT, W, Wu, 0.01, 1e-3, "hinf", noise="observer")
     f, ch = 80.0, 1
     G0, G = db.disturbance_maps(dd, pb["model"], pb["K"], [f], np.ones(4))
     pred = db.tone_reduction_db(G0, G, np.eye(4)[ch])[0]
@@ -147,7 +148,7 @@ def _choose(pb, spec, required_db):
     at_speed = plant(f_flex=1000.0 * 0.97)
 
     def design(W, Wu, noise="residual"):
-        return db.design_q0(A, B, C, pb["L0"], DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf", True, noise)
+        return q0_cache.design_q0(A, B, C, pb["L0"], DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf", True, noise)
 
     f = np.geomspace(10.0, 3000.0, 80)
     frd = (f, freqresp(plant(gain=1.05), f, DT))

@@ -17,6 +17,7 @@ from ambdesign.invert import weights as wt
 from ambdesign.lti import freqresp
 from ambdesign.recipe import DOBCSpec
 
+import q0_cache
 from dobc_plant import DT, lqg, plant
 
 SPEC = DOBCSpec(weights="auto", auto_peaks=[160.0, 10.0, 2.0], auto_wu_orders=[1, 2], auto_fu_fractions=[0.25, 0.0625])
@@ -29,16 +30,11 @@ def designs():
     model = plant()
     K, L0 = lqg(*model[:3])
     A, B, C, _ = model
-    out, by_weights = {}, {}
+    out = {}
     for c in wt.family(SPEC, 1000.0):
         W, Wu, _ = wt.candidate_weights(SPEC, c, DT, 1000.0)
-        out[c] = by_weights[_key(W, Wu)] = db.design_q0(A, B, C, L0, DT, W, Wu, SPEC.rho, SPEC.reduce_tolerance, "hinf")
-    return dict(model=model, K=K, L0=L0, designs=out, by_weights=by_weights, alphas=db.frozen_alphas(SPEC.alpha_grid))
-
-
-def _key(W, Wu):
-    """The weights' matrices, as a dictionary key."""
-    return tuple(np.asarray(getattr(S, m)).tobytes() for S in (W, Wu) for m in "ABCD")
+        out[c] = q0_cache.design_q0(A, B, C, L0, DT, W, Wu, SPEC.rho, SPEC.reduce_tolerance, "hinf")
+    return dict(model=model, K=K, L0=L0, designs=out, alphas=db.frozen_alphas(SPEC.alpha_grid))
 
 
 def _increment_brute(K, dd, alphas, f, P):
@@ -184,9 +180,8 @@ def test_rule_with_the_lqg_failing_the_set(designs):
     frd = (F_SWEEP, freqresp(truth, F_SWEEP, DT))
     assert np.array_equal(L0, designs["L0"])  # the fixture's designs are this problem's (the same family and f1)
 
-    def design(W, Wu):  # the fixture's synthesis of the same weights (deterministic), else a new one
-        dd = designs["by_weights"].get(_key(W, Wu))
-        return dd if dd is not None else db.design_q0(A, B, C, L0, DT, W, Wu, SPEC.rho, SPEC.reduce_tolerance, "hinf")
+    def design(W, Wu):  # the fixture's synthesis of the same weights (tests/q0_cache.py), else a new one
+        return q0_cache.design_q0(A, B, C, L0, DT, W, Wu, SPEC.rho, SPEC.reduce_tolerance, "hinf")
 
     ch = wt.choose(SPEC, {"model": model}, K, frd, DT, design, alphas, workers=1, flexible_hz=1000.0)
     assert ch.robust_rule == "frd_increment" and ch.lqgi_small_gain > 1

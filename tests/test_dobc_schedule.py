@@ -28,7 +28,7 @@ F1 = 1000.0  # the family's corners from the standstill model's flexible mode in
 
 @pytest.fixture(scope="module")
 def pb():
-    return problem(SPEC, f_speed=300.0, gain=1.5, once=True)
+    return problem(SPEC, f_speed=300.0, gain=1.5)
 
 
 def _choose(pb, plants):
@@ -72,7 +72,7 @@ def test_standstill_choice_when_no_setting_passes_at_speed(pb):
 def test_no_fallback_when_a_setting_passes_at_speed():
     """With the model at speed close to the model (flexible mode at 1000 Hz, as at standstill) the
     rule is unchanged: a choice valid at every identified speed, no standstill flag."""
-    pb = problem(SPEC, f_speed=1000.0, gain=1.02, once=True)
+    pb = problem(SPEC, f_speed=1000.0, gain=1.02)
     ch = _choose(pb, pb["plants"])
     assert ch.chosen is not None and not ch.standstill_only and "dobc_weights_standstill_only" not in ch.metrics()
 
@@ -101,7 +101,7 @@ def test_standstill_choice_when_the_one_valid_at_speed_is_below_required():
     than required_db, a stronger one refused only at speed meets it at standstill: the rule takes
     that one, standstill only; with required_db below the first, the first is kept."""
     spec = SPEC.model_copy(update=dict(auto_fu_fractions=[0.25, 0.0625], auto_peaks=[640.0], auto_wu_bumps=[]))
-    pb = problem(spec, f_speed=600.0, gain=1.02, once=True)
+    pb = problem(spec, f_speed=600.0, gain=1.02)
     args = (spec, pb["plants"], pb["K"], pb["frd"], DT, pb["design"], pb["alphas"])
     f1 = wt.first_flexible_hz(list(pb["plants"].values()), DT)  # the at-speed mode: the same family in every call
     base = wt.choose(*args, workers=1, flexible_hz=f1)

@@ -12,6 +12,7 @@ from ambdesign.invert import weights as wt
 from ambdesign.lti import freqresp
 from ambdesign.recipe import DOBCSpec
 
+import q0_cache
 from dobc_plant import DT
 from dobc_plant import lqg as _lqg
 from dobc_plant import plant as _plant
@@ -43,16 +44,6 @@ SMALL_GRIDS = {("uncertainty", "peak"): dict(auto_peaks=[640.0, 40.0], auto_wu_o
 GRIDS = ["small", pytest.param("full", marks=pytest.mark.slow)]
 
 
-#: the q0 designs of the cases, by their weights' matrices: both cases design on the same model (they differ in
-#: the truth behind the FRD and the model at speed only), and the rule (``wt.choose``) and ``_brute`` design the
-#: same candidates, so each (W, W_u) is synthesised once in the module (a deterministic synthesis: the same design)
-_DESIGNS: dict = {}
-
-
-def _key(*systems):
-    return tuple(np.asarray(getattr(S, m)).tobytes() for S in systems for m in "ABCD")
-
-
 @pytest.fixture(scope="module", params=list(CASES), ids=list(CASES))
 def case(request):
     gain, f_speed = CASES[request.param]
@@ -65,11 +56,11 @@ def case(request):
     spec = DOBCSpec(weights="auto", auto_select="peak", **FULL_GRID)
     A, B, C, _ = model
 
+    # both cases design on the same model (they differ in the truth behind the FRD and the model at speed only),
+    # and the rule (``wt.choose``) and ``_brute`` design the same candidates: each (W, W_u) is synthesised once
+    # per run (tests/q0_cache.py, a deterministic synthesis: the same design)
     def design(W, Wu):
-        k = _key(W, Wu) + (A.tobytes(), B.tobytes(), C.tobytes(), L0.tobytes(), spec.rho, spec.reduce_tolerance)
-        if k not in _DESIGNS:
-            _DESIGNS[k] = db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")
-        return _DESIGNS[k]
+        return q0_cache.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")
 
     return dict(model=model, at_speed=at_speed, K=K, L0=L0, frd=frd, spec=spec, design=design,
                 alphas=db.frozen_alphas(spec.alpha_grid), id=request.param, brute={})
@@ -176,7 +167,7 @@ def test_no_setting_passes_is_reported():
     A, B, C, _ = model
     f = np.geomspace(10.0, 3000.0, 80)
     spec = DOBCSpec(weights="auto", auto_peaks=[160.0], auto_wu_orders=[1], auto_fu_fractions=[0.25, 0.0625])
-    design = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
+    design = lambda W, Wu: q0_cache.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
     ch = wt.choose(spec, {"model": model}, K, (f, freqresp(_plant(gain=2.0), f, DT)), DT, design,
                    db.frozen_alphas(spec.alpha_grid))
     assert ch.robust_rule == "frd_increment" and ch.lqgi_small_gain > 1
@@ -194,7 +185,7 @@ def test_failed_synthesis_refuses_the_candidate():
     A, B, C, _ = model
     f = np.geomspace(10.0, 3000.0, 40)
     spec = DOBCSpec(weights="auto", auto_peaks=[160.0, 10.0], auto_wu_orders=[2], auto_fu_fractions=[0.25])
-    good = lambda W, Wu: db.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
+    good = lambda W, Wu: q0_cache.design_q0(A, B, C, L0, DT, W, Wu, spec.rho, spec.reduce_tolerance, "hinf")  # noqa: E731
     calls = []
 
     def design(W, Wu):
@@ -285,7 +276,7 @@ def test_small_gain_against_perturbed_models():
     K, L0 = _lqg(*model[:3])
     A, B, C, _ = model
     W, Wu = db.weights([20.0, 40.0, 80.0], 40.0, 0.05, 0.5, 150.0, 1000.0, DT)
-    dd = db.design_q0(A, B, C, L0, DT, W, Wu, 0.1, 1e-3, "hinf")
+    dd = q0_cache.design_q0(A, B, C, L0, DT, W, Wu, 0.1, 1e-3, "hinf")
     alpha = np.ones(4)
     f = np.geomspace(10.0, 4900.0, 3000)
     unc = wt.UncertaintySet(f, np.ones_like(f), f, np.ones_like(f))  # delta = 1: the index is the peak of sigma(M)
@@ -359,7 +350,7 @@ def test_tone_error_is_bounded_by_the_cost_over_the_peak(peak, order, fu):
     A, B, C, _ = model
     tones = [20.0, 40.0, 80.0]
     W, Wu = db.weights(tones, peak, 0.05, 0.5, fu, 1000.0, DT, order=order)
-    dd = db.design_q0(A, B, C, L0, DT, W, Wu, 0.1, 1e-3, "hinf")
+    dd = q0_cache.design_q0(A, B, C, L0, DT, W, Wu, 0.1, 1e-3, "hinf")
     f = np.asarray(tones)
     G = db.estimation_maps(dd, A, B, C, f, DT)
     e = np.abs(1 - np.einsum("fii->fi", G))
