@@ -176,20 +176,33 @@ def pytest_runtest_teardown(item):
     yield from _cpu_phase(item, "teardown")
 
 
-_COSTS: dict = {"modules": {}, "small_chain_cpu_s": 0.0, "small_chain_stages_cpu_s": {}, "numba_cpu_s": 0.0}
+_COSTS: dict = {"modules": {}, "small_chain_cpu_s": 0.0, "small_chain_stages_cpu_s": {}, "numba_cpu_s": 0.0,
+                "workers": {}}
 
 
 def pytest_runtest_logreport(report):
-    """--cost-report's sums, where the reports arrive (the controller under xdist)."""
+    """--cost-report's sums, where the reports arrive (the controller under xdist); by xdist
+    worker too (its tests' CPU seconds and the small chain's, and when its last report came, in
+    seconds from the first report of the run): how the two workers' shares balance."""
+    import time
+
     m = _COSTS["modules"].setdefault(report.nodeid.split("::")[0], {"cpu_s": 0.0, "wall_s": 0.0, "tests": 0})
     m["wall_s"] += report.duration
+    gw = _COSTS["workers"].setdefault(getattr(getattr(getattr(report, "node", None), "gateway", None), "id", "main"),
+                                      {"cpu_s": 0.0, "chain_cpu_s": 0.0, "tests": 0, "last_report_s": 0.0})
+    t0 = _COSTS.setdefault("t0", time.monotonic())
+    gw["last_report_s"] = time.monotonic() - t0
     if report.when == "teardown":
         props = dict(report.user_properties)
-        m["cpu_s"] += sum(props.get(f"cpu_{w}", 0.0) for w in ("setup", "call", "teardown"))
+        phases = lambda k: sum(props.get(f"{k}_{w}", 0.0) for w in ("setup", "call", "teardown"))  # noqa: E731
+        m["cpu_s"] += phases("cpu")
         m["tests"] += 1
-        _COSTS["small_chain_cpu_s"] += sum(props.get(f"chain_cpu_{w}", 0.0) for w in ("setup", "call", "teardown"))
+        gw["cpu_s"] += phases("cpu")
+        gw["tests"] += 1
+        gw["chain_cpu_s"] += phases("chain_cpu")
+        _COSTS["small_chain_cpu_s"] += phases("chain_cpu")
         # numba's compilations, the small chain's included (where a cold run pays them)
-        _COSTS["numba_cpu_s"] += sum(props.get(f"numba_cpu_{w}", 0.0) for w in ("setup", "call", "teardown"))
+        _COSTS["numba_cpu_s"] += phases("numba_cpu")
         for w in ("setup", "call", "teardown"):
             _COSTS["small_chain_stages_cpu_s"].update(props.get(f"chain_stages_{w}", {}))
 
@@ -207,6 +220,8 @@ def pytest_sessionfinish(session):
                                       "small_chain_stages_cpu_s": stages,
                                       "numba_compile_cpu_s": round(_COSTS["numba_cpu_s"], 2),
                                       "tests_cpu_s": round(sum(v["cpu_s"] for v in mods.values()), 2),
+                                      "workers": {k: {a: round(x, 2) for a, x in v.items()}
+                                                  for k, v in sorted(_COSTS["workers"].items())},
                                       "modules": mods}, indent=1) + "\n")
 
 
