@@ -1,6 +1,7 @@
 """tests/q0_cache.py, the q0 syntheses shared by the DOBC modules in a run: a cached design is
 the direct synthesis bit for bit, another input is another synthesis, and a call while a test
-has replaced part of the synthesis synthesises directly (neither reads nor writes the cache)."""
+has replaced part of the synthesis synthesises directly (neither reads nor writes the cache); every
+argument enters the key."""
 
 import numpy as np
 from ambdesign.invert import dobc as db
@@ -46,3 +47,28 @@ def test_a_patched_synthesis_is_not_cached(tmp_path, monkeypatch):
     monkeypatch.setattr(db, "matching_plant", lambda *a, **k: calls.append(1) or real(*a, **k))
     q0_cache.design_q0(*_args())
     assert calls and len(list(tmp_path.glob("*.pkl"))) == 1  # synthesised with the patch, not read, not stored
+
+
+def _nudged(x):
+    """``x`` changed by the least amount its type allows: one element of a matrix (or of a
+    system's A) to the next float, a float to the next float, another norm."""
+    if isinstance(x, np.ndarray):
+        y = x.copy()
+        y.flat[0] = np.nextafter(y.flat[0], np.inf)
+        return y
+    if isinstance(x, float):
+        return np.nextafter(x, np.inf).item()
+    if isinstance(x, str):
+        return "h2"
+    return type(x)(_nudged(np.asarray(x.A)), x.B, x.C, x.D, x.dt)
+
+
+def test_every_argument_enters_the_key():
+    """Each argument of design_q0 (the model's A, B, C, L_0, dt, W, W_u, rho, the reduction
+    tolerance, the norm), and each keyword, changed by the least amount: another key."""
+    args = _args()
+    keys = {q0_cache.key(*args)}
+    for i in range(len(args)):
+        keys.add(q0_cache.key(*args[:i], _nudged(args[i]), *args[i + 1:]))
+    keys |= {q0_cache.key(*args, predict=True), q0_cache.key(*args, noise="observer")}
+    assert len(keys) == len(args) + 3
