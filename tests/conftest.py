@@ -176,20 +176,33 @@ def pytest_runtest_teardown(item):
     yield from _cpu_phase(item, "teardown")
 
 
-_COSTS: dict = {"modules": {}, "small_chain_cpu_s": 0.0, "small_chain_stages_cpu_s": {}, "numba_cpu_s": 0.0}
+_COSTS: dict = {"modules": {}, "small_chain_cpu_s": 0.0, "small_chain_stages_cpu_s": {}, "numba_cpu_s": 0.0,
+                "workers": {}}
 
 
 def pytest_runtest_logreport(report):
-    """--cost-report's sums, where the reports arrive (the controller under xdist)."""
+    """--cost-report's sums, where the reports arrive (the controller under xdist); by xdist
+    worker too (its tests' CPU seconds and the small chain's, and when its last report came, in
+    seconds from the first report of the run): how the two workers' shares balance."""
+    import time
+
     m = _COSTS["modules"].setdefault(report.nodeid.split("::")[0], {"cpu_s": 0.0, "wall_s": 0.0, "tests": 0})
     m["wall_s"] += report.duration
+    gw = _COSTS["workers"].setdefault(getattr(getattr(getattr(report, "node", None), "gateway", None), "id", "main"),
+                                      {"cpu_s": 0.0, "chain_cpu_s": 0.0, "tests": 0, "last_report_s": 0.0})
+    t0 = _COSTS.setdefault("t0", time.monotonic())
+    gw["last_report_s"] = time.monotonic() - t0
     if report.when == "teardown":
         props = dict(report.user_properties)
-        m["cpu_s"] += sum(props.get(f"cpu_{w}", 0.0) for w in ("setup", "call", "teardown"))
+        phases = lambda k: sum(props.get(f"{k}_{w}", 0.0) for w in ("setup", "call", "teardown"))  # noqa: E731
+        m["cpu_s"] += phases("cpu")
         m["tests"] += 1
-        _COSTS["small_chain_cpu_s"] += sum(props.get(f"chain_cpu_{w}", 0.0) for w in ("setup", "call", "teardown"))
+        gw["cpu_s"] += phases("cpu")
+        gw["tests"] += 1
+        gw["chain_cpu_s"] += phases("chain_cpu")
+        _COSTS["small_chain_cpu_s"] += phases("chain_cpu")
         # numba's compilations, the small chain's included (where a cold run pays them)
-        _COSTS["numba_cpu_s"] += sum(props.get(f"numba_cpu_{w}", 0.0) for w in ("setup", "call", "teardown"))
+        _COSTS["numba_cpu_s"] += phases("numba_cpu")
         for w in ("setup", "call", "teardown"):
             _COSTS["small_chain_stages_cpu_s"].update(props.get(f"chain_stages_{w}", {}))
 
@@ -207,6 +220,8 @@ def pytest_sessionfinish(session):
                                       "small_chain_stages_cpu_s": stages,
                                       "numba_compile_cpu_s": round(_COSTS["numba_cpu_s"], 2),
                                       "tests_cpu_s": round(sum(v["cpu_s"] for v in mods.values()), 2),
+                                      "workers": {k: {a: round(x, 2) for a, x in v.items()}
+                                                  for k, v in sorted(_COSTS["workers"].items())},
                                       "modules": mods}, indent=1) + "\n")
 
 
@@ -217,6 +232,19 @@ def _small_chain_first(request):
     if os.environ.get("PYTEST_XDIST_WORKER") == "gw0" and any(
             "small_chain" in getattr(it, "fixturenames", ()) for it in request.session.items):
         request.getfixturevalue("small_chain")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _shared_q0_cache(tmp_path_factory):
+    """tests/q0_cache.py's folder: one per test run, shared by the xdist workers (the folder the
+    workers' own temporary folders are in, as the small chain's), so that each q0 synthesis of the
+    DOBC modules' test plant is made once per run whichever worker needs it first."""
+    import q0_cache
+
+    q0_cache.FOLDER = _run_folder(tmp_path_factory) / "q0_cache"
+    q0_cache.FOLDER.mkdir(exist_ok=True)
+    yield
+    q0_cache.FOLDER = None
 
 
 def write_recipe(path: Path, data: dict) -> Path:
@@ -314,9 +342,7 @@ def _built_once(tmp_path_factory, name: str, build) -> Path:
     """Build into a folder shared by all xdist workers, under a file lock, once per test run."""
     import fcntl
 
-    base = tmp_path_factory.getbasetemp()
-    # under xdist each worker has its own basetemp below the run's folder; share that folder
-    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    root = _run_folder(tmp_path_factory)
     d = root / name
     with open(root / f"{name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -328,3 +354,10 @@ def _built_once(tmp_path_factory, name: str, build) -> Path:
             _CHAIN_STAGES[name] = _cpu_now() - c0  # the stages before it were built before this lock
             _CHAIN_CPU[0] += _CHAIN_STAGES[name]
     return d
+
+
+def _run_folder(tmp_path_factory) -> Path:
+    """This test run's temporary folder, the same for all xdist workers (under xdist each worker
+    has its own base temporary folder below it)."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
