@@ -306,3 +306,104 @@ def test_nyquist_criterion_needs_the_measured_model():
     with pytest.raises(ValidationError, match="liftoff_contact_model: measured"):
         StabiliseSpec(liftoff_contact_criterion="nyquist")
     assert StabiliseSpec(liftoff_contact_criterion="nyquist", liftoff_contact_model="measured")
+
+
+# ---- the contact FRD's measurement error and the Nyquist criterion on incoherent bins (issue 14, zoo_s0_000) ----
+
+def test_h1_random_error_against_monte_carlo():
+    """contact_frd's random error sigma_ij = sqrt(S_nn,ii [S_uu^-1]_jj / (n_d - m)) against a Monte Carlo of the
+    H1 estimator: 150 records of one PRBS (two channels, 8000 samples, 14 Welch segments, n_d 13.3) through the
+    coupled contact plant (its exact ZOH response known) with fresh sensor noise (y coherence 0.001-0.6): the
+    empirical rms error over the realisations against the predicted, median over the excited bins within 5 %
+    (s43: 1.005), and 7 % too small without B&P's n_d - m (the m = 2 inputs' degrees of freedom).
+    welch_averages against the Monte Carlo variance of a Welch PSD of white noise (1 / n_d, 38 segments:
+    n_d 36.0, not 38), and the gain bound above the true row norm in every realisation and bin."""
+    from scipy import signal
+
+    from ambdesign.identify.contact import welch_averages
+
+    P = _coupled_contact_plant()
+    n = 8000
+    u = ex.prbs(n, ContactPRBSSpec(), seed=3, channels=2)
+    y0 = ct.forced_response(P, U=u.T).outputs.T
+    rng = np.random.default_rng(1)
+    runs = [contact_frd(u, y0 + 2.0 * rng.standard_normal(y0.shape), DT) for _ in range(150)]
+    c = runs[0]
+    ref = np.moveaxis(np.asarray(P(np.exp(2j * np.pi * c.f_hz * DT))), -1, 0)  # (F, 2, 2)
+    E = np.array([r.P for r in runs])
+    emp = np.sqrt(np.mean(np.abs(E - ref) ** 2, axis=0))
+    pred = np.sqrt(np.mean(np.array([r.std for r in runs]) ** 2, axis=0))
+    k = c.excited
+    ratio = float(np.median(emp[k] / pred[k]))
+    assert c.averages == pytest.approx(welch_averages(n, 1024)) and 13.0 < c.averages < 14.0
+    assert 0.95 < ratio < 1.05
+    assert ratio * np.sqrt((c.averages - 2) / c.averages) < 0.95  # the n_d - m matters at this n_d
+    assert np.all(np.array([r.row_bound for r in runs])[:, k] >= np.linalg.norm(ref[k], axis=2)[None])
+    # welch_averages: the variance of Welch's PSD estimate of white noise is S^2 / n_d
+    noise = rng.standard_normal((300, 20000))
+    S = signal.welch(noise, fs=1 / DT, window="hann", nperseg=1024, axis=1)[1][:, 1:-1]
+    rel_var = float(np.mean(np.var(S, axis=0) / np.mean(S, axis=0) ** 2))
+    n_d = welch_averages(20000, 1024)
+    assert n_d == pytest.approx(36.05, abs=0.01)
+    assert 1 / rel_var == pytest.approx(n_d, rel=0.03) and abs(1 / rel_var - 38) > 1.0
+
+
+def _record_with_rolling(P, disturbance_um, seed=2):
+    """(u, y) of a contact record (plant.h5's layout, N x 4) through the y contact plant ``P`` (2 x 2, um/V):
+    the default PRBS along each bearing's y force direction, sensor noise 0.05 um, and ``disturbance_um`` rms of
+    40-120 Hz motion on y not caused by the commands (zoo_s0_000's rotor rolling on its bearings: 99.9 % of its y
+    power below 200 Hz, coherence 0.03-0.09 there)."""
+    from scipy import signal
+
+    n = 20000
+    u = ex.prbs(n, ContactPRBSSpec(), seed=5, channels=2)
+    rng = np.random.default_rng(seed)
+    sos = signal.butter(4, [40.0, 120.0], btype="band", fs=1 / DT, output="sos")
+    d = signal.sosfilt(sos, rng.standard_normal((n, 2)), axis=0)
+    y = np.zeros((n, 4))
+    y[:, [1, 3]] = (ct.forced_response(P, U=u.T).outputs.T + disturbance_um * d / d.std(axis=0)
+                    + 0.05 * rng.standard_normal((n, 2)))
+    y[:, [0, 2]] = 0.05 * rng.standard_normal((n, 2))
+    U = np.concatenate([np.outer(u[:, 0], rot45()[:, 1]), np.outer(u[:, 1], rot45()[:, 1])], axis=1)
+    return U, y
+
+
+def test_nyquist_criterion_ignores_a_false_crossing_at_incoherent_bins():
+    """zoo_s0_000's case: a stable contact loop (python-control: no pole outside; nu 0.14 on the exact FRD) whose
+    record carries 5 um of rolling motion at 40-120 Hz.  Without the error condition the Nyquist figure is a
+    crossing at an incoherent bin, nu > 1 (2.9 at 40 Hz), and the rule refuses the controller (rule 1 or 2) for
+    the record's noise.  With it that crossing does not count (nu over the measured bins: the exact 0.14, 5 %),
+    the bound on the unmeasured bins says the record cannot judge the loop there (beta > 1), and choose_liftoff
+    falls back to the small gain on the rigid model (the rule's metrics say so, with the unmeasured bins' count
+    and band).  On the record without the rolling the bins to 1.5 kHz are measured, those above (sensor noise on
+    the falling mass line) bounded below 1, and the rule stays on the FRD.  This test fails without the error
+    condition."""
+    plant, u_g, cm = _bench_rigid()
+    P = _coupled_contact_plant()
+    Kyy, K = _y_controller(_pid(0.05, 20, 1e-5))
+    assert _unstable_poles(P, Kyy) == 0
+    exact = td.contact_loop_gain(K, td.MeasuredContactNyquist(*vars(_frd_of(P, np.arange(10.0, 4300.0, 10.0))).values()),
+                                 DT, refine=True)[0]
+    mc = td.measured_contact(*_record_with_rolling(P, 5.0), DT)
+    mn = td.MeasuredContactNyquist(mc.f_hz, mc.P_yy_um_per_v, mc.coherence, mc.error, mc.gain_bound_um_per_v)
+    blind = td.MeasuredContactNyquist(mc.f_hz, mc.P_yy_um_per_v, mc.coherence)  # no error recorded: every bin counts
+    x_blind, f_blind = td.contact_loop_gain(K, blind, DT, refine=True)
+    assert exact < 0.2 and x_blind > 1.0 and mc.coherence_at(f_blind) < 0.5 and 40 <= f_blind <= 120
+    assert td.choose_liftoff(plant, u_g, K, K * 10.0, DT, models=(blind, cm)).rule in (1, 2)
+    nu, at, beta, at_beta = mn.loop_parts(*td._loop_grid(K, mn, DT, refine=True))
+    assert nu == pytest.approx(exact, rel=0.05) and beta > 1.0 and 40 <= at_beta <= 120
+    choice = td.choose_liftoff(plant, u_g, K, K * 10.0, DT, models=(mn, cm))
+    assert isinstance(choice.contact, td.ContactModel) and choice.fallback is mn and choice.rule == 0
+    m = choice.with_other(K).metrics()
+    assert m["liftoff_contact_fallback"] == 1 and m["liftoff_contact_criterion"] == "small_gain"
+    assert m["liftoff_contact_model"] == "rigid" and m["liftoff_contact_unmeasured_gain_liftoff_lqgi"] == pytest.approx(beta)
+    assert m["liftoff_contact_unmeasured_bins"] > 0 and m["liftoff_contact_unmeasured_hz_min"] < 40.0
+    # without the rolling: the contact band measured, the rule stays on the FRD, nu the exact one
+    mc0 = td.measured_contact(*_record_with_rolling(P, 0.0), DT)
+    mn0 = td.MeasuredContactNyquist(mc0.f_hz, mc0.P_yy_um_per_v, mc0.coherence, mc0.error, mc0.gain_bound_um_per_v)
+    assert mn0.measured[(mn0.f_hz >= 10.0) & (mn0.f_hz <= 1500.0)].all()
+    nu0, _, beta0, _ = mn0.loop_parts(*td._loop_grid(K, mn0, DT, refine=True))
+    assert nu0 == pytest.approx(exact, rel=0.05) and beta0 < 1.0  # the sensor-noise bins above 2 kHz bounded below 1
+    clean = td.choose_liftoff(plant, u_g, K, K * 10.0, DT, models=(mn0, cm))
+    assert clean.fallback is None and clean.contact is mn0 and clean.kappa_liftoff == pytest.approx(max(nu0, beta0))
+    assert clean.metrics()["liftoff_contact_fallback"] == 0

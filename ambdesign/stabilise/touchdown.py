@@ -155,10 +155,18 @@ class MeasuredContact:
     f_hz: np.ndarray  # (F,) the FRD's bins
     P_yy_um_per_v: np.ndarray  # (F, 2, 2)
     coherence: np.ndarray  # (F, 2) the multiple coherence of the y outputs [y_f, y_r]
+    #: (F,) the y block's relative random error eps (:func:`measured_contact`); None: every bin measured
+    error: np.ndarray | None = None
+    #: (F,) um/V: the record's bound on sigma_max(P_td,yy) whatever the coherence (:func:`measured_contact`)
+    gain_bound_um_per_v: np.ndarray | None = None
 
     KIND = "measured"
     CRITERION = "small_gain"
     n_freq = N_FREQ
+    #: a bin is measured where the y block's relative random error eps is at most this (one standard
+    #: deviation, 10 %: 0.8 dB in gain, 5.7 degrees in phase; y coherence >= 0.59 at the default record's
+    #: n_d = 36 averages)
+    ERROR_MAX = 0.1
 
     @property
     def resonance_hz(self) -> np.ndarray:
@@ -173,6 +181,26 @@ class MeasuredContact:
         """The smaller y output's multiple coherence at ``f_hz`` (interpolated): how far the FRD
         there is linear in the record's commands (1) rather than noise or nonlinearity (0)."""
         return float(min(np.interp(f_hz, self.f_hz, self.coherence[:, b]) for b in range(2)))
+
+    @property
+    def measured(self) -> np.ndarray:
+        """(F,) bool: the bins whose relative random error is at most :attr:`ERROR_MAX`."""
+        return np.ones(len(self.f_hz), bool) if self.error is None else self.error <= self.ERROR_MAX
+
+    def measured_at(self, f: np.ndarray) -> np.ndarray:
+        """(F,) bool: ``f`` lies between (or on) two measured bins, so the interpolated P_td,yy there is."""
+        return np.interp(f, self.f_hz, self.measured.astype(float)) >= 1.0
+
+    def bound_at(self, f: np.ndarray) -> np.ndarray:
+        """(F,) um/V: the larger of the two neighbouring bins' bounds on sigma_max(P_td,yy) (inf: none)."""
+        if self.gain_bound_um_per_v is None:
+            return np.full(len(f), np.inf)
+        k = np.clip(np.searchsorted(self.f_hz, f), 1, len(self.f_hz) - 1)
+        return np.maximum(self.gain_bound_um_per_v[k - 1], self.gain_bound_um_per_v[k])
+
+    def error_at(self, f_hz: float) -> float | None:
+        """The y block's relative random error at ``f_hz`` (interpolated; None: not recorded)."""
+        return None if self.error is None else float(np.interp(f_hz, self.f_hz, self.error))
 
     def plant_yy(self, f: np.ndarray) -> np.ndarray:
         """P_td,yy at ``f`` (F, 2, 2) um/V, interpolated linearly between the bins."""
@@ -206,7 +234,20 @@ class MeasuredContactNyquist(MeasuredContact):
     contact pushes less, on average, than the linear spring), and a gain margin 1 / nu remains.
     It is weaker than the small gain (sigma_max(L) < 1 gives |lambda_i| < 1 at every frequency):
     it asks nothing of the loop's phase away from -180 degrees.  The exact count at gamma = 1 is
-    reported beside it (:func:`contact_nyquist`, stabilise.h5 ``liftoff_contact_nyquist_unstable``)."""
+    reported beside it (:func:`contact_nyquist`, stabilise.h5 ``liftoff_contact_nyquist_unstable``).
+
+    Measurement error (issue 14, zoo_s0_000: a crossing at a bin of coherence 0.02 gave nu 3.1 for
+    every controller): a crossing counts only between measured bins (:attr:`MeasuredContact.ERROR_MAX`
+    on the y block's random error eps, :func:`measured_contact`).  Where the FRD is not measured the
+    loci are not known, but the record still bounds the plant's gain there, sigma_max(P_td,yy) <= b(f)
+    (:func:`ambdesign.identify.contact.contact_frd`, all of y's power taken as the commands' response),
+    so no locus can pass -1 there where the small gain on that bound holds,
+
+        beta = max over unmeasured f of b(f) sigma_max(K_yy(f)) < 1,
+
+    and the loop figure is max(nu over the measured bins, beta) (:meth:`loop_parts`), limit 1.
+    Where beta >= 1 for the weight search's lift-off LQGi the record cannot judge the stage's own
+    design and the rule falls back to the small gain on the rigid model (:func:`choose_liftoff`)."""
 
     CRITERION = "nyquist"
     #: ~3 points per FRD bin over 10 - 4300 Hz: the crossing is interpolated between points
@@ -216,17 +257,52 @@ class MeasuredContactNyquist(MeasuredContact):
         """The FRD's bins f_1 .. min(f_n, Nyquist) (Hz): a crossing can lie anywhere the loop is measured."""
         return float(self.f_hz[0]), float(min(self.f_hz[-1], 0.5 / dt * (1 - 1e-9)))
 
+    def loop_parts(self, f: np.ndarray, Kyy: np.ndarray) -> tuple[float, float | None, float, float | None]:
+        """(nu, where, beta, where): the largest crossing between measured points of ``f`` (F,) and the
+        small gain on the record's bound b(f) at the unmeasured ones (class docstring; 0 and None where
+        there are none), for K_yy (F, 2, 2) V/m."""
+        ok = self.measured_at(f)
+        lam = np.linalg.eigvals(1e-6 * self.plant_yy(f) @ Kyy)
+        nu, at = _largest_crossing(lam, f, ok[:-1] & ok[1:])
+        if ok.all():
+            return nu, at, 0.0, None
+        gain = 1e-6 * self.bound_at(f[~ok]) * np.linalg.svd(Kyy[~ok], compute_uv=False)[:, 0]
+        k = int(np.argmax(gain))
+        return nu, at, float(gain[k]), float(f[~ok][k])
+
     def loop_figure(self, f: np.ndarray, Kyy: np.ndarray, dt: float) -> tuple[float, float]:
-        """nu (class docstring) and where the locus crosses (Hz; the band's lower end where none does)."""
-        x, at = _largest_crossing(np.linalg.eigvals(1e-6 * self.plant_yy(f) @ Kyy), f)
-        return x, float(f[0]) if at is None else at
+        """max(nu, beta) (class docstring) and where (Hz; the band's lower end where neither applies)."""
+        nu, at, beta, at_b = self.loop_parts(f, Kyy)
+        if beta > nu:
+            return beta, at_b
+        return nu, float(f[0]) if at is None else at
+
+    def unmeasured_gain(self, K: ct.StateSpace, dt: float) -> float:
+        """beta of ``K`` (class docstring) on :func:`contact_loop_gain`'s refined grid."""
+        return self.loop_parts(*_loop_grid(K, self, dt, refine=True))[2]
+
+    def metrics(self) -> dict:
+        """stabilise.h5's record of what the FRD measures: the error bound, the bins above it, their band."""
+        bad = ~self.measured
+        return {"liftoff_contact_error_max": self.ERROR_MAX, "liftoff_contact_bins": int(len(self.f_hz)),
+                "liftoff_contact_unmeasured_bins": int(bad.sum()),
+                "liftoff_contact_unmeasured_hz_min": float(self.f_hz[bad].min()) if bad.any() else None,
+                "liftoff_contact_unmeasured_hz_max": float(self.f_hz[bad].max()) if bad.any() else None}
 
 
 def measured_contact(u: np.ndarray, y: np.ndarray, dt: float) -> MeasuredContact:
     """The measured contact model from the record on the touchdown bearings: the contact FRD
     (:func:`ambdesign.identify.contact.contact_frd`) from each bearing's y force command
     (u_y,b = r_y . [v_b, w_b], :func:`ambdesign.bench.spindle.rot45`) to the four sensors, its y
-    block kept, on the bins the record excites (:attr:`ambdesign.identify.contact.ContactFRD.excited`).
+    block kept, on the bins the record excites (:attr:`ambdesign.identify.contact.ContactFRD.excited`),
+    with what the record says of its error per bin: the y block's relative random error
+
+        eps(f) = ||sigma_yy(f)||_F / (sqrt(2) ||P_td,yy(f)||_F)
+
+    (sigma_ij the H1 elements' complex standard deviations, :attr:`~ambdesign.identify.contact.ContactFRD.std`;
+    with one input B&P's sqrt(1 - gamma^2) / (|gamma| sqrt(2 n_d))), and the bound
+    sigma_max(P_td,yy) <= b(f) = sqrt(b_yf^2 + b_yr^2) from the y rows' bounds
+    (:attr:`~ambdesign.identify.contact.ContactFRD.row_bound`).
 
     Parameters
     ----------
@@ -243,8 +319,12 @@ def measured_contact(u: np.ndarray, y: np.ndarray, dt: float) -> MeasuredContact
     u = np.asarray(u, float)
     frd = contact_frd(np.stack([u[:, :2] @ r_y, u[:, 2:] @ r_y], axis=1), y, dt)
     k = frd.excited  # only where the record excites the plant (a PRBS's spectrum falls to its nulls)
-    return MeasuredContact(np.asarray(frd.f_hz, float)[k], np.asarray(frd.P, complex)[k][:, [1, 3], :],
-                           np.asarray(frd.coherence, float)[k][:, [1, 3]])
+    P = np.asarray(frd.P, complex)[k][:, [1, 3], :]
+    std = frd.std[k][:, [1, 3], :]
+    error = np.linalg.norm(std, axis=(1, 2)) / (np.sqrt(2.0) * np.maximum(np.linalg.norm(P, axis=(1, 2)), 1e-300))
+    bound = np.linalg.norm(frd.row_bound[k][:, [1, 3]], axis=1)  # sigma_max <= Frobenius <= sqrt(sum of row bounds^2)
+    return MeasuredContact(np.asarray(frd.f_hz, float)[k], P, np.asarray(frd.coherence, float)[k][:, [1, 3]],
+                           error, bound)
 
 
 def contact_models(plant, u_g, record: dict | None, dt: float, kind: str, criterion: str = "small_gain"
@@ -258,7 +338,8 @@ def contact_models(plant, u_g, record: dict | None, dt: float, kind: str, criter
     measured = measured_contact(record["u"], record["y"], dt) if record else None
     if kind == "measured" and measured is not None:
         if criterion == "nyquist":
-            measured = MeasuredContactNyquist(measured.f_hz, measured.P_yy_um_per_v, measured.coherence)
+            measured = MeasuredContactNyquist(measured.f_hz, measured.P_yy_um_per_v, measured.coherence,
+                                              measured.error, measured.gain_bound_um_per_v)
         return measured, contact_model(plant, u_g)
     return None, measured
 
@@ -338,6 +419,12 @@ def contact_loop_gain(K: ct.StateSpace, cm: "ContactModel | MeasuredContact", dt
     (float, float)
         kappa (dimensionless) and the frequency of its peak (Hz).
     """
+    return cm.loop_figure(*_loop_grid(K, cm, dt, n_freq, refine, modal), dt)
+
+
+def _loop_grid(K: ct.StateSpace, cm, dt: float, n_freq: int | None = None, refine: bool = False,
+               modal: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """The grid f (F,) Hz of :func:`contact_loop_gain` (its parameters) and K_yy (F, 2, 2) V/m on it."""
     f_lo, f_hi = cm.band_hz(dt)
     f = np.linspace(f_lo, f_hi, cm.n_freq if n_freq is None else n_freq)
     if refine and np.asarray(K.A).size:
@@ -349,7 +436,7 @@ def contact_loop_gain(K: ct.StateSpace, cm: "ContactModel | MeasuredContact", dt
         H = np.moveaxis(freqresp_modal(K, f, dt), 0, -1)  # (4, 4, F), V/um
     else:
         H = _response(K, np.exp(1j * (2 * np.pi * f) * dt))  # (4, 4, F), V/um
-    return cm.loop_figure(f, _yy_block(H), dt)
+    return f, _yy_block(H)
 
 
 def _yy_block(H: np.ndarray) -> np.ndarray:
@@ -523,11 +610,12 @@ def contact_nyquist(K: ct.StateSpace, mc: MeasuredContact, dt: float, n_freq: in
     return ContactNyquist(n_open + n_cw, n_cw, n_open, int(near_one.sum()), crossing, at)
 
 
-def _largest_crossing(lam: np.ndarray, f: np.ndarray) -> tuple[float, float | None]:
+def _largest_crossing(lam: np.ndarray, f: np.ndarray, counts: np.ndarray | None = None) -> tuple[float, float | None]:
     """The largest |lambda| (and its frequency) where an eigenvalue locus ``lam`` (F, 2) crosses the
     negative real axis: the factor by which the loop gain may fall before that crossing passes -1
     (the contact loop's gain margin, inverted).  The loci are followed by nearest continuation
-    (numpy's eigenvalue order is arbitrary from point to point)."""
+    (numpy's eigenvalue order is arbitrary from point to point).  ``counts`` (F - 1,) bool: the
+    intervals f_k .. f_k+1 whose crossings count (None: all)."""
     lam = lam.copy()
     for k in range(1, len(lam)):
         if abs(lam[k, 0] - lam[k - 1, 0]) + abs(lam[k, 1] - lam[k - 1, 1]) > \
@@ -535,6 +623,8 @@ def _largest_crossing(lam: np.ndarray, f: np.ndarray) -> tuple[float, float | No
             lam[k] = lam[k, ::-1]
     a, b = lam[:-1], lam[1:]
     hit = (np.sign(a.imag) != np.sign(b.imag)) & (a.real < 0) & (b.real < 0)
+    if counts is not None:
+        hit &= np.asarray(counts, bool)[:, None]
     if not hit.any():
         return 0.0, None
     # the real axis crossing, linearly between the two points
@@ -578,6 +668,10 @@ class LiftoffChoice:
     #: the exact Nyquist count of the lifting controller's contact loop (:meth:`with_count`; only
     #: where the criterion is 'nyquist', :class:`MeasuredContactNyquist`)
     nyquist: ContactNyquist | None = None
+    #: the measured Nyquist model the rule fell back from (:func:`choose_liftoff`: the record cannot judge the
+    #: lift-off LQGi), and that controller's beta on it; None where the rule did not fall back
+    fallback: "MeasuredContactNyquist | None" = None
+    beta_liftoff: float | None = None
 
     def with_count(self, lifting) -> "LiftoffChoice":
         """This choice with :func:`contact_nyquist` of the controller that lifts recorded, where the
@@ -662,12 +756,18 @@ class LiftoffChoice:
             "liftoff_contact_resonance_hz_min": None if self.resonance_hz is None else float(min(self.resonance_hz)),
             "liftoff_contact_resonance_hz_max": None if self.resonance_hz is None else float(max(self.resonance_hz)),
         }
-        if isinstance(self.contact, MeasuredContactNyquist):
+        nyq = self.fallback if self.fallback is not None else self.contact
+        if isinstance(nyq, MeasuredContactNyquist):
             out["liftoff_contact_criterion"] = self.contact.CRITERION
             out["liftoff_contact_nyquist_unstable"] = None if self.nyquist is None else self.nyquist.unstable
+            out["liftoff_contact_fallback"] = int(self.fallback is not None)
+            out["liftoff_contact_unmeasured_gain_liftoff_lqgi"] = self.beta_liftoff
+            out.update(nyq.metrics())
         if isinstance(self.contact, MeasuredContact):
             out["liftoff_contact_coherence_at_peak"] = (None if self.peak_hz is None else
                                                         self.contact.coherence_at(self.peak_hz))
+            if self.contact.error is not None:
+                out["liftoff_contact_error_at_peak"] = None if self.peak_hz is None else self.contact.error_at(self.peak_hz)
         if self.other is not None and self.kappa_other is not None:
             out[f"liftoff_contact_gain_{self.other.KIND}_model"] = self.kappa_other
         cs = self.search
@@ -688,6 +788,10 @@ class LiftoffChoice:
             return "lift-off on the touchdown bearings: no contact check (no touchdown data, gravity or standstill command)"
         kind = ContactModel.KIND if self.contact is None else self.contact.KIND
         nyq = ", its Nyquist crossing nu as the loop gain" if isinstance(self.contact, MeasuredContactNyquist) else ""
+        if self.fallback is not None:
+            nyq = (f", fallen back from the Nyquist rule on the contact FRD: {int((~self.fallback.measured).sum())} of "
+                   f"{len(self.fallback.f_hz)} bins above the error bound {self.fallback.ERROR_MAX:g}, through which "
+                   f"the record bounds the lift-off LQGi's loop only by {self.beta_liftoff:.3g}")
         head = (f"lift-off on the touchdown bearings ({kind} contact model{nyq}, contact resonances "
                 f"{min(self.resonance_hz):.0f}-"
                 f"{max(self.resonance_hz):.0f} Hz): contact loop gain {self.kappa_liftoff:.3f} lift-off LQGi, "
@@ -751,8 +855,21 @@ def choose_liftoff(plant, u_g, K_liftoff: ct.StateSpace, K_lqgi: ct.StateSpace, 
     -------
     LiftoffChoice
         rule -1 (and the lift-off LQGi) when neither a measured nor a rigid contact model exists.
+
+    Notes
+    -----
+    The Nyquist rule on the contact FRD (:class:`MeasuredContactNyquist`) falls back to the small gain
+    on the rigid model (its ``other``, the measured model then beside it) where the record cannot judge
+    the weight search's lift-off LQGi: its loop through the FRD's unmeasured bins, bounded by the
+    record's output power, may reach 1 (beta >= 1).  There no crossing the rule could count is known,
+    and a search constrained by that bound would refuse designs for the record's noise.
     """
     measured, other = (None, None) if models is None else models
+    fallback = beta = None
+    if isinstance(measured, MeasuredContactNyquist):
+        beta = measured.unmeasured_gain(K_liftoff, dt)
+        if beta >= 1.0 and isinstance(other, ContactModel):
+            fallback, measured, other = measured, None, measured
     cm = measured if measured is not None else contact_model(plant, u_g)
     if cm is None:
         return LiftoffChoice(False, -1, None, None, None, None, None)
@@ -761,4 +878,4 @@ def choose_liftoff(plant, u_g, K_liftoff: ct.StateSpace, K_lqgi: ct.StateSpace, 
     rule = 0 if kl < 1.0 else (1 if kq < kl else 2)
     ki = None if K_initial is None else contact_loop_gain(K_initial, cm, dt, refine=True)[0]
     return LiftoffChoice(rule == 1, rule, kl, kq, fl, fq, tuple(float(x) for x in cm.resonance_hz), ki, cm, float(dt),
-                         other=other)
+                         other=other, fallback=fallback, beta_liftoff=beta)
