@@ -781,29 +781,36 @@ class StabiliseSpec(Strict):
         "(rule 2).",
         ControllerGoal(bandwidth_min_hz=5.0, search=LQGiSearch(seed=1)))
     liftoff_contact_model: Literal["measured", "rigid"] = _D(
-        "The contact plant the lift-off's contact loop gain is checked on (issue 14, zoo s0-003): 'rigid' (the "
-        "default), each bearing's share of the rotor as a rigid mass on the data sheet's contact spring "
-        "(ambdesign.stabilise.touchdown; not conservative above the first bending mode); 'measured', the contact FRD "
-        "from the PRBS record with the rotor resting on its touchdown bearings (experiment.contact, or "
-        "plant.contact_path for a measured plant; ambdesign.identify.contact) where plant.h5 has that record, else the "
-        "rigid model. stabilise.h5 metric liftoff_contact_model says which was used, and "
-        "liftoff_contact_gain_{rigid,measured}_model the other's kappa of the same controller. 'rigid' stays the "
-        "default until every CI recipe's lift-off has been verified on the measured rule (s41: the bench and "
-        "ambs_variant lift on it; zoo s0-003 finds no design below 1 within the gate).", "rigid")
+        "The contact plant the lift-off's contact loop gain is checked on (issue 14, zoo s0-003): 'measured' (the "
+        "default), the contact FRD from the PRBS record with the rotor resting on its touchdown bearings "
+        "(experiment.contact, or plant.contact_path for a measured plant; ambdesign.identify.contact) where plant.h5 "
+        "has that record, else the rigid model; 'rigid', each bearing's share of the rotor as a rigid mass on the data "
+        "sheet's contact spring (ambdesign.stabilise.touchdown; not conservative above the first bending mode; with it "
+        "liftoff_contact_criterion defaults to 'small_gain'). stabilise.h5 metric liftoff_contact_model says which "
+        "was used, and liftoff_contact_gain_{rigid,measured}_model the other's figure of the same controller.",
+        "measured")
     liftoff_contact_criterion: Literal["small_gain", "nyquist"] = _D(
-        "The figure the lift-off's contact loop is checked with, limit 1 (issue 14): 'small_gain' (the default), "
-        "kappa = max sigma_max(L) over the contact band; 'nyquist' (needs liftoff_contact_model: measured), nu = the "
-        "largest magnitude at which an eigenvalue locus of L = P_td,yy K_yy crosses the negative real axis over the "
-        "contact FRD's band, the generalised Nyquist condition for the contact loop with its gain lowered by any factor "
-        "(ambdesign.stabilise.touchdown.MeasuredContactNyquist; weaker than the small gain: it asks nothing of the "
-        "loop's phase away from -180 degrees). stabilise.h5 metric liftoff_contact_criterion says 'nyquist' where it is "
-        "used (no such metric: the small gain), liftoff_contact_gain holds nu then, and "
-        "liftoff_contact_nyquist_unstable the exact count of the lifting controller's closed-loop contact poles outside "
-        "the unit circle (ambdesign.stabilise.touchdown.contact_nyquist). s42: on zoo s0-003 it lifts cleanly where "
-        "the small gain finds no design within the gate; 'small_gain' stays the default because a measured contact "
-        "FRD can be incoherent (zoo_s0_000: the rotor rolls on its bearings, median y coherence 0.19/0.16, and nu "
-        "refuses every controller there, the initial one included, at a 64 Hz bin of coherence 0.02; its verify still "
-        "passes, the LQGi lifting under rule 1).", "small_gain")
+        "The figure the lift-off's contact loop is checked with, limit 1 (issue 14): 'nyquist' (the default; needs "
+        "liftoff_contact_model: measured), nu = the largest magnitude at which an eigenvalue locus of "
+        "L = P_td,yy K_yy crosses the negative real axis over the contact FRD's band, the generalised Nyquist "
+        "condition for the contact loop with its gain lowered by any factor (ambdesign.stabilise.touchdown."
+        "MeasuredContactNyquist; weaker than the small gain: it asks nothing of the loop's phase away from -180 "
+        "degrees); 'small_gain', kappa = max sigma_max(L) over the contact band. Measurement error (s43, zoo_s0_000: "
+        "the rotor rolls on its bearings, y coherence 0.03-0.09 below 200 Hz, and a crossing at a 62 Hz bin refused "
+        "every controller with nu 3.1-3.3): a crossing counts only between bins whose H1 random error (the y block's "
+        "relative standard deviation from the coherence and the record's n_d averages, Bendat & Piersol) is at most "
+        "0.1; on the other bins the record bounds the plant's gain by its output power, and the loop's small gain on "
+        "that bound must be below 1 too (the figure is the larger of the two). Where that bound lets the weight "
+        "search's lift-off LQGi reach 1, the record cannot judge the stage's design and the rule falls back to "
+        "'small_gain' on the rigid model. stabilise.h5 metrics: liftoff_contact_criterion (the one used), "
+        "liftoff_contact_fallback (1: fallen back), liftoff_contact_unmeasured_bins of liftoff_contact_bins and their "
+        "band liftoff_contact_unmeasured_hz_min/max, liftoff_contact_error_max (0.1), "
+        "liftoff_contact_unmeasured_gain_liftoff_lqgi (the bound's loop of the lift-off LQGi), "
+        "liftoff_contact_error_at_peak, liftoff_contact_gain (nu where the Nyquist rule is used) and "
+        "liftoff_contact_nyquist_unstable the exact count of the lifting controller's closed-loop contact poles "
+        "outside the unit circle (ambdesign.stabilise.touchdown.contact_nyquist). s43 on main's CI recipes: zoo "
+        "s0-003 lifts cleanly on it (the rigid small gain's design chatters); the bench and zoo_s0_000 fall back "
+        "(their records' unmeasured bins: sensor noise above 2.2 kHz, the rolling below 200 Hz).", "nyquist")
     mode_shift_fraction: Union[Literal["auto"], Annotated[float, Field(ge=0, lt=0.5)]] = _D(
         "Relative shift of the flexible-mode frequencies the LQGi must tolerate: 'auto' reads it off the models "
         "identified at standstill and at speed, per mode and whirl direction (each mode's backward and forward whirl "
@@ -844,6 +851,14 @@ class StabiliseSpec(Strict):
         "Largest predicted hand-over transient (um) the 'predicted' rule accepts: half the 5 um the bench's verify gate "
         "accepts (liftoff_lqgi.handover_transient_max_fraction 0.025 of 200 um), a factor 2 for the model's error, the "
         "nonlinear force law and the sensor noise.", 2.5)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _criterion_default(cls, data):
+        """The rigid contact model has no FRD for the Nyquist figure: with it the criterion defaults to the small gain."""
+        if isinstance(data, dict) and data.get("liftoff_contact_model") == "rigid":
+            data = {"liftoff_contact_criterion": "small_gain", **data}
+        return data
 
     @model_validator(mode="after")
     def _criterion(self):

@@ -298,14 +298,18 @@ def test_nyquist_criterion_accepts_a_stable_loop_the_small_gain_refuses():
 
 
 def test_nyquist_criterion_needs_the_measured_model():
-    """stabilise.liftoff_contact_criterion: nyquist with the rigid contact model is a user error naming both keys."""
+    """stabilise.liftoff_contact_criterion: nyquist with the rigid contact model is a user error naming both keys;
+    the defaults are the measured model with the Nyquist criterion (s43), and the rigid model alone defaults the
+    criterion to the small gain (not an error)."""
     from pydantic import ValidationError
 
     from ambdesign.recipe import StabiliseSpec
 
     with pytest.raises(ValidationError, match="liftoff_contact_model: measured"):
-        StabiliseSpec(liftoff_contact_criterion="nyquist")
-    assert StabiliseSpec(liftoff_contact_criterion="nyquist", liftoff_contact_model="measured")
+        StabiliseSpec(liftoff_contact_criterion="nyquist", liftoff_contact_model="rigid")
+    default = StabiliseSpec()
+    assert (default.liftoff_contact_model, default.liftoff_contact_criterion) == ("measured", "nyquist")
+    assert StabiliseSpec(liftoff_contact_model="rigid").liftoff_contact_criterion == "small_gain"
 
 
 # ---- the contact FRD's measurement error and the Nyquist criterion on incoherent bins (issue 14, zoo_s0_000) ----

@@ -169,8 +169,10 @@ def test_initial_controller_beside_the_lqgi_on_the_frd(small_chain):
 def test_liftoff_contact_rule_recorded(small_chain):
     """Issue 14 (zoo-s0-005): stabilise.h5 records the contact loop gain of both controllers on the touchdown
     bearings and which one lifts; the figures are those of ambdesign.stabilise.touchdown on the written systems
-    and the recipe's plant data (the rigid contact model, the default; the measured model's kappa, from plant.h5's
-    contact record, beside it), and the lift-off system is the LQGi exactly when rule 1 chose it."""
+    and the rig's data: by default (s43) the Nyquist figure on the measured contact FRD of plant.h5's record, or,
+    where the record cannot judge the lift-off LQGi (liftoff_contact_fallback 1: its loop through the FRD's
+    unmeasured bins bounded only at 1 or more), the small gain on the rigid model from the recipe's plant data,
+    with the other model's figure beside it; and the lift-off system is the LQGi exactly when rule 1 chose it."""
     from ambdesign.artefacts import PlantArtefact, StabiliseArtefact
     from ambdesign.stabilise import touchdown as td
 
@@ -178,20 +180,26 @@ def test_liftoff_contact_rule_recorded(small_chain):
     stab = StabiliseArtefact.read(out / "stabilise.h5", force=True)
     plant = PlantArtefact.read(out / "plant.h5", force=True)
     m = stab.metrics
-    cm = td.contact_model(load_recipe(rp).plant, np.asarray(plant.prbs["u"], float).mean(axis=0))
-    assert cm is not None and m["liftoff_contact_rule"] in (0, 1, 2)
-    k_lift = td.contact_loop_gain(stab.liftoff.to_control(), cm, stab.liftoff.dt)[0]
-    k_lqgi = td.contact_loop_gain(stab.lqgi.to_control(), cm, stab.lqgi.dt)[0]
+    spec = load_recipe(rp).stabilise
+    assert (spec.liftoff_contact_model, spec.liftoff_contact_criterion) == ("measured", "nyquist")  # the defaults
+    assert plant.contact
+    rigid = td.contact_model(load_recipe(rp).plant, np.asarray(plant.prbs["u"], float).mean(axis=0))
+    mc = td.measured_contact(plant.contact["u"], plant.contact["y"], stab.liftoff.dt)
+    nyq = td.MeasuredContactNyquist(mc.f_hz, mc.P_yy_um_per_v, mc.coherence, mc.error, mc.gain_bound_um_per_v)
+    assert rigid is not None and m["liftoff_contact_rule"] in (0, 1, 2, 3)
+    assert m["liftoff_contact_unmeasured_bins"] == int((mc.error > mc.ERROR_MAX).sum())
+    fallback = m["liftoff_contact_fallback"] == 1
+    assert fallback == (m["liftoff_contact_unmeasured_gain_liftoff_lqgi"] >= 1.0)
+    cm, other = (rigid, nyq) if fallback else (nyq, rigid)
+    assert m["liftoff_contact_model"] == cm.KIND and m["liftoff_contact_criterion"] == cm.CRITERION
+    k_lift = td.contact_loop_gain(stab.liftoff.to_control(), cm, stab.liftoff.dt, refine=True)[0]
+    k_lqgi = td.contact_loop_gain(stab.lqgi.to_control(), cm, stab.lqgi.dt, refine=True)[0]
     assert m["liftoff_contact_gain"] == pytest.approx(k_lift, rel=1e-12)
     assert m["liftoff_contact_gain_lqgi"] == pytest.approx(k_lqgi, rel=1e-12)
-    k_init = td.contact_loop_gain(plant.initial.to_control(), cm, stab.lqgi.dt)[0]
+    k_init = td.contact_loop_gain(plant.initial.to_control(), cm, stab.lqgi.dt, refine=True)[0]
     assert m["liftoff_contact_gain_initial"] == pytest.approx(k_init, rel=1e-12)
-    # the default stabilise.liftoff_contact_model is the rigid model; the measured one (the contact FRD of plant.h5's
-    # record on the bearings) gives the lifting controller's kappa beside it
-    assert m["liftoff_contact_model"] == "rigid" and plant.contact
-    measured = td.measured_contact(plant.contact["u"], plant.contact["y"], stab.liftoff.dt)
-    k_meas = td.contact_loop_gain(stab.liftoff.to_control(), measured, stab.liftoff.dt, refine=True)[0]
-    assert m["liftoff_contact_gain_measured_model"] == pytest.approx(k_meas, rel=1e-12)
+    k_other = td.contact_loop_gain(stab.liftoff.to_control(), other, stab.liftoff.dt, refine=True)[0]
+    assert m[f"liftoff_contact_gain_{other.KIND}_model"] == pytest.approx(k_other, rel=1e-12)
     same = np.array_equal(stab.liftoff.A, stab.lqgi.A) and np.array_equal(stab.liftoff.C, stab.lqgi.C)
     assert same == (m["liftoff_contact_rule"] == 1)
     if m["liftoff_contact_rule"] == 0:
