@@ -51,7 +51,7 @@ CHOICES: list[tuple[str, str, str, object, list[str]]] = [
     ("stabilise", "bending-mode uncertainty", "mode_shift_rule", None, ["mode_shift_fraction", "mode_shift_mode_rules"]),
     ("stabilise", "lift-off gains", "liftoff_gains_rule", _GAINS, ["liftoff_design_score_db", "liftoff_bandwidth_hz"]),
     ("stabilise", "lift-off controller (contact)", "liftoff_contact_rule", _CONTACT,
-     ["liftoff_contact_model", "liftoff_contact_criterion", "liftoff_contact_gain"]),
+     ["liftoff_contact_model", "liftoff_contact_criterion", "liftoff_contact_fallback", "liftoff_contact_gain"]),
     ("stabilise", "handover time", "handover_rule", _HANDOVER, ["handover_s"]),
     ("stabilise", "design target", "=recipe", None, ["sensitivity_target_db"]),
     ("detect", "thresholds", "threshold_rule", None, ["threshold_false_alarms_per_hour", "detection_threshold"]),
