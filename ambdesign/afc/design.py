@@ -383,28 +383,46 @@ class ConvergenceCurves:
 
 def convergence_curves(GF_by_d: dict, des: IAFCDesign, dt: float) -> ConvergenceCurves:
     """Dominant-pole curves per delay, the gain locus at three speeds and the diagonal of
-    G F_R z^d over frequency, for the figures."""
-    speeds, mu, d = des.speeds_hz, des.single.mu, des.d
-    rows = [(dd, next(x for x in des.single.table if x[0] == dd)[1]) for dd in sorted(GF_by_d)]
+    G F_R z^d over frequency, for the figures: the tasks of :func:`convergence_curve_tasks`,
+    run in parallel (:func:`run_parallel`)."""
+    tasks, assemble = convergence_curve_tasks(GF_by_d, des.single, dt)
+    return assemble(run_parallel(tasks))
+
+
+def convergence_curve_tasks(GF_by_d: dict, single: AFCChoice, dt: float) -> tuple[list, object]:
+    """:func:`convergence_curves` of the single-tone choice ``single`` (its d, mu, speeds and the
+    table of every delay) as (tasks, assemble): independent zero-argument tasks, one per curve (a
+    delay's curve at its chosen gain the search did not keep, the gain locus at each of three speeds,
+    the diagonal of each delay's G F_R z^d), and ``assemble(results)`` -> :class:`ConvergenceCurves`,
+    for a caller that runs them in a batch of its own (:func:`design_iafc`'s ``also``; issue 19: the
+    figures' numerics in the design's batch, the figure process only draws)."""
+    speeds, mu, d = single.speeds_hz, single.mu, single.d
+    rows = [(dd, next(x for x in single.table if x[0] == dd)[1]) for dd in sorted(GF_by_d)]
     rows = [(dd, m) for dd, m in rows if np.isfinite(m)]
     mus = np.geomspace(mu / 10, mu * 8, 30)
     at = (speeds[0], speeds[len(speeds) // 2], speeds[-1])
-    # every curve is independent: one task each (run_parallel keeps the order); a delay's curve at its chosen gain is
-    # the one the search computed (des.single.p_by_delay: the same loop, gain and speeds, so the same values)
-    known = des.single.p_by_delay
+    # a delay's curve at its chosen gain is the one the search computed (single.p_by_delay: the same loop, gain and
+    # speeds, so the same values)
+    known = single.p_by_delay
     todo = [(dd, m) for dd, m in rows if dd not in known]
-    out = run_parallel([(lambda dd=dd, m=m: dominant_poles_by_speed(GF_by_d[dd], m, speeds, dd, dt)) for dd, m in todo]
-                       + [(lambda s=s: [dominant_afc_pole(GF_by_d[d], iafc_matrices(m, [2 * np.pi * s * dt], d, 4))
-                                        for m in mus]) for s in at])
-    computed = dict(zip([dd for dd, _ in todo], out))
-    by_delay = [(dd, m, known[dd] if dd in known else computed[dd]) for dd, m in rows]
-    locus = dict(zip(at, out[len(todo):]))
     f = np.geomspace(1.0, 0.5 / dt * 0.99, 400)
     # the figure's curves: one Schur form per loop and a triangular solve per frequency (freqresp_schur, O(n^2) per
     # point; issue 19) instead of an LU per frequency; the same values to about 1e-12, far below what a plot shows
-    diagonal = {dd: np.einsum("fii->fi", freqresp_schur(GF, f, dt) * np.exp(2j * np.pi * f * dd * dt)[:, None, None])
-                for dd, GF in sorted(GF_by_d.items())}
-    return ConvergenceCurves(by_delay, mus, locus, np.array([dominant_pole(m, d, 1) for m in mus]), f, diagonal)
+    delays = sorted(GF_by_d)
+    tasks = ([(lambda dd=dd, m=m: dominant_poles_by_speed(GF_by_d[dd], m, speeds, dd, dt)) for dd, m in todo]
+             + [(lambda s=s: [dominant_afc_pole(GF_by_d[d], iafc_matrices(m, [2 * np.pi * s * dt], d, 4)) for m in mus])
+                for s in at]
+             + [(lambda dd=dd: np.einsum("fii->fi", freqresp_schur(GF_by_d[dd], f, dt)
+                                         * np.exp(2j * np.pi * f * dd * dt)[:, None, None])) for dd in delays])
+
+    def assemble(results):
+        computed = dict(zip([dd for dd, _ in todo], results[:len(todo)]))
+        by_delay = [(dd, m, known[dd] if dd in known else computed[dd]) for dd, m in rows]
+        locus = dict(zip(at, results[len(todo):len(todo) + len(at)]))
+        diagonal = dict(zip(delays, results[len(todo) + len(at):]))
+        return ConvergenceCurves(by_delay, mus, locus, np.array([dominant_pole(m, d, 1) for m in mus]), f, diagonal)
+
+    return tasks, assemble
 
 
 # ------------------------------------------------------------- the prediction from the sweep FRD ------------

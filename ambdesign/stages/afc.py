@@ -19,7 +19,7 @@ import numpy as np
 
 from ..afc.analysis import (AT_SPEED_MODELS, at_speed_loop_model, error_weight, law_gain_limit, loop_radius_at_speed,
                              normalised_mu, theorem3_margin_by_speed)
-from ..afc.design import (chirp_analysis, comparison_law_tasks, convergence_curves, design_iafc, frd_closed_loop,
+from ..afc.design import (chirp_analysis, comparison_law_tasks, convergence_curve_tasks, design_iafc, frd_closed_loop,
                           frd_pole_at_speed, pole_at_speed, range_check_tasks)
 from ..afc.ideal import ideal_loci
 from ..afc.sim import closed_loop, dc_block, dc_block_corner_hz, lqgi_with_r1
@@ -93,16 +93,19 @@ def _ideal_inverse_figure(path: Path, vmin: float, vmax: float, dt: float, name:
     return fig.ideal_inverse(path, ideal_loci(vmin, vmax, dt, IDEAL_TONES), name)
 
 
-def _after_choice(spec, inp: Inputs, GF: dict, F_L, dt: float, vmax: float, parts: dict):
+def _after_choice(spec, inp: Inputs, GF: dict, F_L, dt: float, vmax: float, parts: dict, figures: bool):
     """The tasks that need only the chosen d and mu (``design_iafc``'s ``also``): the comparison laws,
-    the chirp analysis and the range checks, in that order; ``parts`` receives how to read them back."""
+    the chirp analysis, the range checks and, with ``figures``, the convergence figures' curves, in that
+    order; ``parts`` receives how to read them back."""
 
     def also(single):
         d, mu, speeds = single.d, single.mu, single.speeds_hz
         law_tasks, parts["laws"] = comparison_law_tasks(inp.G, mu, speeds, dt, gain_margin=spec.gain_margin, F_L=F_L)
         chk_tasks, parts["checks"] = range_check_tasks(inp.G, inp.F_R[d].to_control(), GF[d], mu, d, speeds, dt)
-        parts["n"] = len(law_tasks)
-        return law_tasks + [lambda: chirp_analysis(GF[d], mu, d, speeds, vmax, spec.chirp_ramp_s, dt)] + chk_tasks
+        cur_tasks, parts["curves"] = convergence_curve_tasks(GF, single, dt) if figures else ([], None)
+        parts["n"] = (len(law_tasks), len(law_tasks) + 1 + len(chk_tasks))
+        chirp = lambda: chirp_analysis(GF[d], mu, d, speeds, vmax, spec.chirp_ramp_s, dt)  # noqa: E731
+        return law_tasks + [chirp] + chk_tasks + cur_tasks
 
     return also
 
@@ -111,15 +114,17 @@ def _design(ctx: StageContext, t0: float, spec, inp: Inputs, dt: float, vmax: fl
     """The design, its checks, the comparison laws, the figures but Fig. 6.3, and afc.h5.
 
     Everything after the single-tone choice (the double tone, the gain limits at each speed, the checks
-    on the model, the comparison laws and the chirp analysis) needs only the chosen d and mu: one
-    parallel batch (:func:`ambdesign.afc.design.design_iafc`'s ``also``; issue 19), each task computing
-    what it computed alone before, so afc.h5 is the same; the log keeps its order."""
+    on the model, the comparison laws, the chirp analysis and the figures' curves) needs only the chosen d
+    and mu: one parallel batch (:func:`ambdesign.afc.design.design_iafc`'s ``also``; issue 19), each task
+    computing what it computed alone before, so afc.h5 is the same; the log keeps its order.  The figures
+    are then built here and drawn on forked processes (:func:`ambdesign.figures.deferred`, at most two at
+    a time) while the checks at speed and the write go on: no wait for one figure process doing them all."""
     GF = {d: inp.G * F.to_control() for d, F in inp.F_R.items()}
     m, g = inp.ident.model, inp.stab.lqgi_gains
     Kr1 = lqgi_with_r1(g["K0"], g["Ki"], g["L0"], m.A, m.B, m.C, dt)
     F_L = error_weight(spec.error_weight.gains, spec.error_weight.lowpass_hz, dt)  # Remark 4 (None: I_n)
     parts: dict = {}
-    also = _after_choice(spec, inp, GF, F_L, dt, vmax, parts)
+    also = _after_choice(spec, inp, GF, F_L, dt, vmax, parts, ctx.figures_on)
     # design: d and mu from the dominant pole over the range, every pole of the loop with the model identified
     # at speed inside the unit circle there; safety gate: stable over the whole range
     try:
@@ -128,8 +133,8 @@ def _design(ctx: StageContext, t0: float, spec, inp: Inputs, dt: float, vmax: fl
                           also=also)
     except ValueError as exc:
         raise GateError(f"afc: {exc}; nothing written") from exc
-    k = parts["n"]
-    laws, ch, chk = parts["laws"](des.also[:k]), des.also[k], parts["checks"](des.also[k + 1:])
+    k, c = parts["n"]
+    laws, ch, chk = parts["laws"](des.also[:k]), des.also[k], parts["checks"](des.also[k + 1:c])
     ctx.log(des.log_line())
     d, mu, FR = des.d, des.single.mu, inp.F_R[des.d].to_control()
     for line in chk.log_lines(mu, des.speeds_hz):  # checks on the model: below the range, GAFC, Corollaries 4, 5
@@ -143,21 +148,19 @@ def _design(ctx: StageContext, t0: float, spec, inp: Inputs, dt: float, vmax: fl
     for line in laws.log_lines():  # Theorem 3: GAFC, pseudo-gradient
         ctx.log(line)
     seconds = time.perf_counter() - t0
-    # Figs. 5.5, 6.4-6.7, 6.10-6.14 (the convergence curves are for them only) on a worker process meanwhile
-    with in_background(_convergence_figures, ctx, GF, des, laws, dt) if ctx.figures_on else Drawing():
-        Gv, speed_loop = _speed_loop(ctx, inp, Kr1, des, FR)
-        rig = {**_rig_check(ctx, inp, Kr1, des, FR, GF[d], F_L), **speed_loop}
-        gates = _gates(spec, des, chk, inp.fr_error[d], vmax, rig)
-    ctx.log(ch.log_line(vmax, spec.chirp_ramp_s))
-    if ctx.figures_on:
+    if ctx.figures_on:  # Figs. 5.5, 6.4-6.7, 6.10-6.14, 5.6: built here, drawn on forked processes meanwhile (deferred)
+        _convergence_figures(ctx, parts["curves"](des.also[c:]), des, laws)
         fig.chirp(ctx.figures / "afc_chirp.png", ch, des.speeds_hz, des.single.p_by_speed, mu, d, ctx.recipe.name)
+    Gv, speed_loop = _speed_loop(ctx, inp, Kr1, des, FR)
+    rig = {**_rig_check(ctx, inp, Kr1, des, FR, GF[d], F_L), **speed_loop}
+    gates = _gates(spec, des, chk, inp.fr_error[d], vmax, rig)
+    ctx.log(ch.log_line(vmax, spec.chirp_ramp_s))
     return _write(ctx, inp, des, chk, rig, ch, Kr1, vmax, seconds, gates, laws, Gv)
 
 
-def _convergence_figures(ctx: StageContext, GF: dict, des, laws, dt: float):
+def _convergence_figures(ctx: StageContext, curves, des, laws):
     """Figs. 5.5, 6.4-6.7, 6.10 (dominant pole), 6.13, 6.14 (diagonal of G F_R z^d) and 6.10, 6.11
     (IAFC against GAFC), from the convergence curves (:func:`ambdesign.afc.design.convergence_curves`)."""
-    curves = convergence_curves(GF, des, dt)
     fig.dominant_pole(ctx.figures / "afc_dominant_pole.png", curves, des, ctx.recipe.name)
     fig.inverse_diagonal(ctx.figures / "afc_inverse_diagonal.png", curves.f_hz, curves.diagonal, ctx.recipe.name)
     fig.iafc_against_gafc(ctx.figures / "afc_iafc_gafc.png", des, laws, ctx.recipe.name)
