@@ -6,7 +6,8 @@ import control as ct
 import numpy as np
 
 from ambdesign.afc.analysis import dominant_afc_pole, dominant_poles_by_speed, gain_limits_by_speed, iafc_matrices
-from ambdesign.afc.design import convergence_curves, design_iafc
+from ambdesign.afc.design import convergence_curve_tasks, convergence_curves, design_iafc
+from ambdesign.lti import freqresp_schur
 
 DT = 1e-4
 
@@ -39,6 +40,14 @@ def test_tasks_match_the_serial_loops(monkeypatch):
         assert list(c.locus) == [d1.speeds_hz[0], d1.speeds_hz[len(d1.speeds_hz) // 2], d1.speeds_hz[-1]]
         for s, p in c.locus.items():
             assert p == [dominant_afc_pole(GF[d1.d], iafc_matrices(m, [2 * np.pi * s * DT], d1.d, 4)) for m in c.mus]
+        for dd, diag in c.diagonal.items():
+            ref = freqresp_schur(GF[dd], c.f_hz, DT) * np.exp(2j * np.pi * c.f_hz * dd * DT)[:, None, None]
+            assert np.array_equal(diag, np.einsum("fii->fi", ref))
+        assert sorted(c.diagonal) == sorted(GF)
+    # one task per curve (the stage puts them in the design's batch): 3 loci and a diagonal per delay, every delay's
+    # curve at its chosen gain kept by the search
+    tasks, assemble = convergence_curve_tasks(GF, d1.single, DT)
+    assert len(tasks) == 3 + len(GF) and set(d1.single.p_by_delay) == set(GF)
 
 
 def _search_delay_full_rows(GF, d, speeds, harmonics, dt, gain_margin, rel):
