@@ -30,7 +30,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from bench_stage_ab import differing  # noqa: E402
+from bench_stage_ab import differing, emit  # noqa: E402
 
 KEYS = ("wall_s", "main_cpu_s", "workers_cpu_s", "lone_s")
 
@@ -83,11 +83,7 @@ def main(argv=None) -> dict:
            "recipe": str(a.recipe), "base": rev, "head": head, "rounds": a.rounds,
            "load_average_1min": round(load0, 2), "load_average_1min_end": round(os.getloadavg()[0], 2),
            "median": med, "identical": all(not r["differing"] for rs in runs.values() for r in rs), "runs": runs}
-    text = json.dumps(out, indent=1)
-    if a.json:
-        a.json.write_text(text + "\n")
-    print(text)
-    return out
+    return emit(out, a.json)
 
 
 if __name__ == "__main__":

@@ -187,9 +187,14 @@ def main(argv=None) -> dict:
            "identical": all(not r["differing"] for rs in runs.values() for r in rs),
            "runs": {n: [{k: r[k] for k in ("cpu_s", "wall_s", "differing")} for r in rs] for n, rs in runs.items()},
            "schedule": schedule}
+    return emit(out, a.json)
+
+
+def emit(out: dict, path: Path | None) -> dict:
+    """Print ``out`` as indented JSON (and write it to ``path``, if given); returns it."""
     text = json.dumps(out, indent=1)
-    if a.json:
-        a.json.write_text(text + "\n")
+    if path:
+        path.write_text(text + "\n")
     print(text)
     return out
 
