@@ -476,61 +476,6 @@ def _cap_pass(out: FitResult, fun, normal, jac, gains, x0, ds, scale, r0_norm: f
     out.rel_residual = float(np.sqrt(out.cost / c0)) if c0 > 0 else 0.0
     return x
 
-    def hinges(x, jac_too: bool):
-        """The hinge values (and Jacobian rows): per axis, and sigma_1 where ``with_sv``."""
-        v, Jv = frd_axis_db(gains(x), ds, jac=jac_too)
-        h, J = [np.maximum(0.0, v - target)], [None if Jv is None else (v > target)[:, None] * Jv]
-        if with_sv:
-            s1, Js = frd_sv_db(gains(x), ds, jac=jac_too)
-            h.append(np.maximum(0.0, s1 - sv_target))
-            J.append(None if Js is None else (s1 > sv_target)[:, None] * Js)
-        return w * np.concatenate(h), (None if not jac_too else w * np.vstack(J) * scale[None])
-
-    def fun_cap(x):  # w: the hinge's weight of the continuation's pass
-        return np.concatenate([fun(x), hinges(x, False)[0]])
-
-    def jac_cap(x):
-        return np.vstack([jac(x), hinges(x, True)[1]])
-
-    def normal_cap(x):  # normal() with the hinge rows'
-        G, g, rr = normal(x)
-        h, Jh = hinges(x, True)
-        return G + Jh.T @ Jh, g + Jh.T @ h, rr + float(h @ h)
-
-    def met(x):
-        return (frd_axis_db(gains(x), ds)[0].max() <= target
-                and (not with_sv or frd_sv_db(gains(x), ds)[0].max() <= sv_target))
-
-    cap = _Reduced(normal_cap, lambda x: (fun_cap(x), jac_cap(x)))
-
-    # a continuation in the hinge's weight: CAP_WEIGHT at once makes the hinge rows outweigh the
-    # residual's by orders of magnitude, and the trust region then crawls along the cap (the cap-pass
-    # test's fixture at a 0.005 dB miss: rel. residual 0.136 in CAP_NFEV evaluations, 0.0116 by this
-    # continuation in 80; scipy's SLSQP under the cap as a constraint, 500 iterations: 0.0116)
-    x = x1
-    for k in CAP_CONTINUATION:
-        w = k * CAP_WEIGHT * r0_norm
-        rc = least_squares(cap.fun, x, jac=cap.jac, method="trf", x_scale="jac", max_nfev=CAP_NFEV, xtol=1e-12,
-                           ftol=1e-10)
-        x, out.cap_nfev = rc.x, out.cap_nfev + int(rc.nfev)
-        if met(x):
-            break
-    Lc = gains(x)
-    peak = float(frd_axis_db(Lc, ds)[0].max())
-    if with_sv:  # sigma_1 lower, the per-axis peak not above both its start and its target
-        sv = float(frd_sv_db(Lc, ds)[0].max())
-        better = sv < out.frd_sv_db and peak <= max(out.frd_peak_db, target)
-    else:
-        better = peak < out.frd_peak_db
-    if better and _own_radius(Lc) <= own_cap:
-        rr = fun(x)
-        out.lqgi, out.frd_peak_db = Lc, peak
-        if with_sv:
-            out.frd_sv_db = sv
-        out.cost = 0.5 * float(rr @ rr)
-        out.rel_residual = float(np.sqrt(out.cost / c0)) if c0 > 0 else 0.0
-    return out
-
 
 #: a further design model's point is a fit point where its response differs from the model's by
 #: more than this (relative, largest singular values).  A hand-set cost cut, not a tuned value: the
