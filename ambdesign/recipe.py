@@ -805,10 +805,12 @@ class StabiliseSpec(Strict):
         "'small_gain' on the rigid model. stabilise.h5 metrics: liftoff_contact_criterion (the one used), "
         "liftoff_contact_fallback (1: fallen back), liftoff_contact_unmeasured_bins of liftoff_contact_bins and their "
         "band liftoff_contact_unmeasured_hz_min/max, liftoff_contact_error_max (0.1), "
-        "liftoff_contact_unmeasured_gain_liftoff_lqgi (the bound's loop of the lift-off LQGi), "
+        "liftoff_contact_unmeasured_gain_liftoff_lqgi (the bound's loop of the weight search's lift-off LQGi, before "
+        "any tuning to the gate: the controller the fallback is decided on), "
         "liftoff_contact_error_at_peak, liftoff_contact_gain (nu where the Nyquist rule is used) and "
         "liftoff_contact_nyquist_unstable the exact count of the lifting controller's closed-loop contact poles "
-        "outside the unit circle (ambdesign.stabilise.touchdown.contact_nyquist). s43 on main's CI recipes: zoo "
+        "outside the unit circle (ambdesign.stabilise.touchdown.contact_nyquist; over every bin, measured or not, so a "
+        "count through unmeasured bins may be noise: reported, never gated). s43 on main's CI recipes: zoo "
         "s0-003 lifts cleanly on it (the rigid small gain's design chatters); the bench and zoo_s0_000 fall back "
         "(their records' unmeasured bins: sensor noise above 2.2 kHz, the rolling below 200 Hz).", "nyquist")
     mode_shift_fraction: Union[Literal["auto"], Annotated[float, Field(ge=0, lt=0.5)]] = _D(

@@ -146,6 +146,10 @@ def contact_frd(u: np.ndarray, y: np.ndarray, dt: float, nperseg: int = NPERSEG)
     n_d = welch_averages(len(u), nper)
     Snn = (1.0 - coh) * Syy  # (F, p): y's power not linear in the commands
     Suu_inv = np.einsum("fjj->fj", np.linalg.inv(Suu)).real  # (F, m)
-    std = np.sqrt(np.maximum(Snn[:, :, None] * Suu_inv[:, None, :], 0.0) / max(n_d - m, 1.0))
-    row_bound = np.sqrt(Syy / np.linalg.eigvalsh(Suu)[:, :1])
+    # fewer averages than inputs leave the error undefined (inf), and a singular S_uu bounds nothing (inf):
+    # never a NaN, which every comparison downstream would silently read as "within the bound"
+    std = (np.sqrt(np.maximum(Snn[:, :, None] * Suu_inv[:, None, :], 0.0) / (n_d - m)) if n_d > m
+           else np.full(P.shape, np.inf))
+    lam = np.linalg.eigvalsh(Suu)[:, :1]
+    row_bound = np.sqrt(np.divide(Syy, lam, out=np.full(Syy.shape, np.inf), where=lam > 0))
     return ContactFRD(f, P, coh, int(segments), excited, std, row_bound, n_d)
