@@ -160,3 +160,26 @@ def test_also_tasks_give_the_stage_parts():
     assert len(des.also) == 11
     plain = design_iafc(GF, 10.0, 200.0, 5, DT, gain_margin=2.0, advance_samples=1)
     assert plain.also == [] and plain.single.mu == des.single.mu and np.array_equal(plain.mu_opt_w, des.mu_opt_w)
+
+
+def test_a_failing_curve_fails_the_figures_not_the_design(monkeypatch):
+    """The curves run in the design's batch (issue 19), where an exception would refuse the design
+    (the stage turns design_iafc's ValueError into its GateError): a curve task returns its exception,
+    and only ``assemble`` (the figures' side) raises it."""
+    import ambdesign.afc.design as D
+
+    GF = {2: loop(2), 4: loop(4)}
+    des = design_iafc(GF, 10.0, 200.0, 5, DT, gain_margin=2.0, advance_samples=1)
+
+    def broken(*a, **k):
+        raise ValueError("a curve's numerics failed")
+
+    monkeypatch.setattr(D, "freqresp_schur", broken)
+    tasks, assemble = convergence_curve_tasks(GF, des.single, DT)
+    results = [t() for t in tasks]  # no task raises ...
+    try:
+        assemble(results)  # ... the figures do
+    except ValueError as exc:
+        assert "curve's numerics" in str(exc)
+    else:
+        raise AssertionError("assemble did not raise the curve's error")
