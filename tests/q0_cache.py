@@ -60,13 +60,19 @@ def _watched() -> dict:
 
 
 _PRISTINE = _watched()
+#: the module globals ambdesign's own code rebinds while it runs (its only ``global`` statements:
+#: the console's verbosity, the BLAS pin, the simulator's compiled kernel); not a patch, so not watched
+#: (watched, the first simulation in a worker turned every later call into a direct synthesis).
+#: tests/test_q0_cache.py checks this list against the source.
+REBOUND = {("ambdesign.console", "VERBOSITY"), ("ambdesign.runtime", "_PINNED"), ("ambdesign.sim.engine", "_KERNEL")}
 
 
 def _pristine() -> bool:
-    """Whether every watched module still has the attributes it had at import (the same objects)."""
+    """Whether every watched module still has the attributes it had at import (the same objects),
+    but for :data:`REBOUND`."""
     for name, attrs in _PRISTINE.items():
         now = vars(sys.modules[name])
-        if any(now.get(k, _PRISTINE) is not v for k, v in attrs.items()):
+        if any(now.get(k, _PRISTINE) is not v for k, v in attrs.items() if (name, k) not in REBOUND):
             return False
     return True
 

@@ -72,3 +72,27 @@ def test_every_argument_enters_the_key():
         keys.add(q0_cache.key(*args[:i], _nudged(args[i]), *args[i + 1:]))
     keys |= {q0_cache.key(*args, predict=True), q0_cache.key(*args, noise="observer")}
     assert len(keys) == len(args) + 3
+
+
+def test_the_runtime_state_ambdesign_rebinds_leaves_the_cache_on(tmp_path, monkeypatch):
+    """The globals ambdesign rebinds as it runs (q0_cache.REBOUND: every ``global`` statement in its
+    source) do not count as a patch: after a simulation compiled its kernel, a call still reads the
+    cache.  Fails with REBOUND empty (the cache then turned every call after a simulation direct)."""
+    import re
+    import sys
+    from pathlib import Path
+
+    src = Path(db.__file__).resolve().parents[1]
+    found = set()
+    for f in src.rglob("*.py"):
+        mod = ".".join(("ambdesign",) + f.relative_to(src).with_suffix("").parts)
+        found |= {(mod, n) for n in re.findall(r"^\s*global\s+(\w+)\s*$", f.read_text(), re.M)}
+    assert found == q0_cache.REBOUND
+    monkeypatch.setattr(q0_cache, "FOLDER", tmp_path)
+    q0_cache.design_q0(*_args())
+    read = q0_cache.COUNTS["read"]
+    for mod, name in sorted(q0_cache.REBOUND):
+        __import__(mod)
+        monkeypatch.setattr(sys.modules[mod], name, object())
+    q0_cache.design_q0(*_args())
+    assert q0_cache.COUNTS["read"] == read + 1
