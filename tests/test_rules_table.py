@@ -4,6 +4,8 @@ it must list every rule metric the stages write, and decode the stages' integer 
 import importlib.util
 from pathlib import Path
 
+import numpy as np
+
 from ambdesign.artefact import read_artefact
 from ambdesign.stabilise import touchdown
 
@@ -45,6 +47,7 @@ def test_contact_codes_follow_the_stage():
     assert {k: rt._CONTACT(k) for k in touchdown.RULES} and all(
         not rt._CONTACT(k).startswith("code") for k in touchdown.RULES)
     assert rt._CONTACT(99) == "code 99"
+    assert rt._CONTACT(np.int64(3)) == rt._CONTACT(3) != 3  # numpy integers, as artefacts return them, decoded too
 
 
 def test_bad_argument_is_a_user_error(tmp_path, capsys):

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import numbers
 import sys
 from pathlib import Path
 
@@ -28,12 +29,17 @@ if str(ROOT) not in sys.path:
 
 
 def _codes(table: dict):
-    return lambda v: table.get(int(v), f"code {v}") if isinstance(v, (int, float)) and v == v else v
+    return lambda v: table.get(int(v), f"code {v}") if isinstance(v, numbers.Real) and v == v else v
 
 
-#: integer rule codes, as the stages define them (ambdesign/stages/stabilise.py, stabilise/handover.py,
+def _gains_rules() -> dict:
+    from ambdesign.stages.stabilise import GAINS_RULES
+    return dict(enumerate(GAINS_RULES))
+
+
+#: integer rule codes, as the stages define them (ambdesign/stages/stabilise.py GAINS_RULES, stabilise/handover.py,
 #: stabilise/touchdown.py RULES)
-_GAINS = _codes({0: "weights", 1: "gain_tuning", 2: "initial_fit", 3: "initial_fit_tuning"})
+_GAINS = _codes(_gains_rules())
 _HANDOVER = _codes({0: "recipe", 1: "predicted"})
 _START = _codes({0: "weight_search", 1: "initial_fit"})
 _CONTACT = _codes({-1: "no contact check", 0: "lift-off LQGi lifts (kappa<1)", 1: "LQGi lifts",

@@ -36,6 +36,8 @@ from ..stabilise.search import (PARAMS, SV_TOL_DB, ZONE_A_STEPS, DesignSet, cont
 from .context import StageContext
 
 E_NAMES = [f"e{i}" for i in range(1, 5)]
+#: the codes of stabilise.h5's ``lqgi_gains_rule`` / ``liftoff_gains_rule``: how the design's gains were found
+GAINS_RULES = ("weights", "gain_tuning", "initial_fit", "initial_fit_tuning")
 
 
 @dataclass
@@ -284,7 +286,7 @@ def _search_metrics(chosen: dict, design: dict, init: dict) -> dict:
         t = c.tuning
         # 0 the weight search alone, 1 the gain tuning from it, 2 the fit to the initial controller's
         # loop, 3 the gain tuning from that fit (ambdesign.stabilise.search.search)
-        out[f"{name}_gains_rule"] = ["weights", "gain_tuning", "initial_fit", "initial_fit_tuning"].index(c.rule)
+        out[f"{name}_gains_rule"] = GAINS_RULES.index(c.rule)
         f = getattr(c, "fit", None)
         if f is not None:  # only where the initial controller's loop was fitted (the bench's metrics unchanged)
             out[f"{name}_initial_fit_rel_residual"], out[f"{name}_initial_fit_evals"] = f.rel_residual, f.nfev
