@@ -184,18 +184,21 @@ def test_cap_pass_holds_the_fit_below_the_initial_peak(four, plain_fits, miss_db
     assert I._own_radius(capped.lqgi) < 1
 
 
-def test_frd_axis_db_jacobian_against_finite_differences(exact):
-    """The gradient of the cap pass's FRD figures in the gains (chain rule through the
-    controller's realisation) against central finite differences."""
+@pytest.mark.parametrize("figure", ["frd_axis_db", "frd_sv_db"])
+def test_cap_figures_jacobian_against_finite_differences(exact, figure):
+    """The gradient of the cap passes' FRD figures in the gains (chain rule through the controller's
+    realisation) against central finite differences: 20 log10 |S_ii| per axis, and the MIMO cap's
+    20 log10 sigma_1(S_o)."""
     ds, Li, _ = exact
-    v, J = I.frd_axis_db(Li, ds, jac=True)
+    fig = getattr(I, figure)
+    v, J = fig(Li, ds, jac=True)
     x0 = np.r_[Li.K0.ravel(), Li.Ki.ravel(), Li.L0.ravel()]
     a, b = Li.K0.size, Li.K0.size + Li.Ki.size
 
     def val(x):
         Lx = LQGi(x[:a].reshape(Li.K0.shape), x[a:b].reshape(Li.Ki.shape), x[b:].reshape(Li.L0.shape), Li.A, Li.B,
                   Li.C, DT)
-        return I.frd_axis_db(Lx, ds)[0]
+        return fig(Lx, ds)[0]
 
     h = 1e-6 * np.maximum(np.abs(x0), 1e-3)
     F = np.stack([(val(x0 + hk * e) - val(x0 - hk * e)) / (2 * hk) for hk, e in zip(h, np.eye(len(x0)))], axis=-1)
@@ -396,24 +399,6 @@ def test_factors_on_threads_are_the_one_call_bit_for_bit(monkeypatch):
     assert np.array_equal(I._factors(L, z, M, N, Kinit, jac=False)[0], ref[0])
     monkeypatch.setenv("AMB_THREADS", "1")
     assert np.array_equal(I._factors(L, z, M, N, Kinit)[0], ref[0]) and batches[-1] == 1
-
-
-def test_frd_sv_db_jacobian_against_finite_differences(exact):
-    """The gradient of the MIMO cap's figure, 20 log10 sigma_1(S_o) at the FRD points, in the gains
-    against central finite differences."""
-    ds, Li, _ = exact
-    v, J = I.frd_sv_db(Li, ds, jac=True)
-    x0 = np.r_[Li.K0.ravel(), Li.Ki.ravel(), Li.L0.ravel()]
-    a, b = Li.K0.size, Li.K0.size + Li.Ki.size
-
-    def val(x):
-        Lx = LQGi(x[:a].reshape(Li.K0.shape), x[a:b].reshape(Li.Ki.shape), x[b:].reshape(Li.L0.shape), Li.A, Li.B,
-                  Li.C, DT)
-        return I.frd_sv_db(Lx, ds)[0]
-
-    h = 1e-6 * np.maximum(np.abs(x0), 1e-3)
-    F = np.stack([(val(x0 + hk * e) - val(x0 - hk * e)) / (2 * hk) for hk, e in zip(h, np.eye(len(x0)))], axis=-1)
-    assert np.abs(F - J).max() <= 1e-5 * np.abs(F).max()
 
 
 def _sv_peak(ds, K):
