@@ -184,7 +184,7 @@ def test_cap_pass_holds_the_fit_below_the_initial_peak(four, plain_fits, miss_db
     assert I._own_radius(capped.lqgi) < 1
 
 
-@pytest.mark.parametrize("figure", ["frd_axis_db", "frd_sv_db"])
+@pytest.mark.parametrize("figure", ["frd_axis_db", "frd_sigma1_db"])
 def test_cap_figures_jacobian_against_finite_differences(exact, figure):
     """The gradient of the cap passes' FRD figures in the gains (chain rule through the controller's
     realisation) against central finite differences: 20 log10 |S_ii| per axis, and the MIMO cap's
@@ -421,6 +421,8 @@ def test_cap_pass_holds_sigma1_below_the_mimo_cap(four, plain_fits):
     capped = I.fit_initial(plain.lqgi, Ki, ds, cap_db=cap_db, sv_cap_db=sv_cap)
     assert capped.frd_sv_before_cap_db == pytest.approx(sv0, abs=1e-9) and capped.cap_nfev > 0
     sv1 = _sv_peak(ds, capped.lqgi.controller)
+    # the pass stops at the cap less CAP_TARGET_MARGIN_DB on its own figure; half that margin is left for the
+    # independent LU-solved figure's rounding, as the per-axis cap-pass test above does
     assert sv1 <= sv_cap - 0.5 * I.CAP_TARGET_MARGIN_DB and capped.frd_sv_db == pytest.approx(sv1, abs=1e-9)
     assert S.axis_peak(ds.P_frd, freqresp(capped.lqgi.controller, ds.f_frd, DT), ds.f_frd)["peak_axis_db"] <= cap_db
     assert I._own_radius(capped.lqgi) < 1

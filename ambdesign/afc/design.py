@@ -417,8 +417,8 @@ def convergence_curve_tasks(GF_by_d: dict, single: AFCChoice, dt: float) -> tupl
 
     def assemble(results):
         for r in results:  # a curve that failed fails the figures, here, not the design's batch (_figure_only)
-            if isinstance(r, _CurveFailed):
-                raise r.exc
+            if isinstance(r, Exception):
+                raise r
         computed = dict(zip([dd for dd, _ in todo], results[:len(todo)]))
         by_delay = [(dd, m, known[dd] if dd in known else computed[dd]) for dd, m in rows]
         locus = dict(zip(at, results[len(todo):len(todo) + len(at)]))
@@ -428,21 +428,15 @@ def convergence_curve_tasks(GF_by_d: dict, single: AFCChoice, dt: float) -> tupl
     return [_figure_only(t) for t in tasks], assemble
 
 
-class _CurveFailed:
-    """A figure curve's exception, carried out of the design's batch to ``assemble``."""
-
-    def __init__(self, exc: Exception):
-        self.exc = exc
-
-
 def _figure_only(task):
-    """``task`` whose exception is returned, not raised: the curves run in :func:`design_iafc`'s batch,
-    where an exception would refuse the design (the stage's GateError); a figure's failure must not."""
+    """``task`` whose exception is returned, not raised (no curve is an exception): the curves run in
+    :func:`design_iafc`'s batch, where an exception would refuse the design (the stage's GateError); a
+    figure's failure must not."""
     def run():
         try:
             return task()
         except Exception as exc:  # noqa: BLE001 (re-raised by assemble, on the figures' side)
-            return _CurveFailed(exc)
+            return exc
     return run
 
 

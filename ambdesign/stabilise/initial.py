@@ -252,7 +252,7 @@ def frd_axis_db(L: LQGi, ds, jac: bool = False):
     return v, np.hstack([b.reshape(N, -1) for b in chain_rule(L, *g)])
 
 
-def frd_sv_db(L: LQGi, ds, jac: bool = False):
+def frd_sigma1_db(L: LQGi, ds, jac: bool = False):
     """20 log10 sigma_1(S_o) of the LQGi's loop at every FRD point (F,), S_o = (I + P_FRD K)^-1, and
     (``jac``) its gradient in the gains [K_0, K_i, L_0] (row-major), (F, d): the MIMO rule's figure
     (:func:`ambdesign.stabilise.robust.sv_peak`) with :func:`ambdesign.stabilise.tune.sv_db_points`'
@@ -294,7 +294,7 @@ def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV, cap_db: float | N
         The MIMO rule's limit on the FRD's largest singular value of S (dB; with ``cap_db`` only):
         where the sigma_1 peak after the per-axis cap pass (or the first pass, when that needs
         none) is above ``sv_cap_db - CAP_TARGET_MARGIN_DB``, a further pass from there adds the
-        same hinge on 20 log10 sigma_1(S_o) at every FRD point (exact Jacobian: :func:`frd_sv_db`)
+        same hinge on 20 log10 sigma_1(S_o) at every FRD point (exact Jacobian: :func:`frd_sigma1_db`)
         and keeps its end only where it lowers the sigma_1 peak, does not raise the per-axis peak
         above both its start and its target, and is stable with every design model (the per-axis
         pass is left bit for bit as it was without ``sv_cap_db``): the fit follows the initial loop only
@@ -397,7 +397,7 @@ def fit_initial(L0: LQGi, Kinit, ds, max_nfev: int = FIT_NFEV, cap_db: float | N
     target = cap_db - CAP_TARGET_MARGIN_DB
     if sv_cap_db is not None:
         out.sv_cap_db = float(sv_cap_db)
-        out.frd_sv_db = out.frd_sv_before_cap_db = float(frd_sv_db(out.lqgi, ds)[0].max())
+        out.frd_sv_db = out.frd_sv_before_cap_db = float(frd_sigma1_db(out.lqgi, ds)[0].max())
     x_end = x1
     if out.frd_peak_db > target:  # the per-axis cap pass
         x_end = _cap_pass(out, fun, normal, jac, gains, x1, ds, scale, r0_norm, c0, own_cap, target, None)
@@ -426,7 +426,7 @@ def _cap_pass(out: FitResult, fun, normal, jac, gains, x0, ds, scale, r0_norm: f
         v, Jv = frd_axis_db(gains(x), ds, jac=jac_too)
         h, J = [np.maximum(0.0, v - target)], [None if Jv is None else (v > target)[:, None] * Jv]
         if with_sv:
-            s1, Js = frd_sv_db(gains(x), ds, jac=jac_too)
+            s1, Js = frd_sigma1_db(gains(x), ds, jac=jac_too)
             h.append(np.maximum(0.0, s1 - sv_target))
             J.append(None if Js is None else (s1 > sv_target)[:, None] * Js)
         return w * np.concatenate(h), (None if not jac_too else w * np.vstack(J) * scale[None])
@@ -438,7 +438,7 @@ def _cap_pass(out: FitResult, fun, normal, jac, gains, x0, ds, scale, r0_norm: f
 
     def met(x):
         return (frd_axis_db(gains(x), ds)[0].max() <= target
-                and (not with_sv or frd_sv_db(gains(x), ds)[0].max() <= sv_target))
+                and (not with_sv or frd_sigma1_db(gains(x), ds)[0].max() <= sv_target))
 
     cap = _Reduced(normal_cap, lambda x: (np.concatenate([fun(x), hinges(x, False)[0]]),
                                           np.vstack([jac(x), hinges(x, True)[1]])))
@@ -458,7 +458,7 @@ def _cap_pass(out: FitResult, fun, normal, jac, gains, x0, ds, scale, r0_norm: f
     Lc = gains(x)
     peak = float(frd_axis_db(Lc, ds)[0].max())
     if with_sv:
-        sv = float(frd_sv_db(Lc, ds)[0].max())
+        sv = float(frd_sigma1_db(Lc, ds)[0].max())
         Ac, Bc, Cc = controller_matrices(Lc)
         better = (sv < out.frd_sv_db and peak <= max(out.frd_peak_db, target)
                   and all(eig_moduli(Ac, Bc, Cc, P, 1, grad=False)[0][0] < 1.0 for P in ds.models))
@@ -471,7 +471,7 @@ def _cap_pass(out: FitResult, fun, normal, jac, gains, x0, ds, scale, r0_norm: f
     if with_sv:
         out.frd_sv_db = sv
     elif out.sv_cap_db is not None:
-        out.frd_sv_db = float(frd_sv_db(Lc, ds)[0].max())
+        out.frd_sv_db = float(frd_sigma1_db(Lc, ds)[0].max())
     out.cost = 0.5 * float(rr @ rr)
     out.rel_residual = float(np.sqrt(out.cost / c0)) if c0 > 0 else 0.0
     return x

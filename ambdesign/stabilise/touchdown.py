@@ -868,8 +868,8 @@ def choose_liftoff(plant, u_g, K_liftoff: ct.StateSpace, K_lqgi: ct.StateSpace, 
     fallback = beta = None
     if isinstance(measured, MeasuredContactNyquist):
         beta = measured.unmeasured_gain(K_liftoff, dt)
-        if beta >= 1.0 and isinstance(other, ContactModel):
-            fallback, measured, other = measured, None, measured
+        if beta >= 1.0 and isinstance(other, ContactModel):  # the rigid model decides, the FRD beside it
+            fallback, measured, other = measured, other, measured
     cm = measured if measured is not None else contact_model(plant, u_g)
     if cm is None:
         return LiftoffChoice(False, -1, None, None, None, None, None)
