@@ -1126,17 +1126,29 @@ class DecisionSpec(Strict):
     notch_ramp_hz_per_s: Pos | None = _D(
         "Speed ramp alpha (Hz/s) the notch rule tracks; null (default): the afc design ramp, afc.speed_max_hz "
         "(null: the largest plant.speeds_hz) / afc.chirp_ramp_s (ch. 5.7): the spindle's run-up specification.", None)
-    notch_dc_bandwidth_hz: NonNeg = _D(
+    notch_dc_bandwidth_hz: NonNeg | Literal["auto"] = _D(
         "Corner f_c (Hz) of the residual's DC tracker while the notches act (spinning): the operating point moves when "
         "the rotor spins (at standstill the runout at the stop angle offsets the rotor, at speed it averages out: on "
-        "the bench 0.0094 V on u2, 1.45 thresholds on residual 2). 0: none. A specification, not a tuning: f_c "
-        "sets how long a constant (bias) fault at speed stays flagged (it is forgotten in about 1 / (2 pi f_c), "
-        "0.32 s at 0.5 Hz) against how soon after a start on a spinning rotor the decision reads "
-        "(ambdesign.detect.notch.dc_settling_s, 6 / (2 pi f_c) = 1.91 s), two operating requirements no rig "
-        "record decides. The rig data bound it only from below: the residual's DC part moves at the spin-up, not "
-        "along the ramp (bench: the same at 100, 250 and 500 Hz to 0.004 of a threshold), so the ramp rule "
-        "(speed_ramp_tracking) asks for at least ~0.001 Hz; detect.h5 records that bound (metric "
-        "notch_dc_bandwidth_min_hz) and the stage refuses (exit 1) an f_c below it.", 0.5)
+        "the bench 0.0094 V on u2, 1.45 thresholds on residual 2). f_c sets how long a constant (bias) fault at speed "
+        "stays flagged (it is forgotten in about 1 / (2 pi f_c), 0.32 s at 0.5 Hz) against how soon after a start on "
+        "a spinning rotor the decision reads (ambdesign.detect.notch.dc_settling_s, 6 / (2 pi f_c), 1.91 s at "
+        "0.5 Hz), and it must follow the residual's DC part along the speed ramp: the ramp rule (speed_ramp_tracking, "
+        "with the notch bandwidth's) gives the corner at which the tracker's lag on notch_ramp_hz_per_s stays within "
+        "notch_tracking_fraction of every threshold (metric notch_dc_bandwidth_min_hz; bench ~0.002 Hz, where the DC "
+        "part moves at the spin-up, not along the ramp; 0.62 Hz on zoo spindle s0-023, where it moves along it). "
+        "'auto' (default): the narrowest corner that meets both lower bounds, the settling (notch_dc_bandwidth_floor_hz) "
+        "and the ramp's, so that a bias fault stays flagged as long as they allow; solved with the thresholds and the "
+        "notch bandwidth (ambdesign.detect.report.resolve_notch); detect.h5 records the rule (notch_dc_bandwidth_rule: "
+        "settling_floor or speed_ramp_tracking), f_c and the fault memory 1 / (2 pi f_c) (notch_dc_memory_s). A "
+        "number: that f_c (0 none; 0.5 Hz was hand-set); the stage refuses (exit 1) a number below the ramp's bound.",
+        "auto")
+    notch_dc_bandwidth_floor_hz: Pos = _D(
+        "The settling specification of the DC tracker under notch_dc_bandwidth_hz auto, as its corner (Hz): the "
+        "decision reads a record started on a spinning rotor at most 6 / (2 pi f) after the start (1.91 s at 0.5 Hz, "
+        "ambdesign.detect.notch.dc_settling_s), and a bias fault at speed is remembered at most 1 / (2 pi f) (0.32 s). "
+        "An operating requirement no rig record decides (how soon after a start at speed the detection must read), "
+        "not a tuning of the result; the ramp rule raises the corner above it where the residual's DC part moves "
+        "along the speed ramp.", 0.5)
 
     @model_validator(mode="after")
     def _weights_spd(self):

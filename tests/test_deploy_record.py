@@ -59,10 +59,12 @@ def test_detect_records_the_notch_settings(other, stage_chain):
     rp, _, d, orig = other
     a, b = DetectArtefact.read(orig, force=True), DetectArtefact.read(d / "detect.h5")
     assert a.header.schema_version == b.header.schema_version == DetectArtefact.VERSION == 2
-    dec = load_recipe(rp).detect.decision  # the small recipe: the defaults (notch_bandwidth_hz auto: the rule's B)
-    assert dec.notch_bandwidth_hz == "auto" and a.metrics["notch_bandwidth_rule"] == "speed_ramp_tracking"
+    dec = load_recipe(rp).detect.decision  # the small recipe: the defaults (B and f_c auto: the rules' values)
+    assert dec.notch_bandwidth_hz == dec.notch_dc_bandwidth_hz == "auto"
+    assert a.metrics["notch_bandwidth_rule"] == "speed_ramp_tracking"
     assert a.notch_settings() == {**{k: getattr(dec, k) for k in DetectArtefact.NOTCH_KEYS},
-                                  "notch_bandwidth_hz": a.metrics["notch_bandwidth_hz"]}
+                                  "notch_bandwidth_hz": a.metrics["notch_bandwidth_hz"],
+                                  "notch_dc_bandwidth_hz": a.metrics["notch_dc_bandwidth_hz"]}
     assert b.notch_settings() == OTHER
     # the notches act only spinning: the bank, the standstill thresholds and the FRD floor are the same, to the bit
     # (eps_i is the larger of the floor and the healthy part over the record's speeds, spinning included: where a

@@ -85,8 +85,10 @@ def test_spinning_start_arming():
     """Six DC-tracker time constants for a run starting at speed, none at standstill or on a ramp."""
     from ambdesign.recipe import DecisionSpec, HealthyScenario
 
-    dec = DecisionSpec()
+    dec = DecisionSpec(notch_dc_bandwidth_hz=0.5)  # as designed (detect.h5's corner; auto is resolved by detect)
     assert spinning_start_s(HealthyScenario(speed_hz=500.0), dec) == pytest.approx(6 / (2 * np.pi * 0.5))
+    with pytest.raises(ValueError, match="resolve notch_dc_bandwidth_hz auto"):
+        spinning_start_s(HealthyScenario(speed_hz=500.0), DecisionSpec())
     assert spinning_start_s(HealthyScenario(), dec) == 0.0
     assert spinning_start_s(HealthyScenario(speed_hz=500.0, profile="ramp", duration_s=20.0), dec) == 0.0
 

@@ -59,7 +59,7 @@ def test_thresholds_scale_the_largest_healthy_norm():
     # the window, and the threshold is the safety factor times its maximum
     dec = SimpleNamespace(healthy_duration_s=0.05, seed=3, arm_s=0.01, window_samples=1, norm_window_samples=1,
                           safety_factor=2.0, threshold_rule="safety_factor", false_alarms_per_hour=1e-2,
-                          notch_bandwidth_hz=10.0)
+                          notch_bandwidth_hz=10.0, notch_dc_bandwidth_hz=0.5)
     I4 = np.eye(4)
     res = ct.ss(np.zeros((0, 0)), np.zeros((0, 8)), np.zeros((4, 0)), np.hstack([0 * I4, I4]), DT)
     est = [SimpleNamespace(U=np.eye(4)[:, [i]]) for i in range(4)]

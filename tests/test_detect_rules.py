@@ -16,7 +16,7 @@ from ambdesign.detect import notch
 from ambdesign.detect import report as rp
 from ambdesign.recipe import DecisionSpec
 
-from test_notch_rule import DT, H, SLOPE, _ramp_error, _record, _windowed_rms
+from test_notch_rule import DSLOPE, DT, H, SLOPE, _ramp_error, _record, _windowed_rms
 
 
 # ---------------------------------------------------------------- the notch bandwidth -------------
@@ -87,9 +87,54 @@ def test_a_number_or_no_speed_records_are_not_the_rule():
     assert rp.resolve_notch(recs, _dec(notch_bandwidth_hz=7.0), DT, 100.0, None).rule == "recipe"
     ch = rp.resolve_notch(recs[:2], _dec(), DT, 100.0, lambda d, r: np.ones(2))  # one positive speed
     assert (ch.rule, ch.bandwidth_hz) == ("no_speed_records", rp.NOTCH_NO_RECORDS_HZ)
-    assert ch.metrics(np.ones(2)) == {"notch_bandwidth_rule": "no_speed_records", "notch_bandwidth_hz": 10.0}
+    assert ch.metrics(np.ones(2)) == {"notch_bandwidth_rule": "no_speed_records", "notch_bandwidth_hz": 10.0,
+                                      "notch_dc_bandwidth_rule": "settling_floor", "notch_dc_bandwidth_hz": 0.5,
+                                      "notch_dc_memory_s": pytest.approx(1 / np.pi)}
     # no notched harmonics: the rule has nothing to track, and says so (not "no speed records")
     assert rp.resolve_notch(recs, _dec(notch_harmonics=[]), DT, 100.0, None).rule == "no_harmonics"
+
+
+def test_the_dc_corner_is_the_narrowest_that_meets_the_settling_floor_and_the_ramp():
+    """notch_dc_bandwidth_hz auto: f_c = max(floor, alpha max_i |d_i'| / (2 pi kappa eps_i)).  Small thresholds make
+    the ramp's bound 1.27 Hz, above the 0.5 Hz floor: brute force, the DC tracker on the 100 Hz/s ramp at that f_c
+    lags the governing residual's DC part by kappa eps (within 3 %), and at the floor (the former hand-set corner)
+    by 2.5 times as much.  Large thresholds leave the floor; a number is the recipe's."""
+    alpha, kappa = 100.0, 0.25
+    for eps, rule in ((np.array([0.1, 0.05]), "speed_ramp_tracking"), (np.array([0.3, 0.15]), "settling_floor")):
+        ch = rp.resolve_notch(_records(), _dec(), DT, alpha, lambda d, r: eps)
+        bound = max(alpha * np.abs(DSLOPE) / (2 * np.pi * kappa * eps))
+        assert ch.choice.dc_bandwidth_hz == pytest.approx(bound, rel=1e-9)
+        assert ch.dc_rule == rule and ch.dc_bandwidth_hz == pytest.approx(max(bound, 0.5), rel=1e-12)
+        assert ch.metrics(eps)["notch_dc_memory_s"] == pytest.approx(1 / (2 * np.pi * ch.dc_bandwidth_hz), rel=1e-12)
+    eps = np.array([0.1, 0.05])
+    ch = rp.resolve_notch(_records(), _dec(), DT, alpha, lambda d, r: eps)
+    fc, i = ch.dc_bandwidth_hz, ch.choice.governing[1]
+    assert fc == pytest.approx(1.2732, rel=1e-4) and i == 0
+
+    def lag(f):
+        e, _ = _ramp_error(10.0, f, alpha, dc=True, lines=False, t_s=8 / (2 * np.pi * f) + 0.5)
+        return np.median(_windowed_rms(e)[int(8 / (2 * np.pi * f) / DT):, i])
+
+    assert lag(fc) == pytest.approx(kappa * eps[i], rel=0.03)
+    assert lag(0.5) == pytest.approx(kappa * eps[i] * fc / 0.5, rel=0.03)
+    assert rp.resolve_notch(_records(), _dec(notch_dc_bandwidth_hz=0.3), DT, alpha, lambda d, r: eps).dc_bandwidth_hz == 0.3
+    assert rp.dc_corner(_dec(notch_dc_bandwidth_hz=0.3)) == ("recipe", 0.3)
+
+
+def test_the_dc_corner_and_the_thresholds_meet_at_their_fixed_point():
+    """The thresholds depend on f_c (the records at speed are read after 6 / (2 pi f_c), through the tracker), so
+    f_c is solved with them: with eps(f_c) rising as f_c falls, the resolved f_c is the rule's at eps(f_c) itself
+    (within the 1 % criterion), not at the first step's eps."""
+    alpha = 100.0
+
+    def eps_of(d, recs):
+        fc = d.notch_dc_bandwidth_hz
+        return np.array([0.1, 0.05]) * (1.0 if fc == "auto" else 1.0 + 0.5 / fc)
+
+    ch = rp.resolve_notch(_records(), _dec(), DT, alpha, eps_of)
+    own = max(alpha * np.abs(DSLOPE) / (2 * np.pi * 0.25 * eps_of(_dec(notch_dc_bandwidth_hz=ch.dc_bandwidth_hz), None)))
+    assert ch.dc_rule == "speed_ramp_tracking" and ch.dc_bandwidth_hz == pytest.approx(own, rel=0.02)
+    assert ch.dc_bandwidth_hz < 0.9 * 1.2732  # the first step's eps (no tracker) would have given 1.27 Hz
 
 
 def test_a_fixed_point_that_does_not_settle_is_refused_not_taken():

@@ -68,6 +68,8 @@ CHOICES: list[tuple[str, str, str, object, list[str]]] = [
     ("detect", "estimator", "estimator_rule", None, ["estimator_kind"]),
     ("detect", "estimator delay", "estimator_delay_rule", None, ["estimator_delay_samples"]),
     ("detect", "notch bandwidth", "notch_bandwidth_rule", None, ["notch_bandwidth_hz", "notch_rule_trace_hz"]),
+    ("detect", "notch DC tracker corner", "notch_dc_bandwidth_rule", None,
+     ["notch_dc_bandwidth_hz", "notch_dc_memory_s", "notch_dc_bandwidth_min_hz"]),
     ("detect", "decision arming", "decision_arm_rule", None, ["decision_arm_s"]),
     ("invert", "DOBC weights", "dobc_weights_rule", None,
      ["dobc_weights_peak", "dobc_weights_order", "dobc_weights_fu_hz", "dobc_weights_candidates_tried"]),

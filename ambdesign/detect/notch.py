@@ -175,7 +175,11 @@ def dc_settling_s(dec) -> float:
     enough against thresholds of 3.5 times the healthy maximum, not against the false-alarm
     rule's: bench, LQGi alone, 500 Hz, residual 2 at 1.15 of its false-alarm threshold 0.95 s
     after arming, 0.97 at 1.5 s, at most 0.79 from 1.8 s on (and 0.72 over the next 58 s)."""
-    return DC_SETTLING_TIME_CONSTANTS / (2 * np.pi * dec.notch_dc_bandwidth_hz) if dec.notch_dc_bandwidth_hz > 0 else 0.0
+    fc = dec.notch_dc_bandwidth_hz
+    if fc == "auto":
+        raise ValueError("the decision reads the residual with the DC tracker's corner the detect stage chose: resolve "
+                         "notch_dc_bandwidth_hz auto first (ambdesign.detect.report.resolve_notch, or as_designed from detect.h5)")
+    return DC_SETTLING_TIME_CONSTANTS / (2 * np.pi * fc) if fc > 0 else 0.0
 
 
 def evaluate(r: np.ndarray, angle: np.ndarray | None, speed_hz: np.ndarray | None, dec, dt: float) -> np.ndarray:
@@ -185,9 +189,10 @@ def evaluate(r: np.ndarray, angle: np.ndarray | None, speed_hz: np.ndarray | Non
     notches' speed everywhere), so standstill results do not depend on the notches."""
     if speed_hz is None or not np.any(np.asarray(speed_hz) > 0.0):
         return r
-    if dec.notch_bandwidth_hz == "auto":
-        raise ValueError("the decision reads the residual with the notch bandwidth the detect stage chose: resolve "
-                         "notch_bandwidth_hz auto first (ambdesign.detect.report.resolve_notch, or as_designed from detect.h5)")
+    for key in ("notch_bandwidth_hz", "notch_dc_bandwidth_hz"):
+        if getattr(dec, key) == "auto":
+            raise ValueError(f"the decision reads the residual with the canceller the detect stage chose: resolve {key} "
+                             "auto first (ambdesign.detect.report.resolve_notch, or as_designed from detect.h5)")
     return synchronous_notch(r, angle, speed_hz, dec.notch_harmonics, dec.notch_bandwidth_hz, dt,
                              dec.notch_dc_bandwidth_hz)
 

@@ -447,7 +447,7 @@ def healthy_thresholds(bank: bk.Bank, plant, K: ct.StateSpace, substeps: int, no
     arm = resolve_arm(records, bank, dec, sizes, eps_of)
     dec = with_values(dec, arm_s=arm.arm_s)
     choice = resolve_notch(records, dec, bank.dt, ramp_hz_per_s, eps_of)
-    dec = with_values(dec, notch_bandwidth_hz=choice.bandwidth_hz)
+    dec = with_values(dec, notch_bandwidth_hz=choice.bandwidth_hz, notch_dc_bandwidth_hz=choice.dc_bandwidth_hz)
     th = _fit_thresholds([read_norms(r, sizes, dec, bank.dt) for r in records], dec, bank.dt)
     return replace(th, u0=u0, sizes=sizes, speeds_hz=speeds, governing_speed_hz=[speeds[g] for g in th.governing_speed_hz],
                    notch=choice, arm=arm)
@@ -516,13 +516,19 @@ class NotchChoice:
     bandwidth_hz: float
     choice: object = None
     trace: list = field(default_factory=list)
+    #: the DC tracker's corner f_c the records were read with and how it was chosen (:func:`dc_corner`)
+    dc_rule: str = "recipe"
+    dc_bandwidth_hz: float = 0.0
 
     def metrics(self, eps_healthy) -> dict:
         """``notch_bandwidth_rule`` and ``notch_bandwidth_hz``; with the rule, its data (ramp,
         fraction, line slopes per residual, blind band, the DC tracker's lower bound
         ``notch_dc_bandwidth_min_hz``), the fixed point's trace and the share of each threshold's
         false-alarm part the tracking lag takes at the chosen B (``notch_tracking_share``)."""
-        out = {"notch_bandwidth_rule": self.rule, "notch_bandwidth_hz": float(self.bandwidth_hz)}
+        fc = float(self.dc_bandwidth_hz)
+        out = {"notch_bandwidth_rule": self.rule, "notch_bandwidth_hz": float(self.bandwidth_hz),
+               "notch_dc_bandwidth_rule": self.dc_rule, "notch_dc_bandwidth_hz": fc,
+               "notch_dc_memory_s": 1 / (2 * np.pi * fc) if fc > 0 else 0.0}
         c = self.choice
         if c is None:
             return out
@@ -537,28 +543,53 @@ class NotchChoice:
                 "notch_tracking_share": [float(x) for x in share]}
 
 
+#: ``notch_dc_bandwidth_rule`` of :func:`dc_corner` when the settling floor sets f_c
+DC_FLOOR_RULE = "settling_floor"
+
+
+def dc_corner(dec, choice=None) -> tuple[str, float]:
+    """The DC tracker's corner f_c (Hz) of ``dec.notch_dc_bandwidth_hz`` and the rule that chose it.
+
+    A number is the recipe's (rule ``recipe``).  ``auto``: the narrowest corner meeting both lower bounds,
+    f_c = max(f_floor, f_ramp), with f_floor ``dec.notch_dc_bandwidth_floor_hz`` (the settling
+    specification: the decision reads 6 / (2 pi f_c) after a start at speed, :func:`~ambdesign.detect.notch.dc_settling_s`)
+    and f_ramp = alpha max_i ||d_i'|| / (2 pi kappa eps_i) the ramp rule's (:func:`~ambdesign.detect.notch.bandwidth_rule`,
+    ``choice.dc_bandwidth_hz``; none without the rule): rule ``speed_ramp_tracking`` where the ramp's bound is the
+    larger, else ``settling_floor``.  The narrowest, since a bias fault at speed stays flagged about 1 / (2 pi f_c)."""
+    from . import notch
+
+    fc = dec.notch_dc_bandwidth_hz
+    if fc != "auto":
+        return "recipe", float(fc)
+    floor = float(dec.notch_dc_bandwidth_floor_hz)
+    if choice is not None and choice.dc_bandwidth_hz > floor:
+        return notch.BANDWIDTH_RULE, float(choice.dc_bandwidth_hz)
+    return DC_FLOOR_RULE, floor
+
+
 def resolve_notch(records: list, dec, dt: float, ramp_hz_per_s: float | None, eps_of) -> NotchChoice:
-    """The notch bandwidth B of ``dec.notch_bandwidth_hz`` (thesis eq. 4.21's residual read through
-    the notches of :mod:`ambdesign.detect.notch`): the recipe's number, or for ``auto`` the rule
+    """The notch bandwidth B of ``dec.notch_bandwidth_hz`` and the DC tracker's corner f_c of
+    ``dec.notch_dc_bandwidth_hz`` (thesis eq. 4.21's residual read through the canceller of
+    :mod:`ambdesign.detect.notch`): the recipe's numbers, or for ``auto`` the rule
     speed_ramp_tracking on the healthy ``records`` (:class:`HealthyRecord`, one per recorded
     speed): the lines g_h and DC part d of each raw residual at each positive speed
     (:func:`~ambdesign.detect.notch.line_amplitudes`, after the arming time) and the thresholds'
     false-alarm part eps_i give B = alpha max_i ||g_i'|| / (sqrt(2) pi kappa eps_i)
     (:func:`~ambdesign.detect.notch.bandwidth_rule`, kappa ``notch_tracking_fraction``, alpha
-    ``ramp_hz_per_s``).  eps_i depends on B (the notched noise), so the two are solved together:
-    B_0 from the standstill record's thresholds (which no notch touches), then B_{k+1} = rule(eps(B_k))
-    until B moves by less than :data:`NOTCH_RULE_RTOL` of itself.  ``eps_of(dec, records)``: the
+    ``ramp_hz_per_s``) and f_c by :func:`dc_corner`.  eps_i depends on B and f_c (the canceller's
+    noise, the settling skipped), so they are solved together: B_0, f_c,0 from the standstill
+    record's thresholds (which no notch touches), then (B, f_c)_{k+1} = rule(eps(B_k, f_c,k)) until
+    both move by less than :data:`NOTCH_RULE_RTOL` of themselves.  ``eps_of(dec, records)``: the
     thresholds' false-alarm part of ``records`` read with ``dec``."""
     from . import notch
 
     B = dec.notch_bandwidth_hz
     if B != "auto":
-        return NotchChoice("recipe", float(B))
+        return NotchChoice("recipe", float(B), dc_rule=(r := dc_corner(dec))[0], dc_bandwidth_hz=r[1])
     pos = [r for r in records if r.speed_hz > 0]
-    if not dec.notch_harmonics:
-        return NotchChoice("no_harmonics", NOTCH_NO_RECORDS_HZ)
-    if len(pos) < 2:
-        return NotchChoice("no_speed_records", NOTCH_NO_RECORDS_HZ)
+    for rule_name, lacking in (("no_harmonics", not dec.notch_harmonics), ("no_speed_records", len(pos) < 2)):
+        if lacking:
+            return NotchChoice(rule_name, NOTCH_NO_RECORDS_HZ, dc_rule=(r := dc_corner(dec))[0], dc_bandwidth_hz=r[1])
     skip = int(round(dec.arm_s / dt))
     lines = [notch.line_amplitudes(r.r[skip:], r.angle[skip:], dec.notch_harmonics) for r in pos]
 
@@ -568,17 +599,19 @@ def resolve_notch(records: list, dec, dt: float, ramp_hz_per_s: float | None, ep
 
     c = rule(eps_of(with_values(dec, notch_bandwidth_hz=NOTCH_NO_RECORDS_HZ), [r for r in records if r.speed_hz == 0]
                     or records[:1]))
-    trace = [c.bandwidth_hz]
+    trace, dc = [c.bandwidth_hz], [dc_corner(dec, c)]
     for _ in range(NOTCH_RULE_MAX_ITER):
-        c = rule(eps_of(with_values(dec, notch_bandwidth_hz=trace[-1]), records))
+        c = rule(eps_of(with_values(dec, notch_bandwidth_hz=trace[-1], notch_dc_bandwidth_hz=dc[-1][1]), records))
         trace.append(c.bandwidth_hz)
-        if abs(trace[-1] - trace[-2]) <= NOTCH_RULE_RTOL * trace[-2]:
+        dc.append(dc_corner(dec, c))
+        if all(abs(x[-1] - x[-2]) <= NOTCH_RULE_RTOL * x[-2] for x in (trace, [f for _, f in dc])):
             break
     else:
         raise GateError(f"detect: the notch bandwidth rule ({notch.BANDWIDTH_RULE}) did not converge in "
-                        f"{NOTCH_RULE_MAX_ITER} rounds (B = {', '.join(f'{b:.4g}' for b in trace)} Hz); set "
-                        "detect.decision.notch_bandwidth_hz to a number (Hz) in the recipe")
-    return NotchChoice(notch.BANDWIDTH_RULE, trace[-1], c, trace)
+                        f"{NOTCH_RULE_MAX_ITER} rounds (B = {', '.join(f'{b:.4g}' for b in trace)} Hz, DC tracker "
+                        f"{', '.join(f'{f:.4g}' for _, f in dc)} Hz); set detect.decision.notch_bandwidth_hz and "
+                        "notch_dc_bandwidth_hz to numbers (Hz) in the recipe")
+    return NotchChoice(notch.BANDWIDTH_RULE, trace[-1], c, trace, *dc[-1])
 
 
 # ------------------------------------------------------------------ figure data --------------------

@@ -198,9 +198,10 @@ def _floor_truth_checks(bank: bk.Bank, inp, floor, band_hz) -> dict:
 
 def _rule_gates(ctx: StageContext, th: rp.Thresholds, gates: GateBook):
     """Log the arming time and the notch bandwidth and how each was chosen; with the notch rule,
-    the DC tracker's corner ``notch_dc_bandwidth_hz`` (a specification) must be at least the rule's
-    lower bound (the ramp's lag on the DC part within the tracking fraction), else a failed gate."""
-    a, n, fc = th.arm, th.notch, ctx.recipe.detect.decision.notch_dc_bandwidth_hz
+    the DC tracker's corner (``notch_dc_bandwidth_hz``, the recipe's number or the rule's) must be at least the ramp
+    rule's lower bound (the ramp's lag on the DC part within the tracking fraction), else a failed gate."""
+    a, n = th.arm, th.notch
+    fc = n.dc_bandwidth_hz
     c = n.choice
     ctx.log(f"decision armed at {a.arm_s:.4g} s ({a.rule}" + (
         f": the bank's start-up transient within {a.fraction:g} of each threshold's false-alarm part from "
@@ -208,14 +209,15 @@ def _rule_gates(ctx: StageContext, th: rp.Thresholds, gates: GateBook):
         f"{[float(f'{x:.3g}') for x in a.peak]} of eps), plus the moving average's window)" if a.rule != "recipe" else ")"))
     ctx.log(f"notch bandwidth {n.bandwidth_hz:.3g} Hz ({n.rule}" + (
         f": ramp {c.ramp_hz_per_s:g} Hz/s within {c.fraction:g} of each threshold's false-alarm part, residual "
-        f"{c.governing[0] + 1} governing, fixed point {[float(f'{b:.4g}') for b in n.trace]} Hz; DC tracker {fc:g} Hz, "
-        f"the rule's lower bound {c.dc_bandwidth_hz:.3g} Hz)" if c is not None else ")"))
+        f"{c.governing[0] + 1} governing, fixed point {[float(f'{b:.4g}') for b in n.trace]} Hz; DC tracker {fc:.3g} Hz "
+        f"({n.dc_rule}), the ramp's lower bound {c.dc_bandwidth_hz:.3g} Hz)" if c is not None else
+        f"; DC tracker {fc:.3g} Hz ({n.dc_rule}))"))
     if c is not None and fc > 0:
         gates.require("notch_dc_bandwidth_covers_ramp", fc, ">=", c.dc_bandwidth_hz, "Hz",
                       "the DC tracker's corner against the ramp rule's lower bound",
                       f"detect.decision.notch_dc_bandwidth_hz = {fc:g} Hz is below {c.dc_bandwidth_hz:.3g} Hz, the "
                       "corner at which its lag on the speed ramp stays within notch_tracking_fraction of the "
-                      "thresholds; nothing written")
+                      "thresholds; nothing written (auto, the default, chooses the narrowest corner that follows the ramp)")
 
 
 def _log_thresholds(ctx: StageContext, th: rp.Thresholds, metrics: dict, bench: bool):
@@ -349,7 +351,7 @@ def _write(ctx: StageContext, metrics: dict, bank: bk.Bank, rep: rp.FrequencyRep
         estimate_model_im=rep.model.estimate.imag, bank_inputs="[u - u0 (V), y (um)]",
         estimate_delay_samples=bank.delay,
         notch_harmonics=np.asarray(dec.notch_harmonics, dtype=np.int64), notch_bandwidth_hz=float(th.notch.bandwidth_hz),
-        notch_dc_bandwidth_hz=float(dec.notch_dc_bandwidth_hz),  # the canceller amb deploy compiles
+        notch_dc_bandwidth_hz=float(th.notch.dc_bandwidth_hz),  # the canceller amb deploy compiles
         arm_s=float(th.arm.arm_s))
     for i, e in enumerate(bank.estimators, start=1):
         R, Es, f = bank.residual_generator(i - 1), e.sys, bank.filters[i - 1]
