@@ -98,11 +98,19 @@ def _write(ctx: StageContext, results) -> Path:
         "passed": float(passed), "gates_total": float(sum(len(x.gates) for x in results)),
         "gates_failed": float(sum(not g.passed for x in results for g in x.gates.values()))})
     for x in results:
-        art.metrics.update({f"{x.name}.{k}": v for k, v in x.metrics.items()})
+        # a metric where it is a finite number (or None); a diverged run's overflowed figures (NaN, Inf) stay in
+        # verify.json only, the count recorded, and its gates fail on them (n/a): a failed verify (exit 1), not a
+        # refused write (zoo-s0-023's levitate, s44: the lift's position record overflowed)
+        bad = [k for k, v in x.metrics.items() if isinstance(v, (float, int, np.floating)) and not np.isfinite(v)]
+        art.metrics.update({f"{x.name}.{k}": v for k, v in x.metrics.items() if k not in bad})
+        if bad:
+            art.metrics[f"{x.name}.nonfinite_metrics"] = float(len(bad))
         # a gate's value as a metric where it is a number (an infinite one stays in the gate record only)
         art.metrics.update({f"{x.name}.gate.{k}": g.value for k, g in x.gates.items() if np.isfinite(g.value)})
         art.gates.update({f"{x.name}.{k}": g for k, g in x.gates.items()})
-        art.series[x.name] = dict(x.series)
+        art.series[x.name], cut = _finite_series(x.series)
+        if cut is not None:  # the time the run overflowed
+            art.metrics[f"{x.name}.series_cut_at_s"] = cut
         if x.not_applicable:
             art.metrics[f"{x.name}.not_applicable"] = 1.0
             art.series[x.name]["not_applicable_reason"] = np.array(x.not_applicable, dtype="S")
@@ -110,6 +118,23 @@ def _write(ctx: StageContext, results) -> Path:
     out = art.write(ctx.out_dir, recipe_sha256=ctx.recipe_hash, inputs=ctx.input_files)
     _write_json(ctx.out_dir / "verify.json", report)
     return out
+
+
+def _finite_series(series: dict) -> tuple[dict, float | None]:
+    """A scenario's series up to the first sample at which any of them overflowed (NaN or Inf: a diverged run),
+    so that verify.h5 holds the run as far as it is a number, and the time of that sample (s; the series' ``t``;
+    None without it or when every value is finite).  Series of another length than the first overflowed
+    one are cut at the same time."""
+    num = {k: np.asarray(v) for k, v in series.items() if np.issubdtype(np.asarray(v).dtype, np.number)}
+    bad = {k: np.nonzero(~np.isfinite(v.reshape(len(v), -1)).all(axis=1))[0] for k, v in num.items() if v.ndim}
+    first = {k: i[0] for k, i in bad.items() if i.size}
+    if not first:
+        return dict(series), None
+    frac = min(i / len(num[k]) for k, i in first.items())  # the earliest, as a share of each series' length
+    t = num.get("t")
+    cut_s = float(t[int(frac * len(t))]) if t is not None and t.ndim else None
+    out = {k: (v[: int(frac * len(v))] if k in num and num[k].ndim else v) for k, v in series.items()}
+    return out, cut_s
 
 
 def _write_json(path: Path, obj):
