@@ -442,3 +442,30 @@ def test_a_mimo_cap_that_does_not_bind_changes_nothing(four, plain_fits):
         assert a.cap_nfev == b.cap_nfev and b.frd_sv_db is not None
         for m in ("K0", "Ki", "L0"):
             assert np.array_equal(getattr(a.lqgi, m), getattr(b.lqgi, m))
+
+
+def test_a_sigma1_pass_unstable_with_a_design_model_is_not_taken(four, plain_fits):
+    """The sigma_1 pass is kept only where it is stable with every design model (zoo-s0-002, s43: a pass that
+    met the MIMO cap but was unstable on the model, rho 1.0041).  With a further design model that no
+    controller stabilises (the model with an uncontrollable, unobservable pole at z = 1.5), the pass that the
+    design set without it takes is refused: the fit stays at the per-axis pass's end, the gains bit for bit
+    those of the fit without a MIMO cap, sigma_1 as before the pass.  The per-axis pass and the fit itself do
+    not read the further model (``all_models`` False), so only the stability rule tells the two apart."""
+    ds, Ki = four
+    plain, fit = plain_fits
+    free = fit()
+    axis = S.axis_peak(ds.P_frd, freqresp(free.lqgi.controller, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
+    cap_db, sv_cap = axis + 0.5, _sv_peak(ds, free.lqgi.controller) - 0.02
+    taken = I.fit_initial(plain.lqgi, Ki, ds, cap_db=cap_db, sv_cap_db=sv_cap)
+    assert taken.frd_sv_db < taken.frd_sv_before_cap_db  # without the further model the pass is taken
+    A, B, C, D = ds.model
+    n = A.shape[0]
+    bad = (np.block([[A, np.zeros((n, 1))], [np.zeros((1, n)), np.array([[1.5]])]]),
+           np.vstack([B, np.zeros((1, B.shape[1]))]), np.hstack([C, np.zeros((C.shape[0], 1))]), D)
+    ds2 = S.DesignSet(ds.model, DT, ds.f_frd, ds.P_frd, 0.0, 45.0, extra=(bad,))
+    kept = I.fit_initial(plain.lqgi, Ki, ds2, cap_db=cap_db, sv_cap_db=sv_cap)
+    uncapped = I.fit_initial(plain.lqgi, Ki, ds, cap_db=cap_db)
+    assert kept.frd_sv_db == kept.frd_sv_before_cap_db == taken.frd_sv_before_cap_db
+    for m in ("K0", "Ki", "L0"):
+        assert np.array_equal(getattr(kept.lqgi, m), getattr(uncapped.lqgi, m))
+    assert np.abs(ct.feedback(ct.ss(*bad, DT), taken.lqgi.controller).poles()).max() > 1  # python-control agrees
