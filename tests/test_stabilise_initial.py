@@ -406,19 +406,35 @@ def _sv_peak(ds, K):
     return S.sv_peak(ds.P_frd, freqresp(K, ds.f_frd, DT), ds.f_frd)[0]
 
 
-def test_cap_pass_holds_sigma1_below_the_mimo_cap(four, plain_fits):
+@pytest.fixture(scope="module")
+def sv_fits(four, plain_fits):
+    """``fit(cap_db, sv_cap_db)``: the fit from the plain search's design with those caps, made once in the module
+    (deterministic), and the caps of the sigma_1 tests: the per-axis cap 0.5 dB above the plain fit's peak (no
+    per-axis pass), the MIMO cap 0.02 dB below its sigma_1 peak."""
+    ds, Ki = four
+    plain, fit = plain_fits
+    free = fit()
+    axis = S.axis_peak(ds.P_frd, freqresp(free.lqgi.controller, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
+    fits = {}
+
+    def capped(cap_db, sv_cap_db=None):
+        if (cap_db, sv_cap_db) not in fits:
+            fits[cap_db, sv_cap_db] = I.fit_initial(plain.lqgi, Ki, ds, cap_db=cap_db, sv_cap_db=sv_cap_db)
+        return fits[cap_db, sv_cap_db]
+
+    return capped, axis, axis + 0.5, _sv_peak(ds, free.lqgi.controller) - 0.02
+
+
+def test_cap_pass_holds_sigma1_below_the_mimo_cap(four, plain_fits, sv_fits):
     """The fit's cap pass with a MIMO cap (zoo-s0-005, s43: the fit's sigma_1 0.011 dB above the initial
     controller's, which the tuning could not remove): from a fit whose sigma_1 peak on the FRD lands
     0.02 dB above ``sv_cap_db`` while its per-axis peak is within its cap, the pass brings sigma_1
     below the cap less half the margin, and leaves the per-axis peak within its cap.  Without the
     sigma_1 hinge the pass would not run at all (the per-axis peak meets its cap)."""
     ds, Ki = four
-    plain, fit = plain_fits
-    free = fit()
-    axis = S.axis_peak(ds.P_frd, freqresp(free.lqgi.controller, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
-    sv0 = _sv_peak(ds, free.lqgi.controller)
-    cap_db, sv_cap = axis + 0.5, sv0 - 0.02
-    capped = I.fit_initial(plain.lqgi, Ki, ds, cap_db=cap_db, sv_cap_db=sv_cap)
+    fit, _, cap_db, sv_cap = sv_fits
+    sv0 = sv_cap + 0.02
+    capped = fit(cap_db, sv_cap)
     assert capped.frd_sv_before_cap_db == pytest.approx(sv0, abs=1e-9) and capped.cap_nfev > 0
     sv1 = _sv_peak(ds, capped.lqgi.controller)
     # the pass stops at the cap less CAP_TARGET_MARGIN_DB on its own figure; half that margin is left for the
@@ -428,7 +444,7 @@ def test_cap_pass_holds_sigma1_below_the_mimo_cap(four, plain_fits):
     assert I._own_radius(capped.lqgi) < 1
 
 
-def test_a_mimo_cap_that_does_not_bind_changes_nothing(four, plain_fits):
+def test_a_mimo_cap_that_does_not_bind_changes_nothing(four, plain_fits, sv_fits):
     """A MIMO cap above the fit's sigma_1 peak leaves the fit (and a per-axis cap pass) bit for bit
     as without it: the sigma_1 hinge is added only where sigma_1 is above its target."""
     ds, Ki = four
@@ -437,7 +453,7 @@ def test_a_mimo_cap_that_does_not_bind_changes_nothing(four, plain_fits):
     axis = S.axis_peak(ds.P_frd, freqresp(free.lqgi.controller, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
     sv0 = _sv_peak(ds, free.lqgi.controller)
     for cap_db in (axis + 0.5, axis - 0.01):  # no cap pass; a per-axis cap pass
-        a = I.fit_initial(plain.lqgi, Ki, ds, cap_db=cap_db)
+        a = sv_fits[0](cap_db)
         b = I.fit_initial(plain.lqgi, Ki, ds, cap_db=cap_db, sv_cap_db=sv0 + 1.0)
         assert a.cap_nfev == b.cap_nfev and b.frd_sv_db is not None
         for m in ("K0", "Ki", "L0"):
@@ -452,11 +468,9 @@ def test_a_sigma1_pass_unstable_with_a_design_model_is_not_taken(four, plain_fit
     those of the fit without a MIMO cap, sigma_1 as before the pass.  The per-axis pass and the fit itself do
     not read the further model (``all_models`` False), so only the stability rule tells the two apart."""
     ds, Ki = four
-    plain, fit = plain_fits
-    free = fit()
-    axis = S.axis_peak(ds.P_frd, freqresp(free.lqgi.controller, ds.f_frd, DT), ds.f_frd)["peak_axis_db"]
-    cap_db, sv_cap = axis + 0.5, _sv_peak(ds, free.lqgi.controller) - 0.02
-    taken = I.fit_initial(plain.lqgi, Ki, ds, cap_db=cap_db, sv_cap_db=sv_cap)
+    plain, _ = plain_fits
+    fit, _, cap_db, sv_cap = sv_fits
+    taken = fit(cap_db, sv_cap)
     assert taken.frd_sv_db < taken.frd_sv_before_cap_db  # without the further model the pass is taken
     A, B, C, D = ds.model
     n = A.shape[0]
@@ -464,7 +478,7 @@ def test_a_sigma1_pass_unstable_with_a_design_model_is_not_taken(four, plain_fit
            np.vstack([B, np.zeros((1, B.shape[1]))]), np.hstack([C, np.zeros((C.shape[0], 1))]), D)
     ds2 = S.DesignSet(ds.model, DT, ds.f_frd, ds.P_frd, 0.0, 45.0, extra=(bad,))
     kept = I.fit_initial(plain.lqgi, Ki, ds2, cap_db=cap_db, sv_cap_db=sv_cap)
-    uncapped = I.fit_initial(plain.lqgi, Ki, ds, cap_db=cap_db)
+    uncapped = fit(cap_db)
     assert kept.frd_sv_db == kept.frd_sv_before_cap_db == taken.frd_sv_before_cap_db
     for m in ("K0", "Ki", "L0"):
         assert np.array_equal(getattr(kept.lqgi, m), getattr(uncapped.lqgi, m))
