@@ -460,7 +460,7 @@ def test_a_mimo_cap_that_does_not_bind_changes_nothing(four, plain_fits, sv_fits
             assert np.array_equal(getattr(a.lqgi, m), getattr(b.lqgi, m))
 
 
-def test_a_sigma1_pass_unstable_with_a_design_model_is_not_taken(four, plain_fits):
+def test_a_sigma1_pass_unstable_with_a_design_model_is_not_taken(four, plain_fits, sv_fits):
     """The sigma_1 pass is kept only where it is stable with every design model (zoo-s0-002, s43: a pass that
     met the MIMO cap but was unstable on the model, rho 1.0041).  With a further design model that no
     controller stabilises (the model with an uncontrollable, unobservable pole at z = 1.5), the pass that the
