@@ -515,7 +515,18 @@ class PRBSSpec(Strict):
     """The closed-loop PRBS identification experiment (thesis ch. 2.1): a maximum-length sequence
     added to the four actuator commands."""
 
-    amplitude_v: Pos = _D("PRBS amplitude on each command (V); larger raises the signal-to-noise ratio.", 0.3)
+    amplitude_v: Pos = _D(
+        "Largest PRBS amplitude on each command (V); larger raises the signal-to-noise ratio. The records are run "
+        "at it and, where their peak radial sensor reading exceeds excursion_fraction of the touchdown clearance, "
+        "run again at the amplitude scaled down to that reading (rule excursion_fraction, ambdesign.bench."
+        "experiments.prbs_amplitude; plant.h5 records the rule, the amplitude and both readings).", 0.3)
+    excursion_fraction: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = _D(
+        "Share of the touchdown clearance the standstill PRBS records' peak radial sensor reading may reach: the "
+        "identification stays in the bearings' near-linear range (the differential pair's negative stiffness, "
+        "from the force law's 1 / gap^2, is 1.44 times its centre value at an offset of a quarter of the air gap) "
+        "and off the touchdown bearings with a margin for the extreme values of the other records (a specification "
+        "of the experiment, not a tuning of the result; the bench's records reach 0.25 of it). 1: only touchdown "
+        "is avoided.", 0.5)
     register_bits: Annotated[int, Field(ge=3, le=20)] = _D(
         "Shift-register length of the m-sequence; period 2^bits - 1 chips (at most 20: the sequence is built "
         "chip by chip).", 11)

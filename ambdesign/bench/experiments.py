@@ -441,6 +441,8 @@ class ExperimentSet:
     speed_hz: float | None = None
     angle_rad: np.ndarray | None = None
     refinement: SweepRefinement | None = None
+    #: the PRBS amplitude the records were run at and how it was chosen (:func:`prbs_amplitude`; metrics)
+    amplitude: dict | None = None
 
     @property
     def log_spaced(self) -> np.ndarray:
@@ -461,6 +463,29 @@ def prbs_at_speed_record(sp: Spindle, K, dt, substeps, spec: PRBSSpec, noise_std
     return rec, exc, 2 * np.pi * speed_hz * dt * np.arange(n)
 
 
+#: ``prbs_amplitude_rule`` when the records' reading lowered the PRBS amplitude (:func:`prbs_amplitude`)
+AMPLITUDE_RULE = "excursion_fraction"
+
+
+def sensor_radial_peak_um(y: np.ndarray) -> float:
+    """The largest radial reading of a record's sensors (um): max over samples and the two sensor planes of
+    sqrt(y_x^2 + y_y^2), the outputs ordered (x, y) front then rear (y1..y4)."""
+    y = np.asarray(y, float)
+    return float(max(np.hypot(y[:, 0], y[:, 1]).max(), np.hypot(y[:, 2], y[:, 3]).max()))
+
+
+def prbs_amplitude(peak_um: float, spec: PRBSSpec, clearance_um: float | None) -> tuple[str, float]:
+    """The PRBS amplitude by rule ``excursion_fraction`` (issue 14: the amplitude from the rig's own records,
+    not a hand-set number): the standstill records run at ``spec.amplitude_v`` a_0 read a peak radial sensor
+    excursion r_0 (``peak_um``, :func:`sensor_radial_peak_um`); the closed loop is linear about the centre, so at
+    a = a_0 kappa c / r_0 the excursion is kappa c, kappa ``spec.excursion_fraction``, c the touchdown clearance
+    (``clearance_um``, a data-sheet figure).  Returns (rule, a): ``("recipe", a_0)`` where r_0 <= kappa c or no
+    clearance is known (a plant file), else ``("excursion_fraction", a)``."""
+    if clearance_um is None or not np.isfinite(peak_um) or peak_um <= spec.excursion_fraction * clearance_um:
+        return "recipe", float(spec.amplitude_v)
+    return AMPLITUDE_RULE, float(spec.amplitude_v * spec.excursion_fraction * clearance_um / peak_um)
+
+
 def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: float, at_speed_hz: float | None = None,
                     log=lambda s: None, workers: int | None = None, contact: bool = False) -> ExperimentSet:
     """The experiments of the plant stage on ``plant`` (a :class:`Spindle` or (A, B, C, D))
@@ -473,7 +498,9 @@ def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: floa
     levitation they are independent: they run on ``workers`` processes
     (:func:`ambdesign.runtime.run_independent`,
     the longest first: the spinning record, the four sweep channels, the two PRBS records), with
-    the same records as one after the other."""
+    the same records as one after the other.  Where the standstill PRBS records read more than
+    ``spec.prbs.excursion_fraction`` of the touchdown clearance, the PRBS records (the one at speed
+    too) are run again at the amplitude :func:`prbs_amplitude` gives (``ExperimentSet.amplitude``)."""
     # plain copies: a recipe view (contracts.RecordingRecipe) records the section as read here
     # and does not pickle
     pe, sw = spec.prbs.model_copy(), spec.sweep.model_copy()
@@ -495,6 +522,23 @@ def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: floa
         log(f"PRBS on the touchdown bearings, rotor resting ({cp.duration_s:g} s, no controller)")
         tasks.append((contact_record, (plant, dt, substeps, cp, noise_std_um)))
     out = run_independent(tasks, workers)  # the simulator holds the GIL: processes, not threads
+    first = out[-2 - contact:len(out) - contact]
+    peak0 = max(sensor_radial_peak_um(r.y) for r, _ in first)
+    clearance_um = plant.clearance_m * 1e6 if isinstance(plant, Spindle) else None
+    rule, a = prbs_amplitude(peak0, pe, clearance_um)
+    if rule != "recipe":
+        log(f"PRBS records peak at {peak0:.1f} um (> {pe.excursion_fraction:g} of the {clearance_um:g} um clearance): "
+            f"run again at {a:.3g} V instead of {pe.amplitude_v:g} V")
+        pe = pe.model_copy(update={"amplitude_v": a})
+        redo = [] if at_speed_hz is None else [(prbs_at_speed_record, (plant, K, dt, substeps, pe, noise_std_um, x0, at_speed_hz))]
+        redo += [(prbs_record, (plant, K, dt, substeps, pe, dur, seed, noise_std_um, x0)) for _, dur, seed in names]
+        again = run_independent(redo, workers)
+        if at_speed_hz is not None:
+            out[0] = again[0]
+        out[len(out) - contact - 2:len(out) - contact] = again[-2:]
+    amplitude = {"prbs_amplitude_rule": rule, "prbs_amplitude_v": float(pe.amplitude_v),
+                 "prbs_pilot_peak_um": peak0, "prbs_excursion_fraction": float(spec.prbs.excursion_fraction),
+                 "prbs_peak_um": max(sensor_radial_peak_um(r.y) for r, _ in out[-2 - contact:len(out) - contact])}
     recs, excs, angle = {}, {}, None
     if contact:
         recs["contact"], excs["contact"] = out.pop()
@@ -512,4 +556,4 @@ def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: floa
     f, P, _, _, added = refine_sweep(run_pass, sw, dt, base, U, Y, noise_std_um)
     if sw.refine:
         log(f"sweep refinement: {len(added.f_hz)} points in {added.levels_run} level(s) ({added.bands(base.f_hz)})")
-    return ExperimentSet(recs, excs, f, P, at_speed_hz, angle, added)
+    return ExperimentSet(recs, excs, f, P, at_speed_hz, angle, added, amplitude)

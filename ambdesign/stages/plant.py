@@ -78,7 +78,7 @@ def run(ctx: StageContext) -> Path:
     _experiment_data(art, es, dt, r.experiment.sweep)
     recs = es.records
     art.metrics.update(prbs_samples=int(len(recs["prbs"].u)), validation_samples=int(len(recs["validation"].u)),
-                      prbs_y_rms_um=summary.rms(recs["prbs"].y), sweep_n_freq=int(len(es.f_hz)))
+                      prbs_y_rms_um=summary.rms(recs["prbs"].y), sweep_n_freq=int(len(es.f_hz)), **es.amplitude)
     if contact:
         _gate_contact(recs["contact"], pl)
     # labelled truth check: how far the measured FRD is from the linear high-order model
