@@ -15,6 +15,7 @@ plant:
     positions_m: [0.043152248, 0.241408858]
   touchdown:
     positions_m: [0.043152248, 0.25265631]
+    clearance_um: 179.591
   speeds_hz: [0.0, 375.0, 755.0]
 verify:
   scenarios:

@@ -15,6 +15,7 @@ plant:
     positions_m: [0.124195742, 0.437572472]
   touchdown:
     positions_m: [0.124195742, 0.437572472]
+    clearance_um: 200.0
   speeds_hz: [0.0, 220.0, 445.0]
 # identify on the rule (order auto: ARX(20) reduced to 30 states; held at 18 in s38-s40 for CI's time, s40 stab30:
 # the LQGi fit to the initial loop hands scipy its least-squares problem's QR reduction, 159 -> 19.5 CPU-s on 30

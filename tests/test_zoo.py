@@ -53,6 +53,11 @@ def test_spans_the_ranges(zoo30):
     assert any(g.params["drawn"]["thrust_collar"] for g in zoo30)
     tops = [g.params["checks"]["top_speed_hz"] for g in zoo30]
     assert min(tops) >= 100
+    # the touchdown clearance at most half the air gap (the rotor meets its touchdown bearings before its poles)
+    # and the recipe default where that is smaller: both occur in the draw
+    cl = [(load_recipe(g.recipe).plant.touchdown.clearance_um, g.params["drawn"]["air_gap_m"] * 1e6) for g in zoo30]
+    assert all(c <= 0.5 * gap + 1e-3 and c <= 200.0 for c, gap in cl)
+    assert any(c == 200.0 for c, _ in cl) and any(c < 200.0 for c, _ in cl)
 
 
 def test_physics_from_the_linear_plant(zoo30):

@@ -213,6 +213,22 @@ def solve_geometry(p: dict):
     return d, motor, fixed
 
 
+#: the touchdown clearance as a share of the magnetic air gap at most: the rotor must meet its touchdown bearings
+#: well before its pole faces, since the magnets' pull grows as 1 / gap^2 and no contact stiffness holds a rotor
+#: pulled onto them (the common design rule: the clearance about half the air gap).  With the recipe default's
+#: 200 um on drawn gaps of 0.25-0.8 mm the clearance reached 0.8 of the gap, and zoo-s1-019's lift (gap 0.281 mm)
+#: was pulled onto the front poles (the contact 67 um deep, the simulated position 1e12 um a millisecond later)
+CLEARANCE_GAP_FRACTION = 0.5
+
+
+def touchdown_clearance_um(air_gap_m: float) -> float:
+    """The zoo spindle's touchdown clearance (um): the recipe default (200 um, the bench's, 0.4 of its 0.5 mm gap)
+    or :data:`CLEARANCE_GAP_FRACTION` of the drawn air gap where that is smaller."""
+    from ..recipe import TouchdownSpec
+
+    return round(min(TouchdownSpec().clearance_um, CLEARANCE_GAP_FRACTION * air_gap_m * 1e6), 3)
+
+
 def _recipe_dict(name: str, npz_name: str, p: dict, pos: dict, caps: tuple[float, float], speeds: list[float],
                  unb: tuple[float, float]) -> dict:
     top = speeds[-1]
@@ -228,7 +244,8 @@ def _recipe_dict(name: str, npz_name: str, p: dict, pos: dict, caps: tuple[float
             "front_bearing": {"position_m": round(pos["front_bearing_m"], 9), "capacity_n": round(caps[0], 3), **b},
             "rear_bearing": {"position_m": round(pos["rear_bearing_m"], 9), "capacity_n": round(caps[1], 3), **b},
             "sensors": {"positions_m": [round(pos["sensor_front_m"], 9), round(pos["sensor_rear_m"], 9)]},
-            "touchdown": {"positions_m": [round(pos["front_bearing_m"], 9), round(pos["rear_bearing_m"], 9)]},
+            "touchdown": {"positions_m": [round(pos["front_bearing_m"], 9), round(pos["rear_bearing_m"], 9)],
+                          "clearance_um": touchdown_clearance_um(p["air_gap_m"])},
             "speeds_hz": speeds,
         },
         # the DOBC's weights by the rule on rig-visible data, as recipes/ambs.yaml sets them: the recipe default
