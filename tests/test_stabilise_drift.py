@@ -230,3 +230,54 @@ def test_the_sweep_check_finds_a_standstill_mode_the_model_misplaces():
     short = f[f < 1300.0]
     d = measured_drift(m0, ms, DT, spin, spin, frd=(short, freqresp(rig, short, DT)))
     assert list(d.sweep_checked) == [True, False] and d.metrics()["mode_shift_sweep_unchecked_modes"] == 1
+
+
+# ---- no bending mode to shift: the model at speed is still a design model (issue 14, zoo-s0-014)
+
+def rigid_tilt(speed_hz, ratio=0.8, w0_hz=31.8):
+    """Discrete (ZOH, DT) model of a rigid rotor's tilt on bearings of negative stiffness, per unit
+    I_d: th'' = w0^2 th - (I_p / I_d) W J th' + u, th = [th_x, th_y], J = [[0, 1], [-1, 0]]
+    (the complex tilt's I_d th'' - j I_p W th' + k th = 0 with k = -I_d w0^2); at speed its
+    whirls are the nutation and the precession of
+    :attr:`ambdesign.stabilise.drift.Drift.takes_model_at_speed`, and no bending mode."""
+    W, w0 = 2 * np.pi * speed_hz, 2 * np.pi * w0_hz
+    G = ratio * W * np.array([[0.0, 1.0], [-1.0, 0.0]])
+    Ac = np.block([[np.zeros((2, 2)), np.eye(2)], [w0 ** 2 * np.eye(2), -G]])
+    Bc, Cc = np.vstack([np.zeros((2, 2)), np.eye(2)]), np.hstack([np.eye(2), np.zeros((2, 2))])
+    M = expm(np.block([[Ac, Bc], [np.zeros((2, 6))]]) * DT)
+    return M[:4, :4], M[:4, 4:], Cc, np.zeros((2, 2))
+
+
+def delayed_pd(kp, f_d_hz, tau_s):
+    """Decentralised PD u = kp (e + (1 / w_d) s / (tau s + 1) e) (e = -y), the derivative's filter
+    discretised exactly, its output held one sample (the computation delay): a strictly proper
+    controller, as the LQGi is."""
+    a, kd = np.exp(-DT / tau_s), kp / (2 * np.pi * f_d_hz)
+    A, B, C, D = a * np.eye(2), (1 - a) * np.eye(2), -(kd / tau_s) * np.eye(2), (kp + kd / tau_s) * np.eye(2)
+    Ad = np.block([[A, np.zeros((2, 2))], [C, np.zeros((2, 2))]])
+    return Ad, np.vstack([B, D]), np.hstack([np.zeros((2, 2)), np.eye(2)]), np.zeros((2, 2))
+
+
+def test_without_bending_modes_the_model_at_speed_is_a_design_model():
+    """zoo-s0-014: the identified models have no flexible mode (rule no_flexible_mode), the LQGi
+    was designed on the standstill model alone and the truth at 1500 Hz destabilised its gyroscopic
+    precession, which the model at speed shows.  Here a controller stable with the standstill rigid
+    rotor is unstable with it at 1000 Hz spin: the design set the stage builds must hold the model
+    at speed, so that the search counts that loop (infeasible on its design model 1)."""
+    from ambdesign.lti import freqresp
+    from ambdesign.stabilise.robust import loop_modes
+    from ambdesign.stabilise.search import DesignSet
+
+    m0, ms = rigid_tilt(0.0), rigid_tilt(1000.0)
+    K = delayed_pd(4e5, 200.0, 3e-4)
+    assert loop_modes(m0, K).radius < 1.0 < loop_modes(ms, K).radius  # the premise: spin destabilises this loop
+    d = measured_drift(m0, ms, DT, 1000.0, 1000.0)
+    assert d.rule == "no_flexible_mode" and d.takes_model_at_speed
+    f = np.geomspace(10.0, 3000.0, 40)
+    ds = DesignSet(m0, DT, f, freqresp(m0, f, DT), 0.0 if d.per_mode else d.fraction, 45.0,
+                   extra=tuple(d.design_models(m0, ms, DT)))
+    assert len(ds.models) == 2
+    assert [loop_modes(P, K).radius >= 1.0 for P in ds.models] == [False, True]
+    assert d.metrics()["mode_shift_model_at_speed_design"] == 1
+    # under a recipe fraction the recipe's design set, as before: no model at speed
+    assert Drift(0.1, "recipe").design_models(m0, ms, DT) == []

@@ -46,7 +46,8 @@ standstill mode, ``mode_shift_all_modes_hz``) and the codes above.
 
 Rules recorded in the artefact (``mode_shift_rule``): ``"model_at_speed"`` (measured, the default
 ``stabilise.mode_shift_fraction: auto``), ``"no_flexible_mode"`` (neither model has a lightly damped
-mode in the band: nothing to shift), ``"no_spin"`` (the recipe never spins: 0), ``"recipe"`` (a
+mode in the band: nothing to shift, and the model at speed a design model for the rigid body's whirls,
+:attr:`Drift.takes_model_at_speed`), ``"no_spin"`` (the recipe never spins: 0), ``"recipe"`` (a
 number in the recipe: every mode shifted by it, both ways).  ``auto`` with speeds but no record at
 speed cannot be decided: the stage says so (exit 2).
 """
@@ -151,6 +152,28 @@ class Drift:
         """Whether the design models shift each mode by its own drift (rule ``"model_at_speed"``)."""
         return self.rule == "model_at_speed" and len(self.modes_hz) > 0
 
+    @property
+    def takes_model_at_speed(self) -> bool:
+        """Whether the model identified at speed is a design model: under rule ``"model_at_speed"``
+        (beside the shifted copies of :meth:`shifted_models`) and under ``"no_flexible_mode"``.
+
+        With no bending mode to shift, the record at speed still measures what spin does to the
+        rigid body (issue 14, zoo-s0-014): a tilting rotor on bearings of net stiffness k
+        (negative for an AMB's open loop), I_d th'' - j I_p W th' + k th = 0 for the complex tilt
+        th = th_x + j th_y, whirls at w = (I_p W +- sqrt(I_p^2 W^2 + 4 I_d k)) / (2 I_d): a nutation
+        rising to (I_p / I_d) W and a precession falling to k / (I_p W) (zoo-s0-014 at 1500 Hz: 239 and
+        15 Hz in the model at speed, neither in the standstill model).  Both lie below the flexible
+        modes' floor :data:`F_MIN_HZ`, so no shifted copy of the standstill model can stand in for
+        them; only the model at speed has them.  Under ``"recipe"`` the recipe's fraction alone, as
+        it says; ``"no_spin"`` has no model at speed."""
+        return self.rule in ("model_at_speed", "no_flexible_mode")
+
+    def design_models(self, model: tuple, model_at_speed: tuple | None, dt: float) -> list:
+        """The design models for the spinning rotor beside ``model``: :meth:`shifted_models`, then
+        ``model_at_speed`` where :attr:`takes_model_at_speed` (and it is given)."""
+        ms = [tuple(model_at_speed)] if self.takes_model_at_speed and model_at_speed is not None else []
+        return self.shifted_models(model, dt) + ms
+
     def shifted_models(self, model: tuple, dt: float) -> list:
         """The design models standing in for the spinning rotor: ``model`` with every flexible mode
         moved down by its ``low_fraction``, and moved up by its ``high_fraction``
@@ -175,6 +198,8 @@ class Drift:
     def metrics(self) -> dict:
         """The rule, the value it chose and what it was read from, for the artefact's metrics."""
         out = {"mode_shift_rule": self.rule, "mode_shift_fraction": float(self.fraction)}
+        if self.rule == "no_flexible_mode":  # nothing shifted; the model at speed is a design model (takes_model_at_speed)
+            out.update({"mode_shift_speed_hz": float(self.speed_hz), "mode_shift_model_at_speed_design": 1})
         if self.rule == "model_at_speed":
             # a standstill mode whose cell holds no at-speed mode has no drift to report (NaN in
             # low/high): the metrics list the matched modes and count the others

@@ -60,12 +60,13 @@ def run(ctx: StageContext) -> Path:
     inp = _read_inputs(ctx)
     drift = choose_drift(spec.mode_shift_fraction, inp.model, inp.model_at_speed, inp.dt, inp.speed_model_hz,
                          inp.max_speed_hz, frd=(inp.f_frd, inp.P_frd))
-    extra = (inp.model_at_speed,) if drift.rule == "model_at_speed" else ()
     ctx.log(f"mode shift {100 * drift.fraction:.1f} % (rule {drift.rule})" + drift.describe()
-            + (f"; the model identified at {inp.speed_model_hz:g} Hz is a design model" if extra else ""))
-    # per mode and whirl direction under rule model_at_speed (drift.shifted_models), else one fraction for all modes
+            + (f"; the model identified at {inp.speed_model_hz:g} Hz is a design model"
+               if drift.takes_model_at_speed and inp.model_at_speed is not None else ""))
+    # per mode and whirl direction under rule model_at_speed (drift.shifted_models), else one fraction for all modes;
+    # the model at speed under rules model_at_speed and no_flexible_mode (drift.design_models)
     ds = DesignSet(inp.model, inp.dt, inp.f_frd, inp.P_frd, 0.0 if drift.per_mode else drift.fraction,
-                   spec.nyquist_phase_max_deg, extra=tuple(drift.shifted_models(inp.model, inp.dt)) + extra)
+                   spec.nyquist_phase_max_deg, extra=tuple(drift.design_models(inp.model, inp.model_at_speed, inp.dt)))
     init = _initial(inp)
     # both searches get the initial controller (stable with the model); the lift-off's fits it only above the gate;
     # the LQGi's is held to the MIMO rule too (its worst-direction FRD peak: search's mimo)
