@@ -161,7 +161,7 @@ class Drift:
         rigid body (issue 14, zoo-s0-014): a tilting rotor on bearings of net stiffness k
         (negative for an AMB's open loop), I_d th'' - j I_p W th' + k th = 0 for the complex tilt
         th = th_x + j th_y, whirls at w = (I_p W +- sqrt(I_p^2 W^2 + 4 I_d k)) / (2 I_d): a nutation
-        rising to (I_p / I_d) W and a precession falling to k / (I_p W) (zoo-s0-014 at 1500 Hz: 239 and
+        rising to (I_p / I_d) W and a precession falling to |k| / (I_p W) (zoo-s0-014 at 1500 Hz: 239 and
         15 Hz in the model at speed, neither in the standstill model).  Both lie below the flexible
         modes' floor :data:`F_MIN_HZ`, so no shifted copy of the standstill model can stand in for
         them; only the model at speed has them.  Under ``"recipe"`` the recipe's fraction alone, as
