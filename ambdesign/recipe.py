@@ -1383,6 +1383,15 @@ _SEED = "Seed of the sensor noise of this scenario."
 _NAME = "Name of the scenario (its figure verify_NAME.png and its metrics); unique within verify.scenarios."
 
 
+_LIFT_SUBSTEPS = (
+    "Least integration substeps of the truth simulation for the run (bench and fe plants; the larger of this and "
+    "plant.substeps): the rotor resting on its touchdown bearings is a stiff contact, as in experiment.contact (issue 14, "
+    "zoo-s0-022: at 4 substeps the 3.8 kg rotor chatters numerically on its bearings with no controller at all, gap "
+    "190-203 um, and both lifts saturate the current with 417 / 453 contact samples after the lift; at 16 and 64 it "
+    "rests 3.6 um in the contact and both lift cleanly, 0.30 of the current limit).")
+LiftSubsteps = Annotated[int, Field(ge=1, le=64)]
+
+
 class LevitateScenario(Strict):
     """Lift the rotor from the touchdown bearings with the experiment controller and hold it."""
 
@@ -1397,6 +1406,7 @@ class LevitateScenario(Strict):
     overshoot_fraction: Pos = _D(
         "Gate: overshoot past the centre after the lift, as a fraction of the travel (the resting reading); 0.1 is a "
         "well-damped servo's (zeta ~ 0.6).", 0.1)
+    substeps: LiftSubsteps = _D(_LIFT_SUBSTEPS, 16)
     seed: Seed = _D(_SEED, 11)
 
 
@@ -1419,6 +1429,7 @@ class LiftoffLQGiScenario(Strict):
         "Gate: largest position change from the hand-over start until 0.1 s after it, as a fraction of the touchdown "
         "clearance; 0.025 is 5 um on the bench's 200 um, a quarter of the lift margin: a planned controller switch must "
         "not move the rotor more than a small disturbance would; None: reported only.", None)
+    substeps: LiftSubsteps = _D(_LIFT_SUBSTEPS, 16)
     seed: Seed = _D(_SEED, 12)
 
 

@@ -21,7 +21,9 @@ from .result import Gate, ScenarioResult
 def levitate(sc: LevitateScenario, sp: Spindle, K: ct.StateSpace, dt: float, substeps: int, noise_std_um: float,
              u_lim: float, decimate: int = 10) -> ScenarioResult:
     """Lift from rest on the touchdown bearings (gravity side) to the centre with the initial
-    controller, then hold for ``hold_s`` with sensor noise."""
+    controller, then hold for ``hold_s`` with sensor noise; integrated with at least
+    ``sc.substeps`` substeps (:func:`lift_substeps`)."""
+    substeps = lift_substeps(substeps, sc)
     n_lift = int(round(sc.lift_s / dt))
     n = n_lift + int(round(sc.hold_s / dt))
     x0 = truth.initial_state(sp, -sp.clearance_m)
@@ -47,6 +49,17 @@ def levitate(sc: LevitateScenario, sp: Spindle, K: ct.StateSpace, dt: float, sub
     sl = slice(None, None, decimate)
     series = dict(t=np.arange(n)[sl] * dt, y=rec.y[sl], u=rec.u[sl], gap=rec.gap[sl], i=rec.i[sl], ref=ref[sl])
     return ScenarioResult(sc.name, gates, metrics, series)
+
+
+def lift_substeps(substeps: int, sc) -> int:
+    """The truth's integration substeps per sample for a run from rest on the touchdown bearings:
+    the larger of the plant's ``substeps`` and the scenario's own ``sc.substeps``.  The resting
+    rotor is a stiff contact (the bearing's contact spring on the rotor's share of the mass, and
+    the flexible modes' local mass at the bearing), which the explicit sub-steps must resolve as
+    the contact record does (:func:`ambdesign.bench.experiments.contact_record`); otherwise the
+    simulated rotor chatters on its bearings with no controller at all (zoo-s0-022 at 4 substeps:
+    gap 190-203 um, where at 16 or 64 it rests 3.6 um in the contact)."""
+    return max(int(substeps), int(sc.substeps))
 
 
 def _lift_gates(rec_gap, rec_u, rec_i, sp, u_lim, lift_margin_um, n, dt):
@@ -104,9 +117,11 @@ def liftoff_lqgi(sc: LiftoffLQGiScenario, sp: Spindle, K_lift: ct.StateSpace, K_
     model (:func:`ambdesign.stabilise.handover.predict`), reported beside the measured one with
     their ratio (None for a stabilise.h5 without it, and for a prediction of no transient at all,
     at most :data:`PREDICTED_FLOOR_UM`: the LQGi lifting and handing over to itself, where the measured
-    transient is the sensor noise's and a ratio to a rounding error would read 1e12)."""
+    transient is the sensor noise's and a ratio to a rounding error would read 1e12).  Integrated
+    with at least ``sc.substeps`` substeps (:func:`lift_substeps`)."""
     from ..sim.engine import Diagram
 
+    substeps = lift_substeps(substeps, sc)
     n_lift = int(round(sc.lift_s / dt))
     n_ho0 = n_lift + int(round(sc.settle_s / dt))
     n_ho = max(1, int(round(handover_s / dt)))
