@@ -28,8 +28,10 @@ stable and sigma_max(Delta(e^{j w dt})) <= delta(f), delta the FRD residual's pe
 largest singular value sigma_max(P_frd(f) - P(f)), between the sweep's frequencies the larger of
 its log-log interpolation and the interpolated relative residual times the gain of the plant the
 set is around (:func:`uncertainty_set`, rule :data:`INTERPOLATION_RULE`: a lightly damped mode
-between two sweep points), and held at its end values outside them (the rig has not measured
-there; the sweep's top end is the best it knows).  By the small-gain theorem the loop u = -C_alpha y
+between two sweep points), at least the peak of a mode fitted to the residual where the residual
+shows one the sweep does not resolve and the model lacks (rule :data:`RESONANCE_RULE`,
+:func:`unmodelled_resonances`, zoo-s0-016), and held at its end values outside them (the rig has
+not measured there; the sweep's top end is the best it knows).  By the small-gain theorem the loop u = -C_alpha y
 (C_alpha = (I + diag(alpha) Q R_u)^-1 (K + diag(alpha) Q R_y), the LQGi K plus the DOBC frozen at
 alpha; the same loop as :func:`ambdesign.invert.dobc.closed_loop_poles`) stays stable for every
 such Delta iff the nominal loop (check a) is stable and
@@ -174,6 +176,7 @@ class WeightChoice:
     standstill_only: bool = False  # :func:`_standstill_fallback`: the choice passes the standstill checks only
     at_speed_refusal: str = ""  # ... and why no setting passed at the identified speed (:meth:`refusal_summary`)
     valid_at_speed_db: float = float("nan")  # ... the prediction of the setting it replaced, valid at every identified speed (NaN: none)
+    resonances: tuple = ()  # the :class:`Resonance` s that raised the uncertainty set (:func:`unmodelled_resonances`)
 
     def refusal_summary(self) -> str:
         """Why every candidate was refused, in numbers (the stage's refusal text; not a metric): the
@@ -209,6 +212,11 @@ class WeightChoice:
                "dobc_weights_candidates_tried": len(self.trials),
                "dobc_weights_refused": "; ".join(f"{t.candidate.label()}: {t.reason}" for t in self.trials
                                                  if not t.passed) or "none"}
+        if self.resonances:  # only where the sweep shows a mode it does not resolve (zoo-s0-016); else the record unchanged
+            out.update(dobc_weights_uncertainty_resonance_rule=RESONANCE_RULE,
+                       dobc_weights_uncertainty_resonance_hz=[m.f_hz for m in self.resonances],
+                       dobc_weights_uncertainty_resonance_zeta=[m.zeta for m in self.resonances],
+                       dobc_weights_uncertainty_resonance_misfit=[m.misfit for m in self.resonances])
         if np.isfinite(self.lqgi_small_gain_at_speed):  # NaN without a model at speed (a plant file): not a metric
             out["dobc_weights_lqgi_small_gain_at_speed"] = self.lqgi_small_gain_at_speed
         out["dobc_weights_tiers_searched"] = self.tiers_searched
@@ -253,12 +261,167 @@ class UncertaintySet:
     bound: np.ndarray
     f_measured: np.ndarray
     residual: np.ndarray
+    resonances: tuple = ()  # the :class:`Resonance` s of :func:`unmodelled_resonances` that raised the bound
 
 
 #: How :func:`uncertainty_set` reads the sweep between its frequencies (invert.h5
 #: ``dobc_weights_uncertainty_interpolation``): the larger of the residual and the relative
 #: residual times the gain of the model the set is around (issue 14, zoo-s0-001).
 INTERPOLATION_RULE = "max_absolute_relative"
+
+#: How :func:`uncertainty_set` bounds the residual between two sweep points where the residual
+#: itself shows a resonance the sweep does not resolve (invert.h5 ``dobc_weights_uncertainty_resonance_rule``,
+#: written where one is found; issue 14, zoo-s0-016): :func:`unmodelled_resonances`.
+RESONANCE_RULE = "modal_fit"
+
+
+@dataclass(frozen=True)
+class Resonance:
+    """A lightly damped mode of the sweep residual between two sweep points (:func:`unmodelled_resonances`).
+
+    Attributes
+    ----------
+    f_hz, zeta : float
+        The fitted mode's natural frequency (Hz) and damping ratio.
+    bracket_hz : (float, float)
+        The two sweep frequencies it lies between (Hz).
+    window_hz : (4,) array
+        The sweep frequencies fitted (the bracket and one either side, Hz).
+    poles : (2,) complex array
+        The fitted discrete poles p, conj(p) (z-plane, sample time dt).
+    coef : (3, p, m) complex array
+        Residues at p and conj(p) and the constant of the fit (plant units).
+    misfit : float
+        The fit's relative least-squares error over the window, ||fit - data|| / ||data||.
+    """
+
+    f_hz: float
+    zeta: float
+    bracket_hz: tuple
+    window_hz: np.ndarray
+    poles: np.ndarray
+    coef: np.ndarray
+    misfit: float
+
+    def response(self, f_hz, dt: float) -> np.ndarray:
+        """The fitted residual R_1 / (z - p) + R_2 / (z - conj(p)) + C at ``f_hz`` (F,): (F, p, m)."""
+        return np.tensordot(_mode_basis(np.asarray(f_hz, float), self.poles, dt), self.coef, axes=1)
+
+    @property
+    def half_power_hz(self) -> float:
+        """The mode's half-power bandwidth 2 zeta f_n (Hz)."""
+        return 2.0 * self.zeta * self.f_hz
+
+    def grid_hz(self) -> np.ndarray:
+        """Frequencies (Hz) across the mode's half-power band inside its bracket, where the check's
+        grid must sample it (a peak of half-power width 2 zeta f_n falls between log-spaced points)."""
+        f = self.f_hz * (1.0 + self.zeta * np.array([-2.0, -1.0, -0.5, -0.25, 0.0, 0.25, 0.5, 1.0, 2.0]))
+        return f[(f > self.bracket_hz[0]) & (f < self.bracket_hz[1])]
+
+
+def _mode_basis(f_hz: np.ndarray, poles: np.ndarray, dt: float) -> np.ndarray:
+    """[1 / (z - p), 1 / (z - conj(p)), 1] at z = exp(j 2 pi f dt): (F, 3)."""
+    z = np.exp(2j * np.pi * f_hz * dt)[:, None]
+    return np.concatenate([1.0 / (z - poles[None, :]), np.ones_like(z)], axis=1)
+
+
+def _discrete_poles(f_n: float, zeta: float, dt: float) -> np.ndarray:
+    s = 2 * np.pi * f_n * (-zeta + 1j * np.sqrt(1.0 - zeta ** 2))
+    return np.exp(np.array([s, np.conj(s)]) * dt)
+
+
+#: ln of the damping ratios :func:`_fit_mode` searches (1e-4 .. 0.3)
+ZETA_SEARCH_LOG = (float(np.log(1e-4)), float(np.log(0.3)))
+#: :func:`unmodelled_resonances` keeps a fit whose relative error over its four points is at most this
+RESONANCE_MISFIT_MAX = 0.2
+
+
+def _fit_mode(f4: np.ndarray, D4: np.ndarray, dt: float, lo: float, hi: float):
+    """Least-squares fit of one mode and a constant to the residual ``D4`` (4, p, m) at ``f4`` (Hz):
+    the pole pair searched on a grid of natural frequencies inside (``lo``, ``hi``) and damping
+    ratios 1e-4 .. 0.3 (log), the best polished by Nelder-Mead; the residues and the constant
+    linear (lstsq) for each pole.  Deterministic.  Returns (f_n, zeta, poles, coef, misfit)."""
+    from scipy.optimize import minimize
+
+    Y = D4.reshape(len(f4), -1)
+    scale = float(np.linalg.norm(Y))
+
+    def solve(x):
+        fn, zeta = float(x[0]), float(np.exp(x[1]))
+        if not (0.0 < zeta < 1.0 and fn > 0.0):
+            return np.inf, None, None
+        poles = _discrete_poles(fn, zeta, dt)
+        Phi = _mode_basis(f4, poles, dt)
+        c = np.linalg.lstsq(Phi, Y, rcond=None)[0]
+        return float(np.linalg.norm(Phi @ c - Y)) / scale, poles, c
+
+    starts = [(fn, lz) for fn in np.linspace(lo, hi, 23)[1:-1] for lz in np.linspace(*ZETA_SEARCH_LOG, 24)]
+    x0 = min(starts, key=lambda x: solve(x)[0])
+    x = minimize(lambda x: solve(x)[0], np.array(x0), method="Nelder-Mead", bounds=[(lo, hi), ZETA_SEARCH_LOG],
+                 options={"xatol": 1e-9, "fatol": 1e-12, "maxiter": 2000}).x
+    misfit, poles, c = solve(x)
+    return float(x[0]), float(np.exp(x[1])), poles, c.reshape((3,) + D4.shape[1:]), misfit
+
+
+def unmodelled_resonances(frd_f_hz, residual, dt: float, model=None) -> list[Resonance]:
+    """The resonances of the sweep residual D_k = P_frd(f_k) - P(f_k) that the sweep does not
+    resolve (rule :data:`RESONANCE_RULE`; not a thesis equation: a modal fit of an FRD, as a rig's
+    modal analysis makes it).
+
+    Where the residual's largest singular value r_k = sigma_max(D_k) has a bump spanning two
+    neighbouring sweep points f_j, f_j+1 (both above the sweep points either side, f_j-1 and
+    f_j+2), the residual at those four points is fitted with one mode and a constant,
+
+        D(z) ~ R_1 / (z - p) + R_2 / (z - conj(p)) + C,   p = exp(s dt),
+        s = 2 pi f_n (-zeta + j sqrt(1 - zeta^2)),
+
+    (the residues R and the constant C complex matrices, the pole common to every channel, as a
+    structural mode is).  The fit is kept where it explains the four points (relative error at
+    most :data:`RESONANCE_MISFIT_MAX`, its damping above the search's lower end: identified), its
+    natural frequency lies between f_j and f_j+1 and its half-power bandwidth 2 zeta f_n is
+    narrower than f_j+1 - f_j, and where the ``model`` (A, B, C, D) has no lightly damped pole
+    (:func:`ambdesign.identify.validate.flexible_modes_hz`'s zeta < 0.05, from 5 Hz) between f_j-1
+    and f_j+2 (a mode it has moves the relative reading of :data:`INTERPOLATION_RULE` with its
+    gain; the bench's residual bumps at 1129 and 2011 Hz sit beside its model's modes at 1100 and
+    2004 Hz): a mode the sweep cannot resolve and the model lacks, whose peak between the two
+    points the interpolation of r does not see (zoo-s0-016:
+    the first bending mode at 1088 Hz, which the identified model lacks, between the sweep points
+    at 1060 and 1120 Hz where r is 0.32, against 0.13 and 0.11 at 1000 and 1200 Hz; the fit puts
+    it at 1089.9 Hz with zeta 0.0063 and a peak of 1.72, where the log-log interpolation of r
+    stays at 0.32).  A wider mode is resolved by the sweep's own points (the interpolation bounds
+    it), and a mode the fit places outside the bracket is not between these two points.
+
+    Parameters
+    ----------
+    frd_f_hz : (M,) array
+        The sweep's frequencies (Hz), increasing.
+    residual : (M, p, m) complex array
+        P_frd - P at them (plant units).
+    dt : float
+        Sample time (s).
+    model : (A, B, C, D) or None
+        The model the residual is of (None: every fit kept whatever the model's modes).
+
+    Returns
+    -------
+    list of Resonance
+    """
+    from ..identify.validate import flexible_modes_hz
+
+    f = np.asarray(frd_f_hz, float)
+    D = np.asarray(residual)
+    r = sigma_max(D)
+    own = flexible_modes_hz(np.asarray(model[0], float), dt, f_min=5.0) if model is not None else np.zeros(0)
+    out = []
+    for j in range(1, len(f) - 2):
+        if min(r[j], r[j + 1]) <= max(r[j - 1], r[j + 2]) or np.any((own >= f[j - 1]) & (own <= f[j + 2])):
+            continue
+        w = slice(j - 1, j + 3)
+        fn, zeta, poles, coef, misfit = _fit_mode(f[w], D[w], dt, f[j], f[j + 1])
+        identified = misfit <= RESONANCE_MISFIT_MAX and np.log(zeta) > ZETA_SEARCH_LOG[0] + 1e-6
+        if identified and f[j] < fn < f[j + 1] and 2.0 * zeta * fn < f[j + 1] - f[j]:
+            out.append(Resonance(fn, zeta, (float(f[j]), float(f[j + 1])), f[w].copy(), poles, coef, misfit))
+    return out
 
 
 def uncertainty_set(model, frd_f_hz, frd_P, dt: float, n_grid: int = 1200, around=None) -> UncertaintySet:
@@ -281,11 +444,22 @@ def uncertainty_set(model, frd_f_hz, frd_P, dt: float, n_grid: int = 1200, aroun
     the spinning plant's split modes, where the standstill residual holds no peak.  Outside the
     sweep r is held at its end values (the rig has not measured there; the sweep's top end is
     the best it knows), as before the rule; at the sweep's frequencies and around the model
-    delta is r_k itself."""
+    delta is r_k itself.
+
+    Where the residual shows a lightly damped mode between two sweep points that the sweep does
+    not resolve and the centre's gain does not carry (the model lacks the mode: zoo-s0-016's first
+    bending mode at 1088 Hz, residual 0.32 at 1060 and 1120 Hz, the truth's error 1.68 at the
+    peak), rule :data:`RESONANCE_RULE`: between those two points delta is at least the largest
+    singular value of the mode fitted to the residual (:func:`unmodelled_resonances`), and the
+    grid holds points across the fitted mode's half-power band (:meth:`Resonance.grid_hz`); only
+    where the fitted peak is above the interpolated bound around the model (:func:`_raising`), so
+    elsewhere the set and its grid are as before the rule (the seven CI recipes: no fit kept)."""
     f = np.asarray(frd_f_hz, float)
     Pm = freqresp(tuple(np.asarray(x, float) for x in model), f, dt)
     res = np.linalg.norm(np.asarray(frd_P) - Pm, ord=2, axis=(1, 2))
-    grid = np.unique(np.concatenate([np.geomspace(f.min(), 0.5 / dt * 0.999, n_grid), f]))
+    modes = _raising(unmodelled_resonances(f, np.asarray(frd_P) - Pm, dt, model), model, f, res, Pm, dt)
+    grid = np.unique(np.concatenate([np.geomspace(f.min(), 0.5 / dt * 0.999, n_grid), f]
+                                    + [m.grid_hz() for m in modes]))
 
     def interp(v):
         return np.exp(np.interp(np.log(grid), np.log(f), np.log(np.maximum(v, 1e-300))))
@@ -296,7 +470,27 @@ def uncertainty_set(model, frd_f_hz, frd_P, dt: float, n_grid: int = 1200, aroun
     relative = interp(res / sigma_max(Pm)) * gain
     inside = grid <= f.max()
     bound[inside] = np.maximum(bound[inside], relative[inside])
-    return UncertaintySet(grid, bound, f, res)
+    for m in modes:  # rule RESONANCE_RULE: the fitted mode's peak between the two sweep points it lies between
+        k = (grid > m.bracket_hz[0]) & (grid < m.bracket_hz[1])
+        bound[k] = np.maximum(bound[k], sigma_max(m.response(grid[k], dt)))
+    return UncertaintySet(grid, bound, f, res, tuple(modes))
+
+
+def _raising(modes: list, model, f: np.ndarray, res: np.ndarray, Pm: np.ndarray, dt: float) -> list:
+    """The resonances of ``modes`` whose fitted peak (at their natural frequency) is above the
+    interpolated bound of the set around ``model`` there (:data:`INTERPOLATION_RULE`): those the
+    rule :data:`RESONANCE_RULE` raises the set with; the others leave the set and its grid as
+    before the rule (the same for the set around the model at speed: one grid for both)."""
+    out = []
+    for m in modes:
+        at = np.array([m.f_hz])
+        lf = np.log(at)
+        gain = sigma_max(freqresp(tuple(np.asarray(x, float) for x in model), at, dt))
+        before = max(np.exp(np.interp(lf, np.log(f), np.log(np.maximum(res, 1e-300))))[0],
+                     (np.exp(np.interp(lf, np.log(f), np.log(np.maximum(res / sigma_max(Pm), 1e-300)))) * gain)[0])
+        if sigma_max(m.response(at, dt))[0] > before:
+            out.append(m)
+    return out
 
 
 def small_gain_index(model, K, dobc, alphas, unc: UncertaintySet, loop: tuple | None = None,
@@ -905,7 +1099,7 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
         limits["uncertainty"] = (lqgi_sg, np.inf)  # recorded, no longer a gate
     select = spec.auto_select
     out = WeightChoice("largest_predicted_passing" if select == "prediction" else "strongest_passing", f1, robust_rule,
-                       lqgi_sg, [])
+                       lqgi_sg, [], resonances=unc.resonances)
     out.lqgi_small_gain_at_speed = limits.get("uncertainty_at_speed", (float("nan"),))[0]
     if "model_at_speed" in plants:
         out.speed_error = speed_error_at_tones(model, plants["model_at_speed"], spec.tones_hz, dt)
