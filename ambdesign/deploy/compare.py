@@ -64,22 +64,24 @@ def step_force(env: Env, spec, so, sc, K) -> dict:
 
 
 def liftoff(env: Env, spec, so, sc, K_lift, K, handover_s) -> dict:
-    """Lift-off LQGi from touchdown, hand-over to the LQGi (verify ``liftoff_lqgi``)."""
-    from ..verify.scenarios import liftoff_lqgi, smooth_ramp
+    """Lift-off LQGi from touchdown, hand-over to the LQGi (verify ``liftoff_lqgi``, with its
+    integration substeps, :func:`ambdesign.verify.scenarios.lift_substeps`)."""
+    from ..verify.scenarios import lift_substeps, liftoff_lqgi, smooth_ramp
 
     ref = liftoff_lqgi(sc, env.sp, K_lift, K, handover_s, env.dt, env.substeps, env.noise, env.u_lim, decimate=1)
+    substeps = lift_substeps(env.substeps, sc)
     dt = env.dt
     n_lift = int(round(sc.lift_s / dt))
     n_ho0 = n_lift + int(round(sc.settle_s / dt))
     n_ho = max(1, int(round(handover_s / dt)))
     n = n_ho0 + n_ho + int(round(sc.hold_s / dt))
     x0 = truth.initial_state(env.sp, -env.sp.clearance_m)
-    f, hdr = truth.pack(env.sp, dt, env.substeps)
+    f, hdr = truth.pack(env.sp, dt, substeps)
     y0 = np.zeros(4)
     truth.spindle_output(f, hdr, x0, np.zeros(4), 0.0, y0, np.zeros(4), np.zeros(2))
     r = np.outer(1.0 - smooth_ramp(n, n_lift), y0)
     c = Controller(so, spec, mode("LQGI", "LIFTOFF", "SAT"))
-    log = run(c, env.sp, dt, env.substeps, n, noise=_noise(env.noise, sc.seed, n), x0_plant=x0, ref=r,
+    log = run(c, env.sp, dt, substeps, n, noise=_noise(env.noise, sc.seed, n), x0_plant=x0, ref=r,
               events={n_ho0: lambda ct_: ct_.start_handover()})
     return {"u": rel(log.u, ref.series["u"]), "y": rel(log.y, ref.series["y"]), "n": n, "_log": log,
             "_ref": ref.series}
