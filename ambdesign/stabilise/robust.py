@@ -178,6 +178,83 @@ def nyquist_consistency_deg(Pf_meas: np.ndarray, Pf_model: np.ndarray, Kf: np.nd
     return float(np.degrees(np.max(np.abs(np.angle(dm / dn)))))
 
 
+#: how close (1/sample) a controller pole must be to z = 1 to count as an integrator, and beyond
+#: which modulus another pole counts as unstable, in :func:`unstable_poles`
+POLE_TOL = 1e-7
+
+
+def unstable_poles(A) -> tuple[int, int]:
+    """(poles at z = 1, other poles on or outside the unit circle) of a discrete controller with
+    state matrix ``A``: what the Nyquist criterion counts besides the plant's own (integrators
+    within :data:`POLE_TOL` of 1, others with |z| >= 1 - POLE_TOL)."""
+    z = np.linalg.eigvals(np.atleast_2d(np.asarray(A, float))) if np.size(A) else np.zeros(0)
+    at_one = np.abs(z - 1.0) < POLE_TOL
+    return int(at_one.sum()), int(np.sum(~at_one & (np.abs(z) >= 1.0 - POLE_TOL)))
+
+
+@dataclass
+class LoopReference:
+    """The loop the rig already closed: det(I + P K_init) of the initial (levitating) controller
+    K_init on the sweep FRD's points (``det_frd`` (F,), measured P) and, outside the sweep's band,
+    on the identified model at the dense grid's points ``f_out`` (``det_out``), with K_init's
+    pole counts (:func:`unstable_poles`).  See :func:`nyquist_initial_deg`."""
+
+    det_frd: np.ndarray
+    f_out: np.ndarray
+    P_out: np.ndarray
+    det_out: np.ndarray
+    poles: tuple[int, int]
+
+
+def loop_reference(P_frd: np.ndarray, f_frd: np.ndarray, P_dense: np.ndarray, f_dense: np.ndarray, K_init,
+                   dt: float) -> LoopReference:
+    """:class:`LoopReference` of the controller ``K_init`` ((A, B, C, D) or StateSpace, e -> u):
+    measured ``P_frd`` (F, p, m) at ``f_frd`` (Hz), the model's ``P_dense`` at ``f_dense`` (Hz),
+    of which the points below the sweep's lowest and above its highest frequency are kept."""
+    from ..lti import freqresp
+
+    I = np.eye(P_frd.shape[1])
+    out = (f_dense < f_frd.min()) | (f_dense > f_frd.max())
+    det_frd = np.linalg.det(I + P_frd @ freqresp(K_init, f_frd, dt))
+    det_out = np.linalg.det(I + P_dense[out] @ freqresp(K_init, f_dense[out], dt))
+    return LoopReference(det_frd, f_dense[out], P_dense[out], det_out, unstable_poles(matrices(K_init)[0]))
+
+
+def nyquist_initial_deg(ref: LoopReference, A_K: np.ndarray, Kf: np.ndarray, K_out: np.ndarray,
+                        P_frd: np.ndarray) -> float:
+    """The Nyquist consistency of a controller K against the rig's own closed loop (issue 14 §1):
+    the largest phase (degrees) of det(I + P K) / det(I + P K_init), with P the measured FRD at
+    its points and the identified model outside the sweep's band (``ref``, :func:`loop_reference`).
+
+    The Nyquist criterion (thesis §2.1's closed loop; discrete form): the closed-loop poles of
+    (P, K) outside the unit circle number Z = N + P_ol, N the encirclements of the origin by
+    det(I + P(z) K(z)) on the unit circle, P_ol the open-loop poles of P and K outside it.  K_init
+    levitated the rotor (Z = 0 on the rig).  Where K has K_init's poles at z = 1 and outside the
+    unit circle (``A_K`` its state matrix, :func:`unstable_poles`; the same plant), P_ol is the
+    same, and where the phase of the ratio stays below 90 degrees at every point of a dense enough
+    grid, the two curves wind alike (N equal), so K's loop on the rig is stable too.  This is
+    :func:`nyquist_consistency_deg`'s argument with the rig's known-stable loop in place of the
+    model's: it holds where the model departs from the rig (a mode the model lacks), as long as K
+    follows K_init there.  Returns inf when the pole counts differ.
+
+    Parameters
+    ----------
+    ref : LoopReference
+    A_K : (n_K, n_K) array
+        K's state matrix.
+    Kf, K_out : (F, m, p), (F_out, m, p) complex arrays
+        K's response at the sweep's points and at ``ref.f_out``.
+    P_frd : (F, p, m) complex array
+        The sweep FRD.
+    """
+    if unstable_poles(A_K) != ref.poles:
+        return float("inf")
+    I = np.eye(P_frd.shape[1])
+    ratio = np.concatenate([np.linalg.det(I + P_frd @ Kf) / ref.det_frd,
+                            np.linalg.det(I + ref.P_out @ K_out) / ref.det_out])
+    return float(np.degrees(np.max(np.abs(np.angle(ratio)))))
+
+
 def shift_modes(A, B, C, D, dt: float, fraction, f_min_hz: float = 300.0, zeta_max: float = 0.05,
                 modes_hz=None):
     """The model with every lightly damped pole above ``f_min_hz`` moved to (1 + fraction) times
