@@ -98,7 +98,15 @@ class DesignSet:
         feasible where it follows the loop K_init closed on the rig within that bound.  :func:`search`
         scores the fit to the initial controller's loop, and the tuning from it, on this set: the fit
         follows K_init's loop, also where the model lacks a mode the sweep measured (zoo-s0-009's
-        1597 and 2228 Hz modes: the fit 62 deg from the model, K_init itself 38.5 deg at 2240 Hz)."""
+        1597 and 2228 Hz modes: the fit 62 deg from the model, K_init itself 38.5 deg at 2240 Hz).
+
+        Outside the sweep's band the reference is the model's, as for the model's own consistency:
+        both assume the model holds where the rig measured nothing.  (Labelled truth check, s44:
+        on zoo-s0-010 the fit admitted so, 46 deg from the model at 2380 Hz and 16 deg from K_init's
+        loop, is unstable with the high-order plant at 3932 Hz, a mode above the 3 kHz sweep the
+        model lacks, where the fit's controller gain is 16 times K_init's; the stage's truth gate
+        refuses it.  The fit's residual weighs the controller mismatch by the model's plant, which
+        is small there, so the fit does not follow K_init's roll-off above the sweep.)"""
         out = copy.copy(self)
         out.reference = loop_reference(self.P_frd, self.f_frd, self.P_dense[0], self.f_dense, K_init, self.dt)
         return out
