@@ -29,7 +29,6 @@ own_spindle_fe: every controller matrix and metric of stabilise.h5 unchanged).""
 
 from __future__ import annotations
 
-import copy
 import time
 from dataclasses import dataclass, field, replace
 
@@ -48,8 +47,8 @@ from .initial import FitResult, fit_initial
 from .lqgi import LQGi, design_lqgi
 from . import tune as tune_mod
 from .tune import TuneResult, tune_gains
-from .robust import (LoopReference, axis_peak, axis_peak_modal, loop_modes, loop_reference, nyquist_consistency_deg,
-                     nyquist_initial_deg, resonance_grid, sensitivity_figures, shift_modes, sv_peak)
+from .robust import (axis_peak, axis_peak_modal, loop_modes, nyquist_consistency_deg, resonance_grid,
+                     sensitivity_figures, shift_modes, sv_peak)
 
 INFEASIBLE = 100.0
 PARAMS = ["q_i", "r_u", "w_u", "v_y", "w_state", "rear_q_y", "rear_r_u", "q_dy"]
@@ -72,9 +71,6 @@ class DesignSet:
     nyquist_max_deg: float
     f_dense: np.ndarray = field(default_factory=lambda: np.zeros(0))
     extra: tuple = ()  # further design models as they are (the per-mode drift models, the model identified at speed)
-    # the initial controller's closed loop on the rig, the second reference of the Nyquist consistency of the LQGi
-    # fitted to its loop and tuned from that fit (:meth:`with_initial`); None: the model's loop alone
-    reference: LoopReference | None = None
 
     def __post_init__(self):
         A, B, C, D = self.model
@@ -90,26 +86,6 @@ class DesignSet:
         self.P_model_at_frd = freqresp(self.model, self.f_frd, self.dt)
         self.ss = [ct.ss(*m, self.dt) for m in self.models]
         self.f_all = np.concatenate([self.f_frd, self.f_dense])  # one controller response for both grids
-
-    def with_initial(self, K_init) -> "DesignSet":
-        """This design set (the same arrays, not copied) with the initial controller's loop as a second
-        reference of the Nyquist consistency (:func:`ambdesign.stabilise.robust.nyquist_initial_deg`):
-        a candidate whose FRD loop departs from the model's by more than ``nyquist_max_deg`` is still
-        feasible where it follows the loop K_init closed on the rig within that bound.  :func:`search`
-        scores the fit to the initial controller's loop, and the tuning from it, on this set: the fit
-        follows K_init's loop, also where the model lacks a mode the sweep measured (zoo-s0-009's
-        1597 and 2228 Hz modes: the fit 62 deg from the model, K_init itself 38.5 deg at 2240 Hz).
-
-        Outside the sweep's band the reference is the model's, as for the model's own consistency:
-        both assume the model holds where the rig measured nothing.  (Labelled truth check, s44:
-        on zoo-s0-010 the fit admitted so, 46 deg from the model at 2380 Hz and 16 deg from K_init's
-        loop, is unstable with the high-order plant at 3932 Hz, a mode above the 3 kHz sweep the
-        model lacks, where the fit's controller gain is 16 times K_init's; the stage's truth gate
-        refuses it.  The fit's residual weighs the controller mismatch by the model's plant, which
-        is small there, so the fit does not follow K_init's roll-off above the sweep.)"""
-        out = copy.copy(self)
-        out.reference = loop_reference(self.P_frd, self.f_frd, self.P_dense[0], self.f_dense, K_init, self.dt)
-        return out
 
 
 @dataclass
@@ -127,11 +103,6 @@ class Candidate:
     frd: dict | None = None
     model: list | None = None
     nyquist_deg: float = np.nan
-    # the Nyquist consistency against the initial controller's loop on the rig (deg; computed only where the model's
-    # is above the bound and the design set has that reference, :meth:`DesignSet.with_initial`), and which
-    # reference made the candidate feasible: "model" or "initial"
-    nyquist_initial_deg: float | None = None
-    nyquist_rule: str = "model"
     rounds: int = 0  # search rounds run before this candidate was chosen (see :func:`search`)
     # what made the gains: "weights" (the weight search), "gain_tuning" (the tuning from the weight
     # search's best), "initial_fit" (the LQGi fitted to the initial controller's loop) or
@@ -224,11 +195,8 @@ def score_lqgi(L: LQGi, lg, ds: DesignSet, bw_min: float, full: bool = False, re
     Kall = (freqresp if full else freqresp_modal)(K, ds.f_all if on_grid else ds.f_frd, ds.dt)
     Kf, Kd = Kall[: len(ds.f_frd)], Kall[len(ds.f_frd):]
     ny = nyquist_consistency_deg(ds.P_frd, ds.P_model_at_frd, Kf)
-    ny_init = None
-    if ny > ds.nyquist_max_deg and ds.reference is not None:  # the rig's own loop as the reference (DesignSet.with_initial)
-        ny_init = nyquist_initial_deg(ds.reference, K.A, Kf, freqresp(K, ds.reference.f_out, ds.dt), ds.P_frd)
-    if ny > ds.nyquist_max_deg and not (ny_init is not None and ny_init <= ds.nyquist_max_deg):
-        return _ranked(lg, L, None, None, ny, ds.nyquist_max_deg, bw_min, ny_init)  # decided before the dense grid
+    if ny > ds.nyquist_max_deg:  # decided: the dense figures cannot make it feasible
+        return _ranked(lg, L, None, None, ny, ds.nyquist_max_deg, bw_min)
     if full:
         frd = sensitivity_figures(ds.P_frd, Kf, ds.f_frd)
         mods = [sensitivity_figures(P, Kd, ds.f_dense) for P in ds.P_dense]
@@ -241,7 +209,7 @@ def score_lqgi(L: LQGi, lg, ds: DesignSet, bw_min: float, full: bool = False, re
             fg = resonance_grid(ds.f_dense, lp.lam, ds.dt)
             mods[j] = (axis_peak(freqresp(m, fg, ds.dt), freqresp(K, fg, ds.dt), fg) if lp.W is None
                        else axis_peak_modal(lp, fg, ds.dt))
-    return _ranked(lg, L, frd, mods, ny, ds.nyquist_max_deg, bw_min, ny_init)
+    return _ranked(lg, L, frd, mods, ny, ds.nyquist_max_deg, bw_min)
 
 
 def _evaluate_legacy(lg, L: LQGi, K, ds: DesignSet, bw_min: float) -> Candidate:
@@ -259,20 +227,16 @@ def _evaluate_legacy(lg, L: LQGi, K, ds: DesignSet, bw_min: float) -> Candidate:
     return _ranked(lg, L, frd, mods, ny, ds.nyquist_max_deg, bw_min)
 
 
-def _ranked(lg, L: LQGi, frd, mods, ny: float, ny_max: float, bw_min: float, ny_init: float | None = None) -> Candidate:
+def _ranked(lg, L: LQGi, frd, mods, ny: float, ny_max: float, bw_min: float) -> Candidate:
     """The candidate's score: INFEASIBLE + ny / 90 when the FRD loop departs from the model by
-    more than ``ny_max`` degrees (and, where ``ny_init`` is given, from the initial controller's
-    loop on the rig too: :meth:`DesignSet.with_initial`), else the worst per-axis peak plus 2 dB
-    per Hz of bandwidth below ``bw_min``."""
-    by_init = ny > ny_max and ny_init is not None and ny_init <= ny_max
-    if ny > ny_max and not by_init:
-        return Candidate(lg, INFEASIBLE + ny / 90, False, f"FRD loop departs from the model by {ny:.0f} deg"
-                         + ("" if ny_init is None else f" and from the initial controller's by {ny_init:.0f} deg"),
-                         L, frd, mods, ny, ny_init)
+    more than ``ny_max`` degrees, else the worst per-axis peak plus 2 dB per Hz of bandwidth
+    below ``bw_min``."""
+    if ny > ny_max:
+        return Candidate(lg, INFEASIBLE + ny / 90, False, f"FRD loop departs from the model by {ny:.0f} deg",
+                         L, frd, mods, ny)
     peak = max([frd["peak_axis_db"]] + [m["peak_axis_db"] for m in mods])
     bw = min(frd["bandwidth_hz"], mods[0]["bandwidth_hz"])
-    return Candidate(lg, peak + 2.0 * max(0.0, bw_min - bw), True, "", L, frd, mods, ny, ny_init,
-                     "initial" if by_init else "model")
+    return Candidate(lg, peak + 2.0 * max(0.0, bw_min - bw), True, "", L, frd, mods, ny)
 
 
 def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, legacy: bool = False,
@@ -413,7 +377,7 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
                 and (not best.feasible or best.score > fit_above_db))
     if (not legacy and target_db is not None and (steps > 0 or fit_only) and best.lqgi is not None
             and (above_init or (best.feasible and best.score > target_db))):
-        start, dsi = best, ds
+        start = best
         if above_init:  # start from the initial controller's loop (the weight search's gains do not beat it)
             # the bandwidth conflict (the initial controller below the goal): see the docstring
             short = init_bw < bw_min
@@ -427,8 +391,7 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
                 return capped_score(c, rank_cap, rank_sv, ds)
             t0 = time.process_time()
             fit = fit_initial(best.lqgi, initial, ds, cap_db=init_db, all_models=True, sv_cap_db=sv_cap)
-            dsi = ds.with_initial(initial)  # its Nyquist consistency also against K_init's loop on the rig
-            cf = score_lqgi(fit.lqgi, best.lg, dsi, bw_fit)
+            cf = score_lqgi(fit.lqgi, best.lg, ds, bw_fit)
             ref = best if bw_fit == bw_min or not best.feasible else score_lqgi(best.lqgi, best.lg, ds, bw_fit)
             log(f"initial controller: FRD per-axis peak {init_db:.3f} dB, bandwidth {init_bw:.1f} Hz; the weight "
                 "search's best " + (f"{ws_frd:.3f} dB" if best.feasible else "is infeasible")
@@ -472,8 +435,7 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
                        else max(sv_cap, frd_sv_db(start, ds)))
             # under the MIMO rule the tuning stops at the target: on zoo-s0-002, held in the worst direction, the
             # 20 steps pushed the per-axis score on (design score 5.53 dB, FRD 5.43 dB) past the target 8 dB
-            best = tune(start, dsi if rule == "initial_fit" else ds, bw_goal, steps, log, frd_cap_db=cap,
-                        admissible=keeps_controller_stable(start.lqgi),
+            best = tune(start, ds, bw_goal, steps, log, frd_cap_db=cap, admissible=keeps_controller_stable(start.lqgi),
                         sv_cap_db=sv_tune, stop_db=None if sv_tune is None else target_db)
             tuning = best.tuning
             tuning.weight_search_score = ws_score
@@ -484,7 +446,7 @@ def search(ds: DesignSet, spec: LQGiSearch, bw_min: float, log=lambda s: None, l
     if best.feasible and not legacy:  # the same score, every figure
         rule = best.rule
         best = (evaluate(best.lg, ds, bw_min, full=True) if rule == "weights"
-                else score_lqgi(best.lqgi, best.lg, dsi if rule.startswith("initial_fit") else ds, bw_goal, full=True))
+                else score_lqgi(best.lqgi, best.lg, ds, bw_goal, full=True))
         best.rule = rule
     best.rounds, best.tuning, best.fit, best.initial_frd_db = rounds, tuning, fit, init_db
     best.initial_bandwidth_hz, best.bandwidth_goal_hz, best.weight_search_frd_db = init_bw, bw_goal, ws_frd

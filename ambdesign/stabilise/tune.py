@@ -224,22 +224,18 @@ def sv_db_points(Ac, Bc, Cc, P: np.ndarray, z: np.ndarray, grad: bool = True, re
     return val, trace_gradients(Ac, Bc, Cc, z, Y, Rb, cR)
 
 
-def nyquist_points(Ac, Bc, Cc, P_meas, P_model, z, grad: bool = True, res=None, det_ref=None):
+def nyquist_points(Ac, Bc, Cc, P_meas, P_model, z, grad: bool = True, res=None):
     """Phase (deg) of det(I + P K) on the FRD against the model's at the FRD points, and its
     gradients in (A_c, B_c, C_c) (see :func:`ambdesign.stabilise.robust.nyquist_consistency_deg`);
-    ``res`` as in :func:`axis_db_points`.  With ``det_ref`` ((F,) complex, e.g. the initial
-    controller's det(I + P K_init) on the FRD, :class:`ambdesign.stabilise.robust.LoopReference`)
-    the phase is against it instead of the model's loop (``P_model`` unused; a constant has no
-    gradient: d arg det(D) = Im tr(D^-1 dD))."""
+    ``res`` as in :func:`axis_db_points`."""
     Kz, Rb, cR = _at(Ac, Bc, Cc, z, res)
     p = P_meas.shape[1]
     I = np.eye(p)[None]
-    Dm = I + P_meas @ Kz
-    Dn = None if det_ref is not None else I + P_model @ Kz
-    phi = np.degrees(np.angle(np.linalg.det(Dm) / (det_ref if Dn is None else np.linalg.det(Dn))))
+    Dm, Dn = I + P_meas @ Kz, I + P_model @ Kz
+    phi = np.degrees(np.angle(np.linalg.det(Dm) / np.linalg.det(Dn)))
     if not grad:
         return phi, None
-    Y = -1j * np.degrees(1.0) * (np.linalg.solve(Dm, P_meas) - (0.0 if Dn is None else np.linalg.solve(Dn, P_model)))
+    Y = -1j * np.degrees(1.0) * (np.linalg.solve(Dm, P_meas) - np.linalg.solve(Dn, P_model))
     return phi, trace_gradients(Ac, Bc, Cc, z, Y, Rb, cR)
 
 
@@ -319,7 +315,6 @@ class _Local:
         self.ny = bool(np.isfinite(ds.nyquist_max_deg))
         self._cache = (None, None)
         self.ny_idx = np.zeros(0, int)
-        self.ny_ref = None  # the Nyquist constraint's reference at the FRD points: None the model's loop (see setup)
         self.band = unconfirmed_band(ds)  # where the controller's gain may not rise above the start's
         self.gain0 = gain_db_points(*controller_matrices(L), self.z_dense[self.band], grad=False)[0]
 
@@ -397,11 +392,6 @@ class _Local:
                                        lim if self.frd_cap_db is None else np.maximum(lim, d[low, i])))
         if self.ny:  # the Nyquist phase where it is beyond half its bound
             phi = nyquist_points(Ac, Bc, Cc, ds.P_frd, ds.P_model_at_frd, self.z_frd, grad=False)[0]
-            ref, self.ny_ref = getattr(ds, "reference", None), None
-            if ref is not None and np.abs(phi).max() > ds.nyquist_max_deg:  # a start feasible on K_init's loop alone
-                # (search.DesignSet.with_initial): the constraint against that loop
-                self.ny_ref = ref.det_frd
-                phi = nyquist_points(Ac, Bc, Cc, ds.P_frd, None, self.z_frd, grad=False, det_ref=self.ny_ref)[0]
             self.ny_idx = np.nonzero(np.abs(phi) > ds.nyquist_max_deg / 2)[0]
         if len(self.band):  # the controller-gain guard at every point of the band (at the start the
             # excess is 0 everywhere, so no subset of local maxima would do)
@@ -443,7 +433,6 @@ class _Local:
         if self.ny and len(self.ny_idx):
             j, r = self.ny_idx, self.rows[len(self.groups)]
             phi, g = nyquist_points(Ac, Bc, Cc, self.ds.P_frd[j], self.ds.P_model_at_frd[j], self.z_frd[j],
-                                    det_ref=None if self.ny_ref is None else self.ny_ref[j],
                                     res=(Rb_u[r], cR_u[r]))
             ny = self.ds.nyquist_max_deg - NY_MARGIN_DEG
             vals += [ny - phi, ny + phi]

@@ -291,10 +291,6 @@ def _search_metrics(chosen: dict, design: dict, init: dict) -> dict:
         f = getattr(c, "fit", None)
         if f is not None:  # only where the initial controller's loop was fitted (the bench's metrics unchanged)
             out[f"{name}_initial_fit_rel_residual"], out[f"{name}_initial_fit_evals"] = f.rel_residual, f.nfev
-        if c.nyquist_initial_deg is not None:  # its FRD loop departs from the model's beyond the bound: the
-            # consistency against the initial controller's loop on the rig (search.DesignSet.with_initial), 1 if it admitted it
-            out[f"{name}_nyquist_rule"], out[f"{name}_nyquist_initial_deg"] = (int(c.nyquist_rule == "initial"),
-                                                                            c.nyquist_initial_deg)
         out[f"{name}_weight_search_score_db"] = c.score if t is None else t.weight_search_score
         out[f"{name}_gain_tuning_score_db"] = None if t is None else t.score
         out[f"{name}_gain_tuning_steps"] = None if t is None else t.steps
