@@ -188,8 +188,9 @@ def test_verify_writes_not_applicable_as_absent(na_run):
 def test_a_diverged_run_is_a_failed_verify_not_a_refused_write(small_chain, tmp_path):
     """A run that overflowed (zoo-s0-023's levitate, s44: NaN and Inf in its position record and figures) is a
     failed gate (exit 1), not a refused write (exit 2): verify.h5 holds its series up to the first non-finite
-    sample, the time of that sample, the number of non-finite metrics, and no NaN; verify.json the figures as
-    they were (null)."""
+    sample (series on the time axis; a spectrum with a NaN is left out and named), the time of that sample, the
+    number of non-finite metrics (a list with a NaN among them), and no NaN; verify.json the figures as they were
+    (null)."""
     from ambdesign.stages import verify as st
 
     d = tmp_path / "run"
@@ -199,24 +200,29 @@ def test_a_diverged_run_is_a_failed_verify_not_a_refused_write(small_chain, tmp_
     y = np.ones((10, 4))
     y[6:, 2] = np.inf
     y[7:] = np.nan
+    psd = np.ones(7)
+    psd[0] = np.nan  # a spectrum of the overflowed record: off the time axis, left out
     res = [ScenarioResult("diverged", {"final_um": Gate(float("nan"), 5.0, "<", "um")},
-                          {"rms_um": float("nan"), "peak_um": float("inf"), "lift_s": 0.3},
-                          {"t": t, "y": y, "u": np.zeros((10, 4)), "i": np.zeros((20, 4))})]
+                          {"rms_um": float("nan"), "peak_um": float("inf"), "lift_s": 0.3, "per_axis": [1.0, np.nan]},
+                          {"t": t, "y": y, "u": np.zeros((10, 4)), "i": np.zeros((20, 4)), "psd": psd,
+                           "psd_f": np.arange(7.0), "none": np.zeros((0, 4))})]
     ctx = SimpleNamespace(recipe=load_recipe(small_chain[0]), recipe_path=small_chain[0], out_dir=d,
                           recipe_hash=old.header.recipe_sha256,
                           input_files={s: d / f"{s}.h5" for s in contracts.BY_NAME["verify"].inputs})
     st._write(ctx, res)
     art = VerifyArtefact.read(d / "verify.h5", force=True)
     assert art.metrics["passed"] == 0.0 and art.metrics["diverged.lift_s"] == 0.3
-    assert "diverged.rms_um" not in art.metrics and art.metrics["diverged.nonfinite_metrics"] == 2.0
+    assert "diverged.rms_um" not in art.metrics and art.metrics["diverged.nonfinite_metrics"] == 3.0
     assert art.metrics["diverged.series_cut_at_s"] == pytest.approx(0.6)
     ser = art.series["diverged"]
-    assert ser["y"].shape == (6, 4) and ser["t"].shape == (6,) and ser["i"].shape == (12, 4)
+    assert ser["y"].shape == ser["u"].shape == (6, 4) and ser["t"].shape == (6,)
+    assert ser["i"].shape == (20, 4) and ser["none"].shape == (0, 4) and ser["psd_f"].shape == (7,)  # off t: kept
+    assert "psd" not in ser and ser["nonfinite_series_dropped"] in (b"psd", "psd")
     assert np.all(np.isfinite(ser["y"]))
     vj = json.loads((d / "verify.json").read_text())
     assert vj["scenarios"]["diverged"]["metrics"]["rms_um"] is None and not vj["passed"]
-    out, cut = st._finite_series({"t": t, "y": np.ones((10, 4))})  # a finite run: as it was
-    assert cut is None and out["y"].shape == (10, 4) and out["t"] is t
+    out, cut, dropped = st._finite_series({"t": t, "y": np.ones((10, 4))})  # a finite run: as it was
+    assert cut is None and not dropped and out["y"].shape == (10, 4) and out["t"] is t
 
 
 def test_detect_scenario_metrics_keep_not_applicable():

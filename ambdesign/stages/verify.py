@@ -101,16 +101,18 @@ def _write(ctx: StageContext, results) -> Path:
         # a metric where it is a finite number (or None); a diverged run's overflowed figures (NaN, Inf) stay in
         # verify.json only, the count recorded, and its gates fail on them (n/a): a failed verify (exit 1), not a
         # refused write (zoo-s0-023's levitate, s44: the lift's position record overflowed)
-        bad = [k for k, v in x.metrics.items() if isinstance(v, (float, int, np.floating)) and not np.isfinite(v)]
+        bad = [k for k, v in x.metrics.items() if _nonfinite(v)]
         art.metrics.update({f"{x.name}.{k}": v for k, v in x.metrics.items() if k not in bad})
         if bad:
             art.metrics[f"{x.name}.nonfinite_metrics"] = float(len(bad))
         # a gate's value as a metric where it is a number (an infinite one stays in the gate record only)
         art.metrics.update({f"{x.name}.gate.{k}": g.value for k, g in x.gates.items() if np.isfinite(g.value)})
         art.gates.update({f"{x.name}.{k}": g for k, g in x.gates.items()})
-        art.series[x.name], cut = _finite_series(x.series)
+        art.series[x.name], cut, dropped = _finite_series(x.series)
         if cut is not None:  # the time the run overflowed
             art.metrics[f"{x.name}.series_cut_at_s"] = cut
+        if dropped:  # series off the time axis (spectra) with an overflowed entry: left out, named
+            art.series[x.name]["nonfinite_series_dropped"] = np.array(", ".join(dropped), dtype="S")
         if x.not_applicable:
             art.metrics[f"{x.name}.not_applicable"] = 1.0
             art.series[x.name]["not_applicable_reason"] = np.array(x.not_applicable, dtype="S")
@@ -120,21 +122,35 @@ def _write(ctx: StageContext, results) -> Path:
     return out
 
 
-def _finite_series(series: dict) -> tuple[dict, float | None]:
-    """A scenario's series up to the first sample at which any of them overflowed (NaN or Inf: a diverged run),
-    so that verify.h5 holds the run as far as it is a number, and the time of that sample (s; the series' ``t``;
-    None without it or when every value is finite).  Series of another length than the first overflowed
-    one are cut at the same time."""
+def _nonfinite(v) -> bool:
+    """Whether a metric's value is a number, or a list of numbers, with a NaN or Inf in it (None, text: no)."""
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return a.size > 0 and not bool(np.all(np.isfinite(a)))
+
+
+def _finite_series(series: dict) -> tuple[dict, float | None, list[str]]:
+    """A scenario's series as verify.h5 can hold them after a diverged run (NaN or Inf in its records).
+
+    The series on the time axis (the first dimension the length of ``t``) are cut at the first sample at
+    which any of them overflowed, so that verify.h5 holds the run as far as it is a number; the other
+    numeric series (spectra, windows) with a non-finite entry are left out and named.  Returns (series, the
+    time of the cut (s; None when nothing was cut or without ``t``), the names left out).  Empty series and
+    series without an overflow are kept as they are."""
     num = {k: np.asarray(v) for k, v in series.items() if np.issubdtype(np.asarray(v).dtype, np.number)}
-    bad = {k: np.nonzero(~np.isfinite(v.reshape(len(v), -1)).all(axis=1))[0] for k, v in num.items() if v.ndim}
-    first = {k: i[0] for k, i in bad.items() if i.size}
-    if not first:
-        return dict(series), None
-    frac = min(i / len(num[k]) for k, i in first.items())  # the earliest, as a share of each series' length
+    bad = {k for k, v in num.items() if v.size and not np.all(np.isfinite(v))}
+    if not bad:
+        return dict(series), None, []
     t = num.get("t")
-    cut_s = float(t[int(frac * len(t))]) if t is not None and t.ndim else None
-    out = {k: (v[: int(frac * len(v))] if k in num and num[k].ndim else v) for k, v in series.items()}
-    return out, cut_s
+    n_t = len(t) if t is not None and t.ndim == 1 else None
+    on_t = {k for k, v in num.items() if n_t is not None and v.ndim and len(v) == n_t}
+    rows = [np.nonzero(~np.isfinite(num[k].reshape(n_t, -1)).all(axis=1))[0][0] for k in bad & on_t]
+    k0 = min(rows) if rows else None
+    dropped = sorted(bad - on_t)
+    out = {k: (v[:k0] if k in on_t and k0 is not None else v) for k, v in series.items() if k not in dropped}
+    return out, (None if k0 is None else float(t[k0])), dropped
 
 
 def _write_json(path: Path, obj):
