@@ -1149,7 +1149,9 @@ class DecisionSpec(Strict):
         "part moves at the spin-up, not along the ramp; 0.62 Hz on zoo spindle s0-023, where it moves along it). "
         "'auto' (default): the narrowest corner that meets both lower bounds, the settling (notch_dc_bandwidth_floor_hz) "
         "and the ramp's, so that a bias fault stays flagged as long as they allow; solved with the thresholds and the "
-        "notch bandwidth (ambdesign.detect.report.resolve_notch); detect.h5 records the rule (notch_dc_bandwidth_rule: "
+        "notch bandwidth (ambdesign.detect.report.resolve_notch); where the notch rule reads no records (a number for "
+        "notch_bandwidth_hz, no notch_harmonics, fewer than two recorded positive speeds) there is no ramp bound and "
+        "auto is the floor; detect.h5 records the rule (notch_dc_bandwidth_rule: "
         "settling_floor or speed_ramp_tracking), f_c and the fault memory 1 / (2 pi f_c) (notch_dc_memory_s). A "
         "number: that f_c (0 none; 0.5 Hz was hand-set); the stage refuses (exit 1) a number below the ramp's bound.",
         "auto")

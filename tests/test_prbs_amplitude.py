@@ -46,9 +46,9 @@ def test_rule_scales_a_linear_loop_to_the_fraction():
 def test_experiments_run_again_at_the_rules_amplitude(spindle):
     """The bench spindle's experiments (short records): at the default fraction the records stand at the recipe's
     amplitude; with a fraction half the records' reading, the PRBS records are run again at the rule's amplitude
-    (the excitation's +-a), and their peak radial reading lands at kappa c to within 5 %: the part of the reading
-    that does not scale with the amplitude (the levitated offset, the noise, the force law's nonlinearity: 0.5 um
-    of 25 here) stays."""
+    (the excitation's +-a), from each round's own reading, until their peak radial reading is within kappa c (to
+    PRBS_AMPLITUDE_RTOL) or the rounds are spent: the part of the reading that does not scale with the amplitude (the levitated offset,
+    the noise, the force law's nonlinearity: 0.5 um of 25 here) takes a second round."""
     from ambdesign.bench.initial import initial_controller
     from ambdesign.recipe import ExperimentSpec, SweepSpec
 
@@ -64,10 +64,14 @@ def test_experiments_run_again_at_the_rules_amplitude(spindle):
     kappa = 0.5 * r0 / c
     low = ex.run_experiments(spindle, K, dt, 4, spec.model_copy(update={"prbs": spec.prbs.model_copy(
         update={"excursion_fraction": kappa})}), 0.05, workers=1)
-    a = low.amplitude["prbs_amplitude_v"]
-    assert low.amplitude["prbs_amplitude_rule"] == "excursion_fraction" and a == pytest.approx(0.15, rel=1e-12)
+    a, rounds = low.amplitude["prbs_amplitude_v"], low.amplitude["prbs_amplitude_rounds"]
+    assert low.amplitude["prbs_amplitude_rule"] == "excursion_fraction" and 1 <= rounds <= ex.PRBS_AMPLITUDE_ROUNDS
+    assert a == pytest.approx(0.15, rel=0.05)  # half the amplitude, but for the part of the reading that does not scale
     assert low.amplitude["prbs_pilot_peak_um"] == r0
     for k in ("prbs", "validation"):
         assert np.abs(low.excitation[k]).max() == pytest.approx(a, rel=1e-12)
-    assert low.amplitude["prbs_peak_um"] == pytest.approx(kappa * c, rel=0.05)
+    peak = low.amplitude["prbs_peak_um"]
+    assert peak == max(ex.sensor_radial_peak_um(low.records[k].y) for k in ("prbs", "validation"))
+    assert peak <= (1 + ex.PRBS_AMPLITUDE_RTOL) * kappa * c or rounds == ex.PRBS_AMPLITUDE_ROUNDS
+    assert peak == pytest.approx(kappa * c, rel=ex.PRBS_AMPLITUDE_RTOL)
     assert np.array_equal(low.P, base.P)  # the sweep is not the PRBS's: left as it was

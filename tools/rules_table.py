@@ -76,6 +76,8 @@ CHOICES: list[tuple[str, str, str, object, list[str]]] = [
     ("invert", "DOBC weights", "dobc_weights_rule", None,
      ["dobc_weights_peak", "dobc_weights_order", "dobc_weights_fu_hz", "dobc_weights_candidates_tried"]),
     ("invert", "DOBC robustness reading", "dobc_weights_robust_rule", None, ["dobc_weights_small_gain"]),
+    ("invert", "DOBC uncertainty at an unresolved resonance", "dobc_weights_uncertainty_resonance_rule", None,
+     ["dobc_weights_uncertainty_resonance_hz"]),
     ("invert", "DOBC schedule", "dobc_schedule_rule", None, ["dobc_speed_max_hz"]),
     ("afc", "IAFC delay d and gain mu", "=dominant_pole_actual_FR", None,
      ["delay", "mu", "mu_max_numeric", "p_worst_predicted", "thesis_delay", "thesis_mu_single"]),

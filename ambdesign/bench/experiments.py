@@ -465,6 +465,12 @@ def prbs_at_speed_record(sp: Spindle, K, dt, substeps, spec: PRBSSpec, noise_std
 
 #: ``prbs_amplitude_rule`` when the records' reading lowered the PRBS amplitude (:func:`prbs_amplitude`)
 AMPLITUDE_RULE = "excursion_fraction"
+#: the most times the PRBS records are run again at a lower amplitude (:func:`run_experiments`); the reading
+#: after the last is recorded (``prbs_peak_um``) and the touchdown gate still checks every record
+PRBS_AMPLITUDE_ROUNDS = 3
+#: a rerun's reading within this share above kappa c ends the rounds: what does not scale (the levitated offset,
+#: the noise) is about 2 % of the reading on the bench (0.5 of 25 um), and half the clearance leaves the margin
+PRBS_AMPLITUDE_RTOL = 0.02
 
 
 def sensor_radial_peak_um(y: np.ndarray) -> float:
@@ -525,10 +531,15 @@ def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: floa
     first = out[-2 - contact:len(out) - contact]
     peak0 = max(sensor_radial_peak_um(r.y) for r, _ in first)
     clearance_um = plant.clearance_m * 1e6 if isinstance(plant, Spindle) else None
-    rule, a = prbs_amplitude(peak0, pe, clearance_um)
-    if rule != "recipe":
-        log(f"PRBS records peak at {peak0:.1f} um (> {pe.excursion_fraction:g} of the {clearance_um:g} um clearance): "
-            f"run again at {a:.3g} V instead of {pe.amplitude_v:g} V")
+    rule, peak, rounds = "recipe", peak0, 0
+    # the reading is linear in the amplitude only about the centre (the levitated offset, the noise and the force
+    # law do not scale, and a record that touched down was clipped by its contact): scaled again from each round's
+    # own reading until it is within the fraction, at most PRBS_AMPLITUDE_ROUNDS times
+    while (rounds < PRBS_AMPLITUDE_ROUNDS and (step := prbs_amplitude(peak, pe, clearance_um))[0] != "recipe"
+           and (rounds == 0 or peak > (1 + PRBS_AMPLITUDE_RTOL) * pe.excursion_fraction * clearance_um)):
+        rule, a, rounds = step[0], step[1], rounds + 1
+        log(f"PRBS records peak at {peak:.1f} um (> {pe.excursion_fraction:g} of the {clearance_um:g} um clearance): "
+            f"run again at {a:.3g} V instead of {pe.amplitude_v:.3g} V")
         pe = pe.model_copy(update={"amplitude_v": a})
         redo = [] if at_speed_hz is None else [(prbs_at_speed_record, (plant, K, dt, substeps, pe, noise_std_um, x0, at_speed_hz))]
         redo += [(prbs_record, (plant, K, dt, substeps, pe, dur, seed, noise_std_um, x0)) for _, dur, seed in names]
@@ -536,9 +547,10 @@ def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: floa
         if at_speed_hz is not None:
             out[0] = again[0]
         out[len(out) - contact - 2:len(out) - contact] = again[-2:]
-    amplitude = {"prbs_amplitude_rule": rule, "prbs_amplitude_v": float(pe.amplitude_v),
-                 "prbs_pilot_peak_um": peak0, "prbs_excursion_fraction": float(spec.prbs.excursion_fraction),
-                 "prbs_peak_um": max(sensor_radial_peak_um(r.y) for r, _ in out[-2 - contact:len(out) - contact])}
+        peak = max(sensor_radial_peak_um(r.y) for r, _ in out[-2 - contact:len(out) - contact])
+    amplitude = {"prbs_amplitude_rule": rule, "prbs_amplitude_v": float(pe.amplitude_v), "prbs_pilot_peak_um": peak0,
+                 "prbs_excursion_fraction": float(spec.prbs.excursion_fraction), "prbs_peak_um": peak,
+                 "prbs_amplitude_rounds": rounds}
     recs, excs, angle = {}, {}, None
     if contact:
         recs["contact"], excs["contact"] = out.pop()

@@ -387,7 +387,7 @@ def unmodelled_resonances(frd_f_hz, residual, dt: float, model=None) -> list[Res
     points the interpolation of r does not see (zoo-s0-016:
     the first bending mode at 1088 Hz, which the identified model lacks, between the sweep points
     at 1060 and 1120 Hz where r is 0.32, against 0.13 and 0.11 at 1000 and 1200 Hz; the fit puts
-    it at 1089.9 Hz with zeta 0.0063 and a peak of 1.72, where the log-log interpolation of r
+    it at 1089.9 Hz with zeta 0.0063 and a peak of 1.36 (the truth's error there: 1.68), where the log-log interpolation of r
     stays at 0.32).  A wider mode is resolved by the sweep's own points (the interpolation bounds
     it), and a mode the fit places outside the bracket is not between these two points.
 

@@ -45,8 +45,8 @@ in stabilise.h5's metrics: ``mode_shift_low_fraction``, ``mode_shift_high_fracti
 standstill mode, ``mode_shift_all_modes_hz``) and the codes above.
 
 Rules recorded in the artefact (``mode_shift_rule``): ``"model_at_speed"`` (measured, the default
-``stabilise.mode_shift_fraction: auto``), ``"no_flexible_mode"`` (neither model has a lightly damped
-mode in the band: nothing to shift, and the model at speed a design model for the rigid body's whirls,
+``stabilise.mode_shift_fraction: auto``), ``"no_flexible_mode"`` (the standstill model or the model at
+speed has no lightly damped mode in the band: nothing to shift, and the model at speed a design model for the rigid body's whirls,
 :attr:`Drift.takes_model_at_speed`), ``"no_spin"`` (the recipe never spins: 0), ``"recipe"`` (a
 number in the recipe: every mode shifted by it, both ways).  ``auto`` with speeds but no record at
 speed cannot be decided: the stage says so (exit 2).
@@ -160,7 +160,7 @@ class Drift:
         With no bending mode to shift, the record at speed still measures what spin does to the
         rigid body (issue 14, zoo-s0-014): a tilting rotor on bearings of net stiffness k
         (negative for an AMB's open loop), I_d th'' - j I_p W th' + k th = 0 for the complex tilt
-        th = th_x + j th_y, whirls at w = (I_p W +- sqrt(I_p^2 W^2 + 4 I_d k)) / (2 I_d): a nutation
+        th = th_x + j th_y, whirls at w = (I_p W +- sqrt(I_p^2 W^2 + 4 I_d k)) / (2 I_d) (rad/s, W in rad/s): a nutation
         rising to (I_p / I_d) W and a precession falling to |k| / (I_p W) (zoo-s0-014 at 1500 Hz: 239 and
         15 Hz in the model at speed, neither in the standstill model).  Both lie below the flexible
         modes' floor :data:`F_MIN_HZ`, so no shifted copy of the standstill model can stand in for
