@@ -203,7 +203,8 @@ def test_a_diverged_run_is_a_failed_verify_not_a_refused_write(small_chain, tmp_
     psd = np.ones(7)
     psd[0] = np.nan  # a spectrum of the overflowed record: off the time axis, left out
     res = [ScenarioResult("diverged", {"final_um": Gate(float("nan"), 5.0, "<", "um")},
-                          {"rms_um": float("nan"), "peak_um": float("inf"), "lift_s": 0.3, "per_axis": [1.0, np.nan]},
+                          {"rms_um": float("nan"), "peak_um": float("inf"), "lift_s": 0.3, "per_axis": [1.0, np.nan],
+                           "delay_s": None},
                           {"t": t, "y": y, "u": np.zeros((10, 4)), "i": np.zeros((20, 4)), "psd": psd,
                            "psd_f": np.arange(7.0), "none": np.zeros((0, 4))})]
     ctx = SimpleNamespace(recipe=load_recipe(small_chain[0]), recipe_path=small_chain[0], out_dir=d,
@@ -213,6 +214,7 @@ def test_a_diverged_run_is_a_failed_verify_not_a_refused_write(small_chain, tmp_
     art = VerifyArtefact.read(d / "verify.h5", force=True)
     assert art.metrics["passed"] == 0.0 and art.metrics["diverged.lift_s"] == 0.3
     assert "diverged.rms_um" not in art.metrics and art.metrics["diverged.nonfinite_metrics"] == 3.0
+    assert "diverged.delay_s" in art.not_applicable  # None is not applicable, not non-finite
     assert art.metrics["diverged.series_cut_at_s"] == pytest.approx(0.6)
     ser = art.series["diverged"]
     assert ser["y"].shape == ser["u"].shape == (6, 4) and ser["t"].shape == (6,)

@@ -123,12 +123,17 @@ def _write(ctx: StageContext, results) -> Path:
 
 
 def _nonfinite(v) -> bool:
-    """Whether a metric's value is a number, or a list of numbers, with a NaN or Inf in it (None, text: no)."""
+    """Whether a metric's value is a number, or a list of numbers, with a NaN or Inf in it.  None is not: it
+    is the not-applicable entry (verify.h5 keeps it as absent, in its ``not_applicable`` list); text is not
+    either."""
+    if v is None or isinstance(v, (str, bytes)):
+        return False
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return any(_nonfinite(x) for x in np.asarray(v, dtype=object).ravel())
     try:
-        a = np.asarray(v, dtype=float)
+        return not np.isfinite(float(v))
     except (TypeError, ValueError):
         return False
-    return a.size > 0 and not bool(np.all(np.isfinite(a)))
 
 
 def _finite_series(series: dict) -> tuple[dict, float | None, list[str]]:
