@@ -97,26 +97,28 @@ def test_a_number_or_no_speed_records_are_not_the_rule():
 def test_the_dc_corner_is_the_narrowest_that_meets_the_settling_floor_and_the_ramp():
     """notch_dc_bandwidth_hz auto: f_c = max(floor, alpha max_i |d_i'| / (2 pi kappa eps_i)).  Small thresholds make
     the ramp's bound 1.27 Hz, above the 0.5 Hz floor: brute force, the DC tracker on the 100 Hz/s ramp at that f_c
-    lags the governing residual's DC part by kappa eps (within 3 %), and at the floor (the former hand-set corner)
+    lags the governing residual's DC part by kappa eps (to 1e-3), and at the floor (the former hand-set corner)
     by 2.5 times as much.  Large thresholds leave the floor; a number is the recipe's."""
     alpha, kappa = 100.0, 0.25
     for eps, rule in ((np.array([0.1, 0.05]), "speed_ramp_tracking"), (np.array([0.3, 0.15]), "settling_floor")):
         ch = rp.resolve_notch(_records(), _dec(), DT, alpha, lambda d, r: eps)
         bound = max(alpha * np.abs(DSLOPE) / (2 * np.pi * kappa * eps))
+        # the same closed form evaluated twice (rounding only)
         assert ch.choice.dc_bandwidth_hz == pytest.approx(bound, rel=1e-9)
         assert ch.dc_rule == rule and ch.dc_bandwidth_hz == pytest.approx(max(bound, 0.5), rel=1e-12)
         assert ch.metrics(eps)["notch_dc_memory_s"] == pytest.approx(1 / (2 * np.pi * ch.dc_bandwidth_hz), rel=1e-12)
     eps = np.array([0.1, 0.05])
     ch = rp.resolve_notch(_records(), _dec(), DT, alpha, lambda d, r: eps)
     fc, i = ch.dc_bandwidth_hz, ch.choice.governing[1]
-    assert fc == pytest.approx(1.2732, rel=1e-4) and i == 0
+    assert fc == pytest.approx(4 / np.pi, rel=1e-12) and i == 0  # 100 * 2e-3 / (2 pi 0.25 0.1), rounding only
 
     def lag(f):
         e, _ = _ramp_error(10.0, f, alpha, dc=True, lines=False, t_s=8 / (2 * np.pi * f) + 0.5)
         return np.median(_windowed_rms(e)[int(8 / (2 * np.pi * f) / DT):, i])
 
-    assert lag(fc) == pytest.approx(kappa * eps[i], rel=0.03)
-    assert lag(0.5) == pytest.approx(kappa * eps[i] * fc / 0.5, rel=0.03)
+    # what is left after 8 time constants of the tracker's start (e^-8 = 3.4e-4 of the lag; measured 3.5e-4)
+    assert lag(fc) == pytest.approx(kappa * eps[i], rel=1e-3)
+    assert lag(0.5) == pytest.approx(kappa * eps[i] * fc / 0.5, rel=1e-3)
     assert rp.resolve_notch(_records(), _dec(notch_dc_bandwidth_hz=0.3), DT, alpha, lambda d, r: eps).dc_bandwidth_hz == 0.3
     assert rp.dc_corner(_dec(notch_dc_bandwidth_hz=0.3)) == ("recipe", 0.3)
 
@@ -133,8 +135,10 @@ def test_the_dc_corner_and_the_thresholds_meet_at_their_fixed_point():
 
     ch = rp.resolve_notch(_records(), _dec(), DT, alpha, eps_of)
     own = max(alpha * np.abs(DSLOPE) / (2 * np.pi * 0.25 * eps_of(_dec(notch_dc_bandwidth_hz=ch.dc_bandwidth_hz), None)))
-    assert ch.dc_rule == "speed_ramp_tracking" and ch.dc_bandwidth_hz == pytest.approx(own, rel=0.02)
-    assert ch.dc_bandwidth_hz < 0.9 * 1.2732  # the first step's eps (no tracker) would have given 1.27 Hz
+    # the fixed point stops once a step moves f_c by less than NOTCH_RULE_RTOL: the rule's value at the resolved f_c
+    # is within that of it (measured 0.22 %)
+    assert ch.dc_rule == "speed_ramp_tracking" and ch.dc_bandwidth_hz == pytest.approx(own, rel=rp.NOTCH_RULE_RTOL)
+    assert ch.dc_bandwidth_hz < 0.9 * 4 / np.pi  # the first step's eps (no tracker) would have given 1.27 Hz
 
 
 def test_a_fixed_point_that_does_not_settle_is_refused_not_taken():

@@ -37,7 +37,7 @@ def test_rule_scales_a_linear_loop_to_the_fraction():
         rule, a = ex.prbs_amplitude(r0, spec, c)
         if r0 > 0.5 * c:
             assert rule == "excursion_fraction" and a < spec.amplitude_v
-            assert run(a) == pytest.approx(0.5 * c, rel=1e-9)
+            assert run(a) == pytest.approx(0.5 * c, rel=1e-9)  # a linear loop: exact but for rounding
         else:
             assert (rule, a) == ("recipe", 0.3)
     assert ex.prbs_amplitude(r0, spec, None) == ("recipe", 0.3)

@@ -528,16 +528,17 @@ def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: floa
         log(f"PRBS on the touchdown bearings, rotor resting ({cp.duration_s:g} s, no controller)")
         tasks.append((contact_record, (plant, dt, substeps, cp, noise_std_um)))
     out = run_independent(tasks, workers)  # the simulator holds the GIL: processes, not threads
-    first = out[-2 - contact:len(out) - contact]
-    peak0 = max(sensor_radial_peak_um(r.y) for r, _ in first)
+    k = len(out) - contact  # out: [at speed], 4 sweep channels, prbs, validation, [contact]
     clearance_um = plant.clearance_m * 1e6 if isinstance(plant, Spindle) else None
-    rule, peak, rounds = "recipe", peak0, 0
+    peak0 = peak = max(sensor_radial_peak_um(r.y) for r, _ in out[k - 2:k])
+    rule, rounds = "recipe", 0
     # the reading is linear in the amplitude only about the centre (the levitated offset, the noise and the force
     # law do not scale, and a record that touched down was clipped by its contact): scaled again from each round's
-    # own reading until it is within the fraction, at most PRBS_AMPLITUDE_ROUNDS times
-    while (rounds < PRBS_AMPLITUDE_ROUNDS and (step := prbs_amplitude(peak, pe, clearance_um))[0] != "recipe"
-           and (rounds == 0 or peak > (1 + PRBS_AMPLITUDE_RTOL) * pe.excursion_fraction * clearance_um)):
-        rule, a, rounds = step[0], step[1], rounds + 1
+    # own reading, at most PRBS_AMPLITUDE_ROUNDS times, until within the fraction (after a rescale: to the tolerance)
+    while (clearance_um is not None and rounds < PRBS_AMPLITUDE_ROUNDS
+           and peak > (1 + (PRBS_AMPLITUDE_RTOL if rounds else 0.0)) * pe.excursion_fraction * clearance_um):
+        rule, a = prbs_amplitude(peak, pe, clearance_um)
+        rounds += 1
         log(f"PRBS records peak at {peak:.1f} um (> {pe.excursion_fraction:g} of the {clearance_um:g} um clearance): "
             f"run again at {a:.3g} V instead of {pe.amplitude_v:.3g} V")
         pe = pe.model_copy(update={"amplitude_v": a})
@@ -546,8 +547,8 @@ def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: floa
         again = run_independent(redo, workers)
         if at_speed_hz is not None:
             out[0] = again[0]
-        out[len(out) - contact - 2:len(out) - contact] = again[-2:]
-        peak = max(sensor_radial_peak_um(r.y) for r, _ in out[-2 - contact:len(out) - contact])
+        out[k - 2:k] = again[-2:]
+        peak = max(sensor_radial_peak_um(r.y) for r, _ in out[k - 2:k])
     amplitude = {"prbs_amplitude_rule": rule, "prbs_amplitude_v": float(pe.amplitude_v), "prbs_pilot_peak_um": peak0,
                  "prbs_excursion_fraction": float(spec.prbs.excursion_fraction), "prbs_peak_um": peak,
                  "prbs_amplitude_rounds": rounds}

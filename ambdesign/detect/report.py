@@ -585,11 +585,11 @@ def resolve_notch(records: list, dec, dt: float, ramp_hz_per_s: float | None, ep
 
     B = dec.notch_bandwidth_hz
     if B != "auto":
-        return NotchChoice("recipe", float(B), dc_rule=(r := dc_corner(dec))[0], dc_bandwidth_hz=r[1])
+        return NotchChoice("recipe", float(B), None, [], *dc_corner(dec))
     pos = [r for r in records if r.speed_hz > 0]
     for rule_name, lacking in (("no_harmonics", not dec.notch_harmonics), ("no_speed_records", len(pos) < 2)):
-        if lacking:
-            return NotchChoice(rule_name, NOTCH_NO_RECORDS_HZ, dc_rule=(r := dc_corner(dec))[0], dc_bandwidth_hz=r[1])
+        if lacking:  # no ramp data read: f_c the recipe's number or the floor
+            return NotchChoice(rule_name, NOTCH_NO_RECORDS_HZ, None, [], *dc_corner(dec))
     skip = int(round(dec.arm_s / dt))
     lines = [notch.line_amplitudes(r.r[skip:], r.angle[skip:], dec.notch_harmonics) for r in pos]
 
