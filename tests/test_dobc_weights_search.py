@@ -140,10 +140,10 @@ def test_weights_memo_same_as_one_at_a_time():
 
 
 def test_rule_checks_in_batches_same_record():
-    """``auto_select: prediction`` with the checks run as tasks, two candidates at a time on two
-    forked workers, keeps the serial record: the same trials in the same order with the same
-    verdicts and numbers, the same choice and the same chosen filter (a batch's candidates after
-    the first that passes are not recorded)."""
+    """``auto_select: prediction`` with the checks run on two forked workers, a stride of the
+    prediction's order each (:func:`ambdesign.invert.weights.checks_in_order`), keeps the serial
+    record: the same trials in the same order with the same verdicts and numbers, the same choice
+    and the same chosen filter (candidates after the first that passes are not recorded)."""
     from ambdesign.runtime import can_fork
 
     if not can_fork():
@@ -160,6 +160,29 @@ def test_rule_checks_in_batches_same_record():
     if serial.design is not None:
         for x in ("A", "B", "C", "D"):
             assert np.array_equal(getattr(batched.design.Q, x), getattr(serial.design.Q, x))
+
+
+class _FakeTrial:
+    def __init__(self, k, passed):
+        self.k, self.passed = k, passed
+
+
+def _fake_check(c, dd, pred, passing):
+    return _FakeTrial(c, c in passing)
+
+
+@pytest.mark.parametrize("passing", [(), (0,), (1,), (5, 6), (13, 2), (29,)])
+@pytest.mark.parametrize("workers", [1, 2, 3])
+def test_checks_in_order_is_the_serial_find_first(passing, workers):
+    """:func:`ambdesign.invert.weights.checks_in_order` on forked workers (a stride each, stopped
+    by the shared first-pass index) gives the serial record: every item in order up to and
+    including the first passing one (all 30 where none passes), each the check's own result."""
+    items = [(k, None, 0.0) for k in range(30)]
+    got = wt.checks_in_order(items, (set(passing),), workers, check=_fake_check)
+    first = min(passing) if passing else len(items) - 1
+    assert [t.k for t in got] == list(range(first + 1))
+    assert [t.passed for t in got] == [k in passing for k in range(first + 1)]
+    assert wt._FIRST_PASS is None
 
 
 def test_weight_bound_pointwise_minimum():

@@ -1011,7 +1011,7 @@ def choose(spec, plants: dict, K, frd, dt: float, design: Callable, alphas, log=
     iteration skips the gammas below :func:`ambdesign.invert.dobc.weight_bound`, a certified lower
     bound from the weights alone, so it visits the same gammas with fewer SB10DD calls), W is built
     once per peak and W_u once per (order, corner), and the checks run in the prediction's order
-    as tasks, one candidate per worker at a time (the record stops at the first that passes, as
+    as one task per worker that stops at the first pass found (:func:`checks_in_order`; the record stops at the first that passes, as
     one after the other).  The checks themselves (issue 19): the frozen-alpha radii from the
     loop's state matrix for every alpha at once (:func:`ambdesign.invert.dobc.frozen_radii`), the
     small-gain index for every alpha at once with the estimator's response computed once per
@@ -1239,7 +1239,7 @@ class _Search:
 
     def run(self, out: "WeightChoice", fam: list) -> None:
         """Search ``fam`` into ``out`` by the rule of :func:`choose` (``auto_select``)."""
-        from ..runtime import default_workers, run_independent
+        from ..runtime import run_independent
 
         spec, model, K, dt, log, workers = self.spec, self.plants["model"], self.K, self.dt, self.log, self.workers
         args = (self.plants, K, self.alphas, self.unc, self.sets, self.limits, self.frd_loop, self.model_loop_radius)
@@ -1254,14 +1254,11 @@ class _Search:
                 if dd is None:
                     _refuse_synthesis(out, fam[i], err, log)
             order = sorted((i for i in range(len(fam)) if built[i][0] is not None), key=lambda i: (-pred[i], i))
-            # the checks in the order, as tasks, a batch of one per worker at a time
-            batch = max(1, min(default_workers() if workers is None else workers, len(order)))
-            for start in range(0, len(order), batch):
-                idx = order[start:start + batch]
-                done = run_independent([(_check, (fam[i], built[i][0], float(pred[i])) + args) for i in idx], workers)
-                for i, trial in zip(idx, done):
-                    if _record(out, trial, built[i][0], weights_of[i], log):
-                        return
+            # the checks in the order up to the first that passes, as one after the other (:func:`checks_in_order`)
+            trials = checks_in_order([(fam[i], built[i][0], float(pred[i])) for i in order], args, workers)
+            for i, trial in zip(order, trials):
+                if _record(out, trial, built[i][0], weights_of[i], log):
+                    return
             return
         for i in range(len(fam)):  # auto_select peak: synthesised here, in the family's order
             dd, err = _synthesise(self.design, *weights_of[i][:2], fam[i].noise)
@@ -1272,6 +1269,64 @@ class _Search:
             trial = _check(fam[i], dd, predicted_reduction_db(spec, dd, model, K, dt), *args)
             if _record(out, trial, dd, weights_of[i], log):
                 return
+
+
+#: The lowest place (in the prediction's order) of a candidate found passing by any worker of
+#: :func:`checks_in_order` so far: a shared integer, made before the workers fork and inherited by
+#: them (Dask's local schedulers cannot stop a running task; a shared index is how a find-first
+#: search stops the others).  None outside a search.
+_FIRST_PASS = None
+
+
+def checks_in_order(items: list, args: tuple, workers: int | None = None, check: Callable | None = None) -> list:
+    """The trials of :func:`_check` (or ``check``) on ``items`` ((candidate, design, prediction)
+    each) in their order, up to and including the first that passes (all of them when none does):
+    the record one after the other gives.
+
+    On ``workers`` processes (:func:`ambdesign.runtime.run_independent`, one task each) worker j
+    checks the items j, j + n, j + 2 n, ... in order and skips those placed after the first pass
+    any worker has found (:data:`_FIRST_PASS`); every item placed before the first passing one is
+    checked, since no pass below it is ever found.  Why one task per worker, not one per item
+    (issue 19): each task forks the workers and pickles the checks' sets and loops (1.4 MB on the
+    variant), 0.07 s against the 0.12-0.18 s a check takes, and the variant's 162 checks went in 81
+    rounds; now in one, with at most one check per worker beyond the first pass.  Scheduling only:
+    every check is the same call on the same data."""
+    import multiprocessing
+
+    from ..runtime import default_workers, run_independent
+
+    global _FIRST_PASS
+    check = _check if check is None else check
+    n = max(1, min(default_workers() if workers is None else workers, len(items)))
+    _FIRST_PASS = multiprocessing.get_context("fork").Value("q", len(items))
+    try:
+        runs = [[(k,) + tuple(items[k]) for k in range(j, len(items), n)] for j in range(n)]
+        got: dict = {}
+        for part in run_independent([(_check_stride, (run, check) + tuple(args)) for run in runs if run], workers):
+            got.update(part)
+    finally:
+        _FIRST_PASS = None
+    out = []
+    for k in range(len(items)):
+        out.append(got[k])
+        if got[k].passed:
+            break
+    return out
+
+
+def _check_stride(run: list, check: Callable, *args) -> dict:
+    """``check`` on each (place, candidate, design, prediction) of ``run`` (increasing places) up to
+    its first pass, skipping those placed after :data:`_FIRST_PASS`: {place: trial}."""
+    got = {}
+    for k, c, dd, pred in run:
+        if k > _FIRST_PASS.value:
+            break
+        got[k] = check(c, dd, pred, *args)
+        if got[k].passed:
+            with _FIRST_PASS.get_lock():
+                _FIRST_PASS.value = min(_FIRST_PASS.value, k)
+            break
+    return got
 
 
 #: :func:`_check` takes the frozen-alpha radius on the model from the loop's structure
