@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 RECIPE ?= recipes/ambs.yaml
 OUT    ?= artefacts
 
-.PHONY: install run test test-slow test-costs bench bench-chain clean plant verify variant config2 rotor-b own-fe zoo-001 zoo-000 examples zoo deploy
+.PHONY: install run test test-slow test-costs bench bench-chain clean plant verify variant config2 rotor-b own-fe zoo-001 zoo-000 examples zoo deploy ci-plants
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -57,6 +57,20 @@ zoo-001: $(STAMP)
 # 755 Hz), commissioned; proposed as CI's second zoo spindle (.ci/run)
 zoo-000: $(STAMP)
 	$(AMB) run recipes/zoo_s0_000.yaml --out $(OUT)/zoo_s0_000
+
+# CI's other shipped plants (.ci/run), each run end to end and its metrics compared with its stored table
+# (tests/metric_tables/: a refactoring changes no result).  `make -j2 --output-sync=target ci-plants` runs two chains
+# at a time, each on one worker process and one thread (AMB_WORKERS=1 AMB_THREADS=1): a chain alone keeps 1.7 of
+# the two cores busy (its serial parts leave one idle), two single-worker chains keep both; the results do not
+# depend on the workers (tests/test_verify_parallel.py, tests/test_stabilise_search.py), and the tables check it.
+# Listed the longest first, so that the last chain started is a short one
+CI_PLANTS := ambs_variant own_spindle_fe zoo_s0_000 zoo_s0_001 ambs_config2 own_spindle_file
+ci-plants: $(addprefix ci-plant-,$(CI_PLANTS))
+
+ci-plant-%: $(STAMP)
+	@t0=$$(date +%s); AMB_WORKERS=1 AMB_THREADS=1 $(AMB) run recipes/$*.yaml --out $(OUT)/ci/$* \
+	  && $(PY) tools/metric_table.py check $(OUT)/ci/$* tests/metric_tables/$*.json; rc=$$?; \
+	  echo "ci: $* $$(( $$(date +%s) - t0 )) s, exit $$rc"; exit $$rc
 
 examples: $(STAMP)
 	$(PY) recipes/examples/make_examples.py
