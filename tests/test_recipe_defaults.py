@@ -59,3 +59,16 @@ def test_ci_recipes_run_on_the_rules(name):
     raw = yaml.safe_load((ROOT / "recipes" / f"{name}.yaml").read_text())
     written = [".".join(p + (k,)) for p, k, _ in RULES if _get(raw, p, k) is not None]
     assert written == list(held)
+
+
+def test_ci_runs_these_recipes():
+    """CI (.ci/run) runs the default recipe (`make run`) and the Makefile's CI_PLANTS (`make ci-plants`),
+    each with its metrics table: the same recipes as :data:`CI`."""
+    from conftest import ROOT
+
+    line = next(s for s in (ROOT / "Makefile").read_text().splitlines() if s.startswith("CI_PLANTS :="))
+    plants = line.split(":=", 1)[1].split()
+    assert sorted(["ambs"] + plants) == sorted(CI) and len(plants) == len(set(plants))
+    assert all((ROOT / "tests" / "metric_tables" / f"{r}.json").is_file() for r in CI)
+    run = (ROOT / ".ci" / "run").read_text()
+    assert "make -j2 --output-sync=target ci-plants" in run and "metric_tables/ambs.json" in run
