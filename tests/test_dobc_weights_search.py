@@ -182,7 +182,7 @@ def test_checks_in_order_is_the_serial_find_first(passing, workers):
     first = min(passing) if passing else len(items) - 1
     assert [t.k for t in got] == list(range(first + 1))
     assert [t.passed for t in got] == [k in passing for k in range(first + 1)]
-    assert wt._FIRST_PASS is None
+    assert wt._FIRST_PASS == [None]
 
 
 def test_weight_bound_pointwise_minimum():

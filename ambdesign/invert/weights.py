@@ -1274,8 +1274,9 @@ class _Search:
 #: The lowest place (in the prediction's order) of a candidate found passing by any worker of
 #: :func:`checks_in_order` so far: a shared integer, made before the workers fork and inherited by
 #: them (Dask's local schedulers cannot stop a running task; a shared index is how a find-first
-#: search stops the others).  None outside a search.
-_FIRST_PASS = None
+#: search stops the others).  A one-element list, its entry None outside a search (the module's
+#: binding never changes: tests/q0_cache.py watches rebound module globals).
+_FIRST_PASS: list = [None]
 
 
 def checks_in_order(items: list, args: tuple, workers: int | None = None, check: Callable | None = None) -> list:
@@ -1295,17 +1296,16 @@ def checks_in_order(items: list, args: tuple, workers: int | None = None, check:
 
     from ..runtime import default_workers, run_independent
 
-    global _FIRST_PASS
     check = _check if check is None else check
     n = max(1, min(default_workers() if workers is None else workers, len(items)))
-    _FIRST_PASS = multiprocessing.get_context("fork").Value("q", len(items))
+    _FIRST_PASS[0] = multiprocessing.get_context("fork").Value("q", len(items))
     try:
         runs = [[(k,) + tuple(items[k]) for k in range(j, len(items), n)] for j in range(n)]
         got: dict = {}
         for part in run_independent([(_check_stride, (run, check) + tuple(args)) for run in runs if run], workers):
             got.update(part)
     finally:
-        _FIRST_PASS = None
+        _FIRST_PASS[0] = None
     out = []
     for k in range(len(items)):
         out.append(got[k])
@@ -1317,14 +1317,14 @@ def checks_in_order(items: list, args: tuple, workers: int | None = None, check:
 def _check_stride(run: list, check: Callable, *args) -> dict:
     """``check`` on each (place, candidate, design, prediction) of ``run`` (increasing places) up to
     its first pass, skipping those placed after :data:`_FIRST_PASS`: {place: trial}."""
-    got = {}
+    got, first = {}, _FIRST_PASS[0]
     for k, c, dd, pred in run:
-        if k > _FIRST_PASS.value:
+        if k > first.value:
             break
         got[k] = check(c, dd, pred, *args)
         if got[k].passed:
-            with _FIRST_PASS.get_lock():
-                _FIRST_PASS.value = min(_FIRST_PASS.value, k)
+            with first.get_lock():
+                first.value = min(first.value, k)
             break
     return got
 
