@@ -3,6 +3,7 @@ parallel on Dask.
 
     python benchmarks/zoo.py --n 24 --seed 0 --json zoo.json
     python benchmarks/zoo.py --n 2 --scenarios levitate step_force --json /tmp/zoo.json
+    python benchmarks/zoo.py --n 24 --seed 1 --only 7 17 --json /tmp/zoo.json   (two of seed 1's spindles)
     python benchmarks/zoo.py --n 24 --scheduler tcp://host:8786 --json zoo.json
 
 Default cluster: a ``dask.distributed.LocalCluster`` with 2 single-threaded worker processes;
@@ -193,6 +194,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
     ap.add_argument("--workers", type=int, default=2, help="LocalCluster worker processes (1 thread each)")
     ap.add_argument("--scenarios", nargs="*", default=None, help="verify scenario names or kinds to keep (default: all)")
+    ap.add_argument("--only", type=int, nargs="*", default=None,
+                    help="run only these indices of the seed's N spindles (the same spindles as in the full run)")
     ap.add_argument("--out", default=None, help="work folder (default: next to --json)")
     ap.add_argument("--json", required=True, dest="json_out")
     ap.add_argument("--figures", choices=("on", "off"), default="off",
@@ -208,6 +211,11 @@ def main(argv=None) -> int:
     work = Path(a.out) if a.out else json_out.with_suffix("") .parent / f"{json_out.stem}_work"
     zoo_dir = work / "recipes"
     recipes = generate(a.n, a.seed, zoo_dir)
+    if a.only is not None:  # the generator draws every spindle of the seed in order: index i is the same one
+        bad = [i for i in a.only if not 0 <= i < a.n]
+        if bad:
+            ap.error(f"--only {bad}: indices must be within 0 .. {a.n - 1} (--n {a.n})")
+        recipes = [recipes[i] for i in sorted(set(a.only))]
     env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg",
            "AMB_THREADS": "1", "AMB_WORKERS": "1"}  # one spindle per single-threaded worker
     os.environ.update(env)
@@ -236,7 +244,7 @@ def main(argv=None) -> int:
     summ = summarise(results, retried)
     summ["wall_time_s"] = time.time() - t0
     summ["scheduler"] = a.scheduler or f"LocalCluster({a.workers} workers x 1 thread)"
-    report = {"n": a.n, "seed": a.seed, "scenarios": a.scenarios, "summary": summ, "spindles": results}
+    report = {"n": a.n, "seed": a.seed, "only": a.only, "scenarios": a.scenarios, "summary": summ, "spindles": results}
     json_out.parent.mkdir(parents=True, exist_ok=True)
     json_out.write_text(json.dumps(report, indent=1))
     print()
