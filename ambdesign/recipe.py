@@ -576,6 +576,14 @@ class SweepSpec(Strict):
     f_max_hz: Pos = _D("Highest sweep frequency (Hz); above f_min_hz and below the Nyquist frequency 1/(2 dt_s).",
                        3000.0)
     n_freq: Annotated[int, Field(ge=3, le=400)] = _D("Number of log-spaced sweep frequencies.", 100)
+    extend: Literal["nyquist"] | None = _D(
+        "Above f_max_hz the sweep goes on at the log grid's own spacing, (f_max_hz / f_min_hz)^(1 / (n_freq - 1)), "
+        "up to the last step below the Nyquist frequency less one bin of the measuring window, 1/(2 dt_s) - "
+        "1/measure_s (rule nyquist; the bench: 8 frequencies from 3178 to 4756 Hz at 10 kHz): a sensor sampled at "
+        "1/dt_s measures any sine below Nyquist whose window holds an integer number of periods, and above the "
+        "sweep the model's modes and the controller's gain are otherwise checked by nothing the rig measured (zoo "
+        "s0-010's LQGi, unstable at a 3932 Hz mode above a 3 kHz sweep; zoo_s0_001's 3.3 kHz modes unchecked).  "
+        "None: the sweep stops at f_max_hz.", "nyquist")
     amplitude_v: Pos = _D("Sine amplitude on each command (V).", 0.3)
     settle_s: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)] = _D(
         "Settling time per frequency before measuring (s).", 0.03)
@@ -613,6 +621,16 @@ class SweepSpec(Strict):
         if self.f_max_hz <= self.f_min_hz:
             raise ValueError("f_max_hz must be above f_min_hz")
         return self
+
+    def extension_hz(self, dt: float) -> list[float]:
+        """The log grid's steps above ``f_max_hz`` (Hz, before snapping) that ``extend`` adds: the
+        ratio (f_max_hz / f_min_hz)^(1 / (n_freq - 1)) up to 1/(2 dt) - 1/measure_s (``extend``'s rule)."""
+        top = 0.5 / dt - 1.0 / self.measure_s
+        if self.extend != "nyquist" or top <= self.f_max_hz:
+            return []
+        ratio = (self.f_max_hz / self.f_min_hz) ** (1.0 / (self.n_freq - 1))
+        k = int(np.floor(np.log(top / self.f_max_hz) / np.log(ratio) + 1e-12))
+        return [float(self.f_max_hz * ratio ** i) for i in range(1, k + 1)]
 
 
 class ExperimentSpec(Strict):
@@ -1756,7 +1774,8 @@ class Recipe(Strict):
             if ex.prbs_at_speed and isinstance(self.plant, (BenchPlant, FEPlant)):
                 recs.append(("experiment.prbs.duration_s (at speed)", p.settle_s + p.duration_s))
             sw = ex.sweep
-            recs.append(("experiment.sweep (n_freq x (settle_s + measure_s))", sw.n_freq * (sw.settle_s + sw.measure_s)))
+            recs.append(("experiment.sweep ((n_freq + its extension) x (settle_s + measure_s))",
+                         (sw.n_freq + len(sw.extension_hz(dt))) * (sw.settle_s + sw.measure_s)))
         recs.append(("detect.decision.healthy_duration_s", self.detect.decision.healthy_duration_s))
         for sc in self.verify.scenarios:
             if hasattr(sc, "duration_s"):

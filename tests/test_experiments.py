@@ -41,9 +41,13 @@ def test_plant_artefact_experiments(plant_artefact):
     assert a.data["experiments/prbs/y"].shape == (n, 4)
     nf = len(a.data["experiments/sweep/freq_hz"])
     m = a.metrics
-    # the log-spaced pass (40 points, fewer where snapping merges neighbours) and the adaptive sweep's points
+    # the log-spaced pass (40 points, fewer where snapping merges neighbours), its extension above 3 kHz at the grid's
+    # ratio 1.157 up to Nyquist less one bin of the 0.03 s window (3472, 4019, 4652 Hz: 3 points, 4967 Hz top) and
+    # the adaptive sweep's points
     n_log = int(np.sum(a.data["experiments/sweep/log_spaced"]))
-    assert 30 <= n_log <= 40 and nf == n_log + m["sweep_refined_points"] == m["sweep_n_freq"]
+    assert m["sweep_extension_points"] == 3 and m["sweep_extend_rule"].startswith("nyquist")
+    assert 4000 < m["sweep_top_hz"] < 0.5 / 1e-4 - 1 / 0.03
+    assert 33 <= n_log <= 43 and nf == n_log + m["sweep_refined_points"] == m["sweep_n_freq"]
     assert np.all(np.diff(a.data["experiments/sweep/freq_hz"]) > 0)
     assert a.data["experiments/sweep/P_re"].shape == (nf, 4, 4)
     assert m["n_states"] == 100 and m["unstable_pole_count"] == 4

@@ -145,3 +145,22 @@ def test_identify_median_is_over_the_log_spaced_points():
     plain = val.frd_error_db(model, f, P, DT, (10.0, 2500.0))[0]
     assert plain > 2 * med  # the bias the mask removes
     assert val.frd_error_db(model, f_log, P[log_spaced], DT)[0] == med  # the same as the log-spaced sweep alone
+
+
+def test_the_extension_goes_on_at_the_grid_ratio_to_nyquist_less_one_bin():
+    """``extend: nyquist`` (the default) keeps the log grid below f_max_hz bit for bit and goes on at
+    its ratio to the last step below 1/(2 dt) - 1/measure_s (the bench's grid: 3180 ... 4760 Hz at
+    10 kHz, 8 points, each window an integer number of periods); ``extend: None`` stops at f_max_hz."""
+    spec = SweepSpec()
+    base, nb = ex.sweep_frequencies(spec.model_copy(update={"extend": None}), DT)
+    f, n = ex.sweep_frequencies(spec, DT)
+    assert np.array_equal(f[:len(base)], base) and np.array_equal(n[:len(base)], nb)
+    ext = f[len(base):]
+    ratio = (spec.f_max_hz / spec.f_min_hz) ** (1 / (spec.n_freq - 1))
+    top = 0.5 / DT - 1 / spec.measure_s
+    assert len(ext) == int(np.log(top / spec.f_max_hz) / np.log(ratio)) == 8
+    raw = spec.f_max_hz * ratio ** np.arange(1, 9)
+    assert np.all(np.abs(ext - raw) <= 0.5 / (n[len(base):] * DT))  # snapped to the window's 1/(n dt) grid
+    assert ext[-1] < top and spec.f_max_hz * ratio ** 9 > top
+    cycles = ext * n[len(base):] * DT
+    assert np.allclose(cycles, np.round(cycles), atol=1e-9)

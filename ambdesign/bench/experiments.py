@@ -153,8 +153,13 @@ def prbs_record(sp, K, dt, substeps, spec: PRBSSpec, duration_s: float, seed: in
 
 def sweep_frequencies(spec: SweepSpec, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Log-spaced sweep frequencies snapped so that each measurement window holds an integer
-    number of periods; returns (f_hz, window length in samples)."""
-    f = np.geomspace(spec.f_min_hz, spec.f_max_hz, spec.n_freq)
+    number of periods; returns (f_hz, window length in samples).
+
+    ``spec.extend`` "nyquist": the log grid goes on above ``f_max_hz`` at its own ratio up to the
+    Nyquist frequency less one bin of the window (:meth:`ambdesign.recipe.SweepSpec.extension_hz`;
+    a one-bin DFT over an integer number of periods separates a sine there from its alias at
+    1/dt - f, two bins away; at Nyquist itself they coincide)."""
+    f = np.concatenate([np.geomspace(spec.f_min_hz, spec.f_max_hz, spec.n_freq), spec.extension_hz(dt)])
     n_win = np.maximum(int(round(spec.measure_s / dt)), np.ceil(4.0 / (f * dt))).astype(int)
     cycles = np.maximum(1, np.round(f * n_win * dt))
     f = cycles / (n_win * dt)
