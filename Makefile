@@ -59,13 +59,14 @@ zoo-000: $(STAMP)
 	$(AMB) run recipes/zoo_s0_000.yaml --out $(OUT)/zoo_s0_000
 
 # CI's other shipped plants (.ci/run), each run end to end and its metrics compared with its stored table
-# (tests/metric_tables/: a refactoring changes no result).  `make -j2 --output-sync=target ci-plants` runs two chains
+# (tests/metric_tables/: a refactoring changes no result).  `make -k -j2 --output-sync=target ci-plants` runs two chains
 # at a time, each on one worker process and one thread (AMB_WORKERS=1 AMB_THREADS=1): a chain alone keeps 1.7 of
 # the two cores busy (its serial parts leave one idle), two single-worker chains keep both; the results do not
 # depend on the workers (tests/test_verify_parallel.py, tests/test_stabilise_search.py), and the tables check it.
 # Listed the longest first, so that the last chain started is a short one
 CI_PLANTS := ambs_variant own_spindle_fe zoo_s0_000 zoo_s0_001 ambs_config2 own_spindle_file
 ci-plants: $(addprefix ci-plant-,$(CI_PLANTS))
+.PHONY: $(addprefix ci-plant-,$(CI_PLANTS))
 
 ci-plant-%: $(STAMP)
 	@t0=$$(date +%s); AMB_WORKERS=1 AMB_THREADS=1 $(AMB) run recipes/$*.yaml --out $(OUT)/ci/$* \

@@ -194,7 +194,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
     ap.add_argument("--workers", type=int, default=2, help="LocalCluster worker processes (1 thread each)")
     ap.add_argument("--scenarios", nargs="*", default=None, help="verify scenario names or kinds to keep (default: all)")
-    ap.add_argument("--only", type=int, nargs="*", default=None,
+    ap.add_argument("--only", type=int, nargs="+", default=None,
                     help="run only these indices of the seed's N spindles (the same spindles as in the full run)")
     ap.add_argument("--out", default=None, help="work folder (default: next to --json)")
     ap.add_argument("--json", required=True, dest="json_out")

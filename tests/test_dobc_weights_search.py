@@ -185,6 +185,25 @@ def test_checks_in_order_is_the_serial_find_first(passing, workers):
     assert wt._FIRST_PASS == [None]
 
 
+@pytest.mark.parametrize("passing", [(), (1,), (7, 3)])
+def test_checks_in_order_in_this_process_stops_at_the_first_pass(passing, monkeypatch):
+    """Where the workers cannot fork (a dask.distributed worker), one stride in this process: the
+    checks made are those of one after the other, none beyond the first pass."""
+    import ambdesign.runtime as rt
+
+    monkeypatch.setattr(rt, "can_fork", lambda: False)
+    calls = []
+
+    def counted(c, dd, pred, passing):
+        calls.append(c)
+        return _fake_check(c, dd, pred, passing)
+
+    items = [(k, None, 0.0) for k in range(30)]
+    got = wt.checks_in_order(items, (set(passing),), 2, check=counted)
+    first = min(passing) if passing else len(items) - 1
+    assert calls == [t.k for t in got] == list(range(first + 1))
+
+
 def test_weight_bound_pointwise_minimum():
     """The bound's per-frequency value |W| |W_u| / sqrt(|W|^2 + |W_u|^2) is the minimum over the
     estimate x of |[W (1 - x); W_u x]| (scalar channel), checked by brute force over a grid of

@@ -45,8 +45,9 @@ def test_plant_artefact_experiments(plant_artefact):
     # ratio 1.157 up to Nyquist less one bin of the 0.03 s window (3472, 4019, 4652 Hz: 3 points, 4967 Hz top) and
     # the adaptive sweep's points
     n_log = int(np.sum(a.data["experiments/sweep/log_spaced"]))
-    assert m["sweep_extension_points"] == 3 and m["sweep_extend_rule"].startswith("nyquist")
-    assert 4000 < m["sweep_top_hz"] < 0.5 / 1e-4 - 1 / 0.03
+    assert m["sweep_extension_points"] + m["sweep_extension_dropped"] == 3 and m["sweep_extend_rule"].startswith("nyquist")
+    f = a.data["experiments/sweep/freq_hz"]
+    assert int(np.sum(f > 3000.0)) == m["sweep_extension_points"] and m["sweep_top_hz"] == f.max() < 0.5 / 1e-4 - 1 / 0.03
     assert 33 <= n_log <= 43 and nf == n_log + m["sweep_refined_points"] == m["sweep_n_freq"]
     assert np.all(np.diff(a.data["experiments/sweep/freq_hz"]) > 0)
     assert a.data["experiments/sweep/P_re"].shape == (nf, 4, 4)

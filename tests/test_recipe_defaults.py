@@ -71,4 +71,4 @@ def test_ci_runs_these_recipes():
     assert sorted(["ambs"] + plants) == sorted(CI) and len(plants) == len(set(plants))
     assert all((ROOT / "tests" / "metric_tables" / f"{r}.json").is_file() for r in CI)
     run = (ROOT / ".ci" / "run").read_text()
-    assert "make -j2 --output-sync=target ci-plants" in run and "metric_tables/ambs.json" in run
+    assert "\nmake -k -j2 --output-sync=target ci-plants OUT=artefacts\n" in run and "metric_tables/ambs.json" in run

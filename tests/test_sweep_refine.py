@@ -164,3 +164,24 @@ def test_the_extension_goes_on_at_the_grid_ratio_to_nyquist_less_one_bin():
     assert ext[-1] < top and spec.f_max_hz * ratio ** 9 > top
     cycles = ext * n[len(base):] * DT
     assert np.allclose(cycles, np.round(cycles), atol=1e-9)
+
+
+def test_an_extension_point_within_its_noise_is_dropped():
+    """Of the extension's points, those with a diagonal element whose noise (2 sigma / sqrt(N)
+    through U^-1) is not below its magnitude are dropped; the points up to f_max_hz are kept
+    whatever their noise."""
+    spec = SweepSpec(f_min_hz=10.0, f_max_hz=3000.0, n_freq=100)
+    grid = ex.SweepGrid.log_spaced(spec, DT)
+    F = len(grid.f_hz)
+    ext = grid.f_hz > spec.f_max_hz
+    U = np.tile(0.3 * np.eye(4, dtype=complex), (F, 1, 1))
+    Y = 0.3 * np.tile(np.eye(4, dtype=complex), (F, 1, 1))  # |P_ii| = 1 um/V, 67 times its noise
+    sigma = 0.05
+    noise = ex.sweep_noise(U, grid.n_win, sigma)[:, 0]  # 2 sigma / sqrt(N) / 0.3
+    low = np.flatnonzero(ext)[[1, 4]]
+    Y[low, 2, 2] = 0.3 * 0.9 * noise[low]  # rear diagonal at 0.9 times its noise: dropped
+    Y[np.flatnonzero(ext)[2], 1, 1] = 0.3 * 1.1 * noise[np.flatnonzero(ext)[2]]  # 1.1 times: kept
+    Y[:5, 3, 3] = 0.0  # within its noise below f_max_hz: kept
+    keep, (kept, dropped) = ex.extension_above_noise(spec, grid, U, Y, sigma)
+    assert dropped == 2 and kept == int(ext.sum()) - 2
+    assert np.array_equal(np.flatnonzero(~keep), low)

@@ -50,7 +50,7 @@ _CONTACT = _codes({-1: "no contact check", 0: "lift-off LQGi lifts (kappa<1)", 1
 CHOICES: list[tuple[str, str, str, object, list[str]]] = [
     ("plant", "PRBS amplitude", "prbs_amplitude_rule", None, ["prbs_amplitude_v", "prbs_pilot_peak_um", "prbs_peak_um"]),
     ("plant", "sweep refinement", "sweep_refine_rule", None, ["sweep_refined_points", "sweep_refine_levels_run"]),
-    ("plant", "sweep top", "sweep_extend_rule", None, ["sweep_top_hz", "sweep_extension_points"]),
+    ("plant", "sweep top", "sweep_extend_rule", None, ["sweep_top_hz", "sweep_extension_points", "sweep_extension_dropped"]),
     ("identify", "model order", "order_rule", None, ["order_chosen", "na_chosen", "nb_chosen"]),
     ("identify", "modes kept / dropped", "order_mode_rule", None, ["order_modes_dropped_hz", "unchecked_modes_hz"]),
     ("identify", "computation delay in the reduced model", "reduction_delay_rule", None, ["reduction_taken"]),

@@ -157,8 +157,9 @@ def sweep_frequencies(spec: SweepSpec, dt: float) -> tuple[np.ndarray, np.ndarra
 
     ``spec.extend`` "nyquist": the log grid goes on above ``f_max_hz`` at its own ratio up to the
     Nyquist frequency less one bin of the window (:meth:`ambdesign.recipe.SweepSpec.extension_hz`;
-    a one-bin DFT over an integer number of periods separates a sine there from its alias at
-    1/dt - f, two bins away; at Nyquist itself they coincide)."""
+    a one-bin DFT over an integer number c of periods of N samples, 0 < c < N/2, is orthogonal to
+    the sine's negative-frequency image at 1/dt - f; at Nyquist, c = N/2, the two coincide; the
+    extension's points within their noise are dropped by :func:`extension_above_noise`)."""
     f = np.concatenate([np.geomspace(spec.f_min_hz, spec.f_max_hz, spec.n_freq), spec.extension_hz(dt)])
     n_win = np.maximum(int(round(spec.measure_s / dt)), np.ceil(4.0 / (f * dt))).astype(int)
     cycles = np.maximum(1, np.round(f * n_win * dt))
@@ -186,6 +187,34 @@ def snapped_window(f_hz: float, spec: SweepSpec, dt: float) -> tuple[float, int]
 #: the change is the noise's (zoo s0-011's rear diagonal at 2.2-2.5 kHz, 0.005-0.03 um/V against
 #: 0.015 um/V of noise)
 REFINE_NOISE_RATIO = 0.1
+
+
+#: an extension point (:func:`extension_above_noise`) is kept where every diagonal element's noise
+#: is below this fraction of its magnitude: 1, the noise as large as the element itself, is where a
+#: point stops measuring the plant (the refinement's 0.1, :data:`REFINE_NOISE_RATIO`, asks 20 dB to
+#: read a 3 dB change; the log-spaced pass itself reads 0.14-0.25 at 2.5-3 kHz on the bench)
+EXTENSION_NOISE_RATIO = 1.0
+
+
+def extension_above_noise(spec: SweepSpec, grid: "SweepGrid", U: np.ndarray, Y: np.ndarray,
+                          noise_std_um: float) -> tuple[np.ndarray, tuple[int, int]]:
+    """Which points of the log-spaced pass ``grid`` to keep: every point up to ``f_max_hz``, and of
+    its extension above (``spec.extend``) those where every diagonal element P_ii is above its
+    noise (:func:`sweep_noise` below :data:`EXTENSION_NOISE_RATIO` times |P_ii|).  Why: above the
+    first bending modes the plant's response falls towards the sensor noise, and a point within its
+    noise measures the noise, not the plant; kept, it would count as checking the model there
+    (identify's unchecked modes, the uncertainty sets) when it checks nothing (the bench: at 3780,
+    4000 and 4240 Hz the front or rear diagonal reads 0.5-1.1 times its noise; 4500 Hz, on a mode,
+    0.06).  Returns (the (F,) bool mask of points kept, (extension points kept, dropped))."""
+    f = grid.f_hz
+    ext = f > spec.f_max_hz * (1 + 1e-9)
+    if not np.any(ext):
+        return np.ones(len(f), bool), (0, 0)
+    P = np.einsum("kij,kjl->kil", Y, np.linalg.inv(U))
+    clean = np.all(sweep_noise(U, grid.n_win, noise_std_um) < EXTENSION_NOISE_RATIO * np.abs(np.einsum("kii->ki", P)),
+                   axis=1)
+    keep = ~ext | clean
+    return keep, (int(np.sum(ext & clean)), int(np.sum(ext & ~clean)))
 
 
 def sweep_noise(U: np.ndarray, n_win: np.ndarray, noise_std_um: float) -> np.ndarray:
@@ -448,6 +477,8 @@ class ExperimentSet:
     refinement: SweepRefinement | None = None
     #: the PRBS amplitude the records were run at and how it was chosen (:func:`prbs_amplitude`; metrics)
     amplitude: dict | None = None
+    #: the sweep's extension above f_max_hz (:func:`extension_above_noise`): points kept, points dropped
+    extension: tuple = (0, 0)
 
     @property
     def log_spaced(self) -> np.ndarray:
@@ -566,6 +597,9 @@ def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: floa
         recs["prbs_at_speed"], excs["prbs_at_speed"], angle = out[0]
     base = SweepGrid.log_spaced(sw, dt)
     _, _, U, Y = sweep_frd(sw, dt, out[len(out) - 6:len(out) - 2])
+    keep, ext = extension_above_noise(sw, base, U, Y, noise_std_um)
+    base = SweepGrid(base.f_hz[keep], base.n_win[keep], base.seed, base.settle_s)
+    U, Y = U[keep], Y[keep]
 
     def run_pass(grid):
         return run_independent([(sweep_channel, (plant, K, dt, substeps, sw, noise_std_um, x0, j, grid))
@@ -574,4 +608,4 @@ def run_experiments(plant, K, dt: float, substeps: int, spec, noise_std_um: floa
     f, P, _, _, added = refine_sweep(run_pass, sw, dt, base, U, Y, noise_std_um)
     if sw.refine:
         log(f"sweep refinement: {len(added.f_hz)} points in {added.levels_run} level(s) ({added.bands(base.f_hz)})")
-    return ExperimentSet(recs, excs, f, P, at_speed_hz, angle, added, amplitude)
+    return ExperimentSet(recs, excs, f, P, at_speed_hz, angle, added, amplitude, ext)

@@ -1290,22 +1290,32 @@ def checks_in_order(items: list, args: tuple, workers: int | None = None, check:
     checked, since no pass below it is ever found.  Why one task per worker, not one per item
     (issue 19): each task forks the workers and pickles the checks' sets and loops (1.4 MB on the
     variant), 0.07 s against the 0.12-0.18 s a check takes, and the variant's 162 checks went in 81
-    rounds; now in one, with at most one check per worker beyond the first pass.  Scheduling only:
-    every check is the same call on the same data."""
+    rounds; now in one.  A worker stops at its next item once a pass placed before it is found, so
+    the checks beyond the first pass are those the other workers had started or reach before they
+    read it (a refusal ends at its first failing check, a pass runs them all: a stride can be
+    several refusals ahead).  Where the workers cannot fork (:func:`ambdesign.runtime.can_fork`:
+    a dask.distributed worker of the zoo) one stride in this process, as one after the other.
+    Scheduling only: every check is the same call on the same data."""
     import multiprocessing
 
-    from ..runtime import default_workers, run_independent
+    from ..runtime import can_fork, default_workers, run_independent
 
     check = _check if check is None else check
-    n = max(1, min(default_workers() if workers is None else workers, len(items)))
+    # one stride where the tasks would run one after the other in this process (run_independent): strides in
+    # turn would check each stride up to its own pass
+    n = max(1, min(default_workers() if workers is None else workers, len(items))) if can_fork() else 1
+    if n == 1:
+        runs = [[(k,) + tuple(it) for k, it in enumerate(items)]]
+        return [trial for _, trial in sorted(_check_stride(runs[0], check, *args, first=None).items())]
+    outer = _FIRST_PASS[0]  # restored at the end: a search inside a check keeps the caller's index
     _FIRST_PASS[0] = multiprocessing.get_context("fork").Value("q", len(items))
     try:
         runs = [[(k,) + tuple(items[k]) for k in range(j, len(items), n)] for j in range(n)]
         got: dict = {}
-        for part in run_independent([(_check_stride, (run, check) + tuple(args)) for run in runs if run], workers):
+        for part in run_independent([(_check_stride, (run, check) + tuple(args)) for run in runs], n):
             got.update(part)
     finally:
-        _FIRST_PASS[0] = None
+        _FIRST_PASS[0] = outer
     out = []
     for k in range(len(items)):
         out.append(got[k])
@@ -1314,17 +1324,20 @@ def checks_in_order(items: list, args: tuple, workers: int | None = None, check:
     return out
 
 
-def _check_stride(run: list, check: Callable, *args) -> dict:
+def _check_stride(run: list, check: Callable, *args, first="shared") -> dict:
     """``check`` on each (place, candidate, design, prediction) of ``run`` (increasing places) up to
-    its first pass, skipping those placed after :data:`_FIRST_PASS`: {place: trial}."""
-    got, first = {}, _FIRST_PASS[0]
+    its first pass, skipping those placed after :data:`_FIRST_PASS` (``first`` None: the run alone,
+    in this process): {place: trial}."""
+    got = {}
+    first = _FIRST_PASS[0] if first == "shared" else None
     for k, c, dd, pred in run:
-        if k > first.value:
+        if first is not None and k > first.value:
             break
         got[k] = check(c, dd, pred, *args)
         if got[k].passed:
-            with first.get_lock():
-                first.value = min(first.value, k)
+            if first is not None:
+                with first.get_lock():
+                    first.value = min(first.value, k)
             break
     return got
 

@@ -163,13 +163,14 @@ def _experiment_data(art: PlantArtefact, es: ex.ExperimentSet, dt: float, sweep)
 
 
 def _extend_metrics(sw, es: ex.ExperimentSet, dt: float) -> dict:
-    """The sweep's top and its rule (``experiment.sweep.extend``): the points it added above
-    ``f_max_hz`` and the highest frequency measured."""
-    added = sw.extension_hz(dt)
+    """The sweep's top and its rule (``experiment.sweep.extend``): the points it kept above
+    ``f_max_hz``, those dropped within their noise (:func:`ambdesign.bench.experiments.extension_above_noise`)
+    and the highest frequency measured."""
+    kept, dropped = es.extension
     rule = ("off: the log grid stops at f_max_hz" if sw.extend is None else
             "nyquist: the log grid's ratio on above f_max_hz up to 1/(2 dt_s) - 1/measure_s "
-            f"({0.5 / dt - 1.0 / sw.measure_s:.0f} Hz)")
-    return {"sweep_extend_rule": rule, "sweep_extension_points": int(len(added)),
+            f"({0.5 / dt - 1.0 / sw.measure_s:.0f} Hz), the points with a diagonal element within its noise dropped")
+    return {"sweep_extend_rule": rule, "sweep_extension_points": int(kept), "sweep_extension_dropped": int(dropped),
             "sweep_top_hz": float(np.max(es.f_hz))}
 
 
@@ -251,7 +252,7 @@ def _run_measured(ctx: StageContext, K, inp: _Inputs) -> Path:
     metrics["sweep_n_freq"] = int(len(f))
     metrics["sweep_refine_rule"] = "off: the measured sweep_path as recorded (a record cannot be refined)"
     metrics.update(sweep_extend_rule="off: the measured sweep_path as recorded", sweep_extension_points=0,
-                   sweep_top_hz=float(np.max(f)))
+                   sweep_extension_dropped=0, sweep_top_hz=float(np.max(f)))
     ctx.log(f"measured records read: {metrics['prbs_samples']} + {metrics['validation_samples']} samples, "
             f"{len(f)} sweep frequencies")
     inputs = dict(ctx.input_files, prbs_record=Path(spec.prbs_path), validation_record=Path(spec.validation_path),
