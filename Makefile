@@ -65,10 +65,13 @@ zoo-000: $(STAMP)
 # depend on the workers (tests/test_verify_parallel.py, tests/test_stabilise_search.py), and the tables check it.
 # Listed the longest first, so that the last chain started is a short one
 CI_PLANTS := ambs_variant own_spindle_fe zoo_s0_000 zoo_s0_001 ambs_config2 own_spindle_file
-ci-plants: $(addprefix ci-plant-,$(CI_PLANTS))
-.PHONY: $(addprefix ci-plant-,$(CI_PLANTS))
+# a static pattern rule, so that the targets can be phony (make skips the implicit-rule search, pattern rules
+# included, for a phony target: a phony ci-plant-% did nothing)
+CI_PLANT_TARGETS := $(addprefix ci-plant-,$(CI_PLANTS))
+.PHONY: $(CI_PLANT_TARGETS)
+ci-plants: $(CI_PLANT_TARGETS)
 
-ci-plant-%: $(STAMP)
+$(CI_PLANT_TARGETS): ci-plant-%: $(STAMP)
 	@t0=$$(date +%s); AMB_WORKERS=1 AMB_THREADS=1 $(AMB) run recipes/$*.yaml --out $(OUT)/ci/$* \
 	  && $(PY) tools/metric_table.py check $(OUT)/ci/$* tests/metric_tables/$*.json; rc=$$?; \
 	  echo "ci: $* $$(( $$(date +%s) - t0 )) s, exit $$rc"; exit $$rc

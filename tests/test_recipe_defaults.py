@@ -72,3 +72,11 @@ def test_ci_runs_these_recipes():
     assert all((ROOT / "tests" / "metric_tables" / f"{r}.json").is_file() for r in CI)
     run = (ROOT / ".ci" / "run").read_text()
     assert "\nmake -k -j2 --output-sync=target ci-plants OUT=artefacts\n" in run and "metric_tables/ambs.json" in run
+    # what make would run (-n: print only; the install stamp taken as made): each plant's chain, then its table check
+    import subprocess
+
+    dry = subprocess.run(["make", "-n", "-o", ".venv/.installed", "ci-plants", "OUT=artefacts"], cwd=ROOT,
+                         capture_output=True, text=True, check=True).stdout
+    for r in plants:
+        assert f"amb run recipes/{r}.yaml --out artefacts/ci/{r}" in dry, (r, dry)
+        assert f"metric_table.py check artefacts/ci/{r} tests/metric_tables/{r}.json" in dry, (r, dry)
