@@ -185,6 +185,23 @@ def test_checks_in_order_is_the_serial_find_first(passing, workers):
     assert wt._FIRST_PASS == [None]
 
 
+def _raising_check(c, dd, pred, passing, raising):
+    if c in raising:
+        raise ValueError(f"check {c} failed")
+    return _fake_check(c, dd, pred, passing)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_checks_in_order_raises_only_where_one_after_the_other_does(workers):
+    """A check that raises after the first pass (a stride ran past it) is not raised; one placed
+    before it is, as the serial loop raises it."""
+    items = [(k, None, 0.0) for k in range(12)]
+    got = wt.checks_in_order(items, ({4}, {5, 6, 11}), workers, check=_raising_check)
+    assert [t.k for t in got] == [0, 1, 2, 3, 4]
+    with pytest.raises(ValueError, match="check 2 failed"):
+        wt.checks_in_order(items, ({4}, {2, 9}), workers, check=_raising_check)
+
+
 @pytest.mark.parametrize("passing", [(), (1,), (7, 3)])
 def test_checks_in_order_in_this_process_stops_at_the_first_pass(passing, monkeypatch):
     """Where the workers cannot fork (a dask.distributed worker), one stride in this process: the

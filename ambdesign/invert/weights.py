@@ -1318,10 +1318,21 @@ def checks_in_order(items: list, args: tuple, workers: int | None = None, check:
         _FIRST_PASS[0] = outer
     out = []
     for k in range(len(items)):
+        if isinstance(got[k], _Raised):  # raised where one after the other would have raised: raise it here
+            raise got[k].exc
         out.append(got[k])
         if got[k].passed:
             break
     return out
+
+
+@dataclass
+class _Raised:
+    """An exception a check raised on a worker (:func:`_check_stride`), kept as its result: raised by
+    :func:`checks_in_order` only where one after the other reaches it (placed at or before the first
+    pass), not when a stride ran past the first pass."""
+
+    exc: BaseException
 
 
 def _check_stride(run: list, check: Callable, *args, first="shared") -> dict:
@@ -1333,7 +1344,14 @@ def _check_stride(run: list, check: Callable, *args, first="shared") -> dict:
     for k, c, dd, pred in run:
         if first is not None and k > first.value:
             break
-        got[k] = check(c, dd, pred, *args)
+        if first is None:  # the run alone, in this process: as one after the other
+            got[k] = check(c, dd, pred, *args)
+        else:
+            try:
+                got[k] = check(c, dd, pred, *args)
+            except Exception as exc:  # noqa: BLE001 - kept for checks_in_order to raise where the serial loop would
+                got[k] = _Raised(exc)
+                continue
         if got[k].passed:
             if first is not None:
                 with first.get_lock():
