@@ -580,7 +580,7 @@ class SweepSpec(Strict):
         "Above f_max_hz the sweep goes on at the log grid's own spacing, (f_max_hz / f_min_hz)^(1 / (n_freq - 1)), "
         "up to the last step below the Nyquist frequency less one bin of the measuring window, 1/(2 dt_s) - "
         "1/measure_s, less the points where a diagonal element is within its noise (rule nyquist; the bench: "
-        "8 frequencies from 3178 to 4756 Hz at 10 kHz): a sensor sampled at 1/dt_s measures any sine below Nyquist "
+        "8 frequencies from 3178 to 4756 Hz at 10 kHz, 7 kept): a sensor sampled at 1/dt_s measures any sine below Nyquist "
         "whose window holds an integer number of periods (its one-bin DFT is orthogonal to the image at 1/dt_s - f), "
         "a point within its noise measures the noise, and above the "
         "sweep the model's modes and the controller's gain are otherwise checked by nothing the rig measured (zoo "

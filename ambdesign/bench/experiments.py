@@ -204,8 +204,9 @@ def extension_above_noise(spec: SweepSpec, grid: "SweepGrid", U: np.ndarray, Y: 
     first bending modes the plant's response falls towards the sensor noise, and a point within its
     noise measures the noise, not the plant; kept, it would count as checking the model there
     (identify's unchecked modes, the uncertainty sets) when it checks nothing (the bench: at 3780,
-    4000 and 4240 Hz the front or rear diagonal reads 0.5-1.1 times its noise; 4500 Hz, on a mode,
-    0.06).  Returns (the (F,) bool mask of points kept, (extension points kept, dropped))."""
+    4000 and 4240 Hz the front or rear diagonal's noise is 0.5-1.1 times it, 4000 Hz is dropped;
+    4500 Hz, on a mode, 0.06).  Not a thesis equation (the experiment's design, ch. 2's sweep).
+    Returns (the (F,) bool mask of points kept, (extension points kept, dropped))."""
     f = grid.f_hz
     ext = f > spec.f_max_hz * (1 + 1e-9)
     if not np.any(ext):

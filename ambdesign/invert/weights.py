@@ -1305,8 +1305,12 @@ def checks_in_order(items: list, args: tuple, workers: int | None = None, check:
     # turn would check each stride up to its own pass
     n = max(1, min(default_workers() if workers is None else workers, len(items))) if can_fork() else 1
     if n == 1:
-        runs = [[(k,) + tuple(it) for k, it in enumerate(items)]]
-        return [trial for _, trial in sorted(_check_stride(runs[0], check, *args, first=None).items())]
+        out = []
+        for c, dd, pred in items:
+            out.append(check(c, dd, pred, *args))
+            if out[-1].passed:
+                break
+        return out
     outer = _FIRST_PASS[0]  # restored at the end: a search inside a check keeps the caller's index
     _FIRST_PASS[0] = multiprocessing.get_context("fork").Value("q", len(items))
     try:
@@ -1335,27 +1339,22 @@ class _Raised:
     exc: BaseException
 
 
-def _check_stride(run: list, check: Callable, *args, first="shared") -> dict:
+def _check_stride(run: list, check: Callable, *args) -> dict:
     """``check`` on each (place, candidate, design, prediction) of ``run`` (increasing places) up to
-    its first pass, skipping those placed after :data:`_FIRST_PASS` (``first`` None: the run alone,
-    in this process): {place: trial}."""
-    got = {}
-    first = _FIRST_PASS[0] if first == "shared" else None
+    its first pass, skipping those placed after :data:`_FIRST_PASS`: {place: trial, or the
+    :class:`_Raised` exception of its check}."""
+    got, first = {}, _FIRST_PASS[0]
     for k, c, dd, pred in run:
-        if first is not None and k > first.value:
+        if k > first.value:
             break
-        if first is None:  # the run alone, in this process: as one after the other
+        try:
             got[k] = check(c, dd, pred, *args)
-        else:
-            try:
-                got[k] = check(c, dd, pred, *args)
-            except Exception as exc:  # noqa: BLE001 - kept for checks_in_order to raise where the serial loop would
-                got[k] = _Raised(exc)
-                continue
+        except Exception as exc:  # noqa: BLE001 - kept for checks_in_order to raise where the serial loop would
+            got[k] = _Raised(exc)
+            continue
         if got[k].passed:
-            if first is not None:
-                with first.get_lock():
-                    first.value = min(first.value, k)
+            with first.get_lock():
+                first.value = min(first.value, k)
             break
     return got
 
